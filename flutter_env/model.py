@@ -1,0 +1,385 @@
+r"""Linear equations of motion of the two-plate wing (Langthjem & Sugiyama 2011).
+
+Second-order form, eq. (16), with the actuator torques and the gust added on
+the right-hand side::
+
+    M q'' + C(u) q' + K(u) q = B_tau tau + b_w(u) w,      q = [phi1, phi2, theta1, theta2]
+
+where a dash is d/dtau (nondimensional time, eq. 15), ``u`` the nondimensional
+flow speed, ``tau`` nondimensional torques (torque / k0) on the generalized
+coordinates and ``w`` a nondimensional vertical gust velocity (W / (l1 omega0),
+positive upwards). With ``s = a + b``, ``D = a - b``, ``q2 = a^2 - a b + b^2``::
+
+        | 2(1/3 + l)   l^2         -D/2       -l D      |
+    M = | l^2          2 l^3 / 3   0          -l^2 D/2  |
+        | -D/2         0           2 q2/3     0         |
+        | -l D         -l^2 D/2    0          2 l q2/3  |
+
+    C(u) = diag(c1, c2, d1, d2) + chi u s *
+        | -(gamma1^2 + l)   -l gamma2       0  0 |
+        | -l gamma2         -l gamma2^2     0  0 |
+        | gamma1 xi         0               0  0 |
+        | l xi              l xi gamma2     0  0 |
+
+    K(u) = diag(k1, k2, g1, g2) + chi u^2 s *
+        | 0  0  gamma1   l         |
+        | 0  0  0        l gamma2  |
+        | 0  0  -xi      0         |
+        | 0  0  0        -l xi     |
+
+    b_w(u) = chi u s [-(gamma1 + l), -l gamma2, xi, l xi]^T
+
+These are the matrices of Lagrange's equations (8) with the paper's energies
+(4), (6), (7), lift forces (1)-(3) and positions (9)-(10), linearized and made
+nondimensional by eq. (15); ``tests/test_symbolic.py`` re-derives them with
+sympy. They differ from eq. (16) as printed in one entry (``C[3, 1]``, see
+``docs/paper_errata.md``).
+
+First-order form, eq. (21), with state ``x = [q, q']``::
+
+    x' = A(u) x + B tau + G(u) w,
+    A(u) = [[0, I], [-M^-1 K(u), -M^-1 C(u)]],  B = [0; M^-1 B_tau],  G = [0; M^-1 b_w]
+
+``A(u) = A0 + u A1 + u^2 A2`` is a quadratic polynomial in ``u``; the analysis
+code evaluates it for many speeds at once from those three matrices.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import ArrayLike, NDArray
+
+from flutter_env.errors import InvalidParameterError
+
+__all__ = [
+    "DOF_NAMES",
+    "N_DOF",
+    "N_STATE",
+    "STATE_NAMES",
+    "DiscreteStateSpace",
+    "StateMatrixPolynomial",
+    "StateSpace",
+    "actuator_matrix",
+    "check_actuated",
+    "check_flow_speed",
+    "damping_matrix",
+    "discretize",
+    "gust_input",
+    "gust_vector",
+    "input_matrix",
+    "mass_matrix",
+    "state_matrix",
+    "state_matrix_polynomial",
+    "state_space",
+    "stiffness_matrix",
+    "structural_stiffness",
+]
+
+#: Generalized coordinates in the order of eq. (16).
+DOF_NAMES: tuple[str, ...] = ("phi1", "phi2", "theta1", "theta2")
+#: State vector of eq. (21): the coordinates, then their rates d/dtau.
+STATE_NAMES: tuple[str, ...] = DOF_NAMES + tuple(f"{n}_dot" for n in DOF_NAMES)
+N_DOF = 4
+N_STATE = 8
+
+FloatArray = NDArray[np.float64]
+
+
+def check_flow_speed(u: ArrayLike, name: str = "u") -> FloatArray:
+    """Return ``u`` as a float array, raising ``ValueError`` unless every value is finite and >= 0."""
+    arr = np.asarray(u, dtype=float)
+    bad = ~np.isfinite(arr) | (arr < 0)
+    if np.any(bad):
+        first = arr[bad].flat[0]
+        raise InvalidParameterError(
+            f"flow speed {name} must be finite and >= 0 (nondimensional), got {first}"
+        )
+    return arr
+
+
+def check_actuated(actuated: str | Iterable[str]) -> tuple[str, ...]:
+    """Validate a selection of actuated coordinates; returns it in the order of :data:`DOF_NAMES`."""
+    names = (actuated,) if isinstance(actuated, str) else tuple(actuated)
+    unknown = [n for n in names if n not in DOF_NAMES]
+    if unknown:
+        raise InvalidParameterError(
+            f"actuated must be a subset of {DOF_NAMES}, got unknown name(s) {unknown}"
+        )
+    if len(set(names)) != len(names):
+        raise InvalidParameterError(f"actuated must not repeat a name, got {names}")
+    return tuple(n for n in DOF_NAMES if n in names)
+
+
+def _field(params: Any, name: str) -> Any:
+    return params[name] if isinstance(params, Mapping) else getattr(params, name)
+
+
+@dataclass(frozen=True)
+class _SecondOrderCoefficients:
+    """``C(u) = C0 + u C1``, ``K(u) = K0 + u^2 K2``, ``b_w(u) = u b1``; leading batch axes allowed."""
+
+    M: FloatArray
+    C0: FloatArray
+    C1: FloatArray
+    K0: FloatArray
+    K2: FloatArray
+    b1: FloatArray
+
+
+def _coefficients(params: Any) -> _SecondOrderCoefficients:
+    """Coefficient matrices of eq. (16) (corrected, see module docstring).
+
+    ``params`` is a :class:`~flutter_env.params.WingParams` or a mapping whose
+    values may be arrays of one common shape (then the matrices get that shape
+    as leading axes); no validation happens here.
+    """
+    g = {n: np.asarray(_field(params, n), dtype=float) for n in (
+        "l", "a", "b", "gamma1", "gamma2", "xi", "chi",
+        "c1", "c2", "d1", "d2", "k1", "k2", "g1", "g2")}  # fmt: skip
+    shape = np.broadcast_shapes(*(v.shape for v in g.values()))
+    l, a, b = g["l"], g["a"], g["b"]
+    gam1, gam2, xi = g["gamma1"], g["gamma2"], g["xi"]
+    s, d, q2 = a + b, a - b, a * a - a * b + b * b
+    cs = g["chi"] * s  # every aerodynamic term carries chi (a + b)
+    zero = np.zeros(shape)
+
+    def mat(rows: Sequence[Sequence[Any]]) -> FloatArray:
+        out = np.empty((*shape, len(rows), len(rows[0])))
+        for i, row in enumerate(rows):
+            for j, value in enumerate(row):
+                out[..., i, j] = value
+        return out
+
+    # Mass matrix: d/dtau dT/dq' of eq. (5), divided by m (a + b) l1^3 omega0^2 = k0.
+    M = mat([
+        [2.0 * (1.0 / 3.0 + l), l**2, -d / 2, -l * d],
+        [l**2, 2.0 * l**3 / 3.0, zero, -(l**2) * d / 2],
+        [-d / 2, zero, 2.0 * q2 / 3.0, zero],
+        [-l * d, -(l**2) * d / 2, zero, 2.0 * l * q2 / 3.0],
+    ])  # fmt: skip
+    C0 = mat([[g["c1"], zero, zero, zero], [zero, g["c2"], zero, zero],
+              [zero, zero, g["d1"], zero], [zero, zero, zero, g["d2"]]])  # fmt: skip
+    # Aerodynamic damping from the phi' terms of the lift (2)-(3), eqs. (11)-(14).
+    C1 = mat([
+        [-cs * (gam1**2 + l), -cs * l * gam2, zero, zero],
+        [-cs * l * gam2, -cs * l * gam2**2, zero, zero],
+        [cs * gam1 * xi, zero, zero, zero],
+        [cs * l * xi, cs * l * xi * gam2, zero, zero],  # printed (16) has an extra l here
+    ])  # fmt: skip
+    K0 = mat([[g["k1"], zero, zero, zero], [zero, g["k2"], zero, zero],
+              [zero, zero, g["g1"], zero], [zero, zero, zero, g["g2"]]])  # fmt: skip
+    # Aerodynamic stiffness from the theta terms of the lift (2)-(3).
+    K2 = mat([
+        [zero, zero, cs * gam1, cs * l],
+        [zero, zero, zero, cs * l * gam2],
+        [zero, zero, -cs * xi, zero],
+        [zero, zero, zero, -cs * l * xi],
+    ])  # fmt: skip
+    # Gust: phi1' gamma1 -> phi1' gamma1 - w in (2), likewise in (3), moved to the right.
+    b1 = np.stack(np.broadcast_arrays(-cs * (gam1 + l), -cs * l * gam2, cs * xi, cs * l * xi),
+                  axis=-1)  # fmt: skip
+    return _SecondOrderCoefficients(M, C0, C1, K0, K2, b1)
+
+
+def mass_matrix(params: Any) -> FloatArray:
+    """Mass matrix ``M`` of eq. (16), shape (4, 4), symmetric positive definite."""
+    return _coefficients(params).M
+
+
+def damping_matrix(params: Any, u: ArrayLike) -> FloatArray:
+    """Damping matrix ``C(u)`` of eq. (16); shape ``np.shape(u) + (4, 4)``."""
+    c = _coefficients(params)
+    uu = check_flow_speed(u)[..., None, None]
+    return c.C0 + uu * c.C1
+
+
+def stiffness_matrix(params: Any, u: ArrayLike) -> FloatArray:
+    """Stiffness matrix ``K(u^2)`` of eq. (16); shape ``np.shape(u) + (4, 4)``."""
+    c = _coefficients(params)
+    uu = check_flow_speed(u)[..., None, None]
+    return c.K0 + uu**2 * c.K2
+
+
+def structural_stiffness(params: Any) -> FloatArray:
+    """The springs alone, ``diag(k1, k2, g1, g2)`` (``K`` at ``u = 0``)."""
+    return _coefficients(params).K0
+
+
+def gust_vector(params: Any, u: ArrayLike) -> FloatArray:
+    """Generalized force per unit gust velocity, ``b_w(u)``; shape ``np.shape(u) + (4,)``."""
+    c = _coefficients(params)
+    return check_flow_speed(u)[..., None] * c.b1
+
+
+def actuator_matrix(actuated: str | Iterable[str] = DOF_NAMES) -> FloatArray:
+    """``B_tau`` (4, n): actuator ``j`` applies a torque on coordinate ``actuated[j]``.
+
+    The torques are nondimensional like the stiffnesses (torque / k0) and act
+    as generalized forces ``Q_j`` in Lagrange's equations (8).
+    """
+    names = check_actuated(actuated)
+    out = np.zeros((N_DOF, len(names)))
+    for j, name in enumerate(names):
+        out[DOF_NAMES.index(name), j] = 1.0
+    return out
+
+
+@dataclass(frozen=True)
+class StateMatrixPolynomial:
+    """``A(u) = A0 + u A1 + u^2 A2`` and ``G(u) = u G1`` of eq. (21); leading batch axes allowed."""
+
+    A0: FloatArray
+    A1: FloatArray
+    A2: FloatArray
+    G1: FloatArray
+
+    def __call__(self, u: ArrayLike) -> FloatArray:
+        """State matrices at speeds ``u`` (validated); shape ``batch + np.shape(u) + (8, 8)``.
+
+        With batch axes, ``u`` must broadcast against them (e.g. shape ``batch`` or ``batch + (n,)``
+        after the caller inserted axes); see :func:`flutter_env.analysis.stability_map`.
+        """
+        uu = check_flow_speed(u)[..., None, None]
+        return self.A0 + uu * self.A1 + uu**2 * self.A2
+
+
+def _first_order(M: FloatArray, C: FloatArray, K: FloatArray) -> FloatArray:
+    """``[[0, I], [-M^-1 K, -M^-1 C]]`` with batch axes (C or K zero give a zero block)."""
+    Minv = np.linalg.inv(M)
+    batch = np.broadcast_shapes(M.shape[:-2], C.shape[:-2], K.shape[:-2])
+    A = np.zeros((*batch, N_STATE, N_STATE))
+    A[..., N_DOF:, :N_DOF] = -Minv @ K
+    A[..., N_DOF:, N_DOF:] = -Minv @ C
+    return A
+
+
+def state_matrix_polynomial(params: Any) -> StateMatrixPolynomial:
+    """The three matrices of ``A(u) = A0 + u A1 + u^2 A2`` (and ``G1``) of eq. (21)."""
+    c = _coefficients(params)
+    A0 = _first_order(c.M, c.C0, c.K0)
+    A0[..., :N_DOF, N_DOF:] = np.eye(N_DOF)
+    A1 = _first_order(c.M, c.C1, np.zeros_like(c.K0))
+    A2 = _first_order(c.M, np.zeros_like(c.C0), c.K2)
+    G1 = np.zeros((*c.b1.shape[:-1], N_STATE))
+    G1[..., N_DOF:] = np.linalg.solve(c.M, c.b1[..., None])[..., 0]
+    return StateMatrixPolynomial(A0, A1, A2, G1)
+
+
+def state_matrix(params: Any, u: ArrayLike) -> FloatArray:
+    """State matrix ``A(u)`` of eq. (21); shape ``np.shape(u) + (8, 8)``."""
+    return state_matrix_polynomial(params)(u)
+
+
+def input_matrix(params: Any, actuated: str | Iterable[str] = DOF_NAMES) -> FloatArray:
+    """Torque input matrix ``B = [0; M^-1 B_tau]`` of the first-order form, shape (8, n)."""
+    Bt = actuator_matrix(actuated)
+    B = np.zeros((N_STATE, Bt.shape[1]))
+    B[N_DOF:] = np.linalg.solve(mass_matrix(params), Bt)
+    return B
+
+
+def gust_input(params: Any, u: ArrayLike) -> FloatArray:
+    """Gust input column ``G(u) = [0; M^-1 b_w(u)]``; shape ``np.shape(u) + (8,)``."""
+    return check_flow_speed(u)[..., None] * state_matrix_polynomial(params).G1
+
+
+def _check_dt(dt: float) -> float:
+    if isinstance(dt, bool) or not isinstance(dt, (int, float, np.floating, np.integer)):
+        raise TypeError(f"dt must be a real number, got {dt!r}")
+    dt = float(dt)
+    if not (math.isfinite(dt) and dt > 0):
+        raise InvalidParameterError(f"dt must be finite and > 0 (nondimensional time), got {dt}")
+    return dt
+
+
+def discretize(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[FloatArray, FloatArray]:
+    """Exact zero-order-hold discretization of ``x' = A x + B v`` over a step ``dt``.
+
+    ``expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]`` (Van Loan), so that with
+    ``v`` held constant over the step, ``x[k+1] = Ad x[k] + Bd v[k]`` exactly.
+    Leading batch axes of ``A`` and ``B`` broadcast.
+
+    Returns
+    -------
+    Ad, Bd
+        Shapes ``(..., n, n)`` and ``(..., n, m)``.
+    """
+    dt = _check_dt(dt)
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    n, m = A.shape[-1], B.shape[-1]
+    if A.shape[-2] != n or B.shape[-2] != n:
+        raise InvalidParameterError(
+            f"A must be (..., n, n) and B (..., n, m) with the same n, got {A.shape} and {B.shape}"
+        )
+    batch = np.broadcast_shapes(A.shape[:-2], B.shape[:-2])
+    aug = np.zeros((*batch, n + m, n + m))
+    aug[..., :n, :n] = A
+    aug[..., :n, n:] = B
+    E = scipy.linalg.expm(aug * dt)
+    return E[..., :n, :n], E[..., :n, n:]
+
+
+@dataclass(frozen=True)
+class StateSpace:
+    """Continuous-time model ``x' = A x + B tau + G w`` at one flow speed (eq. 21).
+
+    Attributes
+    ----------
+    A:
+        (8, 8) state matrix.
+    B:
+        (8, n) torque input matrix (columns in the order of ``actuated``).
+    G:
+        (8, 1) gust input matrix.
+    flow_speed:
+        The nondimensional flow speed ``u``.
+    actuated:
+        Names of the actuated coordinates.
+    """
+
+    A: FloatArray
+    B: FloatArray
+    G: FloatArray
+    flow_speed: float
+    actuated: tuple[str, ...]
+
+    def discretize(self, dt: float) -> DiscreteStateSpace:
+        """Exact zero-order hold of torques and gust over a step ``dt``."""
+        n_act = self.B.shape[1]
+        Ad, BGd = discretize(self.A, np.hstack([self.B, self.G]), dt)
+        return DiscreteStateSpace(Ad, BGd[:, :n_act], BGd[:, n_act:], float(dt),
+                                  self.flow_speed, self.actuated)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class DiscreteStateSpace:
+    """``x[k+1] = Ad x[k] + Bd tau[k] + Gd w[k]``: exact zero-order hold of a :class:`StateSpace`."""
+
+    Ad: FloatArray
+    Bd: FloatArray
+    Gd: FloatArray
+    dt: float
+    flow_speed: float
+    actuated: tuple[str, ...]
+
+
+def state_space(
+    params: Any, u: float, actuated: str | Iterable[str] = DOF_NAMES
+) -> StateSpace:
+    """The continuous state-space model (eq. 21) at flow speed ``u``, with torques and gust."""
+    uu = float(check_flow_speed(u))
+    names = check_actuated(actuated)
+    return StateSpace(
+        A=state_matrix(params, uu),
+        B=input_matrix(params, names),
+        G=gust_input(params, uu)[:, None],
+        flow_speed=uu,
+        actuated=names,
+    )

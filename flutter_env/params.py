@@ -1,0 +1,306 @@
+"""Nondimensional parameters of the two-plate wing (Langthjem & Sugiyama 2011, eq. 15).
+
+All quantities are nondimensional as in eq. (15) of the paper: lengths by the
+inner plate's span ``l1``, stiffnesses and torques by the reference stiffness
+``k0``, time by ``1/omega0`` and the flow speed by ``l1 * omega0``.
+
+The two presets reproduce Section 5 of the paper exactly::
+
+    >>> from flutter_env.params import get_preset
+    >>> p = get_preset("fig2")
+    >>> p.k1, p.g1
+    (0.1, 1.0)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from flutter_env.errors import InvalidParameterError
+
+__all__ = [
+    "PRESETS",
+    "DimensionalScales",
+    "WingParams",
+    "from_dimensional",
+    "get_preset",
+]
+
+
+def _as_real(name: str, value: Any) -> float:
+    """Return ``value`` as a finite float, or raise naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise InvalidParameterError(f"{name} must be finite, got {value}")
+    return value
+
+
+def _check_range(
+    name: str,
+    value: float,
+    low: float | None = None,
+    high: float | None = None,
+    *,
+    low_open: bool = False,
+    what: str = "",
+) -> None:
+    """Raise :class:`InvalidParameterError` if ``value`` lies outside the range."""
+    bad_low = low is not None and (value <= low if low_open else value < low)
+    bad_high = high is not None and value > high
+    if bad_low or bad_high:
+        lo = "" if low is None else (f"> {low:g}" if low_open else f">= {low:g}")
+        hi = "" if high is None else f"<= {high:g}"
+        allowed = " and ".join(s for s in (lo, hi) if s)
+        suffix = f" ({what})" if what else ""
+        raise InvalidParameterError(f"{name} must be {allowed}{suffix}, got {value:g}")
+
+
+@dataclass(frozen=True)
+class WingParams:
+    """Nondimensional parameters of eqs. (15)-(16).
+
+    Every field is nondimensional (see eq. 15). Construction validates every
+    value and raises :class:`~flutter_env.errors.InvalidParameterError` (a
+    ``ValueError``) naming the field; unknown names are a ``TypeError``.
+    Use :func:`dataclasses.replace` (or :meth:`replace`) for variations.
+
+    Attributes
+    ----------
+    l:
+        Span ratio ``l2 / l1`` of the outer to the inner plate, > 0.
+    a, b:
+        Distances from the torsion axis (the y-axis) to the leading and the
+        trailing edge, >= 0, with chord ``a + b > 0``.
+    gamma1, gamma2:
+        Spanwise positions of the lift forces on the inner and the outer plate,
+        measured from each plate's root: ``0 <= gamma1 <= 1``, ``0 <= gamma2 <= l``.
+    xi:
+        Chordwise position of the lift forces, at ``x = -xi`` (ahead of the
+        axis for ``xi > 0``): ``-b <= xi <= a`` so that it lies on the chord.
+    chi:
+        Aerodynamic load factor ``C rho (l1 omega0)^2 l1^3 / (2 k0)``, >= 0.
+    c1, c2, d1, d2:
+        Bending (c) and torsional (d) dashpot constants, >= 0.
+    k1, k2, g1, g2:
+        Bending (k) and torsional (g) spring constants, > 0.
+    """
+
+    l: float
+    a: float
+    b: float
+    gamma1: float
+    gamma2: float
+    xi: float
+    chi: float
+    c1: float
+    c2: float
+    d1: float
+    d2: float
+    k1: float
+    k2: float
+    g1: float
+    g2: float
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            object.__setattr__(self, f.name, _as_real(f.name, getattr(self, f.name)))
+        _check_range("l", self.l, 0.0, low_open=True, what="span ratio l2/l1")
+        _check_range("a", self.a, 0.0, what="axis to leading edge")
+        _check_range("b", self.b, 0.0, what="axis to trailing edge")
+        _check_range("a + b", self.a + self.b, 0.0, low_open=True, what="chord")
+        _check_range("gamma1", self.gamma1, 0.0, 1.0, what="lift point on the inner plate")
+        _check_range("gamma2", self.gamma2, 0.0, self.l, what="lift point on the outer plate, l")
+        _check_range("xi", self.xi, -self.b, self.a, what="lift point on the chord, -b..a")
+        _check_range("chi", self.chi, 0.0, what="aerodynamic load factor")
+        for name in ("c1", "c2", "d1", "d2"):
+            _check_range(name, getattr(self, name), 0.0, what="damping")
+        for name in ("k1", "k2", "g1", "g2"):
+            _check_range(name, getattr(self, name), 0.0, low_open=True, what="stiffness")
+        # Deferred import: model imports this module.
+        from flutter_env.model import mass_matrix
+
+        try:
+            np.linalg.cholesky(mass_matrix(self))
+        except np.linalg.LinAlgError:
+            raise InvalidParameterError(
+                f"the mass matrix of eq. (16) must be positive definite; it is not for {self}"
+            ) from None
+
+    def replace(self, **changes: float) -> WingParams:
+        """Return a copy with some fields changed (validated; unknown names: ``TypeError``)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, float]:
+        """The fields as a plain ``dict`` (JSON-serializable)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The field names, in the order of eq. (15)."""
+        return tuple(f.name for f in fields(cls))
+
+
+_SECTION5 = dict(l=1.0, a=0.25, b=0.25, gamma1=0.5, gamma2=0.5, xi=0.125, chi=1.0,
+                 c1=0.1, c2=0.1, d1=0.1, d2=0.1)  # fmt: skip
+
+#: The paper's Section 5 parameter sets, keyed by the figure they produce.
+PRESETS: Mapping[str, WingParams] = MappingProxyType(
+    {
+        "fig2": WingParams(**_SECTION5, k1=0.1, k2=0.05, g1=1.0, g2=0.5),
+        "fig3": WingParams(**_SECTION5, k1=1.0, k2=0.5, g1=0.1, g2=0.05),
+    }
+)
+
+
+def get_preset(name: str | WingParams, **overrides: float) -> WingParams:
+    """Return a preset (``"fig2"`` or ``"fig3"``), optionally with fields changed.
+
+    A :class:`WingParams` passes through (with ``overrides`` applied).
+    """
+    if isinstance(name, WingParams):
+        base = name
+    elif isinstance(name, str) and name in PRESETS:
+        base = PRESETS[name]
+    else:
+        raise InvalidParameterError(
+            f"params must be one of {sorted(PRESETS)} or a WingParams, got {name!r}"
+        )
+    return base.replace(**overrides) if overrides else base
+
+
+@dataclass(frozen=True)
+class DimensionalScales:
+    """The nondimensional parameters of a dimensional wing, with the scales of eq. (15).
+
+    Attributes
+    ----------
+    params:
+        The nondimensional parameter set.
+    omega0:
+        Reference frequency ``sqrt(k0 / (m l1^3 (a + b)))`` in rad/s.
+    length_scale:
+        ``l1`` in m.
+    torque_scale:
+        ``k0`` in N m (per rad); nondimensional torques are ``torque / k0``.
+    """
+
+    params: WingParams
+    omega0: float
+    length_scale: float
+    torque_scale: float
+
+    @property
+    def time_scale(self) -> float:
+        """Seconds per unit of nondimensional time ``tau``: ``1 / omega0``."""
+        return 1.0 / self.omega0
+
+    @property
+    def speed_scale(self) -> float:
+        """Metres per second per unit of nondimensional flow speed ``u``: ``l1 omega0``."""
+        return self.length_scale * self.omega0
+
+    def flow_speed(self, airspeed: float) -> float:
+        """Nondimensional flow speed ``u = U / (l1 omega0)`` of an airspeed ``U`` in m/s."""
+        return _as_real("airspeed", airspeed) / self.speed_scale
+
+    def airspeed(self, u: float) -> float:
+        """Airspeed ``U`` in m/s of a nondimensional flow speed ``u``."""
+        return _as_real("u", u) * self.speed_scale
+
+    def seconds(self, tau: float) -> float:
+        """Time in seconds of a nondimensional time ``tau``."""
+        return _as_real("tau", tau) * self.time_scale
+
+
+def from_dimensional(
+    *,
+    m: float,
+    l1: float,
+    l2: float,
+    a: float,
+    b: float,
+    k0: float,
+    k1: float,
+    k2: float,
+    g1: float,
+    g2: float,
+    c1: float,
+    c2: float,
+    d1: float,
+    d2: float,
+    C: float,
+    rho: float,
+    xi: float,
+    gamma1: float,
+    gamma2: float,
+) -> DimensionalScales:
+    """Apply eq. (15) to dimensional quantities (SI units).
+
+    Parameters
+    ----------
+    m:
+        The paper's plate mass parameter in kg/m^2. Eq. (4) writes the kinetic
+        energy as ``m * integral(v^2)`` without the usual factor 1/2, and eqs.
+        (5), (11)-(16) follow it; so ``m`` is *half* the areal mass density.
+        Pass ``areal_density / 2`` for a physical plate.
+    l1, l2:
+        Spans of the inner and the outer plate, m.
+    a, b:
+        Torsion axis to leading and trailing edge, m.
+    k0:
+        Reference stiffness, N m/rad.
+    k1, k2, g1, g2:
+        Bending and torsion spring constants, N m/rad.
+    c1, c2, d1, d2:
+        Bending and torsion dashpot constants, N m s/rad.
+    C:
+        Lift proportionality constant of eqs. (2)-(3) (per rad).
+    rho:
+        Air density, kg/m^3.
+    xi, gamma1, gamma2:
+        Chordwise and spanwise positions of the lift forces, m.
+
+    Returns
+    -------
+    DimensionalScales
+        The nondimensional :class:`WingParams` and the scales to convert back.
+    """
+    values = dict(m=m, l1=l1, l2=l2, a=a, b=b, k0=k0, k1=k1, k2=k2, g1=g1, g2=g2, c1=c1,
+                  c2=c2, d1=d1, d2=d2, C=C, rho=rho, xi=xi, gamma1=gamma1, gamma2=gamma2)  # fmt: skip
+    v = {name: _as_real(name, value) for name, value in values.items()}
+    for name in ("m", "l1", "l2", "k0", "rho"):
+        _check_range(name, v[name], 0.0, low_open=True)
+    _check_range("C", v["C"], 0.0)
+    _check_range("a + b", v["a"] + v["b"], 0.0, low_open=True, what="chord, m")
+    l1v = v["l1"]
+    chord = v["a"] + v["b"]
+    omega0 = math.sqrt(v["k0"] / (v["m"] * l1v**3 * chord))  # eq. (15)
+    chi = 0.5 * v["C"] * v["rho"] * (l1v * omega0) ** 2 * l1v**3 / v["k0"]  # eq. (15)
+    params = WingParams(
+        l=v["l2"] / l1v,
+        a=v["a"] / l1v,
+        b=v["b"] / l1v,
+        gamma1=v["gamma1"] / l1v,
+        gamma2=v["gamma2"] / l1v,
+        xi=v["xi"] / l1v,
+        chi=chi,
+        c1=v["c1"] * omega0 / v["k0"],
+        c2=v["c2"] * omega0 / v["k0"],
+        d1=v["d1"] * omega0 / v["k0"],
+        d2=v["d2"] * omega0 / v["k0"],
+        k1=v["k1"] / v["k0"],
+        k2=v["k2"] / v["k0"],
+        g1=v["g1"] / v["k0"],
+        g2=v["g2"] / v["k0"],
+    )
+    return DimensionalScales(params, omega0, l1v, v["k0"])
