@@ -1,0 +1,233 @@
+"""Eigen-analysis: sweeps, branch tracking, mode character, critical speeds, maps."""
+
+from __future__ import annotations
+
+import math
+
+import control
+import numpy as np
+import pytest
+import scipy.linalg
+import scipy.optimize
+
+from flutter_env.analysis import (
+    critical_speeds,
+    divergence_speed,
+    eigen_sweep,
+    flutter_speed,
+    stability_map,
+    track_branches,
+)
+from flutter_env.errors import InvalidParameterError
+from flutter_env.model import input_matrix, state_matrix, stiffness_matrix
+from flutter_env.params import PRESETS
+
+FIG2, FIG3 = PRESETS["fig2"], PRESETS["fig3"]
+
+
+def _sequential_reference(ev: np.ndarray) -> np.ndarray:
+    """Independent tracker: optimal assignment step by step against a linear prediction."""
+    out = np.empty_like(ev)
+    out[0] = ev[0][np.lexsort((ev[0].real, -ev[0].imag))]
+    for t in range(1, len(ev)):
+        pred = out[t - 1] if t == 1 else 2 * out[t - 1] - out[t - 2]
+        cost = np.abs(pred[:, None] - ev[t][None, :])
+        _, cols = scipy.optimize.linear_sum_assignment(cost)
+        out[t] = ev[t][cols]
+    return out
+
+
+@pytest.mark.parametrize("params", [FIG2, FIG3], ids=["fig2", "fig3"])
+def test_tracking_agrees_with_sequential_assignment_and_is_continuous(params) -> None:
+    u = np.linspace(0, 2.5, 2001)
+    sweep = eigen_sweep(params, u)
+    ref = _sequential_reference(np.linalg.eigvals(state_matrix(params, u)))
+    np.testing.assert_allclose(sweep.eigenvalues, ref, atol=1e-12)
+    # continuity: the largest step of any branch (near an exceptional point, where
+    # eigenvalues move like a square root) is resolved by a 1000x finer grid into
+    # small steps that end where the coarse branch ends.
+    steps = np.abs(np.diff(sweep.eigenvalues, axis=0))
+    t, b = np.unravel_index(steps.argmax(), steps.shape)
+    fine = eigen_sweep(params, np.linspace(u[t], u[t + 1], 1001))
+    bf = np.argmin(np.abs(fine.eigenvalues[0] - sweep.eigenvalues[t, b]))
+    assert abs(fine.eigenvalues[-1, bf] - sweep.eigenvalues[t + 1, b]) < 1e-12
+    assert np.abs(np.diff(fine.eigenvalues[:, bf])).max() < 0.1 * steps[t, b]
+
+
+def test_tracking_passes_through_a_crossing() -> None:
+    """Two straight lines that cross, shuffled per row: the tracker keeps the lines."""
+    rng = np.random.default_rng(0)
+    s = np.linspace(-1, 1, 401)
+    lines = np.stack([s + 1j * s, -s + 1j * s + 0.0, 3 + 0j * s, -3 + 0.1j * s], axis=1)
+    shuffled = np.array([row[rng.permutation(4)] for row in lines])
+    perm = track_branches(shuffled)
+    tracked = np.take_along_axis(shuffled, perm, axis=1)
+    for col in range(4):
+        assert any(np.allclose(tracked[:, col], lines[:, k]) for k in range(4))
+
+
+def test_frequency_and_damping_follow_control_damp() -> None:
+    sweep = eigen_sweep(FIG3, [0.0, 0.3, 1.0])
+    for i, u in enumerate(sweep.flow_speed):
+        sys = control.ss(state_matrix(FIG3, u), np.zeros((8, 1)), np.eye(8), 0)
+        wn, zeta, poles = control.damp(sys, doprint=False)
+        order = np.argsort(poles.real + 1e-3 * poles.imag)
+        mine = np.argsort(sweep.eigenvalues[i].real + 1e-3 * sweep.eigenvalues[i].imag)
+        np.testing.assert_allclose(sweep.natural_frequency[i][mine], wn[order], rtol=1e-10)
+        np.testing.assert_allclose(sweep.damping_ratio[i][mine], zeta[order], rtol=1e-9, atol=1e-12)
+
+
+def test_mode_character_equals_full_eigendecomposition() -> None:
+    params = FIG2.replace(l=1.4, a=0.35, b=0.15, gamma2=1.0)
+    u = np.linspace(0, 2, 301)
+    sweep = eigen_sweep(params, u)
+    shares = sweep.dof_energy
+    assert shares.shape == (301, 8, 4)
+    np.testing.assert_allclose(shares.sum(axis=-1), 1.0, atol=1e-12)
+    # reference: np.linalg.eig, energy M_jj |v'_j|^2 + S_jj |v_j|^2, matched by eigenvalue
+    from flutter_env.model import mass_matrix, structural_stiffness
+
+    md, sd = np.diag(mass_matrix(params)), np.diag(structural_stiffness(params))
+    for i in (0, 50, 150, 300):
+        w, V = np.linalg.eig(state_matrix(params, u[i]))
+        E = (md[:, None] * np.abs(V[4:]) ** 2 + sd[:, None] * np.abs(V[:4]) ** 2).T
+        E /= E.sum(axis=1, keepdims=True)
+        for b in range(8):
+            j = np.argmin(np.abs(w - sweep.eigenvalues[i, b]))
+            np.testing.assert_allclose(shares[i, b], E[j], atol=1e-7)
+
+
+def test_decoupled_structure_has_pure_modes() -> None:
+    """Without flow and with a = b, bending and torsion decouple: shares are 0 or 1."""
+    sweep = eigen_sweep(FIG2, [0.0])
+    np.testing.assert_allclose(np.sort(sweep.bending_share[0]), [0] * 4 + [1] * 4, atol=1e-12)
+    np.testing.assert_allclose(sweep.bending_share + sweep.torsion_share, 1.0)
+
+
+def test_divergence_speed_is_eq19_and_K_is_singular_there() -> None:
+    for p in (FIG2, FIG3, FIG2.replace(l=0.6, gamma2=0.3)):
+        s = p.a + p.b
+        expected = min(math.sqrt(p.g1 / (p.chi * p.xi * s)), math.sqrt(p.g2 / (p.chi * p.xi * p.l * s)))
+        assert divergence_speed(p) == pytest.approx(expected, rel=1e-15)
+        K = stiffness_matrix(p, expected)
+        assert np.linalg.svd(K, compute_uv=False).min() < 1e-12
+        cs = critical_speeds(p, u_max=5)
+        assert cs.divergence_speed_numeric == pytest.approx(expected, abs=1e-10)
+
+
+def test_no_divergence_behind_the_axis() -> None:
+    assert divergence_speed(FIG2.replace(xi=-0.1)) is None
+    assert divergence_speed(FIG2.replace(chi=0.0)) is None
+
+
+@pytest.mark.parametrize("params", [FIG2, FIG3], ids=["fig2", "fig3"])
+def test_flutter_speed_is_a_root_to_1e10(params) -> None:
+    cs = critical_speeds(params, u_max=2.5)
+    uf = cs.flutter_speed
+    assert uf is not None and cs.instability == "flutter"
+
+    def growth(u: float) -> float:
+        ev = np.linalg.eigvals(state_matrix(params, u))
+        return ev[np.abs(ev.imag) > 1e-6].real.max()
+
+    assert growth(uf - 1e-10) < 0 < growth(uf + 1e-10)
+    ref = scipy.optimize.brentq(growth, 0.05, 0.5, xtol=1e-14)
+    assert uf == pytest.approx(ref, abs=1e-10)
+    assert flutter_speed(params) == pytest.approx(uf, abs=1e-11)
+    assert cs.flutter_frequency == pytest.approx(abs(cs.critical_eigenvalue.imag), rel=1e-6)
+    assert cs.dominant_dofs[0] in ("phi1", "phi2")
+
+
+def test_no_instability_says_so() -> None:
+    still = FIG2.replace(chi=0.0)
+    cs = critical_speeds(still, u_max=5)
+    assert cs.flutter_speed is None and cs.divergence_speed is None
+    assert cs.critical_speed is None and cs.instability is None and cs.dominant_dofs == ()
+    assert "no instability up to u_max = 5" in cs.summary()
+    assert flutter_speed(still) is None
+    # divergence above u_max is not reported either
+    assert critical_speeds(FIG2, u_max=2.0).divergence_speed is None
+
+
+def test_divergence_first_when_flutter_is_damped_out() -> None:
+    stiff = FIG3.replace(c1=2.0, c2=2.0)
+    cs = critical_speeds(stiff, u_max=5)
+    assert cs.instability == "divergence"
+    assert cs.critical_speed == pytest.approx(divergence_speed(stiff))
+    assert cs.critical_eigenvalue.imag == 0 and abs(cs.critical_eigenvalue) < 1e-9
+    # theta2 diverges first (g2 / l < g1); its static shape also bends the plates through the
+    # aerodynamic stiffness, but leaves theta1 at rest.
+    assert "theta2" in cs.dominant_dofs and cs.dof_energy_share["theta1"] < 1e-12
+    assert cs.flutter_speed is None or cs.flutter_speed > cs.critical_speed
+
+
+def _lqr_gain(params, u: float) -> np.ndarray:
+    A = state_matrix(params, u)
+    B = input_matrix(params)
+    P = scipy.linalg.solve_continuous_are(A, B, np.eye(8), 0.1 * np.eye(4))
+    return np.linalg.solve(0.1 * np.eye(4), B.T @ P)
+
+
+def test_closed_loop_with_zero_gain_is_the_open_loop() -> None:
+    u = np.linspace(0, 2, 101)
+    open_ = eigen_sweep(FIG2, u)
+    zero = eigen_sweep(FIG2, u, gain=np.zeros((4, 8)))
+    np.testing.assert_allclose(zero.eigenvalues, open_.eigenvalues, atol=1e-12)
+    sampled = eigen_sweep(FIG2, u, gain=np.zeros((4, 8)), dt=0.1)
+    np.testing.assert_allclose(sampled.eigenvalues, open_.eigenvalues, atol=1e-9)
+    cs = critical_speeds(FIG2, gain=np.zeros((4, 8)), dt=0.1, u_max=2.5)
+    assert cs.flutter_speed == pytest.approx(critical_speeds(FIG2).flutter_speed, abs=1e-9)
+
+
+def test_closed_loop_feedback_raises_the_flutter_speed() -> None:
+    uf = critical_speeds(FIG2).flutter_speed
+    K = _lqr_gain(FIG2, 2 * uf)
+    sweep = eigen_sweep(FIG2, [2 * uf], gain=K)
+    assert sweep.max_growth_rate[0] < 0
+    cs = critical_speeds(FIG2, gain=K, u_max=5)
+    assert cs.closed_loop and (cs.critical_speed is None or cs.critical_speed > 2 * uf)
+    # scheduled gain: a callable of u
+    sched = critical_speeds(FIG2, gain=lambda u: _lqr_gain(FIG2, u), u_max=2.0, n_grid=41)
+    assert sched.critical_speed is None or sched.critical_speed > 2 * uf
+    # sampled-data loop: a gain designed on the zero-order-hold model (discrete Riccati)
+    from flutter_env.model import state_space
+
+    d = state_space(FIG2, 2 * uf).discretize(0.1)
+    P = scipy.linalg.solve_discrete_are(d.Ad, d.Bd, 0.1 * np.eye(8), 0.01 * np.eye(4))
+    Kd = np.linalg.solve(0.01 * np.eye(4) + d.Bd.T @ P @ d.Bd, d.Bd.T @ P @ d.Ad)
+    sampled = eigen_sweep(FIG2, [2 * uf], gain=Kd, dt=0.1)
+    z = np.linalg.eigvals(d.Ad - d.Bd @ Kd)
+    np.testing.assert_allclose(np.sort_complex(sampled.discrete_eigenvalues[0]), np.sort_complex(z))
+    np.testing.assert_allclose(np.sort_complex(sampled.eigenvalues[0]), np.sort_complex(np.log(z) / 0.1))
+    assert sampled.max_growth_rate[0] < 0
+    # the continuous high-gain design, sampled at dt = 0.1, is not stabilizing: the two differ
+    assert eigen_sweep(FIG2, [2 * uf], gain=K, dt=0.1).max_growth_rate[0] > 0
+
+
+def test_gain_validation() -> None:
+    with pytest.raises(InvalidParameterError, match=r"gain K must be \(4, 8\), got \(4, 7\)"):
+        eigen_sweep(FIG2, [0.1], gain=np.zeros((4, 7)))
+    with pytest.raises(InvalidParameterError, match=r"gain K must be \(2, 8\).* at u = 0.1"):
+        eigen_sweep(FIG2, [0.1], gain=lambda u: np.zeros((4, 8)), actuated=("phi1", "theta1"))
+    with pytest.raises(InvalidParameterError, match="flow_speeds must be a non-empty 1-D"):
+        eigen_sweep(FIG2, [[0.1]])
+    with pytest.raises(InvalidParameterError, match="u_max must be finite and > 0"):
+        critical_speeds(FIG2, u_max=-1)
+    with pytest.raises(InvalidParameterError, match="n_grid must be an integer >= 2"):
+        critical_speeds(FIG2, n_grid=1)
+
+
+def test_stability_map_equals_pointwise_analysis() -> None:
+    k1 = np.array([0.05, 0.2, 0.8])
+    g1 = np.array([0.3, 1.5])
+    smap = stability_map(FIG2, ("k1", k1), ("g1", g1), u_max=3.0)
+    assert smap.critical_speed.shape == (2, 3)
+    for i, gv in enumerate(g1):
+        for j, kv in enumerate(k1):
+            cs = critical_speeds(FIG2.replace(k1=kv, g1=gv), u_max=3.0, n_grid=101)
+            assert smap.critical_speed[i, j] == pytest.approx(cs.critical_speed, abs=1e-10)
+            assert smap.instability[i, j] == cs.instability
+    with pytest.raises(TypeError, match="unknown parameter 'kk'"):
+        stability_map(FIG2, ("kk", k1), ("g1", g1))
+    with pytest.raises(InvalidParameterError, match="g1 must be > 0"):
+        stability_map(FIG2, ("k1", k1), ("g1", [0.0, 1.0]))
