@@ -1,0 +1,329 @@
+"""Reproduction of the paper's Figs. 2 and 3 and a report that sets our numbers beside its text.
+
+``flutter-env reproduce --out DIR`` calls :func:`reproduce`. Figures are drawn
+with matplotlib's object API on the Agg canvas (no global backend state).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flutter_env.analysis import CriticalSpeeds, EigenSweep, critical_speeds, eigen_sweep
+from flutter_env.model import damping_matrix, mass_matrix, stiffness_matrix
+from flutter_env.paper import SECTION5_STATEMENTS, printed_eq16
+from flutter_env.params import PRESETS, WingParams
+
+__all__ = ["FigureResult", "bending_only_flutter_speed", "plot_eigenvalues", "reproduce"]
+
+#: Axis ranges of the paper's figures: (alpha limits, omega limits).
+PAPER_AXES = {"fig2": ((-2.0, 1.5), (-5.0, 5.0)), "fig3": ((-5.0, 3.0), (-2.0, 2.0))}
+U_RANGE = (0.0, 2.5)
+
+
+@dataclass(frozen=True)
+class FigureResult:
+    """What :func:`reproduce` computed for one figure."""
+
+    name: str
+    params: WingParams
+    sweep: EigenSweep
+    speeds: CriticalSpeeds
+    bending_only_flutter_speed: float | None
+    zero_crossings: list[dict[str, Any]]
+    growth_at_paper_speed: float
+    printed_eq16_max_difference: float
+    png: Path
+
+
+def bending_only_flutter_speed(params: WingParams, u_max: float = 2.5) -> float | None:
+    """Flutter speed of the bending subsystem alone (torsion held at zero).
+
+    Isolates the mechanism: ``M_pp q'' + C_pp(u) q' + K_pp q = 0`` with the
+    bending blocks of eq. (16). Its damping block ``diag(c) - chi u s [[g1^2 + l,
+    l g2], [l g2, l g2^2]]`` is negative aerodynamic damping growing with ``u``.
+    """
+    import scipy.optimize
+
+    M = mass_matrix(params)[:2, :2]
+
+    def growth(u: float) -> float:
+        C = damping_matrix(params, u)[:2, :2]
+        K = stiffness_matrix(params, u)[:2, :2]
+        A = np.block([[np.zeros((2, 2)), np.eye(2)],
+                      [-np.linalg.solve(M, K), -np.linalg.solve(M, C)]])  # fmt: skip
+        return float(np.linalg.eigvals(A).real.max())
+
+    grid = np.linspace(0, u_max, 251)
+    values = np.array([growth(u) for u in grid])
+    idx = np.flatnonzero(values > 0)
+    if idx.size == 0:
+        return None
+    i = int(idx[0])
+    if i == 0:
+        return 0.0
+    return float(scipy.optimize.brentq(growth, grid[i - 1], grid[i], xtol=1e-12))
+
+
+def _zero_crossings(sweep: EigenSweep) -> list[dict[str, Any]]:
+    """Where each tracked branch (upper half plane and real axis) changes the sign of its real part."""
+    out = []
+    re = sweep.eigenvalues.real
+    for b in range(re.shape[1]):
+        sign = np.sign(re[:, b])
+        for t in np.flatnonzero(sign[:-1] * sign[1:] < 0):
+            lam = sweep.eigenvalues[t + 1, b]
+            if lam.imag < 0:
+                continue  # the conjugate of a crossing listed with its upper-half partner
+            out.append({
+                "u": float(sweep.flow_speed[t + 1]),
+                "direction": "to unstable" if re[t + 1, b] > 0 else "to stable",
+                "frequency": float(abs(lam.imag)),
+                "bending_share": float(sweep.bending_share[t + 1, b]),
+            })  # fmt: skip
+    return sorted(out, key=lambda r: r["u"])
+
+
+def plot_eigenvalues(
+    sweep: EigenSweep,
+    speeds: CriticalSpeeds,
+    path: Path,
+    title: str,
+    axes_limits: tuple[tuple[float, float], tuple[float, float]] | None = None,
+) -> None:
+    """Real and imaginary parts versus ``u``, coloured by mode character, critical speeds marked.
+
+    Panels (a) and (b) use the paper's axes; panel (c) zooms on the growth rate near zero.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.collections import LineCollection
+    from matplotlib.colors import Normalize
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(13.5, 4.6), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax_a, ax_b, ax_c = fig.subplots(1, 3)
+    cmap, norm = "coolwarm_r", Normalize(0.0, 1.0)
+    u = sweep.flow_speed
+    share = sweep.bending_share
+    for ax, values in ((ax_a, sweep.growth_rate), (ax_b, sweep.frequency), (ax_c, sweep.growth_rate)):
+        for b in range(values.shape[1]):
+            pts = np.column_stack([u, values[:, b]])
+            segs = np.stack([pts[:-1], pts[1:]], axis=1)
+            lc = LineCollection(segs, cmap=cmap, norm=norm, linewidths=1.8, capstyle="round")
+            lc.set_array(0.5 * (share[:-1, b] + share[1:, b]))
+            ax.add_collection(lc)
+        ax.set_xlim(*U_RANGE)
+        ax.set_xlabel("flow speed u")
+        ax.grid(alpha=0.3)
+    ax_a.set_ylabel(r"growth rate $\alpha$ = Re $\lambda$")
+    ax_b.set_ylabel(r"frequency $\omega$ = Im $\lambda$")
+    if axes_limits is not None:
+        ax_a.set_ylim(*axes_limits[0])
+        ax_b.set_ylim(*axes_limits[1])
+    else:
+        for ax, values in ((ax_a, sweep.growth_rate), (ax_b, sweep.frequency)):
+            ax.set_ylim(values.min() * 1.05 - 0.05, values.max() * 1.05 + 0.05)
+    ax_c.set_ylim(-0.06, 0.16)
+    ax_c.axhline(0.0, color="k", lw=0.8)
+    ax_a.axhline(0.0, color="k", lw=0.8)
+    marks = [(speeds.flutter_speed, "flutter", "tab:red"),
+             (speeds.divergence_speed, "divergence", "tab:purple")]  # fmt: skip
+    for ax in (ax_a, ax_b, ax_c):
+        for value, label, color in marks:
+            if value is not None and value <= U_RANGE[1]:
+                ax.axvline(value, color=color, ls="--", lw=1.2, label=f"{label} u = {value:.4f}")
+    ax_a.set_title("(a) real parts, paper's axes")
+    ax_b.set_title("(b) imaginary parts, paper's axes")
+    ax_c.set_title(r"(c) zoom on $\alpha$ near 0")
+    ax_c.legend(loc="upper left", fontsize=9)
+    cbar = fig.colorbar(ax_c.collections[0], ax=[ax_a, ax_b, ax_c], shrink=0.9, pad=0.01)
+    cbar.set_label("bending share of mode energy (1 = bending, 0 = torsion)")
+    fig.suptitle(title)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
+def _figure(name: str, out: Path, n_speeds: int) -> FigureResult:
+    params = PRESETS[name]
+    u = np.linspace(*U_RANGE, n_speeds)
+    sweep = eigen_sweep(params, u)
+    speeds = critical_speeds(params, u_max=U_RANGE[1] * 2)
+    png = out / f"{name}.png"
+    p = params
+    title = (f"Langthjem & Sugiyama (2011) Fig. {name[-1]}: g1 = {p.g1:g}, g2 = {p.g2:g}, "
+             f"k1 = {p.k1:g}, k2 = {p.k2:g}")  # fmt: skip
+    plot_eigenvalues(sweep, speeds, png, title, PAPER_AXES[name])
+    u_paper = SECTION5_STATEMENTS[name]["flutter_speed"]
+    growth = float(eigen_sweep(params, [u_paper]).max_growth_rate[0])
+    diffs = []
+    for us in (0.0, 0.7, 1.9):
+        printed = printed_eq16(params, us)
+        coded = (mass_matrix(params), damping_matrix(params, us), stiffness_matrix(params, us))
+        diffs += [float(np.abs(printed[k] - c).max()) for k, c in zip("MCK", coded, strict=True)]
+    return FigureResult(name, params, sweep, speeds, bending_only_flutter_speed(params),
+                        _zero_crossings(sweep), growth, max(diffs), png)  # fmt: skip
+
+
+def _torsion_frequencies(r: FigureResult) -> str:
+    """The torsion-dominated modes at u = 0: damped frequencies, and how many are overdamped."""
+    s0, share0 = r.sweep.eigenvalues[0], r.sweep.torsion_share[0]
+    torsion = share0 > 0.5
+    freqs = sorted(float(v) for v in s0[torsion & (s0.imag > 1e-9)].imag)
+    n_real = int(np.sum(torsion & (np.abs(s0.imag) <= 1e-9)))
+    parts = [f"ω = {f:.3f}" for f in freqs]
+    if n_real:
+        parts.append(f"{n_real} real (overdamped) eigenvalues")
+    return " and ".join(parts)
+
+
+def _pair_turns_real(r: FigureResult) -> float | None:
+    """First speed after flutter onset at which the critical branch becomes real."""
+    cs, sw = r.speeds, r.sweep
+    if cs.flutter_speed is None or cs.critical_eigenvalue is None:
+        return None
+    i0 = int(np.searchsorted(sw.flow_speed, cs.flutter_speed))
+    if i0 >= len(sw.flow_speed):
+        return None
+    b = int(np.argmin(np.abs(sw.eigenvalues[i0] - cs.critical_eigenvalue)))
+    real = np.flatnonzero(np.abs(sw.eigenvalues[i0:, b].imag) < 1e-9)
+    return None if real.size == 0 else float(sw.flow_speed[i0 + real[0]])
+
+
+def _divergence_bending_share(r: FigureResult) -> float:
+    """Bending share of the spring energy of the null vector of K(u_div)."""
+    from flutter_env.model import structural_stiffness
+
+    u = r.speeds.divergence_speed
+    if u is None:
+        return float("nan")
+    _, _, vh = np.linalg.svd(stiffness_matrix(r.params, u))
+    v = vh[-1]
+    e = np.diag(structural_stiffness(r.params)) * v**2
+    return float(e[:2].sum() / e.sum())
+
+
+def _fmt(v: float | None, digits: int = 4) -> str:
+    return "none" if v is None else f"{v:.{digits}f}"
+
+
+def _report(results: list[FigureResult]) -> str:
+    r2, r3 = results
+    lines = [
+        "# Reproduction of Langthjem & Sugiyama (2011), Figs. 2 and 3",
+        "",
+        "Generated by `flutter-env reproduce`. All numbers below are computed by this run from the",
+        "model in `flutter_env/model.py` (eq. 16 re-derived by Lagrange's equations, see",
+        "`docs/paper_errata.md`); the paper's statements are quoted from its Section 5.",
+        "",
+        "| quantity | Fig. 2 (paper) | Fig. 2 (ours) | Fig. 3 (paper) | Fig. 3 (ours) |",
+        "|---|---|---|---|---|",
+        f"| flutter speed u_f | ≈ {SECTION5_STATEMENTS['fig2']['flutter_speed']} | "
+        f"{_fmt(r2.speeds.flutter_speed, 6)} | ≈ {SECTION5_STATEMENTS['fig3']['flutter_speed']} | "
+        f"{_fmt(r3.speeds.flutter_speed, 6)} |",
+        f"| flutter frequency at onset | – | {_fmt(r2.speeds.flutter_frequency)} | – | "
+        f"{_fmt(r3.speeds.flutter_frequency)} |",
+        f"| flutter mode | bending | {_character(r2.speeds)} | torsion | {_character(r3.speeds)} |",
+        f"| divergence speed, eq. (19) | (not stated) | {_fmt(r2.speeds.divergence_speed)} | "
+        f"(not stated) | {_fmt(r3.speeds.divergence_speed)} |",
+        f"| divergence speed, numerical (sign of det A) | – | "
+        f"{_fmt(r2.speeds.divergence_speed_numeric, 10)} | – | "
+        f"{_fmt(r3.speeds.divergence_speed_numeric, 10)} |",
+        f"| first instability | flutter | {r2.speeds.instability} | flutter | {r3.speeds.instability} |",
+        f"| bending subsystem alone: flutter speed | – | {_fmt(r2.bending_only_flutter_speed, 6)} | – | "
+        f"{_fmt(r3.bending_only_flutter_speed, 6)} |",
+        f"| growth rate α at the paper's u_f | – | {r2.growth_at_paper_speed:.4f} (u = 0.55) | – | "
+        f"{r3.growth_at_paper_speed:.4f} (u = 0.15) |",
+        f"| max abs difference of printed eq. (16) and ours | – | {r2.printed_eq16_max_difference:.1e} | – | "
+        f"{r3.printed_eq16_max_difference:.1e} |",
+        "",
+        "![Fig. 2](fig2.png)",
+        "",
+        "![Fig. 3](fig3.png)",
+        "",
+        "Colour: the share of each mode's energy in the bending coordinates (blue = bending,",
+        "red = torsion). Dashed lines: flutter (red) and divergence (purple) speeds.",
+        "",
+        "## Where the branches cross α = 0 (0 <= u <= 2.5, grid resolution)",
+        "",
+    ]
+    for r in results:
+        lines.append(f"**{r.name}**: " + "; ".join(
+            f"u ≈ {c['u']:.3f} {c['direction']} (ω = {c['frequency']:.3f}, bending {c['bending_share']:.0%})"
+            for c in r.zero_crossings) + ".")  # fmt: skip
+        lines.append("")
+    alpha_span = PAPER_AXES["fig2"][0][1] - PAPER_AXES["fig2"][0][0]
+    merge = _pair_turns_real(r2)
+    lines += [
+        "## The differences, explained",
+        "",
+        f"1. **Fig. 2 flutter speed: ours {_fmt(r2.speeds.flutter_speed)}, the paper ≈ 0.55.** In our",
+        "   model the first instability of both presets is the lower bending mode losing its damping:",
+        "   the bending block of C(u) is `diag(c1, c2) - chi u (a+b) [[gamma1^2 + l, l gamma2],",
+        "   [l gamma2, l gamma2^2]]`, i.e. the lift law (2)-(3) gives *negative* aerodynamic damping in",
+        "   bending that grows linearly with u. The bending subsystem alone (torsion held at zero)",
+        f"   flutters at u = {_fmt(r2.bending_only_flutter_speed)}, next to the full model's",
+        f"   {_fmt(r2.speeds.flutter_speed)}: torsion plays almost no part. The bending stiffnesses of",
+        f"   Figs. 2 and 3 are proportional ({r2.params.k1:g}, {r2.params.k2:g} and {r3.params.k1:g},",
+        f"   {r3.params.k2:g}) and the mass matrix is the same, so the bending mode shapes and their",
+        "   aerodynamic damping are the same, and both presets go unstable at nearly the same speed",
+        f"   (ours: {_fmt(r2.speeds.flutter_speed)} and {_fmt(r3.speeds.flutter_speed)}).",
+        f"   The misprint of eq. (16) cannot be the cause: with l = {r2.params.l:g} it has no effect, and",
+        "   the printed matrices equal ours at both presets (difference in the table). Nor did any other",
+        "   reading of eqs. (11)-(16) we tried give 0.55 (see `docs/paper_errata.md`). The growth rate is",
+        f"   small near onset: at u = 0.55 it is α = {r2.growth_at_paper_speed:.3f},",
+        f"   {r2.growth_at_paper_speed / alpha_span:.1%} of the height of the paper's α axis in Fig. 2(a);",
+        f"   panel (c) shows the crossing at {_fmt(r2.speeds.flutter_speed, 3)}. We believe the paper's",
+        "   0.55 is where the curve visibly leaves zero at the printed scale; we cannot confirm this.",
+        f"2. **Fig. 3 flutter speed: ours {_fmt(r3.speeds.flutter_speed)}, the paper ≈ 0.15: agreement.**",
+        f"3. **Fig. 3 flutter mode: the paper says torsion-dominated; ours is {_character(r3.speeds)}.**",
+        f"   The critical eigenvalue has ω = {_fmt(r3.speeds.flutter_frequency)}, the lower bending mode",
+        f"   (k1 = {r3.params.k1:g}, k2 = {r3.params.k2:g}); the torsion-dominated modes of Fig. 3 at",
+        f"   u = 0 are {_torsion_frequencies(r3)}. By the same mechanism as in Fig. 2 the bending",
+        "   mode is the first to go. Torsion drives the divergence, eq. (19), at",
+        f"   u = {_fmt(r3.speeds.divergence_speed)}: the torsional stiffness g2 - chi u^2 xi l (a+b)",
+        "   vanishes there; the static shape that diverges twists the outer plate and, through the",
+        "   aerodynamic stiffness, bends both plates, so that most of its spring energy",
+        f"   ({_divergence_bending_share(r3):.0%}) sits in the stiffer bending springs.",
+        f"4. **Fig. 2 flutter mode: bending, as the paper says ({_character(r2.speeds)}).**",
+        "5. **Divergence.** The paper gives eq. (19) but no numbers; our closed form and the numerical",
+        "   crossing (sign change of det A, found by bisection) are in the table. In Fig. 2 divergence",
+        f"   (u = {_fmt(r2.speeds.divergence_speed)}) lies beyond the plotted range; the unstable bending",
+        f"   pair turns into two real eigenvalues at u ≈ {_fmt(merge, 3)}, which is not divergence (no",
+        "   eigenvalue passes through zero there).",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _character(cs: CriticalSpeeds) -> str:
+    share = cs.bending_share
+    if share is None:
+        return "–"
+    kind = "bending" if share >= 0.5 else "torsion"
+    return f"{kind} ({share:.2%} bending energy; {', '.join(cs.dominant_dofs)})"
+
+
+def reproduce(out: str | Path, n_speeds: int = 2501) -> list[FigureResult]:
+    """Write ``fig2.png``, ``fig3.png``, ``report.md`` and ``results.json`` into ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    results = [_figure(name, out, n_speeds) for name in ("fig2", "fig3")]
+    (out / "report.md").write_text(_report(results), encoding="utf-8")
+    summary = {
+        r.name: {
+            "params": r.params.to_dict(),
+            "paper": {k: v for k, v in SECTION5_STATEMENTS[r.name].items() if k != "text"},
+            **r.speeds.to_dict(),
+            "bending_only_flutter_speed": r.bending_only_flutter_speed,
+            "zero_crossings": r.zero_crossings,
+            "figure": r.png.name,
+        }
+        for r in results
+    }
+    (out / "results.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    return results
