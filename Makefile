@@ -1,0 +1,40 @@
+# Set-up and the two commands of the README. Every target creates the virtual
+# environment first if needed: the CPU torch wheel before anything that depends
+# on torch, then the package with its extras.
+PYTHON ?= python3
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-stamp
+OUT    ?= results
+
+.PHONY: install test test-fast lint reproduce analyze benchmark clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet torch==2.13.0
+	$(BIN)/python -m pip install --quiet -e '.[train,dev]'
+	touch $(STAMP)
+
+## The tests (the README's test command; .ci/run runs it).
+test: $(STAMP)
+	$(BIN)/python -m pytest
+
+## The tests without the slow end-to-end smoke tests.
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -m "not slow"
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+
+## The paper's Figs. 2 and 3 with the comparison report.
+reproduce: $(STAMP)
+	$(BIN)/flutter-env reproduce --out $(OUT)/reproduce
+
+analyze: $(STAMP)
+	$(BIN)/flutter-env analyze --preset fig2
+	$(BIN)/flutter-env analyze --preset fig3
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache .mypy_cache
