@@ -1,0 +1,197 @@
+"""Vertical gusts for the environment: a discrete 1-cosine gust and Dryden-type turbulence.
+
+Gust velocities ``w`` are nondimensional like the flow speed (``W / (l1 omega0)``),
+positive upwards, and enter the lift law (2)-(3) as a change of the plates'
+vertical velocity (see :func:`flutter_env.model.gust_vector`). Over one
+environment step the gust is held constant at its value at the start of the
+step, so the zero-order-hold discretization stays exact.
+
+Every random draw comes from the generator handed in (the environment's
+``np_random``); the draws of one episode are made in a fixed order so that the
+single and the vectorized environment produce identical episodes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+
+from flutter_env.errors import InvalidParameterError
+
+__all__ = ["DrydenGust", "DrydenMatrices", "OneMinusCosineGust", "dryden_matrices", "parse_gust"]
+
+Range = float | tuple[float, float]
+
+
+def _range(
+    name: str, value: Any, low: float | None = None, *, low_open: bool = False
+) -> tuple[float, float]:
+    """A fixed value or a ``(low, high)`` pair, both ends finite and checked against ``low``."""
+    if isinstance(value, (tuple, list)) and len(value) == 2:
+        lo, hi = (_number(name, v) for v in value)
+    elif isinstance(value, (tuple, list)):
+        raise InvalidParameterError(f"{name} must be a number or a (low, high) pair, got {value!r}")
+    else:
+        lo = hi = _number(name, value)
+    for v in (lo, hi):
+        if low is not None and (v <= low if low_open else v < low):
+            op = ">" if low_open else ">="
+            raise InvalidParameterError(f"{name} must be {op} {low:g}, got {value!r}")
+    if hi < lo:
+        raise InvalidParameterError(f"{name} range must have low <= high, got {value!r}")
+    return lo, hi
+
+
+def _number(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InvalidParameterError(f"{name} must be a number or a (low, high) pair, got {value!r}")
+    if not math.isfinite(float(value)):
+        raise InvalidParameterError(f"{name} must be finite, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class OneMinusCosineGust:
+    """A discrete gust ``w(t) = A/2 (1 - cos(2 pi (t - t0) / L))`` for ``t0 <= t <= t0 + L``.
+
+    Each argument is a number or a ``(low, high)`` pair drawn uniformly once per
+    episode (in the order amplitude, start, length; fixed ones draw nothing).
+
+    Attributes
+    ----------
+    amplitude:
+        Peak gust velocity ``A`` (nondimensional like ``u``; negative is downwards).
+    start:
+        Onset time ``t0`` (nondimensional time), >= 0.
+    length:
+        Duration ``L``, > 0.
+    """
+
+    amplitude: Range = 0.02
+    start: Range = 10.0
+    length: Range = 5.0
+
+    def __post_init__(self) -> None:
+        self._bounds()  # validates
+
+    def _bounds(self) -> list[tuple[float, float]]:
+        return [_range("gust amplitude", self.amplitude), _range("gust start", self.start, 0.0),
+                _range("gust length", self.length, 0.0, low_open=True)]  # fmt: skip
+
+    def draw(self, rng: np.random.Generator) -> tuple[float, float, float]:
+        """This episode's ``(amplitude, start, length)``."""
+        out = []
+        for lo, hi in self._bounds():
+            out.append(lo if lo == hi else float(rng.uniform(lo, hi)))
+        return out[0], out[1], out[2]
+
+    @staticmethod
+    def value(params: np.ndarray, t: np.ndarray | float) -> np.ndarray:
+        """``w`` at times ``t`` for drawn parameters ``params[..., (A, t0, L)]``."""
+        A, t0, L = params[..., 0], params[..., 1], params[..., 2]
+        phase = (np.asarray(t) - t0) / L
+        inside = (phase >= 0.0) & (phase <= 1.0)
+        return np.where(inside, 0.5 * A * (1.0 - np.cos(2.0 * np.pi * phase)), 0.0)
+
+
+@dataclass(frozen=True)
+class DrydenGust:
+    """Dryden-type vertical turbulence, unit white noise through the Dryden filter.
+
+    ``H(s) = sigma sqrt(T) (1 + sqrt(3) T s) / (1 + T s)^2``.
+
+    ``T = scale / u`` is the time the flow takes to travel one turbulence scale
+    length (frozen turbulence convected at the flow speed), so that ``w`` is a
+    stationary process with standard deviation ``intensity`` and the Dryden
+    vertical spectrum. The filter is discretized exactly (state transition and
+    noise covariance by Van Loan's method); the episode starts from a draw of
+    its stationary distribution. At ``u = 0`` there is no gust.
+
+    Attributes
+    ----------
+    intensity:
+        Standard deviation ``sigma`` of ``w`` (nondimensional like ``u``), >= 0.
+    scale:
+        Turbulence scale length ``L_w`` (nondimensional by ``l1``), > 0.
+    """
+
+    intensity: float = 0.01
+    scale: float = 5.0
+
+    def __post_init__(self) -> None:
+        for name, value in (("gust intensity", self.intensity), ("gust scale", self.scale)):
+            if isinstance(value, (tuple, list)):
+                raise InvalidParameterError(f"Dryden {name} must be a number, got {value!r}")
+        _range("gust intensity", self.intensity, 0.0)
+        _range("gust scale", self.scale, 0.0, low_open=True)
+
+
+@dataclass(frozen=True)
+class DrydenMatrices:
+    """Exact discretization of the Dryden filter at one flow speed and step.
+
+    ``g[k+1] = Phi g[k] + L eta[k]``, ``eta ~ N(0, I)``; ``w[k] = c . g[k]``;
+    ``g[0] = L0 z``, ``z ~ N(0, I)``.
+    """
+
+    Phi: np.ndarray
+    L: np.ndarray
+    c: np.ndarray
+    L0: np.ndarray
+
+
+def dryden_matrices(gust: DrydenGust, u: float, dt: float) -> DrydenMatrices:
+    """The discretized Dryden filter of ``gust`` at flow speed ``u`` and step ``dt``."""
+    sigma, scale = float(gust.intensity), float(gust.scale)
+    if u <= 0.0 or sigma == 0.0:
+        zero = np.zeros((2, 2))
+        return DrydenMatrices(np.eye(2), zero, np.zeros(2), zero)
+    T = scale / u
+    p = 1.0 / T
+    # controllable canonical form of sigma T^-3/2 (sqrt(3) T s + 1) / (s + p)^2
+    A = np.array([[0.0, 1.0], [-p * p, -2.0 * p]])
+    B = np.array([[0.0], [1.0]])
+    c = sigma * T**-1.5 * np.array([1.0, math.sqrt(3.0) * T])
+    Phi = scipy.linalg.expm(A * dt)
+    # Van Loan: expm([[-A, B B'], [0, A']] dt) = [[., F12], [0, F22]], Qd = F22' F12
+    vl = np.zeros((4, 4))
+    vl[:2, :2], vl[:2, 2:], vl[2:, 2:] = -A, B @ B.T, A.T
+    E = scipy.linalg.expm(vl * dt)
+    Qd = E[2:, 2:].T @ E[:2, 2:]
+    P = scipy.linalg.solve_continuous_lyapunov(A, -B @ B.T)  # stationary covariance
+    return DrydenMatrices(Phi, _psd_factor(Qd), c, _psd_factor(P))
+
+
+def _psd_factor(S: np.ndarray) -> np.ndarray:
+    """``L`` with ``L L' = S`` for a symmetric positive semidefinite ``S``."""
+    S = 0.5 * (S + S.T)
+    w, V = np.linalg.eigh(S)
+    return V * np.sqrt(np.clip(w, 0.0, None))
+
+
+def parse_gust(gust: Any) -> OneMinusCosineGust | DrydenGust | None:
+    """``None``, a gust object, or a mapping ``{"type": "1-cosine" | "dryden", ...}`` (for configs)."""
+    if gust is None or isinstance(gust, (OneMinusCosineGust, DrydenGust)):
+        return gust
+    if isinstance(gust, Mapping):
+        spec = dict(gust)
+        kind = spec.pop("type", None)
+        classes = {"1-cosine": OneMinusCosineGust, "one_minus_cosine": OneMinusCosineGust,
+                   "dryden": DrydenGust}  # fmt: skip
+        if kind not in classes:
+            raise InvalidParameterError(
+                f"gust type must be one of {sorted(classes)}, got {kind!r}"
+            )
+        spec = {k: tuple(v) if isinstance(v, list) else v for k, v in spec.items()}
+        try:
+            return classes[kind](**spec)
+        except TypeError as exc:
+            raise TypeError(f"gust of type {kind!r}: {exc}") from None
+    raise InvalidParameterError(
+        f"gust must be None, OneMinusCosineGust, DrydenGust or a mapping with 'type', got {gust!r}"
+    )
