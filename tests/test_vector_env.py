@@ -1,0 +1,131 @@
+"""The native vector env equals N single envs (autoreset included) and follows VectorEnv conventions."""
+
+from __future__ import annotations
+
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from flutter_env.gusts import DrydenGust, OneMinusCosineGust
+from flutter_env.vector_env import TwoPlateWingVectorEnv
+
+CONFIGS = {
+    "default": {},
+    "sampled_fragile": {"flow_speed": (0.2, 1.5), "angle_limit": 0.3},
+    "noise_dryden": {"obs_noise": 0.01, "gust": DrydenGust(0.02), "init_scale": 0.2, "angle_limit": 0.5},
+    "cosine_short": {"gust": OneMinusCosineGust((-0.1, 0.1), (0.0, 5.0)), "episode_length": 20.0},
+    "subset_weights": {"actuated": ("phi1", "theta1"), "Q": np.diag(np.arange(1.0, 9.0)),
+                       "R": [[0.2, 0.05], [0.05, 0.1]], "init_scale": 0.3},
+}
+
+
+@pytest.mark.parametrize("name", sorted(CONFIGS))
+def test_vector_env_equals_single_envs(name: str) -> None:
+    kw = CONFIGS[name]
+    N, seed = 5, 11
+    steps = round(kw.get("episode_length", 100.0) / 0.1)
+    envs = gym.make_vec("TwoPlateWing-v0", num_envs=N, vectorization_mode="vector_entry_point",
+                        max_episode_steps=steps, **kw)  # fmt: skip
+    assert isinstance(envs, TwoPlateWingVectorEnv)
+    singles = [gym.make("TwoPlateWing-v0", max_episode_steps=steps, **kw) for _ in range(N)]
+    vobs, vinfo = envs.reset(seed=seed)
+    for i, env in enumerate(singles):
+        obs, info = env.reset(seed=seed + i)
+        np.testing.assert_array_equal(vobs[i], obs)
+        np.testing.assert_array_equal(vinfo["state"][i], info["state"])
+    rng = np.random.default_rng(0)
+    pending = [False] * N
+    counts = {"terminated": 0, "truncated": 0}
+    n_act = envs.single_action_space.shape[0]
+    for _ in range(600):
+        actions = rng.uniform(-1.5, 1.5, (N, n_act)).astype(np.float32)
+        vobs, vrew, vterm, vtrunc, vinfo = envs.step(actions)
+        for i, env in enumerate(singles):
+            if pending[i]:  # next-step autoreset
+                obs, info = env.reset()
+                reward, terminated, truncated = 0.0, False, False
+                assert not vinfo["_state_cost"][i]
+            else:
+                obs, reward, terminated, truncated, info = env.step(actions[i])
+                assert vinfo["_state_cost"][i]
+                assert abs(vinfo["state_cost"][i] - info["state_cost"]) <= 1e-12
+                assert abs(vinfo["control_cost"][i] - info["control_cost"]) <= 1e-12
+                np.testing.assert_allclose(vinfo["torque"][i], info["torque"], rtol=0, atol=1e-15)
+                counts["terminated"] += terminated
+                counts["truncated"] += truncated
+            pending[i] = terminated or truncated
+            np.testing.assert_allclose(vobs[i], obs, rtol=0, atol=0)
+            assert abs(vrew[i] - reward) <= 1e-12
+            assert (bool(vterm[i]), bool(vtrunc[i])) == (terminated, truncated)
+            np.testing.assert_allclose(vinfo["state"][i], env.unwrapped.state, rtol=0, atol=1e-12)
+    if name in ("sampled_fragile", "noise_dryden"):
+        assert counts["terminated"] > 0
+    if name == "cosine_short":
+        assert counts["truncated"] > 0
+
+
+def test_vector_env_spaces_and_types() -> None:
+    envs = gym.make_vec("TwoPlateWing-v0", num_envs=3, vectorization_mode="vector_entry_point",
+                        flow_speed=(0.2, 0.4))  # fmt: skip
+    assert envs.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
+    assert envs.action_space.shape == (3, 4) and envs.observation_space.shape == (3, 9)
+    obs, _ = envs.reset(seed=0)
+    assert obs.dtype == np.float32 and envs.observation_space.contains(obs)
+    obs2, rew, term, trunc, _ = envs.step(envs.action_space.sample())
+    assert rew.dtype == np.float64 and term.dtype == trunc.dtype == np.bool_
+    assert not np.shares_memory(obs, obs2)
+    assert envs.max_episode_steps == 1000
+
+
+def test_reset_mask_and_per_env_options() -> None:
+    envs = TwoPlateWingVectorEnv(3)
+    x0 = np.zeros((3, 8))
+    x0[:, 0] = [0.01, 0.02, 0.03]
+    obs, _ = envs.reset(seed=0, options={"state": x0, "flow_speed": [0.3, 0.5, 0.7]})
+    np.testing.assert_array_equal(obs[:, 0], np.float32(x0[:, 0]))
+    np.testing.assert_array_equal(envs.flow_speeds, [0.3, 0.5, 0.7])
+    for _ in range(5):
+        envs.step(np.zeros((3, 4)))
+    before = envs.states
+    obs, info = envs.reset(options={"reset_mask": np.array([False, True, False])})
+    np.testing.assert_array_equal(envs.states[[0, 2]], before[[0, 2]])
+    assert info["_state"].tolist() == [False, True, False]
+    assert envs.flow_speeds[1] == 0.3 and envs.flow_speeds[2] == 0.7
+
+
+def test_vector_env_errors() -> None:
+    with pytest.raises(ValueError, match="num_envs must be an integer >= 1"):
+        TwoPlateWingVectorEnv(0)
+    with pytest.raises(ValueError, match="max_episode_steps = 1000; give one of the two"):
+        TwoPlateWingVectorEnv(2, max_episode_steps=1000, dt=0.05, episode_length=100.0)
+    with pytest.raises(TypeError, match="bogus"):
+        gym.make_vec("TwoPlateWing-v0", num_envs=2, vectorization_mode="vector_entry_point", bogus=1)
+    envs = TwoPlateWingVectorEnv(2)
+    with pytest.raises(gym.error.ResetNeeded):
+        envs.step(np.zeros((2, 4)))
+    with pytest.raises(gym.error.ResetNeeded, match="first reset"):
+        envs.reset(options={"reset_mask": np.array([True, False])})
+    envs.reset(seed=1)
+    with pytest.raises(ValueError, match=r"shape \(2, 4\)"):
+        envs.step(np.zeros((2, 3)))
+    with pytest.raises(ValueError, match=r"not for sub-environment\(s\) \[1\]"):
+        envs.step(np.array([[0, 0, 0, 0], [0, np.nan, 0, 0]]))
+    with pytest.raises(ValueError, match="unknown reset option"):
+        envs.reset(options={"seed": 3})
+    with pytest.raises(ValueError, match=r"options\['state'\] must have shape"):
+        envs.reset(options={"state": np.zeros((3, 8))})
+
+
+def test_vector_env_pickles_and_renders() -> None:
+    envs = TwoPlateWingVectorEnv(2, render_mode="rgb_array", obs_noise=0.01)
+    envs.reset(seed=3)
+    for _ in range(10):
+        envs.step(np.full((2, 4), 0.3))
+    clone = pickle.loads(pickle.dumps(envs))
+    a = np.random.default_rng(0).uniform(-1, 1, (2, 4))
+    np.testing.assert_array_equal(envs.step(a)[0], clone.step(a)[0])
+    frames = envs.render()
+    assert len(frames) == 2 and frames[0].shape == (400, 640, 3) and frames[0].dtype == np.uint8
+    envs.close()
