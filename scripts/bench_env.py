@@ -1,0 +1,115 @@
+"""Environment speed (issue #3), both sides measured in this run, ratios printed.
+
+1. One ``TwoPlateWing-v0`` through ``gymnasium.make`` (with its default
+   wrappers) against ``CartPole-v1`` through ``gymnasium.make``: steps/s.
+   Target: ratio >= 1.0.
+2. ``gymnasium.make_vec(..., num_envs=4096, vectorization_mode="vector_entry_point")``
+   against Gymnasium's ``CartPole-v1`` vector env with 4096 envs: env-steps/s.
+   Target: ratio >= 1.0.
+
+Actions are pre-drawn so that only the environments are timed; episodes reset
+(or autoreset) as they end. Short timed rounds of the two sides alternate, and
+each side's best round is reported, so that load from elsewhere on the machine
+hits both alike. Run: ``python scripts/bench_env.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import flutter_env  # noqa: F401  (registers TwoPlateWing-v0)
+
+
+class SingleRunner:
+    """One environment through ``gymnasium.make``; ``run(k)`` times ``k`` steps (resets included)."""
+
+    def __init__(self, env_id: str, actions: list) -> None:
+        self.env = gym.make(env_id)
+        self.env.reset(seed=0)
+        self.actions = actions
+        self.i = 0
+
+    def run(self, steps: int) -> float:
+        env, actions, n = self.env, self.actions, len(self.actions)
+        i = self.i
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            _, _, terminated, truncated, _ = env.step(actions[i % n])
+            i += 1
+            if terminated or truncated:
+                env.reset()
+        rate = steps / (time.perf_counter() - t0)
+        self.i = i
+        return rate
+
+
+class VectorRunner:
+    """``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``; env-steps/s."""
+
+    def __init__(self, env_id: str, num_envs: int, actions: np.ndarray) -> None:
+        self.envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point")
+        self.envs.reset(seed=0)
+        self.actions = actions
+        self.num_envs = num_envs
+        self.i = 0
+
+    def run(self, steps: int) -> float:
+        envs, actions, n = self.envs, self.actions, len(self.actions)
+        i = self.i
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            envs.step(actions[i % n])
+            i += 1
+        rate = steps * self.num_envs / (time.perf_counter() - t0)
+        self.i = i
+        return rate
+
+
+def best_of(a: SingleRunner | VectorRunner, b: SingleRunner | VectorRunner, steps: int,
+            rounds: int) -> tuple[float, float]:  # fmt: skip
+    """Alternate short timed rounds of the two sides; the best rate of each."""
+    a.run(max(1, steps // 10))
+    b.run(max(1, steps // 10))  # warm-up
+    ra, rb = [], []
+    for _ in range(rounds):
+        ra.append(a.run(steps))
+        rb.append(b.run(steps))
+    return max(ra), max(rb)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=20_000, help="single-env steps per round")
+    parser.add_argument("--vec-steps", type=int, default=100, help="vector steps per round")
+    parser.add_argument("--num-envs", type=int, default=4096)
+    parser.add_argument("--rounds", type=int, default=10)
+    args = parser.parse_args()
+    rng = np.random.default_rng(0)
+
+    wing_actions = list(rng.uniform(-1, 1, (1000, 4)).astype(np.float32))
+    cart_actions = [int(v) for v in rng.integers(0, 2, 1000)]
+    wing, cart = best_of(SingleRunner("TwoPlateWing-v0", wing_actions),
+                         SingleRunner("CartPole-v1", cart_actions), args.steps, args.rounds)  # fmt: skip
+    print(f"single environment through gymnasium.make, random actions "
+          f"(best of {args.rounds} alternating rounds of {args.steps} steps)")  # fmt: skip
+    print(f"  TwoPlateWing-v0   {wing:12,.0f} steps/s")
+    print(f"  CartPole-v1       {cart:12,.0f} steps/s")
+    print(f"  ratio             {wing / cart:12.2f}   (target >= 1.0)")
+
+    N = args.num_envs
+    wing_va = rng.uniform(-1, 1, (16, N, 4)).astype(np.float32)
+    cart_va = rng.integers(0, 2, (16, N))
+    wing, cart = best_of(VectorRunner("TwoPlateWing-v0", N, wing_va),
+                         VectorRunner("CartPole-v1", N, cart_va), args.vec_steps, args.rounds)  # fmt: skip
+    print(f"vector environment, make_vec(num_envs={N}, vectorization_mode='vector_entry_point'), "
+          f"random actions (best of {args.rounds} alternating rounds of {args.vec_steps} steps)")  # fmt: skip
+    print(f"  TwoPlateWing-v0   {wing:12,.0f} env-steps/s")
+    print(f"  CartPole-v1       {cart:12,.0f} env-steps/s")
+    print(f"  ratio             {wing / cart:12.2f}   (target >= 1.0)")
+
+if __name__ == "__main__":
+    main()
