@@ -559,11 +559,14 @@ def _first_true(mask: NDArray[np.bool_]) -> NDArray[np.intp]:
     return np.where(mask.any(axis=-1), first, -1)
 
 
-def _grid(u_max: float, n_grid: int) -> FloatArray:
+def _grid(u_max: float, n_grid: int, u_min: float = 0.0) -> FloatArray:
     _check_positive("u_max", u_max)
     if not isinstance(n_grid, (int, np.integer)) or n_grid < 2:
         raise InvalidParameterError(f"n_grid must be an integer >= 2, got {n_grid!r}")
-    return np.linspace(0.0, u_max, int(n_grid))
+    u_min = float(check_flow_speed(u_min, "u_min"))
+    if not u_min < u_max:
+        raise InvalidParameterError(f"u_min must be < u_max = {u_max:g}, got {u_min:g}")
+    return np.linspace(u_min, u_max, int(n_grid))
 
 
 @dataclass(frozen=True)
@@ -678,12 +681,14 @@ def critical_speeds(
     actuated: str | Iterable[str] = DOF_NAMES,
     dt: float | None = None,
     n_grid: int = 201,
+    u_min: float = 0.0,
 ) -> CriticalSpeeds:
     """Flutter and divergence speeds of the open loop, or of a closed loop with ``gain``.
 
-    The grid ``linspace(0, u_max, n_grid)`` brackets the first crossing, which a
+    The grid ``linspace(u_min, u_max, n_grid)`` brackets the first crossing, which a
     bisection then refines to a bracket of 1e-12. An instability narrower than
-    the grid spacing can be missed; raise ``n_grid`` to look closer.
+    the grid spacing can be missed; raise ``n_grid`` to look closer. A loop that is
+    already unstable at ``u_min`` reports ``u_min``.
 
     Parameters
     ----------
@@ -695,9 +700,12 @@ def critical_speeds(
         As in :func:`eigen_sweep`: without ``gain`` the open loop.
     n_grid:
         Number of grid speeds used for bracketing.
+    u_min:
+        Smallest flow speed examined (e.g. the design speed of a controller, to find
+        where it loses stability above it).
     """
     fam = _Family(params, gain, actuated, dt)
-    u = _grid(u_max, n_grid)
+    u = _grid(u_max, n_grid, u_min)
     s, mats = fam.eigenvalues(u)
 
     def flutter_unstable(uu: FloatArray, _: Any) -> NDArray[np.bool_]:
@@ -709,7 +717,7 @@ def critical_speeds(
     u_f = None
     i = int(_first_true(_flutter_unstable(s)))
     if i == 0:
-        u_f = 0.0
+        u_f = float(u[0])
     elif i > 0:
         u_f = float(_bisect(flutter_unstable, u[i - 1 : i], u[i : i + 1])[0])
 
@@ -719,7 +727,7 @@ def critical_speeds(
     crossing = (sign < 0) & (n_pos > 0)
     j = int(_first_true(crossing))
     if j == 0:
-        u_d_num = 0.0
+        u_d_num = float(u[0])
     elif j > 0:
         u_d_num = float(_bisect(static_unstable, u[j - 1 : j], u[j : j + 1])[0])
 
@@ -727,7 +735,7 @@ def critical_speeds(
         u_d = u_d_num
     else:
         closed = divergence_speed(params)
-        u_d = closed if closed is not None and closed <= u_max else None
+        u_d = None if closed is None or closed > u_max else max(closed, float(u[0]))
 
     candidates = [(v, k) for v, k in ((u_f, "flutter"), (u_d, "divergence")) if v is not None]
     if not candidates:
