@@ -17,12 +17,11 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from agents.lqr import LQRController, ScheduledLQRController, _StateFeedback
 from flutter_env.analysis import CriticalSpeeds, critical_speeds, flutter_speed
 from flutter_env.errors import InvalidParameterError
 from flutter_env.model import N_STATE
 from flutter_env.vector_env import TwoPlateWingVectorEnv
-
-from agents.lqr import LQRController, ScheduledLQRController, _StateFeedback
 
 __all__ = [
     "ClosedLoopReport",

@@ -150,7 +150,7 @@ def test_continuous_lqr_for_analysis() -> None:
     env = gym.make("TwoPlateWing-v0", flow_speed=0.3)
     c = ContinuousLQRController.from_env(env)
     lm = env.unwrapped.linear_model()
-    K, _, E = control.lqr(lm.continuous.A, lm.continuous.B, lm.Q, lm.R)
+    K, _, _ = control.lqr(lm.continuous.A, lm.continuous.B, lm.Q, lm.R)
     np.testing.assert_allclose(c.K, K, rtol=1e-10, atol=1e-12)
     assert np.all(c.closed_loop_eigenvalues.real < 0)
 
