@@ -151,7 +151,7 @@ class EnvSettings:
     max_torque: FloatArray
     Q: FloatArray
     R: FloatArray
-    init_scale: float
+    init_scale_range: tuple[float, float]
     angle_limit: float
     obs_noise: FloatArray
     gust: OneMinusCosineGust | DrydenGust | None
@@ -168,6 +168,17 @@ class EnvSettings:
         """Whether the flow speed is drawn per episode."""
         lo, hi = self.flow_speed_range
         return hi > lo
+
+    @property
+    def init_scale(self) -> float:
+        """RMS standard deviation of the initial angles: ``sqrt(E[s^2])`` for a log-uniform ``s``.
+
+        ``E[x0' P x0] = init_scale^2 trace(P[:4, :4])`` holds for either kind.
+        """
+        lo, hi = self.init_scale_range
+        if hi == lo:
+            return lo
+        return math.sqrt((hi * hi - lo * lo) / (2.0 * math.log(hi / lo)))
 
     @property
     def max_episode_steps(self) -> int:
@@ -293,6 +304,20 @@ class EnvSettings:
         return _float("options['flow_speed']", u, low=0.0)
 
 
+def _init_scale(value: Any) -> tuple[float, float]:
+    """A fixed standard deviation (>= 0), or a ``(low, high)`` range (0 < low <= high) drawn log-uniformly."""
+    if isinstance(value, (tuple, list, np.ndarray)):
+        if len(value) != 2:
+            raise InvalidParameterError(f"init_scale must be a number or a (low, high) pair, got {value!r}")
+        lo = _float("init_scale low", value[0], low=0.0, low_open=True)
+        hi = _float("init_scale high", value[1], low=0.0, low_open=True)
+        if hi < lo:
+            raise InvalidParameterError(f"init_scale must have low <= high, got {value!r}")
+        return lo, hi
+    v = _float("init_scale", value, low=0.0)
+    return v, v
+
+
 def make_settings(
     *,
     params: str | WingParams = "fig2",
@@ -304,7 +329,7 @@ def make_settings(
     max_torque: float | Sequence[float] = 0.2,
     Q: ArrayLike | None = None,
     R: ArrayLike | None = None,
-    init_scale: float = 0.05,
+    init_scale: float | Sequence[float] = 0.05,
     angle_limit: float = 1.0,
     obs_noise: float | Sequence[float] = 0.0,
     gust: Any = None,
@@ -360,7 +385,7 @@ def make_settings(
         max_torque=mt,
         Q=Qm,
         R=Rm,
-        init_scale=_float("init_scale", init_scale, low=0.0),
+        init_scale_range=_init_scale(init_scale),
         angle_limit=_float("angle_limit", angle_limit, low=0.0, low_open=True),
         obs_noise=noise,
         gust=parse_gust(gust),

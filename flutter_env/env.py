@@ -48,10 +48,12 @@ def _gust_ranges(s: EnvSettings) -> list[tuple[float, float]]:
 def episode_draw_counts(s: EnvSettings) -> tuple[int, int]:
     """Uniforms and standard normals one episode start takes.
 
-    Uniforms: the flow speed (if sampled), each ranged 1-cosine gust parameter.
-    Normals: the four initial angles, the Dryden filter's initial state.
+    Uniforms: the flow speed (if sampled), the initial-state scale (if a range), each
+    ranged 1-cosine gust parameter. Normals: the four initial angles, the Dryden
+    filter's initial state.
     """
-    n_unif = int(s.sampled) + sum(lo != hi for lo, hi in _gust_ranges(s))
+    lo, hi = s.init_scale_range
+    n_unif = int(s.sampled) + int(hi > lo) + sum(glo != ghi for glo, ghi in _gust_ranges(s))
     n_norm = N_DOF + 2 * int(isinstance(s.gust, DrydenGust))
     return n_unif, n_norm
 
@@ -90,7 +92,13 @@ def episode_starts(s: EnvSettings, U: np.ndarray, Zn: np.ndarray) -> EpisodeStar
     else:
         u = np.full(k, lo)
     x0 = np.zeros((k, N_STATE))
-    np.multiply(Zn[:, :N_DOF], s.init_scale, out=x0[:, :N_DOF])
+    s_lo, s_hi = s.init_scale_range
+    if s_hi > s_lo:  # log-uniform scale per episode
+        scale = np.exp(math.log(s_lo) + (math.log(s_hi) - math.log(s_lo)) * U[:, col])[:, None]
+        col += 1
+    else:
+        scale = s_lo
+    np.multiply(Zn[:, :N_DOF], scale, out=x0[:, :N_DOF])
     gust_params = None
     if s.gust is not None and isinstance(s.gust, OneMinusCosineGust):
         gust_params = np.empty((k, 3))
@@ -178,7 +186,8 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Starting State
 
-    Angles ``~ N(0, init_scale^2)`` independently, rates zero; the flow speed is
+    Angles ``~ N(0, s^2)`` independently with ``s = init_scale`` (or drawn
+    log-uniformly from an ``init_scale`` range per episode), rates zero; the flow speed is
     ``flow_speed`` or drawn uniformly from ``(low, high)``; a 1-cosine gust's
     random parameters and a Dryden gust's stationary initial state are drawn too.
     ``reset(options={"state": x0, "flow_speed": u})`` sets either exactly for one
@@ -207,7 +216,7 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
     | ``max_torque``         | 0.2      | torque per unit action (scalar or one per actuator)      |
     | ``Q``                  | ``I_8``  | state weight: symmetric PSD (8, 8), or its diagonal      |
     | ``R``                  | 0.1 I    | torque weight: symmetric PD (n, n), or its diagonal      |
-    | ``init_scale``         | 0.05     | standard deviation of the initial angles (rad)           |
+    | ``init_scale``         | 0.05     | std of the initial angles (rad), or a log-uniform range  |
     | ``angle_limit``        | 1.0      | failure angle (rad)                                      |
     | ``obs_noise``          | 0.0      | sensor noise standard deviation (scalar or one per state)|
     | ``gust``               | None     | ``OneMinusCosineGust``, ``DrydenGust`` or a mapping with |
@@ -243,7 +252,7 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
         max_torque: float | Sequence[float] = 0.2,
         Q: ArrayLike | None = None,
         R: ArrayLike | None = None,
-        init_scale: float = 0.05,
+        init_scale: float | Sequence[float] = 0.05,
         angle_limit: float = 1.0,
         obs_noise: float | Sequence[float] = 0.0,
         gust: Any = None,

@@ -84,7 +84,7 @@ class TwoPlateWingVectorEnv(VectorEnv):
         max_torque: float | Sequence[float] = 0.2,
         Q: ArrayLike | None = None,
         R: ArrayLike | None = None,
-        init_scale: float = 0.05,
+        init_scale: float | Sequence[float] = 0.05,
         angle_limit: float = 1.0,
         obs_noise: float | Sequence[float] = 0.0,
         gust: Any = None,

@@ -217,6 +217,24 @@ def test_one_minus_cosine_gust_and_dryden_statistics() -> None:
     assert np.std(w) == pytest.approx(0.03, rel=0.15)
 
 
+def test_init_scale_range_is_log_uniform() -> None:
+    env = TwoPlateWingEnv(init_scale=(0.001, 0.1))
+    rms = []
+    for seed in range(400):
+        _, info = env.reset(seed=seed)
+        rms.append(np.sqrt(np.mean(info["state"][:4] ** 2)))
+    logs = np.log10(rms)
+    assert logs.min() < -2.3 and logs.max() > -1.3  # spans both ends of the range
+    lo, hi = 0.001, 0.1
+    assert env.settings.init_scale == pytest.approx(np.sqrt((hi**2 - lo**2) / (2 * np.log(hi / lo))))
+    from flutter_env.vector_env import TwoPlateWingVectorEnv  # same draw code, many episodes at once
+
+    states = TwoPlateWingVectorEnv(20_000, init_scale=(lo, hi)).reset(seed=0)[1]["state"]
+    np.testing.assert_allclose(np.mean(states[:, :4] ** 2), env.settings.init_scale**2, rtol=0.05)
+    with pytest.raises(ValueError, match="init_scale low must be > 0"):
+        TwoPlateWingEnv(init_scale=(0.0, 0.1))
+
+
 def test_linear_model_is_what_step_applies() -> None:
     env = TwoPlateWingEnv(flow_speed=(0.2, 0.7), actuated=("theta1",))
     with pytest.raises(gym.error.ResetNeeded):

@@ -15,7 +15,8 @@ CONFIGS = {
     "default": {},
     "sampled_fragile": {"flow_speed": (0.2, 1.5), "angle_limit": 0.3},
     "noise_dryden": {"obs_noise": 0.01, "gust": DrydenGust(0.02), "init_scale": 0.2, "angle_limit": 0.5},
-    "cosine_short": {"gust": OneMinusCosineGust((-0.1, 0.1), (0.0, 5.0)), "episode_length": 20.0},
+    "cosine_short": {"gust": OneMinusCosineGust((-0.1, 0.1), (0.0, 5.0)), "episode_length": 20.0,
+                     "init_scale": (0.01, 0.3), "flow_speed": (0.2, 0.4)},
     "subset_weights": {"actuated": ("phi1", "theta1"), "Q": np.diag(np.arange(1.0, 9.0)),
                        "R": [[0.2, 0.05], [0.05, 0.1]], "init_scale": 0.3},
 }
