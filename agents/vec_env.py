@@ -1,0 +1,105 @@
+"""Stable-Baselines3 ``VecEnv`` over the native batched ``TwoPlateWing-v0``.
+
+SB3 expects same-step autoreset (a finished sub-environment returns its reset
+observation at once, the final one in ``info["terminal_observation"]``);
+the native env resets on the next step, as Gymnasium's own vector envs do.
+:class:`NativeVecEnv` bridges the two by resetting the finished
+sub-environments (``reset_mask``) right after the step, which draws exactly the
+numbers the next-step autoreset would have drawn.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+
+from agents.wrappers import failure_penalty
+from flutter_env.vector_env import TwoPlateWingVectorEnv
+
+__all__ = ["NativeVecEnv"]
+
+
+class NativeVecEnv(VecEnv):
+    """SB3 ``VecEnv`` of :class:`~flutter_env.vector_env.TwoPlateWingVectorEnv`.
+
+    Parameters
+    ----------
+    venv:
+        The native vector env (its ``max_episode_steps`` is the time limit).
+    penalty_per_step:
+        If given, the :class:`~agents.wrappers.FailurePenalty` shaping, applied here
+        for all sub-environments at once.
+    """
+
+    def __init__(self, venv: TwoPlateWingVectorEnv, penalty_per_step: float | None = None) -> None:
+        self.venv = venv
+        self.penalty_per_step = penalty_per_step
+        self.render_mode = venv.render_mode
+        super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
+        self._actions: np.ndarray | None = None
+
+    def reset(self) -> np.ndarray:
+        seeds = [s for s in self._seeds]
+        seed = None if all(s is None for s in seeds) else seeds
+        obs, _ = self.venv.reset(seed=seed)
+        self._reset_seeds()
+        self._reset_options()
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        assert self._actions is not None
+        obs, rewards, terminated, truncated, _ = self.venv.step(self._actions)
+        steps = self.venv._steps.copy()  # steps taken in each episode, before any reset
+        rewards = rewards.astype(np.float32)
+        if self.penalty_per_step is not None and terminated.any():
+            remaining = self.venv.max_episode_steps - steps[terminated]
+            rewards[terminated] -= failure_penalty(remaining, self.penalty_per_step)
+        done = terminated | truncated
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        if done.any():
+            for i in np.flatnonzero(done):
+                infos[i]["terminal_observation"] = obs[i].copy()
+                infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+            reset_obs, _ = self.venv.reset(options={"reset_mask": done})
+            obs = np.array(obs)
+            obs[done] = reset_obs[done]
+        return obs, rewards, done, infos
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        frames = self.venv.render()
+        return list(frames) if frames is not None else [None] * self.num_envs
+
+    def _indices(self, indices: VecEnvIndices) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        if isinstance(indices, int):
+            return [indices]
+        return list(indices)
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        value = getattr(self.venv, attr_name)
+        return [value for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        setattr(self.venv, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
+                   **method_kwargs: Any) -> list[Any]:  # fmt: skip
+        result = getattr(self.venv, method_name)(*method_args, **method_kwargs)
+        return [result for _ in self._indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._indices(indices)]
+
+    def seed_all(self, seeds: Iterable[int | None]) -> None:  # pragma: no cover - convenience
+        self._seeds = list(seeds)
