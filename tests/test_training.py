@@ -1,0 +1,221 @@
+"""PPO training: config validation, the SB3 VecEnv adapter, run folders, reload, linearization."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+import yaml
+from stable_baselines3 import PPO
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from agents.config import ZOO_KEYS, load_config
+from agents.policies import EquilibriumMlpPolicy
+from agents.policy_io import LearnedPolicy, linearize, load_policy
+from agents.vec_env import NativeVecEnv
+from agents.wrappers import FailurePenalty, failure_penalty
+from flutter_env.dynamics import make_settings
+from flutter_env.vector_env import TwoPlateWingVectorEnv
+
+CONFIG = Path(__file__).resolve().parents[1] / "configs" / "ppo.yml"
+
+
+def _write(tmp_path: Path, data: dict) -> Path:
+    path = tmp_path / "ppo.yml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+BASE = {"n_envs": 2, "n_timesteps": 100, "policy": "MlpPolicy"}
+
+
+def test_shipped_config_loads_and_its_env_entry_is_rl_zoo_compatible() -> None:
+    config = load_config(CONFIG)
+    assert config.policy_class() is EquilibriumMlpPolicy
+    raw = yaml.safe_load(CONFIG.read_text())["TwoPlateWing-v0"]
+    # rl-zoo3 passes every key that is not one of its own to PPO: they must all be PPO arguments
+    ppo_args = {k: v for k, v in raw.items() if k not in ZOO_KEYS}
+    assert "env_kwargs" not in raw
+    assert isinstance(raw["policy_kwargs"], dict) and isinstance(raw["normalize"], dict)
+    env = make_vec_env("TwoPlateWing-v0", n_envs=raw["n_envs"])
+    ppo_args = {k: (3e-4 if k == "learning_rate" else v) for k, v in ppo_args.items()}
+    PPO(config.policy_class(), env, policy_kwargs=raw["policy_kwargs"], **ppo_args)
+    for scenario in ("u1.0", "fig3", "tight", "sampled", "smoke"):
+        load_config(CONFIG, scenario=scenario)
+
+
+@pytest.mark.parametrize(
+    ("entry", "pattern"),
+    [
+        ({**BASE, "bogus": 1}, r"unknown key\(s\) \['bogus'\]"),
+        ({**BASE, "n_stpes": 128}, r"unknown key\(s\) \['n_stpes'\]"),
+        ({**BASE, "env_kwargs": {"flow_speed": 1}}, "env_kwargs belongs in a scenario"),
+        ({**BASE, "normalize": "dict(norm_obs=False)"}, "strings are not evaluated"),
+        ({**BASE, "policy_kwargs": "dict(net_arch=[8])"}, "strings are not evaluated"),
+        ({**BASE, "learning_rate": "exp_0.1"}, "learning_rate must be a number or 'lin_<value>'"),
+        ({**BASE, "policy": "agents.policies.Nope"}, "cannot be imported"),
+        ({**BASE, "env_wrapper": [{"not_a_module.W": {}}]}, "env_wrapper 'not_a_module.W' cannot be imported"),
+        ({**BASE, "n_envs": 0}, "n_envs must be an integer >= 1"),
+        ({"n_envs": 2, "policy": "MlpPolicy"}, "needs 'n_timesteps'"),
+    ],
+)
+def test_config_errors_name_the_key(tmp_path: Path, entry: dict, pattern: str) -> None:
+    with pytest.raises(ValueError, match=pattern):
+        load_config(_write(tmp_path, {"TwoPlateWing-v0": entry}))
+
+
+def test_scenarios_merge_over_the_env_entry(tmp_path: Path) -> None:
+    path = _write(tmp_path, {
+        "TwoPlateWing-v0": {**BASE, "policy_kwargs": {"net_arch": [8], "log_std_init": -3.0}, "gamma": 0.99},
+        "TwoPlateWing-v0/fast": {"env_kwargs": {"flow_speed": 1.0}, "policy_kwargs": {"log_std_init": -2.0}},
+    })  # fmt: skip
+    c = load_config(path, scenario="fast")
+    assert c.env_kwargs == {"flow_speed": 1.0}
+    assert c.policy_kwargs == {"net_arch": [8], "log_std_init": -2.0} and c.ppo["gamma"] == 0.99
+    with pytest.raises(ValueError, match=r"no scenario 'slow' .* scenarios: \['fast'\]"):
+        load_config(path, scenario="slow")
+    with pytest.raises(ValueError, match="no entry for env 'Other-v0'"):
+        load_config(path, env_id="Other-v0")
+    with pytest.raises(ValueError, match="learning_rate"):
+        load_config(_write(tmp_path, {"TwoPlateWing-v0": BASE,
+                                      "TwoPlateWing-v0/x": {"learning_rate": True}}), scenario="x")  # fmt: skip
+
+
+def test_native_vec_env_equals_dummy_vec_env_of_single_envs() -> None:
+    """Same-step autoreset, terminal observations and the failure penalty, against SB3's own stack."""
+    kw = {"angle_limit": 0.2, "init_scale": 0.1}
+    native = NativeVecEnv(TwoPlateWingVectorEnv(3, max_episode_steps=60, **kw), penalty_per_step=0.05)
+    dummy = DummyVecEnv([
+        (lambda: FailurePenalty(gym.wrappers.TimeLimit(gym.make("TwoPlateWing-v0", max_episode_steps=1000,
+                                                                **kw), 60), per_step=0.05))
+        for _ in range(3)
+    ])  # fmt: skip
+    native.seed(4)
+    dummy.seed(4)
+    np.testing.assert_array_equal(native.reset(), dummy.reset())
+    rng = np.random.default_rng(0)
+    dones = 0
+    for _ in range(300):
+        a = rng.uniform(-1, 1, (3, 4)).astype(np.float32)
+        o1, r1, d1, i1 = native.step(a)
+        o2, r2, d2, i2 = dummy.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_allclose(r1, r2, rtol=1e-6, atol=1e-9)
+        np.testing.assert_array_equal(d1, d2)
+        for k in np.flatnonzero(d1):
+            dones += 1
+            np.testing.assert_array_equal(i1[k]["terminal_observation"], i2[k]["terminal_observation"])
+            assert i1[k]["TimeLimit.truncated"] == i2[k]["TimeLimit.truncated"]
+    assert dones > 3
+
+
+def test_failure_penalty_counts_the_remaining_time() -> None:
+    env = FailurePenalty(gym.make("TwoPlateWing-v0", angle_limit=0.06, max_episode_steps=500), per_step=0.1)
+    assert env.max_episode_steps == 500
+    env.reset(seed=0, options={"state": [0.059, 0, 0, 0, 0.5, 0, 0, 0]})
+    _, reward, terminated, _, info = env.step(np.zeros(4))
+    assert terminated and info["failure_penalty"] == pytest.approx(0.1 * 499)
+    assert reward == pytest.approx(-(info["state_cost"] + info["control_cost"]) - 49.9)
+    assert failure_penalty(np.array([3, -1]), 2.0).tolist() == [6.0, 0.0]
+
+
+def _linear_policy(normalize: bool) -> tuple[LearnedPolicy, np.ndarray, np.ndarray]:
+    env = make_vec_env("TwoPlateWing-v0", n_envs=1)
+    model = PPO(EquilibriumMlpPolicy, env, n_steps=8, batch_size=8,
+                policy_kwargs={"net_arch": {"pi": [], "vf": [8]}, "state_scale": 20.0})  # fmt: skip
+    W = np.random.default_rng(0).normal(size=(4, 8))
+    with torch.no_grad():
+        model.policy.action_net.weight.copy_(torch.as_tensor(W))
+        model.policy.action_net.bias.fill_(0.3)  # cancelled by the equilibrium subtraction
+    obs_rms = None
+    std = np.ones(8)
+    if normalize:
+        from stable_baselines3.common.running_mean_std import RunningMeanStd
+
+        obs_rms = RunningMeanStd(shape=(8,))
+        obs_rms.mean = np.linspace(-0.01, 0.01, 8)
+        obs_rms.var = np.linspace(0.5, 2.0, 8) ** 2
+        std = np.sqrt(obs_rms.var + 1e-8)
+    policy = LearnedPolicy(model, obs_rms, 10.0, 1e-8, make_settings(), {"env_kwargs": {}})
+    expected = -0.2 * W * 20.0 / std  # K = -max_torque * dmu/dz * scale * dz/dx
+    return policy, expected, W
+
+
+@pytest.mark.parametrize("normalize", [False, True])
+def test_linearized_gain_of_a_linear_policy_is_that_gain(normalize: bool) -> None:
+    policy, expected, _ = _linear_policy(normalize)
+    np.testing.assert_allclose(linearize(policy), expected, rtol=1e-5, atol=1e-7)
+    # and the policy applies zero torque at rest despite its bias (when the equilibrium maps to 0)
+    if not normalize:
+        action, _ = policy.predict(np.zeros(8, dtype=np.float32))
+        np.testing.assert_allclose(action, 0.0, atol=1e-7)
+
+
+def test_equilibrium_policy_trains_and_keeps_zero_torque_at_rest() -> None:
+    env = make_vec_env("TwoPlateWing-v0", n_envs=2, seed=0)
+    model = PPO(EquilibriumMlpPolicy, env, n_steps=32, batch_size=32, n_epochs=1, seed=0,
+                policy_kwargs={"net_arch": {"pi": [16], "vf": [16]}, "quadratic_value": True})  # fmt: skip
+    model.learn(128)
+    action, _ = model.predict(np.zeros(8, dtype=np.float32), deterministic=True)
+    np.testing.assert_allclose(action, 0.0, atol=1e-7)
+    sampled = make_vec_env("TwoPlateWing-v0", n_envs=1, env_kwargs={"flow_speed": (0.2, 0.5)})
+    model = PPO(EquilibriumMlpPolicy, sampled, n_steps=8, batch_size=8)
+    rest = np.array([0, 0, 0, 0, 0, 0, 0, 0, 0.4], dtype=np.float32)
+    np.testing.assert_allclose(model.predict(rest, deterministic=True)[0], 0.0, atol=1e-7)
+    with pytest.raises(ValueError, match="use_sde=False"):
+        PPO(EquilibriumMlpPolicy, env, use_sde=True)
+
+
+@pytest.mark.slow
+def test_train_cli_smoke_run_folder_and_reload(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "flutter_env", "train", "--config", str(CONFIG), "--scenario", "smoke",
+         "--seed", "3", "--out", str(out), "--no-progress", "--test-episodes", "3", "--eval-freq", "256"],
+        capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert "J / J_LQR" in proc.stdout
+    for name in ("model.zip", "best_model.zip", "vecnormalize.pkl", "best_vecnormalize.pkl", "config.yml",
+                 "meta.json", "evaluation.json", "evaluations.npz", "checkpoints"):  # fmt: skip
+        assert (out / name).exists(), name
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["seed"] == 3 and meta["timesteps"] == 512 and "--scenario" in meta["command"]
+    assert meta["versions"]["stable-baselines3"] != "not installed"
+    resolved = yaml.safe_load((out / "config.yml").read_text())
+    assert resolved["n_envs"] == 4 and resolved["policy_kwargs"]["net_arch"] == {"pi": [8], "vf": [8]}
+    evaluation = json.loads((out / "evaluation.json").read_text())
+    assert evaluation["episodes"] == 3 and "cost_ratio" in evaluation
+    # reload: identical deterministic actions, twice
+    obs = np.random.default_rng(0).normal(0, 0.05, (5, 8)).astype(np.float32)
+    a1 = load_policy(out, "final").predict(obs)[0]
+    a2 = load_policy(out, "final").predict(obs)[0]
+    model = PPO.load(out / "model.zip")
+    np.testing.assert_array_equal(a1, a2)
+    np.testing.assert_array_equal(a1, model.predict(obs, deterministic=True)[0])
+    # inspect works on the run and its JSON parses
+    report = subprocess.run([sys.executable, "-m", "flutter_env", "inspect", str(out), "--json"],
+                            capture_output=True, text=True, check=True, timeout=300)  # fmt: skip
+    data = json.loads(report.stdout)
+    assert np.array(data["K_pi"]).shape == (4, 8) and "gain_distance" in data
+    # a second run into the same folder is refused
+    again = subprocess.run([sys.executable, "-m", "flutter_env", "train", "--scenario", "smoke", "--out",
+                            str(out), "--no-progress"], capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert again.returncode == 2 and "already holds a run" in again.stderr
+
+
+def test_train_with_sb3_make_vec_env_path(tmp_path: Path) -> None:
+    from agents.train import train
+
+    config = load_config(CONFIG, scenario="smoke")
+    result = train(config, tmp_path / "dummy", seed=1, timesteps=256, vec_env="dummy", progress_bar=False,
+                   eval_episodes=2, eval_freq=128, test_episodes=0)  # fmt: skip
+    assert (result.run_dir / "model.zip").exists()
+    with pytest.raises(ValueError, match="vec_env must be"):
+        train(config, tmp_path / "x", vec_env="ray", progress_bar=False)
