@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 from typing import Any
 
 __all__ = ["register"]
@@ -95,6 +96,19 @@ def _print_evaluation(ev: dict[str, Any]) -> None:
         print(f"training: {ev['timesteps']} timesteps in {ev['train_seconds']:.1f} s")
 
 
+def _env_kwargs(items: list[str]) -> dict[str, Any]:
+    """``["flow_speed=[0.2, 0.9]", "params=fig3"]`` -> values parsed as YAML (no evaluation)."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--env-kwargs takes KEY=VALUE, got {item!r}")
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     from agents.config import load_config
     from agents.train import train
@@ -102,6 +116,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
     cli = _cli()
     try:
         config = load_config(args.config, env_id=args.env, scenario=args.scenario)
+        config.env_kwargs.update(_env_kwargs(args.env_kwargs or []))
+        from flutter_env.dynamics import make_settings
+
+        make_settings(**config.env_kwargs)  # validate now, with the keyword's name
     except (ValueError, TypeError) as exc:
         raise cli.CLIError(str(exc)) from None
     out = args.out or f"runs/{args.env}{'-' + args.scenario if args.scenario else ''}-seed{args.seed}"
@@ -150,6 +168,28 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_benchmark(args: argparse.Namespace) -> int:
+    from agents.benchmark import load_benchmark, run_benchmark
+
+    cli = _cli()
+    runs: dict[str, str] = {}
+    for item in args.ppo_run or []:
+        preset, sep, path = item.partition("=")
+        if not sep:
+            preset, path = "fig2", item
+        runs[preset] = path
+    overrides: dict[str, Any] = {"episodes": args.episodes}
+    try:
+        bset = load_benchmark(args.config, args.set, **overrides)
+        if args.timesteps is not None:
+            bset.ppo["timesteps"] = args.timesteps
+        run_benchmark(bset, args.out, ppo_runs=runs, progress=not args.no_progress)
+    except (ValueError, TypeError) as exc:
+        raise cli.CLIError(str(exc)) from None
+    print((Path(args.out) / "results.md").read_text(encoding="utf-8"))
+    return 0
+
+
 def register(sub: Any) -> None:
     """Add the agents' subcommands to the ``flutter-env`` subparsers ``sub``."""
     cli = _cli()
@@ -176,6 +216,8 @@ def register(sub: Any) -> None:
     p.add_argument("--env", default="TwoPlateWing-v0", help="env id entry of the config")
     p.add_argument("--scenario", default=None, help="scenario entry '<env>/<scenario>' of the config")
     p.add_argument("--timesteps", type=int, default=None, help="override n_timesteps")
+    p.add_argument("--env-kwargs", nargs="+", metavar="KEY=VALUE",
+                   help="env keywords on top of the config's, values in YAML (e.g. flow_speed=[0.2,0.9])")  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="run folder (default runs/<env>[-<scenario>]-seed<seed>)")
     p.add_argument("--vec-env", default="native", choices=["native", "dummy", "subproc"],
@@ -191,3 +233,16 @@ def register(sub: Any) -> None:
     p.add_argument("--u-max", type=cli.positive_float, default=5.0)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=_cmd_inspect)
+
+    p = sub.add_parser("benchmark", help="LQR versus PPO versus open loop on matched seeded episodes",
+                       description="Runs a benchmark set of configs/benchmark.yml (training PPO unless --ppo-run "
+                       "is given) and writes results.json, results.csv, results.md and plots into --out.")  # fmt: skip
+    p.add_argument("--config", default="configs/benchmark.yml")
+    p.add_argument("--set", default="quick", help="benchmark set of the config (default quick)")
+    p.add_argument("--out", default="results/benchmark", help="output folder")
+    p.add_argument("--ppo-run", action="append", metavar="[PRESET=]RUN_DIR",
+                   help="use a trained run instead of training (repeat per preset; default preset fig2)")  # fmt: skip
+    p.add_argument("--episodes", type=int, default=None, help="override episodes per scenario")
+    p.add_argument("--timesteps", type=int, default=None, help="override PPO training timesteps")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(run=_cmd_benchmark)

@@ -70,7 +70,7 @@ class ClosedLoopReport:
 
 
 def closed_loop_speeds(
-    controller: _StateFeedback | np.ndarray,
+    controller: _StateFeedback | np.ndarray | Callable[[float], np.ndarray],
     params: Any = None,
     *,
     actuated: Sequence[str] | None = None,
@@ -81,8 +81,8 @@ def closed_loop_speeds(
     """Closed-loop flutter and divergence speeds of a fixed or scheduled gain.
 
     ``controller`` is an LQR controller of :mod:`agents.lqr` (its env's wing,
-    actuators and ``dt`` are used) or a bare gain array (then give ``params``,
-    ``actuated`` and ``dt``).
+    actuators and ``dt`` are used), or a bare gain: an array or a function ``u -> K``
+    (then give ``params``, ``actuated`` and ``dt``).
     """
     if isinstance(controller, _StateFeedback):
         s = controller.settings
@@ -95,6 +95,8 @@ def closed_loop_speeds(
         gain: Any = controller.gain
     elif isinstance(controller, _StateFeedback):
         gain = controller.gain()
+    elif callable(controller):
+        gain = controller
     else:
         gain = np.asarray(controller, dtype=float)
     speeds = critical_speeds(params, gain=gain, actuated=actuated, dt=dt, u_max=u_max, n_grid=n_grid)

@@ -40,7 +40,7 @@ class EpisodeBatch:
         (N,) steps in each episode.
     flow_speed:
         (N,) flow speed of each episode.
-    dt, angle_limit:
+    dt, angle_limit, max_torque, actuated:
         Of the environment.
     """
 
@@ -53,6 +53,8 @@ class EpisodeBatch:
     flow_speed: FloatArray
     dt: float
     angle_limit: float
+    max_torque: FloatArray
+    actuated: tuple[str, ...]
 
     @property
     def cost(self) -> FloatArray:
@@ -103,7 +105,8 @@ def rollout(
             break
     envs.close()
     return EpisodeBatch(states, torques, state_cost, control_cost, terminated_all, steps, speeds,
-                        envs.settings.dt, envs.settings.angle_limit)  # fmt: skip
+                        envs.settings.dt, envs.settings.angle_limit, envs.settings.max_torque.copy(),
+                        envs.settings.actuated)  # fmt: skip
 
 
 def decay_rate(norms: FloatArray, dt: float) -> float:
@@ -140,7 +143,8 @@ def episode_metrics(batch: EpisodeBatch, reference_cost: FloatArray | None = Non
     - ``decay_rate``: median over episodes of the fitted decay rate of ``|x|``;
     - ``peak_angle``: largest angle magnitude over all episodes;
     - ``rms_angle``, ``rms_torque``: RMS over time and episodes;
-    - ``settle_time``: median time to stay below a tenth of the initial norm (``inf`` if not).
+    - ``settle_time``: median time to stay below a tenth of the initial norm (``inf`` if not);
+    - ``saturated_fraction``: share of steps with a torque at its limit.
     """
     norms = np.linalg.norm(batch.states, axis=2)  # (T+1, N)
     N = norms.shape[1]
@@ -158,6 +162,9 @@ def episode_metrics(batch: EpisodeBatch, reference_cost: FloatArray | None = Non
         "rms_angle": float(np.sqrt(np.nanmean(angles**2))),
         "rms_torque": float(np.sqrt(np.nanmean(batch.torques**2))),
         "settle_time": float(np.median([settle_time(norms[: batch.steps[i] + 1, i], batch.dt) for i in range(N)])),
+        "saturated_fraction": float(np.nanmean(
+            np.where(np.isnan(batch.torques).any(axis=2), np.nan,
+                     (np.abs(batch.torques) >= batch.max_torque * (1 - 1e-9)).any(axis=2)))),
     }
     if reference_cost is not None:
         ref = np.asarray(reference_cost, dtype=float)
