@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= results
 
-.PHONY: install test test-fast lint reproduce analyze benchmark clean
+.PHONY: install test test-fast lint benchmark benchmark-full reproduce analyze train clean
 
 install: $(STAMP)
 
@@ -27,6 +27,17 @@ test-fast: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
+
+## The main job: LQR versus PPO versus open loop (quick set, training included).
+benchmark: $(STAMP)
+	$(BIN)/flutter-env benchmark --set quick --out $(OUT)/benchmark
+
+benchmark-full: $(STAMP)
+	$(BIN)/flutter-env benchmark --set full --out $(OUT)/benchmark-full
+
+## Train the default PPO (configs/ppo.yml) into runs/.
+train: $(STAMP)
+	$(BIN)/flutter-env train --out runs/TwoPlateWing-v0-seed0
 
 ## The paper's Figs. 2 and 3 with the comparison report.
 reproduce: $(STAMP)

@@ -121,8 +121,8 @@ def make_eval_env(config: TrainConfig, episodes: int, normalize_like: Any = None
     from agents.vec_env import NativeVecEnv
     from flutter_env.vector_env import TwoPlateWingVectorEnv
 
-    env: Any = VecMonitor(NativeVecEnv(TwoPlateWingVectorEnv(episodes, **config.env_kwargs)))
-    env.seed(EVAL_SEED)
+    # the same episodes at every evaluation: checkpoints are compared on matched initial states
+    env: Any = VecMonitor(NativeVecEnv(TwoPlateWingVectorEnv(episodes, **config.env_kwargs), fixed_seed=EVAL_SEED))
     if config.normalize is not None:
         kwargs = {k: v for k, v in config.normalize.items() if k not in ("norm_reward", "training")}
         env = VecNormalize(env, training=False, norm_reward=False, **kwargs)
@@ -176,7 +176,8 @@ def train(
         ``"native"`` (the batched numpy env; fastest), ``"dummy"`` or ``"subproc"``
         (SB3's ``make_vec_env`` with the config's ``env_wrapper``).
     eval_episodes, eval_freq:
-        ``EvalCallback``: episodes on a separate seeded env, every ``eval_freq`` steps.
+        ``EvalCallback``: episodes on a separate env, every ``eval_freq`` steps; the same
+        seeded episodes each time (seeds ``EVAL_SEED + i``), disjoint from the test episodes.
     checkpoint_freq:
         Steps between checkpoints.
     test_episodes:

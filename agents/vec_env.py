@@ -33,11 +33,17 @@ class NativeVecEnv(VecEnv):
     penalty_per_step:
         If given, the :class:`~agents.wrappers.FailurePenalty` shaping, applied here
         for all sub-environments at once.
+    fixed_seed:
+        If given, every ``reset()`` reseeds sub-environment ``i`` with ``fixed_seed + i``:
+        an evaluation env then replays the same episodes at every evaluation, so that
+        checkpoints are compared on matched initial states.
     """
 
-    def __init__(self, venv: TwoPlateWingVectorEnv, penalty_per_step: float | None = None) -> None:
+    def __init__(self, venv: TwoPlateWingVectorEnv, penalty_per_step: float | None = None,
+                 fixed_seed: int | None = None) -> None:  # fmt: skip
         self.venv = venv
         self.penalty_per_step = penalty_per_step
+        self.fixed_seed = fixed_seed
         self.render_mode = venv.render_mode
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
         self._actions: np.ndarray | None = None
@@ -45,6 +51,8 @@ class NativeVecEnv(VecEnv):
     def reset(self) -> np.ndarray:
         seeds = [s for s in self._seeds]
         seed = None if all(s is None for s in seeds) else seeds
+        if self.fixed_seed is not None:
+            seed = [self.fixed_seed + i for i in range(self.num_envs)]
         obs, _ = self.venv.reset(seed=seed)
         self._reset_seeds()
         self._reset_options()

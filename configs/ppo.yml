@@ -18,7 +18,7 @@
 
 TwoPlateWing-v0:
   n_envs: 32
-  n_timesteps: 1500000
+  n_timesteps: 800000
   policy: agents.policies.EquilibriumMlpPolicy
   policy_kwargs:
     net_arch: {pi: [64, 64], vf: [64, 64]}

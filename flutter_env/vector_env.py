@@ -15,7 +15,7 @@ ignored; reward 0, both flags ``False``, the info that of the reset).
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -36,8 +36,7 @@ from flutter_env.env import (
 )
 from flutter_env.errors import InvalidParameterError
 from flutter_env.gusts import DrydenGust, OneMinusCosineGust
-from flutter_env.model import DOF_NAMES, N_DOF, N_STATE
-from flutter_env.params import WingParams
+from flutter_env.model import N_DOF, N_STATE
 
 __all__ = ["TwoPlateWingVectorEnv"]
 
@@ -75,20 +74,9 @@ class TwoPlateWingVectorEnv(VectorEnv):
         num_envs: int = 1,
         *,
         max_episode_steps: int | None = None,
-        params: str | WingParams = "fig2",
-        flow_speed: float | Sequence[float] = 0.3,
-        observe_flow_speed: bool | None = None,
-        dt: float = 0.1,
         episode_length: float | None = None,
-        actuated: str | Iterable[str] = DOF_NAMES,
-        max_torque: float | Sequence[float] = 0.2,
-        Q: ArrayLike | None = None,
-        R: ArrayLike | None = None,
-        init_scale: float | Sequence[float] = 0.05,
-        angle_limit: float = 1.0,
-        obs_noise: float | Sequence[float] = 0.0,
-        gust: Any = None,
         render_mode: str | None = None,
+        **kwargs: Any,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise InvalidParameterError(f"num_envs must be an integer >= 1, got {num_envs!r}")
@@ -102,13 +90,9 @@ class TwoPlateWingVectorEnv(VectorEnv):
             raise InvalidParameterError("the vector env renders 'rgb_array' only (frames of every sub-env)")
         length = episode_length
         if length is None:
-            length = 100.0 if max_episode_steps is None else max_episode_steps * float(dt)
-        self.settings = s = make_settings(
-            params=params, flow_speed=flow_speed, observe_flow_speed=observe_flow_speed, dt=dt,
-            episode_length=length, actuated=actuated, max_torque=max_torque, Q=Q, R=R,
-            init_scale=init_scale, angle_limit=angle_limit, obs_noise=obs_noise, gust=gust,
-            render_mode=render_mode,
-        )  # fmt: skip
+            length = 100.0 if max_episode_steps is None else max_episode_steps * float(kwargs.get("dt", 0.1))
+        # the keywords of TwoPlateWingEnv; an unknown one is make_settings' TypeError
+        self.settings = s = make_settings(episode_length=length, render_mode=render_mode, **kwargs)
         if max_episode_steps is None:
             max_episode_steps = s.max_episode_steps
         elif episode_length is not None and s.max_episode_steps != max_episode_steps:
