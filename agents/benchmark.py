@@ -373,7 +373,8 @@ def _markdown(rows: list[dict[str, Any]], extras: dict[str, Any], bset: Benchmar
     lines = [f"# flutter-env benchmark, set `{bset.name}`", "",
              f"{bset.episodes} matched seeded episodes per scenario (seed {bset.seed}), T = 100. "
              "Cells: stabilized share / mean J / J_LQR (J_LQR: the gain-scheduled LQR, exact at each speed). "
-             "Stabilized: no failure and a final state norm below a tenth of the initial.", ""]  # fmt: skip
+             "Stabilized: no failure, a final state norm below a tenth of the initial, and no growth in a "
+             "further T of undisturbed motion. Open loop: J relative to the LQR's (huge where it fails).", ""]  # fmt: skip
     for preset, info in extras["presets"].items():
         cl = info["closed_loop_flutter_speed"]
         ppo = info["ppo"]

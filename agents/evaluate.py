@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from flutter_env.model import N_DOF, N_STATE
 from flutter_env.vector_env import TwoPlateWingVectorEnv
 
-__all__ = ["EpisodeBatch", "decay_rate", "episode_metrics", "rollout", "settle_time"]
+__all__ = ["EpisodeBatch", "decay_rate", "episode_metrics", "free_motion", "rollout", "settle_time"]
 
 FloatArray = NDArray[np.float64]
 
@@ -42,6 +42,10 @@ class EpisodeBatch:
         (N,) flow speed of each episode.
     dt, angle_limit, max_torque, actuated:
         Of the environment.
+    free_growth:
+        (N,) growth of a further episode length of free motion from each final state
+        (same controller, no gust, no sensor noise; :func:`free_motion`), ``nan`` for
+        failed episodes; ``None`` if not run. ``free_peak``: the largest norm of its second half.
     """
 
     states: FloatArray
@@ -55,6 +59,8 @@ class EpisodeBatch:
     angle_limit: float
     max_torque: FloatArray
     actuated: tuple[str, ...]
+    free_growth: FloatArray | None = None
+    free_peak: FloatArray | None = None
 
     @property
     def cost(self) -> FloatArray:
@@ -69,11 +75,14 @@ def rollout(
     seed: int = 0,
     env_kwargs: dict[str, Any] | None = None,
     max_steps: int | None = None,
+    check_free_motion: bool = True,
 ) -> EpisodeBatch:
     """Run ``controller.predict`` (deterministic) on matched seeded episodes.
 
     Sub-environment ``i`` is seeded ``seed + i``, so the same ``seed`` and
     ``env_kwargs`` give every controller the same initial states, speeds and gusts.
+    With ``check_free_motion`` each surviving episode is continued for another
+    episode length without disturbances (:func:`free_motion`).
     """
     kwargs = dict(env_kwargs or {})
     if max_steps is not None:
@@ -104,9 +113,45 @@ def rollout(
         if not alive.any():
             break
     envs.close()
+    finals = np.array([states[steps[i], i] for i in range(N)])
+    growth = peak = None
+    if check_free_motion:
+        growth, peak = free_motion(controller, finals, speeds, kwargs, T)
+        growth[terminated_all] = peak[terminated_all] = np.nan
     return EpisodeBatch(states, torques, state_cost, control_cost, terminated_all, steps, speeds,
                         envs.settings.dt, envs.settings.angle_limit, envs.settings.max_torque.copy(),
-                        envs.settings.actuated)  # fmt: skip
+                        envs.settings.actuated, growth, peak)  # fmt: skip
+
+
+def free_motion(controller: Any, states: FloatArray, speeds: FloatArray, env_kwargs: dict[str, Any],
+                steps: int) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+    """Growth of undisturbed closed-loop motion from ``states`` (N, 8) over ``steps``.
+
+    The same controller and wing at each episode's speed, without gust or sensor
+    noise. Returns (N,) the ratio of the largest state norm in the second half of the
+    motion to the largest in the first half (each half longer than a bending period,
+    so the ratio follows the envelope, not the phase of an oscillation; ``inf`` if
+    the structure fails), and (N,) that largest norm of the second half.
+    """
+    kwargs = {k: v for k, v in env_kwargs.items() if k not in ("gust", "obs_noise", "max_episode_steps")}
+    n = len(states)
+    envs = TwoPlateWingVectorEnv(n, max_episode_steps=int(steps), **kwargs)
+    obs, _ = envs.reset(seed=0, options={"state": states, "flow_speed": speeds})
+    norms = np.zeros((int(steps), n))
+    failed = np.zeros(n, dtype=bool)
+    for t in range(int(steps)):
+        action, _ = controller.predict(obs, deterministic=True)
+        obs, _, terminated, _, info = envs.step(action)
+        norms[t] = np.linalg.norm(info["state"], axis=1)
+        failed |= terminated
+    envs.close()
+    half = int(steps) // 2
+    first, second = norms[:half].max(axis=0), norms[half:].max(axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(first > 0, second / first, 0.0)
+    ratio[failed] = np.inf
+    second[failed] = np.inf
+    return ratio, second
 
 
 def decay_rate(norms: FloatArray, dt: float) -> float:
@@ -136,7 +181,11 @@ def settle_time(norms: FloatArray, dt: float, fraction: float = 0.1) -> float:
 def episode_metrics(batch: EpisodeBatch, reference_cost: FloatArray | None = None) -> dict[str, float]:
     """Scores of a batch of matched episodes (means over episodes unless named otherwise).
 
-    - ``stabilized_rate``: share not terminated and ending below a tenth of the initial norm;
+    - ``stabilized_rate``: share not terminated, ending below a tenth of the initial norm, and
+      (when the batch has it) not growing in a further episode length of undisturbed motion
+      (:func:`free_motion`: its envelope in the second half larger than in the first and above
+      1e-3 of the initial norm): just above the flutter speed the open loop can dip below a
+      tenth of its start within the episode and diverge later;
     - ``diverged_rate``: share terminated (an angle beyond the limit);
     - ``mean_cost``: mean quadratic cost ``J`` (over all episodes; failed ones counted as far as they got);
     - ``cost_ratio_vs_lqr``: mean of ``J / J_ref`` episode by episode, if ``reference_cost`` is given;
@@ -149,7 +198,12 @@ def episode_metrics(batch: EpisodeBatch, reference_cost: FloatArray | None = Non
     norms = np.linalg.norm(batch.states, axis=2)  # (T+1, N)
     N = norms.shape[1]
     final = np.array([norms[batch.steps[i], i] for i in range(N)])
-    stabilized = ~batch.terminated & (final < 0.1 * norms[0])
+    growing = np.zeros(N, dtype=bool)
+    if batch.free_growth is not None and batch.free_peak is not None:
+        # growth that matters: beyond the first half's envelope and above 1e-3 of the initial norm
+        # (far below it a policy's torques are float32 rounding, which keeps the state at that floor)
+        growing = ~(batch.free_growth <= 1.0) & ~(batch.free_peak <= 1e-3 * norms[0])
+    stabilized = ~batch.terminated & (final < 0.1 * norms[0]) & ~growing
     angles = batch.states[:, :, :N_DOF]
     J = batch.cost
     out = {

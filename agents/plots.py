@@ -16,6 +16,8 @@ CONTROLLERS = ("open_loop", "lqr_fixed", "lqr_scheduled", "ppo")
 LABELS = {"open_loop": "open loop", "lqr_fixed": "LQR fixed gain", "lqr_scheduled": "LQR gain-scheduled",
           "ppo": "PPO"}  # fmt: skip
 COLORS = {"open_loop": "0.45", "lqr_fixed": "tab:blue", "lqr_scheduled": "tab:green", "ppo": "tab:red"}
+# nested widths, so that coinciding lines (e.g. all at 100 %) stay visible
+WIDTHS = {"open_loop": 5.0, "lqr_fixed": 3.6, "lqr_scheduled": 2.3, "ppo": 1.1}
 DOF_COLORS = ("tab:blue", "tab:cyan", "tab:orange", "tab:red")
 
 
@@ -32,7 +34,7 @@ def plot_time_histories(batches: Mapping[str, Any], scenario: Any, path: Path, e
     """Angles (top) and torques (bottom) of one matched episode, one column per controller."""
     names = [c for c in CONTROLLERS if c in batches]
     fig = _figure((3.6 * len(names), 6.0))
-    axes = fig.subplots(2, len(names), sharex=True, sharey="row", squeeze=False)
+    axes = fig.subplots(2, len(names), sharex="col", sharey="row", squeeze=False)
     for j, name in enumerate(names):
         b = batches[name]
         steps = int(b.steps[episode])
@@ -52,6 +54,8 @@ def plot_time_histories(batches: Mapping[str, Any], scenario: Any, path: Path, e
         top.axhline(0, color="k", lw=0.5)
         bottom.axhline(0, color="k", lw=0.5)
         bottom.set_xlabel("time (nondimensional)")
+        if name != "open_loop":  # controllers act within a few time units: zoom in
+            bottom.set_xlim(0, min(25.0, steps * b.dt))
         top.grid(alpha=0.3)
         bottom.grid(alpha=0.3)
     axes[0, 0].set_ylabel("angle (rad)")
@@ -60,7 +64,7 @@ def plot_time_histories(batches: Mapping[str, Any], scenario: Any, path: Path, e
     axes[1, 0].legend(fontsize=8, loc="upper right")
     lim = max(0.05, float(np.nanmax(np.abs(batches[names[-1]].states[:, episode, :4]))) * 1.5)
     axes[0, 0].set_ylim(-min(lim, 1.1), min(lim, 1.1))
-    fig.suptitle(f"one matched episode: {scenario.name}  (dotted: torque limit)")
+    fig.suptitle(f"one matched episode: {scenario.name}  (dotted: torque limit; controllers: first 25 time units)")
     fig.savefig(path, dpi=100)
 
 
@@ -111,7 +115,7 @@ def plot_stabilized_rate(rows: Sequence[Mapping[str, Any]], path: Path, preset: 
                     if not sel:
                         continue
                     ax.plot([r["flow_speed_ratio"] for r in sel], [r["stabilized_rate"] for r in sel], style,
-                            marker="o", ms=3, color=COLORS[name],
+                            marker="o", ms=WIDTHS[name] + 1.5, lw=WIDTHS[name], color=COLORS[name],
                             label=f"{LABELS[name]}" + (f", gust {g}" if g != "none" else ""))  # fmt: skip
             ax.set_title(f"τ_max = {m:g}, init = {s0:g}", fontsize=10)
             ax.set_ylim(-0.05, 1.05)
@@ -120,6 +124,7 @@ def plot_stabilized_rate(rows: Sequence[Mapping[str, Any]], path: Path, preset: 
                 ax.set_xlabel("flow speed / u_f")
             if j == 0:
                 ax.set_ylabel("stabilized share")
-    axes[0, -1].legend(fontsize=7, loc="lower left")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=8)
     fig.suptitle(f"{preset}: share of episodes stabilized (u_f = {u_f:.4f}; dashed: with gust)")
     fig.savefig(path, dpi=100)

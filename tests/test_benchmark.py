@@ -69,9 +69,22 @@ def test_episode_metrics_on_known_trajectories() -> None:
 
 def test_open_loop_above_flutter_is_never_stabilized() -> None:
     uf = flutter_speed(PRESETS["fig2"])
-    for factor in (1.5, 4.0):
-        batch = rollout(OpenLoop(4), episodes=10, seed=3, env_kwargs={"flow_speed": factor * uf})
-        assert episode_metrics(batch)["stabilized_rate"] == 0.0
+    for factor in (1.5, 2.0, 4.0):
+        for scale in (0.05, 0.2):
+            batch = rollout(OpenLoop(4), episodes=50, seed=2_000_000,
+                            env_kwargs={"flow_speed": factor * uf, "init_scale": scale})  # fmt: skip
+            assert episode_metrics(batch)["stabilized_rate"] == 0.0
+    # ... also under turbulence; and an LQR rejecting the turbulence counts as stabilized
+    gusty = {"flow_speed": 1.5 * uf, "gust": {"type": "dryden", "intensity": 0.01, "scale": 5.0}}
+    assert episode_metrics(rollout(OpenLoop(4), episodes=50, seed=2_000_000, env_kwargs=gusty))[
+        "stabilized_rate"] == 0.0
+    import gymnasium as gym
+
+    from agents.lqr import LQRController
+
+    lqr = LQRController.from_env(gym.make("TwoPlateWing-v0", flow_speed=1.5 * uf))
+    big = {**gusty, "init_scale": 0.2}
+    assert episode_metrics(rollout(lqr, episodes=50, seed=2_000_000, env_kwargs=big))["stabilized_rate"] == 1.0
     # below u_f the structure damps itself, slowly (the bending mode decays at ~0.01 per unit time)
     below = rollout(OpenLoop(4), episodes=10, seed=3, env_kwargs={"flow_speed": 0.5 * uf, "episode_length": 500},
                     max_steps=5000)  # fmt: skip
