@@ -374,7 +374,8 @@ def _markdown(rows: list[dict[str, Any]], extras: dict[str, Any], bset: Benchmar
              f"{bset.episodes} matched seeded episodes per scenario (seed {bset.seed}), T = 100. "
              "Cells: stabilized share / mean J / J_LQR (J_LQR: the gain-scheduled LQR, exact at each speed). "
              "Stabilized: no failure, a final state norm below a tenth of the initial, and no growth in a "
-             "further T of undisturbed motion. Open loop: J relative to the LQR's (huge where it fails).", ""]  # fmt: skip
+             "further T of undisturbed motion. Open loop: J relative to the LQR's (huge where it fails).",
+             ""]  # fmt: skip
     for preset, info in extras["presets"].items():
         cl = info["closed_loop_flutter_speed"]
         ppo = info["ppo"]
