@@ -559,6 +559,23 @@ def _first_true(mask: NDArray[np.bool_]) -> NDArray[np.intp]:
     return np.where(mask.any(axis=-1), first, -1)
 
 
+def _first_crossing(
+    u: FloatArray,
+    on_grid: NDArray[np.bool_],
+    unstable: Callable[[FloatArray, NDArray[np.intp]], NDArray[np.bool_]],
+) -> float | None:
+    """The first speed of grid ``u`` where ``on_grid`` turns true, refined by bisection.
+
+    ``u[0]`` if it is already true there, ``None`` if it never is.
+    """
+    i = int(_first_true(on_grid))
+    if i < 0:
+        return None
+    if i == 0:
+        return float(u[0])
+    return float(_bisect(unstable, u[i - 1 : i], u[i : i + 1])[0])
+
+
 def _grid(u_max: float, n_grid: int, u_min: float = 0.0) -> FloatArray:
     _check_positive("u_max", u_max)
     if not isinstance(n_grid, (int, np.integer)) or n_grid < 2:
@@ -714,22 +731,9 @@ def critical_speeds(
     def static_unstable(uu: FloatArray, _: Any) -> NDArray[np.bool_]:
         return _static_sign(fam.matrices(uu), fam.dt) < 0
 
-    u_f = None
-    i = int(_first_true(_flutter_unstable(s)))
-    if i == 0:
-        u_f = float(u[0])
-    elif i > 0:
-        u_f = float(_bisect(flutter_unstable, u[i - 1 : i], u[i : i + 1])[0])
-
-    u_d_num = None
-    sign = _static_sign(mats, fam.dt)
-    n_pos = _n_positive_real(s)
-    crossing = (sign < 0) & (n_pos > 0)
-    j = int(_first_true(crossing))
-    if j == 0:
-        u_d_num = float(u[0])
-    elif j > 0:
-        u_d_num = float(_bisect(static_unstable, u[j - 1 : j], u[j : j + 1])[0])
+    u_f = _first_crossing(u, _flutter_unstable(s), flutter_unstable)
+    # a real eigenvalue crossing zero flips the sign of det A (and adds a positive real eigenvalue)
+    u_d_num = _first_crossing(u, (_static_sign(mats, fam.dt) < 0) & (_n_positive_real(s) > 0), static_unstable)
 
     if fam.closed_loop:
         u_d = u_d_num
@@ -761,13 +765,8 @@ def flutter_speed(
     """
     fam = _Family(params)
     u = _grid(u_max, n_grid)
-    i = int(_first_true(_flutter_unstable(fam.eigenvalues(u)[0])))
-    if i < 0:
-        return None
-    if i == 0:
-        return 0.0
-    return float(_bisect(lambda uu, _: _flutter_unstable(fam.eigenvalues(uu)[0]),
-                         u[i - 1 : i], u[i : i + 1])[0])  # fmt: skip
+    return _first_crossing(u, _flutter_unstable(fam.eigenvalues(u)[0]),
+                           lambda uu, _: _flutter_unstable(fam.eigenvalues(uu)[0]))  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------------------
