@@ -38,6 +38,7 @@ import numpy as np
 from agents.closed_loop import closed_loop_speeds
 from agents.evaluate import episode_metrics, rollout
 from agents.lqr import LQRController, LQRDesign, ScheduledLQRController, design_dlqr
+from agents.plots import CONTROLLERS, LABELS
 from flutter_env.analysis import eigen_sweep, flutter_speed
 from flutter_env.dynamics import EnvSettings, make_settings
 from flutter_env.errors import InvalidParameterError, require
@@ -46,9 +47,6 @@ from flutter_env.params import get_preset
 
 __all__ = ["BenchmarkSet", "Scenario", "load_benchmark", "run_benchmark"]
 
-CONTROLLERS = ("open_loop", "lqr_fixed", "lqr_scheduled", "ppo")
-LABELS = {"open_loop": "open loop", "lqr_fixed": "LQR fixed gain", "lqr_scheduled": "LQR gain-scheduled",
-          "ppo": "PPO"}  # fmt: skip
 ROW_KEYS = ("scenario", "preset", "controller", "flow_speed", "flow_speed_ratio", "max_torque", "init_scale",
             "gust", "episodes", "stabilized_rate", "diverged_rate", "mean_cost", "cost_ratio_vs_lqr",
             "decay_rate", "peak_angle", "rms_angle", "rms_torque", "settle_time", "saturated_fraction",
@@ -412,7 +410,7 @@ def _write(out: Path, rows: list[dict[str, Any]], extras: dict[str, Any], keep: 
         for r in rows:
             writer.writerow({k: r.get(k) for k in ROW_KEYS})
     (out / "results.md").write_text(_markdown(rows, extras, bset), encoding="utf-8")
-    from agents.plots import plot_eigenvalue_loci, plot_stabilized_rate, plot_time_histories
+    from agents.plots import plot_eigenvalue_loci, plot_stabilized_rate, plot_time_histories  # matplotlib
 
     for preset, (sc, batches) in keep.items():
         plot_time_histories(batches, sc, out / f"time_histories_{preset}.png")

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from agents.closed_loop import closed_loop_speeds
-from agents.lqr import LQRController, design_dlqr
+from agents.lqr import LQRController
 from agents.policy_io import gain_function, linearize, load_policy
 
 __all__ = ["inspect_run"]
@@ -27,7 +27,7 @@ def inspect_run(run_dir: str | Path, which: str = "best", u_max: float = 5.0) ->
     lo, hi = s.flow_speed_range
     u = 0.5 * (lo + hi)  # the training speed (the middle of a sampled range)
     K_pi = linearize(policy, u)
-    lqr = LQRController(design_dlqr(s.linear_model(u)), s)
+    lqr = LQRController.from_env(s, flow_speed=u)
     d = s.linear_model(u).discrete
     z = np.linalg.eigvals(d.Ad - d.Bd @ K_pi)
     learned = closed_loop_speeds(gain_function(policy) if s.observe_flow_speed else K_pi, s.params,

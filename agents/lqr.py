@@ -42,7 +42,10 @@ FloatArray = NDArray[np.float64]
 
 
 def env_settings(env: Any) -> EnvSettings:
-    """The :class:`~flutter_env.dynamics.EnvSettings` behind a Gymnasium env, vector env or SB3 VecEnv."""
+    """The :class:`~flutter_env.dynamics.EnvSettings` behind a Gymnasium env, vector env or SB3 VecEnv
+    (or the settings themselves)."""
+    if isinstance(env, EnvSettings):
+        return env
     for candidate in (env, getattr(env, "unwrapped", None)):
         settings = getattr(candidate, "settings", None)
         if isinstance(settings, EnvSettings):
@@ -216,7 +219,11 @@ class LQRController(_StateFeedback):
                     "ScheduledLQRController for gain scheduling")
             flow_speed = settings.flow_speed_range[0]
         u = float(check_flow_speed(flow_speed, "flow_speed"))
-        return cls(design_dlqr(settings.linear_model(u)), settings)
+        return cls(cls._design(settings.linear_model(u)), settings)
+
+    @staticmethod
+    def _design(model: LinearModel) -> LQRDesign:
+        return design_dlqr(model)
 
     def gain(self, u: float | None = None) -> FloatArray:
         """The gain (the same at every speed)."""
@@ -241,15 +248,9 @@ class ContinuousLQRController(LQRController):
     are continuous poles ``s``.
     """
 
-    @classmethod
-    def from_env(cls, env: Any, flow_speed: float | None = None) -> ContinuousLQRController:
-        settings = env_settings(env)
-        if flow_speed is None:
-            if settings.sampled:
-                raise InvalidParameterError("the env draws its flow speed per episode: give flow_speed=")
-            flow_speed = settings.flow_speed_range[0]
-        u = float(check_flow_speed(flow_speed, "flow_speed"))
-        return cls(design_continuous_lqr(settings.linear_model(u)), settings)
+    @staticmethod
+    def _design(model: LinearModel) -> LQRDesign:
+        return design_continuous_lqr(model)
 
 
 class ScheduledLQRController(_StateFeedback):

@@ -149,13 +149,13 @@ def evaluate_run(run_dir: str | Path, episodes: int = 50, which: str = "best") -
     the flow speed is drawn per episode).
     """
     from agents.evaluate import episode_metrics, rollout
-    from agents.lqr import LQRController, design_dlqr
+    from agents.lqr import LQRController, ScheduledLQRController
     from agents.train import TEST_SEED
 
     policy = load_policy(run_dir, which)
     s = policy.settings
     env_kwargs = dict(policy.config.get("env_kwargs") or {})
-    lqr: Any = _scheduled(s) if s.sampled else LQRController(design_dlqr(s.linear_model(s.flow_speed_range[0])), s)
+    lqr: Any = ScheduledLQRController.from_env(s) if s.sampled else LQRController.from_env(s)
     ref = rollout(lqr, episodes=episodes, seed=TEST_SEED, env_kwargs=env_kwargs)
     mine = rollout(policy, episodes=episodes, seed=TEST_SEED, env_kwargs=env_kwargs)
     m_ppo = episode_metrics(mine, ref.cost)
@@ -174,10 +174,3 @@ def evaluate_run(run_dir: str | Path, episodes: int = 50, which: str = "best") -
         "cost_ratio": m_ppo["cost_ratio_vs_lqr"],
         "all_stabilized": bool(m_ppo["stabilized_rate"] == 1.0),
     }
-
-
-def _scheduled(s: EnvSettings) -> Any:
-    from agents.lqr import ScheduledLQRController, design_dlqr
-
-    lo, hi = s.flow_speed_range
-    return ScheduledLQRController([design_dlqr(s.linear_model(float(u))) for u in np.linspace(lo, hi, 21)], s)
