@@ -51,27 +51,27 @@ def package_versions() -> dict[str, str]:
     return out
 
 
-def _native_options(config: TrainConfig) -> tuple[int | None, float | None]:
-    """(max_episode_steps, failure penalty per step) from the wrappers, for the native vector env."""
+def _native_options(config: TrainConfig) -> tuple[int | None, dict[str, Any] | None]:
+    """(max_episode_steps, FailurePenalty arguments or None) from the wrappers, for the native vector env."""
     steps: int | None = None
-    penalty: float | None = None
+    penalty: dict[str, Any] | None = None
     for name, kwargs in config.env_wrapper:
         if name not in _NATIVE_WRAPPERS:
             raise InvalidParameterError(
                 f"env_wrapper {name!r} cannot be applied to the native vector env (it supports TimeLimit and "
                 f"FailurePenalty); train with vec_env='dummy' or 'subproc'")
+        allowed = {"max_episode_steps"} if name.endswith("TimeLimit") else {"per_step", "max_episode_steps"}
+        unknown = set(kwargs) - allowed
+        if unknown:
+            raise InvalidParameterError(f"{name.rsplit('.', 1)[-1]}: unknown argument(s) {sorted(unknown)}")
         if name.endswith("TimeLimit"):
-            unknown = set(kwargs) - {"max_episode_steps"}
-            if unknown:
-                raise InvalidParameterError(f"TimeLimit: unknown argument(s) {sorted(unknown)}")
             steps = int(kwargs["max_episode_steps"])
         else:
-            unknown = set(kwargs) - {"per_step", "max_episode_steps"}
-            if unknown:
-                raise InvalidParameterError(f"FailurePenalty: unknown argument(s) {sorted(unknown)}")
-            penalty = kwargs.get("per_step")
-            if penalty is None:
-                penalty = -1.0  # marker: the default, computed from the env
+            penalty = dict(kwargs)
+    if penalty is not None and "max_episode_steps" in penalty and penalty["max_episode_steps"] != steps:
+        raise InvalidParameterError(
+            f"FailurePenalty max_episode_steps = {penalty['max_episode_steps']} differs from the training "
+            f"episode length {steps}; the native vector env counts the remaining steps of its own episodes")
     return steps, penalty
 
 
@@ -97,9 +97,11 @@ def make_training_env(config: TrainConfig, seed: int, vec_env: str = "native") -
     if vec_env == "native":
         steps, penalty = _native_options(config)
         venv = TwoPlateWingVectorEnv(config.n_envs, max_episode_steps=steps, **config.env_kwargs)
-        if penalty is not None and penalty < 0:
-            penalty = default_penalty_per_step(venv)
-        env: Any = VecMonitor(NativeVecEnv(venv, penalty_per_step=penalty))
+        per_step = None
+        if penalty is not None:
+            per_step = penalty.get("per_step")
+            per_step = default_penalty_per_step(venv) if per_step is None else float(per_step)
+        env: Any = VecMonitor(NativeVecEnv(venv, penalty_per_step=per_step))
     elif vec_env in ("dummy", "subproc"):
         import flutter_env  # noqa: F401  (registers the id in this process)
 

@@ -210,6 +210,20 @@ def test_train_cli_smoke_run_folder_and_reload(tmp_path: Path) -> None:
     assert again.returncode == 2 and "already holds a run" in again.stderr
 
 
+def test_native_path_rejects_wrappers_it_cannot_honour() -> None:
+    from agents.train import _native_options
+
+    config = load_config(CONFIG)
+    assert _native_options(config) == (300, {"per_step": 0.1})
+    config.env_wrapper = [("gymnasium.wrappers.TimeLimit", {"max_episode_steps": 300}),
+                          ("agents.wrappers.FailurePenalty", {"max_episode_steps": 1000})]  # fmt: skip
+    with pytest.raises(ValueError, match="differs from the training episode length 300"):
+        _native_options(config)
+    config.env_wrapper = [("gymnasium.wrappers.RecordEpisodeStatistics", {})]
+    with pytest.raises(ValueError, match="cannot be applied to the native vector env"):
+        _native_options(config)
+
+
 def test_train_with_sb3_make_vec_env_path(tmp_path: Path) -> None:
     from agents.train import train
 
