@@ -1,0 +1,112 @@
+"""Behaviour pinned before the episode-kernel restructuring: digests of seeded trajectories.
+
+The digests below were taken on main before the kernel landed (commit 4710905). Every
+observation, reward and info value of the default env, and of every scenario of the
+benchmark's quick set (single env and native vector env), must stay bit-identical.
+A change of the dynamics or the reward that is meant must bump the env's version and
+these digests together.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import flutter_env  # noqa: F401  (registers the id)
+from flutter_env.vector_env import TwoPlateWingVectorEnv
+
+# the quick set's flow speeds, pinned as values: u_f * (1.5, 2, 4, 6) for fig2
+QUICK_SPEEDS = (0.22762693562017383, 0.30350258082689846, 0.6070051616537969, 0.9105077424806953)
+QUICK_SCENARIOS = [
+    {"params": "fig2", "flow_speed": u, "observe_flow_speed": True, "max_torque": m, "init_scale": s, "gust": g}
+    for u, m, s, g in itertools.product(QUICK_SPEEDS, (10.0, 0.2, 0.05), (0.05, 0.2),
+                                        (None, {"type": "dryden", "intensity": 0.01, "scale": 5.0}))
+]
+
+
+def _feed(h: hashlib._Hash, value: object) -> None:
+    if isinstance(value, dict):
+        for key in sorted(value):
+            h.update(key.encode())
+            _feed(h, value[key])
+    elif isinstance(value, np.ndarray):
+        h.update(str(value.dtype).encode())
+        h.update(np.ascontiguousarray(value).tobytes())
+    elif isinstance(value, (bool, np.bool_)):
+        h.update(b"T" if value else b"F")
+    elif isinstance(value, (int, float, np.floating, np.integer)):
+        h.update(np.float64(value).tobytes())
+    else:
+        raise TypeError(type(value))
+
+
+def single_digest(kwargs: dict, steps: int = 300, seed: int = 5) -> str:
+    h = hashlib.sha256()
+    env = gym.make("TwoPlateWing-v0", **kwargs)
+    rng = np.random.default_rng(seed)
+    obs, info = env.reset(seed=seed)
+    _feed(h, obs)
+    _feed(h, info)
+    n = env.action_space.shape[0]
+    for _ in range(steps):
+        action = rng.uniform(-1.2, 1.2, n).astype(np.float32)
+        obs, reward, terminated, truncated, info = env.step(action)
+        for v in (obs, reward, terminated, truncated, info):
+            _feed(h, v)
+        if terminated or truncated:
+            obs, info = env.reset()
+            _feed(h, obs)
+            _feed(h, info)
+    return h.hexdigest()
+
+
+def vector_digest(kwargs: dict, steps: int = 300, seed: int = 5, num_envs: int = 3) -> str:
+    h = hashlib.sha256()
+    envs = TwoPlateWingVectorEnv(num_envs, **kwargs)
+    rng = np.random.default_rng(seed)
+    obs, info = envs.reset(seed=seed)
+    _feed(h, obs)
+    _feed(h, info)
+    n = envs.single_action_space.shape[0]
+    for _ in range(steps):
+        actions = rng.uniform(-1.2, 1.2, (num_envs, n)).astype(np.float32)
+        for v in envs.step(actions):
+            _feed(h, v)
+    return h.hexdigest()
+
+
+def scenario_digests() -> list[tuple[str, str]]:
+    return [(single_digest(kw, steps=120), vector_digest(kw, steps=120)) for kw in QUICK_SCENARIOS]
+
+
+DEFAULT_SINGLE = "cafd6da63644310301df7ef8bb7331ffb391d46157f0888b1ac4d6ebccd7f605"
+DEFAULT_VECTOR = "7e1c31cd758d69364dda01ca67f328d626246d034b897515b389d886655b4ce2"
+SCENARIOS = "2beb478bb9c16d13f32235deb3d03266ec8db41960c74bf633f24fbc03914a2d"
+
+
+def test_default_env_is_bit_identical_to_before_the_kernel() -> None:
+    assert single_digest({}) == DEFAULT_SINGLE
+    assert vector_digest({}) == DEFAULT_VECTOR
+
+
+@pytest.mark.slow
+def test_benchmark_scenarios_are_bit_identical_to_before_the_kernel() -> None:
+    h = hashlib.sha256()
+    for a, b in scenario_digests():
+        h.update(a.encode())
+        h.update(b.encode())
+    assert h.hexdigest() == SCENARIOS
+
+
+if __name__ == "__main__":  # print the digests (to pin them)
+    print("DEFAULT_SINGLE =", repr(single_digest({})))
+    print("DEFAULT_VECTOR =", repr(vector_digest({})))
+    h = hashlib.sha256()
+    for a, b in scenario_digests():
+        h.update(a.encode())
+        h.update(b.encode())
+    print("SCENARIOS =", repr(h.hexdigest()))
