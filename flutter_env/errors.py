@@ -6,11 +6,18 @@ class or the built-in one (``except ValueError`` keeps working).
 
 from __future__ import annotations
 
-__all__ = ["ControlDesignError", "InvalidParameterError", "MissingDependencyError"]
+__all__ = ["ControlDesignError", "InvalidParameterError", "MissingDependencyError", "ParameterTypeError", "require"]
 
 
 class InvalidParameterError(ValueError):
     """A parameter, keyword or option has a value outside its allowed range."""
+
+
+class ParameterTypeError(InvalidParameterError, TypeError):
+    """A parameter has the wrong type (a string where a number belongs, say).
+
+    Both a ``ValueError`` and a ``TypeError``, so that either ``except`` catches it.
+    """
 
 
 class ControlDesignError(ValueError):

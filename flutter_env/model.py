@@ -29,6 +29,15 @@ positive upwards). With ``s = a + b``, ``D = a - b``, ``q2 = a^2 - a b + b^2``::
 
     b_w(u) = chi u s [-(gamma1 + l), -l gamma2, xi, l xi]^T
 
+Lift laws. The paper's lift (2)-(3) is proportional to ``-(theta - z'/U)``, ``z'`` the
+vertical velocity of the lift point: a plate moving up sees its angle of attack
+*increased*, so the aerodynamic damping of bending is negative (``aero="paper"``, the
+default). Quasi-steady theory gives ``alpha_eff = -(theta + z'/U)`` (a plate moving up
+sees the flow from above): ``aero="quasi-steady"`` (a field of
+:class:`~flutter_env.params.WingParams`) negates every plunge-rate entry of ``C(u)`` (the
+first two columns of the aerodynamic part) and the gust vector ``b_w``, which enters the
+lift like ``-z'``. The flutter of both presets is then the coupled bending-torsion mode.
+
 These are the matrices of Lagrange's equations (8) with the paper's energies
 (4), (6), (7), lift forces (1)-(3) and positions (9)-(10), linearized and made
 nondimensional by eq. (15); ``tests/test_symbolic.py`` re-derives them with
@@ -74,6 +83,7 @@ __all__ = [
     "gust_vector",
     "input_matrix",
     "mass_matrix",
+    "plunge_sign",
     "state_matrix",
     "state_matrix_polynomial",
     "state_space",
@@ -120,6 +130,16 @@ def _field(params: Any, name: str) -> Any:
     return params[name] if isinstance(params, Mapping) else getattr(params, name)
 
 
+def plunge_sign(params: Any) -> float:
+    """``+1`` for the paper's lift law, ``-1`` for the quasi-steady one (``params.aero``)."""
+    aero = params.get("aero", "paper") if isinstance(params, Mapping) else getattr(params, "aero", "paper")
+    if aero == "paper":
+        return 1.0
+    if aero == "quasi-steady":
+        return -1.0
+    raise InvalidParameterError(f"aero must be one of ['paper', 'quasi-steady'], got {aero!r}")
+
+
 @dataclass(frozen=True)
 class _SecondOrderCoefficients:
     """``C(u) = C0 + u C1``, ``K(u) = K0 + u^2 K2``, ``b_w(u) = u b1``; leading batch axes allowed."""
@@ -137,7 +157,7 @@ def _coefficients(params: Any) -> _SecondOrderCoefficients:
 
     ``params`` is a :class:`~flutter_env.params.WingParams` or a mapping whose
     values may be arrays of one common shape (then the matrices get that shape
-    as leading axes); no validation happens here.
+    as leading axes, ``aero`` one string for all); no validation happens here.
     """
     g = {n: np.asarray(_field(params, n), dtype=float) for n in (
         "l", "a", "b", "gamma1", "gamma2", "xi", "chi",
@@ -147,6 +167,7 @@ def _coefficients(params: Any) -> _SecondOrderCoefficients:
     gam1, gam2, xi = g["gamma1"], g["gamma2"], g["xi"]
     s, d, q2 = a + b, a - b, a * a - a * b + b * b
     cs = g["chi"] * s  # every aerodynamic term carries chi (a + b)
+    cv = plunge_sign(params) * cs  # the plunge-rate terms: sign of the lift law
     zero = np.zeros(shape)
 
     def mat(rows: Sequence[Sequence[Any]]) -> FloatArray:
@@ -167,10 +188,10 @@ def _coefficients(params: Any) -> _SecondOrderCoefficients:
               [zero, zero, g["d1"], zero], [zero, zero, zero, g["d2"]]])  # fmt: skip
     # Aerodynamic damping from the phi' terms of the lift (2)-(3), eqs. (11)-(14).
     C1 = mat([
-        [-cs * (gam1**2 + l), -cs * l * gam2, zero, zero],
-        [-cs * l * gam2, -cs * l * gam2**2, zero, zero],
-        [cs * gam1 * xi, zero, zero, zero],
-        [cs * l * xi, cs * l * xi * gam2, zero, zero],  # printed (16) has an extra l here
+        [-cv * (gam1**2 + l), -cv * l * gam2, zero, zero],
+        [-cv * l * gam2, -cv * l * gam2**2, zero, zero],
+        [cv * gam1 * xi, zero, zero, zero],
+        [cv * l * xi, cv * l * xi * gam2, zero, zero],  # printed (16) has an extra l here
     ])  # fmt: skip
     K0 = mat([[g["k1"], zero, zero, zero], [zero, g["k2"], zero, zero],
               [zero, zero, g["g1"], zero], [zero, zero, zero, g["g2"]]])  # fmt: skip
@@ -182,7 +203,7 @@ def _coefficients(params: Any) -> _SecondOrderCoefficients:
         [zero, zero, zero, -cs * l * xi],
     ])  # fmt: skip
     # Gust: phi1' gamma1 -> phi1' gamma1 - w in (2), likewise in (3), moved to the right.
-    b1 = np.stack(np.broadcast_arrays(-cs * (gam1 + l), -cs * l * gam2, cs * xi, cs * l * xi),
+    b1 = np.stack(np.broadcast_arrays(-cv * (gam1 + l), -cv * l * gam2, cv * xi, cv * l * xi),
                   axis=-1)  # fmt: skip
     return _SecondOrderCoefficients(M, C0, C1, K0, K2, b1)
 

@@ -16,17 +16,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from types import MappingProxyType
-from typing import Any
 
 import numpy as np
 
 from flutter_env.errors import InvalidParameterError
+from flutter_env.validate import choice, real
 
 __all__ = [
+    "AERO_LAWS",
     "PRESETS",
     "DimensionalScales",
     "WingParams",
@@ -35,34 +35,14 @@ __all__ = [
 ]
 
 
-def _as_real(name: str, value: Any) -> float:
-    """Return ``value`` as a finite float, or raise naming ``name``."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise InvalidParameterError(f"{name} must be finite, got {value}")
-    return value
+#: The lift laws (see :mod:`flutter_env.model`): the paper's (2)-(3) as printed, and the
+#: quasi-steady law with the physical sign of the plunge-rate term.
+AERO_LAWS = ("paper", "quasi-steady")
 
 
-def _check_range(
-    name: str,
-    value: float,
-    low: float | None = None,
-    high: float | None = None,
-    *,
-    low_open: bool = False,
-    what: str = "",
-) -> None:
-    """Raise :class:`InvalidParameterError` if ``value`` lies outside the range."""
-    bad_low = low is not None and (value <= low if low_open else value < low)
-    bad_high = high is not None and value > high
-    if bad_low or bad_high:
-        lo = "" if low is None else (f"> {low:g}" if low_open else f">= {low:g}")
-        hi = "" if high is None else f"<= {high:g}"
-        allowed = " and ".join(s for s in (lo, hi) if s)
-        suffix = f" ({what})" if what else ""
-        raise InvalidParameterError(f"{name} must be {allowed}{suffix}, got {value:g}")
+def _check_range(name: str, value: float, low: float | None = None, high: float | None = None, *,
+                 low_open: bool = False, what: str = "") -> None:  # fmt: skip
+    real(name, value, low=low, high=high, low_open=low_open, what=what)
 
 
 @dataclass(frozen=True)
@@ -93,6 +73,10 @@ class WingParams:
         Bending (c) and torsional (d) dashpot constants, >= 0.
     k1, k2, g1, g2:
         Bending (k) and torsional (g) spring constants, > 0.
+    aero:
+        The lift law: ``"paper"`` (eqs. 2-3 as printed, the default) or
+        ``"quasi-steady"`` (the plunge-rate term with the physical sign; see
+        :mod:`flutter_env.model`). Not a number: :meth:`names` lists the numeric fields.
     """
 
     l: float
@@ -110,10 +94,12 @@ class WingParams:
     k2: float
     g1: float
     g2: float
+    aero: str = "paper"
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            object.__setattr__(self, f.name, _as_real(f.name, getattr(self, f.name)))
+        for name in self.names():
+            object.__setattr__(self, name, real(name, getattr(self, name)))
+        choice("aero", self.aero, AERO_LAWS)
         _check_range("l", self.l, 0.0, low_open=True, what="span ratio l2/l1")
         _check_range("a", self.a, 0.0, what="axis to leading edge")
         _check_range("b", self.b, 0.0, what="axis to trailing edge")
@@ -140,14 +126,18 @@ class WingParams:
         """Return a copy with some fields changed (validated; unknown names: ``TypeError``)."""
         return dataclasses.replace(self, **changes)
 
-    def to_dict(self) -> dict[str, float]:
-        """The fields as a plain ``dict`` (JSON-serializable)."""
+    def to_dict(self) -> dict[str, float | str]:
+        """The fields as a plain ``dict`` (JSON-serializable), ``aero`` included."""
         return dataclasses.asdict(self)
+
+    def numeric(self) -> dict[str, float]:
+        """The numeric fields (everything but ``aero``), in the order of eq. (15)."""
+        return {name: getattr(self, name) for name in self.names()}
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
-        """The field names, in the order of eq. (15)."""
-        return tuple(f.name for f in fields(cls))
+        """The numeric field names, in the order of eq. (15) (``aero`` is not among them)."""
+        return tuple(f.name for f in fields(cls) if f.name != "aero")
 
 
 _SECTION5 = dict(l=1.0, a=0.25, b=0.25, gamma1=0.5, gamma2=0.5, xi=0.125, chi=1.0,
@@ -162,7 +152,7 @@ PRESETS: Mapping[str, WingParams] = MappingProxyType(
 )
 
 
-def get_preset(name: str | WingParams, **overrides: float) -> WingParams:
+def get_preset(name: str | WingParams, **overrides: float | str) -> WingParams:
     """Return a preset (``"fig2"`` or ``"fig3"``), optionally with fields changed.
 
     A :class:`WingParams` passes through (with ``overrides`` applied).
@@ -211,15 +201,15 @@ class DimensionalScales:
 
     def flow_speed(self, airspeed: float) -> float:
         """Nondimensional flow speed ``u = U / (l1 omega0)`` of an airspeed ``U`` in m/s."""
-        return _as_real("airspeed", airspeed) / self.speed_scale
+        return real("airspeed", airspeed) / self.speed_scale
 
     def airspeed(self, u: float) -> float:
         """Airspeed ``U`` in m/s of a nondimensional flow speed ``u``."""
-        return _as_real("u", u) * self.speed_scale
+        return real("u", u) * self.speed_scale
 
     def seconds(self, tau: float) -> float:
         """Time in seconds of a nondimensional time ``tau``."""
-        return _as_real("tau", tau) * self.time_scale
+        return real("tau", tau) * self.time_scale
 
 
 def from_dimensional(
@@ -243,6 +233,7 @@ def from_dimensional(
     xi: float,
     gamma1: float,
     gamma2: float,
+    aero: str = "paper",
 ) -> DimensionalScales:
     """Apply eq. (15) to dimensional quantities (SI units).
 
@@ -269,6 +260,8 @@ def from_dimensional(
         Air density, kg/m^3.
     xi, gamma1, gamma2:
         Chordwise and spanwise positions of the lift forces, m.
+    aero:
+        The lift law, as :attr:`WingParams.aero`.
 
     Returns
     -------
@@ -277,7 +270,7 @@ def from_dimensional(
     """
     values = dict(m=m, l1=l1, l2=l2, a=a, b=b, k0=k0, k1=k1, k2=k2, g1=g1, g2=g2, c1=c1,
                   c2=c2, d1=d1, d2=d2, C=C, rho=rho, xi=xi, gamma1=gamma1, gamma2=gamma2)  # fmt: skip
-    v = {name: _as_real(name, value) for name, value in values.items()}
+    v = {name: real(name, value) for name, value in values.items()}
     for name in ("m", "l1", "l2", "k0", "rho"):
         _check_range(name, v[name], 0.0, low_open=True)
     _check_range("C", v["C"], 0.0)
@@ -302,5 +295,6 @@ def from_dimensional(
         k2=v["k2"] / v["k0"],
         g1=v["g1"] / v["k0"],
         g2=v["g2"] / v["k0"],
+        aero=aero,
     )
     return DimensionalScales(params, omega0, l1v, v["k0"])

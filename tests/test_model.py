@@ -97,8 +97,9 @@ def test_from_dimensional_recovers_a_preset_and_its_scales() -> None:
         c1=p.c1 * k0 / omega0, c2=p.c2 * k0 / omega0, d1=p.d1 * k0 / omega0, d2=p.d2 * k0 / omega0,
         C=C, rho=rho, xi=p.xi * l1, gamma1=p.gamma1 * l1, gamma2=p.gamma2 * l1,
     )  # fmt: skip
-    for name, value in p.to_dict().items():
+    for name, value in p.numeric().items():
         assert getattr(scales.params, name) == pytest.approx(value, rel=1e-12), name
+    assert scales.params.aero == p.aero == "paper"
     assert scales.omega0 == pytest.approx(omega0, rel=1e-12)
     assert scales.speed_scale == pytest.approx(l1 * omega0, rel=1e-12)
     assert scales.airspeed(scales.flow_speed(25.0)) == pytest.approx(25.0, rel=1e-12)
