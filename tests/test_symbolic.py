@@ -3,6 +3,10 @@
 Kinetic energy (4), potential (6), dissipation (7), lift forces (1)-(3) (with a
 vertical gust w: phi1' gamma1 -> phi1' gamma1 - w), positions (9)-(10),
 Lagrange's equations (8); linearized at rest and made nondimensional by (15).
+
+Both lift laws are derived: the paper's (2)-(3), proportional to ``-(theta - z'/U)``, and
+the quasi-steady law ``alpha_eff = -(theta + z'/U)`` (``WingParams.aero = "quasi-steady"``),
+``z'`` the vertical velocity of the lift point with the gust ``w`` subtracted.
 """
 
 from __future__ import annotations
@@ -49,17 +53,26 @@ def _integrands_eq4() -> tuple[sp.Expr, sp.Expr]:
     return inner, outer
 
 
-@functools.lru_cache(maxsize=2)
-def derive(force_y_component: str = "printed") -> dict[str, sp.Matrix]:
-    """Dimensional linear matrices M, C, K and gust column g (M q.. + C q. + K q = g w)."""
+#: Sign of the plunge-rate term in the angle of attack ``theta - sign z'/U`` of each lift law.
+PLUNGE_SIGN = {"paper": 1, "quasi-steady": -1}
+
+
+@functools.lru_cache(maxsize=4)
+def derive(force_y_component: str = "printed", aero: str = "paper") -> dict[str, sp.Matrix]:
+    """Dimensional linear matrices M, C, K and gust column g (M q.. + C q. + K q = g w).
+
+    ``aero`` picks the lift law: the angle of attack is ``theta - sign (z' - w)/U`` with
+    ``sign`` from :data:`PLUNGE_SIGN` (``+1`` the paper's (2)-(3), ``-1`` quasi-steady).
+    """
+    sign = PLUNGE_SIGN[aero]
     inner, outer = _integrands_eq4()
     T = m * (sp.integrate(inner, (x, -a, b), (y, 0, l1)) + sp.integrate(outer, (x, -a, b), (y, 0, l2)))
     V = sp.Rational(1, 2) * (k1 * phi1**2 + G1 * th1**2 + k2 * phi2**2 + G2 * th2**2)  # (6)
     D = sp.Rational(1, 2) * (c1 * _dot(phi1) ** 2 + d1 * _dot(th1) ** 2
                              + c2 * _dot(phi2) ** 2 + d2 * _dot(th2) ** 2)  # (7) fmt: skip
     # Lift magnitudes (2)-(3) with the gust as a change of the plate's vertical velocity.
-    F1 = -C * rho / 2 * U**2 * (th1 - (_dot(phi1) * g1_ - w) / U) * (a + b) * l1
-    F2 = -C * rho / 2 * U**2 * (th2 - (_dot(phi1) * l1 + _dot(phi2) * g2_ - w) / U) * (a + b) * l2
+    F1 = -C * rho / 2 * U**2 * (th1 - sign * (_dot(phi1) * g1_ - w) / U) * (a + b) * l1
+    F2 = -C * rho / 2 * U**2 * (th2 - sign * (_dot(phi1) * l1 + _dot(phi2) * g2_ - w) / U) * (a + b) * l2
 
     def direction(th: sp.Expr, ph: sp.Expr) -> sp.Matrix:  # (1)
         ycomp = -sp.sin(th) if force_y_component == "printed" else -sp.sin(ph)
@@ -139,7 +152,7 @@ def _nondimensional(eqs: dict[str, sp.Matrix], p: WingParams, scale: dict[str, f
     }
 
 
-def _random_params(rng: np.random.Generator) -> WingParams:
+def _random_params(rng: np.random.Generator, aero: str = "paper") -> WingParams:
     l = rng.uniform(0.3, 2.5)
     a, b = rng.uniform(0.05, 0.6, size=2)
     return WingParams(
@@ -147,6 +160,7 @@ def _random_params(rng: np.random.Generator) -> WingParams:
         xi=rng.uniform(-b, a), chi=rng.uniform(0.1, 3),
         c1=rng.uniform(0, .3), c2=rng.uniform(0, .3), d1=rng.uniform(0, .3), d2=rng.uniform(0, .3),
         k1=rng.uniform(.05, 2), k2=rng.uniform(.05, 2), g1=rng.uniform(.05, 2), g2=rng.uniform(.05, 2),
+        aero=aero,
     )  # fmt: skip
 
 
@@ -161,6 +175,37 @@ def test_coded_matrices_equal_the_derivation(seed: int) -> None:
     np.testing.assert_allclose(damping_matrix(p, u), ref["C"], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(stiffness_matrix(p, u), ref["K"], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(gust_vector(p, u), ref["g"], rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_coded_quasi_steady_matrices_equal_the_derivation(seed: int) -> None:
+    """``aero="quasi-steady"``: the derivation with ``alpha_eff = -(theta + (z' - w)/U)``."""
+    rng = np.random.default_rng(100 + seed)
+    p = _random_params(rng, aero="quasi-steady")
+    u = float(rng.uniform(0.05, 3))
+    scale = {"m": rng.uniform(0.5, 20), "l1": rng.uniform(0.2, 3), "k0": rng.uniform(1, 500)}
+    ref = _nondimensional(derive(aero="quasi-steady"), p, scale, u)
+    np.testing.assert_allclose(mass_matrix(p), ref["M"], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(damping_matrix(p, u), ref["C"], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(stiffness_matrix(p, u), ref["K"], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(gust_vector(p, u), ref["g"], rtol=1e-12, atol=1e-12)
+    # the two laws really differ here (the comparison above could not pass for the wrong law)
+    other = _nondimensional(derive(), p, scale, u)
+    assert np.max(np.abs(other["C"] - ref["C"])) > 1e-3 and np.max(np.abs(other["g"] - ref["g"])) > 1e-3
+
+
+def test_lift_laws_differ_exactly_in_the_plunge_rate_terms() -> None:
+    """Quasi-steady minus paper: the plunge-rate (phi') columns of C and the gust column flip sign;
+    the mass, the stiffness and the theta' columns are the same."""
+    paper, qs = derive(), derive(aero="quasi-steady")
+    assert sp.simplify(paper["M"] - qs["M"]) == sp.zeros(4, 4)
+    assert sp.simplify(paper["K"] - qs["K"]) == sp.zeros(4, 4)
+    structural = sp.diag(c1, c2, d1, d2)
+    aero_paper, aero_qs = paper["C"] - structural, qs["C"] - structural
+    assert sp.simplify(aero_paper[:, :2] + aero_qs[:, :2]) == sp.zeros(4, 2)
+    assert aero_paper[:, 2:] == sp.zeros(4, 2) and aero_qs[:, 2:] == sp.zeros(4, 2)
+    assert sp.simplify(paper["g"] + qs["g"]) == sp.zeros(4, 1)
+    assert qs["at_rest"] == sp.zeros(4, 1)
 
 
 def test_printed_eq16_differs_from_the_derivation_only_in_C_theta2_phi2() -> None:
