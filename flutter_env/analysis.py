@@ -11,7 +11,10 @@ Definitions (as in python-control's ``damp``): natural frequency ``|s|`` and
 damping ratio ``-Re(s) / |s|``. Stability follows Section 4.2 of the paper:
 flutter sets in at the first ``u`` beyond which an eigenvalue with ``Re > 0``
 and ``Im != 0`` exists; divergence where a real eigenvalue crosses zero
-(eq. 19 for the open loop).
+(eq. 19 for the open loop). These first crossings are found by an adaptive
+search (:func:`critical_speeds`): eigenvalues and their exact derivatives in
+``u`` on a grid, intervals refined wherever a cubic Hermite bound lets a branch
+reach the axis, and brackets shrunk to a width relative to ``u``.
 
 Mode character: for an eigenvector with displacement part ``v`` and rate part
 ``v'`` (``v' = s v``), the cycle-averaged energy of coordinate ``j`` is
@@ -23,6 +26,7 @@ assigned to either coordinate.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -38,12 +42,14 @@ from flutter_env.model import (
     N_STATE,
     check_actuated,
     check_flow_speed,
+    discretize,
     input_matrix,
     mass_matrix,
     state_matrix_polynomial,
     structural_stiffness,
 )
 from flutter_env.params import WingParams
+from flutter_env.validate import real
 
 __all__ = [
     "CriticalSpeeds",
@@ -67,7 +73,21 @@ _IMAG_TOL = 1e-7
 # Relative size of a real part below which an eigenvalue counts as neutral, not
 # unstable (rounding of eigvals is ~ eps * |A|).
 _REAL_TOL = 1e-13
-_BISECT_TOL = 1e-12
+# Crossing search (see :func:`_onsets`). Root brackets shrink to this width relative to u.
+_ROOT_RTOL = 1e-12
+_ROOT_MAX_ITER = 300  # the bracket at least halves every 3 steps: 300 steps reach float resolution
+# Adaptive refinement: intervals are not split below this width relative to max(u, _U_REF);
+# _U_REF (nondimensional speeds are of order one) keeps the resolution finite at u = 0.
+_REFINE_RTOL = 1e-10
+_U_REF = 1.0
+_REFINE_MAX_ROUNDS = 100  # halvings: from an interval of 1e5 to the resolution takes < 60
+_REFINE_BATCH = 32  # intervals split per parameter set and round, leftmost first
+# Bound on the Hermite cubic's deviation from its chord, |E(t)| <= 4/27 (|alpha| + |beta|),
+# counted twice: once for the cubic itself and once more as the safety margin.
+_HERMITE_MARGIN = 8.0 / 27.0
+# The default grid is uniform in asinh((u - u_min) / _GRID_SCALE): evenly spaced up to
+# about u_min + _GRID_SCALE, geometric beyond it (dense at small u for a large u_max).
+_GRID_SCALE = 5.0
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
 
@@ -92,7 +112,7 @@ class _Family:
         dt: float | None = None,
     ) -> None:
         self.poly = state_matrix_polynomial(params)
-        self.dt = None if dt is None else _check_positive("dt", dt)
+        self.dt = None if dt is None else real("dt", dt, low=0.0, low_open=True, what="sampling time")
         self.closed_loop = gain is not None
         self.B: FloatArray | None = None
         self._gain_fn: Callable[[float], ArrayLike] | None = None
@@ -115,11 +135,17 @@ class _Family:
         assert self._gain_fn is not None
         return np.stack([_check_gain(self._gain_fn(float(ui)), m, float(ui)) for ui in u])
 
-    def matrices(self, u: ArrayLike, index: Any = None) -> FloatArray:
+    @property
+    def batched(self) -> bool:
+        """Whether the family holds several parameter sets (selected by ``index``)."""
+        return self.poly.A0.ndim > 2
+
+    def matrices(self, u: ArrayLike, index: Any = None, K: FloatArray | None = None) -> FloatArray:
         """Continuous ``A_cl(u)`` or sampled ``Phi_cl(u)``, shape ``u.shape + (8, 8)``.
 
         With batch axes, ``index`` selects parameter sets elementwise with ``u``
-        (both 1-D), or ``u`` has shape ``batch + (n,)``.
+        (both 1-D), or ``u`` has shape ``batch + (n,)``. ``K`` are the gains at
+        ``u`` if already known (shape ``u.shape + (n_act, 8)``).
         """
         u = check_flow_speed(u)
         poly = self.poly
@@ -133,18 +159,19 @@ class _Family:
         A = A0 + uu * A1 + uu**2 * A2
         if self.B is None:
             return A if self.dt is None else _expm_batched(A * self.dt)
-        flat = np.atleast_1d(u).ravel()
-        K = self.gains(flat).reshape(*u.shape, *self.B.shape[::-1])
+        if K is None:
+            K = self.gains(np.atleast_1d(u).ravel()).reshape(*u.shape, *self.B.shape[::-1])
         if self.dt is None:
             return A - self.B @ K
-        Ad, Bd = _zoh_batched(A, self.B, self.dt)
+        Ad, Bd = discretize(A, self.B, self.dt)
         return Ad - Bd @ K
 
     def s_eigenvalues(self, z_or_s: ComplexArray) -> ComplexArray:
         """Continuous-equivalent eigenvalues ``s`` of eigenvalues of :meth:`matrices`."""
         if self.dt is None:
             return z_or_s
-        with np.errstate(divide="ignore"):
+        # z = 0 gives -inf; an overflowing Phi at huge u (far past any onset) gives nan
+        with np.errstate(divide="ignore", invalid="ignore"):
             return np.log(z_or_s.astype(complex)) / self.dt
 
     def eigenvalues(self, u: ArrayLike, index: Any = None) -> tuple[ComplexArray, FloatArray]:
@@ -152,25 +179,59 @@ class _Family:
         mats = self.matrices(u, index)
         return self.s_eigenvalues(np.linalg.eigvals(mats)), mats
 
+    def eigen_derivatives(
+        self, u: FloatArray, index: Any = None
+    ) -> tuple[ComplexArray, ComplexArray, FloatArray]:
+        """``(s, ds/du, mats)`` at speeds ``u`` (1-D): eigenvalues, their rates of change, matrices.
+
+        First-order perturbation of a simple eigenvalue ``z`` of ``M(u)`` with right
+        and left eigenvectors ``v``, ``w``: ``dz/du = w^H M'(u) v / (w^H v)``; the left
+        eigenvectors are the rows of ``V^-1``. In continuous time
+        ``M' = A1 + 2 u A2 - B K'(u)``, exact for a fixed gain; a callable gain is
+        differenced forward, ``K' ~ (K(u + h) - K(u)) / h``. A sampled loop's
+        ``Phi'(u)`` is differenced forward as a whole, and ``ds/du = dz/du / (z dt)``.
+        Where ``V`` is singular (a defective eigenvalue) the derivatives are not
+        finite; callers treat that as "anything can happen here".
+        """
+        step = 1e-6 * np.maximum(u, 1.0)
+        step = (u + step) - u  # exactly representable increments
+        K0 = K1 = None
+        if self._gain_fn is not None:
+            K0, K1 = self.gains(u), self.gains(u + step)
+        elif self.B is not None:
+            K0 = K1 = self.gains(u)
+        mats = self.matrices(u, index, K0)
+        if self.dt is None:
+            A1, A2 = self.poly.A1, self.poly.A2
+            if index is not None:
+                A1, A2 = A1[index], A2[index]
+            dmats = A1 + (2.0 * u)[:, None, None] * A2
+            if self._gain_fn is not None:
+                assert self.B is not None and K0 is not None and K1 is not None
+                dmats = dmats - self.B @ ((K1 - K0) / step[:, None, None])
+        else:
+            dmats = (self.matrices(u + step, index, K1) - mats) / step[:, None, None]
+        z, V = np.linalg.eig(mats)
+        with np.errstate(all="ignore"):
+            try:
+                W = np.linalg.inv(V)
+            except np.linalg.LinAlgError:  # an exactly defective eigenvalue somewhere in the batch
+                W = np.stack([_inv_or_nan(Vi) for Vi in V])
+            dz = np.sum((W @ dmats) * np.swapaxes(V, -1, -2), axis=-1)
+            s = self.s_eigenvalues(z)
+            ds = dz if self.dt is None else dz / (z * self.dt)
+        return s, ds, mats
+
 
 def _expm_batched(X: FloatArray) -> FloatArray:
     return np.asarray(scipy.linalg.expm(X))
 
 
-def _zoh_batched(A: FloatArray, B: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
-    n, m = B.shape
-    aug = np.zeros((*A.shape[:-2], n + m, n + m))
-    aug[..., :n, :n] = A * dt
-    aug[..., :n, n:] = B * dt
-    E = _expm_batched(aug)
-    return E[..., :n, :n], E[..., :n, n:]
-
-
-def _check_positive(name: str, value: float) -> float:
-    value = float(value)
-    if not (math.isfinite(value) and value > 0):
-        raise InvalidParameterError(f"{name} must be finite and > 0, got {value}")
-    return value
+def _inv_or_nan(V: ComplexArray) -> ComplexArray:
+    try:
+        return np.asarray(np.linalg.inv(V), dtype=complex)
+    except np.linalg.LinAlgError:
+        return np.full_like(V, np.nan)
 
 
 def _check_gain(gain: ArrayLike, n_act: int, u: float | None) -> FloatArray:
@@ -199,10 +260,6 @@ def _flutter_growth(s: ComplexArray) -> FloatArray:
 
 def _unstable_tol(s: ComplexArray) -> FloatArray:
     return _REAL_TOL * np.maximum(1.0, np.abs(s).max(axis=-1))
-
-
-def _flutter_unstable(s: ComplexArray) -> NDArray[np.bool_]:
-    return _flutter_growth(s) > _unstable_tol(s)
 
 
 def _n_positive_real(s: ComplexArray) -> NDArray[np.int_]:
@@ -530,27 +587,232 @@ def divergence_speed(params: WingParams) -> float | None:
     return math.sqrt(min(params.g1, params.g2 / params.l) / denom)
 
 
-def _bisect(
-    unstable: Callable[[FloatArray, NDArray[np.intp]], NDArray[np.bool_]],
+# The crossing search: the speeds where an instability first appears are found in three
+# steps (:func:`_onsets`). (1) Eigenvalues and their exact u-derivatives at the grid
+# speeds. (2) Adaptive refinement: on each interval every eigenvalue branch's real part
+# is bounded by its cubic Hermite interpolant plus a safety margin (:func:`_suspicious`);
+# intervals where a bound reaches the imaginary axis (or, for real branches, zero) are
+# halved, leftmost first, until every interval left of the first unstable speed is
+# cleared or too small to split. (3) A safeguarded secant iteration (:func:`_root`)
+# shrinks the bracket around that first unstable speed to a width relative to u.
+
+#: The instabilities searched for: oscillatory growth and a real eigenvalue crossing zero.
+_KINDS = ("flutter", "static")
+
+
+@dataclass(frozen=True)
+class _Points:
+    """Eigen-data at speeds ``u`` (n,): the state of the search at sampled speeds.
+
+    ``flag[:, k]`` says whether instability kind ``k`` is present, ``value[:, k]`` is
+    a continuous indicator of it (> 0 where present) used to propose root estimates.
+    """
+
+    u: FloatArray
+    s: ComplexArray  # (n, 8) eigenvalues
+    ds: ComplexArray  # (n, 8) d s / d u
+    osc: NDArray[np.bool_]  # (n, 8) oscillatory
+    tol: FloatArray  # (n,) real part below which an eigenvalue counts as neutral
+    flag: NDArray[np.bool_]  # (n, K)
+    value: FloatArray  # (n, K)
+
+    def take(self, idx: Any) -> _Points:
+        return _Points(*(getattr(self, f.name)[idx] for f in _POINT_FIELDS))
+
+    @staticmethod
+    def concat(parts: Sequence[_Points]) -> _Points:
+        return _Points(*(np.concatenate([getattr(p, f.name) for p in parts]) for f in _POINT_FIELDS))
+
+
+_POINT_FIELDS = tuple(_Points.__dataclass_fields__.values())
+
+
+def _classify(
+    fam: _Family, s: ComplexArray, mats: FloatArray, kinds: Sequence[str]
+) -> tuple[NDArray[np.bool_], FloatArray]:
+    """``(flag, value)``, each (n, len(kinds)), for eigenvalues ``s`` (n, 8) of ``mats``.
+
+    Flutter: an oscillatory eigenvalue with ``Re s`` above the rounding level; the
+    value is that margin (``-inf`` without oscillatory eigenvalues). Static: ``det A``
+    (``det(Phi - I)``) negative, i.e. an odd number of real eigenvalues crossed zero
+    (``z = 1``), and a positive real eigenvalue; the value is the distance of the
+    real eigenvalue nearest zero, signed like the flag.
+    """
+    flags, values = [], []
+    for kind in kinds:
+        if kind == "flutter":
+            margin = _flutter_growth(s) - _unstable_tol(s)
+            flags.append(margin > 0)
+            values.append(margin)
+        else:
+            flag = (_static_sign(mats, fam.dt) < 0) & (_n_positive_real(s) > 0)
+            nearest = np.where(_oscillatory(s), np.inf, np.abs(s.real)).min(axis=-1)
+            flags.append(flag)
+            values.append(np.where(flag, nearest, -nearest))
+    return np.stack(flags, axis=-1), np.stack(values, axis=-1)
+
+
+def _evaluate(fam: _Family, u: FloatArray, index: Any, kinds: Sequence[str]) -> _Points:
+    """Eigenvalues, derivatives and instability flags at speeds ``u`` (1-D)."""
+    s, ds, mats = fam.eigen_derivatives(u, index)
+    flag, value = _classify(fam, s, mats, kinds)
+    return _Points(u, s, ds, _oscillatory(s), _unstable_tol(s), flag, value)
+
+
+def _suspicious(left: _Points, right: _Points, kinds: Sequence[str]) -> NDArray[np.bool_]:
+    """Whether each interval ``[left.u, right.u]`` may hide the onset of each kind, (n, K).
+
+    Branches are matched between the ends (nearest neighbours, :func:`_match`). For a
+    branch with real parts ``f0, f1``, slopes ``d0, d1`` (``ds/du``) and width ``h``,
+    the cubic Hermite interpolant is the chord plus
+    ``E(t) = t (1 - t) [alpha (1 - t) - beta t]`` with ``alpha = h d0 - (f1 - f0)``
+    and ``beta = h d1 - (f1 - f0)``, so ``|E| <= 4/27 (|alpha| + |beta|)``. The real
+    part is taken to lie within ``[min(f0, f1) - m, max(f0, f1) + m]`` with
+    ``m = 8/27 (|alpha| + |beta|)``: the cubic's own excursion plus as much again as a
+    safety margin. This bound is exact for straight lines, twice the true excursion
+    for parabolas, and grows when the data at the two ends do not fit one smooth
+    curve (a coarse interval, a mismatched branch, an exceptional point) - which is
+    where the interval should be split anyway.
+
+    Flutter may set in if an oscillatory branch's bound exceeds the rounding level
+    ``tol`` (branches real at both ends do not count: a complex "bubble" between two
+    real ends inside one interval is not looked for). A static crossing may hide
+    where a real branch's bounds reach beyond ``-tol`` and ``+tol``: an eigenvalue
+    resting at zero to rounding is neutral, not crossing, and is not refined forever.
+    """
+    _, f0, f1, m0, m1, osc1 = _matched_branches(left, right)
+    with np.errstate(invalid="ignore", over="ignore"):
+        chord = f1 - f0
+        dev = _HERMITE_MARGIN * (np.abs(m0 - chord) + np.abs(m1 - chord))
+    dev = np.where(np.isnan(dev), np.inf, dev)
+    upper = np.maximum(f0, f1) + dev
+    lower = np.minimum(f0, f1) - dev
+    tol = np.maximum(left.tol, right.tol)[:, None]
+    out = []
+    for kind in kinds:
+        if kind == "flutter":
+            out.append(((left.osc | osc1) & (upper > tol)).any(axis=1))
+        else:
+            out.append(((~left.osc | ~osc1) & (lower < -tol) & (upper > tol)).any(axis=1))
+    return np.stack(out, axis=-1)
+
+
+def _matched_branches(
+    left: _Points, right: _Points
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+    """Per interval and branch: ``(h, f0, f1, h d0, h d1, oscillatory at the right end)``.
+
+    ``f`` are real parts, ``d`` their u-derivatives; branches are matched between the
+    ends by nearest neighbours (:func:`_match`).
+    """
+    h = (right.u - left.u)[:, None]
+    matched = _match(_finite(left.s), _finite(right.s))
+    f1 = np.take_along_axis(right.s.real, matched, axis=1)
+    d1 = np.take_along_axis(right.ds.real, matched, axis=1)
+    osc1 = np.take_along_axis(right.osc, matched, axis=1)
+    with np.errstate(invalid="ignore", over="ignore"):
+        return h, left.s.real, f1, h * left.ds.real, h * d1, osc1
+
+
+def _crossing_guess(left: _Points, right: _Points, kind: str) -> FloatArray:
+    """Where the first branch crosses in each bracket ``[left.u, right.u]``, by its Hermite cubic.
+
+    Flutter: an oscillatory branch rising through the rounding level ``tol``; static:
+    a real branch crossing zero either way (a positive real eigenvalue turning
+    negative can also flip the sign of ``det A``). A few clamped Newton steps on the
+    cubic from the chord's root. ``nan`` where no branch qualifies. Only a first
+    estimate for :func:`_root`, which keeps the bracket.
+    """
+    h, f0, f1, m0, m1, osc1 = _matched_branches(left, right)
+    if kind == "flutter":
+        level = right.tol[:, None]
+        cand = (f0 <= level) & (f1 > level) & osc1
+    else:
+        level = np.zeros_like(h)
+        cand = (np.sign(f0) != np.sign(f1)) & ~osc1
+    with np.errstate(all="ignore"):
+        chord = f1 - f0
+        c2, c3 = 3.0 * chord - 2.0 * m0 - m1, m0 + m1 - 2.0 * chord
+        t = (level - f0) / chord
+        for _ in range(6):
+            H = f0 - level + t * (m0 + t * (c2 + t * c3))
+            dH = m0 + t * (2.0 * c2 + 3.0 * t * c3)
+            t = np.clip(t - H / dH, 0.0, 1.0)
+    t = np.where(cand & np.isfinite(t), t, np.inf).min(axis=1)
+    return np.where(np.isfinite(t), left.u + t * h[:, 0], np.nan)
+
+
+def _finite(s: ComplexArray) -> ComplexArray:
+    """``s`` with non-finite parts clipped (for matching; a sampled ``z = 0`` gives ``-inf``)."""
+    if np.isfinite(s).all():
+        return s
+    big = 1e300
+    return np.clip(np.nan_to_num(s.real), -big, big) + 1j * np.clip(np.nan_to_num(s.imag), -big, big)
+
+
+def _root(
+    probe: Callable[[FloatArray, NDArray[np.intp]], tuple[NDArray[np.bool_], FloatArray]],
     lo: FloatArray,
     hi: FloatArray,
-    tol: float = _BISECT_TOL,
+    f_lo: FloatArray,
+    f_hi: FloatArray,
+    guess: FloatArray | None = None,
 ) -> FloatArray:
-    """Batched bisection for the boundary between ``unstable(lo) = False`` and ``unstable(hi) = True``.
+    """Batched bracketing root finder between ``probe(lo)`` false and ``probe(hi)`` true.
 
-    ``unstable(u, idx)`` evaluates problem ``idx[i]`` at ``u[i]``. Returns the
-    midpoints of brackets no wider than ``tol``.
+    ``probe(u, idx)`` evaluates problems ``idx[i]`` at ``u[i]`` and returns the flag
+    (which decides the side) and an indicator value (its magnitude is used, signed
+    like the flag; ``f_lo``, ``f_hi`` at the ends). Dekker's scheme: a secant step
+    through the two latest probes if it lands inside the bracket, else a bisection
+    step, and a bisection step as well whenever two steps in a row failed to halve the
+    bracket; steps are kept ``rtol u / 4`` inside the bracket, so that a converged
+    estimate straddles the root. A ``guess`` inside the bracket is probed first, at
+    ``guess -+ 1e-6 (hi - lo)`` (one call for both), so that a good estimate is
+    followed by a secant step on a nearly linear piece. Stops when the bracket is no
+    wider than ``_ROOT_RTOL * max(|lo|, |hi|)``, when its midpoint is no longer strictly
+    inside (adjacent floats), or after ``_ROOT_MAX_ITER`` steps; returns the midpoints.
     """
     lo, hi = lo.astype(float).copy(), hi.astype(float).copy()
-    idx = np.arange(lo.size)
-    while True:
-        active = np.flatnonzero(hi - lo > tol)
-        if active.size == 0:
-            return 0.5 * (lo + hi)
-        mid = 0.5 * (lo[active] + hi[active])
-        up = unstable(mid, idx[active])
-        hi[active[up]] = mid[up]
-        lo[active[~up]] = mid[~up]
+    xa, fa = lo.copy(), -np.abs(f_lo)  # the two latest probes, b the newest
+    xb, fb = hi.copy(), np.abs(f_hi)
+
+    def update(act: NDArray[np.intp], x: FloatArray, up: NDArray[np.bool_], val: FloatArray) -> None:
+        inside = (lo[act] < x) & (x < hi[act])
+        hi[act[inside & up]] = x[inside & up]
+        lo[act[inside & ~up]] = x[inside & ~up]
+        xa[act], fa[act] = xb[act], fb[act]
+        xb[act], fb[act] = x, np.where(up, np.abs(val), -np.abs(val))
+
+    if guess is not None:
+        act = np.flatnonzero((lo < guess) & (guess < hi))
+        if act.size:
+            eps = np.maximum(1e-6 * (hi[act] - lo[act]), 0.25 * _ROOT_RTOL * np.abs(guess[act]))
+            pair = np.concatenate([np.maximum(guess[act] - eps, lo[act]), np.minimum(guess[act] + eps, hi[act])])
+            up, val = probe(pair, np.concatenate([act, act]))
+            n = act.size
+            update(act, pair[:n], up[:n], val[:n])
+            update(act, pair[n:], up[n:], val[n:])
+    stalls = np.zeros(lo.size, dtype=np.intp)  # steps since the bracket last halved
+    w_ref = hi - lo
+    for _ in range(_ROOT_MAX_ITER):
+        w = hi - lo
+        mid = lo + 0.5 * w
+        scale = np.maximum(np.abs(lo), np.abs(hi))
+        act = np.flatnonzero((w > _ROOT_RTOL * scale) & (lo < mid) & (mid < hi))
+        if act.size == 0:
+            break
+        a, b = lo[act], hi[act]
+        with np.errstate(all="ignore"):
+            x = xb[act] - fb[act] * (xb[act] - xa[act]) / (fb[act] - fa[act])
+        bisect = ~((a < x) & (x < b)) | (stalls[act] >= 2)
+        pad = 0.25 * _ROOT_RTOL * scale[act]
+        x = np.where(bisect, mid[act], np.clip(x, a + pad, b - pad))
+        update(act, x, *probe(x, act))
+        w_new = hi[act] - lo[act]
+        reset = bisect | (w_new <= 0.5 * w_ref[act])
+        w_ref[act] = np.where(reset, w_new, w_ref[act])
+        stalls[act] = np.where(reset, 0, stalls[act] + 1)
+    return lo + 0.5 * (hi - lo)
 
 
 def _first_true(mask: NDArray[np.bool_]) -> NDArray[np.intp]:
@@ -559,31 +821,135 @@ def _first_true(mask: NDArray[np.bool_]) -> NDArray[np.intp]:
     return np.where(mask.any(axis=-1), first, -1)
 
 
-def _first_crossing(
-    u: FloatArray,
-    on_grid: NDArray[np.bool_],
-    unstable: Callable[[FloatArray, NDArray[np.intp]], NDArray[np.bool_]],
-) -> float | None:
-    """The first speed of grid ``u`` where ``on_grid`` turns true, refined by bisection.
+def _onsets(fam: _Family, u: FloatArray, n_sets: int, kinds: Sequence[str]) -> FloatArray:
+    """First speed in ``[u[0], u[-1]]`` with each kind of instability, per parameter set.
 
-    ``u[0]`` if it is already true there, ``None`` if it never is.
+    Returns (n_sets, len(kinds)): ``u[0]`` if already unstable there, ``nan`` if
+    never. The search (see the comment above :data:`_KINDS`):
+
+    1. Eigenvalues at the grid ``u``; exact derivatives ``ds/du`` at the grid points
+       up to the first unstable one (intervals beyond it cannot matter).
+    2. Refinement: intervals that lie left of the first unstable speed known so far
+       and that :func:`_suspicious` cannot clear are halved, at most
+       ``_REFINE_BATCH`` per set and round, leftmost first (a new unstable point makes
+       everything right of it irrelevant), until none is left, or they are narrower
+       than ``_REFINE_RTOL * max(u, _U_REF)``. An unstable band is found if some
+       branch's real part approaches the axis smoothly enough for the Hermite bound
+       to see it; a band invisible both in values and slopes at the samples (say, a
+       spike much narrower than the grid step) is not. If ``_REFINE_MAX_ROUNDS``
+       rounds do not finish the job, a ``RuntimeWarning`` says so.
+    3. :func:`_root` shrinks each first bracket to ``_ROOT_RTOL`` relative width.
     """
-    i = int(_first_true(on_grid))
-    if i < 0:
-        return None
-    if i == 0:
-        return float(u[0])
-    return float(_bisect(unstable, u[i - 1 : i], u[i : i + 1])[0])
+    n, K = u.size, len(kinds)
+    sets_grid = np.repeat(np.arange(n_sets), n)
+
+    def index_of(sets: NDArray[np.intp]) -> Any:
+        return sets if fam.batched else None
+
+    u_all = np.tile(u, n_sets)
+    s, mats = fam.eigenvalues(u_all, index_of(sets_grid))
+    flag, value = _classify(fam, s, mats, kinds)
+    first = _first_true(flag.reshape(n_sets, n, K).transpose(0, 2, 1))  # (n_sets, K)
+    rows = np.arange(n_sets)[:, None] * n
+    hit = first > 0
+    f_u = np.where(first >= 0, u[np.maximum(first, 0)], np.inf)  # first unstable speed known
+    lo_u = np.where(hit, u[np.maximum(first - 1, 0)], np.where(first == 0, -np.inf, np.inf))
+    kk = np.broadcast_to(np.arange(K), (n_sets, K))
+    f_val = value[rows + np.maximum(first, 0), kk]
+    lo_val = value[rows + np.maximum(first - 1, 0), kk]
+
+    # Derivatives (an eigendecomposition) only where an interval can matter: up to the
+    # first unstable grid point of each kind, everywhere for a kind never seen.
+    j = np.tile(np.arange(n), n_sets)
+    need = j <= np.repeat(np.where(first < 0, n - 1, first).max(axis=1), n)
+    idx = np.flatnonzero(need)
+    s_d, ds_d, _ = fam.eigen_derivatives(u_all[idx], index_of(sets_grid[idx]))
+    grid = _Points(u_all[idx], s_d, ds_d, _oscillatory(s_d), _unstable_tol(s_d), flag[idx], value[idx])
+    pos = np.full(n_sets * n, -1)
+    pos[idx] = np.arange(idx.size)
+
+    guess = np.full((n_sets, K), np.nan)  # Hermite estimates of the crossings in the brackets
+    for k, kind in enumerate(kinds):
+        at = np.flatnonzero(hit[:, k])
+        if at.size:
+            i = rows[at, 0] + first[at, k]
+            guess[at, k] = _crossing_guess(grid.take(pos[i - 1]), grid.take(pos[i]), kind)
+
+    left_flat = np.flatnonzero(need[:-1] & need[1:] & (j[:-1] < n - 1))
+    left, right = grid.take(pos[left_flat]), grid.take(pos[left_flat + 1])
+    sets = sets_grid[left_flat]
+    susp = _suspicious(left, right, kinds)
+    for _ in range(_REFINE_MAX_ROUNDS):
+        relevant = (susp & (right.u[:, None] <= lo_u[sets])).any(axis=1)
+        wide = right.u - left.u > _REFINE_RTOL * np.maximum(np.maximum(left.u, right.u), _U_REF)
+        keep = np.flatnonzero(relevant & wide)
+        left, right, sets, susp = left.take(keep), right.take(keep), sets[keep], susp[keep]
+        if keep.size == 0:
+            break
+        order = np.lexsort((left.u, sets))
+        rank = np.arange(order.size) - np.searchsorted(sets[order], sets[order])
+        chosen, rest = order[rank < _REFINE_BATCH], order[rank >= _REFINE_BATCH]
+        a, b, cs = left.take(chosen), right.take(chosen), sets[chosen]
+        mid = _evaluate(fam, a.u + 0.5 * (b.u - a.u), index_of(cs), kinds)
+        for k in range(K):
+            new = np.flatnonzero(mid.flag[:, k] & (mid.u < f_u[cs, k]))
+            if new.size:
+                new = new[np.lexsort((mid.u[new], cs[new]))]
+                new = new[np.unique(cs[new], return_index=True)[1]]  # the leftmost per set
+                f_u[cs[new], k], f_val[cs[new], k] = mid.u[new], mid.value[new, k]
+                lo_u[cs[new], k], lo_val[cs[new], k] = a.u[new], a.value[new, k]
+                guess[cs[new], k] = _crossing_guess(a.take(new), mid.take(new), kinds[k])
+        children_l, children_r = _Points.concat([a, mid]), _Points.concat([mid, b])
+        left = _Points.concat([left.take(rest), children_l])
+        right = _Points.concat([right.take(rest), children_r])
+        sets = np.concatenate([sets[rest], cs, cs])
+        susp = np.concatenate([susp[rest], _suspicious(children_l, children_r, kinds)])
+    else:
+        relevant = (susp & (right.u[:, None] <= lo_u[sets])).any(axis=1)
+        if relevant.any():
+            ends = zip(left.u[relevant][:3], right.u[relevant][:3], strict=True)
+            where = ", ".join(f"[{x:.6g}, {y:.6g}]" for x, y in ends)
+            warnings.warn(f"critical speed search: {int(relevant.sum())} interval(s) near the stability "
+                          f"boundary still unresolved after {_REFINE_MAX_ROUNDS} refinement rounds (e.g. "
+                          f"{where}); an instability inside them may have been missed", RuntimeWarning,
+                          stacklevel=3)  # fmt: skip
+
+    out = np.where(np.isfinite(f_u), f_u, np.nan)
+    for k, kind in enumerate(kinds):
+        todo = np.flatnonzero(np.isfinite(lo_u[:, k]) & np.isfinite(f_u[:, k]))
+        if todo.size == 0:
+            continue
+
+        def probe(x: FloatArray, idx: NDArray[np.intp], kind: str = kind,
+                  todo: NDArray[np.intp] = todo) -> tuple[NDArray[np.bool_], FloatArray]:  # fmt: skip
+            s, mats = fam.eigenvalues(x, index_of(todo[idx]))
+            flag, value = _classify(fam, s, mats, (kind,))
+            return flag[:, 0], value[:, 0]
+
+        out[todo, k] = _root(probe, lo_u[todo, k], f_u[todo, k], lo_val[todo, k], f_val[todo, k],
+                             guess[todo, k])  # fmt: skip
+    return out
 
 
 def _grid(u_max: float, n_grid: int, u_min: float = 0.0) -> FloatArray:
-    _check_positive("u_max", u_max)
+    """``n_grid`` speeds from ``u_min`` to ``u_max``, uniform in ``asinh((u - u_min) / _GRID_SCALE)``.
+
+    Nearly even spacing for a span up to a few ``_GRID_SCALE``; for a large ``u_max``
+    the spacing grows in proportion to ``u - u_min``, so that small speeds, where the
+    instabilities of the paper's wings lie, stay resolved. The refinement of
+    :func:`_onsets`, not the grid, is what finds narrow bands.
+    """
+    real("u_max", u_max, low=0.0, low_open=True, what="largest flow speed")
     if not isinstance(n_grid, (int, np.integer)) or n_grid < 2:
         raise InvalidParameterError(f"n_grid must be an integer >= 2, got {n_grid!r}")
     u_min = float(check_flow_speed(u_min, "u_min"))
     if not u_min < u_max:
         raise InvalidParameterError(f"u_min must be < u_max = {u_max:g}, got {u_min:g}")
-    return np.linspace(u_min, u_max, int(n_grid))
+    span = float(u_max) - u_min
+    t = np.linspace(0.0, 1.0, int(n_grid))
+    u = u_min + _GRID_SCALE * np.sinh(t * np.arcsinh(span / _GRID_SCALE))
+    u[0], u[-1] = u_min, float(u_max)
+    return u
 
 
 @dataclass(frozen=True)
@@ -702,10 +1068,16 @@ def critical_speeds(
 ) -> CriticalSpeeds:
     """Flutter and divergence speeds of the open loop, or of a closed loop with ``gain``.
 
-    The grid ``linspace(u_min, u_max, n_grid)`` brackets the first crossing, which a
-    bisection then refines to a bracket of 1e-12. An instability narrower than
-    the grid spacing can be missed; raise ``n_grid`` to look closer. A loop that is
-    already unstable at ``u_min`` reports ``u_min``.
+    Both crossings are searched on a grid of ``n_grid`` speeds (evenly spaced up to
+    about ``u_min + 5``, geometric beyond), refined adaptively wherever an eigenvalue
+    branch may reach the imaginary axis between grid points: the branches' real parts
+    are bounded on each interval by their cubic Hermite interpolants (values and exact
+    derivatives ``ds/du``) plus a safety margin, and intervals whose bound reaches
+    the axis are halved until cleared or smaller than ``1e-10 max(u, 1)``. The first
+    bracket is then shrunk to a width of ``1e-12 u``. So an unstable band much narrower
+    than the grid step is found when a branch approaches the axis smoothly there; a
+    feature visible neither in the eigenvalues nor in their slopes at the sampled
+    speeds cannot be. A loop that is already unstable at ``u_min`` reports ``u_min``.
 
     Parameters
     ----------
@@ -714,26 +1086,18 @@ def critical_speeds(
     u_max:
         Largest flow speed examined.
     gain, actuated, dt:
-        As in :func:`eigen_sweep`: without ``gain`` the open loop.
+        As in :func:`eigen_sweep`: without ``gain`` the open loop. A callable gain is
+        also evaluated at ``u + 1e-6 max(u, 1)`` (a forward difference for ``dK/du``).
     n_grid:
-        Number of grid speeds used for bracketing.
+        Number of grid speeds the search starts from.
     u_min:
         Smallest flow speed examined (e.g. the design speed of a controller, to find
         where it loses stability above it).
     """
     fam = _Family(params, gain, actuated, dt)
     u = _grid(u_max, n_grid, u_min)
-    s, mats = fam.eigenvalues(u)
-
-    def flutter_unstable(uu: FloatArray, _: Any) -> NDArray[np.bool_]:
-        return _flutter_unstable(fam.eigenvalues(uu)[0])
-
-    def static_unstable(uu: FloatArray, _: Any) -> NDArray[np.bool_]:
-        return _static_sign(fam.matrices(uu), fam.dt) < 0
-
-    u_f = _first_crossing(u, _flutter_unstable(s), flutter_unstable)
-    # a real eigenvalue crossing zero flips the sign of det A (and adds a positive real eigenvalue)
-    u_d_num = _first_crossing(u, (_static_sign(mats, fam.dt) < 0) & (_n_positive_real(s) > 0), static_unstable)
+    found = _onsets(fam, u, 1, _KINDS)[0]
+    u_f, u_d_num = (None if math.isnan(v) else float(v) for v in found)
 
     if fam.closed_loop:
         u_d = u_d_num
@@ -759,14 +1123,14 @@ def critical_speeds(
 def flutter_speed(
     params: WingParams, *, u_max: float = 5.0, n_grid: int = 101
 ) -> float | None:
-    """Open-loop flutter speed only (to 1e-12), or ``None`` if none up to ``u_max``.
+    """Open-loop flutter speed only (to 1e-12 relative), or ``None`` if none up to ``u_max``.
 
-    The lean path used where only the number matters (no mode analysis).
+    The lean path used where only the number matters (no mode analysis); the same
+    adaptive search as :func:`critical_speeds`, for the flutter crossing alone.
     """
     fam = _Family(params)
-    u = _grid(u_max, n_grid)
-    return _first_crossing(u, _flutter_unstable(fam.eigenvalues(u)[0]),
-                           lambda uu, _: _flutter_unstable(fam.eigenvalues(uu)[0]))  # fmt: skip
+    found = float(_onsets(fam, _grid(u_max, n_grid), 1, ("flutter",))[0, 0])
+    return None if math.isnan(found) else found
 
 
 # ----------------------------------------------------------------------------------------------
@@ -804,8 +1168,9 @@ def stability_map(
     """Flutter, divergence and critical speed over a 2-parameter grid, vectorized.
 
     All parameter sets are built and validated, then their state matrices are
-    evaluated in one stack (parameter sets x speed grid), and the brackets are
-    refined by one batched bisection.
+    evaluated in one stack (parameter sets x speed grid); the adaptive refinement
+    and the root finding of :func:`critical_speeds` run batched over all sets. The
+    divergence speed is eq. (19).
 
     Example: ``stability_map(get_preset("fig2"), ("k1", np.linspace(.05, .5, 40)),
     ("g1", np.linspace(.2, 2, 40)))``.
@@ -825,17 +1190,7 @@ def stability_map(
     sets = [params.replace(**{xn: float(a), yn: float(b)}) for b in yv for a in xv]
     stacked = {n: np.array([getattr(p, n) for p in sets]) for n in names}
     fam = _Family(stacked)
-    u = _grid(u_max, n_grid)
-    s, _ = fam.eigenvalues(np.broadcast_to(u, (len(sets), u.size)))
-    first = _first_true(_flutter_unstable(s))
-    u_f = np.full(len(sets), np.nan)
-    u_f[first == 0] = 0.0
-    todo = np.flatnonzero(first > 0)
-    if todo.size:
-        def unstable(uu: FloatArray, idx: NDArray[np.intp]) -> NDArray[np.bool_]:
-            return _flutter_unstable(fam.eigenvalues(uu, index=todo[idx])[0])
-
-        u_f[todo] = _bisect(unstable, u[first[todo] - 1], u[first[todo]])
+    u_f = _onsets(fam, _grid(u_max, n_grid), len(sets), ("flutter",))[:, 0]
     u_d = np.array([np.nan if (d := divergence_speed(p)) is None or d > u_max else d
                     for p in sets])  # fmt: skip
     crit = np.fmin(u_f, u_d)

@@ -10,6 +10,7 @@ import pytest
 import scipy.linalg
 import scipy.optimize
 
+from flutter_env import analysis
 from flutter_env.analysis import (
     critical_speeds,
     divergence_speed,
@@ -18,9 +19,9 @@ from flutter_env.analysis import (
     stability_map,
     track_branches,
 )
-from flutter_env.errors import InvalidParameterError
-from flutter_env.model import input_matrix, state_matrix, stiffness_matrix
-from flutter_env.params import PRESETS
+from flutter_env.errors import InvalidParameterError, ParameterTypeError
+from flutter_env.model import discretize, input_matrix, mass_matrix, state_matrix, stiffness_matrix
+from flutter_env.params import PRESETS, get_preset
 
 FIG2, FIG3 = PRESETS["fig2"], PRESETS["fig3"]
 
@@ -211,8 +212,12 @@ def test_gain_validation() -> None:
         eigen_sweep(FIG2, [0.1], gain=lambda u: np.zeros((4, 8)), actuated=("phi1", "theta1"))
     with pytest.raises(InvalidParameterError, match="flow_speeds must be a non-empty 1-D"):
         eigen_sweep(FIG2, [[0.1]])
-    with pytest.raises(InvalidParameterError, match="u_max must be finite and > 0"):
+    with pytest.raises(InvalidParameterError, match="u_max must be > 0"):
         critical_speeds(FIG2, u_max=-1)
+    with pytest.raises(InvalidParameterError, match="dt must be > 0"):
+        critical_speeds(FIG2, gain=np.zeros((4, 8)), dt=0.0)
+    with pytest.raises(ParameterTypeError, match="dt must be a real number"):
+        eigen_sweep(FIG2, [0.1], gain=np.zeros((4, 8)), dt="0.1")
     with pytest.raises(InvalidParameterError, match="n_grid must be an integer >= 2"):
         critical_speeds(FIG2, n_grid=1)
 
@@ -231,3 +236,198 @@ def test_stability_map_equals_pointwise_analysis() -> None:
         stability_map(FIG2, ("kk", k1), ("g1", g1))
     with pytest.raises(InvalidParameterError, match="g1 must be > 0"):
         stability_map(FIG2, ("k1", k1), ("g1", [0.0, 1.0]))
+
+
+# ----------------------------------------------------------------------------------------------
+# Robust crossing search: relative tolerances, adaptive refinement
+# ----------------------------------------------------------------------------------------------
+
+#: fig2's flutter speed with the default lift law (the documented value, to 1e-12).
+FIG2_FLUTTER = 0.15175129041344923
+
+
+def test_preset_flutter_speed_keeps_its_accuracy() -> None:
+    cs = critical_speeds(FIG2)
+    assert cs.flutter_speed == pytest.approx(FIG2_FLUTTER, abs=1e-12)
+    assert flutter_speed(FIG2) == pytest.approx(FIG2_FLUTTER, abs=1e-12)
+    assert "flutter speed      u_f   = 0.1517512904\n" in cs.summary()  # what `flutter-env analyze` prints
+
+
+@pytest.mark.parametrize("n_grid", [201, 2], ids=["default-grid", "two-point-grid"])
+def test_fig2_up_to_u_1000_reports_its_flutter_speed(n_grid: int) -> None:
+    """The flutter band (0.152 .. 1.27) is narrower than a linear grid step of 5 over 0..1000.
+
+    With ``n_grid = 2`` the grid is just (0, 1000): the refinement alone finds the band.
+    """
+    cs = critical_speeds(FIG2, u_max=1000, n_grid=n_grid)
+    assert cs.instability == "flutter"
+    assert cs.flutter_speed == pytest.approx(FIG2_FLUTTER, abs=1e-12)
+    assert cs.divergence_speed_numeric == pytest.approx(divergence_speed(FIG2), abs=1e-10)
+    assert flutter_speed(FIG2, u_max=1000, n_grid=n_grid) == pytest.approx(FIG2_FLUTTER, abs=1e-12)
+    # the sampled loop (zero gain: the open loop through a zero-order hold; its matrix
+    # exponential overflows long before u = 1000 with two grid points) and a scheduled gain
+    sampled = critical_speeds(FIG2, gain=np.zeros((4, 8)), dt=0.1, u_max=1000 if n_grid > 2 else 20,
+                              n_grid=n_grid)  # fmt: skip
+    assert sampled.flutter_speed == pytest.approx(FIG2_FLUTTER, abs=1e-10)
+    scheduled = critical_speeds(FIG2, gain=lambda u: np.zeros((4, 8)), u_max=1000, n_grid=n_grid)
+    assert scheduled.flutter_speed == pytest.approx(FIG2_FLUTTER, abs=1e-12)
+    smap = stability_map(FIG2, ("k1", [0.1, 0.3]), ("g1", [1.0]), u_max=1000, n_grid=n_grid)
+    assert smap.flutter_speed[0, 0] == pytest.approx(FIG2_FLUTTER, abs=1e-12)
+    other = critical_speeds(FIG2.replace(k1=0.3), u_max=1000, n_grid=n_grid).flutter_speed
+    assert smap.flutter_speed[0, 1] == pytest.approx(other, abs=1e-12)
+
+
+def test_summary_reports_flutter_up_to_u_1000() -> None:
+    """``flutter-env analyze --preset fig2 --u-max 1000`` used to print "flutter speed none"."""
+    out = critical_speeds(FIG2, u_max=1000).summary()
+    assert "flutter speed      u_f   = 0.1517512904\n" in out
+    assert "first instability: flutter at u = 0.1517512904" in out
+
+
+def test_search_at_large_speeds_terminates_with_a_relative_bracket() -> None:
+    """chi = 1e-8 moves divergence to u = 28284, where adjacent floats are 3.6e-12 apart.
+
+    An absolute bracket of 1e-12 can never be reached there (the search used to hang).
+    """
+    weak = get_preset("fig2", chi=1e-8)
+    cs = critical_speeds(weak, u_max=1e5)
+    expected = divergence_speed(weak)
+    assert expected == pytest.approx(28284.27, rel=1e-6)
+    assert cs.divergence_speed_numeric == pytest.approx(expected, rel=1e-11)
+    assert cs.instability == "divergence" and cs.critical_speed == expected
+    assert cs.flutter_speed is None  # no oscillatory eigenvalue ever grows for so weak a flow
+    growth = eigen_sweep(weak, np.geomspace(1e-3, 1e5, 2001)).eigenvalues
+    assert (growth[np.abs(growth.imag) > 1e-6].real < 0).all()
+    # a sign change of det A right at the reported speed
+    dets = [np.linalg.det(state_matrix(weak, u)) for u in expected * (1 + np.array([-1e-9, 1e-9]))]
+    assert dets[0] > 0 > dets[1]
+    assert "first instability: divergence at u = 28284.27124" in cs.summary()
+
+
+def test_root_finder_stops_at_adjacent_floats() -> None:
+    """A flag that flips between two adjacent floats: the bracket cannot shrink below them."""
+    lo = np.array([1e5, 0.0])
+    hi = np.nextafter(lo, np.inf)
+    calls = []
+
+    def probe(x: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        calls.append(x)
+        return x >= hi[idx], x - lo[idx]
+
+    out = analysis._root(probe, lo, hi, np.array([-1.0, -1.0]), np.array([1.0, 1.0]))
+    assert np.all((lo <= out) & (out <= hi))
+    assert len(calls) <= analysis._ROOT_MAX_ITER
+
+
+# A closed loop whose eigenvalues are placed at will: with all four coordinates actuated,
+# the gain K(u) = M (A(u)[4:] - T(u)) turns A(u) - B K(u) into [[0, I], T(u)].
+BAND = (500.0, 500.001)
+
+
+def _placed_gain(lower_block):
+    M = mass_matrix(FIG2)
+
+    def gain(u: float) -> np.ndarray:
+        return M @ (state_matrix(FIG2, u)[4:] - lower_block(u))
+
+    return gain
+
+
+def _band_shape(u: float, width: float = 5.0) -> float:
+    """Smooth dip, negative exactly on BAND, tending to 1 away from it over ``width``."""
+    c, w = 0.5 * (BAND[0] + BAND[1]), 0.5 * (BAND[1] - BAND[0])
+    return ((u - c) ** 2 - w**2) / ((u - c) ** 2 + width**2)
+
+
+def _modes(k: list[float], d: list[float]) -> np.ndarray:
+    """``T`` for decoupled modes ``s^2 + d_j s + k_j = 0``."""
+    return np.hstack([-np.diag(k), -np.diag(d)])
+
+
+def _flutter_band_gain():
+    # Re s = -d/2 for the first mode (|s| = 1): flutter exactly where the damping is negative
+    return _placed_gain(lambda u: _modes([1.0, 2.0, 3.0, 4.0], [_band_shape(u), 0.2, 0.2, 0.2]))
+
+
+def _divergence_band_gain():
+    # s^2 + s + k: a real eigenvalue ~ -k crosses zero where the stiffness is negative
+    return _placed_gain(lambda u: _modes([0.2 * _band_shape(u), 2.0, 3.0, 4.0], [1.0, 0.2, 0.2, 0.2]))
+
+
+@pytest.mark.parametrize("kind", ["flutter", "divergence"])
+def test_an_unstable_band_1e3_wide_at_u_500_is_found(kind: str) -> None:
+    """The band is 1e-3 wide, the grid step near u = 500 about 15: only the refinement finds it."""
+    gain = _flutter_band_gain() if kind == "flutter" else _divergence_band_gain()
+    # the family is what it claims: unstable inside the band only
+    inside = np.mean(BAND)
+    probe = eigen_sweep(FIG2, [BAND[0] - 1e-4, inside, BAND[1] + 1e-4, 1.0, 999.0], gain=gain)
+    assert probe.max_growth_rate[1] > 0
+    assert (np.delete(probe.max_growth_rate, 1) < 0).all()
+    growing = probe.eigenvalues[1][probe.eigenvalues[1].real > 0]
+    assert growing.size == (2 if kind == "flutter" else 1)
+    assert np.all(np.abs(growing.imag) > 0.5) == (kind == "flutter")
+
+    cs = critical_speeds(FIG2, gain=gain, u_max=1000)
+    assert cs.instability == kind
+    assert cs.critical_speed == pytest.approx(BAND[0], rel=1e-9)
+    if kind == "flutter":
+        assert cs.flutter_speed == cs.critical_speed and cs.divergence_speed is None
+        assert cs.flutter_frequency == pytest.approx(1.0, rel=1e-6)
+    else:
+        assert cs.divergence_speed == cs.divergence_speed_numeric == cs.critical_speed
+        assert cs.flutter_speed is None
+
+
+def test_exhausted_refinement_says_so(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(analysis, "_REFINE_MAX_ROUNDS", 1)
+    with pytest.warns(RuntimeWarning, match="unresolved after 1 refinement rounds"):
+        cs = critical_speeds(FIG2, gain=_flutter_band_gain(), u_max=1000)
+    assert cs.flutter_speed is None
+
+
+def test_neutral_loops_are_not_refined_forever() -> None:
+    """Eigenvalues resting on the axis (to rounding) are neutral: no crossing, no endless refinement."""
+    undamped = FIG2.replace(chi=0.0, c1=0.0, c2=0.0, d1=0.0, d2=0.0)
+    cs = critical_speeds(undamped, u_max=1e5)
+    assert cs.flutter_speed is None and cs.divergence_speed_numeric is None
+    assert np.abs(eigen_sweep(undamped, [0.0, 1e5]).growth_rate).max() < 1e-12
+    # a zero eigenvalue at every speed (a mode without stiffness)
+    rigid = critical_speeds(FIG2, gain=_placed_gain(lambda u: _modes([0.0, 2.0, 3.0, 4.0], [1.0, 0.2, 0.2, 0.2])),
+                            u_max=5)  # fmt: skip
+    assert rigid.critical_speed is None
+
+
+@pytest.mark.parametrize(
+    ("gain", "dt"),
+    [(None, None), ("fixed", None), ("scheduled", None), ("fixed", 0.1), ("scheduled", 0.1)],
+)
+def test_eigenvalue_derivatives_match_finite_differences(gain: str | None, dt: float | None) -> None:
+    """The perturbation formula ``dz/du = w^H M' v / w^H v`` behind the refinement."""
+    K = 0.2 * np.arange(32.0).reshape(4, 8) / 32
+    g = {None: None, "fixed": K, "scheduled": lambda u: K * (1 + u**2)}[gain]
+    fam = analysis._Family(FIG3, g, dt=dt)
+    u = np.array([0.0, 0.3, 1.1, 2.4])
+    s, ds, _ = fam.eigen_derivatives(u)
+    h = 1e-6
+    for i, ui in enumerate(u):
+        lo, hi = (fam.eigenvalues(np.array([max(ui - h, 0.0), ui + h]))[0])
+        # match each eigenvalue to its neighbours on either side
+        step = hi[np.argmin(np.abs(hi[None, :] - s[i][:, None]), axis=1)] - \
+            lo[np.argmin(np.abs(lo[None, :] - s[i][:, None]), axis=1)]
+        fd = step / (ui + h - max(ui - h, 0.0))
+        np.testing.assert_allclose(ds[i], fd, rtol=1e-4, atol=1e-5)
+
+
+def test_sampled_loop_is_the_models_zero_order_hold() -> None:
+    """The sampled-data matrices come from ``flutter_env.model.discretize`` (Van Loan)."""
+    K = 0.1 * np.ones((2, 8))
+    fam = analysis._Family(FIG2, K, actuated=("phi1", "theta2"), dt=0.1)
+    u = np.array([0.0, 0.4, 1.7])
+    B = input_matrix(FIG2, ("phi1", "theta2"))
+    A = state_matrix(FIG2, u)
+    Ad, Bd = discretize(A, B, 0.1)
+    np.testing.assert_allclose(fam.matrices(u), Ad - Bd @ K, rtol=0, atol=1e-13)
+    aug = np.zeros((3, 10, 10))
+    aug[:, :8, :8], aug[:, :8, 8:] = A * 0.1, B * 0.1
+    E = np.stack([scipy.linalg.expm(X) for X in aug])
+    np.testing.assert_allclose(fam.matrices(u), E[:, :8, :8] - E[:, :8, 8:] @ K, rtol=0, atol=1e-13)
