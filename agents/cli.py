@@ -1,40 +1,36 @@
-"""Subcommands of ``flutter-env`` implemented by the agents layer.
+"""The ``flutter-env`` console script: its ``main`` and the whole command table.
 
-Each handler imports what it needs when it runs, so that ``flutter-env analyze``
-does not pay for python-control, torch or Stable-Baselines3.
+The model commands (``analyze``, ``reproduce``) come from :mod:`flutter_env.commands`; the
+control, training and benchmark commands are here. Each handler imports what it needs
+when it runs, so that ``flutter-env analyze`` does not pay for python-control, torch or
+Stable-Baselines3. ``python -m agents`` is the same command line.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["register"]
+from flutter_env import commands
+from flutter_env.commands import add_model_arguments, integer_arg, number, params_from_args
 
-
-def _cli():  # the CLI helpers live in flutter_env.cli (imported lazily: it imports this module)
-    from flutter_env import cli
-
-    return cli
+__all__ = ["build_parser", "main"]
 
 
 def _cmd_lqr(args: argparse.Namespace) -> int:
     import numpy as np
 
     from agents.closed_loop import closed_loop_speeds
-    from agents.lqr import LQRController, damping_table, rms_initial_torque
+    from agents.controllers.lqr import LQRController, damping_table, rms_initial_torque
     from flutter_env.env import TwoPlateWingEnv
 
-    cli = _cli()
-    params = cli.params_from_args(args)
-    try:
-        env = TwoPlateWingEnv(params=params, flow_speed=args.flow_speed, max_torque=args.max_torque,
-                              dt=args.dt, init_scale=args.init_scale, actuated=args.actuated)  # fmt: skip
-        controller = LQRController.from_env(env)
-    except ValueError as exc:
-        raise cli.CLIError(str(exc)) from None
+    params = params_from_args(args)
+    env = TwoPlateWingEnv(params=params, flow_speed=args.flow_speed, max_torque=args.max_torque,
+                          dt=args.dt, init_scale=args.init_scale, actuated=args.actuated)  # fmt: skip
+    controller = LQRController.from_env(env)
     report = closed_loop_speeds(controller, u_max=args.u_max)
     table = damping_table(controller.closed_loop_eigenvalues, controller.dt)
     rms = rms_initial_torque(controller)
@@ -86,7 +82,7 @@ def _cmd_lqr(args: argparse.Namespace) -> int:
 
 
 def _print_evaluation(ev: dict[str, Any]) -> None:
-    p, q = ev["ppo"], ev["lqr"]
+    p, q = ev["policy"], ev["lqr"]
     print(f"matched test episodes: {ev['episodes']} (seed {ev['test_seed']}), env {ev['env_kwargs'] or 'default'}")
     print(f"  {'':14} {'stabilized':>10} {'diverged':>9} {'mean J':>10} {'J / J_LQR':>10} {'decay rate':>10}")
     for name, m in (("PPO (best)", p), ("LQR", q)):
@@ -110,25 +106,17 @@ def _env_kwargs(items: list[str]) -> dict[str, Any]:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from agents.config import load_config
-    from agents.train import train
+    from agents.learning.config import load_config
+    from agents.learning.train import train
+    from flutter_env.plant.config import EnvConfig
 
-    cli = _cli()
-    try:
-        config = load_config(args.config, env_id=args.env, scenario=args.scenario)
-        config.env_kwargs.update(_env_kwargs(args.env_kwargs or []))
-        from flutter_env.dynamics import make_settings
-
-        make_settings(**config.env_kwargs)  # validate now, with the keyword's name
-    except (ValueError, TypeError) as exc:
-        raise cli.CLIError(str(exc)) from None
+    config = load_config(args.config, env_id=args.env, scenario=args.scenario)
+    config.env_kwargs.update(_env_kwargs(args.env_kwargs or []))
+    EnvConfig(**config.env_kwargs)  # validate now, with the keyword's name
     out = args.out or f"runs/{args.env}{'-' + args.scenario if args.scenario else ''}-seed{args.seed}"
-    try:
-        result = train(config, out, seed=args.seed, timesteps=args.timesteps, vec_env=args.vec_env,
-                       progress_bar=not args.no_progress, eval_freq=args.eval_freq,
-                       test_episodes=args.test_episodes, command=["flutter-env", *args.argv])  # fmt: skip
-    except ValueError as exc:
-        raise cli.CLIError(str(exc)) from None
+    result = train(config, out, seed=args.seed, timesteps=args.timesteps, vec_env=args.vec_env,
+                   progress_bar=not args.no_progress, eval_freq=args.eval_freq,
+                   test_episodes=args.test_episodes, command=["flutter-env", *args.argv])  # fmt: skip
     print(f"run folder: {result.run_dir}  ({result.timesteps} timesteps, {result.wall_time:.1f} s)")
     if result.evaluation is not None:
         _print_evaluation(result.evaluation)
@@ -138,13 +126,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
 def _cmd_inspect(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from agents.inspect import inspect_run
+    from agents.learning.inspect import inspect_run
 
-    cli = _cli()
-    try:
-        report = inspect_run(args.run_dir, which=args.which, u_max=args.u_max)
-    except ValueError as exc:
-        raise cli.CLIError(str(exc)) from None
+    report = inspect_run(args.run_dir, which=args.which, u_max=args.u_max)
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
@@ -171,7 +155,6 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
 def _cmd_benchmark(args: argparse.Namespace) -> int:
     from agents.benchmark import load_benchmark, run_benchmark
 
-    cli = _cli()
     runs: dict[str, str] = {}
     for item in args.ppo_run or []:
         preset, sep, path = item.partition("=")
@@ -179,32 +162,28 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
             preset, path = "fig2", item
         runs[preset] = path
     overrides: dict[str, Any] = {"episodes": args.episodes}
-    try:
-        bset = load_benchmark(args.config, args.set, **overrides)
-        if args.timesteps is not None:
-            bset.ppo["timesteps"] = args.timesteps
-        run_benchmark(bset, args.out, ppo_runs=runs, progress=not args.no_progress)
-    except (ValueError, TypeError) as exc:
-        raise cli.CLIError(str(exc)) from None
+    bset = load_benchmark(args.config, args.set, **overrides)
+    if args.timesteps is not None:
+        bset.ppo["timesteps"] = args.timesteps
+    run_benchmark(bset, args.out, ppo_runs=runs, progress=not args.no_progress)
     print((Path(args.out) / "results.md").read_text(encoding="utf-8"))
     return 0
 
 
-def register(sub: Any) -> None:
-    """Add the agents' subcommands to the ``flutter-env`` subparsers ``sub``."""
-    cli = _cli()
+def _add_agent_commands(sub: Any) -> None:
+    """Add the control, training and benchmark commands to the subparsers ``sub``."""
     p = sub.add_parser("lqr", help="LQR baseline on the env's own model: gain, poles, cost, boundary",
                        description="Discrete LQR (python-control dlqr) on the environment's zero-order-hold "
                        "model with the reward's weights.")  # fmt: skip
-    cli.add_model_arguments(p)
-    p.add_argument("--flow-speed", type=cli.nonnegative_float, default=0.3, help="design speed u (default 0.3)")
-    p.add_argument("--max-torque", type=cli.positive_float, default=0.2, help="torque per unit action")
+    add_model_arguments(p)
+    p.add_argument("--flow-speed", type=number(low=0.0), default=0.3, help="design speed u (default 0.3)")
+    p.add_argument("--max-torque", type=number(low=0.0, low_open=True), default=0.2, help="torque per unit action")
     p.add_argument("--actuated", nargs="+", default=["phi1", "phi2", "theta1", "theta2"],
                    choices=["phi1", "phi2", "theta1", "theta2"], help="actuated coordinates (default all)")  # fmt: skip
-    p.add_argument("--dt", type=cli.positive_float, default=0.1, help="step (default 0.1)")
-    p.add_argument("--init-scale", type=cli.nonnegative_float, default=0.05,
+    p.add_argument("--dt", type=number(low=0.0, low_open=True), default=0.1, help="step (default 0.1)")
+    p.add_argument("--init-scale", type=number(low=0.0), default=0.05,
                    help="std of the initial angles for the expected cost (default 0.05)")  # fmt: skip
-    p.add_argument("--u-max", type=cli.positive_float, default=5.0, help="largest speed for the boundary")
+    p.add_argument("--u-max", type=number(low=0.0, low_open=True), default=5.0, help="largest speed for the boundary")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=_cmd_lqr)
 
@@ -212,37 +191,54 @@ def register(sub: Any) -> None:
                        description="PPO from configs/ppo.yml (rl-baselines3-zoo format). The run folder gets "
                        "the best and final models, normalization, checkpoints, resolved config, seed, command "
                        "line, versions and an evaluation against LQR.")  # fmt: skip
-    p.add_argument("--config", default="configs/ppo.yml", help="hyperparameter file (default configs/ppo.yml)")
+    p.add_argument("--config", default=None, help="hyperparameter file (default: the shipped configs/ppo.yml)")
     p.add_argument("--env", default="TwoPlateWing-v0", help="env id entry of the config")
     p.add_argument("--scenario", default=None, help="scenario entry '<env>/<scenario>' of the config")
-    p.add_argument("--timesteps", type=int, default=None, help="override n_timesteps")
+    p.add_argument("--timesteps", type=integer_arg(low=1), default=None, help="override n_timesteps")
     p.add_argument("--env-kwargs", nargs="+", metavar="KEY=VALUE",
                    help="env keywords on top of the config's, values in YAML (e.g. flow_speed=[0.2,0.9])")  # fmt: skip
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=integer_arg(low=0), default=0)
     p.add_argument("--out", default=None, help="run folder (default runs/<env>[-<scenario>]-seed<seed>)")
     p.add_argument("--vec-env", default="native", choices=["native", "dummy", "subproc"],
                    help="training envs: the native batched env (default) or SB3's make_vec_env")  # fmt: skip
-    p.add_argument("--eval-freq", type=int, default=50_000, help="timesteps between evaluations")
-    p.add_argument("--test-episodes", type=int, default=50, help="matched test episodes after training (0: none)")
+    p.add_argument("--eval-freq", type=integer_arg(low=1), default=50_000, help="timesteps between evaluations")
+    p.add_argument("--test-episodes", type=integer_arg(low=0), default=50,
+                   help="matched test episodes after training (0: none)")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=_cmd_train)
 
     p = sub.add_parser("inspect", help="linearize a trained policy and analyse it like a controller")
     p.add_argument("run_dir", help="run folder of flutter-env train")
     p.add_argument("--which", default="best", choices=["best", "final"])
-    p.add_argument("--u-max", type=cli.positive_float, default=5.0)
+    p.add_argument("--u-max", type=number(low=0.0, low_open=True), default=5.0)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=_cmd_inspect)
 
     p = sub.add_parser("benchmark", help="LQR versus PPO versus open loop on matched seeded episodes",
                        description="Runs a benchmark set of configs/benchmark.yml (training PPO unless --ppo-run "
                        "is given) and writes results.json, results.csv, results.md and plots into --out.")  # fmt: skip
-    p.add_argument("--config", default="configs/benchmark.yml")
+    p.add_argument("--config", default=None, help="benchmark sets (default: the shipped configs/benchmark.yml)")
     p.add_argument("--set", default="quick", help="benchmark set of the config (default quick)")
     p.add_argument("--out", default="results/benchmark", help="output folder")
     p.add_argument("--ppo-run", action="append", metavar="[PRESET=]RUN_DIR",
                    help="use a trained run instead of training (repeat per preset; default preset fig2)")  # fmt: skip
-    p.add_argument("--episodes", type=int, default=None, help="override episodes per scenario")
-    p.add_argument("--timesteps", type=int, default=None, help="override PPO training timesteps")
+    p.add_argument("--episodes", type=integer_arg(low=1), default=None, help="override episodes per scenario")
+    p.add_argument("--timesteps", type=integer_arg(low=1), default=None, help="override PPO training timesteps")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(run=_cmd_benchmark)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="flutter-env",
+        description="Flutter analysis and control benchmark of the Langthjem-Sugiyama two-plate wing.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    commands.add_commands(sub)
+    _add_agent_commands(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The ``flutter-env`` console script."""
+    return commands.run(build_parser(), argv)

@@ -13,11 +13,12 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
-from agents.lqr import LQRController, ScheduledLQRController, _StateFeedback
+from agents.controllers import LQRController, ScheduledLQRController, StateFeedback
+from agents.types import Predictor
 from flutter_env.analysis import CriticalSpeeds, critical_speeds, flutter_speed
 from flutter_env.errors import InvalidParameterError
 from flutter_env.model import N_STATE
@@ -25,16 +26,10 @@ from flutter_env.vector_env import TwoPlateWingVectorEnv
 
 __all__ = [
     "ClosedLoopReport",
-    "Predictor",
     "closed_loop_speeds",
     "saturated_boundary",
     "stabilized_share",
 ]
-
-
-class Predictor(Protocol):
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]: ...  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -70,7 +65,7 @@ class ClosedLoopReport:
 
 
 def closed_loop_speeds(
-    controller: _StateFeedback | np.ndarray | Callable[[float], np.ndarray],
+    controller: StateFeedback | np.ndarray | Callable[[float], np.ndarray],
     params: Any = None,
     *,
     actuated: Sequence[str] | None = None,
@@ -84,8 +79,8 @@ def closed_loop_speeds(
     actuators and ``dt`` are used), or a bare gain: an array or a function ``u -> K``
     (then give ``params``, ``actuated`` and ``dt``).
     """
-    if isinstance(controller, _StateFeedback):
-        s = controller.settings
+    if isinstance(controller, StateFeedback):
+        s = controller.config
         params = s.params if params is None else params
         actuated = s.actuated if actuated is None else actuated
         dt = s.dt if dt is None else dt
@@ -93,7 +88,7 @@ def closed_loop_speeds(
         raise InvalidParameterError("a bare gain needs params= and actuated=")
     if isinstance(controller, ScheduledLQRController):
         gain: Any = controller.gain
-    elif isinstance(controller, _StateFeedback):
+    elif isinstance(controller, StateFeedback):
         gain = controller.gain()
     elif callable(controller):
         gain = controller

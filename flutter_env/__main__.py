@@ -1,7 +1,7 @@
-"""``python -m flutter_env`` runs the ``flutter-env`` command line."""
+"""``python -m flutter_env``: the model and analysis commands (``flutter-env`` has them all)."""
 
 import sys
 
-from flutter_env.cli import main
+from flutter_env.commands import main
 
 sys.exit(main())

@@ -6,7 +6,8 @@ class or the built-in one (``except ValueError`` keeps working).
 
 from __future__ import annotations
 
-__all__ = ["ControlDesignError", "InvalidParameterError", "MissingDependencyError", "ParameterTypeError", "require"]
+__all__ = ["USER_ERRORS", "ControlDesignError", "InvalidParameterError", "MissingDependencyError",
+           "ParameterTypeError", "require"]
 
 
 class InvalidParameterError(ValueError):
@@ -45,3 +46,8 @@ def require(module: str, extra: str) -> None:
             f"{module} is required for this feature; install it with "
             f"`pip install torch==2.13.0 && pip install 'flutter-env[{extra}]'`"
         )
+
+
+#: The exceptions that mean "the user asked for something invalid": a command line reports them as one
+#: line, never a traceback.
+USER_ERRORS: tuple[type[Exception], ...] = (InvalidParameterError, ControlDesignError, MissingDependencyError)

@@ -55,16 +55,17 @@ code evaluates it for many speeds at once from those three matrices.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import scipy.linalg
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from flutter_env.arrays import FloatArray
 from flutter_env.errors import InvalidParameterError
+from flutter_env.validate import real
 
 __all__ = [
     "DOF_NAMES",
@@ -98,7 +99,6 @@ STATE_NAMES: tuple[str, ...] = DOF_NAMES + tuple(f"{n}_dot" for n in DOF_NAMES)
 N_DOF = 4
 N_STATE = 8
 
-FloatArray = NDArray[np.float64]
 
 
 def check_flow_speed(u: ArrayLike, name: str = "u") -> FloatArray:
@@ -310,15 +310,6 @@ def gust_input(params: Any, u: ArrayLike) -> FloatArray:
     return check_flow_speed(u)[..., None] * state_matrix_polynomial(params).G1
 
 
-def _check_dt(dt: float) -> float:
-    if isinstance(dt, bool) or not isinstance(dt, (int, float, np.floating, np.integer)):
-        raise TypeError(f"dt must be a real number, got {dt!r}")
-    dt = float(dt)
-    if not (math.isfinite(dt) and dt > 0):
-        raise InvalidParameterError(f"dt must be finite and > 0 (nondimensional time), got {dt}")
-    return dt
-
-
 def discretize(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[FloatArray, FloatArray]:
     """Exact zero-order-hold discretization of ``x' = A x + B v`` over a step ``dt``.
 
@@ -331,7 +322,7 @@ def discretize(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[FloatArray, Float
     Ad, Bd
         Shapes ``(..., n, n)`` and ``(..., n, m)``.
     """
-    dt = _check_dt(dt)
+    dt = real("dt", dt, low=0.0, low_open=True, what="nondimensional time")
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float)
     n, m = A.shape[-1], B.shape[-1]

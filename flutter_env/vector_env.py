@@ -1,12 +1,10 @@
-"""Native batched ``TwoPlateWing-v0``: N wings stepped with one matrix product.
+"""Native batched ``TwoPlateWing-v0``: the episode kernel for N wings, one matrix product per step.
 
-Built from the same pieces as :class:`~flutter_env.env.TwoPlateWingEnv`:
-the settings of :func:`~flutter_env.dynamics.make_settings`, the transition
-:func:`~flutter_env.dynamics.transition` and the episode draws of
-:func:`~flutter_env.env.start_episode`, each sub-environment with its own
-generator seeded like ``seed + i``. So N single environments seeded
-``seed, seed + 1, ...`` and stepped with the same actions give the same
-observations, rewards and flags (``tests/test_vector_env.py``).
+The same kernel as :class:`~flutter_env.env.TwoPlateWingEnv`
+(:mod:`flutter_env.plant.kernel`: episode draws, step matrices, actuator path, gust and
+noise streams), each sub-environment with its own generator seeded like ``seed + i``.
+So N single environments seeded ``seed, seed + 1, ...`` and stepped with the same actions
+give the same observations, rewards and flags (``tests/test_vector_env.py``).
 
 Autoreset follows Gymnasium's own vector environments (``AutoresetMode.NEXT_STEP``):
 the step after an episode ended resets that sub-environment (its action is
@@ -26,32 +24,23 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import ArrayLike, NDArray
 
-from flutter_env.dynamics import NOISE_CHUNK, OBS_BOUND, LinearModel, make_settings, transition_columns
-from flutter_env.env import (
-    EPISODE_CHUNK,
-    check_options,
-    draw_episode_block,
-    episode_draw_counts,
-    episode_starts,
-)
+from flutter_env.env import check_keywords, check_options
 from flutter_env.errors import InvalidParameterError
-from flutter_env.gusts import DrydenGust, OneMinusCosineGust
-from flutter_env.model import N_DOF, N_STATE
+from flutter_env.model import N_STATE
+from flutter_env.plant.config import OBS_BOUND, EnvConfig
+from flutter_env.plant.kernel import (
+    EPISODE_CHUNK,
+    Kernel,
+    ManyStepper,
+    Wings,
+    draw_block,
+    draw_counts,
+    episode_starts,  # fmt: skip
+    )
+from flutter_env.plant.linear import LinearModel
+from flutter_env.validate import integer
 
 __all__ = ["TwoPlateWingVectorEnv"]
-
-_STEP_KEYS = ("state_cost", "control_cost", "torque", "gust")
-
-
-def _weight(F: np.ndarray) -> float | np.ndarray | None:
-    """How to evaluate ``|F v|^2``: a scalar ``c`` (``F = sqrt(c) I``: ``c |v|^2``), the squared
-    diagonal ``d`` (``d . v^2``), or ``None`` (a full product)."""
-    d = np.diag(F)
-    if not np.array_equal(F, np.diag(d)):
-        return None
-    if np.all(d == d[0]):
-        return float(d[0] * d[0])
-    return d * d
 
 
 class TwoPlateWingVectorEnv(VectorEnv):
@@ -63,88 +52,46 @@ class TwoPlateWingVectorEnv(VectorEnv):
     ``max_episode_steps * dt``; alone it sets ``max_episode_steps``.
 
     Reset options: ``state`` ((8,) or (num_envs, 8)), ``flow_speed`` (scalar or
-    (num_envs,)) and ``reset_mask`` ((num_envs,) bool) to reset only some.
+    (num_envs,)), ``params`` (a ``WingParams`` or one per sub-environment) and
+    ``reset_mask`` ((num_envs,) bool) to reset only some.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10,
                 "autoreset_mode": AutoresetMode.NEXT_STEP}  # fmt: skip
 
-    def __init__(
-        self,
-        num_envs: int = 1,
-        *,
-        max_episode_steps: int | None = None,
-        episode_length: float | None = None,
-        render_mode: str | None = None,
-        **kwargs: Any,
-    ) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise InvalidParameterError(f"num_envs must be an integer >= 1, got {num_envs!r}")
-        if max_episode_steps is not None and (
-            isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, (int, np.integer))
-            or max_episode_steps < 1
-        ):  # fmt: skip
-            raise InvalidParameterError(
-                f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}")
-        if render_mode == "human":
+    def __init__(self, num_envs: int = 1, *, max_episode_steps: int | None = None, **kwargs: Any) -> None:
+        N = integer("num_envs", num_envs, low=1)
+        if max_episode_steps is not None:
+            integer("max_episode_steps", max_episode_steps, low=1)
+        if kwargs.get("render_mode") == "human":
             raise InvalidParameterError("the vector env renders 'rgb_array' only (frames of every sub-env)")
-        length = episode_length
-        if length is None:
-            length = 100.0 if max_episode_steps is None else max_episode_steps * float(kwargs.get("dt", 0.1))
-        # the keywords of TwoPlateWingEnv; an unknown one is make_settings' TypeError
-        self.settings = s = make_settings(episode_length=length, render_mode=render_mode, **kwargs)
+        check_keywords(kwargs, "TwoPlateWingVectorEnv", ("num_envs", "max_episode_steps"))
+        self.config = cfg = EnvConfig(**kwargs)
         if max_episode_steps is None:
-            max_episode_steps = s.max_episode_steps
-        elif episode_length is not None and s.max_episode_steps != max_episode_steps:
+            max_episode_steps = cfg.max_episode_steps()
+        elif cfg.episode_length is not None and cfg.max_episode_steps() != max_episode_steps:
             raise InvalidParameterError(
-                f"episode_length = {s.episode_length:g} at dt = {s.dt:g} is {s.max_episode_steps} steps, "
-                f"but max_episode_steps = {max_episode_steps}; give one of the two"
-            )
-        self.num_envs = N = int(num_envs)
+                f"episode_length = {cfg.episode_length:g} at dt = {cfg.dt:g} is {cfg.max_episode_steps()} steps, "
+                f"but max_episode_steps = {max_episode_steps}; give one of the two")
+        self.kernel = kernel = Kernel(cfg)
+        self.num_envs = N
         self.max_episode_steps = int(max_episode_steps)
-        self.render_mode = render_mode
-        self.single_action_space = spaces.Box(-1.0, 1.0, (s.n_act,), np.float32)
+        self.render_mode = cfg.render_mode
+        self.single_action_space = spaces.Box(-1.0, 1.0, (cfg.n_act,), np.float32)
         self.action_space = batch_space(self.single_action_space, N)
-        low, high = s.observation_bounds()
+        low, high = cfg.observation_bounds()
         self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, N)
-
-        n = s.n_act
-        self._n = n
-        self._Zt = np.zeros((s.z_dim, N))  # one sub-environment per column
-        self._Zt[-1] = 1.0
-        self._u = np.full(N, s.flow_speed_range[0])
-        self._shared_T = None if s.sampled else s.transition_matrix_t(s.flow_speed_range[0])
-        self._T_each: NDArray[np.float64] | None = None
-        self._steps = np.zeros(N, dtype=np.int64)
+        self._wings = Wings(kernel, N)
+        self._stepper = ManyStepper(kernel, N)
         self._autoreset = np.zeros(N, dtype=bool)
         self._gens: list[np.random.Generator] | None = None
         self._started = False
-        n_unif, n_norm = episode_draw_counts(s)
+        n_unif, n_norm = draw_counts(cfg)
         self._U = np.zeros((N, EPISODE_CHUNK, n_unif))
         self._Zn = np.zeros((N, EPISODE_CHUNK, n_norm))
         self._n_episodes = np.zeros(N, dtype=np.int64)
-        self._noise_std = np.zeros(s.obs_dim)
-        self._noise_std[:N_STATE] = s.obs_noise
-        self._noise = np.zeros((N, NOISE_CHUNK, s.n_noise)) if s.n_noise else None
-        self._gust_params = np.zeros((N, 3))
-        self._gust_state = np.zeros((N, 2))
-        self._dryden = None
-        if isinstance(s.gust, DrydenGust):
-            self._dryden = {"Phi": np.zeros((N, 2, 2)), "L": np.zeros((N, 2, 2)), "c": np.zeros((N, 2))}
         self._renderers: list[Any] = []
-        self._Fq, self._Fr = s.cost_factors
-        self._work_a = np.empty((n, N))
-        self._work_x = np.empty((N_STATE, N))
-        self._sampled = s.sampled
-        self._next_state_cost = np.zeros(N)
-        self._mt_col = np.ascontiguousarray(s.max_torque[:, None])
-        # the weights as scalars or squared diagonals where the factors allow (the defaults)
-        self._q_w = _weight(self._Fq)
-        self._r_w = _weight(self._Fr)
-        # columns of T that can be nonzero times z: none for the gust or the constant 1 unless used
-        used_tail = s.gust is not None or s.observe_flow_speed
-        self._k_used = s.z_dim if used_tail else N_STATE + n
 
     # ------------------------------------------------------------------------------------------
     @property
@@ -177,7 +124,15 @@ class TwoPlateWingVectorEnv(VectorEnv):
         self._n_episodes[:] = 0  # fresh generators: the next start draws a new block
 
     def _per_env(self, name: str, value: Any, shape: tuple[int, ...]) -> list[Any]:
-        arr = np.asarray(value, dtype=float)
+        if name == "params":
+            items = value if isinstance(value, (list, tuple, np.ndarray)) else [value] * self.num_envs
+            if len(items) != self.num_envs:
+                raise InvalidParameterError(f"options['params'] must be a WingParams or {self.num_envs} of them")
+            return list(items)
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise InvalidParameterError(f"options[{name!r}] must be numeric, got {value!r}") from None
         if arr.shape == shape:
             return [arr] * self.num_envs
         if arr.shape == (self.num_envs, *shape):
@@ -191,8 +146,7 @@ class TwoPlateWingVectorEnv(VectorEnv):
         seed: int | Sequence[int | None] | None = None,
         options: dict[str, Any] | None = None,
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        opts = check_options(options, ("state", "flow_speed", "reset_mask"))
-        s = self.settings
+        opts = check_options(options, ("state", "flow_speed", "params", "reset_mask"))
         if seed is not None or self._gens is None:
             self._seed(seed)
         N = self.num_envs
@@ -204,91 +158,61 @@ class TwoPlateWingVectorEnv(VectorEnv):
             if not self._started and not mask.all():
                 raise ResetNeeded("the first reset must reset every sub-environment")
         per_env: list[dict[str, Any]] = [{} for _ in range(N)]
-        if "state" in opts:
-            for d, x in zip(per_env, self._per_env("state", opts["state"], (N_STATE,)), strict=True):
-                d["state"] = x
-        if "flow_speed" in opts:
-            for d, u in zip(per_env, self._per_env("flow_speed", opts["flow_speed"], ()), strict=True):
-                d["flow_speed"] = float(u)
+        for key, shape in (("state", (N_STATE,)), ("flow_speed", ()), ("params", ())):
+            if key in opts:
+                for d, v in zip(per_env, self._per_env(key, opts[key], shape), strict=True):
+                    d[key] = float(v) if key == "flow_speed" else v
         idx = np.flatnonzero(mask)
+        started: dict[str, Any] = {}
         if idx.size:
-            self._reset_envs(idx, per_env)
+            started = self._reset_envs(idx, per_env)
         self._started = True
         self._autoreset[idx] = False
-        block = np.empty((s.obs_dim, N))
-        block[:N_STATE] = self._Zt[:N_STATE]
-        if s.observe_flow_speed:
-            block[N_STATE] = self._u
-        obs = self._observation(block)
-        self._next_state_cost = self._quadratic(self._q_w, self._Fq, self._Zt[:N_STATE], self._work_x, axis=0)
-        info = {"state": self._Zt[:N_STATE].T.copy(), "_state": mask.copy(),
-                "flow_speed": self._u.copy(), "_flow_speed": mask.copy()}  # fmt: skip
+        W = self._wings
+        rows = np.empty((self.config.obs_dim, N))
+        rows[:, idx] = self._stepper.reset_observation_rows(W, idx, W.Z[:N_STATE, idx].T)
+        keep = np.flatnonzero(~mask)
+        if keep.size:  # observations of the sub-environments not reset: their last ones, noise-free
+            rows[:, keep] = self._last_rows[:, keep]
+        self._last_rows = rows
+        obs = self._stepper.observe(W, rows)
+        W.next_state_cost = self._stepper.state_cost(W.Z[:N_STATE])
+        info = {"state": W.Z[:N_STATE].T.copy(), "_state": mask.copy(),
+                "flow_speed": W.u.copy(), "_flow_speed": mask.copy()}  # fmt: skip
+        self._episode_info(info, mask, started)
         return obs, info
 
-    def _reset_envs(
-        self, idx: NDArray[np.intp], options: list[dict[str, Any]] | None = None
-    ) -> NDArray[np.float64]:
-        """Start new episodes in sub-environments ``idx`` (vectorized but for rare block draws).
+    def _episode_info(self, info: dict[str, Any], mask: NDArray[np.bool_], started: dict[str, Any]) -> None:
+        """The per-episode entries of a reset's info, as Gymnasium's vector envs batch them."""
+        cfg, W = self.config, self._wings
+        if cfg.flow_speed_bias is not None:
+            info["observed_flow_speed"], info["_observed_flow_speed"] = W.u_obs.copy(), mask.copy()
+        if cfg.uncertainty or (started and started.get("explicit_params") is not None
+                               and started["explicit_params"].any()):  # fmt: skip
+            info["params"] = _objects(W.params)
+            info["_params"] = mask.copy()
+        if cfg.faults:
+            info["fault"] = self._fault_info(mask)
+            info["_fault"] = mask.copy()
 
-        Returns their initial states, (len(idx), 8).
-        """
-        s = self.settings
+    def _fault_info(self, mask: NDArray[np.bool_], active: NDArray[np.bool_] | None = None) -> dict[str, Any]:
+        f, W, N = self.config.faults[0], self._wings, self.num_envs
+        active = np.zeros(N, dtype=bool) if active is None else active
+        return {"actuator": np.array([f.actuator] * N, dtype=object), "_actuator": mask.copy(),
+                "kind": np.array([f.kind] * N, dtype=object), "_kind": mask.copy(),
+                "time": W.fault_time.copy(), "_time": mask.copy(), "active": active, "_active": mask.copy()}
+
+    def _reset_envs(self, idx: NDArray[np.intp], options: list[dict[str, Any]] | None = None) -> dict[str, Any]:
+        """Start new episodes in sub-environments ``idx`` (vectorized but for rare block draws)."""
+        cfg = self.config
         assert self._gens is not None
         e = self._n_episodes[idx] % EPISODE_CHUNK
         if not e.all():
             for i in idx[e == 0]:
-                self._U[i], self._Zn[i] = draw_episode_block(s, self._gens[i])
-        start = episode_starts(s, self._U[idx, e], self._Zn[idx, e])
+                self._U[i], self._Zn[i] = draw_block(cfg, self._gens[i])
+        starts = episode_starts(cfg, self._U[idx, e], self._Zn[idx, e])
         self._n_episodes[idx] += 1
-        u, x0 = start.u, start.x0
-        if options is not None:
-            for row, i in enumerate(idx):
-                opt = options[i]
-                if "flow_speed" in opt:
-                    u[row] = s.check_speed(opt["flow_speed"])
-                if "state" in opt:
-                    x0[row] = s.check_state(opt["state"])
-        self._Zt[:N_STATE, idx] = x0.T
-        self._u[idx] = u
-        if self._sampled:
-            if self._T_each is None:
-                self._T_each = np.repeat(s.transition_matrix_t(s.flow_speed_range[0])[None], self.num_envs, 0)
-            for row, i in enumerate(idx):
-                self._T_each[i] = s.transition_matrix_t(float(u[row]))
-        if start.gust_params is not None:
-            self._gust_params[idx] = start.gust_params
-        if start.gust_normals is not None and self._dryden is not None:
-            for row, i in enumerate(idx):
-                d = s.dryden(float(u[row]))
-                assert d is not None
-                self._gust_state[i] = d.L0 @ start.gust_normals[row]
-                self._dryden["Phi"][i], self._dryden["L"][i], self._dryden["c"][i] = d.Phi, d.L, d.c
-        if self._noise is not None:
-            for i in idx:
-                self._noise[i] = self._gens[i].standard_normal((NOISE_CHUNK, s.n_noise))
-        self._steps[idx] = 0
-        return x0
-
-    def _clip(self, obs: np.ndarray) -> np.ndarray:
-        space = self.single_observation_space
-        return np.clip(obs, space.low, space.high, out=obs)
-
-    def _observation(self, Yt: np.ndarray, check_bounds: bool = True) -> np.ndarray:
-        """(N, obs_dim) float32 observations of the columns ``Yt[:obs_dim]`` (states, then ``u``).
-
-        Sensor noise: row ``steps % NOISE_CHUNK`` of each sub-environment's normals.
-        Clipped to the box only where a state exceeds it.
-        """
-        s = self.settings
-        block = Yt[: s.obs_dim]
-        if s.noisy and self._noise is not None:
-            rows = self._noise[np.arange(self.num_envs), self._steps % NOISE_CHUNK, : s.obs_dim]
-            out = (block.T + self._noise_std * rows).astype(np.float32)
-            return self._clip(out)
-        out = block.T.astype(np.float32)
-        if check_bounds and (out.max() > OBS_BOUND or out.min() < -OBS_BOUND):  # (u stays inside)
-            self._clip(out)
-        return out
+        return self._stepper.start(self._wings, idx, starts, self._gens, options)
 
     # ------------------------------------------------------------------------------------------
     def step(
@@ -296,143 +220,102 @@ class TwoPlateWingVectorEnv(VectorEnv):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if not self._started:
             raise ResetNeeded("call reset() before step()")
-        s = self.settings
-        N, n = self.num_envs, self._n
+        cfg, W, stepper = self.config, self._wings, self._stepper
+        N, n = self.num_envs, cfg.n_act
         A = np.asarray(actions)
         if A.shape != (N, n) or A.dtype.kind not in "fiu":
             raise InvalidParameterError(f"actions must be a numeric array of shape ({N}, {n}), "
                                         f"got {A.dtype} {A.shape}")  # fmt: skip
-        Zt = self._Zt
-        Ac = Zt[N_STATE : N_STATE + n]  # the actions, float64, one sub-environment per column
-        Ac[...] = A.T
-        lo, hi = float(Ac.min()), float(Ac.max())
+        lo, hi = float(A.min()), float(A.max())
         if not (np.isfinite(lo) and np.isfinite(hi)):
-            bad = np.flatnonzero(~np.isfinite(Ac).all(axis=0))
+            bad = np.flatnonzero(~np.isfinite(A).all(axis=1))
             raise InvalidParameterError(
                 f"actions must be finite; not for sub-environment(s) {bad[:8].tolist()}")
-        if lo < -1.0 or hi > 1.0:
-            np.clip(Ac, -1.0, 1.0, out=Ac)
         resetting = np.flatnonzero(self._autoreset)
-        if s.gust is not None:
-            Zt[N_STATE + n] = self._gust_values()
-        # cost of the state at the start of the step (computed when that state was made) and of
-        # the applied torques
-        state_cost = self._next_state_cost
-        control_cost = self._quadratic(self._r_w, self._Fr, Ac, self._work_a, axis=0)
-        T = self._shared_T if self._T_each is None else self._T_each
-        Yt = np.empty((s.obs_dim + n, N))  # next state (and u), then the applied torques
-        if T.ndim == 2 and self._k_used < s.z_dim:  # no gust and no observed u: skip zero columns
-            np.matmul(T[:, : self._k_used], Zt[: self._k_used], out=Yt[: s.obs_dim])
-        elif T.ndim == 2:
-            np.matmul(T, Zt, out=Yt[: s.obs_dim])
-        else:
-            Yt[: s.obs_dim] = transition_columns(T, Zt)
-        np.multiply(Ac, self._mt_col, out=Yt[s.obs_dim :])
-        X = Yt[:N_STATE]
-        Zt[:N_STATE] = X
-        angles = X[:N_DOF]
-        terminated = (angles.max(axis=0) > s.angle_limit) | (angles.min(axis=0) < -s.angle_limit)
-        # the next step's state cost; not finite exactly where the state is not (NaN and inf
-        # propagate through |F x|^2)
-        next_cost = self._quadratic(self._q_w, self._Fq, X, self._work_x, axis=0)
-        terminated |= ~np.isfinite(next_cost)
-        if self._noise is not None:
-            self._advance_noise(resetting)
-        self._steps += 1
-        truncated = self._steps >= self.max_episode_steps
-        rewards = -(state_cost + control_cost)
-        torque = Yt[s.obs_dim :].T
+        out = stepper.step(W, A, resetting, self._gens)  # type: ignore[arg-type]
+        Y, terminated, next_cost = out["Y"], out["terminated"], out["next_cost"]
+        truncated = W.steps >= self.max_episode_steps
+        rewards = -(out["state_cost"] + out["control_cost"])
         all_mask = np.ones(N, dtype=bool)
         step_mask = all_mask
         if resetting.size:
             step_mask = all_mask.copy()
-            x0 = self._reset_envs(resetting).T
-            Yt[:N_STATE, resetting] = x0
-            next_cost[resetting] = self._quadratic(self._q_w, self._Fq, x0, np.empty_like(x0), axis=0)
-            if s.observe_flow_speed:
-                Yt[N_STATE, resetting] = self._u[resetting]
+            self._reset_envs(resetting)
+            x0 = W.Z[:N_STATE, resetting]
+            Y[: cfg.obs_dim, resetting] = stepper.reset_observation_rows(W, resetting, x0.T)
+            Y[self.kernel.layout.y_x, resetting] = x0
+            next_cost[resetting] = stepper.state_cost(x0)
+            W.next_state_cost = next_cost
             rewards[resetting] = 0.0
             terminated[resetting] = False
             truncated[resetting] = False
             step_mask[resetting] = False
-        # with a scalar weight, the state cost bounds every |x_i|: skip the clipping test
-        small = isinstance(self._q_w, float) and self._q_w > 0 and \
-            float(next_cost.max()) <= self._q_w * OBS_BOUND**2
-        obs = self._observation(Yt, check_bounds=not small)
-        self._next_state_cost = next_cost
+        # with a scalar weight and the state observed, the state cost bounds every |x_i|: skip the clipping test
+        small = (isinstance(stepper.q_w, float) and stepper.q_w > 0 and cfg.observation == "state"
+                 and not cfg.observe_actuator and float(next_cost.max()) <= stepper.q_w * OBS_BOUND**2)  # fmt: skip
+        self._last_rows = Y[: cfg.obs_dim]
+        obs = stepper.observe(W, Y, check_bounds=not small)
         self._autoreset = terminated | truncated
         infos: dict[str, Any] = {
-            "state_cost": state_cost, "_state_cost": step_mask,
-            "control_cost": control_cost, "_control_cost": step_mask,
-            "state": X.T, "_state": all_mask,
-            "torque": torque, "_torque": step_mask,
-            "flow_speed": self._u.copy(), "_flow_speed": all_mask,
-            "gust": Zt[N_STATE + n].copy(), "_gust": step_mask,
+            "state_cost": out["state_cost"], "_state_cost": step_mask,
+            "control_cost": out["control_cost"], "_control_cost": step_mask,
+            "state": Y[self.kernel.layout.y_x].T, "_state": all_mask,
+            "torque": out["torque"], "_torque": step_mask,
+            "flow_speed": W.u.copy(), "_flow_speed": all_mask,
+            "gust": out["gust"], "_gust": step_mask,
         }  # fmt: skip
+        if self.kernel.layout.pipeline:
+            infos["torque_command"] = (W.Z[self.kernel.layout.z_a] * stepper.mt_col).T.copy()
+            infos["_torque_command"] = step_mask
+        if cfg.faults:
+            active = (W.steps - 1 >= W.fault_steps) & step_mask
+            infos["fault"] = self._fault_info(all_mask, active)
+            infos["_fault"] = all_mask
+        if resetting.size:
+            reset_mask = ~step_mask
+            if cfg.flow_speed_bias is not None:
+                infos["observed_flow_speed"], infos["_observed_flow_speed"] = W.u_obs.copy(), all_mask
+            if cfg.uncertainty:
+                infos["params"] = _objects(W.params)
+                infos["_params"] = reset_mask
+        elif cfg.flow_speed_bias is not None:
+            infos["observed_flow_speed"], infos["_observed_flow_speed"] = W.u_obs.copy(), all_mask
         return obs, rewards, terminated, truncated, infos
-
-    @staticmethod
-    def _quadratic(weight: float | np.ndarray | None, F: np.ndarray, V: np.ndarray, work: np.ndarray,
-                   axis: int) -> np.ndarray:  # fmt: skip
-        """``|F v|^2`` for each sub-environment; ``v`` along ``axis`` of ``V``."""
-        sub = "ij,ij->j" if axis == 0 else "ij,ij->i"
-        if isinstance(weight, float):
-            return weight * np.einsum(sub, V, V)
-        if weight is not None:
-            sq = np.multiply(V, V, out=work)
-            return weight @ sq if axis == 0 else sq @ weight
-        P = np.matmul(F, V, out=work) if axis == 0 else np.matmul(V, F, out=work)
-        return np.einsum(sub, P, P)
-
-    def _gust_values(self) -> np.ndarray:
-        s = self.settings
-        if isinstance(s.gust, OneMinusCosineGust):
-            return OneMinusCosineGust.value(self._gust_params, self._steps * s.dt)
-        assert self._dryden is not None
-        return np.einsum("ni,ni->n", self._dryden["c"], self._gust_state)
-
-    def _advance_noise(self, resetting: NDArray[np.intp]) -> None:
-        """Turbulence states to the next step; fresh normals every NOISE_CHUNK steps (not for
-        sub-environments about to be reset, whose generators must not be touched)."""
-        s = self.settings
-        assert self._noise is not None and self._gens is not None
-        N = self.num_envs
-        k = self._steps  # the step just taken
-        if self._dryden is not None:
-            eta = self._noise[np.arange(N), k % NOISE_CHUNK, N_STATE * int(s.noisy) :]
-            d = self._dryden
-            self._gust_state = (np.einsum("nij,nj->ni", d["Phi"], self._gust_state)
-                                + np.einsum("nij,nj->ni", d["L"], eta))  # fmt: skip
-        refill = (k + 1) % NOISE_CHUNK == 0
-        refill[resetting] = False
-        for i in np.flatnonzero(refill):
-            self._noise[i] = self._gens[i].standard_normal((NOISE_CHUNK, s.n_noise))
 
     # ------------------------------------------------------------------------------------------
     @property
     def states(self) -> np.ndarray:
         """(num_envs, 8) current noise-free states."""
-        return self._Zt[:N_STATE].T.copy()
+        return self._wings.Z[:N_STATE].T.copy()
 
     @property
     def flow_speeds(self) -> np.ndarray:
-        return self._u.copy()
+        return self._wings.u.copy()
 
-    def linear_model(self, index: int = 0) -> LinearModel:
-        """The linear model of sub-environment ``index`` at its current flow speed."""
-        return self.settings.linear_model(float(self._u[index]))
+    @property
+    def steps(self) -> np.ndarray:
+        """(num_envs,) steps taken in each sub-environment's current episode."""
+        return self._wings.steps.copy()
+
+    def linear_model(self, index: int = 0, *, true: bool = False) -> LinearModel:
+        """The (nominal) linear model of sub-environment ``index`` at its current flow speed.
+
+        ``true=True``: that sub-environment's drawn wing (for analysis only).
+        """
+        params = self._wings.params[index] if true else None
+        return self.kernel.linear_model(float(self._wings.u[index]), params)
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         if self.render_mode is None:
             return None
         from flutter_env.rendering import WingRenderer
 
-        s = self.settings
+        cfg, W = self.config, self._wings
         if not self._renderers:
-            self._renderers = [WingRenderer(s.params, s.actuated, s.max_torque) for _ in range(self.num_envs)]
-        t = self._steps * s.dt
-        torque = self._Zt[N_STATE : N_STATE + self._n].T * s.max_torque
-        return tuple(r.rgb_array(self._Zt[:N_STATE, i], float(self._u[i]), float(t[i]), torque[i])
+            self._renderers = [WingRenderer(cfg.params, cfg.actuated, cfg.max_torque) for _ in range(self.num_envs)]
+        t = W.steps * cfg.dt
+        torque = W.Z[self.kernel.layout.z_a].T * cfg.max_torque
+        return tuple(r.rgb_array(W.Z[:N_STATE, i], float(W.u[i]), float(t[i]), torque[i])
                      for i, r in enumerate(self._renderers))  # fmt: skip
 
     def close_extras(self, **kwargs: Any) -> None:
@@ -444,3 +327,10 @@ class TwoPlateWingVectorEnv(VectorEnv):
         state = self.__dict__.copy()
         state["_renderers"] = []
         return state
+
+
+def _objects(items: list[Any]) -> np.ndarray:
+    """A 1-D object array of ``items`` (numpy would otherwise unpack dataclasses it can iterate)."""
+    out = np.empty(len(items), dtype=object)
+    out[:] = items
+    return out

@@ -13,8 +13,11 @@ import numpy as np
 import pytest
 import yaml
 
-from agents.benchmark import ROW_KEYS, OpenLoop, TorqueLaw, load_benchmark
-from agents.evaluate import EpisodeBatch, decay_rate, episode_metrics, rollout, settle_time
+from agents.benchmark import load_benchmark
+from agents.benchmark.controllers import TorqueLaw
+from agents.benchmark.report import ROW_KEYS
+from agents.controllers import OpenLoop
+from agents.evaluation import EpisodeBatch, decay_rate, episode_metrics, rollout, settle_time
 from flutter_env.analysis import flutter_speed
 from flutter_env.params import PRESETS
 
@@ -80,7 +83,7 @@ def test_open_loop_above_flutter_is_never_stabilized() -> None:
         "stabilized_rate"] == 0.0
     import gymnasium as gym
 
-    from agents.lqr import LQRController
+    from agents.controllers.lqr import LQRController
 
     lqr = LQRController.from_env(gym.make("TwoPlateWing-v0", flow_speed=1.5 * uf))
     big = {**gusty, "init_scale": 0.2}
@@ -130,7 +133,7 @@ def test_benchmark_end_to_end_on_a_tiny_set(tmp_path: Path) -> None:
         "ppo": {"config": str(ROOT / "configs" / "ppo.yml"), "scenario": "smoke", "timesteps": 256},
     }}))  # fmt: skip
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "flutter_env", "benchmark", "--config", str(config), "--set",
+    proc = subprocess.run([sys.executable, "-m", "agents", "benchmark", "--config", str(config), "--set",
                            "tiny", "--out", str(out), "--no-progress"],
                           capture_output=True, text=True, timeout=900, cwd=ROOT)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
@@ -155,7 +158,7 @@ def test_benchmark_end_to_end_on_a_tiny_set(tmp_path: Path) -> None:
     assert summary["presets"]["fig2"]["closed_loop_flutter_speed"]["lqr_fixed"] > 4.0 * flutter_speed(PRESETS["fig2"])
     # a trained run can be reused instead of training again
     run = out / "ppo-fig2"
-    again = subprocess.run([sys.executable, "-m", "flutter_env", "benchmark", "--config", str(config), "--set",
+    again = subprocess.run([sys.executable, "-m", "agents", "benchmark", "--config", str(config), "--set",
                             "tiny", "--out", str(tmp_path / "out2"), "--ppo-run", f"fig2={run}", "--no-progress"],
                            capture_output=True, text=True, timeout=900, cwd=ROOT)  # fmt: skip
     assert again.returncode == 0, again.stderr

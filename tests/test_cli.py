@@ -51,7 +51,7 @@ def test_analyze_reports_null_when_nothing_below_u_max() -> None:
         (("--param", "k1"), "NAME=VALUE"),
         (("--param", "k1=abc"), "needs a number"),
         (("--param", "k1=-1"), "k1 must be > 0"),
-        (("--u-max", "-2"), "expected a finite number > 0"),
+        (("--u-max", "-2"), "expected a number > 0 and <= 1e+06, got -2"),
         (("--preset", "fig9"), "invalid choice"),
     ],
 )

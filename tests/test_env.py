@@ -15,7 +15,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from flutter_env.env import TwoPlateWingEnv
-from flutter_env.gusts import DrydenGust, OneMinusCosineGust
+from flutter_env.plant.gusts import DrydenGust, OneMinusCosineGust
 from flutter_env.model import state_space
 
 CONFIGS = {
@@ -124,7 +124,7 @@ def test_one_step_is_the_exact_zero_order_hold() -> None:
     env.reset(options={"state": x0})
     a = np.array([0.7, -0.4])
     _, _, _, _, info = env.step(a)
-    ss = state_space(env.settings.params, 0.45, ("phi2", "theta1"))
+    ss = state_space(env.config.params, 0.45, ("phi2", "theta1"))
     aug = np.zeros((10, 10))
     aug[:8, :8], aug[:8, 8:] = ss.A, ss.B
     E = scipy.linalg.expm(aug * 0.2)  # x(dt) for a torque held over the step
@@ -226,11 +226,11 @@ def test_init_scale_range_is_log_uniform() -> None:
     logs = np.log10(rms)
     assert logs.min() < -2.3 and logs.max() > -1.3  # spans both ends of the range
     lo, hi = 0.001, 0.1
-    assert env.settings.init_scale == pytest.approx(np.sqrt((hi**2 - lo**2) / (2 * np.log(hi / lo))))
+    assert env.config.init_scale_rms == pytest.approx(np.sqrt((hi**2 - lo**2) / (2 * np.log(hi / lo))))
     from flutter_env.vector_env import TwoPlateWingVectorEnv  # same draw code, many episodes at once
 
     states = TwoPlateWingVectorEnv(20_000, init_scale=(lo, hi)).reset(seed=0)[1]["state"]
-    np.testing.assert_allclose(np.mean(states[:, :4] ** 2), env.settings.init_scale**2, rtol=0.05)
+    np.testing.assert_allclose(np.mean(states[:, :4] ** 2), env.config.init_scale_rms**2, rtol=0.05)
     with pytest.raises(ValueError, match="init_scale low must be > 0"):
         TwoPlateWingEnv(init_scale=(0.0, 0.1))
 
@@ -241,7 +241,7 @@ def test_linear_model_is_what_step_applies() -> None:
         env.linear_model()
     env.reset(seed=4)
     lm = env.linear_model()
-    d = state_space(env.settings.params, env.flow_speed, ("theta1",)).discretize(0.1)
+    d = state_space(env.config.params, env.flow_speed, ("theta1",)).discretize(0.1)
     np.testing.assert_array_equal(lm.discrete.Ad, d.Ad)
     np.testing.assert_array_equal(lm.discrete.Bd, d.Bd)
     assert lm.dt == 0.1 and lm.flow_speed == env.flow_speed
@@ -261,7 +261,7 @@ def test_linear_model_is_what_step_applies() -> None:
         ({"flow_speed": -0.1}, ValueError, "flow_speed must be >= 0"),
         ({"flow_speed": (0.5, 0.2)}, ValueError, "low <= high"),
         ({"flow_speed": (0.1, 0.2, 0.3)}, ValueError, "flow_speed must be a number or a"),
-        ({"dt": 0.0}, ValueError, "dt must be > 0"),
+        ({"dt": 0.0}, ValueError, r"dt must be >= 0.0001 and <= 10"),
         ({"episode_length": 0.01}, ValueError, "episode_length must be >= dt"),
         ({"actuated": ()}, ValueError, "actuated must name at least one"),
         ({"actuated": ("phi3",)}, ValueError, "actuated must be a subset"),
@@ -336,5 +336,7 @@ def test_render_rgb_array_and_human() -> None:
     env.close()
     human = gym.make("TwoPlateWing-v0", render_mode="human")  # SDL dummy driver (conftest)
     human.reset(seed=0)
-    assert human.step(np.zeros(4)) is not None and human.render() is None
+    obs, reward, terminated, truncated, _ = human.step(np.zeros(4))
+    assert obs.shape == (8,) and isinstance(reward, float) and reward < 0 and not (terminated or truncated)
+    assert human.render() is None  # human mode draws into its window and returns nothing
     human.close()

@@ -15,7 +15,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 
 from agents.closed_loop import closed_loop_speeds, saturated_boundary, stabilized_share
-from agents.lqr import ContinuousLQRController, LQRController, ScheduledLQRController
+from agents.controllers.lqr import ContinuousLQRController, LQRController, ScheduledLQRController
 from flutter_env.analysis import flutter_speed
 from flutter_env.errors import ControlDesignError
 from flutter_env.params import PRESETS
@@ -94,7 +94,7 @@ def test_perturbed_gain_costs_more() -> None:
     # and through env.step, unsaturated
     env_big = gym.make("TwoPlateWing-v0", flow_speed=0.3, max_torque=1e3)
     c_big = LQRController.from_env(env_big)
-    perturbed = LQRController(c_big.design, c_big.settings)
+    perturbed = LQRController(c_big.design, c_big.config)
     perturbed.K = c_big.K * 1.3
     for seed in range(3):
         assert _episode_cost(env_big, perturbed, seed)[0] > _episode_cost(env_big, c_big, seed)[0]
@@ -132,17 +132,23 @@ def _episode_cost_at(env, controller, seed, u):
 
 
 def test_sb3_evaluate_policy_scores_lqr() -> None:
-    vec = make_vec_env("TwoPlateWing-v0", n_envs=2, seed=0)
+    vec = make_vec_env("TwoPlateWing-v0", n_envs=2, seed=0, env_kwargs={"max_torque": 1e3})
     controller = LQRController.from_env(vec)
-    mean, std = evaluate_policy(controller, vec, n_eval_episodes=4, deterministic=True)
-    assert -0.1 < mean < 0 and std >= 0
+    returns, lengths = evaluate_policy(controller, vec, n_eval_episodes=8, deterministic=True,
+                                       return_episode_rewards=True)  # fmt: skip
+    assert lengths == [1000] * 8  # stabilized episodes run to the time limit
+    # unsaturated: each return is -x0' P x0 for a random x0, so their mean is near -E[x0' P x0]
+    expected = controller.expected_cost()
+    assert len(set(returns)) == 8 and all(r < 0 for r in returns)
+    assert -3 * expected < np.mean(returns) < -expected / 3
 
 
 def test_noisy_observations_reach_the_controller() -> None:
     env = gym.make("TwoPlateWing-v0", obs_noise=0.05)
     c = LQRController.from_env(env)
     obs, info = env.reset(seed=0)
-    np.testing.assert_allclose(c.predict(obs)[0], c.predict(obs)[0])
+    expected = np.clip(-(c.K @ obs.astype(float)) / c.max_torque, -1, 1)
+    np.testing.assert_allclose(c.predict(obs)[0], expected, rtol=1e-6, atol=1e-7)
     assert not np.allclose(c.torque(obs), c.torque(info["state"]), atol=1e-4)
 
 
@@ -193,7 +199,7 @@ def test_saturated_boundary_by_simulation() -> None:
 
 
 def test_lqr_cli_json() -> None:
-    proc = subprocess.run([sys.executable, "-m", "flutter_env", "lqr", "--preset", "fig2", "--flow-speed",
+    proc = subprocess.run([sys.executable, "-m", "agents", "lqr", "--preset", "fig2", "--flow-speed",
                            "0.3", "--json"], capture_output=True, text=True, check=True, timeout=300)  # fmt: skip
     out = json.loads(proc.stdout)
     for key in ("K", "closed_loop_eigenvalues", "expected_cost", "closed_loop_flutter_speed"):
@@ -202,6 +208,6 @@ def test_lqr_cli_json() -> None:
     assert all(np.hypot(re, im) < 1 for re, im in out["closed_loop_eigenvalues"])
     c = LQRController.from_env(gym.make("TwoPlateWing-v0"))
     assert out["expected_cost"] == pytest.approx(c.expected_cost(), rel=1e-12)
-    bad = subprocess.run([sys.executable, "-m", "flutter_env", "lqr", "--param", "gamma1=0", "--actuated",
+    bad = subprocess.run([sys.executable, "-m", "agents", "lqr", "--param", "gamma1=0", "--actuated",
                           "theta1"], capture_output=True, text=True, timeout=300)  # fmt: skip
     assert bad.returncode == 2 and "not stabilizable" in bad.stderr

@@ -202,7 +202,7 @@ def test_zero_order_hold_matches_ode_integration() -> None:
 
 
 def test_discretize_validates() -> None:
-    with pytest.raises(InvalidParameterError, match="dt must be finite and > 0"):
+    with pytest.raises(InvalidParameterError, match="dt must be > 0 \\(nondimensional time\\)"):
         discretize(np.eye(2), np.ones((2, 1)), 0.0)
     with pytest.raises(InvalidParameterError, match="same n"):
         discretize(np.eye(2), np.ones((3, 1)), 0.1)

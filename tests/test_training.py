@@ -16,12 +16,12 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from agents.config import ZOO_KEYS, load_config
-from agents.policies import EquilibriumMlpPolicy
-from agents.policy_io import LearnedPolicy, linearize, load_policy
-from agents.vec_env import NativeVecEnv
-from agents.wrappers import FailurePenalty, failure_penalty
-from flutter_env.dynamics import make_settings
+from agents.learning.config import ZOO_KEYS, load_config
+from agents.learning.policies import EquilibriumMlpPolicy
+from agents.learning.policy_io import LearnedPolicy, linearize, load_policy
+from agents.learning.vec_env import NativeVecEnv
+from agents.learning.wrappers import FailurePenalty, failure_penalty
+from flutter_env.plant.config import EnvConfig
 from flutter_env.vector_env import TwoPlateWingVectorEnv
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "ppo.yml"
@@ -60,7 +60,7 @@ def test_shipped_config_loads_and_its_env_entry_is_rl_zoo_compatible() -> None:
         ({**BASE, "normalize": "dict(norm_obs=False)"}, "strings are not evaluated"),
         ({**BASE, "policy_kwargs": "dict(net_arch=[8])"}, "strings are not evaluated"),
         ({**BASE, "learning_rate": "exp_0.1"}, "learning_rate must be a number or 'lin_<value>'"),
-        ({**BASE, "policy": "agents.policies.Nope"}, "cannot be imported"),
+        ({**BASE, "policy": "agents.learning.policies.Nope"}, "cannot be imported"),
         ({**BASE, "env_wrapper": [{"not_a_module.W": {}}]}, "env_wrapper 'not_a_module.W' cannot be imported"),
         ({**BASE, "n_envs": 0}, "n_envs must be an integer >= 1"),
         ({"n_envs": 2, "policy": "MlpPolicy"}, "needs 'n_timesteps'"),
@@ -143,7 +143,7 @@ def _linear_policy(normalize: bool) -> tuple[LearnedPolicy, np.ndarray, np.ndarr
         obs_rms.mean = np.linspace(-0.01, 0.01, 8)
         obs_rms.var = np.linspace(0.5, 2.0, 8) ** 2
         std = np.sqrt(obs_rms.var + 1e-8)
-    policy = LearnedPolicy(model, obs_rms, 10.0, 1e-8, make_settings(), {"env_kwargs": {}})
+    policy = LearnedPolicy(model, obs_rms, 10.0, 1e-8, EnvConfig(), {"env_kwargs": {}})
     expected = -0.2 * W * 20.0 / std  # K = -max_torque * dmu/dz * scale * dz/dx
     return policy, expected, W
 
@@ -177,7 +177,7 @@ def test_equilibrium_policy_trains_and_keeps_zero_torque_at_rest() -> None:
 def test_train_cli_smoke_run_folder_and_reload(tmp_path: Path) -> None:
     out = tmp_path / "run"
     proc = subprocess.run(
-        [sys.executable, "-m", "flutter_env", "train", "--config", str(CONFIG), "--scenario", "smoke",
+        [sys.executable, "-m", "agents", "train", "--config", str(CONFIG), "--scenario", "smoke",
          "--seed", "3", "--out", str(out), "--no-progress", "--test-episodes", "3", "--eval-freq", "256"],
         capture_output=True, text=True, timeout=600)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
@@ -200,23 +200,23 @@ def test_train_cli_smoke_run_folder_and_reload(tmp_path: Path) -> None:
     np.testing.assert_array_equal(a1, a2)
     np.testing.assert_array_equal(a1, model.predict(obs, deterministic=True)[0])
     # inspect works on the run and its JSON parses
-    report = subprocess.run([sys.executable, "-m", "flutter_env", "inspect", str(out), "--json"],
+    report = subprocess.run([sys.executable, "-m", "agents", "inspect", str(out), "--json"],
                             capture_output=True, text=True, check=True, timeout=300)  # fmt: skip
     data = json.loads(report.stdout)
     assert np.array(data["K_pi"]).shape == (4, 8) and "gain_distance" in data
     # a second run into the same folder is refused
-    again = subprocess.run([sys.executable, "-m", "flutter_env", "train", "--scenario", "smoke", "--out",
+    again = subprocess.run([sys.executable, "-m", "agents", "train", "--scenario", "smoke", "--out",
                             str(out), "--no-progress"], capture_output=True, text=True, timeout=300)  # fmt: skip
     assert again.returncode == 2 and "already holds a run" in again.stderr
 
 
 def test_native_path_rejects_wrappers_it_cannot_honour() -> None:
-    from agents.train import _native_options
+    from agents.learning.train import _native_options
 
     config = load_config(CONFIG)
     assert _native_options(config) == (300, {"per_step": 0.1})
     config.env_wrapper = [("gymnasium.wrappers.TimeLimit", {"max_episode_steps": 300}),
-                          ("agents.wrappers.FailurePenalty", {"max_episode_steps": 1000})]  # fmt: skip
+                          ("agents.learning.wrappers.FailurePenalty", {"max_episode_steps": 1000})]  # fmt: skip
     with pytest.raises(ValueError, match="differs from the training episode length 300"):
         _native_options(config)
     config.env_wrapper = [("gymnasium.wrappers.RecordEpisodeStatistics", {})]
@@ -225,7 +225,7 @@ def test_native_path_rejects_wrappers_it_cannot_honour() -> None:
 
 
 def test_train_with_sb3_make_vec_env_path(tmp_path: Path) -> None:
-    from agents.train import train
+    from agents.learning.train import train
 
     config = load_config(CONFIG, scenario="smoke")
     result = train(config, tmp_path / "dummy", seed=1, timesteps=256, vec_env="dummy", progress_bar=False,

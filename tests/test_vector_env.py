@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from flutter_env.gusts import DrydenGust, OneMinusCosineGust
+from flutter_env.plant.gusts import DrydenGust, OneMinusCosineGust
 from flutter_env.vector_env import TwoPlateWingVectorEnv
 
 CONFIGS = {

@@ -22,39 +22,27 @@ from typing import Any
 
 import control
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-from flutter_env.dynamics import EnvSettings, LinearModel
+from agents.controllers.base import StateFeedback, env_config
+from agents.types import ComplexArray, FloatArray
 from flutter_env.errors import ControlDesignError, InvalidParameterError
-from flutter_env.model import N_STATE, check_flow_speed
+from flutter_env.model import check_flow_speed
+from flutter_env.plant.config import EnvConfig
+from flutter_env.plant.kernel import Kernel
+from flutter_env.plant.linear import LinearModel
 
 __all__ = [
     "ContinuousLQRController",
     "LQRController",
     "LQRDesign",
     "ScheduledLQRController",
+    "damping_table",
     "design_continuous_lqr",
     "design_dlqr",
-    "env_settings",
+    "design_model",
+    "rms_initial_torque",
 ]
-
-FloatArray = NDArray[np.float64]
-
-
-def env_settings(env: Any) -> EnvSettings:
-    """The :class:`~flutter_env.dynamics.EnvSettings` behind a Gymnasium env, vector env or SB3 VecEnv
-    (or the settings themselves)."""
-    if isinstance(env, EnvSettings):
-        return env
-    for candidate in (env, getattr(env, "unwrapped", None)):
-        settings = getattr(candidate, "settings", None)
-        if isinstance(settings, EnvSettings):
-            return settings
-    if hasattr(env, "get_attr"):  # a Stable-Baselines3 VecEnv
-        settings = env.get_attr("settings", indices=[0])[0]
-        if isinstance(settings, EnvSettings):
-            return settings
-    raise InvalidParameterError(f"env must be a TwoPlateWing-v0 environment (or a wrapper of one), got {env!r}")
 
 
 @dataclass(frozen=True)
@@ -64,11 +52,12 @@ class LQRDesign:
     Attributes
     ----------
     K:
-        (n, 8) gain in torque units: ``tau = -K x``.
+        (n, nz) gain in torque units: ``tau = -K z`` (``z`` the plant's state, ``x`` without
+        actuator dynamics).
     P:
-        (8, 8) Riccati solution: ``x0' P x0`` is the optimal cost from ``x0``.
+        (nz, nz) Riccati solution: ``z0' P z0`` is the optimal cost from ``z0``.
     closed_loop_eigenvalues:
-        (8,) eigenvalues of the closed loop (``z`` for the discrete design, ``s`` for the
+        (nz,) eigenvalues of the closed loop (``z`` for the discrete design, ``s`` for the
         continuous one).
     flow_speed:
         Design speed.
@@ -78,7 +67,7 @@ class LQRDesign:
 
     K: FloatArray
     P: FloatArray
-    closed_loop_eigenvalues: NDArray[np.complex128]
+    closed_loop_eigenvalues: ComplexArray
     flow_speed: float
     dt: float | None
 
@@ -125,6 +114,9 @@ def design_dlqr(model: LinearModel) -> LQRDesign:
 def design_continuous_lqr(model: LinearModel) -> LQRDesign:
     """Continuous LQR (``control.lqr``) on ``x' = A x + B tau`` with the weights ``Q, R`` (for analysis)."""
     c, u = model.continuous, model.flow_speed
+    if model.n_states != c.A.shape[0]:
+        raise ControlDesignError("the continuous LQR is designed on the structure alone: the env has actuator "
+                                 "dynamics or delays; use the discrete LQRController")  # fmt: skip
     _check_stabilizable(c.A, c.B, u, discrete=False)
     try:
         K, P, E = control.lqr(c.A, c.B, model.Q, model.R)
@@ -136,68 +128,41 @@ def design_continuous_lqr(model: LinearModel) -> LQRDesign:
     return LQRDesign(np.asarray(K, dtype=float), np.asarray(P, dtype=float), E, u, None)
 
 
-class _StateFeedback:
-    """``tau = -K(u) x`` from observations, as normalized actions (the SB3 predictor protocol)."""
-
-    def __init__(self, settings: EnvSettings) -> None:
-        self.settings = settings
-        self.max_torque = np.asarray(settings.max_torque, dtype=float)
-        self.dt = settings.dt
-        self.actuated = settings.actuated
-        self._obs_dim = settings.obs_dim
-
-    def gain(self, u: float | None = None) -> FloatArray:  # pragma: no cover - abstract
-        raise NotImplementedError
-
-    def _gains(self, obs: FloatArray) -> FloatArray:
-        return self.gain()
-
-    def _states(self, observation: ArrayLike) -> FloatArray:
-        obs = np.asarray(observation, dtype=float)
-        if obs.shape[-1:] != (self._obs_dim,) or obs.ndim not in (1, 2):
-            raise InvalidParameterError(
-                f"observation must have shape ({self._obs_dim},) or (n_envs, {self._obs_dim}), got {obs.shape}")
-        return obs
-
-    def torque(self, observation: ArrayLike) -> FloatArray:
-        """Torques ``-K x`` (unsaturated) for one observation or a batch."""
-        obs = self._states(observation)
-        K = self._gains(obs)
-        x = obs[..., :N_STATE]
-        if K.ndim == 3:  # one gain per observation (scheduled)
-            return -np.einsum("nij,nj->ni", K, x)
-        return -(x @ K.T)
-
-    def predict(
-        self,
-        observation: ArrayLike,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, Any]:
-        """Normalized actions ``clip(-K x / max_torque, -1, 1)`` (float32), and ``state`` unchanged."""
-        action = np.clip(self.torque(observation) / self.max_torque, -1.0, 1.0).astype(np.float32)
-        return action, state
-
-    def __call__(self, observation: ArrayLike) -> np.ndarray:
-        return self.predict(observation)[0]
+def design_model(env: Any, flow_speed: float) -> LinearModel:
+    """The env's *nominal* linear plant at ``flow_speed`` (its own kernel when there is one)."""
+    kernel = getattr(getattr(env, "unwrapped", env), "kernel", None)
+    if not isinstance(kernel, Kernel):
+        kernel = Kernel(env_config(env))
+    return kernel.linear_model(float(check_flow_speed(flow_speed, "flow_speed")))
 
 
-class LQRController(_StateFeedback):
+def check_state_observed(model: LinearModel) -> None:
+    """State feedback reads the plant's state ``z`` from the observation: its first channels must be ``z``."""
+    nz = model.n_states
+    C = model.C
+    if C.shape[0] < nz or not np.array_equal(C[:nz], np.eye(nz)):
+        raise ControlDesignError(
+            f"state feedback needs the plant's whole state {list(model.state_names)} at the start of the "
+            f"observation, which has {list(model.output_names)}: observe the applied torques "
+            "(observe_actuator=True) for an actuator lag, or use LQGController (a Kalman filter) for delays and "
+            "sensors")
+
+
+class LQRController(StateFeedback):
     """Fixed-gain discrete LQR designed at one flow speed on the environment's own model.
 
     Attributes
     ----------
     K, P:
-        Gain (n, 8), torque units, and Riccati solution (8, 8).
+        Gain (n, nz), torque units, and Riccati solution (nz, nz).
     closed_loop_eigenvalues:
         Eigenvalues ``z`` of ``Ad - Bd K`` at the design speed.
     design_speed:
         The flow speed the gain was designed at.
     """
 
-    def __init__(self, design: LQRDesign, settings: EnvSettings) -> None:
-        super().__init__(settings)
+    def __init__(self, design: LQRDesign, config: EnvConfig) -> None:
+        super().__init__(config)
         self.design = design
         self.K = design.K
         self.P = design.P
@@ -211,15 +176,16 @@ class LQRController(_StateFeedback):
         ``env`` may be the Gymnasium env (wrapped or not), the native vector env or
         an SB3 VecEnv of it.
         """
-        settings = env_settings(env)
+        config = env_config(env)
         if flow_speed is None:
-            if settings.sampled:
+            if config.sampled:
                 raise InvalidParameterError(
                     "the env draws its flow speed per episode: give flow_speed=, or use "
                     "ScheduledLQRController for gain scheduling")
-            flow_speed = settings.flow_speed_range[0]
-        u = float(check_flow_speed(flow_speed, "flow_speed"))
-        return cls(cls._design(settings.linear_model(u)), settings)
+            flow_speed = config.flow_speed[0]
+        model = design_model(env, flow_speed)
+        check_state_observed(model)
+        return cls(cls._design(model), config)
 
     @staticmethod
     def _design(model: LinearModel) -> LQRDesign:
@@ -230,13 +196,15 @@ class LQRController(_StateFeedback):
         return self.K
 
     def cost(self, x0: ArrayLike) -> float:
-        """``x0' P x0``: the optimal (unsaturated) episode cost from state ``x0``."""
+        """``z0' P z0``: the optimal (unsaturated) episode cost from the state ``x0`` (the rest of ``z`` zero)."""
         x = np.asarray(x0, dtype=float)
-        return float(x @ self.P @ x)
+        z = np.zeros(self.P.shape[0])
+        z[: x.size] = x
+        return float(z @ self.P @ z)
 
     def expected_cost(self, init_scale: float | None = None) -> float:
-        """``E[x0' P x0]`` over the env's initial distribution: ``init_scale^2 trace(P[:4, :4])``."""
-        s = self.settings.init_scale if init_scale is None else float(init_scale)
+        """``E[x0' P x0]`` over the env's initial distribution: ``init_scale_rms^2 trace(P[:4, :4])``."""
+        s = self.config.init_scale_rms if init_scale is None else float(init_scale)
         return s * s * float(np.trace(self.P[:4, :4]))
 
 
@@ -253,16 +221,16 @@ class ContinuousLQRController(LQRController):
         return design_continuous_lqr(model)
 
 
-class ScheduledLQRController(_StateFeedback):
+class ScheduledLQRController(StateFeedback):
     """Discrete LQR gains designed on a grid of flow speeds, interpolated by the observed speed.
 
     The speed is read from the observation (the env needs ``observe_flow_speed``);
     outside the grid the nearest end's gain is used.
     """
 
-    def __init__(self, designs: Sequence[LQRDesign], settings: EnvSettings) -> None:
-        super().__init__(settings)
-        if not settings.observe_flow_speed:
+    def __init__(self, designs: Sequence[LQRDesign], config: EnvConfig) -> None:
+        super().__init__(config)
+        if not config.observe_flow_speed:
             raise InvalidParameterError(
                 "gain scheduling reads the flow speed from the observation: make the env with "
                 "observe_flow_speed=True (the default when flow_speed is a range)")
@@ -275,15 +243,17 @@ class ScheduledLQRController(_StateFeedback):
     @classmethod
     def from_env(cls, env: Any, speeds: Sequence[float] | int = 21) -> ScheduledLQRController:
         """Design at ``speeds`` (or that many speeds spanning the env's flow-speed range)."""
-        settings = env_settings(env)
+        config = env_config(env)
         if isinstance(speeds, (int, np.integer)):
-            lo, hi = settings.flow_speed_range
+            lo, hi = config.flow_speed
             if hi <= lo:
                 raise InvalidParameterError("give the design speeds: the env's flow speed is fixed")
             grid = np.linspace(lo, hi, int(speeds))
         else:
             grid = check_flow_speed(np.asarray(speeds, dtype=float), "speeds")
-        return cls([design_dlqr(settings.linear_model(float(u))) for u in grid], settings)
+        models = [design_model(env, float(u)) for u in grid]
+        check_state_observed(models[0])
+        return cls([design_dlqr(m) for m in models], config)
 
     def gain(self, u: float | None = None) -> FloatArray:
         """``K(u)`` by linear interpolation between the design speeds (clamped at the ends)."""
@@ -298,15 +268,15 @@ class ScheduledLQRController(_StateFeedback):
         w = ((uc - s[i]) / (s[i + 1] - s[i]))[:, None, None]
         return (1.0 - w) * self.gains_grid[i] + w * self.gains_grid[i + 1]
 
-    def _gains(self, obs: FloatArray) -> FloatArray:
-        u = np.atleast_1d(obs[..., N_STATE])
+    def gains(self, obs: FloatArray) -> FloatArray:
+        u = np.atleast_1d(obs[..., -1])  # the observed flow speed is the last entry
         K = self._interpolate(u)
         return K if obs.ndim == 2 else K[0]
 
 
 def rms_initial_torque(controller: LQRController, init_scale: float | None = None) -> FloatArray:
     """RMS of ``-K x0`` per actuator over the initial distribution (angles ``N(0, s^2)``, rates 0)."""
-    s = controller.settings.init_scale if init_scale is None else float(init_scale)
+    s = controller.config.init_scale_rms if init_scale is None else float(init_scale)
     Kq = controller.K[:, :4]
     return s * np.sqrt(np.sum(Kq * Kq, axis=1))
 
@@ -322,5 +292,3 @@ def damping_table(eigenvalues: ArrayLike, dt: float | None) -> list[dict[str, fl
                     "zeta": -s.real / wn if wn > 0 else math.nan})  # fmt: skip
     return out
 
-
-__all__ += ["damping_table", "rms_initial_torque"]

@@ -12,14 +12,14 @@
 # - a small initial exploration noise (log_std_init -3): the noise costs more than
 #   the whole initial-state cost otherwise; an entropy bonus keeps it from
 #   collapsing (which stalls learning);
-# - a failure penalty counting the remaining episode time (agents.wrappers.FailurePenalty),
+# - a failure penalty counting the remaining episode time (agents.learning.wrappers.FailurePenalty),
 #   training episodes shorter (300 steps) than the evaluation ones (1000);
 # - a learning rate decaying linearly to zero, and the best checkpoint by evaluation.
 
 TwoPlateWing-v0:
   n_envs: 32
   n_timesteps: 800000
-  policy: agents.policies.EquilibriumMlpPolicy
+  policy: agents.learning.policies.EquilibriumMlpPolicy
   policy_kwargs:
     net_arch: {pi: [64, 64], vf: [64, 64]}
     log_std_init: -3.0
@@ -27,7 +27,7 @@ TwoPlateWing-v0:
   normalize: {norm_obs: false, norm_reward: true}
   env_wrapper:
     - gymnasium.wrappers.TimeLimit: {max_episode_steps: 300}
-    - agents.wrappers.FailurePenalty: {per_step: 0.1}
+    - agents.learning.wrappers.FailurePenalty: {per_step: 0.1}
   n_steps: 128
   batch_size: 1024
   n_epochs: 10

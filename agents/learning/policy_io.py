@@ -19,15 +19,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from flutter_env.dynamics import EnvSettings, make_settings
+from flutter_env.arrays import FloatArray
 from flutter_env.errors import InvalidParameterError, require
 from flutter_env.model import N_STATE
+from flutter_env.plant.config import EnvConfig
 
 __all__ = ["LearnedPolicy", "evaluate_run", "linearize", "load_policy"]
 
-FloatArray = NDArray[np.float64]
 
 
 @dataclass
@@ -42,8 +41,8 @@ class LearnedPolicy:
         Observation statistics of ``VecNormalize`` (``None`` if not normalized).
     clip_obs, epsilon:
         ``VecNormalize``'s clipping and epsilon.
-    settings:
-        The training env's settings (wing, actuators, ``max_torque``, ``dt``).
+    env_config:
+        The training env's configuration (wing, actuators, ``max_torque``, ``dt``).
     config:
         The run's resolved config.
     """
@@ -52,7 +51,7 @@ class LearnedPolicy:
     obs_rms: Any
     clip_obs: float
     epsilon: float
-    settings: EnvSettings
+    env_config: EnvConfig
     config: dict[str, Any]
     run_dir: Path | None = None
 
@@ -69,8 +68,8 @@ class LearnedPolicy:
         return action, state
 
 
-def _settings_from_config(config: dict[str, Any]) -> EnvSettings:
-    return make_settings(**dict(config.get("env_kwargs") or {}))
+def _env_config(config: dict[str, Any]) -> EnvConfig:
+    return EnvConfig(**dict(config.get("env_kwargs") or {}))
 
 
 def load_policy(run_dir: str | Path, which: str = "best") -> LearnedPolicy:
@@ -95,7 +94,7 @@ def load_policy(run_dir: str | Path, which: str = "best") -> LearnedPolicy:
         if getattr(vn, "norm_obs", False):
             obs_rms = vn.obs_rms
         clip_obs, eps = float(vn.clip_obs), float(vn.epsilon)
-    return LearnedPolicy(model, obs_rms, clip_obs, eps, _settings_from_config(config), config, run)
+    return LearnedPolicy(model, obs_rms, clip_obs, eps, _env_config(config), config, run)
 
 
 def linearize(policy: LearnedPolicy, flow_speed: float | None = None) -> FloatArray:
@@ -110,11 +109,11 @@ def linearize(policy: LearnedPolicy, flow_speed: float | None = None) -> FloatAr
     require("torch", "train")
     import torch
 
-    s = policy.settings
+    s = policy.env_config
     obs = np.zeros(s.obs_dim, dtype=np.float32)
     if s.observe_flow_speed:
-        u = s.flow_speed_range[0] if flow_speed is None else float(flow_speed)
-        obs[N_STATE] = u
+        u = s.flow_speed[0] if flow_speed is None else float(flow_speed)
+        obs[-1] = u
     net = policy.model.policy
     mean = torch.zeros(s.obs_dim) if policy.obs_rms is None else torch.as_tensor(policy.obs_rms.mean).float()
     std = torch.ones(s.obs_dim) if policy.obs_rms is None else torch.sqrt(
@@ -126,7 +125,7 @@ def linearize(policy: LearnedPolicy, flow_speed: float | None = None) -> FloatAr
         action = net.get_distribution(z[None]).distribution.mean[0]
         low = torch.as_tensor(net.action_space.low).float()
         high = torch.as_tensor(net.action_space.high).float()
-        return torch.clamp(action, low, high) * torch.as_tensor(s.max_torque).float()
+        return torch.clamp(action, low, high) * torch.as_tensor(np.array(s.max_torque)).float()
 
     with torch.enable_grad():
         J = torch.autograd.functional.jacobian(torque, torch.zeros(N_STATE))
@@ -135,42 +134,22 @@ def linearize(policy: LearnedPolicy, flow_speed: float | None = None) -> FloatAr
 
 def gain_function(policy: LearnedPolicy) -> FloatArray | Callable[[float], FloatArray]:
     """``K_pi`` (fixed speed) or ``u -> K_pi(u)`` (the policy observes the flow speed)."""
-    if policy.settings.observe_flow_speed:
+    if policy.env_config.observe_flow_speed:
         return lambda u: linearize(policy, u)
     return linearize(policy)
 
 
 def evaluate_run(run_dir: str | Path, episodes: int = 50, which: str = "best") -> dict[str, Any]:
-    """The targets of a run: matched test episodes of the learned policy and of LQR.
+    """The targets of a run: its policy and the LQR on matched held-out test episodes.
 
-    Episodes are seeded with :data:`agents.train.TEST_SEED` (disjoint from the
-    seeds used to select the best checkpoint), full length (``T = 100``), with the
-    run's ``env_kwargs``. The LQR is designed on the same env (gain-scheduled when
-    the flow speed is drawn per episode).
+    :func:`agents.evaluation.evaluate_against_lqr` on the run's ``env_kwargs``, seeded with
+    :data:`agents.evaluation.TEST_SEED` (disjoint from the seeds that selected the best
+    checkpoint), full length (``T = 100``).
     """
-    from agents.evaluate import episode_metrics, rollout
-    from agents.lqr import LQRController, ScheduledLQRController
-    from agents.train import TEST_SEED
+    from agents.evaluation import evaluate_against_lqr
 
     policy = load_policy(run_dir, which)
-    s = policy.settings
-    env_kwargs = dict(policy.config.get("env_kwargs") or {})
-    lqr: Any = ScheduledLQRController.from_env(s) if s.sampled else LQRController.from_env(s)
-    ref = rollout(lqr, episodes=episodes, seed=TEST_SEED, env_kwargs=env_kwargs)
-    mine = rollout(policy, episodes=episodes, seed=TEST_SEED, env_kwargs=env_kwargs)
-    m_ppo = episode_metrics(mine, ref.cost)
-    m_lqr = episode_metrics(ref, ref.cost)
+    out = evaluate_against_lqr(policy, dict(policy.config.get("env_kwargs") or {}), episodes=episodes)
     meta_path = Path(run_dir) / "meta.json"
     meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
-    return {
-        "which": which,
-        "episodes": episodes,
-        "test_seed": TEST_SEED,
-        "env_kwargs": env_kwargs,
-        "train_seconds": meta.get("train_seconds"),
-        "timesteps": meta.get("timesteps"),
-        "ppo": m_ppo,
-        "lqr": m_lqr,
-        "cost_ratio": m_ppo["cost_ratio_vs_lqr"],
-        "all_stabilized": bool(m_ppo["stabilized_rate"] == 1.0),
-    }
+    return {"which": which, **out, "train_seconds": meta.get("train_seconds"), "timesteps": meta.get("timesteps")}

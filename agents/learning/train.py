@@ -24,18 +24,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agents.config import TrainConfig, resolve_class
+from agents.evaluation import EVAL_SEED
+from agents.learning.config import TrainConfig, resolve_class
 from flutter_env.errors import InvalidParameterError, require
 
-__all__ = ["EVAL_SEED", "TEST_SEED", "TrainResult", "make_eval_env", "make_training_env", "package_versions",
-           "train"]
-
-#: Seeds of the evaluation episodes used to pick the best checkpoint during training, and of the
-#: matched test episodes in ``evaluation.json`` and the benchmark (disjoint sets).
-EVAL_SEED = 10_000
-TEST_SEED = 2_000_000
+__all__ = ["TrainResult", "make_eval_env", "make_training_env", "package_versions", "train"]
 _NATIVE_WRAPPERS = ("gymnasium.wrappers.TimeLimit", "gymnasium.wrappers.time_limit.TimeLimit",
-                    "agents.wrappers.FailurePenalty")  # fmt: skip
+                    "agents.learning.wrappers.FailurePenalty")  # fmt: skip
 
 
 def package_versions() -> dict[str, str]:
@@ -90,8 +85,8 @@ def make_training_env(config: TrainConfig, seed: int, vec_env: str = "native") -
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor, VecNormalize
 
-    from agents.vec_env import NativeVecEnv
-    from agents.wrappers import default_penalty_per_step
+    from agents.learning.vec_env import NativeVecEnv
+    from agents.learning.wrappers import default_penalty_per_step
     from flutter_env.vector_env import TwoPlateWingVectorEnv
 
     if vec_env == "native":
@@ -120,7 +115,7 @@ def make_eval_env(config: TrainConfig, episodes: int, normalize_like: Any = None
     """Full-length evaluation episodes with the env's own reward (no training wrappers)."""
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    from agents.vec_env import NativeVecEnv
+    from agents.learning.vec_env import NativeVecEnv
     from flutter_env.vector_env import TwoPlateWingVectorEnv
 
     # the same episodes at every evaluation: checkpoints are compared on matched initial states
@@ -254,7 +249,7 @@ def train(
     (run_dir / "meta.json").write_text(json.dumps(meta, indent=2), encoding="utf-8")
     evaluation = None
     if test_episodes:
-        from agents.policy_io import evaluate_run
+        from agents.learning.policy_io import evaluate_run
 
         evaluation = evaluate_run(run_dir, episodes=test_episodes)
         (run_dir / "evaluation.json").write_text(json.dumps(evaluation, indent=2), encoding="utf-8")

@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
-from agents.wrappers import failure_penalty
+from agents.learning.wrappers import failure_penalty
 from flutter_env.vector_env import TwoPlateWingVectorEnv
 
 __all__ = ["NativeVecEnv"]
@@ -31,7 +31,7 @@ class NativeVecEnv(VecEnv):
     venv:
         The native vector env (its ``max_episode_steps`` is the time limit).
     penalty_per_step:
-        If given, the :class:`~agents.wrappers.FailurePenalty` shaping, applied here
+        If given, the :class:`~agents.learning.wrappers.FailurePenalty` shaping, applied here
         for all sub-environments at once.
     fixed_seed:
         If given, every ``reset()`` reseeds sub-environment ``i`` with ``fixed_seed + i``:
@@ -64,7 +64,7 @@ class NativeVecEnv(VecEnv):
     def step_wait(self) -> VecEnvStepReturn:
         assert self._actions is not None
         obs, rewards, terminated, truncated, _ = self.venv.step(self._actions)
-        steps = self.venv._steps.copy()  # steps taken in each episode, before any reset
+        steps = self.venv.steps  # steps taken in each episode, before any reset
         rewards = rewards.astype(np.float32)
         if self.penalty_per_step is not None and terminated.any():
             remaining = self.venv.max_episode_steps - steps[terminated]

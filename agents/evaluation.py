@@ -1,9 +1,13 @@
-"""Matched seeded episodes and the metrics that score them, independently of the reward.
+"""The evaluation protocol: seeds, matched seeded episodes, and the metrics that score them.
 
-:func:`rollout` runs a controller (anything with the SB3 ``predict`` protocol)
-on ``episodes`` sub-environments of the native vector env, seeded so that every
-controller sees the same initial states, flow speeds and gusts, and records each
-first episode. :func:`episode_metrics` turns the record into numbers.
+:func:`rollout` runs a controller (anything with the SB3 ``predict`` protocol,
+:class:`agents.types.Predictor`) on ``episodes`` sub-environments of the native vector env,
+seeded so that every controller sees the same initial states, flow speeds and gusts, and
+records each first episode. :func:`episode_metrics` turns the record into numbers, and
+:func:`evaluate_against_lqr` scores a policy against the LQR on the same episodes.
+
+Seeds: :data:`EVAL_SEED` for the episodes that select checkpoints during training,
+:data:`TEST_SEED` for the held-out test episodes; the sets are disjoint.
 """
 
 from __future__ import annotations
@@ -12,14 +16,19 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from agents.types import BoolArray, FloatArray, IntArray
 from flutter_env.model import N_DOF, N_STATE
 from flutter_env.vector_env import TwoPlateWingVectorEnv
 
-__all__ = ["EpisodeBatch", "decay_rate", "episode_metrics", "free_motion", "rollout", "settle_time"]
+__all__ = ["EVAL_SEED", "TEST_SEED", "EpisodeBatch", "decay_rate", "episode_metrics", "evaluate_against_lqr",
+           "free_motion", "rollout", "settle_time"]
 
-FloatArray = NDArray[np.float64]
+#: Seeds of the evaluation episodes used to pick the best checkpoint during training, and of the
+#: matched test episodes in ``evaluation.json`` and the benchmark (disjoint sets: evaluations use
+#: ``EVAL_SEED + i`` for i < 100 000).
+EVAL_SEED = 10_000
+TEST_SEED = 2_000_000
 
 
 @dataclass(frozen=True)
@@ -52,8 +61,8 @@ class EpisodeBatch:
     torques: FloatArray
     state_cost: FloatArray
     control_cost: FloatArray
-    terminated: NDArray[np.bool_]
-    steps: NDArray[np.int64]
+    terminated: BoolArray
+    steps: IntArray
     flow_speed: FloatArray
     dt: float
     angle_limit: float
@@ -88,7 +97,7 @@ def rollout(
     if max_steps is not None:
         kwargs["max_episode_steps"] = int(max_steps)
     envs = TwoPlateWingVectorEnv(int(episodes), **kwargs)
-    T, N, n = envs.max_episode_steps, envs.num_envs, len(envs.settings.actuated)
+    T, N, n = envs.max_episode_steps, envs.num_envs, envs.config.n_act
     states = np.full((T + 1, N, N_STATE), np.nan)
     torques = np.full((T, N, n), np.nan)
     state_cost = np.full((T, N), np.nan)
@@ -119,8 +128,8 @@ def rollout(
         growth, peak = free_motion(controller, finals, speeds, kwargs, T)
         growth[terminated_all] = peak[terminated_all] = np.nan
     return EpisodeBatch(states, torques, state_cost, control_cost, terminated_all, steps, speeds,
-                        envs.settings.dt, envs.settings.angle_limit, envs.settings.max_torque.copy(),
-                        envs.settings.actuated, growth, peak)  # fmt: skip
+                        envs.config.dt, envs.config.angle_limit, envs.config.max_torque.copy(),
+                        envs.config.actuated, growth, peak)  # fmt: skip
 
 
 def free_motion(controller: Any, states: FloatArray, speeds: FloatArray, env_kwargs: dict[str, Any],
@@ -224,3 +233,24 @@ def episode_metrics(batch: EpisodeBatch, reference_cost: FloatArray | None = Non
         ref = np.asarray(reference_cost, dtype=float)
         out["cost_ratio_vs_lqr"] = float(np.mean(J / ref))
     return out
+
+
+def evaluate_against_lqr(policy: Any, env_kwargs: dict[str, Any] | None = None, *, episodes: int = 50,
+                         seed: int = TEST_SEED) -> dict[str, Any]:  # fmt: skip
+    """A policy and the LQR on the same matched episodes (seeds ``seed + i``) of ``env_kwargs``.
+
+    The LQR is designed on the same env's nominal model (gain-scheduled when the flow speed
+    is drawn per episode). Returns both metric sets and the cost ratio.
+    """
+    from agents.controllers import LQRController, ScheduledLQRController
+    from flutter_env.plant.config import EnvConfig
+
+    kwargs = dict(env_kwargs or {})
+    config = EnvConfig(**kwargs)
+    lqr: Any = ScheduledLQRController.from_env(config) if config.sampled else LQRController.from_env(config)
+    ref = rollout(lqr, episodes=episodes, seed=seed, env_kwargs=kwargs)
+    mine = rollout(policy, episodes=episodes, seed=seed, env_kwargs=kwargs)
+    m_pol = episode_metrics(mine, ref.cost)
+    return {"episodes": episodes, "test_seed": seed, "env_kwargs": kwargs, "policy": m_pol,
+            "lqr": episode_metrics(ref, ref.cost), "cost_ratio": m_pol["cost_ratio_vs_lqr"],
+            "all_stabilized": bool(m_pol["stabilized_rate"] == 1.0)}  # fmt: skip

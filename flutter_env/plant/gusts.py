@@ -21,38 +21,16 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from flutter_env.errors import InvalidParameterError
+from flutter_env.errors import InvalidParameterError, ParameterTypeError
+from flutter_env.validate import real, real_or_range
 
-__all__ = ["DrydenGust", "DrydenMatrices", "OneMinusCosineGust", "dryden_matrices", "parse_gust"]
+__all__ = ["DRYDEN_SCALE_RANGE", "DrydenGust", "DrydenMatrices", "OneMinusCosineGust", "dryden_matrices", "parse_gust"]
 
 Range = float | tuple[float, float]
 
-
-def _range(
-    name: str, value: Any, low: float | None = None, *, low_open: bool = False
-) -> tuple[float, float]:
-    """A fixed value or a ``(low, high)`` pair, both ends finite and checked against ``low``."""
-    if isinstance(value, (tuple, list)) and len(value) == 2:
-        lo, hi = (_number(name, v) for v in value)
-    elif isinstance(value, (tuple, list)):
-        raise InvalidParameterError(f"{name} must be a number or a (low, high) pair, got {value!r}")
-    else:
-        lo = hi = _number(name, value)
-    for v in (lo, hi):
-        if low is not None and (v <= low if low_open else v < low):
-            op = ">" if low_open else ">="
-            raise InvalidParameterError(f"{name} must be {op} {low:g}, got {value!r}")
-    if hi < lo:
-        raise InvalidParameterError(f"{name} range must have low <= high, got {value!r}")
-    return lo, hi
-
-
-def _number(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise InvalidParameterError(f"{name} must be a number or a (low, high) pair, got {value!r}")
-    if not math.isfinite(float(value)):
-        raise InvalidParameterError(f"{name} must be finite, got {value!r}")
-    return float(value)
+#: Allowed range of the Dryden scale length (nondimensional by l1): below it the filter's
+#: time constant scale/u is so short that its gain sigma (u/scale)^1.5 overflows the step.
+DRYDEN_SCALE_RANGE = (1e-2, 1e4)
 
 
 @dataclass(frozen=True)
@@ -80,8 +58,9 @@ class OneMinusCosineGust:
         self._bounds()  # validates
 
     def _bounds(self) -> list[tuple[float, float]]:
-        return [_range("gust amplitude", self.amplitude), _range("gust start", self.start, 0.0),
-                _range("gust length", self.length, 0.0, low_open=True)]  # fmt: skip
+        return [real_or_range("gust amplitude", self.amplitude, low=-1.0, high=1.0),
+                real_or_range("gust start", self.start, low=0.0),
+                real_or_range("gust length", self.length, low=0.0, low_open=True)]  # fmt: skip
 
     def draw(self, rng: np.random.Generator) -> tuple[float, float, float]:
         """This episode's ``(amplitude, start, length)``."""
@@ -115,20 +94,19 @@ class DrydenGust:
     Attributes
     ----------
     intensity:
-        Standard deviation ``sigma`` of ``w`` (nondimensional like ``u``), >= 0.
+        Standard deviation ``sigma`` of ``w`` (nondimensional like ``u``), 0 to 1.
     scale:
-        Turbulence scale length ``L_w`` (nondimensional by ``l1``), > 0.
+        Turbulence scale length ``L_w`` (nondimensional by ``l1``), within
+        :data:`DRYDEN_SCALE_RANGE` (1e-2 to 1e4).
     """
 
     intensity: float = 0.01
     scale: float = 5.0
 
     def __post_init__(self) -> None:
-        for name, value in (("gust intensity", self.intensity), ("gust scale", self.scale)):
-            if isinstance(value, (tuple, list)):
-                raise InvalidParameterError(f"Dryden {name} must be a number, got {value!r}")
-        _range("gust intensity", self.intensity, 0.0)
-        _range("gust scale", self.scale, 0.0, low_open=True)
+        real("gust intensity", self.intensity, low=0.0, high=1.0)
+        real("gust scale", self.scale, low=DRYDEN_SCALE_RANGE[0], high=DRYDEN_SCALE_RANGE[1],
+             what="turbulence scale length")
 
 
 @dataclass(frozen=True)
@@ -191,7 +169,7 @@ def parse_gust(gust: Any) -> OneMinusCosineGust | DrydenGust | None:
         try:
             return classes[kind](**spec)
         except TypeError as exc:
-            raise TypeError(f"gust of type {kind!r}: {exc}") from None
+            raise ParameterTypeError(f"gust of type {kind!r}: {exc}") from None
     raise InvalidParameterError(
         f"gust must be None, OneMinusCosineGust, DrydenGust or a mapping with 'type', got {gust!r}"
     )

@@ -27,9 +27,9 @@ def failure_penalty(remaining_steps: Any, per_step: float) -> Any:
 
 def default_penalty_per_step(env: Any) -> float:
     """``dt * angle_limit^2 * max eig(Q)``: the state cost per step of sitting at the failure angle."""
-    from agents.lqr import env_settings
+    from agents.controllers import env_config
 
-    s = env_settings(env)
+    s = env_config(env)
     return float(s.dt * s.angle_limit**2 * np.linalg.eigvalsh(s.Q).max())
 
 

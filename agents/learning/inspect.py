@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 
 from agents.closed_loop import closed_loop_speeds
-from agents.lqr import LQRController
-from agents.policy_io import gain_function, linearize, load_policy
+from agents.controllers import LQRController, design_model
+from agents.learning.policy_io import gain_function, linearize, load_policy
 
 __all__ = ["inspect_run"]
 
@@ -23,12 +23,12 @@ __all__ = ["inspect_run"]
 def inspect_run(run_dir: str | Path, which: str = "best", u_max: float = 5.0) -> dict[str, Any]:
     """Linearized gain, closed-loop eigenvalues and boundaries of a run (JSON-ready)."""
     policy = load_policy(run_dir, which)
-    s = policy.settings
-    lo, hi = s.flow_speed_range
+    s = policy.env_config
+    lo, hi = s.flow_speed
     u = 0.5 * (lo + hi)  # the training speed (the middle of a sampled range)
     K_pi = linearize(policy, u)
     lqr = LQRController.from_env(s, flow_speed=u)
-    d = s.linear_model(u).discrete
+    d = design_model(s, u).discrete
     z = np.linalg.eigvals(d.Ad - d.Bd @ K_pi)
     learned = closed_loop_speeds(gain_function(policy) if s.observe_flow_speed else K_pi, s.params,
                                  actuated=s.actuated, dt=s.dt, u_max=u_max,

@@ -23,9 +23,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from agents.configs import config_path
 from flutter_env.errors import InvalidParameterError, require
 
-__all__ = ["TrainConfig", "load_config", "parse_schedule", "resolve_class"]
+__all__ = ["TrainConfig", "load_config", "parse_schedule", "read_yaml", "resolve_class"]
 
 #: rl-zoo3 keys that are not PPO arguments (and, for scenarios, ``env_kwargs``).
 ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "policy_kwargs", "normalize", "env_wrapper")
@@ -187,16 +188,22 @@ def _validate(entry: dict[str, Any], where: str, allow_scenario_keys: bool) -> N
                                     f", PPO arguments and, in scenarios, {list(SCENARIO_KEYS)}{hint}")  # fmt: skip
 
 
-def load_config(path: str | Path, env_id: str = "TwoPlateWing-v0", scenario: str | None = None) -> TrainConfig:
-    """Read ``path`` and return the validated configuration of ``env_id`` (and ``scenario``)."""
+def read_yaml(path: Path) -> Any:
+    """``yaml.safe_load`` of a file; a syntax error is an ``InvalidParameterError`` naming the file and line."""
     require("yaml", "train")
     import yaml
 
-    path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InvalidParameterError(f"config file {path} does not exist") from None
+        return yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as exc:
+        raise InvalidParameterError(f"{path} is not valid YAML: {' '.join(str(exc).split())}") from None
+
+
+def load_config(path: str | Path | None, env_id: str = "TwoPlateWing-v0", scenario: str | None = None) -> TrainConfig:
+    """Read ``path`` (``None``: the shipped ``configs/ppo.yml``) and return the validated configuration of
+    ``env_id`` (and ``scenario``)."""
+    path = config_path(path, "ppo.yml")
+    data = read_yaml(path)
     if not isinstance(data, Mapping):
         raise InvalidParameterError(f"{path}: the top level must map env ids to hyperparameters")
     if env_id not in data:

@@ -1,0 +1,35 @@
+"""The default config files, shipped inside the package (``agents/configs/*.yml``).
+
+The top-level ``configs/`` of a checkout is a link to the same folder, so that
+``rl_zoo3 --conf-file configs/ppo.yml`` and ``flutter-env train --config configs/ppo.yml`` read
+the very files the installed package reads when no ``--config`` is given.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+from flutter_env.errors import InvalidParameterError
+
+__all__ = ["config_path", "default_configs"]
+
+
+def default_configs() -> dict[str, Path]:
+    """Name -> path of every shipped config file."""
+    folder = resources.files("agents") / "configs"
+    return {p.name: Path(str(p)) for p in folder.iterdir() if p.name.endswith(".yml")}
+
+
+def config_path(path: str | Path | None, default: str) -> Path:
+    """``path`` if given (it must exist), else the shipped ``default`` (e.g. ``"ppo.yml"``)."""
+    if path is None:
+        shipped = default_configs()
+        if default not in shipped:
+            raise InvalidParameterError(f"no shipped config {default!r}; shipped: {sorted(shipped)}")
+        return shipped[default]
+    p = Path(path)
+    if not p.is_file():
+        hint = f"; the shipped one is {default} (leave --config out)" if p.name == default else ""
+        raise InvalidParameterError(f"config file {p} does not exist{hint}")
+    return p

@@ -1,0 +1,933 @@
+r"""One step of N wings: the episode kernel that both environments wrap.
+
+Everything that happens in an episode is defined here, once, in the manner of Gymnasium's
+functional environments (``initial``, ``transition``, ``observation``, ``reward``,
+``terminal``): the random episode starts (:func:`draw_block`, :func:`episode_starts`), the
+per-episode plant (:meth:`Kernel.step_matrix`, :meth:`Kernel.linear_model`), the actuator
+path, the gust and noise streams, the reward and the termination. ``TwoPlateWingEnv`` is
+its adapter for one wing, ``TwoPlateWingVectorEnv`` for N.
+
+The step
+--------
+Every linear part of a step is one matrix product of the *step matrix* ``F``
+(rows: outputs, columns: inputs) with ``z = [x_k, tau_k (lag), a_k, v_k, w_k, 1]``::
+
+    z = [ x_k        structural state (8)
+          tau_k      applied torques, the lag's state        (n, with an actuator bandwidth)
+          a_k        the clipped action                      (n)
+          v_k        the actuator input (delayed, rate-limited, faulted command)  (n, with
+                     an actuator model or faults; otherwise the torque is max_torque * a_k)
+          w_k        the gust velocity held over the step    (1)
+          1 ]                                                (observed speed, constants)
+
+    F z = [ obs_{k+1}  noise-free observation channels, then the observed speed u_obs
+            x_{k+1}    (the first rows of obs_{k+1} when the whole state is observed)
+            tau_{k+1}  (with a lag)
+            torque_k   the applied torque of the step (info["torque"])
+            Lq x_k     sqrt(dt) times a factor of Q: |Lq x_k|^2 = dt x_k' Q x_k
+            Lr a_k     sqrt(dt) times a factor of R diag(max_torque): dt tau_cmd' R tau_cmd ]
+
+The structural rows are the exact zero-order hold of the model (eq. 21) with the lag
+integrated alongside; the observation rows are the sensors' output matrices applied to
+the next state and to the torque and gust held over the step
+(:func:`~flutter_env.plant.sensors.output_matrices`). The nonlinear parts act outside the
+product: the action clip, the delay line, the rate limit and faults (the actuator path), the
+1-cosine gust's shape, the measurement noise and the termination test.
+
+Reward: ``r_k = -(|Lq x_k|^2 + |Lr a_k|^2) = -dt (x_k' Q x_k + tau_cmd' R tau_cmd)``, the
+*commanded* torque ``tau_cmd = max_torque * a_k`` (the applied one without actuator
+dynamics). Termination: an angle of ``x_{k+1}`` beyond ``angle_limit``, or a state that is
+not finite.
+
+Two evaluations of the one product
+-----------------------------------
+:meth:`Kernel.step_one` steps one wing with Python floats and ``np.dot(z, F')`` (on 8-vectors a
+numpy call costs more than the arithmetic); :meth:`ManyStepper.step` steps N wings stored as
+columns with ``F @ Z``. They evaluate the same ``F`` and agree to rounding (1e-12,
+``tests/test_vector_env.py``); their arithmetic is pinned bit for bit to the versions
+before this module existed (``tests/test_regression.py``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flutter_env.arrays import FloatArray
+from flutter_env.errors import InvalidParameterError
+from flutter_env.model import N_DOF, N_STATE, StateSpace, discretize, state_space
+from flutter_env.params import WingParams
+from flutter_env.plant.actuators import lagged_state_space
+from flutter_env.plant.config import OBS_BOUND, EnvConfig
+from flutter_env.plant.gusts import DrydenGust, DrydenMatrices, OneMinusCosineGust, dryden_matrices
+from flutter_env.plant.linear import LinearModel, assemble_linear_model
+from flutter_env.plant.sensors import output_matrices
+from flutter_env.plant.uncertainty import CANDIDATES, draw_params
+from flutter_env.validate import real
+
+__all__ = ["EPISODE_CHUNK", "NOISE_CHUNK", "EpisodeStarts", "Kernel", "StepMatrix", "draw_block",
+           "episode_starts"]
+
+#: Episodes whose random start is drawn at once (per environment; the same in the vector env).
+EPISODE_CHUNK = 64
+#: Rows of random normals drawn at once for measurement noise and turbulence (fixed, so that the
+#: single and the vector environment draw identical streams).
+NOISE_CHUNK = 64
+
+
+# ----------------------------------------------------------------------------------------------
+# Episode starts
+# ----------------------------------------------------------------------------------------------
+
+
+def _gust_ranges(cfg: EnvConfig) -> list[tuple[float, float]]:
+    return cfg.gust._bounds() if isinstance(cfg.gust, OneMinusCosineGust) else []
+
+
+def draw_counts(cfg: EnvConfig) -> tuple[int, int]:
+    """Uniforms and standard normals one episode start takes, in this order.
+
+    Uniforms: the flow speed (if drawn), the initial-state scale (if a range), each ranged
+    1-cosine gust parameter, the parameter candidates (uncertainty), the air-data error,
+    each fault's time. Normals: the four initial angles, the Dryden filter's initial state.
+    """
+    lo, hi = cfg.init_scale
+    n_unif = (int(cfg.sampled) + int(hi > lo) + sum(glo != ghi for glo, ghi in _gust_ranges(cfg))
+              + CANDIDATES * len(cfg.uncertainty) + int(cfg.flow_speed_bias is not None) + len(cfg.faults))
+    n_norm = N_DOF + 2 * int(isinstance(cfg.gust, DrydenGust))
+    return n_unif, n_norm
+
+
+def draw_block(cfg: EnvConfig, rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
+    """Random numbers for the next :data:`EPISODE_CHUNK` episode starts: uniforms, then normals."""
+    n_unif, n_norm = draw_counts(cfg)
+    return rng.random((EPISODE_CHUNK, n_unif)), rng.standard_normal((EPISODE_CHUNK, n_norm))
+
+
+@dataclass
+class EpisodeStarts:
+    """Episode starts of ``k`` environments (arrays with a leading axis ``k``).
+
+    ``u`` true flow speeds, ``bias`` relative air-data errors (observed speed ``u (1 + bias)``;
+    ``None`` without), ``x0`` initial states (k, 8),
+    ``gust_params`` 1-cosine ``(A, t0, L)`` (k, 3), ``gust_normals`` unit normals of the
+    Dryden initial state (k, 2), ``params`` drawn wings (a list, ``None`` without
+    uncertainty), ``fault_steps`` (k, n_faults) first faulted step of each fault.
+    """
+
+    u: FloatArray
+    bias: FloatArray | None
+    x0: FloatArray
+    gust_params: FloatArray | None
+    gust_normals: FloatArray | None
+    params: list[WingParams] | None
+    fault_times: FloatArray | None
+
+
+def episode_starts(cfg: EnvConfig, U: FloatArray, Zn: FloatArray) -> EpisodeStarts:
+    """Map rows of uniforms (k, n_unif) and normals (k, n_norm) to episode starts.
+
+    Shared by the single and the vector environment, so equal random numbers give equal episodes.
+    """
+    k = U.shape[0]
+    col = 0
+    lo, hi = cfg.flow_speed
+    if hi > lo:
+        u = lo + (hi - lo) * U[:, col]
+        col += 1
+    else:
+        u = np.full(k, lo)
+    x0 = np.zeros((k, N_STATE))
+    s_lo, s_hi = cfg.init_scale
+    if s_hi > s_lo:  # log-uniform scale per episode
+        scale: Any = np.exp(math.log(s_lo) + (math.log(s_hi) - math.log(s_lo)) * U[:, col])[:, None]
+        col += 1
+    else:
+        scale = s_lo
+    np.multiply(Zn[:, :N_DOF], scale, out=x0[:, :N_DOF])
+    gust_params = None
+    if isinstance(cfg.gust, OneMinusCosineGust):
+        gust_params = np.empty((k, 3))
+        for j, (glo, ghi) in enumerate(_gust_ranges(cfg)):
+            if glo == ghi:
+                gust_params[:, j] = glo
+            else:
+                gust_params[:, j] = glo + (ghi - glo) * U[:, col]
+                col += 1
+    params = None
+    if cfg.uncertainty:
+        m = CANDIDATES * len(cfg.uncertainty)
+        params = draw_params(cfg.params, cfg.uncertainty, U[:, col : col + m])
+        col += m
+    bias = None
+    if cfg.flow_speed_bias is not None:
+        bias = cfg.flow_speed_bias.error(U[:, col])
+        col += 1
+    fault_times = None
+    if cfg.faults:
+        fault_times = np.empty((k, len(cfg.faults)))
+        for j, f in enumerate(cfg.faults):
+            fault_times[:, j] = f.at[0] + (f.at[1] - f.at[0]) * U[:, col]
+            col += 1
+    normals = Zn[:, N_DOF : N_DOF + 2] if isinstance(cfg.gust, DrydenGust) else None
+    return EpisodeStarts(u, bias, x0, gust_params, normals, params, fault_times)
+
+
+# ----------------------------------------------------------------------------------------------
+# The step matrix
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where each block of ``z`` (columns of ``F``) and of ``F z`` (rows) lies; see the module docstring."""
+
+    n: int
+    lag: bool
+    pipeline: bool  # an actuator input v_k is computed before the product
+    obs_dim: int
+    z_x: slice
+    z_tau: slice
+    z_a: slice
+    z_v: slice
+    z_w: int
+    z_dim: int
+    y_obs: slice
+    y_x: slice
+    y_tau: slice
+    y_torque: slice
+    y_cost_q: slice
+    y_cost_r: slice
+    n_dyn: int  # rows [obs, x_next, tau_next]: what the vector env multiplies per environment
+
+    @staticmethod
+    def of(cfg: EnvConfig) -> Layout:
+        n = cfg.n_act
+        lag = cfg.lag
+        pipeline = cfg.actuator is not None or bool(cfg.faults)
+        z_x = slice(0, N_STATE)
+        e = N_STATE
+        z_tau = slice(e, e + n * lag)
+        e += n * lag
+        z_a = slice(e, e + n)
+        e += n
+        z_v = slice(e, e + n * pipeline)
+        e += n * pipeline
+        z_w = e
+        z_dim = e + 2
+        obs_dim = cfg.obs_dim
+        y_obs = slice(0, obs_dim)
+        if cfg.observation == "state":
+            y_x = slice(0, N_STATE)  # the observed state is the next state
+            e = obs_dim
+        else:
+            y_x = slice(obs_dim, obs_dim + N_STATE)
+            e = obs_dim + N_STATE
+        y_tau = slice(e, e + n * lag)
+        e += n * lag
+        n_dyn = e
+        y_torque = slice(e, e + n)
+        e += n
+        y_cost_q = slice(e, e + N_STATE)
+        y_cost_r = slice(e + N_STATE, e + N_STATE + n)
+        return Layout(n, lag, pipeline, obs_dim, z_x, z_tau, z_a, z_v, z_w, z_dim, y_obs, y_x, y_tau, y_torque,
+                      y_cost_q, y_cost_r, n_dyn)  # fmt: skip
+
+
+def _factor(W: FloatArray) -> FloatArray:
+    """``L`` with ``L' L = W`` for symmetric positive semidefinite ``W``."""
+    w, V = np.linalg.eigh(W)
+    return np.sqrt(np.clip(w, 0.0, None))[:, None] * V.T
+
+
+@dataclass(frozen=True)
+class Blocks:
+    """The linear plant of one episode (leading batch axes allowed): what both the step and the linear model use.
+
+    ``[x; tau]_{k+1} = Ad [x; tau]_k + Bd v_k + Gd w_k`` (the exact zero-order hold of the
+    structure, with the lag when there is one); channels ``y = Cx x + Ctau tau + Dv v + Dw w``
+    at a sample, ``v`` and ``w`` the inputs held over the step before it.
+    """
+
+    continuous: StateSpace | None  # structural model (8 states), unbatched only
+    Ad: FloatArray
+    Bd: FloatArray
+    Gd: FloatArray
+    Cx: FloatArray
+    Ctau: FloatArray
+    Dv: FloatArray
+    Dw: FloatArray
+
+
+def _stacked(params: list[WingParams]) -> dict[str, Any]:
+    out: dict[str, Any] = {n: np.array([getattr(p, n) for p in params]) for n in WingParams.names()}
+    out["aero"] = params[0].aero
+    return out
+
+
+def plant_blocks(cfg: EnvConfig, params: WingParams | list[WingParams], u: float | FloatArray) -> Blocks:
+    """:class:`Blocks` of one wing at one speed, or of a list of wings at speeds ``u`` (k,) (batched)."""
+    from flutter_env.model import gust_input, input_matrix, state_matrix
+
+    batched = isinstance(params, list)
+    if batched:
+        stacked = _stacked(params)
+        uu = np.asarray(u, dtype=float)
+        A = state_matrix(stacked, uu)  # (k, 8, 8): the parameter axis meets the speed axis
+        B = np.stack([input_matrix(p, cfg.actuated) for p in params])
+        G = gust_input(stacked, uu)[..., None]
+        ss = None
+    else:
+        ss = state_space(params, float(u), cfg.actuated)
+        A, B, G = ss.A, ss.B, ss.G
+    n = cfg.n_act
+    if cfg.lag:
+        assert cfg.actuator is not None and cfg.actuator.bandwidth is not None
+        Al, Bl, Gl = (np.stack(m) for m in zip(*(lagged_state_space(A[i], B[i], G[i], cfg.actuator.bandwidth)
+                                                for i in range(A.shape[0])), strict=True)) if batched else \
+            lagged_state_space(A, B, G, cfg.actuator.bandwidth)  # fmt: skip
+        Ad, BGd = discretize(Al, np.concatenate([Bl, Gl], axis=-1), cfg.dt)
+    elif ss is not None:
+        d = ss.discretize(cfg.dt)  # the structural zero-order hold as before the kernel (bit for bit)
+        Ad, BGd = d.Ad, np.hstack([d.Bd, d.Gd])
+    else:
+        Ad, BGd = discretize(A, np.concatenate([B, G], axis=-1), cfg.dt)
+    Bd, Gd = BGd[..., :n], BGd[..., n:]
+    batch = A.shape[:-2]
+    if cfg.observation == "sensors":
+        Cx, Dt, Dw = output_matrices(cfg.sensors, A, B, G)
+    else:
+        p0 = N_STATE if cfg.observation == "state" else N_DOF
+        Cx = np.broadcast_to(np.eye(N_STATE)[:p0], (*batch, p0, N_STATE))
+        Dt = np.zeros((*batch, p0, n))
+        Dw = np.zeros((*batch, p0, 1))
+    if cfg.observe_actuator:  # the applied torques as further channels
+        eye = np.broadcast_to(np.eye(n), (*batch, n, n))
+        Cx = np.concatenate([Cx, np.zeros((*batch, n, N_STATE))], axis=-2)
+        Dt = np.concatenate([Dt, eye], axis=-2)
+        Dw = np.concatenate([Dw, np.zeros((*batch, n, 1))], axis=-2)
+    if cfg.lag:  # the torque is the lag's state, not a held input
+        Ctau, Dv = Dt, np.zeros_like(Dt)
+    else:
+        Ctau, Dv = np.zeros((*batch, Dt.shape[-2], 0)), Dt
+    return Blocks(ss, Ad, Bd, Gd, Cx, Ctau, Dv, Dw)
+
+
+@dataclass(frozen=True)
+class StepMatrix:
+    """The step matrix of one episode (see the module docstring) in the forms the two evaluations use.
+
+    ``F`` (rows: outputs, columns: ``z``); ``T = F'`` contiguous, for ``np.dot(z, T)``;
+    ``dyn`` the first ``n_dyn`` rows of ``F`` (observation, next state, next lag state).
+    Batched (leading axis k) when built for several episodes at once.
+    """
+
+    F: FloatArray
+    T: FloatArray
+    dyn: FloatArray
+    blocks: Blocks
+
+
+def build_step_matrix(cfg: EnvConfig, layout: Layout, blocks: Blocks, u_obs: float | FloatArray) -> StepMatrix:
+    """Assemble ``F`` from the plant blocks, the observed speed and the reward weights."""
+    L = layout
+    n = L.n
+    mt = cfg.max_torque
+    batch = blocks.Ad.shape[:-2]
+    nxl = N_STATE + n * L.lag
+    F = np.zeros((*batch, L.y_cost_r.stop, L.z_dim))
+    # next [x; tau]: the zero-order hold, driven by the actuator input (or max_torque * a)
+    rows_x = np.zeros((*batch, nxl, L.z_dim))
+    rows_x[..., :, :nxl] = blocks.Ad
+    if L.pipeline:
+        rows_x[..., :, L.z_v] = blocks.Bd
+    else:
+        rows_x[..., :, L.z_a] = blocks.Bd * mt
+    rows_x[..., :, L.z_w] = blocks.Gd[..., 0]
+    # the torque held over the step as a row block
+    held = np.zeros((n, L.z_dim))
+    if L.pipeline:
+        held[:, L.z_v] = np.eye(n)
+    else:
+        held[:, L.z_a] = np.diag(mt)
+    if cfg.observation == "state" and not cfg.observe_actuator:
+        chan = rows_x[..., :N_STATE, :]
+    else:
+        chan = (blocks.Cx @ rows_x[..., :N_STATE, :]) + blocks.Dv @ held
+        if L.lag:
+            chan = chan + blocks.Ctau @ rows_x[..., N_STATE:, :]
+        chan[..., :, L.z_w] += blocks.Dw[..., 0]
+        if cfg.observation == "state":  # the state rows exactly as the zero-order hold gives them
+            chan[..., :N_STATE, :] = rows_x[..., :N_STATE, :]
+    p = cfg.n_channels
+    F[..., :p, :] = chan
+    if cfg.observe_flow_speed:
+        F[..., p, L.z_dim - 1] = u_obs
+    if L.y_x.start != 0:
+        F[..., L.y_x, :] = rows_x[..., :N_STATE, :]
+    F[..., L.y_tau, :] = rows_x[..., N_STATE:, :]
+    F[..., L.y_torque, :] = rows_x[..., N_STATE:, :] if L.lag else held
+    sq = math.sqrt(cfg.dt)
+    F[..., L.y_cost_q, L.z_x] = sq * _factor(cfg.Q)
+    F[..., L.y_cost_r, L.z_a] = sq * _factor(cfg.R) * mt
+    T = np.ascontiguousarray(np.swapaxes(F, -1, -2))
+    dyn = np.ascontiguousarray(F[..., : L.n_dyn, :])
+    for a in (F, T, dyn):
+        a.setflags(write=False)
+    return StepMatrix(F, T, dyn, blocks)
+
+
+# ----------------------------------------------------------------------------------------------
+# The kernel
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Wing:
+    """The state of one wing's episode (Python floats where the step reads them)."""
+
+    x: list[float]
+    u: float
+    u_obs: float
+    matrix: StepMatrix
+    params: WingParams
+    tau: list[float] = field(default_factory=list)  # lag state
+    v: list[float] = field(default_factory=list)  # the rate limiter's last output
+    applied: list[float] = field(default_factory=list)  # the last actuator input (a stuck fault holds it)
+    delay: list[list[float]] = field(default_factory=list)  # commands not yet applied, oldest first
+    gust_params: FloatArray | None = None
+    gust_state: FloatArray | None = None
+    dryden: DrydenMatrices | None = None
+    noise: FloatArray | None = None
+    fault_steps: list[int] = field(default_factory=list)
+    fault_time: float = 0.0
+    k: int = 0
+
+
+class Kernel:
+    """The episode kernel of one :class:`EnvConfig` (see the module docstring).
+
+    Holds the layout of the step, the step matrices of the nominal wing per flow speed
+    (cached) and the reward factors; builds per-episode matrices for drawn wings; steps
+    one wing (:meth:`step_one`) or N (:meth:`step_many`).
+    """
+
+    def __init__(self, cfg: EnvConfig) -> None:
+        self.cfg = cfg
+        self.layout = Layout.of(cfg)
+        self._cache: dict[float, tuple[StepMatrix, DrydenMatrices | None]] = {}
+        self.n_noise = cfg.n_channels * int(cfg.noisy) + 2 * int(isinstance(cfg.gust, DrydenGust))
+        self.noise_std = np.zeros(cfg.obs_dim)
+        self.noise_std[: cfg.n_channels] = cfg.obs_noise
+        self.low, self.high = cfg.observation_bounds()
+        self.per_episode_matrix = bool(cfg.uncertainty) or cfg.flow_speed_bias is not None
+        self._mt = cfg.max_torque.tolist()
+        self._rate = None if cfg.rate_limit is None else (cfg.rate_limit * cfg.dt).tolist()
+        self._quiet = min(cfg.angle_limit, OBS_BOUND)
+        # columns of F that can be nonzero times z: the gust and the constant only when used
+        used_tail = cfg.gust is not None or cfg.observe_flow_speed
+        self.k_used = self.layout.z_dim if used_tail else self.layout.z_dim - 2
+
+    # --- per-episode plant --------------------------------------------------------------------------
+    def step_matrix(self, u: float, params: WingParams | None = None, u_obs: float | None = None) -> StepMatrix:
+        """The step matrix at speed ``u`` for ``params`` (the nominal wing: cached per speed)."""
+        if params is None and (u_obs is None or u_obs == u):
+            return self._nominal(u)[0]
+        blocks = plant_blocks(self.cfg, self.cfg.params if params is None else params, u)
+        return build_step_matrix(self.cfg, self.layout, blocks, u if u_obs is None else u_obs)
+
+    def step_matrices(self, u: FloatArray, params: list[WingParams], u_obs: FloatArray) -> StepMatrix:
+        """Step matrices of k episodes at once (one batched zero-order hold); leading axis k."""
+        blocks = plant_blocks(self.cfg, params, u)
+        return build_step_matrix(self.cfg, self.layout, blocks, u_obs)
+
+    def dryden(self, u: float) -> DrydenMatrices | None:
+        """The discretized Dryden filter at speed ``u`` (cached), ``None`` without turbulence."""
+        return self._nominal(u)[1]
+
+    def _nominal(self, u: float) -> tuple[StepMatrix, DrydenMatrices | None]:
+        key = float(u)
+        hit = self._cache.get(key)
+        if hit is not None:
+            return hit
+        if len(self._cache) >= 256:  # drawn speeds: keep the cache bounded
+            self._cache.clear()
+        cfg = self.cfg
+        m = build_step_matrix(cfg, self.layout, plant_blocks(cfg, cfg.params, key), key)
+        gust = dryden_matrices(cfg.gust, key, cfg.dt) if isinstance(cfg.gust, DrydenGust) else None
+        self._cache[key] = out = (m, gust)
+        return out
+
+    @property
+    def cost_factors(self) -> tuple[FloatArray, FloatArray]:
+        """``(sqrt(dt) Lq, sqrt(dt) Lr diag(max_torque))``: ``dt x'Qx = |Fq x|^2``, ``dt tau'R tau = |Fr a|^2``."""
+        F = self._nominal(self.cfg.flow_speed[0])[0].F
+        L = self.layout
+        return np.array(F[L.y_cost_q, L.z_x]), np.array(F[L.y_cost_r, L.z_a])
+
+    def linear_model(self, u: float, params: WingParams | None = None) -> LinearModel:
+        """The linear plant the controllers design on (see :class:`~flutter_env.plant.linear.LinearModel`)."""
+        p = self.cfg.params if params is None else params
+        m = self.step_matrix(u, params)
+        return assemble_linear_model(self.cfg, p, float(u), m.blocks)
+
+    # --- checks of per-episode options ------------------------------------------------------------
+    def check_state(self, x0: Any) -> FloatArray:
+        x = np.array(x0, dtype=float)
+        if x.shape != (N_STATE,):
+            raise InvalidParameterError(f"options['state'] must have shape (8,), got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise InvalidParameterError("options['state'] must be finite")
+        return x
+
+    def check_speed(self, u: Any) -> float:
+        from flutter_env.plant.config import MAX_FLOW_SPEED
+
+        v = real("options['flow_speed']", u, low=0.0, high=MAX_FLOW_SPEED)
+        lo, hi = self.cfg.flow_speed
+        if self.cfg.observe_flow_speed and not lo <= v <= hi and hi > lo:
+            raise InvalidParameterError(
+                f"options['flow_speed'] must lie in the env's observed range [{lo:g}, {hi:g}], got {v:g}")
+        if self.cfg.observe_flow_speed and hi == lo and v != lo:
+            raise InvalidParameterError(
+                f"options['flow_speed'] must be the env's observed flow speed {lo:g}, got {v:g}; make the env with "
+                "a flow_speed range to observe others")  # fmt: skip
+        return v
+
+    def check_params(self, value: Any) -> WingParams:
+        if not isinstance(value, WingParams):
+            raise InvalidParameterError(f"options['params'] must be a WingParams, got {value!r}")
+        return value
+
+
+    # --- one wing -----------------------------------------------------------------------------------
+    def start_one(self, start: EpisodeStarts, rng: np.random.Generator,
+                  options: dict[str, Any]) -> tuple[Wing, np.ndarray, dict[str, Any]]:  # fmt: skip
+        """Begin an episode from row 0 of ``start``; ``options`` ``state``, ``flow_speed``, ``params`` override it."""
+        cfg = self.cfg
+        u = self.check_speed(options["flow_speed"]) if "flow_speed" in options else float(start.u[0])
+        x0 = self.check_state(options["state"]) if "state" in options else start.x0[0]
+        params = cfg.params if start.params is None else start.params[0]
+        if "params" in options:
+            params = self.check_params(options["params"])
+        u_obs = u if start.bias is None else u * (1.0 + float(start.bias[0]))
+        if params is cfg.params and u_obs == u:
+            matrix, dryden = self._nominal(u)
+        else:
+            matrix, dryden = self.step_matrix(u, params, u_obs), self.dryden(u)
+        n = cfg.n_act
+        wing = Wing(x=x0.tolist(), u=u, u_obs=u_obs, matrix=matrix, params=params, dryden=dryden)
+        if cfg.lag:
+            wing.tau = [0.0] * n
+        if self.layout.pipeline:
+            wing.v, wing.applied = [0.0] * n, [0.0] * n
+            wing.delay = [[0.0] * n for _ in range(cfg.delay)]
+        if start.gust_params is not None:
+            wing.gust_params = start.gust_params[0]
+        if start.gust_normals is not None:
+            assert dryden is not None
+            wing.gust_state = dryden.L0 @ start.gust_normals[0]
+        if self.n_noise:
+            wing.noise = rng.standard_normal((NOISE_CHUNK, self.n_noise))
+        info: dict[str, Any] = {"state": x0.copy(), "flow_speed": u}
+        if cfg.flow_speed_bias is not None:
+            info["observed_flow_speed"] = u_obs
+        if cfg.uncertainty or "params" in options:
+            info["params"] = params
+        if cfg.faults:
+            t = float(start.fault_times[0, 0]) if start.fault_times is not None else cfg.faults[0].at[0]
+            wing.fault_steps, wing.fault_time = [_fault_step(t, cfg.dt)], t
+            info["fault"] = self._fault_info(t, False)
+        obs = self._reset_channels(x0[None], matrix.blocks.Cx, np.array([u_obs]))[0]
+        if wing.noise is not None and cfg.noisy:
+            obs = obs + self.noise_std * wing.noise[0, : cfg.obs_dim]
+        return wing, np.clip(obs.astype(np.float32), self.low, self.high), info
+
+    def _reset_channels(self, x0: FloatArray, Cx: FloatArray, u_obs: FloatArray) -> FloatArray:
+        """(k, obs_dim) noise-free observations at a reset: the channels of ``x0`` with nothing held."""
+        cfg = self.cfg
+        if cfg.observation == "state" and not cfg.observe_actuator:
+            chan = x0
+        else:
+            chan = np.einsum("...ij,kj->ki", Cx, x0) if Cx.ndim == 2 else np.einsum("kij,kj->ki", Cx, x0)
+        if cfg.observe_flow_speed:
+            return np.concatenate([chan, u_obs[:, None]], axis=1)
+        return np.array(chan)
+
+    def _fault_info(self, t: Any, active: Any) -> dict[str, Any]:
+        f = self.cfg.faults[0]
+        return {"actuator": f.actuator, "kind": f.kind, "time": t, "active": active}
+
+    def actuator_input_one(self, wing: Wing, a: list[float]) -> list[float]:
+        """The actuator input ``v_k`` of one wing from its clipped action: delay, rate limit, fault."""
+        c = [m * ai for m, ai in zip(self._mt, a, strict=True)]
+        if wing.delay:
+            wing.delay.append(c)
+            c = wing.delay.pop(0)
+        if self._rate is not None:
+            c = [p + (d if -r <= d <= r else (r if d > r else -r))
+                 for p, d, r in zip(wing.v, [ci - pi for ci, pi in zip(c, wing.v, strict=True)], self._rate,
+                                    strict=True)]  # fmt: skip
+            wing.v = c
+        if self.cfg.faults and wing.k >= wing.fault_steps[0]:
+            f = self.cfg.faults[0]
+            c = list(c)
+            c[f.index] = wing.applied[f.index] if f.kind == "stuck" else f.effectiveness * c[f.index]
+        wing.applied = c
+        return c
+
+    def step_one(self, wing: Wing, a: list[float],
+                 rng: np.random.Generator) -> tuple[np.ndarray, float, bool, dict[str, Any]]:  # fmt: skip
+        """One step of one wing from its clipped action ``a``: ``(obs, reward, terminated, info)``."""
+        L = self.layout
+        cfg = self.cfg
+        v = self.actuator_input_one(wing, a) if L.pipeline else []
+        if wing.gust_params is not None:
+            w = float(OneMinusCosineGust.value(wing.gust_params, wing.k * cfg.dt))
+        elif wing.gust_state is not None:
+            assert wing.dryden is not None
+            w = float(wing.dryden.c @ wing.gust_state)
+        else:
+            w = 0.0
+        y = np.dot(np.array(wing.x + wing.tau + a + v + [w, 1.0]), wing.matrix.T)
+        yl = y.tolist()
+        # |sqrt(dt) Lq x|^2 = dt x'Qx and |sqrt(dt) Lr a|^2 = dt tau'R tau, as sums of squares of the cost rows
+        h = math.hypot(*yl[L.y_cost_q])
+        state_cost = h**2 if h < 1e150 else math.inf
+        h = math.hypot(*yl[L.y_cost_r])
+        control_cost = h**2 if h < 1e150 else math.inf
+        x = yl[L.y_x]
+        wing.x = x
+        if L.lag:
+            wing.tau = yl[L.y_tau]
+        # |x| <= min(angle_limit, OBS_BOUND): no angle beyond the limit, nothing to clip, finite
+        norm = math.hypot(*x)
+        inside = norm <= self._quiet
+        terminated = False if inside else _failed(x, norm, cfg.angle_limit)
+        if wing.noise is not None:
+            self._advance_noise_one(wing, rng)
+        wing.k += 1
+        if cfg.noisy:
+            assert wing.noise is not None
+            row = wing.noise[wing.k % NOISE_CHUNK, : cfg.obs_dim]
+            obs = np.clip((y[L.y_obs] + self.noise_std * row).astype(np.float32), self.low, self.high)
+        else:
+            obs = y[L.y_obs].astype(np.float32)
+            if cfg.observation == "state" and not cfg.observe_actuator:
+                if not inside and (max(x) > OBS_BOUND or min(x) < -OBS_BOUND or not math.isfinite(sum(x))):
+                    obs = np.clip(obs, self.low, self.high, out=obs)
+            else:
+                ob = yl[L.y_obs]
+                if not (max(ob) <= OBS_BOUND and min(ob) >= -OBS_BOUND):
+                    obs = np.clip(obs, self.low, self.high, out=obs)
+        info = {"state_cost": state_cost, "control_cost": control_cost, "state": y[L.y_x],
+                "torque": y[L.y_torque], "flow_speed": wing.u, "gust": w}  # fmt: skip
+        if L.pipeline:
+            info["torque_command"] = cfg.max_torque * np.array(a)
+        if cfg.flow_speed_bias is not None:
+            info["observed_flow_speed"] = wing.u_obs
+        if cfg.faults:
+            info["fault"] = self._fault_info(wing.fault_time, wing.k - 1 >= wing.fault_steps[0])
+        return obs, -(state_cost + control_cost), terminated, info
+
+    def _advance_noise_one(self, wing: Wing, rng: np.random.Generator) -> None:
+        """Turbulence state to the next step, and fresh normals every :data:`NOISE_CHUNK` steps."""
+        assert wing.noise is not None
+        k = wing.k  # the step just taken
+        if wing.gust_state is not None:
+            assert wing.dryden is not None
+            eta = wing.noise[k % NOISE_CHUNK, self.cfg.n_channels * int(self.cfg.noisy) :]
+            wing.gust_state = wing.dryden.Phi @ wing.gust_state + wing.dryden.L @ eta
+        if (k + 1) % NOISE_CHUNK == 0:
+            wing.noise = rng.standard_normal((NOISE_CHUNK, self.n_noise))
+
+
+def _failed(x: list[float], norm: float, limit: float) -> bool:
+    """Termination of one wing: an angle beyond ``limit``, or a state that is not finite (``|x| > STATE_BOUND``)."""
+    angles = x[:N_DOF]
+    if max(angles) > limit or min(angles) < -limit:
+        return True
+    return not norm <= STATE_BOUND
+
+
+#: A state of a larger norm counts as not finite: its square, the reward, would overflow.
+STATE_BOUND = 1e150
+
+
+def _fault_step(t: float, dt: float) -> int:
+    """The first step whose start time ``k dt`` is at or after ``t``."""
+    return max(0, math.ceil(t / dt - 1e-9))
+
+
+
+
+# ----------------------------------------------------------------------------------------------
+# N wings
+# ----------------------------------------------------------------------------------------------
+
+
+class Wings:
+    """The states of N wings' episodes, one wing per column of ``Z`` (see :meth:`ManyStepper.step`)."""
+
+    def __init__(self, kernel: Kernel, N: int) -> None:
+        cfg, L = kernel.cfg, kernel.layout
+        n = cfg.n_act
+        self.N = N
+        self.Z = np.zeros((L.z_dim, N))  # z of the module docstring, one wing per column
+        self.Z[-1] = 1.0
+        self.u = np.full(N, cfg.flow_speed[0])
+        self.u_obs = self.u.copy()
+        u0 = cfg.flow_speed[0]
+        self.shared = None if (cfg.sampled or kernel.per_episode_matrix) else kernel.step_matrix(u0)
+        self.dyn_each: FloatArray | None = None  # (N, n_dyn, z_dim): each wing's own matrix
+        self.Cx_each: FloatArray | None = None
+        self.params: list[WingParams] = [cfg.params] * N
+        self.steps = np.zeros(N, dtype=np.int64)
+        self.gust_params = np.zeros((N, 3))
+        self.gust_state = np.zeros((N, 2))
+        self.dryden = None
+        if isinstance(cfg.gust, DrydenGust):
+            self.dryden = {"Phi": np.zeros((N, 2, 2)), "L": np.zeros((N, 2, 2)), "c": np.zeros((N, 2))}
+        self.noise = np.zeros((N, NOISE_CHUNK, kernel.n_noise)) if kernel.n_noise else None
+        self.v = np.zeros((n, N))  # the rate limiter's last output
+        self.applied = np.zeros((n, N))  # the last actuator input
+        self.delay = np.zeros((cfg.delay, n, N))  # a ring of the commands not yet applied
+        self.head = 0  # the slot of the oldest command
+        self.fault_steps = np.zeros(N, dtype=np.int64)
+        self.fault_time = np.zeros(N)
+        self.next_state_cost = np.zeros(N)
+
+
+def _weight(F: FloatArray) -> float | FloatArray | None:
+    """How to evaluate ``|F v|^2``: a scalar ``c`` (``F = sqrt(c) I``: ``c |v|^2``), the squared
+    diagonal ``d`` (``d . v^2``), or ``None`` (a full product)."""
+    d = np.diag(F)
+    if F.shape[0] != F.shape[1] or not np.array_equal(F, np.diag(d)):
+        return None
+    if np.all(d == d[0]):
+        return float(d[0] * d[0])
+    return d * d
+
+
+def quadratic(weight: float | FloatArray | None, F: FloatArray, V: FloatArray, work: FloatArray) -> FloatArray:
+    """``|F v|^2`` for each column ``v`` of ``V`` (see :func:`_weight`)."""
+    if isinstance(weight, float):
+        return weight * np.einsum("ij,ij->j", V, V)
+    if weight is not None:
+        sq = np.multiply(V, V, out=work)
+        return weight @ sq
+    P = np.matmul(F, V, out=work)
+    return np.einsum("ij,ij->j", P, P)
+
+
+class ManyStepper:
+    """:meth:`Kernel.step_many` with the work buffers and reward factors of one batch size."""
+
+    def __init__(self, kernel: Kernel, N: int) -> None:
+        cfg = kernel.cfg
+        self.kernel = kernel
+        self.Fq, self.Fr = kernel.cost_factors
+        self.q_w, self.r_w = _weight(self.Fq), _weight(self.Fr)
+        n = cfg.n_act
+        self.work_a = np.empty((n, N)) if self.Fr.shape[0] == n else np.empty((self.Fr.shape[0], N))
+        self.work_x = np.empty((N_STATE, N)) if self.Fq.shape[0] == N_STATE else np.empty((self.Fq.shape[0], N))
+        self.mt_col = np.ascontiguousarray(cfg.max_torque[:, None])
+        self.rate_col = None if cfg.rate_limit is None else (cfg.rate_limit * cfg.dt)[:, None]
+
+    def start(self, W: Wings, idx: NDArray[np.intp], starts: EpisodeStarts, gens: list[np.random.Generator],
+              options: list[dict[str, Any]] | None = None) -> dict[str, Any]:
+        """Begin new episodes in wings ``idx`` from ``starts`` (rows matching ``idx``); returns per-reset parts."""
+        kernel = self.kernel
+        cfg = kernel.cfg
+        u, x0 = starts.u.copy(), starts.x0.copy()
+        params = list(starts.params) if starts.params is not None else None
+        explicit = np.zeros(len(idx), dtype=bool)
+        if options is not None:
+            for row, i in enumerate(idx):
+                opt = options[i]
+                if "flow_speed" in opt:
+                    u[row] = kernel.check_speed(opt["flow_speed"])
+                if "state" in opt:
+                    x0[row] = kernel.check_state(opt["state"])
+                if "params" in opt:
+                    params = params or [cfg.params] * len(idx)
+                    params[row] = kernel.check_params(opt["params"])
+                    explicit[row] = True
+        u_obs = u if starts.bias is None else u * (1.0 + starts.bias)
+        W.Z[:N_STATE, idx] = x0.T
+        L = kernel.layout
+        W.Z[L.z_tau, idx] = 0.0
+        W.u[idx] = u
+        W.u_obs[idx] = u_obs
+        if params is not None or starts.bias is not None:
+            plist = params if params is not None else [cfg.params] * len(idx)
+            m = kernel.step_matrices(u, plist, u_obs)
+            if W.dyn_each is None:
+                W.dyn_each = np.zeros((W.N, L.n_dyn, L.z_dim))
+                W.Cx_each = np.zeros((W.N, *m.blocks.Cx.shape[1:]))
+            W.dyn_each[idx] = m.dyn
+            W.Cx_each[idx] = m.blocks.Cx  # type: ignore[index]
+            for row, i in enumerate(idx):
+                W.params[i] = plist[row]
+        elif cfg.sampled:
+            if W.dyn_each is None:
+                first = kernel.step_matrix(cfg.flow_speed[0])
+                W.dyn_each = np.repeat(first.dyn[None], W.N, 0)
+                W.Cx_each = np.repeat(first.blocks.Cx[None], W.N, 0)
+            for row, i in enumerate(idx):
+                m = kernel.step_matrix(float(u[row]))
+                W.dyn_each[i] = m.dyn
+                W.Cx_each[i] = m.blocks.Cx  # type: ignore[index]
+        if starts.gust_params is not None:
+            W.gust_params[idx] = starts.gust_params
+        if starts.gust_normals is not None and W.dryden is not None:
+            for row, i in enumerate(idx):
+                d = kernel.dryden(float(u[row]))
+                assert d is not None
+                W.gust_state[i] = d.L0 @ starts.gust_normals[row]
+                W.dryden["Phi"][i], W.dryden["L"][i], W.dryden["c"][i] = d.Phi, d.L, d.c
+        if W.noise is not None:
+            for i in idx:
+                W.noise[i] = gens[i].standard_normal((NOISE_CHUNK, kernel.n_noise))
+        W.v[:, idx] = 0.0
+        W.applied[:, idx] = 0.0
+        W.delay[:, :, idx] = 0.0
+        if cfg.faults:
+            t = starts.fault_times[:, 0] if starts.fault_times is not None else np.full(len(idx), cfg.faults[0].at[0])
+            W.fault_time[idx] = t
+            W.fault_steps[idx] = [_fault_step(float(v), cfg.dt) for v in t]
+        W.steps[idx] = 0
+        info: dict[str, Any] = {"x0": x0, "u": u, "u_obs": u_obs}
+        if params is not None:
+            info["params"] = params
+        info["explicit_params"] = explicit
+        return info
+
+    def state_cost(self, X: FloatArray) -> FloatArray:
+        return quadratic(self.q_w, self.Fq, X, self.work_x if X.shape[1] == self.work_x.shape[1]
+                         else np.empty((self.Fq.shape[0], X.shape[1])))  # fmt: skip
+
+    def actuator_input(self, W: Wings, Ac: FloatArray) -> FloatArray:
+        """The actuator inputs ``v_k`` (n, N) from the clipped actions ``Ac`` (n, N): delay, rate limit, fault."""
+        cfg = self.kernel.cfg
+        c = Ac * self.mt_col
+        if cfg.delay:
+            oldest = W.delay[W.head].copy()
+            W.delay[W.head] = c
+            W.head = (W.head + 1) % cfg.delay
+            c = oldest
+        if self.rate_col is not None:
+            c = W.v + np.clip(c - W.v, -self.rate_col, self.rate_col)
+            W.v = c
+        if cfg.faults:
+            f = cfg.faults[0]
+            on = W.steps >= W.fault_steps
+            if on.any():
+                c = c.copy()
+                row = W.applied[f.index] if f.kind == "stuck" else f.effectiveness * c[f.index]
+                c[f.index] = np.where(on, row, c[f.index])
+        W.applied = c
+        return c
+
+    def step(self, W: Wings, A: FloatArray, resetting: NDArray[np.intp],
+             gens: list[np.random.Generator]) -> dict[str, Any]:
+        """One step of every wing from the actions ``A`` (N, n) (validated); wings ``resetting`` start anew after it.
+
+        Returns the step's parts: ``Y`` (n_dyn, N) the product's observation and state rows
+        (the reset wings' columns already hold their new episodes), ``state_cost``,
+        ``control_cost``, ``terminated``, ``torque`` (N, n), ``gust`` (N,).
+        """
+        kernel, cfg, L = self.kernel, self.kernel.cfg, self.kernel.layout
+        N = W.N
+        Z = W.Z
+        Ac = Z[L.z_a]  # the actions, float64, one wing per column
+        Ac[...] = A.T
+        lo, hi = float(Ac.min()), float(Ac.max())
+        if lo < -1.0 or hi > 1.0:
+            np.clip(Ac, -1.0, 1.0, out=Ac)
+        if cfg.gust is not None:
+            Z[L.z_w] = self.gust_values(W)
+        # cost of the state at the start of the step (computed when that state was made) and of the torques
+        state_cost = W.next_state_cost
+        control_cost = quadratic(self.r_w, self.Fr, Ac, self.work_a)
+        if L.pipeline:
+            Z[L.z_v] = self.actuator_input(W, Ac)
+        Y = np.empty((L.n_dyn, N))
+        if W.dyn_each is not None:
+            Y[...] = np.einsum("nmk,kn->mn", W.dyn_each, Z)
+        elif kernel.k_used < L.z_dim:  # no gust and no observed u: skip the zero columns
+            assert W.shared is not None
+            np.matmul(W.shared.dyn[:, : kernel.k_used], Z[: kernel.k_used], out=Y)
+        else:
+            assert W.shared is not None
+            np.matmul(W.shared.dyn, Z, out=Y)
+        if L.lag:
+            torque = Y[L.y_tau].T.copy()
+        elif L.pipeline:
+            torque = Z[L.z_v].T.copy()
+        else:
+            torque = (Ac * self.mt_col).T
+        X = Y[L.y_x]
+        Z[:N_STATE] = X
+        if L.lag:
+            Z[L.z_tau] = Y[L.y_tau]
+        angles = X[:N_DOF]
+        terminated = (angles.max(axis=0) > cfg.angle_limit) | (angles.min(axis=0) < -cfg.angle_limit)
+        norm2 = np.einsum("ij,ij->j", X, X)
+        terminated |= ~(norm2 <= STATE_BOUND**2)  # not finite (NaN compares false)
+        next_cost = self.q_w * norm2 if isinstance(self.q_w, float) else self.state_cost(X)
+        gust = Z[L.z_w].copy()
+        if W.noise is not None:
+            self.advance_noise(W, resetting, gens)
+        W.steps += 1
+        W.next_state_cost = next_cost
+        return {"Y": Y, "state_cost": state_cost, "control_cost": control_cost, "terminated": terminated,
+                "torque": torque, "gust": gust, "next_cost": next_cost}  # fmt: skip
+
+    def gust_values(self, W: Wings) -> FloatArray:
+        cfg = self.kernel.cfg
+        if isinstance(cfg.gust, OneMinusCosineGust):
+            return OneMinusCosineGust.value(W.gust_params, W.steps * cfg.dt)
+        assert W.dryden is not None
+        return np.einsum("ni,ni->n", W.dryden["c"], W.gust_state)
+
+    def advance_noise(self, W: Wings, resetting: NDArray[np.intp], gens: list[np.random.Generator]) -> None:
+        """Turbulence states to the next step; fresh normals every :data:`NOISE_CHUNK` steps (not for
+        wings about to be reset, whose generators must not be touched)."""
+        kernel = self.kernel
+        assert W.noise is not None
+        k = W.steps  # the step just taken
+        if W.dryden is not None:
+            eta = W.noise[np.arange(W.N), k % NOISE_CHUNK, kernel.cfg.n_channels * int(kernel.cfg.noisy) :]
+            d = W.dryden
+            W.gust_state = (np.einsum("nij,nj->ni", d["Phi"], W.gust_state)
+                            + np.einsum("nij,nj->ni", d["L"], eta))  # fmt: skip
+        refill = (k + 1) % NOISE_CHUNK == 0
+        refill[resetting] = False
+        for i in np.flatnonzero(refill):
+            W.noise[i] = gens[i].standard_normal((NOISE_CHUNK, kernel.n_noise))
+
+    def observe(self, W: Wings, Y: FloatArray, check_bounds: bool = True) -> np.ndarray:
+        """(N, obs_dim) float32 observations of the rows ``Y[:obs_dim]``; noise row ``steps % NOISE_CHUNK``."""
+        kernel, cfg = self.kernel, self.kernel.cfg
+        block = Y[: cfg.obs_dim]
+        if cfg.noisy and W.noise is not None:
+            rows = W.noise[np.arange(W.N), W.steps % NOISE_CHUNK, : cfg.obs_dim]
+            out = (block.T + kernel.noise_std * rows).astype(np.float32)
+            return np.clip(out, kernel.low, kernel.high, out=out)
+        out = block.T.astype(np.float32)
+        if check_bounds and (out.max() > OBS_BOUND or out.min() < -OBS_BOUND):  # (u stays inside)
+            np.clip(out, kernel.low, kernel.high, out=out)
+        return out
+
+    def reset_observation_rows(self, W: Wings, idx: NDArray[np.intp], x0: FloatArray) -> FloatArray:
+        """(obs_dim, len(idx)) noise-free observation rows at a reset of wings ``idx``."""
+        kernel = self.kernel
+        Cx = W.Cx_each[idx] if W.Cx_each is not None else (W.shared.blocks.Cx if W.shared is not None else None)
+        if Cx is None:
+            Cx = kernel.step_matrix(kernel.cfg.flow_speed[0]).blocks.Cx
+        return kernel._reset_channels(x0, Cx, W.u_obs[idx]).T
