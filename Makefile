@@ -17,11 +17,11 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[train,dev]'
 	touch $(STAMP)
 
-## The tests (the README's test command; .ci/run runs it).
+## The tests (the README's test command; .ci/run runs it), with the 15 slowest listed.
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest --durations=15
 
-## The tests without the slow end-to-end smoke tests.
+## The tests without those marked slow (subprocesses, training, anything over a second).
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -m "not slow"
 

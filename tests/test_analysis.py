@@ -169,6 +169,7 @@ def _lqr_gain(params, u: float) -> np.ndarray:
     return np.linalg.solve(0.1 * np.eye(4), B.T @ P)
 
 
+@pytest.mark.slow
 def test_closed_loop_with_zero_gain_is_the_open_loop() -> None:
     u = np.linspace(0, 2, 101)
     open_ = eigen_sweep(FIG2, u)
@@ -180,6 +181,7 @@ def test_closed_loop_with_zero_gain_is_the_open_loop() -> None:
     assert cs.flutter_speed == pytest.approx(critical_speeds(FIG2).flutter_speed, abs=1e-9)
 
 
+@pytest.mark.slow
 def test_closed_loop_feedback_raises_the_flutter_speed() -> None:
     uf = critical_speeds(FIG2).flutter_speed
     K = _lqr_gain(FIG2, 2 * uf)

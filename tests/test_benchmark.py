@@ -70,6 +70,7 @@ def test_episode_metrics_on_known_trajectories() -> None:
     assert failed["stabilized_rate"] == 0.0 and failed["diverged_rate"] == 1.0
 
 
+@pytest.mark.slow
 def test_open_loop_above_flutter_is_never_stabilized() -> None:
     uf = flutter_speed(PRESETS["fig2"])
     for factor in (1.5, 2.0, 4.0):

@@ -13,6 +13,10 @@ from flutter_env.analysis import critical_speeds
 from flutter_env.params import PRESETS
 
 
+# every test here runs the command line in a subprocess
+pytestmark = pytest.mark.slow
+
+
 def run(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "flutter_env", *args], capture_output=True,
                           text=True, check=check, timeout=300)  # fmt: skip

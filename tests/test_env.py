@@ -41,6 +41,7 @@ def test_gymnasium_and_sb3_checkers_pass_without_warnings(name: str) -> None:
     assert messages == []
 
 
+@pytest.mark.slow
 def test_registration_works_without_import_and_in_subprocess_workers() -> None:
     code = (
         "import gymnasium as gym, numpy as np\n"

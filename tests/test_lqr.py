@@ -188,6 +188,7 @@ def test_closed_loop_boundaries() -> None:
     assert closed_loop_speeds(sched, u_max=2.0, n_grid=41).speeds.critical_speed is None
 
 
+@pytest.mark.slow
 def test_saturated_boundary_by_simulation() -> None:
     kw = {"max_torque": 0.01, "init_scale": 0.2}
     fixed = LQRController.from_env(gym.make("TwoPlateWing-v0", flow_speed=0.3, **kw))
@@ -198,6 +199,7 @@ def test_saturated_boundary_by_simulation() -> None:
     assert stabilized_share(fixed, result.flow_speed, episodes=20, env_kwargs=kw) >= 0.95
 
 
+@pytest.mark.slow
 def test_lqr_cli_json() -> None:
     proc = subprocess.run([sys.executable, "-m", "agents", "lqr", "--preset", "fig2", "--flow-speed",
                            "0.3", "--json"], capture_output=True, text=True, check=True, timeout=300)  # fmt: skip

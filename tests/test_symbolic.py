@@ -116,10 +116,12 @@ def test_eq4_integrand_follows_from_the_positions() -> None:
         assert sp.simplify(from_pos - printed) == 0
 
 
+@pytest.mark.slow
 def test_equilibrium_is_at_rest() -> None:
     assert derive()["at_rest"] == sp.zeros(4, 1)
 
 
+@pytest.mark.slow
 def test_force_direction_typo_does_not_change_the_linear_equations() -> None:
     """(1) prints -sin(theta_i) as the y-component; -sin(phi_i) gives the same linearization."""
     printed, corrected = derive("printed"), derive("corrected")

@@ -36,6 +36,7 @@ def _write(tmp_path: Path, data: dict) -> Path:
 BASE = {"n_envs": 2, "n_timesteps": 100, "policy": "MlpPolicy"}
 
 
+@pytest.mark.slow
 def test_shipped_config_loads_and_its_env_entry_is_rl_zoo_compatible() -> None:
     config = load_config(CONFIG)
     assert config.policy_class() is EquilibriumMlpPolicy
@@ -158,6 +159,7 @@ def test_linearized_gain_of_a_linear_policy_is_that_gain(normalize: bool) -> Non
         np.testing.assert_allclose(action, 0.0, atol=1e-7)
 
 
+@pytest.mark.slow
 def test_equilibrium_policy_trains_and_keeps_zero_torque_at_rest() -> None:
     env = make_vec_env("TwoPlateWing-v0", n_envs=2, seed=0)
     model = PPO(EquilibriumMlpPolicy, env, n_steps=32, batch_size=32, n_epochs=1, seed=0,
@@ -224,6 +226,7 @@ def test_native_path_rejects_wrappers_it_cannot_honour() -> None:
         _native_options(config)
 
 
+@pytest.mark.slow
 def test_train_with_sb3_make_vec_env_path(tmp_path: Path) -> None:
     from agents.learning.train import train
 

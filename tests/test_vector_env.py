@@ -22,6 +22,7 @@ CONFIGS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(CONFIGS))
 def test_vector_env_equals_single_envs(name: str) -> None:
     kw = CONFIGS[name]
