@@ -1,0 +1,614 @@
+r"""Unlinearized equations of motion of the two-plate wing, with optional structural and aerodynamic nonlinearities.
+
+The model of :mod:`flutter_env.model` without its linearization: Lagrange's equations (8)
+of the paper's energies and forces (1)-(10), nondimensional by eq. (15) exactly like the
+linear model, whose matrices ``A(u), B, G`` of eq. (21) are the linearization of these
+equations at rest (``tests/test_nonlinear.py``)::
+
+    M(q) q'' = f(q, q', tau, w, u),      x = [phi1, phi2, theta1, theta2, q'],   x' = [q', M(q)^-1 f]
+
+Everything is nondimensional (eq. 15): time ``tau = omega0 t``, flow speed ``u = U/(l1 omega0)``,
+gust ``w = W/(l1 omega0)`` (vertical, positive upwards), torques and energies divided by ``k0``.
+``scripts/derive_nonlinear.py`` derives the equations with sympy and generates
+:mod:`flutter_env._nonlinear_generated`; its docstring is the full derivation. In short:
+
+Kinematics
+    The positions (10) extended to every point ``(x, y)`` of a plate,
+    ``r_in = (x cos theta1, y cos phi1, x sin theta1 + y sin phi1)`` and
+    ``r_out = (x cos theta2, l1 cos phi1 + y cos phi2, x sin theta2 + l1 sin phi1 + y sin phi2)``,
+    exactly, without small-angle approximations. Valid for ``|phi_i|, |theta_i| < pi/2``.
+Kinetic energy (4)
+    ``T = m integral |v|^2 dA = 1/2 q'^T M(q) q'``: the couplings of ``M`` carry
+    ``cos theta_i cos phi_j`` and ``cos(phi1 - phi2)``; at rest ``M(0)`` is the mass matrix of (16).
+Lift forces (1)-(3)
+    Along the unit normal of each plate,
+    ``n_i = (-sin theta_i cos phi_i, -cos theta_i sin phi_i, cos theta_i cos phi_i) / nu_i``,
+    ``nu_i = sqrt(1 - sin^2 theta_i sin^2 phi_i)``
+    (eq. (1) with its y-component read as ``-sin phi_i``, see docs/paper_errata.md, agrees with
+    it to second order), of magnitude ``F_i = -chi (a + b) l_i u^2 f(alpha_i)`` (nondimensional),
+    with the angle of attack
+    ``alpha_i = theta_i - sign (z_i' - w)/u``, ``sign = +1`` for ``aero="paper"`` and ``-1`` for
+    ``aero="quasi-steady"``, ``z_1' = gamma1 cos phi1 phi1'``, ``z_2' = cos phi1 phi1' + gamma2 cos phi2 phi2'``
+    (the bending velocity of the lift point, from (10)), acting at the lift points (10) through (9).
+Torques
+    Generalized forces on the four coordinates (``B_tau`` = identity columns), held over a step.
+
+Nonlinearities, each optional:
+
+``cubic_stiffness={"g1": kappa, ...}``
+    The spring on a coordinate exerts ``k (e + kappa e^3)`` instead of ``k e``: hardening for
+    ``kappa > 0``, softening for ``kappa < 0`` (then the spring moment vanishes at
+    ``|e| = 1/sqrt(-kappa)`` and the structure diverges beyond). Potential ``k (e^2/2 + kappa e^4/4)``.
+``freeplay={"theta1": delta, ...}``
+    A dead band of half-width ``delta >= 0`` (rad) in that spring: the deflection is
+    ``e = q - clip(q, -delta, delta)``, i.e. no moment for ``|q| <= delta`` and ``k (q - delta sign q)``
+    beyond (continuous, with a kink: the integrator's order drops at the kinks).
+``lift="stall"``
+    A saturating lift curve ``f(alpha) = alpha_s tanh(alpha / alpha_s)`` (``alpha_s`` =
+    ``stall_angle``, rad) instead of ``f(alpha) = alpha``: the lift slope at ``alpha = 0`` is the
+    paper's, and ``|F_i| <= chi (a + b) l_i u^2 alpha_s`` for every motion, so the power the flow
+    can feed into the structure is bounded while the dashpots' dissipation grows with the
+    square of the rates: oscillations above the flutter speed end on a limit cycle.
+
+Springs are keyed by their constant (``k1, k2, g1, g2``) or equally by their coordinate
+(``phi1, phi2, theta1, theta2``).
+
+The state derivative comes in two entry points generated from the same sympy expressions:
+over numpy arrays with a leading batch axis (each environment may have its own drawn wing
+parameters) and over Python floats with ``math`` functions (one environment; a numpy call on
+an 8-vector costs a microsecond, a float operation some ten nanoseconds). The time step is
+the classical fourth-order Runge-Kutta method (local error ``O(h^5)``, global ``O(h^4)``,
+``h = dt / substeps``) with torque and gust held over the step.
+
+Example
+-------
+>>> from flutter_env.params import get_preset
+>>> from flutter_env.nonlinear import NonlinearModel
+>>> model = NonlinearModel(get_preset("fig2"), lift="stall", stall_angle=0.1)
+>>> x = model.step_scalar((0.05, 0, 0, 0, 0, 0, 0, 0), (0, 0, 0, 0), 0.0, 0.3, dt=0.1)
+>>> len(x)
+8
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from flutter_env import _nonlinear_generated as _gen
+from flutter_env.errors import InvalidParameterError, ParameterTypeError
+from flutter_env.model import DOF_NAMES, N_DOF, N_STATE, StateSpace, plunge_sign
+from flutter_env.params import WingParams
+from flutter_env.validate import choice, integer, real
+
+__all__ = [
+    "LIFT_LAWS",
+    "SPRING_NAMES",
+    "NonlinearModel",
+    "ScalarStepper",
+    "Trajectory",
+]
+
+FloatArray = NDArray[np.float64]
+
+#: The lift curves ``f(alpha)``: the paper's linear one and the saturating ``alpha_s tanh(alpha/alpha_s)``.
+LIFT_LAWS = ("linear", "stall")
+#: The spring constant acting on each coordinate of :data:`~flutter_env.model.DOF_NAMES` (eq. 6).
+SPRING_NAMES: tuple[str, ...] = ("k1", "k2", "g1", "g2")
+_SPRING_INDEX = {**{n: i for i, n in enumerate(SPRING_NAMES)}, **{n: i for i, n in enumerate(DOF_NAMES)}}
+
+
+def _spring_values(name: str, value: Any, *, low: float | None, what: str) -> tuple[float, float, float, float]:
+    """A mapping spring -> number as four floats in the order of ``DOF_NAMES`` (missing: 0)."""
+    out = [0.0] * N_DOF
+    if value is None:
+        return tuple(out)  # type: ignore[return-value]
+    if not isinstance(value, Mapping):
+        raise ParameterTypeError(
+            f"{name} must be None or a mapping from spring names {list(SPRING_NAMES)} (or coordinates "
+            f"{list(DOF_NAMES)}) to numbers, got {value!r}")  # fmt: skip
+    seen: dict[int, str] = {}
+    for key, v in value.items():
+        if key not in _SPRING_INDEX:
+            raise InvalidParameterError(
+                f"{name} keys must be among {list(SPRING_NAMES)} or {list(DOF_NAMES)}, got {key!r}")
+        i = _SPRING_INDEX[key]
+        if i in seen:
+            raise InvalidParameterError(f"{name} names the spring of {DOF_NAMES[i]} twice ({seen[i]!r}, {key!r})")
+        seen[i] = key
+        out[i] = real(f"{name}[{key!r}]", v, low=low, what=what)
+    return tuple(out)  # type: ignore[return-value]
+
+
+def _wing_arrays(params: Any) -> tuple[dict[str, Any], int | None]:
+    """WingParams -> floats; a sequence of WingParams -> arrays of shape (N,); with ``sigma``."""
+    if isinstance(params, WingParams):
+        values: dict[str, Any] = dict(params.numeric())
+        values["sigma"] = plunge_sign(params)
+        return values, None
+    if isinstance(params, (str, bytes)) or not isinstance(params, Sequence):
+        raise ParameterTypeError(f"params must be a WingParams or a sequence of WingParams, got {params!r}")
+    if len(params) == 0:
+        raise InvalidParameterError("params must not be an empty sequence")
+    for i, p in enumerate(params):
+        if not isinstance(p, WingParams):
+            raise ParameterTypeError(f"params[{i}] must be a WingParams, got {p!r}")
+    values = {n: np.array([getattr(p, n) for p in params], dtype=float) for n in WingParams.names()}
+    values["sigma"] = np.array([plunge_sign(p) for p in params])
+    return values, len(params)
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Recorded samples of :meth:`NonlinearModel.simulate`.
+
+    Attributes
+    ----------
+    t:
+        ``(n,)`` times of the samples (nondimensional), the end of each recorded step.
+    x:
+        ``(N, n, 8)`` states; NaN after a run failed.
+    failed:
+        ``(N,)`` whether a run left ``|angle| <= angle_limit`` (or overflowed).
+    """
+
+    t: FloatArray
+    x: FloatArray
+    failed: NDArray[np.bool_]
+
+
+@dataclass(frozen=True, slots=True)
+class ScalarStepper:
+    """A validated, bound single-environment step: ``stepper(x, tau, w) -> x_next`` (8 floats).
+
+    Made by :meth:`NonlinearModel.scalar_stepper` for the hot loop of an environment: the flow
+    speed, step and substeps are checked once, the call itself checks nothing (``x`` 8 floats,
+    ``tau`` 4 floats, ``w`` a float, as the environment guarantees). Picklable.
+
+    Attributes
+    ----------
+    flow_speed, dt, substeps:
+        The bound flow speed ``u``, step and RK4 substeps per step.
+    """
+
+    flow_speed: float
+    dt: float
+    substeps: int
+    _ru: float = field(repr=False)
+    _h: float = field(repr=False)
+    _K: tuple[Any, ...] = field(repr=False)
+    _stall: bool = field(repr=False)
+    _freeplay: bool = field(repr=False)
+    _cubic: bool = field(repr=False)
+
+    def __call__(self, x: Sequence[float], tau: Sequence[float], w: float = 0.0) -> tuple[float, ...]:
+        return _gen.rk4_scalar(x, tau, w, self.flow_speed, self._ru, self._K, self._stall, self._freeplay,
+                               self._cubic, self._h, self.substeps)  # fmt: skip
+
+
+class NonlinearModel:
+    """The unlinearized two-plate wing (see the module docstring for the equations).
+
+    Parameters
+    ----------
+    params:
+        A :class:`~flutter_env.params.WingParams` (one wing: the scalar and the batch entry
+        points), or a sequence of ``N`` of them (one per environment: the batch entry points
+        only, with batches of exactly ``N``). ``aero`` of each picks the sign of the plunge-rate
+        term of its lift law.
+    cubic_stiffness:
+        ``{spring: kappa}``: spring moment ``k (e + kappa e^3)``; ``kappa`` any finite number
+        (``> 0`` hardening, ``< 0`` softening). Springs: ``k1, k2, g1, g2`` or ``phi1, ..., theta2``.
+    freeplay:
+        ``{spring: delta}``: dead band ``|q| <= delta`` (rad, ``delta >= 0``) without moment.
+    lift:
+        ``"linear"`` (the paper's ``f(alpha) = alpha``) or ``"stall"`` (``alpha_s tanh(alpha/alpha_s)``).
+    stall_angle:
+        ``alpha_s`` of the stall curve, rad, ``> 0`` (used with ``lift="stall"``).
+
+    Raises
+    ------
+    InvalidParameterError, ParameterTypeError
+        Naming the argument and its allowed values.
+    """
+
+    def __init__(
+        self,
+        params: WingParams | Sequence[WingParams],
+        *,
+        cubic_stiffness: Mapping[str, float] | None = None,
+        freeplay: Mapping[str, float] | None = None,
+        lift: str = "linear",
+        stall_angle: float = 0.2,
+    ) -> None:
+        wing, n = _wing_arrays(params)
+        self.params = params
+        self.n_wings: int | None = n
+        self.cubic_stiffness = _spring_values("cubic_stiffness", cubic_stiffness, low=None,
+                                              what="cubic coefficient kappa")  # fmt: skip
+        self.freeplay = _spring_values("freeplay", freeplay, low=0.0, what="free-play half-width, rad")
+        self.lift = choice("lift", lift, LIFT_LAWS)
+        self.stall_angle = real("stall_angle", stall_angle, low=0.0, low_open=True, what="alpha_s, rad")
+        self._stall = self.lift == "stall"
+        self._freeplay = any(d > 0 for d in self.freeplay)
+        self._cubic = any(k != 0 for k in self.cubic_stiffness)
+        extra = {
+            **{f"kappa{i + 1}": k for i, k in enumerate(self.cubic_stiffness)},
+            **{f"delta{i + 1}": d for i, d in enumerate(self.freeplay)},
+            "alpha_s": self.stall_angle,
+        }
+        args = {**wing, **extra}
+        self._K, self._KE = _gen.constants(*(args[name] for name in _gen.PARAMS))
+        self._flags = (self._stall, self._freeplay, self._cubic)
+
+    def __repr__(self) -> str:
+        parts = [f"lift={self.lift!r}"]
+        if self._stall:
+            parts.append(f"stall_angle={self.stall_angle:g}")
+        if self._cubic:
+            parts.append(f"cubic_stiffness={self._named(self.cubic_stiffness)}")
+        if self._freeplay:
+            parts.append(f"freeplay={self._named(self.freeplay)}")
+        wings = repr(self.params) if self.n_wings is None else f"<{self.n_wings} wings>"
+        return f"NonlinearModel({wings}, {', '.join(parts)})"
+
+    @staticmethod
+    def _named(values: Sequence[float]) -> dict[str, float]:
+        return {SPRING_NAMES[i]: v for i, v in enumerate(values) if v != 0}
+
+    @property
+    def nonlinearity(self) -> dict[str, Any]:
+        """The nonlinearity settings as a JSON-able dict (springs by their constant's name)."""
+        return {"lift": self.lift, "stall_angle": self.stall_angle if self._stall else None,
+                "cubic_stiffness": self._named(self.cubic_stiffness),
+                "freeplay": self._named(self.freeplay)}  # fmt: skip
+
+    # ------------------------------------------------------------------------------------------
+    # validation
+    # ------------------------------------------------------------------------------------------
+
+    def _batch_state(self, x: ArrayLike) -> FloatArray:
+        arr = np.asarray(x)
+        if arr.dtype.kind not in "fiuc":
+            raise ParameterTypeError(f"x must be a numeric array of shape (N, {N_STATE}), got dtype {arr.dtype}")
+        if arr.ndim != 2 or arr.shape[1] != N_STATE:
+            raise InvalidParameterError(f"x must have shape (N, {N_STATE}), got {arr.shape}")
+        if self.n_wings is not None and arr.shape[0] != self.n_wings:
+            raise InvalidParameterError(
+                f"x must have one row per wing, shape ({self.n_wings}, {N_STATE}), got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise InvalidParameterError("x must be finite")
+        return arr if arr.dtype.kind == "c" else arr.astype(float, copy=False)
+
+    @staticmethod
+    def _batch_vector(name: str, value: ArrayLike, n: int, *, low: float | None = None, what: str = "") -> Any:
+        """A float, or an array of shape (n,), finite (and >= low)."""
+        if isinstance(value, (bool, np.bool_)):
+            raise ParameterTypeError(f"{name} must be a number or an array of shape ({n},), got {value!r}")
+        arr = np.asarray(value)
+        if arr.dtype.kind not in "fiuc":
+            raise ParameterTypeError(f"{name} must be a number or an array of shape ({n},), got {value!r}")
+        if arr.ndim == 0:
+            if arr.dtype.kind == "c":
+                return complex(arr)
+            return real(name, float(arr), low=low, what=what)
+        if arr.shape != (n,):
+            raise InvalidParameterError(f"{name} must be a number or an array of shape ({n},), got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise InvalidParameterError(f"{name} must be finite")
+        if low is not None and np.any(arr.real < low):
+            raise InvalidParameterError(f"{name} must be >= {low:g}{f' ({what})' if what else ''}, "
+                                        f"got {arr.real.min():g}")  # fmt: skip
+        return arr
+
+    def _batch_torque(self, tau: ArrayLike | None, n: int) -> FloatArray:
+        if tau is None:
+            return np.zeros((n, N_DOF))
+        arr = np.asarray(tau)
+        if arr.dtype.kind not in "fiuc":
+            raise ParameterTypeError(f"tau must be a numeric array of shape ({n}, {N_DOF}) or ({N_DOF},)")
+        if arr.shape == (N_DOF,):
+            arr = np.broadcast_to(arr, (n, N_DOF))
+        if arr.shape != (n, N_DOF):
+            raise InvalidParameterError(f"tau must have shape ({n}, {N_DOF}) or ({N_DOF},), got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise InvalidParameterError("tau must be finite")
+        return arr
+
+    def _batch_inputs(self, x: ArrayLike, tau: ArrayLike | None, w: ArrayLike, u: ArrayLike) -> tuple[Any, ...]:
+        xx = self._batch_state(x)
+        n = xx.shape[0]
+        tt = self._batch_torque(tau, n)
+        ww = self._batch_vector("w", w, n, what="gust velocity")
+        uu = self._batch_vector("u", u, n, low=0.0, what="flow speed, nondimensional")
+        return xx, tt, ww, uu, _reciprocal(uu)
+
+    @staticmethod
+    def _step_args(dt: float, substeps: int) -> tuple[float, int]:
+        if type(dt) is float and type(substeps) is int and 0.0 < dt < math.inf and substeps >= 1:
+            return dt, substeps  # the common case
+        dt = real("dt", dt, low=0.0, low_open=True, what="step, nondimensional time")
+        substeps = integer("substeps", substeps, low=1, what="RK4 substeps per step")
+        return dt, substeps
+
+    def _scalar_inputs(self, x: Sequence[float], tau: Sequence[float] | None, w: float,
+                       u: float) -> tuple[tuple[float, ...], tuple[float, ...], float, float, float]:  # fmt: skip
+        if self.n_wings is not None:
+            raise InvalidParameterError(
+                f"the scalar entry points need one wing; this model has {self.n_wings} (use the batch ones)")
+        xs = _floats("x", x, N_STATE)
+        ts = (0.0,) * N_DOF if tau is None else _floats("tau", tau, N_DOF)
+        ww = _real("w", w, what="gust velocity")
+        uu = _real("u", u, low=0.0, what="flow speed, nondimensional")
+        return xs, ts, ww, uu, (1.0 / uu if uu > 0 else 0.0)
+
+    # ------------------------------------------------------------------------------------------
+    # batch entry points
+    # ------------------------------------------------------------------------------------------
+
+    def rhs(self, x: ArrayLike, tau: ArrayLike | None = None, w: ArrayLike = 0.0, u: ArrayLike = 0.0) -> FloatArray:
+        """State derivatives ``x' = [q', M(q)^-1 f]`` of a batch.
+
+        Parameters
+        ----------
+        x:
+            ``(N, 8)`` states ``[phi1, phi2, theta1, theta2, rates]`` (a complex dtype passes through,
+            for complex-step differentiation).
+        tau:
+            ``(N, 4)`` or ``(4,)`` torques on the coordinates (``None``: zero), nondimensional.
+        w:
+            Gust velocity, a number or ``(N,)``, nondimensional, positive upwards.
+        u:
+            Flow speed, a number or ``(N,)``, ``>= 0``, nondimensional.
+
+        Returns
+        -------
+        ndarray
+            ``(N, 8)``.
+        """
+        xx, tt, ww, uu, ru = self._batch_inputs(x, tau, w, u)
+        return _gen.rhs_batch(xx, tt, ww, uu, ru, self._K, *self._flags)
+
+    def step(self, x: ArrayLike, tau: ArrayLike | None = None, w: ArrayLike = 0.0, u: ArrayLike = 0.0, *,
+             dt: float, substeps: int = 1) -> FloatArray:  # fmt: skip
+        """``substeps`` classical RK4 steps of length ``dt/substeps`` of a batch, ``tau`` and ``w`` held.
+
+        Arguments as :meth:`rhs`; ``dt > 0`` (nondimensional time), ``substeps >= 1``. The global
+        error is ``O((dt/substeps)^4)``. Returns the ``(N, 8)`` states after ``dt``.
+        """
+        xx, tt, ww, uu, ru = self._batch_inputs(x, tau, w, u)
+        dt, substeps = self._step_args(dt, substeps)
+        return _gen.rk4_batch(xx, tt, ww, uu, ru, self._K, *self._flags, dt / substeps, substeps)
+
+    def energy(self, x: ArrayLike) -> FloatArray:
+        """Total energy ``T + V`` (kinetic (4) + potential (6), nondimensional: divided by ``k0``), ``(N,)``."""
+        T, V = self.energy_parts(x)
+        return T + V
+
+    def energy_parts(self, x: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Kinetic energy (4) ``T = 1/2 q'^T M(q) q'`` and potential (6) ``V``, each ``(N,)``, nondimensional."""
+        xx = self._batch_state(x)
+        T, V = _gen.energy_batch(xx, self._KE, self._freeplay)
+        n = xx.shape[0]
+        return np.broadcast_to(T, (n,)).copy(), np.broadcast_to(V, (n,)).copy()
+
+    # ------------------------------------------------------------------------------------------
+    # scalar entry points (one wing)
+    # ------------------------------------------------------------------------------------------
+
+    def rhs_scalar(self, x: Sequence[float], tau: Sequence[float] | None = None, w: float = 0.0,
+                   u: float = 0.0) -> tuple[float, ...]:  # fmt: skip
+        """:meth:`rhs` of one wing over Python floats: ``x`` 8 numbers, ``tau`` 4; returns 8 floats."""
+        xs, ts, ww, uu, ru = self._scalar_inputs(x, tau, w, u)
+        return _gen.rhs_scalar(xs, ts, ww, uu, ru, self._K, *self._flags)
+
+    def step_scalar(self, x: Sequence[float], tau: Sequence[float] | None = None, w: float = 0.0,
+                    u: float = 0.0, *, dt: float, substeps: int = 1) -> tuple[float, ...]:  # fmt: skip
+        """:meth:`step` of one wing over Python floats (validated on every call; see :meth:`scalar_stepper`)."""
+        xs, ts, ww, uu, ru = self._scalar_inputs(x, tau, w, u)
+        dt, substeps = self._step_args(dt, substeps)
+        return _gen.rk4_scalar(xs, ts, ww, uu, ru, self._K, *self._flags, dt / substeps, substeps)
+
+    def energy_scalar(self, x: Sequence[float]) -> float:
+        """``T + V`` of one wing, nondimensional."""
+        xs, *_ = self._scalar_inputs(x, None, 0.0, 0.0)
+        T, V = _gen.energy_scalar(xs, self._KE, self._freeplay)
+        return T + V
+
+    def scalar_stepper(self, u: float, dt: float, substeps: int = 1) -> ScalarStepper:
+        """A single-environment step bound to flow speed ``u``, step ``dt`` and ``substeps``.
+
+        The arguments are validated here, once; ``stepper(x, tau, w)`` then runs the generated RK4
+        over floats without further checks (the fast path for an environment's ``step``).
+        """
+        if self.n_wings is not None:
+            raise InvalidParameterError(
+                f"the scalar entry points need one wing; this model has {self.n_wings} (use the batch ones)")
+        uu = real("u", u, low=0.0, what="flow speed, nondimensional")
+        dt, substeps = self._step_args(dt, substeps)
+        return ScalarStepper(uu, dt, substeps, 1.0 / uu if uu > 0 else 0.0, dt / substeps, self._K, *self._flags)
+
+    # ------------------------------------------------------------------------------------------
+    # trajectories
+    # ------------------------------------------------------------------------------------------
+
+    def simulate(
+        self,
+        x0: ArrayLike,
+        u: ArrayLike,
+        *,
+        dt: float,
+        n_steps: int,
+        substeps: int = 1,
+        tau: ArrayLike | None = None,
+        w: ArrayLike = 0.0,
+        record_from: int = 0,
+        angle_limit: float = 1.4,
+        method: str = "auto",
+    ) -> Trajectory:
+        """Trajectories of a batch with torque and gust held constant, recorded after each step.
+
+        Parameters
+        ----------
+        x0:
+            ``(N, 8)`` initial states.
+        u, tau, w:
+            As in :meth:`rhs` (held for the whole run).
+        dt, substeps:
+            Step and RK4 substeps per step, as in :meth:`step`.
+        n_steps:
+            Number of steps, ``>= 1``.
+        record_from:
+            First step recorded (``0 <= record_from < n_steps``): steps before it are run without
+            recording, e.g. a transient.
+        angle_limit:
+            A run whose angle exceeds this (rad, ``0 < angle_limit < pi/2``: the kinematics end at
+            ``pi/2``) is stopped and marked ``failed``; its later samples are NaN.
+        method:
+            ``"scalar"`` (a loop over the rows with the float entry point; fastest below some
+            hundred rows), ``"batch"`` (numpy over the rows) or ``"auto"`` (scalar below 128 rows
+            for one wing). Both give the same numbers to rounding.
+
+        Returns
+        -------
+        Trajectory
+            ``t`` of the recorded samples, ``x`` ``(N, n_recorded, 8)``, ``failed`` ``(N,)``.
+        """
+        xx = self._batch_state(x0).astype(float)
+        n = xx.shape[0]
+        tt = self._batch_torque(tau, n).astype(float)
+        ww = np.broadcast_to(np.asarray(self._batch_vector("w", w, n, what="gust velocity"), dtype=float), (n,))
+        uu = np.broadcast_to(np.asarray(self._batch_vector("u", u, n, low=0.0, what="flow speed"), dtype=float), (n,))
+        dt, substeps = self._step_args(dt, substeps)
+        n_steps = integer("n_steps", n_steps, low=1)
+        record_from = integer("record_from", record_from, low=0, high=n_steps - 1, what="< n_steps")
+        angle_limit = real("angle_limit", angle_limit, low=0.0, high=math.pi / 2, low_open=True, high_open=True,
+                           what="rad")  # fmt: skip
+        method = choice("method", method, ("auto", "scalar", "batch"))
+        if method == "auto":
+            method = "scalar" if (n < 128 and self.n_wings is None) else "batch"
+        if method == "scalar" and self.n_wings is not None:
+            raise InvalidParameterError("method='scalar' needs one wing; this model has several (use 'batch')")
+        h = dt / substeps
+        n_rec = n_steps - record_from
+        out = np.full((n, n_rec, N_STATE), np.nan)
+        failed = np.zeros(n, dtype=bool)
+        if method == "scalar":
+            for i in range(n):
+                failed[i] = self._simulate_row(xx[i], tt[i], float(ww[i]), float(uu[i]), h, substeps, n_steps,
+                                               record_from, angle_limit, out[i])  # fmt: skip
+        else:
+            ru = _reciprocal(np.asarray(uu))
+            x = xx
+            alive = np.ones(n, dtype=bool)
+            with np.errstate(all="ignore"):  # a failing run may overflow before it is stopped
+                for k in range(n_steps):
+                    x = _gen.rk4_batch(x, tt, ww, uu, ru, self._K, *self._flags, h, substeps)
+                    ok = np.all(np.abs(x[:, :N_DOF]) <= angle_limit, axis=1) & np.all(np.isfinite(x), axis=1)
+                    bad = alive & ~ok
+                    if bad.any():
+                        alive &= ~bad
+                        x[bad] = 0.0  # parked at rest, reported as NaN
+                    if k >= record_from:
+                        out[alive, k - record_from] = x[alive]
+            failed = ~alive
+        t = dt * np.arange(record_from + 1, n_steps + 1)
+        return Trajectory(t=t, x=out, failed=failed)
+
+    def _simulate_row(self, x0: FloatArray, tau: FloatArray, w: float, u: float, h: float, substeps: int,
+                      n_steps: int, record_from: int, limit: float, out: FloatArray) -> bool:  # fmt: skip
+        """One row of :meth:`simulate` over floats; writes ``out`` and returns whether it failed."""
+        rk4 = _gen.rk4_scalar
+        K, (stall, freeplay, cubic) = self._K, self._flags
+        ru = 1.0 / u if u > 0 else 0.0
+        x = tuple(float(v) for v in x0)
+        ts = tuple(float(v) for v in tau)
+        try:
+            for k in range(n_steps):
+                x = rk4(x, ts, w, u, ru, K, stall, freeplay, cubic, h, substeps)
+                if not (max(abs(x[0]), abs(x[1]), abs(x[2]), abs(x[3])) <= limit):
+                    return True
+                if k >= record_from:
+                    out[k - record_from] = x
+        except (ValueError, OverflowError, ZeroDivisionError):  # beyond pi/2 the kinematics end
+            return True
+        return False
+
+    # ------------------------------------------------------------------------------------------
+    # linearization
+    # ------------------------------------------------------------------------------------------
+
+    def linearize(self, u: float, x: ArrayLike | None = None, tau: ArrayLike | None = None,
+                  w: float = 0.0) -> StateSpace:  # fmt: skip
+        """The Jacobians ``A = dx'/dx``, ``B = dx'/dtau``, ``G = dx'/dw`` at a point (default: rest).
+
+        Complex-step differentiation of the batch entry point, exact to rounding (``1e-16``
+        relative); at a free-play kink (``|q| = delta``) the one-sided derivative is returned.
+        One wing only. At rest this is :func:`flutter_env.model.state_space` ``(params, u)``.
+        """
+        if self.n_wings is not None:
+            raise InvalidParameterError(f"linearize needs one wing; this model has {self.n_wings}")
+        uu = real("u", u, low=0.0, what="flow speed, nondimensional")
+        x0 = np.zeros(N_STATE) if x is None else self._batch_state(np.reshape(x, (1, -1)))[0]
+        t0 = np.zeros(N_DOF) if tau is None else self._batch_torque(np.reshape(tau, (1, -1)), 1)[0]
+        w0 = real("w", w, what="gust velocity")
+        n = N_STATE + N_DOF + 1
+        h = 1e-30
+        X = np.tile(x0.astype(complex), (n, 1))
+        T = np.tile(t0.astype(complex), (n, 1))
+        W = np.full(n, w0, dtype=complex)
+        X[np.arange(N_STATE), np.arange(N_STATE)] += 1j * h
+        T[N_STATE + np.arange(N_DOF), np.arange(N_DOF)] += 1j * h
+        W[-1] += 1j * h
+        ru = 1.0 / uu if uu > 0 else 0.0
+        J = _gen.rhs_batch(X, T, W, uu, ru, self._K, *self._flags).imag / h  # row k: d x'/d (input k)
+        return StateSpace(A=J[:N_STATE].T.copy(), B=J[N_STATE:N_STATE + N_DOF].T.copy(), G=J[-1:].T.copy(),
+                          flow_speed=uu, actuated=DOF_NAMES)  # fmt: skip
+
+
+def _reciprocal(u: Any) -> Any:
+    """``1/u`` where ``u > 0``, else 0 (the stall lift's ``alpha`` divides by ``u``; its ``u^2`` factor wins)."""
+    if isinstance(u, np.ndarray):
+        out = np.zeros_like(u, dtype=float)
+        np.divide(1.0, u, out=out, where=u > 0)
+        return out
+    return 1.0 / u if u > 0 else 0.0
+
+
+_FLOAT_ONLY = {float}
+
+
+def _real(name: str, value: Any, low: float | None = None, what: str = "") -> float:
+    """:func:`flutter_env.validate.real` with a fast path for a plain finite float in range."""
+    if type(value) is float and value - value == 0.0 and (low is None or value >= low):
+        return value
+    return real(name, value, low=low, what=what)
+
+
+def _floats(name: str, value: Any, n: int) -> tuple[float, ...]:
+    """``n`` finite floats from a sequence or a 1-D array (fast for a tuple of floats)."""
+    if isinstance(value, np.ndarray):
+        if value.shape != (n,) or value.dtype.kind not in "fiu":
+            raise InvalidParameterError(f"{name} must have {n} real entries, got shape {value.shape}, "
+                                        f"dtype {value.dtype}")  # fmt: skip
+        value = value.tolist()
+    elif isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
+        raise ParameterTypeError(f"{name} must be a sequence of {n} numbers, got {value!r}")
+    if len(value) != n:
+        raise InvalidParameterError(f"{name} must have {n} entries, got {len(value)}")
+    if set(map(type, value)) == _FLOAT_ONLY:  # the common case, checked at C speed
+        out = tuple(value)
+    else:
+        for v in value:
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (float, int, np.floating, np.integer)):
+                raise ParameterTypeError(f"{name} entries must be real numbers, got {v!r}")
+        out = tuple(float(v) for v in value)
+    total = sum(out)
+    if total - total != 0.0 and not all(math.isfinite(v) for v in out):  # inf or nan somewhere
+        raise InvalidParameterError(f"{name} must be finite, got {value!r}")
+    return out

@@ -1,0 +1,760 @@
+r"""Derive the unlinearized equations of motion of the two-plate wing with sympy; emit numpy/math code.
+
+Run ``python scripts/derive_nonlinear.py`` to rewrite ``flutter_env/_nonlinear_generated.py``
+(``--check`` compares instead of writing; ``--out PATH`` writes elsewhere). The runtime never
+imports sympy: :mod:`flutter_env.nonlinear` uses the committed generated module, and
+``tests/test_nonlinear.py`` regenerates it into a temporary file and checks it is unchanged.
+
+The derivation (Langthjem & Sugiyama 2011, eqs. (1)-(10), (15); no linearization)
+------------------------------------------------------------------------------------
+Kinematics, from the positions (10) extended to every point ``(x, y)`` of a plate
+(``-a <= x <= b``, ``0 <= y <= l1`` or ``l2``)::
+
+    r_in(x, y)  = (x cos theta1, y cos phi1, x sin theta1 + y sin phi1)
+    r_out(x, y) = (x cos theta2, l1 cos phi1 + y cos phi2, x sin theta2 + l1 sin phi1 + y sin phi2)
+
+The lift points are ``r_in(-xi, gamma1)`` and ``r_out(-xi, gamma2)``, which is (10) exactly.
+Each plate stays plane, with the chord at the angle ``theta_i`` and the span at ``phi_i``.
+
+Kinetic energy, eq. (4) with the paper's convention ``T = m integral |v|^2 dA`` (no 1/2,
+``m`` half the areal density; see docs/paper_errata.md), now with the full velocity
+``v = dr/dt`` of the kinematics above instead of its vertical part to first order. It
+comes out as ``T = 1/2 q'^T M(q) q'`` with a configuration-dependent mass matrix whose
+couplings carry ``cos theta_i cos phi_j`` and ``cos(phi1 - phi2)``; at rest it is (4)-(5).
+
+Potential, eq. (6), with each spring ``k`` (``k1, k2, g1, g2`` on ``phi1, phi2, theta1,
+theta2``) generalized to the moment ``k (e + kappa e^3)`` of the spring deflection
+``e = q - clip(q, -delta, delta)``: ``kappa`` a cubic hardening (> 0) or softening (< 0)
+coefficient, ``delta >= 0`` a free play (dead band); ``kappa = delta = 0`` is (6). The
+potential is ``V = k (e^2/2 + kappa e^4/4)``.
+
+Dissipation, eq. (7), unchanged: ``D = 1/2 sum(c_i phi_i'^2 + d_i theta_i'^2)``.
+
+Lift forces (1)-(3). Direction: the unit normal to the plate,
+``n_i = (t_x x t_y) / |t_x x t_y|`` with ``t_x = dr/dx``, ``t_y = dr/dy``::
+
+    n_i = (-sin theta_i cos phi_i, -cos theta_i sin phi_i, cos theta_i cos phi_i)
+          / sqrt(1 - sin^2 theta_i sin^2 phi_i)
+
+The paper's (1) prints ``(-sin theta_i, -sin theta_i, cos theta_i cos phi_i)``; its
+y-component is a typo for ``-sin phi_i`` (docs/paper_errata.md), and with it (1) agrees
+with ``n_i`` to second order in the angles (the equations of motion differ at fifth
+order). Magnitude, (2)-(3), with the angle of attack::
+
+    alpha_i = theta_i - sign (z_i' - W) / U,    sign = +1 (paper), -1 (quasi-steady)
+    F_1 = -C rho/2 (a + b) l1 U^2 f(alpha_1),   F_2 = -C rho/2 (a + b) l2 U^2 f(alpha_2)
+
+where ``z_i'`` is the vertical velocity of the lift point due to bending, from (10):
+``z_1' = gamma1 cos phi1 phi1'``, ``z_2' = l1 cos phi1 phi1' + gamma2 cos phi2 phi2'``
+(like the paper, the pitch-rate part ``-xi cos theta_i theta_i'`` is left out, so that
+the linearization is the paper's (16)); ``W`` the vertical gust. The lift curve
+``f`` is ``f(alpha) = alpha`` (the paper) or ``f(alpha) = alpha_s tanh(alpha / alpha_s)``
+(a saturating, "stall" curve: ``|F|`` never exceeds ``C rho/2 (a + b) l U^2 alpha_s``).
+
+Generalized forces, eq. (9): ``Q_j = sum_k F_k n_k . dr_k/dq_j + tau_j``, the actuator
+torques ``tau_j`` acting on the coordinates themselves (``B_tau`` = identity columns).
+
+Lagrange's equations (8), ``d/dt dT/dq_j' - dT/dq_j + dV/dq_j + dD/dq_j' = Q_j``, are then
+made nondimensional with eq. (15) by substituting ``t = tau/omega0``, lengths ``= l1 *``
+nondimensional, ``m = k0 / (omega0^2 l1^3 (a + b))``, ``C rho = 2 chi k0 / (l1^5 omega0^2)``,
+``U = u l1 omega0``, ``W = w l1 omega0``, stiffnesses and torques ``= k0 *``, dashpots
+``= k0/omega0 *``, and dividing by ``k0``; the script checks that ``l1``, ``k0`` and
+``omega0`` then drop out. The result is ``M(q) q'' = f(q, q', tau, w, u)``.
+
+Code generation
+---------------
+Parameter-only coefficients become entries of a constants tuple computed once per wing
+(``constants(...)``); sines and cosines of the four angles are computed once per call;
+the mass-matrix solve is an LDL factorization of the symbolic ``M(q)`` in the order
+``(theta1, theta2, phi1, phi2)``, in which the first two pivots are constant; everything
+is reduced by common-subexpression elimination (``sympy.cse``). One function body is
+printed and emitted twice: over floats with ``math`` functions bound as locals
+(``rhs_scalar``, ``rk4_scalar``, ``energy_scalar``) and over numpy arrays of a leading
+batch axis (``rhs_batch``, ``rk4_batch``, ``energy_batch``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import sympy as sp
+from sympy.printing.pycode import PythonCodePrinter
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_OUT = ROOT / "flutter_env" / "_nonlinear_generated.py"
+
+DOF = ("phi1", "phi2", "theta1", "theta2")
+SPRINGS = ("k1", "k2", "g1", "g2")  # the spring constant on each coordinate, eq. (6)
+DASHPOTS = ("c1", "c2", "d1", "d2")  # the dashpot on each coordinate, eq. (7)
+#: The nondimensional wing parameters of eq. (15), in the order of ``WingParams``.
+WING = ("l", "a", "b", "gamma1", "gamma2", "xi", "chi", "c1", "c2", "d1", "d2", "k1", "k2", "g1", "g2")
+#: The further parameters of the unlinearized model.
+EXTRA = ("sigma", "kappa1", "kappa2", "kappa3", "kappa4", "delta1", "delta2", "delta3", "delta4", "alpha_s")
+PARAMS = WING + EXTRA
+
+
+def _sym(name: str, **kw: bool) -> sp.Symbol:
+    return sp.Symbol(name, real=True, **kw)
+
+
+# ----------------------------------------------------------------------------------------------
+# Nondimensional symbols (the generated code's variable names)
+# ----------------------------------------------------------------------------------------------
+
+P = {n: _sym(n) for n in PARAMS}
+POS = [_sym(n) for n in DOF]  # q
+VEL = [_sym("d" + n) for n in DOF]  # q' = dq/dtau
+ACC = [_sym("dd" + n) for n in DOF]  # q''
+TAU = [_sym(f"tau{i + 1}") for i in range(4)]  # torques / k0 on the coordinates
+W_, U_, RU = _sym("w"), _sym("u"), _sym("ru")  # gust, flow speed, 1/u (0 at u = 0)
+SIN = [_sym("s_" + n) for n in DOF]
+COS = [_sym("c_" + n) for n in DOF]
+C12, S12 = _sym("c_12"), _sym("s_12")  # cos(phi1 - phi2), sin(phi1 - phi2)
+DEFL = [_sym("e_" + n) for n in DOF]  # spring deflections e = q - clip(q, -delta, delta)
+SPRING = [_sym("sm_" + n) for n in DOF]  # spring moments dV/dq = k (e + kappa e^3)
+PLUNGE = [_sym("zd1"), _sym("zd2")]  # z_i': vertical velocity of lift point i due to bending
+LAM = [_sym("lam1"), _sym("lam2")]  # u^2 f(alpha_i): the lift of plate i per (-chi (a + b) l_i)
+NU = [_sym("nu1"), _sym("nu2")]  # 1 / sqrt(1 - sin^2 theta_i sin^2 phi_i): normalization of n_i
+LIFT = [_sym("g1_"), _sym("g2_")]  # lam_i nu_i
+
+
+@dataclass(frozen=True)
+class Derivation:
+    """The nondimensional equations ``M(q) q'' = f`` and what the code generator needs.
+
+    Attributes
+    ----------
+    M:
+        4x4 mass matrix in ``POS`` (sin/cos of the angles).
+    f:
+        4 generalized forces minus the velocity terms of (8), in ``POS, VEL, TAU`` and the
+        symbols ``SPRING`` (the spring moments ``dV/dq``) and ``LAM`` (``u^2 f(alpha_i)``);
+        the normalization ``1/|t_x x t_y|`` of the normals is written with ``sqrt``.
+    T, V:
+        Kinetic energy (4) and potential (6) (nondimensional: divided by ``k0``).
+    plunge:
+        The vertical velocities ``z_i'`` of the lift points due to bending (divided by ``l1 omega0``).
+    alpha:
+        The angles of attack ``alpha_i = theta_i - sigma (z_i' - w)/u``.
+    residual:
+        The nondimensional Lagrange equations (8), ``E_j = 0``, in ``POS, VEL, ACC``.
+    """
+
+    M: sp.Matrix
+    f: sp.Matrix
+    T: sp.Expr
+    V: sp.Expr
+    plunge: tuple[sp.Expr, sp.Expr]
+    alpha: tuple[sp.Expr, sp.Expr]
+    residual: sp.Matrix
+
+
+@functools.lru_cache(maxsize=1)
+def derive() -> Derivation:
+    """Lagrange's equations (8) of the paper's model without linearization, made nondimensional (15)."""
+    t = sp.Symbol("t")
+    x, y = sp.symbols("x y", real=True)
+    # Dimensional quantities (SI); the names end in _ to tell them from the nondimensional ones.
+    m, L1, L2, A, B, Crho, Xi, Gam1, Gam2, Uinf, Wg = sp.symbols(
+        "m_ l1_ l2_ a_ b_ Crho_ xi_ gamma1_ gamma2_ U_ W_", positive=True)  # fmt: skip
+    dash = sp.symbols("c1_ c2_ d1_ d2_", positive=True)
+    torque = sp.symbols("tau1_ tau2_ tau3_ tau4_", real=True)
+    moment = sp.symbols("sm1_ sm2_ sm3_ sm4_", real=True)  # the spring moments dV/dq_j, N m
+    lift_fn = sp.symbols("lam1_ lam2_", real=True)  # U^2 f(alpha_i), a speed squared
+    q = [sp.Function(n)(t) for n in DOF]
+    phi1, phi2, th1, th2 = q
+
+    def r_in(xx: sp.Expr, yy: sp.Expr) -> sp.Matrix:
+        return sp.Matrix([xx * sp.cos(th1), yy * sp.cos(phi1), xx * sp.sin(th1) + yy * sp.sin(phi1)])
+
+    def r_out(xx: sp.Expr, yy: sp.Expr) -> sp.Matrix:
+        return sp.Matrix([xx * sp.cos(th2), L1 * sp.cos(phi1) + yy * sp.cos(phi2),
+                          xx * sp.sin(th2) + L1 * sp.sin(phi1) + yy * sp.sin(phi2)])  # fmt: skip
+
+    # (4): T = m * integral |v|^2 over each plate, with the exact velocity of the kinematics.
+    def kinetic(r: sp.Matrix, span: sp.Expr) -> sp.Expr:
+        v = r.diff(t)
+        return sp.integrate(sp.expand(v.dot(v)), (x, -A, B), (y, 0, span))
+
+    T = sp.trigsimp(sp.expand(m * (kinetic(r_in(x, y), L1) + kinetic(r_out(x, y), L2))))
+
+    # (1): the unit normal of each (plane) plate.
+    def normal(r: sp.Matrix) -> sp.Matrix:
+        n = r.diff(x).cross(r.diff(y))
+        return n / sp.sqrt(sp.trigsimp(n.dot(n)))
+
+    n1, n2 = normal(r_in(x, y)), normal(r_out(x, y))
+    R1, R2 = r_in(-Xi, Gam1), r_out(-Xi, Gam2)  # (10)
+    # (2)-(3): the lift magnitudes; lift_fn stands for U^2 f(alpha), formed after (15).
+    F1 = -Crho / 2 * (A + B) * L1 * lift_fn[0]
+    F2 = -Crho / 2 * (A + B) * L2 * lift_fn[1]
+    plunge_dim = [sum(R[2].diff(p) * p.diff(t) for p in (phi1, phi2)) for R in (R1, R2)]
+
+    eqs = []
+    for j, qj in enumerate(q):
+        Qj = sp.trigsimp(F1 * n1.dot(R1.diff(qj)) + F2 * n2.dot(R2.diff(qj))) + torque[j]  # (9)
+        dT = T.diff(qj.diff(t))
+        # (8) with the spring moment dV/dq_j (6) and dD/dq_j' = c_j q_j' (7)
+        eqs.append(dT.diff(t) - T.diff(qj) + moment[j] + dash[j] * qj.diff(t) - Qj)
+
+    # (15): dimensional quantities in terms of the nondimensional ones and the scales l1, k0, omega0.
+    l1s, k0, w0 = sp.symbols("l1_scale k0 omega0", positive=True)
+    p = P
+    scale = {
+        L1: l1s, L2: p["l"] * l1s, A: p["a"] * l1s, B: p["b"] * l1s, Xi: p["xi"] * l1s,
+        Gam1: p["gamma1"] * l1s, Gam2: p["gamma2"] * l1s,
+        m: k0 / (w0**2 * l1s**3 * (p["a"] + p["b"]) * l1s),   # omega0^2 = k0 / (m l1^3 (a + b))
+        Crho: 2 * p["chi"] * k0 / (l1s**5 * w0**2),             # chi = C rho (l1 omega0)^2 l1^3 / (2 k0)
+        Uinf: U_ * l1s * w0, Wg: W_ * l1s * w0,
+        **{s: p[n] * k0 / w0 for s, n in zip(dash, DASHPOTS, strict=True)},
+        **{s: TAU[i] * k0 for i, s in enumerate(torque)},
+        **{s: SPRING[i] * k0 for i, s in enumerate(moment)},
+        **{s: LAM[i] * (l1s * w0) ** 2 for i, s in enumerate(lift_fn)},
+    }  # fmt: skip
+
+    def nondim(expr: sp.Expr) -> sp.Expr:
+        """Replace q'' -> omega0^2 ACC, q' -> omega0 VEL, q -> POS and apply (15)."""
+        expr = expr.subs({qi.diff(t, 2): w0**2 * ai for qi, ai in zip(q, ACC, strict=True)})
+        expr = expr.subs({qi.diff(t): w0 * vi for qi, vi in zip(q, VEL, strict=True)})
+        expr = expr.subs(dict(zip(q, POS, strict=True)))
+        return expr.subs(scale)
+
+    def cancel_terms(expr: sp.Expr) -> sp.Expr:
+        """Expand and cancel each term (the scales cancel term by term)."""
+        return sp.Add(*(sp.cancel(term) for term in sp.Add.make_args(sp.expand(expr))))
+
+    residual = []
+    for e in eqs:
+        r = cancel_terms(nondim(e) / k0)
+        leftover = r.free_symbols & {l1s, k0, w0}
+        if leftover:
+            raise AssertionError(f"eq. (15) does not make the equations nondimensional: {leftover} left")
+        residual.append(r)
+    residual_m = sp.Matrix(residual)
+    M = residual_m.jacobian(ACC)
+    f = -residual_m.subs(dict.fromkeys(ACC, 0))
+    M = M.applyfunc(lambda e: sp.factor(sp.trigsimp(e)))
+    if (residual_m - (M * sp.Matrix(ACC) - f)).applyfunc(sp.simplify) != sp.zeros(4, 1):
+        raise AssertionError("the equations are not linear in the accelerations")
+
+    T_nd = cancel_terms(nondim(T) / k0)
+    if T_nd.free_symbols & {l1s, k0, w0}:
+        raise AssertionError("T does not scale with k0")
+    if sp.simplify(T_nd - (sp.Matrix(VEL).T * M * sp.Matrix(VEL))[0] / 2) != 0:
+        raise AssertionError("T is not 1/2 q'^T M q'")
+    V = sum(p[k] * (e**2 / 2 + p[f"kappa{i + 1}"] * e**4 / 4)
+            for i, (k, e) in enumerate(zip(SPRINGS, DEFL, strict=True)))  # fmt: skip
+    smooth = dict(zip(DEFL, POS, strict=True))  # no free play: e = q
+    for qi, moment_i in zip(POS, spring_moments(), strict=True):
+        if sp.expand(V.subs(smooth).diff(qi) - moment_i.subs(smooth)) != 0:
+            raise AssertionError("the spring moments are not dV/dq")
+    plunge = tuple(cancel_terms(nondim(z) / (l1s * w0)) for z in plunge_dim)
+    alpha = tuple(POS[2 + i] - p["sigma"] * (plunge[i] - W_) / U_ for i in range(2))
+    return Derivation(M, sp.Matrix(f), T_nd, V, plunge, alpha, residual_m)  # type: ignore[arg-type]
+
+
+def spring_moments() -> list[sp.Expr]:
+    """``dV/dq = k (e + kappa e^3)`` of each spring, ``e`` its deflection (nondimensional)."""
+    return [P[k] * (e + P[f"kappa{i + 1}"] * e**3) for i, (k, e) in enumerate(zip(SPRINGS, DEFL, strict=True))]
+
+
+def lift_laws() -> dict[str, tuple[sp.Expr, sp.Expr]]:
+    """``u^2 f(alpha_i)`` of each lift curve, written without a division by ``u``.
+
+    Linear: ``u^2 alpha = u (u theta - sigma (z' - w))``; stall:
+    ``u^2 alpha_s tanh(alpha/alpha_s)`` with ``1/u`` written as ``ru`` (0 at ``u = 0``, where
+    the factor ``u^2`` makes the lift zero, its limit, since ``|tanh| <= 1``).
+    """
+    d = derive()
+    lin = tuple(sp.expand(U_**2 * al) for al in d.alpha)
+    stall = tuple(U_**2 * P["alpha_s"] * sp.tanh(stall_argument(al)) for al in d.alpha)
+    return {"linear": lin, "stall": stall}  # type: ignore[dict-item]
+
+
+def stall_argument(alpha: sp.Expr) -> sp.Expr:
+    """``alpha / alpha_s`` with ``1/u`` as ``ru``."""
+    return sp.expand(alpha.subs(1 / U_, RU) / P["alpha_s"])
+
+
+# ----------------------------------------------------------------------------------------------
+# Code generation
+# ----------------------------------------------------------------------------------------------
+
+
+class _Printer(PythonCodePrinter):
+    """Plain arithmetic; functions by bare names (bound to math or numpy in each entry point)."""
+
+    _kf = {"sin": "sin", "cos": "cos", "tanh": "tanh", "sqrt": "sqrt"}
+
+    def _print_Function(self, expr: sp.Expr) -> str:  # sin, cos, tanh
+        name = type(expr).__name__
+        if name in self._kf:
+            return f"{name}({', '.join(self._print(a) for a in expr.args)})"
+        raise ValueError(f"no code for the function {name}")
+
+    def _print_Pow(self, expr: sp.Pow, rational: bool = False) -> str:
+        base, ex = expr.as_base_exp()
+        b = self.parenthesize(base, sp.printing.precedence.PRECEDENCE["Pow"])
+        if ex == sp.Rational(1, 2):
+            return f"sqrt({self._print(base)})"
+        if ex == -sp.Rational(1, 2):
+            return f"1.0/sqrt({self._print(base)})"
+        if ex.is_Integer and 2 <= int(ex) <= 4:
+            return "*".join([b] * int(ex))
+        if ex == -1:
+            return f"1.0/{b}"
+        if ex.is_Integer and -4 <= int(ex) <= -2:
+            return "1.0/(" + "*".join([b] * -int(ex)) + ")"
+        return super()._print_Pow(expr, rational=rational)
+
+    def _print_Rational(self, expr: sp.Rational) -> str:
+        return repr(float(expr))
+
+    def _print_Integer(self, expr: sp.Integer) -> str:
+        return f"{int(expr)}.0" if abs(int(expr)) > 1 else str(int(expr))
+
+    def _print_Max(self, expr: sp.Expr) -> str:
+        a, b = expr.args
+        return f"maximum({self._print(a)}, {self._print(b)})"
+
+    def _print_Min(self, expr: sp.Expr) -> str:
+        a, b = expr.args
+        return f"minimum({self._print(a)}, {self._print(b)})"
+
+
+_PRINTER = _Printer({"fully_qualified_modules": False})
+
+
+def _code(expr: sp.Expr) -> str:
+    return _PRINTER.doprint(expr)
+
+
+def _wrap(line: str, indent: str, width: int = 118) -> list[str]:
+    """Break a long ``name = expression`` inside parentheses at spaces."""
+    if len(indent) + len(line) <= width:
+        return [indent + line]
+    name, expr = line.split(" = ", 1)
+    out, cur = [], indent + name + " = ("
+    for tok in expr.split(" "):
+        if len(cur) + 1 + len(tok) > width:
+            out.append(cur)
+            cur = indent + "    " + tok
+        else:
+            cur = cur + ("" if cur.endswith("(") else " ") + tok
+    out.append(cur + ")")
+    return out
+
+
+class _Constants:
+    """Parameter-only coefficients collected into numbered constants ``K[i]``."""
+
+    def __init__(self) -> None:
+        self.exprs: list[sp.Expr] = []
+        self.index: dict[sp.Expr, sp.Symbol] = {}
+
+    def value(self, sym: sp.Symbol) -> sp.Expr:
+        """The parameter expression behind a constant symbol (or a parameter itself)."""
+        if sym in P.values():
+            return sym
+        return self.exprs[int(sym.name[1:])]
+
+    def symbol(self, coeff: sp.Expr) -> sp.Expr:
+        """A constant symbol for ``coeff`` (numbers stay numbers; a sign stays outside)."""
+        coeff = sp.factor(coeff)
+        if coeff.is_Number:
+            return coeff
+        sign = 1
+        if coeff.could_extract_minus_sign():
+            coeff, sign = -coeff, -1
+        if coeff in P.values():
+            return sign * coeff
+        if coeff not in self.index:
+            self.index[coeff] = _sym(f"K{len(self.exprs)}")
+            self.exprs.append(coeff)
+        return sign * self.index[coeff]
+
+    def fold(self, expr: sp.Expr, gens: list[sp.Symbol]) -> sp.Expr:
+        """``expr`` as a polynomial in the state-dependent ``gens`` with constant coefficients."""
+        expr = sp.expand(expr)
+        present = [g for g in gens if expr.has(g)]
+        if not present:
+            return self.symbol(expr)
+        poly = sp.Poly(expr, *present)
+        terms = []
+        for monom, coeff in poly.terms():
+            mono = sp.Mul(*(g**k for g, k in zip(present, monom, strict=True)))
+            terms.append(self.symbol(coeff) * mono)
+        return sp.Add(*terms)
+
+
+Stage = list[tuple[sp.Symbol, sp.Expr]]
+
+
+@dataclass
+class _Generated:
+    """The printed pieces: constants, then the stages of a function body in order."""
+
+    constants: list[sp.Expr]
+    trig: Stage  # sines, cosines, cos and sin of phi1 - phi2
+    deflection: dict[bool, Stage]  # keyed by freeplay
+    spring: dict[bool, Stage]  # keyed by cubic
+    plunge: Stage
+    lift: dict[bool, Stage]  # keyed by stall
+    core: Stage  # normals, mass matrix, forces, LDL solve
+    outputs: list[sp.Expr]  # q'' in the order of DOF
+    energy: Stage
+    energy_out: list[sp.Expr]  # T, V
+
+
+def _trig_symbols(expr: sp.Expr) -> sp.Expr:
+    """sin/cos of the angles and of ``phi1 - phi2`` -> the precomputed symbols; no trig left."""
+    d12 = POS[0] - POS[1]
+    expr = expr.subs({sp.cos(d12): C12, sp.sin(d12): S12, sp.sin(-d12): -S12})
+    sub = {}
+    for qi, s, c in zip(POS, SIN, COS, strict=True):
+        sub[sp.sin(qi)] = s
+        sub[sp.cos(qi)] = c
+    expr = expr.subs(sub)
+    if expr.atoms(sp.sin, sp.cos):
+        raise AssertionError(f"trigonometric functions left: {expr.atoms(sp.sin, sp.cos)}")
+    return expr
+
+
+def _ldl_solve(Msym: sp.Matrix, fsym: list[sp.Symbol], K: _Constants,
+               gens: list[sp.Symbol]) -> tuple[Stage, list[sp.Expr]]:  # fmt: skip
+    """Assignments solving ``M acc = f`` by an LDL^T factorization of the symbolic ``M``, and ``acc``.
+
+    The order ``(theta1, theta2, phi1, phi2)`` puts the two constant torsion pivots first
+    (``M[theta1, theta2] = 0``), so that the factorization needs two divisions per call.
+    Structural zeros of ``M`` are kept out; constant entries of ``L`` and ``1/D`` are folded
+    into the constants.
+    """
+    order = [2, 3, 0, 1]
+    A = Msym.extract(order, order)
+    b = [fsym[i] for i in order]
+    n = len(order)
+    out: Stage = []
+    constant_symbols = set(K.index.values())
+
+    def assign(name: str, expr: sp.Expr) -> sp.Expr:
+        if expr == 0 or expr.is_Number or expr.is_Symbol:  # nothing to compute
+            return expr
+        if not expr.has(*gens, *(s_ for s_, _ in out), *fsym, *(Msym.free_symbols - constant_symbols)):
+            return K.fold(expr.subs({v: k for k, v in K.index.items()}), gens)
+        sym = _sym(name)
+        out.append((sym, expr))
+        return sym
+
+    Lm = sp.zeros(n, n)
+    Dinv = [sp.S.Zero] * n
+    Dv = [sp.S.Zero] * n
+    for j in range(n):
+        dj = A[j, j] - sum((Lm[j, k] ** 2 * Dv[k] for k in range(j)), sp.S.Zero)
+        Dv[j] = assign(f"D{j}", dj)
+        Dinv[j] = assign(f"iD{j}", 1 / Dv[j])
+        for i in range(j + 1, n):
+            lij = (A[i, j] - sum((Lm[i, k] * Lm[j, k] * Dv[k] for k in range(j)), sp.S.Zero)) * Dinv[j]
+            Lm[i, j] = assign(f"L{i}{j}", lij)
+    z = [sp.S.Zero] * n
+    for i in range(n):  # forward: L z = b
+        z[i] = assign(f"z{i}", b[i] - sum((Lm[i, k] * z[k] for k in range(i)), sp.S.Zero))
+    y = [assign(f"y{i}", z[i] * Dinv[i]) for i in range(n)]  # D y = z
+    acc = [sp.S.Zero] * n
+    for i in reversed(range(n)):  # back: L^T acc = y
+        acc[i] = y[i] - sum((Lm[k, i] * acc[k] for k in range(i + 1, n)), sp.S.Zero)
+        acc[i] = assign(f"acc{order[i] + 1}", acc[i])
+    result = [sp.S.Zero] * n
+    for k, i in enumerate(order):
+        result[i] = acc[k]
+    return out, result
+
+
+def _assemble() -> _Generated:
+    """Fold the derivation into constants and stages, with common-subexpression elimination."""
+    d = derive()
+    K = _Constants()
+    gens = [*POS, *SIN, *COS, C12, S12, *VEL, *DEFL, *SPRING, *PLUNGE, *LAM, *NU, *LIFT, *TAU, W_, U_, RU]
+
+    # The normals' normalizations as NU, then the lift times it as LIFT.
+    nu_sub = {}
+    for i, (th, ph) in enumerate(((POS[2], POS[0]), (POS[3], POS[1]))):
+        nu_sub[1 / sp.sqrt(1 - sp.sin(th) ** 2 * sp.sin(ph) ** 2)] = NU[i]
+        nu_sub[sp.sqrt(1 - sp.sin(th) ** 2 * sp.sin(ph) ** 2)] = 1 / NU[i]
+    f = []
+    for fi in d.f:
+        fi = _trig_symbols(sp.expand(fi).subs(nu_sub))
+        fi = sp.expand(fi).subs({LAM[0] * NU[0]: LIFT[0], LAM[1] * NU[1]: LIFT[1]})
+        if fi.has(*LAM, *NU, *POS):
+            raise AssertionError(f"the generalized forces are not in lam_i nu_i and sin/cos: {fi}")
+        f.append(K.fold(fi, gens))
+    M = d.M.applyfunc(_trig_symbols)
+
+    # Mass-matrix entries: constants, or symbols m_ij computed per call.
+    Msym = sp.zeros(4, 4)
+    mentries = []
+    for i in range(4):
+        for j in range(i, 4):
+            e = M[i, j]
+            if e == 0:
+                continue
+            if not e.has(*gens):
+                Msym[i, j] = Msym[j, i] = K.symbol(e)
+            else:
+                sym = _sym(f"m{i + 1}{j + 1}")
+                mentries.append((sym, K.fold(e, gens)))
+                Msym[i, j] = Msym[j, i] = sym
+    fsym = [_sym(f"f{i + 1}") for i in range(4)]
+    core_in = [*mentries, *zip(fsym, f, strict=True)]
+    rep, red = sp.cse([e for _, e in core_in], symbols=sp.numbered_symbols("cse"), optimizations="basic")
+    nu_stage = [(NU[0], 1 / sp.sqrt(1 - SIN[2] ** 2 * SIN[0] ** 2)),
+                (NU[1], 1 / sp.sqrt(1 - SIN[3] ** 2 * SIN[1] ** 2)),
+                (LIFT[0], LAM[0] * NU[0]), (LIFT[1], LAM[1] * NU[1])]  # fmt: skip
+    core = [*nu_stage, *rep, *((sym, e) for (sym, _), e in zip(core_in, red, strict=True))]
+    solve, outputs = _ldl_solve(Msym, fsym, K, gens)
+    core += solve
+
+    trig = [(s_, sp.sin(qi)) for s_, qi in zip(SIN, POS, strict=True)]
+    trig += [(c, sp.cos(qi)) for c, qi in zip(COS, POS, strict=True)]
+    trig += [(C12, COS[0] * COS[1] + SIN[0] * SIN[1]), (S12, SIN[0] * COS[1] - COS[0] * SIN[1])]
+    deflection = {
+        False: list(zip(DEFL, POS, strict=True)),
+        True: [(e, qi - sp.Min(sp.Max(qi, -P[f"delta{i + 1}"]), P[f"delta{i + 1}"]))
+               for i, (e, qi) in enumerate(zip(DEFL, POS, strict=True))],
+    }  # fmt: skip
+    spring = {
+        False: [(sm, P[k] * e) for sm, k, e in zip(SPRING, SPRINGS, DEFL, strict=True)],
+        True: [(sm, e * (P[k] + K.symbol(P[k] * P[f"kappa{i + 1}"]) * e**2))
+               for i, (sm, k, e) in enumerate(zip(SPRING, SPRINGS, DEFL, strict=True))],
+    }  # fmt: skip
+    # Lift: u^2 f(alpha), alpha = theta - sigma (z' - w)/u, written without dividing by u (ru = 1/u or 0).
+    plunge = [(zd, K.fold(_trig_symbols(z), gens)) for zd, z in zip(PLUNGE, d.plunge, strict=True)]
+    sig, a_s = P["sigma"], P["alpha_s"]
+    lift = {
+        False: [(lam, U_ * (U_ * POS[2 + i] - sig * (PLUNGE[i] - W_))) for i, lam in enumerate(LAM)],
+        True: [(lam, U_ * U_ * a_s * sp.tanh(K.symbol(1 / a_s) * (POS[2 + i] - sig * (PLUNGE[i] - W_) * RU)))
+               for i, lam in enumerate(LAM)],
+    }  # fmt: skip
+    # the printed lift laws are lift_laws(): u^2 f(alpha) with the derivation's alpha
+    for stall, name in ((False, "linear"), (True, "stall")):
+        for i in range(2):
+            printed = lift[stall][i][1].subs(PLUNGE[i], d.plunge[i]).subs({v: k for k, v in K.index.items()})
+            if sp.simplify(printed - lift_laws()[name][i]) != 0:
+                raise AssertionError(f"the printed {name} lift law differs from the derivation")
+
+    # Energy: T = 1/2 q'^T M(q) q' (4), V (6) with the spring law.
+    T_expr = K.fold(_trig_symbols(d.T), gens)
+    V_expr = K.fold(d.V, gens)
+    erep, ered = sp.cse([T_expr, V_expr], symbols=sp.numbered_symbols("ecse"), optimizations="basic")
+    return _Generated(K.exprs, trig, deflection, spring, plunge, lift, core, outputs, list(erep), list(ered))
+
+
+def _assignments(stage: Stage, indent: str, needed: set[sp.Symbol] | None = None) -> list[str]:
+    lines = []
+    for s_, e in stage:
+        if needed is None or s_ in needed:
+            lines += _wrap(f"{_code(s_)} = {_code(e)}", indent)
+    return lines
+
+
+def _branch(flag: str, stages: dict[bool, Stage], indent: str) -> list[str]:
+    return [f"{indent}if {flag}:", *_assignments(stages[True], indent + "    "),
+            f"{indent}else:", *_assignments(stages[False], indent + "    ")]  # fmt: skip
+
+
+def _body(g: _Generated, indent: str, *, energy: bool = False) -> list[str]:
+    """The printed statements of the rhs (or of the energy), in ``indent``."""
+    if energy:
+        later = [e for _, e in g.energy] + g.energy_out
+    else:
+        later = [e for _, e in g.core] + [e for _, e in g.plunge] + [e for st in g.lift.values() for _, e in st]
+    needed = set().union(*(e.free_symbols for e in later))
+    for s_, e in reversed(g.trig):  # c_12 and s_12 need the sines and cosines
+        if s_ in needed:
+            needed |= e.free_symbols
+    lines = _assignments(g.trig, indent, needed)
+    lines += _branch("freeplay", g.deflection, indent)
+    if energy:
+        lines += _assignments(g.energy, indent)
+        lines += _wrap(f"T = {_code(g.energy_out[0])}", indent) + _wrap(f"V = {_code(g.energy_out[1])}", indent)
+        return lines
+    lines += _branch("cubic", g.spring, indent)
+    lines += _assignments(g.plunge, indent)
+    lines += _branch("stall", g.lift, indent)
+    lines += _assignments(g.core, indent)
+    return lines
+
+
+_FLAGS = ["stall", "freeplay", "cubic"]
+_STATE = [_code(s) for s in [*POS, *VEL]]
+_TORQUE = [_code(s) for s in TAU]
+_MATH = "sin=math.sin, cos=math.cos, sqrt=math.sqrt, tanh=math.tanh, maximum=max, minimum=min"
+_NUMPY = "sin=np.sin, cos=np.cos, sqrt=np.sqrt, tanh=np.tanh, maximum=np.maximum, minimum=np.minimum"
+
+
+def _tuple_lines(names: list[str], head: str, tail: str, width: int = 118, hang: int = 4) -> list[str]:
+    """``head name0, name1, ..., tail`` broken into lines of at most ``width`` characters."""
+    indent = " " * (len(head) - len(head.lstrip()) + hang)
+    out, cur = [], head
+    for nm in names:
+        tok = nm + ","
+        if len(cur) + 1 + len(tok) > width:
+            out.append(cur.rstrip())
+            cur = indent + tok
+        else:
+            cur = cur + ("" if cur.endswith("(") else " ") + tok
+    out.append(cur + tail)
+    return out
+
+
+def _used(lines: list[str], names: list[str]) -> list[str]:
+    """The ``names`` that occur as words in ``lines``, in their order."""
+    import re
+
+    words = set(re.findall(r"[A-Za-z_][A-Za-z_0-9]*", "\n".join(lines)))
+    return [n for n in names if n in words]
+
+
+def _def(name: str, args: list[str], bind: str, doc: str) -> list[str]:
+    """A ``def`` line (wrapped) with ``bind`` as default arguments, and its docstring."""
+    lines = _tuple_lines([*args, *(bind.split(", ") if bind else [])], f"def {name}(", "):", hang=8)
+    lines[-1] = lines[-1].replace(",):", "):")
+    return [*lines, f'    """{doc}"""']
+
+
+def generate_source() -> str:
+    """The text of ``flutter_env/_nonlinear_generated.py``."""
+    g = _assemble()
+    every = [f"K{i}" for i in range(len(g.constants))] + list(PARAMS)
+    rhs_body = _body(g, "    ")
+    energy_body = _body(g, "    ", energy=True)
+    energy_ret = "    return T, V"
+    k_rhs = _used(rhs_body, every)
+    k_energy = _used([*energy_body, energy_ret], every)
+    derivs = [_code(v) for v in [*VEL, *g.outputs]]
+
+    L: list[str] = [
+        '"""Generated by scripts/derive_nonlinear.py from its sympy derivation: do not edit.',
+        "",
+        "The unlinearized equations of motion ``M(q) q'' = f(q, q', tau, w, u)`` of the two-plate wing",
+        "(Langthjem & Sugiyama 2011, eqs. (1)-(10) and (15), no linearization) as the state derivative",
+        "``x' = [q', q'']`` of ``x = [phi1, phi2, theta1, theta2, phi1', phi2', theta1', theta2']``",
+        "(nondimensional). Use it through :mod:`flutter_env.nonlinear`; the script documents the derivation.",
+        "",
+        "``constants`` (once per wing, floats or arrays of one shape) gives the tuples ``K`` of the rhs and",
+        "of the energy. The same printed body serves ``rhs_scalar``, ``rk4_scalar``, ``energy_scalar``",
+        "(floats, ``math`` functions bound as locals) and ``rhs_batch``, ``rk4_batch``, ``energy_batch``",
+        "(numpy arrays with a leading batch axis).",
+        '"""',
+        "",
+        "import math",
+        "",
+        "import numpy as np",
+        "",
+        f"SYMPY_VERSION = {sp.__version__!r}",
+        "#: The parameters of :func:`constants`, in order.",
+        *_tuple_lines([repr(n) for n in PARAMS], "PARAMS = (", ")"),
+        "",
+        "",
+        *_def("constants", list(PARAMS), "", "The constant tuples ``(K_rhs, K_energy)`` of one wing "
+              "(floats) or of a batch (arrays)."),
+    ]  # fmt: skip
+    for i, e in enumerate(g.constants):
+        L += _wrap(f"K{i} = {_code(e)}", "    ")
+    L += _tuple_lines(k_rhs, "    K_rhs = (", ")")
+    L += _tuple_lines(k_energy, "    K_energy = (", ")")
+    L += ["    return K_rhs, K_energy", "", ""]
+
+    for kind, bind, what in (("scalar", _MATH, "floats"), ("components", _NUMPY, "arrays")):
+        L += _def(f"_rhs_{kind}", [*_STATE, *_TORQUE, "w", "u", "ru", "K", *_FLAGS], bind,
+                  f"x' = [q', M(q)^-1 f] of Lagrange's equations (8), over {what}.")  # fmt: skip
+        L += _tuple_lines(k_rhs, "    (", ") = K")
+        L += rhs_body
+        L += _tuple_lines(derivs, "    return (", ")")
+        L += ["", ""]
+        L += _def(f"_energy_{kind}", [*_STATE, "K", "freeplay"], bind,
+                  f"Kinetic energy (4) and potential (6) ``(T, V)``, nondimensional, over {what}.")  # fmt: skip
+        L += _tuple_lines(k_energy, "    (", ") = K")
+        L += energy_body
+        L += [energy_ret, "", ""]
+
+    # RK4 over floats with the body inlined four times (no calls, no tuples inside a step).
+    L += _def("rk4_scalar", ["x", "tau", "w", "u", "ru", "K", *_FLAGS, "h", "n"], _MATH,
+              "``n`` classical RK4 steps of length ``h`` of one wing, ``tau`` and ``w`` held; 8 floats.")  # fmt: skip
+    L += _tuple_lines(k_rhs, "    (", ") = K")
+    L += [f"    {', '.join(_TORQUE)} = tau"]
+    L += _tuple_lines([f"S{i}" for i in range(8)], "    (", ") = x")
+    L += ["    h2 = 0.5 * h", "    h6 = h / 6.0", "    for _ in range(n):"]
+    for stage, (coef, prev) in enumerate(((None, None), ("h2", 1), ("h2", 2), ("h", 3)), start=1):
+        if prev is None:
+            L += _tuple_lines(_STATE, "        (", ") = (" + ", ".join(f"S{i}" for i in range(8)) + ")")
+        else:
+            L += [f"        {_STATE[i]} = S{i} + {coef} * k{prev}_{i}" for i in range(8)]
+        L += _body(g, "        ")
+        L += _tuple_lines([f"k{stage}_{i}" for i in range(8)], "        (", ") = (" + ", ".join(derivs) + ")")
+    L += [f"        S{i} += h6 * (k1_{i} + 2.0 * (k2_{i} + k3_{i}) + k4_{i})" for i in range(8)]
+    L += _tuple_lines([f"S{i}" for i in range(8)], "    return (", ")")
+    L += ["", ""]
+    L.append(_TEMPLATE_API)
+    return "\n".join(L).rstrip() + "\n"
+
+
+_TEMPLATE_API = '''def rhs_scalar(x, tau, w, u, ru, K, stall, freeplay, cubic):
+    """State derivative of one wing: ``x`` 8 floats, ``tau`` 4 floats; a tuple of 8 floats."""
+    return _rhs_scalar(*x, *tau, w, u, ru, K, stall, freeplay, cubic)
+
+
+def energy_scalar(x, K, freeplay):
+    """``(T, V)`` of one wing, nondimensional."""
+    return _energy_scalar(*x, K, freeplay)
+
+
+def rhs_batch(x, tau, w, u, ru, K, stall, freeplay, cubic):
+    """State derivatives ``(N, 8)`` of ``x`` ``(N, 8)`` and ``tau`` ``(N, 4)``; ``w``, ``u``, ``ru`` and
+    the entries of ``K`` are floats or arrays of shape ``(N,)``."""
+    return np.stack(_rhs_components(*x.T, *tau.T, w, u, ru, K, stall, freeplay, cubic), axis=1)
+
+
+def rk4_batch(x, tau, w, u, ru, K, stall, freeplay, cubic, h, n):
+    """``n`` classical RK4 steps of length ``h`` of a batch ``x`` ``(N, 8)``, ``tau`` and ``w`` held."""
+    f = _rhs_components
+    xs = list(np.ascontiguousarray(x.T))
+    ts = list(np.ascontiguousarray(tau.T))
+    h2 = 0.5 * h
+    h6 = h / 6.0
+    args = (*ts, w, u, ru, K, stall, freeplay, cubic)
+    for _ in range(n):
+        k1 = f(*xs, *args)
+        k2 = f(*[a + h2 * b for a, b in zip(xs, k1, strict=True)], *args)
+        k3 = f(*[a + h2 * b for a, b in zip(xs, k2, strict=True)], *args)
+        k4 = f(*[a + h * b for a, b in zip(xs, k3, strict=True)], *args)
+        xs = [a + h6 * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(xs, k1, k2, k3, k4, strict=True)]
+    return np.stack(xs, axis=1)
+
+
+def energy_batch(x, K, freeplay):
+    """``(T, V)`` of a batch ``x`` ``(N, 8)``, nondimensional, each of shape ``(N,)``."""
+    return _energy_components(*x.T, K, freeplay)
+'''
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="where to write the module")
+    parser.add_argument("--check", action="store_true", help="compare with --out instead of writing")
+    args = parser.parse_args(argv)
+    text = generate_source()
+    if args.check:
+        same = args.out.exists() and args.out.read_text() == text
+        print(f"{args.out}: {'up to date' if same else 'DIFFERS from the derivation'}")
+        return 0 if same else 1
+    args.out.write_text(text)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
