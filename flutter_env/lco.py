@@ -426,13 +426,11 @@ def plot_lco_diagram(diagram: LCODiagram, path: str | Path | None = None, *, tit
             ax.axvline(d.flutter_speed, color="k", ls=":", lw=1)
         ax_a.text(d.flutter_speed, 0.5 * top, f" u_f = {d.flutter_speed:.4f} (linear)", rotation=90,
                   va="center", ha="right", fontsize=9)  # fmt: skip
-    ax_a.text(0.99, 0.02, "faint: not settled at the end of the run; x: diverged", transform=ax_a.transAxes,
-              ha="right", va="bottom", fontsize=8, color="0.4")  # fmt: skip
     ax_f.set_title("frequency of the settled limit cycles", fontsize=9)
     ax_a.set_ylabel(f"LCO amplitude max |{d.coordinate}| (rad)")
     ax_f.set_ylabel("frequency (rad / unit time)")
     ax_f.set_xlabel("flow speed u (nondimensional)")
-    ax_a.legend(fontsize=8, loc="upper left")
+    ax_a.legend(fontsize=8, loc="upper left", title="faint: not settled at the end; x: diverged", title_fontsize=7)
     ax_a.grid(alpha=0.3)
     ax_f.grid(alpha=0.3)
     s = d.settings
