@@ -689,12 +689,12 @@ def generate_source() -> str:
     L += _tuple_lines([f"S{i}" for i in range(8)], "    (", ") = x")
     L += ["    h2 = 0.5 * h", "    h6 = h / 6.0", "    for _ in range(n):"]
     for stage, (coef, prev) in enumerate(((None, None), ("h2", 1), ("h2", 2), ("h", 3)), start=1):
-        if prev is None:
-            L += _tuple_lines(_STATE, "        (", ") = (" + ", ".join(f"S{i}" for i in range(8)) + ")")
+        if prev is None:  # plain assignments: cheaper than packing and unpacking a tuple
+            L += [f"        {_STATE[i]} = S{i}" for i in range(8)]
         else:
             L += [f"        {_STATE[i]} = S{i} + {coef} * k{prev}_{i}" for i in range(8)]
         L += _body(g, "        ")
-        L += _tuple_lines([f"k{stage}_{i}" for i in range(8)], "        (", ") = (" + ", ".join(derivs) + ")")
+        L += [f"        k{stage}_{i} = {derivs[i]}" for i in range(8)]
     L += [f"        S{i} += h6 * (k1_{i} + 2.0 * (k2_{i} + k3_{i}) + k4_{i})" for i in range(8)]
     L += _tuple_lines([f"S{i}" for i in range(8)], "    return (", ")")
     L += ["", ""]
