@@ -165,25 +165,15 @@ def _coefficients(params: Any) -> _SecondOrderCoefficients:
     shape = np.broadcast_shapes(*(v.shape for v in g.values()))
     l, a, b = g["l"], g["a"], g["b"]
     gam1, gam2, xi = g["gamma1"], g["gamma2"], g["xi"]
-    s, d, q2 = a + b, a - b, a * a - a * b + b * b
+    s = a + b
     cs = g["chi"] * s  # every aerodynamic term carries chi (a + b)
     cv = plunge_sign(params) * cs  # the plunge-rate terms: sign of the lift law
     zero = np.zeros(shape)
 
     def mat(rows: Sequence[Sequence[Any]]) -> FloatArray:
-        out = np.empty((*shape, len(rows), len(rows[0])))
-        for i, row in enumerate(rows):
-            for j, value in enumerate(row):
-                out[..., i, j] = value
-        return out
+        return _matrix(shape, rows)
 
-    # Mass matrix: d/dtau dT/dq' of eq. (5), divided by m (a + b) l1^3 omega0^2 = k0.
-    M = mat([
-        [2.0 * (1.0 / 3.0 + l), l**2, -d / 2, -l * d],
-        [l**2, 2.0 * l**3 / 3.0, zero, -(l**2) * d / 2],
-        [-d / 2, zero, 2.0 * q2 / 3.0, zero],
-        [-l * d, -(l**2) * d / 2, zero, 2.0 * l * q2 / 3.0],
-    ])  # fmt: skip
+    M = _mass(l, a, b, shape)
     C0 = mat([[g["c1"], zero, zero, zero], [zero, g["c2"], zero, zero],
               [zero, zero, g["d1"], zero], [zero, zero, zero, g["d2"]]])  # fmt: skip
     # Aerodynamic damping from the phi' terms of the lift (2)-(3), eqs. (11)-(14).
@@ -209,8 +199,31 @@ def _coefficients(params: Any) -> _SecondOrderCoefficients:
 
 
 def mass_matrix(params: Any) -> FloatArray:
-    """Mass matrix ``M`` of eq. (16), shape (4, 4), symmetric positive definite."""
-    return _coefficients(params).M
+    """Mass matrix ``M`` of eq. (16), shape (4, 4) (batch axes first for arrays of parameters), symmetric
+    positive definite for a valid wing."""
+    g = {n: np.asarray(_field(params, n), dtype=float) for n in ("l", "a", "b")}
+    return _mass(g["l"], g["a"], g["b"], np.broadcast_shapes(*(v.shape for v in g.values())))
+
+
+def _matrix(shape: tuple[int, ...], rows: Sequence[Sequence[Any]]) -> FloatArray:
+    """A (*shape, r, c) array from rows of scalars or arrays of ``shape``."""
+    out = np.empty((*shape, len(rows), len(rows[0])))
+    for i, row in enumerate(rows):
+        for j, value in enumerate(row):
+            out[..., i, j] = value
+    return out
+
+
+def _mass(l: Any, a: Any, b: Any, shape: tuple[int, ...]) -> FloatArray:
+    """Mass matrix: d/dtau dT/dq' of eq. (5), divided by m (a + b) l1^3 omega0^2 = k0."""
+    d, q2 = a - b, a * a - a * b + b * b
+    zero = np.zeros(shape)
+    return _matrix(shape, [
+        [2.0 * (1.0 / 3.0 + l), l**2, -d / 2, -l * d],
+        [l**2, 2.0 * l**3 / 3.0, zero, -(l**2) * d / 2],
+        [-d / 2, zero, 2.0 * q2 / 3.0, zero],
+        [-l * d, -(l**2) * d / 2, zero, 2.0 * l * q2 / 3.0],
+    ])  # fmt: skip
 
 
 def damping_matrix(params: Any, u: ArrayLike) -> FloatArray:
@@ -298,10 +311,12 @@ def state_matrix(params: Any, u: ArrayLike) -> FloatArray:
 
 
 def input_matrix(params: Any, actuated: str | Iterable[str] = DOF_NAMES) -> FloatArray:
-    """Torque input matrix ``B = [0; M^-1 B_tau]`` of the first-order form, shape (8, n)."""
+    """Torque input matrix ``B = [0; M^-1 B_tau]`` of the first-order form, shape (8, n) (batch axes first
+    for arrays of parameters)."""
     Bt = actuator_matrix(actuated)
-    B = np.zeros((N_STATE, Bt.shape[1]))
-    B[N_DOF:] = np.linalg.solve(mass_matrix(params), Bt)
+    M = mass_matrix(params)
+    B = np.zeros((*M.shape[:-2], N_STATE, Bt.shape[1]))
+    B[..., N_DOF:, :] = np.linalg.solve(M, np.broadcast_to(Bt, (*M.shape[:-2], *Bt.shape)))
     return B
 
 

@@ -19,8 +19,10 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from types import MappingProxyType
+from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from flutter_env.errors import InvalidParameterError
 from flutter_env.validate import choice, real
@@ -32,6 +34,7 @@ __all__ = [
     "WingParams",
     "from_dimensional",
     "get_preset",
+    "valid_wings",
 ]
 
 
@@ -100,18 +103,8 @@ class WingParams:
         for name in self.names():
             object.__setattr__(self, name, real(name, getattr(self, name)))
         choice("aero", self.aero, AERO_LAWS)
-        _check_range("l", self.l, 0.0, low_open=True, what="span ratio l2/l1")
-        _check_range("a", self.a, 0.0, what="axis to leading edge")
-        _check_range("b", self.b, 0.0, what="axis to trailing edge")
-        _check_range("a + b", self.a + self.b, 0.0, low_open=True, what="chord")
-        _check_range("gamma1", self.gamma1, 0.0, 1.0, what="lift point on the inner plate")
-        _check_range("gamma2", self.gamma2, 0.0, self.l, what="lift point on the outer plate, l")
-        _check_range("xi", self.xi, -self.b, self.a, what="lift point on the chord, -b..a")
-        _check_range("chi", self.chi, 0.0, what="aerodynamic load factor")
-        for name in ("c1", "c2", "d1", "d2"):
-            _check_range(name, getattr(self, name), 0.0, what="damping")
-        for name in ("k1", "k2", "g1", "g2"):
-            _check_range(name, getattr(self, name), 0.0, low_open=True, what="stiffness")
+        for name, value, low, high, low_open, what in _constraints(self.numeric()):
+            _check_range(name, value, low, high, low_open=low_open, what=what)
         # Deferred import: model imports this module.
         from flutter_env.model import mass_matrix
 
@@ -121,6 +114,16 @@ class WingParams:
             raise InvalidParameterError(
                 f"the mass matrix of eq. (16) must be positive definite; it is not for {self}"
             ) from None
+
+    @classmethod
+    def _validated(cls, values: Mapping[str, float], aero: str) -> WingParams:
+        """A wing from values that :func:`valid_wings` has already checked (no second check)."""
+        obj = object.__new__(cls)
+        d = obj.__dict__
+        for name in _NAMES:
+            d[name] = float(values[name])
+        d["aero"] = aero
+        return obj
 
     def replace(self, **changes: float) -> WingParams:
         """Return a copy with some fields changed (validated; unknown names: ``TypeError``)."""
@@ -138,6 +141,44 @@ class WingParams:
     def names(cls) -> tuple[str, ...]:
         """The numeric field names, in the order of eq. (15) (``aero`` is not among them)."""
         return tuple(f.name for f in fields(cls) if f.name != "aero")
+
+
+_NAMES = WingParams.names()
+
+
+def _constraints(v: Mapping[str, Any]) -> list[tuple[str, Any, float | Any, float | Any | None, bool, str]]:
+    """The ranges of the fields: ``(name, value, low, high, low_open, what)``; values may be arrays."""
+    out: list[tuple[str, Any, Any, Any, bool, str]] = [
+        ("l", v["l"], 0.0, None, True, "span ratio l2/l1"),
+        ("a", v["a"], 0.0, None, False, "axis to leading edge"),
+        ("b", v["b"], 0.0, None, False, "axis to trailing edge"),
+        ("a + b", v["a"] + v["b"], 0.0, None, True, "chord"),
+        ("gamma1", v["gamma1"], 0.0, 1.0, False, "lift point on the inner plate"),
+        ("gamma2", v["gamma2"], 0.0, v["l"], False, "lift point on the outer plate, l"),
+        ("xi", v["xi"], -v["b"], v["a"], False, "lift point on the chord, -b..a"),
+        ("chi", v["chi"], 0.0, None, False, "aerodynamic load factor"),
+    ]
+    out += [(n, v[n], 0.0, None, False, "damping") for n in ("c1", "c2", "d1", "d2")]
+    out += [(n, v[n], 0.0, None, True, "stiffness") for n in ("k1", "k2", "g1", "g2")]
+    return out
+
+
+def valid_wings(values: Mapping[str, Any]) -> NDArray[np.bool_]:
+    """Elementwise: do arrays of field values (one common shape) make valid wings (the checks of
+    :class:`WingParams`: finite, every range, a positive definite mass matrix)?"""
+    from flutter_env.model import mass_matrix
+
+    v = {n: np.asarray(values[n], dtype=float) for n in WingParams.names()}
+    ok = np.ones(np.broadcast_shapes(*(x.shape for x in v.values())), dtype=bool)
+    for x in v.values():
+        ok &= np.isfinite(x)
+    for _, value, low, high, low_open, _ in _constraints(v):
+        ok &= (value > low) if low_open else (value >= low)
+        if high is not None:
+            ok &= value <= high
+    with np.errstate(invalid="ignore"):
+        smallest = np.linalg.eigvalsh(mass_matrix(v))[..., 0]
+    return ok & (smallest > 0)
 
 
 _SECTION5 = dict(l=1.0, a=0.25, b=0.25, gamma1=0.5, gamma2=0.5, xi=0.125, chi=1.0,

@@ -189,7 +189,7 @@ class TwoPlateWingVectorEnv(VectorEnv):
             info["observed_flow_speed"], info["_observed_flow_speed"] = W.u_obs.copy(), mask.copy()
         if cfg.uncertainty or (started and started.get("explicit_params") is not None
                                and started["explicit_params"].any()):  # fmt: skip
-            info["params"] = _objects(W.params)
+            info["params"] = W.params.copy()
             info["_params"] = mask.copy()
         if cfg.faults:
             info["fault"] = self._fault_info(mask)
@@ -264,6 +264,8 @@ class TwoPlateWingVectorEnv(VectorEnv):
             "flow_speed": W.u.copy(), "_flow_speed": all_mask,
             "gust": out["gust"], "_gust": step_mask,
         }  # fmt: skip
+        if cfg.observation == "sensors":
+            infos["sensors"], infos["_sensors"] = Y[: cfg.n_channels].T.copy(), step_mask
         if self.kernel.layout.pipeline:
             infos["torque_command"] = (W.Z[self.kernel.layout.z_a] * stepper.mt_col).T.copy()
             infos["_torque_command"] = step_mask
@@ -276,7 +278,7 @@ class TwoPlateWingVectorEnv(VectorEnv):
             if cfg.flow_speed_bias is not None:
                 infos["observed_flow_speed"], infos["_observed_flow_speed"] = W.u_obs.copy(), all_mask
             if cfg.uncertainty:
-                infos["params"] = _objects(W.params)
+                infos["params"] = W.params.copy()
                 infos["_params"] = reset_mask
         elif cfg.flow_speed_bias is not None:
             infos["observed_flow_speed"], infos["_observed_flow_speed"] = W.u_obs.copy(), all_mask
@@ -328,9 +330,3 @@ class TwoPlateWingVectorEnv(VectorEnv):
         state["_renderers"] = []
         return state
 
-
-def _objects(items: list[Any]) -> np.ndarray:
-    """A 1-D object array of ``items`` (numpy would otherwise unpack dataclasses it can iterate)."""
-    out = np.empty(len(items), dtype=object)
-    out[:] = items
-    return out

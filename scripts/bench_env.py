@@ -1,11 +1,14 @@
-"""Environment speed (issue #3), both sides measured in this run, ratios printed.
+"""Environment speed, both sides measured in this run, ratios printed.
+
+For each configuration of :data:`CONFIGS` (the default env, the realistic plant, the
+uncertain wing):
 
 1. One ``TwoPlateWing-v0`` through ``gymnasium.make`` (with its default
    wrappers) against ``CartPole-v1`` through ``gymnasium.make``: steps/s.
-   Target: ratio >= 1.0.
 2. ``gymnasium.make_vec(..., num_envs=4096, vectorization_mode="vector_entry_point")``
    against Gymnasium's ``CartPole-v1`` vector env with 4096 envs: env-steps/s.
-   Target: ratio >= 1.0.
+
+Targets (single, vector): default >= 1.0, 1.0; realistic >= 0.8, 0.5; uncertain >= 0.8, 0.5.
 
 Actions are pre-drawn so that only the environments are timed; episodes reset
 (or autoreset) as they end. Short timed rounds of the two sides alternate, and
@@ -24,11 +27,21 @@ import numpy as np
 import flutter_env  # noqa: F401  (registers TwoPlateWing-v0)
 
 
+#: name -> (env keywords, single target, vector target)
+CONFIGS = {
+    "default": ({}, 1.0, 1.0),
+    "realistic": ({"observation": "sensors", "obs_noise": 0.01,
+                   "actuator": {"bandwidth": 20.0, "rate_limit": 2.0, "delay": 1},
+                   "gust": {"type": "dryden", "intensity": 0.01, "scale": 5.0}}, 0.8, 0.5),
+    "uncertain": ({"uncertainty": {"k1": 0.2, "g1": 0.2, "chi": 0.1, "c1": 0.5}}, 0.8, 0.5),
+}
+
+
 class SingleRunner:
     """One environment through ``gymnasium.make``; ``run(k)`` times ``k`` steps (resets included)."""
 
-    def __init__(self, env_id: str, actions: list) -> None:
-        self.env = gym.make(env_id)
+    def __init__(self, env_id: str, actions: list, **kwargs: object) -> None:
+        self.env = gym.make(env_id, **kwargs)
         self.env.reset(seed=0)
         self.actions = actions
         self.i = 0
@@ -50,8 +63,8 @@ class SingleRunner:
 class VectorRunner:
     """``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``; env-steps/s."""
 
-    def __init__(self, env_id: str, num_envs: int, actions: np.ndarray) -> None:
-        self.envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point")
+    def __init__(self, env_id: str, num_envs: int, actions: np.ndarray, **kwargs: object) -> None:
+        self.envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)
         self.envs.reset(seed=0)
         self.actions = actions
         self.num_envs = num_envs
@@ -87,29 +100,26 @@ def main() -> None:
     parser.add_argument("--vec-steps", type=int, default=100, help="vector steps per round")
     parser.add_argument("--num-envs", type=int, default=4096)
     parser.add_argument("--rounds", type=int, default=10)
+    parser.add_argument("--only", nargs="+", choices=sorted(CONFIGS), default=list(CONFIGS))
     args = parser.parse_args()
     rng = np.random.default_rng(0)
-
+    N = args.num_envs
     wing_actions = list(rng.uniform(-1, 1, (1000, 4)).astype(np.float32))
     cart_actions = [int(v) for v in rng.integers(0, 2, 1000)]
-    wing, cart = best_of(SingleRunner("TwoPlateWing-v0", wing_actions),
-                         SingleRunner("CartPole-v1", cart_actions), args.steps, args.rounds)  # fmt: skip
-    print(f"single environment through gymnasium.make, random actions "
-          f"(best of {args.rounds} alternating rounds of {args.steps} steps)")  # fmt: skip
-    print(f"  TwoPlateWing-v0   {wing:12,.0f} steps/s")
-    print(f"  CartPole-v1       {cart:12,.0f} steps/s")
-    print(f"  ratio             {wing / cart:12.2f}   (target >= 1.0)")
-
-    N = args.num_envs
     wing_va = rng.uniform(-1, 1, (16, N, 4)).astype(np.float32)
     cart_va = rng.integers(0, 2, (16, N))
-    wing, cart = best_of(VectorRunner("TwoPlateWing-v0", N, wing_va),
-                         VectorRunner("CartPole-v1", N, cart_va), args.vec_steps, args.rounds)  # fmt: skip
-    print(f"vector environment, make_vec(num_envs={N}, vectorization_mode='vector_entry_point'), "
-          f"random actions (best of {args.rounds} alternating rounds of {args.vec_steps} steps)")  # fmt: skip
-    print(f"  TwoPlateWing-v0   {wing:12,.0f} env-steps/s")
-    print(f"  CartPole-v1       {cart:12,.0f} env-steps/s")
-    print(f"  ratio             {wing / cart:12.2f}   (target >= 1.0)")
+    print(f"best of {args.rounds} alternating rounds; single: {args.steps} steps through gymnasium.make; vector: "
+          f"{args.vec_steps} steps of make_vec(num_envs={N}, vectorization_mode='vector_entry_point'); random actions")
+    print(f"  {'configuration':12} {'TwoPlateWing-v0':>16} {'CartPole-v1':>14} {'ratio':>7} {'target':>7}")
+    for name in args.only:
+        kwargs, t_single, t_vector = CONFIGS[name]
+        wing, cart = best_of(SingleRunner("TwoPlateWing-v0", wing_actions, **kwargs),
+                             SingleRunner("CartPole-v1", cart_actions), args.steps, args.rounds)  # fmt: skip
+        print(f"  {name + ' single':18} {wing:10,.0f} /s {cart:11,.0f} /s {wing / cart:7.2f} {t_single:>7.1f}")
+        wing, cart = best_of(VectorRunner("TwoPlateWing-v0", N, wing_va, **kwargs),
+                             VectorRunner("CartPole-v1", N, cart_va), args.vec_steps, args.rounds)  # fmt: skip
+        print(f"  {name + ' vector':18} {wing:10,.0f} /s {cart:11,.0f} /s {wing / cart:7.2f} {t_vector:>7.1f}")
+
 
 if __name__ == "__main__":
     main()

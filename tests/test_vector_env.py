@@ -19,6 +19,18 @@ CONFIGS = {
                      "init_scale": (0.01, 0.3), "flow_speed": (0.2, 0.4)},
     "subset_weights": {"actuated": ("phi1", "theta1"), "Q": np.diag(np.arange(1.0, 9.0)),
                        "R": [[0.2, 0.05], [0.05, 0.1]], "init_scale": 0.3},
+    "realistic": {"observation": "sensors", "obs_noise": 0.01, "init_scale": 0.2, "angle_limit": 0.5,
+                  "actuator": {"bandwidth": 8.0, "rate_limit": 0.5, "delay": 2}, "gust": DrydenGust(0.02)},
+    "sensors_mixed": {"observation": "sensors", "obs_noise": [0.0, 0.01, 0.02, 0.0, 0.001], "actuated": ("phi1", "theta2"),
+                      "sensors": [{"type": "accel", "plate": 2, "x": 0.1, "y": 0.5}, {"type": "angle", "dof": "phi2"},
+                                  {"type": "rate", "dof": "theta1"}], "actuator": {"delay": 1},
+                      "observe_actuator": True, "flow_speed": (0.2, 0.6)},
+    "uncertain_bias": {"uncertainty": {"k1": 0.2, "g1": [0.8, 1.2], "chi": 0.1, "c1": 0.5}, "flow_speed": (0.2, 0.9),
+                       "flow_speed_bias": 0.05, "init_scale": 0.2, "angle_limit": 0.5},
+    "faults_angles": {"observation": "angles", "faults": {"actuator": "theta1", "kind": "stuck", "at": [0.5, 3.0]},
+                      "init_scale": 0.2, "angle_limit": 0.5, "actuator": {"rate_limit": 1.0}},
+    "loss": {"faults": {"actuator": "phi1", "kind": "loss", "effectiveness": 0.3, "at": [0.0, 1.0]},
+             "uncertainty": {"k2": 0.3}, "episode_length": 20.0},
 }
 
 
@@ -55,6 +67,12 @@ def test_vector_env_equals_single_envs(name: str) -> None:
                 assert abs(vinfo["state_cost"][i] - info["state_cost"]) <= 1e-12
                 assert abs(vinfo["control_cost"][i] - info["control_cost"]) <= 1e-12
                 np.testing.assert_allclose(vinfo["torque"][i], info["torque"], rtol=0, atol=1e-15)
+                for key in ("torque_command", "sensors", "observed_flow_speed"):
+                    if key in info:
+                        np.testing.assert_allclose(vinfo[key][i], info[key], rtol=1e-12, atol=1e-13)
+                if "fault" in info:
+                    assert vinfo["fault"]["active"][i] == info["fault"]["active"]
+                    assert vinfo["fault"]["time"][i] == info["fault"]["time"]
                 counts["terminated"] += terminated
                 counts["truncated"] += truncated
             pending[i] = terminated or truncated
@@ -62,9 +80,9 @@ def test_vector_env_equals_single_envs(name: str) -> None:
             assert abs(vrew[i] - reward) <= 1e-12
             assert (bool(vterm[i]), bool(vtrunc[i])) == (terminated, truncated)
             np.testing.assert_allclose(vinfo["state"][i], env.unwrapped.state, rtol=0, atol=1e-12)
-    if name in ("sampled_fragile", "noise_dryden"):
+    if name in ("sampled_fragile", "noise_dryden", "realistic", "uncertain_bias", "faults_angles"):
         assert counts["terminated"] > 0
-    if name == "cosine_short":
+    if name in ("cosine_short", "loss"):
         assert counts["truncated"] > 0
 
 

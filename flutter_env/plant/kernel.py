@@ -269,17 +269,24 @@ def _stacked(params: list[WingParams]) -> dict[str, Any]:
     return out
 
 
+def _at_speeds(poly: Any, u: FloatArray) -> FloatArray:
+    """``A(u_i)`` of parameter set ``i`` at speed ``u_i``: ``A0 + u A1 + u^2 A2`` elementwise over the batch."""
+    uu = u[:, None, None]
+    return poly.A0 + uu * poly.A1 + uu**2 * poly.A2
+
+
 def plant_blocks(cfg: EnvConfig, params: WingParams | list[WingParams], u: float | FloatArray) -> Blocks:
     """:class:`Blocks` of one wing at one speed, or of a list of wings at speeds ``u`` (k,) (batched)."""
-    from flutter_env.model import gust_input, input_matrix, state_matrix
+    from flutter_env.model import check_flow_speed, input_matrix, state_matrix_polynomial
 
     batched = isinstance(params, list)
     if batched:
         stacked = _stacked(params)
-        uu = np.asarray(u, dtype=float)
-        A = state_matrix(stacked, uu)  # (k, 8, 8): the parameter axis meets the speed axis
-        B = np.stack([input_matrix(p, cfg.actuated) for p in params])
-        G = gust_input(stacked, uu)[..., None]
+        uu = check_flow_speed(u)
+        poly = state_matrix_polynomial(stacked)  # (k, 8, 8) coefficients, one set per wing
+        A = _at_speeds(poly, uu)
+        B = input_matrix(stacked, cfg.actuated)
+        G = (uu[:, None] * poly.G1)[..., None]
         ss = None
     else:
         ss = state_space(params, float(u), cfg.actuated)
@@ -398,6 +405,7 @@ class Wing:
     tau: list[float] = field(default_factory=list)  # lag state
     v: list[float] = field(default_factory=list)  # the rate limiter's last output
     applied: list[float] = field(default_factory=list)  # the last actuator input (a stuck fault holds it)
+    cmd: list[float] = field(default_factory=list)  # the last commanded torque
     delay: list[list[float]] = field(default_factory=list)  # commands not yet applied, oldest first
     gust_params: FloatArray | None = None
     gust_state: FloatArray | None = None
@@ -420,7 +428,10 @@ class Kernel:
         self.cfg = cfg
         self.layout = Layout.of(cfg)
         self._cache: dict[float, tuple[StepMatrix, DrydenMatrices | None]] = {}
-        self.n_noise = cfg.n_channels * int(cfg.noisy) + 2 * int(isinstance(cfg.gust, DrydenGust))
+        # normals per step: one per observation entry (the observed speed's is drawn and scaled by 0),
+        # then the two of the turbulence filter
+        self.n_sensor_noise = cfg.obs_dim * int(cfg.noisy)
+        self.n_noise = self.n_sensor_noise + 2 * int(isinstance(cfg.gust, DrydenGust))
         self.noise_std = np.zeros(cfg.obs_dim)
         self.noise_std[: cfg.n_channels] = cfg.obs_noise
         self.low, self.high = cfg.observation_bounds()
@@ -428,6 +439,14 @@ class Kernel:
         self._mt = cfg.max_torque.tolist()
         self._rate = None if cfg.rate_limit is None else (cfg.rate_limit * cfg.dt).tolist()
         self._quiet = min(cfg.angle_limit, OBS_BOUND)
+        # what the one-wing step reads, as plain attributes (properties cost more than the arithmetic)
+        self._dt, self._limit, self._p, self._obs_dim = cfg.dt, cfg.angle_limit, cfg.n_channels, cfg.obs_dim
+        self._noisy = cfg.noisy
+        self._state_obs = cfg.observation == "state" and not cfg.observe_actuator
+        self._sensors = cfg.observation == "sensors"
+        self._bias = cfg.flow_speed_bias is not None
+        self._fault = cfg.faults[0] if cfg.faults else None
+        self._extra_info = self._sensors or self.layout.pipeline or self._bias or self._fault is not None
         # columns of F that can be nonzero times z: the gust and the constant only when used
         used_tail = cfg.gust is not None or cfg.observe_flow_speed
         self.k_used = self.layout.z_dim if used_tail else self.layout.z_dim - 2
@@ -444,6 +463,13 @@ class Kernel:
         """Step matrices of k episodes at once (one batched zero-order hold); leading axis k."""
         blocks = plant_blocks(self.cfg, params, u)
         return build_step_matrix(self.cfg, self.layout, blocks, u_obs)
+
+    def episode_matrix(self, u: float, params: WingParams, u_obs: float) -> StepMatrix:
+        """One episode's own step matrix, built by :meth:`step_matrices` (as the vector env builds it)."""
+        m = self.step_matrices(np.array([u]), [params], np.array([u_obs]))
+        b = m.blocks
+        blocks = Blocks(None, b.Ad[0], b.Bd[0], b.Gd[0], b.Cx[0], b.Ctau[0], b.Dv[0], b.Dw[0])
+        return StepMatrix(m.F[0], m.T[0], m.dyn[0], blocks)
 
     def dryden(self, u: float) -> DrydenMatrices | None:
         """The discretized Dryden filter at speed ``u`` (cached), ``None`` without turbulence."""
@@ -515,10 +541,10 @@ class Kernel:
         if "params" in options:
             params = self.check_params(options["params"])
         u_obs = u if start.bias is None else u * (1.0 + float(start.bias[0]))
-        if params is cfg.params and u_obs == u:
-            matrix, dryden = self._nominal(u)
-        else:
-            matrix, dryden = self.step_matrix(u, params, u_obs), self.dryden(u)
+        if params is cfg.params and u_obs == u and not cfg.sampled and u == cfg.flow_speed[0]:
+            matrix, dryden = self._nominal(u)  # the shared matrix of a fixed-speed nominal wing (cached)
+        else:  # the wing's own matrix, built like the vector env's (one batched zero-order hold)
+            matrix, dryden = self.episode_matrix(u, params, u_obs), self.dryden(u)
         n = cfg.n_act
         wing = Wing(x=x0.tolist(), u=u, u_obs=u_obs, matrix=matrix, params=params, dryden=dryden)
         if cfg.lag:
@@ -564,17 +590,16 @@ class Kernel:
 
     def actuator_input_one(self, wing: Wing, a: list[float]) -> list[float]:
         """The actuator input ``v_k`` of one wing from its clipped action: delay, rate limit, fault."""
-        c = [m * ai for m, ai in zip(self._mt, a, strict=True)]
+        c = wing.cmd = [m * ai for m, ai in zip(self._mt, a, strict=True)]
         if wing.delay:
             wing.delay.append(c)
             c = wing.delay.pop(0)
-        if self._rate is not None:
-            c = [p + (d if -r <= d <= r else (r if d > r else -r))
-                 for p, d, r in zip(wing.v, [ci - pi for ci, pi in zip(c, wing.v, strict=True)], self._rate,
-                                    strict=True)]  # fmt: skip
-            wing.v = c
-        if self.cfg.faults and wing.k >= wing.fault_steps[0]:
-            f = self.cfg.faults[0]
+        rate = self._rate
+        if rate is not None:
+            c = wing.v = [p + (d if -r <= (d := ci - p) <= r else (r if d > r else -r))
+                          for ci, p, r in zip(c, wing.v, rate, strict=True)]  # fmt: skip
+        if self._fault is not None and wing.k >= wing.fault_steps[0]:
+            f = self._fault
             c = list(c)
             c[f.index] = wing.applied[f.index] if f.kind == "stuck" else f.effectiveness * c[f.index]
         wing.applied = c
@@ -584,13 +609,12 @@ class Kernel:
                  rng: np.random.Generator) -> tuple[np.ndarray, float, bool, dict[str, Any]]:  # fmt: skip
         """One step of one wing from its clipped action ``a``: ``(obs, reward, terminated, info)``."""
         L = self.layout
-        cfg = self.cfg
         v = self.actuator_input_one(wing, a) if L.pipeline else []
         if wing.gust_params is not None:
-            w = float(OneMinusCosineGust.value(wing.gust_params, wing.k * cfg.dt))
+            w = float(OneMinusCosineGust.value(wing.gust_params, wing.k * self._dt))
         elif wing.gust_state is not None:
             assert wing.dryden is not None
-            w = float(wing.dryden.c @ wing.gust_state)
+            w = float(np.dot(wing.dryden.c, wing.gust_state))
         else:
             w = 0.0
         y = np.dot(np.array(wing.x + wing.tau + a + v + [w, 1.0]), wing.matrix.T)
@@ -607,17 +631,20 @@ class Kernel:
         # |x| <= min(angle_limit, OBS_BOUND): no angle beyond the limit, nothing to clip, finite
         norm = math.hypot(*x)
         inside = norm <= self._quiet
-        terminated = False if inside else _failed(x, norm, cfg.angle_limit)
+        terminated = False if inside else _failed(x, norm, self._limit)
         if wing.noise is not None:
             self._advance_noise_one(wing, rng)
         wing.k += 1
-        if cfg.noisy:
+        if self._noisy:
             assert wing.noise is not None
-            row = wing.noise[wing.k % NOISE_CHUNK, : cfg.obs_dim]
-            obs = np.clip((y[L.y_obs] + self.noise_std * row).astype(np.float32), self.low, self.high)
+            o = y[L.y_obs] + self.noise_std * wing.noise[wing.k % NOISE_CHUNK, : self._obs_dim]
+            ol = o.tolist()
+            obs = o.astype(np.float32)
+            if not (max(ol) <= OBS_BOUND and min(ol) >= -OBS_BOUND):
+                obs = np.clip(obs, self.low, self.high, out=obs)
         else:
             obs = y[L.y_obs].astype(np.float32)
-            if cfg.observation == "state" and not cfg.observe_actuator:
+            if self._state_obs:
                 if not inside and (max(x) > OBS_BOUND or min(x) < -OBS_BOUND or not math.isfinite(sum(x))):
                     obs = np.clip(obs, self.low, self.high, out=obs)
             else:
@@ -626,12 +653,15 @@ class Kernel:
                     obs = np.clip(obs, self.low, self.high, out=obs)
         info = {"state_cost": state_cost, "control_cost": control_cost, "state": y[L.y_x],
                 "torque": y[L.y_torque], "flow_speed": wing.u, "gust": w}  # fmt: skip
-        if L.pipeline:
-            info["torque_command"] = cfg.max_torque * np.array(a)
-        if cfg.flow_speed_bias is not None:
-            info["observed_flow_speed"] = wing.u_obs
-        if cfg.faults:
-            info["fault"] = self._fault_info(wing.fault_time, wing.k - 1 >= wing.fault_steps[0])
+        if self._extra_info:
+            if self._sensors:
+                info["sensors"] = y[: self._p]
+            if L.pipeline:
+                info["torque_command"] = np.array(wing.cmd)
+            if self._bias:
+                info["observed_flow_speed"] = wing.u_obs
+            if self._fault is not None:
+                info["fault"] = self._fault_info(wing.fault_time, wing.k - 1 >= wing.fault_steps[0])
         return obs, -(state_cost + control_cost), terminated, info
 
     def _advance_noise_one(self, wing: Wing, rng: np.random.Generator) -> None:
@@ -640,8 +670,8 @@ class Kernel:
         k = wing.k  # the step just taken
         if wing.gust_state is not None:
             assert wing.dryden is not None
-            eta = wing.noise[k % NOISE_CHUNK, self.cfg.n_channels * int(self.cfg.noisy) :]
-            wing.gust_state = wing.dryden.Phi @ wing.gust_state + wing.dryden.L @ eta
+            eta = wing.noise[k % NOISE_CHUNK, self.n_sensor_noise :]
+            wing.gust_state = np.dot(wing.dryden.Phi, wing.gust_state) + np.dot(wing.dryden.L, eta)
         if (k + 1) % NOISE_CHUNK == 0:
             wing.noise = rng.standard_normal((NOISE_CHUNK, self.n_noise))
 
@@ -682,10 +712,14 @@ class Wings:
         self.u = np.full(N, cfg.flow_speed[0])
         self.u_obs = self.u.copy()
         u0 = cfg.flow_speed[0]
-        self.shared = None if (cfg.sampled or kernel.per_episode_matrix) else kernel.step_matrix(u0)
-        self.dyn_each: FloatArray | None = None  # (N, n_dyn, z_dim): each wing's own matrix
-        self.Cx_each: FloatArray | None = None
-        self.params: list[WingParams] = [cfg.params] * N
+        self.shared: StepMatrix | None = None if (cfg.sampled or kernel.per_episode_matrix) else \
+            kernel.step_matrix(u0)  # fmt: skip
+        # each wing's own rows of F, stored (z_dim, n_dyn, N) so that the product is one einsum over
+        # contiguous (n_dyn, N) planes; None while every wing shares one matrix
+        self.dyn_each: FloatArray | None = None
+        self.Cx_each: FloatArray | None = None  # (N, p, 8): each wing's sensor matrix, for resets
+        self.params = np.empty(N, dtype=object)  # each wing's drawn WingParams
+        self.params[:] = [cfg.params] * N
         self.steps = np.zeros(N, dtype=np.int64)
         self.gust_params = np.zeros((N, 3))
         self.gust_state = np.zeros((N, 2))
@@ -763,25 +797,20 @@ class ManyStepper:
         W.Z[L.z_tau, idx] = 0.0
         W.u[idx] = u
         W.u_obs[idx] = u_obs
-        if params is not None or starts.bias is not None:
+        own = params is not None or starts.bias is not None or cfg.sampled or bool(np.any(u != cfg.flow_speed[0]))
+        if own or W.dyn_each is not None:  # wings with their own matrices: one batched build for all resets
             plist = params if params is not None else [cfg.params] * len(idx)
             m = kernel.step_matrices(u, plist, u_obs)
             if W.dyn_each is None:
-                W.dyn_each = np.zeros((W.N, L.n_dyn, L.z_dim))
-                W.Cx_each = np.zeros((W.N, *m.blocks.Cx.shape[1:]))
-            W.dyn_each[idx] = m.dyn
+                assert W.shared is not None or cfg.sampled or kernel.per_episode_matrix
+                first = W.shared if W.shared is not None else m
+                W.dyn_each = np.repeat(np.asarray(first.dyn).reshape(-1, L.n_dyn, L.z_dim)[:1].transpose(2, 1, 0),
+                                       W.N, axis=2)  # fmt: skip
+                W.Cx_each = np.repeat(np.asarray(first.blocks.Cx).reshape(-1, *m.blocks.Cx.shape[1:])[:1], W.N, 0)
+                W.shared = None
+            W.dyn_each[:, :, idx] = m.dyn.transpose(2, 1, 0)
             W.Cx_each[idx] = m.blocks.Cx  # type: ignore[index]
-            for row, i in enumerate(idx):
-                W.params[i] = plist[row]
-        elif cfg.sampled:
-            if W.dyn_each is None:
-                first = kernel.step_matrix(cfg.flow_speed[0])
-                W.dyn_each = np.repeat(first.dyn[None], W.N, 0)
-                W.Cx_each = np.repeat(first.blocks.Cx[None], W.N, 0)
-            for row, i in enumerate(idx):
-                m = kernel.step_matrix(float(u[row]))
-                W.dyn_each[i] = m.dyn
-                W.Cx_each[i] = m.blocks.Cx  # type: ignore[index]
+            W.params[idx] = _object_array(plist)
         if starts.gust_params is not None:
             W.gust_params[idx] = starts.gust_params
         if starts.gust_normals is not None and W.dryden is not None:
@@ -792,7 +821,7 @@ class ManyStepper:
                 W.dryden["Phi"][i], W.dryden["L"][i], W.dryden["c"][i] = d.Phi, d.L, d.c
         if W.noise is not None:
             for i in idx:
-                W.noise[i] = gens[i].standard_normal((NOISE_CHUNK, kernel.n_noise))
+                gens[i].standard_normal(out=W.noise[i])
         W.v[:, idx] = 0.0
         W.applied[:, idx] = 0.0
         W.delay[:, :, idx] = 0.0
@@ -858,7 +887,8 @@ class ManyStepper:
             Z[L.z_v] = self.actuator_input(W, Ac)
         Y = np.empty((L.n_dyn, N))
         if W.dyn_each is not None:
-            Y[...] = np.einsum("nmk,kn->mn", W.dyn_each, Z)
+            k_used = kernel.k_used
+            np.einsum("kmn,kn->mn", W.dyn_each[:k_used], Z[:k_used], out=Y)
         elif kernel.k_used < L.z_dim:  # no gust and no observed u: skip the zero columns
             assert W.shared is not None
             np.matmul(W.shared.dyn[:, : kernel.k_used], Z[: kernel.k_used], out=Y)
@@ -902,14 +932,14 @@ class ManyStepper:
         assert W.noise is not None
         k = W.steps  # the step just taken
         if W.dryden is not None:
-            eta = W.noise[np.arange(W.N), k % NOISE_CHUNK, kernel.cfg.n_channels * int(kernel.cfg.noisy) :]
+            eta = W.noise[np.arange(W.N), k % NOISE_CHUNK, kernel.n_sensor_noise :]
             d = W.dryden
             W.gust_state = (np.einsum("nij,nj->ni", d["Phi"], W.gust_state)
                             + np.einsum("nij,nj->ni", d["L"], eta))  # fmt: skip
         refill = (k + 1) % NOISE_CHUNK == 0
         refill[resetting] = False
         for i in np.flatnonzero(refill):
-            W.noise[i] = gens[i].standard_normal((NOISE_CHUNK, kernel.n_noise))
+            gens[i].standard_normal(out=W.noise[i])
 
     def observe(self, W: Wings, Y: FloatArray, check_bounds: bool = True) -> np.ndarray:
         """(N, obs_dim) float32 observations of the rows ``Y[:obs_dim]``; noise row ``steps % NOISE_CHUNK``."""
@@ -931,3 +961,10 @@ class ManyStepper:
         if Cx is None:
             Cx = kernel.step_matrix(kernel.cfg.flow_speed[0]).blocks.Cx
         return kernel._reset_channels(x0, Cx, W.u_obs[idx]).T
+
+
+def _object_array(items: list[Any]) -> np.ndarray:
+    """A 1-D object array of ``items`` (numpy would otherwise unpack dataclasses it can iterate)."""
+    out = np.empty(len(items), dtype=object)
+    out[:] = items
+    return out

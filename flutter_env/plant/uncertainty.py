@@ -36,7 +36,7 @@ from scipy.special import ndtr, ndtri
 
 from flutter_env.arrays import FloatArray
 from flutter_env.errors import InvalidParameterError, ParameterTypeError
-from flutter_env.params import WingParams
+from flutter_env.params import WingParams, valid_wings
 from flutter_env.validate import choice, real, real_or_range
 
 __all__ = ["CANDIDATES", "Fault", "Spread", "draw_params", "parse_bias", "parse_faults", "parse_uncertainty",
@@ -152,26 +152,22 @@ def parse_faults(value: Any, actuated: Sequence[str]) -> tuple[Fault, ...]:
 def draw_params(nominal: WingParams, spreads: Sequence[tuple[str, Spread]], uniforms: FloatArray) -> list[WingParams]:
     """One valid :class:`WingParams` per row of ``uniforms`` (k, CANDIDATES * len(spreads)).
 
-    Row ``i`` holds :data:`CANDIDATES` candidate draws; the first valid one is taken.
+    Row ``i`` holds :data:`CANDIDATES` candidate draws, checked together (:func:`valid_wings`: the
+    checks of ``WingParams``); the first valid one is taken.
     """
     k = uniforms.shape[0]
     m = len(spreads)
     U = uniforms.reshape(k, CANDIDATES, m)
-    base = nominal.to_dict()
-    factors = np.stack([spread.factor(U[:, :, j]) for j, (_, spread) in enumerate(spreads)], axis=-1)
-    out = []
-    for i in range(k):
-        for c in range(CANDIDATES):
-            values = dict(base)
-            for j, (name, _) in enumerate(spreads):
-                values[name] = base[name] * float(factors[i, c, j])
-            try:
-                out.append(WingParams(**values))
-                break
-            except InvalidParameterError:
-                continue
-        else:
-            raise InvalidParameterError(
-                f"uncertainty spreads {dict((n, s.to_config()) for n, s in spreads)} are too wide: none of "
-                f"{CANDIDATES} draws was a valid wing (e.g. a lift point off the chord); narrow them")
-    return out
+    base = nominal.numeric()
+    values: dict[str, Any] = {name: np.full((k, CANDIDATES), v) for name, v in base.items()}
+    for j, (name, spread) in enumerate(spreads):
+        values[name] = base[name] * spread.factor(U[:, :, j])
+    ok = valid_wings(values)
+    if not ok.any(axis=1).all():
+        raise InvalidParameterError(
+            f"uncertainty spreads {dict((n, s.to_config()) for n, s in spreads)} are too wide: none of "
+            f"{CANDIDATES} draws was a valid wing (e.g. a lift point off the chord); narrow them")
+    first = ok.argmax(axis=1)
+    rows = np.arange(k)
+    chosen = {name: v[rows, first] for name, v in values.items()}
+    return [WingParams._validated({n: chosen[n][i] for n in chosen}, nominal.aero) for i in range(k)]
