@@ -27,6 +27,15 @@ CONFIGS = {
     "dryden": {"gust": {"type": "dryden", "intensity": 0.02, "scale": 4.0}},
     "noise": {"obs_noise": 0.01, "gust": DrydenGust(0.01)},
     "weights": {"Q": np.diag([2, 2, 1, 1, 0.1, 0.1, 0.1, 0.1]), "R": [0.5, 0.2, 0.2, 0.1]},
+    "angles": {"observation": "angles", "obs_noise": 0.001},
+    "sensors": {"observation": "sensors", "obs_noise": 0.01},
+    "actuator": {"actuator": {"bandwidth": 20.0, "rate_limit": 2.0, "delay": 1}, "observe_actuator": True},
+    "realistic": {"observation": "sensors", "obs_noise": 0.01, "gust": DrydenGust(0.01),
+                  "actuator": {"bandwidth": 20.0, "rate_limit": 2.0, "delay": 1}},
+    "uncertain": {"uncertainty": {"k1": 0.2, "g1": 0.2, "chi": 0.1, "c1": 0.5}, "flow_speed_bias": 0.05,
+                  "observe_flow_speed": True, "faults": {"actuator": "theta1", "kind": "stuck", "at": [1.0, 5.0]}},
+    "quasi_steady": {"aero": "quasi-steady", "flow_speed": 2.0},
+    "fixed_speed_observed": {"observe_flow_speed": True},
 }
 
 

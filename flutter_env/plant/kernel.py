@@ -571,7 +571,7 @@ class Kernel:
         obs = self._reset_channels(x0[None], matrix.blocks.Cx, np.array([u_obs]))[0]
         if wing.noise is not None and cfg.noisy:
             obs = obs + self.noise_std * wing.noise[0, : cfg.obs_dim]
-        return wing, np.clip(obs.astype(np.float32), self.low, self.high), info
+        return wing, np.clip(obs, self.low, self.high).astype(np.float32), info
 
     def _reset_channels(self, x0: FloatArray, Cx: FloatArray, u_obs: FloatArray) -> FloatArray:
         """(k, obs_dim) noise-free observations at a reset: the channels of ``x0`` with nothing held."""
@@ -639,18 +639,20 @@ class Kernel:
             assert wing.noise is not None
             o = y[L.y_obs] + self.noise_std * wing.noise[wing.k % NOISE_CHUNK, : self._obs_dim]
             ol = o.tolist()
-            obs = o.astype(np.float32)
             if not (max(ol) <= OBS_BOUND and min(ol) >= -OBS_BOUND):
-                obs = np.clip(obs, self.low, self.high, out=obs)
+                o = np.clip(o, self.low, self.high)
+            obs = o.astype(np.float32)
+        elif self._state_obs:
+            if inside or not (max(x) > OBS_BOUND or min(x) < -OBS_BOUND or not math.isfinite(sum(x))):
+                obs = y[L.y_obs].astype(np.float32)
+            else:  # clipped before the cast, which would overflow
+                obs = np.clip(y[L.y_obs], self.low, self.high).astype(np.float32)
         else:
-            obs = y[L.y_obs].astype(np.float32)
-            if self._state_obs:
-                if not inside and (max(x) > OBS_BOUND or min(x) < -OBS_BOUND or not math.isfinite(sum(x))):
-                    obs = np.clip(obs, self.low, self.high, out=obs)
+            ob = yl[L.y_obs]
+            if max(ob) <= OBS_BOUND and min(ob) >= -OBS_BOUND:
+                obs = y[L.y_obs].astype(np.float32)
             else:
-                ob = yl[L.y_obs]
-                if not (max(ob) <= OBS_BOUND and min(ob) >= -OBS_BOUND):
-                    obs = np.clip(obs, self.low, self.high, out=obs)
+                obs = np.clip(y[L.y_obs], self.low, self.high).astype(np.float32)
         info = {"state_cost": state_cost, "control_cost": control_cost, "state": y[L.y_x],
                 "torque": y[L.y_torque], "flow_speed": wing.u, "gust": w}  # fmt: skip
         if self._extra_info:
@@ -945,11 +947,12 @@ class ManyStepper:
         """(N, obs_dim) float32 observations of the rows ``Y[:obs_dim]``; noise row ``steps % NOISE_CHUNK``."""
         kernel, cfg = self.kernel, self.kernel.cfg
         block = Y[: cfg.obs_dim]
-        if cfg.noisy and W.noise is not None:
-            rows = W.noise[np.arange(W.N), W.steps % NOISE_CHUNK, : cfg.obs_dim]
-            out = (block.T + kernel.noise_std * rows).astype(np.float32)
-            return np.clip(out, kernel.low, kernel.high, out=out)
-        out = block.T.astype(np.float32)
+        with np.errstate(over="ignore"):  # a failed wing's state may exceed float32; it is clipped below
+            if cfg.noisy and W.noise is not None:
+                rows = W.noise[np.arange(W.N), W.steps % NOISE_CHUNK, : cfg.obs_dim]
+                out = (block.T + kernel.noise_std * rows).astype(np.float32)
+                return np.clip(out, kernel.low, kernel.high, out=out)
+            out = block.T.astype(np.float32)
         if check_bounds and (out.max() > OBS_BOUND or out.min() < -OBS_BOUND):  # (u stays inside)
             np.clip(out, kernel.low, kernel.high, out=out)
         return out

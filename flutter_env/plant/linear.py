@@ -111,8 +111,10 @@ class LinearModel:
         d = self.discrete
         B = np.hstack([d.Bd, d.Gd]) if with_gust else d.Bd
         inputs = list(self.input_names) + (["w"] if with_gust else [])
+        # python-control reserves '.' in signal names (for subsystems): it becomes '_'
+        outputs = [name.replace(".", "_") for name in self.output_names]
         return control.ss(d.Ad, B, self.C, np.zeros((self.C.shape[0], B.shape[1])), self.dt,
-                          states=list(self.state_names), inputs=inputs, outputs=list(self.output_names))
+                          states=list(self.state_names), inputs=inputs, outputs=outputs)
 
 
 def assemble_linear_model(cfg: Any, params: WingParams, u: float, blocks: Any) -> LinearModel:
