@@ -49,17 +49,19 @@ from flutter_env.model import (
     structural_stiffness,
 )
 from flutter_env.params import WingParams
-from flutter_env.validate import real
+from flutter_env.validate import integer, real
 
 __all__ = [
     "CriticalSpeeds",
     "EigenSweep",
     "Gain",
+    "SpeedDistribution",
     "StabilityMap",
     "critical_speeds",
     "divergence_speed",
     "eigen_sweep",
     "flutter_speed",
+    "flutter_speed_distribution",
     "stability_map",
     "track_branches",
 ]
@@ -100,8 +102,8 @@ ComplexArray = NDArray[np.complex128]
 class _Family:
     """State matrices ``u -> A(u) - B K(u)`` (or their sampled-data version) for many ``u`` at once.
 
-    ``A(u) = A0 + u A1 + u^2 A2`` may carry leading batch axes (one per parameter
-    set, for :func:`stability_map`); gains do not.
+    ``A(u) = A0 + u A1 + u^2 A2`` and ``B`` may carry a leading batch axis (one per parameter
+    set, for :func:`stability_map` and :func:`flutter_speed_distribution`); gains do not.
     """
 
     def __init__(
@@ -118,18 +120,16 @@ class _Family:
         self._gain_fn: Callable[[float], ArrayLike] | None = None
         self._gain: FloatArray | None = None
         if gain is not None:
-            if self.poly.A0.ndim != 2:
-                raise InvalidParameterError("a gain needs a single parameter set")
             self.B = input_matrix(params, check_actuated(actuated))
             if callable(gain):
                 self._gain_fn = gain
             else:
-                self._gain = _check_gain(gain, self.B.shape[1], None)
+                self._gain = _check_gain(gain, self.B.shape[-1], None)
 
     def gains(self, u: FloatArray) -> FloatArray:
         """Gains at speeds ``u`` (1-D), shape ``(len(u), n_act, 8)``."""
         assert self.B is not None
-        m = self.B.shape[1]
+        m = self.B.shape[-1]
         if self._gain is not None:
             return np.broadcast_to(self._gain, (len(u), m, N_STATE))
         assert self._gain_fn is not None
@@ -159,12 +159,20 @@ class _Family:
         A = A0 + uu * A1 + uu**2 * A2
         if self.B is None:
             return A if self.dt is None else _expm_batched(A * self.dt)
+        B = self._input(index)
         if K is None:
-            K = self.gains(np.atleast_1d(u).ravel()).reshape(*u.shape, *self.B.shape[::-1])
+            K = self.gains(np.atleast_1d(u).ravel()).reshape(*u.shape, *self.B.shape[:-3:-1])
         if self.dt is None:
-            return A - self.B @ K
-        Ad, Bd = discretize(A, self.B, self.dt)
+            return A - B @ K
+        Ad, Bd = discretize(A, B, self.dt)
         return Ad - Bd @ K
+
+    def _input(self, index: Any) -> FloatArray:
+        """``B`` for the parameter sets selected like :meth:`matrices` selects ``A``."""
+        assert self.B is not None
+        if self.B.ndim == 2:
+            return self.B
+        return self.B[index] if index is not None else self.B[..., None, :, :]
 
     def s_eigenvalues(self, z_or_s: ComplexArray) -> ComplexArray:
         """Continuous-equivalent eigenvalues ``s`` of eigenvalues of :meth:`matrices`."""
@@ -208,7 +216,7 @@ class _Family:
             dmats = A1 + (2.0 * u)[:, None, None] * A2
             if self._gain_fn is not None:
                 assert self.B is not None and K0 is not None and K1 is not None
-                dmats = dmats - self.B @ ((K1 - K0) / step[:, None, None])
+                dmats = dmats - self._input(index) @ ((K1 - K0) / step[:, None, None])
         else:
             dmats = (self.matrices(u + step, index, K1) - mats) / step[:, None, None]
         z, V = np.linalg.eig(mats)
@@ -1198,3 +1206,111 @@ def stability_map(
     shape = (yv.size, xv.size)
     return StabilityMap(xn, xv, yn, yv, float(u_max), u_f.reshape(shape), u_d.reshape(shape),
                         crit.reshape(shape), kind.reshape(shape))  # fmt: skip
+
+
+# ----------------------------------------------------------------------------------------------
+# Under uncertainty
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SpeedDistribution:
+    """Critical speeds of many drawn wings and the probability of stability per speed.
+
+    Attributes
+    ----------
+    params:
+        The ``n`` drawn wings (``flutter_env.uncertainty.draw_params``).
+    flutter_speed, divergence_speed, critical_speed:
+        (n,) first onsets up to ``u_max`` (``nan``: none); for a closed loop, of that loop
+        (divergence: the numerical crossing).
+    speeds, stable_share:
+        The speeds examined and, at each, the share of draws whose loop is stable there
+        (every eigenvalue ``Re s < 0``, ``|z| < 1`` for a sampled loop), computed directly,
+        so that a loop that regains stability above an onset counts as stable again.
+    closed_loop:
+        Whether a gain was applied.
+    """
+
+    params: list[WingParams]
+    flutter_speed: FloatArray
+    divergence_speed: FloatArray
+    critical_speed: FloatArray
+    speeds: FloatArray
+    stable_share: FloatArray
+    u_max: float
+    closed_loop: bool
+
+    def quantiles(self, q: Sequence[float] = (0.01, 0.05, 0.25, 0.5, 0.75, 0.95, 0.99)) -> dict[str, Any]:
+        """Quantiles of the critical, flutter and divergence speeds (``nan`` draws count as beyond ``u_max``)."""
+        out: dict[str, Any] = {"q": list(q)}
+        for name in ("critical_speed", "flutter_speed", "divergence_speed"):
+            v = np.where(np.isnan(getattr(self, name)), np.inf, getattr(self, name))
+            qs = np.quantile(v, q, method="inverted_cdf")  # an empirical quantile: no inf - inf
+            out[name] = [None if not np.isfinite(x) else float(x) for x in qs]
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"n": len(self.params), "u_max": self.u_max, "closed_loop": self.closed_loop,
+                "quantiles": self.quantiles(), "speeds": self.speeds.tolist(),
+                "stable_share": self.stable_share.tolist(),
+                "share_without_instability": float(np.mean(np.isnan(self.critical_speed)))}  # fmt: skip
+
+
+def flutter_speed_distribution(
+    params: WingParams,
+    uncertainty: Any,
+    n: int = 2000,
+    *,
+    seed: int = 0,
+    gain: Gain | None = None,
+    actuated: str | Iterable[str] = DOF_NAMES,
+    dt: float | None = None,
+    speeds: ArrayLike | None = None,
+    u_max: float = 5.0,
+    n_grid: int = 101,
+) -> SpeedDistribution:
+    """Flutter and divergence speeds over ``n`` draws of ``uncertainty``, batched; stability per speed.
+
+    Parameters
+    ----------
+    params:
+        The nominal wing.
+    uncertainty:
+        Spreads as for the environment's ``uncertainty`` keyword: ``{field: s}`` (lognormal,
+        truncated at 3 s) or ``{field: [lo, hi]}`` (uniform factors); see :mod:`flutter_env.uncertainty`.
+    n, seed:
+        Number of draws and the seed of their generator.
+    gain, actuated, dt:
+        As in :func:`critical_speeds`: a fixed or scheduled state feedback designed on the
+        nominal wing, applied to every drawn wing (``None``: the open loop).
+    speeds:
+        Speeds at which the share of stable draws is reported (default 50 speeds up to ``u_max``).
+    u_max, n_grid:
+        Search range and grid of the onsets (refined adaptively, as in :func:`critical_speeds`).
+    """
+    from flutter_env.uncertainty import CANDIDATES, draw_params, parse_uncertainty
+
+    n = integer("n", n, low=1, high=1_000_000)
+    spreads = parse_uncertainty(uncertainty)
+    if not spreads:
+        raise InvalidParameterError("uncertainty must name at least one parameter, e.g. {'k1': 0.2}")
+    rng = np.random.default_rng(integer("seed", seed, low=0))
+    wings = draw_params(params, spreads, rng.random((n, CANDIDATES * len(spreads))))
+    stacked: dict[str, Any] = {name: np.array([getattr(w, name) for w in wings]) for name in WingParams.names()}
+    stacked["aero"] = params.aero
+    fam = _Family(stacked, gain, actuated, dt)
+    grid = _grid(u_max, n_grid)
+    found = _onsets(fam, grid, n, _KINDS)
+    u_f, u_d = found[:, 0], found[:, 1]
+    if not fam.closed_loop:  # eq. (19) where it applies, as critical_speeds reports it
+        eq19 = np.array([np.nan if (d := divergence_speed(w)) is None or d > u_max else d for w in wings])
+        u_d = eq19
+    u_eval = np.linspace(0.0, u_max, 51)[1:] if speeds is None else check_flow_speed(np.asarray(speeds, float))
+    if u_eval.ndim != 1 or u_eval.size == 0:
+        raise InvalidParameterError("speeds must be a non-empty 1-D sequence of flow speeds")
+    sets = np.repeat(np.arange(n), u_eval.size)
+    s, _ = fam.eigenvalues(np.tile(u_eval, n), sets)
+    stable = (s.real < -_unstable_tol(s)[..., None]).all(axis=-1).reshape(n, u_eval.size)
+    return SpeedDistribution(wings, u_f, u_d, np.fmin(u_f, u_d), u_eval, stable.mean(axis=0), float(u_max),
+                             fam.closed_loop)  # fmt: skip

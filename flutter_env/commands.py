@@ -87,10 +87,45 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
                    help="lift law: the paper's (default) or quasi-steady (the physical sign)")  # fmt: skip
 
 
+def parse_spread(text: str) -> tuple[str, Any]:
+    """``"k1=0.2"`` -> ``("k1", 0.2)``; ``"k1=0.8:1.2"`` -> ``("k1", [0.8, 1.2])`` (uniform factors)."""
+    name, sep, value = text.partition("=")
+    name = name.strip()
+    if not sep or name not in WingParams.names():
+        raise argparse.ArgumentTypeError(f"--uncertainty takes NAME=SPREAD or NAME=LO:HI with NAME one of "
+                                         f"{', '.join(WingParams.names())}, got {text!r}")  # fmt: skip
+    try:
+        if ":" in value:
+            lo, hi = value.split(":", 1)
+            return name, [float(lo), float(hi)]
+        return name, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--uncertainty {name} needs a number or LO:HI, got {value!r}") from None
+
+
 def _cmd_analyze(args: argparse.Namespace) -> int:
-    from flutter_env.analysis import critical_speeds
+    from flutter_env.analysis import critical_speeds, flutter_speed_distribution
 
     params = params_from_args(args)
+    if args.uncertainty:
+        dist = flutter_speed_distribution(params, dict(args.uncertainty), args.samples, seed=args.seed,
+                                          u_max=args.u_max, n_grid=args.n_grid)  # fmt: skip
+        if args.json:
+            print(json.dumps({**dist.to_dict(), "params": params.to_dict(), "uncertainty": dict(args.uncertainty)},
+                             indent=2))  # fmt: skip
+            return 0
+        q = dist.quantiles()
+        print(f"preset {args.preset} ({params.aero} lift), {args.samples} draws of "
+              + ", ".join(f"{k}: {v}" for k, v in args.uncertainty) + f" (seed {args.seed})")
+        print(f"  {'quantile':>9} " + " ".join(f"{x:>8.0%}" for x in q["q"]))
+        for name in ("flutter_speed", "divergence_speed", "critical_speed"):
+            cells = " ".join(f"{'>' + format(args.u_max, 'g'):>8}" if v is None else f"{v:8.4f}" for v in q[name])
+            print(f"  {name[:-6]:>9} {cells}")
+        nominal = critical_speeds(params, u_max=args.u_max, n_grid=args.n_grid)
+        if nominal.critical_speed is not None:
+            print(f"nominal wing: {nominal.instability} at u = {nominal.critical_speed:.6f}; draws without an "
+                  f"instability up to it: {_share_at(dist, nominal.critical_speed):.1%}")  # fmt: skip
+        return 0
     result = critical_speeds(params, u_max=args.u_max, n_grid=args.n_grid)
     if args.json:
         print(json.dumps({**result.to_dict(), "params": params.to_dict()}, indent=2))
@@ -98,6 +133,13 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
         print(f"preset {args.preset}: {params}")
         print(result.summary())
     return 0
+
+
+def _share_at(dist: Any, u: float) -> float:
+    """Share of the draws without an instability at or below ``u``."""
+    import numpy as np
+
+    return float(np.mean(~(dist.critical_speed <= u)))
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -122,6 +164,12 @@ def add_commands(sub: Any) -> None:
                    help="largest flow speed examined (default 5)")  # fmt: skip
     p.add_argument("--n-grid", type=integer_arg(low=2, high=1_000_000), default=201,
                    help="grid points used to bracket the crossings (default 201)")  # fmt: skip
+    p.add_argument("--uncertainty", nargs="+", type=parse_spread, metavar="NAME=SPREAD",
+                   help="draw the wing: lognormal spreads (k1=0.2) or uniform factors (k1=0.8:1.2); prints the "
+                   "quantiles of the critical speeds")  # fmt: skip
+    p.add_argument("--samples", type=integer_arg(low=1, high=1_000_000), default=2000,
+                   help="draws with --uncertainty (default 2000)")  # fmt: skip
+    p.add_argument("--seed", type=integer_arg(low=0), default=0, help="seed of the draws (default 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=_cmd_analyze)
 

@@ -8,7 +8,8 @@ uncertain wing):
 2. ``gymnasium.make_vec(..., num_envs=4096, vectorization_mode="vector_entry_point")``
    against Gymnasium's ``CartPole-v1`` vector env with 4096 envs: env-steps/s.
 
-Targets (single, vector): default >= 1.0, 1.0; realistic >= 0.8, 0.5; uncertain >= 0.8, 0.5.
+Targets (single, vector): default >= 1.0, 1.0; realistic >= 0.8, 0.5; uncertain >= 0.8, 0.5;
+nonlinear >= 0.3, 0.2.
 
 Actions are pre-drawn so that only the environments are timed; episodes reset
 (or autoreset) as they end. Short timed rounds of the two sides alternate, and
@@ -34,6 +35,7 @@ CONFIGS = {
                    "actuator": {"bandwidth": 20.0, "rate_limit": 2.0, "delay": 1},
                    "gust": {"type": "dryden", "intensity": 0.01, "scale": 5.0}}, 0.8, 0.5),
     "uncertain": ({"uncertainty": {"k1": 0.2, "g1": 0.2, "chi": 0.1, "c1": 0.5}}, 0.8, 0.5),
+    "nonlinear": ({"dynamics": "nonlinear"}, 0.3, 0.2),
 }
 
 

@@ -433,3 +433,37 @@ def test_sampled_loop_is_the_models_zero_order_hold() -> None:
     aug[:, :8, :8], aug[:, :8, 8:] = A * 0.1, B * 0.1
     E = np.stack([scipy.linalg.expm(X) for X in aug])
     np.testing.assert_allclose(fam.matrices(u), E[:, :8, :8] - E[:, :8, 8:] @ K, rtol=0, atol=1e-13)
+
+
+def test_flutter_speed_distribution_equals_the_pointwise_analysis() -> None:
+    from flutter_env.analysis import flutter_speed_distribution
+
+    spreads = {"k1": 0.2, "g1": 0.2, "chi": 0.1, "c1": 0.5}
+    dist = flutter_speed_distribution(FIG2, spreads, 12, seed=3, speeds=[0.1, 0.15, 0.2, 0.3])
+    assert len({w.k1 for w in dist.params}) == 12
+    for i, wing in enumerate(dist.params):
+        cs = critical_speeds(wing)
+        assert cs.flutter_speed == pytest.approx(dist.flutter_speed[i], rel=1e-9)
+        assert cs.divergence_speed == pytest.approx(dist.divergence_speed[i], rel=1e-12)
+    # the share of stable draws at a speed is the share whose every eigenvalue has Re s < 0 there
+    direct = [np.mean([np.linalg.eigvals(state_matrix(w, u)).real.max() < 0 for w in dist.params])
+              for u in (0.1, 0.15, 0.2, 0.3)]  # fmt: skip
+    np.testing.assert_allclose(dist.stable_share, direct)
+    q = dist.quantiles((0.5,))
+    assert q["critical_speed"][0] == pytest.approx(np.median(dist.critical_speed))
+
+
+def test_feedback_raises_the_stability_probability() -> None:
+    from agents.controllers import LQRController
+    from flutter_env.analysis import flutter_speed_distribution
+    from flutter_env.plant.config import EnvConfig
+
+    K = LQRController.from_env(EnvConfig(flow_speed=0.3)).K
+    kw = {"speeds": [0.3, 0.6], "u_max": 1.0, "n_grid": 21}
+    open_loop = flutter_speed_distribution(FIG2, {"k1": 0.2, "c1": 0.5}, 40, seed=1, **kw)
+    closed = flutter_speed_distribution(FIG2, {"k1": 0.2, "c1": 0.5}, 40, seed=1, gain=K, dt=0.1, **kw)
+    assert open_loop.stable_share[0] < 0.2 and open_loop.stable_share[1] == 0.0
+    assert closed.stable_share.min() == 1.0
+    assert closed.closed_loop and np.isnan(closed.flutter_speed).all()
+    with pytest.raises(ValueError, match="at least one parameter"):
+        flutter_speed_distribution(FIG2, {}, 10)

@@ -36,6 +36,7 @@ CONFIGS = {
                   "observe_flow_speed": True, "faults": {"actuator": "theta1", "kind": "stuck", "at": [1.0, 5.0]}},
     "quasi_steady": {"aero": "quasi-steady", "flow_speed": 2.0},
     "fixed_speed_observed": {"observe_flow_speed": True},
+    "nonlinear": {"dynamics": "nonlinear", "lift": "stall", "cubic_stiffness": {"g1": 5.0}, "substeps": 2},
 }
 
 

@@ -302,3 +302,33 @@ def test_channel_names_document_the_observation() -> None:
                                  "torque_phi1")  # fmt: skip
     assert cfg.obs_dim == 6
     assert EnvConfig(observation="angles").channel_names == DOF_NAMES
+
+
+def test_nonlinear_dynamics_approach_the_linear_ones_at_small_amplitude() -> None:
+    """The unlinearized equations are odd: their difference from the linear step is cubic in the amplitude."""
+    errors = []
+    for scale in (0.02, 0.04, 0.08):
+        x0 = scale * np.array([1.0, -0.5, 0.3, 0.2, 0.0, 0.1, -0.2, 0.0])
+        lin, non = TwoPlateWingEnv(flow_speed=0.3), TwoPlateWingEnv(flow_speed=0.3, dynamics="nonlinear", substeps=4)
+        lin.reset(options={"state": x0})
+        non.reset(options={"state": x0})
+        diff = 0.0
+        for _ in range(20):
+            a = np.zeros(4)
+            xl = lin.step(a)[4]["state"]
+            xn = non.step(a)[4]["state"]
+            diff = max(diff, float(np.abs(xl - xn).max()))
+        errors.append(diff / scale)
+    ratios = [errors[i + 1] / errors[i] for i in range(2)]
+    np.testing.assert_allclose(ratios, 4.0, rtol=0.15)  # relative error ~ amplitude^2
+
+
+def test_nonlinear_options_need_the_nonlinear_dynamics() -> None:
+    for kwargs, pattern in [({"lift": "stall"}, "lift acts only with dynamics='nonlinear'"),
+                            ({"cubic_stiffness": {"g1": 1.0}}, "cubic_stiffness acts only"),
+                            ({"dynamics": "nonlinear", "actuator": {"bandwidth": 5.0}}, "lag"),
+                            ({"dynamics": "nonlinear", "observation": "sensors"}, "accelerometer"),
+                            ({"dynamics": "nonlinear", "freeplay": {"theta9": 0.1}}, "freeplay keys"),
+                            ({"dynamics": "nonlinear", "substeps": 0}, "substeps must be an integer >= 1")]:
+        with pytest.raises(ValueError, match=pattern):
+            EnvConfig(**kwargs)

@@ -31,6 +31,11 @@ CONFIGS = {
                       "init_scale": 0.2, "angle_limit": 0.5, "actuator": {"rate_limit": 1.0}},
     "loss": {"faults": {"actuator": "phi1", "kind": "loss", "effectiveness": 0.3, "at": [0.0, 1.0]},
              "uncertainty": {"k2": 0.3}, "episode_length": 20.0},
+    "nonlinear_stall": {"dynamics": "nonlinear", "lift": "stall", "stall_angle": 0.1, "observation": "angles",
+                        "actuator": {"delay": 1, "rate_limit": 1.0}, "init_scale": 0.3, "angle_limit": 0.6},
+    "nonlinear_uncertain": {"dynamics": "nonlinear", "uncertainty": {"k1": 0.2}, "cubic_stiffness": {"g1": 10.0},
+                            "aero": "quasi-steady", "flow_speed": (1.5, 2.5), "init_scale": 0.2, "angle_limit": 0.5,
+                            "substeps": 2, "obs_noise": 0.001},
 }
 
 
@@ -80,7 +85,8 @@ def test_vector_env_equals_single_envs(name: str) -> None:
             assert abs(vrew[i] - reward) <= 1e-12
             assert (bool(vterm[i]), bool(vtrunc[i])) == (terminated, truncated)
             np.testing.assert_allclose(vinfo["state"][i], env.unwrapped.state, rtol=0, atol=1e-12)
-    if name in ("sampled_fragile", "noise_dryden", "realistic", "uncertain_bias", "faults_angles"):
+    if name in ("sampled_fragile", "noise_dryden", "realistic", "uncertain_bias", "faults_angles",
+                "nonlinear_uncertain"):
         assert counts["terminated"] > 0
     if name in ("cosine_short", "loss"):
         assert counts["truncated"] > 0

@@ -4,7 +4,7 @@
 - :mod:`~flutter_env.plant.kernel`: episode starts and the step of one or N wings;
 - :mod:`~flutter_env.plant.linear`: the linear plant a controller designs on;
 - :mod:`~flutter_env.plant.sensors`, :mod:`~flutter_env.plant.actuators`,
-  :mod:`~flutter_env.plant.gusts`, :mod:`~flutter_env.plant.uncertainty`: the parts.
+  :mod:`~flutter_env.plant.gusts`, :mod:`~flutter_env.uncertainty`: the parts.
 """
 
 from flutter_env.plant.config import EnvConfig

@@ -29,8 +29,8 @@ from flutter_env.params import AERO_LAWS, WingParams, get_preset
 from flutter_env.plant.actuators import Actuator, parse_actuator
 from flutter_env.plant.gusts import DrydenGust, OneMinusCosineGust, parse_gust
 from flutter_env.plant.sensors import Sensor, parse_sensors
-from flutter_env.plant.uncertainty import Fault, Spread, parse_bias, parse_faults, parse_uncertainty
-from flutter_env.validate import boolean, choice, real, real_or_range
+from flutter_env.uncertainty import Fault, Spread, parse_bias, parse_faults, parse_uncertainty
+from flutter_env.validate import boolean, choice, integer, real, real_or_range
 
 __all__ = [
     "MAX_FLOW_SPEED",
@@ -50,6 +50,7 @@ OBS_BOUND = 100.0
 #: beyond it the exact zero-order hold of a step overflows.
 MAX_FLOW_SPEED = 100.0
 OBSERVATIONS = ("state", "angles", "sensors")
+DYNAMICS = ("linear", "nonlinear")
 RENDER_MODES = ("human", "rgb_array")
 
 
@@ -224,6 +225,47 @@ def _faults(cfg: EnvConfig, value: Any) -> tuple[Fault, ...]:
     return parse_faults(value, cfg.actuated)
 
 
+def _dynamics(cfg: EnvConfig, value: Any) -> str:
+    law = choice("dynamics", value, DYNAMICS)
+    if law == "nonlinear":
+        if cfg.lag:
+            raise InvalidParameterError("dynamics='nonlinear' holds the torque over a step: an actuator bandwidth "
+                                        "(lag) is not supported with it; use delay and rate_limit")  # fmt: skip
+        if cfg.accelerometers:
+            raise InvalidParameterError("dynamics='nonlinear' observes angles and rates: accelerometer sensors are "
+                                        "not supported with it")  # fmt: skip
+    return law
+
+
+def _nonlinear_only(name: str, default: Any) -> Callable[[EnvConfig, Any], Any]:
+    def check(cfg: EnvConfig, value: Any) -> Any:
+        if value != default and cfg.dynamics != "nonlinear":
+            raise InvalidParameterError(f"{name} acts only with dynamics='nonlinear', got dynamics={cfg.dynamics!r}")
+        if name == "substeps":
+            return integer("substeps", value, low=1, high=100, what="Runge-Kutta steps per env step")
+        if name == "stall_angle":
+            return real("stall_angle", value, low=0.0, low_open=True, high=1.5, what="alpha_s, rad")
+        if name == "lift":
+            return choice("lift", value, ("linear", "stall"))
+        if value is None:
+            return None
+        if not isinstance(value, Mapping):
+            raise ParameterTypeError(f"{name} must be None or a mapping {{spring: value}}, got {value!r}")
+        return dict(value)
+
+    return check
+
+
+def _nonlinear_model(cfg: EnvConfig, value: Any) -> None:
+    """Validates the nonlinear options together (the model checks each spring's name and value)."""
+    if cfg.dynamics == "nonlinear":
+        from flutter_env.nonlinear import NonlinearModel
+
+        NonlinearModel(cfg.params, cubic_stiffness=cfg.cubic_stiffness, freeplay=cfg.freeplay, lift=cfg.lift,
+                       stall_angle=cfg.stall_angle)  # fmt: skip
+    return None
+
+
 def _render_mode(cfg: EnvConfig, value: Any) -> str | None:
     if value is not None and value not in RENDER_MODES:
         raise InvalidParameterError(f"render_mode must be None or one of {RENDER_MODES}, got {value!r}")
@@ -279,13 +321,27 @@ class EnvConfig:
                                                            "mapping with `type`", _gust)
     uncertainty: tuple[tuple[str, Spread], ...] = setting(None, "per-episode wing draws `{field: s or [lo, hi]}`",
                                                           "numeric `WingParams` fields", _uncertainty)
-    faults: tuple[Fault, ...] = setting(None, "actuator faults `{actuator, kind, effectiveness, at}` (or a list)",
+    faults: tuple[Fault, ...] = setting(None, "an actuator fault `{actuator, kind, effectiveness, at}`",
                                         "kind `stuck` or `loss`", _faults)
+    dynamics: str = setting("linear", "equations of motion: linear (eq. 16, exact ZOH) or unlinearized (RK4)",
+                            "`linear`, `nonlinear`", _dynamics)
+    cubic_stiffness: dict[str, float] | None = setting(None, "nonlinear springs `{spring: kappa}`: k (e + kappa e^3)",
+                                                       "springs k1, k2, g1, g2; kappa finite",
+                                                       _nonlinear_only("cubic_stiffness", None))
+    freeplay: dict[str, float] | None = setting(None, "dead bands `{spring: delta}` (rad)", "delta >= 0",
+                                                _nonlinear_only("freeplay", None))
+    lift: str = setting("linear", "lift curve: linear, or `stall` (bounded)", "`linear`, `stall`",
+                        _nonlinear_only("lift", "linear"))
+    stall_angle: float = setting(0.2, "alpha_s of the stall curve alpha_s tanh(alpha / alpha_s)", "0 < alpha_s <= 1.5",
+                                 _nonlinear_only("stall_angle", 0.2))
+    substeps: int = setting(1, "RK4 steps per env step (nonlinear dynamics)", "1 to 100",
+                            _nonlinear_only("substeps", 1))
     render_mode: str | None = setting(None, "rendering", "None, `rgb_array`, `human`", _render_mode)
 
     def __post_init__(self) -> None:
         for f in fields(self):
             object.__setattr__(self, f.name, f.metadata["check"](self, getattr(self, f.name)))
+        _nonlinear_model(self, None)
 
     # --- derived quantities ---------------------------------------------------------------------
     @property

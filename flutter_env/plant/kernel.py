@@ -59,14 +59,14 @@ from numpy.typing import NDArray
 
 from flutter_env.arrays import FloatArray
 from flutter_env.errors import InvalidParameterError
-from flutter_env.model import N_DOF, N_STATE, StateSpace, discretize, state_space
+from flutter_env.model import DOF_NAMES, N_DOF, N_STATE, StateSpace, discretize, state_space
 from flutter_env.params import WingParams
 from flutter_env.plant.actuators import lagged_state_space
 from flutter_env.plant.config import OBS_BOUND, EnvConfig
 from flutter_env.plant.gusts import DrydenGust, DrydenMatrices, OneMinusCosineGust, dryden_matrices
 from flutter_env.plant.linear import LinearModel, assemble_linear_model
 from flutter_env.plant.sensors import output_matrices
-from flutter_env.plant.uncertainty import CANDIDATES, draw_params
+from flutter_env.uncertainty import CANDIDATES, draw_params
 from flutter_env.validate import real
 
 __all__ = ["EPISODE_CHUNK", "NOISE_CHUNK", "EpisodeStarts", "Kernel", "StepMatrix", "draw_block",
@@ -413,6 +413,7 @@ class Wing:
     noise: FloatArray | None = None
     fault_steps: list[int] = field(default_factory=list)
     fault_time: float = 0.0
+    stepper: Any = None  # the unlinearized step (dynamics="nonlinear")
     k: int = 0
 
 
@@ -447,6 +448,9 @@ class Kernel:
         self._bias = cfg.flow_speed_bias is not None
         self._fault = cfg.faults[0] if cfg.faults else None
         self._extra_info = self._sensors or self.layout.pipeline or self._bias or self._fault is not None
+        self.nonlinear = cfg.dynamics == "nonlinear"
+        self._act_index = [DOF_NAMES.index(a) for a in cfg.actuated]
+        self._nl_nominal: Any = None
         # columns of F that can be nonzero times z: the gust and the constant only when used
         used_tail = cfg.gust is not None or cfg.observe_flow_speed
         self.k_used = self.layout.z_dim if used_tail else self.layout.z_dim - 2
@@ -463,6 +467,33 @@ class Kernel:
         """Step matrices of k episodes at once (one batched zero-order hold); leading axis k."""
         blocks = plant_blocks(self.cfg, params, u)
         return build_step_matrix(self.cfg, self.layout, blocks, u_obs)
+
+    def nonlinear_model(self, params: WingParams | list[WingParams] | None = None) -> Any:
+        """The unlinearized model (:class:`flutter_env.nonlinear.NonlinearModel`) of one wing or of a list."""
+        from flutter_env.nonlinear import NonlinearModel
+
+        cfg = self.cfg
+        if params is None or params is cfg.params:
+            if self._nl_nominal is None:
+                self._nl_nominal = NonlinearModel(cfg.params, cubic_stiffness=cfg.cubic_stiffness,
+                                                  freeplay=cfg.freeplay, lift=cfg.lift, stall_angle=cfg.stall_angle)
+            return self._nl_nominal
+        return NonlinearModel(params, cubic_stiffness=cfg.cubic_stiffness, freeplay=cfg.freeplay, lift=cfg.lift,
+                              stall_angle=cfg.stall_angle)  # fmt: skip
+
+    def _nonlinear_rows(self, y: FloatArray, x: Any, torque: Any, u_obs: Any) -> FloatArray:
+        """``y`` with its observation and state rows from the unlinearized next state ``x`` (8 or (8, N))."""
+        cfg, L = self.cfg, self.layout
+        y = np.array(y)
+        X = np.asarray(x, dtype=float)
+        y[L.y_x] = X
+        Cx = self._nominal(cfg.flow_speed[0])[0].blocks.Cx  # angle and rate channels: rows that select
+        p = cfg.n_channels
+        chan = Cx @ X
+        if cfg.observe_actuator:
+            chan = np.concatenate([chan[: p - cfg.n_act], np.asarray(torque, dtype=float)], axis=0)
+        y[:p] = chan
+        return y
 
     def episode_matrix(self, u: float, params: WingParams, u_obs: float) -> StepMatrix:
         """One episode's own step matrix, built by :meth:`step_matrices` (as the vector env builds it)."""
@@ -547,6 +578,8 @@ class Kernel:
             matrix, dryden = self.episode_matrix(u, params, u_obs), self.dryden(u)
         n = cfg.n_act
         wing = Wing(x=x0.tolist(), u=u, u_obs=u_obs, matrix=matrix, params=params, dryden=dryden)
+        if self.nonlinear:
+            wing.stepper = self.nonlinear_model(params).scalar_stepper(u, cfg.dt, cfg.substeps)
         if cfg.lag:
             wing.tau = [0.0] * n
         if self.layout.pipeline:
@@ -624,7 +657,16 @@ class Kernel:
         state_cost = h**2 if h < 1e150 else math.inf
         h = math.hypot(*yl[L.y_cost_r])
         control_cost = h**2 if h < 1e150 else math.inf
-        x = yl[L.y_x]
+        if wing.stepper is not None:  # unlinearized dynamics: RK4 from x_k with the step's torque and gust
+            torque = yl[L.y_torque]
+            tau4 = [0.0, 0.0, 0.0, 0.0]
+            for j, i in enumerate(self._act_index):
+                tau4[i] = torque[j]
+            x = list(wing.stepper(wing.x, tau4, w))
+            y = self._nonlinear_rows(y, x, torque, wing.u_obs)
+            yl = y.tolist()
+        else:
+            x = yl[L.y_x]
         wing.x = x
         if L.lag:
             wing.tau = yl[L.y_tau]
@@ -736,6 +778,7 @@ class Wings:
         self.fault_steps = np.zeros(N, dtype=np.int64)
         self.fault_time = np.zeros(N)
         self.next_state_cost = np.zeros(N)
+        self.nonlinear: Any = None  # each wing's own unlinearized model (drawn wings), else the kernel's
 
 
 def _weight(F: FloatArray) -> float | FloatArray | None:
@@ -813,6 +856,8 @@ class ManyStepper:
             W.dyn_each[:, :, idx] = m.dyn.transpose(2, 1, 0)
             W.Cx_each[idx] = m.blocks.Cx  # type: ignore[index]
             W.params[idx] = _object_array(plist)
+            if kernel.nonlinear and params is not None:
+                W.nonlinear = kernel.nonlinear_model(list(W.params))
         if starts.gust_params is not None:
             W.gust_params[idx] = starts.gust_params
         if starts.gust_normals is not None and W.dryden is not None:
@@ -903,6 +948,12 @@ class ManyStepper:
             torque = Z[L.z_v].T.copy()
         else:
             torque = (Ac * self.mt_col).T
+        if kernel.nonlinear:  # unlinearized dynamics: one batched RK4 from x_k
+            tau4 = np.zeros((N, N_DOF))
+            tau4[:, kernel._act_index] = torque
+            model = W.nonlinear if W.nonlinear is not None else kernel.nonlinear_model()
+            X_next = model.step(Z[:N_STATE].T, tau4, Z[L.z_w], W.u, dt=cfg.dt, substeps=cfg.substeps).T
+            Y[...] = kernel._nonlinear_rows(Y, X_next, torque.T, W.u_obs)
         X = Y[L.y_x]
         Z[:N_STATE] = X
         if L.lag:
