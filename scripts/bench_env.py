@@ -27,7 +27,6 @@ import numpy as np
 
 import flutter_env  # noqa: F401  (registers TwoPlateWing-v0)
 
-
 #: name -> (env keywords, single target, vector target)
 CONFIGS = {
     "default": ({}, 1.0, 1.0),

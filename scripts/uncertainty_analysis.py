@@ -13,7 +13,6 @@ Run: ``python scripts/uncertainty_analysis.py --out docs/uncertainty``.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -49,8 +48,9 @@ def main() -> None:
     results = {}
     for name, gain in loops.items():
         t0 = time.perf_counter()
-        dist = flutter_speed_distribution(wing, DEFAULT_SPREADS, args.samples, gain=gain,
-                                          dt=None if gain is None else 0.1, speeds=speeds, u_max=args.u_max)  # fmt: skip
+        dt = None if gain is None else 0.1
+        dist = flutter_speed_distribution(wing, DEFAULT_SPREADS, args.samples, gain=gain, dt=dt, speeds=speeds,
+                                          u_max=args.u_max)  # fmt: skip
         results[name] = {**dist.to_dict(), "seconds": time.perf_counter() - t0}
         q = dist.quantiles()
         crit = ", ".join("beyond" if v is None else f"{v:.4f}" for v in q["critical_speed"])

@@ -12,7 +12,6 @@ import pytest
 from flutter_env.analysis import critical_speeds
 from flutter_env.params import PRESETS
 
-
 # every test here runs the command line in a subprocess
 pytestmark = pytest.mark.slow
 

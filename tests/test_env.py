@@ -15,8 +15,8 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from flutter_env.env import TwoPlateWingEnv
-from flutter_env.plant.gusts import DrydenGust, OneMinusCosineGust
 from flutter_env.model import state_space
+from flutter_env.plant.gusts import DrydenGust, OneMinusCosineGust
 
 CONFIGS = {
     "default": {},
