@@ -94,6 +94,7 @@ def plot_eigenvalues(
     path: Path,
     title: str,
     axes_limits: tuple[tuple[float, float], tuple[float, float]] | None = None,
+    u_range: tuple[float, float] = U_RANGE,
 ) -> None:
     """Real and imaginary parts versus ``u``, coloured by mode character, critical speeds marked.
 
@@ -117,7 +118,7 @@ def plot_eigenvalues(
             lc = LineCollection(segs, cmap=cmap, norm=norm, linewidths=1.8, capstyle="round")
             lc.set_array(0.5 * (share[:-1, b] + share[1:, b]))
             ax.add_collection(lc)
-        ax.set_xlim(*U_RANGE)
+        ax.set_xlim(*u_range)
         ax.set_xlabel("flow speed u")
         ax.grid(alpha=0.3)
     ax_a.set_ylabel(r"growth rate $\alpha$ = Re $\lambda$")
@@ -135,10 +136,11 @@ def plot_eigenvalues(
              (speeds.divergence_speed, "divergence", "tab:purple")]  # fmt: skip
     for ax in (ax_a, ax_b, ax_c):
         for value, label, color in marks:
-            if value is not None and value <= U_RANGE[1]:
+            if value is not None and value <= u_range[1]:
                 ax.axvline(value, color=color, ls="--", lw=1.2, label=f"{label} u = {value:.4f}")
-    ax_a.set_title("(a) real parts, paper's axes")
-    ax_b.set_title("(b) imaginary parts, paper's axes")
+    which = ", paper's axes" if axes_limits is not None else ""
+    ax_a.set_title(f"(a) real parts{which}")
+    ax_b.set_title(f"(b) imaginary parts{which}")
     ax_c.set_title(r"(c) zoom on $\alpha$ near 0")
     ax_c.legend(loc="upper left", fontsize=9)
     cbar = fig.colorbar(ax_c.collections[0], ax=[ax_a, ax_b, ax_c], shrink=0.9, pad=0.01)
@@ -167,6 +169,50 @@ def _figure(name: str, out: Path, n_speeds: int) -> FigureResult:
         diffs += [float(np.abs(printed[k] - c).max()) for k, c in zip("MCK", coded, strict=True)]
     return FigureResult(name, params, sweep, speeds, bending_only_flutter_speed(params),
                         _zero_crossings(sweep), growth, max(diffs), png)  # fmt: skip
+
+
+#: Speeds shown for the quasi-steady lift law (its instabilities lie near the divergence speed).
+QUASI_STEADY_RANGE = (0.0, 3.2)
+
+
+def _quasi_steady_figure(name: str, out: Path, n_speeds: int) -> tuple[CriticalSpeeds, Path]:
+    """The loci of preset ``name`` under the quasi-steady lift law (``aero="quasi-steady"``)."""
+    params = PRESETS[name].replace(aero="quasi-steady")
+    sweep = eigen_sweep(params, np.linspace(*QUASI_STEADY_RANGE, n_speeds))
+    speeds = critical_speeds(params, u_max=QUASI_STEADY_RANGE[1] * 2)
+    png = out / f"{name}_quasi_steady.png"
+    plot_eigenvalues(sweep, speeds, png, f"{name} wing, quasi-steady lift law (alpha_eff = -(theta + z'/U))",
+                     u_range=QUASI_STEADY_RANGE)  # fmt: skip
+    return speeds, png
+
+
+def _lift_law_section(results: list[FigureResult], quasi: dict[str, tuple[CriticalSpeeds, Path]]) -> list[str]:
+    rows = ["## The physically signed lift law", "",
+            "The paper's lift (2)-(3) grows when a plate moves up (negative aerodynamic damping of bending);",
+            "quasi-steady theory has the opposite sign, `alpha_eff = -(theta + z'/U)`",
+            "(`aero=\"quasi-steady\"`, `flutter-env analyze --aero quasi-steady`). Computed by this run:", "",
+            "| preset | lift law | first instability | flutter speed | frequency | flutter mode | divergence |",
+            "|---|---|---|---|---|---|---|"]
+    for r in results:
+        for law, cs in (("paper", r.speeds), ("quasi-steady", quasi[r.name][0])):
+            rows.append(f"| {r.name} | {law} | {cs.instability} at {_fmt(cs.critical_speed)} | "
+                        f"{_fmt(cs.flutter_speed)} | {_fmt(cs.flutter_frequency)} | "
+                        f"{_character(_at_flutter(r.params.replace(aero=law), cs))} | "
+                        f"{_fmt(cs.divergence_speed)} |")  # fmt: skip
+    rows += ["", "With the physical sign the bending mode is aerodynamically damped, and flutter becomes the",
+             "coupled bending-torsion instability close to divergence that the paper's title names: for fig2",
+             "the critical mode shares its energy between bending and the outer plate's torsion; for fig3",
+             "divergence comes first.", ""]
+    rows += [f"![{name} quasi-steady]({png.name})" for name, (_, png) in quasi.items()]
+    return [*rows, ""]
+
+
+def _at_flutter(params: WingParams, cs: CriticalSpeeds) -> CriticalSpeeds:
+    """The character of the flutter mode even when divergence comes first."""
+    if cs.flutter_speed is None or cs.instability == "flutter":
+        return cs
+    return critical_speeds(params, u_max=cs.flutter_speed * 1.0000001, u_min=min(cs.flutter_speed, 0.999999 *
+                           cs.flutter_speed))  # fmt: skip
 
 
 def _torsion_frequencies(r: FigureResult) -> str:
@@ -313,7 +359,9 @@ def reproduce(out: str | Path, n_speeds: int = 2501) -> list[FigureResult]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     results = [_figure(name, out, n_speeds) for name in ("fig2", "fig3")]
-    (out / "report.md").write_text(_report(results), encoding="utf-8")
+    quasi = {name: _quasi_steady_figure(name, out, n_speeds) for name in ("fig2", "fig3")}
+    (out / "report.md").write_text(_report(results) + "\n" + "\n".join(_lift_law_section(results, quasi)),
+                                   encoding="utf-8")  # fmt: skip
     summary = {
         r.name: {
             "params": r.params.to_dict(),
@@ -322,6 +370,7 @@ def reproduce(out: str | Path, n_speeds: int = 2501) -> list[FigureResult]:
             "bending_only_flutter_speed": r.bending_only_flutter_speed,
             "zero_crossings": r.zero_crossings,
             "figure": r.png.name,
+            "quasi_steady": {**quasi[r.name][0].to_dict(), "figure": quasi[r.name][1].name},
         }
         for r in results
     }

@@ -68,7 +68,7 @@ def test_analyze_errors_exit_2_with_a_message(args: tuple[str, ...], message: st
 def test_reproduce_writes_figures_and_report(tmp_path: Path) -> None:
     proc = run("reproduce", "--out", str(tmp_path), "--n-speeds", "401")
     assert "fig2: flutter" in proc.stdout
-    for name in ("fig2.png", "fig3.png"):
+    for name in ("fig2.png", "fig3.png", "fig2_quasi_steady.png", "fig3_quasi_steady.png"):
         data = (tmp_path / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
     report = (tmp_path / "report.md").read_text()
@@ -77,3 +77,18 @@ def test_reproduce_writes_figures_and_report(tmp_path: Path) -> None:
     assert results["fig3"]["flutter_speed"] == pytest.approx(
         critical_speeds(PRESETS["fig3"], u_max=5).flutter_speed, abs=1e-12)
     assert results["fig2"]["paper"]["flutter_speed"] == 0.55
+    qs = critical_speeds(PRESETS["fig2"].replace(aero="quasi-steady"), u_max=5)
+    assert results["fig2"]["quasi_steady"]["flutter_speed"] == pytest.approx(qs.flutter_speed, abs=1e-12)
+    assert "| fig3 | quasi-steady | divergence at 0.8944 |" in report
+
+
+def test_analyze_quasi_steady_and_uncertainty() -> None:
+    proc = run("analyze", "--aero", "quasi-steady", "--json")
+    assert json.loads(proc.stdout)["flutter_speed"] == pytest.approx(2.7588489818, abs=1e-9)
+    proc = run("analyze", "--uncertainty", "k1=0.2", "g1=0.8:1.2", "--samples", "40", "--json")
+    out = json.loads(proc.stdout)
+    assert out["n"] == 40 and out["uncertainty"] == {"k1": 0.2, "g1": [0.8, 1.2]}
+    median = out["quantiles"]["flutter_speed"][out["quantiles"]["q"].index(0.5)]
+    assert 0.12 < median < 0.19
+    bad = run("analyze", "--uncertainty", "k9=0.2", check=False)
+    assert bad.returncode == 2 and "NAME=SPREAD" in bad.stderr
