@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from flutter_env import commands
 from flutter_env.commands import add_model_arguments, integer_arg, number, params_from_args
+from flutter_env.errors import InvalidParameterError
 
 __all__ = ["build_parser", "main"]
 
@@ -155,18 +157,32 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
 def _cmd_benchmark(args: argparse.Namespace) -> int:
     from agents.benchmark import load_benchmark, run_benchmark
 
-    runs: dict[str, str] = {}
-    for item in args.ppo_run or []:
-        preset, sep, path = item.partition("=")
-        if not sep:
-            preset, path = "fig2", item
-        runs[preset] = path
-    overrides: dict[str, Any] = {"episodes": args.episodes}
-    bset = load_benchmark(args.config, args.set, **overrides)
-    if args.timesteps is not None:
-        bset.ppo["timesteps"] = args.timesteps
-    run_benchmark(bset, args.out, ppo_runs=runs, progress=not args.no_progress)
-    print((Path(args.out) / "results.md").read_text(encoding="utf-8"))
+    bset = load_benchmark(args.config, args.set, episodes=args.episodes)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InvalidParameterError(f"--out {out} is a file, not a folder")
+    try:
+        run_benchmark(bset, out, resume=args.resume, workers=args.workers, ray_address=args.ray_address)
+    except KeyboardInterrupt:
+        from agents.benchmark.store import ResultsStore
+
+        kept = len(ResultsStore(out)) if (out / ResultsStore.FILE).exists() else 0
+        print(f"\ninterrupted: {kept} finished cells are kept in {out / ResultsStore.FILE}; continue with "
+              f"flutter-env benchmark --set {args.set} --out {out} --resume", file=sys.stderr)  # fmt: skip
+        return 130
+    print((out / "results.md").read_text(encoding="utf-8"))
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from agents.benchmark.report import write_reports
+    from agents.benchmark.store import ResultsStore
+
+    folder = Path(args.dir)
+    if not (folder / ResultsStore.FILE).is_file():
+        raise InvalidParameterError(f"{folder} holds no benchmark results ({ResultsStore.FILE} is missing)")
+    write_reports(folder)
+    print((folder / "results.md").read_text(encoding="utf-8"))
     return 0
 
 
@@ -214,18 +230,24 @@ def _add_agent_commands(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=_cmd_inspect)
 
-    p = sub.add_parser("benchmark", help="LQR versus PPO versus open loop on matched seeded episodes",
-                       description="Runs a benchmark set of configs/benchmark.yml (training PPO unless --ppo-run "
-                       "is given) and writes results.json, results.csv, results.md and plots into --out.")  # fmt: skip
+    p = sub.add_parser("benchmark", help="every controller on every track, on matched seeded episodes",
+                       description="Runs a benchmark set of configs/benchmark.yml: trains the learned controllers "
+                       "of each track (reusing complete runs), runs every cell on matched episodes, commits each "
+                       "finished cell to DIR/results.db and writes results.md, results.csv, results.json and the "
+                       "figures into --out.")  # fmt: skip
     p.add_argument("--config", default=None, help="benchmark sets (default: the shipped configs/benchmark.yml)")
     p.add_argument("--set", default="quick", help="benchmark set of the config (default quick)")
     p.add_argument("--out", default="results/benchmark", help="output folder")
-    p.add_argument("--ppo-run", action="append", metavar="[PRESET=]RUN_DIR",
-                   help="use a trained run instead of training (repeat per preset; default preset fig2)")  # fmt: skip
-    p.add_argument("--episodes", type=integer_arg(low=1), default=None, help="override episodes per scenario")
-    p.add_argument("--timesteps", type=integer_arg(low=1), default=None, help="override PPO training timesteps")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--resume", action="store_true", help="continue the cells a killed or earlier run left undone")
+    p.add_argument("--episodes", type=integer_arg(low=1), default=None, help="override episodes per cell")
+    p.add_argument("--workers", type=integer_arg(low=0, high=256), default=0,
+                   help="run trainings and cells on a local Ray with this many CPUs (default 0: sequential)")
+    p.add_argument("--ray-address", default=None, help="submit the same tasks to an existing Ray cluster")
     p.set_defaults(run=_cmd_benchmark)
+
+    p = sub.add_parser("report", help="rebuild a benchmark's tables and figures from its results store")
+    p.add_argument("dir", help="output folder of flutter-env benchmark")
+    p.set_defaults(run=_cmd_report)
 
 
 def build_parser() -> argparse.ArgumentParser:

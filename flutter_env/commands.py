@@ -15,9 +15,10 @@ import argparse
 import json
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
-from flutter_env.errors import USER_ERRORS
+from flutter_env.errors import USER_ERRORS, InvalidParameterError
 from flutter_env.params import AERO_LAWS, PRESETS, WingParams, get_preset
 from flutter_env.validate import integer, real
 
@@ -142,6 +143,58 @@ def _share_at(dist: Any, u: float) -> float:
     return float(np.mean(~(dist.critical_speed <= u)))
 
 
+def _mapping_arg(kind: str) -> Callable[[str], tuple[str, float]]:
+    """``"g1=10"`` -> ``("g1", 10.0)`` for --cubic-stiffness / --freeplay."""
+
+    def parse(text: str) -> tuple[str, float]:
+        name, sep, value = text.partition("=")
+        try:
+            return name.strip(), float(value) if sep else float("nan")
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{kind} takes SPRING=VALUE (e.g. g1=10), got {text!r}") from None
+
+    return parse
+
+
+def _cmd_lco(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from flutter_env.analysis import flutter_speed
+    from flutter_env.lco import lco_diagram, plot_lco_diagram
+
+    params = params_from_args(args)
+    u_f = flutter_speed(params, u_max=10.0)
+    if u_f is None:
+        raise InvalidParameterError(f"this wing has no flutter speed below u = 10 ({params.aero} lift)")
+    lo, hi = args.speed_range
+    if not 0 < lo < hi:
+        raise InvalidParameterError(f"--speed-range must be 0 < LOW < HIGH (factors of u_f), got {lo:g} {hi:g}")
+    speeds = np.linspace(lo * u_f, hi * u_f, args.n_speeds)
+    diagram = lco_diagram(params, speeds, cubic_stiffness=dict(args.cubic_stiffness or []) or None,
+                          freeplay=dict(args.freeplay or []) or None, lift=args.lift, stall_angle=args.stall_angle,
+                          coordinate=args.coordinate, t_end=args.t_end)  # fmt: skip
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    data = {**diagram.to_dict(), "flutter_speed": u_f, "params": params.to_dict()}
+    (out / "lco.json").write_text(json.dumps(data, indent=2), encoding="utf-8")
+    plot_lco_diagram(diagram, out / "lco.png")
+    if args.json:
+        print(json.dumps(data, indent=2))
+        return 0
+    up = diagram.up
+    print(f"limit cycles of the {args.preset} wing ({params.aero} lift, lift curve {args.lift}), u_f = {u_f:.6f}; "
+          f"amplitude of {args.coordinate} (rad) after t = {args.t_end:g}:")  # fmt: skip
+    print(f"  {'u':>8} {'u/u_f':>6} {'sweep up':>9} {'sweep down':>10} {'frequency':>9}")
+    for i, u in enumerate(diagram.speeds):
+        print(f"  {u:8.4f} {u / u_f:6.2f} {up.amplitude[i]:9.4f} {diagram.down.amplitude[i]:10.4f} "
+              f"{up.frequency[i]:9.4f}")  # fmt: skip
+    hyst = diagram.hysteresis()
+    print("hysteresis (the sweeps settle on different cycles) at u = " + ", ".join(f"{u:.4f}" for u in hyst)
+          if hyst else "no hysteresis: the sweeps agree")  # fmt: skip
+    print(f"-> {out / 'lco.png'}, {out / 'lco.json'}")
+    return 0
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from flutter_env.reproduce import reproduce
 
@@ -172,6 +225,27 @@ def add_commands(sub: Any) -> None:
     p.add_argument("--seed", type=integer_arg(low=0), default=0, help="seed of the draws (default 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=_cmd_analyze)
+
+    p = sub.add_parser("lco", help="limit cycles of the unlinearized wing: a bifurcation diagram by simulation",
+                       description="Limit-cycle amplitude and frequency versus flow speed (sweeps up and down, "
+                       "fresh starts), written as lco.png and lco.json into --out.")  # fmt: skip
+    add_model_arguments(p)
+    p.add_argument("--lift", default="linear", choices=("linear", "stall"), help="lift curve (default linear)")
+    p.add_argument("--stall-angle", type=number(low=0.0, low_open=True, high=1.5), default=0.2,
+                   help="alpha_s of the stall curve, rad (default 0.2)")  # fmt: skip
+    p.add_argument("--cubic-stiffness", nargs="+", type=_mapping_arg("--cubic-stiffness"), metavar="SPRING=KAPPA",
+                   help="nonlinear springs, e.g. g1=10 g2=10 (k (e + kappa e^3))")  # fmt: skip
+    p.add_argument("--freeplay", nargs="+", type=_mapping_arg("--freeplay"), metavar="SPRING=DELTA",
+                   help="dead bands, rad, e.g. theta1=0.01")  # fmt: skip
+    p.add_argument("--coordinate", default="phi1", choices=("phi1", "phi2", "theta1", "theta2"))
+    p.add_argument("--speed-range", nargs=2, type=number(low=0.0, low_open=True), default=(0.8, 2.5),
+                   metavar=("LOW", "HIGH"), help="speeds as factors of the flutter speed (default 0.8 2.5)")
+    p.add_argument("--n-speeds", type=integer_arg(low=2, high=400), default=18)
+    p.add_argument("--t-end", type=number(low=0.0, low_open=True, high=1e5), default=1500.0,
+                   help="simulated time per speed (default 1500)")  # fmt: skip
+    p.add_argument("--out", default="results/lco", help="output folder (default results/lco)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(run=_cmd_lco)
 
     p = sub.add_parser("reproduce", help="the paper's Figs. 2 and 3 and a comparison report")
     p.add_argument("--out", required=True, help="output directory")

@@ -42,7 +42,7 @@ def main() -> None:
     design = args.design_factor * u_f
     fixed = LQRController.from_env(EnvConfig(flow_speed=design))
     sched = ScheduledLQRController.from_env(EnvConfig(flow_speed=(0.05, args.u_max)), speeds=31)
-    speeds = np.linspace(0.02, args.u_max, 60)
+    speeds = np.unique(np.concatenate([np.linspace(0.02, 0.6, 59), np.linspace(0.6, args.u_max, 40)]))
     loops = {"open loop": None, f"LQR fixed (designed at {args.design_factor:g} u_f)": fixed.K,
              "LQR gain-scheduled": sched.gain}  # fmt: skip
     results = {}

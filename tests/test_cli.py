@@ -92,3 +92,15 @@ def test_analyze_quasi_steady_and_uncertainty() -> None:
     assert 0.12 < median < 0.19
     bad = run("analyze", "--uncertainty", "k9=0.2", check=False)
     assert bad.returncode == 2 and "NAME=SPREAD" in bad.stderr
+
+
+def test_lco_writes_a_diagram_and_json(tmp_path: Path) -> None:
+    proc = run("lco", "--lift", "stall", "--stall-angle", "0.1", "--speed-range", "1.4", "2.0", "--n-speeds", "3",
+               "--t-end", "600", "--out", str(tmp_path), "--json")  # fmt: skip
+    data = json.loads(proc.stdout)
+    assert data["flutter_speed"] == pytest.approx(0.15175129, abs=1e-7)
+    amp = data["up"]["amplitude"]
+    assert len(amp) == 3 and 0.05 < amp[0] < amp[1] < amp[2] < 0.6  # a stable cycle growing with u
+    assert (tmp_path / "lco.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    bad = run("lco", "--cubic-stiffness", "q9=1", "--out", str(tmp_path), check=False)
+    assert bad.returncode == 2 and "cubic_stiffness keys must be among" in bad.stderr

@@ -1,0 +1,205 @@
+"""Hostile inputs, generated: every rejection names its argument, single and vector env agree, the CLI never
+shows a traceback.
+
+Hypothesis with a fixed seed (``derandomize``) and bounded examples, so the run is the same every time.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+hypothesis = pytest.importorskip("hypothesis")
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from agents.cli import main  # noqa: E402
+from flutter_env.env import TwoPlateWingEnv  # noqa: E402
+from flutter_env.vector_env import TwoPlateWingVectorEnv  # noqa: E402
+
+FUZZ = settings(max_examples=60, derandomize=True, deadline=None,
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])  # fmt: skip
+
+numbers = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=64), st.integers(-10, 10),
+                    st.sampled_from([0, 0.0, -0.0, 1e-300, 1e300, 0.05, 0.3, 2.5, 1e6]))  # fmt: skip
+values = st.one_of(numbers, st.none(), st.booleans(), st.text(max_size=4),
+                   st.lists(numbers, max_size=5), st.dictionaries(st.text(max_size=3), numbers, max_size=2))  # fmt: skip
+KEYWORDS = {
+    "params": st.one_of(st.sampled_from(["fig2", "fig3", "fig9", ""]), values),
+    "aero": st.one_of(st.sampled_from(["paper", "quasi-steady", "potential"]), values),
+    "flow_speed": st.one_of(numbers, st.tuples(numbers, numbers), values),
+    "observe_flow_speed": st.one_of(st.booleans(), values),
+    "dt": st.one_of(st.sampled_from([0.05, 0.1, 0.2, 0.0, -1.0, 1e-9, 20.0]), values),
+    "actuated": st.one_of(st.lists(st.sampled_from(["phi1", "phi2", "theta1", "theta2", "phi3"]), max_size=4), values),
+    "max_torque": st.one_of(numbers, st.lists(numbers, max_size=4), values),
+    "init_scale": st.one_of(numbers, st.tuples(numbers, numbers), values),
+    "angle_limit": st.one_of(numbers, values),
+    "observation": st.one_of(st.sampled_from(["state", "angles", "sensors", "pixels"]), values),
+    "obs_noise": st.one_of(st.sampled_from([0.0, 0.01, -0.1]), st.lists(numbers, max_size=8), values),
+    "observe_actuator": st.one_of(st.booleans(), values),
+    "actuator": st.one_of(st.fixed_dictionaries({}, optional={"bandwidth": numbers, "rate_limit": numbers,
+                                                              "delay": st.integers(-2, 60)}), values),
+    "gust": st.one_of(st.sampled_from([None, {"type": "dryden"}, {"type": "dryden", "scale": 1e-9},
+                                       {"type": "1-cosine", "amplitude": 0.05}, {"type": "sine"}]), values),
+    "uncertainty": st.one_of(st.dictionaries(st.sampled_from(["k1", "g1", "xi", "c1", "k9"]), numbers, max_size=2),
+                             values),
+    "faults": st.one_of(st.fixed_dictionaries({"actuator": st.sampled_from(["phi1", "theta2", "phi3"])},
+                                              optional={"kind": st.sampled_from(["stuck", "loss", "x"]),
+                                                        "effectiveness": numbers, "at": st.tuples(numbers, numbers)}),
+                        values),
+}
+
+
+def _named(exc: BaseException, kwargs: dict) -> bool:
+    text = str(exc)
+    return any(key in text for key in kwargs) or "keyword" in text
+
+
+@FUZZ
+@given(st.fixed_dictionaries({}, optional=KEYWORDS), st.integers(0, 2**31 - 1))
+def test_env_keywords_are_rejected_with_their_name_and_both_envs_agree(kwargs: dict, seed: int) -> None:
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # speeds above divergence warn by design
+        try:
+            single = TwoPlateWingEnv(**kwargs)
+        except (ValueError, TypeError) as exc:
+            assert _named(exc, kwargs), f"{exc!r} does not name any of {sorted(kwargs)}"
+            with pytest.raises((ValueError, TypeError)):
+                TwoPlateWingVectorEnv(1, **kwargs)
+            return
+        vector = TwoPlateWingVectorEnv(1, **kwargs)
+    try:
+        obs, _ = single.reset(seed=seed)
+    except (ValueError, TypeError) as exc:  # e.g. spreads too wide for any valid wing
+        assert _named(exc, kwargs) or "uncertainty" in str(exc)
+        with pytest.raises((ValueError, TypeError)):
+            vector.reset(seed=seed)
+        return
+    vobs, _ = vector.reset(seed=seed)
+    np.testing.assert_array_equal(vobs[0], obs)
+    rng = np.random.default_rng(seed)
+    n = single.action_space.shape[0]
+    for _ in range(25):
+        a = rng.uniform(-2, 2, n).astype(np.float32)
+        obs, reward, terminated, _, _ = single.step(a)
+        vobs, vrew, vterm, _, _ = vector.step(a[None])
+        np.testing.assert_array_equal(vobs[0], obs)
+        assert vrew[0] == pytest.approx(reward, rel=1e-9, abs=1e-12) or (math.isinf(reward) and math.isinf(vrew[0]))
+        assert bool(vterm[0]) == terminated
+        if terminated:
+            break
+
+
+actions = st.one_of(st.lists(numbers, min_size=0, max_size=6), numbers, st.text(max_size=3), st.none(),
+                    st.lists(st.lists(numbers, max_size=4), max_size=2))  # fmt: skip
+options = st.fixed_dictionaries({}, optional={"state": st.one_of(st.lists(numbers, max_size=9), values),
+                                              "flow_speed": values, "seed": values, "params": values})
+
+
+@FUZZ
+@given(actions, options)
+def test_actions_and_reset_options_fail_alike_in_both_envs(action: object, opts: dict) -> None:
+    single, vector = TwoPlateWingEnv(), TwoPlateWingVectorEnv(1)
+    single.reset(seed=0)
+    vector.reset(seed=0)
+    try:
+        obs = single.step(action)[0]
+        ok = True
+    except (ValueError, TypeError) as exc:
+        assert "action" in str(exc)
+        ok = False
+    arr = np.asarray(action, dtype=object)
+    if ok:
+        vobs = vector.step(np.asarray(action, dtype=float).reshape(1, 4))[0]
+        np.testing.assert_array_equal(vobs[0], obs)
+    elif arr.shape == (4,):
+        with pytest.raises((ValueError, TypeError)):
+            vector.step(np.asarray(action, dtype=float).reshape(1, 4))
+    try:
+        single.reset(options=opts)
+    except (ValueError, TypeError) as exc:
+        assert "option" in str(exc) or any(k in str(exc) for k in opts)
+        with pytest.raises((ValueError, TypeError)):
+            vector.reset(options=opts)
+        return
+    vector.reset(options=opts)
+
+
+def _cli(argv: list[str]) -> tuple[int, str]:
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            code = main(argv)
+        except SystemExit as exc:
+            code = int(exc.code or 0)
+    return code, err.getvalue()
+
+
+MALFORMED_YAML = ["{", "a: [1, 2", "TwoPlateWing-v0: {n_envs: -1}", "TwoPlateWing-v0: 7", "- just\n- a list",
+                  "TwoPlateWing-v0: {n_envs: 2, n_timesteps: 10, policy: MlpPolicy, gamma: 7}",
+                  "TwoPlateWing-v0: {n_envs: 2, n_timesteps: 10, policy: MlpPolicy, batch_size: sixty}",
+                  "TwoPlateWing-v0: {n_envs: 2, n_timesteps: 10, policy: MlpPolicy, n_steps: -5}",
+                  "TwoPlateWing-v0: {n_envs: 2, n_timesteps: 10, policy: nope.Policy}",
+                  "sets: {quick: {tracks: ideal}}\ntracks: {}", "sets: {q: {tracks: [nope]}}\ntracks: {}",
+                  "tracks: {t: {env: {dt: -1}}}\nsets: {q: {tracks: [t], grid: {speed_factors: [2, 2], "
+                  "max_torques: [0.2], init_scales: [0.05]}}}", "\x00\x01", ""]  # fmt: skip
+ARGS = st.one_of(st.text(max_size=6), st.sampled_from(["-1", "0", "nan", "inf", "1e400", "abc", "k1=", "=1",
+                                                       "k1=-1", "fig9", "1e-9", "2", "--", "k9=1", "/"]))  # fmt: skip
+COMMANDS = [["analyze", "--u-max"], ["analyze", "--n-grid"], ["analyze", "--param"], ["analyze", "--preset"],
+            ["analyze", "--uncertainty"], ["analyze", "--samples"], ["lqr", "--flow-speed"], ["lqr", "--dt"],
+            ["lqr", "--max-torque"], ["lqr", "--param"], ["reproduce", "--n-speeds"], ["inspect"],
+            ["benchmark", "--set"], ["train", "--timesteps"], ["train", "--seed"], ["report"]]  # fmt: skip
+
+
+@pytest.mark.slow
+@FUZZ
+@given(st.sampled_from(COMMANDS), ARGS)
+def test_cli_argument_values_exit_2_with_one_line(command: list[str], value: str) -> None:
+    if value in ("2",) and command[-1] in ("--n-grid", "--n-speeds", "--samples", "--timesteps", "--seed"):
+        return  # valid values would run the command for real
+    if command[0] in ("inspect", "report") or command == ["benchmark", "--set"]:
+        argv = [*command, value or "x"] if command[0] != "benchmark" else [*command, value or "x", "--out",
+                                                                            "/nonexistent-dir/x"]  # fmt: skip
+    elif command[0] == "reproduce":
+        argv = ["reproduce", "--out", "/nonexistent-dir/x", "--n-speeds", value]
+    elif command[0] == "train":
+        argv = ["train", "--scenario", "nope", *command[1:], value]
+    else:
+        argv = [*command, value]
+    code, err = _cli(argv)
+    if code == 0:
+        return  # the value was valid after all (e.g. a preset name)
+    assert code == 2, (argv, code, err)
+    assert "Traceback" not in err
+    last = err.strip().splitlines()[-1] if err.strip() else ""
+    assert last.startswith("flutter-env") and "error:" in last, (argv, err)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("text", MALFORMED_YAML)
+@pytest.mark.parametrize("command", ["train", "benchmark"])
+def test_malformed_config_files_exit_2_with_one_line(tmp_path: Path, text: str, command: str) -> None:
+    path = tmp_path / "bad.yml"
+    path.write_text(text, encoding="utf-8", errors="surrogateescape")
+    argv = [command, "--config", str(path), "--out", str(tmp_path / "out")]
+    if command == "benchmark":
+        argv += ["--set", "q"]
+    code, err = _cli(argv)
+    assert code == 2, (text, code, err)
+    assert "Traceback" not in err and err.strip().splitlines()[-1].startswith(f"flutter-env {command}: error:")
+
+
+def test_cli_paths_that_are_files_or_missing_say_so(tmp_path: Path) -> None:
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    for argv in (["reproduce", "--out", str(a_file / "sub")], ["inspect", str(tmp_path / "missing")],
+                 ["report", str(a_file)], ["benchmark", "--config", str(tmp_path / "missing.yml")]):  # fmt: skip
+        code, err = _cli(argv)
+        assert code == 2 and "Traceback" not in err and "error:" in err.strip().splitlines()[-1], (argv, err)
