@@ -18,11 +18,12 @@ from typing import Any
 import numpy as np
 
 from agents.types import BoolArray, FloatArray, IntArray
+from flutter_env.errors import InvalidParameterError
 from flutter_env.model import N_DOF, N_STATE
 from flutter_env.vector_env import TwoPlateWingVectorEnv
 
 __all__ = ["EVAL_SEED", "TEST_SEED", "EpisodeBatch", "decay_rate", "episode_metrics", "evaluate_against_lqr",
-           "free_motion", "rollout", "settle_time"]
+           "free_motion", "reference_controller", "rollout", "settle_time", "stabilized_episodes"]
 
 #: Seeds of the evaluation episodes used to pick the best checkpoint during training, and of the
 #: matched test episodes in ``evaluation.json`` and the benchmark (disjoint sets: evaluations use
@@ -77,6 +78,13 @@ class EpisodeBatch:
         return np.nansum(self.state_cost + self.control_cost, axis=0)
 
 
+def _reset(controller: Any) -> None:
+    """Restart a stateful controller's memory (the predictor protocol's optional ``reset``)."""
+    reset = getattr(controller, "reset", None)
+    if callable(reset):
+        reset()
+
+
 def rollout(
     controller: Any,
     *,
@@ -92,6 +100,12 @@ def rollout(
     ``env_kwargs`` give every controller the same initial states, speeds and gusts.
     With ``check_free_motion`` each surviving episode is continued for another
     episode length without disturbances (:func:`free_motion`).
+
+    A stateful controller (a Kalman filter, an LSTM, a frame stack) gets SB3's
+    ``state`` back at each step and ``episode_start`` true at the first one; its
+    ``reset()``, if it has one, is called first. A controller with
+    ``uses_true_state = True`` (a full-information yardstick) is given the true state
+    instead of the observation.
     """
     kwargs = dict(env_kwargs or {})
     if max_steps is not None:
@@ -108,8 +122,14 @@ def rollout(
     alive = np.ones(N, dtype=bool)
     terminated_all = np.zeros(N, dtype=bool)
     steps = np.zeros(N, dtype=np.int64)
+    _reset(controller)
+    memory: Any = None
+    start = np.ones(N, dtype=bool)
+    true_state = bool(getattr(controller, "uses_true_state", False))
     for t in range(T):
-        action, _ = controller.predict(obs, deterministic=True)
+        action, memory = controller.predict(info["state"] if true_state else obs, state=memory, episode_start=start,
+                                            deterministic=True)  # fmt: skip
+        start = np.zeros(N, dtype=bool)
         obs, _, terminated, truncated, info = envs.step(action)
         a = alive
         states[t + 1, a] = info["state"][a]
@@ -140,16 +160,23 @@ def free_motion(controller: Any, states: FloatArray, speeds: FloatArray, env_kwa
     noise. Returns (N,) the ratio of the largest state norm in the second half of the
     motion to the largest in the first half (each half longer than a bending period,
     so the ratio follows the envelope, not the phase of an oscillation; ``inf`` if
-    the structure fails), and (N,) that largest norm of the second half.
+    the structure fails), and (N,) that largest norm of the second half. A stateful
+    controller starts its memory afresh (``episode_start`` at the first step).
     """
     kwargs = {k: v for k, v in env_kwargs.items() if k not in ("gust", "obs_noise", "max_episode_steps")}
     n = len(states)
     envs = TwoPlateWingVectorEnv(n, max_episode_steps=int(steps), **kwargs)
-    obs, _ = envs.reset(seed=0, options={"state": states, "flow_speed": speeds})
+    obs, info = envs.reset(seed=0, options={"state": states, "flow_speed": speeds})
     norms = np.zeros((int(steps), n))
     failed = np.zeros(n, dtype=bool)
+    _reset(controller)
+    memory: Any = None
+    start = np.ones(n, dtype=bool)
+    true_state = bool(getattr(controller, "uses_true_state", False))
     for t in range(int(steps)):
-        action, _ = controller.predict(obs, deterministic=True)
+        action, memory = controller.predict(info["state"] if true_state else obs, state=memory, episode_start=start,
+                                            deterministic=True)  # fmt: skip
+        start = np.zeros(n, dtype=bool)
         obs, _, terminated, _, info = envs.step(action)
         norms[t] = np.linalg.norm(info["state"], axis=1)
         failed |= terminated
@@ -187,6 +214,20 @@ def settle_time(norms: FloatArray, dt: float, fraction: float = 0.1) -> float:
     return float("inf") if last == y.size - 1 else float((last + 1) * dt)
 
 
+def stabilized_episodes(batch: EpisodeBatch) -> BoolArray:
+    """(N,) per episode: not terminated, ending below a tenth of the initial norm, and not growing in the
+    further undisturbed motion (when the batch has it; see :func:`episode_metrics`)."""
+    norms = np.linalg.norm(batch.states, axis=2)  # (T+1, N)
+    N = norms.shape[1]
+    final = np.array([norms[batch.steps[i], i] for i in range(N)])
+    growing = np.zeros(N, dtype=bool)
+    if batch.free_growth is not None and batch.free_peak is not None:
+        # growth that matters: beyond the first half's envelope and above 1e-3 of the initial norm
+        # (far below it a policy's torques are float32 rounding, which keeps the state at that floor)
+        growing = ~(batch.free_growth <= 1.0) & ~(batch.free_peak <= 1e-3 * norms[0])
+    return ~batch.terminated & (final < 0.1 * norms[0]) & ~growing
+
+
 def episode_metrics(batch: EpisodeBatch, reference_cost: FloatArray | None = None) -> dict[str, float]:
     """Scores of a batch of matched episodes (means over episodes unless named otherwise).
 
@@ -198,6 +239,8 @@ def episode_metrics(batch: EpisodeBatch, reference_cost: FloatArray | None = Non
     - ``diverged_rate``: share terminated (an angle beyond the limit);
     - ``mean_cost``: mean quadratic cost ``J`` (over all episodes; failed ones counted as far as they got);
     - ``cost_ratio_vs_lqr``: mean of ``J / J_ref`` episode by episode, if ``reference_cost`` is given;
+    - ``total_cost_ratio``: ``sum J / sum J_ref`` (the ratio of the total costs, which weighs each episode
+      by its cost, so that the many small episodes do not hide the few costly ones), likewise;
     - ``decay_rate``: median over episodes of the fitted decay rate of ``|x|``;
     - ``peak_angle``: largest angle magnitude over all episodes;
     - ``rms_angle``, ``rms_torque``: RMS over time and episodes;
@@ -206,13 +249,7 @@ def episode_metrics(batch: EpisodeBatch, reference_cost: FloatArray | None = Non
     """
     norms = np.linalg.norm(batch.states, axis=2)  # (T+1, N)
     N = norms.shape[1]
-    final = np.array([norms[batch.steps[i], i] for i in range(N)])
-    growing = np.zeros(N, dtype=bool)
-    if batch.free_growth is not None and batch.free_peak is not None:
-        # growth that matters: beyond the first half's envelope and above 1e-3 of the initial norm
-        # (far below it a policy's torques are float32 rounding, which keeps the state at that floor)
-        growing = ~(batch.free_growth <= 1.0) & ~(batch.free_peak <= 1e-3 * norms[0])
-    stabilized = ~batch.terminated & (final < 0.1 * norms[0]) & ~growing
+    stabilized = stabilized_episodes(batch)
     angles = batch.states[:, :, :N_DOF]
     J = batch.cost
     out = {
@@ -232,25 +269,68 @@ def episode_metrics(batch: EpisodeBatch, reference_cost: FloatArray | None = Non
     if reference_cost is not None:
         ref = np.asarray(reference_cost, dtype=float)
         out["cost_ratio_vs_lqr"] = float(np.mean(J / ref))
+        out["total_cost_ratio"] = float(J.sum() / ref.sum())
     return out
 
 
-def evaluate_against_lqr(policy: Any, env_kwargs: dict[str, Any] | None = None, *, episodes: int = 50,
-                         seed: int = TEST_SEED) -> dict[str, Any]:  # fmt: skip
-    """A policy and the LQR on the same matched episodes (seeds ``seed + i``) of ``env_kwargs``.
+class _TrueStateFeedback:
+    """A state feedback fed the true state (``uses_true_state``): the full-information yardstick of an env
+    that observes sensors, when no estimator is available."""
 
-    The LQR is designed on the same env's nominal model (gain-scheduled when the flow speed
-    is drawn per episode). Returns both metric sets and the cost ratio.
+    uses_true_state = True
+
+    def __init__(self, controller: Any) -> None:
+        self.controller = controller
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:  # fmt: skip
+        return self.controller.predict(observation, state, episode_start, deterministic)
+
+
+def reference_controller(env_kwargs: dict[str, Any] | None = None) -> tuple[str, Any]:
+    """The yardstick of a learned policy on ``env_kwargs``: ``(name, controller)``.
+
+    The LQR on the env's nominal model (gain-scheduled when the flow speed is drawn per
+    episode) when the state is observed; otherwise the LQG (a Kalman filter on the same model,
+    :class:`agents.controllers.lqg.LQGController`), or, if that module is missing, the LQR fed the
+    true state (``"LQR (true state)"``, a full-information bound no estimator reaches).
     """
     from agents.controllers import LQRController, ScheduledLQRController
     from flutter_env.plant.config import EnvConfig
 
     kwargs = dict(env_kwargs or {})
     config = EnvConfig(**kwargs)
-    lqr: Any = ScheduledLQRController.from_env(config) if config.sampled else LQRController.from_env(config)
-    ref = rollout(lqr, episodes=episodes, seed=seed, env_kwargs=kwargs)
+    if config.observation == "state":
+        lqr: Any = ScheduledLQRController.from_env(config) if config.sampled else LQRController.from_env(config)
+        return "LQR", lqr
+    import importlib.util
+
+    if importlib.util.find_spec("agents.controllers.lqg") is not None:
+        from agents.controllers.lqg import LQGController
+
+        return "LQG", LQGController.from_env(config)
+    if config.sampled or config.observe_flow_speed:
+        raise InvalidParameterError("the true-state LQR yardstick needs a fixed, unobserved flow speed")
+    state_kwargs = {k: v for k, v in kwargs.items() if k not in ("observation", "sensors", "obs_noise")}
+    return "LQR (true state)", _TrueStateFeedback(LQRController.from_env(EnvConfig(**state_kwargs)))
+
+
+def evaluate_against_lqr(policy: Any, env_kwargs: dict[str, Any] | None = None, *, episodes: int = 50,
+                         seed: int = TEST_SEED) -> dict[str, Any]:  # fmt: skip
+    """A policy and its yardstick (:func:`reference_controller`: the LQR, or the LQG for sensor observations)
+    on the same matched episodes (seeds ``seed + i``) of ``env_kwargs``.
+
+    Returns both metric sets (the yardstick's under ``"lqr"``, whichever it is, and its name under
+    ``"reference"``), the mean of the per-episode cost ratios (``cost_ratio``) and the ratio of
+    the total costs (``total_cost_ratio``, ``sum J / sum J_ref``).
+    """
+    kwargs = dict(env_kwargs or {})
+    name, reference = reference_controller(kwargs)
+    ref = rollout(reference, episodes=episodes, seed=seed, env_kwargs=kwargs)
     mine = rollout(policy, episodes=episodes, seed=seed, env_kwargs=kwargs)
     m_pol = episode_metrics(mine, ref.cost)
-    return {"episodes": episodes, "test_seed": seed, "env_kwargs": kwargs, "policy": m_pol,
+    return {"episodes": episodes, "test_seed": seed, "env_kwargs": kwargs, "reference": name, "policy": m_pol,
             "lqr": episode_metrics(ref, ref.cost), "cost_ratio": m_pol["cost_ratio_vs_lqr"],
+            "total_cost_ratio": m_pol["total_cost_ratio"],
+            "episode_cost_ratios": (mine.cost / ref.cost).tolist(),
             "all_stabilized": bool(m_pol["stabilized_rate"] == 1.0)}  # fmt: skip

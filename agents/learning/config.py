@@ -1,16 +1,20 @@
-"""PPO hyperparameters from YAML in rl-baselines3-zoo's format, validated.
+"""Hyperparameters of PPO, SAC, TD3 and RecurrentPPO from YAML in rl-baselines3-zoo's format, validated.
 
-``configs/ppo.yml`` is keyed by environment id, exactly like rl-zoo3's
-``hyperparams/ppo.yml`` (rl-zoo3 reads the ``TwoPlateWing-v0`` entry as it is,
-with ``--gym-packages flutter_env``). Scenarios are entries named
-``"<env id>/<scenario>"``; they hold only what differs from the env's entry
-(and may set ``env_kwargs``, which rl-zoo3 takes from its command line instead).
-rl-zoo3 never reads them.
+``configs/<algo>.yml`` (``ppo.yml``, ``sac.yml``, ``td3.yml``, ``ppo_lstm.yml``) is keyed by
+environment id, exactly like rl-zoo3's ``hyperparams/<algo>.yml`` (rl-zoo3 reads the
+``TwoPlateWing-v0`` entry as it is, with ``--gym-packages flutter_env``; its algorithm
+``ppo_lstm`` is sb3-contrib's ``RecurrentPPO``). Scenarios are entries named
+``"<env id>/<scenario>"``; they hold only what differs from the env's entry (and may
+set ``env_kwargs``, which rl-zoo3 takes from its command line instead). rl-zoo3 never
+reads them.
 
 Loading uses ``yaml.safe_load`` and evaluates no strings: ``policy_kwargs`` and
-``normalize`` must be mappings (or ``normalize`` a bool); a class is named by
-its dotted import path; schedules use rl-zoo's ``"lin_<value>"``. An unknown
-key, an unknown PPO argument or a bad value is an error naming it.
+``normalize`` must be mappings (or ``normalize`` a bool); a class is named by its
+dotted import path; schedules use rl-zoo's ``"lin_<value>"``. An entry may hold
+rl-zoo's own keys (:data:`ZOO_KEYS`; ``noise_type``/``noise_std`` for the off-policy
+algorithms) and exactly the constructor arguments of its algorithm; an unknown key or
+a bad value (``batch_size: "sixty"``, ``n_steps: -5``, ``gamma: 7``) is an error naming
+the key, raised when the file is read.
 """
 
 from __future__ import annotations
@@ -18,28 +22,80 @@ from __future__ import annotations
 import copy
 import importlib
 import inspect
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from agents.configs import config_path
-from flutter_env.errors import InvalidParameterError, require
+from flutter_env.errors import InvalidParameterError, ParameterTypeError, require
+from flutter_env.validate import boolean, choice, integer, real
 
-__all__ = ["TrainConfig", "load_config", "parse_schedule", "read_yaml", "resolve_class"]
+__all__ = ["ALGORITHMS", "Algorithm", "TrainConfig", "algorithm", "algorithm_arguments", "load_config",
+           "parse_schedule", "read_yaml", "resolve_class"]
 
-#: rl-zoo3 keys that are not PPO arguments (and, for scenarios, ``env_kwargs``).
-ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "policy_kwargs", "normalize", "env_wrapper")
+
+@dataclass(frozen=True)
+class Algorithm:
+    """One trainable algorithm: where its class lives, its config file, and how it collects data.
+
+    Attributes
+    ----------
+    name:
+        The ``--algo`` name (rl-zoo3's).
+    module, class_name:
+        Import path of the Stable-Baselines3 (or sb3-contrib) class.
+    config_file:
+        Its shipped config (``agents/configs/<name>.yml``).
+    off_policy:
+        Learns from a replay buffer (SAC, TD3): rl-zoo's ``noise_type``/``noise_std`` apply.
+    recurrent:
+        Keeps a recurrent state between steps (``RecurrentPPO``).
+    """
+
+    name: str
+    module: str
+    class_name: str
+    config_file: str
+    off_policy: bool = False
+    recurrent: bool = False
+
+    def cls(self) -> Any:
+        """The algorithm class (imported now; a missing package names the install command)."""
+        require(self.module, "train")
+        return getattr(importlib.import_module(self.module), self.class_name)
+
+
+#: The algorithms of ``flutter-env train --algo``.
+ALGORITHMS: dict[str, Algorithm] = {
+    "ppo": Algorithm("ppo", "stable_baselines3", "PPO", "ppo.yml"),
+    "sac": Algorithm("sac", "stable_baselines3", "SAC", "sac.yml", off_policy=True),
+    "td3": Algorithm("td3", "stable_baselines3", "TD3", "td3.yml", off_policy=True),
+    "ppo_lstm": Algorithm("ppo_lstm", "sb3_contrib", "RecurrentPPO", "ppo_lstm.yml", recurrent=True),
+}
+
+#: rl-zoo3 keys that are not constructor arguments (and, for scenarios, ``env_kwargs``).
+ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "policy_kwargs", "normalize", "env_wrapper", "frame_stack")
+OFF_POLICY_ZOO_KEYS = ("noise_type", "noise_std")
 SCENARIO_KEYS = ("env_kwargs",)
-_NOT_CONFIGURABLE = {"self", "policy", "env", "verbose", "seed", "device", "tensorboard_log", "_init_setup_model"}
+NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
+_NOT_CONFIGURABLE = {"self", "policy", "env", "verbose", "seed", "device", "tensorboard_log", "_init_setup_model",
+                     "policy_kwargs"}
+#: Constructor arguments that hold objects: the YAML names them otherwise (rl-zoo's ``noise_type``) or not at all.
+_OBJECT_ARGUMENTS = {"action_noise": "use rl-zoo's noise_type and noise_std"}
 _SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf")
 
 
-def _ppo_arguments() -> set[str]:
-    require("stable_baselines3", "train")
-    from stable_baselines3 import PPO
+def algorithm(name: str) -> Algorithm:
+    """The :class:`Algorithm` called ``name`` (one of :data:`ALGORITHMS`)."""
+    return ALGORITHMS[choice("algo", name, tuple(ALGORITHMS))]
 
-    return set(inspect.signature(PPO.__init__).parameters) - _NOT_CONFIGURABLE
+
+def algorithm_arguments(name: str) -> dict[str, Any]:
+    """Constructor arguments of algorithm ``name`` that a config may set, with their defaults."""
+    cls = algorithm(name).cls()
+    return {k: p.default for k, p in inspect.signature(cls.__init__).parameters.items() if k not in _NOT_CONFIGURABLE}
 
 
 def resolve_class(path: str, what: str) -> Any:
@@ -54,18 +110,23 @@ def resolve_class(path: str, what: str) -> Any:
 
 
 def parse_schedule(key: str, value: Any) -> float | Callable[[float], float]:
-    """A number, or rl-zoo's ``"lin_<initial>"``: ``initial * progress_remaining``."""
+    """A number > 0, or rl-zoo's ``"lin_<initial>"``: ``initial * progress_remaining``."""
+    text = f"{key} must be a number > 0 or 'lin_<value>', got {value!r}"
     if isinstance(value, bool):
-        raise InvalidParameterError(f"{key} must be a number or 'lin_<value>', got {value!r}")
+        raise ParameterTypeError(text)
     if isinstance(value, (int, float)):
+        if not (math.isfinite(value) and value > 0):
+            raise InvalidParameterError(text)
         return float(value)
     if isinstance(value, str) and value.startswith("lin_"):
         try:
             initial = float(value[4:])
         except ValueError:
-            raise InvalidParameterError(f"{key} must be a number or 'lin_<value>', got {value!r}") from None
+            raise InvalidParameterError(text) from None
+        if not (math.isfinite(initial) and initial > 0):
+            raise InvalidParameterError(text)
         return _Linear(initial)
-    raise InvalidParameterError(f"{key} must be a number or 'lin_<value>', got {value!r}")
+    raise InvalidParameterError(text)
 
 
 class _Linear:
@@ -81,6 +142,145 @@ class _Linear:
         return f"lin_{self.initial}"
 
 
+# --- values of the constructor arguments ------------------------------------------------------------
+def _count(name: str, value: Any, low: int, high: int | None = None) -> int:
+    """An integer (an integral float, as YAML's ``1.0e6``, too) within ``low..high``."""
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    return integer(name, value, low=low, high=high)
+
+
+def _optional(check: Callable[[str, Any], Any]) -> Callable[[str, Any], Any]:
+    return lambda name, value: None if value is None else check(name, value)
+
+
+def _train_freq(name: str, value: Any) -> Any:
+    if isinstance(value, (list, tuple)):
+        if len(value) != 2:
+            raise InvalidParameterError(f"{name} must be an integer >= 1 or [n, 'step' | 'episode'], got {value!r}")
+        return (_count(name, value[0], 1), choice(f"{name} unit", value[1], ("step", "episode")))
+    return _count(name, value, 1)
+
+
+def _gradient_steps(name: str, value: Any) -> int:
+    n = _count(name, value, -1)
+    if n == 0:
+        raise InvalidParameterError(f"{name} must be -1 (as many as environment steps) or >= 1, got 0")
+    return n
+
+
+def _ent_coef(name: str, value: Any) -> Any:
+    """SAC: a number >= 0, ``"auto"`` or ``"auto_<initial>"``; PPO: a number >= 0."""
+    if isinstance(value, str) and (value == "auto" or value.startswith("auto_")):
+        if value != "auto":
+            try:
+                initial = float(value[5:])
+            except ValueError:
+                raise InvalidParameterError(f"{name} must be a number >= 0, 'auto' or 'auto_<initial>', "
+                                            f"got {value!r}") from None  # fmt: skip
+            if not initial > 0:
+                raise InvalidParameterError(f"{name} 'auto_<initial>' needs an initial value > 0, got {value!r}")
+        return value
+    return real(name, value, low=0.0)
+
+
+def _target_entropy(name: str, value: Any) -> Any:
+    return "auto" if value == "auto" else real(name, value)
+
+
+def _unit(name: str, value: Any) -> float:
+    return real(name, value, low=0.0, high=1.0)
+
+
+def _positive(name: str, value: Any) -> float:
+    return real(name, value, low=0.0, low_open=True)
+
+
+def _nonnegative(name: str, value: Any) -> float:
+    return real(name, value, low=0.0)
+
+
+def _class_path(name: str, value: Any) -> Any:
+    if value is not None:
+        resolve_class(value, name)  # importable now, not after the environments are built
+    return value
+
+
+def _kwargs(name: str, value: Any) -> Any:
+    if value is not None and not isinstance(value, Mapping):
+        raise InvalidParameterError(f"{name} must be a mapping (strings are not evaluated), got {value!r}")
+    return value
+
+
+#: The checks of the constructor arguments (any algorithm that has the argument); each returns the value
+#: normalized, or raises naming the key and the allowed range.
+_CHECKS: dict[str, Callable[[str, Any], Any]] = {
+    "n_steps": lambda n, v: _count(n, v, 1),
+    "batch_size": lambda n, v: _count(n, v, 1),
+    "n_epochs": lambda n, v: _count(n, v, 1),
+    "buffer_size": lambda n, v: _count(n, v, 1),
+    "learning_starts": lambda n, v: _count(n, v, 0),
+    "policy_delay": lambda n, v: _count(n, v, 1),
+    "target_update_interval": lambda n, v: _count(n, v, 1),
+    "stats_window_size": lambda n, v: _count(n, v, 1),
+    "sde_sample_freq": lambda n, v: _count(n, v, -1),
+    "train_freq": _train_freq,
+    "gradient_steps": _gradient_steps,
+    "gamma": _unit,
+    "gae_lambda": _unit,
+    "tau": lambda n, v: real(n, v, low=0.0, high=1.0, low_open=True),
+    "vf_coef": _nonnegative,
+    "max_grad_norm": _positive,
+    "target_kl": _optional(_positive),
+    "target_policy_noise": _nonnegative,
+    "target_noise_clip": _nonnegative,
+    "ent_coef": _ent_coef,
+    "target_entropy": _target_entropy,
+    "normalize_advantage": boolean,
+    "use_sde": boolean,
+    "use_sde_at_warmup": boolean,
+    "optimize_memory_usage": boolean,
+    "replay_buffer_class": _class_path,
+    "replay_buffer_kwargs": _kwargs,
+    "rollout_buffer_class": _class_path,
+    "rollout_buffer_kwargs": _kwargs,
+}
+
+
+def _by_default(name: str, value: Any, default: Any) -> Any:
+    """An argument without its own check: of the type of its default."""
+    if isinstance(default, bool):
+        return boolean(name, value)
+    if isinstance(default, int):
+        return _count(name, value, -(2**62))
+    if isinstance(default, float):
+        return real(name, value)
+    if isinstance(default, str) and not isinstance(value, str):
+        raise ParameterTypeError(f"{name} must be a string, got {value!r}")
+    return value
+
+
+def check_arguments(algo: str, entry: Mapping[str, Any], where: str) -> dict[str, Any]:
+    """The constructor arguments of ``entry`` checked (names and values) for ``algo``; normalized copies."""
+    arguments = algorithm_arguments(algo)
+    out: dict[str, Any] = {}
+    for key, value in entry.items():
+        if key in _OBJECT_ARGUMENTS:
+            raise InvalidParameterError(f"{where}: {key} cannot be set in a config file; {_OBJECT_ARGUMENTS[key]}")
+        if key in _SCHEDULE_KEYS:
+            if value is not None or key != "clip_range_vf":
+                parse_schedule(key, value)
+            out[key] = value
+            continue
+        check = _CHECKS.get(key)
+        try:
+            out[key] = check(key, value) if check is not None else _by_default(key, value, arguments.get(key))
+        except ValueError as exc:  # InvalidParameterError and ParameterTypeError: name the file and entry
+            raise type(exc)(f"{where}: {exc}") from None
+    return out
+
+
+# --- the configuration -------------------------------------------------------------------------------
 @dataclass
 class TrainConfig:
     """A validated, resolved training configuration.
@@ -101,10 +301,16 @@ class TrainConfig:
         ``[(dotted name, kwargs), ...]`` applied in order to each training env.
     env_kwargs:
         Keyword arguments of ``TwoPlateWing-v0`` (training and evaluation).
-    ppo:
-        PPO's own arguments as written (schedules still as strings).
+    hyperparams:
+        The algorithm's own constructor arguments as written (schedules still as strings).
     raw:
         The merged entry as read, for the run folder.
+    algo:
+        The algorithm (a key of :data:`ALGORITHMS`).
+    frame_stack:
+        rl-zoo's ``frame_stack``: the policy sees the last ``frame_stack`` observations (``None``: 1).
+    noise_type, noise_std:
+        rl-zoo's action noise of the off-policy algorithms (``None``: none).
     """
 
     env_id: str
@@ -116,16 +322,36 @@ class TrainConfig:
     normalize: dict[str, Any] | None
     env_wrapper: list[tuple[str, dict[str, Any]]]
     env_kwargs: dict[str, Any]
-    ppo: dict[str, Any]
+    hyperparams: dict[str, Any]
     raw: dict[str, Any] = field(repr=False)
+    algo: str = "ppo"
+    frame_stack: int | None = None
+    noise_type: str | None = None
+    noise_std: float | None = None
 
-    def ppo_kwargs(self) -> dict[str, Any]:
-        """PPO arguments with schedules turned into callables."""
-        out = dict(self.ppo)
+    @property
+    def ppo(self) -> dict[str, Any]:
+        """The constructor arguments (the name of :attr:`hyperparams` when only PPO existed)."""
+        return self.hyperparams
+
+    @property
+    def algorithm(self) -> Algorithm:
+        return ALGORITHMS[self.algo]
+
+    def model_kwargs(self) -> dict[str, Any]:
+        """Constructor arguments with schedules turned into callables and ``train_freq`` a tuple."""
+        out = dict(self.hyperparams)
         for key in _SCHEDULE_KEYS:
             if key in out and out[key] is not None:
                 out[key] = parse_schedule(key, out[key])
+        if isinstance(out.get("train_freq"), list):
+            out["train_freq"] = tuple(out["train_freq"])
+        for key in ("replay_buffer_class", "rollout_buffer_class"):
+            if out.get(key) is not None:
+                out[key] = resolve_class(out[key], key)
         return out
+
+    ppo_kwargs = model_kwargs
 
     def policy_class(self) -> Any:
         return self.policy if "." not in self.policy else resolve_class(self.policy, "policy")
@@ -139,8 +365,9 @@ class TrainConfig:
         return out
 
     def to_dict(self) -> dict[str, Any]:
-        """The resolved configuration, as plain data (what a run folder records)."""
-        return {
+        """The resolved configuration, as plain data (what a run folder records; :meth:`from_dict` reads it)."""
+        out: dict[str, Any] = {
+            "algo": self.algo,
             "env_id": self.env_id,
             "scenario": self.scenario,
             "n_envs": self.n_envs,
@@ -150,8 +377,24 @@ class TrainConfig:
             "normalize": copy.deepcopy(self.normalize),
             "env_wrapper": [{name: dict(kw)} for name, kw in self.env_wrapper],
             "env_kwargs": copy.deepcopy(self.env_kwargs),
-            **copy.deepcopy(self.ppo),
         }
+        if self.frame_stack is not None:
+            out["frame_stack"] = self.frame_stack
+        if self.noise_type is not None:
+            out["noise_type"], out["noise_std"] = self.noise_type, self.noise_std
+        out.update(copy.deepcopy(self.hyperparams))
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:
+        """Rebuild (and validate again) a configuration from :meth:`to_dict`'s output."""
+        entry = dict(copy.deepcopy(dict(data)))
+        algo = entry.pop("algo", "ppo")
+        env_id = entry.pop("env_id", "TwoPlateWing-v0")
+        scenario = entry.pop("scenario", None)
+        if entry.get("normalize") is None:
+            entry["normalize"] = False
+        return _build(entry, algo, env_id, scenario, "recorded config")
 
 
 def _mapping(name: str, value: Any) -> dict[str, Any]:
@@ -178,14 +421,20 @@ def _wrappers(value: Any) -> list[tuple[str, dict[str, Any]]]:
     return out
 
 
-def _validate(entry: dict[str, Any], where: str, allow_scenario_keys: bool) -> None:
-    allowed = set(ZOO_KEYS) | _ppo_arguments() | (set(SCENARIO_KEYS) if allow_scenario_keys else set())
+def _zoo_keys(algo: str) -> tuple[str, ...]:
+    return ZOO_KEYS + (OFF_POLICY_ZOO_KEYS if ALGORITHMS[algo].off_policy else ())
+
+
+def _validate_keys(entry: Mapping[str, Any], algo: str, where: str, allow_scenario_keys: bool) -> None:
+    zoo = _zoo_keys(algo)
+    allowed = set(zoo) | set(algorithm_arguments(algo)) | (set(SCENARIO_KEYS) if allow_scenario_keys else set())
     unknown = sorted(set(entry) - allowed)
     if unknown:
         hint = (" (env_kwargs belongs in a scenario entry; rl-zoo3 takes it from --env-kwargs)"
                 if "env_kwargs" in unknown else "")  # fmt: skip
-        raise InvalidParameterError(f"{where}: unknown key(s) {unknown}; allowed are rl-zoo keys {list(ZOO_KEYS)}"
-                                    f", PPO arguments and, in scenarios, {list(SCENARIO_KEYS)}{hint}")  # fmt: skip
+        cls = ALGORITHMS[algo].class_name
+        raise InvalidParameterError(f"{where}: unknown key(s) {unknown}; allowed are rl-zoo keys {list(zoo)}"
+                                    f", {cls} arguments and, in scenarios, {list(SCENARIO_KEYS)}{hint}")  # fmt: skip
 
 
 def read_yaml(path: Path) -> Any:
@@ -199,17 +448,19 @@ def read_yaml(path: Path) -> Any:
         raise InvalidParameterError(f"{path} is not valid YAML: {' '.join(str(exc).split())}") from None
 
 
-def load_config(path: str | Path | None, env_id: str = "TwoPlateWing-v0", scenario: str | None = None) -> TrainConfig:
-    """Read ``path`` (``None``: the shipped ``configs/ppo.yml``) and return the validated configuration of
-    ``env_id`` (and ``scenario``)."""
-    path = config_path(path, "ppo.yml")
+def load_config(path: str | Path | None, env_id: str = "TwoPlateWing-v0", scenario: str | None = None,
+                algo: str = "ppo") -> TrainConfig:  # fmt: skip
+    """Read ``path`` (``None``: the shipped ``configs/<algo>.yml``) and return the validated configuration of
+    ``env_id`` (and ``scenario``) for ``algo`` (``"ppo"``, ``"sac"``, ``"td3"`` or ``"ppo_lstm"``)."""
+    spec = algorithm(algo)
+    path = config_path(path, spec.config_file)
     data = read_yaml(path)
     if not isinstance(data, Mapping):
         raise InvalidParameterError(f"{path}: the top level must map env ids to hyperparameters")
     if env_id not in data:
         raise InvalidParameterError(f"{path}: no entry for env {env_id!r}; entries: {sorted(data)}")
     base = _mapping(env_id, data[env_id])
-    _validate(base, f"{path}: {env_id}", allow_scenario_keys=False)
+    _validate_keys(base, algo, f"{path}: {env_id}", allow_scenario_keys=False)
     merged = copy.deepcopy(base)
     if scenario is not None:
         key = f"{env_id}/{scenario}"
@@ -217,14 +468,21 @@ def load_config(path: str | Path | None, env_id: str = "TwoPlateWing-v0", scenar
             names = sorted(k.split("/", 1)[1] for k in data if isinstance(k, str) and k.startswith(env_id + "/"))
             raise InvalidParameterError(f"{path}: no scenario {scenario!r} for {env_id}; scenarios: {names}")
         extra = _mapping(key, data[key])
-        _validate(extra, f"{path}: {key}", allow_scenario_keys=True)
+        _validate_keys(extra, algo, f"{path}: {key}", allow_scenario_keys=True)
         for name in ("policy_kwargs", "normalize", "env_kwargs"):
             if isinstance(extra.get(name), Mapping) and isinstance(merged.get(name), Mapping):
                 merged[name] = {**merged[name], **extra.pop(name)}
         merged.update(extra)
+    return _build(merged, algo, env_id, scenario, f"{path}: {env_id}" + (f"/{scenario}" if scenario else ""))
+
+
+def _build(merged: dict[str, Any], algo: str, env_id: str, scenario: str | None, where: str) -> TrainConfig:
+    """The :class:`TrainConfig` of a merged entry (every key and value checked)."""
+    _validate_keys({k: v for k, v in merged.items() if k not in SCENARIO_KEYS}, algo, where,
+                   allow_scenario_keys=False)  # fmt: skip
     for key in ("n_envs", "n_timesteps", "policy"):
         if key not in merged:
-            raise InvalidParameterError(f"{path}: {env_id} needs {key!r}")
+            raise InvalidParameterError(f"{where} needs {key!r}")
     n_envs = merged["n_envs"]
     if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
         raise InvalidParameterError(f"n_envs must be an integer >= 1, got {n_envs!r}")
@@ -242,10 +500,28 @@ def load_config(path: str | Path | None, env_id: str = "TwoPlateWing-v0", scenar
     else:
         raise InvalidParameterError(f"normalize must be a bool or a mapping (strings are not evaluated), "
                                     f"got {normalize!r}")  # fmt: skip
-    ppo = {k: v for k, v in merged.items() if k not in ZOO_KEYS and k not in SCENARIO_KEYS}
-    for key in _SCHEDULE_KEYS:
-        if key in ppo and ppo[key] is not None:
-            parse_schedule(key, ppo[key])  # validates
+    frame_stack = merged.get("frame_stack")
+    if frame_stack is not None:
+        frame_stack = _count("frame_stack", frame_stack, 1)
+    noise_type, noise_std = merged.get("noise_type"), merged.get("noise_std")
+    if noise_type is not None:
+        noise_type = choice("noise_type", str(noise_type).strip(), NOISE_TYPES)
+        if noise_std is None:
+            raise InvalidParameterError(f"{where}: noise_type {noise_type!r} needs noise_std")
+        noise_std = real("noise_std", noise_std, low=0.0)
+    elif noise_std is not None:
+        raise InvalidParameterError(f"{where}: noise_std needs noise_type ({' or '.join(NOISE_TYPES)})")
+    hyper = {k: v for k, v in merged.items() if k not in _zoo_keys(algo) and k not in SCENARIO_KEYS}
+    check_arguments(algo, hyper, where)
+    if not ALGORITHMS[algo].off_policy:
+        defaults = algorithm_arguments(algo)
+        n_steps = hyper.get("n_steps", defaults["n_steps"])
+        batch = hyper.get("batch_size", defaults["batch_size"])
+        if n_steps * n_envs < 2:
+            raise InvalidParameterError(f"{where}: n_steps * n_envs must be >= 2, got {n_steps} * {n_envs}")
+        if batch < 2:
+            raise InvalidParameterError(f"{where}: batch_size must be >= 2 (advantages are normalized per "
+                                        f"minibatch), got {batch}")  # fmt: skip
     config = TrainConfig(
         env_id=env_id,
         scenario=scenario,
@@ -256,8 +532,12 @@ def load_config(path: str | Path | None, env_id: str = "TwoPlateWing-v0", scenar
         normalize=norm,
         env_wrapper=_wrappers(merged.get("env_wrapper")),
         env_kwargs=_mapping("env_kwargs", merged.get("env_kwargs")),
-        ppo=ppo,
+        hyperparams=hyper,
         raw=merged,
+        algo=algo,
+        frame_stack=frame_stack,
+        noise_type=noise_type,
+        noise_std=noise_std,
     )
     config.policy_class()  # a bad class name fails here, not after building environments
     config.resolved_policy_kwargs()

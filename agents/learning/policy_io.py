@@ -1,12 +1,20 @@
 """Load a trained run back as a controller, evaluate it, and linearize it like a controller.
 
-:func:`load_policy` returns a :class:`LearnedPolicy`: the PPO model with the
-run's observation normalization (if any), answering SB3's ``predict`` protocol,
-deterministic by default, so that the same ``rollout``/``evaluate_policy`` code
-scores it and the LQR. :func:`linearize` differentiates its deterministic torque
-at the equilibrium (torch autograd, through the normalization and the action
-scaling) into an equivalent gain ``K_pi``, which the shared eigen-analysis then
-treats like any state feedback.
+:func:`load_policy` returns a :class:`LearnedPolicy`: the model (PPO, SAC, TD3 or
+RecurrentPPO) with the run's observation normalization and frame stacking (if any),
+answering SB3's ``predict`` protocol, deterministic by default, so that the same
+``rollout``/``evaluate_policy`` code scores it and the LQR. A recurrent or frame-stacked
+policy carries its memory in ``predict``'s ``state`` and restarts it where
+``episode_start`` is true. :func:`linearize` differentiates the deterministic torque of a
+state-feedback policy at the equilibrium (torch autograd, through the normalization and
+the action scaling) into an equivalent gain ``K_pi``, which the shared eigen-analysis
+then treats like any state feedback.
+
+Trusted input only: a run folder is code. ``model.zip`` is Stable-Baselines3's format,
+whose data section is unpickled (cloudpickle) on load, and so are ``vecnormalize.pkl``
+and the checkpoints' ``state.pkl``. The normalization statistics the policy acts with are
+read from ``vecnormalize.npz`` (``numpy.load(allow_pickle=False)``); only folders
+written before it existed fall back to unpickling ``vecnormalize.pkl``.
 """
 
 from __future__ import annotations
@@ -14,37 +22,97 @@ from __future__ import annotations
 import json
 import pickle
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from agents.storage import require_complete, write_bytes
 from flutter_env.arrays import FloatArray
 from flutter_env.errors import InvalidParameterError, require
 from flutter_env.model import N_STATE
 from flutter_env.plant.config import EnvConfig
 
-__all__ = ["LearnedPolicy", "evaluate_run", "linearize", "load_policy"]
+__all__ = ["LearnedPolicy", "ObsStats", "PolicyMemory", "evaluate_run", "linearize", "load_model", "load_policy",
+           "read_normalization", "save_normalization"]
 
+RESUME_HINT = "continue it with `flutter-env train --resume --out {run}` or remove it"
+
+
+@dataclass(frozen=True)
+class ObsStats:
+    """What a policy needs of ``VecNormalize`` to act: the observation statistics, clipping and epsilon."""
+
+    mean: FloatArray | None
+    var: FloatArray | None
+    clip_obs: float = 10.0
+    epsilon: float = 1e-8
+
+    @property
+    def norm_obs(self) -> bool:
+        return self.mean is not None
+
+
+def save_normalization(path: str | Path, vec_normalize: Any) -> None:
+    """Write ``vec_normalize``'s acting statistics to ``path`` (``.npz``, atomically, no pickle)."""
+    import io
+
+    arrays: dict[str, Any] = {"clip_obs": np.float64(vec_normalize.clip_obs),
+                              "epsilon": np.float64(vec_normalize.epsilon),
+                              "norm_obs": np.bool_(vec_normalize.norm_obs)}  # fmt: skip
+    if vec_normalize.norm_obs:
+        arrays["mean"] = np.asarray(vec_normalize.obs_rms.mean, dtype=np.float64)
+        arrays["var"] = np.asarray(vec_normalize.obs_rms.var, dtype=np.float64)
+        arrays["count"] = np.float64(vec_normalize.obs_rms.count)
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    write_bytes(path, buf.getvalue())
+
+
+def read_normalization(npz: Path, pkl: Path | None = None) -> ObsStats | None:
+    """The statistics in ``npz`` (no pickle), else (old run folders, trusted only) in the pickled ``pkl``."""
+    if npz.exists():
+        with np.load(npz, allow_pickle=False) as data:
+            clip, eps = float(data["clip_obs"]), float(data["epsilon"])
+            if bool(data["norm_obs"]):
+                return ObsStats(np.array(data["mean"]), np.array(data["var"]), clip, eps)
+            return ObsStats(None, None, clip, eps)
+    if pkl is not None and pkl.exists():
+        with pkl.open("rb") as fh:
+            vn = pickle.load(fh)  # a run folder is trusted input (see the module docstring)
+        rms = vn.obs_rms if getattr(vn, "norm_obs", False) else None
+        return ObsStats(None if rms is None else np.asarray(rms.mean), None if rms is None else np.asarray(rms.var),
+                        float(vn.clip_obs), float(vn.epsilon))  # fmt: skip
+    return None
+
+
+@dataclass(frozen=True)
+class PolicyMemory:
+    """What a stateful :class:`LearnedPolicy` carries between steps in ``predict``'s ``state``."""
+
+    stack: np.ndarray | None = None
+    lstm: Any = None
 
 
 @dataclass
 class LearnedPolicy:
-    """A trained PPO policy as a controller (SB3 ``predict`` protocol).
+    """A trained policy as a controller (SB3 ``predict`` protocol).
 
     Attributes
     ----------
     model:
-        The ``stable_baselines3.PPO`` model.
+        The Stable-Baselines3 (or sb3-contrib) model.
     obs_rms:
-        Observation statistics of ``VecNormalize`` (``None`` if not normalized).
+        Observation statistics (``mean``, ``var``) of ``VecNormalize``, ``None`` if not normalized.
     clip_obs, epsilon:
         ``VecNormalize``'s clipping and epsilon.
     env_config:
         The training env's configuration (wing, actuators, ``max_torque``, ``dt``).
     config:
         The run's resolved config.
+    frame_stack:
+        Observations stacked per decision (rl-zoo's ``frame_stack``; 1: none).
     """
 
     model: Any
@@ -54,6 +122,8 @@ class LearnedPolicy:
     env_config: EnvConfig
     config: dict[str, Any]
     run_dir: Path | None = None
+    frame_stack: int = 1
+    recurrent: bool = field(default=False)
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         if self.obs_rms is None:
@@ -61,40 +131,144 @@ class LearnedPolicy:
         z = (obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon)
         return np.clip(z, -self.clip_obs, self.clip_obs).astype(np.float32)
 
+    @property
+    def stateful(self) -> bool:
+        """Whether ``predict`` carries memory in its ``state`` (frame stacks, LSTM states)."""
+        return self.frame_stack > 1 or self.recurrent
+
+    def _stack(self, obs: np.ndarray, stack: np.ndarray | None, start: np.ndarray) -> np.ndarray:
+        """``VecFrameStack``'s rule: the newest observation last; a new episode starts from zeros."""
+        n, d = obs.shape
+        if stack is None or stack.shape != (n, d * self.frame_stack):
+            stack = np.zeros((n, d * self.frame_stack), dtype=np.float32)
+            start = np.ones(n, dtype=bool)
+        stack = np.roll(stack, -d, axis=1)
+        stack[start] = 0.0
+        stack[:, -d:] = obs
+        return stack
+
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:  # fmt: skip
-        obs = self.normalize(np.asarray(observation, dtype=np.float32))
-        action, _ = self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
-        return action, state
+        obs = np.asarray(observation, dtype=np.float32)
+        # statistics of the stacked observation (how flutter-env trains) or of one frame (before stacking)
+        after_stack = self.frame_stack > 1 and self.obs_rms is not None and \
+            np.shape(self.obs_rms.mean)[-1] == obs.shape[-1] * self.frame_stack
+        if not after_stack:
+            obs = self.normalize(obs)
+        if not self.stateful:
+            action, _ = self.model.predict(obs, deterministic=deterministic)
+            return action, state
+        single = obs.ndim == 1
+        batch = obs[None] if single else obs
+        n = batch.shape[0]
+        start = np.ones(n, dtype=bool) if episode_start is None else np.broadcast_to(
+            np.asarray(episode_start, dtype=bool), (n,)).copy()
+        memory = state if isinstance(state, PolicyMemory) else PolicyMemory()
+        stack, lstm = memory.stack, memory.lstm
+        if self.frame_stack > 1:
+            stack = self._stack(batch, stack, start)
+            batch = self.normalize(stack) if after_stack else stack
+        if self.recurrent:
+            action, lstm = self.model.predict(batch, state=lstm, episode_start=start, deterministic=deterministic)
+        else:
+            action, _ = self.model.predict(batch, deterministic=deterministic)
+        return (action[0] if single else action), PolicyMemory(stack, lstm)
+
+
+def load_model(cls: Any, path: str | Path, **kwargs: Any) -> Any:
+    """``cls.load(path, device="cpu", **kwargs)`` without SB3's spurious n-step warning.
+
+    A saved SAC/TD3 model with ``n_steps > 1`` carries its ``NStepReplayBuffer`` class and
+    keywords; SB3 then warns on load that ``n_steps`` is ignored, although the buffer it
+    rebuilds from them computes exactly those n-step returns.
+    """
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom `replay_buffer_class`")
+        return cls.load(str(path), device="cpu", **kwargs)
 
 
 def _env_config(config: dict[str, Any]) -> EnvConfig:
     return EnvConfig(**dict(config.get("env_kwargs") or {}))
 
 
-def load_policy(run_dir: str | Path, which: str = "best") -> LearnedPolicy:
-    """Load ``best_model.zip`` (``which="best"``) or ``model.zip`` (``"final"``) from a run folder."""
+def _model_class(config: dict[str, Any]) -> Any:
+    from agents.learning.config import algorithm
+
+    return algorithm(str(config.get("algo", "ppo"))).cls()
+
+
+def _norm_obs_configured(config: dict[str, Any]) -> bool:
+    """Whether the run's config normalizes observations (``normalize: true`` means VecNormalize's defaults)."""
+    norm = config.get("normalize")
+    if norm is None or norm is False:
+        return False
+    if norm is True:
+        return True
+    return bool(dict(norm).get("norm_obs", True))
+
+
+def load_policy(run_dir: str | Path, which: str = "best", *, allow_incomplete: bool = False) -> LearnedPolicy:
+    """Load ``best_model.zip`` (``which="best"``) or ``model.zip`` (``"final"``) from a complete run folder.
+
+    An incomplete folder (interrupted or still training: no completion marker) is an error naming it,
+    unless ``allow_incomplete``. A run that normalized observations but lacks its statistics file is an
+    error too: acting without them would silently feed the policy other inputs than it learned on.
+    """
     require("stable_baselines3", "train")
     import yaml
-    from stable_baselines3 import PPO
 
     run = Path(run_dir)
     if which not in ("best", "final"):
         raise InvalidParameterError(f"which must be 'best' or 'final', got {which!r}")
-    model_path = run / ("best_model.zip" if which == "best" else "model.zip")
-    norm_path = run / ("best_vecnormalize.pkl" if which == "best" else "vecnormalize.pkl")
+    if not allow_incomplete:
+        require_complete(run, "run folder", resume_hint=RESUME_HINT.format(run=run))
+    prefix = "best_" if which == "best" else ""
+    model_path = run / f"{prefix}model.zip"
     if not model_path.exists():
         raise InvalidParameterError(f"{run} is not a run folder: {model_path.name} is missing")
-    config = yaml.safe_load((run / "config.yml").read_text(encoding="utf-8"))
-    model = PPO.load(str(model_path), device="cpu")
-    obs_rms, clip_obs, eps = None, 10.0, 1e-8
-    if norm_path.exists():
-        with norm_path.open("rb") as fh:
-            vn = pickle.load(fh)
-        if getattr(vn, "norm_obs", False):
-            obs_rms = vn.obs_rms
-        clip_obs, eps = float(vn.clip_obs), float(vn.epsilon)
-    return LearnedPolicy(model, obs_rms, clip_obs, eps, _env_config(config), config, run)
+    config_file = run / "config.yml"
+    if not config_file.exists():
+        raise InvalidParameterError(f"{run} is not a run folder: config.yml is missing")
+    config = yaml.safe_load(config_file.read_text(encoding="utf-8"))
+    model = load_model(_model_class(config), model_path)
+    npz, pkl = run / f"{prefix}vecnormalize.npz", run / f"{prefix}vecnormalize.pkl"
+    stats = read_normalization(npz, pkl)
+    if _norm_obs_configured(config) and (stats is None or not stats.norm_obs):
+        raise InvalidParameterError(
+            f"{run}: the run normalizes observations (normalize: {config.get('normalize')}) but {npz.name} is "
+            "missing; the policy cannot act without its statistics")
+    obs_rms = stats if stats is not None and stats.norm_obs else None
+    clip, eps = (stats.clip_obs, stats.epsilon) if stats is not None else (10.0, 1e-8)
+    from agents.learning.config import ALGORITHMS
+
+    algo = ALGORITHMS.get(str(config.get("algo", "ppo")))
+    return LearnedPolicy(model, obs_rms, clip, eps, _env_config(config), config, run,
+                         frame_stack=int(config.get("frame_stack") or 1),
+                         recurrent=bool(algo is not None and algo.recurrent))  # fmt: skip
+
+
+def _require_state_feedback(policy: LearnedPolicy) -> None:
+    s = policy.env_config
+    if s.observation != "state" or s.observe_actuator or policy.stateful:
+        raise InvalidParameterError(
+            f"linearize needs a memoryless policy of the state (observation='state', no frame stack, not "
+            f"recurrent); this one observes {s.observation!r}"
+            f"{' with memory' if policy.stateful else ''}")
+
+
+def _deterministic_action(net: Any, z: Any) -> Any:
+    """The deterministic action of an SB3 policy for the (normalized) observations ``z``, differentiable."""
+    if hasattr(net, "get_distribution"):  # actor-critic (PPO)
+        return net.get_distribution(z).distribution.mean
+    actor = net.actor
+    if hasattr(actor, "get_action_dist_params"):  # SAC: tanh of the Gaussian mean
+        import torch
+
+        mean, _, _ = actor.get_action_dist_params(z)
+        return torch.tanh(mean)
+    return actor(z)  # TD3
 
 
 def linearize(policy: LearnedPolicy, flow_speed: float | None = None) -> FloatArray:
@@ -109,6 +283,7 @@ def linearize(policy: LearnedPolicy, flow_speed: float | None = None) -> FloatAr
     require("torch", "train")
     import torch
 
+    _require_state_feedback(policy)
     s = policy.env_config
     obs = np.zeros(s.obs_dim, dtype=np.float32)
     if s.observe_flow_speed:
@@ -122,7 +297,7 @@ def linearize(policy: LearnedPolicy, flow_speed: float | None = None) -> FloatAr
     def torque(x: torch.Tensor) -> torch.Tensor:
         full = torch.cat([x, torch.as_tensor(obs[N_STATE:])])
         z = full if policy.obs_rms is None else torch.clamp((full - mean) / std, -policy.clip_obs, policy.clip_obs)
-        action = net.get_distribution(z[None]).distribution.mean[0]
+        action = _deterministic_action(net, z[None])[0]
         low = torch.as_tensor(net.action_space.low).float()
         high = torch.as_tensor(net.action_space.high).float()
         return torch.clamp(action, low, high) * torch.as_tensor(np.array(s.max_torque)).float()
@@ -139,8 +314,10 @@ def gain_function(policy: LearnedPolicy) -> FloatArray | Callable[[float], Float
     return linearize(policy)
 
 
-def evaluate_run(run_dir: str | Path, episodes: int = 50, which: str = "best") -> dict[str, Any]:
-    """The targets of a run: its policy and the LQR on matched held-out test episodes.
+def evaluate_run(run_dir: str | Path, episodes: int = 200, which: str = "best", *,
+                 allow_incomplete: bool = False) -> dict[str, Any]:  # fmt: skip
+    """The targets of a run: its policy and the reference (LQR; LQG for sensor observations) on matched
+    held-out test episodes.
 
     :func:`agents.evaluation.evaluate_against_lqr` on the run's ``env_kwargs``, seeded with
     :data:`agents.evaluation.TEST_SEED` (disjoint from the seeds that selected the best
@@ -148,7 +325,7 @@ def evaluate_run(run_dir: str | Path, episodes: int = 50, which: str = "best") -
     """
     from agents.evaluation import evaluate_against_lqr
 
-    policy = load_policy(run_dir, which)
+    policy = load_policy(run_dir, which, allow_incomplete=allow_incomplete)
     out = evaluate_against_lqr(policy, dict(policy.config.get("env_kwargs") or {}), episodes=episodes)
     meta_path = Path(run_dir) / "meta.json"
     meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}

@@ -1,36 +1,78 @@
-"""Train Stable-Baselines3 PPO flutter suppressors from a config (``flutter-env train``).
+"""Train PPO, SAC, TD3 or RecurrentPPO flutter suppressors from a config into a run folder (``flutter-env train``).
 
 A run folder holds everything needed to use and reproduce the run::
 
-    model.zip              final model            best_model.zip      best by evaluation
-    vecnormalize.pkl       final normalization    best_vecnormalize.pkl  (if normalized)
-    checkpoints/           periodic checkpoints   evaluations.npz     EvalCallback's log
-    config.yml             resolved config        meta.json           seed, command, versions, times
-    evaluation.json        matched-episode scores of the best model against LQR (the targets)
+    run.json               what the run is (config, seed, timesteps, evaluation settings), written first
+    model.zip              final model            best_model.zip          best by evaluation
+    vecnormalize.npz/.pkl  final normalization    best_vecnormalize.*     (if normalized)
+    config.yml             resolved config        meta.json               seed, command, versions, times
+    evaluations.npz        the selection log      curve.json              cost ratio against wall time
+    evaluation.json        held-out matched-episode scores of the best model against the LQR (the targets)
+    COMPLETE.json          the completion marker, written last (agents.storage)
+    checkpoints/           while training: the last checkpoints, from which ``--resume`` continues
 
-Training never sees the LQR gain: the controller learns from rewards only. The
-LQR appears after training, as the yardstick of ``evaluation.json``.
+A run folder is a transaction: every file is written to a temporary sibling and renamed
+into place, and the marker comes last, so a folder without it is an interrupted (or
+still running) run, and every command that meets one says so. Training the same
+configuration and seed into a complete folder reuses it; a different configuration is
+refused. An interrupted run (``KeyboardInterrupt``, SIGINT) raises
+:class:`TrainingInterrupted` naming what was kept; ``train(..., resume=True)`` continues
+it from its last checkpoint.
+
+**Resume is exact**: checkpoints are taken between a learning update and the next data
+collection, and hold the model with its optimizers, the training environments' full
+state (the native vector env's generators and episodes, the normalization statistics,
+the monitor), the replay buffer (SAC, TD3), the torch, numpy and Python generators and
+the evaluation log; a resumed run ends with the same final model, bit for bit, as the
+uninterrupted run of the same seed (``tests/test_learning.py``). The exceptions, where
+Stable-Baselines3 redraws noise on restart: SAC with ``use_sde`` (its exploration
+matrix is redrawn at the first resumed rollout) and Ornstein-Uhlenbeck action noise
+(reset to zero); ``vec_env="subproc"`` cannot be checkpointed.
+
+Training never sees the LQR gain: the controller learns from rewards only. The LQR
+appears after training, as the yardstick of ``evaluation.json``, and in the logs, where
+the cost of each evaluation is divided by the LQR's on the same episodes.
 """
 
 from __future__ import annotations
 
+import contextlib
+import copy
 import json
 import os
+import pickle
 import platform
+import random
+import shutil
 import sys
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from agents.evaluation import EVAL_SEED
-from agents.learning.config import TrainConfig, resolve_class
+import numpy as np
+
+from agents.evaluation import EVAL_SEED, TEST_SEED
+from agents.learning.config import TrainConfig, load_config, resolve_class
+from agents.storage import (
+    IncompleteRunError,
+    is_complete,
+    mark_complete,
+    replacing,
+    write_bytes,
+    write_json,
+    write_text,
+)
 from flutter_env.errors import InvalidParameterError, require
 
-__all__ = ["TrainResult", "make_eval_env", "make_training_env", "package_versions", "train"]
+__all__ = ["TrainResult", "TrainingInterrupted", "make_eval_env", "make_training_env", "package_versions",
+           "run_spec", "speed_indices", "train", "train_run"]
 _NATIVE_WRAPPERS = ("gymnasium.wrappers.TimeLimit", "gymnasium.wrappers.time_limit.TimeLimit",
                     "agents.learning.wrappers.FailurePenalty")  # fmt: skip
+#: Checkpoint folders kept while training (the newest is the one ``--resume`` uses).
+KEEP_CHECKPOINTS = 2
+RESUME = "flutter-env train --resume --out {run}"
 
 
 def package_versions() -> dict[str, str]:
@@ -38,7 +80,8 @@ def package_versions() -> dict[str, str]:
     import importlib.metadata as md
 
     out = {"python": platform.python_version()}
-    for name in ("flutter-env", "numpy", "scipy", "gymnasium", "control", "stable-baselines3", "torch"):
+    for name in ("flutter-env", "numpy", "scipy", "gymnasium", "control", "stable-baselines3", "sb3-contrib",
+                 "torch"):  # fmt: skip
         try:
             out[name] = md.version(name)
         except md.PackageNotFoundError:
@@ -46,6 +89,7 @@ def package_versions() -> dict[str, str]:
     return out
 
 
+# --- environments -----------------------------------------------------------------------------------
 def _native_options(config: TrainConfig) -> tuple[int | None, dict[str, Any] | None]:
     """(max_episode_steps, FailurePenalty arguments or None) from the wrappers, for the native vector env."""
     steps: int | None = None
@@ -80,10 +124,10 @@ def _apply_wrappers(wrappers: Sequence[tuple[str, dict[str, Any]]]) -> Any:
 
 
 def make_training_env(config: TrainConfig, seed: int, vec_env: str = "native") -> Any:
-    """The (normalized) SB3 VecEnv of ``n_envs`` training environments, seeded ``seed + i``."""
+    """The (frame-stacked, normalized) SB3 VecEnv of ``n_envs`` training environments, seeded ``seed + i``."""
     require("stable_baselines3", "train")
     from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor, VecNormalize
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecFrameStack, VecMonitor, VecNormalize
 
     from agents.learning.vec_env import NativeVecEnv
     from agents.learning.wrappers import default_penalty_per_step
@@ -106,13 +150,17 @@ def make_training_env(config: TrainConfig, seed: int, vec_env: str = "native") -
     else:
         raise InvalidParameterError(f"vec_env must be 'native', 'dummy' or 'subproc', got {vec_env!r}")
     env.seed(seed)
+    if config.frame_stack is not None and config.frame_stack > 1:
+        # inside the normalization (rl-zoo3 stacks outside it): SAC and TD3 store VecNormalize's original
+        # observations in their replay buffer, which must be the stacked ones
+        env = VecFrameStack(env, config.frame_stack)
     if config.normalize is not None:
-        env = VecNormalize(env, gamma=float(config.ppo.get("gamma", 0.99)), **config.normalize)
+        env = VecNormalize(env, gamma=float(config.hyperparams.get("gamma", 0.99)), **config.normalize)
     return env
 
 
 def make_eval_env(config: TrainConfig, episodes: int, normalize_like: Any = None) -> Any:
-    """Full-length evaluation episodes with the env's own reward (no training wrappers)."""
+    """Full-length evaluation episodes with the env's own reward (no training wrappers), as an SB3 VecEnv."""
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from agents.learning.vec_env import NativeVecEnv
@@ -126,20 +174,336 @@ def make_eval_env(config: TrainConfig, episodes: int, normalize_like: Any = None
     return env
 
 
+def speed_indices(config: TrainConfig) -> list[int]:
+    """The observation entries that are the flow speed, after frame stacking (the policies keep them at rest)."""
+    from flutter_env.plant.config import EnvConfig
+
+    env = EnvConfig(**config.env_kwargs)
+    if not env.observe_flow_speed:
+        return []
+    k = config.frame_stack or 1
+    return [frame * env.obs_dim + env.obs_dim - 1 for frame in range(k)]
+
+
+def _policy_kwargs(config: TrainConfig, policy_class: Any) -> dict[str, Any]:
+    """The config's policy keywords, with ``speed_indices`` for the policies and extractors that take it."""
+    import inspect
+
+    from agents.learning.policies import ScaledObservation
+
+    kwargs = config.resolved_policy_kwargs()
+    if isinstance(policy_class, type) and "speed_indices" in inspect.signature(policy_class.__init__).parameters:
+        kwargs.setdefault("speed_indices", speed_indices(config))
+    elif kwargs.get("features_extractor_class") is ScaledObservation:
+        extractor = dict(kwargs.get("features_extractor_kwargs") or {})
+        extractor.setdefault("speed_indices", speed_indices(config))
+        kwargs["features_extractor_kwargs"] = extractor
+    return kwargs
+
+
+def _action_noise(config: TrainConfig, n_actions: int) -> Any:
+    if config.noise_type is None:
+        return None
+    from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
+
+    cls = NormalActionNoise if config.noise_type == "normal" else OrnsteinUhlenbeckActionNoise
+    return cls(mean=np.zeros(n_actions), sigma=float(config.noise_std) * np.ones(n_actions))
+
+
+# --- results -----------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class TrainResult:
-    """What :func:`train` produced."""
+    """What :func:`train` produced (or found: ``reused``)."""
 
     run_dir: Path
     wall_time: float
     timesteps: int
     evaluation: dict[str, Any] | None
+    reused: bool = False
+    resumed_from: int | None = None
+    curve: list[dict[str, Any]] = field(default_factory=list, repr=False)
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Training stopped by ``KeyboardInterrupt`` (SIGINT); the message says what was kept and how to resume."""
+
+    def __init__(self, run_dir: Path, timesteps: int, checkpoint: int | None) -> None:
+        self.run_dir = Path(run_dir)
+        self.timesteps = int(timesteps)
+        self.checkpoint = checkpoint
+        kept = (f"the checkpoint at {checkpoint} timesteps in {self.run_dir / 'checkpoints'}" if checkpoint
+                else f"no checkpoint yet (the run restarts from the beginning) in {self.run_dir}")  # fmt: skip
+        super().__init__(f"training interrupted at {self.timesteps} timesteps; kept {kept}; resume with "
+                         f"`{RESUME.format(run=self.run_dir)}`")  # fmt: skip
+
+
+def run_spec(config: TrainConfig, seed: int, timesteps: int, vec_env: str, eval_episodes: int,
+             eval_freq: int) -> dict[str, Any]:  # fmt: skip
+    """Everything that determines a run's models (as plain data): equal specs train equal models."""
+    return json.loads(json.dumps({"config": config.to_dict(), "seed": int(seed), "timesteps": int(timesteps),
+                                  "vec_env": vec_env, "eval_episodes": int(eval_episodes),
+                                  "eval_freq": int(eval_freq), "eval_seed": EVAL_SEED}))  # fmt: skip
+
+
+def _differences(a: Mapping[str, Any], b: Mapping[str, Any], prefix: str = "") -> list[str]:
+    out = []
+    for key in sorted(set(a) | set(b)):
+        va, vb = a.get(key), b.get(key)
+        if isinstance(va, Mapping) and isinstance(vb, Mapping):
+            out += _differences(va, vb, f"{prefix}{key}.")
+        elif va != vb:
+            out.append(f"{prefix}{key}: {va!r} there, {vb!r} now")
+    return out
+
+
+def _stored_spec(run_dir: Path) -> dict[str, Any] | None:
+    path = run_dir / "run.json"
+    if not path.is_file():
+        return None
+    return json.loads(path.read_text(encoding="utf-8")).get("spec")
+
+
+# --- checkpoints ---------------------------------------------------------------------------------
+def _layers(env: Any) -> list[Any]:
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    out = [env]
+    while isinstance(out[-1], VecEnvWrapper):
+        out.append(out[-1].venv)
+    return out
+
+
+def _env_state(env: Any) -> list[dict[str, Any]]:
+    """The state of every layer of a VecEnv stack (wrappers without their inner env; the base whole)."""
+    from stable_baselines3.common.vec_env import SubprocVecEnv, VecEnvWrapper
+
+    state = []
+    for layer in _layers(env):
+        if isinstance(layer, SubprocVecEnv):
+            raise InvalidParameterError("vec_env='subproc' cannot be checkpointed; use 'native' or 'dummy'")
+        skip = ("venv", "class_attributes") if isinstance(layer, VecEnvWrapper) else ()
+        state.append({k: v for k, v in layer.__dict__.items() if k not in skip})
+    return copy.deepcopy(state)
+
+
+def _restore_env(env: Any, state: list[dict[str, Any]]) -> None:
+    layers = _layers(env)
+    if len(layers) != len(state):
+        raise InvalidParameterError("the checkpoint's environment stack differs from this run's")
+    for layer, saved in zip(layers, state, strict=True):
+        layer.__dict__.update(saved)
+
+
+def _rng_state() -> dict[str, Any]:
+    import torch
+
+    # SB3 draws minibatches, replay samples and action noise from numpy's legacy global generator
+    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),  # noqa: NPY002
+            "python": random.getstate()}
+
+
+def _restore_rng(state: Mapping[str, Any]) -> None:
+    import torch
+
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(state["numpy"])  # noqa: NPY002
+    random.setstate(state["python"])
+
+
+def _latest_checkpoint(run_dir: Path) -> Path | None:
+    pointer = run_dir / "checkpoints" / "latest.json"
+    if not pointer.is_file():
+        return None
+    path = run_dir / "checkpoints" / json.loads(pointer.read_text(encoding="utf-8"))["dir"]
+    return path if (path / "state.pkl").is_file() else None
+
+
+# --- the run ------------------------------------------------------------------------------------------
+class _Run:
+    """The evaluations, best model, learning curve and checkpoints of one training (a callback's state)."""
+
+    def __init__(self, run_dir: Path, config: TrainConfig, eval_episodes: int, eval_freq: int,
+                 checkpoint_freq: int, curve_episodes: int,
+                 on_evaluation: Callable[[dict[str, Any]], None] | None = None) -> None:  # fmt: skip
+        from agents.evaluation import reference_controller, rollout
+
+        self.run_dir = run_dir
+        self.config = config
+        self.eval_episodes = int(eval_episodes)
+        self.eval_freq = int(eval_freq)
+        self.checkpoint_freq = int(checkpoint_freq)
+        self.curve_episodes = int(curve_episodes)
+        self.on_evaluation = on_evaluation
+        self.env_kwargs = dict(config.env_kwargs)
+        # the yardstick's costs on the same episodes, for the logged ratios only (never seen by the learner)
+        _, ref = reference_controller(self.env_kwargs)
+        self.ref_eval = rollout(ref, episodes=self.eval_episodes, seed=EVAL_SEED, env_kwargs=self.env_kwargs,
+                                check_free_motion=False).cost if self.eval_episodes else None  # fmt: skip
+        self.ref_test = rollout(ref, episodes=self.curve_episodes, seed=TEST_SEED, env_kwargs=self.env_kwargs,
+                                check_free_motion=False).cost if self.curve_episodes else None  # fmt: skip
+        self.state: dict[str, Any] = {"next_eval": self.eval_freq, "next_checkpoint": self.checkpoint_freq,
+                                      "best_cost": np.inf, "best_timesteps": None, "best_test_ratio": None,
+                                      "evaluations": [], "clock": 0.0, "held_out_seconds": 0.0,
+                                      "checkpoint": None}  # fmt: skip
+        self.segment_start = time.perf_counter()
+        self.clock_base = 0.0
+        self.held_out_segment = 0.0
+        self.rollout_end_torch: Any = None
+
+    def clock(self) -> float:
+        """Training seconds so far (resumed segments added), without the held-out curve evaluations."""
+        return self.clock_base + time.perf_counter() - self.segment_start - self.held_out_segment
+
+    def policy(self, model: Any) -> Any:
+        from agents.learning.policy_io import LearnedPolicy, ObsStats
+        from flutter_env.plant.config import EnvConfig
+
+        vn = model.get_vec_normalize_env()
+        stats = None
+        if vn is not None and vn.norm_obs:
+            stats = ObsStats(np.array(vn.obs_rms.mean), np.array(vn.obs_rms.var), float(vn.clip_obs),
+                             float(vn.epsilon))  # fmt: skip
+        return LearnedPolicy(model, stats, stats.clip_obs if stats else 10.0, stats.epsilon if stats else 1e-8,
+                             EnvConfig(**self.env_kwargs), self.config.to_dict(),
+                             frame_stack=self.config.frame_stack or 1,
+                             recurrent=self.config.algorithm.recurrent)  # fmt: skip
+
+    def evaluate(self, model: Any) -> None:
+        from agents.evaluation import rollout
+
+        policy = self.policy(model)
+        J = rollout(policy, episodes=self.eval_episodes, seed=EVAL_SEED, env_kwargs=self.env_kwargs,
+                    check_free_motion=False).cost  # fmt: skip
+        cost = float(J.mean())
+        s = self.state
+        entry = {"timesteps": int(model.num_timesteps), "seconds": self.clock(), "eval_cost": cost,
+                 "eval_total_cost_ratio": float(J.sum() / self.ref_eval.sum()), "best": False}  # fmt: skip
+        if cost < s["best_cost"]:
+            s["best_cost"], s["best_timesteps"], entry["best"] = cost, int(model.num_timesteps), True
+            self.save_model(model, "best_")
+            if self.curve_episodes:
+                t0 = time.perf_counter()
+                Jt = rollout(policy, episodes=self.curve_episodes, seed=TEST_SEED, env_kwargs=self.env_kwargs,
+                             check_free_motion=False).cost  # fmt: skip
+                s["best_test_ratio"] = float(Jt.sum() / self.ref_test.sum())
+                spent = time.perf_counter() - t0
+                self.held_out_segment += spent
+                s["held_out_seconds"] += spent
+        entry["best_test_total_cost_ratio"] = s["best_test_ratio"]
+        s["evaluations"].append(entry)
+        self.write_log()
+        if self.on_evaluation is not None:
+            self.on_evaluation(dict(entry))
+
+    def save_model(self, model: Any, prefix: str = "") -> None:
+        from agents.learning.policy_io import save_normalization
+
+        with replacing(self.run_dir / f"{prefix}model.zip") as tmp:
+            model.save(str(tmp))
+        vn = model.get_vec_normalize_env()
+        if vn is not None:
+            with replacing(self.run_dir / f"{prefix}vecnormalize.pkl") as tmp:
+                vn.save(str(tmp))
+            save_normalization(self.run_dir / f"{prefix}vecnormalize.npz", vn)
+
+    def write_log(self) -> None:
+        import io
+
+        ev = self.state["evaluations"]
+        buf = io.BytesIO()
+        np.savez(buf, timesteps=np.array([e["timesteps"] for e in ev], dtype=np.int64),
+                 results=np.array([[-e["eval_cost"]] for e in ev]), seconds=np.array([e["seconds"] for e in ev]),
+                 eval_total_cost_ratio=np.array([e["eval_total_cost_ratio"] for e in ev]))  # fmt: skip
+        write_bytes(self.run_dir / "evaluations.npz", buf.getvalue())
+
+    def checkpoint(self, model: Any, torch_state: Any) -> None:
+        folder = self.run_dir / "checkpoints"
+        name = f"step-{int(model.num_timesteps)}"
+        tmp = folder / f".{name}.partial"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        model.save(str(tmp / "model.zip"))
+        if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
+            model.save_replay_buffer(str(tmp / "replay_buffer.pkl"))
+        rng = _rng_state()
+        if torch_state is not None:
+            rng["torch"] = torch_state
+        self.state["clock"] = self.clock()
+        self.state["checkpoint"] = int(model.num_timesteps)
+        state = {"timesteps": int(model.num_timesteps), "env": _env_state(model.get_env()), "rng": rng,
+                 "run": copy.deepcopy(self.state),
+                 "action_space_rng": copy.deepcopy(model.action_space.np_random.bit_generator.state)}  # fmt: skip
+        with (tmp / "state.pkl").open("wb") as fh:
+            pickle.dump(state, fh)
+        final = folder / name
+        shutil.rmtree(final, ignore_errors=True)
+        os.replace(tmp, final)
+        write_json(folder / "latest.json", {"dir": name, "timesteps": int(model.num_timesteps)})
+        kept = sorted((p for p in folder.iterdir() if p.is_dir() and p.name.startswith("step-")),
+                      key=lambda p: int(p.name[5:]))  # fmt: skip
+        for old in kept[:-KEEP_CHECKPOINTS]:
+            shutil.rmtree(old, ignore_errors=True)
+
+    def restore(self, state: Mapping[str, Any]) -> None:
+        self.state = copy.deepcopy(dict(state))
+        self.clock_base = float(self.state["clock"])
+        self.segment_start = time.perf_counter()
+        self.held_out_segment = 0.0
+
+
+def _callback(run: _Run, off_policy: bool) -> Any:
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class RunCallback(BaseCallback):
+        """Evaluations on matched episodes, the best model, the learning curve, and checkpoints between a
+        learning update and the next collection (where a restart continues exactly)."""
+
+        def _on_rollout_start(self) -> None:
+            s = run.state
+            if run.checkpoint_freq and self.model.num_timesteps >= s["next_checkpoint"] and self.model.num_timesteps:
+                while s["next_checkpoint"] <= self.model.num_timesteps:
+                    s["next_checkpoint"] += run.checkpoint_freq
+                # on-policy: torch's generator as the update left it (the collection may have drawn gSDE noise)
+                run.checkpoint(self.model, None if off_policy else run.rollout_end_torch)
+
+        def _on_rollout_end(self) -> None:
+            import torch
+
+            run.rollout_end_torch = torch.get_rng_state()
+
+        def _on_step(self) -> bool:
+            s = run.state
+            if run.eval_episodes and self.model.num_timesteps >= s["next_eval"]:
+                while s["next_eval"] <= self.model.num_timesteps:
+                    s["next_eval"] += run.eval_freq
+                run.evaluate(self.model)
+            return True
+
+    return RunCallback()
 
 
 def _write_yaml(path: Path, data: Any) -> None:
     import yaml
 
-    path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+    write_text(path, yaml.safe_dump(data, sort_keys=False))
+
+
+def _reuse(run_dir: Path, test_episodes: int) -> TrainResult:
+    """The result of a complete run folder (re-evaluated only if a different number of test episodes is asked)."""
+    meta = json.loads((run_dir / "meta.json").read_text(encoding="utf-8"))
+    evaluation = None
+    path = run_dir / "evaluation.json"
+    if path.is_file():
+        evaluation = json.loads(path.read_text(encoding="utf-8"))
+    if test_episodes and (evaluation is None or evaluation.get("episodes") != test_episodes):
+        from agents.learning.policy_io import evaluate_run
+
+        evaluation = evaluate_run(run_dir, episodes=test_episodes)
+        write_json(path, evaluation)
+    curve_path = run_dir / "curve.json"
+    curve = json.loads(curve_path.read_text(encoding="utf-8")) if curve_path.is_file() else []
+    return TrainResult(run_dir, float(meta.get("train_seconds") or 0.0), int(meta.get("timesteps") or 0),
+                       evaluation if test_episodes else None, reused=True, curve=curve)  # fmt: skip
 
 
 def train(
@@ -151,106 +515,217 @@ def train(
     vec_env: str = "native",
     eval_episodes: int = 50,
     eval_freq: int = 50_000,
-    checkpoint_freq: int = 250_000,
+    checkpoint_freq: int = 100_000,
     progress_bar: bool = True,
     verbose: int = 0,
-    test_episodes: int = 50,
+    test_episodes: int = 200,
+    curve_episodes: int = 0,
     command: Sequence[str] | None = None,
+    resume: bool = False,
+    replace: bool = False,
+    callbacks: Sequence[Any] = (),
+    on_evaluation: Callable[[dict[str, Any]], None] | None = None,
 ) -> TrainResult:
-    """Train PPO on ``config`` into the run folder ``out`` (created; must not hold a run already).
+    """Train ``config.algo`` on ``config`` into the run folder ``out``.
 
     Parameters
     ----------
     config:
-        From :func:`agents.config.load_config`.
+        From :func:`agents.learning.config.load_config`.
     out:
-        Run folder.
+        Run folder. A complete one of the same run (:func:`run_spec`) is reused without training;
+        a complete one of another run is refused; an incomplete one is continued with ``resume``
+        (refused otherwise).
     seed:
-        Seeds PPO, torch and the training environments (``seed + i``).
+        Seeds the algorithm, torch and the training environments (``seed + i``).
     timesteps:
         Overrides ``n_timesteps``.
     vec_env:
         ``"native"`` (the batched numpy env; fastest), ``"dummy"`` or ``"subproc"``
         (SB3's ``make_vec_env`` with the config's ``env_wrapper``).
     eval_episodes, eval_freq:
-        ``EvalCallback``: episodes on a separate env, every ``eval_freq`` steps; the same
-        seeded episodes each time (seeds ``EVAL_SEED + i``), disjoint from the test episodes.
+        Selection of the best model: ``eval_episodes`` matched episodes (seeds ``EVAL_SEED + i``, the
+        same at every evaluation, disjoint from the test episodes), every ``eval_freq`` timesteps.
     checkpoint_freq:
-        Steps between checkpoints.
+        Timesteps between checkpoints (0: none; an interrupted run then restarts from the beginning).
     test_episodes:
-        Matched episodes for ``evaluation.json`` (0 skips it).
+        Held-out matched episodes (seeds ``TEST_SEED + i``) for ``evaluation.json`` (0 skips it).
+    curve_episodes:
+        Held-out episodes on which each new best model is scored for the learning curve
+        (``curve.json``: ``best_test_total_cost_ratio`` against ``seconds``); the time they take is
+        left out of the training clock. 0: none.
+    resume:
+        Continue the interrupted run in ``out`` from its last checkpoint.
+    replace:
+        Remove an incomplete folder or one of another run and train afresh (what a benchmark wants).
+    callbacks:
+        Further SB3 callbacks (a test's interruption, say).
+    on_evaluation:
+        Called with each evaluation's log entry (``timesteps``, ``seconds``, ``eval_cost``,
+        ``eval_total_cost_ratio``, ...); it may raise to stop the run (Optuna's pruning).
+
+    Raises
+    ------
+    TrainingInterrupted
+        On ``KeyboardInterrupt``: names the kept checkpoint and the resume command.
     """
     require("stable_baselines3", "train")
     require("torch", "train")
     import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, EvalCallback
-    from stable_baselines3.common.utils import set_random_seed
-    from stable_baselines3.common.vec_env import VecNormalize
 
     torch.set_num_threads(1)  # small MLPs: more threads only oversubscribe the cores
     run_dir = Path(out)
-    if (run_dir / "model.zip").exists():
-        raise InvalidParameterError(f"{run_dir} already holds a run (model.zip); choose another --out")
-    run_dir.mkdir(parents=True, exist_ok=True)
     total = int(timesteps) if timesteps is not None else config.n_timesteps
     if total < 1:
         raise InvalidParameterError(f"timesteps must be >= 1, got {total}")
+    if vec_env not in ("native", "dummy", "subproc"):
+        raise InvalidParameterError(f"vec_env must be 'native', 'dummy' or 'subproc', got {vec_env!r}")
+    for name, value in (("eval_episodes", eval_episodes), ("test_episodes", test_episodes),
+                        ("curve_episodes", curve_episodes), ("checkpoint_freq", checkpoint_freq)):  # fmt: skip
+        if int(value) < 0:
+            raise InvalidParameterError(f"{name} must be >= 0, got {value}")
+    if eval_freq < 1:
+        raise InvalidParameterError(f"eval_freq must be >= 1, got {eval_freq}")
+    spec = run_spec(config, seed, total, vec_env, eval_episodes, eval_freq)
+    checkpoint_dir: Path | None = None
+    if run_dir.exists() and any(run_dir.iterdir()):
+        stored = _stored_spec(run_dir)
+        same = stored is not None and stored == spec
+        if is_complete(run_dir) and same:
+            return _reuse(run_dir, test_episodes)
+        if replace:
+            shutil.rmtree(run_dir)
+        elif is_complete(run_dir):
+            diff = _differences(stored or {}, spec)
+            raise InvalidParameterError(f"{run_dir} holds a complete run of another configuration ("
+                                        f"{'; '.join(diff[:4]) or 'no run.json'}); choose another --out")  # fmt: skip
+        elif stored is None:
+            raise InvalidParameterError(f"{run_dir} is not empty and holds no run (no run.json); choose another "
+                                        "--out")  # fmt: skip
+        elif not resume:
+            raise IncompleteRunError(f"{run_dir} is an incomplete run folder (interrupted or still running); "
+                                     f"continue it with `{RESUME.format(run=run_dir)}` or remove it")  # fmt: skip
+        elif not same:
+            diff = _differences(stored, spec)
+            raise InvalidParameterError(f"cannot resume {run_dir}: it is a run of another configuration ("
+                                        f"{'; '.join(diff[:4])})")  # fmt: skip
+        else:
+            checkpoint_dir = _latest_checkpoint(run_dir)
+    elif resume:
+        raise InvalidParameterError(f"{run_dir} holds no interrupted run to resume")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if checkpoint_dir is None and not (run_dir / "run.json").is_file():
+        write_json(run_dir / "run.json", {"spec": spec, "command": list(command) if command is not None
+                                          else list(sys.argv), "versions": package_versions(),
+                                          "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")})  # fmt: skip
+    return _train(config, run_dir, spec, checkpoint_dir, seed=seed, total=total, vec_env=vec_env,
+                  eval_episodes=eval_episodes, eval_freq=eval_freq, checkpoint_freq=checkpoint_freq,
+                  progress_bar=progress_bar, verbose=verbose, test_episodes=test_episodes,
+                  curve_episodes=curve_episodes, command=command, callbacks=callbacks,
+                  on_evaluation=on_evaluation)  # fmt: skip
+
+
+def _train(config: TrainConfig, run_dir: Path, spec: dict[str, Any], checkpoint_dir: Path | None, *, seed: int,
+           total: int, vec_env: str, eval_episodes: int, eval_freq: int, checkpoint_freq: int, progress_bar: bool,
+           verbose: int, test_episodes: int, curve_episodes: int, command: Sequence[str] | None,
+           callbacks: Sequence[Any],
+           on_evaluation: Callable[[dict[str, Any]], None] | None) -> TrainResult:  # fmt: skip
+    from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.learning.policy_io import load_model
+
+    algo = config.algorithm
+    cls = algo.cls()
     set_random_seed(seed)
     env = make_training_env(config, seed, vec_env)
-    eval_env = make_eval_env(config, eval_episodes)
-
-    class SaveNormalization(BaseCallback):
-        def _on_step(self) -> bool:
-            vn = self.model.get_vec_normalize_env()
-            if vn is not None:
-                vn.save(str(run_dir / "best_vecnormalize.pkl"))
-            return True
-
-    tensorboard = None
-    if os.environ.get("FLUTTER_ENV_NO_TENSORBOARD") is None:
-        import importlib.util
-
-        if importlib.util.find_spec("tensorboard") is not None:
-            tensorboard = str(run_dir / "tensorboard")
-    model = PPO(config.policy_class(), env, policy_kwargs=config.resolved_policy_kwargs(), seed=seed,
-                verbose=verbose, device="cpu", tensorboard_log=tensorboard, **config.ppo_kwargs())  # fmt: skip
-    per_call = max(config.n_envs, 1)
-    callbacks = [
-        EvalCallback(eval_env, n_eval_episodes=eval_episodes, eval_freq=max(eval_freq // per_call, 1),
-                     best_model_save_path=str(run_dir), log_path=str(run_dir), deterministic=True,
-                     callback_on_new_best=SaveNormalization(), verbose=0),
-        CheckpointCallback(save_freq=max(checkpoint_freq // per_call, 1), save_path=str(run_dir / "checkpoints"),
-                           name_prefix="model", save_vecnormalize=config.normalize is not None),
-    ]
-    start = time.perf_counter()
-    model.learn(total_timesteps=total, callback=CallbackList(callbacks), progress_bar=progress_bar)
-    wall = time.perf_counter() - start
-    model.save(str(run_dir / "model.zip"))
-    if isinstance(env, VecNormalize):
-        env.save(str(run_dir / "vecnormalize.pkl"))
+    run = _Run(run_dir, config, eval_episodes, eval_freq, checkpoint_freq, curve_episodes, on_evaluation)
+    resumed_from = None
+    if checkpoint_dir is not None:
+        with (checkpoint_dir / "state.pkl").open("rb") as fh:
+            state = pickle.load(fh)  # our own checkpoint (a run folder is trusted input)
+        model = load_model(cls, checkpoint_dir / "model.zip", env=env, force_reset=False,
+                           tensorboard_log=_tensorboard(run_dir), verbose=verbose)  # fmt: skip
+        if (checkpoint_dir / "replay_buffer.pkl").is_file():
+            model.load_replay_buffer(str(checkpoint_dir / "replay_buffer.pkl"))
+        _restore_env(env, state["env"])
+        model.action_space.np_random.bit_generator.state = state["action_space_rng"]
+        _restore_rng(state["rng"])
+        run.restore(state["run"])
+        resumed_from = int(state["timesteps"])
+    else:
+        policy_class = config.policy_class()
+        kwargs = config.model_kwargs()
+        if algo.off_policy:
+            noise = _action_noise(config, int(np.prod(env.action_space.shape)))
+            if noise is not None:
+                kwargs["action_noise"] = noise
+        model = cls(policy_class, env, policy_kwargs=_policy_kwargs(config, policy_class), seed=seed,
+                    verbose=verbose, device="cpu", tensorboard_log=_tensorboard(run_dir), **kwargs)  # fmt: skip
+    callback = CallbackList([_callback(run, algo.off_policy), *callbacks])
+    try:
+        model.learn(total_timesteps=total - int(model.num_timesteps), callback=callback, progress_bar=progress_bar,
+                    reset_num_timesteps=checkpoint_dir is None)  # fmt: skip
+    except KeyboardInterrupt:
+        env.close()
+        raise TrainingInterrupted(run_dir, int(model.num_timesteps), run.state["checkpoint"]) from None
+    wall = run.clock()
+    # the final files, each atomic; the marker last
+    run.save_model(model)
     if not (run_dir / "best_model.zip").exists():  # no evaluation ran (very short training)
-        model.save(str(run_dir / "best_model.zip"))
-        if isinstance(env, VecNormalize):
-            env.save(str(run_dir / "best_vecnormalize.pkl"))
+        run.save_model(model, "best_")
     env.close()
-    eval_env.close()
     _write_yaml(run_dir / "config.yml", config.to_dict())
     meta = {
+        "algo": config.algo,
         "seed": seed,
         "timesteps": total,
         "vec_env": vec_env,
         "train_seconds": wall,
+        "held_out_curve_seconds": run.state["held_out_seconds"],
+        "resumed_from": resumed_from,
         "command": list(command) if command is not None else list(sys.argv),
         "versions": package_versions(),
         "eval_seed": EVAL_SEED,
         "eval_episodes": eval_episodes,
+        "best_timesteps": run.state["best_timesteps"],
+        "normalized": isinstance(model.get_vec_normalize_env(), VecNormalize),
     }
-    (run_dir / "meta.json").write_text(json.dumps(meta, indent=2), encoding="utf-8")
+    write_json(run_dir / "meta.json", meta)
+    curve = run.state["evaluations"]
+    write_json(run_dir / "curve.json", curve)
     evaluation = None
     if test_episodes:
         from agents.learning.policy_io import evaluate_run
 
-        evaluation = evaluate_run(run_dir, episodes=test_episodes)
-        (run_dir / "evaluation.json").write_text(json.dumps(evaluation, indent=2), encoding="utf-8")
-    return TrainResult(run_dir, wall, total, evaluation)
+        evaluation = evaluate_run(run_dir, episodes=test_episodes, allow_incomplete=True)
+        write_json(run_dir / "evaluation.json", evaluation)
+    mark_complete(run_dir, timesteps=total, seed=seed, algo=config.algo)
+    with contextlib.suppress(FileNotFoundError):
+        shutil.rmtree(run_dir / "checkpoints")
+    return TrainResult(run_dir, wall, total, evaluation, resumed_from=resumed_from, curve=curve)
+
+
+def _tensorboard(run_dir: Path) -> str | None:
+    if os.environ.get("FLUTTER_ENV_NO_TENSORBOARD") is not None:
+        return None
+    import importlib.util
+
+    return str(run_dir / "tensorboard") if importlib.util.find_spec("tensorboard") is not None else None
+
+
+def train_run(algo: str, run_dir: str | Path, *, env_kwargs: Mapping[str, Any] | None = None, seed: int = 0,
+              timesteps: int | None = None, config: str | Path | None = None, scenario: str | None = None,
+              replace: bool = False, **kwargs: Any) -> dict[str, Any]:  # fmt: skip
+    """Train (or reuse) one run of ``algo`` with ``env_kwargs`` on top of its config: a worker task's body.
+
+    Returns plain data: ``run_dir``, ``reused``, ``train_seconds``, ``timesteps`` and ``evaluation``.
+    Further keywords go to :func:`train` (``progress_bar`` defaults to off).
+    """
+    cfg = load_config(config, scenario=scenario, algo=algo)
+    cfg.env_kwargs.update(dict(env_kwargs or {}))
+    kwargs.setdefault("progress_bar", False)
+    result = train(cfg, run_dir, seed=seed, timesteps=timesteps, replace=replace, **kwargs)
+    return {"run_dir": str(result.run_dir), "reused": result.reused, "train_seconds": result.wall_time,
+            "timesteps": result.timesteps, "evaluation": result.evaluation}  # fmt: skip

@@ -1,0 +1,47 @@
+# TD3 hyperparameters for flutter-env, in rl-baselines3-zoo's format (hyperparams/td3.yml).
+#
+# The TwoPlateWing-v0 entry is usable by rl-zoo3 as it is:
+#   python -m rl_zoo3.train --algo td3 --env TwoPlateWing-v0 --gym-packages flutter_env \
+#       --conf-file configs/td3.yml
+# Entries "TwoPlateWing-v0/<scenario>" are flutter-env scenarios (see configs/ppo.yml).
+#
+# What matters here (docs/learning/README.md): the stabilizing torques are a few percent of
+# max_torque, so every noise is small (exploration noise_std, target_policy_noise), the
+# critic sees the action scaled to the size of the scaled state (action_scale), the actor
+# starts from the zero policy (output_init: 0) and n-step returns carry the slow effect of
+# one action on the cost (n_steps) past the critic's fitting noise.
+
+TwoPlateWing-v0:
+  n_envs: 8
+  n_timesteps: 200000
+  policy: agents.learning.policies.EquilibriumTD3Policy
+  policy_kwargs:
+    net_arch: {pi: [], qf: [64, 64]}
+    state_scale: 20.0
+    squash: clip
+    output_init: 0.0
+    action_scale: 20.0
+  normalize: {norm_obs: false, norm_reward: true}
+  env_wrapper:
+    - gymnasium.wrappers.TimeLimit: {max_episode_steps: 300}
+    - agents.learning.wrappers.FailurePenalty: {per_step: 0.1}
+  noise_type: normal
+  noise_std: 0.01
+  learning_starts: 8
+  buffer_size: 200000
+  batch_size: 256
+  learning_rate: 0.0003
+  gamma: 0.99
+  tau: 0.005
+  train_freq: 1
+  gradient_steps: 1
+  n_steps: 10
+  policy_delay: 2
+  target_policy_noise: 0.01
+  target_noise_clip: 0.03
+
+TwoPlateWing-v0/smoke:
+  n_envs: 2
+  n_timesteps: 300
+  batch_size: 32
+  policy_kwargs: {net_arch: {pi: [], qf: [8]}}
