@@ -83,77 +83,6 @@ def _cmd_lqr(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_evaluation(ev: dict[str, Any]) -> None:
-    p, q = ev["policy"], ev["lqr"]
-    print(f"matched test episodes: {ev['episodes']} (seed {ev['test_seed']}), env {ev['env_kwargs'] or 'default'}")
-    print(f"  {'':14} {'stabilized':>10} {'diverged':>9} {'mean J':>10} {'J / J_LQR':>10} {'decay rate':>10}")
-    for name, m in (("PPO (best)", p), ("LQR", q)):
-        print(f"  {name:14} {m['stabilized_rate']:10.2f} {m['diverged_rate']:9.2f} {m['mean_cost']:10.5f} "
-              f"{m.get('cost_ratio_vs_lqr', float('nan')):10.3f} {m['decay_rate']:10.3f}")  # fmt: skip
-    if ev.get("train_seconds") is not None:
-        print(f"training: {ev['timesteps']} timesteps in {ev['train_seconds']:.1f} s")
-
-
-def _env_kwargs(items: list[str]) -> dict[str, Any]:
-    """``["flow_speed=[0.2, 0.9]", "params=fig3"]`` -> values parsed as YAML (no evaluation)."""
-    import yaml
-
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--env-kwargs takes KEY=VALUE, got {item!r}")
-        out[key.strip()] = yaml.safe_load(value)
-    return out
-
-
-def _cmd_train(args: argparse.Namespace) -> int:
-    from agents.learning.config import load_config
-    from agents.learning.train import train
-    from flutter_env.plant.config import EnvConfig
-
-    config = load_config(args.config, env_id=args.env, scenario=args.scenario)
-    config.env_kwargs.update(_env_kwargs(args.env_kwargs or []))
-    EnvConfig(**config.env_kwargs)  # validate now, with the keyword's name
-    out = args.out or f"runs/{args.env}{'-' + args.scenario if args.scenario else ''}-seed{args.seed}"
-    result = train(config, out, seed=args.seed, timesteps=args.timesteps, vec_env=args.vec_env,
-                   progress_bar=not args.no_progress, eval_freq=args.eval_freq,
-                   test_episodes=args.test_episodes, command=["flutter-env", *args.argv])  # fmt: skip
-    print(f"run folder: {result.run_dir}  ({result.timesteps} timesteps, {result.wall_time:.1f} s)")
-    if result.evaluation is not None:
-        _print_evaluation(result.evaluation)
-    return 0
-
-
-def _cmd_inspect(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    from agents.learning.inspect import inspect_run
-
-    report = inspect_run(args.run_dir, which=args.which, u_max=args.u_max)
-    if args.json:
-        print(json.dumps(report, indent=2))
-        return 0
-    np.set_printoptions(precision=4, suppress=True, linewidth=120)
-    print(f"run {args.run_dir} ({args.which} model), linearized at rest, u = {report['flow_speed']:g}")
-    print("K_pi = -d tau / d x (through normalization and action scaling):")
-    print(np.array(report["K_pi"]))
-    print("K_lqr at the same speed:")
-    print(np.array(report["K_lqr"]))
-    print(f"||K_pi - K_lqr|| / ||K_lqr|| = {report['gain_distance']:.4f}")
-    print("closed-loop eigenvalues z = eig(Ad - Bd K_pi):")
-    for re, im in report["closed_loop_eigenvalues"]:
-        print(f"  {re:10.5f} {im:+10.5f}j   |z| = {np.hypot(re, im):.5f}")
-    print(f"spectral radius {report['spectral_radius']:.5f} (LQR {report['lqr_spectral_radius']:.5f})")
-    uf, ucl = report["open_loop_flutter_speed"], report["closed_loop_critical_speed"]
-    if ucl is None:
-        print(f"linearized closed loop stable up to u_max = {args.u_max:g} (open-loop u_f = {uf:.6f})")
-    else:
-        print(f"linearized closed loop: {report['closed_loop_instability']} at u = {ucl:.6f}"
-              f" = {ucl / uf:.2f} u_f (LQR: {report['lqr_closed_loop_critical_speed']})")  # fmt: skip
-    return 0
-
-
 def _cmd_benchmark(args: argparse.Namespace) -> int:
     from agents.benchmark import load_benchmark, run_benchmark
 
@@ -203,33 +132,6 @@ def _add_agent_commands(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=_cmd_lqr)
 
-    p = sub.add_parser("train", help="train a Stable-Baselines3 PPO flutter suppressor from a YAML config",
-                       description="PPO from configs/ppo.yml (rl-baselines3-zoo format). The run folder gets "
-                       "the best and final models, normalization, checkpoints, resolved config, seed, command "
-                       "line, versions and an evaluation against LQR.")  # fmt: skip
-    p.add_argument("--config", default=None, help="hyperparameter file (default: the shipped configs/ppo.yml)")
-    p.add_argument("--env", default="TwoPlateWing-v0", help="env id entry of the config")
-    p.add_argument("--scenario", default=None, help="scenario entry '<env>/<scenario>' of the config")
-    p.add_argument("--timesteps", type=integer_arg(low=1), default=None, help="override n_timesteps")
-    p.add_argument("--env-kwargs", nargs="+", metavar="KEY=VALUE",
-                   help="env keywords on top of the config's, values in YAML (e.g. flow_speed=[0.2,0.9])")  # fmt: skip
-    p.add_argument("--seed", type=integer_arg(low=0), default=0)
-    p.add_argument("--out", default=None, help="run folder (default runs/<env>[-<scenario>]-seed<seed>)")
-    p.add_argument("--vec-env", default="native", choices=["native", "dummy", "subproc"],
-                   help="training envs: the native batched env (default) or SB3's make_vec_env")  # fmt: skip
-    p.add_argument("--eval-freq", type=integer_arg(low=1), default=50_000, help="timesteps between evaluations")
-    p.add_argument("--test-episodes", type=integer_arg(low=0), default=50,
-                   help="matched test episodes after training (0: none)")  # fmt: skip
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(run=_cmd_train)
-
-    p = sub.add_parser("inspect", help="linearize a trained policy and analyse it like a controller")
-    p.add_argument("run_dir", help="run folder of flutter-env train")
-    p.add_argument("--which", default="best", choices=["best", "final"])
-    p.add_argument("--u-max", type=number(low=0.0, low_open=True), default=5.0)
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(run=_cmd_inspect)
-
     p = sub.add_parser("benchmark", help="every controller on every track, on matched seeded episodes",
                        description="Runs a benchmark set of configs/benchmark.yml: trains the learned controllers "
                        "of each track (reusing complete runs), runs every cell on matched episodes, commits each "
@@ -256,8 +158,11 @@ def build_parser() -> argparse.ArgumentParser:
         description="Flutter analysis and control benchmark of the Langthjem-Sugiyama two-plate wing.",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    commands.add_commands(sub)
-    _add_agent_commands(sub)
+    commands.add_commands(sub)  # analyze, lco, reproduce (the model layer's own)
+    _add_agent_commands(sub)  # lqr, benchmark, report
+    from agents.learning import commands as learning
+
+    learning.add_commands(sub)  # train, tune, inspect
     return parser
 
 

@@ -450,7 +450,7 @@ def test_flutter_speed_distribution_equals_the_pointwise_analysis() -> None:
               for u in (0.1, 0.15, 0.2, 0.3)]  # fmt: skip
     np.testing.assert_allclose(dist.stable_share, direct)
     q = dist.quantiles((0.5,))
-    assert q["critical_speed"][0] == pytest.approx(np.median(dist.critical_speed))
+    assert q["critical_speed"][0] == np.quantile(dist.critical_speed, 0.5, method="inverted_cdf")
 
 
 def test_feedback_raises_the_stability_probability() -> None:

@@ -1,7 +1,17 @@
-"""Benchmark sets of ``configs/benchmark.yml``: validated, and the scenarios they span."""
+"""Benchmark sets and tracks of ``configs/benchmark.yml``: validated before anything runs.
+
+A *track* is one problem: the env keywords that differ from the default
+(``env``; ``eval_env`` adds what only the evaluation sees, e.g. a wider uncertainty) and a
+grid of scenarios (flow speed factors of the track's own open-loop flutter speed ``u_f``,
+torque limits, initial-state scales). A *set* names the tracks to run, the controllers, the
+seeds of the learned ones and their training budgets, and the number of matched episodes.
+Every value is checked here, with the key named, so that a bad set fails in a second, not
+after minutes of training.
+"""
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -12,106 +22,216 @@ from agents.configs import config_path
 from agents.learning.config import read_yaml
 from flutter_env.errors import InvalidParameterError
 from flutter_env.params import get_preset
-from flutter_env.plant.gusts import parse_gust
+from flutter_env.plant.config import EnvConfig
 
-__all__ = ["BenchmarkSet", "Scenario", "load_benchmark"]
+__all__ = ["CLASSICAL", "LEARNED", "BenchmarkSet", "Scenario", "Track", "load_benchmark"]
 
-
-@dataclass(frozen=True)
-class BenchmarkSet:
-    """One named set of ``configs/benchmark.yml`` (validated)."""
-
-    name: str
-    presets: tuple[str, ...]
-    speed_factors: tuple[float, ...]
-    max_torques: tuple[float, ...]
-    init_scales: tuple[float, ...]
-    gusts: tuple[dict[str, Any] | None, ...]
-    episodes: int
-    seed: int
-    lqr_design_factor: float
-    schedule_points: int
-    ppo: dict[str, Any] = field(default_factory=dict)
+#: Controllers designed on the nominal model, and learned ones (trained per track and seed).
+CLASSICAL = ("open_loop", "lqr_fixed", "lqr", "lqg", "mpc", "hinf")
+LEARNED = ("ppo", "sac", "td3", "ppo_lstm")
+_SET_KEYS = {"tracks", "controllers", "seeds", "episodes", "seed", "grid", "learning", "preset", "lqr_design_factor",
+             "mpc_horizon", "sweep_share"}
+_TRACK_KEYS = {"description", "env", "eval_env", "grid", "preset"}
+_GRID_KEYS = {"speed_factors", "max_torques", "init_scales"}
+_LEARN_KEYS = {"timesteps", "config", "scenario", "n_envs"}
+_FORBIDDEN_ENV = {"flow_speed", "observe_flow_speed", "max_torque", "init_scale", "params", "render_mode"}
 
 
-_SET_KEYS = {"presets", "speed_factors", "max_torques", "init_scales", "gusts", "episodes", "seed",
-             "lqr_design_factor", "schedule_points", "ppo"}  # fmt: skip
-_PPO_KEYS = {"config", "env", "scenario", "timesteps", "seed", "train_env"}
-
-
-def _positive_list(name: str, value: Any) -> tuple[float, ...]:
-    if not isinstance(value, list) or not value:
-        raise InvalidParameterError(f"{name} must be a non-empty list")
+def _numbers(where: str, value: Any, *, low: float = 0.0, distinct: bool = True,
+             at_least: int = 1) -> tuple[float, ...]:  # fmt: skip
+    if not isinstance(value, (list, tuple)) or len(value) < at_least:
+        raise InvalidParameterError(f"{where} must be a list of at least {at_least} number(s), got {value!r}")
     out = []
     for v in value:
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-            raise InvalidParameterError(f"{name} entries must be numbers > 0, got {v!r}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= low:
+            raise InvalidParameterError(f"{where} entries must be numbers > {low:g}, got {v!r}")
         out.append(float(v))
-    return tuple(out)
+    if distinct and len(set(out)) != len(out):
+        raise InvalidParameterError(f"{where} must not repeat a value, got {value!r}")
+    return tuple(sorted(out))
 
 
-def load_benchmark(path: str | Path | None, name: str = "quick", **overrides: Any) -> BenchmarkSet:
-    """Read set ``name`` of ``path`` (``yaml.safe_load``); unknown keys are errors naming them."""
-    path = config_path(path, "benchmark.yml")
-    data = read_yaml(path)
-    if not isinstance(data, Mapping) or name not in data:
-        raise InvalidParameterError(f"{path}: no benchmark set {name!r}; sets: {sorted(data or {})}")
-    entry = dict(data[name])
-    entry.update({k: v for k, v in overrides.items() if v is not None})
-    unknown = sorted(set(entry) - _SET_KEYS)
-    if unknown:
-        raise InvalidParameterError(f"{path}: set {name}: unknown key(s) {unknown}; allowed: {sorted(_SET_KEYS)}")
-    ppo = dict(entry.get("ppo") or {})
-    unknown = sorted(set(ppo) - _PPO_KEYS)
-    if unknown:
-        raise InvalidParameterError(f"{path}: set {name}: ppo: unknown key(s) {unknown}; allowed: {sorted(_PPO_KEYS)}")
-    presets = tuple(entry.get("presets") or [])
-    for p in presets:
-        get_preset(p)
-    if not presets:
-        raise InvalidParameterError(f"{path}: set {name}: presets must be a non-empty list")
-    gusts = tuple(None if g is None else dict(g) for g in entry.get("gusts", [None]))
-    for g in gusts:
-        parse_gust(g)
-    episodes = entry.get("episodes", 50)
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise InvalidParameterError(f"episodes must be an integer >= 1, got {episodes!r}")
-    points = entry.get("schedule_points", 21)
-    if isinstance(points, bool) or not isinstance(points, int) or points < 2:
-        raise InvalidParameterError(f"schedule_points must be an integer >= 2, got {points!r}")
-    factors = _positive_list("speed_factors", entry.get("speed_factors"))
-    return BenchmarkSet(
-        name=name, presets=presets, speed_factors=tuple(sorted(factors)),
-        max_torques=_positive_list("max_torques", entry.get("max_torques")),
-        init_scales=_positive_list("init_scales", entry.get("init_scales")),
-        gusts=gusts, episodes=episodes, seed=int(entry.get("seed", 2_000_000)),
-        lqr_design_factor=_positive_list("lqr_design_factor", [entry.get("lqr_design_factor", 2.0)])[0],
-        schedule_points=points, ppo=ppo,
-    )  # fmt: skip
+def _mapping(where: str, value: Any, allowed: set[str] | None = None) -> dict[str, Any]:
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise InvalidParameterError(f"{where} must be a mapping, got {value!r}")
+    if allowed is not None:
+        unknown = sorted(set(value) - allowed)
+        if unknown:
+            raise InvalidParameterError(f"{where}: unknown key(s) {unknown}; allowed: {sorted(allowed)}")
+    return dict(value)
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """One combination of preset, flow speed, torque limit, initial scale and gust."""
+    """One cell row of a track: speed factor (of the track's ``u_f``), torque limit, initial scale."""
 
-    preset: str
+    track: str
     factor: float
     flow_speed: float
     max_torque: float
     init_scale: float
-    gust: dict[str, Any] | None
-
-    @property
-    def gust_name(self) -> str:
-        return "none" if self.gust is None else str(self.gust.get("type"))
 
     @property
     def name(self) -> str:
-        return (f"{self.preset} u={self.factor:g}u_f tau_max={self.max_torque:g} "
-                f"init={self.init_scale:g} gust={self.gust_name}")  # fmt: skip
+        return f"u={self.factor:g}u_f tau_max={self.max_torque:g} init={self.init_scale:g}"
 
-    def env_kwargs(self) -> dict[str, Any]:
-        return {"params": self.preset, "flow_speed": self.flow_speed, "observe_flow_speed": True,
-                "max_torque": self.max_torque, "init_scale": self.init_scale, "gust": self.gust}  # fmt: skip
 
+@dataclass(frozen=True)
+class Track:
+    """One problem of the benchmark (see the module docstring)."""
+
+    name: str
+    description: str
+    preset: str
+    env: dict[str, Any]
+    eval_env: dict[str, Any]
+    speed_factors: tuple[float, ...]
+    max_torques: tuple[float, ...]
+    init_scales: tuple[float, ...]
+    flutter_speed: float  # of the track's nominal wing (its own lift law)
+
+    @property
+    def speeds(self) -> tuple[float, ...]:
+        return tuple(f * self.flutter_speed for f in self.speed_factors)
+
+    def scenarios(self) -> list[Scenario]:
+        return [Scenario(self.name, f, f * self.flutter_speed, m, s) for f, m, s in
+                itertools.product(self.speed_factors, self.max_torques, self.init_scales)]  # fmt: skip
+
+    def env_kwargs(self, sc: Scenario, evaluation: bool = True) -> dict[str, Any]:
+        """The keywords of the env of scenario ``sc`` (``evaluation``: with ``eval_env`` on top)."""
+        extra = self.eval_env if evaluation else {}
+        return {**self.env, **extra, "params": self.preset, "flow_speed": sc.flow_speed, "observe_flow_speed": True,
+                "max_torque": sc.max_torque, "init_scale": sc.init_scale}  # fmt: skip
+
+    def training_kwargs(self) -> dict[str, Any]:
+        """The training env: the track's plant over its speed range (observed), nominal torque limit and scales."""
+        speeds = self.speeds
+        lo_s, hi_s = min(self.init_scales), max(self.init_scales)
+        return {**self.env, "params": self.preset, "flow_speed": [min(speeds), max(speeds)], "observe_flow_speed": True,
+                "max_torque": max(self.max_torques), "init_scale": lo_s if lo_s == hi_s else [lo_s, hi_s]}
+
+    @property
+    def observes_state(self) -> bool:
+        return EnvConfig(**self.env_kwargs(self.scenarios()[0])).observation == "state"
+
+
+@dataclass(frozen=True)
+class BenchmarkSet:
+    """One set of ``configs/benchmark.yml`` (validated)."""
+
+    name: str
+    tracks: tuple[Track, ...]
+    controllers: tuple[str, ...]
+    seeds: tuple[int, ...]
+    episodes: int
+    seed: int
+    learning: dict[str, dict[str, Any]]
+    lqr_design_factor: float
+    mpc_horizon: int
+    sweep_share: float
+    source: str = field(default="", compare=False)
+
+    @property
+    def learned(self) -> tuple[str, ...]:
+        return tuple(c for c in self.controllers if c in LEARNED)
+
+    @property
+    def classical(self) -> tuple[str, ...]:
+        return tuple(c for c in self.controllers if c in CLASSICAL)
+
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.name, "tracks": [t.name for t in self.tracks], "controllers": list(self.controllers),
+                "seeds": list(self.seeds), "episodes": self.episodes, "seed": self.seed, "learning": self.learning,
+                "source": self.source}  # fmt: skip
+
+
+def _track(name: str, spec: Any, grid: dict[str, Any], preset: str) -> Track:
+    from flutter_env.analysis import flutter_speed
+
+    where = f"tracks.{name}"
+    spec = _mapping(where, spec, _TRACK_KEYS)
+    env = _mapping(f"{where}.env", spec.get("env"))
+    eval_env = _mapping(f"{where}.eval_env", spec.get("eval_env"))
+    for key in sorted((set(env) | set(eval_env)) & _FORBIDDEN_ENV):
+        raise InvalidParameterError(f"{where}: env key {key!r} is set by the scenario grid, not the track")
+    preset = str(spec.get("preset", preset))
+    get_preset(preset)
+    g = {**grid, **_mapping(f"{where}.grid", spec.get("grid"), _GRID_KEYS)}
+    for key in _GRID_KEYS:
+        if key not in g:
+            raise InvalidParameterError(f"{where}: the grid needs {key!r} (in the set's or the track's grid)")
+    factors = _numbers(f"{where}.grid.speed_factors", g["speed_factors"], at_least=1)
+    torques = _numbers(f"{where}.grid.max_torques", g["max_torques"])
+    scales = _numbers(f"{where}.grid.init_scales", g["init_scales"])
+    try:  # the track's env must be valid with every scenario's keywords: check one now, with the key named
+        wing = get_preset(preset, aero=env.get("aero") or get_preset(preset).aero)
+        u_f = flutter_speed(wing, u_max=10.0)
+        if u_f is None:
+            raise InvalidParameterError(f"{where}: the {preset} wing has no flutter speed below u = 10")
+        for kw in (env, {**env, **eval_env}):
+            EnvConfig(**{**kw, "params": preset, "flow_speed": max(factors) * u_f, "observe_flow_speed": True})
+    except (ValueError, TypeError) as exc:
+        raise InvalidParameterError(f"{where}: {exc}") from None
+    return Track(name, str(spec.get("description", "")), preset, env, eval_env, factors, torques, scales, float(u_f))
+
+
+def load_benchmark(path: str | Path | None, name: str = "quick", **overrides: Any) -> BenchmarkSet:
+    """Read set ``name`` of ``path`` (``None``: the shipped ``configs/benchmark.yml``), validated."""
+    import warnings
+
+    path = config_path(path, "benchmark.yml")
+    data = read_yaml(path)
+    if not isinstance(data, Mapping) or "sets" not in data or "tracks" not in data:
+        raise InvalidParameterError(f"{path}: the top level must have 'tracks' and 'sets'")
+    sets, tracks = _mapping(f"{path}: sets", data["sets"]), _mapping(f"{path}: tracks", data["tracks"])
+    if name not in sets:
+        raise InvalidParameterError(f"{path}: no benchmark set {name!r}; sets: {sorted(sets)}")
+    entry = _mapping(f"sets.{name}", sets[name], _SET_KEYS)
+    entry.update({k: v for k, v in overrides.items() if v is not None})
+    where = f"{path}: sets.{name}"
+    names = entry.get("tracks")
+    if not isinstance(names, list) or not names:
+        raise InvalidParameterError(f"{where}.tracks must be a non-empty list of track names")
+    unknown = sorted(set(names) - set(tracks))
+    if unknown:
+        raise InvalidParameterError(f"{where}.tracks: unknown track(s) {unknown}; tracks: {sorted(tracks)}")
+    controllers = entry.get("controllers", list(CLASSICAL))
+    if not isinstance(controllers, list) or not controllers:
+        raise InvalidParameterError(f"{where}.controllers must be a non-empty list")
+    bad = sorted(set(controllers) - set(CLASSICAL) - set(LEARNED))
+    if bad:
+        raise InvalidParameterError(f"{where}.controllers: unknown {bad}; known: {list(CLASSICAL + LEARNED)}")
+    seeds = entry.get("seeds", [0])
+    if not isinstance(seeds, list) or not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0
+                                                       for s in seeds) or len(set(seeds)) != len(seeds):  # fmt: skip
+        raise InvalidParameterError(f"{where}.seeds must be a list of distinct integers >= 0, got {seeds!r}")
+    episodes = entry.get("episodes", 50)
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise InvalidParameterError(f"{where}.episodes must be an integer >= 1, got {episodes!r}")
+    learning = _mapping(f"{where}.learning", entry.get("learning"))
+    for algo in [c for c in controllers if c in LEARNED]:
+        spec = _mapping(f"{where}.learning.{algo}", learning.get(algo), _LEARN_KEYS)
+        t = spec.get("timesteps")
+        if t is not None and (isinstance(t, bool) or not isinstance(t, int) or t < 1):
+            raise InvalidParameterError(f"{where}.learning.{algo}.timesteps must be an integer >= 1, got {t!r}")
+        learning[algo] = spec
+    grid = _mapping(f"{where}.grid", entry.get("grid"), _GRID_KEYS)
+    preset = str(entry.get("preset", "fig2"))
+    get_preset(preset)
+    design = entry.get("lqr_design_factor", 2.0)
+    horizon = entry.get("mpc_horizon", 20)
+    share = entry.get("sweep_share", 0.95)
+    if isinstance(horizon, bool) or not isinstance(horizon, int) or not 1 <= horizon <= 200:
+        raise InvalidParameterError(f"{where}.mpc_horizon must be an integer 1..200, got {horizon!r}")
+    if not isinstance(share, (int, float)) or not 0 < share <= 1:
+        raise InvalidParameterError(f"{where}.sweep_share must be in (0, 1], got {share!r}")
+    with warnings.catch_warnings():  # speeds above divergence are a track's business; the env warns when it runs
+        warnings.simplefilter("ignore", UserWarning)
+        built = tuple(_track(t, tracks[t], grid, preset) for t in names)
+    return BenchmarkSet(name, built, tuple(controllers), tuple(seeds), episodes, int(entry.get("seed", 2_000_000)),
+                        learning, _numbers(f"{where}.lqr_design_factor", [design])[0], horizon, float(share),
+                        str(path))  # fmt: skip
 

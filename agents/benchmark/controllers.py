@@ -1,27 +1,66 @@
-"""The benchmark's controller adapters: a learned policy's torque law under another torque limit, and the
-learned policy of a preset (loaded or trained)."""
+"""The benchmark's controllers: built per scenario from the nominal model, or loaded from a trained run.
+
+:func:`classical` designs one of :data:`agents.benchmark.config.CLASSICAL` on the scenario's
+nominal model (never the drawn wing); a design that does not apply (LQR without the state,
+say) is reported as not applicable with its reason. :class:`TorqueLaw` keeps a learned
+policy's torques under another torque limit. :func:`trained_run` trains a learned
+controller on a track, or reuses a complete run folder of the same configuration and seed.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from agents.benchmark.config import BenchmarkSet
-from flutter_env.errors import InvalidParameterError
-from flutter_env.params import get_preset
+from agents.benchmark.config import BenchmarkSet, Scenario, Track
+from flutter_env.errors import ControlDesignError, InvalidParameterError, MissingDependencyError
+from flutter_env.plant.config import EnvConfig
 
-__all__ = ["TorqueLaw", "ppo_policy"]
+__all__ = ["NotApplicable", "TorqueLaw", "classical", "learned", "trained_run"]
+
+
+class NotApplicable(Exception):
+    """A controller that cannot be designed for a track (the message says why)."""
+
+
+def classical(name: str, track: Track, sc: Scenario, bset: BenchmarkSet) -> Any:
+    """Design controller ``name`` for scenario ``sc`` of ``track`` on the nominal model."""
+    from agents.controllers import LQRController, OpenLoop
+
+    cfg = EnvConfig(**track.env_kwargs(sc))
+    try:
+        if name == "open_loop":
+            return OpenLoop(cfg.n_act)
+        if name == "lqr_fixed":
+            return LQRController.from_env(cfg, flow_speed=bset.lqr_design_factor * track.flutter_speed)
+        if name == "lqr":
+            return LQRController.from_env(cfg)
+        if name == "lqg":
+            from agents.controllers.lqg import LQGController
+
+            return LQGController.from_env(cfg)
+        if name == "mpc":
+            from agents.controllers.mpc import MPCController
+
+            return MPCController.from_env(cfg, horizon=bset.mpc_horizon)
+        if name == "hinf":
+            from agents.controllers.hinf import HinfController
+
+            return HinfController.from_env(cfg)
+    except (ControlDesignError, InvalidParameterError, MissingDependencyError, ImportError) as exc:
+        raise NotApplicable(str(exc)) from None
+    raise InvalidParameterError(f"unknown classical controller {name!r}")
 
 
 class TorqueLaw:
     """A learned policy's own torque law under another torque limit.
 
-    The policy was trained with ``trained_max_torque``: its torque is
-    ``action * trained_max_torque``; the scenario's actuators apply at most
-    ``max_torque``, so the normalized action becomes ``clip(torque / max_torque, -1, 1)``.
+    The policy was trained with ``trained_max_torque``: its torque is ``action * trained_max_torque``;
+    the scenario's actuators apply at most ``max_torque``, so the normalized action becomes
+    ``clip(torque / max_torque, -1, 1)``.
     """
 
     def __init__(self, policy: Any, trained_max_torque: np.ndarray, max_torque: np.ndarray) -> None:
@@ -33,40 +72,51 @@ class TorqueLaw:
         action, state = self.policy.predict(observation, state, episode_start, deterministic)
         return np.clip(np.asarray(action) * self.scale, -1.0, 1.0).astype(np.float32), state
 
+    def reset(self) -> None:
+        if hasattr(self.policy, "reset"):
+            self.policy.reset()
 
-def ppo_policy(bset: BenchmarkSet, preset: str, speeds: np.ndarray, out: Path, ppo_runs: Mapping[str, Path],
-                progress: bool, log: Any) -> tuple[Any, dict[str, Any]]:  # fmt: skip
-    """Load the preset's run from ``ppo_runs`` or train one; returns (policy, how)."""
+
+def learned(run_dir: str | Path, track: Track, sc: Scenario) -> Any:
+    """The learned policy of ``run_dir`` for scenario ``sc`` (its torque law kept under the scenario's limit)."""
     from agents.learning.policy_io import load_policy
 
-    if preset in ppo_runs:
-        policy = load_policy(ppo_runs[preset])
-        how = {"source": "loaded", "run_dir": str(ppo_runs[preset])}
-    else:
-        from agents.learning.config import load_config
-        from agents.learning.train import train
-
-        spec = bset.ppo
-        config = load_config(spec.get("config"), env_id=spec.get("env", "TwoPlateWing-v0"),
-                             scenario=spec.get("scenario"))  # fmt: skip
-        config.env_kwargs = {**config.env_kwargs, **dict(spec.get("train_env") or {}), "params": preset,
-                             "flow_speed": [float(speeds.min()), float(speeds.max())],
-                             "observe_flow_speed": True}  # fmt: skip
-        run_dir = out / f"ppo-{preset}"
-        log(f"training PPO for {preset}: speeds {speeds.min():.4f}..{speeds.max():.4f}, "
-            f"{spec.get('timesteps', config.n_timesteps)} timesteps -> {run_dir}")  # fmt: skip
-        result = train(config, run_dir, seed=int(spec.get("seed", 0)), timesteps=spec.get("timesteps"),
-                       progress_bar=progress, test_episodes=0, command=["flutter-env", "benchmark"])  # fmt: skip
-        policy = load_policy(run_dir)
-        how = {"source": "trained", "run_dir": str(run_dir), "train_seconds": result.wall_time,
-               "timesteps": result.timesteps}  # fmt: skip
-    s = policy.env_config
-    if s.params != get_preset(preset):
-        raise InvalidParameterError(f"the PPO run {how.get('run_dir')} was trained on other wing parameters "
-                                    f"than preset {preset}")  # fmt: skip
-    if not s.observe_flow_speed:
-        raise InvalidParameterError(f"the PPO run {how.get('run_dir')} does not observe the flow speed; "
-                                    "the benchmark needs one trained with a speed range")  # fmt: skip
-    return policy, how
+    policy = load_policy(run_dir)
+    cfg = EnvConfig(**track.env_kwargs(sc))
+    trained = policy.env_config
+    if trained.obs_dim != cfg.obs_dim or trained.n_act != cfg.n_act:
+        raise InvalidParameterError(f"the run {run_dir} observes {trained.obs_dim} channels and drives "
+                                    f"{trained.n_act} actuators; track {track.name} needs {cfg.obs_dim} and "
+                                    f"{cfg.n_act}")  # fmt: skip
+    if np.array_equal(trained.max_torque, cfg.max_torque):
+        return policy
+    return TorqueLaw(policy, trained.max_torque, cfg.max_torque)
 
 
+def run_folder(out: Path, track: Track, algo: str, seed: int) -> Path:
+    return out / "runs" / f"{track.name}-{algo}-seed{seed}"
+
+
+def trained_run(task: dict[str, Any]) -> dict[str, Any]:
+    """Train (or reuse) the run of one ``(track, algorithm, seed)``: a worker task.
+
+    ``task`` holds ``out``, ``track`` (its keywords), ``algo``, ``seed`` and ``learning`` (the set's
+    training budget). A complete run folder whose resolved env keywords, algorithm, seed and
+    timesteps match is reused; an incomplete or different one is retrained (its folder replaced).
+    """
+    from agents.learning.train import train_run
+
+    seed, algo = int(task["seed"]), str(task["algo"])
+    run_dir = Path(task["run_dir"])
+    spec = dict(task["learning"])
+    wanted = {"algo": algo, "seed": seed, "env_kwargs": task["env_kwargs"], "timesteps": spec.get("timesteps"),
+              "config": spec.get("config"), "scenario": spec.get("scenario")}  # fmt: skip
+    marker = run_dir / "benchmark.json"
+    from agents.storage import is_complete, write_json
+
+    if is_complete(run_dir) and marker.is_file() and json.loads(marker.read_text()) == json.loads(json.dumps(wanted)):
+        return {"run_dir": str(run_dir), "reused": True, **wanted}
+    result = train_run(algo, run_dir, env_kwargs=task["env_kwargs"], seed=seed, timesteps=spec.get("timesteps"),
+                       config=spec.get("config"), scenario=spec.get("scenario"), replace=True)  # fmt: skip
+    write_json(marker, wanted)
+    return {"run_dir": str(run_dir), "reused": False, "train_seconds": result.get("train_seconds"), **wanted}

@@ -1,168 +1,152 @@
-"""``flutter-env benchmark``: LQR versus learned control versus open loop, on matched seeded episodes.
+"""``flutter-env benchmark``: every controller on every track where it applies, on matched seeded episodes.
 
-For each preset of a benchmark set (``configs/benchmark.yml``) the flow speeds
-are multiples of its open-loop flutter speed ``u_f``; every combination of speed,
-torque limit, initial-state scale and gust is a scenario, and every controller
-runs the same seeded episodes in it. The scores come from the trajectories
-(:func:`agents.evaluation.episode_metrics`), not from the reward; the linear and
-linearized controllers also get their closed-loop flutter speed from the shared
-eigen-analysis.
+For each track of the set (:mod:`agents.benchmark.config`) the learned controllers are trained
+on the track's plant (one run per algorithm and seed, reused when a complete run of the same
+configuration exists), then every *cell* — track x scenario x controller x seed — runs the
+same seeded episodes (``seed + i``, never used for training or selection) and is committed
+to the results store (:mod:`agents.benchmark.store`) as soon as it is finished. A killed run
+loses at most the cells in flight: ``--resume`` computes only the missing ones. The reports
+are built from the store alone (:mod:`agents.benchmark.report`).
 
-Controllers:
-
-- ``open_loop``: zero torque;
-- ``lqr_fixed``: discrete LQR designed at ``lqr_design_factor * u_f`` and used at every speed;
-- ``lqr_scheduled``: discrete LQR designed on a grid of speeds containing every
-  scenario speed, interpolated by the observed speed: the exact LQR of each scenario,
-  and the reference ``J_LQR`` of the cost ratio;
-- ``ppo``: trained once per preset on the nominal env with the flow speed drawn from
-  the scenario range (observed), or loaded from a run folder. Its torque law is the
-  one it was trained with; under another torque limit its torque is clipped to that
-  limit.
+Cells and trainings run through :mod:`agents.workers` (sequential by default; Ray with
+``workers`` or ``ray_address``).
 """
 
 from __future__ import annotations
 
-import itertools
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from agents.benchmark.config import BenchmarkSet, Scenario
-from agents.benchmark.controllers import TorqueLaw, ppo_policy
-from agents.benchmark.report import write_outputs
-from agents.closed_loop import closed_loop_speeds
-from agents.controllers import LQRController, LQRDesign, OpenLoop, ScheduledLQRController, design_dlqr, design_model
+from agents.benchmark.config import BenchmarkSet, Scenario, Track
+from agents.benchmark.controllers import NotApplicable, classical, learned, run_folder, trained_run
+from agents.benchmark.store import ResultsStore
 from agents.evaluation import episode_metrics, rollout
-from flutter_env.analysis import eigen_sweep, flutter_speed
+from agents.workers import iterate_tasks
 from flutter_env.errors import InvalidParameterError
-from flutter_env.params import get_preset
-from flutter_env.plant.config import EnvConfig
 
-__all__ = ["run_benchmark"]
+__all__ = ["cell_keys", "run_benchmark"]
 
 
-def _design_grid(bset: BenchmarkSet, speeds: np.ndarray, design_speed: float) -> np.ndarray:
-    grid = np.linspace(speeds.min(), speeds.max(), bset.schedule_points)
-    return np.unique(np.concatenate([grid, speeds, [design_speed]]))
+def cell_keys(bset: BenchmarkSet) -> list[tuple[Track, Scenario, str, int]]:
+    """Every cell of the set, in the order they run (classical ones with seed 0)."""
+    out = []
+    for track in bset.tracks:
+        for sc in track.scenarios():
+            for name in bset.controllers:
+                for seed in (bset.seeds if name in bset.learned else (0,)):
+                    out.append((track, sc, name, seed))
+    return out
+
+
+def _run_cell(bset: BenchmarkSet, track: Track, sc: Scenario, name: str, seed: int,
+              run_dir: str | None) -> dict[str, Any]:  # fmt: skip
+    row: dict[str, Any] = {"track": track.name, "scenario": sc.name, "controller": name, "seed": seed,
+                           "flow_speed": sc.flow_speed, "flow_speed_ratio": sc.factor, "max_torque": sc.max_torque,
+                           "init_scale": sc.init_scale, "episodes": bset.episodes}  # fmt: skip
+    t0 = time.perf_counter()
+    try:
+        controller = learned(run_dir, track, sc) if run_dir is not None else classical(name, track, sc, bset)
+    except NotApplicable as exc:
+        return {**row, "applicable": False, "reason": str(exc)}
+    batch = rollout(controller, episodes=bset.episodes, seed=bset.seed, env_kwargs=track.env_kwargs(sc))
+    metrics = episode_metrics(batch)
+    row.update(metrics)
+    row.update(applicable=True, costs=batch.cost.tolist(), stabilized=_stabilized(batch).tolist(),
+               seconds=time.perf_counter() - t0)  # fmt: skip
+    stats = getattr(controller, "stats", None)
+    if isinstance(stats, dict):
+        row["controller_stats"] = {k: v for k, v in stats.items() if isinstance(v, (int, float, str))}
+    return row
+
+
+def _stabilized(batch: Any) -> np.ndarray:
+    """Per episode: the ``stabilized`` criterion of :func:`agents.evaluation.episode_metrics`."""
+    from agents.evaluation import stabilized_episodes
+
+    return stabilized_episodes(batch)
 
 
 def run_benchmark(
     bset: BenchmarkSet,
     out: str | Path,
     *,
-    ppo_runs: Mapping[str, str | Path] | None = None,
-    progress: bool = True,
-    verbose: bool = True,
-) -> list[dict[str, Any]]:
-    """Run the benchmark set into ``out``; returns the result rows (also written as JSON, CSV, markdown)."""
+    resume: bool = False,
+    workers: int = 0,
+    ray_address: str | None = None,
+    log: Callable[[str], None] = print,
+) -> ResultsStore:
+    """Run (or with ``resume`` complete) the set into ``out``; the reports are written at the end."""
+    from agents.benchmark.report import write_reports
+
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    runs = {k: Path(v) for k, v in (ppo_runs or {}).items()}
-    unknown = sorted(set(runs) - set(bset.presets))
-    if unknown:
-        raise InvalidParameterError(f"--ppo-run for preset(s) {unknown} not in the set's presets {bset.presets}")
-    log = print if verbose else (lambda *a, **k: None)
+    store = ResultsStore(out)
+    described = bset.describe()
+    described.pop("source", None)
+    have = store.keys()
+    if have and not resume:
+        raise InvalidParameterError(f"{out} already holds {len(have)} benchmark cells: continue them with --resume, "
+                                    "or choose another --out")  # fmt: skip
+    previous = store.meta("set")
+    if previous is not None and previous != described:
+        raise InvalidParameterError(f"{out} holds results of another benchmark set ({previous.get('name')!r}, "
+                                    "different tracks, controllers or budgets): choose another --out")  # fmt: skip
+    store.set_meta("set", described)
+    store.set_meta("tracks", {t.name: {"description": t.description, "flutter_speed": t.flutter_speed,
+                                       "speed_factors": list(t.speed_factors), "env": t.env, "eval_env": t.eval_env}
+                              for t in bset.tracks})  # fmt: skip
     start = time.perf_counter()
-    rows: list[dict[str, Any]] = []
-    extras: dict[str, Any] = {"set": bset.name, "presets": {}}
-    keep: dict[str, Any] = {}
-    for preset in bset.presets:
-        params = get_preset(preset)
-        u_f = flutter_speed(params)
-        if u_f is None:
-            raise InvalidParameterError(f"preset {preset} has no flutter speed below u_max")
-        speeds = np.array(bset.speed_factors) * u_f
-        design_u = bset.lqr_design_factor * u_f
-        policy, how = ppo_policy(bset, preset, speeds, out, runs, progress, log)
-        nominal = EnvConfig(params=preset, flow_speed=float(design_u), observe_flow_speed=True)
-        fixed_design = design_dlqr(design_model(nominal, design_u))
-        grid = _design_grid(bset, speeds, design_u)
-        designs = [design_dlqr(design_model(nominal, float(u))) for u in grid]
-        analysis = _closed_loop(nominal, fixed_design, designs, policy, speeds, u_f)
-        extras["presets"][preset] = {"flutter_speed": u_f, "speeds": speeds.tolist(), "lqr_design_speed": design_u,
-                                     "ppo": how, "closed_loop_flutter_speed": analysis}  # fmt: skip
-        scenarios = [Scenario(preset, f, float(u), m, s0, g) for (f, u), m, s0, g in itertools.product(
-            zip(bset.speed_factors, speeds, strict=True), bset.max_torques, bset.init_scales, bset.gusts)]
-        iterator = _progress(scenarios, f"benchmark {preset}", progress)
-        for sc in iterator:
-            config = EnvConfig(**sc.env_kwargs())
-            controllers = {
-                "open_loop": OpenLoop(config.n_act),
-                "lqr_fixed": LQRController(fixed_design, config),
-                "lqr_scheduled": ScheduledLQRController(designs, config),
-                "ppo": TorqueLaw(policy, policy.env_config.max_torque, config.max_torque),
-            }
-            batches = {name: rollout(c, episodes=bset.episodes, seed=bset.seed, env_kwargs=sc.env_kwargs())
-                       for name, c in controllers.items()}  # fmt: skip
-            ref = batches["lqr_scheduled"].cost
-            for name, batch in batches.items():
-                m = episode_metrics(batch, ref)
-                rows.append({"scenario": sc.name, "preset": preset, "controller": name,
-                             "flow_speed": sc.flow_speed, "flow_speed_ratio": sc.factor,
-                             "max_torque": sc.max_torque, "init_scale": sc.init_scale, "gust": sc.gust_name,
-                             **m, "closed_loop_flutter_speed": analysis[name]})  # fmt: skip
-            if _is_showcase(bset, sc):
-                keep[preset] = (sc, batches)
-        extras["presets"][preset]["sweeps"] = _sweeps(nominal, fixed_design, designs, policy, speeds, u_f)
-    extras["seconds"] = time.perf_counter() - start
-    write_outputs(out, rows, extras, keep, bset)
-    log(f"benchmark {bset.name}: {len(rows)} rows in {extras['seconds']:.1f} s -> {out}")
-    return rows
+    # 1. the learned controllers of each track, trained (or reused) first
+    runs: dict[tuple[str, str, int], str] = dict(store.meta("runs", {}) and {
+        (k.split("|")[0], k.split("|")[1], int(k.split("|")[2])): v for k, v in store.meta("runs").items()})
+    wanted = [(t, a, s) for t in bset.tracks for a in bset.learned for s in bset.seeds]
+    missing_cells = {(t.name, sc.name, c, s) for t, sc, c, s in cell_keys(bset)} - have
+    needed = [(t, a, s) for t, a, s in wanted if any(k[0] == t.name and k[2] == a and k[3] == s
+                                                      for k in missing_cells)]  # fmt: skip
+    if needed:
+        tasks = [{"out": str(out), "run_dir": str(run_folder(out, t, a, s)), "algo": a, "seed": s,
+                  "env_kwargs": t.training_kwargs(), "learning": bset.learning.get(a, {}), "track": t.name}
+                 for t, a, s in needed]  # fmt: skip
+        log(f"training {len(tasks)} learned controller(s) (reused where a complete run of the same config exists)")
+        for task, result in iterate_tasks(trained_run, tasks, workers=workers, ray_address=ray_address):
+            if isinstance(result, BaseException):
+                log(f"  {task['track']} {task['algo']} seed {task['seed']}: FAILED ({result}); its cells are skipped")
+                continue
+            key = (task["track"], task["algo"], task["seed"])
+            runs[key] = result["run_dir"]
+            how = "reused" if result["reused"] else f"trained in {result.get('train_seconds') or 0:.0f} s"
+            log(f"  {task['track']} {task['algo']} seed {task['seed']}: {how} -> {result['run_dir']}")
+        store.set_meta("runs", {f"{k[0]}|{k[1]}|{k[2]}": v for k, v in runs.items()})
+    # 2. the cells not in the store
+    todo = [(t, sc, c, s) for t, sc, c, s in cell_keys(bset) if (t.name, sc.name, c, s) not in have]
+    todo = [x for x in todo if x[2] not in bset.learned or (x[0].name, x[2], x[3]) in runs]
+    log(f"benchmark {bset.name}: {len(have)} cells in the store, {len(todo)} to run")
+    cell_tasks = [{"set": bset, "track": t.name, "scenario": sc.name, "controller": c, "seed": s,
+                   "run_dir": runs.get((t.name, c, s))} for t, sc, c, s in todo]  # fmt: skip
+    for task, result in iterate_tasks(_cell_task, cell_tasks, workers=workers, ray_address=ray_address):
+        if isinstance(result, BaseException):
+            log(f"  cell {_describe_cell(task)} FAILED: {result!r}")
+            continue
+        store.put((task["track"], task["scenario"], task["controller"], task["seed"]), result)  # committed at once
+    store.set_meta("seconds", float(store.meta("seconds", 0.0)) + time.perf_counter() - start)
+    write_reports(out, store)
+    log(f"benchmark {bset.name}: {len(store)} cells in {time.perf_counter() - start:.1f} s -> {out}")
+    return store
 
 
-def _progress(items: list[Any], desc: str, enabled: bool) -> Any:
-    if not enabled:
-        return items
-    try:
-        from tqdm.auto import tqdm
-    except ImportError:  # pragma: no cover - tqdm is in the train extra
-        return items
-    return tqdm(items, desc=desc, unit="scenario")
+def _cell_task(task: dict[str, Any]) -> dict[str, Any]:
+    bset: BenchmarkSet = task["set"]
+    track = next(t for t in bset.tracks if t.name == task["track"])
+    sc = next(s for s in track.scenarios() if s.name == task["scenario"])
+    return _run_cell(bset, track, sc, task["controller"], task["seed"], task["run_dir"])
 
 
-def _is_showcase(bset: BenchmarkSet, sc: Scenario) -> bool:
-    """The scenario whose episode the time-history plot shows: ~4 u_f, nominal torque, first scale, no gust."""
-    target_f = min(bset.speed_factors, key=lambda f: abs(f - 4.0))
-    target_m = min(bset.max_torques, key=lambda m: abs(m - 0.2))
-    return (sc.factor == target_f and sc.max_torque == target_m and sc.init_scale == bset.init_scales[0]
-            and sc.gust is None)  # fmt: skip
+def _describe_cell(task: dict[str, Any]) -> str:
+    return f"{task['track']} / {task['scenario']} / {task['controller']} seed {task['seed']}"
 
 
-def _closed_loop(nominal: EnvConfig, fixed: LQRDesign, designs: Sequence[LQRDesign], policy: Any,
-                 speeds: np.ndarray, u_f: float) -> dict[str, float | None]:  # fmt: skip
-    """Closed-loop critical speeds (sampled loop) of the linear and linearized controllers."""
-    from agents.learning.policy_io import gain_function
-
-    u_max = float(max(5.0, 2 * speeds.max()))
-    fixed_c = LQRController(fixed, nominal)
-    sched = ScheduledLQRController(designs, nominal)
-    ppo_gain = gain_function(policy)
-    out: dict[str, float | None] = {"open_loop": u_f}
-    out["lqr_fixed"] = closed_loop_speeds(fixed_c, u_max=u_max).speeds.critical_speed
-    out["lqr_scheduled"] = closed_loop_speeds(sched, u_max=u_max, n_grid=101).speeds.critical_speed
-    s = policy.env_config
-    out["ppo"] = closed_loop_speeds(ppo_gain, s.params, actuated=s.actuated, dt=s.dt, u_max=u_max,
-                                    n_grid=61).speeds.critical_speed  # fmt: skip
-    return out
-
-
-def _sweeps(nominal: EnvConfig, fixed: LQRDesign, designs: Sequence[LQRDesign], policy: Any,
-            speeds: np.ndarray, u_f: float) -> dict[str, Any]:  # fmt: skip
-    """Closed-loop eigenvalues (sampled loop, s = log z / dt) versus u, for the loci plot."""
-    from agents.learning.policy_io import gain_function
-
-    u = np.linspace(0.0, 1.25 * speeds.max(), 121)
-    sched = ScheduledLQRController(designs, nominal)
-    s = policy.env_config
-    gains = {"open_loop": None, "lqr_fixed": fixed.K, "lqr_scheduled": sched.gain, "ppo": gain_function(policy)}
-    out = {}
-    for name, gain in gains.items():
-        sw = eigen_sweep(s.params, u, gain=gain, actuated=s.actuated, dt=s.dt)
-        out[name] = {"u": u.tolist(), "re": sw.eigenvalues.real.tolist()}
-    return out
-
-
+def _describe_training(task: dict[str, Any]) -> str:
+    return f"training {task['track']} {task['algo']} seed {task['seed']}"

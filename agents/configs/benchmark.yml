@@ -1,52 +1,67 @@
-# flutter-env benchmark sets: `flutter-env benchmark --set quick` (the default) or `--set full`.
+# flutter-env benchmark: `flutter-env benchmark --set quick` (the default, `make benchmark`) or `--set full`.
 #
-# A scenario is one combination of preset x flow speed x torque limit x initial-state
-# scale x gust. Flow speeds are multiples of the preset's open-loop flutter speed u_f
-# (computed by the eigen-analysis). Every controller sees the same seeded episodes.
+# A track is one problem: the env keywords that differ from the default env (`env`; `eval_env`:
+# what only the evaluation sees) and a grid of scenarios. Flow speeds are multiples of the
+# track's own open-loop flutter speed u_f (computed by the eigen-analysis, with the track's lift
+# law). Every controller runs the same seeded episodes of a scenario (seeds seed + i).
 #
-# Controllers: open loop (zero torque); fixed-gain LQR designed at `lqr_design_factor`
-# u_f; gain-scheduled LQR (designed on a grid of speeds that includes every scenario
-# speed, so it is the exact LQR there: it is the J_LQR of the cost ratio); PPO,
-# trained once per preset on the nominal env with the flow speed drawn from the
-# scenario range (observed), or loaded with --ppo-run.
+# Controllers: open_loop (zero torque); lqr_fixed (LQR designed at lqr_design_factor u_f, used at
+# every speed); lqr (designed at the scenario's speed: exact there); lqg (Kalman filter + LQR on
+# the augmented plant); mpc (constrained, OSQP, LQR terminal cost); hinf (output-feedback
+# H-infinity); ppo, sac, td3, ppo_lstm (trained per track and seed on the track's plant over its
+# speed range, the speed observed). Classical controllers are designed on the nominal model.
+# A controller that cannot be designed for a track (e.g. LQR without the state) is "n/a" there.
+# Each track's reference is the best classical controller on it (lowest total cost among those
+# that stabilize every episode), chosen by the run.
 
-quick:
-  presets: [fig2]
-  speed_factors: [1.5, 2.0, 4.0, 6.0]
-  max_torques: [10.0, 0.2, 0.05]     # generous (LQR never saturates), nominal, tight
-  init_scales: [0.05, 0.2]
-  gusts:
-    - null
-    - {type: dryden, intensity: 0.01, scale: 5.0}
-  episodes: 50
-  seed: 2000000
-  lqr_design_factor: 2.0
-  schedule_points: 21
-  ppo:
-    config: configs/ppo.yml
-    env: TwoPlateWing-v0
-    scenario: sampled
-    timesteps: 3000000
-    seed: 0
-    train_env: {max_torque: 0.2, init_scale: 0.05}
+tracks:
+  ideal:
+    description: the full state of the exactly known linear plant (LQR is optimal by construction)
+    env: {}
+  sensors:
+    description: four accelerometers with measurement noise instead of the state
+    env: {observation: sensors, obs_noise: 0.01}
+  actuator:
+    description: first-order actuator lag, a rate limit and one step of delay
+    env: {actuator: {bandwidth: 20.0, rate_limit: 2.0, delay: 1}}
+  uncertain:
+    description: the wing drawn per episode; a wider distribution and an air-data bias at evaluation
+    env: {uncertainty: {k1: 0.2, g1: 0.2, chi: 0.1, c1: 0.5}, flow_speed_bias: 0.02}
+    eval_env: {uncertainty: {k1: 0.3, g1: 0.3, chi: 0.15, c1: 0.7}, flow_speed_bias: 0.05}
+  gust:
+    description: Dryden turbulence (scored also as load alleviation)
+    env: {gust: {type: dryden, intensity: 0.02, scale: 5.0}}
+  coupled:
+    description: the physically signed lift law, whose flutter is the coupled bending-torsion mode
+    env: {aero: quasi-steady}
+    grid: {speed_factors: [1.01, 1.03, 1.06]}
+  realistic:
+    description: sensors, actuator dynamics, uncertainty and turbulence together
+    env: {observation: sensors, obs_noise: 0.01, actuator: {bandwidth: 20.0, rate_limit: 2.0, delay: 1},
+          uncertainty: {k1: 0.2, g1: 0.2, chi: 0.1, c1: 0.5}, gust: {type: dryden, intensity: 0.01, scale: 5.0}}
+  nonlinear:
+    description: the unlinearized wing with a stalling lift curve (a limit cycle above u_f), large disturbances
+    env: {dynamics: nonlinear, lift: stall, stall_angle: 0.1}
+    grid: {speed_factors: [1.5, 3.0], init_scales: [0.3]}
 
-full:
-  presets: [fig2, fig3]
-  speed_factors: [1.5, 2.0, 3.0, 4.0, 5.0, 6.0]
-  max_torques: [10.0, 0.2, 0.1, 0.05, 0.02]
-  init_scales: [0.05, 0.2]
-  gusts:
-    - null
-    - {type: dryden, intensity: 0.01, scale: 5.0}
-    - {type: 1-cosine, amplitude: [-0.05, 0.05], start: [5.0, 20.0], length: 5.0}
-  episodes: 100
-  seed: 2000000
-  lqr_design_factor: 2.0
-  schedule_points: 41
-  ppo:
-    config: configs/ppo.yml
-    env: TwoPlateWing-v0
-    scenario: sampled
-    timesteps: 5000000
-    seed: 0
-    train_env: {max_torque: 0.2, init_scale: 0.05}
+sets:
+  quick:
+    tracks: [ideal, sensors, realistic]
+    controllers: [open_loop, lqr_fixed, lqr, lqg, mpc, hinf, ppo, sac]
+    seeds: [0]
+    episodes: 50
+    grid: {speed_factors: [2.0, 4.0, 6.0], max_torques: [0.2], init_scales: [0.05]}
+    learning:
+      ppo: {timesteps: 300000}
+      sac: {timesteps: 20000}
+  full:
+    tracks: [ideal, sensors, actuator, uncertain, gust, coupled, realistic, nonlinear]
+    controllers: [open_loop, lqr_fixed, lqr, lqg, mpc, hinf, ppo, sac, td3, ppo_lstm]
+    seeds: [0, 1, 2, 3, 4]
+    episodes: 200
+    grid: {speed_factors: [1.5, 2.0, 4.0, 6.0, 9.0], max_torques: [0.2, 0.05], init_scales: [0.05, 0.2]}
+    learning:
+      ppo: {timesteps: 1000000}
+      sac: {timesteps: 100000}
+      td3: {timesteps: 100000}
+      ppo_lstm: {timesteps: 1000000}
