@@ -160,8 +160,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     commands.add_commands(sub)  # analyze, lco, reproduce (the model layer's own)
     _add_agent_commands(sub)  # lqr, benchmark, report
+    from agents.controllers import commands as classical
     from agents.learning import commands as learning
 
+    classical.add_commands(sub)  # lqg, mpc, hinf
     learning.add_commands(sub)  # train, tune, inspect
     return parser
 

@@ -285,6 +285,9 @@ def damping_table(eigenvalues: ArrayLike, dt: float | None) -> list[dict[str, fl
     """Eigenvalue, continuous equivalent ``s = log(z) / dt``, ``wn`` and ``zeta`` (python-control's ``damp``)."""
     out = []
     for z in np.asarray(eigenvalues, dtype=complex):
+        if dt is not None and z == 0:  # a delay or held state: an infinitely fast, critically damped pole
+            out.append({"re": 0.0, "im": 0.0, "abs": 0.0, "s_re": -math.inf, "s_im": 0.0, "wn": math.inf, "zeta": 1.0})
+            continue
         s = complex(np.log(z) / dt) if dt is not None else complex(z)
         wn = abs(s)
         out.append({"re": float(z.real), "im": float(z.imag), "abs": float(abs(z)),
