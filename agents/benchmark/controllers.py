@@ -117,6 +117,7 @@ def trained_run(task: dict[str, Any]) -> dict[str, Any]:
     if is_complete(run_dir) and marker.is_file() and json.loads(marker.read_text()) == json.loads(json.dumps(wanted)):
         return {"run_dir": str(run_dir), "reused": True, **wanted}
     result = train_run(algo, run_dir, env_kwargs=task["env_kwargs"], seed=seed, timesteps=spec.get("timesteps"),
-                       config=spec.get("config"), scenario=spec.get("scenario"), replace=True)  # fmt: skip
+                       config=spec.get("config"), scenario=spec.get("scenario"), replace=True,
+                       test_episodes=0)  # the benchmark scores it on its own held-out episodes  # fmt: skip
     write_json(marker, wanted)
     return {"run_dir": str(run_dir), "reused": False, "train_seconds": result.get("train_seconds"), **wanted}

@@ -484,12 +484,14 @@ def _default_text(f: dataclasses.Field) -> str:
     return repr(d)
 
 
-def arguments_table() -> str:
-    """The ``Arguments`` table of the environment's docstring, from the declarations of :class:`EnvConfig`."""
+def arguments_table(markdown: bool = False) -> str:
+    """The ``Arguments`` table of the environment's docstring (and, ``markdown``, of the README), from the
+    declarations of :class:`EnvConfig`."""
+    tick = "`" if markdown else "``"
     rows = [("Keyword", "Default", "Allowed", "Meaning")]
     for f in fields(EnvConfig):
-        rows.append((f"``{f.name}``", _default_text(f), f.metadata["allowed"].replace("`", "``"),
-                     f.metadata["meaning"].replace("`", "``")))  # fmt: skip
+        rows.append((f"{tick}{f.name}{tick}", _default_text(f), f.metadata["allowed"].replace("`", tick),
+                     f.metadata["meaning"].replace("`", tick)))  # fmt: skip
     widths = [max(len(r[i]) for r in rows) for i in range(4)]
     lines = ["| " + " | ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) + " |" for r in rows]
     lines.insert(1, "|" + "|".join("-" * (w + 2) for w in widths) + "|")
