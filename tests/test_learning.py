@@ -266,7 +266,7 @@ def test_missing_normalization_fails_loudly(smoke_run: Path, tmp_path: Path) -> 
     shutil.copytree(smoke_run, broken)
     for name in ("best_vecnormalize.npz", "best_vecnormalize.pkl"):
         (broken / name).unlink()
-    with pytest.raises(ValueError, match="normalizes observations .* best_vecnormalize.npz is missing"):
+    with pytest.raises(ValueError, match=r"normalizes observations .* best_vecnormalize.npz is missing"):
         load_policy(broken)
 
 
@@ -399,3 +399,22 @@ def test_tune_shares_a_study_through_its_storage_and_writes_a_trainable_config(t
     config = load_config(tmp_path / "best.yml", algo="td3")
     assert config.hyperparams["learning_rate"] == pytest.approx(second.best_params["learning_rate"])
     assert "flutter-env train --algo td3 --config" in (tmp_path / "best.yml").read_text()
+
+
+@pytest.mark.slow
+def test_fast_ppo_makes_exactly_sb3s_updates() -> None:
+    from stable_baselines3 import PPO
+
+    from agents.learning.algorithms import FastPPO
+    from agents.learning.train import make_training_env
+
+    config = load_config(None, scenario="smoke")
+    models = []
+    for cls in (PPO, FastPPO):
+        env = make_training_env(config, 0)
+        model = cls(config.policy_class(), env, policy_kwargs=config.resolved_policy_kwargs(), seed=0, device="cpu",
+                    **config.model_kwargs())  # fmt: skip
+        model.learn(3 * config.n_envs * model.n_steps)
+        models.append(_params(model))
+    for key, value in models[0].items():
+        assert torch.equal(value, models[1][key]), key

@@ -60,7 +60,7 @@ def test_shipped_config_loads_and_its_env_entry_is_rl_zoo_compatible() -> None:
         ({**BASE, "env_kwargs": {"flow_speed": 1}}, "env_kwargs belongs in a scenario"),
         ({**BASE, "normalize": "dict(norm_obs=False)"}, "strings are not evaluated"),
         ({**BASE, "policy_kwargs": "dict(net_arch=[8])"}, "strings are not evaluated"),
-        ({**BASE, "learning_rate": "exp_0.1"}, "learning_rate must be a number or 'lin_<value>'"),
+        ({**BASE, "learning_rate": "exp_0.1"}, "learning_rate must be a number > 0 or 'lin_<value>'"),
         ({**BASE, "policy": "agents.learning.policies.Nope"}, "cannot be imported"),
         ({**BASE, "env_wrapper": [{"not_a_module.W": {}}]}, "env_wrapper 'not_a_module.W' cannot be imported"),
         ({**BASE, "n_envs": 0}, "n_envs must be an integer >= 1"),
@@ -171,21 +171,27 @@ def test_equilibrium_policy_trains_and_keeps_zero_torque_at_rest() -> None:
     model = PPO(EquilibriumMlpPolicy, sampled, n_steps=8, batch_size=8)
     rest = np.array([0, 0, 0, 0, 0, 0, 0, 0, 0.4], dtype=np.float32)
     np.testing.assert_allclose(model.predict(rest, deterministic=True)[0], 0.0, atol=1e-7)
-    with pytest.raises(ValueError, match="use_sde=False"):
-        PPO(EquilibriumMlpPolicy, env, use_sde=True)
+    # gSDE: the exploration noise is state-dependent and vanishes at rest too
+    sde = PPO(EquilibriumMlpPolicy, env, n_steps=8, batch_size=8, use_sde=True, seed=0,
+              policy_kwargs={"net_arch": {"pi": [], "vf": [8]}})  # fmt: skip
+    sde.policy.reset_noise(1)
+    np.testing.assert_allclose(sde.predict(np.zeros(8, dtype=np.float32), deterministic=False)[0], 0.0, atol=1e-7)
+    away = np.full(8, 0.05, dtype=np.float32)
+    assert not np.allclose(sde.predict(away, deterministic=False)[0], sde.predict(away, deterministic=True)[0])
 
 
 @pytest.mark.slow
-def test_train_cli_smoke_run_folder_and_reload(tmp_path: Path) -> None:
+def test_train_cli_smoke_run_folder_and_reload(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "run"
+    cli = [sys.executable, "-m", "agents.learning.commands"]
     proc = subprocess.run(
-        [sys.executable, "-m", "agents", "train", "--config", str(CONFIG), "--scenario", "smoke",
-         "--seed", "3", "--out", str(out), "--no-progress", "--test-episodes", "3", "--eval-freq", "256"],
+        [*cli, "train", "--config", str(CONFIG), "--scenario", "smoke", "--seed", "3", "--out", str(out),
+         "--no-progress", "--test-episodes", "3", "--eval-freq", "256"],
         capture_output=True, text=True, timeout=600)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
-    assert "J / J_LQR" in proc.stdout
-    for name in ("model.zip", "best_model.zip", "vecnormalize.pkl", "best_vecnormalize.pkl", "config.yml",
-                 "meta.json", "evaluation.json", "evaluations.npz", "checkpoints"):  # fmt: skip
+    assert "J / J_ref" in proc.stdout and "sum J ratio" in proc.stdout
+    for name in ("model.zip", "best_model.zip", "vecnormalize.pkl", "best_vecnormalize.npz", "config.yml",
+                 "meta.json", "evaluation.json", "evaluations.npz", "run.json", "COMPLETE.json"):  # fmt: skip
         assert (out / name).exists(), name
     meta = json.loads((out / "meta.json").read_text())
     assert meta["seed"] == 3 and meta["timesteps"] == 512 and "--scenario" in meta["command"]
@@ -193,7 +199,7 @@ def test_train_cli_smoke_run_folder_and_reload(tmp_path: Path) -> None:
     resolved = yaml.safe_load((out / "config.yml").read_text())
     assert resolved["n_envs"] == 4 and resolved["policy_kwargs"]["net_arch"] == {"pi": [8], "vf": [8]}
     evaluation = json.loads((out / "evaluation.json").read_text())
-    assert evaluation["episodes"] == 3 and "cost_ratio" in evaluation
+    assert evaluation["episodes"] == 3 and "cost_ratio" in evaluation and "total_cost_ratio" in evaluation
     # reload: identical deterministic actions, twice
     obs = np.random.default_rng(0).normal(0, 0.05, (5, 8)).astype(np.float32)
     a1 = load_policy(out, "final").predict(obs)[0]
@@ -202,14 +208,21 @@ def test_train_cli_smoke_run_folder_and_reload(tmp_path: Path) -> None:
     np.testing.assert_array_equal(a1, a2)
     np.testing.assert_array_equal(a1, model.predict(obs, deterministic=True)[0])
     # inspect works on the run and its JSON parses
-    report = subprocess.run([sys.executable, "-m", "agents", "inspect", str(out), "--json"],
-                            capture_output=True, text=True, check=True, timeout=300)  # fmt: skip
+    report = subprocess.run([*cli, "inspect", str(out), "--json"], capture_output=True, text=True, check=True,
+                            timeout=300)  # fmt: skip
     data = json.loads(report.stdout)
     assert np.array(data["K_pi"]).shape == (4, 8) and "gain_distance" in data
-    # a second run into the same folder is refused
-    again = subprocess.run([sys.executable, "-m", "agents", "train", "--scenario", "smoke", "--out",
-                            str(out), "--no-progress"], capture_output=True, text=True, timeout=300)  # fmt: skip
-    assert again.returncode == 2 and "already holds a run" in again.stderr
+    # the same run again is reused; a different one into the same folder is refused (in-process: the same handler)
+    from agents.learning.commands import main
+
+    assert main(["train", "--config", str(CONFIG), "--scenario", "smoke", "--seed", "3", "--out", str(out),
+                 "--no-progress", "--test-episodes", "3", "--eval-freq", "256"]) == 0  # fmt: skip
+    assert "reused, not retrained" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as info:
+        main(["train", "--scenario", "smoke", "--out", str(out), "--no-progress"])
+    assert info.value.code == 2
+    assert "holds a complete run of another configuration (eval_freq: 256 there, 50000 now; seed: 3 there, 0 now)" \
+        in capsys.readouterr().err
 
 
 def test_native_path_rejects_wrappers_it_cannot_honour() -> None:

@@ -3,6 +3,8 @@
 # The TwoPlateWing-v0 entry is usable by rl-zoo3 as it is:
 #   python -m rl_zoo3.train --algo ppo --env TwoPlateWing-v0 --gym-packages flutter_env \
 #       --conf-file configs/ppo.yml
+# (flutter-env trains it with agents.learning.algorithms.FastPPO: SB3's PPO, the same updates in
+# a leaner loop; rl-zoo3 with SB3's PPO.)
 # Entries "TwoPlateWing-v0/<scenario>" are flutter-env scenarios: they hold only what
 # differs from the env's entry, may set env_kwargs (rl-zoo3 takes those from
 # --env-kwargs), and are read by `flutter-env train --scenario <scenario>` only.
@@ -24,6 +26,7 @@ TwoPlateWing-v0:
     net_arch: {pi: [64, 64], vf: [64, 64]}
     log_std_init: -3.0
     state_scale: 20.0
+    optimizer_kwargs: {fused: true}   # one fused Adam kernel: ~15 % off each update on the CPU
   normalize: {norm_obs: false, norm_reward: true}
   env_wrapper:
     - gymnasium.wrappers.TimeLimit: {max_episode_steps: 300}
@@ -59,6 +62,24 @@ TwoPlateWing-v0/sampled:
   env_kwargs: {flow_speed: [0.2, 1.0]}
   policy_kwargs: {speed_scale: 2.0}
   n_timesteps: 3000000
+
+# 3x the env steps per second (128 envs x 64 steps, minibatches of 2048, 5 epochs, a larger
+# learning rate) for 3x the steps: about the wall time of the default, and somewhat worse per
+# step (docs/learning/README.md has both over 5 seeds).
+TwoPlateWing-v0/fast:
+  n_envs: 128
+  n_steps: 64
+  batch_size: 2048
+  n_epochs: 5
+  learning_rate: lin_6e-4
+  n_timesteps: 2400000
+
+# The default accelerometers with noise (no state observed): PPO on the last 8 observations
+# (frame_stack), against LQG on the same episodes; configs/ppo_lstm.yml has the recurrent one.
+TwoPlateWing-v0/sensors:
+  env_kwargs: {observation: sensors, obs_noise: 0.01}
+  frame_stack: 8
+  policy_kwargs: {state_scale: 3.0}
 
 # A few hundred steps with a small net: the CLI smoke test.
 TwoPlateWing-v0/smoke:

@@ -10,27 +10,28 @@
 # in the critic, the zero policy at the start, n-step returns.
 
 TwoPlateWing-v0:
-  n_envs: 8
-  n_timesteps: 200000
+  n_envs: 32
+  n_timesteps: 400000
   policy: agents.learning.policies.EquilibriumSACPolicy
   policy_kwargs:
     net_arch: {pi: [], qf: [64, 64]}
     state_scale: 20.0
     output_init: 0.0
     action_scale: 20.0
+    optimizer_kwargs: {fused: true}
     log_std_init: -4.0
   normalize: {norm_obs: false, norm_reward: true}
   env_wrapper:
     - gymnasium.wrappers.TimeLimit: {max_episode_steps: 300}
     - agents.learning.wrappers.FailurePenalty: {per_step: 0.1}
   learning_starts: 8
-  buffer_size: 200000
+  buffer_size: 20000     # the last ~600 steps of the 32 envs: n-step returns of recent policies
   batch_size: 256
-  learning_rate: 0.0003
+  learning_rate: lin_3e-4   # decaying to zero: the last updates small, as for PPO
   gamma: 0.99
   tau: 0.005
   train_freq: 1
-  gradient_steps: 1
+  gradient_steps: 4      # per step of the 32 envs: one update per 8 transitions
   n_steps: 10
   ent_coef: auto
   target_entropy: -14.0

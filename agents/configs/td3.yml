@@ -12,7 +12,7 @@
 # one action on the cost (n_steps) past the critic's fitting noise.
 
 TwoPlateWing-v0:
-  n_envs: 8
+  n_envs: 32
   n_timesteps: 200000
   policy: agents.learning.policies.EquilibriumTD3Policy
   policy_kwargs:
@@ -21,6 +21,7 @@ TwoPlateWing-v0:
     squash: clip
     output_init: 0.0
     action_scale: 20.0
+    optimizer_kwargs: {fused: true}
   normalize: {norm_obs: false, norm_reward: true}
   env_wrapper:
     - gymnasium.wrappers.TimeLimit: {max_episode_steps: 300}
@@ -28,13 +29,13 @@ TwoPlateWing-v0:
   noise_type: normal
   noise_std: 0.01
   learning_starts: 8
-  buffer_size: 200000
+  buffer_size: 20000     # the last ~600 steps of the 32 envs: n-step returns of recent policies
   batch_size: 256
   learning_rate: 0.0003
   gamma: 0.99
   tau: 0.005
   train_freq: 1
-  gradient_steps: 1
+  gradient_steps: 4      # per step of the 32 envs: one update per 8 transitions
   n_steps: 10
   policy_delay: 2
   target_policy_noise: 0.01

@@ -45,13 +45,16 @@ class Algorithm:
     name:
         The ``--algo`` name (rl-zoo3's).
     module, class_name:
-        Import path of the Stable-Baselines3 (or sb3-contrib) class.
+        Import path of the Stable-Baselines3 (or sb3-contrib) class (``ppo``: :class:`FastPPO
+        <agents.learning.algorithms.FastPPO>`, SB3's PPO with the same updates and a leaner loop).
     config_file:
         Its shipped config (``agents/configs/<name>.yml``).
     off_policy:
         Learns from a replay buffer (SAC, TD3): rl-zoo's ``noise_type``/``noise_std`` apply.
     recurrent:
         Keeps a recurrent state between steps (``RecurrentPPO``).
+    requires:
+        Packages it needs (a missing one is a ``MissingDependencyError`` with the install command).
     """
 
     name: str
@@ -60,19 +63,23 @@ class Algorithm:
     config_file: str
     off_policy: bool = False
     recurrent: bool = False
+    requires: tuple[str, ...] = ("stable_baselines3",)
 
     def cls(self) -> Any:
         """The algorithm class (imported now; a missing package names the install command)."""
-        require(self.module, "train")
+        for package in self.requires:
+            require(package, "train")
         return getattr(importlib.import_module(self.module), self.class_name)
 
 
 #: The algorithms of ``flutter-env train --algo``.
 ALGORITHMS: dict[str, Algorithm] = {
-    "ppo": Algorithm("ppo", "stable_baselines3", "PPO", "ppo.yml"),
+    # SB3's PPO with a leaner update loop (the same updates; agents.learning.algorithms)
+    "ppo": Algorithm("ppo", "agents.learning.algorithms", "FastPPO", "ppo.yml"),
     "sac": Algorithm("sac", "stable_baselines3", "SAC", "sac.yml", off_policy=True),
     "td3": Algorithm("td3", "stable_baselines3", "TD3", "td3.yml", off_policy=True),
-    "ppo_lstm": Algorithm("ppo_lstm", "sb3_contrib", "RecurrentPPO", "ppo_lstm.yml", recurrent=True),
+    "ppo_lstm": Algorithm("ppo_lstm", "sb3_contrib", "RecurrentPPO", "ppo_lstm.yml", recurrent=True,
+                          requires=("stable_baselines3", "sb3_contrib")),
 }
 
 #: rl-zoo3 keys that are not constructor arguments (and, for scenarios, ``env_kwargs``).
@@ -432,7 +439,7 @@ def _validate_keys(entry: Mapping[str, Any], algo: str, where: str, allow_scenar
     if unknown:
         hint = (" (env_kwargs belongs in a scenario entry; rl-zoo3 takes it from --env-kwargs)"
                 if "env_kwargs" in unknown else "")  # fmt: skip
-        cls = ALGORITHMS[algo].class_name
+        cls = {"FastPPO": "PPO"}.get(ALGORITHMS[algo].class_name, ALGORITHMS[algo].class_name)
         raise InvalidParameterError(f"{where}: unknown key(s) {unknown}; allowed are rl-zoo keys {list(zoo)}"
                                     f", {cls} arguments and, in scenarios, {list(SCENARIO_KEYS)}{hint}")  # fmt: skip
 

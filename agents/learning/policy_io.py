@@ -131,6 +131,23 @@ class LearnedPolicy:
         z = (obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon)
         return np.clip(z, -self.clip_obs, self.clip_obs).astype(np.float32)
 
+    def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        """``model.predict`` for a memoryless policy, without its per-call checks and mode switches.
+
+        The same arithmetic as SB3's ``BasePolicy.predict`` (``_predict`` under ``no_grad``, then the
+        action unscaled or clipped to the box); evaluations call it a thousand times per episode.
+        """
+        import torch
+
+        policy = self.model.policy
+        single = obs.ndim == 1
+        with torch.no_grad():
+            actions = policy._predict(torch.as_tensor(obs[None] if single else obs), deterministic=deterministic)
+        space = policy.action_space
+        actions = actions.cpu().numpy().reshape((-1, *space.shape))
+        actions = policy.unscale_action(actions) if policy.squash_output else np.clip(actions, space.low, space.high)
+        return actions[0] if single else actions
+
     @property
     def stateful(self) -> bool:
         """Whether ``predict`` carries memory in its ``state`` (frame stacks, LSTM states)."""
@@ -156,8 +173,7 @@ class LearnedPolicy:
         if not after_stack:
             obs = self.normalize(obs)
         if not self.stateful:
-            action, _ = self.model.predict(obs, deterministic=deterministic)
-            return action, state
+            return self._act(obs, deterministic), state
         single = obs.ndim == 1
         batch = obs[None] if single else obs
         n = batch.shape[0]
@@ -171,7 +187,7 @@ class LearnedPolicy:
         if self.recurrent:
             action, lstm = self.model.predict(batch, state=lstm, episode_start=start, deterministic=deterministic)
         else:
-            action, _ = self.model.predict(batch, deterministic=deterministic)
+            action = self._act(batch, deterministic)
         return (action[0] if single else action), PolicyMemory(stack, lstm)
 
 

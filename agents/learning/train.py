@@ -665,8 +665,9 @@ def _train(config: TrainConfig, run_dir: Path, spec: dict[str, Any], checkpoint_
                     verbose=verbose, device="cpu", tensorboard_log=_tensorboard(run_dir), **kwargs)  # fmt: skip
     callback = CallbackList([_callback(run, algo.off_policy), *callbacks])
     try:
-        model.learn(total_timesteps=total - int(model.num_timesteps), callback=callback, progress_bar=progress_bar,
-                    reset_num_timesteps=checkpoint_dir is None)  # fmt: skip
+        with _fast_distributions():
+            model.learn(total_timesteps=total - int(model.num_timesteps), callback=callback,
+                        progress_bar=progress_bar, reset_num_timesteps=checkpoint_dir is None)  # fmt: skip
     except KeyboardInterrupt:
         env.close()
         raise TrainingInterrupted(run_dir, int(model.num_timesteps), run.state["checkpoint"]) from None
@@ -705,6 +706,23 @@ def _train(config: TrainConfig, run_dir: Path, spec: dict[str, Any], checkpoint_
     with contextlib.suppress(FileNotFoundError):
         shutil.rmtree(run_dir / "checkpoints")
     return TrainResult(run_dir, wall, total, evaluation, resumed_from=resumed_from, curve=curve)
+
+
+@contextlib.contextmanager
+def _fast_distributions() -> Any:
+    """No argument validation in ``torch.distributions`` while training.
+
+    SB3 builds a new ``Normal`` for every forward pass; checking its arguments each time costs
+    ~5 % of a PPO update here and finds nothing (the means and scales come from the networks).
+    """
+    import torch
+
+    previous = torch.distributions.Distribution._validate_args
+    torch.distributions.Distribution.set_default_validate_args(False)
+    try:
+        yield
+    finally:
+        torch.distributions.Distribution.set_default_validate_args(previous)
 
 
 def _tensorboard(run_dir: Path) -> str | None:

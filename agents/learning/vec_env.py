@@ -18,9 +18,10 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from agents.learning.wrappers import failure_penalty
+from flutter_env.errors import InvalidParameterError
 from flutter_env.vector_env import TwoPlateWingVectorEnv
 
-__all__ = ["NativeVecEnv"]
+__all__ = ["GymnasiumVecEnv", "NativeVecEnv"]
 
 
 class NativeVecEnv(VecEnv):
@@ -111,3 +112,64 @@ class NativeVecEnv(VecEnv):
 
     def seed_all(self, seeds: Iterable[int | None]) -> None:  # pragma: no cover - convenience
         self._seeds = list(seeds)
+
+
+class GymnasiumVecEnv(VecEnv):
+    """SB3 ``VecEnv`` over any Gymnasium vector env made with same-step autoreset.
+
+    ``gymnasium.make_vec(id, n, vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP})``:
+    a finished sub-environment returns its reset observation at once, the final one in
+    ``info["final_obs"]``, which is SB3's convention. ``scripts/bench_train.py`` trains the same
+    PPO on ``Pendulum-v1`` through it, for a throughput yardstick.
+    """
+
+    def __init__(self, venv: gym.vector.VectorEnv) -> None:
+        mode = venv.metadata.get("autoreset_mode")
+        if mode is not None and getattr(mode, "value", mode) != "SameStep":
+            raise InvalidParameterError(f"GymnasiumVecEnv needs autoreset_mode SAME_STEP, the env has {mode}")
+        self.venv = venv
+        self.render_mode = None
+        super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
+        self._actions: np.ndarray | None = None
+
+    def reset(self) -> np.ndarray:
+        seeds = list(self._seeds)
+        obs, _ = self.venv.reset(seed=None if all(s is None for s in seeds) else seeds)
+        self._reset_seeds()
+        self._reset_options()
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        assert self._actions is not None
+        obs, rewards, terminated, truncated, info = self.venv.step(self._actions)
+        done = terminated | truncated
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        for i in np.flatnonzero(done):
+            infos[i]["terminal_observation"] = info["final_obs"][i]
+            infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+        return obs, rewards.astype(np.float32), done, infos
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [None] * self.num_envs
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        n = self.num_envs if indices is None else len(list(np.atleast_1d(indices)))
+        return [getattr(self.venv, attr_name)] * n
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        setattr(self.venv, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
+                   **method_kwargs: Any) -> list[Any]:  # fmt: skip
+        n = self.num_envs if indices is None else len(list(np.atleast_1d(indices)))
+        return [getattr(self.venv, method_name)(*method_args, **method_kwargs)] * n
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        n = self.num_envs if indices is None else len(list(np.atleast_1d(indices)))
+        return [False] * n
