@@ -215,23 +215,32 @@ def settle_time(norms: FloatArray, dt: float, fraction: float = 0.1) -> float:
 
 
 def stabilized_episodes(batch: EpisodeBatch) -> BoolArray:
-    """(N,) per episode: not terminated, ending below a tenth of the initial norm, and not growing in the
-    further undisturbed motion (when the batch has it; see :func:`episode_metrics`)."""
+    """(N,) per episode: not terminated, brought below a tenth of the initial norm, and not growing in the
+    further undisturbed motion (see :func:`episode_metrics`).
+
+    "Below a tenth" holds at the end of the episode or, when the batch has the undisturbed continuation
+    (no gust, no measurement noise), at its end: with noisy sensors or turbulence the state of a stable
+    loop sits at the disturbance's level at the end of the episode, and only the undisturbed motion
+    shows that it decays.
+    """
     norms = np.linalg.norm(batch.states, axis=2)  # (T+1, N)
     N = norms.shape[1]
     final = np.array([norms[batch.steps[i], i] for i in range(N)])
     growing = np.zeros(N, dtype=bool)
+    settled = final < 0.1 * norms[0]
     if batch.free_growth is not None and batch.free_peak is not None:
         # growth that matters: beyond the first half's envelope and above 1e-3 of the initial norm
         # (far below it a policy's torques are float32 rounding, which keeps the state at that floor)
         growing = ~(batch.free_growth <= 1.0) & ~(batch.free_peak <= 1e-3 * norms[0])
-    return ~batch.terminated & (final < 0.1 * norms[0]) & ~growing
+        settled |= batch.free_peak < 0.1 * norms[0]
+    return ~batch.terminated & settled & ~growing
 
 
 def episode_metrics(batch: EpisodeBatch, reference_cost: FloatArray | None = None) -> dict[str, float]:
     """Scores of a batch of matched episodes (means over episodes unless named otherwise).
 
-    - ``stabilized_rate``: share not terminated, ending below a tenth of the initial norm, and
+    - ``stabilized_rate``: share not terminated, brought below a tenth of the initial norm (at the end
+      of the episode or of its undisturbed continuation, see :func:`stabilized_episodes`), and
       (when the batch has it) not growing in a further episode length of undisturbed motion
       (:func:`free_motion`: its envelope in the second half larger than in the first and above
       1e-3 of the initial norm): just above the flutter speed the open loop can dip below a
