@@ -37,7 +37,7 @@ __all__ = ["CSV_KEYS", "build_summary", "write_reports"]
 CSV_KEYS = ("track", "scenario", "controller", "seed", "flow_speed", "flow_speed_ratio", "max_torque", "init_scale",
             "episodes", "applicable", "stabilized_rate", "diverged_rate", "mean_cost", "total_cost_ratio",
             "mean_cost_ratio", "decay_rate", "peak_angle", "rms_angle", "rms_torque", "saturated_fraction",
-            "rate_limited_fraction", "settle_time", "rms_root_moment", "peak_root_moment", "reason")
+            "settle_time", "rms_bending", "peak_bending", "rms_root_moment", "peak_root_moment", "reason")
 LABELS = {"open_loop": "open loop", "lqr_fixed": "LQR (fixed gain)", "lqr": "LQR (at each speed)", "lqg": "LQG",
           "mpc": "MPC", "hinf": "H-infinity", "ppo": "PPO", "sac": "SAC", "td3": "TD3", "ppo_lstm": "RecurrentPPO"}
 
@@ -147,6 +147,7 @@ def build_summary(store: ResultsStore) -> dict[str, Any]:
                          mean_cost_ratio=float(np.nanmean([c["mean_cost_ratio"] for c in ok])),
                          rms_torque=float(np.sqrt(np.mean([c["rms_torque"] ** 2 for c in ok]))),
                          rms_root_moment=float(np.sqrt(np.mean([c.get("rms_root_moment", math.nan) ** 2 for c in ok]))),
+                         peak_root_moment=float(np.max([c.get("peak_root_moment", math.nan) for c in ok])),
                          extension=_extension(ok if len(seeds) == 1 else [c for c in ok if c["seed"] == seeds[0]],
                                               share))  # fmt: skip
             if ctl in LEARNED:
@@ -190,10 +191,10 @@ def _markdown(summary: dict[str, Any]) -> str:
                   f"u_f = {t.get('flutter_speed', math.nan):.4f}; reference: "
                   f"{LABELS.get(t['reference'], '–') if t['reference'] else '–'} ({t['reference_rule']}).", "",
                   "| controller | stabilized | total cost ratio | mean cost ratio | IQM [95 % CI] (seeds) | "
-                  "extension (u/u_f) | RMS torque |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+                  "extension (u/u_f) | RMS torque | RMS / peak root moment |", "|---|---|---|---|---|---|---|---|"]
         for e in t["leaderboard"]:
             if not e["applicable"]:
-                lines.append(f"| {e['label']} | n/a | – | – | – | – | – |")
+                lines.append(f"| {e['label']} | n/a | – | – | – | – | – | – |")
                 continue
             iqm = "–"
             if "iqm_total_cost_ratio" in e:
@@ -202,11 +203,17 @@ def _markdown(summary: dict[str, Any]) -> str:
             ext = e.get("extension")
             ext_text = f"< {_fmt(min(t.get('speed_factors') or [1.0]), 2)}" if ext is None else _fmt(ext, 2)
             lines.append(f"| {e['label']} | {e['stabilized']:.1%} | {_fmt(e['total_cost_ratio'])} | "
-                         f"{_fmt(e['mean_cost_ratio'])} | {iqm} | {ext_text} | {_fmt(e['rms_torque'], 4)} |")
+                         f"{_fmt(e['mean_cost_ratio'])} | {iqm} | {ext_text} | {_fmt(e['rms_torque'], 4)} | "
+                         f"{_fmt(e.get('rms_root_moment'), 4)} / {_fmt(e.get('peak_root_moment'), 4)} |")
         na = [e for e in t["leaderboard"] if not e["applicable"]]
         for e in na:
-            lines.append(f"\n*{e['label']}: n/a — {e.get('reason', '')}*")
-        lines += ["", f"![stabilized share, {name}](stabilized_{name}.png)", ""]
+            reason = str(e.get("reason", "")).split(":")[0]  # the first clause says why
+            lines.append(f"\n*{e['label']}: n/a — {reason}.*")
+        lines += ["", f"![stabilized share, {name}](stabilized_{name}.png)", "",
+                  f"![one matched episode, {name}](time_histories_{name}.png)", "",
+                  f"![closed-loop loci, {name}](loci_{name}.png)", ""]
+        if "gust" in (t.get("env") or {}):
+            lines += [f"![bending spectra, {name}](spectra_{name}.png)", ""]
     if summary.get("seconds") is not None:
         lines += [f"Run time (all runs into this folder): {summary['seconds']:.0f} s.", ""]
     return "\n".join(lines)
@@ -228,13 +235,25 @@ def write_reports(out: str | Path, store: ResultsStore | None = None) -> dict[st
     summary = build_summary(store)
     rows = summary["cells"]
     public = [{k: v for k, v in r.items() if k not in ("costs", "stabilized", "showcase")} for r in rows]
+    for r in public:  # the leaderboard's ratios, per cell
+        r.setdefault("total_cost_ratio", math.nan)
     write_json(out / "results.json", _json_safe({**{k: v for k, v in summary.items() if k != "cells"},
                                                  "cells": public}))  # fmt: skip
     write_text(out / "results.csv", _csv(public))
     write_text(out / "results.md", _markdown(summary))
-    from agents.benchmark.plots import plot_stabilized
+    from agents.benchmark.plots import plot_loci, plot_spectra, plot_stabilized, plot_time_histories
 
+    meta = store.all_meta()
     for name, t in summary["tracks"].items():
+        mine = [r for r in rows if r["track"] == name]
         with replacing(out / f"stabilized_{name}.png") as tmp:
-            plot_stabilized([r for r in rows if r["track"] == name], t, tmp, name)
+            plot_stabilized(mine, t, tmp, name)
+        with replacing(out / f"time_histories_{name}.png") as tmp:
+            plot_time_histories(mine, tmp, name)
+        if meta.get(f"loci:{name}"):
+            with replacing(out / f"loci_{name}.png") as tmp:
+                plot_loci(meta[f"loci:{name}"], tmp, name)
+        if "gust" in (t.get("env") or {}):
+            with replacing(out / f"spectra_{name}.png") as tmp:
+                plot_spectra(mine, tmp, name)
     return summary

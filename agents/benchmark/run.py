@@ -55,12 +55,51 @@ def _run_cell(bset: BenchmarkSet, track: Track, sc: Scenario, name: str, seed: i
     batch = rollout(controller, episodes=bset.episodes, seed=bset.seed, env_kwargs=track.env_kwargs(sc))
     metrics = episode_metrics(batch)
     row.update(metrics)
+    row.update(_loads(batch, track))
     row.update(applicable=True, costs=batch.cost.tolist(), stabilized=_stabilized(batch).tolist(),
                seconds=time.perf_counter() - t0)  # fmt: skip
+    if _is_showcase(track, sc):  # one matched episode to plot, and the bending spectrum under turbulence
+        row["showcase"] = _showcase(batch)
     stats = getattr(controller, "stats", None)
     if isinstance(stats, dict):
         row["controller_stats"] = {k: v for k, v in stats.items() if isinstance(v, (int, float, str))}
     return row
+
+
+def _loads(batch: Any, track: Track) -> dict[str, float]:
+    """Load alleviation: RMS and peak of the root bending angle phi1 and of its spring moment ``k1 phi1``
+    (nondimensional, the root torque-equivalent), over every step of every episode."""
+    from flutter_env.params import get_preset
+
+    phi1 = batch.states[:, :, 0]
+    k1 = get_preset(track.preset).k1
+    rms = float(np.sqrt(np.nanmean(phi1**2)))
+    peak = float(np.nanmax(np.abs(phi1)))
+    return {"rms_bending": rms, "peak_bending": peak, "rms_root_moment": k1 * rms, "peak_root_moment": k1 * peak}
+
+
+def _is_showcase(track: Track, sc: Scenario) -> bool:
+    """The scenario whose episode 0 is kept: the speed nearest 4 u_f, the nominal torque, the smallest scale."""
+    f = min(track.speed_factors, key=lambda x: abs(x - 4.0))
+    m = min(track.max_torques, key=lambda x: abs(x - 0.2))
+    return sc.factor == f and sc.max_torque == m and sc.init_scale == min(track.init_scales)
+
+
+def _showcase(batch: Any) -> dict[str, Any]:
+    """Episode 0 (angles and torques, 6 digits) and the mean power spectral density of phi1 (Welch)."""
+    from scipy.signal import welch
+
+    n = int(batch.steps[0])
+    angles = np.round(batch.states[: n + 1, 0, :4], 6).tolist()
+    torques = np.round(batch.torques[:n, 0], 6).tolist()
+    phi1 = batch.states[:, :, 0]
+    ok = ~np.isnan(phi1).any(axis=0)
+    psd_f, psd = (np.array([]), np.array([]))
+    if ok.any():
+        psd_f, p = welch(phi1[:, ok].T, fs=1.0 / batch.dt, nperseg=min(256, phi1.shape[0]), axis=-1)
+        psd = p.mean(axis=0)
+    return {"dt": batch.dt, "angles": angles, "torques": torques, "terminated": bool(batch.terminated[0]),
+            "cost": float(batch.cost[0]), "psd_frequency": psd_f.tolist(), "psd_phi1": psd.tolist()}
 
 
 def _stabilized(batch: Any) -> np.ndarray:
@@ -120,7 +159,11 @@ def run_benchmark(
             how = "reused" if result["reused"] else f"trained in {result.get('train_seconds') or 0:.0f} s"
             log(f"  {task['track']} {task['algo']} seed {task['seed']}: {how} -> {result['run_dir']}")
         store.set_meta("runs", {f"{k[0]}|{k[1]}|{k[2]}": v for k, v in runs.items()})
-    # 2. the cells not in the store
+    # 2. the closed-loop loci of the linear designs (designed at lqr_design_factor u_f) and the linearized learned ones
+    for t in bset.tracks:
+        if store.meta(f"loci:{t.name}") is None:
+            store.set_meta(f"loci:{t.name}", _loci(bset, t, runs))
+    # 3. the cells not in the store
     todo = [(t, sc, c, s) for t, sc, c, s in cell_keys(bset) if (t.name, sc.name, c, s) not in have]
     todo = [x for x in todo if x[2] not in bset.learned or (x[0].name, x[2], x[3]) in runs]
     log(f"benchmark {bset.name}: {len(have)} cells in the store, {len(todo)} to run")
@@ -135,6 +178,64 @@ def run_benchmark(
     write_reports(out, store)
     log(f"benchmark {bset.name}: {len(store)} cells in {time.perf_counter() - start:.1f} s -> {out}")
     return store
+
+
+def _loci(bset: BenchmarkSet, track: Track, runs: dict[tuple[str, str, int], str]) -> dict[str, Any]:
+    """Growth rate ``max log|z| / dt`` of the sampled closed loop versus flow speed, per linear design.
+
+    Each design is made once, at ``lqr_design_factor`` u_f on the nominal model, and flown at every
+    speed of the sweep; a learned controller is linearized at rest (``K_pi``, state tracks only).
+    Where the loop crosses 0 is its closed-loop flutter (or divergence) speed.
+    """
+    from agents.controllers.lqg import closed_loop_matrix, linear_feedback
+    from flutter_env.plant.config import EnvConfig
+    from flutter_env.plant.kernel import Kernel
+
+    speeds = np.linspace(0.2, 1.5 * max(track.speed_factors), 60) * track.flutter_speed
+    design = bset.lqr_design_factor * track.flutter_speed
+    sc = Scenario(track.name, bset.lqr_design_factor, design, max(track.max_torques), min(track.init_scales))
+    kernel = Kernel(EnvConfig(**track.env_kwargs(sc, evaluation=False)))
+    out: dict[str, Any] = {"u_over_uf": (speeds / track.flutter_speed).tolist(),
+                           "design_factor": bset.lqr_design_factor, "growth": {}}  # fmt: skip
+    feedbacks: dict[str, Any] = {}
+    for name in ("lqr_fixed", "lqg", "hinf"):
+        if name not in bset.controllers:
+            continue
+        try:
+            c = classical("lqr" if name == "lqr_fixed" else name, track, sc, bset)
+            feedbacks[name] = linear_feedback(c)
+        except (NotApplicable, Exception):
+            continue
+    dt = kernel.cfg.dt
+    for name, fb in feedbacks.items():
+        g = []
+        for u in speeds:
+            ev = np.linalg.eigvals(closed_loop_matrix(kernel.linear_model(float(u)), fb))
+            g.append(float(np.log(np.abs(ev).max()) / dt))
+        out["growth"][name] = g
+    g_open = []
+    for u in speeds:
+        g_open.append(float(np.log(np.abs(np.linalg.eigvals(kernel.linear_model(float(u)).discrete.Ad)).max()) / dt))
+    out["growth"]["open_loop"] = g_open
+    if track.observes_state:
+        from agents.controllers.lqg import _static_feedback
+        from agents.learning.policy_io import linearize, load_policy
+
+        for (tname, algo, seed), run_dir in sorted(runs.items()):
+            if tname != track.name or seed != min(bset.seeds):
+                continue
+            try:
+                policy = load_policy(run_dir)
+                g = []
+                for u in speeds:
+                    model = kernel.linear_model(float(u))
+                    fb = _static_feedback(linearize(policy, float(u)), model)
+                    ev = np.linalg.eigvals(closed_loop_matrix(model, fb))
+                    g.append(float(np.log(np.abs(ev).max()) / dt))
+                out["growth"][algo] = g
+            except Exception:
+                continue
+    return out
 
 
 def _cell_task(task: dict[str, Any]) -> dict[str, Any]:
