@@ -134,12 +134,16 @@ class LearnedPolicy:
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         """``model.predict`` for a memoryless policy, without its per-call checks and mode switches.
 
+        A model that is not an SB3 algorithm (no ``policy._predict``) is called through its own ``predict``.
+
         The same arithmetic as SB3's ``BasePolicy.predict`` (``_predict`` under ``no_grad``, then the
         action unscaled or clipped to the box); evaluations call it a thousand times per episode.
         """
         import torch
 
-        policy = self.model.policy
+        policy = getattr(self.model, "policy", None)
+        if not hasattr(policy, "_predict"):  # any other model with the SB3 ``predict`` protocol
+            return np.asarray(self.model.predict(obs, deterministic=deterministic)[0])
         single = obs.ndim == 1
         with torch.no_grad():
             actions = policy._predict(torch.as_tensor(obs[None] if single else obs), deterministic=deterministic)

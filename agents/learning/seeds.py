@@ -236,20 +236,23 @@ def plot_profile(ratios: Mapping[str, Sequence[Sequence[float]]], path: Path, re
 
 
 def plot_curves(curves: Mapping[str, Sequence[Sequence[Mapping[str, Any]]]], path: Path) -> None:
-    """Held-out total cost ratio of the best model so far against training seconds: median and range over seeds."""
+    """Held-out total cost ratio of the best model so far against training seconds: median and range over seeds.
+
+    Left the whole range (log scale), right a zoom on ``1 .. 1.3`` around the target.
+    """
     require("matplotlib", "train")
-    fig = _figure()
-    ax = fig.subplots()
+    fig = _figure(11.0, 4.5)
+    axes = fig.subplots(1, 2)
     t_max = max((e["seconds"] for cs in curves.values() for c in cs for e in c), default=1.0)
     grid = np.linspace(0.0, t_max, 400)
     for name, runs in curves.items():
         rows = []
         for curve in runs:
-            t = np.array([e["seconds"] for e in curve if e.get("best_test_total_cost_ratio") is not None])
-            y = np.array([e["best_test_total_cost_ratio"] for e in curve if e.get("best_test_total_cost_ratio")
-                          is not None])  # fmt: skip
-            if not t.size:
+            points = [(e["seconds"], e["best_test_total_cost_ratio"]) for e in curve
+                      if e.get("best_test_total_cost_ratio") is not None]  # fmt: skip
+            if not points:
                 continue
+            t, y = np.array(points).T
             idx = np.searchsorted(t, grid, side="right") - 1  # step function: the best model so far
             rows.append(np.where(idx >= 0, y[np.clip(idx, 0, None)], np.nan))
         if not rows:
@@ -258,16 +261,23 @@ def plot_curves(curves: Mapping[str, Sequence[Sequence[Mapping[str, Any]]]], pat
         ok = np.isfinite(Y).all(axis=0)  # from the time every seed has a best model
         if not ok.any():
             continue
-        line = ax.plot(grid[ok], np.median(Y[:, ok], axis=0), label=f"{name} (median of {len(rows)})")[0]
-        ax.fill_between(grid[ok], Y[:, ok].min(axis=0), Y[:, ok].max(axis=0), color=line.get_color(), alpha=0.2,
-                        linewidth=0)  # fmt: skip
-    ax.axhline(TARGET, color="0.3", linestyle="--", linewidth=0.8, label=f"target {TARGET:g}")
-    ax.axhline(1.0, color="0.5", linewidth=0.8)
-    ax.set_yscale("log")
-    ax.set_xlabel("training time on this machine (s; held-out evaluations excluded)")
-    ax.set_ylabel("sum J / sum J_ref of the best model so far")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(loc="upper right")
-    ax.set_title("Learning curves: median and range over seeds")
+        color = None
+        for ax in axes:
+            line = ax.plot(grid[ok], np.median(Y[:, ok], axis=0), color=color,
+                           label=f"{name} (median of {len(rows)})")[0]  # fmt: skip
+            color = line.get_color()
+            ax.fill_between(grid[ok], Y[:, ok].min(axis=0), Y[:, ok].max(axis=0), color=color, alpha=0.2,
+                            linewidth=0)  # fmt: skip
+    for ax in axes:
+        ax.axhline(TARGET, color="0.3", linestyle="--", linewidth=0.8, label=f"target {TARGET:g}")
+        ax.axhline(1.0, color="0.5", linewidth=0.8)
+        ax.set_xlabel("training time on this machine (s; held-out evaluations excluded)")
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_yscale("log")
+    axes[0].set_ylabel("sum J / sum J_ref of the best model so far")
+    axes[0].set_title("Learning curves: median and range over seeds")
+    axes[1].set_ylim(0.99, 1.3)
+    axes[1].set_title("the same, near the target")
+    axes[1].legend(loc="upper right")
     with replacing(path, suffix=".png") as tmp:
         fig.savefig(tmp, format="png", dpi=120)
