@@ -301,7 +301,8 @@ def reference_controller(env_kwargs: dict[str, Any] | None = None) -> tuple[str,
 
     The LQR on the env's nominal model (gain-scheduled when the flow speed is drawn per
     episode) when the state is observed; otherwise the LQG (a Kalman filter on the same model,
-    :class:`agents.controllers.lqg.LQGController`), or, if that module is missing, the LQR fed the
+    :class:`agents.controllers.lqg.LQGController`; scheduled, :class:`~agents.controllers.lqg.ScheduledLQGController`,
+    when the flow speed is drawn per episode), or, if that module is missing, the LQR fed the
     true state (``"LQR (true state)"``, a full-information bound no estimator reaches).
     """
     from agents.controllers import LQRController, ScheduledLQRController
@@ -315,8 +316,10 @@ def reference_controller(env_kwargs: dict[str, Any] | None = None) -> tuple[str,
     import importlib.util
 
     if importlib.util.find_spec("agents.controllers.lqg") is not None:
-        from agents.controllers.lqg import LQGController
+        from agents.controllers.lqg import LQGController, ScheduledLQGController
 
+        if config.sampled:
+            return "scheduled LQG", ScheduledLQGController.from_env(config)
         return "LQG", LQGController.from_env(config)
     if config.sampled or config.observe_flow_speed:
         raise InvalidParameterError("the true-state LQR yardstick needs a fixed, unobserved flow speed")

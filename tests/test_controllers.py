@@ -67,6 +67,40 @@ def test_lqg_with_the_whole_state_and_no_noise_is_the_lqr() -> None:
     np.testing.assert_allclose(np.sort(np.abs(ev)), np.sort(np.abs(both)), atol=1e-7)
 
 
+def test_scheduled_lqg_uses_the_design_nearest_the_observed_speed_and_is_the_reference() -> None:
+    from agents.controllers import ScheduledLQGController
+    from agents.evaluation import reference_controller, stabilized_episodes
+
+    kwargs = {**SENSORS, "flow_speed": (0.3, 0.6)}
+    env = gym.make("TwoPlateWing-v0", **kwargs)
+    scheduled = ScheduledLQGController.from_env(env, speeds=[0.3, 0.45, 0.6])
+    np.testing.assert_array_equal(scheduled.design_index(np.array([[0.0] * 4 + [0.31], [0.0] * 4 + [0.5],
+                                                                   [0.0] * 4 + [0.9]])), [0, 1, 2])  # fmt: skip
+    fixed = LQGController.from_env(env, flow_speed=0.45)
+    runs = []
+    for controller in (scheduled, fixed):
+        controller.reset()
+        obs, _ = env.reset(seed=3, options={"flow_speed": 0.45})
+        actions, done = [], False
+        while not done:
+            action, _ = controller.predict(obs, episode_start=not actions)
+            actions.append(action)
+            obs, _, terminated, truncated, _ = env.step(action)
+            done = terminated or truncated
+        runs.append(np.array(actions))
+    np.testing.assert_allclose(runs[0], runs[1], atol=1e-6)
+    name, reference = reference_controller(kwargs)
+    assert name == "scheduled LQG" and isinstance(reference, ScheduledLQGController)
+    batch = rollout(reference, episodes=8, seed=0, env_kwargs=kwargs)
+    assert len(np.unique(np.round(batch.flow_speed, 6))) > 1
+    # from accelerometers even the exact-speed LQG leaves an episode above a tenth of its start now and then
+    assert not batch.terminated.any() and stabilized_episodes(batch).mean() >= 0.75
+    with pytest.raises(ValueError, match="observe_flow_speed"):
+        ScheduledLQGController.from_env(gym.make("TwoPlateWing-v0", **kwargs, observe_flow_speed=False), speeds=3)
+    with pytest.raises(ValueError, match="speeds"):
+        ScheduledLQGController.from_env(env, speeds=1)
+
+
 @pytest.mark.slow
 def test_lqg_mean_cost_agrees_with_the_riccati_and_filter_prediction() -> None:
     """Accelerometers with noise and Dryden turbulence, unsaturated: 300 seeded episodes of 1000 steps.

@@ -27,8 +27,8 @@ FUZZ = settings(max_examples=60, derandomize=True, deadline=None,
 
 numbers = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=64), st.integers(-10, 10),
                     st.sampled_from([0, 0.0, -0.0, 1e-300, 1e300, 0.05, 0.3, 2.5, 1e6]))  # fmt: skip
-values = st.one_of(numbers, st.none(), st.booleans(), st.text(max_size=4),
-                   st.lists(numbers, max_size=5), st.dictionaries(st.text(max_size=3), numbers, max_size=2))  # fmt: skip
+values = st.one_of(numbers, st.none(), st.booleans(), st.text(max_size=4), st.lists(numbers, max_size=5),
+                   st.dictionaries(st.text(max_size=3), numbers, max_size=2))  # fmt: skip
 KEYWORDS = {
     "params": st.one_of(st.sampled_from(["fig2", "fig3", "fig9", ""]), values),
     "aero": st.one_of(st.sampled_from(["paper", "quasi-steady", "potential"]), values),

@@ -8,7 +8,7 @@ for their internal state; the stateful ones take ``episode_start``.
 
 from agents.controllers.base import OpenLoop, StateFeedback, env_config
 from agents.controllers.hinf import HinfController
-from agents.controllers.lqg import KalmanDesign, LQGController
+from agents.controllers.lqg import KalmanDesign, LQGController, ScheduledLQGController
 from agents.controllers.lqr import (
     ContinuousLQRController,
     LQRController,
@@ -28,6 +28,7 @@ __all__ = [
     "LQRDesign",
     "MPCController",
     "OpenLoop",
+    "ScheduledLQGController",
     "ScheduledLQRController",
     "StateFeedback",
     "design_dlqr",

@@ -106,6 +106,7 @@ from agents.controllers.base import StateFeedback, env_config
 from agents.controllers.lqr import ScheduledLQRController, design_dlqr, design_model
 from agents.types import BoolArray, ComplexArray, FloatArray
 from flutter_env.errors import ControlDesignError, InvalidParameterError
+from flutter_env.model import check_flow_speed
 from flutter_env.plant.config import EnvConfig
 from flutter_env.plant.gusts import OneMinusCosineGust
 from flutter_env.plant.kernel import Kernel
@@ -982,3 +983,93 @@ def margins(controller: Any, env: Any = None, *, uncertainty: Mapping[str, Any] 
 
 
 __all__ += ["MarginsReport", "margins"]
+
+
+class ScheduledLQGController:
+    """LQG designs on a grid of flow speeds; each row uses the design nearest its observed speed.
+
+    The gain-scheduled counterpart of :class:`LQGController` for an env that draws its flow
+    speed per episode (and observes it: ``observe_flow_speed``, the last observation entry),
+    as :class:`~agents.controllers.lqr.ScheduledLQRController` is of the LQR. The Kalman gains
+    and the filter's model are not interpolated (a blend of two filters is not a filter of
+    either plant): a row's design is the grid speed nearest its observed speed, clamped to the
+    grid. All designs share the augmented state, so a row's estimate carries over if its
+    design changes. SB3 predictor protocol; ``reset()`` forgets every row's estimate.
+    """
+
+    def __init__(self, designs: Sequence[LQGController], config: EnvConfig) -> None:
+        if not config.observe_flow_speed:
+            raise InvalidParameterError(
+                "gain scheduling reads the flow speed from the observation: make the env with "
+                "observe_flow_speed=True (the default when flow_speed is a range)")
+        self.designs = list(designs)
+        self.speeds = np.array([d.design_speed for d in self.designs])
+        if self.speeds.size < 2 or np.any(np.diff(self.speeds) <= 0):
+            raise InvalidParameterError("speeds must be at least two increasing flow speeds")
+        self.config = config
+        self.dt = config.dt
+        self.max_torque = np.asarray(config.max_torque, dtype=float)
+        self._obs_dim = config.obs_dim
+        self._p = self.designs[0].model.C.shape[0]
+        self._na = self.designs[0].model.n_states
+        self._rows = [FilterRows(d.kalman) for d in self.designs]
+        self.prior: FloatArray | None = None
+        self.posterior: FloatArray | None = None
+        self._single = False
+
+    @classmethod
+    def from_env(cls, env: Any, speeds: Sequence[float] | int = 11, **kwargs: Any) -> ScheduledLQGController:
+        """Design at ``speeds`` (or that many speeds spanning the env's flow-speed range); ``kwargs`` go to
+        :meth:`LQGController.from_env` (``force_noise``, ``gust_noise``)."""
+        config = env_config(env)
+        if isinstance(speeds, (int, np.integer)):
+            n = integer("speeds", speeds, low=2)
+            lo, hi = config.flow_speed
+            if hi <= lo:
+                raise InvalidParameterError("give the design speeds: the env's flow speed is fixed")
+            grid = np.linspace(lo, hi, n)
+        else:
+            grid = check_flow_speed(np.asarray(speeds, dtype=float), "speeds")
+        return cls([LQGController.from_env(env, float(u), **kwargs) for u in grid], config)
+
+    def design_index(self, observation: ArrayLike) -> np.ndarray:
+        """The index of the design each observation row uses (nearest grid speed to its last entry)."""
+        obs = np.asarray(observation, dtype=float).reshape(-1, self._obs_dim)
+        return np.abs(obs[:, -1:] - self.speeds[None, :]).argmin(axis=1)
+
+    def predict(self, observation: ArrayLike, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:  # fmt: skip
+        Y, single = observation_rows(observation, self._obs_dim, self._p)
+        k = Y.shape[0]
+        starts = episode_starts(episode_start, k)
+        if self.prior is None or self.prior.shape[0] != k:
+            self.prior = np.zeros((k, self._na))
+        elif starts.any():
+            self.prior[starts] = 0.0
+        which = self.design_index(observation)
+        post = np.empty_like(self.prior)
+        action = np.empty((k, self.max_torque.size), dtype=np.float32)
+        prior_next = np.empty_like(self.prior)
+        for i in np.unique(which):
+            rows, f, d = which == i, self._rows[i], self.designs[i]
+            post[rows] = self.prior[rows] + (Y[rows] - self.prior[rows] @ f._C_T) @ f._M_T
+            a = np.clip(-(post[rows] @ d._K_T) / self.max_torque, -1.0, 1.0).astype(np.float32)
+            action[rows] = a
+            prior_next[rows] = post[rows] @ f._A_T + applied_torque(a, self.max_torque) @ f._B_T
+        self.posterior, self.prior = post, prior_next
+        self._single = single
+        return (action[0] if single else action), state
+
+    def reset(self) -> None:
+        """Forget every row's estimate (the next observation starts from the prior mean 0)."""
+        self.prior = self.posterior = None
+
+    def __call__(self, observation: ArrayLike) -> np.ndarray:
+        return self.predict(observation)[0]
+
+    @property
+    def estimate(self) -> FloatArray | None:
+        """The filtered estimate of the last ``predict`` ((na,) or (k, na)); ``None`` before the first."""
+        if self.posterior is None:
+            return None
+        return self.posterior[0].copy() if self._single else self.posterior.copy()
