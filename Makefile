@@ -30,10 +30,10 @@ lint: $(STAMP)
 
 ## The main job: LQR versus PPO versus open loop (quick set, training included).
 benchmark: $(STAMP)
-	$(BIN)/flutter-env benchmark --set quick --out $(OUT)/benchmark
+	$(BIN)/flutter-env benchmark --set quick --resume --workers 2 --out $(OUT)/benchmark
 
 benchmark-full: $(STAMP)
-	$(BIN)/flutter-env benchmark --set full --out $(OUT)/benchmark-full
+	$(BIN)/flutter-env benchmark --set full --resume --workers 2 --out $(OUT)/benchmark-full
 
 ## Train the default PPO (configs/ppo.yml) into runs/.
 train: $(STAMP)

@@ -127,7 +127,9 @@ def _iterate_ray(fn: Callable[[Any], Any], tasks: list[Any], workers: int, ray_a
     pending = {remote.remote(fn, task, threads): task for task in tasks}
     try:
         while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
+            done: list[Any] = []
+            while not done:  # a bounded wait, so that SIGINT reaches Python between two waits
+                done, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
             ref = done[0]
             task = pending.pop(ref)
             try:

@@ -86,6 +86,8 @@ def test_open_loop_above_flutter_is_never_stabilized_and_lqr_always() -> None:
         ("tracks: {a: {env: {}}}\nsets: {q: {tracks: [a], controllers: [ppo], learning: {ppo: {timesteps: -3}}, "
          "grid: {speed_factors: [2], max_torques: [0.2], init_scales: [0.05]}}}", r"learning.ppo.timesteps"),
         ("tracks: {a: {env: {}}}\nsets: {q: {tracks: [a], seeds: [0, 0]}}", "seeds must be a list of distinct"),
+        ("tracks: {a: {env: {}}}\nsets: {q: {tracks: [a], controllers: [sac], learning: {sac: {scenario: nope}}, "
+         "grid: {speed_factors: [2], max_torques: [0.2], init_scales: [0.05]}}}", r"learning.sac: .*nope"),
     ],
 )
 def test_benchmark_sets_are_validated_before_anything_runs(tmp_path: Path, text: str, pattern: str) -> None:

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.configs import config_path
-from agents.learning.config import read_yaml
+from agents.learning.config import load_config, read_yaml
 from flutter_env.errors import InvalidParameterError
 from flutter_env.params import get_preset
 from flutter_env.plant.config import EnvConfig
@@ -29,6 +29,9 @@ __all__ = ["CLASSICAL", "LEARNED", "BenchmarkSet", "Scenario", "Track", "load_be
 #: Controllers designed on the nominal model, and learned ones (trained per track and seed).
 CLASSICAL = ("open_loop", "lqr_fixed", "lqr", "lqg", "mpc", "hinf")
 LEARNED = ("ppo", "sac", "td3", "ppo_lstm")
+LABELS = {  # in tables and figures
+    "open_loop": "open loop", "lqr_fixed": "LQR (fixed gain)", "lqr": "LQR (at each speed)", "lqg": "LQG",
+    "mpc": "MPC", "hinf": "H-infinity", "ppo": "PPO", "sac": "SAC", "td3": "TD3", "ppo_lstm": "RecurrentPPO"}
 _SET_KEYS = {"tracks", "controllers", "seeds", "episodes", "seed", "grid", "learning", "preset", "lqr_design_factor",
              "mpc_horizon", "sweep_share"}
 _TRACK_KEYS = {"description", "env", "eval_env", "grid", "preset"}
@@ -217,6 +220,10 @@ def load_benchmark(path: str | Path | None, name: str = "quick", **overrides: An
         t = spec.get("timesteps")
         if t is not None and (isinstance(t, bool) or not isinstance(t, int) or t < 1):
             raise InvalidParameterError(f"{where}.learning.{algo}.timesteps must be an integer >= 1, got {t!r}")
+        try:  # the hyperparameters must exist and be valid now, not after the other trainings
+            load_config(spec.get("config"), scenario=spec.get("scenario"), algo=algo)
+        except (ValueError, TypeError) as exc:
+            raise InvalidParameterError(f"{where}.learning.{algo}: {exc}") from None
         learning[algo] = spec
     grid = _mapping(f"{where}.grid", entry.get("grid"), _GRID_KEYS)
     preset = str(entry.get("preset", "fig2"))

@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from agents.benchmark.config import LABELS
+
 __all__ = ["COLORS", "plot_stabilized"]
 
 COLORS = {"open_loop": "0.45", "lqr_fixed": "tab:blue", "lqr": "tab:green", "lqg": "tab:olive", "mpc": "tab:cyan",
@@ -29,7 +31,6 @@ def _figure(size: tuple[float, float]) -> Any:
 
 def plot_stabilized(rows: Sequence[Mapping[str, Any]], track: Mapping[str, Any], path: Path, name: str) -> None:
     """Stabilized share versus flow speed per controller; a panel per torque limit and initial scale."""
-    from agents.benchmark.report import LABELS
 
     torques = sorted({r["max_torque"] for r in rows}, reverse=True)
     inits = sorted({r["init_scale"] for r in rows})
@@ -64,7 +65,6 @@ def plot_stabilized(rows: Sequence[Mapping[str, Any]], track: Mapping[str, Any],
 
 def plot_time_histories(cells: Sequence[Mapping[str, Any]], path: Path, name: str) -> None:
     """Angles (top) and torques (bottom) of one matched episode, a column per controller."""
-    from agents.benchmark.report import LABELS
 
     cells = [c for c in cells if c.get("showcase")]
     order = list(COLORS)
@@ -108,7 +108,6 @@ def plot_time_histories(cells: Sequence[Mapping[str, Any]], path: Path, name: st
 
 def plot_loci(loci: Mapping[str, Any], path: Path, name: str) -> None:
     """Growth rate of the sampled closed loop versus u / u_f for each linear (or linearized) design."""
-    from agents.benchmark.report import LABELS
 
     fig = _figure((7.2, 4.0))
     ax = fig.subplots()
@@ -131,7 +130,6 @@ def plot_loci(loci: Mapping[str, Any], path: Path, name: str) -> None:
 
 def plot_spectra(cells: Sequence[Mapping[str, Any]], path: Path, name: str) -> None:
     """Power spectral density of the root bending angle phi1 under turbulence, per controller."""
-    from agents.benchmark.report import LABELS
 
     fig = _figure((7.2, 4.0))
     ax = fig.subplots()

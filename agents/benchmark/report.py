@@ -28,8 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.benchmark.config import CLASSICAL, LEARNED
-from agents.benchmark.store import ResultsStore, _json_safe
+from agents.benchmark.config import CLASSICAL, LABELS, LEARNED
+from agents.benchmark.store import ResultsStore, json_safe
 from agents.storage import replacing, write_json, write_text
 
 __all__ = ["CSV_KEYS", "build_summary", "write_reports"]
@@ -38,8 +38,6 @@ CSV_KEYS = ("track", "scenario", "controller", "seed", "flow_speed", "flow_speed
             "episodes", "applicable", "stabilized_rate", "diverged_rate", "mean_cost", "total_cost_ratio",
             "mean_cost_ratio", "decay_rate", "peak_angle", "rms_angle", "rms_torque", "saturated_fraction",
             "settle_time", "rms_bending", "peak_bending", "rms_root_moment", "peak_root_moment", "reason")
-LABELS = {"open_loop": "open loop", "lqr_fixed": "LQR (fixed gain)", "lqr": "LQR (at each speed)", "lqg": "LQG",
-          "mpc": "MPC", "hinf": "H-infinity", "ppo": "PPO", "sac": "SAC", "td3": "TD3", "ppo_lstm": "RecurrentPPO"}
 
 
 def _reference(rows: list[dict[str, Any]]) -> tuple[str | None, str]:
@@ -74,22 +72,13 @@ def _ratios(cell: dict[str, Any], ref: dict[str, Any] | None) -> tuple[float, fl
 
 
 def _iqm_interval(values: np.ndarray) -> tuple[float, float, float]:
-    """IQM over seeds (rows) and scenarios (columns) with a 95 % stratified-bootstrap interval (rliable)."""
+    """IQM over seeds (rows) and scenarios (columns) with its 95 % stratified-bootstrap interval (rliable)."""
     values = np.asarray(values, dtype=float)
     if values.size == 0 or not np.isfinite(values).all():
         return math.nan, math.nan, math.nan
-    try:
-        from rliable import library as rly
-        from rliable import metrics
-    except ImportError:  # pragma: no cover - rliable is in the train extra
-        point = float(np.mean(np.sort(values.ravel())[values.size // 4 : values.size - values.size // 4] or values))
-        return point, math.nan, math.nan
+    from agents.learning.seeds import iqm_interval
 
-    def iqm(x: np.ndarray) -> np.ndarray:
-        return np.array([metrics.aggregate_iqm(x)])
-
-    point, interval = rly.get_interval_estimates({"c": values}, iqm, reps=2000, random_state=np.random.RandomState(0))
-    return float(point["c"][0]), float(interval["c"][0, 0]), float(interval["c"][1, 0])
+    return iqm_interval(values, reps=2000)
 
 
 def _extension(cells: list[dict[str, Any]], share: float) -> float | None:
@@ -237,7 +226,7 @@ def write_reports(out: str | Path, store: ResultsStore | None = None) -> dict[st
     public = [{k: v for k, v in r.items() if k not in ("costs", "stabilized", "showcase")} for r in rows]
     for r in public:  # the leaderboard's ratios, per cell
         r.setdefault("total_cost_ratio", math.nan)
-    write_json(out / "results.json", _json_safe({**{k: v for k, v in summary.items() if k != "cells"},
+    write_json(out / "results.json", json_safe({**{k: v for k, v in summary.items() if k != "cells"},
                                                  "cells": public}))  # fmt: skip
     write_text(out / "results.csv", _csv(public))
     write_text(out / "results.md", _markdown(summary))

@@ -218,7 +218,7 @@ def _loci(bset: BenchmarkSet, track: Track, runs: dict[tuple[str, str, int], str
         g_open.append(float(np.log(np.abs(np.linalg.eigvals(kernel.linear_model(float(u)).discrete.Ad)).max()) / dt))
     out["growth"]["open_loop"] = g_open
     if track.observes_state:
-        from agents.controllers.lqg import _static_feedback
+        from agents.controllers.lqg import static_feedback
         from agents.learning.policy_io import linearize, load_policy
 
         for (tname, algo, seed), run_dir in sorted(runs.items()):
@@ -229,7 +229,7 @@ def _loci(bset: BenchmarkSet, track: Track, runs: dict[tuple[str, str, int], str
                 g = []
                 for u in speeds:
                     model = kernel.linear_model(float(u))
-                    fb = _static_feedback(linearize(policy, float(u)), model)
+                    fb = static_feedback(linearize(policy, float(u)), model)
                     ev = np.linalg.eigvals(closed_loop_matrix(model, fb))
                     g.append(float(np.log(np.abs(ev).max()) / dt))
                 out["growth"][algo] = g

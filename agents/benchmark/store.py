@@ -19,7 +19,7 @@ from contextlib import closing
 from pathlib import Path
 from typing import Any
 
-__all__ = ["CellKey", "ResultsStore"]
+__all__ = ["CellKey", "ResultsStore", "json_safe"]
 
 CellKey = tuple[str, str, str, int]
 
@@ -33,17 +33,17 @@ CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 """
 
 
-def _json_safe(value: Any) -> Any:
+def json_safe(value: Any) -> Any:
     import math
 
     if isinstance(value, float) and not math.isfinite(value):
         return None if math.isnan(value) else ("inf" if value > 0 else "-inf")
     if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
+        return {k: json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
+        return [json_safe(v) for v in value]
     if hasattr(value, "item") and callable(value.item):  # numpy scalars
-        return _json_safe(value.item())
+        return json_safe(value.item())
     return value
 
 
@@ -80,7 +80,7 @@ class ResultsStore:
     def put(self, key: CellKey, row: dict[str, Any]) -> None:
         """Commit one finished cell (replacing an older one with the same key)."""
         track, scenario, controller, seed = key
-        text = json.dumps(_json_safe(row), sort_keys=True)
+        text = json.dumps(json_safe(row), sort_keys=True)
         with closing(self._connect()) as db, db:
             db.execute("INSERT OR REPLACE INTO cells VALUES (?, ?, ?, ?, ?, ?)",
                        (track, scenario, controller, int(seed), text, time.time()))  # fmt: skip
@@ -104,7 +104,7 @@ class ResultsStore:
     # --- metadata -------------------------------------------------------------------------------------
     def set_meta(self, key: str, value: Any) -> None:
         with closing(self._connect()) as db, db:
-            db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, json.dumps(_json_safe(value))))
+            db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, json.dumps(json_safe(value))))
 
     def meta(self, key: str, default: Any = None) -> Any:
         with closing(self._connect()) as db:

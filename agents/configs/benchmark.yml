@@ -50,10 +50,10 @@ sets:
     controllers: [open_loop, lqr_fixed, lqr, lqg, mpc, hinf, ppo, sac]
     seeds: [0]
     episodes: 50
-    grid: {speed_factors: [2.0, 4.0, 6.0], max_torques: [0.2], init_scales: [0.05]}
-    learning:
-      ppo: {timesteps: 300000}
-      sac: {timesteps: 20000}
+    grid: {speed_factors: [2.0, 3.0, 4.0], max_torques: [0.2], init_scales: [0.05]}
+    learning:   # about 7 minutes on 2 cores with --workers 2 (make benchmark), training included
+      ppo: {scenario: range, timesteps: 1200000}
+      sac: {timesteps: 60000}
   full:
     tracks: [ideal, sensors, actuator, uncertain, gust, coupled, realistic, nonlinear]
     controllers: [open_loop, lqr_fixed, lqr, lqg, mpc, hinf, ppo, sac, td3, ppo_lstm]
@@ -61,7 +61,7 @@ sets:
     episodes: 200
     grid: {speed_factors: [1.5, 2.0, 4.0, 6.0, 9.0], max_torques: [0.2, 0.05], init_scales: [0.05, 0.2]}
     learning:
-      ppo: {timesteps: 1000000}
-      sac: {timesteps: 100000}
-      td3: {timesteps: 100000}
+      ppo: {scenario: range, timesteps: 4800000}
+      sac: {timesteps: 400000}
+      td3: {timesteps: 400000}
       ppo_lstm: {timesteps: 1000000}

@@ -89,3 +89,13 @@ TwoPlateWing-v0/smoke:
   batch_size: 64
   n_epochs: 2
   policy_kwargs: {net_arch: {pi: [8], vf: [8]}}
+
+# The benchmark's quick set: the fast settings over a speed range (observed, scaled as in "sampled").
+TwoPlateWing-v0/range:
+  n_envs: 128
+  n_steps: 64
+  batch_size: 2048
+  n_epochs: 5
+  learning_rate: lin_6e-4
+  n_timesteps: 2400000
+  policy_kwargs: {speed_scale: 2.0}

@@ -620,7 +620,7 @@ class LinearFeedback:
                           outputs=list(self.outputs))  # fmt: skip
 
 
-def _static_feedback(K: FloatArray, model: LinearModel) -> LinearFeedback:
+def static_feedback(K: FloatArray, model: LinearModel) -> LinearFeedback:
     """``tau = -K z`` read from the first ``nz`` channels (the state feedback of :class:`StateFeedback`)."""
     p, n, nz = model.C.shape[0], K.shape[0], K.shape[1]
     D = np.zeros((n, p))
@@ -647,7 +647,7 @@ def linear_feedback(controller: Any, flow_speed: float | None = None) -> LinearF
         else:
             K = controller.gain()
             u = float(getattr(controller, "design_speed", config.flow_speed[0]))
-        return _static_feedback(K, Kernel(config).linear_model(u))
+        return static_feedback(K, Kernel(config).linear_model(u))
     raise InvalidParameterError(f"controller must be a linear controller of agents.controllers (LQR, scheduled "
                                 f"LQR, LQG, H-infinity, MPC), got {type(controller).__name__}")  # fmt: skip
 

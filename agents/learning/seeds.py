@@ -102,13 +102,17 @@ def time_to_target(curve: Sequence[Mapping[str, Any]], target: float = TARGET) -
     return None
 
 
-def iqm_interval(values: Sequence[float], reps: int = 20_000, seed: int = 0) -> tuple[float, float, float]:
-    """Interquartile mean over runs and its 95 % stratified-bootstrap interval (rliable): (IQM, low, high)."""
+def iqm_interval(values: Any, reps: int = 20_000, seed: int = 0) -> tuple[float, float, float]:
+    """Interquartile mean over runs and its 95 % stratified-bootstrap interval (rliable): (IQM, low, high).
+
+    ``values``: one score per run, or a (runs, tasks) matrix (the bootstrap resamples runs within each task).
+    """
     require("rliable", "train")
     from rliable import library as rly
     from rliable import metrics
 
-    scores = np.asarray(values, dtype=float).reshape(-1, 1)  # (runs, tasks = 1)
+    scores = np.asarray(values, dtype=float)
+    scores = scores.reshape(-1, 1) if scores.ndim < 2 else scores  # (runs, tasks)
     with warnings.catch_warnings():  # arch's notice about rliable's RandomState argument
         warnings.simplefilter("ignore", FutureWarning)
         point, interval = rly.get_interval_estimates(
