@@ -29,6 +29,12 @@ __all__ = ["COMPLETE", "IncompleteRunError", "is_complete", "mark_complete", "re
 COMPLETE = "COMPLETE.json"
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 class IncompleteRunError(InvalidParameterError):
     """A run folder without its completion marker (interrupted, or still being written)."""
 
@@ -48,6 +54,8 @@ def replacing(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        with contextlib.suppress(FileNotFoundError):  # mkstemp's 0600 -> what a plain open() would give
+            os.chmod(tmp_path, 0o666 & ~_umask())
         os.replace(tmp_path, target)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

@@ -418,3 +418,19 @@ def test_fast_ppo_makes_exactly_sb3s_updates() -> None:
         models.append(_params(model))
     for key, value in models[0].items():
         assert torch.equal(value, models[1][key]), key
+
+
+def test_atomic_writes_get_the_permissions_of_a_plain_open(tmp_path: Path) -> None:
+    import os
+    import stat
+
+    from agents.storage import write_text
+
+    mask = os.umask(0o022)
+    try:
+        write_text(tmp_path / "a.md", "x")
+        (tmp_path / "plain.md").write_text("x")
+    finally:
+        os.umask(mask)
+    mode = stat.S_IMODE((tmp_path / "a.md").stat().st_mode)
+    assert mode == stat.S_IMODE((tmp_path / "plain.md").stat().st_mode) == 0o644
