@@ -79,6 +79,7 @@ from agents.controllers.lqg import (
     closed_loop_matrix,
     episode_starts,
     observation_rows,
+    restart_rows,
 )
 from agents.controllers.lqr import design_model
 from agents.types import ComplexArray, FloatArray
@@ -307,12 +308,7 @@ class HinfController:
         """Normalized actions ``clip((Ck s + Dk y) / max_torque, -1, 1)`` (float32); ``state`` unchanged."""
         Y, single = observation_rows(observation, self._obs_dim, self._p)
         k = Y.shape[0]
-        starts = episode_starts(episode_start, k)
-        if self._s is None or self._s.shape[0] != k:
-            self._s = np.zeros((k, self.Ak.shape[0]))
-        elif starts.any():
-            self._s[starts] = 0.0
-        s = self._s
+        s = self._s = restart_rows(self._s, k, self.Ak.shape[0], episode_starts(episode_start, k))
         torque = s @ self._C_T + Y @ self._D_T
         self._s = s @ self._A_T + Y @ self._B_T
         bad = ~np.all(np.isfinite(self._s), axis=1) | ~np.all(np.isfinite(torque), axis=1)

@@ -103,10 +103,16 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from agents.controllers.base import StateFeedback, env_config
-from agents.controllers.lqr import ScheduledLQRController, design_dlqr, design_model
+from agents.controllers.lqr import (
+    ScheduledLQRController,
+    design_dlqr,
+    design_model,
+    design_speeds,
+    increasing_speeds,
+    require_observed_speed,
+)
 from agents.types import BoolArray, ComplexArray, FloatArray
 from flutter_env.errors import ControlDesignError, InvalidParameterError
-from flutter_env.model import check_flow_speed
 from flutter_env.plant.config import EnvConfig
 from flutter_env.plant.gusts import OneMinusCosineGust
 from flutter_env.plant.kernel import Kernel
@@ -372,6 +378,15 @@ def episode_starts(episode_start: Any, k: int) -> BoolArray:
     return starts
 
 
+def restart_rows(state: FloatArray | None, k: int, n: int, starts: BoolArray) -> FloatArray:
+    """A controller's per-row state (k, n): zeros for a new batch size, else the ``starts`` rows zeroed."""
+    if state is None or state.shape[0] != k:
+        return np.zeros((k, n))
+    if starts.any():
+        state[starts] = 0.0
+    return state
+
+
 class FilterRows:
     """The Kalman filter's state for each observation row: ``prior`` (k, na) and the last ``posterior``."""
 
@@ -390,13 +405,7 @@ class FilterRows:
 
     def correct(self, Y: FloatArray, starts: BoolArray) -> FloatArray:
         """The measurement update of every row (rows ``starts`` and all rows of a new batch size from the prior 0)."""
-        na = self._A_T.shape[0]
-        k = Y.shape[0]
-        if self.prior is None or self.prior.shape[0] != k:
-            self.prior = np.zeros((k, na))
-        elif starts.any():
-            self.prior[starts] = 0.0
-        prior = self.prior
+        prior = self.prior = restart_rows(self.prior, Y.shape[0], self._A_T.shape[0], starts)
         self.posterior = prior + (Y - prior @ self._C_T) @ self._M_T
         return self.posterior
 
@@ -998,14 +1007,9 @@ class ScheduledLQGController:
     """
 
     def __init__(self, designs: Sequence[LQGController], config: EnvConfig) -> None:
-        if not config.observe_flow_speed:
-            raise InvalidParameterError(
-                "gain scheduling reads the flow speed from the observation: make the env with "
-                "observe_flow_speed=True (the default when flow_speed is a range)")
+        require_observed_speed(config)
         self.designs = list(designs)
-        self.speeds = np.array([d.design_speed for d in self.designs])
-        if self.speeds.size < 2 or np.any(np.diff(self.speeds) <= 0):
-            raise InvalidParameterError("speeds must be at least two increasing flow speeds")
+        self.speeds = increasing_speeds([d.design_speed for d in self.designs])
         self.config = config
         self.dt = config.dt
         self.max_torque = np.asarray(config.max_torque, dtype=float)
@@ -1022,14 +1026,7 @@ class ScheduledLQGController:
         """Design at ``speeds`` (or that many speeds spanning the env's flow-speed range); ``kwargs`` go to
         :meth:`LQGController.from_env` (``force_noise``, ``gust_noise``)."""
         config = env_config(env)
-        if isinstance(speeds, (int, np.integer)):
-            n = integer("speeds", speeds, low=2)
-            lo, hi = config.flow_speed
-            if hi <= lo:
-                raise InvalidParameterError("give the design speeds: the env's flow speed is fixed")
-            grid = np.linspace(lo, hi, n)
-        else:
-            grid = check_flow_speed(np.asarray(speeds, dtype=float), "speeds")
+        grid = design_speeds(config, speeds)
         return cls([LQGController.from_env(env, float(u), **kwargs) for u in grid], config)
 
     def design_index(self, observation: ArrayLike) -> np.ndarray:
@@ -1041,11 +1038,7 @@ class ScheduledLQGController:
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:  # fmt: skip
         Y, single = observation_rows(observation, self._obs_dim, self._p)
         k = Y.shape[0]
-        starts = episode_starts(episode_start, k)
-        if self.prior is None or self.prior.shape[0] != k:
-            self.prior = np.zeros((k, self._na))
-        elif starts.any():
-            self.prior[starts] = 0.0
+        self.prior = restart_rows(self.prior, k, self._na, episode_starts(episode_start, k))
         which = self.design_index(observation)
         post = np.empty_like(self.prior)
         action = np.empty((k, self.max_torque.size), dtype=np.float32)

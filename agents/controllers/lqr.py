@@ -31,6 +31,7 @@ from flutter_env.model import check_flow_speed
 from flutter_env.plant.config import EnvConfig
 from flutter_env.plant.kernel import Kernel
 from flutter_env.plant.linear import LinearModel
+from flutter_env.validate import integer
 
 __all__ = [
     "ContinuousLQRController",
@@ -221,6 +222,33 @@ class ContinuousLQRController(LQRController):
         return design_continuous_lqr(model)
 
 
+def require_observed_speed(config: EnvConfig) -> None:
+    """A scheduled design reads the flow speed from the observation's last entry."""
+    if not config.observe_flow_speed:
+        raise InvalidParameterError(
+            "gain scheduling reads the flow speed from the observation: make the env with "
+            "observe_flow_speed=True (the default when flow_speed is a range)")
+
+
+def increasing_speeds(speeds: Sequence[float]) -> FloatArray:
+    """The design speeds of a schedule: at least two, increasing."""
+    grid = np.asarray(speeds, dtype=float)
+    if grid.size < 2 or np.any(np.diff(grid) <= 0):
+        raise InvalidParameterError("speeds must be at least two increasing flow speeds")
+    return grid
+
+
+def design_speeds(config: EnvConfig, speeds: Sequence[float] | int) -> FloatArray:
+    """``speeds`` (validated), or that many speeds spanning the env's flow-speed range."""
+    if isinstance(speeds, (int, np.integer)) and not isinstance(speeds, bool):
+        n = integer("speeds", speeds, low=2)
+        lo, hi = config.flow_speed
+        if hi <= lo:
+            raise InvalidParameterError("give the design speeds: the env's flow speed is fixed")
+        return np.linspace(lo, hi, n)
+    return increasing_speeds(check_flow_speed(np.asarray(speeds, dtype=float), "speeds"))
+
+
 class ScheduledLQRController(StateFeedback):
     """Discrete LQR gains designed on a grid of flow speeds, interpolated by the observed speed.
 
@@ -230,28 +258,16 @@ class ScheduledLQRController(StateFeedback):
 
     def __init__(self, designs: Sequence[LQRDesign], config: EnvConfig) -> None:
         super().__init__(config)
-        if not config.observe_flow_speed:
-            raise InvalidParameterError(
-                "gain scheduling reads the flow speed from the observation: make the env with "
-                "observe_flow_speed=True (the default when flow_speed is a range)")
+        require_observed_speed(config)
         self.designs = list(designs)
-        self.speeds = np.array([d.flow_speed for d in self.designs])
-        if self.speeds.size < 2 or np.any(np.diff(self.speeds) <= 0):
-            raise InvalidParameterError("speeds must be at least two increasing flow speeds")
+        self.speeds = increasing_speeds([d.flow_speed for d in self.designs])
         self.gains_grid = np.stack([d.K for d in self.designs])  # (n_u, n, 8)
 
     @classmethod
     def from_env(cls, env: Any, speeds: Sequence[float] | int = 21) -> ScheduledLQRController:
         """Design at ``speeds`` (or that many speeds spanning the env's flow-speed range)."""
         config = env_config(env)
-        if isinstance(speeds, (int, np.integer)):
-            lo, hi = config.flow_speed
-            if hi <= lo:
-                raise InvalidParameterError("give the design speeds: the env's flow speed is fixed")
-            grid = np.linspace(lo, hi, int(speeds))
-        else:
-            grid = check_flow_speed(np.asarray(speeds, dtype=float), "speeds")
-        models = [design_model(env, float(u)) for u in grid]
+        models = [design_model(env, float(u)) for u in design_speeds(config, speeds)]
         check_state_observed(models[0])
         return cls([design_dlqr(m) for m in models], config)
 
