@@ -41,7 +41,3 @@ TwoPlateWing-v0/smoke:
   n_timesteps: 300
   batch_size: 32
   policy_kwargs: {net_arch: {pi: [], qf: [8]}}
-
-# Twice the steps (the learning rate still decaying to zero at the end): closer to the LQR.
-TwoPlateWing-v0/long:
-  n_timesteps: 800000
