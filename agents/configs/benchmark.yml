@@ -51,7 +51,7 @@ sets:
     seeds: [0]
     episodes: 50
     grid: {speed_factors: [2.0, 3.0, 4.0], max_torques: [0.2], init_scales: [0.05]}
-    learning:   # about 5 minutes on 2 cores with --workers 2 (make benchmark), training included
+    learning:   # about 7 minutes on 2 cores with --workers 2 (make benchmark), training included
       ppo: {scenario: range, timesteps: 1200000}
       sac: {timesteps: 100000}
   classical:   # the tracks the quick set leaves out, classical controllers only (about 4 minutes)
