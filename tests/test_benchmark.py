@@ -98,7 +98,7 @@ def test_benchmark_sets_are_validated_before_anything_runs(tmp_path: Path, text:
 
 
 def test_the_shipped_sets_load() -> None:
-    for name in ("quick", "classical", "full"):
+    for name in ("quick", "classical", "learned-nonlinear", "full"):
         bset = load_benchmark(None, name)
         assert bset.tracks and all(t.scenarios() for t in bset.tracks)
     full = load_benchmark(None, "full")

@@ -60,6 +60,14 @@ sets:
     seeds: [0]
     episodes: 50
     grid: {speed_factors: [2.0, 3.0, 4.0], max_torques: [0.2], init_scales: [0.05]}
+  learned-nonlinear:   # the nonlinear track with the linear designs, MPC and PPO (about 5 minutes)
+    tracks: [nonlinear]
+    controllers: [open_loop, lqr_fixed, lqr, mpc, ppo]
+    seeds: [0]
+    episodes: 50
+    grid: {speed_factors: [1.5, 3.0], max_torques: [0.2], init_scales: [0.3]}
+    learning:
+      ppo: {scenario: range, timesteps: 1200000}
   full:
     tracks: [ideal, sensors, actuator, uncertain, gust, coupled, realistic, nonlinear]
     controllers: [open_loop, lqr_fixed, lqr, lqg, mpc, hinf, ppo, sac, td3, ppo_lstm]
