@@ -219,10 +219,6 @@ class HinfController:
         """Design on ``env``'s nominal model at its (or the given) flow speed with the weights of the module
         docstring (``uncertainty`` default :data:`~agents.controllers.lqg.DEFAULT_UNCERTAINTY`)."""
         config = env_config(env)
-        if flow_speed is None:
-            if config.sampled:
-                raise InvalidParameterError("the env draws its flow speed per episode: give flow_speed=")
-            flow_speed = config.flow_speed[0]
         model = design_model(env, flow_speed)
         kernel = Kernel(config)
         design = cls.design(model, kernel, uncertainty=DEFAULT_UNCERTAINTY if uncertainty is None else uncertainty,

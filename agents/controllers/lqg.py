@@ -469,11 +469,7 @@ class LQGController:
         ``gust_noise``: the white-gust std for a 1-cosine gust (default ``A_max / 2``).
         """
         config = env_config(env)
-        if flow_speed is None:
-            if config.sampled:
-                raise InvalidParameterError("the env draws its flow speed per episode: give flow_speed=")
-            flow_speed = config.flow_speed[0]
-        model = design_model(env, flow_speed)
+        model = design_model(env, flow_speed, "ScheduledLQGController")
         am = augment(model, config.init_scale_rms)
         try:
             K, P, E = design_augmented_lqr(am)

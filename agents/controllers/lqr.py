@@ -129,11 +129,21 @@ def design_continuous_lqr(model: LinearModel) -> LQRDesign:
     return LQRDesign(np.asarray(K, dtype=float), np.asarray(P, dtype=float), E, u, None)
 
 
-def design_model(env: Any, flow_speed: float) -> LinearModel:
-    """The env's *nominal* linear plant at ``flow_speed`` (its own kernel when there is one)."""
+def design_model(env: Any, flow_speed: float | None, scheduled: str = "") -> LinearModel:
+    """The env's *nominal* linear plant at ``flow_speed`` (its own kernel when there is one).
+
+    ``flow_speed=None``: the env's fixed flow speed; an env that draws its speed per episode is then
+    an error, naming the ``scheduled`` counterpart of the design if there is one.
+    """
+    config = env_config(env)
+    if flow_speed is None:
+        if config.sampled:
+            raise InvalidParameterError("the env draws its flow speed per episode: give flow_speed="
+                                        + (f", or use {scheduled} for gain scheduling" if scheduled else ""))
+        flow_speed = config.flow_speed[0]
     kernel = getattr(getattr(env, "unwrapped", env), "kernel", None)
     if not isinstance(kernel, Kernel):
-        kernel = Kernel(env_config(env))
+        kernel = Kernel(config)
     return kernel.linear_model(float(check_flow_speed(flow_speed, "flow_speed")))
 
 
@@ -178,13 +188,7 @@ class LQRController(StateFeedback):
         an SB3 VecEnv of it.
         """
         config = env_config(env)
-        if flow_speed is None:
-            if config.sampled:
-                raise InvalidParameterError(
-                    "the env draws its flow speed per episode: give flow_speed=, or use "
-                    "ScheduledLQRController for gain scheduling")
-            flow_speed = config.flow_speed[0]
-        model = design_model(env, flow_speed)
+        model = design_model(env, flow_speed, "ScheduledLQRController")
         check_state_observed(model)
         return cls(cls._design(model), config)
 

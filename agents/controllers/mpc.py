@@ -61,7 +61,7 @@ from agents.controllers.lqg import (
 )
 from agents.controllers.lqr import design_dlqr, design_model
 from agents.types import FloatArray
-from flutter_env.errors import ControlDesignError, InvalidParameterError, require
+from flutter_env.errors import ControlDesignError, require
 from flutter_env.plant.config import EnvConfig
 from flutter_env.plant.linear import LinearModel
 from flutter_env.validate import choice, integer, real
@@ -237,10 +237,6 @@ class MPCController:
         """
         config = env_config(env)
         choice("estimator", estimator, ESTIMATORS)
-        if flow_speed is None:
-            if config.sampled:
-                raise InvalidParameterError("the env draws its flow speed per episode: give flow_speed=")
-            flow_speed = config.flow_speed[0]
         model = design_model(env, flow_speed)
         observed = _state_observed(model)
         if estimator == "observation" and not observed:
