@@ -532,11 +532,11 @@ def test_cli_text_and_errors(capsys: pytest.CaptureFixture[str]) -> None:
 def test_a_design_on_an_env_that_draws_its_speed_needs_the_speed_and_names_the_schedule() -> None:
     sampled = gym.make("TwoPlateWing-v0", flow_speed=(0.3, 0.6))
     sensed = gym.make("TwoPlateWing-v0", **SENSORS, flow_speed=(0.3, 0.6))
-    with pytest.raises(ValueError, match="draws its flow speed per episode.*ScheduledLQRController"):
+    with pytest.raises(ValueError, match=r"draws its flow speed per episode.*ScheduledLQRController"):
         LQRController.from_env(sampled)
-    with pytest.raises(ValueError, match="draws its flow speed per episode.*ScheduledLQGController"):
+    with pytest.raises(ValueError, match=r"draws its flow speed per episode.*ScheduledLQGController"):
         LQGController.from_env(sensed)
     for cls in (MPCController, HinfController):
-        with pytest.raises(ValueError, match="draws its flow speed per episode: give flow_speed=$"):
+        with pytest.raises(ValueError, match=r"draws its flow speed per episode: give flow_speed=$"):
             cls.from_env(sensed)
     assert LQGController.from_env(sensed, flow_speed=0.45).design_speed == pytest.approx(0.45)
