@@ -327,7 +327,12 @@ class _OffPolicyExtras:
         self._extra = extra
         self._rest_keep = _speed_indices(observation_space, extra["speed_indices"])
 
-    def _make_scaled_critic(self, features_extractor: BaseFeaturesExtractor | None) -> ContinuousCritic:
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()  # type: ignore[misc]
+        data.update(self._extra)
+        return data
+
+    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> ContinuousCritic:
         kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)  # type: ignore[attr-defined]
         critic = ScaledCritic(**kwargs, action_scale=self._extra["action_scale"],
                               quadratic=self._extra["quadratic_critic"])  # fmt: skip
@@ -352,18 +357,10 @@ class EquilibriumTD3Policy(_OffPolicyExtras, TD3Policy):
             "output_init": output_init, "action_scale": action_scale, "quadratic_critic": quadratic_critic})
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
 
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(self._extra)
-        return data
-
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> EquilibriumTD3Actor:
         kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
         return EquilibriumTD3Actor(**kwargs, squash=self._extra["squash"], speed_indices=self._rest_keep,
                                    output_init=self._extra["output_init"]).to(self.device)  # fmt: skip
-
-    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> ContinuousCritic:
-        return self._make_scaled_critic(features_extractor)
 
 
 # --- SAC -------------------------------------------------------------------------------------------
@@ -409,15 +406,7 @@ class EquilibriumSACPolicy(_OffPolicyExtras, SACPolicy):
             "output_init": output_init, "action_scale": action_scale, "quadratic_critic": quadratic_critic})
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
 
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(self._extra)
-        return data
-
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> EquilibriumSACActor:
         kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
         return EquilibriumSACActor(**kwargs, speed_indices=self._rest_keep,
                                    output_init=self._extra["output_init"]).to(self.device)  # fmt: skip
-
-    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> ContinuousCritic:
-        return self._make_scaled_critic(features_extractor)
