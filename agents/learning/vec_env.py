@@ -24,69 +24,32 @@ from flutter_env.vector_env import TwoPlateWingVectorEnv
 __all__ = ["GymnasiumVecEnv", "NativeVecEnv"]
 
 
-class NativeVecEnv(VecEnv):
-    """SB3 ``VecEnv`` of :class:`~flutter_env.vector_env.TwoPlateWingVectorEnv`.
+class _VectorAdapter(VecEnv):
+    """SB3's ``VecEnv`` plumbing over one batched Gymnasium vector env ``self.venv``.
 
-    Parameters
-    ----------
-    venv:
-        The native vector env (its ``max_episode_steps`` is the time limit).
-    penalty_per_step:
-        If given, the :class:`~agents.learning.wrappers.FailurePenalty` shaping, applied here
-        for all sub-environments at once.
-    fixed_seed:
-        If given, every ``reset()`` reseeds sub-environment ``i`` with ``fixed_seed + i``:
-        an evaluation env then replays the same episodes at every evaluation, so that
-        checkpoints are compared on matched initial states.
+    Attributes, methods and wrapper queries go to the one batched env and its answer stands
+    for every index asked about.
     """
 
-    def __init__(self, venv: TwoPlateWingVectorEnv, penalty_per_step: float | None = None,
-                 fixed_seed: int | None = None) -> None:  # fmt: skip
+    venv: Any
+
+    def __init__(self, venv: Any) -> None:
         self.venv = venv
-        self.penalty_per_step = penalty_per_step
-        self.fixed_seed = fixed_seed
-        self.render_mode = venv.render_mode
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
         self._actions: np.ndarray | None = None
 
-    def reset(self) -> np.ndarray:
-        seeds = [s for s in self._seeds]
-        seed = None if all(s is None for s in seeds) else seeds
-        if self.fixed_seed is not None:
-            seed = [self.fixed_seed + i for i in range(self.num_envs)]
-        obs, _ = self.venv.reset(seed=seed)
+    def _reset_seed(self) -> list[int | None] | None:
+        """The seeds ``seed()`` set for the next reset (``None`` if none), then forgotten with the options."""
+        seeds = list(self._seeds)
         self._reset_seeds()
         self._reset_options()
-        return obs
+        return None if all(s is None for s in seeds) else seeds
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = np.asarray(actions)
 
-    def step_wait(self) -> VecEnvStepReturn:
-        assert self._actions is not None
-        obs, rewards, terminated, truncated, _ = self.venv.step(self._actions)
-        steps = self.venv.steps  # steps taken in each episode, before any reset
-        rewards = rewards.astype(np.float32)
-        if self.penalty_per_step is not None and terminated.any():
-            remaining = self.venv.max_episode_steps - steps[terminated]
-            rewards[terminated] -= failure_penalty(remaining, self.penalty_per_step)
-        done = terminated | truncated
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-        if done.any():
-            for i in np.flatnonzero(done):
-                infos[i]["terminal_observation"] = obs[i].copy()
-                infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-            reset_obs, _ = self.venv.reset(options={"reset_mask": done})
-            obs = np.array(obs)
-            obs[done] = reset_obs[done]
-        return obs, rewards, done, infos
-
     def close(self) -> None:
         self.venv.close()
-
-    def get_images(self) -> Sequence[np.ndarray | None]:
-        frames = self.venv.render()
-        return list(frames) if frames is not None else [None] * self.num_envs
 
     def _indices(self, indices: VecEnvIndices) -> list[int]:
         if indices is None:
@@ -110,11 +73,65 @@ class NativeVecEnv(VecEnv):
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         return [False for _ in self._indices(indices)]
 
+
+class NativeVecEnv(_VectorAdapter):
+    """SB3 ``VecEnv`` of :class:`~flutter_env.vector_env.TwoPlateWingVectorEnv`.
+
+    Parameters
+    ----------
+    venv:
+        The native vector env (its ``max_episode_steps`` is the time limit).
+    penalty_per_step:
+        If given, the :class:`~agents.learning.wrappers.FailurePenalty` shaping, applied here
+        for all sub-environments at once.
+    fixed_seed:
+        If given, every ``reset()`` reseeds sub-environment ``i`` with ``fixed_seed + i``:
+        an evaluation env then replays the same episodes at every evaluation, so that
+        checkpoints are compared on matched initial states.
+    """
+
+    def __init__(self, venv: TwoPlateWingVectorEnv, penalty_per_step: float | None = None,
+                 fixed_seed: int | None = None) -> None:  # fmt: skip
+        self.penalty_per_step = penalty_per_step
+        self.fixed_seed = fixed_seed
+        self.render_mode = venv.render_mode
+        super().__init__(venv)
+
+    def reset(self) -> np.ndarray:
+        seed = self._reset_seed()
+        if self.fixed_seed is not None:
+            seed = [self.fixed_seed + i for i in range(self.num_envs)]
+        obs, _ = self.venv.reset(seed=seed)
+        return obs
+
+    def step_wait(self) -> VecEnvStepReturn:
+        assert self._actions is not None
+        obs, rewards, terminated, truncated, _ = self.venv.step(self._actions)
+        steps = self.venv.steps  # steps taken in each episode, before any reset
+        rewards = rewards.astype(np.float32)
+        if self.penalty_per_step is not None and terminated.any():
+            remaining = self.venv.max_episode_steps - steps[terminated]
+            rewards[terminated] -= failure_penalty(remaining, self.penalty_per_step)
+        done = terminated | truncated
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        if done.any():
+            for i in np.flatnonzero(done):
+                infos[i]["terminal_observation"] = obs[i].copy()
+                infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+            reset_obs, _ = self.venv.reset(options={"reset_mask": done})
+            obs = np.array(obs)
+            obs[done] = reset_obs[done]
+        return obs, rewards, done, infos
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        frames = self.venv.render()
+        return list(frames) if frames is not None else [None] * self.num_envs
+
     def seed_all(self, seeds: Iterable[int | None]) -> None:  # pragma: no cover - convenience
         self._seeds = list(seeds)
 
 
-class GymnasiumVecEnv(VecEnv):
+class GymnasiumVecEnv(_VectorAdapter):
     """SB3 ``VecEnv`` over any Gymnasium vector env made with same-step autoreset.
 
     ``gymnasium.make_vec(id, n, vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP})``:
@@ -127,20 +144,12 @@ class GymnasiumVecEnv(VecEnv):
         mode = venv.metadata.get("autoreset_mode")
         if mode is not None and getattr(mode, "value", mode) != "SameStep":
             raise InvalidParameterError(f"GymnasiumVecEnv needs autoreset_mode SAME_STEP, the env has {mode}")
-        self.venv = venv
         self.render_mode = None
-        super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
-        self._actions: np.ndarray | None = None
+        super().__init__(venv)
 
     def reset(self) -> np.ndarray:
-        seeds = list(self._seeds)
-        obs, _ = self.venv.reset(seed=None if all(s is None for s in seeds) else seeds)
-        self._reset_seeds()
-        self._reset_options()
+        obs, _ = self.venv.reset(seed=self._reset_seed())
         return obs
-
-    def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions)
 
     def step_wait(self) -> VecEnvStepReturn:
         assert self._actions is not None
@@ -152,24 +161,5 @@ class GymnasiumVecEnv(VecEnv):
             infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
         return obs, rewards.astype(np.float32), done, infos
 
-    def close(self) -> None:
-        self.venv.close()
-
     def get_images(self) -> Sequence[np.ndarray | None]:
         return [None] * self.num_envs
-
-    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        n = self.num_envs if indices is None else len(list(np.atleast_1d(indices)))
-        return [getattr(self.venv, attr_name)] * n
-
-    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        setattr(self.venv, attr_name, value)
-
-    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
-                   **method_kwargs: Any) -> list[Any]:  # fmt: skip
-        n = self.num_envs if indices is None else len(list(np.atleast_1d(indices)))
-        return [getattr(self.venv, method_name)(*method_args, **method_kwargs)] * n
-
-    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
-        n = self.num_envs if indices is None else len(list(np.atleast_1d(indices)))
-        return [False] * n
