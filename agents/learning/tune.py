@@ -42,13 +42,20 @@ def _ppo(trial: Any) -> dict[str, Any]:
     }
 
 
-def _sac(trial: Any) -> dict[str, Any]:
+def _off_policy(trial: Any) -> dict[str, Any]:
+    """The search space SAC and TD3 share (drawn first, in this order)."""
     return {
         "learning_rate": trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True),
         "batch_size": trial.suggest_categorical("batch_size", [256, 512, 1024]),
         "gamma": trial.suggest_categorical("gamma", [0.98, 0.99, 0.995]),
         "tau": trial.suggest_categorical("tau", [0.005, 0.01, 0.02]),
         "n_steps": trial.suggest_categorical("n_steps", [1, 5, 10, 20]),
+    }
+
+
+def _sac(trial: Any) -> dict[str, Any]:
+    return {
+        **_off_policy(trial),
         "target_entropy": trial.suggest_float("target_entropy", -20.0, -4.0),
         "policy_kwargs.action_scale": trial.suggest_categorical("action_scale", [1.0, 10.0, 30.0]),
     }
@@ -56,11 +63,7 @@ def _sac(trial: Any) -> dict[str, Any]:
 
 def _td3(trial: Any) -> dict[str, Any]:
     return {
-        "learning_rate": trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True),
-        "batch_size": trial.suggest_categorical("batch_size", [256, 512, 1024]),
-        "gamma": trial.suggest_categorical("gamma", [0.98, 0.99, 0.995]),
-        "tau": trial.suggest_categorical("tau", [0.005, 0.01, 0.02]),
-        "n_steps": trial.suggest_categorical("n_steps", [1, 5, 10, 20]),
+        **_off_policy(trial),
         "noise_std": trial.suggest_float("noise_std", 0.003, 0.05, log=True),
         "target_policy_noise": trial.suggest_float("target_policy_noise", 0.003, 0.05, log=True),
         "policy_kwargs.action_scale": trial.suggest_categorical("action_scale", [1.0, 10.0, 30.0]),
