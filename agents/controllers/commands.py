@@ -156,6 +156,15 @@ def _common(controller: Any, report: Any, args: argparse.Namespace) -> dict[str,
             "actuated": list(controller.actuated), **report.to_dict()}  # fmt: skip
 
 
+def _printed_json(args: argparse.Namespace, result: dict[str, Any]) -> bool:
+    """With ``--json``: print ``result`` as one JSON object (True); else set numpy's print options for the text."""
+    if args.json:
+        print(json.dumps(_number(result), indent=2))
+        return True
+    np.set_printoptions(precision=4, suppress=True, linewidth=120)
+    return False
+
+
 def _cmd_lqg(args: argparse.Namespace) -> int:
     from agents.controllers.lqg import LQGController
 
@@ -168,10 +177,8 @@ def _cmd_lqg(args: argparse.Namespace) -> int:
                    "regulator_eigenvalues": c.regulator_eigenvalues, "estimator_eigenvalues": c.estimator_eigenvalues,
                    "force_noise": c.kalman.force_noise, "measurement_noise": np.diag(c.kalman.V).tolist(),
                    "expected_cost": None if terms is None else terms})  # fmt: skip
-    if args.json:
-        print(json.dumps(_number(result), indent=2))
+    if _printed_json(args, result):
         return 0
-    np.set_printoptions(precision=4, suppress=True, linewidth=120)
     print(f"LQG on the env's model: preset {args.preset}, u = {args.flow_speed:g}, dt = {args.dt:g}, observation "
           f"{config.observation} {list(config.channel_names)}, obs_noise {args.obs_noise:g}, gust {args.gust}")
     print(f"Kalman filter (control.dlqe): force_noise {c.kalman.force_noise:g}, measurement variances "
@@ -199,10 +206,8 @@ def _cmd_mpc(args: argparse.Namespace) -> int:
     result = _common(c, report, args)
     result.update({"horizon": c.horizon, "estimator": c.estimator, "constraints": bounds, "K": c.K.tolist(),
                    "terminal_cost_P": c.P.tolist(), "unconstrained_expected_cost": expected})  # fmt: skip
-    if args.json:
-        print(json.dumps(_number(result), indent=2))
+    if _printed_json(args, result):
         return 0
-    np.set_printoptions(precision=4, suppress=True, linewidth=120)
     print(f"linear MPC (OSQP) on the env's model: preset {args.preset}, u = {args.flow_speed:g}, dt = {args.dt:g}, "
           f"horizon {c.horizon}, state from the {c.estimator}")
     print(f"hard constraints: {', '.join(bounds)}; terminal cost: the LQR Riccati matrix (unconstrained: the "
@@ -234,10 +239,8 @@ def _cmd_hinf(args: argparse.Namespace) -> int:
     result.update({"gamma": d.gamma, "gamma_opt": d.gamma_opt, "robust_gain": d.robust_gain, "weights": d.weights,
                    "controller_order": c.Ak.shape[0], "closed_loop_eigenvalues": c.closed_loop_eigenvalues,
                    "Dk": c.Dk.tolist()})  # fmt: skip
-    if args.json:
-        print(json.dumps(_number(result), indent=2))
+    if _printed_json(args, result):
         return 0
-    np.set_printoptions(precision=4, suppress=True, linewidth=120)
     print(f"H-infinity output feedback (SLICOT SB10AD via the bilinear transform) on the env's model: preset "
           f"{args.preset}, u = {args.flow_speed:g}, dt = {args.dt:g}, observation {config.observation}")
     print(f"weights: spreads {d.weights['uncertainty']} at {d.weights['level']:g} sigma (ranks "
