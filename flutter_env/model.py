@@ -55,6 +55,7 @@ code evaluates it for many speeds at once from those three matrices.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -80,6 +81,7 @@ __all__ = [
     "check_flow_speed",
     "damping_matrix",
     "discretize",
+    "expm_stack",
     "gust_input",
     "gust_vector",
     "input_matrix",
@@ -283,9 +285,9 @@ class StateMatrixPolynomial:
         return self.A0 + uu * self.A1 + uu**2 * self.A2
 
 
-def _first_order(M: FloatArray, C: FloatArray, K: FloatArray) -> FloatArray:
-    """``[[0, I], [-M^-1 K, -M^-1 C]]`` with batch axes (C or K zero give a zero block)."""
-    Minv = np.linalg.inv(M)
+def _first_order(Minv: FloatArray, C: FloatArray, K: FloatArray) -> FloatArray:
+    """``[[0, I], [-M^-1 K, -M^-1 C]]`` with batch axes (C or K zero give a zero block), from ``M^-1``."""
+    M = Minv
     batch = np.broadcast_shapes(M.shape[:-2], C.shape[:-2], K.shape[:-2])
     A = np.zeros((*batch, N_STATE, N_STATE))
     A[..., N_DOF:, :N_DOF] = -Minv @ K
@@ -296,10 +298,11 @@ def _first_order(M: FloatArray, C: FloatArray, K: FloatArray) -> FloatArray:
 def state_matrix_polynomial(params: Any) -> StateMatrixPolynomial:
     """The three matrices of ``A(u) = A0 + u A1 + u^2 A2`` (and ``G1``) of eq. (21)."""
     c = _coefficients(params)
-    A0 = _first_order(c.M, c.C0, c.K0)
+    Minv = np.linalg.inv(c.M)
+    A0 = _first_order(Minv, c.C0, c.K0)
     A0[..., :N_DOF, N_DOF:] = np.eye(N_DOF)
-    A1 = _first_order(c.M, c.C1, np.zeros_like(c.K0))
-    A2 = _first_order(c.M, np.zeros_like(c.C0), c.K2)
+    A1 = _first_order(Minv, c.C1, np.zeros_like(c.K0))
+    A2 = _first_order(Minv, np.zeros_like(c.C0), c.K2)
     G1 = np.zeros((*c.b1.shape[:-1], N_STATE))
     G1[..., N_DOF:] = np.linalg.solve(c.M, c.b1[..., None])[..., 0]
     return StateMatrixPolynomial(A0, A1, A2, G1)
@@ -349,8 +352,77 @@ def discretize(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[FloatArray, Float
     aug = np.zeros((*batch, n + m, n + m))
     aug[..., :n, :n] = A
     aug[..., :n, n:] = B
-    E = scipy.linalg.expm(aug * dt)
+    E = scipy.linalg.expm(aug * dt) if not batch else expm_stack(aug * dt)
     return E[..., :n, :n], E[..., :n, n:]
+
+
+#: Taylor coefficients 1/k! of the degree-15 polynomial :func:`expm_stack` evaluates.
+_TAYLOR = [1.0 / math.factorial(k) for k in range(16)]
+#: The 1-norm a scaled matrix is brought under: the Taylor remainder of degree 15 at norm 1/2,
+#: ``sum_{k>15} 0.5^k / k! < 1e-18``, is far below the unit roundoff.
+_TAYLOR_NORM = 0.5
+
+
+def expm_stack(M: ArrayLike) -> FloatArray:
+    """``expm`` of each matrix of a stack ``(..., n, n)``, in a few batched products.
+
+    Scaling and squaring: matrix ``i`` is scaled by ``2**-s_i`` (exact) so that its 1-norm is
+    at most 1/2, its exponential is the degree-15 Taylor polynomial (Paterson-Stockmeyer: six
+    products; remainder below 1e-18), then it is squared ``s_i`` times. Each matrix gets its own
+    ``s_i``, so a matrix's result does not depend on the others in the stack (a wing's zero-order
+    hold is the same whether it is computed alone or with others). Agrees with
+    ``scipy.linalg.expm`` to rounding (``tests/test_model.py``); scipy's loops over the stack in
+    Python, which the per-episode plants of the vector env cannot afford.
+    """
+    X = np.array(M, dtype=float)
+    shape = X.shape
+    if X.ndim < 2 or shape[-1] != shape[-2]:
+        raise InvalidParameterError(f"expm_stack needs a stack of square matrices (..., n, n), got shape {shape}")
+    n = shape[-1]
+    X = X.reshape(-1, n, n)
+    if not np.all(np.isfinite(X)):
+        raise InvalidParameterError("expm_stack: the matrices must be finite")
+    out = np.empty_like(X)
+    for i in range(0, len(X), _EXPM_CHUNK):  # chunks small enough to stay in the cache
+        out[i : i + _EXPM_CHUNK] = _expm_taylor(X[i : i + _EXPM_CHUNK])
+    return out.reshape(shape)
+
+
+#: Matrices per chunk of :func:`expm_stack`.
+_EXPM_CHUNK = 128
+#: The Taylor coefficients of :func:`_expm_taylor` as rows (j, [1, X, X^2, X^3]) of the blocks in X^4.
+_TAYLOR_BLOCKS = np.array(_TAYLOR).reshape(4, 4)
+
+
+def _expm_taylor(X: FloatArray) -> FloatArray:
+    """:func:`expm_stack` of one chunk ``(k, n, n)``."""
+    k, n, _ = X.shape
+    norm = np.abs(X).sum(axis=1).max(axis=1)
+    s = np.zeros(k, dtype=int)
+    big = norm > _TAYLOR_NORM
+    s[big] = np.ceil(np.log2(norm[big] / _TAYLOR_NORM)).astype(int)
+    X = X * np.ldexp(1.0, -s)[:, None, None]
+    powers = np.empty((3, k, n, n))
+    powers[0] = X
+    np.matmul(X, X, out=powers[1])
+    np.matmul(powers[1], X, out=powers[2])
+    X4 = powers[1] @ powers[1]
+    diag = np.arange(n)
+    def block(j: int) -> FloatArray:  # c_4j I + c_4j+1 X + c_4j+2 X^2 + c_4j+3 X^3
+        b = np.tensordot(_TAYLOR_BLOCKS[j, 1:], powers, axes=1)
+        b[:, diag, diag] += _TAYLOR_BLOCKS[j, 0]
+        return b
+    E = block(3)
+    for j in (2, 1, 0):  # Horner in X^4
+        E = E @ X4 + block(j)
+    for m in range(int(s.max(initial=0))):
+        more = s > m
+        if more.all():
+            E = E @ E
+        else:
+            idx = np.flatnonzero(more)
+            E[idx] = E[idx] @ E[idx]
+    return E
 
 
 @dataclass(frozen=True)

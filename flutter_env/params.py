@@ -125,6 +125,15 @@ class WingParams:
         d["aero"] = aero
         return obj
 
+    @classmethod
+    def _from_row(cls, row: list[float], aero: str) -> WingParams:
+        """:meth:`_validated` from the numeric fields as a list of floats in the order of :meth:`names`."""
+        obj = object.__new__(cls)
+        d = obj.__dict__
+        d.update(zip(_NAMES, row, strict=True))
+        d["aero"] = aero
+        return obj
+
     def replace(self, **changes: float) -> WingParams:
         """Return a copy with some fields changed (validated; unknown names: ``TypeError``)."""
         return dataclasses.replace(self, **changes)
@@ -176,8 +185,13 @@ def valid_wings(values: Mapping[str, Any]) -> NDArray[np.bool_]:
         ok &= (value > low) if low_open else (value >= low)
         if high is not None:
             ok &= value <= high
+    mass = {n: v[n] for n in ("l", "a", "b")}
+    if all(x.size and x.min() == x.max() for x in mass.values()):  # one mass matrix for all: check it once
+        mass = {n: x.reshape(-1)[:1] for n, x in mass.items()}
     with np.errstate(invalid="ignore"):
-        smallest = np.linalg.eigvalsh(mass_matrix(v))[..., 0]
+        smallest = np.linalg.eigvalsh(mass_matrix(mass))[..., 0]
+    if smallest.shape != ok.shape:
+        smallest = np.broadcast_to(smallest.reshape(-1)[0], ok.shape)
     return ok & (smallest > 0)
 
 

@@ -169,5 +169,6 @@ def draw_params(nominal: WingParams, spreads: Sequence[tuple[str, Spread]], unif
             f"{CANDIDATES} draws was a valid wing (e.g. a lift point off the chord); narrow them")
     first = ok.argmax(axis=1)
     rows = np.arange(k)
-    chosen = {name: v[rows, first] for name, v in values.items()}
-    return [WingParams._validated({n: chosen[n][i] for n in chosen}, nominal.aero) for i in range(k)]
+    names = WingParams.names()
+    table = np.stack([values[name][rows, first] for name in names], axis=1).tolist()
+    return [WingParams._from_row(row, nominal.aero) for row in table]

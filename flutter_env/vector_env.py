@@ -32,6 +32,7 @@ from flutter_env.plant.kernel import (
     EPISODE_CHUNK,
     Kernel,
     ManyStepper,
+    Prefetch,
     Wings,
     draw_block,
     draw_counts,
@@ -41,6 +42,9 @@ from flutter_env.plant.linear import LinearModel
 from flutter_env.validate import integer
 
 __all__ = ["TwoPlateWingVectorEnv"]
+
+#: Sub-environments whose next episode (per-episode plants) is built ahead in one batched call.
+PREFETCH_BATCH = 512
 
 
 class TwoPlateWingVectorEnv(VectorEnv):
@@ -91,6 +95,9 @@ class TwoPlateWingVectorEnv(VectorEnv):
         self._U = np.zeros((N, EPISODE_CHUNK, n_unif))
         self._Zn = np.zeros((N, EPISODE_CHUNK, n_norm))
         self._n_episodes = np.zeros(N, dtype=np.int64)
+        # per-episode plants: the next episodes' starts and matrices, built ahead in batches of this size
+        self._prefetch = Prefetch(kernel, N) if (cfg.sampled or kernel.per_episode_matrix) else None
+        self._prefetch_batch = max(1, min(N, PREFETCH_BATCH))
         self._renderers: list[Any] = []
 
     # ------------------------------------------------------------------------------------------
@@ -122,6 +129,8 @@ class TwoPlateWingVectorEnv(VectorEnv):
         self._gens = [seeding.np_random(x)[0] for x in seeds]
         self._np_random_seed = seeds[0] if seeds[0] is not None else -1
         self._n_episodes[:] = 0  # fresh generators: the next start draws a new block
+        if self._prefetch is not None:
+            self._prefetch.clear()
 
     def _per_env(self, name: str, value: Any, shape: tuple[int, ...]) -> list[Any]:
         if name == "params":
@@ -206,13 +215,38 @@ class TwoPlateWingVectorEnv(VectorEnv):
         """Start new episodes in sub-environments ``idx`` (vectorized but for rare block draws)."""
         cfg = self.config
         assert self._gens is not None
-        e = self._n_episodes[idx] % EPISODE_CHUNK
+        n = self._n_episodes[idx]
+        e = n % EPISODE_CHUNK
         if not e.all():
             for i in idx[e == 0]:
                 self._U[i], self._Zn[i] = draw_block(cfg, self._gens[i])
-        starts = episode_starts(cfg, self._U[idx, e], self._Zn[idx, e])
+        pre = self._prefetch
+        if pre is None or (options is not None and any(options[i] for i in idx)):
+            starts = episode_starts(cfg, self._U[idx, e], self._Zn[idx, e])
+            self._n_episodes[idx] += 1
+            return self._stepper.start(self._wings, idx, starts, self._gens, options)
+        missing = idx[~pre.ready(idx, n)]
+        if missing.size:  # not built ahead: now, with the wings whose next episode is due soonest
+            self._prefetch_ahead(missing)
+        starts, dyn, Cx = pre.take(idx)
         self._n_episodes[idx] += 1
-        return self._stepper.start(self._wings, idx, starts, self._gens, options)
+        out = self._stepper.start(self._wings, idx, starts, self._gens, options, built=(dyn, Cx))
+        self._prefetch_ahead(np.empty(0, dtype=np.intp))
+        return out
+
+    def _prefetch_ahead(self, needed: NDArray[np.intp]) -> None:
+        """Build ahead the next episodes of ``needed`` and, once a batch has gathered, of every sub-env
+        whose next start is drawn but not built (a next episode in a block not yet drawn waits for its reset)."""
+        pre = self._prefetch
+        assert pre is not None
+        if needed.size == 0 and pre.taken < self._prefetch_batch:  # (entries used since the last fill)
+            return
+        n = self._n_episodes
+        stale = (pre.episode != n) & (n % EPISODE_CHUNK != 0)
+        stale[needed] = True
+        rows = np.flatnonzero(stale)
+        e = n[rows] % EPISODE_CHUNK
+        pre.fill(rows, n[rows], self._U[rows, e], self._Zn[rows, e])
 
     # ------------------------------------------------------------------------------------------
     def step(

@@ -15,6 +15,7 @@ from flutter_env.model import (
     actuator_matrix,
     damping_matrix,
     discretize,
+    expm_stack,
     gust_input,
     input_matrix,
     mass_matrix,
@@ -208,3 +209,30 @@ def test_discretize_validates() -> None:
         discretize(np.eye(2), np.ones((3, 1)), 0.1)
     Ad, Bd = discretize(state_matrix(FIG2, [0.1, 0.2]), input_matrix(FIG2), 0.1)
     assert Ad.shape == (2, 8, 8) and Bd.shape == (2, 8, 4)
+
+
+@pytest.mark.parametrize("scale", [1e-3, 0.3, 2.0, 6.0])
+def test_expm_stack_agrees_with_scipy_and_does_not_depend_on_the_stack(scale: float) -> None:
+    rng = np.random.default_rng(3)
+    M = rng.standard_normal((40, 13, 13)) * scale / 13
+    M[::7] *= 20.0  # matrices of different norms in one stack: different squarings
+    E = expm_stack(M)
+    for i in range(len(M)):
+        ref = scipy.linalg.expm(M[i])
+        np.testing.assert_allclose(E[i], ref, rtol=0, atol=1e-13 * max(1.0, np.abs(ref).max()))
+        assert np.array_equal(expm_stack(M[i : i + 1])[0], E[i])  # alone or in a stack: the same bits
+    assert np.array_equal(expm_stack(M.reshape(4, 10, 13, 13)).reshape(40, 13, 13), E)
+    # the zero-order hold of a stack goes through it and matches the one-matrix discretization
+    A, B = M[:5, :8, :8], M[:5, :8, 8:]
+    Ad, Bd = discretize(A, B, 0.1)
+    for i in range(5):
+        ad, bd = discretize(A[i], B[i], 0.1)
+        np.testing.assert_allclose(Ad[i], ad, rtol=0, atol=1e-14 * max(1.0, np.abs(ad).max()))
+        np.testing.assert_allclose(Bd[i], bd, rtol=0, atol=1e-14 * max(1.0, np.abs(bd).max()))
+
+
+def test_expm_stack_rejects_what_is_not_a_stack_of_finite_square_matrices() -> None:
+    with pytest.raises(InvalidParameterError, match="square"):
+        expm_stack(np.zeros((3, 2, 4)))
+    with pytest.raises(InvalidParameterError, match="finite"):
+        expm_stack(np.full((2, 3, 3), np.nan))

@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from flutter_env.env import TwoPlateWingEnv
 from flutter_env.plant.gusts import DrydenGust, OneMinusCosineGust
 from flutter_env.vector_env import TwoPlateWingVectorEnv
 
@@ -157,3 +158,43 @@ def test_vector_env_pickles_and_renders() -> None:
     frames = envs.render()
     assert len(frames) == 2 and frames[0].shape == (400, 640, 3) and frames[0].dtype == np.uint8
     envs.close()
+
+
+def test_reset_speeds_of_a_dryden_env_give_each_wing_its_own_filter() -> None:
+    # a fixed-speed Dryden env shares one filter; a reset option with other speeds must not use it
+    kw = {"gust": DrydenGust(0.05), "init_scale": 0.01}
+    envs = TwoPlateWingVectorEnv(3, **kw)
+    speeds = [0.2, 0.3, 0.45]
+    envs.reset(seed=4, options={"flow_speed": speeds})
+    singles = [gym.make("TwoPlateWing-v0", **kw) for _ in range(3)]
+    for i, env in enumerate(singles):
+        env.reset(seed=4 + i, options={"flow_speed": speeds[i]})
+    for _ in range(30):
+        _, _, _, _, vinfo = envs.step(np.zeros((3, 4)))
+        for i, env in enumerate(singles):
+            _, _, _, _, info = env.step(np.zeros(4))
+            assert abs(vinfo["gust"][i] - info["gust"]) <= 1e-15
+            np.testing.assert_allclose(vinfo["state"][i], info["state"], rtol=0, atol=1e-14)
+
+
+def test_prefetched_episodes_are_the_single_envs_episodes_across_reseeds() -> None:
+    # the next episodes of drawn wings are built ahead in batches; whatever the reseeds, sub-env i
+    # flies the wings the single env seeded seed + i draws, episode after episode
+    kw = {"uncertainty": {"k1": 0.3, "g1": 0.2}, "flow_speed": (0.2, 0.5), "episode_length": 0.5}
+    N = 4
+    envs = TwoPlateWingVectorEnv(N, **kw)
+    single = TwoPlateWingEnv(**kw)
+    for seed in (1, 2, 1):
+        _, info = envs.reset(seed=seed)
+        seen = [[p] for p in info["params"]]
+        for k in range(14):  # 5-step episodes: two autoresets of every sub-env
+            _, _, _, _, info = envs.step(np.zeros((N, 4)))
+            if k == 6:  # a partial reset on the way
+                _, info = envs.reset(options={"reset_mask": np.array([True, False, True, False])})
+            if "_params" in info:
+                for i in np.flatnonzero(info["_params"]):
+                    seen[i].append(info["params"][i])
+        for i in range(N):
+            _, sinfo = single.reset(seed=seed + i)
+            draws = [sinfo["params"]] + [single.reset()[1]["params"] for _ in range(len(seen[i]) - 1)]
+            assert seen[i] == draws

@@ -89,14 +89,16 @@ def lagged_state_space(A: FloatArray, B: FloatArray, G: FloatArray,
     """The structure with first-order actuators, ``[x; tau]' = Al [x; tau] + Bl v + Gl w``.
 
     ``tau' = wa (v - tau)``: ``Al = [[A, B], [0, -diag(wa)]]``, ``Bl = [0; diag(wa)]``, ``Gl = [G; 0]``.
+    Leading batch axes of ``A``, ``B``, ``G`` (one wing each) carry through.
     """
-    nx, n = B.shape
-    Al = np.zeros((nx + n, nx + n))
-    Al[:nx, :nx] = A
-    Al[:nx, nx:] = B
-    Al[nx:, nx:] = -np.diag(bandwidth)
-    Bl = np.zeros((nx + n, n))
-    Bl[nx:] = np.diag(bandwidth)
-    Gl = np.zeros((nx + n, G.shape[1]))
-    Gl[:nx] = G
+    *batch, nx, n = B.shape
+    wa = np.diag(bandwidth)
+    Al = np.zeros((*batch, nx + n, nx + n))
+    Al[..., :nx, :nx] = A
+    Al[..., :nx, nx:] = B
+    Al[..., nx:, nx:] = -wa
+    Bl = np.zeros((*batch, nx + n, n))
+    Bl[..., nx:, :] = wa
+    Gl = np.zeros((*batch, nx + n, G.shape[-1]))
+    Gl[..., :nx, :] = G
     return Al, Bl, Gl

@@ -51,6 +51,7 @@ before this module existed (``tests/test_regression.py``).
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -69,13 +70,13 @@ from flutter_env.plant.sensors import output_matrices
 from flutter_env.uncertainty import CANDIDATES, draw_params
 from flutter_env.validate import real
 
-__all__ = ["EPISODE_CHUNK", "NOISE_CHUNK", "EpisodeStarts", "Kernel", "StepMatrix", "draw_block",
+__all__ = ["EPISODE_CHUNK", "NOISE_CHUNK", "EpisodeStarts", "Kernel", "Prefetch", "StepMatrix", "draw_block",
            "episode_starts"]
 
 #: Episodes whose random start is drawn at once (per environment; the same in the vector env).
 EPISODE_CHUNK = 64
 #: Rows of random normals drawn at once for measurement noise and turbulence (fixed, so that the
-#: single and the vector environment draw identical streams).
+#: single and the vector environment draw identical streams; a power of two, for the row index).
 NOISE_CHUNK = 64
 
 
@@ -264,7 +265,10 @@ class Blocks:
 
 
 def _stacked(params: list[WingParams]) -> dict[str, Any]:
-    out: dict[str, Any] = {n: np.array([getattr(p, n) for p in params]) for n in WingParams.names()}
+    names = WingParams.names()
+    get = operator.attrgetter(*names)
+    table = np.array([get(p) for p in params], dtype=float).reshape(len(params), len(names))
+    out: dict[str, Any] = {n: table[:, j] for j, n in enumerate(names)}
     out["aero"] = params[0].aero
     return out
 
@@ -294,9 +298,7 @@ def plant_blocks(cfg: EnvConfig, params: WingParams | list[WingParams], u: float
     n = cfg.n_act
     if cfg.lag:
         assert cfg.actuator is not None and cfg.actuator.bandwidth is not None
-        Al, Bl, Gl = (np.stack(m) for m in zip(*(lagged_state_space(A[i], B[i], G[i], cfg.actuator.bandwidth)
-                                                for i in range(A.shape[0])), strict=True)) if batched else \
-            lagged_state_space(A, B, G, cfg.actuator.bandwidth)  # fmt: skip
+        Al, Bl, Gl = lagged_state_space(A, B, G, cfg.actuator.bandwidth)
         Ad, BGd = discretize(Al, np.concatenate([Bl, Gl], axis=-1), cfg.dt)
     elif ss is not None:
         d = ss.discretize(cfg.dt)  # the structural zero-order hold as before the kernel (bit for bit)
@@ -771,6 +773,10 @@ class Wings:
         if isinstance(cfg.gust, DrydenGust):
             self.dryden = {"Phi": np.zeros((N, 2, 2)), "L": np.zeros((N, 2, 2)), "c": np.zeros((N, 2))}
         self.noise = np.zeros((N, NOISE_CHUNK, kernel.n_noise)) if kernel.n_noise else None
+        self.noise_rows = None if self.noise is None else self.noise.reshape(N * NOISE_CHUNK, kernel.n_noise)
+        self.noise_base = np.arange(N) * NOISE_CHUNK  # wing i's chunk starts at row i * NOISE_CHUNK
+        # the Dryden filter every wing shares at a fixed flow speed (else each wing's own, above)
+        self.dryden_shared = kernel.dryden(u0) if (self.dryden is not None and not cfg.sampled) else None
         self.v = np.zeros((n, N))  # the rate limiter's last output
         self.applied = np.zeros((n, N))  # the last actuator input
         self.delay = np.zeros((cfg.delay, n, N))  # a ring of the commands not yet applied
@@ -818,8 +824,12 @@ class ManyStepper:
         self.rate_col = None if cfg.rate_limit is None else (cfg.rate_limit * cfg.dt)[:, None]
 
     def start(self, W: Wings, idx: NDArray[np.intp], starts: EpisodeStarts, gens: list[np.random.Generator],
-              options: list[dict[str, Any]] | None = None) -> dict[str, Any]:
-        """Begin new episodes in wings ``idx`` from ``starts`` (rows matching ``idx``); returns per-reset parts."""
+              options: list[dict[str, Any]] | None = None,
+              built: tuple[FloatArray, FloatArray] | None = None) -> dict[str, Any]:  # fmt: skip
+        """Begin new episodes in wings ``idx`` from ``starts`` (rows matching ``idx``); returns per-reset parts.
+
+        ``built``: the episodes' step matrices ``(dyn, Cx)`` already made (:class:`Prefetch`).
+        """
         kernel = self.kernel
         cfg = kernel.cfg
         u, x0 = starts.u.copy(), starts.x0.copy()
@@ -845,21 +855,27 @@ class ManyStepper:
         own = params is not None or starts.bias is not None or cfg.sampled or bool(np.any(u != cfg.flow_speed[0]))
         if own or W.dyn_each is not None:  # wings with their own matrices: one batched build for all resets
             plist = params if params is not None else [cfg.params] * len(idx)
-            m = kernel.step_matrices(u, plist, u_obs)
+            if built is None:
+                m = kernel.step_matrices(u, plist, u_obs)
+                dyn, Cx = m.dyn, m.blocks.Cx
+            else:
+                dyn, Cx = built
             if W.dyn_each is None:
                 assert W.shared is not None or cfg.sampled or kernel.per_episode_matrix
-                first = W.shared if W.shared is not None else m
-                W.dyn_each = np.repeat(np.asarray(first.dyn).reshape(-1, L.n_dyn, L.z_dim)[:1].transpose(2, 1, 0),
+                first_dyn, first_Cx = (W.shared.dyn, W.shared.blocks.Cx) if W.shared is not None else (dyn, Cx)
+                W.dyn_each = np.repeat(np.asarray(first_dyn).reshape(-1, L.n_dyn, L.z_dim)[:1].transpose(2, 1, 0),
                                        W.N, axis=2)  # fmt: skip
-                W.Cx_each = np.repeat(np.asarray(first.blocks.Cx).reshape(-1, *m.blocks.Cx.shape[1:])[:1], W.N, 0)
+                W.Cx_each = np.repeat(np.asarray(first_Cx).reshape(-1, *Cx.shape[1:])[:1], W.N, 0)
                 W.shared = None
-            W.dyn_each[:, :, idx] = m.dyn.transpose(2, 1, 0)
-            W.Cx_each[idx] = m.blocks.Cx  # type: ignore[index]
+            W.dyn_each[:, :, idx] = dyn.transpose(2, 1, 0)
+            W.Cx_each[idx] = Cx  # type: ignore[index]
             W.params[idx] = _object_array(plist)
             if kernel.nonlinear and params is not None:
                 W.nonlinear = kernel.nonlinear_model(list(W.params))
         if starts.gust_params is not None:
             W.gust_params[idx] = starts.gust_params
+        if W.dryden_shared is not None and np.any(u != cfg.flow_speed[0]):  # a reset option's own speed
+            W.dryden_shared = None  # (each wing's own filter is kept below for every start)
         if starts.gust_normals is not None and W.dryden is not None:
             for row, i in enumerate(idx):
                 d = kernel.dryden(float(u[row]))
@@ -976,7 +992,16 @@ class ManyStepper:
         if isinstance(cfg.gust, OneMinusCosineGust):
             return OneMinusCosineGust.value(W.gust_params, W.steps * cfg.dt)
         assert W.dryden is not None
+        if W.dryden_shared is not None:  # (the arithmetic of the per-wing form below, bit for bit)
+            c = W.dryden_shared.c
+            return c[0] * W.gust_state[:, 0] + c[1] * W.gust_state[:, 1]
         return np.einsum("ni,ni->n", W.dryden["c"], W.gust_state)
+
+    @staticmethod
+    def noise_at(W: Wings, steps: NDArray[np.int64]) -> FloatArray:
+        """(N, n_noise) each wing's row of normals for its step ``steps`` (row ``steps % NOISE_CHUNK``)."""
+        assert W.noise_rows is not None
+        return np.take(W.noise_rows, W.noise_base + (steps & (NOISE_CHUNK - 1)), axis=0)
 
     def advance_noise(self, W: Wings, resetting: NDArray[np.intp], gens: list[np.random.Generator]) -> None:
         """Turbulence states to the next step; fresh normals every :data:`NOISE_CHUNK` steps (not for
@@ -985,11 +1010,16 @@ class ManyStepper:
         assert W.noise is not None
         k = W.steps  # the step just taken
         if W.dryden is not None:
-            eta = W.noise[np.arange(W.N), k % NOISE_CHUNK, kernel.n_sensor_noise :]
-            d = W.dryden
-            W.gust_state = (np.einsum("nij,nj->ni", d["Phi"], W.gust_state)
-                            + np.einsum("nij,nj->ni", d["L"], eta))  # fmt: skip
-        refill = (k + 1) % NOISE_CHUNK == 0
+            eta = self.noise_at(W, k)[:, kernel.n_sensor_noise :]
+            shared = W.dryden_shared
+            if shared is not None:
+                W.gust_state = (np.einsum("ij,nj->ni", shared.Phi, W.gust_state)
+                                + np.einsum("ij,nj->ni", shared.L, eta))  # fmt: skip
+            else:
+                d = W.dryden
+                W.gust_state = (np.einsum("nij,nj->ni", d["Phi"], W.gust_state)
+                                + np.einsum("nij,nj->ni", d["L"], eta))  # fmt: skip
+        refill = (k & (NOISE_CHUNK - 1)) == NOISE_CHUNK - 1
         refill[resetting] = False
         for i in np.flatnonzero(refill):
             gens[i].standard_normal(out=W.noise[i])
@@ -1000,7 +1030,7 @@ class ManyStepper:
         block = Y[: cfg.obs_dim]
         with np.errstate(over="ignore"):  # a failed wing's state may exceed float32; it is clipped below
             if cfg.noisy and W.noise is not None:
-                rows = W.noise[np.arange(W.N), W.steps % NOISE_CHUNK, : cfg.obs_dim]
+                rows = self.noise_at(W, W.steps)[:, : cfg.obs_dim]
                 out = (block.T + kernel.noise_std * rows).astype(np.float32)
                 return np.clip(out, kernel.low, kernel.high, out=out)
             out = block.T.astype(np.float32)
@@ -1015,6 +1045,72 @@ class ManyStepper:
         if Cx is None:
             Cx = kernel.step_matrix(kernel.cfg.flow_speed[0]).blocks.Cx
         return kernel._reset_channels(x0, Cx, W.u_obs[idx]).T
+
+
+class Prefetch:
+    """The next episode of each of N wings, started and with its step matrix built ahead, in batches.
+
+    With per-episode plants (drawn wings, drawn speeds, an air-data error) a reset needs that
+    episode's own zero-order hold; built for the few wings that reset at one step it costs
+    milliseconds of fixed overhead. The next episode's random numbers are already drawn (a
+    wing's block of :data:`EPISODE_CHUNK` starts), so its start and matrix are a function of
+    them: :meth:`fill` builds them for many wings in one batched call, :meth:`take` hands them
+    over at a reset. An entry is valid for one episode number only (the wing's episode count when
+    it was built, so reseeding must :meth:`clear`); nothing here draws random numbers, so the
+    streams are those of the single environment.
+    """
+
+    def __init__(self, kernel: Kernel, N: int) -> None:
+        self.kernel = kernel
+        self.N = N
+        self.episode = np.full(N, -1, dtype=np.int64)  # the episode number each entry is for
+        self.taken = N  # entries handed over since the last fill (all stale at first)
+        self.fields: dict[str, np.ndarray] = {}
+        self.dyn: FloatArray | None = None  # (N, n_dyn, z_dim)
+        self.Cx: FloatArray | None = None
+
+    def clear(self) -> None:
+        self.episode[:] = -1
+        self.taken = self.N
+
+    def ready(self, idx: NDArray[np.intp], episodes: NDArray[np.int64]) -> NDArray[np.bool_]:
+        return self.episode[idx] == episodes
+
+    def fill(self, idx: NDArray[np.intp], episodes: NDArray[np.int64], U: FloatArray, Zn: FloatArray) -> None:
+        """Build the starts of episodes ``episodes`` of wings ``idx`` from their rows of random numbers."""
+        kernel = self.kernel
+        cfg = kernel.cfg
+        starts = episode_starts(cfg, U, Zn)
+        params = starts.params if starts.params is not None else [cfg.params] * len(idx)
+        u_obs = starts.u if starts.bias is None else starts.u * (1.0 + starts.bias)
+        m = kernel.step_matrices(starts.u, params, u_obs)
+        if self.dyn is None:
+            self.dyn = np.empty((self.N, *m.dyn.shape[1:]))
+            self.Cx = np.empty((self.N, *m.blocks.Cx.shape[1:]))
+        assert self.Cx is not None
+        self.dyn[idx] = m.dyn
+        self.Cx[idx] = m.blocks.Cx
+        for name, value in vars(starts).items():
+            if value is None:
+                continue
+            value = _object_array(value) if name == "params" else np.asarray(value)
+            store = self.fields.get(name)
+            if store is None:
+                store = self.fields[name] = np.empty((self.N, *value.shape[1:]), dtype=value.dtype)
+            store[idx] = value
+        self.episode[idx] = episodes
+        self.taken = 0
+
+    def take(self, idx: NDArray[np.intp]) -> tuple[EpisodeStarts, FloatArray, FloatArray]:
+        """The prefetched starts and matrices (``dyn`` (k, n_dyn, z_dim), ``Cx``) of wings ``idx`` (all ready)."""
+        assert self.dyn is not None and self.Cx is not None
+        f = self.fields
+        get = {name: (f[name][idx] if name in f else None) for name in EpisodeStarts.__dataclass_fields__}
+        if get["params"] is not None:
+            get["params"] = list(get["params"])
+        self.episode[idx] = -1
+        self.taken += len(idx)
+        return EpisodeStarts(**get), self.dyn[idx], self.Cx[idx]
 
 
 def _object_array(items: list[Any]) -> np.ndarray:
