@@ -352,8 +352,62 @@ def discretize(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[FloatArray, Float
     aug = np.zeros((*batch, n + m, n + m))
     aug[..., :n, :n] = A
     aug[..., :n, n:] = B
-    E = scipy.linalg.expm(aug * dt) if not batch else expm_stack(aug * dt)
+    if batch:  # a stack: the batched Taylor series of the top block rows (the bottom rows are [0, I])
+        top = _zoh_stack(aug[..., :n, :].reshape(-1, n, n + m) * dt)
+        return top[:, :, :n].reshape(*batch, n, n), top[:, :, n:].reshape(*batch, n, m)
+    E = scipy.linalg.expm(aug * dt)
     return E[..., :n, :n], E[..., :n, n:]
+
+
+def _zoh_stack(T1: FloatArray) -> FloatArray:
+    """The top rows ``[Ad, Bd]`` of ``expm([[A, B], [0, 0]] dt)`` for a stack of ``T1 = [A dt, B dt]``
+    (k, n, n + m): :func:`expm_stack`'s algorithm on the block structure.
+
+    Powers of ``X = [[A, B], [0, 0]] dt`` are ``[[P_j, Q_j], [0, 0]]`` with top rows
+    ``T_j = P_(j-1) T_1``, so every product is ``(n, n) @ (n, n + m)``; the 1-norm that sets the
+    squarings is that of the whole ``X`` (the largest column sum of ``T1``). Each stack member
+    gets its own squarings, as in :func:`expm_stack`.
+    """
+    if not np.all(np.isfinite(T1)):
+        raise InvalidParameterError("discretize: A and B must be finite")
+    out = np.empty_like(T1)
+    for i in range(0, len(T1), _EXPM_CHUNK):
+        out[i : i + _EXPM_CHUNK] = _zoh_taylor(T1[i : i + _EXPM_CHUNK])
+    return out
+
+
+def _zoh_taylor(T: FloatArray) -> FloatArray:
+    """:func:`_zoh_stack` of one chunk."""
+    k, n, _ = T.shape
+    norm = np.abs(T).sum(axis=1).max(axis=1)
+    s = np.zeros(k, dtype=int)
+    big = norm > _TAYLOR_NORM
+    s[big] = np.ceil(np.log2(norm[big] / _TAYLOR_NORM)).astype(int)
+    T1 = T * np.ldexp(1.0, -s)[:, None, None]
+    T2 = T1[:, :, :n] @ T1
+    T3 = T2[:, :, :n] @ T1
+    T4 = T2[:, :, :n] @ T2
+    diag = np.arange(n)
+    c = _TAYLOR_BLOCKS
+
+    def block(j: int) -> FloatArray:  # top rows of c_4j I + c_4j+1 X + c_4j+2 X^2 + c_4j+3 X^3
+        b = c[j, 1] * T1 + c[j, 2] * T2 + c[j, 3] * T3
+        b[:, diag, diag] += c[j, 0]
+        return b
+
+    E = block(3)
+    for j in (2, 1, 0):  # Horner in X^4: [[P, Q], [0, r]] X^4 has top rows P T4
+        E = E[:, :, :n] @ T4 + block(j)
+    for q in range(int(s.max(initial=0))):  # squaring [[P, Q], [0, I]]: top rows P [P, Q] + [0, Q]
+        idx = np.flatnonzero(s > q)
+        Ei = E[idx] if len(idx) < k else E
+        sq = Ei[:, :, :n] @ Ei
+        sq[:, :, n:] += Ei[:, :, n:]
+        if len(idx) < k:
+            E[idx] = sq
+        else:
+            E = sq
+    return E
 
 
 #: Taylor coefficients 1/k! of the degree-15 polynomial :func:`expm_stack` evaluates.

@@ -849,10 +849,13 @@ class ManyStepper:
         u_obs = u if starts.bias is None else u * (1.0 + starts.bias)
         W.Z[:N_STATE, idx] = x0.T
         L = kernel.layout
-        W.Z[L.z_tau, idx] = 0.0
+        if L.lag:
+            W.Z[L.z_tau, idx] = 0.0
         W.u[idx] = u
         W.u_obs[idx] = u_obs
-        own = params is not None or starts.bias is not None or cfg.sampled or bool(np.any(u != cfg.flow_speed[0]))
+        # (without options or drawn speeds every start is at the nominal speed)
+        own = (params is not None or starts.bias is not None or cfg.sampled
+               or (options is not None and bool((u != cfg.flow_speed[0]).any())))  # fmt: skip
         if own or W.dyn_each is not None:  # wings with their own matrices: one batched build for all resets
             plist = params if params is not None else [cfg.params] * len(idx)
             if built is None:
@@ -874,7 +877,7 @@ class ManyStepper:
                 W.nonlinear = kernel.nonlinear_model(list(W.params))
         if starts.gust_params is not None:
             W.gust_params[idx] = starts.gust_params
-        if W.dryden_shared is not None and np.any(u != cfg.flow_speed[0]):  # a reset option's own speed
+        if W.dryden_shared is not None and options is not None and (u != cfg.flow_speed[0]).any():  # own speeds
             W.dryden_shared = None  # (each wing's own filter is kept below for every start)
         if starts.gust_normals is not None and W.dryden is not None:
             for row, i in enumerate(idx):
@@ -885,9 +888,10 @@ class ManyStepper:
         if W.noise is not None:
             for i in idx:
                 gens[i].standard_normal(out=W.noise[i])
-        W.v[:, idx] = 0.0
-        W.applied[:, idx] = 0.0
-        W.delay[:, :, idx] = 0.0
+        if L.pipeline:
+            W.v[:, idx] = 0.0
+            W.applied[:, idx] = 0.0
+            W.delay[:, :, idx] = 0.0
         if cfg.faults:
             t = starts.fault_times[:, 0] if starts.fault_times is not None else np.full(len(idx), cfg.faults[0].at[0])
             W.fault_time[idx] = t
