@@ -198,3 +198,17 @@ def test_prefetched_episodes_are_the_single_envs_episodes_across_reseeds() -> No
             _, sinfo = single.reset(seed=seed + i)
             draws = [sinfo["params"]] + [single.reset()[1]["params"] for _ in range(len(seen[i]) - 1)]
             assert seen[i] == draws
+
+
+@pytest.mark.parametrize("kw", [{"obs_noise": 0.01}, {"obs_noise": 0.01, "observe_flow_speed": True,
+                                                      "flow_speed": (0.2, 0.5)}])
+def test_noisy_vector_observations_are_clipped_to_the_box(kw: dict) -> None:
+    envs = TwoPlateWingVectorEnv(3, **kw)
+    x0 = np.zeros((3, 8))
+    x0[1, 4] = 500.0  # beyond the observation bound of 100
+    x0[2, 5] = -99.999  # inside, but noise may carry it out
+    obs, _ = envs.reset(seed=0, options={"state": x0})
+    assert envs.observation_space.contains(obs) and obs[1, 4] == 100.0
+    for _ in range(3):
+        obs, *_ = envs.step(np.zeros((3, 4)))
+        assert envs.observation_space.contains(obs)

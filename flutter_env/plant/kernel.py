@@ -438,6 +438,9 @@ class Kernel:
         self.noise_std = np.zeros(cfg.obs_dim)
         self.noise_std[: cfg.n_channels] = cfg.obs_noise
         self.low, self.high = cfg.observation_bounds()
+        # observations within +-inner_bound are inside the bounds on every channel (-1: no such band,
+        # e.g. an observed speed's positive lower bound; then every noisy observation is clipped)
+        self.inner_bound = max(-1.0, float(min((-self.low).min(), self.high.min())))
         self.per_episode_matrix = bool(cfg.uncertainty) or cfg.flow_speed_bias is not None
         self._mt = cfg.max_torque.tolist()
         self._rate = None if cfg.rate_limit is None else (cfg.rate_limit * cfg.dt).tolist()
@@ -1016,9 +1019,14 @@ class ManyStepper:
         if W.dryden is not None:
             eta = self.noise_at(W, k)[:, kernel.n_sensor_noise :]
             shared = W.dryden_shared
-            if shared is not None:
-                W.gust_state = (np.einsum("ij,nj->ni", shared.Phi, W.gust_state)
-                                + np.einsum("ij,nj->ni", shared.L, eta))  # fmt: skip
+            if shared is not None:  # the per-wing form's sums below, elementwise (the same bits)
+                (p00, p01), (p10, p11) = shared.Phi.tolist()
+                (l00, l01), (l10, l11) = shared.L.tolist()
+                g0, g1, e0, e1 = W.gust_state[:, 0], W.gust_state[:, 1], eta[:, 0], eta[:, 1]
+                new = np.empty_like(W.gust_state)
+                new[:, 0] = (p00 * g0 + p01 * g1) + (l00 * e0 + l01 * e1)
+                new[:, 1] = (p10 * g0 + p11 * g1) + (l10 * e0 + l11 * e1)
+                W.gust_state = new
             else:
                 d = W.dryden
                 W.gust_state = (np.einsum("nij,nj->ni", d["Phi"], W.gust_state)
@@ -1036,7 +1044,10 @@ class ManyStepper:
             if cfg.noisy and W.noise is not None:
                 rows = self.noise_at(W, W.steps)[:, : cfg.obs_dim]
                 out = (block.T + kernel.noise_std * rows).astype(np.float32)
-                return np.clip(out, kernel.low, kernel.high, out=out)
+                b = kernel.inner_bound
+                if b < 0 or out.max() > b or out.min() < -b:  # (rare: clip only then)
+                    np.clip(out, kernel.low, kernel.high, out=out)
+                return out
             out = block.T.astype(np.float32)
         if check_bounds and (out.max() > OBS_BOUND or out.min() < -OBS_BOUND):  # (u stays inside)
             np.clip(out, kernel.low, kernel.high, out=out)
