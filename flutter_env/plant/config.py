@@ -49,6 +49,9 @@ OBS_BOUND = 100.0
 #: Largest flow speed (nondimensional): ~35 times the divergence speed of the presets; far
 #: beyond it the exact zero-order hold of a step overflows.
 MAX_FLOW_SPEED = 100.0
+#: Largest torque per unit action (nondimensional, as the spring stiffnesses of order 0.05-1):
+#: beyond it the reward's squares leave the range where they are meaningful.
+MAX_TORQUE = 1e3
 OBSERVATIONS = ("state", "angles", "sensors")
 DYNAMICS = ("linear", "nonlinear")
 RENDER_MODES = ("human", "rgb_array")
@@ -125,9 +128,9 @@ def _max_torque(cfg: EnvConfig, value: Any) -> FloatArray:
         mt = np.array(np.nan)
     if mt.ndim == 0:
         mt = np.full(n, float(mt))
-    if mt.shape != (n,) or not np.all(np.isfinite(mt)) or np.any(mt <= 0):
+    if mt.shape != (n,) or not np.all(np.isfinite(mt)) or np.any(mt <= 0) or np.any(mt > MAX_TORQUE):
         raise InvalidParameterError(
-            f"max_torque must be a finite number > 0 or one per actuator ({n}), got {value!r}")
+            f"max_torque must be a number in (0, {MAX_TORQUE:g}] or one per actuator ({n}), got {value!r}")
     mt.setflags(write=False)
     return mt
 
@@ -297,7 +300,8 @@ class EnvConfig:
                                            "(None: `max_episode_steps * dt`)", ">= dt", _episode_length)
     actuated: tuple[str, ...] = setting(DOF_NAMES, "coordinates with an actuator torque",
                                         "non-empty subset of phi1, phi2, theta1, theta2", _actuated)
-    max_torque: FloatArray = setting(0.2, "torque per unit action", "> 0, scalar or one per actuator", _max_torque)
+    max_torque: FloatArray = setting(0.2, "torque per unit action", "(0, 1e3], scalar or one per actuator",
+                                     _max_torque)
     Q: FloatArray = setting(None, "state weight of the reward (None: `I_8`)", "symmetric PSD (8, 8) or diagonal",
                             _Q)
     R: FloatArray = setting(None, "torque weight of the reward (None: `0.1 I`)", "symmetric PD (n, n) or diagonal",
