@@ -88,6 +88,8 @@ def test_open_loop_above_flutter_is_never_stabilized_and_lqr_always() -> None:
         ("tracks: {a: {env: {}}}\nsets: {q: {tracks: [a], seeds: [0, 0]}}", "seeds must be a list of distinct"),
         ("tracks: {a: {env: {}}}\nsets: {q: {tracks: [a], controllers: [sac], learning: {sac: {scenario: nope}}, "
          "grid: {speed_factors: [2], max_torques: [0.2], init_scales: [0.05]}}}", r"learning.sac: .*nope"),
+        ("tracks: {a: {env: {}, lqr_design_factor: -1}}\nsets: {q: {tracks: [a], grid: {speed_factors: [2], "
+         "max_torques: [0.2], init_scales: [0.05]}}}", r"tracks.a.lqr_design_factor entries must be numbers > 0"),
     ],
 )
 def test_benchmark_sets_are_validated_before_anything_runs(tmp_path: Path, text: str, pattern: str) -> None:
@@ -106,6 +108,30 @@ def test_the_shipped_sets_load() -> None:
                                              "realistic", "nonlinear"}
     coupled = next(t for t in full.tracks if t.name == "coupled")
     assert coupled.flutter_speed == pytest.approx(2.7588489818, abs=1e-8)  # its own lift law's u_f
+    # its fixed LQR is designed below its divergence (1.025 u_f), the other tracks' at the set's 2 u_f
+    assert full.design_factor(coupled) == 1.01 and full.lqr_design_factor == 2.0
+    assert {full.design_factor(t) for t in full.tracks if t.name != "coupled"} == {2.0}
+
+
+def test_lqr_fixed_is_designed_at_the_tracks_factor_and_a_changed_factor_is_no_resume(tmp_path: Path) -> None:
+    from agents.benchmark.controllers import classical
+    from agents.benchmark.run import run_benchmark
+
+    path = tmp_path / "b.yml"
+    path.write_text(TINY.replace("noisy: {env: {obs_noise: 0.01},",
+                                 "noisy: {env: {obs_noise: 0.01}, lqr_design_factor: 3.0,"))
+    bset = load_benchmark(path, "t")
+    ideal, noisy = bset.tracks
+    for track, factor in ((ideal, 2.0), (noisy, 3.0)):
+        sc = track.scenarios()[0]
+        got = classical("lqr_fixed", track, sc, bset)
+        want = LQRController.from_env(EnvConfig(**track.env_kwargs(sc)), flow_speed=factor * track.flutter_speed)
+        np.testing.assert_array_equal(got.K, want.K)
+    small = load_benchmark(path, "t", controllers=["open_loop"], episodes=2)
+    run_benchmark(small, tmp_path / "out")
+    path.write_text(path.read_text().replace("lqr_design_factor: 3.0", "lqr_design_factor: 2.5"))
+    with pytest.raises(ValueError, match="holds results of another benchmark set"):
+        run_benchmark(load_benchmark(path, "t", controllers=["open_loop"], episodes=2), tmp_path / "out", resume=True)
 
 
 def test_store_commits_cells_and_metadata(tmp_path: Path) -> None:

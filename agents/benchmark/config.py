@@ -34,7 +34,7 @@ LABELS = {  # in tables and figures
     "mpc": "MPC", "hinf": "H-infinity", "ppo": "PPO", "sac": "SAC", "td3": "TD3", "ppo_lstm": "RecurrentPPO"}
 _SET_KEYS = {"tracks", "controllers", "seeds", "episodes", "seed", "grid", "learning", "preset", "lqr_design_factor",
              "mpc_horizon", "sweep_share"}
-_TRACK_KEYS = {"description", "env", "eval_env", "grid", "preset"}
+_TRACK_KEYS = {"description", "env", "eval_env", "grid", "preset", "lqr_design_factor"}
 _GRID_KEYS = {"speed_factors", "max_torques", "init_scales"}
 _LEARN_KEYS = {"timesteps", "config", "scenario", "n_envs"}
 _FORBIDDEN_ENV = {"flow_speed", "observe_flow_speed", "max_torque", "init_scale", "params", "render_mode"}
@@ -94,6 +94,7 @@ class Track:
     max_torques: tuple[float, ...]
     init_scales: tuple[float, ...]
     flutter_speed: float  # of the track's nominal wing (its own lift law)
+    lqr_design_factor: float | None = None  # the track's own design speed of lqr_fixed (else the set's)
 
     @property
     def speeds(self) -> tuple[float, ...]:
@@ -145,9 +146,19 @@ class BenchmarkSet:
     def classical(self) -> tuple[str, ...]:
         return tuple(c for c in self.controllers if c in CLASSICAL)
 
+    def design_factor(self, track: Track) -> float:
+        """The speed (in units of the track's u_f) at which ``lqr_fixed`` and the loci's designs are made."""
+        return track.lqr_design_factor if track.lqr_design_factor is not None else self.lqr_design_factor
+
     def describe(self) -> dict[str, Any]:
+        """Everything the cells' results depend on (a resumed run must match it), and the source file."""
+        tracks = {t.name: {"preset": t.preset, "env": t.env, "eval_env": t.eval_env,
+                           "speed_factors": list(t.speed_factors), "max_torques": list(t.max_torques),
+                           "init_scales": list(t.init_scales), "design_factor": self.design_factor(t)}
+                  for t in self.tracks}  # fmt: skip
         return {"name": self.name, "tracks": [t.name for t in self.tracks], "controllers": list(self.controllers),
                 "seeds": list(self.seeds), "episodes": self.episodes, "seed": self.seed, "learning": self.learning,
+                "mpc_horizon": self.mpc_horizon, "sweep_share": self.sweep_share, "track_specs": tracks,
                 "source": self.source}  # fmt: skip
 
 
@@ -178,7 +189,11 @@ def _track(name: str, spec: Any, grid: dict[str, Any], preset: str) -> Track:
             EnvConfig(**{**kw, "params": preset, "flow_speed": max(factors) * u_f, "observe_flow_speed": True})
     except (ValueError, TypeError) as exc:
         raise InvalidParameterError(f"{where}: {exc}") from None
-    return Track(name, str(spec.get("description", "")), preset, env, eval_env, factors, torques, scales, float(u_f))
+    design = spec.get("lqr_design_factor")
+    if design is not None:
+        design = _numbers(f"{where}.lqr_design_factor", [design])[0]
+    return Track(name, str(spec.get("description", "")), preset, env, eval_env, factors, torques, scales, float(u_f),
+                 design)  # fmt: skip
 
 
 def load_benchmark(path: str | Path | None, name: str = "quick", **overrides: Any) -> BenchmarkSet:

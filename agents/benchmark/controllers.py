@@ -35,7 +35,7 @@ def classical(name: str, track: Track, sc: Scenario, bset: BenchmarkSet) -> Any:
         if name == "open_loop":
             return OpenLoop(cfg.n_act)
         if name == "lqr_fixed":
-            return LQRController.from_env(cfg, flow_speed=bset.lqr_design_factor * track.flutter_speed)
+            return LQRController.from_env(cfg, flow_speed=bset.design_factor(track) * track.flutter_speed)
         if name == "lqr":
             return LQRController.from_env(cfg)
         if name == "lqg":

@@ -40,6 +40,13 @@ CSV_KEYS = ("track", "scenario", "controller", "seed", "flow_speed", "flow_speed
             "settle_time", "rms_bending", "peak_bending", "rms_root_moment", "peak_root_moment", "reason")
 
 
+
+def _nanmean(values: list[float]) -> float:
+    """The mean of the finite-or-infinite entries, NaN (without a warning) when every entry is NaN (no reference)."""
+    arr = np.asarray(values, dtype=float)
+    keep = arr[~np.isnan(arr)]
+    return float(keep.mean()) if keep.size else math.nan
+
 def _reference(rows: list[dict[str, Any]]) -> tuple[str | None, str]:
     """The track's reference controller and how it was chosen (see the module docstring)."""
     by: dict[str, list[dict[str, Any]]] = defaultdict(list)
@@ -133,7 +140,7 @@ def build_summary(store: ResultsStore) -> dict[str, Any]:
             J_ref = sum(float(np.sum(refs[c["scenario"]]["costs"])) for c in ok if c["scenario"] in refs)
             entry.update(seeds=seeds, stabilized=float(stab.mean()), all_stabilized=bool(stab.all()),
                          total_cost_ratio=J / J_ref if J_ref else math.nan,
-                         mean_cost_ratio=float(np.nanmean([c["mean_cost_ratio"] for c in ok])),
+                         mean_cost_ratio=_nanmean([c["mean_cost_ratio"] for c in ok]),
                          rms_torque=float(np.sqrt(np.mean([c["rms_torque"] ** 2 for c in ok]))),
                          rms_root_moment=float(np.sqrt(np.mean([c.get("rms_root_moment", math.nan) ** 2 for c in ok]))),
                          peak_root_moment=float(np.max([c.get("peak_root_moment", math.nan) for c in ok])),

@@ -159,7 +159,7 @@ def run_benchmark(
             how = "reused" if result["reused"] else f"trained in {result.get('train_seconds') or 0:.0f} s"
             log(f"  {task['track']} {task['algo']} seed {task['seed']}: {how} -> {result['run_dir']}")
         store.set_meta("runs", {f"{k[0]}|{k[1]}|{k[2]}": v for k, v in runs.items()})
-    # 2. the closed-loop loci of the linear designs (designed at lqr_design_factor u_f) and the linearized learned ones
+    # 2. the closed-loop loci of the linear designs (made at the track's design factor u_f), learned ones linearized
     for t in bset.tracks:
         if store.meta(f"loci:{t.name}") is None:
             store.set_meta(f"loci:{t.name}", _loci(bset, t, runs))
@@ -183,7 +183,7 @@ def run_benchmark(
 def _loci(bset: BenchmarkSet, track: Track, runs: dict[tuple[str, str, int], str]) -> dict[str, Any]:
     """Growth rate ``max log|z| / dt`` of the sampled closed loop versus flow speed, per linear design.
 
-    Each design is made once, at ``lqr_design_factor`` u_f on the nominal model, and flown at every
+    Each design is made once, at the track's design factor times u_f on the nominal model, and flown at every
     speed of the sweep; a learned controller is linearized at rest (``K_pi``, state tracks only).
     Where the loop crosses 0 is its closed-loop flutter (or divergence) speed.
     """
@@ -192,11 +192,12 @@ def _loci(bset: BenchmarkSet, track: Track, runs: dict[tuple[str, str, int], str
     from flutter_env.plant.kernel import Kernel
 
     speeds = np.linspace(0.2, 1.5 * max(track.speed_factors), 60) * track.flutter_speed
-    design = bset.lqr_design_factor * track.flutter_speed
-    sc = Scenario(track.name, bset.lqr_design_factor, design, max(track.max_torques), min(track.init_scales))
+    factor = bset.design_factor(track)
+    design = factor * track.flutter_speed
+    sc = Scenario(track.name, factor, design, max(track.max_torques), min(track.init_scales))
     kernel = Kernel(EnvConfig(**track.env_kwargs(sc, evaluation=False)))
     out: dict[str, Any] = {"u_over_uf": (speeds / track.flutter_speed).tolist(),
-                           "design_factor": bset.lqr_design_factor, "growth": {}}  # fmt: skip
+                           "design_factor": factor, "growth": {}}  # fmt: skip
     feedbacks: dict[str, Any] = {}
     for name in ("lqr_fixed", "lqg", "hinf"):
         if name not in bset.controllers:

@@ -5,8 +5,8 @@
 # track's own open-loop flutter speed u_f (computed by the eigen-analysis, with the track's lift
 # law). Every controller runs the same seeded episodes of a scenario (seeds seed + i).
 #
-# Controllers: open_loop (zero torque); lqr_fixed (LQR designed at lqr_design_factor u_f, used at
-# every speed); lqr (designed at the scenario's speed: exact there); lqg (Kalman filter + LQR on
+# Controllers: open_loop (zero torque); lqr_fixed (LQR designed at lqr_design_factor u_f, the set's
+# or the track's own, used at every speed); lqr (designed at the scenario's speed: exact there); lqg (Kalman filter + LQR on
 # the augmented plant); mpc (constrained, OSQP, LQR terminal cost); hinf (output-feedback
 # H-infinity); ppo, sac, td3, ppo_lstm (trained per track and seed on the track's plant over its
 # speed range, the speed observed). Classical controllers are designed on the nominal model.
@@ -35,6 +35,7 @@ tracks:
     description: the physically signed lift law, whose flutter is the coupled bending-torsion mode
     env: {aero: quasi-steady}
     grid: {speed_factors: [1.01, 1.03, 1.06]}
+    lqr_design_factor: 1.01   # its divergence is at 1.025 u_f: the set's 2 u_f would design beyond it
   realistic:
     description: sensors, actuator dynamics, uncertainty and turbulence together
     env: {observation: sensors, obs_noise: 0.01, actuator: {bandwidth: 20.0, rate_limit: 2.0, delay: 1},
