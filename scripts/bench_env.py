@@ -14,7 +14,8 @@ nonlinear >= 0.3, 0.2.
 Actions are pre-drawn so that only the environments are timed; episodes reset
 (or autoreset) as they end. Short timed rounds of the two sides alternate, and
 each side's best round is reported, so that load from elsewhere on the machine
-hits both alike. Run: ``python scripts/bench_env.py``.
+hits both alike; "paired" is the median over rounds of the ratio within a round
+(the machine's speed drifts between rounds on a shared host, within one less). Run: ``python scripts/bench_env.py``.
 """
 
 from __future__ import annotations
@@ -84,15 +85,16 @@ class VectorRunner:
 
 
 def best_of(a: SingleRunner | VectorRunner, b: SingleRunner | VectorRunner, steps: int,
-            rounds: int) -> tuple[float, float]:  # fmt: skip
-    """Alternate short timed rounds of the two sides; the best rate of each."""
+            rounds: int) -> tuple[float, float, float]:  # fmt: skip
+    """Alternate short timed rounds of the two sides: the best rate of each, and the median over
+    rounds of the ratio of the two rates of a round (the two measured seconds apart)."""
     a.run(max(1, steps // 10))
     b.run(max(1, steps // 10))  # warm-up
     ra, rb = [], []
     for _ in range(rounds):
         ra.append(a.run(steps))
         rb.append(b.run(steps))
-    return max(ra), max(rb)
+    return max(ra), max(rb), float(np.median(np.array(ra) / np.array(rb)))
 
 
 def main() -> None:
@@ -111,15 +113,19 @@ def main() -> None:
     cart_va = rng.integers(0, 2, (16, N))
     print(f"best of {args.rounds} alternating rounds; single: {args.steps} steps through gymnasium.make; vector: "
           f"{args.vec_steps} steps of make_vec(num_envs={N}, vectorization_mode='vector_entry_point'); random actions")
-    print(f"  {'configuration':12} {'TwoPlateWing-v0':>16} {'CartPole-v1':>14} {'ratio':>7} {'target':>7}")
+    print("ratio: of the two best rates; paired: the median over rounds of a round's ratio")
+    print(f"  {'configuration':12} {'TwoPlateWing-v0':>16} {'CartPole-v1':>14} {'ratio':>7} {'paired':>7} "
+          f"{'target':>7}")
     for name in args.only:
         kwargs, t_single, t_vector = CONFIGS[name]
-        wing, cart = best_of(SingleRunner("TwoPlateWing-v0", wing_actions, **kwargs),
-                             SingleRunner("CartPole-v1", cart_actions), args.steps, args.rounds)  # fmt: skip
-        print(f"  {name + ' single':18} {wing:10,.0f} /s {cart:11,.0f} /s {wing / cart:7.2f} {t_single:>7.1f}")
-        wing, cart = best_of(VectorRunner("TwoPlateWing-v0", N, wing_va, **kwargs),
-                             VectorRunner("CartPole-v1", N, cart_va), args.vec_steps, args.rounds)  # fmt: skip
-        print(f"  {name + ' vector':18} {wing:10,.0f} /s {cart:11,.0f} /s {wing / cart:7.2f} {t_vector:>7.1f}")
+        wing, cart, paired = best_of(SingleRunner("TwoPlateWing-v0", wing_actions, **kwargs),
+                                     SingleRunner("CartPole-v1", cart_actions), args.steps, args.rounds)  # fmt: skip
+        print(f"  {name + ' single':18} {wing:10,.0f} /s {cart:11,.0f} /s {wing / cart:7.2f} {paired:7.2f} "
+              f"{t_single:>7.1f}")
+        wing, cart, paired = best_of(VectorRunner("TwoPlateWing-v0", N, wing_va, **kwargs),
+                                     VectorRunner("CartPole-v1", N, cart_va), args.vec_steps, args.rounds)  # fmt: skip
+        print(f"  {name + ' vector':18} {wing:10,.0f} /s {cart:11,.0f} /s {wing / cart:7.2f} {paired:7.2f} "
+              f"{t_vector:>7.1f}")
 
 
 if __name__ == "__main__":
