@@ -245,6 +245,9 @@ class TwoPlateWingVectorEnv(VectorEnv):
         stale = (pre.episode != n) & (n % EPISODE_CHUNK != 0)
         stale[needed] = True
         rows = np.flatnonzero(stale)
+        pre.taken = 0
+        if rows.size == 0:  # every stale sub-env waits for its next block (all at a block boundary)
+            return
         e = n[rows] % EPISODE_CHUNK
         pre.fill(rows, n[rows], self._U[rows, e], self._Zn[rows, e])
 

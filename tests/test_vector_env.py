@@ -155,6 +155,8 @@ def test_vector_env_pickles_and_renders() -> None:
     clone = pickle.loads(pickle.dumps(envs))
     a = np.random.default_rng(0).uniform(-1, 1, (2, 4))
     np.testing.assert_array_equal(envs.step(a)[0], clone.step(a)[0])
+    for _ in range(120):  # past the next refill of the noise rows (every 64 steps)
+        np.testing.assert_array_equal(envs.step(0.1 * a)[0], clone.step(0.1 * a)[0])
     frames = envs.render()
     assert len(frames) == 2 and frames[0].shape == (400, 640, 3) and frames[0].dtype == np.uint8
     envs.close()
@@ -212,3 +214,29 @@ def test_noisy_vector_observations_are_clipped_to_the_box(kw: dict) -> None:
     for _ in range(3):
         obs, *_ = envs.step(np.zeros((3, 4)))
         assert envs.observation_space.contains(obs)
+
+
+@pytest.mark.parametrize("N", [1, 3])
+def test_per_episode_plants_run_past_the_random_blocks(N: int) -> None:
+    # every sub-env reaches a block boundary (64 episodes) at once: 1-step episodes, then plain resets
+    kw = {"flow_speed": (0.2, 0.5), "uncertainty": {"k1": 0.3}, "episode_length": 0.1}
+    envs = TwoPlateWingVectorEnv(N, **kw)
+    _, info = envs.reset(seed=0)
+    seen = [[(info["flow_speed"][i], info["params"][i])] for i in range(N)]
+    for _ in range(140):  # a step that truncates, then the autoreset: 70 episodes
+        _, _, _, _, info = envs.step(np.zeros((N, 4)))
+        for i in np.flatnonzero(info.get("_params", np.zeros(N, bool))):
+            seen[i].append((info["flow_speed"][i], info["params"][i]))
+    for _ in range(70):
+        _, info = envs.reset()
+        for i in range(N):
+            seen[i].append((info["flow_speed"][i], info["params"][i]))
+    assert all(len(s) == 141 for s in seen)
+    single = TwoPlateWingEnv(**kw)
+    for i in range(N):
+        _, sinfo = single.reset(seed=i)
+        want = [(sinfo["flow_speed"], sinfo["params"])]
+        for _ in range(140):
+            _, sinfo = single.reset()
+            want.append((sinfo["flow_speed"], sinfo["params"]))
+        assert seen[i] == want

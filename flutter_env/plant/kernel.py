@@ -776,7 +776,6 @@ class Wings:
         if isinstance(cfg.gust, DrydenGust):
             self.dryden = {"Phi": np.zeros((N, 2, 2)), "L": np.zeros((N, 2, 2)), "c": np.zeros((N, 2))}
         self.noise = np.zeros((N, NOISE_CHUNK, kernel.n_noise)) if kernel.n_noise else None
-        self.noise_rows = None if self.noise is None else self.noise.reshape(N * NOISE_CHUNK, kernel.n_noise)
         self.noise_base = np.arange(N) * NOISE_CHUNK  # wing i's chunk starts at row i * NOISE_CHUNK
         # the Dryden filter every wing shares at a fixed flow speed (else each wing's own, above)
         self.dryden_shared = kernel.dryden(u0) if (self.dryden is not None and not cfg.sampled) else None
@@ -1007,8 +1006,10 @@ class ManyStepper:
     @staticmethod
     def noise_at(W: Wings, steps: NDArray[np.int64]) -> FloatArray:
         """(N, n_noise) each wing's row of normals for its step ``steps`` (row ``steps % NOISE_CHUNK``)."""
-        assert W.noise_rows is not None
-        return np.take(W.noise_rows, W.noise_base + (steps & (NOISE_CHUNK - 1)), axis=0)
+        assert W.noise is not None
+        rows = W.noise.reshape(-1, W.noise.shape[-1])  # a view (the array is contiguous), made here so that a
+        # pickled or copied env reads the buffer it refills
+        return np.take(rows, W.noise_base + (steps & (NOISE_CHUNK - 1)), axis=0)
 
     def advance_noise(self, W: Wings, resetting: NDArray[np.intp], gens: list[np.random.Generator]) -> None:
         """Turbulence states to the next step; fresh normals every :data:`NOISE_CHUNK` steps (not for
@@ -1045,7 +1046,7 @@ class ManyStepper:
                 rows = self.noise_at(W, W.steps)[:, : cfg.obs_dim]
                 out = (block.T + kernel.noise_std * rows).astype(np.float32)
                 b = kernel.inner_bound
-                if b < 0 or out.max() > b or out.min() < -b:  # (rare: clip only then)
+                if b < 0 or not (out.max() <= b and out.min() >= -b):  # (rare, or NaN: clip only then)
                     np.clip(out, kernel.low, kernel.high, out=out)
                 return out
             out = block.T.astype(np.float32)
