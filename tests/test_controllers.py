@@ -102,7 +102,8 @@ def test_scheduled_lqg_uses_the_design_nearest_the_observed_speed_and_is_the_ref
 
 
 @pytest.mark.slow
-def test_lqg_mean_cost_agrees_with_the_riccati_and_filter_prediction() -> None:
+@pytest.mark.parametrize("transient", [False, True])
+def test_lqg_mean_cost_agrees_with_the_riccati_and_filter_prediction(transient: bool) -> None:
     """Accelerometers with noise and Dryden turbulence, unsaturated: 300 seeded episodes of 1000 steps.
 
     Predicted: the exact expected cost of the linear loop over the episode from the initial distribution
@@ -111,7 +112,7 @@ def test_lqg_mean_cost_agrees_with_the_riccati_and_filter_prediction() -> None:
     tr(P W) + tr(K'SK Z_inf).
     """
     kw = {**SENSORS, "gust": {"type": "dryden", "intensity": 0.01, "scale": 5.0}, "max_torque": 1e3}
-    lqg = LQGController.from_env(TwoPlateWingVectorEnv(1, **kw))
+    lqg = LQGController.from_env(TwoPlateWingVectorEnv(1, **kw), transient=transient)
     terms = lqg.cost_terms()
     assert terms["riccati_total"] == pytest.approx(terms["total"], rel=1e-9)
     assert terms["process"] > 0 and terms["estimation"] > terms["initial"] > 0
@@ -126,6 +127,38 @@ def test_lqg_mean_cost_agrees_with_the_riccati_and_filter_prediction() -> None:
     assert abs(J.mean() - terms["total"]) < 4 * se, (J.mean(), terms["total"], se)
     # the prediction is sharp enough to fail: without the estimation part it is far off
     assert abs(J.mean() - (terms["total"] - terms["estimation"])) > 10 * se
+
+
+def test_transient_kalman_gains_start_from_the_initial_distribution_and_end_at_the_steady_gain() -> None:
+    env = gym.make("TwoPlateWing-v0", **SENSORS)
+    steady = LQGController.from_env(env)
+    lqg = LQGController.from_env(env, transient=True)
+    kd, am = lqg.kalman, lqg.model
+    assert steady.kalman.gains is None and kd.gains is not None and len(kd.gains) > 100
+    M0 = np.linalg.solve(am.C @ am.X0 @ am.C.T + kd.V, am.C @ am.X0).T  # P_0 = X0: the first update
+    np.testing.assert_allclose(kd.gains[0], M0, rtol=1e-10, atol=1e-14)
+    assert np.abs(kd.gains[-1] - kd.M).max() <= 1e-8 * np.abs(kd.M).max()
+    assert np.abs(kd.gains[0] - kd.M).max() > 10 * np.abs(kd.gains[-1] - kd.M).max()
+    np.testing.assert_array_equal(kd.gain(len(kd.gains) + 5), kd.M)
+    # each row uses the gain of its own step: row 1 restarts at step 3 and repeats row 0's updates
+    obs = env.reset(seed=0)[0]
+    Y = np.stack([obs, obs])
+    zh = np.zeros((2, am.n_states))
+    for k in range(6):
+        starts = np.array([k == 0, k in (0, 3)])
+        lqg.predict(Y, episode_start=starts)
+        for r in range(2):
+            kr = k if r == 0 else (k if k < 3 else k - 3)
+            prior = np.zeros(am.n_states) if starts[r] else zh[r]
+            post = prior + kd.gain(kr) @ (Y[r, : am.C.shape[0]] - am.C @ prior)
+            np.testing.assert_allclose(lqg.estimate[r], post, rtol=1e-12, atol=1e-15)
+            torque = np.clip(-(lqg.K @ post) / lqg.max_torque, -1, 1).astype(np.float32) * lqg.max_torque
+            zh[r] = am.A @ post + am.B @ torque
+    # the CLI reports it
+    parser = argparse.ArgumentParser()
+    add_commands(parser.add_subparsers())
+    args = parser.parse_args(["lqg", "--observation", "sensors", "--obs-noise", "0.01", "--transient", "--json"])
+    assert args.transient
 
 
 def test_lqg_keeps_one_filter_per_row_and_episode_start_restarts_it() -> None:

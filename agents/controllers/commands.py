@@ -169,13 +169,14 @@ def _cmd_lqg(args: argparse.Namespace) -> int:
     from agents.controllers.lqg import LQGController
 
     config = _config(args)
-    c = LQGController.from_env(config, force_noise=args.force_noise)
+    c = LQGController.from_env(config, force_noise=args.force_noise, transient=args.transient)
     report = _analysis(c, args)
     terms = c.cost_terms()  # gust none or Dryden: the options allow no other
     result = _common(c, report, args)
     result.update({"K": c.K.tolist(), "estimate_names": list(c.estimate_names), "M": c.kalman.M.tolist(),
                    "regulator_eigenvalues": c.regulator_eigenvalues, "estimator_eigenvalues": c.estimator_eigenvalues,
                    "force_noise": c.kalman.force_noise, "measurement_noise": np.diag(c.kalman.V).tolist(),
+                   "transient_steps": 0 if c.kalman.gains is None else len(c.kalman.gains),
                    "expected_cost": None if terms is None else terms})  # fmt: skip
     if _printed_json(args, result):
         return 0
@@ -183,6 +184,9 @@ def _cmd_lqg(args: argparse.Namespace) -> int:
           f"{config.observation} {list(config.channel_names)}, obs_noise {args.obs_noise:g}, gust {args.gust}")
     print(f"Kalman filter (control.dlqe): force_noise {c.kalman.force_noise:g}, measurement variances "
           f"{np.diag(c.kalman.V)}")
+    if c.kalman.gains is not None:
+        print(f"transient gains from the initial distribution: {len(c.kalman.gains)} steps to the steady gain "
+              "(the poles and margins below are the steady filter's)")
     print(f"LQR gain K on the estimate {list(c.estimate_names)} (torque = -K zh):")
     print(c.K)
     _print_eigenvalues("regulator eigenvalues eig(A - B K)", c.regulator_eigenvalues, c.dt)
@@ -265,6 +269,8 @@ def add_commands(sub: Any) -> None:
     _add_env_arguments(p)
     p.add_argument("--force-noise", type=number(low=0.0), default=0.005,
                    help="the filter's model-error allowance (torque std per step, default 0.005)")  # fmt: skip
+    p.add_argument("--transient", action="store_true",
+                   help="time-varying Kalman gains from the initial distribution (default: the steady filter)")
     p.set_defaults(run=_cmd_lqg)
 
     p = sub.add_parser("mpc", help="linear MPC (OSQP) with torque and rate bounds: its unconstrained loop analysed",

@@ -63,6 +63,16 @@ the optimal feedforward of the estimated gust states. The time update feeds the 
 applies, ``max_torque * float32(clip(action))``, so a saturated command does not wind the filter up.
 The rate limit is a nonlinearity the filter does not model (the MPC respects it by constraint).
 
+``transient=True`` (:func:`design_kalman`, :meth:`LQGController.from_env`) replaces the constant
+``M`` by the Kalman gains of the Riccati recursion started from the known initial distribution,
+``P_0 = X0`` (the a-priori covariance of the first step; the angles of variance
+``init_scale_rms^2``), ``M_k = P_k C_a' (C_a P_k C_a' + V)^{-1}``,
+``P_{k+1} = A_a (I - M_k C_a) P_k A_a' + W``, each row counting its own steps since its episode
+started, until they reach the steady ``M`` (to 1e-9 of its largest entry; then ``M``). It is
+the optimal linear estimator over an episode that starts from that distribution; its large early gains let
+more measurement noise into the estimate while ``P_k`` decays (slowly where the model's process
+noise is small), so it trades a lower episode cost for a higher noise floor later on.
+
 Episodes
 --------
 The controller keeps one filter state per observation row. ``episode_start`` (a bool array,
@@ -100,7 +110,7 @@ from typing import Any
 
 import control
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from agents.controllers.base import StateFeedback, env_config
 from agents.controllers.lqr import (
@@ -290,6 +300,9 @@ class KalmanDesign:
         (na,) estimator poles ``eig(A - A M C)``.
     force_noise, gust_noise:
         ``sigma_f`` (torque units) and the white-gust standard deviation of a 1-cosine gust (0 otherwise).
+    gains:
+        ``None`` (the steady filter), or with ``transient=True`` the gains ``M_k`` (K, na, p) of the
+        first ``K`` steps of an episode (module docstring), ``M`` after them.
     """
 
     model: AugmentedModel
@@ -300,6 +313,13 @@ class KalmanDesign:
     eigenvalues: ComplexArray
     force_noise: float
     gust_noise: float
+    gains: FloatArray | None = None
+
+    def gain(self, k: int) -> FloatArray:
+        """The measurement-update gain of step ``k`` of an episode (``M`` for the steady filter)."""
+        if self.gains is None or k >= len(self.gains):
+            return self.M
+        return self.gains[k]
 
 
 def _gust_noise(config: EnvConfig | None, model: LinearModel) -> float:
@@ -309,9 +329,14 @@ def _gust_noise(config: EnvConfig | None, model: LinearModel) -> float:
     return 0.5 * max(abs(lo), abs(hi))
 
 
+#: The most steps of transient Kalman gains (:func:`design_kalman`); the steady gain after them.
+MAX_TRANSIENT_STEPS = 100_000
+
+
 def design_kalman(am: AugmentedModel, *, force_noise: float = FORCE_NOISE, gust_noise: float = 0.0,
-                  sensors: Sequence[str] | None = None) -> KalmanDesign:  # fmt: skip
-    """The filter of the module docstring on ``am``; ``sensors`` names the channels in error messages."""
+                  sensors: Sequence[str] | None = None, transient: bool = False) -> KalmanDesign:  # fmt: skip
+    """The filter of the module docstring on ``am``; ``sensors`` names the channels in error messages;
+    ``transient``: the time-varying gains from the initial covariance ``am.X0`` (module docstring)."""
     sf = real("force_noise", force_noise, low=0.0, what="torque units")
     sw = real("gust_noise", gust_noise, low=0.0, what="nondimensional gust speed")
     A, B, C = am.A, am.B, am.C
@@ -348,7 +373,27 @@ def design_kalman(am: AugmentedModel, *, force_noise: float = FORCE_NOISE, gust_
     if not np.all(np.isfinite(M)) or np.abs(E).max() >= 1.0:
         raise ControlDesignError(f"the Kalman filter at u = {am.flow_speed:g} for the sensors {names} is not "
                                  f"stable (estimator |z| = {np.abs(E).max():.6f})")  # fmt: skip
-    return KalmanDesign(am, W, V, P, M, E, sf, sw)
+    gains = _transient_gains(am, W, V, M) if transient else None
+    return KalmanDesign(am, W, V, P, M, E, sf, sw, gains)
+
+
+def _transient_gains(am: AugmentedModel, W: FloatArray, V: FloatArray, M_steady: FloatArray) -> FloatArray:
+    """``M_k`` of the Riccati recursion from ``P_0 = X0`` until it reaches ``M_steady`` (module docstring)."""
+    A, C = am.A, am.C
+    eye = np.eye(am.n_states)
+    P = 0.5 * (am.X0 + am.X0.T)
+    tol = 1e-9 * float(np.abs(M_steady).max())
+    out = []
+    for _ in range(MAX_TRANSIENT_STEPS):
+        S = C @ P @ C.T + V
+        M = np.linalg.solve(S, C @ P).T
+        if float(np.abs(M - M_steady).max()) <= tol:
+            break
+        out.append(M)
+        F = eye - M @ C
+        P = A @ (F @ P @ F.T + M @ V @ M.T) @ A.T + W  # (the Joseph form of the update: P stays symmetric PSD)
+        P = 0.5 * (P + P.T)
+    return np.array(out).reshape(len(out), *M_steady.shape)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -397,16 +442,31 @@ class FilterRows:
         self._B_T = np.ascontiguousarray(am.B.T)
         self._C_T = np.ascontiguousarray(am.C.T)
         self._M_T = np.ascontiguousarray(design.M.T)
+        # transient gains (k, p, na) and the steady one last, indexed by each row's step in its episode
+        self._gains_T = None if design.gains is None else np.ascontiguousarray(
+            np.concatenate([design.gains, design.M[None]]).transpose(0, 2, 1))  # fmt: skip
         self.prior: FloatArray | None = None
         self.posterior: FloatArray | None = None
+        self.steps: NDArray[np.int64] | None = None  # each row's steps since its episode started
 
     def reset(self) -> None:
         self.prior = self.posterior = None
+        self.steps = None
 
     def correct(self, Y: FloatArray, starts: BoolArray) -> FloatArray:
         """The measurement update of every row (rows ``starts`` and all rows of a new batch size from the prior 0)."""
-        prior = self.prior = restart_rows(self.prior, Y.shape[0], self._A_T.shape[0], starts)
-        self.posterior = prior + (Y - prior @ self._C_T) @ self._M_T
+        k = Y.shape[0]
+        prior = self.prior = restart_rows(self.prior, k, self._A_T.shape[0], starts)
+        innovation = Y - prior @ self._C_T
+        if self._gains_T is None:
+            self.posterior = prior + innovation @ self._M_T
+            return self.posterior
+        if self.steps is None or self.steps.shape[0] != k:
+            self.steps = np.zeros(k, dtype=np.int64)
+        self.steps[starts] = 0
+        gains = self._gains_T[np.minimum(self.steps, len(self._gains_T) - 1)]
+        self.posterior = prior + np.einsum("rp,rpa->ra", innovation, gains)
+        self.steps += 1
         return self.posterior
 
     def advance(self, torque: FloatArray) -> None:
@@ -462,11 +522,12 @@ class LQGController:
 
     @classmethod
     def from_env(cls, env: Any, flow_speed: float | None = None, *, force_noise: float = FORCE_NOISE,
-                 gust_noise: float | None = None) -> LQGController:  # fmt: skip
+                 gust_noise: float | None = None, transient: bool = False) -> LQGController:  # fmt: skip
         """Design on ``env``'s nominal model at its (or the given) flow speed.
 
         ``force_noise``: the filter's model-error allowance ``sigma_f`` (torque units, >= 0);
-        ``gust_noise``: the white-gust std for a 1-cosine gust (default ``A_max / 2``).
+        ``gust_noise``: the white-gust std for a 1-cosine gust (default ``A_max / 2``);
+        ``transient``: the time-varying Kalman gains from the initial distribution (module docstring).
         """
         config = env_config(env)
         model = design_model(env, flow_speed, "ScheduledLQGController")
@@ -477,7 +538,8 @@ class LQGController:
             raise ControlDesignError(f"{exc} (actuators {list(config.actuated)}, sensors "
                                      f"{list(config.channel_names)})") from exc  # fmt: skip
         sw = _gust_noise(config, model) if gust_noise is None else gust_noise
-        kalman = design_kalman(am, force_noise=force_noise, gust_noise=sw, sensors=config.channel_names)
+        kalman = design_kalman(am, force_noise=force_noise, gust_noise=sw, sensors=config.channel_names,
+                               transient=bool(transient))  # fmt: skip
         return cls(kalman, K, P, E, config)
 
     # --- the SB3 protocol -------------------------------------------------------------------------
@@ -552,36 +614,43 @@ class LQGController:
         if isinstance(self.config.gust, OneMinusCosineGust):
             raise InvalidParameterError("expected_cost covers gust=None or Dryden turbulence, not a 1-cosine gust")
         T = self.config.max_episode_steps() if steps is None else integer("steps", steps, low=1)
-        am, M, K = self.model, self.kalman.M, self.K
+        am, K, kalman = self.model, self.K, self.kalman
         na = am.n_states
         sigma = np.asarray(am.model.noise_std, dtype=float)
         Vt = np.diag(sigma * sigma)
         Wt = am.G @ am.G.T
-        F = np.eye(na) - M @ am.C
-        # xi = [za; s]: the plant and the filter's prior
-        Kx = np.hstack([-K @ M @ am.C, -K @ F])  # tau = Kx xi + Kv v
-        Kv = -K @ M
-        Phi = np.block([[am.A + am.B @ Kx[:, :na], am.B @ Kx[:, na:]],
-                        [(am.A - am.B @ K) @ M @ am.C, (am.A - am.B @ K) @ F]])  # fmt: skip
-        Gv = np.vstack([am.B @ Kv, (am.A - am.B @ K) @ M])
-        Gn = np.vstack([am.G, np.zeros((na, am.G.shape[1]))])
-        noise = Gv @ Vt @ Gv.T + Gn @ Gn.T
-        Qxi = np.zeros((2 * na, 2 * na))
-        Qxi[:na, :na] = am.Q
-        Qxi += Kx.T @ am.R @ Kx
-        const = float(np.trace(am.R @ Kv @ Vt @ Kv.T))
         S = am.R + am.B.T @ self.P @ am.B
         KSK = K.T @ S @ K
-        # error e = za - zh_{k|k} = [I - M C, -F] xi - M v
-        Ex = np.hstack([np.eye(na) - M @ am.C, -F])
+        Gn = np.vstack([am.G, np.zeros((na, am.G.shape[1]))])
+        Qz = np.zeros((2 * na, 2 * na))
+        Qz[:na, :na] = am.Q
+
+        def loop(M: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, float, FloatArray, FloatArray]:
+            """The loop of one step with the measurement gain ``M``: xi = [za; s], s the filter's prior."""
+            F = np.eye(na) - M @ am.C
+            Kx = np.hstack([-K @ M @ am.C, -K @ F])  # tau = Kx xi + Kv v
+            Kv = -K @ M
+            Phi = np.block([[am.A + am.B @ Kx[:, :na], am.B @ Kx[:, na:]],
+                            [(am.A - am.B @ K) @ M @ am.C, (am.A - am.B @ K) @ F]])  # fmt: skip
+            Gv = np.vstack([am.B @ Kv, (am.A - am.B @ K) @ M])
+            noise = Gv @ Vt @ Gv.T + Gn @ Gn.T
+            const = float(np.trace(am.R @ Kv @ Vt @ Kv.T))
+            Ex = np.hstack([np.eye(na) - M @ am.C, -F])  # error e = za - zh_{k|k} = Ex xi - M v
+            return Phi, noise, Qz + Kx.T @ am.R @ Kx, const, Ex, M @ Vt @ M.T
+
+        steady = loop(kalman.M)
+        n_transient = 0 if kalman.gains is None else len(kalman.gains)
         X = np.zeros((2 * na, 2 * na))
         X[:na, :na] = am.X0
         total = estimation = 0.0
-        for _ in range(T):
+        for k in range(T):
+            Phi, noise, Qxi, const, Ex, MVM = loop(kalman.gains[k]) if k < n_transient else steady  # type: ignore[index]
             total += float(np.sum(Qxi * X)) + const
-            Z = Ex @ X @ Ex.T + M @ Vt @ M.T
+            Z = Ex @ X @ Ex.T + MVM
             estimation += float(np.sum(KSK * Z))
             X = Phi @ X @ Phi.T + noise
+        M = kalman.M
+        F = np.eye(na) - M @ am.C
         initial = float(np.trace(self.P @ am.X0))
         final = float(np.trace(self.P @ X[:na, :na]))
         process = T * float(np.trace(self.P @ Wt))
