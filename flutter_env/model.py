@@ -56,13 +56,13 @@ code evaluates it for many speeds at once from those three matrices.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import scipy.linalg
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from flutter_env.arrays import FloatArray
 from flutter_env.errors import InvalidParameterError
@@ -370,20 +370,31 @@ def _zoh_stack(T1: FloatArray) -> FloatArray:
     """
     if not np.all(np.isfinite(T1)):
         raise InvalidParameterError("discretize: A and B must be finite")
-    out = np.empty_like(T1)
-    for i in range(0, len(T1), _EXPM_CHUNK):
-        out[i : i + _EXPM_CHUNK] = _zoh_taylor(T1[i : i + _EXPM_CHUNK])
+    return _chunked(_zoh_taylor, T1)
+
+
+def _chunked(f: Callable[[FloatArray], FloatArray], X: FloatArray) -> FloatArray:
+    """``f`` on chunks of :data:`_EXPM_CHUNK` matrices of the stack ``X`` (small enough to stay in the cache)."""
+    out = np.empty_like(X)
+    for i in range(0, len(X), _EXPM_CHUNK):
+        out[i : i + _EXPM_CHUNK] = f(X[i : i + _EXPM_CHUNK])
     return out
+
+
+def _scaled(X: FloatArray) -> tuple[NDArray[np.int64], FloatArray]:
+    """``(s, X 2^-s)``: per matrix the fewest halvings ``s`` that bring its 1-norm to :data:`_TAYLOR_NORM`
+    (the largest column sum; for top block rows ``[A, B] dt`` that of the whole ``[[A, B], [0, 0]] dt``)."""
+    norm = np.abs(X).sum(axis=1).max(axis=1)
+    s = np.zeros(len(X), dtype=np.int64)
+    big = norm > _TAYLOR_NORM
+    s[big] = np.ceil(np.log2(norm[big] / _TAYLOR_NORM)).astype(np.int64)
+    return s, X * np.ldexp(1.0, -s)[:, None, None]
 
 
 def _zoh_taylor(T: FloatArray) -> FloatArray:
     """:func:`_zoh_stack` of one chunk."""
     k, n, _ = T.shape
-    norm = np.abs(T).sum(axis=1).max(axis=1)
-    s = np.zeros(k, dtype=int)
-    big = norm > _TAYLOR_NORM
-    s[big] = np.ceil(np.log2(norm[big] / _TAYLOR_NORM)).astype(int)
-    T1 = T * np.ldexp(1.0, -s)[:, None, None]
+    s, T1 = _scaled(T)
     T2 = T1[:, :, :n] @ T1
     T3 = T2[:, :, :n] @ T1
     T4 = T2[:, :, :n] @ T2
@@ -436,10 +447,7 @@ def expm_stack(M: ArrayLike) -> FloatArray:
     X = X.reshape(-1, n, n)
     if not np.all(np.isfinite(X)):
         raise InvalidParameterError("expm_stack: the matrices must be finite")
-    out = np.empty_like(X)
-    for i in range(0, len(X), _EXPM_CHUNK):  # chunks small enough to stay in the cache
-        out[i : i + _EXPM_CHUNK] = _expm_taylor(X[i : i + _EXPM_CHUNK])
-    return out.reshape(shape)
+    return _chunked(_expm_taylor, X).reshape(shape)
 
 
 #: Matrices per chunk of :func:`expm_stack`.
@@ -451,11 +459,7 @@ _TAYLOR_BLOCKS = np.array(_TAYLOR).reshape(4, 4)
 def _expm_taylor(X: FloatArray) -> FloatArray:
     """:func:`expm_stack` of one chunk ``(k, n, n)``."""
     k, n, _ = X.shape
-    norm = np.abs(X).sum(axis=1).max(axis=1)
-    s = np.zeros(k, dtype=int)
-    big = norm > _TAYLOR_NORM
-    s[big] = np.ceil(np.log2(norm[big] / _TAYLOR_NORM)).astype(int)
-    X = X * np.ldexp(1.0, -s)[:, None, None]
+    s, X = _scaled(X)
     powers = np.empty((3, k, n, n))
     powers[0] = X
     np.matmul(X, X, out=powers[1])
