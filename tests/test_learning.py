@@ -434,3 +434,31 @@ def test_atomic_writes_get_the_permissions_of_a_plain_open(tmp_path: Path) -> No
         os.umask(mask)
     mode = stat.S_IMODE((tmp_path / "a.md").stat().st_mode)
     assert mode == stat.S_IMODE((tmp_path / "plain.md").stat().st_mode) == 0o644
+
+
+def test_iqm_is_rliables_aggregate_iqm_bit_for_bit_and_its_interval_is_reproducible() -> None:
+    import warnings
+
+    from rliable import library as rly
+    from rliable import metrics
+
+    from agents.learning.seeds import iqm, iqm_interval
+
+    rng = np.random.default_rng(4)
+    for runs in (1, 2, 3, 4, 5, 8, 13):
+        for tasks in (1, 3):
+            x = rng.standard_normal((runs, tasks)) * 7.0 + 1.0
+            assert iqm(x) == metrics.aggregate_iqm(x)
+    x = rng.standard_normal((5, 2))
+    np.random.seed(1)  # noqa: NPY002  (rliable draws from numpy's global generator)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        point, interval = rly.get_interval_estimates({"x": x}, lambda s: np.array([metrics.aggregate_iqm(s)]),
+                                                     reps=300, random_state=np.random.RandomState(1))  # fmt: skip
+    np.random.seed(99)  # noqa: NPY002
+    before = np.random.get_state()[1].copy()  # noqa: NPY002
+    assert iqm_interval(x, reps=300, seed=1) == (point["x"][0], interval["x"][0, 0], interval["x"][1, 0])
+    assert iqm_interval(x, reps=300, seed=1) == iqm_interval(x, reps=300, seed=1)  # reproducible
+    assert np.array_equal(np.random.get_state()[1], before)  # noqa: NPY002  (left as it was)
+    with pytest.raises(ValueError, match="at least one score"):
+        iqm([])

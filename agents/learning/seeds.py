@@ -111,14 +111,34 @@ def iqm_interval(values: Any, reps: int = 20_000, seed: int = 0) -> tuple[float,
     from rliable import library as rly
     from rliable import metrics
 
+    del metrics  # (rliable's aggregate_iqm is scipy's trim_mean; :func:`iqm` is the same arithmetic, faster)
     scores = np.asarray(values, dtype=float)
     scores = scores.reshape(-1, 1) if scores.ndim < 2 else scores  # (runs, tasks)
-    with warnings.catch_warnings():  # arch's notice about rliable's RandomState argument
-        warnings.simplefilter("ignore", FutureWarning)
-        point, interval = rly.get_interval_estimates(
-            {"x": scores}, lambda s: np.array([metrics.aggregate_iqm(s)]), reps=reps,
-            random_state=np.random.RandomState(seed))  # fmt: skip
+    # rliable's stratified bootstrap draws its indices from numpy's *global* generator (np.random.choice),
+    # whatever random_state says: seed that for the call and put it back, so that the interval is reproducible
+    saved = np.random.get_state()  # noqa: NPY002  (the legacy generator rliable uses)
+    try:
+        np.random.seed(seed)  # noqa: NPY002
+        with warnings.catch_warnings():  # arch's notice about rliable's RandomState argument
+            warnings.simplefilter("ignore", FutureWarning)
+            point, interval = rly.get_interval_estimates(
+                {"x": scores}, lambda s: np.array([iqm(s)]), reps=reps,
+                random_state=np.random.RandomState(seed))  # fmt: skip
+    finally:
+        np.random.set_state(saved)  # noqa: NPY002
     return float(point["x"][0]), float(interval["x"][0, 0]), float(interval["x"][1, 0])
+
+
+def iqm(scores: Any) -> float:
+    """The interquartile mean of all entries: ``scipy.stats.trim_mean(scores.ravel(), 0.25)`` (what
+    ``rliable.metrics.aggregate_iqm`` computes), without scipy's per-call wrapper, which made the
+    bootstrap's 20 000 calls cost half a minute."""
+    a = np.asarray(scores, dtype=float).ravel()
+    lo = int(0.25 * a.size)
+    hi = a.size - lo
+    if lo >= hi:
+        raise InvalidParameterError(f"iqm needs at least one score, got {a.size}")
+    return float(np.mean(np.partition(a, (lo, hi - 1))[lo:hi]))
 
 
 def _median(values: Sequence[float | None]) -> float | None:
