@@ -287,8 +287,7 @@ class StateMatrixPolynomial:
 
 def _first_order(Minv: FloatArray, C: FloatArray, K: FloatArray) -> FloatArray:
     """``[[0, I], [-M^-1 K, -M^-1 C]]`` with batch axes (C or K zero give a zero block), from ``M^-1``."""
-    M = Minv
-    batch = np.broadcast_shapes(M.shape[:-2], C.shape[:-2], K.shape[:-2])
+    batch = np.broadcast_shapes(Minv.shape[:-2], C.shape[:-2], K.shape[:-2])
     A = np.zeros((*batch, N_STATE, N_STATE))
     A[..., N_DOF:, :N_DOF] = -Minv @ K
     A[..., N_DOF:, N_DOF:] = -Minv @ C
@@ -466,10 +465,12 @@ def _expm_taylor(X: FloatArray) -> FloatArray:
     np.matmul(powers[1], X, out=powers[2])
     X4 = powers[1] @ powers[1]
     diag = np.arange(n)
+
     def block(j: int) -> FloatArray:  # c_4j I + c_4j+1 X + c_4j+2 X^2 + c_4j+3 X^3
         b = np.tensordot(_TAYLOR_BLOCKS[j, 1:], powers, axes=1)
         b[:, diag, diag] += _TAYLOR_BLOCKS[j, 0]
         return b
+
     E = block(3)
     for j in (2, 1, 0):  # Horner in X^4
         E = E @ X4 + block(j)

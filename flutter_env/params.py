@@ -118,12 +118,7 @@ class WingParams:
     @classmethod
     def _validated(cls, values: Mapping[str, float], aero: str) -> WingParams:
         """A wing from values that :func:`valid_wings` has already checked (no second check)."""
-        obj = object.__new__(cls)
-        d = obj.__dict__
-        for name in _NAMES:
-            d[name] = float(values[name])
-        d["aero"] = aero
-        return obj
+        return cls._from_row([float(values[name]) for name in _NAMES], aero)
 
     @classmethod
     def _from_row(cls, row: list[float], aero: str) -> WingParams:

@@ -226,7 +226,7 @@ class TwoPlateWingVectorEnv(VectorEnv):
             self._n_episodes[idx] += 1
             return self._stepper.start(self._wings, idx, starts, self._gens, options)
         missing = idx[~pre.ready(idx, n)]
-        if missing.size:  # not built ahead: now, with the wings whose next episode is due soonest
+        if missing.size:  # not built ahead: now, together with every other stale sub-env
             self._prefetch_ahead(missing)
         starts, dyn, Cx = pre.take(idx)
         self._n_episodes[idx] += 1

@@ -109,9 +109,8 @@ def iqm_interval(values: Any, reps: int = 20_000, seed: int = 0) -> tuple[float,
     """
     require("rliable", "train")
     from rliable import library as rly
-    from rliable import metrics
 
-    del metrics  # (rliable's aggregate_iqm is scipy's trim_mean; :func:`iqm` is the same arithmetic, faster)
+    # (rliable's metrics.aggregate_iqm is scipy's trim_mean; :func:`iqm` is the same arithmetic, faster)
     scores = np.asarray(values, dtype=float)
     scores = scores.reshape(-1, 1) if scores.ndim < 2 else scores  # (runs, tasks)
     # rliable's stratified bootstrap draws its indices from numpy's *global* generator (np.random.choice),

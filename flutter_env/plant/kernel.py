@@ -129,6 +129,11 @@ class EpisodeStarts:
     fault_times: FloatArray | None
 
 
+def observed_speeds(u: FloatArray, bias: FloatArray | None) -> FloatArray:
+    """The observed flow speeds ``u (1 + bias)`` of an air-data error (``u`` without one)."""
+    return u if bias is None else u * (1.0 + bias)
+
+
 def episode_starts(cfg: EnvConfig, U: FloatArray, Zn: FloatArray) -> EpisodeStarts:
     """Map rows of uniforms (k, n_unif) and normals (k, n_norm) to episode starts.
 
@@ -848,7 +853,7 @@ class ManyStepper:
                     params = params or [cfg.params] * len(idx)
                     params[row] = kernel.check_params(opt["params"])
                     explicit[row] = True
-        u_obs = u if starts.bias is None else u * (1.0 + starts.bias)
+        u_obs = observed_speeds(u, starts.bias)
         W.Z[:N_STATE, idx] = x0.T
         L = kernel.layout
         if L.lag:
@@ -856,8 +861,8 @@ class ManyStepper:
         W.u[idx] = u
         W.u_obs[idx] = u_obs
         # (without options or drawn speeds every start is at the nominal speed)
-        own = (params is not None or starts.bias is not None or cfg.sampled
-               or (options is not None and bool((u != cfg.flow_speed[0]).any())))  # fmt: skip
+        other_speed = options is not None and bool((u != cfg.flow_speed[0]).any())
+        own = params is not None or starts.bias is not None or cfg.sampled or other_speed
         if own or W.dyn_each is not None:  # wings with their own matrices: one batched build for all resets
             plist = params if params is not None else [cfg.params] * len(idx)
             if built is None:
@@ -879,7 +884,7 @@ class ManyStepper:
                 W.nonlinear = kernel.nonlinear_model(list(W.params))
         if starts.gust_params is not None:
             W.gust_params[idx] = starts.gust_params
-        if W.dryden_shared is not None and options is not None and (u != cfg.flow_speed[0]).any():  # own speeds
+        if W.dryden_shared is not None and other_speed:  # a reset option's own speed
             W.dryden_shared = None  # (each wing's own filter is kept below for every start)
         if starts.gust_normals is not None and W.dryden is not None:
             for row, i in enumerate(idx):
@@ -1098,8 +1103,7 @@ class Prefetch:
         cfg = kernel.cfg
         starts = episode_starts(cfg, U, Zn)
         params = starts.params if starts.params is not None else [cfg.params] * len(idx)
-        u_obs = starts.u if starts.bias is None else starts.u * (1.0 + starts.bias)
-        m = kernel.step_matrices(starts.u, params, u_obs)
+        m = kernel.step_matrices(starts.u, params, observed_speeds(starts.u, starts.bias))
         if self.dyn is None:
             self.dyn = np.empty((self.N, *m.dyn.shape[1:]))
             self.Cx = np.empty((self.N, *m.blocks.Cx.shape[1:]))
