@@ -297,7 +297,7 @@ def _first_order(Minv: FloatArray, C: FloatArray, K: FloatArray) -> FloatArray:
 def state_matrix_polynomial(params: Any) -> StateMatrixPolynomial:
     """The three matrices of ``A(u) = A0 + u A1 + u^2 A2`` (and ``G1``) of eq. (21)."""
     c = _coefficients(params)
-    Minv = np.linalg.inv(c.M)
+    Minv = _per_distinct(np.linalg.inv, c.M)
     A0 = _first_order(Minv, c.C0, c.K0)
     A0[..., :N_DOF, N_DOF:] = np.eye(N_DOF)
     A1 = _first_order(Minv, c.C1, np.zeros_like(c.K0))
@@ -318,8 +318,25 @@ def input_matrix(params: Any, actuated: str | Iterable[str] = DOF_NAMES) -> Floa
     Bt = actuator_matrix(actuated)
     M = mass_matrix(params)
     B = np.zeros((*M.shape[:-2], N_STATE, Bt.shape[1]))
-    B[..., N_DOF:, :] = np.linalg.solve(M, np.broadcast_to(Bt, (*M.shape[:-2], *Bt.shape)))
+    B[..., N_DOF:, :] = _per_distinct(lambda m: np.linalg.solve(m, np.broadcast_to(Bt, (*m.shape[:-2], *Bt.shape))), M)
     return B
+
+
+def _per_distinct(f: Callable[[FloatArray], FloatArray], M: FloatArray) -> FloatArray:
+    """``f`` of a stack of matrices ``M`` (..., r, c), evaluated once per distinct matrix (the mass matrix is
+    the same for every draw that leaves ``l``, ``a``, ``b`` alone). ``f`` must act on each matrix alone
+    (numpy's batched ``inv``/``solve`` do: one LAPACK call per matrix), so the result is bit for bit the
+    one of ``f(M)``, whatever else is in the stack."""
+    stack = M.reshape(-1, *M.shape[-2:])
+    if len(stack) < 2:
+        return f(M)
+    flat = stack.reshape(len(stack), -1)
+    if (flat == flat[0]).all():
+        out = np.repeat(f(stack[:1]), len(stack), axis=0)
+    else:
+        distinct, index = np.unique(flat, axis=0, return_inverse=True)
+        out = f(distinct.reshape(-1, *M.shape[-2:]))[index.reshape(-1)]
+    return out.reshape(*M.shape[:-2], *out.shape[1:])
 
 
 def gust_input(params: Any, u: ArrayLike) -> FloatArray:
@@ -348,12 +365,14 @@ def discretize(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[FloatArray, Float
             f"A must be (..., n, n) and B (..., n, m) with the same n, got {A.shape} and {B.shape}"
         )
     batch = np.broadcast_shapes(A.shape[:-2], B.shape[:-2])
-    aug = np.zeros((*batch, n + m, n + m))
-    aug[..., :n, :n] = A
-    aug[..., :n, n:] = B
     if batch:  # a stack: the batched Taylor series of the top block rows (the bottom rows are [0, I])
-        top = _zoh_stack(aug[..., :n, :].reshape(-1, n, n + m) * dt)
+        T1 = np.concatenate([np.broadcast_to(A, (*batch, n, n)), np.broadcast_to(B, (*batch, n, m))], axis=-1)
+        T1 *= dt
+        top = _zoh_stack(T1.reshape(-1, n, n + m))
         return top[:, :, :n].reshape(*batch, n, n), top[:, :, n:].reshape(*batch, n, m)
+    aug = np.zeros((n + m, n + m))
+    aug[:n, :n] = A
+    aug[:n, n:] = B
     E = scipy.linalg.expm(aug * dt)
     return E[..., :n, :n], E[..., :n, n:]
 

@@ -39,8 +39,8 @@ from flutter_env.errors import InvalidParameterError, ParameterTypeError
 from flutter_env.params import WingParams, valid_wings
 from flutter_env.validate import choice, real, real_or_range
 
-__all__ = ["CANDIDATES", "Fault", "Spread", "draw_params", "parse_bias", "parse_faults", "parse_uncertainty",
-           "truncated_normal"]
+__all__ = ["CANDIDATES", "Fault", "Spread", "draw_param_table", "draw_params", "parse_bias", "parse_faults",
+           "parse_uncertainty", "truncated_normal", "wings_of"]
 
 #: Candidate parameter sets drawn per episode; the first valid one is flown.
 CANDIDATES = 8
@@ -155,6 +155,11 @@ def draw_params(nominal: WingParams, spreads: Sequence[tuple[str, Spread]], unif
     Row ``i`` holds :data:`CANDIDATES` candidate draws, checked together (:func:`valid_wings`: the
     checks of ``WingParams``); the first valid one is taken.
     """
+    return wings_of(draw_param_table(nominal, spreads, uniforms), nominal.aero)
+
+
+def draw_param_table(nominal: WingParams, spreads: Sequence[tuple[str, Spread]], uniforms: FloatArray) -> FloatArray:
+    """:func:`draw_params` as a table (k, 15) of the numeric fields in the order of :meth:`WingParams.names`."""
     k = uniforms.shape[0]
     m = len(spreads)
     U = uniforms.reshape(k, CANDIDATES, m)
@@ -169,6 +174,9 @@ def draw_params(nominal: WingParams, spreads: Sequence[tuple[str, Spread]], unif
             f"{CANDIDATES} draws was a valid wing (e.g. a lift point off the chord); narrow them")
     first = ok.argmax(axis=1)
     rows = np.arange(k)
-    names = WingParams.names()
-    table = np.stack([values[name][rows, first] for name in names], axis=1).tolist()
-    return [WingParams._from_row(row, nominal.aero) for row in table]
+    return np.stack([values[name][rows, first] for name in WingParams.names()], axis=1)
+
+
+def wings_of(table: FloatArray, aero: str) -> list[WingParams]:
+    """The :class:`WingParams` of the rows of a table of valid numeric fields (:func:`draw_param_table`)."""
+    return [WingParams._from_row(row, aero) for row in table.tolist()]

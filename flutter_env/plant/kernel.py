@@ -67,7 +67,7 @@ from flutter_env.plant.config import OBS_BOUND, EnvConfig
 from flutter_env.plant.gusts import DrydenGust, DrydenMatrices, OneMinusCosineGust, dryden_matrices
 from flutter_env.plant.linear import LinearModel, assemble_linear_model
 from flutter_env.plant.sensors import output_matrices
-from flutter_env.uncertainty import CANDIDATES, draw_params
+from flutter_env.uncertainty import CANDIDATES, draw_param_table, wings_of
 from flutter_env.validate import real
 
 __all__ = ["EPISODE_CHUNK", "NOISE_CHUNK", "EpisodeStarts", "Kernel", "Prefetch", "StepMatrix", "draw_block",
@@ -117,7 +117,8 @@ class EpisodeStarts:
     ``None`` without), ``x0`` initial states (k, 8),
     ``gust_params`` 1-cosine ``(A, t0, L)`` (k, 3), ``gust_normals`` unit normals of the
     Dryden initial state (k, 2), ``params`` drawn wings (a list, ``None`` without
-    uncertainty), ``fault_steps`` (k, n_faults) first faulted step of each fault.
+    uncertainty), ``fault_steps`` (k, n_faults) first faulted step of each fault,
+    ``param_table`` the drawn wings' numeric fields (k, 15) (what their matrices are built from).
     """
 
     u: FloatArray
@@ -127,6 +128,7 @@ class EpisodeStarts:
     gust_normals: FloatArray | None
     params: list[WingParams] | None
     fault_times: FloatArray | None
+    param_table: FloatArray | None = None
 
 
 def observed_speeds(u: FloatArray, bias: FloatArray | None) -> FloatArray:
@@ -164,10 +166,11 @@ def episode_starts(cfg: EnvConfig, U: FloatArray, Zn: FloatArray) -> EpisodeStar
             else:
                 gust_params[:, j] = glo + (ghi - glo) * U[:, col]
                 col += 1
-    params = None
+    params = table = None
     if cfg.uncertainty:
         m = CANDIDATES * len(cfg.uncertainty)
-        params = draw_params(cfg.params, cfg.uncertainty, U[:, col : col + m])
+        table = draw_param_table(cfg.params, cfg.uncertainty, U[:, col : col + m])
+        params = wings_of(table, cfg.params.aero)
         col += m
     bias = None
     if cfg.flow_speed_bias is not None:
@@ -180,7 +183,7 @@ def episode_starts(cfg: EnvConfig, U: FloatArray, Zn: FloatArray) -> EpisodeStar
             fault_times[:, j] = f.at[0] + (f.at[1] - f.at[0]) * U[:, col]
             col += 1
     normals = Zn[:, N_DOF : N_DOF + 2] if isinstance(cfg.gust, DrydenGust) else None
-    return EpisodeStarts(u, bias, x0, gust_params, normals, params, fault_times)
+    return EpisodeStarts(u, bias, x0, gust_params, normals, params, fault_times, table)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -269,10 +272,12 @@ class Blocks:
     Dw: FloatArray
 
 
-def _stacked(params: list[WingParams]) -> dict[str, Any]:
+def _stacked(params: list[WingParams], table: FloatArray | None = None) -> dict[str, Any]:
+    """The fields of ``params`` as arrays (k,); ``table`` (k, 15) their numeric fields if already at hand."""
     names = WingParams.names()
-    get = operator.attrgetter(*names)
-    table = np.array([get(p) for p in params], dtype=float).reshape(len(params), len(names))
+    if table is None:
+        get = operator.attrgetter(*names)
+        table = np.array([get(p) for p in params], dtype=float).reshape(len(params), len(names))
     out: dict[str, Any] = {n: table[:, j] for j, n in enumerate(names)}
     out["aero"] = params[0].aero
     return out
@@ -284,13 +289,15 @@ def _at_speeds(poly: Any, u: FloatArray) -> FloatArray:
     return poly.A0 + uu * poly.A1 + uu**2 * poly.A2
 
 
-def plant_blocks(cfg: EnvConfig, params: WingParams | list[WingParams], u: float | FloatArray) -> Blocks:
-    """:class:`Blocks` of one wing at one speed, or of a list of wings at speeds ``u`` (k,) (batched)."""
+def plant_blocks(cfg: EnvConfig, params: WingParams | list[WingParams], u: float | FloatArray,
+                 table: FloatArray | None = None) -> Blocks:  # fmt: skip
+    """:class:`Blocks` of one wing at one speed, or of a list of wings at speeds ``u`` (k,) (batched;
+    ``table`` the list's numeric fields (k, 15) if at hand)."""
     from flutter_env.model import check_flow_speed, input_matrix, state_matrix_polynomial
 
     batched = isinstance(params, list)
     if batched:
-        stacked = _stacked(params)
+        stacked = _stacked(params, table)
         uu = check_flow_speed(u)
         poly = state_matrix_polynomial(stacked)  # (k, 8, 8) coefficients, one set per wing
         A = _at_speeds(poly, uu)
@@ -335,13 +342,13 @@ def plant_blocks(cfg: EnvConfig, params: WingParams | list[WingParams], u: float
 class StepMatrix:
     """The step matrix of one episode (see the module docstring) in the forms the two evaluations use.
 
-    ``F`` (rows: outputs, columns: ``z``); ``T = F'`` contiguous, for ``np.dot(z, T)``;
+    ``F`` (rows: outputs, columns: ``z``); ``T = F'`` contiguous, for ``np.dot(z, T)`` (``None`` in a batch);
     ``dyn`` the first ``n_dyn`` rows of ``F`` (observation, next state, next lag state).
     Batched (leading axis k) when built for several episodes at once.
     """
 
     F: FloatArray
-    T: FloatArray
+    T: FloatArray | None
     dyn: FloatArray
     blocks: Blocks
 
@@ -388,11 +395,17 @@ def build_step_matrix(cfg: EnvConfig, layout: Layout, blocks: Blocks, u_obs: flo
     sq = math.sqrt(cfg.dt)
     F[..., L.y_cost_q, L.z_x] = sq * _factor(cfg.Q)
     F[..., L.y_cost_r, L.z_a] = sq * _factor(cfg.R) * mt
-    T = np.ascontiguousarray(np.swapaxes(F, -1, -2))
     dyn = np.ascontiguousarray(F[..., : L.n_dyn, :])
-    for a in (F, T, dyn):
+    T = _transposed(F) if not batch else None  # (a batch's members get theirs when one wing flies one)
+    for a in (F, dyn):
         a.setflags(write=False)
     return StepMatrix(F, T, dyn, blocks)
+
+
+def _transposed(F: FloatArray) -> FloatArray:
+    T = np.ascontiguousarray(F.T)
+    T.setflags(write=False)
+    return T
 
 
 # ----------------------------------------------------------------------------------------------
@@ -473,9 +486,11 @@ class Kernel:
         blocks = plant_blocks(self.cfg, self.cfg.params if params is None else params, u)
         return build_step_matrix(self.cfg, self.layout, blocks, u if u_obs is None else u_obs)
 
-    def step_matrices(self, u: FloatArray, params: list[WingParams], u_obs: FloatArray) -> StepMatrix:
-        """Step matrices of k episodes at once (one batched zero-order hold); leading axis k."""
-        blocks = plant_blocks(self.cfg, params, u)
+    def step_matrices(self, u: FloatArray, params: list[WingParams], u_obs: FloatArray,
+                      table: FloatArray | None = None) -> StepMatrix:  # fmt: skip
+        """Step matrices of k episodes at once (one batched zero-order hold); leading axis k (``table``:
+        the wings' numeric fields (k, 15), if at hand)."""
+        blocks = plant_blocks(self.cfg, params, u, table)
         return build_step_matrix(self.cfg, self.layout, blocks, u_obs)
 
     def nonlinear_model(self, params: WingParams | list[WingParams] | None = None) -> Any:
@@ -510,7 +525,7 @@ class Kernel:
         m = self.step_matrices(np.array([u]), [params], np.array([u_obs]))
         b = m.blocks
         blocks = Blocks(None, b.Ad[0], b.Bd[0], b.Gd[0], b.Cx[0], b.Ctau[0], b.Dv[0], b.Dw[0])
-        return StepMatrix(m.F[0], m.T[0], m.dyn[0], blocks)
+        return StepMatrix(m.F[0], _transposed(m.F[0]), m.dyn[0], blocks)
 
     def dryden(self, u: float) -> DrydenMatrices | None:
         """The discretized Dryden filter at speed ``u`` (cached), ``None`` without turbulence."""
@@ -1103,7 +1118,7 @@ class Prefetch:
         cfg = kernel.cfg
         starts = episode_starts(cfg, U, Zn)
         params = starts.params if starts.params is not None else [cfg.params] * len(idx)
-        m = kernel.step_matrices(starts.u, params, observed_speeds(starts.u, starts.bias))
+        m = kernel.step_matrices(starts.u, params, observed_speeds(starts.u, starts.bias), starts.param_table)
         if self.dyn is None:
             self.dyn = np.empty((self.N, *m.dyn.shape[1:]))
             self.Cx = np.empty((self.N, *m.blocks.Cx.shape[1:]))
