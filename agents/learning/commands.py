@@ -23,7 +23,7 @@ from flutter_env.errors import InvalidParameterError
 
 __all__ = ["add_commands", "main"]
 
-ALGO_NAMES = ("ppo", "sac", "td3", "ppo_lstm")
+ALGO_NAMES = ("ppo", "sac", "td3", "ppo_lstm", "ars")
 #: Exit status of a command stopped by SIGINT (128 + 2, as shells report it).
 INTERRUPTED = 130
 
@@ -266,11 +266,13 @@ def add_commands(sub: Any) -> None:
                    help="submit the runs to an existing Ray cluster (e.g. auto or HOST:PORT)")  # fmt: skip
     p.add_argument("--vec-env", default="native", choices=["native", "dummy", "subproc"],
                    help="training envs: the native batched env (default) or SB3's make_vec_env")  # fmt: skip
-    p.add_argument("--eval-freq", type=integer_arg(low=1), default=50_000, help="timesteps between evaluations")
+    p.add_argument("--eval-freq", type=integer_arg(low=1), default=None,
+                   help="timesteps between evaluations (default 50000; ars 4000000)")  # fmt: skip
     p.add_argument("--eval-episodes", type=integer_arg(low=1), default=50,
                    help="matched selection episodes per evaluation (default 50)")  # fmt: skip
-    p.add_argument("--checkpoint-freq", type=integer_arg(low=0), default=100_000,
-                   help="timesteps between checkpoints for --resume (default 100000; 0: none)")  # fmt: skip
+    p.add_argument("--checkpoint-freq", type=integer_arg(low=0), default=None,
+                   help="timesteps between checkpoints for --resume (default 100000, ars 5000000; 0: "
+                   "none)")  # fmt: skip
     p.add_argument("--test-episodes", type=integer_arg(low=0), default=200,
                    help="held-out matched test episodes after training (default 200; 0: none)")  # fmt: skip
     p.add_argument("--curve-episodes", type=integer_arg(low=0), default=None,

@@ -64,6 +64,8 @@ class Algorithm:
     off_policy: bool = False
     recurrent: bool = False
     requires: tuple[str, ...] = ("stable_baselines3",)
+    eval_freq: int = 50_000  # default timesteps between evaluations (train's eval_freq=None)
+    checkpoint_freq: int = 100_000  # default timesteps between checkpoints
 
     def cls(self) -> Any:
         """The algorithm class (imported now; a missing package names the install command)."""
@@ -80,6 +82,10 @@ ALGORITHMS: dict[str, Algorithm] = {
     "td3": Algorithm("td3", "stable_baselines3", "TD3", "td3.yml", off_policy=True),
     "ppo_lstm": Algorithm("ppo_lstm", "sb3_contrib", "RecurrentPPO", "ppo_lstm.yml", recurrent=True,
                           requires=("stable_baselines3", "sb3_contrib")),
+    # sb3-contrib's ARS with all candidates in one batched rollout (agents.learning.ars); an iteration is
+    # ~300k timesteps, so it is evaluated and checkpointed every few iterations
+    "ars": Algorithm("ars", "agents.learning.ars", "BatchedARS", "ars.yml",
+                     requires=("stable_baselines3", "sb3_contrib"), eval_freq=4_000_000, checkpoint_freq=5_000_000),
 }
 
 #: rl-zoo3 keys that are not constructor arguments (and, for scenarios, ``env_kwargs``).
@@ -520,8 +526,17 @@ def _build(merged: dict[str, Any], algo: str, env_id: str, scenario: str | None,
         raise InvalidParameterError(f"{where}: noise_std needs noise_type ({' or '.join(NOISE_TYPES)})")
     hyper = {k: v for k, v in merged.items() if k not in _zoo_keys(algo) and k not in SCENARIO_KEYS}
     check_arguments(algo, hyper, where)
-    if not ALGORITHMS[algo].off_policy:
-        defaults = algorithm_arguments(algo)
+    defaults = algorithm_arguments(algo)
+    if algo == "ars":  # every candidate's episodes at once: one sub-environment each
+        n_delta, episodes = hyper.get("n_delta", defaults["n_delta"]), hyper.get("n_eval_episodes",
+                                                                                  defaults["n_eval_episodes"])
+        for name, value in (("n_delta", n_delta), ("n_eval_episodes", episodes)):
+            _count(name, value, 1)
+        if n_envs != 2 * n_delta * episodes:
+            raise InvalidParameterError(f"{where}: n_envs must be 2 n_delta n_eval_episodes = 2 x {n_delta} x "
+                                        f"{episodes} = {2 * n_delta * episodes} (each candidate's episodes fly "
+                                        f"at once), got {n_envs}")  # fmt: skip
+    elif not ALGORITHMS[algo].off_policy:
         n_steps = hyper.get("n_steps", defaults["n_steps"])
         batch = hyper.get("batch_size", defaults["batch_size"])
         if n_steps * n_envs < 2:

@@ -282,6 +282,8 @@ def _deterministic_action(net: Any, z: Any) -> Any:
     """The deterministic action of an SB3 policy for the (normalized) observations ``z``, differentiable."""
     if hasattr(net, "get_distribution"):  # actor-critic (PPO)
         return net.get_distribution(z).distribution.mean
+    if not hasattr(net, "actor"):  # ARS: the policy is its own deterministic actor (clipped outside)
+        return net(z)
     actor = net.actor
     if hasattr(actor, "get_action_dist_params"):  # SAC: tanh of the Gaussian mean
         import torch

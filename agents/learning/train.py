@@ -514,8 +514,8 @@ def train(
     timesteps: int | None = None,
     vec_env: str = "native",
     eval_episodes: int = 50,
-    eval_freq: int = 50_000,
-    checkpoint_freq: int = 100_000,
+    eval_freq: int | None = None,
+    checkpoint_freq: int | None = None,
     progress_bar: bool = True,
     verbose: int = 0,
     test_episodes: int = 200,
@@ -545,9 +545,11 @@ def train(
         (SB3's ``make_vec_env`` with the config's ``env_wrapper``).
     eval_episodes, eval_freq:
         Selection of the best model: ``eval_episodes`` matched episodes (seeds ``EVAL_SEED + i``, the
-        same at every evaluation, disjoint from the test episodes), every ``eval_freq`` timesteps.
+        same at every evaluation, disjoint from the test episodes), every ``eval_freq`` timesteps
+        (default: the algorithm's, 50 000 but for ARS, whose iterations are ~300 000 timesteps).
     checkpoint_freq:
-        Timesteps between checkpoints (0: none; an interrupted run then restarts from the beginning).
+        Timesteps between checkpoints (0: none; an interrupted run then restarts from the beginning;
+        default: the algorithm's, 100 000 but for ARS).
     test_episodes:
         Held-out matched episodes (seeds ``TEST_SEED + i``) for ``evaluation.json`` (0 skips it).
     curve_episodes:
@@ -575,6 +577,8 @@ def train(
 
     torch.set_num_threads(1)  # small MLPs: more threads only oversubscribe the cores
     run_dir = Path(out)
+    eval_freq = config.algorithm.eval_freq if eval_freq is None else eval_freq
+    checkpoint_freq = config.algorithm.checkpoint_freq if checkpoint_freq is None else checkpoint_freq
     total = int(timesteps) if timesteps is not None else config.n_timesteps
     if total < 1:
         raise InvalidParameterError(f"timesteps must be >= 1, got {total}")

@@ -76,9 +76,18 @@ def _ppo_lstm(trial: Any) -> dict[str, Any]:
     return out
 
 
+def _ars(trial: Any) -> dict[str, Any]:
+    return {
+        "learning_rate": trial.suggest_float("learning_rate", 0.01, 0.1, log=True),
+        "delta_std": trial.suggest_float("delta_std", 0.005, 0.05, log=True),
+        "step_decay": trial.suggest_float("step_decay", 0.001, 0.05, log=True),
+        "averaging": trial.suggest_categorical("averaging", [0.0, 0.8, 0.9, 0.95]),
+    }
+
+
 #: The search space of each algorithm: a trial -> ``{key: value}``, ``policy_kwargs.<name>`` for a policy keyword.
 SEARCH_SPACES: dict[str, Callable[[Any], dict[str, Any]]] = {"ppo": _ppo, "sac": _sac, "td3": _td3,
-                                                             "ppo_lstm": _ppo_lstm}  # fmt: skip
+                                                             "ppo_lstm": _ppo_lstm, "ars": _ars}  # fmt: skip
 
 
 def apply_params(config: TrainConfig, params: Mapping[str, Any]) -> TrainConfig:

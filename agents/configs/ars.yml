@@ -1,0 +1,43 @@
+# ARS hyperparameters for flutter-env, in rl-baselines3-zoo's format (hyperparams/ars.yml).
+#
+# flutter-env trains it with agents.learning.ars.BatchedARS (sb3-contrib's ARS, every argument
+# the same): the 2 x 64 candidates of an iteration fly 8 episodes each, all 1024 at once in the
+# native vector env (n_envs must be 2 n_delta n_eval_episodes), every candidate on the same 8
+# initial states, and Adam takes the steps. Its two further keys, step_decay and averaging,
+# are not sb3-contrib's: without them the entry is usable by rl-zoo3 with sb3-contrib's ARS
+# (which then runs these numbers in its own way):
+#   python -m rl_zoo3.train --algo ars --env TwoPlateWing-v0 --gym-packages flutter_env \
+#       --conf-file <this file without step_decay and averaging>
+# Entries "TwoPlateWing-v0/<scenario>" are flutter-env scenarios (see configs/ppo.yml).
+#
+# What mattered here (README, "Learned control"; seeds 0-2 on the selection episodes): the same
+# initial states for all candidates of an iteration (the return differences are then those of
+# the policies), Adam, a step decaying as 1 / (1 + k / 100) (a linear decay to zero stopped the
+# search early: 1.014-1.048 against 1.009-1.015), and training episodes of 300 steps (200 were
+# not enough for the cost of a slow decay to show). The policy is the average of the iterates.
+
+TwoPlateWing-v0:
+  n_envs: 1024
+  n_timesteps: 90000000
+  policy: agents.learning.ars.ScaledLinearPolicy
+  policy_kwargs:
+    state_scale: 20.0
+  env_wrapper:
+    - gymnasium.wrappers.TimeLimit: {max_episode_steps: 300}
+    - agents.learning.wrappers.FailurePenalty: {per_step: 0.1}
+  n_delta: 64
+  n_eval_episodes: 8
+  learning_rate: 0.05
+  step_decay: 0.01
+  averaging: 0.9
+  delta_std: 0.02
+  zero_policy: true
+
+TwoPlateWing-v0/smoke:
+  n_envs: 8
+  n_timesteps: 2000
+  n_delta: 2
+  n_eval_episodes: 2
+  env_wrapper:
+    - gymnasium.wrappers.TimeLimit: {max_episode_steps: 50}
+    - agents.learning.wrappers.FailurePenalty: {per_step: 0.1}

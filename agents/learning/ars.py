@@ -1,0 +1,233 @@
+"""Augmented random search on the batched env: all candidate policies of an iteration fly at once.
+
+:class:`BatchedARS` is sb3-contrib's ``ARS`` (Mania, Guy & Recht 2018, "Simple random search
+provides a competitive approach to reinforcement learning"), with every argument the same,
+for the linear policy :class:`ScaledLinearPolicy` (``clip(W (s * obs) + b)``, the form of a
+saturated state feedback; it learns ``W`` from rewards alone). What differs:
+
+- *one batched rollout*: the ``2 n_delta`` candidates of an iteration fly ``n_eval_episodes``
+  episodes each, all at once, in the sub-environments of the native vector env (which must
+  have ``2 n_delta n_eval_episodes`` of them, ``n_envs`` in the config); sb3-contrib
+  evaluates the candidates one after another through SB3's ``evaluate_policy``;
+- *common random numbers*: in an iteration every candidate flies the same
+  ``n_eval_episodes`` initial states, so that the differences of the candidates' returns are
+  those of the policies, not of their starts (sb3-contrib draws new ones for each);
+- *Adam* on ARS's direction estimate ``sum_k (r+_k - r-_k) delta_k / (n_top sigma_R)`` with the
+  step ``learning_rate`` (sb3-contrib adds ``learning_rate`` times the estimate itself).
+
+Each iteration resets every sub-environment with seeds drawn from the run's seed and the
+iteration number (so that a resumed run repeats the same iterations), all at least
+``2**32`` and so never those of the evaluation or test episodes; an episode runs for the env's
+episode length, a failed one gets :class:`~agents.learning.wrappers.FailurePenalty`'s penalty
+for its remaining steps (when the config asks for it) and stops; a candidate's return is the
+mean over its episodes. ``configs/ars.yml`` is also a valid rl-zoo3 file for sb3-contrib's
+``ARS`` (which then runs those numbers in its own way).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from sb3_contrib import ARS
+from sb3_contrib.ars.policies import ARSLinearPolicy
+
+from agents.learning.policies import _speed_indices
+from agents.learning.vec_env import NativeVecEnv
+from flutter_env.errors import InvalidParameterError
+
+__all__ = ["BatchedARS", "ScaledLinearPolicy"]
+
+#: Adam's constants (Kingma & Ba's defaults).
+ADAM_BETAS = (0.9, 0.999)
+ADAM_EPS = 1e-8
+#: Training episodes are seeded from ``[SEED_FLOOR, 2**63)``: above every evaluation and test seed.
+SEED_FLOOR = 2**32
+
+
+class ScaledLinearPolicy(ARSLinearPolicy):
+    """ARS's linear policy on the scaled observation: ``W (s * obs) (+ b)``, clipped (or ``tanh``) to the action box.
+
+    ``s`` is ``state_scale`` for the channels and 0 for the flow-speed entries
+    (``speed_indices``; without a bias the torque is then exactly zero at rest, as for the
+    ``Equilibrium*`` policies of :mod:`agents.learning.policies`).
+    """
+
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space, with_bias: bool = False,
+                 squash_output: bool = False, state_scale: float = 20.0,
+                 speed_indices: Sequence[int] | None = None) -> None:  # fmt: skip
+        if not isinstance(action_space, spaces.Box):
+            raise InvalidParameterError("ScaledLinearPolicy needs a Box action space")
+        if not (isinstance(state_scale, (int, float)) and np.isfinite(state_scale) and state_scale > 0):
+            raise InvalidParameterError(f"state_scale must be a finite number > 0, got {state_scale!r}")
+        super().__init__(observation_space, action_space, with_bias=with_bias, squash_output=squash_output)
+        self.with_bias = bool(with_bias)
+        self.state_scale = float(state_scale)
+        self.speed_indices = _speed_indices(observation_space, speed_indices)
+        scale = np.full(int(np.prod(observation_space.shape)), self.state_scale, dtype=np.float32)
+        scale[self.speed_indices] = 0.0
+        self.register_buffer("input_scale", th.as_tensor(scale))
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        return self.action_net(self.extract_features(obs, self.features_extractor) * self.input_scale)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = dict(observation_space=self.observation_space, action_space=self.action_space,
+                    with_bias=self.with_bias, squash_output=self.squash_output, state_scale=self.state_scale,
+                    speed_indices=self.speed_indices)  # fmt: skip
+        return data
+
+    def batched_gains(self, weights: np.ndarray, candidate: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """``(G, b)``: sub-environment ``i`` flying the candidate parameter vector ``weights[candidate[i]]``
+        takes ``G[i] @ obs_i + b[i]`` (then :meth:`batched_actions`); ``G`` has the input scale folded in."""
+        n_act, n_obs = int(np.prod(self.action_space.shape)), int(np.prod(self.observation_space.shape))
+        W = weights[:, : n_act * n_obs].reshape(-1, n_act, n_obs) * self.input_scale.cpu().numpy()
+        return W[candidate], (weights[candidate, n_act * n_obs :] if self.with_bias else None)
+
+    def batched_actions(self, gains: tuple[np.ndarray, np.ndarray | None], obs: np.ndarray) -> np.ndarray:
+        """The actions (N, n_act) of :meth:`batched_gains` for observations ``obs`` (N, n_obs) (numpy, float64)."""
+        G, b = gains
+        a = np.einsum("nij,nj->ni", G, np.asarray(obs, dtype=np.float64))
+        if b is not None:
+            a += b
+        if self.squash_output:
+            a = np.tanh(a)
+        assert isinstance(self.action_space, spaces.Box)
+        return np.clip(a, self.action_space.low, self.action_space.high, out=a)
+
+
+class BatchedARS(ARS):
+    """sb3-contrib's ``ARS`` with batched, common-random-number rollouts and Adam steps (module docstring).
+
+    Two further arguments (rl-zoo3's ``ARS`` does not take them):
+
+    step_decay:
+        Adam's step at iteration ``k`` is ``learning_rate / (1 + step_decay k)`` (0: as the
+        schedule gives it). A decay that leaves late steps finite does better here than a
+        linear one to zero, which stops the search before it has converged.
+    averaging:
+        The policy (what is evaluated, saved and flown) is the exponential average of the
+        search's iterates, ``p <- averaging p + (1 - averaging) w`` (0: the iterate itself); the
+        perturbations are drawn around the iterate ``w``. It averages out the noise of the
+        last steps.
+    """
+
+    policy_aliases = {**ARS.policy_aliases, "ScaledLinearPolicy": ScaledLinearPolicy}  # type: ignore[dict-item]
+
+    def __init__(self, policy: Any, env: Any, n_delta: int = 8, n_top: int | None = None,
+                 learning_rate: float | Any = 0.02, delta_std: float | Any = 0.05, zero_policy: bool = True,
+                 alive_bonus_offset: float = 0, n_eval_episodes: int = 1, step_decay: float = 0.0,
+                 averaging: float = 0.0, policy_kwargs: dict[str, Any] | None = None, stats_window_size: int = 100,
+                 tensorboard_log: str | None = None, seed: int | None = None, verbose: int = 0,
+                 device: th.device | str = "cpu", _init_setup_model: bool = True) -> None:  # fmt: skip
+        if not (isinstance(step_decay, (int, float)) and np.isfinite(step_decay) and step_decay >= 0):
+            raise InvalidParameterError(f"step_decay must be a finite number >= 0, got {step_decay!r}")
+        if not (isinstance(averaging, (int, float)) and 0 <= averaging < 1):
+            raise InvalidParameterError(f"averaging must be a number in [0, 1), got {averaging!r}")
+        self.step_decay = float(step_decay)
+        self.averaging = float(averaging)
+        super().__init__(policy, env, n_delta=n_delta, n_top=n_top, learning_rate=learning_rate, delta_std=delta_std,
+                         zero_policy=zero_policy, alive_bonus_offset=alive_bonus_offset,
+                         n_eval_episodes=n_eval_episodes, policy_kwargs=policy_kwargs,
+                         stats_window_size=stats_window_size, tensorboard_log=tensorboard_log, seed=seed,
+                         verbose=verbose, device=device, _init_setup_model=_init_setup_model)  # fmt: skip
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        if not isinstance(self.policy, ScaledLinearPolicy):
+            raise InvalidParameterError(f"BatchedARS flies agents.learning.ars.ScaledLinearPolicy, got "
+                                        f"{type(self.policy).__name__}")  # fmt: skip
+        self._adam: dict[str, Any] | None = getattr(self, "_adam", None)
+
+    def _native(self) -> NativeVecEnv:
+        env: Any = self.env
+        while not isinstance(env, NativeVecEnv):
+            if env.__class__.__name__ == "VecFrameStack":
+                raise InvalidParameterError("BatchedARS does not take frame stacking (a linear policy of the "
+                                            "observation); remove frame_stack")  # fmt: skip
+            env = getattr(env, "venv", None)
+            if env is None:
+                raise InvalidParameterError("BatchedARS needs the native vector env (vec_env='native')")
+        need = self.pop_size * self.n_eval_episodes
+        if env.num_envs != need:
+            raise InvalidParameterError(
+                f"BatchedARS flies 2 n_delta x n_eval_episodes = 2 x {self.n_delta} x {self.n_eval_episodes} = "
+                f"{need} sub-environments at once; n_envs is {env.num_envs}")  # fmt: skip
+        return env
+
+    def candidate_returns(self, candidates: np.ndarray, seeds: Sequence[int], callback: Any) -> np.ndarray:
+        """Mean return of each candidate parameter vector (rows of ``candidates``) over the episodes ``seeds``,
+        every candidate on the same episodes, in one rollout of the native env."""
+        native = self._native()
+        venv = native.venv
+        k = len(seeds)
+        P = venv.num_envs
+        candidate = np.arange(P) // k
+        obs, _ = venv.reset(seed=[int(seeds[i % k]) for i in range(P)])
+        T = venv.max_episode_steps
+        returns = np.zeros(P)
+        alive = np.ones(P, dtype=bool)
+        lengths = np.zeros(P, dtype=np.int64)
+        penalty = native.penalty_per_step
+        policy = self.policy
+        assert isinstance(policy, ScaledLinearPolicy)
+        gains = policy.batched_gains(candidates, candidate)
+        for t in range(T):
+            actions = policy.batched_actions(gains, obs).astype(np.float32)
+            obs, rewards, terminated, truncated, _ = venv.step(actions)
+            returns[alive] += rewards[alive]
+            lengths[alive] += 1
+            failed = alive & terminated
+            if penalty is not None and failed.any():
+                returns[failed] -= penalty * (T - t - 1)
+            n_alive = int(alive.sum())
+            alive &= ~(terminated | truncated)
+            self.num_timesteps += n_alive
+            callback.on_step()
+            if not alive.any():
+                break
+        self._mimic_monitor_wrapper(returns, lengths)
+        return returns.reshape(-1, k).mean(axis=1)
+
+    def _do_one_update(self, callback: Any, async_eval: Any) -> None:
+        if async_eval is not None:
+            raise InvalidParameterError("BatchedARS evaluates its candidates in one batched rollout; no async_eval")
+        delta_std = float(self.delta_std_schedule(self._current_progress_remaining))
+        learning_rate = float(self.lr_schedule(self._current_progress_remaining))
+        rng = np.random.default_rng([int(self.seed or 0), int(self._n_updates), 0x4152])
+        deltas = rng.standard_normal((self.n_delta, self.n_params))
+        seeds = rng.integers(SEED_FLOOR, 2**63, size=self.n_eval_episodes).tolist()
+        if self._adam is None:  # the search's state: its iterate and Adam's moments
+            p = th.nn.utils.parameters_to_vector(self.policy.parameters()).detach().cpu().numpy()
+            self._adam = {"w": p.astype(np.float64), "m": np.zeros(self.n_params), "v": np.zeros(self.n_params),
+                          "t": 0}  # fmt: skip
+        s = self._adam
+        w = s["w"]
+        candidates = np.concatenate([w + delta_std * deltas, w - delta_std * deltas])
+        self.ep_info_buffer = []
+        callback.on_rollout_start()
+        returns = self.candidate_returns(candidates, seeds, callback)
+        callback.on_rollout_end()
+        plus, minus = returns[: self.n_delta], returns[self.n_delta :]
+        top = np.argsort(-np.maximum(plus, minus), kind="stable")[: self.n_top]
+        return_std = float(np.concatenate([plus[top], minus[top]]).std(ddof=1))
+        direction = (plus[top] - minus[top]) @ deltas[top] / (self.n_top * return_std + 1e-6)
+        b1, b2 = ADAM_BETAS
+        s["t"] += 1
+        s["m"] = b1 * s["m"] + (1 - b1) * direction
+        s["v"] = b2 * s["v"] + (1 - b2) * direction**2
+        m_hat, v_hat = s["m"] / (1 - b1 ** s["t"]), s["v"] / (1 - b2 ** s["t"])
+        step = learning_rate / (1.0 + self.step_decay * self._n_updates)
+        s["w"] = w + step * m_hat / (np.sqrt(v_hat) + ADAM_EPS)
+        flown = th.nn.utils.parameters_to_vector(self.policy.parameters()).detach().cpu().numpy().astype(np.float64)
+        flown = self.averaging * flown + (1.0 - self.averaging) * s["w"]
+        self.weights = th.as_tensor(flown, dtype=th.float32)
+        self.policy.load_from_vector(self.weights.cpu().numpy())
+        self.logger.record("train/iterations", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/delta_std", delta_std)
+        self.logger.record("train/learning_rate", step)
+        self.logger.record("rollout/return_std", return_std)
+        self._n_updates += 1

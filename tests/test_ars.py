@@ -1,0 +1,136 @@
+"""BatchedARS: one batched rollout of all candidates on common episodes, Adam steps, averaged iterates."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+pytest.importorskip("sb3_contrib")
+
+from agents.learning.ars import SEED_FLOOR, BatchedARS, ScaledLinearPolicy
+from agents.learning.config import load_config
+from agents.learning.train import make_training_env
+from flutter_env.vector_env import TwoPlateWingVectorEnv
+
+FAST = {"progress_bar": False, "eval_episodes": 3, "test_episodes": 3}
+
+
+def _model(**overrides: Any) -> BatchedARS:
+    config = load_config(None, scenario="smoke", algo="ars")
+    kwargs = {**config.model_kwargs(), **overrides}
+    return BatchedARS(ScaledLinearPolicy, make_training_env(config, 0), seed=3, policy_kwargs={"state_scale": 20.0},
+                      **kwargs)  # fmt: skip
+
+
+def _callback(model: BatchedARS) -> Any:
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Nothing(BaseCallback):
+        def _on_step(self) -> bool:
+            return True
+
+    from stable_baselines3.common.logger import configure
+
+    cb = Nothing()
+    cb.init_callback(model)
+    model.set_logger(configure(None, []))
+    model.ep_info_buffer, model.ep_success_buffer = [], []  # type: ignore[assignment]
+    return cb
+
+
+def test_the_batched_rollout_is_each_candidate_flown_alone_on_the_same_episodes() -> None:
+    model = _model()
+    rng = np.random.default_rng(0)
+    candidates = rng.normal(0.0, 0.05, (model.pop_size, model.n_params))
+    seeds = [SEED_FLOOR + 11, SEED_FLOOR + 12]
+    returns = model.candidate_returns(candidates, seeds, _callback(model))
+    T = model.env.get_attr("max_episode_steps")[0]
+    for c in range(model.pop_size):  # candidate c alone, through the policy's own torch forward
+        model.policy.load_from_vector(candidates[c].astype(np.float32))
+        env = TwoPlateWingVectorEnv(len(seeds), max_episode_steps=T)
+        obs, _ = env.reset(seed=seeds)
+        total, alive = np.zeros(len(seeds)), np.ones(len(seeds), dtype=bool)
+        for t in range(T):
+            action, _ = model.policy.predict(obs, deterministic=True)
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total[alive] += reward[alive]
+            total[alive & terminated] -= 0.1 * (T - t - 1)  # the smoke config's FailurePenalty
+            alive &= ~(terminated | truncated)
+        np.testing.assert_allclose(returns[c], total.mean(), rtol=1e-5)
+    # the same parameters on the same episodes: the same return, whatever the candidate's slot
+    same = model.candidate_returns(np.repeat(candidates[:1], model.pop_size, axis=0), seeds, _callback(model))
+    assert np.all(same == same[0])
+
+
+def test_first_update_is_one_adam_step_from_zero_averaged_into_the_policy() -> None:
+    model = _model(learning_rate=0.05, averaging=0.9)
+    assert not torch.nn.utils.parameters_to_vector(model.policy.parameters()).any()  # the zero policy
+    model._do_one_update(_callback(model), None)
+    flown = torch.nn.utils.parameters_to_vector(model.policy.parameters()).detach().numpy()
+    # Adam's first step is learning_rate * sign(direction) for every parameter; the policy is 10 % of it
+    np.testing.assert_allclose(np.abs(model._adam["w"]), 0.05, rtol=1e-3)  # (Adam's eps: 1e-8 against |g|)
+    np.testing.assert_allclose(flown, 0.1 * model._adam["w"], rtol=1e-6)
+    model._do_one_update(_callback(model), None)  # the next: around the iterate, the step decays
+    assert model._n_updates == 2 and not np.allclose(model._adam["w"], 0.05 * np.sign(model._adam["w"]))
+
+
+@pytest.mark.parametrize(
+    ("entry", "pattern"),
+    [({"n_envs": 6}, r"n_envs must be 2 n_delta n_eval_episodes = 2 x 2 x 2 = 8 .*got 6"),
+     ({"n_delta": 0}, "n_delta must be an integer >= 1")],
+)
+def test_the_sub_environment_count_is_checked_when_the_config_loads(tmp_path: Path, entry: dict[str, Any],
+                                                                  pattern: str) -> None:  # fmt: skip
+    data = yaml.safe_load((Path(__file__).parents[1] / "configs" / "ars.yml").read_text())
+    path = tmp_path / "c.yml"
+    path.write_text(yaml.safe_dump({"TwoPlateWing-v0": {**data["TwoPlateWing-v0/smoke"], "policy":
+                                                        "agents.learning.ars.ScaledLinearPolicy", **entry}}))
+    with pytest.raises(ValueError, match=pattern):
+        load_config(path, algo="ars")
+
+
+@pytest.mark.parametrize(("kwargs", "pattern"), [({"averaging": 1.0}, "averaging must be a number in"),
+                                                 ({"step_decay": -1}, "step_decay must be a finite number >= 0")])
+def test_bad_arguments_name_themselves(kwargs: dict[str, Any], pattern: str) -> None:
+    with pytest.raises(ValueError, match=pattern):
+        _model(**kwargs)
+
+
+@pytest.mark.slow
+def test_a_resumed_ars_run_ends_with_the_same_policy(tmp_path: Path) -> None:
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from agents.learning.policy_io import load_model
+    from agents.learning.train import TrainingInterrupted, train
+
+    class Interrupt(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.model.num_timesteps >= 1200:
+                raise KeyboardInterrupt
+            return True
+
+    config = load_config(None, scenario="smoke", algo="ars")
+    kwargs = {"seed": 4, "timesteps": 2000, "eval_freq": 400, "checkpoint_freq": 400, **FAST}
+    straight = train(config, tmp_path / "straight", **kwargs)
+    with pytest.raises(TrainingInterrupted):
+        train(config, tmp_path / "cut", callbacks=[Interrupt()], **kwargs)
+    resumed = train(config, tmp_path / "cut", resume=True, **kwargs)
+    assert resumed.resumed_from is not None and resumed.resumed_from > 0
+    a = load_model(BatchedARS, tmp_path / "straight" / "model.zip")
+    b = load_model(BatchedARS, tmp_path / "cut" / "model.zip")
+    for key, value in a.policy.state_dict().items():
+        assert torch.equal(value, b.policy.state_dict()[key]), key
+    assert [e["eval_cost"] for e in resumed.curve] == [e["eval_cost"] for e in straight.curve]
+    # its gain at rest (flutter-env inspect) is the linear policy's own: tau = max_torque * W (20 x)
+    from agents.learning.policy_io import linearize, load_policy
+
+    policy = load_policy(tmp_path / "cut", which="final")
+    W = b.policy.action_net[0].weight.detach().numpy().astype(float)
+    assert np.abs(W).max() > 0
+    np.testing.assert_allclose(linearize(policy), -policy.env_config.max_torque[:, None] * 20.0 * W, rtol=1e-5,
+                               atol=1e-7)  # fmt: skip
