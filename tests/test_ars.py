@@ -134,3 +134,13 @@ def test_a_resumed_ars_run_ends_with_the_same_policy(tmp_path: Path) -> None:
     assert np.abs(W).max() > 0
     np.testing.assert_allclose(linearize(policy), -policy.env_config.max_torque[:, None] * 20.0 * W, rtol=1e-5,
                                atol=1e-7)  # fmt: skip
+
+
+def test_normalized_observations_are_refused() -> None:
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    config = load_config(None, scenario="smoke", algo="ars")
+    env = VecNormalize(make_training_env(config, 0), norm_obs=True, norm_reward=False)
+    model = BatchedARS(ScaledLinearPolicy, env, seed=0, **config.model_kwargs())
+    with pytest.raises(ValueError, match="BatchedARS flies the raw observation"):
+        model._do_one_update(_callback(model), None)

@@ -148,6 +148,9 @@ class BatchedARS(ARS):
             if env.__class__.__name__ == "VecFrameStack":
                 raise InvalidParameterError("BatchedARS does not take frame stacking (a linear policy of the "
                                             "observation); remove frame_stack")  # fmt: skip
+            if getattr(env, "norm_obs", False):
+                raise InvalidParameterError("BatchedARS flies the raw observation (its policy scales it); set "
+                                            "normalize: false or {norm_obs: false}")  # fmt: skip
             env = getattr(env, "venv", None)
             if env is None:
                 raise InvalidParameterError("BatchedARS needs the native vector env (vec_env='native')")
@@ -189,6 +192,7 @@ class BatchedARS(ARS):
             callback.on_step()
             if not alive.any():
                 break
+        returns += self.alive_bonus_offset * lengths  # (ARS's correction of an alive bonus; 0 here)
         self._mimic_monitor_wrapper(returns, lengths)
         return returns.reshape(-1, k).mean(axis=1)
 
