@@ -28,10 +28,11 @@ __all__ = ["CLASSICAL", "LEARNED", "BenchmarkSet", "Scenario", "Track", "load_be
 
 #: Controllers designed on the nominal model, and learned ones (trained per track and seed).
 CLASSICAL = ("open_loop", "lqr_fixed", "lqr", "lqg", "mpc", "hinf")
-LEARNED = ("ppo", "sac", "td3", "ppo_lstm")
+LEARNED = ("ppo", "sac", "td3", "ppo_lstm", "ars")
 LABELS = {  # in tables and figures
     "open_loop": "open loop", "lqr_fixed": "LQR (fixed gain)", "lqr": "LQR (at each speed)", "lqg": "LQG",
-    "mpc": "MPC", "hinf": "H-infinity", "ppo": "PPO", "sac": "SAC", "td3": "TD3", "ppo_lstm": "RecurrentPPO"}
+    "mpc": "MPC", "hinf": "H-infinity", "ppo": "PPO", "sac": "SAC", "td3": "TD3", "ppo_lstm": "RecurrentPPO",
+    "ars": "ARS"}
 _SET_KEYS = {"tracks", "controllers", "seeds", "episodes", "seed", "grid", "learning", "preset", "lqr_design_factor",
              "mpc_horizon", "sweep_share"}
 _TRACK_KEYS = {"description", "env", "eval_env", "grid", "preset", "lqr_design_factor"}
