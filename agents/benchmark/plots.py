@@ -16,6 +16,8 @@ __all__ = ["COLORS", "plot_stabilized"]
 COLORS = {"open_loop": "0.45", "lqr_fixed": "tab:blue", "lqr": "tab:green", "lqg": "tab:olive", "mpc": "tab:cyan",
           "hinf": "tab:purple", "ppo": "tab:red", "sac": "tab:orange", "td3": "tab:brown", "ppo_lstm": "tab:pink",
           "ars": "tab:gray"}
+#: Learned controllers whose loci are those of their gain at rest.
+LINEARIZED = ("ppo", "sac", "td3", "ars")
 # nested widths, so that coinciding lines (e.g. all at 100 %) stay visible
 WIDTHS = {"open_loop": 6.0, "lqr_fixed": 5.0, "lqr": 4.2, "lqg": 3.5, "mpc": 2.8, "hinf": 2.2, "ppo": 1.7, "sac": 1.3,
           "td3": 1.0, "ppo_lstm": 0.8, "ars": 0.6}
@@ -115,7 +117,7 @@ def plot_loci(loci: Mapping[str, Any], path: Path, name: str) -> None:
     x = np.array(loci["u_over_uf"])
     for ctl, g in loci["growth"].items():
         ax.plot(x, g, color=COLORS.get(ctl, "k"), lw=2.0 if ctl != "open_loop" else 1.2,
-                label=LABELS.get(ctl, ctl) + (" (linearized)" if ctl in ("ppo", "sac", "td3", "ars") else ""))  # fmt: skip
+                label=LABELS.get(ctl, ctl) + (" (linearized)" if ctl in LINEARIZED else ""))  # fmt: skip
     ax.axhline(0.0, color="k", lw=0.8)
     ax.axvline(1.0, color="k", ls=":", lw=0.8)
     ax.axvline(loci["design_factor"], color="0.5", ls="--", lw=0.8)
