@@ -20,8 +20,9 @@ iteration number (so that a resumed run repeats the same iterations), all at lea
 ``2**32`` and so never those of the evaluation or test episodes; an episode runs for the env's
 episode length, a failed one gets :class:`~agents.learning.wrappers.FailurePenalty`'s penalty
 for its remaining steps (when the config asks for it) and stops; a candidate's return is the
-mean over its episodes. ``configs/ars.yml`` is also a valid rl-zoo3 file for sb3-contrib's
-``ARS`` (which then runs those numbers in its own way).
+mean over its episodes. Without its two keys that sb3-contrib's ``ARS`` does not take
+(``step_decay``, ``averaging``), ``configs/ars.yml`` is an rl-zoo3 file for that ``ARS``
+(which then runs those numbers in its own way).
 """
 
 from __future__ import annotations
