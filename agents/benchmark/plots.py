@@ -15,7 +15,7 @@ __all__ = ["COLORS", "plot_stabilized"]
 
 COLORS = {"open_loop": "0.45", "lqr_fixed": "tab:blue", "lqr": "tab:green", "lqg": "tab:olive", "mpc": "tab:cyan",
           "hinf": "tab:purple", "ppo": "tab:red", "sac": "tab:orange", "td3": "tab:brown", "ppo_lstm": "tab:pink",
-          "ars": "tab:gray"}
+          "ars": "darkgoldenrod"}
 #: Learned controllers whose loci are those of their gain at rest.
 LINEARIZED = ("ppo", "sac", "td3", "ars")
 # nested widths, so that coinciding lines (e.g. all at 100 %) stay visible
