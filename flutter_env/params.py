@@ -116,13 +116,9 @@ class WingParams:
             ) from None
 
     @classmethod
-    def _validated(cls, values: Mapping[str, float], aero: str) -> WingParams:
-        """A wing from values that :func:`valid_wings` has already checked (no second check)."""
-        return cls._from_row([float(values[name]) for name in _NAMES], aero)
-
-    @classmethod
     def _from_row(cls, row: list[float], aero: str) -> WingParams:
-        """:meth:`_validated` from the numeric fields as a list of floats in the order of :meth:`names`."""
+        """A wing from numeric fields that :func:`valid_wings` has already checked (no second check), as a
+        list of floats in the order of :meth:`names`."""
         obj = object.__new__(cls)
         d = obj.__dict__
         d.update(zip(_NAMES, row, strict=True))

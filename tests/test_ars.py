@@ -94,8 +94,8 @@ def test_the_sub_environment_count_is_checked_when_the_config_loads(tmp_path: Pa
         load_config(path, algo="ars")
 
 
-@pytest.mark.parametrize(("kwargs", "pattern"), [({"averaging": 1.0}, "averaging must be a number in"),
-                                                 ({"step_decay": -1}, "step_decay must be a finite number >= 0")])
+@pytest.mark.parametrize(("kwargs", "pattern"), [({"averaging": 1.0}, r"averaging must be >= 0 and < 1, got 1"),
+                                                 ({"step_decay": -1}, "step_decay must be >= 0, got -1")])
 def test_bad_arguments_name_themselves(kwargs: dict[str, Any], pattern: str) -> None:
     with pytest.raises(ValueError, match=pattern):
         _model(**kwargs)

@@ -39,6 +39,7 @@ from sb3_contrib.ars.policies import ARSLinearPolicy
 from agents.learning.policies import _speed_indices
 from agents.learning.vec_env import NativeVecEnv
 from flutter_env.errors import InvalidParameterError
+from flutter_env.validate import real
 
 __all__ = ["BatchedARS", "ScaledLinearPolicy"]
 
@@ -62,11 +63,10 @@ class ScaledLinearPolicy(ARSLinearPolicy):
                  speed_indices: Sequence[int] | None = None) -> None:  # fmt: skip
         if not isinstance(action_space, spaces.Box):
             raise InvalidParameterError("ScaledLinearPolicy needs a Box action space")
-        if not (isinstance(state_scale, (int, float)) and np.isfinite(state_scale) and state_scale > 0):
-            raise InvalidParameterError(f"state_scale must be a finite number > 0, got {state_scale!r}")
+        state_scale = real("state_scale", state_scale, low=0.0, low_open=True)
         super().__init__(observation_space, action_space, with_bias=with_bias, squash_output=squash_output)
         self.with_bias = bool(with_bias)
-        self.state_scale = float(state_scale)
+        self.state_scale = state_scale
         self.speed_indices = _speed_indices(observation_space, speed_indices)
         scale = np.full(int(np.prod(observation_space.shape)), self.state_scale, dtype=np.float32)
         scale[self.speed_indices] = 0.0
@@ -124,12 +124,8 @@ class BatchedARS(ARS):
                  averaging: float = 0.0, policy_kwargs: dict[str, Any] | None = None, stats_window_size: int = 100,
                  tensorboard_log: str | None = None, seed: int | None = None, verbose: int = 0,
                  device: th.device | str = "cpu", _init_setup_model: bool = True) -> None:  # fmt: skip
-        if not (isinstance(step_decay, (int, float)) and np.isfinite(step_decay) and step_decay >= 0):
-            raise InvalidParameterError(f"step_decay must be a finite number >= 0, got {step_decay!r}")
-        if not (isinstance(averaging, (int, float)) and 0 <= averaging < 1):
-            raise InvalidParameterError(f"averaging must be a number in [0, 1), got {averaging!r}")
-        self.step_decay = float(step_decay)
-        self.averaging = float(averaging)
+        self.step_decay = real("step_decay", step_decay, low=0.0)
+        self.averaging = real("averaging", averaging, low=0.0, high=1.0, high_open=True)
         super().__init__(policy, env, n_delta=n_delta, n_top=n_top, learning_rate=learning_rate, delta_std=delta_std,
                          zero_policy=zero_policy, alive_bonus_offset=alive_bonus_offset,
                          n_eval_episodes=n_eval_episodes, policy_kwargs=policy_kwargs,

@@ -528,10 +528,8 @@ def _build(merged: dict[str, Any], algo: str, env_id: str, scenario: str | None,
     check_arguments(algo, hyper, where)
     defaults = algorithm_arguments(algo)
     if algo == "ars":  # every candidate's episodes at once: one sub-environment each
-        n_delta, episodes = hyper.get("n_delta", defaults["n_delta"]), hyper.get("n_eval_episodes",
-                                                                                  defaults["n_eval_episodes"])
-        for name, value in (("n_delta", n_delta), ("n_eval_episodes", episodes)):
-            _count(name, value, 1)
+        n_delta = _count("n_delta", hyper.get("n_delta", defaults["n_delta"]), 1)
+        episodes = _count("n_eval_episodes", hyper.get("n_eval_episodes", defaults["n_eval_episodes"]), 1)
         if n_envs != 2 * n_delta * episodes:
             raise InvalidParameterError(f"{where}: n_envs must be 2 n_delta n_eval_episodes = 2 x {n_delta} x "
                                         f"{episodes} = {2 * n_delta * episodes} (each candidate's episodes fly "
