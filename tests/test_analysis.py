@@ -38,12 +38,26 @@ def _sequential_reference(ev: np.ndarray) -> np.ndarray:
     return out
 
 
+def _assert_same_branches(a: np.ndarray, b: np.ndarray, atol: float, met: float = 0.05) -> None:
+    """``a`` and ``b`` (n_u, n) are the same branches, except that branches that have met (come within
+    ``met`` of each other, e.g. a complex pair coalescing on the real axis, where either continuation
+    is right and rounding picks one) may continue swapped among themselves."""
+    assert a.shape == b.shape
+    gap = np.abs(a[:, :, None] - a[:, None, :])  # (n_u, n, n) distances between a's branches
+    closest = np.minimum.accumulate(gap, axis=0)  # ... the closest they have come so far
+    for t in np.flatnonzero(~np.all(np.abs(a - b) <= atol, axis=1)):
+        cols = np.flatnonzero(np.abs(a[t] - b[t]) > atol)
+        np.testing.assert_allclose(np.sort_complex(a[t, cols]), np.sort_complex(b[t, cols]), atol=atol)
+        assert len(cols) >= 2 and closest[t][np.ix_(cols, cols)][~np.eye(len(cols), dtype=bool)].max() < met, (
+            f"branches {cols.tolist()} differ at row {t} without having met")
+
+
 @pytest.mark.parametrize("params", [FIG2, FIG3], ids=["fig2", "fig3"])
 def test_tracking_agrees_with_sequential_assignment_and_is_continuous(params) -> None:
     u = np.linspace(0, 2.5, 2001)
     sweep = eigen_sweep(params, u)
     ref = _sequential_reference(np.linalg.eigvals(state_matrix(params, u)))
-    np.testing.assert_allclose(sweep.eigenvalues, ref, atol=1e-12)
+    _assert_same_branches(sweep.eigenvalues, ref, atol=1e-12)
     # continuity: the largest step of any branch (near an exceptional point, where
     # eigenvalues move like a square root) is resolved by a 1000x finer grid into
     # small steps that end where the coarse branch ends.

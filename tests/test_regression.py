@@ -1,8 +1,12 @@
 """Behaviour pinned before the episode-kernel restructuring: digests of seeded trajectories.
 
-The digests below were taken on main before the kernel landed (commit 4710905). Every
+The digests below are of the code on main before the kernel landed (commit 4710905). Every
 observation, reward and info value of the default env, and of every scenario of the
-benchmark's quick set (single env and native vector env), must stay bit-identical.
+benchmark's quick set (single env and native vector env), must stay identical to 24
+significant bits. (Digests of the exact bits, taken on one machine, failed on another with
+the old code itself: the CPUs' BLAS kernels round a product's last bit differently, a few
+1e-16 relative. These were computed by running commit 4710905 with one and with two BLAS
+threads, which also differ in the last bits: the same digests, and today's code gives them.)
 A change of the dynamics or the reward that is meant must bump the env's version and
 these digests together.
 """
@@ -28,6 +32,14 @@ QUICK_SCENARIOS = [
 ]
 
 
+def _rounded(value: object) -> np.ndarray:
+    """Floats to 24 significant bits (and below 1e-12 to 0): the last bits of a matrix product
+    differ between CPUs (BLAS kernels), never by more than a few 1e-16 relative here."""
+    a = np.asarray(value, dtype=np.float64)
+    m, e = np.frexp(a)
+    return np.where(np.abs(a) < 1e-12, 0.0, np.ldexp(np.round(m * 2.0**24) / 2.0**24, e))
+
+
 def _feed(h: hashlib._Hash, value: object) -> None:
     if isinstance(value, dict):
         for key in sorted(value):
@@ -35,11 +47,11 @@ def _feed(h: hashlib._Hash, value: object) -> None:
             _feed(h, value[key])
     elif isinstance(value, np.ndarray):
         h.update(str(value.dtype).encode())
-        h.update(np.ascontiguousarray(value).tobytes())
+        h.update(np.ascontiguousarray(value if value.dtype.kind in "biu" else _rounded(value)).tobytes())
     elif isinstance(value, (bool, np.bool_)):
         h.update(b"T" if value else b"F")
     elif isinstance(value, (int, float, np.floating, np.integer)):
-        h.update(np.float64(value).tobytes())
+        h.update(_rounded(value).tobytes())
     else:
         raise TypeError(type(value))
 
@@ -83,18 +95,18 @@ def scenario_digests() -> list[tuple[str, str]]:
     return [(single_digest(kw, steps=120), vector_digest(kw, steps=120)) for kw in QUICK_SCENARIOS]
 
 
-DEFAULT_SINGLE = "cafd6da63644310301df7ef8bb7331ffb391d46157f0888b1ac4d6ebccd7f605"
-DEFAULT_VECTOR = "7e1c31cd758d69364dda01ca67f328d626246d034b897515b389d886655b4ce2"
-SCENARIOS = "2beb478bb9c16d13f32235deb3d03266ec8db41960c74bf633f24fbc03914a2d"
+DEFAULT_SINGLE = "f05d761bb854c315c59a2f7e383ff954ed2a8d7e759562ae5e1bc873616f0f5e"
+DEFAULT_VECTOR = "8a727e3fdddcf4e6d3cf60362113fb6bf6f21290fea5a8e14e7a1e88a5f5d933"
+SCENARIOS = "453ebdeb2c9447dab78e93af324a3a15f0fd47b73914e0c63f6571c6b9baa35c"
 
 
-def test_default_env_is_bit_identical_to_before_the_kernel() -> None:
+def test_default_env_is_identical_to_before_the_kernel() -> None:
     assert single_digest({}) == DEFAULT_SINGLE
     assert vector_digest({}) == DEFAULT_VECTOR
 
 
 @pytest.mark.slow
-def test_benchmark_scenarios_are_bit_identical_to_before_the_kernel() -> None:
+def test_benchmark_scenarios_are_identical_to_before_the_kernel() -> None:
     h = hashlib.sha256()
     for a, b in scenario_digests():
         h.update(a.encode())
