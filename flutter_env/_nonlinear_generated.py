@@ -683,6 +683,494 @@ def rk4_scalar(x, tau, w, u, ru, K, stall, freeplay, cubic, h, n, sin=math.sin, 
     return (S0, S1, S2, S3, S4, S5, S6, S7,)
 
 
+def make_rk4_columns(stall, freeplay, cubic, per_wing, sin, cos, sqrt, tanh, maximum, minimum):
+    """``rk4_columns(X, TAU, W, U, RU, K, h, n, out)`` for these flags and functions (see its docstring)."""
+    def rk4_columns(X, TAU, W, U, RU, K, h, n, out):
+        """``n`` RK4 steps of length ``h`` of each column of ``X`` ``(8, N)`` into ``out`` ``(8, N)``.
+
+        ``TAU`` ``(4, N)``; ``W``, ``U``, ``RU`` ``(N,)``; ``K`` the tuple ``K`` of all wings, or with
+        ``per_wing`` an array ``(len(K), N)`` of each wing's entries. The body of ``rk4_scalar``:
+        with ``math``'s functions, the same floats. The loop over wings is the innermost one
+        (vectorizable when the functions are).
+        """
+        h2 = 0.5 * h
+        h6 = h / 6.0
+        out[:, :] = X
+        if not per_wing:
+            (K0, K1, K2, K3, K4, K5, K6, K7, K8, K9, K10, K11, K12, K13, K14, K15, K16, K17, K18, K19, gamma1, gamma2,
+                c1, c2, d1, d2, k1, k2, g1, g2, sigma, delta1, delta2, delta3, delta4, alpha_s,) = K
+        for _ in range(n):
+            for r in range(X.shape[1]):
+                if per_wing:
+                    K0 = K[0, r]
+                    K1 = K[1, r]
+                    K2 = K[2, r]
+                    K3 = K[3, r]
+                    K4 = K[4, r]
+                    K5 = K[5, r]
+                    K6 = K[6, r]
+                    K7 = K[7, r]
+                    K8 = K[8, r]
+                    K9 = K[9, r]
+                    K10 = K[10, r]
+                    K11 = K[11, r]
+                    K12 = K[12, r]
+                    K13 = K[13, r]
+                    K14 = K[14, r]
+                    K15 = K[15, r]
+                    K16 = K[16, r]
+                    K17 = K[17, r]
+                    K18 = K[18, r]
+                    K19 = K[19, r]
+                    gamma1 = K[20, r]
+                    gamma2 = K[21, r]
+                    c1 = K[22, r]
+                    c2 = K[23, r]
+                    d1 = K[24, r]
+                    d2 = K[25, r]
+                    k1 = K[26, r]
+                    k2 = K[27, r]
+                    g1 = K[28, r]
+                    g2 = K[29, r]
+                    sigma = K[30, r]
+                    delta1 = K[31, r]
+                    delta2 = K[32, r]
+                    delta3 = K[33, r]
+                    delta4 = K[34, r]
+                    alpha_s = K[35, r]
+                w = W[r]
+                u = U[r]
+                ru = RU[r]
+                tau1 = TAU[0, r]
+                tau2 = TAU[1, r]
+                tau3 = TAU[2, r]
+                tau4 = TAU[3, r]
+                S0 = out[0, r]
+                S1 = out[1, r]
+                S2 = out[2, r]
+                S3 = out[3, r]
+                S4 = out[4, r]
+                S5 = out[5, r]
+                S6 = out[6, r]
+                S7 = out[7, r]
+                phi1 = S0
+                phi2 = S1
+                theta1 = S2
+                theta2 = S3
+                dphi1 = S4
+                dphi2 = S5
+                dtheta1 = S6
+                dtheta2 = S7
+                s_phi1 = sin(phi1)
+                s_phi2 = sin(phi2)
+                s_theta1 = sin(theta1)
+                s_theta2 = sin(theta2)
+                c_phi1 = cos(phi1)
+                c_phi2 = cos(phi2)
+                c_theta1 = cos(theta1)
+                c_theta2 = cos(theta2)
+                c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+                s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+                if freeplay:
+                    e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+                    e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+                    e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+                    e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+                else:
+                    e_phi1 = phi1
+                    e_phi2 = phi2
+                    e_theta1 = theta1
+                    e_theta2 = theta2
+                if cubic:
+                    sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+                    sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+                    sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+                    sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+                else:
+                    sm_phi1 = e_phi1*k1
+                    sm_phi2 = e_phi2*k2
+                    sm_theta1 = e_theta1*g1
+                    sm_theta2 = e_theta2*g2
+                zd1 = c_phi1*dphi1*gamma1
+                zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2
+                if stall:
+                    lam1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+                    lam2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+                else:
+                    lam1 = u*(-sigma*(-w + zd1) + theta1*u)
+                    lam2 = u*(-sigma*(-w + zd2) + theta2*u)
+                nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+                nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+                g1_ = lam1*nu1
+                g2_ = lam2*nu2
+                cse0 = K0*c_phi1
+                cse1 = K1*c_phi1
+                cse2 = K5*c_phi2
+                cse3 = c_theta2*g2_
+                cse4 = dphi2*dphi2
+                cse5 = dtheta2*dtheta2*s_theta2
+                cse6 = dphi1*dphi1
+                cse7 = cse6*s_phi1
+                m12 = K4*c_12
+                m13 = -c_theta1*cse0
+                m14 = -c_theta2*cse1
+                m24 = -c_theta2*cse2
+                f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 -
+                    cse1*cse5 - sm_phi1 + tau1)
+                f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+                f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+                f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+                L20 = K13*m13
+                L21 = K14*m14
+                L31 = K14*m24
+                D2 = -K11*L20*L20 - K12*L21*L21 + K9
+                iD2 = 1.0/D2
+                L32 = iD2*(-K12*L21*L31 + m12)
+                D3 = -D2*L32*L32 + K10 - K12*L31*L31
+                iD3 = 1.0/D3
+                z2 = -L20*f3 - L21*f4 + f1
+                z3 = -L31*f4 - L32*z2 + f2
+                y0 = K13*f3
+                y1 = K14*f4
+                y2 = iD2*z2
+                y3 = iD3*z3
+                acc1 = -L32*y3 + y2
+                acc4 = -L21*acc1 - L31*y3 + y1
+                acc3 = -L20*acc1 + y0
+                k1_0 = dphi1
+                k1_1 = dphi2
+                k1_2 = dtheta1
+                k1_3 = dtheta2
+                k1_4 = acc1
+                k1_5 = y3
+                k1_6 = acc3
+                k1_7 = acc4
+                phi1 = S0 + h2 * k1_0
+                phi2 = S1 + h2 * k1_1
+                theta1 = S2 + h2 * k1_2
+                theta2 = S3 + h2 * k1_3
+                dphi1 = S4 + h2 * k1_4
+                dphi2 = S5 + h2 * k1_5
+                dtheta1 = S6 + h2 * k1_6
+                dtheta2 = S7 + h2 * k1_7
+                s_phi1 = sin(phi1)
+                s_phi2 = sin(phi2)
+                s_theta1 = sin(theta1)
+                s_theta2 = sin(theta2)
+                c_phi1 = cos(phi1)
+                c_phi2 = cos(phi2)
+                c_theta1 = cos(theta1)
+                c_theta2 = cos(theta2)
+                c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+                s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+                if freeplay:
+                    e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+                    e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+                    e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+                    e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+                else:
+                    e_phi1 = phi1
+                    e_phi2 = phi2
+                    e_theta1 = theta1
+                    e_theta2 = theta2
+                if cubic:
+                    sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+                    sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+                    sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+                    sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+                else:
+                    sm_phi1 = e_phi1*k1
+                    sm_phi2 = e_phi2*k2
+                    sm_theta1 = e_theta1*g1
+                    sm_theta2 = e_theta2*g2
+                zd1 = c_phi1*dphi1*gamma1
+                zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2
+                if stall:
+                    lam1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+                    lam2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+                else:
+                    lam1 = u*(-sigma*(-w + zd1) + theta1*u)
+                    lam2 = u*(-sigma*(-w + zd2) + theta2*u)
+                nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+                nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+                g1_ = lam1*nu1
+                g2_ = lam2*nu2
+                cse0 = K0*c_phi1
+                cse1 = K1*c_phi1
+                cse2 = K5*c_phi2
+                cse3 = c_theta2*g2_
+                cse4 = dphi2*dphi2
+                cse5 = dtheta2*dtheta2*s_theta2
+                cse6 = dphi1*dphi1
+                cse7 = cse6*s_phi1
+                m12 = K4*c_12
+                m13 = -c_theta1*cse0
+                m14 = -c_theta2*cse1
+                m24 = -c_theta2*cse2
+                f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 -
+                    cse1*cse5 - sm_phi1 + tau1)
+                f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+                f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+                f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+                L20 = K13*m13
+                L21 = K14*m14
+                L31 = K14*m24
+                D2 = -K11*L20*L20 - K12*L21*L21 + K9
+                iD2 = 1.0/D2
+                L32 = iD2*(-K12*L21*L31 + m12)
+                D3 = -D2*L32*L32 + K10 - K12*L31*L31
+                iD3 = 1.0/D3
+                z2 = -L20*f3 - L21*f4 + f1
+                z3 = -L31*f4 - L32*z2 + f2
+                y0 = K13*f3
+                y1 = K14*f4
+                y2 = iD2*z2
+                y3 = iD3*z3
+                acc1 = -L32*y3 + y2
+                acc4 = -L21*acc1 - L31*y3 + y1
+                acc3 = -L20*acc1 + y0
+                k2_0 = dphi1
+                k2_1 = dphi2
+                k2_2 = dtheta1
+                k2_3 = dtheta2
+                k2_4 = acc1
+                k2_5 = y3
+                k2_6 = acc3
+                k2_7 = acc4
+                phi1 = S0 + h2 * k2_0
+                phi2 = S1 + h2 * k2_1
+                theta1 = S2 + h2 * k2_2
+                theta2 = S3 + h2 * k2_3
+                dphi1 = S4 + h2 * k2_4
+                dphi2 = S5 + h2 * k2_5
+                dtheta1 = S6 + h2 * k2_6
+                dtheta2 = S7 + h2 * k2_7
+                s_phi1 = sin(phi1)
+                s_phi2 = sin(phi2)
+                s_theta1 = sin(theta1)
+                s_theta2 = sin(theta2)
+                c_phi1 = cos(phi1)
+                c_phi2 = cos(phi2)
+                c_theta1 = cos(theta1)
+                c_theta2 = cos(theta2)
+                c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+                s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+                if freeplay:
+                    e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+                    e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+                    e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+                    e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+                else:
+                    e_phi1 = phi1
+                    e_phi2 = phi2
+                    e_theta1 = theta1
+                    e_theta2 = theta2
+                if cubic:
+                    sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+                    sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+                    sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+                    sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+                else:
+                    sm_phi1 = e_phi1*k1
+                    sm_phi2 = e_phi2*k2
+                    sm_theta1 = e_theta1*g1
+                    sm_theta2 = e_theta2*g2
+                zd1 = c_phi1*dphi1*gamma1
+                zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2
+                if stall:
+                    lam1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+                    lam2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+                else:
+                    lam1 = u*(-sigma*(-w + zd1) + theta1*u)
+                    lam2 = u*(-sigma*(-w + zd2) + theta2*u)
+                nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+                nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+                g1_ = lam1*nu1
+                g2_ = lam2*nu2
+                cse0 = K0*c_phi1
+                cse1 = K1*c_phi1
+                cse2 = K5*c_phi2
+                cse3 = c_theta2*g2_
+                cse4 = dphi2*dphi2
+                cse5 = dtheta2*dtheta2*s_theta2
+                cse6 = dphi1*dphi1
+                cse7 = cse6*s_phi1
+                m12 = K4*c_12
+                m13 = -c_theta1*cse0
+                m14 = -c_theta2*cse1
+                m24 = -c_theta2*cse2
+                f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 -
+                    cse1*cse5 - sm_phi1 + tau1)
+                f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+                f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+                f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+                L20 = K13*m13
+                L21 = K14*m14
+                L31 = K14*m24
+                D2 = -K11*L20*L20 - K12*L21*L21 + K9
+                iD2 = 1.0/D2
+                L32 = iD2*(-K12*L21*L31 + m12)
+                D3 = -D2*L32*L32 + K10 - K12*L31*L31
+                iD3 = 1.0/D3
+                z2 = -L20*f3 - L21*f4 + f1
+                z3 = -L31*f4 - L32*z2 + f2
+                y0 = K13*f3
+                y1 = K14*f4
+                y2 = iD2*z2
+                y3 = iD3*z3
+                acc1 = -L32*y3 + y2
+                acc4 = -L21*acc1 - L31*y3 + y1
+                acc3 = -L20*acc1 + y0
+                k3_0 = dphi1
+                k3_1 = dphi2
+                k3_2 = dtheta1
+                k3_3 = dtheta2
+                k3_4 = acc1
+                k3_5 = y3
+                k3_6 = acc3
+                k3_7 = acc4
+                phi1 = S0 + h * k3_0
+                phi2 = S1 + h * k3_1
+                theta1 = S2 + h * k3_2
+                theta2 = S3 + h * k3_3
+                dphi1 = S4 + h * k3_4
+                dphi2 = S5 + h * k3_5
+                dtheta1 = S6 + h * k3_6
+                dtheta2 = S7 + h * k3_7
+                s_phi1 = sin(phi1)
+                s_phi2 = sin(phi2)
+                s_theta1 = sin(theta1)
+                s_theta2 = sin(theta2)
+                c_phi1 = cos(phi1)
+                c_phi2 = cos(phi2)
+                c_theta1 = cos(theta1)
+                c_theta2 = cos(theta2)
+                c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+                s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+                if freeplay:
+                    e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+                    e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+                    e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+                    e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+                else:
+                    e_phi1 = phi1
+                    e_phi2 = phi2
+                    e_theta1 = theta1
+                    e_theta2 = theta2
+                if cubic:
+                    sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+                    sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+                    sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+                    sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+                else:
+                    sm_phi1 = e_phi1*k1
+                    sm_phi2 = e_phi2*k2
+                    sm_theta1 = e_theta1*g1
+                    sm_theta2 = e_theta2*g2
+                zd1 = c_phi1*dphi1*gamma1
+                zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2
+                if stall:
+                    lam1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+                    lam2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+                else:
+                    lam1 = u*(-sigma*(-w + zd1) + theta1*u)
+                    lam2 = u*(-sigma*(-w + zd2) + theta2*u)
+                nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+                nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+                g1_ = lam1*nu1
+                g2_ = lam2*nu2
+                cse0 = K0*c_phi1
+                cse1 = K1*c_phi1
+                cse2 = K5*c_phi2
+                cse3 = c_theta2*g2_
+                cse4 = dphi2*dphi2
+                cse5 = dtheta2*dtheta2*s_theta2
+                cse6 = dphi1*dphi1
+                cse7 = cse6*s_phi1
+                m12 = K4*c_12
+                m13 = -c_theta1*cse0
+                m14 = -c_theta2*cse1
+                m24 = -c_theta2*cse2
+                f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 -
+                    cse1*cse5 - sm_phi1 + tau1)
+                f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+                f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+                f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+                L20 = K13*m13
+                L21 = K14*m14
+                L31 = K14*m24
+                D2 = -K11*L20*L20 - K12*L21*L21 + K9
+                iD2 = 1.0/D2
+                L32 = iD2*(-K12*L21*L31 + m12)
+                D3 = -D2*L32*L32 + K10 - K12*L31*L31
+                iD3 = 1.0/D3
+                z2 = -L20*f3 - L21*f4 + f1
+                z3 = -L31*f4 - L32*z2 + f2
+                y0 = K13*f3
+                y1 = K14*f4
+                y2 = iD2*z2
+                y3 = iD3*z3
+                acc1 = -L32*y3 + y2
+                acc4 = -L21*acc1 - L31*y3 + y1
+                acc3 = -L20*acc1 + y0
+                k4_0 = dphi1
+                k4_1 = dphi2
+                k4_2 = dtheta1
+                k4_3 = dtheta2
+                k4_4 = acc1
+                k4_5 = y3
+                k4_6 = acc3
+                k4_7 = acc4
+                out[0, r] = S0 + h6 * (k1_0 + 2.0 * (k2_0 + k3_0) + k4_0)
+                out[1, r] = S1 + h6 * (k1_1 + 2.0 * (k2_1 + k3_1) + k4_1)
+                out[2, r] = S2 + h6 * (k1_2 + 2.0 * (k2_2 + k3_2) + k4_2)
+                out[3, r] = S3 + h6 * (k1_3 + 2.0 * (k2_3 + k3_3) + k4_3)
+                out[4, r] = S4 + h6 * (k1_4 + 2.0 * (k2_4 + k3_4) + k4_4)
+                out[5, r] = S5 + h6 * (k1_5 + 2.0 * (k2_5 + k3_5) + k4_5)
+                out[6, r] = S6 + h6 * (k1_6 + 2.0 * (k2_6 + k3_6) + k4_6)
+                out[7, r] = S7 + h6 * (k1_7 + 2.0 * (k2_7 + k3_7) + k4_7)
+
+    return rk4_columns
+
+
+# sin and cos for the compiled RK4 (flutter_env.nonlinear): fdlibm's kernel polynomials (k_sin.c,
+# k_cos.c, error below one unit in the last place on [-pi/4, pi/4]) after a three-part Cody-Waite
+# reduction by pi/2 (exact products for |q| < 2**20, i.e. |x| < 1.6e6), without data-dependent
+# branches, so that a loop over wings vectorizes (libm's sin and cos are calls, which do not).
+_TWO_OVER_PI = 6.36619772367581382433e-01
+_PIO2_1 = 1.57079632673412561417e+00
+_PIO2_2 = 6.07710050650619224932e-11
+_PIO2_3 = 2.02226624879595063154e-21
+_S1, _S2, _S3 = -1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04
+_S4, _S5, _S6 = 2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10
+_C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05
+_C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
+
+
+def poly_sincos(x):
+    """``(sin x, cos x)``: within a few 1e-16 of libm's for ``|x| < 1.6e6`` (``tests/test_nonlinear.py``)."""
+    q = np.floor(x * _TWO_OVER_PI + 0.5)
+    r = ((x - q * _PIO2_1) - q * _PIO2_2) - q * _PIO2_3
+    z = r * r
+    s = r + r * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
+    c = 1.0 - 0.5 * z + z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
+    m = q - 4.0 * np.floor(0.25 * q)  # the quadrant, 0 to 3
+    odd = m == 1.0 or m == 3.0
+    s_q = c if odd else s
+    c_q = s if odd else c
+    return (-s_q if m >= 2.0 else s_q), (-c_q if m == 1.0 or m == 2.0 else c_q)
+
+
+def poly_sin(x):
+    """``sin x`` of :func:`poly_sincos`."""
+    return poly_sincos(x)[0]
+
+
+def poly_cos(x):
+    """``cos x`` of :func:`poly_sincos`."""
+    return poly_sincos(x)[1]
+
+
 def rhs_scalar(x, tau, w, u, ru, K, stall, freeplay, cubic):
     """State derivative of one wing: ``x`` 8 floats, ``tau`` 4 floats; a tuple of 8 floats."""
     return _rhs_scalar(*x, *tau, w, u, ru, K, stall, freeplay, cubic)

@@ -53,12 +53,17 @@ Nonlinearities, each optional:
 Springs are keyed by their constant (``k1, k2, g1, g2``) or equally by their coordinate
 (``phi1, phi2, theta1, theta2``).
 
-The state derivative comes in two entry points generated from the same sympy expressions:
-over numpy arrays with a leading batch axis (each environment may have its own drawn wing
-parameters) and over Python floats with ``math`` functions (one environment; a numpy call on
-an 8-vector costs a microsecond, a float operation some ten nanoseconds). The time step is
-the classical fourth-order Runge-Kutta method (local error ``O(h^5)``, global ``O(h^4)``,
-``h = dt / substeps``) with torque and gust held over the step.
+The state derivative comes in entry points printed from the same sympy expressions: over
+numpy arrays with a leading batch axis (:meth:`NonlinearModel.rhs`; each environment may have
+its own drawn wing parameters), over Python floats with ``math`` functions (the ``*_scalar``
+methods, a reference), and the time step as a loop over wings compiled by numba
+(:meth:`NonlinearModel.step`, :meth:`~NonlinearModel.simulate`, the environments' step: one
+wing or many through the same machine code). The compiled loop evaluates sine and cosine by
+fdlibm's polynomials (within a few ``1e-16`` of libm's) so that it vectorizes over wings; it is
+compiled on first use for each combination of the nonlinearities (some seconds) and cached on
+disk by numba for later processes. The time step is the classical fourth-order Runge-Kutta
+method (local error ``O(h^5)``, global ``O(h^4)``, ``h = dt / substeps``) with torque and gust
+held over the step.
 
 Example
 -------
@@ -74,9 +79,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -162,13 +168,14 @@ class Trajectory:
     failed: NDArray[np.bool_]
 
 
-@dataclass(frozen=True, slots=True)
 class ScalarStepper:
     """A validated, bound single-environment step: ``stepper(x, tau, w) -> x_next`` (8 floats).
 
     Made by :meth:`NonlinearModel.scalar_stepper` for the hot loop of an environment: the flow
     speed, step and substeps are checked once, the call itself checks nothing (``x`` 8 floats,
-    ``tau`` 4 floats, ``w`` a float, as the environment guarantees). Picklable.
+    ``tau`` 4 floats, ``w`` a float, as the environment guarantees). It runs the compiled RK4 of
+    :meth:`NonlinearModel.step` on one column, so one environment and a vector of them step
+    through the same machine code (the same floats). Picklable.
 
     Attributes
     ----------
@@ -176,19 +183,31 @@ class ScalarStepper:
         The bound flow speed ``u``, step and RK4 substeps per step.
     """
 
-    flow_speed: float
-    dt: float
-    substeps: int
-    _ru: float = field(repr=False)
-    _h: float = field(repr=False)
-    _K: tuple[Any, ...] = field(repr=False)
-    _stall: bool = field(repr=False)
-    _freeplay: bool = field(repr=False)
-    _cubic: bool = field(repr=False)
+    __slots__ = ("_K", "_RU", "_T", "_U", "_W", "_X", "_f", "_flags", "_h", "_out", "dt", "flow_speed", "substeps")
 
-    def __call__(self, x: Sequence[float], tau: Sequence[float], w: float = 0.0) -> tuple[float, ...]:
-        return _gen.rk4_scalar(x, tau, w, self.flow_speed, self._ru, self._K, self._stall, self._freeplay,
-                               self._cubic, self._h, self.substeps)  # fmt: skip
+    def __init__(self, flow_speed: float, dt: float, substeps: int, K: tuple[float, ...],
+                 flags: tuple[bool, bool, bool]) -> None:  # fmt: skip
+        self.flow_speed, self.dt, self.substeps = flow_speed, dt, substeps
+        self._K, self._flags, self._h = K, flags, dt / substeps
+        self._f = _rk4_columns(*flags, False)
+        self._X, self._T, self._out = np.zeros((N_STATE, 1)), np.zeros((N_DOF, 1)), np.zeros((N_STATE, 1))
+        self._W = np.zeros(1)
+        self._U = np.array([flow_speed])
+        self._RU = np.array([1.0 / flow_speed if flow_speed > 0 else 0.0])
+
+    def __call__(self, x: Sequence[float], tau: Sequence[float], w: float = 0.0) -> list[float]:
+        X = self._X
+        X[:, 0] = x
+        self._T[:, 0] = tau
+        self._W[0] = w
+        self._f(X, self._T, self._W, self._U, self._RU, self._K, self._h, self.substeps, self._out)
+        return self._out[:, 0].tolist()
+
+    def __repr__(self) -> str:
+        return f"ScalarStepper(flow_speed={self.flow_speed!r}, dt={self.dt!r}, substeps={self.substeps!r})"
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return ScalarStepper, (self.flow_speed, self.dt, self.substeps, self._K, self._flags)
 
 
 class NonlinearModel:
@@ -245,6 +264,12 @@ class NonlinearModel:
         args = {**wing, **extra}
         self._K, self._KE = _gen.constants(*(args[name] for name in _gen.PARAMS))
         self._flags = (self._stall, self._freeplay, self._cubic)
+        # K for the compiled RK4: a tuple of floats for one wing, an array (len K, N) for N
+        per_wing = any(isinstance(k, np.ndarray) and k.ndim > 0 for k in self._K)
+        self._Kc: Any = (np.ascontiguousarray(np.stack(np.broadcast_arrays(*(np.asarray(k, dtype=float)
+                                                                             for k in self._K))))
+                         if per_wing else tuple(float(k) for k in self._K))  # fmt: skip
+        self._rk4c = _rk4_columns(*self._flags, per_wing)
 
     def __repr__(self) -> str:
         parts = [f"lift={self.lift!r}"]
@@ -383,7 +408,25 @@ class NonlinearModel:
         """
         xx, tt, ww, uu, ru = self._batch_inputs(x, tau, w, u)
         dt, substeps = self._step_args(dt, substeps)
-        return _gen.rk4_batch(xx, tt, ww, uu, ru, self._K, *self._flags, dt / substeps, substeps)
+        return self._rk4(xx, tt, ww, uu, ru, dt / substeps, substeps)
+
+    def _rk4(self, xx: Any, tt: Any, ww: Any, uu: Any, ru: Any, h: float, n: int) -> Any:
+        """``n`` RK4 steps of validated batch inputs ``(N, 8)``: compiled over floats, or over numpy
+        arrays for complex inputs (the complex-step derivatives)."""
+        if xx.dtype.kind == "c" or tt.dtype.kind == "c" or any(np.iscomplexobj(v) for v in (ww, uu)):
+            return _gen.rk4_batch(xx, tt, ww, uu, ru, self._K, *self._flags, h, n)
+        N = xx.shape[0]
+        out = np.empty((N_STATE, N))
+        self._rk4c(np.ascontiguousarray(xx.T, dtype=float), np.ascontiguousarray(tt.T, dtype=float),
+                   _column(ww, N), _column(uu, N), _column(ru, N), self._Kc, float(h), int(n), out)  # fmt: skip
+        return out.T
+
+    def step_columns(self, X: FloatArray, tau: FloatArray, w: FloatArray, u: FloatArray, ru: FloatArray,
+                     h: float, n: int, out: FloatArray) -> None:  # fmt: skip
+        """The unchecked compiled step for an environment's hot loop: ``n`` RK4 steps of length ``h``
+        of the columns of ``X`` ``(8, N)`` into ``out`` ``(8, N)``; ``tau`` ``(4, N)``, ``w``, ``u``,
+        ``ru = 1/u`` (0 at ``u = 0``) ``(N,)``; all C-contiguous float64, ``N`` this model's wings."""
+        self._rk4c(X, tau, w, u, ru, self._Kc, h, n, out)
 
     def energy(self, x: ArrayLike) -> FloatArray:
         """Total energy ``T + V`` (kinetic (4) + potential (6), nondimensional: divided by ``k0``), ``(N,)``."""
@@ -431,7 +474,7 @@ class NonlinearModel:
                 f"the scalar entry points need one wing; this model has {self.n_wings} (use the batch ones)")
         uu = real("u", u, low=0.0, what="flow speed, nondimensional")
         dt, substeps = self._step_args(dt, substeps)
-        return ScalarStepper(uu, dt, substeps, 1.0 / uu if uu > 0 else 0.0, dt / substeps, self._K, *self._flags)
+        return ScalarStepper(uu, dt, substeps, self._Kc, self._flags)
 
     # ------------------------------------------------------------------------------------------
     # trajectories
@@ -470,9 +513,9 @@ class NonlinearModel:
             A run whose angle exceeds this (rad, ``0 < angle_limit < pi/2``: the kinematics end at
             ``pi/2``) is stopped and marked ``failed``; its later samples are NaN.
         method:
-            ``"scalar"`` (a loop over the rows with the float entry point; fastest below some
-            hundred rows), ``"batch"`` (numpy over the rows) or ``"auto"`` (scalar below 128 rows
-            for one wing). Both give the same numbers to rounding.
+            ``"batch"`` (the compiled RK4 of :meth:`step` over all rows at once), ``"scalar"``
+            (a loop over the rows with the Python-float reference, :meth:`step_scalar`; slow) or
+            ``"auto"`` (``"batch"``). Both give the same numbers to rounding.
 
         Returns
         -------
@@ -491,7 +534,7 @@ class NonlinearModel:
                            what="rad")  # fmt: skip
         method = choice("method", method, ("auto", "scalar", "batch"))
         if method == "auto":
-            method = "scalar" if (n < 128 and self.n_wings is None) else "batch"
+            method = "batch"
         if method == "scalar" and self.n_wings is not None:
             raise InvalidParameterError("method='scalar' needs one wing; this model has several (use 'batch')")
         h = dt / substeps
@@ -503,19 +546,21 @@ class NonlinearModel:
                 failed[i] = self._simulate_row(xx[i], tt[i], float(ww[i]), float(uu[i]), h, substeps, n_steps,
                                                record_from, angle_limit, out[i])  # fmt: skip
         else:
-            ru = _reciprocal(np.asarray(uu))
-            x = xx
+            X, T = np.ascontiguousarray(xx.T), np.ascontiguousarray(tt.T)
+            W, U, RU = _column(ww, n), _column(uu, n), _column(_reciprocal(np.asarray(uu)), n)
+            nxt = np.empty_like(X)
             alive = np.ones(n, dtype=bool)
             with np.errstate(all="ignore"):  # a failing run may overflow before it is stopped
                 for k in range(n_steps):
-                    x = _gen.rk4_batch(x, tt, ww, uu, ru, self._K, *self._flags, h, substeps)
-                    ok = np.all(np.abs(x[:, :N_DOF]) <= angle_limit, axis=1) & np.all(np.isfinite(x), axis=1)
+                    self._rk4c(X, T, W, U, RU, self._Kc, h, substeps, nxt)
+                    X, nxt = nxt, X
+                    ok = np.all(np.abs(X[:N_DOF]) <= angle_limit, axis=0) & np.all(np.isfinite(X), axis=0)
                     bad = alive & ~ok
                     if bad.any():
                         alive &= ~bad
-                        x[bad] = 0.0  # parked at rest, reported as NaN
+                        X[:, bad] = 0.0  # parked at rest, reported as NaN
                     if k >= record_from:
-                        out[alive, k - record_from] = x[alive]
+                        out[alive, k - record_from] = X[:, alive].T
             failed = ~alive
         t = dt * np.arange(record_from + 1, n_steps + 1)
         return Trajectory(t=t, x=out, failed=failed)
@@ -569,6 +614,30 @@ class NonlinearModel:
         J = _gen.rhs_batch(X, T, W, uu, ru, self._K, *self._flags).imag / h  # row k: d x'/d (input k)
         return StateSpace(A=J[:N_STATE].T.copy(), B=J[N_STATE:N_STATE + N_DOF].T.copy(), G=J[-1:].T.copy(),
                           flow_speed=uu, actuated=DOF_NAMES)  # fmt: skip
+
+
+# The compiled RK4: the generated loop over wings (one per column), compiled by numba once per
+# combination of the flags (and cached on disk, so a later process loads it), with the polynomial
+# sin and cos so that the loop vectorizes. Only plain functions are bound into the loop (numba
+# caches a closure by its bound values, and pickles plain functions by name).
+for _f in (_gen.poly_sincos, _gen.poly_sin, _gen.poly_cos):
+    numba.extending.register_jitable(_f)
+_COMPILED: dict[tuple[bool, bool, bool, bool], Any] = {}
+
+
+def _rk4_columns(stall: bool, freeplay: bool, cubic: bool, per_wing: bool) -> Any:
+    """The compiled ``rk4_columns`` of :func:`flutter_env._nonlinear_generated.make_rk4_columns`."""
+    key = (stall, freeplay, cubic, per_wing)
+    f = _COMPILED.get(key)
+    if f is None:
+        loop = _gen.make_rk4_columns(*key, _gen.poly_sin, _gen.poly_cos, math.sqrt, math.tanh, max, min)
+        f = _COMPILED[key] = numba.njit(cache=True, nogil=True, error_model="numpy")(loop)
+    return f
+
+
+def _column(v: Any, n: int) -> FloatArray:
+    """A float or an (n,) array as a contiguous float64 array of shape (n,)."""
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), (n,)))
 
 
 def _reciprocal(u: Any) -> Any:

@@ -698,11 +698,78 @@ def generate_source() -> str:
     L += [f"        S{i} += h6 * (k1_{i} + 2.0 * (k2_{i} + k3_{i}) + k4_{i})" for i in range(8)]
     L += _tuple_lines([f"S{i}" for i in range(8)], "    return (", ")")
     L += ["", ""]
+
+    # The same RK4 over the columns of arrays (one wing per column, the innermost loop over wings so
+    # that a compiler can vectorize it), in a closure over the flags and the functions, for numba:
+    # flutter_env.nonlinear compiles it. With math's functions it is plain Python, the same floats.
+    L += _def("make_rk4_columns", [*_FLAGS, "per_wing", *(b.split("=")[0] for b in _MATH.split(", "))], "",
+              "``rk4_columns(X, TAU, W, U, RU, K, h, n, out)`` for these flags and functions (see its docstring).")
+    L += ["    " + line for line in _def("rk4_columns", ["X", "TAU", "W", "U", "RU", "K", "h", "n", "out"], "",
+              "``n`` RK4 steps of length ``h`` of each column of ``X`` ``(8, N)`` into ``out`` ``(8, N)``.\n\n"
+              "        ``TAU`` ``(4, N)``; ``W``, ``U``, ``RU`` ``(N,)``; ``K`` the tuple ``K`` of all wings, or with\n"
+              "        ``per_wing`` an array ``(len(K), N)`` of each wing's entries. The body of ``rk4_scalar``:\n"
+              "        with ``math``'s functions, the same floats. The loop over wings is the innermost one\n"
+              "        (vectorizable when the functions are).\n        ")]
+    L += ["        h2 = 0.5 * h", "        h6 = h / 6.0", "        out[:, :] = X"]
+    L += ["        if not per_wing:", *_tuple_lines(k_rhs, "            (", ") = K")]
+    L += ["        for _ in range(n):", "            for r in range(X.shape[1]):"]
+    ind = "                "
+    L += [f"{ind}if per_wing:", *[f"{ind}    {name} = K[{j}, r]" for j, name in enumerate(k_rhs)]]
+    L += [f"{ind}w = W[r]", f"{ind}u = U[r]", f"{ind}ru = RU[r]"]
+    L += [f"{ind}{t} = TAU[{i}, r]" for i, t in enumerate(_TORQUE)]
+    L += [f"{ind}S{i} = out[{i}, r]" for i in range(8)]
+    for stage, (coef, prev) in enumerate(((None, None), ("h2", 1), ("h2", 2), ("h", 3)), start=1):
+        if prev is None:
+            L += [f"{ind}{_STATE[i]} = S{i}" for i in range(8)]
+        else:
+            L += [f"{ind}{_STATE[i]} = S{i} + {coef} * k{prev}_{i}" for i in range(8)]
+        L += _body(g, ind)
+        L += [f"{ind}k{stage}_{i} = {derivs[i]}" for i in range(8)]
+    L += [f"{ind}out[{i}, r] = S{i} + h6 * (k1_{i} + 2.0 * (k2_{i} + k3_{i}) + k4_{i})" for i in range(8)]
+    L += ["", "    return rk4_columns", "", ""]
     L.append(_TEMPLATE_API)
     return "\n".join(L).rstrip() + "\n"
 
 
-_TEMPLATE_API = '''def rhs_scalar(x, tau, w, u, ru, K, stall, freeplay, cubic):
+_TEMPLATE_API = '''# sin and cos for the compiled RK4 (flutter_env.nonlinear): fdlibm's kernel polynomials (k_sin.c,
+# k_cos.c, error below one unit in the last place on [-pi/4, pi/4]) after a three-part Cody-Waite
+# reduction by pi/2 (exact products for |q| < 2**20, i.e. |x| < 1.6e6), without data-dependent
+# branches, so that a loop over wings vectorizes (libm's sin and cos are calls, which do not).
+_TWO_OVER_PI = 6.36619772367581382433e-01
+_PIO2_1 = 1.57079632673412561417e+00
+_PIO2_2 = 6.07710050650619224932e-11
+_PIO2_3 = 2.02226624879595063154e-21
+_S1, _S2, _S3 = -1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04
+_S4, _S5, _S6 = 2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10
+_C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05
+_C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
+
+
+def poly_sincos(x):
+    """``(sin x, cos x)``: within a few 1e-16 of libm's for ``|x| < 1.6e6`` (``tests/test_nonlinear.py``)."""
+    q = np.floor(x * _TWO_OVER_PI + 0.5)
+    r = ((x - q * _PIO2_1) - q * _PIO2_2) - q * _PIO2_3
+    z = r * r
+    s = r + r * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
+    c = 1.0 - 0.5 * z + z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
+    m = q - 4.0 * np.floor(0.25 * q)  # the quadrant, 0 to 3
+    odd = m == 1.0 or m == 3.0
+    s_q = c if odd else s
+    c_q = s if odd else c
+    return (-s_q if m >= 2.0 else s_q), (-c_q if m == 1.0 or m == 2.0 else c_q)
+
+
+def poly_sin(x):
+    """``sin x`` of :func:`poly_sincos`."""
+    return poly_sincos(x)[0]
+
+
+def poly_cos(x):
+    """``cos x`` of :func:`poly_sincos`."""
+    return poly_sincos(x)[1]
+
+
+def rhs_scalar(x, tau, w, u, ru, K, stall, freeplay, cubic):
     """State derivative of one wing: ``x`` 8 floats, ``tau`` 4 floats; a tuple of 8 floats."""
     return _rhs_scalar(*x, *tau, w, u, ru, K, stall, freeplay, cubic)
 

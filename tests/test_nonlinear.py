@@ -155,8 +155,45 @@ def test_rk4_agrees_with_solve_ivp() -> None:
 
 
 # ----------------------------------------------------------------------------------------------
-# One set of expressions, two entry points
+# One set of expressions, several entry points
 # ----------------------------------------------------------------------------------------------
+
+
+def test_polynomial_sine_and_cosine_of_the_compiled_step() -> None:
+    """The compiled step's sin and cos (fdlibm's polynomials) agree with libm's to a few 1e-16."""
+    rng = np.random.default_rng(0)
+    x = np.concatenate([np.linspace(-40.0, 40.0, 20001), rng.normal(scale=0.3, size=5000),
+                        rng.uniform(-1e6, 1e6, size=2000), [0.0, -0.0, math.pi / 4, math.pi / 2, -math.pi]])
+    s, c = np.array([_nonlinear_generated.poly_sincos(float(v)) for v in x]).T
+    tol = 4e-16 * np.maximum(1.0, np.abs(x) / 1e4)  # (the reduction's error grows with |x|)
+    assert np.all(np.abs(s - np.sin(x)) <= tol) and np.all(np.abs(c - np.cos(x)) <= tol)
+    small = np.abs(x) < 0.5  # near zero: relative accuracy
+    assert np.all(np.abs(s[small] - np.sin(x[small])) <= 2 * np.spacing(np.abs(np.sin(x[small]))))
+    with np.errstate(invalid="ignore"):
+        assert all(math.isnan(v) for v in (*_nonlinear_generated.poly_sincos(math.nan),
+                                           *_nonlinear_generated.poly_sincos(-math.inf)))  # fmt: skip
+
+
+@pytest.mark.parametrize("per_wing", [False, True])
+def test_compiled_step_is_the_generated_loop(per_wing: bool) -> None:
+    """The compiled RK4 equals its own source run as Python with the same functions, bit for bit,
+    and the Python-float reference (libm's sin and cos) to rounding."""
+    rng = np.random.default_rng(4)
+    n = 5
+    params = [_random_params(rng, "paper") for _ in range(n)] if per_wing else get_preset("fig2")
+    model = NonlinearModel(params, lift="stall", freeplay={"theta2": 0.01}, cubic_stiffness={"k1": 3.0})
+    x, tau = rng.normal(scale=0.3, size=(n, 8)), rng.normal(scale=0.1, size=(n, 4))
+    w, u = rng.normal(scale=0.05, size=n), rng.uniform(0.1, 2, size=n)
+    compiled = model.step(x, tau, w, u, dt=0.1, substeps=2)
+    gen = _nonlinear_generated
+    loop = gen.make_rk4_columns(*model._flags, per_wing, gen.poly_sin, gen.poly_cos, math.sqrt, math.tanh,
+                                max, min)  # fmt: skip
+    out = np.empty((8, n))
+    loop(x.T.copy(), tau.T.copy(), w, u, 1.0 / u, model._Kc, 0.05, 2, out)
+    np.testing.assert_array_equal(compiled, out.T)
+    reference = gen.make_rk4_columns(*model._flags, per_wing, math.sin, math.cos, math.sqrt, math.tanh, max, min)
+    reference(x.T.copy(), tau.T.copy(), w, u, 1.0 / u, model._Kc, 0.05, 2, out)
+    np.testing.assert_allclose(compiled, out.T, rtol=1e-13, atol=1e-14)
 
 
 @pytest.mark.parametrize("lift", ["linear", "stall"])
@@ -177,9 +214,9 @@ def test_batch_and_scalar_entry_points_agree(lift: str, freeplay: dict | None) -
         np.testing.assert_allclose(model.step_scalar(x[i], tau[i], w[i], u[i], dt=0.1, substeps=3), xn[i],
                                    rtol=1e-13, atol=1e-13)  # fmt: skip
         assert model.energy_scalar(x[i]) == pytest.approx(E[i], rel=1e-13)
+    # the environments' one-wing step is the compiled batch step on one column: the same floats
     stepper = pickle.loads(pickle.dumps(model.scalar_stepper(u[1], dt=0.1, substeps=3)))
-    assert stepper(tuple(x[1]), tuple(tau[1]), w[1]) == model.step_scalar(x[1], tau[1], w[1], u[1], dt=0.1,
-                                                                         substeps=3)  # fmt: skip
+    assert stepper(tuple(x[1]), tuple(tau[1]), w[1]) == xn[1].tolist()
     tr_s = model.simulate(x[:3], u[:3], dt=0.1, n_steps=20, tau=tau[:3], w=w[:3], method="scalar")
     tr_b = model.simulate(x[:3], u[:3], dt=0.1, n_steps=20, tau=tau[:3], w=w[:3], method="batch")
     np.testing.assert_allclose(tr_s.x, tr_b.x, rtol=1e-12, atol=1e-13)
