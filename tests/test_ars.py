@@ -144,3 +144,59 @@ def test_normalized_observations_are_refused() -> None:
     model = BatchedARS(ScaledLinearPolicy, env, seed=0, **config.model_kwargs())
     with pytest.raises(ValueError, match="BatchedARS flies the raw observation"):
         model._do_one_update(_callback(model), None)
+
+
+def _sensor_config(stack: int = 3) -> Any:
+    import dataclasses
+
+    config = load_config(None, scenario="smoke", algo="ars")
+    return dataclasses.replace(config, env_kwargs={"observation": "sensors", "obs_noise": 0.01},
+                               frame_stack=stack, previous_action=True)  # fmt: skip
+
+
+def test_stacked_observations_with_previous_actions_are_the_wrappers_and_the_learned_policys() -> None:
+    """The batched rollout's observations (the last readings and own actions) are those of SB3's
+    VecPreviousAction + VecFrameStack, and the run's policy flown alone through LearnedPolicy (the
+    evaluation path) gets the batched rollout's returns on the same episodes."""
+    from stable_baselines3.common.vec_env import VecFrameStack
+
+    from agents.learning.ars import _Frames
+    from agents.learning.policy_io import LearnedPolicy
+    from agents.learning.vec_env import VecPreviousAction
+    from flutter_env.plant.config import EnvConfig
+
+    config = _sensor_config()
+    env = make_training_env(config, 0)
+    assert isinstance(env, VecFrameStack) and isinstance(env.venv, VecPreviousAction)
+    assert env.observation_space.shape == (3 * (4 + 4),)
+    rng = np.random.default_rng(1)
+    obs = env.reset()
+    frames = _Frames(obs[:, -8:-4], 3, True, 4)  # (the newest frame: the readings, then zeros for the action)
+    np.testing.assert_array_equal(frames.obs, obs)
+    for _ in range(6):  # (no episode ends in these steps)
+        a = rng.uniform(-1.2, 1.2, (env.num_envs, 4)).astype(np.float32)
+        obs, _, done, _ = env.step(a)
+        assert not done.any()
+        frames.push(obs[:, -8:-4], np.clip(a, -1, 1))
+        np.testing.assert_array_equal(frames.obs, obs)
+
+    model = BatchedARS(ScaledLinearPolicy, env, seed=3, policy_kwargs={"state_scale": 4.5}, **config.model_kwargs())
+    candidates = rng.normal(0.0, 0.02, (model.pop_size, model.n_params))
+    seeds = [SEED_FLOOR + 21, SEED_FLOOR + 22]
+    returns = model.candidate_returns(candidates, seeds, _callback(model))
+    T = env.get_attr("max_episode_steps")[0]
+    for c in range(model.pop_size):
+        model.policy.load_from_vector(candidates[c].astype(np.float32))
+        policy = LearnedPolicy(model, None, 10.0, 1e-8, EnvConfig(**config.env_kwargs), config.to_dict(),
+                               frame_stack=3, previous_action=True)  # fmt: skip
+        venv = TwoPlateWingVectorEnv(len(seeds), max_episode_steps=T, **config.env_kwargs)
+        obs, _ = venv.reset(seed=seeds)
+        total, alive, memory, start = np.zeros(len(seeds)), np.ones(len(seeds), dtype=bool), None, True
+        for t in range(T):
+            action, memory = policy.predict(obs, state=memory, episode_start=np.full(len(seeds), start))
+            start = False
+            obs, reward, terminated, truncated, _ = venv.step(action)
+            total[alive] += reward[alive]
+            total[alive & terminated] -= 0.1 * (T - t - 1)
+            alive &= ~(terminated | truncated)
+        np.testing.assert_allclose(returns[c], total.mean(), rtol=1e-5)

@@ -29,7 +29,7 @@ sets:
   t:
     tracks: [ideal, noisy]
     controllers: [open_loop, lqr_fixed, lqr]
-    episodes: 12
+    episodes: 160
     grid: {speed_factors: [1.5, 4.0], max_torques: [0.2], init_scales: [0.05]}
 """
 

@@ -80,6 +80,7 @@ def test_shipped_configs_hold_exactly_their_algorithms_arguments(algo: str) -> N
         ("td3", {"noise_type": "pink", "noise_std": 0.1}, "noise_type must be one of"),
         ("td3", {"action_noise": 0.1}, "action_noise cannot be set in a config file; use rl-zoo's noise_type"),
         ("ppo", {"frame_stack": 0}, "frame_stack must be an integer >= 1"),
+        ("ars", {"previous_action": "yes"}, "previous_action must be true or false, got 'yes'"),
     ],
 )
 def test_config_values_are_checked_for_each_algorithm(tmp_path: Path, algo: str, entry: dict[str, Any],
@@ -87,6 +88,22 @@ def test_config_values_are_checked_for_each_algorithm(tmp_path: Path, algo: str,
     with pytest.raises(ValueError, match=pattern) as info:
         load_config(_write(tmp_path, {**BASE, **entry}), algo=algo)
     assert "\n" not in str(info.value)
+
+
+def test_previous_action_entries_and_flow_speed_entries_after_frame_stacking() -> None:
+    import dataclasses
+
+    from agents.learning.train import previous_action_indices, speed_indices
+
+    config = load_config(None, scenario="sensors", algo="ars")
+    assert config.previous_action and config.to_dict()["previous_action"] is True
+    assert previous_action_indices(config) == [f * 8 + 4 + j for f in range(8) for j in range(4)]  # [y, a] frames
+    assert speed_indices(config) == []
+    speed = dataclasses.replace(config, env_kwargs={**config.env_kwargs, "observe_flow_speed": True}, frame_stack=2)
+    assert speed_indices(speed) == [4, 13]  # [y (4), u, a (4)] per frame
+    assert previous_action_indices(speed) == [5, 6, 7, 8, 14, 15, 16, 17]
+    plain = load_config(None, algo="ars")
+    assert not plain.previous_action and previous_action_indices(plain) == [] and "previous_action" not in plain.to_dict()
 
 
 def test_a_bad_value_is_one_line_on_the_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

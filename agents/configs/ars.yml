@@ -41,3 +41,17 @@ TwoPlateWing-v0/smoke:
   env_wrapper:
     - gymnasium.wrappers.TimeLimit: {max_episode_steps: 50}
     - agents.learning.wrappers.FailurePenalty: {per_step: 0.1}
+
+# From the four noisy accelerometers (README, "Learned control"): a linear policy of the last 8
+# readings and of its own last 8 actions (previous_action, not an rl-zoo key: the accelerometers
+# carry the held torque's feedthrough, and a Kalman filter uses its last command too); smaller
+# steps and perturbations than on the state, since a step that destabilizes the feedthrough loop
+# costs far more here.
+TwoPlateWing-v0/sensors:
+  env_kwargs: {observation: sensors, obs_noise: 0.01}
+  n_timesteps: 400000000
+  frame_stack: 8
+  previous_action: true
+  policy_kwargs: {state_scale: 4.5, action_scale: 1.0}
+  learning_rate: 0.005
+  delta_std: 0.005

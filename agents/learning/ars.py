@@ -15,6 +15,12 @@ saturated state feedback; it learns ``W`` from rewards alone). What differs:
 - *Adam* on ARS's direction estimate ``sum_k (r+_k - r-_k) delta_k / (n_top sigma_R)`` with the
   step ``learning_rate`` (sb3-contrib adds ``learning_rate`` times the estimate itself).
 
+The candidates see what the training env's wrappers would give them: with ``frame_stack`` the
+last observations (``VecFrameStack``'s order, the newest last, zeros before the start), with
+``previous_action`` each observation followed by the candidate's own previous action
+(:class:`~agents.learning.vec_env.VecPreviousAction`), built here for the batched rollout; the
+saved policy is flown through :class:`~agents.learning.policy_io.LearnedPolicy`, which builds the same.
+
 Each iteration resets every sub-environment with seeds drawn from the run's seed and the
 iteration number (so that a resumed run repeats the same iterations), all at least
 ``2**32`` and so never those of the evaluation or test episodes; an episode runs for the env's
@@ -35,9 +41,10 @@ import torch as th
 from gymnasium import spaces
 from sb3_contrib import ARS
 from sb3_contrib.ars.policies import ARSLinearPolicy
+from stable_baselines3.common.vec_env import VecFrameStack
 
 from agents.learning.policies import _speed_indices
-from agents.learning.vec_env import NativeVecEnv
+from agents.learning.vec_env import NativeVecEnv, VecPreviousAction
 from flutter_env.errors import InvalidParameterError
 from flutter_env.validate import real
 
@@ -53,22 +60,32 @@ SEED_FLOOR = 2**32
 class ScaledLinearPolicy(ARSLinearPolicy):
     """ARS's linear policy on the scaled observation: ``W (s * obs) (+ b)``, clipped (or ``tanh``) to the action box.
 
-    ``s`` is ``state_scale`` for the channels and 0 for the flow-speed entries
-    (``speed_indices``; without a bias the torque is then exactly zero at rest, as for the
-    ``Equilibrium*`` policies of :mod:`agents.learning.policies`).
+    ``s`` is ``state_scale`` for the channels, 0 for the flow-speed entries (``speed_indices``;
+    without a bias the torque is then exactly zero at rest, as for the ``Equilibrium*`` policies
+    of :mod:`agents.learning.policies`) and ``action_scale`` for the entries that are the
+    policy's own previous actions (``action_indices``, with the config's ``previous_action``;
+    training fills in both index lists).
     """
 
     def __init__(self, observation_space: spaces.Space, action_space: spaces.Space, with_bias: bool = False,
                  squash_output: bool = False, state_scale: float = 20.0,
-                 speed_indices: Sequence[int] | None = None) -> None:  # fmt: skip
+                 speed_indices: Sequence[int] | None = None, action_scale: float = 1.0,
+                 action_indices: Sequence[int] | None = None) -> None:  # fmt: skip
         if not isinstance(action_space, spaces.Box):
             raise InvalidParameterError("ScaledLinearPolicy needs a Box action space")
         state_scale = real("state_scale", state_scale, low=0.0, low_open=True)
+        action_scale = real("action_scale", action_scale, low=0.0, low_open=True)
         super().__init__(observation_space, action_space, with_bias=with_bias, squash_output=squash_output)
         self.with_bias = bool(with_bias)
-        self.state_scale = state_scale
+        self.state_scale, self.action_scale = state_scale, action_scale
         self.speed_indices = _speed_indices(observation_space, speed_indices)
-        scale = np.full(int(np.prod(observation_space.shape)), self.state_scale, dtype=np.float32)
+        n = int(np.prod(observation_space.shape))
+        self.action_indices = [int(i) for i in (action_indices or [])]
+        bad = [i for i in self.action_indices if not 0 <= i < n]
+        if bad:
+            raise InvalidParameterError(f"action_indices must lie in 0..{n - 1} (the observation), got {bad}")
+        scale = np.full(n, self.state_scale, dtype=np.float32)
+        scale[self.action_indices] = self.action_scale
         scale[self.speed_indices] = 0.0
         self.register_buffer("input_scale", th.as_tensor(scale))
 
@@ -78,7 +95,8 @@ class ScaledLinearPolicy(ARSLinearPolicy):
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = dict(observation_space=self.observation_space, action_space=self.action_space,
                     with_bias=self.with_bias, squash_output=self.squash_output, state_scale=self.state_scale,
-                    speed_indices=self.speed_indices)  # fmt: skip
+                    speed_indices=self.speed_indices, action_scale=self.action_scale,
+                    action_indices=self.action_indices)  # fmt: skip
         return data
 
     def batched_gains(self, weights: np.ndarray, candidate: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
@@ -98,6 +116,33 @@ class ScaledLinearPolicy(ARSLinearPolicy):
             a = np.tanh(a)
         assert isinstance(self.action_space, spaces.Box)
         return np.clip(a, self.action_space.low, self.action_space.high, out=a)
+
+
+class _Frames:
+    """The observations the wrappers of a training env give, built for one batched rollout in which no
+    sub-environment starts a new episode: ``[obs_k, a_{k-1}]`` (:class:`VecPreviousAction`, zeros at
+    the start), the last ``n_stack`` of them, the newest last (``VecFrameStack``, zeros before the start)."""
+
+    def __init__(self, obs: np.ndarray, n_stack: int, previous_action: bool, n_act: int) -> None:
+        self.n_stack, self.previous_action = n_stack, previous_action
+        frame = self._frame(obs, np.zeros((obs.shape[0], n_act), dtype=np.float32))
+        self.stack = np.zeros((obs.shape[0], frame.shape[1] * n_stack), dtype=np.float32)
+        self.stack[:, -frame.shape[1] :] = frame
+
+    def _frame(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float32)
+        return np.concatenate([obs, actions], axis=1) if self.previous_action else obs
+
+    @property
+    def obs(self) -> np.ndarray:
+        return self.stack
+
+    def push(self, obs: np.ndarray, actions: np.ndarray) -> None:
+        frame = self._frame(obs, actions)
+        d = frame.shape[1]
+        if self.n_stack > 1:
+            self.stack[:, :-d] = self.stack[:, d:].copy()
+        self.stack[:, -d:] = frame
 
 
 class BatchedARS(ARS):
@@ -140,11 +185,17 @@ class BatchedARS(ARS):
         self._adam: dict[str, Any] | None = getattr(self, "_adam", None)
 
     def _native(self) -> NativeVecEnv:
+        """The native env under the wrappers; notes the frame stack and previous-action wrappers on the way
+        (:meth:`candidate_returns` builds the same observations itself)."""
         env: Any = self.env
+        self._n_stack, self._previous_action = 1, False
         while not isinstance(env, NativeVecEnv):
-            if env.__class__.__name__ == "VecFrameStack":
-                raise InvalidParameterError("BatchedARS does not take frame stacking (a linear policy of the "
-                                            "observation); remove frame_stack")  # fmt: skip
+            if isinstance(env, VecFrameStack):  # (the chain from the outside in)
+                if self._previous_action:
+                    raise InvalidParameterError("BatchedARS: the previous action must be appended before stacking")
+                self._n_stack = int(env.stacked_obs.n_stack)
+            if isinstance(env, VecPreviousAction):
+                self._previous_action = True
             if getattr(env, "norm_obs", False):
                 raise InvalidParameterError("BatchedARS flies the raw observation (its policy scales it); set "
                                             "normalize: false or {norm_obs: false}")  # fmt: skip
@@ -167,6 +218,7 @@ class BatchedARS(ARS):
         P = venv.num_envs
         candidate = np.arange(P) // k
         obs, _ = venv.reset(seed=[int(seeds[i % k]) for i in range(P)])
+        frames = _Frames(obs, self._n_stack, self._previous_action, int(np.prod(self.action_space.shape)))
         T = venv.max_episode_steps
         returns = np.zeros(P)
         alive = np.ones(P, dtype=bool)
@@ -176,8 +228,9 @@ class BatchedARS(ARS):
         assert isinstance(policy, ScaledLinearPolicy)
         gains = policy.batched_gains(candidates, candidate)
         for t in range(T):
-            actions = policy.batched_actions(gains, obs).astype(np.float32)
+            actions = policy.batched_actions(gains, frames.obs).astype(np.float32)
             obs, rewards, terminated, truncated, _ = venv.step(actions)
+            frames.push(obs, actions)
             returns[alive] += rewards[alive]
             lengths[alive] += 1
             failed = alive & terminated

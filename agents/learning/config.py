@@ -92,6 +92,9 @@ ALGORITHMS: dict[str, Algorithm] = {
 ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "policy_kwargs", "normalize", "env_wrapper", "frame_stack")
 OFF_POLICY_ZOO_KEYS = ("noise_type", "noise_std")
 SCENARIO_KEYS = ("env_kwargs",)
+#: flutter-env's own keys beside rl-zoo's: ``previous_action`` (the policy also sees its last action,
+#: :class:`agents.learning.vec_env.VecPreviousAction`); rl-zoo3 does not know them.
+FLUTTER_KEYS = ("previous_action",)
 NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
 _NOT_CONFIGURABLE = {"self", "policy", "env", "verbose", "seed", "device", "tensorboard_log", "_init_setup_model",
                      "policy_kwargs"}
@@ -322,6 +325,9 @@ class TrainConfig:
         The algorithm (a key of :data:`ALGORITHMS`).
     frame_stack:
         rl-zoo's ``frame_stack``: the policy sees the last ``frame_stack`` observations (``None``: 1).
+    previous_action:
+        The policy's observation is followed by its own previous action (before any frame
+        stacking), as a Kalman filter uses its last command (not an rl-zoo key).
     noise_type, noise_std:
         rl-zoo's action noise of the off-policy algorithms (``None``: none).
     """
@@ -339,6 +345,7 @@ class TrainConfig:
     raw: dict[str, Any] = field(repr=False)
     algo: str = "ppo"
     frame_stack: int | None = None
+    previous_action: bool = False
     noise_type: str | None = None
     noise_std: float | None = None
 
@@ -393,6 +400,8 @@ class TrainConfig:
         }
         if self.frame_stack is not None:
             out["frame_stack"] = self.frame_stack
+        if self.previous_action:
+            out["previous_action"] = True
         if self.noise_type is not None:
             out["noise_type"], out["noise_std"] = self.noise_type, self.noise_std
         out.update(copy.deepcopy(self.hyperparams))
@@ -440,14 +449,16 @@ def _zoo_keys(algo: str) -> tuple[str, ...]:
 
 def _validate_keys(entry: Mapping[str, Any], algo: str, where: str, allow_scenario_keys: bool) -> None:
     zoo = _zoo_keys(algo)
-    allowed = set(zoo) | set(algorithm_arguments(algo)) | (set(SCENARIO_KEYS) if allow_scenario_keys else set())
+    allowed = (set(zoo) | set(FLUTTER_KEYS) | set(algorithm_arguments(algo))
+               | (set(SCENARIO_KEYS) if allow_scenario_keys else set()))  # fmt: skip
     unknown = sorted(set(entry) - allowed)
     if unknown:
         hint = (" (env_kwargs belongs in a scenario entry; rl-zoo3 takes it from --env-kwargs)"
                 if "env_kwargs" in unknown else "")  # fmt: skip
         cls = {"FastPPO": "PPO"}.get(ALGORITHMS[algo].class_name, ALGORITHMS[algo].class_name)
-        raise InvalidParameterError(f"{where}: unknown key(s) {unknown}; allowed are rl-zoo keys {list(zoo)}"
-                                    f", {cls} arguments and, in scenarios, {list(SCENARIO_KEYS)}{hint}")  # fmt: skip
+        raise InvalidParameterError(f"{where}: unknown key(s) {unknown}; allowed are rl-zoo keys {list(zoo)}, "
+                                    f"flutter-env's {list(FLUTTER_KEYS)}, {cls} arguments and, in scenarios, "
+                                    f"{list(SCENARIO_KEYS)}{hint}")  # fmt: skip
 
 
 def read_yaml(path: Path) -> Any:
@@ -516,6 +527,9 @@ def _build(merged: dict[str, Any], algo: str, env_id: str, scenario: str | None,
     frame_stack = merged.get("frame_stack")
     if frame_stack is not None:
         frame_stack = _count("frame_stack", frame_stack, 1)
+    previous_action = merged.get("previous_action", False)
+    if not isinstance(previous_action, bool):
+        raise InvalidParameterError(f"{where}: previous_action must be true or false, got {previous_action!r}")
     noise_type, noise_std = merged.get("noise_type"), merged.get("noise_std")
     if noise_type is not None:
         noise_type = choice("noise_type", str(noise_type).strip(), NOISE_TYPES)
@@ -524,7 +538,8 @@ def _build(merged: dict[str, Any], algo: str, env_id: str, scenario: str | None,
         noise_std = real("noise_std", noise_std, low=0.0)
     elif noise_std is not None:
         raise InvalidParameterError(f"{where}: noise_std needs noise_type ({' or '.join(NOISE_TYPES)})")
-    hyper = {k: v for k, v in merged.items() if k not in _zoo_keys(algo) and k not in SCENARIO_KEYS}
+    hyper = {k: v for k, v in merged.items()
+             if k not in _zoo_keys(algo) and k not in SCENARIO_KEYS and k not in FLUTTER_KEYS}  # fmt: skip
     check_arguments(algo, hyper, where)
     defaults = algorithm_arguments(algo)
     if algo == "ars":  # every candidate's episodes at once: one sub-environment each
@@ -556,6 +571,7 @@ def _build(merged: dict[str, Any], algo: str, env_id: str, scenario: str | None,
         raw=merged,
         algo=algo,
         frame_stack=frame_stack,
+        previous_action=previous_action,
         noise_type=noise_type,
         noise_std=noise_std,
     )

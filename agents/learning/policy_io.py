@@ -93,6 +93,7 @@ class PolicyMemory:
 
     stack: np.ndarray | None = None
     lstm: Any = None
+    action: np.ndarray | None = None
 
 
 @dataclass
@@ -113,6 +114,9 @@ class LearnedPolicy:
         The run's resolved config.
     frame_stack:
         Observations stacked per decision (rl-zoo's ``frame_stack``; 1: none).
+    previous_action:
+        Each observation is followed by the policy's own previous action (zeros at an episode's
+        start) before stacking, as :class:`~agents.learning.vec_env.VecPreviousAction` trains it.
     """
 
     model: Any
@@ -124,6 +128,7 @@ class LearnedPolicy:
     run_dir: Path | None = None
     frame_stack: int = 1
     recurrent: bool = field(default=False)
+    previous_action: bool = False
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         if self.obs_rms is None:
@@ -155,7 +160,7 @@ class LearnedPolicy:
     @property
     def stateful(self) -> bool:
         """Whether ``predict`` carries memory in its ``state`` (frame stacks, LSTM states)."""
-        return self.frame_stack > 1 or self.recurrent
+        return self.frame_stack > 1 or self.recurrent or self.previous_action
 
     def _stack(self, obs: np.ndarray, stack: np.ndarray | None, start: np.ndarray) -> np.ndarray:
         """``VecFrameStack``'s rule: the newest observation last; a new episode starts from zeros."""
@@ -171,20 +176,26 @@ class LearnedPolicy:
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:  # fmt: skip
         obs = np.asarray(observation, dtype=np.float32)
-        # statistics of the stacked observation (how flutter-env trains) or of one frame (before stacking)
-        after_stack = self.frame_stack > 1 and self.obs_rms is not None and \
-            np.shape(self.obs_rms.mean)[-1] == obs.shape[-1] * self.frame_stack
-        if not after_stack:
-            obs = self.normalize(obs)
         if not self.stateful:
-            return self._act(obs, deterministic), state
+            return self._act(self.normalize(obs), deterministic), state
         single = obs.ndim == 1
         batch = obs[None] if single else obs
         n = batch.shape[0]
         start = np.ones(n, dtype=bool) if episode_start is None else np.broadcast_to(
             np.asarray(episode_start, dtype=bool), (n,)).copy()
         memory = state if isinstance(state, PolicyMemory) else PolicyMemory()
-        stack, lstm = memory.stack, memory.lstm
+        stack, lstm, previous = memory.stack, memory.lstm, memory.action
+        if self.previous_action:
+            space = self.model.policy.action_space
+            if previous is None or previous.shape[0] != n:
+                previous = np.zeros((n, int(np.prod(space.shape))), dtype=np.float32)
+            previous[start] = 0.0
+            batch = np.concatenate([batch, previous], axis=1)
+        # statistics of the stacked observation (how flutter-env trains) or of one frame (before stacking)
+        after_stack = self.frame_stack > 1 and self.obs_rms is not None and \
+            np.shape(self.obs_rms.mean)[-1] == batch.shape[-1] * self.frame_stack
+        if not after_stack:
+            batch = self.normalize(batch)
         if self.frame_stack > 1:
             stack = self._stack(batch, stack, start)
             batch = self.normalize(stack) if after_stack else stack
@@ -192,7 +203,10 @@ class LearnedPolicy:
             action, lstm = self.model.predict(batch, state=lstm, episode_start=start, deterministic=deterministic)
         else:
             action = self._act(batch, deterministic)
-        return (action[0] if single else action), PolicyMemory(stack, lstm)
+        if self.previous_action:
+            space = self.model.policy.action_space
+            previous = np.clip(np.asarray(action, dtype=np.float32).reshape(n, -1), space.low, space.high)
+        return (action[0] if single else action), PolicyMemory(stack, lstm, previous)
 
 
 def load_model(cls: Any, path: str | Path, **kwargs: Any) -> Any:
@@ -266,7 +280,8 @@ def load_policy(run_dir: str | Path, which: str = "best", *, allow_incomplete: b
     algo = ALGORITHMS.get(str(config.get("algo", "ppo")))
     return LearnedPolicy(model, obs_rms, clip, eps, _env_config(config), config, run,
                          frame_stack=int(config.get("frame_stack") or 1),
-                         recurrent=bool(algo is not None and algo.recurrent))  # fmt: skip
+                         recurrent=bool(algo is not None and algo.recurrent),
+                         previous_action=bool(config.get("previous_action", False)))  # fmt: skip
 
 
 def _require_state_feedback(policy: LearnedPolicy) -> None:

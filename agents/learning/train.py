@@ -67,7 +67,7 @@ from agents.storage import (
 from flutter_env.errors import InvalidParameterError, require
 
 __all__ = ["TrainResult", "TrainingInterrupted", "make_eval_env", "make_training_env", "package_versions",
-           "run_spec", "speed_indices", "train", "train_run"]
+           "previous_action_indices", "run_spec", "speed_indices", "train", "train_run"]
 _NATIVE_WRAPPERS = ("gymnasium.wrappers.TimeLimit", "gymnasium.wrappers.time_limit.TimeLimit",
                     "agents.learning.wrappers.FailurePenalty")  # fmt: skip
 #: Checkpoint folders kept while training (the newest is the one ``--resume`` uses).
@@ -129,7 +129,7 @@ def make_training_env(config: TrainConfig, seed: int, vec_env: str = "native") -
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecFrameStack, VecMonitor, VecNormalize
 
-    from agents.learning.vec_env import NativeVecEnv
+    from agents.learning.vec_env import NativeVecEnv, VecPreviousAction
     from agents.learning.wrappers import default_penalty_per_step
     from flutter_env.vector_env import TwoPlateWingVectorEnv
 
@@ -150,6 +150,8 @@ def make_training_env(config: TrainConfig, seed: int, vec_env: str = "native") -
     else:
         raise InvalidParameterError(f"vec_env must be 'native', 'dummy' or 'subproc', got {vec_env!r}")
     env.seed(seed)
+    if config.previous_action:
+        env = VecPreviousAction(env)
     if config.frame_stack is not None and config.frame_stack > 1:
         # inside the normalization (rl-zoo3 stacks outside it): SAC and TD3 store VecNormalize's original
         # observations in their replay buffer, which must be the stacked ones
@@ -182,17 +184,34 @@ def speed_indices(config: TrainConfig) -> list[int]:
     if not env.observe_flow_speed:
         return []
     k = config.frame_stack or 1
-    return [frame * env.obs_dim + env.obs_dim - 1 for frame in range(k)]
+    frame = env.obs_dim + (env.n_act if config.previous_action else 0)  # (the previous action after u)
+    return [i * frame + env.obs_dim - 1 for i in range(k)]
+
+
+def previous_action_indices(config: TrainConfig) -> list[int]:
+    """The observation entries that are the policy's own previous actions (``previous_action``), after
+    frame stacking: the last ``n_act`` entries of every frame."""
+    from flutter_env.plant.config import EnvConfig
+
+    if not config.previous_action:
+        return []
+    env = EnvConfig(**config.env_kwargs)
+    frame = env.obs_dim + env.n_act
+    return [i * frame + env.obs_dim + j for i in range(config.frame_stack or 1) for j in range(env.n_act)]
 
 
 def _policy_kwargs(config: TrainConfig, policy_class: Any) -> dict[str, Any]:
-    """The config's policy keywords, with ``speed_indices`` for the policies and extractors that take it."""
+    """The config's policy keywords, with ``speed_indices`` (and ``action_indices``) for the policies and
+    extractors that take them."""
     import inspect
 
     from agents.learning.policies import ScaledObservation
 
     kwargs = config.resolved_policy_kwargs()
-    if isinstance(policy_class, type) and "speed_indices" in inspect.signature(policy_class.__init__).parameters:
+    parameters = inspect.signature(policy_class.__init__).parameters if isinstance(policy_class, type) else {}
+    if "action_indices" in parameters:
+        kwargs.setdefault("action_indices", previous_action_indices(config))
+    if "speed_indices" in parameters:
         kwargs.setdefault("speed_indices", speed_indices(config))
     elif kwargs.get("features_extractor_class") is ScaledObservation:
         extractor = dict(kwargs.get("features_extractor_kwargs") or {})
@@ -366,7 +385,8 @@ class _Run:
         return LearnedPolicy(model, stats, stats.clip_obs if stats else 10.0, stats.epsilon if stats else 1e-8,
                              EnvConfig(**self.env_kwargs), self.config.to_dict(),
                              frame_stack=self.config.frame_stack or 1,
-                             recurrent=self.config.algorithm.recurrent)  # fmt: skip
+                             recurrent=self.config.algorithm.recurrent,
+                             previous_action=self.config.previous_action)  # fmt: skip
 
     def evaluate(self, model: Any) -> None:
         from agents.evaluation import rollout

@@ -15,13 +15,14 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+from gymnasium import spaces
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn, VecEnvWrapper
 
 from agents.learning.wrappers import failure_penalty
 from flutter_env.errors import InvalidParameterError
 from flutter_env.vector_env import TwoPlateWingVectorEnv
 
-__all__ = ["GymnasiumVecEnv", "NativeVecEnv"]
+__all__ = ["GymnasiumVecEnv", "NativeVecEnv", "VecPreviousAction"]
 
 
 class _VectorAdapter(VecEnv):
@@ -163,3 +164,50 @@ class GymnasiumVecEnv(_VectorAdapter):
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         return [None] * self.num_envs
+
+
+def with_previous_action(space: spaces.Box, action_space: spaces.Box) -> spaces.Box:
+    """The observation space of :class:`VecPreviousAction`: ``space`` followed by the action box."""
+    low = np.concatenate([space.low.ravel(), action_space.low.ravel()]).astype(space.dtype)
+    high = np.concatenate([space.high.ravel(), action_space.high.ravel()]).astype(space.dtype)
+    return spaces.Box(low, high, dtype=space.dtype)  # type: ignore[arg-type]
+
+
+class VecPreviousAction(VecEnvWrapper):
+    """Append each sub-environment's previous action (clipped to the action box; zeros at the start
+    of an episode) to its observation: ``[obs_k, a_{k-1}]``.
+
+    What a Kalman filter uses besides the measurements: its own last command. With accelerometers,
+    whose readings carry the held torque's feedthrough, a policy of a few observations needs it
+    (under frame stacking, the last few commands). The config's ``previous_action: true``;
+    :class:`~agents.learning.policy_io.LearnedPolicy` appends the same when it acts.
+    """
+
+    def __init__(self, venv: VecEnv) -> None:
+        if not isinstance(venv.observation_space, spaces.Box) or not isinstance(venv.action_space, spaces.Box):
+            raise InvalidParameterError("VecPreviousAction needs Box observation and action spaces")
+        super().__init__(venv, observation_space=with_previous_action(venv.observation_space, venv.action_space))
+        self._previous = np.zeros((venv.num_envs, int(np.prod(venv.action_space.shape))), dtype=np.float32)
+
+    def _join(self, obs: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.asarray(obs, dtype=np.float32), self._previous], axis=1)
+
+    def reset(self) -> np.ndarray:
+        self._previous[...] = 0.0
+        return self._join(self.venv.reset())
+
+    def step_async(self, actions: np.ndarray) -> None:
+        space = self.venv.action_space
+        assert isinstance(space, spaces.Box)
+        self._previous = np.clip(np.asarray(actions, dtype=np.float32).reshape(self.num_envs, -1),
+                                 space.low, space.high)  # fmt: skip
+        self.venv.step_async(actions)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        for i in np.flatnonzero(dones):
+            if "terminal_observation" in infos[i]:
+                infos[i]["terminal_observation"] = np.concatenate(
+                    [np.asarray(infos[i]["terminal_observation"], dtype=np.float32), self._previous[i]])
+        self._previous[dones] = 0.0  # the returned observation starts a new episode
+        return self._join(obs), rewards, dones, infos
