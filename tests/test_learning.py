@@ -103,7 +103,8 @@ def test_previous_action_entries_and_flow_speed_entries_after_frame_stacking() -
     assert speed_indices(speed) == [4, 13]  # [y (4), u, a (4)] per frame
     assert previous_action_indices(speed) == [5, 6, 7, 8, 14, 15, 16, 17]
     plain = load_config(None, algo="ars")
-    assert not plain.previous_action and previous_action_indices(plain) == [] and "previous_action" not in plain.to_dict()
+    assert not plain.previous_action and previous_action_indices(plain) == []
+    assert "previous_action" not in plain.to_dict()
 
 
 def test_a_bad_value_is_one_line_on_the_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
