@@ -990,11 +990,14 @@ class ManyStepper:
             torque = Z[L.z_v].T.copy()
         else:
             torque = (Ac * self.mt_col).T
-        if kernel.nonlinear:  # unlinearized dynamics: one batched RK4 from x_k
-            tau4 = np.zeros((N, N_DOF))
-            tau4[:, kernel._act_index] = torque
+        if kernel.nonlinear:  # unlinearized dynamics: one compiled RK4 of all wings from x_k
+            tau4 = np.zeros((N_DOF, N))
+            tau4[kernel._act_index] = torque.T
             model = W.nonlinear if W.nonlinear is not None else kernel.nonlinear_model()
-            X_next = model.step(Z[:N_STATE].T, tau4, Z[L.z_w], W.u, dt=cfg.dt, substeps=cfg.substeps).T
+            X_next = np.empty((N_STATE, N))
+            ru = np.divide(1.0, W.u, out=np.zeros(N), where=W.u > 0)
+            model.step_columns(np.ascontiguousarray(Z[:N_STATE]), tau4, np.ascontiguousarray(Z[L.z_w]), W.u, ru,
+                               cfg.dt / cfg.substeps, cfg.substeps, X_next)  # fmt: skip
             Y[...] = kernel._nonlinear_rows(Y, X_next, torque.T, W.u_obs)
         X = Y[L.y_x]
         Z[:N_STATE] = X
