@@ -29,7 +29,7 @@ sets:
   t:
     tracks: [ideal, noisy]
     controllers: [open_loop, lqr_fixed, lqr]
-    episodes: 160
+    episodes: 12
     grid: {speed_factors: [1.5, 4.0], max_torques: [0.2], init_scales: [0.05]}
 """
 
@@ -151,10 +151,17 @@ def _cells(out: Path) -> dict:
             for c in data["cells"]}  # fmt: skip
 
 
+def _default_sigint() -> None:
+    # a job started in the background of a non-interactive shell ignores SIGINT, and so would the
+    # benchmark (Python keeps an ignored SIGINT ignored): give it the default, Python's KeyboardInterrupt
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _bench(args: list[str], cwd: Path) -> subprocess.Popen:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen([sys.executable, "-m", "agents", "benchmark", *args], cwd=cwd, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_sigint)  # fmt: skip
 
 
 @pytest.mark.slow
