@@ -382,6 +382,17 @@ def test_seeds_on_two_ray_workers_equal_the_sequential_run(tmp_path: Path, capsy
 
 
 @pytest.mark.slow
+def test_a_sweep_without_test_episodes_reports_its_runs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # (the progress line once formatted the missing held-out ratios and crashed after the first run)
+    code, out, _ = _cli(["train", "--scenario", "smoke", "--seeds", "0-1", "--eval-freq", "256", "--eval-episodes",
+                         "3", "--test-episodes", "0", "--checkpoint-freq", "0", "--out", str(tmp_path)], capsys)
+    assert code == 0
+    assert out.count("no held-out test (--test-episodes 0)") == 2
+    per_seed = json.loads((tmp_path / "aggregate.json").read_text())["groups"]["ppo-smoke"]["per_seed"]
+    assert [s["seed"] for s in per_seed] == [0, 1] and all(s["total_cost_ratio"] is None for s in per_seed)
+
+
+@pytest.mark.slow
 def test_recurrent_and_sac_smoke_runs_reload_and_act(tmp_path: Path) -> None:
     from agents.evaluation import rollout
     from agents.learning.policy_io import load_policy

@@ -165,10 +165,7 @@ def _train_sweep(args: argparse.Namespace, algos: list[str], scenarios: list[str
             continue
         results.append(result)
         state = "reused" if result["reused"] else f"{result['train_seconds']:.0f} s"
-        ttt = result["time_to_target"]
-        print(f"  {task['name']}: {state}, sum J ratio {result['total_cost_ratio']:.4f}, mean ratio "
-              f"{result['cost_ratio']:.4f}, stabilized {result['stabilized_rate']:.3f}, time to <= 1.05: "
-              f"{'n/a' if ttt is None else f'{ttt:.1f} s'}", flush=True)  # fmt: skip
+        print(f"  {task['name']}: {state}, {_result_line(result)}", flush=True)
     if results:
         summary = aggregate(results, out)
         print(format_table(summary))
@@ -178,6 +175,16 @@ def _train_sweep(args: argparse.Namespace, algos: list[str], scenarios: list[str
         print(f"{len(failures)} of {len(tasks)} runs failed (above); the others are in {out}", file=sys.stderr)
         return 1
     return 0
+
+
+def _result_line(result: dict[str, Any]) -> str:
+    """A run's held-out figures for the sweep's progress lines (none with ``--test-episodes 0``)."""
+    ttt = result.get("time_to_target")
+    when = "n/a" if ttt is None else f"{ttt:.1f} s"
+    if result.get("total_cost_ratio") is None:
+        return "no held-out test (--test-episodes 0)"
+    return (f"sum J ratio {result['total_cost_ratio']:.4f}, mean ratio {result['cost_ratio']:.4f}, stabilized "
+            f"{result['stabilized_rate']:.3f}, time to <= 1.05: {when}")
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
