@@ -388,6 +388,7 @@ def test_a_sweep_without_test_episodes_reports_its_runs(tmp_path: Path, capsys: 
                          "3", "--test-episodes", "0", "--checkpoint-freq", "0", "--out", str(tmp_path)], capsys)
     assert code == 0
     assert out.count("no held-out test (--test-episodes 0)") == 2
+    assert "| ppo-smoke (no held-out test) | 2 | n/a [n/a, n/a] |" in out
     per_seed = json.loads((tmp_path / "aggregate.json").read_text())["groups"]["ppo-smoke"]["per_seed"]
     assert [s["seed"] for s in per_seed] == [0, 1] and all(s["total_cost_ratio"] is None for s in per_seed)
 

@@ -63,13 +63,14 @@ TwoPlateWing-v0/sampled:
   policy_kwargs: {speed_scale: 2.0}
   n_timesteps: 3000000
 
-# 3x the env steps per second (128 envs x 64 steps, minibatches of 2048, 5 epochs, a larger
-# learning rate) for 3x the steps: about the wall time of the default, and somewhat worse per
-# step (docs/learning/README.md has both over 5 seeds).
+# 3x the env steps per second of the default (128 envs x 64 steps, minibatches of 4096, 5 epochs:
+# 10 gradient steps per 8192 env steps instead of 40 per 4096; a larger learning rate) for 3x the
+# steps: about the default's wall time, and a lower cost (README, "Learned control";
+# docs/learning/ppo-fast/ has the 5 seeds; python scripts/bench_train.py the rates).
 TwoPlateWing-v0/fast:
   n_envs: 128
   n_steps: 64
-  batch_size: 2048
+  batch_size: 4096
   n_epochs: 5
   learning_rate: lin_6e-4
   n_timesteps: 2400000
@@ -90,7 +91,8 @@ TwoPlateWing-v0/smoke:
   n_epochs: 2
   policy_kwargs: {net_arch: {pi: [8], vf: [8]}}
 
-# The benchmark's quick set: the fast settings over a speed range (observed, scaled as in "sampled").
+# The benchmark's quick set: the earlier fast settings (minibatches of 2048) over a speed range
+# (observed, scaled as in "sampled").
 TwoPlateWing-v0/range:
   n_envs: 128
   n_steps: 64

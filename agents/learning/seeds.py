@@ -207,8 +207,10 @@ def format_table(summary: Mapping[str, Any]) -> str:
         t = g["time_to_target"]
         cell = (f"{_fmt(t['median'], 1)} s ({t['reached']}/{len(g['seeds'])} reached)" if t["median"] is not None
                 else f"not reached ({t['reached']}/{len(g['seeds'])})")  # fmt: skip
+        against = (f"vs {g['reference']}, {g['episodes']} ep." if g.get("reference") is not None
+                   else "no held-out test")  # fmt: skip
         lines.append(
-            f"| {name} (vs {g.get('reference')}, {g.get('episodes')} ep.) | {len(g['seeds'])} | "
+            f"| {name} ({against}) | {len(g['seeds'])} | "
             f"{_fmt(tot and tot['iqm'], 4)} [{_fmt(tot and tot['ci95'][0], 4)}, {_fmt(tot and tot['ci95'][1], 4)}] | "
             f"{_fmt(mean and mean['iqm'], 4)} [{_fmt(mean and mean['ci95'][0], 4)}, "
             f"{_fmt(mean and mean['ci95'][1], 4)}] | "
