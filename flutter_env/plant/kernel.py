@@ -428,9 +428,10 @@ class Wing:
     cmd: list[float] = field(default_factory=list)  # the last commanded torque
     delay: list[list[float]] = field(default_factory=list)  # commands not yet applied, oldest first
     gust_params: FloatArray | None = None
-    gust_state: FloatArray | None = None
+    gust_state: list[float] | None = None  # the Dryden filter's state (2)
     dryden: DrydenMatrices | None = None
-    noise: FloatArray | None = None
+    dryden_coef: tuple[float, ...] = ()  # its c, Phi, L as floats: c0 c1 p00 p01 p10 p11 l00 l01 l10 l11
+    noise: list[list[float]] | None = None  # the normals of the current NOISE_CHUNK steps, a row per step
     fault_steps: list[int] = field(default_factory=list)
     fault_time: float = 0.0
     stepper: Any = None  # the unlinearized step (dynamics="nonlinear")
@@ -455,6 +456,7 @@ class Kernel:
         self.n_noise = self.n_sensor_noise + 2 * int(isinstance(cfg.gust, DrydenGust))
         self.noise_std = np.zeros(cfg.obs_dim)
         self.noise_std[: cfg.n_channels] = cfg.obs_noise
+        self._noise_std = self.noise_std.tolist()
         self.low, self.high = cfg.observation_bounds()
         # observations within +-inner_bound are inside the bounds on every channel (-1: no such band,
         # e.g. an observed speed's positive lower bound; then every noisy observation is clipped)
@@ -614,9 +616,10 @@ class Kernel:
             wing.gust_params = start.gust_params[0]
         if start.gust_normals is not None:
             assert dryden is not None
-            wing.gust_state = dryden.L0 @ start.gust_normals[0]
+            wing.gust_state = (dryden.L0 @ start.gust_normals[0]).tolist()
+            wing.dryden_coef = (*dryden.c.tolist(), *dryden.Phi.ravel().tolist(), *dryden.L.ravel().tolist())
         if self.n_noise:
-            wing.noise = rng.standard_normal((NOISE_CHUNK, self.n_noise))
+            wing.noise = rng.standard_normal((NOISE_CHUNK, self.n_noise)).tolist()
         info: dict[str, Any] = {"state": x0.copy(), "flow_speed": u}
         if cfg.flow_speed_bias is not None:
             info["observed_flow_speed"] = u_obs
@@ -628,7 +631,7 @@ class Kernel:
             info["fault"] = self._fault_info(t, False)
         obs = self._reset_channels(x0[None], matrix.blocks.Cx, np.array([u_obs]))[0]
         if wing.noise is not None and cfg.noisy:
-            obs = obs + self.noise_std * wing.noise[0, : cfg.obs_dim]
+            obs = obs + self.noise_std * np.array(wing.noise[0][: cfg.obs_dim])
         return wing, np.clip(obs, self.low, self.high).astype(np.float32), info
 
     def _reset_channels(self, x0: FloatArray, Cx: FloatArray, u_obs: FloatArray) -> FloatArray:
@@ -670,9 +673,9 @@ class Kernel:
         v = self.actuator_input_one(wing, a) if L.pipeline else []
         if wing.gust_params is not None:
             w = float(OneMinusCosineGust.value(wing.gust_params, wing.k * self._dt))
-        elif wing.gust_state is not None:
-            assert wing.dryden is not None
-            w = float(np.dot(wing.dryden.c, wing.gust_state))
+        elif wing.gust_state is not None:  # (the vector env's arithmetic)
+            c = wing.dryden_coef
+            w = c[0] * wing.gust_state[0] + c[1] * wing.gust_state[1]
         else:
             w = 0.0
         y = np.dot(np.array(wing.x + wing.tau + a + v + [w, 1.0]), wing.matrix.T)
@@ -704,11 +707,11 @@ class Kernel:
         wing.k += 1
         if self._noisy:
             assert wing.noise is not None
-            o = y[L.y_obs] + self.noise_std * wing.noise[wing.k % NOISE_CHUNK, : self._obs_dim]
-            ol = o.tolist()
-            if not (max(ol) <= OBS_BOUND and min(ol) >= -OBS_BOUND):
-                o = np.clip(o, self.low, self.high)
-            obs = o.astype(np.float32)
+            ol = [yi + si * ni for yi, si, ni in zip(yl[L.y_obs], self._noise_std, wing.noise[wing.k % NOISE_CHUNK])]
+            if max(ol) <= OBS_BOUND and min(ol) >= -OBS_BOUND:
+                obs = np.array(ol, dtype=np.float32)
+            else:
+                obs = np.clip(np.array(ol), self.low, self.high).astype(np.float32)
         elif self._state_obs:
             if inside or not (max(x) > OBS_BOUND or min(x) < -OBS_BOUND or not math.isfinite(sum(x))):
                 obs = y[L.y_obs].astype(np.float32)
@@ -737,12 +740,14 @@ class Kernel:
         """Turbulence state to the next step, and fresh normals every :data:`NOISE_CHUNK` steps."""
         assert wing.noise is not None
         k = wing.k  # the step just taken
-        if wing.gust_state is not None:
-            assert wing.dryden is not None
-            eta = wing.noise[k % NOISE_CHUNK, self.n_sensor_noise :]
-            wing.gust_state = np.dot(wing.dryden.Phi, wing.gust_state) + np.dot(wing.dryden.L, eta)
+        if wing.gust_state is not None:  # (the vector env's arithmetic)
+            row, j = wing.noise[k % NOISE_CHUNK], self.n_sensor_noise
+            e0, e1 = row[j], row[j + 1]
+            g0, g1 = wing.gust_state
+            _, _, p00, p01, p10, p11, l00, l01, l10, l11 = wing.dryden_coef
+            wing.gust_state = [(p00 * g0 + p01 * g1) + (l00 * e0 + l01 * e1), (p10 * g0 + p11 * g1) + (l10 * e0 + l11 * e1)]
         if (k + 1) % NOISE_CHUNK == 0:
-            wing.noise = rng.standard_normal((NOISE_CHUNK, self.n_noise))
+            wing.noise = rng.standard_normal((NOISE_CHUNK, self.n_noise)).tolist()
 
 
 def _failed(x: list[float], norm: float, limit: float) -> bool:
