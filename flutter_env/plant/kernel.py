@@ -707,7 +707,8 @@ class Kernel:
         wing.k += 1
         if self._noisy:
             assert wing.noise is not None
-            ol = [yi + si * ni for yi, si, ni in zip(yl[L.y_obs], self._noise_std, wing.noise[wing.k % NOISE_CHUNK])]
+            row = wing.noise[wing.k % NOISE_CHUNK]  # (its first obs_dim entries: the sensor noise)
+            ol = [yi + si * ni for yi, si, ni in zip(yl[L.y_obs], self._noise_std, row, strict=False)]
             if max(ol) <= OBS_BOUND and min(ol) >= -OBS_BOUND:
                 obs = np.array(ol, dtype=np.float32)
             else:
@@ -745,7 +746,8 @@ class Kernel:
             e0, e1 = row[j], row[j + 1]
             g0, g1 = wing.gust_state
             _, _, p00, p01, p10, p11, l00, l01, l10, l11 = wing.dryden_coef
-            wing.gust_state = [(p00 * g0 + p01 * g1) + (l00 * e0 + l01 * e1), (p10 * g0 + p11 * g1) + (l10 * e0 + l11 * e1)]
+            wing.gust_state = [(p00 * g0 + p01 * g1) + (l00 * e0 + l01 * e1),
+                               (p10 * g0 + p11 * g1) + (l10 * e0 + l11 * e1)]
         if (k + 1) % NOISE_CHUNK == 0:
             wing.noise = rng.standard_normal((NOISE_CHUNK, self.n_noise)).tolist()
 
