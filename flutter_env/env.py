@@ -247,7 +247,7 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
         """The current (noise-free) state ``[phi1, phi2, theta1, theta2, rates]``, float64."""
         if self._wing is None:
             raise ResetNeeded("call reset() first")
-        return np.array(self._wing.x)
+        return self.kernel.state_of(self._wing)
 
     @property
     def flow_speed(self) -> float:
@@ -292,7 +292,7 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
 
             cfg = self.config
             self._renderer = WingRenderer(cfg.params, cfg.actuated, cfg.max_torque)
-        state = np.zeros(N_STATE) if self._wing is None else np.array(self._wing.x)
+        state = np.zeros(N_STATE) if self._wing is None else self.kernel.state_of(self._wing)
         if self.render_mode == "rgb_array":
             return self._renderer.rgb_array(state, self.flow_speed, self.time, self._last_torque)
         self._renderer.human(state, self.flow_speed, self.time, self._last_torque, self.metadata["render_fps"])

@@ -41,11 +41,13 @@ not finite.
 
 Two evaluations of the one product
 -----------------------------------
-:meth:`Kernel.step_one` steps one wing with Python floats and ``np.dot(z, F')`` (on 8-vectors a
-numpy call costs more than the arithmetic); :meth:`ManyStepper.step` steps N wings stored as
-columns with ``F @ Z``. They evaluate the same ``F`` and agree to rounding (1e-12,
-``tests/test_vector_env.py``); their arithmetic is pinned bit for bit to the versions
-before this module existed (``tests/test_regression.py``).
+:meth:`Kernel.step_one` steps one wing of the linear plant in one compiled call
+(:func:`~flutter_env.plant.onewing.step_linear`: on 4- to 30-vectors a numpy call costs more than the
+arithmetic), of the unlinearized dynamics with Python floats and ``np.dot(z, F')``;
+:meth:`ManyStepper.step` steps N wings stored as columns with ``F @ Z``. They evaluate the same
+``F`` and agree to rounding (1e-12, the observations exactly, ``tests/test_vector_env.py``); their
+results are pinned to 24 significant bits to the versions before this module existed
+(``tests/test_regression.py``).
 """
 
 from __future__ import annotations
@@ -66,6 +68,7 @@ from flutter_env.plant.actuators import lagged_state_space
 from flutter_env.plant.config import OBS_BOUND, EnvConfig
 from flutter_env.plant.gusts import DrydenGust, DrydenMatrices, OneMinusCosineGust, dryden_matrices
 from flutter_env.plant.linear import LinearModel, assemble_linear_model
+from flutter_env.plant.onewing import FAULT_LOSS, FAULT_NONE, FAULT_STUCK, LinearWing, step_linear, tables
 from flutter_env.plant.sensors import output_matrices
 from flutter_env.uncertainty import CANDIDATES, draw_param_table, wings_of
 from flutter_env.validate import real
@@ -436,6 +439,7 @@ class Wing:
     fault_time: float = 0.0
     stepper: Any = None  # the unlinearized step (dynamics="nonlinear")
     k: int = 0
+    lin: LinearWing | None = None  # the linear plant's compiled step state (then x, tau, v, ... are unused)
 
 
 class Kernel:
@@ -473,6 +477,16 @@ class Kernel:
         self._bias = cfg.flow_speed_bias is not None
         self._fault = cfg.faults[0] if cfg.faults else None
         self._extra_info = self._sensors or self.layout.pipeline or self._bias or self._fault is not None
+        f = self._fault
+        kind = FAULT_NONE if f is None else (FAULT_STUCK if f.kind == "stuck" else FAULT_LOSS)
+        self._tables = tables(self.layout, delay=cfg.delay, rate=cfg.rate_limit is not None, fault_kind=kind,
+                              fault_index=0 if f is None else f.index, dryden=isinstance(cfg.gust, DrydenGust),
+                              noisy=cfg.noisy, n_sensor_noise=self.n_sensor_noise, angle_limit=cfg.angle_limit,
+                              obs_bound=OBS_BOUND, state_bound=STATE_BOUND,
+                              effectiveness=0.0 if f is None else f.effectiveness)  # fmt: skip
+        self._mt_arr = np.array(cfg.max_torque, dtype=float)
+        self._rate_arr = np.zeros(cfg.n_act) if cfg.rate_limit is None else np.array(cfg.rate_limit * cfg.dt, float)
+        self._rows = self.layout.y_cost_r.stop
         self.nonlinear = cfg.dynamics == "nonlinear"
         self._act_index = [DOF_NAMES.index(a) for a in cfg.actuated]
         self._nl_nominal: Any = None
@@ -618,8 +632,16 @@ class Kernel:
             assert dryden is not None
             wing.gust_state = (dryden.L0 @ start.gust_normals[0]).tolist()
             wing.dryden_coef = (*dryden.c.tolist(), *dryden.Phi.ravel().tolist(), *dryden.L.ravel().tolist())
+        normals = rng.standard_normal((NOISE_CHUNK, self.n_noise)) if self.n_noise else np.zeros((NOISE_CHUNK, 0))
         if self.n_noise:
-            wing.noise = rng.standard_normal((NOISE_CHUNK, self.n_noise)).tolist()
+            wing.noise = normals.tolist()
+        if not self.nonlinear:  # the compiled step's arrays
+            z = np.zeros(self.layout.z_dim)
+            z[:N_STATE] = x0
+            z[-1] = 1.0
+            wing.lin = LinearWing(z, np.zeros((max(cfg.delay, 1), n)), np.zeros(n),
+                                  np.array(wing.gust_state if wing.gust_state is not None else [0.0, 0.0]),
+                                  np.array(wing.dryden_coef if wing.dryden_coef else [0.0] * 10), normals)  # fmt: skip
         info: dict[str, Any] = {"state": x0.copy(), "flow_speed": u}
         if cfg.flow_speed_bias is not None:
             info["observed_flow_speed"] = u_obs
@@ -630,8 +652,8 @@ class Kernel:
             wing.fault_steps, wing.fault_time = [_fault_step(t, cfg.dt)], t
             info["fault"] = self._fault_info(t, False)
         obs = self._reset_channels(x0[None], matrix.blocks.Cx, np.array([u_obs]))[0]
-        if wing.noise is not None and cfg.noisy:
-            obs = obs + self.noise_std * np.array(wing.noise[0][: cfg.obs_dim])
+        if self.n_noise and cfg.noisy:
+            obs = obs + self.noise_std * normals[0, : cfg.obs_dim]
         return wing, np.clip(obs, self.low, self.high).astype(np.float32), info
 
     def _reset_channels(self, x0: FloatArray, Cx: FloatArray, u_obs: FloatArray) -> FloatArray:
@@ -666,9 +688,20 @@ class Kernel:
         wing.applied = c
         return c
 
+    @staticmethod
+    def state_of(wing: Wing) -> FloatArray:
+        """The current structural state of one wing (a copy)."""
+        return wing.lin.z[:N_STATE].copy() if wing.lin is not None else np.array(wing.x)
+
     def step_one(self, wing: Wing, a: list[float],
                  rng: np.random.Generator) -> tuple[np.ndarray, float, bool, dict[str, Any]]:  # fmt: skip
-        """One step of one wing from its clipped action ``a``: ``(obs, reward, terminated, info)``."""
+        """One step of one wing from its clipped action ``a``: ``(obs, reward, terminated, info)``.
+
+        The linear plant steps in one compiled call (:func:`~flutter_env.plant.onewing.step_linear`),
+        the unlinearized dynamics with Python floats and the compiled RK4.
+        """
+        if wing.lin is not None:
+            return self._step_one_linear(wing, a, rng)
         L = self.layout
         v = self.actuator_input_one(wing, a) if L.pipeline else []
         if wing.gust_params is not None:
@@ -685,16 +718,15 @@ class Kernel:
         state_cost = h**2 if h < 1e150 else math.inf
         h = math.hypot(*yl[L.y_cost_r])
         control_cost = h**2 if h < 1e150 else math.inf
-        if wing.stepper is not None:  # unlinearized dynamics: RK4 from x_k with the step's torque and gust
-            torque = yl[L.y_torque]
-            tau4 = [0.0, 0.0, 0.0, 0.0]
-            for j, i in enumerate(self._act_index):
-                tau4[i] = torque[j]
-            x = list(wing.stepper(wing.x, tau4, w))
-            y = self._nonlinear_rows(y, x, torque, wing.u_obs)
-            yl = y.tolist()
-        else:
-            x = yl[L.y_x]
+        # the unlinearized dynamics (the linear plant steps in _step_one_linear): RK4 from x_k with the
+        # step's torque and gust
+        torque = yl[L.y_torque]
+        tau4 = [0.0, 0.0, 0.0, 0.0]
+        for j, i in enumerate(self._act_index):
+            tau4[i] = torque[j]
+        x = list(wing.stepper(wing.x, tau4, w))
+        y = self._nonlinear_rows(y, x, torque, wing.u_obs)
+        yl = y.tolist()
         wing.x = x
         if L.lag:
             wing.tau = yl[L.y_tau]
@@ -736,6 +768,38 @@ class Kernel:
             if self._fault is not None:
                 info["fault"] = self._fault_info(wing.fault_time, wing.k - 1 >= wing.fault_steps[0])
         return obs, -(state_cost + control_cost), terminated, info
+
+    def _step_one_linear(self, wing: Wing, a: list[float],
+                         rng: np.random.Generator) -> tuple[np.ndarray, float, bool, dict[str, Any]]:  # fmt: skip
+        L, lin = self.layout, wing.lin
+        assert lin is not None
+        k = wing.k
+        w = 0.0 if wing.gust_params is None else float(OneMinusCosineGust.value(wing.gust_params, k * self._dt))
+        noise = nxt = lin.noise
+        if self.n_noise and (k + 1) % NOISE_CHUNK == 0:  # fresh normals for the next NOISE_CHUNK steps
+            nxt = rng.standard_normal((NOISE_CHUNK, self.n_noise))
+        fault_on = self._fault is not None and k >= wing.fault_steps[0]
+        y = np.empty(self._rows)
+        cmd = np.empty(len(a))
+        obs = np.empty(self._obs_dim, dtype=np.float32)
+        ints, floats = self._tables
+        state_cost, control_cost, terminated, lin.head = step_linear(
+            wing.matrix.F, lin.z, np.array(a), w, fault_on, k, lin.delay, lin.head, lin.rate, lin.gust, lin.coef,
+            noise, nxt, self._mt_arr, self._rate_arr, self.noise_std, self.low, self.high, ints, floats, y, cmd, obs)
+        lin.noise = nxt
+        wing.k = k + 1
+        info = {"state_cost": state_cost, "control_cost": control_cost, "state": y[L.y_x],
+                "torque": y[L.y_torque], "flow_speed": wing.u, "gust": float(lin.z[L.z_w])}  # fmt: skip
+        if self._extra_info:
+            if self._sensors:
+                info["sensors"] = y[: self._p]
+            if L.pipeline:
+                info["torque_command"] = cmd
+            if self._bias:
+                info["observed_flow_speed"] = wing.u_obs
+            if self._fault is not None:
+                info["fault"] = self._fault_info(wing.fault_time, k >= wing.fault_steps[0])
+        return obs, -(state_cost + control_cost), bool(terminated), info
 
     def _advance_noise_one(self, wing: Wing, rng: np.random.Generator) -> None:
         """Turbulence state to the next step, and fresh normals every :data:`NOISE_CHUNK` steps."""
