@@ -65,6 +65,7 @@ from flutter_env.errors import InvalidParameterError
 from flutter_env.model import DOF_NAMES, N_DOF, N_STATE, StateSpace, discretize, state_space
 from flutter_env.params import WingParams
 from flutter_env.plant.actuators import lagged_state_space
+from flutter_env.plant.columns import actions_in, states_out
 from flutter_env.plant.config import OBS_BOUND, EnvConfig
 from flutter_env.plant.gusts import DrydenGust, DrydenMatrices, OneMinusCosineGust, dryden_matrices
 from flutter_env.plant.linear import LinearModel, assemble_linear_model
@@ -914,6 +915,11 @@ class ManyStepper:
         self.work_a = np.empty((n, N)) if self.Fr.shape[0] == n else np.empty((self.Fr.shape[0], N))
         self.work_x = np.empty((N_STATE, N)) if self.Fq.shape[0] == N_STATE else np.empty((self.Fq.shape[0], N))
         self.mt_col = np.ascontiguousarray(cfg.max_torque[:, None])
+        self.mt = np.array(cfg.max_torque, dtype=float)
+        # the compiled passes (no actuator model, the linear plant, scalar cost weights)
+        self.columns = (not kernel.layout.pipeline and not kernel.layout.lag and not kernel.nonlinear
+                        and isinstance(self.q_w, float)
+                        and isinstance(self.r_w, float))  # fmt: skip
         self.rate_col = None if cfg.rate_limit is None else (cfg.rate_limit * cfg.dt)[:, None]
 
     def start(self, W: Wings, idx: NDArray[np.intp], starts: EpisodeStarts, gens: list[np.random.Generator],
@@ -1034,15 +1040,19 @@ class ManyStepper:
         N = W.N
         Z = W.Z
         Ac = Z[L.z_a]  # the actions, float64, one wing per column
-        Ac[...] = A.T
-        lo, hi = float(Ac.min()), float(Ac.max())
-        if lo < -1.0 or hi > 1.0:
-            np.clip(Ac, -1.0, 1.0, out=Ac)
+        if self.columns:  # (the passes below in one compiled pass each: flutter_env.plant.columns)
+            control_cost, torque = np.empty(N), np.empty((N, L.n))
+            actions_in(A, Z, L.z_a.start, self.mt, float(self.r_w), control_cost, torque)  # type: ignore[arg-type]
+        else:
+            Ac[...] = A.T
+            lo, hi = float(Ac.min()), float(Ac.max())
+            if lo < -1.0 or hi > 1.0:
+                np.clip(Ac, -1.0, 1.0, out=Ac)
+            control_cost = quadratic(self.r_w, self.Fr, Ac, self.work_a)
         if cfg.gust is not None:
             Z[L.z_w] = self.gust_values(W)
         # cost of the state at the start of the step (computed when that state was made) and of the torques
         state_cost = W.next_state_cost
-        control_cost = quadratic(self.r_w, self.Fr, Ac, self.work_a)
         if L.pipeline:
             Z[L.z_v] = self.actuator_input(W, Ac)
         Y = np.empty((L.n_dyn, N))
@@ -1059,7 +1069,7 @@ class ManyStepper:
             torque = Y[L.y_tau].T.copy()
         elif L.pipeline:
             torque = Z[L.z_v].T.copy()
-        else:
+        elif not self.columns:
             torque = (Ac * self.mt_col).T
         if kernel.nonlinear:  # unlinearized dynamics: one compiled RK4 of all wings from x_k
             tau4 = np.zeros((N_DOF, N))
@@ -1070,15 +1080,20 @@ class ManyStepper:
             model.step_columns(np.ascontiguousarray(Z[:N_STATE]), tau4, np.ascontiguousarray(Z[L.z_w]), W.u, ru,
                                cfg.dt / cfg.substeps, cfg.substeps, X_next)  # fmt: skip
             Y[...] = kernel._nonlinear_rows(Y, X_next, torque.T, W.u_obs)
-        X = Y[L.y_x]
-        Z[:N_STATE] = X
-        if L.lag:
-            Z[L.z_tau] = Y[L.y_tau]
-        angles = X[:N_DOF]
-        terminated = (angles.max(axis=0) > cfg.angle_limit) | (angles.min(axis=0) < -cfg.angle_limit)
-        norm2 = np.einsum("ij,ij->j", X, X)
-        terminated |= ~(norm2 <= STATE_BOUND**2)  # not finite (NaN compares false)
-        next_cost = self.q_w * norm2 if isinstance(self.q_w, float) else self.state_cost(X)
+        if self.columns:
+            terminated, next_cost = np.empty(N, dtype=bool), np.empty(N)
+            states_out(Y, L.y_x.start, Z, N_DOF, cfg.angle_limit, STATE_BOUND**2, float(self.q_w),  # type: ignore[arg-type]
+                       terminated, next_cost)  # fmt: skip
+        else:
+            X = Y[L.y_x]
+            Z[:N_STATE] = X
+            if L.lag:
+                Z[L.z_tau] = Y[L.y_tau]
+            angles = X[:N_DOF]
+            terminated = (angles.max(axis=0) > cfg.angle_limit) | (angles.min(axis=0) < -cfg.angle_limit)
+            norm2 = np.einsum("ij,ij->j", X, X)
+            terminated |= ~(norm2 <= STATE_BOUND**2)  # not finite (NaN compares false)
+            next_cost = self.q_w * norm2 if isinstance(self.q_w, float) else self.state_cost(X)
         gust = Z[L.z_w].copy()
         if W.noise is not None:
             self.advance_noise(W, resetting, gens)
