@@ -5,7 +5,7 @@
 #       --conf-file configs/td3.yml
 # Entries "TwoPlateWing-v0/<scenario>" are flutter-env scenarios (see configs/ppo.yml).
 #
-# What matters here (docs/learning/README.md): the stabilizing torques are a few percent of
+# What matters here (README, "Learned control"): the stabilizing torques are a few percent of
 # max_torque, so every noise is small (exploration noise_std, target_policy_noise), the
 # critic sees the action scaled to the size of the scaled state (action_scale), the actor
 # starts from the zero policy (output_init: 0) and n-step returns carry the slow effect of
