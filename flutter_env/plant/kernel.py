@@ -419,7 +419,9 @@ def _transposed(F: FloatArray) -> FloatArray:
 
 @dataclass
 class Wing:
-    """The state of one wing's episode (Python floats where the step reads them)."""
+    """The state of one wing's episode: the linear plant's in ``lin`` (the compiled step's arrays; ``x``
+    then stays the initial state, the other step fields unused), the unlinearized dynamics' in the
+    Python-float fields that step reads. :meth:`Kernel.state_of` reads the current state of either."""
 
     x: list[float]
     u: float
@@ -433,14 +435,13 @@ class Wing:
     delay: list[list[float]] = field(default_factory=list)  # commands not yet applied, oldest first
     gust_params: FloatArray | None = None
     gust_state: list[float] | None = None  # the Dryden filter's state (2)
-    dryden: DrydenMatrices | None = None
     dryden_coef: tuple[float, ...] = ()  # its c, Phi, L as floats: c0 c1 p00 p01 p10 p11 l00 l01 l10 l11
     noise: list[list[float]] | None = None  # the normals of the current NOISE_CHUNK steps, a row per step
     fault_steps: list[int] = field(default_factory=list)
     fault_time: float = 0.0
     stepper: Any = None  # the unlinearized step (dynamics="nonlinear")
     k: int = 0
-    lin: LinearWing | None = None  # the linear plant's compiled step state (then x, tau, v, ... are unused)
+    lin: LinearWing | None = None  # the linear plant's compiled step state
 
 
 class Kernel:
@@ -619,30 +620,28 @@ class Kernel:
         else:  # the wing's own matrix, built like the vector env's (one batched zero-order hold)
             matrix, dryden = self.episode_matrix(u, params, u_obs), self.dryden(u)
         n = cfg.n_act
-        wing = Wing(x=x0.tolist(), u=u, u_obs=u_obs, matrix=matrix, params=params, dryden=dryden)
-        if self.nonlinear:
-            wing.stepper = self.nonlinear_model(params).scalar_stepper(u, cfg.dt, cfg.substeps)
-        if cfg.lag:
-            wing.tau = [0.0] * n
-        if self.layout.pipeline:
-            wing.v, wing.applied = [0.0] * n, [0.0] * n
-            wing.delay = [[0.0] * n for _ in range(cfg.delay)]
+        wing = Wing(x=x0.tolist(), u=u, u_obs=u_obs, matrix=matrix, params=params)
         if start.gust_params is not None:
             wing.gust_params = start.gust_params[0]
-        if start.gust_normals is not None:
-            assert dryden is not None
-            wing.gust_state = (dryden.L0 @ start.gust_normals[0]).tolist()
-            wing.dryden_coef = (*dryden.c.tolist(), *dryden.Phi.ravel().tolist(), *dryden.L.ravel().tolist())
+        gust = np.zeros(2) if start.gust_normals is None else dryden.L0 @ start.gust_normals[0]  # type: ignore[union-attr]
+        coef = np.zeros(10) if dryden is None else np.concatenate([dryden.c, dryden.Phi.ravel(), dryden.L.ravel()])
         normals = rng.standard_normal((NOISE_CHUNK, self.n_noise)) if self.n_noise else np.zeros((NOISE_CHUNK, 0))
-        if self.n_noise:
-            wing.noise = normals.tolist()
         if not self.nonlinear:  # the compiled step's arrays
             z = np.zeros(self.layout.z_dim)
             z[:N_STATE] = x0
             z[-1] = 1.0
-            wing.lin = LinearWing(z, np.zeros((max(cfg.delay, 1), n)), np.zeros(n),
-                                  np.array(wing.gust_state if wing.gust_state is not None else [0.0, 0.0]),
-                                  np.array(wing.dryden_coef if wing.dryden_coef else [0.0] * 10), normals)  # fmt: skip
+            wing.lin = LinearWing(z, np.zeros((max(cfg.delay, 1), n)), np.zeros(n), gust, coef, normals)
+        else:  # the Python-float step's state
+            wing.stepper = self.nonlinear_model(params).scalar_stepper(u, cfg.dt, cfg.substeps)
+            if cfg.lag:
+                wing.tau = [0.0] * n
+            if self.layout.pipeline:
+                wing.v, wing.applied = [0.0] * n, [0.0] * n
+                wing.delay = [[0.0] * n for _ in range(cfg.delay)]
+            if start.gust_normals is not None:
+                wing.gust_state, wing.dryden_coef = gust.tolist(), tuple(coef.tolist())
+            if self.n_noise:
+                wing.noise = normals.tolist()
         info: dict[str, Any] = {"state": x0.copy(), "flow_speed": u}
         if cfg.flow_speed_bias is not None:
             info["observed_flow_speed"] = u_obs
@@ -799,7 +798,7 @@ class Kernel:
             if self._bias:
                 info["observed_flow_speed"] = wing.u_obs
             if self._fault is not None:
-                info["fault"] = self._fault_info(wing.fault_time, k >= wing.fault_steps[0])
+                info["fault"] = self._fault_info(wing.fault_time, fault_on)
         return obs, -(state_cost + control_cost), bool(terminated), info
 
     def _advance_noise_one(self, wing: Wing, rng: np.random.Generator) -> None:
@@ -915,10 +914,8 @@ class ManyStepper:
         self.work_a = np.empty((n, N)) if self.Fr.shape[0] == n else np.empty((self.Fr.shape[0], N))
         self.work_x = np.empty((N_STATE, N)) if self.Fq.shape[0] == N_STATE else np.empty((self.Fq.shape[0], N))
         self.mt_col = np.ascontiguousarray(cfg.max_torque[:, None])
-        self.mt = np.array(cfg.max_torque, dtype=float)
         # the compiled passes (no actuator model, the linear plant, scalar cost weights)
-        self.columns = (not kernel.layout.pipeline and not kernel.layout.lag and not kernel.nonlinear
-                        and isinstance(self.q_w, float)
+        self.columns = (not kernel.layout.pipeline and not kernel.nonlinear and isinstance(self.q_w, float)
                         and isinstance(self.r_w, float))  # fmt: skip
         self.rate_col = None if cfg.rate_limit is None else (cfg.rate_limit * cfg.dt)[:, None]
 
@@ -1042,7 +1039,7 @@ class ManyStepper:
         Ac = Z[L.z_a]  # the actions, float64, one wing per column
         if self.columns:  # (the passes below in one compiled pass each: flutter_env.plant.columns)
             control_cost, torque = np.empty(N), np.empty((N, L.n))
-            actions_in(A, Z, L.z_a.start, self.mt, float(self.r_w), control_cost, torque)  # type: ignore[arg-type]
+            actions_in(A, Z, L.z_a.start, kernel._mt_arr, float(self.r_w), control_cost, torque)  # type: ignore[arg-type]
         else:
             Ac[...] = A.T
             lo, hi = float(Ac.min()), float(Ac.max())
