@@ -307,6 +307,31 @@ def state_matrix_polynomial(params: Any) -> StateMatrixPolynomial:
     return StateMatrixPolynomial(A0, A1, A2, G1)
 
 
+def first_order_at(params: Mapping[str, Any], u: FloatArray,
+                   actuated: str | Iterable[str] = DOF_NAMES) -> tuple[FloatArray, FloatArray, FloatArray]:  # fmt: skip
+    """``A(u_i)``, ``B`` and ``G(u_i)`` (shapes (k, 8, 8), (k, 8, n), (k, 8, 1)) of ``k`` wings, each at its own
+    speed: ``params`` a mapping of field arrays (k,) (``aero`` one string), ``u`` (k,) validated speeds.
+
+    The batched form of :func:`state_space`'s matrices for per-episode plants: one inverse of each
+    distinct mass matrix, then ``-M^-1 K(u_i)``, ``-M^-1 C(u_i)``, the actuated columns of ``M^-1``
+    and ``u_i M^-1 b_1``; equal to ``state_matrix``/``input_matrix``/``gust_input`` to rounding.
+    """
+    c = _coefficients(params)
+    Minv = _per_distinct(np.linalg.inv, c.M)
+    k = len(u)
+    uu = u[:, None, None]
+    A = np.zeros((k, N_STATE, N_STATE))
+    A[:, :N_DOF, N_DOF:] = np.eye(N_DOF)
+    A[:, N_DOF:, :N_DOF] = -(Minv @ (c.K0 + uu * uu * c.K2))
+    A[:, N_DOF:, N_DOF:] = -(Minv @ (c.C0 + uu * c.C1))
+    index = [DOF_NAMES.index(name) for name in check_actuated(actuated)]
+    B = np.zeros((k, N_STATE, len(index)))
+    B[:, N_DOF:, :] = Minv[:, :, index]
+    G = np.zeros((k, N_STATE, 1))
+    G[:, N_DOF:, 0] = u[:, None] * (Minv @ c.b1[..., None])[..., 0]
+    return A, B, G
+
+
 def state_matrix(params: Any, u: ArrayLike) -> FloatArray:
     """State matrix ``A(u)`` of eq. (21); shape ``np.shape(u) + (8, 8)``."""
     return state_matrix_polynomial(params)(u)
@@ -410,33 +435,15 @@ def _scaled(X: FloatArray) -> tuple[NDArray[np.int64], FloatArray]:
 
 
 def _zoh_taylor(T: FloatArray) -> FloatArray:
-    """:func:`_zoh_stack` of one chunk."""
-    k, n, _ = T.shape
+    """:func:`_zoh_stack` of one chunk, compiled with the chunk's members as columns
+    (:func:`flutter_env._zoh.zoh_columns`; numba is imported at the first stack)."""
+    from flutter_env._zoh import zoh_columns
+
     s, T1 = _scaled(T)
-    T2 = T1[:, :, :n] @ T1
-    T3 = T2[:, :, :n] @ T1
-    T4 = T2[:, :, :n] @ T2
-    diag = np.arange(n)
-    c = _TAYLOR_BLOCKS
-
-    def block(j: int) -> FloatArray:  # top rows of c_4j I + c_4j+1 X + c_4j+2 X^2 + c_4j+3 X^3
-        b = c[j, 1] * T1 + c[j, 2] * T2 + c[j, 3] * T3
-        b[:, diag, diag] += c[j, 0]
-        return b
-
-    E = block(3)
-    for j in (2, 1, 0):  # Horner in X^4: [[P, Q], [0, r]] X^4 has top rows P T4
-        E = E[:, :, :n] @ T4 + block(j)
-    for q in range(int(s.max(initial=0))):  # squaring [[P, Q], [0, I]]: top rows P [P, Q] + [0, Q]
-        idx = np.flatnonzero(s > q)
-        Ei = E[idx] if len(idx) < k else E
-        sq = Ei[:, :, :n] @ Ei
-        sq[:, :, n:] += Ei[:, :, n:]
-        if len(idx) < k:
-            E[idx] = sq
-        else:
-            E = sq
-    return E
+    X = np.ascontiguousarray(T1.transpose(1, 2, 0))
+    E = np.empty_like(X)
+    zoh_columns(X, s, _TAYLOR_BLOCKS, E)
+    return E.transpose(2, 0, 1)
 
 
 #: Taylor coefficients 1/k! of the degree-15 polynomial :func:`expm_stack` evaluates.

@@ -116,14 +116,24 @@ class WingParams:
             ) from None
 
     @classmethod
-    def _from_row(cls, row: list[float], aero: str) -> WingParams:
-        """A wing from numeric fields that :func:`valid_wings` has already checked (no second check), as a
-        list of floats in the order of :meth:`names`."""
-        obj = object.__new__(cls)
-        d = obj.__dict__
-        d.update(zip(_NAMES, row, strict=True))
-        d["aero"] = aero
-        return obj
+    def _from_table(cls, table: NDArray[np.float64], base: WingParams) -> list[WingParams]:
+        """Wings from a table (k, 15) of numeric fields (in the order of :meth:`names`) that
+        :func:`valid_wings` has already checked (no second check); ``aero`` and every column equal to
+        ``base``'s field throughout are ``base``'s, so only the other columns are set one by one."""
+        base_row = np.array([getattr(base, name) for name in _NAMES])
+        own = np.flatnonzero((table != base_row).any(axis=0))
+        fields_ = [base.__dict__.copy() for _ in range(len(table))]
+        for j in own.tolist():
+            name = _NAMES[j]
+            for d, v in zip(fields_, table[:, j].tolist(), strict=True):
+                d[name] = v
+        new, set_ = object.__new__, object.__setattr__
+        out = []
+        for d in fields_:
+            obj = new(cls)
+            set_(obj, "__dict__", d)
+            out.append(obj)
+        return out
 
     def replace(self, **changes: float) -> WingParams:
         """Return a copy with some fields changed (validated; unknown names: ``TypeError``)."""

@@ -155,7 +155,7 @@ def draw_params(nominal: WingParams, spreads: Sequence[tuple[str, Spread]], unif
     Row ``i`` holds :data:`CANDIDATES` candidate draws, checked together (:func:`valid_wings`: the
     checks of ``WingParams``); the first valid one is taken.
     """
-    return wings_of(draw_param_table(nominal, spreads, uniforms), nominal.aero)
+    return wings_of(draw_param_table(nominal, spreads, uniforms), nominal)
 
 
 def draw_param_table(nominal: WingParams, spreads: Sequence[tuple[str, Spread]], uniforms: FloatArray) -> FloatArray:
@@ -177,6 +177,7 @@ def draw_param_table(nominal: WingParams, spreads: Sequence[tuple[str, Spread]],
     return np.stack([values[name][rows, first] for name in WingParams.names()], axis=1)
 
 
-def wings_of(table: FloatArray, aero: str) -> list[WingParams]:
-    """The :class:`WingParams` of the rows of a table of valid numeric fields (:func:`draw_param_table`)."""
-    return [WingParams._from_row(row, aero) for row in table.tolist()]
+def wings_of(table: FloatArray, nominal: WingParams) -> list[WingParams]:
+    """The :class:`WingParams` of the rows of a table of valid numeric fields (:func:`draw_param_table`)
+    drawn around ``nominal`` (whose ``aero`` they share)."""
+    return WingParams._from_table(table, nominal)

@@ -16,6 +16,7 @@ from flutter_env.model import (
     damping_matrix,
     discretize,
     expm_stack,
+    first_order_at,
     gust_input,
     input_matrix,
     mass_matrix,
@@ -236,3 +237,21 @@ def test_expm_stack_rejects_what_is_not_a_stack_of_finite_square_matrices() -> N
         expm_stack(np.zeros((3, 2, 4)))
     with pytest.raises(InvalidParameterError, match="finite"):
         expm_stack(np.full((2, 3, 3), np.nan))
+
+
+def test_first_order_at_is_the_state_space_of_each_wing_at_its_speed() -> None:
+    """The batched matrices of per-episode plants equal the one-wing ones (different wings and speeds,
+    with masses that differ and masses that repeat)."""
+    rng = np.random.default_rng(5)
+    wings = [FIG2.replace(k1=float(rng.uniform(0.05, 0.2)), g1=float(rng.uniform(0.5, 2.0)),
+                          chi=float(rng.uniform(0.5, 1.5)), l=float(rng.choice([0.8, 1.0])))
+             for _ in range(12)]  # fmt: skip
+    u = rng.uniform(0.0, 3.0, 12)
+    fields = {n: np.array([getattr(w, n) for w in wings]) for n in WingParams.names()}
+    fields["aero"] = "paper"
+    A, B, G = first_order_at(fields, u, ("phi1", "theta2"))
+    for i, w in enumerate(wings):
+        ss = state_space(w, float(u[i]), ("phi1", "theta2"))
+        np.testing.assert_allclose(A[i], ss.A, rtol=0, atol=1e-13 * np.abs(ss.A).max())
+        np.testing.assert_allclose(B[i], ss.B, rtol=0, atol=1e-13 * np.abs(ss.B).max())
+        np.testing.assert_allclose(G[i], ss.G, rtol=0, atol=1e-13 * max(1.0, np.abs(ss.G).max()))

@@ -15,7 +15,7 @@ import numpy as np
 
 from flutter_env.arrays import FloatArray
 
-__all__ = ["actions_in", "states_out"]
+__all__ = ["actions_in", "gather_columns", "product_each", "scatter_columns", "states_out"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -52,3 +52,43 @@ def states_out(Y: FloatArray, yx: int, Z: FloatArray, n_dof: int, limit: float, 
                 bad = True
         terminated[j] = bad or not s <= bound2
         next_cost[j] = q_w * s
+
+
+@numba.njit(cache=True, nogil=True)
+def product_each(D: FloatArray, Z: FloatArray, k_used: int, Y: FloatArray) -> None:  # pragma: no cover (compiled)
+    """Each wing's own product: ``Y[:, j] = D[:k_used, :, j]' Z[:k_used, j]`` (``D`` (z_dim, n_dyn, N),
+    ``Z`` (z_dim, N), ``Y`` (n_dyn, N)), summed over ``k`` in ascending order like the one-wing step."""
+    M, N = Y.shape
+    for m in range(M):
+        for j in range(N):
+            Y[m, j] = D[0, m, j] * Z[0, j]
+    for k in range(1, k_used):
+        for m in range(M):
+            for j in range(N):
+                Y[m, j] += D[k, m, j] * Z[k, j]
+
+
+@numba.njit(cache=True, nogil=True)
+def scatter_columns(dst: FloatArray, idx: np.ndarray, src: FloatArray) -> None:  # pragma: no cover (compiled)
+    """``dst[:, :, idx] = src`` for ``dst`` (a, b, N) and ``src`` (a, b, len(idx)) (numpy's fancy assignment
+    on the last axis is a slow strided loop)."""
+    a, b, k = src.shape
+    for r in range(k):
+        j = idx[r]
+        for p in range(a):
+            for q in range(b):
+                dst[p, q, j] = src[p, q, r]
+
+
+@numba.njit(cache=True, nogil=True)
+def gather_columns(src: FloatArray, idx: np.ndarray) -> FloatArray:  # pragma: no cover (compiled)
+    """``src[:, :, idx]`` (a, b, len(idx)) of ``src`` (a, b, N)."""
+    a, b, _ = src.shape
+    k = idx.shape[0]
+    out = np.empty((a, b, k))
+    for r in range(k):
+        j = idx[r]
+        for p in range(a):
+            for q in range(b):
+                out[p, q, r] = src[p, q, j]
+    return out

@@ -65,7 +65,7 @@ from flutter_env.errors import InvalidParameterError
 from flutter_env.model import DOF_NAMES, N_DOF, N_STATE, StateSpace, discretize, state_space
 from flutter_env.params import WingParams
 from flutter_env.plant.actuators import lagged_state_space
-from flutter_env.plant.columns import actions_in, states_out
+from flutter_env.plant.columns import actions_in, gather_columns, product_each, scatter_columns, states_out
 from flutter_env.plant.config import OBS_BOUND, EnvConfig
 from flutter_env.plant.gusts import DrydenGust, DrydenMatrices, OneMinusCosineGust, dryden_matrices
 from flutter_env.plant.linear import LinearModel, assemble_linear_model
@@ -130,7 +130,7 @@ class EpisodeStarts:
     x0: FloatArray
     gust_params: FloatArray | None
     gust_normals: FloatArray | None
-    params: list[WingParams] | None
+    params: list[WingParams] | np.ndarray | None  # (an object array of WingParams when prefetched)
     fault_times: FloatArray | None
     param_table: FloatArray | None = None
 
@@ -174,7 +174,7 @@ def episode_starts(cfg: EnvConfig, U: FloatArray, Zn: FloatArray) -> EpisodeStar
     if cfg.uncertainty:
         m = CANDIDATES * len(cfg.uncertainty)
         table = draw_param_table(cfg.params, cfg.uncertainty, U[:, col : col + m])
-        params = wings_of(table, cfg.params.aero)
+        params = wings_of(table, cfg.params)
         col += m
     bias = None
     if cfg.flow_speed_bias is not None:
@@ -287,26 +287,16 @@ def _stacked(params: list[WingParams], table: FloatArray | None = None) -> dict[
     return out
 
 
-def _at_speeds(poly: Any, u: FloatArray) -> FloatArray:
-    """``A(u_i)`` of parameter set ``i`` at speed ``u_i``: ``A0 + u A1 + u^2 A2`` elementwise over the batch."""
-    uu = u[:, None, None]
-    return poly.A0 + uu * poly.A1 + uu**2 * poly.A2
-
-
 def plant_blocks(cfg: EnvConfig, params: WingParams | list[WingParams], u: float | FloatArray,
                  table: FloatArray | None = None) -> Blocks:  # fmt: skip
     """:class:`Blocks` of one wing at one speed, or of a list of wings at speeds ``u`` (k,) (batched;
     ``table`` the list's numeric fields (k, 15) if at hand)."""
-    from flutter_env.model import check_flow_speed, input_matrix, state_matrix_polynomial
+    from flutter_env.model import check_flow_speed, first_order_at
 
     batched = isinstance(params, list)
     if batched:
-        stacked = _stacked(params, table)
-        uu = check_flow_speed(u)
-        poly = state_matrix_polynomial(stacked)  # (k, 8, 8) coefficients, one set per wing
-        A = _at_speeds(poly, uu)
-        B = input_matrix(stacked, cfg.actuated)
-        G = (uu[:, None] * poly.G1)[..., None]
+        A, B, G = first_order_at(_stacked(params, table), np.broadcast_to(check_flow_speed(u), (len(params),)),
+                                 cfg.actuated)  # fmt: skip
         ss = None
     else:
         ss = state_space(params, float(u), cfg.actuated)
@@ -357,14 +347,19 @@ class StepMatrix:
     blocks: Blocks
 
 
-def build_step_matrix(cfg: EnvConfig, layout: Layout, blocks: Blocks, u_obs: float | FloatArray) -> StepMatrix:
-    """Assemble ``F`` from the plant blocks, the observed speed and the reward weights."""
+def build_step_matrix(cfg: EnvConfig, layout: Layout, blocks: Blocks, u_obs: float | FloatArray,
+                      dyn_only: bool = False) -> StepMatrix:  # fmt: skip
+    """Assemble ``F`` from the plant blocks, the observed speed and the reward weights.
+
+    ``dyn_only``: only the product's first ``n_dyn`` rows, what the vector env keeps of a wing's own
+    matrix (then ``F`` is ``dyn``: its torque and cost rows are every wing's, in the kernel).
+    """
     L = layout
     n = L.n
     mt = cfg.max_torque
     batch = blocks.Ad.shape[:-2]
     nxl = N_STATE + n * L.lag
-    F = np.zeros((*batch, L.y_cost_r.stop, L.z_dim))
+    F = np.zeros((*batch, L.n_dyn if dyn_only else L.y_cost_r.stop, L.z_dim))
     # next [x; tau]: the zero-order hold, driven by the actuator input (or max_torque * a)
     rows_x = np.zeros((*batch, nxl, L.z_dim))
     rows_x[..., :, :nxl] = blocks.Ad
@@ -395,6 +390,9 @@ def build_step_matrix(cfg: EnvConfig, layout: Layout, blocks: Blocks, u_obs: flo
     if L.y_x.start != 0:
         F[..., L.y_x, :] = rows_x[..., :N_STATE, :]
     F[..., L.y_tau, :] = rows_x[..., N_STATE:, :]
+    if dyn_only:
+        F.setflags(write=False)
+        return StepMatrix(F, None, F, blocks)
     F[..., L.y_torque, :] = rows_x[..., N_STATE:, :] if L.lag else held
     sq = math.sqrt(cfg.dt)
     F[..., L.y_cost_q, L.z_x] = sq * _factor(cfg.Q)
@@ -505,11 +503,11 @@ class Kernel:
         return build_step_matrix(self.cfg, self.layout, blocks, u if u_obs is None else u_obs)
 
     def step_matrices(self, u: FloatArray, params: list[WingParams], u_obs: FloatArray,
-                      table: FloatArray | None = None) -> StepMatrix:  # fmt: skip
+                      table: FloatArray | None = None, dyn_only: bool = False) -> StepMatrix:  # fmt: skip
         """Step matrices of k episodes at once (one batched zero-order hold); leading axis k (``table``:
-        the wings' numeric fields (k, 15), if at hand)."""
+        the wings' numeric fields (k, 15), if at hand; ``dyn_only``: see :func:`build_step_matrix`)."""
         blocks = plant_blocks(self.cfg, params, u, table)
-        return build_step_matrix(self.cfg, self.layout, blocks, u_obs)
+        return build_step_matrix(self.cfg, self.layout, blocks, u_obs, dyn_only)
 
     def nonlinear_model(self, params: WingParams | list[WingParams] | None = None) -> Any:
         """The unlinearized model (:class:`flutter_env.nonlinear.NonlinearModel`) of one wing or of a list."""
@@ -924,12 +922,14 @@ class ManyStepper:
               built: tuple[FloatArray, FloatArray] | None = None) -> dict[str, Any]:  # fmt: skip
         """Begin new episodes in wings ``idx`` from ``starts`` (rows matching ``idx``); returns per-reset parts.
 
-        ``built``: the episodes' step matrices ``(dyn, Cx)`` already made (:class:`Prefetch`).
+        ``built``: the episodes' step matrices already made (:class:`Prefetch`): ``dyn`` as columns
+        (z_dim, n_dyn, len(idx)) and ``Cx`` (len(idx), p, 8).
         """
         kernel = self.kernel
         cfg = kernel.cfg
         u, x0 = starts.u.copy(), starts.x0.copy()
-        params = list(starts.params) if starts.params is not None else None
+        drawn = starts.params  # (an object array when prefetched: it becomes W.params's entries as it is)
+        params = list(drawn) if drawn is not None else None
         explicit = np.zeros(len(idx), dtype=bool)
         if options is not None:
             for row, i in enumerate(idx):
@@ -942,6 +942,7 @@ class ManyStepper:
                     params = params or [cfg.params] * len(idx)
                     params[row] = kernel.check_params(opt["params"])
                     explicit[row] = True
+                    drawn = None
         u_obs = observed_speeds(u, starts.bias)
         W.Z[:N_STATE, idx] = x0.T
         L = kernel.layout
@@ -955,20 +956,20 @@ class ManyStepper:
         if own or W.dyn_each is not None:  # wings with their own matrices: one batched build for all resets
             plist = params if params is not None else [cfg.params] * len(idx)
             if built is None:
-                m = kernel.step_matrices(u, plist, u_obs)
-                dyn, Cx = m.dyn, m.blocks.Cx
+                m = kernel.step_matrices(u, plist, u_obs, dyn_only=True)
+                dyn_cols, Cx = m.dyn.transpose(2, 1, 0), m.blocks.Cx
             else:
-                dyn, Cx = built
+                dyn_cols, Cx = built
             if W.dyn_each is None:
                 assert W.shared is not None or cfg.sampled or kernel.per_episode_matrix
-                first_dyn, first_Cx = (W.shared.dyn, W.shared.blocks.Cx) if W.shared is not None else (dyn, Cx)
-                W.dyn_each = np.repeat(np.asarray(first_dyn).reshape(-1, L.n_dyn, L.z_dim)[:1].transpose(2, 1, 0),
-                                       W.N, axis=2)  # fmt: skip
+                first = W.shared.dyn.T[:, :, None] if W.shared is not None else dyn_cols[:, :, :1]
+                W.dyn_each = np.repeat(first, W.N, axis=2)
+                first_Cx = W.shared.blocks.Cx if W.shared is not None else Cx
                 W.Cx_each = np.repeat(np.asarray(first_Cx).reshape(-1, *Cx.shape[1:])[:1], W.N, 0)
                 W.shared = None
-            W.dyn_each[:, :, idx] = dyn.transpose(2, 1, 0)
+            scatter_columns(W.dyn_each, idx, dyn_cols)
             W.Cx_each[idx] = Cx  # type: ignore[index]
-            W.params[idx] = _object_array(plist)
+            W.params[idx] = drawn if isinstance(drawn, np.ndarray) else _object_array(plist)
             if kernel.nonlinear and params is not None:
                 W.nonlinear = kernel.nonlinear_model(list(W.params))
         if starts.gust_params is not None:
@@ -1054,8 +1055,7 @@ class ManyStepper:
             Z[L.z_v] = self.actuator_input(W, Ac)
         Y = np.empty((L.n_dyn, N))
         if W.dyn_each is not None:
-            k_used = kernel.k_used
-            np.einsum("kmn,kn->mn", W.dyn_each[:k_used], Z[:k_used], out=Y)
+            product_each(W.dyn_each, Z, kernel.k_used, Y)  # (compiled: flutter_env.plant.columns)
         elif kernel.k_used < L.z_dim:  # no gust and no observed u: skip the zero columns
             assert W.shared is not None
             np.matmul(W.shared.dyn[:, : kernel.k_used], Z[: kernel.k_used], out=Y)
@@ -1188,7 +1188,7 @@ class Prefetch:
         self.episode = np.full(N, -1, dtype=np.int64)  # the episode number each entry is for
         self.taken = N  # entries handed over since the last fill (all stale at first)
         self.fields: dict[str, np.ndarray] = {}
-        self.dyn: FloatArray | None = None  # (N, n_dyn, z_dim)
+        self.dyn: FloatArray | None = None  # (z_dim, n_dyn, N): a wing's step matrix rows per column, as in Wings
         self.Cx: FloatArray | None = None
 
     def clear(self) -> None:
@@ -1204,12 +1204,13 @@ class Prefetch:
         cfg = kernel.cfg
         starts = episode_starts(cfg, U, Zn)
         params = starts.params if starts.params is not None else [cfg.params] * len(idx)
-        m = kernel.step_matrices(starts.u, params, observed_speeds(starts.u, starts.bias), starts.param_table)
+        m = kernel.step_matrices(starts.u, params, observed_speeds(starts.u, starts.bias), starts.param_table,
+                                 dyn_only=True)
         if self.dyn is None:
-            self.dyn = np.empty((self.N, *m.dyn.shape[1:]))
+            self.dyn = np.empty((*m.dyn.shape[:0:-1], self.N))
             self.Cx = np.empty((self.N, *m.blocks.Cx.shape[1:]))
         assert self.Cx is not None
-        self.dyn[idx] = m.dyn
+        scatter_columns(self.dyn, idx, m.dyn.transpose(2, 1, 0))
         self.Cx[idx] = m.blocks.Cx
         for name, value in vars(starts).items():
             if value is None:
@@ -1223,15 +1224,13 @@ class Prefetch:
         self.taken = 0
 
     def take(self, idx: NDArray[np.intp]) -> tuple[EpisodeStarts, FloatArray, FloatArray]:
-        """The prefetched starts and matrices (``dyn`` (k, n_dyn, z_dim), ``Cx``) of wings ``idx`` (all ready)."""
+        """The prefetched starts and matrices of wings ``idx`` (all ready); ``dyn`` as columns (z_dim, n_dyn, k)."""
         assert self.dyn is not None and self.Cx is not None
         f = self.fields
         get = {name: (f[name][idx] if name in f else None) for name in EpisodeStarts.__dataclass_fields__}
-        if get["params"] is not None:
-            get["params"] = list(get["params"])
         self.episode[idx] = -1
         self.taken += len(idx)
-        return EpisodeStarts(**get), self.dyn[idx], self.Cx[idx]
+        return EpisodeStarts(**get), gather_columns(self.dyn, idx), self.Cx[idx]
 
 
 def _object_array(items: list[Any]) -> np.ndarray:
