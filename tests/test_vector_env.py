@@ -30,6 +30,8 @@ CONFIGS = {
                       "observe_actuator": True, "flow_speed": (0.2, 0.6)},
     "uncertain_bias": {"uncertainty": {"k1": 0.2, "g1": [0.8, 1.2], "chi": 0.1, "c1": 0.5}, "flow_speed": (0.2, 0.9),
                        "flow_speed_bias": 0.05, "init_scale": 0.2, "angle_limit": 0.5},
+    "uncertain_accelerometers": {"observation": "sensors", "uncertainty": {"k1": 0.2, "chi": 0.1}, "obs_noise": 0.01,
+                                 "init_scale": 0.2, "angle_limit": 0.5},
     "faults_angles": {"observation": "angles", "faults": {"actuator": "theta1", "kind": "stuck", "at": [0.5, 3.0]},
                       "init_scale": 0.2, "angle_limit": 0.5, "actuator": {"rate_limit": 1.0}},
     "loss": {"faults": {"actuator": "phi1", "kind": "loss", "effectiveness": 0.3, "at": [0.0, 1.0]},

@@ -466,6 +466,8 @@ class Kernel:
         # e.g. an observed speed's positive lower bound; then every noisy observation is clipped)
         self.inner_bound = max(-1.0, float(min((-self.low).min(), self.high.min())))
         self.per_episode_matrix = bool(cfg.uncertainty) or cfg.flow_speed_bias is not None
+        # the sensor matrix depends on the wing and its speed only through accelerometers (their rows of A)
+        self.cx_varies = cfg.observation == "sensors" and any(s.type == "accel" for s in cfg.sensors)
         self._mt = cfg.max_torque.tolist()
         self._rate = None if cfg.rate_limit is None else (cfg.rate_limit * cfg.dt).tolist()
         self._quiet = min(cfg.angle_limit, OBS_BOUND)
@@ -855,7 +857,7 @@ class Wings:
         # each wing's own rows of F, stored (z_dim, n_dyn, N) so that the product is one einsum over
         # contiguous (n_dyn, N) planes; None while every wing shares one matrix
         self.dyn_each: FloatArray | None = None
-        self.Cx_each: FloatArray | None = None  # (N, p, 8): each wing's sensor matrix, for resets
+        self.Cx_each: FloatArray | None = None  # (N, p, 8): each wing's sensor matrix, for resets (if it varies)
         self.params = np.empty(N, dtype=object)  # each wing's drawn WingParams
         self.params[:] = [cfg.params] * N
         self.steps = np.zeros(N, dtype=np.int64)
@@ -919,11 +921,11 @@ class ManyStepper:
 
     def start(self, W: Wings, idx: NDArray[np.intp], starts: EpisodeStarts, gens: list[np.random.Generator],
               options: list[dict[str, Any]] | None = None,
-              built: tuple[FloatArray, FloatArray] | None = None) -> dict[str, Any]:  # fmt: skip
+              built: tuple[FloatArray, FloatArray | None] | None = None) -> dict[str, Any]:  # fmt: skip
         """Begin new episodes in wings ``idx`` from ``starts`` (rows matching ``idx``); returns per-reset parts.
 
         ``built``: the episodes' step matrices already made (:class:`Prefetch`): ``dyn`` as columns
-        (z_dim, n_dyn, len(idx)) and ``Cx`` (len(idx), p, 8).
+        (z_dim, n_dyn, len(idx)) and ``Cx`` (len(idx), p, 8) (``None`` if it is every wing's: :attr:`Kernel.cx_varies`).
         """
         kernel = self.kernel
         cfg = kernel.cfg
@@ -957,18 +959,20 @@ class ManyStepper:
             plist = params if params is not None else [cfg.params] * len(idx)
             if built is None:
                 m = kernel.step_matrices(u, plist, u_obs, dyn_only=True)
-                dyn_cols, Cx = m.dyn.transpose(2, 1, 0), m.blocks.Cx
+                dyn_cols, Cx = m.dyn.transpose(2, 1, 0), (m.blocks.Cx if kernel.cx_varies else None)
             else:
                 dyn_cols, Cx = built
             if W.dyn_each is None:
                 assert W.shared is not None or cfg.sampled or kernel.per_episode_matrix
                 first = W.shared.dyn.T[:, :, None] if W.shared is not None else dyn_cols[:, :, :1]
                 W.dyn_each = np.repeat(first, W.N, axis=2)
-                first_Cx = W.shared.blocks.Cx if W.shared is not None else Cx
-                W.Cx_each = np.repeat(np.asarray(first_Cx).reshape(-1, *Cx.shape[1:])[:1], W.N, 0)
+                if Cx is not None:
+                    first_Cx = W.shared.blocks.Cx if W.shared is not None else Cx
+                    W.Cx_each = np.repeat(np.asarray(first_Cx).reshape(-1, *Cx.shape[1:])[:1], W.N, 0)
                 W.shared = None
             scatter_columns(W.dyn_each, idx, dyn_cols)
-            W.Cx_each[idx] = Cx  # type: ignore[index]
+            if Cx is not None:
+                W.Cx_each[idx] = Cx  # type: ignore[index]
             W.params[idx] = drawn if isinstance(drawn, np.ndarray) else _object_array(plist)
             if kernel.nonlinear and params is not None:
                 W.nonlinear = kernel.nonlinear_model(list(W.params))
@@ -1189,7 +1193,7 @@ class Prefetch:
         self.taken = N  # entries handed over since the last fill (all stale at first)
         self.fields: dict[str, np.ndarray] = {}
         self.dyn: FloatArray | None = None  # (z_dim, n_dyn, N): a wing's step matrix rows per column, as in Wings
-        self.Cx: FloatArray | None = None
+        self.Cx: FloatArray | None = None  # (N, p, 8), only if the sensor matrix varies (Kernel.cx_varies)
 
     def clear(self) -> None:
         self.episode[:] = -1
@@ -1208,12 +1212,13 @@ class Prefetch:
                                  dyn_only=True)
         if self.dyn is None:
             self.dyn = np.empty((*m.dyn.shape[:0:-1], self.N))
-            self.Cx = np.empty((self.N, *m.blocks.Cx.shape[1:]))
-        assert self.Cx is not None
+            if kernel.cx_varies:
+                self.Cx = np.empty((self.N, *m.blocks.Cx.shape[1:]))
         scatter_columns(self.dyn, idx, m.dyn.transpose(2, 1, 0))
-        self.Cx[idx] = m.blocks.Cx
+        if self.Cx is not None:
+            self.Cx[idx] = m.blocks.Cx
         for name, value in vars(starts).items():
-            if value is None:
+            if value is None or name == "param_table":  # (what the matrices were built from)
                 continue
             value = _object_array(value) if name == "params" else np.asarray(value)
             store = self.fields.get(name)
@@ -1223,14 +1228,15 @@ class Prefetch:
         self.episode[idx] = episodes
         self.taken = 0
 
-    def take(self, idx: NDArray[np.intp]) -> tuple[EpisodeStarts, FloatArray, FloatArray]:
-        """The prefetched starts and matrices of wings ``idx`` (all ready); ``dyn`` as columns (z_dim, n_dyn, k)."""
-        assert self.dyn is not None and self.Cx is not None
+    def take(self, idx: NDArray[np.intp]) -> tuple[EpisodeStarts, FloatArray, FloatArray | None]:
+        """The prefetched starts and matrices of wings ``idx`` (all ready); ``dyn`` as columns (z_dim, n_dyn, k),
+        ``Cx`` ``None`` when the sensor matrix is every wing's."""
+        assert self.dyn is not None
         f = self.fields
         get = {name: (f[name][idx] if name in f else None) for name in EpisodeStarts.__dataclass_fields__}
         self.episode[idx] = -1
         self.taken += len(idx)
-        return EpisodeStarts(**get), gather_columns(self.dyn, idx), self.Cx[idx]
+        return EpisodeStarts(**get), gather_columns(self.dyn, idx), (self.Cx[idx] if self.Cx is not None else None)
 
 
 def _object_array(items: list[Any]) -> np.ndarray:
