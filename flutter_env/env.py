@@ -177,7 +177,7 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
         self._action_shape = (n,)
         self._renderer: Any = None
         self._wing: Wing | None = None
-        self._starts: tuple[np.ndarray, np.ndarray] | None = None
+        self._starts: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._n_episodes = 0
         self._last_torque: np.ndarray | None = None
         self._done = False
@@ -196,10 +196,10 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
         if e == 0:
             self._starts = draw_block(cfg, self.np_random)
         assert self._starts is not None
-        U, Zn = self._starts
-        start = episode_starts(cfg, U[e : e + 1], Zn[e : e + 1])
+        U, Zn, keys = self._starts
+        start = episode_starts(cfg, U[e : e + 1], Zn[e : e + 1], keys[e : e + 1])
         self._n_episodes += 1
-        self._wing, obs, info = self.kernel.start_one(start, self.np_random, opts)
+        self._wing, obs, info = self.kernel.start_one(start, opts)
         self._done = False
         self._last_torque = None
         if self.render_mode == "human":
@@ -233,7 +233,7 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
                 a = [-1.0 if v < -1.0 else (1.0 if v > 1.0 else v) for v in a]
         if self._done:
             logger.warn("step() called after the episode terminated; call reset() first")
-        obs, reward, terminated, info = self.kernel.step_one(wing, a, self.np_random)
+        obs, reward, terminated, info = self.kernel.step_one(wing, a)
         self._done = self._done or terminated
         if self.render_mode is not None:
             self._last_torque = info["torque"]

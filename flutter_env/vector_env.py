@@ -2,7 +2,9 @@
 
 The same kernel as :class:`~flutter_env.env.TwoPlateWingEnv`
 (:mod:`flutter_env.plant.kernel`: episode draws, step matrices, actuator path, gust and
-noise streams), each sub-environment with its own generator seeded like ``seed + i``.
+noise), each sub-environment with its own generator seeded like ``seed + i`` for its episode
+starts; noise and turbulence are a function of each episode's key and step
+(:mod:`flutter_env.plant.noise`), made for all sub-environments in one compiled pass.
 So N single environments seeded ``seed, seed + 1, ...`` and stepped with the same actions
 give the same observations, rewards and flags (``tests/test_vector_env.py``).
 
@@ -27,6 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 from flutter_env.env import check_keywords, check_options
 from flutter_env.errors import InvalidParameterError
 from flutter_env.model import N_STATE
+from flutter_env.plant.columns import finite
 from flutter_env.plant.config import OBS_BOUND, EnvConfig
 from flutter_env.plant.kernel import (
     EPISODE_CHUNK,
@@ -37,8 +40,9 @@ from flutter_env.plant.kernel import (
     draw_block,
     draw_counts,
     episode_starts,  # fmt: skip
-    )
+)
 from flutter_env.plant.linear import LinearModel
+from flutter_env.plant.noise import KEY_DTYPE
 from flutter_env.validate import integer
 
 __all__ = ["TwoPlateWingVectorEnv"]
@@ -94,6 +98,7 @@ class TwoPlateWingVectorEnv(VectorEnv):
         n_unif, n_norm = draw_counts(cfg)
         self._U = np.zeros((N, EPISODE_CHUNK, n_unif))
         self._Zn = np.zeros((N, EPISODE_CHUNK, n_norm))
+        self._K = np.zeros((N, EPISODE_CHUNK), dtype=KEY_DTYPE)  # the episodes' noise keys
         self._n_episodes = np.zeros(N, dtype=np.int64)
         # per-episode plants: the next episodes' starts and matrices, built ahead in batches of this size
         self._prefetch = Prefetch(kernel, N) if (cfg.sampled or kernel.per_episode_matrix) else None
@@ -219,18 +224,18 @@ class TwoPlateWingVectorEnv(VectorEnv):
         e = n % EPISODE_CHUNK
         if not e.all():
             for i in idx[e == 0]:
-                self._U[i], self._Zn[i] = draw_block(cfg, self._gens[i])
+                self._U[i], self._Zn[i], self._K[i] = draw_block(cfg, self._gens[i])
         pre = self._prefetch
         if pre is None or (options is not None and any(options[i] for i in idx)):
-            starts = episode_starts(cfg, self._U[idx, e], self._Zn[idx, e])
+            starts = episode_starts(cfg, self._U[idx, e], self._Zn[idx, e], self._K[idx, e])
             self._n_episodes[idx] += 1
-            return self._stepper.start(self._wings, idx, starts, self._gens, options)
+            return self._stepper.start(self._wings, idx, starts, options)
         missing = idx[~pre.ready(idx, n)]
         if missing.size:  # not built ahead: now, together with every other stale sub-env
             self._prefetch_ahead(missing)
         starts, dyn, Cx = pre.take(idx)
         self._n_episodes[idx] += 1
-        out = self._stepper.start(self._wings, idx, starts, self._gens, options, built=(dyn, Cx))
+        out = self._stepper.start(self._wings, idx, starts, options, built=(dyn, Cx))
         self._prefetch_ahead(np.empty(0, dtype=np.intp))
         return out
 
@@ -249,7 +254,7 @@ class TwoPlateWingVectorEnv(VectorEnv):
         if rows.size == 0:  # every stale sub-env waits for its next block (all at a block boundary)
             return
         e = n[rows] % EPISODE_CHUNK
-        pre.fill(rows, n[rows], self._U[rows, e], self._Zn[rows, e])
+        pre.fill(rows, n[rows], self._U[rows, e], self._Zn[rows, e], self._K[rows, e])
 
     # ------------------------------------------------------------------------------------------
     def step(
@@ -263,13 +268,12 @@ class TwoPlateWingVectorEnv(VectorEnv):
         if A.shape != (N, n) or A.dtype.kind not in "fiu":
             raise InvalidParameterError(f"actions must be a numeric array of shape ({N}, {n}), "
                                         f"got {A.dtype} {A.shape}")  # fmt: skip
-        lo, hi = float(A.min()), float(A.max())
-        if not (np.isfinite(lo) and np.isfinite(hi)):
+        if not finite(A):
             bad = np.flatnonzero(~np.isfinite(A).all(axis=1))
             raise InvalidParameterError(
                 f"actions must be finite; not for sub-environment(s) {bad[:8].tolist()}")
         resetting = np.flatnonzero(self._autoreset)
-        out = stepper.step(W, A, resetting, self._gens)  # type: ignore[arg-type]
+        out = stepper.step(W, A, resetting)
         Y, terminated, next_cost = out["Y"], out["terminated"], out["next_cost"]
         truncated = W.steps >= self.max_episode_steps
         rewards = -(out["state_cost"] + out["control_cost"])
@@ -291,7 +295,12 @@ class TwoPlateWingVectorEnv(VectorEnv):
         small = (isinstance(stepper.q_w, float) and stepper.q_w > 0 and cfg.observation == "state"
                  and not cfg.observe_actuator and float(next_cost.max()) <= stepper.q_w * OBS_BOUND**2)  # fmt: skip
         self._last_rows = Y[: cfg.obs_dim]
-        obs = stepper.observe(W, Y, check_bounds=not small)
+        if "obs" in out:  # (the compiled step observed every wing; the reset ones start anew)
+            obs = out["obs"]
+            if resetting.size:
+                obs[resetting] = stepper.observe_rows(W, Y[: cfg.obs_dim, resetting], resetting)
+        else:
+            obs = stepper.observe(W, Y, check_bounds=not small)
         self._autoreset = terminated | truncated
         infos: dict[str, Any] = {
             "state_cost": out["state_cost"], "_state_cost": step_mask,
@@ -302,9 +311,13 @@ class TwoPlateWingVectorEnv(VectorEnv):
             "gust": out["gust"], "_gust": step_mask,
         }  # fmt: skip
         if cfg.observation == "sensors":
-            infos["sensors"], infos["_sensors"] = Y[: cfg.n_channels].T.copy(), step_mask
+            infos["sensors"] = out["channels"] if "channels" in out else Y[: cfg.n_channels].T.copy()
+            infos["_sensors"] = step_mask
         if self.kernel.layout.pipeline:
-            infos["torque_command"] = (W.Z[self.kernel.layout.z_a] * stepper.mt_col).T.copy()
+            cmd = out.get("cmd")
+            if cmd is None:
+                cmd = (W.Z[self.kernel.layout.z_a] * stepper.mt_col).T.copy()
+            infos["torque_command"] = cmd
             infos["_torque_command"] = step_mask
         if cfg.faults:
             active = (W.steps - 1 >= W.fault_steps) & step_mask

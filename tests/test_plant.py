@@ -332,3 +332,60 @@ def test_nonlinear_options_need_the_nonlinear_dynamics() -> None:
                             ({"dynamics": "nonlinear", "substeps": 0}, "substeps must be an integer >= 1")]:
         with pytest.raises(ValueError, match=pattern):
             EnvConfig(**kwargs)
+
+
+# ----------------------------------------------------------------------------------------------
+# Noise normals (flutter_env.plant.noise)
+# ----------------------------------------------------------------------------------------------
+
+
+def test_noise_normals_are_standard_normal_and_independent() -> None:
+    from scipy import stats
+
+    from flutter_env.plant.noise import noise_rows
+
+    x = noise_rows(2**63 + 12345, 0, np.empty((100_000, 6)))
+    flat = x.ravel()
+    assert stats.kstest(flat, "norm").pvalue > 1e-3
+    assert abs(flat.mean()) < 5 * 600_000**-0.5 and abs(flat.var() - 1.0) < 5 * (2 / 600_000) ** 0.5
+    assert abs(stats.skew(flat)) < 0.02 and abs(stats.kurtosis(flat)) < 0.04
+    # the tail beyond the ziggurat's base strip (its own branch) and the wedges have the normal's mass
+    for edge in (3.6541528853610088, 2.0, 0.5):
+        p = 2 * stats.norm.sf(edge)
+        assert abs((np.abs(flat) > edge).mean() - p) < 5 * (p / 600_000) ** 0.5
+    # channels, steps and keys: uncorrelated
+    y = noise_rows(7, 0, np.empty((100_000, 6)))
+    bound = 5 / 100_000**0.5
+    assert abs(np.corrcoef(x[:, 0], x[:, 1])[0, 1]) < bound
+    assert abs(np.corrcoef(x[:-1, 0], x[1:, 0])[0, 1]) < bound
+    assert abs(np.corrcoef(x[:, 0], y[:, 0])[0, 1]) < bound
+
+
+def test_noise_rows_are_a_function_of_key_and_step() -> None:
+    from flutter_env.plant.noise import fill_chunks, noise_rows, rows_at
+
+    whole = noise_rows(99, 0, np.empty((200, 3)))
+    np.testing.assert_array_equal(noise_rows(99, 150, np.empty((50, 3))), whole[150:])
+    assert not np.array_equal(noise_rows(100, 0, np.empty((200, 3))), whole)
+    keys = np.array([5, 99, 7], dtype=np.uint64)
+    out = np.zeros((3, 3))
+    rows_at(keys, np.array([0, 17, 0]), np.array([1]), out)  # only wing 1, at its step 17
+    np.testing.assert_array_equal(out[1], whole[17])
+    assert not out[0].any() and not out[2].any()
+    chunks = np.zeros((3, 8, 3))
+    fill_chunks(chunks, keys, np.array([1]), np.array([40]))
+    np.testing.assert_array_equal(chunks[1], whole[40:48])
+
+
+def test_noisy_episodes_draw_their_keys_after_the_starts_and_quiet_ones_none() -> None:
+    from flutter_env.plant.kernel import draw_block
+
+    quiet = EnvConfig()
+    noisy = EnvConfig(observation="sensors", obs_noise=0.01)
+    a, b = np.random.default_rng(3), np.random.default_rng(3)
+    Uq, Zq, kq = draw_block(quiet, a)
+    Un, Zn, kn = draw_block(noisy, b)
+    np.testing.assert_array_equal(Uq, Un)  # the same starts: the keys come after them
+    np.testing.assert_array_equal(Zq, Zn)
+    assert not kq.any() and len(set(kn.tolist())) == len(kn)
+    assert a.random() != b.random()  # (the noisy block took the keys from the generator)

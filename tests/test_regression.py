@@ -9,6 +9,11 @@ the old code itself: the CPUs' BLAS kernels round a product's last bit different
 threads, which also differ in the last bits: the same digests, and today's code gives them.)
 A change of the dynamics or the reward that is meant must bump the env's version and
 these digests together.
+
+One change of the random streams was meant: since the noise normals became a function of
+each episode's key and step (:mod:`flutter_env.plant.noise`), the scenarios with Dryden
+turbulence draw other (equally distributed) turbulence, pinned by ``TURBULENT`` from that
+commit on; the others (``QUIET``) and the default env are still those of 4710905.
 """
 
 from __future__ import annotations
@@ -91,13 +96,20 @@ def vector_digest(kwargs: dict, steps: int = 300, seed: int = 5, num_envs: int =
     return h.hexdigest()
 
 
-def scenario_digests() -> list[tuple[str, str]]:
-    return [(single_digest(kw, steps=120), vector_digest(kw, steps=120)) for kw in QUICK_SCENARIOS]
+def scenarios_digest(turbulent: bool) -> str:
+    """One digest of the single and vector env digests of the quick set's scenarios with (or without) turbulence."""
+    h = hashlib.sha256()
+    for kw in QUICK_SCENARIOS:
+        if (kw["gust"] is not None) == turbulent:
+            h.update(single_digest(kw, steps=120).encode())
+            h.update(vector_digest(kw, steps=120).encode())
+    return h.hexdigest()
 
 
 DEFAULT_SINGLE = "f05d761bb854c315c59a2f7e383ff954ed2a8d7e759562ae5e1bc873616f0f5e"
 DEFAULT_VECTOR = "8a727e3fdddcf4e6d3cf60362113fb6bf6f21290fea5a8e14e7a1e88a5f5d933"
-SCENARIOS = "453ebdeb2c9447dab78e93af324a3a15f0fd47b73914e0c63f6571c6b9baa35c"
+QUIET = "60781133880696c3f47efc858b3e68d41e4460a496e3f699fed97249333babfe"  # commit 4710905 gives it too
+TURBULENT = "ea4fc55e78e98c6023eace681d534490167214116b6a79a4bf79aa64d471dc27"  # from the counter-based noise on
 
 
 def test_default_env_is_identical_to_before_the_kernel() -> None:
@@ -107,18 +119,16 @@ def test_default_env_is_identical_to_before_the_kernel() -> None:
 
 @pytest.mark.slow
 def test_benchmark_scenarios_are_identical_to_before_the_kernel() -> None:
-    h = hashlib.sha256()
-    for a, b in scenario_digests():
-        h.update(a.encode())
-        h.update(b.encode())
-    assert h.hexdigest() == SCENARIOS
+    assert scenarios_digest(turbulent=False) == QUIET
+
+
+@pytest.mark.slow
+def test_turbulent_benchmark_scenarios_are_pinned() -> None:
+    assert scenarios_digest(turbulent=True) == TURBULENT
 
 
 if __name__ == "__main__":  # print the digests (to pin them)
     print("DEFAULT_SINGLE =", repr(single_digest({})))
     print("DEFAULT_VECTOR =", repr(vector_digest({})))
-    h = hashlib.sha256()
-    for a, b in scenario_digests():
-        h.update(a.encode())
-        h.update(b.encode())
-    print("SCENARIOS =", repr(h.hexdigest()))
+    print("QUIET =", repr(scenarios_digest(turbulent=False)))
+    print("TURBULENT =", repr(scenarios_digest(turbulent=True)))

@@ -3,9 +3,13 @@
 :meth:`~flutter_env.plant.kernel.ManyStepper.step` makes a dozen passes over (n, N) arrays around
 its one matrix product (action copy and clip, control cost, torque, state copy, termination test,
 state cost); at N = 4096 each numpy pass costs as much as its arithmetic many times over. For the
-step without an actuator model and with scalar cost weights, :func:`actions_in` and
-:func:`states_out` make them in two passes, with the arithmetic of the numpy ones (the same sums
-in the same order).
+linear plant with scalar cost weights they are compiled: without an actuator model, noise or
+turbulence, :func:`actions_in` and :func:`states_out` (the arithmetic of the numpy passes: the
+same sums in the same order); otherwise :func:`inputs_in` and :func:`outputs_out`, which add the
+actuator path, the Dryden filter, the next step's noise normals and the noisy observation, per
+wing the arithmetic of the one-wing step (:func:`~flutter_env.plant.onewing.step_linear`). Also
+here: the per-wing product (:func:`product_each`), column scatters and gathers, and the
+actions' finiteness test.
 """
 
 from __future__ import annotations
@@ -14,8 +18,29 @@ import numba
 import numpy as np
 
 from flutter_env.arrays import FloatArray
+from flutter_env.model import N_DOF, N_STATE
+from flutter_env.plant.noise import _FI, _KI, _WI, _row
+from flutter_env.plant.onewing import (
+    _DELAY,
+    _DRYDEN,
+    _ETA,
+    _FAULT,
+    _FIDX,
+    _N,
+    _NOISY,
+    _OBS,
+    _RATE,
+    _Y_TAU,
+    _Y_X,
+    _Z_A,
+    _Z_TAU,
+    _Z_V,
+    _Z_W,
+    FAULT_STUCK,
+)
 
-__all__ = ["actions_in", "gather_columns", "product_each", "scatter_columns", "states_out"]
+__all__ = ["actions_in", "finite", "gather_columns", "inputs_in", "outputs_out", "product_each", "scatter_columns",
+           "states_out"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -92,3 +117,119 @@ def gather_columns(src: FloatArray, idx: np.ndarray) -> FloatArray:  # pragma: n
             for q in range(b):
                 out[p, q, r] = src[p, q, j]
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def inputs_in(A: np.ndarray, Z: FloatArray, mt: FloatArray, r_w: float, ints: np.ndarray, floats: FloatArray,
+              delay: FloatArray, head: int, rate_out: FloatArray, rate: FloatArray, steps: np.ndarray,
+              fault_steps: np.ndarray, gust: FloatArray, coef: FloatArray, control_cost: FloatArray,
+              cmd: FloatArray) -> None:  # pragma: no cover (compiled)
+    """Everything of a step before the product, for every wing ``j`` (a column of ``Z``): the clipped
+    actions into ``Z``'s ``a`` rows, ``cmd`` (N, n) the commanded torques, ``r_w |a|^2``, the actuator
+    path (the delay ring ``delay`` (d, n, N) at slot ``head``, the rate limiter's last outputs
+    ``rate_out`` (n, N), the fault from step ``fault_steps``) into the ``v`` rows, and Dryden's gust
+    ``c . g`` into the ``w`` row. ``ints``, ``floats``: :func:`flutter_env.plant.onewing.tables`;
+    per wing the arithmetic of :func:`~flutter_env.plant.onewing.step_linear` (loops over actuators
+    outside, over wings inside, so that they vectorize)."""
+    N, n = A.shape
+    za, zv, zw = ints[_Z_A], ints[_Z_V], ints[_Z_W]
+    d, has_rate, fault, fidx, dryden = ints[_DELAY], ints[_RATE], ints[_FAULT], ints[_FIDX], ints[_DRYDEN]
+    for j in range(N):
+        s = 0.0
+        for i in range(n):
+            a = np.float64(A[j, i])
+            a = 1.0 if a > 1.0 else (-1.0 if a < -1.0 else a)
+            Z[za + i, j] = a
+            s += a * a
+            cmd[j, i] = mt[i] * a
+        control_cost[j] = r_w * s
+    if zv >= 0:  # (over the wings inside: rows of Z, of the ring and of the limiter)
+        for i in range(n):
+            v = Z[zv + i]  # the last input until overwritten below
+            ring = delay[head, i] if d > 0 else v  # (no ring without a delay)
+            r = rate[i]
+            for j in range(N):
+                c = cmd[j, i]
+                if d > 0:  # the oldest command leaves the delay ring, this one enters it
+                    oldest = ring[j]
+                    ring[j] = c
+                    c = oldest
+                if has_rate:
+                    p = rate_out[i, j]
+                    step = c - p
+                    c = p + (r if step > r else (-r if step < -r else step))
+                    rate_out[i, j] = c
+                if fault != 0 and i == fidx and steps[j] >= fault_steps[j]:
+                    c = v[j] if fault == FAULT_STUCK else floats[3] * c  # stuck: the last input
+                v[j] = c
+    if dryden:
+        for j in range(N):
+            Z[zw, j] = coef[j, 0] * gust[j, 0] + coef[j, 1] * gust[j, 1]
+
+
+@numba.njit(cache=True, nogil=True)
+def outputs_out(Y: FloatArray, Z: FloatArray, ints: np.ndarray, floats: FloatArray, q_w: float,
+                steps: np.ndarray, gust: FloatArray, coef: FloatArray, noise: FloatArray, keys: np.ndarray,
+                resetting: np.ndarray, std: FloatArray, low: FloatArray, high: FloatArray, terminated: np.ndarray,
+                next_cost: FloatArray, obs: np.ndarray, torque: FloatArray, channels: FloatArray,
+                ) -> None:  # pragma: no cover (compiled)
+    """Everything of a step after the product ``Y = F Z`` (n_dyn, N), for every wing ``j``: the next state
+    (and lag state) into ``Z``, the termination test, ``q_w |x|^2``, Dryden's state to the next step
+    (with the wing's normals of step ``steps[j]``, ``noise[j]``), then the normals of the next step into
+    ``noise[j]`` (not for wings in ``resetting``, a bool per wing: their next episode's come with it) and
+    the noisy, clipped float32 observation ``obs`` (N, obs_dim) with them. ``noise`` (N, n_noise),
+    ``keys`` (N,) the episodes' noise keys (:mod:`flutter_env.plant.noise`). With a lag, ``torque`` (N, n)
+    gets the next lag state (the applied torque); ``channels`` (N, p) the noise-free channels (p of them)."""
+    N = Y.shape[1]
+    n, ztau, yx, ytau, m = ints[_N], ints[_Z_TAU], ints[_Y_X], ints[_Y_TAU], ints[_OBS]
+    dryden, noisy, eta = ints[_DRYDEN], ints[_NOISY], ints[_ETA]
+    limit, bound2 = floats[0], floats[2]
+    fresh = noise.shape[1] > 0
+    for j in range(N):
+        s = 0.0
+        bad = False
+        for i in range(N_STATE):
+            v = Y[yx + i, j]
+            Z[i, j] = v
+            s += v * v
+            if i < N_DOF and (v > limit or v < -limit):
+                bad = True
+        terminated[j] = bad or not s <= bound2
+        next_cost[j] = q_w * s
+    if ztau >= 0:
+        for i in range(n):
+            for j in range(N):
+                v = Y[ytau + i, j]
+                Z[ztau + i, j] = v
+                torque[j, i] = v
+    if dryden:
+        for j in range(N):
+            e0, e1 = noise[j, eta], noise[j, eta + 1]
+            g0, g1 = gust[j, 0], gust[j, 1]
+            gust[j, 0] = (coef[j, 2] * g0 + coef[j, 3] * g1) + (coef[j, 6] * e0 + coef[j, 7] * e1)
+            gust[j, 1] = (coef[j, 4] * g0 + coef[j, 5] * g1) + (coef[j, 8] * e0 + coef[j, 9] * e1)
+    if fresh:
+        for j in range(N):
+            if not resetting[j]:
+                _row(keys[j], steps[j] + 1, noise[j], _KI, _WI, _FI)
+    p = channels.shape[1]
+    for j in range(N):
+        for i in range(p):
+            channels[j, i] = Y[i, j]
+        for i in range(m):
+            v = Y[i, j]
+            if noisy:
+                v = v + std[i] * noise[j, i]
+            obs[j, i] = min(max(v, low[i]), high[i]) if v == v else v
+
+
+@numba.njit(cache=True, nogil=True)
+def finite(A: np.ndarray) -> bool:  # pragma: no cover (compiled)
+    """Is every entry of the 2-D ``A`` finite? (``a - a`` is 0 for finite ``a``, NaN otherwise; no branch.)"""
+    acc = 0.0
+    rows, cols = A.shape
+    for j in range(rows):
+        for i in range(cols):
+            a = np.float64(A[j, i])
+            acc += a - a
+    return acc == 0.0

@@ -39,12 +39,17 @@ Reward: ``r_k = -(|Lq x_k|^2 + |Lr a_k|^2) = -dt (x_k' Q x_k + tau_cmd' R tau_cm
 dynamics). Termination: an angle of ``x_{k+1}`` beyond ``angle_limit``, or a state that is
 not finite.
 
+Noise: the measurement noise and the Dryden filter's normals of step ``k`` of an episode are a
+function of the episode's noise key (drawn with its start) and ``k`` (:mod:`flutter_env.plant.noise`),
+so both environments see the same noise however their wings step.
+
 Two evaluations of the one product
 -----------------------------------
 :meth:`Kernel.step_one` steps one wing of the linear plant in one compiled call
 (:func:`~flutter_env.plant.onewing.step_linear`: on 4- to 30-vectors a numpy call costs more than the
 arithmetic), of the unlinearized dynamics with Python floats and ``np.dot(z, F')``;
-:meth:`ManyStepper.step` steps N wings stored as columns with ``F @ Z``. They evaluate the same
+:meth:`ManyStepper.step` steps N wings stored as columns with ``F @ Z``, the passes around the
+product compiled for the linear plant with scalar cost weights (:mod:`flutter_env.plant.columns`). They evaluate the same
 ``F`` and agree to rounding (1e-12, the observations exactly, ``tests/test_vector_env.py``); their
 results are pinned to 24 significant bits to the versions before this module existed
 (``tests/test_regression.py``).
@@ -65,10 +70,19 @@ from flutter_env.errors import InvalidParameterError
 from flutter_env.model import DOF_NAMES, N_DOF, N_STATE, StateSpace, discretize, state_space
 from flutter_env.params import WingParams
 from flutter_env.plant.actuators import lagged_state_space
-from flutter_env.plant.columns import actions_in, gather_columns, product_each, scatter_columns, states_out
+from flutter_env.plant.columns import (
+    actions_in,
+    gather_columns,
+    inputs_in,
+    outputs_out,
+    product_each,
+    scatter_columns,
+    states_out,
+)
 from flutter_env.plant.config import OBS_BOUND, EnvConfig
 from flutter_env.plant.gusts import DrydenGust, DrydenMatrices, OneMinusCosineGust, dryden_matrices
 from flutter_env.plant.linear import LinearModel, assemble_linear_model
+from flutter_env.plant.noise import KEY_DTYPE, noise_rows, rows_at
 from flutter_env.plant.onewing import FAULT_LOSS, FAULT_NONE, FAULT_STUCK, LinearWing, step_linear, tables
 from flutter_env.plant.sensors import output_matrices
 from flutter_env.uncertainty import CANDIDATES, draw_param_table, wings_of
@@ -79,8 +93,8 @@ __all__ = ["EPISODE_CHUNK", "NOISE_CHUNK", "EpisodeStarts", "Kernel", "Prefetch"
 
 #: Episodes whose random start is drawn at once (per environment; the same in the vector env).
 EPISODE_CHUNK = 64
-#: Rows of random normals drawn at once for measurement noise and turbulence (fixed, so that the
-#: single and the vector environment draw identical streams; a power of two, for the row index).
+#: Steps of noise normals the one-wing step makes at once (:func:`~flutter_env.plant.noise.noise_rows`;
+#: the normals are those of the episode's key and step whatever the chunk; a power of two).
 NOISE_CHUNK = 64
 
 
@@ -107,10 +121,21 @@ def draw_counts(cfg: EnvConfig) -> tuple[int, int]:
     return n_unif, n_norm
 
 
-def draw_block(cfg: EnvConfig, rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
-    """Random numbers for the next :data:`EPISODE_CHUNK` episode starts: uniforms, then normals."""
+def noisy(cfg: EnvConfig) -> bool:
+    """Does an episode of ``cfg`` use noise normals (measurement noise or Dryden turbulence)?"""
+    return cfg.noisy or isinstance(cfg.gust, DrydenGust)
+
+
+def draw_block(cfg: EnvConfig, rng: np.random.Generator) -> tuple[FloatArray, FloatArray, np.ndarray]:
+    """Random numbers for the next :data:`EPISODE_CHUNK` episode starts: uniforms, normals, then (with
+    noise) each episode's 64-bit noise key (:mod:`flutter_env.plant.noise`; zeros without noise)."""
     n_unif, n_norm = draw_counts(cfg)
-    return rng.random((EPISODE_CHUNK, n_unif)), rng.standard_normal((EPISODE_CHUNK, n_norm))
+    U, Zn = rng.random((EPISODE_CHUNK, n_unif)), rng.standard_normal((EPISODE_CHUNK, n_norm))
+    if noisy(cfg):
+        keys = rng.integers(0, 2**64, size=EPISODE_CHUNK, dtype=KEY_DTYPE, endpoint=False)
+    else:
+        keys = np.zeros(EPISODE_CHUNK, dtype=KEY_DTYPE)
+    return U, Zn, keys
 
 
 @dataclass
@@ -122,7 +147,8 @@ class EpisodeStarts:
     ``gust_params`` 1-cosine ``(A, t0, L)`` (k, 3), ``gust_normals`` unit normals of the
     Dryden initial state (k, 2), ``params`` drawn wings (a list, ``None`` without
     uncertainty), ``fault_steps`` (k, n_faults) first faulted step of each fault,
-    ``param_table`` the drawn wings' numeric fields (k, 15) (what their matrices are built from).
+    ``param_table`` the drawn wings' numeric fields (k, 15) (what their matrices are built from),
+    ``noise_key`` (k,) the episodes' noise keys (:mod:`flutter_env.plant.noise`).
     """
 
     u: FloatArray
@@ -133,6 +159,7 @@ class EpisodeStarts:
     params: list[WingParams] | np.ndarray | None  # (an object array of WingParams when prefetched)
     fault_times: FloatArray | None
     param_table: FloatArray | None = None
+    noise_key: np.ndarray | None = None
 
 
 def observed_speeds(u: FloatArray, bias: FloatArray | None) -> FloatArray:
@@ -140,8 +167,8 @@ def observed_speeds(u: FloatArray, bias: FloatArray | None) -> FloatArray:
     return u if bias is None else u * (1.0 + bias)
 
 
-def episode_starts(cfg: EnvConfig, U: FloatArray, Zn: FloatArray) -> EpisodeStarts:
-    """Map rows of uniforms (k, n_unif) and normals (k, n_norm) to episode starts.
+def episode_starts(cfg: EnvConfig, U: FloatArray, Zn: FloatArray, keys: np.ndarray | None = None) -> EpisodeStarts:
+    """Map rows of uniforms (k, n_unif), normals (k, n_norm) and noise keys (k,) to episode starts.
 
     Shared by the single and the vector environment, so equal random numbers give equal episodes.
     """
@@ -187,7 +214,8 @@ def episode_starts(cfg: EnvConfig, U: FloatArray, Zn: FloatArray) -> EpisodeStar
             fault_times[:, j] = f.at[0] + (f.at[1] - f.at[0]) * U[:, col]
             col += 1
     normals = Zn[:, N_DOF : N_DOF + 2] if isinstance(cfg.gust, DrydenGust) else None
-    return EpisodeStarts(u, bias, x0, gust_params, normals, params, fault_times, table)
+    return EpisodeStarts(u, bias, x0, gust_params, normals, params, fault_times, table,
+                         keys if noisy(cfg) else None)  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------------------
@@ -435,6 +463,7 @@ class Wing:
     gust_state: list[float] | None = None  # the Dryden filter's state (2)
     dryden_coef: tuple[float, ...] = ()  # its c, Phi, L as floats: c0 c1 p00 p01 p10 p11 l00 l01 l10 l11
     noise: list[list[float]] | None = None  # the normals of the current NOISE_CHUNK steps, a row per step
+    noise_key: int = 0  # the episode's noise key
     fault_steps: list[int] = field(default_factory=list)
     fault_time: float = 0.0
     stepper: Any = None  # the unlinearized step (dynamics="nonlinear")
@@ -605,8 +634,7 @@ class Kernel:
 
 
     # --- one wing -----------------------------------------------------------------------------------
-    def start_one(self, start: EpisodeStarts, rng: np.random.Generator,
-                  options: dict[str, Any]) -> tuple[Wing, np.ndarray, dict[str, Any]]:  # fmt: skip
+    def start_one(self, start: EpisodeStarts, options: dict[str, Any]) -> tuple[Wing, np.ndarray, dict[str, Any]]:
         """Begin an episode from row 0 of ``start``; ``options`` ``state``, ``flow_speed``, ``params`` override it."""
         cfg = self.cfg
         u = self.check_speed(options["flow_speed"]) if "flow_speed" in options else float(start.u[0])
@@ -623,9 +651,18 @@ class Kernel:
         wing = Wing(x=x0.tolist(), u=u, u_obs=u_obs, matrix=matrix, params=params)
         if start.gust_params is not None:
             wing.gust_params = start.gust_params[0]
-        gust = np.zeros(2) if start.gust_normals is None else dryden.L0 @ start.gust_normals[0]  # type: ignore[union-attr]
-        coef = np.zeros(10) if dryden is None else np.concatenate([dryden.c, dryden.Phi.ravel(), dryden.L.ravel()])
-        normals = rng.standard_normal((NOISE_CHUNK, self.n_noise)) if self.n_noise else np.zeros((NOISE_CHUNK, 0))
+        gust = np.zeros(2)
+        if start.gust_normals is not None:
+            assert dryden is not None
+            (l00, l01), (l10, l11) = dryden.L0.tolist()
+            n0, n1 = start.gust_normals[0].tolist()
+            gust[:] = l00 * n0 + l01 * n1, l10 * n0 + l11 * n1
+        coef = np.zeros(10) if dryden is None else _dryden_coef(dryden)
+        normals = np.zeros((NOISE_CHUNK, self.n_noise))
+        if self.n_noise:
+            assert start.noise_key is not None
+            wing.noise_key = int(start.noise_key[0])
+            noise_rows(wing.noise_key, 0, normals)
         if not self.nonlinear:  # the compiled step's arrays
             z = np.zeros(self.layout.z_dim)
             z[:N_STATE] = x0
@@ -693,15 +730,14 @@ class Kernel:
         """The current structural state of one wing (a copy)."""
         return wing.lin.z[:N_STATE].copy() if wing.lin is not None else np.array(wing.x)
 
-    def step_one(self, wing: Wing, a: list[float],
-                 rng: np.random.Generator) -> tuple[np.ndarray, float, bool, dict[str, Any]]:  # fmt: skip
+    def step_one(self, wing: Wing, a: list[float]) -> tuple[np.ndarray, float, bool, dict[str, Any]]:
         """One step of one wing from its clipped action ``a``: ``(obs, reward, terminated, info)``.
 
         The linear plant steps in one compiled call (:func:`~flutter_env.plant.onewing.step_linear`),
         the unlinearized dynamics with Python floats and the compiled RK4.
         """
         if wing.lin is not None:
-            return self._step_one_linear(wing, a, rng)
+            return self._step_one_linear(wing, a)
         L = self.layout
         v = self.actuator_input_one(wing, a) if L.pipeline else []
         if wing.gust_params is not None:
@@ -735,7 +771,7 @@ class Kernel:
         inside = norm <= self._quiet
         terminated = False if inside else _failed(x, norm, self._limit)
         if wing.noise is not None:
-            self._advance_noise_one(wing, rng)
+            self._advance_noise_one(wing)
         wing.k += 1
         if self._noisy:
             assert wing.noise is not None
@@ -769,15 +805,14 @@ class Kernel:
                 info["fault"] = self._fault_info(wing.fault_time, wing.k - 1 >= wing.fault_steps[0])
         return obs, -(state_cost + control_cost), terminated, info
 
-    def _step_one_linear(self, wing: Wing, a: list[float],
-                         rng: np.random.Generator) -> tuple[np.ndarray, float, bool, dict[str, Any]]:  # fmt: skip
+    def _step_one_linear(self, wing: Wing, a: list[float]) -> tuple[np.ndarray, float, bool, dict[str, Any]]:
         L, lin = self.layout, wing.lin
         assert lin is not None
         k = wing.k
         w = 0.0 if wing.gust_params is None else float(OneMinusCosineGust.value(wing.gust_params, k * self._dt))
         noise = nxt = lin.noise
         if self.n_noise and (k + 1) % NOISE_CHUNK == 0:  # fresh normals for the next NOISE_CHUNK steps
-            nxt = rng.standard_normal((NOISE_CHUNK, self.n_noise))
+            nxt = noise_rows(wing.noise_key, k + 1, np.empty((NOISE_CHUNK, self.n_noise)))
         fault_on = self._fault is not None and k >= wing.fault_steps[0]
         y = np.empty(self._rows)
         cmd = np.empty(len(a))
@@ -801,7 +836,7 @@ class Kernel:
                 info["fault"] = self._fault_info(wing.fault_time, fault_on)
         return obs, -(state_cost + control_cost), bool(terminated), info
 
-    def _advance_noise_one(self, wing: Wing, rng: np.random.Generator) -> None:
+    def _advance_noise_one(self, wing: Wing) -> None:
         """Turbulence state to the next step, and fresh normals every :data:`NOISE_CHUNK` steps."""
         assert wing.noise is not None
         k = wing.k  # the step just taken
@@ -813,7 +848,12 @@ class Kernel:
             wing.gust_state = [(p00 * g0 + p01 * g1) + (l00 * e0 + l01 * e1),
                                (p10 * g0 + p11 * g1) + (l10 * e0 + l11 * e1)]
         if (k + 1) % NOISE_CHUNK == 0:
-            wing.noise = rng.standard_normal((NOISE_CHUNK, self.n_noise)).tolist()
+            wing.noise = noise_rows(wing.noise_key, k + 1, np.empty((NOISE_CHUNK, self.n_noise))).tolist()
+
+
+def _dryden_coef(d: DrydenMatrices) -> FloatArray:
+    """The Dryden filter's ``c, Phi, L`` as one row: c0 c1 p00 p01 p10 p11 l00 l01 l10 l11."""
+    return np.concatenate([d.c, d.Phi.ravel(), d.L.ravel()])
 
 
 def _failed(x: list[float], norm: float, limit: float) -> bool:
@@ -864,10 +904,13 @@ class Wings:
         self.gust_params = np.zeros((N, 3))
         self.gust_state = np.zeros((N, 2))
         self.dryden = None
+        # each wing's Dryden filter as the compiled step reads it: c0 c1 p00 p01 p10 p11 l00 l01 l10 l11
+        self.dryden_coef = np.zeros((N, 10))
         if isinstance(cfg.gust, DrydenGust):
             self.dryden = {"Phi": np.zeros((N, 2, 2)), "L": np.zeros((N, 2, 2)), "c": np.zeros((N, 2))}
-        self.noise = np.zeros((N, NOISE_CHUNK, kernel.n_noise)) if kernel.n_noise else None
-        self.noise_base = np.arange(N) * NOISE_CHUNK  # wing i's chunk starts at row i * NOISE_CHUNK
+        # the normals of each wing's current step (row steps[i] of its episode: flutter_env.plant.noise)
+        self.noise = np.zeros((N, kernel.n_noise)) if kernel.n_noise else None
+        self.noise_key = np.zeros(N, dtype=KEY_DTYPE)  # each wing's episode's noise key
         # the Dryden filter every wing shares at a fixed flow speed (else each wing's own, above)
         self.dryden_shared = kernel.dryden(u0) if (self.dryden is not None and not cfg.sampled) else None
         self.v = np.zeros((n, N))  # the rate limiter's last output
@@ -918,9 +961,13 @@ class ManyStepper:
         self.columns = (not kernel.layout.pipeline and not kernel.nonlinear and isinstance(self.q_w, float)
                         and isinstance(self.r_w, float))  # fmt: skip
         self.rate_col = None if cfg.rate_limit is None else (cfg.rate_limit * cfg.dt)[:, None]
+        # the linear plant with scalar cost weights otherwise (actuator path, noise, turbulence): the passes
+        # before and after the product compiled (inputs_in, outputs_out), the one-wing step's arithmetic
+        self.compiled = (not self.columns and not kernel.nonlinear and isinstance(self.q_w, float)
+                         and isinstance(self.r_w, float))  # fmt: skip
+        self._no_noise = np.zeros((1, 0))
 
-    def start(self, W: Wings, idx: NDArray[np.intp], starts: EpisodeStarts, gens: list[np.random.Generator],
-              options: list[dict[str, Any]] | None = None,
+    def start(self, W: Wings, idx: NDArray[np.intp], starts: EpisodeStarts, options: list[dict[str, Any]] | None = None,
               built: tuple[FloatArray, FloatArray | None] | None = None) -> dict[str, Any]:  # fmt: skip
         """Begin new episodes in wings ``idx`` from ``starts`` (rows matching ``idx``); returns per-reset parts.
 
@@ -981,18 +1028,27 @@ class ManyStepper:
         if W.dryden_shared is not None and other_speed:  # a reset option's own speed
             W.dryden_shared = None  # (each wing's own filter is kept below for every start)
         if starts.gust_normals is not None and W.dryden is not None:
-            for row, i in enumerate(idx):
-                d = kernel.dryden(float(u[row]))
+            nrm = starts.gust_normals
+            speeds = [cfg.flow_speed[0]] if not (cfg.sampled or other_speed) else u.tolist()
+            for row, speed in enumerate(speeds):  # (one filter for every start at the nominal speed)
+                at = idx if len(speeds) == 1 else idx[row : row + 1]
+                d = kernel.dryden(float(speed))
                 assert d is not None
-                W.gust_state[i] = d.L0 @ starts.gust_normals[row]
-                W.dryden["Phi"][i], W.dryden["L"][i], W.dryden["c"][i] = d.Phi, d.L, d.c
+                n0, n1 = (nrm[:, 0], nrm[:, 1]) if len(speeds) == 1 else (nrm[row, 0], nrm[row, 1])
+                (l00, l01), (l10, l11) = d.L0.tolist()
+                W.gust_state[at, 0] = l00 * n0 + l01 * n1  # (the single env's arithmetic: Wing.start_one)
+                W.gust_state[at, 1] = l10 * n0 + l11 * n1
+                W.dryden["Phi"][at], W.dryden["L"][at], W.dryden["c"][at] = d.Phi, d.L, d.c
+                W.dryden_coef[at] = _dryden_coef(d)
         if W.noise is not None:
-            for i in idx:
-                gens[i].standard_normal(out=W.noise[i])
+            assert starts.noise_key is not None
+            W.noise_key[idx] = starts.noise_key
+            rows_at(W.noise_key, np.zeros(W.N, dtype=np.int64), idx, W.noise)
         if L.pipeline:
             W.v[:, idx] = 0.0
             W.applied[:, idx] = 0.0
             W.delay[:, :, idx] = 0.0
+            W.Z[L.z_v, idx] = 0.0  # (the last applied input, which a stuck actuator holds)
         if cfg.faults:
             t = starts.fault_times[:, 0] if starts.fault_times is not None else np.full(len(idx), cfg.faults[0].at[0])
             W.fault_time[idx] = t
@@ -1030,14 +1086,15 @@ class ManyStepper:
         W.applied = c
         return c
 
-    def step(self, W: Wings, A: FloatArray, resetting: NDArray[np.intp],
-             gens: list[np.random.Generator]) -> dict[str, Any]:
+    def step(self, W: Wings, A: FloatArray, resetting: NDArray[np.intp]) -> dict[str, Any]:
         """One step of every wing from the actions ``A`` (N, n) (validated); wings ``resetting`` start anew after it.
 
         Returns the step's parts: ``Y`` (n_dyn, N) the product's observation and state rows
         (the reset wings' columns already hold their new episodes), ``state_cost``,
         ``control_cost``, ``terminated``, ``torque`` (N, n), ``gust`` (N,).
         """
+        if self.compiled:
+            return self._step_compiled(W, A, resetting)
         kernel, cfg, L = self.kernel, self.kernel.cfg, self.kernel.layout
         N = W.N
         Z = W.Z
@@ -1058,14 +1115,7 @@ class ManyStepper:
         if L.pipeline:
             Z[L.z_v] = self.actuator_input(W, Ac)
         Y = np.empty((L.n_dyn, N))
-        if W.dyn_each is not None:
-            product_each(W.dyn_each, Z, kernel.k_used, Y)  # (compiled: flutter_env.plant.columns)
-        elif kernel.k_used < L.z_dim:  # no gust and no observed u: skip the zero columns
-            assert W.shared is not None
-            np.matmul(W.shared.dyn[:, : kernel.k_used], Z[: kernel.k_used], out=Y)
-        else:
-            assert W.shared is not None
-            np.matmul(W.shared.dyn, Z, out=Y)
+        self._product(W, Z, Y)
         if L.lag:
             torque = Y[L.y_tau].T.copy()
         elif L.pipeline:
@@ -1097,11 +1147,70 @@ class ManyStepper:
             next_cost = self.q_w * norm2 if isinstance(self.q_w, float) else self.state_cost(X)
         gust = Z[L.z_w].copy()
         if W.noise is not None:
-            self.advance_noise(W, resetting, gens)
+            self.advance_noise(W, resetting)
         W.steps += 1
         W.next_state_cost = next_cost
         return {"Y": Y, "state_cost": state_cost, "control_cost": control_cost, "terminated": terminated,
                 "torque": torque, "gust": gust, "next_cost": next_cost}  # fmt: skip
+
+    def _product(self, W: Wings, Z: FloatArray, Y: FloatArray) -> None:
+        """``Y = F Z``: each wing's own rows of ``F``, or the one every wing shares."""
+        kernel = self.kernel
+        if W.dyn_each is not None:
+            product_each(W.dyn_each, Z, kernel.k_used, Y)  # (compiled: flutter_env.plant.columns)
+        elif kernel.k_used < kernel.layout.z_dim:  # no gust and no observed u: skip the zero columns
+            assert W.shared is not None
+            np.matmul(W.shared.dyn[:, : kernel.k_used], Z[: kernel.k_used], out=Y)
+        else:
+            assert W.shared is not None
+            np.matmul(W.shared.dyn, Z, out=Y)
+
+    def _step_compiled(self, W: Wings, A: np.ndarray, resetting: NDArray[np.intp]) -> dict[str, Any]:
+        """:meth:`step` in two compiled passes around the product (see :attr:`compiled`); its parts
+        also hold ``obs`` (the observations of every wing not resetting), ``cmd`` (the commanded torques)
+        and ``channels`` (N, p) the noise-free sensor channels (p = 0 unless the observation is "sensors")."""
+        kernel, cfg, L = self.kernel, self.kernel.cfg, self.kernel.layout
+        N, Z = W.N, W.Z
+        ints, floats = kernel._tables
+        control_cost, cmd = np.empty(N), np.empty((N, L.n))
+        if isinstance(cfg.gust, OneMinusCosineGust):
+            Z[L.z_w] = self.gust_values(W)
+        state_cost = W.next_state_cost
+        inputs_in(A, Z, kernel._mt_arr, float(self.r_w), ints, floats, W.delay, W.head, W.v,  # type: ignore[arg-type]
+                  kernel._rate_arr, W.steps, W.fault_steps, W.gust_state, W.dryden_coef, control_cost, cmd)
+        if cfg.delay:
+            W.head = (W.head + 1) % cfg.delay
+        Y = np.empty((L.n_dyn, N))
+        self._product(W, Z, Y)
+        if L.lag:
+            torque = np.empty((N, L.n))  # (filled by outputs_out)
+        elif L.pipeline:
+            torque = Z[L.z_v].T.copy()
+        else:
+            torque = cmd
+        terminated, next_cost = np.empty(N, dtype=bool), np.empty(N)
+        obs = np.empty((N, cfg.obs_dim), dtype=np.float32)
+        channels = np.empty((N, cfg.n_channels if cfg.observation == "sensors" else 0))
+        resets = np.zeros(N, dtype=bool)
+        resets[resetting] = True
+        outputs_out(Y, Z, ints, floats, float(self.q_w), W.steps, W.gust_state, W.dryden_coef,  # type: ignore[arg-type]
+                    W.noise if W.noise is not None else self._no_noise, W.noise_key, resets, kernel.noise_std,
+                    kernel.low, kernel.high, terminated, next_cost, obs, torque, channels)  # fmt: skip
+        W.steps += 1
+        W.next_state_cost = next_cost
+        return {"Y": Y, "state_cost": state_cost, "control_cost": control_cost, "terminated": terminated,
+                "torque": torque, "gust": Z[L.z_w].copy(), "next_cost": next_cost, "obs": obs, "cmd": cmd,
+                "channels": channels}  # fmt: skip
+
+    def observe_rows(self, W: Wings, block: FloatArray, idx: NDArray[np.intp]) -> np.ndarray:
+        """(len(idx), obs_dim) float32 observations of wings ``idx`` from their rows ``block`` (obs_dim, len(idx)),
+        with their current normals (the one-wing reset's arithmetic)."""
+        kernel, cfg = self.kernel, self.kernel.cfg
+        out = block.T.copy()
+        if cfg.noisy and W.noise is not None:
+            out += kernel.noise_std * W.noise[idx, : cfg.obs_dim]
+        with np.errstate(over="ignore"):
+            return np.clip(out, kernel.low, kernel.high).astype(np.float32)
 
     def gust_values(self, W: Wings) -> FloatArray:
         cfg = self.kernel.cfg
@@ -1113,22 +1222,14 @@ class ManyStepper:
             return c[0] * W.gust_state[:, 0] + c[1] * W.gust_state[:, 1]
         return np.einsum("ni,ni->n", W.dryden["c"], W.gust_state)
 
-    @staticmethod
-    def noise_at(W: Wings, steps: NDArray[np.int64]) -> FloatArray:
-        """(N, n_noise) each wing's row of normals for its step ``steps`` (row ``steps % NOISE_CHUNK``)."""
-        assert W.noise is not None
-        rows = W.noise.reshape(-1, W.noise.shape[-1])  # a view (the array is contiguous), made here so that a
-        # pickled or copied env reads the buffer it refills
-        return np.take(rows, W.noise_base + (steps & (NOISE_CHUNK - 1)), axis=0)
-
-    def advance_noise(self, W: Wings, resetting: NDArray[np.intp], gens: list[np.random.Generator]) -> None:
-        """Turbulence states to the next step; fresh normals every :data:`NOISE_CHUNK` steps (not for
-        wings about to be reset, whose generators must not be touched)."""
+    def advance_noise(self, W: Wings, resetting: NDArray[np.intp]) -> None:
+        """Turbulence states to the next step, then the normals of the next step (not for wings about
+        to be reset: their next episode's come with it)."""
         kernel = self.kernel
         assert W.noise is not None
         k = W.steps  # the step just taken
         if W.dryden is not None:
-            eta = self.noise_at(W, k)[:, kernel.n_sensor_noise :]
+            eta = W.noise[:, kernel.n_sensor_noise :]
             shared = W.dryden_shared
             if shared is not None:  # the per-wing form's sums below, elementwise (the same bits)
                 (p00, p01), (p10, p11) = shared.Phi.tolist()
@@ -1142,18 +1243,17 @@ class ManyStepper:
                 d = W.dryden
                 W.gust_state = (np.einsum("nij,nj->ni", d["Phi"], W.gust_state)
                                 + np.einsum("nij,nj->ni", d["L"], eta))  # fmt: skip
-        refill = (k & (NOISE_CHUNK - 1)) == NOISE_CHUNK - 1
-        refill[resetting] = False
-        for i in np.flatnonzero(refill):
-            gens[i].standard_normal(out=W.noise[i])
+        going = np.ones(W.N, dtype=bool)
+        going[resetting] = False
+        rows_at(W.noise_key, k + 1, np.flatnonzero(going), W.noise)
 
     def observe(self, W: Wings, Y: FloatArray, check_bounds: bool = True) -> np.ndarray:
-        """(N, obs_dim) float32 observations of the rows ``Y[:obs_dim]``; noise row ``steps % NOISE_CHUNK``."""
+        """(N, obs_dim) float32 observations of the rows ``Y[:obs_dim]`` with each wing's current normals."""
         kernel, cfg = self.kernel, self.kernel.cfg
         block = Y[: cfg.obs_dim]
         with np.errstate(over="ignore"):  # a failed wing's state may exceed float32; it is clipped below
             if cfg.noisy and W.noise is not None:
-                rows = self.noise_at(W, W.steps)[:, : cfg.obs_dim]
+                rows = W.noise[:, : cfg.obs_dim]
                 out = (block.T + kernel.noise_std * rows).astype(np.float32)
                 b = kernel.inner_bound
                 if b < 0 or not (out.max() <= b and out.min() >= -b):  # (rare, or NaN: clip only then)
@@ -1202,11 +1302,12 @@ class Prefetch:
     def ready(self, idx: NDArray[np.intp], episodes: NDArray[np.int64]) -> NDArray[np.bool_]:
         return self.episode[idx] == episodes
 
-    def fill(self, idx: NDArray[np.intp], episodes: NDArray[np.int64], U: FloatArray, Zn: FloatArray) -> None:
+    def fill(self, idx: NDArray[np.intp], episodes: NDArray[np.int64], U: FloatArray, Zn: FloatArray,
+             keys: np.ndarray) -> None:  # fmt: skip
         """Build the starts of episodes ``episodes`` of wings ``idx`` from their rows of random numbers."""
         kernel = self.kernel
         cfg = kernel.cfg
-        starts = episode_starts(cfg, U, Zn)
+        starts = episode_starts(cfg, U, Zn, keys)
         params = starts.params if starts.params is not None else [cfg.params] * len(idx)
         m = kernel.step_matrices(starts.u, params, observed_speeds(starts.u, starts.bias), starts.param_table,
                                  dyn_only=True)
