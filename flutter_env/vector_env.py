@@ -298,7 +298,7 @@ class TwoPlateWingVectorEnv(VectorEnv):
         if "obs" in out:  # (the compiled step observed every wing; the reset ones start anew)
             obs = out["obs"]
             if resetting.size:
-                obs[resetting] = stepper.observe_rows(W, Y[: cfg.obs_dim, resetting], resetting)
+                stepper.observe_into(W, Y, resetting, obs)
         else:
             obs = stepper.observe(W, Y, check_bounds=not small)
         self._autoreset = terminated | truncated

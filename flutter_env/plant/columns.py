@@ -39,8 +39,8 @@ from flutter_env.plant.onewing import (
     FAULT_STUCK,
 )
 
-__all__ = ["actions_in", "finite", "gather_columns", "inputs_in", "outputs_out", "product_each", "scatter_columns",
-           "states_out"]
+__all__ = ["actions_in", "finite", "gather_columns", "inputs_in", "observe_at", "outputs_out", "product_each",
+           "scatter_columns", "states_out"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -233,3 +233,18 @@ def finite(A: np.ndarray) -> bool:  # pragma: no cover (compiled)
             a = np.float64(A[j, i])
             acc += a - a
     return acc == 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def observe_at(Y: FloatArray, idx: np.ndarray, noise: FloatArray, std: FloatArray, low: FloatArray,
+               high: FloatArray, noisy: bool, obs: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """``obs[j]`` (float32) := the rows ``Y[:m, j]`` plus ``std`` times the wing's current normals (if
+    ``noisy``), clipped to ``low..high``, for the wings ``j`` in ``idx`` (the one-wing reset's arithmetic)."""
+    m = obs.shape[1]
+    for r in range(idx.shape[0]):
+        j = idx[r]
+        for i in range(m):
+            v = Y[i, j]
+            if noisy:
+                v = v + std[i] * noise[j, i]
+            obs[j, i] = min(max(v, low[i]), high[i]) if v == v else v

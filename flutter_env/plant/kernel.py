@@ -49,10 +49,10 @@ Two evaluations of the one product
 (:func:`~flutter_env.plant.onewing.step_linear`: on 4- to 30-vectors a numpy call costs more than the
 arithmetic), of the unlinearized dynamics with Python floats and ``np.dot(z, F')``;
 :meth:`ManyStepper.step` steps N wings stored as columns with ``F @ Z``, the passes around the
-product compiled for the linear plant with scalar cost weights (:mod:`flutter_env.plant.columns`). They evaluate the same
-``F`` and agree to rounding (1e-12, the observations exactly, ``tests/test_vector_env.py``); their
-results are pinned to 24 significant bits to the versions before this module existed
-(``tests/test_regression.py``).
+product compiled for the linear plant with scalar cost weights (:mod:`flutter_env.plant.columns`).
+They evaluate the same ``F`` and agree to rounding (1e-12, the observations exactly,
+``tests/test_vector_env.py``); their results are pinned to 24 significant bits to the versions
+before this module existed (``tests/test_regression.py``).
 """
 
 from __future__ import annotations
@@ -74,6 +74,7 @@ from flutter_env.plant.columns import (
     actions_in,
     gather_columns,
     inputs_in,
+    observe_at,
     outputs_out,
     product_each,
     scatter_columns,
@@ -483,6 +484,7 @@ class Kernel:
         self.cfg = cfg
         self.layout = Layout.of(cfg)
         self._cache: dict[float, tuple[StepMatrix, DrydenMatrices | None]] = {}
+        self._coef_cache: dict[float, FloatArray] = {}
         # normals per step: one per observation entry (the observed speed's is drawn and scaled by 0),
         # then the two of the turbulence filter
         self.n_sensor_noise = cfg.obs_dim * int(cfg.noisy)
@@ -577,6 +579,17 @@ class Kernel:
     def dryden(self, u: float) -> DrydenMatrices | None:
         """The discretized Dryden filter at speed ``u`` (cached), ``None`` without turbulence."""
         return self._nominal(u)[1]
+
+    def dryden_coef(self, u: float) -> FloatArray:
+        """The Dryden filter at speed ``u`` as the compiled steps read it (:func:`_dryden_coef`; cached)."""
+        hit = self._coef_cache.get(u)
+        if hit is None:
+            if len(self._coef_cache) >= 256:
+                self._coef_cache.clear()
+            d = self.dryden(u)
+            assert d is not None
+            hit = self._coef_cache[u] = _dryden_coef(d)
+        return hit
 
     def _nominal(self, u: float) -> tuple[StepMatrix, DrydenMatrices | None]:
         key = float(u)
@@ -1038,12 +1051,15 @@ class ManyStepper:
                 (l00, l01), (l10, l11) = d.L0.tolist()
                 W.gust_state[at, 0] = l00 * n0 + l01 * n1  # (the single env's arithmetic: Wing.start_one)
                 W.gust_state[at, 1] = l10 * n0 + l11 * n1
-                W.dryden["Phi"][at], W.dryden["L"][at], W.dryden["c"][at] = d.Phi, d.L, d.c
-                W.dryden_coef[at] = _dryden_coef(d)
+                if self.compiled:  # (the compiled passes read the one table, the numpy passes the three)
+                    W.dryden_coef[at] = kernel.dryden_coef(float(speed))
+                else:
+                    W.dryden["Phi"][at], W.dryden["L"][at], W.dryden["c"][at] = d.Phi, d.L, d.c
+        W.steps[idx] = 0
         if W.noise is not None:
             assert starts.noise_key is not None
             W.noise_key[idx] = starts.noise_key
-            rows_at(W.noise_key, np.zeros(W.N, dtype=np.int64), idx, W.noise)
+            rows_at(W.noise_key, W.steps, idx, W.noise)
         if L.pipeline:
             W.v[:, idx] = 0.0
             W.applied[:, idx] = 0.0
@@ -1053,7 +1069,6 @@ class ManyStepper:
             t = starts.fault_times[:, 0] if starts.fault_times is not None else np.full(len(idx), cfg.faults[0].at[0])
             W.fault_time[idx] = t
             W.fault_steps[idx] = [_fault_step(float(v), cfg.dt) for v in t]
-        W.steps[idx] = 0
         info: dict[str, Any] = {"x0": x0, "u": u, "u_obs": u_obs}
         if params is not None:
             info["params"] = params
@@ -1202,15 +1217,13 @@ class ManyStepper:
                 "torque": torque, "gust": Z[L.z_w].copy(), "next_cost": next_cost, "obs": obs, "cmd": cmd,
                 "channels": channels}  # fmt: skip
 
-    def observe_rows(self, W: Wings, block: FloatArray, idx: NDArray[np.intp]) -> np.ndarray:
-        """(len(idx), obs_dim) float32 observations of wings ``idx`` from their rows ``block`` (obs_dim, len(idx)),
-        with their current normals (the one-wing reset's arithmetic)."""
+    def observe_into(self, W: Wings, Y: FloatArray, idx: NDArray[np.intp], obs: np.ndarray) -> None:
+        """Rows ``idx`` of the float32 observations ``obs`` (N, obs_dim) from the columns ``idx`` of ``Y`` with
+        the wings' current normals (the one-wing reset's arithmetic; compiled: ``columns.observe_at``)."""
         kernel, cfg = self.kernel, self.kernel.cfg
-        out = block.T.copy()
-        if cfg.noisy and W.noise is not None:
-            out += kernel.noise_std * W.noise[idx, : cfg.obs_dim]
-        with np.errstate(over="ignore"):
-            return np.clip(out, kernel.low, kernel.high).astype(np.float32)
+        noisy = cfg.noisy and W.noise is not None
+        observe_at(Y, idx, W.noise if noisy else self._no_noise, kernel.noise_std, kernel.low, kernel.high,
+                   noisy, obs)  # fmt: skip
 
     def gust_values(self, W: Wings) -> FloatArray:
         cfg = self.kernel.cfg
