@@ -18,7 +18,7 @@ import numba
 import numpy as np
 
 from flutter_env.arrays import FloatArray
-from flutter_env.model import N_DOF, N_STATE
+from flutter_env.model import N_DOF
 from flutter_env.plant.noise import _FI, _KI, _WI, _row
 from flutter_env.plant.onewing import (
     _DELAY,
@@ -129,20 +129,12 @@ def inputs_in(A: np.ndarray, Z: FloatArray, mt: FloatArray, r_w: float, ints: np
     path (the delay ring ``delay`` (d, n, N) at slot ``head``, the rate limiter's last outputs
     ``rate_out`` (n, N), the fault from step ``fault_steps``) into the ``v`` rows, and Dryden's gust
     ``c . g`` into the ``w`` row. ``ints``, ``floats``: :func:`flutter_env.plant.onewing.tables`;
-    per wing the arithmetic of :func:`~flutter_env.plant.onewing.step_linear` (loops over actuators
-    outside, over wings inside, so that they vectorize)."""
+    per wing the arithmetic of :func:`~flutter_env.plant.onewing.step_linear` (the actuator path with
+    the loop over wings inside, so that it vectorizes)."""
     N, n = A.shape
-    za, zv, zw = ints[_Z_A], ints[_Z_V], ints[_Z_W]
+    zv, zw = ints[_Z_V], ints[_Z_W]
     d, has_rate, fault, fidx, dryden = ints[_DELAY], ints[_RATE], ints[_FAULT], ints[_FIDX], ints[_DRYDEN]
-    for j in range(N):
-        s = 0.0
-        for i in range(n):
-            a = np.float64(A[j, i])
-            a = 1.0 if a > 1.0 else (-1.0 if a < -1.0 else a)
-            Z[za + i, j] = a
-            s += a * a
-            cmd[j, i] = mt[i] * a
-        control_cost[j] = r_w * s
+    actions_in(A, Z, ints[_Z_A], mt, r_w, control_cost, cmd)
     if zv >= 0:  # (over the wings inside: rows of Z, of the ring and of the limiter)
         for i in range(n):
             v = Z[zv + i]  # the last input until overwritten below
@@ -181,21 +173,10 @@ def outputs_out(Y: FloatArray, Z: FloatArray, ints: np.ndarray, floats: FloatArr
     ``keys`` (N,) the episodes' noise keys (:mod:`flutter_env.plant.noise`). With a lag, ``torque`` (N, n)
     gets the next lag state (the applied torque); ``channels`` (N, p) the noise-free channels (p of them)."""
     N = Y.shape[1]
-    n, ztau, yx, ytau, m = ints[_N], ints[_Z_TAU], ints[_Y_X], ints[_Y_TAU], ints[_OBS]
+    n, ztau, ytau, m = ints[_N], ints[_Z_TAU], ints[_Y_TAU], ints[_OBS]
     dryden, noisy, eta = ints[_DRYDEN], ints[_NOISY], ints[_ETA]
-    limit, bound2 = floats[0], floats[2]
     fresh = noise.shape[1] > 0
-    for j in range(N):
-        s = 0.0
-        bad = False
-        for i in range(N_STATE):
-            v = Y[yx + i, j]
-            Z[i, j] = v
-            s += v * v
-            if i < N_DOF and (v > limit or v < -limit):
-                bad = True
-        terminated[j] = bad or not s <= bound2
-        next_cost[j] = q_w * s
+    states_out(Y, ints[_Y_X], Z, N_DOF, floats[0], floats[2], q_w, terminated, next_cost)
     if ztau >= 0:
         for i in range(n):
             for j in range(N):
