@@ -362,7 +362,7 @@ def test_noise_normals_are_standard_normal_and_independent() -> None:
 
 
 def test_noise_rows_are_a_function_of_key_and_step() -> None:
-    from flutter_env.plant.noise import fill_chunks, noise_rows, rows_at
+    from flutter_env.plant.noise import noise_rows, rows_at
 
     whole = noise_rows(99, 0, np.empty((200, 3)))
     np.testing.assert_array_equal(noise_rows(99, 150, np.empty((50, 3))), whole[150:])
@@ -372,9 +372,6 @@ def test_noise_rows_are_a_function_of_key_and_step() -> None:
     rows_at(keys, np.array([0, 17, 0]), np.array([1]), out)  # only wing 1, at its step 17
     np.testing.assert_array_equal(out[1], whole[17])
     assert not out[0].any() and not out[2].any()
-    chunks = np.zeros((3, 8, 3))
-    fill_chunks(chunks, keys, np.array([1]), np.array([40]))
-    np.testing.assert_array_equal(chunks[1], whole[40:48])
 
 
 def test_noisy_episodes_draw_their_keys_after_the_starts_and_quiet_ones_none() -> None:

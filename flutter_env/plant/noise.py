@@ -24,7 +24,7 @@ import numpy as np
 
 from flutter_env.arrays import FloatArray
 
-__all__ = ["KEY_DTYPE", "fill_chunks", "noise_rows", "rows_at"]
+__all__ = ["KEY_DTYPE", "noise_rows", "rows_at"]
 
 #: The dtype of noise keys.
 KEY_DTYPE = np.uint64
@@ -71,6 +71,18 @@ def _unit(s: np.uint64) -> float:  # pragma: no cover (compiled)
     return np.float64(np.int64(_mix(s) >> np.uint64(11))) * (1.0 / 9007199254740992.0)
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _candidate(s: np.uint64, wi: FloatArray) -> tuple[np.int64, np.uint64, float]:  # pragma: no cover (compiled)
+    """A ziggurat candidate from SplitMix64's output at state ``s``: its layer (8 bits), its 52-bit
+    magnitude and the signed normal it stands for (the sign without a branch, which would be
+    mispredicted half the time)."""
+    r = _mix(s)
+    idx = np.int64(r & np.uint64(0xFF))
+    r = r >> np.uint64(8)
+    rabs = (r >> np.uint64(1)) & np.uint64(0x000FFFFFFFFFFFFF)
+    return idx, rabs, np.float64(np.int64(rabs)) * wi[idx] * (1.0 - 2.0 * np.float64(np.int64(r & np.uint64(1))))
+
+
 @numba.njit(cache=True, nogil=True)
 def _slow(s: np.uint64, idx: np.int64, rabs: np.uint64, x: float, ki: np.ndarray, wi: FloatArray,
           fi: FloatArray) -> tuple[float, np.uint64]:  # pragma: no cover (compiled)
@@ -81,22 +93,18 @@ def _slow(s: np.uint64, idx: np.int64, rabs: np.uint64, x: float, ki: np.ndarray
         if idx == 0:  # the tail beyond the base strip (Marsaglia 1964)
             while True:
                 s += golden
-                xx = -(1.0 / 3.6541528853610088) * math.log1p(-_unit(s))
+                xx = -(1.0 / _R) * math.log1p(-_unit(s))
                 s += golden
                 yy = -math.log1p(-_unit(s))
                 if yy + yy > xx * xx:
                     break
-            x = 3.6541528853610088 + xx
+            x = _R + xx
             return (-x if (rabs >> np.uint64(8)) & np.uint64(1) else x), s
         s += golden
         if (fi[idx - 1] - fi[idx]) * _unit(s) + fi[idx] < math.exp(-0.5 * x * x):  # the wedge
             return x, s
         s += golden  # rejected: a new draw
-        r = _mix(s)
-        idx = np.int64(r & np.uint64(0xFF))
-        r = r >> np.uint64(8)
-        rabs = (r >> np.uint64(1)) & np.uint64(0x000FFFFFFFFFFFFF)
-        x = np.float64(np.int64(rabs)) * wi[idx] * (1.0 - 2.0 * np.float64(np.int64(r & np.uint64(1))))
+        idx, rabs, x = _candidate(s, wi)
         if rabs < ki[idx]:
             return x, s
 
@@ -109,12 +117,7 @@ def _row(key: np.uint64, step: np.int64, out: FloatArray, ki: np.ndarray, wi: Fl
     s = _mix(key + np.uint64(step) * golden)  # the row's own stream
     for c in range(out.shape[0]):
         s += golden
-        r = _mix(s)
-        idx = np.int64(r & np.uint64(0xFF))
-        r = r >> np.uint64(8)
-        rabs = (r >> np.uint64(1)) & np.uint64(0x000FFFFFFFFFFFFF)
-        # 52 bits of magnitude, then the sign without a branch (it would be mispredicted half the time)
-        x = np.float64(np.int64(rabs)) * wi[idx] * (1.0 - 2.0 * np.float64(np.int64(r & np.uint64(1))))
+        idx, rabs, x = _candidate(s, wi)
         if rabs >= ki[idx]:  # (0.7 %)
             x, s = _slow(s, idx, rabs, x, ki, wi, fi)
         out[c] = x
@@ -136,14 +139,6 @@ def _at(keys: np.ndarray, steps: np.ndarray, idx: np.ndarray, out: FloatArray, k
         _row(keys[i], steps[i], out[i], ki, wi, fi)
 
 
-@numba.njit(cache=True, nogil=True)
-def _chunks(noise: FloatArray, keys: np.ndarray, idx: np.ndarray, first: np.ndarray, ki: np.ndarray,
-            wi: FloatArray, fi: FloatArray) -> None:  # pragma: no cover (compiled)
-    for j in range(idx.shape[0]):
-        i = idx[j]
-        _rows(keys[i], first[j], noise[i], ki, wi, fi)
-
-
 def noise_rows(key: int | np.uint64, first: int, out: FloatArray) -> FloatArray:
     """Fill ``out`` (rows, n) with the normals of steps ``first, first + 1, ...`` (a row each) of the
     episode with ``key``; returns ``out``."""
@@ -155,9 +150,3 @@ def rows_at(keys: np.ndarray, steps: np.ndarray, idx: np.ndarray, out: FloatArra
     """``out[i]`` (N, n) := the normals of step ``steps[i]`` of the episode with ``keys[i]``, for ``i`` in ``idx``."""
     if len(idx):
         _at(keys, np.asarray(steps, dtype=np.int64), np.asarray(idx, dtype=np.int64), out, _KI, _WI, _FI)
-
-
-def fill_chunks(noise: FloatArray, keys: np.ndarray, idx: np.ndarray, first: np.ndarray) -> None:
-    """``noise[i]`` (rows, n) := :func:`noise_rows` of ``keys[i]`` from step ``first[j]``, for ``i = idx[j]``."""
-    if len(idx):
-        _chunks(noise, keys, np.asarray(idx, dtype=np.int64), np.asarray(first, dtype=np.int64), _KI, _WI, _FI)
