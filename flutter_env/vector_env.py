@@ -299,6 +299,7 @@ class TwoPlateWingVectorEnv(VectorEnv):
             obs = out["obs"]
             if resetting.size:
                 stepper.observe_into(W, Y, resetting, obs)
+                out["channels"][resetting] = Y[: out["channels"].shape[1], resetting].T  # (their reset readings)
         else:
             obs = stepper.observe(W, Y, check_bounds=not small)
         self._autoreset = terminated | truncated
