@@ -320,10 +320,8 @@ def first_order_at(params: Mapping[str, Any], u: FloatArray,
     Minv = _per_distinct(np.linalg.inv, c.M)
     k = len(u)
     uu = u[:, None, None]
-    A = np.zeros((k, N_STATE, N_STATE))
+    A = _first_order(Minv, c.C0 + uu * c.C1, c.K0 + uu * uu * c.K2)
     A[:, :N_DOF, N_DOF:] = np.eye(N_DOF)
-    A[:, N_DOF:, :N_DOF] = -(Minv @ (c.K0 + uu * uu * c.K2))
-    A[:, N_DOF:, N_DOF:] = -(Minv @ (c.C0 + uu * c.C1))
     index = [DOF_NAMES.index(name) for name in check_actuated(actuated)]
     B = np.zeros((k, N_STATE, len(index)))
     B[:, N_DOF:, :] = Minv[:, :, index]
