@@ -374,6 +374,26 @@ def test_noise_rows_are_a_function_of_key_and_step() -> None:
     assert not out[0].any() and not out[2].any()
 
 
+def test_batched_next_rows_are_the_rows_of_each_key_and_step() -> None:
+    """The vector env's pass over all wings (fast path per channel, rejected rows again) gives each
+    wing's own row bit for bit, including rows with the ziggurat's rare path, and leaves skipped rows."""
+    from flutter_env.plant.noise import next_rows, noise_rows
+
+    N, n = 3000, 6
+    rng = np.random.default_rng(11)
+    keys = rng.integers(0, 2**63, N, dtype=np.uint64) * np.uint64(2) + np.uint64(1)
+    steps = rng.integers(0, 1000, N)
+    skip = rng.random(N) < 0.1
+    out = rng.standard_normal((N, n))
+    before = out.copy()
+    next_rows(keys, steps, skip, out)
+    want = np.array([noise_rows(keys[j], int(steps[j]) + 1, np.empty((1, n)))[0] for j in range(N)])
+    np.testing.assert_array_equal(out[~skip], want[~skip])
+    np.testing.assert_array_equal(out[skip], before[skip])
+    # among them rows that took the rare path (only it reaches the tail beyond the base strip)
+    assert (np.abs(want) > 3.6541528853610088).any()
+
+
 def test_noisy_episodes_draw_their_keys_after_the_starts_and_quiet_ones_none() -> None:
     from flutter_env.plant.kernel import draw_block
 

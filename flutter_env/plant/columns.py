@@ -19,7 +19,7 @@ import numpy as np
 
 from flutter_env.arrays import FloatArray
 from flutter_env.model import N_DOF
-from flutter_env.plant.noise import _FI, _KI, _WI, _row
+from flutter_env.plant.noise import next_rows
 from flutter_env.plant.onewing import (
     _DELAY,
     _DRYDEN,
@@ -52,8 +52,7 @@ def actions_in(A: np.ndarray, Z: FloatArray, za: int, mt: FloatArray, r_w: float
     for j in range(N):
         s = 0.0
         for i in range(n):
-            a = np.float64(A[j, i])
-            a = 1.0 if a > 1.0 else (-1.0 if a < -1.0 else a)
+            a = min(max(np.float64(A[j, i]), -1.0), 1.0)  # (finite: checked; min/max without a branch)
             Z[za + i, j] = a
             s += a * a
             torque[j, i] = a * mt[i]
@@ -68,14 +67,14 @@ def states_out(Y: FloatArray, yx: int, Z: FloatArray, n_dof: int, limit: float, 
     N = Y.shape[1]
     for j in range(N):
         s = 0.0
-        bad = False
+        big = 0.0
         for i in range(8):
             v = Y[yx + i, j]
             Z[i, j] = v
             s += v * v
-            if i < n_dof and (v > limit or v < -limit):
-                bad = True
-        terminated[j] = bad or not s <= bound2
+            if i < n_dof:
+                big = max(big, abs(v))
+        terminated[j] = big > limit or not s <= bound2
         next_cost[j] = q_w * s
 
 
@@ -148,8 +147,7 @@ def inputs_in(A: np.ndarray, Z: FloatArray, mt: FloatArray, r_w: float, ints: np
                     c = oldest
                 if has_rate:
                     p = rate_out[i, j]
-                    step = c - p
-                    c = p + (r if step > r else (-r if step < -r else step))
+                    c = p + min(max(c - p, -r), r)  # (no branch: random commands would mispredict it)
                     rate_out[i, j] = c
                 if fault != 0 and i == fidx and steps[j] >= fault_steps[j]:
                     c = v[j] if fault == FAULT_STUCK else floats[3] * c  # stuck: the last input
@@ -190,9 +188,7 @@ def outputs_out(Y: FloatArray, Z: FloatArray, ints: np.ndarray, floats: FloatArr
             gust[j, 0] = (coef[j, 2] * g0 + coef[j, 3] * g1) + (coef[j, 6] * e0 + coef[j, 7] * e1)
             gust[j, 1] = (coef[j, 4] * g0 + coef[j, 5] * g1) + (coef[j, 8] * e0 + coef[j, 9] * e1)
     if fresh:
-        for j in range(N):
-            if not resetting[j]:
-                _row(keys[j], steps[j] + 1, noise[j], _KI, _WI, _FI)
+        next_rows(keys, steps, resetting, noise)
     p = channels.shape[1]
     for j in range(N):
         for i in range(p):

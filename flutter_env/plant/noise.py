@@ -24,7 +24,7 @@ import numpy as np
 
 from flutter_env.arrays import FloatArray
 
-__all__ = ["KEY_DTYPE", "noise_rows", "rows_at"]
+__all__ = ["KEY_DTYPE", "next_rows", "noise_rows", "rows_at"]
 
 #: The dtype of noise keys.
 KEY_DTYPE = np.uint64
@@ -55,6 +55,10 @@ def _tables() -> tuple[np.ndarray, FloatArray, FloatArray]:
 
 
 _KI, _WI, _FI = _tables()
+# (the batched fast path's tables: index = layer + 256 sign, so that the sign is one table look-up)
+_WS = np.concatenate([_WI, -_WI])
+_KS = np.concatenate([_KI, _KI]).astype(np.int64)
+_MAGIC = np.uint64(0x4330000000000000)  # the bits of 2^52: (bits(2^52) | m) as a double is 2^52 + m, m < 2^52
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -137,6 +141,56 @@ def _at(keys: np.ndarray, steps: np.ndarray, idx: np.ndarray, out: FloatArray, k
     for j in range(idx.shape[0]):
         i = idx[j]
         _row(keys[i], steps[i], out[i], ki, wi, fi)
+
+
+@numba.njit(cache=True, nogil=True)
+def _mix_all(s: np.ndarray, inc: np.uint64, out: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """``out[j] = mix(s[j] + inc)`` (its own loop, so that it vectorizes)."""
+    for j in range(s.shape[0]):
+        out[j] = _mix(s[j] + inc)
+
+
+@numba.njit(cache=True, nogil=True)
+def _fast_column(r: np.ndarray, bits: np.ndarray, out: np.ndarray, c: int, ws: FloatArray, ks: np.ndarray,
+                 rejected: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """``out[j, c]``: the ziggurat's fast-path normal of the 64-bit output ``r[j]`` (:func:`_candidate`'s value,
+    the magnitude converted to a double by the bits of ``2^52 + m`` and the sign from the table); a
+    candidate the fast path rejects marks ``rejected[j]``. ``bits``: scratch (N,) uint64."""
+    mask = np.uint64(0x000FFFFFFFFFFFFF)
+    for j in range(r.shape[0]):
+        bits[j] = ((r[j] >> np.uint64(9)) & mask) | _MAGIC
+    as_float = bits.view(np.float64)
+    for j in range(r.shape[0]):
+        rr = r[j]
+        t = np.int64(rr & np.uint64(0x1FF))  # layer and sign
+        out[j, c] = (as_float[j] - 4503599627370496.0) * ws[t]
+        rejected[j] |= np.int64((rr >> np.uint64(9)) & mask) >= ks[t]
+
+
+@numba.njit(cache=True, nogil=True)
+def next_rows(keys: np.ndarray, steps: np.ndarray, skip: np.ndarray,
+              out: FloatArray) -> None:  # pragma: no cover (compiled)
+    """``out[j]`` (N, n) := the normals of step ``steps[j] + 1`` of the episode with ``keys[j]``, for every
+    ``j`` not in ``skip`` (a bool per wing), bit for bit :func:`_row`'s, in passes over all wings: each
+    channel's fast path (whose stream state is the row's start plus ``c + 1`` increments while no
+    candidate was rejected), then :func:`_row` again for the rows with a rejection (4 % of rows of 6)."""
+    N, n = out.shape
+    golden = np.uint64(0x9E3779B97F4A7C15)
+    start = np.empty(N, dtype=np.uint64)
+    for j in range(N):
+        start[j] = keys[j] + np.uint64(steps[j] + 1) * golden
+    _mix_all(start, np.uint64(0), start)
+    kept = np.flatnonzero(skip)
+    saved = out[kept].copy()  # (the fast path writes every row; the skipped ones are put back)
+    r, bits = np.empty(N, dtype=np.uint64), np.empty(N, dtype=np.uint64)
+    rejected = np.zeros(N, dtype=np.bool_)
+    for c in range(n):
+        _mix_all(start, np.uint64(c + 1) * golden, r)
+        _fast_column(r, bits, out, c, _WS, _KS, rejected)
+    for j in range(N):
+        if rejected[j]:
+            _row(keys[j], steps[j] + 1, out[j], _KI, _WI, _FI)
+    out[kept] = saved
 
 
 def noise_rows(key: int | np.uint64, first: int, out: FloatArray) -> FloatArray:
