@@ -19,7 +19,7 @@ import numpy as np
 
 from flutter_env.arrays import FloatArray
 from flutter_env.model import N_DOF
-from flutter_env.plant.noise import next_rows
+from flutter_env.plant.noise import _FI, _KI, _WI, _row, next_rows
 from flutter_env.plant.onewing import (
     _DELAY,
     _DRYDEN,
@@ -40,7 +40,7 @@ from flutter_env.plant.onewing import (
 )
 
 __all__ = ["actions_in", "finite", "gather_columns", "inputs_in", "observe_at", "outputs_out", "product_each",
-           "scatter_columns", "states_out"]
+           "scatter_columns", "start_columns", "states_out"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -225,3 +225,44 @@ def observe_at(Y: FloatArray, idx: np.ndarray, noise: FloatArray, std: FloatArra
             if noisy:
                 v = v + std[i] * noise[j, i]
             obs[j, i] = min(max(v, low[i]), high[i]) if v == v else v
+
+
+@numba.njit(cache=True, nogil=True)
+def start_columns(idx: np.ndarray, x0: FloatArray, u: FloatArray, u_obs: FloatArray, normals: FloatArray,
+                  L0: FloatArray, coef: FloatArray, keys: np.ndarray, ints: np.ndarray, Z: FloatArray,
+                  W_u: FloatArray, W_u_obs: FloatArray, gust: FloatArray, W_coef: FloatArray, steps: np.ndarray,
+                  W_keys: np.ndarray, noise: FloatArray, rate_out: FloatArray, applied: FloatArray,
+                  delay: FloatArray) -> None:  # pragma: no cover (compiled)
+    """New episodes in the wings ``idx`` (their rows ``r`` of ``x0`` (k, 8), ``u``, ``u_obs``, ``keys``), in
+    one pass instead of a numpy assignment per array: the state into ``Z``, a zero lag state, actuator
+    input, rate limiter output and delay ring, step 0, the speeds, the noise key and the normals of
+    step 0 (if ``noise`` has columns), and with turbulence (``normals`` (k, 2), else no columns) Dryden's
+    first state ``L0 n`` and the compiled step's filter ``coef``: rows (m, 4) and (m, 10) of ``L0`` and
+    ``coef``, one per start or (m = 1) one for all (the single env's arithmetic: ``Wing.start_one``)."""
+    n, ztau, zv = ints[_N], ints[_Z_TAU], ints[_Z_V]
+    fresh = noise.shape[1] > 0
+    for r in range(idx.shape[0]):
+        j = idx[r]
+        for i in range(8):
+            Z[i, j] = x0[r, i]
+        for i in range(n):
+            if ztau >= 0:
+                Z[ztau + i, j] = 0.0
+            if zv >= 0:
+                Z[zv + i, j] = 0.0  # (the last applied input, which a stuck actuator holds)
+            rate_out[i, j] = 0.0
+            applied[i, j] = 0.0
+            for h in range(delay.shape[0]):
+                delay[h, i, j] = 0.0
+        W_u[j], W_u_obs[j] = u[r], u_obs[r]
+        steps[j] = 0
+        if normals.shape[1] > 0:
+            q = r if L0.shape[0] > 1 else 0
+            n0, n1 = normals[r, 0], normals[r, 1]
+            gust[j, 0] = L0[q, 0] * n0 + L0[q, 1] * n1
+            gust[j, 1] = L0[q, 2] * n0 + L0[q, 3] * n1
+            for i in range(10):
+                W_coef[j, i] = coef[q, i]
+        if fresh:
+            W_keys[j] = keys[r]
+            _row(keys[r], 0, noise[j], _KI, _WI, _FI)

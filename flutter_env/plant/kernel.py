@@ -78,6 +78,7 @@ from flutter_env.plant.columns import (
     outputs_out,
     product_each,
     scatter_columns,
+    start_columns,
     states_out,
 )
 from flutter_env.plant.config import OBS_BOUND, EnvConfig
@@ -1006,12 +1007,6 @@ class ManyStepper:
                     explicit[row] = True
                     drawn = None
         u_obs = observed_speeds(u, starts.bias)
-        W.Z[:N_STATE, idx] = x0.T
-        L = kernel.layout
-        if L.lag:
-            W.Z[L.z_tau, idx] = 0.0
-        W.u[idx] = u
-        W.u_obs[idx] = u_obs
         # (without options or drawn speeds every start is at the nominal speed)
         other_speed = options is not None and bool((u != cfg.flow_speed[0]).any())
         own = params is not None or starts.bias is not None or cfg.sampled or other_speed
@@ -1040,31 +1035,22 @@ class ManyStepper:
             W.gust_params[idx] = starts.gust_params
         if W.dryden_shared is not None and other_speed:  # a reset option's own speed
             W.dryden_shared = None  # (each wing's own filter is kept below for every start)
+        nrm, L0, coef = self._no_noise, self._no_noise, self._no_noise
         if starts.gust_normals is not None and W.dryden is not None:
             nrm = starts.gust_normals
             speeds = [cfg.flow_speed[0]] if not (cfg.sampled or other_speed) else u.tolist()
-            for row, speed in enumerate(speeds):  # (one filter for every start at the nominal speed)
-                at = idx if len(speeds) == 1 else idx[row : row + 1]
-                d = kernel.dryden(float(speed))
-                assert d is not None
-                n0, n1 = (nrm[:, 0], nrm[:, 1]) if len(speeds) == 1 else (nrm[row, 0], nrm[row, 1])
-                (l00, l01), (l10, l11) = d.L0.tolist()
-                W.gust_state[at, 0] = l00 * n0 + l01 * n1  # (the single env's arithmetic: Wing.start_one)
-                W.gust_state[at, 1] = l10 * n0 + l11 * n1
-                if self.compiled:  # (the compiled passes read the one table, the numpy passes the three)
-                    W.dryden_coef[at] = kernel.dryden_coef(float(speed))
-                else:
-                    W.dryden["Phi"][at], W.dryden["L"][at], W.dryden["c"][at] = d.Phi, d.L, d.c
-        W.steps[idx] = 0
+            filters = [kernel.dryden(float(speed)) for speed in speeds]  # (one for every start at the nominal speed)
+            L0 = np.array([d.L0.ravel() for d in filters if d is not None])  # (k or 1, 4)
+            coef = np.array([kernel.dryden_coef(float(speed)) for speed in speeds])
+            if not self.compiled:  # (the compiled passes read the one table, the numpy passes the three)
+                for row, d in enumerate(filters):
+                    at = idx if len(filters) == 1 else idx[row : row + 1]
+                    W.dryden["Phi"][at], W.dryden["L"][at], W.dryden["c"][at] = d.Phi, d.L, d.c  # type: ignore[union-attr]
         if W.noise is not None:
             assert starts.noise_key is not None
-            W.noise_key[idx] = starts.noise_key
-            rows_at(W.noise_key, W.steps, idx, W.noise)
-        if L.pipeline:
-            W.v[:, idx] = 0.0
-            W.applied[:, idx] = 0.0
-            W.delay[:, :, idx] = 0.0
-            W.Z[L.z_v, idx] = 0.0  # (the last applied input, which a stuck actuator holds)
+        start_columns(idx, x0, u, u_obs, nrm, L0, coef, starts.noise_key if W.noise is not None else W.noise_key,
+                      kernel._tables[0], W.Z, W.u, W.u_obs, W.gust_state, W.dryden_coef, W.steps, W.noise_key,
+                      W.noise if W.noise is not None else self._no_noise, W.v, W.applied, W.delay)  # fmt: skip
         if cfg.faults:
             t = starts.fault_times[:, 0] if starts.fault_times is not None else np.full(len(idx), cfg.faults[0].at[0])
             W.fault_time[idx] = t
