@@ -159,22 +159,32 @@ def draw_params(nominal: WingParams, spreads: Sequence[tuple[str, Spread]], unif
 
 
 def draw_param_table(nominal: WingParams, spreads: Sequence[tuple[str, Spread]], uniforms: FloatArray) -> FloatArray:
-    """:func:`draw_params` as a table (k, 15) of the numeric fields in the order of :meth:`WingParams.names`."""
+    """:func:`draw_params` as a table (k, 15) of the numeric fields in the order of :meth:`WingParams.names`.
+
+    The candidates are made and checked in turn, each only for the rows without a valid one yet (the
+    first is nearly always valid), which takes the same first valid candidate as checking all at once.
+    """
     k = uniforms.shape[0]
     m = len(spreads)
     U = uniforms.reshape(k, CANDIDATES, m)
     base = nominal.numeric()
-    values: dict[str, Any] = {name: np.full((k, CANDIDATES), v) for name, v in base.items()}
-    for j, (name, spread) in enumerate(spreads):
-        values[name] = base[name] * spread.factor(U[:, :, j])
-    ok = valid_wings(values)
-    if not ok.any(axis=1).all():
-        raise InvalidParameterError(
-            f"uncertainty spreads {dict((n, s.to_config()) for n, s in spreads)} are too wide: none of "
-            f"{CANDIDATES} draws was a valid wing (e.g. a lift point off the chord); narrow them")
-    first = ok.argmax(axis=1)
-    rows = np.arange(k)
-    return np.stack([values[name][rows, first] for name in WingParams.names()], axis=1)
+    names = WingParams.names()
+    table = np.empty((k, len(names)))
+    pending = np.arange(k)
+    for c in range(CANDIDATES):
+        if pending.size == 0:
+            break
+        values: dict[str, Any] = {name: np.full(len(pending), v) for name, v in base.items()}
+        for j, (name, spread) in enumerate(spreads):
+            values[name] = base[name] * spread.factor(U[pending, c, j])
+        ok = valid_wings(values)
+        table[pending[ok]] = np.stack([values[name][ok] for name in names], axis=1)
+        pending = pending[~ok]
+    if pending.size == 0:
+        return table
+    raise InvalidParameterError(
+        f"uncertainty spreads {dict((n, s.to_config()) for n, s in spreads)} are too wide: none of "
+        f"{CANDIDATES} draws was a valid wing (e.g. a lift point off the chord); narrow them")
 
 
 def wings_of(table: FloatArray, nominal: WingParams) -> list[WingParams]:

@@ -205,6 +205,20 @@ def test_draws_off_the_chord_are_redrawn_and_too_wide_spreads_say_so() -> None:
         TwoPlateWingEnv(uncertainty={"xi": [2.5, 3.0]}).reset(seed=0)
 
 
+def test_a_drawn_wing_is_the_first_valid_candidate_of_its_row() -> None:
+    from flutter_env.params import WingParams, get_preset
+    from flutter_env.uncertainty import CANDIDATES, draw_param_table, parse_uncertainty
+
+    nominal = get_preset("fig2")
+    U = np.random.default_rng(5).random((400, CANDIDATES))
+    U[:3, :4] = 0.9  # rows whose first four candidates are all off the chord
+    table = draw_param_table(nominal, parse_uncertainty({"xi": [0.5, 2.5]}), U)
+    first = np.argmax(0.5 + 2.0 * U <= 2.0, axis=1)  # xi = 0.125 f <= a = 0.25
+    assert (first > 0).sum() > 50 and (first[:3] >= 4).all()
+    xi = table[:, WingParams.names().index("xi")]
+    np.testing.assert_array_equal(xi, nominal.xi * (0.5 + 2.0 * U[np.arange(400), first]))
+
+
 def test_air_data_bias_shifts_the_observed_speed_only() -> None:
     env = TwoPlateWingEnv(flow_speed_bias=[-0.1, 0.1], observe_flow_speed=True)
     errors = []
