@@ -202,14 +202,20 @@ def outputs_out(Y: FloatArray, Z: FloatArray, ints: np.ndarray, floats: FloatArr
 
 @numba.njit(cache=True, nogil=True)
 def finite(A: np.ndarray) -> bool:  # pragma: no cover (compiled)
-    """Is every entry of the 2-D ``A`` finite? (``a - a`` is 0 for finite ``a``, NaN otherwise; no branch.)"""
-    acc = 0.0
-    rows, cols = A.shape
-    for j in range(rows):
-        for i in range(cols):
-            a = np.float64(A[j, i])
-            acc += a - a
-    return acc == 0.0
+    """Is every entry of ``A`` finite? (``a - a`` is 0 for finite ``a``, NaN otherwise, and NaN stays in a
+    sum; eight sums side by side, since one would be a chain of dependent additions.)"""
+    flat = A.ravel()
+    n = flat.shape[0]
+    acc = np.zeros(8)
+    m = n - n % 8
+    for t in range(0, m, 8):
+        for q in range(8):
+            a = np.float64(flat[t + q])
+            acc[q] += a - a
+    for t in range(m, n):
+        a = np.float64(flat[t])
+        acc[0] += a - a
+    return acc.sum() == 0.0
 
 
 @numba.njit(cache=True, nogil=True)

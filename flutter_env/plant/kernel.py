@@ -20,6 +20,10 @@ Every linear part of a step is one matrix product of the *step matrix* ``F``
           w_k        the gust velocity held over the step    (1)
           1 ]                                                (observed speed, constants)
 
+With an actuator model or faults the action enters the dynamics only through ``v_k``, so its
+block comes last, ``z = [x_k, tau_k, v_k, w_k, 1, a_k]`` (:class:`Layout`), and the vector env's
+product skips it (with the gust's and the constant's columns when they are unused).
+
     F z = [ obs_{k+1}  noise-free observation channels, then the observed speed u_obs
             x_{k+1}    (the first rows of obs_{k+1} when the whole state is observed)
             tau_{k+1}  (with a lag)
@@ -238,6 +242,7 @@ class Layout:
     z_a: slice
     z_v: slice
     z_w: int
+    z_one: int  # the constant 1 (the observed speed's column)
     z_dim: int
     y_obs: slice
     y_x: slice
@@ -256,12 +261,16 @@ class Layout:
         e = N_STATE
         z_tau = slice(e, e + n * lag)
         e += n * lag
-        z_a = slice(e, e + n)
-        e += n
-        z_v = slice(e, e + n * pipeline)
-        e += n * pipeline
-        z_w = e
-        z_dim = e + 2
+        if pipeline:  # the action enters only through v (and the cost rows): its columns last, after the used ones
+            z_v = slice(e, e + n)
+            z_w = e + n
+            z_a = slice(e + n + 2, e + 2 * n + 2)
+        else:
+            z_a = slice(e, e + n)
+            z_v = slice(e + n, e + n)
+            z_w = e + n
+        z_one = z_w + 1
+        z_dim = z_a.stop if pipeline else z_one + 1
         obs_dim = cfg.obs_dim
         y_obs = slice(0, obs_dim)
         if cfg.observation == "state":
@@ -277,8 +286,8 @@ class Layout:
         e += n
         y_cost_q = slice(e, e + N_STATE)
         y_cost_r = slice(e + N_STATE, e + N_STATE + n)
-        return Layout(n, lag, pipeline, obs_dim, z_x, z_tau, z_a, z_v, z_w, z_dim, y_obs, y_x, y_tau, y_torque,
-                      y_cost_q, y_cost_r, n_dyn)  # fmt: skip
+        return Layout(n, lag, pipeline, obs_dim, z_x, z_tau, z_a, z_v, z_w, z_one, z_dim, y_obs, y_x, y_tau,
+                      y_torque, y_cost_q, y_cost_r, n_dyn)  # fmt: skip
 
 
 def _factor(W: FloatArray) -> FloatArray:
@@ -416,7 +425,7 @@ def build_step_matrix(cfg: EnvConfig, layout: Layout, blocks: Blocks, u_obs: flo
     p = cfg.n_channels
     F[..., :p, :] = chan
     if cfg.observe_flow_speed:
-        F[..., p, L.z_dim - 1] = u_obs
+        F[..., p, L.z_one] = u_obs
     if L.y_x.start != 0:
         F[..., L.y_x, :] = rows_x[..., :N_STATE, :]
     F[..., L.y_tau, :] = rows_x[..., N_STATE:, :]
@@ -524,9 +533,10 @@ class Kernel:
         self.nonlinear = cfg.dynamics == "nonlinear"
         self._act_index = [DOF_NAMES.index(a) for a in cfg.actuated]
         self._nl_nominal: Any = None
-        # columns of F that can be nonzero times z: the gust and the constant only when used
-        used_tail = cfg.gust is not None or cfg.observe_flow_speed
-        self.k_used = self.layout.z_dim if used_tail else self.layout.z_dim - 2
+        # the leading columns of F's dyn rows that can be nonzero (Layout puts the others last): the
+        # action's unless it goes through v, the gust's and the constant's only when used
+        L = self.layout
+        self.k_used = L.z_one + 1 if cfg.observe_flow_speed else (L.z_w + 1 if cfg.gust is not None else L.z_w)
 
     # --- per-episode plant --------------------------------------------------------------------------
     def step_matrix(self, u: float, params: WingParams | None = None, u_obs: float | None = None) -> StepMatrix:
@@ -680,7 +690,7 @@ class Kernel:
         if not self.nonlinear:  # the compiled step's arrays
             z = np.zeros(self.layout.z_dim)
             z[:N_STATE] = x0
-            z[-1] = 1.0
+            z[self.layout.z_one] = 1.0
             wing.lin = LinearWing(z, np.zeros((max(cfg.delay, 1), n)), np.zeros(n), gust, coef, normals)
         else:  # the Python-float step's state
             wing.stepper = self.nonlinear_model(params).scalar_stepper(u, cfg.dt, cfg.substeps)
@@ -761,7 +771,8 @@ class Kernel:
             w = c[0] * wing.gust_state[0] + c[1] * wing.gust_state[1]
         else:
             w = 0.0
-        y = np.dot(np.array(wing.x + wing.tau + a + v + [w, 1.0]), wing.matrix.T)
+        z = [*wing.x, *wing.tau, *([*v, w, 1.0, *a] if L.pipeline else [*a, w, 1.0])]  # (the order of Layout)
+        y = np.dot(np.array(z), wing.matrix.T)
         yl = y.tolist()
         # |sqrt(dt) Lq x|^2 = dt x'Qx and |sqrt(dt) Lr a|^2 = dt tau'R tau, as sums of squares of the cost rows
         h = math.hypot(*yl[L.y_cost_q])
@@ -902,7 +913,7 @@ class Wings:
         n = cfg.n_act
         self.N = N
         self.Z = np.zeros((L.z_dim, N))  # z of the module docstring, one wing per column
-        self.Z[-1] = 1.0
+        self.Z[L.z_one] = 1.0
         self.u = np.full(N, cfg.flow_speed[0])
         self.u_obs = self.u.copy()
         u0 = cfg.flow_speed[0]
