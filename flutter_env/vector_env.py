@@ -298,8 +298,7 @@ class TwoPlateWingVectorEnv(VectorEnv):
         if "obs" in out:  # (the compiled step observed every wing; the reset ones start anew)
             obs = out["obs"]
             if resetting.size:
-                stepper.observe_into(W, Y, resetting, obs)
-                out["channels"][resetting] = Y[: out["channels"].shape[1], resetting].T  # (their reset readings)
+                stepper.observe_into(W, Y, resetting, obs)  # (out["channels"], a view of Y, has their reset readings)
         else:
             obs = stepper.observe(W, Y, check_bounds=not small)
         self._autoreset = terminated | truncated

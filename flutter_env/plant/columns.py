@@ -8,7 +8,7 @@ turbulence, :func:`actions_in` and :func:`states_out` (the arithmetic of the num
 same sums in the same order); otherwise :func:`inputs_in` and :func:`outputs_out`, which add the
 actuator path, the Dryden filter, the next step's noise normals and the noisy observation, per
 wing the arithmetic of the one-wing step (:func:`~flutter_env.plant.onewing.step_linear`). Also
-here: the per-wing product (:func:`product_each`), column scatters and gathers, and the
+here: the per-wing product (:func:`product_each`), column scatters and copies, a reset (:func:`start_columns`) and the
 actions' finiteness test.
 """
 
@@ -39,7 +39,7 @@ from flutter_env.plant.onewing import (
     FAULT_STUCK,
 )
 
-__all__ = ["actions_in", "finite", "gather_columns", "inputs_in", "observe_at", "outputs_out", "product_each",
+__all__ = ["actions_in", "copy_columns", "finite", "inputs_in", "observe_at", "outputs_out", "product_each",
            "scatter_columns", "start_columns", "states_out"]
 
 
@@ -105,17 +105,14 @@ def scatter_columns(dst: FloatArray, idx: np.ndarray, src: FloatArray) -> None: 
 
 
 @numba.njit(cache=True, nogil=True)
-def gather_columns(src: FloatArray, idx: np.ndarray) -> FloatArray:  # pragma: no cover (compiled)
-    """``src[:, :, idx]`` (a, b, len(idx)) of ``src`` (a, b, N)."""
+def copy_columns(dst: FloatArray, src: FloatArray, idx: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """``dst[:, :, idx] = src[:, :, idx]`` for ``dst`` and ``src`` (a, b, N)."""
     a, b, _ = src.shape
-    k = idx.shape[0]
-    out = np.empty((a, b, k))
-    for r in range(k):
+    for r in range(idx.shape[0]):
         j = idx[r]
         for p in range(a):
             for q in range(b):
-                out[p, q, r] = src[p, q, j]
-    return out
+                dst[p, q, j] = src[p, q, j]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -161,15 +158,14 @@ def inputs_in(A: np.ndarray, Z: FloatArray, mt: FloatArray, r_w: float, ints: np
 def outputs_out(Y: FloatArray, Z: FloatArray, ints: np.ndarray, floats: FloatArray, q_w: float,
                 steps: np.ndarray, gust: FloatArray, coef: FloatArray, noise: FloatArray, keys: np.ndarray,
                 resetting: np.ndarray, std: FloatArray, low: FloatArray, high: FloatArray, terminated: np.ndarray,
-                next_cost: FloatArray, obs: np.ndarray, torque: FloatArray, channels: FloatArray,
-                ) -> None:  # pragma: no cover (compiled)
+                next_cost: FloatArray, obs: np.ndarray, torque: FloatArray) -> None:  # pragma: no cover (compiled)
     """Everything of a step after the product ``Y = F Z`` (n_dyn, N), for every wing ``j``: the next state
     (and lag state) into ``Z``, the termination test, ``q_w |x|^2``, Dryden's state to the next step
     (with the wing's normals of step ``steps[j]``, ``noise[j]``), then the normals of the next step into
     ``noise[j]`` (not for wings in ``resetting``, a bool per wing: their next episode's come with it) and
     the noisy, clipped float32 observation ``obs`` (N, obs_dim) with them. ``noise`` (N, n_noise),
     ``keys`` (N,) the episodes' noise keys (:mod:`flutter_env.plant.noise`). With a lag, ``torque`` (N, n)
-    gets the next lag state (the applied torque); ``channels`` (N, p) the noise-free channels (p of them)."""
+    gets the next lag state (the applied torque)."""
     N = Y.shape[1]
     n, ztau, ytau, m = ints[_N], ints[_Z_TAU], ints[_Y_TAU], ints[_OBS]
     dryden, noisy, eta = ints[_DRYDEN], ints[_NOISY], ints[_ETA]
@@ -189,10 +185,7 @@ def outputs_out(Y: FloatArray, Z: FloatArray, ints: np.ndarray, floats: FloatArr
             gust[j, 1] = (coef[j, 4] * g0 + coef[j, 5] * g1) + (coef[j, 8] * e0 + coef[j, 9] * e1)
     if fresh:
         next_rows(keys, steps, resetting, noise)
-    p = channels.shape[1]
     for j in range(N):
-        for i in range(p):
-            channels[j, i] = Y[i, j]
         for i in range(m):
             v = Y[i, j]
             if noisy:

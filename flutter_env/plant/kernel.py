@@ -76,7 +76,7 @@ from flutter_env.params import WingParams
 from flutter_env.plant.actuators import lagged_state_space
 from flutter_env.plant.columns import (
     actions_in,
-    gather_columns,
+    copy_columns,
     inputs_in,
     observe_at,
     outputs_out,
@@ -996,8 +996,9 @@ class ManyStepper:
               built: tuple[FloatArray, FloatArray | None] | None = None) -> dict[str, Any]:  # fmt: skip
         """Begin new episodes in wings ``idx`` from ``starts`` (rows matching ``idx``); returns per-reset parts.
 
-        ``built``: the episodes' step matrices already made (:class:`Prefetch`): ``dyn`` as columns
-        (z_dim, n_dyn, len(idx)) and ``Cx`` (len(idx), p, 8) (``None`` if it is every wing's: :attr:`Kernel.cx_varies`).
+        ``built``: the episodes' step matrices already made (:class:`Prefetch`): ``dyn`` (z_dim, n_dyn, N) whose
+        columns ``idx`` are theirs and ``Cx`` (len(idx), p, 8) (``None`` if it is every wing's:
+        :attr:`Kernel.cx_varies`).
         """
         kernel = self.kernel
         cfg = kernel.cfg
@@ -1023,11 +1024,13 @@ class ManyStepper:
         own = params is not None or starts.bias is not None or cfg.sampled or other_speed
         if own or W.dyn_each is not None:  # wings with their own matrices: one batched build for all resets
             plist = params if params is not None else [cfg.params] * len(idx)
+            source = None  # the prefetched matrices: columns idx of a (z_dim, n_dyn, N) array
             if built is None:
                 m = kernel.step_matrices(u, plist, u_obs, dyn_only=True)
                 dyn_cols, Cx = m.dyn.transpose(2, 1, 0), (m.blocks.Cx if kernel.cx_varies else None)
             else:
-                dyn_cols, Cx = built
+                source, Cx = built
+                dyn_cols = source[:, :, idx[:1]]  # (only the first, for the line below)
             if W.dyn_each is None:
                 assert W.shared is not None or cfg.sampled or kernel.per_episode_matrix
                 first = W.shared.dyn.T[:, :, None] if W.shared is not None else dyn_cols[:, :, :1]
@@ -1036,7 +1039,10 @@ class ManyStepper:
                     first_Cx = W.shared.blocks.Cx if W.shared is not None else Cx
                     W.Cx_each = np.repeat(np.asarray(first_Cx).reshape(-1, *Cx.shape[1:])[:1], W.N, 0)
                 W.shared = None
-            scatter_columns(W.dyn_each, idx, dyn_cols)
+            if source is None:
+                scatter_columns(W.dyn_each, idx, dyn_cols)
+            else:  # (one copy from column to column: no gathered intermediate)
+                copy_columns(W.dyn_each, source, idx)
             if Cx is not None:
                 W.Cx_each[idx] = Cx  # type: ignore[index]
             W.params[idx] = drawn if isinstance(drawn, np.ndarray) else _object_array(plist)
@@ -1180,7 +1186,8 @@ class ManyStepper:
     def _step_compiled(self, W: Wings, A: np.ndarray, resetting: NDArray[np.intp]) -> dict[str, Any]:
         """:meth:`step` in two compiled passes around the product (see :attr:`compiled`); its parts
         also hold ``obs`` (the observations of every wing not resetting), ``cmd`` (the commanded torques)
-        and ``channels`` (N, p) the noise-free sensor channels (p = 0 unless the observation is "sensors")."""
+        and ``channels`` (N, p) the noise-free sensor channels (p = 0 unless the observation is "sensors"; a view of
+        ``Y``'s rows, so that the reset wings' rows written there are theirs too)."""
         kernel, cfg, L = self.kernel, self.kernel.cfg, self.kernel.layout
         N, Z = W.N, W.Z
         ints, floats = kernel._tables
@@ -1202,17 +1209,16 @@ class ManyStepper:
             torque = cmd
         terminated, next_cost = np.empty(N, dtype=bool), np.empty(N)
         obs = np.empty((N, cfg.obs_dim), dtype=np.float32)
-        channels = np.empty((N, cfg.n_channels if cfg.observation == "sensors" else 0))
         resets = np.zeros(N, dtype=bool)
         resets[resetting] = True
         outputs_out(Y, Z, ints, floats, float(self.q_w), W.steps, W.gust_state, W.dryden_coef,  # type: ignore[arg-type]
                     W.noise if W.noise is not None else self._no_noise, W.noise_key, resets, kernel.noise_std,
-                    kernel.low, kernel.high, terminated, next_cost, obs, torque, channels)  # fmt: skip
+                    kernel.low, kernel.high, terminated, next_cost, obs, torque)  # fmt: skip
         W.steps += 1
         W.next_state_cost = next_cost
         return {"Y": Y, "state_cost": state_cost, "control_cost": control_cost, "terminated": terminated,
                 "torque": torque, "gust": Z[L.z_w].copy(), "next_cost": next_cost, "obs": obs, "cmd": cmd,
-                "channels": channels}  # fmt: skip
+                "channels": Y[: cfg.n_channels if cfg.observation == "sensors" else 0].T}  # fmt: skip
 
     def observe_into(self, W: Wings, Y: FloatArray, idx: NDArray[np.intp], obs: np.ndarray) -> None:
         """Rows ``idx`` of the float32 observations ``obs`` (N, obs_dim) from the columns ``idx`` of ``Y`` with
@@ -1340,14 +1346,15 @@ class Prefetch:
         self.taken = 0
 
     def take(self, idx: NDArray[np.intp]) -> tuple[EpisodeStarts, FloatArray, FloatArray | None]:
-        """The prefetched starts and matrices of wings ``idx`` (all ready); ``dyn`` as columns (z_dim, n_dyn, k),
-        ``Cx`` ``None`` when the sensor matrix is every wing's."""
+        """The prefetched starts and matrices of wings ``idx`` (all ready); ``dyn`` the (z_dim, n_dyn, N) store
+        (its columns ``idx``, valid until the next :meth:`fill`), ``Cx`` ``None`` when the sensor matrix is
+        every wing's."""
         assert self.dyn is not None
         f = self.fields
         get = {name: (f[name][idx] if name in f else None) for name in EpisodeStarts.__dataclass_fields__}
         self.episode[idx] = -1
         self.taken += len(idx)
-        return EpisodeStarts(**get), gather_columns(self.dyn, idx), (self.Cx[idx] if self.Cx is not None else None)
+        return EpisodeStarts(**get), self.dyn, (self.Cx[idx] if self.Cx is not None else None)
 
 
 def _object_array(items: list[Any]) -> np.ndarray:
