@@ -282,23 +282,15 @@ class TwoPlateWingVectorEnv(VectorEnv):
         if resetting.size:
             step_mask = all_mask.copy()
             self._reset_envs(resetting)
-            x0 = W.Z[:N_STATE, resetting]
-            Y[: cfg.obs_dim, resetting] = stepper.reset_observation_rows(W, resetting, x0.T)
-            Y[self.kernel.layout.y_x, resetting] = x0
-            next_cost[resetting] = stepper.state_cost(x0)
+            stepper.finish_resets(W, resetting, Y, next_cost, rewards, terminated, truncated, step_mask,
+                                  out.get("obs"))  # fmt: skip
             W.next_state_cost = next_cost
-            rewards[resetting] = 0.0
-            terminated[resetting] = False
-            truncated[resetting] = False
-            step_mask[resetting] = False
         # with a scalar weight and the state observed, the state cost bounds every |x_i|: skip the clipping test
         small = (isinstance(stepper.q_w, float) and stepper.q_w > 0 and cfg.observation == "state"
                  and not cfg.observe_actuator and float(next_cost.max()) <= stepper.q_w * OBS_BOUND**2)  # fmt: skip
         self._last_rows = Y[: cfg.obs_dim]
-        if "obs" in out:  # (the compiled step observed every wing; the reset ones start anew)
+        if "obs" in out:  # (the compiled step observed every wing, the reset ones anew: finish_resets)
             obs = out["obs"]
-            if resetting.size:
-                stepper.observe_into(W, Y, resetting, obs)  # (out["channels"], a view of Y, has their reset readings)
         else:
             obs = stepper.observe(W, Y, check_bounds=not small)
         self._autoreset = terminated | truncated

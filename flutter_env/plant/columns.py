@@ -40,7 +40,7 @@ from flutter_env.plant.onewing import (
 )
 
 __all__ = ["actions_in", "copy_columns", "finite", "inputs_in", "observe_at", "outputs_out", "product_each",
-           "scatter_columns", "start_columns", "states_out"]
+           "reset_rows", "scatter_columns", "start_columns", "states_out"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -265,3 +265,31 @@ def start_columns(idx: np.ndarray, x0: FloatArray, u: FloatArray, u_obs: FloatAr
         if fresh:
             W_keys[j] = keys[r]
             _row(keys[r], 0, noise[j], _KI, _WI, _FI)
+
+
+@numba.njit(cache=True, nogil=True)
+def reset_rows(idx: np.ndarray, chan: FloatArray, Z: FloatArray, Y: FloatArray, yx: int, q_w: float,
+               next_cost: FloatArray, rewards: FloatArray, terminated: np.ndarray, truncated: np.ndarray,
+               step_mask: np.ndarray, noise: FloatArray, std: FloatArray, low: FloatArray, high: FloatArray,
+               noisy: bool, obs: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """A step's outputs for the wings ``idx`` that began new episodes after it (their states ``x0`` in
+    ``Z``): ``x0`` into rows ``yx..yx+8`` of ``Y``, the reset observation rows ``chan[r]`` (k, obs_dim) into
+    its first rows, ``q_w |x0|^2`` into ``next_cost``, a reward of 0, not terminated, not truncated, not in
+    ``step_mask``; the float32 observations ``obs`` (:func:`observe_at`) unless it has no rows."""
+    m = chan.shape[1]
+    for r in range(idx.shape[0]):
+        j = idx[r]
+        s = 0.0
+        for i in range(8):
+            v = Z[i, j]
+            Y[yx + i, j] = v
+            s += v * v
+        for i in range(m):
+            Y[i, j] = chan[r, i]
+        next_cost[j] = q_w * s
+        rewards[j] = 0.0
+        terminated[j] = False
+        truncated[j] = False
+        step_mask[j] = False
+    if obs.shape[0] > 0:
+        observe_at(Y, idx, noise, std, low, high, noisy, obs)

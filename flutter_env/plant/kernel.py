@@ -81,6 +81,7 @@ from flutter_env.plant.columns import (
     observe_at,
     outputs_out,
     product_each,
+    reset_rows,
     scatter_columns,
     start_columns,
     states_out,
@@ -991,6 +992,7 @@ class ManyStepper:
         self.compiled = (not self.columns and not kernel.nonlinear and isinstance(self.q_w, float)
                          and isinstance(self.r_w, float))  # fmt: skip
         self._no_noise = np.zeros((1, 0))
+        self._no_obs = np.zeros((0, cfg.obs_dim), dtype=np.float32)
 
     def start(self, W: Wings, idx: NDArray[np.intp], starts: EpisodeStarts, options: list[dict[str, Any]] | None = None,
               built: tuple[FloatArray, FloatArray | None] | None = None) -> dict[str, Any]:  # fmt: skip
@@ -1279,6 +1281,31 @@ class ManyStepper:
         if check_bounds and (out.max() > OBS_BOUND or out.min() < -OBS_BOUND):  # (u stays inside)
             np.clip(out, kernel.low, kernel.high, out=out)
         return out
+
+    def finish_resets(self, W: Wings, idx: NDArray[np.intp], Y: FloatArray, next_cost: FloatArray,
+                      rewards: FloatArray, terminated: np.ndarray, truncated: np.ndarray, step_mask: np.ndarray,
+                      obs: np.ndarray | None) -> None:  # fmt: skip
+        """A step's outputs for the wings ``idx`` just started anew (:meth:`start`): their reset rows of ``Y``
+        (observation, state), ``next_cost`` of their first states, a reward of 0, neither terminated nor
+        truncated, out of ``step_mask``; ``obs`` (the compiled step's observations) their reset observations.
+        With a scalar state weight in one compiled pass (:func:`~flutter_env.plant.columns.reset_rows`)."""
+        kernel, cfg = self.kernel, self.kernel.cfg
+        x0 = W.Z[:N_STATE, idx]
+        chan = self.reset_observation_rows(W, idx, x0.T)
+        if isinstance(self.q_w, float):
+            noisy = cfg.noisy and W.noise is not None
+            reset_rows(idx, np.ascontiguousarray(chan.T), W.Z, Y, kernel.layout.y_x.start, self.q_w, next_cost,
+                       rewards, terminated, truncated, step_mask, W.noise if noisy else self._no_noise,
+                       kernel.noise_std, kernel.low, kernel.high, noisy,
+                       obs if obs is not None else self._no_obs)  # fmt: skip
+            return
+        Y[: cfg.obs_dim, idx] = chan
+        Y[kernel.layout.y_x, idx] = x0
+        next_cost[idx] = self.state_cost(x0)
+        for a in (rewards, terminated, truncated, step_mask):
+            a[idx] = 0
+        if obs is not None:
+            self.observe_into(W, Y, idx, obs)
 
     def reset_observation_rows(self, W: Wings, idx: NDArray[np.intp], x0: FloatArray) -> FloatArray:
         """(obs_dim, len(idx)) noise-free observation rows at a reset of wings ``idx``."""
