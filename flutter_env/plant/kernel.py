@@ -496,6 +496,7 @@ class Kernel:
         self.layout = Layout.of(cfg)
         self._cache: dict[float, tuple[StepMatrix, DrydenMatrices | None]] = {}
         self._coef_cache: dict[float, FloatArray] = {}
+        self._rows_cache: dict[float, tuple[FloatArray, FloatArray]] = {}
         # normals per step: one per observation entry (the observed speed's is drawn and scaled by 0),
         # then the two of the turbulence filter
         self.n_sensor_noise = cfg.obs_dim * int(cfg.noisy)
@@ -591,6 +592,17 @@ class Kernel:
     def dryden(self, u: float) -> DrydenMatrices | None:
         """The discretized Dryden filter at speed ``u`` (cached), ``None`` without turbulence."""
         return self._nominal(u)[1]
+
+    def dryden_rows(self, u: float) -> tuple[FloatArray, FloatArray]:
+        """``L0`` (1, 4) and :meth:`dryden_coef` (1, 10) at speed ``u``, as rows for a batch of starts (cached)."""
+        hit = self._rows_cache.get(u)
+        if hit is None:
+            if len(self._rows_cache) >= 256:
+                self._rows_cache.clear()
+            d = self.dryden(u)
+            assert d is not None
+            hit = self._rows_cache[u] = (d.L0.reshape(1, 4).copy(), self.dryden_coef(u)[None].copy())
+        return hit
 
     def dryden_coef(self, u: float) -> FloatArray:
         """The Dryden filter at speed ``u`` as the compiled steps read it (:func:`_dryden_coef`; cached)."""
@@ -1004,11 +1016,12 @@ class ManyStepper:
         """
         kernel = self.kernel
         cfg = kernel.cfg
-        u, x0 = starts.u.copy(), starts.x0.copy()
+        u, x0 = starts.u, starts.x0
         drawn = starts.params  # (an object array when prefetched: it becomes W.params's entries as it is)
         params = list(drawn) if drawn is not None else None
-        explicit = np.zeros(len(idx), dtype=bool)
+        explicit = None
         if options is not None:
+            u, x0, explicit = u.copy(), x0.copy(), np.zeros(len(idx), dtype=bool)
             for row, i in enumerate(idx):
                 opt = options[i]
                 if "flow_speed" in opt:
@@ -1059,8 +1072,11 @@ class ManyStepper:
             nrm = starts.gust_normals
             speeds = [cfg.flow_speed[0]] if not (cfg.sampled or other_speed) else u.tolist()
             filters = [kernel.dryden(float(speed)) for speed in speeds]  # (one for every start at the nominal speed)
-            L0 = np.array([d.L0.ravel() for d in filters if d is not None])  # (k or 1, 4)
-            coef = np.array([kernel.dryden_coef(float(speed)) for speed in speeds])
+            if len(speeds) == 1:  # (k or 1 rows of L0 and of the compiled step's table)
+                L0, coef = kernel.dryden_rows(speeds[0])
+            else:
+                L0 = np.array([d.L0.ravel() for d in filters if d is not None])
+                coef = np.array([kernel.dryden_coef(float(speed)) for speed in speeds])
             if not self.compiled:  # (the compiled passes read the one table, the numpy passes the three)
                 for row, d in enumerate(filters):
                     at = idx if len(filters) == 1 else idx[row : row + 1]
@@ -1077,7 +1093,7 @@ class ManyStepper:
         info: dict[str, Any] = {"x0": x0, "u": u, "u_obs": u_obs}
         if params is not None:
             info["params"] = params
-        info["explicit_params"] = explicit
+        info["explicit_params"] = explicit  # (None without options)
         return info
 
     def state_cost(self, X: FloatArray) -> FloatArray:
