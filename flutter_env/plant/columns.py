@@ -80,7 +80,7 @@ def states_out(Y: FloatArray, yx: int, Z: FloatArray, n_dof: int, limit: float, 
 
 @numba.njit(cache=True, nogil=True)
 def product_each(D: FloatArray, Z: FloatArray, k_used: int, Y: FloatArray) -> None:  # pragma: no cover (compiled)
-    """Each wing's own product: ``Y[:, j] = D[:k_used, :, j]' Z[:k_used, j]`` (``D`` (z_dim, n_dyn, N),
+    """Each wing's own product: ``Y[:, j] = D[:k_used, :, j]' Z[:k_used, j]`` (``D`` (>= k_used, n_dyn, N),
     ``Z`` (z_dim, N), ``Y`` (n_dyn, N)), summed over ``k`` in ascending order like the one-wing step."""
     M, N = Y.shape
     for m in range(M):

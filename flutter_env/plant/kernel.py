@@ -932,8 +932,8 @@ class Wings:
         u0 = cfg.flow_speed[0]
         self.shared: StepMatrix | None = None if (cfg.sampled or kernel.per_episode_matrix) else \
             kernel.step_matrix(u0)  # fmt: skip
-        # each wing's own rows of F, stored (z_dim, n_dyn, N) so that the product is one einsum over
-        # contiguous (n_dyn, N) planes; None while every wing shares one matrix
+        # each wing's own rows of F (the first k_used columns, the others are zero), stored (k_used, n_dyn, N) so
+        # that the product is one pass over contiguous (n_dyn, N) planes; None while every wing shares one matrix
         self.dyn_each: FloatArray | None = None
         self.Cx_each: FloatArray | None = None  # (N, p, 8): each wing's sensor matrix, for resets (if it varies)
         self.params = np.empty(N, dtype=object)  # each wing's drawn WingParams
@@ -1010,7 +1010,7 @@ class ManyStepper:
               built: tuple[FloatArray, FloatArray | None] | None = None) -> dict[str, Any]:  # fmt: skip
         """Begin new episodes in wings ``idx`` from ``starts`` (rows matching ``idx``); returns per-reset parts.
 
-        ``built``: the episodes' step matrices already made (:class:`Prefetch`): ``dyn`` (z_dim, n_dyn, N) whose
+        ``built``: the episodes' step matrices already made (:class:`Prefetch`): ``dyn`` (k_used, n_dyn, N) whose
         columns ``idx`` are theirs and ``Cx`` (len(idx), p, 8) (``None`` if it is every wing's:
         :attr:`Kernel.cx_varies`).
         """
@@ -1039,16 +1039,16 @@ class ManyStepper:
         own = params is not None or starts.bias is not None or cfg.sampled or other_speed
         if own or W.dyn_each is not None:  # wings with their own matrices: one batched build for all resets
             plist = params if params is not None else [cfg.params] * len(idx)
-            source = None  # the prefetched matrices: columns idx of a (z_dim, n_dyn, N) array
+            source = None  # the prefetched matrices: columns idx of a (k_used, n_dyn, N) array
             if built is None:
                 m = kernel.step_matrices(u, plist, u_obs, dyn_only=True)
-                dyn_cols, Cx = m.dyn.transpose(2, 1, 0), (m.blocks.Cx if kernel.cx_varies else None)
+                dyn_cols, Cx = m.dyn.transpose(2, 1, 0)[: kernel.k_used], (m.blocks.Cx if kernel.cx_varies else None)
             else:
                 source, Cx = built
                 dyn_cols = source[:, :, idx[:1]]  # (only the first, for the line below)
             if W.dyn_each is None:
                 assert W.shared is not None or cfg.sampled or kernel.per_episode_matrix
-                first = W.shared.dyn.T[:, :, None] if W.shared is not None else dyn_cols[:, :, :1]
+                first = W.shared.dyn.T[: kernel.k_used, :, None] if W.shared is not None else dyn_cols[:, :, :1]
                 W.dyn_each = np.repeat(first, W.N, axis=2)
                 if Cx is not None:
                     first_Cx = W.shared.blocks.Cx if W.shared is not None else Cx
@@ -1351,7 +1351,7 @@ class Prefetch:
         self.episode = np.full(N, -1, dtype=np.int64)  # the episode number each entry is for
         self.taken = N  # entries handed over since the last fill (all stale at first)
         self.fields: dict[str, np.ndarray] = {}
-        self.dyn: FloatArray | None = None  # (z_dim, n_dyn, N): a wing's step matrix rows per column, as in Wings
+        self.dyn: FloatArray | None = None  # (k_used, n_dyn, N): a wing's step matrix rows per column, as in Wings
         self.Cx: FloatArray | None = None  # (N, p, 8), only if the sensor matrix varies (Kernel.cx_varies)
 
     def clear(self) -> None:
@@ -1371,10 +1371,10 @@ class Prefetch:
         m = kernel.step_matrices(starts.u, params, observed_speeds(starts.u, starts.bias), starts.param_table,
                                  dyn_only=True)
         if self.dyn is None:
-            self.dyn = np.empty((*m.dyn.shape[:0:-1], self.N))
+            self.dyn = np.empty((kernel.k_used, m.dyn.shape[1], self.N))
             if kernel.cx_varies:
                 self.Cx = np.empty((self.N, *m.blocks.Cx.shape[1:]))
-        scatter_columns(self.dyn, idx, m.dyn.transpose(2, 1, 0))
+        scatter_columns(self.dyn, idx, m.dyn.transpose(2, 1, 0)[: kernel.k_used])
         if self.Cx is not None:
             self.Cx[idx] = m.blocks.Cx
         for name, value in vars(starts).items():
@@ -1389,7 +1389,7 @@ class Prefetch:
         self.taken = 0
 
     def take(self, idx: NDArray[np.intp]) -> tuple[EpisodeStarts, FloatArray, FloatArray | None]:
-        """The prefetched starts and matrices of wings ``idx`` (all ready); ``dyn`` the (z_dim, n_dyn, N) store
+        """The prefetched starts and matrices of wings ``idx`` (all ready); ``dyn`` the (k_used, n_dyn, N) store
         (its columns ``idx``, valid until the next :meth:`fill`), ``Cx`` ``None`` when the sensor matrix is
         every wing's."""
         assert self.dyn is not None
