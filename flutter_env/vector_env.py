@@ -272,6 +272,8 @@ class TwoPlateWingVectorEnv(VectorEnv):
             bad = np.flatnonzero(~np.isfinite(A).all(axis=1))
             raise InvalidParameterError(
                 f"actions must be finite; not for sub-environment(s) {bad[:8].tolist()}")
+        if A.dtype.kind == "f" and A.dtype not in (np.float32, np.float64):  # (float16, longdouble: not numba types)
+            A = A.astype(np.float64)
         resetting = np.flatnonzero(self._autoreset)
         out = stepper.step(W, A, resetting)
         Y, terminated, next_cost = out["Y"], out["terminated"], out["next_cost"]

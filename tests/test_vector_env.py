@@ -143,6 +143,10 @@ def test_vector_env_errors() -> None:
         envs.step(np.zeros((2, 3)))
     with pytest.raises(ValueError, match=r"not for sub-environment\(s\) \[1\]"):
         envs.step(np.array([[0, 0, 0, 0], [0, np.nan, 0, 0]]))
+    for dtype in (np.float32, np.float16):  # (finiteness by exponent bits; float16 with numpy)
+        with pytest.raises(ValueError, match=r"not for sub-environment\(s\) \[0\]"):
+            envs.step(np.array([[0, 0, 0, -np.inf], [0, 0, 0, 0]], dtype=dtype))
+        envs.step(np.full((2, 4), np.finfo(dtype).max, dtype=dtype))  # (large but finite: clipped)
     with pytest.raises(ValueError, match="unknown reset option"):
         envs.reset(options={"seed": 3})
     with pytest.raises(ValueError, match=r"options\['state'\] must have shape"):

@@ -194,21 +194,26 @@ def outputs_out(Y: FloatArray, Z: FloatArray, ints: np.ndarray, floats: FloatArr
 
 
 @numba.njit(cache=True, nogil=True)
-def finite(A: np.ndarray) -> bool:  # pragma: no cover (compiled)
-    """Is every entry of ``A`` finite? (``a - a`` is 0 for finite ``a``, NaN otherwise, and NaN stays in a
-    sum; eight sums side by side, since one would be a chain of dependent additions.)"""
-    flat = A.ravel()
-    n = flat.shape[0]
-    acc = np.zeros(8)
-    m = n - n % 8
-    for t in range(0, m, 8):
-        for q in range(8):
-            a = np.float64(flat[t + q])
-            acc[q] += a - a
-    for t in range(m, n):
-        a = np.float64(flat[t])
-        acc[0] += a - a
-    return acc.sum() == 0.0
+def _exponents_below(bits: np.ndarray, mask: np.uint64) -> bool:  # pragma: no cover (compiled)
+    """Is no entry's exponent field (``bits & mask``) all ones, i.e. every float finite? (An integer maximum,
+    which vectorizes.)"""
+    top = np.uint64(0)
+    for t in range(bits.shape[0]):
+        top = max(top, np.uint64(bits[t]) & mask)
+    return top != mask
+
+
+def finite(A: np.ndarray) -> bool:
+    """Is every entry of the numeric array ``A`` finite? (Integers always are; float32 and float64 by their
+    exponent bits, compiled; other floats, which numba does not take, with numpy.)"""
+    if A.dtype.kind in "iub":
+        return True
+    flat = np.ascontiguousarray(A).reshape(-1)
+    if flat.dtype == np.float32:
+        return bool(_exponents_below(flat.view(np.uint32), np.uint64(0x7F800000)))
+    if flat.dtype == np.float64:
+        return bool(_exponents_below(flat.view(np.uint64), np.uint64(0x7FF0000000000000)))
+    return bool(np.isfinite(flat).all())
 
 
 @numba.njit(cache=True, nogil=True)
