@@ -394,11 +394,11 @@ class EnvConfig:
             names = tuple(s.name for s in self.sensors)
         return names + tuple(f"torque_{a}" for a in self.actuated) * int(self.observe_actuator)
 
-    @property
+    @cached_property
     def n_channels(self) -> int:
         return len(self.channel_names)
 
-    @property
+    @cached_property
     def obs_dim(self) -> int:
         return self.n_channels + int(self.observe_flow_speed)
 
