@@ -495,8 +495,7 @@ class Kernel:
         self.cfg = cfg
         self.layout = Layout.of(cfg)
         self._cache: dict[float, tuple[StepMatrix, DrydenMatrices | None]] = {}
-        self._coef_cache: dict[float, FloatArray] = {}
-        self._rows_cache: dict[float, tuple[FloatArray, FloatArray]] = {}
+        self._coef_cache: dict[float, tuple[FloatArray, FloatArray, FloatArray]] = {}  # (Kernel._dryden_tables)
         # normals per step: one per observation entry (the observed speed's is drawn and scaled by 0),
         # then the two of the turbulence filter
         self.n_sensor_noise = cfg.obs_dim * int(cfg.noisy)
@@ -595,24 +594,21 @@ class Kernel:
 
     def dryden_rows(self, u: float) -> tuple[FloatArray, FloatArray]:
         """``L0`` (1, 4) and :meth:`dryden_coef` (1, 10) at speed ``u``, as rows for a batch of starts (cached)."""
-        hit = self._rows_cache.get(u)
-        if hit is None:
-            if len(self._rows_cache) >= 256:
-                self._rows_cache.clear()
-            d = self.dryden(u)
-            assert d is not None
-            hit = self._rows_cache[u] = (d.L0.reshape(1, 4).copy(), self.dryden_coef(u)[None].copy())
-        return hit
+        return self._dryden_tables(u)[1:]
 
     def dryden_coef(self, u: float) -> FloatArray:
         """The Dryden filter at speed ``u`` as the compiled steps read it (:func:`_dryden_coef`; cached)."""
+        return self._dryden_tables(u)[0]
+
+    def _dryden_tables(self, u: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         hit = self._coef_cache.get(u)
         if hit is None:
             if len(self._coef_cache) >= 256:
                 self._coef_cache.clear()
             d = self.dryden(u)
             assert d is not None
-            hit = self._coef_cache[u] = _dryden_coef(d)
+            coef = _dryden_coef(d)
+            hit = self._coef_cache[u] = (coef, d.L0.reshape(1, 4).copy(), coef[None].copy())
         return hit
 
     def _nominal(self, u: float) -> tuple[StepMatrix, DrydenMatrices | None]:
