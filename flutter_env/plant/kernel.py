@@ -100,6 +100,8 @@ __all__ = ["EPISODE_CHUNK", "NOISE_CHUNK", "EpisodeStarts", "Kernel", "Prefetch"
 
 #: Episodes whose random start is drawn at once (per environment; the same in the vector env).
 EPISODE_CHUNK = 64
+#: Rows times inner size times columns of one block of the vector env's shared product (:meth:`ManyStepper._product`).
+_BLOCK_MNK = 2**18
 #: Steps of noise normals the one-wing step makes at once (:func:`~flutter_env.plant.noise.noise_rows`;
 #: the normals are those of the episode's key and step whatever the chunk; a power of two).
 NOISE_CHUNK = 64
@@ -1186,16 +1188,28 @@ class ManyStepper:
                 "torque": torque, "gust": gust, "next_cost": next_cost}  # fmt: skip
 
     def _product(self, W: Wings, Z: FloatArray, Y: FloatArray) -> None:
-        """``Y = F Z``: each wing's own rows of ``F``, or the one every wing shares."""
+        """``Y = F Z``: each wing's own rows of ``F``, or the one every wing shares.
+
+        The shared product goes in blocks of columns small enough (m k columns <= 2^18) that OpenBLAS
+        multiplies each on one thread: on a whole batch of 4096 wings it would start a second thread,
+        which spins between steps and, when the other core is busy (a learner, a second run), makes a
+        step up to twenty times slower. The blocks (a few hundred wings) also stay in the cache.
+        """
         kernel = self.kernel
+        k = kernel.k_used
         if W.dyn_each is not None:
-            product_each(W.dyn_each, Z, kernel.k_used, Y)  # (compiled: flutter_env.plant.columns)
-        elif kernel.k_used < kernel.layout.z_dim:  # no gust and no observed u: skip the zero columns
-            assert W.shared is not None
-            np.matmul(W.shared.dyn[:, : kernel.k_used], Z[: kernel.k_used], out=Y)
-        else:
-            assert W.shared is not None
-            np.matmul(W.shared.dyn, Z, out=Y)
+            product_each(W.dyn_each, Z, k, Y)  # (compiled: flutter_env.plant.columns)
+            return
+        assert W.shared is not None
+        D = W.shared.dyn if k == kernel.layout.z_dim else W.shared.dyn[:, :k]  # (skip the unused columns)
+        Zk = Z[:k]
+        N = Z.shape[1]
+        width = max(64, _BLOCK_MNK // max(1, D.shape[0] * k))
+        if width >= N:
+            np.matmul(D, Zk, out=Y)
+            return
+        for j in range(0, N, width):
+            np.matmul(D, Zk[:, j : j + width], out=Y[:, j : j + width])
 
     def _step_compiled(self, W: Wings, A: np.ndarray, resetting: NDArray[np.intp]) -> dict[str, Any]:
         """:meth:`step` in two compiled passes around the product (see :attr:`compiled`); its parts
