@@ -246,3 +246,20 @@ def test_per_episode_plants_run_past_the_random_blocks(N: int) -> None:
             _, sinfo = single.reset()
             want.append((sinfo["flow_speed"], sinfo["params"]))
         assert seen[i] == want
+
+
+@pytest.mark.parametrize(("N", "kw"), [(2731, {}), (964, {"observation": "sensors", "obs_noise": 0.01,
+                                                            "actuator": {"bandwidth": 20.0, "delay": 1}})])
+def test_the_blocked_shared_product_is_the_whole_product(N: int, kw: dict) -> None:
+    """The shared product goes in blocks of columns (one BLAS thread each); the blocks are equal, so that
+    no block is a single column (rounded as a matrix-vector product): every wing as in one product."""
+    envs = TwoPlateWingVectorEnv(N, **kw)
+    envs.reset(seed=3)
+    W, k, L = envs._wings, envs.kernel, envs.kernel.layout
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        A = rng.uniform(-1, 1, (N, 4))
+        Y = np.empty((L.n_dyn, N))
+        envs._stepper._product(W, W.Z, Y)
+        np.testing.assert_array_equal(Y, W.shared.dyn[:, : k.k_used] @ W.Z[: k.k_used])
+        envs.step(A)

@@ -284,13 +284,13 @@ def reset_rows(idx: np.ndarray, chan: FloatArray, Z: FloatArray, Y: FloatArray, 
     m = chan.shape[1]
     for r in range(idx.shape[0]):
         j = idx[r]
+        for i in range(m):
+            Y[i, j] = chan[r, i]
         s = 0.0
-        for i in range(8):
+        for i in range(8):  # (after the observation rows: with the state observed, the state rows are x0 itself)
             v = Z[i, j]
             Y[yx + i, j] = v
             s += v * v
-        for i in range(m):
-            Y[i, j] = chan[r, i]
         next_cost[j] = q_w * s
         rewards[j] = 0.0
         terminated[j] = False

@@ -20,16 +20,16 @@ Every linear part of a step is one matrix product of the *step matrix* ``F``
           w_k        the gust velocity held over the step    (1)
           1 ]                                                (observed speed, constants)
 
-With an actuator model or faults the action enters the dynamics only through ``v_k``, so its
-block comes last, ``z = [x_k, tau_k, v_k, w_k, 1, a_k]`` (:class:`Layout`), and the vector env's
-product skips it (with the gust's and the constant's columns when they are unused).
-
     F z = [ obs_{k+1}  noise-free observation channels, then the observed speed u_obs
             x_{k+1}    (the first rows of obs_{k+1} when the whole state is observed)
             tau_{k+1}  (with a lag)
             torque_k   the applied torque of the step (info["torque"])
             Lq x_k     sqrt(dt) times a factor of Q: |Lq x_k|^2 = dt x_k' Q x_k
             Lr a_k     sqrt(dt) times a factor of R diag(max_torque): dt tau_cmd' R tau_cmd ]
+
+With an actuator model or faults the action enters the dynamics only through ``v_k``, so its
+block comes last, ``z = [x_k, tau_k, v_k, w_k, 1, a_k]`` (:class:`Layout`), and the vector env's
+product skips it (with the gust's and the constant's columns when they are unused).
 
 The structural rows are the exact zero-order hold of the model (eq. 21) with the lag
 integrated alongside; the observation rows are the sensors' output matrices applied to
@@ -1204,10 +1204,11 @@ class ManyStepper:
         D = W.shared.dyn if k == kernel.layout.z_dim else W.shared.dyn[:, :k]  # (skip the unused columns)
         Zk = Z[:k]
         N = Z.shape[1]
-        width = max(64, _BLOCK_MNK // max(1, D.shape[0] * k))
-        if width >= N:
+        blocks = -(-N // max(64, _BLOCK_MNK // max(1, D.shape[0] * k)))
+        if blocks == 1:
             np.matmul(D, Zk, out=Y)
             return
+        width = -(-N // blocks)  # (equal blocks: none of one column, which BLAS would round as a matrix-vector product)
         for j in range(0, N, width):
             np.matmul(D, Zk[:, j : j + width], out=Y[:, j : j + width])
 

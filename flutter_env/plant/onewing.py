@@ -61,7 +61,8 @@ def tables(L: Layout, *, delay: int, rate: bool, fault_kind: int, fault_index: i
 class LinearWing:
     """A wing's episode state for :func:`step_linear` (arrays it updates in place).
 
-    ``z``: the product's input ``[x, tau, a, v, w, 1]`` (its ``x``, ``tau`` and ``v`` the current
+    ``z``: the product's input ``[x, a, w, 1]``, with an actuator model or faults ``[x, tau (a lag), v, w, 1, a]``
+    (the kernel's ``Layout``; its ``x``, ``tau`` and ``v`` the current
     ones); ``delay`` the ring of commands not yet applied (its ``head`` the oldest); ``rate`` the
     rate limiter's last output; ``gust`` the Dryden filter's state and ``coef`` its ``c, Phi, L``.
     """
