@@ -248,11 +248,12 @@ def test_per_episode_plants_run_past_the_random_blocks(N: int) -> None:
         assert seen[i] == want
 
 
-@pytest.mark.parametrize(("N", "kw"), [(2731, {}), (964, {"observation": "sensors", "obs_noise": 0.01,
+@pytest.mark.parametrize(("N", "kw"), [(8191, {}), (2890, {"observation": "sensors", "obs_noise": 0.01,
                                                             "actuator": {"bandwidth": 20.0, "delay": 1}})])
 def test_the_blocked_shared_product_is_the_whole_product(N: int, kw: dict) -> None:
     """The shared product goes in blocks of columns (one BLAS thread each); the blocks are equal, so that
-    no block is a single column (rounded as a matrix-vector product): every wing as in one product."""
+    no block is a single column (rounded as a matrix-vector product): every wing as in one product.
+    (N = 3 blocks of the largest width plus one column: 2730 for the default env, 963 for this one.)"""
     envs = TwoPlateWingVectorEnv(N, **kw)
     envs.reset(seed=3)
     W, k, L = envs._wings, envs.kernel, envs.kernel.layout

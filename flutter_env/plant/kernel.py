@@ -1191,7 +1191,7 @@ class ManyStepper:
         """``Y = F Z``: each wing's own rows of ``F``, or the one every wing shares.
 
         The shared product goes in blocks of columns small enough (m k columns <= 2^18) that OpenBLAS
-        multiplies each on one thread: on a whole batch of 4096 wings it would start a second thread,
+        multiplies each on one thread (it starts a second from twice that): on 4096 wings it would,
         which spins between steps and, when the other core is busy (a learner, a second run), makes a
         step up to twenty times slower. The blocks (a few hundred wings) also stay in the cache.
         """
@@ -1205,6 +1205,8 @@ class ManyStepper:
         Zk = Z[:k]
         N = Z.shape[1]
         blocks = -(-N // max(64, _BLOCK_MNK // max(1, D.shape[0] * k)))
+        if N * D.shape[0] * k < 2 * _BLOCK_MNK:  # (one thread for the whole, e.g. the default env's)
+            blocks = 1
         if blocks == 1:
             np.matmul(D, Zk, out=Y)
             return
