@@ -63,19 +63,23 @@ def actions_in(A: np.ndarray, Z: FloatArray, za: int, mt: FloatArray, r_w: float
 def states_out(Y: FloatArray, yx: int, Z: FloatArray, n_dof: int, limit: float, bound2: float, q_w: float,
                terminated: np.ndarray, next_cost: FloatArray) -> None:  # pragma: no cover (compiled)
     """The next states (rows ``yx..yx+8`` of ``Y``) into rows ``0..8`` of ``Z``; ``terminated``: an angle
-    beyond ``limit`` or ``|x|^2`` not ``<= bound2``; ``next_cost = q_w |x|^2``."""
+    beyond ``limit`` or ``|x|^2`` not ``<= bound2``; ``next_cost = q_w |x|^2``. (Row by row over all wings,
+    which vectorizes; each wing's sum in ascending order as before.)"""
     N = Y.shape[1]
+    s = next_cost  # (the sums of squares, scaled at the end)
+    big = np.zeros(N)
     for j in range(N):
-        s = 0.0
-        big = 0.0
-        for i in range(8):
+        s[j] = 0.0
+    for i in range(8):
+        for j in range(N):
             v = Y[yx + i, j]
             Z[i, j] = v
-            s += v * v
+            s[j] += v * v
             if i < n_dof:
-                big = max(big, abs(v))
-        terminated[j] = big > limit or not s <= bound2
-        next_cost[j] = q_w * s
+                big[j] = max(big[j], abs(v))
+    for j in range(N):
+        terminated[j] = big[j] > limit or not s[j] <= bound2
+        s[j] = q_w * s[j]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -185,12 +189,13 @@ def outputs_out(Y: FloatArray, Z: FloatArray, ints: np.ndarray, floats: FloatArr
             gust[j, 1] = (coef[j, 4] * g0 + coef[j, 5] * g1) + (coef[j, 8] * e0 + coef[j, 9] * e1)
     if fresh:
         next_rows(keys, steps, resetting, noise)
-    for j in range(N):
-        for i in range(m):
+    for i in range(m):  # (row by row over all wings: it vectorizes)
+        sd, lo, hi = std[i], low[i], high[i]
+        for j in range(N):
             v = Y[i, j]
             if noisy:
-                v = v + std[i] * noise[j, i]
-            obs[j, i] = min(max(v, low[i]), high[i]) if v == v else v
+                v = v + sd * noise[j, i]
+            obs[j, i] = min(max(v, lo), hi) if v == v else v
 
 
 @numba.njit(cache=True, nogil=True)
