@@ -305,7 +305,7 @@ class TwoPlateWingVectorEnv(VectorEnv):
             "gust": out["gust"], "_gust": step_mask,
         }  # fmt: skip
         if cfg.observation == "sensors":
-            infos["sensors"] = out["channels"] if "channels" in out else Y[: cfg.n_channels].T.copy()
+            infos["sensors"] = Y[: cfg.n_channels].T  # (a view, as info["state"]; the reset rows are theirs)
             infos["_sensors"] = step_mask
         if self.kernel.layout.pipeline:
             cmd = out.get("cmd")

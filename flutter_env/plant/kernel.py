@@ -78,7 +78,6 @@ from flutter_env.plant.columns import (
     actions_in,
     copy_columns,
     inputs_in,
-    observe_at,
     outputs_out,
     product_each,
     reset_rows,
@@ -497,7 +496,7 @@ class Kernel:
         self.cfg = cfg
         self.layout = Layout.of(cfg)
         self._cache: dict[float, tuple[StepMatrix, DrydenMatrices | None]] = {}
-        self._coef_cache: dict[float, tuple[FloatArray, FloatArray, FloatArray]] = {}  # (Kernel._dryden_tables)
+        self._coef_cache: dict[float, tuple[FloatArray, FloatArray]] = {}  # (Kernel.dryden_rows)
         # normals per step: one per observation entry (the observed speed's is drawn and scaled by 0),
         # then the two of the turbulence filter
         self.n_sensor_noise = cfg.obs_dim * int(cfg.noisy)
@@ -595,22 +594,15 @@ class Kernel:
         return self._nominal(u)[1]
 
     def dryden_rows(self, u: float) -> tuple[FloatArray, FloatArray]:
-        """``L0`` (1, 4) and :meth:`dryden_coef` (1, 10) at speed ``u``, as rows for a batch of starts (cached)."""
-        return self._dryden_tables(u)[1:]
-
-    def dryden_coef(self, u: float) -> FloatArray:
-        """The Dryden filter at speed ``u`` as the compiled steps read it (:func:`_dryden_coef`; cached)."""
-        return self._dryden_tables(u)[0]
-
-    def _dryden_tables(self, u: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``L0`` (1, 4) and the filter as the compiled steps read it (1, 10) (:func:`_dryden_coef`) at speed
+        ``u``: rows for a batch of starts (cached)."""
         hit = self._coef_cache.get(u)
         if hit is None:
             if len(self._coef_cache) >= 256:
                 self._coef_cache.clear()
             d = self.dryden(u)
             assert d is not None
-            coef = _dryden_coef(d)
-            hit = self._coef_cache[u] = (coef, d.L0.reshape(1, 4).copy(), coef[None].copy())
+            hit = self._coef_cache[u] = (d.L0.reshape(1, 4).copy(), _dryden_coef(d)[None])
         return hit
 
     def _nominal(self, u: float) -> tuple[StepMatrix, DrydenMatrices | None]:
@@ -1068,22 +1060,22 @@ class ManyStepper:
         nrm, L0, coef = self._no_noise, self._no_noise, self._no_noise
         if starts.gust_normals is not None and W.dryden is not None:
             nrm = starts.gust_normals
-            speeds = [cfg.flow_speed[0]] if not (cfg.sampled or other_speed) else u.tolist()
-            filters = [kernel.dryden(float(speed)) for speed in speeds]  # (one for every start at the nominal speed)
-            if len(speeds) == 1:  # (k or 1 rows of L0 and of the compiled step's table)
-                L0, coef = kernel.dryden_rows(speeds[0])
-            else:
-                L0 = np.array([d.L0.ravel() for d in filters if d is not None])
-                coef = np.array([kernel.dryden_coef(float(speed)) for speed in speeds])
+            speeds = [cfg.flow_speed[0]] if not (cfg.sampled or other_speed) else u.tolist()  # (one for all
+            rows = [kernel.dryden_rows(float(speed)) for speed in speeds]  # starts at the nominal speed)
+            L0, coef = rows[0] if len(rows) == 1 else (np.concatenate([r[0] for r in rows]),
+                                                        np.concatenate([r[1] for r in rows]))  # fmt: skip
             if not self.compiled:  # (the compiled passes read the one table, the numpy passes the three)
-                for row, d in enumerate(filters):
-                    at = idx if len(filters) == 1 else idx[row : row + 1]
-                    W.dryden["Phi"][at], W.dryden["L"][at], W.dryden["c"][at] = d.Phi, d.L, d.c  # type: ignore[union-attr]
+                for row, speed in enumerate(speeds):
+                    d = kernel.dryden(float(speed))
+                    assert d is not None
+                    at = idx if len(speeds) == 1 else idx[row : row + 1]
+                    W.dryden["Phi"][at], W.dryden["L"][at], W.dryden["c"][at] = d.Phi, d.L, d.c
+        keys, noise = W.noise_key, self._no_noise  # (no noise: neither is read)
         if W.noise is not None:
             assert starts.noise_key is not None
-        start_columns(idx, x0, u, u_obs, nrm, L0, coef, starts.noise_key if W.noise is not None else W.noise_key,
-                      kernel._tables[0], W.Z, W.u, W.u_obs, W.gust_state, W.dryden_coef, W.steps, W.noise_key,
-                      W.noise if W.noise is not None else self._no_noise, W.v, W.applied, W.delay)  # fmt: skip
+            keys, noise = starts.noise_key, W.noise
+        start_columns(idx, x0, u, u_obs, nrm, L0, coef, keys, kernel._tables[0], W.Z, W.u, W.u_obs, W.gust_state,
+                      W.dryden_coef, W.steps, W.noise_key, noise, W.v, W.applied, W.delay)  # fmt: skip
         if cfg.faults:
             t = starts.fault_times[:, 0] if starts.fault_times is not None else np.full(len(idx), cfg.faults[0].at[0])
             W.fault_time[idx] = t
@@ -1216,9 +1208,7 @@ class ManyStepper:
 
     def _step_compiled(self, W: Wings, A: np.ndarray, resetting: NDArray[np.intp]) -> dict[str, Any]:
         """:meth:`step` in two compiled passes around the product (see :attr:`compiled`); its parts
-        also hold ``obs`` (the observations of every wing not resetting), ``cmd`` (the commanded torques)
-        and ``channels`` (N, p) the noise-free sensor channels (p = 0 unless the observation is "sensors"; a view of
-        ``Y``'s rows, so that the reset wings' rows written there are theirs too)."""
+        also hold ``obs`` (the observations of every wing not resetting) and ``cmd`` (the commanded torques)."""
         kernel, cfg, L = self.kernel, self.kernel.cfg, self.kernel.layout
         N, Z = W.N, W.Z
         ints, floats = kernel._tables
@@ -1248,16 +1238,8 @@ class ManyStepper:
         W.steps += 1
         W.next_state_cost = next_cost
         return {"Y": Y, "state_cost": state_cost, "control_cost": control_cost, "terminated": terminated,
-                "torque": torque, "gust": Z[L.z_w].copy(), "next_cost": next_cost, "obs": obs, "cmd": cmd,
-                "channels": Y[: cfg.n_channels if cfg.observation == "sensors" else 0].T}  # fmt: skip
-
-    def observe_into(self, W: Wings, Y: FloatArray, idx: NDArray[np.intp], obs: np.ndarray) -> None:
-        """Rows ``idx`` of the float32 observations ``obs`` (N, obs_dim) from the columns ``idx`` of ``Y`` with
-        the wings' current normals (the one-wing reset's arithmetic; compiled: ``columns.observe_at``)."""
-        kernel, cfg = self.kernel, self.kernel.cfg
-        noisy = cfg.noisy and W.noise is not None
-        observe_at(Y, idx, W.noise if noisy else self._no_noise, kernel.noise_std, kernel.low, kernel.high,
-                   noisy, obs)  # fmt: skip
+                "torque": torque, "gust": Z[L.z_w].copy(), "next_cost": next_cost, "obs": obs,
+                "cmd": cmd}  # fmt: skip
 
     def gust_values(self, W: Wings) -> FloatArray:
         cfg = self.kernel.cfg
@@ -1328,13 +1310,12 @@ class ManyStepper:
                        kernel.noise_std, kernel.low, kernel.high, noisy,
                        obs if obs is not None else self._no_obs)  # fmt: skip
             return
+        assert obs is None  # (only the compiled step, whose weights are scalars, observes in the step)
         Y[: cfg.obs_dim, idx] = chan
         Y[kernel.layout.y_x, idx] = x0
         next_cost[idx] = self.state_cost(x0)
         for a in (rewards, terminated, truncated, step_mask):
             a[idx] = 0
-        if obs is not None:
-            self.observe_into(W, Y, idx, obs)
 
     def reset_observation_rows(self, W: Wings, idx: NDArray[np.intp], x0: FloatArray) -> FloatArray:
         """(obs_dim, len(idx)) noise-free observation rows at a reset of wings ``idx``."""
