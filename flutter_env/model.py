@@ -307,27 +307,29 @@ def state_matrix_polynomial(params: Any) -> StateMatrixPolynomial:
     return StateMatrixPolynomial(A0, A1, A2, G1)
 
 
-def first_order_at(params: Mapping[str, Any], u: FloatArray,
-                   actuated: str | Iterable[str] = DOF_NAMES) -> tuple[FloatArray, FloatArray, FloatArray]:  # fmt: skip
-    """``A(u_i)``, ``B`` and ``G(u_i)`` (shapes (k, 8, 8), (k, 8, n), (k, 8, 1)) of ``k`` wings, each at its own
-    speed: ``params`` a mapping of field arrays (k,) (``aero`` one string), ``u`` (k,) validated speeds.
+def first_order_columns(params: Mapping[str, Any], u: FloatArray,
+                        actuated: str | Iterable[str] = DOF_NAMES) -> FloatArray:  # fmt: skip
+    """``[A(u_i), B, G(u_i)]`` of ``k`` wings with the wings as the last axis, shape (8, 8 + n + 1, k).
 
     The batched form of :func:`state_space`'s matrices for per-episode plants: one inverse of each
-    distinct mass matrix, then ``-M^-1 K(u_i)``, ``-M^-1 C(u_i)``, the actuated columns of ``M^-1``
-    and ``u_i M^-1 b_1``; equal to ``state_matrix``/``input_matrix``/``gust_input`` to rounding.
+    distinct mass matrix, then (compiled, :func:`flutter_env._zoh.first_order_columns`) ``-M^-1 K(u_i)``,
+    ``-M^-1 C(u_i)``, the actuated columns of ``M^-1`` and ``u_i M^-1 b_1``; equal to
+    ``state_matrix``/``input_matrix``/``gust_input`` to rounding.
     """
+    from flutter_env import _zoh
+
     c = _coefficients(params)
     Minv = _per_distinct(np.linalg.inv, c.M)
-    k = len(u)
-    uu = u[:, None, None]
-    A = _first_order(Minv, c.C0 + uu * c.C1, c.K0 + uu * uu * c.K2)
-    A[:, :N_DOF, N_DOF:] = np.eye(N_DOF)
-    index = [DOF_NAMES.index(name) for name in check_actuated(actuated)]
-    B = np.zeros((k, N_STATE, len(index)))
-    B[:, N_DOF:, :] = Minv[:, :, index]
-    G = np.zeros((k, N_STATE, 1))
-    G[:, N_DOF:, 0] = u[:, None] * (Minv @ c.b1[..., None])[..., 0]
-    return A, B, G
+    u = np.ascontiguousarray(u, dtype=float)
+    index = np.array([DOF_NAMES.index(name) for name in check_actuated(actuated)], dtype=np.int64)
+    T = np.empty((N_STATE, N_STATE + len(index) + 1, len(u)))
+
+    def lead(x: FloatArray, tail: int) -> FloatArray:  # (1 or k, ...): every wing's or each wing's own
+        return np.ascontiguousarray(x.reshape(-1, *x.shape[x.ndim - tail :]))
+
+    _zoh.first_order_columns(lead(Minv, 2), lead(c.C0, 2), lead(c.C1, 2), lead(c.K0, 2), lead(c.K2, 2),
+                             lead(c.b1, 1), u, index, T)  # fmt: skip
+    return T
 
 
 def state_matrix(params: Any, u: ArrayLike) -> FloatArray:
@@ -389,9 +391,9 @@ def discretize(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[FloatArray, Float
         )
     batch = np.broadcast_shapes(A.shape[:-2], B.shape[:-2])
     if batch:  # a stack: the batched Taylor series of the top block rows (the bottom rows are [0, I])
-        T1 = np.concatenate([np.broadcast_to(A, (*batch, n, n)), np.broadcast_to(B, (*batch, n, m))], axis=-1)
-        T1 *= dt
-        top = _zoh_stack(T1.reshape(-1, n, n + m))
+        T = np.concatenate([np.broadcast_to(A, (*batch, n, n)), np.broadcast_to(B, (*batch, n, m))], axis=-1)
+        top = discretize_columns(np.ascontiguousarray(T.reshape(-1, n, n + m).transpose(1, 2, 0)), dt)
+        top = top.transpose(2, 0, 1)
         return top[:, :, :n].reshape(*batch, n, n), top[:, :, n:].reshape(*batch, n, m)
     aug = np.zeros((n + m, n + m))
     aug[:n, :n] = A
@@ -400,18 +402,23 @@ def discretize(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[FloatArray, Float
     return E[..., :n, :n], E[..., :n, n:]
 
 
-def _zoh_stack(T1: FloatArray) -> FloatArray:
-    """The top rows ``[Ad, Bd]`` of ``expm([[A, B], [0, 0]] dt)`` for a stack of ``T1 = [A dt, B dt]``
-    (k, n, n + m): :func:`expm_stack`'s algorithm on the block structure.
+def discretize_columns(T: FloatArray, dt: float) -> FloatArray:
+    """The top rows ``[Ad, Bd]`` of ``expm([[A, B], [0, 0]] dt)`` of members ``T = [A, B]`` (n, n + m, k), the
+    members as the last axis (compiled: :func:`flutter_env._zoh.zoh_columns`, :func:`expm_stack`'s algorithm
+    on the block structure).
 
     Powers of ``X = [[A, B], [0, 0]] dt`` are ``[[P_j, Q_j], [0, 0]]`` with top rows
     ``T_j = P_(j-1) T_1``, so every product is ``(n, n) @ (n, n + m)``; the 1-norm that sets the
-    squarings is that of the whole ``X`` (the largest column sum of ``T1``). Each stack member
+    squarings is that of the whole ``X`` (the largest column sum of ``[A, B] dt``). Each member
     gets its own squarings, as in :func:`expm_stack`.
     """
-    if not np.all(np.isfinite(T1)):
+    from flutter_env import _zoh
+
+    if not np.all(np.isfinite(T)):
         raise InvalidParameterError("discretize: A and B must be finite")
-    return _chunked(_zoh_taylor, T1)
+    E = np.empty_like(T)
+    _zoh.zoh_columns(T, float(dt), _TAYLOR_BLOCKS, _TAYLOR_NORM, _EXPM_CHUNK, E)
+    return E
 
 
 def _chunked(f: Callable[[FloatArray], FloatArray], X: FloatArray) -> FloatArray:
@@ -430,18 +437,6 @@ def _scaled(X: FloatArray) -> tuple[NDArray[np.int64], FloatArray]:
     big = norm > _TAYLOR_NORM
     s[big] = np.ceil(np.log2(norm[big] / _TAYLOR_NORM)).astype(np.int64)
     return s, X * np.ldexp(1.0, -s)[:, None, None]
-
-
-def _zoh_taylor(T: FloatArray) -> FloatArray:
-    """:func:`_zoh_stack` of one chunk, compiled with the chunk's members as columns
-    (:func:`flutter_env._zoh.zoh_columns`; numba is imported at the first stack)."""
-    from flutter_env._zoh import zoh_columns
-
-    s, T1 = _scaled(T)
-    X = np.ascontiguousarray(T1.transpose(1, 2, 0))
-    E = np.empty_like(X)
-    zoh_columns(X, s, _TAYLOR_BLOCKS, E)
-    return E.transpose(2, 0, 1)
 
 
 #: Taylor coefficients 1/k! of the degree-15 polynomial :func:`expm_stack` evaluates.

@@ -16,7 +16,7 @@ from flutter_env.model import (
     damping_matrix,
     discretize,
     expm_stack,
-    first_order_at,
+    first_order_columns,
     gust_input,
     input_matrix,
     mass_matrix,
@@ -239,9 +239,9 @@ def test_expm_stack_rejects_what_is_not_a_stack_of_finite_square_matrices() -> N
         expm_stack(np.full((2, 3, 3), np.nan))
 
 
-def test_first_order_at_is_the_state_space_of_each_wing_at_its_speed() -> None:
-    """The batched matrices of per-episode plants equal the one-wing ones (different wings and speeds,
-    with masses that differ and masses that repeat)."""
+def test_first_order_columns_are_the_state_space_of_each_wing_at_its_speed() -> None:
+    """The batched matrices of per-episode plants (one wing a column) equal the one-wing ones (different
+    wings and speeds, with masses that differ and masses that repeat)."""
     rng = np.random.default_rng(5)
     wings = [FIG2.replace(k1=float(rng.uniform(0.05, 0.2)), g1=float(rng.uniform(0.5, 2.0)),
                           chi=float(rng.uniform(0.5, 1.5)), l=float(rng.choice([0.8, 1.0])))
@@ -249,7 +249,9 @@ def test_first_order_at_is_the_state_space_of_each_wing_at_its_speed() -> None:
     u = rng.uniform(0.0, 3.0, 12)
     fields = {n: np.array([getattr(w, n) for w in wings]) for n in WingParams.names()}
     fields["aero"] = "paper"
-    A, B, G = first_order_at(fields, u, ("phi1", "theta2"))
+    T = first_order_columns(fields, u, ("phi1", "theta2"))
+    assert T.shape == (8, 8 + 2 + 1, 12)
+    A, B, G = T[:, :8].transpose(2, 0, 1), T[:, 8:10].transpose(2, 0, 1), T[:, 10:].transpose(2, 0, 1)
     for i, w in enumerate(wings):
         ss = state_space(w, float(u[i]), ("phi1", "theta2"))
         np.testing.assert_allclose(A[i], ss.A, rtol=0, atol=1e-13 * np.abs(ss.A).max())

@@ -110,12 +110,13 @@ def scatter_columns(dst: FloatArray, idx: np.ndarray, src: FloatArray) -> None: 
 
 @numba.njit(cache=True, nogil=True)
 def copy_columns(dst: FloatArray, src: FloatArray, idx: np.ndarray) -> None:  # pragma: no cover (compiled)
-    """``dst[:, :, idx] = src[:, :, idx]`` for ``dst`` and ``src`` (a, b, N)."""
+    """``dst[:, :, idx] = src[:, :, idx]`` for ``dst`` and ``src`` (a, b, N), plane by plane (a few columns of
+    a (a, b) plane after another: half the time of wing by wing, whose a b values lie on as many cache lines)."""
     a, b, _ = src.shape
-    for r in range(idx.shape[0]):
-        j = idx[r]
-        for p in range(a):
-            for q in range(b):
+    for p in range(a):
+        for q in range(b):
+            for r in range(idx.shape[0]):
+                j = idx[r]
                 dst[p, q, j] = src[p, q, j]
 
 

@@ -332,17 +332,18 @@ def plant_blocks(cfg: EnvConfig, params: WingParams | list[WingParams], u: float
                  table: FloatArray | None = None) -> Blocks:  # fmt: skip
     """:class:`Blocks` of one wing at one speed, or of a list of wings at speeds ``u`` (k,) (batched;
     ``table`` the list's numeric fields (k, 15) if at hand)."""
-    from flutter_env.model import check_flow_speed, first_order_at
+    from flutter_env.model import check_flow_speed, discretize_columns, first_order_columns
 
-    batched = isinstance(params, list)
-    if batched:
-        A, B, G = first_order_at(_stacked(params, table), np.broadcast_to(check_flow_speed(u), (len(params),)),
-                                 cfg.actuated)  # fmt: skip
+    n = cfg.n_act
+    if isinstance(params, list):  # [A, B, G] of each wing as columns (8, 8 + n + 1, k)
+        T = first_order_columns(_stacked(params, table), np.broadcast_to(check_flow_speed(u), (len(params),)),
+                                cfg.actuated)  # fmt: skip
+        F = T.transpose(2, 0, 1)
+        A, B, G = F[:, :, :N_STATE], F[:, :, N_STATE : N_STATE + n], F[:, :, N_STATE + n :]
         ss = None
     else:
         ss = state_space(params, float(u), cfg.actuated)
         A, B, G = ss.A, ss.B, ss.G
-    n = cfg.n_act
     if cfg.lag:
         assert cfg.actuator is not None and cfg.actuator.bandwidth is not None
         Al, Bl, Gl = lagged_state_space(A, B, G, cfg.actuator.bandwidth)
@@ -350,8 +351,9 @@ def plant_blocks(cfg: EnvConfig, params: WingParams | list[WingParams], u: float
     elif ss is not None:
         d = ss.discretize(cfg.dt)  # the structural zero-order hold as before the kernel (bit for bit)
         Ad, BGd = d.Ad, np.hstack([d.Bd, d.Gd])
-    else:
-        Ad, BGd = discretize(A, np.concatenate([B, G], axis=-1), cfg.dt)
+    else:  # (the columns as they are: [A, B, G] is the [A, B] of the hold)
+        top = discretize_columns(T, cfg.dt).transpose(2, 0, 1)
+        Ad, BGd = top[:, :, :N_STATE], top[:, :, N_STATE:]
     Bd, Gd = BGd[..., :n], BGd[..., n:]
     batch = A.shape[:-2]
     if cfg.observation == "sensors":
@@ -1008,9 +1010,10 @@ class ManyStepper:
         cfg = kernel.cfg
         u, x0 = starts.u, starts.x0
         drawn = starts.params  # (an object array when prefetched: it becomes W.params's entries as it is)
-        params = list(drawn) if drawn is not None else None
+        params = drawn
         explicit = None
         if options is not None:
+            params = list(drawn) if drawn is not None else None
             u, x0, explicit = u.copy(), x0.copy(), np.zeros(len(idx), dtype=bool)
             for row, i in enumerate(idx):
                 opt = options[i]
@@ -1028,17 +1031,21 @@ class ManyStepper:
         other_speed = options is not None and bool((u != cfg.flow_speed[0]).any())
         own = params is not None or starts.bias is not None or cfg.sampled or other_speed
         if own or W.dyn_each is not None:  # wings with their own matrices: one batched build for all resets
-            plist = params if params is not None else [cfg.params] * len(idx)
+            # the resets' wings, as W.params's entries (a prefetched object array as it is)
+            entries = drawn if isinstance(drawn, np.ndarray) else _object_array(
+                list(params) if params is not None else [cfg.params] * len(idx))  # fmt: skip
             source = None  # the prefetched matrices: columns idx of a (k_used, n_dyn, N) array
             if built is None:
-                m = kernel.step_matrices(u, plist, u_obs, dyn_only=True)
+                m = kernel.step_matrices(u, list(entries), u_obs, dyn_only=True)
                 dyn_cols, Cx = m.dyn.transpose(2, 1, 0)[: kernel.k_used], (m.blocks.Cx if kernel.cx_varies else None)
             else:
                 source, Cx = built
-                dyn_cols = source[:, :, idx[:1]]  # (only the first, for the line below)
             if W.dyn_each is None:
                 assert W.shared is not None or cfg.sampled or kernel.per_episode_matrix
-                first = W.shared.dyn.T[: kernel.k_used, :, None] if W.shared is not None else dyn_cols[:, :, :1]
+                if W.shared is not None:
+                    first = W.shared.dyn.T[: kernel.k_used, :, None]
+                else:
+                    first = (dyn_cols if source is None else source[:, :, idx[:1]])[:, :, :1]
                 W.dyn_each = np.repeat(first, W.N, axis=2)
                 if Cx is not None:
                     first_Cx = W.shared.blocks.Cx if W.shared is not None else Cx
@@ -1050,7 +1057,7 @@ class ManyStepper:
                 copy_columns(W.dyn_each, source, idx)
             if Cx is not None:
                 W.Cx_each[idx] = Cx  # type: ignore[index]
-            W.params[idx] = drawn if isinstance(drawn, np.ndarray) else _object_array(plist)
+            W.params[idx] = entries
             if kernel.nonlinear and params is not None:
                 W.nonlinear = kernel.nonlinear_model(list(W.params))
         if starts.gust_params is not None:
