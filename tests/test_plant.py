@@ -196,6 +196,39 @@ def test_every_draw_steps_with_its_own_zero_order_hold() -> None:
     assert info["params"] == explicit and env.unwrapped.params == explicit
 
 
+@pytest.mark.parametrize("kwargs", [
+    {"uncertainty": {"k1": 0.2, "chi": 0.1}},  # the state observed: rows straight from the hold
+    {"uncertainty": {"k2": 0.3}, "faults": {"actuator": "phi1", "kind": "loss", "at": [0.0, 1.0]},
+     "gust": {"type": "1-cosine", "amplitude": 0.05}, "max_torque": [0.1, 0.2, 0.3, 0.4]},  # held input, gust
+    {"uncertainty": {"k1": 0.2}, "max_torque": [0.1, 0.2, 0.3, 0.4], "actuated": ("phi1", "theta1", "theta2", "phi2")},
+    {"uncertainty": {"g1": 0.2}, "observe_flow_speed": True},  # further channel: F assembled
+    {"uncertainty": {"g1": 0.2}, "observation": "sensors"},
+])  # fmt: skip
+def test_a_batch_of_own_step_matrices_is_the_rows_of_each_wing_f(kwargs: dict) -> None:
+    """``Kernel.dyn_into`` writes each wing's columns of the product's rows of ``F`` (bit for bit those the
+    batch's ``step_matrices`` assemble, also where it takes them straight from the zero-order hold), nothing
+    else; to rounding those of each wing's own ``episode_matrix``."""
+    from flutter_env.plant.kernel import Kernel, draw_counts, episode_starts
+
+    kernel = Kernel(EnvConfig(**kwargs))
+    cfg, k, N = kernel.cfg, 7, 12
+    rng = np.random.default_rng(3)
+    n_unif, n_norm = draw_counts(cfg)
+    starts = episode_starts(cfg, rng.random((k, n_unif)), rng.standard_normal((k, n_norm)))
+    u_obs = starts.u * 1.01
+    idx = np.array([0, 2, 3, 7, 8, 10, 11])
+    store = np.full((kernel.k_used, kernel.layout.n_dyn, N), np.nan)
+    params = list(starts.params)
+    kernel.dyn_into(store, idx, starts.u, params, u_obs, starts.param_table)
+    assembled = kernel.step_matrices(starts.u, params, u_obs, starts.param_table, dyn_only=True).dyn
+    assert (kernel._held_map is not None) == (cfg.observation == "state" and not cfg.observe_flow_speed)
+    for row, i in enumerate(idx):
+        np.testing.assert_array_equal(store[:, :, i], assembled[row, :, : kernel.k_used].T)
+        own = kernel.episode_matrix(float(starts.u[row]), starts.params[row], float(u_obs[row]))
+        np.testing.assert_allclose(store[:, :, i], own.dyn[:, : kernel.k_used].T, rtol=0, atol=1e-14)
+    assert np.isnan(np.delete(store, idx, axis=2)).all()
+
+
 def test_draws_off_the_chord_are_redrawn_and_too_wide_spreads_say_so() -> None:
     env = TwoPlateWingEnv(uncertainty={"xi": [0.5, 2.5]})  # xi = 0.125 * f must stay <= a = 0.25: f <= 2
     for seed in range(20):

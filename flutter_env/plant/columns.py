@@ -109,6 +109,19 @@ def scatter_columns(dst: FloatArray, idx: np.ndarray, src: FloatArray) -> None: 
 
 
 @numba.njit(cache=True, nogil=True)
+def held_into(dst: FloatArray, idx: np.ndarray, E: FloatArray, src: np.ndarray,
+              scale: FloatArray) -> None:  # pragma: no cover (compiled)  # fmt: skip
+    """``dst[c, r, idx[w]] = E[r, src[c], w] * scale[c]`` for the columns ``c < len(src)`` of ``dst`` (a, b, N)
+    and the rows ``r < b``: the step matrix's rows of wings whose rows are their zero-order holds ``E``
+    (b, cols, len(idx)), plane by plane."""
+    for c in range(src.shape[0]):
+        j, f = src[c], scale[c]
+        for r in range(dst.shape[1]):
+            for w in range(idx.shape[0]):
+                dst[c, r, idx[w]] = E[r, j, w] * f
+
+
+@numba.njit(cache=True, nogil=True)
 def copy_columns(dst: FloatArray, src: FloatArray, idx: np.ndarray) -> None:  # pragma: no cover (compiled)
     """``dst[:, :, idx] = src[:, :, idx]`` for ``dst`` and ``src`` (a, b, N), plane by plane (a few columns of
     a (a, b) plane after another: half the time of wing by wing, whose a b values lie on as many cache lines)."""

@@ -77,6 +77,7 @@ from flutter_env.plant.actuators import lagged_state_space
 from flutter_env.plant.columns import (
     actions_in,
     copy_columns,
+    held_into,
     inputs_in,
     outputs_out,
     product_each,
@@ -328,16 +329,24 @@ def _stacked(params: list[WingParams], table: FloatArray | None = None) -> dict[
     return out
 
 
+def _first_order_columns(cfg: EnvConfig, params: list[WingParams], u: float | FloatArray,
+                         table: FloatArray | None) -> FloatArray:  # fmt: skip
+    """``[A, B, G]`` (8, 8 + n + 1, k) of the wings ``params`` at speeds ``u`` (k,), one a column."""
+    from flutter_env.model import check_flow_speed, first_order_columns
+
+    return first_order_columns(_stacked(params, table), np.broadcast_to(check_flow_speed(u), (len(params),)),
+                               cfg.actuated)  # fmt: skip
+
+
 def plant_blocks(cfg: EnvConfig, params: WingParams | list[WingParams], u: float | FloatArray,
                  table: FloatArray | None = None) -> Blocks:  # fmt: skip
     """:class:`Blocks` of one wing at one speed, or of a list of wings at speeds ``u`` (k,) (batched;
     ``table`` the list's numeric fields (k, 15) if at hand)."""
-    from flutter_env.model import check_flow_speed, discretize_columns, first_order_columns
+    from flutter_env.model import discretize_columns
 
     n = cfg.n_act
     if isinstance(params, list):  # [A, B, G] of each wing as columns (8, 8 + n + 1, k)
-        T = first_order_columns(_stacked(params, table), np.broadcast_to(check_flow_speed(u), (len(params),)),
-                                cfg.actuated)  # fmt: skip
+        T = _first_order_columns(cfg, params, u, table)
         F = T.transpose(2, 0, 1)
         A, B, G = F[:, :, :N_STATE], F[:, :, N_STATE : N_STATE + n], F[:, :, N_STATE + n :]
         ss = None
@@ -541,6 +550,21 @@ class Kernel:
         # action's unless it goes through v, the gust's and the constant's only when used
         L = self.layout
         self.k_used = L.z_one + 1 if cfg.observe_flow_speed else (L.z_w + 1 if cfg.gust is not None else L.z_w)
+        # with the state observed, no lag and no further channel, a wing's rows of F (those columns) are its
+        # zero-order hold as it is: column c is the hold's column src[c] times scale[c] (dyn_into)
+        self._held_map: tuple[np.ndarray, FloatArray] | None = None
+        if cfg.observation == "state" and not cfg.observe_actuator and not L.lag and L.n_dyn == N_STATE:
+            n = cfg.n_act
+            src, scale = np.full(self.k_used, -1, dtype=np.int64), np.ones(self.k_used)
+            src[L.z_x] = np.arange(N_STATE)
+            held = L.z_v if L.pipeline else L.z_a
+            src[held] = N_STATE + np.arange(n)
+            if not L.pipeline:
+                scale[held] = cfg.max_torque
+            if L.z_w < self.k_used:
+                src[L.z_w] = N_STATE + n
+            assert (src >= 0).all()
+            self._held_map = (src, scale)
 
     # --- per-episode plant --------------------------------------------------------------------------
     def step_matrix(self, u: float, params: WingParams | None = None, u_obs: float | None = None) -> StepMatrix:
@@ -556,6 +580,22 @@ class Kernel:
         the wings' numeric fields (k, 15), if at hand; ``dyn_only``: see :func:`build_step_matrix`)."""
         blocks = plant_blocks(self.cfg, params, u, table)
         return build_step_matrix(self.cfg, self.layout, blocks, u_obs, dyn_only)
+
+    def dyn_into(self, store: FloatArray, idx: NDArray[np.intp], u: FloatArray, params: list[WingParams],
+                 u_obs: FloatArray, table: FloatArray | None = None) -> FloatArray | None:  # fmt: skip
+        """The rows the vector env multiplies of the wings' own step matrices (:meth:`step_matrices` with
+        ``dyn_only``, columns ``k_used``) into columns ``idx`` of ``store`` (k_used, n_dyn, N); returns their
+        sensor matrices (k, p, 8) where those vary (:attr:`cx_varies`), else ``None``. Where a wing's rows are
+        its zero-order hold as it is (:attr:`_held_map`), straight from the hold's columns: the same numbers."""
+        if self._held_map is not None:
+            from flutter_env.model import discretize_columns
+
+            E = discretize_columns(_first_order_columns(self.cfg, params, u, table), self.cfg.dt)
+            held_into(store, idx, E, *self._held_map)
+            return None
+        m = self.step_matrices(u, params, u_obs, table, dyn_only=True)
+        scatter_columns(store, idx, m.dyn.transpose(2, 1, 0)[: self.k_used])
+        return m.blocks.Cx if self.cx_varies else None
 
     def nonlinear_model(self, params: WingParams | list[WingParams] | None = None) -> Any:
         """The unlinearized model (:class:`flutter_env.nonlinear.NonlinearModel`) of one wing or of a list."""
@@ -1369,15 +1409,14 @@ class Prefetch:
         cfg = kernel.cfg
         starts = episode_starts(cfg, U, Zn, keys)
         params = starts.params if starts.params is not None else [cfg.params] * len(idx)
-        m = kernel.step_matrices(starts.u, params, observed_speeds(starts.u, starts.bias), starts.param_table,
-                                 dyn_only=True)
         if self.dyn is None:
-            self.dyn = np.empty((kernel.k_used, m.dyn.shape[1], self.N))
-            if kernel.cx_varies:
-                self.Cx = np.empty((self.N, *m.blocks.Cx.shape[1:]))
-        scatter_columns(self.dyn, idx, m.dyn.transpose(2, 1, 0)[: kernel.k_used])
-        if self.Cx is not None:
-            self.Cx[idx] = m.blocks.Cx
+            self.dyn = np.empty((kernel.k_used, kernel.layout.n_dyn, self.N))
+        Cx = kernel.dyn_into(self.dyn, idx, starts.u, params, observed_speeds(starts.u, starts.bias),
+                             starts.param_table)  # fmt: skip
+        if Cx is not None:
+            if self.Cx is None:
+                self.Cx = np.empty((self.N, *Cx.shape[1:]))
+            self.Cx[idx] = Cx
         for name, value in vars(starts).items():
             if value is None or name == "param_table":  # (what the matrices were built from)
                 continue
