@@ -62,6 +62,10 @@ class TwoPlateWingVectorEnv(VectorEnv):
     Reset options: ``state`` ((8,) or (num_envs, 8)), ``flow_speed`` (scalar or
     (num_envs,)), ``params`` (a ``WingParams`` or one per sub-environment) and
     ``reset_mask`` ((num_envs,) bool) to reset only some.
+
+    Info entries come with their ``_``-masks as Gymnasium batches them; ``params`` (the episode's
+    wing, at a reset or an autoreset) holds ``None`` for the sub-environments that did not start an
+    episode, as ``SyncVectorEnv`` fills an object entry.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10,
@@ -203,11 +207,17 @@ class TwoPlateWingVectorEnv(VectorEnv):
             info["observed_flow_speed"], info["_observed_flow_speed"] = W.u_obs.copy(), mask.copy()
         if cfg.uncertainty or (started and started.get("explicit_params") is not None
                                and started["explicit_params"].any()):  # fmt: skip
-            info["params"] = W.params.copy()
+            info["params"] = self._params_info(np.flatnonzero(mask))
             info["_params"] = mask.copy()
         if cfg.faults:
             info["fault"] = self._fault_info(mask)
             info["_fault"] = mask.copy()
+
+    def _params_info(self, idx: NDArray[np.intp]) -> np.ndarray:
+        """``info["params"]``: the wings of the sub-environments ``idx`` just started, ``None`` elsewhere."""
+        out = np.empty(self.num_envs, dtype=object)  # (None-filled)
+        out[idx] = self._wings.params[idx]
+        return out
 
     def _fault_info(self, mask: NDArray[np.bool_], active: NDArray[np.bool_] | None = None) -> dict[str, Any]:
         f, W, N = self.config.faults[0], self._wings, self.num_envs
@@ -322,7 +332,7 @@ class TwoPlateWingVectorEnv(VectorEnv):
             if cfg.flow_speed_bias is not None:
                 infos["observed_flow_speed"], infos["_observed_flow_speed"] = W.u_obs.copy(), all_mask
             if cfg.uncertainty:
-                infos["params"] = W.params.copy()
+                infos["params"] = self._params_info(resetting)
                 infos["_params"] = reset_mask
         elif cfg.flow_speed_bias is not None:
             infos["observed_flow_speed"], infos["_observed_flow_speed"] = W.u_obs.copy(), all_mask

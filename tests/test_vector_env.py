@@ -222,6 +222,33 @@ def test_noisy_vector_observations_are_clipped_to_the_box(kw: dict) -> None:
         assert envs.observation_space.contains(obs)
 
 
+def test_params_info_is_batched_as_sync_vector_env_batches_it() -> None:
+    """``info["params"]`` holds the new episodes' wings under ``_params`` and ``None`` elsewhere, entry for
+    entry what ``SyncVectorEnv`` of the single envs gives (autoresets, a partial reset)."""
+    kw = {"uncertainty": {"k1": 0.3}, "flow_speed": (0.2, 0.5), "max_episode_steps": 3}
+    N = 4
+    envs = gym.make_vec("TwoPlateWing-v0", num_envs=N, vectorization_mode="vector_entry_point", **kw)
+    sync = gym.vector.SyncVectorEnv([lambda: gym.make("TwoPlateWing-v0", **kw) for _ in range(N)])
+    infos = [envs.reset(seed=5)[1], sync.reset(seed=5)[1]]
+    seen_none = 0
+    for k in range(8):
+        actions = np.zeros((N, 4))
+        if k == 4:  # a partial reset: the kept sub-envs have no new wing
+            mask = np.array([True, False, False, True])
+            infos = [envs.reset(options={"reset_mask": mask})[1], sync.reset(options={"reset_mask": mask})[1]]
+        else:
+            infos = [envs.step(actions)[4], sync.step(actions)[4]]
+        (v, s) = infos
+        assert ("params" in v) == ("params" in s)
+        if "params" not in v:
+            continue
+        np.testing.assert_array_equal(v["_params"], s["_params"])
+        assert list(v["params"]) == list(s["params"])
+        assert all((p is None) != m for p, m in zip(v["params"], v["_params"], strict=True))
+        seen_none += int((~v["_params"]).sum())
+    assert seen_none > 0
+
+
 @pytest.mark.parametrize("N", [1, 3])
 def test_per_episode_plants_run_past_the_random_blocks(N: int) -> None:
     # every sub-env reaches a block boundary (64 episodes) at once: 1-step episodes, then plain resets

@@ -14,6 +14,8 @@ actions' finiteness test.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numba
 import numpy as np
 
@@ -47,16 +49,21 @@ __all__ = ["actions_in", "copy_columns", "finite", "inputs_in", "observe_at", "o
 def actions_in(A: np.ndarray, Z: FloatArray, za: int, mt: FloatArray, r_w: float, control_cost: FloatArray,
                torque: FloatArray) -> None:  # pragma: no cover (compiled)
     """The clipped actions ``A`` (N, n) into rows ``za..za+n`` of ``Z``; ``r_w |a|^2`` into ``control_cost``,
-    ``max_torque * a`` into ``torque`` (N, n)."""
+    ``max_torque * a`` into ``torque`` (N, n). (Actuator by actuator over all wings, which vectorizes;
+    each wing's sum in ascending order.)"""
     N, n = A.shape
+    s = control_cost  # (the sums of squares, scaled at the end)
     for j in range(N):
-        s = 0.0
-        for i in range(n):
+        s[j] = 0.0
+    for i in range(n):
+        m = mt[i]
+        for j in range(N):
             a = min(max(np.float64(A[j, i]), -1.0), 1.0)  # (finite: checked; min/max without a branch)
             Z[za + i, j] = a
-            s += a * a
-            torque[j, i] = a * mt[i]
-        control_cost[j] = r_w * s
+            s[j] += a * a
+            torque[j, i] = a * m
+    for j in range(N):
+        s[j] = r_w * s[j]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -213,12 +220,12 @@ def outputs_out(Y: FloatArray, Z: FloatArray, ints: np.ndarray, floats: FloatArr
 
 
 @numba.njit(cache=True, nogil=True)
-def _exponents_below(bits: np.ndarray, mask: np.uint64) -> bool:  # pragma: no cover (compiled)
-    """Is no entry's exponent field (``bits & mask``) all ones, i.e. every float finite? (An integer maximum,
-    which vectorizes.)"""
-    top = np.uint64(0)
+def _exponents_below(bits: np.ndarray, mask: Any) -> bool:  # pragma: no cover (compiled)
+    """Is no entry's exponent field (``bits & mask``, ``mask`` of the type of ``bits``) all ones, i.e. every
+    float finite? (An integer maximum in that type, which vectorizes.)"""
+    top = mask ^ mask
     for t in range(bits.shape[0]):
-        top = max(top, np.uint64(bits[t]) & mask)
+        top = max(top, bits[t] & mask)
     return top != mask
 
 
@@ -229,7 +236,7 @@ def finite(A: np.ndarray) -> bool:
         return True
     flat = np.ascontiguousarray(A).reshape(-1)
     if flat.dtype == np.float32:
-        return bool(_exponents_below(flat.view(np.uint32), np.uint64(0x7F800000)))
+        return bool(_exponents_below(flat.view(np.uint32), np.uint32(0x7F800000)))
     if flat.dtype == np.float64:
         return bool(_exponents_below(flat.view(np.uint64), np.uint64(0x7FF0000000000000)))
     return bool(np.isfinite(flat).all())
