@@ -169,16 +169,20 @@ def draw_param_table(nominal: WingParams, spreads: Sequence[tuple[str, Spread]],
     U = uniforms.reshape(k, CANDIDATES, m)
     base = nominal.numeric()
     names = WingParams.names()
+    columns = [names.index(name) for name, _ in spreads]
     table = np.empty((k, len(names)))
+    table[:] = list(base.values())  # (the fields not drawn: the nominal's, checked as scalars below)
     pending = np.arange(k)
     for c in range(CANDIDATES):
         if pending.size == 0:
             break
-        values: dict[str, Any] = {name: np.full(len(pending), v) for name, v in base.items()}
+        values: dict[str, Any] = dict(base)
         for j, (name, spread) in enumerate(spreads):
             values[name] = base[name] * spread.factor(U[pending, c, j])
         ok = valid_wings(values)
-        table[pending[ok]] = np.stack([values[name][ok] for name in names], axis=1)
+        rows = pending[ok]
+        for (name, _), col in zip(spreads, columns, strict=True):
+            table[rows, col] = values[name][ok]
         pending = pending[~ok]
     if pending.size == 0:
         return table

@@ -217,16 +217,16 @@ def test_a_batch_of_own_step_matrices_is_the_rows_of_each_wing_f(kwargs: dict) -
     starts = episode_starts(cfg, rng.random((k, n_unif)), rng.standard_normal((k, n_norm)))
     u_obs = starts.u * 1.01
     idx = np.array([0, 2, 3, 7, 8, 10, 11])
-    store = np.full((kernel.k_used, kernel.layout.n_dyn, N), np.nan)
+    store = np.full((N, kernel.k_used, kernel.layout.n_dyn), np.nan)
     params = list(starts.params)
     kernel.dyn_into(store, idx, starts.u, params, u_obs, starts.param_table)
     assembled = kernel.step_matrices(starts.u, params, u_obs, starts.param_table, dyn_only=True).dyn
     assert (kernel._held_map is not None) == (cfg.observation == "state" and not cfg.observe_flow_speed)
     for row, i in enumerate(idx):
-        np.testing.assert_array_equal(store[:, :, i], assembled[row, :, : kernel.k_used].T)
+        np.testing.assert_array_equal(store[i], assembled[row, :, : kernel.k_used].T)
         own = kernel.episode_matrix(float(starts.u[row]), starts.params[row], float(u_obs[row]))
-        np.testing.assert_allclose(store[:, :, i], own.dyn[:, : kernel.k_used].T, rtol=0, atol=1e-14)
-    assert np.isnan(np.delete(store, idx, axis=2)).all()
+        np.testing.assert_allclose(store[i], own.dyn[:, : kernel.k_used].T, rtol=0, atol=1e-14)
+    assert np.isnan(np.delete(store, idx, axis=0)).all()
 
 
 def test_draws_off_the_chord_are_redrawn_and_too_wide_spreads_say_so() -> None:

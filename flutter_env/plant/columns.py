@@ -41,8 +41,8 @@ from flutter_env.plant.onewing import (
     FAULT_STUCK,
 )
 
-__all__ = ["actions_in", "copy_columns", "finite", "inputs_in", "observe_at", "outputs_out", "product_each",
-           "reset_rows", "scatter_columns", "start_columns", "states_out"]
+__all__ = ["actions_in", "columns_from_rows", "finite", "held_into", "inputs_in", "observe_at", "outputs_out",
+           "product_each", "reset_rows", "scatter_columns", "scatter_rows", "start_columns", "states_out"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -118,26 +118,39 @@ def scatter_columns(dst: FloatArray, idx: np.ndarray, src: FloatArray) -> None: 
 @numba.njit(cache=True, nogil=True)
 def held_into(dst: FloatArray, idx: np.ndarray, E: FloatArray, src: np.ndarray,
               scale: FloatArray) -> None:  # pragma: no cover (compiled)  # fmt: skip
-    """``dst[c, r, idx[w]] = E[r, src[c], w] * scale[c]`` for the columns ``c < len(src)`` of ``dst`` (a, b, N)
-    and the rows ``r < b``: the step matrix's rows of wings whose rows are their zero-order holds ``E``
-    (b, cols, len(idx)), plane by plane."""
-    for c in range(src.shape[0]):
-        j, f = src[c], scale[c]
-        for r in range(dst.shape[1]):
-            for w in range(idx.shape[0]):
-                dst[c, r, idx[w]] = E[r, j, w] * f
+    """``dst[idx[w], c, r] = E[r, src[c], w] * scale[c]`` for ``dst`` (N, a, b) (a wing's rows together), the
+    columns ``c < len(src)`` and the rows ``r < b``: the step matrix's rows of wings whose rows are their
+    zero-order holds ``E`` (b, cols, len(idx))."""
+    for w in range(idx.shape[0]):
+        i = idx[w]
+        for c in range(src.shape[0]):
+            j, f = src[c], scale[c]
+            for r in range(dst.shape[2]):
+                dst[i, c, r] = E[r, j, w] * f
 
 
 @numba.njit(cache=True, nogil=True)
-def copy_columns(dst: FloatArray, src: FloatArray, idx: np.ndarray) -> None:  # pragma: no cover (compiled)
-    """``dst[:, :, idx] = src[:, :, idx]`` for ``dst`` and ``src`` (a, b, N), plane by plane (a few columns of
-    a (a, b) plane after another: half the time of wing by wing, whose a b values lie on as many cache lines)."""
-    a, b, _ = src.shape
+def scatter_rows(dst: FloatArray, idx: np.ndarray, F: FloatArray) -> None:  # pragma: no cover (compiled)
+    """``dst[idx[w], c, r] = F[w, r, c]`` for ``dst`` (N, a, b) and ``F`` (len(idx), >= b, >= a): the first ``a``
+    columns of the first ``b`` rows of each wing's ``F``, a wing's together."""
+    for w in range(idx.shape[0]):
+        i = idx[w]
+        for c in range(dst.shape[1]):
+            for r in range(dst.shape[2]):
+                dst[i, c, r] = F[w, r, c]
+
+
+@numba.njit(cache=True, nogil=True)
+def columns_from_rows(dst: FloatArray, src: FloatArray, idx: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """``dst[:, :, j] = src[j]`` for the wings ``j`` in ``idx``, ``dst`` (a, b, N) (a wing a column) and ``src``
+    (N, a, b) (a wing's values together), plane by plane of ``dst`` (the few wings' rows of ``src`` stay
+    in the cache, where a column of ``dst`` lies on a b lines)."""
+    a, b, _ = dst.shape
     for p in range(a):
         for q in range(b):
             for r in range(idx.shape[0]):
                 j = idx[r]
-                dst[p, q, j] = src[p, q, j]
+                dst[p, q, j] = src[j, p, q]
 
 
 @numba.njit(cache=True, nogil=True)

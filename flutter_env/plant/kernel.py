@@ -76,13 +76,14 @@ from flutter_env.params import WingParams
 from flutter_env.plant.actuators import lagged_state_space
 from flutter_env.plant.columns import (
     actions_in,
-    copy_columns,
+    columns_from_rows,
     held_into,
     inputs_in,
     outputs_out,
     product_each,
     reset_rows,
     scatter_columns,
+    scatter_rows,
     start_columns,
     states_out,
 )
@@ -584,9 +585,10 @@ class Kernel:
     def dyn_into(self, store: FloatArray, idx: NDArray[np.intp], u: FloatArray, params: list[WingParams],
                  u_obs: FloatArray, table: FloatArray | None = None) -> FloatArray | None:  # fmt: skip
         """The rows the vector env multiplies of the wings' own step matrices (:meth:`step_matrices` with
-        ``dyn_only``, columns ``k_used``) into columns ``idx`` of ``store`` (k_used, n_dyn, N); returns their
-        sensor matrices (k, p, 8) where those vary (:attr:`cx_varies`), else ``None``. Where a wing's rows are
-        its zero-order hold as it is (:attr:`_held_map`), straight from the hold's columns: the same numbers."""
+        ``dyn_only``, columns ``k_used``) into ``store[idx]``, ``store`` (N, k_used, n_dyn) (``store[i, c]``: wing
+        ``i``'s column ``c`` of those rows); returns their sensor matrices (k, p, 8) where those vary
+        (:attr:`cx_varies`), else ``None``. Where a wing's rows are its zero-order hold as it is
+        (:attr:`_held_map`), straight from the hold's columns: the same numbers."""
         if self._held_map is not None:
             from flutter_env.model import discretize_columns
 
@@ -594,7 +596,7 @@ class Kernel:
             held_into(store, idx, E, *self._held_map)
             return None
         m = self.step_matrices(u, params, u_obs, table, dyn_only=True)
-        scatter_columns(store, idx, m.dyn.transpose(2, 1, 0)[: self.k_used])
+        scatter_rows(store, idx, m.dyn)
         return m.blocks.Cx if self.cx_varies else None
 
     def nonlinear_model(self, params: WingParams | list[WingParams] | None = None) -> Any:
@@ -1042,8 +1044,8 @@ class ManyStepper:
               built: tuple[FloatArray, FloatArray | None] | None = None) -> dict[str, Any]:  # fmt: skip
         """Begin new episodes in wings ``idx`` from ``starts`` (rows matching ``idx``); returns per-reset parts.
 
-        ``built``: the episodes' step matrices already made (:class:`Prefetch`): ``dyn`` (k_used, n_dyn, N) whose
-        columns ``idx`` are theirs and ``Cx`` (len(idx), p, 8) (``None`` if it is every wing's:
+        ``built``: the episodes' step matrices already made (:class:`Prefetch`): ``dyn`` (N, k_used, n_dyn) whose
+        rows ``idx`` are theirs and ``Cx`` (len(idx), p, 8) (``None`` if it is every wing's:
         :attr:`Kernel.cx_varies`).
         """
         kernel = self.kernel
@@ -1074,7 +1076,7 @@ class ManyStepper:
             # the resets' wings, as W.params's entries (a prefetched object array as it is)
             entries = drawn if isinstance(drawn, np.ndarray) else _object_array(
                 list(params) if params is not None else [cfg.params] * len(idx))  # fmt: skip
-            source = None  # the prefetched matrices: columns idx of a (k_used, n_dyn, N) array
+            source = None  # the prefetched matrices: rows idx of a (N, k_used, n_dyn) array
             if built is None:
                 m = kernel.step_matrices(u, list(entries), u_obs, dyn_only=True)
                 dyn_cols, Cx = m.dyn.transpose(2, 1, 0)[: kernel.k_used], (m.blocks.Cx if kernel.cx_varies else None)
@@ -1085,7 +1087,7 @@ class ManyStepper:
                 if W.shared is not None:
                     first = W.shared.dyn.T[: kernel.k_used, :, None]
                 else:
-                    first = (dyn_cols if source is None else source[:, :, idx[:1]])[:, :, :1]
+                    first = dyn_cols[:, :, :1] if source is None else source[idx[:1]].transpose(1, 2, 0)
                 W.dyn_each = np.repeat(first, W.N, axis=2)
                 if Cx is not None:
                     first_Cx = W.shared.blocks.Cx if W.shared is not None else Cx
@@ -1093,8 +1095,8 @@ class ManyStepper:
                 W.shared = None
             if source is None:
                 scatter_columns(W.dyn_each, idx, dyn_cols)
-            else:  # (one copy from column to column: no gathered intermediate)
-                copy_columns(W.dyn_each, source, idx)
+            else:  # (one copy into the columns: no gathered intermediate)
+                columns_from_rows(W.dyn_each, source, idx)
             if Cx is not None:
                 W.Cx_each[idx] = Cx  # type: ignore[index]
             W.params[idx] = entries
@@ -1392,7 +1394,7 @@ class Prefetch:
         self.episode = np.full(N, -1, dtype=np.int64)  # the episode number each entry is for
         self.taken = N  # entries handed over since the last fill (all stale at first)
         self.fields: dict[str, np.ndarray] = {}
-        self.dyn: FloatArray | None = None  # (k_used, n_dyn, N): a wing's step matrix rows per column, as in Wings
+        self.dyn: FloatArray | None = None  # (N, k_used, n_dyn): a wing's rows of its step matrix (Kernel.dyn_into)
         self.Cx: FloatArray | None = None  # (N, p, 8), only if the sensor matrix varies (Kernel.cx_varies)
 
     def clear(self) -> None:
@@ -1410,7 +1412,7 @@ class Prefetch:
         starts = episode_starts(cfg, U, Zn, keys)
         params = starts.params if starts.params is not None else [cfg.params] * len(idx)
         if self.dyn is None:
-            self.dyn = np.empty((kernel.k_used, kernel.layout.n_dyn, self.N))
+            self.dyn = np.empty((self.N, kernel.k_used, kernel.layout.n_dyn))
         Cx = kernel.dyn_into(self.dyn, idx, starts.u, params, observed_speeds(starts.u, starts.bias),
                              starts.param_table)  # fmt: skip
         if Cx is not None:
@@ -1429,8 +1431,8 @@ class Prefetch:
         self.taken = 0
 
     def take(self, idx: NDArray[np.intp]) -> tuple[EpisodeStarts, FloatArray, FloatArray | None]:
-        """The prefetched starts and matrices of wings ``idx`` (all ready); ``dyn`` the (k_used, n_dyn, N) store
-        (its columns ``idx``, valid until the next :meth:`fill`), ``Cx`` ``None`` when the sensor matrix is
+        """The prefetched starts and matrices of wings ``idx`` (all ready); ``dyn`` the (N, k_used, n_dyn) store
+        (its rows ``idx``, valid until the next :meth:`fill`), ``Cx`` ``None`` when the sensor matrix is
         every wing's."""
         assert self.dyn is not None
         f = self.fields
