@@ -1039,6 +1039,8 @@ class ManyStepper:
                          and isinstance(self.r_w, float))  # fmt: skip
         self._no_noise = np.zeros((1, 0))
         self._no_obs = np.zeros((0, cfg.obs_dim), dtype=np.float32)
+        # the compiled state pass also observes: the state observed without noise or further channels
+        self.observes = self.columns and cfg.observation == "state" and not cfg.noisy and cfg.obs_dim == N_STATE
 
     def start(self, W: Wings, idx: NDArray[np.intp], starts: EpisodeStarts, options: list[dict[str, Any]] | None = None,
               built: tuple[FloatArray, FloatArray | None] | None = None) -> dict[str, Any]:  # fmt: skip
@@ -1206,10 +1208,12 @@ class ManyStepper:
             model.step_columns(np.ascontiguousarray(Z[:N_STATE]), tau4, np.ascontiguousarray(Z[L.z_w]), W.u, ru,
                                cfg.dt / cfg.substeps, cfg.substeps, X_next)  # fmt: skip
             Y[...] = kernel._nonlinear_rows(Y, X_next, torque.T, W.u_obs)
+        obs = None
         if self.columns:
             terminated, next_cost = np.empty(N, dtype=bool), np.empty(N)
+            obs = np.empty((N, cfg.obs_dim), dtype=np.float32) if self.observes else self._no_obs
             states_out(Y, L.y_x.start, Z, N_DOF, cfg.angle_limit, STATE_BOUND**2, float(self.q_w),  # type: ignore[arg-type]
-                       terminated, next_cost)  # fmt: skip
+                       terminated, next_cost, obs, kernel.low, kernel.high)  # fmt: skip
         else:
             X = Y[L.y_x]
             Z[:N_STATE] = X
@@ -1225,8 +1229,11 @@ class ManyStepper:
             self.advance_noise(W, resetting)
         W.steps += 1
         W.next_state_cost = next_cost
-        return {"Y": Y, "state_cost": state_cost, "control_cost": control_cost, "terminated": terminated,
-                "torque": torque, "gust": gust, "next_cost": next_cost}  # fmt: skip
+        out = {"Y": Y, "state_cost": state_cost, "control_cost": control_cost, "terminated": terminated,
+               "torque": torque, "gust": gust, "next_cost": next_cost}  # fmt: skip
+        if self.observes:
+            out["obs"] = obs
+        return out
 
     def _product(self, W: Wings, Z: FloatArray, Y: FloatArray) -> None:
         """``Y = F Z``: each wing's own rows of ``F``, or the one every wing shares.
