@@ -1039,8 +1039,10 @@ class ManyStepper:
                          and isinstance(self.r_w, float))  # fmt: skip
         self._no_noise = np.zeros((1, 0))
         self._no_obs = np.zeros((0, cfg.obs_dim), dtype=np.float32)
-        # the compiled state pass also observes: the state observed without noise or further channels
-        self.observes = self.columns and cfg.observation == "state" and not cfg.noisy and cfg.obs_dim == N_STATE
+        # the observation is the state itself (no further channel): its rows of Y are the state rows
+        self.state_observed = cfg.observation == "state" and cfg.obs_dim == N_STATE
+        # the compiled state pass also observes: the state observed without noise
+        self.observes = self.columns and self.state_observed and not cfg.noisy
 
     def start(self, W: Wings, idx: NDArray[np.intp], starts: EpisodeStarts, options: list[dict[str, Any]] | None = None,
               built: tuple[FloatArray, FloatArray | None] | None = None) -> dict[str, Any]:  # fmt: skip
@@ -1357,16 +1359,19 @@ class ManyStepper:
         truncated, out of ``step_mask``; ``obs`` (the compiled step's observations) their reset observations.
         With a scalar state weight in one compiled pass (:func:`~flutter_env.plant.columns.reset_rows`)."""
         kernel, cfg = self.kernel, self.kernel.cfg
-        x0 = W.Z[:N_STATE, idx]
-        chan = self.reset_observation_rows(W, idx, x0.T)
         if isinstance(self.q_w, float):
+            if self.state_observed:  # (the observation rows are the state rows, which reset_rows writes from Z)
+                chan = self._no_noise
+            else:
+                chan = np.ascontiguousarray(self.reset_observation_rows(W, idx, W.Z[:N_STATE, idx].T).T)
             noisy = cfg.noisy and W.noise is not None
-            reset_rows(idx, np.ascontiguousarray(chan.T), W.Z, Y, kernel.layout.y_x.start, self.q_w, next_cost,
-                       rewards, terminated, truncated, step_mask, W.noise if noisy else self._no_noise,
-                       kernel.noise_std, kernel.low, kernel.high, noisy,
-                       obs if obs is not None else self._no_obs)  # fmt: skip
+            reset_rows(idx, chan, W.Z, Y, kernel.layout.y_x.start, self.q_w, next_cost, rewards, terminated,
+                       truncated, step_mask, W.noise if noisy else self._no_noise, kernel.noise_std, kernel.low,
+                       kernel.high, noisy, obs if obs is not None else self._no_obs)  # fmt: skip
             return
         assert obs is None  # (only the compiled step, whose weights are scalars, observes in the step)
+        x0 = W.Z[:N_STATE, idx]
+        chan = self.reset_observation_rows(W, idx, x0.T)
         Y[: cfg.obs_dim, idx] = chan
         Y[kernel.layout.y_x, idx] = x0
         next_cost[idx] = self.state_cost(x0)
@@ -1400,7 +1405,8 @@ class Prefetch:
         self.N = N
         self.episode = np.full(N, -1, dtype=np.int64)  # the episode number each entry is for
         self.taken = N  # entries handed over since the last fill (all stale at first)
-        self.fields: dict[str, np.ndarray] = {}
+        self.fields: dict[str, np.ndarray] = {}  # the starts' entries built ahead, each (N, ...)
+        self._absent: dict[str, None] = dict.fromkeys(EpisodeStarts.__dataclass_fields__)  # (the others: None)
         self.dyn: FloatArray | None = None  # (N, k_used, n_dyn): a wing's rows of its step matrix (Kernel.dyn_into)
         self.Cx: FloatArray | None = None  # (N, p, 8), only if the sensor matrix varies (Kernel.cx_varies)
 
@@ -1433,6 +1439,7 @@ class Prefetch:
             store = self.fields.get(name)
             if store is None:
                 store = self.fields[name] = np.empty((self.N, *value.shape[1:]), dtype=value.dtype)
+                self._absent.pop(name)
             store[idx] = value
         self.episode[idx] = episodes
         self.taken = 0
@@ -1442,11 +1449,10 @@ class Prefetch:
         (its rows ``idx``, valid until the next :meth:`fill`), ``Cx`` ``None`` when the sensor matrix is
         every wing's."""
         assert self.dyn is not None
-        f = self.fields
-        get = {name: (f[name][idx] if name in f else None) for name in EpisodeStarts.__dataclass_fields__}
+        starts = EpisodeStarts(**self._absent, **{name: store[idx] for name, store in self.fields.items()})
         self.episode[idx] = -1
         self.taken += len(idx)
-        return EpisodeStarts(**get), self.dyn, (self.Cx[idx] if self.Cx is not None else None)
+        return starts, self.dyn, (self.Cx[idx] if self.Cx is not None else None)
 
 
 def _object_array(items: list[Any]) -> np.ndarray:
