@@ -344,11 +344,9 @@ def test_large_finite_states_terminate_alike_in_both_envs() -> None:
 
 
 def test_observed_states_beyond_the_bound_are_clipped_alike_in_both_envs() -> None:
-    """The vector env's state pass observes (the state observed, no noise) and clips like the single env."""
     x0 = np.zeros((3, 8))
     x0[0, 4], x0[1, 5], x0[2, 6] = 150.0, -1e200, 99.99  # beyond the bound of 100, far beyond, inside
     envs = TwoPlateWingVectorEnv(3)
-    assert envs._stepper.observes
     vobs, _ = envs.reset(seed=0, options={"state": x0})
     vobs2, *_ = envs.step(np.zeros((3, 4)))
     assert vobs2[0, 4] == 100.0 and vobs2[1, 5] == -100.0 and envs.observation_space.contains(vobs2)

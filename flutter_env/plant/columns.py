@@ -68,17 +68,13 @@ def actions_in(A: np.ndarray, Z: FloatArray, za: int, mt: FloatArray, r_w: float
 
 @numba.njit(cache=True, nogil=True)
 def states_out(Y: FloatArray, yx: int, Z: FloatArray, n_dof: int, limit: float, bound2: float, q_w: float,
-               terminated: np.ndarray, next_cost: FloatArray, obs: np.ndarray, low: FloatArray,
-               high: FloatArray) -> None:  # pragma: no cover (compiled)  # fmt: skip
+               terminated: np.ndarray, next_cost: FloatArray) -> None:  # pragma: no cover (compiled)
     """The next states (rows ``yx..yx+8`` of ``Y``) into rows ``0..8`` of ``Z``; ``terminated``: an angle
-    beyond ``limit`` or ``|x|^2`` not ``<= bound2``; ``next_cost = q_w |x|^2``; unless ``obs`` (N, m) has no
-    rows, the noise-free observations of an observed state, the first ``m`` states clipped to ``low..high``
-    (float32, :func:`observe_at`'s arithmetic). (Row by row over all wings, which vectorizes; each wing's
-    sum in ascending order as before.)"""
+    beyond ``limit`` or ``|x|^2`` not ``<= bound2``; ``next_cost = q_w |x|^2``. (Row by row over all wings,
+    which vectorizes; each wing's sum in ascending order as before.)"""
     N = Y.shape[1]
     s = next_cost  # (the sums of squares, scaled at the end)
     big = np.zeros(N)
-    m = obs.shape[1] if obs.shape[0] > 0 else 0
     for j in range(N):
         s[j] = 0.0
     for i in range(8):
@@ -88,11 +84,6 @@ def states_out(Y: FloatArray, yx: int, Z: FloatArray, n_dof: int, limit: float, 
             s[j] += v * v
             if i < n_dof:
                 big[j] = max(big[j], abs(v))
-        if i < m:
-            lo, hi = low[i], high[i]
-            for j in range(N):
-                v = Y[yx + i, j]
-                obs[j, i] = min(max(v, lo), hi) if v == v else v
     for j in range(N):
         terminated[j] = big[j] > limit or not s[j] <= bound2
         s[j] = q_w * s[j]
@@ -217,7 +208,7 @@ def outputs_out(Y: FloatArray, Z: FloatArray, ints: np.ndarray, floats: FloatArr
     n, ztau, ytau, m = ints[_N], ints[_Z_TAU], ints[_Y_TAU], ints[_OBS]
     dryden, noisy, eta = ints[_DRYDEN], ints[_NOISY], ints[_ETA]
     fresh = noise.shape[1] > 0
-    states_out(Y, ints[_Y_X], Z, N_DOF, floats[0], floats[2], q_w, terminated, next_cost, obs[:0], low, high)
+    states_out(Y, ints[_Y_X], Z, N_DOF, floats[0], floats[2], q_w, terminated, next_cost)
     if ztau >= 0:
         for i in range(n):
             for j in range(N):

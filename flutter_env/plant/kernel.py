@@ -1041,8 +1041,6 @@ class ManyStepper:
         self._no_obs = np.zeros((0, cfg.obs_dim), dtype=np.float32)
         # the observation is the state itself (no further channel): its rows of Y are the state rows
         self.state_observed = cfg.observation == "state" and cfg.obs_dim == N_STATE
-        # the compiled state pass also observes: the state observed without noise
-        self.observes = self.columns and self.state_observed and not cfg.noisy
 
     def start(self, W: Wings, idx: NDArray[np.intp], starts: EpisodeStarts, options: list[dict[str, Any]] | None = None,
               built: tuple[FloatArray, FloatArray | None] | None = None) -> dict[str, Any]:  # fmt: skip
@@ -1210,12 +1208,10 @@ class ManyStepper:
             model.step_columns(np.ascontiguousarray(Z[:N_STATE]), tau4, np.ascontiguousarray(Z[L.z_w]), W.u, ru,
                                cfg.dt / cfg.substeps, cfg.substeps, X_next)  # fmt: skip
             Y[...] = kernel._nonlinear_rows(Y, X_next, torque.T, W.u_obs)
-        obs = None
         if self.columns:
             terminated, next_cost = np.empty(N, dtype=bool), np.empty(N)
-            obs = np.empty((N, cfg.obs_dim), dtype=np.float32) if self.observes else self._no_obs
             states_out(Y, L.y_x.start, Z, N_DOF, cfg.angle_limit, STATE_BOUND**2, float(self.q_w),  # type: ignore[arg-type]
-                       terminated, next_cost, obs, kernel.low, kernel.high)  # fmt: skip
+                       terminated, next_cost)  # fmt: skip
         else:
             X = Y[L.y_x]
             Z[:N_STATE] = X
@@ -1231,11 +1227,8 @@ class ManyStepper:
             self.advance_noise(W, resetting)
         W.steps += 1
         W.next_state_cost = next_cost
-        out = {"Y": Y, "state_cost": state_cost, "control_cost": control_cost, "terminated": terminated,
-               "torque": torque, "gust": gust, "next_cost": next_cost}  # fmt: skip
-        if self.observes:
-            out["obs"] = obs
-        return out
+        return {"Y": Y, "state_cost": state_cost, "control_cost": control_cost, "terminated": terminated,
+                "torque": torque, "gust": gust, "next_cost": next_cost}  # fmt: skip
 
     def _product(self, W: Wings, Z: FloatArray, Y: FloatArray) -> None:
         """``Y = F Z``: each wing's own rows of ``F``, or the one every wing shares.
