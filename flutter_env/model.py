@@ -325,7 +325,10 @@ def first_order_columns(params: Mapping[str, Any], u: FloatArray,
     T = np.empty((N_STATE, N_STATE + len(index) + 1, len(u)))
 
     def lead(x: FloatArray, tail: int) -> FloatArray:  # (1 or k, ...): every wing's or each wing's own
-        return np.ascontiguousarray(x.reshape(-1, *x.shape[x.ndim - tail :]))
+        x = np.ascontiguousarray(x.reshape(-1, *x.shape[x.ndim - tail :]))
+        if len(x) not in (1, len(u)):  # (the compiled loop does not check its indices)
+            raise InvalidParameterError(f"first_order_columns: {len(x)} wings' fields for {len(u)} speeds")
+        return x
 
     _zoh.first_order_columns(lead(Minv, 2), lead(c.C0, 2), lead(c.C1, 2), lead(c.K0, 2), lead(c.K2, 2),
                              lead(c.b1, 1), u, index, T)  # fmt: skip

@@ -251,6 +251,8 @@ def test_first_order_columns_are_the_state_space_of_each_wing_at_its_speed() -> 
     fields["aero"] = "paper"
     T = first_order_columns(fields, u, ("phi1", "theta2"))
     assert T.shape == (8, 8 + 2 + 1, 12)
+    with pytest.raises(InvalidParameterError, match="12 wings' fields for 11 speeds"):
+        first_order_columns(fields, u[:11])
     A, B, G = T[:, :8].transpose(2, 0, 1), T[:, 8:10].transpose(2, 0, 1), T[:, 10:].transpose(2, 0, 1)
     for i, w in enumerate(wings):
         ss = state_space(w, float(u[i]), ("phi1", "theta2"))
