@@ -407,8 +407,8 @@ def discretize(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[FloatArray, Float
 
 def discretize_columns(T: FloatArray, dt: float) -> FloatArray:
     """The top rows ``[Ad, Bd]`` of ``expm([[A, B], [0, 0]] dt)`` of members ``T = [A, B]`` (n, n + m, k), the
-    members as the last axis (compiled: :func:`flutter_env._zoh.zoh_columns`, :func:`expm_stack`'s algorithm
-    on the block structure).
+    members as the last axis (compiled: :func:`flutter_env._zoh.zoh_columns`, :func:`expm_stack`'s algorithm,
+    its scaling rule included, on the block structure).
 
     Powers of ``X = [[A, B], [0, 0]] dt`` are ``[[P_j, Q_j], [0, 0]]`` with top rows
     ``T_j = P_(j-1) T_1``, so every product is ``(n, n) @ (n, n + m)``; the 1-norm that sets the
@@ -433,12 +433,14 @@ def _chunked(f: Callable[[FloatArray], FloatArray], X: FloatArray) -> FloatArray
 
 
 def _scaled(X: FloatArray) -> tuple[NDArray[np.int64], FloatArray]:
-    """``(s, X 2^-s)``: per matrix the fewest halvings ``s`` that bring its 1-norm to :data:`_TAYLOR_NORM`
-    (the largest column sum; for top block rows ``[A, B] dt`` that of the whole ``[[A, B], [0, 0]] dt``)."""
+    """``(s, X 2^-s)``: per matrix (k, n, n) the fewest halvings ``s`` that bring its 1-norm (the largest column
+    sum) to :data:`_TAYLOR_NORM`: ``ceil(log2(norm / bound))`` exactly, from the binary exponent (as
+    :func:`flutter_env._zoh.zoh_columns` takes it; a rounded ``log2`` is one short just above a power of two)."""
     norm = np.abs(X).sum(axis=1).max(axis=1)
     s = np.zeros(len(X), dtype=np.int64)
     big = norm > _TAYLOR_NORM
-    s[big] = np.ceil(np.log2(norm[big] / _TAYLOR_NORM)).astype(np.int64)
+    f, e = np.frexp(norm[big] / _TAYLOR_NORM)
+    s[big] = np.where(f == 0.5, e - 1, e)
     return s, X * np.ldexp(1.0, -s)[:, None, None]
 
 

@@ -212,6 +212,24 @@ def test_discretize_validates() -> None:
     assert Ad.shape == (2, 8, 8) and Bd.shape == (2, 8, 4)
 
 
+def test_the_scaling_takes_the_fewest_halvings_also_next_to_a_power_of_two() -> None:
+    """``expm_stack`` scales a matrix of 1-norm ``t`` by ``2^-s`` with the fewest ``s`` that bring ``t`` to
+    1/2 (the compiled zero-order hold's rule): for ``t`` at and next to ``2^j / 2``, where a rounded
+    ``log2`` is one short, and for one that needs none."""
+    from flutter_env.model import _scaled
+
+    norms = [0.25, 0.5]
+    for j in range(1, 30):
+        t = 0.5 * 2.0**j
+        norms += [np.nextafter(t, 0.0), t, np.nextafter(t, np.inf), np.nextafter(np.nextafter(t, np.inf), np.inf)]
+    X = np.zeros((len(norms), 3, 3))
+    X[:, 1, 1] = norms
+    s, Xs = _scaled(X)
+    for t, si in zip(norms, s, strict=True):
+        assert t / 2.0**si <= 0.5 and (si == 0 or t / 2.0 ** (si - 1) > 0.5), (t, si)
+    np.testing.assert_array_equal(Xs[:, 1, 1], np.array(norms) / 2.0**s)
+
+
 @pytest.mark.parametrize("scale", [1e-3, 0.3, 2.0, 6.0])
 def test_expm_stack_agrees_with_scipy_and_does_not_depend_on_the_stack(scale: float) -> None:
     rng = np.random.default_rng(3)

@@ -207,7 +207,8 @@ def test_every_draw_steps_with_its_own_zero_order_hold() -> None:
 def test_a_batch_of_own_step_matrices_is_the_rows_of_each_wing_f(kwargs: dict) -> None:
     """``Kernel.dyn_into`` writes each wing's columns of the product's rows of ``F`` (bit for bit those the
     batch's ``step_matrices`` assemble, also where it takes them straight from the zero-order hold), nothing
-    else; to rounding those of each wing's own ``episode_matrix``."""
+    else; with the state observed bit for bit those of each wing's own ``episode_matrix`` (the single env's),
+    with sensors to rounding."""
     from flutter_env.plant.kernel import Kernel, draw_counts, episode_starts
 
     kernel = Kernel(EnvConfig(**kwargs))
@@ -225,7 +226,10 @@ def test_a_batch_of_own_step_matrices_is_the_rows_of_each_wing_f(kwargs: dict) -
     for row, i in enumerate(idx):
         np.testing.assert_array_equal(store[i], assembled[row, :, : kernel.k_used].T)
         own = kernel.episode_matrix(float(starts.u[row]), starts.params[row], float(u_obs[row]))
-        np.testing.assert_allclose(store[i], own.dyn[:, : kernel.k_used].T, rtol=0, atol=1e-14)
+        if cfg.observation == "state":  # (what one env flies: the same numbers)
+            np.testing.assert_array_equal(store[i], own.dyn[:, : kernel.k_used].T)
+        else:  # (a batch's products of sensor and hold rows are rounded as numpy's stacked matmul rounds them)
+            np.testing.assert_allclose(store[i], own.dyn[:, : kernel.k_used].T, rtol=0, atol=1e-14)
     assert np.isnan(np.delete(store, idx, axis=0)).all()
 
 
