@@ -297,13 +297,12 @@ class TwoPlateWingVectorEnv(VectorEnv):
             stepper.finish_resets(W, resetting, Y, next_cost, rewards, terminated, truncated, step_mask,
                                   out.get("obs"))  # fmt: skip
             W.next_state_cost = next_cost
-        # with a scalar weight and the state observed, the state cost bounds every |x_i|: skip the clipping test
-        small = (isinstance(stepper.q_w, float) and stepper.q_w > 0 and cfg.observation == "state"
-                 and not cfg.observe_actuator and float(next_cost.max()) <= stepper.q_w * OBS_BOUND**2)  # fmt: skip
         self._last_rows = Y[: cfg.obs_dim]
         if "obs" in out:  # (the compiled step observed every wing, the reset ones anew: finish_resets)
             obs = out["obs"]
-        else:
+        else:  # with a scalar weight and the state observed, the state cost bounds every |x_i|: no clipping test
+            small = (isinstance(stepper.q_w, float) and stepper.q_w > 0 and cfg.observation == "state"
+                     and not cfg.observe_actuator and float(next_cost.max()) <= stepper.q_w * OBS_BOUND**2)  # fmt: skip
             obs = stepper.observe(W, Y, check_bounds=not small)
         self._autoreset = terminated | truncated
         infos: dict[str, Any] = {

@@ -8,8 +8,8 @@ turbulence, :func:`actions_in` and :func:`states_out` (the arithmetic of the num
 same sums in the same order); otherwise :func:`inputs_in` and :func:`outputs_out`, which add the
 actuator path, the Dryden filter, the next step's noise normals and the noisy observation, per
 wing the arithmetic of the one-wing step (:func:`~flutter_env.plant.onewing.step_linear`). Also
-here: the per-wing product (:func:`product_each`), column scatters and copies, a reset (:func:`start_columns`) and the
-actions' finiteness test.
+here: the per-wing product (:func:`product_each`), the copies of a batch's own rows, a reset
+(:func:`start_columns`, :func:`reset_rows`) and the actions' finiteness test.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ from flutter_env.plant.onewing import (
 )
 
 __all__ = ["actions_in", "columns_from_rows", "finite", "held_into", "inputs_in", "observe_at", "outputs_out",
-           "product_each", "reset_rows", "scatter_columns", "scatter_rows", "start_columns", "states_out"]
+           "product_each", "reset_rows", "scatter_rows", "start_columns", "states_out"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -101,18 +101,6 @@ def product_each(D: FloatArray, Z: FloatArray, k_used: int, Y: FloatArray) -> No
         for m in range(M):
             for j in range(N):
                 Y[m, j] += D[k, m, j] * Z[k, j]
-
-
-@numba.njit(cache=True, nogil=True)
-def scatter_columns(dst: FloatArray, idx: np.ndarray, src: FloatArray) -> None:  # pragma: no cover (compiled)
-    """``dst[:, :, idx] = src`` for ``dst`` (a, b, N) and ``src`` (a, b, len(idx)) (numpy's fancy assignment
-    on the last axis is a slow strided loop)."""
-    a, b, k = src.shape
-    for r in range(k):
-        j = idx[r]
-        for p in range(a):
-            for q in range(b):
-                dst[p, q, j] = src[p, q, r]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -318,8 +306,9 @@ def reset_rows(idx: np.ndarray, chan: FloatArray, Z: FloatArray, Y: FloatArray, 
                noisy: bool, obs: np.ndarray) -> None:  # pragma: no cover (compiled)
     """A step's outputs for the wings ``idx`` that began new episodes after it (their states ``x0`` in
     ``Z``): ``x0`` into rows ``yx..yx+8`` of ``Y``, the reset observation rows ``chan[r]`` (k, obs_dim) into
-    its first rows, ``q_w |x0|^2`` into ``next_cost``, a reward of 0, not terminated, not truncated, not in
-    ``step_mask``; the float32 observations ``obs`` (:func:`observe_at`) unless it has no rows."""
+    its first rows (``chan`` without columns where the observation is the state itself, ``yx = 0``),
+    ``q_w |x0|^2`` into ``next_cost``, a reward of 0, not terminated, not truncated, not in ``step_mask``;
+    the float32 observations ``obs`` (:func:`observe_at`) unless it has no rows."""
     m = chan.shape[1]
     for r in range(idx.shape[0]):
         j = idx[r]

@@ -82,7 +82,6 @@ from flutter_env.plant.columns import (
     outputs_out,
     product_each,
     reset_rows,
-    scatter_columns,
     scatter_rows,
     start_columns,
     states_out,
@@ -551,10 +550,12 @@ class Kernel:
         # action's unless it goes through v, the gust's and the constant's only when used
         L = self.layout
         self.k_used = L.z_one + 1 if cfg.observe_flow_speed else (L.z_w + 1 if cfg.gust is not None else L.z_w)
-        # with the state observed, no lag and no further channel, a wing's rows of F (those columns) are its
-        # zero-order hold as it is: column c is the hold's column src[c] times scale[c] (dyn_into)
+        # the observation is the state itself (no further channel): its rows of F and Y are the state rows
+        self.state_observed = cfg.observation == "state" and cfg.obs_dim == N_STATE
+        # with that and no lag, a wing's rows of F (those columns) are its zero-order hold as it is: column c
+        # is the hold's column src[c] times scale[c] (dyn_into)
         self._held_map: tuple[np.ndarray, FloatArray] | None = None
-        if cfg.observation == "state" and not cfg.observe_actuator and not L.lag and L.n_dyn == N_STATE:
+        if self.state_observed and not L.lag:
             n = cfg.n_act
             src, scale = np.full(self.k_used, -1, dtype=np.int64), np.ones(self.k_used)
             src[L.z_x] = np.arange(N_STATE)
@@ -1039,8 +1040,6 @@ class ManyStepper:
                          and isinstance(self.r_w, float))  # fmt: skip
         self._no_noise = np.zeros((1, 0))
         self._no_obs = np.zeros((0, cfg.obs_dim), dtype=np.float32)
-        # the observation is the state itself (no further channel): its rows of Y are the state rows
-        self.state_observed = cfg.observation == "state" and cfg.obs_dim == N_STATE
 
     def start(self, W: Wings, idx: NDArray[np.intp], starts: EpisodeStarts, options: list[dict[str, Any]] | None = None,
               built: tuple[FloatArray, FloatArray | None] | None = None) -> dict[str, Any]:  # fmt: skip
@@ -1078,10 +1077,9 @@ class ManyStepper:
             # the resets' wings, as W.params's entries (a prefetched object array as it is)
             entries = drawn if isinstance(drawn, np.ndarray) else _object_array(
                 list(params) if params is not None else [cfg.params] * len(idx))  # fmt: skip
-            source = None  # the prefetched matrices: rows idx of a (N, k_used, n_dyn) array
-            if built is None:
-                m = kernel.step_matrices(u, list(entries), u_obs, dyn_only=True)
-                dyn_cols, Cx = m.dyn.transpose(2, 1, 0)[: kernel.k_used], (m.blocks.Cx if kernel.cx_varies else None)
+            if built is None:  # (built now, as the prefetch builds them: rows idx of a (N, k_used, n_dyn) array)
+                source = np.empty((W.N, kernel.k_used, kernel.layout.n_dyn))
+                Cx = kernel.dyn_into(source, idx, u, list(entries), u_obs)
             else:
                 source, Cx = built
             if W.dyn_each is None:
@@ -1089,16 +1087,13 @@ class ManyStepper:
                 if W.shared is not None:
                     first = W.shared.dyn.T[: kernel.k_used, :, None]
                 else:
-                    first = dyn_cols[:, :, :1] if source is None else source[idx[:1]].transpose(1, 2, 0)
+                    first = source[idx[:1]].transpose(1, 2, 0)
                 W.dyn_each = np.repeat(first, W.N, axis=2)
                 if Cx is not None:
                     first_Cx = W.shared.blocks.Cx if W.shared is not None else Cx
                     W.Cx_each = np.repeat(np.asarray(first_Cx).reshape(-1, *Cx.shape[1:])[:1], W.N, 0)
                 W.shared = None
-            if source is None:
-                scatter_columns(W.dyn_each, idx, dyn_cols)
-            else:  # (one copy into the columns: no gathered intermediate)
-                columns_from_rows(W.dyn_each, source, idx)
+            columns_from_rows(W.dyn_each, source, idx)
             if Cx is not None:
                 W.Cx_each[idx] = Cx  # type: ignore[index]
             W.params[idx] = entries
@@ -1353,7 +1348,7 @@ class ManyStepper:
         With a scalar state weight in one compiled pass (:func:`~flutter_env.plant.columns.reset_rows`)."""
         kernel, cfg = self.kernel, self.kernel.cfg
         if isinstance(self.q_w, float):
-            if self.state_observed:  # (the observation rows are the state rows, which reset_rows writes from Z)
+            if kernel.state_observed:  # (the observation rows are the state rows, which reset_rows writes from Z)
                 chan = self._no_noise
             else:
                 chan = np.ascontiguousarray(self.reset_observation_rows(W, idx, W.Z[:N_STATE, idx].T).T)
