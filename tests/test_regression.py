@@ -1,134 +1,598 @@
-"""Behaviour pinned before the episode-kernel restructuring: digests of seeded trajectories.
+"""Behaviour pinned as stored trajectories, compared at stated tolerances, with a report of where they differ.
 
-The digests below are of the code on main before the kernel landed (commit 4710905). Every
-observation, reward and info value of the default env, and of every scenario of the
-benchmark's quick set (single env and native vector env), must stay identical to 24
-significant bits. (Digests of the exact bits, taken on one machine, failed on another with
-the old code itself: the CPUs' BLAS kernels round a product's last bit differently, a few
-1e-16 relative. These were computed by running commit 4710905 with one and with two BLAS
-threads, which also differ in the last bits: the same digests, and today's code gives them.)
-A change of the dynamics or the reward that is meant must bump the env's version and
-these digests together.
+``tests/data/regression.npz`` holds seeded trajectories of the code it was generated from (its
+``__meta__`` entry names the commit): the single env (``gymnasium.make``) and the native vector
+env (``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``) on every
+configuration below, driven by stored random actions through autoresets, partial resets and
+reset options (``state``, ``flow_speed``, ``params``, ``reset_mask``, a reseed), and closed-loop
+episodes of the benchmark's classical controllers (:func:`agents.benchmark.controllers.classical`
+run by :func:`agents.evaluation.rollout`, as the benchmark runs them). Each case is re-run here
+with the stored actions and every recorded quantity is compared with the stored one:
 
-One change of the random streams was meant: since the noise normals became a function of
-each episode's key and step (:mod:`flutter_env.plant.noise`), the scenarios with Dryden
-turbulence draw other (equally distributed) turbulence, pinned by ``TURBULENT`` from that
-commit on; the others (``QUIET``) and the default env are still those of 4710905.
+========================================  =====================================================
+quantity                                  tolerance (``|new - stored| <= allowed``)
+========================================  =====================================================
+observation (float32)                     one float32 ulp of the stored value + 1e-12: it is
+                                          the float64 observation rounded to float32, whose
+                                          last bit a change of 1e-16 in float64 can flip
+reward, info floats (state, sensors,      ``1e-10 |stored| + 1e-12``: all are O(1e-3 .. 1e2)
+torque, torque_command, gust, costs,      (states below the angle limit, torques below the
+flow speeds, params, fault time)          torque limit); reordered sums move them by a few
+                                          1e-16 relative, which the open-loop growth over a
+                                          few hundred steps amplifies by at most ~1e2
+terminated, truncated, info masks         exact: a flag that changes is a different episode
+(``_state``, ...), fault ``active``
+closed loops: per-episode cost, steps,    ``1e-9 |stored| + 1e-15`` (states ``+ 1e-12``): the
+states, free-motion growth and peak,      issue's "the benchmark's classical rows the same to
+the benchmark's metrics                   1e-9"; the episode lengths exact
+========================================  =====================================================
+
+A failure prints, per case, the configuration, then for every quantity that differs: the first
+place (event: ``reset`` or ``step k`` of the run, the sub-environment, the component), the
+stored and the new value, the largest deviation and how many values are out of tolerance. A
+trajectory that terminates (or truncates) at another step than the stored one is a real
+difference of behaviour, reported first as such ("stored terminates at step 57, new at 58").
+
+Regenerating (``python scripts/regression_fixture.py``) is legitimate only for a deliberate
+change of behaviour (of the dynamics, the reward, the random streams, the configurations here),
+made in its own commit with a line in CHANGELOG.md that says what changed and why (and a new
+env version if the dynamics or reward changed). It must never be used to make a refactor pass:
+a refactor that moves a value out of these tolerances has changed behaviour, and the report
+says where.
 """
 
 from __future__ import annotations
 
-import hashlib
+import dataclasses
+import functools
 import itertools
+import json
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import flutter_env  # noqa: F401  (registers the id)
-from flutter_env.vector_env import TwoPlateWingVectorEnv
 
-# the quick set's flow speeds, pinned as values: u_f * (1.5, 2, 4, 6) for fig2
+FIXTURE = Path(__file__).resolve().parent / "data" / "regression.npz"
+
+RTOL, ATOL = 1e-10, 1e-12  # open-loop trajectories (the table of the module docstring)
+LOOP_RTOL, LOOP_ATOL, LOOP_STATE_ATOL = 1e-9, 1e-15, 1e-12  # closed loops and the benchmark's rows
+
+DRYDEN = {"type": "dryden", "intensity": 0.02, "scale": 5.0}
+
+
+@dataclass(frozen=True)
+class Case:
+    """A seeded run of random actions: ``resets`` are ``(step, options)`` of extra ``reset`` calls before that
+    step (besides the autoresets); the option ``"params": "first"`` passes the first episode's ``info["params"]``
+    back. ``num_envs`` None: the single env with its own resets after termination or truncation."""
+
+    kwargs: dict[str, Any]
+    num_envs: int | None = None
+    steps: int = 150
+    seed: int = 5
+    max_episode_steps: int | None = 50
+    resets: tuple[tuple[int, dict[str, Any]], ...] = ()
+    action_range: float = 1.2
+
+
+def _speed_option(kw: dict[str, Any]) -> float | None:
+    """A flow speed for a reset option: inside a sampled range; none for a fixed speed that is observed."""
+    u = kw.get("flow_speed")
+    if isinstance(u, (tuple, list)):
+        return 0.5 * (u[0] + u[1])
+    return None if kw.get("observe_flow_speed") else 0.35
+
+
+def _single_resets(kw: dict[str, Any]) -> tuple[tuple[int, dict[str, Any]], ...]:
+    opts: dict[str, Any] = {"state": [0.02, -0.01, 0.015, -0.02, 0.0, 0.01, 0.0, -0.01]}
+    if (u := _speed_option(kw)) is not None:
+        opts["flow_speed"] = u
+    if kw.get("uncertainty"):
+        opts["params"] = "first"
+    return ((60, opts), (110, {"seed": 9}))
+
+
+def _vector_resets(kw: dict[str, Any], n: int) -> tuple[tuple[int, dict[str, Any]], ...]:
+    x0 = (0.01 * np.arange(1, n + 1)[:, None] * np.array([1.0, -1.0, 0.5, -0.5, 0.0, 0.2, 0.0, -0.2])).tolist()
+    first: dict[str, Any] = {"reset_mask": [False] + [True] * (n - 1), "state": x0}
+    second: dict[str, Any] = {"reset_mask": [True] + [False] * (n - 1)}
+    if (u := _speed_option(kw)) is not None:
+        second["flow_speed"] = [u] * n
+    if kw.get("uncertainty"):
+        second["params"] = "first"
+    return ((50, first), (70, second), (85, {"seed": 7}))
+
+
+# the configurations of tests/test_vector_env.py (gusts as mappings; episode lengths from max_episode_steps)
+VECTOR_CONFIGS: dict[str, dict[str, Any]] = {
+    "default": {},
+    "sampled_fragile": {"flow_speed": (0.2, 1.5), "angle_limit": 0.3},
+    "noise_dryden": {"obs_noise": 0.01, "gust": DRYDEN, "init_scale": 0.2, "angle_limit": 0.5},
+    "cosine_short": {"gust": {"type": "1-cosine", "amplitude": (-0.1, 0.1), "start": (0.0, 5.0)},
+                     "init_scale": (0.01, 0.3), "flow_speed": (0.2, 0.4)},
+    "subset_weights": {"actuated": ("phi1", "theta1"), "Q": np.diag(np.arange(1.0, 9.0)).tolist(),
+                       "R": [[0.2, 0.05], [0.05, 0.1]], "init_scale": 0.3},
+    "realistic": {"observation": "sensors", "obs_noise": 0.01, "init_scale": 0.2, "angle_limit": 0.5,
+                  "actuator": {"bandwidth": 8.0, "rate_limit": 0.5, "delay": 2}, "gust": DRYDEN},
+    "sensors_mixed": {"observation": "sensors", "obs_noise": [0.0, 0.01, 0.02, 0.0, 0.001],
+                      "actuated": ("phi1", "theta2"),
+                      "sensors": [{"type": "accel", "plate": 2, "x": 0.1, "y": 0.5}, {"type": "angle", "dof": "phi2"},
+                                  {"type": "rate", "dof": "theta1"}], "actuator": {"delay": 1},
+                      "observe_actuator": True, "flow_speed": (0.2, 0.6)},
+    "uncertain_bias": {"uncertainty": {"k1": 0.2, "g1": [0.8, 1.2], "chi": 0.1, "c1": 0.5}, "flow_speed": (0.2, 0.9),
+                       "flow_speed_bias": 0.05, "init_scale": 0.2, "angle_limit": 0.5},
+    "uncertain_accelerometers": {"observation": "sensors", "uncertainty": {"k1": 0.2, "chi": 0.1}, "obs_noise": 0.01,
+                                 "init_scale": 0.2, "angle_limit": 0.5},
+    "faults_angles": {"observation": "angles", "faults": {"actuator": "theta1", "kind": "stuck", "at": [0.5, 3.0]},
+                      "init_scale": 0.2, "angle_limit": 0.5, "actuator": {"rate_limit": 1.0}},
+    "loss": {"faults": {"actuator": "phi1", "kind": "loss", "effectiveness": 0.3, "at": [0.0, 1.0]},
+             "uncertainty": {"k2": 0.3}},
+    "nonlinear_stall": {"dynamics": "nonlinear", "lift": "stall", "stall_angle": 0.1, "observation": "angles",
+                        "actuator": {"delay": 1, "rate_limit": 1.0}, "init_scale": 0.3, "angle_limit": 0.6},
+    "nonlinear_uncertain": {"dynamics": "nonlinear", "uncertainty": {"k1": 0.2}, "cubic_stiffness": {"g1": 10.0},
+                            "aero": "quasi-steady", "flow_speed": (1.5, 2.5), "init_scale": 0.2, "angle_limit": 0.5,
+                            "substeps": 2, "obs_noise": 0.001},
+}
+
+# single-env configurations: each option of the plant on its own, then together
+SINGLE_CONFIGS: dict[str, dict[str, Any]] = {
+    **VECTOR_CONFIGS,
+    "nonlinear_plain": {"dynamics": "nonlinear", "init_scale": 0.2, "flow_speed": 0.5},
+    "sensors_noise": {"observation": "sensors", "obs_noise": 0.01, "flow_speed": (0.2, 0.6)},
+    "actuator_lag_rate_delay": {"actuator": {"bandwidth": 8.0, "rate_limit": 0.5, "delay": 2},
+                                "observe_actuator": True, "init_scale": 0.1},
+    "faults_loss_sensors": {"observation": "sensors", "faults": {"actuator": "theta2", "kind": "loss",
+                                                                 "effectiveness": 0.5, "at": [1.0, 2.0]}},
+    "dryden_sampled": {"gust": DRYDEN, "flow_speed": (0.2, 0.6), "observe_flow_speed": True},
+    "cosine_fixed": {"gust": {"type": "1-cosine", "amplitude": 0.05, "start": 1.0, "length": 3.0},
+                     "init_scale": 0.01},
+    "observed_speed_bias": {"observe_flow_speed": True, "flow_speed": (0.2, 0.6), "flow_speed_bias": 0.05,
+                            "uncertainty": {"k1": 0.2, "g1": 0.2, "chi": 0.1, "c1": 0.5}, "obs_noise": 0.01},
+    "realistic_track": {"params": "fig2", "observation": "sensors", "obs_noise": 0.01,
+                        "actuator": {"bandwidth": 20.0, "rate_limit": 2.0, "delay": 1},
+                        "uncertainty": {"k1": 0.2, "g1": 0.2, "chi": 0.1, "c1": 0.5},
+                        "gust": {"type": "dryden", "intensity": 0.01, "scale": 5.0}, "flow_speed": (0.2, 0.6),
+                        "observe_flow_speed": True, "flow_speed_bias": 0.02, "max_torque": 0.2},
+}
+
+# the benchmark's quick-set scenarios of the former digests: u_f * (1.5, 2, 4, 6) for fig2
 QUICK_SPEEDS = (0.22762693562017383, 0.30350258082689846, 0.6070051616537969, 0.9105077424806953)
-QUICK_SCENARIOS = [
-    {"params": "fig2", "flow_speed": u, "observe_flow_speed": True, "max_torque": m, "init_scale": s, "gust": g}
-    for u, m, s, g in itertools.product(QUICK_SPEEDS, (10.0, 0.2, 0.05), (0.05, 0.2),
-                                        (None, {"type": "dryden", "intensity": 0.01, "scale": 5.0}))
-]
+QUICK_CONFIGS: dict[str, dict[str, Any]] = {
+    f"quick_u{k}_m{m}_s{s}_{'dryden' if g else 'calm'}": {
+        "params": "fig2", "flow_speed": u, "observe_flow_speed": True, "max_torque": m, "init_scale": s,
+        **({"gust": {"type": "dryden", "intensity": 0.01, "scale": 5.0}} if g else {})}
+    for (k, u), m, s, g in itertools.product(enumerate(QUICK_SPEEDS), (10.0, 0.2, 0.05), (0.05, 0.2), (False, True))
+}
 
 
-def _rounded(value: object) -> np.ndarray:
-    """Floats to 24 significant bits (and below 1e-12 to 0): the last bits of a matrix product
-    differ between CPUs (BLAS kernels), never by more than a few 1e-16 relative here."""
-    a = np.asarray(value, dtype=np.float64)
-    m, e = np.frexp(a)
-    return np.where(np.abs(a) < 1e-12, 0.0, np.ldexp(np.round(m * 2.0**24) / 2.0**24, e))
+def _cases() -> dict[str, Case]:
+    cases: dict[str, Case] = {}
+    for name, kw in SINGLE_CONFIGS.items():
+        cases[f"single/{name}"] = Case(kw, steps=120, max_episode_steps=40, resets=_single_resets(kw))
+    cases["single/default_long"] = Case({}, steps=300, max_episode_steps=None)
+    cases["single/cosine_episode_length"] = Case({**VECTOR_CONFIGS["cosine_short"], "episode_length": 8.0},
+                                                 steps=120, max_episode_steps=80)
+    for name, kw in VECTOR_CONFIGS.items():
+        cases[f"vector/{name}"] = Case(kw, num_envs=3, steps=100, max_episode_steps=40, resets=_vector_resets(kw, 3))
+    for name, kw in QUICK_CONFIGS.items():
+        cases[f"vector/{name}"] = Case(kw, num_envs=2, steps=16, max_episode_steps=None)
+    return cases
 
 
-def _feed(h: hashlib._Hash, value: object) -> None:
+CASES = _cases()
+
+
+# ------------------------------------------------------------------------------------------------
+# recording: every call's results as flat float arrays, one row per call, one column block per sub-env
+def _numbers(value: Any) -> list[float] | None:
+    """The numbers of one info entry of one (sub-)env: a float, an array, a dataclass (the wing), or None."""
+    if value is None:
+        return None
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return [float(getattr(value, f.name)) for f in dataclasses.fields(value)
+                if isinstance(getattr(value, f.name), (int, float)) and not isinstance(getattr(value, f.name), str)]
+    return np.asarray(value, dtype=np.float64).reshape(-1).tolist()
+
+
+def _leaves(prefix: str, value: Any, n: int | None) -> Iterator[tuple[str, list[list[float] | None]]]:
+    """``(name, per-sub-env numbers)`` of an info entry (``n`` None: the single env, one "sub-env")."""
     if isinstance(value, dict):
-        for key in sorted(value):
-            h.update(key.encode())
-            _feed(h, value[key])
-    elif isinstance(value, np.ndarray):
-        h.update(str(value.dtype).encode())
-        h.update(np.ascontiguousarray(value if value.dtype.kind in "biu" else _rounded(value)).tobytes())
-    elif isinstance(value, (bool, np.bool_)):
-        h.update(b"T" if value else b"F")
-    elif isinstance(value, (int, float, np.floating, np.integer)):
-        h.update(_rounded(value).tobytes())
+        for key in value:
+            yield from _leaves(f"{prefix}[{key}]", value[key], n)
+        return
+    items = [value] if n is None else list(np.asarray(value, dtype=object).reshape(n, -1)
+                                           if np.asarray(value).dtype != object else value)  # fmt: skip
+    if any(isinstance(v, str) or (isinstance(v, np.ndarray) and v.dtype.kind in "OUS" and v.size and
+                                  isinstance(v.reshape(-1)[0], str)) for v in items):  # fmt: skip
+        return  # (labels: the fault's actuator and kind, echoing the configuration)
+    yield prefix, [_numbers(v) for v in items]
+
+
+@dataclass
+class Recording:
+    """The calls of a run: ``events`` (``reset(...)`` / ``step k``) and per field the rows of numbers."""
+
+    n: int
+    events: list[str] = field(default_factory=list)
+    rows: list[dict[str, list[list[float] | None]]] = field(default_factory=list)
+
+    def add(self, event: str, obs: Any, info: dict[str, Any], reward: Any = None, terminated: Any = None,
+            truncated: Any = None) -> None:  # fmt: skip
+        single = self.n_single
+        row: dict[str, list[list[float] | None]] = {"observation": _split(obs, self.n, single)}
+        for name, value in (("reward", reward), ("terminated", terminated), ("truncated", truncated)):
+            if value is not None:
+                row[name] = _split(value, self.n, single)
+        for key in info:
+            for name, numbers in _leaves(f"info[{key}]", info[key], None if single else self.n):
+                row[name] = numbers
+        self.events.append(event)
+        self.rows.append(row)
+
+    n_single: bool = False
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Per field an array (rows, sub-envs, width), NaN where a row lacks it; the observation float32."""
+        names: list[str] = []
+        for row in self.rows:
+            names += [k for k in row if k not in names]
+        out = {}
+        for name in names:
+            width = max((len(v) for row in self.rows for v in row.get(name, []) if v is not None), default=0)
+            a = np.full((len(self.rows), self.n, width), np.nan)
+            for r, row in enumerate(self.rows):
+                for i, v in enumerate(row.get(name, [])):
+                    if v is not None:
+                        a[r, i, : len(v)] = v
+            out[name] = a.astype(np.float32) if name == "observation" else a
+        return out
+
+
+def _split(value: Any, n: int, single: bool) -> list[list[float] | None]:
+    a = np.asarray(value, dtype=np.float64)
+    return [a.reshape(-1).tolist()] if single else [list(r) for r in a.reshape(n, -1)]
+
+
+def _options(opts: dict[str, Any], first_params: Any, n: int | None) -> tuple[int | None, dict[str, Any]]:
+    opts = dict(opts)
+    seed = opts.pop("seed", None)
+    if opts.get("params") == "first":
+        opts["params"] = first_params if n is None else list(first_params)
+    for key in ("state", "reset_mask"):
+        if key in opts:
+            opts[key] = np.asarray(opts[key], dtype=bool if key == "reset_mask" else np.float64)
+    return seed, opts
+
+
+def run_case(case: Case, actions: np.ndarray) -> tuple[dict[str, np.ndarray], list[str]]:
+    """Run ``case`` with ``actions`` (steps, [num_envs,] n_act): every call's results, and the calls."""
+    kw = dict(case.kwargs)
+    if case.max_episode_steps is not None:
+        kw["max_episode_steps"] = case.max_episode_steps
+    n = case.num_envs
+    rec = Recording(n=n or 1, n_single=n is None)
+    if n is None:
+        env = gym.make("TwoPlateWing-v0", **kw)
     else:
-        raise TypeError(type(value))
-
-
-def single_digest(kwargs: dict, steps: int = 300, seed: int = 5) -> str:
-    h = hashlib.sha256()
-    env = gym.make("TwoPlateWing-v0", **kwargs)
-    rng = np.random.default_rng(seed)
-    obs, info = env.reset(seed=seed)
-    _feed(h, obs)
-    _feed(h, info)
-    n = env.action_space.shape[0]
-    for _ in range(steps):
-        action = rng.uniform(-1.2, 1.2, n).astype(np.float32)
-        obs, reward, terminated, truncated, info = env.step(action)
-        for v in (obs, reward, terminated, truncated, info):
-            _feed(h, v)
-        if terminated or truncated:
+        env = gym.make_vec("TwoPlateWing-v0", num_envs=n, vectorization_mode="vector_entry_point", **kw)
+    resets = dict(case.resets)
+    obs, info = env.reset(seed=case.seed)
+    first_params = info.get("params")
+    rec.add(f"reset(seed={case.seed})", obs, info)
+    done = False
+    for k in range(case.steps):
+        if k in resets:
+            seed, opts = _options(resets[k], first_params, n)
+            obs, info = env.reset(seed=seed, options=opts or None)
+            rec.add(f"reset(seed={seed}, options={sorted(opts)}) before step {k}", obs, info)
+            done = False
+        elif done:  # the single env's own reset after termination or truncation
             obs, info = env.reset()
-            _feed(h, obs)
-            _feed(h, info)
-    return h.hexdigest()
+            rec.add(f"reset() before step {k}", obs, info)
+        obs, reward, terminated, truncated, info = env.step(actions[k])
+        rec.add(f"step {k}", obs, info, reward, terminated, truncated)
+        done = n is None and bool(terminated or truncated)
+    env.close()
+    out = rec.arrays()
+    out["actions"] = np.asarray(actions)
+    return out, rec.events
 
 
-def vector_digest(kwargs: dict, steps: int = 300, seed: int = 5, num_envs: int = 3) -> str:
-    h = hashlib.sha256()
-    envs = TwoPlateWingVectorEnv(num_envs, **kwargs)
-    rng = np.random.default_rng(seed)
-    obs, info = envs.reset(seed=seed)
-    _feed(h, obs)
-    _feed(h, info)
-    n = envs.single_action_space.shape[0]
-    for _ in range(steps):
-        actions = rng.uniform(-1.2, 1.2, (num_envs, n)).astype(np.float32)
-        for v in envs.step(actions):
-            _feed(h, v)
-    return h.hexdigest()
+def case_actions(case: Case) -> np.ndarray:
+    """The case's random actions (stored with it: the test replays the stored ones)."""
+    probe = gym.make("TwoPlateWing-v0", **case.kwargs)
+    n_act = probe.action_space.shape[0]
+    probe.close()
+    shape = (case.steps, n_act) if case.num_envs is None else (case.steps, case.num_envs, n_act)
+    r = case.action_range
+    return np.random.default_rng(case.seed).uniform(-r, r, shape).astype(np.float32)
 
 
-def scenarios_digest(turbulent: bool) -> str:
-    """One digest of the single and vector env digests of the quick set's scenarios with (or without) turbulence."""
-    h = hashlib.sha256()
-    for kw in QUICK_SCENARIOS:
-        if (kw["gust"] is not None) == turbulent:
-            h.update(single_digest(kw, steps=120).encode())
-            h.update(vector_digest(kw, steps=120).encode())
-    return h.hexdigest()
+# ------------------------------------------------------------------------------------------------
+# closed loops: short episodes with their states, and the benchmark's classical rows themselves
+CLOSED_LOOP_EPISODES, CLOSED_LOOP_STEPS = 3, 200
+CLOSED_LOOPS = {  # (quick-set track, speed factor, controller)
+    "loop/ideal_lqr": ("ideal", 3.0, "lqr"), "loop/ideal_lqr_fixed": ("ideal", 4.0, "lqr_fixed"),
+    "loop/sensors_lqg": ("sensors", 3.0, "lqg"), "loop/sensors_hinf": ("sensors", 3.0, "hinf"),
+    "loop/realistic_lqg": ("realistic", 3.0, "lqg"), "loop/realistic_hinf": ("realistic", 3.0, "hinf"),
+}
+#: The classical controllers of the benchmark's rows (MPC left out: OSQP stops at its own tolerance, ~1e-4,
+#: so its rows move with any rounding; it is no plant behaviour to pin at 1e-9).
+CLASSICAL = ("open_loop", "lqr_fixed", "lqr", "lqg", "hinf")
+BENCHMARK_SETS = {"quick": ("ideal", "sensors", "realistic"),
+                  "classical": ("actuator", "uncertain", "gust", "coupled", "nonlinear")}
 
 
-DEFAULT_SINGLE = "f05d761bb854c315c59a2f7e383ff954ed2a8d7e759562ae5e1bc873616f0f5e"
-DEFAULT_VECTOR = "8a727e3fdddcf4e6d3cf60362113fb6bf6f21290fea5a8e14e7a1e88a5f5d933"
-QUIET = "60781133880696c3f47efc858b3e68d41e4460a496e3f699fed97249333babfe"  # commit 4710905 gives it too
-TURBULENT = "ea4fc55e78e98c6023eace681d534490167214116b6a79a4bf79aa64d471dc27"  # from the counter-based noise on
+def _benchmark(set_name: str) -> Any:
+    from agents.benchmark.config import load_benchmark
+
+    return load_benchmark(None, set_name)
 
 
-def test_default_env_is_identical_to_before_the_kernel() -> None:
-    assert single_digest({}) == DEFAULT_SINGLE
-    assert vector_digest({}) == DEFAULT_VECTOR
+def _track(bset: Any, name: str) -> Any:
+    return next(t for t in bset.tracks if t.name == name)
 
 
-@pytest.mark.slow
-def test_benchmark_scenarios_are_identical_to_before_the_kernel() -> None:
-    assert scenarios_digest(turbulent=False) == QUIET
+def _scenario(track: Any, factor: float) -> Any:
+    return next(sc for sc in track.scenarios() if sc.factor == factor)
 
 
-@pytest.mark.slow
-def test_turbulent_benchmark_scenarios_are_pinned() -> None:
-    assert scenarios_digest(turbulent=True) == TURBULENT
+def run_closed_loop(name: str) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """A short closed-loop run (its env keywords, then the arrays): each episode's cost, length, states."""
+    from agents.benchmark.controllers import classical
+    from agents.evaluation import rollout
+
+    track_name, factor, controller = CLOSED_LOOPS[name]
+    bset = _benchmark("quick")
+    track = _track(bset, track_name)
+    sc = _scenario(track, factor)
+    kw = track.env_kwargs(sc)
+    batch = rollout(classical(controller, track, sc, bset), episodes=CLOSED_LOOP_EPISODES, seed=bset.seed,
+                    env_kwargs=kw, max_steps=CLOSED_LOOP_STEPS)  # fmt: skip
+    return kw, {"cost": batch.cost, "steps": batch.steps.astype(np.float64), "states": batch.states,
+                "terminated": batch.terminated.astype(np.float64), "free_growth": batch.free_growth,
+                "free_peak": batch.free_peak}  # fmt: skip
 
 
-if __name__ == "__main__":  # print the digests (to pin them)
-    print("DEFAULT_SINGLE =", repr(single_digest({})))
-    print("DEFAULT_VECTOR =", repr(vector_digest({})))
-    print("QUIET =", repr(scenarios_digest(turbulent=False)))
-    print("TURBULENT =", repr(scenarios_digest(turbulent=True)))
+def run_benchmark_track(set_name: str, track_name: str) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The benchmark's classical rows of one track: per scenario and controller, each episode's cost, length,
+    termination and free-motion growth and peak, and the row's metrics (:func:`agents.evaluation.episode_metrics`)."""
+    from agents.benchmark.controllers import NotApplicable, classical
+    from agents.evaluation import episode_metrics, rollout
+
+    bset = _benchmark(set_name)
+    track = _track(bset, track_name)
+    kwargs: dict[str, Any] = {}
+    out: dict[str, np.ndarray] = {}
+    for sc in track.scenarios():
+        for controller in CLASSICAL:
+            if controller not in bset.controllers:
+                continue
+            row = f"u{sc.factor:g}_m{sc.max_torque:g}_s{sc.init_scale:g}/{controller}"
+            kwargs[row] = track.env_kwargs(sc)
+            try:
+                ctrl = classical(controller, track, sc, bset)
+            except NotApplicable:
+                continue
+            batch = rollout(ctrl, episodes=bset.episodes, seed=bset.seed, env_kwargs=track.env_kwargs(sc))
+            metrics = episode_metrics(batch)
+            out[f"{row}/cost"] = batch.cost
+            out[f"{row}/steps"] = batch.steps.astype(np.float64)
+            out[f"{row}/terminated"] = batch.terminated.astype(np.float64)
+            out[f"{row}/free_growth"] = batch.free_growth
+            out[f"{row}/free_peak"] = batch.free_peak
+            out[f"{row}/metrics"] = np.array([float(metrics[k]) for k in sorted(metrics)])
+            kwargs[f"{row}/metrics"] = sorted(metrics)
+    return kwargs, out
+
+
+# ------------------------------------------------------------------------------------------------
+# comparison
+def _exact(name: str) -> bool:
+    last = name.rsplit("[", 1)[-1].rstrip("]")
+    return name in ("terminated", "truncated", "steps") or last.startswith("_") or last == "active" or \
+        name.endswith("/steps") or name.endswith("/terminated")  # fmt: skip
+
+
+def allowed(name: str, stored: np.ndarray, loop: bool = False) -> np.ndarray:
+    """The largest deviation allowed for each stored value of quantity ``name`` (module docstring)."""
+    a = np.abs(stored.astype(np.float64))
+    if _exact(name):
+        return np.zeros_like(a)
+    if name == "observation":
+        return np.spacing(np.abs(stored).astype(np.float32)).astype(np.float64) + ATOL
+    if loop:
+        floor = LOOP_STATE_ATOL if name.endswith(("states", "torques")) else LOOP_ATOL
+        return LOOP_RTOL * a + floor
+    return RTOL * a + ATOL
+
+
+def _where(events: list[str] | None, index: tuple[int, ...], shape: tuple[int, ...]) -> str:
+    if events is not None and len(shape) == 3:  # (row, sub-env, component)
+        r, i, j = index
+        env = f", sub-env {i}" if shape[1] > 1 else ""
+        return f"at {events[r]}{env}, component {j}"
+    return f"at index {index}"
+
+
+def _terminations(name: str, stored: dict[str, np.ndarray], new: dict[str, np.ndarray],
+                  events: list[str]) -> list[str]:  # fmt: skip
+    lines = []
+    for flag in ("terminated", "truncated"):
+        if flag not in stored or flag not in new or stored[flag].shape != new[flag].shape:
+            continue
+        s, t = stored[flag][..., 0], new[flag][..., 0]
+        for i in range(s.shape[1]):
+            a = [events[r] for r in np.flatnonzero(s[:, i] == 1)]
+            b = [events[r] for r in np.flatnonzero(t[:, i] == 1)]
+            if a != b:
+                env = f" sub-env {i}:" if s.shape[1] > 1 else ""
+                lines.append(f"  {name}:{env} stored {flag} at {a or 'no step'}, new at {b or 'no step'} "
+                             f"(a different episode: a real change of behaviour)")  # fmt: skip
+    return lines
+
+
+def compare(case: str, stored: dict[str, np.ndarray], new: dict[str, np.ndarray], *,
+            events: list[str] | None = None, new_events: list[str] | None = None, loop: bool = False,
+            config: Any = None) -> list[str]:  # fmt: skip
+    """Lines that say where ``new`` differs from ``stored`` beyond the tolerances (none: the same).
+
+    ``events`` (and ``new_events``, the new run's): the calls of a run, one per row of its quantities.
+    Runs whose calls part (a single env resetting after a termination at another step) are compared
+    up to the first call where they part, and the parting is reported first."""
+    lines: list[str] = []
+    if events is not None and new_events is not None and new_events != events:
+        r = next((k for k, (a, b) in enumerate(zip(events, new_events, strict=False)) if a != b),
+                 min(len(events), len(new_events)))  # fmt: skip
+        lines.append(f"  the calls part at call {r}: stored {events[r] if r < len(events) else 'end'!r}, new "
+                     f"{new_events[r] if r < len(new_events) else 'end'!r} (an episode that ends at another step: "
+                     f"a real change of behaviour)")  # fmt: skip
+        stored = {k: (v[:r] if k != "actions" else v) for k, v in stored.items()}
+        new = {k: (v[:r] if k != "actions" else v) for k, v in new.items()}
+    if events is not None:
+        lines += _terminations(case, stored, new, events)
+    for name in sorted(set(stored) - set(new)):
+        lines.append(f"  {name}: stored, but no longer recorded (an info key or field gone)")
+    for name in sorted(set(new) - set(stored)):
+        lines.append(f"  {name}: recorded now, not stored (a new info key or field)")
+    for name in [k for k in stored if k in new]:
+        s, t = stored[name], new[name]
+        if s.shape != t.shape:
+            lines.append(f"  {name}: stored shape {s.shape}, new {t.shape}")
+            continue
+        s64, t64 = s.astype(np.float64), t.astype(np.float64)
+        same_nan = np.isnan(s64) == np.isnan(t64)
+        with np.errstate(invalid="ignore"):  # (inf - inf: an equal infinite growth is no deviation)
+            dev = np.where((np.isnan(s64) & np.isnan(t64)) | (s64 == t64), 0.0, np.abs(t64 - s64))
+        bad = ~same_nan | (dev > np.nan_to_num(allowed(name, s, loop), nan=np.inf))
+        if not bad.any():
+            continue
+        first = tuple(int(x) for x in np.argwhere(bad)[0])
+        finite = np.where(same_nan, dev, 0.0)
+        worst = tuple(int(x) for x in np.unravel_index(np.nanargmax(finite), finite.shape))
+        rel = finite[worst] / max(abs(float(s64[worst])), 1e-300)
+        lines.append(f"  {name}: {int(bad.sum())} of {bad.size} values out of tolerance; first "
+                     f"{_where(events, first, s.shape)}: stored {s64[first]!r}, new {t64[first]!r}; "
+                     f"max deviation {finite[worst]:.3e} ({rel:.3e} relative) "
+                     f"{_where(events, worst, s.shape)}")  # fmt: skip
+    if lines:
+        lines.insert(0, f"{case} differs from the stored trajectory (configuration {config!r}):")
+    return lines
+
+
+# ------------------------------------------------------------------------------------------------
+# the fixture file
+def _json(value: Any) -> Any:
+    return json.loads(json.dumps(value, default=lambda o: o.tolist() if isinstance(o, np.ndarray) else repr(o)))
+
+
+def generate(include_slow: bool = True) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, Any]]:
+    """Every case's quantities, and the metadata (per case its configuration and calls)."""
+    cases: dict[str, dict[str, np.ndarray]] = {}
+    meta: dict[str, Any] = {"cases": {}}
+    for name, case in CASES.items():
+        actions = case_actions(case)
+        cases[name], events = run_case(case, actions)
+        meta["cases"][name] = {"config": _json(dataclasses.asdict(case)), "events": events}
+    for name in CLOSED_LOOPS:
+        kw, cases[name] = run_closed_loop(name)
+        meta["cases"][name] = {"config": _json(kw)}
+    for set_name, tracks in BENCHMARK_SETS.items():
+        if set_name != "quick" and not include_slow:
+            continue
+        for track in tracks:
+            name = f"benchmark/{set_name}/{track}"
+            kw, cases[name] = run_benchmark_track(set_name, track)
+            meta["cases"][name] = {"config": _json(kw)}
+    return cases, meta
+
+
+def write(path: Path, cases: dict[str, dict[str, np.ndarray]], meta: dict[str, Any]) -> None:
+    """One compressed float64 array per case (its quantities flattened one after the other: an array per
+    quantity would cost more in zip headers than in numbers), their names, shapes and dtypes in ``__meta__``."""
+    arrays = {}
+    for name, quantities in cases.items():
+        meta["cases"][name]["fields"] = [[q, list(v.shape), str(v.dtype)] for q, v in quantities.items()]
+        arrays[name] = np.concatenate([np.asarray(v, dtype=np.float64).reshape(-1) for v in quantities.values()])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, __meta__=np.array(json.dumps(meta)), **arrays)
+
+
+def read(path: Path) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, Any]]:
+    """What :func:`write` wrote: per case its quantities, and the metadata."""
+    with np.load(path, allow_pickle=False) as data:
+        meta = json.loads(str(data["__meta__"]))
+        cases: dict[str, dict[str, np.ndarray]] = {}
+        for name in data.files:
+            if name == "__meta__":
+                continue
+            flat, at, cases[name] = data[name], 0, {}
+            for quantity, shape, dtype in meta["cases"][name]["fields"]:
+                size = int(np.prod(shape))
+                cases[name][quantity] = flat[at : at + size].reshape(shape).astype(dtype)
+                at += size
+    return cases, meta
+
+
+@functools.lru_cache(maxsize=1)
+def stored() -> tuple[dict[str, dict[str, np.ndarray]], dict[str, Any]]:
+    """The fixture: per case its quantities, and the metadata."""
+    if not FIXTURE.is_file():
+        pytest.fail(f"the regression fixture {FIXTURE} is missing (python scripts/regression_fixture.py makes it)")
+    return read(FIXTURE)
+
+
+def _check(name: str, new: dict[str, np.ndarray], config: Any, *, loop: bool,
+           new_events: list[str] | None = None) -> None:  # fmt: skip
+    cases, meta = stored()
+    if name not in cases:
+        pytest.fail(f"{name} is not in the fixture {FIXTURE}: regenerate it (module docstring)")
+    entry = meta["cases"][name]
+    if entry["config"] != _json(config):
+        pytest.fail(f"{name}: the configuration is not the stored one (stored {entry['config']!r}, now "
+                    f"{_json(config)!r}): a changed case needs a regenerated fixture (module docstring)")  # fmt: skip
+    lines = compare(name, cases[name], new, events=entry.get("events"), new_events=new_events, loop=loop,
+                    config=config)  # fmt: skip
+    if lines:
+        pytest.fail("\n".join(lines[:40] + ([f"  ... {len(lines) - 40} more"] if len(lines) > 40 else [])),
+                    pytrace=False)  # fmt: skip
+
+
+# ------------------------------------------------------------------------------------------------
+# the tests
+def test_the_fixture_holds_every_case() -> None:
+    cases, meta = stored()
+    want = set(CASES) | set(CLOSED_LOOPS) | {f"benchmark/{s}/{t}" for s, ts in BENCHMARK_SETS.items() for t in ts}
+    assert set(meta["cases"]) == want
+    assert set(cases) <= want
+    assert FIXTURE.stat().st_size < 2_500_000
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_trajectory_is_the_stored_one(name: str) -> None:
+    case = CASES[name]
+    cases, _ = stored()
+    if name not in cases:
+        pytest.fail(f"{name} is not in the fixture {FIXTURE}: regenerate it (module docstring)")
+    new, events = run_case(case, cases[name]["actions"])
+    _check(name, new, dataclasses.asdict(case), loop=False, new_events=events)
+
+
+@pytest.mark.parametrize("name", sorted(CLOSED_LOOPS))
+def test_closed_loop_is_the_stored_one(name: str) -> None:
+    kw, new = run_closed_loop(name)
+    _check(name, new, kw, loop=True)
+
+
+@pytest.mark.slow  # (50 episodes of 1000 steps per row: 3-10 s a track)
+@pytest.mark.filterwarnings("ignore:flow_speed .* is above the divergence speed:UserWarning")  # (the coupled track)
+@pytest.mark.parametrize(("set_name", "track"), [(s, t) for s, ts in BENCHMARK_SETS.items() for t in ts])
+def test_benchmark_classical_rows_are_the_stored_ones(set_name: str, track: str) -> None:
+    kw, new = run_benchmark_track(set_name, track)
+    _check(f"benchmark/{set_name}/{track}", new, kw, loop=True)
