@@ -421,8 +421,7 @@ def _where(events: list[str] | None, index: tuple[int, ...], shape: tuple[int, .
     return f"at index {index}"
 
 
-def _terminations(name: str, stored: dict[str, np.ndarray], new: dict[str, np.ndarray],
-                  events: list[str]) -> list[str]:  # fmt: skip
+def _terminations(stored: dict[str, np.ndarray], new: dict[str, np.ndarray], events: list[str]) -> list[str]:
     lines = []
     for flag in ("terminated", "truncated"):
         if flag not in stored or flag not in new or stored[flag].shape != new[flag].shape:
@@ -432,9 +431,11 @@ def _terminations(name: str, stored: dict[str, np.ndarray], new: dict[str, np.nd
             a = [events[r] for r in np.flatnonzero(s[:, i] == 1)]
             b = [events[r] for r in np.flatnonzero(t[:, i] == 1)]
             if a != b:
-                env = f" sub-env {i}:" if s.shape[1] > 1 else ""
-                lines.append(f"  {name}:{env} stored {flag} at {a or 'no step'}, new at {b or 'no step'} "
-                             f"(a different episode: a real change of behaviour)")  # fmt: skip
+                env = f" of sub-env {i}" if s.shape[1] > 1 else ""
+                k = next((k for k, (x, y) in enumerate(zip(a, b, strict=False)) if x != y), min(len(a), len(b)))
+                lines.append(f"  {flag}{env}: stored at {a[k] if k < len(a) else 'no further step'}, new at "
+                             f"{b[k] if k < len(b) else 'no further step'} (the episode ends at another step: "
+                             f"a real change of behaviour)")  # fmt: skip
     return lines
 
 
@@ -456,7 +457,7 @@ def compare(case: str, stored: dict[str, np.ndarray], new: dict[str, np.ndarray]
         stored = {k: (v[:r] if k != "actions" else v) for k, v in stored.items()}
         new = {k: (v[:r] if k != "actions" else v) for k, v in new.items()}
     if events is not None:
-        lines += _terminations(case, stored, new, events)
+        lines += _terminations(stored, new, events)
     for name in sorted(set(stored) - set(new)):
         lines.append(f"  {name}: stored, but no longer recorded (an info key or field gone)")
     for name in sorted(set(new) - set(stored)):
@@ -478,7 +479,7 @@ def compare(case: str, stored: dict[str, np.ndarray], new: dict[str, np.ndarray]
         worst = tuple(int(x) for x in np.unravel_index(np.nanargmax(finite), finite.shape))
         rel = finite[worst] / max(abs(float(s64[worst])), 1e-300)
         lines.append(f"  {name}: {int(bad.sum())} of {bad.size} values out of tolerance; first "
-                     f"{_where(events, first, s.shape)}: stored {s64[first]!r}, new {t64[first]!r}; "
+                     f"{_where(events, first, s.shape)}: stored {float(s64[first])!r}, new {float(t64[first])!r}; "
                      f"max deviation {finite[worst]:.3e} ({rel:.3e} relative) "
                      f"{_where(events, worst, s.shape)}")  # fmt: skip
     if lines:

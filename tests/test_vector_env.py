@@ -1,35 +1,36 @@
-"""The native vector env equals N single envs (autoreset included) and follows VectorEnv conventions."""
+"""The native vector env equals N single envs (autoresets, partial resets, reset options) and follows VectorEnv
+conventions; only public interfaces (``gymnasium.make``, ``gymnasium.make_vec``, the vector env class, info)."""
 
 from __future__ import annotations
 
 import pickle
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
 from flutter_env.env import TwoPlateWingEnv
-from flutter_env.plant.gusts import DrydenGust, OneMinusCosineGust
 from flutter_env.vector_env import TwoPlateWingVectorEnv
 
+DRYDEN = {"type": "dryden", "intensity": 0.02}
 CONFIGS = {
     "default": {},
     "sampled_fragile": {"flow_speed": (0.2, 1.5), "angle_limit": 0.3},
-    "noise_dryden": {"obs_noise": 0.01, "gust": DrydenGust(0.02), "init_scale": 0.2, "angle_limit": 0.5},
-    "cosine_short": {"gust": OneMinusCosineGust((-0.1, 0.1), (0.0, 5.0)), "episode_length": 20.0,
-                     "init_scale": (0.01, 0.3), "flow_speed": (0.2, 0.4)},
+    "noise_dryden": {"obs_noise": 0.01, "gust": DRYDEN, "init_scale": 0.2, "angle_limit": 0.5},
+    "cosine_short": {"gust": {"type": "1-cosine", "amplitude": (-0.1, 0.1), "start": (0.0, 2.0), "length": 1.0},
+                     "episode_length": 20.0, "init_scale": (0.01, 0.3), "flow_speed": (0.2, 0.4)},
     "subset_weights": {"actuated": ("phi1", "theta1"), "Q": np.diag(np.arange(1.0, 9.0)),
                        "R": [[0.2, 0.05], [0.05, 0.1]], "init_scale": 0.3},
     "realistic": {"observation": "sensors", "obs_noise": 0.01, "init_scale": 0.2, "angle_limit": 0.5,
-                  "actuator": {"bandwidth": 8.0, "rate_limit": 0.5, "delay": 2},
-                  "gust": DrydenGust(0.02)},
+                  "actuator": {"bandwidth": 8.0, "rate_limit": 0.5, "delay": 2}, "gust": DRYDEN},
     "sensors_mixed": {"observation": "sensors", "obs_noise": [0.0, 0.01, 0.02, 0.0, 0.001],
                       "actuated": ("phi1", "theta2"),
                       "sensors": [{"type": "accel", "plate": 2, "x": 0.1, "y": 0.5}, {"type": "angle", "dof": "phi2"},
                                   {"type": "rate", "dof": "theta1"}], "actuator": {"delay": 1},
                       "observe_actuator": True, "flow_speed": (0.2, 0.6)},
     "uncertain_bias": {"uncertainty": {"k1": 0.2, "g1": [0.8, 1.2], "chi": 0.1, "c1": 0.5}, "flow_speed": (0.2, 0.9),
-                       "flow_speed_bias": 0.05, "init_scale": 0.2, "angle_limit": 0.5},
+                       "flow_speed_bias": 0.05, "observe_flow_speed": True, "init_scale": 0.2, "angle_limit": 0.5},
     "uncertain_accelerometers": {"observation": "sensors", "uncertainty": {"k1": 0.2, "chi": 0.1}, "obs_noise": 0.01,
                                  "init_scale": 0.2, "angle_limit": 0.5},
     "faults_angles": {"observation": "angles", "faults": {"actuator": "theta1", "kind": "stuck", "at": [0.5, 3.0]},
@@ -42,59 +43,112 @@ CONFIGS = {
                             "aero": "quasi-steady", "flow_speed": (1.5, 2.5), "init_scale": 0.2, "angle_limit": 0.5,
                             "substeps": 2, "obs_noise": 0.001},
 }
+#: The equivalence runs: N sub-envs, episodes of EPISODE steps (so every sub-env autoresets), STEPS steps in all,
+#: a partial reset with options before step RESET_AT.
+N, SEED, EPISODE, STEPS, RESET_AT = 4, 11, 25, 80, 37
+#: Configurations whose sub-envs terminate (not only truncate) within the run, as measured: the test asserts it,
+#: so that the autoreset after a termination is exercised where it can be.
+TERMINATING = ("sampled_fragile", "noise_dryden", "realistic", "faults_angles", "nonlinear_stall",
+               "nonlinear_uncertain", "uncertain_accelerometers")
 
 
-@pytest.mark.slow
+def _short(kw: dict[str, Any]) -> dict[str, Any]:
+    """The configuration with episodes of EPISODE steps (an ``episode_length`` kept, agreeing with the limit)."""
+    kw = dict(kw)
+    if "episode_length" in kw:
+        kw["episode_length"] = EPISODE * kw.get("dt", 0.1)
+    return {**kw, "max_episode_steps": EPISODE}
+
+
+def _reset_options(kw: dict[str, Any], first_params: list[Any]) -> list[dict[str, Any]]:
+    """Per sub-env options of the partial reset: a state, a flow speed (inside a sampled range; none for a
+    fixed observed speed), and another sub-env's first wing where the wing is drawn."""
+    opts: list[dict[str, Any]] = []
+    u = kw.get("flow_speed")
+    for i in range(N):
+        o: dict[str, Any] = {"state": 0.01 * (i + 1) * np.array([1.0, -1.0, 0.5, -0.5, 0.0, 0.2, 0.0, -0.2])}
+        if isinstance(u, tuple):
+            o["flow_speed"] = u[0] + (i + 1) / (N + 1) * (u[1] - u[0])
+        elif not kw.get("observe_flow_speed"):
+            o["flow_speed"] = 0.3 + 0.05 * i
+        if kw.get("uncertainty"):
+            o["params"] = first_params[(i + 1) % N]
+        opts.append(o)
+    return opts
+
+
+def _assert_info(vinfo: dict[str, Any], info: dict[str, Any], i: int, where: str) -> None:
+    """Sub-env ``i`` of the vector env's info is the single env's info (and marked present)."""
+    for key, value in info.items():
+        assert key in vinfo and vinfo[f"_{key}"][i], f"{where}: info[{key!r}] missing for sub-env {i}"
+        got = vinfo[key][i] if not isinstance(value, dict) else {k: vinfo[key][k][i] for k in value}
+        if isinstance(value, dict):  # the fault
+            assert got == value, f"{where}: info[{key!r}] {got} != {value}"
+        elif key == "params":
+            assert got == value, f"{where}: info['params'] {got} != {value}"
+        else:
+            np.testing.assert_allclose(got, value, rtol=1e-12, atol=1e-13, err_msg=f"{where}: info[{key!r}]")
+
+
 @pytest.mark.parametrize("name", sorted(CONFIGS))
 def test_vector_env_equals_single_envs(name: str) -> None:
-    kw = CONFIGS[name]
-    N, seed = 5, 11
-    steps = round(kw.get("episode_length", 100.0) / 0.1)
-    envs = gym.make_vec("TwoPlateWing-v0", num_envs=N, vectorization_mode="vector_entry_point",
-                        max_episode_steps=steps, **kw)  # fmt: skip
+    """Every sub-env is the single env seeded ``seed + i``: observations exactly, rewards, states and every
+    info entry to rounding (1e-12), the same flags, through next-step autoresets after terminations and
+    truncations and a partial reset with per-sub-env options (state, flow speed, wing)."""
+    kw = _short(CONFIGS[name])
+    envs = gym.make_vec("TwoPlateWing-v0", num_envs=N, vectorization_mode="vector_entry_point", **kw)
     assert isinstance(envs, TwoPlateWingVectorEnv)
-    singles = [gym.make("TwoPlateWing-v0", max_episode_steps=steps, **kw) for _ in range(N)]
-    vobs, vinfo = envs.reset(seed=seed)
+    singles = [gym.make("TwoPlateWing-v0", **kw) for _ in range(N)]
+    vobs, vinfo = envs.reset(seed=SEED)
+    first_params = []
     for i, env in enumerate(singles):
-        obs, info = env.reset(seed=seed + i)
-        np.testing.assert_array_equal(vobs[i], obs)
-        np.testing.assert_array_equal(vinfo["state"][i], info["state"])
+        obs, info = env.reset(seed=SEED + i)
+        np.testing.assert_array_equal(vobs[i], obs, err_msg=f"first reset, sub-env {i}")
+        _assert_info(vinfo, info, i, "first reset")
+        first_params.append(info.get("params"))
     rng = np.random.default_rng(0)
     pending = [False] * N
-    counts = {"terminated": 0, "truncated": 0}
+    counts = {"terminated": 0, "truncated": 0, "autoreset": 0}
     n_act = envs.single_action_space.shape[0]
-    for _ in range(600):
+    last = [vobs[i].copy() for i in range(N)]
+    for k in range(STEPS):
+        if k == RESET_AT:  # a partial reset with options: the kept sub-envs go on untouched
+            mask = np.arange(N) % 2 == 0
+            opts = _reset_options(kw, first_params)
+            batched = {key: [o[key] for o in opts] for key in opts[0]}
+            vobs, vinfo = envs.reset(options={"reset_mask": mask, **batched})
+            for i, env in enumerate(singles):
+                if mask[i]:
+                    obs, info = env.reset(options=opts[i])
+                    np.testing.assert_array_equal(vobs[i], obs, err_msg=f"partial reset before step {k}, sub-env {i}")
+                    _assert_info(vinfo, info, i, f"partial reset before step {k}")
+                    pending[i] = False
+                else:
+                    np.testing.assert_array_equal(vobs[i], last[i])
+                    assert not vinfo["_state"][i]
         actions = rng.uniform(-1.5, 1.5, (N, n_act)).astype(np.float32)
         vobs, vrew, vterm, vtrunc, vinfo = envs.step(actions)
         for i, env in enumerate(singles):
+            where = f"step {k}, sub-env {i}"
             if pending[i]:  # next-step autoreset
                 obs, info = env.reset()
                 reward, terminated, truncated = 0.0, False, False
                 assert not vinfo["_state_cost"][i]
+                counts["autoreset"] += 1
             else:
                 obs, reward, terminated, truncated, info = env.step(actions[i])
-                assert vinfo["_state_cost"][i]
-                assert abs(vinfo["state_cost"][i] - info["state_cost"]) <= 1e-12
-                assert abs(vinfo["control_cost"][i] - info["control_cost"]) <= 1e-12
-                np.testing.assert_allclose(vinfo["torque"][i], info["torque"], rtol=0, atol=1e-15)
-                for key in ("torque_command", "sensors", "observed_flow_speed"):
-                    if key in info:
-                        np.testing.assert_allclose(vinfo[key][i], info[key], rtol=1e-12, atol=1e-13)
-                if "fault" in info:
-                    assert vinfo["fault"]["active"][i] == info["fault"]["active"]
-                    assert vinfo["fault"]["time"][i] == info["fault"]["time"]
                 counts["terminated"] += terminated
                 counts["truncated"] += truncated
+            _assert_info(vinfo, info, i, where)
             pending[i] = terminated or truncated
-            np.testing.assert_allclose(vobs[i], obs, rtol=0, atol=0)
-            assert abs(vrew[i] - reward) <= 1e-12
-            assert (bool(vterm[i]), bool(vtrunc[i])) == (terminated, truncated)
-            np.testing.assert_allclose(vinfo["state"][i], env.unwrapped.state, rtol=0, atol=1e-12)
-    if name in ("sampled_fragile", "noise_dryden", "realistic", "uncertain_bias", "faults_angles",
-                "nonlinear_uncertain"):
-        assert counts["terminated"] > 0
-    if name in ("cosine_short", "loss"):
-        assert counts["truncated"] > 0
+            np.testing.assert_array_equal(vobs[i], obs, err_msg=where)
+            assert abs(vrew[i] - reward) <= 1e-12, where
+            assert (bool(vterm[i]), bool(vtrunc[i])) == (terminated, truncated), where
+            np.testing.assert_allclose(vinfo["state"][i], env.unwrapped.state, rtol=0, atol=1e-12, err_msg=where)
+            last[i] = obs
+    assert counts["truncated"] > 0 and counts["autoreset"] >= N
+    if name in TERMINATING:
+        assert counts["terminated"] > 0, counts
 
 
 def test_vector_env_spaces_and_types() -> None:
@@ -170,7 +224,7 @@ def test_vector_env_pickles_and_renders() -> None:
 
 def test_reset_speeds_of_a_dryden_env_give_each_wing_its_own_filter() -> None:
     # a fixed-speed Dryden env shares one filter; a reset option with other speeds must not use it
-    kw = {"gust": DrydenGust(0.05), "init_scale": 0.01}
+    kw = {"gust": {"type": "dryden", "intensity": 0.05}, "init_scale": 0.01}
     envs = TwoPlateWingVectorEnv(3, **kw)
     speeds = [0.2, 0.3, 0.45]
     envs.reset(seed=4, options={"flow_speed": speeds})
@@ -275,19 +329,26 @@ def test_per_episode_plants_run_past_the_random_blocks(N: int) -> None:
         assert seen[i] == want
 
 
-@pytest.mark.parametrize(("N", "kw"), [(8191, {}), (2890, {"observation": "sensors", "obs_noise": 0.01,
-                                                            "actuator": {"bandwidth": 20.0, "delay": 1}})])
-def test_the_blocked_shared_product_is_the_whole_product(N: int, kw: dict) -> None:
-    """The shared product goes in blocks of columns (one BLAS thread each); the blocks are equal, so that
-    no block is a single column (rounded as a matrix-vector product): every wing as in one product.
-    (N = 3 blocks of the largest width plus one column: 2730 for the default env, 963 for this one.)"""
-    envs = TwoPlateWingVectorEnv(N, **kw)
+SENSORS_LAG = {"observation": "sensors", "obs_noise": 0.01, "actuator": {"bandwidth": 20.0, "delay": 1}}
+
+
+@pytest.mark.parametrize(("n", "kw", "width"), [(8191, {}, 2730), (2890, SENSORS_LAG, 963)])
+def test_every_wing_of_a_large_batch_steps_as_its_single_env(n: int, kw: dict, width: int) -> None:
+    """A large batch steps its wings in blocks of columns (``width`` wide: 3 blocks of the largest width plus one
+    column, the case where a block could end up a single column); the wings on either side of each block's edge,
+    and the first and last, are those of their single envs."""
+    envs = TwoPlateWingVectorEnv(n, **kw)
     envs.reset(seed=3)
-    W, k, L = envs._wings, envs.kernel, envs.kernel.layout
+    picked = sorted({0, n - 1} | {j * width + d for j in (1, 2, 3) for d in (-1, 0) if j * width + d < n})
+    singles = {i: gym.make("TwoPlateWing-v0", **kw) for i in picked}
+    for i, env in singles.items():
+        env.reset(seed=3 + i)
     rng = np.random.default_rng(1)
-    for _ in range(5):
-        A = rng.uniform(-1, 1, (N, 4))
-        Y = np.empty((L.n_dyn, N))
-        envs._stepper._product(W, W.Z, Y)
-        np.testing.assert_array_equal(Y, W.shared.dyn[:, : k.k_used] @ W.Z[: k.k_used])
-        envs.step(A)
+    for k in range(5):
+        actions = rng.uniform(-1, 1, (n, 4)).astype(np.float32)
+        vobs, vrew, _, _, vinfo = envs.step(actions)
+        for i, env in singles.items():
+            obs, reward, *_ = env.step(actions[i])
+            np.testing.assert_array_equal(vobs[i], obs, err_msg=f"step {k}, wing {i}")
+            assert abs(vrew[i] - reward) <= 1e-12
+            np.testing.assert_allclose(vinfo["state"][i], env.unwrapped.state, rtol=0, atol=1e-12)
