@@ -16,10 +16,14 @@ never to make a refactor's deviation pass (``tests/test_regression.py`` says mor
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # (as tests/conftest.py: the tests run with one BLAS thread)
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 

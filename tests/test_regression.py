@@ -109,12 +109,12 @@ def _vector_resets(kw: dict[str, Any], n: int) -> tuple[tuple[int, dict[str, Any
     return ((50, first), (70, second), (85, {"seed": 7}))
 
 
-# the configurations of tests/test_vector_env.py (gusts as mappings; episode lengths from max_episode_steps)
+# the configurations of tests/test_vector_env.py (without its two episode lengths: max_episode_steps sets them)
 VECTOR_CONFIGS: dict[str, dict[str, Any]] = {
     "default": {},
     "sampled_fragile": {"flow_speed": (0.2, 1.5), "angle_limit": 0.3},
     "noise_dryden": {"obs_noise": 0.01, "gust": DRYDEN, "init_scale": 0.2, "angle_limit": 0.5},
-    "cosine_short": {"gust": {"type": "1-cosine", "amplitude": (-0.1, 0.1), "start": (0.0, 5.0)},
+    "cosine_short": {"gust": {"type": "1-cosine", "amplitude": (-0.1, 0.1), "start": (0.0, 2.0), "length": 1.0},
                      "init_scale": (0.01, 0.3), "flow_speed": (0.2, 0.4)},
     "subset_weights": {"actuated": ("phi1", "theta1"), "Q": np.diag(np.arange(1.0, 9.0)).tolist(),
                        "R": [[0.2, 0.05], [0.05, 0.1]], "init_scale": 0.3},
@@ -126,7 +126,7 @@ VECTOR_CONFIGS: dict[str, dict[str, Any]] = {
                                   {"type": "rate", "dof": "theta1"}], "actuator": {"delay": 1},
                       "observe_actuator": True, "flow_speed": (0.2, 0.6)},
     "uncertain_bias": {"uncertainty": {"k1": 0.2, "g1": [0.8, 1.2], "chi": 0.1, "c1": 0.5}, "flow_speed": (0.2, 0.9),
-                       "flow_speed_bias": 0.05, "init_scale": 0.2, "angle_limit": 0.5},
+                       "flow_speed_bias": 0.05, "observe_flow_speed": True, "init_scale": 0.2, "angle_limit": 0.5},
     "uncertain_accelerometers": {"observation": "sensors", "uncertainty": {"k1": 0.2, "chi": 0.1}, "obs_noise": 0.01,
                                  "init_scale": 0.2, "angle_limit": 0.5},
     "faults_angles": {"observation": "angles", "faults": {"actuator": "theta1", "kind": "stuck", "at": [0.5, 3.0]},
