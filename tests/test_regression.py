@@ -1,13 +1,27 @@
 """Behaviour pinned as stored trajectories, compared at stated tolerances, with a report of where they differ.
 
-``tests/data/regression.npz`` holds seeded trajectories of the code it was generated from (its
-``__meta__`` entry names the commit): the single env (``gymnasium.make``) and the native vector
-env (``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``) on every
-configuration below, driven by stored random actions through autoresets, partial resets and
-reset options (``state``, ``flow_speed``, ``params``, ``reset_mask``, a reseed), and closed-loop
-episodes of the benchmark's classical controllers (:func:`agents.benchmark.controllers.classical`
-run by :func:`agents.evaluation.rollout`, as the benchmark runs them). Each case is re-run here
-with the stored actions and every recorded quantity is compared with the stored one:
+``tests/data/regression.npz`` holds seeded runs of the code it was generated from (its ``__meta__``
+entry names the commit), through public interfaces only:
+
+- ``single/*``: the single env (``gymnasium.make``) on every configuration of
+  ``tests/test_vector_env.py`` and on each option of the plant alone (nonlinear dynamics, sensors
+  with noise, actuator lag, rate limit and delay, faults, Dryden and 1-cosine gusts, drawn wings,
+  an observed speed with an air-data bias), 120 steps of stored random actions with its own resets
+  after terminations and 40-step truncations, a reset with ``state``, ``flow_speed`` and
+  ``params`` options and a reseed; and the default env over 300 steps;
+- ``vector/*``: the native vector env (``gymnasium.make_vec(..., vectorization_mode=
+  "vector_entry_point")``), 3 sub-envs, on the same configurations (next-step autoresets, partial
+  resets with per-sub-env options, a reseed), and 2 sub-envs on the 48 quick-set scenarios that the
+  former digests pinned;
+- ``loop/*``: short closed loops (3 episodes of 200 steps) of LQR on the ideal track, LQG and
+  H-infinity on the sensors and realistic tracks, built as the benchmark builds them
+  (:func:`agents.benchmark.controllers.classical`) and run by :func:`agents.evaluation.rollout`;
+- ``benchmark/*`` (``slow``): the benchmark's classical rows of its ``quick`` and ``classical``
+  sets, each episode's cost, length, termination and free-motion growth, and the rows' metrics.
+
+Each case is re-run with the stored actions, and every recorded quantity (the observation, reward,
+flags and every numeric ``info`` entry, the wing of ``info["params"]`` by its fields) is compared
+with the stored one:
 
 ========================================  =====================================================
 quantity                                  tolerance (``|new - stored| <= allowed``)
@@ -15,11 +29,14 @@ quantity                                  tolerance (``|new - stored| <= allowed
 observation (float32)                     one float32 ulp of the stored value + 1e-12: it is
                                           the float64 observation rounded to float32, whose
                                           last bit a change of 1e-16 in float64 can flip
-reward, info floats (state, sensors,      ``1e-10 |stored| + 1e-12``: all are O(1e-3 .. 1e2)
-torque, torque_command, gust, costs,      (states below the angle limit, torques below the
-flow speeds, params, fault time)          torque limit); reordered sums move them by a few
-                                          1e-16 relative, which the open-loop growth over a
-                                          few hundred steps amplifies by at most ~1e2
+reward, info floats (state, sensors,      ``1e-10 |stored| + 1e-12``: the values here are at
+torque, torque_command, gust, costs,      most ~1e2 (a state cost at failure), mostly 1e-3 to
+flow speeds, params, fault time)          1; reordered sums move them by a few 1e-16
+                                          relative, which the runs amplify by 50-230 (a 1e-13
+                                          relative change of the initial state, 120 steps,
+                                          measured on default, sampled_fragile, realistic and
+                                          both nonlinear configurations): 1e-10 keeps four
+                                          orders of margin and still catches any real change
 terminated, truncated, info masks         exact: a flag that changes is a different episode
 (``_state``, ...), fault ``active``
 closed loops: per-episode cost, steps,    ``1e-9 |stored| + 1e-15`` (states ``+ 1e-12``): the
@@ -32,6 +49,9 @@ place (event: ``reset`` or ``step k`` of the run, the sub-environment, the compo
 stored and the new value, the largest deviation and how many values are out of tolerance. A
 trajectory that terminates (or truncates) at another step than the stored one is a real
 difference of behaviour, reported first as such ("stored terminates at step 57, new at 58").
+
+``python scripts/regression_fixture.py --check`` runs every case (the slow ones too) and prints
+every difference at once, without writing anything.
 
 Regenerating (``python scripts/regression_fixture.py``) is legitimate only for a deliberate
 change of behaviour (of the dynamics, the reward, the random streams, the configurations here),
@@ -206,10 +226,12 @@ def _leaves(prefix: str, value: Any, n: int | None) -> Iterator[tuple[str, list[
         for key in value:
             yield from _leaves(f"{prefix}[{key}]", value[key], n)
         return
-    items = [value] if n is None else list(np.asarray(value, dtype=object).reshape(n, -1)
-                                           if np.asarray(value).dtype != object else value)  # fmt: skip
-    if any(isinstance(v, str) or (isinstance(v, np.ndarray) and v.dtype.kind in "OUS" and v.size and
-                                  isinstance(v.reshape(-1)[0], str)) for v in items):  # fmt: skip
+    if n is None:
+        items = [value]
+    else:  # one entry per sub-env: the rows of a batched array, or the objects (wings, labels) of an object array
+        a = np.asarray(value)
+        items = list(a) if a.dtype == object else list(a.reshape(n, -1))
+    if any(isinstance(v, str) or getattr(v, "dtype", np.dtype(float)).kind in "US" for v in items):
         return  # (labels: the fault's actuator and kind, echoing the configuration)
     yield prefix, [_numbers(v) for v in items]
 
@@ -219,6 +241,7 @@ class Recording:
     """The calls of a run: ``events`` (``reset(...)`` / ``step k``) and per field the rows of numbers."""
 
     n: int
+    n_single: bool = False
     events: list[str] = field(default_factory=list)
     rows: list[dict[str, list[list[float] | None]]] = field(default_factory=list)
 
@@ -234,8 +257,6 @@ class Recording:
                 row[name] = numbers
         self.events.append(event)
         self.rows.append(row)
-
-    n_single: bool = False
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Per field an array (rows, sub-envs, width), NaN where a row lacks it; the observation float32."""
