@@ -43,9 +43,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from flutter_env.errors import InvalidParameterError
 from flutter_env.model import DOF_NAMES, N_STATE
-from flutter_env.nonlinear import NonlinearModel
+from flutter_env.nonlinear import NonlinearModel, accurate_substeps, fastest_rate
 from flutter_env.params import WingParams, get_preset
-from flutter_env.validate import choice, real
+from flutter_env.validate import choice, integer, real
 
 __all__ = [
     "QS_HARDENING_LCO",
@@ -287,7 +287,7 @@ def lco_diagram(
     t_end: float = 1500.0,
     t_sweep: float | None = None,
     dt: float = 0.2,
-    substeps: int = 1,
+    substeps: int | None = None,
     window: float = 0.2,
     angle_limit: float = 1.4,
 ) -> LCODiagram:
@@ -312,7 +312,9 @@ def lco_diagram(
         Duration of each continuation stage (default ``t_end / 2``; the first stage of each
         sweep runs ``t_end``).
     dt, substeps:
-        Sampling step and RK4 substeps per step.
+        Sampling step and RK4 substeps per step; ``substeps=None`` (default) takes the fewest that keep
+        the error within :data:`~flutter_env.nonlinear.ERROR_RATE` of the amplitude per unit time at
+        the fastest speed (:func:`~flutter_env.nonlinear.accurate_substeps`).
     window:
         The final fraction of each run that is measured, ``0 < window <= 0.5`` (of the run's
         duration).
@@ -337,6 +339,9 @@ def lco_diagram(
     window = real("window", window, low=0.0, high=0.5, low_open=True, what="fraction of a run")
     model = NonlinearModel(params, cubic_stiffness=cubic_stiffness, freeplay=freeplay, lift=lift,
                            stall_angle=stall_angle)  # fmt: skip
+    if substeps is None:
+        substeps = accurate_substeps(dt, fastest_rate(params, u, cubic_stiffness=cubic_stiffness))
+    substeps = integer("substeps", substeps, low=1, what="RK4 steps per step")
 
     def steps(duration: float) -> tuple[int, int]:
         n = max(round(duration / dt), 8)

@@ -65,6 +65,19 @@ disk by numba for later processes. The time step is the classical fourth-order R
 method (local error ``O(h^5)``, global ``O(h^4)``, ``h = dt / substeps``) with torque and gust
 held over the step.
 
+Accuracy of the step
+    RK4 advances a mode ``e^(lambda t)`` by ``R(lambda h)`` instead of ``e^(lambda h)``, a relative
+    error of about ``|lambda h|^5 / 120`` per substep, so along a time ``t`` the trajectory's error
+    relative to the motion's amplitude grows like ``t |lambda| |lambda h|^4 / 120``.
+    :func:`accurate_substeps` picks the fewest substeps that keep this rate at or below
+    :data:`ERROR_RATE` (``5e-6`` per unit of nondimensional time: ``1e-4`` of the amplitude after
+    200 steps of ``dt = 0.1``) for the fastest mode ``|lambda|max`` of the wing's linearization at
+    the flow speed (hardening springs at their tangent stiffness at :data:`HARDENING_AMPLITUDE`).
+    It is the default of the environments (``substeps=None``) and of
+    :func:`flutter_env.lco.lco_diagram`; ``tests/test_nonlinear.py`` holds it to a converged
+    integration (DOP853, ``rtol`` 1e-12) without flow and above the flutter speed. One RK4 step
+    per env step (``substeps=1``) at ``dt = 0.1`` is 3 % off after 200 steps.
+
 Example
 -------
 >>> from flutter_env.params import get_preset
@@ -93,11 +106,16 @@ from flutter_env.params import WingParams
 from flutter_env.validate import choice, integer, real
 
 __all__ = [
+    "ERROR_RATE",
+    "HARDENING_AMPLITUDE",
     "LIFT_LAWS",
+    "MAX_SUBSTEPS",
     "SPRING_NAMES",
     "NonlinearModel",
     "ScalarStepper",
     "Trajectory",
+    "accurate_substeps",
+    "fastest_rate",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -107,6 +125,63 @@ LIFT_LAWS = ("linear", "stall")
 #: The spring constant acting on each coordinate of :data:`~flutter_env.model.DOF_NAMES` (eq. 6).
 SPRING_NAMES: tuple[str, ...] = ("k1", "k2", "g1", "g2")
 _SPRING_INDEX = {**{n: i for i, n in enumerate(SPRING_NAMES)}, **{n: i for i, n in enumerate(DOF_NAMES)}}
+#: Error growth that :func:`accurate_substeps` allows: relative to the motion's amplitude, per unit of
+#: nondimensional time (``1e-4`` after 200 steps of ``dt = 0.1``).
+ERROR_RATE = 5e-6
+#: Amplitude (rad) at whose tangent stiffness ``k (1 + 3 kappa a^2)`` a hardening spring enters
+#: :func:`fastest_rate` (a hardened motion beyond it is faster: pass ``substeps`` explicitly).
+HARDENING_AMPLITUDE = 0.5
+#: Most substeps :func:`accurate_substeps` chooses (the environments' explicit range ends there too).
+MAX_SUBSTEPS = 100
+
+
+def fastest_rate(params: WingParams | Sequence[WingParams], speeds: ArrayLike, *,
+                 cubic_stiffness: Mapping[str, float] | None = None) -> float:  # fmt: skip
+    """The fastest mode ``max |lambda|`` of the wings' linearizations at rest over the flow speeds.
+
+    The eigenvalues of ``A(u)`` of eq. (21) (:func:`flutter_env.model.state_matrix_polynomial`, the
+    Jacobian of the unlinearized equations at rest) of every wing at every speed. Free play and
+    stall only soften the wing and softening springs only slow it, so the springs enter at their
+    linear stiffness, except hardening ones (``kappa > 0``), at their tangent stiffness
+    ``k (1 + 3 kappa a^2)`` at ``a =`` :data:`HARDENING_AMPLITUDE`.
+    """
+    from flutter_env.model import state_matrix_polynomial
+
+    wings = [params] if isinstance(params, WingParams) else list(params)
+    if not wings or not all(isinstance(p, WingParams) for p in wings):
+        raise ParameterTypeError(f"params must be a WingParams or a sequence of them, got {params!r}")
+    u = np.atleast_1d(np.asarray(speeds, dtype=float))
+    if u.ndim != 1 or not np.all(np.isfinite(u)) or np.any(u < 0):
+        raise InvalidParameterError(f"speeds must be finite flow speeds >= 0, got {speeds!r}")
+    kappa = _spring_values("cubic_stiffness", cubic_stiffness, low=None, what="cubic coefficient kappa")
+    table = {n: np.array([getattr(p, n) for p in wings], dtype=float) for n in WingParams.names()}
+    for name, k in zip(SPRING_NAMES, kappa, strict=True):
+        if k > 0:
+            table[name] = table[name] * (1.0 + 3.0 * k * HARDENING_AMPLITUDE**2)
+    rate = 0.0
+    for aero in sorted({p.aero for p in wings}):
+        rows = np.array([p.aero == aero for p in wings])
+        poly = state_matrix_polynomial({**{n: v[rows] for n, v in table.items()}, "aero": aero})
+        A = poly(u[:, None])  # (n_u, k, 8, 8)
+        rate = max(rate, float(np.abs(np.linalg.eigvals(A.reshape(-1, N_STATE, N_STATE))).max()))
+    return rate
+
+
+def accurate_substeps(dt: float, rate: float, *, error_rate: float = ERROR_RATE) -> int:
+    """The fewest RK4 substeps per step ``dt`` whose error grows by at most ``error_rate`` per unit time.
+
+    With the fastest mode ``rate = |lambda|max`` (:func:`fastest_rate`), RK4's error relative to the
+    amplitude grows like ``|lambda| |lambda h|^4 / 120`` per unit time (module docstring): the
+    substep must be ``h <= (120 error_rate / |lambda|^5)^(1/4)``. Returns ``ceil(dt / h)``, at least 1
+    (not capped: compare with :data:`MAX_SUBSTEPS`).
+    """
+    dt = real("dt", dt, low=0.0, low_open=True, what="step, nondimensional time")
+    rate = real("rate", rate, low=0.0, what="fastest mode |lambda|")
+    error_rate = real("error_rate", error_rate, low=0.0, low_open=True, what="per unit time")
+    if rate == 0.0:
+        return 1
+    h = (120.0 * error_rate / rate**5) ** 0.25
+    return max(1, math.ceil(dt / h * (1.0 - 1e-12)))
 
 
 def _spring_values(name: str, value: Any, *, low: float | None, what: str) -> tuple[float, float, float, float]:

@@ -22,7 +22,9 @@ from flutter_env import _nonlinear_generated
 from flutter_env.errors import InvalidParameterError, ParameterTypeError
 from flutter_env.lco import QS_HARDENING_LCO, STALL_LCO, cycle_measures, lco_diagram, plot_lco_diagram
 from flutter_env.model import state_space
-from flutter_env.nonlinear import NonlinearModel
+from flutter_env.env import TwoPlateWingEnv
+from flutter_env.nonlinear import ERROR_RATE, NonlinearModel, accurate_substeps, fastest_rate
+from flutter_env.plant.config import EnvConfig
 from flutter_env.params import WingParams, get_preset
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -152,6 +154,92 @@ def test_rk4_agrees_with_solve_ivp() -> None:
     assert err[0.1] <= 1.5 * richardson
     assert 12 <= err[0.1] / err[0.05] <= 20, err
     assert err[0.1] < 2e-3 * 0.1**4 * T / 0.1  # ~ C h^4 T with C from the estimate, generously
+
+
+def _converged(model: NonlinearModel, x0: np.ndarray, u: float, dt: float, n: int) -> np.ndarray:
+    """The same equations integrated by DOP853 at rtol 1e-12, sampled after each of ``n`` steps."""
+    t = dt * np.arange(1, n + 1)
+    return solve_ivp(lambda _, x: np.array(model.rhs_scalar(x, None, 0.0, u)), (0, t[-1]), x0, method="DOP853",
+                     rtol=1e-12, atol=1e-14, t_eval=t).y.T  # fmt: skip
+
+
+def _env_run(x0: np.ndarray, n: int, **kwargs: object) -> np.ndarray:
+    """The exact states of ``n`` unforced steps of the single env from ``x0`` (until it terminates)."""
+    env = TwoPlateWingEnv(dynamics="nonlinear", **kwargs)
+    env.reset(seed=0, options={"state": x0})
+    out = []
+    for _ in range(n):
+        _, _, terminated, _, info = env.step(np.zeros(4, dtype=np.float32))
+        out.append(info["state"])
+        if terminated:
+            break
+    return np.array(out)
+
+
+def _relative_error(x: np.ndarray, ref: np.ndarray) -> float:
+    return float(np.abs(x - ref[: len(x)]).max() / np.abs(ref[: len(x)]).max())
+
+
+def test_accurate_substeps_bound_rk4_on_the_fastest_mode() -> None:
+    """On ``y' = lambda y`` the chosen substeps keep RK4's error within ERROR_RATE per unit time, and one
+    substep fewer does not (the rule is the fewest): for oscillating, growing and decaying modes."""
+    T = 50.0
+    for lam in (4.7j, 0.3 + 2.0j, -0.5 + 9.0j, 3.0):
+        for dt in (0.1, 0.25):
+            n = accurate_substeps(dt, abs(lam))
+
+            def error(k: int, lam: complex = lam, dt: float = dt) -> float:
+                z = lam * dt / k
+                R = 1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24
+                steps = round(T / dt) * k
+                return abs(R**steps - np.exp(lam * T)) / abs(np.exp(lam * T)) / T
+
+            assert error(n) <= ERROR_RATE, (lam, dt, n)
+            if n > 1:
+                assert error(n - 1) > 0.5 * ERROR_RATE, (lam, dt, n)
+
+
+def test_default_substeps_are_accurate_without_flow() -> None:
+    """Issue 30's case: fig2 with a = 0.3, b = 0.2, no flow, no dashpots, angles of 0.35-0.5 rad, 200
+    steps of dt = 0.1. The default is within 1e-4 of the motion's amplitude of a converged integration;
+    an explicit substeps=1 is honoured (and 3 % off)."""
+    p = get_preset("fig2", a=0.3, b=0.2, c1=0, c2=0, d1=0, d2=0)
+    x0 = np.array([0.5, -0.4, 0.3, -0.35, 0.0, 0.0, 0.0, 0.0])
+    ref = _converged(NonlinearModel(p), x0, 0.0, 0.1, 200)
+    kwargs = {"params": p, "flow_speed": 0.0, "dt": 0.1}
+    assert EnvConfig(dynamics="nonlinear", **kwargs).substeps > 1
+    assert EnvConfig(dynamics="nonlinear", substeps=3, **kwargs).substeps == 3
+    default = _relative_error(_env_run(x0, 200, **kwargs), ref)
+    one = _relative_error(_env_run(x0, 200, substeps=1, **kwargs), ref)
+    print(f"relative deviation after 200 steps: default {default:.2e}, substeps=1 {one:.2e}")
+    assert default < 1e-4
+    assert one > 1e-2
+
+
+def test_default_substeps_are_accurate_above_the_flutter_speed() -> None:
+    """fig2 at u = 0.5 (u_f = 0.152): the flutter oscillation grows from 0.1 rad until the structure
+    fails (angle_limit 1.4 rad, ~900 steps); the default is within 1e-4 of the amplitude of a converged
+    integration all the way, one substep per step is not."""
+    p = get_preset("fig2")
+    x0 = 0.2 * np.array([0.5, -0.4, 0.3, -0.35, 0.0, 0.0, 0.0, 0.0])
+    ref = _converged(NonlinearModel(p), x0, 0.5, 0.1, 1000)
+    kwargs = {"params": p, "flow_speed": 0.5, "dt": 0.1, "angle_limit": 1.4}
+    x = _env_run(x0, 1000, **kwargs)
+    assert 500 < len(x) < 1000  # it failed, late
+    default = _relative_error(x, ref)
+    one = _relative_error(_env_run(x0, 1000, substeps=1, **kwargs), ref)
+    print(f"relative deviation until failure ({len(x)} steps): default {default:.2e}, substeps=1 {one:.2e}")
+    assert default < 1e-4
+    assert one > 1e-4
+
+
+def test_fastest_rate_is_the_fastest_linear_mode() -> None:
+    """max |eig A(u)| over the speeds and wings; hardening springs raise it, softening ones do not."""
+    p, q = get_preset("fig2"), get_preset("fig3")
+    expected = max(np.abs(np.linalg.eigvals(state_space(w, u).A)).max() for w in (p, q) for u in (0.1, 0.4, 2.0))
+    assert fastest_rate([p, q], [0.1, 0.4, 2.0]) == pytest.approx(expected, rel=1e-12)
+    assert fastest_rate(p, [0.3], cubic_stiffness={"g1": 10.0}) > 1.5 * fastest_rate(p, [0.3])
+    assert fastest_rate(p, [0.3], cubic_stiffness={"g1": -10.0}) == fastest_rate(p, [0.3])
 
 
 # ----------------------------------------------------------------------------------------------
@@ -406,6 +494,9 @@ def test_diagram_json_plot_and_hysteresis(tmp_path: Path) -> None:
     assert d.failed[:, 1].all() and not d.failed[:, 0].any()
     assert d.up.settled(rest=d.rest_amplitude).all() and d.down.failed.all()
     assert d.hysteresis() == [2.70, 2.72]
+    # the accurate default substeps (hardened springs at their tangent stiffness)
+    chosen = accurate_substeps(0.05, fastest_rate(p, [2.70, 2.72], cubic_stiffness={"g1": -3.0, "g2": -3.0}))
+    assert d.settings["substeps"] == chosen > 1
     text = json.dumps(d.to_dict())
     assert json.loads(text)["settings"]["cubic_stiffness"] == {"g1": -3.0, "g2": -3.0}
     fig = plot_lco_diagram(d, tmp_path / "lco.png")

@@ -244,8 +244,6 @@ def _nonlinear_only(name: str, default: Any) -> Callable[[EnvConfig, Any], Any]:
     def check(cfg: EnvConfig, value: Any) -> Any:
         if value != default and cfg.dynamics != "nonlinear":
             raise InvalidParameterError(f"{name} acts only with dynamics='nonlinear', got dynamics={cfg.dynamics!r}")
-        if name == "substeps":
-            return integer("substeps", value, low=1, high=100, what="Runge-Kutta steps per env step")
         if name == "stall_angle":
             return real("stall_angle", value, low=0.0, low_open=True, high=1.5, what="alpha_s, rad")
         if name == "lift":
@@ -257,6 +255,36 @@ def _nonlinear_only(name: str, default: Any) -> Callable[[EnvConfig, Any], Any]:
         return dict(value)
 
     return check
+
+
+def _substeps(cfg: EnvConfig, value: Any) -> int | None:
+    """An explicit count (1 to 100), or ``None``: the fewest that keep the nonlinear step accurate
+    (:func:`flutter_env.nonlinear.accurate_substeps` for the fastest mode over the flow speeds and,
+    with ``uncertainty``, over a fixed sample of drawn wings)."""
+    if cfg.dynamics != "nonlinear":
+        if value is not None and value != 1:  # (1: the former default, in saved configurations)
+            raise InvalidParameterError(f"substeps acts only with dynamics='nonlinear', got dynamics={cfg.dynamics!r}")
+        return None
+    from flutter_env import nonlinear  # deferred: numba, for the nonlinear dynamics only
+    if value is not None:
+        return integer("substeps", value, low=1, high=nonlinear.MAX_SUBSTEPS, what="Runge-Kutta steps per env step")
+    lo, hi = cfg.flow_speed
+    speeds = np.unique(np.concatenate([np.linspace(lo, hi, 17), [lo, hi]]))
+    wings: list[WingParams] = [cfg.params]
+    if cfg.uncertainty:
+        from flutter_env.uncertainty import CANDIDATES, draw_params
+
+        rng = np.random.default_rng(0)  # a fixed sample: the same substeps for the same keywords
+        wings += draw_params(cfg.params, cfg.uncertainty, rng.random((256, CANDIDATES * len(cfg.uncertainty))))
+    rate = nonlinear.fastest_rate(wings, speeds, cubic_stiffness=cfg.cubic_stiffness)
+    n = nonlinear.accurate_substeps(cfg.dt, rate)
+    if n > nonlinear.MAX_SUBSTEPS:
+        warnings.warn(f"substeps: the fastest mode |lambda| = {rate:.4g} at these flow speeds needs {n} RK4 steps per "
+                      f"env step of dt = {cfg.dt:g} for the default accuracy; using {nonlinear.MAX_SUBSTEPS} (pass a "
+                      "smaller dt)", stacklevel=4)  # fmt: skip
+        n = nonlinear.MAX_SUBSTEPS
+    object.__setattr__(cfg, "_substeps_chosen", True)  # to_kwargs gives None: chosen again on a rebuild
+    return n
 
 
 def _nonlinear_model(cfg: EnvConfig, value: Any) -> None:
@@ -338,8 +366,9 @@ class EnvConfig:
                         _nonlinear_only("lift", "linear"))
     stall_angle: float = setting(0.2, "alpha_s of the stall curve alpha_s tanh(alpha / alpha_s)", "0 < alpha_s <= 1.5",
                                  _nonlinear_only("stall_angle", 0.2))
-    substeps: int = setting(1, "RK4 steps per env step (nonlinear dynamics)", "1 to 100",
-                            _nonlinear_only("substeps", 1))
+    substeps: int | None = setting(None, "RK4 steps per env step (nonlinear; None: the fewest for an error of 1e-4 "
+                                   "per 20 time units)", "None, 1 to 100",
+                                   _substeps)
     render_mode: str | None = setting(None, "rendering", "None, `rgb_array`, `human`", _render_mode)
 
     def __post_init__(self) -> None:
@@ -462,6 +491,8 @@ class EnvConfig:
                 v = v[0].to_config() if v else None
             elif isinstance(v, np.ndarray):
                 v = v.tolist()
+            elif f.name == "substeps" and getattr(self, "_substeps_chosen", False):
+                v = None
             out[f.name] = v
         return out
 
