@@ -11,8 +11,13 @@ Parameter uncertainty, ``uncertainty={name: spread, ...}`` for numeric fields of
 Factors are positive, so a positive parameter stays positive. A draw that is not a valid
 wing (a lift point off the chord, a non-positive-definite mass matrix, ...) is *redrawn*:
 each episode draws :data:`CANDIDATES` candidate sets at once and flies the first valid
-one; if none of them is valid the spreads are too wide and the episode start raises
-``InvalidParameterError`` naming them. Parameters with a zero nominal value stay zero.
+one; if none of them is valid, further candidates come from a generator seeded with that
+episode's own uniforms (so the episode stays a function of its random numbers: the same
+in the single and the vector environment), until one is valid. The environment's
+construction estimates the share of valid draws (:func:`valid_share`) and refuses spreads
+whose share is below :data:`MIN_VALID_SHARE`, naming them and the share; above it the
+:data:`MAX_REDRAWS` further candidates all fail with a probability below ``1e-90``, so a
+reset never fails. Parameters with a zero nominal value stay zero.
 
 Air-data bias, ``flow_speed_bias``: the observed flow speed is ``u (1 + e)`` with a
 per-episode relative error ``e``: a number ``s`` (``0 <= s < 1/3``) draws ``e = s z``, ``z``
@@ -39,11 +44,19 @@ from flutter_env.errors import InvalidParameterError, ParameterTypeError
 from flutter_env.params import WingParams, valid_wings
 from flutter_env.validate import choice, real, real_or_range
 
-__all__ = ["CANDIDATES", "Fault", "Spread", "draw_param_table", "draw_params", "parse_bias", "parse_faults",
-           "parse_uncertainty", "truncated_normal", "wings_of"]
+__all__ = ["CANDIDATES", "MAX_REDRAWS", "MIN_VALID_SHARE", "Fault", "Spread", "check_valid_share",
+           "draw_param_table", "draw_params", "parse_bias", "parse_faults", "parse_uncertainty",
+           "truncated_normal", "valid_share", "wings_of"]
 
 #: Candidate parameter sets drawn per episode; the first valid one is flown.
 CANDIDATES = 8
+#: Smallest share of valid wings among the draws that the environments accept (:func:`check_valid_share`).
+MIN_VALID_SHARE = 0.05
+#: Further candidates of an episode whose :data:`CANDIDATES` are all invalid (from its own uniforms):
+#: at a valid share of 0.05 all of them fail with probability ``0.95^4096 < 1e-90``.
+MAX_REDRAWS = 4096
+#: Draws of :func:`valid_share`'s estimate (a standard error below 0.4 % of the share at 0.05).
+SHARE_DRAWS = 4096
 _TRUNC = 3.0
 _P_LO, _P_HI = float(ndtr(-_TRUNC)), float(ndtr(_TRUNC))
 
@@ -163,6 +176,9 @@ def draw_param_table(nominal: WingParams, spreads: Sequence[tuple[str, Spread]],
 
     The candidates are made and checked in turn, each only for the rows without a valid one yet (the
     first is nearly always valid), which takes the same first valid candidate as checking all at once.
+    A row whose :data:`CANDIDATES` are all invalid continues with up to :data:`MAX_REDRAWS` candidates
+    from a generator seeded with the row's own uniforms (:func:`_redraw`): the same row gives the same
+    wing in any batch.
     """
     k = uniforms.shape[0]
     m = len(spreads)
@@ -184,11 +200,60 @@ def draw_param_table(nominal: WingParams, spreads: Sequence[tuple[str, Spread]],
         for (name, _), col in zip(spreads, columns, strict=True):
             table[rows, col] = values[name][ok]
         pending = pending[~ok]
-    if pending.size == 0:
-        return table
+    for row in pending.tolist():
+        table[row, columns] = _redraw(nominal, spreads, U[row])
+    return table
+
+
+def _candidates(nominal: WingParams, spreads: Sequence[tuple[str, Spread]], U: FloatArray) -> dict[str, Any]:
+    """The numeric fields of candidate wings from uniforms ``U`` (n, len(spreads))."""
+    values: dict[str, Any] = dict(nominal.numeric())
+    for j, (name, spread) in enumerate(spreads):
+        values[name] = values[name] * spread.factor(U[:, j])
+    return values
+
+
+def _redraw(nominal: WingParams, spreads: Sequence[tuple[str, Spread]], row: FloatArray) -> list[float]:
+    """The drawn fields of the first valid of up to :data:`MAX_REDRAWS` further candidates of one row,
+    from a generator seeded with the row's uniforms ``row`` (CANDIDATES, len(spreads))."""
+    entropy = np.frombuffer(np.ascontiguousarray(row, dtype=np.float64).tobytes(), dtype=np.uint32)
+    rng = np.random.default_rng(np.random.SeedSequence(entropy.tolist()))
+    m = len(spreads)
+    for _ in range(MAX_REDRAWS // CANDIDATES):
+        values = _candidates(nominal, spreads, rng.random((CANDIDATES, m)))
+        ok = valid_wings(values)
+        if ok.any():
+            first = int(np.argmax(ok))
+            return [float(values[name][first]) for name, _ in spreads]
     raise InvalidParameterError(
-        f"uncertainty spreads {dict((n, s.to_config()) for n, s in spreads)} are too wide: none of "
-        f"{CANDIDATES} draws was a valid wing (e.g. a lift point off the chord); narrow them")
+        f"uncertainty spreads {_spreads_text(spreads)} are too wide: none of {CANDIDATES + MAX_REDRAWS} draws "
+        "was a valid wing (e.g. a lift point off the chord); narrow them")
+
+
+def _spreads_text(spreads: Sequence[tuple[str, Spread]]) -> dict[str, Any]:
+    return {n: s.to_config() for n, s in spreads}
+
+
+def valid_share(nominal: WingParams, spreads: Sequence[tuple[str, Spread]], draws: int = SHARE_DRAWS,
+                seed: int = 0) -> float:  # fmt: skip
+    """The share of valid wings (:func:`~flutter_env.params.valid_wings`) among ``draws`` single draws of
+    the spreads around ``nominal`` (a fixed seed: the same estimate for the same spreads)."""
+    if not spreads:
+        return 1.0
+    U = np.random.default_rng(seed).random((draws, len(spreads)))
+    return float(valid_wings(_candidates(nominal, spreads, U)).mean())
+
+
+def check_valid_share(nominal: WingParams, spreads: Sequence[tuple[str, Spread]]) -> float:
+    """:func:`valid_share`, or ``InvalidParameterError`` naming the spreads and the share if it is below
+    :data:`MIN_VALID_SHARE` (so wide that most draws are no wing, and resets could run out of redraws)."""
+    share = valid_share(nominal, spreads)
+    if share < MIN_VALID_SHARE:
+        raise InvalidParameterError(
+            f"uncertainty spreads {_spreads_text(spreads)} are too wide: an estimated {share:.1%} of the draws "
+            f"around this wing are valid wings (e.g. the lift point stays on the chord), at least "
+            f"{MIN_VALID_SHARE:.0%} are needed; narrow them")
+    return share
 
 
 def wings_of(table: FloatArray, nominal: WingParams) -> list[WingParams]:

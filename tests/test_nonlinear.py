@@ -19,13 +19,13 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from flutter_env import _nonlinear_generated
+from flutter_env.env import TwoPlateWingEnv
 from flutter_env.errors import InvalidParameterError, ParameterTypeError
 from flutter_env.lco import QS_HARDENING_LCO, STALL_LCO, cycle_measures, lco_diagram, plot_lco_diagram
 from flutter_env.model import state_space
-from flutter_env.env import TwoPlateWingEnv
 from flutter_env.nonlinear import ERROR_RATE, NonlinearModel, accurate_substeps, fastest_rate
-from flutter_env.plant.config import EnvConfig
 from flutter_env.params import WingParams, get_preset
+from flutter_env.plant.config import EnvConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -29,7 +29,7 @@ from flutter_env.params import AERO_LAWS, WingParams, get_preset
 from flutter_env.plant.actuators import Actuator, parse_actuator
 from flutter_env.plant.gusts import DrydenGust, OneMinusCosineGust, parse_gust
 from flutter_env.plant.sensors import Sensor, parse_sensors
-from flutter_env.uncertainty import Fault, Spread, parse_bias, parse_faults, parse_uncertainty
+from flutter_env.uncertainty import Fault, Spread, check_valid_share, parse_bias, parse_faults, parse_uncertainty
 from flutter_env.validate import boolean, choice, integer, real, real_or_range
 
 __all__ = [
@@ -221,7 +221,9 @@ def _gust(cfg: EnvConfig, value: Any) -> OneMinusCosineGust | DrydenGust | None:
 
 
 def _uncertainty(cfg: EnvConfig, value: Any) -> tuple[tuple[str, Spread], ...]:
-    return parse_uncertainty(value)
+    spreads = parse_uncertainty(value)
+    check_valid_share(cfg.params, spreads)  # so that a reset's redraws never run out
+    return spreads
 
 
 def _faults(cfg: EnvConfig, value: Any) -> tuple[Fault, ...]:
