@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from flutter_env.errors import InvalidParameterError, ParameterTypeError
 
-__all__ = ["boolean", "choice", "integer", "real", "real_or_range", "reals", "sorted_pair"]
+__all__ = ["boolean", "choice", "integer", "numbers_only", "real", "real_or_range", "reals", "sorted_pair"]
 
 
 def _is_real(value: Any) -> bool:
@@ -82,6 +82,25 @@ def integer(name: str, value: Any, *, low: int | None = None, high: int | None =
     return v
 
 
+def _numbers_inside(value: Any) -> bool:
+    """Is ``value`` a real number, a numeric (not boolean) array, or a (nested) list/tuple of those?"""
+    if isinstance(value, np.ndarray):
+        return value.dtype.kind in "iuf" or (value.dtype.kind == "O" and all(map(_numbers_inside, value.flat)))
+    if isinstance(value, (list, tuple)):
+        return all(_numbers_inside(v) for v in value)
+    return _is_real(value)
+
+
+def numbers_only(name: str, value: Any, expected: str) -> None:
+    """Refuse anything but numbers (and nested lists, tuples or arrays of them) before a float conversion:
+    ``np.array(value, dtype=float)`` alone would take ``"0.1"`` and ``True`` (as 1.0).
+
+    Raises :class:`~flutter_env.errors.ParameterTypeError` ``"{name} must be {expected}, got ..."``.
+    """
+    if not _numbers_inside(value):
+        raise ParameterTypeError(f"{name} must be {expected} (not strings or booleans), got {value!r}")
+
+
 def boolean(name: str, value: Any) -> bool:
     if not isinstance(value, (bool, np.bool_)):
         raise ParameterTypeError(f"{name} must be a bool, got {value!r}")
@@ -89,7 +108,9 @@ def boolean(name: str, value: Any) -> bool:
 
 
 def choice(name: str, value: Any, options: Sequence[Any]) -> Any:
-    """``value`` if it is one of ``options``."""
+    """``value`` if it is one of ``options`` (a boolean only where an option is one: ``True == 1``)."""
+    if isinstance(value, (bool, np.bool_)) and not any(isinstance(o, (bool, np.bool_)) for o in options):
+        raise InvalidParameterError(f"{name} must be one of {list(options)}, got {value!r}")
     try:
         ok = value in options
     except TypeError:  # unhashable
@@ -143,6 +164,7 @@ def reals(
     """A number (repeated ``n`` times) or a sequence of ``n`` numbers, each finite and above ``low``."""
     if isinstance(value, (str, bytes)) or value is None:
         raise ParameterTypeError(f"{name} must be a number or {n} numbers, got {value!r}")
+    numbers_only(name, value, f"a number or {n} numbers")
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):

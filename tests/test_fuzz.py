@@ -9,7 +9,9 @@ from __future__ import annotations
 import contextlib
 import io
 import math
+from dataclasses import fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -20,6 +22,7 @@ from hypothesis import strategies as st  # noqa: E402
 
 from agents.cli import main  # noqa: E402
 from flutter_env.env import TwoPlateWingEnv  # noqa: E402
+from flutter_env.plant.config import EnvConfig, keywords  # noqa: E402
 from flutter_env.vector_env import TwoPlateWingVectorEnv  # noqa: E402
 
 FUZZ = settings(max_examples=60, derandomize=True, deadline=None,
@@ -29,7 +32,10 @@ numbers = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=64), st
                     st.sampled_from([0, 0.0, -0.0, 1e-300, 1e300, 0.05, 0.3, 2.5, 1e6]))  # fmt: skip
 values = st.one_of(numbers, st.none(), st.booleans(), st.text(max_size=4), st.lists(numbers, max_size=5),
                    st.dictionaries(st.text(max_size=3), numbers, max_size=2))  # fmt: skip
-KEYWORDS = {
+#: For keywords also numbers as strings and booleans, alone and inside lists.
+keyword_values = st.one_of(values, st.sampled_from(["0.1", "1", "nan", b"0.2", True, False]),
+                           st.lists(st.one_of(numbers, st.booleans(), st.sampled_from(["0.1", "2"])), max_size=4))
+_HAND = {
     "params": st.one_of(st.sampled_from(["fig2", "fig3", "fig9", ""]), values),
     "aero": st.one_of(st.sampled_from(["paper", "quasi-steady", "potential"]), values),
     "flow_speed": st.one_of(numbers, st.tuples(numbers, numbers), values),
@@ -53,6 +59,9 @@ KEYWORDS = {
                                                         "effectiveness": numbers, "at": st.tuples(numbers, numbers)}),
                         values),
 }
+#: Every keyword of the declaration is fuzzed: the hand-made strategies above, generic hostile values elsewhere.
+KEYWORDS = {name: st.one_of(_HAND[name], keyword_values) if name in _HAND else keyword_values
+            for name in keywords()}
 
 
 def _named(exc: BaseException, kwargs: dict) -> bool:
@@ -95,6 +104,110 @@ def test_env_keywords_are_rejected_with_their_name_and_both_envs_agree(kwargs: d
         assert bool(vterm[0]) == terminated
         if terminated:
             break
+
+
+# --- keyword types, from the declaration ----------------------------------------------------------
+#: A valid value of every keyword and the keywords it needs (``test_valid_examples_cover_every_keyword``
+#: holds this table to EnvConfig's declaration, so a new keyword cannot be left out).
+VALID: dict[str, tuple[Any, dict[str, Any]]] = {
+    "params": ("fig3", {}),
+    "aero": ("quasi-steady", {}),
+    "flow_speed": ([0.2, 0.4], {}),
+    "observe_flow_speed": (True, {}),
+    "flow_speed_bias": ([-0.1, 0.1], {"observe_flow_speed": True}),
+    "dt": (0.05, {}),
+    "episode_length": (20.0, {}),
+    "actuated": (["phi1", "theta1"], {}),
+    "max_torque": ([0.2, 0.3, 0.2, 0.1], {}),
+    "Q": ([1.0, 1.0, 2.0, 1.0, 0.5, 0.5, 0.5, 0.5], {}),
+    "R": ([[0.1, 0.0, 0.0, 0.0], [0.0, 0.1, 0.0, 0.0], [0.0, 0.0, 0.2, 0.0], [0.0, 0.0, 0.0, 0.1]], {}),
+    "init_scale": ([0.01, 0.1], {}),
+    "angle_limit": (0.8, {}),
+    "observation": ("angles", {}),
+    "sensors": ([{"type": "accel", "plate": 2, "x": 0.1, "y": 0.5}, {"type": "rate", "dof": "theta1"}],
+                {"observation": "sensors"}),
+    "observe_actuator": (True, {}),
+    "actuator": ({"bandwidth": 5.0, "rate_limit": [2.0, 2.0, 1.0, 1.0], "delay": 1}, {}),
+    "obs_noise": ([0.01] * 8, {}),
+    "gust": ({"type": "1-cosine", "amplitude": 0.05, "start": [1.0, 2.0], "length": 3.0}, {}),
+    "uncertainty": ({"k1": 0.2, "g1": [0.9, 1.1]}, {}),
+    "faults": ({"actuator": "theta1", "kind": "loss", "effectiveness": 0.5, "at": [1.0, 2.0]}, {}),
+    "dynamics": ("nonlinear", {}),
+    "cubic_stiffness": ({"g1": 2.0, "phi2": -1.0}, {"dynamics": "nonlinear"}),
+    "freeplay": ({"theta1": 0.01}, {"dynamics": "nonlinear"}),
+    "lift": ("stall", {"dynamics": "nonlinear"}),
+    "stall_angle": (0.1, {"dynamics": "nonlinear", "lift": "stall"}),
+    "substeps": (2, {"dynamics": "nonlinear"}),
+    "render_mode": ("rgb_array", {}),
+}
+EXTRA = [("gust", {"type": "dryden", "intensity": 0.01, "scale": 5.0}, {})]
+
+
+def _numeric(annotation: str) -> bool:
+    """Does the declared type hold numbers (the checks must refuse strings and booleans for them)?"""
+    return any(t in annotation for t in ("float", "int", "FloatArray", "Spread"))
+
+
+def _leaves(value: Any, path: tuple = ()) -> list[tuple]:
+    """Paths to the numbers inside a nested value (mapping keys, list indices)."""
+    if isinstance(value, bool) or isinstance(value, str):
+        return []
+    if isinstance(value, (int, float)):
+        return [path]
+    if isinstance(value, dict):
+        return [p for k, v in value.items() for p in _leaves(v, (*path, k))]
+    if isinstance(value, list):
+        return [p for i, v in enumerate(value) for p in _leaves(v, (*path, i))]
+    return []
+
+
+def _replaced(value: Any, path: tuple, new: Any) -> Any:
+    if not path:
+        return new
+    out = dict(value) if isinstance(value, dict) else list(value)
+    out[path[0]] = _replaced(value[path[0]], path[1:], new)
+    return out
+
+
+def _bad_types() -> list[tuple[str, Any, dict[str, Any]]]:
+    """For every keyword: each number inside its valid example as a numeric string, as True and as False,
+    and the whole value in a wrong container; for the others a boolean or a number."""
+    declared = {f.name: str(f.type) for f in fields(EnvConfig)}
+    cases = []
+    for name, value, context in [(n, v, c) for n, (v, c) in VALID.items()] + EXTRA:
+        for path in _leaves(value):
+            leaf = value
+            for p in path:
+                leaf = leaf[p]
+            if isinstance(leaf, int) and not _numeric(declared[name]) and name != "sensors":
+                continue
+            for bad in (str(leaf), True, False, [leaf] if path else {"value": leaf}):
+                if path and isinstance(bad, list) and isinstance(value, list):
+                    continue  # (a list in a list: the shape check, not the type check)
+                cases.append((name, _replaced(value, path, bad), context))
+        if _numeric(declared[name]) and isinstance(value, list):  # a scalar for the list, as a string or bool
+            cases += [(name, str(value[0]), context), (name, True, context)]
+        if not _leaves(value):  # strings and booleans
+            cases += [(name, 1, context), (name, 0.5, context)]
+            cases.append((name, "True" if isinstance(value, bool) else True, context))
+        if isinstance(value, dict):
+            cases += [(name, [value], context), (name, "x", context)]
+    return cases
+
+
+def test_valid_examples_cover_every_keyword() -> None:
+    assert sorted(VALID) == sorted(keywords())
+    for name, value, context in [(n, v, c) for n, (v, c) in VALID.items()] + EXTRA:
+        EnvConfig(**{**context, name: value})
+
+
+@pytest.mark.parametrize(("name", "value", "context"), _bad_types(), ids=lambda v: repr(v)[:40])
+def test_env_keywords_refuse_strings_booleans_and_wrong_containers(name: str, value: Any, context: dict) -> None:
+    """Issue 30: obs_noise="0.1", obs_noise=True, max_torque="0.2", max_torque=True were accepted."""
+    with pytest.raises((ValueError, TypeError)) as info:
+        EnvConfig(**{**context, name: value})
+    text = str(info.value)
+    assert name in text and "must" in text, text
 
 
 actions = st.one_of(st.lists(numbers, min_size=0, max_size=6), numbers, st.text(max_size=3), st.none(),

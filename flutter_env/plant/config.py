@@ -30,7 +30,7 @@ from flutter_env.plant.actuators import Actuator, parse_actuator
 from flutter_env.plant.gusts import DrydenGust, OneMinusCosineGust, parse_gust
 from flutter_env.plant.sensors import Sensor, parse_sensors
 from flutter_env.uncertainty import Fault, Spread, check_valid_share, parse_bias, parse_faults, parse_uncertainty
-from flutter_env.validate import boolean, choice, integer, real, real_or_range
+from flutter_env.validate import boolean, choice, integer, numbers_only, real, real_or_range
 
 __all__ = [
     "MAX_FLOW_SPEED",
@@ -114,6 +114,9 @@ def _episode_length(cfg: EnvConfig, value: Any) -> float | None:
 
 
 def _actuated(cfg: EnvConfig, value: Any) -> tuple[str, ...]:
+    if not isinstance(value, (str, list, tuple)) or not all(isinstance(v, str) for v in (
+            [value] if isinstance(value, str) else value)):  # fmt: skip
+        raise ParameterTypeError(f"actuated must be a name or a list of names among {list(DOF_NAMES)}, got {value!r}")
     names = check_actuated(value)
     if not names:
         raise InvalidParameterError(f"actuated must name at least one of {DOF_NAMES}")
@@ -122,6 +125,7 @@ def _actuated(cfg: EnvConfig, value: Any) -> tuple[str, ...]:
 
 def _max_torque(cfg: EnvConfig, value: Any) -> FloatArray:
     n = len(cfg.actuated)
+    numbers_only("max_torque", value, f"a number in (0, {MAX_TORQUE:g}] or one per actuator ({n})")
     try:
         mt = np.array(value, dtype=float)
     except (TypeError, ValueError):
@@ -137,6 +141,7 @@ def _max_torque(cfg: EnvConfig, value: Any) -> FloatArray:
 
 def _weights(name: str, value: ArrayLike, n: int, *, definite: bool) -> FloatArray:
     """A symmetric positive (semi)definite ``n x n`` matrix (a 1-D array is its diagonal)."""
+    numbers_only(name, value, f"a numeric ({n}, {n}) matrix or its diagonal")
     try:
         W = np.array(value, dtype=float)
     except (TypeError, ValueError):
@@ -202,6 +207,7 @@ def _actuator(cfg: EnvConfig, value: Any) -> Actuator | None:
 
 def _obs_noise(cfg: EnvConfig, value: Any) -> FloatArray:
     p = cfg.n_channels
+    numbers_only("obs_noise", value, f"a finite number >= 0 or one per observed channel ({p})")
     try:
         noise = np.array(value, dtype=float)
     except (TypeError, ValueError):
