@@ -43,9 +43,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from flutter_env.errors import InvalidParameterError
 from flutter_env.model import DOF_NAMES, N_STATE
-from flutter_env.nonlinear import NonlinearModel
+from flutter_env.nonlinear import NonlinearModel, accurate_substeps, fastest_rate
 from flutter_env.params import WingParams, get_preset
-from flutter_env.validate import choice, real
+from flutter_env.validate import choice, integer, real
 
 __all__ = [
     "QS_HARDENING_LCO",
@@ -217,6 +217,42 @@ class LCODiagram:
                 out.append(float(u))
         return out
 
+    def diverged(self) -> list[float]:
+        """Speeds where every run (each fresh start and both sweeps) diverged (left ``angle_limit``)."""
+        every = self.failed.all(axis=1) & self.up.failed & self.down.failed
+        return [float(u) for u in self.speeds[every]]
+
+    def verdict(self) -> str:
+        """One sentence on what the diagram shows: no limit cycle where every run diverged, the speeds
+        of hysteresis, or that the sweeps agree where both settled (with the speeds where they did not)."""
+        rest = self.rest_amplitude
+        gone = self.diverged()
+        texts = []
+        if len(gone) == len(self.speeds):
+            texts.append("no limit cycle: every run diverged (the angles left angle_limit) at every speed")
+        else:
+            hyst = self.hysteresis()
+            if hyst:
+                texts.append("hysteresis (the sweeps settle on different attractors) at u = "
+                             + ", ".join(f"{u:.4f}" for u in hyst))  # fmt: skip
+            else:
+                texts.append("no hysteresis: the sweeps agree where both settled")
+            if gone:
+                texts.append("every run diverged at u = " + ", ".join(f"{u:.4f}" for u in gone))
+            some = ~np.isin(self.speeds, gone)
+            one_failed = some & (self.up.failed | self.down.failed)
+            unsettled = some & ~one_failed & ~(self.up.settled(rest=rest) & self.down.settled(rest=rest))
+            for mask, what in ((one_failed, "a sweep diverged"), (unsettled, "a sweep had not settled at the end")):
+                if mask.any():
+                    texts.append(f"{what} at u = " + ", ".join(f"{u:.4f}" for u in self.speeds[mask]))
+        soft = {k: 1.0 / math.sqrt(-v) for k, v in self.settings.get("cubic_stiffness", {}).items() if v < 0}
+        small = {k: e for k, e in soft.items() if e < float(self.initial_amplitudes.max())}
+        if small:
+            texts.append("the softening spring moment vanishes at " + ", ".join(
+                f"|e| = {e:.3g} rad ({k})" for k, e in small.items()) + ", inside the initial amplitudes: beyond it "
+                "the structure diverges")  # fmt: skip
+        return "; ".join(texts)
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-serializable (NaN as ``None``)."""
         return {
@@ -232,6 +268,8 @@ class LCODiagram:
             "up": self.up.to_dict(),
             "down": self.down.to_dict(),
             "hysteresis": self.hysteresis(),
+            "diverged": self.diverged(),
+            "verdict": self.verdict(),
             "settings": self.settings,
         }
 
@@ -287,7 +325,7 @@ def lco_diagram(
     t_end: float = 1500.0,
     t_sweep: float | None = None,
     dt: float = 0.2,
-    substeps: int = 1,
+    substeps: int | None = None,
     window: float = 0.2,
     angle_limit: float = 1.4,
 ) -> LCODiagram:
@@ -312,7 +350,9 @@ def lco_diagram(
         Duration of each continuation stage (default ``t_end / 2``; the first stage of each
         sweep runs ``t_end``).
     dt, substeps:
-        Sampling step and RK4 substeps per step.
+        Sampling step and RK4 substeps per step; ``substeps=None`` (default) takes the fewest that keep
+        the error within :data:`~flutter_env.nonlinear.ERROR_RATE` of the amplitude per unit time at
+        the fastest speed (:func:`~flutter_env.nonlinear.accurate_substeps`).
     window:
         The final fraction of each run that is measured, ``0 < window <= 0.5`` (of the run's
         duration).
@@ -337,6 +377,9 @@ def lco_diagram(
     window = real("window", window, low=0.0, high=0.5, low_open=True, what="fraction of a run")
     model = NonlinearModel(params, cubic_stiffness=cubic_stiffness, freeplay=freeplay, lift=lift,
                            stall_angle=stall_angle)  # fmt: skip
+    if substeps is None:
+        substeps = accurate_substeps(dt, fastest_rate(params, u, cubic_stiffness=cubic_stiffness))
+    substeps = integer("substeps", substeps, low=1, what="RK4 steps per step")
 
     def steps(duration: float) -> tuple[int, int]:
         n = max(round(duration / dt), 8)
@@ -424,8 +467,9 @@ def plot_lco_diagram(diagram: LCODiagram, path: str | Path | None = None, *, tit
     if d.flutter_speed is not None:
         for ax in (ax_a, ax_f):
             ax.axvline(d.flutter_speed, color="k", ls=":", lw=1)
-        ax_a.text(d.flutter_speed, 0.5 * top, f" u_f = {d.flutter_speed:.4f} (linear)", rotation=90,
-                  va="center", ha="right", fontsize=9)  # fmt: skip
+        # (y in axes fraction: a data height outside the plotted range would collapse the layout)
+        ax_a.text(d.flutter_speed, 0.5, f" u_f = {d.flutter_speed:.4f} (linear)", rotation=90, va="center",
+                  ha="right", fontsize=9, transform=ax_a.get_xaxis_transform())  # fmt: skip
     ax_f.set_title("frequency of the settled limit cycles", fontsize=9)
     ax_a.set_ylabel(f"LCO amplitude max |{d.coordinate}| (rad)")
     ax_f.set_ylabel("frequency (rad / unit time)")

@@ -15,6 +15,7 @@ from flutter_env.analysis import (
     critical_speeds,
     divergence_speed,
     eigen_sweep,
+    eigenvalue_derivatives,
     flutter_speed,
     stability_map,
     track_branches,
@@ -320,19 +321,37 @@ def test_search_at_large_speeds_terminates_with_a_relative_bracket() -> None:
     assert "first instability: divergence at u = 28284.27124" in cs.summary()
 
 
-def test_root_finder_stops_at_adjacent_floats() -> None:
-    """A flag that flips between two adjacent floats: the bracket cannot shrink below them."""
-    lo = np.array([1e5, 0.0])
-    hi = np.nextafter(lo, np.inf)
-    calls = []
+def _step_gain(u_step: float, calls: list[float]):
+    """A closed loop (fig2, all four actuated) that flutters exactly from ``u_step`` on: the first mode's
+    damping jumps from 0.2 to -0.2 there (``T`` as in ``_modes`` below); records the speeds it is called at."""
+    M = mass_matrix(FIG2)
 
-    def probe(x: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        calls.append(x)
-        return x >= hi[idx], x - lo[idx]
+    def gain(u: float) -> np.ndarray:
+        calls.append(u)
+        d = -0.2 if u >= u_step else 0.2
+        T = np.hstack([-np.diag([1.0, 2.0, 3.0, 4.0]), -np.diag([d, 0.2, 0.2, 0.2])])
+        return M @ (state_matrix(FIG2, u)[4:] - T)
 
-    out = analysis._root(probe, lo, hi, np.array([-1.0, -1.0]), np.array([1.0, 1.0]))
-    assert np.all((lo <= out) & (out <= hi))
-    assert len(calls) <= analysis._ROOT_MAX_ITER
+    return gain
+
+
+def test_root_search_of_a_flag_flipping_between_adjacent_floats() -> None:
+    """The flag flips between 1e5 and the next float: the reported speed brackets it to 1e-12."""
+    u0, calls = 1e5, []
+    cs = critical_speeds(FIG2, gain=_step_gain(float(np.nextafter(u0, np.inf)), calls), u_max=2e5, n_grid=21)
+    assert cs.instability == "flutter"
+    assert abs(cs.flutter_speed - u0) <= 1e-12 * u0
+
+
+def test_root_search_ends_where_no_relative_tolerance_can_be_met() -> None:
+    """A crossing at the smallest positive float: the bracket [0, x] never gets narrower than 1e-12 x,
+    so the search must end on its step limit (a few hundred steps), with a speed that is 0 to rounding."""
+    calls: list[float] = []
+    tiny = float(np.nextafter(0.0, 1.0))
+    cs = critical_speeds(FIG2, gain=_step_gain(tiny, calls), u_max=1.0, n_grid=11)
+    assert cs.instability == "flutter"
+    assert 0.0 < cs.flutter_speed < 1e-80
+    assert len(calls) < 1500
 
 
 # A closed loop whose eigenvalues are placed at will: with all four coordinates actuated,
@@ -421,12 +440,11 @@ def test_eigenvalue_derivatives_match_finite_differences(gain: str | None, dt: f
     """The perturbation formula ``dz/du = w^H M' v / w^H v`` behind the refinement."""
     K = 0.2 * np.arange(32.0).reshape(4, 8) / 32
     g = {None: None, "fixed": K, "scheduled": lambda u: K * (1 + u**2)}[gain]
-    fam = analysis._Family(FIG3, g, dt=dt)
     u = np.array([0.0, 0.3, 1.1, 2.4])
-    s, ds, _ = fam.eigen_derivatives(u)
+    s, ds = eigenvalue_derivatives(FIG3, u, gain=g, dt=dt)
     h = 1e-6
     for i, ui in enumerate(u):
-        lo, hi = (fam.eigenvalues(np.array([max(ui - h, 0.0), ui + h]))[0])
+        lo, hi = eigen_sweep(FIG3, [max(ui - h, 0.0), ui + h], gain=g, dt=dt).eigenvalues
         # match each eigenvalue to its neighbours on either side
         step = hi[np.argmin(np.abs(hi[None, :] - s[i][:, None]), axis=1)] - \
             lo[np.argmin(np.abs(lo[None, :] - s[i][:, None]), axis=1)]
@@ -437,16 +455,19 @@ def test_eigenvalue_derivatives_match_finite_differences(gain: str | None, dt: f
 def test_sampled_loop_is_the_models_zero_order_hold() -> None:
     """The sampled-data matrices come from ``flutter_env.model.discretize`` (Van Loan)."""
     K = 0.1 * np.ones((2, 8))
-    fam = analysis._Family(FIG2, K, actuated=("phi1", "theta2"), dt=0.1)
     u = np.array([0.0, 0.4, 1.7])
+    z = eigen_sweep(FIG2, u, gain=K, actuated=("phi1", "theta2"), dt=0.1).discrete_eigenvalues
     B = input_matrix(FIG2, ("phi1", "theta2"))
     A = state_matrix(FIG2, u)
     Ad, Bd = discretize(A, B, 0.1)
-    np.testing.assert_allclose(fam.matrices(u), Ad - Bd @ K, rtol=0, atol=1e-13)
     aug = np.zeros((3, 10, 10))
     aug[:, :8, :8], aug[:, :8, 8:] = A * 0.1, B * 0.1
     E = np.stack([scipy.linalg.expm(X) for X in aug])
-    np.testing.assert_allclose(fam.matrices(u), E[:, :8, :8] - E[:, :8, 8:] @ K, rtol=0, atol=1e-13)
+    for Phi in (Ad - Bd @ K, E[:, :8, :8] - E[:, :8, 8:] @ K):  # Van Loan's and the augmented expm
+        expected = np.linalg.eigvals(Phi)
+        for i in range(len(u)):  # each expected eigenvalue is one of the sweep's, to rounding
+            assert np.abs(expected[i][:, None] - z[i][None, :]).min(axis=1).max() < 1e-12
+    assert np.abs(np.linalg.eigvals(Ad - Bd @ (1.01 * K))[1][:, None] - z[1][None, :]).min(axis=1).max() > 1e-6
 
 
 def test_flutter_speed_distribution_equals_the_pointwise_analysis() -> None:
