@@ -7,14 +7,14 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= results
 
-.PHONY: install test test-fast lint benchmark benchmark-full reproduce analyze train clean
+.PHONY: install test test-fast lint docs benchmark benchmark-full reproduce analyze train clean
 
 install: $(STAMP)
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e '.[control,train,distributed,dev]'
+	$(BIN)/python -m pip install --quiet -e '.[control,train,distributed,dev,docs]'
 	touch $(STAMP)
 
 ## The tests (the README's test command; .ci/run runs it), with the 15 slowest listed.
@@ -27,6 +27,10 @@ test-fast: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
+
+## The documentation site into docs/_build/html, warnings as errors (.ci/run runs it).
+docs: $(STAMP)
+	$(BIN)/sphinx-build -W --keep-going -b html docs docs/_build/html
 
 ## The main job: LQR versus PPO versus open loop (quick set, training included).
 benchmark: $(STAMP)
@@ -48,4 +52,4 @@ analyze: $(STAMP)
 	$(BIN)/flutter-env analyze --preset fig3
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache .mypy_cache
+	rm -rf $(VENV) build docs/_build *.egg-info .pytest_cache .ruff_cache .mypy_cache

@@ -22,7 +22,23 @@ __all__ = [
     "get_preset",
 ]
 
-__version__ = "0.1.0"
+
+
+def _version() -> str:
+    """The installed distribution's version; an uninstalled checkout reads its ``pyproject.toml``."""
+    import re
+    from importlib.metadata import PackageNotFoundError, version
+    from pathlib import Path
+
+    try:
+        return version("flutter-env")
+    except PackageNotFoundError:
+        pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+        found = re.search(r'^version = "([^"]+)"', pyproject.read_text(), re.M) if pyproject.is_file() else None
+        return found.group(1) if found else "unknown"
+
+
+__version__ = _version()
 ENV_ID = "TwoPlateWing-v0"
 
 if ENV_ID not in registry:

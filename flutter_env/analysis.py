@@ -468,6 +468,8 @@ class EigenSweep:
     closed_loop:
         Whether a feedback gain was applied.
 
+    Notes
+    -----
     The mode character, :attr:`dof_energy`, is computed on first access and
     kept: a sweep that only plots eigenvalues does not pay for eigenvectors.
     """
