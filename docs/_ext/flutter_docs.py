@@ -57,6 +57,35 @@ class BenchmarkHeadline(_Markdown):
         return headline_tables(json.loads(Path(path).read_text(encoding="utf-8")), heading="###")
 
 
+def _cell(value: Any) -> str:
+    text = json.dumps(value, separators=(", ", ": ")) if isinstance(value, (dict, list)) else str(value)
+    return text.replace("|", "\\|")
+
+
+class BenchmarkTracks(_Markdown):
+    """The tracks and the sets of the shipped ``configs/benchmark.yml``, as two tables."""
+
+    def markdown(self) -> str:
+        from agents.configs import config_path
+        from agents.learning.config import read_yaml
+
+        path = config_path(None, "benchmark.yml")
+        self.env.note_dependency(str(path))
+        data = read_yaml(path)
+        lines = ["| track | what it is | env keywords (`eval_env`: evaluation only) | grid |", "|---|---|---|---|"]
+        for name, t in data["tracks"].items():
+            env = f"`{_cell(t.get('env', {}))}`"
+            if t.get("eval_env"):
+                env += f"; `eval_env`: `{_cell(t['eval_env'])}`"
+            grid = f"`{_cell(t['grid'])}`" if t.get("grid") else "the set's"
+            lines.append(f"| `{name}` | {t.get('description', '')} | {env} | {grid} |")
+        lines += ["", "| set | tracks | controllers | seeds | episodes | grid |", "|---|---|---|---|---|---|"]
+        for name, st in data["sets"].items():
+            lines.append(f"| `{name}` | {', '.join(st['tracks'])} | {', '.join(st.get('controllers', []))} | "
+                         f"{_cell(st.get('seeds', '-'))} | {st.get('episodes', '-')} | `{_cell(st.get('grid', {}))}` |")
+        return "\n".join(lines)
+
+
 def pipe_tables_to_rst(lines: list[str]) -> list[str]:
     """Gymnasium-style docstring Markdown to reStructuredText: ``## Title`` lines and ``| a | b |`` tables."""
     out: list[str] = []
@@ -95,5 +124,6 @@ def _process_docstring(app: Sphinx, what: str, name: str, obj: Any, options: Any
 def setup(app: Sphinx) -> dict[str, Any]:
     app.add_directive("env-keywords", EnvKeywords)
     app.add_directive("benchmark-headline", BenchmarkHeadline)
+    app.add_directive("benchmark-tracks", BenchmarkTracks)
     app.connect("autodoc-process-docstring", _process_docstring, priority=400)  # before napoleon's
     return {"parallel_read_safe": True, "parallel_write_safe": True}
