@@ -153,6 +153,7 @@ def _add_agent_commands(sub: Any) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The whole ``flutter-env`` parser, every command's subparser added (the CLI reference is made from it)."""
     parser = argparse.ArgumentParser(
         prog="flutter-env",
         description="Flutter analysis and control benchmark of the Langthjem-Sugiyama two-plate wing.",

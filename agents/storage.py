@@ -64,6 +64,7 @@ def replacing(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
 
 
 def write_bytes(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (a temporary sibling, flushed and synced, then renamed)."""
     with replacing(path) as tmp:
         with tmp.open("wb") as fh:
             fh.write(data)
@@ -72,14 +73,17 @@ def write_bytes(path: str | Path, data: bytes) -> None:
 
 
 def write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
     write_bytes(path, text.encode("utf-8"))
 
 
 def write_json(path: str | Path, data: Any, indent: int | None = 2) -> None:
+    """Write ``data`` as JSON with a final newline to ``path`` atomically."""
     write_text(path, json.dumps(data, indent=indent) + "\n")
 
 
 def is_complete(run_dir: str | Path) -> bool:
+    """Whether ``run_dir`` holds its completion marker (written last)."""
     return (Path(run_dir) / COMPLETE).is_file()
 
 

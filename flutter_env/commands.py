@@ -80,6 +80,7 @@ def params_from_args(args: argparse.Namespace) -> WingParams:
 
 
 def add_model_arguments(p: argparse.ArgumentParser) -> None:
+    """Add the wing's options to a command's parser: ``--preset``, ``--param NAME=VALUE`` and the lift law."""
     p.add_argument("--preset", default="fig2", choices=sorted(PRESETS),
                    help="parameter set of the paper's Section 5 (default: fig2)")  # fmt: skip
     p.add_argument("--param", action="append", type=parse_param, metavar="NAME=VALUE",

@@ -29,6 +29,7 @@ RESET_OPTIONS = ("state", "flow_speed", "params")
 
 
 def check_options(options: dict[str, Any] | None, allowed: tuple[str, ...] = RESET_OPTIONS) -> dict[str, Any]:
+    """A copy of ``reset``'s ``options``; an unknown option is an ``InvalidParameterError`` naming the allowed ones."""
     opts = dict(options or {})
     unknown = sorted(set(opts) - set(allowed))
     if unknown:

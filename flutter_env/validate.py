@@ -83,6 +83,7 @@ def integer(name: str, value: Any, *, low: int | None = None, high: int | None =
 
 
 def boolean(name: str, value: Any) -> bool:
+    """``value`` as a ``bool`` (a Python or numpy bool only); anything else is a ``TypeError`` naming ``name``."""
     if not isinstance(value, (bool, np.bool_)):
         raise ParameterTypeError(f"{name} must be a bool, got {value!r}")
     return bool(value)

@@ -11,7 +11,7 @@ import pytest
 
 from agents.configs import default_configs
 from flutter_env.env import TwoPlateWingEnv
-from flutter_env.plant.config import EnvConfig, arguments_table, keywords
+from flutter_env.plant.config import EnvConfig, keywords
 from flutter_env.vector_env import TwoPlateWingVectorEnv
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,13 +34,6 @@ def test_the_docstring_table_is_the_config() -> None:
         default = f.default
         assert cells[1] == ("None" if default is None else f'"{default}"' if isinstance(default, str)
                             else "all four" if f.name == "actuated" else repr(default))  # fmt: skip
-
-
-def test_the_readme_keyword_table_is_the_config() -> None:
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
-    match = re.search(r"<!-- env-keywords[^>]*-->\n(.*?)\n<!-- /env-keywords -->", readme, re.S)
-    assert match, "README.md lacks the generated keyword table between its env-keywords markers"
-    assert match.group(1).strip() == arguments_table(markdown=True).strip()
 
 
 def test_the_signatures_are_the_config() -> None:

@@ -60,13 +60,16 @@ def headline_tables(results: Mapping[str, Any], heading: str | None = None) -> s
     lines = [f"Set `{s.get('name', '?')}`: {s.get('episodes', '?')} matched held-out episodes per cell (seeds "
              f"{s.get('seed', '?')} + i), learned controllers trained on {len(seeds)} seed"
              f"{'' if len(seeds) == 1 else 's'}. Cost ratios are against the track's reference, the best "
-             "classical controller on it: total = sum J / sum J_ref, mean = mean of per-episode J / J_ref.", ""]
+             "classical controller on it: total = sum J / sum J_ref, mean = mean of per-episode J / J_ref."
+             + (f" The run took {results['seconds']:.0f} s, trainings included." if results.get("seconds") else ""),
+             ""]  # fmt: skip
     specs = s.get("track_specs") or {}
     for name, t in tracks.items():
         ref = next((e["label"] for e in t["leaderboard"] if e["controller"] == t.get("reference")), "–")
         factors = (specs.get(name) or {}).get("speed_factors") or t.get("speed_factors") or []
         title = f"`{name}`"
-        intro = (f"{t.get('description', '')}; u = {_factors(factors)} u_f (u_f = {t.get('flutter_speed', math.nan):.4f}); "
+        uf = t.get("flutter_speed", math.nan)
+        intro = (f"{t.get('description', '')}; u = {_factors(factors)} u_f (u_f = {uf:.4f}); "
                  f"reference: {ref} ({t.get('reference_rule', '')}).")  # fmt: skip
         lines += ([f"{heading} {title}", "", intro[0].upper() + intro[1:], ""] if heading
                   else [f"**{title}**: {intro}", ""])  # fmt: skip

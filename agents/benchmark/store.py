@@ -34,6 +34,7 @@ CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 
 
 def json_safe(value: Any) -> Any:
+    """``value`` with non-finite floats as ``None``, ``"inf"`` or ``"-inf"`` and numpy scalars as Python ones."""
     import math
 
     if isinstance(value, float) and not math.isfinite(value):

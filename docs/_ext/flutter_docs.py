@@ -81,8 +81,10 @@ class BenchmarkTracks(_Markdown):
             lines.append(f"| `{name}` | {t.get('description', '')} | {env} | {grid} |")
         lines += ["", "| set | tracks | controllers | seeds | episodes | grid |", "|---|---|---|---|---|---|"]
         for name, st in data["sets"].items():
-            lines.append(f"| `{name}` | {', '.join(st['tracks'])} | {', '.join(st.get('controllers', []))} | "
-                         f"{_cell(st.get('seeds', '-'))} | {st.get('episodes', '-')} | `{_cell(st.get('grid', {}))}` |")
+            lines.append(
+                f"| `{name}` | {', '.join(st['tracks'])} | {', '.join(st.get('controllers', []))} | "
+                f"{_cell(st.get('seeds', '-'))} | {st.get('episodes', '-')} | `{_cell(st.get('grid', {}))}` |"
+            )
         return "\n".join(lines)
 
 
