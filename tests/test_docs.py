@@ -56,6 +56,17 @@ def test_the_readme_is_short_and_links_into_the_site() -> None:
         assert phrase in readme
 
 
+@pytest.mark.slow
+def test_the_readme_example_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"^```python\n(.*?)^```$", readme, re.M | re.S)
+    assert len(blocks) == 1
+    monkeypatch.chdir(tmp_path)
+    namespace: dict[str, Any] = {"__name__": "__readme__"}
+    exec(compile(blocks[0], "README.md:python", "exec"), namespace)
+    assert namespace["batch"].states.shape[1] == 100
+
+
 def test_headline_tables_follow_the_results() -> None:
     results = _results()
     text = headline_tables(results)

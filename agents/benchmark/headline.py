@@ -61,7 +61,7 @@ def headline_tables(results: Mapping[str, Any], heading: str | None = None) -> s
              f"{s.get('seed', '?')} + i), learned controllers trained on {len(seeds)} seed"
              f"{'' if len(seeds) == 1 else 's'}. Cost ratios are against the track's reference, the best "
              "classical controller on it: total = sum J / sum J_ref, mean = mean of per-episode J / J_ref."
-             + (f" The run took {results['seconds']:.0f} s, trainings included." if results.get("seconds") else ""),
+             + (f" Run time of the runs into this store: {results['seconds']:.0f} s, trainings included." if results.get("seconds") else ""),
              ""]  # fmt: skip
     specs = s.get("track_specs") or {}
     for name, t in tracks.items():
