@@ -57,11 +57,12 @@ def headline_tables(results: Mapping[str, Any], heading: str | None = None) -> s
     if not tracks:
         raise ValueError("results hold no tracks: is this the results.json of flutter-env report?")
     seeds = s.get("seeds") or []
+    run_time = results.get("seconds")
     lines = [f"Set `{s.get('name', '?')}`: {s.get('episodes', '?')} matched held-out episodes per cell (seeds "
              f"{s.get('seed', '?')} + i), learned controllers trained on {len(seeds)} seed"
              f"{'' if len(seeds) == 1 else 's'}. Cost ratios are against the track's reference, the best "
              "classical controller on it: total = sum J / sum J_ref, mean = mean of per-episode J / J_ref."
-             + (f" Run time of the runs into this store: {results['seconds']:.0f} s, trainings included." if results.get("seconds") else ""),
+             + (f" Run time of the runs into this store: {run_time:.0f} s, trainings included." if run_time else ""),
              ""]  # fmt: skip
     specs = s.get("track_specs") or {}
     for name, t in tracks.items():
