@@ -102,6 +102,7 @@ def numbers_only(name: str, value: Any, expected: str) -> None:
 
 
 def boolean(name: str, value: Any) -> bool:
+    """``value`` as a ``bool`` (a Python or numpy bool only); anything else is a ``TypeError`` naming ``name``."""
     if not isinstance(value, (bool, np.bool_)):
         raise ParameterTypeError(f"{name} must be a bool, got {value!r}")
     return bool(value)
