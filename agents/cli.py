@@ -10,14 +10,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 from flutter_env import commands
-from flutter_env.commands import add_model_arguments, integer_arg, number, params_from_args
-from flutter_env.errors import InvalidParameterError
+from flutter_env.commands import add_model_arguments, number, params_from_args
 
 __all__ = ["build_parser", "main"]
 
@@ -83,40 +80,8 @@ def _cmd_lqr(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_benchmark(args: argparse.Namespace) -> int:
-    from agents.benchmark import load_benchmark, run_benchmark
-
-    bset = load_benchmark(args.config, args.set, episodes=args.episodes)
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise InvalidParameterError(f"--out {out} is a file, not a folder")
-    try:
-        run_benchmark(bset, out, resume=args.resume, workers=args.workers, ray_address=args.ray_address)
-    except KeyboardInterrupt:
-        from agents.benchmark.store import ResultsStore
-
-        kept = len(ResultsStore(out)) if (out / ResultsStore.FILE).exists() else 0
-        print(f"\ninterrupted: {kept} finished cells are kept in {out / ResultsStore.FILE}; continue with "
-              f"flutter-env benchmark --set {args.set} --out {out} --resume", file=sys.stderr)  # fmt: skip
-        return 130
-    print((out / "results.md").read_text(encoding="utf-8"))
-    return 0
-
-
-def _cmd_report(args: argparse.Namespace) -> int:
-    from agents.benchmark.report import write_reports
-    from agents.benchmark.store import ResultsStore
-
-    folder = Path(args.dir)
-    if not (folder / ResultsStore.FILE).is_file():
-        raise InvalidParameterError(f"{folder} holds no benchmark results ({ResultsStore.FILE} is missing)")
-    write_reports(folder)
-    print((folder / "results.md").read_text(encoding="utf-8"))
-    return 0
-
-
 def _add_agent_commands(sub: Any) -> None:
-    """Add the control, training and benchmark commands to the subparsers ``sub``."""
+    """Add the ``lqr`` command to the subparsers ``sub`` (the others come from their packages' ``commands``)."""
     p = sub.add_parser("lqr", help="LQR baseline on the env's own model: gain, poles, cost, boundary",
                        description="Discrete LQR (python-control dlqr) on the environment's zero-order-hold "
                        "model with the reward's weights.")  # fmt: skip
@@ -132,25 +97,6 @@ def _add_agent_commands(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=_cmd_lqr)
 
-    p = sub.add_parser("benchmark", help="every controller on every track, on matched seeded episodes",
-                       description="Runs a benchmark set of configs/benchmark.yml: trains the learned controllers "
-                       "of each track (reusing complete runs), runs every cell on matched episodes, commits each "
-                       "finished cell to DIR/results.db and writes results.md, results.csv, results.json and the "
-                       "figures into --out.")  # fmt: skip
-    p.add_argument("--config", default=None, help="benchmark sets (default: the shipped configs/benchmark.yml)")
-    p.add_argument("--set", default="quick", help="benchmark set of the config (default quick)")
-    p.add_argument("--out", default="results/benchmark", help="output folder")
-    p.add_argument("--resume", action="store_true", help="continue the cells a killed or earlier run left undone")
-    p.add_argument("--episodes", type=integer_arg(low=1), default=None, help="override episodes per cell")
-    p.add_argument("--workers", type=integer_arg(low=0, high=256), default=0,
-                   help="run trainings and cells on a local Ray with this many CPUs (default 0: sequential)")
-    p.add_argument("--ray-address", default=None, help="submit the same tasks to an existing Ray cluster")
-    p.set_defaults(run=_cmd_benchmark)
-
-    p = sub.add_parser("report", help="rebuild a benchmark's tables and figures from its results store")
-    p.add_argument("dir", help="output folder of flutter-env benchmark")
-    p.set_defaults(run=_cmd_report)
-
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -159,10 +105,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     commands.add_commands(sub)  # analyze, lco, reproduce (the model layer's own)
-    _add_agent_commands(sub)  # lqr, benchmark, report
+    _add_agent_commands(sub)  # lqr
+    from agents.benchmark import commands as benchmark
     from agents.controllers import commands as classical
     from agents.learning import commands as learning
 
+    benchmark.add_commands(sub)  # benchmark, report
     classical.add_commands(sub)  # lqg, mpc, hinf
     learning.add_commands(sub)  # train, tune, inspect
     return parser

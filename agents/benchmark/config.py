@@ -236,6 +236,9 @@ def load_benchmark(path: str | Path | None, name: str = "quick", **overrides: An
         t = spec.get("timesteps")
         if t is not None and (isinstance(t, bool) or not isinstance(t, int) or t < 1):
             raise InvalidParameterError(f"{where}.learning.{algo}.timesteps must be an integer >= 1, got {t!r}")
+        if spec.get("config") is not None:  # a relative path is the YAML file's neighbour, not the cwd's
+            given = Path(str(spec["config"])).expanduser()
+            spec["config"] = str(given if given.is_absolute() else (Path(path).parent / given).resolve())
         try:  # the hyperparameters must exist and be valid now, not after the other trainings
             load_config(spec.get("config"), scenario=spec.get("scenario"), algo=algo)
         except (ValueError, TypeError) as exc:

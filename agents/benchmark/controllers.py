@@ -116,8 +116,16 @@ def trained_run(task: dict[str, Any]) -> dict[str, Any]:
 
     if is_complete(run_dir) and marker.is_file() and json.loads(marker.read_text()) == json.loads(json.dumps(wanted)):
         return {"run_dir": str(run_dir), "reused": True, **wanted}
+    callbacks = []
+    if task.get("progress_file"):  # the steps done, for the benchmark's progress lines
+        from agents.benchmark.progress import step_reporter
+        from agents.learning.config import load_config
+
+        budget = spec.get("timesteps") or load_config(spec.get("config"), scenario=spec.get("scenario"),
+                                                      algo=algo).n_timesteps  # fmt: skip
+        callbacks.append(step_reporter(task["progress_file"], int(budget)))
     result = train_run(algo, run_dir, env_kwargs=task["env_kwargs"], seed=seed, timesteps=spec.get("timesteps"),
-                       config=spec.get("config"), scenario=spec.get("scenario"), replace=True,
+                       config=spec.get("config"), scenario=spec.get("scenario"), replace=True, callbacks=callbacks,
                        test_episodes=0)  # the benchmark scores it on its own held-out episodes  # fmt: skip
     write_json(marker, wanted)
     return {"run_dir": str(run_dir), "reused": False, "train_seconds": result.get("train_seconds"), **wanted}

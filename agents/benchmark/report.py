@@ -15,10 +15,18 @@ cost ratios with a 95 % stratified-bootstrap interval (``rliable``; scenarios as
 *flutter-speed extension* is the highest speed factor of the track's grid up to which (every
 factor at or below it) at least ``sweep_share`` of the episodes are stabilized, at the nominal
 torque limit and the smallest initial scale.
+
+A store that lacks cells (a run killed or still running, cells that failed) gives a report that
+says so: ``status`` in ``results.json`` and a line at the top of ``results.md`` count the missing
+and failed cells (listed at the end), a row with fewer cells than the set asks for is marked
+partial, an extension that a missing cell could raise is given as a lower bound ("≥"), a
+reference that a missing cell could change is called provisional, and a controller that is n/a
+in some scenarios says in how many. A figure is linked only when it was written.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import math
@@ -28,17 +36,44 @@ from typing import Any
 
 import numpy as np
 
-from agents.benchmark.config import CLASSICAL, LABELS, LEARNED
-from agents.benchmark.store import ResultsStore, json_safe
-from agents.storage import replacing, write_json, write_text
+from agents.benchmark.config import CLASSICAL, LABELS, LEARNED, Scenario
+from agents.benchmark.store import CellKey, ResultsStore, json_safe
+from agents.storage import remove_stale_partials, replacing, write_json, write_text
 
-__all__ = ["CSV_KEYS", "build_summary", "write_reports"]
+__all__ = ["CSV_KEYS", "build_summary", "expected_keys", "write_reports"]
 
 CSV_KEYS = ("track", "scenario", "controller", "seed", "flow_speed", "flow_speed_ratio", "max_torque", "init_scale",
             "episodes", "applicable", "stabilized_rate", "diverged_rate", "mean_cost", "total_cost_ratio",
             "mean_cost_ratio", "decay_rate", "peak_angle", "rms_angle", "rms_torque", "saturated_fraction",
             "settle_time", "rms_bending", "peak_bending", "rms_root_moment", "peak_root_moment", "reason")
+#: How many missing or failed cells results.md lists by name.
+LISTED = 40
 
+
+def expected_keys(described: Any) -> list[CellKey] | None:
+    """Every cell of the set ``described`` (the store's ``set`` metadata), as :func:`agents.benchmark.run.cell_keys`
+    orders them; ``None`` when the store has no (readable) set."""
+    if not isinstance(described, dict):
+        return None
+    try:
+        specs, controllers, seeds = described["track_specs"], described["controllers"], described["seeds"]
+        out = []
+        for name in described["tracks"]:
+            spec = specs[name]
+            for f in spec["speed_factors"]:
+                for m in spec["max_torques"]:
+                    for s0 in spec["init_scales"]:
+                        scenario = Scenario(name, float(f), 0.0, float(m), float(s0)).name
+                        for c in controllers:
+                            for seed in (seeds if c in LEARNED else (0,)):
+                                out.append((name, scenario, c, int(seed)))
+        return out
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def _describe(key: CellKey) -> str:
+    return f"{key[0]} / {key[1]} / {key[2]} seed {key[3]}"
 
 
 def _nanmean(values: list[float]) -> float:
@@ -47,8 +82,20 @@ def _nanmean(values: list[float]) -> float:
     keep = arr[~np.isnan(arr)]
     return float(keep.mean()) if keep.size else math.nan
 
-def _reference(rows: list[dict[str, Any]]) -> tuple[str | None, str]:
-    """The track's reference controller and how it was chosen (see the module docstring)."""
+def _reference(rows: list[dict[str, Any]], absent: int = 0) -> tuple[str | None, str]:
+    """The track's reference controller and how it was chosen (see the module docstring).
+
+    ``absent``: how many classical cells of the track are missing or failed (the choice is then provisional).
+    """
+    name, how = _choose_reference(rows)
+    if not absent:
+        return name, how
+    if name is None:
+        return None, f"undecided: {absent} classical cell(s) of this track have not run or failed"
+    return name, f"provisional, {absent} classical cell(s) of this track have not run or failed; {how}"
+
+
+def _choose_reference(rows: list[dict[str, Any]]) -> tuple[str | None, str]:
     by: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in rows:
         if r["controller"] in CLASSICAL and r["controller"] != "open_loop":
@@ -88,38 +135,64 @@ def _iqm_interval(values: np.ndarray) -> tuple[float, float, float]:
     return iqm_interval(values, reps=2000)
 
 
-def _extension(cells: list[dict[str, Any]], share: float) -> float | None:
-    """Highest speed factor with every factor at or below it stabilized in at least ``share`` of the episodes."""
+def _extension(cells: list[dict[str, Any]], share: float,
+               factors: list[float] | None = None) -> tuple[float | None, bool]:  # fmt: skip
+    """Highest speed factor with every factor at or below it stabilized in at least ``share`` of the episodes.
+
+    ``factors``: the speed factors the set asks for; where one of them has no cell before the sweep
+    ends, the result is only a lower bound. Returns ``(factor or None if below the lowest, exact)``.
+    """
     if not cells:
-        return None
+        return None, not factors
     torques = sorted({c["max_torque"] for c in cells})
     scales = sorted({c["init_scale"] for c in cells})
     nominal = min(torques, key=lambda m: abs(m - 0.2))
-    sel = sorted((c for c in cells if c["max_torque"] == nominal and c["init_scale"] == scales[0]),
-                 key=lambda c: c["flow_speed_ratio"])  # fmt: skip
+    sel = {c["flow_speed_ratio"]: c for c in cells if c["max_torque"] == nominal and c["init_scale"] == scales[0]}
     best = None
-    for c in sel:
-        if not c.get("applicable"):
-            return best
-        if np.mean(c["stabilized"]) < share:
-            break
-        best = c["flow_speed_ratio"]
-    return best
+    for f in sorted(set(factors or ()) | set(sel)):
+        c = sel.get(f)
+        if c is None:
+            return best, False
+        if not c.get("applicable") or np.mean(c["stabilized"]) < share:
+            return best, True
+        best = f
+    return best, True
+
+
+def _status(store: ResultsStore, meta: dict[str, Any], have: set[CellKey]) -> dict[str, Any]:
+    """Which cells of the set the store lacks: missing (never finished) and failed (with their messages)."""
+    failed = store.failures()
+    expected = expected_keys(meta.get("set"))
+    if expected is None:
+        return {"complete": False, "expected": None, "present": len(have), "missing": [], "failed": [],
+                "note": "the store names no benchmark set (its metadata is missing): the cells expected are unknown"}
+    missing = [k for k in expected if k not in have and k not in failed]
+    fails = [{"cell": list(k), "message": m} for k, m in failed.items() if k not in have]
+    return {"complete": not missing and not fails, "expected": len(expected),
+            "present": len(have & set(expected)), "missing": [list(k) for k in missing], "failed": fails}
 
 
 def build_summary(store: ResultsStore) -> dict[str, Any]:
-    """References, per-cell ratios and leaderboards, from the store."""
+    """References, per-cell ratios, leaderboards and the store's completeness (``status``), from the store."""
     meta = store.all_meta()
-    share = float(meta.get("set", {}).get("sweep_share", 0.95)) if isinstance(meta.get("set"), dict) else 0.95
+    described = meta.get("set") if isinstance(meta.get("set"), dict) else {}
+    share = float(described.get("sweep_share", 0.95))
     rows = list(store.rows())
+    have = {(r["track"], r["scenario"], r["controller"], int(r["seed"])) for r in rows}
+    status = _status(store, meta, have)
+    absent = [tuple(k) for k in status["missing"]] + [tuple(f["cell"]) for f in status["failed"]]
+    expected = expected_keys(described) or []
     tracks: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in rows:
         tracks[r["track"]].append(r)
-    order = list(meta.get("set", {}).get("tracks", sorted(tracks)))
-    summary: dict[str, Any] = {"set": meta.get("set"), "tracks": {}, "seconds": meta.get("seconds")}
+    order = list(described.get("tracks", sorted(tracks)))
+    summary: dict[str, Any] = {"set": meta.get("set"), "status": status, "tracks": {}, "seconds": meta.get("seconds"),
+                               "provenance": meta.get("provenance", [])}  # fmt: skip
     for name in [t for t in order if t in tracks]:
         cells = tracks[name]
-        ref_name, how = _reference(cells)
+        factors = (described.get("track_specs", {}).get(name) or {}).get("speed_factors")
+        gone = [k for k in absent if k[0] == name]
+        ref_name, how = _reference(cells, sum(1 for k in gone if k[2] in CLASSICAL and k[2] != "open_loop"))
         refs = {c["scenario"]: c for c in cells if c["controller"] == ref_name}
         for c in cells:
             c["total_cost_ratio"], c["mean_cost_ratio"] = _ratios(c, refs.get(c["scenario"]))
@@ -128,7 +201,12 @@ def build_summary(store: ResultsStore) -> dict[str, Any]:
         for ctl in controllers:
             mine = [c for c in cells if c["controller"] == ctl]
             ok = [c for c in mine if c.get("applicable")]
-            entry: dict[str, Any] = {"controller": ctl, "label": LABELS[ctl], "applicable": bool(ok)}
+            wanted = sum(1 for k in expected if k[0] == name and k[2] == ctl)
+            entry: dict[str, Any] = {"controller": ctl, "label": LABELS[ctl], "applicable": bool(ok),
+                                     "cells": len(mine), "expected_cells": wanted or None,
+                                     "missing_cells": sum(1 for k in gone if k[2] == ctl),
+                                     "not_applicable_cells": len(mine) - len(ok)}  # fmt: skip
+            entry["partial"] = bool(entry["missing_cells"])
             if not ok:
                 entry["reason"] = mine[0].get("reason", "")
                 board.append(entry)
@@ -138,19 +216,21 @@ def build_summary(store: ResultsStore) -> dict[str, Any]:
             stab = np.concatenate([np.asarray(c["stabilized"], bool) for c in ok])
             J = sum(float(np.sum(c["costs"])) for c in ok)
             J_ref = sum(float(np.sum(refs[c["scenario"]]["costs"])) for c in ok if c["scenario"] in refs)
+            ext, exact = _extension(ok if len(seeds) == 1 else [c for c in ok if c["seed"] == seeds[0]], share,
+                                    factors)  # fmt: skip
             entry.update(seeds=seeds, stabilized=float(stab.mean()), all_stabilized=bool(stab.all()),
                          total_cost_ratio=J / J_ref if J_ref else math.nan,
                          mean_cost_ratio=_nanmean([c["mean_cost_ratio"] for c in ok]),
                          rms_torque=float(np.sqrt(np.mean([c["rms_torque"] ** 2 for c in ok]))),
                          rms_root_moment=float(np.sqrt(np.mean([c.get("rms_root_moment", math.nan) ** 2 for c in ok]))),
                          peak_root_moment=float(np.max([c.get("peak_root_moment", math.nan) for c in ok])),
-                         extension=_extension(ok if len(seeds) == 1 else [c for c in ok if c["seed"] == seeds[0]],
-                                              share))  # fmt: skip
+                         extension=ext, extension_exact=exact)  # fmt: skip
             if ctl in LEARNED:
                 ratio = {(c["seed"], c["scenario"]): c["total_cost_ratio"] for c in ok}
                 per_seed = np.array([[ratio.get((s, sc), math.nan) for sc in scen] for s in seeds])
                 entry["iqm_total_cost_ratio"], entry["ci_low"], entry["ci_high"] = _iqm_interval(per_seed)
-                entry["extension_per_seed"] = [_extension([c for c in ok if c["seed"] == s], share) for s in seeds]
+                entry["extension_per_seed"] = [_extension([c for c in ok if c["seed"] == s], share, factors)[0]
+                                               for s in seeds]  # fmt: skip
             board.append(entry)
         board.sort(key=lambda e: (not e["applicable"], -(e.get("stabilized") or 0),
                                   e.get("total_cost_ratio") if np.isfinite(e.get("total_cost_ratio", np.nan))
@@ -171,10 +251,59 @@ def _fmt(v: Any, digits: int = 3) -> str:
     return str(v)
 
 
-def _markdown(summary: dict[str, Any]) -> str:
+def _status_lines(status: dict[str, Any]) -> list[str]:
+    if status["complete"]:
+        return []
+    if status["expected"] is None:
+        return [f"**Incomplete**: {status['note']}.", ""]
+    n_miss, n_fail = len(status["missing"]), len(status["failed"])
+    return [f"**Incomplete: {status['present']} of {status['expected']} cells** ({n_miss} not run, {n_fail} "
+            "failed; listed at the end). Rows marked *partial* lack cells; `flutter-env benchmark ... --resume` "
+            "into this folder runs the missing and failed ones.", ""]  # fmt: skip
+
+
+def _absent_lines(status: dict[str, Any]) -> list[str]:
+    if status["complete"] or status["expected"] is None:
+        return []
+    lines = ["## Cells not in the store", ""]
+    if status["failed"]:
+        lines += [f"Failed ({len(status['failed'])}):", ""]
+        lines += [f"- {_describe(tuple(f['cell']))}: {f['message']}" for f in status["failed"][:LISTED]]
+        if len(status["failed"]) > LISTED:
+            lines.append(f"- ... and {len(status['failed']) - LISTED} more (results.json lists them all)")
+        lines.append("")
+    if status["missing"]:
+        lines += [f"Not run ({len(status['missing'])}):", ""]
+        lines += [f"- {_describe(tuple(k))}" for k in status["missing"][:LISTED]]
+        if len(status["missing"]) > LISTED:
+            lines.append(f"- ... and {len(status['missing']) - LISTED} more (results.json lists them all)")
+        lines.append("")
+    return lines
+
+
+def _provenance_line(summary: dict[str, Any]) -> list[str]:
+    entries = summary.get("provenance") or []
+    if not entries:
+        return []
+    out = []
+    for p in entries:
+        commit = p.get("git_commit")
+        dirty = ", modified" if p.get("git_dirty") else ""
+        code = f"flutter-env {p.get('flutter_env')}" + (f" (git {commit[:10]}{dirty})" if commit else "")
+        m = p.get("machine") or {}
+        libs = ", ".join(f"{k} {v}" for k, v in (p.get("libraries") or {}).items() if v)
+        out.append(f"{code} on {m.get('platform')} ({m.get('cpu_count')} CPUs, Python {m.get('python')}): {libs}")
+    uniq = list(dict.fromkeys(out))
+    return ["Produced by " + ("; ".join(uniq) if len(uniq) == 1 else "several versions (cells of more than one "
+                             "run): " + "; ".join(uniq)) + ".", ""]  # fmt: skip
+
+
+def _markdown(summary: dict[str, Any], figures: set[str] | None = None) -> str:
+    figures = set() if figures is None else figures
     s = summary.get("set") or {}
     share = s.get("sweep_share", 0.95) if isinstance(s, dict) else 0.95
-    lines = [f"# flutter-env benchmark, set `{s.get('name', '?')}`", "",
+    status = summary.get("status") or {"complete": True}
+    lines = [f"# flutter-env benchmark, set `{s.get('name', '?')}`", "", *_status_lines(status),
              f"{s.get('episodes', '?')} matched seeded episodes per cell (seeds {s.get('seed', '?')} + i, never used "
              "for training or selection), T = 100. Stabilized: no failure, a final state norm below a tenth of the "
              "initial, and no growth in a further T of undisturbed motion. Cost ratios against the track's "
@@ -189,29 +318,46 @@ def _markdown(summary: dict[str, Any]) -> str:
                   "| controller | stabilized | total cost ratio | mean cost ratio | IQM [95 % CI] (seeds) | "
                   "extension (u/u_f) | RMS torque | RMS / peak root moment |", "|---|---|---|---|---|---|---|---|"]
         for e in t["leaderboard"]:
+            label = e["label"]
+            if e.get("partial"):
+                label += f" (*partial*: {e['cells']} of {e['expected_cells']} cells)"
             if not e["applicable"]:
-                lines.append(f"| {e['label']} | n/a | – | – | – | – | – | – |")
+                lines.append(f"| {label} | n/a | – | – | – | – | – | – |")
                 continue
             iqm = "–"
             if "iqm_total_cost_ratio" in e:
                 iqm = (f"{_fmt(e['iqm_total_cost_ratio'])} [{_fmt(e['ci_low'])}, {_fmt(e['ci_high'])}] "
                        f"({len(e['seeds'])})")  # fmt: skip
             ext = e.get("extension")
-            ext_text = f"< {_fmt(min(t.get('speed_factors') or [1.0]), 2)}" if ext is None else _fmt(ext, 2)
-            lines.append(f"| {e['label']} | {e['stabilized']:.1%} | {_fmt(e['total_cost_ratio'])} | "
+            exact = e.get("extension_exact", True)
+            if ext is None:
+                ext_text = f"< {_fmt(min(t.get('speed_factors') or [1.0]), 2)}" if exact else "unknown"
+            else:
+                ext_text = _fmt(ext, 2) if exact else f"≥ {_fmt(ext, 2)}"
+            stab = f"{e['stabilized']:.1%}"
+            if e.get("not_applicable_cells"):
+                stab += f" (of the {e['cells'] - e['not_applicable_cells']} cells where it applies; n/a in " \
+                        f"{e['not_applicable_cells']})"
+            lines.append(f"| {label} | {stab} | {_fmt(e['total_cost_ratio'])} | "
                          f"{_fmt(e['mean_cost_ratio'])} | {iqm} | {ext_text} | {_fmt(e['rms_torque'], 4)} | "
                          f"{_fmt(e.get('rms_root_moment'), 4)} / {_fmt(e.get('peak_root_moment'), 4)} |")
         na = [e for e in t["leaderboard"] if not e["applicable"]]
         for e in na:
             reason = str(e.get("reason", "")).split(":")[0]  # the first clause says why
             lines.append(f"\n*{e['label']}: n/a — {reason}.*")
-        lines += ["", f"![stabilized share, {name}](stabilized_{name}.png)", "",
-                  f"![one matched episode, {name}](time_histories_{name}.png)", "",
-                  f"![closed-loop loci, {name}](loci_{name}.png)", ""]
-        if "gust" in (t.get("env") or {}):
-            lines += [f"![bending spectra, {name}](spectra_{name}.png)", ""]
+        lines.append("")
+        for file, caption in ((f"stabilized_{name}.png", "stabilized share"),
+                              (f"time_histories_{name}.png", "one matched episode"),
+                              (f"loci_{name}.png", "closed-loop loci"), (f"spectra_{name}.png", "bending spectra")):
+            if file in figures:
+                lines += [f"![{caption}, {name}]({file})", ""]
+    for name in (s.get("tracks") or []) if isinstance(s, dict) else []:
+        if name not in summary["tracks"]:
+            lines += [f"## Track `{name}`", "", "No cell of this track is in the store yet.", ""]
+    lines += _absent_lines(status)
     if summary.get("seconds") is not None:
         lines += [f"Run time (all runs into this folder): {summary['seconds']:.0f} s.", ""]
+    lines += _provenance_line(summary)
     return "\n".join(lines)
 
 
@@ -225,31 +371,43 @@ def _csv(rows: list[dict[str, Any]]) -> str:
 
 
 def write_reports(out: str | Path, store: ResultsStore | None = None) -> dict[str, Any]:
-    """Write every report of ``out`` from its store (each file atomically); returns the summary."""
+    """Write every report of ``out`` from its store (each file atomically); returns the summary.
+
+    Figures first (a figure with nothing to draw is not written, and an older one of that name is
+    removed), then the tables, which link only the figures that exist. Temporaries of killed
+    writers are removed first.
+    """
     out = Path(out)
-    store = store if store is not None else ResultsStore(out)
+    store = store if store is not None else ResultsStore(out, readonly=True)
+    remove_stale_partials(out)
     summary = build_summary(store)
     rows = summary["cells"]
+    from agents.benchmark.plots import plot_loci, plot_spectra, plot_stabilized, plot_time_histories
+
+    meta = store.all_meta()
+    figures: set[str] = set()
+
+    def figure(file: str, wanted: bool, draw: Any, *args: Any) -> None:
+        if not wanted:
+            with contextlib.suppress(FileNotFoundError):
+                (out / file).unlink()
+            return
+        with replacing(out / file) as tmp:
+            draw(*args[:-1], tmp, args[-1])
+        figures.add(file)
+
+    for name, t in summary["tracks"].items():
+        mine = [r for r in rows if r["track"] == name]
+        figure(f"stabilized_{name}.png", True, plot_stabilized, mine, t, name)
+        figure(f"time_histories_{name}.png", any(r.get("showcase") for r in mine), plot_time_histories, mine, name)
+        figure(f"loci_{name}.png", bool(meta.get(f"loci:{name}")), plot_loci, meta.get(f"loci:{name}"), name)
+        figure(f"spectra_{name}.png", "gust" in (t.get("env") or {}) and any(
+            r.get("showcase") and r["showcase"].get("psd_phi1") for r in mine), plot_spectra, mine, name)  # fmt: skip
     public = [{k: v for k, v in r.items() if k not in ("costs", "stabilized", "showcase")} for r in rows]
     for r in public:  # the leaderboard's ratios, per cell
         r.setdefault("total_cost_ratio", math.nan)
     write_json(out / "results.json", json_safe({**{k: v for k, v in summary.items() if k != "cells"},
                                                  "cells": public}))  # fmt: skip
     write_text(out / "results.csv", _csv(public))
-    write_text(out / "results.md", _markdown(summary))
-    from agents.benchmark.plots import plot_loci, plot_spectra, plot_stabilized, plot_time_histories
-
-    meta = store.all_meta()
-    for name, t in summary["tracks"].items():
-        mine = [r for r in rows if r["track"] == name]
-        with replacing(out / f"stabilized_{name}.png") as tmp:
-            plot_stabilized(mine, t, tmp, name)
-        with replacing(out / f"time_histories_{name}.png") as tmp:
-            plot_time_histories(mine, tmp, name)
-        if meta.get(f"loci:{name}"):
-            with replacing(out / f"loci_{name}.png") as tmp:
-                plot_loci(meta[f"loci:{name}"], tmp, name)
-        if "gust" in (t.get("env") or {}):
-            with replacing(out / f"spectra_{name}.png") as tmp:
-                plot_spectra(mine, tmp, name)
+    write_text(out / "results.md", _markdown(summary, figures))
     return summary

@@ -9,7 +9,13 @@ loses at most the cells in flight: ``--resume`` computes only the missing ones. 
 are built from the store alone (:mod:`agents.benchmark.report`).
 
 Cells and trainings run through :mod:`agents.workers` (sequential by default; Ray with
-``workers`` or ``ray_address``).
+``workers`` or ``ray_address``). While they run, :mod:`agents.benchmark.progress` prints a line
+every few seconds at most: the trainings' steps done of their budgets and the cells done of
+those to run, each with the elapsed and the estimated remaining time. A cell that fails (and
+the cells of a training that failed) is recorded in the store as failed, with its message:
+the report lists it, ``--resume`` runs it again. One process at a time writes into a folder
+(:func:`agents.storage.exclusive_lock`); every run records its provenance (version, commit,
+machine, libraries: :func:`agents.storage.provenance`) in the store's ``provenance`` list.
 """
 
 from __future__ import annotations
@@ -23,9 +29,11 @@ import numpy as np
 
 from agents.benchmark.config import BenchmarkSet, Scenario, Track
 from agents.benchmark.controllers import NotApplicable, classical, learned, run_folder, trained_run
+from agents.benchmark.progress import Progress, TrainingWatch
 from agents.benchmark.store import ResultsStore
 from agents.evaluation import episode_metrics, rollout
-from agents.workers import iterate_tasks
+from agents.storage import exclusive_lock, provenance, remove_stale_partials
+from agents.workers import TaskError, iterate_tasks
 from flutter_env.errors import InvalidParameterError
 
 __all__ = ["cell_keys", "run_benchmark"]
@@ -117,12 +125,38 @@ def run_benchmark(
     workers: int = 0,
     ray_address: str | None = None,
     log: Callable[[str], None] = print,
+    progress_every: float = 5.0,
 ) -> ResultsStore:
-    """Run (or with ``resume`` complete) the set into ``out``; the reports are written at the end."""
+    """Run (or with ``resume`` complete) the set into ``out``; the reports are written at the end.
+
+    ``progress_every``: seconds between two progress lines at least. Raises
+    :class:`agents.storage.FolderLockedError` if another process is writing into ``out``. Failed
+    cells do not raise: they are in ``store.failures()`` and in the report's ``status``.
+    """
+    out = Path(out)
+    with exclusive_lock(out, "benchmark"):
+        return _run_benchmark(bset, out, resume, workers, ray_address, log, progress_every)
+
+
+def _failure(result: BaseException) -> str:
+    return result.cause if isinstance(result, TaskError) else f"{type(result).__name__}: {result}"
+
+
+def _budget(bset: BenchmarkSet, algo: str) -> int:
+    spec = bset.learning.get(algo, {})
+    if spec.get("timesteps") is not None:
+        return int(spec["timesteps"])
+    from agents.learning.config import load_config
+
+    return int(load_config(spec.get("config"), scenario=spec.get("scenario"), algo=algo).n_timesteps)
+
+
+def _run_benchmark(bset: BenchmarkSet, out: Path, resume: bool, workers: int, ray_address: str | None,
+                   log: Callable[[str], None], every: float) -> ResultsStore:  # fmt: skip
     from agents.benchmark.report import write_reports
 
-    out = Path(out)
     store = ResultsStore(out)
+    remove_stale_partials(out)
     described = bset.describe()
     described.pop("source", None)
     have = store.keys()
@@ -137,6 +171,7 @@ def run_benchmark(
     store.set_meta("tracks", {t.name: {"description": t.description, "flutter_speed": t.flutter_speed,
                                        "speed_factors": list(t.speed_factors), "env": t.env, "eval_env": t.eval_env}
                               for t in bset.tracks})  # fmt: skip
+    store.set_meta("provenance", [*store.meta("provenance", []), provenance()])
     start = time.perf_counter()
     # 1. the learned controllers of each track, trained (or reused) first
     runs: dict[tuple[str, str, int], str] = dict(store.meta("runs", {}) and {
@@ -146,18 +181,30 @@ def run_benchmark(
     needed = [(t, a, s) for t, a, s in wanted if any(k[0] == t.name and k[2] == a and k[3] == s
                                                       for k in missing_cells)]  # fmt: skip
     if needed:
+        progress_dir = out / "runs" / ".progress"
         tasks = [{"out": str(out), "run_dir": str(run_folder(out, t, a, s)), "algo": a, "seed": s,
-                  "env_kwargs": t.training_kwargs(), "learning": bset.learning.get(a, {}), "track": t.name}
+                  "env_kwargs": t.training_kwargs(), "learning": bset.learning.get(a, {}), "track": t.name,
+                  "progress_file": str(progress_dir / f"{t.name}-{a}-seed{s}.json")}
                  for t, a, s in needed]  # fmt: skip
+        budgets = {(t.name, a, s): _budget(bset, a) for t, a, s in needed}
         log(f"training {len(tasks)} learned controller(s) (reused where a complete run of the same config exists)")
-        for task, result in iterate_tasks(trained_run, tasks, workers=workers, ray_address=ray_address):
-            if isinstance(result, BaseException):
-                log(f"  {task['track']} {task['algo']} seed {task['seed']}: FAILED ({result}); its cells are skipped")
-                continue
-            key = (task["track"], task["algo"], task["seed"])
-            runs[key] = result["run_dir"]
-            how = "reused" if result["reused"] else f"trained in {result.get('train_seconds') or 0:.0f} s"
-            log(f"  {task['track']} {task['algo']} seed {task['seed']}: {how} -> {result['run_dir']}")
+        steps = Progress("training", sum(budgets.values()), unit="steps", log=log, every=every)
+        files = {(x["track"], x["algo"], x["seed"]): Path(x["progress_file"]) for x in tasks}
+        with TrainingWatch(steps, files, budgets, every=max(every, 0.5)) as watch:
+            for task, result in iterate_tasks(trained_run, tasks, workers=workers, ray_address=ray_address):
+                key = (task["track"], task["algo"], task["seed"])
+                if isinstance(result, BaseException):
+                    log(f"  {task['track']} {task['algo']} seed {task['seed']}: FAILED ({_failure(result)}); its "
+                        "cells are recorded as failed")  # fmt: skip
+                    for k in sorted(missing_cells):
+                        if (k[0], k[2], k[3]) == key:
+                            store.put_failure(k, f"its training failed: {_failure(result)}")
+                    watch.finished(key, reused=True)
+                    continue
+                runs[key] = result["run_dir"]
+                how = "reused" if result["reused"] else f"trained in {result.get('train_seconds') or 0:.0f} s"
+                log(f"  {task['track']} {task['algo']} seed {task['seed']}: {how} -> {result['run_dir']}")
+                watch.finished(key, reused=bool(result["reused"]))
         store.set_meta("runs", {f"{k[0]}|{k[1]}|{k[2]}": v for k, v in runs.items()})
     # 2. the closed-loop loci of the linear designs (made at the track's design factor u_f), learned ones linearized
     for t in bset.tracks:
@@ -169,14 +216,23 @@ def run_benchmark(
     log(f"benchmark {bset.name}: {len(have)} cells in the store, {len(todo)} to run")
     cell_tasks = [{"set": bset, "track": t.name, "scenario": sc.name, "controller": c, "seed": s,
                    "run_dir": runs.get((t.name, c, s))} for t, sc, c, s in todo]  # fmt: skip
+    cells = Progress("cells", len(cell_tasks), log=log, every=every)
+    done = failed = 0
     for task, result in iterate_tasks(_cell_task, cell_tasks, workers=workers, ray_address=ray_address):
+        key = (task["track"], task["scenario"], task["controller"], task["seed"])
+        done += 1
         if isinstance(result, BaseException):
-            log(f"  cell {_describe_cell(task)} FAILED: {result!r}")
-            continue
-        store.put((task["track"], task["scenario"], task["controller"], task["seed"]), result)  # committed at once
+            failed += 1
+            log(f"  cell {_describe_cell(task)} FAILED: {_failure(result)}")
+            store.put_failure(key, _failure(result))
+        else:
+            store.put(key, result)  # committed at once
+        cells.update(done, f"{failed} failed" if failed else "", force=done == len(cell_tasks))
     store.set_meta("seconds", float(store.meta("seconds", 0.0)) + time.perf_counter() - start)
     write_reports(out, store)
-    log(f"benchmark {bset.name}: {len(store)} cells in {time.perf_counter() - start:.1f} s -> {out}")
+    n_failed = len(store.failures())
+    log(f"benchmark {bset.name}: {len(store)} cells in {time.perf_counter() - start:.1f} s -> {out}"
+        + (f"; {n_failed} cell(s) FAILED (listed in {out / 'results.md'})" if n_failed else ""))  # fmt: skip
     return store
 
 

@@ -15,9 +15,11 @@ import json
 import sqlite3
 import time
 from collections.abc import Iterator
-from contextlib import closing
+from contextlib import closing, contextmanager
 from pathlib import Path
 from typing import Any
+
+from flutter_env.errors import InvalidParameterError
 
 __all__ = ["CellKey", "ResultsStore", "json_safe"]
 
@@ -29,10 +31,13 @@ CREATE TABLE IF NOT EXISTS cells (
     row TEXT NOT NULL, finished REAL NOT NULL,
     PRIMARY KEY (track, scenario, controller, seed)
 );
+CREATE TABLE IF NOT EXISTS failures (
+    track TEXT NOT NULL, scenario TEXT NOT NULL, controller TEXT NOT NULL, seed INTEGER NOT NULL,
+    message TEXT NOT NULL, finished REAL NOT NULL,
+    PRIMARY KEY (track, scenario, controller, seed)
+);
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 """
-
-
 def json_safe(value: Any) -> Any:
     import math
 
@@ -59,58 +64,124 @@ def _json_restore(value: Any) -> Any:
     return value
 
 
+def _describe(key: CellKey) -> str:
+    return f"{key[0]} / {key[1]} / {key[2]} seed {key[3]}"
+
+
 class ResultsStore:
-    """The SQLite store of one benchmark output folder (see the module docstring)."""
+    """The SQLite store of one benchmark output folder (see the module docstring).
+
+    ``readonly`` opens an existing store without writing to it (``flutter-env report``): a missing
+    file, or one without the store's tables (empty, or another program's database), is an error.
+    A file that is not an SQLite database, or a row that is not JSON, is an
+    :class:`~flutter_env.errors.InvalidParameterError` that names the file and what to do.
+    """
 
     FILE = "results.db"
 
-    def __init__(self, folder: str | Path) -> None:
+    def __init__(self, folder: str | Path, *, readonly: bool = False) -> None:
         self.path = Path(folder) / self.FILE
+        self.readonly = readonly
+        if readonly:
+            if not self.path.is_file():
+                raise InvalidParameterError(f"{Path(folder)} holds no benchmark results ({self.FILE} is missing)")
+            with self._guard(), closing(self._connect()) as db:
+                tables = {n for (n,) in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            if not {"cells", "meta"} <= tables:
+                raise InvalidParameterError(f"{self.path} holds no benchmark results (an empty or foreign SQLite "
+                                            "file, no 'cells' table): run flutter-env benchmark into this folder, "
+                                            "or remove the file")  # fmt: skip
+            self._has_failures = "failures" in tables
+            return
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        with closing(self._connect()) as db, db:
+        with self._guard(), closing(self._connect()) as db, db:
             db.executescript(_SCHEMA)
+        self._has_failures = True
+
+    @contextmanager
+    def _guard(self) -> Iterator[None]:
+        """SQLite's errors as one line naming the file and what to do."""
+        try:
+            yield
+        except sqlite3.DatabaseError as exc:
+            raise InvalidParameterError(f"{self.path} is not a readable benchmark results store ({exc}): move it "
+                                        "away and rerun the benchmark, or choose another --out") from None  # fmt: skip
 
     def _connect(self) -> sqlite3.Connection:
+        if self.readonly:
+            return sqlite3.connect(f"{self.path.resolve().as_uri()}?mode=ro", uri=True, timeout=60.0)
         db = sqlite3.connect(self.path, timeout=60.0)
         db.execute("PRAGMA journal_mode=WAL")  # a killed writer never corrupts what was committed
         db.execute("PRAGMA synchronous=NORMAL")
         return db
 
+    def _decode(self, text: str, what: str, delete: str) -> Any:
+        try:
+            return _json_restore(json.loads(text))
+        except json.JSONDecodeError as exc:
+            raise InvalidParameterError(f"{self.path}: {what} is not valid JSON ({exc}): the store is damaged; "
+                                        f"delete it (sqlite3 {self.path} \"{delete}\") and rerun flutter-env "
+                                        "benchmark with --resume") from None  # fmt: skip
+
     # --- cells ---------------------------------------------------------------------------------------
     def put(self, key: CellKey, row: dict[str, Any]) -> None:
-        """Commit one finished cell (replacing an older one with the same key)."""
+        """Commit one finished cell (replacing an older one with the same key, and its failure if any)."""
         track, scenario, controller, seed = key
         text = json.dumps(json_safe(row), sort_keys=True)
-        with closing(self._connect()) as db, db:
+        with self._guard(), closing(self._connect()) as db, db:
             db.execute("INSERT OR REPLACE INTO cells VALUES (?, ?, ?, ?, ?, ?)",
                        (track, scenario, controller, int(seed), text, time.time()))  # fmt: skip
+            db.execute("DELETE FROM failures WHERE track = ? AND scenario = ? AND controller = ? AND seed = ?",
+                       (track, scenario, controller, int(seed)))  # fmt: skip
+
+    def put_failure(self, key: CellKey, message: str) -> None:
+        """Record that cell ``key`` failed (``--resume`` runs it again; the report lists it)."""
+        track, scenario, controller, seed = key
+        with self._guard(), closing(self._connect()) as db, db:
+            db.execute("INSERT OR REPLACE INTO failures VALUES (?, ?, ?, ?, ?, ?)",
+                       (track, scenario, controller, int(seed), str(message), time.time()))  # fmt: skip
+
+    def failures(self) -> dict[CellKey, str]:
+        """The cells that failed and are not in the store since, with their messages."""
+        if not self._has_failures:
+            return {}
+        with self._guard(), closing(self._connect()) as db:
+            return {(t, s, c, int(k)): m for t, s, c, k, m in db.execute(
+                "SELECT track, scenario, controller, seed, message FROM failures "
+                "ORDER BY track, scenario, controller, seed")}  # fmt: skip
 
     def keys(self) -> set[CellKey]:
-        with closing(self._connect()) as db:
+        with self._guard(), closing(self._connect()) as db:
             return {(t, s, c, int(k)) for t, s, c, k in db.execute(
                 "SELECT track, scenario, controller, seed FROM cells")}  # fmt: skip
 
     def rows(self) -> Iterator[dict[str, Any]]:
         """Every cell's row, in a stable order (track, scenario, controller, seed)."""
-        with closing(self._connect()) as db:
-            cur = db.execute("SELECT row FROM cells ORDER BY track, scenario, controller, seed")
-            for (text,) in cur:
-                yield _json_restore(json.loads(text))
+        with self._guard(), closing(self._connect()) as db:
+            found = db.execute("SELECT track, scenario, controller, seed, row FROM cells "
+                               "ORDER BY track, scenario, controller, seed").fetchall()  # fmt: skip
+        for t, s, c, k, text in found:
+            where = f"track = '{t}' AND scenario = '{s}' AND controller = '{c}' AND seed = {int(k)}"
+            yield self._decode(text, f"the row of cell {_describe((t, s, c, int(k)))}",
+                               f"DELETE FROM cells WHERE {where}")  # fmt: skip
 
     def __len__(self) -> int:
-        with closing(self._connect()) as db:
+        with self._guard(), closing(self._connect()) as db:
             return int(db.execute("SELECT COUNT(*) FROM cells").fetchone()[0])
 
     # --- metadata -------------------------------------------------------------------------------------
     def set_meta(self, key: str, value: Any) -> None:
-        with closing(self._connect()) as db, db:
+        with self._guard(), closing(self._connect()) as db, db:
             db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, json.dumps(json_safe(value))))
 
     def meta(self, key: str, default: Any = None) -> Any:
-        with closing(self._connect()) as db:
+        with self._guard(), closing(self._connect()) as db:
             found = db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
-        return default if found is None else _json_restore(json.loads(found[0]))
+        if found is None:
+            return default
+        return self._decode(found[0], f"the metadata {key!r}", f"DELETE FROM meta WHERE key = '{key}'")
 
     def all_meta(self) -> dict[str, Any]:
-        with closing(self._connect()) as db:
-            return {k: _json_restore(json.loads(v)) for k, v in db.execute("SELECT key, value FROM meta")}
+        with self._guard(), closing(self._connect()) as db:
+            found = db.execute("SELECT key, value FROM meta").fetchall()
+        return {k: self._decode(v, f"the metadata {k!r}", f"DELETE FROM meta WHERE key = '{k}'") for k, v in found}
