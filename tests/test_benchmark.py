@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import signal
 import sqlite3
 import subprocess
@@ -208,9 +209,11 @@ def test_benchmark_end_to_end_and_resume_after_sigint_and_sigkill(tmp_path: Path
         _, err = proc.communicate(timeout=120)
         kept = len(ResultsStore(run))
         assert 2 <= kept < 9, (sig, kept)
-        if sig == signal.SIGINT:
-            assert proc.returncode == 130 and "--resume" in err
-        resumed = _bench([*base, "--out", str(run), "--resume"], tmp_path)
+        resume = [*base, "--out", str(run), "--resume"]
+        if sig == signal.SIGINT:  # the hint is the exact command that resumes
+            assert proc.returncode == 130 and "continue with flutter-env benchmark --config" in err
+            resume = shlex.split(err.split("continue with ")[1].strip())[2:]
+        resumed = _bench(resume, tmp_path)
         out, err = resumed.communicate(timeout=900)
         assert resumed.returncode == 0, err
         assert f"{kept} cells in the store, {9 - kept} to run" in out
