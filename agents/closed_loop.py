@@ -7,15 +7,10 @@
   saturation the linear analysis no longer holds, so these simulate matched
   seeded episodes in the native vector env and find the highest flow speed at
   which a controller keeps a given share of them from diverging.
-- :func:`margins` for every linear controller (LQR, scheduled LQR, LQG, H-infinity, and
-  MPC's unconstrained loop): gain, phase and disk margins with the loop broken at each
-  actuator (:func:`loop_margins`, python-control's ``stability_margins`` and
-  ``disk_margins``), the closed-loop flutter speed of the family plant(u) x controller
-  (:func:`closed_loop_boundary`: the env's model at each speed with the controller's fixed
-  state space, grid + bisection) and the sampled stability probability over drawn wings
-  (:func:`stability_probability`). They are implemented in
-  :mod:`agents.controllers.lqg` (the command-line handlers of the controllers layer use
-  them) and are this module's API.
+
+The linear robustness analysis (margins at each actuator, the closed-loop flutter speed of a
+fixed controller's loop, the stability probability over drawn wings) is
+:mod:`agents.controllers.margins`.
 """
 
 from __future__ import annotations
@@ -27,20 +22,6 @@ from typing import Any
 import numpy as np
 
 from agents.controllers import LQRController, ScheduledLQRController, StateFeedback
-from agents.controllers.lqg import (
-    DEFAULT_UNCERTAINTY,
-    Boundary,
-    LinearFeedback,
-    LoopMargins,
-    MarginsReport,
-    StabilityProbability,
-    closed_loop_boundary,
-    closed_loop_matrix,
-    linear_feedback,
-    loop_margins,
-    margins,
-    stability_probability,
-)
 from agents.types import Predictor
 from flutter_env.analysis import CriticalSpeeds, critical_speeds, flutter_speed
 from flutter_env.errors import InvalidParameterError
@@ -48,21 +29,9 @@ from flutter_env.model import N_STATE
 from flutter_env.vector_env import TwoPlateWingVectorEnv
 
 __all__ = [
-    "DEFAULT_UNCERTAINTY",
-    "Boundary",
     "ClosedLoopReport",
-    "LinearFeedback",
-    "LoopMargins",
-    "MarginsReport",
-    "StabilityProbability",
-    "closed_loop_boundary",
-    "closed_loop_matrix",
     "closed_loop_speeds",
-    "linear_feedback",
-    "loop_margins",
-    "margins",
     "saturated_boundary",
-    "stability_probability",
     "stabilized_share",
 ]
 

@@ -84,7 +84,7 @@ def _designs(kwargs: dict) -> dict[str, object]:
 
 def table(episodes: int, draws: int) -> None:
     """The comparison table of the module docstring (markdown)."""
-    from agents.closed_loop import margins, stability_probability
+    from agents.controllers.margins import margins, stability_probability
     from agents.evaluation import TEST_SEED, episode_metrics, rollout
 
     cases = {"default env (whole state, no noise)": {"flow_speed": 2 * U_F},

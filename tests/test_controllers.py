@@ -10,18 +10,18 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from agents.closed_loop import (
+from agents.closed_loop import closed_loop_speeds
+from agents.controllers import HinfController, LQGController, LQRController, MPCController, ScheduledLQRController
+from agents.controllers.commands import add_commands
+from agents.controllers.hinf import bilinear_to_continuous
+from agents.controllers.margins import (
+    _input_loop,
     closed_loop_boundary,
-    closed_loop_speeds,
     linear_feedback,
     loop_margins,
     margins,
     stability_probability,
 )
-from agents.controllers import HinfController, LQGController, LQRController, MPCController, ScheduledLQRController
-from agents.controllers.commands import add_commands
-from agents.controllers.hinf import bilinear_to_continuous
-from agents.controllers.lqg import _input_loop
 from agents.evaluation import episode_metrics, rollout
 from flutter_env import commands
 from flutter_env.errors import ControlDesignError, InvalidParameterError
@@ -60,7 +60,7 @@ def test_lqg_with_the_whole_state_and_no_noise_is_the_lqr() -> None:
     np.testing.assert_allclose(a_lqg, a_lqr, rtol=0, atol=1e-9)
     # the separation principle: the loop's eigenvalues are the regulator's and the estimator's
     fb = lqg.state_space()
-    from agents.closed_loop import closed_loop_matrix
+    from agents.controllers.margins import closed_loop_matrix
 
     ev = np.linalg.eigvals(closed_loop_matrix(env.unwrapped.linear_model(), fb))
     both = np.concatenate([lqg.regulator_eigenvalues, lqg.estimator_eigenvalues])
@@ -427,12 +427,12 @@ def test_margins_at_each_actuator() -> None:
     alpha, _, _ = control.disk_margins(L, np.logspace(-4, np.log10(0.999 * np.pi / model.dt), 1500))
     assert m.disk_margin[2] == pytest.approx(float(alpha), rel=1e-9)
     # the gain margin is a real one: that gain on loop 0 destabilizes, slightly less does not
-    from agents.closed_loop import closed_loop_matrix
+    from agents.controllers.margins import closed_loop_matrix
 
     def radius(k: float) -> float:
         scaled = fb.D.copy()
         scaled[0] *= k
-        from agents.closed_loop import LinearFeedback
+        from agents.controllers.margins import LinearFeedback
 
         return float(np.abs(np.linalg.eigvals(closed_loop_matrix(model, LinearFeedback(
             fb.A, fb.B, fb.C, scaled, fb.dt, fb.inputs, fb.outputs)))).max())

@@ -243,7 +243,7 @@ def _loci(bset: BenchmarkSet, track: Track, runs: dict[tuple[str, str, int], str
     speed of the sweep; a learned controller is linearized at rest (``K_pi``, state tracks only).
     Where the loop crosses 0 is its closed-loop flutter (or divergence) speed.
     """
-    from agents.controllers.lqg import closed_loop_matrix, linear_feedback
+    from agents.controllers.margins import closed_loop_matrix, linear_feedback
     from flutter_env.plant.config import EnvConfig
     from flutter_env.plant.kernel import Kernel
 
@@ -275,7 +275,7 @@ def _loci(bset: BenchmarkSet, track: Track, runs: dict[tuple[str, str, int], str
         g_open.append(float(np.log(np.abs(np.linalg.eigvals(kernel.linear_model(float(u)).discrete.Ad)).max()) / dt))
     out["growth"]["open_loop"] = g_open
     if track.observes_state:
-        from agents.controllers.lqg import static_feedback
+        from agents.controllers.margins import static_feedback
         from agents.learning.policy_io import linearize, load_policy
 
         for (tname, algo, seed), run_dir in sorted(runs.items()):

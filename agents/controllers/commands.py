@@ -108,7 +108,7 @@ def _number(x: Any) -> Any:
 
 
 def _analysis(controller: Any, args: argparse.Namespace) -> Any:
-    from agents.controllers.lqg import margins
+    from agents.controllers.margins import margins
 
     return margins(controller, uncertainty=_uncertainty(args), draws=args.draws, seed=args.seed, u_max=args.u_max,
                    n_grid=args.n_grid)  # fmt: skip
@@ -219,7 +219,7 @@ def _cmd_mpc(args: argparse.Namespace) -> int:
     print("LQR gain K of the unconstrained loop (torque = -K z):")
     print(c.K)
     fb = c.state_space()
-    from agents.controllers.lqg import closed_loop_matrix
+    from agents.controllers.margins import closed_loop_matrix
     from flutter_env.plant.kernel import Kernel
 
     ev = np.linalg.eigvals(closed_loop_matrix(Kernel(config).linear_model(c.design_speed), fb))

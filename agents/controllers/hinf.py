@@ -72,16 +72,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from agents.controllers.base import env_config
-from agents.controllers.lqg import (
-    DEFAULT_UNCERTAINTY,
-    FORCE_NOISE,
-    LinearFeedback,
-    closed_loop_matrix,
-    episode_starts,
-    observation_rows,
-    restart_rows,
-)
+from agents.controllers.lqg import FORCE_NOISE, episode_starts, observation_rows, restart_rows
 from agents.controllers.lqr import design_model
+from agents.controllers.margins import DEFAULT_UNCERTAINTY, LinearFeedback, closed_loop_matrix
 from agents.types import ComplexArray, FloatArray
 from flutter_env.errors import ControlDesignError, InvalidParameterError, require
 from flutter_env.plant.config import EnvConfig
@@ -217,7 +210,7 @@ class HinfController:
                  noise_floor: float = 1e-3, force_noise: float = FORCE_NOISE,
                  gamma_factor: float = 2.0) -> HinfController:  # fmt: skip
         """Design on ``env``'s nominal model at its (or the given) flow speed with the weights of the module
-        docstring (``uncertainty`` default :data:`~agents.controllers.lqg.DEFAULT_UNCERTAINTY`)."""
+        docstring (``uncertainty`` default :data:`~agents.controllers.margins.DEFAULT_UNCERTAINTY`)."""
         config = env_config(env)
         model = design_model(env, flow_speed)
         kernel = Kernel(config)

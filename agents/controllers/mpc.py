@@ -53,13 +53,13 @@ from agents.controllers.base import env_config
 from agents.controllers.lqg import (
     FORCE_NOISE,
     FilterRows,
-    LinearFeedback,
     LQGController,
     applied_torque,
     episode_starts,
     observation_rows,
 )
 from agents.controllers.lqr import design_dlqr, design_model
+from agents.controllers.margins import LinearFeedback
 from agents.types import FloatArray
 from flutter_env.errors import ControlDesignError, require
 from flutter_env.plant.config import EnvConfig
