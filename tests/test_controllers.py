@@ -574,3 +574,40 @@ def test_a_design_on_an_env_that_draws_its_speed_needs_the_speed_and_names_the_s
         with pytest.raises(ValueError, match=r"draws its flow speed per episode: give flow_speed=$"):
             cls.from_env(sensed)
     assert LQGController.from_env(sensed, flow_speed=0.45).design_speed == pytest.approx(0.45)
+
+
+# ----------------------------------------------------------------------------------------------
+# The stability probability draws what its accuracy needs (issue 30: a large plant ran for minutes)
+# ----------------------------------------------------------------------------------------------
+
+
+def test_wilson_interval_of_known_shares() -> None:
+    from agents.controllers.margins import wilson_interval
+
+    z2 = 1.959963984540054**2
+    lo, hi = wilson_interval(100, 100)
+    assert hi == 1.0 and lo == pytest.approx(100 / (100 + z2), rel=1e-12)
+    lo, hi = wilson_interval(50, 100)
+    assert (lo + hi) / 2 == pytest.approx(0.5, abs=1e-12) and (hi - lo) / 2 == pytest.approx(0.09617, abs=1e-5)
+    assert wilson_interval(0, 0) == (0.0, 1.0)
+
+
+@pytest.mark.slow
+def test_stability_probability_stops_once_its_interval_is_narrow_and_agrees_with_the_full_count() -> None:
+    lqr = LQRController.from_env(gym.make("TwoPlateWing-v0"))
+    seen: list[tuple[int, int, int]] = []
+    # every wing stable: 100 wings give the interval [0.963, 1], within the default 0.02: the default
+    # analysis of any such loop (a delay of 50 steps: ~400 states) stops there, not at 1000 wings
+    quick = stability_probability(lqr, progress=lambda *a: seen.append(a))
+    assert (quick.draws, quick.stable, quick.max_draws, quick.tolerance) == (100, 100, 1000, 0.02)
+    assert seen == [(50, 1000, 50), (100, 1000, 100)] and quick.interval[0] == pytest.approx(0.96300650, abs=1e-8)
+    # near the closed-loop boundary about half the wings are stable: the interval stays wide, every draw runs
+    u = 0.97 * closed_loop_boundary(lqr, n_grid=30).flow_speed
+    half = stability_probability(lqr, flow_speed=u, draws=150)
+    assert half.draws == 150 and 0.3 < half.share < 0.7 and (half.interval[1] - half.interval[0]) / 2 > 0.02
+    # the wings are the same whatever the stopping point: a stop after 100 counts what 100 fixed draws count
+    early = stability_probability(lqr, flow_speed=u, draws=1000, tolerance=0.2)
+    fixed = stability_probability(lqr, flow_speed=u, draws=early.draws, tolerance=0.0)
+    assert early.draws == 100 and (early.stable, early.share) == (fixed.stable, fixed.share)
+    with pytest.raises(InvalidParameterError, match="tolerance must be"):
+        stability_probability(lqr, tolerance=0.7)

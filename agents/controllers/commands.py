@@ -57,7 +57,10 @@ def _add_env_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--n-grid", type=integer_arg(low=2, high=100_000), default=200,
                    help="grid speeds of the closed-loop boundary search before bisection (default 200)")  # fmt: skip
     p.add_argument("--draws", type=integer_arg(low=0), default=1000,
-                   help="wings drawn for the stability probability (default 1000; 0: skip)")  # fmt: skip
+                   help="most wings drawn for the stability probability (default 1000; 0: skip)")  # fmt: skip
+    p.add_argument("--tolerance", type=number(low=0.0, high=0.5), default=0.02,
+                   help="stop drawing wings once the 95 %% interval of the stability probability is within this "
+                   "of its centre (default 0.02; 0: all --draws)")  # fmt: skip
     p.add_argument("--uncertainty", action="append", type=_spread, metavar="NAME=SPREAD",
                    help="parameter spread for the stability probability, repeatable (default k1=0.2 g1=0.2 "
                    "chi=0.1 c1=0.5)")  # fmt: skip
@@ -107,11 +110,35 @@ def _number(x: Any) -> Any:
     return x
 
 
+class _Progress:
+    """The analysis' progress on stderr (stdout keeps the result, and ``--json`` one object): a line when the
+    part changes, or every few seconds at most within one."""
+
+    def __init__(self, every: float = 3.0) -> None:
+        import time
+
+        self.clock = time.monotonic
+        self.start = self.clock()
+        self.last = -math.inf
+        self.part = ""
+        self.every = every
+
+    def __call__(self, line: str) -> None:
+        import sys
+
+        now = self.clock()
+        part = line.split(":")[0]
+        if part == self.part and now - self.last < self.every:
+            return
+        self.part, self.last = part, now
+        print(f"  [{now - self.start:5.0f} s] {line}", file=sys.stderr, flush=True)
+
+
 def _analysis(controller: Any, args: argparse.Namespace) -> Any:
     from agents.controllers.margins import margins
 
     return margins(controller, uncertainty=_uncertainty(args), draws=args.draws, seed=args.seed, u_max=args.u_max,
-                   n_grid=args.n_grid)  # fmt: skip
+                   n_grid=args.n_grid, tolerance=args.tolerance, progress=_Progress())  # fmt: skip
 
 
 def _print_eigenvalues(title: str, eigenvalues: Any, dt: float) -> None:
@@ -147,7 +174,8 @@ def _print_analysis(report: Any, u_max: float) -> None:
     s = report.stability
     if s is not None:
         print(f"stability probability over {s.draws} wings {s.uncertainty} at u = {s.flow_speed:g}: "
-              f"{s.share:.3f} ({s.stable}/{s.draws}, standard error {s.standard_error:.3f})")  # fmt: skip
+              f"{s.share:.3f} ({s.stable}/{s.draws}, 95 % interval [{s.interval[0]:.3f}, {s.interval[1]:.3f}], "
+              f"standard error {s.standard_error:.3f})")  # fmt: skip
 
 
 def _common(controller: Any, report: Any, args: argparse.Namespace) -> dict[str, Any]:

@@ -39,6 +39,7 @@ from flutter_env.validate import integer, real
 
 __all__ = [
     "DEFAULT_UNCERTAINTY",
+    "TOLERANCE",
     "Boundary",
     "LinearFeedback",
     "LoopMargins",
@@ -51,6 +52,7 @@ __all__ = [
     "margins",
     "stability_probability",
     "static_feedback",
+    "wilson_interval",
 ]
 
 #: The default parameter spreads of the robustness analyses (log-normal spreads, see ``uncertainty=``).
@@ -359,9 +361,31 @@ def loop_margins(controller: Any, model: LinearModel | None = None, *, n_freq: i
                        out["dm"], out["dgm"], out["dpm"], *mimo)  # fmt: skip
 
 
+#: Default 95 % interval half-width at which :func:`stability_probability` stops drawing wings.
+TOLERANCE = 0.02
+#: Wings per batch of :func:`stability_probability` (one batched eigenvalue call, one progress report).
+BATCH = 50
+_Z95 = 1.959963984540054
+
+
+def wilson_interval(stable: int, draws: int, z: float = _Z95) -> tuple[float, float]:
+    """The Wilson score interval (95 % by default) of a share ``stable / draws``."""
+    if draws < 1:
+        return 0.0, 1.0
+    p = stable / draws
+    denom = 1.0 + z * z / draws
+    centre = (p + z * z / (2 * draws)) / denom
+    half = z * math.sqrt(p * (1.0 - p) / draws + z * z / (4 * draws * draws)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
 @dataclass(frozen=True)
 class StabilityProbability:
-    """Share of drawn wings whose sampled loop with the controller is stable (:func:`stability_probability`)."""
+    """Share of drawn wings whose sampled loop with the controller is stable (:func:`stability_probability`).
+
+    ``draws`` wings were evaluated (at most ``max_draws``; fewer once the 95 % Wilson interval
+    ``interval`` was within ``tolerance`` of its centre).
+    """
 
     share: float
     stable: int
@@ -370,20 +394,34 @@ class StabilityProbability:
     flow_speed: float
     uncertainty: dict[str, Any]
     seed: int
+    max_draws: int = 0
+    tolerance: float = 0.0
+    interval: tuple[float, float] = (0.0, 1.0)
 
     def to_dict(self) -> dict[str, Any]:
-        return dict(self.__dict__)
+        out = dict(self.__dict__)
+        out["interval"] = list(self.interval)
+        return out
 
 
 def stability_probability(controller: Any, *, uncertainty: Mapping[str, Any] | None = None, draws: int = 1000,
-                          seed: int = 0, flow_speed: float | None = None) -> StabilityProbability:  # fmt: skip
-    """Share of ``draws`` wings drawn with ``uncertainty`` (default :data:`DEFAULT_UNCERTAINTY`) whose sampled
-    loop with ``controller`` is stable at ``flow_speed`` (default: the design speed).
+                          seed: int = 0, flow_speed: float | None = None, tolerance: float = TOLERANCE,
+                          progress: Callable[[int, int, int], None] | None = None) -> StabilityProbability:  # fmt: skip
+    """Share of wings drawn with ``uncertainty`` (default :data:`DEFAULT_UNCERTAINTY`) whose sampled loop with
+    ``controller`` is stable at ``flow_speed`` (default: the design speed).
 
     The wings come from :func:`~flutter_env.uncertainty.draw_params` (the env's own draws, redraws of
-    invalid wings included) with uniforms from ``numpy.random.default_rng(seed)``; each plant is the
-    env's ``linear_model(u, params)`` (the sensors move with the wing), the controller its fixed
-    design. ``standard_error`` is ``sqrt(share (1 - share) / draws)``.
+    invalid wings included) with uniforms from ``numpy.random.default_rng(seed)`` (``draws`` rows, drawn at
+    once: the first ``n`` wings are the same whatever the stopping point); each plant is the env's
+    ``linear_model(u, params)`` (the sensors move with the wing), the controller its fixed design.
+
+    Sequential: the wings are evaluated in batches of :data:`BATCH` (one batched eigenvalue call each), and
+    drawing stops after a batch once the 95 % Wilson interval of the share is within ``tolerance`` of its
+    centre (at least ``min(draws, 100)`` wings; ``tolerance=0``: all ``draws``). A share of 1 stops at 100
+    wings (interval ``[0.963, 1]``), a share of 0.95 near 460, one of 0.5 runs all ``draws``. A large plant
+    (an actuator delay of 50 steps gives a loop of ~400 states, ~0.3 s an eigenvalue problem) thus costs what
+    the accuracy needs. ``progress(done, draws, stable)`` is called after every batch.
+    ``standard_error`` is ``sqrt(share (1 - share) / n)`` over the ``n`` wings evaluated.
     """
     family, design, config = _controller_family(controller)
     spreads_in = dict(DEFAULT_UNCERTAINTY if uncertainty is None else uncertainty)
@@ -391,18 +429,30 @@ def stability_probability(controller: Any, *, uncertainty: Mapping[str, Any] | N
     if not spreads:
         raise InvalidParameterError("uncertainty must name at least one parameter spread")
     draws = integer("draws", draws, low=1)
+    tolerance = real("tolerance", tolerance, low=0.0, high=0.5)
     u = design if flow_speed is None else real("flow_speed", flow_speed, low=0.0)
     rng = np.random.default_rng(seed)
-    wings = draw_params(config.params, spreads, rng.random((draws, CANDIDATES * len(spreads))))
+    uniforms = rng.random((draws, CANDIDATES * len(spreads)))
     kernel = Kernel(config)
     fb = family(u)
-    stable = 0
-    for params in wings:
-        r, _ = _spectral_radius(kernel.linear_model(u, params), fb)
-        stable += int(r < 1.0)
-    share = stable / draws
-    return StabilityProbability(share, stable, draws, math.sqrt(share * (1.0 - share) / draws), u,
-                                {name: s.to_config() for name, s in spreads}, int(seed))  # fmt: skip
+    stable = done = 0
+    least = min(draws, 100)
+    while done < draws:
+        rows = uniforms[done : min(done + BATCH, draws)]
+        wings = draw_params(config.params, spreads, rows)
+        loops = np.stack([closed_loop_matrix(kernel.linear_model(u, params), fb) for params in wings])
+        stable += int((np.abs(np.linalg.eigvals(loops)).max(axis=1) < 1.0).sum())
+        done += len(wings)
+        if progress is not None:
+            progress(done, draws, stable)
+        if tolerance > 0 and done >= least:
+            lo, hi = wilson_interval(stable, done)
+            if (hi - lo) / 2 <= tolerance:
+                break
+    share = stable / done
+    return StabilityProbability(share, stable, done, math.sqrt(share * (1.0 - share) / done), u,
+                                {name: s.to_config() for name, s in spreads}, int(seed), draws, tolerance,
+                                wilson_interval(stable, done))  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -422,18 +472,32 @@ class MarginsReport:
 
 
 def margins(controller: Any, env: Any = None, *, uncertainty: Mapping[str, Any] | None = None, draws: int = 1000,
-            seed: int = 0, u_max: float = 5.0, n_grid: int = 200) -> MarginsReport:  # fmt: skip
+            seed: int = 0, u_max: float = 5.0, n_grid: int = 200, tolerance: float = TOLERANCE,
+            progress: Callable[[str], None] | None = None) -> MarginsReport:  # fmt: skip
     """Gain, phase and disk margins at each actuator (:func:`loop_margins`), the first closed-loop instability
     above the design speed (:func:`closed_loop_boundary`) and the share of stable loops over ``draws``
     wings of ``uncertainty`` (:func:`stability_probability`; ``draws=0`` skips it) of a linear controller
     (LQR, scheduled LQR at its first design speed, LQG, H-infinity, MPC's unconstrained loop).
 
     ``env`` (default: the controller's own configuration) gives the nominal plant the loop is broken on.
+    ``tolerance``: the stability probability's stopping interval; ``progress``: called with a line
+    before each part and after each batch of wings.
     """
     _, design, config = _controller_family(controller)
-    model = design_model(env if env is not None else config, design)
-    loop = loop_margins(controller, model)
-    boundary = closed_loop_boundary(controller, u_max=u_max, n_grid=n_grid)
     draws = integer("draws", draws, low=0)
-    prob = stability_probability(controller, uncertainty=uncertainty, draws=draws, seed=seed) if draws else None
+    say = progress if progress is not None else (lambda line: None)
+    model = design_model(env if env is not None else config, design)
+    n = closed_loop_matrix(model, linear_feedback(controller, design)).shape[0]
+    say(f"loop margins at each actuator (a loop of {n} states)")
+    loop = loop_margins(controller, model)
+    say(f"closed-loop boundary ({n_grid} speeds up to u_max = {u_max:g})")
+    boundary = closed_loop_boundary(controller, u_max=u_max, n_grid=n_grid)
+    prob = None
+    if draws:
+        def each(done: int, most: int, stable: int) -> None:
+            say(f"stability probability: {stable}/{done} wings stable (at most {most}; stops at a 95 % interval "
+                f"of +-{tolerance:g})")  # fmt: skip
+
+        prob = stability_probability(controller, uncertainty=uncertainty, draws=draws, seed=seed,
+                                     tolerance=tolerance, progress=each)  # fmt: skip
     return MarginsReport(type(controller).__name__, design, loop, boundary, prob)
