@@ -6,7 +6,13 @@ written in one transaction when it is complete, so a killed run leaves complete 
 nothing else; ``--resume`` computes only the cells the store does not have, and the
 reports (markdown, CSV, JSON, plots) are rebuilt from the store alone
 (``flutter-env report DIR``). The run's metadata (the set, the tracks' references,
-trained runs) goes into a key-value table the same way.
+trained runs, the provenance of each run) goes into a key-value table the same way. A cell
+that failed is recorded in a third table with its message (until a later run computes it),
+so that the report can list it.
+
+A damaged file (not SQLite, a row that is not JSON) raises
+:class:`~flutter_env.errors.InvalidParameterError` naming the file and what to do;
+``readonly=True`` (the report) never writes into the file.
 """
 
 from __future__ import annotations
