@@ -22,8 +22,20 @@ from flutter_env.errors import InvalidParameterError
 from flutter_env.model import N_DOF, N_STATE
 from flutter_env.vector_env import TwoPlateWingVectorEnv
 
-__all__ = ["EVAL_SEED", "TEST_SEED", "EpisodeBatch", "decay_rate", "episode_metrics", "evaluate_against_lqr",
-           "free_motion", "reference_controller", "rollout", "settle_time", "stabilized_episodes"]
+__all__ = [
+    "EVAL_SEED",
+    "TEST_SEED",
+    "EpisodeBatch",
+    "decay_rate",
+    "envelope_decay",
+    "episode_metrics",
+    "evaluate_against_lqr",
+    "free_motion",
+    "reference_controller",
+    "rollout",
+    "settle_time",
+    "stabilized_episodes",
+]
 
 #: Seeds of the evaluation episodes used to pick the best checkpoint during training, and of the
 #: matched test episodes in ``evaluation.json`` and the benchmark (disjoint sets: evaluations use
@@ -55,7 +67,9 @@ class EpisodeBatch:
     free_growth:
         (N,) growth of a further episode length of free motion from each final state
         (same controller, no gust, no sensor noise; :func:`free_motion`), ``nan`` for
-        failed episodes; ``None`` if not run. ``free_peak``: the largest norm of its second half.
+        failed episodes; ``None`` if not run. ``free_peak``: the largest norm of its second half;
+        ``free_decay``: the fitted decay rate of its envelope over its second half (per unit time,
+        > 0 decays; :func:`free_motion`).
     """
 
     states: FloatArray
@@ -71,6 +85,7 @@ class EpisodeBatch:
     actuated: tuple[str, ...]
     free_growth: FloatArray | None = None
     free_peak: FloatArray | None = None
+    free_decay: FloatArray | None = None
 
     @property
     def cost(self) -> FloatArray:
@@ -143,25 +158,27 @@ def rollout(
             break
     envs.close()
     finals = np.array([states[steps[i], i] for i in range(N)])
-    growth = peak = None
+    growth = peak = decay = None
     if check_free_motion:
-        growth, peak = free_motion(controller, finals, speeds, kwargs, T)
-        growth[terminated_all] = peak[terminated_all] = np.nan
+        growth, peak, decay = free_motion(controller, finals, speeds, kwargs, T)
+        growth[terminated_all] = peak[terminated_all] = decay[terminated_all] = np.nan
     return EpisodeBatch(states, torques, state_cost, control_cost, terminated_all, steps, speeds,
                         envs.config.dt, envs.config.angle_limit, envs.config.max_torque.copy(),
-                        envs.config.actuated, growth, peak)  # fmt: skip
+                        envs.config.actuated, growth, peak, decay)  # fmt: skip
 
 
 def free_motion(controller: Any, states: FloatArray, speeds: FloatArray, env_kwargs: dict[str, Any],
-                steps: int) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+                steps: int) -> tuple[FloatArray, FloatArray, FloatArray]:  # fmt: skip
     """Growth of undisturbed closed-loop motion from ``states`` (N, 8) over ``steps``.
 
     The same controller and wing at each episode's speed, without gust or sensor
     noise. Returns (N,) the ratio of the largest state norm in the second half of the
     motion to the largest in the first half (each half longer than a bending period,
     so the ratio follows the envelope, not the phase of an oscillation; ``inf`` if
-    the structure fails), and (N,) that largest norm of the second half. A stateful
-    controller starts its memory afresh (``episode_start`` at the first step).
+    the structure fails), (N,) that largest norm of the second half, and (N,) the decay
+    rate of the envelope over the second half (:func:`envelope_decay`; ``-inf`` if the
+    structure fails). A stateful controller starts its memory afresh (``episode_start``
+    at the first step).
     """
     kwargs = {k: v for k, v in env_kwargs.items() if k not in ("gust", "obs_noise", "max_episode_steps")}
     n = len(states)
@@ -185,9 +202,40 @@ def free_motion(controller: Any, states: FloatArray, speeds: FloatArray, env_kwa
     first, second = norms[:half].max(axis=0), norms[half:].max(axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(first > 0, second / first, 0.0)
+    decay = envelope_decay(norms[half:], envs.config.dt)
     ratio[failed] = np.inf
     second[failed] = np.inf
-    return ratio, second
+    decay[failed] = -np.inf
+    return ratio, second, decay
+
+
+#: Windows of :func:`envelope_decay` (each window's largest norm is one point of the envelope).
+ENVELOPE_WINDOWS = 5
+#: Decay rate (per unit time) above which an undisturbed motion counts as decaying in :func:`stabilized_episodes`:
+#: 10 % in 100 time units. A loop whose slowest mode is slower (|z| above 0.9999 a step at dt = 0.1) is not told
+#: apart from a neutral one.
+MIN_DECAY = 1e-3
+
+
+def envelope_decay(norms: FloatArray, dt: float, windows: int = ENVELOPE_WINDOWS) -> FloatArray:
+    """(N,) decay rate of the envelope of ``norms`` (steps, N): ``-slope`` of a least-squares line through
+    ``log`` of each of ``windows`` equal windows' largest norm against the windows' centre times
+    (per unit time; > 0 decays, ``nan`` with fewer than two positive finite windows). A window longer than
+    an oscillation's period makes its largest norm follow the envelope, not the phase."""
+    norms = np.asarray(norms, dtype=float)
+    steps, n = norms.shape
+    w = max(1, steps // windows)
+    k = steps // w
+    env = norms[: k * w].reshape(k, w, n).max(axis=1)  # (k, N)
+    t = (np.arange(k) + 0.5) * w * dt
+    out = np.full(n, np.nan)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        logs = np.log(env)
+    for i in range(n):
+        ok = np.isfinite(logs[:, i])
+        if ok.sum() >= 2:
+            out[i] = -np.polyfit(t[ok], logs[ok, i], 1)[0]
+    return out
 
 
 def decay_rate(norms: FloatArray, dt: float) -> float:
@@ -215,13 +263,16 @@ def settle_time(norms: FloatArray, dt: float, fraction: float = 0.1) -> float:
 
 
 def stabilized_episodes(batch: EpisodeBatch) -> BoolArray:
-    """(N,) per episode: not terminated, brought below a tenth of the initial norm, and not growing in the
-    further undisturbed motion (see :func:`episode_metrics`).
+    """(N,) per episode: not terminated, settled, and not growing in the further undisturbed motion
+    (see :func:`episode_metrics`).
 
-    "Below a tenth" holds at the end of the episode or, when the batch has the undisturbed continuation
-    (no gust, no measurement noise), at its end: with noisy sensors or turbulence the state of a stable
-    loop sits at the disturbance's level at the end of the episode, and only the undisturbed motion
-    shows that it decays.
+    *Settled*: below a tenth of the initial norm at the end of the episode or, when the batch has the
+    undisturbed continuation (no gust, no measurement noise), at its end, or that continuation's envelope
+    decays at a rate above :data:`MIN_DECAY` (:func:`envelope_decay`). With noisy sensors or turbulence the
+    state of a stable loop sits at the disturbance's level at the end of the episode, and only the
+    undisturbed motion shows that it decays; a stable but slow loop (an estimator's modes at ``|z|``
+    0.996 a step, a lightly damped wing below its flutter speed) decays without reaching a tenth within
+    the continuation, and it counts; a slowly growing one never does.
     """
     norms = np.linalg.norm(batch.states, axis=2)  # (T+1, N)
     N = norms.shape[1]
@@ -233,6 +284,8 @@ def stabilized_episodes(batch: EpisodeBatch) -> BoolArray:
         # (far below it a policy's torques are float32 rounding, which keeps the state at that floor)
         growing = ~(batch.free_growth <= 1.0) & ~(batch.free_peak <= 1e-3 * norms[0])
         settled |= batch.free_peak < 0.1 * norms[0]
+        if batch.free_decay is not None:
+            settled |= batch.free_decay > MIN_DECAY
     return ~batch.terminated & settled & ~growing
 
 
@@ -254,6 +307,9 @@ def episode_metrics(batch: EpisodeBatch, reference_cost: FloatArray | None = Non
     - ``peak_angle``: largest angle magnitude over all episodes;
     - ``rms_angle``, ``rms_torque``: RMS over time and episodes;
     - ``settle_time``: median time to stay below a tenth of the initial norm (``inf`` if not);
+    - ``free_decay_rate``: median decay rate of the undisturbed continuation's envelope (per unit time,
+      :func:`envelope_decay`; ``nan`` without it): ``1 / rate`` is the slowest time constant a stabilized
+      episode needs;
     - ``saturated_fraction``: share of steps with a torque at its limit.
     """
     norms = np.linalg.norm(batch.states, axis=2)  # (T+1, N)
@@ -261,6 +317,8 @@ def episode_metrics(batch: EpisodeBatch, reference_cost: FloatArray | None = Non
     stabilized = stabilized_episodes(batch)
     angles = batch.states[:, :, :N_DOF]
     J = batch.cost
+    fd = batch.free_decay
+    free_decay = float(np.nanmedian(fd)) if fd is not None and not np.isnan(fd).all() else float("nan")
     out = {
         "episodes": float(N),
         "stabilized_rate": float(stabilized.mean()),
@@ -271,6 +329,7 @@ def episode_metrics(batch: EpisodeBatch, reference_cost: FloatArray | None = Non
         "rms_angle": float(np.sqrt(np.nanmean(angles**2))),
         "rms_torque": float(np.sqrt(np.nanmean(batch.torques**2))),
         "settle_time": float(np.median([settle_time(norms[: batch.steps[i] + 1, i], batch.dt) for i in range(N)])),
+        "free_decay_rate": free_decay,
         "saturated_fraction": float(np.nanmean(
             np.where(np.isnan(batch.torques).any(axis=2), np.nan,
                      (np.abs(batch.torques) >= batch.max_torque * (1 - 1e-9)).any(axis=2)))),

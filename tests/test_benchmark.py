@@ -222,3 +222,35 @@ def test_benchmark_end_to_end_and_resume_after_sigint_and_sigkill(tmp_path: Path
     (ref / "results.md").unlink()
     write_reports(ref)
     assert (ref / "results.md").exists() and build_summary(ResultsStore(ref))["tracks"]["noisy"]["reference"]
+
+
+def test_envelope_decay_of_a_decaying_oscillation() -> None:
+    from agents.evaluation import envelope_decay
+
+    t = np.arange(1000) * 0.1
+    norms = np.stack([np.exp(-0.02 * t) * (1.5 + np.cos(1.3 * t)), np.exp(0.01 * t) * (1.5 + np.sin(0.9 * t))], 1)
+    rates = envelope_decay(norms, 0.1)
+    assert rates[0] == pytest.approx(0.02, rel=0.05) and rates[1] == pytest.approx(-0.01, rel=0.1)
+    assert np.isnan(envelope_decay(np.zeros((100, 1)), 0.1)).all()
+
+
+@pytest.mark.slow
+def test_a_provably_stable_slow_loop_is_stabilized_and_a_slowly_growing_one_is_not() -> None:
+    """Issue 29: "stabilized" separates slow from unstable. Below the flutter speed (u_f = 0.1518) the open
+    loop is stable, |z| = 0.99938 a step (a decay of 0.006 per unit time), too slow to reach a tenth of its
+    start within the episode and its continuation; just above it grows at 0.001 per unit time."""
+    from agents.evaluation import stabilized_episodes
+    from flutter_env.plant.kernel import Kernel
+
+    for u, stable in ((0.1, True), (0.16, False)):
+        rho = np.abs(np.linalg.eigvals(Kernel(EnvConfig(flow_speed=u)).linear_model(u).discrete.Ad)).max()
+        assert (rho < 1.0) == stable and abs(np.log(rho)) < 0.01  # the proof, and how slow
+        batch = rollout(OpenLoop(4), episodes=4, seed=0, env_kwargs={"flow_speed": u})
+        norms = np.linalg.norm(batch.states, axis=2)
+        if stable:  # at least one episode is still above a tenth of its start at both ends: slow, not unstable
+            assert ((norms[-1] > 0.1 * norms[0]) & (batch.free_peak > 0.1 * norms[0])).any()
+            assert stabilized_episodes(batch).all() and (batch.free_decay > 1e-3).all()
+        else:
+            assert not stabilized_episodes(batch).any()
+        metrics = episode_metrics(batch)
+        assert metrics["stabilized_rate"] == float(stable) and np.isfinite(metrics["free_decay_rate"])

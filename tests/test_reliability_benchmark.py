@@ -78,7 +78,8 @@ def test_progress_lines_are_throttled_and_estimate_the_remaining_time() -> None:
     now[0] = 80.0
     steps.drop(1_000_000)  # a reused run's budget
     steps.update(250_000, "0 of 1 runs finished")
-    assert lines[-1] == "training 250.0k/1.00M steps (25%) | 0 of 1 runs finished | elapsed 1 min 00 s | remaining ~3 min 00 s"
+    assert lines[-1] == ("training 250.0k/1.00M steps (25%) | 0 of 1 runs finished | elapsed 1 min 00 s | "
+                         "remaining ~3 min 00 s")
 
 
 @pytest.mark.slow
@@ -184,7 +185,7 @@ def test_expected_cells_follow_the_set(tmp_path: Path) -> None:
 def test_a_writer_that_writes_nothing_never_lands_an_empty_file(tmp_path: Path) -> None:
     target = tmp_path / "figure.png"
     target.write_bytes(b"old figure")
-    with pytest.raises(RuntimeError, match="nothing was written for .*figure.png"), replacing(target):
+    with pytest.raises(RuntimeError, match=r"nothing was written for .*figure\.png"), replacing(target):
         pass  # an early return of a plotting function
     assert target.read_bytes() == b"old figure" and sorted(p.name for p in tmp_path.iterdir()) == ["figure.png"]
     with replacing(target) as tmp:

@@ -45,7 +45,8 @@ __all__ = ["CSV_KEYS", "build_summary", "expected_keys", "write_reports"]
 CSV_KEYS = ("track", "scenario", "controller", "seed", "flow_speed", "flow_speed_ratio", "max_torque", "init_scale",
             "episodes", "applicable", "stabilized_rate", "diverged_rate", "mean_cost", "total_cost_ratio",
             "mean_cost_ratio", "decay_rate", "peak_angle", "rms_angle", "rms_torque", "saturated_fraction",
-            "settle_time", "rms_bending", "peak_bending", "rms_root_moment", "peak_root_moment", "reason")
+            "settle_time", "free_decay_rate", "rms_bending", "peak_bending", "rms_root_moment", "peak_root_moment",
+            "reason")
 #: How many missing or failed cells results.md lists by name.
 LISTED = 40
 
@@ -224,6 +225,7 @@ def build_summary(store: ResultsStore) -> dict[str, Any]:
                          rms_torque=float(np.sqrt(np.mean([c["rms_torque"] ** 2 for c in ok]))),
                          rms_root_moment=float(np.sqrt(np.mean([c.get("rms_root_moment", math.nan) ** 2 for c in ok]))),
                          peak_root_moment=float(np.max([c.get("peak_root_moment", math.nan) for c in ok])),
+                         settle_time=float(np.median([c.get("settle_time", math.nan) for c in ok])),
                          extension=ext, extension_exact=exact)  # fmt: skip
             if ctl in LEARNED:
                 ratio = {(c["seed"], c["scenario"]): c["total_cost_ratio"] for c in ok}
@@ -305,8 +307,10 @@ def _markdown(summary: dict[str, Any], figures: set[str] | None = None) -> str:
     status = summary.get("status") or {"complete": True}
     lines = [f"# flutter-env benchmark, set `{s.get('name', '?')}`", "", *_status_lines(status),
              f"{s.get('episodes', '?')} matched seeded episodes per cell (seeds {s.get('seed', '?')} + i, never used "
-             "for training or selection), T = 100. Stabilized: no failure, a final state norm below a tenth of the "
-             "initial, and no growth in a further T of undisturbed motion. Cost ratios against the track's "
+             "for training or selection), T = 100. Stabilized: no failure, no growth in a further T of undisturbed "
+             "motion, and a state norm below a tenth of the initial at the end of the episode or of that motion, or "
+             "that motion decaying faster than 1e-3 per unit time (slow is not unstable); settle time: the median "
+             "time to stay below a tenth (∞: not within T, as a slow stable loop). Cost ratios against the track's "
              "reference (the best classical controller, chosen by the run): total = sum J / sum J_ref, mean = "
              "mean of per-episode ratios. Learned controllers: IQM over seeds with its 95 % bootstrap interval. "
              "Extension: the highest speed (in units of the track's u_f) up to which every grid speed keeps "
@@ -315,14 +319,15 @@ def _markdown(summary: dict[str, Any], figures: set[str] | None = None) -> str:
         lines += [f"## Track `{name}`: {t.get('description', '')}", "",
                   f"u_f = {t.get('flutter_speed', math.nan):.4f}; reference: "
                   f"{LABELS.get(t['reference'], '–') if t['reference'] else '–'} ({t['reference_rule']}).", "",
-                  "| controller | stabilized | total cost ratio | mean cost ratio | IQM [95 % CI] (seeds) | "
-                  "extension (u/u_f) | RMS torque | RMS / peak root moment |", "|---|---|---|---|---|---|---|---|"]
+                  "| controller | stabilized | settle time | total cost ratio | mean cost ratio | "
+                  "IQM [95 % CI] (seeds) | extension (u/u_f) | RMS torque | RMS / peak root moment |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for e in t["leaderboard"]:
             label = e["label"]
             if e.get("partial"):
                 label += f" (*partial*: {e['cells']} of {e['expected_cells']} cells)"
             if not e["applicable"]:
-                lines.append(f"| {label} | n/a | – | – | – | – | – | – |")
+                lines.append(f"| {label} | n/a | – | – | – | – | – | – | – |")
                 continue
             iqm = "–"
             if "iqm_total_cost_ratio" in e:
@@ -338,7 +343,7 @@ def _markdown(summary: dict[str, Any], figures: set[str] | None = None) -> str:
             if e.get("not_applicable_cells"):
                 stab += f" (of the {e['cells'] - e['not_applicable_cells']} cells where it applies; n/a in " \
                         f"{e['not_applicable_cells']})"
-            lines.append(f"| {label} | {stab} | {_fmt(e['total_cost_ratio'])} | "
+            lines.append(f"| {label} | {stab} | {_fmt(e.get('settle_time'), 1)} | {_fmt(e['total_cost_ratio'])} | "
                          f"{_fmt(e['mean_cost_ratio'])} | {iqm} | {ext_text} | {_fmt(e['rms_torque'], 4)} | "
                          f"{_fmt(e.get('rms_root_moment'), 4)} / {_fmt(e.get('peak_root_moment'), 4)} |")
         na = [e for e in t["leaderboard"] if not e["applicable"]]
