@@ -470,6 +470,38 @@ def applied_torque(action: np.ndarray, max_torque: FloatArray) -> FloatArray:
 # ----------------------------------------------------------------------------------------------
 
 
+def _propagated_sums(Phi: FloatArray, noise: FloatArray, weights: tuple[FloatArray, FloatArray], X0: FloatArray,
+                     steps: int) -> tuple[float, float, FloatArray]:  # fmt: skip
+    """``(sum_k tr(W1 X_k), sum_k tr(W2 X_k), X_steps)`` over ``k < steps`` of ``X_{k+1} = Phi X_k Phi' + noise``.
+
+    By doubling: a block of ``m`` steps is ``(Phi^m, N_m, S_m, c_m)`` with ``X_m = Phi^m X_0 Phi^m' + N_m`` and
+    ``sum_{k<m} tr(W X_k) = tr(X_0 S_m) + c_m``; blocks ``a`` then ``b`` compose as ``Phi_b Phi_a``,
+    ``Phi_b N_a Phi_b' + N_b``, ``S_a + Phi_a' S_b Phi_a``, ``c_a + c_b + tr(N_a S_b)``. The same sums as the
+    step-by-step recursion to rounding, in ``~2 log2(steps)`` compositions (a loop of 400 states over 1000
+    steps: ~20 instead of 1000 products of its size).
+    """
+
+    def compose(a: tuple[Any, ...], b: tuple[Any, ...]) -> tuple[Any, ...]:
+        Pa, Na, Sa, ca = a
+        Pb, Nb, Sb, cb = b
+        return (Pb @ Pa, Pb @ Na @ Pb.T + Nb, [sa + Pa.T @ sb @ Pa for sa, sb in zip(Sa, Sb, strict=True)],
+                [x + y + float(np.sum(Na * sb)) for x, y, sb in zip(ca, cb, Sb, strict=True)])  # fmt: skip
+
+    block: tuple[Any, ...] = (Phi, noise, [w.copy() for w in weights], [0.0, 0.0])  # one step
+    acc: tuple[Any, ...] | None = None
+    m = int(steps)
+    while m:
+        if m & 1:
+            acc = block if acc is None else compose(acc, block)
+        m >>= 1
+        if m:
+            block = compose(block, block)
+    assert acc is not None
+    Pm, Nm, Sm, cm = acc
+    sums = [float(np.sum(X0 * S)) + c for S, c in zip(Sm, cm, strict=True)]
+    return sums[0], sums[1], Pm @ X0 @ Pm.T + Nm
+
+
 class LQGController:
     """Steady-state Kalman filter plus LQR on the env's own model (module docstring); SB3 predictor protocol.
 
@@ -624,16 +656,22 @@ class LQGController:
             return Phi, noise, Qz + Kx.T @ am.R @ Kx, const, Ex, M @ Vt @ M.T
 
         steady = loop(kalman.M)
-        n_transient = 0 if kalman.gains is None else len(kalman.gains)
+        n_transient = 0 if kalman.gains is None else min(len(kalman.gains), T)
         X = np.zeros((2 * na, 2 * na))
         X[:na, :na] = am.X0
         total = estimation = 0.0
-        for k in range(T):
-            Phi, noise, Qxi, const, Ex, MVM = loop(kalman.gains[k]) if k < n_transient else steady  # type: ignore[index]
+        for k in range(n_transient):  # the transient gains, step by step
+            Phi, noise, Qxi, const, Ex, MVM = loop(kalman.gains[k])  # type: ignore[index]
             total += float(np.sum(Qxi * X)) + const
             Z = Ex @ X @ Ex.T + MVM
             estimation += float(np.sum(KSK * Z))
             X = Phi @ X @ Phi.T + noise
+        if T > n_transient:  # the steady loop's remaining steps at once (doubling: log2 T products, not T)
+            Phi, noise, Qxi, const, Ex, MVM = steady
+            L = T - n_transient
+            s_cost, s_est, X = _propagated_sums(Phi, noise, (Qxi, Ex.T @ KSK @ Ex), X, L)
+            total += s_cost + L * const
+            estimation += s_est + L * float(np.sum(KSK * MVM))
         M = kalman.M
         F = np.eye(na) - M @ am.C
         initial = float(np.trace(self.P @ am.X0))
