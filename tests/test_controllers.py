@@ -535,8 +535,12 @@ def _parser() -> argparse.ArgumentParser:
                                      ["mpc", "--rate-limit", "1.0"], ["hinf"]])  # fmt: skip
 def test_cli_json(command: list[str], capsys: pytest.CaptureFixture[str]) -> None:
     assert commands.run(_parser(), [*command, "--draws", "20", "--u-max", "3", "--n-grid", "20", "--json"]) == 0
-    out = json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)  # the progress goes to stderr, one JSON object to stdout
     assert out["stability_probability"]["draws"] == 20
+    for part in ("loop margins at each actuator (a loop of ", "loop margins: the loop broken at phi1",
+                 "closed-loop boundary (20 speeds up to u_max = 3)", "stability probability: "):
+        assert part in captured.err, captured.err
     assert len(out["margins"]["disk_margin"]) == 4
     assert out["closed_loop_boundary"]["design_speed"] == pytest.approx(0.3)
     key = {"lqg": "estimator_eigenvalues", "mpc": "terminal_cost_P", "hinf": "gamma"}[command[0]]

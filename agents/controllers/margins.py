@@ -184,7 +184,8 @@ class Boundary:
 
 
 def closed_loop_boundary(controller: Any, *, u_max: float = 5.0, n_grid: int = 200, rtol: float = 1e-7,
-                         u_min: float | None = None) -> Boundary:  # fmt: skip
+                         u_min: float | None = None,
+                         progress: Callable[[str], None] | None = None) -> Boundary:  # fmt: skip
     """First speed above the design speed where the sampled loop of the nominal plant and ``controller`` loses
     stability (its closed-loop flutter, or divergence, speed).
 
@@ -193,7 +194,7 @@ def closed_loop_boundary(controller: Any, *, u_max: float = 5.0, n_grid: int = 2
     evaluated on ``n_grid`` evenly spaced speeds from the design speed (or ``u_min``) to ``u_max``; the
     first interval where it reaches 1 is bisected to a width of ``rtol * max(u, 1)``. Accuracy: the
     reported speed is at most that width above the crossing; an unstable band narrower than the grid
-    step ``(u_max - u_min) / (n_grid - 1)`` can be missed.
+    step ``(u_max - u_min) / (n_grid - 1)`` can be missed. ``progress`` is called with a line after each speed.
     """
     family, design, config = _controller_family(controller)
     lo = design if u_min is None else real("u_min", u_min, low=0.0)
@@ -205,7 +206,10 @@ def closed_loop_boundary(controller: Any, *, u_max: float = 5.0, n_grid: int = 2
     u_f = flutter_speed(config.params, u_max=max(u_max, 1.0))
 
     def radius(u: float) -> tuple[float, complex]:
-        return _spectral_radius(kernel.linear_model(u), family(u))
+        out = _spectral_radius(kernel.linear_model(u), family(u))
+        if progress is not None:
+            progress(f"closed-loop boundary: spectral radius {out[0]:.6f} at u = {u:.6g}")
+        return out
 
     grid = np.linspace(lo, u_max, n_grid)
     prev = float(grid[0])
@@ -294,7 +298,8 @@ def _input_loop(A: FloatArray, B: FloatArray, C: FloatArray, fb: LinearFeedback,
     return AL, BL, -np.hstack([fb.D[i : i + 1] @ C, fb.C[i : i + 1]])
 
 
-def loop_margins(controller: Any, model: LinearModel | None = None, *, n_freq: int = 1500) -> LoopMargins:
+def loop_margins(controller: Any, model: LinearModel | None = None, *, n_freq: int = 1500,
+                 progress: Callable[[str], None] | None = None) -> LoopMargins:  # fmt: skip
     """Margins of ``controller`` on ``model`` (default: its env's nominal model at the design speed).
 
     Loop ``i``: inject ``v`` at actuator ``i`` (its controller output cut), the other actuators driven by
@@ -305,7 +310,8 @@ def loop_margins(controller: Any, model: LinearModel | None = None, *, n_freq: i
     ``k L`` passes through -1 (a phase crossover) and a phase ``phi`` where ``e^{j phi} L`` does (a gain
     crossover), whether or not ``L_i`` itself is stable; the bounds nearest to ``k = 1``, ``phi = 0`` are
     the margins. The disk margins use the same response (single loops) and python-control's
-    ``disk_margins`` on 160 frequencies refined around its minimum (all loops at once).
+    ``disk_margins`` on 160 frequencies refined around its minimum (all loops at once). ``progress`` is called
+    with a line before each loop.
     """
     _, design, config = _controller_family(controller)
     fb = linear_feedback(controller, design)
@@ -321,6 +327,8 @@ def loop_margins(controller: Any, model: LinearModel | None = None, *, n_freq: i
     import warnings
 
     for i in range(n):
+        if progress is not None:
+            progress(f"loop margins: the loop broken at {config.actuated[i]}")
         L = control.ss(*_input_loop(A, B, C, fb, i), np.zeros((1, 1)), dt)
         F = control.frd(L, omega)
         with warnings.catch_warnings():
@@ -346,6 +354,8 @@ def loop_margins(controller: Any, model: LinearModel | None = None, *, n_freq: i
         out["dgm"].append(dg)
         out["dpm"].append(dp)
     mimo: tuple[float | None, float | None, float | None] = (None, None, None)
+    if progress is not None:
+        progress("loop margins: all actuators at once (disk margin)")
     try:
         Lm = control.ss(*_input_loop(A, B, C, fb, None), np.zeros((n, n)), dt)
         coarse = np.logspace(-3, math.log10(0.999 * math.pi / dt), 120)
@@ -489,9 +499,9 @@ def margins(controller: Any, env: Any = None, *, uncertainty: Mapping[str, Any] 
     model = design_model(env if env is not None else config, design)
     n = closed_loop_matrix(model, linear_feedback(controller, design)).shape[0]
     say(f"loop margins at each actuator (a loop of {n} states)")
-    loop = loop_margins(controller, model)
+    loop = loop_margins(controller, model, progress=progress)
     say(f"closed-loop boundary ({n_grid} speeds up to u_max = {u_max:g})")
-    boundary = closed_loop_boundary(controller, u_max=u_max, n_grid=n_grid)
+    boundary = closed_loop_boundary(controller, u_max=u_max, n_grid=n_grid, progress=progress)
     prob = None
     if draws:
         def each(done: int, most: int, stable: int) -> None:
