@@ -182,3 +182,6 @@ class TrainingWatch:
         for path in self.files.values():
             with contextlib.suppress(FileNotFoundError):
                 path.unlink()
+        for folder in {path.parent for path in self.files.values()}:
+            with contextlib.suppress(OSError):  # not empty (another run's files) or gone: leave it
+                folder.rmdir()
