@@ -156,7 +156,8 @@ def _run_benchmark(bset: BenchmarkSet, out: Path, resume: bool, workers: int, ra
     from agents.benchmark.report import write_reports
 
     store = ResultsStore(out)
-    remove_stale_partials(out)
+    for folder in [out, *sorted(p for p in (out / "runs").glob("*") if p.is_dir())]:  # killed writers' temporaries
+        remove_stale_partials(folder)
     described = bset.describe()
     described.pop("source", None)
     have = store.keys()
