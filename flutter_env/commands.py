@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -185,12 +186,15 @@ def _cmd_lco(args: argparse.Namespace) -> int:
     print(f"limit cycles of the {args.preset} wing ({params.aero} lift, lift curve {args.lift}), u_f = {u_f:.6f}; "
           f"amplitude of {args.coordinate} (rad) after t = {args.t_end:g}:")  # fmt: skip
     print(f"  {'u':>8} {'u/u_f':>6} {'sweep up':>9} {'sweep down':>10} {'frequency':>9}")
+    def cell(sweep: Any, i: int, value: float, width: int) -> str:  # a diverged run has no amplitude
+        if sweep.failed[i]:
+            return f"{'diverged':>{width}}"
+        return f"{'-':>{width}}" if math.isnan(value) else f"{value:{width}.4f}"
+
     for i, u in enumerate(diagram.speeds):
-        print(f"  {u:8.4f} {u / u_f:6.2f} {up.amplitude[i]:9.4f} {diagram.down.amplitude[i]:10.4f} "
-              f"{up.frequency[i]:9.4f}")  # fmt: skip
-    hyst = diagram.hysteresis()
-    print("hysteresis (the sweeps settle on different cycles) at u = " + ", ".join(f"{u:.4f}" for u in hyst)
-          if hyst else "no hysteresis: the sweeps agree")  # fmt: skip
+        print(f"  {u:8.4f} {u / u_f:6.2f} {cell(up, i, up.amplitude[i], 9)} "
+              f"{cell(diagram.down, i, diagram.down.amplitude[i], 10)} {cell(up, i, up.frequency[i], 9)}")  # fmt: skip
+    print(diagram.verdict())
     print(f"-> {out / 'lco.png'}, {out / 'lco.json'}")
     return 0
 

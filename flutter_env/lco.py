@@ -217,6 +217,40 @@ class LCODiagram:
                 out.append(float(u))
         return out
 
+    def diverged(self) -> list[float]:
+        """Speeds where every run (each fresh start and both sweeps) diverged (left ``angle_limit``)."""
+        every = self.failed.all(axis=1) & self.up.failed & self.down.failed
+        return [float(u) for u in self.speeds[every]]
+
+    def verdict(self) -> str:
+        """One sentence on what the diagram shows: no limit cycle where every run diverged, the speeds
+        of hysteresis, or that the sweeps agree where both settled (with the speeds where they did not)."""
+        rest = self.rest_amplitude
+        gone = self.diverged()
+        texts = []
+        if len(gone) == len(self.speeds):
+            texts.append("no limit cycle: every run diverged (the angles left angle_limit) at every speed")
+        else:
+            hyst = self.hysteresis()
+            if hyst:
+                texts.append("hysteresis (the sweeps settle on different attractors) at u = "
+                             + ", ".join(f"{u:.4f}" for u in hyst))  # fmt: skip
+            else:
+                texts.append("no hysteresis: the sweeps agree where both settled")
+            if gone:
+                texts.append("every run diverged at u = " + ", ".join(f"{u:.4f}" for u in gone))
+            open_ = ~(self.up.settled(rest=rest) & self.down.settled(rest=rest)) & ~np.isin(self.speeds, gone)
+            if open_.any():
+                texts.append("a sweep diverged or had not settled at u = "
+                             + ", ".join(f"{u:.4f}" for u in self.speeds[open_]))  # fmt: skip
+        soft = {k: 1.0 / math.sqrt(-v) for k, v in self.settings.get("cubic_stiffness", {}).items() if v < 0}
+        small = {k: e for k, e in soft.items() if e < float(self.initial_amplitudes.max())}
+        if small:
+            texts.append("the softening spring moment vanishes at " + ", ".join(
+                f"|e| = {e:.3g} rad ({k})" for k, e in small.items()) + ", inside the initial amplitudes: beyond it "
+                "the structure diverges")  # fmt: skip
+        return "; ".join(texts)
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-serializable (NaN as ``None``)."""
         return {
@@ -232,6 +266,8 @@ class LCODiagram:
             "up": self.up.to_dict(),
             "down": self.down.to_dict(),
             "hysteresis": self.hysteresis(),
+            "diverged": self.diverged(),
+            "verdict": self.verdict(),
             "settings": self.settings,
         }
 
@@ -429,8 +465,9 @@ def plot_lco_diagram(diagram: LCODiagram, path: str | Path | None = None, *, tit
     if d.flutter_speed is not None:
         for ax in (ax_a, ax_f):
             ax.axvline(d.flutter_speed, color="k", ls=":", lw=1)
-        ax_a.text(d.flutter_speed, 0.5 * top, f" u_f = {d.flutter_speed:.4f} (linear)", rotation=90,
-                  va="center", ha="right", fontsize=9)  # fmt: skip
+        # (y in axes fraction: a data height outside the plotted range would collapse the layout)
+        ax_a.text(d.flutter_speed, 0.5, f" u_f = {d.flutter_speed:.4f} (linear)", rotation=90, va="center",
+                  ha="right", fontsize=9, transform=ax_a.get_xaxis_transform())  # fmt: skip
     ax_f.set_title("frequency of the settled limit cycles", fontsize=9)
     ax_a.set_ylabel(f"LCO amplitude max |{d.coordinate}| (rad)")
     ax_f.set_ylabel("frequency (rad / unit time)")

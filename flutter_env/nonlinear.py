@@ -362,6 +362,14 @@ class NonlinearModel:
         return {SPRING_NAMES[i]: v for i, v in enumerate(values) if v != 0}
 
     @property
+    def loop_arguments(self) -> tuple[tuple[bool, bool, bool], Any]:
+        """What this model passes to the generated loop: the flags ``(stall, freeplay, cubic)`` of
+        :func:`flutter_env._nonlinear_generated.make_rk4_columns` and its constants ``K`` (a tuple of
+        floats, or an array ``(len(K), N)`` of each wing's); for checking the compiled loop against its
+        source run as Python."""
+        return self._flags, self._Kc
+
+    @property
     def nonlinearity(self) -> dict[str, Any]:
         """The nonlinearity settings as a JSON-able dict (springs by their constant's name)."""
         return {"lift": self.lift, "stall_angle": self.stall_angle if self._stall else None,

@@ -320,19 +320,37 @@ def test_search_at_large_speeds_terminates_with_a_relative_bracket() -> None:
     assert "first instability: divergence at u = 28284.27124" in cs.summary()
 
 
-def test_root_finder_stops_at_adjacent_floats() -> None:
-    """A flag that flips between two adjacent floats: the bracket cannot shrink below them."""
-    lo = np.array([1e5, 0.0])
-    hi = np.nextafter(lo, np.inf)
-    calls = []
+def _step_gain(u_step: float, calls: list[float]):
+    """A closed loop (fig2, all four actuated) that flutters exactly from ``u_step`` on: the first mode's
+    damping jumps from 0.2 to -0.2 there (``T`` as in ``_modes`` below); records the speeds it is called at."""
+    M = mass_matrix(FIG2)
 
-    def probe(x: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        calls.append(x)
-        return x >= hi[idx], x - lo[idx]
+    def gain(u: float) -> np.ndarray:
+        calls.append(u)
+        d = -0.2 if u >= u_step else 0.2
+        T = np.hstack([-np.diag([1.0, 2.0, 3.0, 4.0]), -np.diag([d, 0.2, 0.2, 0.2])])
+        return M @ (state_matrix(FIG2, u)[4:] - T)
 
-    out = analysis._root(probe, lo, hi, np.array([-1.0, -1.0]), np.array([1.0, 1.0]))
-    assert np.all((lo <= out) & (out <= hi))
-    assert len(calls) <= analysis._ROOT_MAX_ITER
+    return gain
+
+
+def test_root_search_of_a_flag_flipping_between_adjacent_floats() -> None:
+    """The flag flips between 1e5 and the next float: the reported speed brackets it to 1e-12."""
+    u0, calls = 1e5, []
+    cs = critical_speeds(FIG2, gain=_step_gain(float(np.nextafter(u0, np.inf)), calls), u_max=2e5, n_grid=21)
+    assert cs.instability == "flutter"
+    assert abs(cs.flutter_speed - u0) <= 1e-12 * u0
+
+
+def test_root_search_ends_where_no_relative_tolerance_can_be_met() -> None:
+    """A crossing at the smallest positive float: the bracket [0, x] never gets narrower than 1e-12 x,
+    so the search must end on its step limit (a few hundred steps), with a speed that is 0 to rounding."""
+    calls: list[float] = []
+    tiny = float(np.nextafter(0.0, 1.0))
+    cs = critical_speeds(FIG2, gain=_step_gain(tiny, calls), u_max=1.0, n_grid=11)
+    assert cs.instability == "flutter"
+    assert 0.0 < cs.flutter_speed < 1e-80
+    assert len(calls) < 1500
 
 
 # A closed loop whose eigenvalues are placed at will: with all four coordinates actuated,

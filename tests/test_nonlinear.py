@@ -273,14 +273,15 @@ def test_compiled_step_is_the_generated_loop(per_wing: bool) -> None:
     x, tau = rng.normal(scale=0.3, size=(n, 8)), rng.normal(scale=0.1, size=(n, 4))
     w, u = rng.normal(scale=0.05, size=n), rng.uniform(0.1, 2, size=n)
     compiled = model.step(x, tau, w, u, dt=0.1, substeps=2)
+    flags, K = model.loop_arguments
     gen = _nonlinear_generated
-    loop = gen.make_rk4_columns(*model._flags, per_wing, gen.poly_sin, gen.poly_cos, math.sqrt, math.tanh,
+    loop = gen.make_rk4_columns(*flags, per_wing, gen.poly_sin, gen.poly_cos, math.sqrt, math.tanh,
                                 max, min)  # fmt: skip
     out = np.empty((8, n))
-    loop(x.T.copy(), tau.T.copy(), w, u, 1.0 / u, model._Kc, 0.05, 2, out)
+    loop(x.T.copy(), tau.T.copy(), w, u, 1.0 / u, K, 0.05, 2, out)
     np.testing.assert_array_equal(compiled, out.T)
-    reference = gen.make_rk4_columns(*model._flags, per_wing, math.sin, math.cos, math.sqrt, math.tanh, max, min)
-    reference(x.T.copy(), tau.T.copy(), w, u, 1.0 / u, model._Kc, 0.05, 2, out)
+    reference = gen.make_rk4_columns(*flags, per_wing, math.sin, math.cos, math.sqrt, math.tanh, max, min)
+    reference(x.T.copy(), tau.T.copy(), w, u, 1.0 / u, K, 0.05, 2, out)
     np.testing.assert_allclose(compiled, out.T, rtol=1e-13, atol=1e-14)
 
 

@@ -99,3 +99,32 @@ def test_construction_refuses_spreads_with_few_valid_wings() -> None:
     with pytest.raises(InvalidParameterError, match=rf"an estimated {share:.1%}"):
         TwoPlateWingVectorEnv(2, uncertainty={"xi": [1.95, 4.0]})
     TwoPlateWingEnv(uncertainty={"xi": [1.9, 3.9]})  # 5 %: accepted
+
+
+# ----------------------------------------------------------------------------------------------
+# LCO diagrams of a diverging wing
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_lco_of_a_huge_softening_spring_reports_divergence_not_nan(tmp_path, capsys) -> None:
+    """Issue 30: ``lco --cubic-stiffness g1=-1e9`` printed nan amplitudes and "no hysteresis: the sweeps
+    agree". The spring moment vanishes at |e| = 3.2e-5 rad: the runs diverge, and the report says so."""
+    import warnings
+
+    from flutter_env.commands import main
+    from flutter_env.lco import lco_diagram
+
+    d = lco_diagram(get_preset("fig2"), [0.25, 0.38], cubic_stiffness={"g1": -1e9}, t_end=50.0)
+    assert d.diverged() == [0.25, 0.38]
+    assert d.verdict().startswith("no limit cycle: every run diverged")
+    assert "softening spring moment vanishes at |e| = 3.16e-05 rad (g1)" in d.verdict()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # (the plot of all-diverged runs warned of a collapsed layout)
+        code = main(["lco", "--cubic-stiffness", "g1=-1e9", "--t-end", "50", "--n-speeds", "2",
+                     "--speed-range", "1.6", "2.5", "--out", str(tmp_path)])  # fmt: skip
+    out = capsys.readouterr().out
+    print(out)
+    assert code == 0
+    assert "nan" not in out and "the sweeps agree" not in out
+    assert out.count("diverged") >= 6 and "no limit cycle: every run diverged" in out
