@@ -239,10 +239,12 @@ class LCODiagram:
                 texts.append("no hysteresis: the sweeps agree where both settled")
             if gone:
                 texts.append("every run diverged at u = " + ", ".join(f"{u:.4f}" for u in gone))
-            open_ = ~(self.up.settled(rest=rest) & self.down.settled(rest=rest)) & ~np.isin(self.speeds, gone)
-            if open_.any():
-                texts.append("a sweep diverged or had not settled at u = "
-                             + ", ".join(f"{u:.4f}" for u in self.speeds[open_]))  # fmt: skip
+            some = ~np.isin(self.speeds, gone)
+            one_failed = some & (self.up.failed | self.down.failed)
+            unsettled = some & ~one_failed & ~(self.up.settled(rest=rest) & self.down.settled(rest=rest))
+            for mask, what in ((one_failed, "a sweep diverged"), (unsettled, "a sweep had not settled at the end")):
+                if mask.any():
+                    texts.append(f"{what} at u = " + ", ".join(f"{u:.4f}" for u in self.speeds[mask]))
         soft = {k: 1.0 / math.sqrt(-v) for k, v in self.settings.get("cubic_stiffness", {}).items() if v < 0}
         small = {k: e for k, e in soft.items() if e < float(self.initial_amplitudes.max())}
         if small:
