@@ -486,8 +486,10 @@ class NonlinearModel:
              dt: float, substeps: int = 1) -> FloatArray:  # fmt: skip
         """``substeps`` classical RK4 steps of length ``dt/substeps`` of a batch, ``tau`` and ``w`` held.
 
-        Arguments as :meth:`rhs`; ``dt > 0`` (nondimensional time), ``substeps >= 1``. The global
-        error is ``O((dt/substeps)^4)``. Returns the ``(N, 8)`` states after ``dt``.
+        Arguments as :meth:`rhs`; ``dt > 0`` (nondimensional time), ``substeps >= 1`` (default 1: one
+        RK4 step of length ``dt``, as asked; :func:`accurate_substeps` gives the count that meets
+        :data:`ERROR_RATE`). The global error is ``O((dt/substeps)^4)``. Returns the ``(N, 8)`` states
+        after ``dt``.
         """
         xx, tt, ww, uu, ru = self._batch_inputs(x, tau, w, u)
         dt, substeps = self._step_args(dt, substeps)
@@ -570,7 +572,7 @@ class NonlinearModel:
         *,
         dt: float,
         n_steps: int,
-        substeps: int = 1,
+        substeps: int | None = None,
         tau: ArrayLike | None = None,
         w: ArrayLike = 0.0,
         record_from: int = 0,
@@ -586,7 +588,9 @@ class NonlinearModel:
         u, tau, w:
             As in :meth:`rhs` (held for the whole run).
         dt, substeps:
-            Step and RK4 substeps per step, as in :meth:`step`.
+            Step and RK4 substeps per step, as in :meth:`step`; ``substeps=None`` (default) takes the
+            fewest that keep the error within :data:`ERROR_RATE` of the amplitude per unit time
+            (:func:`accurate_substeps` of the fastest mode at the largest of the speeds ``u``).
         n_steps:
             Number of steps, ``>= 1``.
         record_from:
@@ -610,6 +614,10 @@ class NonlinearModel:
         tt = self._batch_torque(tau, n).astype(float)
         ww = np.broadcast_to(np.asarray(self._batch_vector("w", w, n, what="gust velocity"), dtype=float), (n,))
         uu = np.broadcast_to(np.asarray(self._batch_vector("u", u, n, low=0.0, what="flow speed"), dtype=float), (n,))
+        if substeps is None:
+            dt = real("dt", dt, low=0.0, low_open=True, what="step, nondimensional time")
+            rate = fastest_rate(self.params, np.unique(uu), cubic_stiffness=self._named(self.cubic_stiffness))
+            substeps = accurate_substeps(dt, rate)
         dt, substeps = self._step_args(dt, substeps)
         n_steps = integer("n_steps", n_steps, low=1)
         record_from = integer("record_from", record_from, low=0, high=n_steps - 1, what="< n_steps")

@@ -133,7 +133,7 @@ def test_energy_is_conserved_without_flow_and_damping() -> None:
     E0 = model.energy(x0)[0]
     drift = []
     for h in (0.05, 0.025):
-        tr = model.simulate(x0, 0.0, dt=h, n_steps=round(200 / h))
+        tr = model.simulate(x0, 0.0, dt=h, n_steps=round(200 / h), substeps=1)
         drift.append(np.abs(model.energy(tr.x[0]) - E0).max())
     assert drift[0] / E0 < 0.01
     assert 12 <= drift[0] / drift[1] <= 40, drift
@@ -214,6 +214,8 @@ def test_default_substeps_are_accurate_without_flow() -> None:
     print(f"relative deviation after 200 steps: default {default:.2e}, substeps=1 {one:.2e}")
     assert default < 1e-4
     assert one > 1e-2
+    simulated = NonlinearModel(p).simulate(x0[None], 0.0, dt=0.1, n_steps=200).x[0]  # its default alike
+    assert _relative_error(simulated, ref) < 1e-4
 
 
 def test_default_substeps_are_accurate_above_the_flutter_speed() -> None:
