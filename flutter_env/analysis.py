@@ -60,6 +60,7 @@ __all__ = [
     "critical_speeds",
     "divergence_speed",
     "eigen_sweep",
+    "eigenvalue_derivatives",
     "flutter_speed",
     "flutter_speed_distribution",
     "stability_map",
@@ -576,6 +577,27 @@ def eigen_sweep(
         zeta = np.where(wn > 0, -tracked.real / wn, np.nan)
     zd = None if dt is None else np.take_along_axis(z, perm, axis=1)
     return EigenSweep(u, tracked, wn, zeta, zd, fam.dt, fam.closed_loop, modes)
+
+
+def eigenvalue_derivatives(
+    params: WingParams,
+    flow_speeds: ArrayLike,
+    *,
+    gain: Gain | None = None,
+    actuated: str | Iterable[str] = DOF_NAMES,
+    dt: float | None = None,
+) -> tuple[ComplexArray, ComplexArray]:
+    """Eigenvalues ``s`` and their rates ``ds/du`` at each flow speed, as the critical-speed search uses them.
+
+    First-order perturbation of each simple eigenvalue (``dz/du = w^H M'(u) v / w^H v``, ``v``, ``w``
+    its right and left eigenvectors), exact for the open loop and a fixed gain; a callable gain and
+    a sampled loop are differenced forward (see :func:`critical_speeds`). Arguments as in
+    :func:`eigen_sweep`. Returns two ``(n, 8)`` arrays, the eigenvalues of each speed in the order of
+    ``numpy.linalg.eigvals`` (not tracked into branches); not finite at a defective eigenvalue.
+    """
+    u = _as_grid(flow_speeds)
+    s, ds, _ = _Family(params, gain, actuated, dt).eigen_derivatives(u)
+    return s, ds
 
 
 # ----------------------------------------------------------------------------------------------

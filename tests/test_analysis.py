@@ -15,6 +15,7 @@ from flutter_env.analysis import (
     critical_speeds,
     divergence_speed,
     eigen_sweep,
+    eigenvalue_derivatives,
     flutter_speed,
     stability_map,
     track_branches,
@@ -439,12 +440,11 @@ def test_eigenvalue_derivatives_match_finite_differences(gain: str | None, dt: f
     """The perturbation formula ``dz/du = w^H M' v / w^H v`` behind the refinement."""
     K = 0.2 * np.arange(32.0).reshape(4, 8) / 32
     g = {None: None, "fixed": K, "scheduled": lambda u: K * (1 + u**2)}[gain]
-    fam = analysis._Family(FIG3, g, dt=dt)
     u = np.array([0.0, 0.3, 1.1, 2.4])
-    s, ds, _ = fam.eigen_derivatives(u)
+    s, ds = eigenvalue_derivatives(FIG3, u, gain=g, dt=dt)
     h = 1e-6
     for i, ui in enumerate(u):
-        lo, hi = (fam.eigenvalues(np.array([max(ui - h, 0.0), ui + h]))[0])
+        lo, hi = eigen_sweep(FIG3, [max(ui - h, 0.0), ui + h], gain=g, dt=dt).eigenvalues
         # match each eigenvalue to its neighbours on either side
         step = hi[np.argmin(np.abs(hi[None, :] - s[i][:, None]), axis=1)] - \
             lo[np.argmin(np.abs(lo[None, :] - s[i][:, None]), axis=1)]
@@ -455,16 +455,19 @@ def test_eigenvalue_derivatives_match_finite_differences(gain: str | None, dt: f
 def test_sampled_loop_is_the_models_zero_order_hold() -> None:
     """The sampled-data matrices come from ``flutter_env.model.discretize`` (Van Loan)."""
     K = 0.1 * np.ones((2, 8))
-    fam = analysis._Family(FIG2, K, actuated=("phi1", "theta2"), dt=0.1)
     u = np.array([0.0, 0.4, 1.7])
+    z = eigen_sweep(FIG2, u, gain=K, actuated=("phi1", "theta2"), dt=0.1).discrete_eigenvalues
     B = input_matrix(FIG2, ("phi1", "theta2"))
     A = state_matrix(FIG2, u)
     Ad, Bd = discretize(A, B, 0.1)
-    np.testing.assert_allclose(fam.matrices(u), Ad - Bd @ K, rtol=0, atol=1e-13)
     aug = np.zeros((3, 10, 10))
     aug[:, :8, :8], aug[:, :8, 8:] = A * 0.1, B * 0.1
     E = np.stack([scipy.linalg.expm(X) for X in aug])
-    np.testing.assert_allclose(fam.matrices(u), E[:, :8, :8] - E[:, :8, 8:] @ K, rtol=0, atol=1e-13)
+    for Phi in (Ad - Bd @ K, E[:, :8, :8] - E[:, :8, 8:] @ K):  # Van Loan's and the augmented expm
+        expected = np.linalg.eigvals(Phi)
+        for i in range(len(u)):  # each expected eigenvalue is one of the sweep's, to rounding
+            assert np.abs(expected[i][:, None] - z[i][None, :]).min(axis=1).max() < 1e-12
+    assert np.abs(np.linalg.eigvals(Ad - Bd @ (1.01 * K))[1][:, None] - z[1][None, :]).min(axis=1).max() > 1e-6
 
 
 def test_flutter_speed_distribution_equals_the_pointwise_analysis() -> None:
