@@ -270,10 +270,12 @@ def _substeps(cfg: EnvConfig, value: Any) -> int | None:
     (:func:`flutter_env.nonlinear.accurate_substeps` for the fastest mode over the flow speeds and,
     with ``uncertainty``, over a fixed sample of drawn wings)."""
     if cfg.dynamics != "nonlinear":
-        if value is not None and value != 1:  # (1: the former default, in saved configurations)
+        # (1 passes: the former default, written into saved configurations)
+        if value is not None and integer("substeps", value, low=1) != 1:
             raise InvalidParameterError(f"substeps acts only with dynamics='nonlinear', got dynamics={cfg.dynamics!r}")
         return None
     from flutter_env import nonlinear  # deferred: numba, for the nonlinear dynamics only
+
     if value is not None:
         return integer("substeps", value, low=1, high=nonlinear.MAX_SUBSTEPS, what="Runge-Kutta steps per env step")
     lo, hi = cfg.flow_speed
