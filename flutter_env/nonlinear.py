@@ -73,8 +73,8 @@ Accuracy of the step
     :data:`ERROR_RATE` (``5e-6`` per unit of nondimensional time: ``1e-4`` of the amplitude after
     200 steps of ``dt = 0.1``) for the fastest mode ``|lambda|max`` of the wing's linearization at
     the flow speed (hardening springs at their tangent stiffness at :data:`HARDENING_AMPLITUDE`).
-    It is the default of the environments (``substeps=None``) and of
-    :func:`flutter_env.lco.lco_diagram`; ``tests/test_nonlinear.py`` holds it to a converged
+    It is the default (``substeps=None``) of the environments, of :meth:`NonlinearModel.simulate`
+    and of :func:`flutter_env.lco.lco_diagram`; ``tests/test_nonlinear.py`` holds it to a converged
     integration (DOP853, ``rtol`` 1e-12) without flow and above the flutter speed. One RK4 step
     per env step (``substeps=1``) at ``dt = 0.1`` is 3 % off after 200 steps.
 
@@ -141,8 +141,8 @@ def fastest_rate(params: WingParams | Sequence[WingParams], speeds: ArrayLike, *
 
     The eigenvalues of ``A(u)`` of eq. (21) (:func:`flutter_env.model.state_matrix_polynomial`, the
     Jacobian of the unlinearized equations at rest) of every wing at every speed. Free play and
-    stall only soften the wing and softening springs only slow it, so the springs enter at their
-    linear stiffness, except hardening ones (``kappa > 0``), at their tangent stiffness
+    softening springs only lower a spring's stiffness and stall only the lift slope, so they enter
+    at their linear values; hardening springs (``kappa > 0``) at their tangent stiffness
     ``k (1 + 3 kappa a^2)`` at ``a =`` :data:`HARDENING_AMPLITUDE`.
     """
     from flutter_env.model import state_matrix_polynomial
@@ -590,7 +590,7 @@ class NonlinearModel:
         dt, substeps:
             Step and RK4 substeps per step, as in :meth:`step`; ``substeps=None`` (default) takes the
             fewest that keep the error within :data:`ERROR_RATE` of the amplitude per unit time
-            (:func:`accurate_substeps` of the fastest mode at the largest of the speeds ``u``).
+            (:func:`accurate_substeps` of the fastest mode over the speeds ``u``).
         n_steps:
             Number of steps, ``>= 1``.
         record_from:
