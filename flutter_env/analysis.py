@@ -115,6 +115,7 @@ class _Family:
         dt: float | None = None,
     ) -> None:
         self.poly = state_matrix_polynomial(params)
+        self.n = self.poly.A0.shape[-1]  # 8, or 12 with the lag states of aero="unsteady"
         self.dt = None if dt is None else real("dt", dt, low=0.0, low_open=True, what="sampling time")
         self.closed_loop = gain is not None
         self.B: FloatArray | None = None
@@ -125,16 +126,16 @@ class _Family:
             if callable(gain):
                 self._gain_fn = gain
             else:
-                self._gain = _check_gain(gain, self.B.shape[-1], None)
+                self._gain = _check_gain(gain, self.B.shape[-1], None, self.n)
 
     def gains(self, u: FloatArray) -> FloatArray:
-        """Gains at speeds ``u`` (1-D), shape ``(len(u), n_act, 8)``."""
+        """Gains at speeds ``u`` (1-D), shape ``(len(u), n_act, n)`` (``n`` states: 8, or 12 if unsteady)."""
         assert self.B is not None
         m = self.B.shape[-1]
         if self._gain is not None:
-            return np.broadcast_to(self._gain, (len(u), m, N_STATE))
+            return np.broadcast_to(self._gain, (len(u), m, self.n))
         assert self._gain_fn is not None
-        return np.stack([_check_gain(self._gain_fn(float(ui)), m, float(ui)) for ui in u])
+        return np.stack([_check_gain(self._gain_fn(float(ui)), m, float(ui), self.n) for ui in u])
 
     @property
     def batched(self) -> bool:
@@ -243,11 +244,11 @@ def _inv_or_nan(V: ComplexArray) -> ComplexArray:
         return np.full_like(V, np.nan)
 
 
-def _check_gain(gain: ArrayLike, n_act: int, u: float | None) -> FloatArray:
+def _check_gain(gain: ArrayLike, n_act: int, u: float | None, n: int = N_STATE) -> FloatArray:
     K = np.asarray(gain, dtype=float)
     where = "" if u is None else f" at u = {u:g}"
-    if K.shape != (n_act, N_STATE):
-        raise InvalidParameterError(f"gain K must be ({n_act}, {N_STATE}), got {K.shape}{where}")
+    if K.shape != (n_act, n):
+        raise InvalidParameterError(f"gain K must be ({n_act}, {n}), got {K.shape}{where}")
     if not np.all(np.isfinite(K)):
         raise InvalidParameterError(f"gain K must be finite{where}")
     return K
@@ -279,7 +280,7 @@ def _n_positive_real(s: ComplexArray) -> NDArray[np.int_]:
 def _static_sign(mats: FloatArray, dt: float | None) -> FloatArray:
     """Sign of ``det A`` (or ``det(Phi - I)``): flips where a real eigenvalue crosses 0 (z = 1)."""
     if dt is not None:
-        mats = mats - np.eye(N_STATE)
+        mats = mats - np.eye(mats.shape[-1])
     return np.linalg.slogdet(mats)[0]
 
 
@@ -380,12 +381,13 @@ def track_branches(eigenvalues: ComplexArray, refine: int = 2) -> NDArray[np.int
 def _energy_shares(
     vectors: ComplexArray, m_diag: FloatArray, s_diag: FloatArray
 ) -> FloatArray:
-    """Shares of coordinate energy for state eigenvectors in the columns of ``vectors`` (..., 8, k).
+    """Shares of coordinate energy for state eigenvectors in the columns of ``vectors`` (..., n, k).
 
-    Returns (..., k, 4).
+    Only the structural part counts (coordinates and rates; lag states of the unsteady lift carry
+    no structural energy). Returns (..., k, 4).
     """
     disp = np.abs(vectors[..., :N_DOF, :]) ** 2
-    rate = np.abs(vectors[..., N_DOF:, :]) ** 2
+    rate = np.abs(vectors[..., N_DOF:N_STATE, :]) ** 2
     E = np.swapaxes(m_diag[:, None] * rate + s_diag[:, None] * disp, -1, -2)
     total = E.sum(axis=-1, keepdims=True)
     return np.divide(E, total, out=np.full_like(E, np.nan), where=total > 0)
@@ -566,7 +568,7 @@ def eigen_sweep(
     s_diag = np.diag(structural_stiffness(params))
 
     def modes() -> FloatArray:
-        if fam.dt is None:
+        if fam.dt is None and fam.n == N_STATE:
             shares = _continuous_mode_shares(s, mats, m_diag, s_diag)
         else:
             shares = _eig_mode_shares(mats, s, m_diag, s_diag, fam.s_eigenvalues)
@@ -1218,7 +1220,8 @@ def stability_map(
         if values.ndim != 1 or values.size == 0:
             raise InvalidParameterError(f"values of {name} must be a non-empty 1-D sequence")
     sets = [params.replace(**{xn: float(a), yn: float(b)}) for b in yv for a in xv]
-    stacked = {n: np.array([getattr(p, n) for p in sets]) for n in names}
+    stacked: dict[str, Any] = {n: np.array([getattr(p, n) for p in sets]) for n in names}
+    stacked["aero"], stacked["unsteady"] = params.aero, params.unsteady
     fam = _Family(stacked)
     u_f = _onsets(fam, _grid(u_max, n_grid), len(sets), ("flutter",))[:, 0]
     u_d = np.array([np.nan if (d := divergence_speed(p)) is None or d > u_max else d
@@ -1320,7 +1323,7 @@ def flutter_speed_distribution(
     rng = np.random.default_rng(integer("seed", seed, low=0))
     wings = draw_params(params, spreads, rng.random((n, CANDIDATES * len(spreads))))
     stacked: dict[str, Any] = {name: np.array([getattr(w, name) for w in wings]) for name in WingParams.names()}
-    stacked["aero"] = params.aero
+    stacked["aero"], stacked["unsteady"] = params.aero, params.unsteady
     fam = _Family(stacked, gain, actuated, dt)
     grid = _grid(u_max, n_grid)
     found = _onsets(fam, grid, n, _KINDS)

@@ -70,10 +70,13 @@ from flutter_env.validate import real
 
 __all__ = [
     "DOF_NAMES",
+    "LAG_NAMES",
     "N_DOF",
+    "N_LAG",
     "N_STATE",
     "STATE_NAMES",
     "DiscreteStateSpace",
+    "LiftLag",
     "StateMatrixPolynomial",
     "StateSpace",
     "actuator_matrix",
@@ -85,10 +88,14 @@ __all__ = [
     "gust_input",
     "gust_vector",
     "input_matrix",
+    "is_unsteady",
+    "lift_lag",
     "mass_matrix",
+    "n_state",
     "plunge_sign",
     "state_matrix",
     "state_matrix_polynomial",
+    "state_names",
     "state_space",
     "stiffness_matrix",
     "structural_stiffness",
@@ -100,6 +107,9 @@ DOF_NAMES: tuple[str, ...] = ("phi1", "phi2", "theta1", "theta2")
 STATE_NAMES: tuple[str, ...] = DOF_NAMES + tuple(f"{n}_dot" for n in DOF_NAMES)
 N_DOF = 4
 N_STATE = 8
+#: The lag states of ``aero="unsteady"`` after :data:`STATE_NAMES`: ``zeta{i}_{j}``, plate ``i``, lag term ``j``.
+LAG_NAMES: tuple[str, ...] = ("zeta1_1", "zeta1_2", "zeta2_1", "zeta2_2")
+N_LAG = 4
 
 
 
@@ -132,14 +142,51 @@ def _field(params: Any, name: str) -> Any:
     return params[name] if isinstance(params, Mapping) else getattr(params, name)
 
 
+def _aero(params: Any) -> str:
+    return params.get("aero", "paper") if isinstance(params, Mapping) else getattr(params, "aero", "paper")
+
+
+def _unsteady_settings(params: Any) -> Any:
+    """The :class:`~flutter_env.params.UnsteadyLift` of ``params`` (Jones' constants if a mapping has none)."""
+    from flutter_env.params import UnsteadyLift
+
+    value = params.get("unsteady") if isinstance(params, Mapping) else getattr(params, "unsteady", None)
+    if value is None:
+        return UnsteadyLift()
+    return UnsteadyLift(**value) if isinstance(value, Mapping) else value
+
+
+def is_unsteady(params: Any) -> bool:
+    """Whether ``params`` use the unsteady lift law (``aero="unsteady"``: 12 states, see the module docstring)."""
+    return _aero(params) == "unsteady"
+
+
+def n_state(params: Any) -> int:
+    """Number of first-order states: 8, or 12 with the lag states of ``aero="unsteady"``."""
+    return N_STATE + N_LAG if is_unsteady(params) else N_STATE
+
+
+def state_names(params: Any) -> tuple[str, ...]:
+    """Names of the first-order states of ``params``: :data:`STATE_NAMES`, then :data:`LAG_NAMES` if unsteady."""
+    return STATE_NAMES + LAG_NAMES if is_unsteady(params) else STATE_NAMES
+
+
 def plunge_sign(params: Any) -> float:
-    """``+1`` for the paper's lift law, ``-1`` for the quasi-steady one (``params.aero``)."""
-    aero = params.get("aero", "paper") if isinstance(params, Mapping) else getattr(params, "aero", "paper")
+    """``+1`` for the paper's lift law, ``-1`` for the quasi-steady one (``params.aero``).
+
+    The unsteady law has no such single sign (its lift has lag states): an error, so that code
+    written for the two quasi-steady laws (the unlinearized dynamics, the environments) refuses it.
+    """
+    aero = _aero(params)
     if aero == "paper":
         return 1.0
     if aero == "quasi-steady":
         return -1.0
-    raise InvalidParameterError(f"aero must be one of ['paper', 'quasi-steady'], got {aero!r}")
+    if aero == "unsteady":
+        raise InvalidParameterError("aero='unsteady' (lift with lag states) is supported by flutter_env.model and "
+                                    "flutter_env.analysis only, not yet by the unlinearized dynamics or the "
+                                    "environments; use 'paper' or 'quasi-steady' there")  # fmt: skip
+    raise InvalidParameterError(f"aero must be one of ['paper', 'quasi-steady', 'unsteady'], got {aero!r}")
 
 
 @dataclass(frozen=True)
@@ -169,7 +216,6 @@ def _coefficients(params: Any) -> _SecondOrderCoefficients:
     gam1, gam2, xi = g["gamma1"], g["gamma2"], g["xi"]
     s = a + b
     cs = g["chi"] * s  # every aerodynamic term carries chi (a + b)
-    cv = plunge_sign(params) * cs  # the plunge-rate terms: sign of the lift law
     zero = np.zeros(shape)
 
     def mat(rows: Sequence[Sequence[Any]]) -> FloatArray:
@@ -178,6 +224,16 @@ def _coefficients(params: Any) -> _SecondOrderCoefficients:
     M = _mass(l, a, b, shape)
     C0 = mat([[g["c1"], zero, zero, zero], [zero, g["c2"], zero, zero],
               [zero, zero, g["d1"], zero], [zero, zero, zero, g["d2"]]])  # fmt: skip
+    K0 = mat([[g["k1"], zero, zero, zero], [zero, g["k2"], zero, zero],
+              [zero, zero, g["g1"], zero], [zero, zero, zero, g["g2"]]])  # fmt: skip
+    if is_unsteady(params):  # the direct part (1 - A1 - A2) of the lagged quasi-steady lift
+        op = _lift_operators(g, _unsteady_settings(params), shape)
+        psi0 = op.psi0
+        C1 = cs[..., None, None] * psi0 * (op.EL @ op.H)
+        K2 = cs[..., None, None] * psi0 * (op.EL @ op.Theta)
+        b1 = cs[..., None] * psi0 * op.EL.sum(axis=-1)
+        return _SecondOrderCoefficients(M, C0, C1, K0, K2, b1)
+    cv = plunge_sign(params) * cs  # the plunge-rate terms: sign of the lift law
     # Aerodynamic damping from the phi' terms of the lift (2)-(3), eqs. (11)-(14).
     C1 = mat([
         [-cv * (gam1**2 + l), -cv * l * gam2, zero, zero],
@@ -185,8 +241,6 @@ def _coefficients(params: Any) -> _SecondOrderCoefficients:
         [cv * gam1 * xi, zero, zero, zero],
         [cv * l * xi, cv * l * xi * gam2, zero, zero],  # printed (16) has an extra l here
     ])  # fmt: skip
-    K0 = mat([[g["k1"], zero, zero, zero], [zero, g["k2"], zero, zero],
-              [zero, zero, g["g1"], zero], [zero, zero, zero, g["g2"]]])  # fmt: skip
     # Aerodynamic stiffness from the theta terms of the lift (2)-(3).
     K2 = mat([
         [zero, zero, cs * gam1, cs * l],
@@ -198,6 +252,37 @@ def _coefficients(params: Any) -> _SecondOrderCoefficients:
     b1 = np.stack(np.broadcast_arrays(-cv * (gam1 + l), -cv * l * gam2, cv * xi, cv * l * xi),
                   axis=-1)  # fmt: skip
     return _SecondOrderCoefficients(M, C0, C1, K0, K2, b1)
+
+
+@dataclass(frozen=True)
+class _LiftOperators:
+    """The lift's geometry for the unsteady law, batch axes first (see the module docstring).
+
+    ``EL`` (4, 2): generalized force per unit lift force of each plate, times its span factor
+    ``(1, l)``; ``Theta`` (2, 4) picks ``theta1, theta2``; ``H`` (2, 4) gives the normal velocity
+    of each plate's downwash point from ``q'``; ``P`` (2, 4) the lag states' weights ``A_j``;
+    ``rates`` (4,) the lag rates ``2 b_j / (a + b)`` per unit ``u``; ``psi0 = 1 - A1 - A2``.
+    """
+
+    EL: FloatArray
+    Theta: FloatArray
+    H: FloatArray
+    P: FloatArray
+    rates: FloatArray
+    psi0: float
+
+
+def _lift_operators(g: Mapping[str, Any], lag: Any, shape: tuple[int, ...]) -> _LiftOperators:
+    l, gam1, gam2, xi = g["l"], g["gamma1"], g["gamma2"], g["xi"]
+    zero, one = np.zeros(shape), np.ones(shape)
+    xw = lag.downwash_x * one
+    EL = _matrix(shape, [[gam1, l], [zero, l * gam2], [-xi, zero], [zero, -l * xi]])
+    Theta = np.zeros((2, N_DOF))
+    Theta[0, 2] = Theta[1, 3] = 1.0
+    H = _matrix(shape, [[gam1, zero, xw, zero], [one, gam2, zero, xw]])
+    P = np.array([[lag.A1, lag.A2, 0.0, 0.0], [0.0, 0.0, lag.A1, lag.A2]])
+    rates = (2.0 / (g["a"] + g["b"]))[..., None] * np.array([lag.b1, lag.b2, lag.b1, lag.b2])
+    return _LiftOperators(EL, Theta, H, P, rates, 1.0 - lag.A1 - lag.A2)
 
 
 def mass_matrix(params: Any) -> FloatArray:
@@ -295,9 +380,15 @@ def _first_order(Minv: FloatArray, C: FloatArray, K: FloatArray) -> FloatArray:
 
 
 def state_matrix_polynomial(params: Any) -> StateMatrixPolynomial:
-    """The three matrices of ``A(u) = A0 + u A1 + u^2 A2`` (and ``G1``) of eq. (21)."""
+    """The three matrices of ``A(u) = A0 + u A1 + u^2 A2`` (and ``G1``) of eq. (21).
+
+    (8, 8) each, or (12, 12) for ``aero="unsteady"`` (the augmented system of the module docstring,
+    which is a quadratic polynomial in ``u`` too).
+    """
     c = _coefficients(params)
     Minv = _per_distinct(np.linalg.inv, c.M)
+    if is_unsteady(params):
+        return _unsteady_polynomial(params, c, Minv)
     A0 = _first_order(Minv, c.C0, c.K0)
     A0[..., :N_DOF, N_DOF:] = np.eye(N_DOF)
     A1 = _first_order(Minv, c.C1, np.zeros_like(c.K0))
@@ -305,6 +396,73 @@ def state_matrix_polynomial(params: Any) -> StateMatrixPolynomial:
     G1 = np.zeros((*c.b1.shape[:-1], N_STATE))
     G1[..., N_DOF:] = np.linalg.solve(c.M, c.b1[..., None])[..., 0]
     return StateMatrixPolynomial(A0, A1, A2, G1)
+
+
+def _unsteady_polynomial(params: Any, c: _SecondOrderCoefficients, Minv: FloatArray) -> StateMatrixPolynomial:
+    """The augmented (12, 12) ``A0, A1, A2`` and (12,) ``G1`` of ``aero="unsteady"`` (module docstring)."""
+    g = {n: np.asarray(_field(params, n), dtype=float) for n in (
+        "l", "a", "b", "gamma1", "gamma2", "xi", "chi")}  # fmt: skip
+    shape = np.broadcast_shapes(*(v.shape for v in g.values()))
+    op = _lift_operators(g, _unsteady_settings(params), shape)
+    batch = np.broadcast_shapes(Minv.shape[:-2], shape)
+    n = N_STATE + N_LAG
+    A0, A1, A2 = (np.zeros((*batch, n, n)) for _ in range(3))
+    q, v, z = slice(0, N_DOF), slice(N_DOF, N_STATE), slice(N_STATE, n)
+    A0[..., q, v] = np.eye(N_DOF)
+    A0[..., v, q] = -Minv @ c.K0
+    A0[..., v, v] = -Minv @ c.C0
+    A1[..., v, v] = -Minv @ c.C1
+    # the lag states' share of the lift, moved to the left-hand side: + u chi (a + b) EL P zeta
+    cs = (g["chi"] * (g["a"] + g["b"]))[..., None, None]
+    A1[..., v, z] = -Minv @ (cs * (op.EL @ op.P))
+    A2[..., v, q] = -Minv @ c.K2
+    # zeta_ij' = u r_j (u theta_i + h_i' - w - zeta_ij), r_j = 2 b_j / (a + b)
+    plate = [0, 0, 1, 1]
+    r = op.rates[..., :, None]
+    A1[..., z, v] = r * op.H[..., plate, :]
+    A1[..., z, z] = -np.eye(N_LAG) * op.rates[..., None, :]
+    A2[..., z, q] = r * op.Theta[plate, :]
+    G1 = np.zeros((*batch, n))
+    G1[..., v] = np.linalg.solve(c.M, c.b1[..., None])[..., 0]
+    G1[..., z] = -op.rates
+    return StateMatrixPolynomial(A0, A1, A2, G1)
+
+
+@dataclass(frozen=True)
+class LiftLag:
+    """The circulatory lift of both plates as a linear system at one flow speed (``aero="unsteady"``).
+
+    ``zeta' = A zeta + B v``, ``F = C zeta + D v``: input the downwash ``v_i = u theta_i + h_i' - w``
+    of plate ``i`` (the normal velocity of the relative flow at its downwash point, nondimensional),
+    output the lift forces ``F_i`` (nondimensional, the ``F_i`` of eqs. 1-3 over ``k0 / l1``); the
+    states are the lag states :data:`LAG_NAMES`. ``quasi_steady`` (2, 2) is the lift without lag,
+    ``F_qs = quasi_steady v``; ``C (i omega - A)^-1 B + D`` divided by it is Jones' ``C(k)``.
+    """
+
+    A: FloatArray
+    B: FloatArray
+    C: FloatArray
+    D: FloatArray
+    quasi_steady: FloatArray
+    flow_speed: float
+
+
+def lift_lag(params: Any, u: float) -> LiftLag:
+    """The lag filter of the unsteady lift law at flow speed ``u`` (see :class:`LiftLag`).
+
+    Works for any ``params`` (their :class:`~flutter_env.params.UnsteadyLift` settings), so that the
+    filter can be examined alone; the augmented model of ``aero="unsteady"`` is the structure with
+    this filter in its feedback path.
+    """
+    uu = float(check_flow_speed(u))
+    g = {n: float(_field(params, n)) for n in ("l", "a", "b", "gamma1", "gamma2", "xi", "chi")}
+    lag = _unsteady_settings(params)
+    op = _lift_operators({k: np.asarray(v) for k, v in g.items()}, lag, ())
+    qs = -g["chi"] * (g["a"] + g["b"]) * uu * np.diag([1.0, g["l"]])  # F_qs,i = -chi (a + b) lambda_i u v_i
+    plate = [0, 0, 1, 1]
+    B = np.zeros((N_LAG, 2))
+    B[np.arange(N_LAG), plate] = uu * op.rates
+    return LiftLag(A=-uu * np.diag(op.rates), B=B, C=qs @ op.P, D=op.psi0 * qs, quasi_steady=qs, flow_speed=uu)
 
 
 def first_order_columns(params: Mapping[str, Any], u: FloatArray,
@@ -318,6 +476,9 @@ def first_order_columns(params: Mapping[str, Any], u: FloatArray,
     """
     from flutter_env import _zoh
 
+    if is_unsteady(params):
+        raise InvalidParameterError("first_order_columns: aero='unsteady' (12 states) is not supported by the "
+                                    "batched plants of the environments yet; use state_space/state_matrix")  # fmt: skip
     c = _coefficients(params)
     Minv = _per_distinct(np.linalg.inv, c.M)
     u = np.ascontiguousarray(u, dtype=float)
@@ -342,11 +503,11 @@ def state_matrix(params: Any, u: ArrayLike) -> FloatArray:
 
 def input_matrix(params: Any, actuated: str | Iterable[str] = DOF_NAMES) -> FloatArray:
     """Torque input matrix ``B = [0; M^-1 B_tau]`` of the first-order form, shape (8, n) (batch axes first
-    for arrays of parameters)."""
+    for arrays of parameters); (12, n) for ``aero="unsteady"``, zero in the lag rows."""
     Bt = actuator_matrix(actuated)
     M = mass_matrix(params)
-    B = np.zeros((*M.shape[:-2], N_STATE, Bt.shape[1]))
-    B[..., N_DOF:, :] = _per_distinct(lambda m: np.linalg.solve(m, np.broadcast_to(Bt, (*m.shape[:-2], *Bt.shape))), M)
+    B = np.zeros((*M.shape[:-2], n_state(params), Bt.shape[1]))
+    B[..., N_DOF:N_STATE, :] = _per_distinct(lambda m: np.linalg.solve(m, np.broadcast_to(Bt, (*m.shape[:-2], *Bt.shape))), M)
     return B
 
 

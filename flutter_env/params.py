@@ -31,6 +31,7 @@ __all__ = [
     "AERO_LAWS",
     "PRESETS",
     "DimensionalScales",
+    "UnsteadyLift",
     "WingParams",
     "from_dimensional",
     "get_preset",
@@ -38,9 +39,64 @@ __all__ = [
 ]
 
 
-#: The lift laws (see :mod:`flutter_env.model`): the paper's (2)-(3) as printed, and the
-#: quasi-steady law with the physical sign of the plunge-rate term.
-AERO_LAWS = ("paper", "quasi-steady")
+#: The lift laws (see :mod:`flutter_env.model`): the paper's (2)-(3) as printed, the
+#: quasi-steady law with the physical sign of the plunge-rate term, and that law's lift lagged
+#: by Wagner's function (two lag states per plate, :class:`UnsteadyLift`).
+AERO_LAWS = ("paper", "quasi-steady", "unsteady")
+
+
+@dataclass(frozen=True)
+class UnsteadyLift:
+    """Settings of the unsteady lift law (``aero="unsteady"``, see :mod:`flutter_env.model`).
+
+    Wagner's indicial function in R. T. Jones' two-term form,
+    ``phi(s) = 1 - A1 exp(-b1 s) - A2 exp(-b2 s)``, ``s`` the reduced time in semi-chords
+    travelled (nondimensional: ``s = 2 u tau / (a + b)``). The defaults are Jones' constants.
+
+    Attributes
+    ----------
+    A1, A2:
+        Amplitudes of the two lag terms, ``>= 0`` with ``A1 + A2 <= 1`` (so that
+        ``phi(0) = 1 - A1 - A2 >= 0`` and ``phi`` rises monotonically to 1). Defaults 0.165, 0.335.
+    b1, b2:
+        Their rates per semi-chord travelled, ``> 0``. Defaults 0.0455, 0.3.
+    downwash_x:
+        Chordwise position ``x`` (the axis of Fig. 1, torsion axis at 0, leading edge at
+        ``-a``, trailing edge at ``b``) whose normal velocity sets each plate's angle of attack,
+        ``-a <= downwash_x <= b`` (checked by :class:`WingParams`). Default 0: the torsion axis,
+        as in the paper's and the quasi-steady law (their lift has no pitch-rate term); thin
+        airfoil theory's three-quarter-chord point is ``x = b - (a + b) / 4``. The lift itself
+        acts where the wing puts it, at ``x = -xi``, ``y = gamma1, gamma2``.
+    """
+
+    A1: float = 0.165
+    b1: float = 0.0455
+    A2: float = 0.335
+    b2: float = 0.3
+    downwash_x: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("A1", "b1", "A2", "b2", "downwash_x"):
+            object.__setattr__(self, name, real(f"unsteady.{name}", getattr(self, name)))
+        for name in ("A1", "A2"):
+            real(f"unsteady.{name}", getattr(self, name), low=0.0, high=1.0, what="lag amplitude")
+        for name in ("b1", "b2"):
+            real(f"unsteady.{name}", getattr(self, name), low=0.0, low_open=True, what="lag rate per semi-chord")
+        real("unsteady.A1 + unsteady.A2", self.A1 + self.A2, high=1.0, what="phi(0) = 1 - A1 - A2 >= 0")
+
+    def indicial(self, s: Any) -> Any:
+        """Wagner's function ``phi(s)`` in Jones' form at reduced times ``s >= 0``."""
+        s = np.asarray(s, dtype=float)
+        return 1.0 - self.A1 * np.exp(-self.b1 * s) - self.A2 * np.exp(-self.b2 * s)
+
+    def theodorsen(self, k: Any) -> Any:
+        """The frequency response of :meth:`indicial`: Jones' approximation of Theodorsen's ``C(k)``,
+        ``1 - A1 i k / (i k + b1) - A2 i k / (i k + b2)``, at reduced frequencies ``k = omega (a + b) / (2 u)``."""
+        ik = 1j * np.asarray(k, dtype=float)
+        return 1.0 - self.A1 * ik / (ik + self.b1) - self.A2 * ik / (ik + self.b2)
+
+    def to_dict(self) -> dict[str, float]:
+        return dataclasses.asdict(self)
 
 
 def _check_range(name: str, value: float, low: float | None = None, high: float | None = None, *,
@@ -77,9 +133,13 @@ class WingParams:
     k1, k2, g1, g2:
         Bending (k) and torsional (g) spring constants, > 0.
     aero:
-        The lift law: ``"paper"`` (eqs. 2-3 as printed, the default) or
-        ``"quasi-steady"`` (the plunge-rate term with the physical sign; see
+        The lift law: ``"paper"`` (eqs. 2-3 as printed, the default),
+        ``"quasi-steady"`` (the plunge-rate term with the physical sign) or ``"unsteady"``
+        (the quasi-steady lift lagged by Wagner's function, two lag states per plate; see
         :mod:`flutter_env.model`). Not a number: :meth:`names` lists the numeric fields.
+    unsteady:
+        The :class:`UnsteadyLift` settings (Jones' constants by default; a mapping of its
+        fields is accepted); used by ``aero="unsteady"`` only, shown and exported only then.
     """
 
     l: float
@@ -98,13 +158,21 @@ class WingParams:
     g1: float
     g2: float
     aero: str = "paper"
+    unsteady: UnsteadyLift = dataclasses.field(default=UnsteadyLift(), repr=False)
 
     def __post_init__(self) -> None:
         for name in self.names():
             object.__setattr__(self, name, real(name, getattr(self, name)))
         choice("aero", self.aero, AERO_LAWS)
+        if isinstance(self.unsteady, Mapping):
+            object.__setattr__(self, "unsteady", UnsteadyLift(**self.unsteady))
+        elif not isinstance(self.unsteady, UnsteadyLift):
+            raise InvalidParameterError(f"unsteady must be an UnsteadyLift or a mapping of its fields, "
+                                        f"got {self.unsteady!r}")  # fmt: skip
         for name, value, low, high, low_open, what in _constraints(self.numeric()):
             _check_range(name, value, low, high, low_open=low_open, what=what)
+        _check_range("unsteady.downwash_x", self.unsteady.downwash_x, -self.a, self.b,
+                     what="on the chord, -a..b")  # fmt: skip
         # Deferred import: model imports this module.
         from flutter_env.model import mass_matrix
 
@@ -139,9 +207,18 @@ class WingParams:
         """Return a copy with some fields changed (validated; unknown names: ``TypeError``)."""
         return dataclasses.replace(self, **changes)
 
-    def to_dict(self) -> dict[str, float | str]:
-        """The fields as a plain ``dict`` (JSON-serializable), ``aero`` included."""
-        return dataclasses.asdict(self)
+    def __repr__(self) -> str:
+        fields_ = ", ".join(f"{name}={getattr(self, name)!r}" for name in (*self.names(), "aero"))
+        extra = f", unsteady={self.unsteady!r}" if self.aero == "unsteady" else ""
+        return f"{type(self).__name__}({fields_}{extra})"
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as a plain ``dict`` (JSON-serializable), ``aero`` included (and, for
+        ``aero="unsteady"``, the ``unsteady`` settings as a dict)."""
+        out: dict[str, Any] = {name: getattr(self, name) for name in (*self.names(), "aero")}
+        if self.aero == "unsteady":
+            out["unsteady"] = self.unsteady.to_dict()
+        return out
 
     def numeric(self) -> dict[str, float]:
         """The numeric fields (everything but ``aero``), in the order of eq. (15)."""
@@ -149,8 +226,8 @@ class WingParams:
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
-        """The numeric field names, in the order of eq. (15) (``aero`` is not among them)."""
-        return tuple(f.name for f in fields(cls) if f.name != "aero")
+        """The numeric field names, in the order of eq. (15) (``aero`` and ``unsteady`` are not among them)."""
+        return tuple(f.name for f in fields(cls) if f.name not in ("aero", "unsteady"))
 
 
 _NAMES = WingParams.names()
