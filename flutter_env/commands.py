@@ -12,6 +12,7 @@ Every command is a thin wrapper around an importable function. A usage error is 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -20,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from flutter_env.errors import USER_ERRORS, InvalidParameterError
-from flutter_env.params import AERO_LAWS, PRESETS, WingParams, get_preset
+from flutter_env.params import AERO_LAWS, PRESETS, UnsteadyLift, WingParams, get_preset
 from flutter_env.validate import integer, real
 
 __all__ = ["add_commands", "add_model_arguments", "integer_arg", "main", "number", "params_from_args", "run"]
@@ -72,11 +73,29 @@ def parse_param(text: str) -> tuple[str, float]:
         raise argparse.ArgumentTypeError(f"--param {name} needs a number, got {value!r}") from None
 
 
+def parse_lag(text: str) -> tuple[str, float]:
+    """``"b1=0.1"`` -> ``("b1", 0.1)``: a field of :class:`~flutter_env.params.UnsteadyLift`."""
+    known = [f.name for f in dataclasses.fields(UnsteadyLift)]
+    name, sep, value = text.partition("=")
+    name = name.strip()
+    if not sep or name not in known:
+        raise argparse.ArgumentTypeError(f"--lag takes NAME=VALUE, NAME one of {', '.join(known)}, got {text!r}")
+    try:
+        return name, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--lag {name} needs a number, got {value!r}") from None
+
+
 def params_from_args(args: argparse.Namespace) -> WingParams:
-    """The preset of ``--preset`` with every ``--param`` and ``--aero`` applied (validated)."""
+    """The preset of ``--preset`` with every ``--param``, ``--aero`` and ``--lag`` applied (validated)."""
     overrides: dict[str, Any] = dict(args.param or [])
     if getattr(args, "aero", None) is not None:
         overrides["aero"] = args.aero
+    lag = dict(getattr(args, "lag", None) or [])
+    if lag:
+        if (overrides.get("aero") or get_preset(args.preset).aero) != "unsteady":
+            raise InvalidParameterError("--lag sets the lag of the unsteady lift: it needs --aero unsteady")
+        overrides["unsteady"] = UnsteadyLift(**lag)
     return get_preset(args.preset, **overrides)
 
 
@@ -86,7 +105,11 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--param", action="append", type=parse_param, metavar="NAME=VALUE",
                    help="override one nondimensional parameter, e.g. k1=0.2 (repeatable)")  # fmt: skip
     p.add_argument("--aero", default=None, choices=AERO_LAWS,
-                   help="lift law: the paper's (default) or quasi-steady (the physical sign)")  # fmt: skip
+                   help="lift law: the paper's (default), quasi-steady (the physical sign) or unsteady (the "
+                   "quasi-steady lift lagged by Wagner's function, 4 lag states; analyze only)")  # fmt: skip
+    p.add_argument("--lag", action="extend", nargs="+", type=parse_lag, metavar="NAME=VALUE",
+                   help="with --aero unsteady: a lag constant of phi(s) = 1 - A1 exp(-b1 s) - A2 exp(-b2 s) "
+                   "(A1, b1, A2, b2; Jones' 0.165, 0.0455, 0.335, 0.3) or downwash_x")  # fmt: skip
 
 
 def parse_spread(text: str) -> tuple[str, Any]:

@@ -68,6 +68,9 @@ def _params(cfg: EnvConfig, value: Any) -> WingParams:
 
 
 def _aero(cfg: EnvConfig, value: Any) -> str:
+    if (cfg.params.aero if value is None else value) == "unsteady":  # lag states: model/analysis only, for now
+        raise InvalidParameterError("aero='unsteady' is not supported by the environment yet (no lag states); "
+                                    "flutter_env.model and `flutter-env analyze --aero unsteady` support it")
     if value is None:
         return cfg.params.aero
     law = choice("aero", value, AERO_LAWS)
