@@ -6,6 +6,7 @@ with matplotlib's object API on the Agg canvas (no global backend state).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +19,7 @@ from flutter_env.model import damping_matrix, mass_matrix, stiffness_matrix
 from flutter_env.paper import SECTION5_STATEMENTS, printed_eq16
 from flutter_env.params import PRESETS, WingParams
 
-__all__ = ["FigureResult", "bending_only_flutter_speed", "plot_eigenvalues", "reproduce"]
+__all__ = ["FigureResult", "bending_only_flutter_speed", "lag_branches", "plot_eigenvalues", "reproduce"]
 
 #: Axis ranges of the paper's figures: (alpha limits, omega limits).
 PAPER_AXES = {"fig2": ((-2.0, 1.5), (-5.0, 5.0)), "fig3": ((-5.0, 3.0), (-2.0, 2.0))}
@@ -95,10 +96,13 @@ def plot_eigenvalues(
     title: str,
     axes_limits: tuple[tuple[float, float], tuple[float, float]] | None = None,
     u_range: tuple[float, float] = U_RANGE,
+    lag_branches: Any = None,
 ) -> None:
     """Real and imaginary parts versus ``u``, coloured by mode character, critical speeds marked.
 
     Panels (a) and (b) use the paper's axes; panel (c) zooms on the growth rate near zero.
+    ``lag_branches`` (a boolean per column of the sweep) marks the lag states' own branches of the
+    unsteady lift, drawn in grey (they carry no structural energy to colour them by).
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.collections import LineCollection
@@ -111,8 +115,12 @@ def plot_eigenvalues(
     cmap, norm = "coolwarm_r", Normalize(0.0, 1.0)
     u = sweep.flow_speed
     share = sweep.bending_share
+    lag = np.zeros(sweep.eigenvalues.shape[1], dtype=bool) if lag_branches is None else np.asarray(lag_branches)
     for ax, values in ((ax_a, sweep.growth_rate), (ax_b, sweep.frequency), (ax_c, sweep.growth_rate)):
-        for b in range(values.shape[1]):
+        for b in np.flatnonzero(lag):
+            ax.plot(u, values[:, b], color="0.55", lw=1.2, ls=":",
+                    label="branches from the lag states" if b == lag.argmax() else None)  # fmt: skip
+        for b in np.flatnonzero(~lag):
             pts = np.column_stack([u, values[:, b]])
             segs = np.stack([pts[:-1], pts[1:]], axis=1)
             lc = LineCollection(segs, cmap=cmap, norm=norm, linewidths=1.8, capstyle="round")
@@ -186,6 +194,91 @@ def _quasi_steady_figure(name: str, out: Path, n_speeds: int) -> tuple[CriticalS
     return speeds, png
 
 
+#: Speeds shown for the unsteady lift law (fig2's flutter moves beyond the quasi-steady range).
+UNSTEADY_RANGE = (0.0, 3.4)
+
+
+def lag_branches(sweep: EigenSweep) -> Any:
+    """The columns of a sweep from ``u = 0`` that are the lag states' own branches (unsteady lift).
+
+    At ``u = 0`` the wake is frozen: the lag states' rows and columns of ``A`` vanish, so their
+    four eigenvalues are exactly zero there, while every structural eigenvalue is not (the springs).
+    """
+    if sweep.flow_speed[0] != 0.0:
+        raise ValueError("lag_branches needs a sweep that starts at u = 0")
+    return np.abs(sweep.eigenvalues[0]) < 1e-12
+
+
+def _unsteady_figure(name: str, out: Path, n_speeds: int) -> tuple[CriticalSpeeds, Path, EigenSweep]:
+    """The loci of preset ``name`` under the unsteady lift law (``aero="unsteady"``, Jones' constants)."""
+    params = PRESETS[name].replace(aero="unsteady")
+    sweep = eigen_sweep(params, np.linspace(*UNSTEADY_RANGE, n_speeds))
+    speeds = critical_speeds(params, u_max=UNSTEADY_RANGE[1] * 2)
+    png = out / f"{name}_unsteady.png"
+    plot_eigenvalues(sweep, speeds, png, f"{name} wing, unsteady lift (quasi-steady lift through Wagner's "
+                     "function, Jones' two lag terms per plate)", u_range=UNSTEADY_RANGE,
+                     lag_branches=lag_branches(sweep))  # fmt: skip
+    return speeds, png, sweep
+
+
+def _change(new: float | None, old: float | None) -> str:
+    if new is None or old is None:
+        return "–"
+    return f"{new - old:+.4f} ({(new - old) / old:+.1%})"
+
+
+def _unsteady_section(results: list[FigureResult], quasi: dict[str, tuple[CriticalSpeeds, Path]],
+                      unsteady: dict[str, tuple[CriticalSpeeds, Path, EigenSweep]]) -> list[str]:  # fmt: skip
+    rows = ["## Unsteady lift: Wagner's function", "",
+            "`aero=\"unsteady\"` passes the quasi-steady (physically signed) lift of each plate through",
+            "Wagner's indicial function in R. T. Jones' form, phi(s) = 1 - 0.165 exp(-0.0455 s) - 0.335 exp(-0.3 s),",
+            "s = 2 u tau / (a + b) semi-chords travelled: two lag states per plate, twelve states in all",
+            "(`docs/guide/unsteady-lift.md`, `flutter-env analyze --aero unsteady`). Computed by this run:", "",
+            "| preset | lift law | first instability | flutter speed | frequency | flutter mode | divergence |",
+            "|---|---|---|---|---|---|---|"]
+    for r in results:
+        for law, cs in (("quasi-steady", quasi[r.name][0]), ("unsteady", unsteady[r.name][0])):
+            rows.append(f"| {r.name} | {law} | {cs.instability} at {_fmt(cs.critical_speed)} | "
+                        f"{_fmt(cs.flutter_speed)} | {_fmt(cs.flutter_frequency)} | "
+                        f"{_character(_at_flutter(r.params.replace(aero=law), cs))} | "
+                        f"{_fmt(cs.divergence_speed)} |")  # fmt: skip
+    rows += ["", "How the lag moves them (unsteady minus quasi-steady):", ""]
+    for r in results:
+        q, un = quasi[r.name][0], unsteady[r.name][0]
+        div_num = _change(un.divergence_speed_numeric, q.divergence_speed_numeric)
+        rows.append(f"- **{r.name}**: flutter speed {_change(un.flutter_speed, q.flutter_speed)}, flutter "
+                    f"frequency {_change(un.flutter_frequency, q.flutter_frequency)}, divergence speed "
+                    f"{_change(un.divergence_speed, q.divergence_speed)} (numerical crossing {div_num}); "
+                    f"first instability {q.instability} -> {un.instability}.")  # fmt: skip
+    def moves(attr: str) -> str:
+        signs = {np.sign((getattr(unsteady[r.name][0], attr) or np.nan) - (getattr(quasi[r.name][0], attr) or np.nan))
+                 for r in results}  # fmt: skip
+        return {frozenset({1.0}): "rises", frozenset({-1.0}): "falls"}.get(frozenset(signs), "moves both ways")
+
+    rows += ["",
+             "Divergence is static, and a steady angle of attack gives the full quasi-steady lift (phi -> 1),",
+             "so the divergence speed is eq. (19) for both laws. The lag delays the lift and halves it at first",
+             f"(phi(0) = 1/2): for both wings the flutter speed {moves('flutter_speed')} and the flutter frequency "
+             f"{moves('flutter_frequency')}.", "",
+             "Grey, dotted in the figures: the four branches that start from the lag states' eigenvalues, which",
+             "are exactly 0 at u = 0 (a frozen wake: the lag rates are 2 b_j u / (a + b)) and negative just above.",
+             "They are real throughout; where they meet the real eigenvalues of the structure they exchange",
+             "roles with them, and the real eigenvalue that passes through zero at divergence (the sign change",
+             "of det A) lies on one of them:", ""]
+    for name, (cs, _, sw) in unsteady.items():
+        lag = lag_branches(sw)
+        re, im = sw.eigenvalues.real[:, lag], sw.eigenvalues.imag[:, lag]
+        ups = sorted(float(sw.flow_speed[t + 1]) for b in range(re.shape[1])
+                     for t in np.flatnonzero((re[:-1, b] <= 0) & (re[1:, b] > 0)))  # fmt: skip
+        where = ", ".join(f"{x:.3f}" for x in ups) or "nowhere"
+        rows.append(f"- **{name}**: largest |Im| on these branches {np.abs(im).max():.1e}; they cross to Re > 0 at "
+                    f"u ≈ {where} (grid resolution; divergence speed {_fmt(cs.divergence_speed)}), "
+                    "static crossings, never flutter.")  # fmt: skip
+    rows.append("")
+    rows += [f"![{name} unsteady]({png.name})" for name, (_, png, _) in unsteady.items()]
+    return [*rows, ""]
+
+
 def _lift_law_section(results: list[FigureResult], quasi: dict[str, tuple[CriticalSpeeds, Path]]) -> list[str]:
     rows = ["## The physically signed lift law", "",
             "The paper's lift (2)-(3) grows when a plate moves up (negative aerodynamic damping of bending);",
@@ -208,11 +301,16 @@ def _lift_law_section(results: list[FigureResult], quasi: dict[str, tuple[Critic
 
 
 def _at_flutter(params: WingParams, cs: CriticalSpeeds) -> CriticalSpeeds:
-    """The character of the flutter mode even when divergence comes first."""
+    """The character of the flutter mode even when divergence comes first: the energy shares of the
+    oscillatory eigenvalue with the largest real part at the flutter speed (the one that crosses)."""
     if cs.flutter_speed is None or cs.instability == "flutter":
         return cs
-    return critical_speeds(params, u_max=cs.flutter_speed * 1.0000001, u_min=min(cs.flutter_speed, 0.999999 *
-                           cs.flutter_speed))  # fmt: skip
+    sweep = eigen_sweep(params, [cs.flutter_speed])
+    s = sweep.eigenvalues[0]
+    i = int(np.argmax(np.where(s.imag > 1e-9, s.real, -np.inf)))
+    shares = dict(zip(("phi1", "phi2", "theta1", "theta2"), sweep.dof_energy[0, i].tolist(), strict=True))
+    dominant = tuple(sorted((k for k, v in shares.items() if v >= 0.1), key=lambda k: -shares[k]))
+    return dataclasses.replace(cs, critical_eigenvalue=complex(s[i]), dof_energy_share=shares, dominant_dofs=dominant)
 
 
 def _torsion_frequencies(r: FigureResult) -> str:
@@ -360,8 +458,9 @@ def reproduce(out: str | Path, n_speeds: int = 2501) -> list[FigureResult]:
     out.mkdir(parents=True, exist_ok=True)
     results = [_figure(name, out, n_speeds) for name in ("fig2", "fig3")]
     quasi = {name: _quasi_steady_figure(name, out, n_speeds) for name in ("fig2", "fig3")}
-    (out / "report.md").write_text(_report(results) + "\n" + "\n".join(_lift_law_section(results, quasi)),
-                                   encoding="utf-8")  # fmt: skip
+    unsteady = {name: _unsteady_figure(name, out, n_speeds) for name in ("fig2", "fig3")}
+    sections = _lift_law_section(results, quasi) + _unsteady_section(results, quasi, unsteady)
+    (out / "report.md").write_text(_report(results) + "\n" + "\n".join(sections), encoding="utf-8")
     summary = {
         r.name: {
             "params": r.params.to_dict(),
@@ -371,6 +470,8 @@ def reproduce(out: str | Path, n_speeds: int = 2501) -> list[FigureResult]:
             "zero_crossings": r.zero_crossings,
             "figure": r.png.name,
             "quasi_steady": {**quasi[r.name][0].to_dict(), "figure": quasi[r.name][1].name},
+            "unsteady": {**unsteady[r.name][0].to_dict(), "figure": unsteady[r.name][1].name,
+                         "lag": PRESETS[r.name].unsteady.to_dict()},
         }
         for r in results
     }
