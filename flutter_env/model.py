@@ -44,6 +44,46 @@ nondimensional by eq. (15); ``tests/test_symbolic.py`` re-derives them with
 sympy. They differ from eq. (16) as printed in one entry (``C[3, 1]``, see
 ``docs/paper_errata.md``).
 
+Unsteady lift (``aero="unsteady"``; the settings are :class:`~flutter_env.params.UnsteadyLift`,
+``docs/guide/unsteady-lift.md`` gives the derivation). The lift of plate ``i`` is the
+physically signed quasi-steady lift passed through Wagner's indicial function in R. T. Jones'
+form, ``phi(s) = 1 - A1 exp(-b1 s) - A2 exp(-b2 s)`` (Jones: 0.165, 0.0455, 0.335, 0.3), ``s`` the
+reduced time in semi-chords travelled. Dimensionally ``s = U t / ((a + b)/2) = 2 U t / (a + b)``;
+with ``U = u l1 omega0``, ``t = tau / omega0`` and the chord ``(a + b) l1``, the scales cancel::
+
+    s = 2 u tau / (a + b),        ds/dtau = 2 u / (a + b)        (a, b nondimensional)
+
+The quasi-steady lift is ``F_qs,i = -chi (a + b) lambda_i u v_i`` (``lambda = (1, l)``) with the
+downwash ``v_i = u theta_i + h_i' - w``: ``h_1' = gamma1 phi1' + x_w theta1'``,
+``h_2' = phi1' + gamma2 phi2' + x_w theta2'`` (the normal velocity at the downwash point
+``x = x_w``, ``UnsteadyLift.downwash_x``, default 0 as in the quasi-steady law), i.e.
+``u^2 (theta + (z' - w)/u)`` times ``-chi (a + b) lambda_i``. Duhamel's integral with ``phi``
+is the output of two first-order lags per plate (the states ``zeta_ij``, :data:`LAG_NAMES`)::
+
+    zeta_ij' = (2 u b_j / (a + b)) (v_i - zeta_ij),               j = 1, 2
+    F_i = -chi (a + b) lambda_i u [(1 - A1 - A2) v_i + A1 zeta_i1 + A2 zeta_i2]
+
+(a step of ``v`` gives ``F = F_qs phi(s)``; harmonic ``v`` gives ``F / F_qs = 1 - sum_j A_j i k /
+(i k + b_j)``, Jones' approximation of Theodorsen's ``C(k)``, ``k = omega (a + b) / (2 u)``). The
+lag states are lagged downwash velocities, so that every entry stays a polynomial of degree <= 2
+in ``u``. The lift enters eq. (16) as the generalized forces ``Q = E F``,
+``E = [[gamma1, 1], [0, gamma2], [-xi, 0], [0, -xi]]`` (eqs. 9-10), and the augmented first-order
+system, beside eq. (21), with ``x = [q, q', zeta]`` (12 states), is::
+
+    q''   = M^-1 (-K_u(u) q - C_u(u) q' - u Z zeta + B_tau tau + b_u(u) w)
+    zeta' = u R (u Theta q + H q' - w 1 - zeta)
+
+with ``C_u = C0 + u (1 - A1 - A2) chi (a + b) E Lambda H``, ``K_u = K0 + u^2 (1 - A1 - A2) chi
+(a + b) E Lambda Theta`` (``Lambda = diag(1, l)``, ``Theta`` picks ``theta1, theta2``, ``H`` the
+rows of ``h'``), ``b_u = u (1 - A1 - A2) chi (a + b) E Lambda 1``, ``Z = chi (a + b) E Lambda P``
+(``P`` the weights ``A_j``), ``R = diag(2 b_j / (a + b))``. :func:`damping_matrix`,
+:func:`stiffness_matrix` and :func:`gust_vector` return ``C_u``, ``K_u``, ``b_u`` for this law. At
+``u = 0`` the wake is frozen (the lag rows vanish: four zero eigenvalues, decoupled); for
+``u > 0`` the lag eigenvalues are real and negative, near ``-2 b_j u / (a + b)``. In a steady
+state ``zeta = v``, so the static problem (divergence, eq. 19) is the quasi-steady one. As
+``b_j -> infinity`` the model tends to ``aero="quasi-steady"``. No apparent-mass
+(non-circulatory) terms.
+
 First-order form, eq. (21), with state ``x = [q, q']``::
 
     x' = A(u) x + B tau + G(u) w,
