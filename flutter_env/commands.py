@@ -73,13 +73,19 @@ def parse_param(text: str) -> tuple[str, float]:
         raise argparse.ArgumentTypeError(f"--param {name} needs a number, got {value!r}") from None
 
 
-def parse_lag(text: str) -> tuple[str, float]:
-    """``"b1=0.1"`` -> ``("b1", 0.1)``: a field of :class:`~flutter_env.params.UnsteadyLift`."""
+def parse_lag(text: str) -> tuple[str, float | bool]:
+    """``"b1=0.1"`` -> ``("b1", 0.1)``: a field of :class:`~flutter_env.params.UnsteadyLift`
+    (``apparent_mass=true`` or ``false``)."""
     known = [f.name for f in dataclasses.fields(UnsteadyLift)]
     name, sep, value = text.partition("=")
     name = name.strip()
     if not sep or name not in known:
         raise argparse.ArgumentTypeError(f"--lag takes NAME=VALUE, NAME one of {', '.join(known)}, got {text!r}")
+    if name == "apparent_mass":
+        flags = {"true": True, "1": True, "yes": True, "false": False, "0": False, "no": False}
+        if value.strip().lower() not in flags:
+            raise argparse.ArgumentTypeError(f"--lag apparent_mass takes true or false, got {value!r}")
+        return name, flags[value.strip().lower()]
     try:
         return name, float(value)
     except ValueError:
@@ -109,7 +115,8 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
                    "quasi-steady lift lagged by Wagner's function, 4 lag states; analyze only)")  # fmt: skip
     p.add_argument("--lag", action="extend", nargs="+", type=parse_lag, metavar="NAME=VALUE",
                    help="with --aero unsteady: a lag constant of phi(s) = 1 - A1 exp(-b1 s) - A2 exp(-b2 s) "
-                   "(A1, b1, A2, b2; Jones' 0.165, 0.0455, 0.335, 0.3) or downwash_x")  # fmt: skip
+                   "(A1, b1, A2, b2; Jones' 0.165, 0.0455, 0.335, 0.3), downwash_x, apparent_mass=true, "
+                   "lift_slope")  # fmt: skip
 
 
 def parse_spread(text: str) -> tuple[str, Any]:

@@ -81,8 +81,9 @@ rows of ``h'``), ``b_u = u (1 - A1 - A2) chi (a + b) E Lambda 1``, ``Z = chi (a 
 ``u = 0`` the wake is frozen (the lag rows vanish: four zero eigenvalues, decoupled); for
 ``u > 0`` the lag eigenvalues are real and negative, near ``-2 b_j u / (a + b)``. In a steady
 state ``zeta = v``, so the static problem (divergence, eq. 19) is the quasi-steady one. As
-``b_j -> infinity`` the model tends to ``aero="quasi-steady"``. No apparent-mass
-(non-circulatory) terms.
+``b_j -> infinity`` the model tends to ``aero="quasi-steady"``. The apparent-mass
+(non-circulatory) forces are off by default; ``UnsteadyLift(apparent_mass=True)`` adds
+:func:`apparent_mass_matrices` to ``M`` and ``C_u``.
 
 First-order form, eq. (21), with state ``x = [q, q']``::
 
@@ -120,6 +121,7 @@ __all__ = [
     "StateMatrixPolynomial",
     "StateSpace",
     "actuator_matrix",
+    "apparent_mass_matrices",
     "check_actuated",
     "check_flow_speed",
     "damping_matrix",
@@ -267,11 +269,15 @@ def _coefficients(params: Any) -> _SecondOrderCoefficients:
     K0 = mat([[g["k1"], zero, zero, zero], [zero, g["k2"], zero, zero],
               [zero, zero, g["g1"], zero], [zero, zero, zero, g["g2"]]])  # fmt: skip
     if is_unsteady(params):  # the direct part (1 - A1 - A2) of the lagged quasi-steady lift
-        op = _lift_operators(g, _unsteady_settings(params), shape)
+        lag = _unsteady_settings(params)
+        op = _lift_operators(g, lag, shape)
         psi0 = op.psi0
         C1 = cs[..., None, None] * psi0 * (op.EL @ op.H)
         K2 = cs[..., None, None] * psi0 * (op.EL @ op.Theta)
         b1 = cs[..., None] * psi0 * op.EL.sum(axis=-1)
+        if lag.apparent_mass:
+            Ma, Ca = _apparent(g, lag.lift_slope, shape)
+            M, C1 = M + Ma, C1 + Ca
         return _SecondOrderCoefficients(M, C0, C1, K0, K2, b1)
     cv = plunge_sign(params) * cs  # the plunge-rate terms: sign of the lift law
     # Aerodynamic damping from the phi' terms of the lift (2)-(3), eqs. (11)-(14).
@@ -323,6 +329,50 @@ def _lift_operators(g: Mapping[str, Any], lag: Any, shape: tuple[int, ...]) -> _
     P = np.array([[lag.A1, lag.A2, 0.0, 0.0], [0.0, 0.0, lag.A1, lag.A2]])
     rates = (2.0 / (g["a"] + g["b"]))[..., None] * np.array([lag.b1, lag.b2, lag.b1, lag.b2])
     return _LiftOperators(EL, Theta, H, P, rates, 1.0 - lag.A1 - lag.A2)
+
+
+def _apparent(g: Mapping[str, Any], lift_slope: float, shape: tuple[int, ...]) -> tuple[FloatArray, FloatArray]:
+    """``(M_a, C_a)``: apparent mass and (per unit ``u``) apparent damping, see :func:`apparent_mass_matrices`."""
+    l, a, b = g["l"], g["a"], g["b"]
+    half, xm = (a + b) / 2.0, (b - a) / 2.0  # semi-chord; mid-chord behind the torsion axis
+    zero, one = np.zeros(shape), np.ones(shape)
+    m_s = _matrix(shape, [[one, xm], [xm, half**2 / 8.0 + xm**2]])
+    d_s = _matrix(shape, [[zero, one], [zero, half / 2.0 + xm]])  # b_c/2 + x_m: the 3/4-chord arm
+    mu = (2.0 * np.pi * np.asarray(g["chi"], dtype=float) / lift_slope * half**2)[..., None, None]
+    Ma = np.zeros((*shape, N_DOF, N_DOF))
+    Ca = np.zeros((*shape, N_DOF, N_DOF))
+    for lam, T in ((one, _matrix(shape, [[g["gamma1"], zero, zero, zero], [zero, zero, one, zero]])),
+                   (l, _matrix(shape, [[one, g["gamma2"], zero, zero], [zero, zero, zero, one]]))):  # fmt: skip
+        Tt = np.swapaxes(T, -1, -2)
+        Ma += mu * lam[..., None, None] * (Tt @ m_s @ T)
+        Ca += mu * lam[..., None, None] * (Tt @ d_s @ T)
+    return Ma, Ca
+
+
+def apparent_mass_matrices(params: Any) -> tuple[FloatArray, FloatArray]:
+    """The apparent-mass (non-circulatory) terms of ``UnsteadyLift(apparent_mass=True)``: ``(M_a, C_a)``.
+
+    They enter eq. (16) as ``(M + M_a) q'' + (C(u) + u C_a) q' + ...``. Per plate ``i`` (span factor
+    ``lambda_i``, semi-chord ``b_c = (a + b)/2``, mid-chord ``x_m = (b - a)/2`` behind the axis), the
+    section coordinates ``eta_i = (z_i, theta_i) = T_i q`` (``z_1 = gamma1 phi1``,
+    ``z_2 = phi1 + gamma2 phi2`` at the lift's spanwise station) feel thin-airfoil theory's
+    non-circulatory lift and nose-down moment (Theodorsen's, in these signs)::
+
+        (L, M) = -mu lambda_i [m_s eta_i'' + u d_s eta_i'],   mu = 2 pi chi b_c^2 / C
+        m_s = [[1, x_m], [x_m, b_c^2/8 + x_m^2]],              d_s = [[0, 1], [0, b_c/2 + x_m]]
+
+    ``m_s`` is the kinetic energy of the potential flow about a flat plate (the air of the
+    circumscribed cylinder moving with the mid-chord, and its moment of inertia ``b_c^2/8``
+    about it), so ``M_a = mu sum_i lambda_i T_i^T m_s T_i`` is symmetric and positive
+    semidefinite, as Lagrange's equations (8) with that energy give it. ``d_s`` is the lift
+    ``mu u theta'`` of a pitching plate at the three-quarter chord, which no energy gives;
+    ``C_a = mu sum_i lambda_i T_i^T d_s T_i``. ``mu`` is ``pi rho b_c^2`` in the units of eq. (15),
+    ``chi = C rho (l1 omega0)^2 l1^3 / (2 k0)``; ``C = UnsteadyLift.lift_slope`` (2 pi). These
+    forces do not pass through Wagner's function: they follow the motion at once.
+    """
+    g = {n: np.asarray(_field(params, n), dtype=float) for n in ("l", "a", "b", "gamma1", "gamma2", "chi")}
+    shape = np.broadcast_shapes(*(v.shape for v in g.values()))
+    return _apparent(g, _unsteady_settings(params).lift_slope, shape)
 
 
 def mass_matrix(params: Any) -> FloatArray:
@@ -545,9 +595,10 @@ def input_matrix(params: Any, actuated: str | Iterable[str] = DOF_NAMES) -> Floa
     """Torque input matrix ``B = [0; M^-1 B_tau]`` of the first-order form, shape (8, n) (batch axes first
     for arrays of parameters); (12, n) for ``aero="unsteady"``, zero in the lag rows."""
     Bt = actuator_matrix(actuated)
-    M = mass_matrix(params)
+    M = _coefficients(params).M if is_unsteady(params) else mass_matrix(params)  # (+ apparent mass)
     B = np.zeros((*M.shape[:-2], n_state(params), Bt.shape[1]))
-    B[..., N_DOF:N_STATE, :] = _per_distinct(lambda m: np.linalg.solve(m, np.broadcast_to(Bt, (*m.shape[:-2], *Bt.shape))), M)
+    B[..., N_DOF:N_STATE, :] = _per_distinct(
+        lambda m: np.linalg.solve(m, np.broadcast_to(Bt, (*m.shape[:-2], *Bt.shape))), M)
     return B
 
 

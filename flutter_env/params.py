@@ -67,6 +67,13 @@ class UnsteadyLift:
         as in the paper's and the quasi-steady law (their lift has no pitch-rate term); thin
         airfoil theory's three-quarter-chord point is ``x = b - (a + b) / 4``. The lift itself
         acts where the wing puts it, at ``x = -xi``, ``y = gamma1, gamma2``.
+    apparent_mass:
+        Add the non-circulatory (apparent-mass) forces of thin-airfoil theory (default ``False``):
+        the added mass and damping of :func:`flutter_env.model.apparent_mass_matrices`.
+    lift_slope:
+        The lift-curve slope ``C`` of eqs. (2)-(3) contained in ``chi``, ``> 0``, default ``2 pi``
+        (thin airfoil, as Wagner's function assumes). Used by ``apparent_mass`` only: the air
+        density enters the apparent mass as ``2 pi chi / C`` in the units of eq. (15).
     """
 
     A1: float = 0.165
@@ -74,10 +81,16 @@ class UnsteadyLift:
     A2: float = 0.335
     b2: float = 0.3
     downwash_x: float = 0.0
+    apparent_mass: bool = False
+    lift_slope: float = 2.0 * math.pi
 
     def __post_init__(self) -> None:
-        for name in ("A1", "b1", "A2", "b2", "downwash_x"):
+        if not isinstance(self.apparent_mass, (bool, np.bool_)):
+            raise InvalidParameterError(f"unsteady.apparent_mass must be True or False, got {self.apparent_mass!r}")
+        object.__setattr__(self, "apparent_mass", bool(self.apparent_mass))
+        for name in ("A1", "b1", "A2", "b2", "downwash_x", "lift_slope"):
             object.__setattr__(self, name, real(f"unsteady.{name}", getattr(self, name)))
+        real("unsteady.lift_slope", self.lift_slope, low=0.0, low_open=True, what="lift-curve slope C per rad")
         for name in ("A1", "A2"):
             real(f"unsteady.{name}", getattr(self, name), low=0.0, high=1.0, what="lag amplitude")
         for name in ("b1", "b2"):
@@ -95,7 +108,8 @@ class UnsteadyLift:
         ik = 1j * np.asarray(k, dtype=float)
         return 1.0 - self.A1 * ik / (ik + self.b1) - self.A2 * ik / (ik + self.b2)
 
-    def to_dict(self) -> dict[str, float]:
+    def to_dict(self) -> dict[str, float | bool]:
+        """The fields as a plain ``dict``."""
         return dataclasses.asdict(self)
 
 

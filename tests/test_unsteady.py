@@ -16,6 +16,7 @@ from flutter_env.errors import InvalidParameterError
 from flutter_env.model import (
     LAG_NAMES,
     N_DOF,
+    apparent_mass_matrices,
     discretize,
     lift_lag,
     mass_matrix,
@@ -108,14 +109,41 @@ def test_harmonic_motion_gives_jones_approximation_of_theodorsen(u: float) -> No
     assert np.max(np.abs(ratio - _theodorsen(k))) > 1e-3  # an approximation, not the exact C(k)
 
 
+def _theodorsen_noncirculatory(p: WingParams) -> tuple[np.ndarray, np.ndarray]:
+    """``(M_a, C_a)`` from Theodorsen's non-circulatory lift and moment of each plate, in his notation
+    (plunge h down, pitch alpha nose up, axis ``a_T`` semi-chords behind the mid-chord), mapped to the
+    generalized forces of eq. (16) column by column."""
+    bc, xm = (p.a + p.b) / 2, (p.b - p.a) / 2
+    a_t = -xm / bc
+    pi_rho = 2 * np.pi * p.chi / p.unsteady.lift_slope  # pi rho in the units of eq. (15)
+
+    def forces(qd: np.ndarray, qdd: np.ndarray, u: float) -> np.ndarray:
+        Q = np.zeros(4)
+        for lam, dz, th in ((1.0, np.array([p.gamma1, 0, 0, 0]), 2), (p.l, np.array([1.0, p.gamma2, 0, 0]), 3)):
+            hdd, ad, add = -dz @ qdd, -qd[th], -qdd[th]  # h = -z, alpha = -theta (no hd term)
+            L = pi_rho * bc**2 * (hdd + u * ad - bc * a_t * add)  # lift, up
+            Mn = pi_rho * bc**2 * (bc * a_t * hdd - u * bc * (0.5 - a_t) * ad - bc**2 * (1 / 8 + a_t**2) * add)
+            Q += lam * (L * dz)  # a lift up does work on z
+            Q[th] += lam * (-Mn)  # a nose-up moment does negative work on theta (nose down)
+        return Q
+
+    eye = np.eye(4)
+    Ma = -np.column_stack([forces(np.zeros(4), e, 0.0) for e in eye])
+    Ca = -np.column_stack([forces(e, np.zeros(4), 1.0) for e in eye])
+    return Ma, Ca
+
+
 def _interconnection(p: WingParams, u: float) -> control.StateSpace:
     """The unsteady wing built independently: the structure with the lift as an input, the lag filters
     written out from Jones' constants, joined by python-control."""
     lag = p.unsteady
     s, l, xw = p.a + p.b, p.l, lag.downwash_x
     M = mass_matrix(p)
-    Minv = np.linalg.inv(M)
     C0 = np.diag([p.c1, p.c2, p.d1, p.d2])
+    if lag.apparent_mass:
+        Ma, Ca = _theodorsen_noncirculatory(p)
+        M, C0 = M + Ma, C0 + u * Ca
+    Minv = np.linalg.inv(M)
     K0 = np.diag([p.k1, p.k2, p.g1, p.g2])
     # generalized forces of a lift F_1 at (-xi, gamma1) and F_2 at (-xi, l1 + gamma2), eqs. (9)-(10)
     E = np.array([[p.gamma1, 1.0], [0.0, p.gamma2], [-p.xi, 0.0], [0.0, -p.xi]])
@@ -143,7 +171,8 @@ def _interconnection(p: WingParams, u: float) -> control.StateSpace:
                                 outlist=["v1", "v2"])  # fmt: skip
 
 
-@pytest.mark.parametrize("params", [FIG2, ODD, ODD.replace(unsteady=UnsteadyLift())])
+@pytest.mark.parametrize("params", [FIG2, ODD, ODD.replace(unsteady=UnsteadyLift()),
+                                    ODD.replace(unsteady=UnsteadyLift(apparent_mass=True, lift_slope=5.5))])
 @pytest.mark.parametrize("u", [0.0, 0.35, 2.2])
 def test_augmented_model_equals_an_independent_interconnection(params: WingParams, u: float) -> None:
     ref = _interconnection(params, u)
@@ -280,3 +309,36 @@ def test_cli_analyze_prints_the_unsteady_critical_speeds(capsys: pytest.CaptureF
     assert main(["analyze", "--preset", "fig2", "--aero", "unsteady", "--lag", "b1=0.1", "A2=0.3"]) == 0
     text = capsys.readouterr().out
     assert "UnsteadyLift(A1=0.165, b1=0.1, A2=0.3" in text and "flutter speed" in text
+    assert main(["analyze", "--preset", "fig2", "--aero", "unsteady", "--lag", "apparent_mass=true", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["params"]["unsteady"]["apparent_mass"] is True
+    heavy = critical_speeds(FIG2.replace(unsteady=UnsteadyLift(apparent_mass=True)))
+    assert out["flutter_speed"] == heavy.flutter_speed
+    with pytest.raises(SystemExit):
+        main(["analyze", "--aero", "unsteady", "--lag", "apparent_mass=maybe"])
+    with pytest.raises(SystemExit):
+        main(["analyze", "--lag", "b1=0.1"])  # needs --aero unsteady
+    assert "needs --aero unsteady" in capsys.readouterr().err
+
+
+def test_apparent_mass_is_theodorsens_noncirculatory_force() -> None:
+    p = ODD.replace(unsteady=UnsteadyLift(apparent_mass=True))
+    Ma, Ca = apparent_mass_matrices(p)
+    ref_M, ref_C = _theodorsen_noncirculatory(p)
+    np.testing.assert_allclose(Ma, ref_M, rtol=1e-13, atol=1e-16)
+    np.testing.assert_allclose(Ca, ref_C, rtol=1e-13, atol=1e-16)
+    np.testing.assert_allclose(Ma, Ma.T, rtol=0, atol=1e-16)
+    assert np.linalg.eigvalsh(Ma).min() > -1e-15
+    # off by default: the same wing without it has no trace of it
+    plain = state_space(ODD, 0.9).A
+    assert not np.allclose(state_space(p, 0.9).A, plain)
+    np.testing.assert_array_equal(state_space(ODD.replace(unsteady=UnsteadyLift(
+        A1=0.2, b1=0.07, A2=0.3, b2=0.45, downwash_x=0.1, apparent_mass=False)), 0.9).A, plain)  # fmt: skip
+    with pytest.raises(InvalidParameterError, match=r"unsteady\.apparent_mass must be True or False"):
+        UnsteadyLift(apparent_mass=1)
+    with pytest.raises(InvalidParameterError, match=r"unsteady\.lift_slope must be > 0"):
+        UnsteadyLift(lift_slope=0.0)
+    # the presets' plates are light against the air they carry: the flutter speed moves a little
+    base, heavy = critical_speeds(FIG2), critical_speeds(FIG2.replace(unsteady=UnsteadyLift(apparent_mass=True)))
+    assert heavy.flutter_speed != base.flutter_speed
+    assert heavy.flutter_speed == pytest.approx(base.flutter_speed, rel=0.2)
