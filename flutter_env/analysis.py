@@ -16,6 +16,11 @@ search (:func:`critical_speeds`): eigenvalues and their exact derivatives in
 ``u`` on a grid, intervals refined wherever a cubic Hermite bound lets a branch
 reach the axis, and brackets shrunk to a width relative to ``u``.
 
+The unsteady lift (``aero="unsteady"``) adds four lag states: everything here works on the
+augmented 12-state matrices the same way. The lag states' eigenvalues are real (0 at ``u = 0``,
+negative above), so they never count as flutter; a real eigenvalue through zero is divergence
+whichever branch carries it.
+
 Mode character: for an eigenvector with displacement part ``v`` and rate part
 ``v'`` (``v' = s v``), the cycle-averaged energy of coordinate ``j`` is
 ``M_jj |v'_j|^2 + S_jj |v_j|^2`` (``S`` = the springs alone); shares are these
@@ -67,7 +72,8 @@ __all__ = [
     "track_branches",
 ]
 
-#: A state-feedback gain ``tau = -K x``: an (n_act, 8) array, or a function of ``u`` returning one.
+#: A state-feedback gain ``tau = -K x``: an (n_act, 8) array (n_act, 12 for ``aero="unsteady"``, on the
+#: augmented state), or a function of ``u`` returning one.
 Gain = ArrayLike | Callable[[float], ArrayLike]
 
 # Relative size of an imaginary part below which an eigenvalue counts as real
@@ -459,7 +465,9 @@ class EigenSweep:
         (n,) nondimensional flow speeds.
     eigenvalues:
         (n, 8) continuous-time eigenvalues ``s`` (for a sampled loop ``log(z) / dt``);
-        column ``b`` is branch ``b``, continuous in ``u``.
+        column ``b`` is branch ``b``, continuous in ``u``. (n, 12) for ``aero="unsteady"``: the
+        four more are the lag states' (0 at ``u = 0``), which the other (n, 8) arrays below
+        also have; their energy shares count the structural part of the eigenvector only.
     natural_frequency:
         (n, 8) ``|s|`` (python-control's ``wn``).
     damping_ratio:

@@ -342,3 +342,17 @@ def test_apparent_mass_is_theodorsens_noncirculatory_force() -> None:
     base, heavy = critical_speeds(FIG2), critical_speeds(FIG2.replace(unsteady=UnsteadyLift(apparent_mass=True)))
     assert heavy.flutter_speed != base.flutter_speed
     assert heavy.flutter_speed == pytest.approx(base.flutter_speed, rel=0.2)
+
+
+def test_batched_analyses_keep_the_lift_law() -> None:
+    from flutter_env.analysis import flutter_speed_distribution, stability_map
+
+    smap = stability_map(FIG3, ("k1", [0.8, 1.0]), ("g1", [0.1]))
+    assert smap.flutter_speed[0, 1] == pytest.approx(critical_speeds(FIG3).flutter_speed, rel=1e-9)
+    qs = FIG3.replace(aero="quasi-steady")  # (the map used to build every wing with the paper's law)
+    assert stability_map(qs, ("k1", [1.0]), ("g1", [0.1])).flutter_speed[0, 0] == pytest.approx(
+        critical_speeds(qs).flutter_speed, rel=1e-9)  # fmt: skip
+    dist = flutter_speed_distribution(FIG2, {"k1": 0.1}, 3, seed=1, speeds=[1.0, 2.0])
+    for wing, u_f in zip(dist.params, dist.flutter_speed, strict=True):
+        assert wing.aero == "unsteady"
+        assert u_f == pytest.approx(critical_speeds(wing).flutter_speed, rel=1e-9)
