@@ -17,8 +17,9 @@ search (:func:`critical_speeds`): eigenvalues and their exact derivatives in
 reach the axis, and brackets shrunk to a width relative to ``u``.
 
 The unsteady lift (``aero="unsteady"``) adds four lag states: everything here works on the
-augmented 12-state matrices the same way. The lag states' eigenvalues are real (0 at ``u = 0``,
-negative above), so they never count as flutter; a real eigenvalue through zero is divergence
+augmented 12-state matrices the same way. The lag states' eigenvalues are 0 at ``u = 0`` (a
+frozen wake: neutral, not unstable) and negative just above; at the presets they stay real, and
+only oscillatory eigenvalues count as flutter, so a real eigenvalue through zero is divergence
 whichever branch carries it.
 
 Mode character: for an eigenvector with displacement part ``v`` and rate part
