@@ -99,6 +99,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from types import MappingProxyType, SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -116,6 +117,7 @@ __all__ = [
     "N_LAG",
     "N_STATE",
     "STATE_NAMES",
+    "UNSTEADY_DEFAULTS",
     "DiscreteStateSpace",
     "LiftLag",
     "StateMatrixPolynomial",
@@ -188,14 +190,20 @@ def _aero(params: Any) -> str:
     return params.get("aero", "paper") if isinstance(params, Mapping) else getattr(params, "aero", "paper")
 
 
-def _unsteady_settings(params: Any) -> Any:
-    """The :class:`~flutter_env.params.UnsteadyLift` of ``params`` (Jones' constants if a mapping has none)."""
-    from flutter_env.params import UnsteadyLift
+#: The defaults of :class:`~flutter_env.params.UnsteadyLift`: R. T. Jones' constants of Wagner's function,
+#: the downwash at the torsion axis, no apparent mass, the thin-airfoil lift slope.
+UNSTEADY_DEFAULTS: Mapping[str, Any] = MappingProxyType(
+    {"A1": 0.165, "b1": 0.0455, "A2": 0.335, "b2": 0.3, "downwash_x": 0.0, "apparent_mass": False,
+     "lift_slope": 2.0 * math.pi})  # fmt: skip
 
+
+def _unsteady_settings(params: Any) -> Any:
+    """The :class:`~flutter_env.params.UnsteadyLift` of ``params``; for a mapping of fields (no validation
+    here, as for the other fields) its ``"unsteady"`` entry, a mapping or an ``UnsteadyLift``, or the defaults."""
     value = params.get("unsteady") if isinstance(params, Mapping) else getattr(params, "unsteady", None)
     if value is None:
-        return UnsteadyLift()
-    return UnsteadyLift(**value) if isinstance(value, Mapping) else value
+        return SimpleNamespace(**UNSTEADY_DEFAULTS)
+    return SimpleNamespace(**{**UNSTEADY_DEFAULTS, **value}) if isinstance(value, Mapping) else value
 
 
 def is_unsteady(params: Any) -> bool:

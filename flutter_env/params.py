@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flutter_env.errors import InvalidParameterError
+from flutter_env.model import UNSTEADY_DEFAULTS
 from flutter_env.validate import choice, real
 
 __all__ = [
@@ -76,13 +77,13 @@ class UnsteadyLift:
         density enters the apparent mass as ``2 pi chi / C`` in the units of eq. (15).
     """
 
-    A1: float = 0.165
-    b1: float = 0.0455
-    A2: float = 0.335
-    b2: float = 0.3
-    downwash_x: float = 0.0
-    apparent_mass: bool = False
-    lift_slope: float = 2.0 * math.pi
+    A1: float = UNSTEADY_DEFAULTS["A1"]
+    b1: float = UNSTEADY_DEFAULTS["b1"]
+    A2: float = UNSTEADY_DEFAULTS["A2"]
+    b2: float = UNSTEADY_DEFAULTS["b2"]
+    downwash_x: float = UNSTEADY_DEFAULTS["downwash_x"]
+    apparent_mass: bool = UNSTEADY_DEFAULTS["apparent_mass"]
+    lift_slope: float = UNSTEADY_DEFAULTS["lift_slope"]
 
     def __post_init__(self) -> None:
         if not isinstance(self.apparent_mass, (bool, np.bool_)):
