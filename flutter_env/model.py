@@ -44,6 +44,47 @@ nondimensional by eq. (15); ``tests/test_symbolic.py`` re-derives them with
 sympy. They differ from eq. (16) as printed in one entry (``C[3, 1]``, see
 ``docs/paper_errata.md``).
 
+Unsteady lift (``aero="unsteady"``; the settings are :class:`~flutter_env.params.UnsteadyLift`,
+``docs/guide/unsteady-lift.md`` gives the derivation). The lift of plate ``i`` is the
+physically signed quasi-steady lift passed through Wagner's indicial function in R. T. Jones'
+form, ``phi(s) = 1 - A1 exp(-b1 s) - A2 exp(-b2 s)`` (Jones: 0.165, 0.0455, 0.335, 0.3), ``s`` the
+reduced time in semi-chords travelled. Dimensionally ``s = U t / ((a + b)/2) = 2 U t / (a + b)``;
+with ``U = u l1 omega0``, ``t = tau / omega0`` and the chord ``(a + b) l1``, the scales cancel::
+
+    s = 2 u tau / (a + b),        ds/dtau = 2 u / (a + b)        (a, b nondimensional)
+
+The quasi-steady lift is ``F_qs,i = -chi (a + b) lambda_i u v_i`` (``lambda = (1, l)``) with the
+downwash ``v_i = u theta_i + h_i' - w``: ``h_1' = gamma1 phi1' + x_w theta1'``,
+``h_2' = phi1' + gamma2 phi2' + x_w theta2'`` (the normal velocity at the downwash point
+``x = x_w``, ``UnsteadyLift.downwash_x``, default 0 as in the quasi-steady law), i.e.
+``u^2 (theta + (z' - w)/u)`` times ``-chi (a + b) lambda_i``. Duhamel's integral with ``phi``
+is the output of two first-order lags per plate (the states ``zeta_ij``, :data:`LAG_NAMES`)::
+
+    zeta_ij' = (2 u b_j / (a + b)) (v_i - zeta_ij),               j = 1, 2
+    F_i = -chi (a + b) lambda_i u [(1 - A1 - A2) v_i + A1 zeta_i1 + A2 zeta_i2]
+
+(a step of ``v`` gives ``F = F_qs phi(s)``; harmonic ``v`` gives ``F / F_qs = 1 - sum_j A_j i k /
+(i k + b_j)``, Jones' approximation of Theodorsen's ``C(k)``, ``k = omega (a + b) / (2 u)``). The
+lag states are lagged downwash velocities, so that every entry stays a polynomial of degree <= 2
+in ``u``. The lift enters eq. (16) as the generalized forces ``Q = E F``,
+``E = [[gamma1, 1], [0, gamma2], [-xi, 0], [0, -xi]]`` (eqs. 9-10), and the augmented first-order
+system, beside eq. (21), with ``x = [q, q', zeta]`` (12 states), is::
+
+    q''   = M^-1 (-K_u(u) q - C_u(u) q' - u Z zeta + B_tau tau + b_u(u) w)
+    zeta' = u R (u Theta q + H q' - w 1 - zeta)
+
+with ``C_u = C0 + u (1 - A1 - A2) chi (a + b) E Lambda H``, ``K_u = K0 + u^2 (1 - A1 - A2) chi
+(a + b) E Lambda Theta`` (``Lambda = diag(1, l)``, ``Theta`` picks ``theta1, theta2``, ``H`` the
+rows of ``h'``), ``b_u = u (1 - A1 - A2) chi (a + b) E Lambda 1``, ``Z = chi (a + b) E Lambda P``
+(``P`` the weights ``A_j``), ``R = diag(2 b_j / (a + b))``. :func:`damping_matrix`,
+:func:`stiffness_matrix` and :func:`gust_vector` return ``C_u``, ``K_u``, ``b_u`` for this law. At
+``u = 0`` the wake is frozen (the lag rows vanish: four zero eigenvalues, decoupled); for
+``u > 0`` the lag eigenvalues are real and negative, near ``-2 b_j u / (a + b)``. In a steady
+state ``zeta = v``, so the static problem (divergence, eq. 19) is the quasi-steady one. As
+``b_j -> infinity`` the model tends to ``aero="quasi-steady"``. The apparent-mass
+(non-circulatory) forces are off by default; ``UnsteadyLift(apparent_mass=True)`` adds
+:func:`apparent_mass_matrices` to ``M`` and ``C_u``.
+
 First-order form, eq. (21), with state ``x = [q, q']``::
 
     x' = A(u) x + B tau + G(u) w,
@@ -58,6 +99,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from types import MappingProxyType, SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -70,13 +112,18 @@ from flutter_env.validate import real
 
 __all__ = [
     "DOF_NAMES",
+    "LAG_NAMES",
     "N_DOF",
+    "N_LAG",
     "N_STATE",
     "STATE_NAMES",
+    "UNSTEADY_DEFAULTS",
     "DiscreteStateSpace",
+    "LiftLag",
     "StateMatrixPolynomial",
     "StateSpace",
     "actuator_matrix",
+    "apparent_mass_matrices",
     "check_actuated",
     "check_flow_speed",
     "damping_matrix",
@@ -85,10 +132,14 @@ __all__ = [
     "gust_input",
     "gust_vector",
     "input_matrix",
+    "is_unsteady",
+    "lift_lag",
     "mass_matrix",
+    "n_state",
     "plunge_sign",
     "state_matrix",
     "state_matrix_polynomial",
+    "state_names",
     "state_space",
     "stiffness_matrix",
     "structural_stiffness",
@@ -100,6 +151,9 @@ DOF_NAMES: tuple[str, ...] = ("phi1", "phi2", "theta1", "theta2")
 STATE_NAMES: tuple[str, ...] = DOF_NAMES + tuple(f"{n}_dot" for n in DOF_NAMES)
 N_DOF = 4
 N_STATE = 8
+#: The lag states of ``aero="unsteady"`` after :data:`STATE_NAMES`: ``zeta{i}_{j}``, plate ``i``, lag term ``j``.
+LAG_NAMES: tuple[str, ...] = ("zeta1_1", "zeta1_2", "zeta2_1", "zeta2_2")
+N_LAG = 4
 
 
 
@@ -132,14 +186,57 @@ def _field(params: Any, name: str) -> Any:
     return params[name] if isinstance(params, Mapping) else getattr(params, name)
 
 
+def _aero(params: Any) -> str:
+    return params.get("aero", "paper") if isinstance(params, Mapping) else getattr(params, "aero", "paper")
+
+
+#: The defaults of :class:`~flutter_env.params.UnsteadyLift`: R. T. Jones' constants of Wagner's function,
+#: the downwash at the torsion axis, no apparent mass, the thin-airfoil lift slope.
+UNSTEADY_DEFAULTS: Mapping[str, Any] = MappingProxyType(
+    {"A1": 0.165, "b1": 0.0455, "A2": 0.335, "b2": 0.3, "downwash_x": 0.0, "apparent_mass": False,
+     "lift_slope": 2.0 * math.pi})  # fmt: skip
+
+
+def _unsteady_settings(params: Any) -> Any:
+    """The :class:`~flutter_env.params.UnsteadyLift` of ``params``; for a mapping of fields (no validation
+    here, as for the other fields) its ``"unsteady"`` entry, a mapping or an ``UnsteadyLift``, or the defaults."""
+    value = params.get("unsteady") if isinstance(params, Mapping) else getattr(params, "unsteady", None)
+    if value is None:
+        return SimpleNamespace(**UNSTEADY_DEFAULTS)
+    return SimpleNamespace(**{**UNSTEADY_DEFAULTS, **value}) if isinstance(value, Mapping) else value
+
+
+def is_unsteady(params: Any) -> bool:
+    """Whether ``params`` use the unsteady lift law (``aero="unsteady"``: 12 states, see the module docstring)."""
+    return _aero(params) == "unsteady"
+
+
+def n_state(params: Any) -> int:
+    """Number of first-order states: 8, or 12 with the lag states of ``aero="unsteady"``."""
+    return N_STATE + N_LAG if is_unsteady(params) else N_STATE
+
+
+def state_names(params: Any) -> tuple[str, ...]:
+    """Names of the first-order states of ``params``: :data:`STATE_NAMES`, then :data:`LAG_NAMES` if unsteady."""
+    return STATE_NAMES + LAG_NAMES if is_unsteady(params) else STATE_NAMES
+
+
 def plunge_sign(params: Any) -> float:
-    """``+1`` for the paper's lift law, ``-1`` for the quasi-steady one (``params.aero``)."""
-    aero = params.get("aero", "paper") if isinstance(params, Mapping) else getattr(params, "aero", "paper")
+    """``+1`` for the paper's lift law, ``-1`` for the quasi-steady one (``params.aero``).
+
+    The unsteady law has no such single sign (its lift has lag states): an error, so that code
+    written for the two quasi-steady laws (the unlinearized dynamics, the environments) refuses it.
+    """
+    aero = _aero(params)
     if aero == "paper":
         return 1.0
     if aero == "quasi-steady":
         return -1.0
-    raise InvalidParameterError(f"aero must be one of ['paper', 'quasi-steady'], got {aero!r}")
+    if aero == "unsteady":
+        raise InvalidParameterError("aero='unsteady' (lift with lag states) is supported by flutter_env.model and "
+                                    "flutter_env.analysis only, not yet by the unlinearized dynamics or the "
+                                    "environments; use 'paper' or 'quasi-steady' there")  # fmt: skip
+    raise InvalidParameterError(f"aero must be one of ['paper', 'quasi-steady', 'unsteady'], got {aero!r}")
 
 
 @dataclass(frozen=True)
@@ -169,7 +266,6 @@ def _coefficients(params: Any) -> _SecondOrderCoefficients:
     gam1, gam2, xi = g["gamma1"], g["gamma2"], g["xi"]
     s = a + b
     cs = g["chi"] * s  # every aerodynamic term carries chi (a + b)
-    cv = plunge_sign(params) * cs  # the plunge-rate terms: sign of the lift law
     zero = np.zeros(shape)
 
     def mat(rows: Sequence[Sequence[Any]]) -> FloatArray:
@@ -178,6 +274,20 @@ def _coefficients(params: Any) -> _SecondOrderCoefficients:
     M = _mass(l, a, b, shape)
     C0 = mat([[g["c1"], zero, zero, zero], [zero, g["c2"], zero, zero],
               [zero, zero, g["d1"], zero], [zero, zero, zero, g["d2"]]])  # fmt: skip
+    K0 = mat([[g["k1"], zero, zero, zero], [zero, g["k2"], zero, zero],
+              [zero, zero, g["g1"], zero], [zero, zero, zero, g["g2"]]])  # fmt: skip
+    if is_unsteady(params):  # the direct part (1 - A1 - A2) of the lagged quasi-steady lift
+        lag = _unsteady_settings(params)
+        op = _lift_operators(g, lag, shape)
+        psi0 = op.psi0
+        C1 = cs[..., None, None] * psi0 * (op.EL @ op.H)
+        K2 = cs[..., None, None] * psi0 * (op.EL @ op.Theta)
+        b1 = cs[..., None] * psi0 * op.EL.sum(axis=-1)
+        if lag.apparent_mass:
+            Ma, Ca = _apparent(g, lag.lift_slope, shape)
+            M, C1 = M + Ma, C1 + Ca
+        return _SecondOrderCoefficients(M, C0, C1, K0, K2, b1)
+    cv = plunge_sign(params) * cs  # the plunge-rate terms: sign of the lift law
     # Aerodynamic damping from the phi' terms of the lift (2)-(3), eqs. (11)-(14).
     C1 = mat([
         [-cv * (gam1**2 + l), -cv * l * gam2, zero, zero],
@@ -185,8 +295,6 @@ def _coefficients(params: Any) -> _SecondOrderCoefficients:
         [cv * gam1 * xi, zero, zero, zero],
         [cv * l * xi, cv * l * xi * gam2, zero, zero],  # printed (16) has an extra l here
     ])  # fmt: skip
-    K0 = mat([[g["k1"], zero, zero, zero], [zero, g["k2"], zero, zero],
-              [zero, zero, g["g1"], zero], [zero, zero, zero, g["g2"]]])  # fmt: skip
     # Aerodynamic stiffness from the theta terms of the lift (2)-(3).
     K2 = mat([
         [zero, zero, cs * gam1, cs * l],
@@ -198,6 +306,81 @@ def _coefficients(params: Any) -> _SecondOrderCoefficients:
     b1 = np.stack(np.broadcast_arrays(-cv * (gam1 + l), -cv * l * gam2, cv * xi, cv * l * xi),
                   axis=-1)  # fmt: skip
     return _SecondOrderCoefficients(M, C0, C1, K0, K2, b1)
+
+
+@dataclass(frozen=True)
+class _LiftOperators:
+    """The lift's geometry for the unsteady law, batch axes first (see the module docstring).
+
+    ``EL`` (4, 2): generalized force per unit lift force of each plate, times its span factor
+    ``(1, l)``; ``Theta`` (2, 4) picks ``theta1, theta2``; ``H`` (2, 4) gives the normal velocity
+    of each plate's downwash point from ``q'``; ``P`` (2, 4) the lag states' weights ``A_j``;
+    ``rates`` (4,) the lag rates ``2 b_j / (a + b)`` per unit ``u``; ``psi0 = 1 - A1 - A2``.
+    """
+
+    EL: FloatArray
+    Theta: FloatArray
+    H: FloatArray
+    P: FloatArray
+    rates: FloatArray
+    psi0: float
+
+
+def _lift_operators(g: Mapping[str, Any], lag: Any, shape: tuple[int, ...]) -> _LiftOperators:
+    l, gam1, gam2, xi = g["l"], g["gamma1"], g["gamma2"], g["xi"]
+    zero, one = np.zeros(shape), np.ones(shape)
+    xw = lag.downwash_x * one
+    EL = _matrix(shape, [[gam1, l], [zero, l * gam2], [-xi, zero], [zero, -l * xi]])
+    Theta = np.zeros((2, N_DOF))
+    Theta[0, 2] = Theta[1, 3] = 1.0
+    H = _matrix(shape, [[gam1, zero, xw, zero], [one, gam2, zero, xw]])
+    P = np.array([[lag.A1, lag.A2, 0.0, 0.0], [0.0, 0.0, lag.A1, lag.A2]])
+    rates = (2.0 / (g["a"] + g["b"]))[..., None] * np.array([lag.b1, lag.b2, lag.b1, lag.b2])
+    return _LiftOperators(EL, Theta, H, P, rates, 1.0 - lag.A1 - lag.A2)
+
+
+def _apparent(g: Mapping[str, Any], lift_slope: float, shape: tuple[int, ...]) -> tuple[FloatArray, FloatArray]:
+    """``(M_a, C_a)``: apparent mass and (per unit ``u``) apparent damping, see :func:`apparent_mass_matrices`."""
+    l, a, b = g["l"], g["a"], g["b"]
+    half, xm = (a + b) / 2.0, (b - a) / 2.0  # semi-chord; mid-chord behind the torsion axis
+    zero, one = np.zeros(shape), np.ones(shape)
+    m_s = _matrix(shape, [[one, xm], [xm, half**2 / 8.0 + xm**2]])
+    d_s = _matrix(shape, [[zero, one], [zero, half / 2.0 + xm]])  # b_c/2 + x_m: the 3/4-chord arm
+    mu = (2.0 * np.pi * np.asarray(g["chi"], dtype=float) / lift_slope * half**2)[..., None, None]
+    Ma = np.zeros((*shape, N_DOF, N_DOF))
+    Ca = np.zeros((*shape, N_DOF, N_DOF))
+    for lam, T in ((one, _matrix(shape, [[g["gamma1"], zero, zero, zero], [zero, zero, one, zero]])),
+                   (l, _matrix(shape, [[one, g["gamma2"], zero, zero], [zero, zero, zero, one]]))):  # fmt: skip
+        Tt = np.swapaxes(T, -1, -2)
+        Ma += mu * lam[..., None, None] * (Tt @ m_s @ T)
+        Ca += mu * lam[..., None, None] * (Tt @ d_s @ T)
+    return Ma, Ca
+
+
+def apparent_mass_matrices(params: Any) -> tuple[FloatArray, FloatArray]:
+    """The apparent-mass (non-circulatory) terms of ``UnsteadyLift(apparent_mass=True)``: ``(M_a, C_a)``.
+
+    They enter eq. (16) as ``(M + M_a) q'' + (C(u) + u C_a) q' + ...``. Per plate ``i`` (span factor
+    ``lambda_i``, semi-chord ``b_c = (a + b)/2``, mid-chord ``x_m = (b - a)/2`` behind the axis), the
+    section coordinates ``eta_i = (z_i, theta_i) = T_i q`` (``z_1 = gamma1 phi1``,
+    ``z_2 = phi1 + gamma2 phi2`` at the lift's spanwise station) feel thin-airfoil theory's
+    non-circulatory lift and nose-down moment (Theodorsen's, in these signs)::
+
+        (L, M) = -mu lambda_i [m_s eta_i'' + u d_s eta_i'],   mu = 2 pi chi b_c^2 / C
+        m_s = [[1, x_m], [x_m, b_c^2/8 + x_m^2]],              d_s = [[0, 1], [0, b_c/2 + x_m]]
+
+    ``m_s`` is the kinetic energy of the potential flow about a flat plate (the air of the
+    circumscribed cylinder moving with the mid-chord, and its moment of inertia ``b_c^2/8``
+    about it), so ``M_a = mu sum_i lambda_i T_i^T m_s T_i`` is symmetric and positive
+    semidefinite, as Lagrange's equations (8) with that energy give it. ``d_s`` is the lift
+    ``mu u theta'`` of a pitching plate at the three-quarter chord, which no energy gives;
+    ``C_a = mu sum_i lambda_i T_i^T d_s T_i``. ``mu`` is ``pi rho b_c^2`` in the units of eq. (15),
+    ``chi = C rho (l1 omega0)^2 l1^3 / (2 k0)``; ``C = UnsteadyLift.lift_slope`` (2 pi). These
+    forces do not pass through Wagner's function: they follow the motion at once.
+    """
+    g = {n: np.asarray(_field(params, n), dtype=float) for n in ("l", "a", "b", "gamma1", "gamma2", "chi")}
+    shape = np.broadcast_shapes(*(v.shape for v in g.values()))
+    return _apparent(g, _unsteady_settings(params).lift_slope, shape)
 
 
 def mass_matrix(params: Any) -> FloatArray:
@@ -295,9 +478,15 @@ def _first_order(Minv: FloatArray, C: FloatArray, K: FloatArray) -> FloatArray:
 
 
 def state_matrix_polynomial(params: Any) -> StateMatrixPolynomial:
-    """The three matrices of ``A(u) = A0 + u A1 + u^2 A2`` (and ``G1``) of eq. (21)."""
+    """The three matrices of ``A(u) = A0 + u A1 + u^2 A2`` (and ``G1``) of eq. (21).
+
+    (8, 8) each, or (12, 12) for ``aero="unsteady"`` (the augmented system of the module docstring,
+    which is a quadratic polynomial in ``u`` too).
+    """
     c = _coefficients(params)
     Minv = _per_distinct(np.linalg.inv, c.M)
+    if is_unsteady(params):
+        return _unsteady_polynomial(params, c, Minv)
     A0 = _first_order(Minv, c.C0, c.K0)
     A0[..., :N_DOF, N_DOF:] = np.eye(N_DOF)
     A1 = _first_order(Minv, c.C1, np.zeros_like(c.K0))
@@ -305,6 +494,73 @@ def state_matrix_polynomial(params: Any) -> StateMatrixPolynomial:
     G1 = np.zeros((*c.b1.shape[:-1], N_STATE))
     G1[..., N_DOF:] = np.linalg.solve(c.M, c.b1[..., None])[..., 0]
     return StateMatrixPolynomial(A0, A1, A2, G1)
+
+
+def _unsteady_polynomial(params: Any, c: _SecondOrderCoefficients, Minv: FloatArray) -> StateMatrixPolynomial:
+    """The augmented (12, 12) ``A0, A1, A2`` and (12,) ``G1`` of ``aero="unsteady"`` (module docstring)."""
+    g = {n: np.asarray(_field(params, n), dtype=float) for n in (
+        "l", "a", "b", "gamma1", "gamma2", "xi", "chi")}  # fmt: skip
+    shape = np.broadcast_shapes(*(v.shape for v in g.values()))
+    op = _lift_operators(g, _unsteady_settings(params), shape)
+    batch = np.broadcast_shapes(Minv.shape[:-2], shape)
+    n = N_STATE + N_LAG
+    A0, A1, A2 = (np.zeros((*batch, n, n)) for _ in range(3))
+    q, v, z = slice(0, N_DOF), slice(N_DOF, N_STATE), slice(N_STATE, n)
+    A0[..., q, v] = np.eye(N_DOF)
+    A0[..., v, q] = -Minv @ c.K0
+    A0[..., v, v] = -Minv @ c.C0
+    A1[..., v, v] = -Minv @ c.C1
+    # the lag states' share of the lift, moved to the left-hand side: + u chi (a + b) EL P zeta
+    cs = (g["chi"] * (g["a"] + g["b"]))[..., None, None]
+    A1[..., v, z] = -Minv @ (cs * (op.EL @ op.P))
+    A2[..., v, q] = -Minv @ c.K2
+    # zeta_ij' = u r_j (u theta_i + h_i' - w - zeta_ij), r_j = 2 b_j / (a + b)
+    plate = [0, 0, 1, 1]
+    r = op.rates[..., :, None]
+    A1[..., z, v] = r * op.H[..., plate, :]
+    A1[..., z, z] = -np.eye(N_LAG) * op.rates[..., None, :]
+    A2[..., z, q] = r * op.Theta[plate, :]
+    G1 = np.zeros((*batch, n))
+    G1[..., v] = np.linalg.solve(c.M, c.b1[..., None])[..., 0]
+    G1[..., z] = -op.rates
+    return StateMatrixPolynomial(A0, A1, A2, G1)
+
+
+@dataclass(frozen=True)
+class LiftLag:
+    """The circulatory lift of both plates as a linear system at one flow speed (``aero="unsteady"``).
+
+    ``zeta' = A zeta + B v``, ``F = C zeta + D v``: input the downwash ``v_i = u theta_i + h_i' - w``
+    of plate ``i`` (the normal velocity of the relative flow at its downwash point, nondimensional),
+    output the lift forces ``F_i`` (nondimensional, the ``F_i`` of eqs. 1-3 over ``k0 / l1``); the
+    states are the lag states :data:`LAG_NAMES`. ``quasi_steady`` (2, 2) is the lift without lag,
+    ``F_qs = quasi_steady v``; ``C (i omega - A)^-1 B + D`` divided by it is Jones' ``C(k)``.
+    """
+
+    A: FloatArray
+    B: FloatArray
+    C: FloatArray
+    D: FloatArray
+    quasi_steady: FloatArray
+    flow_speed: float
+
+
+def lift_lag(params: Any, u: float) -> LiftLag:
+    """The lag filter of the unsteady lift law at flow speed ``u`` (see :class:`LiftLag`).
+
+    Works for any ``params`` (their :class:`~flutter_env.params.UnsteadyLift` settings), so that the
+    filter can be examined alone; the augmented model of ``aero="unsteady"`` is the structure with
+    this filter in its feedback path.
+    """
+    uu = float(check_flow_speed(u))
+    g = {n: float(_field(params, n)) for n in ("l", "a", "b", "gamma1", "gamma2", "xi", "chi")}
+    lag = _unsteady_settings(params)
+    op = _lift_operators({k: np.asarray(v) for k, v in g.items()}, lag, ())
+    qs = -g["chi"] * (g["a"] + g["b"]) * uu * np.diag([1.0, g["l"]])  # F_qs,i = -chi (a + b) lambda_i u v_i
+    plate = [0, 0, 1, 1]
+    B = np.zeros((N_LAG, 2))
+    B[np.arange(N_LAG), plate] = uu * op.rates
+    return LiftLag(A=-uu * np.diag(op.rates), B=B, C=qs @ op.P, D=op.psi0 * qs, quasi_steady=qs, flow_speed=uu)
 
 
 def first_order_columns(params: Mapping[str, Any], u: FloatArray,
@@ -318,6 +574,9 @@ def first_order_columns(params: Mapping[str, Any], u: FloatArray,
     """
     from flutter_env import _zoh
 
+    if is_unsteady(params):
+        raise InvalidParameterError("first_order_columns: aero='unsteady' (12 states) is not supported by the "
+                                    "batched plants of the environments yet; use state_space/state_matrix")  # fmt: skip
     c = _coefficients(params)
     Minv = _per_distinct(np.linalg.inv, c.M)
     u = np.ascontiguousarray(u, dtype=float)
@@ -342,11 +601,12 @@ def state_matrix(params: Any, u: ArrayLike) -> FloatArray:
 
 def input_matrix(params: Any, actuated: str | Iterable[str] = DOF_NAMES) -> FloatArray:
     """Torque input matrix ``B = [0; M^-1 B_tau]`` of the first-order form, shape (8, n) (batch axes first
-    for arrays of parameters)."""
+    for arrays of parameters); (12, n) for ``aero="unsteady"``, zero in the lag rows."""
     Bt = actuator_matrix(actuated)
-    M = mass_matrix(params)
-    B = np.zeros((*M.shape[:-2], N_STATE, Bt.shape[1]))
-    B[..., N_DOF:, :] = _per_distinct(lambda m: np.linalg.solve(m, np.broadcast_to(Bt, (*m.shape[:-2], *Bt.shape))), M)
+    M = _coefficients(params).M if is_unsteady(params) else mass_matrix(params)  # (+ apparent mass)
+    B = np.zeros((*M.shape[:-2], n_state(params), Bt.shape[1]))
+    B[..., N_DOF:N_STATE, :] = _per_distinct(
+        lambda m: np.linalg.solve(m, np.broadcast_to(Bt, (*m.shape[:-2], *Bt.shape))), M)
     return B
 
 
