@@ -9,8 +9,14 @@ set ``env_kwargs``, which rl-zoo3 takes from its command line instead). rl-zoo3 
 reads them.
 
 Loading uses ``yaml.safe_load`` and evaluates no strings: ``policy_kwargs`` and
-``normalize`` must be mappings (or ``normalize`` a bool); a class is named by its
-dotted import path; schedules use rl-zoo's ``"lin_<value>"``. An entry may hold
+``normalize`` must be mappings (or ``normalize`` a bool); schedules use rl-zoo's
+``"lin_<value>"``. A class (``policy``, ``env_wrapper`` entries, ``activation_fn`` and the
+other ``*_class``/``*_fn`` entries of ``policy_kwargs``, buffer classes) is named by its
+dotted import path, and importing it runs the module's code: every such name is checked
+against the allow-list of :mod:`agents.learning.names` (Gymnasium's wrappers, SB3's and
+sb3-contrib's classes, ``torch.nn``/``torch.optim``, flutter-env's own modules) before
+anything is imported, and a name outside it is an error unless the config is trusted
+(``trust_config=True``; ``--trust-config`` on the command line; ``docs/guide/trust.md``). An entry may hold
 rl-zoo's own keys (:data:`ZOO_KEYS`; ``noise_type``/``noise_std`` for the off-policy
 algorithms) and exactly the constructor arguments of its algorithm; an unknown key or
 a bad value (``batch_size: "sixty"``, ``n_steps: -5``, ``gamma: 7``) is an error naming
@@ -29,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.configs import config_path
+from agents.learning.names import check_name, name_kind, resolve_name
 from flutter_env.errors import InvalidParameterError, ParameterTypeError, require
 from flutter_env.validate import boolean, choice, integer, real
 
@@ -114,15 +121,10 @@ def algorithm_arguments(name: str) -> dict[str, Any]:
     return {k: p.default for k, p in inspect.signature(cls.__init__).parameters.items() if k not in _NOT_CONFIGURABLE}
 
 
-def resolve_class(path: str, what: str) -> Any:
-    """Import ``"package.module.Name"`` (no evaluation of anything else)."""
-    if not isinstance(path, str) or "." not in path:
-        raise InvalidParameterError(f"{what} must be a dotted import path like 'package.module.Name', got {path!r}")
-    module, _, name = path.rpartition(".")
-    try:
-        return getattr(importlib.import_module(module), name)
-    except (ImportError, AttributeError) as exc:
-        raise InvalidParameterError(f"{what} {path!r} cannot be imported: {exc}") from None
+def resolve_class(path: str, what: str, *, kind: str | None = None, trust: bool = False) -> Any:
+    """Import ``"package.module.Name"`` if the allow-list of its kind admits it
+    (:func:`agents.learning.names.resolve_name`; ``kind`` defaults to the one of the key ``what`` ends with)."""
+    return resolve_name(path, kind or name_kind(what.rsplit(".", 1)[-1]), what, trust=trust)
 
 
 def parse_schedule(key: str, value: Any) -> float | Callable[[float], float]:
@@ -217,8 +219,8 @@ def _nonnegative(name: str, value: Any) -> float:
 
 
 def _class_path(name: str, value: Any) -> Any:
-    if value is not None:
-        resolve_class(value, name)  # importable now, not after the environments are built
+    if value is not None:  # its form now; the allow-list and the import with the config's other names (_build)
+        check_name(value, name_kind(name), name, trust=True)
     return value
 
 
@@ -330,6 +332,9 @@ class TrainConfig:
         stacking), as a Kalman filter uses its last command (not an rl-zoo key).
     noise_type, noise_std:
         rl-zoo's action noise of the off-policy algorithms (``None``: none).
+    trust_config:
+        Resolve the config's dotted names without the allow-list of :mod:`agents.learning.names`
+        (not part of the run: :meth:`to_dict` leaves it out).
     """
 
     env_id: str
@@ -348,6 +353,7 @@ class TrainConfig:
     previous_action: bool = False
     noise_type: str | None = None
     noise_std: float | None = None
+    trust_config: bool = False
 
     @property
     def ppo(self) -> dict[str, Any]:
@@ -368,20 +374,33 @@ class TrainConfig:
             out["train_freq"] = tuple(out["train_freq"])
         for key in ("replay_buffer_class", "rollout_buffer_class"):
             if out.get(key) is not None:
-                out[key] = resolve_class(out[key], key)
+                out[key] = resolve_name(out[key], "buffer_class", key, trust=self.trust_config)
         return out
 
     ppo_kwargs = model_kwargs
 
     def policy_class(self) -> Any:
-        return self.policy if "." not in self.policy else resolve_class(self.policy, "policy")
+        return self.policy if "." not in self.policy else resolve_name(self.policy, "policy", "policy",
+                                                                         trust=self.trust_config)  # fmt: skip
 
     def resolved_policy_kwargs(self) -> dict[str, Any]:
-        """``policy_kwargs`` with class names (``activation_fn``, ...) imported."""
+        """``policy_kwargs`` with class names (``activation_fn``, any ``*_class``/``*_fn``) imported."""
         out = copy.deepcopy(self.policy_kwargs)
-        for key in ("activation_fn", "features_extractor_class", "optimizer_class"):
-            if key in out:
-                out[key] = resolve_class(out[key], f"policy_kwargs.{key}")
+        for entry, path, kind in _kwargs_names(self.policy_kwargs, "policy_kwargs"):
+            target = out
+            *inner, key = entry.split(".")[1:]
+            for name in inner:
+                target = target[name]
+            target[key] = resolve_name(path, kind, entry, trust=self.trust_config)
+        return out
+
+    def names(self) -> list[tuple[str, str, str]]:
+        """Every dotted name of the config: ``(entry, name, kind)``, a kind of :data:`~agents.learning.names.KINDS`."""
+        out = [("policy", self.policy, "policy")] if "." in self.policy else []
+        out += [("env_wrapper", name, "env_wrapper") for name, _ in self.env_wrapper]
+        out += _kwargs_names(self.policy_kwargs, "policy_kwargs")
+        out += [(key, self.hyperparams[key], "buffer_class") for key in ("replay_buffer_class", "rollout_buffer_class")
+                if self.hyperparams.get(key) is not None]  # fmt: skip
         return out
 
     def to_dict(self) -> dict[str, Any]:
@@ -408,15 +427,33 @@ class TrainConfig:
         return out
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:
-        """Rebuild (and validate again) a configuration from :meth:`to_dict`'s output."""
+    def from_dict(cls, data: Mapping[str, Any], *, trust_config: bool = False,
+                  where: str = "recorded config") -> TrainConfig:  # fmt: skip
+        """Rebuild (and validate again, names against the allow-list unless ``trust_config``) a configuration
+        from :meth:`to_dict`'s output."""
         entry = dict(copy.deepcopy(dict(data)))
         algo = entry.pop("algo", "ppo")
         env_id = entry.pop("env_id", "TwoPlateWing-v0")
         scenario = entry.pop("scenario", None)
         if entry.get("normalize") is None:
             entry["normalize"] = False
-        return _build(entry, algo, env_id, scenario, "recorded config")
+        return _build(entry, algo, env_id, scenario, where, trust_config)
+
+
+#: ``policy_kwargs`` keys that always hold a class name (others do when they end in ``_class`` or ``_fn``).
+_CLASS_KEYS = ("activation_fn", "features_extractor_class", "optimizer_class")
+
+
+def _kwargs_names(kwargs: Mapping[str, Any], prefix: str) -> list[tuple[str, str, str]]:
+    """The dotted names in ``policy_kwargs`` (and its nested ``*_kwargs`` mappings): ``(entry, name, kind)``."""
+    out: list[tuple[str, str, str]] = []
+    for key, value in kwargs.items():
+        entry = f"{prefix}.{key}"
+        if key in _CLASS_KEYS or (isinstance(value, str) and "." in value and key.endswith(("_class", "_fn"))):
+            out.append((entry, value, name_kind(key)))
+        elif isinstance(value, Mapping) and str(key).endswith("_kwargs"):
+            out += _kwargs_names(value, entry)
+    return out
 
 
 def _mapping(name: str, value: Any) -> dict[str, Any]:
@@ -473,9 +510,12 @@ def read_yaml(path: Path) -> Any:
 
 
 def load_config(path: str | Path | None, env_id: str = "TwoPlateWing-v0", scenario: str | None = None,
-                algo: str = "ppo") -> TrainConfig:  # fmt: skip
+                algo: str = "ppo", *, trust_config: bool = False) -> TrainConfig:  # fmt: skip
     """Read ``path`` (``None``: the shipped ``configs/<algo>.yml``) and return the validated configuration of
-    ``env_id`` (and ``scenario``) for ``algo`` (``"ppo"``, ``"sac"``, ``"td3"`` or ``"ppo_lstm"``)."""
+    ``env_id`` (and ``scenario``) for ``algo`` (``"ppo"``, ``"sac"``, ``"td3"`` or ``"ppo_lstm"``).
+
+    Its dotted names must be in the allow-list of :mod:`agents.learning.names` (checked before any is
+    imported) unless ``trust_config``: a trusted file may name, and so run, any code."""
     spec = algorithm(algo)
     path = config_path(path, spec.config_file)
     data = read_yaml(path)
@@ -497,11 +537,13 @@ def load_config(path: str | Path | None, env_id: str = "TwoPlateWing-v0", scenar
             if isinstance(extra.get(name), Mapping) and isinstance(merged.get(name), Mapping):
                 merged[name] = {**merged[name], **extra.pop(name)}
         merged.update(extra)
-    return _build(merged, algo, env_id, scenario, f"{path}: {env_id}" + (f"/{scenario}" if scenario else ""))
+    return _build(merged, algo, env_id, scenario, f"{path}: {env_id}" + (f"/{scenario}" if scenario else ""),
+                  trust_config)  # fmt: skip
 
 
-def _build(merged: dict[str, Any], algo: str, env_id: str, scenario: str | None, where: str) -> TrainConfig:
-    """The :class:`TrainConfig` of a merged entry (every key and value checked)."""
+def _build(merged: dict[str, Any], algo: str, env_id: str, scenario: str | None, where: str,
+           trust_config: bool = False) -> TrainConfig:  # fmt: skip
+    """The :class:`TrainConfig` of a merged entry (every key and value checked, then its names resolved)."""
     _validate_keys({k: v for k, v in merged.items() if k not in SCENARIO_KEYS}, algo, where,
                    allow_scenario_keys=False)  # fmt: skip
     for key in ("n_envs", "n_timesteps", "policy"):
@@ -574,9 +616,13 @@ def _build(merged: dict[str, Any], algo: str, env_id: str, scenario: str | None,
         previous_action=previous_action,
         noise_type=noise_type,
         noise_std=noise_std,
+        trust_config=bool(trust_config),
     )
-    config.policy_class()  # a bad class name fails here, not after building environments
-    config.resolved_policy_kwargs()
-    for name, _ in config.env_wrapper:
-        resolve_class(name, "env_wrapper")
+    # every name against the allow-list before any is imported; then each imported (a bad class name fails here,
+    # not after building environments)
+    names = [(f"{where}: {entry}", path, kind) for entry, path, kind in config.names()]
+    for what, path, kind in names:
+        check_name(path, kind, what, trust=config.trust_config)
+    for what, path, kind in names:
+        resolve_name(path, kind, what, trust=config.trust_config)
     return config

@@ -10,17 +10,24 @@ state-feedback policy at the equilibrium (torch autograd, through the normalizat
 the action scaling) into an equivalent gain ``K_pi``, which the shared eigen-analysis
 then treats like any state feedback.
 
-Trusted input only: a run folder is code. ``model.zip`` is Stable-Baselines3's format,
-whose data section is unpickled (cloudpickle) on load, and so are ``vecnormalize.pkl``
-and the checkpoints' ``state.pkl``. The normalization statistics the policy acts with are
-read from ``vecnormalize.npz`` (``numpy.load(allow_pickle=False)``); only folders
-written before it existed fall back to unpickling ``vecnormalize.pkl``.
+Trusted input only: a run folder is code (``docs/guide/trust.md``). ``model.zip`` is
+Stable-Baselines3's format, whose data section is unpickled (cloudpickle) on load, and so
+are ``vecnormalize.pkl`` and the checkpoints' ``state.pkl``. The normalization statistics
+the policy acts with are read from ``vecnormalize.npz`` (``numpy.load(allow_pickle=False)``);
+only folders written before it existed fall back to unpickling ``vecnormalize.pkl``. The
+model's classes come from its own zip file; the dotted names in the folder's ``config.yml``
+are not imported here (the algorithm is one of :data:`agents.learning.config.ALGORITHMS`).
+
+A damaged file (truncated by a full disk or a copy cut short, say) is an error naming it and
+what to do, never a traceback from the reader (:func:`read_json`, :func:`damaged_files`).
 """
 
 from __future__ import annotations
 
 import json
 import pickle
+import zipfile
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,16 +35,70 @@ from typing import Any
 
 import numpy as np
 
-from agents.storage import require_complete, write_bytes
+from agents.storage import COMPLETE, is_complete, require_complete, write_bytes
 from flutter_env.arrays import FloatArray
 from flutter_env.errors import InvalidParameterError, require
 from flutter_env.model import N_STATE
 from flutter_env.plant.config import EnvConfig
 
-__all__ = ["LearnedPolicy", "ObsStats", "PolicyMemory", "evaluate_run", "linearize", "load_model", "load_policy",
-           "read_normalization", "save_normalization"]
+__all__ = ["LearnedPolicy", "ObsStats", "PolicyMemory", "damaged_files", "evaluate_run", "linearize", "load_model",
+           "load_policy", "read_json", "read_normalization", "save_normalization"]
 
 RESUME_HINT = "continue it with `flutter-env train --resume --out {run}` or remove it"
+#: What to do with a run folder whose file is damaged.
+RETRAIN_HINT = "remove {run} and train again"
+#: What a reader of a damaged file may raise (the zip, zlib, pickle and numpy readers).
+_READ_ERRORS = (ValueError, KeyError, EOFError, OSError, RuntimeError, zipfile.BadZipFile, zlib.error,
+                pickle.UnpicklingError)  # fmt: skip
+
+
+def read_json(path: str | Path, hint: str | None = None) -> Any:
+    """The JSON in ``path``; a damaged file is an ``InvalidParameterError`` naming it and ``hint``
+    (default: remove the run folder it is in and train again)."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (ValueError, UnicodeDecodeError) as exc:  # JSONDecodeError is a ValueError
+        what = hint or RETRAIN_HINT.format(run=path.parent)
+        raise InvalidParameterError(f"{path} is damaged (not valid JSON: {exc}); {what}") from None
+
+
+def _zip_problem(path: Path) -> str | None:
+    """Why ``path`` is not an intact zip (``.zip``, ``.npz``), or ``None``: every member's CRC checked."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            bad = zf.testzip()
+    except (zipfile.BadZipFile, OSError, EOFError, zlib.error, ValueError) as exc:
+        return f"not a readable zip file ({exc})"
+    return None if bad is None else f"member {bad} fails its checksum"
+
+
+def damaged_files(run_dir: str | Path) -> list[str]:
+    """The damaged files of a run folder, each as ``"<name> is damaged (why)"``: the zip files
+    (models, normalization statistics, the evaluation log) fully read and checksummed, the JSON
+    files parsed, ``config.yml`` read. Pickles are not checked (unpickling runs code)."""
+    import yaml
+
+    run = Path(run_dir)
+    out = []
+    for path in sorted(p for p in run.iterdir() if p.is_file()):
+        why = None
+        if path.suffix in (".zip", ".npz"):
+            why = _zip_problem(path)
+        elif path.suffix == ".json":
+            try:
+                json.loads(path.read_text(encoding="utf-8"))
+            except (ValueError, UnicodeDecodeError) as exc:
+                why = f"not valid JSON: {exc}"
+        elif path.name == "config.yml":
+            try:
+                data = yaml.safe_load(path.read_text(encoding="utf-8"))
+                why = None if isinstance(data, dict) else "not a mapping"
+            except (yaml.YAMLError, UnicodeDecodeError) as exc:
+                why = f"not valid YAML: {' '.join(str(exc).split())}"
+        if why is not None:
+            out.append(f"{path.name} is damaged ({why})")
+    return out
 
 
 @dataclass(frozen=True)
@@ -73,11 +134,15 @@ def save_normalization(path: str | Path, vec_normalize: Any) -> None:
 def read_normalization(npz: Path, pkl: Path | None = None) -> ObsStats | None:
     """The statistics in ``npz`` (no pickle), else (old run folders, trusted only) in the pickled ``pkl``."""
     if npz.exists():
-        with np.load(npz, allow_pickle=False) as data:
-            clip, eps = float(data["clip_obs"]), float(data["epsilon"])
-            if bool(data["norm_obs"]):
-                return ObsStats(np.array(data["mean"]), np.array(data["var"]), clip, eps)
-            return ObsStats(None, None, clip, eps)
+        try:
+            with np.load(npz, allow_pickle=False) as data:
+                clip, eps = float(data["clip_obs"]), float(data["epsilon"])
+                if bool(data["norm_obs"]):
+                    return ObsStats(np.array(data["mean"]), np.array(data["var"]), clip, eps)
+                return ObsStats(None, None, clip, eps)
+        except _READ_ERRORS as exc:
+            raise InvalidParameterError(f"{npz} is damaged (not readable normalization statistics: {exc}); "
+                                        f"{RETRAIN_HINT.format(run=npz.parent)}") from None  # fmt: skip
     if pkl is not None and pkl.exists():
         with pkl.open("rb") as fh:
             vn = pickle.load(fh)  # a run folder is trusted input (see the module docstring)
@@ -209,18 +274,30 @@ class LearnedPolicy:
         return (action[0] if single else action), PolicyMemory(stack, lstm, previous)
 
 
-def load_model(cls: Any, path: str | Path, **kwargs: Any) -> Any:
+def load_model(cls: Any, path: str | Path, hint: str | None = None, **kwargs: Any) -> Any:
     """``cls.load(path, device="cpu", **kwargs)`` without SB3's spurious n-step warning.
 
     A saved SAC/TD3 model with ``n_steps > 1`` carries its ``NStepReplayBuffer`` class and
     keywords; SB3 then warns on load that ``n_steps`` is ignored, although the buffer it
-    rebuilds from them computes exactly those n-step returns.
+    rebuilds from them computes exactly those n-step returns. A damaged file (not an intact
+    zip) is an ``InvalidParameterError`` naming it and ``hint`` (default: retrain the run).
     """
     import warnings
 
+    path = Path(path)
+    what = hint or RETRAIN_HINT.format(run=path.parent)
+    if not path.is_file():
+        raise InvalidParameterError(f"{path} is missing; {what}")
+    problem = _zip_problem(path)
+    if problem is not None:
+        raise InvalidParameterError(f"{path} is damaged ({problem}); {what}")
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom `replay_buffer_class`")
-        return cls.load(str(path), device="cpu", **kwargs)
+        try:
+            return cls.load(str(path), device="cpu", **kwargs)
+        except (EOFError, zipfile.BadZipFile, zlib.error, pickle.UnpicklingError) as exc:
+            raise InvalidParameterError(f"{path} is damaged (not a readable {cls.__name__} model: {exc}); "
+                                        f"{what}") from None  # fmt: skip
 
 
 def _env_config(config: dict[str, Any]) -> EnvConfig:
@@ -256,6 +333,9 @@ def load_policy(run_dir: str | Path, which: str = "best", *, allow_incomplete: b
     run = Path(run_dir)
     if which not in ("best", "final"):
         raise InvalidParameterError(f"which must be 'best' or 'final', got {which!r}")
+    if run.is_dir() and not is_complete(run) and not (run / "run.json").is_file():
+        raise InvalidParameterError(f"{run} is not a run folder of flutter-env train (no run.json and no "
+                                    f"{COMPLETE}); give the folder a training wrote (train --out)")  # fmt: skip
     if not allow_incomplete:
         require_complete(run, "run folder", resume_hint=RESUME_HINT.format(run=run))
     prefix = "best_" if which == "best" else ""
@@ -265,7 +345,17 @@ def load_policy(run_dir: str | Path, which: str = "best", *, allow_incomplete: b
     config_file = run / "config.yml"
     if not config_file.exists():
         raise InvalidParameterError(f"{run} is not a run folder: config.yml is missing")
-    config = yaml.safe_load(config_file.read_text(encoding="utf-8"))
+    try:
+        config = yaml.safe_load(config_file.read_text(encoding="utf-8"))
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise InvalidParameterError(f"{config_file} is damaged (not valid YAML: {' '.join(str(exc).split())}); "
+                                    f"{RETRAIN_HINT.format(run=run)}") from None  # fmt: skip
+    if not isinstance(config, dict):
+        raise InvalidParameterError(f"{config_file} is damaged (not a mapping); {RETRAIN_HINT.format(run=run)}")
+    try:
+        _env_config(config)
+    except (ValueError, TypeError) as exc:
+        raise InvalidParameterError(f"{config_file}: env_kwargs: {exc}; {RETRAIN_HINT.format(run=run)}") from None
     model = load_model(_model_class(config), model_path)
     npz, pkl = run / f"{prefix}vecnormalize.npz", run / f"{prefix}vecnormalize.pkl"
     stats = read_normalization(npz, pkl)
@@ -365,5 +455,5 @@ def evaluate_run(run_dir: str | Path, episodes: int = 200, which: str = "best", 
     policy = load_policy(run_dir, which, allow_incomplete=allow_incomplete)
     out = evaluate_against_lqr(policy, dict(policy.config.get("env_kwargs") or {}), episodes=episodes)
     meta_path = Path(run_dir) / "meta.json"
-    meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+    meta = read_json(meta_path) if meta_path.exists() else {}
     return {"which": which, **out, "train_seconds": meta.get("train_seconds"), "timesteps": meta.get("timesteps")}

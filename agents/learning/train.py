@@ -54,7 +54,8 @@ from typing import Any
 import numpy as np
 
 from agents.evaluation import EVAL_SEED, TEST_SEED
-from agents.learning.config import TrainConfig, load_config, resolve_class
+from agents.learning.config import TrainConfig, load_config
+from agents.learning.names import resolve_name
 from agents.storage import (
     IncompleteRunError,
     is_complete,
@@ -66,8 +67,9 @@ from agents.storage import (
 )
 from flutter_env.errors import InvalidParameterError, require
 
-__all__ = ["TrainResult", "TrainingInterrupted", "make_eval_env", "make_training_env", "package_versions",
-           "previous_action_indices", "run_spec", "speed_indices", "train", "train_run"]
+__all__ = ["TrainResult", "TrainingInterrupted", "check_env_kwargs", "make_eval_env", "make_training_env",
+           "package_versions", "previous_action_indices", "run_spec", "speed_indices", "train", "train_run",
+           "validate_training"]
 _NATIVE_WRAPPERS = ("gymnasium.wrappers.TimeLimit", "gymnasium.wrappers.time_limit.TimeLimit",
                     "agents.learning.wrappers.FailurePenalty")  # fmt: skip
 #: Checkpoint folders kept while training (the newest is the one ``--resume`` uses).
@@ -90,6 +92,40 @@ def package_versions() -> dict[str, str]:
 
 
 # --- environments -----------------------------------------------------------------------------------
+def check_env_kwargs(env_kwargs: Mapping[str, Any], where: str = "env_kwargs") -> Any:
+    """The :class:`~flutter_env.plant.config.EnvConfig` of ``env_kwargs``; an unknown keyword is an
+    ``InvalidParameterError`` naming ``where`` and the known ones (not ``EnvConfig``'s ``TypeError``)."""
+    import inspect
+
+    from flutter_env.plant.config import EnvConfig
+
+    known = list(inspect.signature(EnvConfig).parameters)
+    unknown = sorted(str(k) for k in env_kwargs if k not in known)
+    if unknown:
+        raise InvalidParameterError(f"{where}: unknown env keyword(s) {unknown}; known: {known}")
+    try:
+        return EnvConfig(**env_kwargs)
+    except ValueError as exc:  # InvalidParameterError and ParameterTypeError, naming the keyword
+        raise type(exc)(f"{where}: {exc}") from None
+
+
+def validate_training(config: TrainConfig, vec_env: str, checkpoint_freq: int) -> None:
+    """Every check that needs no environment built, before a run folder is written to.
+
+    The env keywords; the wrappers the native vector env cannot apply (and their arguments); a
+    subprocess vector env with checkpoints (its environments' state cannot be saved).
+    """
+    if vec_env not in ("native", "dummy", "subproc"):
+        raise InvalidParameterError(f"vec_env must be 'native', 'dummy' or 'subproc', got {vec_env!r}")
+    check_env_kwargs(config.env_kwargs)
+    if vec_env == "native":
+        _native_options(config)
+    if vec_env == "subproc" and checkpoint_freq:
+        raise InvalidParameterError("vec_env='subproc' cannot be checkpointed (its environments' state stays in the "
+                                    "worker processes): use 'native' or 'dummy', or checkpoint_freq=0 "
+                                    "(--checkpoint-freq 0)")  # fmt: skip
+
+
 def _native_options(config: TrainConfig) -> tuple[int | None, dict[str, Any] | None]:
     """(max_episode_steps, FailurePenalty arguments or None) from the wrappers, for the native vector env."""
     steps: int | None = None
@@ -114,10 +150,14 @@ def _native_options(config: TrainConfig) -> tuple[int | None, dict[str, Any] | N
     return steps, penalty
 
 
-def _apply_wrappers(wrappers: Sequence[tuple[str, dict[str, Any]]]) -> Any:
+def _apply_wrappers(wrappers: Sequence[tuple[str, dict[str, Any]]], trust: bool = False) -> Any:
     def wrap(env: Any) -> Any:
         for name, kwargs in wrappers:
-            env = resolve_class(name, "env_wrapper")(env, **kwargs)
+            cls = resolve_name(name, "env_wrapper", "env_wrapper", trust=trust)
+            try:
+                env = cls(env, **kwargs)
+            except TypeError as exc:  # arguments it does not take
+                raise InvalidParameterError(f"env_wrapper {name}: {exc}") from None
         return env
 
     return wrap
@@ -145,8 +185,9 @@ def make_training_env(config: TrainConfig, seed: int, vec_env: str = "native") -
         import flutter_env  # noqa: F401  (registers the id in this process)
 
         cls = DummyVecEnv if vec_env == "dummy" else SubprocVecEnv
+        wrap = _apply_wrappers(config.env_wrapper, config.trust_config)
         env = make_vec_env(config.env_id, n_envs=config.n_envs, seed=seed, env_kwargs=config.env_kwargs,
-                           wrapper_class=_apply_wrappers(config.env_wrapper), vec_env_cls=cls)  # fmt: skip
+                           wrapper_class=wrap, vec_env_cls=cls)  # fmt: skip
     else:
         raise InvalidParameterError(f"vec_env must be 'native', 'dummy' or 'subproc', got {vec_env!r}")
     env.seed(seed)
@@ -241,6 +282,7 @@ class TrainResult:
     reused: bool = False
     resumed_from: int | None = None
     curve: list[dict[str, Any]] = field(default_factory=list, repr=False)
+    requested_timesteps: int | None = None  # what was asked (``timesteps``: what was trained, whole rollouts)
 
 
 class TrainingInterrupted(KeyboardInterrupt):
@@ -276,10 +318,15 @@ def _differences(a: Mapping[str, Any], b: Mapping[str, Any], prefix: str = "") -
 
 
 def _stored_spec(run_dir: Path) -> dict[str, Any] | None:
+    from agents.learning.policy_io import read_json
+
     path = run_dir / "run.json"
     if not path.is_file():
         return None
-    return json.loads(path.read_text(encoding="utf-8")).get("spec")
+    data = read_json(path, hint=f"remove {run_dir} and train again")
+    if not isinstance(data, Mapping) or not isinstance(data.get("spec"), Mapping):
+        raise InvalidParameterError(f"{path} holds no run spec; remove {run_dir} and train again")
+    return dict(data["spec"])
 
 
 # --- checkpoints ---------------------------------------------------------------------------------
@@ -330,10 +377,13 @@ def _restore_rng(state: Mapping[str, Any]) -> None:
 
 
 def _latest_checkpoint(run_dir: Path) -> Path | None:
+    from agents.learning.policy_io import read_json
+
     pointer = run_dir / "checkpoints" / "latest.json"
     if not pointer.is_file():
         return None
-    path = run_dir / "checkpoints" / json.loads(pointer.read_text(encoding="utf-8"))["dir"]
+    latest = read_json(pointer, hint=f"remove {run_dir / 'checkpoints'} to restart the run from the beginning")
+    path = run_dir / "checkpoints" / str(latest.get("dir") if isinstance(latest, Mapping) else "")
     return path if (path / "state.pkl").is_file() else None
 
 
@@ -510,20 +560,24 @@ def _write_yaml(path: Path, data: Any) -> None:
 
 def _reuse(run_dir: Path, test_episodes: int) -> TrainResult:
     """The result of a complete run folder (re-evaluated only if a different number of test episodes is asked)."""
-    meta = json.loads((run_dir / "meta.json").read_text(encoding="utf-8"))
+    from agents.learning.policy_io import read_json
+
+    meta = read_json(run_dir / "meta.json")
     evaluation = None
     path = run_dir / "evaluation.json"
     if path.is_file():
-        evaluation = json.loads(path.read_text(encoding="utf-8"))
+        evaluation = read_json(path)
     if test_episodes and (evaluation is None or evaluation.get("episodes") != test_episodes):
         from agents.learning.policy_io import evaluate_run
 
         evaluation = evaluate_run(run_dir, episodes=test_episodes)
         write_json(path, evaluation)
     curve_path = run_dir / "curve.json"
-    curve = json.loads(curve_path.read_text(encoding="utf-8")) if curve_path.is_file() else []
+    curve = read_json(curve_path) if curve_path.is_file() else []
+    requested = meta.get("requested_timesteps")
     return TrainResult(run_dir, float(meta.get("train_seconds") or 0.0), int(meta.get("timesteps") or 0),
-                       evaluation if test_episodes else None, reused=True, curve=curve)  # fmt: skip
+                       evaluation if test_episodes else None, reused=True, curve=curve,
+                       requested_timesteps=None if requested is None else int(requested))  # fmt: skip
 
 
 def train(
@@ -548,18 +602,25 @@ def train(
 ) -> TrainResult:
     """Train ``config.algo`` on ``config`` into the run folder ``out``.
 
+    Everything that can be checked is checked before anything is written (:func:`validate_training`,
+    then the environments and the model are built); ``run.json`` is written only then, so a bad
+    configuration never leaves a folder behind that could be neither resumed nor reused.
+
     Parameters
     ----------
     config:
         From :func:`agents.learning.config.load_config`.
     out:
-        Run folder. A complete one of the same run (:func:`run_spec`) is reused without training;
-        a complete one of another run is refused; an incomplete one is continued with ``resume``
-        (refused otherwise).
+        Run folder. A complete one of the same run (:func:`run_spec`) is reused without training
+        (if one of its files is damaged, it is refused, or retrained with ``replace``); a complete
+        one of another run is refused; an incomplete one is continued with ``resume`` (refused
+        otherwise).
     seed:
         Seeds the algorithm, torch and the training environments (``seed + i``).
     timesteps:
-        Overrides ``n_timesteps``.
+        Overrides ``n_timesteps``. The algorithms collect whole rollouts (PPO: ``n_steps * n_envs``
+        steps), so the run may train more; :attr:`TrainResult.timesteps` and ``meta.json`` record
+        the timesteps trained (``meta.json`` the request too, as ``requested_timesteps``).
     vec_env:
         ``"native"`` (the batched numpy env; fastest), ``"dummy"`` or ``"subproc"``
         (SB3's ``make_vec_env`` with the config's ``env_wrapper``).
@@ -602,21 +663,33 @@ def train(
     total = int(timesteps) if timesteps is not None else config.n_timesteps
     if total < 1:
         raise InvalidParameterError(f"timesteps must be >= 1, got {total}")
-    if vec_env not in ("native", "dummy", "subproc"):
-        raise InvalidParameterError(f"vec_env must be 'native', 'dummy' or 'subproc', got {vec_env!r}")
     for name, value in (("eval_episodes", eval_episodes), ("test_episodes", test_episodes),
                         ("curve_episodes", curve_episodes), ("checkpoint_freq", checkpoint_freq)):  # fmt: skip
         if int(value) < 0:
             raise InvalidParameterError(f"{name} must be >= 0, got {value}")
     if eval_freq < 1:
         raise InvalidParameterError(f"eval_freq must be >= 1, got {eval_freq}")
+    validate_training(config, vec_env, checkpoint_freq)
     spec = run_spec(config, seed, total, vec_env, eval_episodes, eval_freq)
     checkpoint_dir: Path | None = None
+    if run_dir.exists() and not run_dir.is_dir():
+        raise InvalidParameterError(f"{run_dir} is a file, not a run folder; choose another --out")
     if run_dir.exists() and any(run_dir.iterdir()):
-        stored = _stored_spec(run_dir)
+        from agents.learning.policy_io import damaged_files
+
+        try:
+            stored = _stored_spec(run_dir)
+        except InvalidParameterError:  # a damaged run.json: replaced with the folder, or named
+            if not replace:
+                raise
+            stored = None
         same = stored is not None and stored == spec
-        if is_complete(run_dir) and same:
+        damaged = damaged_files(run_dir) if is_complete(run_dir) and same else []
+        if is_complete(run_dir) and same and not damaged:
             return _reuse(run_dir, test_episodes)
+        if damaged and not replace:
+            raise InvalidParameterError(f"{run_dir} holds this run, but {'; '.join(damaged)}: it cannot be reused; "
+                                        f"remove {run_dir} and train again")  # fmt: skip
         if replace:
             shutil.rmtree(run_dir)
         elif is_complete(run_dir):
@@ -637,11 +710,6 @@ def train(
             checkpoint_dir = _latest_checkpoint(run_dir)
     elif resume:
         raise InvalidParameterError(f"{run_dir} holds no interrupted run to resume")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    if checkpoint_dir is None and not (run_dir / "run.json").is_file():
-        write_json(run_dir / "run.json", {"spec": spec, "command": list(command) if command is not None
-                                          else list(sys.argv), "versions": package_versions(),
-                                          "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")})  # fmt: skip
     return _train(config, run_dir, spec, checkpoint_dir, seed=seed, total=total, vec_env=vec_env,
                   eval_episodes=eval_episodes, eval_freq=eval_freq, checkpoint_freq=checkpoint_freq,
                   progress_bar=progress_bar, verbose=verbose, test_episodes=test_episodes,
@@ -658,35 +726,23 @@ def _train(config: TrainConfig, run_dir: Path, spec: dict[str, Any], checkpoint_
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from agents.learning.policy_io import load_model
-
     algo = config.algorithm
-    cls = algo.cls()
     set_random_seed(seed)
     env = make_training_env(config, seed, vec_env)
-    run = _Run(run_dir, config, eval_episodes, eval_freq, checkpoint_freq, curve_episodes, on_evaluation)
-    resumed_from = None
-    if checkpoint_dir is not None:
-        with (checkpoint_dir / "state.pkl").open("rb") as fh:
-            state = pickle.load(fh)  # our own checkpoint (a run folder is trusted input)
-        model = load_model(cls, checkpoint_dir / "model.zip", env=env, force_reset=False,
-                           tensorboard_log=_tensorboard(run_dir), verbose=verbose)  # fmt: skip
-        if (checkpoint_dir / "replay_buffer.pkl").is_file():
-            model.load_replay_buffer(str(checkpoint_dir / "replay_buffer.pkl"))
-        _restore_env(env, state["env"])
-        model.action_space.np_random.bit_generator.state = state["action_space_rng"]
-        _restore_rng(state["rng"])
-        run.restore(state["run"])
-        resumed_from = int(state["timesteps"])
-    else:
-        policy_class = config.policy_class()
-        kwargs = config.model_kwargs()
-        if algo.off_policy:
-            noise = _action_noise(config, int(np.prod(env.action_space.shape)))
-            if noise is not None:
-                kwargs["action_noise"] = noise
-        model = cls(policy_class, env, policy_kwargs=_policy_kwargs(config, policy_class), seed=seed,
-                    verbose=verbose, device="cpu", tensorboard_log=_tensorboard(run_dir), **kwargs)  # fmt: skip
+    try:
+        model, run, resumed_from = _build_model(config, run_dir, env, checkpoint_dir, seed=seed, verbose=verbose,
+                                                eval_episodes=eval_episodes, eval_freq=eval_freq,
+                                                checkpoint_freq=checkpoint_freq, curve_episodes=curve_episodes,
+                                                on_evaluation=on_evaluation)  # fmt: skip
+    except BaseException:
+        env.close()
+        raise
+    # everything is built: only now does the folder become a run (run.json first, the marker last)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if checkpoint_dir is None and not (run_dir / "run.json").is_file():
+        write_json(run_dir / "run.json", {"spec": spec, "command": list(command) if command is not None
+                                          else list(sys.argv), "versions": package_versions(),
+                                          "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")})  # fmt: skip
     callback = CallbackList([_callback(run, algo.off_policy), *callbacks])
     try:
         with _fast_distributions():
@@ -695,6 +751,7 @@ def _train(config: TrainConfig, run_dir: Path, spec: dict[str, Any], checkpoint_
     except KeyboardInterrupt:
         env.close()
         raise TrainingInterrupted(run_dir, int(model.num_timesteps), run.state["checkpoint"]) from None
+    trained = int(model.num_timesteps)  # whole rollouts: may exceed the request
     wall = run.clock()
     # the final files, each atomic; the marker last
     run.save_model(model)
@@ -705,7 +762,8 @@ def _train(config: TrainConfig, run_dir: Path, spec: dict[str, Any], checkpoint_
     meta = {
         "algo": config.algo,
         "seed": seed,
-        "timesteps": total,
+        "timesteps": trained,
+        "requested_timesteps": total,
         "vec_env": vec_env,
         "train_seconds": wall,
         "held_out_curve_seconds": run.state["held_out_seconds"],
@@ -726,10 +784,54 @@ def _train(config: TrainConfig, run_dir: Path, spec: dict[str, Any], checkpoint_
 
         evaluation = evaluate_run(run_dir, episodes=test_episodes, allow_incomplete=True)
         write_json(run_dir / "evaluation.json", evaluation)
-    mark_complete(run_dir, timesteps=total, seed=seed, algo=config.algo)
+    mark_complete(run_dir, timesteps=trained, requested_timesteps=total, seed=seed, algo=config.algo)
     with contextlib.suppress(FileNotFoundError):
         shutil.rmtree(run_dir / "checkpoints")
-    return TrainResult(run_dir, wall, total, evaluation, resumed_from=resumed_from, curve=curve)
+    return TrainResult(run_dir, wall, trained, evaluation, resumed_from=resumed_from, curve=curve,
+                       requested_timesteps=total)  # fmt: skip
+
+
+def _build_model(config: TrainConfig, run_dir: Path, env: Any, checkpoint_dir: Path | None, *, seed: int,
+                 verbose: int, eval_episodes: int, eval_freq: int, checkpoint_freq: int, curve_episodes: int,
+                 on_evaluation: Callable[[dict[str, Any]], None] | None) -> tuple[Any, _Run, int | None]:  # fmt: skip
+    """The model (new, or the checkpoint's with every generator restored), the run's state and where it resumed."""
+    from agents.learning.policy_io import load_model
+
+    algo = config.algorithm
+    cls = algo.cls()
+    run = _Run(run_dir, config, eval_episodes, eval_freq, checkpoint_freq, curve_episodes, on_evaluation)
+    resumed_from = None
+    if checkpoint_dir is not None:
+        try:
+            with (checkpoint_dir / "state.pkl").open("rb") as fh:
+                state = pickle.load(fh)  # our own checkpoint (a run folder is trusted input)
+        except (EOFError, pickle.UnpicklingError, ValueError) as exc:
+            raise InvalidParameterError(f"{checkpoint_dir / 'state.pkl'} is damaged ({exc}); the run cannot be "
+                                        f"resumed: remove {run_dir} and train again") from None  # fmt: skip
+        model = load_model(cls, checkpoint_dir / "model.zip", hint=f"the run cannot be resumed: remove {run_dir} and "
+                           "train again", env=env, force_reset=False,
+                           tensorboard_log=_tensorboard(run_dir), verbose=verbose)  # fmt: skip
+        if (checkpoint_dir / "replay_buffer.pkl").is_file():
+            model.load_replay_buffer(str(checkpoint_dir / "replay_buffer.pkl"))
+        _restore_env(env, state["env"])
+        model.action_space.np_random.bit_generator.state = state["action_space_rng"]
+        _restore_rng(state["rng"])
+        run.restore(state["run"])
+        resumed_from = int(state["timesteps"])
+    else:
+        policy_class = config.policy_class()
+        kwargs = config.model_kwargs()
+        if algo.off_policy:
+            noise = _action_noise(config, int(np.prod(env.action_space.shape)))
+            if noise is not None:
+                kwargs["action_noise"] = noise
+        try:
+            model = cls(policy_class, env, policy_kwargs=_policy_kwargs(config, policy_class), seed=seed,
+                        verbose=verbose, device="cpu", tensorboard_log=_tensorboard(run_dir), **kwargs)  # fmt: skip
+        except TypeError as exc:  # a keyword the policy (or the algorithm) does not take
+            raise InvalidParameterError(f"{config.algo} with policy {config.policy} and policy_kwargs "
+                                        f"{config.policy_kwargs}: {exc}") from None  # fmt: skip
+    return model, run, resumed_from
 
 
 @contextlib.contextmanager
@@ -759,13 +861,14 @@ def _tensorboard(run_dir: Path) -> str | None:
 
 def train_run(algo: str, run_dir: str | Path, *, env_kwargs: Mapping[str, Any] | None = None, seed: int = 0,
               timesteps: int | None = None, config: str | Path | None = None, scenario: str | None = None,
-              replace: bool = False, **kwargs: Any) -> dict[str, Any]:  # fmt: skip
+              replace: bool = False, trust_config: bool = False, **kwargs: Any) -> dict[str, Any]:  # fmt: skip
     """Train (or reuse) one run of ``algo`` with ``env_kwargs`` on top of its config: a worker task's body.
 
     Returns plain data: ``run_dir``, ``reused``, ``train_seconds``, ``timesteps`` and ``evaluation``.
-    Further keywords go to :func:`train` (``progress_bar`` defaults to off).
+    ``trust_config`` as in :func:`~agents.learning.config.load_config`. Further keywords go to
+    :func:`train` (``progress_bar`` defaults to off).
     """
-    cfg = load_config(config, scenario=scenario, algo=algo)
+    cfg = load_config(config, scenario=scenario, algo=algo, trust_config=trust_config)
     cfg.env_kwargs.update(dict(env_kwargs or {}))
     kwargs.setdefault("progress_bar", False)
     result = train(cfg, run_dir, seed=seed, timesteps=timesteps, replace=replace, **kwargs)
