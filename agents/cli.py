@@ -86,7 +86,7 @@ def _cmd_lqr(args: argparse.Namespace) -> int:
 def _cmd_benchmark(args: argparse.Namespace) -> int:
     from agents.benchmark import load_benchmark, run_benchmark
 
-    bset = load_benchmark(args.config, args.set, episodes=args.episodes)
+    bset = load_benchmark(args.config, args.set, episodes=args.episodes, trust_config=args.trust_config)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InvalidParameterError(f"--out {out} is a file, not a folder")
@@ -145,6 +145,8 @@ def _add_agent_commands(sub: Any) -> None:
     p.add_argument("--workers", type=integer_arg(low=0, high=256), default=0,
                    help="run trainings and cells on a local Ray with this many CPUs (default 0: sequential)")
     p.add_argument("--ray-address", default=None, help="submit the same tasks to an existing Ray cluster")
+    p.add_argument("--trust-config", action="store_true",
+                   help="the training configs may name any importable class (docs/guide/trust.md)")  # fmt: skip
     p.set_defaults(run=_cmd_benchmark)
 
     p = sub.add_parser("report", help="rebuild a benchmark's tables and figures from its results store")

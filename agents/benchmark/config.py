@@ -197,8 +197,12 @@ def _track(name: str, spec: Any, grid: dict[str, Any], preset: str) -> Track:
                  design)  # fmt: skip
 
 
-def load_benchmark(path: str | Path | None, name: str = "quick", **overrides: Any) -> BenchmarkSet:
-    """Read set ``name`` of ``path`` (``None``: the shipped ``configs/benchmark.yml``), validated."""
+def load_benchmark(path: str | Path | None, name: str = "quick", *, trust_config: bool = False,
+                   **overrides: Any) -> BenchmarkSet:  # fmt: skip
+    """Read set ``name`` of ``path`` (``None``: the shipped ``configs/benchmark.yml``), validated.
+
+    ``trust_config``: the training configs may name classes outside the allow-list of
+    :mod:`agents.learning.names` (recorded as ``learning.<algo>.trust_config`` for the trainings)."""
     import warnings
 
     path = config_path(path, "benchmark.yml")
@@ -237,10 +241,10 @@ def load_benchmark(path: str | Path | None, name: str = "quick", **overrides: An
         if t is not None and (isinstance(t, bool) or not isinstance(t, int) or t < 1):
             raise InvalidParameterError(f"{where}.learning.{algo}.timesteps must be an integer >= 1, got {t!r}")
         try:  # the hyperparameters must exist and be valid now, not after the other trainings
-            load_config(spec.get("config"), scenario=spec.get("scenario"), algo=algo)
+            load_config(spec.get("config"), scenario=spec.get("scenario"), algo=algo, trust_config=trust_config)
         except (ValueError, TypeError) as exc:
             raise InvalidParameterError(f"{where}.learning.{algo}: {exc}") from None
-        learning[algo] = spec
+        learning[algo] = {**spec, "trust_config": True} if trust_config else spec
     grid = _mapping(f"{where}.grid", entry.get("grid"), _GRID_KEYS)
     preset = str(entry.get("preset", "fig2"))
     get_preset(preset)

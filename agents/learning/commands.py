@@ -68,7 +68,8 @@ def _default_out(args: argparse.Namespace, algos: Sequence[str], scenarios: Sequ
 
 def _train_kwargs(args: argparse.Namespace, sweep: bool) -> dict[str, Any]:
     curve = args.curve_episodes if args.curve_episodes is not None else (args.test_episodes if sweep else 0)
-    return {"vec_env": args.vec_env, "eval_freq": args.eval_freq, "eval_episodes": args.eval_episodes,
+    return {"vec_env": args.vec_env or "native", "eval_freq": args.eval_freq,
+            "eval_episodes": args.eval_episodes if args.eval_episodes is not None else 50,
             "checkpoint_freq": args.checkpoint_freq, "test_episodes": args.test_episodes,
             "curve_episodes": curve, "progress_bar": not args.no_progress and not sweep}  # fmt: skip
 
@@ -76,7 +77,7 @@ def _train_kwargs(args: argparse.Namespace, sweep: bool) -> dict[str, Any]:
 def _cmd_train(args: argparse.Namespace) -> int:
     from agents.learning.train import TrainingInterrupted
 
-    algos = list(dict.fromkeys(args.algo))
+    algos = list(dict.fromkeys(args.algo or ["ppo"]))
     scenarios: list[str | None] = list(dict.fromkeys(args.scenario)) if args.scenario else [None]
     if args.seeds is not None and args.seed is not None:
         raise InvalidParameterError("give --seed or --seeds, not both")
@@ -104,24 +105,17 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 def _train_one(args: argparse.Namespace, algo: str, scenario: str | None, seed: int, out: str,
                env_kwargs: dict[str, Any], command: list[str]) -> int:  # fmt: skip
-    from agents.learning.config import TrainConfig, load_config
-    from agents.learning.train import train
-    from flutter_env.plant.config import EnvConfig
+    from agents.learning.config import load_config
+    from agents.learning.train import check_env_kwargs, train
 
     if args.resume:
-        stored = Path(out) / "run.json"
-        if not stored.is_file():
-            raise InvalidParameterError(f"{out} holds no interrupted run to resume (no run.json)")
-        spec = json.loads(stored.read_text(encoding="utf-8"))["spec"]
-        config = TrainConfig.from_dict(spec["config"])
-        seed, timesteps = int(spec["seed"]), int(spec["timesteps"])
-        kwargs = _train_kwargs(args, sweep=False)
-        kwargs.update(vec_env=spec["vec_env"], eval_episodes=spec["eval_episodes"], eval_freq=spec["eval_freq"])
+        config, seed, timesteps, kwargs = _resume(args, out, env_kwargs)
         print(f"resuming {out}: {config.algo}, seed {seed}, {timesteps} timesteps")
     else:
-        config = load_config(args.config, env_id=args.env, scenario=scenario, algo=algo)
+        config = load_config(args.config, env_id=args.env, scenario=scenario, algo=algo, trust_config=args.trust_config)
+        check_env_kwargs(env_kwargs, "--env-kwargs")
         config.env_kwargs.update(env_kwargs)
-        EnvConfig(**config.env_kwargs)  # validate now, with the keyword's name
+        check_env_kwargs(config.env_kwargs)  # validate now, with the keyword's name
         timesteps = args.timesteps
         kwargs = _train_kwargs(args, sweep=False)
     result = train(config, out, seed=seed, timesteps=timesteps, command=command, resume=args.resume, **kwargs)
@@ -131,26 +125,65 @@ def _train_one(args: argparse.Namespace, algo: str, scenario: str | None, seed: 
     else:
         resumed = f", resumed from {result.resumed_from}" if result.resumed_from is not None else ""
         print(f"run folder: {result.run_dir}  ({result.timesteps} timesteps, {result.wall_time:.1f} s{resumed})")
+    requested = result.requested_timesteps
+    if requested is not None and requested != result.timesteps:
+        print(f"note: {result.timesteps} timesteps trained, {requested} asked: {config.algo} collects whole rollouts "
+              "(PPO: n_steps x n_envs steps each); the run records the timesteps it trained")  # fmt: skip
     if result.evaluation is not None:
         print_evaluation(result.evaluation, f"{config.algo} (best)")
     return 0
+
+
+def _resume(args: argparse.Namespace, out: str, env_kwargs: dict[str, Any]) -> tuple[Any, int, int, dict[str, Any]]:
+    """The recorded run of ``out`` (config, seed, timesteps, train keywords); given options must agree with it."""
+    from agents.learning.config import TrainConfig, load_config
+    from agents.learning.policy_io import read_json
+    from agents.learning.train import resume_conflicts
+
+    stored = Path(out) / "run.json"
+    if not stored.is_file():
+        raise InvalidParameterError(f"{out} holds no interrupted run to resume (no run.json)")
+    data = read_json(stored, hint=f"the run cannot be resumed: remove {out} and train again")
+    spec = data.get("spec") if isinstance(data, dict) else None
+    if not isinstance(spec, dict) or not isinstance(spec.get("config"), dict):
+        raise InvalidParameterError(f"{stored} holds no run spec; the run cannot be resumed: remove {out} and train "
+                                    "again")  # fmt: skip
+    config = TrainConfig.from_dict(spec["config"], trust_config=args.trust_config, where=f"{stored}: config")
+    given_config = None
+    if args.config is not None or args.scenario:
+        given_config = load_config(args.config, env_id=args.env or config.env_id,
+                                   scenario=args.scenario[0] if args.scenario else config.scenario, algo=config.algo,
+                                   trust_config=args.trust_config)  # fmt: skip
+    given = {"--algo": args.algo[0] if args.algo else None, "--seed": args.seed, "--timesteps": args.timesteps,
+             "--vec-env": args.vec_env, "--eval-episodes": args.eval_episodes, "--eval-freq": args.eval_freq,
+             "--env": args.env, "--scenario": args.scenario[0] if args.scenario else None,
+             "--env-kwargs": env_kwargs}  # fmt: skip
+    conflicts = resume_conflicts(spec, given, given_config)
+    if conflicts:
+        raise InvalidParameterError(f"cannot resume {out} with other settings than the run's: {'; '.join(conflicts)}; "
+                                    "leave these options out (a resumed run keeps its own) or train into another "
+                                    "--out")  # fmt: skip
+    kwargs = _train_kwargs(args, sweep=False)
+    kwargs.update(vec_env=spec["vec_env"], eval_episodes=spec["eval_episodes"], eval_freq=spec["eval_freq"])
+    return config, int(spec["seed"]), int(spec["timesteps"]), kwargs
 
 
 def _train_sweep(args: argparse.Namespace, algos: list[str], scenarios: list[str | None], seeds: list[int], out: str,
                  env_kwargs: dict[str, Any], command: list[str]) -> int:  # fmt: skip
     from agents.learning.config import load_config
     from agents.learning.seeds import aggregate, format_table, run_sweep_task, sweep_tasks
+    from agents.learning.train import check_env_kwargs
     from agents.workers import TaskError, iterate_tasks
-    from flutter_env.plant.config import EnvConfig
 
     if args.config is not None and len(algos) > 1:
         raise InvalidParameterError("--config names one algorithm's file; with several --algo leave it out (each "
                                     "reads its shipped configs/<algo>.yml)")  # fmt: skip
+    check_env_kwargs(env_kwargs, "--env-kwargs")
     for algo in algos:  # every config valid before any training starts
         for sc in scenarios:
-            cfg = load_config(args.config, env_id=args.env, scenario=sc, algo=algo)
-            EnvConfig(**{**cfg.env_kwargs, **env_kwargs})
-    tasks = sweep_tasks(out, algos, scenarios, seeds, config=args.config,
+            cfg = load_config(args.config, env_id=args.env, scenario=sc, algo=algo, trust_config=args.trust_config)
+            check_env_kwargs({**cfg.env_kwargs, **env_kwargs})
+    tasks = sweep_tasks(out, algos, scenarios, seeds, config=args.config, trust_config=args.trust_config,
                         env=args.env, env_kwargs=env_kwargs, timesteps=args.timesteps, resume=args.resume,
                         command=command, train=_train_kwargs(args, sweep=True))  # fmt: skip
     how = (f"on the Ray cluster {args.ray_address}" if args.ray_address else
@@ -188,13 +221,23 @@ def _result_line(result: dict[str, Any]) -> str:
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
-    from agents.learning.tune import tune
+    from agents.learning.train import check_env_kwargs
+    from agents.learning.tune import TuneInterrupted, tune
 
-    result = tune(args.algo, trials=args.trials, storage=args.storage, study_name=args.study_name,
-                  config_file=args.config, scenario=args.scenario, env_kwargs=_env_kwargs(args.env_kwargs or []),
-                  timesteps=args.timesteps, n_evaluations=args.n_evaluations, eval_episodes=args.eval_episodes,
-                  seed=args.seed, sampler_seed=args.sampler_seed, n_startup_trials=args.n_startup_trials,
-                  out=args.out)  # fmt: skip
+    env_kwargs = _env_kwargs(args.env_kwargs or [])
+    check_env_kwargs(env_kwargs, "--env-kwargs")
+    try:
+        result = tune(args.algo, trials=args.trials, storage=args.storage, study_name=args.study_name,
+                      config_file=args.config, scenario=args.scenario, env_kwargs=env_kwargs,
+                      timesteps=args.timesteps, n_evaluations=args.n_evaluations, eval_episodes=args.eval_episodes,
+                      seed=args.seed, sampler_seed=args.sampler_seed, n_startup_trials=args.n_startup_trials,
+                      out=args.out, trust_config=args.trust_config)  # fmt: skip
+    except TuneInterrupted as exc:
+        print(f"\n{exc}", file=sys.stderr)
+        return INTERRUPTED
+    except KeyboardInterrupt:  # before the first trial: nothing was tuned
+        print("\ntuning interrupted before its first trial; nothing was written", file=sys.stderr)
+        return INTERRUPTED
     print(f"study {result.study_name!r}: {result.n_trials} trials in the storage")
     if result.config_file is None:
         print("no trial completed yet")
@@ -244,6 +287,15 @@ def _add_env_selection(p: argparse.ArgumentParser, many: bool) -> None:
         p.add_argument("--scenario", default=None, help="scenario entry '<env>/<scenario>' of the config")
     p.add_argument("--env-kwargs", nargs="+", metavar="KEY=VALUE",
                    help="env keywords on top of the config's, values in YAML (e.g. flow_speed=[0.2,0.9])")  # fmt: skip
+    add_trust_argument(p)
+
+
+def add_trust_argument(p: argparse.ArgumentParser) -> None:
+    """``--trust-config``: resolve the config's class names outside the allow-list (:mod:`agents.learning.names`)."""
+    p.add_argument("--trust-config", action="store_true",
+                   help="the config file may name any importable class or function (its policy, env_wrapper, "
+                   "policy_kwargs classes), which then runs; without it only Gymnasium's, SB3's, sb3-contrib's, "
+                   "torch.nn/optim's and flutter-env's own classes (docs/guide/trust.md)")  # fmt: skip
 
 
 def add_commands(sub: Any) -> None:
@@ -256,7 +308,7 @@ def add_commands(sub: Any) -> None:
         "below --out and write aggregate.json/.md (IQM over seeds with 95%% bootstrap intervals), profile.png "
         "and curves.png. A complete run of the same config and seed is reused; an interrupted one continues "
         "with --resume.")  # fmt: skip
-    p.add_argument("--algo", nargs="+", default=["ppo"], choices=ALGO_NAMES, metavar="ALGO",
+    p.add_argument("--algo", nargs="+", default=None, choices=ALGO_NAMES, metavar="ALGO",
                    help=f"algorithm(s): {', '.join(ALGO_NAMES)} (default ppo)")  # fmt: skip
     _add_env_selection(p, many=True)
     p.add_argument("--timesteps", type=integer_arg(low=1), default=None, help="override n_timesteps")
@@ -265,17 +317,18 @@ def add_commands(sub: Any) -> None:
                    help="one run per seed ('0-4', '0,2,5'), with an aggregate over seeds")  # fmt: skip
     p.add_argument("--out", default=None, help="run folder (several runs: their parent folder); default runs/...")
     p.add_argument("--resume", action="store_true",
-                   help="continue the interrupted run in --out from its last checkpoint (with several runs: "
-                   "continue the interrupted ones, reuse the complete ones)")  # fmt: skip
+                   help="continue the interrupted run in --out from its last checkpoint, with its recorded settings "
+                   "(options that disagree with them are an error; with several runs: continue the interrupted "
+                   "ones, reuse the complete ones)")  # fmt: skip
     p.add_argument("--workers", type=integer_arg(low=0), default=0,
                    help="run the runs as tasks on a local Ray with N CPUs (default 0: one after the other)")
     p.add_argument("--ray-address", default=None, metavar="ADDR",
                    help="submit the runs to an existing Ray cluster (e.g. auto or HOST:PORT)")  # fmt: skip
-    p.add_argument("--vec-env", default="native", choices=["native", "dummy", "subproc"],
+    p.add_argument("--vec-env", default=None, choices=["native", "dummy", "subproc"],
                    help="training envs: the native batched env (default) or SB3's make_vec_env")  # fmt: skip
     p.add_argument("--eval-freq", type=integer_arg(low=1), default=None,
                    help="timesteps between evaluations (default 50000; ars 4000000)")  # fmt: skip
-    p.add_argument("--eval-episodes", type=integer_arg(low=1), default=50,
+    p.add_argument("--eval-episodes", type=integer_arg(low=1), default=None,
                    help="matched selection episodes per evaluation (default 50)")  # fmt: skip
     p.add_argument("--checkpoint-freq", type=integer_arg(low=0), default=None,
                    help="timesteps between checkpoints for --resume (default 100000, ars 5000000; 0: "

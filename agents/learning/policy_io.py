@@ -64,13 +64,29 @@ def read_json(path: str | Path, hint: str | None = None) -> Any:
 
 
 def _zip_problem(path: Path) -> str | None:
-    """Why ``path`` is not an intact zip (``.zip``, ``.npz``), or ``None``: every member's CRC checked."""
+    """Why ``path`` is not an intact zip (``.zip``, ``.npz``), or ``None``.
+
+    The zip's end record must close the file (a truncated SB3 model still holds the end record of
+    the zip nested in it, ``policy.pth``, which ``zipfile`` alone would take for the file's), every
+    member's checksum must hold, and a model (``*model.zip``) must hold SB3's ``data`` and ``policy.pth``.
+    """
     try:
+        with path.open("rb") as fh:
+            size = fh.seek(0, 2)
+            fh.seek(max(0, size - 65_557))  # the end record (22 bytes) and the longest comment
+            tail = fh.read()
+        end = tail.rfind(b"PK\x05\x06")
+        if end < 0 or end + 22 + int.from_bytes(tail[end + 20:end + 22], "little") != len(tail):
+            return "not a readable zip file (truncated: no end record at the end of the file)"
         with zipfile.ZipFile(path) as zf:
             bad = zf.testzip()
+            names = set(zf.namelist())
     except (zipfile.BadZipFile, OSError, EOFError, zlib.error, ValueError) as exc:
         return f"not a readable zip file ({exc})"
-    return None if bad is None else f"member {bad} fails its checksum"
+    if bad is not None:
+        return f"member {bad} fails its checksum"
+    missing = sorted({"data", "policy.pth"} - names) if path.name.endswith("model.zip") else []
+    return f"not a Stable-Baselines3 model: no {', '.join(missing)}" if missing else None
 
 
 def damaged_files(run_dir: str | Path) -> list[str]:

@@ -64,18 +64,17 @@ def run_sweep_task(task: Mapping[str, Any]) -> dict[str, Any]:
     """Train (reuse a complete, resume an interrupted one with ``resume``) and score one run: a worker task.
 
     ``task`` keys: ``algo``, ``scenario``, ``seed``, ``run_dir``, and optionally ``config`` (file),
-    ``env_kwargs``, ``timesteps``, ``resume`` and :func:`agents.learning.train.train`'s keywords
+    ``trust_config``, ``env_kwargs``, ``timesteps``, ``resume`` and :func:`agents.learning.train.train`'s keywords
     under ``train`` (``test_episodes``, ``curve_episodes``, ``eval_freq``, ...).
     """
     from agents.learning.config import load_config
-    from agents.learning.train import train
+    from agents.learning.train import check_env_kwargs, train
     from agents.storage import is_complete
-    from flutter_env.plant.config import EnvConfig
 
     config = load_config(task.get("config"), env_id=task.get("env", "TwoPlateWing-v0"), scenario=task.get("scenario"),
-                         algo=task["algo"])  # fmt: skip
+                         algo=task["algo"], trust_config=bool(task.get("trust_config")))  # fmt: skip
     config.env_kwargs.update(dict(task.get("env_kwargs") or {}))
-    EnvConfig(**config.env_kwargs)
+    check_env_kwargs(config.env_kwargs)
     run_dir = Path(task["run_dir"])
     kwargs = dict(task.get("train") or {})
     kwargs.setdefault("progress_bar", False)

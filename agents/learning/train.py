@@ -68,8 +68,8 @@ from agents.storage import (
 from flutter_env.errors import InvalidParameterError, require
 
 __all__ = ["TrainResult", "TrainingInterrupted", "check_env_kwargs", "make_eval_env", "make_training_env",
-           "package_versions", "previous_action_indices", "run_spec", "speed_indices", "train", "train_run",
-           "validate_training"]
+           "package_versions", "previous_action_indices", "resume_conflicts", "run_spec", "speed_indices", "train",
+           "train_run", "validate_training"]
 _NATIVE_WRAPPERS = ("gymnasium.wrappers.TimeLimit", "gymnasium.wrappers.time_limit.TimeLimit",
                     "agents.learning.wrappers.FailurePenalty")  # fmt: skip
 #: Checkpoint folders kept while training (the newest is the one ``--resume`` uses).
@@ -306,14 +306,15 @@ def run_spec(config: TrainConfig, seed: int, timesteps: int, vec_env: str, eval_
                                   "eval_freq": int(eval_freq), "eval_seed": EVAL_SEED}))  # fmt: skip
 
 
-def _differences(a: Mapping[str, Any], b: Mapping[str, Any], prefix: str = "") -> list[str]:
+def _differences(a: Mapping[str, Any], b: Mapping[str, Any], prefix: str = "",
+                 labels: tuple[str, str] = ("there", "now")) -> list[str]:  # fmt: skip
     out = []
     for key in sorted(set(a) | set(b)):
         va, vb = a.get(key), b.get(key)
         if isinstance(va, Mapping) and isinstance(vb, Mapping):
-            out += _differences(va, vb, f"{prefix}{key}.")
+            out += _differences(va, vb, f"{prefix}{key}.", labels)
         elif va != vb:
-            out.append(f"{prefix}{key}: {va!r} there, {vb!r} now")
+            out.append(f"{prefix}{key}: {va!r} {labels[0]}, {vb!r} {labels[1]}")
     return out
 
 
@@ -327,6 +328,48 @@ def _stored_spec(run_dir: Path) -> dict[str, Any] | None:
     if not isinstance(data, Mapping) or not isinstance(data.get("spec"), Mapping):
         raise InvalidParameterError(f"{path} holds no run spec; remove {run_dir} and train again")
     return dict(data["spec"])
+
+
+def _plain(value: Any) -> Any:
+    return json.loads(json.dumps(value))
+
+
+def resume_conflicts(spec: Mapping[str, Any], given: Mapping[str, Any],
+                     config: TrainConfig | None = None) -> list[str]:  # fmt: skip
+    """The options given to resume a run that disagree with the run's :func:`run_spec`, one line each.
+
+    ``given`` maps option names (``"--algo"``, ``"--seed"``, ``"--timesteps"``, ``"--vec-env"``,
+    ``"--eval-episodes"``, ``"--eval-freq"``, ``"--env"``, ``"--scenario"``) to their values, ``None``
+    for not given; ``"--env-kwargs"`` to a mapping (each keyword must equal the run's, or the default
+    where the run has none). ``config`` is the configuration the given ``--config``/``--scenario``
+    select: it must equal the run's but for env keywords the run got from the command line.
+    Options equal to the run's are no conflict.
+    """
+    import inspect
+
+    from flutter_env.plant.config import EnvConfig
+
+    recorded = dict(spec.get("config") or {})
+    run_values = {"--algo": recorded.get("algo", "ppo"), "--seed": spec.get("seed"),
+                  "--timesteps": spec.get("timesteps"), "--vec-env": spec.get("vec_env"),
+                  "--eval-episodes": spec.get("eval_episodes"), "--eval-freq": spec.get("eval_freq"),
+                  "--env": recorded.get("env_id"), "--scenario": recorded.get("scenario")}  # fmt: skip
+    out = [f"{option} {value} (the run's is {run_values[option]})" for option, value in given.items()
+           if option in run_values and value is not None and _plain(value) != run_values[option]]  # fmt: skip
+    env = dict(recorded.get("env_kwargs") or {})
+    defaults = {k: p.default for k, p in inspect.signature(EnvConfig).parameters.items()}
+    for key, value in dict(given.get("--env-kwargs") or {}).items():
+        theirs = env[key] if key in env else _plain(defaults.get(key))
+        if _plain(value) != theirs:
+            where = "" if key in env else ", the default"
+            out.append(f"--env-kwargs {key}={json.dumps(_plain(value))} (the run's is {json.dumps(theirs)}{where})")
+    if config is not None:
+        mine = config.to_dict()
+        mine["env_kwargs"] = {**env, **mine.get("env_kwargs", {})}  # keywords the run took from --env-kwargs
+        diff = _differences(recorded, _plain(mine), labels=("in the run", "in the given config"))
+        if diff:
+            out.append(f"--config/--scenario select another configuration ({'; '.join(diff[:4])})")
+    return out
 
 
 # --- checkpoints ---------------------------------------------------------------------------------
@@ -828,9 +871,9 @@ def _build_model(config: TrainConfig, run_dir: Path, env: Any, checkpoint_dir: P
         try:
             model = cls(policy_class, env, policy_kwargs=_policy_kwargs(config, policy_class), seed=seed,
                         verbose=verbose, device="cpu", tensorboard_log=_tensorboard(run_dir), **kwargs)  # fmt: skip
-        except TypeError as exc:  # a keyword the policy (or the algorithm) does not take
+        except (TypeError, AssertionError) as exc:  # a keyword it does not take; SB3's checks of the spaces
             raise InvalidParameterError(f"{config.algo} with policy {config.policy} and policy_kwargs "
-                                        f"{config.policy_kwargs}: {exc}") from None  # fmt: skip
+                                        f"{config.policy_kwargs} on these environments: {exc}") from None  # fmt: skip
     return model, run, resumed_from
 
 

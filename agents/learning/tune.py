@@ -9,11 +9,19 @@ better; the held-out test episodes are never used). The study lives in an Optuna
 (``sqlite:///tune.db``, or any RDB URL), so several processes or machines can work on one
 study at once. The best trial is written as a config file whose entry
 ``flutter-env train --algo ALGO --config FILE`` reads as it is.
+
+Each trial trains in a temporary folder ``flutter-tune-<pid>-*`` (removed when the trial ends);
+folders left by a killed process (its pid gone) are removed when the next tuning starts. An
+interrupted tuning (SIGINT) raises :class:`TuneInterrupted`, which says what the storage keeps.
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import logging
+import os
+import re
 import shutil
 import tempfile
 from collections.abc import Callable, Mapping
@@ -25,7 +33,10 @@ from agents.learning.config import TrainConfig, load_config
 from agents.storage import write_text
 from flutter_env.errors import InvalidParameterError, require
 
-__all__ = ["SEARCH_SPACES", "TuneResult", "apply_params", "tune"]
+__all__ = ["SEARCH_SPACES", "TuneInterrupted", "TuneResult", "apply_params", "remove_stale_work_dirs", "tune"]
+
+#: The temporary trial folders: ``flutter-tune-<pid>-<random>``.
+WORK_PREFIX = "flutter-tune-"
 
 
 def _ppo(trial: Any) -> dict[str, Any]:
@@ -103,7 +114,7 @@ def apply_params(config: TrainConfig, params: Mapping[str, Any]) -> TrainConfig:
                 data["noise_type"] = "normal"
         else:
             data[key] = value
-    return TrainConfig.from_dict(data)
+    return TrainConfig.from_dict(data, trust_config=config.trust_config)
 
 
 @dataclass(frozen=True)
@@ -115,6 +126,78 @@ class TuneResult:
     best_value: float | None
     best_params: dict[str, Any]
     config_file: Path | None
+
+
+class TuneInterrupted(KeyboardInterrupt):
+    """Tuning stopped by ``KeyboardInterrupt`` (SIGINT); the message says what the storage keeps and how to go on."""
+
+
+class _QuietInterrupt(logging.Filter):
+    """Drops Optuna's report of a trial stopped by ``KeyboardInterrupt`` (a traceback, then "failed with value
+    None"): :class:`TuneInterrupted` says it in one line."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.dropping = False
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.exc_info and isinstance(record.exc_info[1], KeyboardInterrupt):
+            self.dropping = True
+            return False
+        if self.dropping and "failed with value" in record.getMessage():
+            self.dropping = False
+            return False
+        return True
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)  # signal 0: only asks whether the process exists (POSIX)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def remove_stale_work_dirs(parent: str | Path | None = None) -> list[Path]:
+    """Remove the trial folders ``flutter-tune-<pid>-*`` in ``parent`` (default: the temporary folder) whose
+    process is gone (killed, say, before it could clean up); returns them. POSIX only (elsewhere: none)."""
+    if os.name != "posix":
+        return []
+    removed = []
+    for path in Path(parent if parent is not None else tempfile.gettempdir()).glob(WORK_PREFIX + "*"):
+        m = re.fullmatch(re.escape(WORK_PREFIX) + r"(\d+)-\w+", path.name)
+        if m is None or not path.is_dir() or int(m.group(1)) == os.getpid() or _alive(int(m.group(1))):
+            continue
+        with contextlib.suppress(OSError):
+            if path.stat().st_uid == os.getuid():
+                shutil.rmtree(path)
+                removed.append(path)
+    return removed
+
+
+def _check_storage(storage: str) -> None:
+    """A SQLite storage's folder must exist (SQLAlchemy would say only "unable to open database file")."""
+    if storage.startswith("sqlite:///"):
+        file = storage[len("sqlite:///"):]
+        if file and file != ":memory:" and not Path(file).parent.is_dir():
+            raise InvalidParameterError(f"--storage {storage!r}: the folder {Path(file).parent} does not exist; "
+                                        "create it or give another path")  # fmt: skip
+
+
+def _create_study(optuna: Any, storage: str | None, **kwargs: Any) -> Any:
+    """``optuna.create_study``; a storage URL that cannot be opened is one ``InvalidParameterError``."""
+    if storage is not None:
+        _check_storage(storage)
+    try:
+        return optuna.create_study(storage=storage, **kwargs)
+    except Exception as exc:  # SQLAlchemy's errors (a bad URL, a database that cannot be opened), a missing driver
+        if not (isinstance(exc, (ImportError, ValueError)) or type(exc).__module__.startswith("sqlalchemy")):
+            raise
+        detail = " ".join(str(exc).split("(Background on this error")[0].split())
+        raise InvalidParameterError(f"--storage {storage!r} is not a usable Optuna storage ({detail}); give an RDB "
+                                    "URL such as sqlite:///tune.db") from None  # fmt: skip
 
 
 def _entry(config: TrainConfig) -> dict[str, Any]:
@@ -132,7 +215,7 @@ def tune(algo: str, *, trials: int, storage: str | None = None, study_name: str 
          env_kwargs: Mapping[str, Any] | None = None, timesteps: int | None = None, n_evaluations: int = 10,
          eval_episodes: int = 20, seed: int = 0, sampler_seed: int | None = None, n_startup_trials: int = 5,
          out: str | Path | None = None, work_dir: str | Path | None = None,
-         log: Callable[[str], None] = print) -> TuneResult:  # fmt: skip
+         log: Callable[[str], None] = print, trust_config: bool = False) -> TuneResult:  # fmt: skip
     """Run ``trials`` Optuna trials of ``algo`` in the study ``study_name`` of ``storage`` and write the best.
 
     Parameters
@@ -154,26 +237,37 @@ def tune(algo: str, *, trials: int, storage: str | None = None, study_name: str 
         when several processes share a study, or they would propose the same first trials).
     out:
         Where the best trial's config goes (default ``tuned-<algo>.yml``).
+    trust_config:
+        As in :func:`~agents.learning.config.load_config`: the config may name classes outside the allow-list.
+
+    Raises
+    ------
+    TuneInterrupted
+        On ``KeyboardInterrupt``: the finished trials stay in ``storage`` (and the best so far is
+        written to ``out``); the message says how to continue, or that an in-memory study is lost.
     """
     require("optuna", "train")
     import optuna
 
-    from agents.learning.train import train
+    from agents.learning.train import check_env_kwargs, train
 
     if trials < 1:
         raise InvalidParameterError(f"trials must be >= 1, got {trials}")
     if n_evaluations < 1:
         raise InvalidParameterError(f"n_evaluations must be >= 1, got {n_evaluations}")
-    base = load_config(config_file, scenario=scenario, algo=algo)
+    base = load_config(config_file, scenario=scenario, algo=algo, trust_config=trust_config)
     base.env_kwargs.update(dict(env_kwargs or {}))
+    check_env_kwargs(base.env_kwargs)
     total = int(timesteps) if timesteps is not None else base.n_timesteps
     eval_freq = max(total // n_evaluations, 1)
     name = study_name or f"{algo}-{base.env_id}" + (f"-{scenario}" if scenario else "")
     sampler = optuna.samplers.TPESampler(n_startup_trials=n_startup_trials, seed=sampler_seed, multivariate=True)
     pruner = optuna.pruners.MedianPruner(n_startup_trials=n_startup_trials, n_warmup_steps=n_evaluations // 3)
-    study = optuna.create_study(study_name=name, storage=storage, load_if_exists=True, direction="minimize",
-                                sampler=sampler, pruner=pruner)  # fmt: skip
-    work = Path(work_dir) if work_dir is not None else Path(tempfile.mkdtemp(prefix="flutter-tune-"))
+    study = _create_study(optuna, storage, study_name=name, load_if_exists=True, direction="minimize",
+                          sampler=sampler, pruner=pruner)  # fmt: skip
+    if work_dir is None:
+        remove_stale_work_dirs()
+    work = Path(work_dir) if work_dir is not None else Path(tempfile.mkdtemp(prefix=f"{WORK_PREFIX}{os.getpid()}-"))
     space = SEARCH_SPACES[algo]
 
     def objective(trial: Any) -> float:
@@ -203,9 +297,15 @@ def tune(algo: str, *, trials: int, storage: str | None = None, study_name: str 
         log(f"trial {trial.number}: best selection ratio {best:.4f} ({result.wall_time:.0f} s) {params}")
         return best
 
+    path = Path(out) if out is not None else Path(f"tuned-{algo}.yml")
+    quiet, optimize_log = _QuietInterrupt(), logging.getLogger("optuna.study._optimize")
+    optimize_log.addFilter(quiet)
     try:
         study.optimize(objective, n_trials=trials, catch=(ValueError,))
+    except KeyboardInterrupt:
+        raise TuneInterrupted(_interrupted(optuna, study, storage, name, base, space, path, scenario)) from None
     finally:
+        optimize_log.removeFilter(quiet)
         if work_dir is None:
             shutil.rmtree(work, ignore_errors=True)
     completed = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
@@ -213,9 +313,25 @@ def tune(algo: str, *, trials: int, storage: str | None = None, study_name: str 
         return TuneResult(name, len(study.trials), None, {}, None)
     best = study.best_trial
     best_config = apply_params(base, _params_of(best, space))
-    path = Path(out) if out is not None else Path(f"tuned-{algo}.yml")
     _write_config(path, best_config, best, name, scenario)
     return TuneResult(name, len(study.trials), float(best.value), dict(best.params), path)
+
+
+def _interrupted(optuna: Any, study: Any, storage: str | None, name: str, base: TrainConfig,
+                 space: Callable[[Any], dict[str, Any]], path: Path, scenario: str | None) -> str:  # fmt: skip
+    """What an interrupted tuning kept (the best trial so far written to ``path``), as one line."""
+    completed = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    best = ""
+    if completed:
+        trial = study.best_trial
+        _write_config(path, apply_params(base, _params_of(trial, space)), trial, name, scenario)
+        best = f"; the best so far (trial {trial.number}, {trial.value:.4f}) is written to {path}"
+    if storage is None:
+        return (f"tuning interrupted: the study {name!r} was in memory, its {len(completed)} finished trial(s) are "
+                f"not kept{best}; give --storage sqlite:///tune.db to keep trials across runs")  # fmt: skip
+    return (f"tuning interrupted: the study {name!r} keeps its {len(completed)} finished trial(s) in {storage} (the "
+            f"interrupted one is recorded as failed){best}; continue it with the same command (--storage {storage} "
+            f"--study-name {name})")  # fmt: skip
 
 
 def _params_of(trial: Any, space: Callable[[Any], dict[str, Any]]) -> dict[str, Any]:
