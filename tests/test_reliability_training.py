@@ -269,11 +269,18 @@ def test_a_damaged_complete_run_is_not_reused(tiny_run: tuple[Path, Path], tmp_p
 
 
 @pytest.mark.slow
-def test_replace_retrains_a_damaged_run(tiny_run: tuple[Path, Path], tmp_path: Path) -> None:
+def test_replace_retrains_a_damaged_run(tiny_run: tuple[Path, Path], tmp_path: Path,
+                                        monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
+    import tempfile
+
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
     run = _copy(tiny_run[0], tmp_path)
     _truncate(run / "model.zip")
     result = train(load_config(tiny_run[1]), run, seed=0, timesteps=10, replace=True, **QUICK)
     assert not result.reused and is_complete(run) and load_policy(run, "final") is not None
+    assert not list(scratch.glob("SB3-*"))  # SB3's default logger left an empty folder in /tmp per training
 
 
 @pytest.mark.parametrize("command", ["train", "tune"])

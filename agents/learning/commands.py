@@ -127,8 +127,8 @@ def _train_one(args: argparse.Namespace, algo: str, scenario: str | None, seed: 
         print(f"run folder: {result.run_dir}  ({result.timesteps} timesteps, {result.wall_time:.1f} s{resumed})")
     requested = result.requested_timesteps
     if requested is not None and requested != result.timesteps:
-        print(f"note: {result.timesteps} timesteps trained, {requested} asked: {config.algo} collects whole rollouts "
-              "(PPO: n_steps x n_envs steps each); the run records the timesteps it trained")  # fmt: skip
+        print(f"note: {result.timesteps} timesteps trained, {requested} asked (the algorithm collects whole "
+              "rollouts, PPO's of n_steps x n_envs steps); the run records the timesteps it trained")  # fmt: skip
     if result.evaluation is not None:
         print_evaluation(result.evaluation, f"{config.algo} (best)")
     return 0

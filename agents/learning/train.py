@@ -874,6 +874,10 @@ def _build_model(config: TrainConfig, run_dir: Path, env: Any, checkpoint_dir: P
         except (TypeError, AssertionError) as exc:  # a keyword it does not take; SB3's checks of the spaces
             raise InvalidParameterError(f"{config.algo} with policy {config.policy} and policy_kwargs "
                                         f"{config.policy_kwargs} on these environments: {exc}") from None  # fmt: skip
+    if model.tensorboard_log is None:  # SB3's own logger would make an empty SB3-<time> folder in /tmp per run
+        from stable_baselines3.common.logger import HumanOutputFormat, Logger
+
+        model.set_logger(Logger(None, [HumanOutputFormat(sys.stdout)] if verbose else []))
     return model, run, resumed_from
 
 
