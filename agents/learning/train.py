@@ -13,9 +13,11 @@ A run folder holds everything needed to use and reproduce the run::
 
 A run folder is a transaction: every file is written to a temporary sibling and renamed
 into place, and the marker comes last, so a folder without it is an interrupted (or
-still running) run, and every command that meets one says so. Training the same
-configuration and seed into a complete folder reuses it; a different configuration is
-refused. An interrupted run (``KeyboardInterrupt``, SIGINT) raises
+still running) run, and every command that meets one says so. ``run.json`` is written
+only once the configuration is validated and the environments and the model are built,
+so a configuration that cannot train leaves no folder behind. Training the same
+configuration and seed into a complete folder reuses it (after checking that none of
+its files is damaged); a different configuration is refused. An interrupted run (``KeyboardInterrupt``, SIGINT) raises
 :class:`TrainingInterrupted` naming what was kept; ``train(..., resume=True)`` continues
 it from its last checkpoint.
 
