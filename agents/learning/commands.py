@@ -113,7 +113,7 @@ def _train_one(args: argparse.Namespace, algo: str, scenario: str | None, seed: 
         print(f"resuming {out}: {config.algo}, seed {seed}, {timesteps} timesteps")
     else:
         config = load_config(args.config, env_id=args.env, scenario=scenario, algo=algo, trust_config=args.trust_config)
-        check_env_kwargs(env_kwargs, "--env-kwargs")
+        check_env_kwargs(env_kwargs, "--env-kwargs", keys_only=True)
         config.env_kwargs.update(env_kwargs)
         check_env_kwargs(config.env_kwargs)  # validate now, with the keyword's name
         timesteps = args.timesteps
@@ -178,7 +178,7 @@ def _train_sweep(args: argparse.Namespace, algos: list[str], scenarios: list[str
     if args.config is not None and len(algos) > 1:
         raise InvalidParameterError("--config names one algorithm's file; with several --algo leave it out (each "
                                     "reads its shipped configs/<algo>.yml)")  # fmt: skip
-    check_env_kwargs(env_kwargs, "--env-kwargs")
+    check_env_kwargs(env_kwargs, "--env-kwargs", keys_only=True)
     for algo in algos:  # every config valid before any training starts
         for sc in scenarios:
             cfg = load_config(args.config, env_id=args.env, scenario=sc, algo=algo, trust_config=args.trust_config)
@@ -225,7 +225,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     from agents.learning.tune import TuneInterrupted, tune
 
     env_kwargs = _env_kwargs(args.env_kwargs or [])
-    check_env_kwargs(env_kwargs, "--env-kwargs")
+    check_env_kwargs(env_kwargs, "--env-kwargs", keys_only=True)
     try:
         result = tune(args.algo, trials=args.trials, storage=args.storage, study_name=args.study_name,
                       config_file=args.config, scenario=args.scenario, env_kwargs=env_kwargs,

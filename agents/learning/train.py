@@ -94,9 +94,12 @@ def package_versions() -> dict[str, str]:
 
 
 # --- environments -----------------------------------------------------------------------------------
-def check_env_kwargs(env_kwargs: Mapping[str, Any], where: str = "env_kwargs") -> Any:
+def check_env_kwargs(env_kwargs: Mapping[str, Any], where: str = "env_kwargs", *, keys_only: bool = False) -> Any:
     """The :class:`~flutter_env.plant.config.EnvConfig` of ``env_kwargs``; an unknown keyword is an
-    ``InvalidParameterError`` naming ``where`` and the known ones (not ``EnvConfig``'s ``TypeError``)."""
+    ``InvalidParameterError`` naming ``where`` and the known ones (not ``EnvConfig``'s ``TypeError``).
+
+    ``keys_only``: check the names alone (keywords that complete a config's, whose values are
+    checked together with it); returns ``None``."""
     import inspect
 
     from flutter_env.plant.config import EnvConfig
@@ -105,6 +108,8 @@ def check_env_kwargs(env_kwargs: Mapping[str, Any], where: str = "env_kwargs") -
     unknown = sorted(str(k) for k in env_kwargs if k not in known)
     if unknown:
         raise InvalidParameterError(f"{where}: unknown env keyword(s) {unknown}; known: {known}")
+    if keys_only:
+        return None
     try:
         return EnvConfig(**env_kwargs)
     except ValueError as exc:  # InvalidParameterError and ParameterTypeError, naming the keyword
