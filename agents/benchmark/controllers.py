@@ -114,7 +114,11 @@ def trained_run(task: dict[str, Any]) -> dict[str, Any]:
     marker = run_dir / "benchmark.json"
     from agents.storage import is_complete, write_json
 
-    if is_complete(run_dir) and marker.is_file() and json.loads(marker.read_text()) == json.loads(json.dumps(wanted)):
+    from agents.learning.policy_io import damaged_files
+
+    trust = bool(spec.get("trust_config"))
+    if (is_complete(run_dir) and marker.is_file() and json.loads(marker.read_text()) == json.loads(json.dumps(wanted))
+            and not damaged_files(run_dir)):  # a damaged run (a truncated zip) is trained again
         return {"run_dir": str(run_dir), "reused": True, **wanted}
     callbacks = []
     if task.get("progress_file"):  # the steps done, for the benchmark's progress lines
@@ -122,10 +126,10 @@ def trained_run(task: dict[str, Any]) -> dict[str, Any]:
         from agents.learning.config import load_config
 
         budget = spec.get("timesteps") or load_config(spec.get("config"), scenario=spec.get("scenario"),
-                                                      algo=algo).n_timesteps  # fmt: skip
+                                                      algo=algo, trust_config=trust).n_timesteps  # fmt: skip
         callbacks.append(step_reporter(task["progress_file"], int(budget)))
     result = train_run(algo, run_dir, env_kwargs=task["env_kwargs"], seed=seed, timesteps=spec.get("timesteps"),
                        config=spec.get("config"), scenario=spec.get("scenario"), replace=True, callbacks=callbacks,
-                       test_episodes=0)  # the benchmark scores it on its own held-out episodes  # fmt: skip
+                       trust_config=trust, test_episodes=0)  # the benchmark scores it on its own held-out episodes  # fmt: skip
     write_json(marker, wanted)
     return {"run_dir": str(run_dir), "reused": False, "train_seconds": result.get("train_seconds"), **wanted}
