@@ -11,6 +11,7 @@ import signal
 import sqlite3
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -92,8 +93,9 @@ def test_the_cells_phase_reports_progress(complete: tuple[Path, list[str]]) -> N
 
 
 @pytest.mark.slow
-def test_training_progress_and_a_failed_cell_gives_exit_status_3(tmp_path: Path) -> None:
-    """A truncated best_model.zip of a reused run: the cells fail, the exit status says so, the report lists them."""
+def test_training_progress_a_damaged_run_retrained_and_a_failed_cell_gives_exit_status_3(tmp_path: Path) -> None:
+    """A truncated best_model.zip of a complete run is trained again; a model that is a readable zip but
+    no policy makes its cells fail: the exit status says so, the report lists them."""
     config = tmp_path / "b.yml"
     config.write_text("""
 tracks:
@@ -111,16 +113,24 @@ sets:
     run_benchmark(load_benchmark(config, "t"), out, log=lines.append, progress_every=0)
     assert any(re.match(r"training 512/512 steps \(100%\) \| 1 of 1 runs finished \| elapsed .* \| done", x)
                for x in lines), lines  # fmt: skip
+    command = [sys.executable, "-m", "agents", "benchmark", "--config", str(config), "--set", "t", "--out", str(out)]
     best = out / "runs" / "ideal-ppo-seed0" / "best_model.zip"
-    best.write_bytes(best.read_bytes()[:100])  # truncated; the run is still complete, so it is reused
+    best.write_bytes(best.read_bytes()[:100])  # truncated: the complete run is not reused but trained again
     (out / ResultsStore.FILE).unlink()
-    proc = subprocess.run([sys.executable, "-m", "agents", "benchmark", "--config", str(config), "--set", "t",
-                           "--out", str(out)], capture_output=True, text=True, timeout=600, cwd=tmp_path)  # fmt: skip
+    proc = subprocess.run(command, capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "trained" in proc.stdout + proc.stderr and zipfile.is_zipfile(best)
+    # a readable zip with the members of a model but no policy in them: the cell fails when it loads it
+    with zipfile.ZipFile(best, "w") as z:
+        z.writestr("data", "{}")
+        z.writestr("policy.pth", b"not a policy")
+    (out / ResultsStore.FILE).unlink()
+    proc = subprocess.run(command, capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert proc.returncode == INCOMPLETE, proc.stderr
     assert "1 of 2 cells in the store (0 not run, 1 failed" in proc.stderr
     md = (out / "results.md").read_text()
     assert "**Incomplete: 1 of 2 cells** (0 not run, 1 failed" in md
-    assert re.search(r"- ideal / u=2u_f tau_max=0.2 init=0.05 / ppo seed 0: .*zip", md), md
+    assert re.search(r"- ideal / u=2u_f tau_max=0.2 init=0.05 / ppo seed 0: ", md), md
     status = json.loads((out / "results.json").read_text())["status"]
     assert status["complete"] is False and [f["cell"][2] for f in status["failed"]] == ["ppo"]
 
