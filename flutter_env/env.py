@@ -1,13 +1,13 @@
 """``TwoPlateWing-v0``: active flutter suppression of the Langthjem-Sugiyama two-plate wing.
 
-The environment is the episode kernel (:mod:`flutter_env.plant.kernel`) for one wing; its
-settings are :class:`flutter_env.plant.config.EnvConfig`.
+The environment is a batch of one wing (:class:`flutter_env.plant.batch.WingBatch`), stepped by the
+functions that also step the vector environment (:mod:`flutter_env.plant.step`); its settings are
+:class:`flutter_env.plant.config.EnvConfig`.
 """
 
 from __future__ import annotations
 
 import inspect
-import math
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -17,9 +17,10 @@ from gymnasium.error import ResetNeeded
 from numpy.typing import ArrayLike
 
 from flutter_env.errors import InvalidParameterError, ParameterTypeError
-from flutter_env.model import N_STATE
 from flutter_env.plant.config import EnvConfig, arguments_table, keywords
-from flutter_env.plant.kernel import EPISODE_CHUNK, Kernel, Wing, draw_block, episode_starts
+from flutter_env.plant.batch import WingBatch, check_actions
+from flutter_env.plant.kernel import Kernel
+from flutter_env.plant.starts import EPISODE_CHUNK, draw_block, episode_starts
 from flutter_env.plant.linear import LinearModel
 
 __all__ = ["TwoPlateWingEnv", "check_keywords", "check_options"]
@@ -69,7 +70,7 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
     noise), actuator dynamics (``actuator``: first-order lag, rate limit, delay), the
     physically signed lift law (``aero="quasi-steady"``), per-episode wing parameters
     (``uncertainty``), an air-data error (``flow_speed_bias``) and actuator ``faults``.
-    The step is :mod:`flutter_env.plant.kernel`; :meth:`linear_model` is the plant a
+    The step is :mod:`flutter_env.plant.step`; :meth:`linear_model` is the plant a
     controller designs on.
 
     ## Action Space
@@ -173,14 +174,19 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
         low, high = cfg.observation_bounds()
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.max_episode_steps = cfg.max_episode_steps()
-        self._n = n
+        # the env truncates itself only after an episode_length (the TimeLimit of gymnasium.make may end sooner)
+        self._limit = self.max_episode_steps if cfg.episode_length is not None else None
         self._action_shape = (n,)
         self._renderer: Any = None
-        self._wing: Wing | None = None
+        self._batch = WingBatch(self.kernel, 1)
+        self._started = False
         self._starts: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._n_episodes = 0
-        self._last_torque: np.ndarray | None = None
         self._done = False
+        L = self.kernel.layout
+        self._y_x, self._z_w, self._p = L.y_x, L.z_w, cfg.n_channels
+        self._extra_info = cfg.observation == "sensors" or L.pipeline or cfg.flow_speed_bias is not None or bool(
+            cfg.faults)
 
     # ------------------------------------------------------------------------------------------
     def reset(
@@ -189,7 +195,6 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
         super().reset(seed=seed)
         cfg = self.config
         opts = check_options(options)
-        self._check_time_limit()
         if seed is not None or self._starts is None:
             self._n_episodes = 0
         e = self._n_episodes % EPISODE_CHUNK
@@ -199,70 +204,78 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
         U, Zn, keys = self._starts
         start = episode_starts(cfg, U[e : e + 1], Zn[e : e + 1], keys[e : e + 1])
         self._n_episodes += 1
-        self._wing, obs, info = self.kernel.start_one(start, opts)
+        batch = self._batch
+        obs, started = batch.start(np.zeros(1, dtype=np.intp), start, [opts])
+        self._started = True
         self._done = False
-        self._last_torque = None
+        info: dict[str, Any] = {"state": started["x0"][0].copy(), "flow_speed": float(batch.u[0])}
+        if cfg.flow_speed_bias is not None:
+            info["observed_flow_speed"] = float(batch.u_obs[0])
+        if cfg.uncertainty or "params" in opts:
+            info["params"] = batch.params[0]
+        if cfg.faults:
+            info["fault"] = self._fault_info(False)
         if self.render_mode == "human":
             self.render()
-        return obs, info
+        return obs[0], info
 
-    def _check_time_limit(self) -> None:
-        """``episode_length`` and the ``TimeLimit`` of ``gymnasium.make`` must agree (never a silent mismatch)."""
-        limit = getattr(self.spec, "max_episode_steps", None) if self.spec is not None else None
-        cfg = self.config
-        if limit is not None:
-            self.max_episode_steps = cfg.max_episode_steps(limit)
-            if cfg.episode_length is not None and self.max_episode_steps != limit:
-                raise InvalidParameterError(
-                    f"episode_length = {cfg.episode_length:g} at dt = {cfg.dt:g} is {self.max_episode_steps} steps, "
-                    f"but the TimeLimit of gymnasium.make truncates after max_episode_steps = {limit}: pass "
-                    f"max_episode_steps={self.max_episode_steps} to gymnasium.make, or leave episode_length out")
+    def _fault_info(self, active: bool) -> dict[str, Any]:
+        f = self.config.faults[0]
+        return {"actuator": f.actuator, "kind": f.kind, "time": float(self._batch.fault_time[0]), "active": active}
 
     def step(self, action: ArrayLike) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
-        wing = self._wing
-        if wing is None:
+        if not self._started:
             raise ResetNeeded("call reset() before step()")
-        if type(action) is np.ndarray and action.shape == self._action_shape:
-            a = action.tolist()
-        else:
-            a = _action_list(action, self._n)
-        if not math.hypot(*a) <= 1.0:  # else every |a_i| <= 1 and finite: nothing to check
-            if not all(map(math.isfinite, a)):
-                raise InvalidParameterError(f"action must be finite, got {a}")
-            if max(a) > 1.0 or min(a) < -1.0:
-                a = [-1.0 if v < -1.0 else (1.0 if v > 1.0 else v) for v in a]
+        A = check_actions(action, self._action_shape)[None]
         if self._done:
             logger.warn("step() called after the episode terminated; call reset() first")
-        obs, reward, terminated, info = self.kernel.step_one(wing, a)
+        batch = self._batch
+        out = batch.step(A)
+        state_cost, control_cost = float(out.state_cost[0]), float(out.control_cost[0])
+        terminated = bool(out.terminated[0])
+        y = out.y[0]
+        info = {"state_cost": state_cost, "control_cost": control_cost, "state": y[self._y_x].copy(),
+                "torque": out.torque[0].copy(), "flow_speed": float(batch.u[0]),
+                "gust": float(batch.wings.z[0, self._z_w])}  # fmt: skip
+        steps = int(batch.wings.steps[0])
+        if self._extra_info:
+            cfg = self.config
+            if cfg.observation == "sensors":
+                info["sensors"] = y[: self._p].copy()
+            if self.kernel.layout.pipeline:
+                info["torque_command"] = out.cmd[0].copy()
+            if cfg.flow_speed_bias is not None:
+                info["observed_flow_speed"] = float(batch.u_obs[0])
+            if cfg.faults:
+                info["fault"] = self._fault_info(steps - 1 >= int(batch.wings.fault_step[0]))
         self._done = self._done or terminated
-        if self.render_mode is not None:
-            self._last_torque = info["torque"]
-            if self.render_mode == "human":
-                self.render()
-        return obs, reward, terminated, False, info
+        truncated = self._limit is not None and steps >= self._limit
+        if self.render_mode == "human":
+            self.render()
+        return out.obs[0].copy(), -(state_cost + control_cost), terminated, truncated, info
 
     # ------------------------------------------------------------------------------------------
     @property
     def state(self) -> np.ndarray:
         """The current (noise-free) state ``[phi1, phi2, theta1, theta2, rates]``, float64."""
-        if self._wing is None:
+        if not self._started:
             raise ResetNeeded("call reset() first")
-        return self.kernel.state_of(self._wing)
+        return self._batch.states[0].copy()
 
     @property
     def flow_speed(self) -> float:
         """The (true) flow speed of the current episode."""
-        return self.config.flow_speed[0] if self._wing is None else self._wing.u
+        return float(self._batch.u[0])
 
     @property
     def params(self) -> Any:
         """The (true) wing of the current episode."""
-        return self.config.params if self._wing is None else self._wing.params
+        return self._batch.params[0]
 
     @property
     def time(self) -> float:
         """Nondimensional time since the reset."""
-        return 0.0 if self._wing is None else self._wing.k * self.config.dt
+        return int(self._batch.wings.steps[0]) * self.config.dt
 
     def linear_model(self, *, true: bool = False, flow_speed: float | None = None) -> LinearModel:
         """The linear plant a controller designs on (:class:`~flutter_env.plant.linear.LinearModel`).
@@ -273,14 +286,14 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
         """
         cfg = self.config
         if flow_speed is None:
-            if cfg.sampled and self._wing is None:
+            if cfg.sampled and not self._started:
                 raise ResetNeeded("the flow speed is drawn per episode: call reset() first, or give flow_speed=")
             flow_speed = self.flow_speed
         params = None
         if true:
-            if self._wing is None:
+            if not self._started:
                 raise ResetNeeded("the true wing is drawn per episode: call reset() first")
-            params = self._wing.params
+            params = self._batch.params[0]
         return self.kernel.linear_model(flow_speed, params)
 
     def render(self) -> np.ndarray | None:
@@ -292,11 +305,15 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
 
             cfg = self.config
             self._renderer = WingRenderer(cfg.params, cfg.actuated, cfg.max_torque)
-        state = np.zeros(N_STATE) if self._wing is None else self.kernel.state_of(self._wing)
+        state = self._batch.states[0].copy()
         if self.render_mode == "rgb_array":
-            return self._renderer.rgb_array(state, self.flow_speed, self.time, self._last_torque)
-        self._renderer.human(state, self.flow_speed, self.time, self._last_torque, self.metadata["render_fps"])
+            return self._renderer.rgb_array(state, self.flow_speed, self.time, self._torque())
+        self._renderer.human(state, self.flow_speed, self.time, self._torque(), self.metadata["render_fps"])
         return None
+
+    def _torque(self) -> np.ndarray | None:
+        """The last step's applied torque (``None`` before the first step of an episode)."""
+        return self._batch.out.torque[0].copy() if self._started and self._batch.wings.steps[0] > 0 else None
 
     def close(self) -> None:
         if self._renderer is not None:
@@ -307,17 +324,6 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
         state = self.__dict__.copy()
         state["_renderer"] = None  # figures are not picklable; a new one is made on demand
         return state
-
-
-def _action_list(action: ArrayLike, n: int) -> list[float]:
-    try:
-        arr = np.asarray(action, dtype=float)
-    except (TypeError, ValueError):
-        raise InvalidParameterError(
-            f"action must be a numeric array of shape ({n},), got {action!r}") from None
-    if arr.shape != (n,):
-        raise InvalidParameterError(f"action must have shape ({n},), got {arr.shape}")
-    return arr.tolist()
 
 
 def _signature() -> inspect.Signature:

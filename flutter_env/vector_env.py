@@ -1,10 +1,9 @@
-"""Native batched ``TwoPlateWing-v0``: the episode kernel for N wings, one matrix product per step.
+"""Native batched ``TwoPlateWing-v0``: N wings stepped by one compiled call.
 
-The same kernel as :class:`~flutter_env.env.TwoPlateWingEnv`
-(:mod:`flutter_env.plant.kernel`: episode draws, step matrices, actuator path, gust and
-noise), each sub-environment with its own generator seeded like ``seed + i`` for its episode
-starts; noise and turbulence are a function of each episode's key and step
-(:mod:`flutter_env.plant.noise`), made for all sub-environments in one compiled pass.
+The same batch of wings as :class:`~flutter_env.env.TwoPlateWingEnv` (:mod:`flutter_env.plant.batch`,
+stepped by :mod:`flutter_env.plant.step`), each sub-environment with its own generator seeded like
+``seed + i`` for its episode starts (:mod:`flutter_env.plant.starts`); noise and turbulence are a
+function of each episode's key and step (:mod:`flutter_env.plant.noise`).
 So N single environments seeded ``seed, seed + 1, ...`` and stepped with the same actions
 give the same observations, rewards and flags (``tests/test_vector_env.py``).
 
@@ -29,20 +28,13 @@ from numpy.typing import ArrayLike, NDArray
 from flutter_env.env import check_keywords, check_options
 from flutter_env.errors import InvalidParameterError
 from flutter_env.model import N_STATE
-from flutter_env.plant.columns import finite
-from flutter_env.plant.config import OBS_BOUND, EnvConfig
-from flutter_env.plant.kernel import (
-    EPISODE_CHUNK,
-    Kernel,
-    ManyStepper,
-    Prefetch,
-    Wings,
-    draw_block,
-    draw_counts,
-    episode_starts,  # fmt: skip
-)
+from flutter_env.plant.batch import WingBatch, check_actions
+from flutter_env.plant.config import EnvConfig
+from flutter_env.plant.kernel import Kernel
 from flutter_env.plant.linear import LinearModel
 from flutter_env.plant.noise import KEY_DTYPE
+from flutter_env.plant.prefetch import Prefetch
+from flutter_env.plant.starts import EPISODE_CHUNK, draw_block, draw_counts, episode_starts
 from flutter_env.validate import integer
 
 __all__ = ["TwoPlateWingVectorEnv"]
@@ -56,8 +48,9 @@ class TwoPlateWingVectorEnv(VectorEnv):
 
     Takes the same keywords (see that class) plus ``num_envs`` and
     ``max_episode_steps`` (truncation; ``gymnasium.make_vec`` passes the
-    registered 1000). ``episode_length``, if given, must agree with
-    ``max_episode_steps * dt``; alone it sets ``max_episode_steps``.
+    registered 1000). An ``episode_length`` ends an episode after ``round(episode_length / dt)``
+    steps, or at ``max_episode_steps`` if that comes first (as the single env under its
+    ``TimeLimit``).
 
     Reset options: ``state`` ((8,) or (num_envs, 8)), ``flow_speed`` (scalar or
     (num_envs,)), ``params`` (a ``WingParams`` or one per sub-environment) and
@@ -79,23 +72,18 @@ class TwoPlateWingVectorEnv(VectorEnv):
             raise InvalidParameterError("the vector env renders 'rgb_array' only (frames of every sub-env)")
         check_keywords(kwargs, "TwoPlateWingVectorEnv", ("num_envs", "max_episode_steps"))
         self.config = cfg = EnvConfig(**kwargs)
-        if max_episode_steps is None:
-            max_episode_steps = cfg.max_episode_steps()
-        elif cfg.episode_length is not None and cfg.max_episode_steps() != max_episode_steps:
-            raise InvalidParameterError(
-                f"episode_length = {cfg.episode_length:g} at dt = {cfg.dt:g} is {cfg.max_episode_steps()} steps, "
-                f"but max_episode_steps = {max_episode_steps}; give one of the two")
+        steps = cfg.max_episode_steps()
+        if max_episode_steps is not None:
+            steps = min(steps, max_episode_steps) if cfg.episode_length is not None else max_episode_steps
         self.kernel = kernel = Kernel(cfg)
         self.num_envs = N
-        self.max_episode_steps = int(max_episode_steps)
+        self.max_episode_steps = int(steps)
         self.render_mode = cfg.render_mode
         self.single_action_space = spaces.Box(-1.0, 1.0, (cfg.n_act,), np.float32)
         self.action_space = batch_space(self.single_action_space, N)
-        low, high = cfg.observation_bounds()
-        self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.single_observation_space = spaces.Box(kernel.low, kernel.high, dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, N)
-        self._wings = Wings(kernel, N)
-        self._stepper = ManyStepper(kernel, N)
+        self._batch = WingBatch(kernel, N)
         self._autoreset = np.zeros(N, dtype=bool)
         self._gens: list[np.random.Generator] | None = None
         self._started = False
@@ -104,8 +92,9 @@ class TwoPlateWingVectorEnv(VectorEnv):
         self._Zn = np.zeros((N, EPISODE_CHUNK, n_norm))
         self._K = np.zeros((N, EPISODE_CHUNK), dtype=KEY_DTYPE)  # the episodes' noise keys
         self._n_episodes = np.zeros(N, dtype=np.int64)
+        self._obs = np.zeros((N, cfg.obs_dim), dtype=np.float32)  # the last observations
         # per-episode plants: the next episodes' starts and matrices, built ahead in batches of this size
-        self._prefetch = Prefetch(kernel, N) if (cfg.sampled or kernel.per_episode_matrix) else None
+        self._prefetch = Prefetch(kernel, N) if kernel.per_episode_matrix else None
         self._prefetch_batch = max(1, min(N, PREFETCH_BATCH))
         self._renderers: list[Any] = []
 
@@ -125,7 +114,9 @@ class TwoPlateWingVectorEnv(VectorEnv):
         assert self._gens is not None
         self._gens[0] = value
 
-    def _seed(self, seed: int | Sequence[int | None] | None) -> None:
+    def _seed(self, seed: int | Sequence[int | None] | None, mask: NDArray[np.bool_] | None = None) -> None:
+        """New generators for the sub-environments of ``mask`` (all by default), seeded ``seed + i`` as
+        ``SyncVectorEnv`` seeds them (or one seed each)."""
         N = self.num_envs
         if seed is None:
             seeds: list[int | None] = [None] * N
@@ -135,11 +126,18 @@ class TwoPlateWingVectorEnv(VectorEnv):
             seeds = list(seed)
             if len(seeds) != N:
                 raise InvalidParameterError(f"seed must be an int or {N} seeds, got {len(seeds)}")
-        self._gens = [seeding.np_random(x)[0] for x in seeds]
-        self._np_random_seed = seeds[0] if seeds[0] is not None else -1
-        self._n_episodes[:] = 0  # fresh generators: the next start draws a new block
+        if self._gens is None:
+            mask = None
+        idx = range(N) if mask is None else np.flatnonzero(mask).tolist()
+        gens = self._gens if self._gens is not None else [None] * N
+        for i in idx:
+            gens[i] = seeding.np_random(seeds[i])[0]
+        self._gens = gens  # type: ignore[assignment]
+        if mask is None or mask[0]:
+            self._np_random_seed = seeds[0] if seeds[0] is not None else -1
+        self._n_episodes[list(idx)] = 0  # fresh generators: the next start draws a new block
         if self._prefetch is not None:
-            self._prefetch.clear()
+            self._prefetch.clear(np.asarray(list(idx), dtype=np.intp))
 
     def _per_env(self, name: str, value: Any, shape: tuple[int, ...]) -> list[Any]:
         if name == "params":
@@ -165,8 +163,6 @@ class TwoPlateWingVectorEnv(VectorEnv):
         options: dict[str, Any] | None = None,
     ) -> tuple[np.ndarray, dict[str, Any]]:
         opts = check_options(options, ("state", "flow_speed", "params", "reset_mask"))
-        if seed is not None or self._gens is None:
-            self._seed(seed)
         N = self.num_envs
         mask = np.ones(N, dtype=bool)
         if "reset_mask" in opts:
@@ -175,6 +171,8 @@ class TwoPlateWingVectorEnv(VectorEnv):
                 raise InvalidParameterError(f"options['reset_mask'] must be a bool array of shape ({N},)")
             if not self._started and not mask.all():
                 raise ResetNeeded("the first reset must reset every sub-environment")
+        if seed is not None or self._gens is None:
+            self._seed(seed, mask)
         per_env: list[dict[str, Any]] = [{} for _ in range(N)]
         for key, shape in (("state", (N_STATE,)), ("flow_speed", ()), ("params", ())):
             if key in opts:
@@ -186,25 +184,16 @@ class TwoPlateWingVectorEnv(VectorEnv):
             started = self._reset_envs(idx, per_env)
         self._started = True
         self._autoreset[idx] = False
-        W = self._wings
-        rows = np.empty((self.config.obs_dim, N))
-        rows[:, idx] = self._stepper.reset_observation_rows(W, idx, W.Z[:N_STATE, idx].T)
-        keep = np.flatnonzero(~mask)
-        if keep.size:  # observations of the sub-environments not reset: their last ones, noise-free
-            rows[:, keep] = self._last_rows[:, keep]
-        self._last_rows = rows
-        obs = self._stepper.observe(W, rows)
-        W.next_state_cost = self._stepper.state_cost(W.Z[:N_STATE])
-        info = {"state": W.Z[:N_STATE].T.copy(), "_state": mask.copy(),
-                "flow_speed": W.u.copy(), "_flow_speed": mask.copy()}  # fmt: skip
+        B = self._batch
+        info = {"state": B.states.copy(), "_state": mask.copy(), "flow_speed": B.u.copy(), "_flow_speed": mask.copy()}
         self._episode_info(info, mask, started)
-        return obs, info
+        return self._obs.copy(), info
 
     def _episode_info(self, info: dict[str, Any], mask: NDArray[np.bool_], started: dict[str, Any]) -> None:
         """The per-episode entries of a reset's info, as Gymnasium's vector envs batch them."""
-        cfg, W = self.config, self._wings
+        cfg, B = self.config, self._batch
         if cfg.flow_speed_bias is not None:
-            info["observed_flow_speed"], info["_observed_flow_speed"] = W.u_obs.copy(), mask.copy()
+            info["observed_flow_speed"], info["_observed_flow_speed"] = B.u_obs.copy(), mask.copy()
         if cfg.uncertainty or (started and started.get("explicit_params") is not None
                                and started["explicit_params"].any()):  # fmt: skip
             info["params"] = self._params_info(np.flatnonzero(mask))
@@ -216,18 +205,19 @@ class TwoPlateWingVectorEnv(VectorEnv):
     def _params_info(self, idx: NDArray[np.intp]) -> np.ndarray:
         """``info["params"]``: the wings of the sub-environments ``idx`` just started, ``None`` elsewhere."""
         out = np.empty(self.num_envs, dtype=object)  # (None-filled)
-        out[idx] = self._wings.params[idx]
+        out[idx] = self._batch.params[idx]
         return out
 
     def _fault_info(self, mask: NDArray[np.bool_], active: NDArray[np.bool_] | None = None) -> dict[str, Any]:
-        f, W, N = self.config.faults[0], self._wings, self.num_envs
+        f, B, N = self.config.faults[0], self._batch, self.num_envs
         active = np.zeros(N, dtype=bool) if active is None else active
         return {"actuator": np.array([f.actuator] * N, dtype=object), "_actuator": mask.copy(),
                 "kind": np.array([f.kind] * N, dtype=object), "_kind": mask.copy(),
-                "time": W.fault_time.copy(), "_time": mask.copy(), "active": active, "_active": mask.copy()}
+                "time": B.fault_time.copy(), "_time": mask.copy(), "active": active, "_active": mask.copy()}
 
     def _reset_envs(self, idx: NDArray[np.intp], options: list[dict[str, Any]] | None = None) -> dict[str, Any]:
-        """Start new episodes in sub-environments ``idx`` (vectorized but for rare block draws)."""
+        """Start new episodes in sub-environments ``idx`` (vectorized but for rare block draws); their first
+        observations into :attr:`_obs`."""
         cfg = self.config
         assert self._gens is not None
         n = self._n_episodes[idx]
@@ -239,14 +229,16 @@ class TwoPlateWingVectorEnv(VectorEnv):
         if pre is None or (options is not None and any(options[i] for i in idx)):
             starts = episode_starts(cfg, self._U[idx, e], self._Zn[idx, e], self._K[idx, e])
             self._n_episodes[idx] += 1
-            return self._stepper.start(self._wings, idx, starts, options)
-        missing = idx[~pre.ready(idx, n)]
-        if missing.size:  # not built ahead: now, together with every other stale sub-env
-            self._prefetch_ahead(missing)
-        starts, dyn, Cx = pre.take(idx)
-        self._n_episodes[idx] += 1
-        out = self._stepper.start(self._wings, idx, starts, options, built=(dyn, Cx))
-        self._prefetch_ahead(np.empty(0, dtype=np.intp))
+            obs, out = self._batch.start(idx, starts, options)
+        else:
+            missing = idx[~pre.ready(idx, n)]
+            if missing.size:  # not built ahead: now, together with every other stale sub-env
+                self._prefetch_ahead(missing)
+            starts, built = pre.take(idx)
+            self._n_episodes[idx] += 1
+            obs, out = self._batch.start(idx, starts, options, built)
+            self._prefetch_ahead(np.empty(0, dtype=np.intp))
+        self._obs[idx] = obs
         return out
 
     def _prefetch_ahead(self, needed: NDArray[np.intp]) -> None:
@@ -272,105 +264,86 @@ class TwoPlateWingVectorEnv(VectorEnv):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if not self._started:
             raise ResetNeeded("call reset() before step()")
-        cfg, W, stepper = self.config, self._wings, self._stepper
-        N, n = self.num_envs, cfg.n_act
-        A = np.asarray(actions)
-        if A.shape != (N, n) or A.dtype.kind not in "fiu":
-            raise InvalidParameterError(f"actions must be a numeric array of shape ({N}, {n}), "
-                                        f"got {A.dtype} {A.shape}")  # fmt: skip
-        if not finite(A):
-            bad = np.flatnonzero(~np.isfinite(A).all(axis=1))
-            raise InvalidParameterError(
-                f"actions must be finite; not for sub-environment(s) {bad[:8].tolist()}")
-        if A.dtype.kind == "f" and A.dtype not in (np.float32, np.float64):  # (float16, longdouble: not numba types)
-            A = A.astype(np.float64)
+        cfg, B, L = self.config, self._batch, self.kernel.layout
+        N = self.num_envs
+        A = check_actions(actions, (N, cfg.n_act))
         resetting = np.flatnonzero(self._autoreset)
-        out = stepper.step(W, A, resetting)
-        Y, terminated, next_cost = out["Y"], out["terminated"], out["next_cost"]
-        truncated = W.steps >= self.max_episode_steps
-        rewards = -(out["state_cost"] + out["control_cost"])
+        out = B.step(A, self._autoreset)
+        self._obs[:] = out.obs
+        terminated = out.terminated.copy()
+        truncated = B.wings.steps >= self.max_episode_steps
+        rewards = -(out.state_cost + out.control_cost)
         all_mask = np.ones(N, dtype=bool)
         step_mask = all_mask
-        if resetting.size:
-            step_mask = all_mask.copy()
+        if resetting.size:  # (NEXT_STEP autoreset: these start anew instead of stepping)
+            step_mask = ~self._autoreset
             self._reset_envs(resetting)
-            stepper.finish_resets(W, resetting, Y, next_cost, rewards, terminated, truncated, step_mask,
-                                  out.get("obs"))  # fmt: skip
-            W.next_state_cost = next_cost
-        self._last_rows = Y[: cfg.obs_dim]
-        if "obs" in out:  # (the compiled step observed every wing, the reset ones anew: finish_resets)
-            obs = out["obs"]
-        else:  # with a scalar weight and the state observed, the state cost bounds every |x_i|: no clipping test
-            small = (isinstance(stepper.q_w, float) and stepper.q_w > 0 and cfg.observation == "state"
-                     and not cfg.observe_actuator and float(next_cost.max()) <= stepper.q_w * OBS_BOUND**2)  # fmt: skip
-            obs = stepper.observe(W, Y, check_bounds=not small)
+            for a in (rewards, terminated, truncated):
+                a[resetting] = 0
         self._autoreset = terminated | truncated
+        y = out.y
+        state = y[:, L.y_x].copy()
+        if resetting.size:
+            state[resetting] = B.states[resetting]
         infos: dict[str, Any] = {
-            "state_cost": out["state_cost"], "_state_cost": step_mask,
-            "control_cost": out["control_cost"], "_control_cost": step_mask,
-            "state": Y[self.kernel.layout.y_x].T, "_state": all_mask,
-            "torque": out["torque"], "_torque": step_mask,
-            "flow_speed": W.u.copy(), "_flow_speed": all_mask,
-            "gust": out["gust"], "_gust": step_mask,
+            "state_cost": out.state_cost.copy(), "_state_cost": step_mask,
+            "control_cost": out.control_cost.copy(), "_control_cost": step_mask,
+            "state": state, "_state": all_mask,
+            "torque": out.torque.copy(), "_torque": step_mask,
+            "flow_speed": B.u.copy(), "_flow_speed": all_mask,
+            "gust": B.wings.z[:, L.z_w].copy(), "_gust": step_mask,
         }  # fmt: skip
         if cfg.observation == "sensors":
-            infos["sensors"] = Y[: cfg.n_channels].T  # (a view, as info["state"]; the reset rows are theirs)
+            infos["sensors"] = y[:, : cfg.n_channels].copy()
             infos["_sensors"] = step_mask
-        if self.kernel.layout.pipeline:
-            cmd = out.get("cmd")
-            if cmd is None:
-                cmd = (W.Z[self.kernel.layout.z_a] * stepper.mt_col).T.copy()
-            infos["torque_command"] = cmd
+        if L.pipeline:
+            infos["torque_command"] = out.cmd.copy()
             infos["_torque_command"] = step_mask
         if cfg.faults:
-            active = (W.steps - 1 >= W.fault_steps) & step_mask
+            active = (B.wings.steps - 1 >= B.wings.fault_step) & step_mask
             infos["fault"] = self._fault_info(all_mask, active)
             infos["_fault"] = all_mask
-        if resetting.size:
-            reset_mask = ~step_mask
-            if cfg.flow_speed_bias is not None:
-                infos["observed_flow_speed"], infos["_observed_flow_speed"] = W.u_obs.copy(), all_mask
-            if cfg.uncertainty:
-                infos["params"] = self._params_info(resetting)
-                infos["_params"] = reset_mask
-        elif cfg.flow_speed_bias is not None:
-            infos["observed_flow_speed"], infos["_observed_flow_speed"] = W.u_obs.copy(), all_mask
-        return obs, rewards, terminated, truncated, infos
+        if cfg.flow_speed_bias is not None:
+            infos["observed_flow_speed"], infos["_observed_flow_speed"] = B.u_obs.copy(), all_mask
+        if resetting.size and cfg.uncertainty:
+            infos["params"] = self._params_info(resetting)
+            infos["_params"] = ~step_mask
+        return self._obs.copy(), rewards, terminated, truncated, infos
 
     # ------------------------------------------------------------------------------------------
     @property
     def states(self) -> np.ndarray:
         """(num_envs, 8) current noise-free states."""
-        return self._wings.Z[:N_STATE].T.copy()
+        return self._batch.states.copy()
 
     @property
     def flow_speeds(self) -> np.ndarray:
-        return self._wings.u.copy()
+        return self._batch.u.copy()
 
     @property
     def steps(self) -> np.ndarray:
         """(num_envs,) steps taken in each sub-environment's current episode."""
-        return self._wings.steps.copy()
+        return self._batch.wings.steps.copy()
 
     def linear_model(self, index: int = 0, *, true: bool = False) -> LinearModel:
         """The (nominal) linear model of sub-environment ``index`` at its current flow speed.
 
         ``true=True``: that sub-environment's drawn wing (for analysis only).
         """
-        params = self._wings.params[index] if true else None
-        return self.kernel.linear_model(float(self._wings.u[index]), params)
+        params = self._batch.params[index] if true else None
+        return self.kernel.linear_model(float(self._batch.u[index]), params)
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         if self.render_mode is None:
             return None
         from flutter_env.rendering import WingRenderer
 
-        cfg, W = self.config, self._wings
+        cfg, B = self.config, self._batch
         if not self._renderers:
             self._renderers = [WingRenderer(cfg.params, cfg.actuated, cfg.max_torque) for _ in range(self.num_envs)]
-        t = W.steps * cfg.dt
-        torque = W.Z[self.kernel.layout.z_a].T * cfg.max_torque
-        return tuple(r.rgb_array(W.Z[:N_STATE, i], float(W.u[i]), float(t[i]), torque[i])
+        t = B.wings.steps * cfg.dt
+        torque = B.out.torque
+        return tuple(r.rgb_array(B.states[i], float(B.u[i]), float(t[i]), torque[i])
                      for i, r in enumerate(self._renderers))  # fmt: skip
 
     def close_extras(self, **kwargs: Any) -> None:

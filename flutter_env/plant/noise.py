@@ -1,7 +1,7 @@
 r"""The normals of measurement noise and turbulence: a function of (episode key, step, channel).
 
 Every episode of a noisy configuration draws one 64-bit *noise key* with its random start
-(:func:`~flutter_env.plant.kernel.draw_block`); the normals of step ``k`` of that episode are a
+(:func:`~flutter_env.plant.starts.draw_block`); the normals of step ``k`` of that episode are a
 pure function of ``(key, k)`` (:func:`noise_rows`). So the single and the vector env, which
 draw the same keys from the same seeds, see the same noise whatever order their wings step
 in, and a vector env fills the rows of all its wings in one compiled call instead of one
@@ -24,7 +24,7 @@ import numpy as np
 
 from flutter_env.arrays import FloatArray
 
-__all__ = ["KEY_DTYPE", "next_rows", "noise_rows", "rows_at"]
+__all__ = ["KEY_DTYPE", "next_rows", "noise_rows", "row_into", "rows_at"]
 
 #: The dtype of noise keys.
 KEY_DTYPE = np.uint64
@@ -191,6 +191,12 @@ def next_rows(keys: np.ndarray, steps: np.ndarray, skip: np.ndarray,
         if rejected[j]:
             _row(keys[j], steps[j] + 1, out[j], _KI, _WI, _FI)
     out[kept] = saved
+
+
+@numba.njit(cache=True, nogil=True)
+def row_into(key: np.uint64, step: np.int64, out: FloatArray) -> None:  # pragma: no cover (compiled)
+    """``out`` (n,) := the normals of step ``step`` of the episode with ``key`` (for compiled callers)."""
+    _row(key, step, out, _KI, _WI, _FI)
 
 
 def noise_rows(key: int | np.uint64, first: int, out: FloatArray) -> FloatArray:

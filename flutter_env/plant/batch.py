@@ -1,0 +1,229 @@
+"""N wings' episodes: their state, their step matrices, new episodes and one step of all of them.
+
+:class:`WingBatch` is what both environments hold: the single environment one of one wing, the
+vector environment one of ``num_envs``. A step is :mod:`flutter_env.plant.step` (the linear plant
+in one compiled call; the unlinearized dynamics in two around their compiled RK4); a new
+episode (:meth:`WingBatch.start`) writes an :class:`~flutter_env.plant.starts.EpisodeStarts` into
+the wings' rows and returns their first observations.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numba
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flutter_env.arrays import FloatArray
+from flutter_env.errors import InvalidParameterError
+from flutter_env.model import N_DOF, N_STATE
+from flutter_env.plant.gusts import DrydenGust, OneMinusCosineGust
+from flutter_env.plant.kernel import Kernel
+from flutter_env.plant.starts import EpisodeStarts, fault_step, observed_speeds
+from flutter_env.plant.step import Outputs, Wings, inputs, observe_rows, outputs_nonlinear, start_noise, step_linear
+
+__all__ = ["WingBatch", "check_actions", "finite", "object_array"]
+
+
+class WingBatch:
+    """The episodes of N wings of one :class:`~flutter_env.plant.kernel.Kernel` (see the module docstring).
+
+    ``wings`` the compiled step's state, ``out`` the last step's results, ``u`` and ``u_obs`` the true
+    and observed flow speeds, ``params`` each wing's ``WingParams``, ``fault_time`` the drawn fault times.
+    """
+
+    def __init__(self, kernel: Kernel, N: int) -> None:
+        cfg, L = kernel.cfg, kernel.layout
+        self.kernel = kernel
+        self.N = N
+        self.wings = Wings.zeros(kernel.record, L.z_dim, N)
+        self.wings.z[:, L.z_one] = 1.0
+        self.out = Outputs.empty(kernel.record, N)
+        self.u = np.full(N, cfg.flow_speed[0])
+        self.u_obs = self.u.copy()
+        self.params = object_array([cfg.params] * N)
+        self.fault_time = np.zeros(N)
+        # the step matrices: (1, n_dyn, z_dim) every wing's, or (N, n_dyn, k_used) each wing's own
+        self.F = kernel.step_matrix(cfg.flow_speed[0]).F[None]
+        self.own = False
+        self.Cx: FloatArray | None = None  # (N, p, 8) each wing's sensor matrix, where it varies
+        # the unlinearized model of these wings (the nominal one until a wing is drawn or given) and its channels
+        self._nonlinear: Any = kernel.nonlinear_model() if kernel.nonlinear else None
+        self._drawn = False
+        self._H = kernel.channel_matrix() if kernel.nonlinear else None
+        self._no_skip = np.zeros(N, dtype=bool)
+
+    # --- new episodes --------------------------------------------------------------------------
+    def start(self, idx: NDArray[np.intp], starts: EpisodeStarts, options: list[dict[str, Any]] | None = None,
+              built: tuple[FloatArray, FloatArray | None] | None = None) -> tuple[np.ndarray, dict[str, Any]]:  # fmt: skip
+        """Begin new episodes in wings ``idx`` from ``starts`` (rows matching ``idx``); ``options[i]``: wing ``i``'s
+        reset options (``state``, ``flow_speed``, ``params``); ``built``: the episodes' step matrices made ahead
+        (:class:`~flutter_env.plant.prefetch.Prefetch`): rows (len(idx), n_dyn, k_used) and sensor matrices or ``None``.
+
+        Returns the wings' first observations (len(idx), obs_dim) and ``{"x0", "u", "u_obs", "params",
+        "explicit_params"}`` of the starts.
+        """
+        kernel, cfg, L, W = self.kernel, self.kernel.cfg, self.kernel.layout, self.wings
+        u, x0, params, explicit = starts.u, starts.x0, starts.params, None
+        if options is not None and any(options[i] for i in idx):
+            params = list(params) if params is not None else None
+            u, x0, explicit = u.copy(), x0.copy(), np.zeros(len(idx), dtype=bool)
+            for row, i in enumerate(idx):
+                opt = options[i]
+                if "flow_speed" in opt:
+                    u[row] = kernel.check_speed(opt["flow_speed"])
+                    built = None  # (matrices made ahead are of the drawn speed)
+                if "state" in opt:
+                    x0[row] = kernel.check_state(opt["state"])
+                if "params" in opt:
+                    params = params or [cfg.params] * len(idx)
+                    params[row] = kernel.check_params(opt["params"])
+                    explicit[row] = True
+                    built = None
+        u_obs = observed_speeds(u, starts.bias)
+        entries = object_array(list(params) if params is not None else [cfg.params] * len(idx))
+        own = params is not None or bool((u_obs != cfg.flow_speed[0]).any() or (u != cfg.flow_speed[0]).any())
+        if own or self.own:
+            self._own_matrices(idx, u, entries, u_obs, built)
+        self.params[idx] = entries
+        if kernel.nonlinear and (params is not None or self._drawn):  # each wing its own unlinearized model
+            self._drawn = True
+            self._nonlinear = kernel.nonlinear_model(list(self.params))
+        self.u[idx], self.u_obs[idx] = u, u_obs
+        W.z[idx] = 0.0
+        W.z[idx, :N_STATE] = x0
+        W.z[idx, L.z_one] = 1.0
+        W.ring[idx] = 0.0
+        W.rate_out[idx] = 0.0
+        W.steps[idx] = 0
+        if isinstance(cfg.gust, OneMinusCosineGust):
+            W.cosine[idx] = starts.gust_params
+        if isinstance(cfg.gust, DrydenGust):
+            self._start_dryden(idx, u, starts.gust_normals)
+        if starts.noise_key is not None:
+            W.key[idx] = starts.noise_key
+            start_noise(W, idx)
+        if cfg.faults:
+            t = starts.fault_times[:, 0] if starts.fault_times is not None else np.full(len(idx), cfg.faults[0].at[0])
+            self.fault_time[idx] = t
+            W.fault_step[idx] = [fault_step(float(v), cfg.dt) for v in t]
+        Cx = self.Cx[idx] if self.Cx is not None else self._nominal_Cx()
+        rows = kernel.reset_channels(x0, Cx, u_obs)
+        obs = self.out.obs
+        observe_rows(kernel.record, W, rows, np.asarray(idx, dtype=np.intp), obs)
+        info = {"x0": x0, "u": u, "u_obs": u_obs, "params": params, "explicit_params": explicit}
+        return obs[idx].copy(), info
+
+    def _nominal_Cx(self) -> FloatArray:
+        """The nominal wing's sensor matrix at the nominal speed (every wing's where it does not vary)."""
+        return self.kernel.step_matrix(self.kernel.cfg.flow_speed[0]).blocks.Cx
+
+    def _own_matrices(self, idx: NDArray[np.intp], u: FloatArray, params: np.ndarray, u_obs: FloatArray,
+                      built: tuple[FloatArray, FloatArray | None] | None) -> None:  # fmt: skip
+        """The wings ``idx`` get their own step matrices (every wing from then on has its own store row)."""
+        kernel, L = self.kernel, self.kernel.layout
+        if built is None:
+            m = kernel.step_matrices(u, list(params), u_obs)
+            built = (m.F[:, :, : L.k_used], m.blocks.Cx if kernel.cx_varies else None)
+        rows, Cx = built
+        if not self.own:
+            self.F = np.repeat(np.ascontiguousarray(self.F[:, :, : L.k_used]), self.N, axis=0)
+            if kernel.cx_varies:
+                self.Cx = np.repeat(self._nominal_Cx()[None], self.N, axis=0)
+            self.own = True
+        self.F[idx] = rows
+        if Cx is not None and self.Cx is not None:
+            self.Cx[idx] = Cx
+
+    def _start_dryden(self, idx: NDArray[np.intp], u: FloatArray, normals: FloatArray | None) -> None:
+        """The Dryden filters of the wings' speeds and their first states ``g_0 = L0 n`` (stationary)."""
+        kernel, W = self.kernel, self.wings
+        speeds = np.unique(u)
+        for speed in speeds:
+            d = kernel.dryden(float(speed))
+            assert d is not None and normals is not None
+            at = idx if len(speeds) == 1 else idx[u == speed]
+            n = normals if len(speeds) == 1 else normals[u == speed]
+            W.dryden[at] = np.concatenate([d.c, d.Phi.ravel(), d.L.ravel()])
+            (l00, l01), (l10, l11) = d.L0.tolist()
+            W.gust[at, 0] = l00 * n[:, 0] + l01 * n[:, 1]
+            W.gust[at, 1] = l10 * n[:, 0] + l11 * n[:, 1]
+
+    # --- one step ------------------------------------------------------------------------------
+    def step(self, A: np.ndarray, skip: NDArray[np.bool_] | None = None) -> Outputs:
+        """One step of every wing but those in ``skip`` from the actions ``A`` (N, n) (numeric, finite); the results
+        are :attr:`out` (rewritten by the next step)."""
+        kernel, W, out = self.kernel, self.wings, self.out
+        skip = self._no_skip if skip is None else skip
+        if not kernel.nonlinear:
+            step_linear(kernel.record, W, self.F, A, skip, out)
+            return out
+        inputs(kernel.record, W, self.F, A, skip, out)
+        X = np.ascontiguousarray(W.z[:, :N_STATE].T)
+        tau = np.zeros((N_DOF, self.N))
+        tau[kernel.act_index] = out.torque.T
+        w = np.ascontiguousarray(W.z[:, kernel.layout.z_w])
+        ru = np.divide(1.0, self.u, out=np.zeros(self.N), where=self.u > 0)
+        X_next = np.empty_like(X)
+        cfg = kernel.cfg
+        self._nonlinear.step_columns(X, tau, w, self.u, ru, cfg.dt / cfg.substeps, cfg.substeps, X_next)
+        outputs_nonlinear(kernel.record, W, self._H, X_next, skip, out)
+        return out
+
+    @property
+    def states(self) -> FloatArray:
+        """(N, 8) the wings' current structural states (a view)."""
+        return self.wings.z[:, :N_STATE]
+
+
+def object_array(items: list[Any]) -> np.ndarray:
+    """A 1-D object array of ``items`` (numpy would otherwise unpack dataclasses it can iterate)."""
+    out = np.empty(len(items), dtype=object)
+    out[:] = items
+    return out
+
+
+def check_actions(A: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """``A`` as a real, finite array of ``shape`` (one action ``(n,)``, or ``(N, n)`` of the vector env), else an
+    ``InvalidParameterError`` naming what is wrong; float16 and longdouble become float64."""
+    name = "action" if len(shape) == 1 else "actions"
+    if type(A) is not np.ndarray or A.shape != shape or A.dtype.kind not in "fiu":
+        try:
+            A = np.asarray(A)
+        except (TypeError, ValueError):
+            raise InvalidParameterError(f"{name} must be a real array of shape {shape}, got {A!r}") from None
+        if A.shape != shape or A.dtype.kind not in "fiub":
+            raise InvalidParameterError(f"{name} must be a real array of shape {shape}, got {A.dtype} {A.shape}")
+        if A.dtype.kind == "b":
+            A = A.astype(np.float64)
+    if A.dtype.kind == "f" and A.dtype not in (np.float32, np.float64):  # (not numba types)
+        A = A.astype(np.float64)
+    if not finite(A):
+        if A.ndim == 1:
+            raise InvalidParameterError(f"{name} must be finite, got {A.tolist()}")
+        bad = np.flatnonzero(~np.isfinite(A).all(axis=1))
+        raise InvalidParameterError(f"{name} must be finite; not for sub-environment(s) {bad[:8].tolist()}")
+    return A
+
+
+@numba.njit(cache=True, nogil=True)
+def _exponents_below(bits: np.ndarray, mask: Any) -> bool:  # pragma: no cover (compiled)
+    """Is no entry's exponent field (``bits & mask``) all ones, i.e. every float finite? (An integer maximum,
+    which vectorizes.)"""
+    top = mask ^ mask
+    for t in range(bits.shape[0]):
+        top = max(top, bits[t] & mask)
+    return top != mask
+
+
+def finite(A: np.ndarray) -> bool:
+    """Is every entry of the numeric array ``A`` finite? (Integers always are; float32 and float64 by their
+    exponent bits, compiled.)"""
+    if A.dtype.kind in "iub":
+        return True
+    flat = np.ascontiguousarray(A).reshape(-1)
+    if flat.dtype == np.float32:
+        return bool(_exponents_below(flat.view(np.uint32), np.uint32(0x7F800000)))
+    return bool(_exponents_below(flat.view(np.uint64), np.uint64(0x7FF0000000000000)))
