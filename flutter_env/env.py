@@ -230,29 +230,30 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._done:
             logger.warn("step() called after the episode terminated; call reset() first")
         batch = self._batch
-        out = batch.step(A)
-        state_cost, control_cost = float(out.state_cost[0]), float(out.control_cost[0])
-        terminated = bool(out.terminated[0])
-        y = out.y[0]
-        info = {"state_cost": state_cost, "control_cost": control_cost, "state": y[self._y_x].copy(),
-                "torque": out.torque[0].copy(), "flow_speed": float(batch.u[0]),
-                "gust": float(batch.wings.z[0, self._z_w])}  # fmt: skip
-        steps = int(batch.wings.steps[0])
+        o = batch.step(A)[0]
+        w = batch.wings[0]
+        state_cost, control_cost = float(o["state_cost"]), float(o["control_cost"])
+        terminated = bool(o["terminated"])
+        y = batch.plant.Y[:, 0].copy()
+        info = {"state_cost": state_cost, "control_cost": control_cost, "state": y[self._y_x],
+                "torque": o["torque"].copy(), "flow_speed": float(batch.u[0]),
+                "gust": float(batch.plant.Z[self._z_w, 0])}  # fmt: skip
+        steps = int(w["steps"])
         if self._extra_info:
             cfg = self.config
             if cfg.observation == "sensors":
-                info["sensors"] = y[: self._p].copy()
+                info["sensors"] = y[: self._p]
             if self.kernel.layout.pipeline:
-                info["torque_command"] = out.cmd[0].copy()
+                info["torque_command"] = o["cmd"].copy()
             if cfg.flow_speed_bias is not None:
                 info["observed_flow_speed"] = float(batch.u_obs[0])
             if cfg.faults:
-                info["fault"] = self._fault_info(steps - 1 >= int(batch.wings.fault_step[0]))
+                info["fault"] = self._fault_info(steps - 1 >= int(w["fault_step"]))
         self._done = self._done or terminated
         truncated = self._limit is not None and steps >= self._limit
         if self.render_mode == "human":
             self.render()
-        return out.obs[0].copy(), -(state_cost + control_cost), terminated, truncated, info
+        return o["obs"].copy(), -(state_cost + control_cost), terminated, truncated, info
 
     # ------------------------------------------------------------------------------------------
     @property
@@ -275,7 +276,7 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
     @property
     def time(self) -> float:
         """Nondimensional time since the reset."""
-        return int(self._batch.wings.steps[0]) * self.config.dt
+        return int(self._batch.wings["steps"][0]) * self.config.dt
 
     def linear_model(self, *, true: bool = False, flow_speed: float | None = None) -> LinearModel:
         """The linear plant a controller designs on (:class:`~flutter_env.plant.linear.LinearModel`).
@@ -313,7 +314,7 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _torque(self) -> np.ndarray | None:
         """The last step's applied torque (``None`` before the first step of an episode)."""
-        return self._batch.out.torque[0].copy() if self._started and self._batch.wings.steps[0] > 0 else None
+        return self._batch.out["torque"][0].copy() if self._started and self._batch.wings["steps"][0] > 0 else None
 
     def close(self) -> None:
         if self._renderer is not None:

@@ -269,38 +269,40 @@ class TwoPlateWingVectorEnv(VectorEnv):
         A = check_actions(actions, (N, cfg.n_act))
         resetting = np.flatnonzero(self._autoreset)
         out = B.step(A, self._autoreset)
-        self._obs[:] = out.obs
-        terminated = out.terminated.copy()
-        truncated = B.wings.steps >= self.max_episode_steps
-        rewards = -(out.state_cost + out.control_cost)
+        self._obs[:] = out["obs"]
+        terminated = out["terminated"].copy()
+        steps = B.wings["steps"]
+        state_cost, control_cost = out["state_cost"].copy(), out["control_cost"].copy()
+        rewards = -(state_cost + control_cost)
         all_mask = np.ones(N, dtype=bool)
         step_mask = all_mask
         if resetting.size:  # (NEXT_STEP autoreset: these start anew instead of stepping)
             step_mask = ~self._autoreset
             self._reset_envs(resetting)
-            for a in (rewards, terminated, truncated):
-                a[resetting] = 0
+            rewards[resetting] = 0.0
+            terminated[resetting] = False
+        truncated = steps >= self.max_episode_steps
         self._autoreset = terminated | truncated
-        y = out.y
+        y = B.plant.Y.T
         state = y[:, L.y_x].copy()
         if resetting.size:
             state[resetting] = B.states[resetting]
         infos: dict[str, Any] = {
-            "state_cost": out.state_cost.copy(), "_state_cost": step_mask,
-            "control_cost": out.control_cost.copy(), "_control_cost": step_mask,
+            "state_cost": state_cost, "_state_cost": step_mask,
+            "control_cost": control_cost, "_control_cost": step_mask,
             "state": state, "_state": all_mask,
-            "torque": out.torque.copy(), "_torque": step_mask,
+            "torque": out["torque"].copy(), "_torque": step_mask,
             "flow_speed": B.u.copy(), "_flow_speed": all_mask,
-            "gust": B.wings.z[:, L.z_w].copy(), "_gust": step_mask,
+            "gust": B.plant.Z[L.z_w].copy(), "_gust": step_mask,
         }  # fmt: skip
         if cfg.observation == "sensors":
             infos["sensors"] = y[:, : cfg.n_channels].copy()
             infos["_sensors"] = step_mask
         if L.pipeline:
-            infos["torque_command"] = out.cmd.copy()
+            infos["torque_command"] = out["cmd"].copy()
             infos["_torque_command"] = step_mask
         if cfg.faults:
-            active = (B.wings.steps - 1 >= B.wings.fault_step) & step_mask
+            active = (steps - 1 >= B.wings["fault_step"]) & step_mask
             infos["fault"] = self._fault_info(all_mask, active)
             infos["_fault"] = all_mask
         if cfg.flow_speed_bias is not None:
@@ -323,7 +325,7 @@ class TwoPlateWingVectorEnv(VectorEnv):
     @property
     def steps(self) -> np.ndarray:
         """(num_envs,) steps taken in each sub-environment's current episode."""
-        return self._batch.wings.steps.copy()
+        return self._batch.wings["steps"].copy()
 
     def linear_model(self, index: int = 0, *, true: bool = False) -> LinearModel:
         """The (nominal) linear model of sub-environment ``index`` at its current flow speed.
@@ -341,8 +343,8 @@ class TwoPlateWingVectorEnv(VectorEnv):
         cfg, B = self.config, self._batch
         if not self._renderers:
             self._renderers = [WingRenderer(cfg.params, cfg.actuated, cfg.max_torque) for _ in range(self.num_envs)]
-        t = B.wings.steps * cfg.dt
-        torque = B.out.torque
+        t = B.wings["steps"] * cfg.dt
+        torque = B.out["torque"]
         return tuple(r.rgb_array(B.states[i], float(B.u[i]), float(t[i]), torque[i])
                      for i, r in enumerate(self._renderers))  # fmt: skip
 

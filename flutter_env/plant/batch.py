@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import numba
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,15 +21,27 @@ from flutter_env.model import N_DOF, N_STATE
 from flutter_env.plant.gusts import DrydenGust, OneMinusCosineGust
 from flutter_env.plant.kernel import Kernel
 from flutter_env.plant.starts import EpisodeStarts, fault_step, observed_speeds
-from flutter_env.plant.step import Outputs, Wings, inputs, observe_rows, outputs_nonlinear, start_noise, step_linear
+from flutter_env.plant.step import (
+    Plant,
+    entry_point,
+    inputs,
+    observe_rows,
+    outputs_nonlinear,
+    outputs_of,
+    start_noise,
+    step_linear,
+    wings,
+)
 
-__all__ = ["WingBatch", "check_actions", "finite", "object_array"]
+__all__ = ["WingBatch", "check_actions", "object_array", "transposed"]
 
 
 class WingBatch:
     """The episodes of N wings of one :class:`~flutter_env.plant.kernel.Kernel` (see the module docstring).
 
-    ``wings`` the compiled step's state, ``out`` the last step's results, ``u`` and ``u_obs`` the true
+    ``wings`` the compiled step's state and ``out`` the last step's results (a record per wing:
+    :func:`~flutter_env.plant.step.wings`, :func:`~flutter_env.plant.step.outputs_of`), ``plant`` the
+    step matrices and the product's columns (:class:`~flutter_env.plant.step.Plant`), ``u`` and ``u_obs`` the true
     and observed flow speeds, ``params`` each wing's ``WingParams``, ``fault_time`` the drawn fault times.
     """
 
@@ -38,15 +49,17 @@ class WingBatch:
         cfg, L = kernel.cfg, kernel.layout
         self.kernel = kernel
         self.N = N
-        self.wings = Wings.zeros(kernel.record, L.z_dim, N)
-        self.wings.z[:, L.z_one] = 1.0
-        self.out = Outputs.empty(kernel.record, N)
+        self.wings = wings(kernel.record, N)
+        self.out = outputs_of(kernel.record, N)
         self.u = np.full(N, cfg.flow_speed[0])
         self.u_obs = self.u.copy()
         self.params = object_array([cfg.params] * N)
         self.fault_time = np.zeros(N)
-        # the step matrices: (1, n_dyn, z_dim) every wing's, or (N, n_dyn, k_used) each wing's own
-        self.F = kernel.step_matrix(cfg.flow_speed[0]).F[None]
+        # the step matrices' transposes (their used columns): (1, k_used, n_dyn) every wing's, or (N, ...) each one's
+        T = transposed(kernel.step_matrix(cfg.flow_speed[0]).F[None], L.k_used)
+        Z = np.zeros((L.z_dim, N))
+        Z[L.z_one] = 1.0
+        self.plant = Plant(T, Z, np.zeros((L.n_dyn, N)))
         self.own = False
         self.Cx: FloatArray | None = None  # (N, p, 8) each wing's sensor matrix, where it varies
         # the unlinearized model of these wings (the nominal one until a wing is drawn or given) and its channels
@@ -54,13 +67,15 @@ class WingBatch:
         self._drawn = False
         self._H = kernel.channel_matrix() if kernel.nonlinear else None
         self._no_skip = np.zeros(N, dtype=bool)
+        self._compiled: dict[tuple[Any, ...], Any] = {}  # step_linear's machine code per type of actions
 
     # --- new episodes --------------------------------------------------------------------------
     def start(self, idx: NDArray[np.intp], starts: EpisodeStarts, options: list[dict[str, Any]] | None = None,
               built: tuple[FloatArray, FloatArray | None] | None = None) -> tuple[np.ndarray, dict[str, Any]]:  # fmt: skip
         """Begin new episodes in wings ``idx`` from ``starts`` (rows matching ``idx``); ``options[i]``: wing ``i``'s
         reset options (``state``, ``flow_speed``, ``params``); ``built``: the episodes' step matrices made ahead
-        (:class:`~flutter_env.plant.prefetch.Prefetch`): rows (len(idx), n_dyn, k_used) and sensor matrices or ``None``.
+        (:class:`~flutter_env.plant.prefetch.Prefetch`): transposes (len(idx), k_used, n_dyn) and sensor matrices or
+        ``None``.
 
         Returns the wings' first observations (len(idx), obs_dim) and ``{"x0", "u", "u_obs", "params",
         "explicit_params"}`` of the starts.
@@ -92,29 +107,30 @@ class WingBatch:
             self._drawn = True
             self._nonlinear = kernel.nonlinear_model(list(self.params))
         self.u[idx], self.u_obs[idx] = u, u_obs
-        W.z[idx] = 0.0
-        W.z[idx, :N_STATE] = x0
-        W.z[idx, L.z_one] = 1.0
-        W.ring[idx] = 0.0
-        W.rate_out[idx] = 0.0
-        W.steps[idx] = 0
+        idx = np.asarray(idx, dtype=np.intp)
+        Z = self.plant.Z
+        Z[:, idx] = 0.0
+        Z[:N_STATE, idx] = x0.T
+        Z[L.z_one, idx] = 1.0
+        W["ring"][idx] = 0.0
+        W["rate_out"][idx] = 0.0
+        W["steps"][idx] = 0
         if isinstance(cfg.gust, OneMinusCosineGust):
-            W.cosine[idx] = starts.gust_params
+            W["cosine"][idx] = starts.gust_params
         if isinstance(cfg.gust, DrydenGust):
             self._start_dryden(idx, u, starts.gust_normals)
         if starts.noise_key is not None:
-            W.key[idx] = starts.noise_key
-            start_noise(W, idx)
+            W["key"][idx] = starts.noise_key
+            start_noise(kernel.record, W, idx)
         if cfg.faults:
             t = starts.fault_times[:, 0] if starts.fault_times is not None else np.full(len(idx), cfg.faults[0].at[0])
             self.fault_time[idx] = t
-            W.fault_step[idx] = [fault_step(float(v), cfg.dt) for v in t]
+            W["fault_step"][idx] = [fault_step(float(v), cfg.dt) for v in t]
         Cx = self.Cx[idx] if self.Cx is not None else self._nominal_Cx()
-        rows = kernel.reset_channels(x0, Cx, u_obs)
-        obs = self.out.obs
-        observe_rows(kernel.record, W, rows, np.asarray(idx, dtype=np.intp), obs)
+        rows = np.ascontiguousarray(kernel.reset_channels(x0, Cx, u_obs).T)
+        observe_rows(kernel.record, W, rows, idx, self.out)
         info = {"x0": x0, "u": u, "u_obs": u_obs, "params": params, "explicit_params": explicit}
-        return obs[idx].copy(), info
+        return self.out["obs"][idx], info
 
     def _nominal_Cx(self) -> FloatArray:
         """The nominal wing's sensor matrix at the nominal speed (every wing's where it does not vary)."""
@@ -126,14 +142,14 @@ class WingBatch:
         kernel, L = self.kernel, self.kernel.layout
         if built is None:
             m = kernel.step_matrices(u, list(params), u_obs)
-            built = (m.F[:, :, : L.k_used], m.blocks.Cx if kernel.cx_varies else None)
+            built = (transposed(m.F, L.k_used), m.blocks.Cx if kernel.cx_varies else None)
         rows, Cx = built
         if not self.own:
-            self.F = np.repeat(np.ascontiguousarray(self.F[:, :, : L.k_used]), self.N, axis=0)
+            self.plant = self.plant._replace(T=np.repeat(self.plant.T, self.N, axis=0))
             if kernel.cx_varies:
                 self.Cx = np.repeat(self._nominal_Cx()[None], self.N, axis=0)
             self.own = True
-        self.F[idx] = rows
+        self.plant.T[idx] = rows
         if Cx is not None and self.Cx is not None:
             self.Cx[idx] = Cx
 
@@ -146,36 +162,48 @@ class WingBatch:
             assert d is not None and normals is not None
             at = idx if len(speeds) == 1 else idx[u == speed]
             n = normals if len(speeds) == 1 else normals[u == speed]
-            W.dryden[at] = np.concatenate([d.c, d.Phi.ravel(), d.L.ravel()])
+            W["dryden"][at] = np.concatenate([d.c, d.Phi.ravel(), d.L.ravel()])
             (l00, l01), (l10, l11) = d.L0.tolist()
-            W.gust[at, 0] = l00 * n[:, 0] + l01 * n[:, 1]
-            W.gust[at, 1] = l10 * n[:, 0] + l11 * n[:, 1]
+            W["gust"][at] = np.stack([l00 * n[:, 0] + l01 * n[:, 1], l10 * n[:, 0] + l11 * n[:, 1]], axis=1)
 
     # --- one step ------------------------------------------------------------------------------
-    def step(self, A: np.ndarray, skip: NDArray[np.bool_] | None = None) -> Outputs:
-        """One step of every wing but those in ``skip`` from the actions ``A`` (N, n) (numeric, finite); the results
-        are :attr:`out` (rewritten by the next step)."""
+    def step(self, A: np.ndarray, skip: NDArray[np.bool_] | None = None) -> np.ndarray:
+        """One step of every wing but those in ``skip`` from the actions ``A`` (N, n) (of :func:`check_actions`); the
+        results are :attr:`out` (rewritten by the next step). A non-finite action raises before anything is done."""
         kernel, W, out = self.kernel, self.wings, self.out
         skip = self._no_skip if skip is None else skip
+        key = (A.dtype, A.flags.c_contiguous, A.flags.writeable, self.own)
         if not kernel.nonlinear:
-            step_linear(kernel.record, W, self.F, A, skip, out)
+            f = self._compiled.get(key)
+            args = (kernel.record, W, self.plant, A, skip, out)
+            if not (step_linear if f is None else f)(*args):
+                raise _not_finite(A)
+            if f is None:  # (the types of A and F are the key: the others are this batch's own)
+                self._compiled[key] = entry_point(step_linear, *args)
             return out
-        inputs(kernel.record, W, self.F, A, skip, out)
-        X = np.ascontiguousarray(W.z[:, :N_STATE].T)
+        if not inputs(kernel.record, W, self.plant, A, skip, out):
+            raise _not_finite(A)
+        Z = self.plant.Z
+        X = np.ascontiguousarray(Z[:N_STATE])
         tau = np.zeros((N_DOF, self.N))
-        tau[kernel.act_index] = out.torque.T
-        w = np.ascontiguousarray(W.z[:, kernel.layout.z_w])
+        tau[kernel.act_index] = out["torque"].T
+        w = np.ascontiguousarray(Z[kernel.layout.z_w])
         ru = np.divide(1.0, self.u, out=np.zeros(self.N), where=self.u > 0)
         X_next = np.empty_like(X)
         cfg = kernel.cfg
         self._nonlinear.step_columns(X, tau, w, self.u, ru, cfg.dt / cfg.substeps, cfg.substeps, X_next)
-        outputs_nonlinear(kernel.record, W, self._H, X_next, skip, out)
+        outputs_nonlinear(kernel.record, W, self.plant, self._H, X_next, skip, out)
         return out
 
     @property
     def states(self) -> FloatArray:
         """(N, 8) the wings' current structural states (a view)."""
-        return self.wings.z[:, :N_STATE]
+        return self.plant.Z[:N_STATE].T
+
+
+def transposed(F: FloatArray, k_used: int) -> FloatArray:
+    """``F``'s (k, n_dyn, >= k_used) first ``k_used`` columns, transposed, as the product reads them: (k, k_used, n_dyn)."""
+    return np.ascontiguousarray(F[:, :, :k_used].transpose(0, 2, 1))
 
 
 def object_array(items: list[Any]) -> np.ndarray:
@@ -186,44 +214,25 @@ def object_array(items: list[Any]) -> np.ndarray:
 
 
 def check_actions(A: Any, shape: tuple[int, ...]) -> np.ndarray:
-    """``A`` as a real, finite array of ``shape`` (one action ``(n,)``, or ``(N, n)`` of the vector env), else an
-    ``InvalidParameterError`` naming what is wrong; float16 and longdouble become float64."""
+    """``A`` as a real array of ``shape`` (one action ``(n,)``, or ``(N, n)`` of the vector env), else an
+    ``InvalidParameterError`` naming what is wrong; booleans, float16 and longdouble become float64. (Whether
+    it is finite the step checks, before it does anything.)"""
+    if type(A) is np.ndarray and A.shape == shape and (A.dtype == np.float32 or A.dtype == np.float64):  # (fast path)
+        return A
     name = "action" if len(shape) == 1 else "actions"
-    if type(A) is not np.ndarray or A.shape != shape or A.dtype.kind not in "fiu":
-        try:
-            A = np.asarray(A)
-        except (TypeError, ValueError):
-            raise InvalidParameterError(f"{name} must be a real array of shape {shape}, got {A!r}") from None
-        if A.shape != shape or A.dtype.kind not in "fiub":
-            raise InvalidParameterError(f"{name} must be a real array of shape {shape}, got {A.dtype} {A.shape}")
-        if A.dtype.kind == "b":
-            A = A.astype(np.float64)
-    if A.dtype.kind == "f" and A.dtype not in (np.float32, np.float64):  # (not numba types)
+    try:
+        A = np.asarray(A)
+    except (TypeError, ValueError):
+        raise InvalidParameterError(f"{name} must be a real array of shape {shape}, got {A!r}") from None
+    if A.shape != shape or A.dtype.kind not in "fiub":
+        raise InvalidParameterError(f"{name} must be a real array of shape {shape}, got {A.dtype} {A.shape}")
+    if A.dtype.kind == "b" or (A.dtype.kind == "f" and A.dtype not in (np.float32, np.float64)):  # (numba's types)
         A = A.astype(np.float64)
-    if not finite(A):
-        if A.ndim == 1:
-            raise InvalidParameterError(f"{name} must be finite, got {A.tolist()}")
-        bad = np.flatnonzero(~np.isfinite(A).all(axis=1))
-        raise InvalidParameterError(f"{name} must be finite; not for sub-environment(s) {bad[:8].tolist()}")
     return A
 
 
-@numba.njit(cache=True, nogil=True)
-def _exponents_below(bits: np.ndarray, mask: Any) -> bool:  # pragma: no cover (compiled)
-    """Is no entry's exponent field (``bits & mask``) all ones, i.e. every float finite? (An integer maximum,
-    which vectorizes.)"""
-    top = mask ^ mask
-    for t in range(bits.shape[0]):
-        top = max(top, bits[t] & mask)
-    return top != mask
-
-
-def finite(A: np.ndarray) -> bool:
-    """Is every entry of the numeric array ``A`` finite? (Integers always are; float32 and float64 by their
-    exponent bits, compiled.)"""
-    if A.dtype.kind in "iub":
-        return True
-    flat = np.ascontiguousarray(A).reshape(-1)
-    if flat.dtype == np.float32:
-        return bool(_exponents_below(flat.view(np.uint32), np.uint32(0x7F800000)))
-    return bool(_exponents_below(flat.view(np.uint64), np.uint64(0x7FF0000000000000)))
+def _not_finite(A: np.ndarray) -> InvalidParameterError:
+    if A.shape[0] == 1:
+        return InvalidParameterError(f"action must be finite, got {A[0].tolist()}")
+    bad = np.flatnonzero(~np.isfinite(A).all(axis=1))
+    return InvalidParameterError(f"actions must be finite; not for sub-environment(s) {bad[:8].tolist()}")

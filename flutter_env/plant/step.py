@@ -10,8 +10,8 @@ wing ``j`` from its action ``a_k``:
    rate limit and the fault (:mod:`flutter_env.plant.actuators`, :mod:`flutter_env.uncertainty`).
 3. :func:`gust_value`: the gust ``w_k`` held over the step (a 1-cosine gust's value, or
    Dryden's ``c . g_k``).
-4. :func:`product`: ``y = F z`` (:mod:`flutter_env.plant.layout`): the next state, the lag state
-   and the noise-free observation channels of the linear plant. The unlinearized dynamics
+4. :func:`product`: ``y = F z`` (:mod:`flutter_env.plant.layout`) of every wing at once: the next
+   state, the lag state and the noise-free observation channels of the linear plant. The unlinearized dynamics
    replace the state and channel rows by those of their own next state (:func:`nonlinear_rows`).
 5. :func:`state_out`: the next state into ``z`` and the termination test: an angle beyond
    ``angle_limit``, or ``|x|`` beyond :data:`STATE_BOUND` (not finite).
@@ -19,19 +19,20 @@ wing ``j`` from its action ``a_k``:
    of the next step (:mod:`flutter_env.plant.noise`).
 7. :func:`observe`: the observation ``clip(y + noise_std * normals, low, high)`` as float32.
 
-:func:`step_linear` runs 1-7 for every wing; the unlinearized dynamics run 1-4 with
-:func:`inputs`, their compiled RK4 (:mod:`flutter_env.nonlinear`), then 4b-7 with
-:func:`outputs_nonlinear`.
+:func:`step_linear` runs :func:`inputs` (1-4) and :func:`outputs` (5-7); the unlinearized dynamics
+run :func:`inputs`, their compiled RK4 (:mod:`flutter_env.nonlinear`), then :func:`outputs_nonlinear`
+(their own next state and channels, then 5-7).
 
-What a configuration fixes reaches the compiled code by name, as one record
-(:func:`config_record`); a batch's state is :class:`Wings` (batch-first arrays), a step's
-results :class:`Outputs`.
+What a configuration fixes reaches the compiled code by name, as one numpy record
+(:func:`config_record`); a batch's state is an array of one record per wing (:func:`wings`) and
+the product's :class:`Plant` (``Z``, ``Y``: a wing a column, so that the product vectorizes over
+the wings), a step's results another record per wing (:func:`outputs_of`).
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -43,8 +44,8 @@ from flutter_env.plant.gusts import DrydenGust, OneMinusCosineGust
 from flutter_env.plant.layout import Layout, factor
 from flutter_env.plant.noise import KEY_DTYPE, row_into
 
-__all__ = ["STATE_BOUND", "Outputs", "Wings", "config_record", "inputs", "observe_rows", "outputs_nonlinear",
-           "step_linear"]
+__all__ = ["STATE_BOUND", "Plant", "config_record", "entry_point", "inputs", "observe_rows", "outputs",
+           "outputs_nonlinear", "outputs_of", "start_noise", "step_linear", "wings"]
 
 #: A state of a larger norm counts as not finite: its square, the reward, would overflow.
 STATE_BOUND = 1e150
@@ -52,7 +53,7 @@ STATE_BOUND = 1e150
 COST_BOUND = 1e300
 FAULT_NONE, FAULT_STUCK, FAULT_LOSS = 0, 1, 2
 GUST_NONE, GUST_COSINE, GUST_DRYDEN = 0, 1, 2
-#: Dryden filter entries of :attr:`Wings.dryden`: ``c`` (2), ``Phi`` (2 x 2), ``L`` (2 x 2), row by row.
+#: Dryden filter entries of a wing's ``dryden`` field: ``c`` (2), ``Phi`` (2 x 2), ``L`` (2 x 2), row by row.
 DRYDEN_COEFFICIENTS = 10
 
 
@@ -93,85 +94,95 @@ def config_record(cfg: EnvConfig, layout: Layout, low: FloatArray, high: FloatAr
     return rec
 
 
+def entry_point(f: Any, *args: Any) -> Any:
+    """The machine code of the compiled function ``f`` for the types of ``args`` (called with them before), to be
+    called without numba's type dispatch, which costs more than a step of one wing (typing record arrays); only
+    for arguments of exactly these types. ``f`` itself if numba keeps no such entry."""
+    sig = tuple(numba.typeof(a) for a in args)
+    cres = f.overloads.get(sig)
+    return f if cres is None else cres.entry_point
+
+
 def _diagonal(M: FloatArray) -> bool:
     return bool(np.array_equal(M, np.diag(np.diag(M))))
 
 
-class Wings(NamedTuple):
-    """The state of N wings' episodes, batch-first (row ``j``: wing ``j``)."""
+class Plant(NamedTuple):
+    """The linear part of a step of N wings: ``Y = F Z``, a wing a column (:mod:`flutter_env.plant.layout`)."""
 
-    z: FloatArray  # (N, z_dim) the product's input (flutter_env.plant.layout); x, tau and v the current ones
-    ring: FloatArray  # (N, max(delay, 1), n) the delay line: slot k % delay holds the command of step k - delay
-    rate_out: FloatArray  # (N, n) the rate limiter's last output
-    gust: FloatArray  # (N, 2) the Dryden filter's state
-    dryden: FloatArray  # (N, 10) the Dryden filter: c, Phi, L (DRYDEN_COEFFICIENTS)
-    cosine: FloatArray  # (N, 3) the 1-cosine gust's amplitude, start and length
-    noise: FloatArray  # (N, n_noise) the normals of the current step: sensors', then the turbulence's two
-    key: np.ndarray  # (N,) uint64 the episodes' noise keys
-    steps: np.ndarray  # (N,) int64 steps taken in the episode
-    fault_step: np.ndarray  # (N,) int64 the first faulted step
-
-    @staticmethod
-    def zeros(rec: np.record, z_dim: int, N: int) -> Wings:
-        c = rec[0]
-        n = int(c["n"])
-        return Wings(np.zeros((N, z_dim)), np.zeros((N, max(int(c["delay"]), 1), n)), np.zeros((N, n)),
-                     np.zeros((N, 2)), np.zeros((N, DRYDEN_COEFFICIENTS)), np.zeros((N, 3)),
-                     np.zeros((N, int(c["n_noise"]))), np.zeros(N, dtype=KEY_DTYPE), np.zeros(N, dtype=np.int64),
-                     np.zeros(N, dtype=np.int64))
+    T: FloatArray  # (1 or N, k_used, n_dyn) the step matrix's used columns, transposed: every wing's or each one's
+    Z: FloatArray  # (z_dim, N) the product's input: x, tau and v the current ones
+    Y: FloatArray  # (n_dyn, N) the last step's rows F z: channels, next state, next lag state
 
 
-class Outputs(NamedTuple):
-    """A step's results per wing (rewritten by every step)."""
+def wings_dtype(rec: np.ndarray) -> np.dtype:
+    """The record of one wing's episode state (:func:`wings`)."""
+    c = rec[0]
+    n = int(c["n"])
+    return np.dtype([
+        ("ring", np.float64, (max(int(c["delay"]), 1), n)),  # the delay line: slot k % delay, the command of k - delay
+        ("rate_out", np.float64, (n,)),  # the rate limiter's last output
+        ("gust", np.float64, (2,)),  # the Dryden filter's state
+        ("dryden", np.float64, (DRYDEN_COEFFICIENTS,)),  # the Dryden filter: c, Phi, L, row by row
+        ("cosine", np.float64, (3,)),  # the 1-cosine gust's amplitude, start and length
+        ("noise", np.float64, (max(int(c["n_noise"]), 1),)),  # the current step's normals: sensors', turbulence's
+        ("key", KEY_DTYPE),  # the episode's noise key
+        ("steps", np.int64),  # steps taken in the episode
+        ("fault_step", np.int64),  # the first faulted step
+    ], align=True)  # fmt: skip
 
-    obs: np.ndarray  # (N, obs_dim) float32
-    y: FloatArray  # (N, n_dyn) the rows F z: channels, next state, next lag state
-    state_cost: FloatArray  # (N,) dt x_k' Q x_k
-    control_cost: FloatArray  # (N,) dt tau_cmd' R tau_cmd
-    terminated: np.ndarray  # (N,) bool
-    torque: FloatArray  # (N, n) the applied torque
-    cmd: FloatArray  # (N, n) the commanded torque
 
-    @staticmethod
-    def empty(rec: np.record, N: int) -> Outputs:
-        c = rec[0]
-        n, m = int(c["n"]), int(c["obs_dim"])
-        return Outputs(np.zeros((N, m), dtype=np.float32), np.zeros((N, int(c["n_dyn"]))), np.zeros(N), np.zeros(N),
-                       np.zeros(N, dtype=bool), np.zeros((N, n)), np.zeros((N, n)))
+def wings(rec: np.ndarray, N: int) -> np.ndarray:
+    """The state of N wings' episodes but ``z``: a record per wing (fields: :func:`wings_dtype`), zeros."""
+    return np.zeros(N, dtype=wings_dtype(rec))
+
+
+def outputs_of(rec: np.ndarray, N: int) -> np.ndarray:
+    """A step's results, a record per wing (rewritten by every step)."""
+    c = rec[0]
+    n, m = int(c["n"]), int(c["obs_dim"])
+    return np.zeros(N, dtype=np.dtype([
+        ("obs", np.float32, (m,)),  # the observation
+        ("state_cost", np.float64),  # dt x_k' Q x_k
+        ("control_cost", np.float64),  # dt tau_cmd' R tau_cmd
+        ("terminated", np.bool_),
+        ("torque", np.float64, (n,)),  # the applied torque
+        ("cmd", np.float64, (n,)),  # the commanded torque
+    ], align=True))  # fmt: skip
 
 
 # --- the parts of a step, for one wing j --------------------------------------------------------
 
 
-@numba.njit(cache=True, nogil=True)
-def quadratic(L: FloatArray, diagonal: bool, v: FloatArray) -> float:  # pragma: no cover (compiled)
-    """``|L v|^2`` (infinite beyond :data:`COST_BOUND`); ``diagonal``: ``L`` is, and only its diagonal is read."""
+@numba.njit(cache=True, nogil=True, inline="always")
+def quadratic(L: FloatArray, diagonal: bool, Z: FloatArray, start: int, j: int) -> float:  # pragma: no cover
+    """``|L v|^2`` of ``v = Z[start:, j]`` (infinite beyond :data:`COST_BOUND`); ``diagonal``: ``L`` is, and only its
+    diagonal is read."""
     s = 0.0
     for i in range(L.shape[0]):
         if diagonal:
-            t = L[i, i] * v[i]
+            t = L[i, i] * Z[start + i, j]
         else:
             t = 0.0
             for k in range(L.shape[1]):
-                t += L[i, k] * v[k]
+                t += L[i, k] * Z[start + k, j]
         s += t * t
     return s if s < COST_BOUND else np.inf
 
 
-@numba.njit(cache=True, nogil=True)
-def costs_in(c: np.record, W: Wings, A: np.ndarray, j: int, O: Outputs) -> None:  # pragma: no cover (compiled)
-    """The clipped action into ``z``, the commanded torque, the state cost of ``x_k`` and the control cost."""
-    za = c.z_a
+@numba.njit(cache=True, nogil=True, inline="always")
+def costs_in(c: np.record, Z: FloatArray, A: np.ndarray, j: int, o: np.record) -> None:  # pragma: no cover (compiled)
+    """The clipped action ``A[j]`` into ``z``, the commanded torque, the state cost of ``x_k`` and the control cost."""
     for i in range(c.n):
         a = min(max(np.float64(A[j, i]), -1.0), 1.0)
-        W.z[j, za + i] = a
-        O.cmd[j, i] = c.max_torque[i] * a
-    O.state_cost[j] = quadratic(c.Lq, c.q_diagonal, W.z[j, :N_STATE])
-    O.control_cost[j] = quadratic(c.Lr, c.r_diagonal, W.z[j, za : za + c.n])
+        Z[c.z_a + i, j] = a
+        o.cmd[i] = c.max_torque[i] * a
+    o.state_cost = quadratic(c.Lq, c.q_diagonal, Z, 0, j)
+    o.control_cost = quadratic(c.Lr, c.r_diagonal, Z, c.z_a, j)
 
 
-@numba.njit(cache=True, nogil=True)
-def actuator_path(c: np.record, W: Wings, j: int, O: Outputs) -> None:  # pragma: no cover (compiled)
+@numba.njit(cache=True, nogil=True, inline="always")
+def actuator_path(c: np.record, w: np.record, Z: FloatArray, j: int, o: np.record) -> None:  # pragma: no cover
     """The actuator input ``v_k`` (``z``'s v rows) from the commanded torque: delay line, rate limit, fault.
 
     ``v`` is the command of ``delay`` steps before (zero before the first), moved by at most
@@ -180,191 +191,235 @@ def actuator_path(c: np.record, W: Wings, j: int, O: Outputs) -> None:  # pragma
     """
     if c.z_v < 0:
         return
-    k = W.steps[j]
-    slot = k % c.delay if c.delay > 0 else 0
-    faulted = c.fault_kind != FAULT_NONE and k >= W.fault_step[j]
+    slot = w.steps % c.delay if c.delay > 0 else 0
+    faulted = c.fault_kind != FAULT_NONE and w.steps >= w.fault_step
     for i in range(c.n):
-        v = O.cmd[j, i]
+        v = o.cmd[i]
         if c.delay > 0:
-            oldest = W.ring[j, slot, i]
-            W.ring[j, slot, i] = v
+            oldest = w.ring[slot, i]
+            w.ring[slot, i] = v
             v = oldest
         if c.rate_limited:
-            p = W.rate_out[j, i]
+            p = w.rate_out[i]
             r = c.rate_step[i]
             v = p + min(max(v - p, -r), r)
-            W.rate_out[j, i] = v
+            w.rate_out[i] = v
         if faulted and i == c.fault_index:
-            v = W.z[j, c.z_v + i] if c.fault_kind == FAULT_STUCK else c.effectiveness * v
-        W.z[j, c.z_v + i] = v
+            v = Z[c.z_v + i, j] if c.fault_kind == FAULT_STUCK else c.effectiveness * v
+        Z[c.z_v + i, j] = v
 
 
-@numba.njit(cache=True, nogil=True)
-def gust_value(c: np.record, W: Wings, j: int) -> float:  # pragma: no cover (compiled)
+@numba.njit(cache=True, nogil=True, inline="always")
+def gust_value(c: np.record, w: np.record) -> float:  # pragma: no cover (compiled)
     """The gust held over step ``k``: ``A/2 (1 - cos(2 pi (t - t0) / L))`` on ``t0 <= t = k dt <= t0 + L``
     for a 1-cosine gust, ``c . g_k`` for Dryden turbulence (:mod:`flutter_env.plant.gusts`), else 0."""
     if c.gust_kind == GUST_DRYDEN:
-        return W.dryden[j, 0] * W.gust[j, 0] + W.dryden[j, 1] * W.gust[j, 1]
+        return w.dryden[0] * w.gust[0] + w.dryden[1] * w.gust[1]
     if c.gust_kind == GUST_COSINE:
-        phase = (W.steps[j] * c.dt - W.cosine[j, 1]) / W.cosine[j, 2]
+        phase = (w.steps * c.dt - w.cosine[1]) / w.cosine[2]
         if phase >= 0.0 and phase <= 1.0:
-            return 0.5 * W.cosine[j, 0] * (1.0 - math.cos(2.0 * math.pi * phase))
+            return 0.5 * w.cosine[0] * (1.0 - math.cos(2.0 * math.pi * phase))
     return 0.0
 
 
 @numba.njit(cache=True, nogil=True)
-def product(c: np.record, F: FloatArray, W: Wings, j: int, O: Outputs) -> None:  # pragma: no cover (compiled)
-    """``y = F z`` over the columns that can be nonzero; ``F`` (1 or N, n_dyn, >= k_used): every wing's, or each's own."""
-    M = F[j] if F.shape[0] > 1 else F[0]
-    for m in range(c.n_dyn):
-        s = 0.0
-        for k in range(c.k_used):
-            s += M[m, k] * W.z[j, k]
-        O.y[j, m] = s
+def product(T: FloatArray, Z: FloatArray, k_used: int, Y: FloatArray) -> None:  # pragma: no cover (compiled)
+    """``Y = F Z`` over the columns that can be nonzero (wing ``j`` the column ``j`` of ``Z`` (z_dim, N) and ``Y``
+    (n_dyn, N)); ``T`` (1 or N, k_used, n_dyn) ``F``'s transpose, every wing's or each one's. Each entry's sum
+    in ascending order, whatever N: with one matrix over the wings inside (which vectorizes)."""
+    n_dyn, N = Y.shape
+    if T.shape[0] == 1:
+        for m in range(n_dyn):
+            t = T[0, 0, m]
+            for j in range(N):
+                Y[m, j] = t * Z[0, j]
+        for k in range(1, k_used):
+            for m in range(n_dyn):
+                t = T[0, k, m]
+                for j in range(N):
+                    Y[m, j] += t * Z[k, j]
+        return
+    for j in range(N):
+        for m in range(n_dyn):
+            s = T[j, 0, m] * Z[0, j]
+            for k in range(1, k_used):
+                s += T[j, k, m] * Z[k, j]
+            Y[m, j] = s
 
 
-@numba.njit(cache=True, nogil=True)
-def torque_out(c: np.record, W: Wings, j: int, O: Outputs) -> None:  # pragma: no cover (compiled)
+@numba.njit(cache=True, nogil=True, inline="always")
+def torque_out(c: np.record, Z: FloatArray, Y: FloatArray, j: int, o: np.record) -> None:  # pragma: no cover
     """The applied torque of the step: the lag's next state, else the actuator input, else the command."""
     for i in range(c.n):
         if c.z_tau >= 0:
-            O.torque[j, i] = O.y[j, c.y_tau + i]
+            o.torque[i] = Y[c.y_tau + i, j]
         elif c.z_v >= 0:
-            O.torque[j, i] = W.z[j, c.z_v + i]
+            o.torque[i] = Z[c.z_v + i, j]
         else:
-            O.torque[j, i] = O.cmd[j, i]
+            o.torque[i] = o.cmd[i]
 
 
-@numba.njit(cache=True, nogil=True)
-def state_out(c: np.record, W: Wings, j: int, O: Outputs) -> None:  # pragma: no cover (compiled)
+@numba.njit(cache=True, nogil=True, inline="always")
+def state_out(c: np.record, Z: FloatArray, Y: FloatArray, j: int, o: np.record) -> None:  # pragma: no cover
     """The next state (and lag state) into ``z``; terminated: an angle beyond ``angle_limit`` or ``|x|``
     beyond :data:`STATE_BOUND` (NaN compares false)."""
     s = 0.0
     failed = False
     for i in range(N_STATE):
-        v = O.y[j, c.y_x + i]
-        W.z[j, i] = v
+        v = Y[c.y_x + i, j]
+        Z[i, j] = v
         s += v * v
         if i < N_DOF and (v > c.angle_limit or v < -c.angle_limit):
             failed = True
-    O.terminated[j] = failed or not s <= c.state_bound2
+    o.terminated = failed or not s <= c.state_bound2
     if c.z_tau >= 0:
         for i in range(c.n):
-            W.z[j, c.z_tau + i] = O.y[j, c.y_tau + i]
+            Z[c.z_tau + i, j] = Y[c.y_tau + i, j]
 
 
-@numba.njit(cache=True, nogil=True)
-def dryden_advance(c: np.record, W: Wings, j: int) -> None:  # pragma: no cover (compiled)
+@numba.njit(cache=True, nogil=True, inline="always")
+def dryden_advance(c: np.record, w: np.record) -> None:  # pragma: no cover (compiled)
     """``g_{k+1} = Phi g_k + L eta_k``, ``eta_k`` the step's two turbulence normals."""
-    d = W.dryden[j]
-    e0, e1 = W.noise[j, c.eta], W.noise[j, c.eta + 1]
-    g0, g1 = W.gust[j, 0], W.gust[j, 1]
-    W.gust[j, 0] = (d[2] * g0 + d[3] * g1) + (d[6] * e0 + d[7] * e1)
-    W.gust[j, 1] = (d[4] * g0 + d[5] * g1) + (d[8] * e0 + d[9] * e1)
+    d = w.dryden
+    e0, e1 = w.noise[c.eta], w.noise[c.eta + 1]
+    g0, g1 = w.gust[0], w.gust[1]
+    w.gust[0] = (d[2] * g0 + d[3] * g1) + (d[6] * e0 + d[7] * e1)
+    w.gust[1] = (d[4] * g0 + d[5] * g1) + (d[8] * e0 + d[9] * e1)
 
 
-@numba.njit(cache=True, nogil=True)
-def draw_noise(W: Wings, j: int) -> None:  # pragma: no cover (compiled)
-    """The normals of wing ``j``'s current step (a function of its episode's key and the step)."""
-    if W.noise.shape[1] > 0:
-        row_into(W.key[j], W.steps[j], W.noise[j])
+@numba.njit(cache=True, nogil=True, inline="always")
+def draw_noise(c: np.record, w: np.record) -> None:  # pragma: no cover (compiled)
+    """The normals of the wing's current step (a function of its episode's key and the step)."""
+    if c.n_noise > 0:
+        row_into(w.key, w.steps, w.noise[: c.n_noise])
 
 
-@numba.njit(cache=True, nogil=True)
-def observe(c: np.record, y: FloatArray, noise: FloatArray, obs: np.ndarray) -> None:  # pragma: no cover (compiled)
-    """``obs`` (float32) := the channels ``y`` plus ``noise_std`` times the normals, clipped to ``low..high``."""
+@numba.njit(cache=True, nogil=True, inline="always")
+def observe(c: np.record, Y: FloatArray, j: int, noise: FloatArray, obs: np.ndarray) -> None:  # pragma: no cover
+    """``obs`` (float32) := the channels ``Y[:, j]`` plus ``noise_std`` times the normals, clipped to ``low..high``."""
     for i in range(c.obs_dim):
-        v = y[i]
+        v = Y[i, j]
         if c.noisy:
             v = v + c.noise_std[i] * noise[i]
         obs[i] = min(max(v, c.low[i]), c.high[i]) if v == v else v
 
 
-@numba.njit(cache=True, nogil=True)
-def nonlinear_rows(c: np.record, H: FloatArray, X: FloatArray, j: int, O: Outputs) -> None:  # pragma: no cover
-    """The next state ``X[:, j]`` of the unlinearized dynamics and its channels ``H [x; torque]`` into ``y``.
+@numba.njit(cache=True, nogil=True, inline="always")
+def nonlinear_rows(c: np.record, H: FloatArray, X: FloatArray, Y: FloatArray, j: int,
+                   o: np.record) -> None:  # pragma: no cover (compiled)
+    """The next state ``X[:, j]`` of the unlinearized dynamics and its channels ``H [x; torque]`` into ``Y[:, j]``.
     A next state that is not finite (the structure failed long ago) keeps the linear plant's rows."""
     for i in range(N_STATE):
         if not math.isfinite(X[i, j]):
             return
     for i in range(N_STATE):
-        O.y[j, c.y_x + i] = X[i, j]
+        Y[c.y_x + i, j] = X[i, j]
     for i in range(c.n_channels):
         s = 0.0
         for k in range(N_STATE):
             s += H[i, k] * X[k, j]
         for t in range(c.n):
-            s += H[i, N_STATE + t] * O.torque[j, t]
-        O.y[j, i] = s
+            s += H[i, N_STATE + t] * o.torque[t]
+        Y[i, j] = s
 
 
-@numba.njit(cache=True, nogil=True)
-def before_product(c: np.record, W: Wings, F: FloatArray, A: np.ndarray, j: int,
-                   O: Outputs) -> None:  # pragma: no cover (compiled)
-    costs_in(c, W, A, j, O)
-    actuator_path(c, W, j, O)
-    W.z[j, c.z_w] = gust_value(c, W, j)
-    product(c, F, W, j, O)
-    torque_out(c, W, j, O)
+@numba.njit(cache=True, nogil=True, inline="always")
+def before_product(c: np.record, w: np.record, Z: FloatArray, A: np.ndarray, j: int,
+                   o: np.record) -> None:  # pragma: no cover (compiled)
+    """Steps 1-3 of the module docstring for wing ``j``."""
+    costs_in(c, Z, A, j, o)
+    actuator_path(c, w, Z, j, o)
+    Z[c.z_w, j] = gust_value(c, w)
 
 
-@numba.njit(cache=True, nogil=True)
-def after_product(c: np.record, W: Wings, j: int, O: Outputs) -> None:  # pragma: no cover (compiled)
-    state_out(c, W, j, O)
+@numba.njit(cache=True, nogil=True, inline="always")
+def after_product(c: np.record, w: np.record, Z: FloatArray, Y: FloatArray, j: int,
+                  o: np.record) -> None:  # pragma: no cover (compiled)
+    """Steps 5-7 of the module docstring for wing ``j``."""
+    torque_out(c, Z, Y, j, o)
+    state_out(c, Z, Y, j, o)
     if c.gust_kind == GUST_DRYDEN:
-        dryden_advance(c, W, j)
-    W.steps[j] += 1
-    draw_noise(W, j)
-    observe(c, O.y[j], W.noise[j], O.obs[j])
+        dryden_advance(c, w)
+    w.steps += 1
+    draw_noise(c, w)
+    observe(c, Y, j, w.noise, o.obs)
 
 
 # --- the batch ----------------------------------------------------------------------------------
 
 
 @numba.njit(cache=True, nogil=True)
-def step_linear(rec: np.ndarray, W: Wings, F: FloatArray, A: np.ndarray, skip: np.ndarray,
-                O: Outputs) -> None:  # pragma: no cover (compiled)
-    """One step of the linear plant of every wing but those in ``skip`` (a bool per wing), from actions ``A`` (N, n)."""
-    c = rec[0]
+def finite_actions(A: np.ndarray, skip: np.ndarray) -> bool:  # pragma: no cover (compiled)
+    """Is every action of a wing not in ``skip`` finite?"""
     for j in range(A.shape[0]):
         if not skip[j]:
-            before_product(c, W, F, A, j, O)
-            after_product(c, W, j, O)
+            for i in range(A.shape[1]):
+                if not math.isfinite(A[j, i]):
+                    return False
+    return True
 
 
 @numba.njit(cache=True, nogil=True)
-def inputs(rec: np.ndarray, W: Wings, F: FloatArray, A: np.ndarray, skip: np.ndarray,
-           O: Outputs) -> None:  # pragma: no cover (compiled)
-    """Steps 1-4 of the module docstring for the unlinearized dynamics (their RK4 follows, then :func:`outputs_nonlinear`)."""
+def inputs(rec: np.ndarray, W: np.ndarray, P: Plant, A: np.ndarray, skip: np.ndarray,
+           O: np.ndarray) -> bool:  # pragma: no cover (compiled)
+    """Steps 1-4 of the module docstring for every wing but those in ``skip`` (a bool per wing), from the actions
+    ``A`` (N, n); ``False`` (and nothing done) if an action is not finite."""
+    if not finite_actions(A, skip):
+        return False
     c = rec[0]
+    Z = P.Z  # (a field of a tuple read in a loop costs a reference count each time)
     for j in range(A.shape[0]):
         if not skip[j]:
-            before_product(c, W, F, A, j, O)
+            before_product(c, W[j], Z, A, j, O[j])
+    product(P.T, Z, c.k_used, P.Y)
+    return True
 
 
 @numba.njit(cache=True, nogil=True)
-def outputs_nonlinear(rec: np.ndarray, W: Wings, H: FloatArray, X: FloatArray, skip: np.ndarray,
-                      O: Outputs) -> None:  # pragma: no cover (compiled)
-    """The rest of a step of the unlinearized dynamics from their next states ``X`` (8, N)."""
+def outputs(rec: np.ndarray, W: np.ndarray, P: Plant, skip: np.ndarray, O: np.ndarray) -> None:  # pragma: no cover
+    """Steps 5-7 of the module docstring for every wing but those in ``skip``."""
     c = rec[0]
+    Z, Y = P.Z, P.Y
+    for j in range(O.shape[0]):
+        if not skip[j]:
+            after_product(c, W[j], Z, Y, j, O[j])
+
+
+@numba.njit(cache=True, nogil=True)
+def step_linear(rec: np.ndarray, W: np.ndarray, P: Plant, A: np.ndarray, skip: np.ndarray,
+                O: np.ndarray) -> bool:  # pragma: no cover (compiled)
+    """One step of the linear plant (:func:`inputs`, then :func:`outputs`); ``False`` if an action is not finite."""
+    if not inputs(rec, W, P, A, skip, O):
+        return False
+    outputs(rec, W, P, skip, O)
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def outputs_nonlinear(rec: np.ndarray, W: np.ndarray, P: Plant, H: FloatArray, X: FloatArray, skip: np.ndarray,
+                      O: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """The rest of a step of the unlinearized dynamics from their next states ``X`` (8, N) (4b-7)."""
+    c = rec[0]
+    Z, Y = P.Z, P.Y
     for j in range(X.shape[1]):
         if not skip[j]:
-            nonlinear_rows(c, H, X, j, O)
-            after_product(c, W, j, O)
+            nonlinear_rows(c, H, X, Y, j, O[j])
+            after_product(c, W[j], Z, Y, j, O[j])
 
 
 @numba.njit(cache=True, nogil=True)
-def observe_rows(rec: np.ndarray, W: Wings, rows: FloatArray, idx: np.ndarray,
-                 obs: np.ndarray) -> None:  # pragma: no cover (compiled)
-    """``obs[idx[r]]`` := the observation of the channels ``rows[r]`` with wing ``idx[r]``'s current normals."""
+def observe_rows(rec: np.ndarray, W: np.ndarray, rows: FloatArray, idx: np.ndarray,
+                 O: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """The observations of wings ``idx`` of the channels ``rows[:, r]`` (obs_dim, k) with their current normals."""
     c = rec[0]
     for r in range(idx.shape[0]):
         j = idx[r]
-        observe(c, rows[r], W.noise[j], obs[j])
+        observe(c, rows, r, W[j].noise, O[j].obs)
 
 
 @numba.njit(cache=True, nogil=True)
-def start_noise(W: Wings, idx: np.ndarray) -> None:  # pragma: no cover (compiled)
+def start_noise(rec: np.ndarray, W: np.ndarray, idx: np.ndarray) -> None:  # pragma: no cover (compiled)
     """The normals of step 0 of the wings ``idx`` (just started)."""
+    c = rec[0]
     for r in range(idx.shape[0]):
-        draw_noise(W, idx[r])
+        draw_noise(c, W[idx[r]])
