@@ -230,30 +230,28 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._done:
             logger.warn("step() called after the episode terminated; call reset() first")
         batch = self._batch
-        o = batch.step(A)[0]
-        w = batch.wings[0]
-        state_cost, control_cost = float(o["state_cost"]), float(o["control_cost"])
-        terminated = bool(o["terminated"])
-        y = batch.plant.Y[:, 0].copy()
+        out = batch.step(A)
+        state_cost, control_cost = float(out.cost[0, 0]), float(out.cost[1, 0])
+        terminated = bool(out.terminated[0])
+        y = out.Y[:, 0]
         info = {"state_cost": state_cost, "control_cost": control_cost, "state": y[self._y_x],
-                "torque": o["torque"].copy(), "flow_speed": float(batch.u[0]),
-                "gust": float(batch.plant.Z[self._z_w, 0])}  # fmt: skip
-        steps = int(w["steps"])
+                "torque": out.torque[:, 0], "flow_speed": float(batch.u[0]), "gust": float(batch.plant.Z[self._z_w, 0])}
+        steps = int(batch.wings[0]["steps"])
         if self._extra_info:
             cfg = self.config
             if cfg.observation == "sensors":
                 info["sensors"] = y[: self._p]
             if self.kernel.layout.pipeline:
-                info["torque_command"] = o["cmd"].copy()
+                info["torque_command"] = out.cmd[:, 0]
             if cfg.flow_speed_bias is not None:
                 info["observed_flow_speed"] = float(batch.u_obs[0])
             if cfg.faults:
-                info["fault"] = self._fault_info(steps - 1 >= int(w["fault_step"]))
+                info["fault"] = self._fault_info(steps - 1 >= int(batch.wings[0]["fault_step"]))
         self._done = self._done or terminated
         truncated = self._limit is not None and steps >= self._limit
         if self.render_mode == "human":
             self.render()
-        return o["obs"].copy(), -(state_cost + control_cost), terminated, truncated, info
+        return out.obs[0], -(state_cost + control_cost), terminated, truncated, info
 
     # ------------------------------------------------------------------------------------------
     @property
@@ -314,7 +312,7 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _torque(self) -> np.ndarray | None:
         """The last step's applied torque (``None`` before the first step of an episode)."""
-        return self._batch.out["torque"][0].copy() if self._started and self._batch.wings["steps"][0] > 0 else None
+        return self._batch.out.torque[:, 0].copy() if self._started and self._batch.wings["steps"][0] > 0 else None
 
     def close(self) -> None:
         if self._renderer is not None:

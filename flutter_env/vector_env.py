@@ -268,38 +268,37 @@ class TwoPlateWingVectorEnv(VectorEnv):
         N = self.num_envs
         A = check_actions(actions, (N, cfg.n_act))
         resetting = np.flatnonzero(self._autoreset)
-        out = B.step(A, self._autoreset)
-        self._obs[:] = out["obs"]
-        terminated = out["terminated"].copy()
+        out = B.step(A)  # (the sub-environments resetting are stepped too, then started anew)
+        obs, terminated = out.obs, out.terminated
         steps = B.wings["steps"]
-        state_cost, control_cost = out["state_cost"].copy(), out["control_cost"].copy()
+        state_cost, control_cost = out.cost
         rewards = -(state_cost + control_cost)
         all_mask = np.ones(N, dtype=bool)
         step_mask = all_mask
+        Y = out.Y
         if resetting.size:  # (NEXT_STEP autoreset: these start anew instead of stepping)
             step_mask = ~self._autoreset
             self._reset_envs(resetting)
+            obs[resetting] = self._obs[resetting]
             rewards[resetting] = 0.0
             terminated[resetting] = False
+            Y[L.y_x, resetting] = B.plant.Z[:N_STATE, resetting]
         truncated = steps >= self.max_episode_steps
+        self._obs = obs
         self._autoreset = terminated | truncated
-        y = B.plant.Y.T
-        state = y[:, L.y_x].copy()
-        if resetting.size:
-            state[resetting] = B.states[resetting]
         infos: dict[str, Any] = {
             "state_cost": state_cost, "_state_cost": step_mask,
             "control_cost": control_cost, "_control_cost": step_mask,
-            "state": state, "_state": all_mask,
-            "torque": out["torque"].copy(), "_torque": step_mask,
+            "state": Y[L.y_x].T, "_state": all_mask,
+            "torque": out.torque.T, "_torque": step_mask,
             "flow_speed": B.u.copy(), "_flow_speed": all_mask,
             "gust": B.plant.Z[L.z_w].copy(), "_gust": step_mask,
         }  # fmt: skip
         if cfg.observation == "sensors":
-            infos["sensors"] = y[:, : cfg.n_channels].copy()
+            infos["sensors"] = Y[: cfg.n_channels].T
             infos["_sensors"] = step_mask
         if L.pipeline:
-            infos["torque_command"] = out["cmd"].copy()
+            infos["torque_command"] = out.cmd.T
             infos["_torque_command"] = step_mask
         if cfg.faults:
             active = (steps - 1 >= B.wings["fault_step"]) & step_mask
@@ -310,7 +309,7 @@ class TwoPlateWingVectorEnv(VectorEnv):
         if resetting.size and cfg.uncertainty:
             infos["params"] = self._params_info(resetting)
             infos["_params"] = ~step_mask
-        return self._obs.copy(), rewards, terminated, truncated, infos
+        return obs.copy(), rewards, terminated, truncated, infos
 
     # ------------------------------------------------------------------------------------------
     @property
@@ -344,7 +343,7 @@ class TwoPlateWingVectorEnv(VectorEnv):
         if not self._renderers:
             self._renderers = [WingRenderer(cfg.params, cfg.actuated, cfg.max_torque) for _ in range(self.num_envs)]
         t = B.wings["steps"] * cfg.dt
-        torque = B.out["torque"]
+        torque = B.out.torque.T
         return tuple(r.rgb_array(B.states[i], float(B.u[i]), float(t[i]), torque[i])
                      for i, r in enumerate(self._renderers))  # fmt: skip
 

@@ -22,12 +22,12 @@ from flutter_env.plant.gusts import DrydenGust, OneMinusCosineGust
 from flutter_env.plant.kernel import Kernel
 from flutter_env.plant.starts import EpisodeStarts, fault_step, observed_speeds
 from flutter_env.plant.step import (
+    Outputs,
     Plant,
     entry_point,
     inputs,
-    observe_rows,
+    observe,
     outputs_nonlinear,
-    outputs_of,
     start_noise,
     step_linear,
     wings,
@@ -39,9 +39,9 @@ __all__ = ["WingBatch", "check_actions", "object_array", "transposed"]
 class WingBatch:
     """The episodes of N wings of one :class:`~flutter_env.plant.kernel.Kernel` (see the module docstring).
 
-    ``wings`` the compiled step's state and ``out`` the last step's results (a record per wing:
-    :func:`~flutter_env.plant.step.wings`, :func:`~flutter_env.plant.step.outputs_of`), ``plant`` the
-    step matrices and the product's columns (:class:`~flutter_env.plant.step.Plant`), ``u`` and ``u_obs`` the true
+    ``wings`` the compiled step's state (a record per wing: :func:`~flutter_env.plant.step.wings`),
+    ``plant`` the step matrices and the product's columns (:class:`~flutter_env.plant.step.Plant`),
+    ``out`` the last step's results (:class:`~flutter_env.plant.step.Outputs`), ``u`` and ``u_obs`` the true
     and observed flow speeds, ``params`` each wing's ``WingParams``, ``fault_time`` the drawn fault times.
     """
 
@@ -50,7 +50,8 @@ class WingBatch:
         self.kernel = kernel
         self.N = N
         self.wings = wings(kernel.record, N)
-        self.out = outputs_of(kernel.record, N)
+        self._sizes = (cfg.n_act, cfg.obs_dim, L.n_dyn, N)  # (of Outputs.empty)
+        self.out = Outputs.empty(*self._sizes)
         self.u = np.full(N, cfg.flow_speed[0])
         self.u_obs = self.u.copy()
         self.params = object_array([cfg.params] * N)
@@ -59,14 +60,14 @@ class WingBatch:
         T = transposed(kernel.step_matrix(cfg.flow_speed[0]).F[None], L.k_used)
         Z = np.zeros((L.z_dim, N))
         Z[L.z_one] = 1.0
-        self.plant = Plant(T, Z, np.zeros((L.n_dyn, N)))
+        self.plant = Plant(T, Z)
         self.own = False
         self.Cx: FloatArray | None = None  # (N, p, 8) each wing's sensor matrix, where it varies
         # the unlinearized model of these wings (the nominal one until a wing is drawn or given) and its channels
         self._nonlinear: Any = kernel.nonlinear_model() if kernel.nonlinear else None
         self._drawn = False
         self._H = kernel.channel_matrix() if kernel.nonlinear else None
-        self._no_skip = np.zeros(N, dtype=bool)
+        self._every = np.arange(N)
         self._compiled: dict[tuple[Any, ...], Any] = {}  # step_linear's machine code per type of actions
 
     # --- new episodes --------------------------------------------------------------------------
@@ -128,9 +129,10 @@ class WingBatch:
             W["fault_step"][idx] = [fault_step(float(v), cfg.dt) for v in t]
         Cx = self.Cx[idx] if self.Cx is not None else self._nominal_Cx()
         rows = np.ascontiguousarray(kernel.reset_channels(x0, Cx, u_obs).T)
-        observe_rows(kernel.record, W, rows, idx, self.out)
+        obs = np.empty((len(idx), cfg.obs_dim), dtype=np.float32)
+        observe(kernel.record[0], W, idx, rows, obs)
         info = {"x0": x0, "u": u, "u_obs": u_obs, "params": params, "explicit_params": explicit}
-        return self.out["obs"][idx], info
+        return obs, info
 
     def _nominal_Cx(self) -> FloatArray:
         """The nominal wing's sensor matrix at the nominal speed (every wing's where it does not vary)."""
@@ -167,32 +169,32 @@ class WingBatch:
             W["gust"][at] = np.stack([l00 * n[:, 0] + l01 * n[:, 1], l10 * n[:, 0] + l11 * n[:, 1]], axis=1)
 
     # --- one step ------------------------------------------------------------------------------
-    def step(self, A: np.ndarray, skip: NDArray[np.bool_] | None = None) -> np.ndarray:
-        """One step of every wing but those in ``skip`` from the actions ``A`` (N, n) (of :func:`check_actions`); the
-        results are :attr:`out` (rewritten by the next step). A non-finite action raises before anything is done."""
-        kernel, W, out = self.kernel, self.wings, self.out
-        skip = self._no_skip if skip is None else skip
-        key = (A.dtype, A.flags.c_contiguous, A.flags.writeable, self.own)
+    def step(self, A: np.ndarray) -> Outputs:
+        """One step of every wing from the actions ``A`` (N, n) (of :func:`check_actions`); the results are :attr:`out`.
+        A non-finite action raises before anything is done."""
+        kernel, W = self.kernel, self.wings
+        self.out = out = Outputs.empty(*self._sizes)
         if not kernel.nonlinear:
+            key = (A.dtype, A.flags.c_contiguous, A.flags.writeable, self.own)  # (the types that vary)
             f = self._compiled.get(key)
-            args = (kernel.record, W, self.plant, A, skip, out)
+            args = (kernel.record, W, self.plant, A, self._every, out)
             if not (step_linear if f is None else f)(*args):
                 raise _not_finite(A)
-            if f is None:  # (the types of A and F are the key: the others are this batch's own)
+            if f is None:
                 self._compiled[key] = entry_point(step_linear, *args)
             return out
-        if not inputs(kernel.record, W, self.plant, A, skip, out):
+        if not inputs(kernel.record, W, self.plant, A, out):
             raise _not_finite(A)
         Z = self.plant.Z
         X = np.ascontiguousarray(Z[:N_STATE])
         tau = np.zeros((N_DOF, self.N))
-        tau[kernel.act_index] = out["torque"].T
+        tau[kernel.act_index] = out.torque
         w = np.ascontiguousarray(Z[kernel.layout.z_w])
         ru = np.divide(1.0, self.u, out=np.zeros(self.N), where=self.u > 0)
         X_next = np.empty_like(X)
         cfg = kernel.cfg
         self._nonlinear.step_columns(X, tau, w, self.u, ru, cfg.dt / cfg.substeps, cfg.substeps, X_next)
-        outputs_nonlinear(kernel.record, W, self.plant, self._H, X_next, skip, out)
+        outputs_nonlinear(kernel.record, W, self.plant, self._H, X_next, self._every, out)
         return out
 
     @property

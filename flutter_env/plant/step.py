@@ -1,23 +1,24 @@
 r"""The step of N wings, each part of it defined once (compiled with numba).
 
-Both environments run these functions: the single environment is the batch of one. A step of
-wing ``j`` from its action ``a_k``:
+Both environments run these functions: the single environment is the batch of one. Each part is
+one function over all the wings of a batch (a wing a column of ``Z`` and of the outputs):
 
-1. :func:`costs_in`: ``state_cost = dt x_k' Q x_k`` and ``control_cost = dt tau_cmd' R tau_cmd``
-   of the clipped action ``a_k = clip(action, -1, 1)`` and the commanded torque
-   ``tau_cmd = max_torque a_k`` (:func:`quadratic`).
+1. :func:`actions_in`: the clipped action ``a_k = clip(action, -1, 1)`` and the commanded torque
+   ``tau_cmd = max_torque a_k``; :func:`costs`: ``dt x_k' Q x_k`` and ``dt tau_cmd' R tau_cmd``.
 2. :func:`actuator_path`: the actuator input ``v_k`` from ``tau_cmd``: the delay line, the
    rate limit and the fault (:mod:`flutter_env.plant.actuators`, :mod:`flutter_env.uncertainty`).
-3. :func:`gust_value`: the gust ``w_k`` held over the step (a 1-cosine gust's value, or
-   Dryden's ``c . g_k``).
-4. :func:`product`: ``y = F z`` (:mod:`flutter_env.plant.layout`) of every wing at once: the next
-   state, the lag state and the noise-free observation channels of the linear plant. The unlinearized dynamics
-   replace the state and channel rows by those of their own next state (:func:`nonlinear_rows`).
+3. :func:`gust_in`: the gust ``w_k`` held over the step (a 1-cosine gust's value, or Dryden's
+   ``c . g_k``).
+4. :func:`product`: ``y = F z`` (:mod:`flutter_env.plant.layout`): the next state, the lag state
+   and the noise-free observation channels of the linear plant; :func:`torque_out` the applied
+   torque. The unlinearized dynamics replace the state and channel rows by those of their own
+   next state (:func:`nonlinear_rows`).
 5. :func:`state_out`: the next state into ``z`` and the termination test: an angle beyond
    ``angle_limit``, or ``|x|`` beyond :data:`STATE_BOUND` (not finite).
-6. :func:`dryden_advance`: the turbulence filter's next state; :func:`draw_noise`: the normals
-   of the next step (:mod:`flutter_env.plant.noise`).
-7. :func:`observe`: the observation ``clip(y + noise_std * normals, low, high)`` as float32.
+6. :func:`advance`: the turbulence filter's next state and the normals of the next step
+   (:func:`draw_noise`, :mod:`flutter_env.plant.noise`).
+7. :func:`observe`: the observation ``clip(y + noise_std * normals, low, high)`` as float32 (also
+   of a reset's channels).
 
 :func:`step_linear` runs :func:`inputs` (1-4) and :func:`outputs` (5-7); the unlinearized dynamics
 run :func:`inputs`, their compiled RK4 (:mod:`flutter_env.nonlinear`), then :func:`outputs_nonlinear`
@@ -25,8 +26,7 @@ run :func:`inputs`, their compiled RK4 (:mod:`flutter_env.nonlinear`), then :fun
 
 What a configuration fixes reaches the compiled code by name, as one numpy record
 (:func:`config_record`); a batch's state is an array of one record per wing (:func:`wings`) and
-the product's :class:`Plant` (``Z``, ``Y``: a wing a column, so that the product vectorizes over
-the wings), a step's results another record per wing (:func:`outputs_of`).
+the product's :class:`Plant`, a step's results :class:`Outputs`.
 """
 
 from __future__ import annotations
@@ -44,8 +44,8 @@ from flutter_env.plant.gusts import DrydenGust, OneMinusCosineGust
 from flutter_env.plant.layout import Layout, factor
 from flutter_env.plant.noise import KEY_DTYPE, row_into
 
-__all__ = ["STATE_BOUND", "Plant", "config_record", "entry_point", "inputs", "observe_rows", "outputs",
-           "outputs_nonlinear", "outputs_of", "start_noise", "step_linear", "wings"]
+__all__ = ["STATE_BOUND", "Outputs", "Plant", "config_record", "entry_point", "inputs", "observe", "outputs",
+           "outputs_nonlinear", "start_noise", "step_linear", "wings"]
 
 #: A state of a larger norm counts as not finite: its square, the reward, would overflow.
 STATE_BOUND = 1e150
@@ -108,11 +108,10 @@ def _diagonal(M: FloatArray) -> bool:
 
 
 class Plant(NamedTuple):
-    """The linear part of a step of N wings: ``Y = F Z``, a wing a column (:mod:`flutter_env.plant.layout`)."""
+    """The linear part of a step of N wings, ``Y = F Z``, a wing a column (:mod:`flutter_env.plant.layout`)."""
 
     T: FloatArray  # (1 or N, k_used, n_dyn) the step matrix's used columns, transposed: every wing's or each one's
     Z: FloatArray  # (z_dim, N) the product's input: x, tau and v the current ones
-    Y: FloatArray  # (n_dyn, N) the last step's rows F z: channels, next state, next lag state
 
 
 def wings_dtype(rec: np.ndarray) -> np.dtype:
@@ -137,53 +136,77 @@ def wings(rec: np.ndarray, N: int) -> np.ndarray:
     return np.zeros(N, dtype=wings_dtype(rec))
 
 
-def outputs_of(rec: np.ndarray, N: int) -> np.ndarray:
-    """A step's results, a record per wing (rewritten by every step)."""
-    c = rec[0]
-    n, m = int(c["n"]), int(c["obs_dim"])
-    return np.zeros(N, dtype=np.dtype([
-        ("obs", np.float32, (m,)),  # the observation
-        ("state_cost", np.float64),  # dt x_k' Q x_k
-        ("control_cost", np.float64),  # dt tau_cmd' R tau_cmd
-        ("terminated", np.bool_),
-        ("torque", np.float64, (n,)),  # the applied torque
-        ("cmd", np.float64, (n,)),  # the commanded torque
-    ], align=True))  # fmt: skip
+class Outputs(NamedTuple):
+    """A step's results, a wing a column (or row), made anew for every step (so that a step's views stay valid)."""
+
+    obs: np.ndarray  # (N, obs_dim) float32 the observations
+    Y: FloatArray  # (n_dyn, N) the rows F z: channels, next state, next lag state
+    torque: FloatArray  # (n, N) the applied torques
+    cmd: FloatArray  # (n, N) the commanded torques
+    cost: FloatArray  # (2, N) dt x_k' Q x_k and dt tau_cmd' R tau_cmd
+    terminated: np.ndarray  # (N,) bool
+
+    @staticmethod
+    def empty(n: int, obs_dim: int, n_dyn: int, N: int) -> Outputs:
+        """New outputs of N wings (``n`` actuators): one block for the float64 ones, views of it."""
+        block = np.empty((n_dyn + 2 * n + 2, N))
+        e = n_dyn + n
+        return Outputs(np.empty((N, obs_dim), dtype=np.float32), block[:n_dyn], block[n_dyn:e], block[e : e + n],
+                       block[e + n :], np.empty(N, dtype=bool))
 
 
-# --- the parts of a step, for one wing j --------------------------------------------------------
+# --- the parts of a step, each over all wings (a wing a column of Z and of the outputs) -------------
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def quadratic(L: FloatArray, diagonal: bool, Z: FloatArray, start: int, j: int) -> float:  # pragma: no cover
-    """``|L v|^2`` of ``v = Z[start:, j]`` (infinite beyond :data:`COST_BOUND`); ``diagonal``: ``L`` is, and only its
-    diagonal is read."""
-    s = 0.0
-    for i in range(L.shape[0]):
-        if diagonal:
-            t = L[i, i] * Z[start + i, j]
-        else:
-            t = 0.0
-            for k in range(L.shape[1]):
-                t += L[i, k] * Z[start + k, j]
-        s += t * t
-    return s if s < COST_BOUND else np.inf
+@numba.njit(cache=True, nogil=True)
+def finite_actions(A: np.ndarray) -> bool:  # pragma: no cover (compiled)
+    """Is every action finite?"""
+    for j in range(A.shape[0]):
+        for i in range(A.shape[1]):
+            if not math.isfinite(A[j, i]):
+                return False
+    return True
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def costs_in(c: np.record, Z: FloatArray, A: np.ndarray, j: int, o: np.record) -> None:  # pragma: no cover (compiled)
-    """The clipped action ``A[j]`` into ``z``, the commanded torque, the state cost of ``x_k`` and the control cost."""
+@numba.njit(cache=True, nogil=True)
+def actions_in(c: np.record, A: np.ndarray, Z: FloatArray, cmd: FloatArray) -> None:  # pragma: no cover (compiled)
+    """The clipped actions ``a_k = clip(A, -1, 1)`` (N, n) into ``Z``'s a rows, ``cmd = max_torque a_k``."""
+    max_torque = c.max_torque
     for i in range(c.n):
-        a = min(max(np.float64(A[j, i]), -1.0), 1.0)
-        Z[c.z_a + i, j] = a
-        o.cmd[i] = c.max_torque[i] * a
-    o.state_cost = quadratic(c.Lq, c.q_diagonal, Z, 0, j)
-    o.control_cost = quadratic(c.Lr, c.r_diagonal, Z, c.z_a, j)
+        m, row = max_torque[i], c.z_a + i
+        for j in range(A.shape[0]):
+            a = min(max(np.float64(A[j, i]), -1.0), 1.0)
+            Z[row, j] = a
+            cmd[i, j] = m * a
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def actuator_path(c: np.record, w: np.record, Z: FloatArray, j: int, o: np.record) -> None:  # pragma: no cover
-    """The actuator input ``v_k`` (``z``'s v rows) from the commanded torque: delay line, rate limit, fault.
+@numba.njit(cache=True, nogil=True)
+def quadratic(L: FloatArray, diagonal: bool, V: FloatArray, start: int, out: FloatArray) -> None:  # pragma: no cover
+    """``out[j] = |L v|^2`` of ``v = V[start:, j]`` (infinite beyond :data:`COST_BOUND`); ``diagonal``: ``L`` is,
+    and only its diagonal is read. Each sum in ascending order."""
+    for j in range(V.shape[1]):
+        s = 0.0
+        for i in range(L.shape[0]):
+            if diagonal:
+                t = L[i, i] * V[start + i, j]
+            else:
+                t = 0.0
+                for k in range(L.shape[1]):
+                    t += L[i, k] * V[start + k, j]
+            s += t * t
+        out[j] = s if s < COST_BOUND else np.inf
+
+
+@numba.njit(cache=True, nogil=True)
+def costs(c: np.record, Z: FloatArray, cost: FloatArray) -> None:  # pragma: no cover (compiled)
+    """``cost[0] = dt x_k' Q x_k``, ``cost[1] = dt tau_cmd' R tau_cmd`` (``|sqrt(dt) Lq x|^2``, ``|sqrt(dt) Lr a|^2``)."""
+    quadratic(c.Lq, c.q_diagonal, Z, 0, cost[0])
+    quadratic(c.Lr, c.r_diagonal, Z, c.z_a, cost[1])
+
+
+@numba.njit(cache=True, nogil=True)
+def actuator_path(c: np.record, W: np.ndarray, Z: FloatArray, cmd: FloatArray) -> None:  # pragma: no cover
+    """The actuator inputs ``v_k`` (``Z``'s v rows) from the commanded torques: delay line, rate limit, fault.
 
     ``v`` is the command of ``delay`` steps before (zero before the first), moved by at most
     ``rate_limit dt`` from the limiter's last output; from the fault's step on, the faulted
@@ -191,42 +214,51 @@ def actuator_path(c: np.record, w: np.record, Z: FloatArray, j: int, o: np.recor
     """
     if c.z_v < 0:
         return
-    slot = w.steps % c.delay if c.delay > 0 else 0
-    faulted = c.fault_kind != FAULT_NONE and w.steps >= w.fault_step
-    for i in range(c.n):
-        v = o.cmd[i]
-        if c.delay > 0:
-            oldest = w.ring[slot, i]
-            w.ring[slot, i] = v
-            v = oldest
-        if c.rate_limited:
-            p = w.rate_out[i]
-            r = c.rate_step[i]
-            v = p + min(max(v - p, -r), r)
-            w.rate_out[i] = v
-        if faulted and i == c.fault_index:
-            v = Z[c.z_v + i, j] if c.fault_kind == FAULT_STUCK else c.effectiveness * v
-        Z[c.z_v + i, j] = v
+    rate_step = c.rate_step
+    for j in range(W.shape[0]):
+        w = W[j]
+        slot = w.steps % c.delay if c.delay > 0 else 0
+        faulted = c.fault_kind != FAULT_NONE and w.steps >= w.fault_step
+        for i in range(c.n):
+            v = cmd[i, j]
+            if c.delay > 0:
+                oldest = w.ring[slot, i]
+                w.ring[slot, i] = v
+                v = oldest
+            if c.rate_limited:
+                p = w.rate_out[i]
+                r = rate_step[i]
+                v = p + min(max(v - p, -r), r)
+                w.rate_out[i] = v
+            if faulted and i == c.fault_index:
+                v = Z[c.z_v + i, j] if c.fault_kind == FAULT_STUCK else c.effectiveness * v
+            Z[c.z_v + i, j] = v
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def gust_value(c: np.record, w: np.record) -> float:  # pragma: no cover (compiled)
-    """The gust held over step ``k``: ``A/2 (1 - cos(2 pi (t - t0) / L))`` on ``t0 <= t = k dt <= t0 + L``
-    for a 1-cosine gust, ``c . g_k`` for Dryden turbulence (:mod:`flutter_env.plant.gusts`), else 0."""
-    if c.gust_kind == GUST_DRYDEN:
-        return w.dryden[0] * w.gust[0] + w.dryden[1] * w.gust[1]
-    if c.gust_kind == GUST_COSINE:
-        phase = (w.steps * c.dt - w.cosine[1]) / w.cosine[2]
-        if phase >= 0.0 and phase <= 1.0:
-            return 0.5 * w.cosine[0] * (1.0 - math.cos(2.0 * math.pi * phase))
-    return 0.0
+@numba.njit(cache=True, nogil=True)
+def gust_in(c: np.record, W: np.ndarray, Z: FloatArray) -> None:  # pragma: no cover (compiled)
+    """The gusts ``w_k`` held over the step into ``Z``'s w row: ``A/2 (1 - cos(2 pi (t - t0) / L))`` on
+    ``t0 <= t = k dt <= t0 + L`` for a 1-cosine gust, ``c . g_k`` for Dryden turbulence
+    (:mod:`flutter_env.plant.gusts`)."""
+    if c.gust_kind == GUST_NONE:
+        return
+    for j in range(W.shape[0]):
+        w = W[j]
+        value = 0.0
+        if c.gust_kind == GUST_DRYDEN:
+            value = w.dryden[0] * w.gust[0] + w.dryden[1] * w.gust[1]
+        else:
+            phase = (w.steps * c.dt - w.cosine[1]) / w.cosine[2]
+            if phase >= 0.0 and phase <= 1.0:
+                value = 0.5 * w.cosine[0] * (1.0 - math.cos(2.0 * math.pi * phase))
+        Z[c.z_w, j] = value
 
 
 @numba.njit(cache=True, nogil=True)
 def product(T: FloatArray, Z: FloatArray, k_used: int, Y: FloatArray) -> None:  # pragma: no cover (compiled)
-    """``Y = F Z`` over the columns that can be nonzero (wing ``j`` the column ``j`` of ``Z`` (z_dim, N) and ``Y``
-    (n_dyn, N)); ``T`` (1 or N, k_used, n_dyn) ``F``'s transpose, every wing's or each one's. Each entry's sum
-    in ascending order, whatever N: with one matrix over the wings inside (which vectorizes)."""
+    """``Y = F Z`` over the columns that can be nonzero; ``T`` (1 or N, k_used, n_dyn) ``F``'s transpose, every
+    wing's or each one's. Each entry's sum in ascending order, whatever N (one matrix: over the wings inside,
+    which vectorizes)."""
     n_dyn, N = Y.shape
     if T.shape[0] == 1:
         for m in range(n_dyn):
@@ -247,174 +279,143 @@ def product(T: FloatArray, Z: FloatArray, k_used: int, Y: FloatArray) -> None:  
             Y[m, j] = s
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def torque_out(c: np.record, Z: FloatArray, Y: FloatArray, j: int, o: np.record) -> None:  # pragma: no cover
-    """The applied torque of the step: the lag's next state, else the actuator input, else the command."""
+@numba.njit(cache=True, nogil=True)
+def torque_out(c: np.record, Z: FloatArray, Y: FloatArray, cmd: FloatArray,
+               torque: FloatArray) -> None:  # pragma: no cover (compiled)
+    """The applied torques of the step: the lag's next state, else the actuator input, else the command."""
     for i in range(c.n):
         if c.z_tau >= 0:
-            o.torque[i] = Y[c.y_tau + i, j]
+            torque[i] = Y[c.y_tau + i]
         elif c.z_v >= 0:
-            o.torque[i] = Z[c.z_v + i, j]
+            torque[i] = Z[c.z_v + i]
         else:
-            o.torque[i] = o.cmd[i]
+            torque[i] = cmd[i]
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def state_out(c: np.record, Z: FloatArray, Y: FloatArray, j: int, o: np.record) -> None:  # pragma: no cover
-    """The next state (and lag state) into ``z``; terminated: an angle beyond ``angle_limit`` or ``|x|``
+@numba.njit(cache=True, nogil=True)
+def state_out(c: np.record, Z: FloatArray, Y: FloatArray, terminated: np.ndarray) -> None:  # pragma: no cover
+    """The next states (and lag states) into ``Z``; terminated: an angle beyond ``angle_limit`` or ``|x|``
     beyond :data:`STATE_BOUND` (NaN compares false)."""
-    s = 0.0
-    failed = False
-    for i in range(N_STATE):
-        v = Y[c.y_x + i, j]
-        Z[i, j] = v
-        s += v * v
-        if i < N_DOF and (v > c.angle_limit or v < -c.angle_limit):
-            failed = True
-    o.terminated = failed or not s <= c.state_bound2
+    limit, bound2, yx = c.angle_limit, c.state_bound2, c.y_x
+    for j in range(Z.shape[1]):
+        s = 0.0
+        failed = False
+        for i in range(N_STATE):
+            v = Y[yx + i, j]
+            Z[i, j] = v
+            s += v * v
+            if i < N_DOF and (v > limit or v < -limit):
+                failed = True
+        terminated[j] = failed or not s <= bound2
     if c.z_tau >= 0:
         for i in range(c.n):
-            Z[c.z_tau + i, j] = Y[c.y_tau + i, j]
+            Z[c.z_tau + i] = Y[c.y_tau + i]
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def dryden_advance(c: np.record, w: np.record) -> None:  # pragma: no cover (compiled)
-    """``g_{k+1} = Phi g_k + L eta_k``, ``eta_k`` the step's two turbulence normals."""
-    d = w.dryden
-    e0, e1 = w.noise[c.eta], w.noise[c.eta + 1]
-    g0, g1 = w.gust[0], w.gust[1]
-    w.gust[0] = (d[2] * g0 + d[3] * g1) + (d[6] * e0 + d[7] * e1)
-    w.gust[1] = (d[4] * g0 + d[5] * g1) + (d[8] * e0 + d[9] * e1)
+@numba.njit(cache=True, nogil=True)
+def advance(c: np.record, W: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """Every wing to its next step: the Dryden filter ``g_{k+1} = Phi g_k + L eta_k`` (``eta_k`` the step's two
+    turbulence normals), the step count, and the normals of the new step (:func:`draw_noise`)."""
+    for j in range(W.shape[0]):
+        w = W[j]
+        if c.gust_kind == GUST_DRYDEN:
+            d = w.dryden
+            e0, e1 = w.noise[c.eta], w.noise[c.eta + 1]
+            g0, g1 = w.gust[0], w.gust[1]
+            w.gust[0] = (d[2] * g0 + d[3] * g1) + (d[6] * e0 + d[7] * e1)
+            w.gust[1] = (d[4] * g0 + d[5] * g1) + (d[8] * e0 + d[9] * e1)
+        w.steps += 1
+        draw_noise(c, w)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def draw_noise(c: np.record, w: np.record) -> None:  # pragma: no cover (compiled)
     """The normals of the wing's current step (a function of its episode's key and the step)."""
     if c.n_noise > 0:
         row_into(w.key, w.steps, w.noise[: c.n_noise])
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def observe(c: np.record, Y: FloatArray, j: int, noise: FloatArray, obs: np.ndarray) -> None:  # pragma: no cover
-    """``obs`` (float32) := the channels ``Y[:, j]`` plus ``noise_std`` times the normals, clipped to ``low..high``."""
-    for i in range(c.obs_dim):
-        v = Y[i, j]
-        if c.noisy:
-            v = v + c.noise_std[i] * noise[i]
-        obs[i] = min(max(v, c.low[i]), c.high[i]) if v == v else v
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def nonlinear_rows(c: np.record, H: FloatArray, X: FloatArray, Y: FloatArray, j: int,
-                   o: np.record) -> None:  # pragma: no cover (compiled)
-    """The next state ``X[:, j]`` of the unlinearized dynamics and its channels ``H [x; torque]`` into ``Y[:, j]``.
-    A next state that is not finite (the structure failed long ago) keeps the linear plant's rows."""
-    for i in range(N_STATE):
-        if not math.isfinite(X[i, j]):
-            return
-    for i in range(N_STATE):
-        Y[c.y_x + i, j] = X[i, j]
-    for i in range(c.n_channels):
-        s = 0.0
-        for k in range(N_STATE):
-            s += H[i, k] * X[k, j]
-        for t in range(c.n):
-            s += H[i, N_STATE + t] * o.torque[t]
-        Y[i, j] = s
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def before_product(c: np.record, w: np.record, Z: FloatArray, A: np.ndarray, j: int,
-                   o: np.record) -> None:  # pragma: no cover (compiled)
-    """Steps 1-3 of the module docstring for wing ``j``."""
-    costs_in(c, Z, A, j, o)
-    actuator_path(c, w, Z, j, o)
-    Z[c.z_w, j] = gust_value(c, w)
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def after_product(c: np.record, w: np.record, Z: FloatArray, Y: FloatArray, j: int,
-                  o: np.record) -> None:  # pragma: no cover (compiled)
-    """Steps 5-7 of the module docstring for wing ``j``."""
-    torque_out(c, Z, Y, j, o)
-    state_out(c, Z, Y, j, o)
-    if c.gust_kind == GUST_DRYDEN:
-        dryden_advance(c, w)
-    w.steps += 1
-    draw_noise(c, w)
-    observe(c, Y, j, w.noise, o.obs)
-
-
-# --- the batch ----------------------------------------------------------------------------------
-
-
 @numba.njit(cache=True, nogil=True)
-def finite_actions(A: np.ndarray, skip: np.ndarray) -> bool:  # pragma: no cover (compiled)
-    """Is every action of a wing not in ``skip`` finite?"""
-    for j in range(A.shape[0]):
-        if not skip[j]:
-            for i in range(A.shape[1]):
-                if not math.isfinite(A[j, i]):
-                    return False
-    return True
-
-
-@numba.njit(cache=True, nogil=True)
-def inputs(rec: np.ndarray, W: np.ndarray, P: Plant, A: np.ndarray, skip: np.ndarray,
-           O: np.ndarray) -> bool:  # pragma: no cover (compiled)
-    """Steps 1-4 of the module docstring for every wing but those in ``skip`` (a bool per wing), from the actions
-    ``A`` (N, n); ``False`` (and nothing done) if an action is not finite."""
-    if not finite_actions(A, skip):
-        return False
-    c = rec[0]
-    Z = P.Z  # (a field of a tuple read in a loop costs a reference count each time)
-    for j in range(A.shape[0]):
-        if not skip[j]:
-            before_product(c, W[j], Z, A, j, O[j])
-    product(P.T, Z, c.k_used, P.Y)
-    return True
-
-
-@numba.njit(cache=True, nogil=True)
-def outputs(rec: np.ndarray, W: np.ndarray, P: Plant, skip: np.ndarray, O: np.ndarray) -> None:  # pragma: no cover
-    """Steps 5-7 of the module docstring for every wing but those in ``skip``."""
-    c = rec[0]
-    Z, Y = P.Z, P.Y
-    for j in range(O.shape[0]):
-        if not skip[j]:
-            after_product(c, W[j], Z, Y, j, O[j])
-
-
-@numba.njit(cache=True, nogil=True)
-def step_linear(rec: np.ndarray, W: np.ndarray, P: Plant, A: np.ndarray, skip: np.ndarray,
-                O: np.ndarray) -> bool:  # pragma: no cover (compiled)
-    """One step of the linear plant (:func:`inputs`, then :func:`outputs`); ``False`` if an action is not finite."""
-    if not inputs(rec, W, P, A, skip, O):
-        return False
-    outputs(rec, W, P, skip, O)
-    return True
-
-
-@numba.njit(cache=True, nogil=True)
-def outputs_nonlinear(rec: np.ndarray, W: np.ndarray, P: Plant, H: FloatArray, X: FloatArray, skip: np.ndarray,
-                      O: np.ndarray) -> None:  # pragma: no cover (compiled)
-    """The rest of a step of the unlinearized dynamics from their next states ``X`` (8, N) (4b-7)."""
-    c = rec[0]
-    Z, Y = P.Z, P.Y
-    for j in range(X.shape[1]):
-        if not skip[j]:
-            nonlinear_rows(c, H, X, Y, j, O[j])
-            after_product(c, W[j], Z, Y, j, O[j])
-
-
-@numba.njit(cache=True, nogil=True)
-def observe_rows(rec: np.ndarray, W: np.ndarray, rows: FloatArray, idx: np.ndarray,
-                 O: np.ndarray) -> None:  # pragma: no cover (compiled)
-    """The observations of wings ``idx`` of the channels ``rows[:, r]`` (obs_dim, k) with their current normals."""
-    c = rec[0]
+def observe(c: np.record, W: np.ndarray, idx: np.ndarray, Y: FloatArray, obs: np.ndarray) -> None:  # pragma: no cover
+    """``obs[r]`` (float32) := the channels ``Y[:, r]`` plus ``noise_std`` times the current normals of wing
+    ``idx[r]``, clipped to ``low..high`` (NaN stays NaN)."""
+    std, low, high = c.noise_std, c.low, c.high
     for r in range(idx.shape[0]):
-        j = idx[r]
-        observe(c, rows, r, W[j].noise, O[j].obs)
+        noise = W[idx[r]].noise
+        for i in range(c.obs_dim):
+            v = Y[i, r]
+            if c.noisy:
+                v = v + std[i] * noise[i]
+            obs[r, i] = min(max(v, low[i]), high[i]) if v == v else v
+
+
+@numba.njit(cache=True, nogil=True)
+def nonlinear_rows(c: np.record, H: FloatArray, X: FloatArray, torque: FloatArray,
+                   Y: FloatArray) -> None:  # pragma: no cover (compiled)
+    """The next states ``X`` (8, N) of the unlinearized dynamics and their channels ``H [x; torque]`` into ``Y``.
+    A next state that is not finite (the structure failed long ago) keeps the linear plant's rows."""
+    for j in range(X.shape[1]):
+        finite = True
+        for i in range(N_STATE):
+            finite = finite and math.isfinite(X[i, j])
+        if not finite:
+            continue
+        for i in range(N_STATE):
+            Y[c.y_x + i, j] = X[i, j]
+        for i in range(c.n_channels):
+            s = 0.0
+            for k in range(N_STATE):
+                s += H[i, k] * X[k, j]
+            for t in range(c.n):
+                s += H[i, N_STATE + t] * torque[t, j]
+            Y[i, j] = s
+
+
+# --- a step -------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True, nogil=True)
+def inputs(rec: np.ndarray, W: np.ndarray, P: Plant, A: np.ndarray, O: Outputs) -> bool:  # pragma: no cover
+    """Steps 1-4 of the module docstring for every wing from the actions ``A`` (N, n); ``False`` (and nothing done)
+    if an action is not finite."""
+    if not finite_actions(A):
+        return False
+    c = rec[0]
+    Z = P.Z
+    actions_in(c, A, Z, O.cmd)
+    costs(c, Z, O.cost)
+    actuator_path(c, W, Z, O.cmd)
+    gust_in(c, W, Z)
+    product(P.T, Z, c.k_used, O.Y)
+    torque_out(c, Z, O.Y, O.cmd, O.torque)
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def outputs(rec: np.ndarray, W: np.ndarray, P: Plant, every: np.ndarray, O: Outputs) -> None:  # pragma: no cover
+    """Steps 5-7 of the module docstring (``every``: the wings' indices ``0..N-1``)."""
+    c = rec[0]
+    state_out(c, P.Z, O.Y, O.terminated)
+    advance(c, W)
+    observe(c, W, every, O.Y, O.obs)
+
+
+@numba.njit(cache=True, nogil=True)
+def step_linear(rec: np.ndarray, W: np.ndarray, P: Plant, A: np.ndarray, every: np.ndarray,
+                O: Outputs) -> bool:  # pragma: no cover (compiled)
+    """One step of the linear plant (:func:`inputs`, then :func:`outputs`); ``False`` if an action is not finite."""
+    if not inputs(rec, W, P, A, O):
+        return False
+    outputs(rec, W, P, every, O)
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def outputs_nonlinear(rec: np.ndarray, W: np.ndarray, P: Plant, H: FloatArray, X: FloatArray, every: np.ndarray,
+                      O: Outputs) -> None:  # pragma: no cover (compiled)
+    """The rest of a step of the unlinearized dynamics from their next states ``X`` (8, N): their rows, then 5-7."""
+    nonlinear_rows(rec[0], H, X, O.torque, O.Y)
+    outputs(rec, W, P, every, O)
 
 
 @numba.njit(cache=True, nogil=True)
