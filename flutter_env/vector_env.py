@@ -47,10 +47,9 @@ class TwoPlateWingVectorEnv(VectorEnv):
     """``num_envs`` copies of :class:`~flutter_env.env.TwoPlateWingEnv` in one numpy batch.
 
     Takes the same keywords (see that class) plus ``num_envs`` and
-    ``max_episode_steps`` (truncation; ``gymnasium.make_vec`` passes the
-    registered 1000). An ``episode_length`` ends an episode after ``round(episode_length / dt)``
-    steps, or at ``max_episode_steps`` if that comes first (as the single env under its
-    ``TimeLimit``).
+    ``max_episode_steps`` (truncation: by default ``round(episode_length / dt)``, or 1000
+    without an ``episode_length``, as the single env; given with an ``episode_length`` of
+    another length it is an error).
 
     Reset options: ``state`` ((8,) or (num_envs, 8)), ``flow_speed`` (scalar or
     (num_envs,)), ``params`` (a ``WingParams`` or one per sub-environment) and
@@ -72,9 +71,11 @@ class TwoPlateWingVectorEnv(VectorEnv):
             raise InvalidParameterError("the vector env renders 'rgb_array' only (frames of every sub-env)")
         check_keywords(kwargs, "TwoPlateWingVectorEnv", ("num_envs", "max_episode_steps"))
         self.config = cfg = EnvConfig(**kwargs)
-        steps = cfg.max_episode_steps()
-        if max_episode_steps is not None:
-            steps = min(steps, max_episode_steps) if cfg.episode_length is not None else max_episode_steps
+        steps = cfg.max_episode_steps(max_episode_steps)
+        if max_episode_steps is not None and steps != max_episode_steps:
+            raise InvalidParameterError(
+                f"episode_length = {cfg.episode_length:g} at dt = {cfg.dt:g} is {steps} steps, "
+                f"but max_episode_steps = {max_episode_steps}; give one of the two")
         self.kernel = kernel = Kernel(cfg)
         self.num_envs = N
         self.max_episode_steps = int(steps)
@@ -276,12 +277,14 @@ class TwoPlateWingVectorEnv(VectorEnv):
         all_mask = np.ones(N, dtype=bool)
         step_mask = all_mask
         Y = out.Y
+        gust = B.plant.Z[L.z_w].copy()
         if resetting.size:  # (NEXT_STEP autoreset: these start anew instead of stepping)
             step_mask = ~self._autoreset
-            self._reset_envs(resetting)
+            started = self._reset_envs(resetting)
             obs[resetting] = self._obs[resetting]
             rewards[resetting] = 0.0
             terminated[resetting] = False
+            Y[: cfg.obs_dim, resetting] = started["channels"]  # (their rows are those of the reset)
             Y[L.y_x, resetting] = B.plant.Z[:N_STATE, resetting]
         truncated = steps >= self.max_episode_steps
         self._obs = obs
@@ -292,7 +295,7 @@ class TwoPlateWingVectorEnv(VectorEnv):
             "state": Y[L.y_x].T, "_state": all_mask,
             "torque": out.torque.T, "_torque": step_mask,
             "flow_speed": B.u.copy(), "_flow_speed": all_mask,
-            "gust": B.plant.Z[L.z_w].copy(), "_gust": step_mask,
+            "gust": gust, "_gust": step_mask,
         }  # fmt: skip
         if cfg.observation == "sensors":
             infos["sensors"] = Y[: cfg.n_channels].T

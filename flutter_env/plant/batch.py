@@ -70,6 +70,11 @@ class WingBatch:
         self._every = np.arange(N)
         self._compiled: dict[tuple[Any, ...], Any] = {}  # step_linear's machine code per type of actions
 
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_compiled"] = {}  # (machine code is not pickled: found again at the next step)
+        return state
+
     # --- new episodes --------------------------------------------------------------------------
     def start(self, idx: NDArray[np.intp], starts: EpisodeStarts, options: list[dict[str, Any]] | None = None,
               built: tuple[FloatArray, FloatArray | None] | None = None) -> tuple[np.ndarray, dict[str, Any]]:  # fmt: skip
@@ -79,7 +84,7 @@ class WingBatch:
         ``None``.
 
         Returns the wings' first observations (len(idx), obs_dim) and ``{"x0", "u", "u_obs", "params",
-        "explicit_params"}`` of the starts.
+        "explicit_params", "channels"}`` of the starts (``channels`` (obs_dim, len(idx)) noise-free).
         """
         kernel, cfg, L, W = self.kernel, self.kernel.cfg, self.kernel.layout, self.wings
         u, x0, params, explicit = starts.u, starts.x0, starts.params, None
@@ -131,7 +136,7 @@ class WingBatch:
         rows = np.ascontiguousarray(kernel.reset_channels(x0, Cx, u_obs).T)
         obs = np.empty((len(idx), cfg.obs_dim), dtype=np.float32)
         observe(kernel.record[0], W, idx, rows, obs)
-        info = {"x0": x0, "u": u, "u_obs": u_obs, "params": params, "explicit_params": explicit}
+        info = {"x0": x0, "u": u, "u_obs": u_obs, "params": params, "explicit_params": explicit, "channels": rows}
         return obs, info
 
     def _nominal_Cx(self) -> FloatArray:

@@ -432,15 +432,38 @@ class EnvConfig:
         return lo, hi
 
     def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Channels within ``+-OBS_BOUND``; ``u`` within its observable range (from 0 if it is fixed)."""
+        """Channels within ``+-OBS_BOUND`` (accelerometers: :meth:`accelerometer_bounds`); ``u`` within its
+        observable range (from 0 if it is fixed)."""
         low = np.full(self.obs_dim, -OBS_BOUND, dtype=np.float32)
         high = np.full(self.obs_dim, OBS_BOUND, dtype=np.float32)
+        if self.accelerometers:
+            b = self.accelerometer_bounds()
+            low[: len(b)], high[: len(b)] = -b, b
         if self.observe_flow_speed:
             lo, hi = self.observed_speed_bounds()
             if hi <= lo:  # a fixed speed: a box from 0 (Gymnasium warns about a box of zero width)
                 lo, hi = 0.0, max(hi, 1.0)
             low[-1], high[-1] = lo, hi
         return low, high
+
+    def accelerometer_bounds(self) -> np.ndarray:
+        """(len(sensors),) float32 bounds of the sensor channels: ``OBS_BOUND`` for angles and rates, for an
+        accelerometer the largest reading of the nominal wing at either end of the flow speed range with its
+        angles within ``angle_limit``, its rates within ``OBS_BOUND``, the torques within ``max_torque`` and a
+        gust within 1 (``inf`` with drawn wings, whose readings no such bound covers). So an intact wing's
+        readings are never clipped."""
+        from flutter_env.model import N_DOF, state_space
+        from flutter_env.plant.sensors import output_matrices
+
+        x_box = np.concatenate([np.full(N_DOF, self.angle_limit), np.full(N_STATE - N_DOF, OBS_BOUND)])
+        bound = np.zeros(len(self.sensors))
+        for u in self.flow_speed:
+            ss = state_space(self.params, float(u), self.actuated)
+            Cx, Dt, Dw = output_matrices(self.sensors, ss.A, ss.B, ss.G)
+            bound = np.maximum(bound, np.abs(Cx) @ x_box + np.abs(Dt) @ self.max_torque + np.abs(Dw[:, 0]))
+        accel = np.array([sen.type == "accel" for sen in self.sensors])
+        bound = np.where(accel, np.inf if self.uncertainty else np.nextafter(bound, np.inf), OBS_BOUND)
+        return bound.astype(np.float32)
 
     # --- conversions ---------------------------------------------------------------------------
     def to_kwargs(self) -> dict[str, Any]:
