@@ -30,6 +30,5 @@ if ENV_ID not in registry:
         id=ENV_ID,
         entry_point="flutter_env.env:TwoPlateWingEnv",
         vector_entry_point="flutter_env.vector_env:TwoPlateWingVectorEnv",
-        # no TimeLimit here: the env ends an episode after its own episode_length (1000 steps by default), so
-        # that the length asked for is the one run, with gymnasium.make and make_vec alike
+        max_episode_steps=1000,
     )

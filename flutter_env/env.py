@@ -134,10 +134,10 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
 
     - **Termination**: an angle exceeds ``angle_limit`` in magnitude (the structure
       has failed) or the state is not finite.
-    - **Truncation**: after ``max_episode_steps`` steps: ``round(episode_length / dt)``, or 1000
-      without an ``episode_length`` (T = 100 at ``dt`` 0.1), the same in the vector env. A
-      ``TimeLimit`` (``gymnasium.make(..., max_episode_steps=k)``) can end episodes sooner;
-      ``max_episode_steps`` reports the env's own limit.
+    - **Truncation**: by the ``TimeLimit`` wrapper of ``gymnasium.make``, after
+      ``max_episode_steps = 1000`` steps (the registered value: T = 100 at ``dt`` 0.1), or by the
+      environment itself after ``round(episode_length / dt)`` steps when ``episode_length`` is
+      given (whichever comes first), so that the length asked for is the one run.
 
     ## Arguments
 
@@ -173,6 +173,8 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
         low, high = cfg.observation_bounds()
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.max_episode_steps = cfg.max_episode_steps()
+        # the env truncates itself only after an episode_length (the TimeLimit of gymnasium.make may end sooner)
+        self._limit = self.max_episode_steps if cfg.episode_length is not None else None
         self._action_shape = (n,)
         self._renderer: Any = None
         self._batch = WingBatch(self.kernel, 1)
@@ -245,7 +247,7 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
             if cfg.faults:
                 info["fault"] = self._fault_info(steps - 1 >= int(batch.wings[0]["fault_step"]))
         self._done = self._done or terminated
-        truncated = steps >= self.max_episode_steps
+        truncated = self._limit is not None and steps >= self._limit
         if self.render_mode == "human":
             self.render()
         return out.obs[0], -(state_cost + control_cost), terminated, truncated, info

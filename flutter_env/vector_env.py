@@ -47,9 +47,9 @@ class TwoPlateWingVectorEnv(VectorEnv):
     """``num_envs`` copies of :class:`~flutter_env.env.TwoPlateWingEnv` in one numpy batch.
 
     Takes the same keywords (see that class) plus ``num_envs`` and
-    ``max_episode_steps`` (truncation: by default ``round(episode_length / dt)``, or 1000
-    without an ``episode_length``, as the single env; given with an ``episode_length`` of
-    another length it is an error).
+    ``max_episode_steps`` (truncation; ``gymnasium.make_vec`` passes the registered 1000).
+    ``episode_length``, if given, must agree with ``max_episode_steps``, or the construction
+    raises (naming the steps to pass); alone it sets ``max_episode_steps``.
 
     Reset options: ``state`` ((8,) or (num_envs, 8)), ``flow_speed`` (scalar or
     (num_envs,)), ``params`` (a ``WingParams`` or one per sub-environment) and
@@ -75,7 +75,8 @@ class TwoPlateWingVectorEnv(VectorEnv):
         if max_episode_steps is not None and steps != max_episode_steps:
             raise InvalidParameterError(
                 f"episode_length = {cfg.episode_length:g} at dt = {cfg.dt:g} is {steps} steps, "
-                f"but max_episode_steps = {max_episode_steps}; give one of the two")
+                f"but max_episode_steps = {max_episode_steps}; give one of the two (gymnasium.make_vec passes the "
+                f"registered max_episode_steps = 1000 unless given: pass max_episode_steps={steps} with it)")
         self.kernel = kernel = Kernel(cfg)
         self.num_envs = N
         self.max_episode_steps = int(steps)

@@ -6,6 +6,7 @@ import pickle
 import subprocess
 import sys
 import warnings
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -352,3 +353,96 @@ def test_render_rgb_array_and_human() -> None:
     assert obs.shape == (8,) and isinstance(reward, float) and reward < 0 and not (terminated or truncated)
     assert human.render() is None  # human mode draws into its window and returns nothing
     human.close()
+
+
+# ----------------------------------------------------------------------------------------------
+# Defects of issue 30 (each reproduced, then fixed)
+# ----------------------------------------------------------------------------------------------
+
+
+def _episode_length(env: Any, vector: bool) -> int:
+    env.reset(seed=0)
+    for k in range(1, 2000):
+        if vector:
+            _, _, terminated, truncated, _ = env.step(np.zeros((env.num_envs, 4), np.float32))
+            done = bool(terminated.any() or truncated.any())
+        else:
+            _, _, terminated, truncated, _ = env.step(np.zeros(4, np.float32))
+            done = terminated or truncated
+        if done:
+            return k
+    return -1
+
+
+def test_the_episode_length_asked_for_is_the_one_run() -> None:
+    kw = {"episode_length": 20, "init_scale": 0.0}
+    single = gym.make("TwoPlateWing-v0", **kw)
+    assert _episode_length(single, False) == 200 == single.unwrapped.max_episode_steps
+    assert _episode_length(gym.make("TwoPlateWing-v0", init_scale=0.0), False) == 1000  # the registered limit
+    assert _episode_length(gym.make("TwoPlateWing-v0", init_scale=0.0, max_episode_steps=30), False) == 30
+    with pytest.raises(ValueError, match=r"is 200 steps, but max_episode_steps = 1000.*max_episode_steps=200"):
+        gym.make_vec("TwoPlateWing-v0", num_envs=2, vectorization_mode="vector_entry_point", **kw)
+    vector = gym.make_vec("TwoPlateWing-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                          max_episode_steps=200, **kw)  # fmt: skip
+    assert _episode_length(vector, True) == 200 == vector.max_episode_steps
+
+
+def test_a_seeded_partial_reset_seeds_only_the_sub_envs_it_resets() -> None:
+    from gymnasium.vector import SyncVectorEnv
+
+    from flutter_env.vector_env import TwoPlateWingVectorEnv
+
+    kw = {"init_scale": 0.2, "angle_limit": 0.3}
+    ours = TwoPlateWingVectorEnv(2, **kw)
+    sync = SyncVectorEnv([lambda: gym.make("TwoPlateWing-v0", **kw) for _ in range(2)])
+    for env in (ours, sync):
+        env.reset(seed=3)
+    mask = {"reset_mask": np.array([True, False])}
+    a, _ = ours.reset(seed=7, options=mask)
+    b, _ = sync.reset(seed=7, options=mask)
+    np.testing.assert_array_equal(a, b)
+    rng = np.random.default_rng(0)
+    resets = 0
+    for _ in range(300):  # through sub-env 1's next autoresets
+        act = rng.uniform(-1, 1, (2, 4)).astype(np.float32)
+        a, _, ta, tra, _ = ours.step(act)
+        b, _, tb, trb, _ = sync.step(act)
+        np.testing.assert_array_equal(a, b)
+        resets += int(ta[1] or tra[1])
+    assert resets >= 1
+
+
+def test_an_intact_wing_is_never_clipped() -> None:
+    env = gym.make("TwoPlateWing-v0", observation="sensors", max_torque=20, dt=0.01)
+    env.reset(seed=0)
+    obs, _, terminated, _, info = env.step(np.ones(4, np.float32))
+    assert not terminated and np.abs(info["state"][:4]).max() < 0.06
+    np.testing.assert_allclose(obs, info["sensors"], rtol=1e-6)  # not clipped at +-100 any more
+    assert np.abs(obs).max() > 100 and env.observation_space.contains(obs)
+    assert (env.observation_space.high > np.abs(obs)).all()
+    drawn = gym.make("TwoPlateWing-v0", observation="sensors", uncertainty={"k1": 0.2})
+    assert np.isinf(drawn.observation_space.high).all()  # drawn wings: no bound covers every reading
+
+
+def test_a_complex_action_is_the_same_clear_error_in_both_envs() -> None:
+    from flutter_env.vector_env import TwoPlateWingVectorEnv
+
+    env = gym.make("TwoPlateWing-v0")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action must be a real numeric array of shape \(4,\), got complex128"):
+        env.unwrapped.step(np.array([1j, 0, 0, 0]))
+    envs = TwoPlateWingVectorEnv(2)
+    envs.reset(seed=0)
+    with pytest.raises(ValueError, match=r"actions must be a real numeric array of shape \(2, 4\), got complex128"):
+        envs.step(np.zeros((2, 4)) * 1j)
+
+
+def test_a_huge_state_of_the_unlinearized_wing_is_clipped_and_terminates() -> None:
+    x0 = np.zeros(8)
+    x0[0] = 1e154
+    for dynamics in ("linear", "nonlinear"):
+        env = gym.make("TwoPlateWing-v0", dynamics=dynamics)
+        obs, _ = env.reset(seed=0, options={"state": x0})
+        assert np.isfinite(obs).all() and np.abs(obs).max() == 100.0
+        obs, _, terminated, _, _ = env.step(np.zeros(4, np.float32))
+        assert np.isfinite(obs).all() and np.abs(obs).max() == 100.0 and terminated, dynamics

@@ -197,40 +197,30 @@ def test_every_draw_steps_with_its_own_zero_order_hold() -> None:
 
 
 @pytest.mark.parametrize("kwargs", [
-    {"uncertainty": {"k1": 0.2, "chi": 0.1}},  # the state observed: rows straight from the hold
+    {"uncertainty": {"k1": 0.2, "chi": 0.1}},
     {"uncertainty": {"k2": 0.3}, "faults": {"actuator": "phi1", "kind": "loss", "at": [0.0, 1.0]},
-     "gust": {"type": "1-cosine", "amplitude": 0.05}, "max_torque": [0.1, 0.2, 0.3, 0.4]},  # held input, gust
-    {"uncertainty": {"k1": 0.2}, "max_torque": [0.1, 0.2, 0.3, 0.4], "actuated": ("phi1", "theta1", "theta2", "phi2")},
-    {"uncertainty": {"g1": 0.2}, "observe_flow_speed": True},  # further channel: F assembled
+     "gust": {"type": "1-cosine", "amplitude": 0.05}, "max_torque": [0.1, 0.2, 0.3, 0.4]},
+    {"uncertainty": {"g1": 0.2}, "observe_flow_speed": True},
     {"uncertainty": {"g1": 0.2}, "observation": "sensors"},
 ])  # fmt: skip
-def test_a_batch_of_own_step_matrices_is_the_rows_of_each_wing_f(kwargs: dict) -> None:
-    """``Kernel.dyn_into`` writes each wing's columns of the product's rows of ``F`` (bit for bit those the
-    batch's ``step_matrices`` assemble, also where it takes them straight from the zero-order hold), nothing
-    else; with the state observed bit for bit those of each wing's own ``episode_matrix`` (the single env's),
-    with sensors to rounding."""
-    from flutter_env.plant.kernel import Kernel, draw_counts, episode_starts
+def test_a_batch_of_step_matrices_is_each_wings_own(kwargs: dict) -> None:
+    """``Kernel.step_matrices`` of k drawn wings (one batched zero-order hold) is each wing's matrix built alone."""
+    from flutter_env.plant.kernel import Kernel
+    from flutter_env.plant.starts import draw_counts, episode_starts
 
     kernel = Kernel(EnvConfig(**kwargs))
-    cfg, k, N = kernel.cfg, 7, 12
+    cfg, k = kernel.cfg, 5
     rng = np.random.default_rng(3)
     n_unif, n_norm = draw_counts(cfg)
     starts = episode_starts(cfg, rng.random((k, n_unif)), rng.standard_normal((k, n_norm)))
     u_obs = starts.u * 1.01
-    idx = np.array([0, 2, 3, 7, 8, 10, 11])
-    store = np.full((N, kernel.k_used, kernel.layout.n_dyn), np.nan)
-    params = list(starts.params)
-    kernel.dyn_into(store, idx, starts.u, params, u_obs, starts.param_table)
-    assembled = kernel.step_matrices(starts.u, params, u_obs, starts.param_table, dyn_only=True).dyn
-    assert (kernel._held_map is not None) == (cfg.observation == "state" and not cfg.observe_flow_speed)
-    for row, i in enumerate(idx):
-        np.testing.assert_array_equal(store[i], assembled[row, :, : kernel.k_used].T)
-        own = kernel.episode_matrix(float(starts.u[row]), starts.params[row], float(u_obs[row]))
-        if cfg.observation == "state":  # (what one env flies: the same numbers)
-            np.testing.assert_array_equal(store[i], own.dyn[:, : kernel.k_used].T)
-        else:  # (a batch's products of sensor and hold rows are rounded as numpy's stacked matmul rounds them)
-            np.testing.assert_allclose(store[i], own.dyn[:, : kernel.k_used].T, rtol=0, atol=1e-14)
-    assert np.isnan(np.delete(store, idx, axis=0)).all()
+    batch = kernel.step_matrices(starts.u, list(starts.params), u_obs).F
+    for row in range(k):
+        own = kernel.step_matrices(starts.u[row : row + 1], [starts.params[row]], u_obs[row : row + 1]).F[0]
+        np.testing.assert_allclose(batch[row], own, rtol=0, atol=1e-14)
+        assert np.abs(own).max() > 0.1
+    if cfg.observe_flow_speed:  # the observed speed's row reads the constant column
+        np.testing.assert_array_equal(batch[:, cfg.n_channels, kernel.layout.z_one], u_obs)
 
 
 def test_draws_off_the_chord_are_redrawn_and_too_wide_spreads_say_so() -> None:
@@ -428,40 +418,18 @@ def test_noise_normals_are_standard_normal_and_independent() -> None:
 
 
 def test_noise_rows_are_a_function_of_key_and_step() -> None:
-    from flutter_env.plant.noise import noise_rows, rows_at
+    from flutter_env.plant.noise import noise_rows, row_into
 
     whole = noise_rows(99, 0, np.empty((200, 3)))
     np.testing.assert_array_equal(noise_rows(99, 150, np.empty((50, 3))), whole[150:])
     assert not np.array_equal(noise_rows(100, 0, np.empty((200, 3))), whole)
-    keys = np.array([5, 99, 7], dtype=np.uint64)
-    out = np.zeros((3, 3))
-    rows_at(keys, np.array([0, 17, 0]), np.array([1]), out)  # only wing 1, at its step 17
-    np.testing.assert_array_equal(out[1], whole[17])
-    assert not out[0].any() and not out[2].any()
-
-
-def test_batched_next_rows_are_the_rows_of_each_key_and_step() -> None:
-    """The vector env's pass over all wings (fast path per channel, rejected rows again) gives each
-    wing's own row bit for bit, including rows with the ziggurat's rare path, and leaves skipped rows."""
-    from flutter_env.plant.noise import next_rows, noise_rows
-
-    N, n = 3000, 6
-    rng = np.random.default_rng(11)
-    keys = rng.integers(0, 2**63, N, dtype=np.uint64) * np.uint64(2) + np.uint64(1)
-    steps = rng.integers(0, 1000, N)
-    skip = rng.random(N) < 0.1
-    out = rng.standard_normal((N, n))
-    before = out.copy()
-    next_rows(keys, steps, skip, out)
-    want = np.array([noise_rows(keys[j], int(steps[j]) + 1, np.empty((1, n)))[0] for j in range(N)])
-    np.testing.assert_array_equal(out[~skip], want[~skip])
-    np.testing.assert_array_equal(out[skip], before[skip])
-    # among them rows that took the rare path (only it reaches the tail beyond the base strip)
-    assert (np.abs(want) > 3.6541528853610088).any()
+    out = np.zeros(3)
+    row_into(np.uint64(99), np.int64(17), out)  # (the compiled step's call: one row)
+    np.testing.assert_array_equal(out, whole[17])
 
 
 def test_noisy_episodes_draw_their_keys_after_the_starts_and_quiet_ones_none() -> None:
-    from flutter_env.plant.kernel import draw_block
+    from flutter_env.plant.starts import draw_block
 
     quiet = EnvConfig()
     noisy = EnvConfig(observation="sensors", obs_noise=0.01)

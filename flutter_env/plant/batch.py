@@ -230,9 +230,9 @@ def check_actions(A: Any, shape: tuple[int, ...]) -> np.ndarray:
     try:
         A = np.asarray(A)
     except (TypeError, ValueError):
-        raise InvalidParameterError(f"{name} must be a real array of shape {shape}, got {A!r}") from None
+        raise InvalidParameterError(f"{name} must be a real numeric array of shape {shape}, got {A!r}") from None
     if A.shape != shape or A.dtype.kind not in "fiub":
-        raise InvalidParameterError(f"{name} must be a real array of shape {shape}, got {A.dtype} {A.shape}")
+        raise InvalidParameterError(f"{name} must be a real numeric array of shape {shape}, got {A.dtype} {A.shape}")
     if A.dtype.kind == "b" or (A.dtype.kind == "f" and A.dtype not in (np.float32, np.float64)):  # (numba's types)
         A = A.astype(np.float64)
     return A

@@ -2,10 +2,9 @@ r"""The normals of measurement noise and turbulence: a function of (episode key,
 
 Every episode of a noisy configuration draws one 64-bit *noise key* with its random start
 (:func:`~flutter_env.plant.starts.draw_block`); the normals of step ``k`` of that episode are a
-pure function of ``(key, k)`` (:func:`noise_rows`). So the single and the vector env, which
-draw the same keys from the same seeds, see the same noise whatever order their wings step
-in, and a vector env fills the rows of all its wings in one compiled call instead of one
-generator call per wing (which cost more than the rest of a step at 4096 wings).
+pure function of ``(key, k)`` (:func:`noise_rows`; :func:`row_into` for the compiled step). So the
+single and the vector env, which draw the same keys from the same seeds, see the same noise
+whatever order their wings step in, without a generator call per wing.
 
 The generator: a SplitMix64 stream per ``(key, k)`` (its state starts at ``mix(key + k G)``,
 ``G`` the golden-ratio increment; Steele, Lea and Flood 2014, the generator numpy uses to seed
@@ -24,7 +23,7 @@ import numpy as np
 
 from flutter_env.arrays import FloatArray
 
-__all__ = ["KEY_DTYPE", "next_rows", "noise_rows", "row_into", "rows_at"]
+__all__ = ["KEY_DTYPE", "noise_rows", "row_into"]
 
 #: The dtype of noise keys.
 KEY_DTYPE = np.uint64
@@ -55,10 +54,6 @@ def _tables() -> tuple[np.ndarray, FloatArray, FloatArray]:
 
 
 _KI, _WI, _FI = _tables()
-# (the batched fast path's tables: index = layer + 256 sign, so that the sign is one table look-up)
-_WS = np.concatenate([_WI, -_WI])
-_KS = np.concatenate([_KI, _KI]).astype(np.int64)
-_MAGIC = np.uint64(0x4330000000000000)  # the bits of 2^52: (bits(2^52) | m) as a double is 2^52 + m, m < 2^52
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -136,64 +131,6 @@ def _rows(key: np.uint64, first: np.int64, out: FloatArray, ki: np.ndarray, wi: 
 
 
 @numba.njit(cache=True, nogil=True)
-def _at(keys: np.ndarray, steps: np.ndarray, idx: np.ndarray, out: FloatArray, ki: np.ndarray, wi: FloatArray,
-        fi: FloatArray) -> None:  # pragma: no cover (compiled)
-    for j in range(idx.shape[0]):
-        i = idx[j]
-        _row(keys[i], steps[i], out[i], ki, wi, fi)
-
-
-@numba.njit(cache=True, nogil=True)
-def _mix_all(s: np.ndarray, inc: np.uint64, out: np.ndarray) -> None:  # pragma: no cover (compiled)
-    """``out[j] = mix(s[j] + inc)`` (its own loop, so that it vectorizes)."""
-    for j in range(s.shape[0]):
-        out[j] = _mix(s[j] + inc)
-
-
-@numba.njit(cache=True, nogil=True)
-def _fast_column(r: np.ndarray, bits: np.ndarray, out: np.ndarray, c: int, ws: FloatArray, ks: np.ndarray,
-                 rejected: np.ndarray) -> None:  # pragma: no cover (compiled)
-    """``out[j, c]``: the ziggurat's fast-path normal of the 64-bit output ``r[j]`` (:func:`_candidate`'s value,
-    the magnitude converted to a double by the bits of ``2^52 + m`` and the sign from the table); a
-    candidate the fast path rejects marks ``rejected[j]``. ``bits``: scratch (N,) uint64."""
-    mask = np.uint64(0x000FFFFFFFFFFFFF)
-    for j in range(r.shape[0]):
-        bits[j] = ((r[j] >> np.uint64(9)) & mask) | _MAGIC
-    as_float = bits.view(np.float64)
-    for j in range(r.shape[0]):
-        rr = r[j]
-        t = np.int64(rr & np.uint64(0x1FF))  # layer and sign
-        out[j, c] = (as_float[j] - 4503599627370496.0) * ws[t]
-        rejected[j] |= np.int64((rr >> np.uint64(9)) & mask) >= ks[t]
-
-
-@numba.njit(cache=True, nogil=True)
-def next_rows(keys: np.ndarray, steps: np.ndarray, skip: np.ndarray,
-              out: FloatArray) -> None:  # pragma: no cover (compiled)
-    """``out[j]`` (N, n) := the normals of step ``steps[j] + 1`` of the episode with ``keys[j]``, for every
-    ``j`` not in ``skip`` (a bool per wing), bit for bit :func:`_row`'s, in passes over all wings: each
-    channel's fast path (whose stream state is the row's start plus ``c + 1`` increments while no
-    candidate was rejected), then :func:`_row` again for the rows with a rejection (4 % of rows of 6)."""
-    N, n = out.shape
-    golden = np.uint64(0x9E3779B97F4A7C15)
-    start = np.empty(N, dtype=np.uint64)
-    for j in range(N):
-        start[j] = keys[j] + np.uint64(steps[j] + 1) * golden
-    _mix_all(start, np.uint64(0), start)
-    kept = np.flatnonzero(skip)
-    saved = out[kept].copy()  # (the fast path writes every row; the skipped ones are put back)
-    r, bits = np.empty(N, dtype=np.uint64), np.empty(N, dtype=np.uint64)
-    rejected = np.zeros(N, dtype=np.bool_)
-    for c in range(n):
-        _mix_all(start, np.uint64(c + 1) * golden, r)
-        _fast_column(r, bits, out, c, _WS, _KS, rejected)
-    for j in range(N):
-        if rejected[j]:
-            _row(keys[j], steps[j] + 1, out[j], _KI, _WI, _FI)
-    out[kept] = saved
-
-
-@numba.njit(cache=True, nogil=True)
 def row_into(key: np.uint64, step: np.int64, out: FloatArray) -> None:  # pragma: no cover (compiled)
     """``out`` (n,) := the normals of step ``step`` of the episode with ``key`` (for compiled callers)."""
     _row(key, step, out, _KI, _WI, _FI)
@@ -205,8 +142,3 @@ def noise_rows(key: int | np.uint64, first: int, out: FloatArray) -> FloatArray:
     _rows(np.uint64(key), np.int64(first), out, _KI, _WI, _FI)
     return out
 
-
-def rows_at(keys: np.ndarray, steps: np.ndarray, idx: np.ndarray, out: FloatArray) -> None:
-    """``out[i]`` (N, n) := the normals of step ``steps[i]`` of the episode with ``keys[i]``, for ``i`` in ``idx``."""
-    if len(idx):
-        _at(keys, np.asarray(steps, dtype=np.int64), np.asarray(idx, dtype=np.int64), out, _KI, _WI, _FI)
