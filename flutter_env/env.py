@@ -17,11 +17,11 @@ from gymnasium.error import ResetNeeded
 from numpy.typing import ArrayLike
 
 from flutter_env.errors import InvalidParameterError, ParameterTypeError
-from flutter_env.plant.config import EnvConfig, arguments_table, keywords
 from flutter_env.plant.batch import WingBatch, check_actions
+from flutter_env.plant.config import EnvConfig, arguments_table, keywords
 from flutter_env.plant.kernel import Kernel
-from flutter_env.plant.starts import EPISODE_CHUNK, draw_block, episode_starts
 from flutter_env.plant.linear import LinearModel
+from flutter_env.plant.starts import EPISODE_CHUNK, draw_block, episode_starts
 
 __all__ = ["TwoPlateWingEnv", "check_keywords", "check_options"]
 

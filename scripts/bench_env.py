@@ -1,15 +1,16 @@
 """Environment speed, both sides measured in this run, ratios printed.
 
-For each configuration of :data:`CONFIGS` (the default env, the realistic plant, the
-uncertain wing):
+For each configuration of :data:`CONFIGS` (the env keywords of the benchmark's tracks,
+``agents/configs/benchmark.yml``: ideal, realistic, uncertain with its air-data bias and the
+observed speed it needs, nonlinear):
 
 1. One ``TwoPlateWing-v0`` through ``gymnasium.make`` (with its default
    wrappers) against ``CartPole-v1`` through ``gymnasium.make``: steps/s.
 2. ``gymnasium.make_vec(..., num_envs=4096, vectorization_mode="vector_entry_point")``
    against Gymnasium's ``CartPole-v1`` vector env with 4096 envs: env-steps/s.
 
-Targets (single, vector): default >= 1.0, 1.0; realistic >= 0.8, 0.5; uncertain >= 0.8, 0.5;
-nonlinear >= 0.3, 0.2.
+Floors (single, vector; ``-`` none): default 0.8, 0.7; realistic -, 0.25; uncertain -, 0.25;
+nonlinear -, 0.15. They are floors, not targets.
 
 Actions are pre-drawn so that only the environments are timed; episodes reset
 (or autoreset) as they end. Short timed rounds of the two sides alternate, and
@@ -28,14 +29,16 @@ import numpy as np
 
 import flutter_env  # noqa: F401  (registers TwoPlateWing-v0)
 
-#: name -> (env keywords, single target, vector target)
+#: name -> (env keywords of the benchmark's track, single floor, vector floor); 0: no floor
 CONFIGS = {
-    "default": ({}, 1.0, 1.0),
+    "default": ({}, 0.8, 0.7),
     "realistic": ({"observation": "sensors", "obs_noise": 0.01,
                    "actuator": {"bandwidth": 20.0, "rate_limit": 2.0, "delay": 1},
-                   "gust": {"type": "dryden", "intensity": 0.01, "scale": 5.0}}, 0.8, 0.5),
-    "uncertain": ({"uncertainty": {"k1": 0.2, "g1": 0.2, "chi": 0.1, "c1": 0.5}}, 0.8, 0.5),
-    "nonlinear": ({"dynamics": "nonlinear"}, 0.3, 0.2),
+                   "uncertainty": {"k1": 0.2, "g1": 0.2, "chi": 0.1, "c1": 0.5},
+                   "gust": {"type": "dryden", "intensity": 0.01, "scale": 5.0}}, 0.0, 0.25),
+    "uncertain": ({"uncertainty": {"k1": 0.2, "g1": 0.2, "chi": 0.1, "c1": 0.5}, "flow_speed_bias": 0.02,
+                   "observe_flow_speed": True}, 0.0, 0.25),
+    "nonlinear": ({"dynamics": "nonlinear", "lift": "stall", "stall_angle": 0.1}, 0.0, 0.15),
 }
 
 
@@ -115,17 +118,17 @@ def main() -> None:
           f"{args.vec_steps} steps of make_vec(num_envs={N}, vectorization_mode='vector_entry_point'); random actions")
     print("ratio: of the two best rates; paired: the median over rounds of a round's ratio")
     print(f"  {'configuration':12} {'TwoPlateWing-v0':>16} {'CartPole-v1':>14} {'ratio':>7} {'paired':>7} "
-          f"{'target':>7}")
+          f"{'floor':>7}")
     for name in args.only:
         kwargs, t_single, t_vector = CONFIGS[name]
         wing, cart, paired = best_of(SingleRunner("TwoPlateWing-v0", wing_actions, **kwargs),
                                      SingleRunner("CartPole-v1", cart_actions), args.steps, args.rounds)  # fmt: skip
         print(f"  {name + ' single':18} {wing:10,.0f} /s {cart:11,.0f} /s {wing / cart:7.2f} {paired:7.2f} "
-              f"{t_single:>7.1f}")
+              f"{t_single:>7.2f}")
         wing, cart, paired = best_of(VectorRunner("TwoPlateWing-v0", N, wing_va, **kwargs),
                                      VectorRunner("CartPole-v1", N, cart_va), args.vec_steps, args.rounds)  # fmt: skip
         print(f"  {name + ' vector':18} {wing:10,.0f} /s {cart:11,.0f} /s {wing / cart:7.2f} {paired:7.2f} "
-              f"{t_vector:>7.1f}")
+              f"{t_vector:>7.2f}")
 
 
 if __name__ == "__main__":

@@ -406,7 +406,7 @@ def test_a_seeded_partial_reset_seeds_only_the_sub_envs_it_resets() -> None:
     for _ in range(300):  # through sub-env 1's next autoresets
         act = rng.uniform(-1, 1, (2, 4)).astype(np.float32)
         a, _, ta, tra, _ = ours.step(act)
-        b, _, tb, trb, _ = sync.step(act)
+        b, *_ = sync.step(act)
         np.testing.assert_array_equal(a, b)
         resets += int(ta[1] or tra[1])
     assert resets >= 1

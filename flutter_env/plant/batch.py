@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from typing import Any
 
-
 import numpy as np
 from numpy.typing import NDArray
 
@@ -76,8 +75,13 @@ class WingBatch:
         return state
 
     # --- new episodes --------------------------------------------------------------------------
-    def start(self, idx: NDArray[np.intp], starts: EpisodeStarts, options: list[dict[str, Any]] | None = None,
-              built: tuple[FloatArray, FloatArray | None] | None = None) -> tuple[np.ndarray, dict[str, Any]]:  # fmt: skip
+    def start(
+        self,
+        idx: NDArray[np.intp],
+        starts: EpisodeStarts,
+        options: list[dict[str, Any]] | None = None,
+        built: tuple[FloatArray, FloatArray | None] | None = None,
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         """Begin new episodes in wings ``idx`` from ``starts`` (rows matching ``idx``); ``options[i]``: wing ``i``'s
         reset options (``state``, ``flow_speed``, ``params``); ``built``: the episodes' step matrices made ahead
         (:class:`~flutter_env.plant.prefetch.Prefetch`): transposes (len(idx), k_used, n_dyn) and sensor matrices or
@@ -143,8 +147,14 @@ class WingBatch:
         """The nominal wing's sensor matrix at the nominal speed (every wing's where it does not vary)."""
         return self.kernel.step_matrix(self.kernel.cfg.flow_speed[0]).blocks.Cx
 
-    def _own_matrices(self, idx: NDArray[np.intp], u: FloatArray, params: np.ndarray, u_obs: FloatArray,
-                      built: tuple[FloatArray, FloatArray | None] | None) -> None:  # fmt: skip
+    def _own_matrices(
+        self,
+        idx: NDArray[np.intp],
+        u: FloatArray,
+        params: np.ndarray,
+        u_obs: FloatArray,
+        built: tuple[FloatArray, FloatArray | None] | None,
+    ) -> None:
         """The wings ``idx`` get their own step matrices (every wing from then on has its own store row)."""
         kernel, L = self.kernel, self.kernel.layout
         if built is None:
@@ -209,7 +219,8 @@ class WingBatch:
 
 
 def transposed(F: FloatArray, k_used: int) -> FloatArray:
-    """``F``'s (k, n_dyn, >= k_used) first ``k_used`` columns, transposed, as the product reads them: (k, k_used, n_dyn)."""
+    """``F``'s (k, n_dyn, >= k_used) first ``k_used`` columns, transposed, as the product reads them:
+    (k, k_used, n_dyn)."""
     return np.ascontiguousarray(F[:, :, :k_used].transpose(0, 2, 1))
 
 

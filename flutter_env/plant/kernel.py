@@ -54,8 +54,9 @@ class Kernel:
         """The step matrix of the nominal wing at speed ``u`` (cached)."""
         return self._nominal(u)[0]
 
-    def step_matrices(self, u: FloatArray, params: list[WingParams], u_obs: FloatArray,
-                      table: FloatArray | None = None) -> StepMatrix:  # fmt: skip
+    def step_matrices(
+        self, u: FloatArray, params: list[WingParams], u_obs: FloatArray, table: FloatArray | None = None
+    ) -> StepMatrix:
         """Step matrices of k episodes at once (one batched zero-order hold; leading axis k; ``table``:
         the wings' numeric fields (k, 15), if at hand)."""
         return build_step_matrix(self.cfg, self.layout, plant_blocks(self.cfg, params, u, table), u_obs)
@@ -83,7 +84,8 @@ class Kernel:
         return np.ascontiguousarray(np.concatenate([b.Cx, b.Dv], axis=1))
 
     def reset_channels(self, x0: FloatArray, Cx: FloatArray, u_obs: FloatArray) -> FloatArray:
-        """(k, obs_dim) noise-free channels at a reset (nothing held): ``Cx x0`` (``Cx`` (p, 8) or (k, p, 8)), ``u_obs``."""
+        """(k, obs_dim) noise-free channels at a reset (nothing held): ``Cx x0`` (``Cx`` (p, 8) or (k, p, 8)),
+        then ``u_obs``."""
         cfg = self.cfg
         if cfg.observation == "state" and not cfg.observe_actuator:
             chan = x0
@@ -108,8 +110,13 @@ class Kernel:
         nominal = params is None or params is cfg.params
         if nominal and self._nl_nominal is not None:
             return self._nl_nominal
-        model = NonlinearModel(cfg.params if nominal else params, cubic_stiffness=cfg.cubic_stiffness,
-                               freeplay=cfg.freeplay, lift=cfg.lift, stall_angle=cfg.stall_angle)  # fmt: skip
+        model = NonlinearModel(
+            cfg.params if nominal else params,
+            cubic_stiffness=cfg.cubic_stiffness,
+            freeplay=cfg.freeplay,
+            lift=cfg.lift,
+            stall_angle=cfg.stall_angle,
+        )
         if nominal:
             self._nl_nominal = model
         return model
@@ -128,11 +135,13 @@ class Kernel:
         lo, hi = self.cfg.flow_speed
         if self.cfg.observe_flow_speed and not lo <= v <= hi and hi > lo:
             raise InvalidParameterError(
-                f"options['flow_speed'] must lie in the env's observed range [{lo:g}, {hi:g}], got {v:g}")
+                f"options['flow_speed'] must lie in the env's observed range [{lo:g}, {hi:g}], got {v:g}"
+            )
         if self.cfg.observe_flow_speed and hi == lo and v != lo:
             raise InvalidParameterError(
                 f"options['flow_speed'] must be the env's observed flow speed {lo:g}, got {v:g}; make the env with "
-                "a flow_speed range to observe others")
+                "a flow_speed range to observe others"
+            )
         return v
 
     def check_params(self, value: Any) -> WingParams:

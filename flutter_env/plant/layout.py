@@ -95,8 +95,9 @@ class Layout:
             y_x = slice(obs_dim, obs_dim + N_STATE)
             e = obs_dim + N_STATE
         y_tau = slice(e, e + n * lag)
-        return Layout(n, lag, pipeline, obs_dim, z_x, z_tau, z_a, z_v, z_w, z_one, z_dim, k_used, y_obs, y_x, y_tau,
-                      y_tau.stop)
+        return Layout(
+            n, lag, pipeline, obs_dim, z_x, z_tau, z_a, z_v, z_w, z_one, z_dim, k_used, y_obs, y_x, y_tau, y_tau.stop
+        )
 
 
 def factor(W: FloatArray) -> FloatArray:
@@ -135,17 +136,20 @@ def _stacked(params: list[WingParams], table: FloatArray | None = None) -> dict[
     return out
 
 
-def _first_order_columns(cfg: EnvConfig, params: list[WingParams], u: float | FloatArray,
-                         table: FloatArray | None) -> FloatArray:  # fmt: skip
+def _first_order_columns(
+    cfg: EnvConfig, params: list[WingParams], u: float | FloatArray, table: FloatArray | None
+) -> FloatArray:
     """``[A, B, G]`` (8, 8 + n + 1, k) of the wings ``params`` at speeds ``u`` (k,), one a column."""
     from flutter_env.model import check_flow_speed, first_order_columns
 
-    return first_order_columns(_stacked(params, table), np.broadcast_to(check_flow_speed(u), (len(params),)),
-                               cfg.actuated)  # fmt: skip
+    return first_order_columns(
+        _stacked(params, table), np.broadcast_to(check_flow_speed(u), (len(params),)), cfg.actuated
+    )
 
 
-def plant_blocks(cfg: EnvConfig, params: WingParams | list[WingParams], u: float | FloatArray,
-                 table: FloatArray | None = None) -> Blocks:  # fmt: skip
+def plant_blocks(
+    cfg: EnvConfig, params: WingParams | list[WingParams], u: float | FloatArray, table: FloatArray | None = None
+) -> Blocks:
     """:class:`Blocks` of one wing at one speed, or of a list of wings at speeds ``u`` (k,) (batched;
     ``table`` the list's numeric fields (k, 15) if at hand)."""
     from flutter_env.model import discretize_columns

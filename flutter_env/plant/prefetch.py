@@ -44,8 +44,9 @@ class Prefetch:
     def ready(self, idx: NDArray[np.intp], episodes: NDArray[np.int64]) -> NDArray[np.bool_]:
         return self.episode[idx] == episodes
 
-    def fill(self, idx: NDArray[np.intp], episodes: NDArray[np.int64], U: FloatArray, Zn: FloatArray,
-             keys: np.ndarray) -> None:  # fmt: skip
+    def fill(
+        self, idx: NDArray[np.intp], episodes: NDArray[np.int64], U: FloatArray, Zn: FloatArray, keys: np.ndarray
+    ) -> None:
         """Build the starts of episodes ``episodes`` of wings ``idx`` from their rows of random numbers."""
         kernel = self.kernel
         cfg, L = kernel.cfg, kernel.layout

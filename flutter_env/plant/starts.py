@@ -23,8 +23,16 @@ from flutter_env.plant.gusts import DrydenGust, OneMinusCosineGust
 from flutter_env.plant.noise import KEY_DTYPE
 from flutter_env.uncertainty import CANDIDATES, draw_param_table, wings_of
 
-__all__ = ["EPISODE_CHUNK", "EpisodeStarts", "draw_block", "draw_counts", "episode_starts", "fault_step", "noisy",
-           "observed_speeds"]
+__all__ = [
+    "EPISODE_CHUNK",
+    "EpisodeStarts",
+    "draw_block",
+    "draw_counts",
+    "episode_starts",
+    "fault_step",
+    "noisy",
+    "observed_speeds",
+]
 
 #: Episodes whose random start is drawn at once (per environment; the same in the vector env).
 EPISODE_CHUNK = 64
@@ -42,8 +50,14 @@ def draw_counts(cfg: EnvConfig) -> tuple[int, int]:
     each fault's time. Normals: the four initial angles, the Dryden filter's initial state.
     """
     lo, hi = cfg.init_scale
-    n_unif = (int(cfg.sampled) + int(hi > lo) + sum(glo != ghi for glo, ghi in _gust_ranges(cfg))
-              + CANDIDATES * len(cfg.uncertainty) + int(cfg.flow_speed_bias is not None) + len(cfg.faults))
+    n_unif = (
+        int(cfg.sampled)
+        + int(hi > lo)
+        + sum(glo != ghi for glo, ghi in _gust_ranges(cfg))
+        + CANDIDATES * len(cfg.uncertainty)
+        + int(cfg.flow_speed_bias is not None)
+        + len(cfg.faults)
+    )
     n_norm = N_DOF + 2 * int(isinstance(cfg.gust, DrydenGust))
     return n_unif, n_norm
 
@@ -141,9 +155,7 @@ def episode_starts(cfg: EnvConfig, U: FloatArray, Zn: FloatArray, keys: np.ndarr
             fault_times[:, j] = f.at[0] + (f.at[1] - f.at[0]) * U[:, col]
             col += 1
     normals = Zn[:, N_DOF : N_DOF + 2] if isinstance(cfg.gust, DrydenGust) else None
-    return EpisodeStarts(u, bias, x0, gust_params, normals, params, fault_times, table,
-                         keys if noisy(cfg) else None)  # fmt: skip
-
+    return EpisodeStarts(u, bias, x0, gust_params, normals, params, fault_times, table, keys if noisy(cfg) else None)
 
 
 def fault_step(t: float, dt: float) -> int:

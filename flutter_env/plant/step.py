@@ -44,8 +44,20 @@ from flutter_env.plant.gusts import DrydenGust, OneMinusCosineGust
 from flutter_env.plant.layout import Layout, factor
 from flutter_env.plant.noise import KEY_DTYPE, row_into
 
-__all__ = ["STATE_BOUND", "Outputs", "Plant", "config_record", "entry_point", "inputs", "observe", "outputs",
-           "outputs_nonlinear", "start_noise", "step_linear", "wings"]
+__all__ = [
+    "STATE_BOUND",
+    "Outputs",
+    "Plant",
+    "config_record",
+    "entry_point",
+    "inputs",
+    "observe",
+    "outputs",
+    "outputs_nonlinear",
+    "start_noise",
+    "step_linear",
+    "wings",
+]
 
 #: A state of a larger norm counts as not finite: its square, the reward, would overflow.
 STATE_BOUND = 1e150
@@ -69,23 +81,43 @@ def config_record(cfg: EnvConfig, layout: Layout, low: FloatArray, high: FloatAr
     std = np.zeros(m)
     std[: cfg.n_channels] = cfg.obs_noise
     fields = {
-        "n": (np.int64, n), "z_tau": (np.int64, L.z_tau.start if L.lag else -1), "z_a": (np.int64, L.z_a.start),
-        "z_v": (np.int64, L.z_v.start if L.pipeline else -1), "z_w": (np.int64, L.z_w),
-        "k_used": (np.int64, L.k_used), "n_dyn": (np.int64, L.n_dyn), "y_x": (np.int64, L.y_x.start),
-        "y_tau": (np.int64, L.y_tau.start if L.lag else -1), "obs_dim": (np.int64, m),
-        "n_channels": (np.int64, cfg.n_channels), "max_torque": ((np.float64, n), cfg.max_torque),
-        "delay": (np.int64, cfg.delay), "rate_limited": (np.bool_, cfg.rate_limit is not None),
+        "n": (np.int64, n),
+        "z_tau": (np.int64, L.z_tau.start if L.lag else -1),
+        "z_a": (np.int64, L.z_a.start),
+        "z_v": (np.int64, L.z_v.start if L.pipeline else -1),
+        "z_w": (np.int64, L.z_w),
+        "k_used": (np.int64, L.k_used),
+        "n_dyn": (np.int64, L.n_dyn),
+        "y_x": (np.int64, L.y_x.start),
+        "y_tau": (np.int64, L.y_tau.start if L.lag else -1),
+        "obs_dim": (np.int64, m),
+        "n_channels": (np.int64, cfg.n_channels),
+        "max_torque": ((np.float64, n), cfg.max_torque),
+        "delay": (np.int64, cfg.delay),
+        "rate_limited": (np.bool_, cfg.rate_limit is not None),
         "rate_step": ((np.float64, n), np.zeros(n) if cfg.rate_limit is None else cfg.rate_limit * cfg.dt),
-        "fault_kind": (np.int64, FAULT_NONE if fault is None else (FAULT_STUCK if fault.kind == "stuck" else FAULT_LOSS)),
+        "fault_kind": (
+            np.int64,
+            FAULT_NONE if fault is None else (FAULT_STUCK if fault.kind == "stuck" else FAULT_LOSS),
+        ),
         "fault_index": (np.int64, -1 if fault is None else fault.index),
         "effectiveness": (np.float64, 0.0 if fault is None else fault.effectiveness),
-        "gust_kind": (np.int64, GUST_DRYDEN if dryden else (GUST_COSINE if isinstance(cfg.gust, OneMinusCosineGust)
-                                                           else GUST_NONE)),
-        "dt": (np.float64, cfg.dt), "noisy": (np.bool_, cfg.noisy), "n_noise": (np.int64, n_sensor_noise + 2 * dryden),
-        "eta": (np.int64, n_sensor_noise), "noise_std": ((np.float64, m), std), "low": ((np.float64, m), low),
-        "high": ((np.float64, m), high), "angle_limit": (np.float64, cfg.angle_limit),
-        "state_bound2": (np.float64, STATE_BOUND**2), "q_diagonal": (np.bool_, _diagonal(Lq)),
-        "Lq": ((np.float64, (N_STATE, N_STATE)), Lq), "r_diagonal": (np.bool_, _diagonal(Lr)),
+        "gust_kind": (
+            np.int64,
+            GUST_DRYDEN if dryden else (GUST_COSINE if isinstance(cfg.gust, OneMinusCosineGust) else GUST_NONE),
+        ),
+        "dt": (np.float64, cfg.dt),
+        "noisy": (np.bool_, cfg.noisy),
+        "n_noise": (np.int64, n_sensor_noise + 2 * dryden),
+        "eta": (np.int64, n_sensor_noise),
+        "noise_std": ((np.float64, m), std),
+        "low": ((np.float64, m), low),
+        "high": ((np.float64, m), high),
+        "angle_limit": (np.float64, cfg.angle_limit),
+        "state_bound2": (np.float64, STATE_BOUND**2),
+        "q_diagonal": (np.bool_, _diagonal(Lq)),
+        "Lq": ((np.float64, (N_STATE, N_STATE)), Lq),
+        "r_diagonal": (np.bool_, _diagonal(Lr)),
         "Lr": ((np.float64, (n, n)), Lr),
     }
     rec = np.zeros(1, dtype=np.dtype([(k, t) for k, (t, _) in fields.items()], align=True))
@@ -118,17 +150,24 @@ def wings_dtype(rec: np.ndarray) -> np.dtype:
     """The record of one wing's episode state (:func:`wings`)."""
     c = rec[0]
     n = int(c["n"])
-    return np.dtype([
-        ("ring", np.float64, (max(int(c["delay"]), 1), n)),  # the delay line: slot k % delay, the command of k - delay
-        ("rate_out", np.float64, (n,)),  # the rate limiter's last output
-        ("gust", np.float64, (2,)),  # the Dryden filter's state
-        ("dryden", np.float64, (DRYDEN_COEFFICIENTS,)),  # the Dryden filter: c, Phi, L, row by row
-        ("cosine", np.float64, (3,)),  # the 1-cosine gust's amplitude, start and length
-        ("noise", np.float64, (max(int(c["n_noise"]), 1),)),  # the current step's normals: sensors', turbulence's
-        ("key", KEY_DTYPE),  # the episode's noise key
-        ("steps", np.int64),  # steps taken in the episode
-        ("fault_step", np.int64),  # the first faulted step
-    ], align=True)  # fmt: skip
+    return np.dtype(
+        [
+            (
+                "ring",
+                np.float64,
+                (max(int(c["delay"]), 1), n),
+            ),  # the delay line: slot k % delay, the command of k - delay
+            ("rate_out", np.float64, (n,)),  # the rate limiter's last output
+            ("gust", np.float64, (2,)),  # the Dryden filter's state
+            ("dryden", np.float64, (DRYDEN_COEFFICIENTS,)),  # the Dryden filter: c, Phi, L, row by row
+            ("cosine", np.float64, (3,)),  # the 1-cosine gust's amplitude, start and length
+            ("noise", np.float64, (max(int(c["n_noise"]), 1),)),  # the current step's normals: sensors', turbulence's
+            ("key", KEY_DTYPE),  # the episode's noise key
+            ("steps", np.int64),  # steps taken in the episode
+            ("fault_step", np.int64),  # the first faulted step
+        ],
+        align=True,
+    )
 
 
 def wings(rec: np.ndarray, N: int) -> np.ndarray:
@@ -151,8 +190,14 @@ class Outputs(NamedTuple):
         """New outputs of N wings (``n`` actuators): one block for the float64 ones, views of it."""
         block = np.empty((n_dyn + 2 * n + 2, N))
         e = n_dyn + n
-        return Outputs(np.empty((N, obs_dim), dtype=np.float32), block[:n_dyn], block[n_dyn:e], block[e : e + n],
-                       block[e + n :], np.empty(N, dtype=bool))
+        return Outputs(
+            np.empty((N, obs_dim), dtype=np.float32),
+            block[:n_dyn],
+            block[n_dyn:e],
+            block[e : e + n],
+            block[e + n :],
+            np.empty(N, dtype=bool),
+        )
 
 
 # --- the parts of a step, each over all wings (a wing a column of Z and of the outputs) -------------
@@ -199,7 +244,8 @@ def quadratic(L: FloatArray, diagonal: bool, V: FloatArray, start: int, out: Flo
 
 @numba.njit(cache=True, nogil=True)
 def costs(c: np.record, Z: FloatArray, cost: FloatArray) -> None:  # pragma: no cover (compiled)
-    """``cost[0] = dt x_k' Q x_k``, ``cost[1] = dt tau_cmd' R tau_cmd`` (``|sqrt(dt) Lq x|^2``, ``|sqrt(dt) Lr a|^2``)."""
+    """``cost[0] = dt x_k' Q x_k``, ``cost[1] = dt tau_cmd' R tau_cmd`` (``|sqrt(dt) Lq x|^2``,
+    ``|sqrt(dt) Lr a|^2``)."""
     quadratic(c.Lq, c.q_diagonal, Z, 0, cost[0])
     quadratic(c.Lr, c.r_diagonal, Z, c.z_a, cost[1])
 
@@ -280,8 +326,9 @@ def product(T: FloatArray, Z: FloatArray, k_used: int, Y: FloatArray) -> None:  
 
 
 @numba.njit(cache=True, nogil=True)
-def torque_out(c: np.record, Z: FloatArray, Y: FloatArray, cmd: FloatArray,
-               torque: FloatArray) -> None:  # pragma: no cover (compiled)
+def torque_out(
+    c: np.record, Z: FloatArray, Y: FloatArray, cmd: FloatArray, torque: FloatArray
+) -> None:  # pragma: no cover (compiled)
     """The applied torques of the step: the lag's next state, else the actuator input, else the command."""
     for i in range(c.n):
         if c.z_tau >= 0:
@@ -350,8 +397,9 @@ def observe(c: np.record, W: np.ndarray, idx: np.ndarray, Y: FloatArray, obs: np
 
 
 @numba.njit(cache=True, nogil=True)
-def nonlinear_rows(c: np.record, H: FloatArray, X: FloatArray, torque: FloatArray,
-                   Y: FloatArray) -> None:  # pragma: no cover (compiled)
+def nonlinear_rows(
+    c: np.record, H: FloatArray, X: FloatArray, torque: FloatArray, Y: FloatArray
+) -> None:  # pragma: no cover (compiled)
     """The next states ``X`` (8, N) of the unlinearized dynamics and their channels ``H [x; torque]`` into ``Y``.
     A next state that is not finite (the structure failed long ago) keeps the linear plant's rows."""
     for j in range(X.shape[1]):
@@ -401,8 +449,9 @@ def outputs(rec: np.ndarray, W: np.ndarray, P: Plant, every: np.ndarray, O: Outp
 
 
 @numba.njit(cache=True, nogil=True)
-def step_linear(rec: np.ndarray, W: np.ndarray, P: Plant, A: np.ndarray, every: np.ndarray,
-                O: Outputs) -> bool:  # pragma: no cover (compiled)
+def step_linear(
+    rec: np.ndarray, W: np.ndarray, P: Plant, A: np.ndarray, every: np.ndarray, O: Outputs
+) -> bool:  # pragma: no cover (compiled)
     """One step of the linear plant (:func:`inputs`, then :func:`outputs`); ``False`` if an action is not finite."""
     if not inputs(rec, W, P, A, O):
         return False
@@ -411,8 +460,9 @@ def step_linear(rec: np.ndarray, W: np.ndarray, P: Plant, A: np.ndarray, every: 
 
 
 @numba.njit(cache=True, nogil=True)
-def outputs_nonlinear(rec: np.ndarray, W: np.ndarray, P: Plant, H: FloatArray, X: FloatArray, every: np.ndarray,
-                      O: Outputs) -> None:  # pragma: no cover (compiled)
+def outputs_nonlinear(
+    rec: np.ndarray, W: np.ndarray, P: Plant, H: FloatArray, X: FloatArray, every: np.ndarray, O: Outputs
+) -> None:  # pragma: no cover (compiled)
     """The rest of a step of the unlinearized dynamics from their next states ``X`` (8, N): their rows, then 5-7."""
     nonlinear_rows(rec[0], H, X, O.torque, O.Y)
     outputs(rec, W, P, every, O)
