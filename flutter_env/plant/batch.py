@@ -84,7 +84,7 @@ class WingBatch:
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Begin new episodes in wings ``idx`` from ``starts`` (rows matching ``idx``); ``options[i]``: wing ``i``'s
         reset options (``state``, ``flow_speed``, ``params``); ``built``: the episodes' step matrices made ahead
-        (:class:`~flutter_env.plant.prefetch.Prefetch`): transposes (len(idx), k_used, n_dyn) and sensor matrices or
+        (:class:`~flutter_env.plant.prefetch.Prefetch`): transposes (k_used, n_dyn, len(idx)) and sensor matrices or
         ``None``.
 
         Returns the wings' first observations (len(idx), obs_dim) and ``{"x0", "u", "u_obs", "params",
@@ -162,11 +162,11 @@ class WingBatch:
             built = (transposed(m.F, L.k_used), m.blocks.Cx if kernel.cx_varies else None)
         rows, Cx = built
         if not self.own:
-            self.plant = self.plant._replace(T=np.repeat(self.plant.T, self.N, axis=0))
+            self.plant = self.plant._replace(T=np.repeat(self.plant.T, self.N, axis=2))
             if kernel.cx_varies:
                 self.Cx = np.repeat(self._nominal_Cx()[None], self.N, axis=0)
             self.own = True
-        self.plant.T[idx] = rows
+        self.plant.T[:, :, idx] = rows
         if Cx is not None and self.Cx is not None:
             self.Cx[idx] = Cx
 
@@ -219,9 +219,9 @@ class WingBatch:
 
 
 def transposed(F: FloatArray, k_used: int) -> FloatArray:
-    """``F``'s (k, n_dyn, >= k_used) first ``k_used`` columns, transposed, as the product reads them:
-    (k, k_used, n_dyn)."""
-    return np.ascontiguousarray(F[:, :, :k_used].transpose(0, 2, 1))
+    """``F``'s (k, n_dyn, >= k_used) first ``k_used`` columns, transposed as the product reads them:
+    (k_used, n_dyn, k), a wing last."""
+    return np.ascontiguousarray(F[:, :, :k_used].transpose(2, 1, 0))
 
 
 def object_array(items: list[Any]) -> np.ndarray:

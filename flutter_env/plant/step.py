@@ -142,7 +142,7 @@ def _diagonal(M: FloatArray) -> bool:
 class Plant(NamedTuple):
     """The linear part of a step of N wings, ``Y = F Z``, a wing a column (:mod:`flutter_env.plant.layout`)."""
 
-    T: FloatArray  # (1 or N, k_used, n_dyn) the step matrix's used columns, transposed: every wing's or each one's
+    T: FloatArray  # (k_used, n_dyn, 1 or N) the step matrix's used columns, transposed: every wing's or each one's
     Z: FloatArray  # (z_dim, N) the product's input: x, tau and v the current ones
 
 
@@ -302,27 +302,22 @@ def gust_in(c: np.record, W: np.ndarray, Z: FloatArray) -> None:  # pragma: no c
 
 @numba.njit(cache=True, nogil=True)
 def product(T: FloatArray, Z: FloatArray, k_used: int, Y: FloatArray) -> None:  # pragma: no cover (compiled)
-    """``Y = F Z`` over the columns that can be nonzero; ``T`` (1 or N, k_used, n_dyn) ``F``'s transpose, every
-    wing's or each one's. Each entry's sum in ascending order, whatever N (one matrix: over the wings inside,
-    which vectorizes)."""
+    """``Y = F Z`` over the columns that can be nonzero; ``T`` (k_used, n_dyn, 1 or N) ``F``'s transpose, every
+    wing's or each one's (a wing's last, as in ``Z`` and ``Y``). Each entry's sum in ascending order, whatever N,
+    with the wings the inner loop (which vectorizes)."""
     n_dyn, N = Y.shape
-    if T.shape[0] == 1:
+    each = T.shape[2] > 1
+    for k in range(k_used):
         for m in range(n_dyn):
-            t = T[0, 0, m]
-            for j in range(N):
-                Y[m, j] = t * Z[0, j]
-        for k in range(1, k_used):
-            for m in range(n_dyn):
-                t = T[0, k, m]
+            if each:
                 for j in range(N):
-                    Y[m, j] += t * Z[k, j]
-        return
-    for j in range(N):
-        for m in range(n_dyn):
-            s = T[j, 0, m] * Z[0, j]
-            for k in range(1, k_used):
-                s += T[j, k, m] * Z[k, j]
-            Y[m, j] = s
+                    t = T[k, m, j] * Z[k, j]
+                    Y[m, j] = t if k == 0 else Y[m, j] + t
+            else:
+                f = T[k, m, 0]
+                for j in range(N):
+                    t = f * Z[k, j]
+                    Y[m, j] = t if k == 0 else Y[m, j] + t
 
 
 @numba.njit(cache=True, nogil=True)
