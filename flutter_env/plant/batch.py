@@ -67,6 +67,7 @@ class WingBatch:
         self._drawn = False
         self._H = kernel.channel_matrix() if kernel.nonlinear else None
         self._every = np.arange(N)
+        self._fresh = np.zeros((), dtype=self.wings.dtype)  # a wing's record at a start
         self._compiled: dict[tuple[Any, ...], Any] = {}  # step_linear's machine code per type of actions
 
     def __getstate__(self) -> dict[str, Any]:
@@ -122,9 +123,7 @@ class WingBatch:
         Z[:, idx] = 0.0
         Z[:N_STATE, idx] = x0.T
         Z[L.z_one, idx] = 1.0
-        W["ring"][idx] = 0.0
-        W["rate_out"][idx] = 0.0
-        W["steps"][idx] = 0
+        W[idx] = self._fresh  # (every field zero: delay line, rate limiter, step count, ...)
         if isinstance(cfg.gust, OneMinusCosineGust):
             W["cosine"][idx] = starts.gust_params
         if isinstance(cfg.gust, DrydenGust):
@@ -173,7 +172,7 @@ class WingBatch:
     def _start_dryden(self, idx: NDArray[np.intp], u: FloatArray, normals: FloatArray | None) -> None:
         """The Dryden filters of the wings' speeds and their first states ``g_0 = L0 n`` (stationary)."""
         kernel, W = self.kernel, self.wings
-        speeds = np.unique(u)
+        speeds = u[:1] if (u == u[0]).all() else np.unique(u)
         for speed in speeds:
             d = kernel.dryden(float(speed))
             assert d is not None and normals is not None
