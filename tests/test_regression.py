@@ -42,6 +42,11 @@ terminated, truncated, info masks         exact: a flag that changes is a differ
 closed loops: per-episode cost, steps,    ``1e-9 |stored| + 1e-15`` (states ``+ 1e-12``): the
 states, free-motion growth and peak,      issue's "the benchmark's classical rows the same to
 the benchmark's metrics                   1e-9"; the episode lengths exact
+free-motion growth ratio where the free   not compared: a ratio of norms at the float32 floor of
+motion's peak is below 1e-9 (FREE_FLOOR)  the policy's torques (1e-45 here) is rounding
+the rows' fitted decay rates              ``decay_rate`` 1e-6 relative, ``free_decay_rate``
+                                          1e-6 relative + 5e-3 (it counts above 1e-3 only):
+                                          both are fitted through motion down to that floor
 ========================================  =====================================================
 
 A failure prints, per case, the configuration, then for every quantity that differs: the first
@@ -460,6 +465,40 @@ def _terminations(stored: dict[str, np.ndarray], new: dict[str, np.ndarray], eve
     return lines
 
 
+#: The free motion of a loop that has brought the wing to rest reaches the float32 floor of the
+#: policy's torques (norms of 1e-45 and 1e-14 are stored here): a growth ratio of such norms, and a
+#: decay rate fitted through them, is rounding, not behaviour (the code of 736ff88 gave ratios 25 %
+#: apart with one and two BLAS threads). Below FREE_FLOOR of the second half's peak (absolute; the
+#: initial norms are 1e-2 to 1e-1, and the benchmark counts growth only above 1e-3 of them) the growth
+#: ratio is not compared; the rows' median decay rates get RATE_RTOL, and the fitted rate of the
+#: continuation, which counts only above MIN_DECAY = 1e-3, RATE_ATOL.
+FREE_FLOOR = 1e-9
+RATE_RTOL = {"decay_rate": 1e-6, "free_decay_rate": 1e-6}
+RATE_ATOL = {"decay_rate": 0.0, "free_decay_rate": 5e-3}
+
+
+def _floored(stored: dict[str, np.ndarray], new: dict[str, np.ndarray],
+             config: Any) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:  # fmt: skip
+    """``stored`` and ``new`` with the quantities of motion at the float32 floor made comparable (FREE_FLOOR)."""
+    stored, new = dict(stored), dict(new)
+    for name in [k for k in stored if k.endswith("free_growth") and k in new]:
+        peak = name[: -len("free_growth")] + "free_peak"
+        if peak in stored and peak in new and stored[peak].shape == new[peak].shape == stored[name].shape:
+            floor = np.maximum(np.abs(stored[peak]), np.abs(new[peak])) < FREE_FLOOR
+            stored[name], new[name] = np.where(floor, 0.0, stored[name]), np.where(floor, 0.0, new[name])
+    names = config if isinstance(config, dict) else {}
+    for name in [k for k in stored if k.endswith("/metrics") and k in new]:
+        keys = names.get(name)
+        if not isinstance(keys, (list, tuple)) or len(keys) != stored[name].size or stored[name].shape != new[name].shape:
+            continue
+        s, t = stored[name].astype(np.float64).copy(), new[name].astype(np.float64).copy()
+        for i, key in enumerate(keys):
+            if key in RATE_RTOL and abs(t[i] - s[i]) <= RATE_RTOL[key] * abs(s[i]) + RATE_ATOL[key]:
+                t[i] = s[i]  # within the rate's own tolerance
+        stored[name], new[name] = s, t
+    return stored, new
+
+
 def compare(case: str, stored: dict[str, np.ndarray], new: dict[str, np.ndarray], *,
             events: list[str] | None = None, new_events: list[str] | None = None, loop: bool = False,
             config: Any = None) -> list[str]:  # fmt: skip
@@ -483,6 +522,8 @@ def compare(case: str, stored: dict[str, np.ndarray], new: dict[str, np.ndarray]
         lines.append(f"  {name}: stored, but no longer recorded (an info key or field gone)")
     for name in sorted(set(new) - set(stored)):
         lines.append(f"  {name}: recorded now, not stored (a new info key or field)")
+    if loop:
+        stored, new = _floored(stored, new, config)
     for name in [k for k in stored if k in new]:
         s, t = stored[name], new[name]
         if s.shape != t.shape:
