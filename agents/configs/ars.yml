@@ -55,3 +55,18 @@ TwoPlateWing-v0/sensors:
   policy_kwargs: {state_scale: 4.5, action_scale: 1.0}
   learning_rate: 0.005
   delta_std: 0.005
+
+# From the accelerometers, starting from the LQG (docs/guide/learning-from-sensors.md): the history
+# input (the last 8 readings, the newest first, and the last 8 own actions; agents.learning.memory),
+# the LQG cloned into it by DAgger (agents.learning.distill: a linear policy of 8 readings and 8
+# actions reproduces the LQG to ~1e-9, its ARX form), then the random search fine-tunes it with
+# the rewards, in steps and perturbations small enough not to break the cloned filter's recursion.
+TwoPlateWing-v0/sensors-dagger:
+  env_kwargs: {observation: sensors, obs_noise: 0.01}
+  n_timesteps: 60000000
+  history: {readings: 8, actions: 8}
+  distill: {expert: lqg, iterations: 2, episodes: 256, steps: 300}
+  policy_kwargs: {state_scale: 4.5, action_scale: 1.0}
+  learning_rate: 0.001
+  step_decay: 0.01
+  delta_std: 0.001

@@ -44,7 +44,8 @@ from sb3_contrib.ars.policies import ARSLinearPolicy
 from stable_baselines3.common.vec_env import VecFrameStack
 
 from agents.learning.policies import _speed_indices
-from agents.learning.vec_env import NativeVecEnv, VecPreviousAction
+from agents.learning.memory import History
+from agents.learning.vec_env import NativeVecEnv, VecHistory, VecPreviousAction
 from flutter_env.errors import InvalidParameterError
 from flutter_env.validate import real
 
@@ -145,6 +146,22 @@ class _Frames:
         self.stack[:, -d:] = frame
 
 
+class _HistoryFrames:
+    """:class:`~agents.learning.memory.History` as :class:`_Frames` is used (no row starts a new episode)."""
+
+    def __init__(self, history: History, obs: np.ndarray) -> None:
+        self.history = history
+        history.start(obs)
+
+    @property
+    def obs(self) -> np.ndarray:
+        return self.history.features
+
+    def push(self, obs: np.ndarray, actions: np.ndarray) -> None:
+        self.history.act(actions)
+        self.history.observe(obs)
+
+
 class BatchedARS(ARS):
     """sb3-contrib's ``ARS`` with batched, common-random-number rollouts and Adam steps (module docstring).
 
@@ -188,8 +205,10 @@ class BatchedARS(ARS):
         """The native env under the wrappers; notes the frame stack and previous-action wrappers on the way
         (:meth:`candidate_returns` builds the same observations itself)."""
         env: Any = self.env
-        self._n_stack, self._previous_action = 1, False
+        self._n_stack, self._previous_action, self._history = 1, False, None
         while not isinstance(env, NativeVecEnv):
+            if isinstance(env, VecHistory):
+                self._history = env.spec
             if isinstance(env, VecFrameStack):  # (the chain from the outside in)
                 if self._previous_action:
                     raise InvalidParameterError("BatchedARS: the previous action must be appended before stacking")
@@ -218,7 +237,13 @@ class BatchedARS(ARS):
         P = venv.num_envs
         candidate = np.arange(P) // k
         obs, _ = venv.reset(seed=[int(seeds[i % k]) for i in range(P)])
-        frames = _Frames(obs, self._n_stack, self._previous_action, int(np.prod(self.action_space.shape)))
+        n_act = int(np.prod(self.action_space.shape))
+        frames: Any
+        if self._history is not None:
+            frames = _HistoryFrames(History(self._history, P, obs.shape[1], n_act, self.action_space.low,
+                                            self.action_space.high), obs)  # fmt: skip
+        else:
+            frames = _Frames(obs, self._n_stack, self._previous_action, n_act)
         T = venv.max_episode_steps
         returns = np.zeros(P)
         alive = np.ones(P, dtype=bool)

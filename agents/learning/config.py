@@ -93,8 +93,10 @@ ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "policy_kwargs", "normalize", "en
 OFF_POLICY_ZOO_KEYS = ("noise_type", "noise_std")
 SCENARIO_KEYS = ("env_kwargs",)
 #: flutter-env's own keys beside rl-zoo's: ``previous_action`` (the policy also sees its last action,
-#: :class:`agents.learning.vec_env.VecPreviousAction`); rl-zoo3 does not know them.
-FLUTTER_KEYS = ("previous_action",)
+#: :class:`agents.learning.vec_env.VecPreviousAction`) and ``history`` (the last readings and own actions,
+#: :mod:`agents.learning.memory`) and ``distill`` (an expert cloned into the policy before RL,
+#: :mod:`agents.learning.distill`); rl-zoo3 does not know them.
+FLUTTER_KEYS = ("previous_action", "history", "distill")
 NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
 _NOT_CONFIGURABLE = {"self", "policy", "env", "verbose", "seed", "device", "tensorboard_log", "_init_setup_model",
                      "policy_kwargs"}
@@ -330,6 +332,12 @@ class TrainConfig:
         stacking), as a Kalman filter uses its last command (not an rl-zoo key).
     noise_type, noise_std:
         rl-zoo's action noise of the off-policy algorithms (``None``: none).
+    history:
+        ``{readings: k, actions: m}``: the policy sees the last ``k`` readings and its own last ``m``
+        actions (:mod:`agents.learning.memory`; not with ``frame_stack`` or ``previous_action``).
+    distill:
+        ``{expert: lqg, iterations: 3, ...}``: behaviour cloning and DAgger from a controller into the
+        policy before the RL training fine-tunes it (:class:`agents.learning.distill.DistillConfig`).
     """
 
     env_id: str
@@ -348,6 +356,8 @@ class TrainConfig:
     previous_action: bool = False
     noise_type: str | None = None
     noise_std: float | None = None
+    history: dict[str, int] | None = None
+    distill: dict[str, Any] | None = None
 
     @property
     def ppo(self) -> dict[str, Any]:
@@ -404,6 +414,10 @@ class TrainConfig:
             out["previous_action"] = True
         if self.noise_type is not None:
             out["noise_type"], out["noise_std"] = self.noise_type, self.noise_std
+        if self.history is not None:
+            out["history"] = dict(self.history)
+        if self.distill is not None:
+            out["distill"] = dict(self.distill)
         out.update(copy.deepcopy(self.hyperparams))
         return out
 
@@ -441,6 +455,34 @@ def _wrappers(value: Any) -> list[tuple[str, dict[str, Any]]]:
         else:
             raise InvalidParameterError(f"env_wrapper entries must be a name or {{name: kwargs}}, got {item!r}")
     return out
+
+
+def _history(value: Any, frame_stack: int | None, previous_action: bool, where: str) -> dict[str, int] | None:
+    """The ``history`` key checked (:class:`agents.learning.memory.HistorySpec`), as plain data."""
+    from agents.learning.memory import HistorySpec
+
+    try:
+        spec = HistorySpec.parse(value)
+    except ValueError as exc:
+        raise type(exc)(f"{where}: {exc}") from None
+    if spec is None:
+        return None
+    if (frame_stack or 1) > 1 or previous_action:
+        raise InvalidParameterError(f"{where}: history replaces frame_stack and previous_action; set only one")
+    return spec.to_dict()
+
+
+def _distill(value: Any, where: str) -> dict[str, Any] | None:
+    """The ``distill`` key checked (:class:`agents.learning.distill.DistillConfig`), as plain data."""
+    if value is None:
+        return None
+    from agents.learning.distill import DistillConfig
+
+    try:
+        DistillConfig.parse(value)
+    except (ValueError, TypeError) as exc:
+        raise InvalidParameterError(f"{where}: {exc}") from None
+    return dict(value)
 
 
 def _zoo_keys(algo: str) -> tuple[str, ...]:
@@ -530,6 +572,7 @@ def _build(merged: dict[str, Any], algo: str, env_id: str, scenario: str | None,
     previous_action = merged.get("previous_action", False)
     if not isinstance(previous_action, bool):
         raise InvalidParameterError(f"{where}: previous_action must be true or false, got {previous_action!r}")
+    history = _history(merged.get("history"), frame_stack, previous_action, where)
     noise_type, noise_std = merged.get("noise_type"), merged.get("noise_std")
     if noise_type is not None:
         noise_type = choice("noise_type", str(noise_type).strip(), NOISE_TYPES)
@@ -574,6 +617,8 @@ def _build(merged: dict[str, Any], algo: str, env_id: str, scenario: str | None,
         previous_action=previous_action,
         noise_type=noise_type,
         noise_std=noise_std,
+        history=history,
+        distill=_distill(merged.get("distill"), where),
     )
     config.policy_class()  # a bad class name fails here, not after building environments
     config.resolved_policy_kwargs()

@@ -94,6 +94,7 @@ class PolicyMemory:
     stack: np.ndarray | None = None
     lstm: Any = None
     action: np.ndarray | None = None
+    history: Any = None
 
 
 @dataclass
@@ -129,6 +130,7 @@ class LearnedPolicy:
     frame_stack: int = 1
     recurrent: bool = field(default=False)
     previous_action: bool = False
+    history: Any = None  # agents.learning.memory.HistorySpec: the last readings and own actions as the input
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         if self.obs_rms is None:
@@ -160,7 +162,7 @@ class LearnedPolicy:
     @property
     def stateful(self) -> bool:
         """Whether ``predict`` carries memory in its ``state`` (frame stacks, LSTM states)."""
-        return self.frame_stack > 1 or self.recurrent or self.previous_action
+        return self.frame_stack > 1 or self.recurrent or self.previous_action or self.history is not None
 
     def _stack(self, obs: np.ndarray, stack: np.ndarray | None, start: np.ndarray) -> np.ndarray:
         """``VecFrameStack``'s rule: the newest observation last; a new episode starts from zeros."""
@@ -184,6 +186,8 @@ class LearnedPolicy:
         start = np.ones(n, dtype=bool) if episode_start is None else np.broadcast_to(
             np.asarray(episode_start, dtype=bool), (n,)).copy()
         memory = state if isinstance(state, PolicyMemory) else PolicyMemory()
+        if self.history is not None:
+            return self._predict_history(batch, memory, start, single, deterministic)
         stack, lstm, previous = memory.stack, memory.lstm, memory.action
         if self.previous_action:
             space = self.model.policy.action_space
@@ -207,6 +211,25 @@ class LearnedPolicy:
             space = self.model.policy.action_space
             previous = np.clip(np.asarray(action, dtype=np.float32).reshape(n, -1), space.low, space.high)
         return (action[0] if single else action), PolicyMemory(stack, lstm, previous)
+
+    def _predict_history(self, batch: np.ndarray, memory: PolicyMemory, start: np.ndarray, single: bool,
+                         deterministic: bool) -> tuple[np.ndarray, Any]:  # fmt: skip
+        """:class:`~agents.learning.memory.History`'s input, as :class:`~agents.learning.vec_env.VecHistory`
+        trained it: the rows that start an episode begin from zeros, the others take the new reading."""
+        from agents.learning.memory import History
+
+        n = batch.shape[0]
+        space = self.model.policy.action_space
+        history = memory.history
+        if not isinstance(history, History) or history.n != n:
+            history = History(self.history, n, batch.shape[1], int(np.prod(space.shape)), space.low, space.high)
+            start = np.ones(n, dtype=bool)
+        history.observe(batch)
+        if start.any():
+            history.start(batch, start)
+        action = self._act(self.normalize(history.features.copy()), deterministic)
+        history.act(np.asarray(action, dtype=np.float32).reshape(n, -1))
+        return (action[0] if single else action), PolicyMemory(history=history)
 
 
 def load_model(cls: Any, path: str | Path, **kwargs: Any) -> Any:
@@ -281,7 +304,15 @@ def load_policy(run_dir: str | Path, which: str = "best", *, allow_incomplete: b
     return LearnedPolicy(model, obs_rms, clip, eps, _env_config(config), config, run,
                          frame_stack=int(config.get("frame_stack") or 1),
                          recurrent=bool(algo is not None and algo.recurrent),
-                         previous_action=bool(config.get("previous_action", False)))  # fmt: skip
+                         previous_action=bool(config.get("previous_action", False)),
+                         history=_history_spec(config))  # fmt: skip
+
+
+def _history_spec(config: dict[str, Any]) -> Any:
+    """The run's :class:`~agents.learning.memory.HistorySpec` (``None`` without ``history``)."""
+    from agents.learning.memory import HistorySpec
+
+    return HistorySpec.parse(config.get("history"))
 
 
 def _require_state_feedback(policy: LearnedPolicy) -> None:

@@ -150,6 +150,10 @@ def make_training_env(config: TrainConfig, seed: int, vec_env: str = "native") -
     else:
         raise InvalidParameterError(f"vec_env must be 'native', 'dummy' or 'subproc', got {vec_env!r}")
     env.seed(seed)
+    if config.history is not None:
+        from agents.learning.vec_env import VecHistory
+
+        env = VecHistory(env, config.history)
     if config.previous_action:
         env = VecPreviousAction(env)
     if config.frame_stack is not None and config.frame_stack > 1:
@@ -183,6 +187,10 @@ def speed_indices(config: TrainConfig) -> list[int]:
     env = EnvConfig(**config.env_kwargs)
     if not env.observe_flow_speed:
         return []
+    if config.history is not None:
+        from agents.learning.memory import HistorySpec
+
+        return HistorySpec(**config.history).reading_indices(env.obs_dim, env.obs_dim - 1)
     k = config.frame_stack or 1
     frame = env.obs_dim + (env.n_act if config.previous_action else 0)  # (the previous action after u)
     return [i * frame + env.obs_dim - 1 for i in range(k)]
@@ -193,6 +201,11 @@ def previous_action_indices(config: TrainConfig) -> list[int]:
     frame stacking: the last ``n_act`` entries of every frame."""
     from flutter_env.plant.config import EnvConfig
 
+    if config.history is not None:
+        from agents.learning.memory import HistorySpec
+
+        env = EnvConfig(**config.env_kwargs)
+        return HistorySpec(**config.history).action_indices(env.obs_dim, env.n_act)
     if not config.previous_action:
         return []
     env = EnvConfig(**config.env_kwargs)
@@ -374,6 +387,7 @@ class _Run:
         return self.clock_base + time.perf_counter() - self.segment_start - self.held_out_segment
 
     def policy(self, model: Any) -> Any:
+        from agents.learning.memory import HistorySpec
         from agents.learning.policy_io import LearnedPolicy, ObsStats
         from flutter_env.plant.config import EnvConfig
 
@@ -386,7 +400,8 @@ class _Run:
                              EnvConfig(**self.env_kwargs), self.config.to_dict(),
                              frame_stack=self.config.frame_stack or 1,
                              recurrent=self.config.algorithm.recurrent,
-                             previous_action=self.config.previous_action)  # fmt: skip
+                             previous_action=self.config.previous_action,
+                             history=HistorySpec.parse(self.config.history))  # fmt: skip
 
     def evaluate(self, model: Any) -> None:
         from agents.evaluation import rollout
@@ -687,6 +702,10 @@ def _train(config: TrainConfig, run_dir: Path, spec: dict[str, Any], checkpoint_
                 kwargs["action_noise"] = noise
         model = cls(policy_class, env, policy_kwargs=_policy_kwargs(config, policy_class), seed=seed,
                     verbose=verbose, device="cpu", tensorboard_log=_tensorboard(run_dir), **kwargs)  # fmt: skip
+        if config.distill is not None:  # an expert cloned into the policy first (inside the run's clock)
+            from agents.learning.distill import initialize
+
+            run.state["distill"] = initialize(model, config, seed)
     callback = CallbackList([_callback(run, algo.off_policy), *callbacks])
     try:
         with _fast_distributions():
@@ -715,6 +734,7 @@ def _train(config: TrainConfig, run_dir: Path, spec: dict[str, Any], checkpoint_
         "eval_seed": EVAL_SEED,
         "eval_episodes": eval_episodes,
         "best_timesteps": run.state["best_timesteps"],
+        "distill": run.state.get("distill"),
         "normalized": isinstance(model.get_vec_normalize_env(), VecNormalize),
     }
     write_json(run_dir / "meta.json", meta)

@@ -22,7 +22,7 @@ from agents.learning.wrappers import failure_penalty
 from flutter_env.errors import InvalidParameterError
 from flutter_env.vector_env import TwoPlateWingVectorEnv
 
-__all__ = ["GymnasiumVecEnv", "NativeVecEnv", "VecPreviousAction"]
+__all__ = ["GymnasiumVecEnv", "NativeVecEnv", "VecHistory", "VecPreviousAction"]
 
 
 class _VectorAdapter(VecEnv):
@@ -211,3 +211,46 @@ class VecPreviousAction(VecEnvWrapper):
                     [np.asarray(infos[i]["terminal_observation"], dtype=np.float32), self._previous[i]])
         self._previous[dones] = 0.0  # the returned observation starts a new episode
         return self._join(obs), rewards, dones, infos
+
+
+class VecHistory(VecEnvWrapper):
+    """The history observation of :mod:`agents.learning.memory` (the last readings and own actions) over an SB3
+    ``VecEnv`` (same-step autoreset: a finished row's ``terminal_observation`` becomes its last history, and the
+    returned observation starts the next episode's). The config's ``history: {readings: k, actions: m}``."""
+
+    def __init__(self, venv: VecEnv, spec: Any) -> None:
+        from agents.learning.memory import History, HistorySpec, history_space
+
+        parsed = HistorySpec.parse(spec)
+        if parsed is None:
+            raise InvalidParameterError("VecHistory needs a history {readings: k, actions: m}")
+        super().__init__(venv, observation_space=history_space(parsed, venv.observation_space, venv.action_space))
+        self.spec = parsed
+        box = venv.action_space
+        assert isinstance(box, spaces.Box)
+        self.history = History(parsed, venv.num_envs, int(np.prod(venv.observation_space.shape)),  # type: ignore[arg-type]
+                               int(np.prod(box.shape)), box.low, box.high)  # fmt: skip
+
+    def reset(self) -> np.ndarray:
+        obs = np.asarray(self.venv.reset(), dtype=np.float32).reshape(self.num_envs, -1)
+        self.history.start(obs)
+        return self.history.features.copy()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self.history.act(np.asarray(actions, dtype=np.float32).reshape(self.num_envs, -1))
+        self.venv.step_async(actions)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        obs = np.asarray(obs, dtype=np.float32).reshape(self.num_envs, -1)
+        done = np.asarray(dones, dtype=bool)
+        last = obs.copy()
+        ended = [i for i in np.flatnonzero(done) if "terminal_observation" in infos[i]]
+        for i in ended:
+            last[i] = np.asarray(infos[i]["terminal_observation"], dtype=np.float32).ravel()
+        self.history.observe(last)
+        for i in ended:
+            infos[i]["terminal_observation"] = self.history.features[i].copy()
+        if done.any():
+            self.history.start(obs, done)
+        return self.history.features.copy(), rewards, dones, infos

@@ -1,0 +1,396 @@
+"""Expert distillation: behaviour cloning and DAgger from a controller into a learned policy, before RL.
+
+The expert is any controller of the predictor protocol (:class:`agents.types.Predictor`: LQG,
+scheduled LQG, H-infinity, MPC, LQR; :data:`EXPERTS` builds them from the env's configuration);
+the student sees the history input of :mod:`agents.learning.memory` (the last readings and its
+own last actions), which is what a linear policy needs to stand in for an observer and a state
+feedback: a linear function of enough past readings and commands reproduces a linear
+controller exactly (its ARX form), so cloning the LQG into the history-linear policy of
+:class:`~agents.learning.ars.ScaledLinearPolicy` is a least-squares problem.
+
+- :func:`collect` flies episodes of the native vector env and records, at every step of every
+  running episode, the student's input (the history) and the expert's action. The expert
+  always acts on the observations it is given (its own memory: a Kalman filter advanced with
+  its own commands); the env is driven, per episode, either by the expert or by the student.
+- :func:`behaviour_cloning` fits the student to the expert's own episodes; :func:`dagger`
+  (Ross, Gordon & Bagnell 2011) then flies the student (with probability ``1 - beta_i`` per
+  episode, ``beta_i = beta^i``), labels the states it visits with the expert's actions,
+  aggregates every iteration's data and refits.
+- :func:`fit_linear` is the ridge least-squares fit of a linear student; :func:`fit_torch` the
+  mean-squared-error fit (Adam) of any torch policy's deterministic action (an SB3 PPO, SAC or
+  TD3 actor, :func:`deterministic_action`).
+
+Training uses it through the config key ``distill`` (:func:`initialize`: the model's policy is
+distilled before ``learn``, which then fine-tunes it with the track's rewards, in the same run
+and clock). Distillation episodes are seeded from :data:`DISTILL_SEED` up, above every
+evaluation and test seed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from agents.learning.memory import History, HistorySpec
+from flutter_env.errors import InvalidParameterError
+from flutter_env.plant.config import EnvConfig
+
+__all__ = ["DISTILL_SEED", "EXPERTS", "Dataset", "DistillConfig", "LinearStudent", "behaviour_cloning", "collect",
+           "dagger", "deterministic_action", "fit_linear", "fit_torch", "initialize", "make_expert"]
+
+#: Distillation episodes are seeded ``DISTILL_SEED + i`` (disjoint from the evaluation and test seeds).
+DISTILL_SEED = 3_000_000_000
+
+
+def _lqg(config: EnvConfig) -> Any:
+    from agents.controllers.lqg import LQGController
+
+    return LQGController.from_env(config)
+
+
+def _lqg_transient(config: EnvConfig) -> Any:
+    from agents.controllers.lqg import LQGController
+
+    return LQGController.from_env(config, transient=True)
+
+
+def _scheduled_lqg(config: EnvConfig) -> Any:
+    from agents.controllers.lqg import ScheduledLQGController
+
+    return ScheduledLQGController.from_env(config)
+
+
+def _hinf(config: EnvConfig) -> Any:
+    from agents.controllers.hinf import HinfController
+
+    return HinfController.from_env(config)
+
+
+def _mpc(config: EnvConfig) -> Any:
+    from agents.controllers.mpc import MPCController
+
+    return MPCController.from_env(config)
+
+
+def _lqr(config: EnvConfig) -> Any:
+    from agents.controllers import LQRController, ScheduledLQRController
+
+    return ScheduledLQRController.from_env(config) if config.sampled else LQRController.from_env(config)
+
+
+#: Expert name -> builder from the env's configuration (the designs of :mod:`agents.controllers`).
+EXPERTS: dict[str, Callable[[EnvConfig], Any]] = {
+    "lqg": _lqg, "lqg-transient": _lqg_transient, "scheduled-lqg": _scheduled_lqg, "hinf": _hinf, "mpc": _mpc,
+    "lqr": _lqr}  # fmt: skip
+
+
+def make_expert(name: str, env_kwargs: Mapping[str, Any] | EnvConfig) -> Any:
+    """The expert ``name`` (a key of :data:`EXPERTS`) designed for ``env_kwargs``."""
+    if name not in EXPERTS:
+        raise InvalidParameterError(f"expert must be one of {sorted(EXPERTS)}, got {name!r}")
+    config = env_kwargs if isinstance(env_kwargs, EnvConfig) else EnvConfig(**dict(env_kwargs))
+    return EXPERTS[name](config)
+
+
+@dataclass
+class Dataset:
+    """Student inputs and expert labels, one row per recorded step (aggregated over DAgger's iterations).
+
+    ``features`` (M, d) the history inputs, ``labels`` (M, n) the expert's actions, ``iteration`` (M,)
+    the DAgger iteration that recorded each row (0: the expert's own episodes).
+    """
+
+    features: np.ndarray
+    labels: np.ndarray
+    iteration: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.features.shape[0])
+
+    def extend(self, other: Dataset) -> Dataset:
+        return Dataset(np.concatenate([self.features, other.features]), np.concatenate([self.labels, other.labels]),
+                       np.concatenate([self.iteration, other.iteration]))  # fmt: skip
+
+
+@dataclass
+class LinearStudent:
+    """A linear policy of the history input, ``clip(W h + b, -1, 1)`` (the predictor protocol over histories)."""
+
+    W: np.ndarray
+    b: np.ndarray | None = None
+
+    def act(self, features: np.ndarray) -> np.ndarray:
+        a = np.asarray(features, dtype=np.float64) @ self.W.T
+        if self.b is not None:
+            a = a + self.b
+        return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:  # fmt: skip
+        """The action for history inputs (one or a batch): ``state`` unchanged (the history is the input)."""
+        return self.act(np.atleast_2d(observation))[0 if np.ndim(observation) == 1 else slice(None)], state
+
+
+def collect(expert: Any, env_kwargs: Mapping[str, Any], spec: HistorySpec, *, episodes: int, seed: int = DISTILL_SEED,
+            steps: int | None = None, student: Callable[[np.ndarray], np.ndarray] | None = None, beta: float = 1.0,
+            iteration: int = 0) -> tuple[Dataset, dict[str, float]]:  # fmt: skip
+    """Fly ``episodes`` seeded episodes (``seed + i``, ``steps`` long; default the env's) and record the history
+    inputs and the expert's actions at every step of every running episode.
+
+    An episode is driven by the expert with probability ``beta`` (drawn per episode from ``seed``),
+    otherwise by ``student`` (a function of the history inputs, (N, d) -> (N, n)). Returns the data and
+    ``{"student_cost", "expert_cost"}``: the mean episode cost of the episodes each drove (``nan`` if none).
+    """
+    from flutter_env.vector_env import TwoPlateWingVectorEnv
+
+    if not 0.0 <= float(beta) <= 1.0:
+        raise InvalidParameterError(f"beta must be in [0, 1], got {beta}")
+    if student is None and beta < 1.0:
+        raise InvalidParameterError("beta < 1 needs a student to fly the other episodes")
+    env = TwoPlateWingVectorEnv(int(episodes), max_episode_steps=steps, **dict(env_kwargs))
+    N, T, n = env.num_envs, env.max_episode_steps, env.config.n_act
+    obs, _ = env.reset(seed=[int(seed) + i for i in range(N)])
+    rng = np.random.default_rng([int(seed), int(iteration), 0x44414747])
+    by_expert = rng.random(N) < float(beta)
+    history = History(spec, N, obs.shape[1], n)
+    history.start(obs)
+    reset = getattr(expert, "reset", None)
+    if callable(reset):
+        reset()
+    start, alive = np.ones(N, dtype=bool), np.ones(N, dtype=bool)
+    cost = np.zeros(N)
+    feats, labels = [], []
+    for _ in range(T):
+        label, _ = expert.predict(obs, episode_start=start, deterministic=True)
+        label = np.asarray(label, dtype=np.float32).reshape(N, n)
+        feats.append(history.features[alive].astype(np.float64))
+        labels.append(label[alive].astype(np.float64))
+        action = label if student is None else np.where(by_expert[:, None], label, student(history.features))
+        obs, reward, terminated, truncated, _ = env.step(action)
+        history.act(action)
+        history.observe(obs)
+        cost[alive] -= reward[alive]
+        start = np.zeros(N, dtype=bool)
+        alive &= ~(terminated | truncated)
+        if not alive.any():
+            break
+    env.close()
+    F, L = np.concatenate(feats), np.concatenate(labels)
+    stats = {"student_cost": float(cost[~by_expert].mean()) if (~by_expert).any() else float("nan"),
+             "expert_cost": float(cost[by_expert].mean()) if by_expert.any() else float("nan")}  # fmt: skip
+    return Dataset(F, L, np.full(len(F), int(iteration), dtype=np.int64)), stats
+
+
+def fit_linear(data: Dataset, ridge: float = 1e-8, bias: bool = False) -> LinearStudent:
+    """Ridge least squares ``min |W h (+ b) - a|^2 + ridge tr(diag(H'H)) |W|^2`` (each column's penalty relative to its
+    energy, so that the readings and the actions, of different scales, are regularized alike)."""
+    X, Y = np.asarray(data.features, dtype=np.float64), np.asarray(data.labels, dtype=np.float64)
+    if len(X) == 0:
+        raise InvalidParameterError("fit_linear needs at least one row of data")
+    if bias:
+        X = np.concatenate([X, np.ones((len(X), 1))], axis=1)
+    G = X.T @ X
+    scale = np.sqrt(np.maximum(np.diag(G), 1e-300))
+    Gs = G / np.outer(scale, scale) + float(ridge) * np.eye(len(G))
+    Ws = np.linalg.solve(Gs, (X.T @ Y) / scale[:, None])
+    W = (Ws / scale[:, None]).T
+    return LinearStudent(W[:, :-1], W[:, -1]) if bias else LinearStudent(W)
+
+
+def behaviour_cloning(expert: Any, env_kwargs: Mapping[str, Any], spec: HistorySpec, *, episodes: int = 256,
+                      seed: int = DISTILL_SEED, steps: int | None = None,
+                      ridge: float = 1e-8) -> tuple[LinearStudent, Dataset]:  # fmt: skip
+    """Fit a :class:`LinearStudent` to the expert's own episodes."""
+    data, _ = collect(expert, env_kwargs, spec, episodes=episodes, seed=seed, steps=steps)
+    return fit_linear(data, ridge), data
+
+
+def dagger(expert: Any, env_kwargs: Mapping[str, Any], spec: HistorySpec, *, iterations: int = 3,
+           episodes: int = 256, seed: int = DISTILL_SEED, steps: int | None = None, beta: float = 0.5,
+           ridge: float = 1e-8,
+           fit: Callable[[Dataset], Any] | None = None) -> tuple[Any, Dataset, list[dict[str, float]]]:  # fmt: skip
+    """DAgger: behaviour cloning (iteration 0), then ``iterations`` rounds of flying the student (an episode by the
+    expert with probability ``beta^i``), labelling every visited step with the expert's action, aggregating and
+    refitting (``fit``: :func:`fit_linear` by default; a student has ``act(features)``).
+
+    Each round flies new episodes (seeds ``seed + i * episodes + ...``). Returns the last student, the aggregated
+    data and a log per iteration (rows, the fit's RMS error, the mean episode cost of the student's episodes).
+    """
+    fit = fit or (lambda d: fit_linear(d, ridge))
+    if int(iterations) < 0:
+        raise InvalidParameterError(f"iterations must be >= 0, got {iterations}")
+    data, stats = collect(expert, env_kwargs, spec, episodes=episodes, seed=seed, steps=steps)
+    student = fit(data)
+    log = [{"iteration": 0, "rows": len(data), "rms_error": _rms(student, data), **stats}]
+    for i in range(1, int(iterations) + 1):
+        new, stats = collect(expert, env_kwargs, spec, episodes=episodes, seed=int(seed) + i * int(episodes),
+                             steps=steps, student=student.act, beta=float(beta) ** i, iteration=i)  # fmt: skip
+        data = data.extend(new)
+        student = fit(data)
+        log.append({"iteration": i, "rows": len(data), "rms_error": _rms(student, data), **stats})
+    return student, data, log
+
+
+def _rms(student: Any, data: Dataset) -> float:
+    return float(np.sqrt(np.mean((student.act(data.features) - data.labels) ** 2)))
+
+
+# --- torch students (SB3 policies) -----------------------------------------------------------------
+def deterministic_action(policy: Any, obs: Any) -> Any:
+    """The deterministic action (differentiable, in ``[-1, 1]`` for the squashed ones) of an SB3 policy."""
+    import torch
+
+    if hasattr(policy, "get_distribution"):  # actor-critic (PPO): the Gaussian mean
+        return policy.get_distribution(obs).distribution.mean
+    actor = getattr(policy, "actor", None)
+    if actor is None:  # ARS: its own deterministic actor
+        return policy(obs)
+    if hasattr(actor, "get_action_dist_params"):  # SAC: tanh of the Gaussian mean
+        mean, _, _ = actor.get_action_dist_params(obs)
+        return torch.tanh(mean)
+    return actor(obs)  # TD3
+
+
+@dataclass
+class TorchStudent:
+    """An SB3 policy as a student (``act`` on history inputs, numpy)."""
+
+    policy: Any
+
+    def act(self, features: np.ndarray) -> np.ndarray:
+        import torch
+
+        with torch.no_grad():
+            a = deterministic_action(self.policy, torch.as_tensor(np.asarray(features, dtype=np.float32)))
+        return np.clip(a.cpu().numpy(), -1.0, 1.0).astype(np.float32)
+
+
+def fit_torch(policy: Any, data: Dataset, *, epochs: int = 20, batch_size: int = 4096, learning_rate: float = 1e-3,
+              seed: int = 0) -> TorchStudent:  # fmt: skip
+    """Fit an SB3 policy's deterministic action to the labels (mean squared error, Adam, on the actor's parameters)."""
+    import torch
+
+    gen = torch.Generator().manual_seed(int(seed))
+    X = torch.as_tensor(np.asarray(data.features, dtype=np.float32))
+    Y = torch.as_tensor(np.asarray(data.labels, dtype=np.float32))
+    params = [p for name, p in policy.named_parameters() if not _critic_parameter(name)]
+    opt = torch.optim.Adam(params, lr=float(learning_rate))
+    policy.set_training_mode(True) if hasattr(policy, "set_training_mode") else None
+    for _ in range(int(epochs)):
+        order = torch.randperm(len(X), generator=gen)
+        for s in range(0, len(X), int(batch_size)):
+            idx = order[s : s + int(batch_size)]
+            loss = torch.mean((deterministic_action(policy, X[idx]) - Y[idx]) ** 2)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    policy.set_training_mode(False) if hasattr(policy, "set_training_mode") else None
+    return TorchStudent(policy)
+
+
+def _critic_parameter(name: str) -> bool:
+    return any(part in name for part in ("value_net", "critic", "vf_features", "mlp_extractor.value", "log_std",
+                                         "qf"))  # fmt: skip
+
+
+# --- the config key ``distill`` ------------------------------------------------------------------
+@dataclass(frozen=True)
+class DistillConfig:
+    """The training config's ``distill: {expert, iterations, episodes, steps, beta, ridge, epochs, learning_rate}``."""
+
+    expert: str = "lqg"
+    iterations: int = 3
+    episodes: int = 256
+    steps: int | None = 300
+    beta: float = 0.5
+    ridge: float = 1e-8
+    epochs: int = 20
+    learning_rate: float = 1e-3
+    extra: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    @classmethod
+    def parse(cls, value: Any) -> DistillConfig | None:
+        if value is None:
+            return None
+        if not isinstance(value, Mapping):
+            raise InvalidParameterError(f"distill must be a mapping {{expert: ..., iterations: ...}}, got {value!r}")
+        allowed = ("expert", "iterations", "episodes", "steps", "beta", "ridge", "epochs", "learning_rate")
+        unknown = sorted(set(value) - set(allowed))
+        if unknown:
+            raise InvalidParameterError(f"distill: unknown key(s) {unknown}; allowed are {list(allowed)}")
+        out = cls(**dict(value))
+        if out.expert not in EXPERTS:
+            raise InvalidParameterError(f"distill expert must be one of {sorted(EXPERTS)}, got {out.expert!r}")
+        for name, low in (("iterations", 0), ("episodes", 1), ("epochs", 1)):
+            v = getattr(out, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise InvalidParameterError(f"distill {name} must be an integer >= {low}, got {v!r}")
+        if out.steps is not None and (isinstance(out.steps, bool) or not isinstance(out.steps, int) or out.steps < 1):
+            raise InvalidParameterError(f"distill steps must be an integer >= 1 or null, got {out.steps!r}")
+        if not 0.0 <= float(out.beta) <= 1.0:
+            raise InvalidParameterError(f"distill beta must be in [0, 1], got {out.beta!r}")
+        if not float(out.ridge) >= 0.0 or not float(out.learning_rate) > 0.0:
+            raise InvalidParameterError("distill ridge must be >= 0 and learning_rate > 0")
+        return out
+
+
+def initialize(model: Any, config: Any, seed: int = 0) -> list[dict[str, float]]:
+    """Distill the config's expert into ``model``'s policy (before ``learn``; the config's ``distill``, its history
+    and env keywords). A :class:`~agents.learning.ars.ScaledLinearPolicy` gets the least-squares gain (its input
+    scale divided out); any other SB3 policy is fitted by :func:`fit_torch`. Returns DAgger's log."""
+    spec_dc = DistillConfig.parse(getattr(config, "distill", None))
+    if spec_dc is None:
+        return []
+    if config.frame_stack not in (None, 1) or config.previous_action:
+        raise InvalidParameterError("distill needs the history input (history: {readings, actions}), not frame_stack "
+                                    "or previous_action")  # fmt: skip
+    if config.normalize is not None and config.normalize.get("norm_obs", True):
+        raise InvalidParameterError("distill needs normalize: {norm_obs: false} (the student is fitted on raw inputs)")
+    spec = HistorySpec.parse(config.history) or HistorySpec(1, 0)
+    env_kwargs = dict(config.env_kwargs)
+    expert = make_expert(spec_dc.expert, env_kwargs)
+    policy = model.policy
+    seed0 = DISTILL_SEED + 1_000_000 * int(seed)
+    from agents.learning.ars import ScaledLinearPolicy
+
+    if isinstance(policy, ScaledLinearPolicy):
+        student, _, log = dagger(expert, env_kwargs, spec, iterations=spec_dc.iterations, episodes=spec_dc.episodes,
+                                 seed=seed0, steps=spec_dc.steps, beta=spec_dc.beta,
+                                 ridge=spec_dc.ridge)  # fmt: skip
+        load_linear(policy, student)
+        model.weights = _vector(policy)
+        return log
+
+    def fit(data: Dataset) -> TorchStudent:
+        return fit_torch(policy, data, epochs=spec_dc.epochs, learning_rate=spec_dc.learning_rate, seed=seed)
+
+    _, _, log = dagger(expert, env_kwargs, spec, iterations=spec_dc.iterations, episodes=spec_dc.episodes,
+                       seed=seed0, steps=spec_dc.steps, beta=spec_dc.beta, fit=fit)  # fmt: skip
+    if hasattr(model, "actor_target") and hasattr(model, "actor"):  # TD3: the target starts as the actor
+        model.actor_target.load_state_dict(model.actor.state_dict())
+    return log
+
+
+def load_linear(policy: Any, student: LinearStudent) -> None:
+    """Set a :class:`~agents.learning.ars.ScaledLinearPolicy`'s weights so that it acts as ``student``."""
+    import torch
+
+    scale = policy.input_scale.cpu().numpy().astype(np.float64)
+    W = np.zeros_like(student.W)
+    ok = scale > 0
+    W[:, ok] = student.W[:, ok] / scale[ok]
+    layer = policy.action_net[0]
+    with torch.no_grad():
+        layer.weight.copy_(torch.as_tensor(W, dtype=torch.float32))
+        if layer.bias is not None:
+            layer.bias.copy_(torch.as_tensor(student.b if student.b is not None else np.zeros(W.shape[0]),
+                                             dtype=torch.float32))  # fmt: skip
+
+
+def _vector(policy: Any) -> Any:
+    import torch
+
+    return torch.nn.utils.parameters_to_vector(policy.parameters()).detach()
