@@ -39,7 +39,7 @@ from flutter_env.errors import InvalidParameterError
 from flutter_env.plant.config import EnvConfig
 
 __all__ = ["DISTILL_SEED", "EXPERTS", "Dataset", "DistillConfig", "LinearStudent", "behaviour_cloning", "collect",
-           "dagger", "deterministic_action", "fit_linear", "fit_torch", "initialize", "make_expert"]
+           "dagger", "deterministic_action", "fit_linear", "fit_torch", "initialize", "load_linear", "make_expert"]
 
 #: Distillation episodes are seeded ``DISTILL_SEED + i`` (disjoint from the evaluation and test seeds).
 DISTILL_SEED = 3_000_000_000

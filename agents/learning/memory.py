@@ -159,14 +159,14 @@ class HistoryVectorEnv(gym.vector.VectorWrapper):
         super().__init__(env)
         parsed = HistorySpec.parse(spec)
         assert parsed is not None
-        self.spec = parsed
+        self.history_spec = parsed
         mode = env.metadata.get("autoreset_mode")
         if mode is not None and getattr(mode, "value", mode) != "NextStep":
             raise InvalidParameterError(f"HistoryVectorEnv needs autoreset_mode NEXT_STEP, the env has {mode}")
         box = env.single_action_space
-        self.single_observation_space = history_space(self.spec, env.single_observation_space, box)
+        self.single_observation_space = history_space(parsed, env.single_observation_space, box)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, env.num_envs)
-        self.history = History(self.spec, env.num_envs, int(np.prod(env.single_observation_space.shape)),
+        self.history = History(parsed, env.num_envs, int(np.prod(env.single_observation_space.shape)),
                                int(np.prod(box.shape)), box.low, box.high)  # fmt: skip
         self._restarting = np.zeros(env.num_envs, dtype=bool)
 

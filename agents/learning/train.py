@@ -706,6 +706,8 @@ def _train(config: TrainConfig, run_dir: Path, spec: dict[str, Any], checkpoint_
             from agents.learning.distill import initialize
 
             run.state["distill"] = initialize(model, config, seed)
+            if eval_episodes:  # the distilled start is a candidate of the selection too
+                run.evaluate(model)
     callback = CallbackList([_callback(run, algo.off_policy), *callbacks])
     try:
         with _fast_distributions():

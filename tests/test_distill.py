@@ -1,0 +1,137 @@
+"""Expert distillation: behaviour cloning recovers a linear expert, DAgger aggregates the expert's labels of the
+student's own states, and a run's policy starts as the cloned expert."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from agents.learning.distill import (
+    DistillConfig,
+    LinearStudent,
+    behaviour_cloning,
+    collect,
+    dagger,
+    fit_linear,
+    make_expert,
+)
+from agents.learning.memory import History, HistorySpec
+
+SENSORS = {"observation": "sensors", "obs_noise": 0.01}
+
+
+class ReadingsExpert:
+    """A known linear expert of the last 3 readings (no memory of its actions): ``clip(G [y_k, y_k-1, y_k-2])``."""
+
+    def __init__(self, G: np.ndarray) -> None:
+        self.G = G
+        self.history: History | None = None
+
+    def reset(self) -> None:
+        self.history = None
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:  # fmt: skip
+        obs = np.asarray(observation, dtype=np.float32)
+        if self.history is None or self.history.n != len(obs):
+            self.history = History(HistorySpec(3, 0), len(obs), obs.shape[1], 4)
+            self.history.start(obs)
+        else:
+            self.history.observe(obs)
+            start = np.asarray(episode_start, dtype=bool)
+            if start.any():
+                self.history.start(obs, start)
+        return self.act(self.history.features), state
+
+    def act(self, features: np.ndarray) -> np.ndarray:
+        return np.clip(np.asarray(features[:, : self.G.shape[1]], dtype=np.float64) @ self.G.T, -1, 1).astype(
+            np.float32)
+
+
+def _expert() -> ReadingsExpert:
+    return ReadingsExpert(np.random.default_rng(0).normal(0.0, 0.05, (4, 12)))
+
+
+@pytest.mark.slow
+def test_behaviour_cloning_recovers_a_known_linear_expert() -> None:
+    expert = _expert()
+    spec = HistorySpec(3, 2)  # the student also sees two actions, which the expert does not use
+    student, data = behaviour_cloning(expert, SENSORS, spec, episodes=16, steps=60, ridge=0.0)
+    assert len(data) == 16 * 60 and data.features.shape[1] == spec.size(4, 4)
+    np.testing.assert_allclose(student.W[:, :12], expert.G, atol=2e-4)
+    np.testing.assert_allclose(student.W[:, 12:], 0.0, atol=2e-4)
+
+
+def test_dagger_aggregates_the_experts_labels_of_the_students_own_states() -> None:
+    expert = _expert()
+    spec = HistorySpec(3, 1)
+    rounds: list[LinearStudent] = []
+
+    def fit(data: Any) -> LinearStudent:
+        s = fit_linear(data)
+        s.W *= 0.5  # a poor student, so that its states differ from the expert's
+        rounds.append(s)
+        return s
+
+    student, data, log = dagger(expert, SENSORS, spec, iterations=2, episodes=8, steps=40, beta=0.0, fit=fit)
+    assert [e["iteration"] for e in log] == [0, 1, 2] and [e["rows"] for e in log] == [320, 640, 960]
+    np.testing.assert_array_equal(np.bincount(data.iteration), [320, 320, 320])
+    bc, _ = collect(expert, SENSORS, spec, episodes=8, steps=40)  # iteration 0 is behaviour cloning's data
+    np.testing.assert_array_equal(data.features[:320], bc.features)
+    # every row is labelled by the expert on the history the student flew (its actions in the inputs)
+    np.testing.assert_allclose(data.labels, expert.act(data.features), atol=1e-6)
+    later = data.features[data.iteration == 2]
+    assert np.abs(later[:, 12:]).max() > 0
+    # the round-2 episodes were flown by round 1's student (rows step by step, 8 episodes each)
+    np.testing.assert_allclose(later[8:, 12:], rounds[1].act(later[:-8]), atol=1e-6)
+    assert student is rounds[-1] and np.isfinite(log[1]["student_cost"]) and np.isnan(log[0]["student_cost"])
+
+
+@pytest.mark.slow
+def test_the_lqg_is_cloned_into_a_history_linear_policy_nearly_exactly() -> None:
+    expert = make_expert("lqg", SENSORS)
+    student, data = behaviour_cloning(expert, SENSORS, HistorySpec(8, 8), episodes=16, steps=200)
+    err = np.sqrt(np.mean((student.act(data.features) - data.labels) ** 2))
+    assert err < 1e-6 * np.sqrt(np.mean(data.labels**2))
+
+
+@pytest.mark.parametrize(("value", "pattern"), [({"expert": "pid"}, "distill expert must be one of"),
+                                                ({"iterations": -1}, "iterations must be an integer >= 0"),
+                                                ({"beta": 2}, r"beta must be in \[0, 1\]"),
+                                                ({"teacher": "lqg"}, r"unknown key\(s\) \['teacher'\]")])  # fmt: skip
+def test_bad_distill_settings_name_themselves(value: dict[str, Any], pattern: str) -> None:
+    with pytest.raises(ValueError, match=pattern):
+        DistillConfig.parse(value)
+
+
+@pytest.mark.slow
+def test_a_distilled_policy_starts_as_the_expert() -> None:
+    """The config's ``distill`` (what training runs before the RL steps): the ARS policy then acts, through the
+    deployed path (LearnedPolicy with the history input), as the LQG on held-out episodes."""
+    import dataclasses
+
+    from agents.evaluation import evaluate_against_lqr
+    from agents.learning.ars import BatchedARS, ScaledLinearPolicy
+    from agents.learning.config import load_config
+    from agents.learning.distill import initialize
+    from agents.learning.policy_io import LearnedPolicy
+    from agents.learning.train import make_training_env
+    from flutter_env.plant.config import EnvConfig
+
+    config = load_config(None, scenario="sensors-dagger", algo="ars")
+    config = dataclasses.replace(config, n_envs=8, hyperparams={**config.hyperparams, "n_delta": 2,
+                                                                "n_eval_episodes": 2},
+                                 distill={"expert": "lqg", "iterations": 1, "episodes": 32, "steps": 200})  # fmt: skip
+    model = BatchedARS(ScaledLinearPolicy, make_training_env(config, 0), seed=0,
+                       policy_kwargs={"state_scale": 4.5, "action_indices": list(range(32, 64)), "speed_indices": []},
+                       **config.model_kwargs())  # fmt: skip
+    log = initialize(model, config, seed=0)
+    assert [e["iteration"] for e in log] == [0, 1] and log[-1]["rms_error"] < 1e-6
+    policy = LearnedPolicy(model, None, 10.0, 1e-8, EnvConfig(**SENSORS), config.to_dict(),
+                           history=HistorySpec(8, 8))  # fmt: skip
+    out = evaluate_against_lqr(policy, SENSORS, episodes=20)
+    assert out["reference"] == "LQG" and abs(out["total_cost_ratio"] - 1.0) < 1e-3
