@@ -165,6 +165,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     classical.add_commands(sub)  # lqg, mpc, hinf
     learning.add_commands(sub)  # train, tune, inspect
+    from agents.learning import datasets
+
+    datasets.add_command(sub)  # dataset (Minari)
     return parser
 
 

@@ -46,9 +46,9 @@ DISTILL_SEED = 3_000_000_000
 
 
 def _lqg(config: EnvConfig) -> Any:
-    from agents.controllers.lqg import LQGController
+    from agents.controllers.lqg import LQGController, ScheduledLQGController
 
-    return LQGController.from_env(config)
+    return ScheduledLQGController.from_env(config) if config.sampled else LQGController.from_env(config)
 
 
 def _lqg_transient(config: EnvConfig) -> Any:
