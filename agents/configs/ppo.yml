@@ -101,3 +101,35 @@ TwoPlateWing-v0/range:
   learning_rate: lin_6e-4
   n_timesteps: 2400000
   policy_kwargs: {speed_scale: 2.0}
+
+# From the accelerometers with the history input (the last 8 readings and 8 own actions,
+# agents.learning.memory) and an asymmetric actor-critic: the critic also sees the true state
+# and the flow speed in training (privileged, agents.learning.privileged); the actor, and so
+# the deployed policy, sees the history only. The fast settings' batches.
+TwoPlateWing-v0/sensors-privileged:
+  env_kwargs: {observation: sensors, obs_noise: 0.01}
+  history: {readings: 8, actions: 8}
+  privileged: true
+  policy: agents.learning.privileged.PrivilegedCriticPolicy
+  policy_kwargs: {state_scale: 4.5}
+  n_envs: 128
+  n_steps: 64
+  batch_size: 4096
+  n_epochs: 5
+  learning_rate: lin_6e-4
+  n_timesteps: 2400000
+
+# The same with the LQG cloned into the actor first (DAgger, agents.learning.distill), then PPO.
+TwoPlateWing-v0/sensors-dagger:
+  env_kwargs: {observation: sensors, obs_noise: 0.01}
+  history: {readings: 8, actions: 8}
+  privileged: true
+  distill: {expert: lqg, iterations: 2, episodes: 256, steps: 300, epochs: 30}
+  policy: agents.learning.privileged.PrivilegedCriticPolicy
+  policy_kwargs: {state_scale: 4.5, net_arch: {pi: [], vf: [64, 64]}}
+  n_envs: 128
+  n_steps: 64
+  batch_size: 4096
+  n_epochs: 5
+  learning_rate: lin_1e-4
+  n_timesteps: 2400000

@@ -95,8 +95,9 @@ SCENARIO_KEYS = ("env_kwargs",)
 #: flutter-env's own keys beside rl-zoo's: ``previous_action`` (the policy also sees its last action,
 #: :class:`agents.learning.vec_env.VecPreviousAction`) and ``history`` (the last readings and own actions,
 #: :mod:`agents.learning.memory`) and ``distill`` (an expert cloned into the policy before RL,
-#: :mod:`agents.learning.distill`); rl-zoo3 does not know them.
-FLUTTER_KEYS = ("previous_action", "history", "distill")
+#: :mod:`agents.learning.distill`) and ``privileged`` (the true state for the critic in training only,
+#: :mod:`agents.learning.privileged`); rl-zoo3 does not know them.
+FLUTTER_KEYS = ("previous_action", "history", "distill", "privileged")
 NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
 _NOT_CONFIGURABLE = {"self", "policy", "env", "verbose", "seed", "device", "tensorboard_log", "_init_setup_model",
                      "policy_kwargs"}
@@ -358,6 +359,7 @@ class TrainConfig:
     noise_std: float | None = None
     history: dict[str, int] | None = None
     distill: dict[str, Any] | None = None
+    privileged: bool = False
 
     @property
     def ppo(self) -> dict[str, Any]:
@@ -418,6 +420,8 @@ class TrainConfig:
             out["history"] = dict(self.history)
         if self.distill is not None:
             out["distill"] = dict(self.distill)
+        if self.privileged:
+            out["privileged"] = True
         out.update(copy.deepcopy(self.hyperparams))
         return out
 
@@ -483,6 +487,12 @@ def _distill(value: Any, where: str) -> dict[str, Any] | None:
     except (ValueError, TypeError) as exc:
         raise InvalidParameterError(f"{where}: {exc}") from None
     return dict(value)
+
+
+def _privileged(value: Any, where: str) -> bool:
+    if not isinstance(value, bool):
+        raise InvalidParameterError(f"{where}: privileged must be true or false, got {value!r}")
+    return value
 
 
 def _zoo_keys(algo: str) -> tuple[str, ...]:
@@ -619,6 +629,7 @@ def _build(merged: dict[str, Any], algo: str, env_id: str, scenario: str | None,
         noise_std=noise_std,
         history=history,
         distill=_distill(merged.get("distill"), where),
+        privileged=_privileged(merged.get("privileged", False), where),
     )
     config.policy_class()  # a bad class name fails here, not after building environments
     config.resolved_policy_kwargs()

@@ -131,11 +131,13 @@ class LearnedPolicy:
     recurrent: bool = field(default=False)
     previous_action: bool = False
     history: Any = None  # agents.learning.memory.HistorySpec: the last readings and own actions as the input
+    privileged: int = 0  # entries only the critic saw in training (privileged: true): zeros here
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         if self.obs_rms is None:
             return obs
-        z = (obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon)
+        d = obs.shape[-1]  # (statistics of a privileged part beyond the observation are not used)
+        z = (obs - self.obs_rms.mean[..., :d]) / np.sqrt(self.obs_rms.var[..., :d] + self.epsilon)
         return np.clip(z, -self.clip_obs, self.clip_obs).astype(np.float32)
 
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
@@ -148,6 +150,8 @@ class LearnedPolicy:
         """
         import torch
 
+        if self.privileged:  # the critic's true state: never given to the deployed policy (its actor ignores it)
+            obs = np.concatenate([obs, np.zeros((*obs.shape[:-1], self.privileged), dtype=obs.dtype)], axis=-1)
         policy = getattr(self.model, "policy", None)
         if not hasattr(policy, "_predict"):  # any other model with the SB3 ``predict`` protocol
             return np.asarray(self.model.predict(obs, deterministic=deterministic)[0])
@@ -305,7 +309,16 @@ def load_policy(run_dir: str | Path, which: str = "best", *, allow_incomplete: b
                          frame_stack=int(config.get("frame_stack") or 1),
                          recurrent=bool(algo is not None and algo.recurrent),
                          previous_action=bool(config.get("previous_action", False)),
-                         history=_history_spec(config))  # fmt: skip
+                         history=_history_spec(config), privileged=_privileged_dim(config))  # fmt: skip
+
+
+def _privileged_dim(config: dict[str, Any]) -> int:
+    """Entries of the training observation that only the critic saw (``privileged: true``; 0 without)."""
+    if not config.get("privileged"):
+        return 0
+    from agents.learning.privileged import privileged_dim
+
+    return privileged_dim(_env_config(config))
 
 
 def _history_spec(config: dict[str, Any]) -> Any:

@@ -160,6 +160,10 @@ def make_training_env(config: TrainConfig, seed: int, vec_env: str = "native") -
         # inside the normalization (rl-zoo3 stacks outside it): SAC and TD3 store VecNormalize's original
         # observations in their replay buffer, which must be the stacked ones
         env = VecFrameStack(env, config.frame_stack)
+    if config.privileged:  # the true state for the critic, after the actor's input
+        from agents.learning.privileged import VecPrivileged
+
+        env = VecPrivileged(env)
     if config.normalize is not None:
         env = VecNormalize(env, gamma=float(config.hyperparams.get("gamma", 0.99)), **config.normalize)
     return env
@@ -222,6 +226,11 @@ def _policy_kwargs(config: TrainConfig, policy_class: Any) -> dict[str, Any]:
 
     kwargs = config.resolved_policy_kwargs()
     parameters = inspect.signature(policy_class.__init__).parameters if isinstance(policy_class, type) else {}
+    if "privileged_dim" in parameters and config.privileged:
+        from agents.learning.privileged import privileged_dim
+        from flutter_env.plant.config import EnvConfig
+
+        kwargs.setdefault("privileged_dim", privileged_dim(EnvConfig(**config.env_kwargs)))
     if "action_indices" in parameters:
         kwargs.setdefault("action_indices", previous_action_indices(config))
     if "speed_indices" in parameters:
@@ -231,6 +240,16 @@ def _policy_kwargs(config: TrainConfig, policy_class: Any) -> dict[str, Any]:
         extractor.setdefault("speed_indices", speed_indices(config))
         kwargs["features_extractor_kwargs"] = extractor
     return kwargs
+
+
+def _privileged_dim(config: TrainConfig) -> int:
+    """Entries of the training observation that only the critic sees (``privileged``; 0 without)."""
+    if not config.privileged:
+        return 0
+    from agents.learning.privileged import privileged_dim
+    from flutter_env.plant.config import EnvConfig
+
+    return privileged_dim(EnvConfig(**config.env_kwargs))
 
 
 def _action_noise(config: TrainConfig, n_actions: int) -> Any:
@@ -401,7 +420,8 @@ class _Run:
                              frame_stack=self.config.frame_stack or 1,
                              recurrent=self.config.algorithm.recurrent,
                              previous_action=self.config.previous_action,
-                             history=HistorySpec.parse(self.config.history))  # fmt: skip
+                             history=HistorySpec.parse(self.config.history),
+                             privileged=_privileged_dim(self.config))  # fmt: skip
 
     def evaluate(self, model: Any) -> None:
         from agents.evaluation import rollout

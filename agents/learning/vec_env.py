@@ -102,12 +102,19 @@ class NativeVecEnv(_VectorAdapter):
         seed = self._reset_seed()
         if self.fixed_seed is not None:
             seed = [self.fixed_seed + i for i in range(self.num_envs)]
-        obs, _ = self.venv.reset(seed=seed)
+        obs, info = self.venv.reset(seed=seed)
+        self.last_info, self._terminal_info = info, None
         return obs
+
+    def terminal_info(self, i: int) -> dict[str, Any]:
+        """The native env's ``info`` of row ``i`` at the end of the episode it finished at the last step."""
+        info = self._terminal_info if self._terminal_info is not None else self.last_info
+        return {k: np.asarray(v)[i : i + 1] for k, v in info.items() if not k.startswith("_")}
 
     def step_wait(self) -> VecEnvStepReturn:
         assert self._actions is not None
-        obs, rewards, terminated, truncated, _ = self.venv.step(self._actions)
+        obs, rewards, terminated, truncated, info = self.venv.step(self._actions)
+        self.last_info, self._terminal_info = info, None
         steps = self.venv.steps  # steps taken in each episode, before any reset
         rewards = rewards.astype(np.float32)
         if self.penalty_per_step is not None and terminated.any():
@@ -119,9 +126,17 @@ class NativeVecEnv(_VectorAdapter):
             for i in np.flatnonzero(done):
                 infos[i]["terminal_observation"] = obs[i].copy()
                 infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-            reset_obs, _ = self.venv.reset(options={"reset_mask": done})
+            reset_obs, reset_info = self.venv.reset(options={"reset_mask": done})
             obs = np.array(obs)
             obs[done] = reset_obs[done]
+            self._terminal_info = info
+            merged = {}
+            for key, value in info.items():  # what the returned observations go with: the new episodes' start
+                value = np.array(value)
+                if not key.startswith("_") and key in reset_info and np.shape(reset_info[key])[:1] == (self.num_envs,):
+                    value[done] = np.asarray(reset_info[key])[done]
+                merged[key] = value
+            self.last_info = merged
         return obs, rewards, done, infos
 
     def get_images(self) -> Sequence[np.ndarray | None]:
