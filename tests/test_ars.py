@@ -68,15 +68,19 @@ def test_the_batched_rollout_is_each_candidate_flown_alone_on_the_same_episodes(
 
 
 def test_first_update_is_one_adam_step_from_zero_averaged_into_the_policy() -> None:
-    model = _model(learning_rate=0.05, averaging=0.9)
-    assert not torch.nn.utils.parameters_to_vector(model.policy.parameters()).any()  # the zero policy
-    model._do_one_update(_callback(model), None)
-    flown = torch.nn.utils.parameters_to_vector(model.policy.parameters()).detach().numpy()
-    # Adam's first step is learning_rate * sign(direction) for every parameter; the policy is 10 % of it
-    np.testing.assert_allclose(np.abs(model._adam["w"]), 0.05, rtol=1e-3)  # (Adam's eps: 1e-8 against |g|)
-    np.testing.assert_allclose(flown, 0.1 * model._adam["w"], rtol=1e-6)
-    model._do_one_update(_callback(model), None)  # the next: around the iterate, the step decays
-    assert model._n_updates == 2 and not np.allclose(model._adam["w"], 0.05 * np.sign(model._adam["w"]))
+    def flown(m: BatchedARS) -> np.ndarray:
+        return torch.nn.utils.parameters_to_vector(m.policy.parameters()).detach().numpy().astype(np.float64)
+
+    model = _model(learning_rate=0.05, averaging=0.9, step_decay=0.5)
+    assert not flown(model).any()  # the zero policy
+    model.learn(total_timesteps=1)  # one iteration (an iteration is at least one step of every candidate)
+    first = flown(model)
+    # Adam's first step is learning_rate * sign(direction) for every parameter; the policy is 10 % of the iterate
+    np.testing.assert_allclose(np.abs(first), 0.1 * 0.05, rtol=1e-3)  # (Adam's eps: 1e-8 against |g|)
+    model.learn(total_timesteps=1, reset_num_timesteps=False)  # the next: around the iterate, the step decayed
+    iterate_1, iterate_2 = first / 0.1, (flown(model) - 0.9 * first) / 0.1
+    step = np.abs(iterate_2 - iterate_1)
+    assert step.max() <= 0.05 / 1.5 * (1 + 1e-4) and not np.allclose(step, step[0])
 
 
 @pytest.mark.parametrize(
@@ -143,7 +147,7 @@ def test_normalized_observations_are_refused() -> None:
     env = VecNormalize(make_training_env(config, 0), norm_obs=True, norm_reward=False)
     model = BatchedARS(ScaledLinearPolicy, env, seed=0, **config.model_kwargs())
     with pytest.raises(ValueError, match="BatchedARS flies the raw observation"):
-        model._do_one_update(_callback(model), None)
+        model.learn(total_timesteps=1)
 
 
 def _sensor_config(stack: int = 3) -> Any:
@@ -160,7 +164,6 @@ def test_stacked_observations_with_previous_actions_are_the_wrappers_and_the_lea
     evaluation path) gets the batched rollout's returns on the same episodes."""
     from stable_baselines3.common.vec_env import VecFrameStack
 
-    from agents.learning.ars import _Frames
     from agents.learning.policy_io import LearnedPolicy
     from agents.learning.vec_env import VecPreviousAction
     from flutter_env.plant.config import EnvConfig
@@ -170,15 +173,16 @@ def test_stacked_observations_with_previous_actions_are_the_wrappers_and_the_lea
     assert isinstance(env, VecFrameStack) and isinstance(env.venv, VecPreviousAction)
     assert env.observation_space.shape == (3 * (4 + 4),)
     rng = np.random.default_rng(1)
-    obs = env.reset()
-    frames = _Frames(obs[:, -8:-4], 3, True, 4)  # (the newest frame: the readings, then zeros for the action)
-    np.testing.assert_array_equal(frames.obs, obs)
+    obs = env.reset()  # frames [readings, previous action], the newest last, zeros before the start
+    frames = [np.zeros((env.num_envs, 8), np.float32), np.zeros((env.num_envs, 8), np.float32),
+              np.concatenate([obs[:, -8:-4], np.zeros((env.num_envs, 4), np.float32)], axis=1)]  # fmt: skip
+    np.testing.assert_array_equal(np.concatenate(frames, axis=1), obs)
     for _ in range(6):  # (no episode ends in these steps)
         a = rng.uniform(-1.2, 1.2, (env.num_envs, 4)).astype(np.float32)
         obs, _, done, _ = env.step(a)
         assert not done.any()
-        frames.push(obs[:, -8:-4], np.clip(a, -1, 1))
-        np.testing.assert_array_equal(frames.obs, obs)
+        frames = frames[1:] + [np.concatenate([obs[:, -8:-4], np.clip(a, -1, 1)], axis=1)]
+        np.testing.assert_array_equal(np.concatenate(frames, axis=1), obs)
 
     model = BatchedARS(ScaledLinearPolicy, env, seed=3, policy_kwargs={"state_scale": 4.5}, **config.model_kwargs())
     candidates = rng.normal(0.0, 0.02, (model.pop_size, model.n_params))
