@@ -167,8 +167,18 @@ def build_parser() -> argparse.ArgumentParser:
     learning.add_commands(sub)  # train, tune, inspect
     from agents.learning import datasets
 
-    datasets.add_command(sub)  # dataset (Minari)
+    datasets.add_command(sub, _track_env)  # dataset (Minari)
     return parser
+
+
+def _track_env(track: str) -> dict[str, Any]:
+    """The training env keywords of a quick-set benchmark track (``flutter-env dataset --track``)."""
+    from agents.benchmark.config import load_benchmark
+
+    tracks = {t.name: t for t in load_benchmark(None, "quick").tracks}
+    if track not in tracks:
+        raise InvalidParameterError(f"--track must be one of {sorted(tracks)}, got {track!r}")
+    return tracks[track].training_kwargs()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

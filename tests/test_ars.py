@@ -181,7 +181,7 @@ def test_stacked_observations_with_previous_actions_are_the_wrappers_and_the_lea
         a = rng.uniform(-1.2, 1.2, (env.num_envs, 4)).astype(np.float32)
         obs, _, done, _ = env.step(a)
         assert not done.any()
-        frames = frames[1:] + [np.concatenate([obs[:, -8:-4], np.clip(a, -1, 1)], axis=1)]
+        frames = [*frames[1:], np.concatenate([obs[:, -8:-4], np.clip(a, -1, 1)], axis=1)]
         np.testing.assert_array_equal(np.concatenate(frames, axis=1), obs)
 
     model = BatchedARS(ScaledLinearPolicy, env, seed=3, policy_kwargs={"state_scale": 4.5}, **config.model_kwargs())

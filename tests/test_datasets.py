@@ -20,8 +20,7 @@ def test_the_dataset_round_trip_keeps_the_episodes_and_the_reference_scores(tmp_
     from agents.learning.distill import make_expert
 
     env = {"observation": "sensors", "obs_noise": 0.01}
-    summary = write_dataset(tmp_path, expert="lqg", episodes=3, track=None, env_kwargs=env, seed=7,
-                            name="flutter/test-lqg-v0")  # fmt: skip
+    summary = write_dataset(tmp_path, env, expert="lqg", episodes=3, seed=7, name="flutter/test-lqg-v0")
     data = load_dataset(tmp_path, "flutter/test-lqg-v0")
     assert data.total_episodes == 3 and data.total_steps == summary["steps"] == 3000
     expert = record_episodes(make_expert("lqg", env), env, 3, seed=7)
@@ -35,11 +34,13 @@ def test_the_dataset_round_trip_keeps_the_episodes_and_the_reference_scores(tmp_
     best = np.mean([e["rewards"].sum() for e in expert])
     np.testing.assert_allclose(minari.get_normalized_score(data, np.array([zero, best])), [0.0, 1.0], atol=1e-9)
     with pytest.raises(ValueError, match="exists"):
-        write_dataset(tmp_path, expert="lqg", episodes=1, track=None, env_kwargs=env, name="flutter/test-lqg-v0")
+        write_dataset(tmp_path, env, expert="lqg", episodes=1, name="flutter/test-lqg-v0")
 
 
-def test_an_unknown_track_names_the_tracks() -> None:
-    from agents.learning.datasets import track_env_kwargs
+@pytest.mark.slow
+def test_the_command_names_the_tracks(tmp_path: Path) -> None:
+    from agents.cli import main
 
-    with pytest.raises(ValueError, match="track must be one of"):
-        track_env_kwargs("windy")
+    with pytest.raises(SystemExit) as exc:
+        main(["dataset", "--track", "windy", "--out", str(tmp_path)])
+    assert exc.value.code == 2

@@ -92,7 +92,7 @@ def test_the_native_wrapper_restarts_a_row_on_its_autoreset_step() -> None:
     previous = obs
     for t in range(6):
         a = np.full((3, 4), 0.01 * (t + 1), dtype=np.float32)
-        obs, _, terminated, truncated, _ = env.step(a)
+        obs, _, _, truncated, _ = env.step(a)
         if t == 4:  # the step after the episode's end returns the reset observation: a new history
             np.testing.assert_array_equal(obs[:, 4:], 0.0)
         else:

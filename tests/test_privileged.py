@@ -35,7 +35,7 @@ def test_the_training_observation_carries_the_true_state_after_the_history() -> 
     assert obs.shape == (4, 8 * 4 + 8 * 4 + 9)
     np.testing.assert_allclose(obs[:, 64:72], native.last_info["state"], rtol=1e-6)
     for _ in range(3):
-        obs, _, done, infos = env.step(np.zeros((4, 4), dtype=np.float32))
+        obs, _, _, _ = env.step(np.zeros((4, 4), dtype=np.float32))
         np.testing.assert_allclose(obs[:, 64:72], native.last_info["state"], rtol=1e-6)
         np.testing.assert_allclose(obs[:, 72], native.last_info["flow_speed"], rtol=1e-6)
 

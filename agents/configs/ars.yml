@@ -70,3 +70,18 @@ TwoPlateWing-v0/sensors-dagger:
   learning_rate: 0.001
   step_decay: 0.01
   delta_std: 0.001
+
+# The same with training episodes as long as the evaluation's (1000 steps): the slow estimation
+# modes of the cloned filter then weigh in the training cost as they do in the stabilized share.
+TwoPlateWing-v0/sensors-dagger-long:
+  env_kwargs: {observation: sensors, obs_noise: 0.01}
+  n_timesteps: 40000000
+  history: {readings: 8, actions: 8}
+  distill: {expert: lqg, iterations: 2, episodes: 256, steps: 300}
+  env_wrapper:
+    - gymnasium.wrappers.TimeLimit: {max_episode_steps: 1000}
+    - agents.learning.wrappers.FailurePenalty: {per_step: 0.1}
+  policy_kwargs: {state_scale: 4.5, action_scale: 1.0}
+  learning_rate: 0.001
+  step_decay: 0.01
+  delta_std: 0.001

@@ -43,8 +43,8 @@ from sb3_contrib import ARS
 from sb3_contrib.ars.policies import ARSLinearPolicy
 from stable_baselines3.common.vec_env import VecFrameStack
 
-from agents.learning.policies import _speed_indices
 from agents.learning.memory import History
+from agents.learning.policies import _speed_indices
 from agents.learning.vec_env import NativeVecEnv, VecHistory, VecPreviousAction
 from flutter_env.errors import InvalidParameterError
 from flutter_env.validate import real

@@ -29,21 +29,10 @@ import numpy as np
 
 from flutter_env.errors import InvalidParameterError, require
 
-__all__ = ["DATASET_SEED", "dataset_id", "load_dataset", "record_episodes", "track_env_kwargs", "write_dataset"]
+__all__ = ["DATASET_SEED", "add_command", "dataset_id", "load_dataset", "record_episodes", "write_dataset"]
 
 #: Dataset episodes are seeded ``DATASET_SEED + i`` (disjoint from the evaluation and test seeds).
 DATASET_SEED = 4_000_000_000
-
-
-def track_env_kwargs(track: str, benchmark_set: str = "quick") -> dict[str, Any]:
-    """The training env of benchmark track ``track`` (its plant over its speed range, the speed observed)."""
-    from agents.benchmark.config import load_benchmark
-
-    bset = load_benchmark(None, benchmark_set)
-    names = [t.name for t in bset.tracks]
-    if track not in names:
-        raise InvalidParameterError(f"track must be one of {names} (set {benchmark_set!r}), got {track!r}")
-    return bset.tracks[names.index(track)].training_kwargs()
 
 
 def dataset_id(track: str, expert: str, version: int = 0) -> str:
@@ -92,14 +81,12 @@ def record_episodes(controller: Any, env_kwargs: Mapping[str, Any], episodes: in
     return out
 
 
-def write_dataset(out: str | Path, *, expert: str = "lqg", episodes: int = 100, track: str | None = "sensors",
-                  env_kwargs: Mapping[str, Any] | None = None, seed: int = DATASET_SEED,
+def write_dataset(out: str | Path, env_kwargs: Mapping[str, Any], *, expert: str = "lqg", episodes: int = 100,
+                  track: str | None = None, seed: int = DATASET_SEED,
                   name: str | None = None) -> dict[str, Any]:  # fmt: skip
-    """Write the expert's episodes as the Minari dataset ``flutter/<track>-<expert>-v0`` under ``out``.
-
-    ``env_kwargs`` (default: :func:`track_env_kwargs` of ``track``) is the env. Returns a summary (the id, the
-    folder, the episode and step counts, both reference scores).
-    """
+    """Write the expert's episodes of the env ``env_kwargs`` as the Minari dataset ``flutter/<track>-<expert>-v0``
+    (``track`` only names it; default ``env``) under ``out``. Returns a summary (the id, the folder, the episode
+    and step counts, both reference scores)."""
     require("minari", "train")
     require("h5py", "train")  # Minari's storage (minari[hdf5])
     import gymnasium as gym
@@ -113,10 +100,6 @@ def write_dataset(out: str | Path, *, expert: str = "lqg", episodes: int = 100, 
 
     if int(episodes) < 1:
         raise InvalidParameterError(f"episodes must be >= 1, got {episodes}")
-    if env_kwargs is None:
-        if track is None:
-            raise InvalidParameterError("write_dataset needs a track or env_kwargs")
-        env_kwargs = track_env_kwargs(track)
     kwargs = dict(env_kwargs)
     config = EnvConfig(**kwargs)
     controller = make_expert(expert, config)
@@ -177,8 +160,9 @@ def load_dataset(path: str | Path, ident: str) -> Any:
             os.environ["MINARI_DATASETS_PATH"] = previous
 
 
-def add_command(sub: Any) -> None:
-    """``flutter-env dataset``: an expert's episodes of a benchmark track as a local Minari dataset."""
+def add_command(sub: Any, track_env: Any) -> None:
+    """``flutter-env dataset``: an expert's episodes of a benchmark track as a local Minari dataset
+    (``track_env(name)``: the track's training env keywords, from the benchmark layer above this one)."""
     from agents.learning.distill import EXPERTS
 
     p = sub.add_parser("dataset", help="an expert's episodes of a track as a Minari dataset (offline RL, cloning)",
@@ -190,12 +174,13 @@ def add_command(sub: Any) -> None:
     p.add_argument("--episodes", type=int, default=100, help="number of episodes (default 100)")
     p.add_argument("--seed", type=int, default=DATASET_SEED, help=f"first episode seed (default {DATASET_SEED})")
     p.add_argument("--out", required=True, help="folder of the dataset (MINARI_DATASETS_PATH when loading)")
-    p.set_defaults(run=_cmd_dataset)
+    p.set_defaults(run=lambda args: _cmd_dataset(args, track_env))
 
 
-def _cmd_dataset(args: Any) -> int:
+def _cmd_dataset(args: Any, track_env: Any) -> int:
     import json
 
-    summary = write_dataset(args.out, expert=args.expert, episodes=args.episodes, track=args.track, seed=args.seed)
+    summary = write_dataset(args.out, track_env(args.track), expert=args.expert, episodes=args.episodes,
+                            track=args.track, seed=args.seed)  # fmt: skip
     print(json.dumps({k: v for k, v in summary.items() if k != "env_kwargs"}, indent=2))
     return 0

@@ -38,8 +38,23 @@ from agents.learning.memory import History, HistorySpec
 from flutter_env.errors import InvalidParameterError
 from flutter_env.plant.config import EnvConfig
 
-__all__ = ["DISTILL_SEED", "EXPERTS", "Dataset", "DistillConfig", "LinearStudent", "behaviour_cloning", "collect",
-           "dagger", "deterministic_action", "fit_linear", "fit_torch", "initialize", "load_linear", "make_expert"]
+__all__ = [
+    "DISTILL_SEED",
+    "EXPERTS",
+    "Dataset",
+    "DistillConfig",
+    "HistoryPolicy",
+    "LinearStudent",
+    "behaviour_cloning",
+    "collect",
+    "dagger",
+    "deterministic_action",
+    "fit_linear",
+    "fit_torch",
+    "initialize",
+    "load_linear",
+    "make_expert",
+]
 
 #: Distillation episodes are seeded ``DISTILL_SEED + i`` (disjoint from the evaluation and test seeds).
 DISTILL_SEED = 3_000_000_000
@@ -394,3 +409,34 @@ def _vector(policy: Any) -> Any:
     import torch
 
     return torch.nn.utils.parameters_to_vector(policy.parameters()).detach()
+
+
+class HistoryPolicy:
+    """A student over history inputs as a controller of the env's own observations (the predictor protocol): it
+    keeps the :class:`~agents.learning.memory.History` (rows restarted where ``episode_start`` is true)."""
+
+    def __init__(self, student: Any, spec: HistorySpec, obs_dim: int, n_act: int) -> None:
+        self.student, self.spec, self.obs_dim, self.n_act = student, spec, int(obs_dim), int(n_act)
+        self.history: History | None = None
+
+    def reset(self) -> None:
+        self.history = None
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:  # fmt: skip
+        obs = np.asarray(observation, dtype=np.float32)
+        single = obs.ndim == 1
+        obs = obs[None] if single else obs
+        n = obs.shape[0]
+        if self.history is None or self.history.n != n:
+            self.history = History(self.spec, n, self.obs_dim, self.n_act)
+            self.history.start(obs)
+        else:
+            self.history.observe(obs)
+            start = np.zeros(n, dtype=bool) if episode_start is None else np.broadcast_to(
+                np.asarray(episode_start, dtype=bool), (n,))
+            if start.any():
+                self.history.start(obs, start)
+        action = self.student.act(self.history.features)
+        self.history.act(action)
+        return (action[0] if single else action), state

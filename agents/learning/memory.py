@@ -86,7 +86,8 @@ class HistorySpec:
 
 
 def history_space(spec: HistorySpec, observation_space: spaces.Space, action_space: spaces.Space) -> spaces.Box:
-    """The observation space of the history: the readings' bounds ``readings`` times, the action box ``actions`` times."""
+    """The observation space of the history: the readings' bounds ``readings`` times, the action box ``actions``
+    times."""
     if not isinstance(observation_space, spaces.Box) or not isinstance(action_space, spaces.Box):
         raise InvalidParameterError("the history input needs Box observation and action spaces")
     lows = [observation_space.low.ravel()] * spec.readings + [action_space.low.ravel()] * spec.actions
