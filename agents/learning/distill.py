@@ -53,6 +53,7 @@ __all__ = [
     "fit_torch",
     "initialize",
     "load_linear",
+    "load_linear_actor",
     "make_expert",
 ]
 
@@ -271,25 +272,33 @@ def deterministic_action(policy: Any, obs: Any) -> Any:
 
 @dataclass
 class TorchStudent:
-    """An SB3 policy as a student (``act`` on history inputs, numpy)."""
+    """An SB3 policy as a student (``act`` on history inputs, numpy); ``pad`` zeros follow the inputs (the entries
+    of a privileged critic, :mod:`agents.learning.privileged`, which the actor does not use)."""
 
     policy: Any
+    pad: int = 0
 
     def act(self, features: np.ndarray) -> np.ndarray:
         import torch
 
+        x = _padded(np.asarray(features, dtype=np.float32), self.pad)
         with torch.no_grad():
-            a = deterministic_action(self.policy, torch.as_tensor(np.asarray(features, dtype=np.float32)))
+            a = deterministic_action(self.policy, torch.as_tensor(x))
         return np.clip(a.cpu().numpy(), -1.0, 1.0).astype(np.float32)
 
 
+def _padded(x: np.ndarray, pad: int) -> np.ndarray:
+    return np.concatenate([x, np.zeros((len(x), pad), dtype=x.dtype)], axis=1) if pad else x
+
+
 def fit_torch(policy: Any, data: Dataset, *, epochs: int = 20, batch_size: int = 4096, learning_rate: float = 1e-3,
-              seed: int = 0) -> TorchStudent:  # fmt: skip
-    """Fit an SB3 policy's deterministic action to the labels (mean squared error, Adam, on the actor's parameters)."""
+              seed: int = 0, pad: int = 0) -> TorchStudent:  # fmt: skip
+    """Fit an SB3 policy's deterministic action to the labels (mean squared error, Adam, on the actor's parameters;
+    ``pad`` zeros after the inputs, as :class:`TorchStudent`)."""
     import torch
 
     gen = torch.Generator().manual_seed(int(seed))
-    X = torch.as_tensor(np.asarray(data.features, dtype=np.float32))
+    X = torch.as_tensor(_padded(np.asarray(data.features, dtype=np.float32), int(pad)))
     Y = torch.as_tensor(np.asarray(data.labels, dtype=np.float32))
     params = [p for name, p in policy.named_parameters() if not _critic_parameter(name)]
     opt = torch.optim.Adam(params, lr=float(learning_rate))
@@ -303,7 +312,7 @@ def fit_torch(policy: Any, data: Dataset, *, epochs: int = 20, batch_size: int =
             loss.backward()
             opt.step()
     policy.set_training_mode(False) if hasattr(policy, "set_training_mode") else None
-    return TorchStudent(policy)
+    return TorchStudent(policy, int(pad))
 
 
 def _critic_parameter(name: str) -> bool:
@@ -379,14 +388,50 @@ def initialize(model: Any, config: Any, seed: int = 0) -> list[dict[str, float]]
         model.weights = _vector(policy)
         return log
 
+    if _linear_actor(policy):  # a linear actor: the exact least-squares fit, as for ARS
+        student, _, log = dagger(expert, env_kwargs, spec, iterations=spec_dc.iterations, episodes=spec_dc.episodes,
+                                 seed=seed0, steps=spec_dc.steps, beta=spec_dc.beta,
+                                 ridge=spec_dc.ridge)  # fmt: skip
+        load_linear_actor(policy, student)
+        return log
+    pad = 0
+    if getattr(config, "privileged", False):
+        from agents.learning.privileged import privileged_dim
+
+        pad = privileged_dim(EnvConfig(**env_kwargs))
+
     def fit(data: Dataset) -> TorchStudent:
-        return fit_torch(policy, data, epochs=spec_dc.epochs, learning_rate=spec_dc.learning_rate, seed=seed)
+        return fit_torch(policy, data, epochs=spec_dc.epochs, learning_rate=spec_dc.learning_rate, seed=seed, pad=pad)
 
     _, _, log = dagger(expert, env_kwargs, spec, iterations=spec_dc.iterations, episodes=spec_dc.episodes,
                        seed=seed0, steps=spec_dc.steps, beta=spec_dc.beta, fit=fit)  # fmt: skip
     if hasattr(model, "actor_target") and hasattr(model, "actor"):  # TD3: the target starts as the actor
         model.actor_target.load_state_dict(model.actor.state_dict())
     return log
+
+
+def _linear_actor(policy: Any) -> bool:
+    """Whether ``policy`` is an :class:`~agents.learning.policies.EquilibriumMlpPolicy` whose actor is linear in its
+    scaled observation (``net_arch pi: []``)."""
+    from agents.learning.policies import EquilibriumMlpPolicy, ScaledObservation
+
+    return (isinstance(policy, EquilibriumMlpPolicy) and isinstance(policy.pi_features_extractor, ScaledObservation)
+            and len(list(policy.mlp_extractor.policy_net.parameters())) == 0)  # fmt: skip
+
+
+def load_linear_actor(policy: Any, student: LinearStudent) -> None:
+    """Set a linear actor's weights (:func:`_linear_actor`) so that its mean action is ``student``'s (before the
+    clipping); the entries beyond the student's inputs (a privileged part) get zero weight."""
+    import torch
+
+    scale = policy.pi_features_extractor.scale.cpu().numpy().astype(np.float64).ravel()
+    W = np.zeros((student.W.shape[0], scale.size))
+    d = student.W.shape[1]
+    ok = scale[:d] > 0
+    W[:, :d][:, ok] = student.W[:, ok] / scale[:d][ok]
+    with torch.no_grad():
+        policy.action_net.weight.copy_(torch.as_tensor(W, dtype=torch.float32))
+        policy.action_net.bias.zero_()  # (the mean at rest is subtracted: no offset either way)
 
 
 def load_linear(policy: Any, student: LinearStudent) -> None:

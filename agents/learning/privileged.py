@@ -100,12 +100,13 @@ class PrivilegedCriticPolicy(EquilibriumMlpPolicy):
     ``privileged_dim`` entries (zeros in their place) and whose critic sees all of it."""
 
     def __init__(self, observation_space: spaces.Box, action_space: spaces.Box, lr_schedule: Any, *args: Any,
-                 privileged_dim: int = 0, **kwargs: Any) -> None:  # fmt: skip
+                 privileged_dim: int = 0, speed_indices: Sequence[int] | None = None,
+                 **kwargs: Any) -> None:  # fmt: skip
         n = int(np.prod(observation_space.shape))
         if isinstance(privileged_dim, bool) or not isinstance(privileged_dim, int) or not 0 < privileged_dim < n:
             raise InvalidParameterError(f"privileged_dim must be an integer in 1..{n - 1}, got {privileged_dim!r}")
         self.privileged_dim = privileged_dim
-        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
+        super().__init__(observation_space, action_space, lr_schedule, *args, speed_indices=speed_indices, **kwargs)
         mask = np.ones(n, dtype=np.float32)
         mask[n - privileged_dim :] = 0.0
         self.register_buffer("actor_mask", th.as_tensor(mask))
