@@ -135,3 +135,28 @@ def test_a_distilled_policy_starts_as_the_expert() -> None:
                            history=HistorySpec(8, 8))  # fmt: skip
     out = evaluate_against_lqr(policy, SENSORS, episodes=20)
     assert out["reference"] == "LQG" and abs(out["total_cost_ratio"] - 1.0) < 1e-3
+
+
+@pytest.mark.slow
+def test_the_lqg_is_distilled_into_a_linear_ppo_actor_with_a_privileged_critic() -> None:
+    import dataclasses
+
+    from agents.evaluation import evaluate_against_lqr
+    from agents.learning.algorithms import FastPPO
+    from agents.learning.config import load_config
+    from agents.learning.distill import initialize
+    from agents.learning.policy_io import LearnedPolicy
+    from agents.learning.train import make_training_env
+    from flutter_env.plant.config import EnvConfig
+
+    config = load_config(None, scenario="sensors-dagger", algo="ppo")
+    config = dataclasses.replace(config, n_envs=8, distill={**(config.distill or {}), "episodes": 32,
+                                                           "iterations": 1})  # fmt: skip
+    policy_class = config.policy_class()
+    kwargs = {**config.resolved_policy_kwargs(), "speed_indices": [], "privileged_dim": 9}
+    model = FastPPO(policy_class, make_training_env(config, 0), device="cpu", n_steps=64, batch_size=64,
+                    policy_kwargs=kwargs)  # fmt: skip
+    initialize(model, config, seed=0)
+    policy = LearnedPolicy(model, None, 10.0, 1e-8, EnvConfig(**SENSORS), config.to_dict(),
+                           history=HistorySpec(8, 8), privileged=9)  # fmt: skip
+    assert abs(evaluate_against_lqr(policy, SENSORS, episodes=10)["total_cost_ratio"] - 1.0) < 1e-3
