@@ -63,7 +63,7 @@ TwoPlateWing-v0/sensors:
 # the rewards, in steps and perturbations small enough not to break the cloned filter's recursion.
 TwoPlateWing-v0/sensors-dagger:
   env_kwargs: {observation: sensors, obs_noise: 0.01}
-  n_timesteps: 60000000
+  n_timesteps: 20000000
   history: {readings: 8, actions: 8}
   distill: {expert: lqg, iterations: 2, episodes: 256, steps: 300}
   policy_kwargs: {state_scale: 4.5, action_scale: 1.0}
