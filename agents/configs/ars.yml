@@ -75,7 +75,7 @@ TwoPlateWing-v0/sensors-dagger:
 # modes of the cloned filter then weigh in the training cost as they do in the stabilized share.
 TwoPlateWing-v0/sensors-dagger-long:
   env_kwargs: {observation: sensors, obs_noise: 0.01}
-  n_timesteps: 40000000
+  n_timesteps: 120000000
   history: {readings: 8, actions: 8}
   distill: {expert: lqg, iterations: 2, episodes: 256, steps: 300}
   env_wrapper:
