@@ -100,8 +100,11 @@ ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "policy_kwargs", "normalize", "en
 OFF_POLICY_ZOO_KEYS = ("noise_type", "noise_std")
 SCENARIO_KEYS = ("env_kwargs",)
 #: flutter-env's own keys beside rl-zoo's: ``previous_action`` (the policy also sees its last action,
-#: :class:`agents.learning.vec_env.VecPreviousAction`); rl-zoo3 does not know them.
-FLUTTER_KEYS = ("previous_action",)
+#: :class:`agents.learning.vec_env.VecPreviousAction`) and ``history`` (the last readings and own actions,
+#: :mod:`agents.learning.memory`) and ``distill`` (an expert cloned into the policy before RL,
+#: :mod:`agents.learning.distill`) and ``privileged`` (the true state for the critic in training only,
+#: :mod:`agents.learning.privileged`); rl-zoo3 does not know them.
+FLUTTER_KEYS = ("previous_action", "history", "distill", "privileged")
 NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
 _NOT_CONFIGURABLE = {"self", "policy", "env", "verbose", "seed", "device", "tensorboard_log", "_init_setup_model",
                      "policy_kwargs"}
@@ -335,6 +338,12 @@ class TrainConfig:
     trust_config:
         Resolve the config's dotted names without the allow-list of :mod:`agents.learning.names`
         (not part of the run: :meth:`to_dict` leaves it out).
+    history:
+        ``{readings: k, actions: m}``: the policy sees the last ``k`` readings and its own last ``m``
+        actions (:mod:`agents.learning.memory`; not with ``frame_stack`` or ``previous_action``).
+    distill:
+        ``{expert: lqg, iterations: 3, ...}``: behaviour cloning and DAgger from a controller into the
+        policy before the RL training fine-tunes it (:class:`agents.learning.distill.DistillConfig`).
     """
 
     env_id: str
@@ -354,6 +363,9 @@ class TrainConfig:
     noise_type: str | None = None
     noise_std: float | None = None
     trust_config: bool = False
+    history: dict[str, int] | None = None
+    distill: dict[str, Any] | None = None
+    privileged: bool = False
 
     @property
     def ppo(self) -> dict[str, Any]:
@@ -423,6 +435,12 @@ class TrainConfig:
             out["previous_action"] = True
         if self.noise_type is not None:
             out["noise_type"], out["noise_std"] = self.noise_type, self.noise_std
+        if self.history is not None:
+            out["history"] = dict(self.history)
+        if self.distill is not None:
+            out["distill"] = dict(self.distill)
+        if self.privileged:
+            out["privileged"] = True
         out.update(copy.deepcopy(self.hyperparams))
         return out
 
@@ -478,6 +496,40 @@ def _wrappers(value: Any) -> list[tuple[str, dict[str, Any]]]:
         else:
             raise InvalidParameterError(f"env_wrapper entries must be a name or {{name: kwargs}}, got {item!r}")
     return out
+
+
+def _history(value: Any, frame_stack: int | None, previous_action: bool, where: str) -> dict[str, int] | None:
+    """The ``history`` key checked (:class:`agents.learning.memory.HistorySpec`), as plain data."""
+    from agents.learning.memory import HistorySpec
+
+    try:
+        spec = HistorySpec.parse(value)
+    except ValueError as exc:
+        raise type(exc)(f"{where}: {exc}") from None
+    if spec is None:
+        return None
+    if (frame_stack or 1) > 1 or previous_action:
+        raise InvalidParameterError(f"{where}: history replaces frame_stack and previous_action; set only one")
+    return spec.to_dict()
+
+
+def _distill(value: Any, where: str) -> dict[str, Any] | None:
+    """The ``distill`` key checked (:class:`agents.learning.distill.DistillConfig`), as plain data."""
+    if value is None:
+        return None
+    from agents.learning.distill import DistillConfig
+
+    try:
+        DistillConfig.parse(value)
+    except (ValueError, TypeError) as exc:
+        raise InvalidParameterError(f"{where}: {exc}") from None
+    return dict(value)
+
+
+def _privileged(value: Any, where: str) -> bool:
+    if not isinstance(value, bool):
+        raise InvalidParameterError(f"{where}: privileged must be true or false, got {value!r}")
+    return value
 
 
 def _zoo_keys(algo: str) -> tuple[str, ...]:
@@ -572,6 +624,7 @@ def _build(merged: dict[str, Any], algo: str, env_id: str, scenario: str | None,
     previous_action = merged.get("previous_action", False)
     if not isinstance(previous_action, bool):
         raise InvalidParameterError(f"{where}: previous_action must be true or false, got {previous_action!r}")
+    history = _history(merged.get("history"), frame_stack, previous_action, where)
     noise_type, noise_std = merged.get("noise_type"), merged.get("noise_std")
     if noise_type is not None:
         noise_type = choice("noise_type", str(noise_type).strip(), NOISE_TYPES)
@@ -617,6 +670,9 @@ def _build(merged: dict[str, Any], algo: str, env_id: str, scenario: str | None,
         noise_type=noise_type,
         noise_std=noise_std,
         trust_config=bool(trust_config),
+        history=history,
+        distill=_distill(merged.get("distill"), where),
+        privileged=_privileged(merged.get("privileged", False), where),
     )
     # every name against the allow-list before any is imported; then each imported (a bad class name fails here,
     # not after building environments)

@@ -198,12 +198,20 @@ def make_training_env(config: TrainConfig, seed: int, vec_env: str = "native") -
     else:
         raise InvalidParameterError(f"vec_env must be 'native', 'dummy' or 'subproc', got {vec_env!r}")
     env.seed(seed)
+    if config.history is not None:
+        from agents.learning.vec_env import VecHistory
+
+        env = VecHistory(env, config.history)
     if config.previous_action:
         env = VecPreviousAction(env)
     if config.frame_stack is not None and config.frame_stack > 1:
         # inside the normalization (rl-zoo3 stacks outside it): SAC and TD3 store VecNormalize's original
         # observations in their replay buffer, which must be the stacked ones
         env = VecFrameStack(env, config.frame_stack)
+    if config.privileged:  # the true state for the critic, after the actor's input
+        from agents.learning.privileged import VecPrivileged
+
+        env = VecPrivileged(env)
     if config.normalize is not None:
         env = VecNormalize(env, gamma=float(config.hyperparams.get("gamma", 0.99)), **config.normalize)
     return env
@@ -231,6 +239,10 @@ def speed_indices(config: TrainConfig) -> list[int]:
     env = EnvConfig(**config.env_kwargs)
     if not env.observe_flow_speed:
         return []
+    if config.history is not None:
+        from agents.learning.memory import HistorySpec
+
+        return HistorySpec(**config.history).reading_indices(env.obs_dim, env.obs_dim - 1)
     k = config.frame_stack or 1
     frame = env.obs_dim + (env.n_act if config.previous_action else 0)  # (the previous action after u)
     return [i * frame + env.obs_dim - 1 for i in range(k)]
@@ -241,6 +253,11 @@ def previous_action_indices(config: TrainConfig) -> list[int]:
     frame stacking: the last ``n_act`` entries of every frame."""
     from flutter_env.plant.config import EnvConfig
 
+    if config.history is not None:
+        from agents.learning.memory import HistorySpec
+
+        env = EnvConfig(**config.env_kwargs)
+        return HistorySpec(**config.history).action_indices(env.obs_dim, env.n_act)
     if not config.previous_action:
         return []
     env = EnvConfig(**config.env_kwargs)
@@ -257,6 +274,11 @@ def _policy_kwargs(config: TrainConfig, policy_class: Any) -> dict[str, Any]:
 
     kwargs = config.resolved_policy_kwargs()
     parameters = inspect.signature(policy_class.__init__).parameters if isinstance(policy_class, type) else {}
+    if "privileged_dim" in parameters and config.privileged:
+        from agents.learning.privileged import privileged_dim
+        from flutter_env.plant.config import EnvConfig
+
+        kwargs.setdefault("privileged_dim", privileged_dim(EnvConfig(**config.env_kwargs)))
     if "action_indices" in parameters:
         kwargs.setdefault("action_indices", previous_action_indices(config))
     if "speed_indices" in parameters:
@@ -266,6 +288,16 @@ def _policy_kwargs(config: TrainConfig, policy_class: Any) -> dict[str, Any]:
         extractor.setdefault("speed_indices", speed_indices(config))
         kwargs["features_extractor_kwargs"] = extractor
     return kwargs
+
+
+def _privileged_dim(config: TrainConfig) -> int:
+    """Entries of the training observation that only the critic sees (``privileged``; 0 without)."""
+    if not config.privileged:
+        return 0
+    from agents.learning.privileged import privileged_dim
+    from flutter_env.plant.config import EnvConfig
+
+    return privileged_dim(EnvConfig(**config.env_kwargs))
 
 
 def _action_noise(config: TrainConfig, n_actions: int) -> Any:
@@ -474,6 +506,7 @@ class _Run:
         return self.clock_base + time.perf_counter() - self.segment_start - self.held_out_segment
 
     def policy(self, model: Any) -> Any:
+        from agents.learning.memory import HistorySpec
         from agents.learning.policy_io import LearnedPolicy, ObsStats
         from flutter_env.plant.config import EnvConfig
 
@@ -486,7 +519,9 @@ class _Run:
                              EnvConfig(**self.env_kwargs), self.config.to_dict(),
                              frame_stack=self.config.frame_stack or 1,
                              recurrent=self.config.algorithm.recurrent,
-                             previous_action=self.config.previous_action)  # fmt: skip
+                             previous_action=self.config.previous_action,
+                             history=HistorySpec.parse(self.config.history),
+                             privileged=_privileged_dim(self.config))  # fmt: skip
 
     def evaluate(self, model: Any) -> None:
         from agents.evaluation import rollout
@@ -823,6 +858,7 @@ def _train(config: TrainConfig, run_dir: Path, spec: dict[str, Any], checkpoint_
         "eval_seed": EVAL_SEED,
         "eval_episodes": eval_episodes,
         "best_timesteps": run.state["best_timesteps"],
+        "distill": run.state.get("distill"),
         "normalized": isinstance(model.get_vec_normalize_env(), VecNormalize),
     }
     write_json(run_dir / "meta.json", meta)
@@ -881,6 +917,12 @@ def _build_model(config: TrainConfig, run_dir: Path, env: Any, checkpoint_dir: P
         except (TypeError, AssertionError) as exc:  # a keyword it does not take; SB3's checks of the spaces
             raise InvalidParameterError(f"{config.algo} with policy {config.policy} and policy_kwargs "
                                         f"{config.policy_kwargs} on these environments: {exc}") from None  # fmt: skip
+        if config.distill is not None:  # an expert cloned into the policy first (inside the run's clock)
+            from agents.learning.distill import initialize
+
+            run.state["distill"] = initialize(model, config, seed)
+            if eval_episodes:  # the distilled start is a candidate of the selection too
+                run.evaluate(model)
     if model.tensorboard_log is None:  # SB3's own logger would make an empty SB3-<time> folder in /tmp per run
         from stable_baselines3.common.logger import HumanOutputFormat, Logger
 

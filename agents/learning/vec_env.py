@@ -22,7 +22,7 @@ from agents.learning.wrappers import failure_penalty
 from flutter_env.errors import InvalidParameterError
 from flutter_env.vector_env import TwoPlateWingVectorEnv
 
-__all__ = ["GymnasiumVecEnv", "NativeVecEnv", "VecPreviousAction"]
+__all__ = ["GymnasiumVecEnv", "NativeVecEnv", "VecHistory", "VecPreviousAction"]
 
 
 class _VectorAdapter(VecEnv):
@@ -102,12 +102,19 @@ class NativeVecEnv(_VectorAdapter):
         seed = self._reset_seed()
         if self.fixed_seed is not None:
             seed = [self.fixed_seed + i for i in range(self.num_envs)]
-        obs, _ = self.venv.reset(seed=seed)
+        obs, info = self.venv.reset(seed=seed)
+        self.last_info, self._terminal_info = info, None
         return obs
+
+    def terminal_info(self, i: int) -> dict[str, Any]:
+        """The native env's ``info`` of row ``i`` at the end of the episode it finished at the last step."""
+        info = self._terminal_info if self._terminal_info is not None else self.last_info
+        return {k: np.asarray(v)[i : i + 1] for k, v in info.items() if not k.startswith("_")}
 
     def step_wait(self) -> VecEnvStepReturn:
         assert self._actions is not None
-        obs, rewards, terminated, truncated, _ = self.venv.step(self._actions)
+        obs, rewards, terminated, truncated, info = self.venv.step(self._actions)
+        self.last_info, self._terminal_info = info, None
         steps = self.venv.steps  # steps taken in each episode, before any reset
         rewards = rewards.astype(np.float32)
         if self.penalty_per_step is not None and terminated.any():
@@ -119,9 +126,17 @@ class NativeVecEnv(_VectorAdapter):
             for i in np.flatnonzero(done):
                 infos[i]["terminal_observation"] = obs[i].copy()
                 infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-            reset_obs, _ = self.venv.reset(options={"reset_mask": done})
+            reset_obs, reset_info = self.venv.reset(options={"reset_mask": done})
             obs = np.array(obs)
             obs[done] = reset_obs[done]
+            self._terminal_info = info
+            merged = {}
+            for key, value in info.items():  # what the returned observations go with: the new episodes' start
+                value = np.array(value)
+                if not key.startswith("_") and key in reset_info and np.shape(reset_info[key])[:1] == (self.num_envs,):
+                    value[done] = np.asarray(reset_info[key])[done]
+                merged[key] = value
+            self.last_info = merged
         return obs, rewards, done, infos
 
     def get_images(self) -> Sequence[np.ndarray | None]:
@@ -211,3 +226,46 @@ class VecPreviousAction(VecEnvWrapper):
                     [np.asarray(infos[i]["terminal_observation"], dtype=np.float32), self._previous[i]])
         self._previous[dones] = 0.0  # the returned observation starts a new episode
         return self._join(obs), rewards, dones, infos
+
+
+class VecHistory(VecEnvWrapper):
+    """The history observation of :mod:`agents.learning.memory` (the last readings and own actions) over an SB3
+    ``VecEnv`` (same-step autoreset: a finished row's ``terminal_observation`` becomes its last history, and the
+    returned observation starts the next episode's). The config's ``history: {readings: k, actions: m}``."""
+
+    def __init__(self, venv: VecEnv, spec: Any) -> None:
+        from agents.learning.memory import History, HistorySpec, history_space
+
+        parsed = HistorySpec.parse(spec)
+        if parsed is None:
+            raise InvalidParameterError("VecHistory needs a history {readings: k, actions: m}")
+        super().__init__(venv, observation_space=history_space(parsed, venv.observation_space, venv.action_space))
+        self.spec = parsed
+        box = venv.action_space
+        assert isinstance(box, spaces.Box)
+        self.history = History(parsed, venv.num_envs, int(np.prod(venv.observation_space.shape)),  # type: ignore[arg-type]
+                               int(np.prod(box.shape)), box.low, box.high)  # fmt: skip
+
+    def reset(self) -> np.ndarray:
+        obs = np.asarray(self.venv.reset(), dtype=np.float32).reshape(self.num_envs, -1)
+        self.history.start(obs)
+        return self.history.features.copy()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self.history.act(np.asarray(actions, dtype=np.float32).reshape(self.num_envs, -1))
+        self.venv.step_async(actions)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        obs = np.asarray(obs, dtype=np.float32).reshape(self.num_envs, -1)
+        done = np.asarray(dones, dtype=bool)
+        last = obs.copy()
+        ended = [i for i in np.flatnonzero(done) if "terminal_observation" in infos[i]]
+        for i in ended:
+            last[i] = np.asarray(infos[i]["terminal_observation"], dtype=np.float32).ravel()
+        self.history.observe(last)
+        for i in ended:
+            infos[i]["terminal_observation"] = self.history.features[i].copy()
+        if done.any():
+            self.history.start(obs, done)
+        return self.history.features.copy(), rewards, dones, infos
