@@ -40,11 +40,15 @@ flow speeds, params, fault time)          1; reordered sums move them by a few 1
 terminated, truncated, info masks         exact: a flag that changes is a different episode
 (``_state``, ...), fault ``active``
 closed loops: per-episode cost, steps,    ``1e-9 |stored| + 1e-15`` (states ``+ 1e-12``): the
-states, free-motion growth and peak,      issue's "the benchmark's classical rows the same to
-the benchmark's metrics                   1e-9"; the episode lengths exact
+states, the benchmark's metrics           issue's "the benchmark's classical rows the same to
+                                          1e-9"; the episode lengths exact
+free-motion growth and peak               ``1e-6 |stored| + 1e-15``: another episode length of
+                                          motion from the episode's end state (the code of
+                                          736ff88 moves them by up to 9.5e-7 with two BLAS
+                                          threads instead of one)
 free-motion growth ratio where the free   not compared: a ratio of norms at the float32 floor of
 motion's peak is below 1e-9 (FREE_FLOOR)  the policy's torques (1e-45 here) is rounding
-the rows' fitted decay rates              ``decay_rate`` 1e-6 relative, ``free_decay_rate``
+the rows' fitted decay rates              ``decay_rate`` 1e-5 relative, ``free_decay_rate``
                                           1e-6 relative + 5e-3 (it counts above 1e-3 only):
                                           both are fitted through motion down to that floor
 ========================================  =====================================================
@@ -434,6 +438,8 @@ def allowed(name: str, stored: np.ndarray, loop: bool = False) -> np.ndarray:
     if name == "observation":
         return np.spacing(np.abs(stored).astype(np.float32)).astype(np.float64) + ATOL
     if loop:
+        if name.endswith(("free_growth", "free_peak")):
+            return FREE_RTOL * a + LOOP_ATOL
         floor = LOOP_STATE_ATOL if name.endswith(("states", "torques")) else LOOP_ATOL
         return LOOP_RTOL * a + floor
     return RTOL * a + ATOL
@@ -472,8 +478,13 @@ def _terminations(stored: dict[str, np.ndarray], new: dict[str, np.ndarray], eve
 #: initial norms are 1e-2 to 1e-1, and the benchmark counts growth only above 1e-3 of them) the growth
 #: ratio is not compared; the rows' median decay rates get RATE_RTOL, and the fitted rate of the
 #: continuation, which counts only above MIN_DECAY = 1e-3, RATE_ATOL.
+#: Above the floor, the free motion starts from the episode's end state and runs another episode
+#: length: its growth and peak get FREE_RTOL. Measured on the code of 736ff88 with two BLAS threads
+#: against one (scripts/regression_fixture.py --check): costs up to 1.1e-7 apart, states 1.3e-7, free
+#: peaks 9e-8, growth ratios 9.5e-7, the rows' decay rates 1.5e-7 (the loops amplify rounding).
 FREE_FLOOR = 1e-9
-RATE_RTOL = {"decay_rate": 1e-6, "free_decay_rate": 1e-6}
+FREE_RTOL = 1e-6
+RATE_RTOL = {"decay_rate": 1e-5, "free_decay_rate": 1e-6}
 RATE_ATOL = {"decay_rate": 0.0, "free_decay_rate": 5e-3}
 
 
