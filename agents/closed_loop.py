@@ -63,8 +63,7 @@ class ClosedLoopReport:
             "closed_loop": self.speeds.to_dict(),
             "open_loop_flutter_speed": self.open_loop_flutter_speed,
             "ratio": self.ratio,
-            "highest_stabilized_speed": None if self.above_design is None
-            else self.above_design.critical_speed,
+            "highest_stabilized_speed": None if self.above_design is None else self.above_design.critical_speed,
         }
 
 
@@ -105,8 +104,9 @@ def closed_loop_speeds(
         ratio = speeds.critical_speed / u_f
     above = None
     if isinstance(controller, LQRController) and controller.design_speed < u_max:
-        above = critical_speeds(params, gain=gain, actuated=actuated, dt=dt, u_max=u_max,
-                                n_grid=n_grid, u_min=controller.design_speed)  # fmt: skip
+        above = critical_speeds(
+            params, gain=gain, actuated=actuated, dt=dt, u_max=u_max, n_grid=n_grid, u_min=controller.design_speed
+        )
     return ClosedLoopReport(speeds, u_f, ratio, above)
 
 
@@ -134,8 +134,7 @@ def stabilized_share(
         kwargs.pop(key, None)
     predictor = _controller_at(controller, float(flow_speed))
     obs_speed = isinstance(predictor, ScheduledLQRController)
-    envs = TwoPlateWingVectorEnv(episodes, flow_speed=float(flow_speed), observe_flow_speed=obs_speed,
-                                 **kwargs)  # fmt: skip
+    envs = TwoPlateWingVectorEnv(episodes, flow_speed=float(flow_speed), observe_flow_speed=obs_speed, **kwargs)
     obs, info = envs.reset(seed=seed)
     start = np.linalg.norm(info["state"], axis=1)
     final = start.copy()
@@ -162,8 +161,12 @@ class SaturatedBoundary:
     shares: np.ndarray
 
     def to_dict(self) -> dict[str, Any]:
-        return {"flow_speed": self.flow_speed, "share": self.share,
-                "grid": self.grid.tolist(), "shares": self.shares.tolist()}  # fmt: skip
+        return {
+            "flow_speed": self.flow_speed,
+            "share": self.share,
+            "grid": self.grid.tolist(),
+            "shares": self.shares.tolist(),
+        }
 
 
 def saturated_boundary(

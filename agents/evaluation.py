@@ -142,8 +142,9 @@ def rollout(
     start = np.ones(N, dtype=bool)
     true_state = bool(getattr(controller, "uses_true_state", False))
     for t in range(T):
-        action, memory = controller.predict(info["state"] if true_state else obs, state=memory, episode_start=start,
-                                            deterministic=True)  # fmt: skip
+        action, memory = controller.predict(
+            info["state"] if true_state else obs, state=memory, episode_start=start, deterministic=True
+        )
         start = np.zeros(N, dtype=bool)
         obs, _, terminated, truncated, info = envs.step(action)
         a = alive
@@ -162,13 +163,27 @@ def rollout(
     if check_free_motion:
         growth, peak, decay = free_motion(controller, finals, speeds, kwargs, T)
         growth[terminated_all] = peak[terminated_all] = decay[terminated_all] = np.nan
-    return EpisodeBatch(states, torques, state_cost, control_cost, terminated_all, steps, speeds,
-                        envs.config.dt, envs.config.angle_limit, envs.config.max_torque.copy(),
-                        envs.config.actuated, growth, peak, decay)  # fmt: skip
+    return EpisodeBatch(
+        states,
+        torques,
+        state_cost,
+        control_cost,
+        terminated_all,
+        steps,
+        speeds,
+        envs.config.dt,
+        envs.config.angle_limit,
+        envs.config.max_torque.copy(),
+        envs.config.actuated,
+        growth,
+        peak,
+        decay,
+    )
 
 
-def free_motion(controller: Any, states: FloatArray, speeds: FloatArray, env_kwargs: dict[str, Any],
-                steps: int) -> tuple[FloatArray, FloatArray, FloatArray]:  # fmt: skip
+def free_motion(
+    controller: Any, states: FloatArray, speeds: FloatArray, env_kwargs: dict[str, Any], steps: int
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Growth of undisturbed closed-loop motion from ``states`` (N, 8) over ``steps``.
 
     The same controller and wing at each episode's speed, without gust or sensor
@@ -191,8 +206,9 @@ def free_motion(controller: Any, states: FloatArray, speeds: FloatArray, env_kwa
     start = np.ones(n, dtype=bool)
     true_state = bool(getattr(controller, "uses_true_state", False))
     for t in range(int(steps)):
-        action, memory = controller.predict(info["state"] if true_state else obs, state=memory, episode_start=start,
-                                            deterministic=True)  # fmt: skip
+        action, memory = controller.predict(
+            info["state"] if true_state else obs, state=memory, episode_start=start, deterministic=True
+        )
         start = np.zeros(n, dtype=bool)
         obs, _, terminated, _, info = envs.step(action)
         norms[t] = np.linalg.norm(info["state"], axis=1)
@@ -330,9 +346,15 @@ def episode_metrics(batch: EpisodeBatch, reference_cost: FloatArray | None = Non
         "rms_torque": float(np.sqrt(np.nanmean(batch.torques**2))),
         "settle_time": float(np.median([settle_time(norms[: batch.steps[i] + 1, i], batch.dt) for i in range(N)])),
         "free_decay_rate": free_decay,
-        "saturated_fraction": float(np.nanmean(
-            np.where(np.isnan(batch.torques).any(axis=2), np.nan,
-                     (np.abs(batch.torques) >= batch.max_torque * (1 - 1e-9)).any(axis=2)))),
+        "saturated_fraction": float(
+            np.nanmean(
+                np.where(
+                    np.isnan(batch.torques).any(axis=2),
+                    np.nan,
+                    (np.abs(batch.torques) >= batch.max_torque * (1 - 1e-9)).any(axis=2),
+                )
+            )
+        ),
     }
     if reference_cost is not None:
         ref = np.asarray(reference_cost, dtype=float)
@@ -350,8 +372,9 @@ class _TrueStateFeedback:
     def __init__(self, controller: Any) -> None:
         self.controller = controller
 
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:  # fmt: skip
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, Any]:
         return self.controller.predict(observation, state, episode_start, deterministic)
 
 
@@ -386,8 +409,9 @@ def reference_controller(env_kwargs: dict[str, Any] | None = None) -> tuple[str,
     return "LQR (true state)", _TrueStateFeedback(LQRController.from_env(EnvConfig(**state_kwargs)))
 
 
-def evaluate_against_lqr(policy: Any, env_kwargs: dict[str, Any] | None = None, *, episodes: int = 50,
-                         seed: int = TEST_SEED) -> dict[str, Any]:  # fmt: skip
+def evaluate_against_lqr(
+    policy: Any, env_kwargs: dict[str, Any] | None = None, *, episodes: int = 50, seed: int = TEST_SEED
+) -> dict[str, Any]:
     """A policy and its yardstick (:func:`reference_controller`: the LQR, or the LQG for sensor observations)
     on the same matched episodes (seeds ``seed + i``) of ``env_kwargs``.
 
@@ -400,8 +424,15 @@ def evaluate_against_lqr(policy: Any, env_kwargs: dict[str, Any] | None = None, 
     ref = rollout(reference, episodes=episodes, seed=seed, env_kwargs=kwargs)
     mine = rollout(policy, episodes=episodes, seed=seed, env_kwargs=kwargs)
     m_pol = episode_metrics(mine, ref.cost)
-    return {"episodes": episodes, "test_seed": seed, "env_kwargs": kwargs, "reference": name, "policy": m_pol,
-            "lqr": episode_metrics(ref, ref.cost), "cost_ratio": m_pol["cost_ratio_vs_lqr"],
-            "total_cost_ratio": m_pol["total_cost_ratio"],
-            "episode_cost_ratios": (mine.cost / ref.cost).tolist(),
-            "all_stabilized": bool(m_pol["stabilized_rate"] == 1.0)}  # fmt: skip
+    return {
+        "episodes": episodes,
+        "test_seed": seed,
+        "env_kwargs": kwargs,
+        "reference": name,
+        "policy": m_pol,
+        "lqr": episode_metrics(ref, ref.cost),
+        "cost_ratio": m_pol["cost_ratio_vs_lqr"],
+        "total_cost_ratio": m_pol["total_cost_ratio"],
+        "episode_cost_ratios": (mine.cost / ref.cost).tolist(),
+        "all_stabilized": bool(m_pol["stabilized_rate"] == 1.0),
+    }

@@ -29,9 +29,21 @@ from typing import Any
 
 from flutter_env.errors import InvalidParameterError
 
-__all__ = ["COMPLETE", "FolderLockedError", "IncompleteRunError", "exclusive_lock", "is_complete", "mark_complete",
-           "provenance", "remove_stale_partials", "replacing", "require_complete", "write_bytes", "write_json",
-           "write_text"]
+__all__ = [
+    "COMPLETE",
+    "FolderLockedError",
+    "IncompleteRunError",
+    "exclusive_lock",
+    "is_complete",
+    "mark_complete",
+    "provenance",
+    "remove_stale_partials",
+    "replacing",
+    "require_complete",
+    "write_bytes",
+    "write_json",
+    "write_text",
+]
 
 #: The file a run folder gets last, when everything else in it is written.
 COMPLETE = "COMPLETE.json"
@@ -67,8 +79,10 @@ def replacing(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
     try:
         yield tmp_path
         if not tmp_path.exists():
-            raise RuntimeError(f"nothing was written for {target} (the writer returned without writing its "
-                               "temporary file); the old file, if any, is kept")  # fmt: skip
+            raise RuntimeError(
+                f"nothing was written for {target} (the writer returned without writing its "
+                "temporary file); the old file, if any, is kept"
+            )
         os.chmod(tmp_path, 0o666 & ~_umask())  # what a plain open() would give
         os.replace(tmp_path, target)
     except BaseException:
@@ -124,8 +138,9 @@ def exclusive_lock(folder: str | Path, what: str = "process") -> Iterator[Path]:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = os.pread(fd, 512, 0).decode("utf-8", "replace").strip() or "another process"
-            raise FolderLockedError(f"{folder} is in use by {holder}: wait for that {what} to end, or choose "
-                                    "another folder") from None  # fmt: skip
+            raise FolderLockedError(
+                f"{folder} is in use by {holder}: wait for that {what} to end, or choose another folder"
+            ) from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"pid {os.getpid()} (started {time.strftime('%Y-%m-%dT%H:%M:%S%z')})\n".encode(), 0)
         yield path
@@ -151,8 +166,12 @@ def provenance() -> dict[str, Any]:
             out["git_commit"] = head.stdout.strip()
             status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], **run)
             out["git_dirty"] = bool(status.stdout.strip()) if status.returncode == 0 else None
-    out["machine"] = {"platform": platform.platform(), "processor": platform.machine(), "cpu_count": os.cpu_count(),
-                      "python": platform.python_version()}  # fmt: skip
+    out["machine"] = {
+        "platform": platform.platform(),
+        "processor": platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "python": platform.python_version(),
+    }
     libs = {}
     for name in ("numpy", "scipy", "gymnasium", "control", "torch", "stable-baselines3", "sb3-contrib"):
         try:
@@ -202,6 +221,5 @@ def require_complete(run_dir: str | Path, what: str = "run folder", resume_hint:
         raise InvalidParameterError(f"{path} is a file, not a {what}")
     if not is_complete(path):
         hint = f"; {resume_hint}" if resume_hint else ""
-        raise IncompleteRunError(f"{path} is an incomplete {what} (interrupted or still running: no {COMPLETE})"
-                                 f"{hint}")  # fmt: skip
+        raise IncompleteRunError(f"{path} is an incomplete {what} (interrupted or still running: no {COMPLETE}){hint}")
     return path

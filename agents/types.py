@@ -11,7 +11,6 @@ from flutter_env.arrays import BoolArray, ComplexArray, FloatArray, IntArray
 __all__ = ["BoolArray", "ComplexArray", "FloatArray", "IntArray", "Predictor"]
 
 
-
 @runtime_checkable
 class Predictor(Protocol):
     """Stable-Baselines3's predictor protocol: every controller and learned policy answers it.
@@ -21,5 +20,6 @@ class Predictor(Protocol):
     ``stable_baselines3.common.evaluation.evaluate_policy`` and the benchmark run any of them.
     """
 
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]: ...  # fmt: skip
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, Any]: ...

@@ -79,8 +79,14 @@ def _outcome(task: Any, packed: tuple[str, Any, str]) -> Any:
     return value if status == "ok" else TaskError(task, value, tb)
 
 
-def iterate_tasks(fn: Callable[[T], R], tasks: Sequence[T], *, workers: int | None = 0,
-                  ray_address: str | None = None, threads: int = 1) -> Iterator[tuple[T, R | TaskError]]:  # fmt: skip
+def iterate_tasks(
+    fn: Callable[[T], R],
+    tasks: Sequence[T],
+    *,
+    workers: int | None = 0,
+    ray_address: str | None = None,
+    threads: int = 1,
+) -> Iterator[tuple[T, R | TaskError]]:
     """Yield ``(task, fn(task))`` for every task as it finishes (a :class:`TaskError` for a failed one).
 
     Parameters
@@ -108,16 +114,20 @@ def iterate_tasks(fn: Callable[[T], R], tasks: Sequence[T], *, workers: int | No
     yield from _iterate_ray(fn, tasks, workers or 0, ray_address, threads)
 
 
-def _iterate_ray(fn: Callable[[Any], Any], tasks: list[Any], workers: int, ray_address: str | None,
-                 threads: int) -> Iterator[tuple[Any, Any]]:  # fmt: skip
+def _iterate_ray(
+    fn: Callable[[Any], Any], tasks: list[Any], workers: int, ray_address: str | None, threads: int
+) -> Iterator[tuple[Any, Any]]:
     require("ray", "distributed")
     import ray
 
     env_vars = {name: str(threads) for name in THREAD_VARIABLES}
     started = False
     if not ray.is_initialized():
-        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
-                                  "runtime_env": {"env_vars": env_vars}}  # fmt: skip
+        kwargs: dict[str, Any] = {
+            "include_dashboard": False,
+            "log_to_driver": False,
+            "runtime_env": {"env_vars": env_vars},
+        }
         if ray_address is not None:
             ray.init(address=ray_address, **kwargs)
         else:
@@ -144,8 +154,14 @@ def _iterate_ray(fn: Callable[[Any], Any], tasks: list[Any], workers: int, ray_a
             ray.shutdown()
 
 
-def run_tasks(fn: Callable[[T], R], tasks: Sequence[T], *, workers: int | None = 0, ray_address: str | None = None,
-              threads: int = 1) -> list[R | TaskError]:  # fmt: skip
+def run_tasks(
+    fn: Callable[[T], R],
+    tasks: Sequence[T],
+    *,
+    workers: int | None = 0,
+    ray_address: str | None = None,
+    threads: int = 1,
+) -> list[R | TaskError]:
     """The results of :func:`iterate_tasks` in the order of ``tasks``."""
     tasks = list(tasks)
     results: dict[int, Any] = {}

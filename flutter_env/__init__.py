@@ -23,7 +23,6 @@ __all__ = [
 ]
 
 
-
 def _version() -> str:
     """The installed distribution's version; an uninstalled checkout reads its ``pyproject.toml``."""
     import re

@@ -22,8 +22,17 @@ __all__ = ["first_order_columns", "zoh_columns"]
 
 
 @numba.njit(cache=True, nogil=True)
-def first_order_columns(Minv: FloatArray, C0: FloatArray, C1: FloatArray, K0: FloatArray, K2: FloatArray,
-                        b1: FloatArray, u: FloatArray, act: np.ndarray, T: FloatArray) -> None:  # pragma: no cover
+def first_order_columns(
+    Minv: FloatArray,
+    C0: FloatArray,
+    C1: FloatArray,
+    K0: FloatArray,
+    K2: FloatArray,
+    b1: FloatArray,
+    u: FloatArray,
+    act: np.ndarray,
+    T: FloatArray,
+) -> None:  # pragma: no cover
     """``T[:, :, w] = [A, B, G]`` (8, 8 + m + 1) of wing ``w`` at speed ``u[w]``: ``A = [[0, I], [-M^-1 K,
     -M^-1 C]]``, ``K = K0 + u^2 K2``, ``C = C0 + u C1``, ``B`` the columns ``act`` of ``[0; M^-1]``,
     ``G = [0; u M^-1 b1]``. The coefficient arrays (4, 4) or (4,) have a leading axis of 1 (every wing's) or k."""
@@ -106,8 +115,9 @@ def _taylor(T1: FloatArray, s: np.ndarray, coef: FloatArray, E: FloatArray) -> N
             for c in range(cols):
                 d = coef[j, 0] if r == c else 0.0
                 for w in range(k):
-                    E[r, c, w] = P[r, c, w] + ((coef[j, 1] * T1[r, c, w] + coef[j, 2] * T2[r, c, w]
-                                                + coef[j, 3] * T3[r, c, w]) + d)  # fmt: skip
+                    E[r, c, w] = P[r, c, w] + (
+                        (coef[j, 1] * T1[r, c, w] + coef[j, 2] * T2[r, c, w] + coef[j, 3] * T3[r, c, w]) + d
+                    )
     smax = 0
     for w in range(k):
         smax = max(smax, s[w])
@@ -121,8 +131,9 @@ def _taylor(T1: FloatArray, s: np.ndarray, coef: FloatArray, E: FloatArray) -> N
 
 
 @numba.njit(cache=True, nogil=True)
-def zoh_columns(T: FloatArray, dt: float, coef: FloatArray, bound: float, chunk: int,
-                E: FloatArray) -> None:  # pragma: no cover (compiled)  # fmt: skip
+def zoh_columns(
+    T: FloatArray, dt: float, coef: FloatArray, bound: float, chunk: int, E: FloatArray
+) -> None:  # pragma: no cover (compiled)
     """Top rows ``E`` (n, n + m, k) of ``expm([[A, B], [0, 0]] dt)`` of the members ``T = [A, B]`` (n, n + m, k).
 
     In passes of ``chunk`` members (the work arrays stay in the cache): ``[A, B] dt``, scaled per

@@ -196,9 +196,7 @@ class _Family:
         mats = self.matrices(u, index)
         return self.s_eigenvalues(np.linalg.eigvals(mats)), mats
 
-    def eigen_derivatives(
-        self, u: FloatArray, index: Any = None
-    ) -> tuple[ComplexArray, ComplexArray, FloatArray]:
+    def eigen_derivatives(self, u: FloatArray, index: Any = None) -> tuple[ComplexArray, ComplexArray, FloatArray]:
         """``(s, ds/du, mats)`` at speeds ``u`` (1-D): eigenvalues, their rates of change, matrices.
 
         First-order perturbation of a simple eigenvalue ``z`` of ``M(u)`` with right
@@ -385,9 +383,7 @@ def track_branches(eigenvalues: ComplexArray, refine: int = 2) -> NDArray[np.int
 # ----------------------------------------------------------------------------------------------
 
 
-def _energy_shares(
-    vectors: ComplexArray, m_diag: FloatArray, s_diag: FloatArray
-) -> FloatArray:
+def _energy_shares(vectors: ComplexArray, m_diag: FloatArray, s_diag: FloatArray) -> FloatArray:
     """Shares of coordinate energy for state eigenvectors in the columns of ``vectors`` (..., n, k).
 
     Only the structural part counts (coordinates and rates; lag states of the unsteady lift carry
@@ -400,9 +396,7 @@ def _energy_shares(
     return np.divide(E, total, out=np.full_like(E, np.nan), where=total > 0)
 
 
-def _continuous_mode_shares(
-    s: ComplexArray, A: FloatArray, m_diag: FloatArray, s_diag: FloatArray
-) -> FloatArray:
+def _continuous_mode_shares(s: ComplexArray, A: FloatArray, m_diag: FloatArray, s_diag: FloatArray) -> FloatArray:
     """Energy shares (n, k, 4) of the eigenvalues ``s`` (n, k) of continuous matrices ``A`` (n, 8, 8).
 
     ``A = [[0, I], [-Kt, -Ct]]`` (open loop or state feedback), so the displacement
@@ -437,7 +431,10 @@ def _continuous_mode_shares(
 
 
 def _eig_mode_shares(
-    mats: FloatArray, s: ComplexArray, m_diag: FloatArray, s_diag: FloatArray,
+    mats: FloatArray,
+    s: ComplexArray,
+    m_diag: FloatArray,
+    s_diag: FloatArray,
     to_s: Callable[[ComplexArray], ComplexArray],
 ) -> FloatArray:
     """Energy shares (n, k, 4) from a full eigendecomposition of ``mats``, ordered like ``s``.
@@ -952,10 +949,13 @@ def _onsets(fam: _Family, u: FloatArray, n_sets: int, kinds: Sequence[str]) -> F
         if relevant.any():
             ends = zip(left.u[relevant][:3], right.u[relevant][:3], strict=True)
             where = ", ".join(f"[{x:.6g}, {y:.6g}]" for x, y in ends)
-            warnings.warn(f"critical speed search: {int(relevant.sum())} interval(s) near the stability "
-                          f"boundary still unresolved after {_REFINE_MAX_ROUNDS} refinement rounds (e.g. "
-                          f"{where}); an instability inside them may have been missed", RuntimeWarning,
-                          stacklevel=3)  # fmt: skip
+            warnings.warn(
+                f"critical speed search: {int(relevant.sum())} interval(s) near the stability "
+                f"boundary still unresolved after {_REFINE_MAX_ROUNDS} refinement rounds (e.g. "
+                f"{where}); an instability inside them may have been missed",
+                RuntimeWarning,
+                stacklevel=3,
+            )
 
     out = np.where(np.isfinite(f_u), f_u, np.nan)
     for k, kind in enumerate(kinds):
@@ -963,14 +963,14 @@ def _onsets(fam: _Family, u: FloatArray, n_sets: int, kinds: Sequence[str]) -> F
         if todo.size == 0:
             continue
 
-        def probe(x: FloatArray, idx: NDArray[np.intp], kind: str = kind,
-                  todo: NDArray[np.intp] = todo) -> tuple[NDArray[np.bool_], FloatArray]:  # fmt: skip
+        def probe(
+            x: FloatArray, idx: NDArray[np.intp], kind: str = kind, todo: NDArray[np.intp] = todo
+        ) -> tuple[NDArray[np.bool_], FloatArray]:
             s, mats = fam.eigenvalues(x, index_of(todo[idx]))
             flag, value = _classify(fam, s, mats, (kind,))
             return flag[:, 0], value[:, 0]
 
-        out[todo, k] = _root(probe, lo_u[todo, k], f_u[todo, k], lo_val[todo, k], f_val[todo, k],
-                             guess[todo, k])  # fmt: skip
+        out[todo, k] = _root(probe, lo_u[todo, k], f_u[todo, k], lo_val[todo, k], f_val[todo, k], guess[todo, k])
     return out
 
 
@@ -1062,6 +1062,7 @@ class CriticalSpeeds:
 
     def summary(self) -> str:
         """A few human-readable lines."""
+
         def speed(v: float | None) -> str:
             return f"{v:.10f}" if v is not None else f"none up to u_max = {self.u_max:g}"
 
@@ -1082,9 +1083,7 @@ class CriticalSpeeds:
         return "\n".join(lines)
 
 
-def _onset_mode(
-    fam: _Family, params: WingParams, u: float, kind: str
-) -> tuple[complex, dict[str, float]]:
+def _onset_mode(fam: _Family, params: WingParams, u: float, kind: str) -> tuple[complex, dict[str, float]]:
     """The crossing eigenvalue at ``u`` and its energy shares."""
     mats = fam.matrices(np.array([u]))[0]
     z, vecs = np.linalg.eig(mats)
@@ -1094,8 +1093,7 @@ def _onset_mode(
         i = int(np.argmax(np.where(s.imag >= 0, cand, -np.inf)))
     else:
         i = int(np.argmin(np.where(_oscillatory(s), np.inf, np.abs(s))))
-    shares = _energy_shares(vecs[:, i : i + 1], np.diag(mass_matrix(params)),
-                            np.diag(structural_stiffness(params)))[0]  # fmt: skip
+    shares = _energy_shares(vecs[:, i : i + 1], np.diag(mass_matrix(params)), np.diag(structural_stiffness(params)))[0]
     return complex(s[i]), {name: float(v) for name, v in zip(DOF_NAMES, shares, strict=True)}
 
 
@@ -1150,8 +1148,7 @@ def critical_speeds(
 
     candidates = [(v, k) for v, k in ((u_f, "flutter"), (u_d, "divergence")) if v is not None]
     if not candidates:
-        return CriticalSpeeds(float(u_max), u_f, None, u_d, u_d_num, None, None, None, {}, (),
-                              fam.closed_loop, fam.dt)  # fmt: skip
+        return CriticalSpeeds(float(u_max), u_f, None, u_d, u_d_num, None, None, None, {}, (), fam.closed_loop, fam.dt)
     u_c, kind = min(candidates)
     freq = None
     if u_f is not None:
@@ -1159,13 +1156,12 @@ def critical_speeds(
         freq = abs(lam_f.imag)
     lam, shares = _onset_mode(fam, params, u_c, kind)
     dominant = tuple(sorted((k for k, v in shares.items() if v >= 0.1), key=lambda k: -shares[k]))
-    return CriticalSpeeds(float(u_max), u_f, freq, u_d, u_d_num, u_c, kind, lam, shares, dominant,
-                          fam.closed_loop, fam.dt)  # fmt: skip
+    return CriticalSpeeds(
+        float(u_max), u_f, freq, u_d, u_d_num, u_c, kind, lam, shares, dominant, fam.closed_loop, fam.dt
+    )
 
 
-def flutter_speed(
-    params: WingParams, *, u_max: float = 5.0, n_grid: int = 101
-) -> float | None:
+def flutter_speed(params: WingParams, *, u_max: float = 5.0, n_grid: int = 101) -> float | None:
     """Open-loop flutter speed only (to 1e-12 relative), or ``None`` if none up to ``u_max``.
 
     The lean path used where only the number matters (no mode analysis); the same
@@ -1235,13 +1231,13 @@ def stability_map(
     stacked["aero"], stacked["unsteady"] = params.aero, params.unsteady
     fam = _Family(stacked)
     u_f = _onsets(fam, _grid(u_max, n_grid), len(sets), ("flutter",))[:, 0]
-    u_d = np.array([np.nan if (d := divergence_speed(p)) is None or d > u_max else d
-                    for p in sets])  # fmt: skip
+    u_d = np.array([np.nan if (d := divergence_speed(p)) is None or d > u_max else d for p in sets])
     crit = np.fmin(u_f, u_d)
     kind = np.where(np.isnan(crit), "", np.where(u_f == crit, "flutter", "divergence"))
     shape = (yv.size, xv.size)
-    return StabilityMap(xn, xv, yn, yv, float(u_max), u_f.reshape(shape), u_d.reshape(shape),
-                        crit.reshape(shape), kind.reshape(shape))  # fmt: skip
+    return StabilityMap(
+        xn, xv, yn, yv, float(u_max), u_f.reshape(shape), u_d.reshape(shape), crit.reshape(shape), kind.reshape(shape)
+    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1287,10 +1283,15 @@ class SpeedDistribution:
         return out
 
     def to_dict(self) -> dict[str, Any]:
-        return {"n": len(self.params), "u_max": self.u_max, "closed_loop": self.closed_loop,
-                "quantiles": self.quantiles(), "speeds": self.speeds.tolist(),
-                "stable_share": self.stable_share.tolist(),
-                "share_without_instability": float(np.mean(np.isnan(self.critical_speed)))}  # fmt: skip
+        return {
+            "n": len(self.params),
+            "u_max": self.u_max,
+            "closed_loop": self.closed_loop,
+            "quantiles": self.quantiles(),
+            "speeds": self.speeds.tolist(),
+            "stable_share": self.stable_share.tolist(),
+            "share_without_instability": float(np.mean(np.isnan(self.critical_speed))),
+        }
 
 
 def flutter_speed_distribution(
@@ -1348,5 +1349,6 @@ def flutter_speed_distribution(
     sets = np.repeat(np.arange(n), u_eval.size)
     s, _ = fam.eigenvalues(np.tile(u_eval, n), sets)
     stable = (s.real < -_unstable_tol(s)[..., None]).all(axis=-1).reshape(n, u_eval.size)
-    return SpeedDistribution(wings, u_f, u_d, np.fmin(u_f, u_d), u_eval, stable.mean(axis=0), float(u_max),
-                             fam.closed_loop)  # fmt: skip
+    return SpeedDistribution(
+        wings, u_f, u_d, np.fmin(u_f, u_d), u_eval, stable.mean(axis=0), float(u_max), fam.closed_loop
+    )

@@ -107,17 +107,36 @@ def params_from_args(args: argparse.Namespace) -> WingParams:
 
 def add_model_arguments(p: argparse.ArgumentParser) -> None:
     """Add the wing's options to a command's parser: ``--preset``, ``--param NAME=VALUE`` and the lift law."""
-    p.add_argument("--preset", default="fig2", choices=sorted(PRESETS),
-                   help="parameter set of the paper's Section 5 (default: fig2)")  # fmt: skip
-    p.add_argument("--param", action="append", type=parse_param, metavar="NAME=VALUE",
-                   help="override one nondimensional parameter, e.g. k1=0.2 (repeatable)")  # fmt: skip
-    p.add_argument("--aero", default=None, choices=AERO_LAWS,
-                   help="lift law: the paper's (default), quasi-steady (the physical sign) or unsteady (the "
-                   "quasi-steady lift lagged by Wagner's function, 4 lag states; analyze only)")  # fmt: skip
-    p.add_argument("--lag", action="extend", nargs="+", type=parse_lag, metavar="NAME=VALUE",
-                   help="with --aero unsteady: a lag constant of phi(s) = 1 - A1 exp(-b1 s) - A2 exp(-b2 s) "
-                   "(A1, b1, A2, b2; Jones' 0.165, 0.0455, 0.335, 0.3), downwash_x, apparent_mass=true, "
-                   "lift_slope")  # fmt: skip
+    p.add_argument(
+        "--preset",
+        default="fig2",
+        choices=sorted(PRESETS),
+        help="parameter set of the paper's Section 5 (default: fig2)",
+    )
+    p.add_argument(
+        "--param",
+        action="append",
+        type=parse_param,
+        metavar="NAME=VALUE",
+        help="override one nondimensional parameter, e.g. k1=0.2 (repeatable)",
+    )
+    p.add_argument(
+        "--aero",
+        default=None,
+        choices=AERO_LAWS,
+        help="lift law: the paper's (default), quasi-steady (the physical sign) or unsteady (the "
+        "quasi-steady lift lagged by Wagner's function, 4 lag states; analyze only)",
+    )
+    p.add_argument(
+        "--lag",
+        action="extend",
+        nargs="+",
+        type=parse_lag,
+        metavar="NAME=VALUE",
+        help="with --aero unsteady: a lag constant of phi(s) = 1 - A1 exp(-b1 s) - A2 exp(-b2 s) "
+        "(A1, b1, A2, b2; Jones' 0.165, 0.0455, 0.335, 0.3), downwash_x, apparent_mass=true, "
+        "lift_slope",
+    )
 
 
 def parse_spread(text: str) -> tuple[str, Any]:
@@ -125,8 +144,10 @@ def parse_spread(text: str) -> tuple[str, Any]:
     name, sep, value = text.partition("=")
     name = name.strip()
     if not sep or name not in WingParams.names():
-        raise argparse.ArgumentTypeError(f"--uncertainty takes NAME=SPREAD or NAME=LO:HI with NAME one of "
-                                         f"{', '.join(WingParams.names())}, got {text!r}")  # fmt: skip
+        raise argparse.ArgumentTypeError(
+            f"--uncertainty takes NAME=SPREAD or NAME=LO:HI with NAME one of "
+            f"{', '.join(WingParams.names())}, got {text!r}"
+        )
     try:
         if ":" in value:
             lo, hi = value.split(":", 1)
@@ -141,23 +162,32 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
 
     params = params_from_args(args)
     if args.uncertainty:
-        dist = flutter_speed_distribution(params, dict(args.uncertainty), args.samples, seed=args.seed,
-                                          u_max=args.u_max, n_grid=args.n_grid)  # fmt: skip
+        dist = flutter_speed_distribution(
+            params, dict(args.uncertainty), args.samples, seed=args.seed, u_max=args.u_max, n_grid=args.n_grid
+        )
         if args.json:
-            print(json.dumps({**dist.to_dict(), "params": params.to_dict(), "uncertainty": dict(args.uncertainty)},
-                             indent=2))  # fmt: skip
+            print(
+                json.dumps(
+                    {**dist.to_dict(), "params": params.to_dict(), "uncertainty": dict(args.uncertainty)}, indent=2
+                )
+            )
             return 0
         q = dist.quantiles()
-        print(f"preset {args.preset} ({params.aero} lift), {args.samples} draws of "
-              + ", ".join(f"{k}: {v}" for k, v in args.uncertainty) + f" (seed {args.seed})")
+        print(
+            f"preset {args.preset} ({params.aero} lift), {args.samples} draws of "
+            + ", ".join(f"{k}: {v}" for k, v in args.uncertainty)
+            + f" (seed {args.seed})"
+        )
         print(f"  {'quantile':>9} " + " ".join(f"{x:>8.0%}" for x in q["q"]))
         for name in ("flutter_speed", "divergence_speed", "critical_speed"):
             cells = " ".join(f"{'>' + format(args.u_max, 'g'):>8}" if v is None else f"{v:8.4f}" for v in q[name])
             print(f"  {name[:-6]:>9} {cells}")
         nominal = critical_speeds(params, u_max=args.u_max, n_grid=args.n_grid)
         if nominal.critical_speed is not None:
-            print(f"nominal wing: {nominal.instability} at u = {nominal.critical_speed:.6f}; draws without an "
-                  f"instability up to it: {_share_at(dist, nominal.critical_speed):.1%}")  # fmt: skip
+            print(
+                f"nominal wing: {nominal.instability} at u = {nominal.critical_speed:.6f}; draws without an "
+                f"instability up to it: {_share_at(dist, nominal.critical_speed):.1%}"
+            )
         return 0
     result = critical_speeds(params, u_max=args.u_max, n_grid=args.n_grid)
     if args.json:
@@ -202,9 +232,16 @@ def _cmd_lco(args: argparse.Namespace) -> int:
     if not 0 < lo < hi:
         raise InvalidParameterError(f"--speed-range must be 0 < LOW < HIGH (factors of u_f), got {lo:g} {hi:g}")
     speeds = np.linspace(lo * u_f, hi * u_f, args.n_speeds)
-    diagram = lco_diagram(params, speeds, cubic_stiffness=dict(args.cubic_stiffness or []) or None,
-                          freeplay=dict(args.freeplay or []) or None, lift=args.lift, stall_angle=args.stall_angle,
-                          coordinate=args.coordinate, t_end=args.t_end)  # fmt: skip
+    diagram = lco_diagram(
+        params,
+        speeds,
+        cubic_stiffness=dict(args.cubic_stiffness or []) or None,
+        freeplay=dict(args.freeplay or []) or None,
+        lift=args.lift,
+        stall_angle=args.stall_angle,
+        coordinate=args.coordinate,
+        t_end=args.t_end,
+    )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     data = {**diagram.to_dict(), "flutter_speed": u_f, "params": params.to_dict()}
@@ -214,17 +251,22 @@ def _cmd_lco(args: argparse.Namespace) -> int:
         print(json.dumps(data, indent=2))
         return 0
     up = diagram.up
-    print(f"limit cycles of the {args.preset} wing ({params.aero} lift, lift curve {args.lift}), u_f = {u_f:.6f}; "
-          f"amplitude of {args.coordinate} (rad) after t = {args.t_end:g}:")  # fmt: skip
+    print(
+        f"limit cycles of the {args.preset} wing ({params.aero} lift, lift curve {args.lift}), u_f = {u_f:.6f}; "
+        f"amplitude of {args.coordinate} (rad) after t = {args.t_end:g}:"
+    )
     print(f"  {'u':>8} {'u/u_f':>6} {'sweep up':>9} {'sweep down':>10} {'frequency':>9}")
+
     def cell(sweep: Any, i: int, value: float, width: int) -> str:  # a diverged run has no amplitude
         if sweep.failed[i]:
             return f"{'diverged':>{width}}"
         return f"{'-':>{width}}" if math.isnan(value) else f"{value:{width}.4f}"
 
     for i, u in enumerate(diagram.speeds):
-        print(f"  {u:8.4f} {u / u_f:6.2f} {cell(up, i, up.amplitude[i], 9)} "
-              f"{cell(diagram.down, i, diagram.down.amplitude[i], 10)} {cell(up, i, up.frequency[i], 9)}")  # fmt: skip
+        print(
+            f"  {u:8.4f} {u / u_f:6.2f} {cell(up, i, up.amplitude[i], 9)} "
+            f"{cell(diagram.down, i, diagram.down.amplitude[i], 10)} {cell(up, i, up.frequency[i], 9)}"
+        )
     print(diagram.verdict())
     print(f"-> {out / 'lco.png'}, {out / 'lco.json'}")
     return 0
@@ -236,56 +278,105 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     results = reproduce(args.out, n_speeds=args.n_speeds)
     for r in results:
         cs = r.speeds
-        print(f"{r.name}: flutter u_f = {cs.flutter_speed}, divergence u_div = "
-              f"{cs.divergence_speed}, first: {cs.instability} -> {r.png}")  # fmt: skip
+        print(
+            f"{r.name}: flutter u_f = {cs.flutter_speed}, divergence u_div = "
+            f"{cs.divergence_speed}, first: {cs.instability} -> {r.png}"
+        )
     print(f"report: {args.out}/report.md")
     return 0
 
 
 def add_commands(sub: Any) -> None:
     """Add ``analyze`` and ``reproduce`` to the subparsers ``sub``."""
-    p = sub.add_parser("analyze", help="critical speeds of a parameter set",
-                       description="Flutter and divergence speeds, onset frequency and "
-                       "the character of the critical mode.")  # fmt: skip
+    p = sub.add_parser(
+        "analyze",
+        help="critical speeds of a parameter set",
+        description="Flutter and divergence speeds, onset frequency and the character of the critical mode.",
+    )
     add_model_arguments(p)
-    p.add_argument("--u-max", type=number(low=0.0, high=1e6, low_open=True), default=5.0,
-                   help="largest flow speed examined (default 5)")  # fmt: skip
-    p.add_argument("--n-grid", type=integer_arg(low=2, high=1_000_000), default=201,
-                   help="grid points used to bracket the crossings (default 201)")  # fmt: skip
-    p.add_argument("--uncertainty", nargs="+", type=parse_spread, metavar="NAME=SPREAD",
-                   help="draw the wing: lognormal spreads (k1=0.2) or uniform factors (k1=0.8:1.2); prints the "
-                   "quantiles of the critical speeds")  # fmt: skip
-    p.add_argument("--samples", type=integer_arg(low=1, high=1_000_000), default=2000,
-                   help="draws with --uncertainty (default 2000)")  # fmt: skip
+    p.add_argument(
+        "--u-max",
+        type=number(low=0.0, high=1e6, low_open=True),
+        default=5.0,
+        help="largest flow speed examined (default 5)",
+    )
+    p.add_argument(
+        "--n-grid",
+        type=integer_arg(low=2, high=1_000_000),
+        default=201,
+        help="grid points used to bracket the crossings (default 201)",
+    )
+    p.add_argument(
+        "--uncertainty",
+        nargs="+",
+        type=parse_spread,
+        metavar="NAME=SPREAD",
+        help="draw the wing: lognormal spreads (k1=0.2) or uniform factors (k1=0.8:1.2); prints the "
+        "quantiles of the critical speeds",
+    )
+    p.add_argument(
+        "--samples",
+        type=integer_arg(low=1, high=1_000_000),
+        default=2000,
+        help="draws with --uncertainty (default 2000)",
+    )
     p.add_argument("--seed", type=integer_arg(low=0), default=0, help="seed of the draws (default 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=_cmd_analyze)
 
-    p = sub.add_parser("lco", help="limit cycles of the unlinearized wing: a bifurcation diagram by simulation",
-                       description="Limit-cycle amplitude and frequency versus flow speed (sweeps up and down, "
-                       "fresh starts), written as lco.png and lco.json into --out.")  # fmt: skip
+    p = sub.add_parser(
+        "lco",
+        help="limit cycles of the unlinearized wing: a bifurcation diagram by simulation",
+        description="Limit-cycle amplitude and frequency versus flow speed (sweeps up and down, "
+        "fresh starts), written as lco.png and lco.json into --out.",
+    )
     add_model_arguments(p)
     p.add_argument("--lift", default="linear", choices=("linear", "stall"), help="lift curve (default linear)")
-    p.add_argument("--stall-angle", type=number(low=0.0, low_open=True, high=1.5), default=0.2,
-                   help="alpha_s of the stall curve, rad (default 0.2)")  # fmt: skip
-    p.add_argument("--cubic-stiffness", nargs="+", type=_mapping_arg("--cubic-stiffness"), metavar="SPRING=KAPPA",
-                   help="nonlinear springs, e.g. g1=10 g2=10 (k (e + kappa e^3))")  # fmt: skip
-    p.add_argument("--freeplay", nargs="+", type=_mapping_arg("--freeplay"), metavar="SPRING=DELTA",
-                   help="dead bands, rad, e.g. theta1=0.01")  # fmt: skip
+    p.add_argument(
+        "--stall-angle",
+        type=number(low=0.0, low_open=True, high=1.5),
+        default=0.2,
+        help="alpha_s of the stall curve, rad (default 0.2)",
+    )
+    p.add_argument(
+        "--cubic-stiffness",
+        nargs="+",
+        type=_mapping_arg("--cubic-stiffness"),
+        metavar="SPRING=KAPPA",
+        help="nonlinear springs, e.g. g1=10 g2=10 (k (e + kappa e^3))",
+    )
+    p.add_argument(
+        "--freeplay",
+        nargs="+",
+        type=_mapping_arg("--freeplay"),
+        metavar="SPRING=DELTA",
+        help="dead bands, rad, e.g. theta1=0.01",
+    )
     p.add_argument("--coordinate", default="phi1", choices=("phi1", "phi2", "theta1", "theta2"))
-    p.add_argument("--speed-range", nargs=2, type=number(low=0.0, low_open=True), default=(0.8, 2.5),
-                   metavar=("LOW", "HIGH"), help="speeds as factors of the flutter speed (default 0.8 2.5)")
+    p.add_argument(
+        "--speed-range",
+        nargs=2,
+        type=number(low=0.0, low_open=True),
+        default=(0.8, 2.5),
+        metavar=("LOW", "HIGH"),
+        help="speeds as factors of the flutter speed (default 0.8 2.5)",
+    )
     p.add_argument("--n-speeds", type=integer_arg(low=2, high=400), default=18)
-    p.add_argument("--t-end", type=number(low=0.0, low_open=True, high=1e5), default=1500.0,
-                   help="simulated time per speed (default 1500)")  # fmt: skip
+    p.add_argument(
+        "--t-end",
+        type=number(low=0.0, low_open=True, high=1e5),
+        default=1500.0,
+        help="simulated time per speed (default 1500)",
+    )
     p.add_argument("--out", default="results/lco", help="output folder (default results/lco)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=_cmd_lco)
 
     p = sub.add_parser("reproduce", help="the paper's Figs. 2 and 3 and a comparison report")
     p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--n-speeds", type=integer_arg(low=2, high=1_000_000), default=2501,
-                   help="flow speeds in 0..2.5 (default 2501)")  # fmt: skip
+    p.add_argument(
+        "--n-speeds", type=integer_arg(low=2, high=1_000_000), default=2501, help="flow speeds in 0..2.5 (default 2501)"
+    )
     p.set_defaults(run=_cmd_reproduce)
 
 
@@ -303,9 +394,12 @@ def run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m flutter_env``: the model and analysis commands only (``flutter-env`` has them all)."""
-    parser = argparse.ArgumentParser(prog="flutter-env", description="Flutter analysis of the Langthjem-Sugiyama "
-                                     "two-plate wing (the model commands; `flutter-env` adds control and "
-                                     "training).")  # fmt: skip
+    parser = argparse.ArgumentParser(
+        prog="flutter-env",
+        description="Flutter analysis of the Langthjem-Sugiyama "
+        "two-plate wing (the model commands; `flutter-env` adds control and "
+        "training).",
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     add_commands(sub)
     return run(parser, argv)

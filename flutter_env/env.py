@@ -42,8 +42,7 @@ def check_keywords(kwargs: dict[str, Any], owner: str, extra: tuple[str, ...] = 
     """An unknown keyword is a ``TypeError`` naming it and the known ones."""
     unknown = sorted(set(kwargs) - set(keywords()) - set(extra))
     if unknown:
-        raise ParameterTypeError(f"{owner} got unknown keyword(s) {unknown}; known: "
-                                 f"{', '.join(keywords() + extra)}")
+        raise ParameterTypeError(f"{owner} got unknown keyword(s) {unknown}; known: {', '.join(keywords() + extra)}")
 
 
 class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -185,8 +184,9 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
         self._done = False
         L = self.kernel.layout
         self._y_x, self._z_w, self._p = L.y_x, L.z_w, cfg.n_channels
-        self._extra_info = cfg.observation == "sensors" or L.pipeline or cfg.flow_speed_bias is not None or bool(
-            cfg.faults)
+        self._extra_info = (
+            cfg.observation == "sensors" or L.pipeline or cfg.flow_speed_bias is not None or bool(cfg.faults)
+        )
 
     # ------------------------------------------------------------------------------------------
     def reset(
@@ -234,8 +234,14 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
         state_cost, control_cost = float(out.cost[0, 0]), float(out.cost[1, 0])
         terminated = bool(out.terminated[0])
         y = out.Y[:, 0]
-        info = {"state_cost": state_cost, "control_cost": control_cost, "state": y[self._y_x],
-                "torque": out.torque[:, 0], "flow_speed": float(batch.u[0]), "gust": float(batch.plant.Z[self._z_w, 0])}
+        info = {
+            "state_cost": state_cost,
+            "control_cost": control_cost,
+            "state": y[self._y_x],
+            "torque": out.torque[:, 0],
+            "flow_speed": float(batch.u[0]),
+            "gust": float(batch.plant.Z[self._z_w, 0]),
+        }
         steps = int(batch.wings[0]["steps"])
         if self._extra_info:
             cfg = self.config
@@ -329,12 +335,12 @@ def _signature() -> inspect.Signature:
     from dataclasses import fields
 
     params = [inspect.Parameter("self", inspect.Parameter.POSITIONAL_OR_KEYWORD)]
-    params += [inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=f.default)
-               for f in fields(EnvConfig)]  # fmt: skip
+    params += [inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=f.default) for f in fields(EnvConfig)]
     return inspect.Signature(params)
 
 
 # The keywords' documentation and signature come from EnvConfig, declared once.
 TwoPlateWingEnv.__doc__ = (TwoPlateWingEnv.__doc__ or "").replace(
-    "{arguments}", arguments_table().replace("\n", "\n    "))
+    "{arguments}", arguments_table().replace("\n", "\n    ")
+)
 TwoPlateWingEnv.__init__.__signature__ = _signature()  # type: ignore[attr-defined]

@@ -6,8 +6,14 @@ class or the built-in one (``except ValueError`` keeps working).
 
 from __future__ import annotations
 
-__all__ = ["USER_ERRORS", "ControlDesignError", "InvalidParameterError", "MissingDependencyError",
-           "ParameterTypeError", "require"]
+__all__ = [
+    "USER_ERRORS",
+    "ControlDesignError",
+    "InvalidParameterError",
+    "MissingDependencyError",
+    "ParameterTypeError",
+    "require",
+]
 
 
 class InvalidParameterError(ValueError):

@@ -69,8 +69,10 @@ STALL_LCO: Mapping[str, Any] = {"params": get_preset("fig2"), "lift": "stall", "
 #: (``kappa = 10`` on ``g1`` and ``g2``): coupled bending-torsion flutter at ``u_f = 2.7588``
 #: (just below the divergence speed 2.8284) turns into a small stable limit cycle, theta2
 #: amplitude about 0.06 rad at ``u = 2.79`` and 0.083 rad at ``u = 2.82``.
-QS_HARDENING_LCO: Mapping[str, Any] = {"params": get_preset("fig2", aero="quasi-steady"),
-                                       "cubic_stiffness": {"g1": 10.0, "g2": 10.0}}  # fmt: skip
+QS_HARDENING_LCO: Mapping[str, Any] = {
+    "params": get_preset("fig2", aero="quasi-steady"),
+    "cubic_stiffness": {"g1": 10.0, "g2": 10.0},
+}
 
 
 def cycle_measures(t: ArrayLike, q: ArrayLike) -> tuple[float, float, float, float]:
@@ -140,9 +142,14 @@ class Sweep:
         return _settled(self.amplitude, self.growth, self.failed, tolerance, rest)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"direction": self.direction, "amplitude": _json(self.amplitude), "half_range": _json(self.half_range),
-                "frequency": _json(self.frequency), "growth": _json(self.growth),
-                "failed": self.failed.tolist()}  # fmt: skip
+        return {
+            "direction": self.direction,
+            "amplitude": _json(self.amplitude),
+            "half_range": _json(self.half_range),
+            "frequency": _json(self.frequency),
+            "growth": _json(self.growth),
+            "failed": self.failed.tolist(),
+        }
 
 
 @dataclass(frozen=True)
@@ -233,8 +240,10 @@ class LCODiagram:
         else:
             hyst = self.hysteresis()
             if hyst:
-                texts.append("hysteresis (the sweeps settle on different attractors) at u = "
-                             + ", ".join(f"{u:.4f}" for u in hyst))  # fmt: skip
+                texts.append(
+                    "hysteresis (the sweeps settle on different attractors) at u = "
+                    + ", ".join(f"{u:.4f}" for u in hyst)
+                )
             else:
                 texts.append("no hysteresis: the sweeps agree where both settled")
             if gone:
@@ -248,9 +257,12 @@ class LCODiagram:
         soft = {k: 1.0 / math.sqrt(-v) for k, v in self.settings.get("cubic_stiffness", {}).items() if v < 0}
         small = {k: e for k, e in soft.items() if e < float(self.initial_amplitudes.max())}
         if small:
-            texts.append("the softening spring moment vanishes at " + ", ".join(
-                f"|e| = {e:.3g} rad ({k})" for k, e in small.items()) + ", inside the initial amplitudes: beyond it "
-                "the structure diverges")  # fmt: skip
+            texts.append(
+                "the softening spring moment vanishes at "
+                + ", ".join(f"|e| = {e:.3g} rad ({k})" for k, e in small.items())
+                + ", inside the initial amplitudes: beyond it "
+                "the structure diverges"
+            )
         return "; ".join(texts)
 
     def to_dict(self) -> dict[str, Any]:
@@ -274,8 +286,9 @@ class LCODiagram:
         }
 
 
-def _settled(peak: FloatArray, growth: FloatArray, failed: NDArray[np.bool_], tolerance: float,
-             rest: float) -> NDArray[np.bool_]:  # fmt: skip
+def _settled(
+    peak: FloatArray, growth: FloatArray, failed: NDArray[np.bool_], tolerance: float, rest: float
+) -> NDArray[np.bool_]:
     """At rest (``peak < rest``) or on a cycle (``|growth - 1| < tolerance``), and not failed."""
     with np.errstate(invalid="ignore"):
         return ~failed & ((peak < rest) | (np.abs(growth - 1) < tolerance))
@@ -368,15 +381,15 @@ def lco_diagram(
     u = _speeds(speeds)
     coordinate = choice("coordinate", coordinate, DOF_NAMES)
     c = DOF_NAMES.index(coordinate)
-    angle_limit = real("angle_limit", angle_limit, low=0.0, high=math.pi / 2, low_open=True, high_open=True,
-                       what="rad")  # fmt: skip
+    angle_limit = real("angle_limit", angle_limit, low=0.0, high=math.pi / 2, low_open=True, high_open=True, what="rad")
     a0 = _amplitudes(amplitudes, angle_limit)
     t_end = real("t_end", t_end, low=0.0, low_open=True, what="nondimensional time")
     t_sweep = t_end / 2 if t_sweep is None else real("t_sweep", t_sweep, low=0.0, low_open=True)
     dt = real("dt", dt, low=0.0, low_open=True, what="step, nondimensional time")
     window = real("window", window, low=0.0, high=0.5, low_open=True, what="fraction of a run")
-    model = NonlinearModel(params, cubic_stiffness=cubic_stiffness, freeplay=freeplay, lift=lift,
-                           stall_angle=stall_angle)  # fmt: skip
+    model = NonlinearModel(
+        params, cubic_stiffness=cubic_stiffness, freeplay=freeplay, lift=lift, stall_angle=stall_angle
+    )
     if substeps is None:
         substeps = accurate_substeps(dt, fastest_rate(params, u, cubic_stiffness=cubic_stiffness))
     substeps = integer("substeps", substeps, low=1, what="RK4 steps per step")
@@ -390,8 +403,9 @@ def lco_diagram(
     x0 = np.zeros((n_u * n_a, N_STATE))
     x0[:, c] = np.tile(a0, n_u)
     n, rec = steps(t_end)
-    fresh = model.simulate(x0, np.repeat(u, n_a), dt=dt, n_steps=n, substeps=substeps, record_from=rec,
-                           angle_limit=angle_limit)  # fmt: skip
+    fresh = model.simulate(
+        x0, np.repeat(u, n_a), dt=dt, n_steps=n, substeps=substeps, record_from=rec, angle_limit=angle_limit
+    )
     peak, half, freq, growth = (m.reshape(n_u, n_a) for m in _measure(fresh.t, fresh.x, c))
 
     # Continuation: the up and the down sweep side by side (row 0 up, row 1 down).
@@ -403,8 +417,9 @@ def lco_diagram(
     for k in range(n_u):
         idx = (k, n_u - 1 - k)
         n, rec = steps(t_end if k == 0 else t_sweep)
-        tr = model.simulate(x, u[list(idx)], dt=dt, n_steps=n, substeps=substeps, record_from=rec,
-                            angle_limit=angle_limit)  # fmt: skip
+        tr = model.simulate(
+            x, u[list(idx)], dt=dt, n_steps=n, substeps=substeps, record_from=rec, angle_limit=angle_limit
+        )
         meas = _measure(tr.t, tr.x, c)
         for row in range(2):
             for key, m in zip(("peak", "half", "freq", "growth"), meas, strict=True):
@@ -417,15 +432,34 @@ def lco_diagram(
                 x[row] = start[row]
             else:
                 x[row] = tr.x[row, -1]
-    sweeps = [Sweep(d, res["peak"][r], res["half"][r], res["freq"][r], res["growth"][r], failed[r])
-              for r, d in enumerate(("up", "down"))]  # fmt: skip
+    sweeps = [
+        Sweep(d, res["peak"][r], res["half"][r], res["freq"][r], res["growth"][r], failed[r])
+        for r, d in enumerate(("up", "down"))
+    ]
     settings = {
-        "params": params.to_dict(), **model.nonlinearity,
-        "t_end": t_end, "t_sweep": t_sweep, "dt": dt, "substeps": substeps, "window": window,
+        "params": params.to_dict(),
+        **model.nonlinearity,
+        "t_end": t_end,
+        "t_sweep": t_sweep,
+        "dt": dt,
+        "substeps": substeps,
+        "window": window,
         "angle_limit": angle_limit,
-    }  # fmt: skip
-    return LCODiagram(u, a0, coordinate, flutter_speed(params), peak, half, freq, growth,
-                      fresh.failed.reshape(n_u, n_a), sweeps[0], sweeps[1], settings)  # fmt: skip
+    }
+    return LCODiagram(
+        u,
+        a0,
+        coordinate,
+        flutter_speed(params),
+        peak,
+        half,
+        freq,
+        growth,
+        fresh.failed.reshape(n_u, n_a),
+        sweeps[0],
+        sweeps[1],
+        settings,
+    )
 
 
 def plot_lco_diagram(diagram: LCODiagram, path: str | Path | None = None, *, title: str | None = None) -> Any:
@@ -444,15 +478,25 @@ def plot_lco_diagram(diagram: LCODiagram, path: str | Path | None = None, *, tit
     ax_a, ax_f = fig.subplots(2, 1, sharex=True, height_ratios=(3, 2))
     markers = "osD^vp*h"
     finite = d.amplitude[np.isfinite(d.amplitude)]
-    top = max(float(finite.max()) if finite.size else 0.0,
-              float(np.nanmax(d.up.amplitude)) if np.isfinite(d.up.amplitude).any() else 0.0,
-              float(np.nanmax(d.down.amplitude)) if np.isfinite(d.down.amplitude).any() else 0.0, 1e-3)  # fmt: skip
+    top = max(
+        float(finite.max()) if finite.size else 0.0,
+        float(np.nanmax(d.up.amplitude)) if np.isfinite(d.up.amplitude).any() else 0.0,
+        float(np.nanmax(d.down.amplitude)) if np.isfinite(d.down.amplitude).any() else 0.0,
+        1e-3,
+    )
     cyc = d.on_cycle()
     for j, a in enumerate(d.initial_amplitudes):
         mk, col = markers[j % len(markers)], f"C{j + 2}"
         ok = d.settled()[:, j]
-        ax_a.plot(d.speeds[ok], d.amplitude[ok, j], mk, mfc="none", color=col, ms=7,
-                  label=f"fresh start, {d.coordinate}(0) = {a:g}")  # fmt: skip
+        ax_a.plot(
+            d.speeds[ok],
+            d.amplitude[ok, j],
+            mk,
+            mfc="none",
+            color=col,
+            ms=7,
+            label=f"fresh start, {d.coordinate}(0) = {a:g}",
+        )
         ax_a.plot(d.speeds[~ok], d.amplitude[~ok, j], mk, mfc="none", color=col, ms=7, alpha=0.35)
         ax_f.plot(d.speeds[cyc[:, j]], d.frequency[cyc[:, j], j], mk, mfc="none", color=col, ms=7)
         bad = d.failed[:, j]
@@ -468,8 +512,16 @@ def plot_lco_diagram(diagram: LCODiagram, path: str | Path | None = None, *, tit
         for ax in (ax_a, ax_f):
             ax.axvline(d.flutter_speed, color="k", ls=":", lw=1)
         # (y in axes fraction: a data height outside the plotted range would collapse the layout)
-        ax_a.text(d.flutter_speed, 0.5, f" u_f = {d.flutter_speed:.4f} (linear)", rotation=90, va="center",
-                  ha="right", fontsize=9, transform=ax_a.get_xaxis_transform())  # fmt: skip
+        ax_a.text(
+            d.flutter_speed,
+            0.5,
+            f" u_f = {d.flutter_speed:.4f} (linear)",
+            rotation=90,
+            va="center",
+            ha="right",
+            fontsize=9,
+            transform=ax_a.get_xaxis_transform(),
+        )
     ax_f.set_title("frequency of the settled limit cycles", fontsize=9)
     ax_a.set_ylabel(f"LCO amplitude max |{d.coordinate}| (rad)")
     ax_f.set_ylabel("frequency (rad / unit time)")

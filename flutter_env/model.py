@@ -156,16 +156,13 @@ LAG_NAMES: tuple[str, ...] = ("zeta1_1", "zeta1_2", "zeta2_1", "zeta2_2")
 N_LAG = 4
 
 
-
 def check_flow_speed(u: ArrayLike, name: str = "u") -> FloatArray:
     """Return ``u`` as a float array, raising ``ValueError`` unless every value is finite and >= 0."""
     arr = np.asarray(u, dtype=float)
     bad = ~np.isfinite(arr) | (arr < 0)
     if np.any(bad):
         first = arr[bad].flat[0]
-        raise InvalidParameterError(
-            f"flow speed {name} must be finite and >= 0 (nondimensional), got {first}"
-        )
+        raise InvalidParameterError(f"flow speed {name} must be finite and >= 0 (nondimensional), got {first}")
     return arr
 
 
@@ -174,9 +171,7 @@ def check_actuated(actuated: str | Iterable[str]) -> tuple[str, ...]:
     names = (actuated,) if isinstance(actuated, str) else tuple(actuated)
     unknown = [n for n in names if n not in DOF_NAMES]
     if unknown:
-        raise InvalidParameterError(
-            f"actuated must be a subset of {DOF_NAMES}, got unknown name(s) {unknown}"
-        )
+        raise InvalidParameterError(f"actuated must be a subset of {DOF_NAMES}, got unknown name(s) {unknown}")
     if len(set(names)) != len(names):
         raise InvalidParameterError(f"actuated must not repeat a name, got {names}")
     return tuple(n for n in DOF_NAMES if n in names)
@@ -193,8 +188,16 @@ def _aero(params: Any) -> str:
 #: The defaults of :class:`~flutter_env.params.UnsteadyLift`: R. T. Jones' constants of Wagner's function,
 #: the downwash at the torsion axis, no apparent mass, the thin-airfoil lift slope.
 UNSTEADY_DEFAULTS: Mapping[str, Any] = MappingProxyType(
-    {"A1": 0.165, "b1": 0.0455, "A2": 0.335, "b2": 0.3, "downwash_x": 0.0, "apparent_mass": False,
-     "lift_slope": 2.0 * math.pi})  # fmt: skip
+    {
+        "A1": 0.165,
+        "b1": 0.0455,
+        "A2": 0.335,
+        "b2": 0.3,
+        "downwash_x": 0.0,
+        "apparent_mass": False,
+        "lift_slope": 2.0 * math.pi,
+    }
+)
 
 
 def _unsteady_settings(params: Any) -> Any:
@@ -233,9 +236,11 @@ def plunge_sign(params: Any) -> float:
     if aero == "quasi-steady":
         return -1.0
     if aero == "unsteady":
-        raise InvalidParameterError("aero='unsteady' (lift with lag states) is supported by flutter_env.model and "
-                                    "flutter_env.analysis only, not yet by the unlinearized dynamics or the "
-                                    "environments; use 'paper' or 'quasi-steady' there")  # fmt: skip
+        raise InvalidParameterError(
+            "aero='unsteady' (lift with lag states) is supported by flutter_env.model and "
+            "flutter_env.analysis only, not yet by the unlinearized dynamics or the "
+            "environments; use 'paper' or 'quasi-steady' there"
+        )
     raise InvalidParameterError(f"aero must be one of ['paper', 'quasi-steady', 'unsteady'], got {aero!r}")
 
 
@@ -258,9 +263,10 @@ def _coefficients(params: Any) -> _SecondOrderCoefficients:
     values may be arrays of one common shape (then the matrices get that shape
     as leading axes, ``aero`` one string for all); no validation happens here.
     """
-    g = {n: np.asarray(_field(params, n), dtype=float) for n in (
-        "l", "a", "b", "gamma1", "gamma2", "xi", "chi",
-        "c1", "c2", "d1", "d2", "k1", "k2", "g1", "g2")}  # fmt: skip
+    g = {
+        n: np.asarray(_field(params, n), dtype=float)
+        for n in ("l", "a", "b", "gamma1", "gamma2", "xi", "chi", "c1", "c2", "d1", "d2", "k1", "k2", "g1", "g2")
+    }
     shape = np.broadcast_shapes(*(v.shape for v in g.values()))
     l, a, b = g["l"], g["a"], g["b"]
     gam1, gam2, xi = g["gamma1"], g["gamma2"], g["xi"]
@@ -272,10 +278,22 @@ def _coefficients(params: Any) -> _SecondOrderCoefficients:
         return _matrix(shape, rows)
 
     M = _mass(l, a, b, shape)
-    C0 = mat([[g["c1"], zero, zero, zero], [zero, g["c2"], zero, zero],
-              [zero, zero, g["d1"], zero], [zero, zero, zero, g["d2"]]])  # fmt: skip
-    K0 = mat([[g["k1"], zero, zero, zero], [zero, g["k2"], zero, zero],
-              [zero, zero, g["g1"], zero], [zero, zero, zero, g["g2"]]])  # fmt: skip
+    C0 = mat(
+        [
+            [g["c1"], zero, zero, zero],
+            [zero, g["c2"], zero, zero],
+            [zero, zero, g["d1"], zero],
+            [zero, zero, zero, g["d2"]],
+        ]
+    )
+    K0 = mat(
+        [
+            [g["k1"], zero, zero, zero],
+            [zero, g["k2"], zero, zero],
+            [zero, zero, g["g1"], zero],
+            [zero, zero, zero, g["g2"]],
+        ]
+    )
     if is_unsteady(params):  # the direct part (1 - A1 - A2) of the lagged quasi-steady lift
         lag = _unsteady_settings(params)
         op = _lift_operators(g, lag, shape)
@@ -289,22 +307,25 @@ def _coefficients(params: Any) -> _SecondOrderCoefficients:
         return _SecondOrderCoefficients(M, C0, C1, K0, K2, b1)
     cv = plunge_sign(params) * cs  # the plunge-rate terms: sign of the lift law
     # Aerodynamic damping from the phi' terms of the lift (2)-(3), eqs. (11)-(14).
-    C1 = mat([
-        [-cv * (gam1**2 + l), -cv * l * gam2, zero, zero],
-        [-cv * l * gam2, -cv * l * gam2**2, zero, zero],
-        [cv * gam1 * xi, zero, zero, zero],
-        [cv * l * xi, cv * l * xi * gam2, zero, zero],  # printed (16) has an extra l here
-    ])  # fmt: skip
+    C1 = mat(
+        [
+            [-cv * (gam1**2 + l), -cv * l * gam2, zero, zero],
+            [-cv * l * gam2, -cv * l * gam2**2, zero, zero],
+            [cv * gam1 * xi, zero, zero, zero],
+            [cv * l * xi, cv * l * xi * gam2, zero, zero],  # printed (16) has an extra l here
+        ]
+    )
     # Aerodynamic stiffness from the theta terms of the lift (2)-(3).
-    K2 = mat([
-        [zero, zero, cs * gam1, cs * l],
-        [zero, zero, zero, cs * l * gam2],
-        [zero, zero, -cs * xi, zero],
-        [zero, zero, zero, -cs * l * xi],
-    ])  # fmt: skip
+    K2 = mat(
+        [
+            [zero, zero, cs * gam1, cs * l],
+            [zero, zero, zero, cs * l * gam2],
+            [zero, zero, -cs * xi, zero],
+            [zero, zero, zero, -cs * l * xi],
+        ]
+    )
     # Gust: phi1' gamma1 -> phi1' gamma1 - w in (2), likewise in (3), moved to the right.
-    b1 = np.stack(np.broadcast_arrays(-cv * (gam1 + l), -cv * l * gam2, cv * xi, cv * l * xi),
-                  axis=-1)  # fmt: skip
+    b1 = np.stack(np.broadcast_arrays(-cv * (gam1 + l), -cv * l * gam2, cv * xi, cv * l * xi), axis=-1)
     return _SecondOrderCoefficients(M, C0, C1, K0, K2, b1)
 
 
@@ -349,8 +370,10 @@ def _apparent(g: Mapping[str, Any], lift_slope: float, shape: tuple[int, ...]) -
     mu = (2.0 * np.pi * np.asarray(g["chi"], dtype=float) / lift_slope * half**2)[..., None, None]
     Ma = np.zeros((*shape, N_DOF, N_DOF))
     Ca = np.zeros((*shape, N_DOF, N_DOF))
-    for lam, T in ((one, _matrix(shape, [[g["gamma1"], zero, zero, zero], [zero, zero, one, zero]])),
-                   (l, _matrix(shape, [[one, g["gamma2"], zero, zero], [zero, zero, zero, one]]))):  # fmt: skip
+    for lam, T in (
+        (one, _matrix(shape, [[g["gamma1"], zero, zero, zero], [zero, zero, one, zero]])),
+        (l, _matrix(shape, [[one, g["gamma2"], zero, zero], [zero, zero, zero, one]])),
+    ):
         Tt = np.swapaxes(T, -1, -2)
         Ma += mu * lam[..., None, None] * (Tt @ m_s @ T)
         Ca += mu * lam[..., None, None] * (Tt @ d_s @ T)
@@ -403,12 +426,15 @@ def _mass(l: Any, a: Any, b: Any, shape: tuple[int, ...]) -> FloatArray:
     """Mass matrix: d/dtau dT/dq' of eq. (5), divided by m (a + b) l1^3 omega0^2 = k0."""
     d, q2 = a - b, a * a - a * b + b * b
     zero = np.zeros(shape)
-    return _matrix(shape, [
-        [2.0 * (1.0 / 3.0 + l), l**2, -d / 2, -l * d],
-        [l**2, 2.0 * l**3 / 3.0, zero, -(l**2) * d / 2],
-        [-d / 2, zero, 2.0 * q2 / 3.0, zero],
-        [-l * d, -(l**2) * d / 2, zero, 2.0 * l * q2 / 3.0],
-    ])  # fmt: skip
+    return _matrix(
+        shape,
+        [
+            [2.0 * (1.0 / 3.0 + l), l**2, -d / 2, -l * d],
+            [l**2, 2.0 * l**3 / 3.0, zero, -(l**2) * d / 2],
+            [-d / 2, zero, 2.0 * q2 / 3.0, zero],
+            [-l * d, -(l**2) * d / 2, zero, 2.0 * l * q2 / 3.0],
+        ],
+    )
 
 
 def damping_matrix(params: Any, u: ArrayLike) -> FloatArray:
@@ -498,8 +524,7 @@ def state_matrix_polynomial(params: Any) -> StateMatrixPolynomial:
 
 def _unsteady_polynomial(params: Any, c: _SecondOrderCoefficients, Minv: FloatArray) -> StateMatrixPolynomial:
     """The augmented (12, 12) ``A0, A1, A2`` and (12,) ``G1`` of ``aero="unsteady"`` (module docstring)."""
-    g = {n: np.asarray(_field(params, n), dtype=float) for n in (
-        "l", "a", "b", "gamma1", "gamma2", "xi", "chi")}  # fmt: skip
+    g = {n: np.asarray(_field(params, n), dtype=float) for n in ("l", "a", "b", "gamma1", "gamma2", "xi", "chi")}
     shape = np.broadcast_shapes(*(v.shape for v in g.values()))
     op = _lift_operators(g, _unsteady_settings(params), shape)
     batch = np.broadcast_shapes(Minv.shape[:-2], shape)
@@ -563,8 +588,9 @@ def lift_lag(params: Any, u: float) -> LiftLag:
     return LiftLag(A=-uu * np.diag(op.rates), B=B, C=qs @ op.P, D=op.psi0 * qs, quasi_steady=qs, flow_speed=uu)
 
 
-def first_order_columns(params: Mapping[str, Any], u: FloatArray,
-                        actuated: str | Iterable[str] = DOF_NAMES) -> FloatArray:  # fmt: skip
+def first_order_columns(
+    params: Mapping[str, Any], u: FloatArray, actuated: str | Iterable[str] = DOF_NAMES
+) -> FloatArray:
     """``[A(u_i), B, G(u_i)]`` of ``k`` wings with the wings as the last axis, shape (8, 8 + n + 1, k).
 
     The batched form of :func:`state_space`'s matrices for per-episode plants: one inverse of each
@@ -575,8 +601,10 @@ def first_order_columns(params: Mapping[str, Any], u: FloatArray,
     from flutter_env import _zoh
 
     if is_unsteady(params):
-        raise InvalidParameterError("first_order_columns: aero='unsteady' (12 states) is not supported by the "
-                                    "batched plants of the environments yet; use state_space/state_matrix")  # fmt: skip
+        raise InvalidParameterError(
+            "first_order_columns: aero='unsteady' (12 states) is not supported by the "
+            "batched plants of the environments yet; use state_space/state_matrix"
+        )
     c = _coefficients(params)
     Minv = _per_distinct(np.linalg.inv, c.M)
     u = np.ascontiguousarray(u, dtype=float)
@@ -589,8 +617,9 @@ def first_order_columns(params: Mapping[str, Any], u: FloatArray,
             raise InvalidParameterError(f"first_order_columns: {len(x)} wings' fields for {len(u)} speeds")
         return x
 
-    _zoh.first_order_columns(lead(Minv, 2), lead(c.C0, 2), lead(c.C1, 2), lead(c.K0, 2), lead(c.K2, 2),
-                             lead(c.b1, 1), u, index, T)  # fmt: skip
+    _zoh.first_order_columns(
+        lead(Minv, 2), lead(c.C0, 2), lead(c.C1, 2), lead(c.K0, 2), lead(c.K2, 2), lead(c.b1, 1), u, index, T
+    )
     return T
 
 
@@ -606,7 +635,8 @@ def input_matrix(params: Any, actuated: str | Iterable[str] = DOF_NAMES) -> Floa
     M = _coefficients(params).M if is_unsteady(params) else mass_matrix(params)  # (+ apparent mass)
     B = np.zeros((*M.shape[:-2], n_state(params), Bt.shape[1]))
     B[..., N_DOF:N_STATE, :] = _per_distinct(
-        lambda m: np.linalg.solve(m, np.broadcast_to(Bt, (*m.shape[:-2], *Bt.shape))), M)
+        lambda m: np.linalg.solve(m, np.broadcast_to(Bt, (*m.shape[:-2], *Bt.shape))), M
+    )
     return B
 
 
@@ -796,8 +826,7 @@ class StateSpace:
         """Exact zero-order hold of torques and gust over a step ``dt``."""
         n_act = self.B.shape[1]
         Ad, BGd = discretize(self.A, np.hstack([self.B, self.G]), dt)
-        return DiscreteStateSpace(Ad, BGd[:, :n_act], BGd[:, n_act:], float(dt),
-                                  self.flow_speed, self.actuated)  # fmt: skip
+        return DiscreteStateSpace(Ad, BGd[:, :n_act], BGd[:, n_act:], float(dt), self.flow_speed, self.actuated)
 
 
 @dataclass(frozen=True)
@@ -812,9 +841,7 @@ class DiscreteStateSpace:
     actuated: tuple[str, ...]
 
 
-def state_space(
-    params: Any, u: float, actuated: str | Iterable[str] = DOF_NAMES
-) -> StateSpace:
+def state_space(params: Any, u: float, actuated: str | Iterable[str] = DOF_NAMES) -> StateSpace:
     """The continuous state-space model (eq. 21) at flow speed ``u``, with torques and gust."""
     uu = float(check_flow_speed(u))
     names = check_actuated(actuated)

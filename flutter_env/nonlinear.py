@@ -135,8 +135,9 @@ HARDENING_AMPLITUDE = 0.5
 MAX_SUBSTEPS = 100
 
 
-def fastest_rate(params: WingParams | Sequence[WingParams], speeds: ArrayLike, *,
-                 cubic_stiffness: Mapping[str, float] | None = None) -> float:  # fmt: skip
+def fastest_rate(
+    params: WingParams | Sequence[WingParams], speeds: ArrayLike, *, cubic_stiffness: Mapping[str, float] | None = None
+) -> float:
     """The fastest mode ``max |lambda|`` of the wings' linearizations at rest over the flow speeds.
 
     The eigenvalues of ``A(u)`` of eq. (21) (:func:`flutter_env.model.state_matrix_polynomial`, the
@@ -192,12 +193,14 @@ def _spring_values(name: str, value: Any, *, low: float | None, what: str) -> tu
     if not isinstance(value, Mapping):
         raise ParameterTypeError(
             f"{name} must be None or a mapping from spring names {list(SPRING_NAMES)} (or coordinates "
-            f"{list(DOF_NAMES)}) to numbers, got {value!r}")  # fmt: skip
+            f"{list(DOF_NAMES)}) to numbers, got {value!r}"
+        )
     seen: dict[int, str] = {}
     for key, v in value.items():
         if key not in _SPRING_INDEX:
             raise InvalidParameterError(
-                f"{name} keys must be among {list(SPRING_NAMES)} or {list(DOF_NAMES)}, got {key!r}")
+                f"{name} keys must be among {list(SPRING_NAMES)} or {list(DOF_NAMES)}, got {key!r}"
+            )
         i = _SPRING_INDEX[key]
         if i in seen:
             raise InvalidParameterError(f"{name} names the spring of {DOF_NAMES[i]} twice ({seen[i]!r}, {key!r})")
@@ -260,8 +263,9 @@ class ScalarStepper:
 
     __slots__ = ("_K", "_RU", "_T", "_U", "_W", "_X", "_f", "_flags", "_h", "_out", "dt", "flow_speed", "substeps")
 
-    def __init__(self, flow_speed: float, dt: float, substeps: int, K: tuple[float, ...],
-                 flags: tuple[bool, bool, bool]) -> None:  # fmt: skip
+    def __init__(
+        self, flow_speed: float, dt: float, substeps: int, K: tuple[float, ...], flags: tuple[bool, bool, bool]
+    ) -> None:
         self.flow_speed, self.dt, self.substeps = flow_speed, dt, substeps
         self._K, self._flags, self._h = K, flags, dt / substeps
         self._f = _rk4_columns(*flags, False)
@@ -323,8 +327,9 @@ class NonlinearModel:
         wing, n = _wing_arrays(params)
         self.params = params
         self.n_wings: int | None = n
-        self.cubic_stiffness = _spring_values("cubic_stiffness", cubic_stiffness, low=None,
-                                              what="cubic coefficient kappa")  # fmt: skip
+        self.cubic_stiffness = _spring_values(
+            "cubic_stiffness", cubic_stiffness, low=None, what="cubic coefficient kappa"
+        )
         self.freeplay = _spring_values("freeplay", freeplay, low=0.0, what="free-play half-width, rad")
         self.lift = choice("lift", lift, LIFT_LAWS)
         self.stall_angle = real("stall_angle", stall_angle, low=0.0, low_open=True, what="alpha_s, rad")
@@ -341,9 +346,11 @@ class NonlinearModel:
         self._flags = (self._stall, self._freeplay, self._cubic)
         # K for the compiled RK4: a tuple of floats for one wing, an array (len K, N) for N
         per_wing = any(isinstance(k, np.ndarray) and k.ndim > 0 for k in self._K)
-        self._Kc: Any = (np.ascontiguousarray(np.stack(np.broadcast_arrays(*(np.asarray(k, dtype=float)
-                                                                             for k in self._K))))
-                         if per_wing else tuple(float(k) for k in self._K))  # fmt: skip
+        self._Kc: Any = (
+            np.ascontiguousarray(np.stack(np.broadcast_arrays(*(np.asarray(k, dtype=float) for k in self._K))))
+            if per_wing
+            else tuple(float(k) for k in self._K)
+        )
         self._rk4c = _rk4_columns(*self._flags, per_wing)
 
     def __repr__(self) -> str:
@@ -372,9 +379,12 @@ class NonlinearModel:
     @property
     def nonlinearity(self) -> dict[str, Any]:
         """The nonlinearity settings as a JSON-able dict (springs by their constant's name)."""
-        return {"lift": self.lift, "stall_angle": self.stall_angle if self._stall else None,
-                "cubic_stiffness": self._named(self.cubic_stiffness),
-                "freeplay": self._named(self.freeplay)}  # fmt: skip
+        return {
+            "lift": self.lift,
+            "stall_angle": self.stall_angle if self._stall else None,
+            "cubic_stiffness": self._named(self.cubic_stiffness),
+            "freeplay": self._named(self.freeplay),
+        }
 
     # ------------------------------------------------------------------------------------------
     # validation
@@ -388,7 +398,8 @@ class NonlinearModel:
             raise InvalidParameterError(f"x must have shape (N, {N_STATE}), got {arr.shape}")
         if self.n_wings is not None and arr.shape[0] != self.n_wings:
             raise InvalidParameterError(
-                f"x must have one row per wing, shape ({self.n_wings}, {N_STATE}), got {arr.shape}")
+                f"x must have one row per wing, shape ({self.n_wings}, {N_STATE}), got {arr.shape}"
+            )
         if not np.all(np.isfinite(arr)):
             raise InvalidParameterError("x must be finite")
         return arr if arr.dtype.kind == "c" else arr.astype(float, copy=False)
@@ -410,8 +421,9 @@ class NonlinearModel:
         if not np.all(np.isfinite(arr)):
             raise InvalidParameterError(f"{name} must be finite")
         if low is not None and np.any(arr.real < low):
-            raise InvalidParameterError(f"{name} must be >= {low:g}{f' ({what})' if what else ''}, "
-                                        f"got {arr.real.min():g}")  # fmt: skip
+            raise InvalidParameterError(
+                f"{name} must be >= {low:g}{f' ({what})' if what else ''}, got {arr.real.min():g}"
+            )
         return arr
 
     def _batch_torque(self, tau: ArrayLike | None, n: int) -> FloatArray:
@@ -444,11 +456,13 @@ class NonlinearModel:
         substeps = integer("substeps", substeps, low=1, what="RK4 substeps per step")
         return dt, substeps
 
-    def _scalar_inputs(self, x: Sequence[float], tau: Sequence[float] | None, w: float,
-                       u: float) -> tuple[tuple[float, ...], tuple[float, ...], float, float, float]:  # fmt: skip
+    def _scalar_inputs(
+        self, x: Sequence[float], tau: Sequence[float] | None, w: float, u: float
+    ) -> tuple[tuple[float, ...], tuple[float, ...], float, float, float]:
         if self.n_wings is not None:
             raise InvalidParameterError(
-                f"the scalar entry points need one wing; this model has {self.n_wings} (use the batch ones)")
+                f"the scalar entry points need one wing; this model has {self.n_wings} (use the batch ones)"
+            )
         xs = _floats("x", x, N_STATE)
         ts = (0.0,) * N_DOF if tau is None else _floats("tau", tau, N_DOF)
         ww = _real("w", w, what="gust velocity")
@@ -482,8 +496,16 @@ class NonlinearModel:
         xx, tt, ww, uu, ru = self._batch_inputs(x, tau, w, u)
         return _gen.rhs_batch(xx, tt, ww, uu, ru, self._K, *self._flags)
 
-    def step(self, x: ArrayLike, tau: ArrayLike | None = None, w: ArrayLike = 0.0, u: ArrayLike = 0.0, *,
-             dt: float, substeps: int = 1) -> FloatArray:  # fmt: skip
+    def step(
+        self,
+        x: ArrayLike,
+        tau: ArrayLike | None = None,
+        w: ArrayLike = 0.0,
+        u: ArrayLike = 0.0,
+        *,
+        dt: float,
+        substeps: int = 1,
+    ) -> FloatArray:
         """``substeps`` classical RK4 steps of length ``dt/substeps`` of a batch, ``tau`` and ``w`` held.
 
         Arguments as :meth:`rhs`; ``dt > 0`` (nondimensional time), ``substeps >= 1`` (default 1: one
@@ -502,12 +524,30 @@ class NonlinearModel:
             return _gen.rk4_batch(xx, tt, ww, uu, ru, self._K, *self._flags, h, n)
         N = xx.shape[0]
         out = np.empty((N_STATE, N))
-        self._rk4c(np.ascontiguousarray(xx.T, dtype=float), np.ascontiguousarray(tt.T, dtype=float),
-                   _column(ww, N), _column(uu, N), _column(ru, N), self._Kc, float(h), int(n), out)  # fmt: skip
+        self._rk4c(
+            np.ascontiguousarray(xx.T, dtype=float),
+            np.ascontiguousarray(tt.T, dtype=float),
+            _column(ww, N),
+            _column(uu, N),
+            _column(ru, N),
+            self._Kc,
+            float(h),
+            int(n),
+            out,
+        )
         return out.T
 
-    def step_columns(self, X: FloatArray, tau: FloatArray, w: FloatArray, u: FloatArray, ru: FloatArray,
-                     h: float, n: int, out: FloatArray) -> None:  # fmt: skip
+    def step_columns(
+        self,
+        X: FloatArray,
+        tau: FloatArray,
+        w: FloatArray,
+        u: FloatArray,
+        ru: FloatArray,
+        h: float,
+        n: int,
+        out: FloatArray,
+    ) -> None:
         """The unchecked compiled step for an environment's hot loop: ``n`` RK4 steps of length ``h``
         of the columns of ``X`` ``(8, N)`` into ``out`` ``(8, N)``; ``tau`` ``(4, N)``, ``w``, ``u``,
         ``ru = 1/u`` (0 at ``u = 0``) ``(N,)``; all C-contiguous float64, ``N`` this model's wings."""
@@ -529,14 +569,23 @@ class NonlinearModel:
     # scalar entry points (one wing)
     # ------------------------------------------------------------------------------------------
 
-    def rhs_scalar(self, x: Sequence[float], tau: Sequence[float] | None = None, w: float = 0.0,
-                   u: float = 0.0) -> tuple[float, ...]:  # fmt: skip
+    def rhs_scalar(
+        self, x: Sequence[float], tau: Sequence[float] | None = None, w: float = 0.0, u: float = 0.0
+    ) -> tuple[float, ...]:
         """:meth:`rhs` of one wing over Python floats: ``x`` 8 numbers, ``tau`` 4; returns 8 floats."""
         xs, ts, ww, uu, ru = self._scalar_inputs(x, tau, w, u)
         return _gen.rhs_scalar(xs, ts, ww, uu, ru, self._K, *self._flags)
 
-    def step_scalar(self, x: Sequence[float], tau: Sequence[float] | None = None, w: float = 0.0,
-                    u: float = 0.0, *, dt: float, substeps: int = 1) -> tuple[float, ...]:  # fmt: skip
+    def step_scalar(
+        self,
+        x: Sequence[float],
+        tau: Sequence[float] | None = None,
+        w: float = 0.0,
+        u: float = 0.0,
+        *,
+        dt: float,
+        substeps: int = 1,
+    ) -> tuple[float, ...]:
         """:meth:`step` of one wing over Python floats (validated on every call; see :meth:`scalar_stepper`)."""
         xs, ts, ww, uu, ru = self._scalar_inputs(x, tau, w, u)
         dt, substeps = self._step_args(dt, substeps)
@@ -556,7 +605,8 @@ class NonlinearModel:
         """
         if self.n_wings is not None:
             raise InvalidParameterError(
-                f"the scalar entry points need one wing; this model has {self.n_wings} (use the batch ones)")
+                f"the scalar entry points need one wing; this model has {self.n_wings} (use the batch ones)"
+            )
         uu = real("u", u, low=0.0, what="flow speed, nondimensional")
         dt, substeps = self._step_args(dt, substeps)
         return ScalarStepper(uu, dt, substeps, self._Kc, self._flags)
@@ -621,8 +671,9 @@ class NonlinearModel:
         dt, substeps = self._step_args(dt, substeps)
         n_steps = integer("n_steps", n_steps, low=1)
         record_from = integer("record_from", record_from, low=0, high=n_steps - 1, what="< n_steps")
-        angle_limit = real("angle_limit", angle_limit, low=0.0, high=math.pi / 2, low_open=True, high_open=True,
-                           what="rad")  # fmt: skip
+        angle_limit = real(
+            "angle_limit", angle_limit, low=0.0, high=math.pi / 2, low_open=True, high_open=True, what="rad"
+        )
         method = choice("method", method, ("auto", "scalar", "batch"))
         if method == "auto":
             method = "batch"
@@ -634,8 +685,9 @@ class NonlinearModel:
         failed = np.zeros(n, dtype=bool)
         if method == "scalar":
             for i in range(n):
-                failed[i] = self._simulate_row(xx[i], tt[i], float(ww[i]), float(uu[i]), h, substeps, n_steps,
-                                               record_from, angle_limit, out[i])  # fmt: skip
+                failed[i] = self._simulate_row(
+                    xx[i], tt[i], float(ww[i]), float(uu[i]), h, substeps, n_steps, record_from, angle_limit, out[i]
+                )
         else:
             X, T = np.ascontiguousarray(xx.T), np.ascontiguousarray(tt.T)
             W, U, RU = _column(ww, n), _column(uu, n), _column(_reciprocal(np.asarray(uu)), n)
@@ -656,8 +708,19 @@ class NonlinearModel:
         t = dt * np.arange(record_from + 1, n_steps + 1)
         return Trajectory(t=t, x=out, failed=failed)
 
-    def _simulate_row(self, x0: FloatArray, tau: FloatArray, w: float, u: float, h: float, substeps: int,
-                      n_steps: int, record_from: int, limit: float, out: FloatArray) -> bool:  # fmt: skip
+    def _simulate_row(
+        self,
+        x0: FloatArray,
+        tau: FloatArray,
+        w: float,
+        u: float,
+        h: float,
+        substeps: int,
+        n_steps: int,
+        record_from: int,
+        limit: float,
+        out: FloatArray,
+    ) -> bool:
         """One row of :meth:`simulate` over floats; writes ``out`` and returns whether it failed."""
         rk4 = _gen.rk4_scalar
         K, (stall, freeplay, cubic) = self._K, self._flags
@@ -679,8 +742,9 @@ class NonlinearModel:
     # linearization
     # ------------------------------------------------------------------------------------------
 
-    def linearize(self, u: float, x: ArrayLike | None = None, tau: ArrayLike | None = None,
-                  w: float = 0.0) -> StateSpace:  # fmt: skip
+    def linearize(
+        self, u: float, x: ArrayLike | None = None, tau: ArrayLike | None = None, w: float = 0.0
+    ) -> StateSpace:
         """The Jacobians ``A = dx'/dx``, ``B = dx'/dtau``, ``G = dx'/dw`` at a point (default: rest).
 
         Complex-step differentiation of the batch entry point, exact to rounding (``1e-16``
@@ -703,8 +767,13 @@ class NonlinearModel:
         W[-1] += 1j * h
         ru = 1.0 / uu if uu > 0 else 0.0
         J = _gen.rhs_batch(X, T, W, uu, ru, self._K, *self._flags).imag / h  # row k: d x'/d (input k)
-        return StateSpace(A=J[:N_STATE].T.copy(), B=J[N_STATE:N_STATE + N_DOF].T.copy(), G=J[-1:].T.copy(),
-                          flow_speed=uu, actuated=DOF_NAMES)  # fmt: skip
+        return StateSpace(
+            A=J[:N_STATE].T.copy(),
+            B=J[N_STATE : N_STATE + N_DOF].T.copy(),
+            G=J[-1:].T.copy(),
+            flow_speed=uu,
+            actuated=DOF_NAMES,
+        )
 
 
 # The compiled RK4: the generated loop over wings (one per column), compiled by numba once per
@@ -754,8 +823,9 @@ def _floats(name: str, value: Any, n: int) -> tuple[float, ...]:
     """``n`` finite floats from a sequence or a 1-D array (fast for a tuple of floats)."""
     if isinstance(value, np.ndarray):
         if value.shape != (n,) or value.dtype.kind not in "fiu":
-            raise InvalidParameterError(f"{name} must have {n} real entries, got shape {value.shape}, "
-                                        f"dtype {value.dtype}")  # fmt: skip
+            raise InvalidParameterError(
+                f"{name} must have {n} real entries, got shape {value.shape}, dtype {value.dtype}"
+            )
         value = value.tolist()
     elif isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
         raise ParameterTypeError(f"{name} must be a sequence of {n} numbers, got {value!r}")

@@ -48,22 +48,28 @@ def printed_eq16(params: WingParams, u: float) -> dict[str, np.ndarray]:
     l, a, b, s = p.l, p.a, p.b, p.a + p.b
     chi, g1, g2, xi = p.chi, p.gamma1, p.gamma2, p.xi
     q2 = a * a + b * b - a * b
-    M = np.array([
-        [2 * (1 / 3 + l), l**2, -(a - b) / 2, -l * (a - b)],
-        [l**2, 2 / 3 * l**3, 0, -(l**2) * (a - b) / 2],
-        [-(a - b) / 2, 0, 2 / 3 * q2, 0],
-        [-l * (a - b), -(l**2) * (a - b) / 2, 0, 2 / 3 * l * q2],
-    ])  # fmt: skip
-    C = np.array([
-        [p.c1 - chi * u * (g1**2 + l) * s, -chi * u * g2 * l * s, 0, 0],
-        [-chi * u * g2 * l * s, p.c2 - chi * u * g2**2 * l * s, 0, 0],
-        [chi * u * g1 * xi * s, 0, p.d1, 0],
-        [chi * u * xi * l * s, chi * u * l * xi * g2 * l * s, 0, p.d2],
-    ])  # fmt: skip
-    K = np.array([
-        [p.k1, 0, chi * u**2 * g1 * s, chi * u**2 * l * s],
-        [0, p.k2, 0, chi * u**2 * l * g2 * s],
-        [0, 0, p.g1 - chi * u**2 * xi * s, 0],
-        [0, 0, 0, p.g2 - chi * u**2 * xi * l * s],
-    ])  # fmt: skip
+    M = np.array(
+        [
+            [2 * (1 / 3 + l), l**2, -(a - b) / 2, -l * (a - b)],
+            [l**2, 2 / 3 * l**3, 0, -(l**2) * (a - b) / 2],
+            [-(a - b) / 2, 0, 2 / 3 * q2, 0],
+            [-l * (a - b), -(l**2) * (a - b) / 2, 0, 2 / 3 * l * q2],
+        ]
+    )
+    C = np.array(
+        [
+            [p.c1 - chi * u * (g1**2 + l) * s, -chi * u * g2 * l * s, 0, 0],
+            [-chi * u * g2 * l * s, p.c2 - chi * u * g2**2 * l * s, 0, 0],
+            [chi * u * g1 * xi * s, 0, p.d1, 0],
+            [chi * u * xi * l * s, chi * u * l * xi * g2 * l * s, 0, p.d2],
+        ]
+    )
+    K = np.array(
+        [
+            [p.k1, 0, chi * u**2 * g1 * s, chi * u**2 * l * s],
+            [0, p.k2, 0, chi * u**2 * l * g2 * s],
+            [0, 0, p.g1 - chi * u**2 * xi * s, 0],
+            [0, 0, 0, p.g2 - chi * u**2 * xi * l * s],
+        ]
+    )
     return {"M": M, "C": C, "K": K}

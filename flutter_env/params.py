@@ -114,8 +114,15 @@ class UnsteadyLift:
         return dataclasses.asdict(self)
 
 
-def _check_range(name: str, value: float, low: float | None = None, high: float | None = None, *,
-                 low_open: bool = False, what: str = "") -> None:  # fmt: skip
+def _check_range(
+    name: str,
+    value: float,
+    low: float | None = None,
+    high: float | None = None,
+    *,
+    low_open: bool = False,
+    what: str = "",
+) -> None:
     real(name, value, low=low, high=high, low_open=low_open, what=what)
 
 
@@ -182,12 +189,12 @@ class WingParams:
         if isinstance(self.unsteady, Mapping):
             object.__setattr__(self, "unsteady", UnsteadyLift(**self.unsteady))
         elif not isinstance(self.unsteady, UnsteadyLift):
-            raise InvalidParameterError(f"unsteady must be an UnsteadyLift or a mapping of its fields, "
-                                        f"got {self.unsteady!r}")  # fmt: skip
+            raise InvalidParameterError(
+                f"unsteady must be an UnsteadyLift or a mapping of its fields, got {self.unsteady!r}"
+            )
         for name, value, low, high, low_open, what in _constraints(self.numeric()):
             _check_range(name, value, low, high, low_open=low_open, what=what)
-        _check_range("unsteady.downwash_x", self.unsteady.downwash_x, -self.a, self.b,
-                     what="on the chord, -a..b")  # fmt: skip
+        _check_range("unsteady.downwash_x", self.unsteady.downwash_x, -self.a, self.b, what="on the chord, -a..b")
         # Deferred import: model imports this module.
         from flutter_env.model import mass_matrix
 
@@ -288,8 +295,7 @@ def valid_wings(values: Mapping[str, Any]) -> NDArray[np.bool_]:
     return ok & (smallest > 0)
 
 
-_SECTION5 = dict(l=1.0, a=0.25, b=0.25, gamma1=0.5, gamma2=0.5, xi=0.125, chi=1.0,
-                 c1=0.1, c2=0.1, d1=0.1, d2=0.1)  # fmt: skip
+_SECTION5 = dict(l=1.0, a=0.25, b=0.25, gamma1=0.5, gamma2=0.5, xi=0.125, chi=1.0, c1=0.1, c2=0.1, d1=0.1, d2=0.1)
 
 #: The paper's Section 5 parameter sets, keyed by the figure they produce.
 PRESETS: Mapping[str, WingParams] = MappingProxyType(
@@ -310,9 +316,7 @@ def get_preset(name: str | WingParams, **overrides: float | str) -> WingParams:
     elif isinstance(name, str) and name in PRESETS:
         base = PRESETS[name]
     else:
-        raise InvalidParameterError(
-            f"params must be one of {sorted(PRESETS)} or a WingParams, got {name!r}"
-        )
+        raise InvalidParameterError(f"params must be one of {sorted(PRESETS)} or a WingParams, got {name!r}")
     return base.replace(**overrides) if overrides else base
 
 
@@ -416,8 +420,27 @@ def from_dimensional(
     DimensionalScales
         The nondimensional :class:`WingParams` and the scales to convert back.
     """
-    values = dict(m=m, l1=l1, l2=l2, a=a, b=b, k0=k0, k1=k1, k2=k2, g1=g1, g2=g2, c1=c1,
-                  c2=c2, d1=d1, d2=d2, C=C, rho=rho, xi=xi, gamma1=gamma1, gamma2=gamma2)  # fmt: skip
+    values = dict(
+        m=m,
+        l1=l1,
+        l2=l2,
+        a=a,
+        b=b,
+        k0=k0,
+        k1=k1,
+        k2=k2,
+        g1=g1,
+        g2=g2,
+        c1=c1,
+        c2=c2,
+        d1=d1,
+        d2=d2,
+        C=C,
+        rho=rho,
+        xi=xi,
+        gamma1=gamma1,
+        gamma2=gamma2,
+    )
     v = {name: real(name, value) for name, value in values.items()}
     for name in ("m", "l1", "l2", "k0", "rho"):
         _check_range(name, v[name], 0.0, low_open=True)

@@ -29,12 +29,23 @@ def _plate_corners(params: WingParams, angles: np.ndarray, outer: bool) -> np.nd
     xs = (-params.a, params.b, params.b, -params.a)
     if not outer:
         ys = (0.0, 0.0, 1.0, 1.0)
-        return np.array([(x * math.cos(th1), y * math.cos(phi1), x * math.sin(th1) + y * math.sin(phi1))
-                         for x, y in zip(xs, ys, strict=True)])  # fmt: skip
+        return np.array(
+            [
+                (x * math.cos(th1), y * math.cos(phi1), x * math.sin(th1) + y * math.sin(phi1))
+                for x, y in zip(xs, ys, strict=True)
+            ]
+        )
     ys = (0.0, 0.0, params.l, params.l)
-    return np.array([(x * math.cos(th2), math.cos(phi1) + y * math.cos(phi2),
-                      x * math.sin(th2) + math.sin(phi1) + y * math.sin(phi2))
-                     for x, y in zip(xs, ys, strict=True)])  # fmt: skip
+    return np.array(
+        [
+            (
+                x * math.cos(th2),
+                math.cos(phi1) + y * math.cos(phi2),
+                x * math.sin(th2) + math.sin(phi1) + y * math.sin(phi2),
+            )
+            for x, y in zip(xs, ys, strict=True)
+        ]
+    )
 
 
 def _project(p: np.ndarray) -> np.ndarray:
@@ -44,8 +55,9 @@ def _project(p: np.ndarray) -> np.ndarray:
 class WingRenderer:
     """Draws frames; keeps one figure for speed. Not pickled with the environment."""
 
-    def __init__(self, params: WingParams, actuated: tuple[str, ...], max_torque: np.ndarray,
-                 size: tuple[int, int] = (640, 400)) -> None:  # fmt: skip
+    def __init__(
+        self, params: WingParams, actuated: tuple[str, ...], max_torque: np.ndarray, size: tuple[int, int] = (640, 400)
+    ) -> None:
         self.params = params
         self.actuated = actuated
         self.max_torque = np.asarray(max_torque, dtype=float)
@@ -74,17 +86,24 @@ class WingRenderer:
             ax.fill(rest[:, 0], rest[:, 1], facecolor="none", edgecolor="0.7", ls="--", lw=1)
             now = _project(_plate_corners(self.params, angles, outer))
             ax.fill(now[:, 0], now[:, 1], facecolor=color, edgecolor="k", alpha=0.75, lw=1.2)
-        ax.annotate("", xy=(-0.05, -0.55 * span), xytext=(-0.05 - 0.35, -0.55 * span - 0.2),
-                    arrowprops={"arrowstyle": "->", "color": "0.4"})  # fmt: skip
+        ax.annotate(
+            "",
+            xy=(-0.05, -0.55 * span),
+            xytext=(-0.05 - 0.35, -0.55 * span - 0.2),
+            arrowprops={"arrowstyle": "->", "color": "0.4"},
+        )
         ax.text(-0.45, -0.55 * span + 0.02, "flow", color="0.4", fontsize=8)
         ax.set_xlim(-0.5, span + 0.3)
         ax.set_ylim(-0.65 * span, 0.65 * span)
         ax.set_aspect("equal")
         ax.axis("off")
         deg = np.degrees(angles)
-        ax.set_title(f"u = {u:.3f}    t = {t:6.1f}    "
-                     + "  ".join(f"{n} {d:+5.1f}°" for n, d in zip(DOF_NAMES, deg, strict=True)),
-                     fontsize=8, loc="left")  # fmt: skip
+        ax.set_title(
+            f"u = {u:.3f}    t = {t:6.1f}    "
+            + "  ".join(f"{n} {d:+5.1f}°" for n, d in zip(DOF_NAMES, deg, strict=True)),
+            fontsize=8,
+            loc="left",
+        )
         frac = np.zeros(len(self.actuated)) if torque is None else np.asarray(torque) / self.max_torque
         bars.barh(range(len(self.actuated)), frac, color="tab:red")
         bars.set_yticks(range(len(self.actuated)), [f"τ {n}" for n in self.actuated], fontsize=8)

@@ -55,8 +55,7 @@ def bending_only_flutter_speed(params: WingParams, u_max: float = 2.5) -> float 
     def growth(u: float) -> float:
         C = damping_matrix(params, u)[:2, :2]
         K = stiffness_matrix(params, u)[:2, :2]
-        A = np.block([[np.zeros((2, 2)), np.eye(2)],
-                      [-np.linalg.solve(M, K), -np.linalg.solve(M, C)]])  # fmt: skip
+        A = np.block([[np.zeros((2, 2)), np.eye(2)], [-np.linalg.solve(M, K), -np.linalg.solve(M, C)]])
         return float(np.linalg.eigvals(A).real.max())
 
     grid = np.linspace(0, u_max, 251)
@@ -80,12 +79,14 @@ def _zero_crossings(sweep: EigenSweep) -> list[dict[str, Any]]:
             lam = sweep.eigenvalues[t + 1, b]
             if lam.imag < 0:
                 continue  # the conjugate of a crossing listed with its upper-half partner
-            out.append({
-                "u": float(sweep.flow_speed[t + 1]),
-                "direction": "to unstable" if re[t + 1, b] > 0 else "to stable",
-                "frequency": float(abs(lam.imag)),
-                "bending_share": float(sweep.bending_share[t + 1, b]),
-            })  # fmt: skip
+            out.append(
+                {
+                    "u": float(sweep.flow_speed[t + 1]),
+                    "direction": "to unstable" if re[t + 1, b] > 0 else "to stable",
+                    "frequency": float(abs(lam.imag)),
+                    "bending_share": float(sweep.bending_share[t + 1, b]),
+                }
+            )
     return sorted(out, key=lambda r: r["u"])
 
 
@@ -118,8 +119,14 @@ def plot_eigenvalues(
     lag = np.zeros(sweep.eigenvalues.shape[1], dtype=bool) if lag_branches is None else np.asarray(lag_branches)
     for ax, values in ((ax_a, sweep.growth_rate), (ax_b, sweep.frequency), (ax_c, sweep.growth_rate)):
         for b in np.flatnonzero(lag):
-            ax.plot(u, values[:, b], color="0.55", lw=1.2, ls=":",
-                    label="branches from the lag states" if b == lag.argmax() else None)  # fmt: skip
+            ax.plot(
+                u,
+                values[:, b],
+                color="0.55",
+                lw=1.2,
+                ls=":",
+                label="branches from the lag states" if b == lag.argmax() else None,
+            )
         for b in np.flatnonzero(~lag):
             pts = np.column_stack([u, values[:, b]])
             segs = np.stack([pts[:-1], pts[1:]], axis=1)
@@ -140,8 +147,7 @@ def plot_eigenvalues(
     ax_c.set_ylim(-0.06, 0.16)
     ax_c.axhline(0.0, color="k", lw=0.8)
     ax_a.axhline(0.0, color="k", lw=0.8)
-    marks = [(speeds.flutter_speed, "flutter", "tab:red"),
-             (speeds.divergence_speed, "divergence", "tab:purple")]  # fmt: skip
+    marks = [(speeds.flutter_speed, "flutter", "tab:red"), (speeds.divergence_speed, "divergence", "tab:purple")]
     for ax in (ax_a, ax_b, ax_c):
         for value, label, color in marks:
             if value is not None and value <= u_range[1]:
@@ -165,8 +171,7 @@ def _figure(name: str, out: Path, n_speeds: int) -> FigureResult:
     speeds = critical_speeds(params, u_max=U_RANGE[1] * 2)
     png = out / f"{name}.png"
     p = params
-    title = (f"Langthjem & Sugiyama (2011) Fig. {name[-1]}: g1 = {p.g1:g}, g2 = {p.g2:g}, "
-             f"k1 = {p.k1:g}, k2 = {p.k2:g}")  # fmt: skip
+    title = f"Langthjem & Sugiyama (2011) Fig. {name[-1]}: g1 = {p.g1:g}, g2 = {p.g2:g}, k1 = {p.k1:g}, k2 = {p.k2:g}"
     plot_eigenvalues(sweep, speeds, png, title, PAPER_AXES[name])
     u_paper = SECTION5_STATEMENTS[name]["flutter_speed"]
     growth = float(eigen_sweep(params, [u_paper]).max_growth_rate[0])
@@ -175,8 +180,9 @@ def _figure(name: str, out: Path, n_speeds: int) -> FigureResult:
         printed = printed_eq16(params, us)
         coded = (mass_matrix(params), damping_matrix(params, us), stiffness_matrix(params, us))
         diffs += [float(np.abs(printed[k] - c).max()) for k, c in zip("MCK", coded, strict=True)]
-    return FigureResult(name, params, sweep, speeds, bending_only_flutter_speed(params),
-                        _zero_crossings(sweep), growth, max(diffs), png)  # fmt: skip
+    return FigureResult(
+        name, params, sweep, speeds, bending_only_flutter_speed(params), _zero_crossings(sweep), growth, max(diffs), png
+    )
 
 
 #: Speeds shown for the quasi-steady lift law (its instabilities lie near the divergence speed).
@@ -189,8 +195,13 @@ def _quasi_steady_figure(name: str, out: Path, n_speeds: int) -> tuple[CriticalS
     sweep = eigen_sweep(params, np.linspace(*QUASI_STEADY_RANGE, n_speeds))
     speeds = critical_speeds(params, u_max=QUASI_STEADY_RANGE[1] * 2)
     png = out / f"{name}_quasi_steady.png"
-    plot_eigenvalues(sweep, speeds, png, f"{name} wing, quasi-steady lift law (alpha_eff = -(theta + z'/U))",
-                     u_range=QUASI_STEADY_RANGE)  # fmt: skip
+    plot_eigenvalues(
+        sweep,
+        speeds,
+        png,
+        f"{name} wing, quasi-steady lift law (alpha_eff = -(theta + z'/U))",
+        u_range=QUASI_STEADY_RANGE,
+    )
     return speeds, png
 
 
@@ -215,9 +226,14 @@ def _unsteady_figure(name: str, out: Path, n_speeds: int) -> tuple[CriticalSpeed
     sweep = eigen_sweep(params, np.linspace(*UNSTEADY_RANGE, n_speeds))
     speeds = critical_speeds(params, u_max=UNSTEADY_RANGE[1] * 2)
     png = out / f"{name}_unsteady.png"
-    plot_eigenvalues(sweep, speeds, png, f"{name} wing, unsteady lift (quasi-steady lift through Wagner's "
-                     "function, Jones' two lag terms per plate)", u_range=UNSTEADY_RANGE,
-                     lag_branches=lag_branches(sweep))  # fmt: skip
+    plot_eigenvalues(
+        sweep,
+        speeds,
+        png,
+        f"{name} wing, unsteady lift (quasi-steady lift through Wagner's function, Jones' two lag terms per plate)",
+        u_range=UNSTEADY_RANGE,
+        lag_branches=lag_branches(sweep),
+    )
     return speeds, png, sweep
 
 
@@ -227,75 +243,108 @@ def _change(new: float | None, old: float | None) -> str:
     return f"{new - old:+.4f} ({(new - old) / old:+.1%})"
 
 
-def _unsteady_section(results: list[FigureResult], quasi: dict[str, tuple[CriticalSpeeds, Path]],
-                      unsteady: dict[str, tuple[CriticalSpeeds, Path, EigenSweep]]) -> list[str]:  # fmt: skip
-    rows = ["## Unsteady lift: Wagner's function", "",
-            "`aero=\"unsteady\"` passes the quasi-steady (physically signed) lift of each plate through",
-            "Wagner's indicial function in R. T. Jones' form, phi(s) = 1 - 0.165 exp(-0.0455 s) - 0.335 exp(-0.3 s),",
-            "s = 2 u tau / (a + b) semi-chords travelled: two lag states per plate, twelve states in all",
-            "(`docs/guide/unsteady-lift.md`, `flutter-env analyze --aero unsteady`). Computed by this run:", "",
-            "| preset | lift law | first instability | flutter speed | frequency | flutter mode | divergence |",
-            "|---|---|---|---|---|---|---|"]
+def _unsteady_section(
+    results: list[FigureResult],
+    quasi: dict[str, tuple[CriticalSpeeds, Path]],
+    unsteady: dict[str, tuple[CriticalSpeeds, Path, EigenSweep]],
+) -> list[str]:
+    rows = [
+        "## Unsteady lift: Wagner's function",
+        "",
+        '`aero="unsteady"` passes the quasi-steady (physically signed) lift of each plate through',
+        "Wagner's indicial function in R. T. Jones' form, phi(s) = 1 - 0.165 exp(-0.0455 s) - 0.335 exp(-0.3 s),",
+        "s = 2 u tau / (a + b) semi-chords travelled: two lag states per plate, twelve states in all",
+        "(`docs/guide/unsteady-lift.md`, `flutter-env analyze --aero unsteady`). Computed by this run:",
+        "",
+        "| preset | lift law | first instability | flutter speed | frequency | flutter mode | divergence |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in results:
         for law, cs in (("quasi-steady", quasi[r.name][0]), ("unsteady", unsteady[r.name][0])):
-            rows.append(f"| {r.name} | {law} | {cs.instability} at {_fmt(cs.critical_speed)} | "
-                        f"{_fmt(cs.flutter_speed)} | {_fmt(cs.flutter_frequency)} | "
-                        f"{_character(_at_flutter(r.params.replace(aero=law), cs))} | "
-                        f"{_fmt(cs.divergence_speed)} |")  # fmt: skip
+            rows.append(
+                f"| {r.name} | {law} | {cs.instability} at {_fmt(cs.critical_speed)} | "
+                f"{_fmt(cs.flutter_speed)} | {_fmt(cs.flutter_frequency)} | "
+                f"{_character(_at_flutter(r.params.replace(aero=law), cs))} | "
+                f"{_fmt(cs.divergence_speed)} |"
+            )
     rows += ["", "How the lag moves them (unsteady minus quasi-steady):", ""]
     for r in results:
         q, un = quasi[r.name][0], unsteady[r.name][0]
         div_num = _change(un.divergence_speed_numeric, q.divergence_speed_numeric)
-        rows.append(f"- **{r.name}**: flutter speed {_change(un.flutter_speed, q.flutter_speed)}, flutter "
-                    f"frequency {_change(un.flutter_frequency, q.flutter_frequency)}, divergence speed "
-                    f"{_change(un.divergence_speed, q.divergence_speed)} (numerical crossing {div_num}); "
-                    f"first instability {q.instability} -> {un.instability}.")  # fmt: skip
+        rows.append(
+            f"- **{r.name}**: flutter speed {_change(un.flutter_speed, q.flutter_speed)}, flutter "
+            f"frequency {_change(un.flutter_frequency, q.flutter_frequency)}, divergence speed "
+            f"{_change(un.divergence_speed, q.divergence_speed)} (numerical crossing {div_num}); "
+            f"first instability {q.instability} -> {un.instability}."
+        )
+
     def moves(attr: str) -> str:
-        signs = {np.sign((getattr(unsteady[r.name][0], attr) or np.nan) - (getattr(quasi[r.name][0], attr) or np.nan))
-                 for r in results}  # fmt: skip
+        signs = {
+            np.sign((getattr(unsteady[r.name][0], attr) or np.nan) - (getattr(quasi[r.name][0], attr) or np.nan))
+            for r in results
+        }
         return {frozenset({1.0}): "rises", frozenset({-1.0}): "falls"}.get(frozenset(signs), "moves both ways")
 
-    rows += ["",
-             "Divergence is static, and a steady angle of attack gives the full quasi-steady lift (phi -> 1),",
-             "so the divergence speed is eq. (19) for both laws. The lag delays the lift and halves it at first",
-             f"(phi(0) = 1/2): for both wings the flutter speed {moves('flutter_speed')} and the flutter frequency "
-             f"{moves('flutter_frequency')}.", "",
-             "Grey, dotted in the figures: the four branches that start from the lag states' eigenvalues, which",
-             "are exactly 0 at u = 0 (a frozen wake: the lag rates are 2 b_j u / (a + b)) and negative just above.",
-             "They are real throughout; where they meet the real eigenvalues of the structure they exchange",
-             "roles with them, and the real eigenvalue that passes through zero at divergence (the sign change",
-             "of det A) lies on one of them:", ""]
+    rows += [
+        "",
+        "Divergence is static, and a steady angle of attack gives the full quasi-steady lift (phi -> 1),",
+        "so the divergence speed is eq. (19) for both laws. The lag delays the lift and halves it at first",
+        f"(phi(0) = 1/2): for both wings the flutter speed {moves('flutter_speed')} and the flutter frequency "
+        f"{moves('flutter_frequency')}.",
+        "",
+        "Grey, dotted in the figures: the four branches that start from the lag states' eigenvalues, which",
+        "are exactly 0 at u = 0 (a frozen wake: the lag rates are 2 b_j u / (a + b)) and negative just above.",
+        "They are real throughout; where they meet the real eigenvalues of the structure they exchange",
+        "roles with them, and the real eigenvalue that passes through zero at divergence (the sign change",
+        "of det A) lies on one of them:",
+        "",
+    ]
     for name, (cs, _, sw) in unsteady.items():
         lag = lag_branches(sw)
         re, im = sw.eigenvalues.real[:, lag], sw.eigenvalues.imag[:, lag]
-        ups = sorted(float(sw.flow_speed[t + 1]) for b in range(re.shape[1])
-                     for t in np.flatnonzero((re[:-1, b] <= 0) & (re[1:, b] > 0)))  # fmt: skip
+        ups = sorted(
+            float(sw.flow_speed[t + 1])
+            for b in range(re.shape[1])
+            for t in np.flatnonzero((re[:-1, b] <= 0) & (re[1:, b] > 0))
+        )
         where = ", ".join(f"{x:.3f}" for x in ups) or "nowhere"
-        rows.append(f"- **{name}**: largest |Im| on these branches {np.abs(im).max():.1e}; they cross to Re > 0 at "
-                    f"u ≈ {where} (grid resolution; divergence speed {_fmt(cs.divergence_speed)}), "
-                    "static crossings, never flutter.")  # fmt: skip
+        rows.append(
+            f"- **{name}**: largest |Im| on these branches {np.abs(im).max():.1e}; they cross to Re > 0 at "
+            f"u ≈ {where} (grid resolution; divergence speed {_fmt(cs.divergence_speed)}), "
+            "static crossings, never flutter."
+        )
     rows.append("")
     rows += [f"![{name} unsteady]({png.name})" for name, (_, png, _) in unsteady.items()]
     return [*rows, ""]
 
 
 def _lift_law_section(results: list[FigureResult], quasi: dict[str, tuple[CriticalSpeeds, Path]]) -> list[str]:
-    rows = ["## The physically signed lift law", "",
-            "The paper's lift (2)-(3) grows when a plate moves up (negative aerodynamic damping of bending);",
-            "quasi-steady theory has the opposite sign, `alpha_eff = -(theta + z'/U)`",
-            "(`aero=\"quasi-steady\"`, `flutter-env analyze --aero quasi-steady`). Computed by this run:", "",
-            "| preset | lift law | first instability | flutter speed | frequency | flutter mode | divergence |",
-            "|---|---|---|---|---|---|---|"]
+    rows = [
+        "## The physically signed lift law",
+        "",
+        "The paper's lift (2)-(3) grows when a plate moves up (negative aerodynamic damping of bending);",
+        "quasi-steady theory has the opposite sign, `alpha_eff = -(theta + z'/U)`",
+        '(`aero="quasi-steady"`, `flutter-env analyze --aero quasi-steady`). Computed by this run:',
+        "",
+        "| preset | lift law | first instability | flutter speed | frequency | flutter mode | divergence |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in results:
         for law, cs in (("paper", r.speeds), ("quasi-steady", quasi[r.name][0])):
-            rows.append(f"| {r.name} | {law} | {cs.instability} at {_fmt(cs.critical_speed)} | "
-                        f"{_fmt(cs.flutter_speed)} | {_fmt(cs.flutter_frequency)} | "
-                        f"{_character(_at_flutter(r.params.replace(aero=law), cs))} | "
-                        f"{_fmt(cs.divergence_speed)} |")  # fmt: skip
-    rows += ["", "With the physical sign the bending mode is aerodynamically damped, and flutter becomes the",
-             "coupled bending-torsion instability close to divergence that the paper's title names: for fig2",
-             "the critical mode shares its energy between bending and the outer plate's torsion; for fig3",
-             "divergence comes first.", ""]
+            rows.append(
+                f"| {r.name} | {law} | {cs.instability} at {_fmt(cs.critical_speed)} | "
+                f"{_fmt(cs.flutter_speed)} | {_fmt(cs.flutter_frequency)} | "
+                f"{_character(_at_flutter(r.params.replace(aero=law), cs))} | "
+                f"{_fmt(cs.divergence_speed)} |"
+            )
+    rows += [
+        "",
+        "With the physical sign the bending mode is aerodynamically damped, and flutter becomes the",
+        "coupled bending-torsion instability close to divergence that the paper's title names: for fig2",
+        "the critical mode shares its energy between bending and the outer plate's torsion; for fig3",
+        "divergence comes first.",
+        "",
+    ]
     rows += [f"![{name} quasi-steady]({png.name})" for name, (_, png) in quasi.items()]
     return [*rows, ""]
 
@@ -396,9 +445,14 @@ def _report(results: list[FigureResult]) -> str:
         "",
     ]
     for r in results:
-        lines.append(f"**{r.name}**: " + "; ".join(
-            f"u ≈ {c['u']:.3f} {c['direction']} (ω = {c['frequency']:.3f}, bending {c['bending_share']:.0%})"
-            for c in r.zero_crossings) + ".")  # fmt: skip
+        lines.append(
+            f"**{r.name}**: "
+            + "; ".join(
+                f"u ≈ {c['u']:.3f} {c['direction']} (ω = {c['frequency']:.3f}, bending {c['bending_share']:.0%})"
+                for c in r.zero_crossings
+            )
+            + "."
+        )
         lines.append("")
     alpha_span = PAPER_AXES["fig2"][0][1] - PAPER_AXES["fig2"][0][0]
     merge = _pair_turns_real(r2)
@@ -470,8 +524,11 @@ def reproduce(out: str | Path, n_speeds: int = 2501) -> list[FigureResult]:
             "zero_crossings": r.zero_crossings,
             "figure": r.png.name,
             "quasi_steady": {**quasi[r.name][0].to_dict(), "figure": quasi[r.name][1].name},
-            "unsteady": {**unsteady[r.name][0].to_dict(), "figure": unsteady[r.name][1].name,
-                         "lag": PRESETS[r.name].unsteady.to_dict()},
+            "unsteady": {
+                **unsteady[r.name][0].to_dict(),
+                "figure": unsteady[r.name][1].name,
+                "lag": PRESETS[r.name].unsteady.to_dict(),
+            },
         }
         for r in results
     }

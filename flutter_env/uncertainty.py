@@ -44,9 +44,22 @@ from flutter_env.errors import InvalidParameterError, ParameterTypeError
 from flutter_env.params import WingParams, valid_wings
 from flutter_env.validate import choice, real, real_or_range
 
-__all__ = ["CANDIDATES", "MAX_REDRAWS", "MIN_VALID_SHARE", "Fault", "Spread", "check_valid_share",
-           "draw_param_table", "draw_params", "parse_bias", "parse_faults", "parse_uncertainty",
-           "truncated_normal", "valid_share", "wings_of"]
+__all__ = [
+    "CANDIDATES",
+    "MAX_REDRAWS",
+    "MIN_VALID_SHARE",
+    "Fault",
+    "Spread",
+    "check_valid_share",
+    "draw_param_table",
+    "draw_params",
+    "parse_bias",
+    "parse_faults",
+    "parse_uncertainty",
+    "truncated_normal",
+    "valid_share",
+    "wings_of",
+]
 
 #: Candidate parameter sets drawn per episode; the first valid one is flown.
 CANDIDATES = 8
@@ -137,8 +150,7 @@ class Fault:
     at: tuple[float, float]
 
     def to_config(self) -> dict[str, Any]:
-        return {"actuator": self.actuator, "kind": self.kind, "effectiveness": self.effectiveness,
-                "at": list(self.at)}  # fmt: skip
+        return {"actuator": self.actuator, "kind": self.kind, "effectiveness": self.effectiveness, "at": list(self.at)}
 
 
 def parse_faults(value: Any, actuated: Sequence[str]) -> tuple[Fault, ...]:
@@ -149,15 +161,22 @@ def parse_faults(value: Any, actuated: Sequence[str]) -> tuple[Fault, ...]:
     if isinstance(value, Fault):
         value = value.to_config()
     if not isinstance(value, Mapping):
-        raise ParameterTypeError(f"faults must be None or a mapping {{actuator, kind, effectiveness, at}}, "
-                                 f"got {value!r}")  # fmt: skip
+        raise ParameterTypeError(
+            f"faults must be None or a mapping {{actuator, kind, effectiveness, at}}, got {value!r}"
+        )
     unknown = sorted(set(value) - {"actuator", "kind", "effectiveness", "at"})
     if unknown:
         raise InvalidParameterError(f"faults: unknown key(s) {unknown}; allowed: actuator, kind, effectiveness, at")
     name = choice("faults actuator", value.get("actuator"), tuple(actuated))
     kind = choice("faults kind", value.get("kind", "stuck"), ("stuck", "loss"))
-    eff = real("faults effectiveness", value.get("effectiveness", 0.0), low=0.0, high=1.0, high_open=True,
-               what="remaining share of authority")  # fmt: skip
+    eff = real(
+        "faults effectiveness",
+        value.get("effectiveness", 0.0),
+        low=0.0,
+        high=1.0,
+        high_open=True,
+        what="remaining share of authority",
+    )
     at = real_or_range("faults at", value.get("at", [0.0, 0.0]), low=0.0, what="fault time")
     return (Fault(name, list(actuated).index(name), kind, eff, at),)
 
@@ -227,15 +246,17 @@ def _redraw(nominal: WingParams, spreads: Sequence[tuple[str, Spread]], row: Flo
             return [float(values[name][first]) for name, _ in spreads]
     raise InvalidParameterError(
         f"uncertainty spreads {_spreads_text(spreads)} are too wide: none of {CANDIDATES + MAX_REDRAWS} draws "
-        "was a valid wing (e.g. a lift point off the chord); narrow them")
+        "was a valid wing (e.g. a lift point off the chord); narrow them"
+    )
 
 
 def _spreads_text(spreads: Sequence[tuple[str, Spread]]) -> dict[str, Any]:
     return {n: s.to_config() for n, s in spreads}
 
 
-def valid_share(nominal: WingParams, spreads: Sequence[tuple[str, Spread]], draws: int = SHARE_DRAWS,
-                seed: int = 0) -> float:  # fmt: skip
+def valid_share(
+    nominal: WingParams, spreads: Sequence[tuple[str, Spread]], draws: int = SHARE_DRAWS, seed: int = 0
+) -> float:
     """The share of valid wings (:func:`~flutter_env.params.valid_wings`) among ``draws`` single draws of
     the spreads around ``nominal`` (a fixed seed: the same estimate for the same spreads)."""
     if not spreads:
@@ -252,7 +273,8 @@ def check_valid_share(nominal: WingParams, spreads: Sequence[tuple[str, Spread]]
         raise InvalidParameterError(
             f"uncertainty spreads {_spreads_text(spreads)} are too wide: an estimated {share:.1%} of the draws "
             f"around this wing are valid wings (e.g. the lift point stays on the chord), at least "
-            f"{MIN_VALID_SHARE:.0%} are needed; narrow them")
+            f"{MIN_VALID_SHARE:.0%} are needed; narrow them"
+        )
     return share
 
 

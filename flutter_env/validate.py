@@ -65,8 +65,7 @@ def real(
     bad_high = high is not None and (v >= high if high_open else v > high)
     if bad_low or bad_high:
         suffix = f" ({what})" if what else ""
-        raise InvalidParameterError(
-            f"{name} must be {_bounds_text(low, high, low_open, high_open)}{suffix}, got {v:g}")
+        raise InvalidParameterError(f"{name} must be {_bounds_text(low, high, low_open, high_open)}{suffix}, got {v:g}")
     return v
 
 
@@ -77,8 +76,9 @@ def integer(name: str, value: Any, *, low: int | None = None, high: int | None =
     v = int(value)
     if (low is not None and v < low) or (high is not None and v > high):
         suffix = f" ({what})" if what else ""
-        raise InvalidParameterError(f"{name} must be an integer {_bounds_text(low, high, False, False)}{suffix}, "
-                                    f"got {v}")  # fmt: skip
+        raise InvalidParameterError(
+            f"{name} must be an integer {_bounds_text(low, high, False, False)}{suffix}, got {v}"
+        )
     return v
 
 

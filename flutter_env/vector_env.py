@@ -60,8 +60,7 @@ class TwoPlateWingVectorEnv(VectorEnv):
     episode, as ``SyncVectorEnv`` fills an object entry.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10,
-                "autoreset_mode": AutoresetMode.NEXT_STEP}  # fmt: skip
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10, "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, *, max_episode_steps: int | None = None, **kwargs: Any) -> None:
         N = integer("num_envs", num_envs, low=1)
@@ -76,7 +75,8 @@ class TwoPlateWingVectorEnv(VectorEnv):
             raise InvalidParameterError(
                 f"episode_length = {cfg.episode_length:g} at dt = {cfg.dt:g} is {steps} steps, "
                 f"but max_episode_steps = {max_episode_steps}; give one of the two (gymnasium.make_vec passes the "
-                f"registered max_episode_steps = 1000 unless given: pass max_episode_steps={steps} with it)")
+                f"registered max_episode_steps = 1000 unless given: pass max_episode_steps={steps} with it)"
+            )
         self.kernel = kernel = Kernel(cfg)
         self.num_envs = N
         self.max_episode_steps = int(steps)
@@ -156,7 +156,8 @@ class TwoPlateWingVectorEnv(VectorEnv):
         if arr.shape == (self.num_envs, *shape):
             return list(arr)
         raise InvalidParameterError(
-            f"options[{name!r}] must have shape {shape} or {(self.num_envs, *shape)}, got {arr.shape}")
+            f"options[{name!r}] must have shape {shape} or {(self.num_envs, *shape)}, got {arr.shape}"
+        )
 
     def reset(
         self,
@@ -196,8 +197,9 @@ class TwoPlateWingVectorEnv(VectorEnv):
         cfg, B = self.config, self._batch
         if cfg.flow_speed_bias is not None:
             info["observed_flow_speed"], info["_observed_flow_speed"] = B.u_obs.copy(), mask.copy()
-        if cfg.uncertainty or (started and started.get("explicit_params") is not None
-                               and started["explicit_params"].any()):  # fmt: skip
+        if cfg.uncertainty or (
+            started and started.get("explicit_params") is not None and started["explicit_params"].any()
+        ):
             info["params"] = self._params_info(np.flatnonzero(mask))
             info["_params"] = mask.copy()
         if cfg.faults:
@@ -213,9 +215,16 @@ class TwoPlateWingVectorEnv(VectorEnv):
     def _fault_info(self, mask: NDArray[np.bool_], active: NDArray[np.bool_] | None = None) -> dict[str, Any]:
         f, B, N = self.config.faults[0], self._batch, self.num_envs
         active = np.zeros(N, dtype=bool) if active is None else active
-        return {"actuator": np.array([f.actuator] * N, dtype=object), "_actuator": mask.copy(),
-                "kind": np.array([f.kind] * N, dtype=object), "_kind": mask.copy(),
-                "time": B.fault_time.copy(), "_time": mask.copy(), "active": active, "_active": mask.copy()}
+        return {
+            "actuator": np.array([f.actuator] * N, dtype=object),
+            "_actuator": mask.copy(),
+            "kind": np.array([f.kind] * N, dtype=object),
+            "_kind": mask.copy(),
+            "time": B.fault_time.copy(),
+            "_time": mask.copy(),
+            "active": active,
+            "_active": mask.copy(),
+        }
 
     def _reset_envs(self, idx: NDArray[np.intp], options: list[dict[str, Any]] | None = None) -> dict[str, Any]:
         """Start new episodes in sub-environments ``idx`` (vectorized but for rare block draws); their first
@@ -261,9 +270,7 @@ class TwoPlateWingVectorEnv(VectorEnv):
         pre.fill(rows, n[rows], self._U[rows, e], self._Zn[rows, e], self._K[rows, e])
 
     # ------------------------------------------------------------------------------------------
-    def step(
-        self, actions: ArrayLike
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    def step(self, actions: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if not self._started:
             raise ResetNeeded("call reset() before step()")
         cfg, B, L = self.config, self._batch, self.kernel.layout
@@ -291,13 +298,19 @@ class TwoPlateWingVectorEnv(VectorEnv):
         self._obs = obs
         self._autoreset = terminated | truncated
         infos: dict[str, Any] = {
-            "state_cost": state_cost, "_state_cost": step_mask,
-            "control_cost": control_cost, "_control_cost": step_mask,
-            "state": Y[L.y_x].T, "_state": all_mask,
-            "torque": out.torque.T, "_torque": step_mask,
-            "flow_speed": B.u.copy(), "_flow_speed": all_mask,
-            "gust": gust, "_gust": step_mask,
-        }  # fmt: skip
+            "state_cost": state_cost,
+            "_state_cost": step_mask,
+            "control_cost": control_cost,
+            "_control_cost": step_mask,
+            "state": Y[L.y_x].T,
+            "_state": all_mask,
+            "torque": out.torque.T,
+            "_torque": step_mask,
+            "flow_speed": B.u.copy(),
+            "_flow_speed": all_mask,
+            "gust": gust,
+            "_gust": step_mask,
+        }
         if cfg.observation == "sensors":
             infos["sensors"] = Y[: cfg.n_channels].T
             infos["_sensors"] = step_mask
@@ -348,8 +361,9 @@ class TwoPlateWingVectorEnv(VectorEnv):
             self._renderers = [WingRenderer(cfg.params, cfg.actuated, cfg.max_torque) for _ in range(self.num_envs)]
         t = B.wings["steps"] * cfg.dt
         torque = B.out.torque.T
-        return tuple(r.rgb_array(B.states[i], float(B.u[i]), float(t[i]), torque[i])
-                     for i, r in enumerate(self._renderers))  # fmt: skip
+        return tuple(
+            r.rgb_array(B.states[i], float(B.u[i]), float(t[i]), torque[i]) for i, r in enumerate(self._renderers)
+        )
 
     def close_extras(self, **kwargs: Any) -> None:
         for r in self._renderers:
@@ -360,4 +374,3 @@ class TwoPlateWingVectorEnv(VectorEnv):
         state = self.__dict__.copy()
         state["_renderers"] = []
         return state
-

@@ -59,15 +59,18 @@ def main() -> None:
     t_eigvals, t_sweep, t_modes = t["eigvals"], t["sweep"], t["modes"]
     print(f"preset {args.preset}, {args.n_speeds} flow speeds, median of {args.repeat} runs")
     print(f"  numpy.linalg.eigvals on the stack           {t_eigvals * 1e3:8.2f} ms")
-    print(f"  eigen_sweep: matrices, eigenvalues, tracking,"
-          f"\n    frequency, damping                        {t_sweep * 1e3:8.2f} ms"
-          f"   ratio {t_sweep / t_eigvals:.2f}   (target <= 1.5)")
-    print(f"  eigen_sweep + mode character (.dof_energy)  {t_modes * 1e3:8.2f} ms"
-          f"   ratio {t_modes / t_eigvals:.2f}")
+    print(
+        f"  eigen_sweep: matrices, eigenvalues, tracking,"
+        f"\n    frequency, damping                        {t_sweep * 1e3:8.2f} ms"
+        f"   ratio {t_sweep / t_eigvals:.2f}   (target <= 1.5)"
+    )
+    print(f"  eigen_sweep + mode character (.dof_energy)  {t_modes * 1e3:8.2f} ms   ratio {t_modes / t_eigvals:.2f}")
 
     t_flutter = median_seconds({"f": lambda: flutter_speed(params)}, max(args.repeat, 50))["f"]
-    print(f"  flutter_speed to 1e-12 (u_f = {flutter_speed(params):.12f})"
-          f" {t_flutter * 1e3:8.2f} ms   ratio to 5 ms {t_flutter / 5e-3:.2f}   (target <= 1)")
+    print(
+        f"  flutter_speed to 1e-12 (u_f = {flutter_speed(params):.12f})"
+        f" {t_flutter * 1e3:8.2f} ms   ratio to 5 ms {t_flutter / 5e-3:.2f}   (target <= 1)"
+    )
 
 
 if __name__ == "__main__":

@@ -33,8 +33,11 @@ from agents.controllers import LQRController, MPCController
 
 U_F = 0.15175129041344923  # open-loop flutter speed of fig2
 SCENARIOS = {
-    "saturated (6 u_f, max_torque 0.05, init_scale 0.2)": {"flow_speed": 6 * U_F, "max_torque": 0.05,
-                                                           "init_scale": 0.2},
+    "saturated (6 u_f, max_torque 0.05, init_scale 0.2)": {
+        "flow_speed": 6 * U_F,
+        "max_torque": 0.05,
+        "init_scale": 0.2,
+    },
     "default (u = 0.3, max_torque 0.2, init_scale 0.05)": {},
 }
 TARGET = 20.0
@@ -65,8 +68,12 @@ def measure(kwargs: dict, episodes: int, shortcut: bool) -> dict[str, np.ndarray
             solved.append(mpc.stats["solved"] + mpc.stats["fallback"] > before)
             obs, _, terminated, truncated, _ = env.step(action)
             done = terminated or truncated
-    return {"mpc": np.array(t_mpc), "lqr": np.array(t_lqr), "solved": np.array(solved),
-            "fallback": np.array(mpc.stats["fallback"])}  # fmt: skip
+    return {
+        "mpc": np.array(t_mpc),
+        "lqr": np.array(t_lqr),
+        "solved": np.array(solved),
+        "fallback": np.array(mpc.stats["fallback"]),
+    }
 
 
 def _designs(kwargs: dict) -> dict[str, object]:
@@ -87,16 +94,21 @@ def table(episodes: int, draws: int) -> None:
     from agents.controllers.margins import margins, stability_probability
     from agents.evaluation import TEST_SEED, episode_metrics, rollout
 
-    cases = {"default env (whole state, no noise)": {"flow_speed": 2 * U_F},
-             "default accelerometers, obs_noise 0.01": {"flow_speed": 2 * U_F, "observation": "sensors",
-                                                        "obs_noise": 0.01}}  # fmt: skip
-    print(f"fig2 at u = 2 u_f = {2 * U_F:.6f}; {episodes} matched episodes (seeds {TEST_SEED}+i, T = 1000 steps, "
-          f"max_torque 0.2, init_scale 0.05); stability over {draws} wings of k1 0.2, g1 0.2, chi 0.1, c1 0.5 "
-          f"(log-normal spreads) and over {draws} wings of twice those spreads")
+    cases = {
+        "default env (whole state, no noise)": {"flow_speed": 2 * U_F},
+        "default accelerometers, obs_noise 0.01": {"flow_speed": 2 * U_F, "observation": "sensors", "obs_noise": 0.01},
+    }
+    print(
+        f"fig2 at u = 2 u_f = {2 * U_F:.6f}; {episodes} matched episodes (seeds {TEST_SEED}+i, T = 1000 steps, "
+        f"max_torque 0.2, init_scale 0.05); stability over {draws} wings of k1 0.2, g1 0.2, chi 0.1, c1 0.5 "
+        f"(log-normal spreads) and over {draws} wings of twice those spreads"
+    )
     for name, kwargs in cases.items():
         print(f"\n{name}\n")
-        print("| design | mean J (± SE) | stabilized | disk margin per actuator (phi1, phi2, theta1, theta2) | "
-              "all at once | min phase margin | closed-loop boundary | stable wings | stable wings, 2x spreads |")
+        print(
+            "| design | mean J (± SE) | stabilized | disk margin per actuator (phi1, phi2, theta1, theta2) | "
+            "all at once | min phase margin | closed-loop boundary | stable wings | stable wings, 2x spreads |"
+        )
         print("|---|---|---|---|---|---|---|---|---|")
         for label, controller in _designs(kwargs).items():
             controller.reset()
@@ -112,16 +124,20 @@ def table(episodes: int, draws: int) -> None:
             extra = f" (gamma {controller.gamma:.3f})" if hasattr(controller, "gamma") else ""
             if hasattr(controller, "stats"):
                 extra = f" ({controller.stats['solved']} QPs, {controller.stats['fallback']} fallbacks)"
-            print(f"| {label}{extra} | {m['mean_cost']:.5f} ± {se:.5f} | {m['stabilized_rate']:.0%} | {disk} | {mimo} "
-                  f"| {min(lm.phase_margin):.1f}° | {bound} | {sp.share:.1%} ({sp.stable}/{sp.draws}) "
-                  f"| {wide.share:.1%} ({wide.stable}/{wide.draws}) |")  # fmt: skip
+            print(
+                f"| {label}{extra} | {m['mean_cost']:.5f} ± {se:.5f} | {m['stabilized_rate']:.0%} | {disk} | {mimo} "
+                f"| {min(lm.phase_margin):.1f}° | {bound} | {sp.share:.1%} ({sp.stable}/{sp.draws}) "
+                f"| {wide.share:.1%} ({wide.stable}/{wide.draws}) |"
+            )
     kw = SCENARIOS["saturated (6 u_f, max_torque 0.05, init_scale 0.2)"]
     print(f"\nsaturated scenario (6 u_f, max_torque 0.05, init_scale 0.2), {episodes} matched episodes\n")
     print("| design | stabilized | diverged | mean J | OSQP solves / fallbacks |")
     print("|---|---|---|---|---|")
     env = gym.make("TwoPlateWing-v0", **kw)
-    for label, controller in (("LQR (clipped)", LQRController.from_env(env)),
-                              ("MPC (N = 20)", MPCController.from_env(env, horizon=20))):  # fmt: skip
+    for label, controller in (
+        ("LQR (clipped)", LQRController.from_env(env)),
+        ("MPC (N = 20)", MPCController.from_env(env, horizon=20)),
+    ):
         m = episode_metrics(rollout(controller, episodes=episodes, seed=TEST_SEED, env_kwargs=kw))
         stats = getattr(controller, "stats", None)
         solves = "—" if stats is None else f"{stats['solved']} / {stats['fallback']}"
@@ -130,8 +146,9 @@ def table(episodes: int, draws: int) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=5, help="seeded episodes per scenario (default 5; "
-                        "--table: 200)")  # fmt: skip
+    parser.add_argument(
+        "--episodes", type=int, default=5, help="seeded episodes per scenario (default 5; --table: 200)"
+    )
     parser.add_argument("--table", action="store_true", help="print the comparison table instead")
     parser.add_argument("--draws", type=int, default=1000, help="--table: wings drawn (default 1000)")
     args = parser.parse_args()
@@ -155,10 +172,14 @@ def main() -> None:
         print(f"  LQR predict                      {lqr * 1e6:9.1f} us")
         print(f"  MPC step (as shipped)            {mpc * 1e6:9.1f} us   ratio {ratio:6.1f}   (target <= {TARGET:g})")
         if qp.size:
-            print(f"  MPC steps solved by OSQP         {np.median(qp) * 1e6:9.1f} us   ratio {np.median(qp) / lqr:6.1f}"
-                  f"   ({qp.size} steps)")  # fmt: skip
-        print(f"  MPC with OSQP at every step      {mpc_f * 1e6:9.1f} us   ratio {mpc_f / lqr_f:6.1f}   (LQR "
-              f"{lqr_f * 1e6:.1f} us in that run)")  # fmt: skip
+            print(
+                f"  MPC steps solved by OSQP         {np.median(qp) * 1e6:9.1f} us   ratio {np.median(qp) / lqr:6.1f}"
+                f"   ({qp.size} steps)"
+            )
+        print(
+            f"  MPC with OSQP at every step      {mpc_f * 1e6:9.1f} us   ratio {mpc_f / lqr_f:6.1f}   (LQR "
+            f"{lqr_f * 1e6:.1f} us in that run)"
+        )
     print("target met" if ok else "target NOT met")
 
 

@@ -32,12 +32,26 @@ import flutter_env  # noqa: F401  (registers TwoPlateWing-v0)
 #: name -> (env keywords of the benchmark's track, single floor, vector floor); 0: no floor
 CONFIGS = {
     "default": ({}, 0.8, 0.7),
-    "realistic": ({"observation": "sensors", "obs_noise": 0.01,
-                   "actuator": {"bandwidth": 20.0, "rate_limit": 2.0, "delay": 1},
-                   "uncertainty": {"k1": 0.2, "g1": 0.2, "chi": 0.1, "c1": 0.5},
-                   "gust": {"type": "dryden", "intensity": 0.01, "scale": 5.0}}, 0.0, 0.25),
-    "uncertain": ({"uncertainty": {"k1": 0.2, "g1": 0.2, "chi": 0.1, "c1": 0.5}, "flow_speed_bias": 0.02,
-                   "observe_flow_speed": True}, 0.0, 0.25),
+    "realistic": (
+        {
+            "observation": "sensors",
+            "obs_noise": 0.01,
+            "actuator": {"bandwidth": 20.0, "rate_limit": 2.0, "delay": 1},
+            "uncertainty": {"k1": 0.2, "g1": 0.2, "chi": 0.1, "c1": 0.5},
+            "gust": {"type": "dryden", "intensity": 0.01, "scale": 5.0},
+        },
+        0.0,
+        0.25,
+    ),
+    "uncertain": (
+        {
+            "uncertainty": {"k1": 0.2, "g1": 0.2, "chi": 0.1, "c1": 0.5},
+            "flow_speed_bias": 0.02,
+            "observe_flow_speed": True,
+        },
+        0.0,
+        0.25,
+    ),
     "nonlinear": ({"dynamics": "nonlinear", "lift": "stall", "stall_angle": 0.1}, 0.0, 0.15),
 }
 
@@ -87,8 +101,9 @@ class VectorRunner:
         return rate
 
 
-def best_of(a: SingleRunner | VectorRunner, b: SingleRunner | VectorRunner, steps: int,
-            rounds: int) -> tuple[float, float, float]:  # fmt: skip
+def best_of(
+    a: SingleRunner | VectorRunner, b: SingleRunner | VectorRunner, steps: int, rounds: int
+) -> tuple[float, float, float]:
     """Alternate short timed rounds of the two sides: the best rate of each, and the median over
     rounds of the ratio of the two rates of a round (the two measured seconds apart)."""
     a.run(max(1, steps // 10))
@@ -114,21 +129,34 @@ def main() -> None:
     cart_actions = [int(v) for v in rng.integers(0, 2, 1000)]
     wing_va = rng.uniform(-1, 1, (16, N, 4)).astype(np.float32)
     cart_va = rng.integers(0, 2, (16, N))
-    print(f"best of {args.rounds} alternating rounds; single: {args.steps} steps through gymnasium.make; vector: "
-          f"{args.vec_steps} steps of make_vec(num_envs={N}, vectorization_mode='vector_entry_point'); random actions")
+    print(
+        f"best of {args.rounds} alternating rounds; single: {args.steps} steps through gymnasium.make; vector: "
+        f"{args.vec_steps} steps of make_vec(num_envs={N}, vectorization_mode='vector_entry_point'); random actions"
+    )
     print("ratio: of the two best rates; paired: the median over rounds of a round's ratio")
-    print(f"  {'configuration':12} {'TwoPlateWing-v0':>16} {'CartPole-v1':>14} {'ratio':>7} {'paired':>7} "
-          f"{'floor':>7}")
+    print(f"  {'configuration':12} {'TwoPlateWing-v0':>16} {'CartPole-v1':>14} {'ratio':>7} {'paired':>7} {'floor':>7}")
     for name in args.only:
         kwargs, t_single, t_vector = CONFIGS[name]
-        wing, cart, paired = best_of(SingleRunner("TwoPlateWing-v0", wing_actions, **kwargs),
-                                     SingleRunner("CartPole-v1", cart_actions), args.steps, args.rounds)  # fmt: skip
-        print(f"  {name + ' single':18} {wing:10,.0f} /s {cart:11,.0f} /s {wing / cart:7.2f} {paired:7.2f} "
-              f"{t_single:>7.2f}")
-        wing, cart, paired = best_of(VectorRunner("TwoPlateWing-v0", N, wing_va, **kwargs),
-                                     VectorRunner("CartPole-v1", N, cart_va), args.vec_steps, args.rounds)  # fmt: skip
-        print(f"  {name + ' vector':18} {wing:10,.0f} /s {cart:11,.0f} /s {wing / cart:7.2f} {paired:7.2f} "
-              f"{t_vector:>7.2f}")
+        wing, cart, paired = best_of(
+            SingleRunner("TwoPlateWing-v0", wing_actions, **kwargs),
+            SingleRunner("CartPole-v1", cart_actions),
+            args.steps,
+            args.rounds,
+        )
+        print(
+            f"  {name + ' single':18} {wing:10,.0f} /s {cart:11,.0f} /s {wing / cart:7.2f} {paired:7.2f} "
+            f"{t_single:>7.2f}"
+        )
+        wing, cart, paired = best_of(
+            VectorRunner("TwoPlateWing-v0", N, wing_va, **kwargs),
+            VectorRunner("CartPole-v1", N, cart_va),
+            args.vec_steps,
+            args.rounds,
+        )
+        print(
+            f"  {name + ' vector':18} {wing:10,.0f} /s {cart:11,.0f} /s {wing / cart:7.2f} {paired:7.2f} "
+            f"{t_vector:>7.2f}"
+        )
 
 
 if __name__ == "__main__":

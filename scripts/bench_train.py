@@ -36,8 +36,13 @@ from pathlib import Path
 from typing import Any
 
 #: The PPO entry of configs/ppo.yml before the throughput work (commit 8423335).
-LEGACY = {"n_envs": 32, "n_steps": 128, "batch_size": 1024, "n_epochs": 10,
-          "policy_kwargs": {"net_arch": {"pi": [64, 64], "vf": [64, 64]}, "log_std_init": -3.0, "state_scale": 20.0}}
+LEGACY = {
+    "n_envs": 32,
+    "n_steps": 128,
+    "batch_size": 1024,
+    "n_epochs": 10,
+    "policy_kwargs": {"net_arch": {"pi": [64, 64], "vf": [64, 64]}, "log_std_init": -3.0, "state_scale": 20.0},
+}
 README_RATE = 13_400.0
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -77,8 +82,9 @@ def flutter_rate(overrides: dict[str, Any] | None, timesteps: int) -> float:
     config = _config(overrides)
     env = make_training_env(config, 0)
     cls = config.policy_class()
-    model = config.algorithm.cls()(cls, env, policy_kwargs=_policy_kwargs(config, cls), seed=0, device="cpu",
-                                   **config.model_kwargs())  # fmt: skip
+    model = config.algorithm.cls()(
+        cls, env, policy_kwargs=_policy_kwargs(config, cls), seed=0, device="cpu", **config.model_kwargs()
+    )
     return _rate(model, timesteps)
 
 
@@ -97,8 +103,14 @@ def pendulum_rate(timesteps: int, n_envs: int = 32) -> float:
     env.seed(0)
     if config.normalize is not None:
         env = VecNormalize(env, gamma=float(config.hyperparams.get("gamma", 0.99)), **config.normalize)
-    model = config.algorithm.cls()(config.policy_class(), env, policy_kwargs=config.resolved_policy_kwargs(),
-                                   seed=0, device="cpu", **config.model_kwargs())  # fmt: skip
+    model = config.algorithm.cls()(
+        config.policy_class(),
+        env,
+        policy_kwargs=config.resolved_policy_kwargs(),
+        seed=0,
+        device="cpu",
+        **config.model_kwargs(),
+    )
     return _rate(model, timesteps)
 
 
@@ -107,16 +119,18 @@ def train_rate(timesteps: int) -> float:
 
     os.environ.setdefault("FLUTTER_ENV_NO_TENSORBOARD", "1")
     with tempfile.TemporaryDirectory() as tmp:
-        result = train(_config(), Path(tmp) / "run", timesteps=timesteps, progress_bar=False, test_episodes=0,
-                       checkpoint_freq=0)  # fmt: skip
+        result = train(
+            _config(), Path(tmp) / "run", timesteps=timesteps, progress_bar=False, test_episodes=0, checkpoint_freq=0
+        )
     return timesteps / result.wall_time
 
 
 def legacy_code_rate(rev: str, timesteps: int) -> float:
     """The legacy configuration on the code of git revision ``rev`` (exported, run in a subprocess)."""
     with tempfile.TemporaryDirectory() as tmp:
-        archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "agents", "flutter_env"], check=True,
-                                 capture_output=True).stdout  # fmt: skip
+        archive = subprocess.run(
+            ["git", "-C", str(ROOT), "archive", rev, "agents", "flutter_env"], check=True, capture_output=True
+        ).stdout
         subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
         code = (
             "import json, sys, time, torch\n"
@@ -136,10 +150,11 @@ def legacy_code_rate(rev: str, timesteps: int) -> float:
             "t = time.perf_counter()\n"
             f"model.learn({timesteps}, reset_num_timesteps=False)\n"
             f"print(json.dumps({timesteps} / (time.perf_counter() - t)))\n"
-        )  # fmt: skip
+        )
         env = {**os.environ, "PYTHONPATH": tmp, "OMP_NUM_THREADS": "1"}
-        out = subprocess.run([sys.executable, "-c", code], env=env, cwd=tmp, check=True, capture_output=True,
-                             text=True).stdout  # fmt: skip
+        out = subprocess.run(
+            [sys.executable, "-c", code], env=env, cwd=tmp, check=True, capture_output=True, text=True
+        ).stdout
     return float(out.strip().splitlines()[-1])
 
 
@@ -164,8 +179,12 @@ def main(argv: list[str] | None = None) -> int:
     for name, rate in rows.items():
         print(f"{name:58} {rate:9.0f} {rate / base:17.2f} {rate / README_RATE:8.2f}")
     if args.json:
-        Path(args.json).write_text(json.dumps({"timesteps": n, "rows": rows, "readme_rate": README_RATE,
-                                               "loadavg": os.getloadavg()[0]}, indent=2) + "\n")  # fmt: skip
+        Path(args.json).write_text(
+            json.dumps(
+                {"timesteps": n, "rows": rows, "readme_rate": README_RATE, "loadavg": os.getloadavg()[0]}, indent=2
+            )
+            + "\n"
+        )
     return 0
 
 

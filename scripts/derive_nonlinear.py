@@ -160,7 +160,8 @@ def derive() -> Derivation:
     x, y = sp.symbols("x y", real=True)
     # Dimensional quantities (SI); the names end in _ to tell them from the nondimensional ones.
     m, L1, L2, A, B, Crho, Xi, Gam1, Gam2, Uinf, Wg = sp.symbols(
-        "m_ l1_ l2_ a_ b_ Crho_ xi_ gamma1_ gamma2_ U_ W_", positive=True)  # fmt: skip
+        "m_ l1_ l2_ a_ b_ Crho_ xi_ gamma1_ gamma2_ U_ W_", positive=True
+    )
     dash = sp.symbols("c1_ c2_ d1_ d2_", positive=True)
     torque = sp.symbols("tau1_ tau2_ tau3_ tau4_", real=True)
     moment = sp.symbols("sm1_ sm2_ sm3_ sm4_", real=True)  # the spring moments dV/dq_j, N m
@@ -172,8 +173,13 @@ def derive() -> Derivation:
         return sp.Matrix([xx * sp.cos(th1), yy * sp.cos(phi1), xx * sp.sin(th1) + yy * sp.sin(phi1)])
 
     def r_out(xx: sp.Expr, yy: sp.Expr) -> sp.Matrix:
-        return sp.Matrix([xx * sp.cos(th2), L1 * sp.cos(phi1) + yy * sp.cos(phi2),
-                          xx * sp.sin(th2) + L1 * sp.sin(phi1) + yy * sp.sin(phi2)])  # fmt: skip
+        return sp.Matrix(
+            [
+                xx * sp.cos(th2),
+                L1 * sp.cos(phi1) + yy * sp.cos(phi2),
+                xx * sp.sin(th2) + L1 * sp.sin(phi1) + yy * sp.sin(phi2),
+            ]
+        )
 
     # (4): T = m * integral |v|^2 over each plate, with the exact velocity of the kinematics.
     def kinetic(r: sp.Matrix, span: sp.Expr) -> sp.Expr:
@@ -205,16 +211,22 @@ def derive() -> Derivation:
     l1s, k0, w0 = sp.symbols("l1_scale k0 omega0", positive=True)
     p = P
     scale = {
-        L1: l1s, L2: p["l"] * l1s, A: p["a"] * l1s, B: p["b"] * l1s, Xi: p["xi"] * l1s,
-        Gam1: p["gamma1"] * l1s, Gam2: p["gamma2"] * l1s,
-        m: k0 / (w0**2 * l1s**3 * (p["a"] + p["b"]) * l1s),   # omega0^2 = k0 / (m l1^3 (a + b))
-        Crho: 2 * p["chi"] * k0 / (l1s**5 * w0**2),             # chi = C rho (l1 omega0)^2 l1^3 / (2 k0)
-        Uinf: U_ * l1s * w0, Wg: W_ * l1s * w0,
+        L1: l1s,
+        L2: p["l"] * l1s,
+        A: p["a"] * l1s,
+        B: p["b"] * l1s,
+        Xi: p["xi"] * l1s,
+        Gam1: p["gamma1"] * l1s,
+        Gam2: p["gamma2"] * l1s,
+        m: k0 / (w0**2 * l1s**3 * (p["a"] + p["b"]) * l1s),  # omega0^2 = k0 / (m l1^3 (a + b))
+        Crho: 2 * p["chi"] * k0 / (l1s**5 * w0**2),  # chi = C rho (l1 omega0)^2 l1^3 / (2 k0)
+        Uinf: U_ * l1s * w0,
+        Wg: W_ * l1s * w0,
         **{s: p[n] * k0 / w0 for s, n in zip(dash, DASHPOTS, strict=True)},
         **{s: TAU[i] * k0 for i, s in enumerate(torque)},
         **{s: SPRING[i] * k0 for i, s in enumerate(moment)},
         **{s: LAM[i] * (l1s * w0) ** 2 for i, s in enumerate(lift_fn)},
-    }  # fmt: skip
+    }
 
     def nondim(expr: sp.Expr) -> sp.Expr:
         """Replace q'' -> omega0^2 ACC, q' -> omega0 VEL, q -> POS and apply (15)."""
@@ -246,8 +258,9 @@ def derive() -> Derivation:
         raise AssertionError("T does not scale with k0")
     if sp.simplify(T_nd - (sp.Matrix(VEL).T * M * sp.Matrix(VEL))[0] / 2) != 0:
         raise AssertionError("T is not 1/2 q'^T M q'")
-    V = sum(p[k] * (e**2 / 2 + p[f"kappa{i + 1}"] * e**4 / 4)
-            for i, (k, e) in enumerate(zip(SPRINGS, DEFL, strict=True)))  # fmt: skip
+    V = sum(
+        p[k] * (e**2 / 2 + p[f"kappa{i + 1}"] * e**4 / 4) for i, (k, e) in enumerate(zip(SPRINGS, DEFL, strict=True))
+    )
     smooth = dict(zip(DEFL, POS, strict=True))  # no free play: e = q
     for qi, moment_i in zip(POS, spring_moments(), strict=True):
         if sp.expand(V.subs(smooth).diff(qi) - moment_i.subs(smooth)) != 0:
@@ -424,8 +437,9 @@ def _trig_symbols(expr: sp.Expr) -> sp.Expr:
     return expr
 
 
-def _ldl_solve(Msym: sp.Matrix, fsym: list[sp.Symbol], K: _Constants,
-               gens: list[sp.Symbol]) -> tuple[Stage, list[sp.Expr]]:  # fmt: skip
+def _ldl_solve(
+    Msym: sp.Matrix, fsym: list[sp.Symbol], K: _Constants, gens: list[sp.Symbol]
+) -> tuple[Stage, list[sp.Expr]]:
     """Assignments solving ``M acc = f`` by an LDL^T factorization of the symbolic ``M``, and ``acc``.
 
     The order ``(theta1, theta2, phi1, phi2)`` puts the two constant torsion pivots first
@@ -510,9 +524,12 @@ def _assemble() -> _Generated:
     fsym = [_sym(f"f{i + 1}") for i in range(4)]
     core_in = [*mentries, *zip(fsym, f, strict=True)]
     rep, red = sp.cse([e for _, e in core_in], symbols=sp.numbered_symbols("cse"), optimizations="basic")
-    nu_stage = [(NU[0], 1 / sp.sqrt(1 - SIN[2] ** 2 * SIN[0] ** 2)),
-                (NU[1], 1 / sp.sqrt(1 - SIN[3] ** 2 * SIN[1] ** 2)),
-                (LIFT[0], LAM[0] * NU[0]), (LIFT[1], LAM[1] * NU[1])]  # fmt: skip
+    nu_stage = [
+        (NU[0], 1 / sp.sqrt(1 - SIN[2] ** 2 * SIN[0] ** 2)),
+        (NU[1], 1 / sp.sqrt(1 - SIN[3] ** 2 * SIN[1] ** 2)),
+        (LIFT[0], LAM[0] * NU[0]),
+        (LIFT[1], LAM[1] * NU[1]),
+    ]
     core = [*nu_stage, *rep, *((sym, e) for (sym, _), e in zip(core_in, red, strict=True))]
     solve, outputs = _ldl_solve(Msym, fsym, K, gens)
     core += solve
@@ -522,22 +539,28 @@ def _assemble() -> _Generated:
     trig += [(C12, COS[0] * COS[1] + SIN[0] * SIN[1]), (S12, SIN[0] * COS[1] - COS[0] * SIN[1])]
     deflection = {
         False: list(zip(DEFL, POS, strict=True)),
-        True: [(e, qi - sp.Min(sp.Max(qi, -P[f"delta{i + 1}"]), P[f"delta{i + 1}"]))
-               for i, (e, qi) in enumerate(zip(DEFL, POS, strict=True))],
-    }  # fmt: skip
+        True: [
+            (e, qi - sp.Min(sp.Max(qi, -P[f"delta{i + 1}"]), P[f"delta{i + 1}"]))
+            for i, (e, qi) in enumerate(zip(DEFL, POS, strict=True))
+        ],
+    }
     spring = {
         False: [(sm, P[k] * e) for sm, k, e in zip(SPRING, SPRINGS, DEFL, strict=True)],
-        True: [(sm, e * (P[k] + K.symbol(P[k] * P[f"kappa{i + 1}"]) * e**2))
-               for i, (sm, k, e) in enumerate(zip(SPRING, SPRINGS, DEFL, strict=True))],
-    }  # fmt: skip
+        True: [
+            (sm, e * (P[k] + K.symbol(P[k] * P[f"kappa{i + 1}"]) * e**2))
+            for i, (sm, k, e) in enumerate(zip(SPRING, SPRINGS, DEFL, strict=True))
+        ],
+    }
     # Lift: u^2 f(alpha), alpha = theta - sigma (z' - w)/u, written without dividing by u (ru = 1/u or 0).
     plunge = [(zd, K.fold(_trig_symbols(z), gens)) for zd, z in zip(PLUNGE, d.plunge, strict=True)]
     sig, a_s = P["sigma"], P["alpha_s"]
     lift = {
         False: [(lam, U_ * (U_ * POS[2 + i] - sig * (PLUNGE[i] - W_))) for i, lam in enumerate(LAM)],
-        True: [(lam, U_ * U_ * a_s * sp.tanh(K.symbol(1 / a_s) * (POS[2 + i] - sig * (PLUNGE[i] - W_) * RU)))
-               for i, lam in enumerate(LAM)],
-    }  # fmt: skip
+        True: [
+            (lam, U_ * U_ * a_s * sp.tanh(K.symbol(1 / a_s) * (POS[2 + i] - sig * (PLUNGE[i] - W_) * RU)))
+            for i, lam in enumerate(LAM)
+        ],
+    }
     # the printed lift laws are lift_laws(): u^2 f(alpha) with the derivation's alpha
     for stall, name in ((False, "linear"), (True, "stall")):
         for i in range(2):
@@ -561,8 +584,12 @@ def _assignments(stage: Stage, indent: str, needed: set[sp.Symbol] | None = None
 
 
 def _branch(flag: str, stages: dict[bool, Stage], indent: str) -> list[str]:
-    return [f"{indent}if {flag}:", *_assignments(stages[True], indent + "    "),
-            f"{indent}else:", *_assignments(stages[False], indent + "    ")]  # fmt: skip
+    return [
+        f"{indent}if {flag}:",
+        *_assignments(stages[True], indent + "    "),
+        f"{indent}else:",
+        *_assignments(stages[False], indent + "    "),
+    ]
 
 
 def _body(g: _Generated, indent: str, *, energy: bool = False) -> list[str]:
@@ -659,9 +686,13 @@ def generate_source() -> str:
         *_tuple_lines([repr(n) for n in PARAMS], "PARAMS = (", ")"),
         "",
         "",
-        *_def("constants", list(PARAMS), "", "The constant tuples ``(K_rhs, K_energy)`` of one wing "
-              "(floats) or of a batch (arrays)."),
-    ]  # fmt: skip
+        *_def(
+            "constants",
+            list(PARAMS),
+            "",
+            "The constant tuples ``(K_rhs, K_energy)`` of one wing (floats) or of a batch (arrays).",
+        ),
+    ]
     for i, e in enumerate(g.constants):
         L += _wrap(f"K{i} = {_code(e)}", "    ")
     L += _tuple_lines(k_rhs, "    K_rhs = (", ")")
@@ -669,21 +700,33 @@ def generate_source() -> str:
     L += ["    return K_rhs, K_energy", "", ""]
 
     for kind, bind, what in (("scalar", _MATH, "floats"), ("components", _NUMPY, "arrays")):
-        L += _def(f"_rhs_{kind}", [*_STATE, *_TORQUE, "w", "u", "ru", "K", *_FLAGS], bind,
-                  f"x' = [q', M(q)^-1 f] of Lagrange's equations (8), over {what}.")  # fmt: skip
+        L += _def(
+            f"_rhs_{kind}",
+            [*_STATE, *_TORQUE, "w", "u", "ru", "K", *_FLAGS],
+            bind,
+            f"x' = [q', M(q)^-1 f] of Lagrange's equations (8), over {what}.",
+        )
         L += _tuple_lines(k_rhs, "    (", ") = K")
         L += rhs_body
         L += _tuple_lines(derivs, "    return (", ")")
         L += ["", ""]
-        L += _def(f"_energy_{kind}", [*_STATE, "K", "freeplay"], bind,
-                  f"Kinetic energy (4) and potential (6) ``(T, V)``, nondimensional, over {what}.")  # fmt: skip
+        L += _def(
+            f"_energy_{kind}",
+            [*_STATE, "K", "freeplay"],
+            bind,
+            f"Kinetic energy (4) and potential (6) ``(T, V)``, nondimensional, over {what}.",
+        )
         L += _tuple_lines(k_energy, "    (", ") = K")
         L += energy_body
         L += [energy_ret, "", ""]
 
     # RK4 over floats with the body inlined four times (no calls, no tuples inside a step).
-    L += _def("rk4_scalar", ["x", "tau", "w", "u", "ru", "K", *_FLAGS, "h", "n"], _MATH,
-              "``n`` classical RK4 steps of length ``h`` of one wing, ``tau`` and ``w`` held; 8 floats.")  # fmt: skip
+    L += _def(
+        "rk4_scalar",
+        ["x", "tau", "w", "u", "ru", "K", *_FLAGS, "h", "n"],
+        _MATH,
+        "``n`` classical RK4 steps of length ``h`` of one wing, ``tau`` and ``w`` held; 8 floats.",
+    )
     L += _tuple_lines(k_rhs, "    (", ") = K")
     L += [f"    {', '.join(_TORQUE)} = tau"]
     L += _tuple_lines([f"S{i}" for i in range(8)], "    (", ") = x")
@@ -702,14 +745,25 @@ def generate_source() -> str:
     # The same RK4 over the columns of arrays (one wing per column, the innermost loop over wings so
     # that a compiler can vectorize it), in a closure over the flags and the functions, for numba:
     # flutter_env.nonlinear compiles it. With math's functions it is plain Python, the same floats.
-    L += _def("make_rk4_columns", [*_FLAGS, "per_wing", *(b.split("=")[0] for b in _MATH.split(", "))], "",
-              "``rk4_columns(X, TAU, W, U, RU, K, h, n, out)`` for these flags and functions (see its docstring).")
-    L += ["    " + line for line in _def("rk4_columns", ["X", "TAU", "W", "U", "RU", "K", "h", "n", "out"], "",
-              "``n`` RK4 steps of length ``h`` of each column of ``X`` ``(8, N)`` into ``out`` ``(8, N)``.\n\n"
-              "        ``TAU`` ``(4, N)``; ``W``, ``U``, ``RU`` ``(N,)``; ``K`` the tuple ``K`` of all wings, or with\n"
-              "        ``per_wing`` an array ``(len(K), N)`` of each wing's entries. The body of ``rk4_scalar``:\n"
-              "        with ``math``'s functions, the same floats. The loop over wings is the innermost one\n"
-              "        (vectorizable when the functions are).\n        ")]
+    L += _def(
+        "make_rk4_columns",
+        [*_FLAGS, "per_wing", *(b.split("=")[0] for b in _MATH.split(", "))],
+        "",
+        "``rk4_columns(X, TAU, W, U, RU, K, h, n, out)`` for these flags and functions (see its docstring).",
+    )
+    L += [
+        "    " + line
+        for line in _def(
+            "rk4_columns",
+            ["X", "TAU", "W", "U", "RU", "K", "h", "n", "out"],
+            "",
+            "``n`` RK4 steps of length ``h`` of each column of ``X`` ``(8, N)`` into ``out`` ``(8, N)``.\n\n"
+            "        ``TAU`` ``(4, N)``; ``W``, ``U``, ``RU`` ``(N,)``; ``K`` the tuple ``K`` of all wings, or with\n"
+            "        ``per_wing`` an array ``(len(K), N)`` of each wing's entries. The body of ``rk4_scalar``:\n"
+            "        with ``math``'s functions, the same floats. The loop over wings is the innermost one\n"
+            "        (vectorizable when the functions are).\n        ",
+        )
+    ]
     L += ["        h2 = 0.5 * h", "        h6 = h / 6.0", "        out[:, :] = X"]
     L += ["        if not per_wing:", *_tuple_lines(k_rhs, "            (", ") = K")]
     L += ["        for _ in range(n):", "            for r in range(X.shape[1]):"]

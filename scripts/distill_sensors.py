@@ -39,32 +39,52 @@ def main() -> None:
     def score(name: str, controller: object, seconds: float, seed: int | None = None) -> None:
         batch = rollout(controller, episodes=args.episodes, seed=TEST_SEED, env_kwargs=ENV)
         m = episode_metrics(batch, ref.cost)
-        row = {"method": name, "seed": seed, "total_cost_ratio": m["total_cost_ratio"],
-               "mean_cost_ratio": m["cost_ratio_vs_lqr"], "stabilized": m["stabilized_rate"], "seconds": seconds}
+        row = {
+            "method": name,
+            "seed": seed,
+            "total_cost_ratio": m["total_cost_ratio"],
+            "mean_cost_ratio": m["cost_ratio_vs_lqr"],
+            "stabilized": m["stabilized_rate"],
+            "seconds": seconds,
+        }
         rows.append(row)
-        print(f"{name:38s} seed {seed!s:4s} total {row['total_cost_ratio']:.4f} mean {row['mean_cost_ratio']:.4f} "
-              f"stabilized {row['stabilized']:.3f} {seconds:.1f} s", flush=True)
+        print(
+            f"{name:38s} seed {seed!s:4s} total {row['total_cost_ratio']:.4f} mean {row['mean_cost_ratio']:.4f} "
+            f"stabilized {row['stabilized']:.3f} {seconds:.1f} s",
+            flush=True,
+        )
 
     config = EnvConfig(**ENV)
-    for name, build in (("LQG (reference)", lambda: make_expert("lqg", ENV)),
-                        ("LQG, transient Kalman gains", lambda: make_expert("lqg-transient", ENV)),
-                        ("LQG, force_noise 0.0075", lambda: LQGController.from_env(config, force_noise=0.0075)),
-                        ("LQG, force_noise 0.01", lambda: LQGController.from_env(config, force_noise=0.01)),
-                        ("H-infinity", lambda: make_expert("hinf", ENV))):
+    for name, build in (
+        ("LQG (reference)", lambda: make_expert("lqg", ENV)),
+        ("LQG, transient Kalman gains", lambda: make_expert("lqg-transient", ENV)),
+        ("LQG, force_noise 0.0075", lambda: LQGController.from_env(config, force_noise=0.0075)),
+        ("LQG, force_noise 0.01", lambda: LQGController.from_env(config, force_noise=0.01)),
+        ("H-infinity", lambda: make_expert("hinf", ENV)),
+    ):
         t = time.perf_counter()
         controller = build()
         score(name, controller, time.perf_counter() - t)
     spec = HistorySpec(8, 8)
     for seed in parse_seeds(args.seeds):
         t = time.perf_counter()
-        student, _, _ = dagger(make_expert("lqg", ENV), ENV, spec, iterations=2, episodes=256, steps=300,
-                               seed=DISTILL_SEED + 1_000_000 * seed)  # fmt: skip
-        score("DAgger clone of the LQG (8+8 history)", HistoryPolicy(student, spec, 4, 4), time.perf_counter() - t,
-              seed)  # fmt: skip
+        student, _, _ = dagger(
+            make_expert("lqg", ENV),
+            ENV,
+            spec,
+            iterations=2,
+            episodes=256,
+            steps=300,
+            seed=DISTILL_SEED + 1_000_000 * seed,
+        )
+        score(
+            "DAgger clone of the LQG (8+8 history)", HistoryPolicy(student, spec, 4, 4), time.perf_counter() - t, seed
+        )
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps({"episodes": args.episodes, "test_seed": TEST_SEED, "env": ENV,
-                                              "rows": rows}, indent=2))  # fmt: skip
+        Path(args.out).write_text(
+            json.dumps({"episodes": args.episodes, "test_seed": TEST_SEED, "env": ENV, "rows": rows}, indent=2)
+        )
     clones = [r["total_cost_ratio"] for r in rows if r["seed"] is not None]
     if clones:
         print(f"clone total cost ratios {np.min(clones):.4f}-{np.max(clones):.4f}")

@@ -44,20 +44,34 @@ def main() -> None:
         kw = track.env_kwargs(sc)
         seed = bset.seed
         ref = rollout(classical("hinf", track, sc, bset), episodes=args.episodes, seed=seed, env_kwargs=kw)
-        for name, controller in (("hinf", None), ("lqg", classical("lqg", track, sc, bset)),
-                                 ("clone", HistoryPolicy(student, spec, cfg.obs_dim, cfg.n_act))):  # fmt: skip
-            batch = ref if controller is None else rollout(controller, episodes=args.episodes, seed=seed,
-                                                            env_kwargs=kw)  # fmt: skip
+        for name, controller in (
+            ("hinf", None),
+            ("lqg", classical("lqg", track, sc, bset)),
+            ("clone", HistoryPolicy(student, spec, cfg.obs_dim, cfg.n_act)),
+        ):
+            batch = ref if controller is None else rollout(controller, episodes=args.episodes, seed=seed, env_kwargs=kw)
             m = episode_metrics(batch, ref.cost)
-            rows.append({"speed_factor": sc.factor, "controller": name, "total_cost_ratio": m["total_cost_ratio"],
-                         "mean_cost_ratio": m["cost_ratio_vs_lqr"], "stabilized": m["stabilized_rate"]})  # fmt: skip
-            print(f"{sc.factor:.1f} u_f {name:6s} total {m['total_cost_ratio']:.4f} "
-                  f"mean {m['cost_ratio_vs_lqr']:.4f} stabilized {m['stabilized_rate']:.3f}", flush=True)
+            rows.append(
+                {
+                    "speed_factor": sc.factor,
+                    "controller": name,
+                    "total_cost_ratio": m["total_cost_ratio"],
+                    "mean_cost_ratio": m["cost_ratio_vs_lqr"],
+                    "stabilized": m["stabilized_rate"],
+                }
+            )
+            print(
+                f"{sc.factor:.1f} u_f {name:6s} total {m['total_cost_ratio']:.4f} "
+                f"mean {m['cost_ratio_vs_lqr']:.4f} stabilized {m['stabilized_rate']:.3f}",
+                flush=True,
+            )
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps({"track": args.track, "episodes": args.episodes,
-                                              "distill_seconds": seconds,
-                                              "rows": rows}, indent=2))  # fmt: skip
+        Path(args.out).write_text(
+            json.dumps(
+                {"track": args.track, "episodes": args.episodes, "distill_seconds": seconds, "rows": rows}, indent=2
+            )
+        )
 
 
 if __name__ == "__main__":

@@ -78,12 +78,12 @@ VARIANTS: dict[str, Callable[[WingParams, float], Matrices]] = {
 }
 
 
-def first_instability(p: WingParams, build: Callable[[WingParams, float], Matrices],
-                      u_max: float = 3.0, n: int = 3001) -> tuple[float, complex] | None:  # fmt: skip
+def first_instability(
+    p: WingParams, build: Callable[[WingParams, float], Matrices], u_max: float = 3.0, n: int = 3001
+) -> tuple[float, complex] | None:
     for u in np.linspace(0.0, u_max, n):
         M, C, K = build(p, float(u))
-        A = np.block([[np.zeros((4, 4)), np.eye(4)],
-                      [-np.linalg.solve(M, K), -np.linalg.solve(M, C)]])  # fmt: skip
+        A = np.block([[np.zeros((4, 4)), np.eye(4)], [-np.linalg.solve(M, K), -np.linalg.solve(M, C)]])
         ev = np.linalg.eigvals(A)
         i = int(np.argmax(ev.real))
         if ev[i].real > 1e-12:
@@ -93,8 +93,10 @@ def first_instability(p: WingParams, build: Callable[[WingParams, float], Matric
 
 def main() -> None:
     paper = {k: v["flutter_speed"] for k, v in SECTION5_STATEMENTS.items()}
-    print(f"first unstable grid speed (step 0.001) and its eigenvalue; paper: fig2 ~ {paper['fig2']},"
-          f" fig3 ~ {paper['fig3']}")  # fmt: skip
+    print(
+        f"first unstable grid speed (step 0.001) and its eigenvalue; paper: fig2 ~ {paper['fig2']},"
+        f" fig3 ~ {paper['fig3']}"
+    )
     print(f"{'variant':40s} {'fig2':>24s} {'fig3':>24s}")
     for name, build in VARIANTS.items():
         cells = []

@@ -35,8 +35,9 @@ import test_regression as regression  # noqa: E402  (the test module is the sing
 
 def _commit() -> str:
     try:
-        out = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=ROOT, capture_output=True, text=True,
-                             check=True)  # fmt: skip
+        out = subprocess.run(
+            ["git", "describe", "--always", "--dirty"], cwd=ROOT, capture_output=True, text=True, check=True
+        )
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return out.stdout.strip()
@@ -55,17 +56,24 @@ def main(argv: list[str] | None = None) -> int:
         problems = 0
         for name, new in cases.items():
             entry = old_meta["cases"].get(name, {})
-            lines = regression.compare(name, old.get(name, {}), new, events=entry.get("events"),
-                                       new_events=meta["cases"][name].get("events"),
-                                       loop=not name.startswith(("single/", "vector/")))  # fmt: skip
+            lines = regression.compare(
+                name,
+                old.get(name, {}),
+                new,
+                events=entry.get("events"),
+                new_events=meta["cases"][name].get("events"),
+                loop=not name.startswith(("single/", "vector/")),
+            )
             problems += bool(lines)
             if lines:
                 print("\n".join(lines))
         print(f"{len(cases)} cases, {problems} differ ({time.perf_counter() - t0:.1f} s)")
         return 1 if problems else 0
     regression.write(args.out, cases, meta)
-    print(f"wrote {args.out}: {len(cases)} cases, {args.out.stat().st_size} bytes "
-          f"({time.perf_counter() - t0:.1f} s, from {meta['commit']})")
+    print(
+        f"wrote {args.out}: {len(cases)} cases, {args.out.stat().st_size} bytes "
+        f"({time.perf_counter() - t0:.1f} s, from {meta['commit']})"
+    )
     return 0
 
 

@@ -43,14 +43,18 @@ def main() -> None:
     fixed = LQRController.from_env(EnvConfig(flow_speed=design))
     sched = ScheduledLQRController.from_env(EnvConfig(flow_speed=(0.05, args.u_max)), speeds=31)
     speeds = np.unique(np.concatenate([np.linspace(0.02, 0.6, 59), np.linspace(0.6, args.u_max, 40)]))
-    loops = {"open loop": None, f"LQR fixed (designed at {args.design_factor:g} u_f)": fixed.K,
-             "LQR gain-scheduled": sched.gain}  # fmt: skip
+    loops = {
+        "open loop": None,
+        f"LQR fixed (designed at {args.design_factor:g} u_f)": fixed.K,
+        "LQR gain-scheduled": sched.gain,
+    }
     results = {}
     for name, gain in loops.items():
         t0 = time.perf_counter()
         dt = None if gain is None else 0.1
-        dist = flutter_speed_distribution(wing, DEFAULT_SPREADS, args.samples, gain=gain, dt=dt, speeds=speeds,
-                                          u_max=args.u_max)  # fmt: skip
+        dist = flutter_speed_distribution(
+            wing, DEFAULT_SPREADS, args.samples, gain=gain, dt=dt, speeds=speeds, u_max=args.u_max
+        )
         results[name] = {**dist.to_dict(), "seconds": time.perf_counter() - t0}
         q = dist.quantiles()
         crit = ", ".join("beyond" if v is None else f"{v:.4f}" for v in q["critical_speed"])
@@ -58,8 +62,10 @@ def main() -> None:
         for u_probe in (design, 3 * u_f, 6 * u_f):
             i = int(np.argmin(np.abs(speeds - u_probe)))
             print(f"    P(stable at u = {speeds[i]:.3f} = {speeds[i] / u_f:.1f} u_f) = {dist.stable_share[i]:.3f}")
-    write_json(out / "uncertainty.json", {"spreads": DEFAULT_SPREADS, "samples": args.samples,
-                                          "nominal_flutter_speed": u_f, "loops": results})  # fmt: skip
+    write_json(
+        out / "uncertainty.json",
+        {"spreads": DEFAULT_SPREADS, "samples": args.samples, "nominal_flutter_speed": u_f, "loops": results},
+    )
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 

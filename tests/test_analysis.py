@@ -50,7 +50,8 @@ def _assert_same_branches(a: np.ndarray, b: np.ndarray, atol: float, met: float 
         cols = np.flatnonzero(np.abs(a[t] - b[t]) > atol)
         np.testing.assert_allclose(np.sort_complex(a[t, cols]), np.sort_complex(b[t, cols]), atol=atol)
         assert len(cols) >= 2 and closest[t][np.ix_(cols, cols)][~np.eye(len(cols), dtype=bool)].max() < met, (
-            f"branches {cols.tolist()} differ at row {t} without having met")
+            f"branches {cols.tolist()} differ at row {t} without having met"
+        )
 
 
 @pytest.mark.parametrize("params", [FIG2, FIG3], ids=["fig2", "fig3"])
@@ -283,8 +284,7 @@ def test_fig2_up_to_u_1000_reports_its_flutter_speed(n_grid: int) -> None:
     assert flutter_speed(FIG2, u_max=1000, n_grid=n_grid) == pytest.approx(FIG2_FLUTTER, abs=1e-12)
     # the sampled loop (zero gain: the open loop through a zero-order hold; its matrix
     # exponential overflows long before u = 1000 with two grid points) and a scheduled gain
-    sampled = critical_speeds(FIG2, gain=np.zeros((4, 8)), dt=0.1, u_max=1000 if n_grid > 2 else 20,
-                              n_grid=n_grid)  # fmt: skip
+    sampled = critical_speeds(FIG2, gain=np.zeros((4, 8)), dt=0.1, u_max=1000 if n_grid > 2 else 20, n_grid=n_grid)
     assert sampled.flutter_speed == pytest.approx(FIG2_FLUTTER, abs=1e-10)
     scheduled = critical_speeds(FIG2, gain=lambda u: np.zeros((4, 8)), u_max=1000, n_grid=n_grid)
     assert scheduled.flutter_speed == pytest.approx(FIG2_FLUTTER, abs=1e-12)
@@ -427,8 +427,9 @@ def test_neutral_loops_are_not_refined_forever() -> None:
     assert cs.flutter_speed is None and cs.divergence_speed_numeric is None
     assert np.abs(eigen_sweep(undamped, [0.0, 1e5]).growth_rate).max() < 1e-12
     # a zero eigenvalue at every speed (a mode without stiffness)
-    rigid = critical_speeds(FIG2, gain=_placed_gain(lambda u: _modes([0.0, 2.0, 3.0, 4.0], [1.0, 0.2, 0.2, 0.2])),
-                            u_max=5)  # fmt: skip
+    rigid = critical_speeds(
+        FIG2, gain=_placed_gain(lambda u: _modes([0.0, 2.0, 3.0, 4.0], [1.0, 0.2, 0.2, 0.2])), u_max=5
+    )
     assert rigid.critical_speed is None
 
 
@@ -446,8 +447,10 @@ def test_eigenvalue_derivatives_match_finite_differences(gain: str | None, dt: f
     for i, ui in enumerate(u):
         lo, hi = eigen_sweep(FIG3, [max(ui - h, 0.0), ui + h], gain=g, dt=dt).eigenvalues
         # match each eigenvalue to its neighbours on either side
-        step = hi[np.argmin(np.abs(hi[None, :] - s[i][:, None]), axis=1)] - \
-            lo[np.argmin(np.abs(lo[None, :] - s[i][:, None]), axis=1)]
+        step = (
+            hi[np.argmin(np.abs(hi[None, :] - s[i][:, None]), axis=1)]
+            - lo[np.argmin(np.abs(lo[None, :] - s[i][:, None]), axis=1)]
+        )
         fd = step / (ui + h - max(ui - h, 0.0))
         np.testing.assert_allclose(ds[i], fd, rtol=1e-4, atol=1e-5)
 
@@ -481,8 +484,10 @@ def test_flutter_speed_distribution_equals_the_pointwise_analysis() -> None:
         assert cs.flutter_speed == pytest.approx(dist.flutter_speed[i], rel=1e-9)
         assert cs.divergence_speed == pytest.approx(dist.divergence_speed[i], rel=1e-12)
     # the share of stable draws at a speed is the share whose every eigenvalue has Re s < 0 there
-    direct = [np.mean([np.linalg.eigvals(state_matrix(w, u)).real.max() < 0 for w in dist.params])
-              for u in (0.1, 0.15, 0.2, 0.3)]  # fmt: skip
+    direct = [
+        np.mean([np.linalg.eigvals(state_matrix(w, u)).real.max() < 0 for w in dist.params])
+        for u in (0.1, 0.15, 0.2, 0.3)
+    ]
     np.testing.assert_allclose(dist.stable_share, direct)
     q = dist.quantiles((0.5,))
     assert q["critical_speed"][0] == np.quantile(dist.critical_speed, 0.5, method="inverted_cdf")

@@ -23,8 +23,9 @@ FAST = {"progress_bar": False, "eval_episodes": 3, "test_episodes": 3}
 def _model(**overrides: Any) -> BatchedARS:
     config = load_config(None, scenario="smoke", algo="ars")
     kwargs = {**config.model_kwargs(), **overrides}
-    return BatchedARS(ScaledLinearPolicy, make_training_env(config, 0), seed=3, policy_kwargs={"state_scale": 20.0},
-                      **kwargs)  # fmt: skip
+    return BatchedARS(
+        ScaledLinearPolicy, make_training_env(config, 0), seed=3, policy_kwargs={"state_scale": 20.0}, **kwargs
+    )
 
 
 def _callback(model: BatchedARS) -> Any:
@@ -85,21 +86,38 @@ def test_first_update_is_one_adam_step_from_zero_averaged_into_the_policy() -> N
 
 @pytest.mark.parametrize(
     ("entry", "pattern"),
-    [({"n_envs": 6}, r"n_envs must be 2 n_delta n_eval_episodes = 2 x 2 x 2 = 8 .*got 6"),
-     ({"n_delta": 0}, "n_delta must be an integer >= 1")],
+    [
+        ({"n_envs": 6}, r"n_envs must be 2 n_delta n_eval_episodes = 2 x 2 x 2 = 8 .*got 6"),
+        ({"n_delta": 0}, "n_delta must be an integer >= 1"),
+    ],
 )
-def test_the_sub_environment_count_is_checked_when_the_config_loads(tmp_path: Path, entry: dict[str, Any],
-                                                                  pattern: str) -> None:  # fmt: skip
+def test_the_sub_environment_count_is_checked_when_the_config_loads(
+    tmp_path: Path, entry: dict[str, Any], pattern: str
+) -> None:
     data = yaml.safe_load((Path(__file__).parents[1] / "configs" / "ars.yml").read_text())
     path = tmp_path / "c.yml"
-    path.write_text(yaml.safe_dump({"TwoPlateWing-v0": {**data["TwoPlateWing-v0/smoke"], "policy":
-                                                        "agents.learning.ars.ScaledLinearPolicy", **entry}}))
+    path.write_text(
+        yaml.safe_dump(
+            {
+                "TwoPlateWing-v0": {
+                    **data["TwoPlateWing-v0/smoke"],
+                    "policy": "agents.learning.ars.ScaledLinearPolicy",
+                    **entry,
+                }
+            }
+        )
+    )
     with pytest.raises(ValueError, match=pattern):
         load_config(path, algo="ars")
 
 
-@pytest.mark.parametrize(("kwargs", "pattern"), [({"averaging": 1.0}, r"averaging must be >= 0 and < 1, got 1"),
-                                                 ({"step_decay": -1}, "step_decay must be >= 0, got -1")])
+@pytest.mark.parametrize(
+    ("kwargs", "pattern"),
+    [
+        ({"averaging": 1.0}, r"averaging must be >= 0 and < 1, got 1"),
+        ({"step_decay": -1}, "step_decay must be >= 0, got -1"),
+    ],
+)
 def test_bad_arguments_name_themselves(kwargs: dict[str, Any], pattern: str) -> None:
     with pytest.raises(ValueError, match=pattern):
         _model(**kwargs)
@@ -136,8 +154,9 @@ def test_a_resumed_ars_run_ends_with_the_same_policy(tmp_path: Path) -> None:
     policy = load_policy(tmp_path / "cut", which="final")
     W = b.policy.action_net[0].weight.detach().numpy().astype(float)
     assert np.abs(W).max() > 0
-    np.testing.assert_allclose(linearize(policy), -policy.env_config.max_torque[:, None] * 20.0 * W, rtol=1e-5,
-                               atol=1e-7)  # fmt: skip
+    np.testing.assert_allclose(
+        linearize(policy), -policy.env_config.max_torque[:, None] * 20.0 * W, rtol=1e-5, atol=1e-7
+    )
 
 
 def test_normalized_observations_are_refused() -> None:
@@ -154,8 +173,9 @@ def _sensor_config(stack: int = 3) -> Any:
     import dataclasses
 
     config = load_config(None, scenario="smoke", algo="ars")
-    return dataclasses.replace(config, env_kwargs={"observation": "sensors", "obs_noise": 0.01},
-                               frame_stack=stack, previous_action=True)  # fmt: skip
+    return dataclasses.replace(
+        config, env_kwargs={"observation": "sensors", "obs_noise": 0.01}, frame_stack=stack, previous_action=True
+    )
 
 
 def test_stacked_observations_with_previous_actions_are_the_wrappers_and_the_learned_policys() -> None:
@@ -174,8 +194,11 @@ def test_stacked_observations_with_previous_actions_are_the_wrappers_and_the_lea
     assert env.observation_space.shape == (3 * (4 + 4),)
     rng = np.random.default_rng(1)
     obs = env.reset()  # frames [readings, previous action], the newest last, zeros before the start
-    frames = [np.zeros((env.num_envs, 8), np.float32), np.zeros((env.num_envs, 8), np.float32),
-              np.concatenate([obs[:, -8:-4], np.zeros((env.num_envs, 4), np.float32)], axis=1)]  # fmt: skip
+    frames = [
+        np.zeros((env.num_envs, 8), np.float32),
+        np.zeros((env.num_envs, 8), np.float32),
+        np.concatenate([obs[:, -8:-4], np.zeros((env.num_envs, 4), np.float32)], axis=1),
+    ]
     np.testing.assert_array_equal(np.concatenate(frames, axis=1), obs)
     for _ in range(6):  # (no episode ends in these steps)
         a = rng.uniform(-1.2, 1.2, (env.num_envs, 4)).astype(np.float32)
@@ -191,8 +214,16 @@ def test_stacked_observations_with_previous_actions_are_the_wrappers_and_the_lea
     T = env.get_attr("max_episode_steps")[0]
     for c in range(model.pop_size):
         model.policy.load_from_vector(candidates[c].astype(np.float32))
-        policy = LearnedPolicy(model, None, 10.0, 1e-8, EnvConfig(**config.env_kwargs), config.to_dict(),
-                               frame_stack=3, previous_action=True)  # fmt: skip
+        policy = LearnedPolicy(
+            model,
+            None,
+            10.0,
+            1e-8,
+            EnvConfig(**config.env_kwargs),
+            config.to_dict(),
+            frame_stack=3,
+            previous_action=True,
+        )
         venv = TwoPlateWingVectorEnv(len(seeds), max_episode_steps=T, **config.env_kwargs)
         obs, _ = venv.reset(seed=seeds)
         total, alive, memory, start = np.zeros(len(seeds)), np.ones(len(seeds), dtype=bool), None, True

@@ -51,8 +51,19 @@ def test_episode_metrics_on_known_trajectories() -> None:
     torques = np.zeros((T, N, 4))
     torques[:, 0, 0] = 0.2  # saturated all the time at max_torque 0.2
     cost = np.ones((T, N))
-    batch = EpisodeBatch(states, torques, cost, 0 * cost, np.zeros(N, bool), np.full(N, T), np.full(N, 0.3),
-                         0.1, 1.0, np.full(4, 0.2), ("phi1", "phi2", "theta1", "theta2"))  # fmt: skip
+    batch = EpisodeBatch(
+        states,
+        torques,
+        cost,
+        0 * cost,
+        np.zeros(N, bool),
+        np.full(N, T),
+        np.full(N, 0.3),
+        0.1,
+        1.0,
+        np.full(4, 0.2),
+        ("phi1", "phi2", "theta1", "theta2"),
+    )
     m = episode_metrics(batch, reference_cost=np.array([5.0, 20.0]))
     assert m["stabilized_rate"] == 0.5 and m["diverged_rate"] == 0.0
     assert m["cost_ratio_vs_lqr"] == pytest.approx(np.mean([10 / 5, 10 / 20]))
@@ -75,22 +86,42 @@ def test_open_loop_above_flutter_is_never_stabilized_and_lqr_always() -> None:
         ("tracks: {}\nsets: {}", "no benchmark set 'q'"),
         ("tracks: {a: {env: {}}}\nsets: {q: {tracks: a}}", r"sets.q.tracks must be a non-empty list"),
         ("tracks: {a: {env: {}}}\nsets: {q: {tracks: [b]}}", r"unknown track\(s\) \['b'\]"),
-        ("tracks: {a: {env: {}}}\nsets: {q: {tracks: [a], grid: {speed_factors: [2, 2], max_torques: [0.2], "
-         "init_scales: [0.05]}}}", r"tracks.a.grid.speed_factors must not repeat a value"),
-        ("tracks: {a: {env: {}}}\nsets: {q: {tracks: [a], grid: {max_torques: [0.2], init_scales: [0.05]}}}",
-         r"the grid needs 'speed_factors'"),
-        ("tracks: {a: {env: {flow_speed: 0.5}}}\nsets: {q: {tracks: [a], grid: {speed_factors: [2], max_torques: "
-         "[0.2], init_scales: [0.05]}}}", r"env key 'flow_speed' is set by the scenario grid"),
-        ("tracks: {a: {env: {dt: -1}}}\nsets: {q: {tracks: [a], grid: {speed_factors: [2], max_torques: [0.2], "
-         "init_scales: [0.05]}}}", r"tracks.a: dt must be >= 0.0001"),
+        (
+            "tracks: {a: {env: {}}}\nsets: {q: {tracks: [a], grid: {speed_factors: [2, 2], max_torques: [0.2], "
+            "init_scales: [0.05]}}}",
+            r"tracks.a.grid.speed_factors must not repeat a value",
+        ),
+        (
+            "tracks: {a: {env: {}}}\nsets: {q: {tracks: [a], grid: {max_torques: [0.2], init_scales: [0.05]}}}",
+            r"the grid needs 'speed_factors'",
+        ),
+        (
+            "tracks: {a: {env: {flow_speed: 0.5}}}\nsets: {q: {tracks: [a], grid: {speed_factors: [2], max_torques: "
+            "[0.2], init_scales: [0.05]}}}",
+            r"env key 'flow_speed' is set by the scenario grid",
+        ),
+        (
+            "tracks: {a: {env: {dt: -1}}}\nsets: {q: {tracks: [a], grid: {speed_factors: [2], max_torques: [0.2], "
+            "init_scales: [0.05]}}}",
+            r"tracks.a: dt must be >= 0.0001",
+        ),
         ("tracks: {a: {env: {}}}\nsets: {q: {tracks: [a], controllers: [dqn]}}", r"controllers: unknown \['dqn'\]"),
-        ("tracks: {a: {env: {}}}\nsets: {q: {tracks: [a], controllers: [ppo], learning: {ppo: {timesteps: -3}}, "
-         "grid: {speed_factors: [2], max_torques: [0.2], init_scales: [0.05]}}}", r"learning.ppo.timesteps"),
+        (
+            "tracks: {a: {env: {}}}\nsets: {q: {tracks: [a], controllers: [ppo], learning: {ppo: {timesteps: -3}}, "
+            "grid: {speed_factors: [2], max_torques: [0.2], init_scales: [0.05]}}}",
+            r"learning.ppo.timesteps",
+        ),
         ("tracks: {a: {env: {}}}\nsets: {q: {tracks: [a], seeds: [0, 0]}}", "seeds must be a list of distinct"),
-        ("tracks: {a: {env: {}}}\nsets: {q: {tracks: [a], controllers: [sac], learning: {sac: {scenario: nope}}, "
-         "grid: {speed_factors: [2], max_torques: [0.2], init_scales: [0.05]}}}", r"learning.sac: .*nope"),
-        ("tracks: {a: {env: {}, lqr_design_factor: -1}}\nsets: {q: {tracks: [a], grid: {speed_factors: [2], "
-         "max_torques: [0.2], init_scales: [0.05]}}}", r"tracks.a.lqr_design_factor entries must be numbers > 0"),
+        (
+            "tracks: {a: {env: {}}}\nsets: {q: {tracks: [a], controllers: [sac], learning: {sac: {scenario: nope}}, "
+            "grid: {speed_factors: [2], max_torques: [0.2], init_scales: [0.05]}}}",
+            r"learning.sac: .*nope",
+        ),
+        (
+            "tracks: {a: {env: {}, lqr_design_factor: -1}}\nsets: {q: {tracks: [a], grid: {speed_factors: [2], "
+            "max_torques: [0.2], init_scales: [0.05]}}}",
+            r"tracks.a.lqr_design_factor entries must be numbers > 0",
+        ),
     ],
 )
 def test_benchmark_sets_are_validated_before_anything_runs(tmp_path: Path, text: str, pattern: str) -> None:
@@ -105,8 +136,16 @@ def test_the_shipped_sets_load() -> None:
         bset = load_benchmark(None, name)
         assert bset.tracks and all(t.scenarios() for t in bset.tracks)
     full = load_benchmark(None, "full")
-    assert {t.name for t in full.tracks} == {"ideal", "sensors", "actuator", "uncertain", "gust", "coupled",
-                                             "realistic", "nonlinear"}
+    assert {t.name for t in full.tracks} == {
+        "ideal",
+        "sensors",
+        "actuator",
+        "uncertain",
+        "gust",
+        "coupled",
+        "realistic",
+        "nonlinear",
+    }
     coupled = next(t for t in full.tracks if t.name == "coupled")
     assert coupled.flutter_speed == pytest.approx(2.7588489818, abs=1e-8)  # its own lift law's u_f
     # its fixed LQR is designed below its divergence (1.025 u_f), the other tracks' at the set's 2 u_f
@@ -119,8 +158,9 @@ def test_lqr_fixed_is_designed_at_the_tracks_factor_and_a_changed_factor_is_no_r
     from agents.benchmark.run import run_benchmark
 
     path = tmp_path / "b.yml"
-    path.write_text(TINY.replace("noisy: {env: {obs_noise: 0.01},",
-                                 "noisy: {env: {obs_noise: 0.01}, lqr_design_factor: 3.0,"))
+    path.write_text(
+        TINY.replace("noisy: {env: {obs_noise: 0.01},", "noisy: {env: {obs_noise: 0.01}, lqr_design_factor: 3.0,")
+    )
     bset = load_benchmark(path, "t")
     ideal, noisy = bset.tracks
     for track, factor in ((ideal, 2.0), (noisy, 3.0)):
@@ -148,8 +188,10 @@ def test_store_commits_cells_and_metadata(tmp_path: Path) -> None:
 
 def _cells(out: Path) -> dict:
     data = json.loads((out / "results.json").read_text())
-    return {(c["track"], c["scenario"], c["controller"], c["seed"]): {k: v for k, v in c.items() if k != "seconds"}
-            for c in data["cells"]}  # fmt: skip
+    return {
+        (c["track"], c["scenario"], c["controller"], c["seed"]): {k: v for k, v in c.items() if k != "seconds"}
+        for c in data["cells"]
+    }
 
 
 def _default_sigint() -> None:
@@ -160,9 +202,15 @@ def _default_sigint() -> None:
 
 def _bench(args: list[str], cwd: Path) -> subprocess.Popen:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    return subprocess.Popen([sys.executable, "-m", "agents", "benchmark", *args], cwd=cwd, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=_default_sigint)  # fmt: skip
+    return subprocess.Popen(
+        [sys.executable, "-m", "agents", "benchmark", *args],
+        cwd=cwd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=_default_sigint,
+    )
 
 
 @pytest.mark.slow

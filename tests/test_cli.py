@@ -17,14 +17,21 @@ pytestmark = pytest.mark.slow
 
 
 def run(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "flutter_env", *args], capture_output=True,
-                          text=True, check=check, timeout=300)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "flutter_env", *args], capture_output=True, text=True, check=check, timeout=300
+    )
 
 
 def test_analyze_json_has_the_documented_keys() -> None:
     out = json.loads(run("analyze", "--preset", "fig2", "--json").stdout)
-    for key in ("flutter_speed", "flutter_frequency", "divergence_speed", "critical_speed",
-                "instability", "dominant_dofs"):  # fmt: skip
+    for key in (
+        "flutter_speed",
+        "flutter_frequency",
+        "divergence_speed",
+        "critical_speed",
+        "instability",
+        "dominant_dofs",
+    ):
         assert key in out
     expected = critical_speeds(PRESETS["fig2"])
     assert out["flutter_speed"] == pytest.approx(expected.flutter_speed, abs=1e-12)
@@ -75,7 +82,8 @@ def test_reproduce_writes_figures_and_report(tmp_path: Path) -> None:
     assert "| flutter speed u_f | ≈ 0.55 |" in report
     results = json.loads((tmp_path / "results.json").read_text())
     assert results["fig3"]["flutter_speed"] == pytest.approx(
-        critical_speeds(PRESETS["fig3"], u_max=5).flutter_speed, abs=1e-12)
+        critical_speeds(PRESETS["fig3"], u_max=5).flutter_speed, abs=1e-12
+    )
     assert results["fig2"]["paper"]["flutter_speed"] == 0.55
     qs = critical_speeds(PRESETS["fig2"].replace(aero="quasi-steady"), u_max=5)
     assert results["fig2"]["quasi_steady"]["flutter_speed"] == pytest.approx(qs.flutter_speed, abs=1e-12)
@@ -95,8 +103,23 @@ def test_analyze_quasi_steady_and_uncertainty() -> None:
 
 
 def test_lco_writes_a_diagram_and_json(tmp_path: Path) -> None:
-    proc = run("lco", "--lift", "stall", "--stall-angle", "0.1", "--speed-range", "1.4", "2.0", "--n-speeds", "3",
-               "--t-end", "600", "--out", str(tmp_path), "--json")  # fmt: skip
+    proc = run(
+        "lco",
+        "--lift",
+        "stall",
+        "--stall-angle",
+        "0.1",
+        "--speed-range",
+        "1.4",
+        "2.0",
+        "--n-speeds",
+        "3",
+        "--t-end",
+        "600",
+        "--out",
+        str(tmp_path),
+        "--json",
+    )
     data = json.loads(proc.stdout)
     assert data["flutter_speed"] == pytest.approx(0.15175129, abs=1e-7)
     amp = data["up"]["amplitude"]

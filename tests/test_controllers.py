@@ -74,8 +74,9 @@ def test_scheduled_lqg_uses_the_design_nearest_the_observed_speed_and_is_the_ref
     kwargs = {**SENSORS, "flow_speed": (0.3, 0.6)}
     env = gym.make("TwoPlateWing-v0", **kwargs)
     scheduled = ScheduledLQGController.from_env(env, speeds=[0.3, 0.45, 0.6])
-    np.testing.assert_array_equal(scheduled.design_index(np.array([[0.0] * 4 + [0.31], [0.0] * 4 + [0.5],
-                                                                   [0.0] * 4 + [0.9]])), [0, 1, 2])  # fmt: skip
+    np.testing.assert_array_equal(
+        scheduled.design_index(np.array([[0.0] * 4 + [0.31], [0.0] * 4 + [0.5], [0.0] * 4 + [0.9]])), [0, 1, 2]
+    )
     fixed = LQGController.from_env(env, flow_speed=0.45)
     runs = []
     for controller in (scheduled, fixed):
@@ -434,8 +435,13 @@ def test_margins_at_each_actuator() -> None:
         scaled[0] *= k
         from agents.controllers.margins import LinearFeedback
 
-        return float(np.abs(np.linalg.eigvals(closed_loop_matrix(model, LinearFeedback(
-            fb.A, fb.B, fb.C, scaled, fb.dt, fb.inputs, fb.outputs)))).max())
+        return float(
+            np.abs(
+                np.linalg.eigvals(
+                    closed_loop_matrix(model, LinearFeedback(fb.A, fb.B, fb.C, scaled, fb.dt, fb.inputs, fb.outputs))
+                )
+            ).max()
+        )
 
     lo = m.gain_margin_lower[0]
     assert lo > 0 and radius(0.98 * lo) > 1.0 > radius(1.02 * lo)
@@ -461,22 +467,32 @@ def test_margins_report_for_each_design() -> None:
 
 def test_design_errors_name_the_speed_and_the_sensors() -> None:
     wing = PRESETS["fig2"].replace(gamma1=0.0)  # theta1 decoupled from bending
-    blind = gym.make("TwoPlateWing-v0", params=wing, observation="sensors",
-                     sensors=[{"type": "angle", "dof": "theta1"}])
+    blind = gym.make(
+        "TwoPlateWing-v0", params=wing, observation="sensors", sensors=[{"type": "angle", "dof": "theta1"}]
+    )
     with pytest.raises(ControlDesignError, match=r"u = 0.3 is not detectable from the sensors \['angle_theta1'\]"):
         LQGController.from_env(blind)
     with pytest.raises(ControlDesignError, match=r"u = 0.3 is not detectable from the sensors \['angle_theta1'\]"):
         MPCController.from_env(blind)
-    with pytest.raises(ControlDesignError, match=r"H-infinity synthesis has no solution at u = 0.3 for the sensors "
-                                                 r"\['angle_theta1'\]"):
+    with pytest.raises(
+        ControlDesignError,
+        match=r"H-infinity synthesis has no solution at u = 0.3 for the sensors "
+        r"\['angle_theta1'\]",
+    ):
         HinfController.from_env(blind)
     weak = gym.make("TwoPlateWing-v0", params=wing, actuated=("theta1",), **SENSORS)
     for cls in (LQGController, MPCController):
-        with pytest.raises(ControlDesignError, match=r"u = 0.3 is not stabilizable with these actuators.*\(actuators "
-                                                     r"\['theta1'\], sensors \['accel1"):
+        with pytest.raises(
+            ControlDesignError,
+            match=r"u = 0.3 is not stabilizable with these actuators.*\(actuators "
+            r"\['theta1'\], sensors \['accel1",
+        ):
             cls.from_env(weak)
-    with pytest.raises(ControlDesignError, match=r"u = 0.3 is not stabilizable.*\(actuators \['theta1'\], sensors "
-                                                 r"\['phi1', 'phi2'"):
+    with pytest.raises(
+        ControlDesignError,
+        match=r"u = 0.3 is not stabilizable.*\(actuators \['theta1'\], sensors "
+        r"\['phi1', 'phi2'",
+    ):
         MPCController.from_env(gym.make("TwoPlateWing-v0", params=wing, actuated=("theta1",)))
     with pytest.raises(ControlDesignError, match=r"no solution at u = 0.3 for the sensors \['accel1"):
         HinfController.from_env(weak)
@@ -531,15 +547,20 @@ def _parser() -> argparse.ArgumentParser:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("command", [["lqg", "--observation", "sensors", "--obs-noise", "0.01"],
-                                     ["mpc", "--rate-limit", "1.0"], ["hinf"]])  # fmt: skip
+@pytest.mark.parametrize(
+    "command", [["lqg", "--observation", "sensors", "--obs-noise", "0.01"], ["mpc", "--rate-limit", "1.0"], ["hinf"]]
+)
 def test_cli_json(command: list[str], capsys: pytest.CaptureFixture[str]) -> None:
     assert commands.run(_parser(), [*command, "--draws", "20", "--u-max", "3", "--n-grid", "20", "--json"]) == 0
     captured = capsys.readouterr()
     out = json.loads(captured.out)  # the progress goes to stderr, one JSON object to stdout
     assert out["stability_probability"]["draws"] == 20
-    for part in ("loop margins at each actuator (a loop of ", "loop margins: the loop broken at phi1",
-                 "closed-loop boundary (20 speeds up to u_max = 3)", "stability probability: "):
+    for part in (
+        "loop margins at each actuator (a loop of ",
+        "loop margins: the loop broken at phi1",
+        "closed-loop boundary (20 speeds up to u_max = 3)",
+        "stability probability: ",
+    ):
         assert part in captured.err, captured.err
     assert len(out["margins"]["disk_margin"]) == 4
     assert out["closed_loop_boundary"]["design_speed"] == pytest.approx(0.3)
@@ -559,8 +580,9 @@ def test_cli_text_and_errors(capsys: pytest.CaptureFixture[str]) -> None:
         commands.run(_parser(), ["lqg", "--param", "gamma1=0", "--actuated", "theta1", "--draws", "0"])
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("flutter-env lqg: error: the model at flow speed u = 0.3 is not "
-                                               "stabilizable")  # fmt: skip
+    assert len(err) == 1 and err[0].startswith(
+        "flutter-env lqg: error: the model at flow speed u = 0.3 is not stabilizable"
+    )
     with pytest.raises(SystemExit) as exc:
         commands.run(_parser(), ["hinf", "--uncertainty", "bogus=0.1", "--draws", "0"])
     assert exc.value.code == 2

@@ -34,8 +34,9 @@ class ReadingsExpert:
     def reset(self) -> None:
         self.history = None
 
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:  # fmt: skip
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, Any]:
         obs = np.asarray(observation, dtype=np.float32)
         if self.history is None or self.history.n != len(obs):
             self.history = History(HistorySpec(3, 0), len(obs), obs.shape[1], 4)
@@ -49,7 +50,8 @@ class ReadingsExpert:
 
     def act(self, features: np.ndarray) -> np.ndarray:
         return np.clip(np.asarray(features[:, : self.G.shape[1]], dtype=np.float64) @ self.G.T, -1, 1).astype(
-            np.float32)
+            np.float32
+        )
 
 
 def _expert() -> ReadingsExpert:
@@ -99,10 +101,15 @@ def test_the_lqg_is_cloned_into_a_history_linear_policy_nearly_exactly() -> None
     assert err < 1e-6 * np.sqrt(np.mean(data.labels**2))
 
 
-@pytest.mark.parametrize(("value", "pattern"), [({"expert": "pid"}, "distill expert must be one of"),
-                                                ({"iterations": -1}, "iterations must be an integer >= 0"),
-                                                ({"beta": 2}, r"beta must be in \[0, 1\]"),
-                                                ({"teacher": "lqg"}, r"unknown key\(s\) \['teacher'\]")])  # fmt: skip
+@pytest.mark.parametrize(
+    ("value", "pattern"),
+    [
+        ({"expert": "pid"}, "distill expert must be one of"),
+        ({"iterations": -1}, "iterations must be an integer >= 0"),
+        ({"beta": 2}, r"beta must be in \[0, 1\]"),
+        ({"teacher": "lqg"}, r"unknown key\(s\) \['teacher'\]"),
+    ],
+)
 def test_bad_distill_settings_name_themselves(value: dict[str, Any], pattern: str) -> None:
     with pytest.raises(ValueError, match=pattern):
         DistillConfig.parse(value)
@@ -123,16 +130,22 @@ def test_a_distilled_policy_starts_as_the_expert() -> None:
     from flutter_env.plant.config import EnvConfig
 
     config = load_config(None, scenario="sensors-dagger", algo="ars")
-    config = dataclasses.replace(config, n_envs=8, hyperparams={**config.hyperparams, "n_delta": 2,
-                                                                "n_eval_episodes": 2},
-                                 distill={"expert": "lqg", "iterations": 1, "episodes": 32, "steps": 200})  # fmt: skip
-    model = BatchedARS(ScaledLinearPolicy, make_training_env(config, 0), seed=0,
-                       policy_kwargs={"state_scale": 4.5, "action_indices": list(range(32, 64)), "speed_indices": []},
-                       **config.model_kwargs())  # fmt: skip
+    config = dataclasses.replace(
+        config,
+        n_envs=8,
+        hyperparams={**config.hyperparams, "n_delta": 2, "n_eval_episodes": 2},
+        distill={"expert": "lqg", "iterations": 1, "episodes": 32, "steps": 200},
+    )
+    model = BatchedARS(
+        ScaledLinearPolicy,
+        make_training_env(config, 0),
+        seed=0,
+        policy_kwargs={"state_scale": 4.5, "action_indices": list(range(32, 64)), "speed_indices": []},
+        **config.model_kwargs(),
+    )
     log = initialize(model, config, seed=0)
     assert [e["iteration"] for e in log] == [0, 1] and log[-1]["rms_error"] < 1e-6
-    policy = LearnedPolicy(model, None, 10.0, 1e-8, EnvConfig(**SENSORS), config.to_dict(),
-                           history=HistorySpec(8, 8))  # fmt: skip
+    policy = LearnedPolicy(model, None, 10.0, 1e-8, EnvConfig(**SENSORS), config.to_dict(), history=HistorySpec(8, 8))
     out = evaluate_against_lqr(policy, SENSORS, episodes=20)
     assert out["reference"] == "LQG" and abs(out["total_cost_ratio"] - 1.0) < 1e-3
 
@@ -150,13 +163,14 @@ def test_the_lqg_is_distilled_into_a_linear_ppo_actor_with_a_privileged_critic()
     from flutter_env.plant.config import EnvConfig
 
     config = load_config(None, scenario="sensors-dagger", algo="ppo")
-    config = dataclasses.replace(config, n_envs=8, distill={**(config.distill or {}), "episodes": 32,
-                                                           "iterations": 1})  # fmt: skip
+    config = dataclasses.replace(config, n_envs=8, distill={**(config.distill or {}), "episodes": 32, "iterations": 1})
     policy_class = config.policy_class()
     kwargs = {**config.resolved_policy_kwargs(), "speed_indices": [], "privileged_dim": 9}
-    model = FastPPO(policy_class, make_training_env(config, 0), device="cpu", n_steps=64, batch_size=64,
-                    policy_kwargs=kwargs)  # fmt: skip
+    model = FastPPO(
+        policy_class, make_training_env(config, 0), device="cpu", n_steps=64, batch_size=64, policy_kwargs=kwargs
+    )
     initialize(model, config, seed=0)
-    policy = LearnedPolicy(model, None, 10.0, 1e-8, EnvConfig(**SENSORS), config.to_dict(),
-                           history=HistorySpec(8, 8), privileged=9)  # fmt: skip
+    policy = LearnedPolicy(
+        model, None, 10.0, 1e-8, EnvConfig(**SENSORS), config.to_dict(), history=HistorySpec(8, 8), privileged=9
+    )
     assert abs(evaluate_against_lqr(policy, SENSORS, episodes=10)["total_cost_ratio"] - 1.0) < 1e-3

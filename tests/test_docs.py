@@ -151,8 +151,21 @@ def test_the_environment_page_generates_its_keyword_table() -> None:
     ext = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(ext)
     rst = ext.pipe_tables_to_rst(["## Arguments", "", "| a | b |", "|---|---|", "| ``x`` | 1 |", "", "after"])
-    assert rst == [".. rubric:: Arguments", "", "", ".. list-table::", "   :header-rows: 1", "", "   * - a",
-                   "     - b", "   * - ``x``", "     - 1", "", "", "after"]  # fmt: skip
+    assert rst == [
+        ".. rubric:: Arguments",
+        "",
+        "",
+        ".. list-table::",
+        "   :header-rows: 1",
+        "",
+        "   * - a",
+        "     - b",
+        "   * - ``x``",
+        "     - 1",
+        "",
+        "",
+        "after",
+    ]
 
 
 def test_the_pages_say_what_is_true_now() -> None:
@@ -162,8 +175,12 @@ def test_the_pages_say_what_is_true_now() -> None:
         re.I,
     )
     pages = [ROOT / "README.md", *DOCS.rglob("*.md")]
-    found = [f"{p.relative_to(ROOT)}: {m.group(0)!r}" for p in pages if "_build" not in p.parts
-             for m in history.finditer(p.read_text(encoding="utf-8"))]  # fmt: skip
+    found = [
+        f"{p.relative_to(ROOT)}: {m.group(0)!r}"
+        for p in pages
+        if "_build" not in p.parts
+        for m in history.finditer(p.read_text(encoding="utf-8"))
+    ]
     assert not found, found
 
 
@@ -182,8 +199,9 @@ def _blocks() -> list[tuple[str, dict[str, str], str]]:
 
 def test_the_install_commands_of_getting_started_exist() -> None:
     pyproject = (ROOT / "pyproject.toml").read_text(encoding="utf-8")
-    extras = set(re.findall(r"^(\w+) = \[", pyproject.split("[project.optional-dependencies]")[1].split("\n[")[0],
-                            re.M))  # fmt: skip
+    extras = set(
+        re.findall(r"^(\w+) = \[", pyproject.split("[project.optional-dependencies]")[1].split("\n[")[0], re.M)
+    )
     commands = [
         line.split("#")[0].strip() for lang, _, body in _blocks() if lang == "bash" for line in body.splitlines()
     ]
@@ -219,8 +237,14 @@ def test_every_example_of_getting_started_runs(tmp_path: Path, monkeypatch: pyte
                     continue
                 words = shlex.split(line[2:])
                 assert words[0] == "flutter-env", line
-                proc = subprocess.run([sys.executable, "-m", "agents", *words[1:]], cwd=tmp_path, env=env,
-                                      capture_output=True, text=True, timeout=900)  # fmt: skip
+                proc = subprocess.run(
+                    [sys.executable, "-m", "agents", *words[1:]],
+                    cwd=tmp_path,
+                    env=env,
+                    capture_output=True,
+                    text=True,
+                    timeout=900,
+                )
                 assert proc.returncode == 0, f"{line}\n{proc.stderr}"
         elif lang == "bash":
             continue  # the install commands: test_the_install_commands_of_getting_started_exist

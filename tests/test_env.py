@@ -31,10 +31,18 @@ CONFIGS = {
     "angles": {"observation": "angles", "obs_noise": 0.001},
     "sensors": {"observation": "sensors", "obs_noise": 0.01},
     "actuator": {"actuator": {"bandwidth": 20.0, "rate_limit": 2.0, "delay": 1}, "observe_actuator": True},
-    "realistic": {"observation": "sensors", "obs_noise": 0.01, "gust": DrydenGust(0.01),
-                  "actuator": {"bandwidth": 20.0, "rate_limit": 2.0, "delay": 1}},
-    "uncertain": {"uncertainty": {"k1": 0.2, "g1": 0.2, "chi": 0.1, "c1": 0.5}, "flow_speed_bias": 0.05,
-                  "observe_flow_speed": True, "faults": {"actuator": "theta1", "kind": "stuck", "at": [1.0, 5.0]}},
+    "realistic": {
+        "observation": "sensors",
+        "obs_noise": 0.01,
+        "gust": DrydenGust(0.01),
+        "actuator": {"bandwidth": 20.0, "rate_limit": 2.0, "delay": 1},
+    },
+    "uncertain": {
+        "uncertainty": {"k1": 0.2, "g1": 0.2, "chi": 0.1, "c1": 0.5},
+        "flow_speed_bias": 0.05,
+        "observe_flow_speed": True,
+        "faults": {"actuator": "theta1", "kind": "stuck", "at": [1.0, 5.0]},
+    },
     "quasi_steady": {"aero": "quasi-steady", "flow_speed": 2.0},
     "fixed_speed_observed": {"observe_flow_speed": True},
     "nonlinear": {"dynamics": "nonlinear", "lift": "stall", "cubic_stiffness": {"g1": 5.0}, "substeps": 2},
@@ -305,16 +313,24 @@ def test_bad_actions_and_options() -> None:
     with pytest.raises(gym.error.ResetNeeded):
         env.unwrapped.step(np.zeros(4))
     env.reset(seed=0)
-    for action, pattern in [(np.zeros(3), r"shape \(4,\)"), (np.zeros((1, 4)), r"shape \(4,\)"),
-                            ([np.nan, 0, 0, 0], "finite"), (np.array([np.inf, 0, 0, 0]), "finite"),
-                            (["a", "b", "c", "d"], "numeric")]:  # fmt: skip
+    for action, pattern in [
+        (np.zeros(3), r"shape \(4,\)"),
+        (np.zeros((1, 4)), r"shape \(4,\)"),
+        ([np.nan, 0, 0, 0], "finite"),
+        (np.array([np.inf, 0, 0, 0]), "finite"),
+        (["a", "b", "c", "d"], "numeric"),
+    ]:
         with pytest.raises(ValueError, match=pattern):
             env.step(action)
     state = env.unwrapped.state
     env.step([0.1, 0.2, 0.3, 0.4])  # a list is fine
     assert not np.array_equal(state, env.unwrapped.state)
-    bad_options = [({"speed": 1}, "unknown reset option"), ({"state": np.zeros(7)}, r"shape \(8,\)"),
-                   ({"state": [np.nan] * 8}, "finite"), ({"flow_speed": -1}, ">= 0")]
+    bad_options = [
+        ({"speed": 1}, "unknown reset option"),
+        ({"state": np.zeros(7)}, r"shape \(8,\)"),
+        ({"state": [np.nan] * 8}, "finite"),
+        ({"flow_speed": -1}, ">= 0"),
+    ]
     for options, pattern in bad_options:
         with pytest.raises(ValueError, match=pattern):
             env.reset(options=options)
@@ -382,8 +398,9 @@ def test_the_episode_length_asked_for_is_the_one_run() -> None:
     assert _episode_length(gym.make("TwoPlateWing-v0", init_scale=0.0, max_episode_steps=30), False) == 30
     with pytest.raises(ValueError, match=r"is 200 steps, but max_episode_steps = 1000.*max_episode_steps=200"):
         gym.make_vec("TwoPlateWing-v0", num_envs=2, vectorization_mode="vector_entry_point", **kw)
-    vector = gym.make_vec("TwoPlateWing-v0", num_envs=2, vectorization_mode="vector_entry_point",
-                          max_episode_steps=200, **kw)  # fmt: skip
+    vector = gym.make_vec(
+        "TwoPlateWing-v0", num_envs=2, vectorization_mode="vector_entry_point", max_episode_steps=200, **kw
+    )
     assert _episode_length(vector, True) == 200 == vector.max_episode_steps
 
 

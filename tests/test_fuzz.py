@@ -25,16 +25,32 @@ from flutter_env.env import TwoPlateWingEnv  # noqa: E402
 from flutter_env.plant.config import EnvConfig, keywords  # noqa: E402
 from flutter_env.vector_env import TwoPlateWingVectorEnv  # noqa: E402
 
-FUZZ = settings(max_examples=60, derandomize=True, deadline=None,
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])  # fmt: skip
+FUZZ = settings(
+    max_examples=60,
+    derandomize=True,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
+)
 
-numbers = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=64), st.integers(-10, 10),
-                    st.sampled_from([0, 0.0, -0.0, 1e-300, 1e300, 0.05, 0.3, 2.5, 1e6]))  # fmt: skip
-values = st.one_of(numbers, st.none(), st.booleans(), st.text(max_size=4), st.lists(numbers, max_size=5),
-                   st.dictionaries(st.text(max_size=3), numbers, max_size=2))  # fmt: skip
+numbers = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True, width=64),
+    st.integers(-10, 10),
+    st.sampled_from([0, 0.0, -0.0, 1e-300, 1e300, 0.05, 0.3, 2.5, 1e6]),
+)
+values = st.one_of(
+    numbers,
+    st.none(),
+    st.booleans(),
+    st.text(max_size=4),
+    st.lists(numbers, max_size=5),
+    st.dictionaries(st.text(max_size=3), numbers, max_size=2),
+)
 #: For keywords also numbers as strings and booleans, alone and inside lists.
-keyword_values = st.one_of(values, st.sampled_from(["0.1", "1", "nan", b"0.2", True, False]),
-                           st.lists(st.one_of(numbers, st.booleans(), st.sampled_from(["0.1", "2"])), max_size=4))
+keyword_values = st.one_of(
+    values,
+    st.sampled_from(["0.1", "1", "nan", b"0.2", True, False]),
+    st.lists(st.one_of(numbers, st.booleans(), st.sampled_from(["0.1", "2"])), max_size=4),
+)
 _HAND = {
     "params": st.one_of(st.sampled_from(["fig2", "fig3", "fig9", ""]), values),
     "aero": st.one_of(st.sampled_from(["paper", "quasi-steady", "potential"]), values),
@@ -48,20 +64,39 @@ _HAND = {
     "observation": st.one_of(st.sampled_from(["state", "angles", "sensors", "pixels"]), values),
     "obs_noise": st.one_of(st.sampled_from([0.0, 0.01, -0.1]), st.lists(numbers, max_size=8), values),
     "observe_actuator": st.one_of(st.booleans(), values),
-    "actuator": st.one_of(st.fixed_dictionaries({}, optional={"bandwidth": numbers, "rate_limit": numbers,
-                                                              "delay": st.integers(-2, 60)}), values),
-    "gust": st.one_of(st.sampled_from([None, {"type": "dryden"}, {"type": "dryden", "scale": 1e-9},
-                                       {"type": "1-cosine", "amplitude": 0.05}, {"type": "sine"}]), values),
-    "uncertainty": st.one_of(st.dictionaries(st.sampled_from(["k1", "g1", "xi", "c1", "k9"]), numbers, max_size=2),
-                             values),
-    "faults": st.one_of(st.fixed_dictionaries({"actuator": st.sampled_from(["phi1", "theta2", "phi3"])},
-                                              optional={"kind": st.sampled_from(["stuck", "loss", "x"]),
-                                                        "effectiveness": numbers, "at": st.tuples(numbers, numbers)}),
-                        values),
+    "actuator": st.one_of(
+        st.fixed_dictionaries({}, optional={"bandwidth": numbers, "rate_limit": numbers, "delay": st.integers(-2, 60)}),
+        values,
+    ),
+    "gust": st.one_of(
+        st.sampled_from(
+            [
+                None,
+                {"type": "dryden"},
+                {"type": "dryden", "scale": 1e-9},
+                {"type": "1-cosine", "amplitude": 0.05},
+                {"type": "sine"},
+            ]
+        ),
+        values,
+    ),
+    "uncertainty": st.one_of(
+        st.dictionaries(st.sampled_from(["k1", "g1", "xi", "c1", "k9"]), numbers, max_size=2), values
+    ),
+    "faults": st.one_of(
+        st.fixed_dictionaries(
+            {"actuator": st.sampled_from(["phi1", "theta2", "phi3"])},
+            optional={
+                "kind": st.sampled_from(["stuck", "loss", "x"]),
+                "effectiveness": numbers,
+                "at": st.tuples(numbers, numbers),
+            },
+        ),
+        values,
+    ),
 }
 #: Every keyword of the declaration is fuzzed: the hand-made strategies above, generic hostile values elsewhere.
-KEYWORDS = {name: st.one_of(_HAND[name], keyword_values) if name in _HAND else keyword_values
-            for name in keywords()}
+KEYWORDS = {name: st.one_of(_HAND[name], keyword_values) if name in _HAND else keyword_values for name in keywords()}
 
 
 def _named(exc: BaseException, kwargs: dict) -> bool:
@@ -124,8 +159,10 @@ VALID: dict[str, tuple[Any, dict[str, Any]]] = {
     "init_scale": ([0.01, 0.1], {}),
     "angle_limit": (0.8, {}),
     "observation": ("angles", {}),
-    "sensors": ([{"type": "accel", "plate": 2, "x": 0.1, "y": 0.5}, {"type": "rate", "dof": "theta1"}],
-                {"observation": "sensors"}),
+    "sensors": (
+        [{"type": "accel", "plate": 2, "x": 0.1, "y": 0.5}, {"type": "rate", "dof": "theta1"}],
+        {"observation": "sensors"},
+    ),
     "observe_actuator": (True, {}),
     "actuator": ({"bandwidth": 5.0, "rate_limit": [2.0, 2.0, 1.0, 1.0], "delay": 1}, {}),
     "obs_noise": ([0.01] * 8, {}),
@@ -210,10 +247,22 @@ def test_env_keywords_refuse_strings_booleans_and_wrong_containers(name: str, va
     assert name in text and "must" in text, text
 
 
-actions = st.one_of(st.lists(numbers, min_size=0, max_size=6), numbers, st.text(max_size=3), st.none(),
-                    st.lists(st.lists(numbers, max_size=4), max_size=2))  # fmt: skip
-options = st.fixed_dictionaries({}, optional={"state": st.one_of(st.lists(numbers, max_size=9), values),
-                                              "flow_speed": values, "seed": values, "params": values})
+actions = st.one_of(
+    st.lists(numbers, min_size=0, max_size=6),
+    numbers,
+    st.text(max_size=3),
+    st.none(),
+    st.lists(st.lists(numbers, max_size=4), max_size=2),
+)
+options = st.fixed_dictionaries(
+    {},
+    optional={
+        "state": st.one_of(st.lists(numbers, max_size=9), values),
+        "flow_speed": values,
+        "seed": values,
+        "params": values,
+    },
+)
 
 
 @FUZZ
@@ -255,20 +304,47 @@ def _cli(argv: list[str]) -> tuple[int, str]:
     return code, err.getvalue()
 
 
-MALFORMED_YAML = ["{", "a: [1, 2", "TwoPlateWing-v0: {n_envs: -1}", "TwoPlateWing-v0: 7", "- just\n- a list",
-                  "TwoPlateWing-v0: {n_envs: 2, n_timesteps: 10, policy: MlpPolicy, gamma: 7}",
-                  "TwoPlateWing-v0: {n_envs: 2, n_timesteps: 10, policy: MlpPolicy, batch_size: sixty}",
-                  "TwoPlateWing-v0: {n_envs: 2, n_timesteps: 10, policy: MlpPolicy, n_steps: -5}",
-                  "TwoPlateWing-v0: {n_envs: 2, n_timesteps: 10, policy: nope.Policy}",
-                  "sets: {quick: {tracks: ideal}}\ntracks: {}", "sets: {q: {tracks: [nope]}}\ntracks: {}",
-                  "tracks: {t: {env: {dt: -1}}}\nsets: {q: {tracks: [t], grid: {speed_factors: [2, 2], "
-                  "max_torques: [0.2], init_scales: [0.05]}}}", "\x00\x01", ""]  # fmt: skip
-ARGS = st.one_of(st.text(max_size=6), st.sampled_from(["-1", "0", "nan", "inf", "1e400", "abc", "k1=", "=1",
-                                                       "k1=-1", "fig9", "1e-9", "2", "--", "k9=1", "/"]))  # fmt: skip
-COMMANDS = [["analyze", "--u-max"], ["analyze", "--n-grid"], ["analyze", "--param"], ["analyze", "--preset"],
-            ["analyze", "--uncertainty"], ["analyze", "--samples"], ["lqr", "--flow-speed"], ["lqr", "--dt"],
-            ["lqr", "--max-torque"], ["lqr", "--param"], ["reproduce", "--n-speeds"], ["inspect"],
-            ["benchmark", "--set"], ["train", "--timesteps"], ["train", "--seed"], ["report"]]  # fmt: skip
+MALFORMED_YAML = [
+    "{",
+    "a: [1, 2",
+    "TwoPlateWing-v0: {n_envs: -1}",
+    "TwoPlateWing-v0: 7",
+    "- just\n- a list",
+    "TwoPlateWing-v0: {n_envs: 2, n_timesteps: 10, policy: MlpPolicy, gamma: 7}",
+    "TwoPlateWing-v0: {n_envs: 2, n_timesteps: 10, policy: MlpPolicy, batch_size: sixty}",
+    "TwoPlateWing-v0: {n_envs: 2, n_timesteps: 10, policy: MlpPolicy, n_steps: -5}",
+    "TwoPlateWing-v0: {n_envs: 2, n_timesteps: 10, policy: nope.Policy}",
+    "sets: {quick: {tracks: ideal}}\ntracks: {}",
+    "sets: {q: {tracks: [nope]}}\ntracks: {}",
+    "tracks: {t: {env: {dt: -1}}}\nsets: {q: {tracks: [t], grid: {speed_factors: [2, 2], "
+    "max_torques: [0.2], init_scales: [0.05]}}}",
+    "\x00\x01",
+    "",
+]
+ARGS = st.one_of(
+    st.text(max_size=6),
+    st.sampled_from(
+        ["-1", "0", "nan", "inf", "1e400", "abc", "k1=", "=1", "k1=-1", "fig9", "1e-9", "2", "--", "k9=1", "/"]
+    ),
+)
+COMMANDS = [
+    ["analyze", "--u-max"],
+    ["analyze", "--n-grid"],
+    ["analyze", "--param"],
+    ["analyze", "--preset"],
+    ["analyze", "--uncertainty"],
+    ["analyze", "--samples"],
+    ["lqr", "--flow-speed"],
+    ["lqr", "--dt"],
+    ["lqr", "--max-torque"],
+    ["lqr", "--param"],
+    ["reproduce", "--n-speeds"],
+    ["inspect"],
+    ["benchmark", "--set"],
+    ["train", "--timesteps"],
+    ["train", "--seed"],
+    ["report"],
+]
 
 
 @pytest.mark.slow
@@ -278,8 +354,11 @@ def test_cli_argument_values_exit_2_with_one_line(command: list[str], value: str
     if value in ("2",) and command[-1] in ("--n-grid", "--n-speeds", "--samples", "--timesteps", "--seed"):
         return  # valid values would run the command for real
     if command[0] in ("inspect", "report") or command == ["benchmark", "--set"]:
-        argv = [*command, value or "x"] if command[0] != "benchmark" else [*command, value or "x", "--out",
-                                                                            "/nonexistent-dir/x"]  # fmt: skip
+        argv = (
+            [*command, value or "x"]
+            if command[0] != "benchmark"
+            else [*command, value or "x", "--out", "/nonexistent-dir/x"]
+        )
     elif command[0] == "reproduce":
         argv = ["reproduce", "--out", "/nonexistent-dir/x", "--n-speeds", value]
     elif command[0] == "train":
@@ -312,7 +391,11 @@ def test_malformed_config_files_exit_2_with_one_line(tmp_path: Path, text: str, 
 def test_cli_paths_that_are_files_or_missing_say_so(tmp_path: Path) -> None:
     a_file = tmp_path / "file"
     a_file.write_text("x")
-    for argv in (["reproduce", "--out", str(a_file / "sub")], ["inspect", str(tmp_path / "missing")],
-                 ["report", str(a_file)], ["benchmark", "--config", str(tmp_path / "missing.yml")]):  # fmt: skip
+    for argv in (
+        ["reproduce", "--out", str(a_file / "sub")],
+        ["inspect", str(tmp_path / "missing")],
+        ["report", str(a_file)],
+        ["benchmark", "--config", str(tmp_path / "missing.yml")],
+    ):
         code, err = _cli(argv)
         assert code == 2 and "Traceback" not in err and "error:" in err.strip().splitlines()[-1], (argv, err)

@@ -83,8 +83,9 @@ def test_shipped_configs_hold_exactly_their_algorithms_arguments(algo: str) -> N
         ("ars", {"previous_action": "yes"}, "previous_action must be true or false, got 'yes'"),
     ],
 )
-def test_config_values_are_checked_for_each_algorithm(tmp_path: Path, algo: str, entry: dict[str, Any],
-                                                      pattern: str) -> None:  # fmt: skip
+def test_config_values_are_checked_for_each_algorithm(
+    tmp_path: Path, algo: str, entry: dict[str, Any], pattern: str
+) -> None:
     with pytest.raises(ValueError, match=pattern) as info:
         load_config(_write(tmp_path, {**BASE, **entry}), algo=algo)
     assert "\n" not in str(info.value)
@@ -117,8 +118,13 @@ def test_a_bad_value_is_one_line_on_the_command_line(tmp_path: Path, capsys: pyt
 
 
 def test_yaml_lists_and_integral_floats_become_what_sb3_expects(tmp_path: Path) -> None:
-    c = load_config(_write(tmp_path, {**BASE, "train_freq": [1, "episode"], "buffer_size": 1.0e5,
-                                      "noise_type": "normal", "noise_std": 0.02}), algo="td3")  # fmt: skip
+    c = load_config(
+        _write(
+            tmp_path,
+            {**BASE, "train_freq": [1, "episode"], "buffer_size": 1.0e5, "noise_type": "normal", "noise_std": 0.02},
+        ),
+        algo="td3",
+    )
     assert c.model_kwargs()["train_freq"] == (1, "episode")
     assert c.noise_type == "normal" and c.noise_std == 0.02
     assert load_config(_write(tmp_path, {**BASE, "ent_coef": "auto_0.1"}), algo="sac").hyperparams["ent_coef"]
@@ -133,8 +139,12 @@ def test_parse_seeds() -> None:
 
 
 def test_time_to_target_is_the_first_held_out_crossing() -> None:
-    curve = [{"seconds": 1.0, "best_test_total_cost_ratio": None}, {"seconds": 2.0, "best_test_total_cost_ratio": 1.2},
-             {"seconds": 3.0, "best_test_total_cost_ratio": 1.04}, {"seconds": 4.0, "best_test_total_cost_ratio": 1.01}]
+    curve = [
+        {"seconds": 1.0, "best_test_total_cost_ratio": None},
+        {"seconds": 2.0, "best_test_total_cost_ratio": 1.2},
+        {"seconds": 3.0, "best_test_total_cost_ratio": 1.04},
+        {"seconds": 4.0, "best_test_total_cost_ratio": 1.01},
+    ]
     assert time_to_target(curve) == 3.0
     assert time_to_target(curve, target=1.0) is None
 
@@ -143,9 +153,19 @@ def test_total_cost_ratio_weighs_episodes_by_their_cost() -> None:
     T, N = 3, 2
     zeros = np.zeros((T, N))
     state_cost = np.array([[1.0, 10.0], [0.0, 0.0], [0.0, 0.0]])
-    batch = EpisodeBatch(np.full((T + 1, N, 8), 0.01), np.zeros((T, N, 4)), state_cost, zeros,
-                         np.zeros(N, bool), np.full(N, T), np.full(N, 0.3), 0.1, 0.5, np.full(4, 0.2),
-                         ("phi1", "phi2", "theta1", "theta2"))  # fmt: skip
+    batch = EpisodeBatch(
+        np.full((T + 1, N, 8), 0.01),
+        np.zeros((T, N, 4)),
+        state_cost,
+        zeros,
+        np.zeros(N, bool),
+        np.full(N, T),
+        np.full(N, 0.3),
+        0.1,
+        0.5,
+        np.full(4, 0.2),
+        ("phi1", "phi2", "theta1", "theta2"),
+    )
     m = episode_metrics(batch, np.array([0.5, 10.0]))
     assert m["cost_ratio_vs_lqr"] == pytest.approx((2.0 + 1.0) / 2)
     assert m["total_cost_ratio"] == pytest.approx(11.0 / 10.5)
@@ -252,8 +272,19 @@ def test_run_folder_is_complete_and_a_rerun_reuses_it(smoke_run: Path, capsys: p
     from agents.learning.policy_io import load_policy
     from agents.learning.train import train
 
-    for name in ("run.json", "model.zip", "best_model.zip", "vecnormalize.npz", "best_vecnormalize.pkl",
-                 "config.yml", "meta.json", "evaluation.json", "evaluations.npz", "curve.json", COMPLETE):  # fmt: skip
+    for name in (
+        "run.json",
+        "model.zip",
+        "best_model.zip",
+        "vecnormalize.npz",
+        "best_vecnormalize.pkl",
+        "config.yml",
+        "meta.json",
+        "evaluation.json",
+        "evaluations.npz",
+        "curve.json",
+        COMPLETE,
+    ):
         assert (smoke_run / name).is_file(), name
     assert not (smoke_run / "checkpoints").exists()  # removed once the run is complete
     assert not list(smoke_run.glob(".*partial"))
@@ -289,8 +320,9 @@ def test_missing_normalization_fails_loudly(smoke_run: Path, tmp_path: Path) -> 
 
 
 @pytest.mark.slow
-def test_an_incomplete_run_is_named_by_every_command(smoke_run: Path, tmp_path: Path,
-                                                     capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+def test_an_incomplete_run_is_named_by_every_command(
+    smoke_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     import shutil
 
     from agents.learning.policy_io import load_policy
@@ -323,8 +355,9 @@ def _interrupt_at(steps: int) -> Any:
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("algo", "total", "stop", "every"), [("ppo", 768, 600, 256), ("td3", 240, 150, 40)])
-def test_resume_after_an_interruption_ends_with_the_same_model(tmp_path: Path, algo: str, total: int, stop: int,
-                                                               every: int) -> None:  # fmt: skip
+def test_resume_after_an_interruption_ends_with_the_same_model(
+    tmp_path: Path, algo: str, total: int, stop: int, every: int
+) -> None:
     from agents.learning.config import ALGORITHMS
     from agents.learning.policy_io import load_model
     from agents.learning.train import TrainingInterrupted, train
@@ -332,8 +365,11 @@ def test_resume_after_an_interruption_ends_with_the_same_model(tmp_path: Path, a
     config = load_config(None, scenario="smoke", algo=algo)
     kwargs = {"seed": 5, "timesteps": total, "eval_freq": every, "checkpoint_freq": every, **FAST}
     straight = train(config, tmp_path / "straight", **kwargs)
-    with pytest.raises(TrainingInterrupted, match=r"kept the checkpoint at \d+ timesteps .*`flutter-env train "
-                                                  r"--resume --out") as info:  # fmt: skip
+    with pytest.raises(
+        TrainingInterrupted,
+        match=r"kept the checkpoint at \d+ timesteps .*`flutter-env train "
+        r"--resume --out",
+    ) as info:
         train(config, tmp_path / "cut", callbacks=[_interrupt_at(stop)], **kwargs)
     assert isinstance(info.value, KeyboardInterrupt) and 0 < info.value.checkpoint <= stop
     resumed = train(config, tmp_path / "cut", resume=True, **kwargs)
@@ -343,13 +379,15 @@ def test_resume_after_an_interruption_ends_with_the_same_model(tmp_path: Path, a
     for key, value in _params(a).items():
         assert torch.equal(value, _params(b)[key]), key
     drop = ("train_seconds",)
-    assert {k: v for k, v in resumed.evaluation.items() if k not in drop} == \
-        {k: v for k, v in straight.evaluation.items() if k not in drop}
+    assert {k: v for k, v in resumed.evaluation.items() if k not in drop} == {
+        k: v for k, v in straight.evaluation.items() if k not in drop
+    }
     assert [e["eval_cost"] for e in resumed.curve] == [e["eval_cost"] for e in straight.curve]
 
 
 def test_an_interrupted_train_command_says_how_to_resume_and_exits_130(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     import agents.learning.train as train_module
 
     def interrupted(config: Any, out: Any, **kwargs: Any) -> Any:
@@ -364,8 +402,21 @@ def test_an_interrupted_train_command_says_how_to_resume_and_exits_130(
 
 @pytest.mark.slow
 def test_seeds_on_two_ray_workers_equal_the_sequential_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    args = ["train", "--scenario", "smoke", "--seeds", "0-1", "--eval-freq", "256", "--eval-episodes", "3",
-            "--test-episodes", "10", "--checkpoint-freq", "0"]  # fmt: skip
+    args = [
+        "train",
+        "--scenario",
+        "smoke",
+        "--seeds",
+        "0-1",
+        "--eval-freq",
+        "256",
+        "--eval-episodes",
+        "3",
+        "--test-episodes",
+        "10",
+        "--checkpoint-freq",
+        "0",
+    ]
     code, out, _ = _cli([*args, "--out", str(tmp_path / "seq")], capsys)
     assert code == 0 and "IQM sum J / sum J_ref" in out
     code, out, _ = _cli([*args, "--out", str(tmp_path / "ray"), "--workers", "2"], capsys)
@@ -384,8 +435,26 @@ def test_seeds_on_two_ray_workers_equal_the_sequential_run(tmp_path: Path, capsy
 @pytest.mark.slow
 def test_a_sweep_without_test_episodes_reports_its_runs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     # (the progress line once formatted the missing held-out ratios and crashed after the first run)
-    code, out, _ = _cli(["train", "--scenario", "smoke", "--seeds", "0-1", "--eval-freq", "256", "--eval-episodes",
-                         "3", "--test-episodes", "0", "--checkpoint-freq", "0", "--out", str(tmp_path)], capsys)
+    code, out, _ = _cli(
+        [
+            "train",
+            "--scenario",
+            "smoke",
+            "--seeds",
+            "0-1",
+            "--eval-freq",
+            "256",
+            "--eval-episodes",
+            "3",
+            "--test-episodes",
+            "0",
+            "--checkpoint-freq",
+            "0",
+            "--out",
+            str(tmp_path),
+        ],
+        capsys,
+    )
     assert code == 0
     assert out.count("no held-out test (--test-episodes 0)") == 2
     assert "| ppo-smoke (no held-out test) | 2 | n/a [n/a, n/a] |" in out
@@ -406,8 +475,14 @@ def test_recurrent_and_sac_smoke_runs_reload_and_act(tmp_path: Path) -> None:
     policy = load_policy(tmp_path / "lstm")
     assert policy.recurrent and policy.stateful
     a = rollout(policy, episodes=2, seed=7, env_kwargs=config.env_kwargs, max_steps=20, check_free_motion=False)
-    b = rollout(load_policy(tmp_path / "lstm"), episodes=2, seed=7, env_kwargs=config.env_kwargs, max_steps=20,
-                check_free_motion=False)  # fmt: skip
+    b = rollout(
+        load_policy(tmp_path / "lstm"),
+        episodes=2,
+        seed=7,
+        env_kwargs=config.env_kwargs,
+        max_steps=20,
+        check_free_motion=False,
+    )
     np.testing.assert_array_equal(a.states, b.states)
     config = load_config(None, scenario="smoke", algo="sac")
     config.frame_stack = 2
@@ -420,8 +495,16 @@ def test_tune_shares_a_study_through_its_storage_and_writes_a_trainable_config(t
     from agents.learning.tune import tune
 
     storage = f"sqlite:///{tmp_path / 'tune.db'}"
-    kwargs = {"storage": storage, "scenario": "smoke", "timesteps": 128, "n_evaluations": 2, "eval_episodes": 2,
-              "n_startup_trials": 1, "out": tmp_path / "best.yml", "log": lambda _: None}  # fmt: skip
+    kwargs = {
+        "storage": storage,
+        "scenario": "smoke",
+        "timesteps": 128,
+        "n_evaluations": 2,
+        "eval_episodes": 2,
+        "n_startup_trials": 1,
+        "out": tmp_path / "best.yml",
+        "log": lambda _: None,
+    }
     first = tune("td3", trials=2, sampler_seed=0, **kwargs)
     second = tune("td3", trials=1, sampler_seed=1, **kwargs)  # another process would do the same
     assert first.study_name == second.study_name == "td3-TwoPlateWing-v0-smoke"
@@ -442,8 +525,14 @@ def test_fast_ppo_makes_exactly_sb3s_updates() -> None:
     models = []
     for cls in (PPO, FastPPO):
         env = make_training_env(config, 0)
-        model = cls(config.policy_class(), env, policy_kwargs=config.resolved_policy_kwargs(), seed=0, device="cpu",
-                    **config.model_kwargs())  # fmt: skip
+        model = cls(
+            config.policy_class(),
+            env,
+            policy_kwargs=config.resolved_policy_kwargs(),
+            seed=0,
+            device="cpu",
+            **config.model_kwargs(),
+        )
         model.learn(3 * config.n_envs * model.n_steps)
         models.append(_params(model))
     for key, value in models[0].items():
@@ -483,8 +572,9 @@ def test_iqm_is_rliables_aggregate_iqm_bit_for_bit_and_its_interval_is_reproduci
     np.random.seed(1)  # noqa: NPY002  (rliable draws from numpy's global generator)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FutureWarning)
-        point, interval = rly.get_interval_estimates({"x": x}, lambda s: np.array([metrics.aggregate_iqm(s)]),
-                                                     reps=300, random_state=np.random.RandomState(1))  # fmt: skip
+        point, interval = rly.get_interval_estimates(
+            {"x": x}, lambda s: np.array([metrics.aggregate_iqm(s)]), reps=300, random_state=np.random.RandomState(1)
+        )
     np.random.seed(99)  # noqa: NPY002
     before = np.random.get_state()[1].copy()  # noqa: NPY002
     assert iqm_interval(x, reps=300, seed=1) == (point["x"][0], interval["x"][0, 0], interval["x"][1, 0])

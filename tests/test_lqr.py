@@ -53,7 +53,9 @@ def test_lqr_is_built_from_the_env_matrices_with_dt_weights() -> None:
     np.testing.assert_allclose(controller.P, P, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(
         np.sort_complex(controller.closed_loop_eigenvalues),
-        np.sort_complex(np.linalg.eigvals(lm.discrete.Ad - lm.discrete.Bd @ K)), atol=1e-12)
+        np.sort_complex(np.linalg.eigvals(lm.discrete.Ad - lm.discrete.Bd @ K)),
+        atol=1e-12,
+    )
     # expected cost over the initial distribution, and its Monte Carlo check
     assert controller.expected_cost() == pytest.approx(0.05**2 * np.trace(P[:4, :4]))
     rng = np.random.default_rng(0)
@@ -134,8 +136,9 @@ def _episode_cost_at(env, controller, seed, u):
 def test_sb3_evaluate_policy_scores_lqr() -> None:
     vec = make_vec_env("TwoPlateWing-v0", n_envs=2, seed=0, env_kwargs={"max_torque": 1e3})
     controller = LQRController.from_env(vec)
-    returns, lengths = evaluate_policy(controller, vec, n_eval_episodes=8, deterministic=True,
-                                       return_episode_rewards=True)  # fmt: skip
+    returns, lengths = evaluate_policy(
+        controller, vec, n_eval_episodes=8, deterministic=True, return_episode_rewards=True
+    )
     assert lengths == [1000] * 8  # stabilized episodes run to the time limit
     # unsaturated: each return is -x0' P x0 for a random x0, so their mean is near -E[x0' P x0]
     expected = controller.expected_cost()
@@ -181,8 +184,7 @@ def test_closed_loop_boundaries() -> None:
     assert report.open_loop_flutter_speed == pytest.approx(uf)
     assert report.ratio > 1.5 and report.above_design.critical_speed > 1.1 * uf
     # a zero gain is the open loop
-    zero = closed_loop_speeds(np.zeros((4, 8)), PRESETS["fig2"], actuated=("phi1", "phi2", "theta1", "theta2"),
-                              dt=0.1)  # fmt: skip
+    zero = closed_loop_speeds(np.zeros((4, 8)), PRESETS["fig2"], actuated=("phi1", "phi2", "theta1", "theta2"), dt=0.1)
     assert zero.speeds.flutter_speed == pytest.approx(uf, abs=1e-9)
     sched = ScheduledLQRController.from_env(gym.make("TwoPlateWing-v0", flow_speed=(0.2, 2.0)), speeds=5)
     assert closed_loop_speeds(sched, u_max=2.0, n_grid=41).speeds.critical_speed is None
@@ -201,8 +203,13 @@ def test_saturated_boundary_by_simulation() -> None:
 
 @pytest.mark.slow
 def test_lqr_cli_json() -> None:
-    proc = subprocess.run([sys.executable, "-m", "agents", "lqr", "--preset", "fig2", "--flow-speed",
-                           "0.3", "--json"], capture_output=True, text=True, check=True, timeout=300)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-m", "agents", "lqr", "--preset", "fig2", "--flow-speed", "0.3", "--json"],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=300,
+    )
     out = json.loads(proc.stdout)
     for key in ("K", "closed_loop_eigenvalues", "expected_cost", "closed_loop_flutter_speed"):
         assert key in out
@@ -210,6 +217,10 @@ def test_lqr_cli_json() -> None:
     assert all(np.hypot(re, im) < 1 for re, im in out["closed_loop_eigenvalues"])
     c = LQRController.from_env(gym.make("TwoPlateWing-v0"))
     assert out["expected_cost"] == pytest.approx(c.expected_cost(), rel=1e-12)
-    bad = subprocess.run([sys.executable, "-m", "agents", "lqr", "--param", "gamma1=0", "--actuated",
-                          "theta1"], capture_output=True, text=True, timeout=300)  # fmt: skip
+    bad = subprocess.run(
+        [sys.executable, "-m", "agents", "lqr", "--param", "gamma1=0", "--actuated", "theta1"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert bad.returncode == 2 and "not stabilizable" in bad.stderr

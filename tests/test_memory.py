@@ -35,11 +35,16 @@ def test_the_jth_reading_is_that_of_j_steps_ago_and_the_start_is_zeros() -> None
     assert h.features[0, 6] == 1.0 and h.features[1, 6] == -1.0
 
 
-@pytest.mark.parametrize(("value", "pattern"), [({"readings": 0}, "readings must be an integer in 1..256"),
-                                                ({"readings": 2, "actions": -1}, "actions must be an integer in 0"),
-                                                ({"actions": 2}, "history needs 'readings'"),
-                                                ({"readings": 2, "frames": 3}, r"unknown key\(s\) \['frames'\]"),
-                                                ("8", "history must be a mapping")])  # fmt: skip
+@pytest.mark.parametrize(
+    ("value", "pattern"),
+    [
+        ({"readings": 0}, "readings must be an integer in 1..256"),
+        ({"readings": 2, "actions": -1}, "actions must be an integer in 0"),
+        ({"actions": 2}, "history needs 'readings'"),
+        ({"readings": 2, "frames": 3}, r"unknown key\(s\) \['frames'\]"),
+        ("8", "history must be a mapping"),
+    ],
+)
 def test_bad_history_names_itself(value: Any, pattern: str) -> None:
     with pytest.raises(ValueError, match=pattern):
         HistorySpec.parse(value)
@@ -58,8 +63,9 @@ def test_the_config_key_is_checked_and_kept() -> None:
 def test_vec_history_follows_the_native_env_across_episode_ends() -> None:
     from agents.learning.train import make_training_env
 
-    config = dataclasses.replace(load_config(None, scenario="smoke", algo="ars"), env_kwargs=SENSORS,
-                                 history={"readings": 3, "actions": 2})  # fmt: skip
+    config = dataclasses.replace(
+        load_config(None, scenario="smoke", algo="ars"), env_kwargs=SENSORS, history={"readings": 3, "actions": 2}
+    )
     env = make_training_env(config, 0)  # smoke: 8 envs, episodes of 50 steps
     assert env.observation_space.shape == (3 * 4 + 2 * 4,)
     rng = np.random.default_rng(0)
@@ -112,14 +118,14 @@ def test_the_learned_policy_rebuilds_the_training_input() -> None:
     from agents.learning.train import make_training_env
     from flutter_env.plant.config import EnvConfig
 
-    config = dataclasses.replace(load_config(None, scenario="smoke", algo="ars"), env_kwargs=SENSORS,
-                                 history={"readings": 3, "actions": 2})  # fmt: skip
+    config = dataclasses.replace(
+        load_config(None, scenario="smoke", algo="ars"), env_kwargs=SENSORS, history={"readings": 3, "actions": 2}
+    )
     env = make_training_env(config, 0)
     model = BatchedARS(ScaledLinearPolicy, env, seed=0, **config.model_kwargs())
     rng = np.random.default_rng(2)
     model.policy.load_from_vector(rng.normal(0, 0.01, model.n_params).astype(np.float32))
-    policy = LearnedPolicy(model, None, 10.0, 1e-8, EnvConfig(**SENSORS), config.to_dict(),
-                           history=HistorySpec(3, 2))  # fmt: skip
+    policy = LearnedPolicy(model, None, 10.0, 1e-8, EnvConfig(**SENSORS), config.to_dict(), history=HistorySpec(3, 2))
     obs = env.reset()
     raw = obs[:, :4]
     memory, start = None, np.ones(env.num_envs, dtype=bool)

@@ -30,8 +30,7 @@ FIG2 = PRESETS["fig2"]
 
 
 def test_presets_are_section5_of_the_paper() -> None:
-    common = dict(l=1.0, a=0.25, b=0.25, gamma1=0.5, gamma2=0.5, xi=0.125, chi=1.0,
-                  c1=0.1, c2=0.1, d1=0.1, d2=0.1)  # fmt: skip
+    common = dict(l=1.0, a=0.25, b=0.25, gamma1=0.5, gamma2=0.5, xi=0.125, chi=1.0, c1=0.1, c2=0.1, d1=0.1, d2=0.1)
     assert PRESETS["fig2"] == WingParams(**common, g1=1.0, g2=0.5, k1=0.1, k2=0.05)
     assert PRESETS["fig3"] == WingParams(**common, g1=0.1, g2=0.05, k1=1.0, k2=0.5)
 
@@ -94,11 +93,26 @@ def test_from_dimensional_recovers_a_preset_and_its_scales() -> None:
     # choose C rho such that chi = 1
     rho = 2 * p.chi * k0 / (C * (l1 * omega0) ** 2 * l1**3)
     scales = from_dimensional(
-        m=m, l1=l1, l2=p.l * l1, a=p.a * l1, b=p.b * l1, k0=k0,
-        k1=p.k1 * k0, k2=p.k2 * k0, g1=p.g1 * k0, g2=p.g2 * k0,
-        c1=p.c1 * k0 / omega0, c2=p.c2 * k0 / omega0, d1=p.d1 * k0 / omega0, d2=p.d2 * k0 / omega0,
-        C=C, rho=rho, xi=p.xi * l1, gamma1=p.gamma1 * l1, gamma2=p.gamma2 * l1,
-    )  # fmt: skip
+        m=m,
+        l1=l1,
+        l2=p.l * l1,
+        a=p.a * l1,
+        b=p.b * l1,
+        k0=k0,
+        k1=p.k1 * k0,
+        k2=p.k2 * k0,
+        g1=p.g1 * k0,
+        g2=p.g2 * k0,
+        c1=p.c1 * k0 / omega0,
+        c2=p.c2 * k0 / omega0,
+        d1=p.d1 * k0 / omega0,
+        d2=p.d2 * k0 / omega0,
+        C=C,
+        rho=rho,
+        xi=p.xi * l1,
+        gamma1=p.gamma1 * l1,
+        gamma2=p.gamma2 * l1,
+    )
     for name, value in p.numeric().items():
         assert getattr(scales.params, name) == pytest.approx(value, rel=1e-12), name
     assert scales.params.aero == p.aero == "paper"
@@ -109,8 +123,27 @@ def test_from_dimensional_recovers_a_preset_and_its_scales() -> None:
 
 
 def test_from_dimensional_errors_name_the_quantity() -> None:
-    kw = dict(m=1.0, l1=1.0, l2=1.0, a=0.25, b=0.25, k0=1.0, k1=0.1, k2=0.05, g1=1.0, g2=0.5,
-              c1=0.1, c2=0.1, d1=0.1, d2=0.1, C=1.0, rho=1.0, xi=0.125, gamma1=0.5, gamma2=0.5)  # fmt: skip
+    kw = dict(
+        m=1.0,
+        l1=1.0,
+        l2=1.0,
+        a=0.25,
+        b=0.25,
+        k0=1.0,
+        k1=0.1,
+        k2=0.05,
+        g1=1.0,
+        g2=0.5,
+        c1=0.1,
+        c2=0.1,
+        d1=0.1,
+        d2=0.1,
+        C=1.0,
+        rho=1.0,
+        xi=0.125,
+        gamma1=0.5,
+        gamma2=0.5,
+    )
     # omega0^2 = k0 / (m l1^3 (a + b)) = 2, chi = C rho omega0^2 / 2 = 1
     assert from_dimensional(**kw).params.chi == pytest.approx(1.0)
     with pytest.raises(InvalidParameterError, match="rho must be > 0"):
@@ -145,8 +178,7 @@ def test_matrices_vectorize_over_speed() -> None:
     for i, ui in enumerate(u):
         np.testing.assert_array_equal(A[i], state_matrix(FIG2, ui))
         M = mass_matrix(FIG2)
-        expected = np.block([[np.zeros((4, 4)), np.eye(4)],
-                             [-np.linalg.solve(M, K[i]), -np.linalg.solve(M, C[i])]])  # fmt: skip
+        expected = np.block([[np.zeros((4, 4)), np.eye(4)], [-np.linalg.solve(M, K[i]), -np.linalg.solve(M, C[i])]])
         np.testing.assert_allclose(A[i], expected, atol=1e-14)
 
 
@@ -261,9 +293,15 @@ def test_first_order_columns_are_the_state_space_of_each_wing_at_its_speed() -> 
     """The batched matrices of per-episode plants (one wing a column) equal the one-wing ones (different
     wings and speeds, with masses that differ and masses that repeat)."""
     rng = np.random.default_rng(5)
-    wings = [FIG2.replace(k1=float(rng.uniform(0.05, 0.2)), g1=float(rng.uniform(0.5, 2.0)),
-                          chi=float(rng.uniform(0.5, 1.5)), l=float(rng.choice([0.8, 1.0])))
-             for _ in range(12)]  # fmt: skip
+    wings = [
+        FIG2.replace(
+            k1=float(rng.uniform(0.05, 0.2)),
+            g1=float(rng.uniform(0.5, 2.0)),
+            chi=float(rng.uniform(0.5, 1.5)),
+            l=float(rng.choice([0.8, 1.0])),
+        )
+        for _ in range(12)
+    ]
     u = rng.uniform(0.0, 3.0, 12)
     fields = {n: np.array([getattr(w, n) for w in wings]) for n in WingParams.names()}
     fields["aero"] = "paper"

@@ -35,12 +35,23 @@ def _random_params(rng: np.random.Generator, aero: str) -> WingParams:
     l = rng.uniform(0.3, 2.5)
     a, b = rng.uniform(0.05, 0.6, size=2)
     return WingParams(
-        l=l, a=a, b=b, gamma1=rng.uniform(0, 1), gamma2=rng.uniform(0, l),
-        xi=rng.uniform(-b, a), chi=rng.uniform(0.1, 3),
-        c1=rng.uniform(0, .3), c2=rng.uniform(0, .3), d1=rng.uniform(0, .3), d2=rng.uniform(0, .3),
-        k1=rng.uniform(.05, 2), k2=rng.uniform(.05, 2), g1=rng.uniform(.05, 2), g2=rng.uniform(.05, 2),
+        l=l,
+        a=a,
+        b=b,
+        gamma1=rng.uniform(0, 1),
+        gamma2=rng.uniform(0, l),
+        xi=rng.uniform(-b, a),
+        chi=rng.uniform(0.1, 3),
+        c1=rng.uniform(0, 0.3),
+        c2=rng.uniform(0, 0.3),
+        d1=rng.uniform(0, 0.3),
+        d2=rng.uniform(0, 0.3),
+        k1=rng.uniform(0.05, 2),
+        k2=rng.uniform(0.05, 2),
+        g1=rng.uniform(0.05, 2),
+        g2=rng.uniform(0.05, 2),
         aero=aero,
-    )  # fmt: skip
+    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -61,8 +72,9 @@ def test_linearization_at_rest_equals_state_space(aero: str, seed: int) -> None:
             model = NonlinearModel(p, lift=lift, stall_angle=0.15, cubic_stiffness={"g1": 3.0, "k2": -1.0})
             lin = model.linearize(u)
             for name in ("A", "B", "G"):
-                np.testing.assert_allclose(getattr(lin, name), getattr(ss, name), rtol=1e-12, atol=1e-12,
-                                           err_msg=f"{name}, lift={lift}, u={u}")  # fmt: skip
+                np.testing.assert_allclose(
+                    getattr(lin, name), getattr(ss, name), rtol=1e-12, atol=1e-12, err_msg=f"{name}, lift={lift}, u={u}"
+                )
 
 
 def test_linearization_sees_a_changed_model() -> None:
@@ -78,8 +90,9 @@ def test_equations_are_odd() -> None:
     first correction to the linear model is cubic (see the small-amplitude test)."""
     rng = np.random.default_rng(1)
     for aero in ("paper", "quasi-steady"):
-        model = NonlinearModel(get_preset("fig2", aero=aero), lift="stall", cubic_stiffness={"g2": 2.0},
-                               freeplay={"phi1": 0.02})  # fmt: skip
+        model = NonlinearModel(
+            get_preset("fig2", aero=aero), lift="stall", cubic_stiffness={"g2": 2.0}, freeplay={"phi1": 0.02}
+        )
         x, tau, w = rng.normal(scale=0.3, size=(16, 8)), rng.normal(scale=0.1, size=(16, 4)), rng.normal(size=16)
         np.testing.assert_allclose(model.rhs(-x, -tau, -w, 0.4), -model.rhs(x, tau, w, 0.4), rtol=1e-13, atol=1e-15)
 
@@ -145,8 +158,9 @@ def test_rk4_agrees_with_solve_ivp() -> None:
     model = NonlinearModel(get_preset("fig2"), lift="stall", stall_angle=0.1, cubic_stiffness={"g1": 2.0})
     x0 = np.array([0.3, -0.2, 0.1, -0.15, 0.05, 0.0, 0.2, -0.1])
     tau, w, u, T = np.array([0.01, -0.02, 0.005, 0.0]), 0.02, 0.3, 10.0
-    ref = solve_ivp(lambda t, x: np.array(model.rhs_scalar(x, tau, w, u)), (0, T), x0, method="DOP853",
-                    rtol=1e-10, atol=1e-13).y[:, -1]  # fmt: skip
+    ref = solve_ivp(
+        lambda t, x: np.array(model.rhs_scalar(x, tau, w, u)), (0, T), x0, method="DOP853", rtol=1e-10, atol=1e-13
+    ).y[:, -1]
     xs = {h: np.array(model.step_scalar(x0, tau, w, u, dt=T, substeps=round(T / h))) for h in (0.1, 0.05)}
     err = {h: np.abs(x - ref).max() for h, x in xs.items()}
     richardson = np.abs(xs[0.1] - xs[0.05]).max() * 16 / 15
@@ -159,8 +173,15 @@ def test_rk4_agrees_with_solve_ivp() -> None:
 def _converged(model: NonlinearModel, x0: np.ndarray, u: float, dt: float, n: int) -> np.ndarray:
     """The same equations integrated by DOP853 at rtol 1e-12, sampled after each of ``n`` steps."""
     t = dt * np.arange(1, n + 1)
-    return solve_ivp(lambda _, x: np.array(model.rhs_scalar(x, None, 0.0, u)), (0, t[-1]), x0, method="DOP853",
-                     rtol=1e-12, atol=1e-14, t_eval=t).y.T  # fmt: skip
+    return solve_ivp(
+        lambda _, x: np.array(model.rhs_scalar(x, None, 0.0, u)),
+        (0, t[-1]),
+        x0,
+        method="DOP853",
+        rtol=1e-12,
+        atol=1e-14,
+        t_eval=t,
+    ).y.T
 
 
 def _env_run(x0: np.ndarray, n: int, **kwargs: object) -> np.ndarray:
@@ -252,16 +273,24 @@ def test_fastest_rate_is_the_fastest_linear_mode() -> None:
 def test_polynomial_sine_and_cosine_of_the_compiled_step() -> None:
     """The compiled step's sin and cos (fdlibm's polynomials) agree with libm's to a few 1e-16."""
     rng = np.random.default_rng(0)
-    x = np.concatenate([np.linspace(-40.0, 40.0, 20001), rng.normal(scale=0.3, size=5000),
-                        rng.uniform(-1e6, 1e6, size=2000), [0.0, -0.0, math.pi / 4, math.pi / 2, -math.pi]])
+    x = np.concatenate(
+        [
+            np.linspace(-40.0, 40.0, 20001),
+            rng.normal(scale=0.3, size=5000),
+            rng.uniform(-1e6, 1e6, size=2000),
+            [0.0, -0.0, math.pi / 4, math.pi / 2, -math.pi],
+        ]
+    )
     s, c = np.array([_nonlinear_generated.poly_sincos(float(v)) for v in x]).T
     tol = 4e-16 * np.maximum(1.0, np.abs(x) / 1e4)  # (the reduction's error grows with |x|)
     assert np.all(np.abs(s - np.sin(x)) <= tol) and np.all(np.abs(c - np.cos(x)) <= tol)
     small = np.abs(x) < 0.5  # near zero: relative accuracy
     assert np.all(np.abs(s[small] - np.sin(x[small])) <= 2 * np.spacing(np.abs(np.sin(x[small]))))
     with np.errstate(invalid="ignore"):
-        assert all(math.isnan(v) for v in (*_nonlinear_generated.poly_sincos(math.nan),
-                                           *_nonlinear_generated.poly_sincos(-math.inf)))  # fmt: skip
+        assert all(
+            math.isnan(v)
+            for v in (*_nonlinear_generated.poly_sincos(math.nan), *_nonlinear_generated.poly_sincos(-math.inf))
+        )
 
 
 @pytest.mark.parametrize("per_wing", [False, True])
@@ -277,8 +306,7 @@ def test_compiled_step_is_the_generated_loop(per_wing: bool) -> None:
     compiled = model.step(x, tau, w, u, dt=0.1, substeps=2)
     flags, K = model.loop_arguments
     gen = _nonlinear_generated
-    loop = gen.make_rk4_columns(*flags, per_wing, gen.poly_sin, gen.poly_cos, math.sqrt, math.tanh,
-                                max, min)  # fmt: skip
+    loop = gen.make_rk4_columns(*flags, per_wing, gen.poly_sin, gen.poly_cos, math.sqrt, math.tanh, max, min)
     out = np.empty((8, n))
     loop(x.T.copy(), tau.T.copy(), w, u, 1.0 / u, K, 0.05, 2, out)
     np.testing.assert_array_equal(compiled, out.T)
@@ -291,8 +319,9 @@ def test_compiled_step_is_the_generated_loop(per_wing: bool) -> None:
 @pytest.mark.parametrize("freeplay", [None, {"theta1": 0.03, "k2": 0.01}])
 def test_batch_and_scalar_entry_points_agree(lift: str, freeplay: dict | None) -> None:
     rng = np.random.default_rng(3)
-    model = NonlinearModel(get_preset("fig3", aero="quasi-steady"), lift=lift, freeplay=freeplay,
-                           cubic_stiffness={"g2": 5.0})  # fmt: skip
+    model = NonlinearModel(
+        get_preset("fig3", aero="quasi-steady"), lift=lift, freeplay=freeplay, cubic_stiffness={"g2": 5.0}
+    )
     n = 12
     x, tau = rng.normal(scale=0.3, size=(n, 8)), rng.normal(scale=0.1, size=(n, 4))
     w, u = rng.normal(scale=0.05, size=n), rng.uniform(0, 2, size=n)
@@ -302,8 +331,9 @@ def test_batch_and_scalar_entry_points_agree(lift: str, freeplay: dict | None) -
     E = model.energy(x)
     for i in range(n):
         np.testing.assert_allclose(model.rhs_scalar(x[i], tau[i], w[i], u[i]), f[i], rtol=1e-13, atol=1e-13)
-        np.testing.assert_allclose(model.step_scalar(x[i], tau[i], w[i], u[i], dt=0.1, substeps=3), xn[i],
-                                   rtol=1e-13, atol=1e-13)  # fmt: skip
+        np.testing.assert_allclose(
+            model.step_scalar(x[i], tau[i], w[i], u[i], dt=0.1, substeps=3), xn[i], rtol=1e-13, atol=1e-13
+        )
         assert model.energy_scalar(x[i]) == pytest.approx(E[i], rel=1e-13)
     # the environments' one-wing step is the compiled batch step on one column: the same floats
     stepper = pickle.loads(pickle.dumps(model.scalar_stepper(u[1], dt=0.1, substeps=3)))
@@ -322,8 +352,9 @@ def test_one_wing_per_row() -> None:
     f = many.step(x, None, 0.01, u, dt=0.2, substeps=2)
     for i, p in enumerate(wings):
         one = NonlinearModel(p, lift="stall", cubic_stiffness={"g1": 1.0})
-        np.testing.assert_allclose(one.step_scalar(x[i], None, 0.01, u[i], dt=0.2, substeps=2), f[i],
-                                   rtol=1e-13, atol=1e-13)  # fmt: skip
+        np.testing.assert_allclose(
+            one.step_scalar(x[i], None, 0.01, u[i], dt=0.2, substeps=2), f[i], rtol=1e-13, atol=1e-13
+        )
     with pytest.raises(InvalidParameterError, match=r"x must have one row per wing, shape \(3, 8\)"):
         many.rhs(x[:2], None, 0.0, 0.3)
     with pytest.raises(InvalidParameterError, match="scalar entry points need one wing"):
@@ -480,8 +511,9 @@ def test_stable_limit_cycle_above_the_flutter_speed() -> None:
 
 def test_hardening_torsion_limit_cycle_quasi_steady() -> None:
     """QS_HARDENING_LCO just above its u_f = 2.7588: a small stable cycle (theta2 ~ 0.059)."""
-    d = lco_diagram(speeds=[2.79], amplitudes=(0.01, 0.2), coordinate="theta2", t_end=250.0, dt=0.05,
-                    **QS_HARDENING_LCO)  # fmt: skip
+    d = lco_diagram(
+        speeds=[2.79], amplitudes=(0.01, 0.2), coordinate="theta2", t_end=250.0, dt=0.05, **QS_HARDENING_LCO
+    )
     assert d.flutter_speed == pytest.approx(2.7588489818, abs=1e-8)
     assert d.on_cycle().all()
     np.testing.assert_allclose(d.amplitude[0], 0.0588, rtol=1e-2)
@@ -492,8 +524,16 @@ def test_diagram_json_plot_and_hysteresis(tmp_path: Path) -> None:
     """A softening torsion spring (quasi-steady law) below u_f: the small start stays at rest, the
     large one diverges, so the sweeps end on different attractors (subcritical)."""
     p = get_preset("fig2", aero="quasi-steady")
-    d = lco_diagram(p, [2.70, 2.72], cubic_stiffness={"g1": -3.0, "g2": -3.0}, coordinate="theta2",
-                    amplitudes=(0.005, 0.2), t_end=150.0, t_sweep=150.0, dt=0.05)  # fmt: skip
+    d = lco_diagram(
+        p,
+        [2.70, 2.72],
+        cubic_stiffness={"g1": -3.0, "g2": -3.0},
+        coordinate="theta2",
+        amplitudes=(0.005, 0.2),
+        t_end=150.0,
+        t_sweep=150.0,
+        dt=0.05,
+    )
     assert d.failed[:, 1].all() and not d.failed[:, 0].any()
     assert d.up.settled(rest=d.rest_amplitude).all() and d.down.failed.all()
     assert d.hysteresis() == [2.70, 2.72]

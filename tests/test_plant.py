@@ -44,12 +44,22 @@ def augmented_state(env: TwoPlateWingEnv, info: dict, commands: list[np.ndarray]
 
 PLANTS = {
     "sensors": {"observation": "sensors"},
-    "sensors_lag_delay_dryden": {"observation": "sensors", "actuator": {"bandwidth": 5.0, "delay": 2},
-                                 "gust": {"type": "dryden", "intensity": 0.02}},
-    "mixed_sensors_cosine": {"observation": "sensors", "actuated": ("phi1", "theta2"), "actuator": {"delay": 1},
-                             "sensors": [{"type": "angle", "dof": "theta1"}, {"type": "rate", "dof": "phi2"},
-                                         {"type": "accel", "plate": 2, "x": 0.1, "y": 0.3}],
-                             "gust": {"type": "1-cosine", "amplitude": 0.05, "start": 0.5}},
+    "sensors_lag_delay_dryden": {
+        "observation": "sensors",
+        "actuator": {"bandwidth": 5.0, "delay": 2},
+        "gust": {"type": "dryden", "intensity": 0.02},
+    },
+    "mixed_sensors_cosine": {
+        "observation": "sensors",
+        "actuated": ("phi1", "theta2"),
+        "actuator": {"delay": 1},
+        "sensors": [
+            {"type": "angle", "dof": "theta1"},
+            {"type": "rate", "dof": "phi2"},
+            {"type": "accel", "plate": 2, "x": 0.1, "y": 0.3},
+        ],
+        "gust": {"type": "1-cosine", "amplitude": 0.05, "start": 0.5},
+    },
     "observed_lag": {"observe_actuator": True, "actuator": {"bandwidth": 3.0}},
     "observed_ideal": {"observe_actuator": True, "flow_speed": 0.5},
     "quasi_steady_sensors": {"aero": "quasi-steady", "flow_speed": 2.0, "observation": "sensors"},
@@ -102,8 +112,15 @@ def test_accelerometers_are_the_second_derivative_of_the_point() -> None:
         _, _, _, _, info = env.step(a)
         tau, w = env.config.max_torque * a, info["gust"]
         dt = env.config.dt
-        sol = solve_ivp(lambda _t, s, tau=tau, w=w: ss.A @ s + ss.B @ tau + ss.G[:, 0] * w, (0.0, dt + h), x,
-                        t_eval=[dt - h, dt, dt + h], rtol=1e-12, atol=1e-15, method="DOP853")  # fmt: skip
+        sol = solve_ivp(
+            lambda _t, s, tau=tau, w=w: ss.A @ s + ss.B @ tau + ss.G[:, 0] * w,
+            (0.0, dt + h),
+            x,
+            t_eval=[dt - h, dt, dt + h],
+            rtol=1e-12,
+            atol=1e-15,
+            method="DOP853",
+        )
         q = sol.y[:4]
         second = (rows @ q[:, 2] - 2 * rows @ q[:, 1] + rows @ q[:, 0]) / h**2
         np.testing.assert_allclose(info["sensors"], second, rtol=1e-5, atol=1e-8)
@@ -180,8 +197,9 @@ def test_every_draw_steps_with_its_own_zero_order_hold() -> None:
         np.testing.assert_allclose(info["state"], d.Ad @ x + d.Bd @ (0.2 * a), rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(env.unwrapped.linear_model(true=True).discrete.Ad, d.Ad, rtol=1e-12, atol=1e-15)
         # the design model stays the nominal wing
-        np.testing.assert_array_equal(env.unwrapped.linear_model().discrete.Ad,
-                                      state_space(nominal, u).discretize(env.config.dt).Ad)  # fmt: skip
+        np.testing.assert_array_equal(
+            env.unwrapped.linear_model().discrete.Ad, state_space(nominal, u).discretize(env.config.dt).Ad
+        )
         for name in ("k1", "g1", "chi"):
             assert np.exp(-3 * 0.2) * 0.999 <= getattr(p, name) / getattr(nominal, name) <= np.exp(3 * 0.2) * 1.001
         assert 0.5 <= p.c1 / nominal.c1 <= 1.5
@@ -196,13 +214,20 @@ def test_every_draw_steps_with_its_own_zero_order_hold() -> None:
     assert info["params"] == explicit and env.unwrapped.params == explicit
 
 
-@pytest.mark.parametrize("kwargs", [
-    {"uncertainty": {"k1": 0.2, "chi": 0.1}},
-    {"uncertainty": {"k2": 0.3}, "faults": {"actuator": "phi1", "kind": "loss", "at": [0.0, 1.0]},
-     "gust": {"type": "1-cosine", "amplitude": 0.05}, "max_torque": [0.1, 0.2, 0.3, 0.4]},
-    {"uncertainty": {"g1": 0.2}, "observe_flow_speed": True},
-    {"uncertainty": {"g1": 0.2}, "observation": "sensors"},
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"uncertainty": {"k1": 0.2, "chi": 0.1}},
+        {
+            "uncertainty": {"k2": 0.3},
+            "faults": {"actuator": "phi1", "kind": "loss", "at": [0.0, 1.0]},
+            "gust": {"type": "1-cosine", "amplitude": 0.05},
+            "max_torque": [0.1, 0.2, 0.3, 0.4],
+        },
+        {"uncertainty": {"g1": 0.2}, "observe_flow_speed": True},
+        {"uncertainty": {"g1": 0.2}, "observation": "sensors"},
+    ],
+)
 def test_a_batch_of_step_matrices_is_each_wings_own(kwargs: dict) -> None:
     """``Kernel.step_matrices`` of k drawn wings (one batched zero-order hold) is each wing's matrix built alone."""
     from flutter_env.plant.kernel import Kernel
@@ -279,10 +304,14 @@ def test_lqr_on_the_augmented_plant_is_exactly_optimal() -> None:
     ("kwargs", "pattern"),
     [
         ({"sensors": [{"type": "angle", "dof": "phi1"}]}, "sensors are read only with observation='sensors'"),
-        ({"observation": "sensors", "sensors": [{"type": "accel", "plate": 3, "x": 0, "y": 0}]},
-         r"sensors\[0\] plate must be one of \[1, 2\]"),
-        ({"observation": "sensors", "sensors": [{"type": "accel", "plate": 1, "x": 0.3, "y": 0}]},
-         r"sensors\[0\] x must be >= -0.25 and <= 0.25 \(on the chord"),
+        (
+            {"observation": "sensors", "sensors": [{"type": "accel", "plate": 3, "x": 0, "y": 0}]},
+            r"sensors\[0\] plate must be one of \[1, 2\]",
+        ),
+        (
+            {"observation": "sensors", "sensors": [{"type": "accel", "plate": 1, "x": 0.3, "y": 0}]},
+            r"sensors\[0\] x must be >= -0.25 and <= 0.25 \(on the chord",
+        ),
         ({"observation": "sensors", "sensors": [{"type": "gps"}]}, r"sensors\[0\] type must be one of"),
         ({"observation": "sensors", "sensors": []}, "at least one sensor"),
         ({"observation": "sensors", "obs_noise": [0.1, 0.2]}, r"one per observed channel \(4: accel1"),
@@ -354,8 +383,13 @@ def test_observed_states_beyond_the_bound_are_clipped_alike_in_both_envs() -> No
 
 def test_channel_names_document_the_observation() -> None:
     cfg = EnvConfig(observation="sensors", observe_actuator=True, actuated=("phi1",), observe_flow_speed=True)
-    assert cfg.channel_names == ("accel1(-0.25,1)", "accel1(0.25,1)", "accel2(-0.25,1)", "accel2(0.25,1)",
-                                 "torque_phi1")  # fmt: skip
+    assert cfg.channel_names == (
+        "accel1(-0.25,1)",
+        "accel1(0.25,1)",
+        "accel2(-0.25,1)",
+        "accel2(0.25,1)",
+        "torque_phi1",
+    )
     assert cfg.obs_dim == 6
     assert EnvConfig(observation="angles").channel_names == DOF_NAMES
 
@@ -380,12 +414,14 @@ def test_nonlinear_dynamics_approach_the_linear_ones_at_small_amplitude() -> Non
 
 
 def test_nonlinear_options_need_the_nonlinear_dynamics() -> None:
-    for kwargs, pattern in [({"lift": "stall"}, "lift acts only with dynamics='nonlinear'"),
-                            ({"cubic_stiffness": {"g1": 1.0}}, "cubic_stiffness acts only"),
-                            ({"dynamics": "nonlinear", "actuator": {"bandwidth": 5.0}}, "lag"),
-                            ({"dynamics": "nonlinear", "observation": "sensors"}, "accelerometer"),
-                            ({"dynamics": "nonlinear", "freeplay": {"theta9": 0.1}}, "freeplay keys"),
-                            ({"dynamics": "nonlinear", "substeps": 0}, "substeps must be an integer >= 1")]:
+    for kwargs, pattern in [
+        ({"lift": "stall"}, "lift acts only with dynamics='nonlinear'"),
+        ({"cubic_stiffness": {"g1": 1.0}}, "cubic_stiffness acts only"),
+        ({"dynamics": "nonlinear", "actuator": {"bandwidth": 5.0}}, "lag"),
+        ({"dynamics": "nonlinear", "observation": "sensors"}, "accelerometer"),
+        ({"dynamics": "nonlinear", "freeplay": {"theta9": 0.1}}, "freeplay keys"),
+        ({"dynamics": "nonlinear", "substeps": 0}, "substeps must be an integer >= 1"),
+    ]:
         with pytest.raises(ValueError, match=pattern):
             EnvConfig(**kwargs)
 

@@ -20,9 +20,12 @@ FAST = {"progress_bar": False, "eval_episodes": 2, "test_episodes": 2, "eval_fre
 
 def _config():  # type: ignore[no-untyped-def]
     config = load_config(None, scenario="sensors-privileged", algo="ppo")
-    return dataclasses.replace(config, n_envs=4, hyperparams={**config.hyperparams, "n_steps": 32, "batch_size": 64,
-                                                              "n_epochs": 1},
-                               policy_kwargs={**config.policy_kwargs, "net_arch": {"pi": [8], "vf": [8]}})  # fmt: skip
+    return dataclasses.replace(
+        config,
+        n_envs=4,
+        hyperparams={**config.hyperparams, "n_steps": 32, "batch_size": 64, "n_epochs": 1},
+        policy_kwargs={**config.policy_kwargs, "net_arch": {"pi": [8], "vf": [8]}},
+    )
 
 
 def test_the_training_observation_carries_the_true_state_after_the_history() -> None:
@@ -66,8 +69,9 @@ def test_the_deployed_policy_never_sees_the_privileged_part(tmp_path: Path) -> N
             calls.append(np.shape(observation))
             return policy.predict(observation, state, episode_start, deterministic)
 
-    batch = rollout(Spy(), episodes=3, seed=TEST_SEED, env_kwargs=config.env_kwargs, max_steps=20,
-                    check_free_motion=False)  # fmt: skip
+    batch = rollout(
+        Spy(), episodes=3, seed=TEST_SEED, env_kwargs=config.env_kwargs, max_steps=20, check_free_motion=False
+    )
     assert set(calls) == {(3, 4)} and np.isfinite(batch.cost).all()
     import json
 

@@ -143,30 +143,84 @@ VECTOR_CONFIGS: dict[str, dict[str, Any]] = {
     "default": {},
     "sampled_fragile": {"flow_speed": (0.2, 1.5), "angle_limit": 0.3},
     "noise_dryden": {"obs_noise": 0.01, "gust": DRYDEN, "init_scale": 0.2, "angle_limit": 0.5},
-    "cosine_short": {"gust": {"type": "1-cosine", "amplitude": (-0.1, 0.1), "start": (0.0, 2.0), "length": 1.0},
-                     "init_scale": (0.01, 0.3), "flow_speed": (0.2, 0.4)},
-    "subset_weights": {"actuated": ("phi1", "theta1"), "Q": np.diag(np.arange(1.0, 9.0)).tolist(),
-                       "R": [[0.2, 0.05], [0.05, 0.1]], "init_scale": 0.3},
-    "realistic": {"observation": "sensors", "obs_noise": 0.01, "init_scale": 0.2, "angle_limit": 0.5,
-                  "actuator": {"bandwidth": 8.0, "rate_limit": 0.5, "delay": 2}, "gust": DRYDEN},
-    "sensors_mixed": {"observation": "sensors", "obs_noise": [0.0, 0.01, 0.02, 0.0, 0.001],
-                      "actuated": ("phi1", "theta2"),
-                      "sensors": [{"type": "accel", "plate": 2, "x": 0.1, "y": 0.5}, {"type": "angle", "dof": "phi2"},
-                                  {"type": "rate", "dof": "theta1"}], "actuator": {"delay": 1},
-                      "observe_actuator": True, "flow_speed": (0.2, 0.6)},
-    "uncertain_bias": {"uncertainty": {"k1": 0.2, "g1": [0.8, 1.2], "chi": 0.1, "c1": 0.5}, "flow_speed": (0.2, 0.9),
-                       "flow_speed_bias": 0.05, "observe_flow_speed": True, "init_scale": 0.2, "angle_limit": 0.5},
-    "uncertain_accelerometers": {"observation": "sensors", "uncertainty": {"k1": 0.2, "chi": 0.1}, "obs_noise": 0.01,
-                                 "init_scale": 0.2, "angle_limit": 0.5},
-    "faults_angles": {"observation": "angles", "faults": {"actuator": "theta1", "kind": "stuck", "at": [0.5, 3.0]},
-                      "init_scale": 0.2, "angle_limit": 0.5, "actuator": {"rate_limit": 1.0}},
-    "loss": {"faults": {"actuator": "phi1", "kind": "loss", "effectiveness": 0.3, "at": [0.0, 1.0]},
-             "uncertainty": {"k2": 0.3}},
-    "nonlinear_stall": {"dynamics": "nonlinear", "lift": "stall", "stall_angle": 0.1, "observation": "angles",
-                        "actuator": {"delay": 1, "rate_limit": 1.0}, "init_scale": 0.3, "angle_limit": 0.6},
-    "nonlinear_uncertain": {"dynamics": "nonlinear", "uncertainty": {"k1": 0.2}, "cubic_stiffness": {"g1": 10.0},
-                            "aero": "quasi-steady", "flow_speed": (1.5, 2.5), "init_scale": 0.2, "angle_limit": 0.5,
-                            "substeps": 2, "obs_noise": 0.001},
+    "cosine_short": {
+        "gust": {"type": "1-cosine", "amplitude": (-0.1, 0.1), "start": (0.0, 2.0), "length": 1.0},
+        "init_scale": (0.01, 0.3),
+        "flow_speed": (0.2, 0.4),
+    },
+    "subset_weights": {
+        "actuated": ("phi1", "theta1"),
+        "Q": np.diag(np.arange(1.0, 9.0)).tolist(),
+        "R": [[0.2, 0.05], [0.05, 0.1]],
+        "init_scale": 0.3,
+    },
+    "realistic": {
+        "observation": "sensors",
+        "obs_noise": 0.01,
+        "init_scale": 0.2,
+        "angle_limit": 0.5,
+        "actuator": {"bandwidth": 8.0, "rate_limit": 0.5, "delay": 2},
+        "gust": DRYDEN,
+    },
+    "sensors_mixed": {
+        "observation": "sensors",
+        "obs_noise": [0.0, 0.01, 0.02, 0.0, 0.001],
+        "actuated": ("phi1", "theta2"),
+        "sensors": [
+            {"type": "accel", "plate": 2, "x": 0.1, "y": 0.5},
+            {"type": "angle", "dof": "phi2"},
+            {"type": "rate", "dof": "theta1"},
+        ],
+        "actuator": {"delay": 1},
+        "observe_actuator": True,
+        "flow_speed": (0.2, 0.6),
+    },
+    "uncertain_bias": {
+        "uncertainty": {"k1": 0.2, "g1": [0.8, 1.2], "chi": 0.1, "c1": 0.5},
+        "flow_speed": (0.2, 0.9),
+        "flow_speed_bias": 0.05,
+        "observe_flow_speed": True,
+        "init_scale": 0.2,
+        "angle_limit": 0.5,
+    },
+    "uncertain_accelerometers": {
+        "observation": "sensors",
+        "uncertainty": {"k1": 0.2, "chi": 0.1},
+        "obs_noise": 0.01,
+        "init_scale": 0.2,
+        "angle_limit": 0.5,
+    },
+    "faults_angles": {
+        "observation": "angles",
+        "faults": {"actuator": "theta1", "kind": "stuck", "at": [0.5, 3.0]},
+        "init_scale": 0.2,
+        "angle_limit": 0.5,
+        "actuator": {"rate_limit": 1.0},
+    },
+    "loss": {
+        "faults": {"actuator": "phi1", "kind": "loss", "effectiveness": 0.3, "at": [0.0, 1.0]},
+        "uncertainty": {"k2": 0.3},
+    },
+    "nonlinear_stall": {
+        "dynamics": "nonlinear",
+        "lift": "stall",
+        "stall_angle": 0.1,
+        "observation": "angles",
+        "actuator": {"delay": 1, "rate_limit": 1.0},
+        "init_scale": 0.3,
+        "angle_limit": 0.6,
+    },
+    "nonlinear_uncertain": {
+        "dynamics": "nonlinear",
+        "uncertainty": {"k1": 0.2},
+        "cubic_stiffness": {"g1": 10.0},
+        "aero": "quasi-steady",
+        "flow_speed": (1.5, 2.5),
+        "init_scale": 0.2,
+        "angle_limit": 0.5,
+        "substeps": 2,
+        "obs_noise": 0.001,
+    },
 }
 
 # single-env configurations: each option of the plant on its own, then together
@@ -174,28 +228,49 @@ SINGLE_CONFIGS: dict[str, dict[str, Any]] = {
     **VECTOR_CONFIGS,
     "nonlinear_plain": {"dynamics": "nonlinear", "init_scale": 0.2, "flow_speed": 0.5},
     "sensors_noise": {"observation": "sensors", "obs_noise": 0.01, "flow_speed": (0.2, 0.6)},
-    "actuator_lag_rate_delay": {"actuator": {"bandwidth": 8.0, "rate_limit": 0.5, "delay": 2},
-                                "observe_actuator": True, "init_scale": 0.1},
-    "faults_loss_sensors": {"observation": "sensors", "faults": {"actuator": "theta2", "kind": "loss",
-                                                                 "effectiveness": 0.5, "at": [1.0, 2.0]}},
+    "actuator_lag_rate_delay": {
+        "actuator": {"bandwidth": 8.0, "rate_limit": 0.5, "delay": 2},
+        "observe_actuator": True,
+        "init_scale": 0.1,
+    },
+    "faults_loss_sensors": {
+        "observation": "sensors",
+        "faults": {"actuator": "theta2", "kind": "loss", "effectiveness": 0.5, "at": [1.0, 2.0]},
+    },
     "dryden_sampled": {"gust": DRYDEN, "flow_speed": (0.2, 0.6), "observe_flow_speed": True},
-    "cosine_fixed": {"gust": {"type": "1-cosine", "amplitude": 0.05, "start": 1.0, "length": 3.0},
-                     "init_scale": 0.01},
-    "observed_speed_bias": {"observe_flow_speed": True, "flow_speed": (0.2, 0.6), "flow_speed_bias": 0.05,
-                            "uncertainty": {"k1": 0.2, "g1": 0.2, "chi": 0.1, "c1": 0.5}, "obs_noise": 0.01},
-    "realistic_track": {"params": "fig2", "observation": "sensors", "obs_noise": 0.01,
-                        "actuator": {"bandwidth": 20.0, "rate_limit": 2.0, "delay": 1},
-                        "uncertainty": {"k1": 0.2, "g1": 0.2, "chi": 0.1, "c1": 0.5},
-                        "gust": {"type": "dryden", "intensity": 0.01, "scale": 5.0}, "flow_speed": (0.2, 0.6),
-                        "observe_flow_speed": True, "flow_speed_bias": 0.02, "max_torque": 0.2},
+    "cosine_fixed": {"gust": {"type": "1-cosine", "amplitude": 0.05, "start": 1.0, "length": 3.0}, "init_scale": 0.01},
+    "observed_speed_bias": {
+        "observe_flow_speed": True,
+        "flow_speed": (0.2, 0.6),
+        "flow_speed_bias": 0.05,
+        "uncertainty": {"k1": 0.2, "g1": 0.2, "chi": 0.1, "c1": 0.5},
+        "obs_noise": 0.01,
+    },
+    "realistic_track": {
+        "params": "fig2",
+        "observation": "sensors",
+        "obs_noise": 0.01,
+        "actuator": {"bandwidth": 20.0, "rate_limit": 2.0, "delay": 1},
+        "uncertainty": {"k1": 0.2, "g1": 0.2, "chi": 0.1, "c1": 0.5},
+        "gust": {"type": "dryden", "intensity": 0.01, "scale": 5.0},
+        "flow_speed": (0.2, 0.6),
+        "observe_flow_speed": True,
+        "flow_speed_bias": 0.02,
+        "max_torque": 0.2,
+    },
 }
 
 # the benchmark's quick-set scenarios of the former digests: u_f * (1.5, 2, 4, 6) for fig2
 QUICK_SPEEDS = (0.22762693562017383, 0.30350258082689846, 0.6070051616537969, 0.9105077424806953)
 QUICK_CONFIGS: dict[str, dict[str, Any]] = {
     f"quick_u{k}_m{m}_s{s}_{'dryden' if g else 'calm'}": {
-        "params": "fig2", "flow_speed": u, "observe_flow_speed": True, "max_torque": m, "init_scale": s,
-        **({"gust": {"type": "dryden", "intensity": 0.01, "scale": 5.0}} if g else {})}
+        "params": "fig2",
+        "flow_speed": u,
+        "observe_flow_speed": True,
+        "max_torque": m,
+        "init_scale": s,
+        **({"gust": {"type": "dryden", "intensity": 0.01, "scale": 5.0}} if g else {}),
+    }
     for (k, u), m, s, g in itertools.product(enumerate(QUICK_SPEEDS), (10.0, 0.2, 0.05), (0.05, 0.2), (False, True))
 }
 
@@ -205,8 +280,9 @@ def _cases() -> dict[str, Case]:
     for name, kw in SINGLE_CONFIGS.items():
         cases[f"single/{name}"] = Case(kw, steps=120, max_episode_steps=40, resets=_single_resets(kw))
     cases["single/default_long"] = Case({}, steps=300, max_episode_steps=None)
-    cases["single/cosine_episode_length"] = Case({**VECTOR_CONFIGS["cosine_short"], "episode_length": 8.0},
-                                                 steps=120, max_episode_steps=80)
+    cases["single/cosine_episode_length"] = Case(
+        {**VECTOR_CONFIGS["cosine_short"], "episode_length": 8.0}, steps=120, max_episode_steps=80
+    )
     for name, kw in VECTOR_CONFIGS.items():
         cases[f"vector/{name}"] = Case(kw, num_envs=3, steps=100, max_episode_steps=40, resets=_vector_resets(kw, 3))
     for name, kw in QUICK_CONFIGS.items():
@@ -224,8 +300,11 @@ def _numbers(value: Any) -> list[float] | None:
     if value is None:
         return None
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return [float(getattr(value, f.name)) for f in dataclasses.fields(value)
-                if isinstance(getattr(value, f.name), (int, float)) and not isinstance(getattr(value, f.name), str)]
+        return [
+            float(getattr(value, f.name))
+            for f in dataclasses.fields(value)
+            if isinstance(getattr(value, f.name), (int, float)) and not isinstance(getattr(value, f.name), str)
+        ]
     return np.asarray(value, dtype=np.float64).reshape(-1).tolist()
 
 
@@ -254,8 +333,15 @@ class Recording:
     events: list[str] = field(default_factory=list)
     rows: list[dict[str, list[list[float] | None]]] = field(default_factory=list)
 
-    def add(self, event: str, obs: Any, info: dict[str, Any], reward: Any = None, terminated: Any = None,
-            truncated: Any = None) -> None:  # fmt: skip
+    def add(
+        self,
+        event: str,
+        obs: Any,
+        info: dict[str, Any],
+        reward: Any = None,
+        terminated: Any = None,
+        truncated: Any = None,
+    ) -> None:
         single = self.n_single
         row: dict[str, list[list[float] | None]] = {"observation": _split(obs, self.n, single)}
         for name, value in (("reward", reward), ("terminated", terminated), ("truncated", truncated)):
@@ -348,15 +434,20 @@ def case_actions(case: Case) -> np.ndarray:
 # closed loops: short episodes with their states, and the benchmark's classical rows themselves
 CLOSED_LOOP_EPISODES, CLOSED_LOOP_STEPS = 3, 200
 CLOSED_LOOPS = {  # (quick-set track, speed factor, controller)
-    "loop/ideal_lqr": ("ideal", 3.0, "lqr"), "loop/ideal_lqr_fixed": ("ideal", 4.0, "lqr_fixed"),
-    "loop/sensors_lqg": ("sensors", 3.0, "lqg"), "loop/sensors_hinf": ("sensors", 3.0, "hinf"),
-    "loop/realistic_lqg": ("realistic", 3.0, "lqg"), "loop/realistic_hinf": ("realistic", 3.0, "hinf"),
+    "loop/ideal_lqr": ("ideal", 3.0, "lqr"),
+    "loop/ideal_lqr_fixed": ("ideal", 4.0, "lqr_fixed"),
+    "loop/sensors_lqg": ("sensors", 3.0, "lqg"),
+    "loop/sensors_hinf": ("sensors", 3.0, "hinf"),
+    "loop/realistic_lqg": ("realistic", 3.0, "lqg"),
+    "loop/realistic_hinf": ("realistic", 3.0, "hinf"),
 }
 #: The classical controllers of the benchmark's rows (MPC left out: OSQP stops at its own tolerance, ~1e-4,
 #: so its rows move with any rounding; it is no plant behaviour to pin at 1e-9).
 CLASSICAL = ("open_loop", "lqr_fixed", "lqr", "lqg", "hinf")
-BENCHMARK_SETS = {"quick": ("ideal", "sensors", "realistic"),
-                  "classical": ("actuator", "uncertain", "gust", "coupled", "nonlinear")}
+BENCHMARK_SETS = {
+    "quick": ("ideal", "sensors", "realistic"),
+    "classical": ("actuator", "uncertain", "gust", "coupled", "nonlinear"),
+}
 
 
 def _benchmark(set_name: str) -> Any:
@@ -383,11 +474,21 @@ def run_closed_loop(name: str) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     track = _track(bset, track_name)
     sc = _scenario(track, factor)
     kw = track.env_kwargs(sc)
-    batch = rollout(classical(controller, track, sc, bset), episodes=CLOSED_LOOP_EPISODES, seed=bset.seed,
-                    env_kwargs=kw, max_steps=CLOSED_LOOP_STEPS)  # fmt: skip
-    return kw, {"cost": batch.cost, "steps": batch.steps.astype(np.float64), "states": batch.states,
-                "terminated": batch.terminated.astype(np.float64), "free_growth": batch.free_growth,
-                "free_peak": batch.free_peak}  # fmt: skip
+    batch = rollout(
+        classical(controller, track, sc, bset),
+        episodes=CLOSED_LOOP_EPISODES,
+        seed=bset.seed,
+        env_kwargs=kw,
+        max_steps=CLOSED_LOOP_STEPS,
+    )
+    return kw, {
+        "cost": batch.cost,
+        "steps": batch.steps.astype(np.float64),
+        "states": batch.states,
+        "terminated": batch.terminated.astype(np.float64),
+        "free_growth": batch.free_growth,
+        "free_peak": batch.free_peak,
+    }
 
 
 def run_benchmark_track(set_name: str, track_name: str) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
@@ -426,8 +527,13 @@ def run_benchmark_track(set_name: str, track_name: str) -> tuple[dict[str, Any],
 # comparison
 def _exact(name: str) -> bool:
     last = name.rsplit("[", 1)[-1].rstrip("]")
-    return name in ("terminated", "truncated", "steps") or last.startswith("_") or last == "active" or \
-        name.endswith("/steps") or name.endswith("/terminated")  # fmt: skip
+    return (
+        name in ("terminated", "truncated", "steps")
+        or last.startswith("_")
+        or last == "active"
+        or name.endswith("/steps")
+        or name.endswith("/terminated")
+    )
 
 
 def allowed(name: str, stored: np.ndarray, loop: bool = False) -> np.ndarray:
@@ -465,9 +571,11 @@ def _terminations(stored: dict[str, np.ndarray], new: dict[str, np.ndarray], eve
             if a != b:
                 env = f" of sub-env {i}" if s.shape[1] > 1 else ""
                 k = next((k for k, (x, y) in enumerate(zip(a, b, strict=False)) if x != y), min(len(a), len(b)))
-                lines.append(f"  {flag}{env}: stored at {a[k] if k < len(a) else 'no further step'}, new at "
-                             f"{b[k] if k < len(b) else 'no further step'} (the episode ends at another step: "
-                             f"a real change of behaviour)")  # fmt: skip
+                lines.append(
+                    f"  {flag}{env}: stored at {a[k] if k < len(a) else 'no further step'}, new at "
+                    f"{b[k] if k < len(b) else 'no further step'} (the episode ends at another step: "
+                    f"a real change of behaviour)"
+                )
     return lines
 
 
@@ -488,8 +596,9 @@ RATE_RTOL = {"decay_rate": 1e-5, "free_decay_rate": 1e-6}
 RATE_ATOL = {"decay_rate": 0.0, "free_decay_rate": 5e-3}
 
 
-def _floored(stored: dict[str, np.ndarray], new: dict[str, np.ndarray],
-             config: Any) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:  # fmt: skip
+def _floored(
+    stored: dict[str, np.ndarray], new: dict[str, np.ndarray], config: Any
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """``stored`` and ``new`` with the quantities of motion at the float32 floor made comparable (FREE_FLOOR)."""
     stored, new = dict(stored), dict(new)
     for name in [k for k in stored if k.endswith("free_growth") and k in new]:
@@ -500,7 +609,11 @@ def _floored(stored: dict[str, np.ndarray], new: dict[str, np.ndarray],
     names = config if isinstance(config, dict) else {}
     for name in [k for k in stored if k.endswith("/metrics") and k in new]:
         keys = names.get(name)
-        if not isinstance(keys, (list, tuple)) or len(keys) != stored[name].size or stored[name].shape != new[name].shape:
+        if (
+            not isinstance(keys, (list, tuple))
+            or len(keys) != stored[name].size
+            or stored[name].shape != new[name].shape
+        ):
             continue
         s, t = stored[name].astype(np.float64).copy(), new[name].astype(np.float64).copy()
         for i, key in enumerate(keys):
@@ -510,9 +623,16 @@ def _floored(stored: dict[str, np.ndarray], new: dict[str, np.ndarray],
     return stored, new
 
 
-def compare(case: str, stored: dict[str, np.ndarray], new: dict[str, np.ndarray], *,
-            events: list[str] | None = None, new_events: list[str] | None = None, loop: bool = False,
-            config: Any = None) -> list[str]:  # fmt: skip
+def compare(
+    case: str,
+    stored: dict[str, np.ndarray],
+    new: dict[str, np.ndarray],
+    *,
+    events: list[str] | None = None,
+    new_events: list[str] | None = None,
+    loop: bool = False,
+    config: Any = None,
+) -> list[str]:
     """Lines that say where ``new`` differs from ``stored`` beyond the tolerances (none: the same).
 
     ``events`` (and ``new_events``, the new run's): the calls of a run, one per row of its quantities.
@@ -520,11 +640,15 @@ def compare(case: str, stored: dict[str, np.ndarray], new: dict[str, np.ndarray]
     up to the first call where they part, and the parting is reported first."""
     lines: list[str] = []
     if events is not None and new_events is not None and new_events != events:
-        r = next((k for k, (a, b) in enumerate(zip(events, new_events, strict=False)) if a != b),
-                 min(len(events), len(new_events)))  # fmt: skip
-        lines.append(f"  the calls part at call {r}: stored {events[r] if r < len(events) else 'end'!r}, new "
-                     f"{new_events[r] if r < len(new_events) else 'end'!r} (an episode that ends at another step: "
-                     f"a real change of behaviour)")  # fmt: skip
+        r = next(
+            (k for k, (a, b) in enumerate(zip(events, new_events, strict=False)) if a != b),
+            min(len(events), len(new_events)),
+        )
+        lines.append(
+            f"  the calls part at call {r}: stored {events[r] if r < len(events) else 'end'!r}, new "
+            f"{new_events[r] if r < len(new_events) else 'end'!r} (an episode that ends at another step: "
+            f"a real change of behaviour)"
+        )
         stored = {k: (v[:r] if k != "actions" else v) for k, v in stored.items()}
         new = {k: (v[:r] if k != "actions" else v) for k, v in new.items()}
     if events is not None:
@@ -551,10 +675,12 @@ def compare(case: str, stored: dict[str, np.ndarray], new: dict[str, np.ndarray]
         finite = np.where(same_nan, dev, 0.0)
         worst = tuple(int(x) for x in np.unravel_index(np.nanargmax(finite), finite.shape))
         rel = finite[worst] / max(abs(float(s64[worst])), 1e-300)
-        lines.append(f"  {name}: {int(bad.sum())} of {bad.size} values out of tolerance; first "
-                     f"{_where(events, first, s.shape)}: stored {float(s64[first])!r}, new {float(t64[first])!r}; "
-                     f"max deviation {finite[worst]:.3e} ({rel:.3e} relative) "
-                     f"{_where(events, worst, s.shape)}")  # fmt: skip
+        lines.append(
+            f"  {name}: {int(bad.sum())} of {bad.size} values out of tolerance; first "
+            f"{_where(events, first, s.shape)}: stored {float(s64[first])!r}, new {float(t64[first])!r}; "
+            f"max deviation {finite[worst]:.3e} ({rel:.3e} relative) "
+            f"{_where(events, worst, s.shape)}"
+        )
     if lines:
         lines.insert(0, f"{case} differs from the stored trajectory (configuration {config!r}):")
     return lines
@@ -622,20 +748,23 @@ def stored() -> tuple[dict[str, dict[str, np.ndarray]], dict[str, Any]]:
     return read(FIXTURE)
 
 
-def _check(name: str, new: dict[str, np.ndarray], config: Any, *, loop: bool,
-           new_events: list[str] | None = None) -> None:  # fmt: skip
+def _check(
+    name: str, new: dict[str, np.ndarray], config: Any, *, loop: bool, new_events: list[str] | None = None
+) -> None:
     cases, meta = stored()
     if name not in cases:
         pytest.fail(f"{name} is not in the fixture {FIXTURE}: regenerate it (module docstring)")
     entry = meta["cases"][name]
     if entry["config"] != _json(config):
-        pytest.fail(f"{name}: the configuration is not the stored one (stored {entry['config']!r}, now "
-                    f"{_json(config)!r}): a changed case needs a regenerated fixture (module docstring)")  # fmt: skip
-    lines = compare(name, cases[name], new, events=entry.get("events"), new_events=new_events, loop=loop,
-                    config=config)  # fmt: skip
+        pytest.fail(
+            f"{name}: the configuration is not the stored one (stored {entry['config']!r}, now "
+            f"{_json(config)!r}): a changed case needs a regenerated fixture (module docstring)"
+        )
+    lines = compare(name, cases[name], new, events=entry.get("events"), new_events=new_events, loop=loop, config=config)
     if lines:
-        pytest.fail("\n".join(lines[:40] + ([f"  ... {len(lines) - 40} more"] if len(lines) > 40 else [])),
-                    pytrace=False)  # fmt: skip
+        pytest.fail(
+            "\n".join(lines[:40] + ([f"  ... {len(lines) - 40} more"] if len(lines) > 40 else [])), pytrace=False
+        )
 
 
 # ------------------------------------------------------------------------------------------------

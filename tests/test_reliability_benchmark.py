@@ -79,16 +79,21 @@ def test_progress_lines_are_throttled_and_estimate_the_remaining_time() -> None:
     now[0] = 80.0
     steps.drop(1_000_000)  # a reused run's budget
     steps.update(250_000, "0 of 1 runs finished")
-    assert lines[-1] == ("training 250.0k/1.00M steps (25%) | 0 of 1 runs finished | elapsed 1 min 00 s | "
-                         "remaining ~3 min 00 s")
+    assert lines[-1] == (
+        "training 250.0k/1.00M steps (25%) | 0 of 1 runs finished | elapsed 1 min 00 s | remaining ~3 min 00 s"
+    )
 
 
 @pytest.mark.slow
 def test_the_cells_phase_reports_progress(complete: tuple[Path, list[str]]) -> None:
     _, lines = complete
     progress = [x for x in lines if x.startswith("cells ")]
-    assert [x.split(" |")[0] for x in progress] == ["cells 1/4 (25%)", "cells 2/4 (50%)", "cells 3/4 (75%)",
-                                                    "cells 4/4 (100%)"]  # fmt: skip
+    assert [x.split(" |")[0] for x in progress] == [
+        "cells 1/4 (25%)",
+        "cells 2/4 (50%)",
+        "cells 3/4 (75%)",
+        "cells 4/4 (100%)",
+    ]
     assert "remaining ~" in progress[0] and progress[-1].endswith("| done")
 
 
@@ -111,8 +116,9 @@ sets:
     out = tmp_path / "out"
     lines: list[str] = []
     run_benchmark(load_benchmark(config, "t"), out, log=lines.append, progress_every=0)
-    assert any(re.match(r"training 512/512 steps \(100%\) \| 1 of 1 runs finished \| elapsed .* \| done", x)
-               for x in lines), lines  # fmt: skip
+    assert any(
+        re.match(r"training 512/512 steps \(100%\) \| 1 of 1 runs finished \| elapsed .* \| done", x) for x in lines
+    ), lines
     command = [sys.executable, "-m", "agents", "benchmark", "--config", str(config), "--set", "t", "--out", str(out)]
     best = out / "runs" / "ideal-ppo-seed0" / "best_model.zip"
     best.write_bytes(best.read_bytes()[:100])  # truncated: the complete run is not reused but trained again
@@ -137,8 +143,9 @@ sets:
 
 # --- 3. a partial store ---------------------------------------------------------------------------------
 @pytest.mark.slow
-def test_a_partial_store_says_what_is_missing(complete: tuple[Path, list[str]], tmp_path: Path,
-                                              capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+def test_a_partial_store_says_what_is_missing(
+    complete: tuple[Path, list[str]], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     whole = build_summary(ResultsStore(complete[0], readonly=True))
     board = {e["controller"]: e for e in whole["tracks"]["ideal"]["leaderboard"]}
     assert whole["status"]["complete"] and board["lqr"]["extension"] == 4.0 and not board["lqr"]["partial"]
@@ -172,8 +179,20 @@ def test_a_controller_not_applicable_at_some_speeds_says_so(complete: tuple[Path
     folder = _copy(complete[0], tmp_path / "na")
     store = ResultsStore(folder)
     row = next(r for r in store.rows() if r["controller"] == "lqr" and r["flow_speed_ratio"] == 4.0)
-    keep = {k: row[k] for k in ("track", "scenario", "controller", "seed", "flow_speed", "flow_speed_ratio",
-                                "max_torque", "init_scale", "episodes")}  # fmt: skip
+    keep = {
+        k: row[k]
+        for k in (
+            "track",
+            "scenario",
+            "controller",
+            "seed",
+            "flow_speed",
+            "flow_speed_ratio",
+            "max_torque",
+            "init_scale",
+            "episodes",
+        )
+    }
     store.put((row["track"], row["scenario"], "lqr", 0), {**keep, "applicable": False, "reason": "no design: test"})
     write_reports(folder)
     md = (folder / "results.md").read_text()
@@ -182,8 +201,11 @@ def test_a_controller_not_applicable_at_some_speeds_says_so(complete: tuple[Path
 
 def test_expected_cells_follow_the_set(tmp_path: Path) -> None:
     path = tmp_path / "b.yml"
-    path.write_text(TINY.replace("[open_loop, lqr]", "[open_loop, lqr, ppo]").replace(
-        "episodes: 3", "episodes: 3\n    seeds: [0, 4]\n    learning: {ppo: {scenario: smoke}}"))  # fmt: skip
+    path.write_text(
+        TINY.replace("[open_loop, lqr]", "[open_loop, lqr, ppo]").replace(
+            "episodes: 3", "episodes: 3\n    seeds: [0, 4]\n    learning: {ppo: {scenario: smoke}}"
+        )
+    )
     bset = load_benchmark(path, "t")
     described = bset.describe()
     assert expected_keys(described) == [(t.name, sc.name, c, s) for t, sc, c, s in cell_keys(bset)]
@@ -218,25 +240,42 @@ def test_temporaries_of_dead_writers_are_removed(tmp_path: Path) -> None:
 
 
 # --- 4. damaged stores ----------------------------------------------------------------------------------
-@pytest.mark.parametrize(("command", "content"), [("report", b""), ("report", os.urandom(4096)),
-                                                  ("benchmark", os.urandom(4096))],
-                         ids=["report-empty", "report-random", "benchmark-random"])  # fmt: skip
-def test_a_damaged_store_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str], command: str,
-                                     content: bytes) -> None:  # fmt: skip
+@pytest.mark.parametrize(
+    ("command", "content"),
+    [("report", b""), ("report", os.urandom(4096)), ("benchmark", os.urandom(4096))],
+    ids=["report-empty", "report-random", "benchmark-random"],
+)
+def test_a_damaged_store_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], command: str, content: bytes
+) -> None:
     """(An empty file is an empty store to a benchmark, which fills it.)"""
     (tmp_path / "tiny.yml").write_text(TINY)
     db = tmp_path / "out" / ResultsStore.FILE
     db.parent.mkdir()
     db.write_bytes(content)
-    argv = (["report", str(tmp_path / "out")] if command == "report" else
-            ["benchmark", "--config", str(tmp_path / "tiny.yml"), "--set", "t", "--out", str(tmp_path / "out"),
-             "--resume"])  # fmt: skip
+    argv = (
+        ["report", str(tmp_path / "out")]
+        if command == "report"
+        else [
+            "benchmark",
+            "--config",
+            str(tmp_path / "tiny.yml"),
+            "--set",
+            "t",
+            "--out",
+            str(tmp_path / "out"),
+            "--resume",
+        ]
+    )
     with pytest.raises(SystemExit) as exc:
         main(argv)
     err = capsys.readouterr().err.strip()
     assert exc.value.code == 2 and "\n" not in err and str(db) in err, err
-    assert ("holds no benchmark results (an empty or foreign SQLite file" if not content else
-            "is not a readable benchmark results store (file is not a database)") in err  # fmt: skip
+    assert (
+        "holds no benchmark results (an empty or foreign SQLite file"
+        if not content
+        else "is not a readable benchmark results store (file is not a database)"
+    ) in err
     assert db.read_bytes() == content  # the report wrote nothing into it
 
 
@@ -256,13 +295,20 @@ def test_a_bad_row_is_one_line_naming_the_cell(tmp_path: Path, capsys: pytest.Ca
 
 # --- 5. the resume hint ---------------------------------------------------------------------------------
 def test_the_resume_hint_repeats_every_option_the_set_depends_on() -> None:
-    args = build_parser().parse_args(["benchmark", "--config", "my sets.yml", "--set", "tiny", "--out", "K",
-                                      "--episodes", "7", "--workers", "2"])  # fmt: skip
+    args = build_parser().parse_args(
+        ["benchmark", "--config", "my sets.yml", "--set", "tiny", "--out", "K", "--episodes", "7", "--workers", "2"]
+    )
     hint = resume_command(args)
     assert hint == "flutter-env benchmark --config 'my sets.yml' --set tiny --out K --episodes 7 --workers 2 --resume"
     again = build_parser().parse_args(__import__("shlex").split(hint)[1:])
     assert (again.config, again.set, again.out, again.episodes, again.workers, again.resume) == (
-        "my sets.yml", "tiny", "K", 7, 2, True)  # fmt: skip
+        "my sets.yml",
+        "tiny",
+        "K",
+        7,
+        2,
+        True,
+    )
 
 
 # --- 6. one process per folder ----------------------------------------------------------------------------
@@ -277,8 +323,10 @@ def test_a_second_benchmark_on_the_same_folder_is_refused(tmp_path: Path) -> Non
 
 @pytest.mark.slow
 def test_the_lock_of_a_killed_process_does_not_block(tmp_path: Path) -> None:
-    code = ("import os, signal, sys; from agents.storage import exclusive_lock\n"
-            "with exclusive_lock(sys.argv[1]):\n    os.kill(os.getpid(), signal.SIGKILL)")  # fmt: skip
+    code = (
+        "import os, signal, sys; from agents.storage import exclusive_lock\n"
+        "with exclusive_lock(sys.argv[1]):\n    os.kill(os.getpid(), signal.SIGKILL)"
+    )
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.run([sys.executable, "-c", code, str(tmp_path)], env=env, timeout=120)
     assert proc.returncode == -signal.SIGKILL and "pid" in (tmp_path / ".lock").read_text()
@@ -287,13 +335,17 @@ def test_the_lock_of_a_killed_process_does_not_block(tmp_path: Path) -> None:
 
 
 # --- 7. relative config paths ----------------------------------------------------------------------------
-def test_a_learning_config_path_is_relative_to_the_benchmark_file(tmp_path: Path,
-                                                                 monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
+def test_a_learning_config_path_is_relative_to_the_benchmark_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     sets = tmp_path / "sets"
     sets.mkdir()
     shutil.copy(ROOT / "agents" / "configs" / "ppo.yml", sets / "my_ppo.yml")
-    (sets / "b.yml").write_text(TINY.replace("[open_loop, lqr]", "[ppo]").replace(
-        "episodes: 3", "episodes: 3\n    learning: {ppo: {config: my_ppo.yml, scenario: smoke}}"))  # fmt: skip
+    (sets / "b.yml").write_text(
+        TINY.replace("[open_loop, lqr]", "[ppo]").replace(
+            "episodes: 3", "episodes: 3\n    learning: {ppo: {config: my_ppo.yml, scenario: smoke}}"
+        )
+    )
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     monkeypatch.chdir(elsewhere)

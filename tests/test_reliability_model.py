@@ -91,8 +91,11 @@ def test_construction_refuses_spreads_with_few_valid_wings() -> None:
     nominal = get_preset("fig2")
     assert valid_share(nominal, parse_uncertainty({"xi": [1.4, 3.4]})) == pytest.approx(0.3, abs=0.02)
     assert valid_share(nominal, parse_uncertainty({"xi": 1.5})) == pytest.approx(0.68, abs=0.02)
-    with pytest.raises(InvalidParameterError, match=r"uncertainty spreads \{'xi': \[2\.5, 3\.0\]\} are too wide: "
-                                                    r"an estimated 0\.0% .* at least 5% are needed"):
+    with pytest.raises(
+        InvalidParameterError,
+        match=r"uncertainty spreads \{'xi': \[2\.5, 3\.0\]\} are too wide: "
+        r"an estimated 0\.0% .* at least 5% are needed",
+    ):
         TwoPlateWingEnv(uncertainty={"xi": [2.5, 3.0]})
     share = valid_share(nominal, parse_uncertainty({"xi": [1.95, 4.0]}))  # (2 - 1.95) / 2.05 = 2.4 %
     assert 0 < share < MIN_VALID_SHARE
@@ -121,8 +124,22 @@ def test_lco_of_a_huge_softening_spring_reports_divergence_not_nan(tmp_path, cap
     assert "softening spring moment vanishes at |e| = 3.16e-05 rad (g1)" in d.verdict()
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # (the plot of all-diverged runs warned of a collapsed layout)
-        code = main(["lco", "--cubic-stiffness", "g1=-1e9", "--t-end", "50", "--n-speeds", "2",
-                     "--speed-range", "1.6", "2.5", "--out", str(tmp_path)])  # fmt: skip
+        code = main(
+            [
+                "lco",
+                "--cubic-stiffness",
+                "g1=-1e9",
+                "--t-end",
+                "50",
+                "--n-speeds",
+                "2",
+                "--speed-range",
+                "1.6",
+                "2.5",
+                "--out",
+                str(tmp_path),
+            ]
+        )
     out = capsys.readouterr().out
     print(out)
     assert code == 0

@@ -29,8 +29,16 @@ from agents.learning.tune import apply_params, remove_stale_work_dirs
 from agents.storage import is_complete
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = {"n_envs": 2, "n_timesteps": 128, "policy": "MlpPolicy", "n_steps": 64, "batch_size": 64, "n_epochs": 1,
-        "policy_kwargs": {"net_arch": [8]}, "normalize": {"norm_obs": True, "norm_reward": False}}  # fmt: skip
+TINY = {
+    "n_envs": 2,
+    "n_timesteps": 128,
+    "policy": "MlpPolicy",
+    "n_steps": 64,
+    "batch_size": 64,
+    "n_epochs": 1,
+    "policy_kwargs": {"net_arch": [8]},
+    "normalize": {"norm_obs": True, "norm_reward": False},
+}
 QUICK = {"eval_episodes": 2, "eval_freq": 64, "checkpoint_freq": 0, "test_episodes": 2, "progress_bar": False}
 
 
@@ -51,8 +59,15 @@ def _cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str,
 
 
 def _subprocess_env(tmp_path: Path) -> dict[str, str]:
-    env = dict(os.environ, PYTHONPATH=str(ROOT), TMPDIR=str(tmp_path), FLUTTER_ENV_NO_TENSORBOARD="1",
-               OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")  # fmt: skip
+    env = dict(
+        os.environ,
+        PYTHONPATH=str(ROOT),
+        TMPDIR=str(tmp_path),
+        FLUTTER_ENV_NO_TENSORBOARD="1",
+        OMP_NUM_THREADS="1",
+        MKL_NUM_THREADS="1",
+        OPENBLAS_NUM_THREADS="1",
+    )
     return env
 
 
@@ -84,11 +99,17 @@ def test_a_config_naming_a_shell_command_runs_nothing(tmp_path: Path, capsys: py
         ("policy", "agents.__main__.X", r"policy 'agents.__main__.X' is outside"),  # private: not imported
         ("env_wrapper", [{"agents.learning.train.Path": {}}], "is not a Gymnasium wrapper class"),  # re-export
         ("env_wrapper", [{"agents.learning.train.train": {}}], "is not a Gymnasium wrapper class .* a function"),
-        ("policy_kwargs", {"activation_fn": "torch.nn.functional.relu"},
-         "is not a torch.nn module class .* a function"),
+        (
+            "policy_kwargs",
+            {"activation_fn": "torch.nn.functional.relu"},
+            "is not a torch.nn module class .* a function",
+        ),
         ("policy_kwargs", {"activation_fn": "os.system"}, "policy_kwargs.activation_fn 'os.system' is outside"),
-        ("policy_kwargs", {"features_extractor_kwargs": {"net_fn": "builtins.eval"}},
-         "policy_kwargs.features_extractor_kwargs.net_fn 'builtins.eval' is outside"),
+        (
+            "policy_kwargs",
+            {"features_extractor_kwargs": {"net_fn": "builtins.eval"}},
+            "policy_kwargs.features_extractor_kwargs.net_fn 'builtins.eval' is outside",
+        ),
         ("policy_kwargs", {"optimizer_class": "torch.nn.Tanh"}, "optimizer_class 'torch.nn.Tanh' is outside"),
     ],
 )
@@ -112,12 +133,21 @@ def test_the_allow_list_admits_the_libraries_classes(tmp_path: Path) -> None:
     import gymnasium as gym
     import torch
 
-    entry = {**TINY, "policy": "stable_baselines3.common.policies.ActorCriticPolicy",
-             "policy_kwargs": {"net_arch": [8], "activation_fn": "torch.nn.Tanh",
-                               "optimizer_class": "torch.optim.AdamW",
-                               "features_extractor_class": "agents.learning.policies.ScaledObservation"},
-             "env_wrapper": [{"gymnasium.wrappers.ClipAction": {}}, "stable_baselines3.common.monitor.Monitor",
-                             {"agents.learning.wrappers.FailurePenalty": {"per_step": 0.1}}]}  # fmt: skip
+    entry = {
+        **TINY,
+        "policy": "stable_baselines3.common.policies.ActorCriticPolicy",
+        "policy_kwargs": {
+            "net_arch": [8],
+            "activation_fn": "torch.nn.Tanh",
+            "optimizer_class": "torch.optim.AdamW",
+            "features_extractor_class": "agents.learning.policies.ScaledObservation",
+        },
+        "env_wrapper": [
+            {"gymnasium.wrappers.ClipAction": {}},
+            "stable_baselines3.common.monitor.Monitor",
+            {"agents.learning.wrappers.FailurePenalty": {"per_step": 0.1}},
+        ],
+    }
     config = load_config(_config_file(tmp_path, entry))
     kwargs = config.resolved_policy_kwargs()
     assert kwargs["activation_fn"] is torch.nn.Tanh and kwargs["optimizer_class"] is torch.optim.AdamW
@@ -134,7 +164,9 @@ def test_trust_config_opts_in_and_is_kept_by_derived_configs(tmp_path: Path, mon
         "class Tagged(gym.Wrapper):\n"
         "    def __init__(self, env, tag):\n"
         "        super().__init__(env)\n"
-        "        self.tag = tag\n", encoding="utf-8")  # fmt: skip
+        "        self.tag = tag\n",
+        encoding="utf-8",
+    )
     monkeypatch.syspath_prepend(str(tmp_path))
     path = _config_file(tmp_path, {**TINY, "env_wrapper": [{"my_wrappers.Tagged": {"tag": 7}}]})
     with pytest.raises(UntrustedNameError, match=r"my_wrappers\.Tagged"):
@@ -153,12 +185,26 @@ def test_a_benchmark_learning_config_is_checked_too(tmp_path: Path) -> None:
 
     evil = _config_file(tmp_path, {**TINY, "env_wrapper": [{"this.s": {}}]}, "ppo.yml")
     bench = tmp_path / "bench.yml"
-    bench.write_text(yaml.safe_dump({
-        "tracks": {"ideal": {"env": {}}},
-        "sets": {"tiny": {"tracks": ["ideal"], "controllers": ["ppo"], "learning": {"ppo": {"config": str(evil)}},
-                          "grid": {"speed_factors": [1.0], "max_torques": [0.2], "init_scales": [0.05]}}}}))
-    with pytest.raises(ValueError, match=r"sets\.tiny\.learning\.ppo: .* env_wrapper 'this\.s' is outside .* "
-                                         r"--trust-config"):  # fmt: skip
+    bench.write_text(
+        yaml.safe_dump(
+            {
+                "tracks": {"ideal": {"env": {}}},
+                "sets": {
+                    "tiny": {
+                        "tracks": ["ideal"],
+                        "controllers": ["ppo"],
+                        "learning": {"ppo": {"config": str(evil)}},
+                        "grid": {"speed_factors": [1.0], "max_torques": [0.2], "init_scales": [0.05]},
+                    }
+                },
+            }
+        )
+    )
+    with pytest.raises(
+        ValueError,
+        match=r"sets\.tiny\.learning\.ppo: .* env_wrapper 'this\.s' is outside .* "
+        r"--trust-config",
+    ):
         load_benchmark(bench, "tiny")
     assert "this" not in sys.modules
 
@@ -166,23 +212,40 @@ def test_a_benchmark_learning_config_is_checked_too(tmp_path: Path) -> None:
 # --- 2. resume ignored the options ---------------------------------------------------------------------
 def _incomplete_run(folder: Path, config_file: Path, **overrides: Any) -> dict[str, Any]:
     """An interrupted run before its first checkpoint: its run.json as train writes it."""
-    spec = run_spec(load_config(config_file), seed=0, timesteps=128, vec_env="native", eval_episodes=2,
-                    eval_freq=64)  # fmt: skip
+    spec = run_spec(load_config(config_file), seed=0, timesteps=128, vec_env="native", eval_episodes=2, eval_freq=64)
     spec.update(overrides)
     folder.mkdir()
     (folder / "run.json").write_text(json.dumps({"spec": spec}), encoding="utf-8")
     return spec
 
 
-def test_resume_refuses_options_that_disagree_with_the_run(tmp_path: Path,
-                                                           capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+def test_resume_refuses_options_that_disagree_with_the_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     config_file = _config_file(tmp_path, TINY)
     _incomplete_run(tmp_path / "Z", config_file)
-    status, out, err = _cli(["train", "--resume", "--out", str(tmp_path / "Z"), "--algo", "sac", "--timesteps", "999",
-                             "--seed", "3", "--env-kwargs", "flow_speed=0.5"], capsys)  # fmt: skip
+    status, out, err = _cli(
+        [
+            "train",
+            "--resume",
+            "--out",
+            str(tmp_path / "Z"),
+            "--algo",
+            "sac",
+            "--timesteps",
+            "999",
+            "--seed",
+            "3",
+            "--env-kwargs",
+            "flow_speed=0.5",
+        ],
+        capsys,
+    )
     assert status == 2 and "resuming" not in out
-    for part in ("--algo sac (the run's is ppo)", "--seed 3 (the run's is 0)", "--timesteps 999 (the run's is 128)",
-                 "--env-kwargs flow_speed=0.5 (the run's is 0.3, the default)"):  # fmt: skip
+    for part in (
+        "--algo sac (the run's is ppo)",
+        "--seed 3 (the run's is 0)",
+        "--timesteps 999 (the run's is 128)",
+        "--env-kwargs flow_speed=0.5 (the run's is 0.3, the default)",
+    ):
         assert part in err
     other = _config_file(tmp_path, {**TINY, "n_steps": 32}, "other.yml")
     status, _, err = _cli(["train", "--resume", "--out", str(tmp_path / "Z"), "--config", str(other)], capsys)
@@ -192,8 +255,14 @@ def test_resume_refuses_options_that_disagree_with_the_run(tmp_path: Path,
 def test_resume_accepts_options_equal_to_the_run(tmp_path: Path) -> None:
     config_file = _config_file(tmp_path, TINY)
     spec = _incomplete_run(tmp_path / "Z", config_file)
-    same = {"--algo": "ppo", "--seed": 0, "--timesteps": 128, "--vec-env": "native", "--eval-episodes": 2,
-            "--env-kwargs": {"flow_speed": 0.3}}  # fmt: skip
+    same = {
+        "--algo": "ppo",
+        "--seed": 0,
+        "--timesteps": 128,
+        "--vec-env": "native",
+        "--eval-episodes": 2,
+        "--env-kwargs": {"flow_speed": 0.3},
+    }
     assert resume_conflicts(spec, same, load_config(config_file)) == []
     assert resume_conflicts(spec, {"--seed": None, "--algo": None}) == []  # not given: the run's own
 
@@ -238,8 +307,14 @@ def _truncate(path: Path) -> None:
         ("config.yml", lambda p: p.write_text("{bad: [", encoding="utf-8"), r"config.yml is damaged \(not valid YAML"),
     ],
 )
-def test_inspect_names_a_damaged_file(tiny_run: tuple[Path, Path], tmp_path: Path, name: str, damage: Any,
-                                      pattern: str, capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+def test_inspect_names_a_damaged_file(
+    tiny_run: tuple[Path, Path],
+    tmp_path: Path,
+    name: str,
+    damage: Any,
+    pattern: str,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
     run = _copy(tiny_run[0], tmp_path)
     damage(run / name)
     status, _, err = _cli(["inspect", str(run)], capsys)
@@ -250,13 +325,19 @@ def test_inspect_names_a_damaged_file(tiny_run: tuple[Path, Path], tmp_path: Pat
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("name", "pattern"), [("model.zip", r"model.zip is damaged \(not a readable zip file"),
-                                               ("best_model.zip", r"best_model.zip is damaged"),
-                                               ("meta.json", r"meta.json is damaged \(not valid JSON"),
-                                               ("evaluation.json", r"evaluation.json is damaged"),
-                                               ("run.json", r"run.json is damaged \(not valid JSON")])  # fmt: skip
-def test_a_damaged_complete_run_is_not_reused(tiny_run: tuple[Path, Path], tmp_path: Path, name: str,
-                                              pattern: str) -> None:  # fmt: skip
+@pytest.mark.parametrize(
+    ("name", "pattern"),
+    [
+        ("model.zip", r"model.zip is damaged \(not a readable zip file"),
+        ("best_model.zip", r"best_model.zip is damaged"),
+        ("meta.json", r"meta.json is damaged \(not valid JSON"),
+        ("evaluation.json", r"evaluation.json is damaged"),
+        ("run.json", r"run.json is damaged \(not valid JSON"),
+    ],
+)
+def test_a_damaged_complete_run_is_not_reused(
+    tiny_run: tuple[Path, Path], tmp_path: Path, name: str, pattern: str
+) -> None:
     run = _copy(tiny_run[0], tmp_path)
     config = load_config(tiny_run[1])
     assert train(config, run, seed=0, timesteps=10, **QUICK).reused  # intact: reused
@@ -269,8 +350,9 @@ def test_a_damaged_complete_run_is_not_reused(tiny_run: tuple[Path, Path], tmp_p
 
 
 @pytest.mark.slow
-def test_replace_retrains_a_damaged_run(tiny_run: tuple[Path, Path], tmp_path: Path,
-                                        monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
+def test_replace_retrains_a_damaged_run(
+    tiny_run: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     import tempfile
 
     scratch = tmp_path / "tmp"
@@ -286,23 +368,32 @@ def test_replace_retrains_a_damaged_run(tiny_run: tuple[Path, Path], tmp_path: P
 @pytest.mark.parametrize("command", ["train", "tune"])
 def test_unknown_env_kwargs_are_one_line(tmp_path: Path, command: str, capsys: pytest.CaptureFixture[str]) -> None:
     extra = ["--trials", "1"] if command == "tune" else ["--out", str(tmp_path / "r")]
-    status, _, err = _cli([command, "--config", str(_config_file(tmp_path, TINY)), "--env-kwargs", "bogus=1", *extra],
-                          capsys)  # fmt: skip
+    status, _, err = _cli(
+        [command, "--config", str(_config_file(tmp_path, TINY)), "--env-kwargs", "bogus=1", *extra], capsys
+    )
     assert status == 2 and len(err.strip().splitlines()) == 1
     assert f"flutter-env {command}: error: --env-kwargs: unknown env keyword(s) ['bogus']; known: [" in err
     assert not (tmp_path / "r").exists()
 
 
-@pytest.mark.parametrize(("storage", "pattern"), [
-    ("notaurl", "--storage 'notaurl' is not a usable Optuna storage (Could not parse SQLAlchemy URL"),
-    ("sqlite:///{tmp}/missing/tune.db", "--storage 'sqlite:///{tmp}/missing/tune.db': the folder {tmp}/missing does "
-                                        "not exist; create it or give another path"),
-])  # fmt: skip
-def test_tune_storage_errors_are_one_line(tmp_path: Path, storage: str, pattern: str,
-                                          capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+@pytest.mark.parametrize(
+    ("storage", "pattern"),
+    [
+        ("notaurl", "--storage 'notaurl' is not a usable Optuna storage (Could not parse SQLAlchemy URL"),
+        (
+            "sqlite:///{tmp}/missing/tune.db",
+            "--storage 'sqlite:///{tmp}/missing/tune.db': the folder {tmp}/missing does "
+            "not exist; create it or give another path",
+        ),
+    ],
+)
+def test_tune_storage_errors_are_one_line(
+    tmp_path: Path, storage: str, pattern: str, capsys: pytest.CaptureFixture[str]
+) -> None:
     storage, pattern = storage.format(tmp=tmp_path), pattern.format(tmp=tmp_path)
-    status, _, err = _cli(["tune", "--config", str(_config_file(tmp_path, TINY)), "--trials", "1", "--storage",
-                           storage], capsys)  # fmt: skip
+    status, _, err = _cli(
+        ["tune", "--config", str(_config_file(tmp_path, TINY)), "--trials", "1", "--storage", storage], capsys
+    )
     assert status == 2 and len(err.strip().splitlines()) == 1 and pattern in err
 
 
@@ -310,10 +401,28 @@ def test_tune_storage_errors_are_one_line(tmp_path: Path, storage: str, pattern:
 def test_sigint_during_tune_is_one_true_line(tmp_path: Path) -> None:
     config = _config_file(tmp_path, {**TINY, "n_timesteps": 10_000_000})
     storage = f"sqlite:///{tmp_path / 'tune.db'}"
-    proc = subprocess.Popen([sys.executable, "-m", "agents", "tune", "--config", str(config), "--trials", "3",
-                             "--storage", storage, "--eval-episodes", "1", "--out", str(tmp_path / "best.yml")],
-                            env=_subprocess_env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)  # fmt: skip
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "agents",
+            "tune",
+            "--config",
+            str(config),
+            "--trials",
+            "3",
+            "--storage",
+            storage,
+            "--eval-episodes",
+            "1",
+            "--out",
+            str(tmp_path / "best.yml"),
+        ],
+        env=_subprocess_env(tmp_path),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.monotonic() + 120
     while not any(tmp_path.glob("flutter-tune-*/trial-0/run.json")) and time.monotonic() < deadline:
         time.sleep(0.2)
@@ -322,8 +431,10 @@ def test_sigint_during_tune_is_one_true_line(tmp_path: Path) -> None:
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "--resume" not in err
-    assert (f"tuning interrupted: the study 'ppo-TwoPlateWing-v0' keeps its 0 finished trial(s) in {storage} "
-            "(the interrupted one is recorded as failed)") in err  # fmt: skip
+    assert (
+        f"tuning interrupted: the study 'ppo-TwoPlateWing-v0' keeps its 0 finished trial(s) in {storage} "
+        "(the interrupted one is recorded as failed)"
+    ) in err
     assert not list(tmp_path.glob("flutter-tune-*"))  # its trial folder removed
 
 
@@ -331,16 +442,20 @@ def test_sigint_during_tune_is_one_true_line(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_a_wrapper_the_native_env_cannot_apply_fails_before_anything_is_written(tmp_path: Path) -> None:
     clip = load_config(_config_file(tmp_path, {**TINY, "env_wrapper": [{"gymnasium.wrappers.ClipAction": {}}]}))
-    with pytest.raises(ValueError, match=r"env_wrapper 'gymnasium.wrappers.ClipAction' cannot be applied to the "
-                                         r"native vector env"):  # fmt: skip
+    with pytest.raises(
+        ValueError,
+        match=r"env_wrapper 'gymnasium.wrappers.ClipAction' cannot be applied to the "
+        r"native vector env",
+    ):
         train(clip, tmp_path / "run", seed=0, timesteps=10, **QUICK)
     assert not (tmp_path / "run").exists()
     # SB3's own check (ClipAction unbounds the action space) is one line too, and leaves nothing behind
     with pytest.raises(ValueError, match="Continuous action space must have a finite lower and upper bound"):
         train(clip, tmp_path / "run", seed=0, timesteps=10, vec_env="dummy", **QUICK)
     assert not (tmp_path / "run").exists()
-    stats = load_config(_config_file(tmp_path, {**TINY, "env_wrapper": ["gymnasium.wrappers.RecordEpisodeStatistics"]},
-                                     "stats.yml"))  # fmt: skip
+    stats = load_config(
+        _config_file(tmp_path, {**TINY, "env_wrapper": ["gymnasium.wrappers.RecordEpisodeStatistics"]}, "stats.yml")
+    )
     with pytest.raises(ValueError, match="cannot be applied to the native vector env"):
         train(stats, tmp_path / "run", seed=0, timesteps=10, **QUICK)
     result = train(stats, tmp_path / "run", seed=0, timesteps=10, vec_env="dummy", **{**QUICK, "test_episodes": 0})

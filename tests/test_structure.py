@@ -32,8 +32,15 @@ def test_the_docstring_table_is_the_config() -> None:
         cells = [c.strip() for c in row.strip().strip("|").split("|")]
         assert cells[3] == f.metadata["meaning"].replace("`", "``")
         default = f.default
-        assert cells[1] == ("None" if default is None else f'"{default}"' if isinstance(default, str)
-                            else "all four" if f.name == "actuated" else repr(default))  # fmt: skip
+        assert cells[1] == (
+            "None"
+            if default is None
+            else f'"{default}"'
+            if isinstance(default, str)
+            else "all four"
+            if f.name == "actuated"
+            else repr(default)
+        )
 
 
 def test_the_signatures_are_the_config() -> None:
@@ -56,11 +63,18 @@ def test_the_top_level_configs_are_the_packaged_ones() -> None:
 
 
 def test_config_round_trips_through_its_keywords() -> None:
-    cfg = EnvConfig(flow_speed=(0.2, 0.5), actuated=("phi1", "theta2"), max_torque=[0.3, 0.1],
-                    observation="sensors", obs_noise=0.01, actuator={"bandwidth": 20.0, "delay": 2},
-                    uncertainty={"k1": 0.2, "g1": [0.8, 1.2]}, flow_speed_bias=0.05,
-                    faults={"actuator": "theta2", "kind": "loss", "effectiveness": 0.5, "at": [1.0, 2.0]},
-                    gust={"type": "dryden", "intensity": 0.01})  # fmt: skip
+    cfg = EnvConfig(
+        flow_speed=(0.2, 0.5),
+        actuated=("phi1", "theta2"),
+        max_torque=[0.3, 0.1],
+        observation="sensors",
+        obs_noise=0.01,
+        actuator={"bandwidth": 20.0, "delay": 2},
+        uncertainty={"k1": 0.2, "g1": [0.8, 1.2]},
+        flow_speed_bias=0.05,
+        faults={"actuator": "theta2", "kind": "loss", "effectiveness": 0.5, "at": [1.0, 2.0]},
+        gust={"type": "dryden", "intensity": 0.01},
+    )
     again = EnvConfig(**cfg.to_kwargs())
     assert again.to_kwargs() == cfg.to_kwargs()
     assert cfg.replace(dt=0.05).dt == 0.05 and cfg.replace(dt=0.05).actuated == cfg.actuated

@@ -23,9 +23,7 @@ from flutter_env.params import WingParams
 
 t = sp.Symbol("t")
 x, y = sp.symbols("x y", real=True)
-m, l1, l2, a, b, C, rho, xi, g1_, g2_, U, w = sp.symbols(
-    "m l1 l2 a b C rho xi gamma1 gamma2 U w", positive=True
-)
+m, l1, l2, a, b, C, rho, xi, g1_, g2_, U, w = sp.symbols("m l1 l2 a b C rho xi gamma1 gamma2 U w", positive=True)
 k1, k2, G1, G2, c1, c2, d1, d2 = sp.symbols("k1 k2 g1 g2 c1 c2 d1 d2", positive=True)
 phi1, phi2, th1, th2 = (sp.Function(n)(t) for n in ("phi1", "phi2", "theta1", "theta2"))
 Q = [phi1, phi2, th1, th2]
@@ -48,8 +46,9 @@ def _integrands_eq4() -> tuple[sp.Expr, sp.Expr]:
     """The integrands of eq. (4), as printed."""
     p1, p2, t1, t2 = (_dot(f) for f in Q)
     inner = x**2 * t1**2 + y**2 * p1**2 + 2 * x * y * t1 * p1
-    outer = (l1**2 * p1**2 + y**2 * p2**2 + x**2 * t2**2 + 2 * l1 * y * p1 * p2
-             + 2 * l1 * x * p1 * t2 + 2 * x * y * p2 * t2)  # fmt: skip
+    outer = (
+        l1**2 * p1**2 + y**2 * p2**2 + x**2 * t2**2 + 2 * l1 * y * p1 * p2 + 2 * l1 * x * p1 * t2 + 2 * x * y * p2 * t2
+    )
     return inner, outer
 
 
@@ -68,8 +67,9 @@ def derive(force_y_component: str = "printed", aero: str = "paper") -> dict[str,
     inner, outer = _integrands_eq4()
     T = m * (sp.integrate(inner, (x, -a, b), (y, 0, l1)) + sp.integrate(outer, (x, -a, b), (y, 0, l2)))
     V = sp.Rational(1, 2) * (k1 * phi1**2 + G1 * th1**2 + k2 * phi2**2 + G2 * th2**2)  # (6)
-    D = sp.Rational(1, 2) * (c1 * _dot(phi1) ** 2 + d1 * _dot(th1) ** 2
-                             + c2 * _dot(phi2) ** 2 + d2 * _dot(th2) ** 2)  # (7) fmt: skip
+    D = sp.Rational(1, 2) * (
+        c1 * _dot(phi1) ** 2 + d1 * _dot(th1) ** 2 + c2 * _dot(phi2) ** 2 + d2 * _dot(th2) ** 2
+    )  # (7)
     # Lift magnitudes (2)-(3) with the gust as a change of the plate's vertical velocity.
     F1 = -C * rho / 2 * U**2 * (th1 - sign * (_dot(phi1) * g1_ - w) / U) * (a + b) * l1
     F2 = -C * rho / 2 * U**2 * (th2 - sign * (_dot(phi1) * l1 + _dot(phi2) * g2_ - w) / U) * (a + b) * l2
@@ -79,8 +79,13 @@ def derive(force_y_component: str = "printed", aero: str = "paper") -> dict[str,
         return sp.Matrix([-sp.sin(th), ycomp, sp.cos(th) * sp.cos(ph)])
 
     r1 = sp.Matrix([-xi * sp.cos(th1), g1_ * sp.cos(phi1), -xi * sp.sin(th1) + g1_ * sp.sin(phi1)])
-    r2 = sp.Matrix([-xi * sp.cos(th2), l1 * sp.cos(phi1) + g2_ * sp.cos(phi2),
-                    -xi * sp.sin(th2) + l1 * sp.sin(phi1) + g2_ * sp.sin(phi2)])  # (10) fmt: skip
+    r2 = sp.Matrix(
+        [
+            -xi * sp.cos(th2),
+            l1 * sp.cos(phi1) + g2_ * sp.cos(phi2),
+            -xi * sp.sin(th2) + l1 * sp.sin(phi1) + g2_ * sp.sin(phi2),
+        ]
+    )  # (10)
     L = T - V
     eqs = []
     for q in Q:  # (8) with (9)
@@ -136,12 +141,26 @@ def _nondimensional(eqs: dict[str, sp.Matrix], p: WingParams, scale: dict[str, f
     omega0 = np.sqrt(k0 / (ml * L1**3 * chord))  # eq. (15)
     crho = 2 * p.chi * k0 / ((L1 * omega0) ** 2 * L1**3)  # chi = C rho (l1 w0)^2 l1^3 / (2 k0)
     values = {
-        m: ml, l1: L1, l2: p.l * L1, a: p.a * L1, b: p.b * L1, C: crho, rho: 1.0,
-        xi: p.xi * L1, g1_: p.gamma1 * L1, g2_: p.gamma2 * L1, U: u * L1 * omega0,
-        k1: p.k1 * k0, k2: p.k2 * k0, G1: p.g1 * k0, G2: p.g2 * k0,
-        c1: p.c1 * k0 / omega0, c2: p.c2 * k0 / omega0,
-        d1: p.d1 * k0 / omega0, d2: p.d2 * k0 / omega0,
-    }  # fmt: skip
+        m: ml,
+        l1: L1,
+        l2: p.l * L1,
+        a: p.a * L1,
+        b: p.b * L1,
+        C: crho,
+        rho: 1.0,
+        xi: p.xi * L1,
+        g1_: p.gamma1 * L1,
+        g2_: p.gamma2 * L1,
+        U: u * L1 * omega0,
+        k1: p.k1 * k0,
+        k2: p.k2 * k0,
+        G1: p.g1 * k0,
+        G2: p.g2 * k0,
+        c1: p.c1 * k0 / omega0,
+        c2: p.c2 * k0 / omega0,
+        d1: p.d1 * k0 / omega0,
+        d2: p.d2 * k0 / omega0,
+    }
 
     def num(mat: sp.Matrix) -> np.ndarray:
         return np.array(mat.subs(values).evalf(30), dtype=float)
@@ -158,12 +177,23 @@ def _random_params(rng: np.random.Generator, aero: str = "paper") -> WingParams:
     l = rng.uniform(0.3, 2.5)
     a, b = rng.uniform(0.05, 0.6, size=2)
     return WingParams(
-        l=l, a=a, b=b, gamma1=rng.uniform(0, 1), gamma2=rng.uniform(0, l),
-        xi=rng.uniform(-b, a), chi=rng.uniform(0.1, 3),
-        c1=rng.uniform(0, .3), c2=rng.uniform(0, .3), d1=rng.uniform(0, .3), d2=rng.uniform(0, .3),
-        k1=rng.uniform(.05, 2), k2=rng.uniform(.05, 2), g1=rng.uniform(.05, 2), g2=rng.uniform(.05, 2),
+        l=l,
+        a=a,
+        b=b,
+        gamma1=rng.uniform(0, 1),
+        gamma2=rng.uniform(0, l),
+        xi=rng.uniform(-b, a),
+        chi=rng.uniform(0.1, 3),
+        c1=rng.uniform(0, 0.3),
+        c2=rng.uniform(0, 0.3),
+        d1=rng.uniform(0, 0.3),
+        d2=rng.uniform(0, 0.3),
+        k1=rng.uniform(0.05, 2),
+        k2=rng.uniform(0.05, 2),
+        g1=rng.uniform(0.05, 2),
+        g2=rng.uniform(0.05, 2),
         aero=aero,
-    )  # fmt: skip
+    )
 
 
 @pytest.mark.parametrize("seed", range(6))

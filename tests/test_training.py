@@ -63,8 +63,10 @@ def test_shipped_config_loads_and_its_env_entry_is_rl_zoo_compatible() -> None:
         ({**BASE, "learning_rate": "exp_0.1"}, "learning_rate must be a number > 0 or 'lin_<value>'"),
         ({**BASE, "policy": "agents.learning.policies.Nope"}, "cannot be imported"),
         ({**BASE, "env_wrapper": [{"not_a_module.W": {}}]}, "env_wrapper 'not_a_module.W' is outside the names"),
-        ({**BASE, "env_wrapper": [{"agents.learning.wrappers.Nope": {}}]},
-         "env_wrapper 'agents.learning.wrappers.Nope' cannot be imported"),
+        (
+            {**BASE, "env_wrapper": [{"agents.learning.wrappers.Nope": {}}]},
+            "env_wrapper 'agents.learning.wrappers.Nope' cannot be imported",
+        ),
         ({**BASE, "n_envs": 0}, "n_envs must be an integer >= 1"),
         ({"n_envs": 2, "policy": "MlpPolicy"}, "needs 'n_timesteps'"),
     ],
@@ -75,10 +77,13 @@ def test_config_errors_name_the_key(tmp_path: Path, entry: dict, pattern: str) -
 
 
 def test_scenarios_merge_over_the_env_entry(tmp_path: Path) -> None:
-    path = _write(tmp_path, {
-        "TwoPlateWing-v0": {**BASE, "policy_kwargs": {"net_arch": [8], "log_std_init": -3.0}, "gamma": 0.99},
-        "TwoPlateWing-v0/fast": {"env_kwargs": {"flow_speed": 1.0}, "policy_kwargs": {"log_std_init": -2.0}},
-    })  # fmt: skip
+    path = _write(
+        tmp_path,
+        {
+            "TwoPlateWing-v0": {**BASE, "policy_kwargs": {"net_arch": [8], "log_std_init": -3.0}, "gamma": 0.99},
+            "TwoPlateWing-v0/fast": {"env_kwargs": {"flow_speed": 1.0}, "policy_kwargs": {"log_std_init": -2.0}},
+        },
+    )
     c = load_config(path, scenario="fast")
     assert c.env_kwargs == {"flow_speed": 1.0}
     assert c.policy_kwargs == {"net_arch": [8], "log_std_init": -2.0} and c.ppo["gamma"] == 0.99
@@ -87,19 +92,25 @@ def test_scenarios_merge_over_the_env_entry(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="no entry for env 'Other-v0'"):
         load_config(path, env_id="Other-v0")
     with pytest.raises(ValueError, match="learning_rate"):
-        load_config(_write(tmp_path, {"TwoPlateWing-v0": BASE,
-                                      "TwoPlateWing-v0/x": {"learning_rate": True}}), scenario="x")  # fmt: skip
+        load_config(
+            _write(tmp_path, {"TwoPlateWing-v0": BASE, "TwoPlateWing-v0/x": {"learning_rate": True}}), scenario="x"
+        )
 
 
 def test_native_vec_env_equals_dummy_vec_env_of_single_envs() -> None:
     """Same-step autoreset, terminal observations and the failure penalty, against SB3's own stack."""
     kw = {"angle_limit": 0.2, "init_scale": 0.1}
     native = NativeVecEnv(TwoPlateWingVectorEnv(3, max_episode_steps=60, **kw), penalty_per_step=0.05)
-    dummy = DummyVecEnv([
-        (lambda: FailurePenalty(gym.wrappers.TimeLimit(gym.make("TwoPlateWing-v0", max_episode_steps=1000,
-                                                                **kw), 60), per_step=0.05))
-        for _ in range(3)
-    ])  # fmt: skip
+    dummy = DummyVecEnv(
+        [
+            (
+                lambda: FailurePenalty(
+                    gym.wrappers.TimeLimit(gym.make("TwoPlateWing-v0", max_episode_steps=1000, **kw), 60), per_step=0.05
+                )
+            )
+            for _ in range(3)
+        ]
+    )
     native.seed(4)
     dummy.seed(4)
     np.testing.assert_array_equal(native.reset(), dummy.reset())
@@ -131,8 +142,13 @@ def test_failure_penalty_counts_the_remaining_time() -> None:
 
 def _linear_policy(normalize: bool) -> tuple[LearnedPolicy, np.ndarray, np.ndarray]:
     env = make_vec_env("TwoPlateWing-v0", n_envs=1)
-    model = PPO(EquilibriumMlpPolicy, env, n_steps=8, batch_size=8,
-                policy_kwargs={"net_arch": {"pi": [], "vf": [8]}, "state_scale": 20.0})  # fmt: skip
+    model = PPO(
+        EquilibriumMlpPolicy,
+        env,
+        n_steps=8,
+        batch_size=8,
+        policy_kwargs={"net_arch": {"pi": [], "vf": [8]}, "state_scale": 20.0},
+    )
     W = np.random.default_rng(0).normal(size=(4, 8))
     with torch.no_grad():
         model.policy.action_net.weight.copy_(torch.as_tensor(W))
@@ -164,8 +180,15 @@ def test_linearized_gain_of_a_linear_policy_is_that_gain(normalize: bool) -> Non
 @pytest.mark.slow
 def test_equilibrium_policy_trains_and_keeps_zero_torque_at_rest() -> None:
     env = make_vec_env("TwoPlateWing-v0", n_envs=2, seed=0)
-    model = PPO(EquilibriumMlpPolicy, env, n_steps=32, batch_size=32, n_epochs=1, seed=0,
-                policy_kwargs={"net_arch": {"pi": [16], "vf": [16]}, "quadratic_value": True})  # fmt: skip
+    model = PPO(
+        EquilibriumMlpPolicy,
+        env,
+        n_steps=32,
+        batch_size=32,
+        n_epochs=1,
+        seed=0,
+        policy_kwargs={"net_arch": {"pi": [16], "vf": [16]}, "quadratic_value": True},
+    )
     model.learn(128)
     action, _ = model.predict(np.zeros(8, dtype=np.float32), deterministic=True)
     np.testing.assert_allclose(action, 0.0, atol=1e-7)
@@ -174,8 +197,15 @@ def test_equilibrium_policy_trains_and_keeps_zero_torque_at_rest() -> None:
     rest = np.array([0, 0, 0, 0, 0, 0, 0, 0, 0.4], dtype=np.float32)
     np.testing.assert_allclose(model.predict(rest, deterministic=True)[0], 0.0, atol=1e-7)
     # gSDE: the exploration noise is state-dependent and vanishes at rest too
-    sde = PPO(EquilibriumMlpPolicy, env, n_steps=8, batch_size=8, use_sde=True, seed=0,
-              policy_kwargs={"net_arch": {"pi": [], "vf": [8]}})  # fmt: skip
+    sde = PPO(
+        EquilibriumMlpPolicy,
+        env,
+        n_steps=8,
+        batch_size=8,
+        use_sde=True,
+        seed=0,
+        policy_kwargs={"net_arch": {"pi": [], "vf": [8]}},
+    )
     sde.policy.reset_noise(1)
     np.testing.assert_allclose(sde.predict(np.zeros(8, dtype=np.float32), deterministic=False)[0], 0.0, atol=1e-7)
     away = np.full(8, 0.05, dtype=np.float32)
@@ -187,13 +217,41 @@ def test_train_cli_smoke_run_folder_and_reload(tmp_path: Path, capsys: pytest.Ca
     out = tmp_path / "run"
     cli = [sys.executable, "-m", "agents.learning.commands"]
     proc = subprocess.run(
-        [*cli, "train", "--config", str(CONFIG), "--scenario", "smoke", "--seed", "3", "--out", str(out),
-         "--no-progress", "--test-episodes", "3", "--eval-freq", "256"],
-        capture_output=True, text=True, timeout=600)  # fmt: skip
+        [
+            *cli,
+            "train",
+            "--config",
+            str(CONFIG),
+            "--scenario",
+            "smoke",
+            "--seed",
+            "3",
+            "--out",
+            str(out),
+            "--no-progress",
+            "--test-episodes",
+            "3",
+            "--eval-freq",
+            "256",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "J / J_ref" in proc.stdout and "sum J ratio" in proc.stdout
-    for name in ("model.zip", "best_model.zip", "vecnormalize.pkl", "best_vecnormalize.npz", "config.yml",
-                 "meta.json", "evaluation.json", "evaluations.npz", "run.json", "COMPLETE.json"):  # fmt: skip
+    for name in (
+        "model.zip",
+        "best_model.zip",
+        "vecnormalize.pkl",
+        "best_vecnormalize.npz",
+        "config.yml",
+        "meta.json",
+        "evaluation.json",
+        "evaluations.npz",
+        "run.json",
+        "COMPLETE.json",
+    ):
         assert (out / name).exists(), name
     meta = json.loads((out / "meta.json").read_text())
     assert meta["seed"] == 3 and meta["timesteps"] == 512 and "--scenario" in meta["command"]
@@ -210,21 +268,43 @@ def test_train_cli_smoke_run_folder_and_reload(tmp_path: Path, capsys: pytest.Ca
     np.testing.assert_array_equal(a1, a2)
     np.testing.assert_array_equal(a1, model.predict(obs, deterministic=True)[0])
     # inspect works on the run and its JSON parses
-    report = subprocess.run([*cli, "inspect", str(out), "--json"], capture_output=True, text=True, check=True,
-                            timeout=300)  # fmt: skip
+    report = subprocess.run(
+        [*cli, "inspect", str(out), "--json"], capture_output=True, text=True, check=True, timeout=300
+    )
     data = json.loads(report.stdout)
     assert np.array(data["K_pi"]).shape == (4, 8) and "gain_distance" in data
     # the same run again is reused; a different one into the same folder is refused (in-process: the same handler)
     from agents.learning.commands import main
 
-    assert main(["train", "--config", str(CONFIG), "--scenario", "smoke", "--seed", "3", "--out", str(out),
-                 "--no-progress", "--test-episodes", "3", "--eval-freq", "256"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "train",
+                "--config",
+                str(CONFIG),
+                "--scenario",
+                "smoke",
+                "--seed",
+                "3",
+                "--out",
+                str(out),
+                "--no-progress",
+                "--test-episodes",
+                "3",
+                "--eval-freq",
+                "256",
+            ]
+        )
+        == 0
+    )
     assert "reused, not retrained" in capsys.readouterr().out
     with pytest.raises(SystemExit) as info:
         main(["train", "--scenario", "smoke", "--out", str(out), "--no-progress"])
     assert info.value.code == 2
-    assert "holds a complete run of another configuration (eval_freq: 256 there, 50000 now; seed: 3 there, 0 now)" \
+    assert (
+        "holds a complete run of another configuration (eval_freq: 256 there, 50000 now; seed: 3 there, 0 now)"
         in capsys.readouterr().err
+    )
 
 
 def test_native_path_rejects_wrappers_it_cannot_honour() -> None:
@@ -232,8 +312,10 @@ def test_native_path_rejects_wrappers_it_cannot_honour() -> None:
 
     config = load_config(CONFIG)
     assert _native_options(config) == (300, {"per_step": 0.1})
-    config.env_wrapper = [("gymnasium.wrappers.TimeLimit", {"max_episode_steps": 300}),
-                          ("agents.learning.wrappers.FailurePenalty", {"max_episode_steps": 1000})]  # fmt: skip
+    config.env_wrapper = [
+        ("gymnasium.wrappers.TimeLimit", {"max_episode_steps": 300}),
+        ("agents.learning.wrappers.FailurePenalty", {"max_episode_steps": 1000}),
+    ]
     with pytest.raises(ValueError, match="differs from the training episode length 300"):
         _native_options(config)
     config.env_wrapper = [("gymnasium.wrappers.RecordEpisodeStatistics", {})]
@@ -246,8 +328,17 @@ def test_train_with_sb3_make_vec_env_path(tmp_path: Path) -> None:
     from agents.learning.train import train
 
     config = load_config(CONFIG, scenario="smoke")
-    result = train(config, tmp_path / "dummy", seed=1, timesteps=256, vec_env="dummy", progress_bar=False,
-                   eval_episodes=2, eval_freq=128, test_episodes=0)  # fmt: skip
+    result = train(
+        config,
+        tmp_path / "dummy",
+        seed=1,
+        timesteps=256,
+        vec_env="dummy",
+        progress_bar=False,
+        eval_episodes=2,
+        eval_freq=128,
+        test_episodes=0,
+    )
     assert (result.run_dir / "model.zip").exists()
     with pytest.raises(ValueError, match="vec_env must be"):
         train(config, tmp_path / "x", vec_env="ray", progress_bar=False)

@@ -30,9 +30,25 @@ from flutter_env.params import UnsteadyLift, WingParams, get_preset
 FIG2 = get_preset("fig2", aero="unsteady")
 FIG3 = get_preset("fig3", aero="unsteady")
 # an asymmetric wing with unequal plates, so that no entry is hidden by a = b or l = 1
-ODD = WingParams(l=0.7, a=0.3, b=0.15, gamma1=0.4, gamma2=0.55, xi=0.05, chi=1.3, c1=0.05, c2=0.08, d1=0.06,
-                 d2=0.04, k1=0.3, k2=0.2, g1=0.9, g2=0.6, aero="unsteady",
-                 unsteady=UnsteadyLift(A1=0.2, b1=0.07, A2=0.3, b2=0.45, downwash_x=0.1))  # fmt: skip
+ODD = WingParams(
+    l=0.7,
+    a=0.3,
+    b=0.15,
+    gamma1=0.4,
+    gamma2=0.55,
+    xi=0.05,
+    chi=1.3,
+    c1=0.05,
+    c2=0.08,
+    d1=0.06,
+    d2=0.04,
+    k1=0.3,
+    k2=0.2,
+    g1=0.9,
+    g2=0.6,
+    aero="unsteady",
+    unsteady=UnsteadyLift(A1=0.2, b1=0.07, A2=0.3, b2=0.45, downwash_x=0.1),
+)
 
 
 def _reduced_time(params: WingParams, u: float, tau: np.ndarray) -> np.ndarray:
@@ -59,8 +75,9 @@ def test_step_in_the_angle_of_attack_gives_wagners_function_at_the_samples(param
 
 def test_indicial_function_is_jones_form() -> None:
     s = np.array([0.0, 1.0, 10.0, 1e4])
-    np.testing.assert_allclose(UnsteadyLift().indicial(s),
-                               1 - 0.165 * np.exp(-0.0455 * s) - 0.335 * np.exp(-0.3 * s), rtol=1e-15)  # fmt: skip
+    np.testing.assert_allclose(
+        UnsteadyLift().indicial(s), 1 - 0.165 * np.exp(-0.0455 * s) - 0.335 * np.exp(-0.3 * s), rtol=1e-15
+    )
     assert UnsteadyLift().indicial(0.0) == pytest.approx(0.5)
 
 
@@ -164,15 +181,28 @@ def _interconnection(p: WingParams, u: float) -> control.StateSpace:
     for i, lam in enumerate((1.0, l)):
         q = -p.chi * s * lam * u
         rates = 2.0 * u / s * np.array([lag.b1, lag.b2])
-        filters.append(control.ss(np.diag(-rates), rates[:, None], [[q * lag.A1, q * lag.A2]],
-                                  [[q * (1 - lag.A1 - lag.A2)]], inputs=[f"v{i + 1}"],
-                                  outputs=[f"F{i + 1}"]))  # fmt: skip
-    return control.interconnect([structure, *filters], inplist=["t1", "t2", "t3", "t4", "w"],
-                                outlist=["v1", "v2"])  # fmt: skip
+        filters.append(
+            control.ss(
+                np.diag(-rates),
+                rates[:, None],
+                [[q * lag.A1, q * lag.A2]],
+                [[q * (1 - lag.A1 - lag.A2)]],
+                inputs=[f"v{i + 1}"],
+                outputs=[f"F{i + 1}"],
+            )
+        )
+    return control.interconnect([structure, *filters], inplist=["t1", "t2", "t3", "t4", "w"], outlist=["v1", "v2"])
 
 
-@pytest.mark.parametrize("params", [FIG2, ODD, ODD.replace(unsteady=UnsteadyLift()),
-                                    ODD.replace(unsteady=UnsteadyLift(apparent_mass=True, lift_slope=5.5))])
+@pytest.mark.parametrize(
+    "params",
+    [
+        FIG2,
+        ODD,
+        ODD.replace(unsteady=UnsteadyLift()),
+        ODD.replace(unsteady=UnsteadyLift(apparent_mass=True, lift_slope=5.5)),
+    ],
+)
 @pytest.mark.parametrize("u", [0.0, 0.35, 2.2])
 def test_augmented_model_equals_an_independent_interconnection(params: WingParams, u: float) -> None:
     ref = _interconnection(params, u)
@@ -188,7 +218,7 @@ def test_zero_order_hold_of_twelve_states_is_exact() -> None:
     d = ss.discretize(0.1)
     n = 12
     aug = np.zeros((n + 5, n + 5))
-    aug[:n, :n], aug[:n, n:n + 4], aug[:n, n + 4:] = ss.A, ss.B, ss.G
+    aug[:n, :n], aug[:n, n : n + 4], aug[:n, n + 4 :] = ss.A, ss.B, ss.G
     E = scipy.linalg.expm(aug * 0.1)
     np.testing.assert_allclose(d.Ad, E[:n, :n], rtol=1e-13, atol=1e-15)
     np.testing.assert_allclose(np.hstack([d.Bd, d.Gd]), E[:n, n:], rtol=1e-13, atol=1e-15)
@@ -249,13 +279,16 @@ def test_downwash_point_enters_through_the_pitch_rate() -> None:
     assert moved is not None and abs(moved - base) > 1e-3
 
 
-@pytest.mark.parametrize(("kwargs", "match"), [
-    (dict(A1=-0.1), r"unsteady\.A1 must be >= 0"),
-    (dict(A2=1.5), r"unsteady\.A2 must be >= 0 and <= 1"),
-    (dict(A1=0.6, A2=0.5), r"unsteady\.A1 \+ unsteady\.A2 must be <= 1"),
-    (dict(b1=0.0), r"unsteady\.b1 must be > 0"),
-    (dict(b2=float("inf")), r"unsteady\.b2"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        (dict(A1=-0.1), r"unsteady\.A1 must be >= 0"),
+        (dict(A2=1.5), r"unsteady\.A2 must be >= 0 and <= 1"),
+        (dict(A1=0.6, A2=0.5), r"unsteady\.A1 \+ unsteady\.A2 must be <= 1"),
+        (dict(b1=0.0), r"unsteady\.b1 must be > 0"),
+        (dict(b2=float("inf")), r"unsteady\.b2"),
+    ],
+)
 def test_bad_lag_constants_are_named(kwargs: dict[str, float], match: str) -> None:
     with pytest.raises(InvalidParameterError, match=match):
         UnsteadyLift(**kwargs)
@@ -332,8 +365,13 @@ def test_apparent_mass_is_theodorsens_noncirculatory_force() -> None:
     # off by default: the same wing without it has no trace of it
     plain = state_space(ODD, 0.9).A
     assert not np.allclose(state_space(p, 0.9).A, plain)
-    np.testing.assert_array_equal(state_space(ODD.replace(unsteady=UnsteadyLift(
-        A1=0.2, b1=0.07, A2=0.3, b2=0.45, downwash_x=0.1, apparent_mass=False)), 0.9).A, plain)  # fmt: skip
+    np.testing.assert_array_equal(
+        state_space(
+            ODD.replace(unsteady=UnsteadyLift(A1=0.2, b1=0.07, A2=0.3, b2=0.45, downwash_x=0.1, apparent_mass=False)),
+            0.9,
+        ).A,
+        plain,
+    )
     with pytest.raises(InvalidParameterError, match=r"unsteady\.apparent_mass must be True or False"):
         UnsteadyLift(apparent_mass=1)
     with pytest.raises(InvalidParameterError, match=r"unsteady\.lift_slope must be > 0"):
@@ -351,7 +389,8 @@ def test_batched_analyses_keep_the_lift_law() -> None:
     assert smap.flutter_speed[0, 1] == pytest.approx(critical_speeds(FIG3).flutter_speed, rel=1e-9)
     qs = FIG3.replace(aero="quasi-steady")  # (the map used to build every wing with the paper's law)
     assert stability_map(qs, ("k1", [1.0]), ("g1", [0.1])).flutter_speed[0, 0] == pytest.approx(
-        critical_speeds(qs).flutter_speed, rel=1e-9)  # fmt: skip
+        critical_speeds(qs).flutter_speed, rel=1e-9
+    )
     dist = flutter_speed_distribution(FIG2, {"k1": 0.1}, 3, seed=1, speeds=[1.0, 2.0])
     for wing, u_f in zip(dist.params, dist.flutter_speed, strict=True):
         assert wing.aero == "unsteady"

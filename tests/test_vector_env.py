@@ -18,38 +18,101 @@ CONFIGS = {
     "default": {},
     "sampled_fragile": {"flow_speed": (0.2, 1.5), "angle_limit": 0.3},
     "noise_dryden": {"obs_noise": 0.01, "gust": DRYDEN, "init_scale": 0.2, "angle_limit": 0.5},
-    "cosine_short": {"gust": {"type": "1-cosine", "amplitude": (-0.1, 0.1), "start": (0.0, 2.0), "length": 1.0},
-                     "episode_length": 20.0, "init_scale": (0.01, 0.3), "flow_speed": (0.2, 0.4)},
-    "subset_weights": {"actuated": ("phi1", "theta1"), "Q": np.diag(np.arange(1.0, 9.0)),
-                       "R": [[0.2, 0.05], [0.05, 0.1]], "init_scale": 0.3},
-    "realistic": {"observation": "sensors", "obs_noise": 0.01, "init_scale": 0.2, "angle_limit": 0.5,
-                  "actuator": {"bandwidth": 8.0, "rate_limit": 0.5, "delay": 2}, "gust": DRYDEN},
-    "sensors_mixed": {"observation": "sensors", "obs_noise": [0.0, 0.01, 0.02, 0.0, 0.001],
-                      "actuated": ("phi1", "theta2"),
-                      "sensors": [{"type": "accel", "plate": 2, "x": 0.1, "y": 0.5}, {"type": "angle", "dof": "phi2"},
-                                  {"type": "rate", "dof": "theta1"}], "actuator": {"delay": 1},
-                      "observe_actuator": True, "flow_speed": (0.2, 0.6)},
-    "uncertain_bias": {"uncertainty": {"k1": 0.2, "g1": [0.8, 1.2], "chi": 0.1, "c1": 0.5}, "flow_speed": (0.2, 0.9),
-                       "flow_speed_bias": 0.05, "observe_flow_speed": True, "init_scale": 0.2, "angle_limit": 0.5},
-    "uncertain_accelerometers": {"observation": "sensors", "uncertainty": {"k1": 0.2, "chi": 0.1}, "obs_noise": 0.01,
-                                 "init_scale": 0.2, "angle_limit": 0.5},
-    "faults_angles": {"observation": "angles", "faults": {"actuator": "theta1", "kind": "stuck", "at": [0.5, 3.0]},
-                      "init_scale": 0.2, "angle_limit": 0.5, "actuator": {"rate_limit": 1.0}},
-    "loss": {"faults": {"actuator": "phi1", "kind": "loss", "effectiveness": 0.3, "at": [0.0, 1.0]},
-             "uncertainty": {"k2": 0.3}, "episode_length": 20.0},
-    "nonlinear_stall": {"dynamics": "nonlinear", "lift": "stall", "stall_angle": 0.1, "observation": "angles",
-                        "actuator": {"delay": 1, "rate_limit": 1.0}, "init_scale": 0.3, "angle_limit": 0.6},
-    "nonlinear_uncertain": {"dynamics": "nonlinear", "uncertainty": {"k1": 0.2}, "cubic_stiffness": {"g1": 10.0},
-                            "aero": "quasi-steady", "flow_speed": (1.5, 2.5), "init_scale": 0.2, "angle_limit": 0.5,
-                            "substeps": 2, "obs_noise": 0.001},
+    "cosine_short": {
+        "gust": {"type": "1-cosine", "amplitude": (-0.1, 0.1), "start": (0.0, 2.0), "length": 1.0},
+        "episode_length": 20.0,
+        "init_scale": (0.01, 0.3),
+        "flow_speed": (0.2, 0.4),
+    },
+    "subset_weights": {
+        "actuated": ("phi1", "theta1"),
+        "Q": np.diag(np.arange(1.0, 9.0)),
+        "R": [[0.2, 0.05], [0.05, 0.1]],
+        "init_scale": 0.3,
+    },
+    "realistic": {
+        "observation": "sensors",
+        "obs_noise": 0.01,
+        "init_scale": 0.2,
+        "angle_limit": 0.5,
+        "actuator": {"bandwidth": 8.0, "rate_limit": 0.5, "delay": 2},
+        "gust": DRYDEN,
+    },
+    "sensors_mixed": {
+        "observation": "sensors",
+        "obs_noise": [0.0, 0.01, 0.02, 0.0, 0.001],
+        "actuated": ("phi1", "theta2"),
+        "sensors": [
+            {"type": "accel", "plate": 2, "x": 0.1, "y": 0.5},
+            {"type": "angle", "dof": "phi2"},
+            {"type": "rate", "dof": "theta1"},
+        ],
+        "actuator": {"delay": 1},
+        "observe_actuator": True,
+        "flow_speed": (0.2, 0.6),
+    },
+    "uncertain_bias": {
+        "uncertainty": {"k1": 0.2, "g1": [0.8, 1.2], "chi": 0.1, "c1": 0.5},
+        "flow_speed": (0.2, 0.9),
+        "flow_speed_bias": 0.05,
+        "observe_flow_speed": True,
+        "init_scale": 0.2,
+        "angle_limit": 0.5,
+    },
+    "uncertain_accelerometers": {
+        "observation": "sensors",
+        "uncertainty": {"k1": 0.2, "chi": 0.1},
+        "obs_noise": 0.01,
+        "init_scale": 0.2,
+        "angle_limit": 0.5,
+    },
+    "faults_angles": {
+        "observation": "angles",
+        "faults": {"actuator": "theta1", "kind": "stuck", "at": [0.5, 3.0]},
+        "init_scale": 0.2,
+        "angle_limit": 0.5,
+        "actuator": {"rate_limit": 1.0},
+    },
+    "loss": {
+        "faults": {"actuator": "phi1", "kind": "loss", "effectiveness": 0.3, "at": [0.0, 1.0]},
+        "uncertainty": {"k2": 0.3},
+        "episode_length": 20.0,
+    },
+    "nonlinear_stall": {
+        "dynamics": "nonlinear",
+        "lift": "stall",
+        "stall_angle": 0.1,
+        "observation": "angles",
+        "actuator": {"delay": 1, "rate_limit": 1.0},
+        "init_scale": 0.3,
+        "angle_limit": 0.6,
+    },
+    "nonlinear_uncertain": {
+        "dynamics": "nonlinear",
+        "uncertainty": {"k1": 0.2},
+        "cubic_stiffness": {"g1": 10.0},
+        "aero": "quasi-steady",
+        "flow_speed": (1.5, 2.5),
+        "init_scale": 0.2,
+        "angle_limit": 0.5,
+        "substeps": 2,
+        "obs_noise": 0.001,
+    },
 }
 #: The equivalence runs: N sub-envs, episodes of EPISODE steps (so every sub-env autoresets), STEPS steps in all,
 #: a partial reset with options before step RESET_AT.
 N, SEED, EPISODE, STEPS, RESET_AT = 4, 11, 25, 80, 37
 #: Configurations whose sub-envs terminate (not only truncate) within the run, as measured: the test asserts it,
 #: so that the autoreset after a termination is exercised where it can be.
-TERMINATING = ("sampled_fragile", "noise_dryden", "realistic", "faults_angles", "nonlinear_stall",
-               "nonlinear_uncertain", "uncertain_accelerometers")
+TERMINATING = (
+    "sampled_fragile",
+    "noise_dryden",
+    "realistic",
+    "faults_angles",
+    "nonlinear_stall",
+    "nonlinear_uncertain",
+    "uncertain_accelerometers",
+)
 
 
 def _short(kw: dict[str, Any]) -> dict[str, Any]:
@@ -152,8 +215,7 @@ def test_vector_env_equals_single_envs(name: str) -> None:
 
 
 def test_vector_env_spaces_and_types() -> None:
-    envs = gym.make_vec("TwoPlateWing-v0", num_envs=3, vectorization_mode="vector_entry_point",
-                        flow_speed=(0.2, 0.4))  # fmt: skip
+    envs = gym.make_vec("TwoPlateWing-v0", num_envs=3, vectorization_mode="vector_entry_point", flow_speed=(0.2, 0.4))
     assert envs.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
     assert envs.action_space.shape == (3, 4) and envs.observation_space.shape == (3, 9)
     obs, _ = envs.reset(seed=0)
@@ -262,8 +324,9 @@ def test_prefetched_episodes_are_the_single_envs_episodes_across_reseeds() -> No
             assert seen[i] == draws
 
 
-@pytest.mark.parametrize("kw", [{"obs_noise": 0.01}, {"obs_noise": 0.01, "observe_flow_speed": True,
-                                                      "flow_speed": (0.2, 0.5)}])
+@pytest.mark.parametrize(
+    "kw", [{"obs_noise": 0.01}, {"obs_noise": 0.01, "observe_flow_speed": True, "flow_speed": (0.2, 0.5)}]
+)
 def test_noisy_vector_observations_are_clipped_to_the_box(kw: dict) -> None:
     envs = TwoPlateWingVectorEnv(3, **kw)
     x0 = np.zeros((3, 8))

@@ -22,9 +22,11 @@ __all__ = ["INCOMPLETE", "add_commands", "resume_command"]
 #: The exit status of a run or a report whose store lacks cells (missing or failed).
 INCOMPLETE = 3
 
-_STATUS = (f"Exit status: 0 when every cell of the set is in the store; {INCOMPLETE} when cells are missing or "
-           "failed (results.md lists them; --resume runs them); 2 for a usage error or an unreadable store; 130 "
-           "when interrupted.")  # fmt: skip
+_STATUS = (
+    f"Exit status: 0 when every cell of the set is in the store; {INCOMPLETE} when cells are missing or "
+    "failed (results.md lists them; --resume runs them); 2 for a usage error or an unreadable store; 130 "
+    "when interrupted."
+)
 
 
 def resume_command(args: argparse.Namespace) -> str:
@@ -52,9 +54,12 @@ def _status(folder: Path) -> int:
     if status.get("expected") is None:
         print(f"incomplete: {status.get('note')}", file=sys.stderr)
     else:
-        print(f"incomplete: {status['present']} of {status['expected']} cells in the store "
-              f"({len(status['missing'])} not run, {len(status['failed'])} failed; listed in "
-              f"{folder / 'results.md'})", file=sys.stderr)  # fmt: skip
+        print(
+            f"incomplete: {status['present']} of {status['expected']} cells in the store "
+            f"({len(status['missing'])} not run, {len(status['failed'])} failed; listed in "
+            f"{folder / 'results.md'})",
+            file=sys.stderr,
+        )
     return INCOMPLETE
 
 
@@ -76,8 +81,11 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
                 kept = len(ResultsStore(out, readonly=True))
             except InvalidParameterError:
                 kept = 0
-        print(f"\ninterrupted: {kept} finished cells are kept in {out / ResultsStore.FILE}; continue with "
-              f"{resume_command(args)}", file=sys.stderr)  # fmt: skip
+        print(
+            f"\ninterrupted: {kept} finished cells are kept in {out / ResultsStore.FILE}; continue with "
+            f"{resume_command(args)}",
+            file=sys.stderr,
+        )
         return 130
     print((out / "results.md").read_text(encoding="utf-8"))
     return _status(out)
@@ -95,30 +103,47 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 def add_commands(sub: Any) -> None:
     """Add ``benchmark`` and ``report`` to the subparsers ``sub``."""
-    p = sub.add_parser("benchmark", help="every controller on every track, on matched seeded episodes",
-                       description="Runs a benchmark set of configs/benchmark.yml: trains the learned controllers "
-                       "of each track (reusing complete runs), runs every cell on matched episodes, commits each "
-                       "finished cell to DIR/results.db and writes results.md, results.csv, results.json and the "
-                       "figures into --out. Progress: a line every few seconds at most (steps of the trainings, "
-                       "cells done), with the elapsed and the estimated remaining time. One benchmark at a time "
-                       "writes into a folder.", epilog=_STATUS)  # fmt: skip
+    p = sub.add_parser(
+        "benchmark",
+        help="every controller on every track, on matched seeded episodes",
+        description="Runs a benchmark set of configs/benchmark.yml: trains the learned controllers "
+        "of each track (reusing complete runs), runs every cell on matched episodes, commits each "
+        "finished cell to DIR/results.db and writes results.md, results.csv, results.json and the "
+        "figures into --out. Progress: a line every few seconds at most (steps of the trainings, "
+        "cells done), with the elapsed and the estimated remaining time. One benchmark at a time "
+        "writes into a folder.",
+        epilog=_STATUS,
+    )
     p.add_argument("--config", default=None, help="benchmark sets (default: the shipped configs/benchmark.yml)")
     p.add_argument("--set", default="quick", help="benchmark set of the config (default quick)")
     p.add_argument("--out", default="results/benchmark", help="output folder")
-    p.add_argument("--resume", action="store_true",
-                   help="continue the cells a killed or earlier run left undone (and rerun failed ones)")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the cells a killed or earlier run left undone (and rerun failed ones)",
+    )
     p.add_argument("--episodes", type=integer_arg(low=1), default=None, help="override episodes per cell")
-    p.add_argument("--workers", type=integer_arg(low=0, high=256), default=0,
-                   help="run trainings and cells on a local Ray with this many CPUs (default 0: sequential)")
+    p.add_argument(
+        "--workers",
+        type=integer_arg(low=0, high=256),
+        default=0,
+        help="run trainings and cells on a local Ray with this many CPUs (default 0: sequential)",
+    )
     p.add_argument("--ray-address", default=None, help="submit the same tasks to an existing Ray cluster")
-    p.add_argument("--trust-config", action="store_true",
-                   help="the training configs may name any importable class (see docs/guide/trust.md)")
+    p.add_argument(
+        "--trust-config",
+        action="store_true",
+        help="the training configs may name any importable class (see docs/guide/trust.md)",
+    )
     p.set_defaults(run=_cmd_benchmark)
 
-    p = sub.add_parser("report", help="rebuild a benchmark's tables and figures from its results store",
-                       description="Reads DIR/results.db (without writing to it) and rewrites results.md, "
-                       "results.csv, results.json and the figures. A store that lacks cells (a killed or running "
-                       "benchmark, failed cells) gives a report that lists them and marks the partial rows.",
-                       epilog=_STATUS)  # fmt: skip
+    p = sub.add_parser(
+        "report",
+        help="rebuild a benchmark's tables and figures from its results store",
+        description="Reads DIR/results.db (without writing to it) and rewrites results.md, "
+        "results.csv, results.json and the figures. A store that lacks cells (a killed or running "
+        "benchmark, failed cells) gives a report that lists them and marks the partial rows.",
+        epilog=_STATUS,
+    )
     p.add_argument("dir", help="output folder of flutter-env benchmark")
     p.set_defaults(run=_cmd_report)

@@ -30,19 +30,40 @@ __all__ = ["CLASSICAL", "LEARNED", "BenchmarkSet", "Scenario", "Track", "load_be
 CLASSICAL = ("open_loop", "lqr_fixed", "lqr", "lqg", "mpc", "hinf")
 LEARNED = ("ppo", "sac", "td3", "ppo_lstm", "ars")
 LABELS = {  # in tables and figures
-    "open_loop": "open loop", "lqr_fixed": "LQR (fixed gain)", "lqr": "LQR (at each speed)", "lqg": "LQG",
-    "mpc": "MPC", "hinf": "H-infinity", "ppo": "PPO", "sac": "SAC", "td3": "TD3", "ppo_lstm": "RecurrentPPO",
-    "ars": "ARS"}
-_SET_KEYS = {"tracks", "controllers", "seeds", "episodes", "seed", "grid", "learning", "preset", "lqr_design_factor",
-             "mpc_horizon", "sweep_share"}
+    "open_loop": "open loop",
+    "lqr_fixed": "LQR (fixed gain)",
+    "lqr": "LQR (at each speed)",
+    "lqg": "LQG",
+    "mpc": "MPC",
+    "hinf": "H-infinity",
+    "ppo": "PPO",
+    "sac": "SAC",
+    "td3": "TD3",
+    "ppo_lstm": "RecurrentPPO",
+    "ars": "ARS",
+}
+_SET_KEYS = {
+    "tracks",
+    "controllers",
+    "seeds",
+    "episodes",
+    "seed",
+    "grid",
+    "learning",
+    "preset",
+    "lqr_design_factor",
+    "mpc_horizon",
+    "sweep_share",
+}
 _TRACK_KEYS = {"description", "env", "eval_env", "grid", "preset", "lqr_design_factor"}
 _GRID_KEYS = {"speed_factors", "max_torques", "init_scales"}
 _LEARN_KEYS = {"timesteps", "config", "scenario", "n_envs"}
 _FORBIDDEN_ENV = {"flow_speed", "observe_flow_speed", "max_torque", "init_scale", "params", "render_mode"}
 
 
-def _numbers(where: str, value: Any, *, low: float = 0.0, distinct: bool = True,
-             at_least: int = 1) -> tuple[float, ...]:  # fmt: skip
+def _numbers(
+    where: str, value: Any, *, low: float = 0.0, distinct: bool = True, at_least: int = 1
+) -> tuple[float, ...]:
     if not isinstance(value, (list, tuple)) or len(value) < at_least:
         raise InvalidParameterError(f"{where} must be a list of at least {at_least} number(s), got {value!r}")
     out = []
@@ -102,21 +123,36 @@ class Track:
         return tuple(f * self.flutter_speed for f in self.speed_factors)
 
     def scenarios(self) -> list[Scenario]:
-        return [Scenario(self.name, f, f * self.flutter_speed, m, s) for f, m, s in
-                itertools.product(self.speed_factors, self.max_torques, self.init_scales)]  # fmt: skip
+        return [
+            Scenario(self.name, f, f * self.flutter_speed, m, s)
+            for f, m, s in itertools.product(self.speed_factors, self.max_torques, self.init_scales)
+        ]
 
     def env_kwargs(self, sc: Scenario, evaluation: bool = True) -> dict[str, Any]:
         """The keywords of the env of scenario ``sc`` (``evaluation``: with ``eval_env`` on top)."""
         extra = self.eval_env if evaluation else {}
-        return {**self.env, **extra, "params": self.preset, "flow_speed": sc.flow_speed, "observe_flow_speed": True,
-                "max_torque": sc.max_torque, "init_scale": sc.init_scale}  # fmt: skip
+        return {
+            **self.env,
+            **extra,
+            "params": self.preset,
+            "flow_speed": sc.flow_speed,
+            "observe_flow_speed": True,
+            "max_torque": sc.max_torque,
+            "init_scale": sc.init_scale,
+        }
 
     def training_kwargs(self) -> dict[str, Any]:
         """The training env: the track's plant over its speed range (observed), nominal torque limit and scales."""
         speeds = self.speeds
         lo_s, hi_s = min(self.init_scales), max(self.init_scales)
-        return {**self.env, "params": self.preset, "flow_speed": [min(speeds), max(speeds)], "observe_flow_speed": True,
-                "max_torque": max(self.max_torques), "init_scale": lo_s if lo_s == hi_s else [lo_s, hi_s]}
+        return {
+            **self.env,
+            "params": self.preset,
+            "flow_speed": [min(speeds), max(speeds)],
+            "observe_flow_speed": True,
+            "max_torque": max(self.max_torques),
+            "init_scale": lo_s if lo_s == hi_s else [lo_s, hi_s],
+        }
 
     @property
     def observes_state(self) -> bool:
@@ -153,14 +189,31 @@ class BenchmarkSet:
 
     def describe(self) -> dict[str, Any]:
         """Everything the cells' results depend on (a resumed run must match it), and the source file."""
-        tracks = {t.name: {"preset": t.preset, "env": t.env, "eval_env": t.eval_env,
-                           "speed_factors": list(t.speed_factors), "max_torques": list(t.max_torques),
-                           "init_scales": list(t.init_scales), "design_factor": self.design_factor(t)}
-                  for t in self.tracks}  # fmt: skip
-        return {"name": self.name, "tracks": [t.name for t in self.tracks], "controllers": list(self.controllers),
-                "seeds": list(self.seeds), "episodes": self.episodes, "seed": self.seed, "learning": self.learning,
-                "mpc_horizon": self.mpc_horizon, "sweep_share": self.sweep_share, "track_specs": tracks,
-                "source": self.source}  # fmt: skip
+        tracks = {
+            t.name: {
+                "preset": t.preset,
+                "env": t.env,
+                "eval_env": t.eval_env,
+                "speed_factors": list(t.speed_factors),
+                "max_torques": list(t.max_torques),
+                "init_scales": list(t.init_scales),
+                "design_factor": self.design_factor(t),
+            }
+            for t in self.tracks
+        }
+        return {
+            "name": self.name,
+            "tracks": [t.name for t in self.tracks],
+            "controllers": list(self.controllers),
+            "seeds": list(self.seeds),
+            "episodes": self.episodes,
+            "seed": self.seed,
+            "learning": self.learning,
+            "mpc_horizon": self.mpc_horizon,
+            "sweep_share": self.sweep_share,
+            "track_specs": tracks,
+            "source": self.source,
+        }
 
 
 def _track(name: str, spec: Any, grid: dict[str, Any], preset: str) -> Track:
@@ -193,12 +246,14 @@ def _track(name: str, spec: Any, grid: dict[str, Any], preset: str) -> Track:
     design = spec.get("lqr_design_factor")
     if design is not None:
         design = _numbers(f"{where}.lqr_design_factor", [design])[0]
-    return Track(name, str(spec.get("description", "")), preset, env, eval_env, factors, torques, scales, float(u_f),
-                 design)  # fmt: skip
+    return Track(
+        name, str(spec.get("description", "")), preset, env, eval_env, factors, torques, scales, float(u_f), design
+    )
 
 
-def load_benchmark(path: str | Path | None, name: str = "quick", *, trust_config: bool = False,
-                   **overrides: Any) -> BenchmarkSet:  # fmt: skip
+def load_benchmark(
+    path: str | Path | None, name: str = "quick", *, trust_config: bool = False, **overrides: Any
+) -> BenchmarkSet:
     """Read set ``name`` of ``path`` (``None``: the shipped ``configs/benchmark.yml``), validated.
 
     ``trust_config``: the training configs may name classes outside the allow-list of
@@ -228,8 +283,12 @@ def load_benchmark(path: str | Path | None, name: str = "quick", *, trust_config
     if bad:
         raise InvalidParameterError(f"{where}.controllers: unknown {bad}; known: {list(CLASSICAL + LEARNED)}")
     seeds = entry.get("seeds", [0])
-    if not isinstance(seeds, list) or not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0
-                                                       for s in seeds) or len(set(seeds)) != len(seeds):  # fmt: skip
+    if (
+        not isinstance(seeds, list)
+        or not seeds
+        or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds)
+        or len(set(seeds)) != len(seeds)
+    ):
         raise InvalidParameterError(f"{where}.seeds must be a list of distinct integers >= 0, got {seeds!r}")
     episodes = entry.get("episodes", 50)
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
@@ -261,7 +320,16 @@ def load_benchmark(path: str | Path | None, name: str = "quick", *, trust_config
     with warnings.catch_warnings():  # speeds above divergence are a track's business; the env warns when it runs
         warnings.simplefilter("ignore", UserWarning)
         built = tuple(_track(t, tracks[t], grid, preset) for t in names)
-    return BenchmarkSet(name, built, tuple(controllers), tuple(seeds), episodes, int(entry.get("seed", 2_000_000)),
-                        learning, _numbers(f"{where}.lqr_design_factor", [design])[0], horizon, float(share),
-                        str(path))  # fmt: skip
-
+    return BenchmarkSet(
+        name,
+        built,
+        tuple(controllers),
+        tuple(seeds),
+        episodes,
+        int(entry.get("seed", 2_000_000)),
+        learning,
+        _numbers(f"{where}.lqr_design_factor", [design])[0],
+        horizon,
+        float(share),
+        str(path),
+    )

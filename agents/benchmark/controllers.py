@@ -67,8 +67,9 @@ class TorqueLaw:
         self.policy = policy
         self.scale = np.asarray(trained_max_torque, dtype=float) / np.asarray(max_torque, dtype=float)
 
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:  # fmt: skip
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, Any]:
         action, state = self.policy.predict(observation, state, episode_start, deterministic)
         return np.clip(np.asarray(action) * self.scale, -1.0, 1.0).astype(np.float32), state
 
@@ -85,9 +86,11 @@ def learned(run_dir: str | Path, track: Track, sc: Scenario) -> Any:
     cfg = EnvConfig(**track.env_kwargs(sc))
     trained = policy.env_config
     if trained.obs_dim != cfg.obs_dim or trained.n_act != cfg.n_act:
-        raise InvalidParameterError(f"the run {run_dir} observes {trained.obs_dim} channels and drives "
-                                    f"{trained.n_act} actuators; track {track.name} needs {cfg.obs_dim} and "
-                                    f"{cfg.n_act}")  # fmt: skip
+        raise InvalidParameterError(
+            f"the run {run_dir} observes {trained.obs_dim} channels and drives "
+            f"{trained.n_act} actuators; track {track.name} needs {cfg.obs_dim} and "
+            f"{cfg.n_act}"
+        )
     if np.array_equal(trained.max_torque, cfg.max_torque):
         return policy
     return TorqueLaw(policy, trained.max_torque, cfg.max_torque)
@@ -109,27 +112,48 @@ def trained_run(task: dict[str, Any]) -> dict[str, Any]:
     seed, algo = int(task["seed"]), str(task["algo"])
     run_dir = Path(task["run_dir"])
     spec = dict(task["learning"])
-    wanted = {"algo": algo, "seed": seed, "env_kwargs": task["env_kwargs"], "timesteps": spec.get("timesteps"),
-              "config": spec.get("config"), "scenario": spec.get("scenario")}  # fmt: skip
+    wanted = {
+        "algo": algo,
+        "seed": seed,
+        "env_kwargs": task["env_kwargs"],
+        "timesteps": spec.get("timesteps"),
+        "config": spec.get("config"),
+        "scenario": spec.get("scenario"),
+    }
     marker = run_dir / "benchmark.json"
+    from agents.learning.policy_io import damaged_files
     from agents.storage import is_complete, write_json
 
-    from agents.learning.policy_io import damaged_files
-
     trust = bool(spec.get("trust_config"))
-    if (is_complete(run_dir) and marker.is_file() and json.loads(marker.read_text()) == json.loads(json.dumps(wanted))
-            and not damaged_files(run_dir)):  # a damaged run (a truncated zip) is trained again
+    if (
+        is_complete(run_dir)
+        and marker.is_file()
+        and json.loads(marker.read_text()) == json.loads(json.dumps(wanted))
+        and not damaged_files(run_dir)
+    ):  # a damaged run (a truncated zip) is trained again
         return {"run_dir": str(run_dir), "reused": True, **wanted}
     callbacks = []
     if task.get("progress_file"):  # the steps done, for the benchmark's progress lines
         from agents.benchmark.progress import step_reporter
         from agents.learning.config import load_config
 
-        budget = spec.get("timesteps") or load_config(spec.get("config"), scenario=spec.get("scenario"),
-                                                      algo=algo, trust_config=trust).n_timesteps  # fmt: skip
+        budget = (
+            spec.get("timesteps")
+            or load_config(spec.get("config"), scenario=spec.get("scenario"), algo=algo, trust_config=trust).n_timesteps
+        )
         callbacks.append(step_reporter(task["progress_file"], int(budget)))
-    result = train_run(algo, run_dir, env_kwargs=task["env_kwargs"], seed=seed, timesteps=spec.get("timesteps"),
-                       config=spec.get("config"), scenario=spec.get("scenario"), replace=True, callbacks=callbacks,
-                       trust_config=trust, test_episodes=0)  # the benchmark scores it on its own held-out episodes  # fmt: skip
+    result = train_run(
+        algo,
+        run_dir,
+        env_kwargs=task["env_kwargs"],
+        seed=seed,
+        timesteps=spec.get("timesteps"),
+        config=spec.get("config"),
+        scenario=spec.get("scenario"),
+        replace=True,
+        callbacks=callbacks,
+        trust_config=trust,
+        test_episodes=0,
+    )  # the benchmark scores it on its own held-out episodes
     write_json(marker, wanted)
     return {"run_dir": str(run_dir), "reused": False, "train_seconds": result.get("train_seconds"), **wanted}

@@ -58,24 +58,31 @@ def headline_tables(results: Mapping[str, Any], heading: str | None = None) -> s
         raise ValueError("results hold no tracks: is this the results.json of flutter-env report?")
     seeds = s.get("seeds") or []
     run_time = results.get("seconds")
-    lines = [f"Set `{s.get('name', '?')}`: {s.get('episodes', '?')} matched held-out episodes per cell (seeds "
-             f"{s.get('seed', '?')} + i), learned controllers trained on {len(seeds)} seed"
-             f"{'' if len(seeds) == 1 else 's'}. Cost ratios are against the track's reference, the best "
-             "classical controller on it: total = sum J / sum J_ref, mean = mean of per-episode J / J_ref."
-             + (f" Run time of the runs into this store: {run_time:.0f} s, trainings included." if run_time else ""),
-             ""]  # fmt: skip
+    lines = [
+        f"Set `{s.get('name', '?')}`: {s.get('episodes', '?')} matched held-out episodes per cell (seeds "
+        f"{s.get('seed', '?')} + i), learned controllers trained on {len(seeds)} seed"
+        f"{'' if len(seeds) == 1 else 's'}. Cost ratios are against the track's reference, the best "
+        "classical controller on it: total = sum J / sum J_ref, mean = mean of per-episode J / J_ref."
+        + (f" Run time of the runs into this store: {run_time:.0f} s, trainings included." if run_time else ""),
+        "",
+    ]
     specs = s.get("track_specs") or {}
     for name, t in tracks.items():
         ref = next((e["label"] for e in t["leaderboard"] if e["controller"] == t.get("reference")), "–")
         factors = (specs.get(name) or {}).get("speed_factors") or t.get("speed_factors") or []
         title = f"`{name}`"
         uf = t.get("flutter_speed", math.nan)
-        intro = (f"{t.get('description', '')}; u = {_factors(factors)} u_f (u_f = {uf:.4f}); "
-                 f"reference: {ref} ({t.get('reference_rule', '')}).")  # fmt: skip
-        lines += ([f"{heading} {title}", "", intro[0].upper() + intro[1:], ""] if heading
-                  else [f"**{title}**: {intro}", ""])  # fmt: skip
-        lines += ["| controller | stabilized | total cost ratio | mean cost ratio | IQM [95 % CI] over seeds |",
-                  "|---|---|---|---|---|"]  # fmt: skip
+        intro = (
+            f"{t.get('description', '')}; u = {_factors(factors)} u_f (u_f = {uf:.4f}); "
+            f"reference: {ref} ({t.get('reference_rule', '')})."
+        )
+        lines += (
+            [f"{heading} {title}", "", intro[0].upper() + intro[1:], ""] if heading else [f"**{title}**: {intro}", ""]
+        )
+        lines += [
+            "| controller | stabilized | total cost ratio | mean cost ratio | IQM [95 % CI] over seeds |",
+            "|---|---|---|---|---|",
+        ]
         for e in t["leaderboard"]:
             if not e.get("applicable"):
                 lines.append(f"| {e['label']} | n/a | – | – | – |")
@@ -83,8 +90,10 @@ def headline_tables(results: Mapping[str, Any], heading: str | None = None) -> s
             iqm = "–"
             if "iqm_total_cost_ratio" in e:
                 iqm = f"{_ratio(e['iqm_total_cost_ratio'])} [{_ratio(e['ci_low'])}, {_ratio(e['ci_high'])}]"
-            lines.append(f"| {e['label']} | {e['stabilized']:.0%} | {_ratio(e.get('total_cost_ratio'))} | "
-                         f"{_ratio(e.get('mean_cost_ratio'))} | {iqm} |")  # fmt: skip
+            lines.append(
+                f"| {e['label']} | {e['stabilized']:.0%} | {_ratio(e.get('total_cost_ratio'))} | "
+                f"{_ratio(e.get('mean_cost_ratio'))} | {iqm} |"
+            )
         lines.append("")
     return "\n".join(lines).rstrip() + "\n"
 
@@ -109,6 +118,7 @@ def update_readme(readme: str | Path, results: str | Path) -> bool:
 if __name__ == "__main__":  # python -m agents.benchmark.headline [README.md [results.json]]
     root = Path(__file__).resolve().parents[2]
     args = sys.argv[1:]
-    changed = update_readme(args[0] if args else root / "README.md",
-                            args[1] if len(args) > 1 else root / "docs/benchmark/results.json")  # fmt: skip
+    changed = update_readme(
+        args[0] if args else root / "README.md", args[1] if len(args) > 1 else root / "docs/benchmark/results.json"
+    )
     print("README.md updated" if changed else "README.md already up to date")

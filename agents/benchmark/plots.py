@@ -13,14 +13,35 @@ from agents.benchmark.config import LABELS
 
 __all__ = ["COLORS", "plot_stabilized"]
 
-COLORS = {"open_loop": "0.45", "lqr_fixed": "tab:blue", "lqr": "tab:green", "lqg": "tab:olive", "mpc": "tab:cyan",
-          "hinf": "tab:purple", "ppo": "tab:red", "sac": "tab:orange", "td3": "tab:brown", "ppo_lstm": "tab:pink",
-          "ars": "darkgoldenrod"}
+COLORS = {
+    "open_loop": "0.45",
+    "lqr_fixed": "tab:blue",
+    "lqr": "tab:green",
+    "lqg": "tab:olive",
+    "mpc": "tab:cyan",
+    "hinf": "tab:purple",
+    "ppo": "tab:red",
+    "sac": "tab:orange",
+    "td3": "tab:brown",
+    "ppo_lstm": "tab:pink",
+    "ars": "darkgoldenrod",
+}
 #: Learned controllers whose loci are those of their gain at rest.
 LINEARIZED = ("ppo", "sac", "td3", "ars")
 # nested widths, so that coinciding lines (e.g. all at 100 %) stay visible
-WIDTHS = {"open_loop": 6.0, "lqr_fixed": 5.0, "lqr": 4.2, "lqg": 3.5, "mpc": 2.8, "hinf": 2.2, "ppo": 1.7, "sac": 1.3,
-          "td3": 1.0, "ppo_lstm": 0.8, "ars": 0.6}
+WIDTHS = {
+    "open_loop": 6.0,
+    "lqr_fixed": 5.0,
+    "lqr": 4.2,
+    "lqg": 3.5,
+    "mpc": 2.8,
+    "hinf": 2.2,
+    "ppo": 1.7,
+    "sac": 1.3,
+    "td3": 1.0,
+    "ppo_lstm": 0.8,
+    "ars": 0.6,
+}
 
 
 def _figure(size: tuple[float, float]) -> Any:
@@ -50,8 +71,15 @@ def plot_stabilized(rows: Sequence[Mapping[str, Any]], track: Mapping[str, Any],
                 if ctl not in by:
                     continue
                 f = sorted(by[ctl])
-                ax.plot(f, [np.mean(by[ctl][x]) for x in f], marker="o", ms=WIDTHS[ctl] + 1.5, lw=WIDTHS[ctl],
-                        color=COLORS[ctl], label=LABELS[ctl])  # fmt: skip
+                ax.plot(
+                    f,
+                    [np.mean(by[ctl][x]) for x in f],
+                    marker="o",
+                    ms=WIDTHS[ctl] + 1.5,
+                    lw=WIDTHS[ctl],
+                    color=COLORS[ctl],
+                    label=LABELS[ctl],
+                )
             ax.set_title(f"τ_max = {m:g}, init = {s0:g}", fontsize=10)
             ax.set_ylim(-0.05, 1.05)
             ax.grid(alpha=0.3)
@@ -104,8 +132,11 @@ def plot_time_histories(cells: Sequence[Mapping[str, Any]], path: Path, name: st
     lim = min(1.1, 1.5 * max(float(np.nanmax(np.abs(np.array(c["showcase"]["angles"])))) for c in picked[1:] or picked))
     axes[0, 0].set_ylim(-lim, lim)
     c0 = picked[0]
-    fig.suptitle(f"track {name}: one matched episode at u = {c0['flow_speed_ratio']:g} u_f (first 30 time units; "
-                 "dotted: torque limit)", fontsize=10)  # fmt: skip
+    fig.suptitle(
+        f"track {name}: one matched episode at u = {c0['flow_speed_ratio']:g} u_f (first 30 time units; "
+        "dotted: torque limit)",
+        fontsize=10,
+    )
     fig.savefig(path, dpi=95, format="png")
 
 
@@ -116,8 +147,13 @@ def plot_loci(loci: Mapping[str, Any], path: Path, name: str) -> None:
     ax = fig.subplots()
     x = np.array(loci["u_over_uf"])
     for ctl, g in loci["growth"].items():
-        ax.plot(x, g, color=COLORS.get(ctl, "k"), lw=2.0 if ctl != "open_loop" else 1.2,
-                label=LABELS.get(ctl, ctl) + (" (linearized)" if ctl in LINEARIZED else ""))  # fmt: skip
+        ax.plot(
+            x,
+            g,
+            color=COLORS.get(ctl, "k"),
+            lw=2.0 if ctl != "open_loop" else 1.2,
+            label=LABELS.get(ctl, ctl) + (" (linearized)" if ctl in LINEARIZED else ""),
+        )
     ax.axhline(0.0, color="k", lw=0.8)
     ax.axvline(1.0, color="k", ls=":", lw=0.8)
     ax.axvline(loci["design_factor"], color="0.5", ls="--", lw=0.8)
@@ -136,8 +172,10 @@ def plot_spectra(cells: Sequence[Mapping[str, Any]], path: Path, name: str) -> N
 
     fig = _figure((7.2, 4.0))
     ax = fig.subplots()
-    for c in sorted((c for c in cells if c.get("showcase") and c["showcase"]["psd_phi1"]),
-                    key=lambda c: list(COLORS).index(c["controller"])):  # fmt: skip
+    for c in sorted(
+        (c for c in cells if c.get("showcase") and c["showcase"]["psd_phi1"]),
+        key=lambda c: list(COLORS).index(c["controller"]),
+    ):
         f, p = np.array(c["showcase"]["psd_frequency"]), np.array(c["showcase"]["psd_phi1"])
         ax.loglog(f[1:] * 2 * np.pi, p[1:], color=COLORS[c["controller"]], lw=1.4, label=LABELS[c["controller"]])
     ax.set_xlabel("frequency (rad per unit time)")

@@ -58,8 +58,16 @@ class Progress:
         The time source (a test's fake clock).
     """
 
-    def __init__(self, what: str, total: float, *, unit: str = "", log: Callable[[str], None] = print,
-                 every: float = 5.0, clock: Callable[[], float] = time.monotonic) -> None:  # fmt: skip
+    def __init__(
+        self,
+        what: str,
+        total: float,
+        *,
+        unit: str = "",
+        log: Callable[[str], None] = print,
+        every: float = 5.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.what, self.total, self.unit, self.log, self.every, self.clock = what, float(total), unit, log, every, clock
         self.start = clock()
         self.done = 0.0

@@ -42,11 +42,35 @@ from agents.storage import remove_stale_partials, replacing, write_json, write_t
 
 __all__ = ["CSV_KEYS", "build_summary", "expected_keys", "write_reports"]
 
-CSV_KEYS = ("track", "scenario", "controller", "seed", "flow_speed", "flow_speed_ratio", "max_torque", "init_scale",
-            "episodes", "applicable", "stabilized_rate", "diverged_rate", "mean_cost", "total_cost_ratio",
-            "mean_cost_ratio", "decay_rate", "peak_angle", "rms_angle", "rms_torque", "saturated_fraction",
-            "settle_time", "free_decay_rate", "rms_bending", "peak_bending", "rms_root_moment", "peak_root_moment",
-            "reason")
+CSV_KEYS = (
+    "track",
+    "scenario",
+    "controller",
+    "seed",
+    "flow_speed",
+    "flow_speed_ratio",
+    "max_torque",
+    "init_scale",
+    "episodes",
+    "applicable",
+    "stabilized_rate",
+    "diverged_rate",
+    "mean_cost",
+    "total_cost_ratio",
+    "mean_cost_ratio",
+    "decay_rate",
+    "peak_angle",
+    "rms_angle",
+    "rms_torque",
+    "saturated_fraction",
+    "settle_time",
+    "free_decay_rate",
+    "rms_bending",
+    "peak_bending",
+    "rms_root_moment",
+    "peak_root_moment",
+    "reason",
+)
 #: How many missing or failed cells results.md lists by name.
 LISTED = 40
 
@@ -66,7 +90,7 @@ def expected_keys(described: Any) -> list[CellKey] | None:
                     for s0 in spec["init_scales"]:
                         scenario = Scenario(name, float(f), 0.0, float(m), float(s0)).name
                         for c in controllers:
-                            for seed in (seeds if c in LEARNED else (0,)):
+                            for seed in seeds if c in LEARNED else (0,):
                                 out.append((name, scenario, c, int(seed)))
         return out
     except (KeyError, TypeError, ValueError):
@@ -82,6 +106,7 @@ def _nanmean(values: list[float]) -> float:
     arr = np.asarray(values, dtype=float)
     keep = arr[~np.isnan(arr)]
     return float(keep.mean()) if keep.size else math.nan
+
 
 def _reference(rows: list[dict[str, Any]], absent: int = 0) -> tuple[str | None, str]:
     """The track's reference controller and how it was chosen (see the module docstring).
@@ -113,8 +138,11 @@ def _choose_reference(rows: list[dict[str, Any]]) -> tuple[str | None, str]:
         return None, "no classical controller applies to every scenario"
     candidates.sort()
     worst, _, _, name = candidates[0]
-    how = ("the lowest total cost among the classical controllers that stabilize every episode" if not worst else
-           "no classical controller stabilizes every episode: the one that stabilizes the most")  # fmt: skip
+    how = (
+        "the lowest total cost among the classical controllers that stabilize every episode"
+        if not worst
+        else "no classical controller stabilizes every episode: the one that stabilizes the most"
+    )
     return name, how
 
 
@@ -136,8 +164,9 @@ def _iqm_interval(values: np.ndarray) -> tuple[float, float, float]:
     return iqm_interval(values, reps=2000)
 
 
-def _extension(cells: list[dict[str, Any]], share: float,
-               factors: list[float] | None = None) -> tuple[float | None, bool]:  # fmt: skip
+def _extension(
+    cells: list[dict[str, Any]], share: float, factors: list[float] | None = None
+) -> tuple[float | None, bool]:
     """Highest speed factor with every factor at or below it stabilized in at least ``share`` of the episodes.
 
     ``factors``: the speed factors the set asks for; where one of them has no cell before the sweep
@@ -165,12 +194,23 @@ def _status(store: ResultsStore, meta: dict[str, Any], have: set[CellKey]) -> di
     failed = store.failures()
     expected = expected_keys(meta.get("set"))
     if expected is None:
-        return {"complete": False, "expected": None, "present": len(have), "missing": [], "failed": [],
-                "note": "the store names no benchmark set (its metadata is missing): the cells expected are unknown"}
+        return {
+            "complete": False,
+            "expected": None,
+            "present": len(have),
+            "missing": [],
+            "failed": [],
+            "note": "the store names no benchmark set (its metadata is missing): the cells expected are unknown",
+        }
     missing = [k for k in expected if k not in have and k not in failed]
     fails = [{"cell": list(k), "message": m} for k, m in failed.items() if k not in have]
-    return {"complete": not missing and not fails, "expected": len(expected),
-            "present": len(have & set(expected)), "missing": [list(k) for k in missing], "failed": fails}
+    return {
+        "complete": not missing and not fails,
+        "expected": len(expected),
+        "present": len(have & set(expected)),
+        "missing": [list(k) for k in missing],
+        "failed": fails,
+    }
 
 
 def build_summary(store: ResultsStore) -> dict[str, Any]:
@@ -187,8 +227,13 @@ def build_summary(store: ResultsStore) -> dict[str, Any]:
     for r in rows:
         tracks[r["track"]].append(r)
     order = list(described.get("tracks", sorted(tracks)))
-    summary: dict[str, Any] = {"set": meta.get("set"), "status": status, "tracks": {}, "seconds": meta.get("seconds"),
-                               "provenance": meta.get("provenance", [])}  # fmt: skip
+    summary: dict[str, Any] = {
+        "set": meta.get("set"),
+        "status": status,
+        "tracks": {},
+        "seconds": meta.get("seconds"),
+        "provenance": meta.get("provenance", []),
+    }
     for name in [t for t in order if t in tracks]:
         cells = tracks[name]
         factors = (described.get("track_specs", {}).get(name) or {}).get("speed_factors")
@@ -203,10 +248,15 @@ def build_summary(store: ResultsStore) -> dict[str, Any]:
             mine = [c for c in cells if c["controller"] == ctl]
             ok = [c for c in mine if c.get("applicable")]
             wanted = sum(1 for k in expected if k[0] == name and k[2] == ctl)
-            entry: dict[str, Any] = {"controller": ctl, "label": LABELS[ctl], "applicable": bool(ok),
-                                     "cells": len(mine), "expected_cells": wanted or None,
-                                     "missing_cells": sum(1 for k in gone if k[2] == ctl),
-                                     "not_applicable_cells": len(mine) - len(ok)}  # fmt: skip
+            entry: dict[str, Any] = {
+                "controller": ctl,
+                "label": LABELS[ctl],
+                "applicable": bool(ok),
+                "cells": len(mine),
+                "expected_cells": wanted or None,
+                "missing_cells": sum(1 for k in gone if k[2] == ctl),
+                "not_applicable_cells": len(mine) - len(ok),
+            }
             entry["partial"] = bool(entry["missing_cells"])
             if not ok:
                 entry["reason"] = mine[0].get("reason", "")
@@ -217,28 +267,41 @@ def build_summary(store: ResultsStore) -> dict[str, Any]:
             stab = np.concatenate([np.asarray(c["stabilized"], bool) for c in ok])
             J = sum(float(np.sum(c["costs"])) for c in ok)
             J_ref = sum(float(np.sum(refs[c["scenario"]]["costs"])) for c in ok if c["scenario"] in refs)
-            ext, exact = _extension(ok if len(seeds) == 1 else [c for c in ok if c["seed"] == seeds[0]], share,
-                                    factors)  # fmt: skip
-            entry.update(seeds=seeds, stabilized=float(stab.mean()), all_stabilized=bool(stab.all()),
-                         total_cost_ratio=J / J_ref if J_ref else math.nan,
-                         mean_cost_ratio=_nanmean([c["mean_cost_ratio"] for c in ok]),
-                         rms_torque=float(np.sqrt(np.mean([c["rms_torque"] ** 2 for c in ok]))),
-                         rms_root_moment=float(np.sqrt(np.mean([c.get("rms_root_moment", math.nan) ** 2 for c in ok]))),
-                         peak_root_moment=float(np.max([c.get("peak_root_moment", math.nan) for c in ok])),
-                         settle_time=float(np.median([c.get("settle_time", math.nan) for c in ok])),
-                         extension=ext, extension_exact=exact)  # fmt: skip
+            ext, exact = _extension(ok if len(seeds) == 1 else [c for c in ok if c["seed"] == seeds[0]], share, factors)
+            entry.update(
+                seeds=seeds,
+                stabilized=float(stab.mean()),
+                all_stabilized=bool(stab.all()),
+                total_cost_ratio=J / J_ref if J_ref else math.nan,
+                mean_cost_ratio=_nanmean([c["mean_cost_ratio"] for c in ok]),
+                rms_torque=float(np.sqrt(np.mean([c["rms_torque"] ** 2 for c in ok]))),
+                rms_root_moment=float(np.sqrt(np.mean([c.get("rms_root_moment", math.nan) ** 2 for c in ok]))),
+                peak_root_moment=float(np.max([c.get("peak_root_moment", math.nan) for c in ok])),
+                settle_time=float(np.median([c.get("settle_time", math.nan) for c in ok])),
+                extension=ext,
+                extension_exact=exact,
+            )
             if ctl in LEARNED:
                 ratio = {(c["seed"], c["scenario"]): c["total_cost_ratio"] for c in ok}
                 per_seed = np.array([[ratio.get((s, sc), math.nan) for sc in scen] for s in seeds])
                 entry["iqm_total_cost_ratio"], entry["ci_low"], entry["ci_high"] = _iqm_interval(per_seed)
-                entry["extension_per_seed"] = [_extension([c for c in ok if c["seed"] == s], share, factors)[0]
-                                               for s in seeds]  # fmt: skip
+                entry["extension_per_seed"] = [
+                    _extension([c for c in ok if c["seed"] == s], share, factors)[0] for s in seeds
+                ]
             board.append(entry)
-        board.sort(key=lambda e: (not e["applicable"], -(e.get("stabilized") or 0),
-                                  e.get("total_cost_ratio") if np.isfinite(e.get("total_cost_ratio", np.nan))
-                                  else math.inf))  # fmt: skip
-        summary["tracks"][name] = {"reference": ref_name, "reference_rule": how, "leaderboard": board,
-                                   **(meta.get("tracks", {}).get(name, {}))}  # fmt: skip
+        board.sort(
+            key=lambda e: (
+                not e["applicable"],
+                -(e.get("stabilized") or 0),
+                e.get("total_cost_ratio") if np.isfinite(e.get("total_cost_ratio", np.nan)) else math.inf,
+            )
+        )
+        summary["tracks"][name] = {
+            "reference": ref_name,
+            "reference_rule": how,
+            "leaderboard": board,
+            **(meta.get("tracks", {}).get(name, {})),
+        }
     summary["cells"] = rows
     return summary
 
@@ -259,9 +322,12 @@ def _status_lines(status: dict[str, Any]) -> list[str]:
     if status["expected"] is None:
         return [f"**Incomplete**: {status['note']}.", ""]
     n_miss, n_fail = len(status["missing"]), len(status["failed"])
-    return [f"**Incomplete: {status['present']} of {status['expected']} cells** ({n_miss} not run, {n_fail} "
-            "failed; listed at the end). Rows marked *partial* lack cells; `flutter-env benchmark ... --resume` "
-            "into this folder runs the missing and failed ones.", ""]  # fmt: skip
+    return [
+        f"**Incomplete: {status['present']} of {status['expected']} cells** ({n_miss} not run, {n_fail} "
+        "failed; listed at the end). Rows marked *partial* lack cells; `flutter-env benchmark ... --resume` "
+        "into this folder runs the missing and failed ones.",
+        "",
+    ]
 
 
 def _absent_lines(status: dict[str, Any]) -> list[str]:
@@ -296,8 +362,12 @@ def _provenance_line(summary: dict[str, Any]) -> list[str]:
         libs = ", ".join(f"{k} {v}" for k, v in (p.get("libraries") or {}).items() if v)
         out.append(f"{code} on {m.get('platform')} ({m.get('cpu_count')} CPUs, Python {m.get('python')}): {libs}")
     uniq = list(dict.fromkeys(out))
-    return ["Produced by " + ("; ".join(uniq) if len(uniq) == 1 else "several versions (cells of more than one "
-                             "run): " + "; ".join(uniq)) + ".", ""]  # fmt: skip
+    return [
+        "Produced by "
+        + ("; ".join(uniq) if len(uniq) == 1 else "several versions (cells of more than one run): " + "; ".join(uniq))
+        + ".",
+        "",
+    ]
 
 
 def _markdown(summary: dict[str, Any], figures: set[str] | None = None) -> str:
@@ -305,23 +375,32 @@ def _markdown(summary: dict[str, Any], figures: set[str] | None = None) -> str:
     s = summary.get("set") or {}
     share = s.get("sweep_share", 0.95) if isinstance(s, dict) else 0.95
     status = summary.get("status") or {"complete": True}
-    lines = [f"# flutter-env benchmark, set `{s.get('name', '?')}`", "", *_status_lines(status),
-             f"{s.get('episodes', '?')} matched seeded episodes per cell (seeds {s.get('seed', '?')} + i, never used "
-             "for training or selection), T = 100. Stabilized: no failure, no growth in a further T of undisturbed "
-             "motion, and a state norm below a tenth of the initial at the end of the episode or of that motion, or "
-             "that motion decaying faster than 1e-3 per unit time (slow is not unstable); settle time: the median "
-             "time to stay below a tenth (∞: not within T, as a slow stable loop). Cost ratios against the track's "
-             "reference (the best classical controller, chosen by the run): total = sum J / sum J_ref, mean = "
-             "mean of per-episode ratios. Learned controllers: IQM over seeds with its 95 % bootstrap interval. "
-             "Extension: the highest speed (in units of the track's u_f) up to which every grid speed keeps "
-             f"{share:.0%} of the episodes stabilized.", ""]  # fmt: skip
+    lines = [
+        f"# flutter-env benchmark, set `{s.get('name', '?')}`",
+        "",
+        *_status_lines(status),
+        f"{s.get('episodes', '?')} matched seeded episodes per cell (seeds {s.get('seed', '?')} + i, never used "
+        "for training or selection), T = 100. Stabilized: no failure, no growth in a further T of undisturbed "
+        "motion, and a state norm below a tenth of the initial at the end of the episode or of that motion, or "
+        "that motion decaying faster than 1e-3 per unit time (slow is not unstable); settle time: the median "
+        "time to stay below a tenth (∞: not within T, as a slow stable loop). Cost ratios against the track's "
+        "reference (the best classical controller, chosen by the run): total = sum J / sum J_ref, mean = "
+        "mean of per-episode ratios. Learned controllers: IQM over seeds with its 95 % bootstrap interval. "
+        "Extension: the highest speed (in units of the track's u_f) up to which every grid speed keeps "
+        f"{share:.0%} of the episodes stabilized.",
+        "",
+    ]
     for name, t in summary["tracks"].items():
-        lines += [f"## Track `{name}`: {t.get('description', '')}", "",
-                  f"u_f = {t.get('flutter_speed', math.nan):.4f}; reference: "
-                  f"{LABELS.get(t['reference'], '–') if t['reference'] else '–'} ({t['reference_rule']}).", "",
-                  "| controller | stabilized | settle time | total cost ratio | mean cost ratio | "
-                  "IQM [95 % CI] (seeds) | extension (u/u_f) | RMS torque | RMS / peak root moment |",
-                  "|---|---|---|---|---|---|---|---|---|"]
+        lines += [
+            f"## Track `{name}`: {t.get('description', '')}",
+            "",
+            f"u_f = {t.get('flutter_speed', math.nan):.4f}; reference: "
+            f"{LABELS.get(t['reference'], '–') if t['reference'] else '–'} ({t['reference_rule']}).",
+            "",
+            "| controller | stabilized | settle time | total cost ratio | mean cost ratio | "
+            "IQM [95 % CI] (seeds) | extension (u/u_f) | RMS torque | RMS / peak root moment |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
         for e in t["leaderboard"]:
             label = e["label"]
             if e.get("partial"):
@@ -331,8 +410,9 @@ def _markdown(summary: dict[str, Any], figures: set[str] | None = None) -> str:
                 continue
             iqm = "–"
             if "iqm_total_cost_ratio" in e:
-                iqm = (f"{_fmt(e['iqm_total_cost_ratio'])} [{_fmt(e['ci_low'])}, {_fmt(e['ci_high'])}] "
-                       f"({len(e['seeds'])})")  # fmt: skip
+                iqm = (
+                    f"{_fmt(e['iqm_total_cost_ratio'])} [{_fmt(e['ci_low'])}, {_fmt(e['ci_high'])}] ({len(e['seeds'])})"
+                )
             ext = e.get("extension")
             exact = e.get("extension_exact", True)
             if ext is None:
@@ -341,19 +421,26 @@ def _markdown(summary: dict[str, Any], figures: set[str] | None = None) -> str:
                 ext_text = _fmt(ext, 2) if exact else f"≥ {_fmt(ext, 2)}"
             stab = f"{e['stabilized']:.1%}"
             if e.get("not_applicable_cells"):
-                stab += f" (of the {e['cells'] - e['not_applicable_cells']} cells where it applies; n/a in " \
-                        f"{e['not_applicable_cells']})"
-            lines.append(f"| {label} | {stab} | {_fmt(e.get('settle_time'), 1)} | {_fmt(e['total_cost_ratio'])} | "
-                         f"{_fmt(e['mean_cost_ratio'])} | {iqm} | {ext_text} | {_fmt(e['rms_torque'], 4)} | "
-                         f"{_fmt(e.get('rms_root_moment'), 4)} / {_fmt(e.get('peak_root_moment'), 4)} |")
+                stab += (
+                    f" (of the {e['cells'] - e['not_applicable_cells']} cells where it applies; n/a in "
+                    f"{e['not_applicable_cells']})"
+                )
+            lines.append(
+                f"| {label} | {stab} | {_fmt(e.get('settle_time'), 1)} | {_fmt(e['total_cost_ratio'])} | "
+                f"{_fmt(e['mean_cost_ratio'])} | {iqm} | {ext_text} | {_fmt(e['rms_torque'], 4)} | "
+                f"{_fmt(e.get('rms_root_moment'), 4)} / {_fmt(e.get('peak_root_moment'), 4)} |"
+            )
         na = [e for e in t["leaderboard"] if not e["applicable"]]
         for e in na:
             reason = str(e.get("reason", "")).split(":")[0]  # the first clause says why
             lines.append(f"\n*{e['label']}: n/a — {reason}.*")
         lines.append("")
-        for file, caption in ((f"stabilized_{name}.png", "stabilized share"),
-                              (f"time_histories_{name}.png", "one matched episode"),
-                              (f"loci_{name}.png", "closed-loop loci"), (f"spectra_{name}.png", "bending spectra")):
+        for file, caption in (
+            (f"stabilized_{name}.png", "stabilized share"),
+            (f"time_histories_{name}.png", "one matched episode"),
+            (f"loci_{name}.png", "closed-loop loci"),
+            (f"spectra_{name}.png", "bending spectra"),
+        ):
             if file in figures:
                 lines += [f"![{caption}, {name}]({file})", ""]
     for name in (s.get("tracks") or []) if isinstance(s, dict) else []:
@@ -406,13 +493,17 @@ def write_reports(out: str | Path, store: ResultsStore | None = None) -> dict[st
         figure(f"stabilized_{name}.png", True, plot_stabilized, mine, t, name)
         figure(f"time_histories_{name}.png", any(r.get("showcase") for r in mine), plot_time_histories, mine, name)
         figure(f"loci_{name}.png", bool(meta.get(f"loci:{name}")), plot_loci, meta.get(f"loci:{name}"), name)
-        figure(f"spectra_{name}.png", "gust" in (t.get("env") or {}) and any(
-            r.get("showcase") and r["showcase"].get("psd_phi1") for r in mine), plot_spectra, mine, name)  # fmt: skip
+        figure(
+            f"spectra_{name}.png",
+            "gust" in (t.get("env") or {}) and any(r.get("showcase") and r["showcase"].get("psd_phi1") for r in mine),
+            plot_spectra,
+            mine,
+            name,
+        )
     public = [{k: v for k, v in r.items() if k not in ("costs", "stabilized", "showcase")} for r in rows]
     for r in public:  # the leaderboard's ratios, per cell
         r.setdefault("total_cost_ratio", math.nan)
-    write_json(out / "results.json", json_safe({**{k: v for k, v in summary.items() if k != "cells"},
-                                                 "cells": public}))  # fmt: skip
+    write_json(out / "results.json", json_safe({**{k: v for k, v in summary.items() if k != "cells"}, "cells": public}))
     write_text(out / "results.csv", _csv(public))
     write_text(out / "results.md", _markdown(summary, figures))
     return summary

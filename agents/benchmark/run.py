@@ -45,16 +45,25 @@ def cell_keys(bset: BenchmarkSet) -> list[tuple[Track, Scenario, str, int]]:
     for track in bset.tracks:
         for sc in track.scenarios():
             for name in bset.controllers:
-                for seed in (bset.seeds if name in bset.learned else (0,)):
+                for seed in bset.seeds if name in bset.learned else (0,):
                     out.append((track, sc, name, seed))
     return out
 
 
-def _run_cell(bset: BenchmarkSet, track: Track, sc: Scenario, name: str, seed: int,
-              run_dir: str | None) -> dict[str, Any]:  # fmt: skip
-    row: dict[str, Any] = {"track": track.name, "scenario": sc.name, "controller": name, "seed": seed,
-                           "flow_speed": sc.flow_speed, "flow_speed_ratio": sc.factor, "max_torque": sc.max_torque,
-                           "init_scale": sc.init_scale, "episodes": bset.episodes}  # fmt: skip
+def _run_cell(
+    bset: BenchmarkSet, track: Track, sc: Scenario, name: str, seed: int, run_dir: str | None
+) -> dict[str, Any]:
+    row: dict[str, Any] = {
+        "track": track.name,
+        "scenario": sc.name,
+        "controller": name,
+        "seed": seed,
+        "flow_speed": sc.flow_speed,
+        "flow_speed_ratio": sc.factor,
+        "max_torque": sc.max_torque,
+        "init_scale": sc.init_scale,
+        "episodes": bset.episodes,
+    }
     t0 = time.perf_counter()
     try:
         controller = learned(run_dir, track, sc) if run_dir is not None else classical(name, track, sc, bset)
@@ -64,8 +73,12 @@ def _run_cell(bset: BenchmarkSet, track: Track, sc: Scenario, name: str, seed: i
     metrics = episode_metrics(batch)
     row.update(metrics)
     row.update(_loads(batch, track))
-    row.update(applicable=True, costs=batch.cost.tolist(), stabilized=_stabilized(batch).tolist(),
-               seconds=time.perf_counter() - t0)  # fmt: skip
+    row.update(
+        applicable=True,
+        costs=batch.cost.tolist(),
+        stabilized=_stabilized(batch).tolist(),
+        seconds=time.perf_counter() - t0,
+    )
     if _is_showcase(track, sc):  # one matched episode to plot, and the bending spectrum under turbulence
         row["showcase"] = _showcase(batch)
     stats = getattr(controller, "stats", None)
@@ -106,8 +119,15 @@ def _showcase(batch: Any) -> dict[str, Any]:
     if ok.any():
         psd_f, p = welch(phi1[:, ok].T, fs=1.0 / batch.dt, nperseg=min(256, phi1.shape[0]), axis=-1)
         psd = p.mean(axis=0)
-    return {"dt": batch.dt, "angles": angles, "torques": torques, "terminated": bool(batch.terminated[0]),
-            "cost": float(batch.cost[0]), "psd_frequency": psd_f.tolist(), "psd_phi1": psd.tolist()}
+    return {
+        "dt": batch.dt,
+        "angles": angles,
+        "torques": torques,
+        "terminated": bool(batch.terminated[0]),
+        "cost": float(batch.cost[0]),
+        "psd_frequency": psd_f.tolist(),
+        "psd_phi1": psd.tolist(),
+    }
 
 
 def _stabilized(batch: Any) -> np.ndarray:
@@ -151,8 +171,15 @@ def _budget(bset: BenchmarkSet, algo: str) -> int:
     return int(load_config(spec.get("config"), scenario=spec.get("scenario"), algo=algo).n_timesteps)
 
 
-def _run_benchmark(bset: BenchmarkSet, out: Path, resume: bool, workers: int, ray_address: str | None,
-                   log: Callable[[str], None], every: float) -> ResultsStore:  # fmt: skip
+def _run_benchmark(
+    bset: BenchmarkSet,
+    out: Path,
+    resume: bool,
+    workers: int,
+    ray_address: str | None,
+    log: Callable[[str], None],
+    every: float,
+) -> ResultsStore:
     from agents.benchmark.report import write_reports
 
     store = ResultsStore(out)
@@ -162,31 +189,54 @@ def _run_benchmark(bset: BenchmarkSet, out: Path, resume: bool, workers: int, ra
     described.pop("source", None)
     have = store.keys()
     if have and not resume:
-        raise InvalidParameterError(f"{out} already holds {len(have)} benchmark cells: continue them with --resume, "
-                                    "or choose another --out")  # fmt: skip
+        raise InvalidParameterError(
+            f"{out} already holds {len(have)} benchmark cells: continue them with --resume, or choose another --out"
+        )
     previous = store.meta("set")
     if previous is not None and previous != described:
-        raise InvalidParameterError(f"{out} holds results of another benchmark set ({previous.get('name')!r}, "
-                                    "different tracks, controllers or budgets): choose another --out")  # fmt: skip
+        raise InvalidParameterError(
+            f"{out} holds results of another benchmark set ({previous.get('name')!r}, "
+            "different tracks, controllers or budgets): choose another --out"
+        )
     store.set_meta("set", described)
-    store.set_meta("tracks", {t.name: {"description": t.description, "flutter_speed": t.flutter_speed,
-                                       "speed_factors": list(t.speed_factors), "env": t.env, "eval_env": t.eval_env}
-                              for t in bset.tracks})  # fmt: skip
+    store.set_meta(
+        "tracks",
+        {
+            t.name: {
+                "description": t.description,
+                "flutter_speed": t.flutter_speed,
+                "speed_factors": list(t.speed_factors),
+                "env": t.env,
+                "eval_env": t.eval_env,
+            }
+            for t in bset.tracks
+        },
+    )
     store.set_meta("provenance", [*store.meta("provenance", []), provenance()])
     start = time.perf_counter()
     # 1. the learned controllers of each track, trained (or reused) first
-    runs: dict[tuple[str, str, int], str] = dict(store.meta("runs", {}) and {
-        (k.split("|")[0], k.split("|")[1], int(k.split("|")[2])): v for k, v in store.meta("runs").items()})
+    runs: dict[tuple[str, str, int], str] = dict(
+        store.meta("runs", {})
+        and {(k.split("|")[0], k.split("|")[1], int(k.split("|")[2])): v for k, v in store.meta("runs").items()}
+    )
     wanted = [(t, a, s) for t in bset.tracks for a in bset.learned for s in bset.seeds]
     missing_cells = {(t.name, sc.name, c, s) for t, sc, c, s in cell_keys(bset)} - have
-    needed = [(t, a, s) for t, a, s in wanted if any(k[0] == t.name and k[2] == a and k[3] == s
-                                                      for k in missing_cells)]  # fmt: skip
+    needed = [(t, a, s) for t, a, s in wanted if any(k[0] == t.name and k[2] == a and k[3] == s for k in missing_cells)]
     if needed:
         progress_dir = out / "runs" / ".progress"
-        tasks = [{"out": str(out), "run_dir": str(run_folder(out, t, a, s)), "algo": a, "seed": s,
-                  "env_kwargs": t.training_kwargs(), "learning": bset.learning.get(a, {}), "track": t.name,
-                  "progress_file": str(progress_dir / f"{t.name}-{a}-seed{s}.json")}
-                 for t, a, s in needed]  # fmt: skip
+        tasks = [
+            {
+                "out": str(out),
+                "run_dir": str(run_folder(out, t, a, s)),
+                "algo": a,
+                "seed": s,
+                "env_kwargs": t.training_kwargs(),
+                "learning": bset.learning.get(a, {}),
+                "track": t.name,
+                "progress_file": str(progress_dir / f"{t.name}-{a}-seed{s}.json"),
+            }
+            for t, a, s in needed
+        ]
         budgets = {(t.name, a, s): _budget(bset, a) for t, a, s in needed}
         log(f"training {len(tasks)} learned controller(s) (reused where a complete run of the same config exists)")
         steps = Progress("training", sum(budgets.values()), unit="steps", log=log, every=every)
@@ -195,8 +245,10 @@ def _run_benchmark(bset: BenchmarkSet, out: Path, resume: bool, workers: int, ra
             for task, result in iterate_tasks(trained_run, tasks, workers=workers, ray_address=ray_address):
                 key = (task["track"], task["algo"], task["seed"])
                 if isinstance(result, BaseException):
-                    log(f"  {task['track']} {task['algo']} seed {task['seed']}: FAILED ({_failure(result)}); its "
-                        "cells are recorded as failed")  # fmt: skip
+                    log(
+                        f"  {task['track']} {task['algo']} seed {task['seed']}: FAILED ({_failure(result)}); its "
+                        "cells are recorded as failed"
+                    )
                     for k in sorted(missing_cells):
                         if (k[0], k[2], k[3]) == key:
                             store.put_failure(k, f"its training failed: {_failure(result)}")
@@ -215,8 +267,17 @@ def _run_benchmark(bset: BenchmarkSet, out: Path, resume: bool, workers: int, ra
     todo = [(t, sc, c, s) for t, sc, c, s in cell_keys(bset) if (t.name, sc.name, c, s) not in have]
     todo = [x for x in todo if x[2] not in bset.learned or (x[0].name, x[2], x[3]) in runs]
     log(f"benchmark {bset.name}: {len(have)} cells in the store, {len(todo)} to run")
-    cell_tasks = [{"set": bset, "track": t.name, "scenario": sc.name, "controller": c, "seed": s,
-                   "run_dir": runs.get((t.name, c, s))} for t, sc, c, s in todo]  # fmt: skip
+    cell_tasks = [
+        {
+            "set": bset,
+            "track": t.name,
+            "scenario": sc.name,
+            "controller": c,
+            "seed": s,
+            "run_dir": runs.get((t.name, c, s)),
+        }
+        for t, sc, c, s in todo
+    ]
     cells = Progress("cells", len(cell_tasks), log=log, every=every)
     done = failed = 0
     for task, result in iterate_tasks(_cell_task, cell_tasks, workers=workers, ray_address=ray_address):
@@ -232,8 +293,10 @@ def _run_benchmark(bset: BenchmarkSet, out: Path, resume: bool, workers: int, ra
     store.set_meta("seconds", float(store.meta("seconds", 0.0)) + time.perf_counter() - start)
     write_reports(out, store)
     n_failed = len(store.failures())
-    log(f"benchmark {bset.name}: {len(store)} cells in {time.perf_counter() - start:.1f} s -> {out}"
-        + (f"; {n_failed} cell(s) FAILED (listed in {out / 'results.md'})" if n_failed else ""))  # fmt: skip
+    log(
+        f"benchmark {bset.name}: {len(store)} cells in {time.perf_counter() - start:.1f} s -> {out}"
+        + (f"; {n_failed} cell(s) FAILED (listed in {out / 'results.md'})" if n_failed else "")
+    )
     return store
 
 
@@ -253,8 +316,7 @@ def _loci(bset: BenchmarkSet, track: Track, runs: dict[tuple[str, str, int], str
     design = factor * track.flutter_speed
     sc = Scenario(track.name, factor, design, max(track.max_torques), min(track.init_scales))
     kernel = Kernel(EnvConfig(**track.env_kwargs(sc, evaluation=False)))
-    out: dict[str, Any] = {"u_over_uf": (speeds / track.flutter_speed).tolist(),
-                           "design_factor": factor, "growth": {}}  # fmt: skip
+    out: dict[str, Any] = {"u_over_uf": (speeds / track.flutter_speed).tolist(), "design_factor": factor, "growth": {}}
     feedbacks: dict[str, Any] = {}
     for name in ("lqr_fixed", "lqg", "hinf"):
         if name not in bset.controllers:

@@ -44,6 +44,8 @@ CREATE TABLE IF NOT EXISTS failures (
 );
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 """
+
+
 def json_safe(value: Any) -> Any:
     """``value`` with non-finite floats as ``None``, ``"inf"`` or ``"-inf"`` and numpy scalars as Python ones."""
     import math
@@ -95,9 +97,11 @@ class ResultsStore:
             with self._guard(), closing(self._connect()) as db:
                 tables = {n for (n,) in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
             if not {"cells", "meta"} <= tables:
-                raise InvalidParameterError(f"{self.path} holds no benchmark results (an empty or foreign SQLite "
-                                            "file, no 'cells' table): run flutter-env benchmark into this folder, "
-                                            "or remove the file")  # fmt: skip
+                raise InvalidParameterError(
+                    f"{self.path} holds no benchmark results (an empty or foreign SQLite "
+                    "file, no 'cells' table): run flutter-env benchmark into this folder, "
+                    "or remove the file"
+                )
             self._has_failures = "failures" in tables
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -111,8 +115,10 @@ class ResultsStore:
         try:
             yield
         except sqlite3.DatabaseError as exc:
-            raise InvalidParameterError(f"{self.path} is not a readable benchmark results store ({exc}): move it "
-                                        "away and rerun the benchmark, or choose another --out") from None  # fmt: skip
+            raise InvalidParameterError(
+                f"{self.path} is not a readable benchmark results store ({exc}): move it "
+                "away and rerun the benchmark, or choose another --out"
+            ) from None
 
     def _connect(self) -> sqlite3.Connection:
         if self.readonly:
@@ -126,9 +132,11 @@ class ResultsStore:
         try:
             return _json_restore(json.loads(text))
         except json.JSONDecodeError as exc:
-            raise InvalidParameterError(f"{self.path}: {what} is not valid JSON ({exc}): the store is damaged; "
-                                        f"delete it (sqlite3 {self.path} \"{delete}\") and rerun flutter-env "
-                                        "benchmark with --resume") from None  # fmt: skip
+            raise InvalidParameterError(
+                f"{self.path}: {what} is not valid JSON ({exc}): the store is damaged; "
+                f'delete it (sqlite3 {self.path} "{delete}") and rerun flutter-env '
+                "benchmark with --resume"
+            ) from None
 
     # --- cells ---------------------------------------------------------------------------------------
     def put(self, key: CellKey, row: dict[str, Any]) -> None:
@@ -136,41 +144,54 @@ class ResultsStore:
         track, scenario, controller, seed = key
         text = json.dumps(json_safe(row), sort_keys=True)
         with self._guard(), closing(self._connect()) as db, db:
-            db.execute("INSERT OR REPLACE INTO cells VALUES (?, ?, ?, ?, ?, ?)",
-                       (track, scenario, controller, int(seed), text, time.time()))  # fmt: skip
-            db.execute("DELETE FROM failures WHERE track = ? AND scenario = ? AND controller = ? AND seed = ?",
-                       (track, scenario, controller, int(seed)))  # fmt: skip
+            db.execute(
+                "INSERT OR REPLACE INTO cells VALUES (?, ?, ?, ?, ?, ?)",
+                (track, scenario, controller, int(seed), text, time.time()),
+            )
+            db.execute(
+                "DELETE FROM failures WHERE track = ? AND scenario = ? AND controller = ? AND seed = ?",
+                (track, scenario, controller, int(seed)),
+            )
 
     def put_failure(self, key: CellKey, message: str) -> None:
         """Record that cell ``key`` failed (``--resume`` runs it again; the report lists it)."""
         track, scenario, controller, seed = key
         with self._guard(), closing(self._connect()) as db, db:
-            db.execute("INSERT OR REPLACE INTO failures VALUES (?, ?, ?, ?, ?, ?)",
-                       (track, scenario, controller, int(seed), str(message), time.time()))  # fmt: skip
+            db.execute(
+                "INSERT OR REPLACE INTO failures VALUES (?, ?, ?, ?, ?, ?)",
+                (track, scenario, controller, int(seed), str(message), time.time()),
+            )
 
     def failures(self) -> dict[CellKey, str]:
         """The cells that failed and are not in the store since, with their messages."""
         if not self._has_failures:
             return {}
         with self._guard(), closing(self._connect()) as db:
-            return {(t, s, c, int(k)): m for t, s, c, k, m in db.execute(
-                "SELECT track, scenario, controller, seed, message FROM failures "
-                "ORDER BY track, scenario, controller, seed")}  # fmt: skip
+            return {
+                (t, s, c, int(k)): m
+                for t, s, c, k, m in db.execute(
+                    "SELECT track, scenario, controller, seed, message FROM failures "
+                    "ORDER BY track, scenario, controller, seed"
+                )
+            }
 
     def keys(self) -> set[CellKey]:
         with self._guard(), closing(self._connect()) as db:
-            return {(t, s, c, int(k)) for t, s, c, k in db.execute(
-                "SELECT track, scenario, controller, seed FROM cells")}  # fmt: skip
+            return {
+                (t, s, c, int(k)) for t, s, c, k in db.execute("SELECT track, scenario, controller, seed FROM cells")
+            }
 
     def rows(self) -> Iterator[dict[str, Any]]:
         """Every cell's row, in a stable order (track, scenario, controller, seed)."""
         with self._guard(), closing(self._connect()) as db:
-            found = db.execute("SELECT track, scenario, controller, seed, row FROM cells "
-                               "ORDER BY track, scenario, controller, seed").fetchall()  # fmt: skip
+            found = db.execute(
+                "SELECT track, scenario, controller, seed, row FROM cells ORDER BY track, scenario, controller, seed"
+            ).fetchall()
         for t, s, c, k, text in found:
             where = f"track = '{t}' AND scenario = '{s}' AND controller = '{c}' AND seed = {int(k)}"
-            yield self._decode(text, f"the row of cell {_describe((t, s, c, int(k)))}",
-                               f"DELETE FROM cells WHERE {where}")  # fmt: skip
+            yield self._decode(
+                text, f"the row of cell {_describe((t, s, c, int(k)))}", f"DELETE FROM cells WHERE {where}"
+            )
 
     def __len__(self) -> int:
         with self._guard(), closing(self._connect()) as db:

@@ -41,7 +41,8 @@ class StateFeedback:
         if config.observation != "state":
             raise InvalidParameterError(
                 f"state feedback needs observation='state', the env observes {config.observation!r}: use "
-                "LQGController (a Kalman filter) for other observations")
+                "LQGController (a Kalman filter) for other observations"
+            )
         self.config = config
         self.max_torque = np.asarray(config.max_torque, dtype=float)
         self.dt = config.dt
@@ -59,7 +60,8 @@ class StateFeedback:
         obs = np.asarray(observation, dtype=float)
         if obs.shape[-1:] != (self._obs_dim,) or obs.ndim not in (1, 2):
             raise InvalidParameterError(
-                f"observation must have shape ({self._obs_dim},) or (n_envs, {self._obs_dim}), got {obs.shape}")
+                f"observation must have shape ({self._obs_dim},) or (n_envs, {self._obs_dim}), got {obs.shape}"
+            )
         return obs
 
     def torque(self, observation: ArrayLike) -> FloatArray:
@@ -71,8 +73,9 @@ class StateFeedback:
             return -np.einsum("nij,nj->ni", K, x)
         return -(x @ K.T)
 
-    def predict(self, observation: ArrayLike, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:  # fmt: skip
+    def predict(
+        self, observation: ArrayLike, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, Any]:
         """Normalized actions ``clip(-K x / max_torque, -1, 1)`` (float32), and ``state`` unchanged."""
         action = np.clip(self.torque(observation) / self.max_torque, -1.0, 1.0).astype(np.float32)
         return action, state
@@ -94,11 +97,11 @@ class OpenLoop:
     def from_env(cls, env: Any) -> OpenLoop:
         return cls(env_config(env).n_act)
 
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:  # fmt: skip
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, Any]:
         obs = np.asarray(observation)
         return np.zeros((*obs.shape[:-1], self.n_act), dtype=np.float32), state
 
     def reset(self) -> None:
         """Nothing to reset."""
-

@@ -85,8 +85,9 @@ from flutter_env.validate import real
 __all__ = ["HinfController", "HinfDesign", "bilinear_to_continuous", "uncertainty_channels"]
 
 
-def bilinear_to_continuous(A: FloatArray, B: FloatArray, C: FloatArray, D: FloatArray,
-                           dt: float) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:  # fmt: skip
+def bilinear_to_continuous(
+    A: FloatArray, B: FloatArray, C: FloatArray, D: FloatArray, dt: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     r"""The continuous system with ``G_c(s) = G_d(z)`` at ``z = (1 + s dt/2) / (1 - s dt/2)`` (the w-plane).
 
     With ``alpha = 2 / dt`` and ``E = (A + I)^{-1}``: ``A_c = alpha (A - I) E``, ``B_c = sqrt(2 alpha) E B``,
@@ -102,8 +103,9 @@ def bilinear_to_continuous(A: FloatArray, B: FloatArray, C: FloatArray, D: Float
     return alpha * (A - I) @ E, math.sqrt(2 * alpha) * E @ B, math.sqrt(2 * alpha) * C @ E, D - C @ E @ B
 
 
-def uncertainty_channels(kernel: Kernel, u: float, spreads: Mapping[str, Any],
-                         level: float = 1.0) -> tuple[FloatArray, FloatArray, dict[str, int]]:  # fmt: skip
+def uncertainty_channels(
+    kernel: Kernel, u: float, spreads: Mapping[str, Any], level: float = 1.0
+) -> tuple[FloatArray, FloatArray, dict[str, int]]:
     """``(BD, CD, ranks)``: ``[[dA, dB], [dC, 0]] = BD Delta CD`` for the spreads (see the module docstring).
 
     ``BD`` is ((nz + p), r) (state rows, then channel rows), ``CD`` (r, (nz + n)) (state, then torque
@@ -127,8 +129,9 @@ def uncertainty_channels(kernel: Kernel, u: float, spreads: Mapping[str, Any],
         except InvalidParameterError as exc:
             raise InvalidParameterError(f"uncertainty[{name!r}] at level {level:g} gives no valid wing: {exc}") from exc
         p, n = up.C.shape[0], up.discrete.Bd.shape[1]
-        dM = 0.5 * np.block([[up.discrete.Ad - down.discrete.Ad, up.discrete.Bd - down.discrete.Bd],
-                             [up.C - down.C, np.zeros((p, n))]])  # fmt: skip
+        dM = 0.5 * np.block(
+            [[up.discrete.Ad - down.discrete.Ad, up.discrete.Bd - down.discrete.Bd], [up.C - down.C, np.zeros((p, n))]]
+        )
         U, s, Vt = np.linalg.svd(dM)
         if s[0] == 0.0:
             ranks[name] = 0
@@ -205,25 +208,50 @@ class HinfController:
         self._single = False
 
     @classmethod
-    def from_env(cls, env: Any, flow_speed: float | None = None, *, uncertainty: Mapping[str, Any] | None = None,
-                 level: float = 1.0, performance: float = 1.0, noise_weight: float = 10.0,
-                 noise_floor: float = 1e-3, force_noise: float = FORCE_NOISE,
-                 gamma_factor: float = 2.0) -> HinfController:  # fmt: skip
+    def from_env(
+        cls,
+        env: Any,
+        flow_speed: float | None = None,
+        *,
+        uncertainty: Mapping[str, Any] | None = None,
+        level: float = 1.0,
+        performance: float = 1.0,
+        noise_weight: float = 10.0,
+        noise_floor: float = 1e-3,
+        force_noise: float = FORCE_NOISE,
+        gamma_factor: float = 2.0,
+    ) -> HinfController:
         """Design on ``env``'s nominal model at its (or the given) flow speed with the weights of the module
         docstring (``uncertainty`` default :data:`~agents.controllers.margins.DEFAULT_UNCERTAINTY`)."""
         config = env_config(env)
         model = design_model(env, flow_speed)
         kernel = Kernel(config)
-        design = cls.design(model, kernel, uncertainty=DEFAULT_UNCERTAINTY if uncertainty is None else uncertainty,
-                            level=level, performance=performance, noise_weight=noise_weight,
-                            noise_floor=noise_floor,
-                            force_noise=force_noise, gamma_factor=gamma_factor)  # fmt: skip
+        design = cls.design(
+            model,
+            kernel,
+            uncertainty=DEFAULT_UNCERTAINTY if uncertainty is None else uncertainty,
+            level=level,
+            performance=performance,
+            noise_weight=noise_weight,
+            noise_floor=noise_floor,
+            force_noise=force_noise,
+            gamma_factor=gamma_factor,
+        )
         return cls(design, config, model.flow_speed)
 
     @staticmethod
-    def design(model: LinearModel, kernel: Kernel, *, uncertainty: Mapping[str, Any], level: float = 1.0,
-               performance: float = 1.0, noise_weight: float = 10.0, noise_floor: float = 1e-3,
-               force_noise: float = FORCE_NOISE, gamma_factor: float = 2.0) -> HinfDesign:  # fmt: skip
+    def design(
+        model: LinearModel,
+        kernel: Kernel,
+        *,
+        uncertainty: Mapping[str, Any],
+        level: float = 1.0,
+        performance: float = 1.0,
+        noise_weight: float = 10.0,
+        noise_floor: float = 1e-3,
+        force_noise: float = FORCE_NOISE,
+        gamma_factor: float = 2.0,
+    ) -> HinfDesign:
         """The synthesis of the module docstring on ``model`` (``kernel`` builds the perturbed wings)."""
         require("slycot", "control")
         from slycot import sb10ad
@@ -266,18 +294,28 @@ class HinfController:
             gamma_opt = float(sb10ad(nz, nw + n, ne + p, n, p, 1e6, Ac, Bc, Cc, Dc, job=1, gtol=1e-4)[0])
             out = sb10ad(nz, nw + n, ne + p, n, p, factor * gamma_opt, Ac, Bc, Cc, Dc, job=4)
         except Exception as exc:  # slycot's errors say which condition of the problem fails
-            raise ControlDesignError(f"the H-infinity synthesis has no solution {where}: "
-                                     f"{str(exc).strip().splitlines()[0] if str(exc).strip() else exc}") from exc
+            raise ControlDesignError(
+                f"the H-infinity synthesis has no solution {where}: "
+                f"{str(exc).strip().splitlines()[0] if str(exc).strip() else exc}"
+            ) from exc
         Kc = control.ss(out[1], out[2], out[3], out[4])
         Kd = control.sample_system(Kc, dt, method="tustin")
-        fb = LinearFeedback(np.asarray(Kd.A, dtype=float), np.asarray(Kd.B, dtype=float),
-                            np.asarray(Kd.C, dtype=float), np.asarray(Kd.D, dtype=float), dt, tuple(sensors),
-                            tuple(model.input_names))  # fmt: skip
+        fb = LinearFeedback(
+            np.asarray(Kd.A, dtype=float),
+            np.asarray(Kd.B, dtype=float),
+            np.asarray(Kd.C, dtype=float),
+            np.asarray(Kd.D, dtype=float),
+            dt,
+            tuple(sensors),
+            tuple(model.input_names),
+        )
         Acl = closed_loop_matrix(model, fb)
         ev = np.linalg.eigvals(Acl)
         if np.abs(ev).max() >= 1.0:
-            raise ControlDesignError(f"the H-infinity controller does not stabilize the nominal model {where} "
-                                     f"(closed-loop |z| = {np.abs(ev).max():.6f})")  # fmt: skip
+            raise ControlDesignError(
+                f"the H-infinity controller does not stabilize the nominal model {where} "
+                f"(closed-loop |z| = {np.abs(ev).max():.6f})"
+            )
         # the discrete weighted loop, from w to e: gamma, and the uncertainty channel alone
         ns = fb.n_states
         Bw = np.vstack([B1 + B @ fb.D @ D21, fb.B @ D21])
@@ -286,14 +324,23 @@ class HinfController:
         T = control.ss(Acl, Bw, Ce, De, dt)
         gamma = float(control.norm(T, p="inf"))
         robust = float(control.norm(control.ss(Acl, Bw[:, :nd], Ce[:nd], De[:nd, :nd], dt), p="inf")) if nd else 0.0
-        weights = {"uncertainty": dict(uncertainty), "level": kappa, "performance": rho, "noise_weight": nweight,
-                   "noise": noise.tolist(),
-                   "force_noise": sf, "gamma_factor": factor, "ranks": ranks, "controller_states": ns}  # fmt: skip
+        weights = {
+            "uncertainty": dict(uncertainty),
+            "level": kappa,
+            "performance": rho,
+            "noise_weight": nweight,
+            "noise": noise.tolist(),
+            "force_noise": sf,
+            "gamma_factor": factor,
+            "ranks": ranks,
+            "controller_states": ns,
+        }
         return HinfDesign(fb, gamma, gamma_opt, robust, ev.astype(complex), weights)
 
     # --- the SB3 protocol -------------------------------------------------------------------------
-    def predict(self, observation: ArrayLike, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:  # fmt: skip
+    def predict(
+        self, observation: ArrayLike, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, Any]:
         """Normalized actions ``clip((Ck s + Dk y) / max_torque, -1, 1)`` (float32); ``state`` unchanged."""
         Y, single = observation_rows(observation, self._obs_dim, self._p)
         k = Y.shape[0]

@@ -226,8 +226,20 @@ def augment(model: LinearModel, init_scale_rms: float = 0.0) -> AugmentedModel:
     Q = np.zeros((na, na))
     Q[:nz, :nz] = model.Q * model.dt
     names = tuple(model.state_names) + (("gust_g1", "gust_g2") if ng else ())
-    return AugmentedModel(A, B, C, G, Q, np.asarray(model.R, dtype=float) * model.dt, X0, nz, names,
-                          tuple(model.output_names), tuple(model.input_names), model)  # fmt: skip
+    return AugmentedModel(
+        A,
+        B,
+        C,
+        G,
+        Q,
+        np.asarray(model.R, dtype=float) * model.dt,
+        X0,
+        nz,
+        names,
+        tuple(model.output_names),
+        tuple(model.input_names),
+        model,
+    )
 
 
 def _pbh_defect(A: FloatArray, B: FloatArray) -> complex | None:
@@ -256,16 +268,19 @@ def design_augmented_lqr(am: AugmentedModel) -> tuple[FloatArray, FloatArray, Co
         return design.K, design.P, design.closed_loop_eigenvalues
     bad = _pbh_defect(am.A, am.B)
     if bad is not None:
-        raise ControlDesignError(f"the model at flow speed u = {u:g} is not stabilizable with these actuators: "
-                                 f"the mode with eigenvalue {bad:.6g} cannot be reached by the torques")  # fmt: skip
+        raise ControlDesignError(
+            f"the model at flow speed u = {u:g} is not stabilizable with these actuators: "
+            f"the mode with eigenvalue {bad:.6g} cannot be reached by the torques"
+        )
     try:
         K, P, E = control.dlqr(am.A, am.B, am.Q, am.R)
     except Exception as exc:  # python-control raises several types for a failed Riccati solve
         raise ControlDesignError(f"the discrete Riccati equation has no solution at u = {u:g}: {exc}") from exc
     E = np.asarray(E, dtype=complex)
     if np.abs(E).max() >= 1.0:
-        raise ControlDesignError(f"the LQR design at u = {u:g} does not stabilize the model "
-                                 f"(closed-loop |z| = {np.abs(E).max():.6f})")  # fmt: skip
+        raise ControlDesignError(
+            f"the LQR design at u = {u:g} does not stabilize the model (closed-loop |z| = {np.abs(E).max():.6f})"
+        )
     return np.asarray(K, dtype=float), np.asarray(P, dtype=float), E
 
 
@@ -318,8 +333,14 @@ def _gust_noise(config: EnvConfig | None, model: LinearModel) -> float:
 MAX_TRANSIENT_STEPS = 100_000
 
 
-def design_kalman(am: AugmentedModel, *, force_noise: float = FORCE_NOISE, gust_noise: float = 0.0,
-                  sensors: Sequence[str] | None = None, transient: bool = False) -> KalmanDesign:  # fmt: skip
+def design_kalman(
+    am: AugmentedModel,
+    *,
+    force_noise: float = FORCE_NOISE,
+    gust_noise: float = 0.0,
+    sensors: Sequence[str] | None = None,
+    transient: bool = False,
+) -> KalmanDesign:
     """The filter of the module docstring on ``am``; ``sensors`` names the channels in error messages;
     ``transient``: the time-varying gains from the initial covariance ``am.X0`` (module docstring)."""
     sf = real("force_noise", force_noise, low=0.0, what="torque units")
@@ -330,13 +351,16 @@ def design_kalman(am: AugmentedModel, *, force_noise: float = FORCE_NOISE, gust_
     if bad is not None:
         raise ControlDesignError(
             f"the model at flow speed u = {am.flow_speed:g} is not detectable from the sensors {names}: the mode "
-            f"with eigenvalue {bad:.6g} is seen by none of them")
+            f"with eigenvalue {bad:.6g} is seen by none of them"
+        )
     Gd = np.zeros((am.n_states, 1))
     Gd[: am.n_plant] = am.model.discrete.Gd
     W = am.G @ am.G.T + sf * sf * (B @ B.T) + sw * sw * (Gd @ Gd.T)
     if not np.any(W):
-        raise ControlDesignError("the filter has no process noise (force_noise = 0 and no gust): its gain would "
-                                 "ignore the measurements; give force_noise > 0")  # fmt: skip
+        raise ControlDesignError(
+            "the filter has no process noise (force_noise = 0 and no gust): its gain would "
+            "ignore the measurements; give force_noise > 0"
+        )
     W = 0.5 * (W + W.T) + (STATE_FLOOR**2 * float(np.diag(W).max())) * np.eye(am.n_states)
     sigma = np.asarray(am.model.noise_std, dtype=float)
     floor = NOISE_FLOOR**2 * np.maximum(np.diag(C @ W @ C.T), 1e-300)
@@ -349,15 +373,18 @@ def design_kalman(am: AugmentedModel, *, force_noise: float = FORCE_NOISE, gust_
         except Exception as exc:  # python-control and slycot raise several types
             error = exc
     if P is None:
-        raise ControlDesignError(f"the filter Riccati equation has no solution at u = {am.flow_speed:g} for the "
-                                 f"sensors {names}: {error}") from error  # fmt: skip
+        raise ControlDesignError(
+            f"the filter Riccati equation has no solution at u = {am.flow_speed:g} for the sensors {names}: {error}"
+        ) from error
     P = 0.5 * (np.asarray(P, dtype=float) + np.asarray(P, dtype=float).T)
     S = C @ P @ C.T + V
     M = np.linalg.solve(S, C @ P).T
     E = np.linalg.eigvals(A - A @ M @ C)
     if not np.all(np.isfinite(M)) or np.abs(E).max() >= 1.0:
-        raise ControlDesignError(f"the Kalman filter at u = {am.flow_speed:g} for the sensors {names} is not "
-                                 f"stable (estimator |z| = {np.abs(E).max():.6f})")  # fmt: skip
+        raise ControlDesignError(
+            f"the Kalman filter at u = {am.flow_speed:g} for the sensors {names} is not "
+            f"stable (estimator |z| = {np.abs(E).max():.6f})"
+        )
     gains = _transient_gains(am, W, V, M) if transient else None
     return KalmanDesign(am, W, V, P, M, E, sf, sw, gains)
 
@@ -390,8 +417,7 @@ def observation_rows(observation: ArrayLike, obs_dim: int, p: int) -> tuple[Floa
     """``(Y (k, p), single)``: the plant channels of one observation or a batch (the observed speed dropped)."""
     obs = np.asarray(observation, dtype=float)
     if obs.ndim not in (1, 2) or obs.shape[-1] != obs_dim:
-        raise InvalidParameterError(
-            f"observation must have shape ({obs_dim},) or (n_envs, {obs_dim}), got {obs.shape}")
+        raise InvalidParameterError(f"observation must have shape ({obs_dim},) or (n_envs, {obs_dim}), got {obs.shape}")
     Y = obs.reshape(-1, obs_dim)[:, :p]
     return Y, obs.ndim == 1
 
@@ -428,8 +454,11 @@ class FilterRows:
         self._C_T = np.ascontiguousarray(am.C.T)
         self._M_T = np.ascontiguousarray(design.M.T)
         # transient gains (k, p, na) and the steady one last, indexed by each row's step in its episode
-        self._gains_T = None if design.gains is None else np.ascontiguousarray(
-            np.concatenate([design.gains, design.M[None]]).transpose(0, 2, 1))  # fmt: skip
+        self._gains_T = (
+            None
+            if design.gains is None
+            else np.ascontiguousarray(np.concatenate([design.gains, design.M[None]]).transpose(0, 2, 1))
+        )
         self.prior: FloatArray | None = None
         self.posterior: FloatArray | None = None
         self.steps: NDArray[np.int64] | None = None  # each row's steps since its episode started
@@ -470,8 +499,9 @@ def applied_torque(action: np.ndarray, max_torque: FloatArray) -> FloatArray:
 # ----------------------------------------------------------------------------------------------
 
 
-def _propagated_sums(Phi: FloatArray, noise: FloatArray, weights: tuple[FloatArray, FloatArray], X0: FloatArray,
-                     steps: int) -> tuple[float, float, FloatArray]:  # fmt: skip
+def _propagated_sums(
+    Phi: FloatArray, noise: FloatArray, weights: tuple[FloatArray, FloatArray], X0: FloatArray, steps: int
+) -> tuple[float, float, FloatArray]:
     """``(sum_k tr(W1 X_k), sum_k tr(W2 X_k), X_steps)`` over ``k < steps`` of ``X_{k+1} = Phi X_k Phi' + noise``.
 
     By doubling: a block of ``m`` steps is ``(Phi^m, N_m, S_m, c_m)`` with ``X_m = Phi^m X_0 Phi^m' + N_m`` and
@@ -484,8 +514,12 @@ def _propagated_sums(Phi: FloatArray, noise: FloatArray, weights: tuple[FloatArr
     def compose(a: tuple[Any, ...], b: tuple[Any, ...]) -> tuple[Any, ...]:
         Pa, Na, Sa, ca = a
         Pb, Nb, Sb, cb = b
-        return (Pb @ Pa, Pb @ Na @ Pb.T + Nb, [sa + Pa.T @ sb @ Pa for sa, sb in zip(Sa, Sb, strict=True)],
-                [x + y + float(np.sum(Na * sb)) for x, y, sb in zip(ca, cb, Sb, strict=True)])  # fmt: skip
+        return (
+            Pb @ Pa,
+            Pb @ Na @ Pb.T + Nb,
+            [sa + Pa.T @ sb @ Pa for sa, sb in zip(Sa, Sb, strict=True)],
+            [x + y + float(np.sum(Na * sb)) for x, y, sb in zip(ca, cb, Sb, strict=True)],
+        )
 
     block: tuple[Any, ...] = (Phi, noise, [w.copy() for w in weights], [0.0, 0.0])  # one step
     acc: tuple[Any, ...] | None = None
@@ -518,8 +552,9 @@ class LQGController:
         Of the design and its env.
     """
 
-    def __init__(self, kalman: KalmanDesign, K: FloatArray, P: FloatArray, regulator_eigenvalues: ComplexArray,
-                 config: EnvConfig) -> None:  # fmt: skip
+    def __init__(
+        self, kalman: KalmanDesign, K: FloatArray, P: FloatArray, regulator_eigenvalues: ComplexArray, config: EnvConfig
+    ) -> None:
         self.kalman = kalman
         self.model = kalman.model
         self.K = K
@@ -538,8 +573,15 @@ class LQGController:
         self._single = False
 
     @classmethod
-    def from_env(cls, env: Any, flow_speed: float | None = None, *, force_noise: float = FORCE_NOISE,
-                 gust_noise: float | None = None, transient: bool = False) -> LQGController:  # fmt: skip
+    def from_env(
+        cls,
+        env: Any,
+        flow_speed: float | None = None,
+        *,
+        force_noise: float = FORCE_NOISE,
+        gust_noise: float | None = None,
+        transient: bool = False,
+    ) -> LQGController:
         """Design on ``env``'s nominal model at its (or the given) flow speed.
 
         ``force_noise``: the filter's model-error allowance ``sigma_f`` (torque units, >= 0);
@@ -552,16 +594,19 @@ class LQGController:
         try:
             K, P, E = design_augmented_lqr(am)
         except ControlDesignError as exc:
-            raise ControlDesignError(f"{exc} (actuators {list(config.actuated)}, sensors "
-                                     f"{list(config.channel_names)})") from exc  # fmt: skip
+            raise ControlDesignError(
+                f"{exc} (actuators {list(config.actuated)}, sensors {list(config.channel_names)})"
+            ) from exc
         sw = _gust_noise(config, model) if gust_noise is None else gust_noise
-        kalman = design_kalman(am, force_noise=force_noise, gust_noise=sw, sensors=config.channel_names,
-                               transient=bool(transient))  # fmt: skip
+        kalman = design_kalman(
+            am, force_noise=force_noise, gust_noise=sw, sensors=config.channel_names, transient=bool(transient)
+        )
         return cls(kalman, K, P, E, config)
 
     # --- the SB3 protocol -------------------------------------------------------------------------
-    def predict(self, observation: ArrayLike, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:  # fmt: skip
+    def predict(
+        self, observation: ArrayLike, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, Any]:
         """Normalized actions ``clip(-K zh / max_torque, -1, 1)`` (float32) from the filtered estimate; ``state``
         is returned unchanged (the filter's state is kept here, one per row)."""
         Y, single = observation_rows(observation, self._obs_dim, self._p)
@@ -647,8 +692,9 @@ class LQGController:
             F = np.eye(na) - M @ am.C
             Kx = np.hstack([-K @ M @ am.C, -K @ F])  # tau = Kx xi + Kv v
             Kv = -K @ M
-            Phi = np.block([[am.A + am.B @ Kx[:, :na], am.B @ Kx[:, na:]],
-                            [(am.A - am.B @ K) @ M @ am.C, (am.A - am.B @ K) @ F]])  # fmt: skip
+            Phi = np.block(
+                [[am.A + am.B @ Kx[:, :na], am.B @ Kx[:, na:]], [(am.A - am.B @ K) @ M @ am.C, (am.A - am.B @ K) @ F]]
+            )
             Gv = np.vstack([am.B @ Kv, (am.A - am.B @ K) @ M])
             noise = Gv @ Vt @ Gv.T + Gn @ Gn.T
             const = float(np.trace(am.R @ Kv @ Vt @ Kv.T))
@@ -684,9 +730,16 @@ class LQGController:
         Pi = scipy.linalg.solve_discrete_lyapunov(AF, am.A @ M @ Vt @ M.T @ am.A.T + Wt)
         Zinf = F @ Pi @ F.T + M @ Vt @ M.T
         stationary = float(np.trace(self.P @ Wt) + np.sum(KSK * Zinf))
-        return {"total": total, "initial": initial, "final": final, "process": process, "estimation": estimation,
-                "riccati_total": initial - final + process + estimation, "stationary_per_step": stationary,
-                "steps": float(T)}  # fmt: skip
+        return {
+            "total": total,
+            "initial": initial,
+            "final": final,
+            "process": process,
+            "estimation": estimation,
+            "riccati_total": initial - final + process + estimation,
+            "stationary_per_step": stationary,
+            "steps": float(T),
+        }
 
 
 class ScheduledLQGController:
@@ -729,8 +782,9 @@ class ScheduledLQGController:
         obs = np.asarray(observation, dtype=float).reshape(-1, self._obs_dim)
         return np.abs(obs[:, -1:] - self.speeds[None, :]).argmin(axis=1)
 
-    def predict(self, observation: ArrayLike, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:  # fmt: skip
+    def predict(
+        self, observation: ArrayLike, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, Any]:
         Y, single = observation_rows(observation, self._obs_dim, self._p)
         k = Y.shape[0]
         self.prior = restart_rows(self.prior, k, self._na, episode_starts(episode_start, k))

@@ -102,13 +102,19 @@ def design_dlqr(model: LinearModel) -> LQRDesign:
     E = np.asarray(E, dtype=complex)
     G = Rd + d.Bd.T @ P @ d.Bd
     residual = d.Ad.T @ P @ d.Ad - P - d.Ad.T @ P @ d.Bd @ np.linalg.solve(G, d.Bd.T @ P @ d.Ad) + Qd
-    if (not np.all(np.isfinite(P)) or np.linalg.cond(G) > 1e12
-            or np.abs(residual).max() > 1e-8 * max(1.0, np.abs(P).max())):  # fmt: skip
-        raise ControlDesignError(f"the LQR design at u = {u:g} is ill-conditioned (Riccati residual "
-                                 f"{np.abs(residual).max():.2e}, cond {np.linalg.cond(G):.2e})")  # fmt: skip
+    if (
+        not np.all(np.isfinite(P))
+        or np.linalg.cond(G) > 1e12
+        or np.abs(residual).max() > 1e-8 * max(1.0, np.abs(P).max())
+    ):
+        raise ControlDesignError(
+            f"the LQR design at u = {u:g} is ill-conditioned (Riccati residual "
+            f"{np.abs(residual).max():.2e}, cond {np.linalg.cond(G):.2e})"
+        )
     if np.abs(E).max() >= 1.0:
-        raise ControlDesignError(f"the LQR design at u = {u:g} does not stabilize the model "
-                                 f"(closed-loop |z| = {np.abs(E).max():.6f})")  # fmt: skip
+        raise ControlDesignError(
+            f"the LQR design at u = {u:g} does not stabilize the model (closed-loop |z| = {np.abs(E).max():.6f})"
+        )
     return LQRDesign(K, P, E, u, dt)
 
 
@@ -116,8 +122,10 @@ def design_continuous_lqr(model: LinearModel) -> LQRDesign:
     """Continuous LQR (``control.lqr``) on ``x' = A x + B tau`` with the weights ``Q, R`` (for analysis)."""
     c, u = model.continuous, model.flow_speed
     if model.n_states != c.A.shape[0]:
-        raise ControlDesignError("the continuous LQR is designed on the structure alone: the env has actuator "
-                                 "dynamics or delays; use the discrete LQRController")  # fmt: skip
+        raise ControlDesignError(
+            "the continuous LQR is designed on the structure alone: the env has actuator "
+            "dynamics or delays; use the discrete LQRController"
+        )
     _check_stabilizable(c.A, c.B, u, discrete=False)
     try:
         K, P, E = control.lqr(c.A, c.B, model.Q, model.R)
@@ -138,8 +146,10 @@ def design_model(env: Any, flow_speed: float | None, scheduled: str = "") -> Lin
     config = env_config(env)
     if flow_speed is None:
         if config.sampled:
-            raise InvalidParameterError("the env draws its flow speed per episode: give flow_speed="
-                                        + (f", or use {scheduled} for gain scheduling" if scheduled else ""))
+            raise InvalidParameterError(
+                "the env draws its flow speed per episode: give flow_speed="
+                + (f", or use {scheduled} for gain scheduling" if scheduled else "")
+            )
         flow_speed = config.flow_speed[0]
     kernel = getattr(getattr(env, "unwrapped", env), "kernel", None)
     if not isinstance(kernel, Kernel):
@@ -156,7 +166,8 @@ def check_state_observed(model: LinearModel) -> None:
             f"state feedback needs the plant's whole state {list(model.state_names)} at the start of the "
             f"observation, which has {list(model.output_names)}: observe the applied torques "
             "(observe_actuator=True) for an actuator lag, or use LQGController (a Kalman filter) for delays and "
-            "sensors")
+            "sensors"
+        )
 
 
 class LQRController(StateFeedback):
@@ -231,7 +242,8 @@ def require_observed_speed(config: EnvConfig) -> None:
     if not config.observe_flow_speed:
         raise InvalidParameterError(
             "gain scheduling reads the flow speed from the observation: make the env with "
-            "observe_flow_speed=True (the default when flow_speed is a range)")
+            "observe_flow_speed=True (the default when flow_speed is a range)"
+        )
 
 
 def increasing_speeds(speeds: Sequence[float]) -> FloatArray:
@@ -310,8 +322,15 @@ def damping_table(eigenvalues: ArrayLike, dt: float | None) -> list[dict[str, fl
             continue
         s = complex(np.log(z) / dt) if dt is not None else complex(z)
         wn = abs(s)
-        out.append({"re": float(z.real), "im": float(z.imag), "abs": float(abs(z)),
-                    "s_re": s.real, "s_im": s.imag, "wn": wn,
-                    "zeta": -s.real / wn if wn > 0 else math.nan})  # fmt: skip
+        out.append(
+            {
+                "re": float(z.real),
+                "im": float(z.imag),
+                "abs": float(abs(z)),
+                "s_re": s.real,
+                "s_im": s.imag,
+                "wn": wn,
+                "zeta": -s.real / wn if wn > 0 else math.nan,
+            }
+        )
     return out
-

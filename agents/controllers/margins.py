@@ -78,8 +78,7 @@ class LinearFeedback:
 
     def to_control(self) -> Any:
         """A discrete ``control.StateSpace``."""
-        return control.ss(self.A, self.B, self.C, self.D, self.dt, inputs=list(self.inputs),
-                          outputs=list(self.outputs))  # fmt: skip
+        return control.ss(self.A, self.B, self.C, self.D, self.dt, inputs=list(self.inputs), outputs=list(self.outputs))
 
 
 def static_feedback(K: FloatArray, model: LinearModel) -> LinearFeedback:
@@ -87,8 +86,15 @@ def static_feedback(K: FloatArray, model: LinearModel) -> LinearFeedback:
     p, n, nz = model.C.shape[0], K.shape[0], K.shape[1]
     D = np.zeros((n, p))
     D[:, :nz] = -K
-    return LinearFeedback(np.zeros((0, 0)), np.zeros((0, p)), np.zeros((n, 0)), D, model.dt,
-                          tuple(model.output_names), tuple(model.input_names))  # fmt: skip
+    return LinearFeedback(
+        np.zeros((0, 0)),
+        np.zeros((0, p)),
+        np.zeros((n, 0)),
+        D,
+        model.dt,
+        tuple(model.output_names),
+        tuple(model.input_names),
+    )
 
 
 def linear_feedback(controller: Any, flow_speed: float | None = None) -> LinearFeedback:
@@ -110,8 +116,10 @@ def linear_feedback(controller: Any, flow_speed: float | None = None) -> LinearF
             K = controller.gain()
             u = float(getattr(controller, "design_speed", config.flow_speed[0]))
         return static_feedback(K, Kernel(config).linear_model(u))
-    raise InvalidParameterError(f"controller must be a linear controller of agents.controllers (LQR, scheduled "
-                                f"LQR, LQG, H-infinity, MPC), got {type(controller).__name__}")  # fmt: skip
+    raise InvalidParameterError(
+        f"controller must be a linear controller of agents.controllers (LQR, scheduled "
+        f"LQR, LQG, H-infinity, MPC), got {type(controller).__name__}"
+    )
 
 
 def closed_loop_matrix(model: LinearModel, fb: LinearFeedback) -> FloatArray:
@@ -119,8 +127,10 @@ def closed_loop_matrix(model: LinearModel, fb: LinearFeedback) -> FloatArray:
     (the state ``[z; s]``; ``D = 0`` in the plant, so the loop is well posed)."""
     A, B, C = model.discrete.Ad, model.discrete.Bd, model.C
     if fb.D.shape != (B.shape[1], C.shape[0]):
-        raise InvalidParameterError(f"the controller maps {fb.D.shape[1]} channels to {fb.D.shape[0]} torques, "
-                                    f"the plant has {C.shape[0]} channels and {B.shape[1]} torques")  # fmt: skip
+        raise InvalidParameterError(
+            f"the controller maps {fb.D.shape[1]} channels to {fb.D.shape[0]} torques, "
+            f"the plant has {C.shape[0]} channels and {B.shape[1]} torques"
+        )
     top = np.hstack([A + B @ fb.D @ C, B @ fb.C])
     bottom = np.hstack([fb.B @ C, fb.A])
     return np.vstack([top, bottom])
@@ -178,14 +188,27 @@ class Boundary:
 
     def to_dict(self) -> dict[str, Any]:
         ev = self.eigenvalue
-        return {"flow_speed": self.flow_speed, "kind": self.kind, "eigenvalue": None if ev is None else [ev.real,
-                ev.imag], "design_speed": self.design_speed, "u_max": self.u_max, "tolerance": self.tolerance,
-                "open_loop_flutter_speed": self.open_loop_flutter_speed, "ratio": self.ratio}  # fmt: skip
+        return {
+            "flow_speed": self.flow_speed,
+            "kind": self.kind,
+            "eigenvalue": None if ev is None else [ev.real, ev.imag],
+            "design_speed": self.design_speed,
+            "u_max": self.u_max,
+            "tolerance": self.tolerance,
+            "open_loop_flutter_speed": self.open_loop_flutter_speed,
+            "ratio": self.ratio,
+        }
 
 
-def closed_loop_boundary(controller: Any, *, u_max: float = 5.0, n_grid: int = 200, rtol: float = 1e-7,
-                         u_min: float | None = None,
-                         progress: Callable[[str], None] | None = None) -> Boundary:  # fmt: skip
+def closed_loop_boundary(
+    controller: Any,
+    *,
+    u_max: float = 5.0,
+    n_grid: int = 200,
+    rtol: float = 1e-7,
+    u_min: float | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> Boundary:
     """First speed above the design speed where the sampled loop of the nominal plant and ``controller`` loses
     stability (its closed-loop flutter, or divergence, speed).
 
@@ -283,8 +306,9 @@ def _disk(alpha: float) -> tuple[float, float]:
     return gain, math.degrees(2.0 * math.atan(alpha / 2.0))
 
 
-def _input_loop(A: FloatArray, B: FloatArray, C: FloatArray, fb: LinearFeedback,
-                i: int | None) -> tuple[FloatArray, FloatArray, FloatArray]:  # fmt: skip
+def _input_loop(
+    A: FloatArray, B: FloatArray, C: FloatArray, fb: LinearFeedback, i: int | None
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """``(AL, BL, CL)`` of ``L = -(controller output) / (injected input)``: at actuator ``i`` with the others
     closed, or (``i=None``) at every actuator at once."""
     n, ns, nz = B.shape[1], fb.n_states, A.shape[0]
@@ -298,8 +322,13 @@ def _input_loop(A: FloatArray, B: FloatArray, C: FloatArray, fb: LinearFeedback,
     return AL, BL, -np.hstack([fb.D[i : i + 1] @ C, fb.C[i : i + 1]])
 
 
-def loop_margins(controller: Any, model: LinearModel | None = None, *, n_freq: int = 1500,
-                 progress: Callable[[str], None] | None = None) -> LoopMargins:  # fmt: skip
+def loop_margins(
+    controller: Any,
+    model: LinearModel | None = None,
+    *,
+    n_freq: int = 1500,
+    progress: Callable[[str], None] | None = None,
+) -> LoopMargins:
     """Margins of ``controller`` on ``model`` (default: its env's nominal model at the design speed).
 
     Loop ``i``: inject ``v`` at actuator ``i`` (its controller output cut), the other actuators driven by
@@ -319,8 +348,9 @@ def loop_margins(controller: Any, model: LinearModel | None = None, *, n_freq: i
         model = Kernel(config).linear_model(design)
     A, B, C = model.discrete.Ad, model.discrete.Bd, model.C
     if np.abs(np.linalg.eigvals(closed_loop_matrix(model, fb))).max() >= 1.0:
-        raise ControlDesignError(f"the loop of {type(controller).__name__} and the plant at u = "
-                                 f"{model.flow_speed:g} is unstable: no margins")  # fmt: skip
+        raise ControlDesignError(
+            f"the loop of {type(controller).__name__} and the plant at u = {model.flow_speed:g} is unstable: no margins"
+        )
     n, dt = B.shape[1], model.dt
     omega = np.logspace(-4, math.log10(0.999 * math.pi / dt), integer("n_freq", n_freq, low=10))
     out: dict[str, list[float]] = {k: [] for k in ("lo", "hi", "db", "pm", "wgc", "wpc", "dm", "dgm", "dpm")}
@@ -340,8 +370,9 @@ def loop_margins(controller: Any, model: LinearModel | None = None, *, n_freq: i
         hi = float(above.min()) if above.size else math.inf
         out["lo"].append(lo)
         out["hi"].append(hi)
-        out["db"].append(min(20 * math.log10(hi) if math.isfinite(hi) else math.inf,
-                             -20 * math.log10(lo) if lo > 0 else math.inf))  # fmt: skip
+        out["db"].append(
+            min(20 * math.log10(hi) if math.isfinite(hi) else math.inf, -20 * math.log10(lo) if lo > 0 else math.inf)
+        )
         j = int(np.argmin(np.abs(pm))) if pm.size else -1
         out["pm"].append(float(abs(pm[j])) if j >= 0 else math.inf)
         out["wgc"].append(float(wgc[j]) if j >= 0 else math.nan)
@@ -367,8 +398,19 @@ def loop_margins(controller: Any, model: LinearModel | None = None, *, n_freq: i
         mimo = (alpha, dg, dp)
     except Exception:  # the MIMO disk margin needs slycot's mu analysis: None without it
         pass
-    return LoopMargins(tuple(config.actuated), out["lo"], out["hi"], out["db"], out["pm"], out["wgc"], out["wpc"],
-                       out["dm"], out["dgm"], out["dpm"], *mimo)  # fmt: skip
+    return LoopMargins(
+        tuple(config.actuated),
+        out["lo"],
+        out["hi"],
+        out["db"],
+        out["pm"],
+        out["wgc"],
+        out["wpc"],
+        out["dm"],
+        out["dgm"],
+        out["dpm"],
+        *mimo,
+    )
 
 
 #: Default 95 % interval half-width at which :func:`stability_probability` stops drawing wings.
@@ -414,9 +456,16 @@ class StabilityProbability:
         return out
 
 
-def stability_probability(controller: Any, *, uncertainty: Mapping[str, Any] | None = None, draws: int = 1000,
-                          seed: int = 0, flow_speed: float | None = None, tolerance: float = TOLERANCE,
-                          progress: Callable[[int, int, int], None] | None = None) -> StabilityProbability:  # fmt: skip
+def stability_probability(
+    controller: Any,
+    *,
+    uncertainty: Mapping[str, Any] | None = None,
+    draws: int = 1000,
+    seed: int = 0,
+    flow_speed: float | None = None,
+    tolerance: float = TOLERANCE,
+    progress: Callable[[int, int, int], None] | None = None,
+) -> StabilityProbability:
     """Share of wings drawn with ``uncertainty`` (default :data:`DEFAULT_UNCERTAINTY`) whose sampled loop with
     ``controller`` is stable at ``flow_speed`` (default: the design speed).
 
@@ -460,9 +509,18 @@ def stability_probability(controller: Any, *, uncertainty: Mapping[str, Any] | N
             if (hi - lo) / 2 <= tolerance:
                 break
     share = stable / done
-    return StabilityProbability(share, stable, done, math.sqrt(share * (1.0 - share) / done), u,
-                                {name: s.to_config() for name, s in spreads}, int(seed), draws, tolerance,
-                                wilson_interval(stable, done))  # fmt: skip
+    return StabilityProbability(
+        share,
+        stable,
+        done,
+        math.sqrt(share * (1.0 - share) / done),
+        u,
+        {name: s.to_config() for name, s in spreads},
+        int(seed),
+        draws,
+        tolerance,
+        wilson_interval(stable, done),
+    )
 
 
 @dataclass(frozen=True)
@@ -476,14 +534,27 @@ class MarginsReport:
     stability: StabilityProbability | None
 
     def to_dict(self) -> dict[str, Any]:
-        return {"controller": self.controller, "design_speed": self.design_speed, "margins": self.loop.to_dict(),
-                "closed_loop_boundary": self.boundary.to_dict(),
-                "stability_probability": None if self.stability is None else self.stability.to_dict()}  # fmt: skip
+        return {
+            "controller": self.controller,
+            "design_speed": self.design_speed,
+            "margins": self.loop.to_dict(),
+            "closed_loop_boundary": self.boundary.to_dict(),
+            "stability_probability": None if self.stability is None else self.stability.to_dict(),
+        }
 
 
-def margins(controller: Any, env: Any = None, *, uncertainty: Mapping[str, Any] | None = None, draws: int = 1000,
-            seed: int = 0, u_max: float = 5.0, n_grid: int = 200, tolerance: float = TOLERANCE,
-            progress: Callable[[str], None] | None = None) -> MarginsReport:  # fmt: skip
+def margins(
+    controller: Any,
+    env: Any = None,
+    *,
+    uncertainty: Mapping[str, Any] | None = None,
+    draws: int = 1000,
+    seed: int = 0,
+    u_max: float = 5.0,
+    n_grid: int = 200,
+    tolerance: float = TOLERANCE,
+    progress: Callable[[str], None] | None = None,
+) -> MarginsReport:
     """Gain, phase and disk margins at each actuator (:func:`loop_margins`), the first closed-loop instability
     above the design speed (:func:`closed_loop_boundary`) and the share of stable loops over ``draws``
     wings of ``uncertainty`` (:func:`stability_probability`; ``draws=0`` skips it) of a linear controller
@@ -504,10 +575,14 @@ def margins(controller: Any, env: Any = None, *, uncertainty: Mapping[str, Any] 
     boundary = closed_loop_boundary(controller, u_max=u_max, n_grid=n_grid, progress=progress)
     prob = None
     if draws:
-        def each(done: int, most: int, stable: int) -> None:
-            say(f"stability probability: {stable}/{done} wings stable (at most {most}; stops at a 95 % interval "
-                f"of +-{tolerance:g})")  # fmt: skip
 
-        prob = stability_probability(controller, uncertainty=uncertainty, draws=draws, seed=seed,
-                                     tolerance=tolerance, progress=each)  # fmt: skip
+        def each(done: int, most: int, stable: int) -> None:
+            say(
+                f"stability probability: {stable}/{done} wings stable (at most {most}; stops at a 95 % interval "
+                f"of +-{tolerance:g})"
+            )
+
+        prob = stability_probability(
+            controller, uncertainty=uncertainty, draws=draws, seed=seed, tolerance=tolerance, progress=each
+        )
     return MarginsReport(type(controller).__name__, design, loop, boundary, prob)

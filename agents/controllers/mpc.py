@@ -95,11 +95,11 @@ class _QP:
             self.solver.setup(H, np.zeros(H.shape[0]), A, l, u, **settings)
         except ValueError:  # an osqp without the duality-gap check (< 1.0)
             self.solver = osqp.OSQP()
-            self.solver.setup(H, np.zeros(H.shape[0]), A, l, u, **{k: v for k, v in settings.items()
-                                                                   if k != "check_dualgap"})  # fmt: skip
+            self.solver.setup(
+                H, np.zeros(H.shape[0]), A, l, u, **{k: v for k, v in settings.items() if k != "check_dualgap"}
+            )
         raw = getattr(self.solver, "_solver", None)
-        self._raw = raw if raw is not None and hasattr(raw, "update_data_vec") and hasattr(raw, "solution") \
-            else None  # fmt: skip
+        self._raw = raw if raw is not None and hasattr(raw, "update_data_vec") and hasattr(raw, "solution") else None
         self._rho = float(settings.get("rho", RHO))
         status = getattr(osqp, "SolverStatus", None)
         self._solved = int(status.OSQP_SOLVED if status is not None else osqp.constant("OSQP_SOLVED"))
@@ -112,8 +112,9 @@ class _QP:
         else:
             self.solver.update_settings(rho=self._rho)
 
-    def solve(self, q: FloatArray, l: FloatArray | None, u: FloatArray | None, x0: FloatArray,
-              y0: FloatArray) -> tuple[bool, FloatArray, FloatArray, int]:  # fmt: skip
+    def solve(
+        self, q: FloatArray, l: FloatArray | None, u: FloatArray | None, x0: FloatArray, y0: FloatArray
+    ) -> tuple[bool, FloatArray, FloatArray, int]:
         """``(solved, x, y, iterations)`` for the linear term ``q`` and bounds (``None``: unchanged)."""
         raw = self._raw
         if raw is not None:
@@ -121,8 +122,12 @@ class _QP:
             raw.warm_start(x0, y0)
             raw.solve()
             info = raw.info
-            return int(info.status_val) == self._solved, np.array(raw.solution.x), np.array(raw.solution.y), \
-                int(info.iter)  # fmt: skip
+            return (
+                int(info.status_val) == self._solved,
+                np.array(raw.solution.x),
+                np.array(raw.solution.y),
+                int(info.iter),
+            )
         kwargs: dict[str, Any] = {"q": q}
         if l is not None:
             kwargs.update(l=l, u=u)
@@ -151,10 +156,23 @@ class MPCController:
         LQR action was applied), ``iterations`` (OSQP's, summed).
     """
 
-    def __init__(self, A: FloatArray, B: FloatArray, K: FloatArray, P: FloatArray, Qd: FloatArray,
-                 Rd: FloatArray, config: EnvConfig, horizon: int, *, design_speed: float,
-                 lqg: LQGController | None = None, eps: float = 1e-5, max_iter: int = 1000,
-                 shortcut: bool = True) -> None:  # fmt: skip
+    def __init__(
+        self,
+        A: FloatArray,
+        B: FloatArray,
+        K: FloatArray,
+        P: FloatArray,
+        Qd: FloatArray,
+        Rd: FloatArray,
+        config: EnvConfig,
+        horizon: int,
+        *,
+        design_speed: float,
+        lqg: LQGController | None = None,
+        eps: float = 1e-5,
+        max_iter: int = 1000,
+        shortcut: bool = True,
+    ) -> None:
         self.config = config
         self.horizon = N = integer("horizon", horizon, low=1, high=500)
         self.K, self.P = K, P
@@ -185,7 +203,8 @@ class MPCController:
             Sx[k * nz : (k + 1) * nz] = power
             for j in range(k + 1):
                 Su[k * nz : (k + 1) * nz, j * n : (j + 1) * n] = (
-                    B if j == k else A @ Su[(k - 1) * nz : k * nz, j * n : (j + 1) * n])
+                    B if j == k else A @ Su[(k - 1) * nz : k * nz, j * n : (j + 1) * n]
+                )
         Qbar = np.kron(np.eye(N), Qd)
         Qbar[(N - 1) * nz :, (N - 1) * nz :] = P
         D = np.diag(np.tile(mt, N))  # tau = D a
@@ -214,9 +233,17 @@ class MPCController:
         self._l = np.concatenate(lower)
         self._u = np.concatenate(upper)
         self._m = self._l.size
-        settings = {"verbose": False, "eps_abs": real("eps", eps, low=0.0, low_open=True), "eps_rel": eps,
-                    "max_iter": integer("max_iter", max_iter, low=1), "polishing": False, "warm_starting": True,
-                    "check_termination": 5, "rho": RHO, "check_dualgap": False}  # fmt: skip
+        settings = {
+            "verbose": False,
+            "eps_abs": real("eps", eps, low=0.0, low_open=True),
+            "eps_rel": eps,
+            "max_iter": integer("max_iter", max_iter, low=1),
+            "polishing": False,
+            "warm_starting": True,
+            "check_termination": 5,
+            "rho": RHO,
+            "check_dualgap": False,
+        }
         self._qp = _QP(sp.csc_matrix(np.triu(2.0 * Ha)), sp.vstack(rows, format="csc"), self._l, self._u, settings)
         self.stats = {"steps": 0, "unconstrained": 0, "solved": 0, "fallback": 0, "iterations": 0}
         self._rows = FilterRows(lqg.kalman) if lqg is not None else None
@@ -225,9 +252,18 @@ class MPCController:
         self._last: FloatArray | None = None  # last applied action per row (k, n)
 
     @classmethod
-    def from_env(cls, env: Any, horizon: int = 20, *, flow_speed: float | None = None, estimator: str = "auto",
-                 force_noise: float = FORCE_NOISE, eps: float = 1e-5, max_iter: int = 1000,
-                 shortcut: bool = True) -> MPCController:  # fmt: skip
+    def from_env(
+        cls,
+        env: Any,
+        horizon: int = 20,
+        *,
+        flow_speed: float | None = None,
+        estimator: str = "auto",
+        force_noise: float = FORCE_NOISE,
+        eps: float = 1e-5,
+        max_iter: int = 1000,
+        shortcut: bool = True,
+    ) -> MPCController:
         """MPC on ``env``'s nominal model at its (or the given) flow speed.
 
         ``estimator``: ``"auto"`` reads the state from the observation when the env observes its whole
@@ -242,24 +278,51 @@ class MPCController:
         if estimator == "observation" and not observed:
             raise ControlDesignError(
                 f"estimator='observation' needs the plant's whole state {list(model.state_names)} at the start of "
-                f"the observation, which has {list(model.output_names)}: use estimator='kalman'")
+                f"the observation, which has {list(model.output_names)}: use estimator='kalman'"
+            )
         if estimator == "kalman" or (estimator == "auto" and not observed):
             lqg = LQGController.from_env(env, flow_speed, force_noise=force_noise)
             am = lqg.model
-            return cls(am.A, am.B, lqg.K, lqg.P, am.Q, am.R, config, horizon, design_speed=model.flow_speed,
-                       lqg=lqg, eps=eps, max_iter=max_iter, shortcut=shortcut)  # fmt: skip
+            return cls(
+                am.A,
+                am.B,
+                lqg.K,
+                lqg.P,
+                am.Q,
+                am.R,
+                config,
+                horizon,
+                design_speed=model.flow_speed,
+                lqg=lqg,
+                eps=eps,
+                max_iter=max_iter,
+                shortcut=shortcut,
+            )
         try:
             design = design_dlqr(model)  # the observed state has no turbulence states: the LQR's own model
         except ControlDesignError as exc:
-            raise ControlDesignError(f"{exc} (actuators {list(config.actuated)}, sensors "
-                                     f"{list(config.channel_names)})") from exc  # fmt: skip
-        return cls(model.discrete.Ad, model.discrete.Bd, design.K, design.P, model.Q * model.dt,
-                   np.asarray(model.R, dtype=float) * model.dt, config, horizon, design_speed=model.flow_speed,
-                   eps=eps, max_iter=max_iter, shortcut=shortcut)  # fmt: skip
+            raise ControlDesignError(
+                f"{exc} (actuators {list(config.actuated)}, sensors {list(config.channel_names)})"
+            ) from exc
+        return cls(
+            model.discrete.Ad,
+            model.discrete.Bd,
+            design.K,
+            design.P,
+            model.Q * model.dt,
+            np.asarray(model.R, dtype=float) * model.dt,
+            config,
+            horizon,
+            design_speed=model.flow_speed,
+            eps=eps,
+            max_iter=max_iter,
+            shortcut=shortcut,
+        )
 
     # --- the SB3 protocol -------------------------------------------------------------------------
-    def predict(self, observation: ArrayLike, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:  # fmt: skip
+    def predict(
+        self, observation: ArrayLike, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, Any]:
         """Normalized actions (float32): the first move of each row's QP; ``state`` returned unchanged."""
         Y, single = observation_rows(observation, self._obs_dim, self._p)
         k = Y.shape[0]
@@ -378,5 +441,12 @@ class MPCController:
         p, nz = model.C.shape[0], self._nz
         D = np.zeros((self._n, p))
         D[:, :nz] = -self.K
-        return LinearFeedback(np.zeros((0, 0)), np.zeros((0, p)), np.zeros((self._n, 0)), D, self.dt,
-                              tuple(model.output_names), tuple(model.input_names))  # fmt: skip
+        return LinearFeedback(
+            np.zeros((0, 0)),
+            np.zeros((0, p)),
+            np.zeros((self._n, 0)),
+            D,
+            self.dt,
+            tuple(model.output_names),
+            tuple(model.input_names),
+        )

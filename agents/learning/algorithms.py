@@ -106,8 +106,9 @@ class FastPPO(PPO):
         self._log(logs, loss, clip_range, clip_range_vf)
         return None
 
-    def _log(self, logs: dict[str, list[th.Tensor]], loss: th.Tensor, clip_range: float,
-             clip_range_vf: float | None) -> None:  # fmt: skip
+    def _log(
+        self, logs: dict[str, list[th.Tensor]], loss: th.Tensor, clip_range: float, clip_range_vf: float | None
+    ) -> None:
         def mean(name: str) -> float:
             return float(th.stack(logs[name]).mean()) if logs[name] else float("nan")
 

@@ -68,10 +68,17 @@ class ScaledLinearPolicy(ARSLinearPolicy):
     training fills in both index lists).
     """
 
-    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space, with_bias: bool = False,
-                 squash_output: bool = False, state_scale: float = 20.0,
-                 speed_indices: Sequence[int] | None = None, action_scale: float = 1.0,
-                 action_indices: Sequence[int] | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        with_bias: bool = False,
+        squash_output: bool = False,
+        state_scale: float = 20.0,
+        speed_indices: Sequence[int] | None = None,
+        action_scale: float = 1.0,
+        action_indices: Sequence[int] | None = None,
+    ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise InvalidParameterError("ScaledLinearPolicy needs a Box action space")
         state_scale = real("state_scale", state_scale, low=0.0, low_open=True)
@@ -94,10 +101,16 @@ class ScaledLinearPolicy(ARSLinearPolicy):
         return self.action_net(self.extract_features(obs, self.features_extractor) * self.input_scale)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = dict(observation_space=self.observation_space, action_space=self.action_space,
-                    with_bias=self.with_bias, squash_output=self.squash_output, state_scale=self.state_scale,
-                    speed_indices=self.speed_indices, action_scale=self.action_scale,
-                    action_indices=self.action_indices)  # fmt: skip
+        data = dict(
+            observation_space=self.observation_space,
+            action_space=self.action_space,
+            with_bias=self.with_bias,
+            squash_output=self.squash_output,
+            state_scale=self.state_scale,
+            speed_indices=self.speed_indices,
+            action_scale=self.action_scale,
+            action_indices=self.action_indices,
+        )
         return data
 
     def batched_gains(self, weights: np.ndarray, candidate: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
@@ -180,25 +193,54 @@ class BatchedARS(ARS):
 
     policy_aliases = {**ARS.policy_aliases, "ScaledLinearPolicy": ScaledLinearPolicy}  # type: ignore[dict-item]
 
-    def __init__(self, policy: Any, env: Any, n_delta: int = 8, n_top: int | None = None,
-                 learning_rate: float | Any = 0.02, delta_std: float | Any = 0.05, zero_policy: bool = True,
-                 alive_bonus_offset: float = 0, n_eval_episodes: int = 1, step_decay: float = 0.0,
-                 averaging: float = 0.0, policy_kwargs: dict[str, Any] | None = None, stats_window_size: int = 100,
-                 tensorboard_log: str | None = None, seed: int | None = None, verbose: int = 0,
-                 device: th.device | str = "cpu", _init_setup_model: bool = True) -> None:  # fmt: skip
+    def __init__(
+        self,
+        policy: Any,
+        env: Any,
+        n_delta: int = 8,
+        n_top: int | None = None,
+        learning_rate: float | Any = 0.02,
+        delta_std: float | Any = 0.05,
+        zero_policy: bool = True,
+        alive_bonus_offset: float = 0,
+        n_eval_episodes: int = 1,
+        step_decay: float = 0.0,
+        averaging: float = 0.0,
+        policy_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        seed: int | None = None,
+        verbose: int = 0,
+        device: th.device | str = "cpu",
+        _init_setup_model: bool = True,
+    ) -> None:
         self.step_decay = real("step_decay", step_decay, low=0.0)
         self.averaging = real("averaging", averaging, low=0.0, high=1.0, high_open=True)
-        super().__init__(policy, env, n_delta=n_delta, n_top=n_top, learning_rate=learning_rate, delta_std=delta_std,
-                         zero_policy=zero_policy, alive_bonus_offset=alive_bonus_offset,
-                         n_eval_episodes=n_eval_episodes, policy_kwargs=policy_kwargs,
-                         stats_window_size=stats_window_size, tensorboard_log=tensorboard_log, seed=seed,
-                         verbose=verbose, device=device, _init_setup_model=_init_setup_model)  # fmt: skip
+        super().__init__(
+            policy,
+            env,
+            n_delta=n_delta,
+            n_top=n_top,
+            learning_rate=learning_rate,
+            delta_std=delta_std,
+            zero_policy=zero_policy,
+            alive_bonus_offset=alive_bonus_offset,
+            n_eval_episodes=n_eval_episodes,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            seed=seed,
+            verbose=verbose,
+            device=device,
+            _init_setup_model=_init_setup_model,
+        )
 
     def _setup_model(self) -> None:
         super()._setup_model()
         if not isinstance(self.policy, ScaledLinearPolicy):
-            raise InvalidParameterError(f"BatchedARS flies agents.learning.ars.ScaledLinearPolicy, got "
-                                        f"{type(self.policy).__name__}")  # fmt: skip
+            raise InvalidParameterError(
+                f"BatchedARS flies agents.learning.ars.ScaledLinearPolicy, got {type(self.policy).__name__}"
+            )
         self._adam: dict[str, Any] | None = getattr(self, "_adam", None)
 
     def _native(self) -> NativeVecEnv:
@@ -216,8 +258,10 @@ class BatchedARS(ARS):
             if isinstance(env, VecPreviousAction):
                 self._previous_action = True
             if getattr(env, "norm_obs", False):
-                raise InvalidParameterError("BatchedARS flies the raw observation (its policy scales it); set "
-                                            "normalize: false or {norm_obs: false}")  # fmt: skip
+                raise InvalidParameterError(
+                    "BatchedARS flies the raw observation (its policy scales it); set "
+                    "normalize: false or {norm_obs: false}"
+                )
             env = getattr(env, "venv", None)
             if env is None:
                 raise InvalidParameterError("BatchedARS needs the native vector env (vec_env='native')")
@@ -225,7 +269,8 @@ class BatchedARS(ARS):
         if env.num_envs != need:
             raise InvalidParameterError(
                 f"BatchedARS flies 2 n_delta x n_eval_episodes = 2 x {self.n_delta} x {self.n_eval_episodes} = "
-                f"{need} sub-environments at once; n_envs is {env.num_envs}")  # fmt: skip
+                f"{need} sub-environments at once; n_envs is {env.num_envs}"
+            )
         return env
 
     def candidate_returns(self, candidates: np.ndarray, seeds: Sequence[int], callback: Any) -> np.ndarray:
@@ -240,8 +285,9 @@ class BatchedARS(ARS):
         n_act = int(np.prod(self.action_space.shape))
         frames: Any
         if self._history is not None:
-            frames = _HistoryFrames(History(self._history, P, obs.shape[1], n_act, self.action_space.low,
-                                            self.action_space.high), obs)  # fmt: skip
+            frames = _HistoryFrames(
+                History(self._history, P, obs.shape[1], n_act, self.action_space.low, self.action_space.high), obs
+            )
         else:
             frames = _Frames(obs, self._n_stack, self._previous_action, n_act)
         T = venv.max_episode_steps
@@ -281,8 +327,7 @@ class BatchedARS(ARS):
         seeds = rng.integers(SEED_FLOOR, 2**63, size=self.n_eval_episodes).tolist()
         if self._adam is None:  # the search's state: its iterate and Adam's moments
             p = th.nn.utils.parameters_to_vector(self.policy.parameters()).detach().cpu().numpy()
-            self._adam = {"w": p.astype(np.float64), "m": np.zeros(self.n_params), "v": np.zeros(self.n_params),
-                          "t": 0}  # fmt: skip
+            self._adam = {"w": p.astype(np.float64), "m": np.zeros(self.n_params), "v": np.zeros(self.n_params), "t": 0}
         s = self._adam
         w = s["w"]
         candidates = np.concatenate([w + delta_std * deltas, w - delta_std * deltas])

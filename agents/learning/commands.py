@@ -45,20 +45,27 @@ def print_evaluation(ev: dict[str, Any], name: str = "policy (best)") -> None:
     """The matched-episode table of an ``evaluation.json``."""
     p, q = ev["policy"], ev["lqr"]
     ref = ev.get("reference", "LQR")
-    print(f"matched held-out test episodes: {ev['episodes']} (seeds {ev['test_seed']} + i), "
-          f"env {ev['env_kwargs'] or 'default'}")  # fmt: skip
-    print(f"  {'':16} {'stabilized':>10} {'diverged':>9} {'mean J':>10} {'J / J_ref':>10} {'sum J ratio':>11} "
-          f"{'decay rate':>10}")  # fmt: skip
+    print(
+        f"matched held-out test episodes: {ev['episodes']} (seeds {ev['test_seed']} + i), "
+        f"env {ev['env_kwargs'] or 'default'}"
+    )
+    print(
+        f"  {'':16} {'stabilized':>10} {'diverged':>9} {'mean J':>10} {'J / J_ref':>10} {'sum J ratio':>11} "
+        f"{'decay rate':>10}"
+    )
     for label, m in ((name, p), (ref, q)):
-        print(f"  {label:16} {m['stabilized_rate']:10.3f} {m['diverged_rate']:9.3f} {m['mean_cost']:10.5f} "
-              f"{m.get('cost_ratio_vs_lqr', float('nan')):10.4f} {m.get('total_cost_ratio', float('nan')):11.4f} "
-              f"{m['decay_rate']:10.3f}")  # fmt: skip
+        print(
+            f"  {label:16} {m['stabilized_rate']:10.3f} {m['diverged_rate']:9.3f} {m['mean_cost']:10.5f} "
+            f"{m.get('cost_ratio_vs_lqr', float('nan')):10.4f} {m.get('total_cost_ratio', float('nan')):11.4f} "
+            f"{m['decay_rate']:10.3f}"
+        )
     if ev.get("train_seconds") is not None:
         print(f"training: {ev['timesteps']} timesteps in {ev['train_seconds']:.1f} s")
 
 
-def _default_out(args: argparse.Namespace, algos: Sequence[str], scenarios: Sequence[str | None],
-                 seeds: Sequence[int], sweep: bool) -> str:  # fmt: skip
+def _default_out(
+    args: argparse.Namespace, algos: Sequence[str], scenarios: Sequence[str | None], seeds: Sequence[int], sweep: bool
+) -> str:
     sc = "-".join(s for s in scenarios if s)
     name = args.env + (f"-{sc}" if sc else "")
     if not sweep:
@@ -68,10 +75,15 @@ def _default_out(args: argparse.Namespace, algos: Sequence[str], scenarios: Sequ
 
 def _train_kwargs(args: argparse.Namespace, sweep: bool) -> dict[str, Any]:
     curve = args.curve_episodes if args.curve_episodes is not None else (args.test_episodes if sweep else 0)
-    return {"vec_env": args.vec_env or "native", "eval_freq": args.eval_freq,
-            "eval_episodes": args.eval_episodes if args.eval_episodes is not None else 50,
-            "checkpoint_freq": args.checkpoint_freq, "test_episodes": args.test_episodes,
-            "curve_episodes": curve, "progress_bar": not args.no_progress and not sweep}  # fmt: skip
+    return {
+        "vec_env": args.vec_env or "native",
+        "eval_freq": args.eval_freq,
+        "eval_episodes": args.eval_episodes if args.eval_episodes is not None else 50,
+        "checkpoint_freq": args.checkpoint_freq,
+        "test_episodes": args.test_episodes,
+        "curve_episodes": curve,
+        "progress_bar": not args.no_progress and not sweep,
+    }
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -98,13 +110,23 @@ def _cmd_train(args: argparse.Namespace) -> int:
         print(f"\n{exc}", file=sys.stderr)
         return INTERRUPTED
     except KeyboardInterrupt:
-        print(f"\ninterrupted: complete runs in {out} are kept (a rerun reuses them); continue the interrupted ones "
-              f"with `flutter-env train --resume --out {out}` and the same arguments", file=sys.stderr)  # fmt: skip
+        print(
+            f"\ninterrupted: complete runs in {out} are kept (a rerun reuses them); continue the interrupted ones "
+            f"with `flutter-env train --resume --out {out}` and the same arguments",
+            file=sys.stderr,
+        )
         return INTERRUPTED
 
 
-def _train_one(args: argparse.Namespace, algo: str, scenario: str | None, seed: int, out: str,
-               env_kwargs: dict[str, Any], command: list[str]) -> int:  # fmt: skip
+def _train_one(
+    args: argparse.Namespace,
+    algo: str,
+    scenario: str | None,
+    seed: int,
+    out: str,
+    env_kwargs: dict[str, Any],
+    command: list[str],
+) -> int:
     from agents.learning.config import load_config
     from agents.learning.train import check_env_kwargs, train
 
@@ -120,15 +142,19 @@ def _train_one(args: argparse.Namespace, algo: str, scenario: str | None, seed: 
         kwargs = _train_kwargs(args, sweep=False)
     result = train(config, out, seed=seed, timesteps=timesteps, command=command, resume=args.resume, **kwargs)
     if result.reused:
-        print(f"{result.run_dir} already holds this run (same config, seed and timesteps, complete): reused, "
-              "not retrained")  # fmt: skip
+        print(
+            f"{result.run_dir} already holds this run (same config, seed and timesteps, complete): reused, "
+            "not retrained"
+        )
     else:
         resumed = f", resumed from {result.resumed_from}" if result.resumed_from is not None else ""
         print(f"run folder: {result.run_dir}  ({result.timesteps} timesteps, {result.wall_time:.1f} s{resumed})")
     requested = result.requested_timesteps
     if requested is not None and requested != result.timesteps:
-        print(f"note: {result.timesteps} timesteps trained, {requested} asked (the algorithm collects whole "
-              "rollouts, PPO's of n_steps x n_envs steps); the run records the timesteps it trained")  # fmt: skip
+        print(
+            f"note: {result.timesteps} timesteps trained, {requested} asked (the algorithm collects whole "
+            "rollouts, PPO's of n_steps x n_envs steps); the run records the timesteps it trained"
+        )
     if result.evaluation is not None:
         print_evaluation(result.evaluation, f"{config.algo} (best)")
     return 0
@@ -146,50 +172,91 @@ def _resume(args: argparse.Namespace, out: str, env_kwargs: dict[str, Any]) -> t
     data = read_json(stored, hint=f"the run cannot be resumed: remove {out} and train again")
     spec = data.get("spec") if isinstance(data, dict) else None
     if not isinstance(spec, dict) or not isinstance(spec.get("config"), dict):
-        raise InvalidParameterError(f"{stored} holds no run spec; the run cannot be resumed: remove {out} and train "
-                                    "again")  # fmt: skip
+        raise InvalidParameterError(
+            f"{stored} holds no run spec; the run cannot be resumed: remove {out} and train again"
+        )
     config = TrainConfig.from_dict(spec["config"], trust_config=args.trust_config, where=f"{stored}: config")
     given_config = None
     if args.config is not None or args.scenario:
-        given_config = load_config(args.config, env_id=args.env or config.env_id,
-                                   scenario=args.scenario[0] if args.scenario else config.scenario, algo=config.algo,
-                                   trust_config=args.trust_config)  # fmt: skip
-    given = {"--algo": args.algo[0] if args.algo else None, "--seed": args.seed, "--timesteps": args.timesteps,
-             "--vec-env": args.vec_env, "--eval-episodes": args.eval_episodes, "--eval-freq": args.eval_freq,
-             "--env": args.env, "--scenario": args.scenario[0] if args.scenario else None,
-             "--env-kwargs": env_kwargs}  # fmt: skip
+        given_config = load_config(
+            args.config,
+            env_id=args.env or config.env_id,
+            scenario=args.scenario[0] if args.scenario else config.scenario,
+            algo=config.algo,
+            trust_config=args.trust_config,
+        )
+    given = {
+        "--algo": args.algo[0] if args.algo else None,
+        "--seed": args.seed,
+        "--timesteps": args.timesteps,
+        "--vec-env": args.vec_env,
+        "--eval-episodes": args.eval_episodes,
+        "--eval-freq": args.eval_freq,
+        "--env": args.env,
+        "--scenario": args.scenario[0] if args.scenario else None,
+        "--env-kwargs": env_kwargs,
+    }
     conflicts = resume_conflicts(spec, given, given_config)
     if conflicts:
-        raise InvalidParameterError(f"cannot resume {out} with other settings than the run's: {'; '.join(conflicts)}; "
-                                    "leave these options out (a resumed run keeps its own) or train into another "
-                                    "--out")  # fmt: skip
+        raise InvalidParameterError(
+            f"cannot resume {out} with other settings than the run's: {'; '.join(conflicts)}; "
+            "leave these options out (a resumed run keeps its own) or train into another "
+            "--out"
+        )
     kwargs = _train_kwargs(args, sweep=False)
     kwargs.update(vec_env=spec["vec_env"], eval_episodes=spec["eval_episodes"], eval_freq=spec["eval_freq"])
     return config, int(spec["seed"]), int(spec["timesteps"]), kwargs
 
 
-def _train_sweep(args: argparse.Namespace, algos: list[str], scenarios: list[str | None], seeds: list[int], out: str,
-                 env_kwargs: dict[str, Any], command: list[str]) -> int:  # fmt: skip
+def _train_sweep(
+    args: argparse.Namespace,
+    algos: list[str],
+    scenarios: list[str | None],
+    seeds: list[int],
+    out: str,
+    env_kwargs: dict[str, Any],
+    command: list[str],
+) -> int:
     from agents.learning.config import load_config
     from agents.learning.seeds import aggregate, format_table, run_sweep_task, sweep_tasks
     from agents.learning.train import check_env_kwargs
     from agents.workers import TaskError, iterate_tasks
 
     if args.config is not None and len(algos) > 1:
-        raise InvalidParameterError("--config names one algorithm's file; with several --algo leave it out (each "
-                                    "reads its shipped configs/<algo>.yml)")  # fmt: skip
+        raise InvalidParameterError(
+            "--config names one algorithm's file; with several --algo leave it out (each "
+            "reads its shipped configs/<algo>.yml)"
+        )
     check_env_kwargs(env_kwargs, "--env-kwargs", keys_only=True)
     for algo in algos:  # every config valid before any training starts
         for sc in scenarios:
             cfg = load_config(args.config, env_id=args.env, scenario=sc, algo=algo, trust_config=args.trust_config)
             check_env_kwargs({**cfg.env_kwargs, **env_kwargs})
-    tasks = sweep_tasks(out, algos, scenarios, seeds, config=args.config, trust_config=args.trust_config,
-                        env=args.env, env_kwargs=env_kwargs, timesteps=args.timesteps, resume=args.resume,
-                        command=command, train=_train_kwargs(args, sweep=True))  # fmt: skip
-    how = (f"on the Ray cluster {args.ray_address}" if args.ray_address else
-           f"on a local Ray with {args.workers} workers" if args.workers else "one after the other")  # fmt: skip
-    print(f"{len(tasks)} runs ({', '.join(algos)} x {len(scenarios)} scenario(s) x seeds {args.seeds or seeds}) "
-          f"{how} -> {out}")  # fmt: skip
+    tasks = sweep_tasks(
+        out,
+        algos,
+        scenarios,
+        seeds,
+        config=args.config,
+        trust_config=args.trust_config,
+        env=args.env,
+        env_kwargs=env_kwargs,
+        timesteps=args.timesteps,
+        resume=args.resume,
+        command=command,
+        train=_train_kwargs(args, sweep=True),
+    )
+    how = (
+        f"on the Ray cluster {args.ray_address}"
+        if args.ray_address
+        else f"on a local Ray with {args.workers} workers"
+        if args.workers
+        else "one after the other"
+    )
+    print(
+        f"{len(tasks)} runs ({', '.join(algos)} x {len(scenarios)} scenario(s) x seeds {args.seeds or seeds}) "
+        f"{how} -> {out}"
+    )
     results, failures = [], []
     for task, result in iterate_tasks(run_sweep_task, tasks, workers=args.workers, ray_address=args.ray_address):
         if isinstance(result, TaskError):
@@ -202,8 +269,10 @@ def _train_sweep(args: argparse.Namespace, algos: list[str], scenarios: list[str
     if results:
         summary = aggregate(results, out)
         print(format_table(summary))
-        print(f"aggregate: {Path(out) / 'aggregate.json'}, {Path(out) / 'aggregate.md'}; plots: "
-              + ", ".join(f for f in summary.get("files", []) if f.endswith(".png")))  # fmt: skip
+        print(
+            f"aggregate: {Path(out) / 'aggregate.json'}, {Path(out) / 'aggregate.md'}; plots: "
+            + ", ".join(f for f in summary.get("files", []) if f.endswith(".png"))
+        )
     if failures:
         print(f"{len(failures)} of {len(tasks)} runs failed (above); the others are in {out}", file=sys.stderr)
         return 1
@@ -216,8 +285,10 @@ def _result_line(result: dict[str, Any]) -> str:
     when = "n/a" if ttt is None else f"{ttt:.1f} s"
     if result.get("total_cost_ratio") is None:
         return "no held-out test (--test-episodes 0)"
-    return (f"sum J ratio {result['total_cost_ratio']:.4f}, mean ratio {result['cost_ratio']:.4f}, stabilized "
-            f"{result['stabilized_rate']:.3f}, time to <= 1.05: {when}")
+    return (
+        f"sum J ratio {result['total_cost_ratio']:.4f}, mean ratio {result['cost_ratio']:.4f}, stabilized "
+        f"{result['stabilized_rate']:.3f}, time to <= 1.05: {when}"
+    )
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
@@ -227,11 +298,23 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     env_kwargs = _env_kwargs(args.env_kwargs or [])
     check_env_kwargs(env_kwargs, "--env-kwargs", keys_only=True)
     try:
-        result = tune(args.algo, trials=args.trials, storage=args.storage, study_name=args.study_name,
-                      config_file=args.config, scenario=args.scenario, env_kwargs=env_kwargs,
-                      timesteps=args.timesteps, n_evaluations=args.n_evaluations, eval_episodes=args.eval_episodes,
-                      seed=args.seed, sampler_seed=args.sampler_seed, n_startup_trials=args.n_startup_trials,
-                      out=args.out, trust_config=args.trust_config)  # fmt: skip
+        result = tune(
+            args.algo,
+            trials=args.trials,
+            storage=args.storage,
+            study_name=args.study_name,
+            config_file=args.config,
+            scenario=args.scenario,
+            env_kwargs=env_kwargs,
+            timesteps=args.timesteps,
+            n_evaluations=args.n_evaluations,
+            eval_episodes=args.eval_episodes,
+            seed=args.seed,
+            sampler_seed=args.sampler_seed,
+            n_startup_trials=args.n_startup_trials,
+            out=args.out,
+            trust_config=args.trust_config,
+        )
     except TuneInterrupted as exc:
         print(f"\n{exc}", file=sys.stderr)
         return INTERRUPTED
@@ -243,8 +326,10 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         print("no trial completed yet")
         return 1
     print(f"best: selection-episode sum J / sum J_LQR = {result.best_value:.4f} with {result.best_params}")
-    print(f"config written to {result.config_file}; train it with `flutter-env train --algo {args.algo} "
-          f"--config {result.config_file}`")  # fmt: skip
+    print(
+        f"config written to {result.config_file}; train it with `flutter-env train --algo {args.algo} "
+        f"--config {result.config_file}`"
+    )
     return 0
 
 
@@ -272,8 +357,10 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     if ucl is None:
         print(f"linearized closed loop stable up to u_max = {args.u_max:g} (open-loop u_f = {uf:.6f})")
     else:
-        print(f"linearized closed loop: {report['closed_loop_instability']} at u = {ucl:.6f}"
-              f" = {ucl / uf:.2f} u_f (LQR: {report['lqr_closed_loop_critical_speed']})")  # fmt: skip
+        print(
+            f"linearized closed loop: {report['closed_loop_instability']} at u = {ucl:.6f}"
+            f" = {ucl / uf:.2f} u_f (LQR: {report['lqr_closed_loop_critical_speed']})"
+        )
     return 0
 
 
@@ -281,71 +368,128 @@ def _add_env_selection(p: argparse.ArgumentParser, many: bool) -> None:
     p.add_argument("--config", default=None, help="hyperparameter file (default: the shipped configs/<algo>.yml)")
     p.add_argument("--env", default="TwoPlateWing-v0", help="env id entry of the config")
     if many:
-        p.add_argument("--scenario", nargs="+", default=None, metavar="NAME",
-                       help="scenario entries '<env>/<scenario>' of the config (several: one run each)")  # fmt: skip
+        p.add_argument(
+            "--scenario",
+            nargs="+",
+            default=None,
+            metavar="NAME",
+            help="scenario entries '<env>/<scenario>' of the config (several: one run each)",
+        )
     else:
         p.add_argument("--scenario", default=None, help="scenario entry '<env>/<scenario>' of the config")
-    p.add_argument("--env-kwargs", nargs="+", metavar="KEY=VALUE",
-                   help="env keywords on top of the config's, values in YAML (e.g. flow_speed=[0.2,0.9])")  # fmt: skip
+    p.add_argument(
+        "--env-kwargs",
+        nargs="+",
+        metavar="KEY=VALUE",
+        help="env keywords on top of the config's, values in YAML (e.g. flow_speed=[0.2,0.9])",
+    )
     add_trust_argument(p)
 
 
 def add_trust_argument(p: argparse.ArgumentParser) -> None:
     """``--trust-config``: resolve the config's class names outside the allow-list (:mod:`agents.learning.names`)."""
-    p.add_argument("--trust-config", action="store_true",
-                   help="the config file may name any importable class or function (its policy, env_wrapper, "
-                   "policy_kwargs classes), which then runs; without it only Gymnasium's, SB3's, sb3-contrib's, "
-                   "torch.nn/optim's and flutter-env's own classes (docs/guide/trust.md)")  # fmt: skip
+    p.add_argument(
+        "--trust-config",
+        action="store_true",
+        help="the config file may name any importable class or function (its policy, env_wrapper, "
+        "policy_kwargs classes), which then runs; without it only Gymnasium's, SB3's, sb3-contrib's, "
+        "torch.nn/optim's and flutter-env's own classes (docs/guide/trust.md)",
+    )
 
 
 def add_commands(sub: Any) -> None:
     """Add ``train``, ``tune`` and ``inspect`` to the subparsers ``sub``."""
     p = sub.add_parser(
-        "train", help="train PPO, SAC, TD3 or RecurrentPPO flutter suppressors from YAML configs (rl-zoo format)",
+        "train",
+        help="train PPO, SAC, TD3 or RecurrentPPO flutter suppressors from YAML configs (rl-zoo format)",
         description="Trains from configs/<algo>.yml into a run folder: best and final models, normalization, "
         "resolved config, seed, command line, versions, learning curve and a held-out evaluation against "
         "LQR (LQG for sensor observations). Several algorithms, scenarios or --seeds train one run folder each "
         "below --out and write aggregate.json/.md (IQM over seeds with 95%% bootstrap intervals), profile.png "
         "and curves.png. A complete run of the same config and seed is reused; an interrupted one continues "
-        "with --resume.")  # fmt: skip
-    p.add_argument("--algo", nargs="+", default=None, choices=ALGO_NAMES, metavar="ALGO",
-                   help=f"algorithm(s): {', '.join(ALGO_NAMES)} (default ppo)")  # fmt: skip
+        "with --resume.",
+    )
+    p.add_argument(
+        "--algo",
+        nargs="+",
+        default=None,
+        choices=ALGO_NAMES,
+        metavar="ALGO",
+        help=f"algorithm(s): {', '.join(ALGO_NAMES)} (default ppo)",
+    )
     _add_env_selection(p, many=True)
     p.add_argument("--timesteps", type=integer_arg(low=1), default=None, help="override n_timesteps")
     p.add_argument("--seed", type=integer_arg(low=0), default=None, help="seed of a single run (default 0)")
-    p.add_argument("--seeds", default=None, metavar="A-B",
-                   help="one run per seed ('0-4', '0,2,5'), with an aggregate over seeds")  # fmt: skip
+    p.add_argument(
+        "--seeds", default=None, metavar="A-B", help="one run per seed ('0-4', '0,2,5'), with an aggregate over seeds"
+    )
     p.add_argument("--out", default=None, help="run folder (several runs: their parent folder); default runs/...")
-    p.add_argument("--resume", action="store_true",
-                   help="continue the interrupted run in --out from its last checkpoint, with its recorded settings "
-                   "(options that disagree with them are an error; with several runs: continue the interrupted "
-                   "ones, reuse the complete ones)")  # fmt: skip
-    p.add_argument("--workers", type=integer_arg(low=0), default=0,
-                   help="run the runs as tasks on a local Ray with N CPUs (default 0: one after the other)")
-    p.add_argument("--ray-address", default=None, metavar="ADDR",
-                   help="submit the runs to an existing Ray cluster (e.g. auto or HOST:PORT)")  # fmt: skip
-    p.add_argument("--vec-env", default=None, choices=["native", "dummy", "subproc"],
-                   help="training envs: the native batched env (default) or SB3's make_vec_env")  # fmt: skip
-    p.add_argument("--eval-freq", type=integer_arg(low=1), default=None,
-                   help="timesteps between evaluations (default 50000; ars 4000000)")  # fmt: skip
-    p.add_argument("--eval-episodes", type=integer_arg(low=1), default=None,
-                   help="matched selection episodes per evaluation (default 50)")  # fmt: skip
-    p.add_argument("--checkpoint-freq", type=integer_arg(low=0), default=None,
-                   help="timesteps between checkpoints for --resume (default 100000, ars 5000000; 0: "
-                   "none)")  # fmt: skip
-    p.add_argument("--test-episodes", type=integer_arg(low=0), default=200,
-                   help="held-out matched test episodes after training (default 200; 0: none)")  # fmt: skip
-    p.add_argument("--curve-episodes", type=integer_arg(low=0), default=None,
-                   help="held-out episodes scoring each new best model for the learning curve and the time to "
-                   "1.05 (default: --test-episodes for several runs, 0 for one)")  # fmt: skip
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the interrupted run in --out from its last checkpoint, with its recorded settings "
+        "(options that disagree with them are an error; with several runs: continue the interrupted "
+        "ones, reuse the complete ones)",
+    )
+    p.add_argument(
+        "--workers",
+        type=integer_arg(low=0),
+        default=0,
+        help="run the runs as tasks on a local Ray with N CPUs (default 0: one after the other)",
+    )
+    p.add_argument(
+        "--ray-address",
+        default=None,
+        metavar="ADDR",
+        help="submit the runs to an existing Ray cluster (e.g. auto or HOST:PORT)",
+    )
+    p.add_argument(
+        "--vec-env",
+        default=None,
+        choices=["native", "dummy", "subproc"],
+        help="training envs: the native batched env (default) or SB3's make_vec_env",
+    )
+    p.add_argument(
+        "--eval-freq",
+        type=integer_arg(low=1),
+        default=None,
+        help="timesteps between evaluations (default 50000; ars 4000000)",
+    )
+    p.add_argument(
+        "--eval-episodes",
+        type=integer_arg(low=1),
+        default=None,
+        help="matched selection episodes per evaluation (default 50)",
+    )
+    p.add_argument(
+        "--checkpoint-freq",
+        type=integer_arg(low=0),
+        default=None,
+        help="timesteps between checkpoints for --resume (default 100000, ars 5000000; 0: none)",
+    )
+    p.add_argument(
+        "--test-episodes",
+        type=integer_arg(low=0),
+        default=200,
+        help="held-out matched test episodes after training (default 200; 0: none)",
+    )
+    p.add_argument(
+        "--curve-episodes",
+        type=integer_arg(low=0),
+        default=None,
+        help="held-out episodes scoring each new best model for the learning curve and the time to "
+        "1.05 (default: --test-episodes for several runs, 0 for one)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=_cmd_train)
 
     p = sub.add_parser(
-        "tune", help="hyperparameter search with Optuna (TPE, median pruning); the best trial as a config",
+        "tune",
+        help="hyperparameter search with Optuna (TPE, median pruning); the best trial as a config",
         description="Optuna study of an algorithm's hyperparameters on top of its config entry: TPE sampler, "
         "median pruner on the periodic evaluations (matched selection episodes), objective the best "
-        "sum J / sum J_LQR. Several processes or machines share a study through --storage.")  # fmt: skip
+        "sum J / sum J_LQR. Several processes or machines share a study through --storage.",
+    )
     p.add_argument("--algo", default="ppo", choices=ALGO_NAMES)
     _add_env_selection(p, many=False)
     p.add_argument("--trials", type=integer_arg(low=1), required=True, help="trials this process runs")
@@ -355,10 +499,18 @@ def add_commands(sub: Any) -> None:
     p.add_argument("--n-evaluations", type=integer_arg(low=1), default=10, help="evaluations per trial")
     p.add_argument("--eval-episodes", type=integer_arg(low=1), default=20, help="selection episodes per evaluation")
     p.add_argument("--seed", type=integer_arg(low=0), default=0, help="training seed of every trial")
-    p.add_argument("--sampler-seed", type=integer_arg(low=0), default=None,
-                   help="seed of the TPE sampler (leave unset when several processes share the study)")  # fmt: skip
-    p.add_argument("--n-startup-trials", type=integer_arg(low=0), default=5,
-                   help="random trials before TPE, and trials before the pruner acts (default 5)")  # fmt: skip
+    p.add_argument(
+        "--sampler-seed",
+        type=integer_arg(low=0),
+        default=None,
+        help="seed of the TPE sampler (leave unset when several processes share the study)",
+    )
+    p.add_argument(
+        "--n-startup-trials",
+        type=integer_arg(low=0),
+        default=5,
+        help="random trials before TPE, and trials before the pruner acts (default 5)",
+    )
     p.add_argument("--out", default=None, help="config file of the best trial (default tuned-<algo>.yml)")
     p.set_defaults(run=_cmd_tune)
 
@@ -372,8 +524,9 @@ def add_commands(sub: Any) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """A parser of the learning commands alone (``agents.cli`` adds them to the full table)."""
-    parser = argparse.ArgumentParser(prog="flutter-env", description="Training, tuning and inspection of learned "
-                                     "flutter suppressors.")  # fmt: skip
+    parser = argparse.ArgumentParser(
+        prog="flutter-env", description="Training, tuning and inspection of learned flutter suppressors."
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     add_commands(sub)
     return parser

@@ -39,8 +39,17 @@ from agents.learning.names import check_name, name_kind, resolve_name
 from flutter_env.errors import InvalidParameterError, ParameterTypeError, require
 from flutter_env.validate import boolean, choice, integer, real
 
-__all__ = ["ALGORITHMS", "Algorithm", "TrainConfig", "algorithm", "algorithm_arguments", "load_config",
-           "parse_schedule", "read_yaml", "resolve_class"]
+__all__ = [
+    "ALGORITHMS",
+    "Algorithm",
+    "TrainConfig",
+    "algorithm",
+    "algorithm_arguments",
+    "load_config",
+    "parse_schedule",
+    "read_yaml",
+    "resolve_class",
+]
 
 
 @dataclass(frozen=True)
@@ -87,12 +96,25 @@ ALGORITHMS: dict[str, Algorithm] = {
     "ppo": Algorithm("ppo", "agents.learning.algorithms", "FastPPO", "ppo.yml"),
     "sac": Algorithm("sac", "stable_baselines3", "SAC", "sac.yml", off_policy=True),
     "td3": Algorithm("td3", "stable_baselines3", "TD3", "td3.yml", off_policy=True),
-    "ppo_lstm": Algorithm("ppo_lstm", "sb3_contrib", "RecurrentPPO", "ppo_lstm.yml", recurrent=True,
-                          requires=("stable_baselines3", "sb3_contrib")),
+    "ppo_lstm": Algorithm(
+        "ppo_lstm",
+        "sb3_contrib",
+        "RecurrentPPO",
+        "ppo_lstm.yml",
+        recurrent=True,
+        requires=("stable_baselines3", "sb3_contrib"),
+    ),
     # sb3-contrib's ARS with all candidates in one batched rollout (agents.learning.ars); an iteration is
     # ~300k timesteps, so it is evaluated and checkpointed every few iterations
-    "ars": Algorithm("ars", "agents.learning.ars", "BatchedARS", "ars.yml",
-                     requires=("stable_baselines3", "sb3_contrib"), eval_freq=4_000_000, checkpoint_freq=5_000_000),
+    "ars": Algorithm(
+        "ars",
+        "agents.learning.ars",
+        "BatchedARS",
+        "ars.yml",
+        requires=("stable_baselines3", "sb3_contrib"),
+        eval_freq=4_000_000,
+        checkpoint_freq=5_000_000,
+    ),
 }
 
 #: rl-zoo3 keys that are not constructor arguments (and, for scenarios, ``env_kwargs``).
@@ -106,8 +128,17 @@ SCENARIO_KEYS = ("env_kwargs",)
 #: :mod:`agents.learning.privileged`); rl-zoo3 does not know them.
 FLUTTER_KEYS = ("previous_action", "history", "distill", "privileged")
 NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
-_NOT_CONFIGURABLE = {"self", "policy", "env", "verbose", "seed", "device", "tensorboard_log", "_init_setup_model",
-                     "policy_kwargs"}
+_NOT_CONFIGURABLE = {
+    "self",
+    "policy",
+    "env",
+    "verbose",
+    "seed",
+    "device",
+    "tensorboard_log",
+    "_init_setup_model",
+    "policy_kwargs",
+}
 #: Constructor arguments that hold objects: the YAML names them otherwise (rl-zoo's ``noise_type``) or not at all.
 _OBJECT_ARGUMENTS = {"action_noise": "use rl-zoo's noise_type and noise_std"}
 _SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf")
@@ -197,8 +228,9 @@ def _ent_coef(name: str, value: Any) -> Any:
             try:
                 initial = float(value[5:])
             except ValueError:
-                raise InvalidParameterError(f"{name} must be a number >= 0, 'auto' or 'auto_<initial>', "
-                                            f"got {value!r}") from None  # fmt: skip
+                raise InvalidParameterError(
+                    f"{name} must be a number >= 0, 'auto' or 'auto_<initial>', got {value!r}"
+                ) from None
             if not initial > 0:
                 raise InvalidParameterError(f"{name} 'auto_<initial>' needs an initial value > 0, got {value!r}")
         return value
@@ -392,8 +424,11 @@ class TrainConfig:
     ppo_kwargs = model_kwargs
 
     def policy_class(self) -> Any:
-        return self.policy if "." not in self.policy else resolve_name(self.policy, "policy", "policy",
-                                                                         trust=self.trust_config)  # fmt: skip
+        return (
+            self.policy
+            if "." not in self.policy
+            else resolve_name(self.policy, "policy", "policy", trust=self.trust_config)
+        )
 
     def resolved_policy_kwargs(self) -> dict[str, Any]:
         """``policy_kwargs`` with class names (``activation_fn``, any ``*_class``/``*_fn``) imported."""
@@ -411,8 +446,11 @@ class TrainConfig:
         out = [("policy", self.policy, "policy")] if "." in self.policy else []
         out += [("env_wrapper", name, "env_wrapper") for name, _ in self.env_wrapper]
         out += _kwargs_names(self.policy_kwargs, "policy_kwargs")
-        out += [(key, self.hyperparams[key], "buffer_class") for key in ("replay_buffer_class", "rollout_buffer_class")
-                if self.hyperparams.get(key) is not None]  # fmt: skip
+        out += [
+            (key, self.hyperparams[key], "buffer_class")
+            for key in ("replay_buffer_class", "rollout_buffer_class")
+            if self.hyperparams.get(key) is not None
+        ]
         return out
 
     def to_dict(self) -> dict[str, Any]:
@@ -445,8 +483,9 @@ class TrainConfig:
         return out
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any], *, trust_config: bool = False,
-                  where: str = "recorded config") -> TrainConfig:  # fmt: skip
+    def from_dict(
+        cls, data: Mapping[str, Any], *, trust_config: bool = False, where: str = "recorded config"
+    ) -> TrainConfig:
         """Rebuild (and validate again, names against the allow-list unless ``trust_config``) a configuration
         from :meth:`to_dict`'s output."""
         entry = dict(copy.deepcopy(dict(data)))
@@ -491,7 +530,7 @@ def _wrappers(value: Any) -> list[tuple[str, dict[str, Any]]]:
         if isinstance(item, str):
             out.append((item, {}))
         elif isinstance(item, Mapping) and len(item) == 1:
-            (name, kwargs), = item.items()
+            ((name, kwargs),) = item.items()
             out.append((str(name), _mapping(f"env_wrapper {name}", kwargs)))
         else:
             raise InvalidParameterError(f"env_wrapper entries must be a name or {{name: kwargs}}, got {item!r}")
@@ -538,16 +577,25 @@ def _zoo_keys(algo: str) -> tuple[str, ...]:
 
 def _validate_keys(entry: Mapping[str, Any], algo: str, where: str, allow_scenario_keys: bool) -> None:
     zoo = _zoo_keys(algo)
-    allowed = (set(zoo) | set(FLUTTER_KEYS) | set(algorithm_arguments(algo))
-               | (set(SCENARIO_KEYS) if allow_scenario_keys else set()))  # fmt: skip
+    allowed = (
+        set(zoo)
+        | set(FLUTTER_KEYS)
+        | set(algorithm_arguments(algo))
+        | (set(SCENARIO_KEYS) if allow_scenario_keys else set())
+    )
     unknown = sorted(set(entry) - allowed)
     if unknown:
-        hint = (" (env_kwargs belongs in a scenario entry; rl-zoo3 takes it from --env-kwargs)"
-                if "env_kwargs" in unknown else "")  # fmt: skip
+        hint = (
+            " (env_kwargs belongs in a scenario entry; rl-zoo3 takes it from --env-kwargs)"
+            if "env_kwargs" in unknown
+            else ""
+        )
         cls = {"FastPPO": "PPO"}.get(ALGORITHMS[algo].class_name, ALGORITHMS[algo].class_name)
-        raise InvalidParameterError(f"{where}: unknown key(s) {unknown}; allowed are rl-zoo keys {list(zoo)}, "
-                                    f"flutter-env's {list(FLUTTER_KEYS)}, {cls} arguments and, in scenarios, "
-                                    f"{list(SCENARIO_KEYS)}{hint}")  # fmt: skip
+        raise InvalidParameterError(
+            f"{where}: unknown key(s) {unknown}; allowed are rl-zoo keys {list(zoo)}, "
+            f"flutter-env's {list(FLUTTER_KEYS)}, {cls} arguments and, in scenarios, "
+            f"{list(SCENARIO_KEYS)}{hint}"
+        )
 
 
 def read_yaml(path: Path) -> Any:
@@ -561,8 +609,14 @@ def read_yaml(path: Path) -> Any:
         raise InvalidParameterError(f"{path} is not valid YAML: {' '.join(str(exc).split())}") from None
 
 
-def load_config(path: str | Path | None, env_id: str = "TwoPlateWing-v0", scenario: str | None = None,
-                algo: str = "ppo", *, trust_config: bool = False) -> TrainConfig:  # fmt: skip
+def load_config(
+    path: str | Path | None,
+    env_id: str = "TwoPlateWing-v0",
+    scenario: str | None = None,
+    algo: str = "ppo",
+    *,
+    trust_config: bool = False,
+) -> TrainConfig:
     """Read ``path`` (``None``: the shipped ``configs/<algo>.yml``) and return the validated configuration of
     ``env_id`` (and ``scenario``) for ``algo`` (``"ppo"``, ``"sac"``, ``"td3"`` or ``"ppo_lstm"``).
 
@@ -589,15 +643,16 @@ def load_config(path: str | Path | None, env_id: str = "TwoPlateWing-v0", scenar
             if isinstance(extra.get(name), Mapping) and isinstance(merged.get(name), Mapping):
                 merged[name] = {**merged[name], **extra.pop(name)}
         merged.update(extra)
-    return _build(merged, algo, env_id, scenario, f"{path}: {env_id}" + (f"/{scenario}" if scenario else ""),
-                  trust_config)  # fmt: skip
+    return _build(
+        merged, algo, env_id, scenario, f"{path}: {env_id}" + (f"/{scenario}" if scenario else ""), trust_config
+    )
 
 
-def _build(merged: dict[str, Any], algo: str, env_id: str, scenario: str | None, where: str,
-           trust_config: bool = False) -> TrainConfig:  # fmt: skip
+def _build(
+    merged: dict[str, Any], algo: str, env_id: str, scenario: str | None, where: str, trust_config: bool = False
+) -> TrainConfig:
     """The :class:`TrainConfig` of a merged entry (every key and value checked, then its names resolved)."""
-    _validate_keys({k: v for k, v in merged.items() if k not in SCENARIO_KEYS}, algo, where,
-                   allow_scenario_keys=False)  # fmt: skip
+    _validate_keys({k: v for k, v in merged.items() if k not in SCENARIO_KEYS}, algo, where, allow_scenario_keys=False)
     for key in ("n_envs", "n_timesteps", "policy"):
         if key not in merged:
             raise InvalidParameterError(f"{where} needs {key!r}")
@@ -616,8 +671,9 @@ def _build(merged: dict[str, Any], algo: str, env_id: str, scenario: str | None,
     elif isinstance(normalize, Mapping):
         norm = dict(normalize)
     else:
-        raise InvalidParameterError(f"normalize must be a bool or a mapping (strings are not evaluated), "
-                                    f"got {normalize!r}")  # fmt: skip
+        raise InvalidParameterError(
+            f"normalize must be a bool or a mapping (strings are not evaluated), got {normalize!r}"
+        )
     frame_stack = merged.get("frame_stack")
     if frame_stack is not None:
         frame_stack = _count("frame_stack", frame_stack, 1)
@@ -633,25 +689,29 @@ def _build(merged: dict[str, Any], algo: str, env_id: str, scenario: str | None,
         noise_std = real("noise_std", noise_std, low=0.0)
     elif noise_std is not None:
         raise InvalidParameterError(f"{where}: noise_std needs noise_type ({' or '.join(NOISE_TYPES)})")
-    hyper = {k: v for k, v in merged.items()
-             if k not in _zoo_keys(algo) and k not in SCENARIO_KEYS and k not in FLUTTER_KEYS}  # fmt: skip
+    hyper = {
+        k: v for k, v in merged.items() if k not in _zoo_keys(algo) and k not in SCENARIO_KEYS and k not in FLUTTER_KEYS
+    }
     check_arguments(algo, hyper, where)
     defaults = algorithm_arguments(algo)
     if algo == "ars":  # every candidate's episodes at once: one sub-environment each
         n_delta = _count("n_delta", hyper.get("n_delta", defaults["n_delta"]), 1)
         episodes = _count("n_eval_episodes", hyper.get("n_eval_episodes", defaults["n_eval_episodes"]), 1)
         if n_envs != 2 * n_delta * episodes:
-            raise InvalidParameterError(f"{where}: n_envs must be 2 n_delta n_eval_episodes = 2 x {n_delta} x "
-                                        f"{episodes} = {2 * n_delta * episodes} (each candidate's episodes fly "
-                                        f"at once), got {n_envs}")  # fmt: skip
+            raise InvalidParameterError(
+                f"{where}: n_envs must be 2 n_delta n_eval_episodes = 2 x {n_delta} x "
+                f"{episodes} = {2 * n_delta * episodes} (each candidate's episodes fly "
+                f"at once), got {n_envs}"
+            )
     elif not ALGORITHMS[algo].off_policy:
         n_steps = hyper.get("n_steps", defaults["n_steps"])
         batch = hyper.get("batch_size", defaults["batch_size"])
         if n_steps * n_envs < 2:
             raise InvalidParameterError(f"{where}: n_steps * n_envs must be >= 2, got {n_steps} * {n_envs}")
         if batch < 2:
-            raise InvalidParameterError(f"{where}: batch_size must be >= 2 (advantages are normalized per "
-                                        f"minibatch), got {batch}")  # fmt: skip
+            raise InvalidParameterError(
+                f"{where}: batch_size must be >= 2 (advantages are normalized per minibatch), got {batch}"
+            )
     config = TrainConfig(
         env_id=env_id,
         scenario=scenario,

@@ -40,8 +40,9 @@ def dataset_id(track: str, expert: str, version: int = 0) -> str:
     return f"flutter/{track}-{expert}-v{int(version)}"
 
 
-def record_episodes(controller: Any, env_kwargs: Mapping[str, Any], episodes: int,
-                    seed: int = DATASET_SEED) -> list[dict[str, Any]]:  # fmt: skip
+def record_episodes(
+    controller: Any, env_kwargs: Mapping[str, Any], episodes: int, seed: int = DATASET_SEED
+) -> list[dict[str, Any]]:
     """Fly ``controller`` on ``episodes`` episodes (seeds ``seed + i``) at once; one dict of arrays per episode
     (``observations`` T+1, ``actions``/``rewards``/``terminations``/``truncations`` T, ``states`` T+1, ``seed``)."""
     from flutter_env.vector_env import TwoPlateWingVectorEnv
@@ -52,16 +53,28 @@ def record_episodes(controller: Any, env_kwargs: Mapping[str, Any], episodes: in
     reset = getattr(controller, "reset", None)
     if callable(reset):
         reset()
-    rec: dict[str, list[np.ndarray]] = {"obs": [obs.copy()], "state": [info["state"].copy()], "act": [], "rew": [],
-                                        "term": [], "trunc": []}  # fmt: skip
+    rec: dict[str, list[np.ndarray]] = {
+        "obs": [obs.copy()],
+        "state": [info["state"].copy()],
+        "act": [],
+        "rew": [],
+        "term": [],
+        "trunc": [],
+    }
     alive, start = np.ones(N, dtype=bool), np.ones(N, dtype=bool)
     steps = np.zeros(N, dtype=np.int64)
     for _ in range(T):
         action, _ = controller.predict(obs, episode_start=start, deterministic=True)
         action = np.asarray(action, dtype=np.float32)
         obs, reward, terminated, truncated, info = env.step(action)
-        for key, value in (("obs", obs), ("state", info["state"]), ("act", action), ("rew", reward),
-                           ("term", terminated), ("trunc", truncated)):  # fmt: skip
+        for key, value in (
+            ("obs", obs),
+            ("state", info["state"]),
+            ("act", action),
+            ("rew", reward),
+            ("term", terminated),
+            ("trunc", truncated),
+        ):
             rec[key].append(np.array(value))
         steps[alive] += 1
         start = np.zeros(N, dtype=bool)
@@ -72,18 +85,30 @@ def record_episodes(controller: Any, env_kwargs: Mapping[str, Any], episodes: in
     out = []
     for i in range(N):
         n = int(steps[i])
-        out.append({"seed": int(seed) + i, "observations": np.stack([o[i] for o in rec["obs"][: n + 1]]),
-                    "states": np.stack([s[i] for s in rec["state"][: n + 1]]),
-                    "actions": np.stack([a[i] for a in rec["act"][:n]]),
-                    "rewards": np.array([r[i] for r in rec["rew"][:n]], dtype=np.float64),
-                    "terminations": np.array([t[i] for t in rec["term"][:n]], dtype=bool),
-                    "truncations": np.array([t[i] for t in rec["trunc"][:n]], dtype=bool)})  # fmt: skip
+        out.append(
+            {
+                "seed": int(seed) + i,
+                "observations": np.stack([o[i] for o in rec["obs"][: n + 1]]),
+                "states": np.stack([s[i] for s in rec["state"][: n + 1]]),
+                "actions": np.stack([a[i] for a in rec["act"][:n]]),
+                "rewards": np.array([r[i] for r in rec["rew"][:n]], dtype=np.float64),
+                "terminations": np.array([t[i] for t in rec["term"][:n]], dtype=bool),
+                "truncations": np.array([t[i] for t in rec["trunc"][:n]], dtype=bool),
+            }
+        )
     return out
 
 
-def write_dataset(out: str | Path, env_kwargs: Mapping[str, Any], *, expert: str = "lqg", episodes: int = 100,
-                  track: str | None = None, seed: int = DATASET_SEED,
-                  name: str | None = None) -> dict[str, Any]:  # fmt: skip
+def write_dataset(
+    out: str | Path,
+    env_kwargs: Mapping[str, Any],
+    *,
+    expert: str = "lqg",
+    episodes: int = 100,
+    track: str | None = None,
+    seed: int = DATASET_SEED,
+    name: str | None = None,
+) -> dict[str, Any]:
     """Write the expert's episodes of the env ``env_kwargs`` as the Minari dataset ``flutter/<track>-<expert>-v0``
     (``track`` only names it; default ``env``) under ``out``. Returns a summary (the id, the folder, the episode
     and step counts, both reference scores)."""
@@ -107,10 +132,19 @@ def write_dataset(out: str | Path, env_kwargs: Mapping[str, Any], *, expert: str
     zero = record_episodes(OpenLoop(config.n_act), kwargs, int(episodes), seed)
     ref_max = float(np.mean([e["rewards"].sum() for e in data]))
     ref_min = float(np.mean([e["rewards"].sum() for e in zero]))
-    buffers = [EpisodeBuffer(id=k, seed=e["seed"], observations=list(e["observations"]), actions=list(e["actions"]),
-                             rewards=list(e["rewards"]), terminations=list(e["terminations"]),
-                             truncations=list(e["truncations"]), infos={"state": list(e["states"])})
-               for k, e in enumerate(data)]  # fmt: skip
+    buffers = [
+        EpisodeBuffer(
+            id=k,
+            seed=e["seed"],
+            observations=list(e["observations"]),
+            actions=list(e["actions"]),
+            rewards=list(e["rewards"]),
+            terminations=list(e["terminations"]),
+            truncations=list(e["truncations"]),
+            infos={"state": list(e["states"])},
+        )
+        for k, e in enumerate(data)
+    ]
     folder = Path(out)
     ident = name or dataset_id(track or "env", expert)
     target = folder / ident.split("/")[0] / ident.split("/", 1)[-1]
@@ -122,12 +156,19 @@ def write_dataset(out: str | Path, env_kwargs: Mapping[str, Any], *, expert: str
     try:
         env = gym.make("TwoPlateWing-v0", **kwargs)
         minari.create_dataset_from_buffers(
-            dataset_id=ident, buffer=buffers, env=env, algorithm_name=f"flutter-env expert {expert}",
-            ref_min_score=ref_min, ref_max_score=ref_max, author="flutter-env",
-            description=(f"{len(buffers)} episodes of the {expert} expert on {track or 'the given env'} "
-                         f"(seeds {seed}..{seed + len(buffers) - 1}); ref_min_score: the open loop's mean return, "
-                         f"ref_max_score: the expert's, on the same episodes; infos['state']: the true state"),
-        )  # fmt: skip
+            dataset_id=ident,
+            buffer=buffers,
+            env=env,
+            algorithm_name=f"flutter-env expert {expert}",
+            ref_min_score=ref_min,
+            ref_max_score=ref_max,
+            author="flutter-env",
+            description=(
+                f"{len(buffers)} episodes of the {expert} expert on {track or 'the given env'} "
+                f"(seeds {seed}..{seed + len(buffers) - 1}); ref_min_score: the open loop's mean return, "
+                f"ref_max_score: the expert's, on the same episodes; infos['state']: the true state"
+            ),
+        )
         env.close()
     except BaseException:
         import shutil
@@ -139,9 +180,15 @@ def write_dataset(out: str | Path, env_kwargs: Mapping[str, Any], *, expert: str
             os.environ.pop("MINARI_DATASETS_PATH", None)
         else:
             os.environ["MINARI_DATASETS_PATH"] = previous
-    return {"dataset_id": ident, "path": str(folder), "episodes": len(buffers),
-            "steps": int(sum(len(e["actions"]) for e in data)), "ref_min_score": ref_min, "ref_max_score": ref_max,
-            "env_kwargs": kwargs}  # fmt: skip
+    return {
+        "dataset_id": ident,
+        "path": str(folder),
+        "episodes": len(buffers),
+        "steps": int(sum(len(e["actions"]) for e in data)),
+        "ref_min_score": ref_min,
+        "ref_max_score": ref_max,
+        "env_kwargs": kwargs,
+    }
 
 
 def load_dataset(path: str | Path, ident: str) -> Any:
@@ -165,10 +212,13 @@ def add_command(sub: Any, track_env: Any) -> None:
     (``track_env(name)``: the track's training env keywords, from the benchmark layer above this one)."""
     from agents.learning.distill import EXPERTS
 
-    p = sub.add_parser("dataset", help="an expert's episodes of a track as a Minari dataset (offline RL, cloning)",
-                       description="Flies an expert (LQG, H-infinity, MPC, ...) on seeded episodes of a benchmark "
-                                   "track's training env and writes them as a local Minari dataset, with the open "
-                                   "loop's and the expert's mean returns as its reference scores.")  # fmt: skip
+    p = sub.add_parser(
+        "dataset",
+        help="an expert's episodes of a track as a Minari dataset (offline RL, cloning)",
+        description="Flies an expert (LQG, H-infinity, MPC, ...) on seeded episodes of a benchmark "
+        "track's training env and writes them as a local Minari dataset, with the open "
+        "loop's and the expert's mean returns as its reference scores.",
+    )
     p.add_argument("--track", default="sensors", help="benchmark track of the quick set (default sensors)")
     p.add_argument("--expert", default="lqg", choices=sorted(EXPERTS), help="the controller (default lqg)")
     p.add_argument("--episodes", type=int, default=100, help="number of episodes (default 100)")
@@ -180,7 +230,8 @@ def add_command(sub: Any, track_env: Any) -> None:
 def _cmd_dataset(args: Any, track_env: Any) -> int:
     import json
 
-    summary = write_dataset(args.out, track_env(args.track), expert=args.expert, episodes=args.episodes,
-                            track=args.track, seed=args.seed)  # fmt: skip
+    summary = write_dataset(
+        args.out, track_env(args.track), expert=args.expert, episodes=args.episodes, track=args.track, seed=args.seed
+    )
     print(json.dumps({k: v for k, v in summary.items() if k != "env_kwargs"}, indent=2))
     return 0

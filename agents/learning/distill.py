@@ -99,8 +99,13 @@ def _lqr(config: EnvConfig) -> Any:
 
 #: Expert name -> builder from the env's configuration (the designs of :mod:`agents.controllers`).
 EXPERTS: dict[str, Callable[[EnvConfig], Any]] = {
-    "lqg": _lqg, "lqg-transient": _lqg_transient, "scheduled-lqg": _scheduled_lqg, "hinf": _hinf, "mpc": _mpc,
-    "lqr": _lqr}  # fmt: skip
+    "lqg": _lqg,
+    "lqg-transient": _lqg_transient,
+    "scheduled-lqg": _scheduled_lqg,
+    "hinf": _hinf,
+    "mpc": _mpc,
+    "lqr": _lqr,
+}
 
 
 def make_expert(name: str, env_kwargs: Mapping[str, Any] | EnvConfig) -> Any:
@@ -127,8 +132,11 @@ class Dataset:
         return int(self.features.shape[0])
 
     def extend(self, other: Dataset) -> Dataset:
-        return Dataset(np.concatenate([self.features, other.features]), np.concatenate([self.labels, other.labels]),
-                       np.concatenate([self.iteration, other.iteration]))  # fmt: skip
+        return Dataset(
+            np.concatenate([self.features, other.features]),
+            np.concatenate([self.labels, other.labels]),
+            np.concatenate([self.iteration, other.iteration]),
+        )
 
 
 @dataclass
@@ -144,15 +152,25 @@ class LinearStudent:
             a = a + self.b
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:  # fmt: skip
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, Any]:
         """The action for history inputs (one or a batch): ``state`` unchanged (the history is the input)."""
         return self.act(np.atleast_2d(observation))[0 if np.ndim(observation) == 1 else slice(None)], state
 
 
-def collect(expert: Any, env_kwargs: Mapping[str, Any], spec: HistorySpec, *, episodes: int, seed: int = DISTILL_SEED,
-            steps: int | None = None, student: Callable[[np.ndarray], np.ndarray] | None = None, beta: float = 1.0,
-            iteration: int = 0) -> tuple[Dataset, dict[str, float]]:  # fmt: skip
+def collect(
+    expert: Any,
+    env_kwargs: Mapping[str, Any],
+    spec: HistorySpec,
+    *,
+    episodes: int,
+    seed: int = DISTILL_SEED,
+    steps: int | None = None,
+    student: Callable[[np.ndarray], np.ndarray] | None = None,
+    beta: float = 1.0,
+    iteration: int = 0,
+) -> tuple[Dataset, dict[str, float]]:
     """Fly ``episodes`` seeded episodes (``seed + i``, ``steps`` long; default the env's) and record the history
     inputs and the expert's actions at every step of every running episode.
 
@@ -195,8 +213,10 @@ def collect(expert: Any, env_kwargs: Mapping[str, Any], spec: HistorySpec, *, ep
             break
     env.close()
     F, L = np.concatenate(feats), np.concatenate(labels)
-    stats = {"student_cost": float(cost[~by_expert].mean()) if (~by_expert).any() else float("nan"),
-             "expert_cost": float(cost[by_expert].mean()) if by_expert.any() else float("nan")}  # fmt: skip
+    stats = {
+        "student_cost": float(cost[~by_expert].mean()) if (~by_expert).any() else float("nan"),
+        "expert_cost": float(cost[by_expert].mean()) if by_expert.any() else float("nan"),
+    }
     return Dataset(F, L, np.full(len(F), int(iteration), dtype=np.int64)), stats
 
 
@@ -216,18 +236,34 @@ def fit_linear(data: Dataset, ridge: float = 1e-8, bias: bool = False) -> Linear
     return LinearStudent(W[:, :-1], W[:, -1]) if bias else LinearStudent(W)
 
 
-def behaviour_cloning(expert: Any, env_kwargs: Mapping[str, Any], spec: HistorySpec, *, episodes: int = 256,
-                      seed: int = DISTILL_SEED, steps: int | None = None,
-                      ridge: float = 1e-8) -> tuple[LinearStudent, Dataset]:  # fmt: skip
+def behaviour_cloning(
+    expert: Any,
+    env_kwargs: Mapping[str, Any],
+    spec: HistorySpec,
+    *,
+    episodes: int = 256,
+    seed: int = DISTILL_SEED,
+    steps: int | None = None,
+    ridge: float = 1e-8,
+) -> tuple[LinearStudent, Dataset]:
     """Fit a :class:`LinearStudent` to the expert's own episodes."""
     data, _ = collect(expert, env_kwargs, spec, episodes=episodes, seed=seed, steps=steps)
     return fit_linear(data, ridge), data
 
 
-def dagger(expert: Any, env_kwargs: Mapping[str, Any], spec: HistorySpec, *, iterations: int = 3,
-           episodes: int = 256, seed: int = DISTILL_SEED, steps: int | None = None, beta: float = 0.5,
-           ridge: float = 1e-8,
-           fit: Callable[[Dataset], Any] | None = None) -> tuple[Any, Dataset, list[dict[str, float]]]:  # fmt: skip
+def dagger(
+    expert: Any,
+    env_kwargs: Mapping[str, Any],
+    spec: HistorySpec,
+    *,
+    iterations: int = 3,
+    episodes: int = 256,
+    seed: int = DISTILL_SEED,
+    steps: int | None = None,
+    beta: float = 0.5,
+    ridge: float = 1e-8,
+    fit: Callable[[Dataset], Any] | None = None,
+) -> tuple[Any, Dataset, list[dict[str, float]]]:
     """DAgger: behaviour cloning (iteration 0), then ``iterations`` rounds of flying the student (an episode by the
     expert with probability ``beta^i``), labelling every visited step with the expert's action, aggregating and
     refitting (``fit``: :func:`fit_linear` by default; a student has ``act(features)``).
@@ -242,8 +278,17 @@ def dagger(expert: Any, env_kwargs: Mapping[str, Any], spec: HistorySpec, *, ite
     student = fit(data)
     log = [{"iteration": 0, "rows": len(data), "rms_error": _rms(student, data), **stats}]
     for i in range(1, int(iterations) + 1):
-        new, stats = collect(expert, env_kwargs, spec, episodes=episodes, seed=int(seed) + i * int(episodes),
-                             steps=steps, student=student.act, beta=float(beta) ** i, iteration=i)  # fmt: skip
+        new, stats = collect(
+            expert,
+            env_kwargs,
+            spec,
+            episodes=episodes,
+            seed=int(seed) + i * int(episodes),
+            steps=steps,
+            student=student.act,
+            beta=float(beta) ** i,
+            iteration=i,
+        )
         data = data.extend(new)
         student = fit(data)
         log.append({"iteration": i, "rows": len(data), "rms_error": _rms(student, data), **stats})
@@ -291,8 +336,16 @@ def _padded(x: np.ndarray, pad: int) -> np.ndarray:
     return np.concatenate([x, np.zeros((len(x), pad), dtype=x.dtype)], axis=1) if pad else x
 
 
-def fit_torch(policy: Any, data: Dataset, *, epochs: int = 20, batch_size: int = 4096, learning_rate: float = 1e-3,
-              seed: int = 0, pad: int = 0) -> TorchStudent:  # fmt: skip
+def fit_torch(
+    policy: Any,
+    data: Dataset,
+    *,
+    epochs: int = 20,
+    batch_size: int = 4096,
+    learning_rate: float = 1e-3,
+    seed: int = 0,
+    pad: int = 0,
+) -> TorchStudent:
     """Fit an SB3 policy's deterministic action to the labels (mean squared error, Adam, on the actor's parameters;
     ``pad`` zeros after the inputs, as :class:`TorchStudent`)."""
     import torch
@@ -316,8 +369,7 @@ def fit_torch(policy: Any, data: Dataset, *, epochs: int = 20, batch_size: int =
 
 
 def _critic_parameter(name: str) -> bool:
-    return any(part in name for part in ("value_net", "critic", "vf_features", "mlp_extractor.value", "log_std",
-                                         "qf"))  # fmt: skip
+    return any(part in name for part in ("value_net", "critic", "vf_features", "mlp_extractor.value", "log_std", "qf"))
 
 
 # --- the config key ``distill`` ------------------------------------------------------------------
@@ -369,8 +421,9 @@ def initialize(model: Any, config: Any, seed: int = 0) -> list[dict[str, float]]
     if spec_dc is None:
         return []
     if config.frame_stack not in (None, 1) or config.previous_action:
-        raise InvalidParameterError("distill needs the history input (history: {readings, actions}), not frame_stack "
-                                    "or previous_action")  # fmt: skip
+        raise InvalidParameterError(
+            "distill needs the history input (history: {readings, actions}), not frame_stack or previous_action"
+        )
     if config.normalize is not None and config.normalize.get("norm_obs", True):
         raise InvalidParameterError("distill needs normalize: {norm_obs: false} (the student is fitted on raw inputs)")
     spec = HistorySpec.parse(config.history) or HistorySpec(1, 0)
@@ -381,17 +434,33 @@ def initialize(model: Any, config: Any, seed: int = 0) -> list[dict[str, float]]
     from agents.learning.ars import ScaledLinearPolicy
 
     if isinstance(policy, ScaledLinearPolicy):
-        student, _, log = dagger(expert, env_kwargs, spec, iterations=spec_dc.iterations, episodes=spec_dc.episodes,
-                                 seed=seed0, steps=spec_dc.steps, beta=spec_dc.beta,
-                                 ridge=spec_dc.ridge)  # fmt: skip
+        student, _, log = dagger(
+            expert,
+            env_kwargs,
+            spec,
+            iterations=spec_dc.iterations,
+            episodes=spec_dc.episodes,
+            seed=seed0,
+            steps=spec_dc.steps,
+            beta=spec_dc.beta,
+            ridge=spec_dc.ridge,
+        )
         load_linear(policy, student)
         model.weights = _vector(policy)
         return log
 
     if _linear_actor(policy):  # a linear actor: the exact least-squares fit, as for ARS
-        student, _, log = dagger(expert, env_kwargs, spec, iterations=spec_dc.iterations, episodes=spec_dc.episodes,
-                                 seed=seed0, steps=spec_dc.steps, beta=spec_dc.beta,
-                                 ridge=spec_dc.ridge)  # fmt: skip
+        student, _, log = dagger(
+            expert,
+            env_kwargs,
+            spec,
+            iterations=spec_dc.iterations,
+            episodes=spec_dc.episodes,
+            seed=seed0,
+            steps=spec_dc.steps,
+            beta=spec_dc.beta,
+            ridge=spec_dc.ridge,
+        )
         load_linear_actor(policy, student)
         return log
     pad = 0
@@ -403,8 +472,17 @@ def initialize(model: Any, config: Any, seed: int = 0) -> list[dict[str, float]]
     def fit(data: Dataset) -> TorchStudent:
         return fit_torch(policy, data, epochs=spec_dc.epochs, learning_rate=spec_dc.learning_rate, seed=seed, pad=pad)
 
-    _, _, log = dagger(expert, env_kwargs, spec, iterations=spec_dc.iterations, episodes=spec_dc.episodes,
-                       seed=seed0, steps=spec_dc.steps, beta=spec_dc.beta, fit=fit)  # fmt: skip
+    _, _, log = dagger(
+        expert,
+        env_kwargs,
+        spec,
+        iterations=spec_dc.iterations,
+        episodes=spec_dc.episodes,
+        seed=seed0,
+        steps=spec_dc.steps,
+        beta=spec_dc.beta,
+        fit=fit,
+    )
     if hasattr(model, "actor_target") and hasattr(model, "actor"):  # TD3: the target starts as the actor
         model.actor_target.load_state_dict(model.actor.state_dict())
     return log
@@ -415,8 +493,11 @@ def _linear_actor(policy: Any) -> bool:
     scaled observation (``net_arch pi: []``)."""
     from agents.learning.policies import EquilibriumMlpPolicy, ScaledObservation
 
-    return (isinstance(policy, EquilibriumMlpPolicy) and isinstance(policy.pi_features_extractor, ScaledObservation)
-            and len(list(policy.mlp_extractor.policy_net.parameters())) == 0)  # fmt: skip
+    return (
+        isinstance(policy, EquilibriumMlpPolicy)
+        and isinstance(policy.pi_features_extractor, ScaledObservation)
+        and len(list(policy.mlp_extractor.policy_net.parameters())) == 0
+    )
 
 
 def load_linear_actor(policy: Any, student: LinearStudent) -> None:
@@ -446,8 +527,9 @@ def load_linear(policy: Any, student: LinearStudent) -> None:
     with torch.no_grad():
         layer.weight.copy_(torch.as_tensor(W, dtype=torch.float32))
         if layer.bias is not None:
-            layer.bias.copy_(torch.as_tensor(student.b if student.b is not None else np.zeros(W.shape[0]),
-                                             dtype=torch.float32))  # fmt: skip
+            layer.bias.copy_(
+                torch.as_tensor(student.b if student.b is not None else np.zeros(W.shape[0]), dtype=torch.float32)
+            )
 
 
 def _vector(policy: Any) -> Any:
@@ -467,8 +549,9 @@ class HistoryPolicy:
     def reset(self) -> None:
         self.history = None
 
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:  # fmt: skip
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, Any]:
         obs = np.asarray(observation, dtype=np.float32)
         single = obs.ndim == 1
         obs = obs[None] if single else obs
@@ -478,8 +561,11 @@ class HistoryPolicy:
             self.history.start(obs)
         else:
             self.history.observe(obs)
-            start = np.zeros(n, dtype=bool) if episode_start is None else np.broadcast_to(
-                np.asarray(episode_start, dtype=bool), (n,))
+            start = (
+                np.zeros(n, dtype=bool)
+                if episode_start is None
+                else np.broadcast_to(np.asarray(episode_start, dtype=bool), (n,))
+            )
             if start.any():
                 self.history.start(obs, start)
         action = self.student.act(self.history.features)

@@ -30,9 +30,14 @@ def inspect_run(run_dir: str | Path, which: str = "best", u_max: float = 5.0) ->
     lqr = LQRController.from_env(s, flow_speed=u)
     d = design_model(s, u).discrete
     z = np.linalg.eigvals(d.Ad - d.Bd @ K_pi)
-    learned = closed_loop_speeds(gain_function(policy) if s.observe_flow_speed else K_pi, s.params,
-                                 actuated=s.actuated, dt=s.dt, u_max=u_max,
-                                 n_grid=61 if s.observe_flow_speed else 201)  # fmt: skip
+    learned = closed_loop_speeds(
+        gain_function(policy) if s.observe_flow_speed else K_pi,
+        s.params,
+        actuated=s.actuated,
+        dt=s.dt,
+        u_max=u_max,
+        n_grid=61 if s.observe_flow_speed else 201,
+    )
     reference = closed_loop_speeds(lqr, u_max=u_max)
     return {
         "run_dir": str(run_dir),

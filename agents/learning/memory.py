@@ -51,8 +51,7 @@ class HistorySpec:
     def __post_init__(self) -> None:
         for name, value, low in (("readings", self.readings, 1), ("actions", self.actions, 0)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not low <= value <= MAX_LENGTH:
-                raise InvalidParameterError(f"history {name} must be an integer in {low}..{MAX_LENGTH}, got "
-                                            f"{value!r}")  # fmt: skip
+                raise InvalidParameterError(f"history {name} must be an integer in {low}..{MAX_LENGTH}, got {value!r}")
 
     @classmethod
     def parse(cls, value: Any) -> HistorySpec | None:
@@ -93,8 +92,7 @@ def history_space(spec: HistorySpec, observation_space: spaces.Space, action_spa
     lows = [observation_space.low.ravel()] * spec.readings + [action_space.low.ravel()] * spec.actions
     highs = [observation_space.high.ravel()] * spec.readings + [action_space.high.ravel()] * spec.actions
     dtype = observation_space.dtype
-    return spaces.Box(np.concatenate(lows).astype(dtype), np.concatenate(highs).astype(dtype),
-                      dtype=dtype)  # type: ignore[arg-type]  # fmt: skip
+    return spaces.Box(np.concatenate(lows).astype(dtype), np.concatenate(highs).astype(dtype), dtype=dtype)  # type: ignore[arg-type]
 
 
 class History:
@@ -105,8 +103,7 @@ class History:
     :attr:`features` is the (n, size) history observation (the module docstring's layout).
     """
 
-    def __init__(self, spec: HistorySpec, n: int, obs_dim: int, n_act: int,
-                 low: Any = -1.0, high: Any = 1.0) -> None:  # fmt: skip
+    def __init__(self, spec: HistorySpec, n: int, obs_dim: int, n_act: int, low: Any = -1.0, high: Any = 1.0) -> None:
         self.spec, self.n, self.obs_dim, self.n_act = spec, int(n), int(obs_dim), int(n_act)
         self.low = np.broadcast_to(np.asarray(low, dtype=np.float32), (self.n_act,))
         self.high = np.broadcast_to(np.asarray(high, dtype=np.float32), (self.n_act,))
@@ -167,8 +164,14 @@ class HistoryVectorEnv(gym.vector.VectorWrapper):
         box = env.single_action_space
         self.single_observation_space = history_space(parsed, env.single_observation_space, box)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, env.num_envs)
-        self.history = History(parsed, env.num_envs, int(np.prod(env.single_observation_space.shape)),
-                               int(np.prod(box.shape)), box.low, box.high)  # fmt: skip
+        self.history = History(
+            parsed,
+            env.num_envs,
+            int(np.prod(env.single_observation_space.shape)),
+            int(np.prod(box.shape)),
+            box.low,
+            box.high,
+        )
         self._restarting = np.zeros(env.num_envs, dtype=bool)
 
     def reset(self, *, seed: Any = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:

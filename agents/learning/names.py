@@ -33,8 +33,10 @@ from flutter_env.errors import InvalidParameterError
 __all__ = ["KINDS", "TRUST_HINT", "NameKind", "UntrustedNameError", "check_name", "name_kind", "resolve_name"]
 
 #: How to opt in, in every refusal.
-TRUST_HINT = ("if you trust the file, pass --trust-config (Python: trust_config=True); a trusted config runs the "
-              "code it names (see docs/guide/trust.md)")  # fmt: skip
+TRUST_HINT = (
+    "if you trust the file, pass --trust-config (Python: trust_config=True); a trusted config runs the "
+    "code it names (see docs/guide/trust.md)"
+)
 
 _PROJECT = ("agents", "flutter_env")
 
@@ -56,13 +58,15 @@ _SB3 = ("stable_baselines3", "sb3_contrib")
 _WRAPPER_ROOTS = ("gymnasium.wrappers", "stable_baselines3.common", "sb3_contrib.common.wrappers", *_PROJECT)
 KINDS: dict[str, NameKind] = {
     "env_wrapper": NameKind("a Gymnasium wrapper class", _WRAPPER_ROOTS, "gymnasium:Wrapper"),
-    "policy": NameKind("a Stable-Baselines3 policy class", (*_SB3, *_PROJECT),
-                       "stable_baselines3.common.policies:BasePolicy"),
+    "policy": NameKind(
+        "a Stable-Baselines3 policy class", (*_SB3, *_PROJECT), "stable_baselines3.common.policies:BasePolicy"
+    ),
     "activation_fn": NameKind("a torch.nn module class", ("torch.nn", *_PROJECT), "torch.nn:Module"),
     "features_extractor_class": NameKind("a torch.nn module class", (*_SB3, "torch.nn", *_PROJECT), "torch.nn:Module"),
     "optimizer_class": NameKind("a torch optimizer class", ("torch.optim", *_PROJECT), "torch.optim:Optimizer"),
-    "buffer_class": NameKind("a Stable-Baselines3 buffer class", (*_SB3, *_PROJECT),
-                             "stable_baselines3.common.buffers:BaseBuffer"),
+    "buffer_class": NameKind(
+        "a Stable-Baselines3 buffer class", (*_SB3, *_PROJECT), "stable_baselines3.common.buffers:BaseBuffer"
+    ),
     "class": NameKind("a class", ("gymnasium", "torch.nn", "torch.optim", *_SB3, *_PROJECT)),
 }
 
@@ -100,9 +104,11 @@ def check_name(path: Any, kind: str, what: str, *, trust: bool = False) -> str:
     if trust:
         return path
     if any(p.startswith("_") for p in parts) or not spec.allows(path):
-        raise UntrustedNameError(f"{what} {path!r} is outside the names a config may use without trust "
-                                 f"({spec.description} of {', '.join(spec.roots)}); nothing was imported; "
-                                 f"{TRUST_HINT}")  # fmt: skip
+        raise UntrustedNameError(
+            f"{what} {path!r} is outside the names a config may use without trust "
+            f"({spec.description} of {', '.join(spec.roots)}); nothing was imported; "
+            f"{TRUST_HINT}"
+        )
     return path
 
 
@@ -128,9 +134,13 @@ def resolve_name(path: Any, kind: str, what: str, *, trust: bool = False) -> Any
         return obj
     base = _base(spec)
     defined = getattr(obj, "__module__", None) or ""
-    if (not isinstance(obj, type) or (base is not None and not issubclass(obj, base))
-            or not spec.allows(defined + "." + obj.__name__)):  # fmt: skip
+    if (
+        not isinstance(obj, type)
+        or (base is not None and not issubclass(obj, base))
+        or not spec.allows(defined + "." + obj.__name__)
+    ):
         got = f"a class of {defined}" if isinstance(obj, type) else f"a {type(obj).__name__}"
-        raise UntrustedNameError(f"{what} {path!r} is not {spec.description} of {', '.join(spec.roots)} "
-                                 f"(it is {got}); {TRUST_HINT}")  # fmt: skip
+        raise UntrustedNameError(
+            f"{what} {path!r} is not {spec.description} of {', '.join(spec.roots)} (it is {got}); {TRUST_HINT}"
+        )
     return obj

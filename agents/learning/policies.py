@@ -47,8 +47,15 @@ from torch import nn
 from flutter_env.errors import InvalidParameterError
 from flutter_env.model import N_STATE
 
-__all__ = ["EquilibriumMlpPolicy", "EquilibriumSACPolicy", "EquilibriumTD3Policy", "QuadraticFeatures",
-           "ScaledCritic", "ScaledObservation", "rest_observation"]
+__all__ = [
+    "EquilibriumMlpPolicy",
+    "EquilibriumSACPolicy",
+    "EquilibriumTD3Policy",
+    "QuadraticFeatures",
+    "ScaledCritic",
+    "ScaledObservation",
+    "rest_observation",
+]
 
 
 def _speed_indices(observation_space: spaces.Space, speed_indices: Sequence[int] | None) -> list[int]:
@@ -81,8 +88,13 @@ class ScaledObservation(BaseFeaturesExtractor):
     ``speed_indices``: the observation entries that are the flow speed (default: all after the 8 states).
     """
 
-    def __init__(self, observation_space: spaces.Box, state_scale: float = 20.0, speed_scale: float = 1.0,
-                 speed_indices: Sequence[int] | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        observation_space: spaces.Box,
+        state_scale: float = 20.0,
+        speed_scale: float = 1.0,
+        speed_indices: Sequence[int] | None = None,
+    ) -> None:
         super().__init__(observation_space, features_dim=int(np.prod(observation_space.shape)))
         scale = np.full(observation_space.shape, float(state_scale), dtype=np.float32)
         idx = _speed_indices(observation_space, speed_indices)
@@ -100,8 +112,13 @@ class QuadraticFeatures(ScaledObservation):
     state; with these features a linear value head represents it exactly.
     """
 
-    def __init__(self, observation_space: spaces.Box, state_scale: float = 20.0, speed_scale: float = 1.0,
-                 speed_indices: Sequence[int] | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        observation_space: spaces.Box,
+        state_scale: float = 20.0,
+        speed_scale: float = 1.0,
+        speed_indices: Sequence[int] | None = None,
+    ) -> None:
         super().__init__(observation_space, state_scale, speed_scale, speed_indices)
         n = int(np.prod(observation_space.shape))
         self.expand = _Quadratic(n)
@@ -125,8 +142,9 @@ class _Quadratic(nn.Module):
         return th.cat([z, z[..., self._i] * z[..., self._j]], dim=-1)
 
 
-def _scaled_extractor(kwargs: dict[str, Any], state_scale: float, speed_scale: float,
-                      speed_indices: Sequence[int] | None) -> None:  # fmt: skip
+def _scaled_extractor(
+    kwargs: dict[str, Any], state_scale: float, speed_scale: float, speed_indices: Sequence[int] | None
+) -> None:
     """Use :class:`ScaledObservation` unless another features extractor is given."""
     if kwargs.get("features_extractor_class") is None:
         kwargs["features_extractor_class"] = ScaledObservation
@@ -157,9 +175,18 @@ class EquilibriumMlpPolicy(ActorCriticPolicy):
     (``net_arch pi: []``), a random perturbation of the gain held over ``sde_sample_freq`` steps.
     """
 
-    def __init__(self, observation_space: spaces.Box, action_space: spaces.Box, lr_schedule: Any,
-                 *args: Any, state_scale: float = 20.0, speed_scale: float = 1.0, quadratic_value: bool = False,
-                 speed_indices: Sequence[int] | None = None, **kwargs: Any) -> None:  # fmt: skip
+    def __init__(
+        self,
+        observation_space: spaces.Box,
+        action_space: spaces.Box,
+        lr_schedule: Any,
+        *args: Any,
+        state_scale: float = 20.0,
+        speed_scale: float = 1.0,
+        quadratic_value: bool = False,
+        speed_indices: Sequence[int] | None = None,
+        **kwargs: Any,
+    ) -> None:
         self._quadratic_value = bool(quadratic_value)
         if self._quadratic_value:
             kwargs["share_features_extractor"] = False
@@ -172,8 +199,12 @@ class EquilibriumMlpPolicy(ActorCriticPolicy):
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
-        data.update(state_scale=self._state_scale, speed_scale=self._speed_scale,
-                    quadratic_value=self._quadratic_value, speed_indices=self._speed_indices_arg)  # fmt: skip
+        data.update(
+            state_scale=self._state_scale,
+            speed_scale=self._speed_scale,
+            quadratic_value=self._quadratic_value,
+            speed_indices=self._speed_indices_arg,
+        )
         return data
 
     def _build_mlp_extractor(self) -> None:
@@ -186,8 +217,12 @@ class EquilibriumMlpPolicy(ActorCriticPolicy):
         kw = dict(self.features_extractor_kwargs)
         self.vf_features_extractor = QuadraticFeatures(self.observation_space, **kw)
         actor = self.mlp_extractor
-        critic = MlpExtractor(self.vf_features_extractor.features_dim, net_arch=self.net_arch,
-                              activation_fn=self.activation_fn, device=self.device)  # fmt: skip
+        critic = MlpExtractor(
+            self.vf_features_extractor.features_dim,
+            net_arch=self.net_arch,
+            activation_fn=self.activation_fn,
+            device=self.device,
+        )
         actor.value_net = critic.value_net
         actor.latent_dim_vf = critic.latent_dim_vf
 
@@ -196,8 +231,7 @@ class EquilibriumMlpPolicy(ActorCriticPolicy):
         return rest_observation(obs, self._speed_indices)
 
     def _mean_and_latent(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        features = BasePolicy.extract_features(self, _with_rest(obs, self._speed_indices),
-                                               self.pi_features_extractor)  # fmt: skip
+        features = BasePolicy.extract_features(self, _with_rest(obs, self._speed_indices), self.pi_features_extractor)
         latent = self.mlp_extractor.forward_actor(features)
         mean = self.action_net(latent)
         n = obs.shape[0]
@@ -285,8 +319,14 @@ SQUASHES = ("tanh", "clip")
 class EquilibriumTD3Actor(TD3Actor):
     """TD3's deterministic actor with ``squash(mu(obs) - mu(obs_rest))``: zero at rest, within ``[-1, 1]``."""
 
-    def __init__(self, *args: Any, squash: str = "tanh", speed_indices: Sequence[int] = (),
-                 output_init: float | None = None, **kwargs: Any) -> None:  # fmt: skip
+    def __init__(
+        self,
+        *args: Any,
+        squash: str = "tanh",
+        speed_indices: Sequence[int] = (),
+        output_init: float | None = None,
+        **kwargs: Any,
+    ) -> None:
         super().__init__(*args, **kwargs)
         if squash not in SQUASHES:
             raise InvalidParameterError(f"squash must be one of {SQUASHES}, got {squash!r}")
@@ -294,8 +334,15 @@ class EquilibriumTD3Actor(TD3Actor):
         self.speed_indices = list(speed_indices)
         from stable_baselines3.common.preprocessing import get_action_dim
 
-        self.mu = nn.Sequential(*create_mlp(self.features_dim, get_action_dim(self.action_space), self.net_arch,
-                                            self.activation_fn, squash_output=False))  # fmt: skip
+        self.mu = nn.Sequential(
+            *create_mlp(
+                self.features_dim,
+                get_action_dim(self.action_space),
+                self.net_arch,
+                self.activation_fn,
+                squash_output=False,
+            )
+        )
         _init_output(self.mu[-1], output_init)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
@@ -334,8 +381,9 @@ class _OffPolicyExtras:
 
     def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> ContinuousCritic:
         kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)  # type: ignore[attr-defined]
-        critic = ScaledCritic(**kwargs, action_scale=self._extra["action_scale"],
-                              quadratic=self._extra["quadratic_critic"])  # fmt: skip
+        critic = ScaledCritic(
+            **kwargs, action_scale=self._extra["action_scale"], quadratic=self._extra["quadratic_critic"]
+        )
         return critic.to(self.device)  # type: ignore[attr-defined]
 
 
@@ -348,27 +396,53 @@ class EquilibriumTD3Policy(_OffPolicyExtras, TD3Policy):
     ``action_scale`` and ``quadratic_critic`` (of :class:`ScaledCritic`).
     """
 
-    def __init__(self, observation_space: spaces.Box, action_space: spaces.Box, lr_schedule: Any, *args: Any,
-                 state_scale: float = 20.0, speed_scale: float = 1.0, speed_indices: Sequence[int] | None = None,
-                 squash: str = "tanh", output_init: float | None = None, action_scale: float = 1.0,
-                 quadratic_critic: bool = False, **kwargs: Any) -> None:  # fmt: skip
-        self._setup_extras(observation_space, kwargs, {
-            "state_scale": state_scale, "speed_scale": speed_scale, "speed_indices": speed_indices, "squash": squash,
-            "output_init": output_init, "action_scale": action_scale, "quadratic_critic": quadratic_critic})
+    def __init__(
+        self,
+        observation_space: spaces.Box,
+        action_space: spaces.Box,
+        lr_schedule: Any,
+        *args: Any,
+        state_scale: float = 20.0,
+        speed_scale: float = 1.0,
+        speed_indices: Sequence[int] | None = None,
+        squash: str = "tanh",
+        output_init: float | None = None,
+        action_scale: float = 1.0,
+        quadratic_critic: bool = False,
+        **kwargs: Any,
+    ) -> None:
+        self._setup_extras(
+            observation_space,
+            kwargs,
+            {
+                "state_scale": state_scale,
+                "speed_scale": speed_scale,
+                "speed_indices": speed_indices,
+                "squash": squash,
+                "output_init": output_init,
+                "action_scale": action_scale,
+                "quadratic_critic": quadratic_critic,
+            },
+        )
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> EquilibriumTD3Actor:
         kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
-        return EquilibriumTD3Actor(**kwargs, squash=self._extra["squash"], speed_indices=self._rest_keep,
-                                   output_init=self._extra["output_init"]).to(self.device)  # fmt: skip
+        return EquilibriumTD3Actor(
+            **kwargs,
+            squash=self._extra["squash"],
+            speed_indices=self._rest_keep,
+            output_init=self._extra["output_init"],
+        ).to(self.device)
 
 
 # --- SAC -------------------------------------------------------------------------------------------
 class EquilibriumSACActor(SACActor):
     """SAC's squashed-Gaussian actor with the mean ``mu(obs) - mu(obs_rest)`` before the tanh."""
 
-    def __init__(self, *args: Any, speed_indices: Sequence[int] = (), output_init: float | None = None,
-                 **kwargs: Any) -> None:  # fmt: skip
+    def __init__(
+        self, *args: Any, speed_indices: Sequence[int] = (), output_init: float | None = None, **kwargs: Any
+    ) -> None:
         super().__init__(*args, **kwargs)
         _init_output(self.mu, output_init)
         if self.use_sde:
@@ -397,16 +471,36 @@ class EquilibriumSACPolicy(_OffPolicyExtras, SACPolicy):
     (as :class:`EquilibriumTD3Policy`).
     """
 
-    def __init__(self, observation_space: spaces.Box, action_space: spaces.Box, lr_schedule: Any, *args: Any,
-                 state_scale: float = 20.0, speed_scale: float = 1.0, speed_indices: Sequence[int] | None = None,
-                 output_init: float | None = None, action_scale: float = 1.0, quadratic_critic: bool = False,
-                 **kwargs: Any) -> None:  # fmt: skip
-        self._setup_extras(observation_space, kwargs, {
-            "state_scale": state_scale, "speed_scale": speed_scale, "speed_indices": speed_indices,
-            "output_init": output_init, "action_scale": action_scale, "quadratic_critic": quadratic_critic})
+    def __init__(
+        self,
+        observation_space: spaces.Box,
+        action_space: spaces.Box,
+        lr_schedule: Any,
+        *args: Any,
+        state_scale: float = 20.0,
+        speed_scale: float = 1.0,
+        speed_indices: Sequence[int] | None = None,
+        output_init: float | None = None,
+        action_scale: float = 1.0,
+        quadratic_critic: bool = False,
+        **kwargs: Any,
+    ) -> None:
+        self._setup_extras(
+            observation_space,
+            kwargs,
+            {
+                "state_scale": state_scale,
+                "speed_scale": speed_scale,
+                "speed_indices": speed_indices,
+                "output_init": output_init,
+                "action_scale": action_scale,
+                "quadratic_critic": quadratic_critic,
+            },
+        )
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> EquilibriumSACActor:
         kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
-        return EquilibriumSACActor(**kwargs, speed_indices=self._rest_keep,
-                                   output_init=self._extra["output_init"]).to(self.device)  # fmt: skip
+        return EquilibriumSACActor(**kwargs, speed_indices=self._rest_keep, output_init=self._extra["output_init"]).to(
+            self.device
+        )

@@ -41,15 +41,34 @@ from flutter_env.errors import InvalidParameterError, require
 from flutter_env.model import N_STATE
 from flutter_env.plant.config import EnvConfig
 
-__all__ = ["LearnedPolicy", "ObsStats", "PolicyMemory", "damaged_files", "evaluate_run", "linearize", "load_model",
-           "load_policy", "read_json", "read_normalization", "save_normalization"]
+__all__ = [
+    "LearnedPolicy",
+    "ObsStats",
+    "PolicyMemory",
+    "damaged_files",
+    "evaluate_run",
+    "linearize",
+    "load_model",
+    "load_policy",
+    "read_json",
+    "read_normalization",
+    "save_normalization",
+]
 
 RESUME_HINT = "continue it with `flutter-env train --resume --out {run}` or remove it"
 #: What to do with a run folder whose file is damaged.
 RETRAIN_HINT = "remove {run} and train again"
 #: What a reader of a damaged file may raise (the zip, zlib, pickle and numpy readers).
-_READ_ERRORS = (ValueError, KeyError, EOFError, OSError, RuntimeError, zipfile.BadZipFile, zlib.error,
-                pickle.UnpicklingError)  # fmt: skip
+_READ_ERRORS = (
+    ValueError,
+    KeyError,
+    EOFError,
+    OSError,
+    RuntimeError,
+    zipfile.BadZipFile,
+    zlib.error,
+    pickle.UnpicklingError,
+)
 
 
 def read_json(path: str | Path, hint: str | None = None) -> Any:
@@ -76,7 +95,7 @@ def _zip_problem(path: Path) -> str | None:
             fh.seek(max(0, size - 65_557))  # the end record (22 bytes) and the longest comment
             tail = fh.read()
         end = tail.rfind(b"PK\x05\x06")
-        if end < 0 or end + 22 + int.from_bytes(tail[end + 20:end + 22], "little") != len(tail):
+        if end < 0 or end + 22 + int.from_bytes(tail[end + 20 : end + 22], "little") != len(tail):
             return "not a readable zip file (truncated: no end record at the end of the file)"
         with zipfile.ZipFile(path) as zf:
             bad = zf.testzip()
@@ -135,9 +154,11 @@ def save_normalization(path: str | Path, vec_normalize: Any) -> None:
     """Write ``vec_normalize``'s acting statistics to ``path`` (``.npz``, atomically, no pickle)."""
     import io
 
-    arrays: dict[str, Any] = {"clip_obs": np.float64(vec_normalize.clip_obs),
-                              "epsilon": np.float64(vec_normalize.epsilon),
-                              "norm_obs": np.bool_(vec_normalize.norm_obs)}  # fmt: skip
+    arrays: dict[str, Any] = {
+        "clip_obs": np.float64(vec_normalize.clip_obs),
+        "epsilon": np.float64(vec_normalize.epsilon),
+        "norm_obs": np.bool_(vec_normalize.norm_obs),
+    }
     if vec_normalize.norm_obs:
         arrays["mean"] = np.asarray(vec_normalize.obs_rms.mean, dtype=np.float64)
         arrays["var"] = np.asarray(vec_normalize.obs_rms.var, dtype=np.float64)
@@ -157,14 +178,20 @@ def read_normalization(npz: Path, pkl: Path | None = None) -> ObsStats | None:
                     return ObsStats(np.array(data["mean"]), np.array(data["var"]), clip, eps)
                 return ObsStats(None, None, clip, eps)
         except _READ_ERRORS as exc:
-            raise InvalidParameterError(f"{npz} is damaged (not readable normalization statistics: {exc}); "
-                                        f"{RETRAIN_HINT.format(run=npz.parent)}") from None  # fmt: skip
+            raise InvalidParameterError(
+                f"{npz} is damaged (not readable normalization statistics: {exc}); "
+                f"{RETRAIN_HINT.format(run=npz.parent)}"
+            ) from None
     if pkl is not None and pkl.exists():
         with pkl.open("rb") as fh:
             vn = pickle.load(fh)  # a run folder is trusted input (see the module docstring)
         rms = vn.obs_rms if getattr(vn, "norm_obs", False) else None
-        return ObsStats(None if rms is None else np.asarray(rms.mean), None if rms is None else np.asarray(rms.var),
-                        float(vn.clip_obs), float(vn.epsilon))  # fmt: skip
+        return ObsStats(
+            None if rms is None else np.asarray(rms.mean),
+            None if rms is None else np.asarray(rms.var),
+            float(vn.clip_obs),
+            float(vn.epsilon),
+        )
     return None
 
 
@@ -260,16 +287,20 @@ class LearnedPolicy:
         stack[:, -d:] = obs
         return stack
 
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:  # fmt: skip
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, Any]:
         obs = np.asarray(observation, dtype=np.float32)
         if not self.stateful:
             return self._act(self.normalize(obs), deterministic), state
         single = obs.ndim == 1
         batch = obs[None] if single else obs
         n = batch.shape[0]
-        start = np.ones(n, dtype=bool) if episode_start is None else np.broadcast_to(
-            np.asarray(episode_start, dtype=bool), (n,)).copy()
+        start = (
+            np.ones(n, dtype=bool)
+            if episode_start is None
+            else np.broadcast_to(np.asarray(episode_start, dtype=bool), (n,)).copy()
+        )
         memory = state if isinstance(state, PolicyMemory) else PolicyMemory()
         if self.history is not None:
             return self._predict_history(batch, memory, start, single, deterministic)
@@ -281,8 +312,11 @@ class LearnedPolicy:
             previous[start] = 0.0
             batch = np.concatenate([batch, previous], axis=1)
         # statistics of the stacked observation (how flutter-env trains) or of one frame (before stacking)
-        after_stack = self.frame_stack > 1 and self.obs_rms is not None and \
-            np.shape(self.obs_rms.mean)[-1] == batch.shape[-1] * self.frame_stack
+        after_stack = (
+            self.frame_stack > 1
+            and self.obs_rms is not None
+            and np.shape(self.obs_rms.mean)[-1] == batch.shape[-1] * self.frame_stack
+        )
         if not after_stack:
             batch = self.normalize(batch)
         if self.frame_stack > 1:
@@ -297,8 +331,9 @@ class LearnedPolicy:
             previous = np.clip(np.asarray(action, dtype=np.float32).reshape(n, -1), space.low, space.high)
         return (action[0] if single else action), PolicyMemory(stack, lstm, previous)
 
-    def _predict_history(self, batch: np.ndarray, memory: PolicyMemory, start: np.ndarray, single: bool,
-                         deterministic: bool) -> tuple[np.ndarray, Any]:  # fmt: skip
+    def _predict_history(
+        self, batch: np.ndarray, memory: PolicyMemory, start: np.ndarray, single: bool, deterministic: bool
+    ) -> tuple[np.ndarray, Any]:
         """:class:`~agents.learning.memory.History`'s input, as :class:`~agents.learning.vec_env.VecHistory`
         trained it: the rows that start an episode begin from zeros, the others take the new reading."""
         from agents.learning.memory import History
@@ -339,8 +374,9 @@ def load_model(cls: Any, path: str | Path, hint: str | None = None, **kwargs: An
         try:
             return cls.load(str(path), device="cpu", **kwargs)
         except (EOFError, zipfile.BadZipFile, zlib.error, pickle.UnpicklingError) as exc:
-            raise InvalidParameterError(f"{path} is damaged (not a readable {cls.__name__} model: {exc}); "
-                                        f"{what}") from None  # fmt: skip
+            raise InvalidParameterError(
+                f"{path} is damaged (not a readable {cls.__name__} model: {exc}); {what}"
+            ) from None
 
 
 def _env_config(config: dict[str, Any]) -> EnvConfig:
@@ -377,8 +413,10 @@ def load_policy(run_dir: str | Path, which: str = "best", *, allow_incomplete: b
     if which not in ("best", "final"):
         raise InvalidParameterError(f"which must be 'best' or 'final', got {which!r}")
     if run.is_dir() and not is_complete(run) and not (run / "run.json").is_file():
-        raise InvalidParameterError(f"{run} is not a run folder of flutter-env train (no run.json and no "
-                                    f"{COMPLETE}); give the folder a training wrote (train --out)")  # fmt: skip
+        raise InvalidParameterError(
+            f"{run} is not a run folder of flutter-env train (no run.json and no "
+            f"{COMPLETE}); give the folder a training wrote (train --out)"
+        )
     if not allow_incomplete:
         require_complete(run, "run folder", resume_hint=RESUME_HINT.format(run=run))
     prefix = "best_" if which == "best" else ""
@@ -391,8 +429,9 @@ def load_policy(run_dir: str | Path, which: str = "best", *, allow_incomplete: b
     try:
         config = yaml.safe_load(config_file.read_text(encoding="utf-8"))
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise InvalidParameterError(f"{config_file} is damaged (not valid YAML: {' '.join(str(exc).split())}); "
-                                    f"{RETRAIN_HINT.format(run=run)}") from None  # fmt: skip
+        raise InvalidParameterError(
+            f"{config_file} is damaged (not valid YAML: {' '.join(str(exc).split())}); {RETRAIN_HINT.format(run=run)}"
+        ) from None
     if not isinstance(config, dict):
         raise InvalidParameterError(f"{config_file} is damaged (not a mapping); {RETRAIN_HINT.format(run=run)}")
     try:
@@ -405,17 +444,27 @@ def load_policy(run_dir: str | Path, which: str = "best", *, allow_incomplete: b
     if _norm_obs_configured(config) and (stats is None or not stats.norm_obs):
         raise InvalidParameterError(
             f"{run}: the run normalizes observations (normalize: {config.get('normalize')}) but {npz.name} is "
-            "missing; the policy cannot act without its statistics")
+            "missing; the policy cannot act without its statistics"
+        )
     obs_rms = stats if stats is not None and stats.norm_obs else None
     clip, eps = (stats.clip_obs, stats.epsilon) if stats is not None else (10.0, 1e-8)
     from agents.learning.config import ALGORITHMS
 
     algo = ALGORITHMS.get(str(config.get("algo", "ppo")))
-    return LearnedPolicy(model, obs_rms, clip, eps, _env_config(config), config, run,
-                         frame_stack=int(config.get("frame_stack") or 1),
-                         recurrent=bool(algo is not None and algo.recurrent),
-                         previous_action=bool(config.get("previous_action", False)),
-                         history=_history_spec(config), privileged=_privileged_dim(config))  # fmt: skip
+    return LearnedPolicy(
+        model,
+        obs_rms,
+        clip,
+        eps,
+        _env_config(config),
+        config,
+        run,
+        frame_stack=int(config.get("frame_stack") or 1),
+        recurrent=bool(algo is not None and algo.recurrent),
+        previous_action=bool(config.get("previous_action", False)),
+        history=_history_spec(config),
+        privileged=_privileged_dim(config),
+    )
 
 
 def _privileged_dim(config: dict[str, Any]) -> int:
@@ -440,7 +489,8 @@ def _require_state_feedback(policy: LearnedPolicy) -> None:
         raise InvalidParameterError(
             f"linearize needs a memoryless policy of the state (observation='state', no frame stack, not "
             f"recurrent); this one observes {s.observation!r}"
-            f"{' with memory' if policy.stateful else ''}")
+            f"{' with memory' if policy.stateful else ''}"
+        )
 
 
 def _deterministic_action(net: Any, z: Any) -> Any:
@@ -478,8 +528,11 @@ def linearize(policy: LearnedPolicy, flow_speed: float | None = None) -> FloatAr
         obs[-1] = u
     net = policy.model.policy
     mean = torch.zeros(s.obs_dim) if policy.obs_rms is None else torch.as_tensor(policy.obs_rms.mean).float()
-    std = torch.ones(s.obs_dim) if policy.obs_rms is None else torch.sqrt(
-        torch.as_tensor(policy.obs_rms.var).float() + policy.epsilon)
+    std = (
+        torch.ones(s.obs_dim)
+        if policy.obs_rms is None
+        else torch.sqrt(torch.as_tensor(policy.obs_rms.var).float() + policy.epsilon)
+    )
 
     def torque(x: torch.Tensor) -> torch.Tensor:
         full = torch.cat([x, torch.as_tensor(obs[N_STATE:])])
@@ -501,8 +554,9 @@ def gain_function(policy: LearnedPolicy) -> FloatArray | Callable[[float], Float
     return linearize(policy)
 
 
-def evaluate_run(run_dir: str | Path, episodes: int = 200, which: str = "best", *,
-                 allow_incomplete: bool = False) -> dict[str, Any]:  # fmt: skip
+def evaluate_run(
+    run_dir: str | Path, episodes: int = 200, which: str = "best", *, allow_incomplete: bool = False
+) -> dict[str, Any]:
     """The targets of a run: its policy and the reference (LQR; LQG for sensor observations) on matched
     held-out test episodes.
 

@@ -81,8 +81,9 @@ class VecPrivileged(VecEnvWrapper):
 
     def reset(self) -> np.ndarray:
         obs = self.venv.reset()
-        return np.concatenate([np.asarray(obs, dtype=np.float32), privileged_vector(self.native.last_info,
-                                                                                    self.fields)], axis=1)
+        return np.concatenate(
+            [np.asarray(obs, dtype=np.float32), privileged_vector(self.native.last_info, self.fields)], axis=1
+        )
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
@@ -91,7 +92,8 @@ class VecPrivileged(VecEnvWrapper):
             if "terminal_observation" in infos[i]:
                 last = privileged_vector(self.native.terminal_info(i), self.fields)[0]
                 infos[i]["terminal_observation"] = np.concatenate(
-                    [np.asarray(infos[i]["terminal_observation"], dtype=np.float32), last])
+                    [np.asarray(infos[i]["terminal_observation"], dtype=np.float32), last]
+                )
         return np.concatenate([np.asarray(obs, dtype=np.float32), extra], axis=1), rewards, dones, infos
 
 
@@ -99,9 +101,16 @@ class PrivilegedCriticPolicy(EquilibriumMlpPolicy):
     """:class:`~agents.learning.policies.EquilibriumMlpPolicy` whose actor sees the observation without its last
     ``privileged_dim`` entries (zeros in their place) and whose critic sees all of it."""
 
-    def __init__(self, observation_space: spaces.Box, action_space: spaces.Box, lr_schedule: Any, *args: Any,
-                 privileged_dim: int = 0, speed_indices: Sequence[int] | None = None,
-                 **kwargs: Any) -> None:  # fmt: skip
+    def __init__(
+        self,
+        observation_space: spaces.Box,
+        action_space: spaces.Box,
+        lr_schedule: Any,
+        *args: Any,
+        privileged_dim: int = 0,
+        speed_indices: Sequence[int] | None = None,
+        **kwargs: Any,
+    ) -> None:
         n = int(np.prod(observation_space.shape))
         if isinstance(privileged_dim, bool) or not isinstance(privileged_dim, int) or not 0 < privileged_dim < n:
             raise InvalidParameterError(f"privileged_dim must be an integer in 1..{n - 1}, got {privileged_dim!r}")

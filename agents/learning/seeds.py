@@ -25,8 +25,16 @@ import numpy as np
 from agents.storage import replacing, write_json, write_text
 from flutter_env.errors import InvalidParameterError, require
 
-__all__ = ["TARGET", "aggregate", "format_table", "iqm_interval", "parse_seeds", "run_sweep_task", "sweep_tasks",
-           "time_to_target"]
+__all__ = [
+    "TARGET",
+    "aggregate",
+    "format_table",
+    "iqm_interval",
+    "parse_seeds",
+    "run_sweep_task",
+    "sweep_tasks",
+    "time_to_target",
+]
 
 #: The total cost ratio whose first crossing on the held-out set is the "time to target".
 TARGET = 1.05
@@ -51,13 +59,24 @@ def group_name(algo: str, scenario: str | None) -> str:
     return algo + (f"-{scenario}" if scenario else "")
 
 
-def sweep_tasks(out: str | Path, algos: Sequence[str], scenarios: Sequence[str | None], seeds: Sequence[int],
-                **common: Any) -> list[dict[str, Any]]:  # fmt: skip
+def sweep_tasks(
+    out: str | Path, algos: Sequence[str], scenarios: Sequence[str | None], seeds: Sequence[int], **common: Any
+) -> list[dict[str, Any]]:
     """One task (plain data) per ``(algo, scenario, seed)``; ``common`` goes to :func:`run_sweep_task`."""
     out = Path(out)
-    return [{"name": f"{group_name(a, sc)} seed {s}", "algo": a, "scenario": sc, "seed": int(s),
-             "run_dir": str(out / group_name(a, sc) / f"seed{s}"), **common}
-            for a in algos for sc in scenarios for s in seeds]  # fmt: skip
+    return [
+        {
+            "name": f"{group_name(a, sc)} seed {s}",
+            "algo": a,
+            "scenario": sc,
+            "seed": int(s),
+            "run_dir": str(out / group_name(a, sc) / f"seed{s}"),
+            **common,
+        }
+        for a in algos
+        for sc in scenarios
+        for s in seeds
+    ]
 
 
 def run_sweep_task(task: Mapping[str, Any]) -> dict[str, Any]:
@@ -71,8 +90,13 @@ def run_sweep_task(task: Mapping[str, Any]) -> dict[str, Any]:
     from agents.learning.train import check_env_kwargs, train
     from agents.storage import is_complete
 
-    config = load_config(task.get("config"), env_id=task.get("env", "TwoPlateWing-v0"), scenario=task.get("scenario"),
-                         algo=task["algo"], trust_config=bool(task.get("trust_config")))  # fmt: skip
+    config = load_config(
+        task.get("config"),
+        env_id=task.get("env", "TwoPlateWing-v0"),
+        scenario=task.get("scenario"),
+        algo=task["algo"],
+        trust_config=bool(task.get("trust_config")),
+    )
     config.env_kwargs.update(dict(task.get("env_kwargs") or {}))
     check_env_kwargs(config.env_kwargs)
     run_dir = Path(task["run_dir"])
@@ -80,16 +104,34 @@ def run_sweep_task(task: Mapping[str, Any]) -> dict[str, Any]:
     kwargs.setdefault("progress_bar", False)
     # --resume over a sweep: continue the interrupted runs, reuse the complete ones, train the missing ones
     resume = bool(task.get("resume")) and (run_dir / "run.json").is_file() and not is_complete(run_dir)
-    result = train(config, run_dir, seed=int(task["seed"]), timesteps=task.get("timesteps"), resume=resume,
-                   command=task.get("command"), **kwargs)  # fmt: skip
+    result = train(
+        config,
+        run_dir,
+        seed=int(task["seed"]),
+        timesteps=task.get("timesteps"),
+        resume=resume,
+        command=task.get("command"),
+        **kwargs,
+    )
     ev = result.evaluation or {}
-    return {"algo": task["algo"], "scenario": task.get("scenario"), "seed": int(task["seed"]),
-            "run_dir": str(run_dir), "reused": result.reused, "resumed_from": result.resumed_from,
-            "train_seconds": result.wall_time, "timesteps": result.timesteps, "reference": ev.get("reference"),
-            "episodes": ev.get("episodes"), "total_cost_ratio": ev.get("total_cost_ratio"),
-            "cost_ratio": ev.get("cost_ratio"), "stabilized_rate": (ev.get("policy") or {}).get("stabilized_rate"),
-            "episode_cost_ratios": ev.get("episode_cost_ratios"), "curve": result.curve,
-            "time_to_target": time_to_target(result.curve)}  # fmt: skip
+    return {
+        "algo": task["algo"],
+        "scenario": task.get("scenario"),
+        "seed": int(task["seed"]),
+        "run_dir": str(run_dir),
+        "reused": result.reused,
+        "resumed_from": result.resumed_from,
+        "train_seconds": result.wall_time,
+        "timesteps": result.timesteps,
+        "reference": ev.get("reference"),
+        "episodes": ev.get("episodes"),
+        "total_cost_ratio": ev.get("total_cost_ratio"),
+        "cost_ratio": ev.get("cost_ratio"),
+        "stabilized_rate": (ev.get("policy") or {}).get("stabilized_rate"),
+        "episode_cost_ratios": ev.get("episode_cost_ratios"),
+        "curve": result.curve,
+        "time_to_target": time_to_target(result.curve),
+    }
 
 
 def time_to_target(curve: Sequence[Mapping[str, Any]], target: float = TARGET) -> float | None:
@@ -120,8 +162,8 @@ def iqm_interval(values: Any, reps: int = 20_000, seed: int = 0) -> tuple[float,
         with warnings.catch_warnings():  # arch's notice about rliable's RandomState argument
             warnings.simplefilter("ignore", FutureWarning)
             point, interval = rly.get_interval_estimates(
-                {"x": scores}, lambda s: np.array([iqm(s)]), reps=reps,
-                random_state=np.random.RandomState(seed))  # fmt: skip
+                {"x": scores}, lambda s: np.array([iqm(s)]), reps=reps, random_state=np.random.RandomState(seed)
+            )
     finally:
         np.random.set_state(saved)  # noqa: NPY002
     return float(point["x"][0]), float(interval["x"][0, 0]), float(interval["x"][1, 0])
@@ -158,22 +200,41 @@ def aggregate(results: Sequence[Mapping[str, Any]], out: str | Path | None = Non
         runs = sorted(runs, key=lambda r: r["seed"])
         scored = [r for r in runs if r.get("total_cost_ratio") is not None]
         entry: dict[str, Any] = {
-            "algo": runs[0]["algo"], "scenario": runs[0].get("scenario"), "seeds": [r["seed"] for r in runs],
+            "algo": runs[0]["algo"],
+            "scenario": runs[0].get("scenario"),
+            "seeds": [r["seed"] for r in runs],
             "reference": scored[0].get("reference") if scored else None,
             "episodes": scored[0].get("episodes") if scored else None,
-            "per_seed": [{k: r.get(k) for k in ("seed", "total_cost_ratio", "cost_ratio", "stabilized_rate",
-                                                 "train_seconds", "time_to_target", "timesteps", "run_dir")}
-                         for r in runs],
-        }  # fmt: skip
+            "per_seed": [
+                {
+                    k: r.get(k)
+                    for k in (
+                        "seed",
+                        "total_cost_ratio",
+                        "cost_ratio",
+                        "stabilized_rate",
+                        "train_seconds",
+                        "time_to_target",
+                        "timesteps",
+                        "run_dir",
+                    )
+                }
+                for r in runs
+            ],
+        }
         if scored:
             for key in ("total_cost_ratio", "cost_ratio"):
                 iqm, lo, hi = iqm_interval([r[key] for r in scored])
                 entry[key] = {"iqm": iqm, "ci95": [lo, hi], "median": float(np.median([r[key] for r in scored]))}
-            entry["stabilized_rate"] = {"min": min(r["stabilized_rate"] for r in scored),
-                                        "mean": float(np.mean([r["stabilized_rate"] for r in scored]))}  # fmt: skip
+            entry["stabilized_rate"] = {
+                "min": min(r["stabilized_rate"] for r in scored),
+                "mean": float(np.mean([r["stabilized_rate"] for r in scored])),
+            }
             entry["all_stabilized"] = all(r["stabilized_rate"] == 1.0 for r in scored)
-        entry["time_to_target"] = {"median": _median([r.get("time_to_target") for r in runs]),
-                                   "reached": sum(r.get("time_to_target") is not None for r in runs)}  # fmt: skip
+        entry["time_to_target"] = {
+            "median": _median([r.get("time_to_target") for r in runs]),
+            "reached": sum(r.get("time_to_target") is not None for r in runs),
+        }
         entry["train_seconds_median"] = float(np.median([r["train_seconds"] for r in runs]))
         summary["groups"][name] = entry
     if out is not None:
@@ -187,8 +248,9 @@ def aggregate(results: Sequence[Mapping[str, Any]], out: str | Path | None = Non
         curves = {n: [r["curve"] for r in groups[n] if r.get("curve")] for n in groups}
         if any(any(e.get("best_test_total_cost_ratio") is not None for c in cs for e in c) for cs in curves.values()):
             plot_curves(curves, out / "curves.png")
-        summary["files"] = [str(out / f) for f in ("aggregate.json", "aggregate.md", "profile.png", "curves.png")
-                            if (out / f).exists()]  # fmt: skip
+        summary["files"] = [
+            str(out / f) for f in ("aggregate.json", "aggregate.md", "profile.png", "curves.png") if (out / f).exists()
+        ]
     return summary
 
 
@@ -198,22 +260,27 @@ def _fmt(x: Any, digits: int = 3) -> str:
 
 def format_table(summary: Mapping[str, Any]) -> str:
     """The aggregate as a markdown table."""
-    lines = [f"| run | seeds | IQM sum J / sum J_ref [95% CI] | IQM mean J / J_ref [95% CI] | stabilized (min over "
-             f"seeds) | time to <= {summary['target']:g} (median) | train s (median) |",
-             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        f"| run | seeds | IQM sum J / sum J_ref [95% CI] | IQM mean J / J_ref [95% CI] | stabilized (min over "
+        f"seeds) | time to <= {summary['target']:g} (median) | train s (median) |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for name, g in summary["groups"].items():
         tot, mean = g.get("total_cost_ratio"), g.get("cost_ratio")
         t = g["time_to_target"]
-        cell = (f"{_fmt(t['median'], 1)} s ({t['reached']}/{len(g['seeds'])} reached)" if t["median"] is not None
-                else f"not reached ({t['reached']}/{len(g['seeds'])})")  # fmt: skip
-        against = (f"vs {g['reference']}, {g['episodes']} ep." if g.get("reference") is not None
-                   else "no held-out test")  # fmt: skip
+        cell = (
+            f"{_fmt(t['median'], 1)} s ({t['reached']}/{len(g['seeds'])} reached)"
+            if t["median"] is not None
+            else f"not reached ({t['reached']}/{len(g['seeds'])})"
+        )
+        against = f"vs {g['reference']}, {g['episodes']} ep." if g.get("reference") is not None else "no held-out test"
         lines.append(
             f"| {name} ({against}) | {len(g['seeds'])} | "
             f"{_fmt(tot and tot['iqm'], 4)} [{_fmt(tot and tot['ci95'][0], 4)}, {_fmt(tot and tot['ci95'][1], 4)}] | "
             f"{_fmt(mean and mean['iqm'], 4)} [{_fmt(mean and mean['ci95'][0], 4)}, "
             f"{_fmt(mean and mean['ci95'][1], 4)}] | "
-            f"{_fmt(g.get('stabilized_rate', {}).get('min'))} | {cell} | {_fmt(g['train_seconds_median'], 1)} |")
+            f"{_fmt(g.get('stabilized_rate', {}).get('min'))} | {cell} | {_fmt(g['train_seconds_median'], 1)} |"
+        )
     return "\n".join(lines)
 
 
@@ -233,12 +300,19 @@ def plot_profile(ratios: Mapping[str, Sequence[Sequence[float]]], path: Path, re
     from rliable import library as rly
 
     lo = 0.98
-    hi = max(1.3, min(3.0, max(float(np.quantile(np.concatenate([np.ravel(v) for v in runs]), 0.99))
-                                for runs in ratios.values())))  # fmt: skip
+    hi = max(
+        1.3,
+        min(
+            3.0, max(float(np.quantile(np.concatenate([np.ravel(v) for v in runs]), 0.99)) for runs in ratios.values())
+        ),
+    )
     taus = np.linspace(lo, hi, 121)
     # rliable counts scores above tau: with scores -ratio and thresholds -tau that is ratio below tau
-    scores = {name: -np.array([np.asarray(r, dtype=float) for r in runs]) for name, runs in ratios.items()
-              if len({len(r) for r in runs}) == 1}  # fmt: skip
+    scores = {
+        name: -np.array([np.asarray(r, dtype=float) for r in runs])
+        for name, runs in ratios.items()
+        if len({len(r) for r in runs}) == 1
+    }
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FutureWarning)
         profiles, bands = rly.create_performance_profile(scores, -taus, reps=reps)
@@ -272,8 +346,11 @@ def plot_curves(curves: Mapping[str, Sequence[Sequence[Mapping[str, Any]]]], pat
     for name, runs in curves.items():
         rows = []
         for curve in runs:
-            points = [(e["seconds"], e["best_test_total_cost_ratio"]) for e in curve
-                      if e.get("best_test_total_cost_ratio") is not None]  # fmt: skip
+            points = [
+                (e["seconds"], e["best_test_total_cost_ratio"])
+                for e in curve
+                if e.get("best_test_total_cost_ratio") is not None
+            ]
             if not points:
                 continue
             t, y = np.array(points).T
@@ -287,11 +364,11 @@ def plot_curves(curves: Mapping[str, Sequence[Sequence[Mapping[str, Any]]]], pat
             continue
         color = None
         for ax in axes:
-            line = ax.plot(grid[ok], np.median(Y[:, ok], axis=0), color=color,
-                           label=f"{name} (median of {len(rows)})")[0]  # fmt: skip
+            line = ax.plot(grid[ok], np.median(Y[:, ok], axis=0), color=color, label=f"{name} (median of {len(rows)})")[
+                0
+            ]
             color = line.get_color()
-            ax.fill_between(grid[ok], Y[:, ok].min(axis=0), Y[:, ok].max(axis=0), color=color, alpha=0.2,
-                            linewidth=0)  # fmt: skip
+            ax.fill_between(grid[ok], Y[:, ok].min(axis=0), Y[:, ok].max(axis=0), color=color, alpha=0.2, linewidth=0)
     for ax in axes:
         ax.axhline(TARGET, color="0.3", linestyle="--", linewidth=0.8, label=f"target {TARGET:g}")
         ax.axhline(1.0, color="0.5", linewidth=0.8)

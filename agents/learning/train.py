@@ -69,11 +69,26 @@ from agents.storage import (
 )
 from flutter_env.errors import InvalidParameterError, require
 
-__all__ = ["TrainResult", "TrainingInterrupted", "check_env_kwargs", "make_eval_env", "make_training_env",
-           "package_versions", "previous_action_indices", "resume_conflicts", "run_spec", "speed_indices", "train",
-           "train_run", "validate_training"]
-_NATIVE_WRAPPERS = ("gymnasium.wrappers.TimeLimit", "gymnasium.wrappers.time_limit.TimeLimit",
-                    "agents.learning.wrappers.FailurePenalty")  # fmt: skip
+__all__ = [
+    "TrainResult",
+    "TrainingInterrupted",
+    "check_env_kwargs",
+    "make_eval_env",
+    "make_training_env",
+    "package_versions",
+    "previous_action_indices",
+    "resume_conflicts",
+    "run_spec",
+    "speed_indices",
+    "train",
+    "train_run",
+    "validate_training",
+]
+_NATIVE_WRAPPERS = (
+    "gymnasium.wrappers.TimeLimit",
+    "gymnasium.wrappers.time_limit.TimeLimit",
+    "agents.learning.wrappers.FailurePenalty",
+)
 #: Checkpoint folders kept while training (the newest is the one ``--resume`` uses).
 KEEP_CHECKPOINTS = 2
 RESUME = "flutter-env train --resume --out {run}"
@@ -84,8 +99,7 @@ def package_versions() -> dict[str, str]:
     import importlib.metadata as md
 
     out = {"python": platform.python_version()}
-    for name in ("flutter-env", "numpy", "scipy", "gymnasium", "control", "stable-baselines3", "sb3-contrib",
-                 "torch"):  # fmt: skip
+    for name in ("flutter-env", "numpy", "scipy", "gymnasium", "control", "stable-baselines3", "sb3-contrib", "torch"):
         try:
             out[name] = md.version(name)
         except md.PackageNotFoundError:
@@ -128,9 +142,11 @@ def validate_training(config: TrainConfig, vec_env: str, checkpoint_freq: int) -
     if vec_env == "native":
         _native_options(config)
     if vec_env == "subproc" and checkpoint_freq:
-        raise InvalidParameterError("vec_env='subproc' cannot be checkpointed (its environments' state stays in the "
-                                    "worker processes): use 'native' or 'dummy', or checkpoint_freq=0 "
-                                    "(--checkpoint-freq 0)")  # fmt: skip
+        raise InvalidParameterError(
+            "vec_env='subproc' cannot be checkpointed (its environments' state stays in the "
+            "worker processes): use 'native' or 'dummy', or checkpoint_freq=0 "
+            "(--checkpoint-freq 0)"
+        )
 
 
 def _native_options(config: TrainConfig) -> tuple[int | None, dict[str, Any] | None]:
@@ -141,7 +157,8 @@ def _native_options(config: TrainConfig) -> tuple[int | None, dict[str, Any] | N
         if name not in _NATIVE_WRAPPERS:
             raise InvalidParameterError(
                 f"env_wrapper {name!r} cannot be applied to the native vector env (it supports TimeLimit and "
-                f"FailurePenalty); train with vec_env='dummy' or 'subproc'")
+                f"FailurePenalty); train with vec_env='dummy' or 'subproc'"
+            )
         allowed = {"max_episode_steps"} if name.endswith("TimeLimit") else {"per_step", "max_episode_steps"}
         unknown = set(kwargs) - allowed
         if unknown:
@@ -153,7 +170,8 @@ def _native_options(config: TrainConfig) -> tuple[int | None, dict[str, Any] | N
     if penalty is not None and "max_episode_steps" in penalty and penalty["max_episode_steps"] != steps:
         raise InvalidParameterError(
             f"FailurePenalty max_episode_steps = {penalty['max_episode_steps']} differs from the training "
-            f"episode length {steps}; the native vector env counts the remaining steps of its own episodes")
+            f"episode length {steps}; the native vector env counts the remaining steps of its own episodes"
+        )
     return steps, penalty
 
 
@@ -193,8 +211,14 @@ def make_training_env(config: TrainConfig, seed: int, vec_env: str = "native") -
 
         cls = DummyVecEnv if vec_env == "dummy" else SubprocVecEnv
         wrap = _apply_wrappers(config.env_wrapper, config.trust_config)
-        env = make_vec_env(config.env_id, n_envs=config.n_envs, seed=seed, env_kwargs=config.env_kwargs,
-                           wrapper_class=wrap, vec_env_cls=cls)  # fmt: skip
+        env = make_vec_env(
+            config.env_id,
+            n_envs=config.n_envs,
+            seed=seed,
+            env_kwargs=config.env_kwargs,
+            wrapper_class=wrap,
+            vec_env_cls=cls,
+        )
     else:
         raise InvalidParameterError(f"vec_env must be 'native', 'dummy' or 'subproc', got {vec_env!r}")
     env.seed(seed)
@@ -331,22 +355,39 @@ class TrainingInterrupted(KeyboardInterrupt):
         self.run_dir = Path(run_dir)
         self.timesteps = int(timesteps)
         self.checkpoint = checkpoint
-        kept = (f"the checkpoint at {checkpoint} timesteps in {self.run_dir / 'checkpoints'}" if checkpoint
-                else f"no checkpoint yet (the run restarts from the beginning) in {self.run_dir}")  # fmt: skip
-        super().__init__(f"training interrupted at {self.timesteps} timesteps; kept {kept}; resume with "
-                         f"`{RESUME.format(run=self.run_dir)}`")  # fmt: skip
+        kept = (
+            f"the checkpoint at {checkpoint} timesteps in {self.run_dir / 'checkpoints'}"
+            if checkpoint
+            else f"no checkpoint yet (the run restarts from the beginning) in {self.run_dir}"
+        )
+        super().__init__(
+            f"training interrupted at {self.timesteps} timesteps; kept {kept}; resume with "
+            f"`{RESUME.format(run=self.run_dir)}`"
+        )
 
 
-def run_spec(config: TrainConfig, seed: int, timesteps: int, vec_env: str, eval_episodes: int,
-             eval_freq: int) -> dict[str, Any]:  # fmt: skip
+def run_spec(
+    config: TrainConfig, seed: int, timesteps: int, vec_env: str, eval_episodes: int, eval_freq: int
+) -> dict[str, Any]:
     """Everything that determines a run's models (as plain data): equal specs train equal models."""
-    return json.loads(json.dumps({"config": config.to_dict(), "seed": int(seed), "timesteps": int(timesteps),
-                                  "vec_env": vec_env, "eval_episodes": int(eval_episodes),
-                                  "eval_freq": int(eval_freq), "eval_seed": EVAL_SEED}))  # fmt: skip
+    return json.loads(
+        json.dumps(
+            {
+                "config": config.to_dict(),
+                "seed": int(seed),
+                "timesteps": int(timesteps),
+                "vec_env": vec_env,
+                "eval_episodes": int(eval_episodes),
+                "eval_freq": int(eval_freq),
+                "eval_seed": EVAL_SEED,
+            }
+        )
+    )
 
 
-def _differences(a: Mapping[str, Any], b: Mapping[str, Any], prefix: str = "",
-                 labels: tuple[str, str] = ("there", "now")) -> list[str]:  # fmt: skip
+def _differences(
+    a: Mapping[str, Any], b: Mapping[str, Any], prefix: str = "", labels: tuple[str, str] = ("there", "now")
+) -> list[str]:
     out = []
     for key in sorted(set(a) | set(b)):
         va, vb = a.get(key), b.get(key)
@@ -373,8 +414,7 @@ def _plain(value: Any) -> Any:
     return json.loads(json.dumps(value))
 
 
-def resume_conflicts(spec: Mapping[str, Any], given: Mapping[str, Any],
-                     config: TrainConfig | None = None) -> list[str]:  # fmt: skip
+def resume_conflicts(spec: Mapping[str, Any], given: Mapping[str, Any], config: TrainConfig | None = None) -> list[str]:
     """The options given to resume a run that disagree with the run's :func:`run_spec`, one line each.
 
     ``given`` maps option names (``"--algo"``, ``"--seed"``, ``"--timesteps"``, ``"--vec-env"``,
@@ -389,12 +429,21 @@ def resume_conflicts(spec: Mapping[str, Any], given: Mapping[str, Any],
     from flutter_env.plant.config import EnvConfig
 
     recorded = dict(spec.get("config") or {})
-    run_values = {"--algo": recorded.get("algo", "ppo"), "--seed": spec.get("seed"),
-                  "--timesteps": spec.get("timesteps"), "--vec-env": spec.get("vec_env"),
-                  "--eval-episodes": spec.get("eval_episodes"), "--eval-freq": spec.get("eval_freq"),
-                  "--env": recorded.get("env_id"), "--scenario": recorded.get("scenario")}  # fmt: skip
-    out = [f"{option} {value} (the run's is {run_values[option]})" for option, value in given.items()
-           if option in run_values and value is not None and _plain(value) != run_values[option]]  # fmt: skip
+    run_values = {
+        "--algo": recorded.get("algo", "ppo"),
+        "--seed": spec.get("seed"),
+        "--timesteps": spec.get("timesteps"),
+        "--vec-env": spec.get("vec_env"),
+        "--eval-episodes": spec.get("eval_episodes"),
+        "--eval-freq": spec.get("eval_freq"),
+        "--env": recorded.get("env_id"),
+        "--scenario": recorded.get("scenario"),
+    }
+    out = [
+        f"{option} {value} (the run's is {run_values[option]})"
+        for option, value in given.items()
+        if option in run_values and value is not None and _plain(value) != run_values[option]
+    ]
     env = dict(recorded.get("env_kwargs") or {})
     defaults = {k: p.default for k, p in inspect.signature(EnvConfig).parameters.items()}
     for key, value in dict(given.get("--env-kwargs") or {}).items():
@@ -446,8 +495,11 @@ def _rng_state() -> dict[str, Any]:
     import torch
 
     # SB3 draws minibatches, replay samples and action noise from numpy's legacy global generator
-    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),  # noqa: NPY002
-            "python": random.getstate()}
+    return {
+        "torch": torch.get_rng_state(),
+        "numpy": np.random.get_state(),  # noqa: NPY002
+        "python": random.getstate(),
+    }
 
 
 def _restore_rng(state: Mapping[str, Any]) -> None:
@@ -473,9 +525,16 @@ def _latest_checkpoint(run_dir: Path) -> Path | None:
 class _Run:
     """The evaluations, best model, learning curve and checkpoints of one training (a callback's state)."""
 
-    def __init__(self, run_dir: Path, config: TrainConfig, eval_episodes: int, eval_freq: int,
-                 checkpoint_freq: int, curve_episodes: int,
-                 on_evaluation: Callable[[dict[str, Any]], None] | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        run_dir: Path,
+        config: TrainConfig,
+        eval_episodes: int,
+        eval_freq: int,
+        checkpoint_freq: int,
+        curve_episodes: int,
+        on_evaluation: Callable[[dict[str, Any]], None] | None = None,
+    ) -> None:
         from agents.evaluation import reference_controller, rollout
 
         self.run_dir = run_dir
@@ -488,14 +547,31 @@ class _Run:
         self.env_kwargs = dict(config.env_kwargs)
         # the yardstick's costs on the same episodes, for the logged ratios only (never seen by the learner)
         _, ref = reference_controller(self.env_kwargs)
-        self.ref_eval = rollout(ref, episodes=self.eval_episodes, seed=EVAL_SEED, env_kwargs=self.env_kwargs,
-                                check_free_motion=False).cost if self.eval_episodes else None  # fmt: skip
-        self.ref_test = rollout(ref, episodes=self.curve_episodes, seed=TEST_SEED, env_kwargs=self.env_kwargs,
-                                check_free_motion=False).cost if self.curve_episodes else None  # fmt: skip
-        self.state: dict[str, Any] = {"next_eval": self.eval_freq, "next_checkpoint": self.checkpoint_freq,
-                                      "best_cost": np.inf, "best_timesteps": None, "best_test_ratio": None,
-                                      "evaluations": [], "clock": 0.0, "held_out_seconds": 0.0,
-                                      "checkpoint": None}  # fmt: skip
+        self.ref_eval = (
+            rollout(
+                ref, episodes=self.eval_episodes, seed=EVAL_SEED, env_kwargs=self.env_kwargs, check_free_motion=False
+            ).cost
+            if self.eval_episodes
+            else None
+        )
+        self.ref_test = (
+            rollout(
+                ref, episodes=self.curve_episodes, seed=TEST_SEED, env_kwargs=self.env_kwargs, check_free_motion=False
+            ).cost
+            if self.curve_episodes
+            else None
+        )
+        self.state: dict[str, Any] = {
+            "next_eval": self.eval_freq,
+            "next_checkpoint": self.checkpoint_freq,
+            "best_cost": np.inf,
+            "best_timesteps": None,
+            "best_test_ratio": None,
+            "evaluations": [],
+            "clock": 0.0,
+            "held_out_seconds": 0.0,
+            "checkpoint": None,
+        }
         self.segment_start = time.perf_counter()
         self.clock_base = 0.0
         self.held_out_segment = 0.0
@@ -513,33 +589,49 @@ class _Run:
         vn = model.get_vec_normalize_env()
         stats = None
         if vn is not None and vn.norm_obs:
-            stats = ObsStats(np.array(vn.obs_rms.mean), np.array(vn.obs_rms.var), float(vn.clip_obs),
-                             float(vn.epsilon))  # fmt: skip
-        return LearnedPolicy(model, stats, stats.clip_obs if stats else 10.0, stats.epsilon if stats else 1e-8,
-                             EnvConfig(**self.env_kwargs), self.config.to_dict(),
-                             frame_stack=self.config.frame_stack or 1,
-                             recurrent=self.config.algorithm.recurrent,
-                             previous_action=self.config.previous_action,
-                             history=HistorySpec.parse(self.config.history),
-                             privileged=_privileged_dim(self.config))  # fmt: skip
+            stats = ObsStats(np.array(vn.obs_rms.mean), np.array(vn.obs_rms.var), float(vn.clip_obs), float(vn.epsilon))
+        return LearnedPolicy(
+            model,
+            stats,
+            stats.clip_obs if stats else 10.0,
+            stats.epsilon if stats else 1e-8,
+            EnvConfig(**self.env_kwargs),
+            self.config.to_dict(),
+            frame_stack=self.config.frame_stack or 1,
+            recurrent=self.config.algorithm.recurrent,
+            previous_action=self.config.previous_action,
+            history=HistorySpec.parse(self.config.history),
+            privileged=_privileged_dim(self.config),
+        )
 
     def evaluate(self, model: Any) -> None:
         from agents.evaluation import rollout
 
         policy = self.policy(model)
-        J = rollout(policy, episodes=self.eval_episodes, seed=EVAL_SEED, env_kwargs=self.env_kwargs,
-                    check_free_motion=False).cost  # fmt: skip
+        J = rollout(
+            policy, episodes=self.eval_episodes, seed=EVAL_SEED, env_kwargs=self.env_kwargs, check_free_motion=False
+        ).cost
         cost = float(J.mean())
         s = self.state
-        entry = {"timesteps": int(model.num_timesteps), "seconds": self.clock(), "eval_cost": cost,
-                 "eval_total_cost_ratio": float(J.sum() / self.ref_eval.sum()), "best": False}  # fmt: skip
+        entry = {
+            "timesteps": int(model.num_timesteps),
+            "seconds": self.clock(),
+            "eval_cost": cost,
+            "eval_total_cost_ratio": float(J.sum() / self.ref_eval.sum()),
+            "best": False,
+        }
         if cost < s["best_cost"]:
             s["best_cost"], s["best_timesteps"], entry["best"] = cost, int(model.num_timesteps), True
             self.save_model(model, "best_")
             if self.curve_episodes:
                 t0 = time.perf_counter()
-                Jt = rollout(policy, episodes=self.curve_episodes, seed=TEST_SEED, env_kwargs=self.env_kwargs,
-                             check_free_motion=False).cost  # fmt: skip
+                Jt = rollout(
+                    policy,
+                    episodes=self.curve_episodes,
+                    seed=TEST_SEED,
+                    env_kwargs=self.env_kwargs,
+                    check_free_motion=False,
+                ).cost
                 s["best_test_ratio"] = float(Jt.sum() / self.ref_test.sum())
                 spent = time.perf_counter() - t0
                 self.held_out_segment += spent
@@ -566,9 +658,13 @@ class _Run:
 
         ev = self.state["evaluations"]
         buf = io.BytesIO()
-        np.savez(buf, timesteps=np.array([e["timesteps"] for e in ev], dtype=np.int64),
-                 results=np.array([[-e["eval_cost"]] for e in ev]), seconds=np.array([e["seconds"] for e in ev]),
-                 eval_total_cost_ratio=np.array([e["eval_total_cost_ratio"] for e in ev]))  # fmt: skip
+        np.savez(
+            buf,
+            timesteps=np.array([e["timesteps"] for e in ev], dtype=np.int64),
+            results=np.array([[-e["eval_cost"]] for e in ev]),
+            seconds=np.array([e["seconds"] for e in ev]),
+            eval_total_cost_ratio=np.array([e["eval_total_cost_ratio"] for e in ev]),
+        )
         write_bytes(self.run_dir / "evaluations.npz", buf.getvalue())
 
     def checkpoint(self, model: Any, torch_state: Any) -> None:
@@ -585,17 +681,22 @@ class _Run:
             rng["torch"] = torch_state
         self.state["clock"] = self.clock()
         self.state["checkpoint"] = int(model.num_timesteps)
-        state = {"timesteps": int(model.num_timesteps), "env": _env_state(model.get_env()), "rng": rng,
-                 "run": copy.deepcopy(self.state),
-                 "action_space_rng": copy.deepcopy(model.action_space.np_random.bit_generator.state)}  # fmt: skip
+        state = {
+            "timesteps": int(model.num_timesteps),
+            "env": _env_state(model.get_env()),
+            "rng": rng,
+            "run": copy.deepcopy(self.state),
+            "action_space_rng": copy.deepcopy(model.action_space.np_random.bit_generator.state),
+        }
         with (tmp / "state.pkl").open("wb") as fh:
             pickle.dump(state, fh)
         final = folder / name
         shutil.rmtree(final, ignore_errors=True)
         os.replace(tmp, final)
         write_json(folder / "latest.json", {"dir": name, "timesteps": int(model.num_timesteps)})
-        kept = sorted((p for p in folder.iterdir() if p.is_dir() and p.name.startswith("step-")),
-                      key=lambda p: int(p.name[5:]))  # fmt: skip
+        kept = sorted(
+            (p for p in folder.iterdir() if p.is_dir() and p.name.startswith("step-")), key=lambda p: int(p.name[5:])
+        )
         for old in kept[:-KEEP_CHECKPOINTS]:
             shutil.rmtree(old, ignore_errors=True)
 
@@ -660,9 +761,15 @@ def _reuse(run_dir: Path, test_episodes: int) -> TrainResult:
     curve_path = run_dir / "curve.json"
     curve = read_json(curve_path) if curve_path.is_file() else []
     requested = meta.get("requested_timesteps")
-    return TrainResult(run_dir, float(meta.get("train_seconds") or 0.0), int(meta.get("timesteps") or 0),
-                       evaluation if test_episodes else None, reused=True, curve=curve,
-                       requested_timesteps=None if requested is None else int(requested))  # fmt: skip
+    return TrainResult(
+        run_dir,
+        float(meta.get("train_seconds") or 0.0),
+        int(meta.get("timesteps") or 0),
+        evaluation if test_episodes else None,
+        reused=True,
+        curve=curve,
+        requested_timesteps=None if requested is None else int(requested),
+    )
 
 
 def train(
@@ -748,8 +855,12 @@ def train(
     total = int(timesteps) if timesteps is not None else config.n_timesteps
     if total < 1:
         raise InvalidParameterError(f"timesteps must be >= 1, got {total}")
-    for name, value in (("eval_episodes", eval_episodes), ("test_episodes", test_episodes),
-                        ("curve_episodes", curve_episodes), ("checkpoint_freq", checkpoint_freq)):  # fmt: skip
+    for name, value in (
+        ("eval_episodes", eval_episodes),
+        ("test_episodes", test_episodes),
+        ("curve_episodes", curve_episodes),
+        ("checkpoint_freq", checkpoint_freq),
+    ):
         if int(value) < 0:
             raise InvalidParameterError(f"{name} must be >= 0, got {value}")
     if eval_freq < 1:
@@ -773,40 +884,75 @@ def train(
         if is_complete(run_dir) and same and not damaged:
             return _reuse(run_dir, test_episodes)
         if damaged and not replace:
-            raise InvalidParameterError(f"{run_dir} holds this run, but {'; '.join(damaged)}: it cannot be reused; "
-                                        f"remove {run_dir} and train again")  # fmt: skip
+            raise InvalidParameterError(
+                f"{run_dir} holds this run, but {'; '.join(damaged)}: it cannot be reused; "
+                f"remove {run_dir} and train again"
+            )
         if replace:
             shutil.rmtree(run_dir)
         elif is_complete(run_dir):
             diff = _differences(stored or {}, spec)
-            raise InvalidParameterError(f"{run_dir} holds a complete run of another configuration ("
-                                        f"{'; '.join(diff[:4]) or 'no run.json'}); choose another --out")  # fmt: skip
+            raise InvalidParameterError(
+                f"{run_dir} holds a complete run of another configuration ("
+                f"{'; '.join(diff[:4]) or 'no run.json'}); choose another --out"
+            )
         elif stored is None:
-            raise InvalidParameterError(f"{run_dir} is not empty and holds no run (no run.json); choose another "
-                                        "--out")  # fmt: skip
+            raise InvalidParameterError(f"{run_dir} is not empty and holds no run (no run.json); choose another --out")
         elif not resume:
-            raise IncompleteRunError(f"{run_dir} is an incomplete run folder (interrupted or still running); "
-                                     f"continue it with `{RESUME.format(run=run_dir)}` or remove it")  # fmt: skip
+            raise IncompleteRunError(
+                f"{run_dir} is an incomplete run folder (interrupted or still running); "
+                f"continue it with `{RESUME.format(run=run_dir)}` or remove it"
+            )
         elif not same:
             diff = _differences(stored, spec)
-            raise InvalidParameterError(f"cannot resume {run_dir}: it is a run of another configuration ("
-                                        f"{'; '.join(diff[:4])})")  # fmt: skip
+            raise InvalidParameterError(
+                f"cannot resume {run_dir}: it is a run of another configuration ({'; '.join(diff[:4])})"
+            )
         else:
             checkpoint_dir = _latest_checkpoint(run_dir)
     elif resume:
         raise InvalidParameterError(f"{run_dir} holds no interrupted run to resume")
-    return _train(config, run_dir, spec, checkpoint_dir, seed=seed, total=total, vec_env=vec_env,
-                  eval_episodes=eval_episodes, eval_freq=eval_freq, checkpoint_freq=checkpoint_freq,
-                  progress_bar=progress_bar, verbose=verbose, test_episodes=test_episodes,
-                  curve_episodes=curve_episodes, command=command, callbacks=callbacks,
-                  on_evaluation=on_evaluation)  # fmt: skip
+    return _train(
+        config,
+        run_dir,
+        spec,
+        checkpoint_dir,
+        seed=seed,
+        total=total,
+        vec_env=vec_env,
+        eval_episodes=eval_episodes,
+        eval_freq=eval_freq,
+        checkpoint_freq=checkpoint_freq,
+        progress_bar=progress_bar,
+        verbose=verbose,
+        test_episodes=test_episodes,
+        curve_episodes=curve_episodes,
+        command=command,
+        callbacks=callbacks,
+        on_evaluation=on_evaluation,
+    )
 
 
-def _train(config: TrainConfig, run_dir: Path, spec: dict[str, Any], checkpoint_dir: Path | None, *, seed: int,
-           total: int, vec_env: str, eval_episodes: int, eval_freq: int, checkpoint_freq: int, progress_bar: bool,
-           verbose: int, test_episodes: int, curve_episodes: int, command: Sequence[str] | None,
-           callbacks: Sequence[Any],
-           on_evaluation: Callable[[dict[str, Any]], None] | None) -> TrainResult:  # fmt: skip
+def _train(
+    config: TrainConfig,
+    run_dir: Path,
+    spec: dict[str, Any],
+    checkpoint_dir: Path | None,
+    *,
+    seed: int,
+    total: int,
+    vec_env: str,
+    eval_episodes: int,
+    eval_freq: int,
+    checkpoint_freq: int,
+    progress_bar: bool,
+    verbose: int,
+    test_episodes: int,
+    curve_episodes: int,
+    command: Sequence[str] | None,
+    callbacks: Sequence[Any],
+    on_evaluation: Callable[[dict[str, Any]], None] | None,
+) -> TrainResult:
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
@@ -815,24 +961,43 @@ def _train(config: TrainConfig, run_dir: Path, spec: dict[str, Any], checkpoint_
     set_random_seed(seed)
     env = make_training_env(config, seed, vec_env)
     try:
-        model, run, resumed_from = _build_model(config, run_dir, env, checkpoint_dir, seed=seed, verbose=verbose,
-                                                eval_episodes=eval_episodes, eval_freq=eval_freq,
-                                                checkpoint_freq=checkpoint_freq, curve_episodes=curve_episodes,
-                                                on_evaluation=on_evaluation)  # fmt: skip
+        model, run, resumed_from = _build_model(
+            config,
+            run_dir,
+            env,
+            checkpoint_dir,
+            seed=seed,
+            verbose=verbose,
+            eval_episodes=eval_episodes,
+            eval_freq=eval_freq,
+            checkpoint_freq=checkpoint_freq,
+            curve_episodes=curve_episodes,
+            on_evaluation=on_evaluation,
+        )
     except BaseException:
         env.close()
         raise
     # everything is built: only now does the folder become a run (run.json first, the marker last)
     run_dir.mkdir(parents=True, exist_ok=True)
     if checkpoint_dir is None and not (run_dir / "run.json").is_file():
-        write_json(run_dir / "run.json", {"spec": spec, "command": list(command) if command is not None
-                                          else list(sys.argv), "versions": package_versions(),
-                                          "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")})  # fmt: skip
+        write_json(
+            run_dir / "run.json",
+            {
+                "spec": spec,
+                "command": list(command) if command is not None else list(sys.argv),
+                "versions": package_versions(),
+                "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            },
+        )
     callback = CallbackList([_callback(run, algo.off_policy), *callbacks])
     try:
         with _fast_distributions():
-            model.learn(total_timesteps=total - int(model.num_timesteps), callback=callback,
-                        progress_bar=progress_bar, reset_num_timesteps=checkpoint_dir is None)  # fmt: skip
+            model.learn(
+                total_timesteps=total - int(model.num_timesteps),
+                callback=callback,
+                progress_bar=progress_bar,
+                reset_num_timesteps=checkpoint_dir is None,
+            )
     except KeyboardInterrupt:
         env.close()
         raise TrainingInterrupted(run_dir, int(model.num_timesteps), run.state["checkpoint"]) from None
@@ -873,13 +1038,25 @@ def _train(config: TrainConfig, run_dir: Path, spec: dict[str, Any], checkpoint_
     mark_complete(run_dir, timesteps=trained, requested_timesteps=total, seed=seed, algo=config.algo)
     with contextlib.suppress(FileNotFoundError):
         shutil.rmtree(run_dir / "checkpoints")
-    return TrainResult(run_dir, wall, trained, evaluation, resumed_from=resumed_from, curve=curve,
-                       requested_timesteps=total)  # fmt: skip
+    return TrainResult(
+        run_dir, wall, trained, evaluation, resumed_from=resumed_from, curve=curve, requested_timesteps=total
+    )
 
 
-def _build_model(config: TrainConfig, run_dir: Path, env: Any, checkpoint_dir: Path | None, *, seed: int,
-                 verbose: int, eval_episodes: int, eval_freq: int, checkpoint_freq: int, curve_episodes: int,
-                 on_evaluation: Callable[[dict[str, Any]], None] | None) -> tuple[Any, _Run, int | None]:  # fmt: skip
+def _build_model(
+    config: TrainConfig,
+    run_dir: Path,
+    env: Any,
+    checkpoint_dir: Path | None,
+    *,
+    seed: int,
+    verbose: int,
+    eval_episodes: int,
+    eval_freq: int,
+    checkpoint_freq: int,
+    curve_episodes: int,
+    on_evaluation: Callable[[dict[str, Any]], None] | None,
+) -> tuple[Any, _Run, int | None]:
     """The model (new, or the checkpoint's with every generator restored), the run's state and where it resumed."""
     from agents.learning.policy_io import load_model
 
@@ -892,11 +1069,19 @@ def _build_model(config: TrainConfig, run_dir: Path, env: Any, checkpoint_dir: P
             with (checkpoint_dir / "state.pkl").open("rb") as fh:
                 state = pickle.load(fh)  # our own checkpoint (a run folder is trusted input)
         except (EOFError, pickle.UnpicklingError, ValueError) as exc:
-            raise InvalidParameterError(f"{checkpoint_dir / 'state.pkl'} is damaged ({exc}); the run cannot be "
-                                        f"resumed: remove {run_dir} and train again") from None  # fmt: skip
-        model = load_model(cls, checkpoint_dir / "model.zip", hint=f"the run cannot be resumed: remove {run_dir} and "
-                           "train again", env=env, force_reset=False,
-                           tensorboard_log=_tensorboard(run_dir), verbose=verbose)  # fmt: skip
+            raise InvalidParameterError(
+                f"{checkpoint_dir / 'state.pkl'} is damaged ({exc}); the run cannot be "
+                f"resumed: remove {run_dir} and train again"
+            ) from None
+        model = load_model(
+            cls,
+            checkpoint_dir / "model.zip",
+            hint=f"the run cannot be resumed: remove {run_dir} and train again",
+            env=env,
+            force_reset=False,
+            tensorboard_log=_tensorboard(run_dir),
+            verbose=verbose,
+        )
         if (checkpoint_dir / "replay_buffer.pkl").is_file():
             model.load_replay_buffer(str(checkpoint_dir / "replay_buffer.pkl"))
         _restore_env(env, state["env"])
@@ -912,11 +1097,21 @@ def _build_model(config: TrainConfig, run_dir: Path, env: Any, checkpoint_dir: P
             if noise is not None:
                 kwargs["action_noise"] = noise
         try:
-            model = cls(policy_class, env, policy_kwargs=_policy_kwargs(config, policy_class), seed=seed,
-                        verbose=verbose, device="cpu", tensorboard_log=_tensorboard(run_dir), **kwargs)  # fmt: skip
+            model = cls(
+                policy_class,
+                env,
+                policy_kwargs=_policy_kwargs(config, policy_class),
+                seed=seed,
+                verbose=verbose,
+                device="cpu",
+                tensorboard_log=_tensorboard(run_dir),
+                **kwargs,
+            )
         except (TypeError, AssertionError) as exc:  # a keyword it does not take; SB3's checks of the spaces
-            raise InvalidParameterError(f"{config.algo} with policy {config.policy} and policy_kwargs "
-                                        f"{config.policy_kwargs} on these environments: {exc}") from None  # fmt: skip
+            raise InvalidParameterError(
+                f"{config.algo} with policy {config.policy} and policy_kwargs "
+                f"{config.policy_kwargs} on these environments: {exc}"
+            ) from None
         if config.distill is not None:  # an expert cloned into the policy first (inside the run's clock)
             from agents.learning.distill import initialize
 
@@ -955,9 +1150,19 @@ def _tensorboard(run_dir: Path) -> str | None:
     return str(run_dir / "tensorboard") if importlib.util.find_spec("tensorboard") is not None else None
 
 
-def train_run(algo: str, run_dir: str | Path, *, env_kwargs: Mapping[str, Any] | None = None, seed: int = 0,
-              timesteps: int | None = None, config: str | Path | None = None, scenario: str | None = None,
-              replace: bool = False, trust_config: bool = False, **kwargs: Any) -> dict[str, Any]:  # fmt: skip
+def train_run(
+    algo: str,
+    run_dir: str | Path,
+    *,
+    env_kwargs: Mapping[str, Any] | None = None,
+    seed: int = 0,
+    timesteps: int | None = None,
+    config: str | Path | None = None,
+    scenario: str | None = None,
+    replace: bool = False,
+    trust_config: bool = False,
+    **kwargs: Any,
+) -> dict[str, Any]:
     """Train (or reuse) one run of ``algo`` with ``env_kwargs`` on top of its config: a worker task's body.
 
     Returns plain data: ``run_dir``, ``reused``, ``train_seconds``, ``timesteps`` and ``evaluation``.
@@ -968,5 +1173,10 @@ def train_run(algo: str, run_dir: str | Path, *, env_kwargs: Mapping[str, Any] |
     cfg.env_kwargs.update(dict(env_kwargs or {}))
     kwargs.setdefault("progress_bar", False)
     result = train(cfg, run_dir, seed=seed, timesteps=timesteps, replace=replace, **kwargs)
-    return {"run_dir": str(result.run_dir), "reused": result.reused, "train_seconds": result.wall_time,
-            "timesteps": result.timesteps, "evaluation": result.evaluation}  # fmt: skip
+    return {
+        "run_dir": str(result.run_dir),
+        "reused": result.reused,
+        "train_seconds": result.wall_time,
+        "timesteps": result.timesteps,
+        "evaluation": result.evaluation,
+    }

@@ -97,8 +97,13 @@ def _ars(trial: Any) -> dict[str, Any]:
 
 
 #: The search space of each algorithm: a trial -> ``{key: value}``, ``policy_kwargs.<name>`` for a policy keyword.
-SEARCH_SPACES: dict[str, Callable[[Any], dict[str, Any]]] = {"ppo": _ppo, "sac": _sac, "td3": _td3,
-                                                             "ppo_lstm": _ppo_lstm, "ars": _ars}  # fmt: skip
+SEARCH_SPACES: dict[str, Callable[[Any], dict[str, Any]]] = {
+    "ppo": _ppo,
+    "sac": _sac,
+    "td3": _td3,
+    "ppo_lstm": _ppo_lstm,
+    "ars": _ars,
+}
 
 
 def apply_params(config: TrainConfig, params: Mapping[str, Any]) -> TrainConfig:
@@ -180,10 +185,11 @@ def remove_stale_work_dirs(parent: str | Path | None = None) -> list[Path]:
 def _check_storage(storage: str) -> None:
     """A SQLite storage's folder must exist (SQLAlchemy would say only "unable to open database file")."""
     if storage.startswith("sqlite:///"):
-        file = storage[len("sqlite:///"):]
+        file = storage[len("sqlite:///") :]
         if file and file != ":memory:" and not Path(file).parent.is_dir():
-            raise InvalidParameterError(f"--storage {storage!r}: the folder {Path(file).parent} does not exist; "
-                                        "create it or give another path")  # fmt: skip
+            raise InvalidParameterError(
+                f"--storage {storage!r}: the folder {Path(file).parent} does not exist; create it or give another path"
+            )
 
 
 def _create_study(optuna: Any, storage: str | None, **kwargs: Any) -> Any:
@@ -196,8 +202,10 @@ def _create_study(optuna: Any, storage: str | None, **kwargs: Any) -> Any:
         if not (isinstance(exc, (ImportError, ValueError)) or type(exc).__module__.startswith("sqlalchemy")):
             raise
         detail = " ".join(str(exc).split("(Background on this error")[0].split())
-        raise InvalidParameterError(f"--storage {storage!r} is not a usable Optuna storage ({detail}); give an RDB "
-                                    "URL such as sqlite:///tune.db") from None  # fmt: skip
+        raise InvalidParameterError(
+            f"--storage {storage!r} is not a usable Optuna storage ({detail}); give an RDB "
+            "URL such as sqlite:///tune.db"
+        ) from None
 
 
 def _entry(config: TrainConfig) -> dict[str, Any]:
@@ -210,12 +218,26 @@ def _entry(config: TrainConfig) -> dict[str, Any]:
     return data
 
 
-def tune(algo: str, *, trials: int, storage: str | None = None, study_name: str | None = None,
-         config_file: str | Path | None = None, scenario: str | None = None,
-         env_kwargs: Mapping[str, Any] | None = None, timesteps: int | None = None, n_evaluations: int = 10,
-         eval_episodes: int = 20, seed: int = 0, sampler_seed: int | None = None, n_startup_trials: int = 5,
-         out: str | Path | None = None, work_dir: str | Path | None = None,
-         log: Callable[[str], None] = print, trust_config: bool = False) -> TuneResult:  # fmt: skip
+def tune(
+    algo: str,
+    *,
+    trials: int,
+    storage: str | None = None,
+    study_name: str | None = None,
+    config_file: str | Path | None = None,
+    scenario: str | None = None,
+    env_kwargs: Mapping[str, Any] | None = None,
+    timesteps: int | None = None,
+    n_evaluations: int = 10,
+    eval_episodes: int = 20,
+    seed: int = 0,
+    sampler_seed: int | None = None,
+    n_startup_trials: int = 5,
+    out: str | Path | None = None,
+    work_dir: str | Path | None = None,
+    log: Callable[[str], None] = print,
+    trust_config: bool = False,
+) -> TuneResult:
     """Run ``trials`` Optuna trials of ``algo`` in the study ``study_name`` of ``storage`` and write the best.
 
     Parameters
@@ -263,8 +285,9 @@ def tune(algo: str, *, trials: int, storage: str | None = None, study_name: str 
     name = study_name or f"{algo}-{base.env_id}" + (f"-{scenario}" if scenario else "")
     sampler = optuna.samplers.TPESampler(n_startup_trials=n_startup_trials, seed=sampler_seed, multivariate=True)
     pruner = optuna.pruners.MedianPruner(n_startup_trials=n_startup_trials, n_warmup_steps=n_evaluations // 3)
-    study = _create_study(optuna, storage, study_name=name, load_if_exists=True, direction="minimize",
-                          sampler=sampler, pruner=pruner)  # fmt: skip
+    study = _create_study(
+        optuna, storage, study_name=name, load_if_exists=True, direction="minimize", sampler=sampler, pruner=pruner
+    )
     if work_dir is None:
         remove_stale_work_dirs()
     work = Path(work_dir) if work_dir is not None else Path(tempfile.mkdtemp(prefix=f"{WORK_PREFIX}{os.getpid()}-"))
@@ -283,14 +306,24 @@ def tune(algo: str, *, trials: int, storage: str | None = None, study_name: str 
             step[0] += 1
             trial.report(float(entry["eval_total_cost_ratio"]), step[0])
             if trial.should_prune():
-                log(f"trial {trial.number}: pruned at evaluation {step[0]} (ratio "
-                    f"{entry['eval_total_cost_ratio']:.4f})")  # fmt: skip
+                log(
+                    f"trial {trial.number}: pruned at evaluation {step[0]} (ratio {entry['eval_total_cost_ratio']:.4f})"
+                )
                 raise optuna.TrialPruned()
 
         try:
-            result = train(config, run_dir, seed=seed, timesteps=total, eval_episodes=eval_episodes,
-                           eval_freq=eval_freq, checkpoint_freq=0, test_episodes=0, progress_bar=False,
-                           on_evaluation=report)  # fmt: skip
+            result = train(
+                config,
+                run_dir,
+                seed=seed,
+                timesteps=total,
+                eval_episodes=eval_episodes,
+                eval_freq=eval_freq,
+                checkpoint_freq=0,
+                test_episodes=0,
+                progress_bar=False,
+                on_evaluation=report,
+            )
         finally:
             shutil.rmtree(run_dir, ignore_errors=True)
         best = min((e["eval_total_cost_ratio"] for e in result.curve), default=float("inf"))
@@ -317,8 +350,16 @@ def tune(algo: str, *, trials: int, storage: str | None = None, study_name: str 
     return TuneResult(name, len(study.trials), float(best.value), dict(best.params), path)
 
 
-def _interrupted(optuna: Any, study: Any, storage: str | None, name: str, base: TrainConfig,
-                 space: Callable[[Any], dict[str, Any]], path: Path, scenario: str | None) -> str:  # fmt: skip
+def _interrupted(
+    optuna: Any,
+    study: Any,
+    storage: str | None,
+    name: str,
+    base: TrainConfig,
+    space: Callable[[Any], dict[str, Any]],
+    path: Path,
+    scenario: str | None,
+) -> str:
     """What an interrupted tuning kept (the best trial so far written to ``path``), as one line."""
     completed = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     best = ""
@@ -327,11 +368,15 @@ def _interrupted(optuna: Any, study: Any, storage: str | None, name: str, base: 
         _write_config(path, apply_params(base, _params_of(trial, space)), trial, name, scenario)
         best = f"; the best so far (trial {trial.number}, {trial.value:.4f}) is written to {path}"
     if storage is None:
-        return (f"tuning interrupted: the study {name!r} was in memory, its {len(completed)} finished trial(s) are "
-                f"not kept{best}; give --storage sqlite:///tune.db to keep trials across runs")  # fmt: skip
-    return (f"tuning interrupted: the study {name!r} keeps its {len(completed)} finished trial(s) in {storage} (the "
-            f"interrupted one is recorded as failed){best}; continue it with the same command (--storage {storage} "
-            f"--study-name {name})")  # fmt: skip
+        return (
+            f"tuning interrupted: the study {name!r} was in memory, its {len(completed)} finished trial(s) are "
+            f"not kept{best}; give --storage sqlite:///tune.db to keep trials across runs"
+        )
+    return (
+        f"tuning interrupted: the study {name!r} keeps its {len(completed)} finished trial(s) in {storage} (the "
+        f"interrupted one is recorded as failed){best}; continue it with the same command (--storage {storage} "
+        f"--study-name {name})"
+    )
 
 
 def _params_of(trial: Any, space: Callable[[Any], dict[str, Any]]) -> dict[str, Any]:
@@ -347,8 +392,11 @@ def _write_config(path: Path, config: TrainConfig, trial: Any, study: str, scena
     entries: dict[str, Any] = {config.env_id: _entry(config)}
     if config.env_kwargs:
         entries[f"{config.env_id}/tuned"] = {"env_kwargs": copy.deepcopy(config.env_kwargs)}
-    header = (f"# Best trial {trial.number} of the Optuna study {study!r}: selection-episode sum J / sum J_LQR = "
-              f"{trial.value:.4f}\n# params: {dict(trial.params)}\n"
-              f"# Train it: flutter-env train --algo {config.algo} --config {path}"
-              + (" --scenario tuned" if config.env_kwargs else "") + "\n")  # fmt: skip
+    header = (
+        f"# Best trial {trial.number} of the Optuna study {study!r}: selection-episode sum J / sum J_LQR = "
+        f"{trial.value:.4f}\n# params: {dict(trial.params)}\n"
+        f"# Train it: flutter-env train --algo {config.algo} --config {path}"
+        + (" --scenario tuned" if config.env_kwargs else "")
+        + "\n"
+    )
     write_text(path, header + yaml.safe_dump(entries, sort_keys=False))

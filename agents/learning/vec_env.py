@@ -66,8 +66,9 @@ class _VectorAdapter(VecEnv):
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         setattr(self.venv, attr_name, value)
 
-    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
-                   **method_kwargs: Any) -> list[Any]:  # fmt: skip
+    def env_method(
+        self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
+    ) -> list[Any]:
         result = getattr(self.venv, method_name)(*method_args, **method_kwargs)
         return [result for _ in self._indices(indices)]
 
@@ -91,8 +92,9 @@ class NativeVecEnv(_VectorAdapter):
         checkpoints are compared on matched initial states.
     """
 
-    def __init__(self, venv: TwoPlateWingVectorEnv, penalty_per_step: float | None = None,
-                 fixed_seed: int | None = None) -> None:  # fmt: skip
+    def __init__(
+        self, venv: TwoPlateWingVectorEnv, penalty_per_step: float | None = None, fixed_seed: int | None = None
+    ) -> None:
         self.penalty_per_step = penalty_per_step
         self.fixed_seed = fixed_seed
         self.render_mode = venv.render_mode
@@ -214,8 +216,9 @@ class VecPreviousAction(VecEnvWrapper):
     def step_async(self, actions: np.ndarray) -> None:
         space = self.venv.action_space
         assert isinstance(space, spaces.Box)
-        self._previous = np.clip(np.asarray(actions, dtype=np.float32).reshape(self.num_envs, -1),
-                                 space.low, space.high)  # fmt: skip
+        self._previous = np.clip(
+            np.asarray(actions, dtype=np.float32).reshape(self.num_envs, -1), space.low, space.high
+        )
         self.venv.step_async(actions)
 
     def step_wait(self) -> VecEnvStepReturn:
@@ -223,7 +226,8 @@ class VecPreviousAction(VecEnvWrapper):
         for i in np.flatnonzero(dones):
             if "terminal_observation" in infos[i]:
                 infos[i]["terminal_observation"] = np.concatenate(
-                    [np.asarray(infos[i]["terminal_observation"], dtype=np.float32), self._previous[i]])
+                    [np.asarray(infos[i]["terminal_observation"], dtype=np.float32), self._previous[i]]
+                )
         self._previous[dones] = 0.0  # the returned observation starts a new episode
         return self._join(obs), rewards, dones, infos
 
@@ -243,8 +247,14 @@ class VecHistory(VecEnvWrapper):
         self.spec = parsed
         box = venv.action_space
         assert isinstance(box, spaces.Box)
-        self.history = History(parsed, venv.num_envs, int(np.prod(venv.observation_space.shape)),  # type: ignore[arg-type]
-                               int(np.prod(box.shape)), box.low, box.high)  # fmt: skip
+        self.history = History(
+            parsed,
+            venv.num_envs,
+            int(np.prod(venv.observation_space.shape)),  # type: ignore[arg-type]
+            int(np.prod(box.shape)),
+            box.low,
+            box.high,
+        )
 
     def reset(self) -> np.ndarray:
         obs = np.asarray(self.venv.reset(), dtype=np.float32).reshape(self.num_envs, -1)

@@ -71,12 +71,10 @@ def parse_actuator(value: Any, n: int) -> Actuator | None:
     bw = value.get("bandwidth")
     rl = value.get("rate_limit")
     out = Actuator(
-        bandwidth=None if bw is None else reals("actuator bandwidth", bw, n, low=0.0, low_open=True,
-                                                what="actuator"),
-        rate_limit=None if rl is None else reals("actuator rate_limit", rl, n, low=0.0, low_open=True,
-                                                 what="actuator"),
+        bandwidth=None if bw is None else reals("actuator bandwidth", bw, n, low=0.0, low_open=True, what="actuator"),
+        rate_limit=None if rl is None else reals("actuator rate_limit", rl, n, low=0.0, low_open=True, what="actuator"),
         delay=integer("actuator delay", value.get("delay", 0), low=0, high=MAX_DELAY, what="steps"),
-    )  # fmt: skip
+    )
     if out.bandwidth is not None and np.any(out.bandwidth > 1e4):
         raise InvalidParameterError(f"actuator bandwidth must be <= 1e4 (nondimensional), got {bw!r}")
     if out.bandwidth is None and out.rate_limit is None and out.delay == 0:
@@ -84,8 +82,9 @@ def parse_actuator(value: Any, n: int) -> Actuator | None:
     return out
 
 
-def lagged_state_space(A: FloatArray, B: FloatArray, G: FloatArray,
-                       bandwidth: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:  # fmt: skip
+def lagged_state_space(
+    A: FloatArray, B: FloatArray, G: FloatArray, bandwidth: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The structure with first-order actuators, ``[x; tau]' = Al [x; tau] + Bl v + Gl w``.
 
     ``tau' = wa (v - tau)``: ``Al = [[A, B], [0, -diag(wa)]]``, ``Bl = [0; diag(wa)]``, ``Gl = [G; 0]``.

@@ -69,8 +69,10 @@ def _params(cfg: EnvConfig, value: Any) -> WingParams:
 
 def _aero(cfg: EnvConfig, value: Any) -> str:
     if (cfg.params.aero if value is None else value) == "unsteady":  # lag states: model/analysis only, for now
-        raise InvalidParameterError("aero='unsteady' is not supported by the environment yet (no lag states); "
-                                    "flutter_env.model and `flutter-env analyze --aero unsteady` support it")
+        raise InvalidParameterError(
+            "aero='unsteady' is not supported by the environment yet (no lag states); "
+            "flutter_env.model and `flutter-env analyze --aero unsteady` support it"
+        )
     if value is None:
         return cfg.params.aero
     law = choice("aero", value, AERO_LAWS)
@@ -85,8 +87,11 @@ def _flow_speed(cfg: EnvConfig, value: Any) -> tuple[float, float]:
 
     u_div = divergence_speed(cfg.params)
     if u_div is not None and hi > u_div:
-        warnings.warn(f"flow_speed {hi:g} is above the divergence speed u_div = {u_div:.4g} of this wing: the "
-                      "open loop diverges statically there", stacklevel=4)  # fmt: skip
+        warnings.warn(
+            f"flow_speed {hi:g} is above the divergence speed u_div = {u_div:.4g} of this wing: the "
+            "open loop diverges statically there",
+            stacklevel=4,
+        )
     return lo, hi
 
 
@@ -117,8 +122,9 @@ def _episode_length(cfg: EnvConfig, value: Any) -> float | None:
 
 
 def _actuated(cfg: EnvConfig, value: Any) -> tuple[str, ...]:
-    if not isinstance(value, (str, list, tuple)) or not all(isinstance(v, str) for v in (
-            [value] if isinstance(value, str) else value)):  # fmt: skip
+    if not isinstance(value, (str, list, tuple)) or not all(
+        isinstance(v, str) for v in ([value] if isinstance(value, str) else value)
+    ):
         raise ParameterTypeError(f"actuated must be a name or a list of names among {list(DOF_NAMES)}, got {value!r}")
     names = check_actuated(value)
     if not names:
@@ -137,7 +143,8 @@ def _max_torque(cfg: EnvConfig, value: Any) -> FloatArray:
         mt = np.full(n, float(mt))
     if mt.shape != (n,) or not np.all(np.isfinite(mt)) or np.any(mt <= 0) or np.any(mt > MAX_TORQUE):
         raise InvalidParameterError(
-            f"max_torque must be a number in (0, {MAX_TORQUE:g}] or one per actuator ({n}), got {value!r}")
+            f"max_torque must be a number in (0, {MAX_TORQUE:g}] or one per actuator ({n}), got {value!r}"
+        )
     mt.setflags(write=False)
     return mt
 
@@ -194,8 +201,9 @@ def _observation(cfg: EnvConfig, value: Any) -> str:
 def _sensors(cfg: EnvConfig, value: Any) -> tuple[Sensor, ...]:
     if cfg.observation != "sensors":
         if value is not None:
-            raise InvalidParameterError(f"sensors are read only with observation='sensors', got "
-                                        f"observation={cfg.observation!r}")  # fmt: skip
+            raise InvalidParameterError(
+                f"sensors are read only with observation='sensors', got observation={cfg.observation!r}"
+            )
         return ()
     return parse_sensors(value, cfg.params)
 
@@ -220,7 +228,8 @@ def _obs_noise(cfg: EnvConfig, value: Any) -> FloatArray:
     if noise.shape != (p,) or not np.all(np.isfinite(noise)) or np.any(noise < 0):
         raise InvalidParameterError(
             f"obs_noise must be a finite number >= 0 or one per observed channel ({p}: "
-            f"{', '.join(cfg.channel_names)}), got {value!r}")
+            f"{', '.join(cfg.channel_names)}), got {value!r}"
+        )
     noise.setflags(write=False)
     return noise
 
@@ -243,11 +252,14 @@ def _dynamics(cfg: EnvConfig, value: Any) -> str:
     law = choice("dynamics", value, DYNAMICS)
     if law == "nonlinear":
         if cfg.lag:
-            raise InvalidParameterError("dynamics='nonlinear' holds the torque over a step: an actuator bandwidth "
-                                        "(lag) is not supported with it; use delay and rate_limit")  # fmt: skip
+            raise InvalidParameterError(
+                "dynamics='nonlinear' holds the torque over a step: an actuator bandwidth "
+                "(lag) is not supported with it; use delay and rate_limit"
+            )
         if cfg.accelerometers:
-            raise InvalidParameterError("dynamics='nonlinear' observes angles and rates: accelerometer sensors are "
-                                        "not supported with it")  # fmt: skip
+            raise InvalidParameterError(
+                "dynamics='nonlinear' observes angles and rates: accelerometer sensors are not supported with it"
+            )
     return law
 
 
@@ -292,9 +304,12 @@ def _substeps(cfg: EnvConfig, value: Any) -> int | None:
     rate = nonlinear.fastest_rate(wings, speeds, cubic_stiffness=cfg.cubic_stiffness)
     n = nonlinear.accurate_substeps(cfg.dt, rate)
     if n > nonlinear.MAX_SUBSTEPS:
-        warnings.warn(f"substeps: the fastest mode |lambda| = {rate:.4g} at these flow speeds needs {n} RK4 steps per "
-                      f"env step of dt = {cfg.dt:g} for the default accuracy; using {nonlinear.MAX_SUBSTEPS} (pass a "
-                      "smaller dt)", stacklevel=4)  # fmt: skip
+        warnings.warn(
+            f"substeps: the fastest mode |lambda| = {rate:.4g} at these flow speeds needs {n} RK4 steps per "
+            f"env step of dt = {cfg.dt:g} for the default accuracy; using {nonlinear.MAX_SUBSTEPS} (pass a "
+            "smaller dt)",
+            stacklevel=4,
+        )
         n = nonlinear.MAX_SUBSTEPS
     object.__setattr__(cfg, "_substeps_chosen", True)  # to_kwargs gives None: chosen again on a rebuild
     return n
@@ -305,8 +320,13 @@ def _nonlinear_model(cfg: EnvConfig, value: Any) -> None:
     if cfg.dynamics == "nonlinear":
         from flutter_env.nonlinear import NonlinearModel
 
-        NonlinearModel(cfg.params, cubic_stiffness=cfg.cubic_stiffness, freeplay=cfg.freeplay, lift=cfg.lift,
-                       stall_angle=cfg.stall_angle)  # fmt: skip
+        NonlinearModel(
+            cfg.params,
+            cubic_stiffness=cfg.cubic_stiffness,
+            freeplay=cfg.freeplay,
+            lift=cfg.lift,
+            stall_angle=cfg.stall_angle,
+        )
     return None
 
 
@@ -326,62 +346,105 @@ class EnvConfig:
     :meth:`to_kwargs` gives keywords that rebuild the same configuration.
     """
 
-    params: WingParams = setting("fig2", "wing: a preset (`fig2`, `fig3`) or a `WingParams`",
-                                 "`fig2`, `fig3`, `WingParams`", _params)
-    aero: str | None = setting(None, "lift law (None: the wing's own, `paper` for the presets)",
-                               "None, `paper`, `quasi-steady`", _aero)
-    flow_speed: tuple[float, float] = setting(0.3, "flow speed `u`, or a `(low, high)` range drawn per episode",
-                                              f"0 to {MAX_FLOW_SPEED:g} (warning above u_div)", _flow_speed)
-    observe_flow_speed: bool = setting(None, "append the (observed) `u` to the observation",
-                                       "None (when drawn), bool", _observe_flow_speed)
-    flow_speed_bias: Spread | None = setting(0.0, "air-data error: observed `u (1 + e)`, `e` per episode "
-                                             "(spread `s` or `[lo, hi]`)", "0 <= s < 1/3, -1 < lo <= hi", _bias)
+    params: WingParams = setting(
+        "fig2", "wing: a preset (`fig2`, `fig3`) or a `WingParams`", "`fig2`, `fig3`, `WingParams`", _params
+    )
+    aero: str | None = setting(
+        None, "lift law (None: the wing's own, `paper` for the presets)", "None, `paper`, `quasi-steady`", _aero
+    )
+    flow_speed: tuple[float, float] = setting(
+        0.3,
+        "flow speed `u`, or a `(low, high)` range drawn per episode",
+        f"0 to {MAX_FLOW_SPEED:g} (warning above u_div)",
+        _flow_speed,
+    )
+    observe_flow_speed: bool = setting(
+        None, "append the (observed) `u` to the observation", "None (when drawn), bool", _observe_flow_speed
+    )
+    flow_speed_bias: Spread | None = setting(
+        0.0,
+        "air-data error: observed `u (1 + e)`, `e` per episode (spread `s` or `[lo, hi]`)",
+        "0 <= s < 1/3, -1 < lo <= hi",
+        _bias,
+    )
     dt: float = setting(0.1, "step length (torques and gust held over it)", "1e-4 to 10", _dt)
-    episode_length: float | None = setting(None, "episode time; must agree with the `TimeLimit` "
-                                           "(None: `max_episode_steps * dt`)", ">= dt", _episode_length)
-    actuated: tuple[str, ...] = setting(DOF_NAMES, "coordinates with an actuator torque",
-                                        "non-empty subset of phi1, phi2, theta1, theta2", _actuated)
-    max_torque: FloatArray = setting(0.2, "torque per unit action", "(0, 1e3], scalar or one per actuator",
-                                     _max_torque)
-    Q: FloatArray = setting(None, "state weight of the reward (None: `I_8`)", "symmetric PSD (8, 8) or diagonal",
-                            _Q)
-    R: FloatArray = setting(None, "torque weight of the reward (None: `0.1 I`)", "symmetric PD (n, n) or diagonal",
-                            _R)
-    init_scale: tuple[float, float] = setting(0.05, "std of the initial angles, or a log-uniform `(low, high)`",
-                                              "0 to 1 rad", _init_scale)
+    episode_length: float | None = setting(
+        None, "episode time; must agree with the `TimeLimit` (None: `max_episode_steps * dt`)", ">= dt", _episode_length
+    )
+    actuated: tuple[str, ...] = setting(
+        DOF_NAMES, "coordinates with an actuator torque", "non-empty subset of phi1, phi2, theta1, theta2", _actuated
+    )
+    max_torque: FloatArray = setting(0.2, "torque per unit action", "(0, 1e3], scalar or one per actuator", _max_torque)
+    Q: FloatArray = setting(None, "state weight of the reward (None: `I_8`)", "symmetric PSD (8, 8) or diagonal", _Q)
+    R: FloatArray = setting(None, "torque weight of the reward (None: `0.1 I`)", "symmetric PD (n, n) or diagonal", _R)
+    init_scale: tuple[float, float] = setting(
+        0.05, "std of the initial angles, or a log-uniform `(low, high)`", "0 to 1 rad", _init_scale
+    )
     angle_limit: float = setting(1.0, "failure angle: termination beyond it", "0 < limit <= 100 rad", _angle_limit)
-    observation: str = setting("state", "what is observed: the 8 states, the 4 angles, or `sensors`",
-                               "`state`, `angles`, `sensors`", _observation)
-    sensors: tuple[Sensor, ...] = setting(None, "sensor list for `observation='sensors'` (None: 4 accelerometers "
-                                          "at the plates' outer corners)", "accel / angle / rate mappings",
-                                          _sensors)
-    observe_actuator: bool = setting(False, "append the applied torques to the observation", "bool",
-                                     _observe_actuator)
-    actuator: Actuator | None = setting(None, "actuator dynamics `{bandwidth, rate_limit, delay}`",
-                                        "None or mapping (bandwidth > 0, rate_limit > 0, delay 0..50)", _actuator)
-    obs_noise: FloatArray = setting(0.0, "measurement noise std per observed channel", ">= 0, scalar or one per "
-                                    "channel", _obs_noise)
-    gust: OneMinusCosineGust | DrydenGust | None = setting(None, "1-cosine gust or Dryden turbulence "
-                                                           "(`flutter_env.plant.gusts`)", "None, gust object, "
-                                                           "mapping with `type`", _gust)
-    uncertainty: tuple[tuple[str, Spread], ...] = setting(None, "per-episode wing draws `{field: s or [lo, hi]}`",
-                                                          "numeric `WingParams` fields", _uncertainty)
-    faults: tuple[Fault, ...] = setting(None, "an actuator fault `{actuator, kind, effectiveness, at}`",
-                                        "kind `stuck` or `loss`", _faults)
-    dynamics: str = setting("linear", "equations of motion: linear (eq. 16, exact ZOH) or unlinearized (RK4)",
-                            "`linear`, `nonlinear`", _dynamics)
-    cubic_stiffness: dict[str, float] | None = setting(None, "nonlinear springs `{spring: kappa}`: k (e + kappa e^3)",
-                                                       "springs k1, k2, g1, g2; kappa finite",
-                                                       _nonlinear_only("cubic_stiffness", None))
-    freeplay: dict[str, float] | None = setting(None, "dead bands `{spring: delta}` (rad)", "delta >= 0",
-                                                _nonlinear_only("freeplay", None))
-    lift: str = setting("linear", "lift curve: linear, or `stall` (bounded)", "`linear`, `stall`",
-                        _nonlinear_only("lift", "linear"))
-    stall_angle: float = setting(0.2, "alpha_s of the stall curve alpha_s tanh(alpha / alpha_s)", "0 < alpha_s <= 1.5",
-                                 _nonlinear_only("stall_angle", 0.2))
-    substeps: int | None = setting(None, "RK4 steps per env step (nonlinear; None: the fewest for an error of 1e-4 "
-                                   "per 20 time units)", "None, 1 to 100",
-                                   _substeps)
+    observation: str = setting(
+        "state",
+        "what is observed: the 8 states, the 4 angles, or `sensors`",
+        "`state`, `angles`, `sensors`",
+        _observation,
+    )
+    sensors: tuple[Sensor, ...] = setting(
+        None,
+        "sensor list for `observation='sensors'` (None: 4 accelerometers at the plates' outer corners)",
+        "accel / angle / rate mappings",
+        _sensors,
+    )
+    observe_actuator: bool = setting(False, "append the applied torques to the observation", "bool", _observe_actuator)
+    actuator: Actuator | None = setting(
+        None,
+        "actuator dynamics `{bandwidth, rate_limit, delay}`",
+        "None or mapping (bandwidth > 0, rate_limit > 0, delay 0..50)",
+        _actuator,
+    )
+    obs_noise: FloatArray = setting(
+        0.0, "measurement noise std per observed channel", ">= 0, scalar or one per channel", _obs_noise
+    )
+    gust: OneMinusCosineGust | DrydenGust | None = setting(
+        None,
+        "1-cosine gust or Dryden turbulence (`flutter_env.plant.gusts`)",
+        "None, gust object, mapping with `type`",
+        _gust,
+    )
+    uncertainty: tuple[tuple[str, Spread], ...] = setting(
+        None, "per-episode wing draws `{field: s or [lo, hi]}`", "numeric `WingParams` fields", _uncertainty
+    )
+    faults: tuple[Fault, ...] = setting(
+        None, "an actuator fault `{actuator, kind, effectiveness, at}`", "kind `stuck` or `loss`", _faults
+    )
+    dynamics: str = setting(
+        "linear",
+        "equations of motion: linear (eq. 16, exact ZOH) or unlinearized (RK4)",
+        "`linear`, `nonlinear`",
+        _dynamics,
+    )
+    cubic_stiffness: dict[str, float] | None = setting(
+        None,
+        "nonlinear springs `{spring: kappa}`: k (e + kappa e^3)",
+        "springs k1, k2, g1, g2; kappa finite",
+        _nonlinear_only("cubic_stiffness", None),
+    )
+    freeplay: dict[str, float] | None = setting(
+        None, "dead bands `{spring: delta}` (rad)", "delta >= 0", _nonlinear_only("freeplay", None)
+    )
+    lift: str = setting(
+        "linear", "lift curve: linear, or `stall` (bounded)", "`linear`, `stall`", _nonlinear_only("lift", "linear")
+    )
+    stall_angle: float = setting(
+        0.2,
+        "alpha_s of the stall curve alpha_s tanh(alpha / alpha_s)",
+        "0 < alpha_s <= 1.5",
+        _nonlinear_only("stall_angle", 0.2),
+    )
+    substeps: int | None = setting(
+        None,
+        "RK4 steps per env step (nonlinear; None: the fewest for an error of 1e-4 per 20 time units)",
+        "None, 1 to 100",
+        _substeps,
+    )
     render_mode: str | None = setting(None, "rendering", "None, `rgb_array`, `human`", _render_mode)
 
     def __post_init__(self) -> None:
@@ -561,8 +624,14 @@ def arguments_table(markdown: bool = False) -> str:
     tick = "`" if markdown else "``"
     rows = [("Keyword", "Default", "Allowed", "Meaning")]
     for f in fields(EnvConfig):
-        rows.append((f"{tick}{f.name}{tick}", _default_text(f), f.metadata["allowed"].replace("`", tick),
-                     f.metadata["meaning"].replace("`", tick)))  # fmt: skip
+        rows.append(
+            (
+                f"{tick}{f.name}{tick}",
+                _default_text(f),
+                f.metadata["allowed"].replace("`", tick),
+                f.metadata["meaning"].replace("`", tick),
+            )
+        )
     widths = [max(len(r[i]) for r in rows) for i in range(4)]
     lines = ["| " + " | ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) + " |" for r in rows]
     lines.insert(1, "|" + "|".join("-" * (w + 2) for w in widths) + "|")

@@ -58,9 +58,11 @@ class OneMinusCosineGust:
         self._bounds()  # validates
 
     def _bounds(self) -> list[tuple[float, float]]:
-        return [real_or_range("gust amplitude", self.amplitude, low=-1.0, high=1.0),
-                real_or_range("gust start", self.start, low=0.0),
-                real_or_range("gust length", self.length, low=0.0, low_open=True)]  # fmt: skip
+        return [
+            real_or_range("gust amplitude", self.amplitude, low=-1.0, high=1.0),
+            real_or_range("gust start", self.start, low=0.0),
+            real_or_range("gust length", self.length, low=0.0, low_open=True),
+        ]
 
     def draw(self, rng: np.random.Generator) -> tuple[float, float, float]:
         """This episode's ``(amplitude, start, length)``."""
@@ -105,8 +107,13 @@ class DrydenGust:
 
     def __post_init__(self) -> None:
         real("gust intensity", self.intensity, low=0.0, high=1.0)
-        real("gust scale", self.scale, low=DRYDEN_SCALE_RANGE[0], high=DRYDEN_SCALE_RANGE[1],
-             what="turbulence scale length")
+        real(
+            "gust scale",
+            self.scale,
+            low=DRYDEN_SCALE_RANGE[0],
+            high=DRYDEN_SCALE_RANGE[1],
+            what="turbulence scale length",
+        )
 
 
 @dataclass(frozen=True)
@@ -159,12 +166,9 @@ def parse_gust(gust: Any) -> OneMinusCosineGust | DrydenGust | None:
     if isinstance(gust, Mapping):
         spec = dict(gust)
         kind = spec.pop("type", None)
-        classes = {"1-cosine": OneMinusCosineGust, "one_minus_cosine": OneMinusCosineGust,
-                   "dryden": DrydenGust}  # fmt: skip
+        classes = {"1-cosine": OneMinusCosineGust, "one_minus_cosine": OneMinusCosineGust, "dryden": DrydenGust}
         if kind not in classes:
-            raise InvalidParameterError(
-                f"gust type must be one of {sorted(classes)}, got {kind!r}"
-            )
+            raise InvalidParameterError(f"gust type must be one of {sorted(classes)}, got {kind!r}")
         spec = {k: tuple(v) if isinstance(v, list) else v for k, v in spec.items()}
         try:
             return classes[kind](**spec)

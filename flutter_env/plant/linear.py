@@ -38,7 +38,6 @@ from flutter_env.plant.gusts import DrydenGust, DrydenMatrices, dryden_matrices
 __all__ = ["LinearModel", "assemble_linear_model"]
 
 
-
 @dataclass(frozen=True)
 class LinearModel:
     """The environment's linear plant at one flow speed (see the module docstring).
@@ -113,8 +112,16 @@ class LinearModel:
         inputs = list(self.input_names) + (["w"] if with_gust else [])
         # python-control reserves '.' in signal names (for subsystems): it becomes '_'
         outputs = [name.replace(".", "_") for name in self.output_names]
-        return control.ss(d.Ad, B, self.C, np.zeros((self.C.shape[0], B.shape[1])), self.dt,
-                          states=list(self.state_names), inputs=inputs, outputs=outputs)
+        return control.ss(
+            d.Ad,
+            B,
+            self.C,
+            np.zeros((self.C.shape[0], B.shape[1])),
+            self.dt,
+            states=list(self.state_names),
+            inputs=inputs,
+            outputs=outputs,
+        )
 
 
 def assemble_linear_model(cfg: Any, params: WingParams, u: float, blocks: Any) -> LinearModel:
@@ -180,5 +187,18 @@ def assemble_linear_model(cfg: Any, params: WingParams, u: float, blocks: Any) -
         a.setflags(write=False)
     kind = "none" if cfg.gust is None else ("dryden" if isinstance(cfg.gust, DrydenGust) else "1-cosine")
     dryden = dryden_matrices(cfg.gust, float(u), cfg.dt) if isinstance(cfg.gust, DrydenGust) else None
-    return LinearModel(ss, discrete, C, np.array(cfg.obs_noise), Q, cfg.R, cfg.dt, cfg.max_torque, params,
-                       tuple(names), cfg.channel_names, kind, dryden)  # fmt: skip
+    return LinearModel(
+        ss,
+        discrete,
+        C,
+        np.array(cfg.obs_noise),
+        Q,
+        cfg.R,
+        cfg.dt,
+        cfg.max_torque,
+        params,
+        tuple(names),
+        cfg.channel_names,
+        kind,
+        dryden,
+    )

@@ -83,8 +83,9 @@ def _candidate(s: np.uint64, wi: FloatArray) -> tuple[np.int64, np.uint64, float
 
 
 @numba.njit(cache=True, nogil=True)
-def _slow(s: np.uint64, idx: np.int64, rabs: np.uint64, x: float, ki: np.ndarray, wi: FloatArray,
-          fi: FloatArray) -> tuple[float, np.uint64]:  # pragma: no cover (compiled)
+def _slow(
+    s: np.uint64, idx: np.int64, rabs: np.uint64, x: float, ki: np.ndarray, wi: FloatArray, fi: FloatArray
+) -> tuple[float, np.uint64]:  # pragma: no cover (compiled)
     """The ziggurat's rare path (0.7 %): the tail or the wedge of layer ``idx``, drawing again until
     a normal is accepted; returns it and the stream's state."""
     golden = np.uint64(0x9E3779B97F4A7C15)
@@ -109,8 +110,9 @@ def _slow(s: np.uint64, idx: np.int64, rabs: np.uint64, x: float, ki: np.ndarray
 
 
 @numba.njit(cache=True, nogil=True)
-def _row(key: np.uint64, step: np.int64, out: FloatArray, ki: np.ndarray, wi: FloatArray,
-         fi: FloatArray) -> None:  # pragma: no cover (compiled)
+def _row(
+    key: np.uint64, step: np.int64, out: FloatArray, ki: np.ndarray, wi: FloatArray, fi: FloatArray
+) -> None:  # pragma: no cover (compiled)
     """``out`` (n,) the normals of step ``step`` of the episode with ``key``."""
     golden = np.uint64(0x9E3779B97F4A7C15)
     s = _mix(key + np.uint64(step) * golden)  # the row's own stream
@@ -123,8 +125,9 @@ def _row(key: np.uint64, step: np.int64, out: FloatArray, ki: np.ndarray, wi: Fl
 
 
 @numba.njit(cache=True, nogil=True)
-def _rows(key: np.uint64, first: np.int64, out: FloatArray, ki: np.ndarray, wi: FloatArray,
-          fi: FloatArray) -> None:  # pragma: no cover (compiled)
+def _rows(
+    key: np.uint64, first: np.int64, out: FloatArray, ki: np.ndarray, wi: FloatArray, fi: FloatArray
+) -> None:  # pragma: no cover (compiled)
     """``out[r]`` the normals of step ``first + r`` of the episode with ``key``, for every row ``r``."""
     for r in range(out.shape[0]):
         _row(key, first + r, out[r], ki, wi, fi)
@@ -141,4 +144,3 @@ def noise_rows(key: int | np.uint64, first: int, out: FloatArray) -> FloatArray:
     episode with ``key``; returns ``out``."""
     _rows(np.uint64(key), np.int64(first), out, _KI, _WI, _FI)
     return out
-

@@ -63,8 +63,12 @@ class Sensor:
 
 def default_sensors(params: WingParams) -> tuple[Sensor, ...]:
     """Four accelerometers: leading and trailing edge of each plate's outer end."""
-    return (Sensor("accel", plate=1, x=-params.a, y=1.0), Sensor("accel", plate=1, x=params.b, y=1.0),
-            Sensor("accel", plate=2, x=-params.a, y=params.l), Sensor("accel", plate=2, x=params.b, y=params.l))
+    return (
+        Sensor("accel", plate=1, x=-params.a, y=1.0),
+        Sensor("accel", plate=1, x=params.b, y=1.0),
+        Sensor("accel", plate=2, x=-params.a, y=params.l),
+        Sensor("accel", plate=2, x=params.b, y=params.l),
+    )
 
 
 def _sensor(spec: Any, params: WingParams, i: int) -> Sensor:
@@ -78,8 +82,9 @@ def _sensor(spec: Any, params: WingParams, i: int) -> Sensor:
     if kind == "accel":
         unknown = sorted(set(spec) - {"plate", "x", "y"})
         if unknown or not {"plate", "x", "y"} <= set(spec):
-            raise InvalidParameterError(f"{where}: an accelerometer takes exactly 'plate', 'x' and 'y', "
-                                        f"got {sorted(spec)}")  # fmt: skip
+            raise InvalidParameterError(
+                f"{where}: an accelerometer takes exactly 'plate', 'x' and 'y', got {sorted(spec)}"
+            )
         plate = choice(f"{where} plate", spec["plate"], (1, 2))
         x = real(f"{where} x", spec["x"], low=-params.a, high=params.b, what="on the chord, -a..b")
         span = 1.0 if plate == 1 else params.l
@@ -87,8 +92,9 @@ def _sensor(spec: Any, params: WingParams, i: int) -> Sensor:
         return Sensor("accel", plate=int(plate), x=x, y=y)
     unknown = sorted(set(spec) - {"dof"})
     if unknown or "dof" not in spec:
-        raise InvalidParameterError(f"{where}: a{'n' if kind == 'angle' else ''} {kind} sensor takes exactly 'dof', "
-                                    f"got {sorted(spec)}")  # fmt: skip
+        raise InvalidParameterError(
+            f"{where}: a{'n' if kind == 'angle' else ''} {kind} sensor takes exactly 'dof', got {sorted(spec)}"
+        )
     return Sensor(kind, dof=choice(f"{where} dof", spec["dof"], DOF_NAMES))
 
 
@@ -114,8 +120,9 @@ def _accel_row(sensor: Sensor) -> FloatArray:
     return c
 
 
-def output_matrices(sensors: Sequence[Sensor], A: FloatArray, B: FloatArray,
-                    G: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:  # fmt: skip
+def output_matrices(
+    sensors: Sequence[Sensor], A: FloatArray, B: FloatArray, G: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """``(Cx, Dtau, Dw)`` of ``y = Cx x + Dtau tau + Dw w`` for the continuous model ``x' = A x + B tau + G w``.
 
     ``A`` (..., 8, 8), ``B`` (..., 8, n), ``G`` (..., 8, 1) with common leading batch axes;
