@@ -35,7 +35,7 @@ from flutter_env.plant.linear import LinearModel
 from flutter_env.plant.noise import KEY_DTYPE
 from flutter_env.plant.prefetch import Prefetch
 from flutter_env.plant.starts import EPISODE_CHUNK, draw_block, draw_counts, episode_starts
-from flutter_env.validate import integer
+from flutter_env.validate import integer, numbers_only
 
 __all__ = ["TwoPlateWingVectorEnv"]
 
@@ -147,10 +147,8 @@ class TwoPlateWingVectorEnv(VectorEnv):
             if len(items) != self.num_envs:
                 raise InvalidParameterError(f"options['params'] must be a WingParams or {self.num_envs} of them")
             return list(items)
-        try:
-            arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            raise InvalidParameterError(f"options[{name!r}] must be numeric, got {value!r}") from None
+        numbers_only(f"options[{name!r}]", value, "numeric")
+        arr = np.asarray(value, dtype=float)
         if arr.shape == shape:
             return [arr] * self.num_envs
         if arr.shape == (self.num_envs, *shape):

@@ -463,3 +463,20 @@ def test_a_huge_state_of_the_unlinearized_wing_is_clipped_and_terminates() -> No
         assert np.isfinite(obs).all() and np.abs(obs).max() == 100.0
         obs, _, terminated, _, _ = env.step(np.zeros(4, np.float32))
         assert np.isfinite(obs).all() and np.abs(obs).max() == 100.0 and terminated, dynamics
+
+
+@pytest.mark.parametrize("value", ["", "abc", ["0.1"] * 8, [True] * 8])
+def test_reset_options_refuse_strings_and_booleans_in_both_envs(value: object) -> None:
+    """``options={"state": ""}`` gave a raw ``ValueError`` from the float conversion, and the vector env
+    took ``"0.1"`` as a number: both envs now name the option."""
+    from flutter_env.errors import ParameterTypeError
+    from flutter_env.vector_env import TwoPlateWingVectorEnv
+
+    env = gym.make("TwoPlateWing-v0")
+    with pytest.raises(ParameterTypeError, match=r"options\['state'\] must be"):
+        env.reset(seed=0, options={"state": value})
+    envs = TwoPlateWingVectorEnv(2)
+    with pytest.raises(ParameterTypeError, match=r"options\['state'\] must be"):
+        envs.reset(seed=0, options={"state": value})
+    with pytest.raises(ParameterTypeError, match=r"options\['flow_speed'\] must be"):
+        envs.reset(seed=0, options={"flow_speed": "0.3"})

@@ -24,7 +24,7 @@ from flutter_env.plant.gusts import DrydenGust, DrydenMatrices, dryden_matrices
 from flutter_env.plant.layout import Layout, StepMatrix, build_step_matrix, plant_blocks
 from flutter_env.plant.linear import LinearModel, assemble_linear_model
 from flutter_env.plant.step import config_record
-from flutter_env.validate import real
+from flutter_env.validate import numbers_only, real
 
 __all__ = ["Kernel"]
 
@@ -123,6 +123,7 @@ class Kernel:
 
     # --- checks of per-episode options -----------------------------------------------------------
     def check_state(self, x0: Any) -> FloatArray:
+        numbers_only("options['state']", x0, "8 numbers")
         x = np.array(x0, dtype=float)
         if x.shape != (N_STATE,):
             raise InvalidParameterError(f"options['state'] must have shape (8,), got {x.shape}")
