@@ -488,3 +488,15 @@ def test_inspect_of_a_folder_that_is_not_a_run_says_so(tmp_path: Path, capsys: p
     status, _, err = _cli(["inspect", str(tmp_path)], capsys)
     assert status == 2 and f"{tmp_path} is not a run folder of flutter-env train" in err
     assert "--resume" not in err
+
+
+def test_env_kwargs_read_exponent_floats_as_numbers() -> None:
+    """``--env-kwargs obs_noise=1e-3``: PyYAML (YAML 1.1) reads ``1e-3`` as a string, which EnvConfig
+    then refuses; the command line reads YAML 1.2's floats."""
+    from agents.learning.commands import parse_env_kwargs
+    from flutter_env.plant.config import EnvConfig
+
+    kw = parse_env_kwargs(["obs_noise=1e-3", "max_torque=2E-1", "flow_speed=[0.2, 9e-1]", "params=fig3", "dt=0.1"])
+    assert kw == {"obs_noise": 1e-3, "max_torque": 0.2, "flow_speed": [0.2, 0.9], "params": "fig3", "dt": 0.1}
+    assert parse_env_kwargs(["aero=1e"]) == {"aero": "1e"}  # not a number: stays a string
+    assert EnvConfig(**{k: v for k, v in kw.items() if k != "params"}).obs_noise is not None

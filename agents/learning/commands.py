@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -21,24 +22,33 @@ from flutter_env import commands
 from flutter_env.commands import integer_arg, number
 from flutter_env.errors import InvalidParameterError
 
-__all__ = ["add_commands", "main"]
+__all__ = ["add_commands", "main", "parse_env_kwargs"]
 
 ALGO_NAMES = ("ppo", "sac", "td3", "ppo_lstm", "ars")
 #: Exit status of a command stopped by SIGINT (128 + 2, as shells report it).
 INTERRUPTED = 130
 
 
-def _env_kwargs(items: list[str]) -> dict[str, Any]:
-    """``["flow_speed=[0.2, 0.9]", "params=fig3"]`` -> values parsed as YAML (no evaluation)."""
+def parse_env_kwargs(items: list[str]) -> dict[str, Any]:
+    """``["flow_speed=[0.2, 0.9]", "params=fig3", "obs_noise=1e-3"]`` -> values parsed as YAML (no
+    evaluation), with YAML 1.2's floats: PyYAML's YAML 1.1 reads ``1e-3`` (no dot) as a string."""
     import yaml
 
+    class Loader(yaml.SafeLoader):
+        pass
+
+    Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_12, list("-+0123456789."))
     out: dict[str, Any] = {}
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key:
             raise InvalidParameterError(f"--env-kwargs takes KEY=VALUE, got {item!r}")
-        out[key.strip()] = yaml.safe_load(value)
+        out[key.strip()] = yaml.load(value, Loader=Loader)
     return out
+
+
+#: YAML 1.2's float (core schema): ``1e-3`` and ``-2E5`` too, which YAML 1.1 wants with a dot.
+_FLOAT_12 = re.compile(r"^[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)$")
 
 
 def print_evaluation(ev: dict[str, Any], name: str = "policy (best)") -> None:
@@ -100,7 +110,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if args.resume and args.out is None:
         raise InvalidParameterError("--resume needs --out (the folder of the interrupted run)")
     out = args.out or _default_out(args, algos, scenarios, seeds, sweep)
-    env_kwargs = _env_kwargs(args.env_kwargs or [])
+    env_kwargs = parse_env_kwargs(args.env_kwargs or [])
     command = ["flutter-env", *args.argv]
     try:
         if not sweep:
@@ -295,7 +305,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     from agents.learning.train import check_env_kwargs
     from agents.learning.tune import TuneInterrupted, tune
 
-    env_kwargs = _env_kwargs(args.env_kwargs or [])
+    env_kwargs = parse_env_kwargs(args.env_kwargs or [])
     check_env_kwargs(env_kwargs, "--env-kwargs", keys_only=True)
     try:
         result = tune(
@@ -350,8 +360,8 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     print(np.array(report["K_lqr"]))
     print(f"||K_pi - K_lqr|| / ||K_lqr|| = {report['gain_distance']:.4f}")
     print("closed-loop eigenvalues z = eig(Ad - Bd K_pi):")
-    for re, im in report["closed_loop_eigenvalues"]:
-        print(f"  {re:10.5f} {im:+10.5f}j   |z| = {np.hypot(re, im):.5f}")
+    for real, im in report["closed_loop_eigenvalues"]:
+        print(f"  {real:10.5f} {im:+10.5f}j   |z| = {np.hypot(real, im):.5f}")
     print(f"spectral radius {report['spectral_radius']:.5f} (LQR {report['lqr_spectral_radius']:.5f})")
     uf, ucl = report["open_loop_flutter_speed"], report["closed_loop_critical_speed"]
     if ucl is None:
