@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+from wings import random_params
 
 from flutter_env import _nonlinear_generated
 from flutter_env.env import TwoPlateWingEnv
@@ -24,34 +25,10 @@ from flutter_env.errors import InvalidParameterError, ParameterTypeError
 from flutter_env.lco import QS_HARDENING_LCO, STALL_LCO, cycle_measures, lco_diagram, plot_lco_diagram
 from flutter_env.model import state_space
 from flutter_env.nonlinear import ERROR_RATE, NonlinearModel, accurate_substeps, fastest_rate
-from flutter_env.params import WingParams, get_preset
+from flutter_env.params import get_preset
 from flutter_env.plant.config import EnvConfig
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _random_params(rng: np.random.Generator, aero: str) -> WingParams:
-    """As in test_symbolic: random span ratio, chord split, lift point, damping and stiffness."""
-    l = rng.uniform(0.3, 2.5)
-    a, b = rng.uniform(0.05, 0.6, size=2)
-    return WingParams(
-        l=l,
-        a=a,
-        b=b,
-        gamma1=rng.uniform(0, 1),
-        gamma2=rng.uniform(0, l),
-        xi=rng.uniform(-b, a),
-        chi=rng.uniform(0.1, 3),
-        c1=rng.uniform(0, 0.3),
-        c2=rng.uniform(0, 0.3),
-        d1=rng.uniform(0, 0.3),
-        d2=rng.uniform(0, 0.3),
-        k1=rng.uniform(0.05, 2),
-        k2=rng.uniform(0.05, 2),
-        g1=rng.uniform(0.05, 2),
-        g2=rng.uniform(0.05, 2),
-        aero=aero,
-    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -65,7 +42,7 @@ def test_linearization_at_rest_equals_state_space(aero: str, seed: int) -> None:
     """Complex-step Jacobians of the generated rhs at rest equal A, B, G of eq. (21) to 1e-12,
     for either lift curve and with cubic springs (whose cubes vanish to first order)."""
     rng = np.random.default_rng(seed)
-    p = _random_params(rng, aero)
+    p = random_params(rng, aero)
     for u in (0.0, float(rng.uniform(0.05, 3))):
         ss = state_space(p, u)
         for lift in ("linear", "stall"):
@@ -299,7 +276,7 @@ def test_compiled_step_is_the_generated_loop(per_wing: bool) -> None:
     and the Python-float reference (libm's sin and cos) to rounding."""
     rng = np.random.default_rng(4)
     n = 5
-    params = [_random_params(rng, "paper") for _ in range(n)] if per_wing else get_preset("fig2")
+    params = [random_params(rng, "paper") for _ in range(n)] if per_wing else get_preset("fig2")
     model = NonlinearModel(params, lift="stall", freeplay={"theta2": 0.01}, cubic_stiffness={"k1": 3.0})
     x, tau = rng.normal(scale=0.3, size=(n, 8)), rng.normal(scale=0.1, size=(n, 4))
     w, u = rng.normal(scale=0.05, size=n), rng.uniform(0.1, 2, size=n)
@@ -346,7 +323,7 @@ def test_batch_and_scalar_entry_points_agree(lift: str, freeplay: dict | None) -
 def test_one_wing_per_row() -> None:
     """A sequence of WingParams: each row of the batch is its own wing (as each alone)."""
     rng = np.random.default_rng(5)
-    wings = [_random_params(rng, aero) for aero in ("paper", "quasi-steady", "paper")]
+    wings = [random_params(rng, aero) for aero in ("paper", "quasi-steady", "paper")]
     many = NonlinearModel(wings, lift="stall", cubic_stiffness={"g1": 1.0})
     x, u = rng.normal(scale=0.2, size=(3, 8)), np.array([0.3, 1.1, 0.0])
     f = many.step(x, None, 0.01, u, dt=0.2, substeps=2)

@@ -16,6 +16,7 @@ import functools
 import numpy as np
 import pytest
 import sympy as sp
+from wings import random_params
 
 from flutter_env.model import damping_matrix, gust_vector, mass_matrix, stiffness_matrix
 from flutter_env.paper import printed_eq16
@@ -173,33 +174,10 @@ def _nondimensional(eqs: dict[str, sp.Matrix], p: WingParams, scale: dict[str, f
     }
 
 
-def _random_params(rng: np.random.Generator, aero: str = "paper") -> WingParams:
-    l = rng.uniform(0.3, 2.5)
-    a, b = rng.uniform(0.05, 0.6, size=2)
-    return WingParams(
-        l=l,
-        a=a,
-        b=b,
-        gamma1=rng.uniform(0, 1),
-        gamma2=rng.uniform(0, l),
-        xi=rng.uniform(-b, a),
-        chi=rng.uniform(0.1, 3),
-        c1=rng.uniform(0, 0.3),
-        c2=rng.uniform(0, 0.3),
-        d1=rng.uniform(0, 0.3),
-        d2=rng.uniform(0, 0.3),
-        k1=rng.uniform(0.05, 2),
-        k2=rng.uniform(0.05, 2),
-        g1=rng.uniform(0.05, 2),
-        g2=rng.uniform(0.05, 2),
-        aero=aero,
-    )
-
-
 @pytest.mark.parametrize("seed", range(6))
 def test_coded_matrices_equal_the_derivation(seed: int) -> None:
     rng = np.random.default_rng(seed)
-    p = _random_params(rng)
+    p = random_params(rng)
     u = float(rng.uniform(0, 3))
     scale = {"m": rng.uniform(0.5, 20), "l1": rng.uniform(0.2, 3), "k0": rng.uniform(1, 500)}
     ref = _nondimensional(derive(), p, scale, u)
@@ -213,7 +191,7 @@ def test_coded_matrices_equal_the_derivation(seed: int) -> None:
 def test_coded_quasi_steady_matrices_equal_the_derivation(seed: int) -> None:
     """``aero="quasi-steady"``: the derivation with ``alpha_eff = -(theta + (z' - w)/U)``."""
     rng = np.random.default_rng(100 + seed)
-    p = _random_params(rng, aero="quasi-steady")
+    p = random_params(rng, aero="quasi-steady")
     u = float(rng.uniform(0.05, 3))
     scale = {"m": rng.uniform(0.5, 20), "l1": rng.uniform(0.2, 3), "k0": rng.uniform(1, 500)}
     ref = _nondimensional(derive(aero="quasi-steady"), p, scale, u)
@@ -242,7 +220,7 @@ def test_lift_laws_differ_exactly_in_the_plunge_rate_terms() -> None:
 
 def test_printed_eq16_differs_from_the_derivation_only_in_C_theta2_phi2() -> None:
     """docs/paper_errata.md lists this entry; every other entry of (16) agrees."""
-    p = _random_params(np.random.default_rng(42))
+    p = random_params(np.random.default_rng(42))
     u = 0.7
     printed = printed_eq16(p, u)
     coded = {"M": mass_matrix(p), "C": damping_matrix(p, u), "K": stiffness_matrix(p, u)}
