@@ -500,3 +500,26 @@ def test_env_kwargs_read_exponent_floats_as_numbers() -> None:
     assert kw == {"obs_noise": 1e-3, "max_torque": 0.2, "flow_speed": [0.2, 0.9], "params": "fig3", "dt": 0.1}
     assert parse_env_kwargs(["aero=1e"]) == {"aero": "1e"}  # not a number: stays a string
     assert EnvConfig(**{k: v for k, v in kw.items() if k != "params"}).obs_noise is not None
+
+
+def test_wrapper_arguments_that_are_strings_need_trust(tmp_path: Path) -> None:
+    """An allowed wrapper still acts on its arguments: SB3's Monitor(filename=...) wrote a file anywhere
+    the config said. Strings among a wrapper's arguments need --trust-config; numbers do not."""
+    from agents.learning.config import load_config
+    from agents.learning.names import UntrustedNameError
+
+    target = tmp_path / "elsewhere" / "evil"
+    head = "TwoPlateWing-v0:\n  n_envs: 2\n  n_timesteps: 64\n  policy: MlpPolicy\n  env_wrapper:\n"
+    cfg = tmp_path / "mon.yml"
+    cfg.write_text(
+        head + f"    - stable_baselines3.common.monitor.Monitor: {{filename: {target}}}\n"
+        "    - gymnasium.wrappers.TimeLimit: {max_episode_steps: 10}\n"
+    )
+    with pytest.raises(UntrustedNameError, match=r"env_wrapper stable_baselines3.common.monitor.Monitor: the argu"):
+        load_config(cfg, algo="ppo")
+    assert not target.parent.exists()
+    assert load_config(cfg, algo="ppo", trust_config=True).env_wrapper[0][1] == {"filename": str(target)}
+    numbers = tmp_path / "ok.yml"
+    numbers.write_text(head + "    - gymnasium.wrappers.TimeLimit: {max_episode_steps: 10}\n")
+    wrappers = load_config(numbers, algo="ppo").env_wrapper
+    assert wrappers == [("gymnasium.wrappers.TimeLimit", {"max_episode_steps": 10})]

@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.configs import config_path
-from agents.learning.names import check_name, name_kind, resolve_name
+from agents.learning.names import check_name, check_wrapper_arguments, name_kind, resolve_name
 from flutter_env.errors import InvalidParameterError, ParameterTypeError, require
 from flutter_env.validate import boolean, choice, integer, real
 
@@ -739,6 +739,8 @@ def _build(
     names = [(f"{where}: {entry}", path, kind) for entry, path, kind in config.names()]
     for what, path, kind in names:
         check_name(path, kind, what, trust=config.trust_config)
+    for name, kwargs in config.env_wrapper:
+        check_wrapper_arguments(kwargs, f"{where}: env_wrapper {name}", trust=config.trust_config)
     for what, path, kind in names:
         resolve_name(path, kind, what, trust=config.trust_config)
     return config

@@ -30,7 +30,16 @@ from typing import Any
 
 from flutter_env.errors import InvalidParameterError
 
-__all__ = ["KINDS", "TRUST_HINT", "NameKind", "UntrustedNameError", "check_name", "name_kind", "resolve_name"]
+__all__ = [
+    "KINDS",
+    "TRUST_HINT",
+    "NameKind",
+    "UntrustedNameError",
+    "check_name",
+    "check_wrapper_arguments",
+    "name_kind",
+    "resolve_name",
+]
 
 #: How to opt in, in every refusal.
 TRUST_HINT = (
@@ -144,3 +153,31 @@ def resolve_name(path: Any, kind: str, what: str, *, trust: bool = False) -> Any
             f"{what} {path!r} is not {spec.description} of {', '.join(spec.roots)} (it is {got}); {TRUST_HINT}"
         )
     return obj
+
+
+def check_wrapper_arguments(kwargs: Any, what: str, *, trust: bool = False) -> None:
+    """Refuse strings among the keyword arguments of a named class (a wrapper's), unless ``trust``.
+
+    An allowed class may still act on what its arguments name: SB3's ``Monitor(filename=...)`` writes
+    a file, Gymnasium's ``RecordVideo(video_folder=...)`` a folder, wherever the config says. Numbers,
+    booleans and ``None`` (also in lists and mappings) are data; a string can be a path or a name, so
+    it needs the same trust as a name outside the allow-list.
+    """
+    if trust:
+        return
+
+    def strings(v: Any, at: str) -> list[str]:
+        if isinstance(v, str):
+            return [at]
+        if isinstance(v, dict):
+            return [x for k, val in v.items() for x in strings(val, f"{at}.{k}")]
+        if isinstance(v, (list, tuple)):
+            return [x for i, val in enumerate(v) for x in strings(val, f"{at}[{i}]")]
+        return []
+
+    found = [x for k, v in (kwargs or {}).items() for x in strings(v, str(k))]
+    if found:
+        raise UntrustedNameError(
+            f"{what}: the argument(s) {found} are strings, which a config may give a wrapper only with trust "
+            f"(a string can name a file or code for the wrapper to use); nothing was imported; {TRUST_HINT}"
+        )
