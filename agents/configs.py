@@ -7,12 +7,30 @@ the very files the installed package reads when no ``--config`` is given.
 
 from __future__ import annotations
 
+import re
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 from flutter_env.errors import InvalidParameterError
 
-__all__ = ["config_path", "default_configs"]
+__all__ = ["config_path", "default_configs", "load_yaml"]
+
+#: YAML 1.2's float (core schema) with an exponent and no dot, ``1e-3``, which YAML 1.1 reads as a string.
+_FLOAT_12 = re.compile(r"^[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)$")
+
+
+def load_yaml(text: str) -> Any:
+    """``text`` parsed as YAML with PyYAML's safe loader (no tags that build objects, nothing evaluated)
+    and YAML 1.2's floats: ``learning_rate: 1e-3`` is a number, as in rl-zoo's files, where YAML 1.1
+    reads a string. Every config, command-line value and run file of the project is read with it."""
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        pass
+
+    Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_12, list("-+0123456789."))
+    return yaml.load(text, Loader=Loader)
 
 
 def default_configs() -> dict[str, Path]:

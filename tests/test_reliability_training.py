@@ -523,3 +523,16 @@ def test_wrapper_arguments_that_are_strings_need_trust(tmp_path: Path) -> None:
     numbers.write_text(head + "    - gymnasium.wrappers.TimeLimit: {max_episode_steps: 10}\n")
     wrappers = load_config(numbers, algo="ppo").env_wrapper
     assert wrappers == [("gymnasium.wrappers.TimeLimit", {"max_episode_steps": 10})]
+
+
+def test_config_files_read_exponent_floats_as_numbers(tmp_path: Path) -> None:
+    """``learning_rate: 1e-3`` in a config file (as rl-zoo's files write it) was a string, refused."""
+    from agents.learning.config import load_config
+
+    cfg = tmp_path / "lr.yml"
+    cfg.write_text(
+        "TwoPlateWing-v0:\n  n_envs: 2\n  n_timesteps: 64\n  policy: MlpPolicy\n  learning_rate: 3e-4\n"
+        "TwoPlateWing-v0/noisy:\n  env_kwargs: {obs_noise: 1e-3}\n"
+    )
+    config = load_config(cfg, scenario="noisy", algo="ppo")
+    assert config.hyperparams["learning_rate"] == 3e-4 and config.env_kwargs == {"obs_noise": 1e-3}

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -30,25 +29,17 @@ INTERRUPTED = 130
 
 
 def parse_env_kwargs(items: list[str]) -> dict[str, Any]:
-    """``["flow_speed=[0.2, 0.9]", "params=fig3", "obs_noise=1e-3"]`` -> values parsed as YAML (no
-    evaluation), with YAML 1.2's floats: PyYAML's YAML 1.1 reads ``1e-3`` (no dot) as a string."""
-    import yaml
+    """``["flow_speed=[0.2, 0.9]", "params=fig3", "obs_noise=1e-3"]`` -> values parsed as YAML
+    (:func:`agents.configs.load_yaml`: nothing evaluated, YAML 1.2's floats such as ``1e-3``)."""
+    from agents.configs import load_yaml
 
-    class Loader(yaml.SafeLoader):
-        pass
-
-    Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_12, list("-+0123456789."))
     out: dict[str, Any] = {}
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key:
             raise InvalidParameterError(f"--env-kwargs takes KEY=VALUE, got {item!r}")
-        out[key.strip()] = yaml.load(value, Loader=Loader)
+        out[key.strip()] = load_yaml(value)
     return out
-
-
-#: YAML 1.2's float (core schema): ``1e-3`` and ``-2E5`` too, which YAML 1.1 wants with a dot.
-_FLOAT_12 = re.compile(r"^[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)$")
 
 
 def print_evaluation(ev: dict[str, Any], name: str = "policy (best)") -> None:

@@ -8,7 +8,7 @@ environment id, exactly like rl-zoo3's ``hyperparams/<algo>.yml`` (rl-zoo3 reads
 set ``env_kwargs``, which rl-zoo3 takes from its command line instead). rl-zoo3 never
 reads them.
 
-Loading uses ``yaml.safe_load`` and evaluates no strings: ``policy_kwargs`` and
+Loading uses PyYAML's safe loader (:func:`agents.configs.load_yaml`) and evaluates no strings: ``policy_kwargs`` and
 ``normalize`` must be mappings (or ``normalize`` a bool); schedules use rl-zoo's
 ``"lin_<value>"``. A class (``policy``, ``env_wrapper`` entries, ``activation_fn`` and the
 other ``*_class``/``*_fn`` entries of ``policy_kwargs``, buffer classes) is named by its
@@ -599,12 +599,15 @@ def _validate_keys(entry: Mapping[str, Any], algo: str, where: str, allow_scenar
 
 
 def read_yaml(path: Path) -> Any:
-    """``yaml.safe_load`` of a file; a syntax error is an ``InvalidParameterError`` naming the file and line."""
+    """:func:`agents.configs.load_yaml` of a file; a syntax error is an ``InvalidParameterError`` naming
+    the file and line."""
     require("yaml", "train")
     import yaml
 
+    from agents.configs import load_yaml
+
     try:
-        return yaml.safe_load(path.read_text(encoding="utf-8"))
+        return load_yaml(path.read_text(encoding="utf-8"))
     except yaml.YAMLError as exc:
         raise InvalidParameterError(f"{path} is not valid YAML: {' '.join(str(exc).split())}") from None
 
