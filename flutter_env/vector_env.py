@@ -275,6 +275,9 @@ class TwoPlateWingVectorEnv(VectorEnv):
         N = self.num_envs
         A = check_actions(actions, (N, cfg.n_act))
         resetting = np.flatnonzero(self._autoreset)
+        if resetting.size and not np.isfinite(A[resetting]).all():  # their actions are ignored, as Gymnasium's
+            A = A.copy()
+            A[resetting] = 0.0
         out = B.step(A)  # (the sub-environments resetting are stepped too, then started anew)
         obs, terminated = out.obs, out.terminated
         steps = B.wings["steps"]

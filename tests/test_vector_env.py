@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from flutter_env.env import TwoPlateWingEnv
+from flutter_env.errors import InvalidParameterError
 from flutter_env.vector_env import TwoPlateWingVectorEnv
 
 DRYDEN = {"type": "dryden", "intensity": 0.02}
@@ -415,3 +416,18 @@ def test_every_wing_of_a_large_batch_steps_as_its_single_env(n: int, kw: dict, w
             np.testing.assert_array_equal(vobs[i], obs, err_msg=f"step {k}, wing {i}")
             assert abs(vrew[i] - reward) <= 1e-12
             np.testing.assert_allclose(vinfo["state"][i], env.unwrapped.state, rtol=0, atol=1e-12)
+
+
+def test_the_action_of_an_autoresetting_sub_env_is_ignored_even_if_not_finite() -> None:
+    """NEXT_STEP autoreset: the step after an episode's end resets that sub-environment and ignores its
+    action (SyncVectorEnv does); a NaN there raised. A NaN of a stepping sub-environment still raises."""
+    envs = TwoPlateWingVectorEnv(2, max_episode_steps=2)
+    envs.reset(seed=0)
+    for _ in range(2):
+        envs.step(np.zeros((2, 4)))
+    nan = np.array([[np.nan] * 4, [0.0] * 4])
+    obs, reward, terminated, truncated, _ = envs.step(nan)  # both sub-envs reset at this step
+    assert not truncated.any()
+    assert np.isfinite(obs).all() and reward.tolist() == [0.0, 0.0] and not terminated.any()
+    with pytest.raises(InvalidParameterError, match=r"not for sub-environment\(s\) \[0\]"):
+        envs.step(nan)
