@@ -536,3 +536,18 @@ def test_config_files_read_exponent_floats_as_numbers(tmp_path: Path) -> None:
     )
     config = load_config(cfg, scenario="noisy", algo="ppo")
     assert config.hyperparams["learning_rate"] == 3e-4 and config.env_kwargs == {"obs_noise": 1e-3}
+
+
+@pytest.mark.parametrize("key", ["a.b_kwargs", "1"])
+def test_policy_kwargs_keys_must_be_keyword_names(tmp_path: Path, key: str) -> None:
+    """A dotted or numeric policy_kwargs key gave a bare KeyError or AttributeError later."""
+    from agents.learning.config import load_config
+    from flutter_env.errors import InvalidParameterError
+
+    cfg = tmp_path / "k.yml"
+    body = "{c_class: torch.nn.ReLU}" if key.endswith("_kwargs") else "torch.nn.ReLU"
+    cfg.write_text(
+        f"TwoPlateWing-v0:\n  n_envs: 2\n  n_timesteps: 64\n  policy: MlpPolicy\n  policy_kwargs: {{{key}: {body}}}\n"
+    )
+    with pytest.raises(InvalidParameterError, match=r"policy_kwargs keys must be keyword names"):
+        load_config(cfg, algo="ppo")

@@ -505,6 +505,8 @@ def _kwargs_names(kwargs: Mapping[str, Any], prefix: str) -> list[tuple[str, str
     """The dotted names in ``policy_kwargs`` (and its nested ``*_kwargs`` mappings): ``(entry, name, kind)``."""
     out: list[tuple[str, str, str]] = []
     for key, value in kwargs.items():
+        if not isinstance(key, str) or not key.isidentifier():
+            raise InvalidParameterError(f"{prefix} keys must be keyword names (identifiers), got {key!r}")
         entry = f"{prefix}.{key}"
         if key in _CLASS_KEYS or (isinstance(value, str) and "." in value and key.endswith(("_class", "_fn"))):
             out.append((entry, value, name_kind(key)))
