@@ -433,7 +433,8 @@ def initialize(model: Any, config: Any, seed: int = 0) -> list[dict[str, float]]
     seed0 = DISTILL_SEED + 1_000_000 * int(seed)
     from agents.learning.ars import ScaledLinearPolicy
 
-    if isinstance(policy, ScaledLinearPolicy):
+    linear = isinstance(policy, ScaledLinearPolicy)
+    if linear or _linear_actor(policy):  # a linear student: the exact least-squares fit (DAgger)
         student, _, log = dagger(
             expert,
             env_kwargs,
@@ -445,23 +446,11 @@ def initialize(model: Any, config: Any, seed: int = 0) -> list[dict[str, float]]
             beta=spec_dc.beta,
             ridge=spec_dc.ridge,
         )
-        load_linear(policy, student)
-        model.weights = _vector(policy)
-        return log
-
-    if _linear_actor(policy):  # a linear actor: the exact least-squares fit, as for ARS
-        student, _, log = dagger(
-            expert,
-            env_kwargs,
-            spec,
-            iterations=spec_dc.iterations,
-            episodes=spec_dc.episodes,
-            seed=seed0,
-            steps=spec_dc.steps,
-            beta=spec_dc.beta,
-            ridge=spec_dc.ridge,
-        )
-        load_linear_actor(policy, student)
+        if linear:  # ARS's policy
+            load_linear(policy, student)
+            model.weights = _vector(policy)
+        else:  # PPO's linear actor
+            load_linear_actor(policy, student)
         return log
     pad = 0
     if getattr(config, "privileged", False):
