@@ -244,22 +244,26 @@ def test_discretize_validates() -> None:
     assert Ad.shape == (2, 8, 8) and Bd.shape == (2, 8, 4)
 
 
-def test_the_scaling_takes_the_fewest_halvings_also_next_to_a_power_of_two() -> None:
-    """``expm_stack`` scales a matrix of 1-norm ``t`` by ``2^-s`` with the fewest ``s`` that bring ``t`` to
-    1/2 (the compiled zero-order hold's rule): for ``t`` at and next to ``2^j / 2``, where a rounded
-    ``log2`` is one short, and for one that needs none."""
-    from flutter_env.model import _scaled
-
+def test_expm_stack_is_accurate_next_to_every_power_of_two() -> None:
+    """``expm_stack`` scales a matrix by powers of two before its series; at and next to the norms
+    ``2^j / 2`` where the number of halvings changes (a rounded ``log2`` was one short there), the
+    exponential of ``diag(t, -t, 0)`` is ``exp(+-t)`` to a few ulp times exp's condition number ``t``,
+    and a stack gives each member's own bits."""
     norms = [0.25, 0.5]
-    for j in range(1, 30):
+    for j in range(1, 11):  # up to t = 512 (exp(t) finite)
         t = 0.5 * 2.0**j
         norms += [np.nextafter(t, 0.0), t, np.nextafter(t, np.inf), np.nextafter(np.nextafter(t, np.inf), np.inf)]
+    t = np.array(norms)
     X = np.zeros((len(norms), 3, 3))
-    X[:, 1, 1] = norms
-    s, Xs = _scaled(X)
-    for t, si in zip(norms, s, strict=True):
-        assert t / 2.0**si <= 0.5 and (si == 0 or t / 2.0 ** (si - 1) > 0.5), (t, si)
-    np.testing.assert_array_equal(Xs[:, 1, 1], np.array(norms) / 2.0**s)
+    X[:, 0, 0], X[:, 1, 1] = t, -t
+    E = expm_stack(X)
+    tol = 64 * np.finfo(float).eps * (1 + t)  # exp's own condition number is t
+    for got, want in ((E[:, 0, 0], np.exp(t)), (E[:, 1, 1], np.exp(-t))):
+        rel = np.abs(got - want) / want
+        assert (rel <= tol).all(), (t[rel > tol], rel[rel > tol])
+    assert np.array_equal(E[:, 2, 2], np.ones(len(norms)))
+    for i in range(len(norms)):
+        assert np.array_equal(expm_stack(X[i : i + 1])[0], E[i])
 
 
 @pytest.mark.parametrize("scale", [1e-3, 0.3, 2.0, 6.0])

@@ -58,7 +58,7 @@ def test_the_deployed_policy_never_sees_the_privileged_part(tmp_path: Path) -> N
     other = obs.clone()
     other[:, 64:] = torch.as_tensor(np.random.default_rng(1).normal(0, 1.0, (16, 9)).astype(np.float32))
     with torch.no_grad():
-        a, b = net._predict(obs, deterministic=True), net._predict(other, deterministic=True)
+        a, b = (net.get_distribution(x).get_actions(deterministic=True) for x in (obs, other))
         assert torch.equal(a, b)
         assert not torch.equal(net.predict_values(obs), net.predict_values(other))
     # the deployed policy takes the env's observation (4 readings) and nothing else, as the evaluation gives it
