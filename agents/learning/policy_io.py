@@ -114,6 +114,8 @@ def damaged_files(run_dir: str | Path) -> list[str]:
     files parsed, ``config.yml`` read. Pickles are not checked (unpickling runs code)."""
     import yaml
 
+    from agents.configs import load_yaml
+
     run = Path(run_dir)
     out = []
     for path in sorted(p for p in run.iterdir() if p.is_file()):
@@ -127,7 +129,7 @@ def damaged_files(run_dir: str | Path) -> list[str]:
                 why = f"not valid JSON: {exc}"
         elif path.name == "config.yml":
             try:
-                data = yaml.safe_load(path.read_text(encoding="utf-8"))
+                data = load_yaml(path.read_text(encoding="utf-8"))
                 why = None if isinstance(data, dict) else "not a mapping"
             except (yaml.YAMLError, UnicodeDecodeError) as exc:
                 why = f"not valid YAML: {' '.join(str(exc).split())}"
@@ -409,6 +411,8 @@ def load_policy(run_dir: str | Path, which: str = "best", *, allow_incomplete: b
     require("stable_baselines3", "train")
     import yaml
 
+    from agents.configs import load_yaml
+
     run = Path(run_dir)
     if which not in ("best", "final"):
         raise InvalidParameterError(f"which must be 'best' or 'final', got {which!r}")
@@ -427,7 +431,7 @@ def load_policy(run_dir: str | Path, which: str = "best", *, allow_incomplete: b
     if not config_file.exists():
         raise InvalidParameterError(f"{run} is not a run folder: config.yml is missing")
     try:
-        config = yaml.safe_load(config_file.read_text(encoding="utf-8"))
+        config = load_yaml(config_file.read_text(encoding="utf-8"))
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise InvalidParameterError(
             f"{config_file} is damaged (not valid YAML: {' '.join(str(exc).split())}); {RETRAIN_HINT.format(run=run)}"
