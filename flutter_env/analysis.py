@@ -90,7 +90,9 @@ _ROOT_MAX_ITER = 300  # the bracket at least halves every 3 steps: 300 steps rea
 # _U_REF (nondimensional speeds are of order one) keeps the resolution finite at u = 0.
 _REFINE_RTOL = 1e-10
 _U_REF = 1.0
-_REFINE_MAX_ROUNDS = 100  # halvings: from an interval of 1e5 to the resolution takes < 60
+#: Most rounds of adaptive refinement before a crossing search gives up with a ``RuntimeWarning``
+#: (halvings: from an interval of 1e5 to the resolution takes < 60).
+REFINE_MAX_ROUNDS = 100
 _REFINE_BATCH = 32  # intervals split per parameter set and round, leftmost first
 # Bound on the Hermite cubic's deviation from its chord, |E(t)| <= 4/27 (|alpha| + |beta|),
 # counted twice: once for the cubic itself and once more as the safety margin.
@@ -876,7 +878,7 @@ def _onsets(fam: _Family, u: FloatArray, n_sets: int, kinds: Sequence[str]) -> F
        than ``_REFINE_RTOL * max(u, _U_REF)``. An unstable band is found if some
        branch's real part approaches the axis smoothly enough for the Hermite bound
        to see it; a band invisible both in values and slopes at the samples (say, a
-       spike much narrower than the grid step) is not. If ``_REFINE_MAX_ROUNDS``
+       spike much narrower than the grid step) is not. If :data:`REFINE_MAX_ROUNDS`
        rounds do not finish the job, a ``RuntimeWarning`` says so.
     3. :func:`_root` shrinks each first bracket to ``_ROOT_RTOL`` relative width.
     """
@@ -919,7 +921,7 @@ def _onsets(fam: _Family, u: FloatArray, n_sets: int, kinds: Sequence[str]) -> F
     left, right = grid.take(pos[left_flat]), grid.take(pos[left_flat + 1])
     sets = sets_grid[left_flat]
     susp = _suspicious(left, right, kinds)
-    for _ in range(_REFINE_MAX_ROUNDS):
+    for _ in range(REFINE_MAX_ROUNDS):
         relevant = (susp & (right.u[:, None] <= lo_u[sets])).any(axis=1)
         wide = right.u - left.u > _REFINE_RTOL * np.maximum(np.maximum(left.u, right.u), _U_REF)
         keep = np.flatnonzero(relevant & wide)
@@ -951,7 +953,7 @@ def _onsets(fam: _Family, u: FloatArray, n_sets: int, kinds: Sequence[str]) -> F
             where = ", ".join(f"[{x:.6g}, {y:.6g}]" for x, y in ends)
             warnings.warn(
                 f"critical speed search: {int(relevant.sum())} interval(s) near the stability "
-                f"boundary still unresolved after {_REFINE_MAX_ROUNDS} refinement rounds (e.g. "
+                f"boundary still unresolved after {REFINE_MAX_ROUNDS} refinement rounds (e.g. "
                 f"{where}); an instability inside them may have been missed",
                 RuntimeWarning,
                 stacklevel=3,

@@ -414,7 +414,7 @@ def test_an_unstable_band_1e3_wide_at_u_500_is_found(kind: str) -> None:
 
 
 def test_exhausted_refinement_says_so(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(analysis, "_REFINE_MAX_ROUNDS", 1)
+    monkeypatch.setattr(analysis, "REFINE_MAX_ROUNDS", 1)
     with pytest.warns(RuntimeWarning, match="unresolved after 1 refinement rounds"):
         cs = critical_speeds(FIG2, gain=_flutter_band_gain(), u_max=1000)
     assert cs.flutter_speed is None

@@ -308,19 +308,20 @@ def test_train_cli_smoke_run_folder_and_reload(tmp_path: Path, capsys: pytest.Ca
 
 
 def test_native_path_rejects_wrappers_it_cannot_honour() -> None:
-    from agents.learning.train import _native_options
+    from agents.learning.train import validate_training
 
     config = load_config(CONFIG)
-    assert _native_options(config) == (300, {"per_step": 0.1})
+    validate_training(config, "native", 0)  # TimeLimit 300 and FailurePenalty: both honoured
     config.env_wrapper = [
         ("gymnasium.wrappers.TimeLimit", {"max_episode_steps": 300}),
         ("agents.learning.wrappers.FailurePenalty", {"max_episode_steps": 1000}),
     ]
     with pytest.raises(ValueError, match="differs from the training episode length 300"):
-        _native_options(config)
+        validate_training(config, "native", 0)
+    validate_training(config, "dummy", 0)  # Gymnasium's own wrappers apply them as given
     config.env_wrapper = [("gymnasium.wrappers.RecordEpisodeStatistics", {})]
     with pytest.raises(ValueError, match="cannot be applied to the native vector env"):
-        _native_options(config)
+        validate_training(config, "native", 0)
 
 
 @pytest.mark.slow
