@@ -18,6 +18,11 @@ for the default env and for the default accelerometers with ``obs_noise = 0.01``
 on matched seeded episodes (``agents.evaluation.rollout`` + ``episode_metrics``, seeds from
 ``TEST_SEED``), loop margins, the closed-loop flutter speed and the stability probability over 1000
 wings of the default spreads; and the saturated scenario, clipped LQR against MPC.
+
+``--transient`` prints the steady against the transient Kalman filter of the LQG
+(``LQGController.from_env(env, transient=True)``) on the benchmark's ``sensors`` track (default
+accelerometers, ``obs_noise = 0.01``) at 2, 3 and 4 u_f: stabilized share, total and median cost
+and settle time on matched seeded episodes (default 50).
 """
 
 from __future__ import annotations
@@ -100,8 +105,9 @@ def table(episodes: int, draws: int) -> None:
     }
     print(
         f"fig2 at u = 2 u_f = {2 * U_F:.6f}; {episodes} matched episodes (seeds {TEST_SEED}+i, T = 1000 steps, "
-        f"max_torque 0.2, init_scale 0.05); stability over {draws} wings of k1 0.2, g1 0.2, chi 0.1, c1 0.5 "
-        f"(log-normal spreads) and over {draws} wings of twice those spreads"
+        f"max_torque 0.2, init_scale 0.05); stability over up to {draws} wings of k1 0.2, g1 0.2, chi 0.1, c1 0.5 "
+        f"(log-normal spreads) and of twice those spreads (sequential: drawing stops once the 95 % interval "
+        f"of the share is within 0.02 of its centre; the wings evaluated are in brackets)"
     )
     for name, kwargs in cases.items():
         print(f"\n{name}\n")
@@ -144,14 +150,45 @@ def table(episodes: int, draws: int) -> None:
         print(f"| {label} | {m['stabilized_rate']:.1%} | {m['diverged_rate']:.1%} | {m['mean_cost']:.4f} | {solves} |")
 
 
+def transient_table(episodes: int) -> None:
+    """The steady against the transient Kalman filter (module docstring), markdown."""
+    from agents.controllers import LQGController
+    from agents.evaluation import TEST_SEED, episode_metrics, rollout
+
+    print(
+        f"sensors track (default accelerometers, obs_noise 0.01), fig2; {episodes} matched episodes per speed "
+        f"(seeds {TEST_SEED}+i, T = 1000 steps, max_torque 0.2, init_scale 0.05)\n"
+    )
+    print(
+        "| u/u_f | steady: stabilized | steady: sum J | steady: settle time | transient: stabilized "
+        "| transient: sum J | transient: settle time | ratio of sums |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for factor in (2, 3, 4):
+        kw = {"flow_speed": factor * U_F, "observation": "sensors", "obs_noise": 0.01}
+        env = gym.make("TwoPlateWing-v0", **kw)
+        row = []
+        for transient in (False, True):
+            controller = LQGController.from_env(env, transient=transient)
+            batch = rollout(controller, episodes=episodes, seed=TEST_SEED, env_kwargs=kw)
+            m = episode_metrics(batch)
+            row.append((m["stabilized_rate"], float(batch.cost.sum()), m["settle_time"]))
+        (s0, j0, t0), (s1, j1, t1) = row
+        print(f"| {factor} | {s0:.0%} | {j0:.4f} | {t0:.1f} | {s1:.0%} | {j1:.4f} | {t1:.1f} | {j1 / j0:.3f} |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
         "--episodes", type=int, default=5, help="seeded episodes per scenario (default 5; --table: 200)"
     )
     parser.add_argument("--table", action="store_true", help="print the comparison table instead")
+    parser.add_argument("--transient", action="store_true", help="print the steady against the transient Kalman filter")
     parser.add_argument("--draws", type=int, default=1000, help="--table: wings drawn (default 1000)")
     args = parser.parse_args()
+    if args.transient:
+        transient_table(50 if args.episodes == 5 else args.episodes)
+        return
     if args.table:
         table(200 if args.episodes == 5 else args.episodes, args.draws)
         return

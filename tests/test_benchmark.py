@@ -153,6 +153,23 @@ def test_the_shipped_sets_load() -> None:
     assert {full.design_factor(t) for t in full.tracks if t.name != "coupled"} == {2.0}
 
 
+def test_the_transient_filter_lqg_is_a_benchmark_row_and_beats_the_steady_one_on_sensors() -> None:
+    """Both filters stabilize the sensors track's episodes; the transient one, the optimal linear
+    estimator from the initial distribution, costs less on the same episodes (about 0.7 at 2 u_f)."""
+    from agents.benchmark.controllers import classical
+
+    bset = load_benchmark(None, "quick")
+    assert "lqg_transient" in bset.controllers
+    track = next(t for t in bset.tracks if t.name == "sensors")
+    sc = next(s for s in track.scenarios() if s.factor == 2.0)
+    cost = {}
+    for name in ("lqg", "lqg_transient"):
+        batch = rollout(classical(name, track, sc, bset), episodes=16, seed=7, env_kwargs=track.env_kwargs(sc))
+        assert episode_metrics(batch)["stabilized_rate"] == 1.0, name
+        cost[name] = batch.cost.sum()
+    assert cost["lqg_transient"] < 0.9 * cost["lqg"]
+
+
 def test_lqr_fixed_is_designed_at_the_tracks_factor_and_a_changed_factor_is_no_resume(tmp_path: Path) -> None:
     from agents.benchmark.controllers import classical
     from agents.benchmark.run import run_benchmark

@@ -27,13 +27,14 @@ from flutter_env.plant.config import EnvConfig
 __all__ = ["CLASSICAL", "LEARNED", "BenchmarkSet", "Scenario", "Track", "load_benchmark"]
 
 #: Controllers designed on the nominal model, and learned ones (trained per track and seed).
-CLASSICAL = ("open_loop", "lqr_fixed", "lqr", "lqg", "mpc", "hinf")
+CLASSICAL = ("open_loop", "lqr_fixed", "lqr", "lqg", "lqg_transient", "mpc", "hinf")
 LEARNED = ("ppo", "sac", "td3", "ppo_lstm", "ars")
 LABELS = {  # in tables and figures
     "open_loop": "open loop",
     "lqr_fixed": "LQR (fixed gain)",
     "lqr": "LQR (at each speed)",
     "lqg": "LQG",
+    "lqg_transient": "LQG (transient filter)",
     "mpc": "MPC",
     "hinf": "H-infinity",
     "ppo": "PPO",

@@ -42,6 +42,10 @@ def classical(name: str, track: Track, sc: Scenario, bset: BenchmarkSet) -> Any:
             from agents.controllers.lqg import LQGController
 
             return LQGController.from_env(cfg)
+        if name == "lqg_transient":
+            from agents.controllers.lqg import LQGController
+
+            return LQGController.from_env(cfg, transient=True)
         if name == "mpc":
             from agents.controllers.mpc import MPCController
 

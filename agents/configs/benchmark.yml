@@ -6,10 +6,12 @@
 # law). Every controller runs the same seeded episodes of a scenario (seeds seed + i).
 #
 # Controllers: open_loop (zero torque); lqr_fixed (LQR designed at lqr_design_factor u_f, the set's
-# or the track's own, used at every speed); lqr (designed at the scenario's speed: exact there); lqg (Kalman filter + LQR on
-# the augmented plant); mpc (constrained, OSQP, LQR terminal cost); hinf (output-feedback
-# H-infinity); ppo, sac, td3, ppo_lstm, ars (trained per track and seed on the track's plant over its
-# speed range, the speed observed; ars's linear policy does not use the speed: one gain for all).
+# or the track's own, used at every speed); lqr (designed at the scenario's speed: exact there);
+# lqg (Kalman filter + LQR on the augmented plant, the steady filter); lqg_transient (the same with
+# the time-varying Kalman gains from the initial distribution: the optimal linear estimator over an
+# episode); mpc (constrained, OSQP, LQR terminal cost); hinf (output-feedback H-infinity); ppo, sac,
+# td3, ppo_lstm, ars (trained per track and seed on the track's plant over its speed range, the
+# speed observed; ars's linear policy does not use the speed: one gain for all).
 # Classical controllers are designed on the nominal model.
 # A controller that cannot be designed for a track (e.g. LQR without the state) is "n/a" there.
 # Each track's reference is the best classical controller on it (lowest total cost among those
@@ -49,7 +51,7 @@ tracks:
 sets:
   quick:
     tracks: [ideal, sensors, realistic]
-    controllers: [open_loop, lqr_fixed, lqr, lqg, mpc, hinf, ppo, sac, ars]
+    controllers: [open_loop, lqr_fixed, lqr, lqg, lqg_transient, mpc, hinf, ppo, sac, ars]
     seeds: [0]
     episodes: 50
     grid: {speed_factors: [2.0, 3.0, 4.0], max_torques: [0.2], init_scales: [0.05]}
@@ -59,7 +61,7 @@ sets:
       ars: {timesteps: 60000000}
   classical:   # the tracks the quick set leaves out, classical controllers only (about 4 minutes)
     tracks: [actuator, uncertain, gust, coupled, nonlinear]
-    controllers: [open_loop, lqr_fixed, lqr, lqg, mpc, hinf]
+    controllers: [open_loop, lqr_fixed, lqr, lqg, lqg_transient, mpc, hinf]
     seeds: [0]
     episodes: 50
     grid: {speed_factors: [2.0, 3.0, 4.0], max_torques: [0.2], init_scales: [0.05]}
@@ -73,7 +75,7 @@ sets:
       ppo: {scenario: range, timesteps: 1200000}
   full:
     tracks: [ideal, sensors, actuator, uncertain, gust, coupled, realistic, nonlinear]
-    controllers: [open_loop, lqr_fixed, lqr, lqg, mpc, hinf, ppo, sac, td3, ppo_lstm, ars]
+    controllers: [open_loop, lqr_fixed, lqr, lqg, lqg_transient, mpc, hinf, ppo, sac, td3, ppo_lstm, ars]
     seeds: [0, 1, 2, 3, 4]
     episodes: 200
     grid: {speed_factors: [1.5, 2.0, 4.0, 6.0, 9.0], max_torques: [0.2, 0.05], init_scales: [0.05, 0.2]}
