@@ -17,13 +17,15 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[control,train,distributed,dev,docs]'
 	touch $(STAMP)
 
-## The tests (the README's test command; .ci/run runs it), with the 15 slowest listed.
+## The tests (the README's test command; .ci/run runs it), with the 15 slowest listed; one
+## pytest-xdist worker per core, at most 4 (each test limits torch to one thread).
+PYTEST := $(BIN)/python -m pytest -n auto --maxprocesses 4
 test: $(STAMP)
-	$(BIN)/python -m pytest --durations=15
+	$(PYTEST) --durations=15
 
 ## The tests without those marked slow (subprocesses, training, anything over a second).
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -m "not slow"
+	$(PYTEST) -m "not slow"
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
