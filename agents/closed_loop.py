@@ -136,7 +136,7 @@ def stabilized_share(
     obs_speed = isinstance(predictor, ScheduledLQRController)
     envs = TwoPlateWingVectorEnv(episodes, flow_speed=float(flow_speed), observe_flow_speed=obs_speed, **kwargs)
     obs, info = envs.reset(seed=seed)
-    start = np.linalg.norm(info["state"], axis=1)
+    start = np.linalg.norm(info["state"][:, :N_STATE], axis=1)
     final = start.copy()
     alive = np.ones(episodes, dtype=bool)
     failed = np.zeros(episodes, dtype=bool)

@@ -51,7 +51,8 @@ class EpisodeBatch:
     Attributes
     ----------
     states:
-        (T + 1, N, 8) true states, ``nan`` after an episode ended.
+        (T + 1, N, nx) true states (nx 8, 12 with lag states), ``nan`` after an episode ended; the scores use
+        the norm of ``[q, q']`` (the first 8).
     torques:
         (T, N, n) applied torques, ``nan`` after the end.
     state_cost, control_cost:
@@ -127,7 +128,7 @@ def rollout(
         kwargs["max_episode_steps"] = int(max_steps)
     envs = TwoPlateWingVectorEnv(int(episodes), **kwargs)
     T, N, n = envs.max_episode_steps, envs.num_envs, envs.config.n_act
-    states = np.full((T + 1, N, N_STATE), np.nan)
+    states = np.full((T + 1, N, envs.config.n_x), np.nan)
     torques = np.full((T, N, n), np.nan)
     state_cost = np.full((T, N), np.nan)
     control_cost = np.full((T, N), np.nan)
@@ -211,7 +212,7 @@ def free_motion(
         )
         start = np.zeros(n, dtype=bool)
         obs, _, terminated, _, info = envs.step(action)
-        norms[t] = np.linalg.norm(info["state"], axis=1)
+        norms[t] = np.linalg.norm(info["state"][:, :N_STATE], axis=1)
         failed |= terminated
     envs.close()
     half = int(steps) // 2
@@ -290,7 +291,7 @@ def stabilized_episodes(batch: EpisodeBatch) -> BoolArray:
     0.996 a step, a lightly damped wing below its flutter speed) decays without reaching a tenth within
     the continuation, and it counts; a slowly growing one never does.
     """
-    norms = np.linalg.norm(batch.states, axis=2)  # (T+1, N)
+    norms = np.linalg.norm(batch.states[:, :, :N_STATE], axis=2)  # (T+1, N) of [q, q'] (not of lag states)
     N = norms.shape[1]
     final = np.array([norms[batch.steps[i], i] for i in range(N)])
     growing = np.zeros(N, dtype=bool)
@@ -328,7 +329,7 @@ def episode_metrics(batch: EpisodeBatch, reference_cost: FloatArray | None = Non
       episode needs;
     - ``saturated_fraction``: share of steps with a torque at its limit.
     """
-    norms = np.linalg.norm(batch.states, axis=2)  # (T+1, N)
+    norms = np.linalg.norm(batch.states[:, :, :N_STATE], axis=2)  # (T+1, N) of [q, q'] (not of lag states)
     N = norms.shape[1]
     stabilized = stabilized_episodes(batch)
     angles = batch.states[:, :, :N_DOF]

@@ -94,6 +94,7 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
     | ``observation`` | Channels                                                     | Bounds    |
     |-----------------|--------------------------------------------------------------|-----------|
     | ``"state"``     | ``phi1, phi2, theta1, theta2`` (rad), their rates d/dtau     | +-100     |
+    |                 | (then the 4 lag states with ``aero="unsteady"``)             |           |
     | ``"angles"``    | ``phi1, phi2, theta1, theta2`` (rad)                         | +-100     |
     | ``"sensors"``   | one per sensor of ``sensors`` (``flutter_env.plant.sensors``) | +-100     |
     | (last)          | ``u`` (if observed)                                          | its range |
@@ -123,7 +124,8 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
 
     Angles ``~ N(0, s^2)`` independently with ``s = init_scale`` (or drawn
     log-uniformly from an ``init_scale`` range per episode), rates, actuator and
-    delay states zero; the flow speed is ``flow_speed`` or drawn uniformly from
+    delay states (and the lag states of ``aero="unsteady"``: the wake at rest) zero;
+    the flow speed is ``flow_speed`` or drawn uniformly from
     ``(low, high)``; a 1-cosine gust's random parameters, a Dryden gust's stationary
     initial state, the wing's parameters (``uncertainty``, in ``info["params"]``), the
     air-data error and the fault time are drawn too.
@@ -157,7 +159,7 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Version History
 
-    - v0: initial version; sensors, actuator dynamics, the quasi-steady lift law,
+    - v0: initial version; sensors, actuator dynamics, the quasi-steady and the unsteady lift law,
       uncertainty, air-data bias and faults added as options (the defaults unchanged).
     """
 
@@ -262,7 +264,8 @@ class TwoPlateWingEnv(gym.Env[np.ndarray, np.ndarray]):
     # ------------------------------------------------------------------------------------------
     @property
     def state(self) -> np.ndarray:
-        """The current (noise-free) state ``[phi1, phi2, theta1, theta2, rates]``, float64."""
+        """The current (noise-free) state ``[phi1, phi2, theta1, theta2, rates]`` (then the lag states with
+        ``aero="unsteady"``), float64."""
         if not self._started:
             raise ResetNeeded("call reset() first")
         return self._batch.states[0].copy()

@@ -128,6 +128,7 @@ __all__ = [
     "check_flow_speed",
     "damping_matrix",
     "discretize",
+    "downwash_matrix",
     "expm_stack",
     "gust_input",
     "gust_vector",
@@ -228,7 +229,7 @@ def plunge_sign(params: Any) -> float:
     """``+1`` for the paper's lift law, ``-1`` for the quasi-steady one (``params.aero``).
 
     The unsteady law has no such single sign (its lift has lag states): an error, so that code
-    written for the two quasi-steady laws (the unlinearized dynamics, the environments) refuses it.
+    written for the two quasi-steady laws (the unlinearized dynamics) refuses it.
     """
     aero = _aero(params)
     if aero == "paper":
@@ -237,9 +238,9 @@ def plunge_sign(params: Any) -> float:
         return -1.0
     if aero == "unsteady":
         raise InvalidParameterError(
-            "aero='unsteady' (lift with lag states) is supported by flutter_env.model and "
-            "flutter_env.analysis only, not yet by the unlinearized dynamics or the "
-            "environments; use 'paper' or 'quasi-steady' there"
+            "aero='unsteady' (lift with lag states) is supported by flutter_env.model, "
+            "flutter_env.analysis and the environments' linear dynamics, not yet by the "
+            "unlinearized dynamics; use 'paper' or 'quasi-steady' there"
         )
     raise InvalidParameterError(f"aero must be one of ['paper', 'quasi-steady', 'unsteady'], got {aero!r}")
 
@@ -591,7 +592,8 @@ def lift_lag(params: Any, u: float) -> LiftLag:
 def first_order_columns(
     params: Mapping[str, Any], u: FloatArray, actuated: str | Iterable[str] = DOF_NAMES
 ) -> FloatArray:
-    """``[A(u_i), B, G(u_i)]`` of ``k`` wings with the wings as the last axis, shape (8, 8 + n + 1, k).
+    """``[A(u_i), B, G(u_i)]`` of ``k`` wings with the wings as the last axis, shape (8, 8 + n + 1, k)
+    ((12, 12 + n + 1, k) for ``aero="unsteady"``, assembled from :func:`state_matrix_polynomial`).
 
     The batched form of :func:`state_space`'s matrices for per-episode plants: one inverse of each
     distinct mass matrix, then (compiled, :func:`flutter_env._zoh.first_order_columns`) ``-M^-1 K(u_i)``,
@@ -601,10 +603,7 @@ def first_order_columns(
     from flutter_env import _zoh
 
     if is_unsteady(params):
-        raise InvalidParameterError(
-            "first_order_columns: aero='unsteady' (12 states) is not supported by the "
-            "batched plants of the environments yet; use state_space/state_matrix"
-        )
+        return _unsteady_columns(params, u, actuated)
     c = _coefficients(params)
     Minv = _per_distinct(np.linalg.inv, c.M)
     u = np.ascontiguousarray(u, dtype=float)
@@ -621,6 +620,28 @@ def first_order_columns(
         lead(Minv, 2), lead(c.C0, 2), lead(c.C1, 2), lead(c.K0, 2), lead(c.K2, 2), lead(c.b1, 1), u, index, T
     )
     return T
+
+
+def _unsteady_columns(params: Mapping[str, Any], u: FloatArray, actuated: str | Iterable[str]) -> FloatArray:
+    """:func:`first_order_columns` of ``aero="unsteady"``: (12, 12 + n + 1, k), from the batched polynomial."""
+    u = np.asarray(u, dtype=float)
+    poly = state_matrix_polynomial(params)
+    uu = u[:, None, None]
+    A = poly.A0 + uu * poly.A1 + uu**2 * poly.A2  # (k, 12, 12) (the fields broadcast against the k speeds)
+    B = np.broadcast_to(input_matrix(params, actuated), (len(u), *A.shape[-2:-1], len(check_actuated(actuated))))
+    G = (u[:, None] * poly.G1)[..., None]
+    return np.ascontiguousarray(np.concatenate([A, B, G], axis=-1).transpose(1, 2, 0))
+
+
+def downwash_matrix(params: Any, u: float) -> FloatArray:
+    """``V`` (2, 8): the downwash ``v_i = u theta_i + h_i'`` of each plate's downwash point from the state
+    ``x = [q, q']`` in still air (the gust adds ``-w``; see the module docstring). The lag states of
+    ``aero="unsteady"`` are this downwash lagged, ``zeta_ij -> v_i`` in a steady state; defined for any law
+    (its :class:`~flutter_env.params.UnsteadyLift` settings give the downwash point)."""
+    uu = float(check_flow_speed(u))
+    g = {n: np.asarray(_field(params, n), dtype=float) for n in ("l", "a", "b", "gamma1", "gamma2", "xi", "chi")}
+    op = _lift_operators(g, _unsteady_settings(params), ())
+    return np.concatenate([uu * op.Theta, op.H], axis=-1)
 
 
 def state_matrix(params: Any, u: ArrayLike) -> FloatArray:

@@ -43,6 +43,19 @@ __all__ = ["TwoPlateWingVectorEnv"]
 PREFETCH_BATCH = 512
 
 
+def _full_states(value: Any, nx: int) -> Any:
+    """Reset states of ``[q, q']`` alone (..., 8) with ``nx`` > 8 lag states: padded with zero lag states."""
+    if nx == N_STATE or isinstance(value, (str, bytes)):
+        return value
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return value  # (the check names what is wrong)
+    if arr.ndim in (1, 2) and arr.shape[-1] == N_STATE:
+        return np.concatenate([arr, np.zeros((*arr.shape[:-1], nx - N_STATE))], axis=-1)
+    return value
+
+
 class TwoPlateWingVectorEnv(VectorEnv):
     """``num_envs`` copies of :class:`~flutter_env.env.TwoPlateWingEnv` in one numpy batch.
 
@@ -51,7 +64,8 @@ class TwoPlateWingVectorEnv(VectorEnv):
     ``episode_length``, if given, must agree with ``max_episode_steps``, or the construction
     raises (naming the steps to pass); alone it sets ``max_episode_steps``.
 
-    Reset options: ``state`` ((8,) or (num_envs, 8)), ``flow_speed`` (scalar or
+    Reset options: ``state`` ((nx,) or (num_envs, nx); ``nx`` 8, or 12 with the lag states of
+    ``aero="unsteady"``, which may also be given 8 numbers, the lag states then zero), ``flow_speed`` (scalar or
     (num_envs,)), ``params`` (a ``WingParams`` or one per sub-environment) and
     ``reset_mask`` ((num_envs,) bool) to reset only some.
 
@@ -175,7 +189,9 @@ class TwoPlateWingVectorEnv(VectorEnv):
         if seed is not None or self._gens is None:
             self._seed(seed, mask)
         per_env: list[dict[str, Any]] = [{} for _ in range(N)]
-        for key, shape in (("state", (N_STATE,)), ("flow_speed", ()), ("params", ())):
+        for key, shape in (("state", (self.config.n_x,)), ("flow_speed", ()), ("params", ())):
+            if key == "state" and key in opts:  # (8 numbers of [q, q'] with lag states: those start at zero)
+                opts[key] = _full_states(opts[key], self.config.n_x)
             if key in opts:
                 for d, v in zip(per_env, self._per_env(key, opts[key], shape), strict=True):
                     d[key] = float(v) if key == "flow_speed" else v
@@ -294,7 +310,7 @@ class TwoPlateWingVectorEnv(VectorEnv):
             rewards[resetting] = 0.0
             terminated[resetting] = False
             Y[: cfg.obs_dim, resetting] = started["channels"]  # (their rows are those of the reset)
-            Y[L.y_x, resetting] = B.plant.Z[:N_STATE, resetting]
+            Y[L.y_x, resetting] = B.plant.Z[L.z_x, resetting]
         truncated = steps >= self.max_episode_steps
         self._obs = obs
         self._autoreset = terminated | truncated
@@ -332,7 +348,7 @@ class TwoPlateWingVectorEnv(VectorEnv):
     # ------------------------------------------------------------------------------------------
     @property
     def states(self) -> np.ndarray:
-        """(num_envs, 8) current noise-free states."""
+        """(num_envs, nx) current noise-free states (nx 8, or 12 with lag states)."""
         return self._batch.states.copy()
 
     @property

@@ -310,13 +310,13 @@ def test_settings_round_trip_and_show_only_when_used() -> None:
     assert "unsteady" not in repr(get_preset("fig2")) and "UnsteadyLift(A1=0.2" in repr(ODD)
 
 
-def test_environment_and_unlinearized_dynamics_refuse_it() -> None:
+def test_unlinearized_dynamics_refuse_it() -> None:
     from flutter_env.plant.config import EnvConfig
 
     for kwargs in (dict(aero="unsteady"), dict(params=FIG2)):
-        with pytest.raises(InvalidParameterError, match=r"not supported by the environment yet.*analyze"):
-            EnvConfig(**kwargs)
-    with pytest.raises(InvalidParameterError, match=r"flutter_env\.model and flutter_env\.analysis only"):
+        with pytest.raises(InvalidParameterError, match=r"dynamics='nonlinear' has no lag states"):
+            EnvConfig(dynamics="nonlinear", **kwargs)
+    with pytest.raises(InvalidParameterError, match=r"not yet by the unlinearized dynamics"):
         plunge_sign(FIG2)
     assert EnvConfig(aero="quasi-steady").params.aero == "quasi-steady"
 

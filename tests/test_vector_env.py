@@ -99,6 +99,19 @@ CONFIGS = {
         "substeps": 2,
         "obs_noise": 0.001,
     },
+    "unsteady": {
+        "aero": "unsteady",
+        "unsteady": {"b1": 0.1, "downwash_x": 0.1},
+        "observation": "sensors",
+        "obs_noise": 0.01,
+        "init_scale": 0.2,
+        "angle_limit": 0.5,
+        "actuator": {"bandwidth": 8.0, "rate_limit": 0.5, "delay": 2},
+        "gust": DRYDEN,
+        "uncertainty": {"k1": 0.2, "chi": 0.1},
+        "flow_speed": (0.2, 0.9),
+    },
+    "unsteady_state": {"aero": "unsteady", "init_scale": 0.3, "flow_speed": 0.5},
 }
 #: The equivalence runs: N sub-envs, episodes of EPISODE steps (so every sub-env autoresets), STEPS steps in all,
 #: a partial reset with options before step RESET_AT.
@@ -113,6 +126,7 @@ TERMINATING = (
     "nonlinear_stall",
     "nonlinear_uncertain",
     "uncertain_accelerometers",
+    "unsteady",
 )
 
 

@@ -38,7 +38,6 @@ import numpy as np
 from agents.storage import COMPLETE, is_complete, require_complete, write_bytes
 from flutter_env.arrays import FloatArray
 from flutter_env.errors import InvalidParameterError, require
-from flutter_env.model import N_STATE
 from flutter_env.plant.config import EnvConfig
 
 __all__ = [
@@ -519,7 +518,7 @@ def linearize(policy: LearnedPolicy, flow_speed: float | None = None) -> FloatAr
     through the observation normalization and the action scaling, at ``x = 0`` (and
     the given flow speed when the policy observes it). The action clipping is the
     identity there unless the policy's mean action at rest is already saturated.
-    Returns (n, 8).
+    Returns (n, nx) (nx 8, or 12 with the lag states of ``aero="unsteady"``).
     """
     require("torch", "train")
     import torch
@@ -539,7 +538,7 @@ def linearize(policy: LearnedPolicy, flow_speed: float | None = None) -> FloatAr
     )
 
     def torque(x: torch.Tensor) -> torch.Tensor:
-        full = torch.cat([x, torch.as_tensor(obs[N_STATE:])])
+        full = torch.cat([x, torch.as_tensor(obs[s.n_x :])])
         z = full if policy.obs_rms is None else torch.clamp((full - mean) / std, -policy.clip_obs, policy.clip_obs)
         action = _deterministic_action(net, z[None])[0]
         low = torch.as_tensor(net.action_space.low).float()
@@ -547,7 +546,7 @@ def linearize(policy: LearnedPolicy, flow_speed: float | None = None) -> FloatAr
         return torch.clamp(action, low, high) * torch.as_tensor(np.array(s.max_torque)).float()
 
     with torch.enable_grad():
-        J = torch.autograd.functional.jacobian(torque, torch.zeros(N_STATE))
+        J = torch.autograd.functional.jacobian(torque, torch.zeros(s.n_x))
     return -J.detach().double().numpy()
 
 

@@ -31,7 +31,6 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvStepRetu
 
 from agents.learning.policies import EquilibriumMlpPolicy
 from flutter_env.errors import InvalidParameterError
-from flutter_env.model import N_STATE
 from flutter_env.plant.config import EnvConfig
 
 __all__ = ["PrivilegedCriticPolicy", "VecPrivileged", "privileged_dim", "privileged_fields", "privileged_vector"]
@@ -43,8 +42,8 @@ def privileged_fields(config: EnvConfig) -> list[str]:
 
 
 def privileged_dim(config: EnvConfig) -> int:
-    """Length of the privileged vector: 8 states, the flow speed, the drawn fields."""
-    return N_STATE + 1 + len(privileged_fields(config))
+    """Length of the privileged vector: the wing's states (8, 12 with lag states), the flow speed, the drawn fields."""
+    return config.n_x + 1 + len(privileged_fields(config))
 
 
 def privileged_vector(info: dict[str, Any], fields: Sequence[str]) -> np.ndarray:

@@ -121,7 +121,7 @@ class WingBatch:
         idx = np.asarray(idx, dtype=np.intp)
         Z = self.plant.Z
         Z[:, idx] = 0.0
-        Z[:N_STATE, idx] = x0.T
+        Z[: cfg.n_x, idx] = x0.T
         Z[L.z_one, idx] = 1.0
         W[idx] = self._fresh  # (every field zero: delay line, rate limiter, step count, ...)
         if isinstance(cfg.gust, OneMinusCosineGust):
@@ -213,8 +213,8 @@ class WingBatch:
 
     @property
     def states(self) -> FloatArray:
-        """(N, 8) the wings' current structural states (a view)."""
-        return self.plant.Z[:N_STATE].T
+        """(N, nx) the wings' current states (a view): ``[q, q']``, then the lag states of ``aero="unsteady"``."""
+        return self.plant.Z[: self.kernel.cfg.n_x].T
 
 
 def transposed(F: FloatArray, k_used: int) -> FloatArray:

@@ -24,8 +24,8 @@ from numpy.typing import ArrayLike
 
 from flutter_env.arrays import FloatArray
 from flutter_env.errors import InvalidParameterError, ParameterTypeError
-from flutter_env.model import DOF_NAMES, N_STATE, STATE_NAMES, check_actuated
-from flutter_env.params import AERO_LAWS, WingParams, get_preset
+from flutter_env.model import DOF_NAMES, N_STATE, check_actuated, n_state, state_names
+from flutter_env.params import AERO_LAWS, UnsteadyLift, WingParams, get_preset
 from flutter_env.plant.actuators import Actuator, parse_actuator
 from flutter_env.plant.gusts import DrydenGust, OneMinusCosineGust, parse_gust
 from flutter_env.plant.sensors import Sensor, parse_sensors
@@ -68,17 +68,29 @@ def _params(cfg: EnvConfig, value: Any) -> WingParams:
 
 
 def _aero(cfg: EnvConfig, value: Any) -> str:
-    if (cfg.params.aero if value is None else value) == "unsteady":  # lag states: model/analysis only, for now
-        raise InvalidParameterError(
-            "aero='unsteady' is not supported by the environment yet (no lag states); "
-            "flutter_env.model and `flutter-env analyze --aero unsteady` support it"
-        )
     if value is None:
         return cfg.params.aero
     law = choice("aero", value, AERO_LAWS)
     if law != cfg.params.aero:
         object.__setattr__(cfg, "params", cfg.params.replace(aero=law))
     return law
+
+
+def _unsteady(cfg: EnvConfig, value: Any) -> UnsteadyLift | None:
+    """The lag constants of ``aero="unsteady"`` (``None``: the wing's own); ``None`` for the other laws."""
+    if cfg.aero != "unsteady":
+        if value is not None:
+            raise InvalidParameterError(f"unsteady acts only with aero='unsteady', got aero={cfg.aero!r}")
+        return None
+    if value is None:
+        return cfg.params.unsteady
+    if isinstance(value, Mapping):
+        value = UnsteadyLift(**value)  # (names the field of a bad value: unsteady.b1 ...)
+    elif not isinstance(value, UnsteadyLift):
+        raise ParameterTypeError(f"unsteady must be None, an UnsteadyLift or a mapping of its fields, got {value!r}")
+    if value != cfg.params.unsteady:
+        object.__setattr__(cfg, "params", dataclasses.replace(cfg.params, unsteady=value))
+    return value
 
 
 def _flow_speed(cfg: EnvConfig, value: Any) -> tuple[float, float]:
@@ -251,6 +263,10 @@ def _faults(cfg: EnvConfig, value: Any) -> tuple[Fault, ...]:
 def _dynamics(cfg: EnvConfig, value: Any) -> str:
     law = choice("dynamics", value, DYNAMICS)
     if law == "nonlinear":
+        if cfg.aero == "unsteady":
+            raise InvalidParameterError(
+                "dynamics='nonlinear' has no lag states: aero='unsteady' is supported with dynamics='linear' only"
+            )
         if cfg.lag:
             raise InvalidParameterError(
                 "dynamics='nonlinear' holds the torque over a step: an actuator bandwidth "
@@ -350,7 +366,16 @@ class EnvConfig:
         "fig2", "wing: a preset (`fig2`, `fig3`) or a `WingParams`", "`fig2`, `fig3`, `WingParams`", _params
     )
     aero: str | None = setting(
-        None, "lift law (None: the wing's own, `paper` for the presets)", "None, `paper`, `quasi-steady`", _aero
+        None,
+        "lift law (None: the wing's own, `paper` for the presets)",
+        "None, `paper`, `quasi-steady`, `unsteady`",
+        _aero,
+    )
+    unsteady: UnsteadyLift | None = setting(
+        None,
+        "lag constants of `aero='unsteady'` (None: the wing's own, Jones')",
+        "None, `UnsteadyLift` or mapping of its fields",
+        _unsteady,
     )
     flow_speed: tuple[float, float] = setting(
         0.3,
@@ -375,7 +400,9 @@ class EnvConfig:
         DOF_NAMES, "coordinates with an actuator torque", "non-empty subset of phi1, phi2, theta1, theta2", _actuated
     )
     max_torque: FloatArray = setting(0.2, "torque per unit action", "(0, 1e3], scalar or one per actuator", _max_torque)
-    Q: FloatArray = setting(None, "state weight of the reward (None: `I_8`)", "symmetric PSD (8, 8) or diagonal", _Q)
+    Q: FloatArray = setting(
+        None, "weight of the 8 structural states in the reward (None: `I_8`)", "symmetric PSD (8, 8) or diagonal", _Q
+    )
     R: FloatArray = setting(None, "torque weight of the reward (None: `0.1 I`)", "symmetric PD (n, n) or diagonal", _R)
     init_scale: tuple[float, float] = setting(
         0.05, "std of the initial angles, or a log-uniform `(low, high)`", "0 to 1 rad", _init_scale
@@ -383,7 +410,7 @@ class EnvConfig:
     angle_limit: float = setting(1.0, "failure angle: termination beyond it", "0 < limit <= 100 rad", _angle_limit)
     observation: str = setting(
         "state",
-        "what is observed: the 8 states, the 4 angles, or `sensors`",
+        "what is observed: the states (8, 12 with lag states), the 4 angles, or `sensors`",
         "`state`, `angles`, `sensors`",
         _observation,
     )
@@ -458,6 +485,16 @@ class EnvConfig:
         return len(self.actuated)
 
     @property
+    def n_x(self) -> int:
+        """Size of a wing's state ``x``: 8 (``[q, q']``), or 12 with the lag states of ``aero="unsteady"``."""
+        return n_state(self.params)
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """Names of a wing's state ``x`` (:func:`flutter_env.model.state_names`)."""
+        return state_names(self.params)
+
+    @property
     def sampled(self) -> bool:
         """Whether the flow speed is drawn per episode."""
         lo, hi = self.flow_speed
@@ -492,7 +529,7 @@ class EnvConfig:
     def channel_names(self) -> tuple[str, ...]:
         """The observed channels before ``u``: states, angles or sensors, then applied torques."""
         if self.observation == "state":
-            names = STATE_NAMES
+            names = self.state_names
         elif self.observation == "angles":
             names = DOF_NAMES
         else:
@@ -557,15 +594,19 @@ class EnvConfig:
         angles within ``angle_limit``, its rates within ``OBS_BOUND``, the torques within ``max_torque`` and a
         gust within 1 (``inf`` with drawn wings, whose readings no such bound covers). So an intact wing's
         readings are never clipped."""
-        from flutter_env.model import N_DOF, state_space
+        from flutter_env.model import N_DOF, downwash_matrix, state_space
         from flutter_env.plant.sensors import output_matrices
 
         x_box = np.concatenate([np.full(N_DOF, self.angle_limit), np.full(N_STATE - N_DOF, OBS_BOUND)])
         bound = np.zeros(len(self.sensors))
         for u in self.flow_speed:
+            box = x_box
+            if self.n_x > N_STATE:  # a lag state is a lagged downwash (started at 0): within the downwash's bound
+                v = np.abs(downwash_matrix(self.params, float(u))) @ x_box + 1.0
+                box = np.concatenate([x_box, np.repeat(v, (self.n_x - N_STATE) // 2)])
             ss = state_space(self.params, float(u), self.actuated)
             Cx, Dt, Dw = output_matrices(self.sensors, ss.A, ss.B, ss.G)
-            bound = np.maximum(bound, np.abs(Cx) @ x_box + np.abs(Dt) @ self.max_torque + np.abs(Dw[:, 0]))
+            bound = np.maximum(bound, np.abs(Cx) @ box + np.abs(Dt) @ self.max_torque + np.abs(Dw[:, 0]))
         accel = np.array([sen.type == "accel" for sen in self.sensors])
         bound = np.where(accel, np.inf if self.uncertainty else np.nextafter(bound, np.inf), OBS_BOUND)
         return bound.astype(np.float32)
@@ -586,6 +627,8 @@ class EnvConfig:
                 v = None if v is None else v.to_config()
             elif f.name == "uncertainty":
                 v = {name: s.to_config() for name, s in v} or None
+            elif f.name == "unsteady":
+                v = None if v is None else v.to_dict()
             elif f.name == "faults":
                 v = v[0].to_config() if v else None
             elif isinstance(v, np.ndarray):

@@ -123,10 +123,15 @@ class Kernel:
 
     # --- checks of per-episode options -----------------------------------------------------------
     def check_state(self, x0: Any) -> FloatArray:
-        numbers_only("options['state']", x0, "8 numbers")
+        """A reset's state: ``nx`` numbers, or (with lag states) the 8 of ``[q, q']``, the lag states then zero."""
+        nx = self.cfg.n_x
+        shapes = f"({nx},)" if nx == N_STATE else f"({nx},) or ({N_STATE},)"
+        numbers_only("options['state']", x0, f"{nx} numbers")
         x = np.array(x0, dtype=float)
-        if x.shape != (N_STATE,):
-            raise InvalidParameterError(f"options['state'] must have shape (8,), got {x.shape}")
+        if x.shape == (N_STATE,) and nx > N_STATE:
+            x = np.concatenate([x, np.zeros(nx - N_STATE)])
+        if x.shape != (nx,):
+            raise InvalidParameterError(f"options['state'] must have shape {shapes}, got {x.shape}")
         if not np.all(np.isfinite(x)):
             raise InvalidParameterError("options['state'] must be finite")
         return x

@@ -3,7 +3,7 @@ r"""The layout of a step and its step matrix ``F``: every linear part of a step 
 ``z`` (columns of ``F``) holds what a step starts from, ``F z`` (rows) what the linear plant
 makes of it::
 
-    z = [ x_k        structural state (8)
+    z = [ x_k        the wing's state (8: [q, q']; 12 with the lag states of aero="unsteady")
           tau_k      applied torques, the lag's state        (n, with an actuator bandwidth)
           a_k        the clipped action                      (n)
           v_k        the actuator input (delayed, rate-limited, faulted command)  (n, with
@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from flutter_env.arrays import FloatArray
-from flutter_env.model import N_DOF, N_STATE, StateSpace, discretize, state_space
+from flutter_env.model import N_DOF, StateSpace, discretize, state_space
 from flutter_env.params import WingParams
 from flutter_env.plant.actuators import lagged_state_space
 from flutter_env.plant.config import EnvConfig
@@ -71,8 +71,9 @@ class Layout:
         n = cfg.n_act
         lag = cfg.lag
         pipeline = cfg.actuator is not None or bool(cfg.faults)
-        z_x = slice(0, N_STATE)
-        e = N_STATE
+        nx = cfg.n_x
+        z_x = slice(0, nx)
+        e = nx
         z_tau = slice(e, e + n * lag)
         e += n * lag
         if pipeline:  # the action enters only through v: its columns last, after the used ones
@@ -89,11 +90,11 @@ class Layout:
         obs_dim = cfg.obs_dim
         y_obs = slice(0, obs_dim)
         if cfg.observation == "state":
-            y_x = slice(0, N_STATE)  # the observed state is the next state
+            y_x = slice(0, nx)  # the observed state is the next state
             e = obs_dim
         else:
-            y_x = slice(obs_dim, obs_dim + N_STATE)
-            e = obs_dim + N_STATE
+            y_x = slice(obs_dim, obs_dim + nx)
+            e = obs_dim + nx
         y_tau = slice(e, e + n * lag)
         return Layout(
             n, lag, pipeline, obs_dim, z_x, z_tau, z_a, z_v, z_w, z_one, z_dim, k_used, y_obs, y_x, y_tau, y_tau.stop
@@ -115,7 +116,7 @@ class Blocks:
     at a sample, ``v`` and ``w`` the inputs held over the step before it.
     """
 
-    continuous: StateSpace | None  # structural model (8 states), unbatched only
+    continuous: StateSpace | None  # the wing's model (8 states, 12 with lag states), unbatched only
     Ad: FloatArray
     Bd: FloatArray
     Gd: FloatArray
@@ -133,13 +134,14 @@ def _stacked(params: list[WingParams], table: FloatArray | None = None) -> dict[
         table = np.array([get(p) for p in params], dtype=float).reshape(len(params), len(names))
     out: dict[str, Any] = {n: table[:, j] for j, n in enumerate(names)}
     out["aero"] = params[0].aero
+    out["unsteady"] = params[0].unsteady  # (every wing's: the draws change numeric fields only)
     return out
 
 
 def _first_order_columns(
     cfg: EnvConfig, params: list[WingParams], u: float | FloatArray, table: FloatArray | None
 ) -> FloatArray:
-    """``[A, B, G]`` (8, 8 + n + 1, k) of the wings ``params`` at speeds ``u`` (k,), one a column."""
+    """``[A, B, G]`` (nx, nx + n + 1, k) of the wings ``params`` at speeds ``u`` (k,), one a column."""
     from flutter_env.model import check_flow_speed, first_order_columns
 
     return first_order_columns(
@@ -154,11 +156,11 @@ def plant_blocks(
     ``table`` the list's numeric fields (k, 15) if at hand)."""
     from flutter_env.model import discretize_columns
 
-    n = cfg.n_act
-    if isinstance(params, list):  # [A, B, G] of each wing as columns (8, 8 + n + 1, k)
+    n, nx = cfg.n_act, cfg.n_x
+    if isinstance(params, list):  # [A, B, G] of each wing as columns (nx, nx + n + 1, k)
         T = _first_order_columns(cfg, params, u, table)
         F = T.transpose(2, 0, 1)
-        A, B, G = F[:, :, :N_STATE], F[:, :, N_STATE : N_STATE + n], F[:, :, N_STATE + n :]
+        A, B, G = F[:, :, :nx], F[:, :, nx : nx + n], F[:, :, nx + n :]
         ss = None
     else:
         ss = state_space(params, float(u), cfg.actuated)
@@ -172,19 +174,19 @@ def plant_blocks(
         Ad, BGd = d.Ad, np.hstack([d.Bd, d.Gd])
     else:  # (the columns as they are: [A, B, G] is the [A, B] of the hold)
         top = discretize_columns(T, cfg.dt).transpose(2, 0, 1)
-        Ad, BGd = top[:, :, :N_STATE], top[:, :, N_STATE:]
+        Ad, BGd = top[:, :, :nx], top[:, :, nx:]
     Bd, Gd = BGd[..., :n], BGd[..., n:]
     batch = A.shape[:-2]
     if cfg.observation == "sensors":
         Cx, Dt, Dw = output_matrices(cfg.sensors, A, B, G)
     else:
-        p0 = N_STATE if cfg.observation == "state" else N_DOF
-        Cx = np.broadcast_to(np.eye(N_STATE)[:p0], (*batch, p0, N_STATE))
+        p0 = nx if cfg.observation == "state" else N_DOF
+        Cx = np.broadcast_to(np.eye(nx)[:p0], (*batch, p0, nx))
         Dt = np.zeros((*batch, p0, n))
         Dw = np.zeros((*batch, p0, 1))
     if cfg.observe_actuator:  # the applied torques as further channels
         eye = np.broadcast_to(np.eye(n), (*batch, n, n))
-        Cx = np.concatenate([Cx, np.zeros((*batch, n, N_STATE))], axis=-2)
+        Cx = np.concatenate([Cx, np.zeros((*batch, n, nx))], axis=-2)
         Dt = np.concatenate([Dt, eye], axis=-2)
         Dw = np.concatenate([Dw, np.zeros((*batch, n, 1))], axis=-2)
     if cfg.lag:  # the torque is the lag's state, not a held input
@@ -211,7 +213,8 @@ def build_step_matrix(cfg: EnvConfig, layout: Layout, blocks: Blocks, u_obs: flo
     n = L.n
     mt = cfg.max_torque
     batch = blocks.Ad.shape[:-2]
-    nxl = N_STATE + n * L.lag
+    nx = L.z_x.stop
+    nxl = nx + n * L.lag
     F = np.zeros((*batch, L.n_dyn, L.z_dim))
     # next [x; tau]: the zero-order hold, driven by the actuator input (or max_torque * a)
     rows_x = np.zeros((*batch, nxl, L.z_dim))
@@ -228,20 +231,20 @@ def build_step_matrix(cfg: EnvConfig, layout: Layout, blocks: Blocks, u_obs: flo
     else:
         held[:, L.z_a] = np.diag(mt)
     if cfg.observation == "state" and not cfg.observe_actuator:
-        chan = rows_x[..., :N_STATE, :]
+        chan = rows_x[..., :nx, :]
     else:
-        chan = (blocks.Cx @ rows_x[..., :N_STATE, :]) + blocks.Dv @ held
+        chan = (blocks.Cx @ rows_x[..., :nx, :]) + blocks.Dv @ held
         if L.lag:
-            chan = chan + blocks.Ctau @ rows_x[..., N_STATE:, :]
+            chan = chan + blocks.Ctau @ rows_x[..., nx:, :]
         chan[..., :, L.z_w] += blocks.Dw[..., 0]
         if cfg.observation == "state":  # the state rows exactly as the zero-order hold gives them
-            chan[..., :N_STATE, :] = rows_x[..., :N_STATE, :]
+            chan[..., :nx, :] = rows_x[..., :nx, :]
     p = cfg.n_channels
     F[..., :p, :] = chan
     if cfg.observe_flow_speed:
         F[..., p, L.z_one] = u_obs
     if L.y_x.start != 0:
-        F[..., L.y_x, :] = rows_x[..., :N_STATE, :]
-    F[..., L.y_tau, :] = rows_x[..., N_STATE:, :]
+        F[..., L.y_x, :] = rows_x[..., :nx, :]
+    F[..., L.y_tau, :] = rows_x[..., nx:, :]
     F.setflags(write=False)
     return StepMatrix(F, blocks)

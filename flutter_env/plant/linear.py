@@ -8,7 +8,8 @@ For an environment configuration at one flow speed, :class:`LinearModel` is
 
 with the state ``z`` ordered as
 
-1. the 8 structural states ``x = [q, q']``;
+1. the wing's states ``x``: the 8 structural states ``[q, q']``, then, for ``aero="unsteady"``, the
+   4 lag states of the lift (:data:`flutter_env.model.LAG_NAMES`, lagged downwash velocities);
 2. the actuator states: the applied torques (the lag's state, with an actuator bandwidth),
    then the inputs *held* over the previous step where an observation feeds them through
    (the actuator input ``v`` for accelerometers without a lag, or observed torques; the
@@ -31,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from flutter_env.arrays import FloatArray
-from flutter_env.model import N_STATE, STATE_NAMES, DiscreteStateSpace, StateSpace
+from flutter_env.model import N_STATE, DiscreteStateSpace, StateSpace
 from flutter_env.params import WingParams
 from flutter_env.plant.gusts import DrydenGust, DrydenMatrices, dryden_matrices
 
@@ -45,7 +46,8 @@ class LinearModel:
     Attributes
     ----------
     continuous:
-        The structural model ``x' = A x + B tau + G w`` (8 states, torques in the model's units).
+        The wing's model ``x' = A x + B tau + G w`` (8 states, 12 with the lag states of
+        ``aero="unsteady"``; torques in the model's units).
     discrete:
         The whole discrete plant: ``Ad`` (nz, nz), ``Bd`` (nz, n), ``Gd`` (nz, 1); for an ideal
         actuator and the state observed, the zero-order hold of ``continuous``.
@@ -54,7 +56,7 @@ class LinearModel:
     noise_std:
         (p,) measurement noise standard deviation of each channel.
     Q, R:
-        Reward weights on ``z`` (``Q`` on ``x``, zero elsewhere) and on the commanded torque:
+        Reward weights on ``z`` (``Q`` on ``[q, q']``, zero elsewhere) and on the commanded torque:
         ``reward = -dt (z' Q z + tau' R tau)``.
     dt, max_torque, flow_speed, params:
         Step, torque per unit action (n,), speed and the wing of this model.
@@ -165,18 +167,18 @@ def assemble_linear_model(cfg: Any, params: WingParams, u: float, blocks: Any) -
         Bd[h : h + n] = np.eye(n)
         for i in range(1, d):
             Ad[h + i * n : h + (i + 1) * n, h + (i - 1) * n : h + i * n] = np.eye(n)
-    p = blocks.Cx.shape[0]
+    p, nx = blocks.Cx.shape
     C = np.zeros((p, nz))
-    C[:, :N_STATE] = blocks.Cx
+    C[:, :nx] = blocks.Cx
     if cfg.lag:
-        C[:, N_STATE:nxl] = blocks.Ctau
+        C[:, nx:nxl] = blocks.Ctau
     if held_v:
         C[:, nxl : nxl + n] = blocks.Dv
     if held_w:
         C[:, nxl + n * held_v] = blocks.Dw[:, 0]
     Q = np.zeros((nz, nz))
     Q[:N_STATE, :N_STATE] = cfg.Q
-    names = list(STATE_NAMES)
+    names = list(cfg.state_names)
     names += [f"tau_{a}" for a in cfg.actuated] * int(cfg.lag)
     names += [f"held_v_{a}" for a in cfg.actuated] * int(held_v) + ["held_w"] * int(held_w)
     names += [f"delay{i + 1}_{a}" for i in range(d) for a in cfg.actuated]

@@ -125,19 +125,22 @@ def output_matrices(
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """``(Cx, Dtau, Dw)`` of ``y = Cx x + Dtau tau + Dw w`` for the continuous model ``x' = A x + B tau + G w``.
 
-    ``A`` (..., 8, 8), ``B`` (..., 8, n), ``G`` (..., 8, 1) with common leading batch axes;
-    returns ``Cx`` (..., p, 8), ``Dtau`` (..., p, n), ``Dw`` (..., p, 1). Accelerometer rows are
-    ``c`` applied to the rate rows of the model (the ``q''`` part).
+    ``A`` (..., nx, nx), ``B`` (..., nx, n), ``G`` (..., nx, 1) with common leading batch axes (``nx`` 8, or 12
+    with the lag states of ``aero="unsteady"``: the lift's effect reaches an accelerometer through ``q''``, the lag
+    states themselves are not measured); returns ``Cx`` (..., p, nx), ``Dtau`` (..., p, n), ``Dw`` (..., p, 1).
+    Accelerometer rows are ``c`` applied to the ``q''`` rows of the model.
     """
     batch = A.shape[:-2]
     p, n = len(sensors), B.shape[-1]
-    Cx, Dt, Dw = np.zeros((*batch, p, N_STATE)), np.zeros((*batch, p, n)), np.zeros((*batch, p, 1))
+    nx = A.shape[-1]
+    Cx, Dt, Dw = np.zeros((*batch, p, nx)), np.zeros((*batch, p, n)), np.zeros((*batch, p, 1))
+    qdd = slice(N_DOF, N_STATE)  # (the rows of q'' = d/dtau q')
     for i, s in enumerate(sensors):
         if s.type == "accel":
             c = _accel_row(s)
-            Cx[..., i, :] = c @ A[..., N_DOF:, :]
-            Dt[..., i, :] = c @ B[..., N_DOF:, :]
-            Dw[..., i, :] = c @ G[..., N_DOF:, :]
+            Cx[..., i, :] = c @ A[..., qdd, :]
+            Dt[..., i, :] = c @ B[..., qdd, :]
+            Dw[..., i, :] = c @ G[..., qdd, :]
         elif s.type == "angle":
             Cx[..., i, DOF_NAMES.index(s.dof)] = 1.0  # type: ignore[arg-type]
         else:

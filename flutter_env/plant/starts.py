@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from flutter_env.arrays import FloatArray
-from flutter_env.model import N_DOF, N_STATE
+from flutter_env.model import N_DOF
 from flutter_env.params import WingParams
 from flutter_env.plant.config import EnvConfig
 from flutter_env.plant.gusts import DrydenGust, OneMinusCosineGust
@@ -84,7 +84,7 @@ class EpisodeStarts:
     """Episode starts of ``k`` environments (arrays with a leading axis ``k``).
 
     ``u`` true flow speeds, ``bias`` relative air-data errors (observed speed ``u (1 + bias)``;
-    ``None`` without), ``x0`` initial states (k, 8),
+    ``None`` without), ``x0`` initial states (k, nx) (the lag states of ``aero="unsteady"`` zero),
     ``gust_params`` 1-cosine ``(A, t0, L)`` (k, 3), ``gust_normals`` unit normals of the
     Dryden initial state (k, 2), ``params`` drawn wings (a list, ``None`` without
     uncertainty), ``fault_steps`` (k, n_faults) first faulted step of each fault,
@@ -121,7 +121,7 @@ def episode_starts(cfg: EnvConfig, U: FloatArray, Zn: FloatArray, keys: np.ndarr
         col += 1
     else:
         u = np.full(k, lo)
-    x0 = np.zeros((k, N_STATE))
+    x0 = np.zeros((k, cfg.n_x))  # (lag states zero: the wake at rest, Wagner's start)
     s_lo, s_hi = cfg.init_scale
     if s_hi > s_lo:  # log-uniform scale per episode
         scale: Any = np.exp(math.log(s_lo) + (math.log(s_hi) - math.log(s_lo)) * U[:, col])[:, None]

@@ -82,6 +82,7 @@ def config_record(cfg: EnvConfig, layout: Layout, low: FloatArray, high: FloatAr
     std[: cfg.n_channels] = cfg.obs_noise
     fields = {
         "n": (np.int64, n),
+        "nx": (np.int64, cfg.n_x),
         "z_tau": (np.int64, L.z_tau.start if L.lag else -1),
         "z_a": (np.int64, L.z_a.start),
         "z_v": (np.int64, L.z_v.start if L.pipeline else -1),
@@ -342,7 +343,7 @@ def state_out(c: np.record, Z: FloatArray, Y: FloatArray, terminated: np.ndarray
     for j in range(Z.shape[1]):
         s = 0.0
         failed = False
-        for i in range(N_STATE):
+        for i in range(c.nx):
             v = Y[yx + i, j]
             Z[i, j] = v
             s += v * v
