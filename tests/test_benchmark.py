@@ -132,7 +132,7 @@ def test_benchmark_sets_are_validated_before_anything_runs(tmp_path: Path, text:
 
 
 def test_the_shipped_sets_load() -> None:
-    for name in ("quick", "classical", "learned-nonlinear", "full"):
+    for name in ("quick", "classical", "learned-nonlinear", "unsteady", "full"):
         bset = load_benchmark(None, name)
         assert bset.tracks and all(t.scenarios() for t in bset.tracks)
     full = load_benchmark(None, "full")
@@ -144,13 +144,28 @@ def test_the_shipped_sets_load() -> None:
         "gust",
         "coupled",
         "realistic",
+        "unsteady",
         "nonlinear",
     }
     coupled = next(t for t in full.tracks if t.name == "coupled")
     assert coupled.flutter_speed == pytest.approx(2.7588489818, abs=1e-8)  # its own lift law's u_f
+    unsteady = next(t for t in full.tracks if t.name == "unsteady")
+    assert unsteady.flutter_speed == pytest.approx(3.0310183646, abs=1e-8)
     # its fixed LQR is designed below its divergence (1.025 u_f), the other tracks' at the set's 2 u_f
     assert full.design_factor(coupled) == 1.01 and full.lqr_design_factor == 2.0
     assert {full.design_factor(t) for t in full.tracks if t.name != "coupled"} == {2.0}
+
+
+def test_a_tracks_flutter_speed_uses_its_own_lag_constants(tmp_path: Path) -> None:
+    """Fast lags (phi -> 1 at once) give the quasi-steady u_f; Jones' constants the unsteady one."""
+    path = tmp_path / "b.yml"
+    grid = "grid: {speed_factors: [1.5], max_torques: [0.2], init_scales: [0.05]}"
+    path.write_text(
+        "tracks: {jones: {env: {aero: unsteady}}, fast: {env: {aero: unsteady, unsteady: {b1: 1.0e4, b2: 1.0e4}}},"
+        f" qs: {{env: {{aero: quasi-steady}}}}}}\nsets: {{q: {{tracks: [jones, fast, qs], {grid}}}}}"
+    )
+    u_f = {t.name: t.flutter_speed for t in load_benchmark(path, "q").tracks}
+    assert u_f["fast"] == pytest.approx(u_f["qs"], rel=1e-3) and u_f["jones"] > 1.05 * u_f["qs"]
 
 
 def test_lqr_fixed_is_designed_at_the_tracks_factor_and_a_changed_factor_is_no_resume(tmp_path: Path) -> None:

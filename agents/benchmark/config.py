@@ -235,7 +235,8 @@ def _track(name: str, spec: Any, grid: dict[str, Any], preset: str) -> Track:
     torques = _numbers(f"{where}.grid.max_torques", g["max_torques"])
     scales = _numbers(f"{where}.grid.init_scales", g["init_scales"])
     try:  # the track's env must be valid with every scenario's keywords: check one now, with the key named
-        wing = get_preset(preset, aero=env.get("aero") or get_preset(preset).aero)
+        # the track's own wing: its lift law and, for aero='unsteady', its lag constants
+        wing = EnvConfig(params=preset, **{k: env[k] for k in ("aero", "unsteady") if k in env}).params
         u_f = flutter_speed(wing, u_max=10.0)
         if u_f is None:
             raise InvalidParameterError(f"{where}: the {preset} wing has no flutter speed below u = 10")

@@ -41,6 +41,14 @@ tracks:
     description: sensors, actuator dynamics, uncertainty and turbulence together
     env: {observation: sensors, obs_noise: 0.01, actuator: {bandwidth: 20.0, rate_limit: 2.0, delay: 1},
           uncertainty: {k1: 0.2, g1: 0.2, chi: 0.1, c1: 0.5}, gust: {type: dryden, intensity: 0.01, scale: 5.0}}
+  unsteady:
+    description: the sensors and actuator of realistic on the wing with unsteady lift (Wagner's function, lag states)
+    env: {aero: unsteady, observation: sensors, obs_noise: 0.01, actuator: {bandwidth: 20.0, rate_limit: 2.0, delay: 1},
+          uncertainty: {k1: 0.2, g1: 0.2, chi: 0.1, c1: 0.5}, gust: {type: dryden, intensity: 0.01, scale: 5.0}}
+    # fig2's unsteady u_f = 3.03 is above its divergence speed 2.83: every speed here diverges statically in
+    # open loop too; at 3 u_f and beyond the classical output-feedback designs no longer stabilize it
+    grid: {speed_factors: [1.5, 2.0, 2.5]}
+    lqr_design_factor: 2.0
   nonlinear:
     description: the unlinearized wing with a stalling lift curve (a limit cycle above u_f), large disturbances
     env: {dynamics: nonlinear, lift: stall, stall_angle: 0.1}
@@ -71,8 +79,16 @@ sets:
     grid: {speed_factors: [1.5, 3.0], max_torques: [0.2], init_scales: [0.3]}
     learning:
       ppo: {scenario: range, timesteps: 1200000}
+  unsteady:   # the unsteady track at quick size with the classical controllers: PPO's 1.2M steps of the quick
+    # set alone were estimated at ~2 h on the shared 2 cores of its first run (add ppo and its `learning`
+    # entry, `ppo: {scenario: range, timesteps: 1200000}`, on a free machine)
+    tracks: [unsteady]
+    controllers: [open_loop, lqr_fixed, lqr, lqg, mpc, hinf]
+    seeds: [0]
+    episodes: 50
+    grid: {speed_factors: [2.0, 3.0, 4.0], max_torques: [0.2], init_scales: [0.05]}
   full:
-    tracks: [ideal, sensors, actuator, uncertain, gust, coupled, realistic, nonlinear]
+    tracks: [ideal, sensors, actuator, uncertain, gust, coupled, realistic, unsteady, nonlinear]
     controllers: [open_loop, lqr_fixed, lqr, lqg, mpc, hinf, ppo, sac, td3, ppo_lstm, ars]
     seeds: [0, 1, 2, 3, 4]
     episodes: 200
