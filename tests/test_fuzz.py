@@ -53,7 +53,8 @@ keyword_values = st.one_of(
 )
 _HAND = {
     "params": st.one_of(st.sampled_from(["fig2", "fig3", "fig9", ""]), values),
-    "aero": st.one_of(st.sampled_from(["paper", "quasi-steady", "potential"]), values),
+    "aero": st.one_of(st.sampled_from(["paper", "quasi-steady", "unsteady", "potential"]), values),
+    "unsteady": st.one_of(st.fixed_dictionaries({}, optional={"b1": numbers, "A2": numbers}), values),
     "flow_speed": st.one_of(numbers, st.tuples(numbers, numbers), values),
     "observe_flow_speed": st.one_of(st.booleans(), values),
     "dt": st.one_of(st.sampled_from([0.05, 0.1, 0.2, 0.0, -1.0, 1e-9, 20.0]), values),
@@ -147,6 +148,7 @@ def test_env_keywords_are_rejected_with_their_name_and_both_envs_agree(kwargs: d
 VALID: dict[str, tuple[Any, dict[str, Any]]] = {
     "params": ("fig3", {}),
     "aero": ("quasi-steady", {}),
+    "unsteady": ({"b1": 0.1, "downwash_x": 0.05}, {"aero": "unsteady"}),
     "flow_speed": ([0.2, 0.4], {}),
     "observe_flow_speed": (True, {}),
     "flow_speed_bias": ([-0.1, 0.1], {"observe_flow_speed": True}),
