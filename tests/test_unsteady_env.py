@@ -98,6 +98,8 @@ def test_unsteady_settings_are_a_keyword_checked_by_name() -> None:
     cfg = EnvConfig(aero="unsteady", unsteady={"b2": 0.5})
     assert cfg.params.unsteady == UnsteadyLift(b2=0.5) and cfg.unsteady == cfg.params.unsteady
     assert EnvConfig(**cfg.to_kwargs()).params == cfg.params
+    assert cfg.replace(dt=0.05).unsteady == cfg.unsteady
+    assert EnvConfig(aero="unsteady", unsteady={"b2": 0.5}, observation="angles").replace(aero="paper").n_x == 8
     own = get_preset("fig2", aero="unsteady").replace(unsteady=UnsteadyLift(A1=0.2))
     assert EnvConfig(params=own).unsteady.A1 == 0.2
     with pytest.raises(InvalidParameterError, match=r"unsteady\.b1 must be > 0"):

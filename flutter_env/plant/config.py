@@ -641,6 +641,8 @@ class EnvConfig:
     def replace(self, **changes: Any) -> EnvConfig:
         """A copy with some keywords changed (validated)."""
         kwargs = self.to_kwargs()
+        if "unsteady" not in changes and changes.get("aero", kwargs["aero"]) != "unsteady":
+            kwargs["unsteady"] = None  # (the lag constants go with the unsteady law)
         kwargs.update(changes)
         return EnvConfig(**kwargs)
 
