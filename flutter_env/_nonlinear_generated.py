@@ -1133,6 +1133,830 @@ def make_rk4_columns(stall, freeplay, cubic, per_wing, sin, cos, sqrt, tanh, max
     return rk4_columns
 
 
+def make_lawson_columns(stall, freeplay, cubic, per_wing, own, sin, cos, sqrt, tanh, maximum, minimum):
+    """``lawson_columns(X, TAU, W, U, RU, K, E, P, A, BG, h, n, out)`` for these flags and functions."""
+    def lawson_columns(X, TAU, W, U, RU, K, E, P, A, BG, h, n, out):
+        """``n`` exponential RK4 steps (Lawson) of length ``h`` of each column of ``X`` ``(8, N)`` into ``out``.
+
+        ``TAU``, ``W``, ``U``, ``RU``, ``K`` as in ``rk4_columns``; ``E`` ``(8, 8, M)`` =
+        ``e^(A h/2)``, ``P`` ``(8, 5, M)`` its zero-order hold of ``[B, G]``, ``A`` ``(4, 8, M)``
+        and ``BG`` ``(4, 5, M)`` the bottom rows of ``A`` and ``[B, G]`` of the linearization at
+        rest: ``M = N`` with ``own`` (each wing's), else 1. Exact for the linear equations.
+        """
+        h2 = 0.5 * h
+        h6 = h / 6.0
+        out[:, :] = X
+        if not per_wing:
+            (K0, K1, K2, K3, K4, K5, K6, K7, K8, K9, K10, K11, K12, K13, K14, K15, K16, K17, K18, K19, gamma1, gamma2,
+                c1, c2, d1, d2, k1, k2, g1, g2, sigma, delta1, delta2, delta3, delta4, alpha_s,) = K
+        if not own:
+            e0_0 = E[0, 0, 0]
+            e0_1 = E[0, 1, 0]
+            e0_2 = E[0, 2, 0]
+            e0_3 = E[0, 3, 0]
+            e0_4 = E[0, 4, 0]
+            e0_5 = E[0, 5, 0]
+            e0_6 = E[0, 6, 0]
+            e0_7 = E[0, 7, 0]
+            e1_0 = E[1, 0, 0]
+            e1_1 = E[1, 1, 0]
+            e1_2 = E[1, 2, 0]
+            e1_3 = E[1, 3, 0]
+            e1_4 = E[1, 4, 0]
+            e1_5 = E[1, 5, 0]
+            e1_6 = E[1, 6, 0]
+            e1_7 = E[1, 7, 0]
+            e2_0 = E[2, 0, 0]
+            e2_1 = E[2, 1, 0]
+            e2_2 = E[2, 2, 0]
+            e2_3 = E[2, 3, 0]
+            e2_4 = E[2, 4, 0]
+            e2_5 = E[2, 5, 0]
+            e2_6 = E[2, 6, 0]
+            e2_7 = E[2, 7, 0]
+            e3_0 = E[3, 0, 0]
+            e3_1 = E[3, 1, 0]
+            e3_2 = E[3, 2, 0]
+            e3_3 = E[3, 3, 0]
+            e3_4 = E[3, 4, 0]
+            e3_5 = E[3, 5, 0]
+            e3_6 = E[3, 6, 0]
+            e3_7 = E[3, 7, 0]
+            e4_0 = E[4, 0, 0]
+            e4_1 = E[4, 1, 0]
+            e4_2 = E[4, 2, 0]
+            e4_3 = E[4, 3, 0]
+            e4_4 = E[4, 4, 0]
+            e4_5 = E[4, 5, 0]
+            e4_6 = E[4, 6, 0]
+            e4_7 = E[4, 7, 0]
+            e5_0 = E[5, 0, 0]
+            e5_1 = E[5, 1, 0]
+            e5_2 = E[5, 2, 0]
+            e5_3 = E[5, 3, 0]
+            e5_4 = E[5, 4, 0]
+            e5_5 = E[5, 5, 0]
+            e5_6 = E[5, 6, 0]
+            e5_7 = E[5, 7, 0]
+            e6_0 = E[6, 0, 0]
+            e6_1 = E[6, 1, 0]
+            e6_2 = E[6, 2, 0]
+            e6_3 = E[6, 3, 0]
+            e6_4 = E[6, 4, 0]
+            e6_5 = E[6, 5, 0]
+            e6_6 = E[6, 6, 0]
+            e6_7 = E[6, 7, 0]
+            e7_0 = E[7, 0, 0]
+            e7_1 = E[7, 1, 0]
+            e7_2 = E[7, 2, 0]
+            e7_3 = E[7, 3, 0]
+            e7_4 = E[7, 4, 0]
+            e7_5 = E[7, 5, 0]
+            e7_6 = E[7, 6, 0]
+            e7_7 = E[7, 7, 0]
+            p0_0 = P[0, 0, 0]
+            p0_1 = P[0, 1, 0]
+            p0_2 = P[0, 2, 0]
+            p0_3 = P[0, 3, 0]
+            p0_4 = P[0, 4, 0]
+            p1_0 = P[1, 0, 0]
+            p1_1 = P[1, 1, 0]
+            p1_2 = P[1, 2, 0]
+            p1_3 = P[1, 3, 0]
+            p1_4 = P[1, 4, 0]
+            p2_0 = P[2, 0, 0]
+            p2_1 = P[2, 1, 0]
+            p2_2 = P[2, 2, 0]
+            p2_3 = P[2, 3, 0]
+            p2_4 = P[2, 4, 0]
+            p3_0 = P[3, 0, 0]
+            p3_1 = P[3, 1, 0]
+            p3_2 = P[3, 2, 0]
+            p3_3 = P[3, 3, 0]
+            p3_4 = P[3, 4, 0]
+            p4_0 = P[4, 0, 0]
+            p4_1 = P[4, 1, 0]
+            p4_2 = P[4, 2, 0]
+            p4_3 = P[4, 3, 0]
+            p4_4 = P[4, 4, 0]
+            p5_0 = P[5, 0, 0]
+            p5_1 = P[5, 1, 0]
+            p5_2 = P[5, 2, 0]
+            p5_3 = P[5, 3, 0]
+            p5_4 = P[5, 4, 0]
+            p6_0 = P[6, 0, 0]
+            p6_1 = P[6, 1, 0]
+            p6_2 = P[6, 2, 0]
+            p6_3 = P[6, 3, 0]
+            p6_4 = P[6, 4, 0]
+            p7_0 = P[7, 0, 0]
+            p7_1 = P[7, 1, 0]
+            p7_2 = P[7, 2, 0]
+            p7_3 = P[7, 3, 0]
+            p7_4 = P[7, 4, 0]
+            a0_0 = A[0, 0, 0]
+            a0_1 = A[0, 1, 0]
+            a0_2 = A[0, 2, 0]
+            a0_3 = A[0, 3, 0]
+            a0_4 = A[0, 4, 0]
+            a0_5 = A[0, 5, 0]
+            a0_6 = A[0, 6, 0]
+            a0_7 = A[0, 7, 0]
+            a1_0 = A[1, 0, 0]
+            a1_1 = A[1, 1, 0]
+            a1_2 = A[1, 2, 0]
+            a1_3 = A[1, 3, 0]
+            a1_4 = A[1, 4, 0]
+            a1_5 = A[1, 5, 0]
+            a1_6 = A[1, 6, 0]
+            a1_7 = A[1, 7, 0]
+            a2_0 = A[2, 0, 0]
+            a2_1 = A[2, 1, 0]
+            a2_2 = A[2, 2, 0]
+            a2_3 = A[2, 3, 0]
+            a2_4 = A[2, 4, 0]
+            a2_5 = A[2, 5, 0]
+            a2_6 = A[2, 6, 0]
+            a2_7 = A[2, 7, 0]
+            a3_0 = A[3, 0, 0]
+            a3_1 = A[3, 1, 0]
+            a3_2 = A[3, 2, 0]
+            a3_3 = A[3, 3, 0]
+            a3_4 = A[3, 4, 0]
+            a3_5 = A[3, 5, 0]
+            a3_6 = A[3, 6, 0]
+            a3_7 = A[3, 7, 0]
+            bg0_0 = BG[0, 0, 0]
+            bg0_1 = BG[0, 1, 0]
+            bg0_2 = BG[0, 2, 0]
+            bg0_3 = BG[0, 3, 0]
+            bg0_4 = BG[0, 4, 0]
+            bg1_0 = BG[1, 0, 0]
+            bg1_1 = BG[1, 1, 0]
+            bg1_2 = BG[1, 2, 0]
+            bg1_3 = BG[1, 3, 0]
+            bg1_4 = BG[1, 4, 0]
+            bg2_0 = BG[2, 0, 0]
+            bg2_1 = BG[2, 1, 0]
+            bg2_2 = BG[2, 2, 0]
+            bg2_3 = BG[2, 3, 0]
+            bg2_4 = BG[2, 4, 0]
+            bg3_0 = BG[3, 0, 0]
+            bg3_1 = BG[3, 1, 0]
+            bg3_2 = BG[3, 2, 0]
+            bg3_3 = BG[3, 3, 0]
+            bg3_4 = BG[3, 4, 0]
+        for _ in range(n):
+            for r in range(X.shape[1]):
+                if per_wing:
+                    K0 = K[0, r]
+                    K1 = K[1, r]
+                    K2 = K[2, r]
+                    K3 = K[3, r]
+                    K4 = K[4, r]
+                    K5 = K[5, r]
+                    K6 = K[6, r]
+                    K7 = K[7, r]
+                    K8 = K[8, r]
+                    K9 = K[9, r]
+                    K10 = K[10, r]
+                    K11 = K[11, r]
+                    K12 = K[12, r]
+                    K13 = K[13, r]
+                    K14 = K[14, r]
+                    K15 = K[15, r]
+                    K16 = K[16, r]
+                    K17 = K[17, r]
+                    K18 = K[18, r]
+                    K19 = K[19, r]
+                    gamma1 = K[20, r]
+                    gamma2 = K[21, r]
+                    c1 = K[22, r]
+                    c2 = K[23, r]
+                    d1 = K[24, r]
+                    d2 = K[25, r]
+                    k1 = K[26, r]
+                    k2 = K[27, r]
+                    g1 = K[28, r]
+                    g2 = K[29, r]
+                    sigma = K[30, r]
+                    delta1 = K[31, r]
+                    delta2 = K[32, r]
+                    delta3 = K[33, r]
+                    delta4 = K[34, r]
+                    alpha_s = K[35, r]
+                if own:
+                    e0_0 = E[0, 0, r]
+                    e0_1 = E[0, 1, r]
+                    e0_2 = E[0, 2, r]
+                    e0_3 = E[0, 3, r]
+                    e0_4 = E[0, 4, r]
+                    e0_5 = E[0, 5, r]
+                    e0_6 = E[0, 6, r]
+                    e0_7 = E[0, 7, r]
+                    e1_0 = E[1, 0, r]
+                    e1_1 = E[1, 1, r]
+                    e1_2 = E[1, 2, r]
+                    e1_3 = E[1, 3, r]
+                    e1_4 = E[1, 4, r]
+                    e1_5 = E[1, 5, r]
+                    e1_6 = E[1, 6, r]
+                    e1_7 = E[1, 7, r]
+                    e2_0 = E[2, 0, r]
+                    e2_1 = E[2, 1, r]
+                    e2_2 = E[2, 2, r]
+                    e2_3 = E[2, 3, r]
+                    e2_4 = E[2, 4, r]
+                    e2_5 = E[2, 5, r]
+                    e2_6 = E[2, 6, r]
+                    e2_7 = E[2, 7, r]
+                    e3_0 = E[3, 0, r]
+                    e3_1 = E[3, 1, r]
+                    e3_2 = E[3, 2, r]
+                    e3_3 = E[3, 3, r]
+                    e3_4 = E[3, 4, r]
+                    e3_5 = E[3, 5, r]
+                    e3_6 = E[3, 6, r]
+                    e3_7 = E[3, 7, r]
+                    e4_0 = E[4, 0, r]
+                    e4_1 = E[4, 1, r]
+                    e4_2 = E[4, 2, r]
+                    e4_3 = E[4, 3, r]
+                    e4_4 = E[4, 4, r]
+                    e4_5 = E[4, 5, r]
+                    e4_6 = E[4, 6, r]
+                    e4_7 = E[4, 7, r]
+                    e5_0 = E[5, 0, r]
+                    e5_1 = E[5, 1, r]
+                    e5_2 = E[5, 2, r]
+                    e5_3 = E[5, 3, r]
+                    e5_4 = E[5, 4, r]
+                    e5_5 = E[5, 5, r]
+                    e5_6 = E[5, 6, r]
+                    e5_7 = E[5, 7, r]
+                    e6_0 = E[6, 0, r]
+                    e6_1 = E[6, 1, r]
+                    e6_2 = E[6, 2, r]
+                    e6_3 = E[6, 3, r]
+                    e6_4 = E[6, 4, r]
+                    e6_5 = E[6, 5, r]
+                    e6_6 = E[6, 6, r]
+                    e6_7 = E[6, 7, r]
+                    e7_0 = E[7, 0, r]
+                    e7_1 = E[7, 1, r]
+                    e7_2 = E[7, 2, r]
+                    e7_3 = E[7, 3, r]
+                    e7_4 = E[7, 4, r]
+                    e7_5 = E[7, 5, r]
+                    e7_6 = E[7, 6, r]
+                    e7_7 = E[7, 7, r]
+                    p0_0 = P[0, 0, r]
+                    p0_1 = P[0, 1, r]
+                    p0_2 = P[0, 2, r]
+                    p0_3 = P[0, 3, r]
+                    p0_4 = P[0, 4, r]
+                    p1_0 = P[1, 0, r]
+                    p1_1 = P[1, 1, r]
+                    p1_2 = P[1, 2, r]
+                    p1_3 = P[1, 3, r]
+                    p1_4 = P[1, 4, r]
+                    p2_0 = P[2, 0, r]
+                    p2_1 = P[2, 1, r]
+                    p2_2 = P[2, 2, r]
+                    p2_3 = P[2, 3, r]
+                    p2_4 = P[2, 4, r]
+                    p3_0 = P[3, 0, r]
+                    p3_1 = P[3, 1, r]
+                    p3_2 = P[3, 2, r]
+                    p3_3 = P[3, 3, r]
+                    p3_4 = P[3, 4, r]
+                    p4_0 = P[4, 0, r]
+                    p4_1 = P[4, 1, r]
+                    p4_2 = P[4, 2, r]
+                    p4_3 = P[4, 3, r]
+                    p4_4 = P[4, 4, r]
+                    p5_0 = P[5, 0, r]
+                    p5_1 = P[5, 1, r]
+                    p5_2 = P[5, 2, r]
+                    p5_3 = P[5, 3, r]
+                    p5_4 = P[5, 4, r]
+                    p6_0 = P[6, 0, r]
+                    p6_1 = P[6, 1, r]
+                    p6_2 = P[6, 2, r]
+                    p6_3 = P[6, 3, r]
+                    p6_4 = P[6, 4, r]
+                    p7_0 = P[7, 0, r]
+                    p7_1 = P[7, 1, r]
+                    p7_2 = P[7, 2, r]
+                    p7_3 = P[7, 3, r]
+                    p7_4 = P[7, 4, r]
+                    a0_0 = A[0, 0, r]
+                    a0_1 = A[0, 1, r]
+                    a0_2 = A[0, 2, r]
+                    a0_3 = A[0, 3, r]
+                    a0_4 = A[0, 4, r]
+                    a0_5 = A[0, 5, r]
+                    a0_6 = A[0, 6, r]
+                    a0_7 = A[0, 7, r]
+                    a1_0 = A[1, 0, r]
+                    a1_1 = A[1, 1, r]
+                    a1_2 = A[1, 2, r]
+                    a1_3 = A[1, 3, r]
+                    a1_4 = A[1, 4, r]
+                    a1_5 = A[1, 5, r]
+                    a1_6 = A[1, 6, r]
+                    a1_7 = A[1, 7, r]
+                    a2_0 = A[2, 0, r]
+                    a2_1 = A[2, 1, r]
+                    a2_2 = A[2, 2, r]
+                    a2_3 = A[2, 3, r]
+                    a2_4 = A[2, 4, r]
+                    a2_5 = A[2, 5, r]
+                    a2_6 = A[2, 6, r]
+                    a2_7 = A[2, 7, r]
+                    a3_0 = A[3, 0, r]
+                    a3_1 = A[3, 1, r]
+                    a3_2 = A[3, 2, r]
+                    a3_3 = A[3, 3, r]
+                    a3_4 = A[3, 4, r]
+                    a3_5 = A[3, 5, r]
+                    a3_6 = A[3, 6, r]
+                    a3_7 = A[3, 7, r]
+                    bg0_0 = BG[0, 0, r]
+                    bg0_1 = BG[0, 1, r]
+                    bg0_2 = BG[0, 2, r]
+                    bg0_3 = BG[0, 3, r]
+                    bg0_4 = BG[0, 4, r]
+                    bg1_0 = BG[1, 0, r]
+                    bg1_1 = BG[1, 1, r]
+                    bg1_2 = BG[1, 2, r]
+                    bg1_3 = BG[1, 3, r]
+                    bg1_4 = BG[1, 4, r]
+                    bg2_0 = BG[2, 0, r]
+                    bg2_1 = BG[2, 1, r]
+                    bg2_2 = BG[2, 2, r]
+                    bg2_3 = BG[2, 3, r]
+                    bg2_4 = BG[2, 4, r]
+                    bg3_0 = BG[3, 0, r]
+                    bg3_1 = BG[3, 1, r]
+                    bg3_2 = BG[3, 2, r]
+                    bg3_3 = BG[3, 3, r]
+                    bg3_4 = BG[3, 4, r]
+                w = W[r]
+                u = U[r]
+                ru = RU[r]
+                tau1 = TAU[0, r]
+                tau2 = TAU[1, r]
+                tau3 = TAU[2, r]
+                tau4 = TAU[3, r]
+                S0 = out[0, r]
+                S1 = out[1, r]
+                S2 = out[2, r]
+                S3 = out[3, r]
+                S4 = out[4, r]
+                S5 = out[5, r]
+                S6 = out[6, r]
+                S7 = out[7, r]
+                lw_c0 = bg0_0*tau1 + bg0_1*tau2 + bg0_2*tau3 + bg0_3*tau4 + bg0_4*w
+                lw_c1 = bg1_0*tau1 + bg1_1*tau2 + bg1_2*tau3 + bg1_3*tau4 + bg1_4*w
+                lw_c2 = bg2_0*tau1 + bg2_1*tau2 + bg2_2*tau3 + bg2_3*tau4 + bg2_4*w
+                lw_c3 = bg3_0*tau1 + bg3_1*tau2 + bg3_2*tau3 + bg3_3*tau4 + bg3_4*w
+                lw_p0 = p0_0*tau1 + p0_1*tau2 + p0_2*tau3 + p0_3*tau4 + p0_4*w
+                lw_p1 = p1_0*tau1 + p1_1*tau2 + p1_2*tau3 + p1_3*tau4 + p1_4*w
+                lw_p2 = p2_0*tau1 + p2_1*tau2 + p2_2*tau3 + p2_3*tau4 + p2_4*w
+                lw_p3 = p3_0*tau1 + p3_1*tau2 + p3_2*tau3 + p3_3*tau4 + p3_4*w
+                lw_p4 = p4_0*tau1 + p4_1*tau2 + p4_2*tau3 + p4_3*tau4 + p4_4*w
+                lw_p5 = p5_0*tau1 + p5_1*tau2 + p5_2*tau3 + p5_3*tau4 + p5_4*w
+                lw_p6 = p6_0*tau1 + p6_1*tau2 + p6_2*tau3 + p6_3*tau4 + p6_4*w
+                lw_p7 = p7_0*tau1 + p7_1*tau2 + p7_2*tau3 + p7_3*tau4 + p7_4*w
+                phi1 = S0
+                phi2 = S1
+                theta1 = S2
+                theta2 = S3
+                dphi1 = S4
+                dphi2 = S5
+                dtheta1 = S6
+                dtheta2 = S7
+                s_phi1 = sin(phi1)
+                s_phi2 = sin(phi2)
+                s_theta1 = sin(theta1)
+                s_theta2 = sin(theta2)
+                c_phi1 = cos(phi1)
+                c_phi2 = cos(phi2)
+                c_theta1 = cos(theta1)
+                c_theta2 = cos(theta2)
+                c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+                s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+                if freeplay:
+                    e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+                    e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+                    e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+                    e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+                else:
+                    e_phi1 = phi1
+                    e_phi2 = phi2
+                    e_theta1 = theta1
+                    e_theta2 = theta2
+                if cubic:
+                    sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+                    sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+                    sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+                    sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+                else:
+                    sm_phi1 = e_phi1*k1
+                    sm_phi2 = e_phi2*k2
+                    sm_theta1 = e_theta1*g1
+                    sm_theta2 = e_theta2*g2
+                zd1 = c_phi1*dphi1*gamma1
+                zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2
+                if stall:
+                    lam1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+                    lam2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+                else:
+                    lam1 = u*(-sigma*(-w + zd1) + theta1*u)
+                    lam2 = u*(-sigma*(-w + zd2) + theta2*u)
+                nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+                nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+                g1_ = lam1*nu1
+                g2_ = lam2*nu2
+                cse0 = K0*c_phi1
+                cse1 = K1*c_phi1
+                cse2 = K5*c_phi2
+                cse3 = c_theta2*g2_
+                cse4 = dphi2*dphi2
+                cse5 = dtheta2*dtheta2*s_theta2
+                cse6 = dphi1*dphi1
+                cse7 = cse6*s_phi1
+                m12 = K4*c_12
+                m13 = -c_theta1*cse0
+                m14 = -c_theta2*cse1
+                m24 = -c_theta2*cse2
+                f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 -
+                    cse1*cse5 - sm_phi1 + tau1)
+                f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+                f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+                f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+                L20 = K13*m13
+                L21 = K14*m14
+                L31 = K14*m24
+                D2 = -K11*L20*L20 - K12*L21*L21 + K9
+                iD2 = 1.0/D2
+                L32 = iD2*(-K12*L21*L31 + m12)
+                D3 = -D2*L32*L32 + K10 - K12*L31*L31
+                iD3 = 1.0/D3
+                z2 = -L20*f3 - L21*f4 + f1
+                z3 = -L31*f4 - L32*z2 + f2
+                y0 = K13*f3
+                y1 = K14*f4
+                y2 = iD2*z2
+                y3 = iD3*z3
+                acc1 = -L32*y3 + y2
+                acc4 = -L21*acc1 - L31*y3 + y1
+                acc3 = -L20*acc1 + y0
+                n1_0 = (acc1 - (a0_0*phi1 + a0_1*phi2 + a0_2*theta1 + a0_3*theta2 + a0_4*dphi1 + a0_5*dphi2 +
+                    a0_6*dtheta1 + a0_7*dtheta2) - lw_c0)
+                n1_1 = (y3 - (a1_0*phi1 + a1_1*phi2 + a1_2*theta1 + a1_3*theta2 + a1_4*dphi1 + a1_5*dphi2 +
+                    a1_6*dtheta1 + a1_7*dtheta2) - lw_c1)
+                n1_2 = (acc3 - (a2_0*phi1 + a2_1*phi2 + a2_2*theta1 + a2_3*theta2 + a2_4*dphi1 + a2_5*dphi2 +
+                    a2_6*dtheta1 + a2_7*dtheta2) - lw_c2)
+                n1_3 = (acc4 - (a3_0*phi1 + a3_1*phi2 + a3_2*theta1 + a3_3*theta2 + a3_4*dphi1 + a3_5*dphi2 +
+                    a3_6*dtheta1 + a3_7*dtheta2) - lw_c3)
+                lw_x0 = e0_0*S0 + e0_1*S1 + e0_2*S2 + e0_3*S3 + e0_4*S4 + e0_5*S5 + e0_6*S6 + e0_7*S7 + lw_p0
+                lw_x1 = e1_0*S0 + e1_1*S1 + e1_2*S2 + e1_3*S3 + e1_4*S4 + e1_5*S5 + e1_6*S6 + e1_7*S7 + lw_p1
+                lw_x2 = e2_0*S0 + e2_1*S1 + e2_2*S2 + e2_3*S3 + e2_4*S4 + e2_5*S5 + e2_6*S6 + e2_7*S7 + lw_p2
+                lw_x3 = e3_0*S0 + e3_1*S1 + e3_2*S2 + e3_3*S3 + e3_4*S4 + e3_5*S5 + e3_6*S6 + e3_7*S7 + lw_p3
+                lw_x4 = e4_0*S0 + e4_1*S1 + e4_2*S2 + e4_3*S3 + e4_4*S4 + e4_5*S5 + e4_6*S6 + e4_7*S7 + lw_p4
+                lw_x5 = e5_0*S0 + e5_1*S1 + e5_2*S2 + e5_3*S3 + e5_4*S4 + e5_5*S5 + e5_6*S6 + e5_7*S7 + lw_p5
+                lw_x6 = e6_0*S0 + e6_1*S1 + e6_2*S2 + e6_3*S3 + e6_4*S4 + e6_5*S5 + e6_6*S6 + e6_7*S7 + lw_p6
+                lw_x7 = e7_0*S0 + e7_1*S1 + e7_2*S2 + e7_3*S3 + e7_4*S4 + e7_5*S5 + e7_6*S6 + e7_7*S7 + lw_p7
+                lw_k0 = e0_4*n1_0 + e0_5*n1_1 + e0_6*n1_2 + e0_7*n1_3
+                lw_k1 = e1_4*n1_0 + e1_5*n1_1 + e1_6*n1_2 + e1_7*n1_3
+                lw_k2 = e2_4*n1_0 + e2_5*n1_1 + e2_6*n1_2 + e2_7*n1_3
+                lw_k3 = e3_4*n1_0 + e3_5*n1_1 + e3_6*n1_2 + e3_7*n1_3
+                lw_k4 = e4_4*n1_0 + e4_5*n1_1 + e4_6*n1_2 + e4_7*n1_3
+                lw_k5 = e5_4*n1_0 + e5_5*n1_1 + e5_6*n1_2 + e5_7*n1_3
+                lw_k6 = e6_4*n1_0 + e6_5*n1_1 + e6_6*n1_2 + e6_7*n1_3
+                lw_k7 = e7_4*n1_0 + e7_5*n1_1 + e7_6*n1_2 + e7_7*n1_3
+                phi1 = lw_x0 + h2 * lw_k0
+                phi2 = lw_x1 + h2 * lw_k1
+                theta1 = lw_x2 + h2 * lw_k2
+                theta2 = lw_x3 + h2 * lw_k3
+                dphi1 = lw_x4 + h2 * lw_k4
+                dphi2 = lw_x5 + h2 * lw_k5
+                dtheta1 = lw_x6 + h2 * lw_k6
+                dtheta2 = lw_x7 + h2 * lw_k7
+                s_phi1 = sin(phi1)
+                s_phi2 = sin(phi2)
+                s_theta1 = sin(theta1)
+                s_theta2 = sin(theta2)
+                c_phi1 = cos(phi1)
+                c_phi2 = cos(phi2)
+                c_theta1 = cos(theta1)
+                c_theta2 = cos(theta2)
+                c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+                s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+                if freeplay:
+                    e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+                    e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+                    e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+                    e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+                else:
+                    e_phi1 = phi1
+                    e_phi2 = phi2
+                    e_theta1 = theta1
+                    e_theta2 = theta2
+                if cubic:
+                    sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+                    sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+                    sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+                    sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+                else:
+                    sm_phi1 = e_phi1*k1
+                    sm_phi2 = e_phi2*k2
+                    sm_theta1 = e_theta1*g1
+                    sm_theta2 = e_theta2*g2
+                zd1 = c_phi1*dphi1*gamma1
+                zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2
+                if stall:
+                    lam1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+                    lam2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+                else:
+                    lam1 = u*(-sigma*(-w + zd1) + theta1*u)
+                    lam2 = u*(-sigma*(-w + zd2) + theta2*u)
+                nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+                nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+                g1_ = lam1*nu1
+                g2_ = lam2*nu2
+                cse0 = K0*c_phi1
+                cse1 = K1*c_phi1
+                cse2 = K5*c_phi2
+                cse3 = c_theta2*g2_
+                cse4 = dphi2*dphi2
+                cse5 = dtheta2*dtheta2*s_theta2
+                cse6 = dphi1*dphi1
+                cse7 = cse6*s_phi1
+                m12 = K4*c_12
+                m13 = -c_theta1*cse0
+                m14 = -c_theta2*cse1
+                m24 = -c_theta2*cse2
+                f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 -
+                    cse1*cse5 - sm_phi1 + tau1)
+                f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+                f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+                f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+                L20 = K13*m13
+                L21 = K14*m14
+                L31 = K14*m24
+                D2 = -K11*L20*L20 - K12*L21*L21 + K9
+                iD2 = 1.0/D2
+                L32 = iD2*(-K12*L21*L31 + m12)
+                D3 = -D2*L32*L32 + K10 - K12*L31*L31
+                iD3 = 1.0/D3
+                z2 = -L20*f3 - L21*f4 + f1
+                z3 = -L31*f4 - L32*z2 + f2
+                y0 = K13*f3
+                y1 = K14*f4
+                y2 = iD2*z2
+                y3 = iD3*z3
+                acc1 = -L32*y3 + y2
+                acc4 = -L21*acc1 - L31*y3 + y1
+                acc3 = -L20*acc1 + y0
+                n2_0 = (acc1 - (a0_0*phi1 + a0_1*phi2 + a0_2*theta1 + a0_3*theta2 + a0_4*dphi1 + a0_5*dphi2 +
+                    a0_6*dtheta1 + a0_7*dtheta2) - lw_c0)
+                n2_1 = (y3 - (a1_0*phi1 + a1_1*phi2 + a1_2*theta1 + a1_3*theta2 + a1_4*dphi1 + a1_5*dphi2 +
+                    a1_6*dtheta1 + a1_7*dtheta2) - lw_c1)
+                n2_2 = (acc3 - (a2_0*phi1 + a2_1*phi2 + a2_2*theta1 + a2_3*theta2 + a2_4*dphi1 + a2_5*dphi2 +
+                    a2_6*dtheta1 + a2_7*dtheta2) - lw_c2)
+                n2_3 = (acc4 - (a3_0*phi1 + a3_1*phi2 + a3_2*theta1 + a3_3*theta2 + a3_4*dphi1 + a3_5*dphi2 +
+                    a3_6*dtheta1 + a3_7*dtheta2) - lw_c3)
+                phi1 = lw_x0
+                phi2 = lw_x1
+                theta1 = lw_x2
+                theta2 = lw_x3
+                dphi1 = lw_x4 + h2 * n2_0
+                dphi2 = lw_x5 + h2 * n2_1
+                dtheta1 = lw_x6 + h2 * n2_2
+                dtheta2 = lw_x7 + h2 * n2_3
+                s_phi1 = sin(phi1)
+                s_phi2 = sin(phi2)
+                s_theta1 = sin(theta1)
+                s_theta2 = sin(theta2)
+                c_phi1 = cos(phi1)
+                c_phi2 = cos(phi2)
+                c_theta1 = cos(theta1)
+                c_theta2 = cos(theta2)
+                c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+                s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+                if freeplay:
+                    e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+                    e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+                    e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+                    e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+                else:
+                    e_phi1 = phi1
+                    e_phi2 = phi2
+                    e_theta1 = theta1
+                    e_theta2 = theta2
+                if cubic:
+                    sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+                    sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+                    sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+                    sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+                else:
+                    sm_phi1 = e_phi1*k1
+                    sm_phi2 = e_phi2*k2
+                    sm_theta1 = e_theta1*g1
+                    sm_theta2 = e_theta2*g2
+                zd1 = c_phi1*dphi1*gamma1
+                zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2
+                if stall:
+                    lam1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+                    lam2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+                else:
+                    lam1 = u*(-sigma*(-w + zd1) + theta1*u)
+                    lam2 = u*(-sigma*(-w + zd2) + theta2*u)
+                nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+                nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+                g1_ = lam1*nu1
+                g2_ = lam2*nu2
+                cse0 = K0*c_phi1
+                cse1 = K1*c_phi1
+                cse2 = K5*c_phi2
+                cse3 = c_theta2*g2_
+                cse4 = dphi2*dphi2
+                cse5 = dtheta2*dtheta2*s_theta2
+                cse6 = dphi1*dphi1
+                cse7 = cse6*s_phi1
+                m12 = K4*c_12
+                m13 = -c_theta1*cse0
+                m14 = -c_theta2*cse1
+                m24 = -c_theta2*cse2
+                f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 -
+                    cse1*cse5 - sm_phi1 + tau1)
+                f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+                f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+                f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+                L20 = K13*m13
+                L21 = K14*m14
+                L31 = K14*m24
+                D2 = -K11*L20*L20 - K12*L21*L21 + K9
+                iD2 = 1.0/D2
+                L32 = iD2*(-K12*L21*L31 + m12)
+                D3 = -D2*L32*L32 + K10 - K12*L31*L31
+                iD3 = 1.0/D3
+                z2 = -L20*f3 - L21*f4 + f1
+                z3 = -L31*f4 - L32*z2 + f2
+                y0 = K13*f3
+                y1 = K14*f4
+                y2 = iD2*z2
+                y3 = iD3*z3
+                acc1 = -L32*y3 + y2
+                acc4 = -L21*acc1 - L31*y3 + y1
+                acc3 = -L20*acc1 + y0
+                n3_0 = (acc1 - (a0_0*phi1 + a0_1*phi2 + a0_2*theta1 + a0_3*theta2 + a0_4*dphi1 + a0_5*dphi2 +
+                    a0_6*dtheta1 + a0_7*dtheta2) - lw_c0)
+                n3_1 = (y3 - (a1_0*phi1 + a1_1*phi2 + a1_2*theta1 + a1_3*theta2 + a1_4*dphi1 + a1_5*dphi2 +
+                    a1_6*dtheta1 + a1_7*dtheta2) - lw_c1)
+                n3_2 = (acc3 - (a2_0*phi1 + a2_1*phi2 + a2_2*theta1 + a2_3*theta2 + a2_4*dphi1 + a2_5*dphi2 +
+                    a2_6*dtheta1 + a2_7*dtheta2) - lw_c2)
+                n3_3 = (acc4 - (a3_0*phi1 + a3_1*phi2 + a3_2*theta1 + a3_3*theta2 + a3_4*dphi1 + a3_5*dphi2 +
+                    a3_6*dtheta1 + a3_7*dtheta2) - lw_c3)
+                lw_y0 = lw_x0
+                lw_y1 = lw_x1
+                lw_y2 = lw_x2
+                lw_y3 = lw_x3
+                lw_y4 = lw_x4 + h * n3_0
+                lw_y5 = lw_x5 + h * n3_1
+                lw_y6 = lw_x6 + h * n3_2
+                lw_y7 = lw_x7 + h * n3_3
+                phi1 = (e0_0*lw_y0 + e0_1*lw_y1 + e0_2*lw_y2 + e0_3*lw_y3 + e0_4*lw_y4 + e0_5*lw_y5 + e0_6*lw_y6 +
+                    e0_7*lw_y7 + lw_p0)
+                phi2 = (e1_0*lw_y0 + e1_1*lw_y1 + e1_2*lw_y2 + e1_3*lw_y3 + e1_4*lw_y4 + e1_5*lw_y5 + e1_6*lw_y6 +
+                    e1_7*lw_y7 + lw_p1)
+                theta1 = (e2_0*lw_y0 + e2_1*lw_y1 + e2_2*lw_y2 + e2_3*lw_y3 + e2_4*lw_y4 + e2_5*lw_y5 + e2_6*lw_y6 +
+                    e2_7*lw_y7 + lw_p2)
+                theta2 = (e3_0*lw_y0 + e3_1*lw_y1 + e3_2*lw_y2 + e3_3*lw_y3 + e3_4*lw_y4 + e3_5*lw_y5 + e3_6*lw_y6 +
+                    e3_7*lw_y7 + lw_p3)
+                dphi1 = (e4_0*lw_y0 + e4_1*lw_y1 + e4_2*lw_y2 + e4_3*lw_y3 + e4_4*lw_y4 + e4_5*lw_y5 + e4_6*lw_y6 +
+                    e4_7*lw_y7 + lw_p4)
+                dphi2 = (e5_0*lw_y0 + e5_1*lw_y1 + e5_2*lw_y2 + e5_3*lw_y3 + e5_4*lw_y4 + e5_5*lw_y5 + e5_6*lw_y6 +
+                    e5_7*lw_y7 + lw_p5)
+                dtheta1 = (e6_0*lw_y0 + e6_1*lw_y1 + e6_2*lw_y2 + e6_3*lw_y3 + e6_4*lw_y4 + e6_5*lw_y5 + e6_6*lw_y6 +
+                    e6_7*lw_y7 + lw_p6)
+                dtheta2 = (e7_0*lw_y0 + e7_1*lw_y1 + e7_2*lw_y2 + e7_3*lw_y3 + e7_4*lw_y4 + e7_5*lw_y5 + e7_6*lw_y6 +
+                    e7_7*lw_y7 + lw_p7)
+                s_phi1 = sin(phi1)
+                s_phi2 = sin(phi2)
+                s_theta1 = sin(theta1)
+                s_theta2 = sin(theta2)
+                c_phi1 = cos(phi1)
+                c_phi2 = cos(phi2)
+                c_theta1 = cos(theta1)
+                c_theta2 = cos(theta2)
+                c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+                s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+                if freeplay:
+                    e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+                    e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+                    e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+                    e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+                else:
+                    e_phi1 = phi1
+                    e_phi2 = phi2
+                    e_theta1 = theta1
+                    e_theta2 = theta2
+                if cubic:
+                    sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+                    sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+                    sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+                    sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+                else:
+                    sm_phi1 = e_phi1*k1
+                    sm_phi2 = e_phi2*k2
+                    sm_theta1 = e_theta1*g1
+                    sm_theta2 = e_theta2*g2
+                zd1 = c_phi1*dphi1*gamma1
+                zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2
+                if stall:
+                    lam1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+                    lam2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+                else:
+                    lam1 = u*(-sigma*(-w + zd1) + theta1*u)
+                    lam2 = u*(-sigma*(-w + zd2) + theta2*u)
+                nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+                nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+                g1_ = lam1*nu1
+                g2_ = lam2*nu2
+                cse0 = K0*c_phi1
+                cse1 = K1*c_phi1
+                cse2 = K5*c_phi2
+                cse3 = c_theta2*g2_
+                cse4 = dphi2*dphi2
+                cse5 = dtheta2*dtheta2*s_theta2
+                cse6 = dphi1*dphi1
+                cse7 = cse6*s_phi1
+                m12 = K4*c_12
+                m13 = -c_theta1*cse0
+                m14 = -c_theta2*cse1
+                m24 = -c_theta2*cse2
+                f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 -
+                    cse1*cse5 - sm_phi1 + tau1)
+                f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+                f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+                f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+                L20 = K13*m13
+                L21 = K14*m14
+                L31 = K14*m24
+                D2 = -K11*L20*L20 - K12*L21*L21 + K9
+                iD2 = 1.0/D2
+                L32 = iD2*(-K12*L21*L31 + m12)
+                D3 = -D2*L32*L32 + K10 - K12*L31*L31
+                iD3 = 1.0/D3
+                z2 = -L20*f3 - L21*f4 + f1
+                z3 = -L31*f4 - L32*z2 + f2
+                y0 = K13*f3
+                y1 = K14*f4
+                y2 = iD2*z2
+                y3 = iD3*z3
+                acc1 = -L32*y3 + y2
+                acc4 = -L21*acc1 - L31*y3 + y1
+                acc3 = -L20*acc1 + y0
+                n4_0 = (acc1 - (a0_0*phi1 + a0_1*phi2 + a0_2*theta1 + a0_3*theta2 + a0_4*dphi1 + a0_5*dphi2 +
+                    a0_6*dtheta1 + a0_7*dtheta2) - lw_c0)
+                n4_1 = (y3 - (a1_0*phi1 + a1_1*phi2 + a1_2*theta1 + a1_3*theta2 + a1_4*dphi1 + a1_5*dphi2 +
+                    a1_6*dtheta1 + a1_7*dtheta2) - lw_c1)
+                n4_2 = (acc3 - (a2_0*phi1 + a2_1*phi2 + a2_2*theta1 + a2_3*theta2 + a2_4*dphi1 + a2_5*dphi2 +
+                    a2_6*dtheta1 + a2_7*dtheta2) - lw_c2)
+                n4_3 = (acc4 - (a3_0*phi1 + a3_1*phi2 + a3_2*theta1 + a3_3*theta2 + a3_4*dphi1 + a3_5*dphi2 +
+                    a3_6*dtheta1 + a3_7*dtheta2) - lw_c3)
+                lw_y0 = lw_x0 + h6 * (lw_k0)
+                lw_y1 = lw_x1 + h6 * (lw_k1)
+                lw_y2 = lw_x2 + h6 * (lw_k2)
+                lw_y3 = lw_x3 + h6 * (lw_k3)
+                lw_y4 = lw_x4 + h6 * (lw_k4 + 2.0 * (n2_0 + n3_0))
+                lw_y5 = lw_x5 + h6 * (lw_k5 + 2.0 * (n2_1 + n3_1))
+                lw_y6 = lw_x6 + h6 * (lw_k6 + 2.0 * (n2_2 + n3_2))
+                lw_y7 = lw_x7 + h6 * (lw_k7 + 2.0 * (n2_3 + n3_3))
+                out[0, r] = (e0_0*lw_y0 + e0_1*lw_y1 + e0_2*lw_y2 + e0_3*lw_y3 + e0_4*lw_y4 + e0_5*lw_y5 + e0_6*lw_y6
+                    + e0_7*lw_y7 + lw_p0)
+                out[1, r] = (e1_0*lw_y0 + e1_1*lw_y1 + e1_2*lw_y2 + e1_3*lw_y3 + e1_4*lw_y4 + e1_5*lw_y5 + e1_6*lw_y6
+                    + e1_7*lw_y7 + lw_p1)
+                out[2, r] = (e2_0*lw_y0 + e2_1*lw_y1 + e2_2*lw_y2 + e2_3*lw_y3 + e2_4*lw_y4 + e2_5*lw_y5 + e2_6*lw_y6
+                    + e2_7*lw_y7 + lw_p2)
+                out[3, r] = (e3_0*lw_y0 + e3_1*lw_y1 + e3_2*lw_y2 + e3_3*lw_y3 + e3_4*lw_y4 + e3_5*lw_y5 + e3_6*lw_y6
+                    + e3_7*lw_y7 + lw_p3)
+                out[4, r] = (e4_0*lw_y0 + e4_1*lw_y1 + e4_2*lw_y2 + e4_3*lw_y3 + e4_4*lw_y4 + e4_5*lw_y5 + e4_6*lw_y6
+                    + e4_7*lw_y7 + lw_p4 + h6 * n4_0)
+                out[5, r] = (e5_0*lw_y0 + e5_1*lw_y1 + e5_2*lw_y2 + e5_3*lw_y3 + e5_4*lw_y4 + e5_5*lw_y5 + e5_6*lw_y6
+                    + e5_7*lw_y7 + lw_p5 + h6 * n4_1)
+                out[6, r] = (e6_0*lw_y0 + e6_1*lw_y1 + e6_2*lw_y2 + e6_3*lw_y3 + e6_4*lw_y4 + e6_5*lw_y5 + e6_6*lw_y6
+                    + e6_7*lw_y7 + lw_p6 + h6 * n4_2)
+                out[7, r] = (e7_0*lw_y0 + e7_1*lw_y1 + e7_2*lw_y2 + e7_3*lw_y3 + e7_4*lw_y4 + e7_5*lw_y5 + e7_6*lw_y6
+                    + e7_7*lw_y7 + lw_p7 + h6 * n4_3)
+
+    return lawson_columns
+
+
 # sin and cos for the compiled RK4 (flutter_env.nonlinear): fdlibm's kernel polynomials (k_sin.c,
 # k_cos.c, error below one unit in the last place on [-pi/4, pi/4]) after a three-part Cody-Waite
 # reduction by pi/2 (exact products for |q| < 2**20, i.e. |x| < 1.6e6), without data-dependent

@@ -93,7 +93,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -110,11 +110,14 @@ __all__ = [
     "HARDENING_AMPLITUDE",
     "LIFT_LAWS",
     "MAX_SUBSTEPS",
+    "PROBE_AMPLITUDE",
     "SPRING_NAMES",
+    "ExponentialMatrices",
     "NonlinearModel",
     "ScalarStepper",
     "Trajectory",
     "accurate_substeps",
+    "exponential_substeps",
     "fastest_rate",
 ]
 
@@ -183,6 +186,81 @@ def accurate_substeps(dt: float, rate: float, *, error_rate: float = ERROR_RATE)
         return 1
     h = (120.0 * error_rate / rate**5) ** 0.25
     return max(1, math.ceil(dt / h * (1.0 - 1e-12)))
+
+
+#: Angle amplitude (rad) of the probe motions of :func:`exponential_substeps` (the benchmark's
+#: large disturbances; the stall limit cycles above the flutter speed reach about 1.3 rad).
+PROBE_AMPLITUDE = 0.5
+#: Length of a probe motion of :func:`exponential_substeps`, nondimensional time.
+PROBE_TIME = 20.0
+
+
+def exponential_substeps(
+    models: Sequence[NonlinearModel], speeds: ArrayLike, dt: float, *, error_rate: float = ERROR_RATE
+) -> int:
+    """The fewest exponential RK4 substeps per step ``dt`` (:meth:`NonlinearModel.step_exponential`) whose
+    measured error grows by at most ``error_rate`` per unit time, relative to the motion's amplitude.
+
+    The exponential step is exact for the linearization at rest, so its error is that of the
+    nonlinear remainder alone and has no a-priori bound as simple as RK4's (:func:`accurate_substeps`):
+    it is measured. Each model (one wing each) runs probe motions for :data:`PROBE_TIME` at each
+    speed: released from rest at :data:`PROBE_AMPLITUDE` in each angle alone and in all four
+    together (both signs), torque and gust zero, with ``n`` and ``2 n`` substeps; the error of
+    ``n`` is ``16/15`` of their largest difference (Richardson, fourth order) until a probe fails
+    (``|angle| > 1.4`` rad), over the largest amplitude of the motion, per unit time. Returns the
+    fewest ``n`` that meets ``error_rate`` (doubling, then bisecting), or ``MAX_SUBSTEPS + 1`` if
+    :data:`MAX_SUBSTEPS` does not.
+    """
+    dt = real("dt", dt, low=0.0, low_open=True, what="step, nondimensional time")
+    error_rate = real("error_rate", error_rate, low=0.0, low_open=True, what="per unit time")
+    u = np.unique(np.atleast_1d(np.asarray(speeds, dtype=float)))
+    n_steps = max(1, math.ceil(PROBE_TIME / dt))
+    starts = np.zeros((N_DOF + 1, N_STATE))
+    starts[np.arange(N_DOF), np.arange(N_DOF)] = PROBE_AMPLITUDE
+    starts[N_DOF, :N_DOF] = PROBE_AMPLITUDE
+    x0 = np.concatenate([starts, -starts])
+    cases = [(m, float(v)) for m in models for v in u]
+
+    def rate(n: int) -> float:
+        worst = 0.0
+        for model, v in cases:
+            coarse, fine = (_probe(model, x0, v, dt, k, n_steps) for k in (n, 2 * n))
+            ok = np.isfinite(coarse) & np.isfinite(fine)
+            ok = np.minimum.accumulate(ok.all(axis=2), axis=1)  # until a probe fails
+            diff = np.where(ok[:, :, None], np.abs(coarse - fine), 0.0).max(axis=(1, 2))
+            amp = np.where(ok[:, :, None], np.abs(fine), 0.0).max(axis=(1, 2))
+            t = np.maximum(ok.sum(axis=1), 1) * dt
+            worst = max(worst, float(np.max(16.0 / 15.0 * diff / np.maximum(amp, 1e-300) / t)))
+        return worst
+
+    lo, hi = 0, 1  # rate(lo) > error_rate (0: none tried)
+    while rate(hi) > error_rate:
+        if hi >= MAX_SUBSTEPS:
+            return MAX_SUBSTEPS + 1
+        lo, hi = hi, min(2 * hi, MAX_SUBSTEPS)
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if rate(mid) <= error_rate else (mid, hi)
+    return hi
+
+
+def _probe(model: NonlinearModel, x0: FloatArray, u: float, dt: float, n: int, n_steps: int) -> FloatArray:
+    """``(probes, n_steps, 8)`` states of the exponential step from ``x0``, NaN once beyond 1.4 rad."""
+    N = x0.shape[0]
+    X, T = np.ascontiguousarray(x0.T), np.zeros((N_DOF, N))
+    W, U, RU = np.zeros(N), np.full(N, u), np.full(N, 1.0 / u if u > 0 else 0.0)
+    mats = model.exponential_matrices(u, dt / n)
+    nxt = np.empty_like(X)
+    out = np.full((N, n_steps, N_STATE), np.nan)
+    alive = np.ones(N, dtype=bool)
+    with np.errstate(all="ignore"):
+        for k in range(n_steps):
+            model.step_exponential_columns(X, T, W, U, RU, mats, dt / n, n, nxt)
+            X, nxt = nxt, X
+            alive &= np.all(np.abs(X[:N_DOF]) <= 1.4, axis=0) & np.all(np.isfinite(X), axis=0)
+            X[:, ~alive] = 0.0
+            out[alive, k] = X[:, alive].T
+    return out
 
 
 def _spring_values(name: str, value: Any, *, low: float | None, what: str) -> tuple[float, float, float, float]:
@@ -287,6 +365,36 @@ class ScalarStepper:
 
     def __reduce__(self) -> tuple[Any, ...]:
         return ScalarStepper, (self.flow_speed, self.dt, self.substeps, self._K, self._flags)
+
+
+class ExponentialMatrices(NamedTuple):
+    """What the exponential step (:meth:`NonlinearModel.step_exponential`) knows of the linearization at
+    rest ``x' = A x + B tau + G w`` (:func:`flutter_env.model.state_space`, all four torques), for a
+    substep ``h``; the last axis is every wing's (1) or each wing's (N)."""
+
+    E: FloatArray  # (8, 8, M) e^(A h/2), the half-substep's flow
+    P: FloatArray  # (8, 5, M) its zero-order hold of [B, G]: the flow of the inputs held
+    A: FloatArray  # (4, 8, M) A's bottom rows (its top rows are [0, I])
+    BG: FloatArray  # (4, 5, M) [B, G]'s bottom rows (their top rows are zero)
+
+
+def exponential_matrices(params: WingParams | Sequence[WingParams], u: ArrayLike, h: float) -> ExponentialMatrices:
+    """:class:`ExponentialMatrices` of one wing at a speed ``u`` (``M = 1``), or of ``N`` wings (a sequence)
+    at speeds ``u`` (a number or ``(N,)``; ``M = N``), for the substep ``h``."""
+    from flutter_env.model import discretize, first_order_columns, state_space
+
+    if isinstance(params, WingParams) and np.ndim(u) == 0:
+        ss = state_space(params, float(u), DOF_NAMES)
+        F = np.concatenate([ss.A, ss.B, ss.G], axis=1)[None]  # (1, 8, 13)
+    else:
+        wings = [params] if isinstance(params, WingParams) else list(params)
+        uu = np.ascontiguousarray(np.broadcast_to(np.asarray(u, dtype=float), (len(wings),)))
+        table = {n: np.array([getattr(p, n) for p in wings], dtype=float) for n in WingParams.names()}
+        table["aero"] = wings[0].aero
+        F = first_order_columns(table, uu, DOF_NAMES).transpose(2, 0, 1)  # (N, 8, 13)
+    E, P = discretize(F[:, :, :N_STATE], F[:, :, N_STATE:], 0.5 * h)
+    cols = lambda X: np.ascontiguousarray(X.transpose(1, 2, 0))  # noqa: E731  (the wings last)
+    return ExponentialMatrices(cols(E), cols(P), cols(F[:, N_DOF:, :N_STATE]), cols(F[:, N_DOF:, N_STATE:]))
 
 
 class NonlinearModel:
@@ -553,6 +661,69 @@ class NonlinearModel:
         ``ru = 1/u`` (0 at ``u = 0``) ``(N,)``; all C-contiguous float64, ``N`` this model's wings."""
         self._rk4c(X, tau, w, u, ru, self._Kc, h, n, out)
 
+    def exponential_matrices(self, u: ArrayLike, h: float) -> ExponentialMatrices:
+        """:func:`exponential_matrices` of this model's wing(s) at the speed(s) ``u`` for the substep ``h``."""
+        return exponential_matrices(self.params, u, h)
+
+    def step_exponential(
+        self,
+        x: ArrayLike,
+        tau: ArrayLike | None = None,
+        w: ArrayLike = 0.0,
+        u: ArrayLike = 0.0,
+        *,
+        dt: float,
+        substeps: int = 1,
+    ) -> FloatArray:
+        """``substeps`` exponential RK4 steps (Lawson's integrating factor) of length ``h = dt/substeps``.
+
+        The linearization at rest ``x' = A x + B tau + G w`` is advanced exactly (its zero-order
+        hold, as the linear environments step) and the classical RK4 integrates the remainder
+        ``f(x) - A x - B tau - G w`` in the frame of that flow, so the step is exact for the linear
+        equations and its error is that of the nonlinearity alone (global ``O(h^4)``). Arguments
+        and result as :meth:`step`; :func:`exponential_substeps` measures the substeps that meet
+        :data:`ERROR_RATE`. The environments' step.
+        """
+        xx, tt, ww, uu, ru = self._batch_inputs(x, tau, w, u)
+        dt, substeps = self._step_args(dt, substeps)
+        N = xx.shape[0]
+        h = dt / substeps
+        U = _column(uu, N)
+        one = self.n_wings is None and bool(np.all(U == U[0]))
+        mats = self.exponential_matrices(float(U[0]) if one else U, h)
+        out = np.empty((N_STATE, N))
+        self.step_exponential_columns(
+            np.ascontiguousarray(xx.T, dtype=float),
+            np.ascontiguousarray(tt.T, dtype=float),
+            _column(ww, N),
+            U,
+            _column(ru, N),
+            mats,
+            h,
+            substeps,
+            out,
+        )
+        return out.T
+
+    def step_exponential_columns(
+        self,
+        X: FloatArray,
+        tau: FloatArray,
+        w: FloatArray,
+        u: FloatArray,
+        ru: FloatArray,
+        mats: ExponentialMatrices,
+        h: float,
+        n: int,
+        out: FloatArray,
+    ) -> None:
+        """The unchecked compiled exponential step (:meth:`step_exponential`) for an environment's hot loop:
+        arguments as :meth:`step_columns`, ``mats`` of :meth:`exponential_matrices` for the substep ``h``
+        (each wing's, or every wing's)."""
+        own = mats.E.shape[2] > 1
+        f = _lawson_columns(*self._flags, not isinstance(self._Kc, tuple), own)
+        f(X, tau, w, u, ru, self._Kc, mats.E, mats.P, mats.A, mats.BG, h, n, out)
+
     def energy(self, x: ArrayLike) -> FloatArray:
         """Total energy ``T + V`` (kinetic (4) + potential (6), nondimensional: divided by ``k0``), ``(N,)``."""
         T, V = self.energy_parts(x)
@@ -782,7 +953,7 @@ class NonlinearModel:
 # caches a closure by its bound values, and pickles plain functions by name).
 for _f in (_gen.poly_sincos, _gen.poly_sin, _gen.poly_cos):
     numba.extending.register_jitable(_f)
-_COMPILED: dict[tuple[bool, bool, bool, bool], Any] = {}
+_COMPILED: dict[tuple[Any, ...], Any] = {}
 
 
 def _rk4_columns(stall: bool, freeplay: bool, cubic: bool, per_wing: bool) -> Any:
@@ -791,6 +962,16 @@ def _rk4_columns(stall: bool, freeplay: bool, cubic: bool, per_wing: bool) -> An
     f = _COMPILED.get(key)
     if f is None:
         loop = _gen.make_rk4_columns(*key, _gen.poly_sin, _gen.poly_cos, math.sqrt, math.tanh, max, min)
+        f = _COMPILED[key] = numba.njit(cache=True, nogil=True, error_model="numpy")(loop)
+    return f
+
+
+def _lawson_columns(stall: bool, freeplay: bool, cubic: bool, per_wing: bool, own: bool) -> Any:
+    """The compiled ``lawson_columns`` of :func:`flutter_env._nonlinear_generated.make_lawson_columns`."""
+    key = ("lawson", stall, freeplay, cubic, per_wing, own)
+    f = _COMPILED.get(key)
+    if f is None:
+        loop = _gen.make_lawson_columns(*key[1:], _gen.poly_sin, _gen.poly_cos, math.sqrt, math.tanh, max, min)
         f = _COMPILED[key] = numba.njit(cache=True, nogil=True, error_model="numpy")(loop)
     return f
 

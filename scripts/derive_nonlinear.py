@@ -781,8 +781,107 @@ def generate_source() -> str:
         L += [f"{ind}k{stage}_{i} = {derivs[i]}" for i in range(8)]
     L += [f"{ind}out[{i}, r] = S{i} + h6 * (k1_{i} + 2.0 * (k2_{i} + k3_{i}) + k4_{i})" for i in range(8)]
     L += ["", "    return rk4_columns", "", ""]
+    L += _lawson_columns(g, k_rhs, derivs)
     L.append(_TEMPLATE_API)
     return "\n".join(L).rstrip() + "\n"
+
+
+def _lawson_columns(g: _Generated, k_rhs: list[str], derivs: list[str]) -> list[str]:
+    """``make_lawson_columns``: the exponential (Lawson) RK4 over the columns, with the body inlined four
+    times. The linear part ``x' = A x + B tau + G w`` of the equations is advanced exactly by the
+    half-step flow ``x -> E x + P [tau; w]`` (``E = e^(A h/2)``, ``P`` its zero-order hold of ``[B, G]``)
+    and RK4 integrates only the remainder ``N(x) = f(x) - A x - B tau - G w``. The first-order form's
+    rows ``x_i' = x_(i+4)`` are linear (``A``'s top rows ``[0, I]``, no input), so ``N``'s top half is
+    zero and only its bottom half (rows ``4..7`` of ``A`` and ``[B, G]``) is computed."""
+    rng8, rng4 = range(8), range(4)
+    state, acc = _STATE, derivs[4:]
+    inputs = [*_TORQUE, "w"]
+
+    shapes = {"E": (8, 8), "P": (8, 5), "A": (4, 8), "BG": (4, 5)}
+    entries = [(M, i, j) for M, (m, n) in shapes.items() for i in range(m) for j in range(n)]
+
+    def entry(M: str, i: int, j: int) -> str:  # a matrix entry as a local (read once, as K's)
+        return f"{M.lower()}{i}_{j}"
+
+    def row(M: str, i: int, names: list[str], cols: range | None = None) -> str:
+        cols = range(len(names)) if cols is None else cols
+        return " + ".join(f"{entry(M, i, j)}*{names[k]}" for k, j in enumerate(cols))
+
+    L = _def(
+        "make_lawson_columns",
+        [*_FLAGS, "per_wing", "own", *(b.split("=")[0] for b in _MATH.split(", "))],
+        "",
+        "``lawson_columns(X, TAU, W, U, RU, K, E, P, A, BG, h, n, out)`` for these flags and functions.",
+    )
+    L += [
+        "    " + line
+        for line in _def(
+            "lawson_columns",
+            ["X", "TAU", "W", "U", "RU", "K", "E", "P", "A", "BG", "h", "n", "out"],
+            "",
+            "``n`` exponential RK4 steps (Lawson) of length ``h`` of each column of ``X`` ``(8, N)`` into ``out``.\n\n"
+            "        ``TAU``, ``W``, ``U``, ``RU``, ``K`` as in ``rk4_columns``; ``E`` ``(8, 8, M)`` =\n"
+            "        ``e^(A h/2)``, ``P`` ``(8, 5, M)`` its zero-order hold of ``[B, G]``, ``A`` ``(4, 8, M)``\n"
+            "        and ``BG`` ``(4, 5, M)`` the bottom rows of ``A`` and ``[B, G]`` of the linearization at\n"
+            "        rest: ``M = N`` with ``own`` (each wing's), else 1. Exact for the linear equations.\n        ",
+        )
+    ]
+    ind = "                "
+    L += ["        h2 = 0.5 * h", "        h6 = h / 6.0", "        out[:, :] = X"]
+    L += ["        if not per_wing:", *_tuple_lines(k_rhs, "            (", ") = K")]
+    L += ["        if not own:", *[f"            {entry(M, i, j)} = {M}[{i}, {j}, 0]" for M, i, j in entries]]
+    L += ["        for _ in range(n):", "            for r in range(X.shape[1]):"]
+    L += [f"{ind}if per_wing:", *[f"{ind}    {name} = K[{j}, r]" for j, name in enumerate(k_rhs)]]
+    L += [f"{ind}if own:", *[f"{ind}    {entry(M, i, j)} = {M}[{i}, {j}, r]" for M, i, j in entries]]
+    L += [f"{ind}w = W[r]", f"{ind}u = U[r]", f"{ind}ru = RU[r]"]
+    L += [f"{ind}{t} = TAU[{i}, r]" for i, t in enumerate(_TORQUE)]
+    L += [f"{ind}S{i} = out[{i}, r]" for i in rng8]
+    # the inputs' part: c = [B, G] [tau; w] (bottom rows) and the half-step flow's P [tau; w]
+    L += _wrap_all([f"{ind}lw_c{i} = {row('BG', i, inputs)}" for i in rng4])
+    L += _wrap_all([f"{ind}lw_p{i} = {row('P', i, inputs)}" for i in rng8])
+
+    def remainder(stage: int) -> list[str]:
+        out = list(_body(g, ind))
+        out += [f"{ind}n{stage}_{i} = {acc[i]} - ({row('A', i, state)}) - lw_c{i}" for i in rng4]
+        return _wrap_all(out)
+
+    # stage 1 at x: k1 = N(x); the half-step flows of x and of k1
+    L += [f"{ind}{state[i]} = S{i}" for i in rng8]
+    L += remainder(1)
+    L += _wrap_all([f"{ind}lw_x{i} = {row('E', i, [f'S{j}' for j in rng8])} + lw_p{i}" for i in rng8])
+    L += _wrap_all([f"{ind}lw_k{i} = {row('E', i, [f'n1_{j}' for j in rng4], range(4, 8))}" for i in rng8])
+    # stage 2 at E x + h/2 E k1, stage 3 at E x + h/2 k2
+    L += [f"{ind}{state[i]} = lw_x{i} + h2 * lw_k{i}" for i in rng8]
+    L += remainder(2)
+    L += [f"{ind}{state[i]} = lw_x{i}" + (f" + h2 * n2_{i - 4}" if i >= 4 else "") for i in rng8]
+    L += remainder(3)
+    # stage 4 at E (E x + h k3)
+    L += [f"{ind}lw_y{i} = lw_x{i}" + (f" + h * n3_{i - 4}" if i >= 4 else "") for i in rng8]
+    L += _wrap_all([f"{ind}{state[i]} = {row('E', i, [f'lw_y{j}' for j in rng8])} + lw_p{i}" for i in rng8])
+    L += remainder(4)
+    # x_next = E (E x + h/6 (E k1 + 2 (k2 + k3))) + h/6 k4
+    L += [
+        f"{ind}lw_y{i} = lw_x{i} + h6 * (lw_k{i}" + (f" + 2.0 * (n2_{i - 4} + n3_{i - 4})" if i >= 4 else "") + ")"
+        for i in rng8
+    ]
+    L += _wrap_all(
+        [
+            f"{ind}out[{i}, r] = {row('E', i, [f'lw_y{j}' for j in rng8])} + lw_p{i}"
+            + (f" + h6 * n4_{i - 4}" if i >= 4 else "")
+            for i in rng8
+        ]
+    )
+    L += ["", "    return lawson_columns", "", ""]
+    return L
+
+
+def _wrap_all(lines: list[str]) -> list[str]:
+    """Each of ``lines`` (an indented statement) wrapped to the module's width."""
+    out: list[str] = []
+    for line in lines:
+        indent = line[: len(line) - len(line.lstrip())]
+        out += _wrap(line.lstrip(), indent) if len(line) > 118 else [line]
+    return out
 
 
 _TEMPLATE_API = '''# sin and cos for the compiled RK4 (flutter_env.nonlinear): fdlibm's kernel polynomials (k_sin.c,

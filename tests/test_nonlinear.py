@@ -199,38 +199,64 @@ def test_accurate_substeps_bound_rk4_on_the_fastest_mode() -> None:
 
 def test_default_substeps_are_accurate_without_flow() -> None:
     """Issue 30's case: fig2 with a = 0.3, b = 0.2, no flow, no dashpots, angles of 0.35-0.5 rad, 200
-    steps of dt = 0.1. The default is within 1e-4 of the motion's amplitude of a converged integration;
-    an explicit substeps=1 is honoured (and 3 % off)."""
+    steps of dt = 0.1. The env's default (the exponential step, its measured substeps) is within 1e-4 of
+    the motion's amplitude of a converged integration; an explicit substeps is honoured (and more
+    accurate); one classical RK4 step per env step would be 3 % off."""
     p = get_preset("fig2", a=0.3, b=0.2, c1=0, c2=0, d1=0, d2=0)
     x0 = np.array([0.5, -0.4, 0.3, -0.35, 0.0, 0.0, 0.0, 0.0])
-    ref = _converged(NonlinearModel(p), x0, 0.0, 0.1, 200)
+    model = NonlinearModel(p)
+    ref = _converged(model, x0, 0.0, 0.1, 200)
     kwargs = {"params": p, "flow_speed": 0.0, "dt": 0.1}
-    assert EnvConfig(dynamics="nonlinear", **kwargs).substeps > 1
+    n = EnvConfig(dynamics="nonlinear", **kwargs).substeps
     assert EnvConfig(dynamics="nonlinear", substeps=3, **kwargs).substeps == 3
     default = _relative_error(_env_run(x0, 200, **kwargs), ref)
-    one = _relative_error(_env_run(x0, 200, substeps=1, **kwargs), ref)
-    print(f"relative deviation after 200 steps: default {default:.2e}, substeps=1 {one:.2e}")
+    more = _relative_error(_env_run(x0, 200, substeps=2 * n, **kwargs), ref)
+    rk4 = _relative_error(model.simulate(x0[None], 0.0, dt=0.1, n_steps=200, substeps=1).x[0], ref)
+    print(f"relative deviation after 200 steps: default ({n}) {default:.2e}, {2 * n} {more:.2e}, one RK4 {rk4:.2e}")
     assert default < 1e-4
-    assert one > 1e-2
-    simulated = NonlinearModel(p).simulate(x0[None], 0.0, dt=0.1, n_steps=200).x[0]  # its default alike
+    assert more < default / 4
+    assert rk4 > 1e-2
+    simulated = model.simulate(x0[None], 0.0, dt=0.1, n_steps=200).x[0]  # RK4 at its accurate default
     assert _relative_error(simulated, ref) < 1e-4
 
 
 def test_default_substeps_are_accurate_above_the_flutter_speed() -> None:
     """fig2 at u = 0.5 (u_f = 0.152): the flutter oscillation grows from 0.1 rad until the structure
-    fails (angle_limit 1.4 rad, ~900 steps); the default is within 1e-4 of the amplitude of a converged
-    integration all the way, one substep per step is not."""
+    fails (angle_limit 1.4 rad, ~900 steps); the env's default is within 1e-4 of the amplitude of a
+    converged integration all the way, one classical RK4 step per env step is not."""
     p = get_preset("fig2")
     x0 = 0.2 * np.array([0.5, -0.4, 0.3, -0.35, 0.0, 0.0, 0.0, 0.0])
-    ref = _converged(NonlinearModel(p), x0, 0.5, 0.1, 1000)
+    model = NonlinearModel(p)
+    ref = _converged(model, x0, 0.5, 0.1, 1000)
     kwargs = {"params": p, "flow_speed": 0.5, "dt": 0.1, "angle_limit": 1.4}
     x = _env_run(x0, 1000, **kwargs)
     assert 500 < len(x) < 1000  # it failed, late
     default = _relative_error(x, ref)
-    one = _relative_error(_env_run(x0, 1000, substeps=1, **kwargs), ref)
-    print(f"relative deviation until failure ({len(x)} steps): default {default:.2e}, substeps=1 {one:.2e}")
+    one = model.simulate(x0[None], 0.5, dt=0.1, n_steps=len(x), substeps=1).x[0]
+    rk4 = _relative_error(one[: int(np.isfinite(one).all(axis=1).sum())], ref)  # (until it fails)
+    print(f"relative deviation until failure ({len(x)} steps): default {default:.2e}, one RK4 {rk4:.2e}")
     assert default < 1e-4
-    assert one > 1e-4
+    assert rk4 > 1e-4
+
+
+def test_exponential_step_is_exact_for_the_linear_equations() -> None:
+    """At amplitudes where the remainder vanishes (it is cubic in the state: ~1e-14 of it at 1e-7), a
+    step is the zero-order hold of the linear model (the linear env's step); for the
+    unlinearized wing in deep stall it converges to the solution as the substeps shrink."""
+    p = get_preset("fig2")
+    model = NonlinearModel(p, lift="stall", stall_angle=0.1)
+    rng = np.random.default_rng(3)
+    x0 = np.zeros((4, 8))
+    x0[:, :4] = 1e-7 * rng.normal(size=(4, 4))  # (the remainder is cubic: ~1e-14 of the state)
+    tau, w = 1e-7 * rng.normal(size=(4, 4)), 1e-7 * rng.normal(size=4)
+    d = state_space(p, 0.4).discretize(0.1)
+    linear = x0 @ d.Ad.T + tau @ d.Bd.T + w[:, None] * d.Gd[:, 0]
+    step = model.step_exponential(x0, tau, w, 0.4, dt=0.1)
+    np.testing.assert_allclose(step, linear, rtol=0, atol=1e-12 * np.abs(linear).max())
+    x1 = x0 * 3e6  # 0.3 rad
+    ref = np.array([_converged(model, x, 0.4, 0.5, 1)[0] for x in x1])
+    err = [np.abs(model.step_exponential(x1, None, 0.0, 0.4, dt=0.5, substeps=n) - ref).max() for n in (2, 16)]
+    assert err[1] < 1e-3 * err[0]  # (8^4 = 4096 asymptotically)
 
 
 def test_fastest_rate_is_the_fastest_linear_mode() -> None:

@@ -23,6 +23,7 @@ from flutter_env.plant.starts import EpisodeStarts, fault_step, observed_speeds
 from flutter_env.plant.step import (
     Outputs,
     Plant,
+    columns_into,
     entry_point,
     inputs,
     observe,
@@ -55,20 +56,23 @@ class WingBatch:
         self.u_obs = self.u.copy()
         self.params = object_array([cfg.params] * N)
         self.fault_time = np.zeros(N)
-        # the step matrices' transposes (their used columns): (1, k_used, n_dyn) every wing's, or (N, ...) each one's
+        # the step matrices' transposes (their used columns): the wing's rows (k_used, n_own, 1) every wing's, or
+        # (..., N) each one's; the others (the lag's) every wing's
         T = transposed(kernel.step_matrix(cfg.flow_speed[0]).F[None], L.k_used)
         Z = np.zeros((L.z_dim, N))
         Z[L.z_one] = 1.0
-        self.plant = Plant(T, Z)
+        self.plant = Plant(np.ascontiguousarray(T[:, : L.n_own]), np.ascontiguousarray(T[:, L.n_own :]), Z)
         self.own = False
         self.Cx: FloatArray | None = None  # (N, p, 8) each wing's sensor matrix, where it varies
         # the unlinearized model of these wings (the nominal one until a wing is drawn or given) and its channels
         self._nonlinear: Any = kernel.nonlinear_model() if kernel.nonlinear else None
         self._drawn = False
         self._H = kernel.channel_matrix() if kernel.nonlinear else None
+        # the exponential step's matrices (every wing's, or each one's once a wing has its own step matrix)
+        self._exp: Any = self._nonlinear.exponential_matrices(cfg.flow_speed[0], self._h) if kernel.nonlinear else None
         self._every = np.arange(N)
         self._fresh = np.zeros((), dtype=self.wings.dtype)  # a wing's record at a start
-        self._compiled: dict[tuple[Any, ...], Any] = {}  # step_linear's machine code per type of actions
+        self._compiled: dict[tuple[Any, ...], Any] = {}  # the step's machine code per function and types
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -85,8 +89,8 @@ class WingBatch:
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Begin new episodes in wings ``idx`` from ``starts`` (rows matching ``idx``); ``options[i]``: wing ``i``'s
         reset options (``state``, ``flow_speed``, ``params``); ``built``: the episodes' step matrices made ahead
-        (:class:`~flutter_env.plant.prefetch.Prefetch`): transposes (k_used, n_dyn, len(idx)) and sensor matrices or
-        ``None``.
+        (:class:`~flutter_env.plant.prefetch.Prefetch`): transposes of their own rows (k_used, n_own, len(idx)) and
+        sensor matrices or ``None``.
 
         Returns the wings' first observations (len(idx), obs_dim) and ``{"x0", "u", "u_obs", "params",
         "explicit_params", "channels"}`` of the starts (``channels`` (obs_dim, len(idx)) noise-free).
@@ -117,6 +121,8 @@ class WingBatch:
         if kernel.nonlinear and (params is not None or self._drawn):  # each wing its own unlinearized model
             self._drawn = True
             self._nonlinear = kernel.nonlinear_model(list(self.params))
+        if kernel.nonlinear and self.own:
+            self._own_exponential(idx, u, entries)
         self.u[idx], self.u_obs[idx] = u, u_obs
         idx = np.asarray(idx, dtype=np.intp)
         Z = self.plant.Z
@@ -158,16 +164,31 @@ class WingBatch:
         kernel, L = self.kernel, self.kernel.layout
         if built is None:
             m = kernel.step_matrices(u, list(params), u_obs)
-            built = (transposed(m.F, L.k_used), m.blocks.Cx if kernel.cx_varies else None)
+            built = (transposed(m.F[:, : L.n_own], L.k_used), m.blocks.Cx if kernel.cx_varies else None)
         rows, Cx = built
         if not self.own:
             self.plant = self.plant._replace(T=np.repeat(self.plant.T, self.N, axis=2))
             if kernel.cx_varies:
                 self.Cx = np.repeat(self._nominal_Cx()[None], self.N, axis=0)
             self.own = True
-        self.plant.T[:, :, idx] = rows
+        columns_into(self.plant.T, idx, rows)
         if Cx is not None and self.Cx is not None:
             self.Cx[idx] = Cx
+
+    def _own_exponential(self, idx: NDArray[np.intp], u: FloatArray, params: np.ndarray) -> None:
+        """The exponential step's matrices of the wings ``idx`` (each wing's from then on)."""
+        from flutter_env.nonlinear import exponential_matrices
+
+        if self._exp.E.shape[2] == 1:
+            self._exp = type(self._exp)(*(np.repeat(M, self.N, axis=2) for M in self._exp))
+        for M, rows in zip(self._exp, exponential_matrices(list(params), u, self._h), strict=True):
+            M[:, :, idx] = rows
+
+    @property
+    def _h(self) -> float:
+        """The exponential step's substep."""
+        cfg = self.kernel.cfg
+        return cfg.dt / cfg.substeps
 
     def _start_dryden(self, idx: NDArray[np.intp], u: FloatArray, normals: FloatArray | None) -> None:
         """The Dryden filters of the wings' speeds and their first states ``g_0 = L0 n`` (stationary)."""
@@ -188,16 +209,12 @@ class WingBatch:
         A non-finite action raises before anything is done."""
         kernel, W = self.kernel, self.wings
         self.out = out = Outputs.empty(*self._sizes)
+        kinds = (A.dtype, A.flags.c_contiguous, A.flags.writeable, self.own)  # (the types that vary)
         if not kernel.nonlinear:
-            key = (A.dtype, A.flags.c_contiguous, A.flags.writeable, self.own)  # (the types that vary)
-            f = self._compiled.get(key)
-            args = (kernel.record, W, self.plant, A, self._every, out)
-            if not (step_linear if f is None else f)(*args):
+            if not self._call(step_linear, kinds, kernel.record, W, self.plant, A, self._every, out):
                 raise _not_finite(A)
-            if f is None:
-                self._compiled[key] = entry_point(step_linear, *args)
             return out
-        if not inputs(kernel.record, W, self.plant, A, out):
+        if not self._call(inputs, kinds, kernel.record, W, self.plant, A, out):
             raise _not_finite(A)
         Z = self.plant.Z
         X = np.ascontiguousarray(Z[:N_STATE])
@@ -206,10 +223,19 @@ class WingBatch:
         w = np.ascontiguousarray(Z[kernel.layout.z_w])
         ru = np.divide(1.0, self.u, out=np.zeros(self.N), where=self.u > 0)
         X_next = np.empty_like(X)
-        cfg = kernel.cfg
-        self._nonlinear.step_columns(X, tau, w, self.u, ru, cfg.dt / cfg.substeps, cfg.substeps, X_next)
-        outputs_nonlinear(kernel.record, W, self.plant, self._H, X_next, self._every, out)
+        self._nonlinear.step_exponential_columns(X, tau, w, self.u, ru, self._exp, self._h, kernel.cfg.substeps, X_next)
+        self._call(outputs_nonlinear, self.own, kernel.record, W, self.plant, self._H, X_next, self._every, out)
         return out
+
+    def _call(self, f: Any, kinds: Any, *args: Any) -> Any:
+        """``f(*args)`` through its machine code for these types (found at the first call: ``kinds``, the
+        types of ``args`` that vary, is the key), without numba's dispatch."""
+        key = (f.__name__, kinds)
+        g = self._compiled.get(key)
+        result = (f if g is None else g)(*args)
+        if g is None:
+            self._compiled[key] = entry_point(f, *args)
+        return result
 
     @property
     def states(self) -> FloatArray:
@@ -218,8 +244,8 @@ class WingBatch:
 
 
 def transposed(F: FloatArray, k_used: int) -> FloatArray:
-    """``F``'s (k, n_dyn, >= k_used) first ``k_used`` columns, transposed as the product reads them:
-    (k_used, n_dyn, k), a wing last."""
+    """``F``'s (k, rows, >= k_used) first ``k_used`` columns, transposed as the product reads them:
+    (k_used, rows, k), a wing last."""
     return np.ascontiguousarray(F[:, :, :k_used].transpose(2, 1, 0))
 
 

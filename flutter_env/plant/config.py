@@ -281,9 +281,10 @@ def _nonlinear_only(name: str, default: Any) -> Callable[[EnvConfig, Any], Any]:
 
 
 def _substeps(cfg: EnvConfig, value: Any) -> int | None:
-    """An explicit count (1 to 100), or ``None``: the fewest that keep the nonlinear step accurate
-    (:func:`flutter_env.nonlinear.accurate_substeps` for the fastest mode over the flow speeds and,
-    with ``uncertainty``, over a fixed sample of drawn wings)."""
+    """An explicit count (1 to 100), or ``None``: the fewest exponential RK4 substeps whose measured error
+    meets :data:`flutter_env.nonlinear.ERROR_RATE` (:func:`flutter_env.nonlinear.exponential_substeps` at
+    the lowest, middle and highest flow speed, for the nominal wing and, with ``uncertainty``, the
+    drawn wing of the fastest mode in a fixed sample)."""
     if cfg.dynamics != "nonlinear":
         # (1 passes: the former default, written into saved configurations)
         if value is not None and integer("substeps", value, low=1) != 1:
@@ -294,19 +295,26 @@ def _substeps(cfg: EnvConfig, value: Any) -> int | None:
     if value is not None:
         return integer("substeps", value, low=1, high=nonlinear.MAX_SUBSTEPS, what="Runge-Kutta steps per env step")
     lo, hi = cfg.flow_speed
-    speeds = np.unique(np.concatenate([np.linspace(lo, hi, 17), [lo, hi]]))
+    speeds = np.unique([lo, 0.5 * (lo + hi), hi])
     wings: list[WingParams] = [cfg.params]
     if cfg.uncertainty:
         from flutter_env.uncertainty import CANDIDATES, draw_params
 
         rng = np.random.default_rng(0)  # a fixed sample: the same substeps for the same keywords
-        wings += draw_params(cfg.params, cfg.uncertainty, rng.random((256, CANDIDATES * len(cfg.uncertainty))))
-    rate = nonlinear.fastest_rate(wings, speeds, cubic_stiffness=cfg.cubic_stiffness)
-    n = nonlinear.accurate_substeps(cfg.dt, rate)
+        drawn = draw_params(cfg.params, cfg.uncertainty, rng.random((256, CANDIDATES * len(cfg.uncertainty))))
+        rates = [nonlinear.fastest_rate(w, speeds, cubic_stiffness=cfg.cubic_stiffness) for w in drawn]
+        wings.append(drawn[int(np.argmax(rates))])
+    models = [
+        nonlinear.NonlinearModel(
+            w, cubic_stiffness=cfg.cubic_stiffness, freeplay=cfg.freeplay, lift=cfg.lift, stall_angle=cfg.stall_angle
+        )
+        for w in wings
+    ]
+    n = nonlinear.exponential_substeps(models, speeds, cfg.dt)
     if n > nonlinear.MAX_SUBSTEPS:
         warnings.warn(
-            f"substeps: the fastest mode |lambda| = {rate:.4g} at these flow speeds needs {n} RK4 steps per "
-            f"env step of dt = {cfg.dt:g} for the default accuracy; using {nonlinear.MAX_SUBSTEPS} (pass a "
+            f"substeps: the nonlinear step at these flow speeds needs more than {nonlinear.MAX_SUBSTEPS} substeps "
+            f"per env step of dt = {cfg.dt:g} for the default accuracy; using {nonlinear.MAX_SUBSTEPS} (pass a "
             "smaller dt)",
             stacklevel=4,
         )
@@ -441,7 +449,7 @@ class EnvConfig:
     )
     substeps: int | None = setting(
         None,
-        "RK4 steps per env step (nonlinear; None: the fewest for an error of 1e-4 per 20 time units)",
+        "exponential RK4 steps per env step (nonlinear; None: the fewest for an error of 1e-4 per 20 time units)",
         "None, 1 to 100",
         _substeps,
     )

@@ -66,6 +66,12 @@ class Layout:
     y_tau: slice
     n_dyn: int  # rows of F: [obs, x_next, tau_next]
 
+    @property
+    def n_own(self) -> int:
+        """The leading rows of ``F`` that depend on the wing and its speed (all but the lag's: its
+        rows are the actuator's alone, the same for every wing)."""
+        return self.y_tau.start if self.lag else self.n_dyn
+
     @staticmethod
     def of(cfg: EnvConfig) -> Layout:
         n = cfg.n_act

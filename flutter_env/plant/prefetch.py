@@ -19,6 +19,7 @@ from flutter_env.arrays import FloatArray
 from flutter_env.plant.batch import object_array, transposed
 from flutter_env.plant.kernel import Kernel
 from flutter_env.plant.starts import EpisodeStarts, episode_starts, observed_speeds
+from flutter_env.plant.step import columns_into
 
 __all__ = ["Prefetch"]
 
@@ -33,7 +34,7 @@ class Prefetch:
         self.taken = N  # entries handed over since the last fill (all stale at first)
         self.fields: dict[str, np.ndarray] = {}  # the starts' entries built ahead, each (N, ...)
         self._absent: dict[str, None] = dict.fromkeys(EpisodeStarts.__dataclass_fields__)  # (the others: None)
-        self.T: FloatArray | None = None  # (k_used, n_dyn, N) each entry's step matrix, transposed
+        self.T: FloatArray | None = None  # (k_used, n_own, N) each entry's step matrix (its own rows), transposed
         self.Cx: FloatArray | None = None  # (N, p, 8), only if the sensor matrix varies (Kernel.cx_varies)
 
     def clear(self, idx: NDArray[np.intp] | slice = slice(None)) -> None:
@@ -54,8 +55,8 @@ class Prefetch:
         params = starts.params if starts.params is not None else [cfg.params] * len(idx)
         m = kernel.step_matrices(starts.u, list(params), observed_speeds(starts.u, starts.bias), starts.param_table)
         if self.T is None:
-            self.T = np.empty((L.k_used, L.n_dyn, self.N))
-        self.T[:, :, idx] = transposed(m.F, L.k_used)
+            self.T = np.empty((L.k_used, L.n_own, self.N))
+        columns_into(self.T, idx, transposed(m.F[:, : L.n_own], L.k_used))
         if kernel.cx_varies:
             if self.Cx is None:
                 self.Cx = np.empty((self.N, *m.blocks.Cx.shape[1:]))
@@ -74,9 +75,9 @@ class Prefetch:
 
     def take(self, idx: NDArray[np.intp]) -> tuple[EpisodeStarts, tuple[FloatArray, FloatArray | None]]:
         """The prefetched starts of wings ``idx`` (all ready) and their step matrices' rows and sensor matrices
-        (``None`` when the sensor matrix is every wing's); the matrices (k_used, n_dyn, len(idx))."""
+        (``None`` when the sensor matrix is every wing's); the matrices' own rows (k_used, n_own, len(idx))."""
         assert self.T is not None
         starts = EpisodeStarts(**self._absent, **{name: store[idx] for name, store in self.fields.items()})
         self.episode[idx] = -1
         self.taken += len(idx)
-        return starts, (self.T[:, :, idx], self.Cx[idx] if self.Cx is not None else None)
+        return starts, (np.take(self.T, idx, axis=2), self.Cx[idx] if self.Cx is not None else None)

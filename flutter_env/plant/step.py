@@ -48,6 +48,7 @@ __all__ = [
     "STATE_BOUND",
     "Outputs",
     "Plant",
+    "columns_into",
     "config_record",
     "entry_point",
     "inputs",
@@ -140,9 +141,15 @@ def _diagonal(M: FloatArray) -> bool:
 
 
 class Plant(NamedTuple):
-    """The linear part of a step of N wings, ``Y = F Z``, a wing a column (:mod:`flutter_env.plant.layout`)."""
+    """The linear part of a step of N wings, ``Y = F Z``, a wing a column (:mod:`flutter_env.plant.layout`).
 
-    T: FloatArray  # (k_used, n_dyn, 1 or N) the step matrix's used columns, transposed: every wing's or each one's
+    The step matrix's used columns, transposed, in two parts: ``T`` its first ``n_own`` rows (those
+    that depend on the wing: every wing's or each one's) and ``S`` the others (the actuator lag's,
+    every wing's), so that a step reads only a wing's own rows once per wing.
+    """
+
+    T: FloatArray  # (k_used, n_own, 1 or N) every wing's or each one's
+    S: FloatArray  # (k_used, n_dyn - n_own, 1) every wing's
     Z: FloatArray  # (z_dim, N) the product's input: x, tau and v the current ones
 
 
@@ -302,7 +309,7 @@ def gust_in(c: np.record, W: np.ndarray, Z: FloatArray) -> None:  # pragma: no c
 
 @numba.njit(cache=True, nogil=True)
 def product(T: FloatArray, Z: FloatArray, k_used: int, Y: FloatArray) -> None:  # pragma: no cover (compiled)
-    """``Y = F Z`` over the columns that can be nonzero; ``T`` (k_used, n_dyn, 1 or N) ``F``'s transpose, every
+    """``Y = F Z`` over the columns that can be nonzero; ``T`` (k_used, rows of Y, 1 or N) ``F``'s transpose, every
     wing's or each one's (a wing's last, as in ``Z`` and ``Y``). Each entry's sum in ascending order, whatever N,
     with the wings the inner loop (which vectorizes)."""
     n_dyn, N = Y.shape
@@ -318,6 +325,16 @@ def product(T: FloatArray, Z: FloatArray, k_used: int, Y: FloatArray) -> None:  
                 for j in range(N):
                     t = f * Z[k, j]
                     Y[m, j] = t if k == 0 else Y[m, j] + t
+
+
+@numba.njit(cache=True, nogil=True)
+def columns_into(dst: FloatArray, idx: np.ndarray, src: FloatArray) -> None:  # pragma: no cover (compiled)
+    """``dst[:, :, idx[r]] = src[:, :, r]`` (the step matrices of the wings ``idx``; numpy's indexing of a last
+    axis costs several times as much)."""
+    for k in range(dst.shape[0]):
+        for m in range(dst.shape[1]):
+            for r in range(idx.shape[0]):
+                dst[k, m, idx[r]] = src[k, m, r]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -396,22 +413,32 @@ def nonlinear_rows(
     c: np.record, H: FloatArray, X: FloatArray, torque: FloatArray, Y: FloatArray
 ) -> None:  # pragma: no cover (compiled)
     """The next states ``X`` (8, N) of the unlinearized dynamics and their channels ``H [x; torque]`` into ``Y``.
-    A next state that is not finite (the structure failed long ago) keeps the linear plant's rows."""
-    for j in range(X.shape[1]):
-        finite = True
-        for i in range(N_STATE):
-            finite = finite and math.isfinite(X[i, j])
-        if not finite:
-            continue
-        for i in range(N_STATE):
-            Y[c.y_x + i, j] = X[i, j]
-        for i in range(c.n_channels):
-            s = 0.0
-            for k in range(N_STATE):
-                s += H[i, k] * X[k, j]
-            for t in range(c.n):
-                s += H[i, N_STATE + t] * torque[t, j]
-            Y[i, j] = s
+    A next state that is not finite (the structure failed long ago) keeps the linear plant's rows. (The wings
+    are the inner loops, which vectorize; each channel's sum in ascending order.)"""
+    N = X.shape[1]
+    finite = np.ones(N, dtype=np.bool_)
+    for i in range(N_STATE):
+        for j in range(N):
+            finite[j] = finite[j] and math.isfinite(X[i, j])
+    for i in range(N_STATE):
+        for j in range(N):
+            if finite[j]:
+                Y[c.y_x + i, j] = X[i, j]
+    s = np.empty(N)
+    for i in range(c.n_channels):
+        for j in range(N):
+            s[j] = 0.0
+        for k in range(N_STATE):
+            h = H[i, k]
+            for j in range(N):
+                s[j] += h * X[k, j]
+        for t in range(c.n):
+            h = H[i, N_STATE + t]
+            for j in range(N):
+                s[j] += h * torque[t, j]
+        for j in range(N):
+            if finite[j]:
+                Y[i, j] = s[j]
 
 
 # --- a step -------------------------------------------------------------------------------------
@@ -429,7 +456,9 @@ def inputs(rec: np.ndarray, W: np.ndarray, P: Plant, A: np.ndarray, O: Outputs) 
     costs(c, Z, O.cost)
     actuator_path(c, W, Z, O.cmd)
     gust_in(c, W, Z)
-    product(P.T, Z, c.k_used, O.Y)
+    n_own = P.T.shape[1]
+    product(P.T, Z, c.k_used, O.Y[:n_own])
+    product(P.S, Z, c.k_used, O.Y[n_own:])
     torque_out(c, Z, O.Y, O.cmd, O.torque)
     return True
 
