@@ -73,10 +73,17 @@ Accuracy of the step
     :data:`ERROR_RATE` (``5e-6`` per unit of nondimensional time: ``1e-4`` of the amplitude after
     200 steps of ``dt = 0.1``) for the fastest mode ``|lambda|max`` of the wing's linearization at
     the flow speed (hardening springs at their tangent stiffness at :data:`HARDENING_AMPLITUDE`).
-    It is the default (``substeps=None``) of the environments, of :meth:`NonlinearModel.simulate`
-    and of :func:`flutter_env.lco.lco_diagram`; ``tests/test_nonlinear.py`` holds it to a converged
-    integration (DOP853, ``rtol`` 1e-12) without flow and above the flutter speed. One RK4 step
-    per env step (``substeps=1``) at ``dt = 0.1`` is 3 % off after 200 steps.
+    It is the default (``substeps=None``) of :meth:`NonlinearModel.simulate` and of
+    :func:`flutter_env.lco.lco_diagram`. One RK4 step per step at ``dt = 0.1`` is 3 % off after 200
+    steps.
+The environments' step
+    :meth:`NonlinearModel.step_exponential`, an exponential RK4 (Lawson): the linearization at
+    rest is advanced exactly by its zero-order hold and RK4 integrates only the nonlinear
+    remainder, so the step is exact for the linear equations. Its error has no bound as simple
+    as RK4's: :func:`exponential_substeps` measures it on probe motions and picks the fewest
+    substeps that meet :data:`ERROR_RATE` (one on the benchmark's nonlinear track);
+    ``tests/test_nonlinear.py`` holds the environments' default to a converged integration
+    (DOP853, ``rtol`` 1e-12) without flow and above the flutter speed.
 
 Example
 -------
