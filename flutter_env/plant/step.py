@@ -415,15 +415,14 @@ def nonlinear_rows(
     """The next states ``X`` (8, N) of the unlinearized dynamics and their channels ``H [x; torque]`` into ``Y``.
     A next state that is not finite (the structure failed long ago) keeps the linear plant's rows. (The wings
     are the inner loops, which vectorize; each channel's sum in ascending order.)"""
-    N = X.shape[1]
+    N, yx = X.shape[1], c.y_x
     finite = np.ones(N, dtype=np.bool_)
     for i in range(N_STATE):
         for j in range(N):
-            finite[j] = finite[j] and math.isfinite(X[i, j])
+            finite[j] = finite[j] & (abs(X[i, j]) < np.inf)  # (not NaN, not infinite)
     for i in range(N_STATE):
         for j in range(N):
-            if finite[j]:
-                Y[c.y_x + i, j] = X[i, j]
+            Y[yx + i, j] = X[i, j] if finite[j] else Y[yx + i, j]
     s = np.empty(N)
     for i in range(c.n_channels):
         for j in range(N):
@@ -437,8 +436,7 @@ def nonlinear_rows(
             for j in range(N):
                 s[j] += h * torque[t, j]
         for j in range(N):
-            if finite[j]:
-                Y[i, j] = s[j]
+            Y[i, j] = s[j] if finite[j] else Y[i, j]
 
 
 # --- a step -------------------------------------------------------------------------------------
