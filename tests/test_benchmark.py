@@ -118,6 +118,16 @@ def test_open_loop_above_flutter_is_never_stabilized_and_lqr_always() -> None:
             r"learning.sac: .*nope",
         ),
         (
+            "tracks: {a: {env: {}}}\nsets: {q: {tracks: [a], controllers: [ars], learning: {ars: {tracks: {b: {}}}}, "
+            "grid: {speed_factors: [2], max_torques: [0.2], init_scales: [0.05]}}}",
+            r"learning.ars.tracks: \['b'\] not among the set's tracks",
+        ),
+        (
+            "tracks: {a: {env: {}}}\nsets: {q: {tracks: [a], controllers: [ars], learning: {ars: {tracks: "
+            "{a: {scenario: nope}}}}, grid: {speed_factors: [2], max_torques: [0.2], init_scales: [0.05]}}}",
+            r"learning.ars.tracks.a: .*nope",
+        ),
+        (
             "tracks: {a: {env: {}, lqr_design_factor: -1}}\nsets: {q: {tracks: [a], grid: {speed_factors: [2], "
             "max_torques: [0.2], init_scales: [0.05]}}}",
             r"tracks.a.lqr_design_factor entries must be numbers > 0",
@@ -183,6 +193,18 @@ def test_a_tracks_flutter_speed_uses_its_own_lag_constants(tmp_path: Path) -> No
     )
     u_f = {t.name: t.flutter_speed for t in load_benchmark(path, "q").tracks}
     assert u_f["fast"] == pytest.approx(u_f["qs"], rel=1e-3) and u_f["jones"] > 1.05 * u_f["qs"]
+
+
+def test_a_track_can_have_its_own_learning_scenario(tmp_path: Path) -> None:
+    path = tmp_path / "b.yml"
+    path.write_text(
+        "tracks: {a: {env: {}}, s: {env: {observation: sensors}}}\nsets: {q: {tracks: [a, s], controllers: [ars], "
+        "learning: {ars: {timesteps: 1000, tracks: {s: {scenario: sensors-scheduled}}}}, "
+        "grid: {speed_factors: [2, 3], max_torques: [0.2], init_scales: [0.05]}}}"
+    )
+    bset = load_benchmark(path, "q")
+    assert bset.learning_spec("ars", "a") == {"timesteps": 1000}
+    assert bset.learning_spec("ars", "s") == {"timesteps": 1000, "scenario": "sensors-scheduled"}
 
 
 def test_lqr_fixed_is_designed_at_the_tracks_factor_and_a_changed_factor_is_no_resume(tmp_path: Path) -> None:

@@ -58,7 +58,7 @@ _SET_KEYS = {
 }
 _TRACK_KEYS = {"description", "env", "eval_env", "grid", "preset", "lqr_design_factor"}
 _GRID_KEYS = {"speed_factors", "max_torques", "init_scales"}
-_LEARN_KEYS = {"timesteps", "config", "scenario", "n_envs"}
+_LEARN_KEYS = {"timesteps", "config", "scenario", "n_envs", "tracks"}
 _FORBIDDEN_ENV = {"flow_speed", "observe_flow_speed", "max_torque", "init_scale", "params", "render_mode"}
 
 
@@ -176,6 +176,13 @@ class BenchmarkSet:
     sweep_share: float
     source: str = field(default="", compare=False)
 
+    def learning_spec(self, algo: str, track: str) -> dict[str, Any]:
+        """The training budget of ``algo`` on ``track``: the set's ``learning.<algo>`` with its
+        ``tracks.<track>`` entry on top (a track's own scenario, config or timesteps)."""
+        spec = dict(self.learning.get(algo, {}))
+        override = spec.pop("tracks", None) or {}
+        return {**spec, **override.get(track, {})}
+
     @property
     def learned(self) -> tuple[str, ...]:
         return tuple(c for c in self.controllers if c in LEARNED)
@@ -253,6 +260,25 @@ def _track(name: str, spec: Any, grid: dict[str, Any], preset: str) -> Track:
     )
 
 
+def _learning(
+    where: str, value: Any, algo: str, path: Path, trust_config: bool, complete: bool = True
+) -> dict[str, Any]:
+    """One ``learning`` entry checked (its config's path resolved; ``complete``: its config loaded too)."""
+    spec = _mapping(where, value, _LEARN_KEYS)
+    t = spec.get("timesteps")
+    if t is not None and (isinstance(t, bool) or not isinstance(t, int) or t < 1):
+        raise InvalidParameterError(f"{where}.timesteps must be an integer >= 1, got {t!r}")
+    if spec.get("config") is not None:  # a relative path is the YAML file's neighbour, not the cwd's
+        given = Path(str(spec["config"])).expanduser()
+        spec["config"] = str(given if given.is_absolute() else (Path(path).parent / given).resolve())
+    if complete:
+        try:  # the hyperparameters must exist and be valid now, not after the other trainings
+            load_config(spec.get("config"), scenario=spec.get("scenario"), algo=algo, trust_config=trust_config)
+        except (ValueError, TypeError) as exc:
+            raise InvalidParameterError(f"{where}: {exc}") from None
+    return spec
+
+
 def load_benchmark(
     path: str | Path | None, name: str = "quick", *, trust_config: bool = False, **overrides: Any
 ) -> BenchmarkSet:
@@ -297,17 +323,20 @@ def load_benchmark(
         raise InvalidParameterError(f"{where}.episodes must be an integer >= 1, got {episodes!r}")
     learning = _mapping(f"{where}.learning", entry.get("learning"))
     for algo in [c for c in controllers if c in LEARNED]:
-        spec = _mapping(f"{where}.learning.{algo}", learning.get(algo), _LEARN_KEYS)
-        t = spec.get("timesteps")
-        if t is not None and (isinstance(t, bool) or not isinstance(t, int) or t < 1):
-            raise InvalidParameterError(f"{where}.learning.{algo}.timesteps must be an integer >= 1, got {t!r}")
-        if spec.get("config") is not None:  # a relative path is the YAML file's neighbour, not the cwd's
-            given = Path(str(spec["config"])).expanduser()
-            spec["config"] = str(given if given.is_absolute() else (Path(path).parent / given).resolve())
-        try:  # the hyperparameters must exist and be valid now, not after the other trainings
-            load_config(spec.get("config"), scenario=spec.get("scenario"), algo=algo, trust_config=trust_config)
-        except (ValueError, TypeError) as exc:
-            raise InvalidParameterError(f"{where}.learning.{algo}: {exc}") from None
+        spec = _learning(f"{where}.learning.{algo}", learning.get(algo), algo, path, trust_config)
+        tracks_spec = _mapping(f"{where}.learning.{algo}.tracks", spec.pop("tracks", None))
+        unknown = sorted(set(tracks_spec) - set(names))
+        if unknown:
+            raise InvalidParameterError(
+                f"{where}.learning.{algo}.tracks: {unknown} not among the set's tracks {sorted(names)}"
+            )
+        per_track = {}
+        for t, override in tracks_spec.items():
+            given = _mapping(f"{where}.learning.{algo}.tracks.{t}", override, _LEARN_KEYS - {"tracks"})
+            _learning(f"{where}.learning.{algo}.tracks.{t}", {**spec, **given}, algo, path, trust_config)
+            per_track[t] = _learning(f"{where}.learning.{algo}.tracks.{t}", given, algo, path, trust_config, False)
+        if per_track:
+            spec["tracks"] = per_track
         learning[algo] = {**spec, "trust_config": True} if trust_config else spec
     grid = _mapping(f"{where}.grid", entry.get("grid"), _GRID_KEYS)
     preset = str(entry.get("preset", "fig2"))

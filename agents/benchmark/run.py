@@ -162,8 +162,8 @@ def _failure(result: BaseException) -> str:
     return result.cause if isinstance(result, TaskError) else f"{type(result).__name__}: {result}"
 
 
-def _budget(bset: BenchmarkSet, algo: str) -> int:
-    spec = bset.learning.get(algo, {})
+def _budget(bset: BenchmarkSet, algo: str, track: str) -> int:
+    spec = bset.learning_spec(algo, track)
     if spec.get("timesteps") is not None:
         return int(spec["timesteps"])
     from agents.learning.config import load_config
@@ -231,13 +231,13 @@ def _run_benchmark(
                 "algo": a,
                 "seed": s,
                 "env_kwargs": t.training_kwargs(),
-                "learning": bset.learning.get(a, {}),
+                "learning": bset.learning_spec(a, t.name),
                 "track": t.name,
                 "progress_file": str(progress_dir / f"{t.name}-{a}-seed{s}.json"),
             }
             for t, a, s in needed
         ]
-        budgets = {(t.name, a, s): _budget(bset, a) for t, a, s in needed}
+        budgets = {(t.name, a, s): _budget(bset, a, t.name) for t, a, s in needed}
         log(f"training {len(tasks)} learned controller(s) (reused where a complete run of the same config exists)")
         steps = Progress("training", sum(budgets.values()), unit="steps", log=log, every=every)
         files = {(x["track"], x["algo"], x["seed"]): Path(x["progress_file"]) for x in tasks}

@@ -85,3 +85,42 @@ TwoPlateWing-v0/sensors-dagger-long:
   learning_rate: 0.001
   step_decay: 0.01
   delta_std: 0.001
+
+# The `sensors` track of the benchmark (its speed range drawn per episode and observed): the same history
+# input with the linear gain scheduled on the observed speed (agents.learning.schedule): one gain per node
+# of the scheduled LQG's own grid (11 speeds over the range, the nearest node's gain), so that the DAgger
+# clone is that LQG at every speed (to ~1e-9), then ARS fine-tunes it on 1000-step episodes. The flow speed
+# range is the quick set's 2-4 u_f of the fig2 wing; the benchmark sets each track's own.
+TwoPlateWing-v0/sensors-scheduled:
+  env_kwargs: {observation: sensors, obs_noise: 0.01, flow_speed: [0.3036, 0.6072], observe_flow_speed: true}
+  n_timesteps: 60000000
+  history: {readings: 8, actions: 8}
+  schedule: {basis: nearest, size: 11}
+  distill: {expert: lqg, iterations: 2, episodes: 256, steps: 300}
+  env_wrapper:
+    - gymnasium.wrappers.TimeLimit: {max_episode_steps: 1000}
+    - agents.learning.wrappers.FailurePenalty: {per_step: 0.1}
+  policy_kwargs: {state_scale: 4.5, action_scale: 1.0}
+  learning_rate: 0.001
+  step_decay: 0.01
+  delta_std: 0.001
+
+# The `realistic` track (sensors, actuator lag, rate limit and delay, drawn wings, turbulence): the same
+# scheduled policy, the LQG cloned by behaviour cloning alone (iterations 0: in DAgger's later rounds the
+# student flies the episodes while the expert's filter advances with its own commands, which under the drawn
+# wings drift apart from the applied ones and make its labels saturate), then ARS on the track's distribution.
+TwoPlateWing-v0/realistic-scheduled:
+  env_kwargs: {observation: sensors, obs_noise: 0.01, actuator: {bandwidth: 20.0, rate_limit: 2.0, delay: 1},
+               uncertainty: {k1: 0.2, g1: 0.2, chi: 0.1, c1: 0.5}, gust: {type: dryden, intensity: 0.01, scale: 5.0},
+               flow_speed: [0.3036, 0.6072], observe_flow_speed: true}
+  n_timesteps: 60000000
+  history: {readings: 8, actions: 8}
+  schedule: {basis: nearest, size: 11}
+  distill: {expert: lqg, iterations: 0, episodes: 512, steps: 300}
+  env_wrapper:
+    - gymnasium.wrappers.TimeLimit: {max_episode_steps: 1000}
+    - agents.learning.wrappers.FailurePenalty: {per_step: 0.1}
+  policy_kwargs: {state_scale: 4.5, action_scale: 1.0}
+  learning_rate: 0.001
+  step_decay: 0.01
+  delta_std: 0.001

@@ -41,10 +41,12 @@ import torch as th
 from gymnasium import spaces
 from sb3_contrib import ARS
 from sb3_contrib.ars.policies import ARSLinearPolicy
+from stable_baselines3.common.torch_layers import create_mlp
 from stable_baselines3.common.vec_env import VecFrameStack
 
 from agents.learning.memory import History
 from agents.learning.policies import _speed_indices
+from agents.learning.schedule import Schedule
 from agents.learning.vec_env import NativeVecEnv, VecHistory, VecPreviousAction
 from flutter_env.errors import InvalidParameterError
 from flutter_env.validate import real
@@ -66,6 +68,11 @@ class ScaledLinearPolicy(ARSLinearPolicy):
     of :mod:`agents.learning.policies`) and ``action_scale`` for the entries that are the
     policy's own previous actions (``action_indices``, with the config's ``previous_action``;
     training fills in both index lists).
+
+    With ``schedule`` (a :class:`~agents.learning.schedule.Schedule` or its mapping, the config's
+    ``schedule`` key with the training env's speed range) the gain is scheduled on the observed
+    flow speed, entry ``schedule_index`` of the observation: ``W (kron(s * obs, b(u))) (+ b)``,
+    ``W`` of ``size`` times as many columns (:mod:`agents.learning.schedule`).
     """
 
     def __init__(
@@ -78,9 +85,12 @@ class ScaledLinearPolicy(ARSLinearPolicy):
         speed_indices: Sequence[int] | None = None,
         action_scale: float = 1.0,
         action_indices: Sequence[int] | None = None,
+        schedule: Schedule | dict[str, Any] | None = None,
+        schedule_index: int | None = None,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise InvalidParameterError("ScaledLinearPolicy needs a Box action space")
+        self.schedule = Schedule.parse(schedule)
         state_scale = real("state_scale", state_scale, low=0.0, low_open=True)
         action_scale = real("action_scale", action_scale, low=0.0, low_open=True)
         super().__init__(observation_space, action_space, with_bias=with_bias, squash_output=squash_output)
@@ -96,9 +106,42 @@ class ScaledLinearPolicy(ARSLinearPolicy):
         scale[self.action_indices] = self.action_scale
         scale[self.speed_indices] = 0.0
         self.register_buffer("input_scale", th.as_tensor(scale))
+        self.schedule_index: int | None = None
+        if self.schedule is not None:
+            if self.schedule.low is None:
+                raise InvalidParameterError("schedule needs its speed range (low, high) in the policy")
+            if schedule_index is None or isinstance(schedule_index, bool) or not 0 <= int(schedule_index) < n:
+                raise InvalidParameterError(
+                    f"schedule_index must be the observation entry of the flow speed, in 0..{n - 1}, "
+                    f"got {schedule_index!r}"
+                )
+            self.schedule_index = int(schedule_index)
+            n_act = int(np.prod(action_space.shape))
+            self.action_net = th.nn.Sequential(
+                *create_mlp(n * int(self.schedule.size), n_act, [], with_bias=with_bias, squash_output=squash_output)
+            )
+
+    @property
+    def weight_scale(self) -> np.ndarray:
+        """The input scale of each column of the weight matrix (each entry's ``size`` times with a schedule)."""
+        scale = self.input_scale.cpu().numpy().astype(np.float64)
+        return scale if self.schedule is None else np.repeat(scale, int(self.schedule.size))
+
+    def features(self, obs: np.ndarray) -> np.ndarray:
+        """The inputs of the weight matrix for raw observations (n, n_obs) (unscaled; numpy): ``obs`` itself, or
+        ``kron(obs, b(u))`` with a schedule."""
+        obs = np.asarray(obs, dtype=np.float64)
+        if self.schedule is None:
+            return obs
+        return self.schedule.features(obs, obs[:, self.schedule_index])
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
-        return self.action_net(self.extract_features(obs, self.features_extractor) * self.input_scale)
+        x = self.extract_features(obs, self.features_extractor) * self.input_scale
+        if self.schedule is not None:
+            u = obs[:, self.schedule_index].detach().cpu().numpy()
+            b = th.as_tensor(self.schedule.values(u), dtype=x.dtype, device=x.device)
+            x = (x[:, :, None] * b[:, None, :]).reshape(x.shape[0], -1)
+        return self.action_net(x)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = dict(
@@ -111,25 +154,54 @@ class ScaledLinearPolicy(ARSLinearPolicy):
             action_scale=self.action_scale,
             action_indices=self.action_indices,
         )
+        if self.schedule is not None:
+            data.update(schedule=self.schedule.to_dict(), schedule_index=self.schedule_index)
         return data
 
-    def batched_gains(self, weights: np.ndarray, candidate: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    def batched_gains(self, weights: np.ndarray, candidate: np.ndarray) -> Any:
         """``(G, b)``: sub-environment ``i`` flying the candidate parameter vector ``weights[candidate[i]]``
-        takes ``G[i] @ obs_i + b[i]`` (then :meth:`batched_actions`); ``G`` has the input scale folded in."""
+        takes ``G[i] @ obs_i + b[i]`` (then :meth:`batched_actions`); ``G`` has the input scale folded in
+        (with a schedule, the weights of every basis function: :meth:`batched_actions` blends them)."""
         n_act, n_obs = int(np.prod(self.action_space.shape)), int(np.prod(self.observation_space.shape))
-        W = weights[:, : n_act * n_obs].reshape(-1, n_act, n_obs) * self.input_scale.cpu().numpy()
-        return W[candidate], (weights[candidate, n_act * n_obs :] if self.with_bias else None)
+        width = n_obs * (1 if self.schedule is None else int(self.schedule.size))
+        W = weights[:, : n_act * width].reshape(-1, n_act, width) * self.weight_scale
+        bias = weights[candidate, n_act * width :] if self.with_bias else None
+        if self.schedule is None:
+            return W[candidate], bias
+        return _ScheduledGains(self.schedule, int(self.schedule_index or 0), W, candidate, bias)
 
-    def batched_actions(self, gains: tuple[np.ndarray, np.ndarray | None], obs: np.ndarray) -> np.ndarray:
+    def batched_actions(self, gains: Any, obs: np.ndarray) -> np.ndarray:
         """The actions (N, n_act) of :meth:`batched_gains` for observations ``obs`` (N, n_obs) (numpy, float64)."""
-        G, b = gains
-        a = np.einsum("nij,nj->ni", G, np.asarray(obs, dtype=np.float64))
+        obs = np.asarray(obs, dtype=np.float64)
+        G, b = gains.at(obs) if isinstance(gains, _ScheduledGains) else gains
+        a = np.einsum("nij,nj->ni", G, obs)
         if b is not None:
             a += b
         if self.squash_output:
             a = np.tanh(a)
         assert isinstance(self.action_space, spaces.Box)
         return np.clip(a, self.action_space.low, self.action_space.high, out=a)
+
+
+class _ScheduledGains:
+    """The candidates' scheduled weights of a batched rollout, blended into each row's gain at its observed speed
+    (kept while the speeds stay the same: a speed is drawn per episode)."""
+
+    def __init__(self, schedule: Schedule, index: int, W: np.ndarray, candidate: np.ndarray, bias: Any) -> None:
+        self.schedule, self.index, self.W, self.candidate, self.bias = schedule, index, W, candidate, bias
+        self._u: np.ndarray | None = None
+        self._G: np.ndarray | None = None
+
+    def at(self, obs: np.ndarray) -> tuple[np.ndarray, Any]:
+        u = obs[:, self.index]
+        if self._u is None or not np.array_equal(u, self._u):
+            changed = np.ones(len(u), dtype=bool) if self._u is None else u != self._u
+            if self._G is None:
+                self._G = np.empty((len(u), self.W.shape[1], self.W.shape[2] // int(self.schedule.size)))
+            rows = np.flatnonzero(changed)
+            self._G[rows] = self.schedule.gains(self.W[self.candidate[rows]], u[rows])
+            self._u = u.copy()
+        return self._G, self.bias
 
 
 class _Frames:

@@ -125,8 +125,9 @@ SCENARIO_KEYS = ("env_kwargs",)
 #: :class:`agents.learning.vec_env.VecPreviousAction`) and ``history`` (the last readings and own actions,
 #: :mod:`agents.learning.memory`) and ``distill`` (an expert cloned into the policy before RL,
 #: :mod:`agents.learning.distill`) and ``privileged`` (the true state for the critic in training only,
-#: :mod:`agents.learning.privileged`); rl-zoo3 does not know them.
-FLUTTER_KEYS = ("previous_action", "history", "distill", "privileged")
+#: :mod:`agents.learning.privileged`) and ``schedule`` (ARS's linear gain scheduled on the observed flow speed,
+#: :mod:`agents.learning.schedule`); rl-zoo3 does not know them.
+FLUTTER_KEYS = ("previous_action", "history", "distill", "privileged", "schedule")
 NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
 _NOT_CONFIGURABLE = {
     "self",
@@ -376,6 +377,9 @@ class TrainConfig:
     distill:
         ``{expert: lqg, iterations: 3, ...}``: behaviour cloning and DAgger from a controller into the
         policy before the RL training fine-tunes it (:class:`agents.learning.distill.DistillConfig`).
+    schedule:
+        ``{basis: hat, size: 3}``: ARS's linear policy with its gain scheduled on the observed flow
+        speed over the training env's speed range (:mod:`agents.learning.schedule`).
     """
 
     env_id: str
@@ -398,6 +402,7 @@ class TrainConfig:
     history: dict[str, int] | None = None
     distill: dict[str, Any] | None = None
     privileged: bool = False
+    schedule: dict[str, Any] | None = None
 
     @property
     def ppo(self) -> dict[str, Any]:
@@ -479,6 +484,8 @@ class TrainConfig:
             out["distill"] = dict(self.distill)
         if self.privileged:
             out["privileged"] = True
+        if self.schedule is not None:
+            out["schedule"] = dict(self.schedule)
         out.update(copy.deepcopy(self.hyperparams))
         return out
 
@@ -565,6 +572,21 @@ def _distill(value: Any, where: str) -> dict[str, Any] | None:
     except (ValueError, TypeError) as exc:
         raise InvalidParameterError(f"{where}: {exc}") from None
     return dict(value)
+
+
+def _schedule(value: Any, algo: str, where: str) -> dict[str, Any] | None:
+    """The ``schedule`` key checked (:class:`agents.learning.schedule.Schedule`; ARS only), as plain data."""
+    from agents.learning.schedule import Schedule
+
+    try:
+        spec = Schedule.parse(value)
+    except (ValueError, TypeError) as exc:
+        raise InvalidParameterError(f"{where}: {exc}") from None
+    if spec is None:
+        return None
+    if algo != "ars":
+        raise InvalidParameterError(f"{where}: schedule is a key of ARS's linear policy (algo ars), not of {algo}")
+    return spec.to_dict()
 
 
 def _privileged(value: Any, where: str) -> bool:
@@ -738,6 +760,7 @@ def _build(
         history=history,
         distill=_distill(merged.get("distill"), where),
         privileged=_privileged(merged.get("privileged", False), where),
+        schedule=_schedule(merged.get("schedule"), algo, where),
     )
     # every name against the allow-list before any is imported; then each imported (a bad class name fails here,
     # not after building environments)

@@ -141,13 +141,16 @@ class Dataset:
 
 @dataclass
 class LinearStudent:
-    """A linear policy of the history input, ``clip(W h + b, -1, 1)`` (the predictor protocol over histories)."""
+    """A linear policy of the history input, ``clip(W f(h) + b, -1, 1)`` (the predictor protocol over histories);
+    ``f`` is ``transform`` (e.g. the scheduled features of :mod:`agents.learning.schedule`) or the identity."""
 
     W: np.ndarray
     b: np.ndarray | None = None
+    transform: Callable[[np.ndarray], np.ndarray] | None = field(default=None, repr=False)
 
     def act(self, features: np.ndarray) -> np.ndarray:
-        a = np.asarray(features, dtype=np.float64) @ self.W.T
+        x = np.asarray(features, dtype=np.float64)
+        a = (x if self.transform is None else self.transform(x)) @ self.W.T
         if self.b is not None:
             a = a + self.b
         return np.clip(a, -1.0, 1.0).astype(np.float32)
@@ -220,20 +223,35 @@ def collect(
     return Dataset(F, L, np.full(len(F), int(iteration), dtype=np.int64)), stats
 
 
-def fit_linear(data: Dataset, ridge: float = 1e-8, bias: bool = False) -> LinearStudent:
-    """Ridge least squares ``min |W h (+ b) - a|^2 + ridge tr(diag(H'H)) |W|^2`` (each column's penalty relative to its
-    energy, so that the readings and the actions, of different scales, are regularized alike)."""
-    X, Y = np.asarray(data.features, dtype=np.float64), np.asarray(data.labels, dtype=np.float64)
-    if len(X) == 0:
+#: Rows per block of :func:`fit_linear`'s normal equations (bounds the memory of transformed features).
+FIT_BLOCK = 16384
+
+
+def fit_linear(
+    data: Dataset,
+    ridge: float = 1e-8,
+    bias: bool = False,
+    transform: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> LinearStudent:
+    """Ridge least squares ``min |W f(h) (+ b) - a|^2 + ridge tr(diag(F'F)) |W|^2`` (each column's penalty relative
+    to its energy, so that the readings and the actions, of different scales, are regularized alike); ``f`` is
+    ``transform`` (applied in blocks of rows; the student applies it too) or the identity."""
+    H, Y = np.asarray(data.features, dtype=np.float64), np.asarray(data.labels, dtype=np.float64)
+    if len(H) == 0:
         raise InvalidParameterError("fit_linear needs at least one row of data")
-    if bias:
-        X = np.concatenate([X, np.ones((len(X), 1))], axis=1)
-    G = X.T @ X
+    G: Any = 0.0
+    XY: Any = 0.0
+    for s in range(0, len(H), FIT_BLOCK):
+        X = H[s : s + FIT_BLOCK] if transform is None else transform(H[s : s + FIT_BLOCK])
+        if bias:
+            X = np.concatenate([X, np.ones((len(X), 1))], axis=1)
+        G = G + X.T @ X
+        XY = XY + X.T @ Y[s : s + FIT_BLOCK]
     scale = np.sqrt(np.maximum(np.diag(G), 1e-300))
     Gs = G / np.outer(scale, scale) + float(ridge) * np.eye(len(G))
-    Ws = np.linalg.solve(Gs, (X.T @ Y) / scale[:, None])
+    Ws = np.linalg.solve(Gs, XY / scale[:, None])
     W = (Ws / scale[:, None]).T
-    return LinearStudent(W[:, :-1], W[:, -1]) if bias else LinearStudent(W)
+    return LinearStudent(W[:, :-1], W[:, -1], transform) if bias else LinearStudent(W, None, transform)
 
 
 def behaviour_cloning(
@@ -296,7 +314,11 @@ def dagger(
 
 
 def _rms(student: Any, data: Dataset) -> float:
-    return float(np.sqrt(np.mean((student.act(data.features) - data.labels) ** 2)))
+    sq = sum(
+        float(np.sum((student.act(data.features[s : s + FIT_BLOCK]) - data.labels[s : s + FIT_BLOCK]) ** 2))
+        for s in range(0, len(data), FIT_BLOCK)
+    )
+    return float(np.sqrt(sq / max(data.labels.size, 1)))
 
 
 # --- torch students (SB3 policies) -----------------------------------------------------------------
@@ -435,6 +457,7 @@ def initialize(model: Any, config: Any, seed: int = 0) -> list[dict[str, float]]
 
     linear = isinstance(policy, ScaledLinearPolicy)
     if linear or _linear_actor(policy):  # a linear student: the exact least-squares fit (DAgger)
+        transform = policy.features if linear and policy.schedule is not None else None  # the scheduled features
         student, _, log = dagger(
             expert,
             env_kwargs,
@@ -445,6 +468,7 @@ def initialize(model: Any, config: Any, seed: int = 0) -> list[dict[str, float]]
             steps=spec_dc.steps,
             beta=spec_dc.beta,
             ridge=spec_dc.ridge,
+            fit=lambda d: fit_linear(d, spec_dc.ridge, transform=transform),
         )
         if linear:  # ARS's policy
             load_linear(policy, student)
@@ -505,14 +529,19 @@ def load_linear_actor(policy: Any, student: LinearStudent) -> None:
 
 
 def load_linear(policy: Any, student: LinearStudent) -> None:
-    """Set a :class:`~agents.learning.ars.ScaledLinearPolicy`'s weights so that it acts as ``student``."""
+    """Set a :class:`~agents.learning.ars.ScaledLinearPolicy`'s weights so that it acts as ``student`` (fitted on
+    :meth:`~agents.learning.ars.ScaledLinearPolicy.features`, the scheduled ones for a scheduled policy)."""
     import torch
 
-    scale = policy.input_scale.cpu().numpy().astype(np.float64)
+    scale = policy.weight_scale
+    layer = policy.action_net[0]
+    if tuple(student.W.shape) != tuple(layer.weight.shape):
+        raise InvalidParameterError(
+            f"the student's gain is {tuple(student.W.shape)}, the policy's {tuple(layer.weight.shape)}"
+        )
     W = np.zeros_like(student.W)
     ok = scale > 0
     W[:, ok] = student.W[:, ok] / scale[ok]
-    layer = policy.action_net[0]
     with torch.no_grad():
         layer.weight.copy_(torch.as_tensor(W, dtype=torch.float32))
         if layer.bias is not None:

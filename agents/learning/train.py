@@ -311,7 +311,28 @@ def _policy_kwargs(config: TrainConfig, policy_class: Any) -> dict[str, Any]:
         extractor = dict(kwargs.get("features_extractor_kwargs") or {})
         extractor.setdefault("speed_indices", speed_indices(config))
         kwargs["features_extractor_kwargs"] = extractor
+    if config.schedule is not None:
+        kwargs.update(_schedule_kwargs(config, parameters))
     return kwargs
+
+
+def _schedule_kwargs(config: TrainConfig, parameters: Mapping[str, Any]) -> dict[str, Any]:
+    """The policy keywords of the config's ``schedule``: its basis over the training env's speed range and the
+    observation entry of the newest observed speed."""
+    from agents.learning.schedule import Schedule
+    from flutter_env.plant.config import EnvConfig
+
+    if "schedule" not in parameters:
+        raise InvalidParameterError("schedule needs agents.learning.ars.ScaledLinearPolicy as the policy")
+    env = EnvConfig(**config.env_kwargs)
+    where = speed_indices(config)
+    if not where:
+        raise InvalidParameterError("schedule needs the flow speed in the observation (observe_flow_speed)")
+    lo, hi = env.flow_speed
+    spec = Schedule.parse(config.schedule)
+    assert spec is not None
+    newest = where[0] if config.history is not None else where[-1]  # (the history's newest first, a stack's last)
+    return {"schedule": spec.with_range(lo, hi).to_dict(), "schedule_index": newest}
 
 
 def _privileged_dim(config: TrainConfig) -> int:

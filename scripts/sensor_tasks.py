@@ -1,0 +1,232 @@
+"""Learned control from the sensors on three tasks, scored on held-out episodes against the LQG; one table of all.
+
+    python scripts/sensor_tasks.py --task sensors --method ars:sensors-scheduled --seeds 0-4
+    python scripts/sensor_tasks.py --table            # the table of every row recorded so far
+
+Tasks: ``single`` (the default accelerometers, ``obs_noise`` 0.01, fig2 at 2 u_f; 500 episodes),
+and the quick benchmark's ``sensors`` and ``realistic`` tracks (their training env: 2-4 u_f drawn
+and observed, for ``realistic`` the drawn wings, the actuator and the turbulence; scored at each
+of the quick set's speeds on ``--episodes`` episodes per speed, the LQG designed at that speed).
+The held-out episodes are seeded ``TEST_SEED + i`` (never used for training, distillation or
+selection); every method flies the same ones as the reference LQG.
+
+Methods: ``lqg`` and ``hinf`` (the classical designs, no seeds); ``clone:<basis>:<size>[:<k>]``
+(DAgger of the task's LQG into the history-linear policy of ``k`` readings and ``k`` actions,
+default 8, with the gain scheduled on the observed speed by ``basis`` over ``size`` nodes, or
+``clone:none`` for one gain; no RL); ``ars:<scenario>[:<timesteps>]`` (``flutter-env train``'s ARS
+with that scenario of configs/ars.yml, on the task's training env, one run per seed, selection on
+its own episodes). Per seed: the total cost ratio ``sum J / sum J_LQG`` and the mean per-episode
+ratio over all the task's held-out episodes, and the stabilized share
+(:func:`agents.evaluation.stabilized_episodes`); across seeds the interquartile mean with its 95 %
+stratified-bootstrap interval (:func:`agents.learning.seeds.iqm_interval`), the smallest
+stabilized share, and the median training seconds (wall time on 2 cores shared with other jobs).
+Rows are kept in ``--results`` (JSON, one per task and method, replaced when run again).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.evaluation import TEST_SEED, rollout, stabilized_episodes
+from agents.learning.seeds import iqm_interval, parse_seeds
+
+SINGLE = {"observation": "sensors", "obs_noise": 0.01}
+RESULTS = Path("docs/learning/sensor-tasks/results.json")
+TASKS = ("single", "sensors", "realistic")
+
+
+def scenarios(task: str, episodes: int) -> tuple[list[tuple[str, dict[str, Any], Any]], dict[str, Any]]:
+    """``[(label, eval env keywords, builder of a classical controller by name)]`` and the training env keywords."""
+    if task == "single":
+        from agents.learning.distill import make_expert
+
+        return [("2 u_f", SINGLE, lambda name: make_expert(name, SINGLE))], dict(SINGLE)
+    from agents.benchmark.config import load_benchmark
+    from agents.benchmark.controllers import classical
+
+    bset = load_benchmark(None, "quick")
+    track = {t.name: t for t in bset.tracks}[task]
+    out = [
+        (f"{sc.factor:g} u_f", track.env_kwargs(sc), lambda name, sc=sc: classical(name, track, sc, bset))
+        for sc in track.scenarios()
+    ]
+    return out, track.training_kwargs()
+
+
+def fly(controller: Any, cells: list[tuple[str, dict[str, Any], Any]], episodes: int) -> tuple[np.ndarray, np.ndarray]:
+    """Costs and stabilized flags of ``controller`` over every cell's held-out episodes."""
+    costs, stable = [], []
+    for _, env, _ in cells:
+        batch = rollout(controller, episodes=episodes, seed=TEST_SEED, env_kwargs=env)
+        costs.append(batch.cost)
+        stable.append(stabilized_episodes(batch))
+    return np.concatenate(costs), np.concatenate(stable)
+
+
+def clone(method: str, train_env: dict[str, Any], seed: int) -> Any:
+    from agents.learning.distill import DISTILL_SEED, HistoryPolicy, dagger, fit_linear, make_expert
+    from agents.learning.memory import HistorySpec
+    from agents.learning.schedule import Schedule
+    from flutter_env.plant.config import EnvConfig
+
+    parts = method.split(":")[1:]
+    cfg = EnvConfig(**train_env)
+    k = int(parts[2]) if len(parts) > 2 else 8
+    spec = HistorySpec(k, k)
+    transform = None
+    if parts[0] != "none":
+        lo, hi = cfg.flow_speed
+        sch = Schedule(parts[0], int(parts[1]), lo, hi)
+        speed = spec.reading_indices(cfg.obs_dim, cfg.obs_dim - 1)
+        keep = np.ones(spec.size(cfg.obs_dim, cfg.n_act))
+        keep[speed] = 0.0  # (the speed enters through the basis only, as in ScaledLinearPolicy)
+
+        def transform(h: np.ndarray) -> np.ndarray:
+            return sch.features(h * keep, h[:, speed[0]])
+
+    student, _, _ = dagger(
+        make_expert("lqg", train_env),
+        train_env,
+        spec,
+        iterations=2,
+        episodes=256,
+        steps=300,
+        seed=DISTILL_SEED + 1_000_000 * seed,
+        fit=lambda d: fit_linear(d, 1e-8, transform=transform),
+    )
+    return HistoryPolicy(student, spec, cfg.obs_dim, cfg.n_act)
+
+
+def train_ars(method: str, task: str, train_env: dict[str, Any], seed: int, runs: Path) -> tuple[Any, float]:
+    from agents.learning.policy_io import load_policy
+    from agents.learning.train import train_run
+
+    parts = method.split(":")
+    scenario, timesteps = parts[1], (int(float(parts[2])) if len(parts) > 2 else None)
+    run = runs / f"{task}-{method.replace(':', '-')}" / f"seed{seed}"
+    result = train_run(
+        "ars",
+        run,
+        env_kwargs=None if task == "single" else train_env,
+        seed=seed,
+        timesteps=timesteps,
+        scenario=scenario,
+        replace=True,
+        test_episodes=0,
+    )
+    return load_policy(run), float(result.get("train_seconds") or 0.0)
+
+
+def measure(task: str, method: str, seeds: list[int], episodes: int, runs: Path) -> dict[str, Any]:
+    cells, train_env = scenarios(task, episodes)
+    ref_cost, ref_stable = _classical("lqg", cells, episodes)
+    per_seed = []
+    if method in ("lqg", "hinf"):
+        t0 = time.perf_counter()
+        cost, stable = _classical(method, cells, episodes)
+        per_seed.append(_scores(None, cost, stable, ref_cost, time.perf_counter() - t0))
+    else:
+        for seed in seeds:
+            t0 = time.perf_counter()
+            if method.startswith("clone:"):
+                controller = clone(method, train_env, seed)
+                seconds = time.perf_counter() - t0
+            elif method.startswith("ars:"):
+                controller, seconds = train_ars(method, task, train_env, seed, runs)
+            else:
+                raise SystemExit(f"unknown method {method!r}")
+            cost, stable = fly(controller, cells, episodes)
+            per_seed.append(_scores(seed, cost, stable, ref_cost, seconds))
+            s = per_seed[-1]
+            print(
+                f"{task} {method} seed {seed}: total {s['total']:.4f} mean {s['mean']:.4f} "
+                f"stabilized {s['stabilized']:.3f} train {seconds:.1f} s",
+                flush=True,
+            )
+    row: dict[str, Any] = {
+        "task": task,
+        "method": method,
+        "episodes": len(ref_cost),
+        "reference_stabilized": float(ref_stable.mean()),
+        "seeds": per_seed,
+    }
+    for key in ("total", "mean"):
+        vals = [s[key] for s in per_seed]
+        row[key] = list(iqm_interval(vals)) if len(vals) > 1 else [vals[0], vals[0], vals[0]]
+    row["stabilized_min"] = min(s["stabilized"] for s in per_seed)
+    secs = [s["seconds"] for s in per_seed if s["seconds"] is not None]
+    row["train_seconds"] = float(np.median(secs)) if secs and method not in ("lqg", "hinf") else None
+    return row
+
+
+def _classical(name: str, cells: list[tuple[str, dict[str, Any], Any]], episodes: int) -> tuple[np.ndarray, np.ndarray]:
+    costs, stable = [], []
+    for _, env, build in cells:
+        batch = rollout(build(name), episodes=episodes, seed=TEST_SEED, env_kwargs=env)
+        costs.append(batch.cost)
+        stable.append(stabilized_episodes(batch))
+    return np.concatenate(costs), np.concatenate(stable)
+
+
+def _scores(seed: int | None, cost: np.ndarray, stable: np.ndarray, ref: np.ndarray, seconds: float | None) -> dict:
+    return {
+        "seed": seed,
+        "total": float(cost.sum() / ref.sum()),
+        "mean": float(np.mean(cost / ref)),
+        "stabilized": float(stable.mean()),
+        "seconds": seconds,
+    }
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    def ci(v: list[float], seeds: int) -> str:
+        return f"{v[0]:.4f}" if seeds == 1 else f"{v[0]:.4f} [{v[1]:.4f}, {v[2]:.4f}]"
+
+    lines = [
+        "| task | method | seeds | total cost ratio, IQM [95 % CI] | mean per-episode ratio, IQM [95 % CI] "
+        "| stabilized (min over seeds) | train s (median) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    order = {t: i for i, t in enumerate(TASKS)}
+    for r in sorted(rows, key=lambda r: (order[r["task"]], r.get("order", 0))):
+        n = len(r["seeds"])
+        secs = "-" if r["train_seconds"] is None else f"{r['train_seconds']:.1f}"
+        lines.append(
+            f"| {r['task']} | `{r['method']}` | {n if r['method'] not in ('lqg', 'hinf') else '-'} "
+            f"| {ci(r['total'], n)} | {ci(r['mean'], n)} | {r['stabilized_min']:.3f} | {secs} |"
+        )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--task", choices=TASKS)
+    ap.add_argument("--method", help="lqg, hinf, clone:<basis>:<size>[:<k>], clone:none, ars:<scenario>[:<steps>]")
+    ap.add_argument("--seeds", default="0-4")
+    ap.add_argument("--episodes", type=int, default=None, help="per speed (default: 500 single, 100 per track speed)")
+    ap.add_argument("--results", type=Path, default=RESULTS)
+    ap.add_argument("--runs", type=Path, default=Path("runs/sensor-tasks"))
+    ap.add_argument("--table", action="store_true", help="print the table of the recorded rows")
+    args = ap.parse_args()
+    rows = json.loads(args.results.read_text()) if args.results.is_file() else []
+    if args.task and args.method:
+        episodes = args.episodes or (500 if args.task == "single" else 100)
+        row = measure(args.task, args.method, parse_seeds(args.seeds), episodes, args.runs)
+        old = [r for r in rows if (r["task"], r["method"]) == (args.task, args.method)]
+        row["order"] = old[0].get("order", len(rows)) if old else len(rows)
+        rows = [r for r in rows if (r["task"], r["method"]) != (args.task, args.method)] + [row]
+        args.results.parent.mkdir(parents=True, exist_ok=True)
+        args.results.write_text(json.dumps(rows, indent=1) + "\n")
+        print(table([row]))
+    if args.table:
+        print(table(rows))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,202 @@
+"""The speed-scheduled linear policy: its basis, its features, an exact fit at the nodes, and the saved run."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from agents.learning.distill import Dataset, fit_linear, load_linear
+from agents.learning.schedule import Schedule
+
+LOW, HIGH = 0.3, 0.6
+TRACK = {"observation": "sensors", "obs_noise": 0.01, "flow_speed": [LOW, HIGH], "observe_flow_speed": True}
+
+
+@pytest.mark.parametrize("basis", ["hat", "nearest"])
+def test_at_a_node_only_that_nodes_function_is_on(basis: str) -> None:
+    s = Schedule(basis, 4, LOW, HIGH)
+    np.testing.assert_array_equal(s.values(s.nodes), np.eye(4))
+    u = np.random.default_rng(0).uniform(LOW - 0.1, HIGH + 0.1, 50)
+    b = s.values(u)
+    assert b.shape == (50, 4) and np.all(b >= 0)
+    np.testing.assert_allclose(b.sum(axis=1), 1.0)  # a blend of the nodes' gains
+    np.testing.assert_array_equal(s.values([LOW - 1.0, HIGH + 1.0]), s.values([LOW, HIGH]))  # clamped
+
+
+def test_the_polynomial_basis_and_the_features_layout() -> None:
+    s = Schedule("poly", 3, LOW, HIGH)
+    np.testing.assert_allclose(s.values([LOW, 0.45, HIGH]), [[1, -1, 1], [1, 0, 0], [1, 1, 1]], atol=1e-12)
+    x = np.arange(10.0).reshape(2, 5)
+    f = s.features(x, [LOW, HIGH])
+    assert f.shape == (2, 15)
+    np.testing.assert_allclose(f[1].reshape(5, 3), np.outer(x[1], [1, 1, 1]))
+    np.testing.assert_allclose(f[0].reshape(5, 3), np.outer(x[0], [1, -1, 1]))
+
+
+@pytest.mark.parametrize(
+    ("value", "pattern"),
+    [
+        ({"basis": "spline"}, "basis must be one of"),
+        ({"basis": "hat", "size": 1}, "size must be an integer in 2"),
+        ({"size": 3, "low": 0.5}, "both low and high"),
+        ({"low": 0.5, "high": 0.4}, "low must be < high"),
+        ({"nodes": 3}, "unknown key"),
+        ("hat", "must be a mapping"),
+    ],
+)
+def test_bad_schedules_name_the_key(value: Any, pattern: str) -> None:
+    with pytest.raises(ValueError, match=pattern):
+        Schedule.parse(value)
+
+
+def _write_config(tmp_path: Path, **entry: Any) -> Path:
+    import yaml
+
+    from agents.configs import config_path
+
+    data = yaml.safe_load(Path(config_path(None, "ars.yml")).read_text())
+    env = entry.pop("env_kwargs", TRACK)
+    base = {
+        **data["TwoPlateWing-v0"],
+        **data["TwoPlateWing-v0/smoke"],
+        "history": {"readings": 2, "actions": 1},
+        "schedule": {"basis": "nearest", "size": 3},
+        "policy_kwargs": {"state_scale": 4.5, "action_scale": 1.0},
+        **entry,
+    }
+    path = tmp_path / "ars.yml"
+    path.write_text(yaml.safe_dump({"TwoPlateWing-v0": base, "TwoPlateWing-v0/t": {"env_kwargs": env}}))
+    return path
+
+
+def test_the_config_key_is_ars_only_and_needs_an_observed_speed_range(tmp_path: Path) -> None:
+    from agents.learning.config import load_config
+    from agents.learning.train import train_run
+
+    config = load_config(None, scenario="sensors-scheduled", algo="ars")
+    assert config.schedule == {"basis": "nearest", "size": 11}
+    assert config.to_dict()["schedule"] == config.schedule
+    with pytest.raises(ValueError, match="schedule is a key of ARS"):
+        ppo = load_config(None, scenario="smoke", algo="ppo").to_dict()
+        type(config).from_dict({**ppo, "schedule": {"basis": "nearest", "size": 11}})
+    for env, pattern in (
+        ({"observation": "sensors"}, "flow speed in the observation"),
+        ({"observation": "sensors", "observe_flow_speed": True}, "range of flow speeds"),
+    ):
+        path = _write_config(tmp_path, env_kwargs=env)
+        with pytest.raises(ValueError, match=pattern):
+            train_run(
+                "ars", tmp_path / "bad", config=path, scenario="t", seed=0, timesteps=100, test_episodes=0, replace=True
+            )
+
+
+def _policy(basis: str, size: int) -> Any:
+    from gymnasium import spaces
+
+    from agents.learning.ars import ScaledLinearPolicy
+    from agents.learning.memory import HistorySpec, history_space
+
+    spec = HistorySpec(2, 1)  # 2 readings of 5 (4 accelerometers and u), 1 action of 4
+    obs = spaces.Box(-np.inf, np.inf, (5,), dtype=np.float32)
+    act = spaces.Box(-1.0, 1.0, (4,), dtype=np.float32)
+    speed = spec.reading_indices(5, 4)
+    return ScaledLinearPolicy(
+        history_space(spec, obs, act),
+        act,
+        state_scale=4.5,
+        speed_indices=speed,
+        action_indices=spec.action_indices(5, 4),
+        schedule={"basis": basis, "size": size, "low": LOW, "high": HIGH},
+        schedule_index=speed[0],
+    )
+
+
+@pytest.mark.parametrize("basis", ["hat", "nearest"])
+def test_an_exact_fit_has_the_experts_gain_at_every_node_and_the_batched_rollout_agrees(basis: str) -> None:
+    """An expert whose gain is a blend (by the same basis) of one gain per node is fitted exactly; the policy's gain
+    at each node is then that node's, in the deployed forward pass and in ARS's batched rollout alike."""
+    import torch
+
+    policy = _policy(basis, 5)
+    d = int(np.prod(policy.observation_space.shape))
+    assert d == 14 and tuple(policy.action_net[0].weight.shape) == (4, 14 * 5)
+    speed, used = policy.schedule_index, policy.input_scale.numpy() > 0
+    nodes = policy.schedule.nodes
+    rng = np.random.default_rng(1)
+    gains = rng.normal(0, 0.1, (nodes.size, 4, d)) * used  # the expert's gain at each node (nothing on u)
+    H = rng.normal(0, 0.05, (3000, d))
+    H[:, policy.speed_indices] = rng.uniform(LOW, HIGH, (len(H), 1))
+    G = np.einsum("nj,jad->nad", policy.schedule.values(H[:, speed]), gains)
+    student = fit_linear(
+        Dataset(H, np.einsum("nad,nd->na", G, H * used), np.zeros(len(H))), 1e-12, transform=policy.features
+    )
+    load_linear(policy, student)
+    x = rng.normal(0, 0.05, (nodes.size, d))
+    x[:, policy.speed_indices] = nodes[:, None]
+    with torch.no_grad():
+        deployed = policy(torch.as_tensor(x, dtype=torch.float32)).numpy()
+    np.testing.assert_allclose(deployed, np.einsum("nad,nd->na", gains, x * used), atol=1e-5)
+    vector = torch.nn.utils.parameters_to_vector(policy.parameters()).detach().numpy()[None].astype(np.float64)
+    batched = policy.batched_actions(policy.batched_gains(vector, np.zeros(len(x), dtype=int)), x)
+    np.testing.assert_allclose(batched, np.clip(deployed, -1, 1), atol=1e-6)
+
+
+def test_the_policy_saved_and_loaded_keeps_its_schedule_and_weights(tmp_path: Path) -> None:
+    import torch
+
+    from agents.learning.ars import ScaledLinearPolicy
+
+    policy = _policy("nearest", 4)
+    policy.load_from_vector(np.random.default_rng(3).normal(0, 0.1, policy.action_net[0].weight.numel()))
+    policy.save(str(tmp_path / "policy.pth"))
+    again = ScaledLinearPolicy.load(str(tmp_path / "policy.pth"))
+    assert again.schedule == policy.schedule and again.schedule_index == policy.schedule_index
+    x = torch.as_tensor(np.random.default_rng(4).normal(0, 0.05, (6, 14)), dtype=torch.float32)
+    x[:, policy.speed_indices] = torch.linspace(LOW, HIGH, 6)[:, None]
+    with torch.no_grad():
+        np.testing.assert_array_equal(again(x).numpy(), policy(x).numpy())
+
+
+def test_the_saved_run_acts_as_trained_and_sees_the_env_readings_only(tmp_path: Path) -> None:
+    """A scheduled run (distilled, a few ARS steps) saved and loaded by policy_io: its input is the history of the
+    env's own readings and actions (no state, no drawn parameters), and the loaded policy is the trained one."""
+    import torch
+
+    from agents.evaluation import rollout
+    from agents.learning.distill import HistoryPolicy
+    from agents.learning.memory import HistorySpec
+    from agents.learning.policy_io import load_policy
+    from agents.learning.train import train_run
+
+    distill = {"expert": "lqg", "iterations": 0, "episodes": 4, "steps": 20}
+    path = _write_config(tmp_path, distill=distill)
+    run = tmp_path / "run"
+    train_run("ars", run, config=path, scenario="t", seed=0, timesteps=400, test_episodes=0)
+    policy = load_policy(run, which="final")
+    inner = policy.model.policy
+    cfg = policy.env_config
+    assert cfg.observation == "sensors" and cfg.obs_dim == 5  # the 4 accelerometers and u
+    assert inner.observation_space.shape == (HistorySpec(2, 1).size(cfg.obs_dim, cfg.n_act),)
+    assert inner.schedule == Schedule("nearest", 3, LOW, HIGH)
+    env = {**TRACK, "flow_speed": 0.45}
+    mine = rollout(policy, episodes=3, seed=5, env_kwargs=env, max_steps=30, check_free_motion=False)
+
+    class Trained:  # the loaded weights flown on their own history: the same episodes
+        def act(self, h: np.ndarray) -> np.ndarray:
+            with torch.no_grad():
+                return np.clip(inner(torch.as_tensor(h, dtype=torch.float32)).numpy(), -1, 1)
+
+    theirs = rollout(
+        HistoryPolicy(Trained(), HistorySpec(2, 1), cfg.obs_dim, cfg.n_act),
+        episodes=3,
+        seed=5,
+        env_kwargs=env,
+        max_steps=30,
+        check_free_motion=False,
+    )
+    np.testing.assert_allclose(mine.cost, theirs.cost, rtol=1e-6)
