@@ -10,16 +10,19 @@ of the quick set's speeds on ``--episodes`` episodes per speed, the LQG designed
 The held-out episodes are seeded ``TEST_SEED + i`` (never used for training, distillation or
 selection); every method flies the same ones as the reference LQG.
 
-Methods: ``lqg`` and ``hinf`` (the classical designs, no seeds); ``clone:<basis>:<size>[:<k>]``
-(DAgger of the task's LQG into the history-linear policy of ``k`` readings and ``k`` actions,
-default 8, with the gain scheduled on the observed speed by ``basis`` over ``size`` nodes, or
-``clone:none`` for one gain; no RL); ``ars:<scenario>[:<timesteps>]`` (``flutter-env train``'s ARS
-with that scenario of configs/ars.yml, on the task's training env, one run per seed, selection on
-its own episodes). Per seed: the total cost ratio ``sum J / sum J_LQG`` and the mean per-episode
-ratio over all the task's held-out episodes, and the stabilized share
-(:func:`agents.evaluation.stabilized_episodes`); across seeds the interquartile mean with its 95 %
-stratified-bootstrap interval (:func:`agents.learning.seeds.iqm_interval`), the smallest
-stabilized share, and the median training seconds (wall time on 2 cores shared with other jobs).
+Methods: ``lqg`` and ``hinf`` (the classical designs, no seeds);
+``clone:<basis>:<size>[:<k>[:<r>]]`` (DAgger of the task's LQG, ``r`` rounds of 256 episodes
+after the expert's own, default 2, or with ``r = 0`` behaviour cloning on 512 of the expert's
+episodes, into the history-linear policy of ``k`` readings and ``k`` actions, default 8, its
+gain scheduled on the observed speed by ``basis`` over ``size`` nodes; ``clone:none``: one gain;
+no RL); ``ars:<scenario>[:<timesteps>]`` (``flutter-env train``'s ARS with that scenario of
+configs/ars.yml on the task's training env, one run per seed, selection on its own episodes;
+``ars:default``: the base entry, the quick benchmark's ARS on the other tracks). Per seed: the
+total cost ratio ``sum J / sum J_LQG`` and the mean per-episode ratio over all the task's
+held-out episodes, and the stabilized share (:func:`agents.evaluation.stabilized_episodes`);
+across seeds the interquartile mean with its 95 % stratified-bootstrap interval
+(:func:`agents.learning.seeds.iqm_interval`), the smallest stabilized share, and the median
+training seconds (wall time on 2 cores shared with other jobs, distillation included).
 Rows are kept in ``--results`` (JSON, one per task and method, replaced when run again).
 """
 
@@ -76,8 +79,10 @@ def clone(method: str, train_env: dict[str, Any], seed: int) -> Any:
     from flutter_env.plant.config import EnvConfig
 
     parts = method.split(":")[1:]
+    parts = parts if parts[0] != "none" else ["none", "1", *parts[1:]]
     cfg = EnvConfig(**train_env)
     k = int(parts[2]) if len(parts) > 2 else 8
+    rounds = int(parts[3]) if len(parts) > 3 else 2
     spec = HistorySpec(k, k)
     transform = None
     if parts[0] != "none":
@@ -94,8 +99,8 @@ def clone(method: str, train_env: dict[str, Any], seed: int) -> Any:
         make_expert("lqg", train_env),
         train_env,
         spec,
-        iterations=2,
-        episodes=256,
+        iterations=rounds,
+        episodes=256 if rounds else 512,
         steps=300,
         seed=DISTILL_SEED + 1_000_000 * seed,
         fit=lambda d: fit_linear(d, 1e-8, transform=transform),
@@ -108,7 +113,8 @@ def train_ars(method: str, task: str, train_env: dict[str, Any], seed: int, runs
     from agents.learning.train import train_run
 
     parts = method.split(":")
-    scenario, timesteps = parts[1], (int(float(parts[2])) if len(parts) > 2 else None)
+    scenario = None if parts[1] == "default" else parts[1]  # (default: the config's base entry)
+    timesteps = int(float(parts[2])) if len(parts) > 2 else None
     run = runs / f"{task}-{method.replace(':', '-')}" / f"seed{seed}"
     result = train_run(
         "ars",
@@ -128,9 +134,8 @@ def measure(task: str, method: str, seeds: list[int], episodes: int, runs: Path)
     ref_cost, ref_stable = _classical("lqg", cells, episodes)
     per_seed = []
     if method in ("lqg", "hinf"):
-        t0 = time.perf_counter()
-        cost, stable = _classical(method, cells, episodes)
-        per_seed.append(_scores(None, cost, stable, ref_cost, time.perf_counter() - t0))
+        cost, stable = (ref_cost, ref_stable) if method == "lqg" else _classical(method, cells, episodes)
+        per_seed.append(_scores(None, cost, stable, ref_cost, None))
     else:
         for seed in seeds:
             t0 = time.perf_counter()

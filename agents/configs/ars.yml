@@ -89,11 +89,15 @@ TwoPlateWing-v0/sensors-dagger-long:
 # The `sensors` track of the benchmark (its speed range drawn per episode and observed): the same history
 # input with the linear gain scheduled on the observed speed (agents.learning.schedule): one gain per node
 # of the scheduled LQG's own grid (11 speeds over the range, the nearest node's gain), so that the DAgger
-# clone is that LQG at every speed (to ~1e-9), then ARS fine-tunes it on 1000-step episodes. The flow speed
-# range is the quick set's 2-4 u_f of the fig2 wing; the benchmark sets each track's own.
+# clone is that LQG at every speed (to ~1e-9), then ARS fine-tunes it on 1000-step episodes. A candidate
+# flies 32 episodes (16 directions), so that an iteration visits most of the 11 speed cells: with 8 (64
+# directions, step 0.001) Adam's per-coordinate steps moved the gains of the unvisited cells by noise alone
+# and the selection ratio rose from 1.000 to 1.130 in 16M steps; with 32 and steps of 0.0005 it fell to
+# 0.997 at 6M and rose again (1.011 at 12M). The flow speed range is the quick set's 2-4 u_f of the fig2
+# wing; the benchmark sets each track's own.
 TwoPlateWing-v0/sensors-scheduled:
   env_kwargs: {observation: sensors, obs_noise: 0.01, flow_speed: [0.3036, 0.6072], observe_flow_speed: true}
-  n_timesteps: 60000000
+  n_timesteps: 6000000
   history: {readings: 8, actions: 8}
   schedule: {basis: nearest, size: 11}
   distill: {expert: lqg, iterations: 2, episodes: 256, steps: 300}
@@ -101,7 +105,9 @@ TwoPlateWing-v0/sensors-scheduled:
     - gymnasium.wrappers.TimeLimit: {max_episode_steps: 1000}
     - agents.learning.wrappers.FailurePenalty: {per_step: 0.1}
   policy_kwargs: {state_scale: 4.5, action_scale: 1.0}
-  learning_rate: 0.001
+  n_delta: 16
+  n_eval_episodes: 32
+  learning_rate: 0.0005
   step_decay: 0.01
   delta_std: 0.001
 
@@ -113,7 +119,7 @@ TwoPlateWing-v0/realistic-scheduled:
   env_kwargs: {observation: sensors, obs_noise: 0.01, actuator: {bandwidth: 20.0, rate_limit: 2.0, delay: 1},
                uncertainty: {k1: 0.2, g1: 0.2, chi: 0.1, c1: 0.5}, gust: {type: dryden, intensity: 0.01, scale: 5.0},
                flow_speed: [0.3036, 0.6072], observe_flow_speed: true}
-  n_timesteps: 60000000
+  n_timesteps: 6000000
   history: {readings: 8, actions: 8}
   schedule: {basis: nearest, size: 11}
   distill: {expert: lqg, iterations: 0, episodes: 512, steps: 300}
@@ -121,6 +127,8 @@ TwoPlateWing-v0/realistic-scheduled:
     - gymnasium.wrappers.TimeLimit: {max_episode_steps: 1000}
     - agents.learning.wrappers.FailurePenalty: {per_step: 0.1}
   policy_kwargs: {state_scale: 4.5, action_scale: 1.0}
-  learning_rate: 0.001
+  n_delta: 16
+  n_eval_episodes: 32
+  learning_rate: 0.0005
   step_decay: 0.01
   delta_std: 0.001

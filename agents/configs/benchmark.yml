@@ -11,7 +11,10 @@
 # the time-varying Kalman gains from the initial distribution: the optimal linear estimator over an
 # episode); mpc (constrained, OSQP, LQR terminal cost); hinf (output-feedback H-infinity); ppo, sac,
 # td3, ppo_lstm, ars (trained per track and seed on the track's plant over its speed range, the
-# speed observed; ars's linear policy does not use the speed: one gain for all).
+# speed observed; ars's linear policy does not use the speed: one gain for all, except where a
+# track's learning entry says otherwise: on the quick set's sensor tracks ars is the scheduled LQG
+# cloned into a linear policy of the last 8 readings and actions whose gain is scheduled on the
+# observed speed, then fine-tuned by ARS; configs/ars.yml, sensors-scheduled and realistic-scheduled).
 # Classical controllers are designed on the nominal model.
 # A controller that cannot be designed for a track (e.g. LQR without the state) is "n/a" there.
 # Each track's reference is the best classical controller on it (lowest total cost among those
@@ -66,7 +69,11 @@ sets:
     learning:   # about 15-20 minutes on 2 cores with --workers 2 (make benchmark), training included
       ppo: {scenario: range, timesteps: 1200000}
       sac: {timesteps: 100000}
-      ars: {timesteps: 60000000}
+      ars:
+        timesteps: 60000000
+        tracks:   # a track's own scenario and budget (learning.<algo>.tracks.<track>)
+          sensors: {scenario: sensors-scheduled, timesteps: 6000000}
+          realistic: {scenario: realistic-scheduled, timesteps: 6000000}
   classical:   # the tracks the quick set leaves out, classical controllers only (about 4 minutes)
     tracks: [actuator, uncertain, gust, coupled, nonlinear]
     controllers: [open_loop, lqr_fixed, lqr, lqg, lqg_transient, mpc, hinf]

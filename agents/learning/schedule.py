@@ -13,14 +13,14 @@ has the gain ``G(u) = sum_j b_j(u) W_j``: a gain per basis function, blended by 
 ``schedule: {basis, size}`` gives ARS's :class:`~agents.learning.ars.ScaledLinearPolicy` this input;
 training fills in the speed range (the training env's drawn flow speeds) and where the speed is:
 
-========== =========================================================================================
-``basis``  ``b(u)`` over ``size`` nodes ``u_0 < ... < u_{size-1}`` evenly spaced on ``[low, high]``
-========== =========================================================================================
-``hat``    piecewise-linear interpolation between the nodes (hat functions; ``b(u_j) = e_j``)
+=========== =========================================================================================
+``basis``   ``b(u)`` over ``size`` nodes ``u_0 < ... < u_{size-1}`` evenly spaced on ``[low, high]``
+=========== =========================================================================================
+``hat``     piecewise-linear interpolation between the nodes (hat functions; ``b(u_j) = e_j``)
 ``nearest`` the node nearest ``u`` (one-hot), the rule of
-           :class:`~agents.controllers.lqg.ScheduledLQGController` on the same grid
-``poly``   ``1, s, s^2, ..., s^{size-1}`` of ``s = (2 u - low - high) / (high - low)`` in ``[-1, 1]``
-========== =========================================================================================
+            :class:`~agents.controllers.lqg.ScheduledLQGController` on the same grid
+``poly``    ``1, s, s^2, ..., s^{size-1}`` of ``s = (2 u - low - high) / (high - low)`` in ``[-1, 1]``
+=========== =========================================================================================
 
 The speed is clamped to ``[low, high]`` first (outside the range the nearest end's gain). At a node
 of ``hat`` and ``nearest`` the gain is that node's ``W_j`` alone, so a policy fitted to an expert
