@@ -93,7 +93,7 @@ TwoPlateWing-v0/sensors-dagger-long:
 # flies 32 episodes (16 directions), so that an iteration visits most of the 11 speed cells: with 8 (64
 # directions, step 0.001) Adam's per-coordinate steps moved the gains of the unvisited cells by noise alone
 # and the selection ratio rose from 1.000 to 1.130 in 16M steps; with 32 and steps of 0.0005 it fell to
-# 0.997 at 6M and rose again (1.011 at 12M). The flow speed range is the quick set's 2-4 u_f of the fig2
+# 0.997 at 6M and rose again (1.011 at 12M); with 64 (8 directions) it rose from the start. The flow speed range is the quick set's 2-4 u_f of the fig2
 # wing; the benchmark sets each track's own.
 TwoPlateWing-v0/sensors-scheduled:
   env_kwargs: {observation: sensors, obs_noise: 0.01, flow_speed: [0.3036, 0.6072], observe_flow_speed: true}
