@@ -17,6 +17,7 @@ from agents.controllers.hinf import bilinear_to_continuous
 from agents.controllers.margins import (
     _input_loop,
     closed_loop_boundary,
+    closed_loop_matrix,
     linear_feedback,
     loop_margins,
     margins,
@@ -637,3 +638,76 @@ def test_stability_probability_stops_once_its_interval_is_narrow_and_agrees_with
     assert early.draws == 100 and (early.stable, early.share) == (fixed.stable, fixed.share)
     with pytest.raises(InvalidParameterError, match="tolerance must be"):
         stability_probability(lqr, tolerance=0.7)
+
+
+# ----------------------------------------------------------------------------------------------
+# The LQR on the plant with its actuator states, computed from the commands sent
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "actuator", [{"bandwidth": 20.0, "rate_limit": 2.0, "delay": 1}, {"bandwidth": 10.0, "rate_limit": 0.3, "delay": 2}]
+)
+def test_lqr_actuator_states_are_the_envs_along_episodes(actuator: dict) -> None:
+    kw = {"actuator": actuator, "flow_speed": 3 * U_F, "init_scale": 0.2, "observe_flow_speed": True}
+    env = gym.make("TwoPlateWing-v0", **kw)
+    for controller in (LQRController.from_env(env), ScheduledLQRController.from_env(env, speeds=[2 * U_F, 4 * U_F])):
+        names = controller.actuator.names
+        lag = [i for i, n in enumerate(names) if n.startswith("tau_")]
+        newest = [i for i, n in enumerate(names) if n.startswith("delay1_")]
+        assert len(lag) == len(newest) == 4 and len(names) == 4 * (1 + actuator["delay"])
+        errors, commands = [], []
+        for seed in (0, 1):  # two episodes: the second restarts the rows at episode_start
+            obs, _ = env.reset(seed=seed)
+            start = True
+            for _ in range(80):
+                action, _ = controller.predict(obs, episode_start=start)
+                start = False
+                obs, _, terminated, _, info = env.step(action)
+                s = controller.actuator.values[0]
+                errors.append(np.abs(s[lag] - info["torque"]).max())  # the lag's state: the applied torque
+                errors.append(np.abs(s[newest] - info["torque_command"]).max())
+                commands.append(info["torque_command"])
+                assert not terminated
+        assert max(errors) <= 1e-12
+        if actuator["rate_limit"] < 1.0:  # the rate limit binds (the command moves faster than it lets through)
+            assert np.abs(np.diff(commands, axis=0)).max() > 2 * actuator["rate_limit"] * env.unwrapped.config.dt
+
+
+def test_lqr_with_actuator_states_is_the_designed_loop_and_sensors_stay_out() -> None:
+    env = gym.make("TwoPlateWing-v0", actuator={"bandwidth": 20.0, "delay": 1}, flow_speed=3 * U_F)
+    lqr = LQRController.from_env(env)
+    model = env.unwrapped.linear_model()
+    ev = np.linalg.eigvals(closed_loop_matrix(model, linear_feedback(lqr)))
+    # the loop [z; s]: the design's eigenvalues and the (exact, here zero-error) reconstruction's own
+    np.testing.assert_allclose(np.abs(ev).max(), np.abs(lqr.closed_loop_eigenvalues).max(), rtol=1e-9)
+    with pytest.raises(ControlDesignError, match="state feedback needs the plant's whole state"):
+        LQRController.from_env(gym.make("TwoPlateWing-v0", actuator={"bandwidth": 20.0}, **SENSORS))
+    fault = {"actuator": "phi1", "kind": "stuck", "at": 10.0}
+    with pytest.raises(ControlDesignError, match="actuator fault"):
+        LQRController.from_env(gym.make("TwoPlateWing-v0", actuator={"delay": 1}, faults=fault))
+
+
+@pytest.fixture(scope="module")
+def classical_set():
+    from agents.benchmark.config import load_benchmark
+
+    return load_benchmark(None, "classical")
+
+
+@pytest.mark.filterwarnings("ignore:flow_speed .* is above the divergence speed:UserWarning")
+@pytest.mark.parametrize(
+    ("track", "factor", "name"),
+    [("actuator", 4.0, "lqr_fixed"), ("actuator", 2.0, "lqr"), ("actuator", 3.0, "hinf"), ("coupled", 1.03, "hinf")],
+)
+def test_benchmark_designs_synthesize_and_stabilize_on_their_tracks(classical_set, track, factor, name) -> None:
+    from agents.benchmark.controllers import classical
+
+    t = next(x for x in classical_set.tracks if x.name == track)
+    sc = next(s for s in t.scenarios() if s.factor == factor)
+    controller = classical(name, t, sc, classical_set)
+    batch = rollout(controller, episodes=3, seed=classical_set.seed, env_kwargs=t.env_kwargs(sc), max_steps=400)
+    assert not batch.terminated.any()
+    norms = np.linalg.norm(batch.states, axis=2)
+    assert (norms[-1] < 0.1 * norms[0]).all()
+    assert np.isfinite(batch.free_growth).all() and (batch.free_growth < 1.0).all()

@@ -17,12 +17,18 @@ exogenous inputs ``w = [d, n, f]`` and the regulated outputs ``e = [e_d, e_x, e_
   log-normal spreads as the env's ``uncertainty=`` keyword): for each parameter ``p_i`` the change of
   the model between the wings ``p_i e^{+s_i}`` and ``p_i e^{-s_i}`` (half of it, built by the env's own
   ``linear_model(u, params)``), ``[[dA, dB], [dC, 0]]_i``, is factored by its singular value
-  decomposition (rank of the values above 1e-6 of the largest) into ``U_i V_i'``; stacking them gives
+  decomposition (rank of the values above ``rank_tol``, default 1e-4, of the largest) into ``U_i V_i'``;
+  stacking them gives
   ``[A + dA, B + dB; C + dC] = [A, B; C] + [B_D; D_yD] Delta [C_D, D_D]`` with
   ``Delta = diag(delta_i I)``, ``|delta_i| <= 1`` for a one-sigma wing (to first order). The channel
   ``d -> e_d`` is this uncertainty's loop: by the small-gain theorem the closed loop is stable for
   *every* ``Delta`` (even unstructured) with ``||Delta|| < 1 / ||T_{e_d d}||_inf``; ``kappa`` (``level``,
-  default 1) scales the spreads (``kappa = 2``: two sigma). Stiffness, damping and load-factor errors
+  default 1) scales the spreads (``kappa = 2``: two sigma). The channels are first-order in the spreads
+  (their error is of the order of the squared spread, a few per cent), so directions below 1e-4 of the
+  largest carry nothing the model knows; kept, their gains of 1e-3 make the problem too ill-conditioned
+  for ``SB10AD`` (with a cut at 1e-6 no ``gamma``, even 1e6, is admissible on the actuator lag and on
+  the quasi-steady lift; at 1e-4 the ideal track's ``gamma`` and uncertainty gain are unchanged to four
+  digits, 0.3624 and 0.3234 at 3 u_f). Stiffness, damping and load-factor errors
   are generalized forces on the structure, and the accelerometers' rows move with the wing: both enter.
 - **Performance**: the reward's own weights, ``(Q dt)^{1/2}`` on the structural state and
   ``(R dt)^{1/2}`` on the torque, times ``rho`` (``performance``, default 1): with ``d = 0`` and white
@@ -82,7 +88,10 @@ from flutter_env.plant.kernel import Kernel
 from flutter_env.plant.linear import LinearModel
 from flutter_env.validate import real
 
-__all__ = ["HinfController", "HinfDesign", "bilinear_to_continuous", "uncertainty_channels"]
+__all__ = ["RANK_TOL", "HinfController", "HinfDesign", "bilinear_to_continuous", "uncertainty_channels"]
+
+#: Singular values of a parameter's model change below this fraction of its largest are dropped (module docstring).
+RANK_TOL = 1e-4
 
 
 def bilinear_to_continuous(
@@ -104,13 +113,14 @@ def bilinear_to_continuous(
 
 
 def uncertainty_channels(
-    kernel: Kernel, u: float, spreads: Mapping[str, Any], level: float = 1.0
+    kernel: Kernel, u: float, spreads: Mapping[str, Any], level: float = 1.0, rank_tol: float = RANK_TOL
 ) -> tuple[FloatArray, FloatArray, dict[str, int]]:
     """``(BD, CD, ranks)``: ``[[dA, dB], [dC, 0]] = BD Delta CD`` for the spreads (see the module docstring).
 
     ``BD`` is ((nz + p), r) (state rows, then channel rows), ``CD`` (r, (nz + n)) (state, then torque
-    columns); ``ranks`` the rank kept per parameter.
+    columns); ``ranks`` the rank kept per parameter: its singular values above ``rank_tol`` times the largest.
     """
+    tol = real("rank_tol", rank_tol, low=0.0, low_open=True, high=1.0)
     cfg = kernel.cfg
     parsed = EnvConfig(uncertainty=dict(spreads)).uncertainty
     nominal = cfg.params
@@ -136,7 +146,7 @@ def uncertainty_channels(
         if s[0] == 0.0:
             ranks[name] = 0
             continue
-        r = int(np.sum(s > 1e-6 * s[0]))
+        r = int(np.sum(s > tol * s[0]))
         root = np.sqrt(s[:r])
         Bs.append(U[:, :r] * root)
         Cs.append(root[:, None] * Vt[:r])
@@ -220,6 +230,7 @@ class HinfController:
         noise_floor: float = 1e-3,
         force_noise: float = FORCE_NOISE,
         gamma_factor: float = 2.0,
+        rank_tol: float = RANK_TOL,
     ) -> HinfController:
         """Design on ``env``'s nominal model at its (or the given) flow speed with the weights of the module
         docstring (``uncertainty`` default :data:`~agents.controllers.margins.DEFAULT_UNCERTAINTY`)."""
@@ -236,6 +247,7 @@ class HinfController:
             noise_floor=noise_floor,
             force_noise=force_noise,
             gamma_factor=gamma_factor,
+            rank_tol=rank_tol,
         )
         return cls(design, config, model.flow_speed)
 
@@ -251,6 +263,7 @@ class HinfController:
         noise_floor: float = 1e-3,
         force_noise: float = FORCE_NOISE,
         gamma_factor: float = 2.0,
+        rank_tol: float = RANK_TOL,
     ) -> HinfDesign:
         """The synthesis of the module docstring on ``model`` (``kernel`` builds the perturbed wings)."""
         require("slycot", "control")
@@ -268,7 +281,7 @@ class HinfController:
         p = C.shape[0]
         sensors = list(model.output_names)
         if kappa > 0:
-            BD, CD, ranks = uncertainty_channels(kernel, u, uncertainty, kappa)
+            BD, CD, ranks = uncertainty_channels(kernel, u, uncertainty, kappa, rank_tol)
         else:
             BD, CD, ranks = np.zeros((nz + p, 0)), np.zeros((0, nz + n)), {}
         nd = BD.shape[1]
@@ -332,6 +345,7 @@ class HinfController:
             "noise": noise.tolist(),
             "force_noise": sf,
             "gamma_factor": factor,
+            "rank_tol": rank_tol,
             "ranks": ranks,
             "controller_states": ns,
         }

@@ -24,10 +24,10 @@ import control
 import numpy as np
 from numpy.typing import ArrayLike
 
-from agents.controllers.base import StateFeedback, env_config
+from agents.controllers.base import ActuatorStates, StateFeedback, env_config
 from agents.types import ComplexArray, FloatArray
 from flutter_env.errors import ControlDesignError, InvalidParameterError
-from flutter_env.model import check_flow_speed
+from flutter_env.model import N_STATE, check_flow_speed
 from flutter_env.plant.config import EnvConfig
 from flutter_env.plant.kernel import Kernel
 from flutter_env.plant.linear import LinearModel
@@ -43,6 +43,7 @@ __all__ = [
     "design_dlqr",
     "design_model",
     "rms_initial_torque",
+    "state_or_actuator_states",
 ]
 
 
@@ -170,6 +171,24 @@ def check_state_observed(model: LinearModel) -> None:
         )
 
 
+def state_or_actuator_states(model: LinearModel, config: EnvConfig) -> ActuatorStates | None:
+    """How a state feedback gets ``z``: ``None`` when the observation starts with it; else, when it starts
+    with the structural state ``x`` and the rest of ``z`` are actuator states (a lag, a delay), the
+    :class:`~agents.controllers.base.ActuatorStates` that compute them from the commands sent.
+
+    Raises :class:`~flutter_env.errors.ControlDesignError` (naming what is missing) otherwise: sensors instead
+    of the state, an actuator fault.
+    """
+    nz = model.n_states
+    C = model.C
+    if C.shape[0] >= nz and np.array_equal(C[:nz], np.eye(nz)):
+        return None
+    x_observed = C.shape[0] >= N_STATE and np.array_equal(C[:N_STATE], np.eye(N_STATE, nz))
+    if not x_observed or config.actuator is None:
+        check_state_observed(model)  # raises, naming what is missing
+    return ActuatorStates(model, config)
+
+
 class LQRController(StateFeedback):
     """Fixed-gain discrete LQR designed at one flow speed on the environment's own model.
 
@@ -183,8 +202,8 @@ class LQRController(StateFeedback):
         The flow speed the gain was designed at.
     """
 
-    def __init__(self, design: LQRDesign, config: EnvConfig) -> None:
-        super().__init__(config)
+    def __init__(self, design: LQRDesign, config: EnvConfig, actuator: ActuatorStates | None = None) -> None:
+        super().__init__(config, actuator)
         self.design = design
         self.K = design.K
         self.P = design.P
@@ -196,12 +215,13 @@ class LQRController(StateFeedback):
         """Design on ``env``'s own zero-order-hold model at its current (or the given) flow speed.
 
         ``env`` may be the Gymnasium env (wrapped or not), the native vector env or
-        an SB3 VecEnv of it.
+        an SB3 VecEnv of it. With a known actuator model whose states the observation leaves out (a lag,
+        a delay), the controller computes them from its own commands
+        (:func:`state_or_actuator_states`): the LQR on the whole plant.
         """
         config = env_config(env)
         model = design_model(env, flow_speed, "ScheduledLQRController")
-        check_state_observed(model)
-        return cls(cls._design(model), config)
+        return cls(cls._design(model), config, state_or_actuator_states(model, config))
 
     @staticmethod
     def _design(model: LinearModel) -> LQRDesign:
@@ -272,8 +292,8 @@ class ScheduledLQRController(StateFeedback):
     outside the grid the nearest end's gain is used.
     """
 
-    def __init__(self, designs: Sequence[LQRDesign], config: EnvConfig) -> None:
-        super().__init__(config)
+    def __init__(self, designs: Sequence[LQRDesign], config: EnvConfig, actuator: ActuatorStates | None = None) -> None:
+        super().__init__(config, actuator)
         require_observed_speed(config)
         self.designs = list(designs)
         self.speeds = increasing_speeds([d.flow_speed for d in self.designs])
@@ -284,8 +304,8 @@ class ScheduledLQRController(StateFeedback):
         """Design at ``speeds`` (or that many speeds spanning the env's flow-speed range)."""
         config = env_config(env)
         models = [design_model(env, float(u)) for u in design_speeds(config, speeds)]
-        check_state_observed(models[0])
-        return cls([design_dlqr(m) for m in models], config)
+        actuator = state_or_actuator_states(models[0], config)  # (the actuator rows do not depend on u)
+        return cls([design_dlqr(m) for m in models], config, actuator)
 
     def gain(self, u: float | None = None) -> FloatArray:
         """``K(u)`` by linear interpolation between the design speeds (clamped at the ends)."""

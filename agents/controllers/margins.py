@@ -100,7 +100,9 @@ def static_feedback(K: FloatArray, model: LinearModel) -> LinearFeedback:
 def linear_feedback(controller: Any, flow_speed: float | None = None) -> LinearFeedback:
     """The linear controller of ``controller`` (at ``flow_speed`` for a scheduled gain).
 
-    LQR (fixed or scheduled): ``tau = -K(u) z`` on the observed state; LQG, H-infinity and MPC:
+    LQR (fixed or scheduled): ``tau = -K(u) z`` on the observed state (with actuator states computed from
+    the commands, :class:`~agents.controllers.base.ActuatorStates`, their linear rows are the controller's
+    state); LQG, H-infinity and MPC:
     their ``state_space()`` (for MPC the unconstrained loop, which is the LQR's or the LQG's).
     """
     if hasattr(controller, "state_space"):
@@ -115,7 +117,18 @@ def linear_feedback(controller: Any, flow_speed: float | None = None) -> LinearF
         else:
             K = controller.gain()
             u = float(getattr(controller, "design_speed", config.flow_speed[0]))
-        return static_feedback(K, Kernel(config).linear_model(u))
+        model = Kernel(config).linear_model(u)
+        if controller.actuator is None:
+            return static_feedback(K, model)
+        # z = [x, s], the actuator states s computed from the commands: s+ = A_s s + B_s tau, tau = -Kx x - Ks s
+        A_s, B_s = controller.actuator.linear()
+        p, n = model.C.shape[0], K.shape[0]
+        Kx, Ks = K[:, :8], K[:, 8:]
+        By = np.zeros((A_s.shape[0], p))
+        By[:, :8] = -B_s @ Kx
+        D = np.zeros((n, p))
+        D[:, :8] = -Kx
+        return LinearFeedback(A_s - B_s @ Ks, By, -Ks, D, model.dt, tuple(model.output_names), tuple(model.input_names))
     raise InvalidParameterError(
         f"controller must be a linear controller of agents.controllers (LQR, scheduled "
         f"LQR, LQG, H-infinity, MPC), got {type(controller).__name__}"
