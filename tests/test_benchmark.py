@@ -122,6 +122,31 @@ def test_open_loop_above_flutter_is_never_stabilized_and_lqr_always() -> None:
             "max_torques: [0.2], init_scales: [0.05]}}}",
             r"tracks.a.lqr_design_factor entries must be numbers > 0",
         ),
+        (
+            "tracks: {a: {env: {}}}\nsets: {q: {tracks: [a], test_split: {speed_factors: [3, 5]}, grid: "
+            "{speed_factors: [2, 4], max_torques: [0.2], init_scales: [0.05]}}}",
+            r"the set's test_split \(track a\).speed_factors: \[3.0\] lie within the training range 2-4 u_f",
+        ),
+        (
+            "tracks: {a: {env: {}, test_split: {spread_scale: 2}}}\nsets: {q: {tracks: [a], grid: {speed_factors: "
+            "[2], max_torques: [0.2], init_scales: [0.05]}}}",
+            r"tracks.a.test_split: the test split equals the training split",
+        ),
+        (
+            "tracks: {a: {env: {}, test_split: {speed_factors: [5], spread_scale: 0.5}}}\nsets: {q: {tracks: [a], "
+            "grid: {speed_factors: [2], max_torques: [0.2], init_scales: [0.05]}}}",
+            r"tracks.a.test_split.spread_scale must be a number in \[1, 10\], got 0.5",
+        ),
+        (
+            "tracks: {a: {env: {}, test_split: {speeds: [5]}}}\nsets: {q: {tracks: [a], grid: {speed_factors: [2], "
+            "max_torques: [0.2], init_scales: [0.05]}}}",
+            r"tracks.a.test_split: unknown key\(s\) \['speeds'\]",
+        ),
+        (
+            "tracks: {a: {env: {}, test_split: {env: {obs_noise: -1}}}}\nsets: {q: {tracks: [a], grid: "
+            "{speed_factors: [2], max_torques: [0.2], init_scales: [0.05]}}}",
+            r"tracks.a.test_split: obs_noise",
+        ),
     ],
 )
 def test_benchmark_sets_are_validated_before_anything_runs(tmp_path: Path, text: str, pattern: str) -> None:
@@ -302,3 +327,49 @@ def test_a_provably_stable_slow_loop_is_stabilized_and_a_slowly_growing_one_is_n
             assert not stabilized_episodes(batch).any()
         metrics = episode_metrics(batch)
         assert metrics["stabilized_rate"] == float(stable) and np.isfinite(metrics["free_decay_rate"])
+
+
+SPLIT = """
+tracks:
+  ideal: {env: {}}
+  wings: {env: {uncertainty: {k1: 0.1}}, test_split: {spread_scale: 3.0}}
+sets:
+  s:
+    tracks: [ideal, wings]
+    controllers: [open_loop, lqr_fixed, lqr]
+    episodes: 2
+    grid: {speed_factors: [2.5], max_torques: [0.2], init_scales: [0.05]}
+    test_split: {speed_factors: [5.0]}
+"""
+
+
+def test_test_split_cells_are_scored_beside_the_training_split(tmp_path: Path) -> None:
+    from agents.benchmark import run_benchmark
+    from agents.benchmark.controllers import classical
+
+    config = tmp_path / "split.yml"
+    config.write_text(SPLIT)
+    bset = load_benchmark(config, "s")
+    ideal, wings = bset.tracks
+    (test,) = ideal.test_scenarios()
+    assert test.test and test.factor == 5.0 and len(wings.test_scenarios()) == 1  # the grid's speed, wider wings
+    assert wings.env_kwargs(wings.test_scenarios()[0])["uncertainty"] == {"k1": pytest.approx(0.3)}
+    # a test-split design is made at the nearest training speed; the fixed gain stays at its own
+    assert classical("lqr", ideal, test, bset).design_speed == pytest.approx(2.5 * ideal.flutter_speed)
+    assert classical("lqr_fixed", ideal, test, bset).design_speed == pytest.approx(2.0 * ideal.flutter_speed)
+    store = run_benchmark(bset, tmp_path / "out", log=lambda _: None)
+    summary = build_summary(store)
+    assert summary["status"]["complete"] and len(store) == 3 * (1 + 1) * 2
+    for name in ("ideal", "wings"):
+        t = summary["tracks"][name]
+        assert t["reference"] == "lqr"  # chosen on the training split
+        board = {e["controller"]: e for e in t["leaderboard"]}
+        assert board["lqr"]["cells"] == board["lqr"]["test_split"]["cells"] == 1
+        assert board["open_loop"]["test_split"]["stabilized"] == 0.0
+        assert board["lqr"]["test_split"]["total_cost_ratio"] == pytest.approx(1.0)
+        assert board["lqr_fixed"]["test_split"]["total_cost_ratio"] != pytest.approx(1.0)
+    md = (tmp_path / "out" / "results.md").read_text()
+    assert "test split: stabilized | test split: total cost ratio" in md
+    assert "test split: u = 5 u_f" in md and "the wing spreads times 3" in md
+    rows = (tmp_path / "out" / "results.csv").read_text().splitlines()
+    assert sum(",test," in r for r in rows) == 3 * 2

@@ -5,6 +5,15 @@ A *track* is one problem: the env keywords that differ from the default
 grid of scenarios (flow speed factors of the track's own open-loop flutter speed ``u_f``,
 torque limits, initial-state scales). A *set* names the tracks to run, the controllers, the
 seeds of the learned ones and their training budgets, and the number of matched episodes.
+
+A track trains (its learned controllers) and designs (its classical ones) on its grid's speed
+range and its ``env``'s wing distribution; its *test split* (``test_split``, in the set for
+every track or in the track, which overrides the set's; ``test_split: null`` in a track: none)
+names scenarios beyond them: ``speed_factors`` outside the grid's range, ``spread_scale`` (the
+track's wing spreads, those of ``env``'s ``uncertainty``, times it; ignored by a track that draws
+no wing) and ``env`` (keywords of the test split's env only). A test-split scenario is evaluated
+like the others, on the test split's env, with the classical designs made at the nearest speed of
+the training range (they extrapolate as the learned ones do).
 Every value is checked here, with the key named, so that a bad set fails in a second, not
 after minutes of training.
 """
@@ -24,7 +33,7 @@ from flutter_env.errors import InvalidParameterError
 from flutter_env.params import get_preset
 from flutter_env.plant.config import EnvConfig
 
-__all__ = ["CLASSICAL", "LEARNED", "BenchmarkSet", "Scenario", "Track", "load_benchmark"]
+__all__ = ["CLASSICAL", "LEARNED", "BenchmarkSet", "Scenario", "TestSplit", "Track", "load_benchmark"]
 
 #: Controllers designed on the nominal model, and learned ones (trained per track and seed).
 CLASSICAL = ("open_loop", "lqr_fixed", "lqr", "lqg", "mpc", "hinf")
@@ -54,8 +63,10 @@ _SET_KEYS = {
     "lqr_design_factor",
     "mpc_horizon",
     "sweep_share",
+    "test_split",
 }
-_TRACK_KEYS = {"description", "env", "eval_env", "grid", "preset", "lqr_design_factor"}
+_TRACK_KEYS = {"description", "env", "eval_env", "grid", "preset", "lqr_design_factor", "test_split"}
+_SPLIT_KEYS = {"speed_factors", "spread_scale", "env"}
 _GRID_KEYS = {"speed_factors", "max_torques", "init_scales"}
 _LEARN_KEYS = {"timesteps", "config", "scenario", "n_envs"}
 _FORBIDDEN_ENV = {"flow_speed", "observe_flow_speed", "max_torque", "init_scale", "params", "render_mode"}
@@ -90,17 +101,51 @@ def _mapping(where: str, value: Any, allowed: set[str] | None = None) -> dict[st
 
 @dataclass(frozen=True)
 class Scenario:
-    """One cell row of a track: speed factor (of the track's ``u_f``), torque limit, initial scale."""
+    """One cell row of a track: speed factor (of the track's ``u_f``), torque limit, initial scale, and whether it
+    belongs to the track's test split."""
 
     track: str
     factor: float
     flow_speed: float
     max_torque: float
     init_scale: float
+    test: bool = False
 
     @property
     def name(self) -> str:
-        return f"u={self.factor:g}u_f tau_max={self.max_torque:g} init={self.init_scale:g}"
+        return f"u={self.factor:g}u_f tau_max={self.max_torque:g} init={self.init_scale:g}" + (
+            " (test split)" if self.test else ""
+        )
+
+
+@dataclass(frozen=True)
+class TestSplit:
+    """A track's scenarios beyond its training and design conditions (see the module docstring).
+
+    ``speed_factors``: ``()`` for the grid's own speeds; ``spread_scale``: the factor on the track's wing
+    spreads (1: as trained); ``env``: the test split's own env keywords.
+    """
+
+    speed_factors: tuple[float, ...] = ()
+    spread_scale: float = 1.0
+    env: dict[str, Any] = field(default_factory=dict)
+
+    def describe(self) -> dict[str, Any]:
+        return {"speed_factors": list(self.speed_factors), "spread_scale": self.spread_scale, "env": self.env}
+
+
+def scaled_spreads(uncertainty: Mapping[str, Any], scale: float) -> dict[str, Any]:
+    """The ``uncertainty`` keyword with every spread times ``scale``: a log spread ``s`` becomes ``scale s``, a
+    range of factors ``[lo, hi]`` keeps its midpoint and widens its half-width by ``scale``."""
+    out: dict[str, Any] = {}
+    for name, spec in uncertainty.items():
+        if isinstance(spec, (list, tuple)):
+            lo, hi = float(spec[0]), float(spec[1])
+            mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo) * scale
+            out[name] = [mid - half, mid + half]
+        else:
+            out[name] = float(spec) * scale
+    return out
 
 
 @dataclass(frozen=True)
@@ -117,6 +162,7 @@ class Track:
     init_scales: tuple[float, ...]
     flutter_speed: float  # of the track's nominal wing (its own lift law)
     lqr_design_factor: float | None = None  # the track's own design speed of lqr_fixed (else the set's)
+    test_split: TestSplit | None = None
 
     @property
     def speeds(self) -> tuple[float, ...]:
@@ -128,9 +174,42 @@ class Track:
             for f, m, s in itertools.product(self.speed_factors, self.max_torques, self.init_scales)
         ]
 
+    def test_scenarios(self) -> list[Scenario]:
+        """The scenarios of the test split (none without one)."""
+        if self.test_split is None:
+            return []
+        factors = self.test_split.speed_factors or self.speed_factors
+        return [
+            Scenario(self.name, f, f * self.flutter_speed, m, s, test=True)
+            for f, m, s in itertools.product(factors, self.max_torques, self.init_scales)
+        ]
+
+    def all_scenarios(self) -> list[Scenario]:
+        """The training split's scenarios, then the test split's."""
+        return self.scenarios() + self.test_scenarios()
+
+    def design_speed(self, sc: Scenario) -> float:
+        """The speed a classical design of ``sc`` is made at: the scenario's own, or for a test-split scenario the
+        nearest speed of the training range."""
+        if not sc.test:
+            return sc.flow_speed
+        return min(max(sc.factor, min(self.speed_factors)), max(self.speed_factors)) * self.flutter_speed
+
+    def test_env(self) -> dict[str, Any]:
+        """What the test split's env changes over the evaluation's (its spreads, its own keywords)."""
+        split = self.test_split
+        if split is None:
+            return {}
+        out: dict[str, Any] = {}
+        spreads = self.env.get("uncertainty")
+        if split.spread_scale != 1.0 and spreads:
+            out["uncertainty"] = scaled_spreads(spreads, split.spread_scale)
+        return {**out, **split.env}
+
     def env_kwargs(self, sc: Scenario, evaluation: bool = True) -> dict[str, Any]:
-        """The keywords of the env of scenario ``sc`` (``evaluation``: with ``eval_env`` on top)."""
-        extra = self.eval_env if evaluation else {}
+        """The keywords of the env of scenario ``sc`` (``evaluation``: with ``eval_env`` on top, and a test-split
+        scenario's :meth:`test_env` on top of that)."""
+        extra = {**self.eval_env, **(self.test_env() if sc.test else {})} if evaluation else {}
         return {
             **self.env,
             **extra,
@@ -198,6 +277,7 @@ class BenchmarkSet:
                 "max_torques": list(t.max_torques),
                 "init_scales": list(t.init_scales),
                 "design_factor": self.design_factor(t),
+                "test_split": None if t.test_split is None else t.test_split.describe(),
             }
             for t in self.tracks
         }
@@ -216,7 +296,37 @@ class BenchmarkSet:
         }
 
 
-def _track(name: str, spec: Any, grid: dict[str, Any], preset: str) -> Track:
+def _test_split(where: str, value: Any, factors: tuple[float, ...], env: dict[str, Any]) -> TestSplit | None:
+    """The validated test split of a track whose grid has ``factors`` and whose env is ``env``."""
+    if value is None:
+        return None
+    spec = _mapping(where, value, _SPLIT_KEYS)
+    speeds: tuple[float, ...] = ()
+    if spec.get("speed_factors") is not None:
+        speeds = _numbers(f"{where}.speed_factors", spec["speed_factors"])
+        lo, hi = min(factors), max(factors)
+        inside = [f for f in speeds if lo <= f <= hi]
+        if inside:
+            raise InvalidParameterError(
+                f"{where}.speed_factors: {inside} lie within the training range {lo:g}-{hi:g} u_f of the grid; a "
+                "test split's speeds must lie beyond it"
+            )
+    scale = spec.get("spread_scale", 1.0)
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 1.0 <= scale <= 10.0:
+        raise InvalidParameterError(f"{where}.spread_scale must be a number in [1, 10], got {scale!r}")
+    extra = _mapping(f"{where}.env", spec.get("env"))
+    for key in sorted(set(extra) & _FORBIDDEN_ENV):
+        raise InvalidParameterError(f"{where}.env: key {key!r} is set by the scenario grid, not the test split")
+    split = TestSplit(speeds, float(scale), extra)
+    if not speeds and not extra and not (scale != 1.0 and env.get("uncertainty")):
+        raise InvalidParameterError(
+            f"{where}: the test split equals the training split (no speed_factors, no env, and no wing spreads for "
+            "spread_scale to widen): give speed_factors beyond the grid or env keywords, or test_split: null"
+        )
+    return split
+
+
+def _track(name: str, spec: Any, grid: dict[str, Any], preset: str, split: Any = None) -> Track:
     from flutter_env.analysis import flutter_speed
 
     where = f"tracks.{name}"
@@ -246,9 +356,27 @@ def _track(name: str, spec: Any, grid: dict[str, Any], preset: str) -> Track:
     design = spec.get("lqr_design_factor")
     if design is not None:
         design = _numbers(f"{where}.lqr_design_factor", [design])[0]
-    return Track(
-        name, str(spec.get("description", "")), preset, env, eval_env, factors, torques, scales, float(u_f), design
+    split_where = f"{where}.test_split" if "test_split" in spec else f"the set's test_split (track {name})"
+    test_split = _test_split(split_where, spec["test_split"] if "test_split" in spec else split, factors, env)
+    track = Track(
+        name,
+        str(spec.get("description", "")),
+        preset,
+        env,
+        eval_env,
+        factors,
+        torques,
+        scales,
+        float(u_f),
+        design,
+        test_split,
     )
+    for sc in track.test_scenarios()[:1]:  # the test split's env must be valid too, with the key named
+        try:
+            EnvConfig(**{**track.env_kwargs(sc), "flow_speed": max(s.flow_speed for s in track.test_scenarios())})
+        except (ValueError, TypeError) as exc:
+            raise InvalidParameterError(f"{split_where}: {exc}") from None
+    return track
 
 
 def load_benchmark(
@@ -319,7 +447,7 @@ def load_benchmark(
         raise InvalidParameterError(f"{where}.sweep_share must be in (0, 1], got {share!r}")
     with warnings.catch_warnings():  # speeds above divergence are a track's business; the env warns when it runs
         warnings.simplefilter("ignore", UserWarning)
-        built = tuple(_track(t, tracks[t], grid, preset) for t in names)
+        built = tuple(_track(t, tracks[t], grid, preset, entry.get("test_split")) for t in names)
     return BenchmarkSet(
         name,
         built,

@@ -27,29 +27,31 @@ class NotApplicable(Exception):
 
 
 def classical(name: str, track: Track, sc: Scenario, bset: BenchmarkSet) -> Any:
-    """Design controller ``name`` for scenario ``sc`` of ``track`` on the nominal model."""
+    """Design controller ``name`` for scenario ``sc`` of ``track`` on the nominal model (at
+    :meth:`~agents.benchmark.config.Track.design_speed`: a test-split scenario's nearest training speed)."""
     from agents.controllers import LQRController, OpenLoop
 
     cfg = EnvConfig(**track.env_kwargs(sc))
+    u = track.design_speed(sc)  # a test-split scenario's design is made at the nearest training speed
     try:
         if name == "open_loop":
             return OpenLoop(cfg.n_act)
         if name == "lqr_fixed":
             return LQRController.from_env(cfg, flow_speed=bset.design_factor(track) * track.flutter_speed)
         if name == "lqr":
-            return LQRController.from_env(cfg)
+            return LQRController.from_env(cfg, flow_speed=u)
         if name == "lqg":
             from agents.controllers.lqg import LQGController
 
-            return LQGController.from_env(cfg)
+            return LQGController.from_env(cfg, flow_speed=u)
         if name == "mpc":
             from agents.controllers.mpc import MPCController
 
-            return MPCController.from_env(cfg, horizon=bset.mpc_horizon)
+            return MPCController.from_env(cfg, horizon=bset.mpc_horizon, flow_speed=u)
         if name == "hinf":
             from agents.controllers.hinf import HinfController
 
-            return HinfController.from_env(cfg)
+            return HinfController.from_env(cfg, flow_speed=u)
     except (ControlDesignError, InvalidParameterError, MissingDependencyError, ImportError) as exc:
         raise NotApplicable(str(exc)) from None
     raise InvalidParameterError(f"unknown classical controller {name!r}")

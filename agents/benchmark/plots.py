@@ -54,7 +54,10 @@ def _figure(size: tuple[float, float]) -> Any:
 
 
 def plot_stabilized(rows: Sequence[Mapping[str, Any]], track: Mapping[str, Any], path: Path, name: str) -> None:
-    """Stabilized share versus flow speed per controller; a panel per torque limit and initial scale."""
+    """Stabilized share versus flow speed per controller; a panel per torque limit and initial scale.
+
+    The test split's cells (``split == "test"``) are drawn dashed with open markers, their own line, on a grey
+    band beyond the training speeds."""
 
     torques = sorted({r["max_torque"] for r in rows}, reverse=True)
     inits = sorted({r["init_scale"] for r in rows})
@@ -63,23 +66,30 @@ def plot_stabilized(rows: Sequence[Mapping[str, Any]], track: Mapping[str, Any],
     for i, s0 in enumerate(inits):
         for j, m in enumerate(torques):
             ax = axes[i, j]
-            by: dict[str, dict[float, list[float]]] = defaultdict(lambda: defaultdict(list))
+            by: dict[tuple[str, bool], dict[float, list[float]]] = defaultdict(lambda: defaultdict(list))
             for r in rows:
                 if r["max_torque"] == m and r["init_scale"] == s0 and r.get("applicable"):
-                    by[r["controller"]][r["flow_speed_ratio"]].append(float(np.mean(r["stabilized"])))
+                    key = (r["controller"], r.get("split") == "test")
+                    by[key][r["flow_speed_ratio"]].append(float(np.mean(r["stabilized"])))
+            train = [r["flow_speed_ratio"] for r in rows if r.get("split") != "test"]
+            if train and any(test for _, test in by):
+                ax.axvspan(max(train), max(max(b) for b in by.values()) + 0.25, color="0.92", zorder=0)
             for ctl in COLORS:
-                if ctl not in by:
-                    continue
-                f = sorted(by[ctl])
-                ax.plot(
-                    f,
-                    [np.mean(by[ctl][x]) for x in f],
-                    marker="o",
-                    ms=WIDTHS[ctl] + 1.5,
-                    lw=WIDTHS[ctl],
-                    color=COLORS[ctl],
-                    label=LABELS[ctl],
-                )
+                for test in (False, True):
+                    if (ctl, test) not in by:
+                        continue
+                    f = sorted(by[(ctl, test)])
+                    ax.plot(
+                        f,
+                        [np.mean(by[(ctl, test)][x]) for x in f],
+                        marker="o",
+                        ms=WIDTHS[ctl] + 1.5,
+                        lw=WIDTHS[ctl],
+                        ls="--" if test else "-",
+                        mfc="none" if test else COLORS[ctl],
+                        color=COLORS[ctl],
+                        label=None if test else LABELS[ctl],
+                    )
             ax.set_title(f"τ_max = {m:g}, init = {s0:g}", fontsize=10)
             ax.set_ylim(-0.05, 1.05)
             ax.grid(alpha=0.3)

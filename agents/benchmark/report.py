@@ -40,7 +40,7 @@ from agents.benchmark.config import CLASSICAL, LABELS, LEARNED, Scenario
 from agents.benchmark.store import CellKey, ResultsStore, json_safe
 from agents.storage import remove_stale_partials, replacing, write_json, write_text
 
-__all__ = ["CSV_KEYS", "build_summary", "expected_keys", "write_reports"]
+__all__ = ["CSV_KEYS", "TEST_SUFFIX", "build_summary", "expected_keys", "write_reports"]
 
 CSV_KEYS = (
     "track",
@@ -51,6 +51,7 @@ CSV_KEYS = (
     "flow_speed_ratio",
     "max_torque",
     "init_scale",
+    "split",
     "episodes",
     "applicable",
     "stabilized_rate",
@@ -85,13 +86,18 @@ def expected_keys(described: Any) -> list[CellKey] | None:
         out = []
         for name in described["tracks"]:
             spec = specs[name]
-            for f in spec["speed_factors"]:
-                for m in spec["max_torques"]:
-                    for s0 in spec["init_scales"]:
-                        scenario = Scenario(name, float(f), 0.0, float(m), float(s0)).name
-                        for c in controllers:
-                            for seed in seeds if c in LEARNED else (0,):
-                                out.append((name, scenario, c, int(seed)))
+            split = spec.get("test_split")
+            grids = [(spec["speed_factors"], False)]
+            if split:
+                grids.append((split.get("speed_factors") or spec["speed_factors"], True))
+            for factors, test in grids:
+                for f in factors:
+                    for m in spec["max_torques"]:
+                        for s0 in spec["init_scales"]:
+                            scenario = Scenario(name, float(f), 0.0, float(m), float(s0), test=test).name
+                            for c in controllers:
+                                for seed in seeds if c in LEARNED else (0,):
+                                    out.append((name, scenario, c, int(seed)))
         return out
     except (KeyError, TypeError, ValueError):
         return None
@@ -189,6 +195,41 @@ def _extension(
     return best, True
 
 
+#: The end of a test-split scenario's name (:class:`agents.benchmark.config.Scenario`).
+TEST_SUFFIX = " (test split)"
+
+
+def _is_test(cell: dict[str, Any]) -> bool:
+    return cell.get("split") == "test"
+
+
+def _split_entry(cells: list[dict[str, Any]], refs: dict[str, Any], ctl: str, missing: int) -> dict[str, Any]:
+    """A controller's figures on its track's test split: stabilized share, both cost ratios (against the
+    reference on the same test episodes), and for a learned one the IQM over seeds with its interval."""
+    ok = [c for c in cells if c.get("applicable")]
+    out: dict[str, Any] = {"cells": len(cells), "missing_cells": missing, "applicable": bool(ok)}
+    if not ok:
+        if cells:
+            out["reason"] = cells[0].get("reason", "")
+        return out
+    stab = np.concatenate([np.asarray(c["stabilized"], bool) for c in ok])
+    J = sum(float(np.sum(c["costs"])) for c in ok)
+    J_ref = sum(float(np.sum(refs[c["scenario"]]["costs"])) for c in ok if c["scenario"] in refs)
+    out.update(
+        stabilized=float(stab.mean()),
+        total_cost_ratio=J / J_ref if J_ref else math.nan,
+        mean_cost_ratio=_nanmean([c["mean_cost_ratio"] for c in ok]),
+        not_applicable_cells=len(cells) - len(ok),
+    )
+    if ctl in LEARNED:
+        seeds = sorted({c["seed"] for c in ok})
+        scen = sorted({c["scenario"] for c in ok})
+        ratio = {(c["seed"], c["scenario"]): c["total_cost_ratio"] for c in ok}
+        per_seed = np.array([[ratio.get((s, sc), math.nan) for sc in scen] for s in seeds])
+        out["iqm_total_cost_ratio"], out["ci_low"], out["ci_high"] = _iqm_interval(per_seed)
+    return out
+
+
 def _status(store: ResultsStore, meta: dict[str, Any], have: set[CellKey]) -> dict[str, Any]:
     """Which cells of the set the store lacks: missing (never finished) and failed (with their messages)."""
     failed = store.failures()
@@ -235,19 +276,21 @@ def build_summary(store: ResultsStore) -> dict[str, Any]:
         "provenance": meta.get("provenance", []),
     }
     for name in [t for t in order if t in tracks]:
-        cells = tracks[name]
+        every = tracks[name]
+        cells = [c for c in every if not _is_test(c)]  # the training split's cells: the leaderboard's rows
         factors = (described.get("track_specs", {}).get(name) or {}).get("speed_factors")
-        gone = [k for k in absent if k[0] == name]
+        gone = [k for k in absent if k[0] == name and not k[1].endswith(TEST_SUFFIX)]
+        gone_test = [k for k in absent if k[0] == name and k[1].endswith(TEST_SUFFIX)]
         ref_name, how = _reference(cells, sum(1 for k in gone if k[2] in CLASSICAL and k[2] != "open_loop"))
-        refs = {c["scenario"]: c for c in cells if c["controller"] == ref_name}
-        for c in cells:
+        refs = {c["scenario"]: c for c in every if c["controller"] == ref_name}
+        for c in every:
             c["total_cost_ratio"], c["mean_cost_ratio"] = _ratios(c, refs.get(c["scenario"]))
         board = []
-        controllers = [c for c in CLASSICAL + LEARNED if any(x["controller"] == c for x in cells)]
+        controllers = [c for c in CLASSICAL + LEARNED if any(x["controller"] == c for x in every)]
         for ctl in controllers:
             mine = [c for c in cells if c["controller"] == ctl]
             ok = [c for c in mine if c.get("applicable")]
-            wanted = sum(1 for k in expected if k[0] == name and k[2] == ctl)
+            wanted = sum(1 for k in expected if k[0] == name and k[2] == ctl and not k[1].endswith(TEST_SUFFIX))
             entry: dict[str, Any] = {
                 "controller": ctl,
                 "label": LABELS[ctl],
@@ -257,9 +300,16 @@ def build_summary(store: ResultsStore) -> dict[str, Any]:
                 "missing_cells": sum(1 for k in gone if k[2] == ctl),
                 "not_applicable_cells": len(mine) - len(ok),
             }
+            if any(_is_test(c) for c in every) or any(k[1].endswith(TEST_SUFFIX) for k in expected if k[0] == name):
+                entry["test_split"] = _split_entry(
+                    [c for c in every if _is_test(c) and c["controller"] == ctl],
+                    refs,
+                    ctl,
+                    sum(1 for k in gone_test if k[2] == ctl),
+                )
             entry["partial"] = bool(entry["missing_cells"])
             if not ok:
-                entry["reason"] = mine[0].get("reason", "")
+                entry["reason"] = mine[0].get("reason", "") if mine else "no cell of the training split has run"
                 board.append(entry)
                 continue
             seeds = sorted({c["seed"] for c in ok})
@@ -370,6 +420,45 @@ def _provenance_line(summary: dict[str, Any]) -> list[str]:
     ]
 
 
+def _split_lines(t: dict[str, Any]) -> list[str]:
+    """The sentence under a track's header that names its training and test splits."""
+    spec = t.get("test_split")
+    if not spec:
+        return []
+    factors = t.get("speed_factors") or []
+    train = (
+        (f"u = {min(factors):g}-{max(factors):g} u_f" if len(factors) > 1 else f"u = {factors[0]:g} u_f")
+        if factors
+        else "its grid's speeds"
+    )
+    parts = []
+    if spec.get("speed_factors"):
+        parts.append("u = " + ", ".join(f"{float(f):g}" for f in spec["speed_factors"]) + " u_f")
+    if spec.get("spread_scale", 1.0) != 1.0 and (t.get("env") or {}).get("uncertainty"):
+        parts.append(f"the wing spreads times {spec['spread_scale']:g}")
+    if spec.get("env"):
+        parts.append("env " + ", ".join(f"{k}={v}" for k, v in spec["env"].items()))
+    return [
+        f"Training split: {train}, the track's wings; test split: {'; '.join(parts) or 'as trained'} (the classical "
+        "designs made at the nearest training speed). The test-split columns score the same controllers there, "
+        "against the same reference on the same test episodes.",
+        "",
+    ]
+
+
+def _split_cells(e: dict[str, Any]) -> str:
+    x = e.get("test_split")
+    if not x:
+        return " – | – | – |"
+    if not x.get("applicable"):
+        return " n/a | – | – |" if x.get("cells") else " not run | – | – |"
+    stab = f"{x['stabilized']:.1%}" + (" (*partial*)" if x.get("missing_cells") else "")
+    iqm = "–"
+    if "iqm_total_cost_ratio" in x:
+        iqm = f"{_fmt(x['iqm_total_cost_ratio'])} [{_fmt(x['ci_low'])}, {_fmt(x['ci_high'])}]"
+    return f" {stab} | {_fmt(x['total_cost_ratio'])} | {iqm} |"
+
+
 def _markdown(summary: dict[str, Any], figures: set[str] | None = None) -> str:
     figures = set() if figures is None else figures
     s = summary.get("set") or {}
@@ -391,22 +480,26 @@ def _markdown(summary: dict[str, Any], figures: set[str] | None = None) -> str:
         "",
     ]
     for name, t in summary["tracks"].items():
+        split = any("test_split" in e for e in t["leaderboard"])
         lines += [
             f"## Track `{name}`: {t.get('description', '')}",
             "",
             f"u_f = {t.get('flutter_speed', math.nan):.4f}; reference: "
             f"{LABELS.get(t['reference'], '–') if t['reference'] else '–'} ({t['reference_rule']}).",
             "",
+            *_split_lines(t),
             "| controller | stabilized | settle time | total cost ratio | mean cost ratio | "
-            "IQM [95 % CI] (seeds) | extension (u/u_f) | RMS torque | RMS / peak root moment |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "IQM [95 % CI] (seeds) | extension (u/u_f) | RMS torque | RMS / peak root moment |"
+            + (" test split: stabilized | test split: total cost ratio | test split: IQM [95 % CI] |" if split else ""),
+            "|---|---|---|---|---|---|---|---|---|" + ("---|---|---|" if split else ""),
         ]
         for e in t["leaderboard"]:
             label = e["label"]
             if e.get("partial"):
                 label += f" (*partial*: {e['cells']} of {e['expected_cells']} cells)"
+            tail = _split_cells(e) if split else ""
             if not e["applicable"]:
-                lines.append(f"| {label} | n/a | – | – | – | – | – | – | – |")
+                lines.append(f"| {label} | n/a | – | – | – | – | – | – | – |{tail}")
                 continue
             iqm = "–"
             if "iqm_total_cost_ratio" in e:
@@ -428,7 +521,7 @@ def _markdown(summary: dict[str, Any], figures: set[str] | None = None) -> str:
             lines.append(
                 f"| {label} | {stab} | {_fmt(e.get('settle_time'), 1)} | {_fmt(e['total_cost_ratio'])} | "
                 f"{_fmt(e['mean_cost_ratio'])} | {iqm} | {ext_text} | {_fmt(e['rms_torque'], 4)} | "
-                f"{_fmt(e.get('rms_root_moment'), 4)} / {_fmt(e.get('peak_root_moment'), 4)} |"
+                f"{_fmt(e.get('rms_root_moment'), 4)} / {_fmt(e.get('peak_root_moment'), 4)} |{tail}"
             )
         na = [e for e in t["leaderboard"] if not e["applicable"]]
         for e in na:

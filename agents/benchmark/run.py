@@ -43,7 +43,7 @@ def cell_keys(bset: BenchmarkSet) -> list[tuple[Track, Scenario, str, int]]:
     """Every cell of the set, in the order they run (classical ones with seed 0)."""
     out = []
     for track in bset.tracks:
-        for sc in track.scenarios():
+        for sc in track.all_scenarios():
             for name in bset.controllers:
                 for seed in bset.seeds if name in bset.learned else (0,):
                     out.append((track, sc, name, seed))
@@ -62,6 +62,7 @@ def _run_cell(
         "flow_speed_ratio": sc.factor,
         "max_torque": sc.max_torque,
         "init_scale": sc.init_scale,
+        "split": "test" if sc.test else "train",
         "episodes": bset.episodes,
     }
     t0 = time.perf_counter()
@@ -103,7 +104,7 @@ def _is_showcase(track: Track, sc: Scenario) -> bool:
     """The scenario whose episode 0 is kept: the speed nearest 4 u_f, the nominal torque, the smallest scale."""
     f = min(track.speed_factors, key=lambda x: abs(x - 4.0))
     m = min(track.max_torques, key=lambda x: abs(x - 0.2))
-    return sc.factor == f and sc.max_torque == m and sc.init_scale == min(track.init_scales)
+    return not sc.test and sc.factor == f and sc.max_torque == m and sc.init_scale == min(track.init_scales)
 
 
 def _showcase(batch: Any) -> dict[str, Any]:
@@ -208,6 +209,7 @@ def _run_benchmark(
                 "speed_factors": list(t.speed_factors),
                 "env": t.env,
                 "eval_env": t.eval_env,
+                "test_split": None if t.test_split is None else t.test_split.describe(),
             }
             for t in bset.tracks
         },
@@ -361,7 +363,7 @@ def _loci(bset: BenchmarkSet, track: Track, runs: dict[tuple[str, str, int], str
 def _cell_task(task: dict[str, Any]) -> dict[str, Any]:
     bset: BenchmarkSet = task["set"]
     track = next(t for t in bset.tracks if t.name == task["track"])
-    sc = next(s for s in track.scenarios() if s.name == task["scenario"])
+    sc = next(s for s in track.all_scenarios() if s.name == task["scenario"])
     return _run_cell(bset, track, sc, task["controller"], task["seed"], task["run_dir"])
 
 

@@ -14,6 +14,13 @@
 # A controller that cannot be designed for a track (e.g. LQR without the state) is "n/a" there.
 # Each track's reference is the best classical controller on it (lowest total cost among those
 # that stabilize every episode), chosen by the run.
+#
+# Splits: a track trains (learned) and designs (classical) on its grid's speed range and its `env`'s
+# wings; `test_split` (in a set for its tracks, or in a track, which overrides the set's) names the
+# scenarios beyond them: `speed_factors` outside the grid's range, `spread_scale` (the track's wing
+# spreads times it; a track that draws no wing keeps its nominal one) and `env` (keywords of the
+# test split only). The classical designs of a test-split scenario are made at the nearest training
+# speed; the report puts each controller's test-split figures beside its training-split ones.
 
 tracks:
   ideal:
@@ -37,6 +44,7 @@ tracks:
     env: {aero: quasi-steady}
     grid: {speed_factors: [1.01, 1.03, 1.06]}
     lqr_design_factor: 1.01   # its divergence is at 1.025 u_f: the set's 2 u_f would design beyond it
+    test_split: {speed_factors: [1.1, 1.15]}
   realistic:
     description: sensors, actuator dynamics, uncertainty and turbulence together
     env: {observation: sensors, obs_noise: 0.01, actuator: {bandwidth: 20.0, rate_limit: 2.0, delay: 1},
@@ -45,6 +53,7 @@ tracks:
     description: the unlinearized wing with a stalling lift curve (a limit cycle above u_f), large disturbances
     env: {dynamics: nonlinear, lift: stall, stall_angle: 0.1}
     grid: {speed_factors: [1.5, 3.0], init_scales: [0.3]}
+    test_split: {speed_factors: [4.0]}
 
 sets:
   quick:
@@ -53,6 +62,7 @@ sets:
     seeds: [0]
     episodes: 50
     grid: {speed_factors: [2.0, 3.0, 4.0], max_torques: [0.2], init_scales: [0.05]}
+    test_split: {speed_factors: [5.0, 6.0], spread_scale: 2.0}
     learning:   # about 15-20 minutes on 2 cores with --workers 2 (make benchmark), training included
       ppo: {scenario: range, timesteps: 1200000}
       sac: {timesteps: 100000}
@@ -63,6 +73,7 @@ sets:
     seeds: [0]
     episodes: 50
     grid: {speed_factors: [2.0, 3.0, 4.0], max_torques: [0.2], init_scales: [0.05]}
+    test_split: {speed_factors: [5.0, 6.0], spread_scale: 2.0}
   learned-nonlinear:   # the nonlinear track with the linear designs, MPC and PPO (about 5 minutes)
     tracks: [nonlinear]
     controllers: [open_loop, lqr_fixed, lqr, mpc, ppo]
@@ -77,6 +88,7 @@ sets:
     seeds: [0, 1, 2, 3, 4]
     episodes: 200
     grid: {speed_factors: [1.5, 2.0, 4.0, 6.0, 9.0], max_torques: [0.2, 0.05], init_scales: [0.05, 0.2]}
+    test_split: {speed_factors: [12.0], spread_scale: 2.0}
     learning:
       ppo: {scenario: range, timesteps: 4800000}
       sac: {timesteps: 400000}

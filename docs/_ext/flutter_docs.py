@@ -72,18 +72,31 @@ class BenchmarkTracks(_Markdown):
         path = config_path(None, "benchmark.yml")
         self.env.note_dependency(str(path))
         data = read_yaml(path)
-        lines = ["| track | what it is | env keywords (`eval_env`: evaluation only) | grid |", "|---|---|---|---|"]
+        lines = [
+            "| track | what it is | env keywords (`eval_env`: evaluation only) | grid | test split |",
+            "|---|---|---|---|---|",
+        ]
         for name, t in data["tracks"].items():
             env = f"`{_cell(t.get('env', {}))}`"
             if t.get("eval_env"):
                 env += f"; `eval_env`: `{_cell(t['eval_env'])}`"
             grid = f"`{_cell(t['grid'])}`" if t.get("grid") else "the set's"
-            lines.append(f"| `{name}` | {t.get('description', '')} | {env} | {grid} |")
-        lines += ["", "| set | tracks | controllers | seeds | episodes | grid |", "|---|---|---|---|---|---|"]
+            split = (
+                ("none" if t["test_split"] is None else f"`{_cell(t['test_split'])}`")
+                if "test_split" in t
+                else "the set's"
+            )
+            lines.append(f"| `{name}` | {t.get('description', '')} | {env} | {grid} | {split} |")
+        lines += [
+            "",
+            "| set | tracks | controllers | seeds | episodes | grid | test split |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for name, st in data["sets"].items():
+            split = f"`{_cell(st['test_split'])}`" if st.get("test_split") else "–"
             lines.append(
                 f"| `{name}` | {', '.join(st['tracks'])} | {', '.join(st.get('controllers', []))} | "
-                f"{_cell(st.get('seeds', '-'))} | {st.get('episodes', '-')} | `{_cell(st.get('grid', {}))}` |"
+                f"{_cell(st.get('seeds', '-'))} | {st.get('episodes', '-')} | `{_cell(st.get('grid', {}))}` | {split} |"
             )
         return "\n".join(lines)
 
