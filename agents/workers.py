@@ -27,7 +27,7 @@ from typing import Any, TypeVar
 
 from flutter_env.errors import InvalidParameterError, require
 
-__all__ = ["TaskError", "describe_task", "iterate_tasks", "run_tasks"]
+__all__ = ["TaskError", "describe_task", "iterate_tasks", "node_id", "run_tasks"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -54,6 +54,18 @@ def describe_task(task: Any) -> str:
         return str(task["name"])
     text = repr(task)
     return text if len(text) <= 160 else text[:157] + "..."
+
+
+def node_id() -> str | None:
+    """The id of the Ray node this code runs on (a task's worker, or a driver connected to a cluster); ``None``
+    outside Ray (Ray is not imported for it)."""
+    ray = sys.modules.get("ray")
+    if ray is None:
+        return None
+    try:
+        return str(ray.get_runtime_context().get_node_id()) if ray.is_initialized() else None
+    except Exception:  # an uninitialized or shutting-down worker has no node to name
+        return None
 
 
 def limit_threads(threads: int = 1) -> None:

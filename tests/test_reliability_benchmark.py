@@ -364,3 +364,47 @@ def test_results_record_what_produced_them(complete: tuple[Path, list[str]]) -> 
     assert p["git_commit"] is None or re.fullmatch(r"[0-9a-f]{40}", p["git_commit"])
     assert ResultsStore(complete[0], readonly=True).meta("provenance") == entries
     assert f"Produced by flutter-env {flutter_env.__version__}" in (complete[0] / "results.md").read_text()
+
+
+# --- leaderboard rows a paper can cite ------------------------------------------------------------------
+def test_a_table_names_its_version_config_hash_and_seeds(complete: tuple[Path, list[str]]) -> None:
+    from agents.benchmark.store import config_hash
+
+    store = ResultsStore(complete[0], readonly=True)
+    summary = build_summary(store)
+    c = summary["citation"]
+    assert c["config_hash"] == config_hash(store.meta("set")) == store.meta("config_hash")
+    assert c["flutter_env"] == [flutter_env.__version__] and c["seeds"] == [0] and c["set"] == "t"
+    assert c["episode_seeds"] == [2_000_000, 2_000_002]
+    md = (complete[0] / "results.md").read_text()
+    assert f"**Cite as**: flutter-env {flutter_env.__version__}" in md and f"`{c['config_hash'][:16]}`" in md
+    # another configuration (here one more episode per cell) has another hash
+    assert config_hash({**store.meta("set"), "episodes": 4}) != c["config_hash"]
+
+
+def test_report_merges_stores_of_one_config_and_refuses_another(
+    complete: tuple[Path, list[str]], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    whole = build_summary(ResultsStore(complete[0], readonly=True))
+    a, b = _copy(complete[0], tmp_path / "a"), _copy(complete[0], tmp_path / "b")
+    _delete(a, "lqr")  # two machines, each with a part of the cells
+    _delete(b, "open_loop")
+    assert main(["report", str(a)]) == INCOMPLETE
+    merged = tmp_path / "merged"
+    assert main(["report", str(merged), "--merge", str(a), str(b)]) == 0
+    summary = build_summary(ResultsStore(merged, readonly=True))
+    assert summary["status"]["complete"] and summary["citation"]["merged_from"] == 2
+    assert summary["citation"]["config_hash"] == whole["citation"]["config_hash"]
+    assert summary["tracks"]["ideal"]["leaderboard"] == whole["tracks"]["ideal"]["leaderboard"]
+    assert "merged from 2 stores" in (merged / "results.md").read_text()
+    # a store of another configuration is refused, and nothing is written
+    other = _copy(complete[0], tmp_path / "other")
+    ResultsStore(other).set_meta("set", {**ResultsStore(other).meta("set"), "episodes": 4})
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        main(["report", str(tmp_path / "refused"), "--merge", str(a), str(other)])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "different benchmark configurations (config hash" in err
+    assert not (tmp_path / "refused" / ResultsStore.FILE).exists()
+    with pytest.raises(SystemExit):  # nor into a store of another configuration
+        main(["report", str(merged), "--merge", str(other)])

@@ -96,6 +96,14 @@ def _cmd_report(args: argparse.Namespace) -> int:
     from agents.benchmark.store import ResultsStore
 
     folder = Path(args.dir)
+    if args.merge:
+        from agents.benchmark.store import merge_stores
+        from agents.storage import exclusive_lock
+
+        if folder.exists() and not folder.is_dir():
+            raise InvalidParameterError(f"{folder} is a file, not a folder")
+        with exclusive_lock(folder, "report --merge"):
+            merge_stores(folder, list(args.merge), log=lambda line: print(line, file=sys.stderr))
     write_reports(folder, ResultsStore(folder, readonly=True))
     print((folder / "results.md").read_text(encoding="utf-8"))
     return _status(folder)
@@ -140,10 +148,18 @@ def add_commands(sub: Any) -> None:
     p = sub.add_parser(
         "report",
         help="rebuild a benchmark's tables and figures from its results store",
-        description="Reads DIR/results.db (without writing to it) and rewrites results.md, "
+        description="Reads DIR/results.db (without writing to it, unless --merge) and rewrites results.md, "
         "results.csv, results.json and the figures. A store that lacks cells (a killed or running "
         "benchmark, failed cells) gives a report that lists them and marks the partial rows.",
         epilog=_STATUS,
     )
-    p.add_argument("dir", help="output folder of flutter-env benchmark")
+    p.add_argument("dir", help="output folder of flutter-env benchmark (with --merge: the merged store's folder)")
+    p.add_argument(
+        "--merge",
+        nargs="+",
+        metavar="STORE_DIR",
+        default=None,
+        help="first merge the stores of these folders (runs of the same config hash, e.g. on several machines) "
+        "into DIR's store; stores of different configs are refused",
+    )
     p.set_defaults(run=_cmd_report)

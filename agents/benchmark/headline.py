@@ -66,6 +66,11 @@ def headline_tables(results: Mapping[str, Any], heading: str | None = None) -> s
         + (f" Run time of the runs into this store: {run_time:.0f} s, trainings included." if run_time else ""),
         "",
     ]
+    from agents.benchmark.report import citation_text
+
+    cite = citation_text(results.get("citation"))
+    if cite:
+        lines += [cite, ""]
     specs = s.get("track_specs") or {}
     for name, t in tracks.items():
         ref = next((e["label"] for e in t["leaderboard"] if e["controller"] == t.get("reference")), "–")
@@ -79,20 +84,30 @@ def headline_tables(results: Mapping[str, Any], heading: str | None = None) -> s
         lines += (
             [f"{heading} {title}", "", intro[0].upper() + intro[1:], ""] if heading else [f"**{title}**: {intro}", ""]
         )
+        split = any("test_split" in e for e in t["leaderboard"])
         lines += [
-            "| controller | stabilized | total cost ratio | mean cost ratio | IQM [95 % CI] over seeds |",
-            "|---|---|---|---|---|",
+            "| controller | stabilized | total cost ratio | mean cost ratio | IQM [95 % CI] over seeds |"
+            + (" test split: stabilized | test split: total cost ratio |" if split else ""),
+            "|---|---|---|---|---|" + ("---|---|" if split else ""),
         ]
         for e in t["leaderboard"]:
+            tail = ""
+            if split:
+                x = e.get("test_split") or {}
+                tail = (
+                    f" {x['stabilized']:.0%} | {_ratio(x.get('total_cost_ratio'))} |"
+                    if x.get("applicable")
+                    else (" n/a | – |" if x.get("cells") else " – | – |")
+                )
             if not e.get("applicable"):
-                lines.append(f"| {e['label']} | n/a | – | – | – |")
+                lines.append(f"| {e['label']} | n/a | – | – | – |{tail}")
                 continue
             iqm = "–"
             if "iqm_total_cost_ratio" in e:
                 iqm = f"{_ratio(e['iqm_total_cost_ratio'])} [{_ratio(e['ci_low'])}, {_ratio(e['ci_high'])}]"
             lines.append(
                 f"| {e['label']} | {e['stabilized']:.0%} | {_ratio(e.get('total_cost_ratio'))} | "
-                f"{_ratio(e.get('mean_cost_ratio'))} | {iqm} |"
+                f"{_ratio(e.get('mean_cost_ratio'))} | {iqm} |{tail}"
             )
         lines.append("")
     return "\n".join(lines).rstrip() + "\n"

@@ -37,10 +37,10 @@ from typing import Any
 import numpy as np
 
 from agents.benchmark.config import CLASSICAL, LABELS, LEARNED, Scenario
-from agents.benchmark.store import CellKey, ResultsStore, json_safe
+from agents.benchmark.store import CellKey, ResultsStore, config_hash, json_safe
 from agents.storage import remove_stale_partials, replacing, write_json, write_text
 
-__all__ = ["CSV_KEYS", "TEST_SUFFIX", "build_summary", "expected_keys", "write_reports"]
+__all__ = ["CSV_KEYS", "TEST_SUFFIX", "build_summary", "citation_text", "expected_keys", "write_reports"]
 
 CSV_KEYS = (
     "track",
@@ -270,6 +270,7 @@ def build_summary(store: ResultsStore) -> dict[str, Any]:
     order = list(described.get("tracks", sorted(tracks)))
     summary: dict[str, Any] = {
         "set": meta.get("set"),
+        "citation": _citation(meta),
         "status": status,
         "tracks": {},
         "seconds": meta.get("seconds"),
@@ -354,6 +355,55 @@ def build_summary(store: ResultsStore) -> dict[str, Any]:
         }
     summary["cells"] = rows
     return summary
+
+
+def _citation(meta: dict[str, Any]) -> dict[str, Any]:
+    """What a table must name to be cited: the flutter-env version(s) and commits that produced its cells, the
+    configuration's hash, the learned controllers' seeds and the episodes' seeds, and the stores merged into it."""
+    described = meta.get("set") if isinstance(meta.get("set"), dict) else {}
+    prov = meta.get("provenance") or []
+    versions = list(dict.fromkeys(str(p.get("flutter_env")) for p in prov))
+    commits = list(
+        dict.fromkeys(
+            p["git_commit"] + ("+modified" if p.get("git_dirty") else "") for p in prov if p.get("git_commit")
+        )
+    )
+    episodes, seed = described.get("episodes"), described.get("seed")
+    return {
+        "flutter_env": versions,
+        "git_commits": commits,
+        "config_hash": config_hash(meta.get("set")),
+        "set": described.get("name"),
+        "seeds": described.get("seeds"),
+        "episode_seeds": None if episodes is None or seed is None else [seed, seed + episodes - 1],
+        "merged_from": len(meta.get("merged_from") or []) or None,
+    }
+
+
+def _citation_line(summary: dict[str, Any]) -> list[str]:
+    text = citation_text(summary.get("citation"))
+    return [text, ""] if text else []
+
+
+def citation_text(citation: Any) -> str:
+    """The sentence a citation of a table needs (``results.json``'s ``citation``): the flutter-env version(s) and
+    commits, the set, the config hash, the seeds; ``""`` without a config hash (a store of an older version)."""
+    c = citation if isinstance(citation, dict) else {}
+    if not c.get("config_hash"):
+        return ""
+    versions = ", ".join(c.get("flutter_env") or []) or "unknown"
+    commits = ", ".join(x[:10] + (" (modified)" if x.endswith("+modified") else "") for x in c.get("git_commits") or [])
+    parts = [
+        f"flutter-env {versions}" + (f" (git {commits})" if commits else ""),
+        f"benchmark set `{c.get('set')}`",
+        f"config hash `{c['config_hash'][:16]}`",
+        f"learned controllers' seeds {c.get('seeds')}",
+    ]
+    if c.get("episode_seeds"):
+        parts.append(f"held-out episodes seeded {c['episode_seeds'][0]}-{c['episode_seeds'][1]}")
+    if c.get("merged_from"):
+        parts.append(f"merged from {c['merged_from']} stores")
+    return "**Cite as**: " + ", ".join(parts) + "."
 
 
 def _fmt(v: Any, digits: int = 3) -> str:
@@ -467,6 +517,7 @@ def _markdown(summary: dict[str, Any], figures: set[str] | None = None) -> str:
     lines = [
         f"# flutter-env benchmark, set `{s.get('name', '?')}`",
         "",
+        *_citation_line(summary),
         *_status_lines(status),
         f"{s.get('episodes', '?')} matched seeded episodes per cell (seeds {s.get('seed', '?')} + i, never used "
         "for training or selection), T = 100. Stabilized: no failure, no growth in a further T of undisturbed "

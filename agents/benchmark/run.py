@@ -15,7 +15,8 @@ those to run, each with the elapsed and the estimated remaining time. A cell tha
 the cells of a training that failed) is recorded in the store as failed, with its message:
 the report lists it, ``--resume`` runs it again. One process at a time writes into a folder
 (:func:`agents.storage.exclusive_lock`); every run records its provenance (version, commit,
-machine, libraries: :func:`agents.storage.provenance`) in the store's ``provenance`` list.
+machine, libraries: :func:`agents.storage.provenance`, and the Ray address or workers it used) in the
+store's ``provenance`` list, and every cell the Ray node it ran on (``node``, ``None`` in this process).
 """
 
 from __future__ import annotations
@@ -30,10 +31,10 @@ import numpy as np
 from agents.benchmark.config import BenchmarkSet, Scenario, Track
 from agents.benchmark.controllers import NotApplicable, classical, learned, run_folder, trained_run
 from agents.benchmark.progress import Progress, TrainingWatch
-from agents.benchmark.store import ResultsStore
+from agents.benchmark.store import ResultsStore, config_hash
 from agents.evaluation import episode_metrics, rollout
 from agents.storage import exclusive_lock, provenance, remove_stale_partials
-from agents.workers import TaskError, iterate_tasks
+from agents.workers import TaskError, iterate_tasks, node_id
 from flutter_env.errors import InvalidParameterError
 
 __all__ = ["cell_keys", "run_benchmark"]
@@ -76,6 +77,7 @@ def _run_cell(
     row.update(_loads(batch, track))
     row.update(
         applicable=True,
+        node=node_id(),  # the Ray node it ran on (None: this process, no Ray)
         costs=batch.cost.tolist(),
         stabilized=_stabilized(batch).tolist(),
         seconds=time.perf_counter() - t0,
@@ -200,6 +202,7 @@ def _run_benchmark(
             "different tracks, controllers or budgets): choose another --out"
         )
     store.set_meta("set", described)
+    store.set_meta("config_hash", config_hash(described))
     store.set_meta(
         "tracks",
         {
@@ -214,7 +217,8 @@ def _run_benchmark(
             for t in bset.tracks
         },
     )
-    store.set_meta("provenance", [*store.meta("provenance", []), provenance()])
+    where = {"ray_address": ray_address, "workers": workers}  # how this run's cells were distributed
+    store.set_meta("provenance", [*store.meta("provenance", []), {**provenance(), **where}])
     start = time.perf_counter()
     # 1. the learned controllers of each track, trained (or reused) first
     runs: dict[tuple[str, str, int], str] = dict(

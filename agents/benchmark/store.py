@@ -10,6 +10,10 @@ trained runs, the provenance of each run) goes into a key-value table the same w
 that failed is recorded in a third table with its message (until a later run computes it),
 so that the report can list it.
 
+:func:`config_hash` names the configuration a store's cells belong to (the set, its tracks, budgets
+and seeds); :func:`merge_stores` merges the stores of several machines or runs of one configuration
+into one, and refuses stores of different configurations.
+
 A damaged file (not SQLite, a row that is not JSON) raises
 :class:`~flutter_env.errors.InvalidParameterError` naming the file and what to do;
 ``readonly=True`` (the report) never writes into the file.
@@ -27,7 +31,7 @@ from typing import Any
 
 from flutter_env.errors import InvalidParameterError
 
-__all__ = ["CellKey", "ResultsStore", "json_safe"]
+__all__ = ["CellKey", "ResultsStore", "config_hash", "json_safe", "merge_stores"]
 
 CellKey = tuple[str, str, str, int]
 
@@ -213,3 +217,93 @@ class ResultsStore:
         with self._guard(), closing(self._connect()) as db:
             found = db.execute("SELECT key, value FROM meta").fetchall()
         return {k: self._decode(v, f"the metadata {k!r}", f"DELETE FROM meta WHERE key = '{k}'") for k, v in found}
+
+
+def config_hash(described: Any) -> str | None:
+    """The SHA-256 (hex) of the set a store's cells belong to (its ``set`` metadata: tracks, env keywords, grids,
+    controllers, seeds, episodes, budgets; not the file it was read from), of its canonical JSON; ``None`` without
+    one."""
+    import hashlib
+
+    if not isinstance(described, dict):
+        return None
+    canonical = {k: v for k, v in described.items() if k != "source"}
+    text = json.dumps(json_safe(canonical), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+#: Row entries that say where and how fast a cell ran, not what it measured (a merge compares the others).
+RUN_ENTRIES = ("seconds", "node")
+
+
+def merge_stores(out: str | Path, sources: list[str | Path], log: Any = print) -> ResultsStore:
+    """Merge the stores of the folders ``sources`` (read only) into the store of ``out``.
+
+    Every store (and ``out``'s, if it holds one) must hold cells of the same configuration (the same
+    :func:`config_hash`), else :class:`~flutter_env.errors.InvalidParameterError` names each folder's hash. A cell
+    in several stores is taken from the first; where their measurements differ (a cell run twice on different
+    machines) the first is kept and the count is logged. Failures are kept for cells that no store holds; the
+    provenance lists are joined, the run times added, and ``merged_from`` names each source with its count.
+    """
+    if not sources:
+        raise InvalidParameterError("give at least one store to merge")
+    out = Path(out)
+    stores = [ResultsStore(s, readonly=True) for s in sources]
+    hashes = {str(s): config_hash(st.meta("set")) for s, st in zip(sources, stores, strict=True)}
+    target_hash = None
+    if (out / ResultsStore.FILE).is_file():
+        existing = ResultsStore(out, readonly=True)
+        target_hash = config_hash(existing.meta("set"))
+        if target_hash is not None:
+            hashes = {str(out): target_hash, **hashes}
+    missing = [k for k, v in hashes.items() if v is None]
+    if missing:
+        raise InvalidParameterError(f"{missing[0]} names no benchmark set (its metadata is missing): nothing to merge")
+    if len(set(hashes.values())) > 1:
+        listed = "; ".join(f"{k}: {v[:12]}" for k, v in hashes.items())
+        raise InvalidParameterError(
+            f"the stores hold results of different benchmark configurations (config hash {listed}): only stores of "
+            "the same set, tracks, budgets and seeds can share a table"
+        )
+    target = ResultsStore(out)
+    have = {tuple(r[k] for k in ("track", "scenario", "controller", "seed")): r for r in target.rows()}
+    if target_hash is None:
+        for key, value in stores[0].all_meta().items():
+            if key not in ("provenance", "seconds", "merged_from"):
+                target.set_meta(key, value)
+    provenance = list(target.meta("provenance", []))
+    seconds = float(target.meta("seconds", 0.0) or 0.0)
+    merged = list(target.meta("merged_from", []))
+    differ = 0
+    for folder, st in zip(sources, stores, strict=True):
+        meta = st.all_meta()
+        for key, value in meta.items():  # the loci and the runs a first store may lack
+            if key.startswith("loci:") and target.meta(key) is None:
+                target.set_meta(key, value)
+        runs = {**meta.get("runs", {}), **target.meta("runs", {})}
+        if runs:
+            target.set_meta("runs", runs)
+        added = 0
+        for row in st.rows():
+            key = (row["track"], row["scenario"], row["controller"], int(row["seed"]))
+            if key in have:
+                ours = {k: v for k, v in have[key].items() if k not in RUN_ENTRIES}
+                if json_safe(ours) != json_safe({k: v for k, v in row.items() if k not in RUN_ENTRIES}):
+                    differ += 1
+                continue
+            target.put(key, row)
+            have[key] = row
+            added += 1
+        for key, message in st.failures().items():
+            if key not in have:
+                target.put_failure(key, message)
+        provenance += [p for p in meta.get("provenance", []) if p not in provenance]
+        seconds += float(meta.get("seconds", 0.0) or 0.0)
+        merged.append({"folder": str(Path(folder).resolve()), "cells": added, "config_hash": hashes[str(folder)]})
+        log(f"merged {added} cell(s) of {folder}")
+    if differ:
+        log(f"{differ} cell(s) held by more than one store measured differently: the first store's are kept")
+    target.set_meta("provenance", provenance)
+    target.set_meta("seconds", seconds)
+    target.set_meta("merged_from", merged)
+    return target
