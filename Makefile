@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= results
 
-.PHONY: install test test-fast lint docs benchmark benchmark-full reproduce analyze train clean
+.PHONY: install test test-fast test-cluster lint docs benchmark benchmark-full reproduce analyze train clean
 
 install: $(STAMP)
 
@@ -19,11 +19,15 @@ $(STAMP): pyproject.toml
 
 ## The tests (the README's test command; .ci/run runs it), with the 15 slowest listed.
 test: $(STAMP)
-	$(BIN)/python -m pytest --durations=15
+	$(BIN)/python -m pytest --durations=15 -m "not cluster"
 
 ## The tests without those marked slow (subprocesses, training, anything over a second).
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -m "not slow"
+	$(BIN)/python -m pytest -m "not slow and not cluster"
+
+## The benchmark on a two-node Ray cluster that the test starts on this machine (about a minute).
+test-cluster: $(STAMP)
+	$(BIN)/python -m pytest -m cluster
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
