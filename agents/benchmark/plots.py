@@ -73,7 +73,9 @@ def plot_stabilized(rows: Sequence[Mapping[str, Any]], track: Mapping[str, Any],
                     by[key][r["flow_speed_ratio"]].append(float(np.mean(r["stabilized"])))
             train = [r["flow_speed_ratio"] for r in rows if r.get("split") != "test"]
             if train and any(test for _, test in by):
-                ax.axvspan(max(train), max(max(b) for b in by.values()) + 0.25, color="0.92", zorder=0)
+                top = max(max(b) for b in by.values())
+                pad = 0.04 * (top - min(min(b) for b in by.values()) or 1.0)
+                ax.axvspan(max(train), top + pad, color="0.92", zorder=0)
             for ctl in COLORS:
                 for test in (False, True):
                     if (ctl, test) not in by:
