@@ -382,13 +382,17 @@ def test_a_table_names_its_version_config_hash_and_seeds(complete: tuple[Path, l
     assert config_hash({**store.meta("set"), "episodes": 4}) != c["config_hash"]
 
 
-def test_report_merges_stores_of_one_config_and_refuses_another(
+def test_report_merges_the_shards_of_one_config_and_refuses_another(
     complete: tuple[Path, list[str]], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     whole = build_summary(ResultsStore(complete[0], readonly=True))
-    a, b = _copy(complete[0], tmp_path / "a"), _copy(complete[0], tmp_path / "b")
-    _delete(a, "lqr")  # two machines, each with a part of the cells
-    _delete(b, "open_loop")
+    config = tmp_path / "tiny.yml"
+    config.write_text(TINY)
+    a, b = tmp_path / "a", tmp_path / "b"  # two machines, each with its shard of the cells
+    for k, folder in enumerate((a, b)):
+        run_benchmark(load_benchmark(config, "t"), folder, log=lambda _: None, shard=(k, 2))
+    assert {r["controller"] for r in ResultsStore(a).rows()} == {"open_loop"}  # the (track, controller) groups
+    assert {r["controller"] for r in ResultsStore(b).rows()} == {"lqr"}
     assert main(["report", str(a)]) == INCOMPLETE
     merged = tmp_path / "merged"
     assert main(["report", str(merged), "--merge", str(a), str(b)]) == 0
@@ -396,6 +400,7 @@ def test_report_merges_stores_of_one_config_and_refuses_another(
     assert summary["status"]["complete"] and summary["citation"]["merged_from"] == 2
     assert summary["citation"]["config_hash"] == whole["citation"]["config_hash"]
     assert summary["tracks"]["ideal"]["leaderboard"] == whole["tracks"]["ideal"]["leaderboard"]
+    assert [p["shard"] for p in summary["provenance"]] == [[0, 2], [1, 2]]
     assert "merged from 2 stores" in (merged / "results.md").read_text()
     # a store of another configuration is refused, and nothing is written
     other = _copy(complete[0], tmp_path / "other")

@@ -43,6 +43,8 @@ def resume_command(args: argparse.Namespace) -> str:
         words += ["--ray-address", args.ray_address]
     if getattr(args, "trust_config", False):
         words += ["--trust-config"]
+    if getattr(args, "shard", None) is not None:
+        words += ["--shard", args.shard]
     return shlex.join([*words, "--resume"])
 
 
@@ -71,7 +73,10 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise InvalidParameterError(f"--out {out} is a file, not a folder")
     try:
-        run_benchmark(bset, out, resume=args.resume, workers=args.workers, ray_address=args.ray_address)
+        from agents.benchmark.run import parse_shard
+
+        shard = None if args.shard is None else parse_shard(args.shard)
+        run_benchmark(bset, out, resume=args.resume, workers=args.workers, ray_address=args.ray_address, shard=shard)
     except KeyboardInterrupt:
         from agents.benchmark.store import ResultsStore
 
@@ -138,6 +143,12 @@ def add_commands(sub: Any) -> None:
         help="run trainings and cells on a local Ray with this many CPUs (default 0: sequential)",
     )
     p.add_argument("--ray-address", default=None, help="submit the same tasks to an existing Ray cluster")
+    p.add_argument(
+        "--shard",
+        default=None,
+        metavar="K/N",
+        help="run only shard K of N of the cells (one machine's share; merge the N stores with report --merge)",
+    )
     p.add_argument(
         "--trust-config",
         action="store_true",

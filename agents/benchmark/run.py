@@ -37,18 +37,40 @@ from agents.storage import exclusive_lock, provenance, remove_stale_partials
 from agents.workers import TaskError, iterate_tasks, node_id
 from flutter_env.errors import InvalidParameterError
 
-__all__ = ["cell_keys", "run_benchmark"]
+__all__ = ["cell_keys", "parse_shard", "run_benchmark"]
 
 
-def cell_keys(bset: BenchmarkSet) -> list[tuple[Track, Scenario, str, int]]:
-    """Every cell of the set, in the order they run (classical ones with seed 0)."""
+def cell_keys(bset: BenchmarkSet, shard: tuple[int, int] | None = None) -> list[tuple[Track, Scenario, str, int]]:
+    """Every cell of the set, in the order they run (classical ones with seed 0).
+
+    ``shard=(k, n)``: only the cells of shard ``k`` of ``n``: the ``(track, controller, seed)`` groups are
+    numbered in this order and group ``i`` belongs to shard ``i % n`` (a learned controller's training is
+    in one shard only). The ``n`` shards' stores, merged (``flutter-env report --merge``), hold the whole set.
+    """
     out = []
     for track in bset.tracks:
         for sc in track.all_scenarios():
             for name in bset.controllers:
                 for seed in bset.seeds if name in bset.learned else (0,):
                     out.append((track, sc, name, seed))
-    return out
+    if shard is None:
+        return out
+    k, n = shard
+    groups: dict[tuple[str, str, int], int] = {}
+    for t, _, c, s in out:
+        groups.setdefault((t.name, c, s), len(groups))
+    return [x for x in out if groups[(x[0].name, x[2], x[3])] % n == k]
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    """``"K/N"`` (0 <= K < N) as ``(K, N)``."""
+    try:
+        k, n = (int(x) for x in str(text).split("/"))
+    except ValueError:
+        raise InvalidParameterError(f"--shard must be K/N with integers 0 <= K < N, got {text!r}") from None
+    if not 0 <= k < n:
+        raise InvalidParameterError(f"--shard must be K/N with integers 0 <= K < N, got {text!r}")
+    return k, n
 
 
 def _run_cell(
@@ -149,16 +171,18 @@ def run_benchmark(
     ray_address: str | None = None,
     log: Callable[[str], None] = print,
     progress_every: float = 5.0,
+    shard: tuple[int, int] | None = None,
 ) -> ResultsStore:
     """Run (or with ``resume`` complete) the set into ``out``; the reports are written at the end.
 
-    ``progress_every``: seconds between two progress lines at least. Raises
+    ``progress_every``: seconds between two progress lines at least. ``shard=(k, n)``: only the cells of
+    shard ``k`` of ``n`` (:func:`cell_keys`; the report counts the others as not run). Raises
     :class:`agents.storage.FolderLockedError` if another process is writing into ``out``. Failed
     cells do not raise: they are in ``store.failures()`` and in the report's ``status``.
     """
     out = Path(out)
     with exclusive_lock(out, "benchmark"):
-        return _run_benchmark(bset, out, resume, workers, ray_address, log, progress_every)
+        return _run_benchmark(bset, out, resume, workers, ray_address, log, progress_every, shard)
 
 
 def _failure(result: BaseException) -> str:
@@ -182,6 +206,7 @@ def _run_benchmark(
     ray_address: str | None,
     log: Callable[[str], None],
     every: float,
+    shard: tuple[int, int] | None = None,
 ) -> ResultsStore:
     from agents.benchmark.report import write_reports
 
@@ -217,7 +242,7 @@ def _run_benchmark(
             for t in bset.tracks
         },
     )
-    where = {"ray_address": ray_address, "workers": workers}  # how this run's cells were distributed
+    where = {"ray_address": ray_address, "workers": workers, "shard": None if shard is None else list(shard)}
     store.set_meta("provenance", [*store.meta("provenance", []), {**provenance(), **where}])
     start = time.perf_counter()
     # 1. the learned controllers of each track, trained (or reused) first
@@ -226,7 +251,7 @@ def _run_benchmark(
         and {(k.split("|")[0], k.split("|")[1], int(k.split("|")[2])): v for k, v in store.meta("runs").items()}
     )
     wanted = [(t, a, s) for t in bset.tracks for a in bset.learned for s in bset.seeds]
-    missing_cells = {(t.name, sc.name, c, s) for t, sc, c, s in cell_keys(bset)} - have
+    missing_cells = {(t.name, sc.name, c, s) for t, sc, c, s in cell_keys(bset, shard)} - have
     needed = [(t, a, s) for t, a, s in wanted if any(k[0] == t.name and k[2] == a and k[3] == s for k in missing_cells)]
     if needed:
         progress_dir = out / "runs" / ".progress"
@@ -270,7 +295,7 @@ def _run_benchmark(
         if store.meta(f"loci:{t.name}") is None:
             store.set_meta(f"loci:{t.name}", _loci(bset, t, runs))
     # 3. the cells not in the store
-    todo = [(t, sc, c, s) for t, sc, c, s in cell_keys(bset) if (t.name, sc.name, c, s) not in have]
+    todo = [(t, sc, c, s) for t, sc, c, s in cell_keys(bset, shard) if (t.name, sc.name, c, s) not in have]
     todo = [x for x in todo if x[2] not in bset.learned or (x[0].name, x[2], x[3]) in runs]
     log(f"benchmark {bset.name}: {len(have)} cells in the store, {len(todo)} to run")
     cell_tasks = [
