@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= results
 
-.PHONY: install test test-fast lint docs benchmark benchmark-full reproduce analyze train clean
+.PHONY: install test test-fast test-cluster lint docs benchmark benchmark-full reproduce analyze train clean
 
 install: $(STAMP)
 
@@ -21,11 +21,15 @@ $(STAMP): pyproject.toml
 ## pytest-xdist worker per core, at most 4 (each test limits torch to one thread).
 PYTEST := $(BIN)/python -m pytest -n auto --maxprocesses 4
 test: $(STAMP)
-	$(PYTEST) --durations=15
+	$(PYTEST) --durations=15 -m "not cluster"
 
 ## The tests without those marked slow (subprocesses, training, anything over a second).
 test-fast: $(STAMP)
-	$(PYTEST) -m "not slow"
+	$(PYTEST) -m "not slow and not cluster"
+
+## The benchmark on a two-node Ray cluster that the test starts on this machine (about a minute).
+test-cluster: $(STAMP)
+	$(BIN)/python -m pytest -m cluster
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
