@@ -11,6 +11,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from agents.learning.distill import (
+    DISTILL_SEED,
     DistillConfig,
     LinearStudent,
     behaviour_cloning,
@@ -56,6 +57,34 @@ class ReadingsExpert:
 
 def _expert() -> ReadingsExpert:
     return ReadingsExpert(np.random.default_rng(0).normal(0.0, 0.05, (4, 12)))
+
+
+def test_a_filtering_experts_labels_of_a_students_flight_are_those_of_the_expert_watching_it() -> None:
+    """DAgger's LQG labels the student's episodes from a filter that is told the torques the plant got:
+    the same labels as an LQG that watches the student fly (predict, then applied(the student's action))."""
+    from agents.controllers import LQGController
+    from flutter_env.vector_env import TwoPlateWingVectorEnv
+
+    kw = {**SENSORS, "flow_speed": 0.2}
+    spec, N, T = HistorySpec(2, 1), 4, 30
+    push = np.full(4, 0.3, dtype=np.float32)  # a student that pushes, far from what the LQG would do
+
+    data, _ = collect(
+        make_expert("lqg", kw), kw, spec, episodes=N, steps=T, student=lambda f: np.tile(push, (len(f), 1)), beta=0.0
+    )
+    env = TwoPlateWingVectorEnv(N, max_episode_steps=T, **kw)
+    obs, _ = env.reset(seed=[DISTILL_SEED + i for i in range(N)])
+    watching, blind = LQGController.from_env(env), LQGController.from_env(env)
+    labels, blind_labels = [], []
+    for t in range(T):
+        labels.append(watching.predict(obs, episode_start=np.full(N, t == 0))[0])
+        blind_labels.append(blind.predict(obs, episode_start=np.full(N, t == 0))[0])
+        watching.applied(np.tile(push, (N, 1)))
+        obs, *_ = env.step(np.tile(push, (N, 1)))
+    want = np.concatenate(labels)
+    assert data.labels.shape == want.shape  # no episode ends within the 30 steps
+    np.testing.assert_allclose(data.labels, want, atol=1e-6)
+    assert np.abs(np.concatenate(blind_labels) - want).max() > 1e-3  # a filter not told would label otherwise
 
 
 @pytest.mark.slow

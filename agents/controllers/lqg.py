@@ -621,6 +621,15 @@ class LQGController:
         """Forget every row's estimate (the next observation starts from the prior mean 0)."""
         self.rows.reset()
 
+    def applied(self, action: ArrayLike) -> None:
+        """Tell the filter that the plant received ``action`` (normalized, one row per row of the last
+        ``predict``) instead of the action that ``predict`` returned: its prediction of the next state is
+        made again with that torque. For a controller that labels another controller's episodes (DAgger)."""
+        if self.rows.posterior is None:
+            raise InvalidParameterError("applied() needs a predict() first")
+        A = np.asarray(action, dtype=float).reshape(self.rows.posterior.shape[0], self.max_torque.size)
+        self.rows.advance(applied_torque(np.clip(A, -1.0, 1.0), self.max_torque))
+
     def __call__(self, observation: ArrayLike) -> np.ndarray:
         return self.predict(observation)[0]
 
@@ -768,6 +777,7 @@ class ScheduledLQGController:
         self.prior: FloatArray | None = None
         self.posterior: FloatArray | None = None
         self._single = False
+        self._which = np.zeros(0, dtype=np.intp)
 
     @classmethod
     def from_env(cls, env: Any, speeds: Sequence[float] | int = 11, **kwargs: Any) -> ScheduledLQGController:
@@ -799,12 +809,25 @@ class ScheduledLQGController:
             action[rows] = a
             prior_next[rows] = post[rows] @ f._A_T + applied_torque(a, self.max_torque) @ f._B_T
         self.posterior, self.prior = post, prior_next
+        self._which = which
         self._single = single
         return (action[0] if single else action), state
 
     def reset(self) -> None:
         """Forget every row's estimate (the next observation starts from the prior mean 0)."""
         self.prior = self.posterior = None
+
+    def applied(self, action: ArrayLike) -> None:
+        """Tell the filter that the plant received ``action`` (normalized, one row per row of the last
+        ``predict``) instead of the action that ``predict`` returned: its prediction of the next state is
+        made again with that torque. For a controller that labels another controller's episodes (DAgger)."""
+        if self.posterior is None:
+            raise InvalidParameterError("applied() needs a predict() first")
+        A = np.asarray(action, dtype=float).reshape(self.posterior.shape[0], self.max_torque.size)
+        torque = applied_torque(np.clip(A, -1.0, 1.0), self.max_torque)
+        for i in np.unique(self._which):
+            rows, f = self._which == i, self._rows[i]
+            self.prior[rows] = self.posterior[rows] @ f._A_T + torque[rows] @ f._B_T
 
     def __call__(self, observation: ArrayLike) -> np.ndarray:
         return self.predict(observation)[0]

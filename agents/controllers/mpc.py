@@ -61,7 +61,7 @@ from agents.controllers.lqg import (
 from agents.controllers.lqr import design_dlqr, design_model
 from agents.controllers.margins import LinearFeedback
 from agents.types import FloatArray
-from flutter_env.errors import ControlDesignError, require
+from flutter_env.errors import ControlDesignError, InvalidParameterError, require
 from flutter_env.plant.config import EnvConfig
 from flutter_env.plant.linear import LinearModel
 from flutter_env.validate import choice, integer, real
@@ -347,6 +347,18 @@ class MPCController:
             self._rows.advance(applied_torque(action, self.max_torque))
         self._last = action.astype(np.float64)
         return (action[0] if single else action), state
+
+    def applied(self, action: ArrayLike) -> None:
+        """Tell the controller that the plant received ``action`` (normalized, one row per row of the last
+        ``predict``) instead of the action that ``predict`` returned: its filter's prediction of the next
+        state is made again with that torque, and the rate bound of the next move counts from it. For a
+        controller that labels another controller's episodes (DAgger)."""
+        if self._last is None:
+            raise InvalidParameterError("applied() needs a predict() first")
+        A = np.clip(np.asarray(action, dtype=float).reshape(self._last.shape), -1.0, 1.0)
+        if self._rows is not None:
+            self._rows.advance(applied_torque(A, self.max_torque))
+        self._last = A
 
     def _new_rows(self, k: int) -> None:
         N, n = self.horizon, self._n

@@ -178,8 +178,12 @@ def collect(
     inputs and the expert's actions at every step of every running episode.
 
     An episode is driven by the expert with probability ``beta`` (drawn per episode from ``seed``),
-    otherwise by ``student`` (a function of the history inputs, (N, d) -> (N, n)). Returns the data and
-    ``{"student_cost", "expert_cost"}``: the mean episode cost of the episodes each drove (``nan`` if none).
+    otherwise by ``student`` (a function of the history inputs, (N, d) -> (N, n)). An expert with an
+    ``applied(action)`` method (the LQG, the scheduled LQG, MPC: their filters predict from the torque
+    applied) is told the action the plant received, so that its labels of the student's episodes are
+    those of the expert watching that flight; H-infinity's controller state depends on the readings only.
+    Returns the data and ``{"student_cost", "expert_cost"}``: the mean episode cost of the episodes each
+    drove (``nan`` if none).
     """
     from flutter_env.vector_env import TwoPlateWingVectorEnv
 
@@ -197,6 +201,8 @@ def collect(
     reset = getattr(expert, "reset", None)
     if callable(reset):
         reset()
+    # a filtering expert (LQG, MPC) is told the action applied where the student flies
+    tell = getattr(expert, "applied", None) if student is not None and not by_expert.all() else None
     start, alive = np.ones(N, dtype=bool), np.ones(N, dtype=bool)
     cost = np.zeros(N)
     feats, labels = [], []
@@ -206,6 +212,8 @@ def collect(
         feats.append(history.features[alive].astype(np.float64))
         labels.append(label[alive].astype(np.float64))
         action = label if student is None else np.where(by_expert[:, None], label, student(history.features))
+        if tell is not None:  # the expert's filter predicts from what the plant got, not from its own label
+            tell(action)
         obs, reward, terminated, truncated, _ = env.step(action)
         history.act(action)
         history.observe(obs)
