@@ -309,23 +309,24 @@ def gust_in(c: np.record, W: np.ndarray, Z: FloatArray) -> None:  # pragma: no c
 
 
 @numba.njit(cache=True, nogil=True)
-def product(T: FloatArray, Z: FloatArray, k_used: int, Y: FloatArray) -> None:  # pragma: no cover (compiled)
-    """``Y = F Z`` over the columns that can be nonzero; ``T`` (k_used, rows of Y, 1 or N) ``F``'s transpose, every
-    wing's or each one's (a wing's last, as in ``Z`` and ``Y``). Each entry's sum in ascending order, whatever N,
-    with the wings the inner loop (which vectorizes)."""
-    n_dyn, N = Y.shape
+def product(T: FloatArray, Z: FloatArray, k_used: int, Y: FloatArray, m0: int) -> None:  # pragma: no cover
+    """Rows ``m0 .. m0 + T.shape[1]`` of ``Y = F Z`` over the columns that can be nonzero; ``T`` (k_used, those
+    rows, 1 or N) ``F``'s transpose, every wing's or each one's (a wing's last, as in ``Z`` and ``Y``). Each
+    entry's sum in ascending order, whatever N, with the wings the inner loop (which vectorizes; ``Y`` is
+    passed whole, as a slice of it would be an array of unknown layout to the compiler)."""
+    N = Y.shape[1]
     each = T.shape[2] > 1
     for k in range(k_used):
-        for m in range(n_dyn):
+        for m in range(T.shape[1]):
             if each:
                 for j in range(N):
                     t = T[k, m, j] * Z[k, j]
-                    Y[m, j] = t if k == 0 else Y[m, j] + t
+                    Y[m0 + m, j] = t if k == 0 else Y[m0 + m, j] + t
             else:
                 f = T[k, m, 0]
                 for j in range(N):
                     t = f * Z[k, j]
-                    Y[m, j] = t if k == 0 else Y[m, j] + t
+                    Y[m0 + m, j] = t if k == 0 else Y[m0 + m, j] + t
 
 
 @numba.njit(cache=True, nogil=True)
@@ -360,12 +361,16 @@ def state_out(c: np.record, Z: FloatArray, Y: FloatArray, terminated: np.ndarray
     for j in range(Z.shape[1]):
         s = 0.0
         failed = False
-        for i in range(c.nx):
+        for i in range(N_STATE):  # [q, q'] (a fixed count, which the compiler unrolls)
             v = Y[yx + i, j]
             Z[i, j] = v
             s += v * v
             if i < N_DOF and (v > limit or v < -limit):
                 failed = True
+        for i in range(N_STATE, c.nx):  # the lag states of aero="unsteady"
+            v = Y[yx + i, j]
+            Z[i, j] = v
+            s += v * v
         terminated[j] = failed or not s <= bound2
     if c.z_tau >= 0:
         for i in range(c.n):
@@ -456,8 +461,8 @@ def inputs(rec: np.ndarray, W: np.ndarray, P: Plant, A: np.ndarray, O: Outputs) 
     actuator_path(c, W, Z, O.cmd)
     gust_in(c, W, Z)
     n_own = P.T.shape[1]
-    product(P.T, Z, c.k_used, O.Y[:n_own])
-    product(P.S, Z, c.k_used, O.Y[n_own:])
+    product(P.T, Z, c.k_used, O.Y, 0)
+    product(P.S, Z, c.k_used, O.Y, n_own)
     torque_out(c, Z, O.Y, O.cmd, O.torque)
     return True
 
