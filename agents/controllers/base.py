@@ -20,7 +20,7 @@ from flutter_env.model import N_STATE
 from flutter_env.plant.config import EnvConfig
 from flutter_env.plant.linear import LinearModel
 
-__all__ = ["ActuatorStates", "OpenLoop", "StateFeedback", "env_config"]
+__all__ = ["ActuatorStates", "OpenLoop", "StateFeedback", "env_config", "episode_starts"]
 
 
 def env_config(env: Any) -> EnvConfig:
@@ -39,7 +39,8 @@ def env_config(env: Any) -> EnvConfig:
     raise InvalidParameterError(f"env must be a TwoPlateWing-v0 environment (or a wrapper of one), got {env!r}")
 
 
-def _starts(episode_start: Any, k: int) -> np.ndarray:
+def episode_starts(episode_start: Any, k: int) -> np.ndarray:
+    """``episode_start`` (None, a bool or a (k,) bool array, as SB3 passes it) as a (k,) bool array."""
     if episode_start is None:
         return np.zeros(k, dtype=bool)
     starts = np.asarray(episode_start, dtype=bool).reshape(-1)
@@ -107,7 +108,7 @@ class ActuatorStates:
     def rows(self, k: int, episode_start: Any = None) -> FloatArray:
         """(k, len(names)) the current actuator states of ``k`` rows; rows starting an episode (and a new
         batch size) at zero."""
-        starts = _starts(episode_start, k)
+        starts = episode_starts(episode_start, k)
         if self.values is None or self.values.shape[0] != k:
             self.values = np.zeros((k, len(self.names)))
             self._rate_out = np.zeros((k, self.n))

@@ -77,8 +77,8 @@ import control
 import numpy as np
 from numpy.typing import ArrayLike
 
-from agents.controllers.base import env_config
-from agents.controllers.lqg import FORCE_NOISE, episode_starts, observation_rows, restart_rows
+from agents.controllers.base import env_config, episode_starts
+from agents.controllers.lqg import FORCE_NOISE, observation_rows, restart_rows
 from agents.controllers.lqr import design_model
 from agents.controllers.margins import DEFAULT_UNCERTAINTY, LinearFeedback, closed_loop_matrix
 from agents.types import ComplexArray, FloatArray

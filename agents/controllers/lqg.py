@@ -106,7 +106,7 @@ import control
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from agents.controllers.base import env_config
+from agents.controllers.base import env_config, episode_starts
 from agents.controllers.lqr import (
     design_dlqr,
     design_model,
@@ -135,7 +135,6 @@ __all__ = [
     "augment",
     "design_augmented_lqr",
     "design_kalman",
-    "episode_starts",
     "observation_rows",
 ]
 
@@ -420,18 +419,6 @@ def observation_rows(observation: ArrayLike, obs_dim: int, p: int) -> tuple[Floa
         raise InvalidParameterError(f"observation must have shape ({obs_dim},) or (n_envs, {obs_dim}), got {obs.shape}")
     Y = obs.reshape(-1, obs_dim)[:, :p]
     return Y, obs.ndim == 1
-
-
-def episode_starts(episode_start: Any, k: int) -> BoolArray:
-    """``episode_start`` (None, a bool or a (k,) bool array, as SB3 passes it) as a (k,) bool array."""
-    if episode_start is None:
-        return np.zeros(k, dtype=bool)
-    starts = np.asarray(episode_start, dtype=bool).reshape(-1)
-    if starts.size == 1:
-        return np.full(k, bool(starts[0]))
-    if starts.shape != (k,):
-        raise InvalidParameterError(f"episode_start must be None, a bool or ({k},) bools, got shape {starts.shape}")
-    return starts
 
 
 def restart_rows(state: FloatArray | None, k: int, n: int, starts: BoolArray) -> FloatArray:

@@ -49,13 +49,12 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike
 
-from agents.controllers.base import env_config
+from agents.controllers.base import env_config, episode_starts
 from agents.controllers.lqg import (
     FORCE_NOISE,
     FilterRows,
     LQGController,
     applied_torque,
-    episode_starts,
     observation_rows,
 )
 from agents.controllers.lqr import design_dlqr, design_model
