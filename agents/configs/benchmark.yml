@@ -99,14 +99,18 @@ sets:
     grid: {speed_factors: [1.5, 3.0], max_torques: [0.2], init_scales: [0.3]}
     learning:
       ppo: {scenario: range, timesteps: 1200000}
-  unsteady:   # the unsteady track at quick size with the classical controllers: PPO's 1.2M steps of the quick
-    # set alone were estimated at ~2 h on the shared 2 cores of its first run (add ppo and its `learning`
-    # entry, `ppo: {scenario: range, timesteps: 1200000}`, on a free machine)
+  unsteady:   # the unsteady track at quick size: every classical controller, PPO and the scheduled ARS
     tracks: [unsteady]
-    controllers: [open_loop, lqr_fixed, lqr, lqg, mpc, hinf]
+    controllers: [open_loop, lqr_fixed, lqr, lqg, lqg_transient, mpc, hinf, ppo, ars]
     seeds: [0]
     episodes: 50
     grid: {speed_factors: [2.0, 3.0, 4.0], max_torques: [0.2], init_scales: [0.05]}
+    learning:
+      ppo: {scenario: range, timesteps: 1200000}
+      ars:
+        timesteps: 6000000
+        tracks:
+          unsteady: {scenario: realistic-scheduled, timesteps: 6000000}
   full:
     tracks: [ideal, sensors, actuator, uncertain, gust, coupled, realistic, unsteady, nonlinear]
     controllers: [open_loop, lqr_fixed, lqr, lqg, lqg_transient, mpc, hinf, ppo, sac, td3, ppo_lstm, ars]
