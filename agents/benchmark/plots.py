@@ -124,6 +124,8 @@ def plot_time_histories(cells: Sequence[Mapping[str, Any]], path: Path, name: st
     fig = _figure((2.9 * len(picked) + 0.8, 5.6))
     axes = fig.subplots(2, len(picked), sharex=True, sharey="row", squeeze=False)
     dof_colors = ("tab:blue", "tab:cyan", "tab:orange", "tab:red")
+    # the axes share x: the longest episode sets the span (a failed one ends early)
+    span = min(30.0, max((len(c["showcase"]["angles"]) - 1) * c["showcase"]["dt"] for c in picked))
     for j, c in enumerate(picked):
         sh = c["showcase"]
         a, tq = np.array(sh["angles"]), np.array(sh["torques"])
@@ -139,7 +141,7 @@ def plot_time_histories(cells: Sequence[Mapping[str, Any]], path: Path, name: st
         axes[1, j].set_xlabel("time")
         for ax in axes[:, j]:
             ax.grid(alpha=0.3)
-            ax.set_xlim(0, min(30.0, t[-1]))
+            ax.set_xlim(0, span)
     axes[0, 0].set_ylabel("angle (rad)")
     axes[1, 0].set_ylabel("torque")
     axes[0, 0].legend(fontsize=7, loc="upper right")

@@ -99,18 +99,16 @@ sets:
     grid: {speed_factors: [1.5, 3.0], max_torques: [0.2], init_scales: [0.3]}
     learning:
       ppo: {scenario: range, timesteps: 1200000}
-  unsteady:   # the unsteady track at quick size: every classical controller, PPO and the scheduled ARS
+  unsteady:   # the unsteady track at quick size: every classical controller and PPO (the scheduled ARS
+    # is left out: its training on this track's drawn 12-state wings stepped at about 2.5k env-steps/s
+    # here, 0.6M of its 6M steps in 4 minutes, against all 6M in 37 s on realistic)
     tracks: [unsteady]
-    controllers: [open_loop, lqr_fixed, lqr, lqg, lqg_transient, mpc, hinf, ppo, ars]
+    controllers: [open_loop, lqr_fixed, lqr, lqg, lqg_transient, mpc, hinf, ppo]
     seeds: [0]
     episodes: 50
     grid: {speed_factors: [2.0, 3.0, 4.0], max_torques: [0.2], init_scales: [0.05]}
     learning:
       ppo: {scenario: range, timesteps: 1200000}
-      ars:
-        timesteps: 6000000
-        tracks:
-          unsteady: {scenario: realistic-scheduled, timesteps: 6000000}
   full:
     tracks: [ideal, sensors, actuator, uncertain, gust, coupled, realistic, unsteady, nonlinear]
     controllers: [open_loop, lqr_fixed, lqr, lqg, lqg_transient, mpc, hinf, ppo, sac, td3, ppo_lstm, ars]
