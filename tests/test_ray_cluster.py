@@ -42,6 +42,14 @@ sets:
 """
 
 
+def _ephemeral_low() -> int:
+    """The lowest port the OS hands out for port 0 (Linux: ip_local_port_range; 32768 elsewhere)."""
+    try:
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
+
+
 def _free_ports(n: int) -> list[int]:
     socks = []
     for _ in range(n):
@@ -93,7 +101,10 @@ def _cluster() -> Iterator[tuple[str, Path]]:
 
     def node(name: str, *args: str) -> None:
         log = (base / f"{name}.log").open("w")
-        wlo = 20000 + head_port % 1000 * 20 + 200 * len(procs)  # each node its own range of worker ports
+        # each node its own range of worker ports, outside the OS's ephemeral range (below it, or
+        # above Linux's usual top 60999), which the other ports (port 0 picks) come from
+        low = _ephemeral_low()
+        wlo = (low - 400 if low >= 10400 else 61000) + 200 * len(procs)
         common = [
             "--block",
             "--num-cpus=1",
