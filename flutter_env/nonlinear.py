@@ -109,7 +109,7 @@ from numpy.typing import ArrayLike, NDArray
 from flutter_env import _nonlinear_generated as _gen
 from flutter_env.errors import InvalidParameterError, ParameterTypeError
 from flutter_env.model import DOF_NAMES, N_DOF, N_STATE, StateSpace, plunge_sign
-from flutter_env.params import WingParams
+from flutter_env.params import WingParams, stacked_fields
 from flutter_env.validate import choice, integer, real
 
 __all__ = [
@@ -398,9 +398,7 @@ def exponential_matrices(params: WingParams | Sequence[WingParams], u: ArrayLike
     else:
         wings = [params] if isinstance(params, WingParams) else list(params)
         uu = np.ascontiguousarray(np.broadcast_to(np.asarray(u, dtype=float), (len(wings),)))
-        table = {n: np.array([getattr(p, n) for p in wings], dtype=float) for n in WingParams.names()}
-        table["aero"] = wings[0].aero
-        F = first_order_columns(table, uu, DOF_NAMES).transpose(2, 0, 1)  # (N, 8, 13)
+        F = first_order_columns(stacked_fields(wings), uu, DOF_NAMES).transpose(2, 0, 1)  # (N, 8, 13)
     E, P = discretize(F[:, :, :N_STATE], F[:, :, N_STATE:], 0.5 * h)
     cols = lambda X: np.ascontiguousarray(X.transpose(1, 2, 0))  # noqa: E731  (the wings last)
     return ExponentialMatrices(cols(E), cols(P), cols(F[:, N_DOF:, :N_STATE]), cols(F[:, N_DOF:, N_STATE:]))

@@ -36,6 +36,7 @@ __all__ = [
     "WingParams",
     "from_dimensional",
     "get_preset",
+    "stacked_fields",
     "valid_wings",
 ]
 
@@ -469,3 +470,17 @@ def from_dimensional(
         aero=aero,
     )
     return DimensionalScales(params, omega0, l1v, v["k0"])
+
+
+def stacked_fields(wings: list[WingParams], table: NDArray[np.float64] | None = None) -> dict[str, Any]:
+    """The fields of ``wings`` as arrays ``(k,)``, one entry per wing, the form
+    :func:`flutter_env.model.first_order_columns` takes; ``table`` ``(k, len(WingParams.names()))`` their
+    numeric fields if already at hand. ``aero`` and ``unsteady`` are the first wing's (the draws of
+    :mod:`flutter_env.uncertainty` change numeric fields only)."""
+    names = WingParams.names()
+    if table is None:
+        table = np.array([[getattr(p, n) for n in names] for p in wings], dtype=float).reshape(len(wings), len(names))
+    out: dict[str, Any] = {n: table[:, j] for j, n in enumerate(names)}
+    out["aero"] = wings[0].aero
+    out["unsteady"] = wings[0].unsteady
+    return out

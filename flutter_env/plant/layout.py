@@ -29,15 +29,13 @@ termination) is :mod:`flutter_env.plant.step`.
 
 from __future__ import annotations
 
-import operator
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from flutter_env.arrays import FloatArray
 from flutter_env.model import N_DOF, StateSpace, discretize, state_space
-from flutter_env.params import WingParams
+from flutter_env.params import WingParams, stacked_fields
 from flutter_env.plant.actuators import lagged_state_space
 from flutter_env.plant.config import EnvConfig
 from flutter_env.plant.sensors import output_matrices
@@ -132,18 +130,6 @@ class Blocks:
     Dw: FloatArray
 
 
-def _stacked(params: list[WingParams], table: FloatArray | None = None) -> dict[str, Any]:
-    """The fields of ``params`` as arrays (k,); ``table`` (k, 15) their numeric fields if already at hand."""
-    names = WingParams.names()
-    if table is None:
-        get = operator.attrgetter(*names)
-        table = np.array([get(p) for p in params], dtype=float).reshape(len(params), len(names))
-    out: dict[str, Any] = {n: table[:, j] for j, n in enumerate(names)}
-    out["aero"] = params[0].aero
-    out["unsteady"] = params[0].unsteady  # (every wing's: the draws change numeric fields only)
-    return out
-
-
 def _first_order_columns(
     cfg: EnvConfig, params: list[WingParams], u: float | FloatArray, table: FloatArray | None
 ) -> FloatArray:
@@ -151,7 +137,7 @@ def _first_order_columns(
     from flutter_env.model import check_flow_speed, first_order_columns
 
     return first_order_columns(
-        _stacked(params, table), np.broadcast_to(check_flow_speed(u), (len(params),)), cfg.actuated
+        stacked_fields(params, table), np.broadcast_to(check_flow_speed(u), (len(params),)), cfg.actuated
     )
 
 
