@@ -476,3 +476,26 @@ def test_noisy_episodes_draw_their_keys_after_the_starts_and_quiet_ones_none() -
     np.testing.assert_array_equal(Zq, Zn)
     assert not kq.any() and len(set(kn.tolist())) == len(kn)
     assert a.random() != b.random()  # (the noisy block took the keys from the generator)
+
+
+def test_command_path_is_the_envs_actuator_path_and_refuses_faults() -> None:
+    from flutter_env.errors import InvalidParameterError
+    from flutter_env.plant.batch import CommandPath
+    from flutter_env.plant.kernel import Kernel
+
+    actuator = {"rate_limit": 0.5, "delay": 2}
+    env = gym.make("TwoPlateWing-v0", actuator=actuator, flow_speed=1.0)
+    path = CommandPath(Kernel(env.unwrapped.config), 1)
+    env.reset(seed=3)
+    actions = np.random.default_rng(0).uniform(-1.5, 1.5, (30, 4)).astype(np.float32)
+    for k, a in enumerate(actions):
+        cmd, v = path.step(a[None])
+        _, _, _, _, info = env.step(a)
+        np.testing.assert_array_equal(cmd[0], info["torque_command"])
+        np.testing.assert_array_equal(v[0], info["torque"])  # (no lag: the applied torque is the input)
+        newest_first = actions[max(k - 1, 0) : k + 1][::-1] if k else actions[:1]
+        pending = path.pending()[0].reshape(2, 4)[: len(newest_first)]
+        np.testing.assert_allclose(pending, env.unwrapped.config.max_torque * np.clip(newest_first, -1, 1), atol=1e-15)
+    faulted = gym.make("TwoPlateWing-v0", faults={"actuator": "phi1", "kind": "stuck", "at": 1.0})
+    with pytest.raises(InvalidParameterError, match="faults"):
+        CommandPath(Kernel(faulted.unwrapped.config), 1)

@@ -17,7 +17,9 @@ from numpy.typing import ArrayLike
 from agents.types import FloatArray
 from flutter_env.errors import ControlDesignError, InvalidParameterError
 from flutter_env.model import N_STATE
+from flutter_env.plant.batch import CommandPath
 from flutter_env.plant.config import EnvConfig
+from flutter_env.plant.kernel import Kernel
 from flutter_env.plant.linear import LinearModel
 
 __all__ = ["ActuatorStates", "OpenLoop", "StateFeedback", "env_config", "episode_starts"]
@@ -86,19 +88,18 @@ class ActuatorStates:
         self.n, self.delay = n, d
         self.lag = bool(config.lag)
         self.held_v = any(x.startswith("held_v_") for x in names)
+        self._kernel = Kernel(config)
         Ad, Bd = model.discrete.Ad, model.discrete.Bd
         t = slice(N_STATE, N_STATE + n)
         oldest = len(model.state_names) - n
         self._A_tt = np.ascontiguousarray(Ad[t, t]) if self.lag else np.zeros((0, 0))
         self._B_tv = (np.ascontiguousarray(Ad[t, oldest:] if d else Bd[t])) if self.lag else np.zeros((0, 0))
-        rate = config.rate_limit
-        self._rate_step = None if rate is None else np.asarray(rate, dtype=float) * config.dt
         self.max_torque = np.asarray(config.max_torque, dtype=float)
         idx = np.arange(N_STATE, len(model.state_names))
         self._A = np.ascontiguousarray(Ad[np.ix_(idx, idx)])
         self._B = np.ascontiguousarray(Bd[idx])
         self.values: FloatArray | None = None
-        self._rate_out: FloatArray | None = None
+        self._path: CommandPath | None = None
 
     def linear(self) -> tuple[FloatArray, FloatArray]:
         """``(A_s, B_s)``: ``s+ = A_s s + B_s tau_cmd`` of the model's actuator rows (exact while the rate limit
@@ -111,34 +112,25 @@ class ActuatorStates:
         starts = episode_starts(episode_start, k)
         if self.values is None or self.values.shape[0] != k:
             self.values = np.zeros((k, len(self.names)))
-            self._rate_out = np.zeros((k, self.n))
+            self._path = CommandPath(self._kernel, k)
         elif starts.any():
             self.values[starts] = 0.0
-            assert self._rate_out is not None
-            self._rate_out[starts] = 0.0
+            assert self._path is not None
+            self._path.restart(starts)
         return self.values
 
     def advance(self, action: ArrayLike) -> None:
-        """One step of every row with the (k, n) actions sent (normalized, as the env receives them)."""
+        """One step of every row with the (k, n) actions sent (normalized, as the env receives them): the
+        inputs ``v`` and the delay line from the plant's own command path
+        (:class:`~flutter_env.plant.batch.CommandPath`), the lag by the model's rows."""
         if self.values is None:
             raise InvalidParameterError("ActuatorStates.advance before rows(): no row has started")
-        assert self._rate_out is not None
-        cmd = self.max_torque * np.clip(np.asarray(action, dtype=np.float32).astype(np.float64), -1.0, 1.0)
-        cmd = cmd.reshape(self.values.shape[0], self.n)
-        n, d, vals = self.n, self.delay, self.values
-        nt = n * self.lag
-        nh = n * self.held_v
-        delays = vals[:, nt + nh :]
-        c = delays[:, (d - 1) * n :].copy() if d else cmd
-        if d:  # newest first: every slot moves one on, the command enters the first
-            delays[:, n:] = delays[:, : (d - 1) * n].copy()
-            delays[:, :n] = cmd
-        if self._rate_step is not None:
-            p = self._rate_out
-            v = p + np.minimum(np.maximum(c - p, -self._rate_step), self._rate_step)
-            self._rate_out = v
-        else:
-            v = c
+        assert self._path is not None
+        vals = self.values
+        k = vals.shape[0]
+        _, v = self._path.step(np.asarray(action, dtype=np.float32).reshape(k, self.n))
+        nt, nh = self.n * self.lag, self.n * self.held_v
+        vals[:, nt + nh :] = self._path.pending()
         if self.lag:
             vals[:, :nt] = vals[:, :nt] @ self._A_tt.T + v @ self._B_tv.T
         if self.held_v:
@@ -147,7 +139,7 @@ class ActuatorStates:
     def reset(self) -> None:
         """Every row back to zero (at the next :meth:`rows`)."""
         self.values = None
-        self._rate_out = None
+        self._path = None
 
 
 class StateFeedback:

@@ -23,8 +23,11 @@ from flutter_env.plant.starts import EpisodeStarts, fault_step, observed_speeds
 from flutter_env.plant.step import (
     Outputs,
     Plant,
+    actions_in,
+    actuator_path,
     columns_into,
     entry_point,
+    fresh_columns,
     inputs,
     observe,
     outputs_nonlinear,
@@ -33,7 +36,7 @@ from flutter_env.plant.step import (
     wings,
 )
 
-__all__ = ["WingBatch", "check_actions", "object_array", "transposed"]
+__all__ = ["CommandPath", "WingBatch", "check_actions", "object_array", "transposed"]
 
 
 class WingBatch:
@@ -73,6 +76,9 @@ class WingBatch:
         self._every = np.arange(N)
         self._fresh = np.zeros((), dtype=self.wings.dtype)  # a wing's record at a start
         self._compiled: dict[tuple[Any, ...], Any] = {}  # the step's machine code per function and types
+        self._nominal_entry = object_array([cfg.params])  # (every started wing's where none is drawn or given)
+        self._Cx0 = self._nominal_Cx()
+        self._config = kernel.record[0]
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -113,8 +119,11 @@ class WingBatch:
                     explicit[row] = True
                     built = None
         u_obs = observed_speeds(u, starts.bias)
-        entries = object_array(list(params) if params is not None else [cfg.params] * len(idx))
-        own = params is not None or bool((u_obs != cfg.flow_speed[0]).any() or (u != cfg.flow_speed[0]).any())
+        entries = object_array(list(params)) if params is not None else np.broadcast_to(self._nominal_entry, len(idx))
+        own = params is not None or (
+            (cfg.sampled or starts.bias is not None or options is not None)
+            and bool((u_obs != cfg.flow_speed[0]).any() or (u != cfg.flow_speed[0]).any())
+        )
         if own or self.own:
             self._own_matrices(idx, u, entries, u_obs, built)
         self.params[idx] = entries
@@ -124,11 +133,8 @@ class WingBatch:
         if kernel.nonlinear and self.own:
             self._own_exponential(idx, u, entries)
         self.u[idx], self.u_obs[idx] = u, u_obs
-        idx = np.asarray(idx, dtype=np.intp)
-        Z = self.plant.Z
-        Z[:, idx] = 0.0
-        Z[: cfg.n_x, idx] = x0.T
-        Z[L.z_one, idx] = 1.0
+        idx = np.ascontiguousarray(idx, dtype=np.intp)
+        fresh_columns(self.plant.Z, idx, x0, L.z_one)
         W[idx] = self._fresh  # (every field zero: delay line, rate limiter, step count, ...)
         if isinstance(cfg.gust, OneMinusCosineGust):
             W["cosine"][idx] = starts.gust_params
@@ -141,10 +147,10 @@ class WingBatch:
             t = starts.fault_times[:, 0] if starts.fault_times is not None else np.full(len(idx), cfg.faults[0].at[0])
             self.fault_time[idx] = t
             W["fault_step"][idx] = [fault_step(float(v), cfg.dt) for v in t]
-        Cx = self.Cx[idx] if self.Cx is not None else self._nominal_Cx()
+        Cx = self.Cx[idx] if self.Cx is not None else self._Cx0
         rows = np.ascontiguousarray(kernel.reset_channels(x0, Cx, u_obs).T)
         obs = np.empty((len(idx), cfg.obs_dim), dtype=np.float32)
-        observe(kernel.record[0], W, idx, rows, obs)
+        self._call(observe, idx.flags.writeable, self._config, W, idx, rows, obs)
         info = {"x0": x0, "u": u, "u_obs": u_obs, "params": params, "explicit_params": explicit, "channels": rows}
         return obs, info
 
@@ -169,7 +175,7 @@ class WingBatch:
         if not self.own:
             self.plant = self.plant._replace(T=np.repeat(self.plant.T, self.N, axis=2))
             if kernel.cx_varies:
-                self.Cx = np.repeat(self._nominal_Cx()[None], self.N, axis=0)
+                self.Cx = np.repeat(self._Cx0[None], self.N, axis=0)
             self.own = True
         columns_into(self.plant.T, idx, rows)
         if Cx is not None and self.Cx is not None:
@@ -208,7 +214,7 @@ class WingBatch:
         """One step of every wing from the actions ``A`` (N, n) (of :func:`check_actions`); the results are :attr:`out`.
         A non-finite action raises before anything is done."""
         kernel, W = self.kernel, self.wings
-        self.out = out = Outputs.empty(*self._sizes)
+        self.out = out = Outputs.empty(*self._sizes, self.plant.Z)
         kinds = (A.dtype, A.flags.c_contiguous, A.flags.writeable, self.own)  # (the types that vary)
         if not kernel.nonlinear:
             if not self._call(step_linear, kinds, kernel.record, W, self.plant, A, self._every, out):
@@ -241,6 +247,56 @@ class WingBatch:
     def states(self) -> FloatArray:
         """(N, nx) the wings' current states (a view): ``[q, q']``, then the lag states of ``aero="unsteady"``."""
         return self.plant.Z[: self.kernel.cfg.n_x].T
+
+
+class CommandPath:
+    """The path of ``k`` rows' actions to the actuator inputs, run outside an environment by the functions
+    every env step runs: :func:`~flutter_env.plant.step.actions_in` (``tau_cmd = max_torque clip(a, -1, 1)``)
+    and :func:`~flutter_env.plant.step.actuator_path` (delay line, rate limit).
+
+    For controllers that compute the actuator states from the commands they sent
+    (:class:`agents.controllers.base.ActuatorStates`): a new element of the actuator path is then theirs
+    too. A fault is not run (its time and kind are the episode's draw, unknown outside the env): a
+    configuration with ``faults`` is refused. Every row starts at zero, as an episode does.
+    """
+
+    def __init__(self, kernel: Kernel, k: int) -> None:
+        if kernel.cfg.faults:
+            raise InvalidParameterError("CommandPath: a faulted actuator's path is the episode's draw (faults=...)")
+        L = kernel.layout
+        self.n, self.delay = kernel.cfg.n_act, kernel.cfg.delay
+        self._c = kernel.record[0]
+        self._v = L.z_v if L.pipeline else None
+        self.wings = wings(kernel.record, k)
+        self._Z = np.zeros((L.z_dim, k))
+
+    def step(self, actions: Any) -> tuple[FloatArray, FloatArray]:
+        """One step of every row from its actions (k, n) (normalized, as the env receives them): ``(cmd, v)``,
+        the commanded torques and the actuator inputs (each (k, n); ``v`` is ``cmd`` without an actuator path)."""
+        k = self.wings.shape[0]
+        A = check_actions(actions, (k, self.n))
+        if not np.isfinite(A).all():
+            raise _not_finite(A)
+        cmd = np.empty((self.n, k))
+        actions_in(self._c, np.ascontiguousarray(A), self._Z, cmd)
+        actuator_path(self._c, self.wings, self._Z, cmd)
+        self.wings["steps"] += 1
+        return cmd.T.copy(), (self._Z[self._v].T.copy() if self._v is not None else cmd.T.copy())
+
+    def pending(self) -> FloatArray:
+        """(k, delay n) the commands of the delay line not yet applied, newest first (the last step's first)."""
+        k, d, n = self.wings.shape[0], self.delay, self.n
+        if d == 0:
+            return np.zeros((k, 0))
+        last = self.wings["steps"] - 1  # (the slot of step s is s % d)
+        slots = (last[:, None] - np.arange(d)[None, :]) % d
+        ring = self.wings["ring"]  # (k, d, n)
+        return np.take_along_axis(ring, slots[:, :, None], axis=1).reshape(k, d * n)  # (zeros before the first)
+
+    def restart(self, rows: NDArray[np.bool_]) -> None:
+        """The rows ``rows`` (a (k,) mask) back to an episode's start (nothing sent yet)."""
+        self.wings[rows] = np.zeros((), dtype=self.wings.dtype)
+        self._Z[:, rows] = 0.0
 
 
 def transposed(F: FloatArray, k_used: int) -> FloatArray:

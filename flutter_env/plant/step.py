@@ -183,6 +183,10 @@ def wings(rec: np.ndarray, N: int) -> np.ndarray:
     return np.zeros(N, dtype=wings_dtype(rec))
 
 
+#: The bytes of a memory page (of the address bits that 4K aliasing compares).
+PAGE = 4096
+
+
 class Outputs(NamedTuple):
     """A step's results, a wing a column (or row), made anew for every step (so that a step's views stay valid)."""
 
@@ -194,9 +198,20 @@ class Outputs(NamedTuple):
     terminated: np.ndarray  # (N,) bool
 
     @staticmethod
-    def empty(n: int, obs_dim: int, n_dyn: int, N: int) -> Outputs:
-        """New outputs of N wings (``n`` actuators): one block for the float64 ones, views of it."""
-        block = np.empty((n_dyn + 2 * n + 2, N))
+    def empty(n: int, obs_dim: int, n_dyn: int, N: int, apart: np.ndarray | None = None) -> Outputs:
+        """New outputs of N wings (``n`` actuators): one block for the float64 ones, views of it.
+
+        ``apart``: an array (``Z``) whose rows the step reads while it writes the block's: the block starts
+        half a page from it in the address's last 12 bits, so that no load of one waits on a store to the
+        other at the same page offset ("4K aliasing"; with ``N`` a multiple of 512 every row of both has
+        the same page offset, and a block allocated beside ``Z`` lands 16 bytes from it: the step ran at
+        0.6 of its speed)."""
+        rows = n_dyn + 2 * n + 2
+        raw = np.empty(rows * N + PAGE // 8)
+        shift = 0
+        if apart is not None:
+            shift = ((PAGE // 2 - (raw.ctypes.data - apart.ctypes.data)) % PAGE) // 8
+        block = raw[shift : shift + rows * N].reshape(rows, N)
         e = n_dyn + n
         return Outputs(
             np.empty((N, obs_dim), dtype=np.float32),
@@ -337,6 +352,17 @@ def columns_into(dst: FloatArray, idx: np.ndarray, src: FloatArray) -> None:  # 
         for m in range(dst.shape[1]):
             for r in range(idx.shape[0]):
                 dst[k, m, idx[r]] = src[k, m, r]
+
+
+@numba.njit(cache=True, nogil=True)
+def fresh_columns(Z: FloatArray, idx: np.ndarray, x0: FloatArray, one: int) -> None:  # pragma: no cover (compiled)
+    """The columns ``idx`` of ``Z`` at new episodes: the states ``x0[r]`` (len(idx), nx), then zeros (nothing
+    held, no gust) but the constant row ``one``."""
+    for r in range(idx.shape[0]):
+        j = idx[r]
+        for i in range(Z.shape[0]):
+            Z[i, j] = x0[r, i] if i < x0.shape[1] else 0.0
+        Z[one, j] = 1.0
 
 
 @numba.njit(cache=True, nogil=True)
