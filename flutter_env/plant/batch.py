@@ -76,6 +76,7 @@ class WingBatch:
         self._every = np.arange(N)
         self._fresh = np.zeros((), dtype=self.wings.dtype)  # a wing's record at a start
         self._compiled: dict[tuple[Any, ...], Any] = {}  # the step's machine code per function and types
+        self._dryden: dict[float, FloatArray] = {}  # the Dryden filters' coefficients (a wing's row) per speed
         self._nominal_entry = object_array([cfg.params])  # (every started wing's where none is drawn or given)
         self._Cx0 = self._nominal_Cx()
         self._config = kernel.record[0]
@@ -119,7 +120,11 @@ class WingBatch:
                     explicit[row] = True
                     built = None
         u_obs = observed_speeds(u, starts.bias)
-        entries = object_array(list(params)) if params is not None else np.broadcast_to(self._nominal_entry, len(idx))
+        if params is None:
+            entries = np.broadcast_to(self._nominal_entry, len(idx))
+        else:
+            drawn = isinstance(params, np.ndarray) and params.dtype == object  # (an object array from Prefetch)
+            entries = params if drawn else object_array(list(params))
         own = params is not None or (
             (cfg.sampled or starts.bias is not None or options is not None)
             and bool((u_obs != cfg.flow_speed[0]).any() or (u != cfg.flow_speed[0]).any())
@@ -205,7 +210,12 @@ class WingBatch:
             assert d is not None and normals is not None
             at = idx if len(speeds) == 1 else idx[u == speed]
             n = normals if len(speeds) == 1 else normals[u == speed]
-            W["dryden"][at] = np.concatenate([d.c, d.Phi.ravel(), d.L.ravel()])
+            coefficients = self._dryden.get(float(speed))
+            if coefficients is None:
+                if len(self._dryden) >= 64:
+                    self._dryden.clear()
+                coefficients = self._dryden[float(speed)] = np.concatenate([d.c, d.Phi.ravel(), d.L.ravel()])
+            W["dryden"][at] = coefficients
             (l00, l01), (l10, l11) = d.L0.tolist()
             W["gust"][at] = np.stack([l00 * n[:, 0] + l01 * n[:, 1], l10 * n[:, 0] + l11 * n[:, 1]], axis=1)
 

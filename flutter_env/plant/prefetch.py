@@ -19,7 +19,7 @@ from flutter_env.arrays import FloatArray
 from flutter_env.plant.batch import object_array, transposed
 from flutter_env.plant.kernel import Kernel
 from flutter_env.plant.starts import EpisodeStarts, episode_starts, observed_speeds
-from flutter_env.plant.step import columns_into
+from flutter_env.plant.step import columns_into, columns_of
 
 __all__ = ["Prefetch"]
 
@@ -80,4 +80,4 @@ class Prefetch:
         starts = EpisodeStarts(**self._absent, **{name: store[idx] for name, store in self.fields.items()})
         self.episode[idx] = -1
         self.taken += len(idx)
-        return starts, (np.take(self.T, idx, axis=2), self.Cx[idx] if self.Cx is not None else None)
+        return starts, (columns_of(self.T, idx), self.Cx[idx] if self.Cx is not None else None)

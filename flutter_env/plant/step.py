@@ -355,6 +355,18 @@ def columns_into(dst: FloatArray, idx: np.ndarray, src: FloatArray) -> None:  # 
 
 
 @numba.njit(cache=True, nogil=True)
+def columns_of(src: FloatArray, idx: np.ndarray) -> FloatArray:  # pragma: no cover (compiled)
+    """``src[:, :, idx]`` (the step matrices of the wings ``idx``; numpy's ``take`` of a last axis costs several
+    times as much)."""
+    out = np.empty((src.shape[0], src.shape[1], idx.shape[0]))
+    for k in range(src.shape[0]):
+        for m in range(src.shape[1]):
+            for r in range(idx.shape[0]):
+                out[k, m, r] = src[k, m, idx[r]]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
 def fresh_columns(Z: FloatArray, idx: np.ndarray, x0: FloatArray, one: int) -> None:  # pragma: no cover (compiled)
     """The columns ``idx`` of ``Z`` at new episodes: the states ``x0[r]`` (len(idx), nx), then zeros (nothing
     held, no gust) but the constant row ``one``."""
