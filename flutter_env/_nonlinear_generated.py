@@ -9,6 +9,10 @@ The unlinearized equations of motion ``M(q) q'' = f(q, q', tau, w, u)`` of the t
 of the energy. The same printed body serves ``rhs_scalar``, ``rk4_scalar``, ``energy_scalar``
 (floats, ``math`` functions bound as locals) and ``rhs_batch``, ``rk4_batch``, ``energy_batch``
 (numpy arrays with a leading batch axis).
+
+The functions ending in ``_unsteady`` are those of the unsteady lift (``aero="unsteady"``): the
+state ``x = [q, q', zeta1_1, zeta1_2, zeta2_1, zeta2_2]`` (12) with the lag states of Wagner's
+function; ``rhs_scalar``, ``rhs_batch`` and ``rk4_batch`` take ``unsteady=True`` for them.
 """
 
 import math
@@ -18,11 +22,12 @@ import numpy as np
 SYMPY_VERSION = '1.14.0'
 #: The parameters of :func:`constants`, in order.
 PARAMS = ('l', 'a', 'b', 'gamma1', 'gamma2', 'xi', 'chi', 'c1', 'c2', 'd1', 'd2', 'k1', 'k2', 'g1', 'g2', 'sigma',
-    'kappa1', 'kappa2', 'kappa3', 'kappa4', 'delta1', 'delta2', 'delta3', 'delta4', 'alpha_s',)
+    'kappa1', 'kappa2', 'kappa3', 'kappa4', 'delta1', 'delta2', 'delta3', 'delta4', 'alpha_s', 'lag_A1', 'lag_A2',
+    'lag_b1', 'lag_b2', 'x_w',)
 
 
 def constants(l, a, b, gamma1, gamma2, xi, chi, c1, c2, d1, d2, k1, k2, g1, g2, sigma, kappa1, kappa2, kappa3, kappa4,
-        delta1, delta2, delta3, delta4, alpha_s):
+        delta1, delta2, delta3, delta4, alpha_s, lag_A1, lag_A2, lag_b1, lag_b2, x_w):
     """The constant tuples ``(K_rhs, K_energy)`` of one wing (floats) or of a batch (arrays)."""
     K0 = (0.5)*(a - b)
     K1 = l*(a - b)
@@ -56,8 +61,12 @@ def constants(l, a, b, gamma1, gamma2, xi, chi, c1, c2, d1, d2, k1, k2, g1, g2, 
     K29 = (0.5)*g1
     K30 = (0.25)*g2*kappa4
     K31 = (0.5)*g2
+    K32 = lag_A1 + lag_A2 - 1
+    K33 = 2.0*lag_b1/(a + b)
+    K34 = 2.0*lag_b2/(a + b)
     K_rhs = (K0, K1, K2, K3, K4, K5, K6, K7, K8, K9, K10, K11, K12, K13, K14, K15, K16, K17, K18, K19, gamma1, gamma2,
-        c1, c2, d1, d2, k1, k2, g1, g2, sigma, delta1, delta2, delta3, delta4, alpha_s,)
+        c1, c2, d1, d2, k1, k2, g1, g2, sigma, delta1, delta2, delta3, delta4, alpha_s, K32, K33, K34, lag_A1, lag_A2,
+        x_w,)
     K_energy = (K0, K1, K4, K5, K20, K21, K22, K23, K24, K25, K26, K27, K28, K29, K30, K31, delta1, delta2, delta3,
         delta4,)
     return K_rhs, K_energy
@@ -67,7 +76,7 @@ def _rhs_scalar(phi1, phi2, theta1, theta2, dphi1, dphi2, dtheta1, dtheta2, tau1
         stall, freeplay, cubic, sin=math.sin, cos=math.cos, sqrt=math.sqrt, tanh=math.tanh, maximum=max, minimum=min):
     """x' = [q', M(q)^-1 f] of Lagrange's equations (8), over floats."""
     (K0, K1, K2, K3, K4, K5, K6, K7, K8, K9, K10, K11, K12, K13, K14, K15, K16, K17, K18, K19, gamma1, gamma2, c1, c2,
-        d1, d2, k1, k2, g1, g2, sigma, delta1, delta2, delta3, delta4, alpha_s,) = K
+        d1, d2, k1, k2, g1, g2, sigma, delta1, delta2, delta3, delta4, alpha_s, _k, _k, _k, _k, _k, _k,) = K
     s_phi1 = sin(phi1)
     s_phi2 = sin(phi2)
     s_theta1 = sin(theta1)
@@ -183,7 +192,7 @@ def _rhs_components(phi1, phi2, theta1, theta2, dphi1, dphi2, dtheta1, dtheta2, 
         minimum=np.minimum):
     """x' = [q', M(q)^-1 f] of Lagrange's equations (8), over arrays."""
     (K0, K1, K2, K3, K4, K5, K6, K7, K8, K9, K10, K11, K12, K13, K14, K15, K16, K17, K18, K19, gamma1, gamma2, c1, c2,
-        d1, d2, k1, k2, g1, g2, sigma, delta1, delta2, delta3, delta4, alpha_s,) = K
+        d1, d2, k1, k2, g1, g2, sigma, delta1, delta2, delta3, delta4, alpha_s, _k, _k, _k, _k, _k, _k,) = K
     s_phi1 = sin(phi1)
     s_phi2 = sin(phi2)
     s_theta1 = sin(theta1)
@@ -298,7 +307,7 @@ def rk4_scalar(x, tau, w, u, ru, K, stall, freeplay, cubic, h, n, sin=math.sin, 
         tanh=math.tanh, maximum=max, minimum=min):
     """``n`` classical RK4 steps of length ``h`` of one wing, ``tau`` and ``w`` held; 8 floats."""
     (K0, K1, K2, K3, K4, K5, K6, K7, K8, K9, K10, K11, K12, K13, K14, K15, K16, K17, K18, K19, gamma1, gamma2, c1, c2,
-        d1, d2, k1, k2, g1, g2, sigma, delta1, delta2, delta3, delta4, alpha_s,) = K
+        d1, d2, k1, k2, g1, g2, sigma, delta1, delta2, delta3, delta4, alpha_s, _k, _k, _k, _k, _k, _k,) = K
     tau1, tau2, tau3, tau4 = tau
     (S0, S1, S2, S3, S4, S5, S6, S7,) = x
     h2 = 0.5 * h
@@ -698,7 +707,8 @@ def make_rk4_columns(stall, freeplay, cubic, per_wing, sin, cos, sqrt, tanh, max
         out[:, :] = X
         if not per_wing:
             (K0, K1, K2, K3, K4, K5, K6, K7, K8, K9, K10, K11, K12, K13, K14, K15, K16, K17, K18, K19, gamma1, gamma2,
-                c1, c2, d1, d2, k1, k2, g1, g2, sigma, delta1, delta2, delta3, delta4, alpha_s,) = K
+                c1, c2, d1, d2, k1, k2, g1, g2, sigma, delta1, delta2, delta3, delta4, alpha_s, _k, _k, _k, _k, _k,
+                _k,) = K
         for _ in range(n):
             for r in range(X.shape[1]):
                 if per_wing:
@@ -1136,19 +1146,20 @@ def make_rk4_columns(stall, freeplay, cubic, per_wing, sin, cos, sqrt, tanh, max
 def make_lawson_columns(stall, freeplay, cubic, per_wing, own, sin, cos, sqrt, tanh, maximum, minimum):
     """``lawson_columns(X, TAU, W, U, RU, K, E, P, A, BG, h, n, out)`` for these flags and functions."""
     def lawson_columns(X, TAU, W, U, RU, K, E, P, A, BG, h, n, out):
-        """``n`` exponential RK4 steps (Lawson) of length ``h`` of each column of ``X`` ``(8, N)`` into ``out``.
-
-        ``TAU``, ``W``, ``U``, ``RU``, ``K`` as in ``rk4_columns``; ``E`` ``(8, 8, M)`` =
-        ``e^(A h/2)``, ``P`` ``(8, 5, M)`` its zero-order hold of ``[B, G]``, ``A`` ``(4, 8, M)``
-        and ``BG`` ``(4, 5, M)`` the bottom rows of ``A`` and ``[B, G]`` of the linearization at
-        rest: ``M = N`` with ``own`` (each wing's), else 1. Exact for the linear equations.
+        """``n`` exponential RK4 steps (Lawson) of length ``h`` of each column of ``X`` ``(8, N)``
+        into ``out``. ``TAU``, ``W``, ``U``, ``RU``, ``K`` as in ``rk4_columns``; ``E``
+        ``(8, 8, M)`` = ``e^(A h/2)``, ``P`` ``(8, 5, M)`` its zero-order hold of ``[B, G]``,
+        ``A`` ``(4, 8, M)`` and ``BG`` ``(4, 5, M)`` the bottom rows of ``A`` and
+        ``[B, G]`` of the linearization at rest: ``M = N`` with ``own`` (each wing's), else 1.
+        Exact for the linear equations.
         """
         h2 = 0.5 * h
         h6 = h / 6.0
         out[:, :] = X
         if not per_wing:
             (K0, K1, K2, K3, K4, K5, K6, K7, K8, K9, K10, K11, K12, K13, K14, K15, K16, K17, K18, K19, gamma1, gamma2,
-                c1, c2, d1, d2, k1, k2, g1, g2, sigma, delta1, delta2, delta3, delta4, alpha_s,) = K
+                c1, c2, d1, d2, k1, k2, g1, g2, sigma, delta1, delta2, delta3, delta4, alpha_s, _k, _k, _k, _k, _k,
+                _k,) = K
         if not own:
             e0_0 = E[0, 0, 0]
             e0_1 = E[0, 1, 0]
@@ -1957,6 +1968,2495 @@ def make_lawson_columns(stall, freeplay, cubic, per_wing, own, sin, cos, sqrt, t
     return lawson_columns
 
 
+def _rhs_scalar_unsteady(phi1, phi2, theta1, theta2, dphi1, dphi2, dtheta1, dtheta2, zeta1_1, zeta1_2, zeta2_1,
+        zeta2_2, tau1, tau2, tau3, tau4, w, u, ru, K, stall, freeplay, cubic, sin=math.sin, cos=math.cos,
+        sqrt=math.sqrt, tanh=math.tanh, maximum=max, minimum=min):
+    """x' = [q', M(q)^-1 f] of Lagrange's equations (8), with the lag states of the unsteady lift, over floats."""
+    (K0, K1, K2, K3, K4, K5, K6, K7, K8, K9, K10, K11, K12, K13, K14, K15, K16, K17, K18, K19, gamma1, gamma2, c1, c2,
+        d1, d2, k1, k2, g1, g2, sigma, delta1, delta2, delta3, delta4, alpha_s, K32, K33, K34, lag_A1, lag_A2, x_w,) = K
+    s_phi1 = sin(phi1)
+    s_phi2 = sin(phi2)
+    s_theta1 = sin(theta1)
+    s_theta2 = sin(theta2)
+    c_phi1 = cos(phi1)
+    c_phi2 = cos(phi2)
+    c_theta1 = cos(theta1)
+    c_theta2 = cos(theta2)
+    c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+    s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+    if freeplay:
+        e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+        e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+        e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+        e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+    else:
+        e_phi1 = phi1
+        e_phi2 = phi2
+        e_theta1 = theta1
+        e_theta2 = theta2
+    if cubic:
+        sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+        sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+        sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+        sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+    else:
+        sm_phi1 = e_phi1*k1
+        sm_phi2 = e_phi2*k2
+        sm_theta1 = e_theta1*g1
+        sm_theta2 = e_theta2*g2
+    zd1 = c_phi1*dphi1*gamma1 + c_theta1*dtheta1*x_w
+    zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2 + c_theta2*dtheta2*x_w
+    if stall:
+        lq1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+        lq2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+    else:
+        lq1 = u*(-sigma*(-w + zd1) + theta1*u)
+        lq2 = u*(-sigma*(-w + zd2) + theta2*u)
+    dzeta1_1 = K33*(lq1 - u*zeta1_1)
+    dzeta1_2 = K34*(lq1 - u*zeta1_2)
+    dzeta2_1 = K33*(lq2 - u*zeta2_1)
+    dzeta2_2 = K34*(lq2 - u*zeta2_2)
+    lam1 = -K32*lq1 + u*(lag_A1*zeta1_1 + lag_A2*zeta1_2)
+    lam2 = -K32*lq2 + u*(lag_A1*zeta2_1 + lag_A2*zeta2_2)
+    nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+    nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+    g1_ = lam1*nu1
+    g2_ = lam2*nu2
+    cse0 = K0*c_phi1
+    cse1 = K1*c_phi1
+    cse2 = K5*c_phi2
+    cse3 = c_theta2*g2_
+    cse4 = dphi2*dphi2
+    cse5 = dtheta2*dtheta2*s_theta2
+    cse6 = dphi1*dphi1
+    cse7 = cse6*s_phi1
+    m12 = K4*c_12
+    m13 = -c_theta1*cse0
+    m14 = -c_theta2*cse1
+    m24 = -c_theta2*cse2
+    f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 - cse1*cse5 -
+        sm_phi1 + tau1)
+    f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+    f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+    f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+    L20 = K13*m13
+    L21 = K14*m14
+    L31 = K14*m24
+    D2 = -K11*L20*L20 - K12*L21*L21 + K9
+    iD2 = 1.0/D2
+    L32 = iD2*(-K12*L21*L31 + m12)
+    D3 = -D2*L32*L32 + K10 - K12*L31*L31
+    iD3 = 1.0/D3
+    z2 = -L20*f3 - L21*f4 + f1
+    z3 = -L31*f4 - L32*z2 + f2
+    y0 = K13*f3
+    y1 = K14*f4
+    y2 = iD2*z2
+    y3 = iD3*z3
+    acc1 = -L32*y3 + y2
+    acc4 = -L21*acc1 - L31*y3 + y1
+    acc3 = -L20*acc1 + y0
+    return (dphi1, dphi2, dtheta1, dtheta2, acc1, y3, acc3, acc4, dzeta1_1, dzeta1_2, dzeta2_1, dzeta2_2,)
+
+
+def _rhs_components_unsteady(phi1, phi2, theta1, theta2, dphi1, dphi2, dtheta1, dtheta2, zeta1_1, zeta1_2, zeta2_1,
+        zeta2_2, tau1, tau2, tau3, tau4, w, u, ru, K, stall, freeplay, cubic, sin=np.sin, cos=np.cos, sqrt=np.sqrt,
+        tanh=np.tanh, maximum=np.maximum, minimum=np.minimum):
+    """x' = [q', M(q)^-1 f] of Lagrange's equations (8), with the lag states of the unsteady lift, over arrays."""
+    (K0, K1, K2, K3, K4, K5, K6, K7, K8, K9, K10, K11, K12, K13, K14, K15, K16, K17, K18, K19, gamma1, gamma2, c1, c2,
+        d1, d2, k1, k2, g1, g2, sigma, delta1, delta2, delta3, delta4, alpha_s, K32, K33, K34, lag_A1, lag_A2, x_w,) = K
+    s_phi1 = sin(phi1)
+    s_phi2 = sin(phi2)
+    s_theta1 = sin(theta1)
+    s_theta2 = sin(theta2)
+    c_phi1 = cos(phi1)
+    c_phi2 = cos(phi2)
+    c_theta1 = cos(theta1)
+    c_theta2 = cos(theta2)
+    c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+    s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+    if freeplay:
+        e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+        e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+        e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+        e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+    else:
+        e_phi1 = phi1
+        e_phi2 = phi2
+        e_theta1 = theta1
+        e_theta2 = theta2
+    if cubic:
+        sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+        sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+        sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+        sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+    else:
+        sm_phi1 = e_phi1*k1
+        sm_phi2 = e_phi2*k2
+        sm_theta1 = e_theta1*g1
+        sm_theta2 = e_theta2*g2
+    zd1 = c_phi1*dphi1*gamma1 + c_theta1*dtheta1*x_w
+    zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2 + c_theta2*dtheta2*x_w
+    if stall:
+        lq1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+        lq2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+    else:
+        lq1 = u*(-sigma*(-w + zd1) + theta1*u)
+        lq2 = u*(-sigma*(-w + zd2) + theta2*u)
+    dzeta1_1 = K33*(lq1 - u*zeta1_1)
+    dzeta1_2 = K34*(lq1 - u*zeta1_2)
+    dzeta2_1 = K33*(lq2 - u*zeta2_1)
+    dzeta2_2 = K34*(lq2 - u*zeta2_2)
+    lam1 = -K32*lq1 + u*(lag_A1*zeta1_1 + lag_A2*zeta1_2)
+    lam2 = -K32*lq2 + u*(lag_A1*zeta2_1 + lag_A2*zeta2_2)
+    nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+    nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+    g1_ = lam1*nu1
+    g2_ = lam2*nu2
+    cse0 = K0*c_phi1
+    cse1 = K1*c_phi1
+    cse2 = K5*c_phi2
+    cse3 = c_theta2*g2_
+    cse4 = dphi2*dphi2
+    cse5 = dtheta2*dtheta2*s_theta2
+    cse6 = dphi1*dphi1
+    cse7 = cse6*s_phi1
+    m12 = K4*c_12
+    m13 = -c_theta1*cse0
+    m14 = -c_theta2*cse1
+    m24 = -c_theta2*cse2
+    f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 - cse1*cse5 -
+        sm_phi1 + tau1)
+    f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+    f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+    f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+    L20 = K13*m13
+    L21 = K14*m14
+    L31 = K14*m24
+    D2 = -K11*L20*L20 - K12*L21*L21 + K9
+    iD2 = 1.0/D2
+    L32 = iD2*(-K12*L21*L31 + m12)
+    D3 = -D2*L32*L32 + K10 - K12*L31*L31
+    iD3 = 1.0/D3
+    z2 = -L20*f3 - L21*f4 + f1
+    z3 = -L31*f4 - L32*z2 + f2
+    y0 = K13*f3
+    y1 = K14*f4
+    y2 = iD2*z2
+    y3 = iD3*z3
+    acc1 = -L32*y3 + y2
+    acc4 = -L21*acc1 - L31*y3 + y1
+    acc3 = -L20*acc1 + y0
+    return (dphi1, dphi2, dtheta1, dtheta2, acc1, y3, acc3, acc4, dzeta1_1, dzeta1_2, dzeta2_1, dzeta2_2,)
+
+
+def rk4_scalar_unsteady(x, tau, w, u, ru, K, stall, freeplay, cubic, h, n, sin=math.sin, cos=math.cos, sqrt=math.sqrt,
+        tanh=math.tanh, maximum=max, minimum=min):
+    """``n`` classical RK4 steps of length ``h`` of one wing, ``tau`` and ``w`` held; 12 floats."""
+    (K0, K1, K2, K3, K4, K5, K6, K7, K8, K9, K10, K11, K12, K13, K14, K15, K16, K17, K18, K19, gamma1, gamma2, c1, c2,
+        d1, d2, k1, k2, g1, g2, sigma, delta1, delta2, delta3, delta4, alpha_s, K32, K33, K34, lag_A1, lag_A2, x_w,) = K
+    tau1, tau2, tau3, tau4 = tau
+    (S0, S1, S2, S3, S4, S5, S6, S7, S8, S9, S10, S11,) = x
+    h2 = 0.5 * h
+    h6 = h / 6.0
+    for _ in range(n):
+        phi1 = S0
+        phi2 = S1
+        theta1 = S2
+        theta2 = S3
+        dphi1 = S4
+        dphi2 = S5
+        dtheta1 = S6
+        dtheta2 = S7
+        zeta1_1 = S8
+        zeta1_2 = S9
+        zeta2_1 = S10
+        zeta2_2 = S11
+        s_phi1 = sin(phi1)
+        s_phi2 = sin(phi2)
+        s_theta1 = sin(theta1)
+        s_theta2 = sin(theta2)
+        c_phi1 = cos(phi1)
+        c_phi2 = cos(phi2)
+        c_theta1 = cos(theta1)
+        c_theta2 = cos(theta2)
+        c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+        s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+        if freeplay:
+            e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+            e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+            e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+            e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+        else:
+            e_phi1 = phi1
+            e_phi2 = phi2
+            e_theta1 = theta1
+            e_theta2 = theta2
+        if cubic:
+            sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+            sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+            sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+            sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+        else:
+            sm_phi1 = e_phi1*k1
+            sm_phi2 = e_phi2*k2
+            sm_theta1 = e_theta1*g1
+            sm_theta2 = e_theta2*g2
+        zd1 = c_phi1*dphi1*gamma1 + c_theta1*dtheta1*x_w
+        zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2 + c_theta2*dtheta2*x_w
+        if stall:
+            lq1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+            lq2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+        else:
+            lq1 = u*(-sigma*(-w + zd1) + theta1*u)
+            lq2 = u*(-sigma*(-w + zd2) + theta2*u)
+        dzeta1_1 = K33*(lq1 - u*zeta1_1)
+        dzeta1_2 = K34*(lq1 - u*zeta1_2)
+        dzeta2_1 = K33*(lq2 - u*zeta2_1)
+        dzeta2_2 = K34*(lq2 - u*zeta2_2)
+        lam1 = -K32*lq1 + u*(lag_A1*zeta1_1 + lag_A2*zeta1_2)
+        lam2 = -K32*lq2 + u*(lag_A1*zeta2_1 + lag_A2*zeta2_2)
+        nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+        nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+        g1_ = lam1*nu1
+        g2_ = lam2*nu2
+        cse0 = K0*c_phi1
+        cse1 = K1*c_phi1
+        cse2 = K5*c_phi2
+        cse3 = c_theta2*g2_
+        cse4 = dphi2*dphi2
+        cse5 = dtheta2*dtheta2*s_theta2
+        cse6 = dphi1*dphi1
+        cse7 = cse6*s_phi1
+        m12 = K4*c_12
+        m13 = -c_theta1*cse0
+        m14 = -c_theta2*cse1
+        m24 = -c_theta2*cse2
+        f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 - cse1*cse5 -
+            sm_phi1 + tau1)
+        f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+        f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+        f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+        L20 = K13*m13
+        L21 = K14*m14
+        L31 = K14*m24
+        D2 = -K11*L20*L20 - K12*L21*L21 + K9
+        iD2 = 1.0/D2
+        L32 = iD2*(-K12*L21*L31 + m12)
+        D3 = -D2*L32*L32 + K10 - K12*L31*L31
+        iD3 = 1.0/D3
+        z2 = -L20*f3 - L21*f4 + f1
+        z3 = -L31*f4 - L32*z2 + f2
+        y0 = K13*f3
+        y1 = K14*f4
+        y2 = iD2*z2
+        y3 = iD3*z3
+        acc1 = -L32*y3 + y2
+        acc4 = -L21*acc1 - L31*y3 + y1
+        acc3 = -L20*acc1 + y0
+        k1_0 = dphi1
+        k1_1 = dphi2
+        k1_2 = dtheta1
+        k1_3 = dtheta2
+        k1_4 = acc1
+        k1_5 = y3
+        k1_6 = acc3
+        k1_7 = acc4
+        k1_8 = dzeta1_1
+        k1_9 = dzeta1_2
+        k1_10 = dzeta2_1
+        k1_11 = dzeta2_2
+        phi1 = S0 + h2 * k1_0
+        phi2 = S1 + h2 * k1_1
+        theta1 = S2 + h2 * k1_2
+        theta2 = S3 + h2 * k1_3
+        dphi1 = S4 + h2 * k1_4
+        dphi2 = S5 + h2 * k1_5
+        dtheta1 = S6 + h2 * k1_6
+        dtheta2 = S7 + h2 * k1_7
+        zeta1_1 = S8 + h2 * k1_8
+        zeta1_2 = S9 + h2 * k1_9
+        zeta2_1 = S10 + h2 * k1_10
+        zeta2_2 = S11 + h2 * k1_11
+        s_phi1 = sin(phi1)
+        s_phi2 = sin(phi2)
+        s_theta1 = sin(theta1)
+        s_theta2 = sin(theta2)
+        c_phi1 = cos(phi1)
+        c_phi2 = cos(phi2)
+        c_theta1 = cos(theta1)
+        c_theta2 = cos(theta2)
+        c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+        s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+        if freeplay:
+            e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+            e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+            e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+            e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+        else:
+            e_phi1 = phi1
+            e_phi2 = phi2
+            e_theta1 = theta1
+            e_theta2 = theta2
+        if cubic:
+            sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+            sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+            sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+            sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+        else:
+            sm_phi1 = e_phi1*k1
+            sm_phi2 = e_phi2*k2
+            sm_theta1 = e_theta1*g1
+            sm_theta2 = e_theta2*g2
+        zd1 = c_phi1*dphi1*gamma1 + c_theta1*dtheta1*x_w
+        zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2 + c_theta2*dtheta2*x_w
+        if stall:
+            lq1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+            lq2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+        else:
+            lq1 = u*(-sigma*(-w + zd1) + theta1*u)
+            lq2 = u*(-sigma*(-w + zd2) + theta2*u)
+        dzeta1_1 = K33*(lq1 - u*zeta1_1)
+        dzeta1_2 = K34*(lq1 - u*zeta1_2)
+        dzeta2_1 = K33*(lq2 - u*zeta2_1)
+        dzeta2_2 = K34*(lq2 - u*zeta2_2)
+        lam1 = -K32*lq1 + u*(lag_A1*zeta1_1 + lag_A2*zeta1_2)
+        lam2 = -K32*lq2 + u*(lag_A1*zeta2_1 + lag_A2*zeta2_2)
+        nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+        nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+        g1_ = lam1*nu1
+        g2_ = lam2*nu2
+        cse0 = K0*c_phi1
+        cse1 = K1*c_phi1
+        cse2 = K5*c_phi2
+        cse3 = c_theta2*g2_
+        cse4 = dphi2*dphi2
+        cse5 = dtheta2*dtheta2*s_theta2
+        cse6 = dphi1*dphi1
+        cse7 = cse6*s_phi1
+        m12 = K4*c_12
+        m13 = -c_theta1*cse0
+        m14 = -c_theta2*cse1
+        m24 = -c_theta2*cse2
+        f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 - cse1*cse5 -
+            sm_phi1 + tau1)
+        f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+        f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+        f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+        L20 = K13*m13
+        L21 = K14*m14
+        L31 = K14*m24
+        D2 = -K11*L20*L20 - K12*L21*L21 + K9
+        iD2 = 1.0/D2
+        L32 = iD2*(-K12*L21*L31 + m12)
+        D3 = -D2*L32*L32 + K10 - K12*L31*L31
+        iD3 = 1.0/D3
+        z2 = -L20*f3 - L21*f4 + f1
+        z3 = -L31*f4 - L32*z2 + f2
+        y0 = K13*f3
+        y1 = K14*f4
+        y2 = iD2*z2
+        y3 = iD3*z3
+        acc1 = -L32*y3 + y2
+        acc4 = -L21*acc1 - L31*y3 + y1
+        acc3 = -L20*acc1 + y0
+        k2_0 = dphi1
+        k2_1 = dphi2
+        k2_2 = dtheta1
+        k2_3 = dtheta2
+        k2_4 = acc1
+        k2_5 = y3
+        k2_6 = acc3
+        k2_7 = acc4
+        k2_8 = dzeta1_1
+        k2_9 = dzeta1_2
+        k2_10 = dzeta2_1
+        k2_11 = dzeta2_2
+        phi1 = S0 + h2 * k2_0
+        phi2 = S1 + h2 * k2_1
+        theta1 = S2 + h2 * k2_2
+        theta2 = S3 + h2 * k2_3
+        dphi1 = S4 + h2 * k2_4
+        dphi2 = S5 + h2 * k2_5
+        dtheta1 = S6 + h2 * k2_6
+        dtheta2 = S7 + h2 * k2_7
+        zeta1_1 = S8 + h2 * k2_8
+        zeta1_2 = S9 + h2 * k2_9
+        zeta2_1 = S10 + h2 * k2_10
+        zeta2_2 = S11 + h2 * k2_11
+        s_phi1 = sin(phi1)
+        s_phi2 = sin(phi2)
+        s_theta1 = sin(theta1)
+        s_theta2 = sin(theta2)
+        c_phi1 = cos(phi1)
+        c_phi2 = cos(phi2)
+        c_theta1 = cos(theta1)
+        c_theta2 = cos(theta2)
+        c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+        s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+        if freeplay:
+            e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+            e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+            e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+            e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+        else:
+            e_phi1 = phi1
+            e_phi2 = phi2
+            e_theta1 = theta1
+            e_theta2 = theta2
+        if cubic:
+            sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+            sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+            sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+            sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+        else:
+            sm_phi1 = e_phi1*k1
+            sm_phi2 = e_phi2*k2
+            sm_theta1 = e_theta1*g1
+            sm_theta2 = e_theta2*g2
+        zd1 = c_phi1*dphi1*gamma1 + c_theta1*dtheta1*x_w
+        zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2 + c_theta2*dtheta2*x_w
+        if stall:
+            lq1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+            lq2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+        else:
+            lq1 = u*(-sigma*(-w + zd1) + theta1*u)
+            lq2 = u*(-sigma*(-w + zd2) + theta2*u)
+        dzeta1_1 = K33*(lq1 - u*zeta1_1)
+        dzeta1_2 = K34*(lq1 - u*zeta1_2)
+        dzeta2_1 = K33*(lq2 - u*zeta2_1)
+        dzeta2_2 = K34*(lq2 - u*zeta2_2)
+        lam1 = -K32*lq1 + u*(lag_A1*zeta1_1 + lag_A2*zeta1_2)
+        lam2 = -K32*lq2 + u*(lag_A1*zeta2_1 + lag_A2*zeta2_2)
+        nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+        nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+        g1_ = lam1*nu1
+        g2_ = lam2*nu2
+        cse0 = K0*c_phi1
+        cse1 = K1*c_phi1
+        cse2 = K5*c_phi2
+        cse3 = c_theta2*g2_
+        cse4 = dphi2*dphi2
+        cse5 = dtheta2*dtheta2*s_theta2
+        cse6 = dphi1*dphi1
+        cse7 = cse6*s_phi1
+        m12 = K4*c_12
+        m13 = -c_theta1*cse0
+        m14 = -c_theta2*cse1
+        m24 = -c_theta2*cse2
+        f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 - cse1*cse5 -
+            sm_phi1 + tau1)
+        f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+        f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+        f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+        L20 = K13*m13
+        L21 = K14*m14
+        L31 = K14*m24
+        D2 = -K11*L20*L20 - K12*L21*L21 + K9
+        iD2 = 1.0/D2
+        L32 = iD2*(-K12*L21*L31 + m12)
+        D3 = -D2*L32*L32 + K10 - K12*L31*L31
+        iD3 = 1.0/D3
+        z2 = -L20*f3 - L21*f4 + f1
+        z3 = -L31*f4 - L32*z2 + f2
+        y0 = K13*f3
+        y1 = K14*f4
+        y2 = iD2*z2
+        y3 = iD3*z3
+        acc1 = -L32*y3 + y2
+        acc4 = -L21*acc1 - L31*y3 + y1
+        acc3 = -L20*acc1 + y0
+        k3_0 = dphi1
+        k3_1 = dphi2
+        k3_2 = dtheta1
+        k3_3 = dtheta2
+        k3_4 = acc1
+        k3_5 = y3
+        k3_6 = acc3
+        k3_7 = acc4
+        k3_8 = dzeta1_1
+        k3_9 = dzeta1_2
+        k3_10 = dzeta2_1
+        k3_11 = dzeta2_2
+        phi1 = S0 + h * k3_0
+        phi2 = S1 + h * k3_1
+        theta1 = S2 + h * k3_2
+        theta2 = S3 + h * k3_3
+        dphi1 = S4 + h * k3_4
+        dphi2 = S5 + h * k3_5
+        dtheta1 = S6 + h * k3_6
+        dtheta2 = S7 + h * k3_7
+        zeta1_1 = S8 + h * k3_8
+        zeta1_2 = S9 + h * k3_9
+        zeta2_1 = S10 + h * k3_10
+        zeta2_2 = S11 + h * k3_11
+        s_phi1 = sin(phi1)
+        s_phi2 = sin(phi2)
+        s_theta1 = sin(theta1)
+        s_theta2 = sin(theta2)
+        c_phi1 = cos(phi1)
+        c_phi2 = cos(phi2)
+        c_theta1 = cos(theta1)
+        c_theta2 = cos(theta2)
+        c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+        s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+        if freeplay:
+            e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+            e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+            e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+            e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+        else:
+            e_phi1 = phi1
+            e_phi2 = phi2
+            e_theta1 = theta1
+            e_theta2 = theta2
+        if cubic:
+            sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+            sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+            sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+            sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+        else:
+            sm_phi1 = e_phi1*k1
+            sm_phi2 = e_phi2*k2
+            sm_theta1 = e_theta1*g1
+            sm_theta2 = e_theta2*g2
+        zd1 = c_phi1*dphi1*gamma1 + c_theta1*dtheta1*x_w
+        zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2 + c_theta2*dtheta2*x_w
+        if stall:
+            lq1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+            lq2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+        else:
+            lq1 = u*(-sigma*(-w + zd1) + theta1*u)
+            lq2 = u*(-sigma*(-w + zd2) + theta2*u)
+        dzeta1_1 = K33*(lq1 - u*zeta1_1)
+        dzeta1_2 = K34*(lq1 - u*zeta1_2)
+        dzeta2_1 = K33*(lq2 - u*zeta2_1)
+        dzeta2_2 = K34*(lq2 - u*zeta2_2)
+        lam1 = -K32*lq1 + u*(lag_A1*zeta1_1 + lag_A2*zeta1_2)
+        lam2 = -K32*lq2 + u*(lag_A1*zeta2_1 + lag_A2*zeta2_2)
+        nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+        nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+        g1_ = lam1*nu1
+        g2_ = lam2*nu2
+        cse0 = K0*c_phi1
+        cse1 = K1*c_phi1
+        cse2 = K5*c_phi2
+        cse3 = c_theta2*g2_
+        cse4 = dphi2*dphi2
+        cse5 = dtheta2*dtheta2*s_theta2
+        cse6 = dphi1*dphi1
+        cse7 = cse6*s_phi1
+        m12 = K4*c_12
+        m13 = -c_theta1*cse0
+        m14 = -c_theta2*cse1
+        m24 = -c_theta2*cse2
+        f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 - cse1*cse5 -
+            sm_phi1 + tau1)
+        f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+        f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+        f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+        L20 = K13*m13
+        L21 = K14*m14
+        L31 = K14*m24
+        D2 = -K11*L20*L20 - K12*L21*L21 + K9
+        iD2 = 1.0/D2
+        L32 = iD2*(-K12*L21*L31 + m12)
+        D3 = -D2*L32*L32 + K10 - K12*L31*L31
+        iD3 = 1.0/D3
+        z2 = -L20*f3 - L21*f4 + f1
+        z3 = -L31*f4 - L32*z2 + f2
+        y0 = K13*f3
+        y1 = K14*f4
+        y2 = iD2*z2
+        y3 = iD3*z3
+        acc1 = -L32*y3 + y2
+        acc4 = -L21*acc1 - L31*y3 + y1
+        acc3 = -L20*acc1 + y0
+        k4_0 = dphi1
+        k4_1 = dphi2
+        k4_2 = dtheta1
+        k4_3 = dtheta2
+        k4_4 = acc1
+        k4_5 = y3
+        k4_6 = acc3
+        k4_7 = acc4
+        k4_8 = dzeta1_1
+        k4_9 = dzeta1_2
+        k4_10 = dzeta2_1
+        k4_11 = dzeta2_2
+        S0 += h6 * (k1_0 + 2.0 * (k2_0 + k3_0) + k4_0)
+        S1 += h6 * (k1_1 + 2.0 * (k2_1 + k3_1) + k4_1)
+        S2 += h6 * (k1_2 + 2.0 * (k2_2 + k3_2) + k4_2)
+        S3 += h6 * (k1_3 + 2.0 * (k2_3 + k3_3) + k4_3)
+        S4 += h6 * (k1_4 + 2.0 * (k2_4 + k3_4) + k4_4)
+        S5 += h6 * (k1_5 + 2.0 * (k2_5 + k3_5) + k4_5)
+        S6 += h6 * (k1_6 + 2.0 * (k2_6 + k3_6) + k4_6)
+        S7 += h6 * (k1_7 + 2.0 * (k2_7 + k3_7) + k4_7)
+        S8 += h6 * (k1_8 + 2.0 * (k2_8 + k3_8) + k4_8)
+        S9 += h6 * (k1_9 + 2.0 * (k2_9 + k3_9) + k4_9)
+        S10 += h6 * (k1_10 + 2.0 * (k2_10 + k3_10) + k4_10)
+        S11 += h6 * (k1_11 + 2.0 * (k2_11 + k3_11) + k4_11)
+    return (S0, S1, S2, S3, S4, S5, S6, S7, S8, S9, S10, S11,)
+
+
+def make_rk4_columns_unsteady(stall, freeplay, cubic, per_wing, sin, cos, sqrt, tanh, maximum, minimum):
+    """``rk4_columns(X, TAU, W, U, RU, K, h, n, out)`` for these flags and functions (see its docstring)."""
+    def rk4_columns(X, TAU, W, U, RU, K, h, n, out):
+        """``n`` RK4 steps of length ``h`` of each column of ``X`` ``(12, N)`` into ``out`` ``(12, N)``.
+
+        ``TAU`` ``(4, N)``; ``W``, ``U``, ``RU`` ``(N,)``; ``K`` the tuple ``K`` of all wings, or with
+        ``per_wing`` an array ``(len(K), N)`` of each wing's entries. The body of ``rk4_scalar_unsteady``:
+        with ``math``'s functions, the same floats. The loop over wings is the innermost one
+        (vectorizable when the functions are).
+        """
+        h2 = 0.5 * h
+        h6 = h / 6.0
+        out[:, :] = X
+        if not per_wing:
+            (K0, K1, K2, K3, K4, K5, K6, K7, K8, K9, K10, K11, K12, K13, K14, K15, K16, K17, K18, K19, gamma1, gamma2,
+                c1, c2, d1, d2, k1, k2, g1, g2, sigma, delta1, delta2, delta3, delta4, alpha_s, K32, K33, K34, lag_A1,
+                lag_A2, x_w,) = K
+        for _ in range(n):
+            for r in range(X.shape[1]):
+                if per_wing:
+                    K0 = K[0, r]
+                    K1 = K[1, r]
+                    K2 = K[2, r]
+                    K3 = K[3, r]
+                    K4 = K[4, r]
+                    K5 = K[5, r]
+                    K6 = K[6, r]
+                    K7 = K[7, r]
+                    K8 = K[8, r]
+                    K9 = K[9, r]
+                    K10 = K[10, r]
+                    K11 = K[11, r]
+                    K12 = K[12, r]
+                    K13 = K[13, r]
+                    K14 = K[14, r]
+                    K15 = K[15, r]
+                    K16 = K[16, r]
+                    K17 = K[17, r]
+                    K18 = K[18, r]
+                    K19 = K[19, r]
+                    gamma1 = K[20, r]
+                    gamma2 = K[21, r]
+                    c1 = K[22, r]
+                    c2 = K[23, r]
+                    d1 = K[24, r]
+                    d2 = K[25, r]
+                    k1 = K[26, r]
+                    k2 = K[27, r]
+                    g1 = K[28, r]
+                    g2 = K[29, r]
+                    sigma = K[30, r]
+                    delta1 = K[31, r]
+                    delta2 = K[32, r]
+                    delta3 = K[33, r]
+                    delta4 = K[34, r]
+                    alpha_s = K[35, r]
+                    K32 = K[36, r]
+                    K33 = K[37, r]
+                    K34 = K[38, r]
+                    lag_A1 = K[39, r]
+                    lag_A2 = K[40, r]
+                    x_w = K[41, r]
+                w = W[r]
+                u = U[r]
+                ru = RU[r]
+                tau1 = TAU[0, r]
+                tau2 = TAU[1, r]
+                tau3 = TAU[2, r]
+                tau4 = TAU[3, r]
+                S0 = out[0, r]
+                S1 = out[1, r]
+                S2 = out[2, r]
+                S3 = out[3, r]
+                S4 = out[4, r]
+                S5 = out[5, r]
+                S6 = out[6, r]
+                S7 = out[7, r]
+                S8 = out[8, r]
+                S9 = out[9, r]
+                S10 = out[10, r]
+                S11 = out[11, r]
+                phi1 = S0
+                phi2 = S1
+                theta1 = S2
+                theta2 = S3
+                dphi1 = S4
+                dphi2 = S5
+                dtheta1 = S6
+                dtheta2 = S7
+                zeta1_1 = S8
+                zeta1_2 = S9
+                zeta2_1 = S10
+                zeta2_2 = S11
+                s_phi1 = sin(phi1)
+                s_phi2 = sin(phi2)
+                s_theta1 = sin(theta1)
+                s_theta2 = sin(theta2)
+                c_phi1 = cos(phi1)
+                c_phi2 = cos(phi2)
+                c_theta1 = cos(theta1)
+                c_theta2 = cos(theta2)
+                c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+                s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+                if freeplay:
+                    e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+                    e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+                    e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+                    e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+                else:
+                    e_phi1 = phi1
+                    e_phi2 = phi2
+                    e_theta1 = theta1
+                    e_theta2 = theta2
+                if cubic:
+                    sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+                    sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+                    sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+                    sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+                else:
+                    sm_phi1 = e_phi1*k1
+                    sm_phi2 = e_phi2*k2
+                    sm_theta1 = e_theta1*g1
+                    sm_theta2 = e_theta2*g2
+                zd1 = c_phi1*dphi1*gamma1 + c_theta1*dtheta1*x_w
+                zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2 + c_theta2*dtheta2*x_w
+                if stall:
+                    lq1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+                    lq2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+                else:
+                    lq1 = u*(-sigma*(-w + zd1) + theta1*u)
+                    lq2 = u*(-sigma*(-w + zd2) + theta2*u)
+                dzeta1_1 = K33*(lq1 - u*zeta1_1)
+                dzeta1_2 = K34*(lq1 - u*zeta1_2)
+                dzeta2_1 = K33*(lq2 - u*zeta2_1)
+                dzeta2_2 = K34*(lq2 - u*zeta2_2)
+                lam1 = -K32*lq1 + u*(lag_A1*zeta1_1 + lag_A2*zeta1_2)
+                lam2 = -K32*lq2 + u*(lag_A1*zeta2_1 + lag_A2*zeta2_2)
+                nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+                nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+                g1_ = lam1*nu1
+                g2_ = lam2*nu2
+                cse0 = K0*c_phi1
+                cse1 = K1*c_phi1
+                cse2 = K5*c_phi2
+                cse3 = c_theta2*g2_
+                cse4 = dphi2*dphi2
+                cse5 = dtheta2*dtheta2*s_theta2
+                cse6 = dphi1*dphi1
+                cse7 = cse6*s_phi1
+                m12 = K4*c_12
+                m13 = -c_theta1*cse0
+                m14 = -c_theta2*cse1
+                m24 = -c_theta2*cse2
+                f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 -
+                    cse1*cse5 - sm_phi1 + tau1)
+                f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+                f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+                f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+                L20 = K13*m13
+                L21 = K14*m14
+                L31 = K14*m24
+                D2 = -K11*L20*L20 - K12*L21*L21 + K9
+                iD2 = 1.0/D2
+                L32 = iD2*(-K12*L21*L31 + m12)
+                D3 = -D2*L32*L32 + K10 - K12*L31*L31
+                iD3 = 1.0/D3
+                z2 = -L20*f3 - L21*f4 + f1
+                z3 = -L31*f4 - L32*z2 + f2
+                y0 = K13*f3
+                y1 = K14*f4
+                y2 = iD2*z2
+                y3 = iD3*z3
+                acc1 = -L32*y3 + y2
+                acc4 = -L21*acc1 - L31*y3 + y1
+                acc3 = -L20*acc1 + y0
+                k1_0 = dphi1
+                k1_1 = dphi2
+                k1_2 = dtheta1
+                k1_3 = dtheta2
+                k1_4 = acc1
+                k1_5 = y3
+                k1_6 = acc3
+                k1_7 = acc4
+                k1_8 = dzeta1_1
+                k1_9 = dzeta1_2
+                k1_10 = dzeta2_1
+                k1_11 = dzeta2_2
+                phi1 = S0 + h2 * k1_0
+                phi2 = S1 + h2 * k1_1
+                theta1 = S2 + h2 * k1_2
+                theta2 = S3 + h2 * k1_3
+                dphi1 = S4 + h2 * k1_4
+                dphi2 = S5 + h2 * k1_5
+                dtheta1 = S6 + h2 * k1_6
+                dtheta2 = S7 + h2 * k1_7
+                zeta1_1 = S8 + h2 * k1_8
+                zeta1_2 = S9 + h2 * k1_9
+                zeta2_1 = S10 + h2 * k1_10
+                zeta2_2 = S11 + h2 * k1_11
+                s_phi1 = sin(phi1)
+                s_phi2 = sin(phi2)
+                s_theta1 = sin(theta1)
+                s_theta2 = sin(theta2)
+                c_phi1 = cos(phi1)
+                c_phi2 = cos(phi2)
+                c_theta1 = cos(theta1)
+                c_theta2 = cos(theta2)
+                c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+                s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+                if freeplay:
+                    e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+                    e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+                    e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+                    e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+                else:
+                    e_phi1 = phi1
+                    e_phi2 = phi2
+                    e_theta1 = theta1
+                    e_theta2 = theta2
+                if cubic:
+                    sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+                    sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+                    sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+                    sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+                else:
+                    sm_phi1 = e_phi1*k1
+                    sm_phi2 = e_phi2*k2
+                    sm_theta1 = e_theta1*g1
+                    sm_theta2 = e_theta2*g2
+                zd1 = c_phi1*dphi1*gamma1 + c_theta1*dtheta1*x_w
+                zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2 + c_theta2*dtheta2*x_w
+                if stall:
+                    lq1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+                    lq2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+                else:
+                    lq1 = u*(-sigma*(-w + zd1) + theta1*u)
+                    lq2 = u*(-sigma*(-w + zd2) + theta2*u)
+                dzeta1_1 = K33*(lq1 - u*zeta1_1)
+                dzeta1_2 = K34*(lq1 - u*zeta1_2)
+                dzeta2_1 = K33*(lq2 - u*zeta2_1)
+                dzeta2_2 = K34*(lq2 - u*zeta2_2)
+                lam1 = -K32*lq1 + u*(lag_A1*zeta1_1 + lag_A2*zeta1_2)
+                lam2 = -K32*lq2 + u*(lag_A1*zeta2_1 + lag_A2*zeta2_2)
+                nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+                nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+                g1_ = lam1*nu1
+                g2_ = lam2*nu2
+                cse0 = K0*c_phi1
+                cse1 = K1*c_phi1
+                cse2 = K5*c_phi2
+                cse3 = c_theta2*g2_
+                cse4 = dphi2*dphi2
+                cse5 = dtheta2*dtheta2*s_theta2
+                cse6 = dphi1*dphi1
+                cse7 = cse6*s_phi1
+                m12 = K4*c_12
+                m13 = -c_theta1*cse0
+                m14 = -c_theta2*cse1
+                m24 = -c_theta2*cse2
+                f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 -
+                    cse1*cse5 - sm_phi1 + tau1)
+                f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+                f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+                f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+                L20 = K13*m13
+                L21 = K14*m14
+                L31 = K14*m24
+                D2 = -K11*L20*L20 - K12*L21*L21 + K9
+                iD2 = 1.0/D2
+                L32 = iD2*(-K12*L21*L31 + m12)
+                D3 = -D2*L32*L32 + K10 - K12*L31*L31
+                iD3 = 1.0/D3
+                z2 = -L20*f3 - L21*f4 + f1
+                z3 = -L31*f4 - L32*z2 + f2
+                y0 = K13*f3
+                y1 = K14*f4
+                y2 = iD2*z2
+                y3 = iD3*z3
+                acc1 = -L32*y3 + y2
+                acc4 = -L21*acc1 - L31*y3 + y1
+                acc3 = -L20*acc1 + y0
+                k2_0 = dphi1
+                k2_1 = dphi2
+                k2_2 = dtheta1
+                k2_3 = dtheta2
+                k2_4 = acc1
+                k2_5 = y3
+                k2_6 = acc3
+                k2_7 = acc4
+                k2_8 = dzeta1_1
+                k2_9 = dzeta1_2
+                k2_10 = dzeta2_1
+                k2_11 = dzeta2_2
+                phi1 = S0 + h2 * k2_0
+                phi2 = S1 + h2 * k2_1
+                theta1 = S2 + h2 * k2_2
+                theta2 = S3 + h2 * k2_3
+                dphi1 = S4 + h2 * k2_4
+                dphi2 = S5 + h2 * k2_5
+                dtheta1 = S6 + h2 * k2_6
+                dtheta2 = S7 + h2 * k2_7
+                zeta1_1 = S8 + h2 * k2_8
+                zeta1_2 = S9 + h2 * k2_9
+                zeta2_1 = S10 + h2 * k2_10
+                zeta2_2 = S11 + h2 * k2_11
+                s_phi1 = sin(phi1)
+                s_phi2 = sin(phi2)
+                s_theta1 = sin(theta1)
+                s_theta2 = sin(theta2)
+                c_phi1 = cos(phi1)
+                c_phi2 = cos(phi2)
+                c_theta1 = cos(theta1)
+                c_theta2 = cos(theta2)
+                c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+                s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+                if freeplay:
+                    e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+                    e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+                    e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+                    e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+                else:
+                    e_phi1 = phi1
+                    e_phi2 = phi2
+                    e_theta1 = theta1
+                    e_theta2 = theta2
+                if cubic:
+                    sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+                    sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+                    sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+                    sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+                else:
+                    sm_phi1 = e_phi1*k1
+                    sm_phi2 = e_phi2*k2
+                    sm_theta1 = e_theta1*g1
+                    sm_theta2 = e_theta2*g2
+                zd1 = c_phi1*dphi1*gamma1 + c_theta1*dtheta1*x_w
+                zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2 + c_theta2*dtheta2*x_w
+                if stall:
+                    lq1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+                    lq2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+                else:
+                    lq1 = u*(-sigma*(-w + zd1) + theta1*u)
+                    lq2 = u*(-sigma*(-w + zd2) + theta2*u)
+                dzeta1_1 = K33*(lq1 - u*zeta1_1)
+                dzeta1_2 = K34*(lq1 - u*zeta1_2)
+                dzeta2_1 = K33*(lq2 - u*zeta2_1)
+                dzeta2_2 = K34*(lq2 - u*zeta2_2)
+                lam1 = -K32*lq1 + u*(lag_A1*zeta1_1 + lag_A2*zeta1_2)
+                lam2 = -K32*lq2 + u*(lag_A1*zeta2_1 + lag_A2*zeta2_2)
+                nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+                nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+                g1_ = lam1*nu1
+                g2_ = lam2*nu2
+                cse0 = K0*c_phi1
+                cse1 = K1*c_phi1
+                cse2 = K5*c_phi2
+                cse3 = c_theta2*g2_
+                cse4 = dphi2*dphi2
+                cse5 = dtheta2*dtheta2*s_theta2
+                cse6 = dphi1*dphi1
+                cse7 = cse6*s_phi1
+                m12 = K4*c_12
+                m13 = -c_theta1*cse0
+                m14 = -c_theta2*cse1
+                m24 = -c_theta2*cse2
+                f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 -
+                    cse1*cse5 - sm_phi1 + tau1)
+                f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+                f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+                f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+                L20 = K13*m13
+                L21 = K14*m14
+                L31 = K14*m24
+                D2 = -K11*L20*L20 - K12*L21*L21 + K9
+                iD2 = 1.0/D2
+                L32 = iD2*(-K12*L21*L31 + m12)
+                D3 = -D2*L32*L32 + K10 - K12*L31*L31
+                iD3 = 1.0/D3
+                z2 = -L20*f3 - L21*f4 + f1
+                z3 = -L31*f4 - L32*z2 + f2
+                y0 = K13*f3
+                y1 = K14*f4
+                y2 = iD2*z2
+                y3 = iD3*z3
+                acc1 = -L32*y3 + y2
+                acc4 = -L21*acc1 - L31*y3 + y1
+                acc3 = -L20*acc1 + y0
+                k3_0 = dphi1
+                k3_1 = dphi2
+                k3_2 = dtheta1
+                k3_3 = dtheta2
+                k3_4 = acc1
+                k3_5 = y3
+                k3_6 = acc3
+                k3_7 = acc4
+                k3_8 = dzeta1_1
+                k3_9 = dzeta1_2
+                k3_10 = dzeta2_1
+                k3_11 = dzeta2_2
+                phi1 = S0 + h * k3_0
+                phi2 = S1 + h * k3_1
+                theta1 = S2 + h * k3_2
+                theta2 = S3 + h * k3_3
+                dphi1 = S4 + h * k3_4
+                dphi2 = S5 + h * k3_5
+                dtheta1 = S6 + h * k3_6
+                dtheta2 = S7 + h * k3_7
+                zeta1_1 = S8 + h * k3_8
+                zeta1_2 = S9 + h * k3_9
+                zeta2_1 = S10 + h * k3_10
+                zeta2_2 = S11 + h * k3_11
+                s_phi1 = sin(phi1)
+                s_phi2 = sin(phi2)
+                s_theta1 = sin(theta1)
+                s_theta2 = sin(theta2)
+                c_phi1 = cos(phi1)
+                c_phi2 = cos(phi2)
+                c_theta1 = cos(theta1)
+                c_theta2 = cos(theta2)
+                c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+                s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+                if freeplay:
+                    e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+                    e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+                    e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+                    e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+                else:
+                    e_phi1 = phi1
+                    e_phi2 = phi2
+                    e_theta1 = theta1
+                    e_theta2 = theta2
+                if cubic:
+                    sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+                    sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+                    sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+                    sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+                else:
+                    sm_phi1 = e_phi1*k1
+                    sm_phi2 = e_phi2*k2
+                    sm_theta1 = e_theta1*g1
+                    sm_theta2 = e_theta2*g2
+                zd1 = c_phi1*dphi1*gamma1 + c_theta1*dtheta1*x_w
+                zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2 + c_theta2*dtheta2*x_w
+                if stall:
+                    lq1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+                    lq2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+                else:
+                    lq1 = u*(-sigma*(-w + zd1) + theta1*u)
+                    lq2 = u*(-sigma*(-w + zd2) + theta2*u)
+                dzeta1_1 = K33*(lq1 - u*zeta1_1)
+                dzeta1_2 = K34*(lq1 - u*zeta1_2)
+                dzeta2_1 = K33*(lq2 - u*zeta2_1)
+                dzeta2_2 = K34*(lq2 - u*zeta2_2)
+                lam1 = -K32*lq1 + u*(lag_A1*zeta1_1 + lag_A2*zeta1_2)
+                lam2 = -K32*lq2 + u*(lag_A1*zeta2_1 + lag_A2*zeta2_2)
+                nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+                nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+                g1_ = lam1*nu1
+                g2_ = lam2*nu2
+                cse0 = K0*c_phi1
+                cse1 = K1*c_phi1
+                cse2 = K5*c_phi2
+                cse3 = c_theta2*g2_
+                cse4 = dphi2*dphi2
+                cse5 = dtheta2*dtheta2*s_theta2
+                cse6 = dphi1*dphi1
+                cse7 = cse6*s_phi1
+                m12 = K4*c_12
+                m13 = -c_theta1*cse0
+                m14 = -c_theta2*cse1
+                m24 = -c_theta2*cse2
+                f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 -
+                    cse1*cse5 - sm_phi1 + tau1)
+                f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+                f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+                f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+                L20 = K13*m13
+                L21 = K14*m14
+                L31 = K14*m24
+                D2 = -K11*L20*L20 - K12*L21*L21 + K9
+                iD2 = 1.0/D2
+                L32 = iD2*(-K12*L21*L31 + m12)
+                D3 = -D2*L32*L32 + K10 - K12*L31*L31
+                iD3 = 1.0/D3
+                z2 = -L20*f3 - L21*f4 + f1
+                z3 = -L31*f4 - L32*z2 + f2
+                y0 = K13*f3
+                y1 = K14*f4
+                y2 = iD2*z2
+                y3 = iD3*z3
+                acc1 = -L32*y3 + y2
+                acc4 = -L21*acc1 - L31*y3 + y1
+                acc3 = -L20*acc1 + y0
+                k4_0 = dphi1
+                k4_1 = dphi2
+                k4_2 = dtheta1
+                k4_3 = dtheta2
+                k4_4 = acc1
+                k4_5 = y3
+                k4_6 = acc3
+                k4_7 = acc4
+                k4_8 = dzeta1_1
+                k4_9 = dzeta1_2
+                k4_10 = dzeta2_1
+                k4_11 = dzeta2_2
+                out[0, r] = S0 + h6 * (k1_0 + 2.0 * (k2_0 + k3_0) + k4_0)
+                out[1, r] = S1 + h6 * (k1_1 + 2.0 * (k2_1 + k3_1) + k4_1)
+                out[2, r] = S2 + h6 * (k1_2 + 2.0 * (k2_2 + k3_2) + k4_2)
+                out[3, r] = S3 + h6 * (k1_3 + 2.0 * (k2_3 + k3_3) + k4_3)
+                out[4, r] = S4 + h6 * (k1_4 + 2.0 * (k2_4 + k3_4) + k4_4)
+                out[5, r] = S5 + h6 * (k1_5 + 2.0 * (k2_5 + k3_5) + k4_5)
+                out[6, r] = S6 + h6 * (k1_6 + 2.0 * (k2_6 + k3_6) + k4_6)
+                out[7, r] = S7 + h6 * (k1_7 + 2.0 * (k2_7 + k3_7) + k4_7)
+                out[8, r] = S8 + h6 * (k1_8 + 2.0 * (k2_8 + k3_8) + k4_8)
+                out[9, r] = S9 + h6 * (k1_9 + 2.0 * (k2_9 + k3_9) + k4_9)
+                out[10, r] = S10 + h6 * (k1_10 + 2.0 * (k2_10 + k3_10) + k4_10)
+                out[11, r] = S11 + h6 * (k1_11 + 2.0 * (k2_11 + k3_11) + k4_11)
+
+    return rk4_columns
+
+
+def make_lawson_columns_unsteady(stall, freeplay, cubic, per_wing, own, sin, cos, sqrt, tanh, maximum, minimum):
+    """``lawson_columns(X, TAU, W, U, RU, K, E, P, A, BG, h, n, out)`` for these flags and functions."""
+    def lawson_columns(X, TAU, W, U, RU, K, E, P, A, BG, h, n, out):
+        """``n`` exponential RK4 steps (Lawson) of length ``h`` of each column of ``X`` ``(12, N)``
+        into ``out``. ``TAU``, ``W``, ``U``, ``RU``, ``K`` as in ``rk4_columns``; ``E``
+        ``(12, 12, M)`` = ``e^(A h/2)``, ``P`` ``(12, 5, M)`` its zero-order hold of ``[B, G]``,
+        ``A`` ``(8, 12, M)`` and ``BG`` ``(8, 5, M)`` the bottom rows of ``A`` and
+        ``[B, G]`` of the linearization at rest: ``M = N`` with ``own`` (each wing's), else 1.
+        Exact for the linear equations.
+        """
+        h2 = 0.5 * h
+        h6 = h / 6.0
+        out[:, :] = X
+        if not per_wing:
+            (K0, K1, K2, K3, K4, K5, K6, K7, K8, K9, K10, K11, K12, K13, K14, K15, K16, K17, K18, K19, gamma1, gamma2,
+                c1, c2, d1, d2, k1, k2, g1, g2, sigma, delta1, delta2, delta3, delta4, alpha_s, K32, K33, K34, lag_A1,
+                lag_A2, x_w,) = K
+        if not own:
+            e0_0 = E[0, 0, 0]
+            e0_1 = E[0, 1, 0]
+            e0_2 = E[0, 2, 0]
+            e0_3 = E[0, 3, 0]
+            e0_4 = E[0, 4, 0]
+            e0_5 = E[0, 5, 0]
+            e0_6 = E[0, 6, 0]
+            e0_7 = E[0, 7, 0]
+            e0_8 = E[0, 8, 0]
+            e0_9 = E[0, 9, 0]
+            e0_10 = E[0, 10, 0]
+            e0_11 = E[0, 11, 0]
+            e1_0 = E[1, 0, 0]
+            e1_1 = E[1, 1, 0]
+            e1_2 = E[1, 2, 0]
+            e1_3 = E[1, 3, 0]
+            e1_4 = E[1, 4, 0]
+            e1_5 = E[1, 5, 0]
+            e1_6 = E[1, 6, 0]
+            e1_7 = E[1, 7, 0]
+            e1_8 = E[1, 8, 0]
+            e1_9 = E[1, 9, 0]
+            e1_10 = E[1, 10, 0]
+            e1_11 = E[1, 11, 0]
+            e2_0 = E[2, 0, 0]
+            e2_1 = E[2, 1, 0]
+            e2_2 = E[2, 2, 0]
+            e2_3 = E[2, 3, 0]
+            e2_4 = E[2, 4, 0]
+            e2_5 = E[2, 5, 0]
+            e2_6 = E[2, 6, 0]
+            e2_7 = E[2, 7, 0]
+            e2_8 = E[2, 8, 0]
+            e2_9 = E[2, 9, 0]
+            e2_10 = E[2, 10, 0]
+            e2_11 = E[2, 11, 0]
+            e3_0 = E[3, 0, 0]
+            e3_1 = E[3, 1, 0]
+            e3_2 = E[3, 2, 0]
+            e3_3 = E[3, 3, 0]
+            e3_4 = E[3, 4, 0]
+            e3_5 = E[3, 5, 0]
+            e3_6 = E[3, 6, 0]
+            e3_7 = E[3, 7, 0]
+            e3_8 = E[3, 8, 0]
+            e3_9 = E[3, 9, 0]
+            e3_10 = E[3, 10, 0]
+            e3_11 = E[3, 11, 0]
+            e4_0 = E[4, 0, 0]
+            e4_1 = E[4, 1, 0]
+            e4_2 = E[4, 2, 0]
+            e4_3 = E[4, 3, 0]
+            e4_4 = E[4, 4, 0]
+            e4_5 = E[4, 5, 0]
+            e4_6 = E[4, 6, 0]
+            e4_7 = E[4, 7, 0]
+            e4_8 = E[4, 8, 0]
+            e4_9 = E[4, 9, 0]
+            e4_10 = E[4, 10, 0]
+            e4_11 = E[4, 11, 0]
+            e5_0 = E[5, 0, 0]
+            e5_1 = E[5, 1, 0]
+            e5_2 = E[5, 2, 0]
+            e5_3 = E[5, 3, 0]
+            e5_4 = E[5, 4, 0]
+            e5_5 = E[5, 5, 0]
+            e5_6 = E[5, 6, 0]
+            e5_7 = E[5, 7, 0]
+            e5_8 = E[5, 8, 0]
+            e5_9 = E[5, 9, 0]
+            e5_10 = E[5, 10, 0]
+            e5_11 = E[5, 11, 0]
+            e6_0 = E[6, 0, 0]
+            e6_1 = E[6, 1, 0]
+            e6_2 = E[6, 2, 0]
+            e6_3 = E[6, 3, 0]
+            e6_4 = E[6, 4, 0]
+            e6_5 = E[6, 5, 0]
+            e6_6 = E[6, 6, 0]
+            e6_7 = E[6, 7, 0]
+            e6_8 = E[6, 8, 0]
+            e6_9 = E[6, 9, 0]
+            e6_10 = E[6, 10, 0]
+            e6_11 = E[6, 11, 0]
+            e7_0 = E[7, 0, 0]
+            e7_1 = E[7, 1, 0]
+            e7_2 = E[7, 2, 0]
+            e7_3 = E[7, 3, 0]
+            e7_4 = E[7, 4, 0]
+            e7_5 = E[7, 5, 0]
+            e7_6 = E[7, 6, 0]
+            e7_7 = E[7, 7, 0]
+            e7_8 = E[7, 8, 0]
+            e7_9 = E[7, 9, 0]
+            e7_10 = E[7, 10, 0]
+            e7_11 = E[7, 11, 0]
+            e8_0 = E[8, 0, 0]
+            e8_1 = E[8, 1, 0]
+            e8_2 = E[8, 2, 0]
+            e8_3 = E[8, 3, 0]
+            e8_4 = E[8, 4, 0]
+            e8_5 = E[8, 5, 0]
+            e8_6 = E[8, 6, 0]
+            e8_7 = E[8, 7, 0]
+            e8_8 = E[8, 8, 0]
+            e8_9 = E[8, 9, 0]
+            e8_10 = E[8, 10, 0]
+            e8_11 = E[8, 11, 0]
+            e9_0 = E[9, 0, 0]
+            e9_1 = E[9, 1, 0]
+            e9_2 = E[9, 2, 0]
+            e9_3 = E[9, 3, 0]
+            e9_4 = E[9, 4, 0]
+            e9_5 = E[9, 5, 0]
+            e9_6 = E[9, 6, 0]
+            e9_7 = E[9, 7, 0]
+            e9_8 = E[9, 8, 0]
+            e9_9 = E[9, 9, 0]
+            e9_10 = E[9, 10, 0]
+            e9_11 = E[9, 11, 0]
+            e10_0 = E[10, 0, 0]
+            e10_1 = E[10, 1, 0]
+            e10_2 = E[10, 2, 0]
+            e10_3 = E[10, 3, 0]
+            e10_4 = E[10, 4, 0]
+            e10_5 = E[10, 5, 0]
+            e10_6 = E[10, 6, 0]
+            e10_7 = E[10, 7, 0]
+            e10_8 = E[10, 8, 0]
+            e10_9 = E[10, 9, 0]
+            e10_10 = E[10, 10, 0]
+            e10_11 = E[10, 11, 0]
+            e11_0 = E[11, 0, 0]
+            e11_1 = E[11, 1, 0]
+            e11_2 = E[11, 2, 0]
+            e11_3 = E[11, 3, 0]
+            e11_4 = E[11, 4, 0]
+            e11_5 = E[11, 5, 0]
+            e11_6 = E[11, 6, 0]
+            e11_7 = E[11, 7, 0]
+            e11_8 = E[11, 8, 0]
+            e11_9 = E[11, 9, 0]
+            e11_10 = E[11, 10, 0]
+            e11_11 = E[11, 11, 0]
+            p0_0 = P[0, 0, 0]
+            p0_1 = P[0, 1, 0]
+            p0_2 = P[0, 2, 0]
+            p0_3 = P[0, 3, 0]
+            p0_4 = P[0, 4, 0]
+            p1_0 = P[1, 0, 0]
+            p1_1 = P[1, 1, 0]
+            p1_2 = P[1, 2, 0]
+            p1_3 = P[1, 3, 0]
+            p1_4 = P[1, 4, 0]
+            p2_0 = P[2, 0, 0]
+            p2_1 = P[2, 1, 0]
+            p2_2 = P[2, 2, 0]
+            p2_3 = P[2, 3, 0]
+            p2_4 = P[2, 4, 0]
+            p3_0 = P[3, 0, 0]
+            p3_1 = P[3, 1, 0]
+            p3_2 = P[3, 2, 0]
+            p3_3 = P[3, 3, 0]
+            p3_4 = P[3, 4, 0]
+            p4_0 = P[4, 0, 0]
+            p4_1 = P[4, 1, 0]
+            p4_2 = P[4, 2, 0]
+            p4_3 = P[4, 3, 0]
+            p4_4 = P[4, 4, 0]
+            p5_0 = P[5, 0, 0]
+            p5_1 = P[5, 1, 0]
+            p5_2 = P[5, 2, 0]
+            p5_3 = P[5, 3, 0]
+            p5_4 = P[5, 4, 0]
+            p6_0 = P[6, 0, 0]
+            p6_1 = P[6, 1, 0]
+            p6_2 = P[6, 2, 0]
+            p6_3 = P[6, 3, 0]
+            p6_4 = P[6, 4, 0]
+            p7_0 = P[7, 0, 0]
+            p7_1 = P[7, 1, 0]
+            p7_2 = P[7, 2, 0]
+            p7_3 = P[7, 3, 0]
+            p7_4 = P[7, 4, 0]
+            p8_0 = P[8, 0, 0]
+            p8_1 = P[8, 1, 0]
+            p8_2 = P[8, 2, 0]
+            p8_3 = P[8, 3, 0]
+            p8_4 = P[8, 4, 0]
+            p9_0 = P[9, 0, 0]
+            p9_1 = P[9, 1, 0]
+            p9_2 = P[9, 2, 0]
+            p9_3 = P[9, 3, 0]
+            p9_4 = P[9, 4, 0]
+            p10_0 = P[10, 0, 0]
+            p10_1 = P[10, 1, 0]
+            p10_2 = P[10, 2, 0]
+            p10_3 = P[10, 3, 0]
+            p10_4 = P[10, 4, 0]
+            p11_0 = P[11, 0, 0]
+            p11_1 = P[11, 1, 0]
+            p11_2 = P[11, 2, 0]
+            p11_3 = P[11, 3, 0]
+            p11_4 = P[11, 4, 0]
+            a0_0 = A[0, 0, 0]
+            a0_1 = A[0, 1, 0]
+            a0_2 = A[0, 2, 0]
+            a0_3 = A[0, 3, 0]
+            a0_4 = A[0, 4, 0]
+            a0_5 = A[0, 5, 0]
+            a0_6 = A[0, 6, 0]
+            a0_7 = A[0, 7, 0]
+            a0_8 = A[0, 8, 0]
+            a0_9 = A[0, 9, 0]
+            a0_10 = A[0, 10, 0]
+            a0_11 = A[0, 11, 0]
+            a1_0 = A[1, 0, 0]
+            a1_1 = A[1, 1, 0]
+            a1_2 = A[1, 2, 0]
+            a1_3 = A[1, 3, 0]
+            a1_4 = A[1, 4, 0]
+            a1_5 = A[1, 5, 0]
+            a1_6 = A[1, 6, 0]
+            a1_7 = A[1, 7, 0]
+            a1_8 = A[1, 8, 0]
+            a1_9 = A[1, 9, 0]
+            a1_10 = A[1, 10, 0]
+            a1_11 = A[1, 11, 0]
+            a2_0 = A[2, 0, 0]
+            a2_1 = A[2, 1, 0]
+            a2_2 = A[2, 2, 0]
+            a2_3 = A[2, 3, 0]
+            a2_4 = A[2, 4, 0]
+            a2_5 = A[2, 5, 0]
+            a2_6 = A[2, 6, 0]
+            a2_7 = A[2, 7, 0]
+            a2_8 = A[2, 8, 0]
+            a2_9 = A[2, 9, 0]
+            a2_10 = A[2, 10, 0]
+            a2_11 = A[2, 11, 0]
+            a3_0 = A[3, 0, 0]
+            a3_1 = A[3, 1, 0]
+            a3_2 = A[3, 2, 0]
+            a3_3 = A[3, 3, 0]
+            a3_4 = A[3, 4, 0]
+            a3_5 = A[3, 5, 0]
+            a3_6 = A[3, 6, 0]
+            a3_7 = A[3, 7, 0]
+            a3_8 = A[3, 8, 0]
+            a3_9 = A[3, 9, 0]
+            a3_10 = A[3, 10, 0]
+            a3_11 = A[3, 11, 0]
+            a4_0 = A[4, 0, 0]
+            a4_1 = A[4, 1, 0]
+            a4_2 = A[4, 2, 0]
+            a4_3 = A[4, 3, 0]
+            a4_4 = A[4, 4, 0]
+            a4_5 = A[4, 5, 0]
+            a4_6 = A[4, 6, 0]
+            a4_7 = A[4, 7, 0]
+            a4_8 = A[4, 8, 0]
+            a4_9 = A[4, 9, 0]
+            a4_10 = A[4, 10, 0]
+            a4_11 = A[4, 11, 0]
+            a5_0 = A[5, 0, 0]
+            a5_1 = A[5, 1, 0]
+            a5_2 = A[5, 2, 0]
+            a5_3 = A[5, 3, 0]
+            a5_4 = A[5, 4, 0]
+            a5_5 = A[5, 5, 0]
+            a5_6 = A[5, 6, 0]
+            a5_7 = A[5, 7, 0]
+            a5_8 = A[5, 8, 0]
+            a5_9 = A[5, 9, 0]
+            a5_10 = A[5, 10, 0]
+            a5_11 = A[5, 11, 0]
+            a6_0 = A[6, 0, 0]
+            a6_1 = A[6, 1, 0]
+            a6_2 = A[6, 2, 0]
+            a6_3 = A[6, 3, 0]
+            a6_4 = A[6, 4, 0]
+            a6_5 = A[6, 5, 0]
+            a6_6 = A[6, 6, 0]
+            a6_7 = A[6, 7, 0]
+            a6_8 = A[6, 8, 0]
+            a6_9 = A[6, 9, 0]
+            a6_10 = A[6, 10, 0]
+            a6_11 = A[6, 11, 0]
+            a7_0 = A[7, 0, 0]
+            a7_1 = A[7, 1, 0]
+            a7_2 = A[7, 2, 0]
+            a7_3 = A[7, 3, 0]
+            a7_4 = A[7, 4, 0]
+            a7_5 = A[7, 5, 0]
+            a7_6 = A[7, 6, 0]
+            a7_7 = A[7, 7, 0]
+            a7_8 = A[7, 8, 0]
+            a7_9 = A[7, 9, 0]
+            a7_10 = A[7, 10, 0]
+            a7_11 = A[7, 11, 0]
+            bg0_0 = BG[0, 0, 0]
+            bg0_1 = BG[0, 1, 0]
+            bg0_2 = BG[0, 2, 0]
+            bg0_3 = BG[0, 3, 0]
+            bg0_4 = BG[0, 4, 0]
+            bg1_0 = BG[1, 0, 0]
+            bg1_1 = BG[1, 1, 0]
+            bg1_2 = BG[1, 2, 0]
+            bg1_3 = BG[1, 3, 0]
+            bg1_4 = BG[1, 4, 0]
+            bg2_0 = BG[2, 0, 0]
+            bg2_1 = BG[2, 1, 0]
+            bg2_2 = BG[2, 2, 0]
+            bg2_3 = BG[2, 3, 0]
+            bg2_4 = BG[2, 4, 0]
+            bg3_0 = BG[3, 0, 0]
+            bg3_1 = BG[3, 1, 0]
+            bg3_2 = BG[3, 2, 0]
+            bg3_3 = BG[3, 3, 0]
+            bg3_4 = BG[3, 4, 0]
+            bg4_0 = BG[4, 0, 0]
+            bg4_1 = BG[4, 1, 0]
+            bg4_2 = BG[4, 2, 0]
+            bg4_3 = BG[4, 3, 0]
+            bg4_4 = BG[4, 4, 0]
+            bg5_0 = BG[5, 0, 0]
+            bg5_1 = BG[5, 1, 0]
+            bg5_2 = BG[5, 2, 0]
+            bg5_3 = BG[5, 3, 0]
+            bg5_4 = BG[5, 4, 0]
+            bg6_0 = BG[6, 0, 0]
+            bg6_1 = BG[6, 1, 0]
+            bg6_2 = BG[6, 2, 0]
+            bg6_3 = BG[6, 3, 0]
+            bg6_4 = BG[6, 4, 0]
+            bg7_0 = BG[7, 0, 0]
+            bg7_1 = BG[7, 1, 0]
+            bg7_2 = BG[7, 2, 0]
+            bg7_3 = BG[7, 3, 0]
+            bg7_4 = BG[7, 4, 0]
+        for _ in range(n):
+            for r in range(X.shape[1]):
+                if per_wing:
+                    K0 = K[0, r]
+                    K1 = K[1, r]
+                    K2 = K[2, r]
+                    K3 = K[3, r]
+                    K4 = K[4, r]
+                    K5 = K[5, r]
+                    K6 = K[6, r]
+                    K7 = K[7, r]
+                    K8 = K[8, r]
+                    K9 = K[9, r]
+                    K10 = K[10, r]
+                    K11 = K[11, r]
+                    K12 = K[12, r]
+                    K13 = K[13, r]
+                    K14 = K[14, r]
+                    K15 = K[15, r]
+                    K16 = K[16, r]
+                    K17 = K[17, r]
+                    K18 = K[18, r]
+                    K19 = K[19, r]
+                    gamma1 = K[20, r]
+                    gamma2 = K[21, r]
+                    c1 = K[22, r]
+                    c2 = K[23, r]
+                    d1 = K[24, r]
+                    d2 = K[25, r]
+                    k1 = K[26, r]
+                    k2 = K[27, r]
+                    g1 = K[28, r]
+                    g2 = K[29, r]
+                    sigma = K[30, r]
+                    delta1 = K[31, r]
+                    delta2 = K[32, r]
+                    delta3 = K[33, r]
+                    delta4 = K[34, r]
+                    alpha_s = K[35, r]
+                    K32 = K[36, r]
+                    K33 = K[37, r]
+                    K34 = K[38, r]
+                    lag_A1 = K[39, r]
+                    lag_A2 = K[40, r]
+                    x_w = K[41, r]
+                if own:
+                    e0_0 = E[0, 0, r]
+                    e0_1 = E[0, 1, r]
+                    e0_2 = E[0, 2, r]
+                    e0_3 = E[0, 3, r]
+                    e0_4 = E[0, 4, r]
+                    e0_5 = E[0, 5, r]
+                    e0_6 = E[0, 6, r]
+                    e0_7 = E[0, 7, r]
+                    e0_8 = E[0, 8, r]
+                    e0_9 = E[0, 9, r]
+                    e0_10 = E[0, 10, r]
+                    e0_11 = E[0, 11, r]
+                    e1_0 = E[1, 0, r]
+                    e1_1 = E[1, 1, r]
+                    e1_2 = E[1, 2, r]
+                    e1_3 = E[1, 3, r]
+                    e1_4 = E[1, 4, r]
+                    e1_5 = E[1, 5, r]
+                    e1_6 = E[1, 6, r]
+                    e1_7 = E[1, 7, r]
+                    e1_8 = E[1, 8, r]
+                    e1_9 = E[1, 9, r]
+                    e1_10 = E[1, 10, r]
+                    e1_11 = E[1, 11, r]
+                    e2_0 = E[2, 0, r]
+                    e2_1 = E[2, 1, r]
+                    e2_2 = E[2, 2, r]
+                    e2_3 = E[2, 3, r]
+                    e2_4 = E[2, 4, r]
+                    e2_5 = E[2, 5, r]
+                    e2_6 = E[2, 6, r]
+                    e2_7 = E[2, 7, r]
+                    e2_8 = E[2, 8, r]
+                    e2_9 = E[2, 9, r]
+                    e2_10 = E[2, 10, r]
+                    e2_11 = E[2, 11, r]
+                    e3_0 = E[3, 0, r]
+                    e3_1 = E[3, 1, r]
+                    e3_2 = E[3, 2, r]
+                    e3_3 = E[3, 3, r]
+                    e3_4 = E[3, 4, r]
+                    e3_5 = E[3, 5, r]
+                    e3_6 = E[3, 6, r]
+                    e3_7 = E[3, 7, r]
+                    e3_8 = E[3, 8, r]
+                    e3_9 = E[3, 9, r]
+                    e3_10 = E[3, 10, r]
+                    e3_11 = E[3, 11, r]
+                    e4_0 = E[4, 0, r]
+                    e4_1 = E[4, 1, r]
+                    e4_2 = E[4, 2, r]
+                    e4_3 = E[4, 3, r]
+                    e4_4 = E[4, 4, r]
+                    e4_5 = E[4, 5, r]
+                    e4_6 = E[4, 6, r]
+                    e4_7 = E[4, 7, r]
+                    e4_8 = E[4, 8, r]
+                    e4_9 = E[4, 9, r]
+                    e4_10 = E[4, 10, r]
+                    e4_11 = E[4, 11, r]
+                    e5_0 = E[5, 0, r]
+                    e5_1 = E[5, 1, r]
+                    e5_2 = E[5, 2, r]
+                    e5_3 = E[5, 3, r]
+                    e5_4 = E[5, 4, r]
+                    e5_5 = E[5, 5, r]
+                    e5_6 = E[5, 6, r]
+                    e5_7 = E[5, 7, r]
+                    e5_8 = E[5, 8, r]
+                    e5_9 = E[5, 9, r]
+                    e5_10 = E[5, 10, r]
+                    e5_11 = E[5, 11, r]
+                    e6_0 = E[6, 0, r]
+                    e6_1 = E[6, 1, r]
+                    e6_2 = E[6, 2, r]
+                    e6_3 = E[6, 3, r]
+                    e6_4 = E[6, 4, r]
+                    e6_5 = E[6, 5, r]
+                    e6_6 = E[6, 6, r]
+                    e6_7 = E[6, 7, r]
+                    e6_8 = E[6, 8, r]
+                    e6_9 = E[6, 9, r]
+                    e6_10 = E[6, 10, r]
+                    e6_11 = E[6, 11, r]
+                    e7_0 = E[7, 0, r]
+                    e7_1 = E[7, 1, r]
+                    e7_2 = E[7, 2, r]
+                    e7_3 = E[7, 3, r]
+                    e7_4 = E[7, 4, r]
+                    e7_5 = E[7, 5, r]
+                    e7_6 = E[7, 6, r]
+                    e7_7 = E[7, 7, r]
+                    e7_8 = E[7, 8, r]
+                    e7_9 = E[7, 9, r]
+                    e7_10 = E[7, 10, r]
+                    e7_11 = E[7, 11, r]
+                    e8_0 = E[8, 0, r]
+                    e8_1 = E[8, 1, r]
+                    e8_2 = E[8, 2, r]
+                    e8_3 = E[8, 3, r]
+                    e8_4 = E[8, 4, r]
+                    e8_5 = E[8, 5, r]
+                    e8_6 = E[8, 6, r]
+                    e8_7 = E[8, 7, r]
+                    e8_8 = E[8, 8, r]
+                    e8_9 = E[8, 9, r]
+                    e8_10 = E[8, 10, r]
+                    e8_11 = E[8, 11, r]
+                    e9_0 = E[9, 0, r]
+                    e9_1 = E[9, 1, r]
+                    e9_2 = E[9, 2, r]
+                    e9_3 = E[9, 3, r]
+                    e9_4 = E[9, 4, r]
+                    e9_5 = E[9, 5, r]
+                    e9_6 = E[9, 6, r]
+                    e9_7 = E[9, 7, r]
+                    e9_8 = E[9, 8, r]
+                    e9_9 = E[9, 9, r]
+                    e9_10 = E[9, 10, r]
+                    e9_11 = E[9, 11, r]
+                    e10_0 = E[10, 0, r]
+                    e10_1 = E[10, 1, r]
+                    e10_2 = E[10, 2, r]
+                    e10_3 = E[10, 3, r]
+                    e10_4 = E[10, 4, r]
+                    e10_5 = E[10, 5, r]
+                    e10_6 = E[10, 6, r]
+                    e10_7 = E[10, 7, r]
+                    e10_8 = E[10, 8, r]
+                    e10_9 = E[10, 9, r]
+                    e10_10 = E[10, 10, r]
+                    e10_11 = E[10, 11, r]
+                    e11_0 = E[11, 0, r]
+                    e11_1 = E[11, 1, r]
+                    e11_2 = E[11, 2, r]
+                    e11_3 = E[11, 3, r]
+                    e11_4 = E[11, 4, r]
+                    e11_5 = E[11, 5, r]
+                    e11_6 = E[11, 6, r]
+                    e11_7 = E[11, 7, r]
+                    e11_8 = E[11, 8, r]
+                    e11_9 = E[11, 9, r]
+                    e11_10 = E[11, 10, r]
+                    e11_11 = E[11, 11, r]
+                    p0_0 = P[0, 0, r]
+                    p0_1 = P[0, 1, r]
+                    p0_2 = P[0, 2, r]
+                    p0_3 = P[0, 3, r]
+                    p0_4 = P[0, 4, r]
+                    p1_0 = P[1, 0, r]
+                    p1_1 = P[1, 1, r]
+                    p1_2 = P[1, 2, r]
+                    p1_3 = P[1, 3, r]
+                    p1_4 = P[1, 4, r]
+                    p2_0 = P[2, 0, r]
+                    p2_1 = P[2, 1, r]
+                    p2_2 = P[2, 2, r]
+                    p2_3 = P[2, 3, r]
+                    p2_4 = P[2, 4, r]
+                    p3_0 = P[3, 0, r]
+                    p3_1 = P[3, 1, r]
+                    p3_2 = P[3, 2, r]
+                    p3_3 = P[3, 3, r]
+                    p3_4 = P[3, 4, r]
+                    p4_0 = P[4, 0, r]
+                    p4_1 = P[4, 1, r]
+                    p4_2 = P[4, 2, r]
+                    p4_3 = P[4, 3, r]
+                    p4_4 = P[4, 4, r]
+                    p5_0 = P[5, 0, r]
+                    p5_1 = P[5, 1, r]
+                    p5_2 = P[5, 2, r]
+                    p5_3 = P[5, 3, r]
+                    p5_4 = P[5, 4, r]
+                    p6_0 = P[6, 0, r]
+                    p6_1 = P[6, 1, r]
+                    p6_2 = P[6, 2, r]
+                    p6_3 = P[6, 3, r]
+                    p6_4 = P[6, 4, r]
+                    p7_0 = P[7, 0, r]
+                    p7_1 = P[7, 1, r]
+                    p7_2 = P[7, 2, r]
+                    p7_3 = P[7, 3, r]
+                    p7_4 = P[7, 4, r]
+                    p8_0 = P[8, 0, r]
+                    p8_1 = P[8, 1, r]
+                    p8_2 = P[8, 2, r]
+                    p8_3 = P[8, 3, r]
+                    p8_4 = P[8, 4, r]
+                    p9_0 = P[9, 0, r]
+                    p9_1 = P[9, 1, r]
+                    p9_2 = P[9, 2, r]
+                    p9_3 = P[9, 3, r]
+                    p9_4 = P[9, 4, r]
+                    p10_0 = P[10, 0, r]
+                    p10_1 = P[10, 1, r]
+                    p10_2 = P[10, 2, r]
+                    p10_3 = P[10, 3, r]
+                    p10_4 = P[10, 4, r]
+                    p11_0 = P[11, 0, r]
+                    p11_1 = P[11, 1, r]
+                    p11_2 = P[11, 2, r]
+                    p11_3 = P[11, 3, r]
+                    p11_4 = P[11, 4, r]
+                    a0_0 = A[0, 0, r]
+                    a0_1 = A[0, 1, r]
+                    a0_2 = A[0, 2, r]
+                    a0_3 = A[0, 3, r]
+                    a0_4 = A[0, 4, r]
+                    a0_5 = A[0, 5, r]
+                    a0_6 = A[0, 6, r]
+                    a0_7 = A[0, 7, r]
+                    a0_8 = A[0, 8, r]
+                    a0_9 = A[0, 9, r]
+                    a0_10 = A[0, 10, r]
+                    a0_11 = A[0, 11, r]
+                    a1_0 = A[1, 0, r]
+                    a1_1 = A[1, 1, r]
+                    a1_2 = A[1, 2, r]
+                    a1_3 = A[1, 3, r]
+                    a1_4 = A[1, 4, r]
+                    a1_5 = A[1, 5, r]
+                    a1_6 = A[1, 6, r]
+                    a1_7 = A[1, 7, r]
+                    a1_8 = A[1, 8, r]
+                    a1_9 = A[1, 9, r]
+                    a1_10 = A[1, 10, r]
+                    a1_11 = A[1, 11, r]
+                    a2_0 = A[2, 0, r]
+                    a2_1 = A[2, 1, r]
+                    a2_2 = A[2, 2, r]
+                    a2_3 = A[2, 3, r]
+                    a2_4 = A[2, 4, r]
+                    a2_5 = A[2, 5, r]
+                    a2_6 = A[2, 6, r]
+                    a2_7 = A[2, 7, r]
+                    a2_8 = A[2, 8, r]
+                    a2_9 = A[2, 9, r]
+                    a2_10 = A[2, 10, r]
+                    a2_11 = A[2, 11, r]
+                    a3_0 = A[3, 0, r]
+                    a3_1 = A[3, 1, r]
+                    a3_2 = A[3, 2, r]
+                    a3_3 = A[3, 3, r]
+                    a3_4 = A[3, 4, r]
+                    a3_5 = A[3, 5, r]
+                    a3_6 = A[3, 6, r]
+                    a3_7 = A[3, 7, r]
+                    a3_8 = A[3, 8, r]
+                    a3_9 = A[3, 9, r]
+                    a3_10 = A[3, 10, r]
+                    a3_11 = A[3, 11, r]
+                    a4_0 = A[4, 0, r]
+                    a4_1 = A[4, 1, r]
+                    a4_2 = A[4, 2, r]
+                    a4_3 = A[4, 3, r]
+                    a4_4 = A[4, 4, r]
+                    a4_5 = A[4, 5, r]
+                    a4_6 = A[4, 6, r]
+                    a4_7 = A[4, 7, r]
+                    a4_8 = A[4, 8, r]
+                    a4_9 = A[4, 9, r]
+                    a4_10 = A[4, 10, r]
+                    a4_11 = A[4, 11, r]
+                    a5_0 = A[5, 0, r]
+                    a5_1 = A[5, 1, r]
+                    a5_2 = A[5, 2, r]
+                    a5_3 = A[5, 3, r]
+                    a5_4 = A[5, 4, r]
+                    a5_5 = A[5, 5, r]
+                    a5_6 = A[5, 6, r]
+                    a5_7 = A[5, 7, r]
+                    a5_8 = A[5, 8, r]
+                    a5_9 = A[5, 9, r]
+                    a5_10 = A[5, 10, r]
+                    a5_11 = A[5, 11, r]
+                    a6_0 = A[6, 0, r]
+                    a6_1 = A[6, 1, r]
+                    a6_2 = A[6, 2, r]
+                    a6_3 = A[6, 3, r]
+                    a6_4 = A[6, 4, r]
+                    a6_5 = A[6, 5, r]
+                    a6_6 = A[6, 6, r]
+                    a6_7 = A[6, 7, r]
+                    a6_8 = A[6, 8, r]
+                    a6_9 = A[6, 9, r]
+                    a6_10 = A[6, 10, r]
+                    a6_11 = A[6, 11, r]
+                    a7_0 = A[7, 0, r]
+                    a7_1 = A[7, 1, r]
+                    a7_2 = A[7, 2, r]
+                    a7_3 = A[7, 3, r]
+                    a7_4 = A[7, 4, r]
+                    a7_5 = A[7, 5, r]
+                    a7_6 = A[7, 6, r]
+                    a7_7 = A[7, 7, r]
+                    a7_8 = A[7, 8, r]
+                    a7_9 = A[7, 9, r]
+                    a7_10 = A[7, 10, r]
+                    a7_11 = A[7, 11, r]
+                    bg0_0 = BG[0, 0, r]
+                    bg0_1 = BG[0, 1, r]
+                    bg0_2 = BG[0, 2, r]
+                    bg0_3 = BG[0, 3, r]
+                    bg0_4 = BG[0, 4, r]
+                    bg1_0 = BG[1, 0, r]
+                    bg1_1 = BG[1, 1, r]
+                    bg1_2 = BG[1, 2, r]
+                    bg1_3 = BG[1, 3, r]
+                    bg1_4 = BG[1, 4, r]
+                    bg2_0 = BG[2, 0, r]
+                    bg2_1 = BG[2, 1, r]
+                    bg2_2 = BG[2, 2, r]
+                    bg2_3 = BG[2, 3, r]
+                    bg2_4 = BG[2, 4, r]
+                    bg3_0 = BG[3, 0, r]
+                    bg3_1 = BG[3, 1, r]
+                    bg3_2 = BG[3, 2, r]
+                    bg3_3 = BG[3, 3, r]
+                    bg3_4 = BG[3, 4, r]
+                    bg4_0 = BG[4, 0, r]
+                    bg4_1 = BG[4, 1, r]
+                    bg4_2 = BG[4, 2, r]
+                    bg4_3 = BG[4, 3, r]
+                    bg4_4 = BG[4, 4, r]
+                    bg5_0 = BG[5, 0, r]
+                    bg5_1 = BG[5, 1, r]
+                    bg5_2 = BG[5, 2, r]
+                    bg5_3 = BG[5, 3, r]
+                    bg5_4 = BG[5, 4, r]
+                    bg6_0 = BG[6, 0, r]
+                    bg6_1 = BG[6, 1, r]
+                    bg6_2 = BG[6, 2, r]
+                    bg6_3 = BG[6, 3, r]
+                    bg6_4 = BG[6, 4, r]
+                    bg7_0 = BG[7, 0, r]
+                    bg7_1 = BG[7, 1, r]
+                    bg7_2 = BG[7, 2, r]
+                    bg7_3 = BG[7, 3, r]
+                    bg7_4 = BG[7, 4, r]
+                w = W[r]
+                u = U[r]
+                ru = RU[r]
+                tau1 = TAU[0, r]
+                tau2 = TAU[1, r]
+                tau3 = TAU[2, r]
+                tau4 = TAU[3, r]
+                S0 = out[0, r]
+                S1 = out[1, r]
+                S2 = out[2, r]
+                S3 = out[3, r]
+                S4 = out[4, r]
+                S5 = out[5, r]
+                S6 = out[6, r]
+                S7 = out[7, r]
+                S8 = out[8, r]
+                S9 = out[9, r]
+                S10 = out[10, r]
+                S11 = out[11, r]
+                lw_c0 = bg0_0*tau1 + bg0_1*tau2 + bg0_2*tau3 + bg0_3*tau4 + bg0_4*w
+                lw_c1 = bg1_0*tau1 + bg1_1*tau2 + bg1_2*tau3 + bg1_3*tau4 + bg1_4*w
+                lw_c2 = bg2_0*tau1 + bg2_1*tau2 + bg2_2*tau3 + bg2_3*tau4 + bg2_4*w
+                lw_c3 = bg3_0*tau1 + bg3_1*tau2 + bg3_2*tau3 + bg3_3*tau4 + bg3_4*w
+                lw_c4 = bg4_0*tau1 + bg4_1*tau2 + bg4_2*tau3 + bg4_3*tau4 + bg4_4*w
+                lw_c5 = bg5_0*tau1 + bg5_1*tau2 + bg5_2*tau3 + bg5_3*tau4 + bg5_4*w
+                lw_c6 = bg6_0*tau1 + bg6_1*tau2 + bg6_2*tau3 + bg6_3*tau4 + bg6_4*w
+                lw_c7 = bg7_0*tau1 + bg7_1*tau2 + bg7_2*tau3 + bg7_3*tau4 + bg7_4*w
+                lw_p0 = p0_0*tau1 + p0_1*tau2 + p0_2*tau3 + p0_3*tau4 + p0_4*w
+                lw_p1 = p1_0*tau1 + p1_1*tau2 + p1_2*tau3 + p1_3*tau4 + p1_4*w
+                lw_p2 = p2_0*tau1 + p2_1*tau2 + p2_2*tau3 + p2_3*tau4 + p2_4*w
+                lw_p3 = p3_0*tau1 + p3_1*tau2 + p3_2*tau3 + p3_3*tau4 + p3_4*w
+                lw_p4 = p4_0*tau1 + p4_1*tau2 + p4_2*tau3 + p4_3*tau4 + p4_4*w
+                lw_p5 = p5_0*tau1 + p5_1*tau2 + p5_2*tau3 + p5_3*tau4 + p5_4*w
+                lw_p6 = p6_0*tau1 + p6_1*tau2 + p6_2*tau3 + p6_3*tau4 + p6_4*w
+                lw_p7 = p7_0*tau1 + p7_1*tau2 + p7_2*tau3 + p7_3*tau4 + p7_4*w
+                lw_p8 = p8_0*tau1 + p8_1*tau2 + p8_2*tau3 + p8_3*tau4 + p8_4*w
+                lw_p9 = p9_0*tau1 + p9_1*tau2 + p9_2*tau3 + p9_3*tau4 + p9_4*w
+                lw_p10 = p10_0*tau1 + p10_1*tau2 + p10_2*tau3 + p10_3*tau4 + p10_4*w
+                lw_p11 = p11_0*tau1 + p11_1*tau2 + p11_2*tau3 + p11_3*tau4 + p11_4*w
+                phi1 = S0
+                phi2 = S1
+                theta1 = S2
+                theta2 = S3
+                dphi1 = S4
+                dphi2 = S5
+                dtheta1 = S6
+                dtheta2 = S7
+                zeta1_1 = S8
+                zeta1_2 = S9
+                zeta2_1 = S10
+                zeta2_2 = S11
+                s_phi1 = sin(phi1)
+                s_phi2 = sin(phi2)
+                s_theta1 = sin(theta1)
+                s_theta2 = sin(theta2)
+                c_phi1 = cos(phi1)
+                c_phi2 = cos(phi2)
+                c_theta1 = cos(theta1)
+                c_theta2 = cos(theta2)
+                c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+                s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+                if freeplay:
+                    e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+                    e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+                    e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+                    e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+                else:
+                    e_phi1 = phi1
+                    e_phi2 = phi2
+                    e_theta1 = theta1
+                    e_theta2 = theta2
+                if cubic:
+                    sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+                    sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+                    sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+                    sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+                else:
+                    sm_phi1 = e_phi1*k1
+                    sm_phi2 = e_phi2*k2
+                    sm_theta1 = e_theta1*g1
+                    sm_theta2 = e_theta2*g2
+                zd1 = c_phi1*dphi1*gamma1 + c_theta1*dtheta1*x_w
+                zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2 + c_theta2*dtheta2*x_w
+                if stall:
+                    lq1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+                    lq2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+                else:
+                    lq1 = u*(-sigma*(-w + zd1) + theta1*u)
+                    lq2 = u*(-sigma*(-w + zd2) + theta2*u)
+                dzeta1_1 = K33*(lq1 - u*zeta1_1)
+                dzeta1_2 = K34*(lq1 - u*zeta1_2)
+                dzeta2_1 = K33*(lq2 - u*zeta2_1)
+                dzeta2_2 = K34*(lq2 - u*zeta2_2)
+                lam1 = -K32*lq1 + u*(lag_A1*zeta1_1 + lag_A2*zeta1_2)
+                lam2 = -K32*lq2 + u*(lag_A1*zeta2_1 + lag_A2*zeta2_2)
+                nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+                nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+                g1_ = lam1*nu1
+                g2_ = lam2*nu2
+                cse0 = K0*c_phi1
+                cse1 = K1*c_phi1
+                cse2 = K5*c_phi2
+                cse3 = c_theta2*g2_
+                cse4 = dphi2*dphi2
+                cse5 = dtheta2*dtheta2*s_theta2
+                cse6 = dphi1*dphi1
+                cse7 = cse6*s_phi1
+                m12 = K4*c_12
+                m13 = -c_theta1*cse0
+                m14 = -c_theta2*cse1
+                m24 = -c_theta2*cse2
+                f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 -
+                    cse1*cse5 - sm_phi1 + tau1)
+                f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+                f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+                f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+                L20 = K13*m13
+                L21 = K14*m14
+                L31 = K14*m24
+                D2 = -K11*L20*L20 - K12*L21*L21 + K9
+                iD2 = 1.0/D2
+                L32 = iD2*(-K12*L21*L31 + m12)
+                D3 = -D2*L32*L32 + K10 - K12*L31*L31
+                iD3 = 1.0/D3
+                z2 = -L20*f3 - L21*f4 + f1
+                z3 = -L31*f4 - L32*z2 + f2
+                y0 = K13*f3
+                y1 = K14*f4
+                y2 = iD2*z2
+                y3 = iD3*z3
+                acc1 = -L32*y3 + y2
+                acc4 = -L21*acc1 - L31*y3 + y1
+                acc3 = -L20*acc1 + y0
+                n1_0 = (acc1 - (a0_0*phi1 + a0_1*phi2 + a0_2*theta1 + a0_3*theta2 + a0_4*dphi1 + a0_5*dphi2 +
+                    a0_6*dtheta1 + a0_7*dtheta2 + a0_8*zeta1_1 + a0_9*zeta1_2 + a0_10*zeta2_1 + a0_11*zeta2_2) - lw_c0)
+                n1_1 = (y3 - (a1_0*phi1 + a1_1*phi2 + a1_2*theta1 + a1_3*theta2 + a1_4*dphi1 + a1_5*dphi2 +
+                    a1_6*dtheta1 + a1_7*dtheta2 + a1_8*zeta1_1 + a1_9*zeta1_2 + a1_10*zeta2_1 + a1_11*zeta2_2) - lw_c1)
+                n1_2 = (acc3 - (a2_0*phi1 + a2_1*phi2 + a2_2*theta1 + a2_3*theta2 + a2_4*dphi1 + a2_5*dphi2 +
+                    a2_6*dtheta1 + a2_7*dtheta2 + a2_8*zeta1_1 + a2_9*zeta1_2 + a2_10*zeta2_1 + a2_11*zeta2_2) - lw_c2)
+                n1_3 = (acc4 - (a3_0*phi1 + a3_1*phi2 + a3_2*theta1 + a3_3*theta2 + a3_4*dphi1 + a3_5*dphi2 +
+                    a3_6*dtheta1 + a3_7*dtheta2 + a3_8*zeta1_1 + a3_9*zeta1_2 + a3_10*zeta2_1 + a3_11*zeta2_2) - lw_c3)
+                n1_4 = (dzeta1_1 - (a4_0*phi1 + a4_1*phi2 + a4_2*theta1 + a4_3*theta2 + a4_4*dphi1 + a4_5*dphi2 +
+                    a4_6*dtheta1 + a4_7*dtheta2 + a4_8*zeta1_1 + a4_9*zeta1_2 + a4_10*zeta2_1 + a4_11*zeta2_2) - lw_c4)
+                n1_5 = (dzeta1_2 - (a5_0*phi1 + a5_1*phi2 + a5_2*theta1 + a5_3*theta2 + a5_4*dphi1 + a5_5*dphi2 +
+                    a5_6*dtheta1 + a5_7*dtheta2 + a5_8*zeta1_1 + a5_9*zeta1_2 + a5_10*zeta2_1 + a5_11*zeta2_2) - lw_c5)
+                n1_6 = (dzeta2_1 - (a6_0*phi1 + a6_1*phi2 + a6_2*theta1 + a6_3*theta2 + a6_4*dphi1 + a6_5*dphi2 +
+                    a6_6*dtheta1 + a6_7*dtheta2 + a6_8*zeta1_1 + a6_9*zeta1_2 + a6_10*zeta2_1 + a6_11*zeta2_2) - lw_c6)
+                n1_7 = (dzeta2_2 - (a7_0*phi1 + a7_1*phi2 + a7_2*theta1 + a7_3*theta2 + a7_4*dphi1 + a7_5*dphi2 +
+                    a7_6*dtheta1 + a7_7*dtheta2 + a7_8*zeta1_1 + a7_9*zeta1_2 + a7_10*zeta2_1 + a7_11*zeta2_2) - lw_c7)
+                lw_x0 = (e0_0*S0 + e0_1*S1 + e0_2*S2 + e0_3*S3 + e0_4*S4 + e0_5*S5 + e0_6*S6 + e0_7*S7 + e0_8*S8 +
+                    e0_9*S9 + e0_10*S10 + e0_11*S11 + lw_p0)
+                lw_x1 = (e1_0*S0 + e1_1*S1 + e1_2*S2 + e1_3*S3 + e1_4*S4 + e1_5*S5 + e1_6*S6 + e1_7*S7 + e1_8*S8 +
+                    e1_9*S9 + e1_10*S10 + e1_11*S11 + lw_p1)
+                lw_x2 = (e2_0*S0 + e2_1*S1 + e2_2*S2 + e2_3*S3 + e2_4*S4 + e2_5*S5 + e2_6*S6 + e2_7*S7 + e2_8*S8 +
+                    e2_9*S9 + e2_10*S10 + e2_11*S11 + lw_p2)
+                lw_x3 = (e3_0*S0 + e3_1*S1 + e3_2*S2 + e3_3*S3 + e3_4*S4 + e3_5*S5 + e3_6*S6 + e3_7*S7 + e3_8*S8 +
+                    e3_9*S9 + e3_10*S10 + e3_11*S11 + lw_p3)
+                lw_x4 = (e4_0*S0 + e4_1*S1 + e4_2*S2 + e4_3*S3 + e4_4*S4 + e4_5*S5 + e4_6*S6 + e4_7*S7 + e4_8*S8 +
+                    e4_9*S9 + e4_10*S10 + e4_11*S11 + lw_p4)
+                lw_x5 = (e5_0*S0 + e5_1*S1 + e5_2*S2 + e5_3*S3 + e5_4*S4 + e5_5*S5 + e5_6*S6 + e5_7*S7 + e5_8*S8 +
+                    e5_9*S9 + e5_10*S10 + e5_11*S11 + lw_p5)
+                lw_x6 = (e6_0*S0 + e6_1*S1 + e6_2*S2 + e6_3*S3 + e6_4*S4 + e6_5*S5 + e6_6*S6 + e6_7*S7 + e6_8*S8 +
+                    e6_9*S9 + e6_10*S10 + e6_11*S11 + lw_p6)
+                lw_x7 = (e7_0*S0 + e7_1*S1 + e7_2*S2 + e7_3*S3 + e7_4*S4 + e7_5*S5 + e7_6*S6 + e7_7*S7 + e7_8*S8 +
+                    e7_9*S9 + e7_10*S10 + e7_11*S11 + lw_p7)
+                lw_x8 = (e8_0*S0 + e8_1*S1 + e8_2*S2 + e8_3*S3 + e8_4*S4 + e8_5*S5 + e8_6*S6 + e8_7*S7 + e8_8*S8 +
+                    e8_9*S9 + e8_10*S10 + e8_11*S11 + lw_p8)
+                lw_x9 = (e9_0*S0 + e9_1*S1 + e9_2*S2 + e9_3*S3 + e9_4*S4 + e9_5*S5 + e9_6*S6 + e9_7*S7 + e9_8*S8 +
+                    e9_9*S9 + e9_10*S10 + e9_11*S11 + lw_p9)
+                lw_x10 = (e10_0*S0 + e10_1*S1 + e10_2*S2 + e10_3*S3 + e10_4*S4 + e10_5*S5 + e10_6*S6 + e10_7*S7 +
+                    e10_8*S8 + e10_9*S9 + e10_10*S10 + e10_11*S11 + lw_p10)
+                lw_x11 = (e11_0*S0 + e11_1*S1 + e11_2*S2 + e11_3*S3 + e11_4*S4 + e11_5*S5 + e11_6*S6 + e11_7*S7 +
+                    e11_8*S8 + e11_9*S9 + e11_10*S10 + e11_11*S11 + lw_p11)
+                lw_k0 = (e0_4*n1_0 + e0_5*n1_1 + e0_6*n1_2 + e0_7*n1_3 + e0_8*n1_4 + e0_9*n1_5 + e0_10*n1_6 +
+                    e0_11*n1_7)
+                lw_k1 = (e1_4*n1_0 + e1_5*n1_1 + e1_6*n1_2 + e1_7*n1_3 + e1_8*n1_4 + e1_9*n1_5 + e1_10*n1_6 +
+                    e1_11*n1_7)
+                lw_k2 = (e2_4*n1_0 + e2_5*n1_1 + e2_6*n1_2 + e2_7*n1_3 + e2_8*n1_4 + e2_9*n1_5 + e2_10*n1_6 +
+                    e2_11*n1_7)
+                lw_k3 = (e3_4*n1_0 + e3_5*n1_1 + e3_6*n1_2 + e3_7*n1_3 + e3_8*n1_4 + e3_9*n1_5 + e3_10*n1_6 +
+                    e3_11*n1_7)
+                lw_k4 = (e4_4*n1_0 + e4_5*n1_1 + e4_6*n1_2 + e4_7*n1_3 + e4_8*n1_4 + e4_9*n1_5 + e4_10*n1_6 +
+                    e4_11*n1_7)
+                lw_k5 = (e5_4*n1_0 + e5_5*n1_1 + e5_6*n1_2 + e5_7*n1_3 + e5_8*n1_4 + e5_9*n1_5 + e5_10*n1_6 +
+                    e5_11*n1_7)
+                lw_k6 = (e6_4*n1_0 + e6_5*n1_1 + e6_6*n1_2 + e6_7*n1_3 + e6_8*n1_4 + e6_9*n1_5 + e6_10*n1_6 +
+                    e6_11*n1_7)
+                lw_k7 = (e7_4*n1_0 + e7_5*n1_1 + e7_6*n1_2 + e7_7*n1_3 + e7_8*n1_4 + e7_9*n1_5 + e7_10*n1_6 +
+                    e7_11*n1_7)
+                lw_k8 = (e8_4*n1_0 + e8_5*n1_1 + e8_6*n1_2 + e8_7*n1_3 + e8_8*n1_4 + e8_9*n1_5 + e8_10*n1_6 +
+                    e8_11*n1_7)
+                lw_k9 = (e9_4*n1_0 + e9_5*n1_1 + e9_6*n1_2 + e9_7*n1_3 + e9_8*n1_4 + e9_9*n1_5 + e9_10*n1_6 +
+                    e9_11*n1_7)
+                lw_k10 = (e10_4*n1_0 + e10_5*n1_1 + e10_6*n1_2 + e10_7*n1_3 + e10_8*n1_4 + e10_9*n1_5 + e10_10*n1_6 +
+                    e10_11*n1_7)
+                lw_k11 = (e11_4*n1_0 + e11_5*n1_1 + e11_6*n1_2 + e11_7*n1_3 + e11_8*n1_4 + e11_9*n1_5 + e11_10*n1_6 +
+                    e11_11*n1_7)
+                phi1 = lw_x0 + h2 * lw_k0
+                phi2 = lw_x1 + h2 * lw_k1
+                theta1 = lw_x2 + h2 * lw_k2
+                theta2 = lw_x3 + h2 * lw_k3
+                dphi1 = lw_x4 + h2 * lw_k4
+                dphi2 = lw_x5 + h2 * lw_k5
+                dtheta1 = lw_x6 + h2 * lw_k6
+                dtheta2 = lw_x7 + h2 * lw_k7
+                zeta1_1 = lw_x8 + h2 * lw_k8
+                zeta1_2 = lw_x9 + h2 * lw_k9
+                zeta2_1 = lw_x10 + h2 * lw_k10
+                zeta2_2 = lw_x11 + h2 * lw_k11
+                s_phi1 = sin(phi1)
+                s_phi2 = sin(phi2)
+                s_theta1 = sin(theta1)
+                s_theta2 = sin(theta2)
+                c_phi1 = cos(phi1)
+                c_phi2 = cos(phi2)
+                c_theta1 = cos(theta1)
+                c_theta2 = cos(theta2)
+                c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+                s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+                if freeplay:
+                    e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+                    e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+                    e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+                    e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+                else:
+                    e_phi1 = phi1
+                    e_phi2 = phi2
+                    e_theta1 = theta1
+                    e_theta2 = theta2
+                if cubic:
+                    sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+                    sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+                    sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+                    sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+                else:
+                    sm_phi1 = e_phi1*k1
+                    sm_phi2 = e_phi2*k2
+                    sm_theta1 = e_theta1*g1
+                    sm_theta2 = e_theta2*g2
+                zd1 = c_phi1*dphi1*gamma1 + c_theta1*dtheta1*x_w
+                zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2 + c_theta2*dtheta2*x_w
+                if stall:
+                    lq1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+                    lq2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+                else:
+                    lq1 = u*(-sigma*(-w + zd1) + theta1*u)
+                    lq2 = u*(-sigma*(-w + zd2) + theta2*u)
+                dzeta1_1 = K33*(lq1 - u*zeta1_1)
+                dzeta1_2 = K34*(lq1 - u*zeta1_2)
+                dzeta2_1 = K33*(lq2 - u*zeta2_1)
+                dzeta2_2 = K34*(lq2 - u*zeta2_2)
+                lam1 = -K32*lq1 + u*(lag_A1*zeta1_1 + lag_A2*zeta1_2)
+                lam2 = -K32*lq2 + u*(lag_A1*zeta2_1 + lag_A2*zeta2_2)
+                nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+                nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+                g1_ = lam1*nu1
+                g2_ = lam2*nu2
+                cse0 = K0*c_phi1
+                cse1 = K1*c_phi1
+                cse2 = K5*c_phi2
+                cse3 = c_theta2*g2_
+                cse4 = dphi2*dphi2
+                cse5 = dtheta2*dtheta2*s_theta2
+                cse6 = dphi1*dphi1
+                cse7 = cse6*s_phi1
+                m12 = K4*c_12
+                m13 = -c_theta1*cse0
+                m14 = -c_theta2*cse1
+                m24 = -c_theta2*cse2
+                f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 -
+                    cse1*cse5 - sm_phi1 + tau1)
+                f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+                f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+                f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+                L20 = K13*m13
+                L21 = K14*m14
+                L31 = K14*m24
+                D2 = -K11*L20*L20 - K12*L21*L21 + K9
+                iD2 = 1.0/D2
+                L32 = iD2*(-K12*L21*L31 + m12)
+                D3 = -D2*L32*L32 + K10 - K12*L31*L31
+                iD3 = 1.0/D3
+                z2 = -L20*f3 - L21*f4 + f1
+                z3 = -L31*f4 - L32*z2 + f2
+                y0 = K13*f3
+                y1 = K14*f4
+                y2 = iD2*z2
+                y3 = iD3*z3
+                acc1 = -L32*y3 + y2
+                acc4 = -L21*acc1 - L31*y3 + y1
+                acc3 = -L20*acc1 + y0
+                n2_0 = (acc1 - (a0_0*phi1 + a0_1*phi2 + a0_2*theta1 + a0_3*theta2 + a0_4*dphi1 + a0_5*dphi2 +
+                    a0_6*dtheta1 + a0_7*dtheta2 + a0_8*zeta1_1 + a0_9*zeta1_2 + a0_10*zeta2_1 + a0_11*zeta2_2) - lw_c0)
+                n2_1 = (y3 - (a1_0*phi1 + a1_1*phi2 + a1_2*theta1 + a1_3*theta2 + a1_4*dphi1 + a1_5*dphi2 +
+                    a1_6*dtheta1 + a1_7*dtheta2 + a1_8*zeta1_1 + a1_9*zeta1_2 + a1_10*zeta2_1 + a1_11*zeta2_2) - lw_c1)
+                n2_2 = (acc3 - (a2_0*phi1 + a2_1*phi2 + a2_2*theta1 + a2_3*theta2 + a2_4*dphi1 + a2_5*dphi2 +
+                    a2_6*dtheta1 + a2_7*dtheta2 + a2_8*zeta1_1 + a2_9*zeta1_2 + a2_10*zeta2_1 + a2_11*zeta2_2) - lw_c2)
+                n2_3 = (acc4 - (a3_0*phi1 + a3_1*phi2 + a3_2*theta1 + a3_3*theta2 + a3_4*dphi1 + a3_5*dphi2 +
+                    a3_6*dtheta1 + a3_7*dtheta2 + a3_8*zeta1_1 + a3_9*zeta1_2 + a3_10*zeta2_1 + a3_11*zeta2_2) - lw_c3)
+                n2_4 = (dzeta1_1 - (a4_0*phi1 + a4_1*phi2 + a4_2*theta1 + a4_3*theta2 + a4_4*dphi1 + a4_5*dphi2 +
+                    a4_6*dtheta1 + a4_7*dtheta2 + a4_8*zeta1_1 + a4_9*zeta1_2 + a4_10*zeta2_1 + a4_11*zeta2_2) - lw_c4)
+                n2_5 = (dzeta1_2 - (a5_0*phi1 + a5_1*phi2 + a5_2*theta1 + a5_3*theta2 + a5_4*dphi1 + a5_5*dphi2 +
+                    a5_6*dtheta1 + a5_7*dtheta2 + a5_8*zeta1_1 + a5_9*zeta1_2 + a5_10*zeta2_1 + a5_11*zeta2_2) - lw_c5)
+                n2_6 = (dzeta2_1 - (a6_0*phi1 + a6_1*phi2 + a6_2*theta1 + a6_3*theta2 + a6_4*dphi1 + a6_5*dphi2 +
+                    a6_6*dtheta1 + a6_7*dtheta2 + a6_8*zeta1_1 + a6_9*zeta1_2 + a6_10*zeta2_1 + a6_11*zeta2_2) - lw_c6)
+                n2_7 = (dzeta2_2 - (a7_0*phi1 + a7_1*phi2 + a7_2*theta1 + a7_3*theta2 + a7_4*dphi1 + a7_5*dphi2 +
+                    a7_6*dtheta1 + a7_7*dtheta2 + a7_8*zeta1_1 + a7_9*zeta1_2 + a7_10*zeta2_1 + a7_11*zeta2_2) - lw_c7)
+                phi1 = lw_x0
+                phi2 = lw_x1
+                theta1 = lw_x2
+                theta2 = lw_x3
+                dphi1 = lw_x4 + h2 * n2_0
+                dphi2 = lw_x5 + h2 * n2_1
+                dtheta1 = lw_x6 + h2 * n2_2
+                dtheta2 = lw_x7 + h2 * n2_3
+                zeta1_1 = lw_x8 + h2 * n2_4
+                zeta1_2 = lw_x9 + h2 * n2_5
+                zeta2_1 = lw_x10 + h2 * n2_6
+                zeta2_2 = lw_x11 + h2 * n2_7
+                s_phi1 = sin(phi1)
+                s_phi2 = sin(phi2)
+                s_theta1 = sin(theta1)
+                s_theta2 = sin(theta2)
+                c_phi1 = cos(phi1)
+                c_phi2 = cos(phi2)
+                c_theta1 = cos(theta1)
+                c_theta2 = cos(theta2)
+                c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+                s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+                if freeplay:
+                    e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+                    e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+                    e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+                    e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+                else:
+                    e_phi1 = phi1
+                    e_phi2 = phi2
+                    e_theta1 = theta1
+                    e_theta2 = theta2
+                if cubic:
+                    sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+                    sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+                    sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+                    sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+                else:
+                    sm_phi1 = e_phi1*k1
+                    sm_phi2 = e_phi2*k2
+                    sm_theta1 = e_theta1*g1
+                    sm_theta2 = e_theta2*g2
+                zd1 = c_phi1*dphi1*gamma1 + c_theta1*dtheta1*x_w
+                zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2 + c_theta2*dtheta2*x_w
+                if stall:
+                    lq1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+                    lq2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+                else:
+                    lq1 = u*(-sigma*(-w + zd1) + theta1*u)
+                    lq2 = u*(-sigma*(-w + zd2) + theta2*u)
+                dzeta1_1 = K33*(lq1 - u*zeta1_1)
+                dzeta1_2 = K34*(lq1 - u*zeta1_2)
+                dzeta2_1 = K33*(lq2 - u*zeta2_1)
+                dzeta2_2 = K34*(lq2 - u*zeta2_2)
+                lam1 = -K32*lq1 + u*(lag_A1*zeta1_1 + lag_A2*zeta1_2)
+                lam2 = -K32*lq2 + u*(lag_A1*zeta2_1 + lag_A2*zeta2_2)
+                nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+                nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+                g1_ = lam1*nu1
+                g2_ = lam2*nu2
+                cse0 = K0*c_phi1
+                cse1 = K1*c_phi1
+                cse2 = K5*c_phi2
+                cse3 = c_theta2*g2_
+                cse4 = dphi2*dphi2
+                cse5 = dtheta2*dtheta2*s_theta2
+                cse6 = dphi1*dphi1
+                cse7 = cse6*s_phi1
+                m12 = K4*c_12
+                m13 = -c_theta1*cse0
+                m14 = -c_theta2*cse1
+                m24 = -c_theta2*cse2
+                f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 -
+                    cse1*cse5 - sm_phi1 + tau1)
+                f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+                f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+                f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+                L20 = K13*m13
+                L21 = K14*m14
+                L31 = K14*m24
+                D2 = -K11*L20*L20 - K12*L21*L21 + K9
+                iD2 = 1.0/D2
+                L32 = iD2*(-K12*L21*L31 + m12)
+                D3 = -D2*L32*L32 + K10 - K12*L31*L31
+                iD3 = 1.0/D3
+                z2 = -L20*f3 - L21*f4 + f1
+                z3 = -L31*f4 - L32*z2 + f2
+                y0 = K13*f3
+                y1 = K14*f4
+                y2 = iD2*z2
+                y3 = iD3*z3
+                acc1 = -L32*y3 + y2
+                acc4 = -L21*acc1 - L31*y3 + y1
+                acc3 = -L20*acc1 + y0
+                n3_0 = (acc1 - (a0_0*phi1 + a0_1*phi2 + a0_2*theta1 + a0_3*theta2 + a0_4*dphi1 + a0_5*dphi2 +
+                    a0_6*dtheta1 + a0_7*dtheta2 + a0_8*zeta1_1 + a0_9*zeta1_2 + a0_10*zeta2_1 + a0_11*zeta2_2) - lw_c0)
+                n3_1 = (y3 - (a1_0*phi1 + a1_1*phi2 + a1_2*theta1 + a1_3*theta2 + a1_4*dphi1 + a1_5*dphi2 +
+                    a1_6*dtheta1 + a1_7*dtheta2 + a1_8*zeta1_1 + a1_9*zeta1_2 + a1_10*zeta2_1 + a1_11*zeta2_2) - lw_c1)
+                n3_2 = (acc3 - (a2_0*phi1 + a2_1*phi2 + a2_2*theta1 + a2_3*theta2 + a2_4*dphi1 + a2_5*dphi2 +
+                    a2_6*dtheta1 + a2_7*dtheta2 + a2_8*zeta1_1 + a2_9*zeta1_2 + a2_10*zeta2_1 + a2_11*zeta2_2) - lw_c2)
+                n3_3 = (acc4 - (a3_0*phi1 + a3_1*phi2 + a3_2*theta1 + a3_3*theta2 + a3_4*dphi1 + a3_5*dphi2 +
+                    a3_6*dtheta1 + a3_7*dtheta2 + a3_8*zeta1_1 + a3_9*zeta1_2 + a3_10*zeta2_1 + a3_11*zeta2_2) - lw_c3)
+                n3_4 = (dzeta1_1 - (a4_0*phi1 + a4_1*phi2 + a4_2*theta1 + a4_3*theta2 + a4_4*dphi1 + a4_5*dphi2 +
+                    a4_6*dtheta1 + a4_7*dtheta2 + a4_8*zeta1_1 + a4_9*zeta1_2 + a4_10*zeta2_1 + a4_11*zeta2_2) - lw_c4)
+                n3_5 = (dzeta1_2 - (a5_0*phi1 + a5_1*phi2 + a5_2*theta1 + a5_3*theta2 + a5_4*dphi1 + a5_5*dphi2 +
+                    a5_6*dtheta1 + a5_7*dtheta2 + a5_8*zeta1_1 + a5_9*zeta1_2 + a5_10*zeta2_1 + a5_11*zeta2_2) - lw_c5)
+                n3_6 = (dzeta2_1 - (a6_0*phi1 + a6_1*phi2 + a6_2*theta1 + a6_3*theta2 + a6_4*dphi1 + a6_5*dphi2 +
+                    a6_6*dtheta1 + a6_7*dtheta2 + a6_8*zeta1_1 + a6_9*zeta1_2 + a6_10*zeta2_1 + a6_11*zeta2_2) - lw_c6)
+                n3_7 = (dzeta2_2 - (a7_0*phi1 + a7_1*phi2 + a7_2*theta1 + a7_3*theta2 + a7_4*dphi1 + a7_5*dphi2 +
+                    a7_6*dtheta1 + a7_7*dtheta2 + a7_8*zeta1_1 + a7_9*zeta1_2 + a7_10*zeta2_1 + a7_11*zeta2_2) - lw_c7)
+                lw_y0 = lw_x0
+                lw_y1 = lw_x1
+                lw_y2 = lw_x2
+                lw_y3 = lw_x3
+                lw_y4 = lw_x4 + h * n3_0
+                lw_y5 = lw_x5 + h * n3_1
+                lw_y6 = lw_x6 + h * n3_2
+                lw_y7 = lw_x7 + h * n3_3
+                lw_y8 = lw_x8 + h * n3_4
+                lw_y9 = lw_x9 + h * n3_5
+                lw_y10 = lw_x10 + h * n3_6
+                lw_y11 = lw_x11 + h * n3_7
+                phi1 = (e0_0*lw_y0 + e0_1*lw_y1 + e0_2*lw_y2 + e0_3*lw_y3 + e0_4*lw_y4 + e0_5*lw_y5 + e0_6*lw_y6 +
+                    e0_7*lw_y7 + e0_8*lw_y8 + e0_9*lw_y9 + e0_10*lw_y10 + e0_11*lw_y11 + lw_p0)
+                phi2 = (e1_0*lw_y0 + e1_1*lw_y1 + e1_2*lw_y2 + e1_3*lw_y3 + e1_4*lw_y4 + e1_5*lw_y5 + e1_6*lw_y6 +
+                    e1_7*lw_y7 + e1_8*lw_y8 + e1_9*lw_y9 + e1_10*lw_y10 + e1_11*lw_y11 + lw_p1)
+                theta1 = (e2_0*lw_y0 + e2_1*lw_y1 + e2_2*lw_y2 + e2_3*lw_y3 + e2_4*lw_y4 + e2_5*lw_y5 + e2_6*lw_y6 +
+                    e2_7*lw_y7 + e2_8*lw_y8 + e2_9*lw_y9 + e2_10*lw_y10 + e2_11*lw_y11 + lw_p2)
+                theta2 = (e3_0*lw_y0 + e3_1*lw_y1 + e3_2*lw_y2 + e3_3*lw_y3 + e3_4*lw_y4 + e3_5*lw_y5 + e3_6*lw_y6 +
+                    e3_7*lw_y7 + e3_8*lw_y8 + e3_9*lw_y9 + e3_10*lw_y10 + e3_11*lw_y11 + lw_p3)
+                dphi1 = (e4_0*lw_y0 + e4_1*lw_y1 + e4_2*lw_y2 + e4_3*lw_y3 + e4_4*lw_y4 + e4_5*lw_y5 + e4_6*lw_y6 +
+                    e4_7*lw_y7 + e4_8*lw_y8 + e4_9*lw_y9 + e4_10*lw_y10 + e4_11*lw_y11 + lw_p4)
+                dphi2 = (e5_0*lw_y0 + e5_1*lw_y1 + e5_2*lw_y2 + e5_3*lw_y3 + e5_4*lw_y4 + e5_5*lw_y5 + e5_6*lw_y6 +
+                    e5_7*lw_y7 + e5_8*lw_y8 + e5_9*lw_y9 + e5_10*lw_y10 + e5_11*lw_y11 + lw_p5)
+                dtheta1 = (e6_0*lw_y0 + e6_1*lw_y1 + e6_2*lw_y2 + e6_3*lw_y3 + e6_4*lw_y4 + e6_5*lw_y5 + e6_6*lw_y6 +
+                    e6_7*lw_y7 + e6_8*lw_y8 + e6_9*lw_y9 + e6_10*lw_y10 + e6_11*lw_y11 + lw_p6)
+                dtheta2 = (e7_0*lw_y0 + e7_1*lw_y1 + e7_2*lw_y2 + e7_3*lw_y3 + e7_4*lw_y4 + e7_5*lw_y5 + e7_6*lw_y6 +
+                    e7_7*lw_y7 + e7_8*lw_y8 + e7_9*lw_y9 + e7_10*lw_y10 + e7_11*lw_y11 + lw_p7)
+                zeta1_1 = (e8_0*lw_y0 + e8_1*lw_y1 + e8_2*lw_y2 + e8_3*lw_y3 + e8_4*lw_y4 + e8_5*lw_y5 + e8_6*lw_y6 +
+                    e8_7*lw_y7 + e8_8*lw_y8 + e8_9*lw_y9 + e8_10*lw_y10 + e8_11*lw_y11 + lw_p8)
+                zeta1_2 = (e9_0*lw_y0 + e9_1*lw_y1 + e9_2*lw_y2 + e9_3*lw_y3 + e9_4*lw_y4 + e9_5*lw_y5 + e9_6*lw_y6 +
+                    e9_7*lw_y7 + e9_8*lw_y8 + e9_9*lw_y9 + e9_10*lw_y10 + e9_11*lw_y11 + lw_p9)
+                zeta2_1 = (e10_0*lw_y0 + e10_1*lw_y1 + e10_2*lw_y2 + e10_3*lw_y3 + e10_4*lw_y4 + e10_5*lw_y5 +
+                    e10_6*lw_y6 + e10_7*lw_y7 + e10_8*lw_y8 + e10_9*lw_y9 + e10_10*lw_y10 + e10_11*lw_y11 + lw_p10)
+                zeta2_2 = (e11_0*lw_y0 + e11_1*lw_y1 + e11_2*lw_y2 + e11_3*lw_y3 + e11_4*lw_y4 + e11_5*lw_y5 +
+                    e11_6*lw_y6 + e11_7*lw_y7 + e11_8*lw_y8 + e11_9*lw_y9 + e11_10*lw_y10 + e11_11*lw_y11 + lw_p11)
+                s_phi1 = sin(phi1)
+                s_phi2 = sin(phi2)
+                s_theta1 = sin(theta1)
+                s_theta2 = sin(theta2)
+                c_phi1 = cos(phi1)
+                c_phi2 = cos(phi2)
+                c_theta1 = cos(theta1)
+                c_theta2 = cos(theta2)
+                c_12 = c_phi1*c_phi2 + s_phi1*s_phi2
+                s_12 = -c_phi1*s_phi2 + c_phi2*s_phi1
+                if freeplay:
+                    e_phi1 = phi1 - minimum(delta1, maximum(phi1, -delta1))
+                    e_phi2 = phi2 - minimum(delta2, maximum(phi2, -delta2))
+                    e_theta1 = theta1 - minimum(delta3, maximum(theta1, -delta3))
+                    e_theta2 = theta2 - minimum(delta4, maximum(theta2, -delta4))
+                else:
+                    e_phi1 = phi1
+                    e_phi2 = phi2
+                    e_theta1 = theta1
+                    e_theta2 = theta2
+                if cubic:
+                    sm_phi1 = e_phi1*(K15*e_phi1*e_phi1 + k1)
+                    sm_phi2 = e_phi2*(K16*e_phi2*e_phi2 + k2)
+                    sm_theta1 = e_theta1*(K17*e_theta1*e_theta1 + g1)
+                    sm_theta2 = e_theta2*(K18*e_theta2*e_theta2 + g2)
+                else:
+                    sm_phi1 = e_phi1*k1
+                    sm_phi2 = e_phi2*k2
+                    sm_theta1 = e_theta1*g1
+                    sm_theta2 = e_theta2*g2
+                zd1 = c_phi1*dphi1*gamma1 + c_theta1*dtheta1*x_w
+                zd2 = c_phi1*dphi1 + c_phi2*dphi2*gamma2 + c_theta2*dtheta2*x_w
+                if stall:
+                    lq1 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd1) + theta1))
+                    lq2 = alpha_s*u*u*tanh(K19*(-ru*sigma*(-w + zd2) + theta2))
+                else:
+                    lq1 = u*(-sigma*(-w + zd1) + theta1*u)
+                    lq2 = u*(-sigma*(-w + zd2) + theta2*u)
+                dzeta1_1 = K33*(lq1 - u*zeta1_1)
+                dzeta1_2 = K34*(lq1 - u*zeta1_2)
+                dzeta2_1 = K33*(lq2 - u*zeta2_1)
+                dzeta2_2 = K34*(lq2 - u*zeta2_2)
+                lam1 = -K32*lq1 + u*(lag_A1*zeta1_1 + lag_A2*zeta1_2)
+                lam2 = -K32*lq2 + u*(lag_A1*zeta2_1 + lag_A2*zeta2_2)
+                nu1 = 1.0/sqrt(-s_phi1*s_phi1*s_theta1*s_theta1 + 1)
+                nu2 = 1.0/sqrt(-s_phi2*s_phi2*s_theta2*s_theta2 + 1)
+                g1_ = lam1*nu1
+                g2_ = lam2*nu2
+                cse0 = K0*c_phi1
+                cse1 = K1*c_phi1
+                cse2 = K5*c_phi2
+                cse3 = c_theta2*g2_
+                cse4 = dphi2*dphi2
+                cse5 = dtheta2*dtheta2*s_theta2
+                cse6 = dphi1*dphi1
+                cse7 = cse6*s_phi1
+                m12 = K4*c_12
+                m13 = -c_theta1*cse0
+                m14 = -c_theta2*cse1
+                m24 = -c_theta2*cse2
+                f1 = (-K2*c_theta1*g1_ - K3*c_12*cse3 - K4*cse4*s_12 - c1*dphi1 - cse0*dtheta1*dtheta1*s_theta1 -
+                    cse1*cse5 - sm_phi1 + tau1)
+                f2 = K4*cse6*s_12 - K6*cse3 - c2*dphi2 - cse2*cse5 - sm_phi2 + tau2
+                f3 = -K0*c_theta1*cse7 + K7*c_phi1*g1_ - d1*dtheta1 - sm_theta1 + tau3
+                f4 = -K1*c_theta2*cse7 - K5*c_theta2*cse4*s_phi2 + K8*c_phi2*g2_ - d2*dtheta2 - sm_theta2 + tau4
+                L20 = K13*m13
+                L21 = K14*m14
+                L31 = K14*m24
+                D2 = -K11*L20*L20 - K12*L21*L21 + K9
+                iD2 = 1.0/D2
+                L32 = iD2*(-K12*L21*L31 + m12)
+                D3 = -D2*L32*L32 + K10 - K12*L31*L31
+                iD3 = 1.0/D3
+                z2 = -L20*f3 - L21*f4 + f1
+                z3 = -L31*f4 - L32*z2 + f2
+                y0 = K13*f3
+                y1 = K14*f4
+                y2 = iD2*z2
+                y3 = iD3*z3
+                acc1 = -L32*y3 + y2
+                acc4 = -L21*acc1 - L31*y3 + y1
+                acc3 = -L20*acc1 + y0
+                n4_0 = (acc1 - (a0_0*phi1 + a0_1*phi2 + a0_2*theta1 + a0_3*theta2 + a0_4*dphi1 + a0_5*dphi2 +
+                    a0_6*dtheta1 + a0_7*dtheta2 + a0_8*zeta1_1 + a0_9*zeta1_2 + a0_10*zeta2_1 + a0_11*zeta2_2) - lw_c0)
+                n4_1 = (y3 - (a1_0*phi1 + a1_1*phi2 + a1_2*theta1 + a1_3*theta2 + a1_4*dphi1 + a1_5*dphi2 +
+                    a1_6*dtheta1 + a1_7*dtheta2 + a1_8*zeta1_1 + a1_9*zeta1_2 + a1_10*zeta2_1 + a1_11*zeta2_2) - lw_c1)
+                n4_2 = (acc3 - (a2_0*phi1 + a2_1*phi2 + a2_2*theta1 + a2_3*theta2 + a2_4*dphi1 + a2_5*dphi2 +
+                    a2_6*dtheta1 + a2_7*dtheta2 + a2_8*zeta1_1 + a2_9*zeta1_2 + a2_10*zeta2_1 + a2_11*zeta2_2) - lw_c2)
+                n4_3 = (acc4 - (a3_0*phi1 + a3_1*phi2 + a3_2*theta1 + a3_3*theta2 + a3_4*dphi1 + a3_5*dphi2 +
+                    a3_6*dtheta1 + a3_7*dtheta2 + a3_8*zeta1_1 + a3_9*zeta1_2 + a3_10*zeta2_1 + a3_11*zeta2_2) - lw_c3)
+                n4_4 = (dzeta1_1 - (a4_0*phi1 + a4_1*phi2 + a4_2*theta1 + a4_3*theta2 + a4_4*dphi1 + a4_5*dphi2 +
+                    a4_6*dtheta1 + a4_7*dtheta2 + a4_8*zeta1_1 + a4_9*zeta1_2 + a4_10*zeta2_1 + a4_11*zeta2_2) - lw_c4)
+                n4_5 = (dzeta1_2 - (a5_0*phi1 + a5_1*phi2 + a5_2*theta1 + a5_3*theta2 + a5_4*dphi1 + a5_5*dphi2 +
+                    a5_6*dtheta1 + a5_7*dtheta2 + a5_8*zeta1_1 + a5_9*zeta1_2 + a5_10*zeta2_1 + a5_11*zeta2_2) - lw_c5)
+                n4_6 = (dzeta2_1 - (a6_0*phi1 + a6_1*phi2 + a6_2*theta1 + a6_3*theta2 + a6_4*dphi1 + a6_5*dphi2 +
+                    a6_6*dtheta1 + a6_7*dtheta2 + a6_8*zeta1_1 + a6_9*zeta1_2 + a6_10*zeta2_1 + a6_11*zeta2_2) - lw_c6)
+                n4_7 = (dzeta2_2 - (a7_0*phi1 + a7_1*phi2 + a7_2*theta1 + a7_3*theta2 + a7_4*dphi1 + a7_5*dphi2 +
+                    a7_6*dtheta1 + a7_7*dtheta2 + a7_8*zeta1_1 + a7_9*zeta1_2 + a7_10*zeta2_1 + a7_11*zeta2_2) - lw_c7)
+                lw_y0 = lw_x0 + h6 * (lw_k0)
+                lw_y1 = lw_x1 + h6 * (lw_k1)
+                lw_y2 = lw_x2 + h6 * (lw_k2)
+                lw_y3 = lw_x3 + h6 * (lw_k3)
+                lw_y4 = lw_x4 + h6 * (lw_k4 + 2.0 * (n2_0 + n3_0))
+                lw_y5 = lw_x5 + h6 * (lw_k5 + 2.0 * (n2_1 + n3_1))
+                lw_y6 = lw_x6 + h6 * (lw_k6 + 2.0 * (n2_2 + n3_2))
+                lw_y7 = lw_x7 + h6 * (lw_k7 + 2.0 * (n2_3 + n3_3))
+                lw_y8 = lw_x8 + h6 * (lw_k8 + 2.0 * (n2_4 + n3_4))
+                lw_y9 = lw_x9 + h6 * (lw_k9 + 2.0 * (n2_5 + n3_5))
+                lw_y10 = lw_x10 + h6 * (lw_k10 + 2.0 * (n2_6 + n3_6))
+                lw_y11 = lw_x11 + h6 * (lw_k11 + 2.0 * (n2_7 + n3_7))
+                out[0, r] = (e0_0*lw_y0 + e0_1*lw_y1 + e0_2*lw_y2 + e0_3*lw_y3 + e0_4*lw_y4 + e0_5*lw_y5 + e0_6*lw_y6
+                    + e0_7*lw_y7 + e0_8*lw_y8 + e0_9*lw_y9 + e0_10*lw_y10 + e0_11*lw_y11 + lw_p0)
+                out[1, r] = (e1_0*lw_y0 + e1_1*lw_y1 + e1_2*lw_y2 + e1_3*lw_y3 + e1_4*lw_y4 + e1_5*lw_y5 + e1_6*lw_y6
+                    + e1_7*lw_y7 + e1_8*lw_y8 + e1_9*lw_y9 + e1_10*lw_y10 + e1_11*lw_y11 + lw_p1)
+                out[2, r] = (e2_0*lw_y0 + e2_1*lw_y1 + e2_2*lw_y2 + e2_3*lw_y3 + e2_4*lw_y4 + e2_5*lw_y5 + e2_6*lw_y6
+                    + e2_7*lw_y7 + e2_8*lw_y8 + e2_9*lw_y9 + e2_10*lw_y10 + e2_11*lw_y11 + lw_p2)
+                out[3, r] = (e3_0*lw_y0 + e3_1*lw_y1 + e3_2*lw_y2 + e3_3*lw_y3 + e3_4*lw_y4 + e3_5*lw_y5 + e3_6*lw_y6
+                    + e3_7*lw_y7 + e3_8*lw_y8 + e3_9*lw_y9 + e3_10*lw_y10 + e3_11*lw_y11 + lw_p3)
+                out[4, r] = (e4_0*lw_y0 + e4_1*lw_y1 + e4_2*lw_y2 + e4_3*lw_y3 + e4_4*lw_y4 + e4_5*lw_y5 + e4_6*lw_y6
+                    + e4_7*lw_y7 + e4_8*lw_y8 + e4_9*lw_y9 + e4_10*lw_y10 + e4_11*lw_y11 + lw_p4 + h6 * n4_0)
+                out[5, r] = (e5_0*lw_y0 + e5_1*lw_y1 + e5_2*lw_y2 + e5_3*lw_y3 + e5_4*lw_y4 + e5_5*lw_y5 + e5_6*lw_y6
+                    + e5_7*lw_y7 + e5_8*lw_y8 + e5_9*lw_y9 + e5_10*lw_y10 + e5_11*lw_y11 + lw_p5 + h6 * n4_1)
+                out[6, r] = (e6_0*lw_y0 + e6_1*lw_y1 + e6_2*lw_y2 + e6_3*lw_y3 + e6_4*lw_y4 + e6_5*lw_y5 + e6_6*lw_y6
+                    + e6_7*lw_y7 + e6_8*lw_y8 + e6_9*lw_y9 + e6_10*lw_y10 + e6_11*lw_y11 + lw_p6 + h6 * n4_2)
+                out[7, r] = (e7_0*lw_y0 + e7_1*lw_y1 + e7_2*lw_y2 + e7_3*lw_y3 + e7_4*lw_y4 + e7_5*lw_y5 + e7_6*lw_y6
+                    + e7_7*lw_y7 + e7_8*lw_y8 + e7_9*lw_y9 + e7_10*lw_y10 + e7_11*lw_y11 + lw_p7 + h6 * n4_3)
+                out[8, r] = (e8_0*lw_y0 + e8_1*lw_y1 + e8_2*lw_y2 + e8_3*lw_y3 + e8_4*lw_y4 + e8_5*lw_y5 + e8_6*lw_y6
+                    + e8_7*lw_y7 + e8_8*lw_y8 + e8_9*lw_y9 + e8_10*lw_y10 + e8_11*lw_y11 + lw_p8 + h6 * n4_4)
+                out[9, r] = (e9_0*lw_y0 + e9_1*lw_y1 + e9_2*lw_y2 + e9_3*lw_y3 + e9_4*lw_y4 + e9_5*lw_y5 + e9_6*lw_y6
+                    + e9_7*lw_y7 + e9_8*lw_y8 + e9_9*lw_y9 + e9_10*lw_y10 + e9_11*lw_y11 + lw_p9 + h6 * n4_5)
+                out[10, r] = (e10_0*lw_y0 + e10_1*lw_y1 + e10_2*lw_y2 + e10_3*lw_y3 + e10_4*lw_y4 + e10_5*lw_y5 +
+                    e10_6*lw_y6 + e10_7*lw_y7 + e10_8*lw_y8 + e10_9*lw_y9 + e10_10*lw_y10 + e10_11*lw_y11 + lw_p10 +
+                    h6 * n4_6)
+                out[11, r] = (e11_0*lw_y0 + e11_1*lw_y1 + e11_2*lw_y2 + e11_3*lw_y3 + e11_4*lw_y4 + e11_5*lw_y5 +
+                    e11_6*lw_y6 + e11_7*lw_y7 + e11_8*lw_y8 + e11_9*lw_y9 + e11_10*lw_y10 + e11_11*lw_y11 + lw_p11 +
+                    h6 * n4_7)
+
+    return lawson_columns
+
+
 # sin and cos for the compiled RK4 (flutter_env.nonlinear): fdlibm's kernel polynomials (k_sin.c,
 # k_cos.c, error below one unit in the last place on [-pi/4, pi/4]) after a three-part Cody-Waite
 # reduction by pi/2 (exact products for |q| < 2**20, i.e. |x| < 1.6e6), without data-dependent
@@ -1995,9 +4495,10 @@ def poly_cos(x):
     return poly_sincos(x)[1]
 
 
-def rhs_scalar(x, tau, w, u, ru, K, stall, freeplay, cubic):
-    """State derivative of one wing: ``x`` 8 floats, ``tau`` 4 floats; a tuple of 8 floats."""
-    return _rhs_scalar(*x, *tau, w, u, ru, K, stall, freeplay, cubic)
+def rhs_scalar(x, tau, w, u, ru, K, stall, freeplay, cubic, unsteady=False):
+    """State derivative of one wing: ``x`` 8 floats (12 if ``unsteady``), ``tau`` 4 floats; a tuple like ``x``."""
+    f = _rhs_scalar_unsteady if unsteady else _rhs_scalar
+    return f(*x, *tau, w, u, ru, K, stall, freeplay, cubic)
 
 
 def energy_scalar(x, K, freeplay):
@@ -2005,15 +4506,17 @@ def energy_scalar(x, K, freeplay):
     return _energy_scalar(*x, K, freeplay)
 
 
-def rhs_batch(x, tau, w, u, ru, K, stall, freeplay, cubic):
-    """State derivatives ``(N, 8)`` of ``x`` ``(N, 8)`` and ``tau`` ``(N, 4)``; ``w``, ``u``, ``ru`` and
-    the entries of ``K`` are floats or arrays of shape ``(N,)``."""
-    return np.stack(_rhs_components(*x.T, *tau.T, w, u, ru, K, stall, freeplay, cubic), axis=1)
+def rhs_batch(x, tau, w, u, ru, K, stall, freeplay, cubic, unsteady=False):
+    """State derivatives ``(N, 8)`` of ``x`` ``(N, 8)`` (``(N, 12)`` if ``unsteady``) and ``tau`` ``(N, 4)``;
+    ``w``, ``u``, ``ru`` and the entries of ``K`` are floats or arrays of shape ``(N,)``."""
+    f = _rhs_components_unsteady if unsteady else _rhs_components
+    return np.stack(f(*x.T, *tau.T, w, u, ru, K, stall, freeplay, cubic), axis=1)
 
 
-def rk4_batch(x, tau, w, u, ru, K, stall, freeplay, cubic, h, n):
-    """``n`` classical RK4 steps of length ``h`` of a batch ``x`` ``(N, 8)``, ``tau`` and ``w`` held."""
-    f = _rhs_components
+def rk4_batch(x, tau, w, u, ru, K, stall, freeplay, cubic, h, n, unsteady=False):
+    """``n`` classical RK4 steps of length ``h`` of a batch ``x`` ``(N, 8)`` (``(N, 12)`` if ``unsteady``),
+    ``tau`` and ``w`` held."""
+    f = _rhs_components_unsteady if unsteady else _rhs_components
     xs = list(np.ascontiguousarray(x.T))
     ts = list(np.ascontiguousarray(tau.T))
     h2 = 0.5 * h

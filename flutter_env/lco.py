@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from flutter_env.errors import InvalidParameterError
-from flutter_env.model import DOF_NAMES, N_STATE
+from flutter_env.model import DOF_NAMES
 from flutter_env.nonlinear import NonlinearModel, accurate_substeps, fastest_rate
 from flutter_env.params import WingParams, get_preset
 from flutter_env.validate import choice, integer, real
@@ -347,7 +347,8 @@ def lco_diagram(
     Parameters
     ----------
     params:
-        The wing (its ``aero`` picks the lift law's plunge sign).
+        The wing (its ``aero`` picks the lift law: the plunge sign, or ``"unsteady"`` the quasi-steady
+        law's lift lagged by Wagner's function, with its lag states starting at zero).
     speeds:
         Strictly increasing nondimensional flow speeds.
     cubic_stiffness, freeplay, lift, stall_angle:
@@ -400,7 +401,7 @@ def lco_diagram(
 
     # Fresh starts: every speed from every amplitude, one batch.
     n_u, n_a = u.size, a0.size
-    x0 = np.zeros((n_u * n_a, N_STATE))
+    x0 = np.zeros((n_u * n_a, model.n_state))  # (the lag states of aero="unsteady" start at zero)
     x0[:, c] = np.tile(a0, n_u)
     n, rec = steps(t_end)
     fresh = model.simulate(
@@ -409,7 +410,7 @@ def lco_diagram(
     peak, half, freq, growth = (m.reshape(n_u, n_a) for m in _measure(fresh.t, fresh.x, c))
 
     # Continuation: the up and the down sweep side by side (row 0 up, row 1 down).
-    start = np.zeros((2, N_STATE))
+    start = np.zeros((2, model.n_state))
     start[0, c], start[1, c] = a0.min(), a0.max()
     x = start.copy()
     res = {k: np.full((2, n_u), np.nan) for k in ("peak", "half", "freq", "growth")}

@@ -229,7 +229,8 @@ def plunge_sign(params: Any) -> float:
     """``+1`` for the paper's lift law, ``-1`` for the quasi-steady one (``params.aero``).
 
     The unsteady law has no such single sign (its lift has lag states): an error, so that code
-    written for the two quasi-steady laws (the unlinearized dynamics) refuses it.
+    written for the two quasi-steady laws alone refuses it (the unlinearized dynamics lag the
+    quasi-steady law's lift, :mod:`flutter_env.nonlinear`).
     """
     aero = _aero(params)
     if aero == "paper":
@@ -238,9 +239,8 @@ def plunge_sign(params: Any) -> float:
         return -1.0
     if aero == "unsteady":
         raise InvalidParameterError(
-            "aero='unsteady' (lift with lag states) is supported by flutter_env.model, "
-            "flutter_env.analysis and the environments' linear dynamics, not yet by the "
-            "unlinearized dynamics; use 'paper' or 'quasi-steady' there"
+            "aero='unsteady' has no single plunge-rate sign: its lift has lag states (it lags the "
+            "'quasi-steady' law's lift, sign -1)"
         )
     raise InvalidParameterError(f"aero must be one of ['paper', 'quasi-steady', 'unsteady'], got {aero!r}")
 

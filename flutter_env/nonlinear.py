@@ -108,7 +108,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from flutter_env import _nonlinear_generated as _gen
 from flutter_env.errors import InvalidParameterError, ParameterTypeError
-from flutter_env.model import DOF_NAMES, N_DOF, N_STATE, StateSpace, plunge_sign
+from flutter_env.model import DOF_NAMES, N_DOF, N_LAG, N_STATE, StateSpace, is_unsteady, plunge_sign
 from flutter_env.params import WingParams, stacked_fields
 from flutter_env.validate import choice, integer, real
 
@@ -175,8 +175,8 @@ def fastest_rate(
     for aero in sorted({p.aero for p in wings}):
         rows = np.array([p.aero == aero for p in wings])
         poly = state_matrix_polynomial({**{n: v[rows] for n, v in table.items()}, "aero": aero})
-        A = poly(u[:, None])  # (n_u, k, 8, 8)
-        rate = max(rate, float(np.abs(np.linalg.eigvals(A.reshape(-1, N_STATE, N_STATE))).max()))
+        A = poly(u[:, None])  # (n_u, k, nx, nx)
+        rate = max(rate, float(np.abs(np.linalg.eigvals(A.reshape(-1, *A.shape[-2:]))).max()))
     return rate
 
 
@@ -224,7 +224,10 @@ def exponential_substeps(
     error_rate = real("error_rate", error_rate, low=0.0, low_open=True, what="per unit time")
     u = np.unique(np.atleast_1d(np.asarray(speeds, dtype=float)))
     n_steps = max(1, math.ceil(PROBE_TIME / dt))
-    starts = np.zeros((N_DOF + 1, N_STATE))
+    nx = {m.n_state for m in models}
+    if len(nx) != 1:
+        raise InvalidParameterError("models must all have the same state (all aero='unsteady' or none)")
+    starts = np.zeros((N_DOF + 1, nx.pop()))  # the lag states start at zero
     starts[np.arange(N_DOF), np.arange(N_DOF)] = PROBE_AMPLITUDE
     starts[N_DOF, :N_DOF] = PROBE_AMPLITUDE
     x0 = np.concatenate([starts, -starts])
@@ -254,13 +257,13 @@ def exponential_substeps(
 
 
 def _probe(model: NonlinearModel, x0: FloatArray, u: float, dt: float, n: int, n_steps: int) -> FloatArray:
-    """``(probes, n_steps, 8)`` states of the exponential step from ``x0``, NaN once beyond 1.4 rad."""
-    N = x0.shape[0]
+    """``(probes, n_steps, nx)`` states of the exponential step from ``x0``, NaN once beyond 1.4 rad."""
+    N, nx = x0.shape
     X, T = np.ascontiguousarray(x0.T), np.zeros((N_DOF, N))
     W, U, RU = np.zeros(N), np.full(N, u), np.full(N, 1.0 / u if u > 0 else 0.0)
     mats = model.exponential_matrices(u, dt / n)
     nxt = np.empty_like(X)
-    out = np.full((N, n_steps, N_STATE), np.nan)
+    out = np.full((N, n_steps, nx), np.nan)
     alive = np.ones(N, dtype=bool)
     with np.errstate(all="ignore"):
         for k in range(n_steps):
@@ -296,11 +299,33 @@ def _spring_values(name: str, value: Any, *, low: float | None, what: str) -> tu
     return tuple(out)  # type: ignore[return-value]
 
 
+def _lift_sign(p: WingParams) -> float:
+    """The plunge-rate sign of the wing's lift law: ``aero="unsteady"`` lags the quasi-steady law's lift."""
+    return -1.0 if is_unsteady(p) else plunge_sign(p)
+
+
+def _lag_values(p: WingParams) -> tuple[float, ...]:
+    """The wing's unsteady-lift constants in the order of :data:`_LAG_FIELDS` (checked for this model)."""
+    lag = p.unsteady
+    if is_unsteady(p) and lag.apparent_mass:
+        raise InvalidParameterError(
+            "unsteady.apparent_mass=True is not supported by the unlinearized dynamics (their mass matrix is "
+            "the structure's); use apparent_mass=False with them"
+        )
+    return tuple(float(getattr(lag, f)) for f in _LAG_FIELDS)
+
+
+#: The :class:`~flutter_env.params.UnsteadyLift` fields behind the generated module's ``lag_*`` and ``x_w``.
+_LAG_FIELDS = ("A1", "A2", "b1", "b2", "downwash_x")
+_LAG_PARAMS = ("lag_A1", "lag_A2", "lag_b1", "lag_b2", "x_w")
+
+
 def _wing_arrays(params: Any) -> tuple[dict[str, Any], int | None]:
-    """WingParams -> floats; a sequence of WingParams -> arrays of shape (N,); with ``sigma``."""
+    """WingParams -> floats; a sequence of WingParams -> arrays of shape (N,); with ``sigma`` and the lag constants."""
     if isinstance(params, WingParams):
         values: dict[str, Any] = dict(params.numeric())
-        values["sigma"] = plunge_sign(params)
+        values["sigma"] = _lift_sign(params)
+        values.update(zip(_LAG_PARAMS, _lag_values(params), strict=True))
         return values, None
     if isinstance(params, (str, bytes)) or not isinstance(params, Sequence):
         raise ParameterTypeError(f"params must be a WingParams or a sequence of WingParams, got {params!r}")
@@ -310,7 +335,11 @@ def _wing_arrays(params: Any) -> tuple[dict[str, Any], int | None]:
         if not isinstance(p, WingParams):
             raise ParameterTypeError(f"params[{i}] must be a WingParams, got {p!r}")
     values = {n: np.array([getattr(p, n) for p in params], dtype=float) for n in WingParams.names()}
-    values["sigma"] = np.array([plunge_sign(p) for p in params])
+    if len({is_unsteady(p) for p in params}) > 1:
+        raise InvalidParameterError("params must all have aero='unsteady' or none of them (the state's length)")
+    values["sigma"] = np.array([_lift_sign(p) for p in params])
+    lag = np.array([_lag_values(p) for p in params]).T
+    values.update(zip(_LAG_PARAMS, lag, strict=True))
     return values, len(params)
 
 
@@ -323,7 +352,7 @@ class Trajectory:
     t:
         ``(n,)`` times of the samples (nondimensional), the end of each recorded step.
     x:
-        ``(N, n, 8)`` states; NaN after a run failed.
+        ``(N, n, nx)`` states (``nx`` 8, or 12 with the lag states of ``aero="unsteady"``); NaN after a run failed.
     failed:
         ``(N,)`` whether a run left ``|angle| <= angle_limit`` (or overflowed).
     """
@@ -334,10 +363,10 @@ class Trajectory:
 
 
 class ScalarStepper:
-    """A validated, bound single-environment step: ``stepper(x, tau, w) -> x_next`` (8 floats).
+    """A validated, bound single-environment step: ``stepper(x, tau, w) -> x_next`` (8 floats, 12 unsteady).
 
     Made by :meth:`NonlinearModel.scalar_stepper` for the hot loop of an environment: the flow
-    speed, step and substeps are checked once, the call itself checks nothing (``x`` 8 floats,
+    speed, step and substeps are checked once, the call itself checks nothing (``x`` 8 or 12 floats,
     ``tau`` 4 floats, ``w`` a float, as the environment guarantees). It runs the compiled RK4 of
     :meth:`NonlinearModel.step` on one column, so one environment and a vector of them step
     through the same machine code (the same floats). Picklable.
@@ -348,15 +377,37 @@ class ScalarStepper:
         The bound flow speed ``u``, step and RK4 substeps per step.
     """
 
-    __slots__ = ("_K", "_RU", "_T", "_U", "_W", "_X", "_f", "_flags", "_h", "_out", "dt", "flow_speed", "substeps")
+    __slots__ = (
+        "_K",
+        "_RU",
+        "_T",
+        "_U",
+        "_W",
+        "_X",
+        "_f",
+        "_flags",
+        "_h",
+        "_out",
+        "_unsteady",
+        "dt",
+        "flow_speed",
+        "substeps",
+    )
 
     def __init__(
-        self, flow_speed: float, dt: float, substeps: int, K: tuple[float, ...], flags: tuple[bool, bool, bool]
+        self,
+        flow_speed: float,
+        dt: float,
+        substeps: int,
+        K: tuple[float, ...],
+        flags: tuple[bool, bool, bool],
+        unsteady: bool = False,
     ) -> None:
         self.flow_speed, self.dt, self.substeps = flow_speed, dt, substeps
-        self._K, self._flags, self._h = K, flags, dt / substeps
-        self._f = _rk4_columns(*flags, False)
-        self._X, self._T, self._out = np.zeros((N_STATE, 1)), np.zeros((N_DOF, 1)), np.zeros((N_STATE, 1))
+        self._K, self._flags, self._h, self._unsteady = K, flags, dt / substeps, unsteady
+        self._f = _rk4_columns(*flags, False, unsteady)
+        nx = N_STATE + N_LAG if unsteady else N_STATE
+        self._X, self._T, self._out = np.zeros((nx, 1)), np.zeros((N_DOF, 1)), np.zeros((nx, 1))
         self._W = np.zeros(1)
         self._U = np.array([flow_speed])
         self._RU = np.array([1.0 / flow_speed if flow_speed > 0 else 0.0])
@@ -373,7 +424,7 @@ class ScalarStepper:
         return f"ScalarStepper(flow_speed={self.flow_speed!r}, dt={self.dt!r}, substeps={self.substeps!r})"
 
     def __reduce__(self) -> tuple[Any, ...]:
-        return ScalarStepper, (self.flow_speed, self.dt, self.substeps, self._K, self._flags)
+        return ScalarStepper, (self.flow_speed, self.dt, self.substeps, self._K, self._flags, self._unsteady)
 
 
 class ExponentialMatrices(NamedTuple):
@@ -381,10 +432,10 @@ class ExponentialMatrices(NamedTuple):
     rest ``x' = A x + B tau + G w`` (:func:`flutter_env.model.state_space`, all four torques), for a
     substep ``h``; the last axis is every wing's (1) or each wing's (N)."""
 
-    E: FloatArray  # (8, 8, M) e^(A h/2), the half-substep's flow
-    P: FloatArray  # (8, 5, M) its zero-order hold of [B, G]: the flow of the inputs held
-    A: FloatArray  # (4, 8, M) A's bottom rows (its top rows are [0, I])
-    BG: FloatArray  # (4, 5, M) [B, G]'s bottom rows (their top rows are zero)
+    E: FloatArray  # (nx, nx, M) e^(A h/2), the half-substep's flow (nx 8, or 12 with the lag states)
+    P: FloatArray  # (nx, 5, M) its zero-order hold of [B, G]: the flow of the inputs held
+    A: FloatArray  # (nx - 4, nx, M) A's bottom rows (its top rows are [0, I])
+    BG: FloatArray  # (nx - 4, 5, M) [B, G]'s bottom rows (their top rows are zero)
 
 
 def exponential_matrices(params: WingParams | Sequence[WingParams], u: ArrayLike, h: float) -> ExponentialMatrices:
@@ -394,14 +445,15 @@ def exponential_matrices(params: WingParams | Sequence[WingParams], u: ArrayLike
 
     if isinstance(params, WingParams) and np.ndim(u) == 0:
         ss = state_space(params, float(u), DOF_NAMES)
-        F = np.concatenate([ss.A, ss.B, ss.G], axis=1)[None]  # (1, 8, 13)
+        F = np.concatenate([ss.A, ss.B, ss.G], axis=1)[None]  # (1, nx, nx + 5)
     else:
         wings = [params] if isinstance(params, WingParams) else list(params)
         uu = np.ascontiguousarray(np.broadcast_to(np.asarray(u, dtype=float), (len(wings),)))
-        F = first_order_columns(stacked_fields(wings), uu, DOF_NAMES).transpose(2, 0, 1)  # (N, 8, 13)
-    E, P = discretize(F[:, :, :N_STATE], F[:, :, N_STATE:], 0.5 * h)
+        F = first_order_columns(stacked_fields(wings), uu, DOF_NAMES).transpose(2, 0, 1)  # (N, nx, nx + 5)
+    nx = F.shape[1]
+    E, P = discretize(F[:, :, :nx], F[:, :, nx:], 0.5 * h)
     cols = lambda X: np.ascontiguousarray(X.transpose(1, 2, 0))  # noqa: E731  (the wings last)
-    return ExponentialMatrices(cols(E), cols(P), cols(F[:, N_DOF:, :N_STATE]), cols(F[:, N_DOF:, N_STATE:]))
+    return ExponentialMatrices(cols(E), cols(P), cols(F[:, N_DOF:, :nx]), cols(F[:, N_DOF:, nx:]))
 
 
 class NonlinearModel:
@@ -413,7 +465,10 @@ class NonlinearModel:
         A :class:`~flutter_env.params.WingParams` (one wing: the scalar and the batch entry
         points), or a sequence of ``N`` of them (one per environment: the batch entry points
         only, with batches of exactly ``N``). ``aero`` of each picks the sign of the plunge-rate
-        term of its lift law.
+        term of its lift law; ``aero="unsteady"`` (every wing or none) lags the quasi-steady law's
+        lift by Wagner's function (``UnsteadyLift``, ``apparent_mass=False``): the state has 12
+        entries, ``[q, q']`` then the lag states :data:`~flutter_env.model.LAG_NAMES`, in the order
+        of the linear model (module docstring).
     cubic_stiffness:
         ``{spring: kappa}``: spring moment ``k (e + kappa e^3)``; ``kappa`` any finite number
         (``> 0`` hardening, ``< 0`` softening). Springs: ``k1, k2, g1, g2`` or ``phi1, ..., theta2``.
@@ -459,6 +514,10 @@ class NonlinearModel:
         args = {**wing, **extra}
         self._K, self._KE = _gen.constants(*(args[name] for name in _gen.PARAMS))
         self._flags = (self._stall, self._freeplay, self._cubic)
+        #: Whether the wings have the unsteady lift (its lag states after ``[q, q']``).
+        self.unsteady = is_unsteady(params if n is None else params[0])  # (all wings or none: checked)
+        #: The length of the state: 8, or 12 with the lag states.
+        self.n_state = N_STATE + N_LAG if self.unsteady else N_STATE
         # K for the compiled RK4: a tuple of floats for one wing, an array (len K, N) for N
         per_wing = any(isinstance(k, np.ndarray) and k.ndim > 0 for k in self._K)
         self._Kc: Any = (
@@ -466,7 +525,7 @@ class NonlinearModel:
             if per_wing
             else tuple(float(k) for k in self._K)
         )
-        self._rk4c = _rk4_columns(*self._flags, per_wing)
+        self._rk4c = _rk4_columns(*self._flags, per_wing, self.unsteady)
 
     def __repr__(self) -> str:
         parts = [f"lift={self.lift!r}"]
@@ -507,14 +566,13 @@ class NonlinearModel:
 
     def _batch_state(self, x: ArrayLike) -> FloatArray:
         arr = np.asarray(x)
+        nx = self.n_state
         if arr.dtype.kind not in "fiuc":
-            raise ParameterTypeError(f"x must be a numeric array of shape (N, {N_STATE}), got dtype {arr.dtype}")
-        if arr.ndim != 2 or arr.shape[1] != N_STATE:
-            raise InvalidParameterError(f"x must have shape (N, {N_STATE}), got {arr.shape}")
+            raise ParameterTypeError(f"x must be a numeric array of shape (N, {nx}), got dtype {arr.dtype}")
+        if arr.ndim != 2 or arr.shape[1] != nx:
+            raise InvalidParameterError(f"x must have shape (N, {nx}), got {arr.shape}")
         if self.n_wings is not None and arr.shape[0] != self.n_wings:
-            raise InvalidParameterError(
-                f"x must have one row per wing, shape ({self.n_wings}, {N_STATE}), got {arr.shape}"
-            )
+            raise InvalidParameterError(f"x must have one row per wing, shape ({self.n_wings}, {nx}), got {arr.shape}")
         if not np.all(np.isfinite(arr)):
             raise InvalidParameterError("x must be finite")
         return arr if arr.dtype.kind == "c" else arr.astype(float, copy=False)
@@ -578,7 +636,7 @@ class NonlinearModel:
             raise InvalidParameterError(
                 f"the scalar entry points need one wing; this model has {self.n_wings} (use the batch ones)"
             )
-        xs = _floats("x", x, N_STATE)
+        xs = _floats("x", x, self.n_state)
         ts = (0.0,) * N_DOF if tau is None else _floats("tau", tau, N_DOF)
         ww = _real("w", w, what="gust velocity")
         uu = _real("u", u, low=0.0, what="flow speed, nondimensional")
@@ -594,8 +652,8 @@ class NonlinearModel:
         Parameters
         ----------
         x:
-            ``(N, 8)`` states ``[phi1, phi2, theta1, theta2, rates]`` (a complex dtype passes through,
-            for complex-step differentiation).
+            ``(N, 8)`` states ``[phi1, phi2, theta1, theta2, rates]``, ``(N, 12)`` with the lag states of
+            ``aero="unsteady"`` after them (a complex dtype passes through, for complex-step differentiation).
         tau:
             ``(N, 4)`` or ``(4,)`` torques on the coordinates (``None``: zero), nondimensional.
         w:
@@ -606,10 +664,10 @@ class NonlinearModel:
         Returns
         -------
         ndarray
-            ``(N, 8)``.
+            ``(N, 8)`` (``(N, 12)``).
         """
         xx, tt, ww, uu, ru = self._batch_inputs(x, tau, w, u)
-        return _gen.rhs_batch(xx, tt, ww, uu, ru, self._K, *self._flags)
+        return _gen.rhs_batch(xx, tt, ww, uu, ru, self._K, *self._flags, self.unsteady)
 
     def step(
         self,
@@ -636,9 +694,9 @@ class NonlinearModel:
         """``n`` RK4 steps of validated batch inputs ``(N, 8)``: compiled over floats, or over numpy
         arrays for complex inputs (the complex-step derivatives)."""
         if xx.dtype.kind == "c" or tt.dtype.kind == "c" or any(np.iscomplexobj(v) for v in (ww, uu)):
-            return _gen.rk4_batch(xx, tt, ww, uu, ru, self._K, *self._flags, h, n)
+            return _gen.rk4_batch(xx, tt, ww, uu, ru, self._K, *self._flags, h, n, self.unsteady)
         N = xx.shape[0]
-        out = np.empty((N_STATE, N))
+        out = np.empty((self.n_state, N))
         self._rk4c(
             np.ascontiguousarray(xx.T, dtype=float),
             np.ascontiguousarray(tt.T, dtype=float),
@@ -664,8 +722,9 @@ class NonlinearModel:
         out: FloatArray,
     ) -> None:
         """The unchecked compiled step for an environment's hot loop: ``n`` RK4 steps of length ``h``
-        of the columns of ``X`` ``(8, N)`` into ``out`` ``(8, N)``; ``tau`` ``(4, N)``, ``w``, ``u``,
-        ``ru = 1/u`` (0 at ``u = 0``) ``(N,)``; all C-contiguous float64, ``N`` this model's wings."""
+        of the columns of ``X`` ``(nx, N)`` into ``out`` ``(nx, N)`` (``nx`` = :attr:`n_state`); ``tau``
+        ``(4, N)``, ``w``, ``u``, ``ru = 1/u`` (0 at ``u = 0``) ``(N,)``; all C-contiguous float64, ``N`` this
+        model's wings."""
         self._rk4c(X, tau, w, u, ru, self._Kc, h, n, out)
 
     def exponential_matrices(self, u: ArrayLike, h: float) -> ExponentialMatrices:
@@ -698,7 +757,7 @@ class NonlinearModel:
         U = _column(uu, N)
         one = self.n_wings is None and bool(np.all(U == U[0]))
         mats = self.exponential_matrices(float(U[0]) if one else U, h)
-        out = np.empty((N_STATE, N))
+        out = np.empty((self.n_state, N))
         self.step_exponential_columns(
             np.ascontiguousarray(xx.T, dtype=float),
             np.ascontiguousarray(tt.T, dtype=float),
@@ -728,7 +787,7 @@ class NonlinearModel:
         arguments as :meth:`step_columns`, ``mats`` of :meth:`exponential_matrices` for the substep ``h``
         (each wing's, or every wing's)."""
         own = mats.E.shape[2] > 1
-        f = _lawson_columns(*self._flags, not isinstance(self._Kc, tuple), own)
+        f = _lawson_columns(*self._flags, not isinstance(self._Kc, tuple), own, self.unsteady)
         f(X, tau, w, u, ru, self._Kc, mats.E, mats.P, mats.A, mats.BG, h, n, out)
 
     def energy(self, x: ArrayLike) -> FloatArray:
@@ -738,7 +797,7 @@ class NonlinearModel:
 
     def energy_parts(self, x: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Kinetic energy (4) ``T = 1/2 q'^T M(q) q'`` and potential (6) ``V``, each ``(N,)``, nondimensional."""
-        xx = self._batch_state(x)
+        xx = self._batch_state(x)[:, :N_STATE]  # (the lag states carry no energy)
         T, V = _gen.energy_batch(xx, self._KE, self._freeplay)
         n = xx.shape[0]
         return np.broadcast_to(T, (n,)).copy(), np.broadcast_to(V, (n,)).copy()
@@ -750,9 +809,9 @@ class NonlinearModel:
     def rhs_scalar(
         self, x: Sequence[float], tau: Sequence[float] | None = None, w: float = 0.0, u: float = 0.0
     ) -> tuple[float, ...]:
-        """:meth:`rhs` of one wing over Python floats: ``x`` 8 numbers, ``tau`` 4; returns 8 floats."""
+        """:meth:`rhs` of one wing over Python floats: ``x`` 8 numbers (12 unsteady), ``tau`` 4; returns as many."""
         xs, ts, ww, uu, ru = self._scalar_inputs(x, tau, w, u)
-        return _gen.rhs_scalar(xs, ts, ww, uu, ru, self._K, *self._flags)
+        return _gen.rhs_scalar(xs, ts, ww, uu, ru, self._K, *self._flags, self.unsteady)
 
     def step_scalar(
         self,
@@ -767,12 +826,16 @@ class NonlinearModel:
         """:meth:`step` of one wing over Python floats (validated on every call; see :meth:`scalar_stepper`)."""
         xs, ts, ww, uu, ru = self._scalar_inputs(x, tau, w, u)
         dt, substeps = self._step_args(dt, substeps)
-        return _gen.rk4_scalar(xs, ts, ww, uu, ru, self._K, *self._flags, dt / substeps, substeps)
+        return self._rk4_scalar(xs, ts, ww, uu, ru, self._K, *self._flags, dt / substeps, substeps)
+
+    @property
+    def _rk4_scalar(self) -> Any:
+        return _gen.rk4_scalar_unsteady if self.unsteady else _gen.rk4_scalar
 
     def energy_scalar(self, x: Sequence[float]) -> float:
         """``T + V`` of one wing, nondimensional."""
         xs, *_ = self._scalar_inputs(x, None, 0.0, 0.0)
-        T, V = _gen.energy_scalar(xs, self._KE, self._freeplay)
+        T, V = _gen.energy_scalar(xs[:N_STATE], self._KE, self._freeplay)
         return T + V
 
     def scalar_stepper(self, u: float, dt: float, substeps: int = 1) -> ScalarStepper:
@@ -787,7 +850,7 @@ class NonlinearModel:
             )
         uu = real("u", u, low=0.0, what="flow speed, nondimensional")
         dt, substeps = self._step_args(dt, substeps)
-        return ScalarStepper(uu, dt, substeps, self._Kc, self._flags)
+        return ScalarStepper(uu, dt, substeps, self._Kc, self._flags, self.unsteady)
 
     # ------------------------------------------------------------------------------------------
     # trajectories
@@ -812,7 +875,7 @@ class NonlinearModel:
         Parameters
         ----------
         x0:
-            ``(N, 8)`` initial states.
+            ``(N, 8)`` initial states (``(N, 12)`` with the lag states of ``aero="unsteady"``).
         u, tau, w:
             As in :meth:`rhs` (held for the whole run).
         dt, substeps:
@@ -835,7 +898,7 @@ class NonlinearModel:
         Returns
         -------
         Trajectory
-            ``t`` of the recorded samples, ``x`` ``(N, n_recorded, 8)``, ``failed`` ``(N,)``.
+            ``t`` of the recorded samples, ``x`` ``(N, n_recorded, nx)``, ``failed`` ``(N,)``.
         """
         xx = self._batch_state(x0).astype(float)
         n = xx.shape[0]
@@ -859,7 +922,7 @@ class NonlinearModel:
             raise InvalidParameterError("method='scalar' needs one wing; this model has several (use 'batch')")
         h = dt / substeps
         n_rec = n_steps - record_from
-        out = np.full((n, n_rec, N_STATE), np.nan)
+        out = np.full((n, n_rec, self.n_state), np.nan)
         failed = np.zeros(n, dtype=bool)
         if method == "scalar":
             for i in range(n):
@@ -900,7 +963,7 @@ class NonlinearModel:
         out: FloatArray,
     ) -> bool:
         """One row of :meth:`simulate` over floats; writes ``out`` and returns whether it failed."""
-        rk4 = _gen.rk4_scalar
+        rk4 = self._rk4_scalar
         K, (stall, freeplay, cubic) = self._K, self._flags
         ru = 1.0 / u if u > 0 else 0.0
         x = tuple(float(v) for v in x0)
@@ -927,27 +990,29 @@ class NonlinearModel:
 
         Complex-step differentiation of the batch entry point, exact to rounding (``1e-16``
         relative); at a free-play kink (``|q| = delta``) the one-sided derivative is returned.
-        One wing only. At rest this is :func:`flutter_env.model.state_space` ``(params, u)``.
+        One wing only. At rest this is :func:`flutter_env.model.state_space` ``(params, u)`` (of 12
+        states for ``aero="unsteady"``).
         """
         if self.n_wings is not None:
             raise InvalidParameterError(f"linearize needs one wing; this model has {self.n_wings}")
         uu = real("u", u, low=0.0, what="flow speed, nondimensional")
-        x0 = np.zeros(N_STATE) if x is None else self._batch_state(np.reshape(x, (1, -1)))[0]
+        nx = self.n_state
+        x0 = np.zeros(nx) if x is None else self._batch_state(np.reshape(x, (1, -1)))[0]
         t0 = np.zeros(N_DOF) if tau is None else self._batch_torque(np.reshape(tau, (1, -1)), 1)[0]
         w0 = real("w", w, what="gust velocity")
-        n = N_STATE + N_DOF + 1
+        n = nx + N_DOF + 1
         h = 1e-30
         X = np.tile(x0.astype(complex), (n, 1))
         T = np.tile(t0.astype(complex), (n, 1))
         W = np.full(n, w0, dtype=complex)
-        X[np.arange(N_STATE), np.arange(N_STATE)] += 1j * h
-        T[N_STATE + np.arange(N_DOF), np.arange(N_DOF)] += 1j * h
+        X[np.arange(nx), np.arange(nx)] += 1j * h
+        T[nx + np.arange(N_DOF), np.arange(N_DOF)] += 1j * h
         W[-1] += 1j * h
         ru = 1.0 / uu if uu > 0 else 0.0
-        J = _gen.rhs_batch(X, T, W, uu, ru, self._K, *self._flags).imag / h  # row k: d x'/d (input k)
+        J = _gen.rhs_batch(X, T, W, uu, ru, self._K, *self._flags, self.unsteady).imag / h  # row k: dx'/d(input k)
         return StateSpace(
-            A=J[:N_STATE].T.copy(),
-            B=J[N_STATE : N_STATE + N_DOF].T.copy(),
+            A=J[:nx].T.copy(),
+            B=J[nx : nx + N_DOF].T.copy(),
             G=J[-1:].T.copy(),
             flow_speed=uu,
             actuated=DOF_NAMES,
@@ -963,22 +1028,26 @@ for _f in (_gen.poly_sincos, _gen.poly_sin, _gen.poly_cos):
 _COMPILED: dict[tuple[Any, ...], Any] = {}
 
 
-def _rk4_columns(stall: bool, freeplay: bool, cubic: bool, per_wing: bool) -> Any:
-    """The compiled ``rk4_columns`` of :func:`flutter_env._nonlinear_generated.make_rk4_columns`."""
-    key = (stall, freeplay, cubic, per_wing)
+def _rk4_columns(stall: bool, freeplay: bool, cubic: bool, per_wing: bool, unsteady: bool = False) -> Any:
+    """The compiled ``rk4_columns`` of :func:`flutter_env._nonlinear_generated.make_rk4_columns` (``unsteady``:
+    of ``make_rk4_columns_unsteady``, 12 states)."""
+    key = (stall, freeplay, cubic, per_wing) + (("unsteady",) if unsteady else ())
     f = _COMPILED.get(key)
     if f is None:
-        loop = _gen.make_rk4_columns(*key, _gen.poly_sin, _gen.poly_cos, math.sqrt, math.tanh, max, min)
+        make = _gen.make_rk4_columns_unsteady if unsteady else _gen.make_rk4_columns
+        loop = make(*key[:4], _gen.poly_sin, _gen.poly_cos, math.sqrt, math.tanh, max, min)
         f = _COMPILED[key] = numba.njit(cache=True, nogil=True, error_model="numpy")(loop)
     return f
 
 
-def _lawson_columns(stall: bool, freeplay: bool, cubic: bool, per_wing: bool, own: bool) -> Any:
-    """The compiled ``lawson_columns`` of :func:`flutter_env._nonlinear_generated.make_lawson_columns`."""
-    key = ("lawson", stall, freeplay, cubic, per_wing, own)
+def _lawson_columns(stall: bool, freeplay: bool, cubic: bool, per_wing: bool, own: bool, unsteady: bool = False) -> Any:
+    """The compiled ``lawson_columns`` of :func:`flutter_env._nonlinear_generated.make_lawson_columns` (``unsteady``:
+    of ``make_lawson_columns_unsteady``, 12 states)."""
+    key = ("lawson", stall, freeplay, cubic, per_wing, own) + (("unsteady",) if unsteady else ())
     f = _COMPILED.get(key)
     if f is None:
-        loop = _gen.make_lawson_columns(*key[1:], _gen.poly_sin, _gen.poly_cos, math.sqrt, math.tanh, max, min)
+        make = _gen.make_lawson_columns_unsteady if unsteady else _gen.make_lawson_columns
+        loop = make(*key[1:6], _gen.poly_sin, _gen.poly_cos, math.sqrt, math.tanh, max, min)
         f = _COMPILED[key] = numba.njit(cache=True, nogil=True, error_model="numpy")(loop)
     return f
 

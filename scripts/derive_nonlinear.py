@@ -61,6 +61,19 @@ nondimensional, ``m = k0 / (omega0^2 l1^3 (a + b))``, ``C rho = 2 chi k0 / (l1^5
 ``= k0/omega0 *``, and dividing by ``k0``; the script checks that ``l1``, ``k0`` and
 ``omega0`` then drop out. The result is ``M(q) q'' = f(q, q', tau, w, u)``.
 
+Unsteady lift (``aero="unsteady"``, the 12-state functions ``*_unsteady``). The lift above is then
+the quasi-steady lift ``lq_i = u^2 f(alpha_i)`` (``sign = -1``), with ``z_i'`` the vertical velocity
+of the downwash point ``x = x_w`` (``UnsteadyLift.downwash_x``): the bending part above plus the
+pitch part ``x_w cos theta_i theta_i'``. It passes through Wagner's function in R. T. Jones'
+two-term form exactly as in the linear model (``flutter_env.model``, docs/guide/unsteady-lift.md):
+two lag states per plate, the lagged downwash velocities ``zeta_ij`` (``lq_i = u v_i``)::
+
+    zeta_ij' = (2 b_j / (a + b)) (lq_i - u zeta_ij),                 j = 1, 2
+    lam_i    = (1 - A1 - A2) lq_i + u (A1 zeta_i1 + A2 zeta_i2)
+
+and ``lam_i`` loads the structure in place of ``u^2 f(alpha_i)``. The lag rows are linear in
+``(lq_i, zeta)``: at rest their Jacobian is the linear model's, whatever the lift curve.
+
 Code generation
 ---------------
 Parameter-only coefficients become entries of a constants tuple computed once per wing
@@ -94,7 +107,9 @@ DASHPOTS = ("c1", "c2", "d1", "d2")  # the dashpot on each coordinate, eq. (7)
 WING = ("l", "a", "b", "gamma1", "gamma2", "xi", "chi", "c1", "c2", "d1", "d2", "k1", "k2", "g1", "g2")
 #: The further parameters of the unlinearized model.
 EXTRA = ("sigma", "kappa1", "kappa2", "kappa3", "kappa4", "delta1", "delta2", "delta3", "delta4", "alpha_s")
-PARAMS = WING + EXTRA
+#: The constants of the unsteady lift (``UnsteadyLift``: ``A1, A2, b1, b2, downwash_x``).
+LAG_PARAMS = ("lag_A1", "lag_A2", "lag_b1", "lag_b2", "x_w")
+PARAMS = WING + EXTRA + LAG_PARAMS
 
 
 def _sym(name: str, **kw: bool) -> sp.Symbol:
@@ -120,6 +135,9 @@ PLUNGE = [_sym("zd1"), _sym("zd2")]  # z_i': vertical velocity of lift point i d
 LAM = [_sym("lam1"), _sym("lam2")]  # u^2 f(alpha_i): the lift of plate i per (-chi (a + b) l_i)
 NU = [_sym("nu1"), _sym("nu2")]  # 1 / sqrt(1 - sin^2 theta_i sin^2 phi_i): normalization of n_i
 LIFT = [_sym("g1_"), _sym("g2_")]  # lam_i nu_i
+LAG = [_sym(n) for n in ("zeta1_1", "zeta1_2", "zeta2_1", "zeta2_2")]  # lag states (unsteady), plate i, term j
+DLAG = [_sym("d" + s.name) for s in LAG]  # their derivatives
+LAMQ = [_sym("lq1"), _sym("lq2")]  # the quasi-steady lift u^2 f(alpha_i) that the lags filter (unsteady)
 
 
 @dataclass(frozen=True)
@@ -138,6 +156,9 @@ class Derivation:
         Kinetic energy (4) and potential (6) (nondimensional: divided by ``k0``).
     plunge:
         The vertical velocities ``z_i'`` of the lift points due to bending (divided by ``l1 omega0``).
+    pitch:
+        The vertical velocities of the downwash points ``x = x_w`` due to pitch, ``x_w cos theta_i theta_i'``
+        (the unsteady lift's downwash adds them).
     alpha:
         The angles of attack ``alpha_i = theta_i - sigma (z_i' - w)/u``.
     residual:
@@ -149,6 +170,7 @@ class Derivation:
     T: sp.Expr
     V: sp.Expr
     plunge: tuple[sp.Expr, sp.Expr]
+    pitch: tuple[sp.Expr, sp.Expr]
     alpha: tuple[sp.Expr, sp.Expr]
     residual: sp.Matrix
 
@@ -162,6 +184,7 @@ def derive() -> Derivation:
     m, L1, L2, A, B, Crho, Xi, Gam1, Gam2, Uinf, Wg = sp.symbols(
         "m_ l1_ l2_ a_ b_ Crho_ xi_ gamma1_ gamma2_ U_ W_", positive=True
     )
+    Xw = sp.Symbol("x_w_", real=True)  # the downwash point of the unsteady lift on the chord
     dash = sp.symbols("c1_ c2_ d1_ d2_", positive=True)
     torque = sp.symbols("tau1_ tau2_ tau3_ tau4_", real=True)
     moment = sp.symbols("sm1_ sm2_ sm3_ sm4_", real=True)  # the spring moments dV/dq_j, N m
@@ -199,6 +222,7 @@ def derive() -> Derivation:
     F1 = -Crho / 2 * (A + B) * L1 * lift_fn[0]
     F2 = -Crho / 2 * (A + B) * L2 * lift_fn[1]
     plunge_dim = [sum(R[2].diff(p) * p.diff(t) for p in (phi1, phi2)) for R in (R1, R2)]
+    pitch_dim = [R[2].diff(th) * th.diff(t) for R, th in ((r_in(Xw, Gam1), th1), (r_out(Xw, Gam2), th2))]
 
     eqs = []
     for j, qj in enumerate(q):
@@ -216,6 +240,7 @@ def derive() -> Derivation:
         A: p["a"] * l1s,
         B: p["b"] * l1s,
         Xi: p["xi"] * l1s,
+        Xw: p["x_w"] * l1s,
         Gam1: p["gamma1"] * l1s,
         Gam2: p["gamma2"] * l1s,
         m: k0 / (w0**2 * l1s**3 * (p["a"] + p["b"]) * l1s),  # omega0^2 = k0 / (m l1^3 (a + b))
@@ -266,8 +291,9 @@ def derive() -> Derivation:
         if sp.expand(V.subs(smooth).diff(qi) - moment_i.subs(smooth)) != 0:
             raise AssertionError("the spring moments are not dV/dq")
     plunge = tuple(cancel_terms(nondim(z) / (l1s * w0)) for z in plunge_dim)
+    pitch = tuple(cancel_terms(nondim(z) / (l1s * w0)) for z in pitch_dim)
     alpha = tuple(POS[2 + i] - p["sigma"] * (plunge[i] - W_) / U_ for i in range(2))
-    return Derivation(M, sp.Matrix(f), T_nd, V, plunge, alpha, residual_m)  # type: ignore[arg-type]
+    return Derivation(M, sp.Matrix(f), T_nd, V, plunge, pitch, alpha, residual_m)  # type: ignore[arg-type]
 
 
 def spring_moments() -> list[sp.Expr]:
@@ -421,6 +447,9 @@ class _Generated:
     outputs: list[sp.Expr]  # q'' in the order of DOF
     energy: Stage
     energy_out: list[sp.Expr]  # T, V
+    lag_plunge: Stage  # unsteady: z_i' at the downwash point (bending and pitch)
+    lag_lift: dict[bool, Stage]  # unsteady: the quasi-steady lift LAMQ, keyed by stall
+    lag: Stage  # unsteady: the lag states' derivatives and the lift LAM that loads the structure
 
 
 def _trig_symbols(expr: sp.Expr) -> sp.Expr:
@@ -572,7 +601,37 @@ def _assemble() -> _Generated:
     T_expr = K.fold(_trig_symbols(d.T), gens)
     V_expr = K.fold(d.V, gens)
     erep, ered = sp.cse([T_expr, V_expr], symbols=sp.numbered_symbols("ecse"), optimizations="basic")
-    return _Generated(K.exprs, trig, deflection, spring, plunge, lift, core, outputs, list(erep), list(ered))
+
+    # Unsteady lift (after every other constant, so that their numbers stay): the quasi-steady lift of the
+    # downwash point as LAMQ, its two lags per plate, and the lift LAM of Wagner's function in Jones' form.
+    lag_plunge = [
+        (zd, K.fold(_trig_symbols(z + zp), gens)) for zd, z, zp in zip(PLUNGE, d.plunge, d.pitch, strict=True)
+    ]
+    lag_lift = {st: [(lq, e) for lq, (_, e) in zip(LAMQ, lift[st], strict=True)] for st in (False, True)}
+    A1, A2 = P["lag_A1"], P["lag_A2"]
+    psi0 = K.symbol(1 - A1 - A2)  # phi(0)
+    rates = [K.symbol(2 * P[f"lag_b{j + 1}"] / (P["a"] + P["b"])) for j in range(2)]  # ds/dtau per unit u
+    lag: Stage = []
+    for i in range(2):
+        for j in range(2):
+            lag.append((DLAG[2 * i + j], rates[j] * (LAMQ[i] - U_ * LAG[2 * i + j])))
+    for i in range(2):
+        lag.append((LAM[i], psi0 * LAMQ[i] + U_ * (A1 * LAG[2 * i] + A2 * LAG[2 * i + 1])))
+    return _Generated(
+        K.exprs,
+        trig,
+        deflection,
+        spring,
+        plunge,
+        lift,
+        core,
+        outputs,
+        list(erep),
+        list(ered),
+        lag_plunge,
+        lag_lift,
+        lag,
+    )
 
 
 def _assignments(stage: Stage, indent: str, needed: set[sp.Symbol] | None = None) -> list[str]:
@@ -592,12 +651,13 @@ def _branch(flag: str, stages: dict[bool, Stage], indent: str) -> list[str]:
     ]
 
 
-def _body(g: _Generated, indent: str, *, energy: bool = False) -> list[str]:
-    """The printed statements of the rhs (or of the energy), in ``indent``."""
+def _body(g: _Generated, indent: str, *, energy: bool = False, unsteady: bool = False) -> list[str]:
+    """The printed statements of the rhs (or of the energy), in ``indent``; ``unsteady``: with the lag states."""
     if energy:
         later = [e for _, e in g.energy] + g.energy_out
     else:
         later = [e for _, e in g.core] + [e for _, e in g.plunge] + [e for st in g.lift.values() for _, e in st]
+        later += [e for _, e in g.lag_plunge] if unsteady else []
     needed = set().union(*(e.free_symbols for e in later))
     for s_, e in reversed(g.trig):  # c_12 and s_12 need the sines and cosines
         if s_ in needed:
@@ -609,14 +669,20 @@ def _body(g: _Generated, indent: str, *, energy: bool = False) -> list[str]:
         lines += _wrap(f"T = {_code(g.energy_out[0])}", indent) + _wrap(f"V = {_code(g.energy_out[1])}", indent)
         return lines
     lines += _branch("cubic", g.spring, indent)
-    lines += _assignments(g.plunge, indent)
-    lines += _branch("stall", g.lift, indent)
+    if unsteady:
+        lines += _assignments(g.lag_plunge, indent)
+        lines += _branch("stall", g.lag_lift, indent)
+        lines += _assignments(g.lag, indent)
+    else:
+        lines += _assignments(g.plunge, indent)
+        lines += _branch("stall", g.lift, indent)
     lines += _assignments(g.core, indent)
     return lines
 
 
 _FLAGS = ["stall", "freeplay", "cubic"]
 _STATE = [_code(s) for s in [*POS, *VEL]]
+_STATE_UNSTEADY = [*_STATE, *(_code(s) for s in LAG)]
 _TORQUE = [_code(s) for s in TAU]
 _MATH = "sin=math.sin, cos=math.cos, sqrt=math.sqrt, tanh=math.tanh, maximum=max, minimum=min"
 _NUMPY = "sin=np.sin, cos=np.cos, sqrt=np.sqrt, tanh=np.tanh, maximum=np.maximum, minimum=np.minimum"
@@ -645,6 +711,13 @@ def _used(lines: list[str], names: list[str]) -> list[str]:
     return [n for n in names if n in words]
 
 
+def _unpacked(g: _Generated, k_rhs: list[str], *, unsteady: bool) -> tuple[list[str], dict[int, str]]:
+    """The names that unpack ``K`` in a function of this variant (``_k`` for an entry its body does not use)
+    and the used ones by their index in ``K``."""
+    used = set(_used(_body(g, "", unsteady=unsteady), k_rhs))
+    return [n if n in used else "_k" for n in k_rhs], {j: n for j, n in enumerate(k_rhs) if n in used}
+
+
 def _def(name: str, args: list[str], bind: str, doc: str) -> list[str]:
     """A ``def`` line (wrapped) with ``bind`` as default arguments, and its docstring."""
     lines = _tuple_lines([*args, *(bind.split(", ") if bind else [])], f"def {name}(", "):", hang=8)
@@ -660,8 +733,10 @@ def generate_source() -> str:
     energy_body = _body(g, "    ", energy=True)
     energy_ret = "    return T, V"
     k_rhs = _used(rhs_body, every)
+    k_rhs += [n for n in _used(_body(g, "    ", unsteady=True), every) if n not in k_rhs]  # (the lags' last)
     k_energy = _used([*energy_body, energy_ret], every)
     derivs = [_code(v) for v in [*VEL, *g.outputs]]
+    derivs_unsteady = [*derivs, *(_code(v) for v in DLAG)]
 
     L: list[str] = [
         '"""Generated by scripts/derive_nonlinear.py from its sympy derivation: do not edit.',
@@ -675,6 +750,10 @@ def generate_source() -> str:
         "of the energy. The same printed body serves ``rhs_scalar``, ``rk4_scalar``, ``energy_scalar``",
         "(floats, ``math`` functions bound as locals) and ``rhs_batch``, ``rk4_batch``, ``energy_batch``",
         "(numpy arrays with a leading batch axis).",
+        "",
+        'The functions ending in ``_unsteady`` are those of the unsteady lift (``aero="unsteady"``): the',
+        "state ``x = [q, q', zeta1_1, zeta1_2, zeta2_1, zeta2_2]`` (12) with the lag states of Wagner's",
+        "function; ``rhs_scalar``, ``rhs_batch`` and ``rk4_batch`` take ``unsteady=True`` for them.",
         '"""',
         "",
         "import math",
@@ -700,16 +779,7 @@ def generate_source() -> str:
     L += ["    return K_rhs, K_energy", "", ""]
 
     for kind, bind, what in (("scalar", _MATH, "floats"), ("components", _NUMPY, "arrays")):
-        L += _def(
-            f"_rhs_{kind}",
-            [*_STATE, *_TORQUE, "w", "u", "ru", "K", *_FLAGS],
-            bind,
-            f"x' = [q', M(q)^-1 f] of Lagrange's equations (8), over {what}.",
-        )
-        L += _tuple_lines(k_rhs, "    (", ") = K")
-        L += rhs_body
-        L += _tuple_lines(derivs, "    return (", ")")
-        L += ["", ""]
+        L += _rhs_function(g, f"_rhs_{kind}", bind, what, k_rhs, derivs, unsteady=False)
         L += _def(
             f"_energy_{kind}",
             [*_STATE, "K", "freeplay"],
@@ -719,34 +789,72 @@ def generate_source() -> str:
         L += _tuple_lines(k_energy, "    (", ") = K")
         L += energy_body
         L += [energy_ret, "", ""]
+    L += _rk4_scalar(g, "rk4_scalar", k_rhs, derivs, unsteady=False)
+    L += _rk4_columns(g, "make_rk4_columns", k_rhs, derivs, unsteady=False)
+    L += _lawson_columns(g, "make_lawson_columns", k_rhs, derivs, unsteady=False)
+    # the same for the unsteady lift: 12 states
+    for kind, bind, what in (("scalar", _MATH, "floats"), ("components", _NUMPY, "arrays")):
+        L += _rhs_function(g, f"_rhs_{kind}_unsteady", bind, what, k_rhs, derivs_unsteady, unsteady=True)
+    L += _rk4_scalar(g, "rk4_scalar_unsteady", k_rhs, derivs_unsteady, unsteady=True)
+    L += _rk4_columns(g, "make_rk4_columns_unsteady", k_rhs, derivs_unsteady, unsteady=True)
+    L += _lawson_columns(g, "make_lawson_columns_unsteady", k_rhs, derivs_unsteady, unsteady=True)
+    L.append(_TEMPLATE_API)
+    return "\n".join(L).rstrip() + "\n"
 
-    # RK4 over floats with the body inlined four times (no calls, no tuples inside a step).
-    L += _def(
-        "rk4_scalar",
+
+def _rhs_function(
+    g: _Generated, name: str, bind: str, what: str, k_rhs: list[str], derivs: list[str], *, unsteady: bool
+) -> list[str]:
+    """``name(*state, *tau, w, u, ru, K, stall, freeplay, cubic)``: the state derivative as a tuple."""
+    state = _STATE_UNSTEADY if unsteady else _STATE
+    extra = ", with the lag states of the unsteady lift" if unsteady else ""
+    L = _def(
+        name,
+        [*state, *_TORQUE, "w", "u", "ru", "K", *_FLAGS],
+        bind,
+        f"x' = [q', M(q)^-1 f] of Lagrange's equations (8){extra}, over {what}.",
+    )
+    L += _tuple_lines(_unpacked(g, k_rhs, unsteady=unsteady)[0], "    (", ") = K")
+    L += _body(g, "    ", unsteady=unsteady)
+    L += _tuple_lines(derivs, "    return (", ")")
+    return [*L, "", ""]
+
+
+def _rk4_scalar(g: _Generated, name: str, k_rhs: list[str], derivs: list[str], *, unsteady: bool) -> list[str]:
+    """RK4 over floats with the body inlined four times (no calls, no tuples inside a step)."""
+    state = _STATE_UNSTEADY if unsteady else _STATE
+    nx = len(state)
+    L = _def(
+        name,
         ["x", "tau", "w", "u", "ru", "K", *_FLAGS, "h", "n"],
         _MATH,
-        "``n`` classical RK4 steps of length ``h`` of one wing, ``tau`` and ``w`` held; 8 floats.",
+        f"``n`` classical RK4 steps of length ``h`` of one wing, ``tau`` and ``w`` held; {nx} floats.",
     )
-    L += _tuple_lines(k_rhs, "    (", ") = K")
+    L += _tuple_lines(_unpacked(g, k_rhs, unsteady=unsteady)[0], "    (", ") = K")
     L += [f"    {', '.join(_TORQUE)} = tau"]
-    L += _tuple_lines([f"S{i}" for i in range(8)], "    (", ") = x")
+    L += _tuple_lines([f"S{i}" for i in range(nx)], "    (", ") = x")
     L += ["    h2 = 0.5 * h", "    h6 = h / 6.0", "    for _ in range(n):"]
     for stage, (coef, prev) in enumerate(((None, None), ("h2", 1), ("h2", 2), ("h", 3)), start=1):
         if prev is None:  # plain assignments: cheaper than packing and unpacking a tuple
-            L += [f"        {_STATE[i]} = S{i}" for i in range(8)]
+            L += [f"        {state[i]} = S{i}" for i in range(nx)]
         else:
-            L += [f"        {_STATE[i]} = S{i} + {coef} * k{prev}_{i}" for i in range(8)]
-        L += _body(g, "        ")
-        L += [f"        k{stage}_{i} = {derivs[i]}" for i in range(8)]
-    L += [f"        S{i} += h6 * (k1_{i} + 2.0 * (k2_{i} + k3_{i}) + k4_{i})" for i in range(8)]
-    L += _tuple_lines([f"S{i}" for i in range(8)], "    return (", ")")
-    L += ["", ""]
+            L += [f"        {state[i]} = S{i} + {coef} * k{prev}_{i}" for i in range(nx)]
+        L += _body(g, "        ", unsteady=unsteady)
+        L += [f"        k{stage}_{i} = {derivs[i]}" for i in range(nx)]
+    L += [f"        S{i} += h6 * (k1_{i} + 2.0 * (k2_{i} + k3_{i}) + k4_{i})" for i in range(nx)]
+    L += _tuple_lines([f"S{i}" for i in range(nx)], "    return (", ")")
+    return [*L, "", ""]
 
-    # The same RK4 over the columns of arrays (one wing per column, the innermost loop over wings so
-    # that a compiler can vectorize it), in a closure over the flags and the functions, for numba:
-    # flutter_env.nonlinear compiles it. With math's functions it is plain Python, the same floats.
-    L += _def(
-        "make_rk4_columns",
+
+def _rk4_columns(g: _Generated, name: str, k_rhs: list[str], derivs: list[str], *, unsteady: bool) -> list[str]:
+    """The RK4 over the columns of arrays (one wing per column, the innermost loop over wings so that a
+    compiler can vectorize it), in a closure over the flags and the functions, for numba:
+    flutter_env.nonlinear compiles it. With math's functions it is plain Python, the same floats."""
+    state = _STATE_UNSTEADY if unsteady else _STATE
+    nx = len(state)
+    scalar = "rk4_scalar_unsteady" if unsteady else "rk4_scalar"
+    L = _def(
+        name,
         [*_FLAGS, "per_wing", *(b.split("=")[0] for b in _MATH.split(", "))],
         "",
         "``rk4_columns(X, TAU, W, U, RU, K, h, n, out)`` for these flags and functions (see its docstring).",
@@ -757,47 +865,49 @@ def generate_source() -> str:
             "rk4_columns",
             ["X", "TAU", "W", "U", "RU", "K", "h", "n", "out"],
             "",
-            "``n`` RK4 steps of length ``h`` of each column of ``X`` ``(8, N)`` into ``out`` ``(8, N)``.\n\n"
+            f"``n`` RK4 steps of length ``h`` of each column of ``X`` ``({nx}, N)`` into ``out`` ``({nx}, N)``.\n\n"
             "        ``TAU`` ``(4, N)``; ``W``, ``U``, ``RU`` ``(N,)``; ``K`` the tuple ``K`` of all wings, or with\n"
-            "        ``per_wing`` an array ``(len(K), N)`` of each wing's entries. The body of ``rk4_scalar``:\n"
+            f"        ``per_wing`` an array ``(len(K), N)`` of each wing's entries. The body of ``{scalar}``:\n"
             "        with ``math``'s functions, the same floats. The loop over wings is the innermost one\n"
             "        (vectorizable when the functions are).\n        ",
         )
     ]
     L += ["        h2 = 0.5 * h", "        h6 = h / 6.0", "        out[:, :] = X"]
-    L += ["        if not per_wing:", *_tuple_lines(k_rhs, "            (", ") = K")]
+    names, used = _unpacked(g, k_rhs, unsteady=unsteady)
+    L += ["        if not per_wing:", *_tuple_lines(names, "            (", ") = K")]
     L += ["        for _ in range(n):", "            for r in range(X.shape[1]):"]
     ind = "                "
-    L += [f"{ind}if per_wing:", *[f"{ind}    {name} = K[{j}, r]" for j, name in enumerate(k_rhs)]]
+    L += [f"{ind}if per_wing:", *[f"{ind}    {name} = K[{j}, r]" for j, name in used.items()]]
     L += [f"{ind}w = W[r]", f"{ind}u = U[r]", f"{ind}ru = RU[r]"]
     L += [f"{ind}{t} = TAU[{i}, r]" for i, t in enumerate(_TORQUE)]
-    L += [f"{ind}S{i} = out[{i}, r]" for i in range(8)]
+    L += [f"{ind}S{i} = out[{i}, r]" for i in range(nx)]
     for stage, (coef, prev) in enumerate(((None, None), ("h2", 1), ("h2", 2), ("h", 3)), start=1):
         if prev is None:
-            L += [f"{ind}{_STATE[i]} = S{i}" for i in range(8)]
+            L += [f"{ind}{state[i]} = S{i}" for i in range(nx)]
         else:
-            L += [f"{ind}{_STATE[i]} = S{i} + {coef} * k{prev}_{i}" for i in range(8)]
-        L += _body(g, ind)
-        L += [f"{ind}k{stage}_{i} = {derivs[i]}" for i in range(8)]
-    L += [f"{ind}out[{i}, r] = S{i} + h6 * (k1_{i} + 2.0 * (k2_{i} + k3_{i}) + k4_{i})" for i in range(8)]
+            L += [f"{ind}{state[i]} = S{i} + {coef} * k{prev}_{i}" for i in range(nx)]
+        L += _body(g, ind, unsteady=unsteady)
+        L += [f"{ind}k{stage}_{i} = {derivs[i]}" for i in range(nx)]
+    L += [f"{ind}out[{i}, r] = S{i} + h6 * (k1_{i} + 2.0 * (k2_{i} + k3_{i}) + k4_{i})" for i in range(nx)]
     L += ["", "    return rk4_columns", "", ""]
-    L += _lawson_columns(g, k_rhs, derivs)
-    L.append(_TEMPLATE_API)
-    return "\n".join(L).rstrip() + "\n"
+    return L
 
 
-def _lawson_columns(g: _Generated, k_rhs: list[str], derivs: list[str]) -> list[str]:
+def _lawson_columns(g: _Generated, name: str, k_rhs: list[str], derivs: list[str], *, unsteady: bool) -> list[str]:
     """``make_lawson_columns``: the exponential (Lawson) RK4 over the columns, with the body inlined four
     times. The linear part ``x' = A x + B tau + G w`` of the equations is advanced exactly by the
     half-step flow ``x -> E x + P [tau; w]`` (``E = e^(A h/2)``, ``P`` its zero-order hold of ``[B, G]``)
     and RK4 integrates only the remainder ``N(x) = f(x) - A x - B tau - G w``. The first-order form's
     rows ``x_i' = x_(i+4)`` are linear (``A``'s top rows ``[0, I]``, no input), so ``N``'s top half is
-    zero and only its bottom half (rows ``4..7`` of ``A`` and ``[B, G]``) is computed."""
-    rng8, rng4 = range(8), range(4)
-    state, acc = _STATE, derivs[4:]
+    zero and only its bottom rows (``4..7`` of ``A`` and ``[B, G]``; ``4..11`` with the lag states of
+    ``unsteady``, whose rows are linear in the quasi-steady lift, not in the state) are computed."""
+    state = _STATE_UNSTEADY if unsteady else _STATE
+    nx = len(state)
+    rng8, rng4 = range(nx), range(nx - 4)
+    acc = derivs[4:]
     inputs = [*_TORQUE, "w"]
 
-    shapes = {"E": (8, 8), "P": (8, 5), "A": (4, 8), "BG": (4, 5)}
+    shapes = {"E": (nx, nx), "P": (nx, 5), "A": (nx - 4, nx), "BG": (nx - 4, 5)}
     entries = [(M, i, j) for M, (m, n) in shapes.items() for i in range(m) for j in range(n)]
 
     def entry(M: str, i: int, j: int) -> str:  # a matrix entry as a local (read once, as K's)
@@ -808,7 +918,7 @@ def _lawson_columns(g: _Generated, k_rhs: list[str], derivs: list[str]) -> list[
         return " + ".join(f"{entry(M, i, j)}*{names[k]}" for k, j in enumerate(cols))
 
     L = _def(
-        "make_lawson_columns",
+        name,
         [*_FLAGS, "per_wing", "own", *(b.split("=")[0] for b in _MATH.split(", "))],
         "",
         "``lawson_columns(X, TAU, W, U, RU, K, E, P, A, BG, h, n, out)`` for these flags and functions.",
@@ -819,19 +929,21 @@ def _lawson_columns(g: _Generated, k_rhs: list[str], derivs: list[str]) -> list[
             "lawson_columns",
             ["X", "TAU", "W", "U", "RU", "K", "E", "P", "A", "BG", "h", "n", "out"],
             "",
-            "``n`` exponential RK4 steps (Lawson) of length ``h`` of each column of ``X`` ``(8, N)`` into ``out``.\n\n"
-            "        ``TAU``, ``W``, ``U``, ``RU``, ``K`` as in ``rk4_columns``; ``E`` ``(8, 8, M)`` =\n"
-            "        ``e^(A h/2)``, ``P`` ``(8, 5, M)`` its zero-order hold of ``[B, G]``, ``A`` ``(4, 8, M)``\n"
-            "        and ``BG`` ``(4, 5, M)`` the bottom rows of ``A`` and ``[B, G]`` of the linearization at\n"
-            "        rest: ``M = N`` with ``own`` (each wing's), else 1. Exact for the linear equations.\n        ",
+            f"``n`` exponential RK4 steps (Lawson) of length ``h`` of each column of ``X`` ``({nx}, N)``\n"
+            f"        into ``out``. ``TAU``, ``W``, ``U``, ``RU``, ``K`` as in ``rk4_columns``; ``E``\n"
+            f"        ``({nx}, {nx}, M)`` = ``e^(A h/2)``, ``P`` ``({nx}, 5, M)`` its zero-order hold of ``[B, G]``,\n"
+            f"        ``A`` ``({nx - 4}, {nx}, M)`` and ``BG`` ``({nx - 4}, 5, M)`` the bottom rows of ``A`` and\n"
+            "        ``[B, G]`` of the linearization at rest: ``M = N`` with ``own`` (each wing's), else 1.\n"
+            "        Exact for the linear equations.\n        ",
         )
     ]
     ind = "                "
     L += ["        h2 = 0.5 * h", "        h6 = h / 6.0", "        out[:, :] = X"]
-    L += ["        if not per_wing:", *_tuple_lines(k_rhs, "            (", ") = K")]
+    names, used = _unpacked(g, k_rhs, unsteady=unsteady)
+    L += ["        if not per_wing:", *_tuple_lines(names, "            (", ") = K")]
     L += ["        if not own:", *[f"            {entry(M, i, j)} = {M}[{i}, {j}, 0]" for M, i, j in entries]]
     L += ["        for _ in range(n):", "            for r in range(X.shape[1]):"]
-    L += [f"{ind}if per_wing:", *[f"{ind}    {name} = K[{j}, r]" for j, name in enumerate(k_rhs)]]
+    L += [f"{ind}if per_wing:", *[f"{ind}    {name} = K[{j}, r]" for j, name in used.items()]]
     L += [f"{ind}if own:", *[f"{ind}    {entry(M, i, j)} = {M}[{i}, {j}, r]" for M, i, j in entries]]
     L += [f"{ind}w = W[r]", f"{ind}u = U[r]", f"{ind}ru = RU[r]"]
     L += [f"{ind}{t} = TAU[{i}, r]" for i, t in enumerate(_TORQUE)]
@@ -841,7 +953,7 @@ def _lawson_columns(g: _Generated, k_rhs: list[str], derivs: list[str]) -> list[
     L += _wrap_all([f"{ind}lw_p{i} = {row('P', i, inputs)}" for i in rng8])
 
     def remainder(stage: int) -> list[str]:
-        out = list(_body(g, ind))
+        out = list(_body(g, ind, unsteady=unsteady))
         out += [f"{ind}n{stage}_{i} = {acc[i]} - ({row('A', i, state)}) - lw_c{i}" for i in rng4]
         return _wrap_all(out)
 
@@ -849,7 +961,7 @@ def _lawson_columns(g: _Generated, k_rhs: list[str], derivs: list[str]) -> list[
     L += [f"{ind}{state[i]} = S{i}" for i in rng8]
     L += remainder(1)
     L += _wrap_all([f"{ind}lw_x{i} = {row('E', i, [f'S{j}' for j in rng8])} + lw_p{i}" for i in rng8])
-    L += _wrap_all([f"{ind}lw_k{i} = {row('E', i, [f'n1_{j}' for j in rng4], range(4, 8))}" for i in rng8])
+    L += _wrap_all([f"{ind}lw_k{i} = {row('E', i, [f'n1_{j}' for j in rng4], range(4, nx))}" for i in rng8])
     # stage 2 at E x + h/2 E k1, stage 3 at E x + h/2 k2
     L += [f"{ind}{state[i]} = lw_x{i} + h2 * lw_k{i}" for i in rng8]
     L += remainder(2)
@@ -922,9 +1034,10 @@ def poly_cos(x):
     return poly_sincos(x)[1]
 
 
-def rhs_scalar(x, tau, w, u, ru, K, stall, freeplay, cubic):
-    """State derivative of one wing: ``x`` 8 floats, ``tau`` 4 floats; a tuple of 8 floats."""
-    return _rhs_scalar(*x, *tau, w, u, ru, K, stall, freeplay, cubic)
+def rhs_scalar(x, tau, w, u, ru, K, stall, freeplay, cubic, unsteady=False):
+    """State derivative of one wing: ``x`` 8 floats (12 if ``unsteady``), ``tau`` 4 floats; a tuple like ``x``."""
+    f = _rhs_scalar_unsteady if unsteady else _rhs_scalar
+    return f(*x, *tau, w, u, ru, K, stall, freeplay, cubic)
 
 
 def energy_scalar(x, K, freeplay):
@@ -932,15 +1045,17 @@ def energy_scalar(x, K, freeplay):
     return _energy_scalar(*x, K, freeplay)
 
 
-def rhs_batch(x, tau, w, u, ru, K, stall, freeplay, cubic):
-    """State derivatives ``(N, 8)`` of ``x`` ``(N, 8)`` and ``tau`` ``(N, 4)``; ``w``, ``u``, ``ru`` and
-    the entries of ``K`` are floats or arrays of shape ``(N,)``."""
-    return np.stack(_rhs_components(*x.T, *tau.T, w, u, ru, K, stall, freeplay, cubic), axis=1)
+def rhs_batch(x, tau, w, u, ru, K, stall, freeplay, cubic, unsteady=False):
+    """State derivatives ``(N, 8)`` of ``x`` ``(N, 8)`` (``(N, 12)`` if ``unsteady``) and ``tau`` ``(N, 4)``;
+    ``w``, ``u``, ``ru`` and the entries of ``K`` are floats or arrays of shape ``(N,)``."""
+    f = _rhs_components_unsteady if unsteady else _rhs_components
+    return np.stack(f(*x.T, *tau.T, w, u, ru, K, stall, freeplay, cubic), axis=1)
 
 
-def rk4_batch(x, tau, w, u, ru, K, stall, freeplay, cubic, h, n):
-    """``n`` classical RK4 steps of length ``h`` of a batch ``x`` ``(N, 8)``, ``tau`` and ``w`` held."""
-    f = _rhs_components
+def rk4_batch(x, tau, w, u, ru, K, stall, freeplay, cubic, h, n, unsteady=False):
+    """``n`` classical RK4 steps of length ``h`` of a batch ``x`` ``(N, 8)`` (``(N, 12)`` if ``unsteady``),
+    ``tau`` and ``w`` held."""
+    f = _rhs_components_unsteady if unsteady else _rhs_components
     xs = list(np.ascontiguousarray(x.T))
     ts = list(np.ascontiguousarray(tau.T))
     h2 = 0.5 * h

@@ -310,15 +310,11 @@ def test_settings_round_trip_and_show_only_when_used() -> None:
     assert "unsteady" not in repr(get_preset("fig2")) and "UnsteadyLift(A1=0.2" in repr(ODD)
 
 
-def test_unlinearized_dynamics_refuse_it() -> None:
-    from flutter_env.plant.config import EnvConfig
-
-    for kwargs in (dict(aero="unsteady"), dict(params=FIG2)):
-        with pytest.raises(InvalidParameterError, match=r"dynamics='nonlinear' has no lag states"):
-            EnvConfig(dynamics="nonlinear", **kwargs)
-    with pytest.raises(InvalidParameterError, match=r"not yet by the unlinearized dynamics"):
+def test_unsteady_lift_has_no_single_plunge_sign() -> None:
+    """(The unlinearized dynamics take the lag states: ``tests/test_nonlinear_unsteady.py``.)"""
+    with pytest.raises(InvalidParameterError, match=r"aero='unsteady' has no single plunge-rate sign"):
         plunge_sign(FIG2)
-    assert EnvConfig(aero="quasi-steady").params.aero == "quasi-steady"
+    assert plunge_sign(FIG2.replace(aero="quasi-steady")) == -1.0
 
 
 def test_second_order_rows_hold_the_direct_part_of_the_lift() -> None:

@@ -112,6 +112,20 @@ CONFIGS = {
         "flow_speed": (0.2, 0.9),
     },
     "unsteady_state": {"aero": "unsteady", "init_scale": 0.3, "flow_speed": 0.5},
+    "nonlinear_unsteady": {
+        "dynamics": "nonlinear",
+        "aero": "unsteady",
+        "unsteady": {"b1": 0.1, "downwash_x": 0.1},
+        "lift": "stall",
+        "stall_angle": 0.1,
+        "observation": "sensors",
+        "sensors": [{"type": "angle", "dof": "theta2"}, {"type": "rate", "dof": "phi1"}],
+        "obs_noise": 0.01,
+        "init_scale": 0.3,
+        "angle_limit": 0.6,
+        "flow_speed": 2.0,
+        "substeps": 2,
+    },
 }
 #: The equivalence runs: N sub-envs, episodes of EPISODE steps (so every sub-env autoresets), STEPS steps in all,
 #: a partial reset with options before step RESET_AT.

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from flutter_env.arrays import FloatArray
 from flutter_env.errors import InvalidParameterError
-from flutter_env.model import N_DOF, N_STATE
+from flutter_env.model import N_DOF
 from flutter_env.plant.gusts import DrydenGust, OneMinusCosineGust
 from flutter_env.plant.kernel import Kernel
 from flutter_env.plant.starts import EpisodeStarts, fault_step, observed_speeds
@@ -217,7 +217,7 @@ class WingBatch:
         if not self._call(inputs, kinds, kernel.record, W, self.plant, A, out):
             raise _not_finite(A)
         Z = self.plant.Z
-        X = np.ascontiguousarray(Z[:N_STATE])
+        X = np.ascontiguousarray(Z[: kernel.cfg.n_x])  # [q, q'] (and the lag states of aero="unsteady")
         tau = np.zeros((N_DOF, self.N))
         tau[kernel.act_index] = out.torque
         w = np.ascontiguousarray(Z[kernel.layout.z_w])

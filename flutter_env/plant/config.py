@@ -263,10 +263,6 @@ def _faults(cfg: EnvConfig, value: Any) -> tuple[Fault, ...]:
 def _dynamics(cfg: EnvConfig, value: Any) -> str:
     law = choice("dynamics", value, DYNAMICS)
     if law == "nonlinear":
-        if cfg.aero == "unsteady":
-            raise InvalidParameterError(
-                "dynamics='nonlinear' has no lag states: aero='unsteady' is supported with dynamics='linear' only"
-            )
         if cfg.lag:
             raise InvalidParameterError(
                 "dynamics='nonlinear' holds the torque over a step: an actuator bandwidth "

@@ -78,7 +78,7 @@ class Kernel:
         return hit
 
     def channel_matrix(self) -> FloatArray:
-        """``H`` (p, 8 + n): the channels ``H [x; torque]`` of a state and a held torque, for the
+        """``H`` (p, nx + n): the channels ``H [x; torque]`` of a state and a held torque, for the
         unlinearized dynamics (which observe no accelerometer: the rows do not depend on the wing)."""
         b = self.step_matrix(self.cfg.flow_speed[0]).blocks
         return np.ascontiguousarray(np.concatenate([b.Cx, b.Dv], axis=1))

@@ -418,27 +418,27 @@ def observe(c: np.record, W: np.ndarray, idx: np.ndarray, Y: FloatArray, obs: np
 def nonlinear_rows(
     c: np.record, H: FloatArray, X: FloatArray, torque: FloatArray, Y: FloatArray
 ) -> None:  # pragma: no cover (compiled)
-    """The next states ``X`` (8, N) of the unlinearized dynamics and their channels ``H [x; torque]`` into ``Y``.
+    """The next states ``X`` (nx, N) of the unlinearized dynamics and their channels ``H [x; torque]`` into ``Y``.
     A next state that is not finite (the structure failed long ago) keeps the linear plant's rows. (The wings
     are the inner loops, which vectorize; each channel's sum in ascending order.)"""
-    N, yx = X.shape[1], c.y_x
+    nx, N, yx = X.shape[0], X.shape[1], c.y_x
     finite = np.ones(N, dtype=np.bool_)
-    for i in range(N_STATE):
+    for i in range(nx):
         for j in range(N):
             finite[j] = finite[j] & (abs(X[i, j]) < np.inf)  # (not NaN, not infinite)
-    for i in range(N_STATE):
+    for i in range(nx):
         for j in range(N):
             Y[yx + i, j] = X[i, j] if finite[j] else Y[yx + i, j]
     s = np.empty(N)
     for i in range(c.n_channels):
         for j in range(N):
             s[j] = 0.0
-        for k in range(N_STATE):
+        for k in range(nx):
             h = H[i, k]
             for j in range(N):
                 s[j] += h * X[k, j]
         for t in range(c.n):
-            h = H[i, N_STATE + t]
+            h = H[i, nx + t]
             for j in range(N):
                 s[j] += h * torque[t, j]
         for j in range(N):
@@ -491,7 +491,7 @@ def step_linear(
 def outputs_nonlinear(
     rec: np.ndarray, W: np.ndarray, P: Plant, H: FloatArray, X: FloatArray, every: np.ndarray, O: Outputs
 ) -> None:  # pragma: no cover (compiled)
-    """The rest of a step of the unlinearized dynamics from their next states ``X`` (8, N): their rows, then 5-7."""
+    """The rest of a step of the unlinearized dynamics from their next states ``X`` (nx, N): their rows, then 5-7."""
     nonlinear_rows(rec[0], H, X, O.torque, O.Y)
     outputs(rec, W, P, every, O)
 
