@@ -125,7 +125,7 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         choices=AERO_LAWS,
         help="lift law: the paper's (default), quasi-steady (the physical sign) or unsteady (the "
-        "quasi-steady lift lagged by Wagner's function, 4 lag states; analyze only)",
+        "quasi-steady lift lagged by Wagner's function, 4 lag states)",
     )
     p.add_argument(
         "--lag",

@@ -32,6 +32,17 @@ Lift forces (1)-(3)
     (the bending velocity of the lift point, from (10)), acting at the lift points (10) through (9).
 Torques
     Generalized forces on the four coordinates (``B_tau`` = identity columns), held over a step.
+Unsteady lift (``aero="unsteady"``)
+    Twelve states ``x = [q, q', zeta]``, those of the unsteady law of :mod:`flutter_env.model` in
+    its order. Each plate's quasi-steady lift ``lq_i = u^2 f(alpha_i)`` (``sign = -1``; ``z_i'``
+    the vertical velocity of the downwash point ``x_w = UnsteadyLift.downwash_x``, its pitch part
+    ``x_w cos theta_i theta_i'`` included) drives two lags,
+    ``zeta_ij' = 2 b_j / (a + b) (lq_i - u zeta_ij)``, and Wagner's lift
+    ``(1 - A1 - A2) lq_i + u (A1 zeta_i1 + A2 zeta_i2)`` (Jones' form) loads the structure in its
+    place. The lag rows are linear in ``lq`` and ``zeta``, so the linearization at rest is the
+    linear unsteady model's; with a settled wake (``zeta_ij = lq_i / u``) the lift is the
+    quasi-steady one at any amplitude. No apparent mass (``UnsteadyLift(apparent_mass=True)`` is
+    refused).
 
 Nonlinearities, each optional:
 
