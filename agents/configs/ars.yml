@@ -132,3 +132,18 @@ TwoPlateWing-v0/realistic-scheduled:
   learning_rate: 0.0005
   step_decay: 0.01
   delta_std: 0.001
+
+# A recurrent policy from the accelerometers (agents.learning.recurrent): a GRU of 16 over the current reading
+# and its own previous action (Ni et al. 2022's recurrent actor), with a linear read-out of the GRU's state and of
+# its input, run in numpy for every candidate of an iteration at once. The random search perturbs its ~1250
+# parameters (against the 64 of the linear history policy), from the recurrent weights PyTorch draws (the zero
+# policy: zero read-out); steps and perturbations as for the linear policy from the sensors.
+TwoPlateWing-v0/sensors-gru:
+  env_kwargs: {observation: sensors, obs_noise: 0.01}
+  n_envs: 512
+  n_timesteps: 100000000
+  policy: agents.learning.recurrent.GRUPolicy
+  policy_kwargs: {hidden: 16, state_scale: 4.5, action_scale: 1.0}
+  n_delta: 32
+  learning_rate: 0.005
+  delta_std: 0.005

@@ -3,7 +3,9 @@
 :class:`BatchedARS` is sb3-contrib's ``ARS`` (Mania, Guy & Recht 2018, "Simple random search
 provides a competitive approach to reinforcement learning"), with every argument the same,
 for the linear policy :class:`ScaledLinearPolicy` (``clip(W (s * obs) + b)``, the form of a
-saturated state feedback; it learns ``W`` from rewards alone). What differs:
+saturated state feedback; it learns ``W`` from rewards alone) and the recurrent
+:class:`~agents.learning.recurrent.GRUPolicy` (a GRU over the readings and its previous action,
+run in numpy for every candidate at once). What differs:
 
 - *one batched rollout*: the ``2 n_delta`` candidates of an iteration fly ``n_eval_episodes``
   episodes each, all at once, in the sub-environments of the native vector env (which must
@@ -46,6 +48,7 @@ from stable_baselines3.common.vec_env import VecFrameStack
 
 from agents.learning.memory import History
 from agents.learning.policies import _speed_indices
+from agents.learning.recurrent import GRUPolicy
 from agents.learning.schedule import Schedule
 from agents.learning.vec_env import NativeVecEnv, VecHistory, VecPreviousAction
 from flutter_env.errors import InvalidParameterError
@@ -263,7 +266,11 @@ class BatchedARS(ARS):
         last steps.
     """
 
-    policy_aliases = {**ARS.policy_aliases, "ScaledLinearPolicy": ScaledLinearPolicy}  # type: ignore[dict-item]
+    policy_aliases = {  # type: ignore[dict-item]
+        **ARS.policy_aliases,
+        "ScaledLinearPolicy": ScaledLinearPolicy,
+        "GRUPolicy": GRUPolicy,
+    }
 
     def __init__(
         self,
@@ -308,10 +315,16 @@ class BatchedARS(ARS):
         )
 
     def _setup_model(self) -> None:
+        zero = self.zero_policy
+        # a GRU's zero policy is its own start (zero read-out, drawn recurrent weights; agents.learning.recurrent)
+        recurrent = isinstance(self.policy_class, type) and issubclass(self.policy_class, GRUPolicy)
+        self.zero_policy = zero and not recurrent
         super()._setup_model()
-        if not isinstance(self.policy, ScaledLinearPolicy):
+        self.zero_policy = zero
+        if not isinstance(self.policy, (ScaledLinearPolicy, GRUPolicy)):
             raise InvalidParameterError(
-                f"BatchedARS flies agents.learning.ars.ScaledLinearPolicy, got {type(self.policy).__name__}"
+                "BatchedARS flies agents.learning.ars.ScaledLinearPolicy or agents.learning.recurrent.GRUPolicy, "
+                f"got {type(self.policy).__name__}"
             )
         self._adam: dict[str, Any] | None = getattr(self, "_adam", None)
 
@@ -368,7 +381,7 @@ class BatchedARS(ARS):
         lengths = np.zeros(P, dtype=np.int64)
         penalty = native.penalty_per_step
         policy = self.policy
-        assert isinstance(policy, ScaledLinearPolicy)
+        assert isinstance(policy, (ScaledLinearPolicy, GRUPolicy))
         gains = policy.batched_gains(candidates, candidate)
         for t in range(T):
             actions = policy.batched_actions(gains, frames.obs).astype(np.float32)

@@ -1,13 +1,14 @@
 """Load a trained run back as a controller, evaluate it, and linearize it like a controller.
 
-:func:`load_policy` returns a :class:`LearnedPolicy`: the model (PPO, SAC, TD3 or
-RecurrentPPO) with the run's observation normalization and frame stacking (if any),
-answering SB3's ``predict`` protocol, deterministic by default, so that the same
-``rollout``/``evaluate_policy`` code scores it and the LQR. A recurrent or frame-stacked
-policy carries its memory in ``predict``'s ``state`` and restarts it where
-``episode_start`` is true. :func:`linearize` differentiates the deterministic torque of a
-state-feedback policy at the equilibrium (torch autograd, through the normalization and
-the action scaling) into an equivalent gain ``K_pi``, which the shared eigen-analysis
+:func:`load_policy` returns a :class:`LearnedPolicy`: the model (PPO, SAC, TD3, RecurrentPPO,
+ARS with a linear or a recurrent policy) with the run's observation normalization and frame
+stacking (if any), answering SB3's ``predict`` protocol, deterministic by default, so that the
+same ``rollout``/``evaluate_policy`` code scores it and the LQR. A recurrent or frame-stacked
+policy (RecurrentPPO's LSTM, ARS's :class:`~agents.learning.recurrent.GRUPolicy`) carries its
+memory in ``predict``'s ``state`` and restarts it where ``episode_start`` is true.
+:func:`linearize` differentiates the deterministic torque of a state-feedback policy at the
+equilibrium (torch autograd, through the normalization and the action scaling) into an
+equivalent gain ``K_pi``, which the shared eigen-analysis
 then treats like any state feedback.
 
 Trusted input only: a run folder is code (``docs/guide/trust.md``). ``model.zip`` is
@@ -46,6 +47,7 @@ __all__ = [
     "PolicyMemory",
     "damaged_files",
     "evaluate_run",
+    "is_recurrent",
     "linearize",
     "load_model",
     "load_policy",
@@ -463,11 +465,18 @@ def load_policy(run_dir: str | Path, which: str = "best", *, allow_incomplete: b
         config,
         run,
         frame_stack=int(config.get("frame_stack") or 1),
-        recurrent=bool(algo is not None and algo.recurrent),
+        recurrent=bool(algo is not None and algo.recurrent) or is_recurrent(model),
         previous_action=bool(config.get("previous_action", False)),
         history=_history_spec(config),
         privileged=_privileged_dim(config),
     )
+
+
+def is_recurrent(model: Any) -> bool:
+    """Whether ``model``'s policy carries a memory of its own between steps (``recurrent``, as
+    :class:`~agents.learning.recurrent.GRUPolicy`): :class:`LearnedPolicy` then passes ``predict``'s ``state``
+    to the model's ``predict``."""
+    return bool(getattr(getattr(model, "policy", None), "recurrent", False))
 
 
 def _privileged_dim(config: dict[str, Any]) -> int:

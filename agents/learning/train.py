@@ -604,7 +604,7 @@ class _Run:
 
     def policy(self, model: Any) -> Any:
         from agents.learning.memory import HistorySpec
-        from agents.learning.policy_io import LearnedPolicy, ObsStats
+        from agents.learning.policy_io import LearnedPolicy, ObsStats, is_recurrent
         from flutter_env.plant.config import EnvConfig
 
         vn = model.get_vec_normalize_env()
@@ -619,7 +619,7 @@ class _Run:
             EnvConfig(**self.env_kwargs),
             self.config.to_dict(),
             frame_stack=self.config.frame_stack or 1,
-            recurrent=self.config.algorithm.recurrent,
+            recurrent=self.config.algorithm.recurrent or is_recurrent(model),
             previous_action=self.config.previous_action,
             history=HistorySpec.parse(self.config.history),
             privileged=_privileged_dim(self.config),
