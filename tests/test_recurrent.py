@@ -28,7 +28,7 @@ def _policy(seed: int = 0, scale: float = 0.3) -> GRUPolicy:
 
 
 def _reference(policy: GRUPolicy, observations: np.ndarray) -> np.ndarray:
-    """The module docstring's recurrence through torch's own GRUCell, one episode of rows at a time."""
+    """The module docstring's recurrence in torch, one episode of rows at a time."""
     n = observations.shape[1]
     h = torch.zeros(n, policy.hidden)
     a = torch.zeros(n, 2)
@@ -36,7 +36,10 @@ def _reference(policy: GRUPolicy, observations: np.ndarray) -> np.ndarray:
     with torch.no_grad():
         for y in observations:
             x = torch.cat([3.0 * torch.as_tensor(y, dtype=torch.float32), 2.0 * a], dim=1)
-            h = policy.gru(x, h)
+            gi, gh = x @ policy.gru.weight_ih.T, h @ policy.gru.weight_hh.T
+            r, z, n = (slice(k * policy.hidden, (k + 1) * policy.hidden) for k in range(3))
+            r_, z_ = torch.sigmoid(gi[:, r] + gh[:, r]), torch.sigmoid(gi[:, z] + gh[:, z] + policy.memory)
+            h = (1.0 - z_) * torch.tanh(gi[:, n] + r_ * gh[:, n]) + z_ * h
             a = torch.clamp(policy.readout(torch.cat([h, x], dim=1)), -1.0, 1.0)
             out.append(a.numpy().copy())
     return np.array(out)

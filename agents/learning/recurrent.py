@@ -11,11 +11,15 @@ at step ``k`` is the current reading and the policy's own previous action,
     a_k = \\mathrm{clip}(W_h h_k + W_x x_k\\; (+\\, b)),
 
 ``s`` the ``state_scale`` of the readings, ``s_a`` the ``action_scale`` of the action, ``h_0 = 0``
-and ``a_{-1} = 0`` at an episode's start; the GRU cell is PyTorch's ``GRUCell`` without biases
-(``r = sigma(W_ir x + W_hr h)``, ``z = sigma(W_iz x + W_hz h)``,
-``n = tanh(W_in x + r * (W_hn h))``, ``h' = (1 - z) n + z h``), so that at rest (zero readings,
-zero action) ``h = 0`` stays and the torque is exactly zero, as for the linear policies of
-:mod:`agents.learning.ars`. The linear read-out of ``x_k`` beside ``h_k`` makes the policy at least
+and ``a_{-1} = 0`` at an episode's start. The GRU cell is PyTorch's ``GRUCell`` with one bias, ``c``
+on the update gate (``r = sigma(W_ir x + W_hr h)``, ``z = sigma(W_iz x + W_hz h + c)``,
+``n = tanh(W_in x + r * (W_hn h))``, ``h' = (1 - z) n + z h``): at rest (zero readings, zero
+action) ``h = 0`` stays and the torque is exactly zero, as for the linear policies of
+:mod:`agents.learning.ars`, and ``c`` sets how long the cell remembers. Without it ``z = 1/2`` at
+small signals and the state forgets in a step or two, shorter than the wing's periods and than
+the 8 steps of history that a linear policy needs here; ``c`` starts spread evenly over
+``[0, 4]`` (memories of ``1 / (1 - sigmoid(c))``, 2 to 56 steps; the "chrono" initialization of
+Tallec & Ollivier 2018). The linear read-out of ``x_k`` beside ``h_k`` makes the policy at least
 the memoryless linear policy of the reading and the previous action.
 
 It is trained by :class:`~agents.learning.ars.BatchedARS`: the random search perturbs its flat
@@ -56,6 +60,8 @@ __all__ = ["GRUPolicy", "GRUState"]
 
 #: The largest hidden state accepted.
 MAX_HIDDEN = 256
+#: The update gate's biases start evenly spread over ``[0, MEMORY_INIT]``.
+MEMORY_INIT = 4.0
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:
@@ -66,8 +72,10 @@ class GRUState:
     """The GRU's memory for ``n`` rows (episodes): the hidden state ``h`` (n, hidden) and the previous action
     ``a`` (n, n_act), with each row's weights (for a batched rollout of several candidates)."""
 
-    def __init__(self, W_ih: np.ndarray, W_hh: np.ndarray, W_out: np.ndarray, bias: np.ndarray | None, n: int) -> None:
-        self.W_ih, self.W_hh, self.W_out, self.bias = W_ih, W_hh, W_out, bias
+    def __init__(
+        self, W_ih: np.ndarray, W_hh: np.ndarray, c: np.ndarray, W_out: np.ndarray, bias: np.ndarray | None, n: int
+    ) -> None:
+        self.W_ih, self.W_hh, self.c, self.W_out, self.bias = W_ih, W_hh, c, W_out, bias
         self.h = np.zeros((n, W_hh.shape[-1]))
         self.a = np.zeros((n, W_out.shape[-2]))
 
@@ -124,6 +132,7 @@ class GRUPolicy(BasePolicy):
         self.n_act = int(np.prod(action_space.shape))
         n_in = self.n_obs + self.n_act
         self.gru = nn.GRUCell(n_in, self.hidden, bias=False)  # weight_ih (3H, n_in), weight_hh (3H, H): r, z, n
+        self.memory = nn.Parameter(th.linspace(0.0, MEMORY_INIT, self.hidden))  # c, the update gate's bias
         self.readout = nn.Linear(self.hidden + n_in, self.n_act, bias=self.with_bias)
         with th.no_grad():  # the zero policy: no torque until the search moves the read-out
             self.readout.weight.zero_()
@@ -144,30 +153,31 @@ class GRUPolicy(BasePolicy):
         )
 
     # --- numpy: the batched rollout and the deployed policy ---------------------------------------
-    def _split(self, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-        """The flat parameter vectors ``weights`` (C, n_params) as (C, ...) matrices, the input scale folded in."""
+    def _split(self, weights: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The flat parameter vectors ``weights`` (C, n_params) as (C, ...) arrays, the input scale folded in:
+        ``W_ih, W_hh, c, W_out, b`` (``b`` ``None`` without a bias)."""
         weights = np.asarray(weights, dtype=np.float64)
         weights = weights[None] if weights.ndim == 1 else weights
-        out, start = [], 0
-        for p in self.parameters():  # (the order of parameters_to_vector)
+        out, start = {}, 0
+        for name, p in self.named_parameters():  # (the order of parameters_to_vector)
             size = p.numel()
-            out.append(weights[:, start : start + size].reshape(-1, *p.shape))
+            out[name] = weights[:, start : start + size].reshape(-1, *p.shape)
             start += size
         if start != weights.shape[1]:
             raise InvalidParameterError(f"GRUPolicy has {start} parameters, got vectors of {weights.shape[1]}")
         scale = self.input_scale.cpu().numpy().astype(np.float64)
-        H = self.hidden
-        W_ih, W_hh, W_out = out[0] * scale, out[1], out[2].copy()
-        W_out[:, :, H:] *= scale
-        return W_ih, W_hh, W_out, (out[3][:, :] if self.with_bias else None)
+        W_out = out["readout.weight"].copy()
+        W_out[:, :, self.hidden :] *= scale
+        W_ih = out["gru.weight_ih"] * scale
+        return W_ih, out["gru.weight_hh"], out["memory"], W_out, out.get("readout.bias")
 
     def batched_gains(self, weights: np.ndarray, candidate: np.ndarray) -> GRUState:
         """A fresh :class:`GRUState` for sub-environment ``i`` flying the parameter vector ``weights[candidate[i]]``
         (every row at an episode's start)."""
         candidate = np.asarray(candidate)
-        W_ih, W_hh, W_out, bias = self._split(weights)
+        W_ih, W_hh, c, W_out, bias = self._split(weights)
         rows = None if bias is None else bias[candidate]
-        return GRUState(W_ih[candidate], W_hh[candidate], W_out[candidate], rows, len(candidate))
+        return GRUState(W_ih[candidate], W_hh[candidate], c[candidate], W_out[candidate], rows, len(candidate))
 
     def batched_actions(self, state: GRUState, obs: np.ndarray) -> np.ndarray:
         """One step of every row: the actions (n, n_act) for the readings ``obs`` (n, n_obs); ``state`` advances."""
@@ -177,7 +187,7 @@ class GRUPolicy(BasePolicy):
         gi = np.matmul(state.W_ih, x[:, :, None])[:, :, 0]
         gh = np.matmul(state.W_hh, state.h[:, :, None])[:, :, 0]
         r = _sigmoid(gi[:, :H] + gh[:, :H])
-        z = _sigmoid(gi[:, H : 2 * H] + gh[:, H : 2 * H])
+        z = _sigmoid(gi[:, H : 2 * H] + gh[:, H : 2 * H] + state.c)
         n = np.tanh(gi[:, 2 * H :] + r * gh[:, 2 * H :])
         state.h = (1.0 - z) * n + z * state.h
         a = np.matmul(state.W_out, np.concatenate([state.h, x], axis=1)[:, :, None])[:, :, 0]
@@ -216,7 +226,10 @@ class GRUPolicy(BasePolicy):
         :meth:`predict`."""
         obs = obs.reshape(obs.shape[0], -1).float()
         x = th.cat([obs, th.zeros(obs.shape[0], self.n_act, dtype=obs.dtype)], dim=1) * self.input_scale
-        h = self.gru(x, th.zeros(obs.shape[0], self.hidden, dtype=obs.dtype))
+        H = self.hidden
+        gi = x @ self.gru.weight_ih.T  # (from h = 0: the hidden-state products vanish)
+        z = th.sigmoid(gi[:, H : 2 * H] + self.memory)
+        h = (1.0 - z) * th.tanh(gi[:, 2 * H :])
         a = self.readout(th.cat([h, x], dim=1))
         return th.tanh(a) if self.squash_output else a
 
