@@ -46,3 +46,13 @@ TwoPlateWing-v0/smoke:
   n_timesteps: 300
   batch_size: 32
   policy_kwargs: {net_arch: {pi: [], qf: [8]}}
+
+# From the accelerometers with the history input (the last 8 readings and 8 own actions, agents.learning.memory)
+# and privileged Q-networks: they also see the true state and the flow speed in training (privileged,
+# agents.learning.privileged); the actor, and so the deployed policy, sees the history only.
+TwoPlateWing-v0/sensors-privileged:
+  env_kwargs: {observation: sensors, obs_noise: 0.01}
+  history: {readings: 8, actions: 8}
+  privileged: true
+  policy: agents.learning.privileged.PrivilegedTD3Policy
+  policy_kwargs: {state_scale: 4.5}

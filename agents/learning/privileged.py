@@ -13,6 +13,10 @@ when deployed. The config key ``privileged: true``:
   privileged entries are replaced by zeros before the actor's first layer, so that its
   actions do not depend on them at all (and its weights on them get no gradient); the critic
   sees everything;
+- :class:`PrivilegedSACPolicy` and :class:`PrivilegedTD3Policy` do the same for the off-policy
+  algorithms: their actors (:class:`PrivilegedSACActor`, :class:`PrivilegedTD3Actor`, and so the
+  target actor of TD3) zero the privileged entries before their first layer, their Q-networks
+  (and target Q-networks) see the whole observation, the replay buffer stores it;
 - the deployed :class:`~agents.learning.policy_io.LearnedPolicy` (and so every evaluation and
   the benchmark, which give it the env's observation only) fills the privileged part with
   zeros: it never has, and does not need, the true state. ``tests/test_privileged.py`` checks that
@@ -29,11 +33,27 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvStepReturn, VecEnvWrapper
 
-from agents.learning.policies import EquilibriumMlpPolicy
+from agents.learning.policies import (
+    EquilibriumMlpPolicy,
+    EquilibriumSACActor,
+    EquilibriumSACPolicy,
+    EquilibriumTD3Actor,
+    EquilibriumTD3Policy,
+)
 from flutter_env.errors import InvalidParameterError
 from flutter_env.plant.config import EnvConfig
 
-__all__ = ["PrivilegedCriticPolicy", "VecPrivileged", "privileged_dim", "privileged_fields", "privileged_vector"]
+__all__ = [
+    "PrivilegedCriticPolicy",
+    "PrivilegedSACActor",
+    "PrivilegedSACPolicy",
+    "PrivilegedTD3Actor",
+    "PrivilegedTD3Policy",
+    "VecPrivileged",
+    "privileged_dim",
+    "privileged_fields",
+    "privileged_vector",
+]
 
 
 def privileged_fields(config: EnvConfig) -> list[str]:
@@ -96,6 +116,20 @@ class VecPrivileged(VecEnvWrapper):
         return np.concatenate([np.asarray(obs, dtype=np.float32), extra], axis=1), rewards, dones, infos
 
 
+def _check_dim(privileged_dim: Any, observation_space: spaces.Space) -> int:
+    n = int(np.prod(observation_space.shape))  # type: ignore[arg-type]
+    if isinstance(privileged_dim, bool) or not isinstance(privileged_dim, int) or not 0 < privileged_dim < n:
+        raise InvalidParameterError(f"privileged_dim must be an integer in 1..{n - 1}, got {privileged_dim!r}")
+    return privileged_dim
+
+
+def _actor_mask(observation_space: spaces.Space, privileged_dim: int) -> th.Tensor:
+    """Ones on the actor part of the observation, zeros on its last ``privileged_dim`` entries."""
+    mask = np.ones(int(np.prod(observation_space.shape)), dtype=np.float32)  # type: ignore[arg-type]
+    mask[mask.size - privileged_dim :] = 0.0
+    return th.as_tensor(mask)
+
+
 class PrivilegedCriticPolicy(EquilibriumMlpPolicy):
     """:class:`~agents.learning.policies.EquilibriumMlpPolicy` whose actor sees the observation without its last
     ``privileged_dim`` entries (zeros in their place) and whose critic sees all of it."""
@@ -110,14 +144,9 @@ class PrivilegedCriticPolicy(EquilibriumMlpPolicy):
         speed_indices: Sequence[int] | None = None,
         **kwargs: Any,
     ) -> None:
-        n = int(np.prod(observation_space.shape))
-        if isinstance(privileged_dim, bool) or not isinstance(privileged_dim, int) or not 0 < privileged_dim < n:
-            raise InvalidParameterError(f"privileged_dim must be an integer in 1..{n - 1}, got {privileged_dim!r}")
-        self.privileged_dim = privileged_dim
+        self.privileged_dim = _check_dim(privileged_dim, observation_space)
         super().__init__(observation_space, action_space, lr_schedule, *args, speed_indices=speed_indices, **kwargs)
-        mask = np.ones(n, dtype=np.float32)
-        mask[n - privileged_dim :] = 0.0
-        self.register_buffer("actor_mask", th.as_tensor(mask))
+        self.register_buffer("actor_mask", _actor_mask(observation_space, privileged_dim))
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -126,3 +155,105 @@ class PrivilegedCriticPolicy(EquilibriumMlpPolicy):
 
     def _mean_and_latent(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         return super()._mean_and_latent(obs * self.actor_mask)
+
+
+# --- the off-policy algorithms: the actor masks, the Q-networks see everything -----------------------
+class PrivilegedSACActor(EquilibriumSACActor):
+    """:class:`~agents.learning.policies.EquilibriumSACActor` of the observation without its last
+    ``privileged_dim`` entries (zeros in their place)."""
+
+    def __init__(self, *args: Any, privileged_dim: int = 0, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.privileged_dim = _check_dim(privileged_dim, self.observation_space)
+        self.register_buffer("actor_mask", _actor_mask(self.observation_space, self.privileged_dim))
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data["privileged_dim"] = self.privileged_dim
+        return data
+
+    def get_action_dist_params(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor, dict[str, th.Tensor]]:
+        return super().get_action_dist_params(obs * self.actor_mask)
+
+
+class PrivilegedTD3Actor(EquilibriumTD3Actor):
+    """:class:`~agents.learning.policies.EquilibriumTD3Actor` of the observation without its last
+    ``privileged_dim`` entries (zeros in their place)."""
+
+    def __init__(self, *args: Any, privileged_dim: int = 0, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.privileged_dim = _check_dim(privileged_dim, self.observation_space)
+        self.register_buffer("actor_mask", _actor_mask(self.observation_space, self.privileged_dim))
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data["privileged_dim"] = self.privileged_dim
+        return data
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        return super().forward(obs * self.actor_mask)
+
+
+class PrivilegedSACPolicy(EquilibriumSACPolicy):
+    """:class:`~agents.learning.policies.EquilibriumSACPolicy` whose actor is a :class:`PrivilegedSACActor` and whose
+    Q-networks see the whole observation (``privileged_dim``: the length of the privileged part, set by training)."""
+
+    def __init__(
+        self,
+        observation_space: spaces.Box,
+        action_space: spaces.Box,
+        lr_schedule: Any,
+        *args: Any,
+        privileged_dim: int = 0,
+        **kwargs: Any,
+    ) -> None:
+        self.privileged_dim = _check_dim(privileged_dim, observation_space)
+        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data["privileged_dim"] = self.privileged_dim
+        return data
+
+    def make_actor(self, features_extractor: Any = None) -> PrivilegedSACActor:
+        kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
+        actor = PrivilegedSACActor(
+            **kwargs,
+            speed_indices=self._rest_keep,
+            output_init=self._extra["output_init"],
+            privileged_dim=self.privileged_dim,
+        )
+        return actor.to(self.device)
+
+
+class PrivilegedTD3Policy(EquilibriumTD3Policy):
+    """:class:`~agents.learning.policies.EquilibriumTD3Policy` whose actor (and target actor) is a
+    :class:`PrivilegedTD3Actor` and whose Q-networks see the whole observation."""
+
+    def __init__(
+        self,
+        observation_space: spaces.Box,
+        action_space: spaces.Box,
+        lr_schedule: Any,
+        *args: Any,
+        privileged_dim: int = 0,
+        **kwargs: Any,
+    ) -> None:
+        self.privileged_dim = _check_dim(privileged_dim, observation_space)
+        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data["privileged_dim"] = self.privileged_dim
+        return data
+
+    def make_actor(self, features_extractor: Any = None) -> PrivilegedTD3Actor:
+        kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
+        actor = PrivilegedTD3Actor(
+            **kwargs,
+            squash=self._extra["squash"],
+            speed_indices=self._rest_keep,
+            output_init=self._extra["output_init"],
+            privileged_dim=self.privileged_dim,
+        )
+        return actor.to(self.device)

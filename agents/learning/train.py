@@ -298,6 +298,12 @@ def _policy_kwargs(config: TrainConfig, policy_class: Any) -> dict[str, Any]:
 
     kwargs = config.resolved_policy_kwargs()
     parameters = inspect.signature(policy_class.__init__).parameters if isinstance(policy_class, type) else {}
+    if config.privileged and "privileged_dim" not in parameters:  # its actor would see the true state
+        raise InvalidParameterError(
+            f"privileged: true needs a policy whose actor ignores the privileged part: "
+            f"agents.learning.privileged.PrivilegedCriticPolicy (ppo), PrivilegedSACPolicy (sac) or "
+            f"PrivilegedTD3Policy (td3); got {config.policy}"
+        )
     if "privileged_dim" in parameters and config.privileged:
         from agents.learning.privileged import privileged_dim
         from flutter_env.plant.config import EnvConfig
