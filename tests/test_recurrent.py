@@ -53,6 +53,9 @@ def test_the_numpy_forward_pass_is_the_gru_with_its_previous_action() -> None:
         a, state = policy.predict(y, state, episode_start=None)
         actions.append(a)
     np.testing.assert_allclose(np.array(actions), _reference(policy, obs), atol=2e-6)
+    with torch.no_grad():  # SB3's stateless forward: the first step of an episode
+        first = torch.clamp(policy(torch.as_tensor(obs[0])), -1.0, 1.0).numpy()
+    np.testing.assert_allclose(first, actions[0], atol=2e-6)
     assert np.abs(np.array(actions)).max() > 0.05  # (the read-out acts: the comparison means something)
     # at rest the torque is zero and stays so
     rest, state = policy.predict(np.zeros((2, 4)), None)
@@ -102,6 +105,7 @@ def _config():  # type: ignore[no-untyped-def]
         n_envs=8,
         hyperparams={**config.hyperparams, "n_delta": 2, "n_eval_episodes": 2},
         env_wrapper=[("gymnasium.wrappers.TimeLimit", {"max_episode_steps": 40})],
+        env_kwargs={**config.env_kwargs, "observe_flow_speed": True},  # (as the benchmark's tracks observe)
     )
 
 
@@ -118,7 +122,7 @@ def test_a_trained_gru_is_saved_and_acts_with_its_memory(tmp_path: Path) -> None
     policy = load_policy(tmp_path / "run", "final")
     assert policy.stateful and isinstance(policy.model.policy, GRUPolicy)
     # the search moved the read-out off the zero policy: the deployed policy acts, and with memory
-    y = np.random.default_rng(3).normal(0.0, 0.3, (6, 4)).astype(np.float32)
+    y = np.random.default_rng(3).normal(0.0, 0.3, (6, 5)).astype(np.float32)
     a, state = policy.predict(y[:3], None, episode_start=np.ones(3, dtype=bool))
     b, _ = policy.predict(y[3:], state, episode_start=np.zeros(3, dtype=bool))
     c, _ = policy.predict(y[3:], None, episode_start=np.ones(3, dtype=bool))
@@ -131,5 +135,29 @@ def test_a_trained_gru_is_saved_and_acts_with_its_memory(tmp_path: Path) -> None
         torch.nn.utils.parameters_to_vector(saved.parameters()).detach().numpy(),
         torch.nn.utils.parameters_to_vector(policy.model.policy.parameters()).detach().numpy(),
     )
-    batch = rollout(policy, episodes=2, seed=TEST_SEED, env_kwargs=config.env_kwargs, max_steps=20)
+    # the benchmark names it by its scenario and flies the run's policy as any learned controller
+    from agents.benchmark.config import load_benchmark
+    from agents.benchmark.controllers import learned
+
+    path = tmp_path / "b.yml"
+    path.write_text(
+        "tracks: {s: {env: {observation: sensors, obs_noise: 0.01}}}\nsets: {q: {tracks: [s], controllers: [ars], "
+        "learning: {ars: {tracks: {s: {scenario: sensors-gru}}}}, "
+        "grid: {speed_factors: [2], max_torques: [0.2], init_scales: [0.05]}}}"
+    )
+    bset = load_benchmark(path, "q")
+    assert bset.learning_spec("ars", "s") == {"scenario": "sensors-gru"}
+    (track,) = bset.tracks
+    sc = track.scenarios()[0]
+    controller = learned(tmp_path / "run", track, sc)
+    batch = rollout(controller, episodes=2, seed=TEST_SEED, env_kwargs=track.env_kwargs(sc), max_steps=20)
     assert np.isfinite(batch.cost).all()
+
+
+def test_the_gru_keeps_its_own_memory_and_takes_no_history_input(tmp_path: Path) -> None:
+    from agents.learning.train import train
+
+    config = dataclasses.replace(_config(), history={"readings": 2, "actions": 2})
+    with pytest.raises(ValueError, match="GRUPolicy keeps its own memory"):
+        train(config, tmp_path / "run", seed=0, timesteps=100, progress_bar=False, eval_episodes=0, test_episodes=0)
+    assert not (tmp_path / "run").exists()

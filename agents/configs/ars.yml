@@ -141,7 +141,7 @@ TwoPlateWing-v0/realistic-scheduled:
 TwoPlateWing-v0/sensors-gru:
   env_kwargs: {observation: sensors, obs_noise: 0.01}
   n_envs: 512
-  n_timesteps: 100000000
+  n_timesteps: 60000000
   policy: agents.learning.recurrent.GRUPolicy
   policy_kwargs: {hidden: 16, state_scale: 4.5, action_scale: 1.0}
   n_delta: 32

@@ -326,6 +326,14 @@ class BatchedARS(ARS):
                 "BatchedARS flies agents.learning.ars.ScaledLinearPolicy or agents.learning.recurrent.GRUPolicy, "
                 f"got {type(self.policy).__name__}"
             )
+        env: Any = self.env
+        while recurrent and env is not None:  # its memory is its own: LearnedPolicy would not rebuild these inputs
+            if isinstance(env, (VecHistory, VecFrameStack, VecPreviousAction)):
+                raise InvalidParameterError(
+                    "GRUPolicy keeps its own memory (its state and previous action): train it without history, "
+                    "frame_stack and previous_action"
+                )
+            env = getattr(env, "venv", None)
         self._adam: dict[str, Any] | None = getattr(self, "_adam", None)
 
     def _native(self) -> NativeVecEnv:
