@@ -110,7 +110,7 @@ def test_the_off_policy_actor_never_sees_the_privileged_part_and_its_critics_do(
     actions = torch.as_tensor(np.random.default_rng(2).uniform(-0.1, 0.1, (16, 4)).astype(np.float32))
     with torch.no_grad():
         a, b = (net.predict(x.numpy(), deterministic=True)[0] for x in (obs, other))
-        assert np.array_equal(a, b) and np.abs(a).max() > 0  # (the actor acts: after training it is not the zero policy)
+        assert np.array_equal(a, b) and np.abs(a).max() > 0  # (the actor acts: trained, not the zero policy)
         assert not torch.equal(net.critic(obs, actions)[0], net.critic(other, actions)[0])
     calls = []
 
