@@ -298,6 +298,12 @@ def _policy_kwargs(config: TrainConfig, policy_class: Any) -> dict[str, Any]:
 
     kwargs = config.resolved_policy_kwargs()
     parameters = inspect.signature(policy_class.__init__).parameters if isinstance(policy_class, type) else {}
+    if config.privileged and "privileged_dim" not in parameters:  # its actor would see the true state
+        raise InvalidParameterError(
+            f"privileged: true needs a policy whose actor ignores the privileged part: "
+            f"agents.learning.privileged.PrivilegedCriticPolicy (ppo), PrivilegedSACPolicy (sac) or "
+            f"PrivilegedTD3Policy (td3); got {config.policy}"
+        )
     if "privileged_dim" in parameters and config.privileged:
         from agents.learning.privileged import privileged_dim
         from flutter_env.plant.config import EnvConfig
@@ -604,7 +610,7 @@ class _Run:
 
     def policy(self, model: Any) -> Any:
         from agents.learning.memory import HistorySpec
-        from agents.learning.policy_io import LearnedPolicy, ObsStats
+        from agents.learning.policy_io import LearnedPolicy, ObsStats, is_recurrent
         from flutter_env.plant.config import EnvConfig
 
         vn = model.get_vec_normalize_env()
@@ -619,7 +625,7 @@ class _Run:
             EnvConfig(**self.env_kwargs),
             self.config.to_dict(),
             frame_stack=self.config.frame_stack or 1,
-            recurrent=self.config.algorithm.recurrent,
+            recurrent=self.config.algorithm.recurrent or is_recurrent(model),
             previous_action=self.config.previous_action,
             history=HistorySpec.parse(self.config.history),
             privileged=_privileged_dim(self.config),
