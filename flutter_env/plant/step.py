@@ -205,11 +205,12 @@ class Outputs(NamedTuple):
         half a page from it in the address's last 12 bits, so that no load of one waits on a store to the
         other at the same page offset ("4K aliasing"; with ``N`` a multiple of 512 every row of both has
         the same page offset, and a block allocated beside ``Z`` lands 16 bytes from it: the step ran at
-        0.6 of its speed)."""
+        0.6 of its speed). Below a page's worth of wings (``N < 512``) the block is not moved: reading the two
+        addresses would take longer than the step it saves."""
         rows = n_dyn + 2 * n + 2
         raw = np.empty(rows * N + PAGE // 8)
         shift = 0
-        if apart is not None:
+        if apart is not None and N >= PAGE // 8:
             shift = ((PAGE // 2 - (raw.ctypes.data - apart.ctypes.data)) % PAGE) // 8
         block = raw[shift : shift + rows * N].reshape(rows, N)
         e = n_dyn + n
