@@ -40,6 +40,14 @@ from agents.evaluation import TEST_SEED, rollout, stabilized_episodes
 from agents.learning.seeds import iqm_interval, parse_seeds
 
 SINGLE = {"observation": "sensors", "obs_noise": 0.01}
+#: Named time knots of ``clone:...:t=<name>`` (or ``t=<knot>,<knot>,...``): a gain per octave of the step in the
+#: episode (``log11``), per half octave (``log21``).
+KNOTS = {
+    "log11": (0, 1, 2, 4, 8, 16, 32, 64, 128, 256, 512),
+    "log21": (0, 1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 999),
+}
+#: The classical designs (no seeds, no training).
+CLASSICAL = ("lqg", "lqg_transient", "hinf")
 RESULTS = Path("docs/learning/sensor-tasks/results.json")
 TASKS = ("single", "sensors", "realistic")
 
@@ -49,7 +57,7 @@ def scenarios(task: str, episodes: int) -> tuple[list[tuple[str, dict[str, Any],
     if task == "single":
         from agents.learning.distill import make_expert
 
-        return [("2 u_f", SINGLE, lambda name: make_expert(name, SINGLE))], dict(SINGLE)
+        return [("2 u_f", SINGLE, lambda name: make_expert(name.replace("_", "-"), SINGLE))], dict(SINGLE)
     from agents.benchmark.config import load_benchmark
     from agents.benchmark.controllers import classical
 
@@ -73,37 +81,46 @@ def fly(controller: Any, cells: list[tuple[str, dict[str, Any], Any]], episodes:
 
 
 def clone(method: str, train_env: dict[str, Any], seed: int) -> Any:
-    from agents.learning.distill import DISTILL_SEED, HistoryPolicy, dagger, fit_linear, make_expert
+    from agents.learning.distill import DISTILL_SEED, HistoryPolicy, dagger, fit_kron, fit_linear, make_expert
     from agents.learning.memory import HistorySpec
     from agents.learning.schedule import Schedule
     from flutter_env.plant.config import EnvConfig
 
     parts = method.split(":")[1:]
+    options = dict(p.split("=", 1) for p in parts if "=" in p)  # expert=<name>, t=<knot>,<knot>,...
+    parts = [p for p in parts if "=" not in p]
     parts = parts if parts[0] != "none" else ["none", "1", *parts[1:]]
     cfg = EnvConfig(**train_env)
     k = int(parts[2]) if len(parts) > 2 else 8
     rounds = int(parts[3]) if len(parts) > 3 else 2
-    spec = HistorySpec(k, k)
-    transform = None
-    if parts[0] != "none":
-        lo, hi = cfg.flow_speed
-        sch = Schedule(parts[0], int(parts[1]), lo, hi)
-        speed = spec.reading_indices(cfg.obs_dim, cfg.obs_dim - 1)
+    t = options.get("t")
+    knots = KNOTS[t] if t in KNOTS else tuple(float(v) for v in t.split(",")) if t else None
+    ridge = float(options.get("ridge", 1e-8))
+    spec = HistorySpec(k, k, clock=knots is not None)
+    factors = None
+    if parts[0] != "none" or knots is not None:
+        lo, hi = cfg.flow_speed if cfg.sampled else (None, None)
+        sch = Schedule(parts[0], int(parts[1]), lo, hi, knots)
+        speed = spec.reading_indices(cfg.obs_dim, cfg.obs_dim - 1) if sch.scheduled_on_speed else [0]
         keep = np.ones(spec.size(cfg.obs_dim, cfg.n_act))
-        keep[speed] = 0.0  # (the speed enters through the basis only, as in ScaledLinearPolicy)
+        if sch.scheduled_on_speed:
+            keep[speed] = 0.0  # (the speed and the clock enter through the basis only, as in ScaledLinearPolicy)
+        clock = spec.clock_index(cfg.obs_dim, cfg.n_act) if knots is not None else None
+        if clock is not None:
+            keep[clock] = 0.0
 
-        def transform(h: np.ndarray) -> np.ndarray:
-            return sch.features(h * keep, h[:, speed[0]])
+        def factors(h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return h * keep, sch.values(h[:, speed[0]], None if clock is None else h[:, clock])
 
     student, _, _ = dagger(
-        make_expert("lqg", train_env),
+        make_expert(options.get("expert", "lqg"), train_env),
         train_env,
         spec,
         iterations=rounds,
-        episodes=256 if rounds else 512,
-        steps=300,
+        episodes=int(options.get("episodes", 256 if rounds else 512)),
+        steps=int(options.get("steps", 300)),
         seed=DISTILL_SEED + 1_000_000 * seed,
-        fit=lambda d: fit_linear(d, 1e-8, transform=transform),
+        fit=lambda d: fit_linear(d, ridge) if factors is None else fit_kron(d, factors, ridge),
     )
     return HistoryPolicy(student, spec, cfg.obs_dim, cfg.n_act)
 
@@ -132,10 +149,12 @@ def train_ars(method: str, task: str, train_env: dict[str, Any], seed: int, runs
 def measure(task: str, method: str, seeds: list[int], episodes: int, runs: Path) -> dict[str, Any]:
     cells, train_env = scenarios(task, episodes)
     ref_cost, ref_stable = _classical("lqg", cells, episodes)
+    transient_cost, _ = _classical("lqg_transient", cells, episodes)
+    refs = (ref_cost, transient_cost)
     per_seed = []
-    if method in ("lqg", "hinf"):
+    if method in CLASSICAL:
         cost, stable = (ref_cost, ref_stable) if method == "lqg" else _classical(method, cells, episodes)
-        per_seed.append(_scores(None, cost, stable, ref_cost, None))
+        per_seed.append(_scores(None, cost, stable, refs, None))
     else:
         for seed in seeds:
             t0 = time.perf_counter()
@@ -147,10 +166,11 @@ def measure(task: str, method: str, seeds: list[int], episodes: int, runs: Path)
             else:
                 raise SystemExit(f"unknown method {method!r}")
             cost, stable = fly(controller, cells, episodes)
-            per_seed.append(_scores(seed, cost, stable, ref_cost, seconds))
+            per_seed.append(_scores(seed, cost, stable, refs, seconds))
             s = per_seed[-1]
             print(
                 f"{task} {method} seed {seed}: total {s['total']:.4f} mean {s['mean']:.4f} "
+                f"vs lqg_transient total {s['total_transient']:.4f} mean {s['mean_transient']:.4f} "
                 f"stabilized {s['stabilized']:.3f} train {seconds:.1f} s",
                 flush=True,
             )
@@ -161,12 +181,12 @@ def measure(task: str, method: str, seeds: list[int], episodes: int, runs: Path)
         "reference_stabilized": float(ref_stable.mean()),
         "seeds": per_seed,
     }
-    for key in ("total", "mean"):
+    for key in ("total", "mean", "total_transient", "mean_transient"):
         vals = [s[key] for s in per_seed]
         row[key] = list(iqm_interval(vals)) if len(vals) > 1 else [vals[0], vals[0], vals[0]]
     row["stabilized_min"] = min(s["stabilized"] for s in per_seed)
     secs = [s["seconds"] for s in per_seed if s["seconds"] is not None]
-    row["train_seconds"] = float(np.median(secs)) if secs and method not in ("lqg", "hinf") else None
+    row["train_seconds"] = float(np.median(secs)) if secs and method not in CLASSICAL else None
     return row
 
 
@@ -179,32 +199,38 @@ def _classical(name: str, cells: list[tuple[str, dict[str, Any], Any]], episodes
     return np.concatenate(costs), np.concatenate(stable)
 
 
-def _scores(seed: int | None, cost: np.ndarray, stable: np.ndarray, ref: np.ndarray, seconds: float | None) -> dict:
-    return {
-        "seed": seed,
-        "total": float(cost.sum() / ref.sum()),
-        "mean": float(np.mean(cost / ref)),
-        "stabilized": float(stable.mean()),
-        "seconds": seconds,
-    }
+def _scores(
+    seed: int | None, cost: np.ndarray, stable: np.ndarray, refs: tuple[np.ndarray, np.ndarray], seconds: float | None
+) -> dict:
+    """The ratios against the steady-filter LQG (``total``, ``mean``) and the transient one (``*_transient``)."""
+    out: dict[str, Any] = {"seed": seed}
+    for suffix, ref in zip(("", "_transient"), refs, strict=True):
+        out["total" + suffix] = float(cost.sum() / ref.sum())
+        out["mean" + suffix] = float(np.mean(cost / ref))
+    return {**out, "stabilized": float(stable.mean()), "seconds": seconds}
 
 
 def table(rows: list[dict[str, Any]]) -> str:
-    def ci(v: list[float], seeds: int) -> str:
-        return f"{v[0]:.4f}" if seeds == 1 else f"{v[0]:.4f} [{v[1]:.4f}, {v[2]:.4f}]"
+    def ci(r: dict[str, Any], key: str) -> str:
+        v, n = r.get(key), len(r["seeds"])
+        if v is None:
+            return "-"
+        return f"{v[0]:.4f}" if n == 1 else f"{v[0]:.4f} [{v[1]:.4f}, {v[2]:.4f}]"
 
     lines = [
-        "| task | method | seeds | total cost ratio, IQM [95 % CI] | mean per-episode ratio, IQM [95 % CI] "
-        "| stabilized (min over seeds) | train s (median) |",
-        "|---|---|---|---|---|---|---|",
+        "| task | method | seeds | total cost ratio vs LQG, IQM [95 % CI] "
+        "| total cost ratio vs transient LQG, IQM [95 % CI] | mean per-episode ratio vs LQG, IQM [95 % CI] "
+        "| mean per-episode ratio vs transient LQG, IQM [95 % CI] | stabilized (min over seeds) | train s (median) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     order = {t: i for i, t in enumerate(TASKS)}
     for r in sorted(rows, key=lambda r: (order[r["task"]], r.get("order", 0))):
         n = len(r["seeds"])
         secs = "-" if r["train_seconds"] is None else f"{r['train_seconds']:.1f}"
         lines.append(
-            f"| {r['task']} | `{r['method']}` | {n if r['method'] not in ('lqg', 'hinf') else '-'} "
-            f"| {ci(r['total'], n)} | {ci(r['mean'], n)} | {r['stabilized_min']:.3f} | {secs} |"
+            f"| {r['task']} | `{r['method']}` | {n if r['method'] not in CLASSICAL else '-'} "
+            f"| {ci(r, 'total')} | {ci(r, 'total_transient')} | {ci(r, 'mean')} | {ci(r, 'mean_transient')} "
+            f"| {r['stabilized_min']:.3f} | {secs} |"
         )
     return "\n".join(lines)
 

@@ -104,6 +104,34 @@ def test_scheduled_lqg_uses_the_design_nearest_the_observed_speed_and_is_the_ref
 
 
 @pytest.mark.slow
+def test_the_transient_scheduled_lqg_is_the_transient_lqg_of_its_design_in_each_episode() -> None:
+    """At a design speed the transient scheduled LQG acts as that speed's transient LQG, its gains indexed by the
+    steps since each episode started (two episodes in a row, the second restarted by ``episode_start``)."""
+    from agents.controllers import ScheduledLQGController
+
+    kwargs = {**SENSORS, "flow_speed": (0.3, 0.6)}
+    env = gym.make("TwoPlateWing-v0", **kwargs, max_episode_steps=40)
+    scheduled = ScheduledLQGController.from_env(env, speeds=[0.3, 0.6], transient=True)
+    fixed = LQGController.from_env(env, flow_speed=0.6, transient=True)
+    steady = ScheduledLQGController.from_env(env, speeds=[0.3, 0.6])
+    runs = []
+    for controller in (scheduled, fixed, steady):
+        controller.reset()
+        actions = []
+        for seed in (3, 4):
+            obs, _ = env.reset(seed=seed, options={"flow_speed": 0.6})
+            first, done = True, False
+            while not done:
+                action, _ = controller.predict(obs, episode_start=first)
+                first = False
+                actions.append(action)
+                obs, _, terminated, truncated, _ = env.step(action)
+                done = terminated or truncated
+        runs.append(np.array(actions))
+    np.testing.assert_allclose(runs[0], runs[1], atol=1e-6)
+    assert np.abs(runs[0] - runs[2]).max() > 1e-3  # (not the steady filter's)
+
+
 @pytest.mark.parametrize("transient", [False, True])
 def test_lqg_mean_cost_agrees_with_the_riccati_and_filter_prediction(transient: bool) -> None:
     """Accelerometers with noise and Dryden turbulence, unsaturated: 300 seeded episodes of 1000 steps.

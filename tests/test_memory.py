@@ -35,6 +35,25 @@ def test_the_jth_reading_is_that_of_j_steps_ago_and_the_start_is_zeros() -> None
     assert h.features[0, 6] == 1.0 and h.features[1, 6] == -1.0
 
 
+def test_the_clock_counts_the_steps_since_each_rows_episode_started() -> None:
+    spec = HistorySpec.parse({"readings": 2, "actions": 1, "clock": True})
+    assert spec is not None and spec.size(2, 1) == 6 and spec.clock_index(2, 1) == 5
+    assert HistorySpec.parse(spec.to_dict()) == spec and "clock" not in HistorySpec(2, 1).to_dict()
+    h = History(spec, n=2, obs_dim=2, n_act=1)
+    h.start(np.ones((2, 2)))
+    for k in range(1, 4):
+        h.act(np.zeros((2, 1)))
+        h.observe(np.full((2, 2), float(k)))
+    np.testing.assert_array_equal(h.features[:, -1], [3, 3])
+    np.testing.assert_array_equal(h.features[0, :5], [3, 3, 2, 2, 0])  # the readings and action as without it
+    h.start(np.zeros((2, 2)), np.array([False, True]))
+    h.act(np.zeros((2, 1)))
+    h.observe(np.zeros((2, 2)))
+    np.testing.assert_array_equal(h.features[:, -1], [4, 1])
+    with pytest.raises(ValueError, match="history clock must be true or false"):
+        HistorySpec(2, 1, clock=1)  # type: ignore[arg-type]
+
+
 @pytest.mark.parametrize(
     ("value", "pattern"),
     [

@@ -200,3 +200,114 @@ def test_the_saved_run_acts_as_trained_and_sees_the_env_readings_only(tmp_path: 
         check_free_motion=False,
     )
     np.testing.assert_allclose(mine.cost, theirs.cost, rtol=1e-6)
+
+
+# --- the time basis: the gain scheduled on the step in the episode -----------------------------------------------
+def test_the_time_basis_is_one_hot_at_its_knots_linear_between_and_the_last_knots_after() -> None:
+    s = Schedule("none", 1, time=(0, 1, 2, 4))
+    np.testing.assert_array_equal(s.time_values([0, 1, 2, 4]), np.eye(4))
+    np.testing.assert_allclose(s.time_values([3, 1.5]), [[0, 0, 0.5, 0.5], [0, 0.5, 0.5, 0]])
+    np.testing.assert_array_equal(s.time_values([5, 500]), [[0, 0, 0, 1], [0, 0, 0, 1]])
+    speed = Schedule("nearest", 3, LOW, HIGH, (0, 10))
+    b = speed.values([LOW, HIGH], [0, 5])  # kron(b(u), c(t)): entry j * knots + i
+    np.testing.assert_allclose(b, [[1, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0.5, 0.5]])
+    assert speed.width == 6 and Schedule.parse(speed.to_dict()) == speed
+
+
+@pytest.mark.parametrize(
+    ("value", "pattern"),
+    [
+        ({"basis": "none", "time": {"knots": [0, 2, 1]}}, "time knots must be 2..64 increasing"),
+        ({"basis": "none", "time": {"knots": [-1, 2]}}, "time knots must be 2..64 increasing"),
+        ({"basis": "none", "time": [0, 1]}, "time must be a mapping"),
+        ({"basis": "none", "size": 2}, "size must be an integer in 1..1"),
+    ],
+)
+def test_bad_time_schedules_name_the_key(value: Any, pattern: str) -> None:
+    with pytest.raises(ValueError, match=pattern):
+        Schedule.parse(value)
+
+
+def _timed_policy(knots: tuple[int, ...]) -> Any:
+    from gymnasium import spaces
+
+    from agents.learning.ars import ScaledLinearPolicy
+    from agents.learning.memory import HistorySpec, history_space
+
+    spec = HistorySpec(2, 1, clock=True)  # 2 readings of 4 accelerometers, 1 action of 4, the step count
+    obs = spaces.Box(-np.inf, np.inf, (4,), dtype=np.float32)
+    act = spaces.Box(-1.0, 1.0, (4,), dtype=np.float32)
+    return spec, ScaledLinearPolicy(
+        history_space(spec, obs, act),
+        act,
+        state_scale=4.5,
+        action_indices=spec.action_indices(4, 4),
+        schedule={"basis": "none", "time": {"knots": list(knots)}},
+        time_index=spec.clock_index(4, 4),
+    )
+
+
+def test_a_one_hot_time_basis_acts_with_the_weights_of_its_step_counted_since_the_reset() -> None:
+    """Knots 0, 1, 2: the policy's gain at step ``t`` is the weights of knot ``min(t, 2)``, the step counted by the
+    history from its episode's first reading and restarted with each episode (deployed and batched alike)."""
+    import torch
+
+    from agents.learning.distill import HistoryPolicy
+
+    spec, policy = _timed_policy((0, 1, 2))
+    d = int(np.prod(policy.observation_space.shape))
+    assert d == 13 and tuple(policy.action_net[0].weight.shape) == (4, 13 * 3)
+    rng = np.random.default_rng(0)
+    policy.load_from_vector(rng.normal(0, 0.05, policy.action_net[0].weight.numel()))
+    W = (
+        policy.action_net[0].weight.detach().numpy().astype(np.float64).reshape(4, d, 3)
+        * policy.input_scale.numpy()[None, :, None]
+    )
+
+    class Deployed:  # the policy flown on the history it is given
+        def act(self, h: np.ndarray) -> np.ndarray:
+            self.seen = h.copy()
+            with torch.no_grad():
+                return np.clip(policy(torch.as_tensor(h, dtype=torch.float32)).numpy().astype(np.float64), -1, 1)
+
+    inner = Deployed()
+    flown = HistoryPolicy(inner, spec, 4, 4)
+    obs = rng.normal(0, 0.02, (6, 2, 4)).astype(np.float32)
+    for t in range(6):
+        start = np.array([t == 0, t in (0, 4)])  # row 1 starts a new episode at step 4
+        action, _ = flown.predict(obs[t], episode_start=start)
+        steps = np.array([t, t if t < 4 else t - 4])
+        np.testing.assert_array_equal(inner.seen[:, -1], steps)  # the clock, reset with the episode
+        expected = np.clip([W[:, :, min(s, 2)] @ h for s, h in zip(steps, inner.seen, strict=True)], -1, 1)
+        np.testing.assert_allclose(action, expected, atol=1e-5)
+        vector = torch.nn.utils.parameters_to_vector(policy.parameters()).detach().numpy()[None].astype(np.float64)
+        batched = policy.batched_actions(policy.batched_gains(vector, np.zeros(2, dtype=int)), inner.seen)
+        np.testing.assert_allclose(batched, expected, atol=1e-5)
+
+
+def test_the_structured_fit_is_the_least_squares_fit_of_the_scheduled_features() -> None:
+    from agents.learning.distill import fit_kron
+
+    rng = np.random.default_rng(2)
+    s = Schedule("nearest", 3, LOW, HIGH, (0, 2, 5))
+    H = rng.normal(0, 1, (2000, 5))
+    H[:, 3], H[:, 4] = rng.uniform(LOW, HIGH, 2000), rng.integers(0, 8, 2000)
+    Y = rng.normal(0, 1, (2000, 2))
+    keep = np.array([1.0, 1.0, 1.0, 0.0, 0.0])
+
+    def factors(h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return h * keep, s.values(h[:, 3], h[:, 4])
+
+    data = Dataset(H, Y, np.zeros(len(H)))
+    fast = fit_kron(data, factors, 1e-8)
+    dense = fit_linear(data, 1e-8, transform=lambda h: s.features(h * keep, h[:, 3], h[:, 4]))
+    np.testing.assert_allclose(fast.W, dense.W, atol=1e-10)
+    np.testing.assert_array_equal(fast.act(H[:50]), dense.act(H[:50]))
+
+
+def test_a_time_schedule_needs_the_history_clock(tmp_path: Path) -> None:
+    from agents.learning.train import train_run
+
+    path = _write_config(tmp_path, schedule={"basis": "nearest", "size": 3, "time": {"knots": [0, 4]}})
+    with pytest.raises(ValueError, match="schedule time needs the step count in the history"):
+        train_run("ars", tmp_path / "bad", config=path, scenario="t", seed=0, timesteps=100, test_episodes=0)

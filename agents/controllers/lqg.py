@@ -747,7 +747,9 @@ class ScheduledLQGController:
     and the filter's model are not interpolated (a blend of two filters is not a filter of
     either plant): a row's design is the grid speed nearest its observed speed, clamped to the
     grid. All designs share the augmented state, so a row's estimate carries over if its
-    design changes. SB3 predictor protocol; ``reset()`` forgets every row's estimate.
+    design changes. With ``transient=True`` (:meth:`from_env`) each design's filter uses its
+    transient Kalman gains, indexed by the row's steps since its episode started.
+    SB3 predictor protocol; ``reset()`` forgets every row's estimate.
     """
 
     def __init__(self, designs: Sequence[LQGController], config: EnvConfig) -> None:
@@ -765,11 +767,12 @@ class ScheduledLQGController:
         self.posterior: FloatArray | None = None
         self._single = False
         self._which = np.zeros(0, dtype=np.intp)
+        self._steps: NDArray[np.int64] | None = None  # each row's steps since its episode started
 
     @classmethod
     def from_env(cls, env: Any, speeds: Sequence[float] | int = 11, **kwargs: Any) -> ScheduledLQGController:
         """Design at ``speeds`` (or that many speeds spanning the env's flow-speed range); ``kwargs`` go to
-        :meth:`LQGController.from_env` (``force_noise``, ``gust_noise``)."""
+        :meth:`LQGController.from_env` (``force_noise``, ``gust_noise``, ``transient``)."""
         config = env_config(env)
         grid = design_speeds(config, speeds)
         return cls([LQGController.from_env(env, float(u), **kwargs) for u in grid], config)
@@ -784,25 +787,36 @@ class ScheduledLQGController:
     ) -> tuple[np.ndarray, Any]:
         Y, single = observation_rows(observation, self._obs_dim, self._p)
         k = Y.shape[0]
-        self.prior = restart_rows(self.prior, k, self._na, episode_starts(episode_start, k))
+        starts = episode_starts(episode_start, k)
+        self.prior = restart_rows(self.prior, k, self._na, starts)
+        if self._steps is None or self._steps.shape[0] != k:
+            self._steps = np.zeros(k, dtype=np.int64)
+        self._steps[starts] = 0
         which = self.design_index(observation)
         post = np.empty_like(self.prior)
         action = np.empty((k, self.max_torque.size), dtype=np.float32)
         prior_next = np.empty_like(self.prior)
         for i in np.unique(which):
             rows, f, d = which == i, self._rows[i], self.designs[i]
-            post[rows] = self.prior[rows] + (Y[rows] - self.prior[rows] @ f._C_T) @ f._M_T
+            innovation = Y[rows] - self.prior[rows] @ f._C_T
+            if f._gains_T is None:
+                post[rows] = self.prior[rows] + innovation @ f._M_T
+            else:  # the transient gains by each row's step, then the steady one
+                gains = f._gains_T[np.minimum(self._steps[rows], len(f._gains_T) - 1)]
+                post[rows] = self.prior[rows] + np.einsum("rp,rpa->ra", innovation, gains)
             a = np.clip(-(post[rows] @ d._K_T) / self.max_torque, -1.0, 1.0).astype(np.float32)
             action[rows] = a
             prior_next[rows] = post[rows] @ f._A_T + applied_torque(a, self.max_torque) @ f._B_T
         self.posterior, self.prior = post, prior_next
         self._which = which
         self._single = single
+        self._steps += 1
         return (action[0] if single else action), state
 
     def reset(self) -> None:
         """Forget every row's estimate (the next observation starts from the prior mean 0)."""
         self.prior = self.posterior = None
+        self._steps = None
 
     def applied(self, action: ArrayLike) -> None:
         """Tell the filter that the plant received ``action`` (normalized, one row per row of the last

@@ -72,7 +72,8 @@ class ScaledLinearPolicy(ARSLinearPolicy):
     With ``schedule`` (a :class:`~agents.learning.schedule.Schedule` or its mapping, the config's
     ``schedule`` key with the training env's speed range) the gain is scheduled on the observed
     flow speed, entry ``schedule_index`` of the observation: ``W (kron(s * obs, b(u))) (+ b)``,
-    ``W`` of ``size`` times as many columns (:mod:`agents.learning.schedule`).
+    ``W`` of ``size`` times as many columns (:mod:`agents.learning.schedule`); a schedule with ``time``
+    knots also on the step in the episode, the history's clock entry ``time_index`` (input scale 0).
     """
 
     def __init__(
@@ -87,6 +88,7 @@ class ScaledLinearPolicy(ARSLinearPolicy):
         action_indices: Sequence[int] | None = None,
         schedule: Schedule | dict[str, Any] | None = None,
         schedule_index: int | None = None,
+        time_index: int | None = None,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise InvalidParameterError("ScaledLinearPolicy needs a Box action space")
@@ -105,41 +107,57 @@ class ScaledLinearPolicy(ARSLinearPolicy):
         scale = np.full(n, self.state_scale, dtype=np.float32)
         scale[self.action_indices] = self.action_scale
         scale[self.speed_indices] = 0.0
-        self.register_buffer("input_scale", th.as_tensor(scale))
         self.schedule_index: int | None = None
+        self.time_index: int | None = None
         if self.schedule is not None:
-            if self.schedule.low is None:
-                raise InvalidParameterError("schedule needs its speed range (low, high) in the policy")
-            if schedule_index is None or isinstance(schedule_index, bool) or not 0 <= int(schedule_index) < n:
-                raise InvalidParameterError(
-                    f"schedule_index must be the observation entry of the flow speed, in 0..{n - 1}, "
-                    f"got {schedule_index!r}"
-                )
-            self.schedule_index = int(schedule_index)
+            if self.schedule.scheduled_on_speed:
+                if self.schedule.low is None:
+                    raise InvalidParameterError("schedule needs its speed range (low, high) in the policy")
+                self.schedule_index = _entry("schedule_index", schedule_index, n, "the flow speed")
+            if self.schedule.time is not None:
+                self.time_index = _entry("time_index", time_index, n, "the history's clock")
+                scale[self.time_index] = 0.0
             n_act = int(np.prod(action_space.shape))
             self.action_net = th.nn.Sequential(
-                *create_mlp(n * int(self.schedule.size), n_act, [], with_bias=with_bias, squash_output=squash_output)
+                *create_mlp(n * self.schedule.width, n_act, [], with_bias=with_bias, squash_output=squash_output)
             )
+        self.register_buffer("input_scale", th.as_tensor(scale))
 
     @property
     def weight_scale(self) -> np.ndarray:
         """The input scale of each column of the weight matrix (each entry's ``size`` times with a schedule)."""
         scale = self.input_scale.cpu().numpy().astype(np.float64)
-        return scale if self.schedule is None else np.repeat(scale, int(self.schedule.size))
+        return scale if self.schedule is None else np.repeat(scale, self.schedule.width)
 
     def features(self, obs: np.ndarray) -> np.ndarray:
         """The inputs of the weight matrix for raw observations (n, n_obs) (unscaled; numpy): ``obs`` itself, or
-        ``kron(obs, b(u))`` with a schedule."""
+        ``kron(obs, b(u))`` with a schedule (``kron(obs, b(u), c(t))`` with time knots); the entries of input
+        scale 0 (the speed, the clock) are zero, as the policy flies them."""
         obs = np.asarray(obs, dtype=np.float64)
         if self.schedule is None:
             return obs
-        return self.schedule.features(obs, obs[:, self.schedule_index])
+        x, b = self.factors(obs)
+        return (x[:, :, None] * b[:, None, :]).reshape(x.shape[0], -1)
+
+    def factors(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(x, b)`` of the scheduled :meth:`features` ``kron(x, b)`` of raw observations (n, n_obs): ``x`` the
+        observations with the entries of input scale 0 zeroed (n, n_obs), ``b`` the basis values (n, width)."""
+        if self.schedule is None:
+            raise InvalidParameterError("factors need a scheduled policy (schedule)")
+        obs = np.asarray(obs, dtype=np.float64)
+        return obs * (self.input_scale.cpu().numpy() > 0), self.schedule.values(*self._coordinates(obs))
+
+    def _coordinates(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """The schedule's ``(u, t)`` of each row of raw observations (numpy; ``t`` ``None`` without time knots)."""
+        assert self.schedule is not None
+        u = obs[:, self.schedule_index] if self.schedule_index is not None else np.zeros(len(obs))
+        return u, (obs[:, self.time_index] if self.time_index is not None else None)
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
         x = self.extract_features(obs, self.features_extractor) * self.input_scale
         if self.schedule is not None:
-            u = obs[:, self.schedule_index].detach().cpu().numpy()
-            b = th.as_tensor(self.schedule.values(u), dtype=x.dtype, device=x.device)
+            u, t = self._coordinates(obs.detach().cpu().numpy())
+            b = th.as_tensor(self.schedule.values(u, t), dtype=x.dtype, device=x.device)
             x = (x[:, :, None] * b[:, None, :]).reshape(x.shape[0], -1)
         return self.action_net(x)
 
@@ -156,6 +174,8 @@ class ScaledLinearPolicy(ARSLinearPolicy):
         )
         if self.schedule is not None:
             data.update(schedule=self.schedule.to_dict(), schedule_index=self.schedule_index)
+            if self.time_index is not None:
+                data.update(time_index=self.time_index)
         return data
 
     def batched_gains(self, weights: np.ndarray, candidate: np.ndarray) -> Any:
@@ -163,12 +183,12 @@ class ScaledLinearPolicy(ARSLinearPolicy):
         takes ``G[i] @ obs_i + b[i]`` (then :meth:`batched_actions`); ``G`` has the input scale folded in
         (with a schedule, the weights of every basis function: :meth:`batched_actions` blends them)."""
         n_act, n_obs = int(np.prod(self.action_space.shape)), int(np.prod(self.observation_space.shape))
-        width = n_obs * (1 if self.schedule is None else int(self.schedule.size))
+        width = n_obs * (1 if self.schedule is None else self.schedule.width)
         W = weights[:, : n_act * width].reshape(-1, n_act, width) * self.weight_scale
         bias = weights[candidate, n_act * width :] if self.with_bias else None
         if self.schedule is None:
             return W[candidate], bias
-        return _ScheduledGains(self.schedule, int(self.schedule_index or 0), W, candidate, bias)
+        return _ScheduledGains(self, W, candidate, bias)
 
     def batched_actions(self, gains: Any, obs: np.ndarray) -> np.ndarray:
         """The actions (N, n_act) of :meth:`batched_gains` for observations ``obs`` (N, n_obs) (numpy, float64)."""
@@ -185,23 +205,32 @@ class ScaledLinearPolicy(ARSLinearPolicy):
 
 class _ScheduledGains:
     """The candidates' scheduled weights of a batched rollout, blended into each row's gain at its observed speed
-    (kept while the speeds stay the same: a speed is drawn per episode)."""
+    (and step); a row's gain is kept while its basis values stay the same (a speed is drawn per episode, and
+    the time basis is constant after its last knot)."""
 
-    def __init__(self, schedule: Schedule, index: int, W: np.ndarray, candidate: np.ndarray, bias: Any) -> None:
-        self.schedule, self.index, self.W, self.candidate, self.bias = schedule, index, W, candidate, bias
-        self._u: np.ndarray | None = None
+    def __init__(self, policy: ScaledLinearPolicy, W: np.ndarray, candidate: np.ndarray, bias: Any) -> None:
+        assert policy.schedule is not None
+        self.policy, self.schedule, self.W, self.candidate, self.bias = policy, policy.schedule, W, candidate, bias
+        self._b: np.ndarray | None = None
         self._G: np.ndarray | None = None
 
     def at(self, obs: np.ndarray) -> tuple[np.ndarray, Any]:
-        u = obs[:, self.index]
-        if self._u is None or not np.array_equal(u, self._u):
-            changed = np.ones(len(u), dtype=bool) if self._u is None else u != self._u
+        b = self.schedule.values(*self.policy._coordinates(obs))
+        if self._b is None or not np.array_equal(b, self._b):
+            changed = np.ones(len(b), dtype=bool) if self._b is None else (b != self._b).any(axis=1)
             if self._G is None:
-                self._G = np.empty((len(u), self.W.shape[1], self.W.shape[2] // int(self.schedule.size)))
+                self._G = np.empty((len(b), self.W.shape[1], self.W.shape[2] // self.schedule.width))
             rows = np.flatnonzero(changed)
-            self._G[rows] = self.schedule.gains(self.W[self.candidate[rows]], u[rows])
-            self._u = u.copy()
+            self._G[rows] = self.schedule.blend(self.W[self.candidate[rows]], b[rows])
+            self._b = b
         return self._G, self.bias
+
+
+def _entry(name: str, value: Any, n: int, what: str) -> int:
+    """An observation entry index ``value`` checked (``name`` in the message): 0..n-1."""
+    if value is None or isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 0 <= value < n:
+        raise InvalidParameterError(f"{name} must be the observation entry of {what}, in 0..{n - 1}, got {value!r}")
+    return int(value)
 
 
 class _Frames:

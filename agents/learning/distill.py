@@ -49,6 +49,7 @@ __all__ = [
     "collect",
     "dagger",
     "deterministic_action",
+    "fit_kron",
     "fit_linear",
     "fit_torch",
     "initialize",
@@ -68,8 +69,10 @@ def _lqg(config: EnvConfig) -> Any:
 
 
 def _lqg_transient(config: EnvConfig) -> Any:
-    from agents.controllers.lqg import LQGController
+    from agents.controllers.lqg import LQGController, ScheduledLQGController
 
+    if config.sampled:
+        return ScheduledLQGController.from_env(config, transient=True)
     return LQGController.from_env(config, transient=True)
 
 
@@ -260,6 +263,56 @@ def fit_linear(
     Ws = np.linalg.solve(Gs, XY / scale[:, None])
     W = (Ws / scale[:, None]).T
     return LinearStudent(W[:, :-1], W[:, -1], transform) if bias else LinearStudent(W, None, transform)
+
+
+def fit_kron(
+    data: Dataset,
+    factors: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    ridge: float = 1e-8,
+) -> LinearStudent:
+    """:func:`fit_linear` (no bias) for the features ``f(h) = kron(x, b)`` of ``(x, b) = factors(h)`` ((M, d) and
+    (M, w): the scheduled features of :mod:`agents.learning.schedule`, column ``k * w + j`` is ``x_k b_j``), solved
+    by their structure: the normal equations need only the pairs of basis functions that are ever nonzero on the
+    same row, and split into one system per connected group of them (one per node of the ``nearest`` basis, with
+    its time knots). The same solution as ``fit_linear(data, ridge, transform=kron)``, at a fraction of its cost
+    when ``b`` is sparse; the student computes ``kron(x, b)`` itself."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    H, Y = np.asarray(data.features, dtype=np.float64), np.asarray(data.labels, dtype=np.float64)
+    if len(H) == 0:
+        raise InvalidParameterError("fit_kron needs at least one row of data")
+    x, b = (np.asarray(v, dtype=np.float64) for v in factors(H))
+    d, w = x.shape[1], b.shape[1]
+    nz = b != 0
+    together = (nz.T.astype(np.float64) @ nz.astype(np.float64)) > 0
+    n_groups, group = connected_components(csr_matrix(together), directed=False)
+    W = np.zeros((Y.shape[1], d * w))
+    for g in range(n_groups):
+        js = np.flatnonzero(group == g)
+        m = len(js)
+        G = np.zeros((d, m, d, m))
+        XY = np.zeros((d, m, Y.shape[1]))
+        for i, p in enumerate(js):
+            rows = np.flatnonzero(nz[:, p])
+            if not rows.size:
+                continue
+            xr, bp = x[rows], b[rows, p]
+            XY[:, i] = (xr * bp[:, None]).T @ Y[rows]
+            for j, q in enumerate(js):
+                if together[p, q]:
+                    G[:, i, :, j] = (xr * (bp * b[rows, q])[:, None]).T @ xr
+        G, XY = G.reshape(d * m, d * m), XY.reshape(d * m, -1)
+        scale = np.sqrt(np.maximum(np.diag(G), 1e-300))
+        Gs = G / np.outer(scale, scale) + float(ridge) * np.eye(len(G))
+        Ws = np.linalg.solve(Gs, XY / scale[:, None])
+        W[:, (np.arange(d)[:, None] * w + js[None, :]).ravel()] = (Ws / scale[:, None]).T
+
+    def transform(h: np.ndarray) -> np.ndarray:
+        xh, bh = factors(h)
+        return (np.asarray(xh)[:, :, None] * np.asarray(bh)[:, None, :]).reshape(len(xh), -1)
+
+    return LinearStudent(W, None, transform)
 
 
 def behaviour_cloning(
@@ -465,7 +518,11 @@ def initialize(model: Any, config: Any, seed: int = 0) -> list[dict[str, float]]
 
     linear = isinstance(policy, ScaledLinearPolicy)
     if linear or _linear_actor(policy):  # a linear student: the exact least-squares fit (DAgger)
-        transform = policy.features if linear and policy.schedule is not None else None  # the scheduled features
+        scheduled = linear and policy.schedule is not None  # the scheduled features kron(x, b(u)[, c(t)])
+
+        def fit_student(d: Dataset) -> LinearStudent:
+            return fit_kron(d, policy.factors, spec_dc.ridge) if scheduled else fit_linear(d, spec_dc.ridge)
+
         student, _, log = dagger(
             expert,
             env_kwargs,
@@ -476,7 +533,7 @@ def initialize(model: Any, config: Any, seed: int = 0) -> list[dict[str, float]]
             steps=spec_dc.steps,
             beta=spec_dc.beta,
             ridge=spec_dc.ridge,
-            fit=lambda d: fit_linear(d, spec_dc.ridge, transform=transform),
+            fit=fit_student,
         )
         if linear:  # ARS's policy
             load_linear(policy, student)

@@ -12,8 +12,12 @@ native :class:`~flutter_env.vector_env.TwoPlateWingVectorEnv` with its next-step
 
 Layout of the history observation (``d`` observation channels, ``n`` actions)::
 
-    [y_k, y_{k-1}, ..., y_{k-k+1},  a_{k-1}, a_{k-2}, ..., a_{k-m}]
+    [y_k, y_{k-1}, ..., y_{k-k+1},  a_{k-1}, a_{k-2}, ..., a_{k-m}  (, t)]
      `---- k readings, d each ---'  `------ m actions, n each -----'
+
+With ``clock: true`` the last entry ``t`` is the number of steps since the episode's first reading
+(0 with it, 1 with the next): the memory's own count, restarted with each episode, for a policy whose
+gain depends on the time in the episode (:mod:`agents.learning.schedule`'s ``time``).
 
 entry ``j`` of the readings block (``j = 0..k-1``) is the reading of ``j`` steps ago, entry
 ``j`` of the actions block (``j = 0..m-1``) the action taken ``j + 1`` steps ago (clipped to
@@ -43,15 +47,19 @@ MAX_LENGTH = 256
 
 @dataclass(frozen=True)
 class HistorySpec:
-    """How much history the policy sees: ``readings`` (>= 1, the current one included) and ``actions`` (>= 0)."""
+    """How much history the policy sees: ``readings`` (>= 1, the current one included) and ``actions`` (>= 0);
+    ``clock``: the steps since the episode started as a last entry."""
 
     readings: int
     actions: int = 0
+    clock: bool = False
 
     def __post_init__(self) -> None:
         for name, value, low in (("readings", self.readings, 1), ("actions", self.actions, 0)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not low <= value <= MAX_LENGTH:
                 raise InvalidParameterError(f"history {name} must be an integer in {low}..{MAX_LENGTH}, got {value!r}")
+        if not isinstance(self.clock, bool):
+            raise InvalidParameterError(f"history clock must be true or false, got {self.clock!r}")
 
     @classmethod
     def parse(cls, value: Any) -> HistorySpec | None:
@@ -60,19 +68,30 @@ class HistorySpec:
             return value
         if not isinstance(value, Mapping):
             raise InvalidParameterError(f"history must be a mapping {{readings: k, actions: m}}, got {value!r}")
-        unknown = sorted(set(value) - {"readings", "actions"})
+        unknown = sorted(set(value) - {"readings", "actions", "clock"})
         if unknown:
-            raise InvalidParameterError(f"history: unknown key(s) {unknown}; allowed are ['readings', 'actions']")
+            raise InvalidParameterError(
+                f"history: unknown key(s) {unknown}; allowed are ['readings', 'actions', 'clock']"
+            )
         if "readings" not in value:
             raise InvalidParameterError("history needs 'readings' (the number of readings, >= 1)")
-        return cls(value["readings"], value.get("actions", 0))
+        return cls(value["readings"], value.get("actions", 0), value.get("clock", False))
 
-    def to_dict(self) -> dict[str, int]:
-        return {"readings": int(self.readings), "actions": int(self.actions)}
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"readings": int(self.readings), "actions": int(self.actions)}
+        if self.clock:
+            out["clock"] = True
+        return out
 
     def size(self, obs_dim: int, n_act: int) -> int:
         """Length of the history observation."""
-        return self.readings * obs_dim + self.actions * n_act
+        return self.readings * obs_dim + self.actions * n_act + int(self.clock)
+
+    def clock_index(self, obs_dim: int, n_act: int) -> int:
+        """The entry holding the steps since the episode started (the last; needs ``clock``)."""
+        if not self.clock:
+            raise InvalidParameterError("the history has no clock (history: {readings, actions, clock: true})")
+        return self.size(obs_dim, n_act) - 1
 
     def reading_indices(self, obs_dim: int, channel: int) -> list[int]:
         """The entries holding observation channel ``channel`` (of every reading, the newest first)."""
@@ -91,6 +110,8 @@ def history_space(spec: HistorySpec, observation_space: spaces.Space, action_spa
         raise InvalidParameterError("the history input needs Box observation and action spaces")
     lows = [observation_space.low.ravel()] * spec.readings + [action_space.low.ravel()] * spec.actions
     highs = [observation_space.high.ravel()] * spec.readings + [action_space.high.ravel()] * spec.actions
+    if spec.clock:
+        lows, highs = [*lows, np.zeros(1)], [*highs, np.full(1, np.inf)]
     dtype = observation_space.dtype
     return spaces.Box(np.concatenate(lows).astype(dtype), np.concatenate(highs).astype(dtype), dtype=dtype)  # type: ignore[arg-type]
 
@@ -99,8 +120,9 @@ class History:
     """The history observations of ``n`` rows (episodes), kept in one array (float32).
 
     Per step: :meth:`act` with the actions taken, then :meth:`observe` with the readings that
-    followed; :meth:`start` begins rows' episodes (zeros, then their first reading).
-    :attr:`features` is the (n, size) history observation (the module docstring's layout).
+    followed (and, with ``clock``, one more step counted); :meth:`start` begins rows' episodes (zeros,
+    then their first reading, at step 0). :attr:`features` is the (n, size) history observation (the
+    module docstring's layout).
     """
 
     def __init__(self, spec: HistorySpec, n: int, obs_dim: int, n_act: int, low: Any = -1.0, high: Any = 1.0) -> None:
@@ -109,6 +131,7 @@ class History:
         self.high = np.broadcast_to(np.asarray(high, dtype=np.float32), (self.n_act,))
         self.features = np.zeros((self.n, spec.size(obs_dim, n_act)), dtype=np.float32)
         self._split = spec.readings * self.obs_dim
+        self._end = self._split + spec.actions * self.n_act  # (the clock follows, if any)
 
     def _rows(self, rows: Any) -> Any:
         if rows is None:
@@ -130,7 +153,7 @@ class History:
         if not self.spec.actions:
             return
         a = np.clip(self._check(actions, self.n_act, "actions"), self.low, self.high)
-        block = self.features[:, self._split :]
+        block = self.features[:, self._split : self._end]
         block[:, self.n_act :] = block[:, : -self.n_act].copy()
         block[:, : self.n_act] = a
 
@@ -141,6 +164,8 @@ class History:
         if self.spec.readings > 1:
             block[:, self.obs_dim :] = block[:, : -self.obs_dim].copy()
         block[:, : self.obs_dim] = obs
+        if self.spec.clock:
+            self.features[:, -1] += 1.0
 
     def _check(self, x: np.ndarray, width: int, name: str) -> np.ndarray:
         x = np.asarray(x, dtype=np.float32)

@@ -318,21 +318,32 @@ def _policy_kwargs(config: TrainConfig, policy_class: Any) -> dict[str, Any]:
 
 def _schedule_kwargs(config: TrainConfig, parameters: Mapping[str, Any]) -> dict[str, Any]:
     """The policy keywords of the config's ``schedule``: its basis over the training env's speed range and the
-    observation entry of the newest observed speed."""
+    observation entry of the newest observed speed (and, with time knots, of the history's clock)."""
+    from agents.learning.memory import HistorySpec
     from agents.learning.schedule import Schedule
     from flutter_env.plant.config import EnvConfig
 
     if "schedule" not in parameters:
         raise InvalidParameterError("schedule needs agents.learning.ars.ScaledLinearPolicy as the policy")
     env = EnvConfig(**config.env_kwargs)
-    where = speed_indices(config)
-    if not where:
-        raise InvalidParameterError("schedule needs the flow speed in the observation (observe_flow_speed)")
-    lo, hi = env.flow_speed
     spec = Schedule.parse(config.schedule)
     assert spec is not None
-    newest = where[0] if config.history is not None else where[-1]  # (the history's newest first, a stack's last)
-    return {"schedule": spec.with_range(lo, hi).to_dict(), "schedule_index": newest}
+    out: dict[str, Any] = {}
+    if spec.scheduled_on_speed:
+        where = speed_indices(config)
+        if not where:
+            raise InvalidParameterError("schedule needs the flow speed in the observation (observe_flow_speed)")
+        lo, hi = env.flow_speed
+        spec = spec.with_range(lo, hi)
+        out["schedule_index"] = where[0] if config.history is not None else where[-1]  # (history: newest first)
+    if spec.time is not None:
+        history = HistorySpec.parse(config.history)
+        if history is None or not history.clock:
+            raise InvalidParameterError(
+                "schedule time needs the step count in the history: history: {readings, actions, clock: true}"
+            )
+        out["time_index"] = history.clock_index(env.obs_dim, env.n_act)
+    return {"schedule": spec.to_dict(), **out}
 
 
 def _privileged_dim(config: TrainConfig) -> int:
