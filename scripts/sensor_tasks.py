@@ -1,4 +1,4 @@
-"""Learned control from the sensors on three tasks, scored on held-out episodes against the LQG; one table of all.
+"""Learned control from the sensors on three tasks, scored on held-out episodes against the LQGs; one table of all.
 
     python scripts/sensor_tasks.py --task sensors --method ars:sensors-scheduled --seeds 0-4
     python scripts/sensor_tasks.py --table            # the table of every row recorded so far
@@ -10,19 +10,24 @@ of the quick set's speeds on ``--episodes`` episodes per speed, the LQG designed
 The held-out episodes are seeded ``TEST_SEED + i`` (never used for training, distillation or
 selection); every method flies the same ones as the reference LQG.
 
-Methods: ``lqg`` and ``hinf`` (the classical designs, no seeds);
-``clone:<basis>:<size>[:<k>[:<r>]]`` (DAgger of the task's LQG, ``r`` rounds of 256 episodes
-after the expert's own, default 2, or with ``r = 0`` behaviour cloning on 512 of the expert's
-episodes, into the history-linear policy of ``k`` readings and ``k`` actions, default 8, its
-gain scheduled on the observed speed by ``basis`` over ``size`` nodes; ``clone:none``: one gain;
-no RL); ``ars:<scenario>[:<timesteps>]`` (``flutter-env train``'s ARS with that scenario of
+Methods: ``lqg``, ``lqg_transient`` and ``hinf`` (the classical designs, no seeds);
+``clone:<basis>:<size>[:<k>[:<r>]][:<key>=<value>...]`` (DAgger of the task's LQG, ``r`` rounds of
+256 episodes after the expert's own, default 2, or with ``r = 0`` behaviour cloning on 512 of the
+expert's episodes, into the history-linear policy of ``k`` readings and ``k`` actions, default 8,
+its gain scheduled on the observed speed by ``basis`` over ``size`` nodes; ``clone:none``: one
+gain; no RL; the keys: ``expert`` (a name of ``agents.learning.distill.EXPERTS``, default ``lqg``),
+``t`` (time knots, a name of :data:`KNOTS` or ``<knot>,<knot>,...``: the gain scheduled on the step
+in the episode as well, counted by the history's clock), ``episodes``, ``steps`` (of each
+distillation episode, default 300) and ``ridge``); ``ars:<scenario>[:<timesteps>]`` (``flutter-env train``'s ARS with that scenario of
 configs/ars.yml on the task's training env, one run per seed, selection on its own episodes;
 ``ars:default``: the base entry, the quick benchmark's ARS on the other tracks). Per seed: the
 total cost ratio ``sum J / sum J_LQG`` and the mean per-episode ratio over all the task's
 held-out episodes, and the stabilized share (:func:`agents.evaluation.stabilized_episodes`);
 across seeds the interquartile mean with its 95 % stratified-bootstrap interval
 (:func:`agents.learning.seeds.iqm_interval`), the smallest stabilized share, and the median
-training seconds (wall time on 2 cores shared with other jobs, distillation included).
+training seconds (wall time on 2 cores shared with other jobs, distillation included). Each ratio
+is given against the steady-filter LQG and against the transient-filter one (``lqg_transient``,
+the benchmark's reference on the sensor tracks), both on the same held-out episodes.
 Rows are kept in ``--results`` (JSON, one per task and method, replaced when run again).
 """
 
@@ -238,7 +243,9 @@ def table(rows: list[dict[str, Any]]) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--task", choices=TASKS)
-    ap.add_argument("--method", help="lqg, hinf, clone:<basis>:<size>[:<k>], clone:none, ars:<scenario>[:<steps>]")
+    ap.add_argument(
+        "--method", help="lqg, lqg_transient, hinf, clone:<basis>:<size>[:<k>[:<r>]][:key=value], ars:<scenario>[:<steps>]"
+    )
     ap.add_argument("--seeds", default="0-4")
     ap.add_argument("--episodes", type=int, default=None, help="per speed (default: 500 single, 100 per track speed)")
     ap.add_argument("--results", type=Path, default=RESULTS)

@@ -111,6 +111,27 @@ TwoPlateWing-v0/sensors-scheduled:
   step_decay: 0.01
   delta_std: 0.001
 
+# The transient-filter LQG (the benchmark's `lqg_transient`) cloned into a policy whose gain is scheduled on the
+# step in the episode as well (agents.learning.schedule's time knots, a gain per half octave of the history's
+# step count; 16 readings and 16 actions): behaviour cloning on 512 of the expert's 1000-step episodes (DAgger's
+# rounds diverge: the labels of the student's flight are no function of its window), then ARS. The single-speed
+# sensor env; the tracks' scenarios below with the nearest-node speed schedule.
+TwoPlateWing-v0/single-transient:
+  env_kwargs: {observation: sensors, obs_noise: 0.01}
+  n_timesteps: 6000000
+  history: {readings: 16, actions: 16, clock: true}
+  schedule: {basis: none, time: {knots: [0, 1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 999]}}
+  distill: {expert: lqg-transient, iterations: 0, episodes: 512, steps: 1000, ridge: 1.0e-6}
+  env_wrapper:
+    - gymnasium.wrappers.TimeLimit: {max_episode_steps: 1000}
+    - agents.learning.wrappers.FailurePenalty: {per_step: 0.1}
+  policy_kwargs: {state_scale: 4.5, action_scale: 1.0}
+  n_delta: 16
+  n_eval_episodes: 32
+  learning_rate: 0.0005
+  step_decay: 0.01
+  delta_std: 0.001
+
 # The `realistic` track (sensors, actuator lag, rate limit and delay, drawn wings, turbulence): the same
 # scheduled policy, the LQG cloned by behaviour cloning alone (iterations 0: in DAgger's later rounds the
 # student flies the episodes while the expert's filter advances with its own commands, which under the drawn
