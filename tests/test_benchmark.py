@@ -186,9 +186,11 @@ def test_the_shipped_sets_load() -> None:
     assert coupled.flutter_speed == pytest.approx(2.7588489818, abs=1e-8)  # its own lift law's u_f
     unsteady = next(t for t in full.tracks if t.name == "unsteady")
     assert unsteady.flutter_speed == pytest.approx(3.0310183646, abs=1e-8)
-    # its fixed LQR is designed below its divergence (1.025 u_f), the other tracks' at the set's 2 u_f
+    # coupled's fixed LQR is designed below its divergence (1.025 u_f), unsteady's within its own grid (1-1.4
+    # u_f, above its divergence at 0.93 u_f), the other tracks' at the set's 2 u_f
     assert full.design_factor(coupled) == 1.01 and full.lqr_design_factor == 2.0
-    assert {full.design_factor(t) for t in full.tracks if t.name != "coupled"} == {2.0}
+    assert full.design_factor(unsteady) == 1.2 and unsteady.speed_factors == (1.0, 1.2, 1.4)
+    assert {full.design_factor(t) for t in full.tracks if t.name not in ("coupled", "unsteady")} == {2.0}
 
 
 def test_the_transient_filter_lqg_is_a_benchmark_row_and_beats_the_steady_one_on_sensors() -> None:
