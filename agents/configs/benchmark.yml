@@ -55,13 +55,20 @@ tracks:
     env: {observation: sensors, obs_noise: 0.01, actuator: {bandwidth: 20.0, rate_limit: 2.0, delay: 1},
           uncertainty: {k1: 0.2, g1: 0.2, chi: 0.1, c1: 0.5}, gust: {type: dryden, intensity: 0.01, scale: 5.0}}
   unsteady:
-    description: the sensors and actuator of realistic on the wing with unsteady lift (Wagner's function, lag states)
-    env: {aero: unsteady, observation: sensors, obs_noise: 0.01, actuator: {bandwidth: 20.0, rate_limit: 2.0, delay: 1},
+    description: the actuator, wings and turbulence of realistic on the wing with unsteady lift (Wagner's function, lag states), its accelerometers and two root strain gauges
+    # fig2 with the physically signed lift: its divergence (2.83) comes before its flutter (u_f = 3.03), and
+    # the accelerometers do not see a static deflection (above about 3.5 the divergent mode is undetectable
+    # from them: no output feedback of them alone stabilizes it); the strain gauges at the bending springs
+    # (phi1, phi2) measure it, as a wind-tunnel model's root gauges do
+    env: {aero: unsteady, observation: sensors, obs_noise: 0.01,
+          sensors: [{type: accel, plate: 1, x: -0.25, y: 1.0}, {type: accel, plate: 1, x: 0.25, y: 1.0},
+                    {type: accel, plate: 2, x: -0.25, y: 1.0}, {type: accel, plate: 2, x: 0.25, y: 1.0},
+                    {type: angle, dof: phi1}, {type: angle, dof: phi2}],
+          actuator: {bandwidth: 20.0, rate_limit: 2.0, delay: 1},
           uncertainty: {k1: 0.2, g1: 0.2, chi: 0.1, c1: 0.5}, gust: {type: dryden, intensity: 0.01, scale: 5.0}}
-    # fig2's unsteady u_f = 3.03 is above its divergence speed 2.83: every speed here diverges statically in
-    # open loop too; at 3 u_f and beyond the classical output-feedback designs no longer stabilize it
-    grid: {speed_factors: [1.5, 2.0, 2.5]}
-    lqr_design_factor: 2.0
+    grid: {speed_factors: [1.0, 1.2, 1.4]}
+    lqr_design_factor: 1.2
+    test_split: {speed_factors: [1.6], spread_scale: 2.0}
   nonlinear:
     description: the unlinearized wing with a stalling lift curve (a limit cycle above u_f), large disturbances
     env: {dynamics: nonlinear, lift: stall, stall_angle: 0.1}
