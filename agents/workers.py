@@ -69,9 +69,17 @@ def node_id() -> str | None:
 
 
 def limit_threads(threads: int = 1) -> None:
-    """Cap torch's and the BLAS libraries' threads in this process (torch only if it is imported already)."""
+    """Cap torch's and the BLAS libraries' threads in this process (torch only if it is imported already).
+
+    The environment variables reach the processes started from here; the BLAS libraries already loaded
+    read them only when they load, so their running pools are capped through ``threadpoolctl``. (With
+    two BLAS threads on two cores of which the other is busy, every small product, such as a 2 x 2
+    ``scipy.linalg.expm``, waited about 8 ms for the second thread: 200 times its 0.04 ms.)"""
+    from threadpoolctl import threadpool_limits
+
     for name in THREAD_VARIABLES:
         os.environ[name] = str(threads)
+    threadpool_limits(threads)
     torch = sys.modules.get("torch")
     if torch is not None:
         torch.set_num_threads(threads)

@@ -884,9 +884,11 @@ def train(
     """
     require("stable_baselines3", "train")
     require("torch", "train")
-    import torch
+    import torch  # noqa: F401  (imported first, so that limit_threads caps its threads too)
 
-    torch.set_num_threads(1)  # small MLPs: more threads only oversubscribe the cores
+    from agents.workers import limit_threads
+
+    limit_threads(1)  # small MLPs and small matrices: more threads only oversubscribe the cores
     run_dir = Path(out)
     eval_freq = config.algorithm.eval_freq if eval_freq is None else eval_freq
     checkpoint_freq = config.algorithm.checkpoint_freq if checkpoint_freq is None else checkpoint_freq

@@ -46,13 +46,21 @@ class Kernel:
         #: the sensor matrix depends on the wing and its speed only through accelerometers (rows of A)
         self.cx_varies = cfg.observation == "sensors" and cfg.accelerometers
         self.act_index = [DOF_NAMES.index(a) for a in cfg.actuated]
-        self._cache: dict[float, tuple[StepMatrix, DrydenMatrices | None]] = {}
+        self._cache: dict[float, StepMatrix] = {}
+        self._dryden: dict[float, DrydenMatrices | None] = {}
         self._nl_nominal: Any = None
 
     # --- step matrices ---------------------------------------------------------------------------
     def step_matrix(self, u: float) -> StepMatrix:
         """The step matrix of the nominal wing at speed ``u`` (cached)."""
-        return self._nominal(u)[0]
+        key = float(u)
+        hit = self._cache.get(key)
+        if hit is None:
+            if len(self._cache) >= _CACHED_SPEEDS:
+                self._cache.clear()
+            cfg = self.cfg
+            hit = self._cache[key] = build_step_matrix(cfg, self.layout, plant_blocks(cfg, cfg.params, key), key)
+        return hit
 
     def step_matrices(
         self, u: FloatArray, params: list[WingParams], u_obs: FloatArray, table: FloatArray | None = None
@@ -62,20 +70,15 @@ class Kernel:
         return build_step_matrix(self.cfg, self.layout, plant_blocks(self.cfg, params, u, table), u_obs)
 
     def dryden(self, u: float) -> DrydenMatrices | None:
-        """The discretized Dryden filter at speed ``u`` (cached), ``None`` without turbulence."""
-        return self._nominal(u)[1]
-
-    def _nominal(self, u: float) -> tuple[StepMatrix, DrydenMatrices | None]:
+        """The discretized Dryden filter at speed ``u`` (cached), ``None`` without turbulence. (Apart from the
+        step matrix: an episode of a drawn wing or speed needs the filter of its speed, not the nominal wing.)"""
         key = float(u)
-        hit = self._cache.get(key)
-        if hit is None:
-            if len(self._cache) >= _CACHED_SPEEDS:
-                self._cache.clear()
+        if key not in self._dryden:
+            if len(self._dryden) >= _CACHED_SPEEDS:
+                self._dryden.clear()
             cfg = self.cfg
-            m = build_step_matrix(cfg, self.layout, plant_blocks(cfg, cfg.params, key), key)
-            gust = dryden_matrices(cfg.gust, key, cfg.dt) if isinstance(cfg.gust, DrydenGust) else None
-            hit = self._cache[key] = (m, gust)
-        return hit
+            self._dryden[key] = dryden_matrices(cfg.gust, key, cfg.dt) if isinstance(cfg.gust, DrydenGust) else None
+        return self._dryden[key]
 
     def channel_matrix(self) -> FloatArray:
         """``H`` (p, nx + n): the channels ``H [x; torque]`` of a state and a held torque, for the
