@@ -16,6 +16,7 @@ from scipy.integrate import solve_ivp
 
 from agents.controllers import LQRController
 from flutter_env.env import TwoPlateWingEnv
+from flutter_env.errors import InvalidParameterError
 from flutter_env.model import DOF_NAMES, state_space
 from flutter_env.params import get_preset
 from flutter_env.plant.config import EnvConfig
@@ -499,3 +500,14 @@ def test_command_path_is_the_envs_actuator_path_and_refuses_faults() -> None:
     faulted = gym.make("TwoPlateWing-v0", faults={"actuator": "phi1", "kind": "stuck", "at": 1.0})
     with pytest.raises(InvalidParameterError, match="faults"):
         CommandPath(Kernel(faulted.unwrapped.config), 1)
+
+
+def test_replace_keeps_a_uniform_noise_when_the_channels_change() -> None:
+    """A noise given as one number is one number again for other channels; a noise per channel must be given anew."""
+    cfg = EnvConfig(observation="sensors", obs_noise=0.01)
+    gauges = cfg.replace(sensors=[{"type": "angle", "dof": "phi1"}, {"type": "angle", "dof": "phi2"}])
+    assert gauges.obs_dim == 2 and np.all(gauges.obs_noise == 0.01)
+    per_channel = EnvConfig(observation="sensors", obs_noise=[0.01, 0.02, 0.01, 0.01])
+    assert np.array_equal(per_channel.replace(max_torque=0.1).obs_noise, [0.01, 0.02, 0.01, 0.01])
+    with pytest.raises(InvalidParameterError, match="obs_noise"):
+        per_channel.replace(sensors=[{"type": "angle", "dof": "phi1"}])

@@ -643,10 +643,14 @@ class EnvConfig:
         return out
 
     def replace(self, **changes: Any) -> EnvConfig:
-        """A copy with some keywords changed (validated)."""
+        """A copy with some keywords changed (validated). A noise the same on every channel stays one number, so
+        that a change of the observed channels keeps it; a noise per channel must be given anew then."""
         kwargs = self.to_kwargs()
         if "unsteady" not in changes and changes.get("aero", kwargs["aero"]) != "unsteady":
             kwargs["unsteady"] = None  # (the lag constants go with the unsteady law)
+        noise = np.asarray(self.obs_noise)
+        if "obs_noise" not in changes and noise.size and np.all(noise == noise.flat[0]):
+            kwargs["obs_noise"] = float(noise.flat[0])
         kwargs.update(changes)
         return EnvConfig(**kwargs)
 
