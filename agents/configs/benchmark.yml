@@ -106,25 +106,40 @@ sets:
     grid: {speed_factors: [1.5, 3.0], max_torques: [0.2], init_scales: [0.3]}
     learning:
       ppo: {scenario: range, timesteps: 1200000}
-  unsteady:   # the unsteady track at quick size: every classical controller and PPO (the scheduled ARS
-    # is left out: its training on this track's drawn 12-state wings stepped at about 2.5k env-steps/s
-    # here, 0.6M of its 6M steps in 4 minutes, against all 6M in 37 s on realistic)
+  unsteady:   # the unsteady track at quick size: every classical controller, PPO and the scheduled ARS
     tracks: [unsteady]
-    controllers: [open_loop, lqr_fixed, lqr, lqg, lqg_transient, mpc, hinf, ppo]
+    controllers: [open_loop, lqr_fixed, lqr, lqg, lqg_transient, mpc, hinf, ppo, ars]
     seeds: [0]
     episodes: 50
     grid: {speed_factors: [2.0, 3.0, 4.0], max_torques: [0.2], init_scales: [0.05]}
     learning:
       ppo: {scenario: range, timesteps: 1200000}
+      ars:
+        tracks:
+          unsteady: {scenario: realistic-scheduled, timesteps: 6000000}
   full:
+    # Five seeds of every learned algorithm of the set on every track, 200 episodes per cell. The budgets are
+    # where the learning curves flatten (docs/benchmark/curves.png, scripts/learning_curves.py: PPO within 2 % of
+    # its best from 0.85-1.1M of 1.2M steps, ARS from 24-56M of 60M; the cloned sensor-track ARS at its clone).
+    # Left out, and why: SAC and TD3 (at 100k steps, about 170 s a training, SAC ends at 2.1-51 times its
+    # selection reference, still falling on actuator, gust and uncertain; at 400k steps its 45 trainings
+    # alone take about 4 hours of the 2 cores, TD3's as long); ppo_lstm (sb3-contrib's RecurrentPPO, 600 env-steps/s: 1M steps
+    # are 28 minutes a training; the memory the sensor tracks need is the history and the scheduled clone of ARS);
+    # torque limits and initial scales beyond the quick grid's. Estimated wall time on 2 cores with --workers 2,
+    # from one seed of each training (scripts/learning_curves.py) and the cells' times: the 90 trainings (PPO
+    # 100-340 s, ARS 60-340 s) about 1.8 h, the cells (MPC 12-140 s per 50 episodes, the others a few seconds)
+    # about 1-1.5 h: 3-3.5 h in all. Not yet run to the end.
     tracks: [ideal, sensors, actuator, uncertain, gust, coupled, realistic, unsteady, nonlinear]
-    controllers: [open_loop, lqr_fixed, lqr, lqg, lqg_transient, mpc, hinf, ppo, sac, td3, ppo_lstm, ars]
+    controllers: [open_loop, lqr_fixed, lqr, lqg, lqg_transient, mpc, hinf, ppo, ars]
     seeds: [0, 1, 2, 3, 4]
     episodes: 200
-    grid: {speed_factors: [1.5, 2.0, 4.0, 6.0, 9.0], max_torques: [0.2, 0.05], init_scales: [0.05, 0.2]}
-    test_split: {speed_factors: [12.0], spread_scale: 2.0}
+    grid: {speed_factors: [2.0, 3.0, 4.0], max_torques: [0.2], init_scales: [0.05]}
+    test_split: {speed_factors: [5.0, 6.0], spread_scale: 2.0}
     learning:
-      ppo: {scenario: range, timesteps: 4800000}
-      sac: {timesteps: 400000}
-      td3: {timesteps: 400000}
-      ppo_lstm: {timesteps: 1000000}
+      ppo: {scenario: range, timesteps: 1200000}
+      ars:
+        timesteps: 60000000
+        tracks:
+          sensors: {scenario: sensors-transient, timesteps: 1000000}
+          realistic: {scenario: realistic-transient, timesteps: 1000000}
+          unsteady: {scenario: realistic-scheduled, timesteps: 6000000}
