@@ -14,8 +14,8 @@ Methods: ``lqg``, ``lqg_transient`` and ``hinf`` (the classical designs, no seed
 ``clone:<basis>:<size>[:<k>[:<r>]][:<key>=<value>...]`` (DAgger of the task's LQG, ``r`` rounds of
 256 episodes after the expert's own, default 2, or with ``r = 0`` behaviour cloning on 512 of the
 expert's episodes, into the history-linear policy of ``k`` readings and ``k`` actions, default 8,
-its gain scheduled on the observed speed by ``basis`` over ``size`` nodes; ``clone:none``: one
-gain; no RL; the keys: ``expert`` (a name of ``agents.learning.distill.EXPERTS``, default ``lqg``),
+its gain scheduled on the observed speed by ``basis`` over ``size`` nodes; ``clone:none``
+(``clone:none:1:<k>:<r>`` with the other fields): one gain; no RL; the keys: ``expert`` (a name of ``agents.learning.distill.EXPERTS``, default ``lqg``),
 ``t`` (time knots, a name of :data:`KNOTS` or ``<knot>,<knot>,...``: the gain scheduled on the step
 in the episode as well, counted by the history's clock), ``episodes``, ``steps`` (of each
 distillation episode, default 300) and ``ridge``); ``ars:<scenario>[:<timesteps>]`` (``flutter-env train``'s ARS with that scenario of
@@ -85,19 +85,36 @@ def fly(controller: Any, cells: list[tuple[str, dict[str, Any], Any]], episodes:
     return np.concatenate(costs), np.concatenate(stable)
 
 
+def parse_clone(method: str) -> tuple[str, int, int, int, dict[str, str]]:
+    """``(basis, size, k, rounds, options)`` of ``clone:<basis>:<size>[:<k>[:<r>]][:<key>=<value>...]``.
+
+    ``clone:none`` alone is one gain (size 1, 8 readings, 2 rounds); otherwise ``none`` takes its size like
+    every basis (``clone:none:1:16:0``: 16 readings and actions, behaviour cloning), and a size other than 1
+    is an error rather than being read as ``k``.
+    """
+    parts = method.split(":")[1:]
+    options = dict(p.split("=", 1) for p in parts if "=" in p)  # expert=<name>, t=<knot>,<knot>,...
+    parts = [p for p in parts if "=" not in p]
+    if parts == ["none"]:
+        parts = ["none", "1"]
+    if len(parts) < 2:
+        raise SystemExit(f"{method!r}: clone:<basis>:<size>[:<k>[:<r>]]")
+    if parts[0] == "none" and parts[1] != "1":
+        raise SystemExit(f"{method!r}: the basis none has size 1 (clone:none:1:<k>:<r>)")
+    k = int(parts[2]) if len(parts) > 2 else 8
+    rounds = int(parts[3]) if len(parts) > 3 else 2
+    return parts[0], int(parts[1]), k, rounds, options
+
+
 def clone(method: str, train_env: dict[str, Any], seed: int) -> Any:
     from agents.learning.distill import DISTILL_SEED, HistoryPolicy, dagger, fit_kron, fit_linear, make_expert
     from agents.learning.memory import HistorySpec
     from agents.learning.schedule import Schedule
     from flutter_env.plant.config import EnvConfig
 
-    parts = method.split(":")[1:]
-    options = dict(p.split("=", 1) for p in parts if "=" in p)  # expert=<name>, t=<knot>,<knot>,...
-    parts = [p for p in parts if "=" not in p]
-    parts = parts if parts[0] != "none" else ["none", "1", *parts[1:]]
+    basis, size, k, rounds, options = parse_clone(method)
+    parts = [basis, str(size)]
     cfg = EnvConfig(**train_env)
-    k = int(parts[2]) if len(parts) > 2 else 8
-    rounds = int(parts[3]) if len(parts) > 3 else 2
     t = options.get("t")
     knots = KNOTS[t] if t in KNOTS else tuple(float(v) for v in t.split(",")) if t else None
     ridge = float(options.get("ridge", 1e-8))

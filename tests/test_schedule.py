@@ -311,3 +311,43 @@ def test_a_time_schedule_needs_the_history_clock(tmp_path: Path) -> None:
     path = _write_config(tmp_path, schedule={"basis": "nearest", "size": 3, "time": {"knots": [0, 4]}})
     with pytest.raises(ValueError, match="schedule time needs the step count in the history"):
         train_run("ars", tmp_path / "bad", config=path, scenario="t", seed=0, timesteps=100, test_episodes=0)
+
+
+def _sensor_tasks() -> Any:
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "sensor_tasks.py"
+    spec = importlib.util.spec_from_file_location("sensor_tasks", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_clone_methods_read_the_size_of_the_none_basis_as_its_size_not_as_the_history() -> None:
+    parse = _sensor_tasks().parse_clone
+    assert parse("clone:none") == ("none", 1, 8, 2, {})  # the recorded row: one gain, 8 + 8, DAgger
+    basis, size, k, rounds, options = parse("clone:none:1:16:0:expert=lqg-transient:t=log21:ridge=1e-6")
+    assert (basis, size, k, rounds) == ("none", 1, 16, 0)
+    assert options == {"expert": "lqg-transient", "t": "log21", "ridge": "1e-6"}
+    assert parse("clone:nearest:11:16:0:t=log21")[:4] == ("nearest", 11, 16, 0)
+    with pytest.raises(SystemExit, match="size 1"):
+        parse("clone:none:16:0")  # (once read as 16 readings; now an error, not 16 rounds of 1 reading)
+
+
+@pytest.mark.parametrize(("basis", "size", "knots"), [("nearest", 11, (0, 1, 2, 4, 8, 999)), ("hat", 3, None), ("poly", 3, (0, 5))])
+def test_the_batched_rollouts_blend_from_the_nonzero_basis_values_is_the_full_blend(
+    basis: str, size: int, knots: Any
+) -> None:
+    from agents.learning.ars import _blend_rows
+
+    s = Schedule(basis, size, LOW, HIGH, knots)
+    rng = np.random.default_rng(3)
+    n_cand, n_act, k, rows = 5, 2, 7, 40
+    W = rng.normal(size=(n_cand, n_act, k * s.width))
+    candidate = rng.integers(0, n_cand, rows)
+    u = rng.uniform(LOW - 0.05, HIGH + 0.05, rows)
+    t = rng.integers(0, 1200, rows) if knots is not None else None
+    b = s.values(u, t)
+    got = _blend_rows(W, candidate, b, s.width)
+    np.testing.assert_allclose(got, s.blend(W[candidate], b), rtol=1e-13, atol=1e-13)
+    assert got.shape == (rows, n_act, k)

@@ -154,6 +154,44 @@ TwoPlateWing-v0/realistic-scheduled:
   step_decay: 0.01
   delta_std: 0.001
 
+# The sensor tracks' transient-filter LQG (`lqg-transient` on an env that draws its speed: the transient filter of
+# the nearest of 11 designs over the range) cloned as in single-transient into the policy scheduled on the observed
+# speed (the nearest of 11 nodes, as sensors-scheduled) and on the step in the episode, then ARS on the track's
+# distribution; the env and the search as sensors-scheduled and realistic-scheduled.
+TwoPlateWing-v0/sensors-transient:
+  env_kwargs: {observation: sensors, obs_noise: 0.01, flow_speed: [0.3036, 0.6072], observe_flow_speed: true}
+  n_timesteps: 6000000
+  history: {readings: 16, actions: 16, clock: true}
+  schedule: {basis: nearest, size: 11, time: {knots: [0, 1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 999]}}
+  distill: {expert: lqg-transient, iterations: 0, episodes: 512, steps: 1000, ridge: 1.0e-6}
+  env_wrapper:
+    - gymnasium.wrappers.TimeLimit: {max_episode_steps: 1000}
+    - agents.learning.wrappers.FailurePenalty: {per_step: 0.1}
+  policy_kwargs: {state_scale: 4.5, action_scale: 1.0}
+  n_delta: 16
+  n_eval_episodes: 32
+  learning_rate: 0.0005
+  step_decay: 0.01
+  delta_std: 0.001
+
+TwoPlateWing-v0/realistic-transient:
+  env_kwargs: {observation: sensors, obs_noise: 0.01, actuator: {bandwidth: 20.0, rate_limit: 2.0, delay: 1},
+               uncertainty: {k1: 0.2, g1: 0.2, chi: 0.1, c1: 0.5}, gust: {type: dryden, intensity: 0.01, scale: 5.0},
+               flow_speed: [0.3036, 0.6072], observe_flow_speed: true}
+  n_timesteps: 6000000
+  history: {readings: 16, actions: 16, clock: true}
+  schedule: {basis: nearest, size: 11, time: {knots: [0, 1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 999]}}
+  distill: {expert: lqg-transient, iterations: 0, episodes: 512, steps: 1000, ridge: 1.0e-6}
+  env_wrapper:
+    - gymnasium.wrappers.TimeLimit: {max_episode_steps: 1000}
+    - agents.learning.wrappers.FailurePenalty: {per_step: 0.1}
+  policy_kwargs: {state_scale: 4.5, action_scale: 1.0}
+  n_delta: 16
+  n_eval_episodes: 32
+  learning_rate: 0.0005
+  step_decay: 0.01
+  delta_std: 0.001
+
 # A recurrent policy from the accelerometers (agents.learning.recurrent): a GRU of 16 over the current reading
 # and its own previous action (Ni et al. 2022's recurrent actor), with a linear read-out of the GRU's state and of
 # its input, run in numpy for every candidate of an iteration at once. The random search perturbs its ~1250
