@@ -157,7 +157,9 @@ TwoPlateWing-v0/realistic-scheduled:
 # The sensor tracks' transient-filter LQG (`lqg-transient` on an env that draws its speed: the transient filter of
 # the nearest of 11 designs over the range) cloned as in single-transient into the policy scheduled on the observed
 # speed (the nearest of 11 nodes, as sensors-scheduled) and on the step in the episode, then ARS on the track's
-# distribution; the env and the search as sensors-scheduled and realistic-scheduled.
+# distribution; the env and the search as sensors-scheduled and realistic-scheduled. Measured (scripts/sensor_tasks.py,
+# 3 seeds): ARS made the clone worse on every seed (selection ratios 21-32 and 1.16-1.28 after 4M steps, from 0.77
+# and 0.92), so the runs keep the distilled start: 1.0368 and 1.0131 of the transient LQG's total cost.
 TwoPlateWing-v0/sensors-transient:
   env_kwargs: {observation: sensors, obs_noise: 0.01, flow_speed: [0.3036, 0.6072], observe_flow_speed: true}
   n_timesteps: 6000000
