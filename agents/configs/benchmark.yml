@@ -89,8 +89,10 @@ sets:
       ars:
         timesteps: 60000000
         tracks:   # a track's own scenario and budget (learning.<algo>.tracks.<track>)
-          sensors: {scenario: sensors-scheduled, timesteps: 6000000}
-          realistic: {scenario: realistic-scheduled, timesteps: 6000000}
+          # the transient LQG cloned into the speed- and time-scheduled history policy; ARS's steps after the
+          # clone made it worse on every seed measured (the selection keeps the clone), so 1M steps
+          sensors: {scenario: sensors-transient, timesteps: 1000000}
+          realistic: {scenario: realistic-transient, timesteps: 1000000}
   classical:   # the tracks the quick set leaves out, classical controllers only (about 4 minutes)
     tracks: [actuator, uncertain, gust, coupled, nonlinear]
     controllers: [open_loop, lqr_fixed, lqr, lqg, lqg_transient, mpc, hinf]
