@@ -429,7 +429,7 @@ def test_sigint_during_tune_is_one_true_line(tmp_path: Path) -> None:
             time.sleep(0.2)
         assert proc.poll() is None, proc.communicate()
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=120)
+        _, err = proc.communicate(timeout=300)  # (a cold numba cache under load: its compile delays the interrupt)
     finally:  # (a tuning of 10M steps a trial left running would hold a core after a failure)
         if proc.poll() is None:
             proc.kill()
