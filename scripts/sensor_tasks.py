@@ -15,10 +15,12 @@ Methods: ``lqg``, ``lqg_transient`` and ``hinf`` (the classical designs, no seed
 256 episodes after the expert's own, default 2, or with ``r = 0`` behaviour cloning on 512 of the
 expert's episodes, into the history-linear policy of ``k`` readings and ``k`` actions, default 8,
 its gain scheduled on the observed speed by ``basis`` over ``size`` nodes; ``clone:none``
-(``clone:none:1:<k>:<r>`` with the other fields): one gain; no RL; the keys: ``expert`` (a name of ``agents.learning.distill.EXPERTS``, default ``lqg``),
+(``clone:none:1:<k>:<r>`` with the other fields): one gain; no RL; the keys: ``expert`` (a name of
+``agents.learning.distill.EXPERTS``, default ``lqg``),
 ``t`` (time knots, a name of :data:`KNOTS` or ``<knot>,<knot>,...``: the gain scheduled on the step
 in the episode as well, counted by the history's clock), ``episodes``, ``steps`` (of each
-distillation episode, default 300) and ``ridge``); ``ars:<scenario>[:<timesteps>]`` (``flutter-env train``'s ARS with that scenario of
+distillation episode, default 300) and ``ridge``); ``ars:<scenario>[:<timesteps>]``
+(``flutter-env train``'s ARS with that scenario of
 configs/ars.yml on the task's training env, one run per seed, selection on its own episodes;
 ``ars:default``: the base entry, the quick benchmark's ARS on the other tracks). Per seed: the
 total cost ratio ``sum J / sum J_LQG`` and the mean per-episode ratio over all the task's
@@ -261,7 +263,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--task", choices=TASKS)
     ap.add_argument(
-        "--method", help="lqg, lqg_transient, hinf, clone:<basis>:<size>[:<k>[:<r>]][:key=value], ars:<scenario>[:<steps>]"
+        "--method",
+        help="lqg, lqg_transient, hinf, clone:<basis>:<size>[:<k>[:<r>]][:key=value], ars:<scenario>[:<steps>]",
     )
     ap.add_argument("--seeds", default="0-4")
     ap.add_argument("--episodes", type=int, default=None, help="per speed (default: 500 single, 100 per track speed)")

@@ -334,7 +334,9 @@ def test_the_clone_methods_read_the_size_of_the_none_basis_as_its_size_not_as_th
         parse("clone:none:16:0")  # (once read as 16 readings; now an error, not 16 rounds of 1 reading)
 
 
-@pytest.mark.parametrize(("basis", "size", "knots"), [("nearest", 11, (0, 1, 2, 4, 8, 999)), ("hat", 3, None), ("poly", 3, (0, 5))])
+@pytest.mark.parametrize(
+    ("basis", "size", "knots"), [("nearest", 11, (0, 1, 2, 4, 8, 999)), ("hat", 3, None), ("poly", 3, (0, 5))]
+)
 def test_the_batched_rollouts_blend_from_the_nonzero_basis_values_is_the_full_blend(
     basis: str, size: int, knots: Any
 ) -> None:
