@@ -194,9 +194,8 @@ class PrivilegedTD3Actor(EquilibriumTD3Actor):
         return super().forward(obs * self.actor_mask)
 
 
-class PrivilegedSACPolicy(EquilibriumSACPolicy):
-    """:class:`~agents.learning.policies.EquilibriumSACPolicy` whose actor is a :class:`PrivilegedSACActor` and whose
-    Q-networks see the whole observation (``privileged_dim``: the length of the privileged part, set by training)."""
+class _PrivilegedDim:
+    """The ``privileged_dim`` keyword of the off-policy policies: checked, kept, and saved with the model."""
 
     def __init__(
         self,
@@ -214,6 +213,11 @@ class PrivilegedSACPolicy(EquilibriumSACPolicy):
         data = super()._get_constructor_parameters()
         data["privileged_dim"] = self.privileged_dim
         return data
+
+
+class PrivilegedSACPolicy(_PrivilegedDim, EquilibriumSACPolicy):
+    """:class:`~agents.learning.policies.EquilibriumSACPolicy` whose actor is a :class:`PrivilegedSACActor` and whose
+    Q-networks see the whole observation (``privileged_dim``: the length of the privileged part, set by training)."""
 
     def make_actor(self, features_extractor: Any = None) -> PrivilegedSACActor:
         kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
@@ -226,26 +230,9 @@ class PrivilegedSACPolicy(EquilibriumSACPolicy):
         return actor.to(self.device)
 
 
-class PrivilegedTD3Policy(EquilibriumTD3Policy):
+class PrivilegedTD3Policy(_PrivilegedDim, EquilibriumTD3Policy):
     """:class:`~agents.learning.policies.EquilibriumTD3Policy` whose actor (and target actor) is a
     :class:`PrivilegedTD3Actor` and whose Q-networks see the whole observation."""
-
-    def __init__(
-        self,
-        observation_space: spaces.Box,
-        action_space: spaces.Box,
-        lr_schedule: Any,
-        *args: Any,
-        privileged_dim: int = 0,
-        **kwargs: Any,
-    ) -> None:
-        self.privileged_dim = _check_dim(privileged_dim, observation_space)
-        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data["privileged_dim"] = self.privileged_dim
-        return data
 
     def make_actor(self, features_extractor: Any = None) -> PrivilegedTD3Actor:
         kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
