@@ -11,7 +11,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from agents.learning.distill import Dataset, fit_linear, load_linear
-from agents.learning.schedule import Schedule
+from agents.learning.schedule import Schedule, blend_rows
 
 LOW, HIGH = 0.3, 0.6
 TRACK = {"observation": "sensors", "obs_noise": 0.01, "flow_speed": [LOW, HIGH], "observe_flow_speed": True}
@@ -302,7 +302,7 @@ def test_the_structured_fit_is_the_least_squares_fit_of_the_scheduled_features()
     fast = fit_kron(data, factors, 1e-8)
     dense = fit_linear(data, 1e-8, transform=lambda h: s.features(h * keep, h[:, 3], h[:, 4]))
     np.testing.assert_allclose(fast.W, dense.W, atol=1e-10)
-    np.testing.assert_array_equal(fast.act(H[:50]), dense.act(H[:50]))
+    np.testing.assert_allclose(fast.act(H[:50]), dense.act(H[:50]), atol=1e-6)  # float32 actions, other sum order
 
 
 def test_a_time_schedule_needs_the_history_clock(tmp_path: Path) -> None:
@@ -340,8 +340,6 @@ def test_the_clone_methods_read_the_size_of_the_none_basis_as_its_size_not_as_th
 def test_the_batched_rollouts_blend_from_the_nonzero_basis_values_is_the_full_blend(
     basis: str, size: int, knots: Any
 ) -> None:
-    from agents.learning.ars import _blend_rows
-
     s = Schedule(basis, size, LOW, HIGH, knots)
     rng = np.random.default_rng(3)
     n_cand, n_act, k, rows = 5, 2, 7, 40
@@ -350,6 +348,6 @@ def test_the_batched_rollouts_blend_from_the_nonzero_basis_values_is_the_full_bl
     u = rng.uniform(LOW - 0.05, HIGH + 0.05, rows)
     t = rng.integers(0, 1200, rows) if knots is not None else None
     b = s.values(u, t)
-    got = _blend_rows(W, candidate, b, s.width)
+    got = blend_rows(W, candidate, b, s.width)
     np.testing.assert_allclose(got, s.blend(W[candidate], b), rtol=1e-13, atol=1e-13)
     assert got.shape == (rows, n_act, k)

@@ -49,7 +49,7 @@ from stable_baselines3.common.vec_env import VecFrameStack
 from agents.learning.memory import History
 from agents.learning.policies import _speed_indices
 from agents.learning.recurrent import GRUPolicy
-from agents.learning.schedule import Schedule
+from agents.learning.schedule import Schedule, blend_rows
 from agents.learning.vec_env import NativeVecEnv, VecHistory, VecPreviousAction
 from flutter_env.errors import InvalidParameterError
 from flutter_env.validate import real
@@ -224,24 +224,9 @@ class _ScheduledGains:
             if self._G is None:
                 self._G = np.empty((len(b), self.W.shape[1], self.W.shape[2] // self.schedule.width))
             rows = np.flatnonzero(changed)
-            self._G[rows] = _blend_rows(self.W, self.candidate[rows], b[rows], self.schedule.width)
+            self._G[rows] = blend_rows(self.W, self.candidate[rows], b[rows], self.schedule.width)
             self._b = b
         return self._G, self.bias
-
-
-def _blend_rows(W: np.ndarray, candidate: np.ndarray, b: np.ndarray, width: int) -> np.ndarray:
-    """``Schedule.blend(W[candidate], b)`` from the nonzero basis values of each row only: (rows, n_act, n_obs).
-
-    A row's basis values are mostly zero (the nearest node's speed function, two hat functions of the clock), so
-    the gain is gathered from those few weight columns instead of copying and contracting all ``width`` of them
-    for every row at every step (with 11 speed nodes and 21 time knots, 231 columns where 2 are nonzero)."""
-    n_act, k = W.shape[1], W.shape[2] // width
-    W4 = W.reshape(W.shape[0], n_act, k, width)
-    nonzero = b != 0.0
-    q = max(int(nonzero.sum(axis=1).max(initial=0)), 1)
-    J = np.argsort(~nonzero, axis=1, kind="stable")[:, :q]  # each row's nonzero columns first
-    values = np.take_along_axis(b, J, axis=1)  # (rows, q), zero where a row has fewer than q
-    return np.einsum("rqaj,rq->raj", W4[candidate[:, None], :, :, J], values)
 
 
 def _entry(name: str, value: Any, n: int, what: str) -> int:

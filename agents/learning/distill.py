@@ -150,10 +150,20 @@ class LinearStudent:
     W: np.ndarray
     b: np.ndarray | None = None
     transform: Callable[[np.ndarray], np.ndarray] | None = field(default=None, repr=False)
+    #: ``h -> (x, b)`` when ``f(h) = kron(x, b)`` (:func:`fit_kron`): the action is computed from the few nonzero
+    #: basis values of each row instead of the whole Kronecker product
+    factors: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = field(default=None, repr=False)
 
     def act(self, features: np.ndarray) -> np.ndarray:
         x = np.asarray(features, dtype=np.float64)
-        a = (x if self.transform is None else self.transform(x)) @ self.W.T
+        if self.factors is not None:
+            from agents.learning.schedule import blend_rows
+
+            xs, bs = (np.asarray(v, dtype=np.float64) for v in self.factors(x))
+            gains = blend_rows(self.W[None], np.zeros(len(xs), dtype=np.intp), bs, bs.shape[1])
+            a = np.einsum("raj,rj->ra", gains, xs)
+        else:
+            a = (x if self.transform is None else self.transform(x)) @ self.W.T
         if self.b is not None:
             a = a + self.b
         return np.clip(a, -1.0, 1.0).astype(np.float32)
@@ -312,7 +322,7 @@ def fit_kron(
         xh, bh = factors(h)
         return (np.asarray(xh)[:, :, None] * np.asarray(bh)[:, None, :]).reshape(len(xh), -1)
 
-    return LinearStudent(W, None, transform)
+    return LinearStudent(W, None, transform, factors)
 
 
 def behaviour_cloning(

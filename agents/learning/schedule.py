@@ -49,7 +49,7 @@ import numpy as np
 
 from flutter_env.errors import InvalidParameterError
 
-__all__ = ["BASES", "MAX_SIZE", "Schedule"]
+__all__ = ["BASES", "MAX_SIZE", "Schedule", "blend_rows"]
 
 #: The basis names.
 BASES = ("hat", "nearest", "poly", "none")
@@ -228,3 +228,19 @@ class Schedule:
         if W.shape[0] not in (1, b.shape[0]):
             raise InvalidParameterError(f"gains need one weight matrix or one per speed, got {W.shape[0]}")
         return np.einsum("naij,nj->nai", W.reshape(W.shape[0], n_act, k, self.width), b)
+
+
+def blend_rows(W: np.ndarray, candidate: np.ndarray, b: np.ndarray, width: int) -> np.ndarray:
+    """:meth:`Schedule.blend` of ``W[candidate]`` and ``b`` from the nonzero basis values of each row only:
+    (rows, n_act, n_obs).
+
+    A row's basis values are mostly zero (the nearest node's speed function, two hat functions of the clock), so
+    the gain is gathered from those few weight columns instead of copying and contracting all ``width`` of them
+    for every row at every step (with 11 speed nodes and 21 time knots, 231 columns where 2 are nonzero)."""
+    n_act, k = W.shape[1], W.shape[2] // width
+    W4 = W.reshape(W.shape[0], n_act, k, width)
+    nonzero = b != 0.0
+    q = max(int(nonzero.sum(axis=1).max(initial=0)), 1)
+    J = np.argsort(~nonzero, axis=1, kind="stable")[:, :q]  # each row's nonzero columns first
+    values = np.take_along_axis(b, J, axis=1)  # (rows, q), zero where a row has fewer than q
+    return np.einsum("rqaj,rq->raj", W4[candidate[:, None], :, :, J], values)
