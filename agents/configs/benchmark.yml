@@ -122,7 +122,8 @@ sets:
   full:
     # Five seeds of every learned algorithm of the set on every track, 200 episodes per cell. The budgets are
     # where the learning curves flatten (docs/benchmark/curves.png, scripts/learning_curves.py: PPO within 2 % of
-    # its best from 0.85-1.1M of 1.2M steps, ARS from 24-56M of 60M; the cloned sensor-track ARS at its clone).
+    # its best from 0.85-1.1M of 1.2M steps, ARS from 24-56M of 60M; the cloned sensor-track ARS at its clone),
+    # per track below; ideal, sensors and realistic (no curve measured for PPO) at the quick set's 1.2M.
     # Left out, and why: SAC and TD3 (at 100k steps, about 170 s a training, SAC ends at 2.1-51 times its
     # selection reference, still falling on actuator, gust and uncertain; at 400k steps its 45 trainings
     # alone take about 4 hours of the 2 cores, TD3's as long); ppo_lstm (sb3-contrib's RecurrentPPO, 600 env-steps/s: 1M steps
@@ -138,10 +139,21 @@ sets:
     grid: {speed_factors: [2.0, 3.0, 4.0], max_torques: [0.2], init_scales: [0.05]}
     test_split: {speed_factors: [5.0, 6.0], spread_scale: 2.0}
     learning:
-      ppo: {scenario: range, timesteps: 1200000}
+      ppo:
+        scenario: range
+        timesteps: 1200000
+        tracks:   # where the curves flatten (within 2 % of the best) plus about 10 %, rounded up to 0.1M
+          actuator: {timesteps: 1000000}
+          coupled: {timesteps: 1000000}
+          nonlinear: {timesteps: 1000000}
+          unsteady: {timesteps: 1000000}
       ars:
         timesteps: 60000000
-        tracks:
+        tracks:   # as for PPO, rounded up to 4M; the sensor tracks' clones at 1M steps of search after the clone
+          coupled: {timesteps: 28000000}
+          gust: {timesteps: 40000000}
+          nonlinear: {timesteps: 48000000}
+          uncertain: {timesteps: 44000000}
           sensors: {scenario: sensors-transient, timesteps: 1000000}
           realistic: {scenario: realistic-transient, timesteps: 1000000}
           unsteady: {scenario: realistic-scheduled, timesteps: 6000000}
