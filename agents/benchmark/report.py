@@ -416,6 +416,11 @@ def _fmt(v: Any, digits: int = 3) -> str:
     return str(v)
 
 
+def _settle(v: Any) -> str:
+    """A settle time; one that never came within the episode is "> T" (not a failure: see the caption)."""
+    return "> T" if isinstance(v, float) and math.isinf(v) else _fmt(v, 1)
+
+
 def _status_lines(status: dict[str, Any]) -> list[str]:
     if status["complete"]:
         return []
@@ -523,7 +528,7 @@ def _markdown(summary: dict[str, Any], figures: set[str] | None = None) -> str:
         "for training or selection), T = 100. Stabilized: no failure, no growth in a further T of undisturbed "
         "motion, and a state norm below a tenth of the initial at the end of the episode or of that motion, or "
         "that motion decaying faster than 1e-3 per unit time (slow is not unstable); settle time: the median "
-        "time to stay below a tenth (∞: not within T, as a slow stable loop). Cost ratios against the track's "
+        "time to stay below a tenth (> T: not within the episode, as in a slow stable loop or under noise). Cost ratios against the track's "
         "reference (the best classical controller, chosen by the run): total = sum J / sum J_ref, mean = "
         "mean of per-episode ratios. Learned controllers: IQM over seeds with its 95 % bootstrap interval. "
         "Extension: the highest speed (in units of the track's u_f) up to which every grid speed keeps "
@@ -570,7 +575,7 @@ def _markdown(summary: dict[str, Any], figures: set[str] | None = None) -> str:
                     f"{e['not_applicable_cells']})"
                 )
             lines.append(
-                f"| {label} | {stab} | {_fmt(e.get('settle_time'), 1)} | {_fmt(e['total_cost_ratio'])} | "
+                f"| {label} | {stab} | {_settle(e.get('settle_time'))} | {_fmt(e['total_cost_ratio'])} | "
                 f"{_fmt(e['mean_cost_ratio'])} | {iqm} | {ext_text} | {_fmt(e['rms_torque'], 4)} | "
                 f"{_fmt(e.get('rms_root_moment'), 4)} / {_fmt(e.get('peak_root_moment'), 4)} |{tail}"
             )
