@@ -87,6 +87,27 @@ def test_a_filtering_experts_labels_of_a_students_flight_are_those_of_the_expert
     assert np.abs(np.concatenate(blind_labels) - want).max() > 1e-3  # a filter not told would label otherwise
 
 
+def test_the_wing_teacher_flies_each_drawn_wing_better_than_the_nominal_design() -> None:
+    """The privileged teacher (``lqg-transient-wing``) designs on each episode's own drawn wing: on the same
+    episodes of widely drawn wings its mean cost is below the nominal transient LQG's, and each row's labels are
+    those of the LQG designed on that row's wing."""
+    from agents.controllers import LQGController
+    from flutter_env.plant.config import EnvConfig
+    from flutter_env.vector_env import TwoPlateWingVectorEnv
+
+    kw = {**SENSORS, "flow_speed": 0.45, "uncertainty": {"k1": 0.3, "g1": 0.3, "c1": 0.5}}
+    spec, N, T = HistorySpec(1, 0), 6, 200
+    _, nominal = collect(make_expert("lqg-transient", kw), kw, spec, episodes=N, steps=T)
+    data, teacher = collect(make_expert("lqg-transient-wing", kw), kw, spec, episodes=N, steps=T)
+    assert teacher["expert_cost"] < nominal["expert_cost"]
+    env = TwoPlateWingVectorEnv(N, max_episode_steps=T, **kw)
+    obs, info = env.reset(seed=[DISTILL_SEED + i for i in range(N)])
+    base = EnvConfig(**kw).replace(uncertainty=None)
+    own = LQGController.from_env(base.replace(params=info["params"][2]), 0.45, transient=True)
+    first = own.predict(obs[2:3], episode_start=np.ones(1, dtype=bool))[0]
+    np.testing.assert_allclose(data.labels[2], np.ravel(first), atol=1e-6)  # row 2's first label: its own design
+
+
 @pytest.mark.slow
 def test_behaviour_cloning_recovers_a_known_linear_expert() -> None:
     expert = _expert()

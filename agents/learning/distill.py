@@ -45,6 +45,7 @@ __all__ = [
     "DistillConfig",
     "HistoryPolicy",
     "LinearStudent",
+    "WingLQG",
     "behaviour_cloning",
     "collect",
     "dagger",
@@ -100,10 +101,58 @@ def _lqr(config: EnvConfig) -> Any:
     return ScheduledLQRController.from_env(config) if config.sampled else LQRController.from_env(config)
 
 
+class WingLQG:
+    """A privileged teacher: per episode, the transient LQG designed on that episode's own drawn wing at its own
+    flow speed (what the student, which sees the sensors only, cannot know; Chen et al. 2019's "learning by
+    cheating" teacher). :func:`collect` calls :meth:`begin` with the reset's ``info`` (``params``, ``flow_speed``);
+    then it is the predictor protocol over the rows begun, each row its own design."""
+
+    def __init__(self, config: EnvConfig) -> None:
+        self.config = config
+        self._rows: list[Any] = []
+
+    def begin(self, info: Mapping[str, Any]) -> None:
+        """Design one transient LQG per row of the reset's ``info`` (its drawn wing, or the nominal one)."""
+        from agents.controllers.lqg import LQGController
+
+        speeds = np.asarray(info["flow_speed"], dtype=float).ravel()
+        params = info.get("params")
+        wings = [None] * len(speeds) if params is None else list(params)
+        base = self.config.replace(uncertainty=None)
+        self._rows = [
+            LQGController.from_env(base if w is None else base.replace(params=w), float(u), transient=True)
+            for w, u in zip(wings, speeds, strict=True)
+        ]
+
+    def reset(self) -> None:
+        for row in self._rows:
+            row.reset()
+
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, Any]:
+        obs = np.atleast_2d(np.asarray(observation))
+        if len(obs) != len(self._rows):
+            raise InvalidParameterError(f"WingLQG has {len(self._rows)} rows begun, got {len(obs)} observations")
+        starts = np.zeros(len(obs), dtype=bool) if episode_start is None else np.asarray(episode_start, dtype=bool)
+        actions = [
+            np.asarray(row.predict(obs[i : i + 1], episode_start=starts[i : i + 1])[0]).reshape(-1)
+            for i, row in enumerate(self._rows)
+        ]
+        return np.stack(actions).astype(np.float32), state
+
+    def applied(self, action: Any) -> None:
+        """Each row's filter predicts from the torque its plant got (see :func:`collect`)."""
+        a = np.atleast_2d(np.asarray(action))
+        for i, row in enumerate(self._rows):
+            row.applied(a[i : i + 1])
+
+
 #: Expert name -> builder from the env's configuration (the designs of :mod:`agents.controllers`).
 EXPERTS: dict[str, Callable[[EnvConfig], Any]] = {
     "lqg": _lqg,
     "lqg-transient": _lqg_transient,
+    "lqg-transient-wing": WingLQG,
     "scheduled-lqg": _scheduled_lqg,
     "hinf": _hinf,
     "mpc": _mpc,
@@ -206,7 +255,10 @@ def collect(
         raise InvalidParameterError("beta < 1 needs a student to fly the other episodes")
     env = TwoPlateWingVectorEnv(int(episodes), max_episode_steps=steps, **dict(env_kwargs))
     N, T, n = env.num_envs, env.max_episode_steps, env.config.n_act
-    obs, _ = env.reset(seed=[int(seed) + i for i in range(N)])
+    obs, info = env.reset(seed=[int(seed) + i for i in range(N)])
+    begin = getattr(expert, "begin", None)  # a privileged teacher (WingLQG) designs on each episode's own wing
+    if callable(begin):
+        begin(info)
     rng = np.random.default_rng([int(seed), int(iteration), 0x44414747])
     by_expert = rng.random(N) < float(beta)
     history = History(spec, N, obs.shape[1], n)
