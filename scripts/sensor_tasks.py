@@ -17,6 +17,7 @@ expert's episodes, into the history-linear policy of ``k`` readings and ``k`` ac
 its gain scheduled on the observed speed by ``basis`` over ``size`` nodes; ``clone:none``
 (``clone:none:1:<k>:<r>`` with the other fields): one gain; no RL; the keys: ``expert`` (a name of
 ``agents.learning.distill.EXPERTS``, default ``lqg``),
+``sf`` (an LQG expert's model-error allowance ``force_noise``, default the design's),
 ``t`` (time knots, a name of :data:`KNOTS` or ``<knot>,<knot>,...``: the gain scheduled on the step
 in the episode as well, counted by the history's clock), ``episodes``, ``steps`` (of each
 distillation episode, default 300) and ``ridge``); ``ars:<scenario>[:<timesteps>]``
@@ -137,7 +138,7 @@ def clone(method: str, train_env: dict[str, Any], seed: int) -> Any:
             return h * keep, sch.values(h[:, speed[0]], None if clock is None else h[:, clock])
 
     student, _, _ = dagger(
-        make_expert(options.get("expert", "lqg"), train_env),
+        make_expert(options.get("expert", "lqg"), train_env, float(options["sf"]) if "sf" in options else None),
         train_env,
         spec,
         iterations=rounds,

@@ -108,6 +108,18 @@ def test_the_wing_teacher_flies_each_drawn_wing_better_than_the_nominal_design()
     np.testing.assert_allclose(data.labels[2], np.ravel(first), atol=1e-6)  # row 2's first label: its own design
 
 
+def test_an_lqg_experts_allowance_is_its_filters() -> None:
+    """``force_noise`` reaches the expert's filter: on the exact plant a smaller allowance is a different, and
+    (the transient filter's only error being the measurement noise) cheaper, expert on the same episodes."""
+    kw = {**SENSORS, "flow_speed": 0.3}
+    spec = HistorySpec(1, 0)
+    _, robust = collect(make_expert("lqg-transient", kw), kw, spec, episodes=8, steps=300)
+    _, tuned = collect(make_expert("lqg-transient", kw, force_noise=2e-4), kw, spec, episodes=8, steps=300)
+    assert tuned["expert_cost"] < 0.9 * robust["expert_cost"]
+    with pytest.raises(ValueError, match="force_noise is the allowance of a filtering expert"):
+        make_expert("hinf", kw, force_noise=1e-3)
+
+
 @pytest.mark.slow
 def test_behaviour_cloning_recovers_a_known_linear_expert() -> None:
     expert = _expert()
@@ -158,6 +170,8 @@ def test_the_lqg_is_cloned_into_a_history_linear_policy_nearly_exactly() -> None
         ({"iterations": -1}, "iterations must be an integer >= 0"),
         ({"beta": 2}, r"beta must be in \[0, 1\]"),
         ({"teacher": "lqg"}, r"unknown key\(s\) \['teacher'\]"),
+        ({"expert": "hinf", "force_noise": 1e-4}, "force_noise is the allowance of a filtering expert"),
+        ({"expert": "lqg-transient", "force_noise": -1.0}, "force_noise"),
     ],
 )
 def test_bad_distill_settings_name_themselves(value: dict[str, Any], pattern: str) -> None:

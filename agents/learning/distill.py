@@ -37,10 +37,12 @@ import numpy as np
 from agents.learning.memory import History, HistorySpec
 from flutter_env.errors import InvalidParameterError
 from flutter_env.plant.config import EnvConfig
+from flutter_env.validate import real
 
 __all__ = [
     "DISTILL_SEED",
     "EXPERTS",
+    "FILTERING_EXPERTS",
     "Dataset",
     "DistillConfig",
     "HistoryPolicy",
@@ -63,24 +65,28 @@ __all__ = [
 DISTILL_SEED = 3_000_000_000
 
 
-def _lqg(config: EnvConfig) -> Any:
+def _lqg(config: EnvConfig, **design: Any) -> Any:
     from agents.controllers.lqg import LQGController, ScheduledLQGController
 
-    return ScheduledLQGController.from_env(config) if config.sampled else LQGController.from_env(config)
+    return (
+        ScheduledLQGController.from_env(config, **design)
+        if config.sampled
+        else LQGController.from_env(config, **design)
+    )
 
 
-def _lqg_transient(config: EnvConfig) -> Any:
+def _lqg_transient(config: EnvConfig, **design: Any) -> Any:
     from agents.controllers.lqg import LQGController, ScheduledLQGController
 
     if config.sampled:
-        return ScheduledLQGController.from_env(config, transient=True)
-    return LQGController.from_env(config, transient=True)
+        return ScheduledLQGController.from_env(config, transient=True, **design)
+    return LQGController.from_env(config, transient=True, **design)
 
 
-def _scheduled_lqg(config: EnvConfig) -> Any:
+def _scheduled_lqg(config: EnvConfig, **design: Any) -> Any:
     from agents.controllers.lqg import ScheduledLQGController
 
-    return ScheduledLQGController.from_env(config)
+    return ScheduledLQGController.from_env(config, **design)
 
 
 def _hinf(config: EnvConfig) -> Any:
@@ -107,8 +113,9 @@ class WingLQG:
     cheating" teacher). :func:`collect` calls :meth:`begin` with the reset's ``info`` (``params``, ``flow_speed``);
     then it is the predictor protocol over the rows begun, each row its own design."""
 
-    def __init__(self, config: EnvConfig) -> None:
+    def __init__(self, config: EnvConfig, **design: Any) -> None:
         self.config = config
+        self.design = design  # keywords of LQGController.from_env (force_noise)
         self._rows: list[Any] = []
 
     def begin(self, info: Mapping[str, Any]) -> None:
@@ -120,7 +127,9 @@ class WingLQG:
         wings = [None] * len(speeds) if params is None else list(params)
         base = self.config.replace(uncertainty=None)
         self._rows = [
-            LQGController.from_env(base if w is None else base.replace(params=w), float(u), transient=True)
+            LQGController.from_env(
+                base if w is None else base.replace(params=w), float(u), transient=True, **self.design
+            )
             for w, u in zip(wings, speeds, strict=True)
         ]
 
@@ -149,7 +158,7 @@ class WingLQG:
 
 
 #: Expert name -> builder from the env's configuration (the designs of :mod:`agents.controllers`).
-EXPERTS: dict[str, Callable[[EnvConfig], Any]] = {
+EXPERTS: dict[str, Callable[..., Any]] = {
     "lqg": _lqg,
     "lqg-transient": _lqg_transient,
     "lqg-transient-wing": WingLQG,
@@ -160,12 +169,23 @@ EXPERTS: dict[str, Callable[[EnvConfig], Any]] = {
 }
 
 
-def make_expert(name: str, env_kwargs: Mapping[str, Any] | EnvConfig) -> Any:
-    """The expert ``name`` (a key of :data:`EXPERTS`) designed for ``env_kwargs``."""
+#: The experts with a Kalman filter, whose model-error allowance ``force_noise`` can be given.
+FILTERING_EXPERTS = ("lqg", "lqg-transient", "lqg-transient-wing", "scheduled-lqg")
+
+
+def make_expert(name: str, env_kwargs: Mapping[str, Any] | EnvConfig, force_noise: float | None = None) -> Any:
+    """The expert ``name`` (a key of :data:`EXPERTS`) designed for ``env_kwargs``; ``force_noise``: the filter's
+    model-error allowance of an LQG expert (:data:`FILTERING_EXPERTS`; ``None``: the design's default)."""
     if name not in EXPERTS:
         raise InvalidParameterError(f"expert must be one of {sorted(EXPERTS)}, got {name!r}")
     config = env_kwargs if isinstance(env_kwargs, EnvConfig) else EnvConfig(**dict(env_kwargs))
-    return EXPERTS[name](config)
+    if force_noise is None:
+        return EXPERTS[name](config)
+    if name not in FILTERING_EXPERTS:
+        raise InvalidParameterError(
+            f"force_noise is the allowance of a filtering expert {FILTERING_EXPERTS}, not {name!r}"
+        )
+    return EXPERTS[name](config, force_noise=real("force_noise", force_noise, low=0.0, what="torque units"))
 
 
 @dataclass
@@ -520,7 +540,8 @@ def _critic_parameter(name: str) -> bool:
 # --- the config key ``distill`` ------------------------------------------------------------------
 @dataclass(frozen=True)
 class DistillConfig:
-    """The training config's ``distill: {expert, iterations, episodes, steps, beta, ridge, epochs, learning_rate}``."""
+    """The training config's ``distill: {expert, iterations, episodes, steps, beta, ridge, epochs, learning_rate,
+    force_noise}`` (``force_noise``: the LQG expert's model-error allowance, :func:`make_expert`)."""
 
     expert: str = "lqg"
     iterations: int = 3
@@ -530,6 +551,7 @@ class DistillConfig:
     ridge: float = 1e-8
     epochs: int = 20
     learning_rate: float = 1e-3
+    force_noise: float | None = None
     extra: dict[str, Any] = field(default_factory=dict, repr=False)
 
     @classmethod
@@ -538,7 +560,17 @@ class DistillConfig:
             return None
         if not isinstance(value, Mapping):
             raise InvalidParameterError(f"distill must be a mapping {{expert: ..., iterations: ...}}, got {value!r}")
-        allowed = ("expert", "iterations", "episodes", "steps", "beta", "ridge", "epochs", "learning_rate")
+        allowed = (
+            "expert",
+            "iterations",
+            "episodes",
+            "steps",
+            "beta",
+            "ridge",
+            "epochs",
+            "learning_rate",
+            "force_noise",
+        )
         unknown = sorted(set(value) - set(allowed))
         if unknown:
             raise InvalidParameterError(f"distill: unknown key(s) {unknown}; allowed are {list(allowed)}")
@@ -555,6 +587,13 @@ class DistillConfig:
             raise InvalidParameterError(f"distill beta must be in [0, 1], got {out.beta!r}")
         if not float(out.ridge) >= 0.0 or not float(out.learning_rate) > 0.0:
             raise InvalidParameterError("distill ridge must be >= 0 and learning_rate > 0")
+        if out.force_noise is not None:
+            if out.expert not in FILTERING_EXPERTS:
+                raise InvalidParameterError(
+                    f"distill force_noise is the allowance of a filtering expert {FILTERING_EXPERTS}, "
+                    f"not {out.expert!r}"
+                )
+            real("distill force_noise", out.force_noise, low=0.0, what="torque units")
         return out
 
 
@@ -573,7 +612,7 @@ def initialize(model: Any, config: Any, seed: int = 0) -> list[dict[str, float]]
         raise InvalidParameterError("distill needs normalize: {norm_obs: false} (the student is fitted on raw inputs)")
     spec = HistorySpec.parse(config.history) or HistorySpec(1, 0)
     env_kwargs = dict(config.env_kwargs)
-    expert = make_expert(spec_dc.expert, env_kwargs)
+    expert = make_expert(spec_dc.expert, env_kwargs, spec_dc.force_noise)
     policy = model.policy
     seed0 = DISTILL_SEED + 1_000_000 * int(seed)
     from agents.learning.ars import ScaledLinearPolicy
