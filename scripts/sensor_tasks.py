@@ -96,7 +96,7 @@ def parse_clone(method: str) -> tuple[str, int, int, int, dict[str, str]]:
     is an error rather than being read as ``k``.
     """
     parts = method.split(":")[1:]
-    options = dict(p.split("=", 1) for p in parts if "=" in p)  # expert=<name>, t=<knot>,<knot>,...
+    options = dict(p.split("=", 1) for p in parts if "=" in p)  # expert=<name>, sf=<force_noise>, t=<knot>,<knot>,...
     parts = [p for p in parts if "=" not in p]
     if parts == ["none"]:
         parts = ["none", "1"]
@@ -273,18 +273,32 @@ def main() -> None:
     ap.add_argument("--runs", type=Path, default=Path("runs/sensor-tasks"))
     ap.add_argument("--table", action="store_true", help="print the table of the recorded rows")
     args = ap.parse_args()
-    rows = json.loads(args.results.read_text()) if args.results.is_file() else []
     if args.task and args.method:
         episodes = args.episodes or (500 if args.task == "single" else 100)
         row = measure(args.task, args.method, parse_seeds(args.seeds), episodes, args.runs)
-        old = [r for r in rows if (r["task"], r["method"]) == (args.task, args.method)]
-        row["order"] = old[0].get("order", len(rows)) if old else len(rows)
-        rows = [r for r in rows if (r["task"], r["method"]) != (args.task, args.method)] + [row]
-        args.results.parent.mkdir(parents=True, exist_ok=True)
-        args.results.write_text(json.dumps(rows, indent=1) + "\n")
+        record(args.results, args.task, args.method, row)
         print(table([row]))
     if args.table:
-        print(table(rows))
+        print(table(json.loads(args.results.read_text()) if args.results.is_file() else []))
+
+
+def record(path: Path, task: str, method: str, row: dict[str, Any]) -> None:
+    """Put ``row`` into the results file in place of the task's and method's earlier one: read, replaced and
+    written under a lock on ``<path>.lock``, the file replaced whole, so that runs finishing at the same time
+    keep each other's rows."""
+    import fcntl
+    import os
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_suffix(path.suffix + ".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        rows = json.loads(path.read_text()) if path.is_file() else []
+        old = [r for r in rows if (r["task"], r["method"]) == (task, method)]
+        row["order"] = old[0].get("order", len(rows)) if old else len(rows)
+        rows = [r for r in rows if (r["task"], r["method"]) != (task, method)] + [row]
+        tmp = path.with_suffix(path.suffix + ".tmp")
+        tmp.write_text(json.dumps(rows, indent=1) + "\n")
+        os.replace(tmp, path)
 
 
 if __name__ == "__main__":

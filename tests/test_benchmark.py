@@ -427,5 +427,6 @@ def test_test_split_cells_are_scored_beside_the_training_split(tmp_path: Path) -
     md = (tmp_path / "out" / "results.md").read_text()
     assert "test split: stabilized | test split: total cost ratio" in md
     assert "test split: u = 5 u_f" in md and "the wing spreads times 3" in md
+    assert "| open loop | 0.0% | > T |" in md and "∞" not in md  # a settle time never reached: "> T"
     rows = (tmp_path / "out" / "results.csv").read_text().splitlines()
     assert sum(",test," in r for r in rows) == 3 * 2

@@ -116,7 +116,7 @@ def test_an_lqg_experts_allowance_is_its_filters() -> None:
     _, robust = collect(make_expert("lqg-transient", kw), kw, spec, episodes=8, steps=300)
     _, tuned = collect(make_expert("lqg-transient", kw, force_noise=2e-4), kw, spec, episodes=8, steps=300)
     assert tuned["expert_cost"] < 0.9 * robust["expert_cost"]
-    with pytest.raises(ValueError, match="force_noise is the allowance of a filtering expert"):
+    with pytest.raises(ValueError, match="force_noise is the allowance of an LQG expert"):
         make_expert("hinf", kw, force_noise=1e-3)
 
 
@@ -170,8 +170,8 @@ def test_the_lqg_is_cloned_into_a_history_linear_policy_nearly_exactly() -> None
         ({"iterations": -1}, "iterations must be an integer >= 0"),
         ({"beta": 2}, r"beta must be in \[0, 1\]"),
         ({"teacher": "lqg"}, r"unknown key\(s\) \['teacher'\]"),
-        ({"expert": "hinf", "force_noise": 1e-4}, "force_noise is the allowance of a filtering expert"),
-        ({"expert": "lqg-transient", "force_noise": -1.0}, "force_noise"),
+        ({"expert": "hinf", "force_noise": 1e-4}, "distill force_noise is the allowance of an LQG expert"),
+        ({"expert": "lqg-transient", "force_noise": -1.0}, r"distill force_noise must be >= 0"),
     ],
 )
 def test_bad_distill_settings_name_themselves(value: dict[str, Any], pattern: str) -> None:

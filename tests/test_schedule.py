@@ -351,3 +351,27 @@ def test_the_batched_rollouts_blend_from_the_nonzero_basis_values_is_the_full_bl
     got = blend_rows(W, candidate, b, s.width)
     np.testing.assert_allclose(got, s.blend(W[candidate], b), rtol=1e-13, atol=1e-13)
     assert got.shape == (rows, n_act, k)
+    with pytest.raises(ValueError, match="blend_rows needs W"):
+        blend_rows(W, candidate, b[:, 1:], s.width)
+
+
+def test_sensor_task_rows_recorded_by_runs_finishing_together_are_all_kept(tmp_path: Path) -> None:
+    """Each run re-reads the results file under its lock when it writes: a run started before another one
+    finished keeps the other's row (it once wrote back the rows it had read at its start)."""
+    import json
+    import threading
+
+    record = _sensor_tasks().record
+    path = tmp_path / "results.json"
+    record(path, "sensors", "a", {"task": "sensors", "method": "a", "v": 1})
+    threads = [
+        threading.Thread(target=record, args=(path, "sensors", m, {"task": "sensors", "method": m, "v": 2}))
+        for m in ("b", "c", "d", "a")
+    ]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    rows = {r["method"]: r for r in json.loads(path.read_text())}
+    assert sorted(rows) == ["a", "b", "c", "d"]
+    assert rows["a"]["v"] == 2 and rows["a"]["order"] == 0  # replaced in its place

@@ -417,7 +417,8 @@ def _fmt(v: Any, digits: int = 3) -> str:
 
 
 def _settle(v: Any) -> str:
-    """A settle time; one that never came within the episode is "> T" (not a failure: see the caption)."""
+    """A settle time; one never reached within the episode is "> T" (which need not be a failure: a slow stable
+    loop, or noise keeping the state at its own level; see the caption)."""
     return "> T" if isinstance(v, float) and math.isinf(v) else _fmt(v, 1)
 
 
@@ -528,10 +529,10 @@ def _markdown(summary: dict[str, Any], figures: set[str] | None = None) -> str:
         "for training or selection), T = 100. Stabilized: no failure, no growth in a further T of undisturbed "
         "motion, and a state norm below a tenth of the initial at the end of the episode or of that motion, or "
         "that motion decaying faster than 1e-3 per unit time (slow is not unstable); settle time: the median "
-        "time to stay below a tenth (> T: not within the episode, as in a slow stable loop or under noise). "
-        "Cost ratios against the track's "
-        "reference (the best classical controller, chosen by the run): total = sum J / sum J_ref, mean = "
-        "mean of per-episode ratios. Learned controllers: IQM over seeds with its 95 % bootstrap interval. "
+        "time to stay below a tenth (> T: not within the episode, as in a failure, a slow stable loop or under "
+        "noise). Cost ratios against the track's reference (the best classical controller, chosen by the run): "
+        "total = sum J / sum J_ref, mean = mean of per-episode ratios. Learned controllers: IQM over seeds with "
+        "its 95 % bootstrap interval. "
         "Extension: the highest speed (in units of the track's u_f) up to which every grid speed keeps "
         f"{share:.0%} of the episodes stabilized.",
         "",

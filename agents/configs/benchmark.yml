@@ -123,7 +123,8 @@ sets:
     # Five seeds of every learned algorithm of the set on every track, 200 episodes per cell. The budgets are
     # where the learning curves flatten (docs/benchmark/curves.png, scripts/learning_curves.py: PPO within 2 % of
     # its best from 0.85-1.1M of 1.2M steps, ARS from 24-56M of 60M; the cloned sensor-track ARS at its clone),
-    # per track below; ideal, sensors and realistic (no curve measured for PPO) at the quick set's 1.2M.
+    # per track below where the curve flattens early; the other tracks (and ideal, sensors and realistic, whose PPO
+    # curve was not measured) at the base budgets, PPO 1.2M and ARS 60M steps.
     # Left out, and why: SAC and TD3 (at 100k steps, about 170 s a training, SAC ends at 2.1-51 times its
     # selection reference, still falling on actuator, gust and uncertain; at 400k steps its 45 trainings
     # alone take about 4 hours of the 2 cores, TD3's as long); ppo_lstm (sb3-contrib's RecurrentPPO, 600 env-steps/s: 1M steps
@@ -142,14 +143,14 @@ sets:
       ppo:
         scenario: range
         timesteps: 1200000
-        tracks:   # where the curves flatten (within 2 % of the best) plus about 10 %, rounded up to 0.1M
+        tracks:   # the next 0.1M at least 9 % above where the curve flattens (within 2 % of its best)
           actuator: {timesteps: 1000000}
           coupled: {timesteps: 1000000}
           nonlinear: {timesteps: 1000000}
           unsteady: {timesteps: 1000000}
       ars:
         timesteps: 60000000
-        tracks:   # as for PPO, rounded up to 4M; the sensor tracks' clones at 1M steps of search after the clone
+        tracks:   # the next 4M at least 9 % above it; the sensor tracks' clones with 1M steps of search after them
           coupled: {timesteps: 28000000}
           gust: {timesteps: 40000000}
           nonlinear: {timesteps: 48000000}

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from agents.learning.memory import History, HistorySpec
+from agents.learning.schedule import blend_rows
 from flutter_env.errors import InvalidParameterError
 from flutter_env.plant.config import EnvConfig
 from flutter_env.validate import real
@@ -140,15 +141,22 @@ class WingLQG:
     def predict(
         self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
     ) -> tuple[np.ndarray, Any]:
+        from agents.controllers.base import episode_starts
+
         obs = np.atleast_2d(np.asarray(observation))
         if len(obs) != len(self._rows):
-            raise InvalidParameterError(f"WingLQG has {len(self._rows)} rows begun, got {len(obs)} observations")
-        starts = np.zeros(len(obs), dtype=bool) if episode_start is None else np.asarray(episode_start, dtype=bool)
-        actions = [
-            np.asarray(row.predict(obs[i : i + 1], episode_start=starts[i : i + 1])[0]).reshape(-1)
-            for i, row in enumerate(self._rows)
-        ]
-        return np.stack(actions).astype(np.float32), state
+            raise InvalidParameterError(
+                f"WingLQG has {len(self._rows)} rows begun, got {len(obs)} observations "
+                "(call begin(info) with the reset's info first)"
+            )
+        starts = episode_starts(episode_start, len(obs))
+        actions = np.stack(
+            [
+                np.asarray(row.predict(obs[i : i + 1], episode_start=starts[i : i + 1])[0]).reshape(-1)
+                for i, row in enumerate(self._rows)
+            ]
+        ).astype(np.float32)
+        return (actions[0] if np.ndim(observation) == 1 else actions), state
 
     def applied(self, action: Any) -> None:
         """Each row's filter predicts from the torque its plant got (see :func:`collect`)."""
@@ -169,7 +177,7 @@ EXPERTS: dict[str, Callable[..., Any]] = {
 }
 
 
-#: The experts with a Kalman filter, whose model-error allowance ``force_noise`` can be given.
+#: The LQG experts, whose filter's model-error allowance ``force_noise`` can be given.
 FILTERING_EXPERTS = ("lqg", "lqg-transient", "lqg-transient-wing", "scheduled-lqg")
 
 
@@ -181,11 +189,14 @@ def make_expert(name: str, env_kwargs: Mapping[str, Any] | EnvConfig, force_nois
     config = env_kwargs if isinstance(env_kwargs, EnvConfig) else EnvConfig(**dict(env_kwargs))
     if force_noise is None:
         return EXPERTS[name](config)
-    if name not in FILTERING_EXPERTS:
-        raise InvalidParameterError(
-            f"force_noise is the allowance of a filtering expert {FILTERING_EXPERTS}, not {name!r}"
-        )
-    return EXPERTS[name](config, force_noise=real("force_noise", force_noise, low=0.0, what="torque units"))
+    return EXPERTS[name](config, force_noise=_allowance("force_noise", name, force_noise))
+
+
+def _allowance(what: str, expert: str, force_noise: Any) -> float:
+    """``force_noise`` checked: a number >= 0 for one of the LQG experts (the message names ``what``)."""
+    if expert not in FILTERING_EXPERTS:
+        raise InvalidParameterError(f"{what} is the allowance of an LQG expert {FILTERING_EXPERTS}, not {expert!r}")
+    return real(what, force_noise, low=0.0, what="torque units")
 
 
 @dataclass
@@ -226,8 +237,6 @@ class LinearStudent:
     def act(self, features: np.ndarray) -> np.ndarray:
         x = np.asarray(features, dtype=np.float64)
         if self.factors is not None:
-            from agents.learning.schedule import blend_rows
-
             xs, bs = (np.asarray(v, dtype=np.float64) for v in self.factors(x))
             gains = blend_rows(self.W[None], np.zeros(len(xs), dtype=np.intp), bs, bs.shape[1])
             a = np.einsum("raj,rj->ra", gains, xs)
@@ -264,6 +273,8 @@ def collect(
     ``applied(action)`` method (the LQG, the scheduled LQG, MPC: their filters predict from the torque
     applied) is told the action the plant received, so that its labels of the student's episodes are
     those of the expert watching that flight; H-infinity's controller state depends on the readings only.
+    A privileged expert (:class:`WingLQG`) has ``begin(info)``, called with the reset's ``info`` (one row per
+    episode: ``params``, ``flow_speed``) before the first step.
     Returns the data and ``{"student_cost", "expert_cost"}``: the mean episode cost of the episodes each
     drove (``nan`` if none).
     """
@@ -357,7 +368,7 @@ def fit_kron(
     by their structure: the normal equations need only the pairs of basis functions that are ever nonzero on the
     same row, and split into one system per connected group of them (one per node of the ``nearest`` basis, with
     its time knots). The same solution as ``fit_linear(data, ridge, transform=kron)``, at a fraction of its cost
-    when ``b`` is sparse; the student computes ``kron(x, b)`` itself."""
+    when ``b`` is sparse; the student acts from ``(x, b)`` (:func:`~agents.learning.schedule.blend_rows`)."""
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import connected_components
 
@@ -588,12 +599,7 @@ class DistillConfig:
         if not float(out.ridge) >= 0.0 or not float(out.learning_rate) > 0.0:
             raise InvalidParameterError("distill ridge must be >= 0 and learning_rate > 0")
         if out.force_noise is not None:
-            if out.expert not in FILTERING_EXPERTS:
-                raise InvalidParameterError(
-                    f"distill force_noise is the allowance of a filtering expert {FILTERING_EXPERTS}, "
-                    f"not {out.expert!r}"
-                )
-            real("distill force_noise", out.force_noise, low=0.0, what="torque units")
+            _allowance("distill force_noise", out.expert, out.force_noise)
         return out
 
 

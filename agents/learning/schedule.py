@@ -236,7 +236,19 @@ def blend_rows(W: np.ndarray, candidate: np.ndarray, b: np.ndarray, width: int) 
 
     A row's basis values are mostly zero (the nearest node's speed function, two hat functions of the clock), so
     the gain is gathered from those few weight columns instead of copying and contracting all ``width`` of them
-    for every row at every step (with 11 speed nodes and 21 time knots, 231 columns where 2 are nonzero)."""
+    for every row at every step (with 11 speed nodes and 21 time knots, 231 columns where 2 are nonzero).
+
+    ``W`` (n_cand, n_act, k * width) the candidates' weights, ``candidate`` (rows,) each row's index into
+    them, ``b`` (rows, width) each row's basis values (:meth:`Schedule.values`)."""
+    W, b = np.asarray(W), np.asarray(b)
+    candidate = np.asarray(candidate)
+    if W.ndim != 3 or W.shape[2] % int(width) or b.ndim != 2 or b.shape[1] != int(width):
+        raise InvalidParameterError(
+            f"blend_rows needs W (n_cand, n_act, k * width) and b (rows, width) with width {width}, "
+            f"got W {W.shape} and b {b.shape}"
+        )
+    if candidate.shape != (b.shape[0],):
+        raise InvalidParameterError(f"blend_rows needs a candidate per row of b ({b.shape[0]}), got {candidate.shape}")
     n_act, k = W.shape[1], W.shape[2] // width
     W4 = W.reshape(W.shape[0], n_act, k, width)
     nonzero = b != 0.0
