@@ -422,6 +422,9 @@ def test_sigint_during_tune_is_one_true_line(tmp_path: Path) -> None:
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # a job started in the background of a non-interactive shell (a CI script, `make test &`) ignores SIGINT,
+        # and Python keeps an inherited ignored SIGINT ignored: the tuning would never see it. Give it the default.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         deadline = time.monotonic() + 120
