@@ -71,6 +71,9 @@ class EpisodeBatch:
         failed episodes; ``None`` if not run. ``free_peak``: the largest norm of its second half;
         ``free_decay``: the fitted decay rate of its envelope over its second half (per unit time,
         > 0 decays; :func:`free_motion`).
+    params:
+        (N,) object array of each episode's wing (``WingParams``) where the env draws or is given one
+        (``info["params"]`` of its reset), else ``None``.
     """
 
     states: FloatArray
@@ -87,6 +90,7 @@ class EpisodeBatch:
     free_growth: FloatArray | None = None
     free_peak: FloatArray | None = None
     free_decay: FloatArray | None = None
+    params: np.ndarray | None = None
 
     @property
     def cost(self) -> FloatArray:
@@ -135,6 +139,7 @@ def rollout(
     obs, info = envs.reset(seed=seed)
     states[0] = info["state"]
     speeds = envs.flow_speeds
+    params = info.get("params")  # each episode's own wing, where the env draws one
     alive = np.ones(N, dtype=bool)
     terminated_all = np.zeros(N, dtype=bool)
     steps = np.zeros(N, dtype=np.int64)
@@ -162,7 +167,7 @@ def rollout(
     finals = np.array([states[steps[i], i] for i in range(N)])
     growth = peak = decay = None
     if check_free_motion:
-        growth, peak, decay = free_motion(controller, finals, speeds, kwargs, T)
+        growth, peak, decay = free_motion(controller, finals, speeds, kwargs, T, params)
         growth[terminated_all] = peak[terminated_all] = decay[terminated_all] = np.nan
     return EpisodeBatch(
         states,
@@ -179,16 +184,23 @@ def rollout(
         growth,
         peak,
         decay,
+        None if params is None else params.copy(),
     )
 
 
 def free_motion(
-    controller: Any, states: FloatArray, speeds: FloatArray, env_kwargs: dict[str, Any], steps: int
+    controller: Any,
+    states: FloatArray,
+    speeds: FloatArray,
+    env_kwargs: dict[str, Any],
+    steps: int,
+    params: np.ndarray | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Growth of undisturbed closed-loop motion from ``states`` (N, 8) over ``steps``.
 
-    The same controller and wing at each episode's speed, without gust or sensor
-    noise. Returns (N,) the ratio of the largest state norm in the second half of the
+    The same controller at each episode's speed, on each episode's wing ``params`` ((N,) ``WingParams``; ``None``:
+    the env's own draw, right only where it draws none), without gust or sensor noise. With an air-data bias
+    the observed speed is drawn afresh. Returns (N,) the ratio of the largest state norm in the second half of the
     motion to the largest in the first half (each half longer than a bending period,
     so the ratio follows the envelope, not the phase of an oscillation; ``inf`` if
     the structure fails), (N,) that largest norm of the second half, and (N,) the decay
@@ -199,7 +211,10 @@ def free_motion(
     kwargs = {k: v for k, v in env_kwargs.items() if k not in ("gust", "obs_noise", "max_episode_steps")}
     n = len(states)
     envs = TwoPlateWingVectorEnv(n, max_episode_steps=int(steps), **kwargs)
-    obs, info = envs.reset(seed=0, options={"state": states, "flow_speed": speeds})
+    options: dict[str, Any] = {"state": states, "flow_speed": speeds}
+    if params is not None:
+        options["params"] = list(params)
+    obs, info = envs.reset(seed=0, options=options)
     norms = np.zeros((int(steps), n))
     failed = np.zeros(n, dtype=bool)
     _reset(controller)

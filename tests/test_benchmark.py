@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from processes import default_sigint
 
 from agents.benchmark import load_benchmark
 from agents.benchmark.report import build_summary, write_reports
@@ -275,12 +276,6 @@ def _cells(out: Path) -> dict:
     }
 
 
-def _default_sigint() -> None:
-    # a job started in the background of a non-interactive shell ignores SIGINT, and so would the
-    # benchmark (Python keeps an ignored SIGINT ignored): give it the default, Python's KeyboardInterrupt
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 def _bench(args: list[str], cwd: Path) -> subprocess.Popen:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen(
@@ -290,7 +285,7 @@ def _bench(args: list[str], cwd: Path) -> subprocess.Popen:
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        preexec_fn=_default_sigint,
+        preexec_fn=default_sigint,
     )
 
 
@@ -336,8 +331,9 @@ def test_benchmark_end_to_end_and_resume_after_sigint_and_sigkill(tmp_path: Path
             time.sleep(0.05)
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=120)
-        kept = len(ResultsStore(run))
+        kept, kept_seconds = len(ResultsStore(run)), ResultsStore(run).meta("seconds", 0.0)
         assert 2 <= kept < 9, (sig, kept)
+        assert kept_seconds > 0, sig  # a stopped sitting's run time counts
         resume = [*base, "--out", str(run), "--resume"]
         if sig == signal.SIGINT:  # the hint is the exact command that resumes
             assert proc.returncode == 130 and "continue with flutter-env benchmark --config" in err
@@ -346,11 +342,30 @@ def test_benchmark_end_to_end_and_resume_after_sigint_and_sigkill(tmp_path: Path
         out, err = resumed.communicate(timeout=900)
         assert resumed.returncode == 0, err
         assert f"{kept} cells in the store, {9 - kept} to run" in out
+        assert ResultsStore(run).meta("seconds") > kept_seconds  # the sittings' times add up
         assert _cells(run) == expected, sig
     # the reports are rebuilt from the store alone
     (ref / "results.md").unlink()
     write_reports(ref)
     assert (ref / "results.md").exists() and build_summary(ResultsStore(ref))["tracks"]["noisy"]["reference"]
+
+
+def test_the_free_motion_of_a_drawn_wing_is_that_wings() -> None:
+    """The undisturbed continuation that tells stabilized from not runs on each episode's own wing: with the
+    wing drawn per episode, the open loop's continuation grows exactly where that episode's wing is unstable."""
+    from flutter_env.analysis import flutter_speed
+    from flutter_env.model import state_matrix
+
+    u = flutter_speed(EnvConfig().params)  # (the nominal wing's flutter speed: about half the drawn wings unstable)
+    kw = {"flow_speed": u, "uncertainty": {"k1": 0.3, "g1": 0.3, "chi": 0.15, "c1": 0.7}, "max_episode_steps": 400}
+    batch = rollout(OpenLoop(4), episodes=40, seed=7, env_kwargs=kw)
+    assert batch.params is not None and len({p.k1 for p in batch.params}) == 40
+    growth = np.array([np.linalg.eigvals(state_matrix(p, u)).real.max() for p in batch.params])
+    clear = np.abs(growth) > 5e-4  # (near-neutral wings: neither verdict is certain within the continuation)
+    assert (growth[clear] > 0).any() and (growth[clear] < 0).any()
+    survived = ~batch.terminated
+    grows = batch.free_growth > 1.0
+    np.testing.assert_array_equal(grows[clear & survived], growth[clear & survived] > 0)
 
 
 def test_envelope_decay_of_a_decaying_oscillation() -> None:

@@ -19,6 +19,7 @@ from typing import Any
 
 import pytest
 import yaml
+from processes import default_sigint
 
 from agents.learning import commands
 from agents.learning.config import load_config
@@ -422,9 +423,7 @@ def test_sigint_during_tune_is_one_true_line(tmp_path: Path) -> None:
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        # a job started in the background of a non-interactive shell (a CI script, `make test &`) ignores SIGINT,
-        # and Python keeps an inherited ignored SIGINT ignored: the tuning would never see it. Give it the default.
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        preexec_fn=default_sigint,  # (the tuning must see the SIGINT below)
     )
     try:
         deadline = time.monotonic() + 120

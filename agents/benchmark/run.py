@@ -244,7 +244,11 @@ def _run_benchmark(
     )
     where = {"ray_address": ray_address, "workers": workers, "shard": None if shard is None else list(shard)}
     store.set_meta("provenance", [*store.meta("provenance", []), {**provenance(), **where}])
-    start = time.perf_counter()
+    start, before = time.perf_counter(), float(store.meta("seconds", 0.0) or 0.0)
+
+    def clock() -> None:  # the run time so far, kept at every finished unit so that a stopped sitting counts
+        store.set_meta("seconds", before + time.perf_counter() - start)
+
     # 1. the learned controllers of each track, trained (or reused) first
     runs: dict[tuple[str, str, int], str] = dict(
         store.meta("runs", {})
@@ -289,6 +293,7 @@ def _run_benchmark(
                 how = "reused" if result["reused"] else f"trained in {result.get('train_seconds') or 0:.0f} s"
                 log(f"  {task['track']} {task['algo']} seed {task['seed']}: {how} -> {result['run_dir']}")
                 watch.finished(key, reused=bool(result["reused"]))
+                clock()
         store.set_meta("runs", {f"{k[0]}|{k[1]}|{k[2]}": v for k, v in runs.items()})
     # 2. the closed-loop loci of the linear designs (made at the track's design factor u_f), learned ones linearized
     for t in bset.tracks:
@@ -320,8 +325,9 @@ def _run_benchmark(
             store.put_failure(key, _failure(result))
         else:
             store.put(key, result)  # committed at once
+        clock()
         cells.update(done, f"{failed} failed" if failed else "", force=done == len(cell_tasks))
-    store.set_meta("seconds", float(store.meta("seconds", 0.0)) + time.perf_counter() - start)
+    clock()
     write_reports(out, store)
     n_failed = len(store.failures())
     log(
