@@ -77,7 +77,7 @@ class WingBatch:
         self._fresh = np.zeros((), dtype=self.wings.dtype)  # a wing's record at a start
         self._compiled: dict[tuple[Any, ...], Any] = {}  # the step's machine code per function and types
         self._dryden: dict[float, FloatArray] = {}  # the Dryden filters' coefficients (a wing's row) per speed
-        self._nominal_entry = object_array([cfg.params])  # (every started wing's where none is drawn or given)
+        self._nominal_entries = object_array([cfg.params] * N)  # (the started wings' where none is drawn or given)
         self._Cx0 = self._nominal_Cx()
         self._config = kernel.record[0]
 
@@ -121,7 +121,7 @@ class WingBatch:
                     built = None
         u_obs = observed_speeds(u, starts.bias)
         if params is None:
-            entries = np.broadcast_to(self._nominal_entry, len(idx))
+            entries = self._nominal_entries[: len(idx)]
         else:
             drawn = isinstance(params, np.ndarray) and params.dtype == object  # (an object array from Prefetch)
             entries = params if drawn else object_array(list(params))

@@ -488,7 +488,7 @@ class EnvConfig:
     def n_act(self) -> int:
         return len(self.actuated)
 
-    @property
+    @cached_property
     def n_x(self) -> int:
         """Size of a wing's state ``x``: 8 (``[q, q']``), or 12 with the lag states of ``aero="unsteady"``."""
         return n_state(self.params)
