@@ -132,7 +132,8 @@ sets:
     # torque limits and initial scales beyond the quick grid's. Estimated wall time on 2 cores with --workers 2,
     # from one seed of each training (scripts/learning_curves.py) and the cells' times: the 90 trainings (PPO
     # 100-340 s, ARS 60-340 s) about 1.8 h, the cells (MPC 12-140 s per 50 episodes, the others a few seconds)
-    # about 1-1.5 h: 3-3.5 h in all. Not yet run to the end.
+    # about 1-1.5 h: 3-3.5 h in all. Run to the end from a fresh clone (make benchmark-full): 2 h 48 min, the
+    # trainings 2 h 07 min of it (docs/benchmark/full/, the wall time in docs/guide/benchmark.md).
     tracks: [ideal, sensors, actuator, uncertain, gust, coupled, realistic, unsteady, nonlinear]
     controllers: [open_loop, lqr_fixed, lqr, lqg, lqg_transient, mpc, hinf, ppo, ars]
     seeds: [0, 1, 2, 3, 4]
