@@ -72,8 +72,8 @@ class EpisodeBatch:
         ``free_decay``: the fitted decay rate of its envelope over its second half (per unit time,
         > 0 decays; :func:`free_motion`).
     params:
-        (N,) object array of each episode's wing (``WingParams``) where the env draws or is given one
-        (``info["params"]`` of its reset), else ``None``.
+        (N,) object array of each episode's wing (``WingParams``, ``info["params"]`` of its reset) where the
+        env draws one (``uncertainty``), else ``None`` (every episode the env's own wing).
     """
 
     states: FloatArray
@@ -196,17 +196,16 @@ def free_motion(
     steps: int,
     params: np.ndarray | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Growth of undisturbed closed-loop motion from ``states`` (N, 8) over ``steps``.
+    """Growth of undisturbed closed-loop motion from ``states`` (N, nx) over ``steps``.
 
-    The same controller at each episode's speed, on each episode's wing ``params`` ((N,) ``WingParams``; ``None``:
-    the env's own draw, right only where it draws none), without gust or sensor noise. With an air-data bias
-    the observed speed is drawn afresh. Returns (N,) the ratio of the largest state norm in the second half of the
-    motion to the largest in the first half (each half longer than a bending period,
-    so the ratio follows the envelope, not the phase of an oscillation; ``inf`` if
-    the structure fails), (N,) that largest norm of the second half, and (N,) the decay
-    rate of the envelope over the second half (:func:`envelope_decay`; ``-inf`` if the
-    structure fails). A stateful controller starts its memory afresh (``episode_start``
-    at the first step).
+    The same controller at each episode's speed, on each episode's wing ``params`` ((N,) ``WingParams``;
+    ``None``: the env's own draw, right only where it draws none), without gust or sensor noise. An air-data
+    bias (the observed speed) and a fault's time are drawn afresh: no reset option sets them. Returns (N,)
+    the ratio of the largest state norm in the second half of the motion to the largest in the first half
+    (each half longer than a bending period, so the ratio follows the envelope, not the phase of an
+    oscillation; ``inf`` if the structure fails), (N,) that largest norm of the second half, and (N,) the
+    decay rate of the envelope over the second half (:func:`envelope_decay`; ``-inf`` if the structure
+    fails). A stateful controller starts its memory afresh (``episode_start`` at the first step).
     """
     kwargs = {k: v for k, v in env_kwargs.items() if k not in ("gust", "obs_noise", "max_episode_steps")}
     n = len(states)

@@ -355,17 +355,17 @@ def test_the_free_motion_of_a_drawn_wing_is_that_wings() -> None:
     wing drawn per episode, the open loop's continuation grows exactly where that episode's wing is unstable."""
     from flutter_env.analysis import flutter_speed
     from flutter_env.model import state_matrix
+    from flutter_env.params import get_preset
 
-    u = flutter_speed(EnvConfig().params)  # (the nominal wing's flutter speed: about half the drawn wings unstable)
+    u = flutter_speed(get_preset("fig2"))  # (the default wing's flutter speed: about half the drawn wings unstable)
     kw = {"flow_speed": u, "uncertainty": {"k1": 0.3, "g1": 0.3, "chi": 0.15, "c1": 0.7}, "max_episode_steps": 400}
     batch = rollout(OpenLoop(4), episodes=40, seed=7, env_kwargs=kw)
     assert batch.params is not None and len({p.k1 for p in batch.params}) == 40
     growth = np.array([np.linalg.eigvals(state_matrix(p, u)).real.max() for p in batch.params])
-    clear = np.abs(growth) > 5e-4  # (near-neutral wings: neither verdict is certain within the continuation)
-    assert (growth[clear] > 0).any() and (growth[clear] < 0).any()
-    survived = ~batch.terminated
-    grows = batch.free_growth > 1.0
-    np.testing.assert_array_equal(grows[clear & survived], growth[clear & survived] > 0)
+    # (near-neutral wings, |growth| 20 time units < 0.02: neither verdict is certain within the continuation)
+    checked = (np.abs(growth) > 1e-3) & ~batch.terminated
+    assert (growth[checked] > 0).sum() >= 5 and (growth[checked] < 0).sum() >= 5
+    np.testing.assert_array_equal(batch.free_growth[checked] > 1.0, growth[checked] > 0)
 
 
 def test_envelope_decay_of_a_decaying_oscillation() -> None:

@@ -83,7 +83,7 @@ sets:
     episodes: 50
     grid: {speed_factors: [2.0, 3.0, 4.0], max_torques: [0.2], init_scales: [0.05]}
     test_split: {speed_factors: [5.0, 6.0], spread_scale: 2.0}
-    learning:   # about 15-20 minutes on 2 cores with --workers 2 (make benchmark), training included
+    learning:   # make benchmark from a fresh clone on 2 cores: 20.5 minutes, 17 of them the runs (training included)
       ppo: {scenario: range, timesteps: 1200000}
       sac: {timesteps: 100000}
       ars:
