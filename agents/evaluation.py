@@ -184,7 +184,7 @@ def rollout(
         growth,
         peak,
         decay,
-        None if params is None else params.copy(),
+        params,
     )
 
 
