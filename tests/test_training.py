@@ -52,6 +52,21 @@ def test_shipped_config_loads_and_its_env_entry_is_rl_zoo_compatible() -> None:
         load_config(CONFIG, scenario=scenario)
 
 
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3", "ars", "ppo_lstm"])
+def test_every_shipped_scenario_loads_and_its_env_is_valid(algo: str) -> None:
+    """Every ``TwoPlateWing-v0/<scenario>`` of a shipped config validates, its env keywords included (a typo in a
+    new scenario fails here rather than in the benchmark run that names it)."""
+    from agents.configs import config_path
+    from agents.learning.config import algorithm
+
+    data = yaml.safe_load(Path(config_path(None, algorithm(algo).config_file)).read_text())
+    names = [k.split("/", 1)[1] for k in data if k.startswith("TwoPlateWing-v0/")]
+    assert names, "no scenario in the shipped config"
+    for name in names:
+        config = load_config(None, scenario=name, algo=algo)
+        EnvConfig(**config.env_kwargs)
+
+
 @pytest.mark.parametrize(
     ("entry", "pattern"),
     [

@@ -194,6 +194,64 @@ TwoPlateWing-v0/realistic-transient:
   step_decay: 0.01
   delta_std: 0.001
 
+# "sharp": the transient LQG with a sharper filter, cloned into a memory long enough to carry it: 32 readings and
+# 32 actions, the expert's filter allowing less model error (distill force_noise 1e-3, the design's 5e-3). Cloned
+# into 16 readings such an expert fails (its gains decay over hundreds of steps, more than the window holds: 67 %
+# of the `sensors` episodes stabilized at force_noise 2e-4, 27 % with 32 readings at 2e-4); at 1e-3 with 32
+# readings the clone flies every held-out episode at less than the cost of the benchmark's reference, the
+# transient LQG at the design's allowance (scripts/sensor_tasks.py, docs/guide/learning-from-sensors.md). 48
+# readings cost the same on `realistic` in 2.4 times the seconds. The allowance is robustness given up: the
+# sharper filter is not designed for wings or speeds beyond the training range.
+TwoPlateWing-v0/single-sharp:
+  env_kwargs: {observation: sensors, obs_noise: 0.01}
+  n_timesteps: 6000000
+  history: {readings: 32, actions: 32, clock: true}
+  schedule: {basis: none, time: {knots: [0, 1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 999]}}
+  distill: {expert: lqg-transient, force_noise: 1.0e-3, iterations: 0, episodes: 512, steps: 1000, ridge: 1.0e-6}
+  env_wrapper:
+    - gymnasium.wrappers.TimeLimit: {max_episode_steps: 1000}
+    - agents.learning.wrappers.FailurePenalty: {per_step: 0.1}
+  policy_kwargs: {state_scale: 4.5, action_scale: 1.0}
+  n_delta: 16
+  n_eval_episodes: 32
+  learning_rate: 0.0005
+  step_decay: 0.01
+  delta_std: 0.001
+
+TwoPlateWing-v0/sensors-sharp:
+  env_kwargs: {observation: sensors, obs_noise: 0.01, flow_speed: [0.3036, 0.6072], observe_flow_speed: true}
+  n_timesteps: 6000000
+  history: {readings: 32, actions: 32, clock: true}
+  schedule: {basis: nearest, size: 11, time: {knots: [0, 1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 999]}}
+  distill: {expert: lqg-transient, force_noise: 1.0e-3, iterations: 0, episodes: 512, steps: 1000, ridge: 1.0e-6}
+  env_wrapper:
+    - gymnasium.wrappers.TimeLimit: {max_episode_steps: 1000}
+    - agents.learning.wrappers.FailurePenalty: {per_step: 0.1}
+  policy_kwargs: {state_scale: 4.5, action_scale: 1.0}
+  n_delta: 16
+  n_eval_episodes: 32
+  learning_rate: 0.0005
+  step_decay: 0.01
+  delta_std: 0.001
+
+TwoPlateWing-v0/realistic-sharp:
+  env_kwargs: {observation: sensors, obs_noise: 0.01, actuator: {bandwidth: 20.0, rate_limit: 2.0, delay: 1},
+               uncertainty: {k1: 0.2, g1: 0.2, chi: 0.1, c1: 0.5}, gust: {type: dryden, intensity: 0.01, scale: 5.0},
+               flow_speed: [0.3036, 0.6072], observe_flow_speed: true}
+  n_timesteps: 6000000
+  history: {readings: 32, actions: 32, clock: true}
+  schedule: {basis: nearest, size: 11, time: {knots: [0, 1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 999]}}
+  distill: {expert: lqg-transient, force_noise: 1.0e-3, iterations: 0, episodes: 512, steps: 1000, ridge: 1.0e-6}
+  env_wrapper:
+    - gymnasium.wrappers.TimeLimit: {max_episode_steps: 1000}
+    - agents.learning.wrappers.FailurePenalty: {per_step: 0.1}
+  policy_kwargs: {state_scale: 4.5, action_scale: 1.0}
+  n_delta: 16
+  n_eval_episodes: 32
+  learning_rate: 0.0005
+  step_decay: 0.01
+  delta_std: 0.001
+
 # A recurrent policy from the accelerometers (agents.learning.recurrent): a GRU of 16 over the current reading
 # and its own previous action (Ni et al. 2022's recurrent actor), with a linear read-out of the GRU's state and of
 # its input, run in numpy for every candidate of an iteration at once. The random search perturbs its ~1250

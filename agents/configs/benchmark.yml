@@ -83,16 +83,22 @@ sets:
     episodes: 50
     grid: {speed_factors: [2.0, 3.0, 4.0], max_torques: [0.2], init_scales: [0.05]}
     test_split: {speed_factors: [5.0, 6.0], spread_scale: 2.0}
-    learning:   # make benchmark from a fresh clone on 2 cores: 20.5 minutes, 17 of them the runs (training included)
+    learning:   # make benchmark from a fresh clone on 2 cores: its wall time is in docs/guide/benchmark.md
       ppo: {scenario: range, timesteps: 1200000}
-      sac: {timesteps: 100000}
+      sac:
+        timesteps: 100000
+        tracks:   # from the current readings alone SAC stabilizes no episode of the sensor tracks (it has no memory
+          # to estimate the state with: 0 % at 100k steps, 25-93 times the reference's cost); half the steps there
+          sensors: {timesteps: 50000}
+          realistic: {timesteps: 50000}
       ars:
         timesteps: 60000000
         tracks:   # a track's own scenario and budget (learning.<algo>.tracks.<track>)
-          # the transient LQG cloned into the speed- and time-scheduled history policy; ARS's steps after the
-          # clone made it worse on every seed measured (the selection keeps the clone), so 1M steps
-          sensors: {scenario: sensors-transient, timesteps: 1000000}
-          realistic: {scenario: realistic-transient, timesteps: 1000000}
+          # the sharper transient LQG cloned into the speed- and time-scheduled history policy of 32 readings
+          # (configs/ars.yml); ARS's steps after the clone made the 16-reading clones worse on every seed
+          # measured (the selection keeps the clone), so 1M steps
+          sensors: {scenario: sensors-sharp, timesteps: 1000000}
+          realistic: {scenario: realistic-sharp, timesteps: 1000000}
   classical:   # the tracks the quick set leaves out, classical controllers only (about 4 minutes)
     tracks: [actuator, uncertain, gust, coupled, nonlinear]
     controllers: [open_loop, lqr_fixed, lqr, lqg, lqg_transient, mpc, hinf]
