@@ -202,12 +202,15 @@ TwoPlateWing-v0/realistic-transient:
 # transient LQG at the design's allowance (scripts/sensor_tasks.py, docs/guide/learning-from-sensors.md). 48
 # readings cost the same on `realistic` in 2.4 times the seconds. The allowance is robustness given up: the
 # sharper filter is not designed for wings or speeds beyond the training range.
+# The ridge is 1e-4 (the 16-reading clones' 1e-6): at 1e-6 one seed of `sensors` failed (90 % stabilized at 31
+# times the reference; a gain has 289 inputs, and a speed node's first time knots see about 46 rows, one per
+# episode); 1e-4 stabilizes that seed at 0.926, 1e-3 at 0.952.
 TwoPlateWing-v0/single-sharp:
   env_kwargs: {observation: sensors, obs_noise: 0.01}
   n_timesteps: 6000000
   history: {readings: 32, actions: 32, clock: true}
   schedule: {basis: none, time: {knots: [0, 1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 999]}}
-  distill: {expert: lqg-transient, force_noise: 1.0e-3, iterations: 0, episodes: 512, steps: 1000, ridge: 1.0e-6}
+  distill: {expert: lqg-transient, force_noise: 1.0e-3, iterations: 0, episodes: 512, steps: 1000, ridge: 1.0e-4}
   env_wrapper:
     - gymnasium.wrappers.TimeLimit: {max_episode_steps: 1000}
     - agents.learning.wrappers.FailurePenalty: {per_step: 0.1}
@@ -223,7 +226,7 @@ TwoPlateWing-v0/sensors-sharp:
   n_timesteps: 6000000
   history: {readings: 32, actions: 32, clock: true}
   schedule: {basis: nearest, size: 11, time: {knots: [0, 1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 999]}}
-  distill: {expert: lqg-transient, force_noise: 1.0e-3, iterations: 0, episodes: 512, steps: 1000, ridge: 1.0e-6}
+  distill: {expert: lqg-transient, force_noise: 1.0e-3, iterations: 0, episodes: 512, steps: 1000, ridge: 1.0e-4}
   env_wrapper:
     - gymnasium.wrappers.TimeLimit: {max_episode_steps: 1000}
     - agents.learning.wrappers.FailurePenalty: {per_step: 0.1}
@@ -241,7 +244,7 @@ TwoPlateWing-v0/realistic-sharp:
   n_timesteps: 6000000
   history: {readings: 32, actions: 32, clock: true}
   schedule: {basis: nearest, size: 11, time: {knots: [0, 1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 999]}}
-  distill: {expert: lqg-transient, force_noise: 1.0e-3, iterations: 0, episodes: 512, steps: 1000, ridge: 1.0e-6}
+  distill: {expert: lqg-transient, force_noise: 1.0e-3, iterations: 0, episodes: 512, steps: 1000, ridge: 1.0e-4}
   env_wrapper:
     - gymnasium.wrappers.TimeLimit: {max_episode_steps: 1000}
     - agents.learning.wrappers.FailurePenalty: {per_step: 0.1}
