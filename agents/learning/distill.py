@@ -390,11 +390,16 @@ def fit_kron(
             rows = np.flatnonzero(nz[:, p])
             if not rows.size:
                 continue
-            xr, bp = x[rows], b[rows, p]
-            XY[:, i] = (xr * bp[:, None]).T @ Y[rows]
-            for j, q in enumerate(js):
-                if together[p, q]:
-                    G[:, i, :, j] = (xr * (bp * b[rows, q])[:, None]).T @ xr
+            XY[:, i] = (x[rows] * b[rows, p][:, None]).T @ Y[rows]
+            for j in range(i, m):  # (G is symmetric: each pair once, over the rows where both are nonzero)
+                q = js[j]
+                if not together[p, q]:
+                    continue
+                both = rows[nz[rows, q]]
+                xr = x[both]
+                G[:, i, :, j] = (xr * (b[both, p] * b[both, q])[:, None]).T @ xr
+                if j != i:
+                    G[:, j, :, i] = G[:, i, :, j].T
         G, XY = G.reshape(d * m, d * m), XY.reshape(d * m, -1)
         scale = np.sqrt(np.maximum(np.diag(G), 1e-300))
         Gs = G / np.outer(scale, scale) + float(ridge) * np.eye(len(G))
