@@ -285,11 +285,12 @@ def test_a_one_hot_time_basis_acts_with_the_weights_of_its_step_counted_since_th
         np.testing.assert_allclose(batched, expected, atol=1e-5)
 
 
-def test_the_structured_fit_is_the_least_squares_fit_of_the_scheduled_features() -> None:
+@pytest.mark.parametrize("basis", ["nearest", "hat", "poly"])
+def test_the_structured_fit_is_the_least_squares_fit_of_the_scheduled_features(basis: str) -> None:
     from agents.learning.distill import fit_kron
 
     rng = np.random.default_rng(2)
-    s = Schedule("nearest", 3, LOW, HIGH, (0, 2, 5))
+    s = Schedule(basis, 3, LOW, HIGH, (0, 2, 5))
     H = rng.normal(0, 1, (2000, 5))
     H[:, 3], H[:, 4] = rng.uniform(LOW, HIGH, 2000), rng.integers(0, 8, 2000)
     Y = rng.normal(0, 1, (2000, 2))

@@ -194,17 +194,18 @@ TwoPlateWing-v0/realistic-transient:
   step_decay: 0.01
   delta_std: 0.001
 
-# "sharp": the transient LQG with a sharper filter, cloned into a memory long enough to carry it: 32 readings and
-# 32 actions, the expert's filter allowing less model error (distill force_noise 1e-3, the design's 5e-3). Cloned
-# into 16 readings such an expert fails (its gains decay over hundreds of steps, more than the window holds: 67 %
-# of the `sensors` episodes stabilized at force_noise 2e-4, 27 % with 32 readings at 2e-4); at 1e-3 with 32
-# readings the clone flies every held-out episode at less than the cost of the benchmark's reference, the
-# transient LQG at the design's allowance (scripts/sensor_tasks.py, docs/guide/learning-from-sensors.md). 48
-# readings cost the same on `realistic` in 2.4 times the seconds. The allowance is robustness given up: the
-# sharper filter is not designed for wings or speeds beyond the training range.
-# The ridge is 1e-4 (the 16-reading clones' 1e-6): at 1e-6 one seed of `sensors` failed (90 % stabilized at 31
-# times the reference; a gain has 289 inputs, and a speed node's first time knots see about 46 rows, one per
-# episode); 1e-4 stabilizes that seed at 0.926, 1e-3 at 0.952.
+# "sharp": the transient LQG with a sharper filter, cloned into a longer memory: 32 readings and 32 actions, the
+# expert's filter allowing less model error (distill force_noise 1e-3, the design's 5e-3). Its clones stabilize
+# every held-out episode of 5 seeds at an IQM of the total cost below the benchmark's reference, the transient LQG
+# at the design's allowance (one `sensors` seed of five above it, at 1.018; scripts/sensor_tasks.py,
+# docs/guide/learning-from-sensors.md). A sharper expert still (2e-4) fails on `sensors` with 16 readings (67 %
+# stabilized) and with 32 (27 %); at 1e-3 the clone of 16 readings stabilizes every episode at 1.102 of the
+# reference, that of 32 at 0.920 (seed 0). 48 readings cost the same as 32 on `realistic` in 2.4 times the
+# seconds. The allowance is robustness given up: the sharper filter is not designed for wings or speeds beyond the
+# training range. The ridge is 1e-4 (the 16-reading clones' 1e-6): at 1e-6 one seed of `sensors` failed (90 %
+# stabilized, at 31 times the steady LQG's total cost and 41 times the reference's; a gain has 289 inputs, and a
+# speed node's first time knots see about 46 rows, one per episode); 1e-4 stabilizes that seed at 0.926 of the
+# reference, 1e-3 at 0.952.
 TwoPlateWing-v0/single-sharp:
   env_kwargs: {observation: sensors, obs_noise: 0.01}
   n_timesteps: 6000000

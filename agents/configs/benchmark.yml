@@ -87,8 +87,9 @@ sets:
       ppo: {scenario: range, timesteps: 1200000}
       sac:
         timesteps: 100000
-        tracks:   # from the current readings alone SAC stabilizes no episode of the sensor tracks (it has no memory
-          # to estimate the state with: 0 % at 100k steps, 25-93 times the reference's cost); half the steps there
+        tracks:   # from the current readings alone SAC stabilizes almost no episode of the sensor tracks (it has no
+          # memory to estimate the state with: 0 and 0.7 % at 100k steps, 25-93 times the reference's cost); half
+          # the steps there
           sensors: {timesteps: 50000}
           realistic: {timesteps: 50000}
       ars:
@@ -96,7 +97,8 @@ sets:
         tracks:   # a track's own scenario and budget (learning.<algo>.tracks.<track>)
           # the sharper transient LQG cloned into the speed- and time-scheduled history policy of 32 readings
           # (configs/ars.yml); ARS's steps after the clone made the 16-reading clones worse on every seed
-          # measured (the selection keeps the clone), so 1M steps
+          # measured, so 1M steps, which the selection (an evaluation every 4M steps) does not see: the
+          # run's best model, and so its row, is the clone
           sensors: {scenario: sensors-sharp, timesteps: 1000000}
           realistic: {scenario: realistic-sharp, timesteps: 1000000}
   classical:   # the tracks the quick set leaves out, classical controllers only (about 4 minutes)
