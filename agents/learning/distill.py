@@ -390,13 +390,14 @@ def fit_kron(
             rows = np.flatnonzero(nz[:, p])
             if not rows.size:
                 continue
-            XY[:, i] = (x[rows] * b[rows, p][:, None]).T @ Y[rows]
+            xp = x[rows]
+            XY[:, i] = (xp * b[rows, p][:, None]).T @ Y[rows]
             for j in range(i, m):  # (G is symmetric: each pair once, over the rows where both are nonzero)
                 q = js[j]
                 if not together[p, q]:
                     continue
-                both = rows[nz[rows, q]]
-                xr = x[both]
+                both = rows if j == i else rows[nz[rows, q]]
+                xr = xp if j == i else x[both]
                 G[:, i, :, j] = (xr * (b[both, p] * b[both, q])[:, None]).T @ xr
                 if j != i:
                     G[:, j, :, i] = G[:, i, :, j].T
