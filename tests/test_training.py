@@ -48,8 +48,7 @@ def test_shipped_config_loads_and_its_env_entry_is_rl_zoo_compatible() -> None:
     env = make_vec_env("TwoPlateWing-v0", n_envs=raw["n_envs"])
     ppo_args = {k: (3e-4 if k == "learning_rate" else v) for k, v in ppo_args.items()}
     PPO(config.policy_class(), env, policy_kwargs=raw["policy_kwargs"], **ppo_args)
-    for scenario in ("u1.0", "fig3", "tight", "sampled", "smoke"):
-        load_config(CONFIG, scenario=scenario)
+    # (every scenario of it loads: test_every_shipped_scenario_loads_and_its_env_is_valid)
 
 
 @pytest.mark.parametrize("algo", ["ppo", "sac", "td3", "ars", "ppo_lstm"])
@@ -57,9 +56,9 @@ def test_every_shipped_scenario_loads_and_its_env_is_valid(algo: str) -> None:
     """Every ``TwoPlateWing-v0/<scenario>`` of a shipped config validates, its env keywords included (a typo in a
     new scenario fails here rather than in the benchmark run that names it)."""
     from agents.configs import config_path
-    from agents.learning.config import algorithm
+    from agents.learning.config import algorithm, read_yaml
 
-    data = yaml.safe_load(Path(config_path(None, algorithm(algo).config_file)).read_text())
+    data = read_yaml(Path(config_path(None, algorithm(algo).config_file)))
     names = [k.split("/", 1)[1] for k in data if k.startswith("TwoPlateWing-v0/")]
     assert names, "no scenario in the shipped config"
     for name in names:
